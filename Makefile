@@ -1,0 +1,30 @@
+# Two commands do all the set-up on a fresh machine:
+#   make run    -> creates .venv, installs fraglab, starts the service with workers
+#   make test   -> creates .venv, installs fraglab with test tools, runs pytest
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+DATA   ?= ./fraglab-data
+PORT   ?= 8000
+WORKERS ?= 2
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --upgrade pip
+	$(BIN)/pip install -e '.[test]'
+	touch $@
+
+.PHONY: venv sysdeps run test bench
+venv: $(BIN)/.installed
+
+sysdeps:
+	bash scripts/install-system-deps.sh
+
+run: venv
+	$(BIN)/fraglab run --L 30 --H 3 --v0 0.2 --seed 1
+
+test: venv sysdeps
+	$(BIN)/python -m pytest -q
+
+bench: venv
+	$(BIN)/python bench/engine_throughput.py

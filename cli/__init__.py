@@ -1,0 +1,1 @@
+"""fraglab.cli: the ``fraglab`` command."""

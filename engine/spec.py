@@ -1,0 +1,350 @@
+"""Specification and result of one impact realisation.
+
+``RealisationSpec`` is the unit of work that the CLI, the service workers and a
+Dask cluster all hand to :func:`fraglab.engine.run_realisation`.  It is a frozen
+dataclass made of four parts (sample, material, impact, control) plus a seed;
+its canonical JSON (sorted keys, floats in ``repr``) is hashed with SHA-256 to
+address results in the shared store.
+
+Units are those of MODEL.md section 0: lengths in the mean diameter <d>,
+particle density rho_p = 1, beam modulus E_b = 1, time t0 = <d> sqrt(rho_p/E_b).
+At this surface the impact velocity ``v0`` is in units of the measured sound
+speed c (MODEL.md section 7).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .version import MODEL_VERSION
+
+#: Fragment class codes stored in ``RealisationResult.fragment_class``.
+CLASS_BULK, CLASS_SURFACE, CLASS_SPANNING = 0, 1, 2
+CLASS_NAMES = ("bulk", "surface", "spanning")
+
+
+class SpecError(ValueError):
+    """A specification field is outside its allowed range.
+
+    The message names the field and the allowed range, e.g.
+    ``"sample.H = -1 is out of range: must be > 0 and <= sample.L (30)"``.
+    """
+
+
+def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
+    if not cond:
+        raise SpecError(f"{name} = {value!r} is out of range: must be {allowed}")
+
+
+def _finite(x: float) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass(frozen=True)
+class SampleSpec:
+    """Geometry of the plate and of its packing (MODEL.md section 1).
+
+    L, H:      side of the square base and thickness [<d>].
+    dd:        relative width of the uniform diameter distribution, Delta d/<d>.
+    mu_sed:    friction coefficient during sedimentation (MODEL.md 1.2, default 0.1).
+    l_cut:     longest Delaunay edge kept as a beam [<d>] (MODEL.md 2.1).
+    """
+
+    L: float = 30.0
+    H: float = 3.0
+    dd: float = 0.05
+    mu_sed: float = 0.1
+    l_cut: float = 1.6
+
+    def validate(self) -> None:
+        _check(_finite(self.L) and 2.0 <= self.L <= 200.0, "sample.L", self.L, "in [2, 200] <d>")
+        _check(_finite(self.H) and 2.0 <= self.H <= self.L, "sample.H", self.H,
+               f"in [2, sample.L = {self.L}] <d>")
+        _check(_finite(self.dd) and 0.0 <= self.dd <= 0.5, "sample.dd", self.dd, "in [0, 0.5]")
+        _check(_finite(self.mu_sed) and 0.0 <= self.mu_sed <= 2.0, "sample.mu_sed", self.mu_sed,
+               "in [0, 2]")
+        _check(_finite(self.l_cut) and 1.0 <= self.l_cut <= 3.0, "sample.l_cut", self.l_cut,
+               "in [1, 3] <d>")
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    """Material constants in units of E_b, rho_p, <d> (MODEL.md section 0 table).
+
+    ``rb_rule`` selects the beam radius (MODEL.md 10.4): ``"mean"`` r_b = (R_i+R_j)/2
+    (default), ``"min"`` r_b = min(R_i, R_j), ``"harmonic"`` 2 R_i R_j/(R_i+R_j);
+    ``rb_scale`` multiplies it.  ``tension_only`` replaces eps by max(eps, 0) in the
+    breaking rule (MODEL.md 3, default); False gives the literal eps^2 form.
+    """
+
+    E_b: float = 1.0
+    nu_b: float = 0.25            # G_b = E_b / (2 (1 + nu_b))
+    rho_p: float = 1.0
+    E_p: float = 1.0              # particle Young's modulus (Hertz)
+    nu_p: float = 0.25
+    mu: float = 1.0               # contact Coulomb friction
+    zeta_n: float = 0.1           # normal contact damping ratio
+    gamma_t: float = 1.0          # tangential viscous coefficient [1/t0], times m_eff
+    eps_th: float = 0.002
+    theta_th_deg: float = 2.0
+    rb_rule: str = "mean"
+    rb_scale: float = 1.0
+    tension_only: bool = True
+
+    @property
+    def G_b(self) -> float:
+        return self.E_b / (2.0 * (1.0 + self.nu_b))
+
+    @property
+    def theta_th(self) -> float:
+        return math.radians(self.theta_th_deg)
+
+    @property
+    def E_star(self) -> float:
+        """Effective Hertz modulus of two identical spheres, E_p / (2 (1 - nu_p^2))."""
+        return self.E_p / (2.0 * (1.0 - self.nu_p ** 2))
+
+    def validate(self) -> None:
+        for name in ("E_b", "rho_p", "E_p", "eps_th", "theta_th_deg", "rb_scale"):
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, f"material.{name}", v, "> 0")
+        _check(_finite(self.nu_b) and -1.0 < self.nu_b < 0.5, "material.nu_b", self.nu_b, "in (-1, 0.5)")
+        _check(_finite(self.nu_p) and -1.0 < self.nu_p < 0.5, "material.nu_p", self.nu_p, "in (-1, 0.5)")
+        for name in ("mu", "zeta_n", "gamma_t"):
+            v = getattr(self, name)
+            _check(_finite(v) and v >= 0, f"material.{name}", v, ">= 0")
+        _check(self.rb_rule in ("mean", "min", "harmonic"), "material.rb_rule", self.rb_rule,
+               "one of 'mean', 'min', 'harmonic'")
+        _check(isinstance(self.tension_only, bool), "material.tension_only", self.tension_only,
+               "true or false")
+
+
+@dataclass(frozen=True)
+class ImpactSpec:
+    """The impact (MODEL.md section 6).
+
+    v0:           impact speed in units of the measured sound speed c.
+    face:         impacted side face, one of ``"x0"`` (default), ``"x1"``, ``"y0"``, ``"y1"``.
+    neighbours:   ``"contact"`` (surface gap <= 0.05 <d>, default) or ``"beam"``.
+    direction:    ``"common"`` (one direction s -> centre of mass, default) or
+                  ``"each"`` (each particle toward the centre of mass).
+    sound_speed:  c in sqrt(E_b/rho_p); None means the value measured for the
+                  material (cached, see :mod:`fraglab.engine.soundspeed`).
+    """
+
+    v0: float = 0.2
+    face: str = "x0"
+    neighbours: str = "contact"
+    direction: str = "common"
+    sound_speed: float | None = None
+
+    def validate(self) -> None:
+        _check(_finite(self.v0) and 0.0 < self.v0 <= 5.0, "impact.v0", self.v0, "in (0, 5] c")
+        _check(self.face in ("x0", "x1", "y0", "y1"), "impact.face", self.face,
+               "one of 'x0', 'x1', 'y0', 'y1'")
+        _check(self.neighbours in ("contact", "beam"), "impact.neighbours", self.neighbours,
+               "'contact' or 'beam'")
+        _check(self.direction in ("common", "each"), "impact.direction", self.direction,
+               "'common' or 'each'")
+        if self.sound_speed is not None:
+            _check(_finite(self.sound_speed) and self.sound_speed > 0, "impact.sound_speed",
+                   self.sound_speed, "> 0 or null")
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """Integration and stopping (MODEL.md sections 5 and 8).
+
+    dt:            time step [t0].
+    zeta_b:        beam dashpot damping ratio in the dynamic phase.
+    zeta_b_relax:  beam dashpot damping ratio in the relaxation phase.
+    n_quiet:       steps without a break needed to switch phase and to stop.
+    e_el_rel:      stop when E_el < e_el_rel * E_imp.
+    fb_max:        stop when max f_b over intact beams < fb_max.
+    t_max_crossings: hard cap t_max = t_max_crossings * L / c.
+    skin:          Verlet-list skin [<d>].
+    energy_interval: steps between energy samples (history and stop checks).
+    max_steps:     optional explicit hard step cap (None: from t_max).
+    """
+
+    dt: float = 0.02
+    zeta_b: float = 0.02
+    zeta_b_relax: float = 0.5
+    n_quiet: int = 1000
+    e_el_rel: float = 1e-4
+    fb_max: float = 0.5
+    t_max_crossings: float = 20.0
+    skin: float = 0.15
+    energy_interval: int = 50
+    max_steps: int | None = None
+
+    def validate(self) -> None:
+        _check(_finite(self.dt) and 0.0 < self.dt <= 0.2, "control.dt", self.dt, "in (0, 0.2] t0")
+        _check(_finite(self.zeta_b) and self.zeta_b >= 0, "control.zeta_b", self.zeta_b, ">= 0")
+        _check(_finite(self.zeta_b_relax) and self.zeta_b_relax >= 0, "control.zeta_b_relax",
+               self.zeta_b_relax, ">= 0")
+        _check(isinstance(self.n_quiet, int) and self.n_quiet >= 1, "control.n_quiet",
+               self.n_quiet, "an integer >= 1")
+        _check(_finite(self.e_el_rel) and self.e_el_rel > 0, "control.e_el_rel", self.e_el_rel, "> 0")
+        _check(_finite(self.fb_max) and 0 < self.fb_max <= 1, "control.fb_max", self.fb_max, "in (0, 1]")
+        _check(_finite(self.t_max_crossings) and self.t_max_crossings > 0, "control.t_max_crossings",
+               self.t_max_crossings, "> 0")
+        _check(_finite(self.skin) and 0.01 <= self.skin <= 1.0, "control.skin", self.skin, "in [0.01, 1] <d>")
+        _check(isinstance(self.energy_interval, int) and 1 <= self.energy_interval <= 10000,
+               "control.energy_interval", self.energy_interval, "an integer in [1, 10000]")
+        if self.max_steps is not None:
+            _check(isinstance(self.max_steps, int) and self.max_steps >= 1, "control.max_steps",
+                   self.max_steps, "an integer >= 1 or null")
+
+
+_PARTS = {"sample": SampleSpec, "material": MaterialSpec, "impact": ImpactSpec, "control": ControlSpec}
+
+
+@dataclass(frozen=True)
+class RealisationSpec:
+    """Everything that determines one realisation; ``run_realisation`` is a pure function of it."""
+
+    sample: SampleSpec = field(default_factory=SampleSpec)
+    material: MaterialSpec = field(default_factory=MaterialSpec)
+    impact: ImpactSpec = field(default_factory=ImpactSpec)
+    control: ControlSpec = field(default_factory=ControlSpec)
+    seed: int = 0
+
+    def validate(self) -> "RealisationSpec":
+        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed < 2 ** 63,
+               "seed", self.seed, "an integer in [0, 2^63)")
+        for part in _PARTS:
+            getattr(self, part).validate()
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RealisationSpec":
+        """Build from a (possibly partial) nested dict; unknown keys raise SpecError."""
+        unknown = set(d) - set(_PARTS) - {"seed"}
+        if unknown:
+            raise SpecError(f"unknown field(s) {sorted(unknown)}: allowed are {sorted(_PARTS) + ['seed']}")
+        parts = {}
+        for name, klass in _PARTS.items():
+            sub = d.get(name) or {}
+            allowed = {f.name for f in dataclasses.fields(klass)}
+            bad = set(sub) - allowed
+            if bad:
+                raise SpecError(f"unknown field(s) {sorted(name + '.' + b for b in bad)}: "
+                                f"allowed are {sorted(allowed)}")
+            parts[name] = klass(**sub)
+        return cls(seed=int(d.get("seed", 0)), **parts).validate()
+
+    def canonical_json(self) -> str:
+        return json.dumps({"model_version": MODEL_VERSION, "spec": self.to_dict()},
+                          sort_keys=True, separators=(",", ":"))
+
+    def spec_hash(self) -> str:
+        """SHA-256 of the canonical JSON of the spec and the engine's model version."""
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+    def replace(self, **parts) -> "RealisationSpec":
+        """Copy with some top-level parts or sub-fields replaced, e.g.
+        ``spec.replace(impact={"v0": 0.3}, seed=2)``."""
+        kw = {}
+        for name, value in parts.items():
+            if name in _PARTS and isinstance(value, dict):
+                kw[name] = dataclasses.replace(getattr(self, name), **value)
+            else:
+                kw[name] = value
+        return dataclasses.replace(self, **kw).validate()
+
+
+@dataclass(frozen=True)
+class RealisationResult:
+    """Outcome of one realisation (MODEL.md sections 8 and 9).
+
+    Fragment arrays have one entry per fragment, sorted by decreasing mass
+    (ties by smallest particle index):
+      fragment_mass   float64 [rho_p <d>^3], real masses
+      fragment_size   int64, number of particles
+      fragment_class  int8, CLASS_BULK / CLASS_SURFACE / CLASS_SPANNING
+      fragment_bbox   float64 (n, 6): x0, x1, y0, y1, z0, z1 of particle centres
+                      in the reassembled (t = 0) sample [<d>]
+    energy_history: float64 (k, 5) columns t [t0], E_kin, E_el, n_broken, phase (0/1).
+    break_step, break_beam, break_mode: the beam-breaking log in order of step;
+      mode 0 = stretching dominated ((eps/eps_th)^2 >= Theta/Theta_th), 1 = bending.
+    stop_reason: "relaxed" or "not relaxed: step cap ..." (relaxed is False then).
+    """
+
+    spec_hash: str
+    model_version: str
+    seed: int
+    n_particles: int
+    n_beams: int
+    n_broken: int
+    n_impacted: int
+    total_mass: float
+    mean_particle_mass: float
+    packing_fraction: float
+    sound_speed: float
+    steps: int
+    relaxed: bool
+    stop_reason: str
+    wall_time: float
+    fragment_mass: np.ndarray
+    fragment_size: np.ndarray
+    fragment_class: np.ndarray
+    fragment_bbox: np.ndarray
+    energy_history: np.ndarray
+    break_step: np.ndarray
+    break_beam: np.ndarray
+    break_mode: np.ndarray
+    sample_bbox: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    broken_in_relaxation: int = 0
+    timings: dict = field(default_factory=dict)
+
+    _ARRAYS = {
+        "fragment_mass": np.float64, "fragment_size": np.int64, "fragment_class": np.int8,
+        "fragment_bbox": np.float64, "energy_history": np.float64, "break_step": np.int64,
+        "break_beam": np.int64, "break_mode": np.int8,
+    }
+
+    @property
+    def n_fragments(self) -> int:
+        return int(self.fragment_mass.size)
+
+    @property
+    def largest_fraction(self) -> float:
+        return float(self.fragment_mass[0] / self.total_mass) if self.n_fragments else 0.0
+
+    @property
+    def m2_over_m1(self) -> float:
+        """M2/M1 with the largest fragment removed (MODEL.md 9.2); 0 for one fragment."""
+        m = self.fragment_mass[1:]
+        m1 = float(m.sum())
+        return float((m ** 2).sum() / m1) if m1 > 0 else 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable dict (arrays as nested lists); inverse of ``from_dict``."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v.tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else v)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RealisationResult":
+        kw = dict(d)
+        for name, dtype in cls._ARRAYS.items():
+            arr = np.asarray(kw[name], dtype=dtype)
+            if name == "fragment_bbox":
+                arr = arr.reshape(-1, 6)
+            elif name == "energy_history":
+                arr = arr.reshape(-1, 5)
+            kw[name] = arr
+        kw["sample_bbox"] = tuple(kw.get("sample_bbox", (0.0,) * 6))
+        return cls(**kw)
