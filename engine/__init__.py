@@ -4,12 +4,12 @@ The public entry point is :func:`run_realisation`, a pure function of a
 :class:`RealisationSpec`.
 """
 from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,
-                   MaterialSpec, RealisationResult, RealisationSpec, SampleSpec, SpecError)
+                   MaterialSpec, RealisationResult, RealisationSpec, RunCancelled, SampleSpec, SpecError)
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
 __all__ = [
     "CLASS_BULK", "CLASS_NAMES", "CLASS_SPANNING", "CLASS_SURFACE", "ControlSpec", "ImpactSpec",
-    "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError",
+    "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled",
     "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation",
 ]
 

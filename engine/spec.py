@@ -37,6 +37,10 @@ class SpecError(ValueError):
     """
 
 
+class RunCancelled(Exception):
+    """Raised from a progress callback to stop a realisation cleanly (nothing is returned)."""
+
+
 def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
     if not cond:
         raise SpecError(f"{name} = {value!r} is out of range: must be {allowed}")
