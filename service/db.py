@@ -1,0 +1,226 @@
+"""SQLite plumbing: connections, pragmas, schema and migrations.
+
+One database file, ``<data dir>/fraglab.sqlite``, holds the queue (sweeps,
+tasks), the shared result store (results) and the worker registry (workers).
+
+Rules (PRACTICE.md 2.2):
+  * WAL journal, ``synchronous=NORMAL``, a busy timeout on every connection,
+    foreign keys on; all processes on one host (WAL does not work over NFS).
+  * ``isolation_level=None`` (autocommit) and explicit ``BEGIN IMMEDIATE`` for
+    every write transaction that reads first, so no deferred transaction ever
+    has to upgrade to a writer (which fails with SQLITE_BUSY despite the timeout).
+  * Schema version in ``PRAGMA user_version``; migrations are applied in order,
+    each in its own IMMEDIATE transaction, by whichever process opens first.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import sqlite3
+import time
+from pathlib import Path
+
+DB_NAME = "fraglab.sqlite"
+MIN_SQLITE = (3, 35, 0)          # UPDATE ... RETURNING
+BUSY_TIMEOUT_S = 30.0
+
+# Task states.  A task is one realisation of a sweep point.
+QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
+TASK_STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
+
+
+def _counter_expr(state: str) -> str:
+    return f"n_{state} = n_{state} + (NEW.status = '{state}') - (OLD.status = '{state}')"
+
+
+MIGRATIONS: list[str] = [
+    # ---- version 1 -------------------------------------------------------------
+    f"""
+    CREATE TABLE sweeps (
+        id               TEXT PRIMARY KEY,            -- first 12 hex digits of sweep_key
+        sweep_key        TEXT NOT NULL UNIQUE,        -- idempotency key: sweep hash + model version
+        name             TEXT NOT NULL DEFAULT '',
+        spec_json        TEXT NOT NULL,               -- SweepSpec.to_dict()
+        model_version    TEXT NOT NULL,
+        priority         INTEGER NOT NULL DEFAULT 0,
+        n_tasks          INTEGER NOT NULL,
+        n_queued         INTEGER NOT NULL DEFAULT 0,  -- counters kept by triggers
+        n_running        INTEGER NOT NULL DEFAULT 0,
+        n_succeeded      INTEGER NOT NULL DEFAULT 0,
+        n_failed         INTEGER NOT NULL DEFAULT 0,
+        n_cancelled      INTEGER NOT NULL DEFAULT 0,
+        cancel_requested INTEGER NOT NULL DEFAULT 0,
+        created_at       REAL NOT NULL,
+        started_at       REAL,
+        finished_at      REAL
+    );
+
+    CREATE TABLE tasks (
+        id               INTEGER PRIMARY KEY AUTOINCREMENT,
+        sweep_id         TEXT NOT NULL REFERENCES sweeps(id) ON DELETE CASCADE,
+        h                REAL NOT NULL,
+        v0               REAL NOT NULL,
+        realisation      INTEGER NOT NULL,
+        seed             INTEGER NOT NULL,
+        spec_hash        TEXT NOT NULL,
+        status           TEXT NOT NULL DEFAULT 'queued'
+                         CHECK (status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+        priority         INTEGER NOT NULL DEFAULT 0,
+        attempts         INTEGER NOT NULL DEFAULT 0,
+        max_attempts     INTEGER NOT NULL DEFAULT 3,
+        run_after        REAL NOT NULL DEFAULT 0,
+        lease_owner      TEXT,
+        lease_expires_at REAL,
+        heartbeat_at     REAL,
+        cancel_requested INTEGER NOT NULL DEFAULT 0,
+        from_store       INTEGER NOT NULL DEFAULT 0,  -- completed from the shared store, not run
+        progress_json    TEXT,
+        error            TEXT,
+        created_at       REAL NOT NULL,
+        started_at       REAL,
+        finished_at      REAL,
+        UNIQUE (sweep_id, h, v0, realisation)
+    );
+    CREATE INDEX tasks_claim ON tasks (status, priority DESC, id);
+    CREATE INDEX tasks_sweep ON tasks (sweep_id, status, finished_at);
+    CREATE INDEX tasks_hash ON tasks (spec_hash, status);
+    CREATE INDEX tasks_lease ON tasks (status, lease_expires_at);
+
+    -- The shared lab store: one row per realisation result, addressed by the hash
+    -- of the canonical spec (which already includes the model version) and the
+    -- model version itself.
+    CREATE TABLE results (
+        spec_hash     TEXT NOT NULL,
+        model_version TEXT NOT NULL,
+        encoding      TEXT NOT NULL DEFAULT 'json+zlib',
+        data          BLOB NOT NULL,
+        n_fragments   INTEGER,
+        wall_time     REAL,
+        task_id       INTEGER,                         -- the task that computed it
+        created_at    REAL NOT NULL,
+        PRIMARY KEY (spec_hash, model_version)
+    );
+
+    CREATE TABLE workers (
+        id          TEXT PRIMARY KEY,
+        pid         INTEGER NOT NULL,
+        host        TEXT NOT NULL,
+        state       TEXT NOT NULL,                     -- idle, running, draining, stopped
+        task_id     INTEGER,
+        started_at  REAL NOT NULL,
+        last_seen   REAL NOT NULL,
+        n_done      INTEGER NOT NULL DEFAULT 0
+    );
+
+    CREATE TRIGGER tasks_insert_count AFTER INSERT ON tasks BEGIN
+        UPDATE sweeps SET
+            n_queued = n_queued + (NEW.status = 'queued'),
+            n_running = n_running + (NEW.status = 'running'),
+            n_succeeded = n_succeeded + (NEW.status = 'succeeded'),
+            n_failed = n_failed + (NEW.status = 'failed'),
+            n_cancelled = n_cancelled + (NEW.status = 'cancelled')
+        WHERE id = NEW.sweep_id;
+    END;
+
+    CREATE TRIGGER tasks_status_count AFTER UPDATE OF status ON tasks
+    WHEN OLD.status <> NEW.status BEGIN
+        UPDATE sweeps SET
+            {", ".join(_counter_expr(s) for s in TASK_STATES)}
+        WHERE id = NEW.sweep_id;
+    END;
+    """,
+]
+
+SCHEMA_VERSION = len(MIGRATIONS)
+
+
+class DatabaseError(RuntimeError):
+    """The database cannot be used (too old SQLite, newer schema, unreadable file)."""
+
+
+def check_sqlite_version() -> None:
+    if sqlite3.sqlite_version_info < MIN_SQLITE:
+        raise DatabaseError(f"SQLite {sqlite3.sqlite_version} is too old: fraglab needs >= "
+                            f"{'.'.join(map(str, MIN_SQLITE))} (UPDATE ... RETURNING)")
+
+
+def db_path(data_dir: str | os.PathLike) -> Path:
+    return Path(data_dir) / DB_NAME
+
+
+def connect(path: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S) -> sqlite3.Connection:
+    """Open one connection with fraglab's pragmas (autocommit; use :func:`write_txn`)."""
+    check_sqlite_version()
+    conn = sqlite3.connect(str(path), timeout=busy_timeout, isolation_level=None,
+                           check_same_thread=False)
+    conn.row_factory = sqlite3.Row
+    conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout * 1000)}")
+    mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+    if mode.lower() != "wal":
+        raise DatabaseError(f"cannot switch {path} to WAL mode (got {mode!r}); "
+                            "is the data directory on a network file system?")
+    conn.execute("PRAGMA synchronous = NORMAL")
+    conn.execute("PRAGMA foreign_keys = ON")
+    conn.execute("PRAGMA temp_store = MEMORY")
+    return conn
+
+
+@contextlib.contextmanager
+def write_txn(conn: sqlite3.Connection):
+    """``BEGIN IMMEDIATE`` ... ``COMMIT`` (``ROLLBACK`` on any exception)."""
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        yield conn
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+    conn.execute("COMMIT")
+
+
+@contextlib.contextmanager
+def read_txn(conn: sqlite3.Connection):
+    """A read transaction: every SELECT inside sees one snapshot."""
+    conn.execute("BEGIN")
+    try:
+        yield conn
+    finally:
+        conn.execute("COMMIT")
+
+
+def migrate(conn: sqlite3.Connection) -> int:
+    """Bring the schema to :data:`SCHEMA_VERSION`; safe when several processes start at once."""
+    while True:
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            raise DatabaseError(f"database schema version {version} is newer than this fraglab "
+                                f"({SCHEMA_VERSION}); upgrade fraglab")
+        if version == SCHEMA_VERSION:
+            return version
+        with write_txn(conn):
+            # Re-read inside the write lock: another process may have migrated meanwhile.
+            current = conn.execute("PRAGMA user_version").fetchone()[0]
+            if current == version:
+                for stmt in _split_sql(MIGRATIONS[version]):
+                    conn.execute(stmt)
+                conn.execute(f"PRAGMA user_version = {version + 1}")
+
+
+def _split_sql(script: str) -> list[str]:
+    """Split a migration into statements (``executescript`` would commit our transaction)."""
+    out, buf = [], []
+    for line in script.splitlines():
+        s = line.split("--", 1)[0].rstrip() if "--" in line else line.rstrip()
+        if not s.strip():
+            continue
+        buf.append(s)
+        joined = "\n".join(buf)
+        if s.strip().endswith(";") and sqlite3.complete_statement(joined):
+            out.append(joined)
+            buf = []
+    if buf and "\n".join(buf).strip():
+        out.append("\n".join(buf))
+    return out
+
+
+def now() -> float:
+    return time.time()

@@ -1,0 +1,500 @@
+"""The durable job queue and the shared result store, on one SQLite file.
+
+A sweep (``SweepSpec``) expands into one task per realisation.  Task life cycle::
+
+    queued --claim--> running --complete--> succeeded
+      ^                 |  \\--fail (attempts left)--> queued (after a back-off)
+      |                 |   \\-fail (no attempts left)-> failed
+      |                 |--lease expired (reaper)----> queued / failed / cancelled
+      |                 \\--cancel seen at heartbeat--> cancelled
+      \\---release (worker draining on SIGTERM)---------/
+
+* Claiming is one ``UPDATE ... WHERE id = (SELECT ... LIMIT 1) RETURNING`` inside
+  ``BEGIN IMMEDIATE``: no two workers ever hold the same task.  The claim skips a
+  task whose spec hash is already running elsewhere (another sweep asked for the
+  same realisation): it waits and then completes from the store.
+* Heartbeat, completion, failure and release are *fenced* on ``lease_owner``: a
+  worker that lost its lease (it was presumed dead and the task re-claimed)
+  cannot overwrite the new owner's state.
+* The store (table ``results``) is keyed by (spec hash, model version).  Writing
+  a result and marking its task succeeded happen in one transaction, and the
+  insert is ``INSERT OR IGNORE``: a realisation is a pure function of its spec, so
+  a duplicate run (at-least-once delivery) stores nothing twice.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+import sqlite3
+import threading
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from fraglab.engine.spec import RealisationResult
+from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.version import MODEL_VERSION
+
+from . import db
+from .db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED
+
+RATE_WINDOW_S = 300.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """A claimed task, as a worker sees it."""
+
+    id: int
+    sweep_id: str
+    h: float
+    v0: float
+    realisation: int
+    seed: int
+    spec_hash: str
+    attempts: int
+    max_attempts: int
+    owner: str
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    ok: bool                  # False: the lease is lost, stop and forget the task
+    cancel_requested: bool    # True: the sweep was cancelled, stop the run
+
+
+def sweep_key(sweep: SweepSpec) -> str:
+    """Idempotency key of a sweep: its canonical hash and the engine's model version."""
+    return hashlib.sha256(f"{sweep.sweep_hash()}:{MODEL_VERSION}".encode()).hexdigest()
+
+
+def encode_result(result: RealisationResult) -> bytes:
+    return zlib.compress(json.dumps(result.to_dict(), separators=(",", ":")).encode(), 6)
+
+
+def decode_result(data: bytes, encoding: str = "json+zlib") -> RealisationResult:
+    if encoding != "json+zlib":
+        raise ValueError(f"unknown result encoding {encoding!r}")
+    return RealisationResult.from_dict(json.loads(zlib.decompress(data)))
+
+
+def sweep_state(row) -> str:
+    """queued, running, cancelling, succeeded, failed or cancelled, from a sweeps row."""
+    open_ = row["n_queued"] + row["n_running"]
+    if open_ == 0:
+        if row["n_cancelled"]:
+            return CANCELLED
+        return FAILED if row["n_failed"] else SUCCEEDED
+    if row["cancel_requested"]:
+        return "cancelling"
+    if row["n_running"] or row["n_succeeded"] + row["n_failed"] + row["n_cancelled"]:
+        return RUNNING
+    return QUEUED
+
+
+class Queue:
+    """Queue, catalogue and store on ``<data_dir>/fraglab.sqlite``; one connection per thread."""
+
+    def __init__(self, data_dir: str | os.PathLike, busy_timeout: float = db.BUSY_TIMEOUT_S):
+        self.data_dir = Path(data_dir)
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.path = db.db_path(self.data_dir)
+        self.busy_timeout = busy_timeout
+        self._local = threading.local()
+        self._sweep_cache: dict[str, SweepSpec] = {}
+        db.migrate(self.conn)
+
+    # ---- connections -----------------------------------------------------------------
+    @property
+    def conn(self) -> sqlite3.Connection:
+        c = getattr(self._local, "conn", None)
+        if c is None:
+            c = self._local.conn = db.connect(self.path, self.busy_timeout)
+        return c
+
+    def close(self) -> None:
+        c = getattr(self._local, "conn", None)
+        if c is not None:
+            c.close()
+            self._local.conn = None
+
+    # ---- sweeps ----------------------------------------------------------------------
+    def submit_sweep(self, sweep: SweepSpec, *, name: str = "", priority: int = 0,
+                     max_attempts: int = 3) -> tuple[dict, bool]:
+        """Create the sweep and its tasks; return ``(sweep view, created)``.
+
+        The caller validates ``sweep`` first.  Resubmitting an identical sweep (same
+        key) returns the existing one; if it had cancelled or failed tasks, those are
+        queued again (resubmitting resumes).  Tasks whose result is already in the
+        store are created as succeeded (``from_store``) and never run.
+        """
+        key = sweep_key(sweep)
+        sid = key[:12]
+        now = db.now()
+        conn = self.conn
+        row = conn.execute("SELECT id FROM sweeps WHERE sweep_key = ?", (key,)).fetchone()
+        if row is None:
+            rows = [(H, v0, r, spec.seed, spec.spec_hash()) for H, v0, r, spec in sweep.tasks()]
+        with db.write_txn(conn):
+            row = conn.execute("SELECT id FROM sweeps WHERE sweep_key = ?", (key,)).fetchone()
+            if row is not None:
+                self._resume(row["id"], now)
+                created = False
+                sid = row["id"]
+            else:
+                conn.execute(
+                    "INSERT INTO sweeps (id, sweep_key, name, spec_json, model_version, priority, n_tasks,"
+                    " created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (sid, key, name, json.dumps(sweep.to_dict(), sort_keys=True), MODEL_VERSION,
+                     int(priority), len(rows), now))
+                stored = self._stored_hashes({r[4] for r in rows})
+                conn.executemany(
+                    "INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, priority,"
+                    " max_attempts, from_store, created_at, finished_at)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    [(sid, H, v0, r, seed, h, SUCCEEDED if h in stored else QUEUED, int(priority),
+                      int(max_attempts), int(h in stored), now, now if h in stored else None)
+                     for H, v0, r, seed, h in rows])
+                self._finish_sweeps([sid], now)
+                created = True
+        return self.get_sweep(sid), created
+
+    def _stored_hashes(self, hashes: set[str]) -> set[str]:
+        out: set[str] = set()
+        hashes = list(hashes)
+        for i in range(0, len(hashes), 500):
+            chunk = hashes[i:i + 500]
+            q = ",".join("?" * len(chunk))
+            out.update(r[0] for r in self.conn.execute(
+                f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})",
+                (MODEL_VERSION, *chunk)))
+        return out
+
+    def _resume(self, sid: str, now: float) -> None:
+        c = self.conn
+        c.execute("UPDATE sweeps SET cancel_requested = 0 WHERE id = ?", (sid,))
+        c.execute("UPDATE tasks SET cancel_requested = 0 WHERE sweep_id = ? AND status = 'running'", (sid,))
+        cur = c.execute("UPDATE tasks SET status = 'queued', attempts = 0, error = NULL, run_after = 0,"
+                        " finished_at = NULL WHERE sweep_id = ? AND status IN ('failed', 'cancelled')", (sid,))
+        if cur.rowcount:
+            c.execute("UPDATE sweeps SET finished_at = NULL WHERE id = ?", (sid,))
+
+    def _finish_sweeps(self, sweep_ids: Iterable[str], now: float) -> None:
+        for sid in set(sweep_ids):
+            self.conn.execute("UPDATE sweeps SET finished_at = ? WHERE id = ? AND finished_at IS NULL"
+                              " AND n_queued = 0 AND n_running = 0", (now, sid))
+
+    def sweep_spec(self, sweep_id: str) -> SweepSpec:
+        spec = self._sweep_cache.get(sweep_id)
+        if spec is None:
+            row = self.conn.execute("SELECT spec_json FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+            if row is None:
+                raise KeyError(sweep_id)
+            spec = self._sweep_cache[sweep_id] = SweepSpec.from_dict(json.loads(row["spec_json"]))
+        return spec
+
+    def get_sweep(self, sweep_id: str, detail: bool = True) -> dict | None:
+        conn = self.conn
+        with db.read_txn(conn):
+            row = conn.execute("SELECT * FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+            if row is None:
+                return None
+            view = self._sweep_view(row)
+            if not detail:
+                return view
+            now = db.now()
+            started = view["started_at"]
+            if started is not None and view["state"] in (RUNNING, "cancelling", QUEUED):
+                window = max(1e-9, min(RATE_WINDOW_S, now - started))
+                n = conn.execute("SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'"
+                                 " AND from_store = 0 AND finished_at >= ?", (sweep_id, now - window)).fetchone()[0]
+                rate = n / window if window >= 1.0 else None
+            else:
+                rate = None
+            remaining = row["n_queued"] + row["n_running"]
+            view["rate_per_s"] = rate
+            view["eta_s"] = (remaining / rate) if rate else (0.0 if remaining == 0 else None)
+            view["from_store"] = conn.execute("SELECT count(*) FROM tasks WHERE sweep_id = ? AND"
+                                              " status = 'succeeded' AND from_store = 1",
+                                              (sweep_id,)).fetchone()[0]
+            view["running"] = [
+                {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
+                 "worker": r["lease_owner"], "attempts": r["attempts"],
+                 "progress": json.loads(r["progress_json"]) if r["progress_json"] else None}
+                for r in conn.execute("SELECT id, h, v0, realisation, lease_owner, attempts, progress_json"
+                                      " FROM tasks WHERE sweep_id = ? AND status = 'running' ORDER BY id"
+                                      " LIMIT 20", (sweep_id,))]
+            view["errors"] = [
+                {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
+                 "attempts": r["attempts"], "error": r["error"]}
+                for r in conn.execute("SELECT id, h, v0, realisation, attempts, error FROM tasks"
+                                      " WHERE sweep_id = ? AND status = 'failed' ORDER BY id LIMIT 10",
+                                      (sweep_id,))]
+        return view
+
+    @staticmethod
+    def _sweep_view(row) -> dict:
+        spec = json.loads(row["spec_json"])
+        done = row["n_succeeded"] + row["n_failed"] + row["n_cancelled"]
+        return {
+            "id": row["id"], "name": row["name"], "state": sweep_state(row), "priority": row["priority"],
+            "model_version": row["model_version"], "n_tasks": row["n_tasks"],
+            "counts": {s: row[f"n_{s}"] for s in db.TASK_STATES},
+            "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
+            "cancel_requested": bool(row["cancel_requested"]),
+            "created_at": row["created_at"], "started_at": row["started_at"],
+            "finished_at": row["finished_at"], "spec": spec,
+        }
+
+    def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None) -> list[dict]:
+        rows = self.conn.execute("SELECT * FROM sweeps ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+                                 (limit, offset)).fetchall()
+        views = [self._sweep_view(r) for r in rows]
+        if state:
+            views = [v for v in views if v["state"] == state]
+        return views
+
+    def cancel_sweep(self, sweep_id: str) -> dict | None:
+        """Cancel queued tasks now; flag running ones (their workers stop at the next heartbeat)."""
+        conn = self.conn
+        now = db.now()
+        with db.write_txn(conn):
+            if conn.execute("SELECT 1 FROM sweeps WHERE id = ?", (sweep_id,)).fetchone() is None:
+                return None
+            conn.execute("UPDATE sweeps SET cancel_requested = 1 WHERE id = ?", (sweep_id,))
+            conn.execute("UPDATE tasks SET status = 'cancelled', finished_at = ? WHERE sweep_id = ?"
+                         " AND status = 'queued'", (now, sweep_id))
+            conn.execute("UPDATE tasks SET cancel_requested = 1 WHERE sweep_id = ? AND status = 'running'",
+                         (sweep_id,))
+            self._finish_sweeps([sweep_id], now)
+        return self.get_sweep(sweep_id)
+
+    # ---- the worker side -------------------------------------------------------------
+    def claim(self, worker_id: str, lease_s: float) -> Task | None:
+        """Atomically take the highest-priority runnable task, or None."""
+        now = db.now()
+        conn = self.conn
+        with db.write_txn(conn):
+            row = conn.execute(
+                "UPDATE tasks SET status = 'running', lease_owner = :w, lease_expires_at = :exp,"
+                " heartbeat_at = :now, attempts = attempts + 1, started_at = coalesce(started_at, :now),"
+                " cancel_requested = 0, progress_json = NULL"
+                " WHERE id = (SELECT t.id FROM tasks t WHERE t.status = 'queued' AND t.run_after <= :now"
+                "   AND NOT EXISTS (SELECT 1 FROM tasks o WHERE o.spec_hash = t.spec_hash"
+                "                   AND o.status = 'running')"
+                "   ORDER BY t.priority DESC, t.id LIMIT 1)"
+                " RETURNING id, sweep_id, h, v0, realisation, seed, spec_hash, attempts, max_attempts",
+                {"w": worker_id, "exp": now + lease_s, "now": now}).fetchone()
+            if row is None:
+                return None
+            conn.execute("UPDATE sweeps SET started_at = :now WHERE id = :s AND started_at IS NULL",
+                         {"now": now, "s": row["sweep_id"]})
+            conn.execute("UPDATE workers SET state = 'running', task_id = ?, last_seen = ? WHERE id = ?",
+                         (row["id"], now, worker_id))
+        return Task(row["id"], row["sweep_id"], float(row["h"]), float(row["v0"]), row["realisation"], row["seed"],
+                    row["spec_hash"], row["attempts"], row["max_attempts"], worker_id)
+
+    def heartbeat(self, task: Task, lease_s: float, progress: dict | None = None) -> Heartbeat:
+        """Renew the lease (fenced); the reply carries the cancel flag."""
+        now = db.now()
+        conn = self.conn
+        with db.write_txn(conn):
+            row = conn.execute(
+                "UPDATE tasks SET lease_expires_at = ?, heartbeat_at = ?, progress_json = ?"
+                " WHERE id = ? AND lease_owner = ? AND status = 'running' RETURNING cancel_requested",
+                (now + lease_s, now, json.dumps(progress) if progress is not None else None,
+                 task.id, task.owner)).fetchone()
+            conn.execute("UPDATE workers SET last_seen = ? WHERE id = ?", (now, task.owner))
+        if row is None:
+            return Heartbeat(False, False)
+        return Heartbeat(True, bool(row["cancel_requested"]))
+
+    def complete(self, task: Task, result: RealisationResult | None, *, from_store: bool = False) -> bool:
+        """Store the result and mark the task succeeded, in one transaction.
+
+        Returns False when the lease was lost (the result is still kept in the store:
+        it is the same for whoever computes it).  ``result=None`` with
+        ``from_store=True`` completes a task whose result is already stored.
+        """
+        now = db.now()
+        conn = self.conn
+        blob = encode_result(result) if result is not None else None
+        with db.write_txn(conn):
+            if blob is not None:
+                conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data,"
+                             " n_fragments, wall_time, task_id, created_at) VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?)",
+                             (task.spec_hash, MODEL_VERSION, blob, result.n_fragments, float(result.wall_time),
+                              task.id, now))
+            elif conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
+                              (task.spec_hash, MODEL_VERSION)).fetchone() is None:
+                raise ValueError(f"task {task.id}: no stored result for spec {task.spec_hash[:12]}")
+            cur = conn.execute(
+                "UPDATE tasks SET status = 'succeeded', finished_at = ?, lease_owner = NULL,"
+                " lease_expires_at = NULL, from_store = ?, error = NULL"
+                " WHERE id = ? AND lease_owner = ? AND status = 'running'",
+                (now, int(from_store), task.id, task.owner))
+            ok = cur.rowcount == 1
+            # Everyone else waiting for the same realisation is done too.
+            shared = [r[0] for r in conn.execute(
+                "UPDATE tasks SET status = 'succeeded', from_store = 1, finished_at = ?"
+                " WHERE spec_hash = ? AND status = 'queued' RETURNING sweep_id", (now, task.spec_hash))]
+            conn.execute("UPDATE workers SET state = 'idle', task_id = NULL, last_seen = ?,"
+                         " n_done = n_done + ? WHERE id = ?", (now, int(ok and not from_store), task.owner))
+            self._finish_sweeps([task.sweep_id, *shared], now)
+        return ok
+
+    def has_result(self, spec_hash: str) -> bool:
+        return self.conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
+                                 (spec_hash, MODEL_VERSION)).fetchone() is not None
+
+    def get_result(self, spec_hash: str) -> RealisationResult | None:
+        row = self.conn.execute("SELECT encoding, data FROM results WHERE spec_hash = ? AND model_version = ?",
+                                (spec_hash, MODEL_VERSION)).fetchone()
+        return decode_result(row["data"], row["encoding"]) if row else None
+
+    def backoff(self, attempts: int, base: float) -> float:
+        return min(60.0, base * 2.0 ** max(0, attempts - 1))
+
+    def fail(self, task: Task, error: str, *, backoff_s: float = 2.0, permanent: bool = False) -> str | None:
+        """Record a failed attempt: back to the queue after a back-off, or failed when
+        no attempts are left (or ``permanent``).  Returns the new state, None if the lease was lost."""
+        now = db.now()
+        conn = self.conn
+        final = permanent or task.attempts >= task.max_attempts
+        state = FAILED if final else QUEUED
+        err = f"attempt {task.attempts}/{task.max_attempts}: {error}"[:4000]
+        with db.write_txn(conn):
+            cur = conn.execute(
+                "UPDATE tasks SET status = ?, error = ?, run_after = ?, lease_owner = NULL,"
+                " lease_expires_at = NULL, finished_at = ? WHERE id = ? AND lease_owner = ? AND status = 'running'",
+                (state, err, now + (0 if final else self.backoff(task.attempts, backoff_s)),
+                 now if final else None, task.id, task.owner))
+            conn.execute("UPDATE workers SET state = 'idle', task_id = NULL, last_seen = ? WHERE id = ?",
+                         (now, task.owner))
+            self._finish_sweeps([task.sweep_id], now)
+        return state if cur.rowcount == 1 else None
+
+    def mark_cancelled(self, task: Task) -> bool:
+        """The worker stopped a run because its sweep was cancelled."""
+        now = db.now()
+        conn = self.conn
+        with db.write_txn(conn):
+            cur = conn.execute("UPDATE tasks SET status = 'cancelled', finished_at = ?, lease_owner = NULL,"
+                               " lease_expires_at = NULL WHERE id = ? AND lease_owner = ? AND status = 'running'",
+                               (now, task.id, task.owner))
+            conn.execute("UPDATE workers SET state = 'idle', task_id = NULL, last_seen = ? WHERE id = ?",
+                         (now, task.owner))
+            self._finish_sweeps([task.sweep_id], now)
+        return cur.rowcount == 1
+
+    def release(self, task: Task) -> bool:
+        """Give a task back unharmed (a draining worker): queued again, the attempt not counted."""
+        now = db.now()
+        conn = self.conn
+        with db.write_txn(conn):
+            cur = conn.execute(
+                "UPDATE tasks SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END,"
+                " attempts = max(attempts - 1, 0), lease_owner = NULL, lease_expires_at = NULL,"
+                " run_after = 0, progress_json = NULL,"
+                " finished_at = CASE WHEN cancel_requested = 1 THEN ? ELSE NULL END"
+                " WHERE id = ? AND lease_owner = ? AND status = 'running'", (now, task.id, task.owner))
+            conn.execute("UPDATE workers SET state = 'draining', task_id = NULL, last_seen = ? WHERE id = ?",
+                         (now, task.owner))
+            self._finish_sweeps([task.sweep_id], now)
+        return cur.rowcount == 1
+
+    def reap(self, backoff_s: float = 2.0) -> dict[str, int]:
+        """Expired leases (the worker died or hung): back to the queue, or failed when no
+        attempts are left, or cancelled when their sweep was cancelled."""
+        now = db.now()
+        conn = self.conn
+        if conn.execute("SELECT 1 FROM tasks WHERE status = 'running' AND lease_expires_at < ? LIMIT 1",
+                        (now,)).fetchone() is None:
+            return {}
+        counts: dict[str, int] = {}
+        with db.write_txn(conn):
+            rows = conn.execute(
+                "UPDATE tasks SET"
+                " status = CASE WHEN cancel_requested = 1 THEN 'cancelled'"
+                "               WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END,"
+                " error = 'attempt ' || attempts || '/' || max_attempts || ': lease expired (worker '"
+                "         || coalesce(lease_owner, '?') || ' lost)',"
+                " run_after = :now + min(60.0, :base * (1 << max(0, attempts - 1))),"
+                " finished_at = CASE WHEN cancel_requested = 1 OR attempts >= max_attempts THEN :now"
+                "                    ELSE NULL END,"
+                " lease_owner = NULL, lease_expires_at = NULL, progress_json = NULL"
+                " WHERE status = 'running' AND lease_expires_at < :now RETURNING sweep_id, status",
+                {"now": now, "base": backoff_s}).fetchall()
+            for r in rows:
+                counts[r["status"]] = counts.get(r["status"], 0) + 1
+            self._finish_sweeps([r["sweep_id"] for r in rows], now)
+        return counts
+
+    # ---- results of a sweep ------------------------------------------------------------
+    def sweep_points(self, sweep_id: str) -> list[tuple[float, float, list[RealisationResult]]] | None:
+        """``[(H, v0, [results in realisation order])]`` over the whole grid (points without
+        results have an empty list); None for an unknown sweep."""
+        try:
+            spec = self.sweep_spec(sweep_id)
+        except KeyError:
+            return None
+        row = self.conn.execute("SELECT model_version FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+        points: dict[tuple[float, float], list] = {(float(H), float(v)): [] for H in spec.thicknesses
+                                                   for v in spec.velocities}
+        for r in self.conn.execute(
+                "SELECT t.h, t.v0, r.encoding, r.data FROM tasks t JOIN results r"
+                " ON r.spec_hash = t.spec_hash AND r.model_version = ?"
+                " WHERE t.sweep_id = ? AND t.status = 'succeeded' ORDER BY t.h, t.v0, t.realisation",
+                (row["model_version"], sweep_id)):
+            points.setdefault((float(r["h"]), float(r["v0"])), []).append(decode_result(r["data"], r["encoding"]))
+        return [(H, v, res) for (H, v), res in points.items()]
+
+    def task_rows(self, sweep_id: str) -> list[dict]:
+        return [dict(r) for r in self.conn.execute("SELECT * FROM tasks WHERE sweep_id = ? ORDER BY id",
+                                                   (sweep_id,))]
+
+    # ---- workers -----------------------------------------------------------------------
+    def register_worker(self, worker_id: str, pid: int | None = None) -> None:
+        now = db.now()
+        with db.write_txn(self.conn):
+            self.conn.execute("INSERT OR REPLACE INTO workers (id, pid, host, state, started_at, last_seen)"
+                              " VALUES (?, ?, ?, 'idle', ?, ?)",
+                              (worker_id, pid or os.getpid(), socket.gethostname(), now, now))
+
+    def worker_seen(self, worker_id: str, state: str | None = None) -> None:
+        now = db.now()
+        if state is None:
+            self.conn.execute("UPDATE workers SET last_seen = ? WHERE id = ?", (now, worker_id))
+        else:
+            self.conn.execute("UPDATE workers SET last_seen = ?, state = ? WHERE id = ?", (now, state, worker_id))
+
+    def list_workers(self, stale_s: float = 120.0) -> list[dict]:
+        now = db.now()
+        out = []
+        for r in self.conn.execute("SELECT * FROM workers ORDER BY started_at"):
+            d = dict(r)
+            if d["state"] != "stopped" and now - d["last_seen"] > stale_s:
+                d["state"] = "lost"
+            out.append(d)
+        return out
+
+    def prune_workers(self, older_than_s: float = 3600.0) -> None:
+        self.conn.execute("DELETE FROM workers WHERE state = 'stopped' AND last_seen < ?",
+                          (db.now() - older_than_s,))
+
+    def stats(self) -> dict[str, Any]:
+        row = self.conn.execute("SELECT count(*), " + ", ".join(f"coalesce(sum(n_{s}), 0)" for s in db.TASK_STATES)
+                                + " FROM sweeps").fetchone()
+        return {"sweeps": row[0], "tasks": {s: row[i + 1] for i, s in enumerate(db.TASK_STATES)}}
+
+
+def worker_identity() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
+
+
+__all__ = ["Queue", "Task", "Heartbeat", "sweep_key", "sweep_state", "encode_result", "decode_result",
+           "worker_identity", "time"]

@@ -1,0 +1,23 @@
+"""Helpers for the service's tests and benchmarks (never used by the production path)."""
+from __future__ import annotations
+
+import numpy as np
+
+from fraglab.engine.spec import RealisationResult
+from fraglab.engine.version import MODEL_VERSION
+
+
+def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> RealisationResult:
+    """A small, valid RealisationResult with deterministic contents (for queue/store tests)."""
+    rng = np.random.default_rng(seed)
+    masses = np.sort(rng.uniform(0.5, 10.0, n_fragments))[::-1].copy()
+    return RealisationResult(
+        spec_hash=spec_hash, model_version=MODEL_VERSION, seed=seed, n_particles=10 * n_fragments,
+        n_beams=40 * n_fragments, n_broken=5, n_impacted=2, total_mass=float(masses.sum()),
+        mean_particle_mass=0.5, packing_fraction=0.6, sound_speed=1.5, steps=100, relaxed=True,
+        stop_reason="relaxed", wall_time=0.01, fragment_mass=masses,
+        fragment_size=np.arange(n_fragments, 0, -1, dtype=np.int64),
+        fragment_class=np.zeros(n_fragments, dtype=np.int8),
+        fragment_bbox=np.zeros((n_fragments, 6)), energy_history=np.zeros((2, 5)),
+        break_step=np.arange(5, dtype=np.int64), break_beam=np.arange(5, dtype=np.int64),
+        break_mode=np.zeros(5, dtype=np.int8))
