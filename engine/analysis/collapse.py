@@ -1,0 +1,258 @@
+"""Data collapse (MODEL.md 9.3 and 9.7) with a quality measure that needs no guessed
+scaling function.
+
+Cost of a set of curves (x_j, y_j): every curve's ln y is interpolated linearly (in
+x, or in ln x with ``log_x``) on a common grid of ``n_grid`` points spanning the union
+of the curves' x ranges; at each grid point covered by at least two curves the
+variance over curves of ln y is taken; the cost is the mean of these variances over
+the covered points (a simplified Bhattacharjee-Seno / Houdayer-Hartmann measure).
+Points with y <= 0 are dropped (ln y undefined).  If fewer than ``min_overlap`` of the
+grid points are covered by two curves the cost is infinite.
+
+Fits: a grid search, then Nelder-Mead refinement from the best grid point.
+Uncertainty: the spread of the minima under a bootstrap over realisations when the
+caller provides resampled curves, and the half-width where the cost rises by
+``rise`` (10 %) above its minimum (profile in each parameter).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize, minimize_scalar
+
+
+def collapse_cost(curves, *, log_x: bool = False, n_grid: int = 100, min_overlap: int = 10) -> float:
+    """Mean over the common grid of Var_curves[ln y] (see module docstring).
+
+    ``curves`` is a list of (x, y) array pairs (each sorted or not).
+    """
+    prepared = []
+    for x, y in curves:
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        ok = np.isfinite(x) & np.isfinite(y) & (y > 0) & ((x > 0) if log_x else True)
+        if ok.sum() < 2:
+            continue
+        x, y = x[ok], y[ok]
+        if log_x:
+            x = np.log(x)
+        o = np.argsort(x)
+        prepared.append((x[o], np.log(y[o])))
+    if len(prepared) < 2:
+        return np.inf
+    lo = min(p[0][0] for p in prepared)
+    hi = max(p[0][-1] for p in prepared)
+    if not hi > lo:
+        return np.inf
+    g = np.linspace(lo, hi, n_grid)
+    vals = np.full((len(prepared), n_grid), np.nan)
+    for j, (x, ly) in enumerate(prepared):
+        inside = (g >= x[0]) & (g <= x[-1])
+        vals[j, inside] = np.interp(g[inside], x, ly)
+    cover = np.isfinite(vals).sum(axis=0)
+    use = cover >= 2
+    if use.sum() < min_overlap:
+        return np.inf
+    v = vals[:, use]
+    return float(np.nanmean(np.nanvar(v, axis=0)))
+
+
+def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_steps: int = 200) -> float:
+    """Half-width of the interval around x0 where f stays below (1 + rise) fmin."""
+    target = fmin * (1.0 + rise) if fmin > 0 else fmin + rise * 1e-12
+    ends = []
+    for sgn in (-1.0, 1.0):
+        x_prev, x = x0, x0
+        for _ in range(max_steps):
+            x = x + sgn * step
+            if f(x) > target:
+                break
+            x_prev = x
+        else:
+            ends.append(np.nan)
+            continue
+        # refine by bisection between x_prev (below) and x (above)
+        a, b = x_prev, x
+        for _ in range(30):
+            m = 0.5 * (a + b)
+            if f(m) > target:
+                b = m
+            else:
+                a = m
+        ends.append(abs(0.5 * (a + b) - x0))
+    return float(np.nanmean(ends)) if np.isfinite(ends).any() else float("nan")
+
+
+# ----------------------------------------------------------------------------------------
+# thickness collapse <M2/M1>(v0, H) = H^beta phi(v0 / H^alpha)
+
+
+def thickness_curves(Hs, v_list, y_list, alpha, beta):
+    return [(np.asarray(v) / H ** alpha, np.asarray(y) / H ** beta) for H, v, y in zip(Hs, v_list, y_list)]
+
+
+def fit_thickness_collapse(Hs, v_list, y_list, *, alpha_range=(-1.5, 1.5), beta_range=(-3.0, 4.0),
+                           n_alpha: int = 61, n_beta: int = 71, n_grid: int = 100, rise: float = 0.1,
+                           boot_curves=None) -> dict:
+    """Fit alpha, beta of ``y = H^beta phi(v / H^alpha)`` over several thicknesses.
+
+    ``Hs``: thicknesses; ``v_list[j], y_list[j]``: the curve of Hs[j].
+    ``boot_curves``: optional iterable of resampled ``y_list``s (bootstrap over
+    realisations); the std of their minima gives ``alpha_err``/``beta_err``; otherwise the
+    10 % cost-rise half-widths are used.  Both are returned when available.
+    """
+    Hs = [float(h) for h in Hs]
+    if len(Hs) < 2:
+        raise ValueError("a thickness collapse needs at least two H")
+
+    def cost_for(y_lists):
+        return lambda p: collapse_cost(thickness_curves(Hs, v_list, y_lists, p[0], p[1]), n_grid=n_grid)
+
+    def fit(y_lists, start=None):
+        f = cost_for(y_lists)
+        if start is None:
+            A = np.linspace(*alpha_range, n_alpha)
+            B = np.linspace(*beta_range, n_beta)
+            best = (np.inf, 0.0, 0.0)
+            for a in A:
+                for b in B:
+                    c = f((a, b))
+                    if c < best[0]:
+                        best = (c, a, b)
+            start = best[1:]
+            da, db = A[1] - A[0], B[1] - B[0]
+        else:
+            da, db = 0.05, 0.05
+        res = minimize(f, np.asarray(start, float), method="Nelder-Mead",
+                       options={"xatol": 1e-5, "fatol": 1e-12, "initial_simplex":
+                                np.array([start, (start[0] + da, start[1]), (start[0], start[1] + db)])})
+        return res.x, float(res.fun), f
+
+    (a, b), cmin, f = fit(y_list)
+    out = {"alpha": float(a), "beta": float(b), "cost": cmin,
+           "alpha_halfwidth": _profile_halfwidth(lambda x: f((x, b)), a, cmin, rise, 0.005),
+           "beta_halfwidth": _profile_halfwidth(lambda x: f((a, x)), b, cmin, rise, 0.005),
+           "rise": rise}
+    boots = []
+    if boot_curves is not None:
+        for yl in boot_curves:
+            (ab, bb), cb, _ = fit(yl, start=(a, b))
+            if np.isfinite(cb):
+                boots.append((ab, bb))
+    if len(boots) > 1:
+        boots = np.asarray(boots)
+        out["alpha_err"] = float(boots[:, 0].std(ddof=1))
+        out["beta_err"] = float(boots[:, 1].std(ddof=1))
+        out["n_boot"] = int(len(boots))
+        out["err_method"] = "bootstrap over realisations"
+    else:
+        out["alpha_err"] = out["alpha_halfwidth"]
+        out["beta_err"] = out["beta_halfwidth"]
+        out["n_boot"] = 0
+        out["err_method"] = f"cost rise by {int(rise * 100)} % above the minimum"
+    return out
+
+
+def power_law_fit(x, y, yerr=None) -> dict:
+    """Least squares of ln y = c + e ln x (weights from yerr/y when given): exponent e and error."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = (x > 0) & (y > 0) & np.isfinite(y)
+    if ok.sum() < 2:
+        return {"exponent": float("nan"), "err": float("nan")}
+    lx, ly = np.log(x[ok]), np.log(y[ok])
+    if yerr is not None:
+        s = np.asarray(yerr, float)[ok] / y[ok]
+        w = np.where(np.isfinite(s) & (s > 0), 1.0 / np.maximum(s, 1e-12) ** 2, np.nan)
+        if not np.isfinite(w).all():
+            w = None
+    else:
+        w = None
+    if ok.sum() == 2:
+        e = (ly[1] - ly[0]) / (lx[1] - lx[0])
+        err = float("nan")
+        if w is not None:
+            err = float(np.sqrt(1 / w[0] + 1 / w[1]) / abs(lx[1] - lx[0]))
+        return {"exponent": float(e), "err": err, "prefactor": float(np.exp(ly[0] - e * lx[0]))}
+    coef, cov = np.polyfit(lx, ly, 1, w=None if w is None else np.sqrt(w), cov="unscaled" if w is not None else True)
+    return {"exponent": float(coef[0]), "err": float(np.sqrt(cov[0, 0])), "prefactor": float(np.exp(coef[1]))}
+
+
+# ----------------------------------------------------------------------------------------
+# velocity collapse of (partial) distributions p(m) = v0^gamma Psi(m v0^gamma)
+
+
+def velocity_curves(v0s, x_list, p_list, gamma):
+    return [(np.asarray(x) * v ** gamma, np.asarray(p) * v ** (-gamma)) for v, x, p in zip(v0s, x_list, p_list)]
+
+
+def fit_velocity_collapse(v0s, x_list, p_list, *, gamma_range=(-6.0, 6.0), n_gamma: int = 241, n_grid: int = 100,
+                          rise: float = 0.1, boot_lists=None) -> dict:
+    """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (MODEL.md 9.7) by the collapse cost
+    on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j]."""
+    v0s = [float(v) for v in v0s]
+    if len(v0s) < 2:
+        raise ValueError("a velocity collapse needs at least two v0")
+
+    def fit(pl, start=None):
+        f = lambda g: collapse_cost(velocity_curves(v0s, x_list, pl, g), log_x=True, n_grid=n_grid)
+        if start is None:
+            G = np.linspace(*gamma_range, n_gamma)
+            c = np.array([f(g) for g in G])
+            k = int(np.argmin(c))
+            dg = G[1] - G[0]
+            start = G[k]
+        else:
+            dg = 0.1
+        res = minimize_scalar(f, bracket=None, bounds=(start - dg, start + dg), method="bounded",
+                              options={"xatol": 1e-6})
+        return float(res.x), float(res.fun), f
+
+    g, cmin, f = fit(p_list)
+    out = {"gamma": g, "cost": cmin, "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005), "rise": rise}
+    boots = []
+    if boot_lists is not None:
+        for pl in boot_lists:
+            gb, cb, _ = fit(pl, start=g)
+            if np.isfinite(cb):
+                boots.append(gb)
+    if len(boots) > 1:
+        out["gamma_err"] = float(np.std(boots, ddof=1))
+        out["n_boot"] = len(boots)
+        out["err_method"] = "bootstrap over realisations"
+    else:
+        out["gamma_err"] = out["gamma_halfwidth"]
+        out["n_boot"] = 0
+        out["err_method"] = f"cost rise by {int(rise * 100)} % above the minimum"
+    return out
+
+
+def psi_model(ln_x, lnA, tau, ln_xstar, kappa):
+    """ln Psi(x) = ln A - tau ln x - (x/x*)^kappa."""
+    return lnA - tau * ln_x - np.exp(kappa * (ln_x - ln_xstar))
+
+
+def fit_master_curve(x, psi, counts, *, p0=None) -> dict:
+    """Fit Psi(x) = A x^-tau exp(-(x/x*)^kappa) to collapsed points (x, psi) by weighted
+    nonlinear least squares on ln Psi (sigma_ln Psi = 1/sqrt(count)), scipy curve_fit."""
+    from scipy.optimize import curve_fit
+
+    x, psi, counts = (np.asarray(a, float) for a in (x, psi, counts))
+    ok = (x > 0) & (psi > 0) & (counts > 0)
+    if ok.sum() < 5:
+        return None
+    lx, ly, n = np.log(x[ok]), np.log(psi[ok]), counts[ok]
+    if p0 is None:
+        # initial guess: slope of the lower half, cutoff at the upper end
+        lo_half = lx < np.median(lx)
+        sl = np.polyfit(lx[lo_half], ly[lo_half], 1) if lo_half.sum() >= 2 else (-1.0, ly.mean())
+        p0 = (float(sl[1]), float(-sl[0]), float(np.quantile(lx, 0.9)), 1.0)
+    try:
+        popt, pcov = curve_fit(psi_model, lx, ly, p0=p0, sigma=1.0 / np.sqrt(n), absolute_sigma=False,
+                               bounds=([-np.inf, -10.0, -np.inf, 0.05], [np.inf, 10.0, np.inf, 20.0]),
+                               maxfev=20000)
+    except (RuntimeError, ValueError):
+        return None
+    perr = np.sqrt(np.diag(pcov))
+    lnA, tau, lxs, kappa = popt
+    return {"tau": float(tau), "tau_err": float(perr[1]), "x_star": float(np.exp(lxs)),
+            "x_star_err": float(np.exp(lxs) * perr[2]), "kappa": float(kappa), "kappa_err": float(perr[3]),
+            "A": float(np.exp(lnA)), "A_err": float(np.exp(lnA) * perr[0]), "n_points": int(ok.sum())}

@@ -1,0 +1,207 @@
+"""The sweep summary: the table that ``fraglab analyze`` prints and the service serves.
+
+:func:`sweep_summary` takes the points of a sweep (PointData from ``read_sweep_h5``, or
+``(H, v0, list[RealisationResult])`` triples) and returns a JSON-able dict:
+
+* ``points``: per (H, v0): realisations, mean fragment count, <M2/M1> +- stderr in
+  m_p and M_tot units, largest-fragment fraction, class fractions (by number and by
+  mass), tau by discrete MLE and by least squares, each with its window;
+* ``thickness``: per H: v_c +- bootstrap error and the peak height;
+* ``collapse`` (>= 2 H with an interior maximum): alpha and beta, directly (v_c ~ H^alpha,
+  peak ~ H^beta) and by the collapse fit, in both mass units;
+* ``velocity_collapse``: per H and class, gamma of p_X = v0^gamma Psi(m v0^gamma) over
+  v0 > v_c and the master-curve fit (tau, x*, kappa).
+
+Non-finite numbers become None so the dict is valid JSON.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..spec import CLASS_NAMES
+from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
+from .critical import critical_velocity
+from .massdist import class_mass_fractions, point_massdist, point_particle_fraction
+from .moments import point_moments
+from .point import as_points
+from .tau import fit_tau_ls, tau_mle_continuous, tau_mle_discrete
+
+#: Default fit windows (MODEL.md 9.5): lower end above the discreteness range, upper end
+#: below the hump of the largest fragments.
+S_LO_LS = 5             # least squares: bins with m >= (5 - 1/2) m_p
+MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
+
+
+def jsonable(obj):
+    """Recursively convert numpy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def point_tau(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
+              seed: int = 0) -> dict:
+    """tau of one point by discrete MLE (s_lo by KS, s_hi = mu_hi N) and by LS on p(m)."""
+    md = md if md is not None else point_massdist(point)
+    pf = point_particle_fraction(point)
+    out = {"mle": None, "ls": None}
+    if np.isfinite(pf) and point.n_fragments:
+        N = 1.0 / pf                                     # mean particles per sample
+        s_hi = int(math.floor(mu_hi * N))
+        if s_hi >= 10:
+            fit = tau_mle_discrete(point.fragment_size, point.realisation_offsets, s_lo="auto", s_hi=s_hi,
+                                   n_boot=n_boot, seed=seed)
+            if fit is not None:
+                fit["mu_lo"] = fit["s_lo"] * pf
+                fit["mu_hi"] = fit["s_hi"] * pf
+            out["mle"] = fit
+        lo = (s_lo_ls - 0.5) * pf
+        out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
+        if out["ls"] is not None:
+            out["ls"]["s_lo"] = s_lo_ls
+    elif point.n_fragments:
+        mu = point.fragment_mass / point.fragment_total_mass()
+        out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot,
+                                        seed=seed)
+        if out["mle"] is not None:
+            out["mle"]["mu_lo"], out["mle"]["mu_hi"] = out["mle"]["lo"], mu_hi
+        mu_lo = out["mle"]["lo"] if out["mle"] else mu.min()
+        out["ls"] = fit_tau_ls(md, mu_lo, mu_hi, n_boot=n_boot, seed=seed)
+    return out
+
+
+def _bootstrap_point_means(points, key, n_boot, rng):
+    """Resampled <ratio> curves: list (B) of arrays over points."""
+    rows = []
+    for p in points:
+        r = p["_ratio"][key]
+        r = r[np.isfinite(r)]
+        if r.size == 0:
+            rows.append(np.full(n_boot, np.nan))
+        else:
+            rows.append(r[rng.integers(0, r.size, size=(n_boot, r.size))].mean(axis=1))
+    return np.stack(rows, axis=1) if rows else np.zeros((n_boot, 0))
+
+
+def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: int = 0,
+                  velocity_collapse: bool = True) -> dict:
+    """JSON-able summary of a sweep (see module docstring)."""
+    pts = sorted(as_points(points), key=lambda p: (p.H, p.v0))
+    rows, internal = [], []
+    for p in pts:
+        mom = point_moments(p)
+        md = point_massdist(p)
+        taus = point_tau(p, md, n_boot=n_boot, seed=seed)
+        row = {"H": p.H, "v0": p.v0, "realisations": p.n_realisations,
+               "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
+               "n_fragments": p.n_fragments}
+        row.update({k: v for k, v in mom.items() if k not in ("per_realisation", "realisations")})
+        row["class_fraction"] = md.class_fractions()
+        row["class_mass_fraction"] = class_mass_fractions(p)
+        row["tau_mle"] = taus["mle"]
+        row["tau_ls"] = taus["ls"]
+        rows.append(row)
+        pr = mom["per_realisation"]
+        internal.append({"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
+                         "md": md, "point": p})
+
+    Hs = sorted({p.H for p in pts})
+    thick = []
+    for H in Hs:
+        sub = [q for q in internal if q["H"] == H]
+        v = [q["v0"] for q in sub]
+        entry = {"H": H, "n_v0": len(sub)}
+        for unit in ("mp", "Mtot"):
+            rat = [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub]
+            if len(sub) >= 1 and all(r.size for r in rat):
+                cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
+                if unit == "mp":
+                    entry.update({"v_c": cv["v_c"], "v_c_err": cv["err"], "v_c_method": cv["method"],
+                                  "interior": cv["interior"]})
+                entry[f"peak_{unit}"] = cv["peak"]
+                entry[f"peak_{unit}_err"] = cv["peak_err"]
+        # tau at v_c (nearest grid point) and at the largest v0
+        if "v_c" in entry and np.isfinite(entry["v_c"]):
+            j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
+            entry["v0_near_v_c"] = v[j]
+        thick.append(entry)
+
+    out = {"n_points": len(pts), "thicknesses": Hs,
+           "velocities": sorted({p.v0 for p in pts}), "points": rows, "thickness": thick,
+           "units": {"H": "<d>", "v0": "c (measured sound speed)", "M2_over_M1_mp": "mean particle mass m_p",
+                     "M2_over_M1_Mtot": "total mass M_tot", "M2_over_M1": "rho_p <d>^3",
+                     "largest_fraction": "M_tot", "tau window": "s in particles, mu = m/M_tot"},
+           "windows": {"mle": f"discrete in s, s_lo by KS distance, s_hi = {MU_HI} N",
+                       "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]"}}
+
+    # thickness collapse
+    good = [t for t in thick if t.get("interior") and np.isfinite(t.get("v_c", np.nan))]
+    if len(good) >= 2:
+        col = {"direct": {}, "fit": {}}
+        Hg = [t["H"] for t in good]
+        col["direct"]["alpha"] = power_law_fit(Hg, [t["v_c"] for t in good], [t["v_c_err"] for t in good])
+        rng = np.random.default_rng(seed)
+        for unit in ("mp", "Mtot"):
+            col["direct"][f"beta_{unit}"] = power_law_fit(Hg, [t[f"peak_{unit}"] for t in good],
+                                                          [t[f"peak_{unit}_err"] for t in good])
+            v_list, y_list, sub_all = [], [], []
+            for H in Hg:
+                sub = [q for q in internal if q["H"] == H]
+                v_list.append(np.array([q["v0"] for q in sub]))
+                y_list.append(np.array([np.nanmean(q["_ratio"][unit]) for q in sub]))
+                sub_all.append(sub)
+            boots = None
+            if collapse_boot > 0:
+                per_H = [_bootstrap_point_means(sub, unit, collapse_boot, rng) for sub in sub_all]
+                boots = [[per_H[j][b] for j in range(len(Hg))] for b in range(collapse_boot)]
+            try:
+                col["fit"][unit] = fit_thickness_collapse(Hg, v_list, y_list, boot_curves=boots)
+            except ValueError as exc:
+                col["fit"][unit] = {"error": str(exc)}
+        col["note"] = ("beta depends on the mass unit of M2/M1 (MODEL.md 10.17): 'mp' = mean particle mass, "
+                       "'Mtot' = total mass; they differ by about 1 because M_tot ~ H")
+        out["collapse"] = col
+
+    # velocity collapse of partial distributions for v0 > v_c
+    if velocity_collapse:
+        vc_out = []
+        for t in thick:
+            vc = t.get("v_c", np.nan)
+            if not np.isfinite(vc):
+                continue
+            sub = [q for q in internal if q["H"] == t["H"] and q["v0"] > vc]
+            if len(sub) < 2:
+                continue
+            entry = {"H": t["H"], "v0": [q["v0"] for q in sub], "velocity_unit": "c", "classes": {}}
+            for cls in ("all",) + CLASS_NAMES:
+                xs = [q["md"].bin_centres for q in sub]
+                ps = [q["md"].p[cls] for q in sub]
+                ns = [q["md"].counts[cls] for q in sub]
+                if sum(int((n > 0).sum()) for n in ns) < 6:
+                    continue
+                try:
+                    g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps)
+                except ValueError:
+                    continue
+                gam = g["gamma"]
+                X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
+                Y = np.concatenate([p_ * q["v0"] ** (-gam) for p_, q in zip(ps, sub)])
+                Nn = np.concatenate(ns)
+                g["master"] = fit_master_curve(X, Y, Nn) if np.isfinite(g["cost"]) else None
+                entry["classes"][cls] = g
+            vc_out.append(entry)
+        out["velocity_collapse"] = vc_out
+    return jsonable(out)

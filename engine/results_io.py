@@ -1,0 +1,238 @@
+"""The HDF5 results format of fraglab: one reader, one writer (docs/results-format.md).
+
+One file holds one sweep (or one point).  Layout (all names fixed)::
+
+    /                       attrs: format="fraglab-sweep", format_version, fraglab_version,
+                                   model_version, created (ISO 8601 UTC), creator, n_points,
+                                   n_realisations, python/numpy/h5py/hdf5 versions, + caller attrs
+    /parameters/attrs_json  the caller's attrs as one JSON string (large values live here)
+    /points/p0000 ...       one group per point, attrs H [<d>], v0 [c], n_realisations
+        fragment_mass       float64 (n,)  unit "rho_p <d>^3"
+        fragment_size       int64   (n,)  unit "particles"
+        fragment_class      int8    (n,)  0 bulk, 1 surface, 2 spanning (attr class_names)
+        fragment_bbox       float64 (n,6) x0,x1,y0,y1,z0,z1 of particle centres, unit "<d>"
+        realisation_offsets int64   (R+1,) fragments of realisation r: [off[r], off[r+1])
+        M1, M2, m_max       float64 (R,)  moments with the largest fragment removed
+        M2_over_M1          float64 (R,)  0 for one fragment
+        realisations/       per-realisation records (seed, spec_hash, n_particles, ...)
+        massdist/           bin_edges (K+1,), bin_centres (K,), counts_* int64 (K,),
+                            p_all, p_bulk, p_surface, p_spanning float64 (K,)
+
+Writes are atomic: a temporary file in the destination directory, flushed and fsynced,
+then ``os.replace`` onto the destination; an interrupted write leaves the old file.
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import platform
+import sys
+import tempfile
+
+import h5py
+import numpy as np
+
+from .analysis.massdist import point_massdist
+from .analysis.moments import realisation_moments
+from .analysis.point import REALISATION_FIELDS, PointData, as_points
+from .spec import CLASS_NAMES
+from .version import FRAGLAB_VERSION, MODEL_VERSION
+
+FORMAT = "fraglab-sweep"
+FORMAT_VERSION = 1
+MASS_UNIT = "rho_p <d>^3"
+_STR = h5py.string_dtype(encoding="utf-8")
+
+#: Hook called after every point is written; tests use it to interrupt a write.
+_after_point_hook = None
+
+
+def _attr_value(v):
+    """Attributes: str / number / bool as they are; anything else as a JSON string."""
+    if isinstance(v, (str, bool, int, float, np.integer, np.floating, np.bool_)):
+        return v
+    return json.dumps(v, sort_keys=True, default=str)
+
+
+def _dset(g, name, data, unit=None, **attrs):
+    data = np.asarray(data)
+    kw = {}
+    if data.size > 4096:
+        kw = {"compression": "gzip", "compression_opts": 4, "shuffle": True, "chunks": True}
+    d = g.create_dataset(name, data=data, **kw)
+    if unit is not None:
+        d.attrs["unit"] = unit
+    for k, v in attrs.items():
+        d.attrs[k] = v
+    return d
+
+
+def _write_point(g: h5py.Group, p: PointData) -> None:
+    g.attrs["H"] = float(p.H)
+    g.attrs["H_unit"] = "<d>"
+    g.attrs["v0"] = float(p.v0)
+    g.attrs["v0_unit"] = "c"
+    g.attrs["n_realisations"] = p.n_realisations
+    g.attrs["n_fragments"] = p.n_fragments
+    _dset(g, "fragment_mass", p.fragment_mass.astype(np.float64), MASS_UNIT,
+          description="fragment masses of all realisations concatenated (sorted decreasing per realisation)")
+    _dset(g, "fragment_size", p.fragment_size.astype(np.int64), "particles")
+    _dset(g, "fragment_class", p.fragment_class.astype(np.int8), None,
+          class_names=",".join(CLASS_NAMES), description="0 bulk, 1 surface, 2 spanning")
+    _dset(g, "fragment_bbox", p.fragment_bbox.astype(np.float64).reshape(-1, 6), "<d>",
+          columns="x0,x1,y0,y1,z0,z1", description="box of particle centres in the reassembled t=0 sample")
+    _dset(g, "realisation_offsets", p.realisation_offsets.astype(np.int64), None,
+          description="fragments of realisation r are [offsets[r], offsets[r+1])")
+    mom = realisation_moments(p.fragment_mass, p.realisation_offsets)
+    desc = "M_k = sum m^k - m_max^k per realisation (largest fragment removed)"
+    _dset(g, "M1", mom["M1"], MASS_UNIT, description=desc)
+    _dset(g, "M2", mom["M2"], MASS_UNIT + " squared", description=desc)
+    _dset(g, "m_max", mom["m_max"], MASS_UNIT)
+    _dset(g, "M2_over_M1", mom["ratio"], MASS_UNIT, description="M2/M1, 0 for a single fragment")
+    rg = g.create_group("realisations")
+    for name, dt in REALISATION_FIELDS.items():
+        vals = p.realisations[name]
+        if dt is str:
+            rg.create_dataset(name, data=np.array([str(v) for v in vals], dtype=object), dtype=_STR)
+        elif dt is np.bool_:
+            rg.create_dataset(name, data=np.asarray(vals, dtype=np.int8)).attrs["boolean"] = 1
+        else:
+            rg.create_dataset(name, data=np.asarray(vals, dtype=dt))
+    for name, unit in (("total_mass", MASS_UNIT), ("mean_particle_mass", MASS_UNIT), ("wall_time", "s"),
+                       ("sound_speed", "sqrt(E_b/rho_p)")):
+        rg[name].attrs["unit"] = unit
+    sb = p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6))
+    _dset(rg, "sample_bbox", np.asarray(sb, dtype=np.float64).reshape(-1, 6), "<d>", columns="X0,X1,Y0,Y1,Z0,Z1")
+    md = point_massdist(p, per_realisation=False)
+    mg = g.create_group("massdist")
+    mg.attrs["variable"] = "m/M_tot"
+    mg.attrs["normalisation"] = ("p_k = n_k / (N_frag_total * width_k); sum p_all*width = 1; partial p_X use "
+                                 "the same N_frag_total so p_bulk + p_surface + p_spanning = p_all")
+    mg.attrs["binning"] = ("integer-size bins with edges (s +- 1/2) m_p/M_tot for s = 1..10, then 10 log bins "
+                           "per decade" if np.isfinite(md.particle_fraction) else "10 log bins per decade")
+    mg.attrs["particle_fraction"] = md.particle_fraction
+    mg.attrs["n_fragments"] = md.n_fragments
+    mg.attrs["n_realisations"] = md.n_realisations
+    mg.attrs["signal"] = "p_all"
+    mg.attrs["axes"] = "bin_edges"
+    _dset(mg, "bin_edges", md.bin_edges, "M_tot")
+    _dset(mg, "bin_centres", md.bin_centres, "M_tot", description="geometric centres")
+    for key in ("all",) + CLASS_NAMES:
+        _dset(mg, f"counts_{key}", md.counts[key], "fragments")
+        _dset(mg, f"p_{key}", md.p[key], "1/M_tot", description="density per unit m/M_tot")
+
+
+def _root_attrs(f: h5py.File, attrs: dict | None, points: list[PointData]) -> None:
+    f.attrs["format"] = FORMAT
+    f.attrs["format_version"] = FORMAT_VERSION
+    f.attrs["fraglab_version"] = FRAGLAB_VERSION
+    mv = sorted({str(v) for p in points for v in p.realisations["model_version"] if str(v)}) or [MODEL_VERSION]
+    f.attrs["model_version"] = ",".join(mv)
+    f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    f.attrs["creator"] = "fraglab.engine.results_io.write_sweep_h5"
+    f.attrs["python_version"] = platform.python_version()
+    f.attrs["numpy_version"] = np.__version__
+    f.attrs["h5py_version"] = h5py.version.version
+    f.attrs["hdf5_version"] = h5py.version.hdf5_version
+    f.attrs["platform"] = platform.platform()
+    f.attrs["n_points"] = len(points)
+    f.attrs["n_realisations"] = int(sum(p.n_realisations for p in points))
+    f.attrs["units"] = json.dumps({"length": "<d> (mean particle diameter)", "velocity": "c (sound speed)",
+                                   "mass": MASS_UNIT, "time": "t0 = <d> sqrt(rho_p/E_b)"})
+    attrs = dict(attrs or {})
+    pg = f.create_group("parameters")
+    pg.create_dataset("attrs_json", data=json.dumps(attrs, sort_keys=True, default=str), dtype=_STR)
+    for k, v in attrs.items():
+        val = _attr_value(v)
+        if isinstance(val, str) and len(val.encode()) > 32000:
+            continue            # too large for an attribute: only in /parameters/attrs_json
+        f.attrs[k] = val
+
+
+def write_sweep_h5(path, points, attrs: dict | None = None) -> str:
+    """Write a sweep atomically.  ``points``: iterable of ``(H, v0, list[RealisationResult])``
+    or of PointData; ``attrs``: sweep-level attributes (str / number / JSON-able).
+
+    Returns the path written.
+    """
+    path = os.fspath(path)
+    pts = as_points(points)
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            _root_attrs(f, attrs, pts)
+            pg = f.create_group("points")
+            for i, p in enumerate(pts):
+                _write_point(pg.create_group(f"p{i:04d}"), p)
+                if _after_point_hook is not None:
+                    _after_point_hook(i)
+            f.flush()
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        with contextlib.suppress(OSError):     # make the rename durable
+            dfd = os.open(d, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _read_point(g: h5py.Group) -> PointData:
+    rg = g["realisations"]
+    recs = {}
+    for name, dt in REALISATION_FIELDS.items():
+        if name not in rg:
+            R = g["realisation_offsets"].shape[0] - 1
+            recs[name] = np.array([""] * R, dtype=object) if dt is str else np.zeros(R, dtype=dt)
+            continue
+        raw = rg[name][()]
+        if dt is str:
+            recs[name] = np.array([v.decode() if isinstance(v, bytes) else str(v) for v in raw], dtype=object)
+        else:
+            recs[name] = np.asarray(raw).astype(dt)
+    return PointData(H=float(g.attrs["H"]), v0=float(g.attrs["v0"]), fragment_mass=g["fragment_mass"][()],
+                     fragment_size=g["fragment_size"][()], fragment_class=g["fragment_class"][()],
+                     fragment_bbox=g["fragment_bbox"][()].reshape(-1, 6),
+                     realisation_offsets=g["realisation_offsets"][()], realisations=recs,
+                     sample_bbox=rg["sample_bbox"][()].reshape(-1, 6) if "sample_bbox" in rg else None)
+
+
+def read_sweep_h5(path) -> tuple[list[PointData], dict]:
+    """Read a file written by :func:`write_sweep_h5`: ``(points, attrs)``.
+
+    ``attrs`` holds the root attributes plus the caller's attrs decoded from
+    ``/parameters/attrs_json`` (values that were JSON come back as Python objects).
+    """
+    with h5py.File(os.fspath(path), "r") as f:
+        fmt = f.attrs.get("format")
+        if isinstance(fmt, bytes):
+            fmt = fmt.decode()
+        if fmt != FORMAT:
+            raise ValueError(f"{path}: not a fraglab sweep file (format = {fmt!r}, expected {FORMAT!r})")
+        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+        if "parameters" in f and "attrs_json" in f["parameters"]:
+            raw = f["parameters/attrs_json"][()]
+            attrs.update(json.loads(raw.decode() if isinstance(raw, bytes) else raw))
+        names = sorted(f["points"].keys()) if "points" in f else []
+        points = [_read_point(f["points"][n]) for n in names]
+    return points, attrs
+
+
+def stored_spec_hashes(path) -> set[str]:
+    """The spec hashes of every realisation stored in a sweep file (for resuming)."""
+    points, _ = read_sweep_h5(path)
+    return {str(h) for p in points for h in p.realisations["spec_hash"]}
+
+
+__all__ = ["write_sweep_h5", "read_sweep_h5", "stored_spec_hashes", "PointData", "FORMAT", "FORMAT_VERSION"]
