@@ -12,6 +12,7 @@ import sys
 
 COMMAND_MODULES = [
     "fraglab.cli.run_cmd",       # run, soundspeed
+    "fraglab.cli.service_cmd",   # serve, worker, token, submit, status, watch, cancel, fetch
 ]
 
 

@@ -1,0 +1,348 @@
+"""Service commands: serve, worker, token, submit, status, watch, cancel, fetch."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+DEFAULT_DATA = os.environ.get("FRAGLAB_DATA", "./fraglab-data")
+TERMINAL = ("succeeded", "failed", "cancelled")
+
+
+def _err(msg: str) -> int:
+    print(f"fraglab: error: {msg}", file=sys.stderr)
+    return 1
+
+
+def _client(args):
+    from fraglab.service.client import ServiceClient
+    return ServiceClient(url=args.url, token=args.token, data_dir=args.data)
+
+
+def _client_command(fn):
+    """Run fn(args, client); connection and HTTP errors become one line on stderr."""
+    def run(args):
+        from fraglab.service.client import ClientError
+        try:
+            with _client(args) as c:
+                return fn(args, c)
+        except ClientError as e:
+            return _err(str(e))
+    return run
+
+
+def _add_conn(p):
+    p.add_argument("--url", default=None, help="service URL (default: $FRAGLAB_URL, the data dir's "
+                                               "server.json, http://127.0.0.1:8000)")
+    p.add_argument("--token", default=None, help="write token (default: $FRAGLAB_TOKEN, the data dir's token)")
+    p.add_argument("--data", default=DEFAULT_DATA, help="local data directory (default ./fraglab-data)")
+
+
+def _add_service_settings(p):
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory: database, token, exports "
+                                                       "(default ./fraglab-data)")
+    p.add_argument("--lease", type=float, default=None, help="task lease in seconds (default 30)")
+    p.add_argument("--grace", type=float, default=None,
+                   help="seconds a running task may take to finish on SIGTERM before it is requeued (default 30)")
+    p.add_argument("--max-attempts", type=int, default=None, help="attempts before a task is failed (default 3)")
+
+
+def _settings(args, **extra):
+    from fraglab.service.config import Settings
+    try:
+        return Settings.from_env(data_dir=args.data, lease_s=args.lease, grace_s=args.grace,
+                                 max_attempts=args.max_attempts, **extra)
+    except (ValueError, TypeError) as e:
+        raise SystemExit(_err(str(e)))
+
+
+# ---- serve / worker / token ---------------------------------------------------------------
+def cmd_serve(args) -> int:
+    from fraglab.service.server import serve
+    if args.workers < 0:
+        return _err("--workers must be >= 0")
+    settings = _settings(args, max_tasks=args.max_tasks, max_realisations=args.max_realisations,
+                         read_auth=args.read_auth)
+    return serve(settings, host=args.host, port=args.port, n_workers=args.workers, log_level=args.log_level)
+
+
+def cmd_worker(args) -> int:
+    from fraglab.service.server import run_workers
+    if args.workers < 1:
+        return _err("--workers must be >= 1")
+    return run_workers(_settings(args), n_workers=args.workers)
+
+
+def cmd_token(args) -> int:
+    from fraglab.service.auth import ensure_token, rotate_token
+    if args.rotate:
+        token = rotate_token(args.data)
+        print(token)
+        print("fraglab: token rotated; the old one no longer works", file=sys.stderr)
+    else:
+        token, created = ensure_token(args.data)
+        print(token)
+        if created:
+            print(f"fraglab: created a new token in {args.data}", file=sys.stderr)
+    return 0
+
+
+# ---- submit --------------------------------------------------------------------------------
+def _parse_value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("null", "none"):
+        return None
+    return text
+
+
+def build_body(args) -> dict:
+    from fraglab.engine.spec import SpecError
+    from fraglab.engine.sweepgrid import parse_range
+    body: dict = {}
+    if args.spec:
+        import tomllib
+        try:
+            with open(args.spec, "rb") as f:
+                doc = tomllib.load(f)
+        except OSError as e:
+            raise SystemExit(_err(f"cannot read {args.spec}: {e.strerror}"))
+        except tomllib.TOMLDecodeError as e:
+            raise SystemExit(_err(f"{args.spec} is not valid TOML: {e}"))
+        doc = doc.get("sweep", doc)
+        aliases = {"H": "thicknesses", "v0": "velocities"}
+        for k, v in doc.items():
+            body[aliases.get(k, k)] = v
+        for key in ("thicknesses", "velocities"):
+            if isinstance(body.get(key), str):
+                body[key] = parse_range(body[key])
+    try:
+        if args.H:
+            body["thicknesses"] = [x for t in args.H for x in parse_range(t)]
+        if args.v0:
+            body["velocities"] = [x for t in args.v0 for x in parse_range(t)]
+    except SpecError as e:
+        raise SystemExit(_err(str(e)))
+    if args.realisations is not None:
+        body["realisations"] = args.realisations
+    if args.seed is not None:
+        body["seed"] = args.seed
+    if args.L is not None:
+        body.setdefault("sample", {})["L"] = args.L
+    for item in args.set or []:
+        key, eq, value = item.partition("=")
+        part, dot, field = key.partition(".")
+        if not eq or not dot or part not in ("sample", "material", "impact", "control"):
+            raise SystemExit(_err(f"--set {item!r}: use PART.FIELD=VALUE with PART one of sample, "
+                                  "material, impact, control"))
+        body.setdefault(part, {})[field] = _parse_value(value)
+    if args.priority is not None:
+        body["priority"] = args.priority
+    if args.name is not None:
+        body["name"] = args.name
+    missing = [k for k in ("thicknesses", "velocities", "realisations") if k not in body]
+    if missing:
+        flags = {"thicknesses": "--H", "velocities": "--v0", "realisations": "--realisations"}
+        raise SystemExit(_err("missing " + ", ".join(flags[m] for m in missing) + " (or give a TOML spec)"))
+    return body
+
+
+def cmd_submit(args, client) -> int:
+    body = build_body(args)
+    created = client.submit(body)
+    if args.json:
+        print(json.dumps(created))
+    else:
+        what = "submitted" if created["created"] else "already known (identical sweep)"
+        print(f"sweep {created['id']} {what}: {created['n_tasks']} tasks, state {created['state']}")
+    if args.watch:
+        return _watch(client, created["id"], args.interval, quiet_json=args.json)
+    return 0
+
+
+# ---- status / watch / cancel / fetch --------------------------------------------------------
+def _fmt_eta(s):
+    if s is None:
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def _line(v: dict) -> str:
+    c = v["counts"]
+    done = c["succeeded"] + c["failed"] + c["cancelled"]
+    rate = v.get("rate_per_s")
+    extra = ""
+    if v.get("rate_per_s") is not None:
+        extra = f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}"
+    return (f"{v['id']}  {v['state']:<10} {done}/{v['n_tasks']} done ({100 * v['progress']:.0f}%): "
+            f"{c['succeeded']} succeeded ({v.get('from_store', 0)} from store), {c['running']} running, "
+            f"{c['queued']} queued, {c['failed']} failed, {c['cancelled']} cancelled{extra}")
+
+
+def cmd_status(args, client) -> int:
+    if args.id:
+        v = client.sweep(args.id)
+        if args.json:
+            print(json.dumps(v))
+            return 0
+        print(_line(v))
+        if v.get("name"):
+            print(f"  name: {v['name']}")
+        sp = v["spec"]
+        print(f"  H = {sp['thicknesses']}  v0/c = {sp['velocities']}  realisations = {sp['realisations']}"
+              f"  seed = {sp['seed']}")
+        for r in v.get("running", []):
+            p = r.get("progress") or {}
+            print(f"  running task {r['task']} (H={r['H']:g}, v0={r['v0']:g}, r={r['realisation']}) on "
+                  f"{r['worker']}: step {p.get('step', '?')}, broken {p.get('n_broken', '?')}")
+        for e in v.get("errors", []):
+            print(f"  failed task {e['task']} (H={e['H']:g}, v0={e['v0']:g}, r={e['realisation']}): {e['error']}")
+        return 0
+    sweeps = client.sweeps(limit=args.limit)
+    if args.json:
+        print(json.dumps(sweeps))
+        return 0
+    if not sweeps:
+        print("no sweeps")
+    for v in sweeps:
+        c = v["counts"]
+        done = c["succeeded"] + c["failed"] + c["cancelled"]
+        created = time.strftime("%Y-%m-%d %H:%M", time.localtime(v["created_at"]))
+        print(f"{v['id']}  {v['state']:<10} {done:>6}/{v['n_tasks']:<6} {created}  {v['name']}")
+    return 0
+
+
+def _watch(client, sweep_id: str, interval: float, quiet_json: bool = False) -> int:
+    from tqdm import tqdm
+    v = client.sweep(sweep_id)
+    bar = tqdm(total=v["n_tasks"], unit="task", desc=sweep_id, file=sys.stderr, dynamic_ncols=True,
+               bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
+    try:
+        while True:
+            c = v["counts"]
+            bar.n = c["succeeded"] + c["failed"] + c["cancelled"]
+            rate = v.get("rate_per_s")
+            bar.set_postfix_str(f"{v['state']}, {c['running']} running"
+                                + (f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}" if rate else ""),
+                                refresh=False)
+            bar.refresh()
+            if v["state"] in TERMINAL:
+                break
+            time.sleep(interval)
+            v = client.sweep(sweep_id)
+    finally:
+        bar.close()
+    if not quiet_json:
+        print(_line(v))
+    return 0 if v["state"] == "succeeded" else 1
+
+
+def cmd_watch(args, client) -> int:
+    return _watch(client, args.id, args.interval)
+
+
+def cmd_cancel(args, client) -> int:
+    v = client.cancel(args.id)
+    if args.json:
+        print(json.dumps(v))
+    else:
+        print(f"sweep {v['id']}: {v['state']} ({v['counts']['cancelled']} tasks cancelled, "
+              f"{v['counts']['running']} running tasks stop at their next heartbeat)")
+    return 0
+
+
+def cmd_fetch(args, client) -> int:
+    if args.summary:
+        s = client.summary(args.id)
+        text = json.dumps(s, indent=2)
+        if args.output:
+            with open(args.output, "w") as f:
+                f.write(text + "\n")
+            print(f"wrote the summary of sweep {args.id} to {args.output}")
+        else:
+            print(text)
+        return 0
+    out = args.output or f"sweep-{args.id}.h5"
+    n = client.fetch(args.id, out)
+    print(f"wrote {out} ({n / 1024:.1f} KiB)")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("serve", help="run the sweep service: REST API and supervised workers",
+                       description="Start the REST API under /api/v1 with N supervised worker processes "
+                                   "on the SQLite store in the data directory; prints the URL and the token.")
+    p.add_argument("--host", default="127.0.0.1", help="listen address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0 = API only)")
+    _add_service_settings(p)
+    p.add_argument("--max-tasks", type=int, default=None, help="largest sweep accepted (tasks, default 100000)")
+    p.add_argument("--max-realisations", type=int, default=None, help="most realisations per point (default 10000)")
+    p.add_argument("--read-auth", choices=("loopback", "all", "none"), default=None,
+                   help="who reads without a token: loopback clients (default), all, none")
+    p.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
+    p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("worker", help="add worker processes on this machine to a service's data directory")
+    p.add_argument("--workers", "-n", type=int, default=1, help="worker processes (default 1)")
+    _add_service_settings(p)
+    p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("token", help="show (or rotate) the service's write token")
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
+    p.add_argument("--rotate", action="store_true", help="replace the token by a new one")
+    p.set_defaults(func=cmd_token)
+
+    p = sub.add_parser("submit", help="submit a sweep to the service",
+                       description="Submit a grid of thicknesses x velocities with realisations per point. "
+                                   "Ranges: a:b:n (n values), a,b,c or a.")
+    p.add_argument("spec", nargs="?", help="TOML sweep spec (keys as the REST body; flags override it)")
+    p.add_argument("--H", nargs="+", metavar="H", help="thicknesses in <d>, e.g. --H 3 5 or --H 3:9:4")
+    p.add_argument("--v0", nargs="+", metavar="V0", help="velocities in units of c, e.g. --v0 0.1:0.5:9")
+    p.add_argument("--realisations", "-r", type=int, default=None, help="realisations per point")
+    p.add_argument("--seed", type=int, default=None, help="sweep seed (default 0)")
+    p.add_argument("--L", type=float, default=None, help="plate side in <d> (default 30)")
+    p.add_argument("--set", action="append", metavar="PART.FIELD=VALUE",
+                   help="override a spec field, e.g. --set impact.sound_speed=1.5 (repeatable)")
+    p.add_argument("--priority", type=int, default=None, help="-100..100, larger runs first (default 0)")
+    p.add_argument("--name", default=None, help="a label for the sweep")
+    p.add_argument("--watch", action="store_true", help="then show a progress bar until done")
+    p.add_argument("--interval", type=float, default=1.0, help="seconds between polls with --watch")
+    p.add_argument("--json", action="store_true", help="print the created sweep as JSON")
+    _add_conn(p)
+    p.set_defaults(func=_client_command(cmd_submit))
+
+    p = sub.add_parser("status", help="list sweeps, or show one sweep's progress")
+    p.add_argument("id", nargs="?", help="sweep id")
+    p.add_argument("--limit", type=int, default=50, help="sweeps to list (default 50)")
+    p.add_argument("--json", action="store_true")
+    _add_conn(p)
+    p.set_defaults(func=_client_command(cmd_status))
+
+    p = sub.add_parser("watch", help="live progress bar of a sweep until it is done")
+    p.add_argument("id", help="sweep id")
+    p.add_argument("--interval", type=float, default=1.0, help="seconds between polls (default 1)")
+    _add_conn(p)
+    p.set_defaults(func=_client_command(cmd_watch))
+
+    p = sub.add_parser("cancel", help="cancel a sweep (queued tasks at once, running ones at their next heartbeat)")
+    p.add_argument("id", help="sweep id")
+    p.add_argument("--json", action="store_true")
+    _add_conn(p)
+    p.set_defaults(func=_client_command(cmd_cancel))
+
+    p = sub.add_parser("fetch", help="download a sweep's results as HDF5 (or its JSON summary)")
+    p.add_argument("id", help="sweep id")
+    p.add_argument("-o", "--output", default=None, help="output file (default sweep-ID.h5)")
+    p.add_argument("--summary", action="store_true", help="the analysis table as JSON instead of HDF5")
+    _add_conn(p)
+    p.set_defaults(func=_client_command(cmd_fetch))

@@ -1,0 +1,309 @@
+"""The REST API (FastAPI) under ``/api/v1``.
+
+Endpoints::
+
+    GET  /api/v1/health                   liveness + queue counts (always open)
+    POST /api/v1/sweeps                   submit (token)   -> 201 new, 200 existing identical sweep
+    GET  /api/v1/sweeps                   list
+    GET  /api/v1/sweeps/{id}              counts per state, progress, rate, ETA, running tasks, errors
+    POST /api/v1/sweeps/{id}/cancel       cancel (token)
+    GET  /api/v1/sweeps/{id}/results.h5   HDF5 mass distributions (partial while running)
+    GET  /api/v1/sweeps/{id}/summary      the analysis table as JSON
+    GET  /api/v1/workers                  the worker registry
+
+Access: writes always need ``Authorization: Bearer <token>`` (401 otherwise).
+Reads are open to clients on the loopback interface and need the token from
+anywhere else (``Settings.read_auth``: "loopback" default, "all", "none").
+Behind a reverse proxy on the same host, requests arrive from loopback: set
+``read_auth="none"`` there (``FRAGLAB_READ_AUTH=none``).
+
+Every bad request is a 4xx with a JSON body: ``detail`` (FastAPI's list of
+``{loc, msg, type}``) and ``message`` (one line naming the field and its allowed
+range).  Nothing is written before a request is fully validated.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sqlite3
+from typing import Annotated, Any, Union
+
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.routing import APIRoute
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from fraglab.engine.spec import ControlSpec, ImpactSpec, MaterialSpec, SampleSpec, SpecError
+from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
+
+from . import db
+from .auth import TokenChecker
+from .config import Settings
+from .export import export_sweep_h5, sweep_summary_json
+from .queue import Queue
+
+API_PREFIX = "/api/v1"
+LOOPBACK = {"127.0.0.1", "::1", "localhost"}
+
+Scalar = Union[bool, int, float, str, None]
+Overrides = Annotated[dict[str, Scalar], Field(default_factory=dict, max_length=64)]
+
+
+class SweepIn(BaseModel):
+    """Body of ``POST /sweeps``: a grid of thicknesses x velocities with realisations per point."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    thicknesses: Annotated[list[Annotated[float, Field(ge=2, le=200, allow_inf_nan=False)]], Field(min_length=1, max_length=1000)] = \
+        Field(description="plate thicknesses H in <d> (each in [2, 200] and not above sample.L)")
+    velocities: Annotated[list[Annotated[float, Field(gt=0, le=5, allow_inf_nan=False)]], Field(min_length=1, max_length=1000)] = \
+        Field(description="impact velocities v0 in units of the sound speed c (each in (0, 5])")
+    realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
+    seed: int = Field(0, ge=0, lt=2 ** 63, strict=True, description="sweep seed")
+    sample: Overrides
+    material: Overrides
+    impact: Overrides
+    control: Overrides
+    priority: int = Field(0, ge=-100, le=100, strict=True, description="larger runs first")
+    name: str = Field("", max_length=200)
+
+
+class SweepCreated(BaseModel):
+    id: str
+    created: bool
+    n_tasks: int
+    state: str
+    counts: dict[str, int]
+    url: str
+
+
+def _route_id(route: APIRoute) -> str:
+    return f"{route.tags[0]}-{route.name}" if route.tags else route.name
+
+
+_PART_CLASSES = {"sample": SampleSpec, "material": MaterialSpec, "impact": ImpactSpec, "control": ControlSpec}
+
+
+def _normalise(part: str, values: dict) -> dict:
+    """Give override values the type of their field (6 -> 6.0 for a float field), so that
+    equal specs written differently hash alike."""
+    types = {f.name: str(f.type) for f in dataclasses.fields(_PART_CLASSES[part])}
+    out = {}
+    for k, v in values.items():
+        t = types.get(k, "")
+        if isinstance(v, int) and not isinstance(v, bool) and t.startswith("float"):
+            v = float(v)
+        elif isinstance(v, float) and t.startswith("int") and v.is_integer():
+            v = int(v)
+        out[k] = v
+    return out
+
+
+def _spec_error_field(msg: str) -> str:
+    head = msg.split(" = ", 1)[0].strip()
+    if head.startswith("unknown"):
+        return "body"
+    return {"sample.H": "thicknesses", "impact.v0": "velocities", "total tasks": "realisations"}.get(head, head)
+
+
+def _error(status: int, field: str | None, msg: str, typ: str = "value_error") -> JSONResponse:
+    detail = [{"loc": ["body", *field.split(".")] if field and field != "body" else ["body"],
+               "msg": msg, "type": typ}]
+    return JSONResponse(status_code=status, content={"detail": detail, "message": msg})
+
+
+class BodyLimit:
+    """Reject request bodies above ``limit`` bytes with 413, before any handler runs."""
+
+    def __init__(self, app, limit: int):
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
+            return await self.app(scope, receive, send)
+        headers = dict(scope.get("headers") or [])
+        length = headers.get(b"content-length")
+        too_big = JSONResponse(status_code=413, content={
+            "detail": f"request body too large: the limit is {self.limit} bytes",
+            "message": f"request body too large: the limit is {self.limit} bytes"})
+        if length is not None:
+            try:
+                n = int(length)
+            except ValueError:
+                n = self.limit + 1
+            if n > self.limit:
+                return await too_big(scope, receive, send)
+            return await self.app(scope, receive, send)
+        # No length (chunked): read it all, up to the limit, then replay it.
+        chunks, size, more = [], 0, True
+        while more:
+            msg = await receive()
+            if msg["type"] != "http.request":
+                break
+            chunks.append(msg.get("body", b""))
+            size += len(chunks[-1])
+            if size > self.limit:
+                return await too_big(scope, receive, send)
+            more = msg.get("more_body", False)
+        body = b"".join(chunks)
+        done = False
+
+        async def replay():
+            nonlocal done
+            if not done:
+                done = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+        return await self.app(scope, replay, send)
+
+
+def create_app(settings: Settings | None = None, queue: Queue | None = None) -> FastAPI:
+    settings = settings or Settings.from_env()
+    queue = queue or Queue(settings.data_dir)
+    tokens = TokenChecker(settings.data_dir)
+
+    def bearer(request: Request) -> str | None:
+        h = request.headers.get("authorization", "")
+        scheme, _, value = h.partition(" ")
+        return value.strip() if scheme.lower() == "bearer" and value.strip() else None
+
+    def require_write(request: Request) -> None:
+        if not tokens.check(bearer(request)):
+            raise HTTPException(401, "missing or wrong token: send 'Authorization: Bearer <token>' "
+                                     "(the token is printed by `fraglab token`)",
+                                headers={"WWW-Authenticate": "Bearer"})
+
+    def require_read(request: Request) -> None:
+        if settings.read_auth == "all":
+            return
+        host = request.client.host if request.client else ""
+        if settings.read_auth == "loopback" and host in LOOPBACK:
+            return
+        if not tokens.check(bearer(request)):
+            raise HTTPException(401, "reading from a non-loopback address needs the token: send "
+                                     "'Authorization: Bearer <token>'", headers={"WWW-Authenticate": "Bearer"})
+
+    Write = Depends(require_write)
+    Read = Depends(require_read)
+
+    app = FastAPI(title="fraglab sweep service", version=FRAGLAB_VERSION,
+                  description="Impact-fragmentation parameter sweeps: submit, watch, download HDF5.",
+                  generate_unique_id_function=_route_id, openapi_url=f"{API_PREFIX}/openapi.json",
+                  docs_url=f"{API_PREFIX}/docs", redoc_url=None)
+    app.state.settings, app.state.queue = settings, queue
+    router = APIRouter(prefix=API_PREFIX)
+
+    def get_or_404(sweep_id: str) -> dict:
+        view = queue.get_sweep(sweep_id)
+        if view is None:
+            raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        return view
+
+    @router.get("/health", tags=["service"])
+    def health() -> dict[str, Any]:
+        stats = queue.stats()
+        workers = [w for w in queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))
+                   if w["state"] not in ("stopped", "lost")]
+        return {"status": "ok", "version": FRAGLAB_VERSION, "model_version": MODEL_VERSION,
+                "schema_version": db.SCHEMA_VERSION, "sweeps": stats["sweeps"], "tasks": stats["tasks"],
+                "workers": len(workers)}
+
+    @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated,
+                 dependencies=[Write], responses={200: {"model": SweepCreated,
+                                                        "description": "an identical sweep exists"}})
+    def submit_sweep(body: SweepIn, request: Request):
+        try:
+            sweep = SweepSpec(thicknesses=body.thicknesses, velocities=body.velocities,
+                              realisations=body.realisations, seed=body.seed,
+                              sample=_normalise("sample", body.sample),
+                              material=_normalise("material", body.material),
+                              impact=_normalise("impact", body.impact),
+                              control=_normalise("control", body.control))
+            sweep.validate(max_realisations=settings.max_realisations, max_tasks=settings.max_tasks)
+        except SpecError as e:
+            return _error(422, _spec_error_field(str(e)), str(e))
+        except (TypeError, ValueError, OverflowError) as e:
+            return _error(422, "body", f"invalid sweep: {e}")
+        view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
+                                           max_attempts=settings.max_attempts)
+        out = SweepCreated(id=view["id"], created=created, n_tasks=view["n_tasks"], state=view["state"],
+                           counts=view["counts"], url=f"{API_PREFIX}/sweeps/{view['id']}")
+        return JSONResponse(status_code=201 if created else 200, content=out.model_dump())
+
+    @router.get("/sweeps", tags=["sweeps"], dependencies=[Read])
+    def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                    offset: Annotated[int, Query(ge=0)] = 0,
+                    state: Annotated[str | None, Query(pattern="^(queued|running|cancelling|succeeded|failed|cancelled)$")] = None):
+        return {"sweeps": queue.list_sweeps(limit=limit, offset=offset, state=state)}
+
+    @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read])
+    def get_sweep(sweep_id: str):
+        return get_or_404(sweep_id)
+
+    @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"], dependencies=[Write])
+    def cancel_sweep(sweep_id: str):
+        view = queue.cancel_sweep(sweep_id)
+        if view is None:
+            raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        return view
+
+    @router.get("/sweeps/{sweep_id}/results.h5", tags=["sweeps"], dependencies=[Read],
+                response_class=FileResponse,
+                responses={200: {"content": {"application/x-hdf5": {}}, "description": "HDF5 file"}})
+    def sweep_results(sweep_id: str):
+        try:
+            path = export_sweep_h5(queue, sweep_id, settings.data_dir)
+        except ImportError as e:
+            raise HTTPException(503, f"HDF5 export unavailable: {e}") from None
+        if path is None:
+            raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        return FileResponse(path, media_type="application/x-hdf5", filename=f"sweep-{sweep_id}.h5")
+
+    @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read])
+    def sweep_summary(sweep_id: str):
+        try:
+            out = sweep_summary_json(queue, sweep_id)
+        except ImportError as e:
+            raise HTTPException(503, f"analysis unavailable: {e}") from None
+        if out is None:
+            raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        return out
+
+    @router.get("/workers", tags=["service"], dependencies=[Read])
+    def list_workers():
+        return {"workers": queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))}
+
+    app.include_router(router)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError):
+        detail = []
+        for e in exc.errors():
+            item = {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+            ctx = e.get("ctx")
+            if ctx:
+                item["ctx"] = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
+                               for k, v in ctx.items()}
+            detail.append(item)
+        first = detail[0] if detail else {"loc": [], "msg": "invalid request"}
+        loc = ".".join(str(x) for x in first["loc"] if x != "body") or "body"
+        if first.get("type") == "json_invalid":
+            loc = "body"
+        n = len(detail)
+        more = f" (and {n - 1} more)" if n > 1 else ""
+        return JSONResponse(status_code=422, content={"detail": detail, "message": f"{loc}: {first['msg']}{more}"})
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
+                            headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(sqlite3.OperationalError)
+    async def db_busy(request: Request, exc: sqlite3.OperationalError):
+        return JSONResponse(status_code=503, headers={"Retry-After": "1"},
+                            content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"})
+
+    app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    return app

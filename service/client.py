@@ -1,0 +1,139 @@
+"""A small HTTP client of the sweep service (used by the CLI; usable from scripts).
+
+The server URL comes from the argument, else ``FRAGLAB_URL``, else the
+``server.json`` that a running ``fraglab serve`` keeps in its data directory,
+else http://127.0.0.1:8000.  The token: argument, ``FRAGLAB_TOKEN``, the data
+directory's ``token`` file.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from .api import API_PREFIX
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+
+
+class ClientError(RuntimeError):
+    """A connection or HTTP error, with a one-line message."""
+
+    def __init__(self, message: str, status: int | None = None):
+        super().__init__(message)
+        self.status = status
+
+
+def resolve_url(url: str | None, data_dir: str | os.PathLike | None) -> str:
+    if url:
+        return url.rstrip("/")
+    if os.environ.get("FRAGLAB_URL"):
+        return os.environ["FRAGLAB_URL"].rstrip("/")
+    if data_dir is not None:
+        try:
+            return json.loads((Path(data_dir) / "server.json").read_text())["url"].rstrip("/")
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    return DEFAULT_URL
+
+
+def resolve_token(token: str | None, data_dir: str | os.PathLike | None) -> str | None:
+    if token:
+        return token
+    if os.environ.get("FRAGLAB_TOKEN"):
+        return os.environ["FRAGLAB_TOKEN"]
+    if data_dir is not None:
+        try:
+            return (Path(data_dir) / "token").read_text().strip() or None
+        except OSError:
+            pass
+    return None
+
+
+class ServiceClient:
+    def __init__(self, url: str | None = None, token: str | None = None,
+                 data_dir: str | os.PathLike | None = None, timeout: float = 30.0):
+        self.url = resolve_url(url, data_dir)
+        self.token = resolve_token(token, data_dir)
+        headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
+        self.http = httpx.Client(base_url=self.url + API_PREFIX, headers=headers, timeout=timeout)
+
+    def close(self) -> None:
+        self.http.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _request(self, method: str, path: str, **kw) -> httpx.Response:
+        try:
+            r = self.http.request(method, path, **kw)
+        except httpx.ConnectError:
+            raise ClientError(f"cannot connect to the fraglab service at {self.url} "
+                              "(is `fraglab serve` running? set --url or FRAGLAB_URL)") from None
+        except httpx.TimeoutException:
+            raise ClientError(f"the fraglab service at {self.url} did not answer in time") from None
+        except httpx.HTTPError as e:
+            raise ClientError(f"request to {self.url} failed: {e}") from None
+        if r.status_code >= 400:
+            raise ClientError(f"HTTP {r.status_code}: {_message(r)}", r.status_code)
+        return r
+
+    def health(self) -> dict:
+        return self._request("GET", "/health").json()
+
+    def submit(self, body: dict) -> dict:
+        return self._request("POST", "/sweeps", json=body).json()
+
+    def sweeps(self, limit: int = 100) -> list[dict]:
+        return self._request("GET", "/sweeps", params={"limit": limit}).json()["sweeps"]
+
+    def sweep(self, sweep_id: str) -> dict:
+        return self._request("GET", f"/sweeps/{sweep_id}").json()
+
+    def cancel(self, sweep_id: str) -> dict:
+        return self._request("POST", f"/sweeps/{sweep_id}/cancel").json()
+
+    def summary(self, sweep_id: str) -> dict:
+        return self._request("GET", f"/sweeps/{sweep_id}/summary").json()
+
+    def workers(self) -> list[dict]:
+        return self._request("GET", "/workers").json()["workers"]
+
+    def fetch(self, sweep_id: str, out: str | os.PathLike) -> int:
+        """Download the sweep's HDF5 to ``out`` (temporary file, then rename); returns bytes."""
+        out = Path(out)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
+        try:
+            with self.http.stream("GET", f"/sweeps/{sweep_id}/results.h5") as r:
+                if r.status_code >= 400:
+                    r.read()
+                    raise ClientError(f"HTTP {r.status_code}: {_message(r)}", r.status_code)
+                n = 0
+                with open(tmp, "wb") as f:
+                    for chunk in r.iter_bytes(1 << 16):
+                        f.write(chunk)
+                        n += len(chunk)
+            os.replace(tmp, out)
+            return n
+        except httpx.ConnectError:
+            raise ClientError(f"cannot connect to the fraglab service at {self.url}") from None
+        except httpx.HTTPError as e:
+            raise ClientError(f"download from {self.url} failed: {e}") from None
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+def _message(r: httpx.Response) -> str:
+    try:
+        body: Any = r.json()
+    except ValueError:
+        return r.text.strip()[:300] or r.reason_phrase
+    if isinstance(body, dict):
+        return str(body.get("message") or body.get("detail") or body)
+    return str(body)[:300]

@@ -1,0 +1,114 @@
+"""``fraglab serve``: the API (uvicorn) plus N supervised workers in one command."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import sys
+from pathlib import Path
+
+import uvicorn
+
+from .api import API_PREFIX, create_app
+from .auth import ensure_token
+from .config import Settings
+from .queue import Queue
+from .supervisor import Supervisor
+
+SERVER_FILE = "server.json"
+
+
+def server_file(data_dir) -> Path:
+    return Path(data_dir) / SERVER_FILE
+
+
+def client_url(host: str, port: int) -> str:
+    if host in ("0.0.0.0", "", "::"):
+        host = "127.0.0.1"
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}"
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(2048)
+    sock.set_inheritable(False)
+    return sock
+
+
+def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 2,
+          log_level: str = "warning", out=sys.stdout) -> int:
+    queue = Queue(settings.data_dir)                 # creates / migrates the database
+    token, created = ensure_token(settings.data_dir)
+    try:
+        sock = _bind(host, port)
+    except OSError as e:
+        print(f"fraglab: cannot listen on {host}:{port}: {e.strerror or e}", file=sys.stderr)
+        return 1
+    port = sock.getsockname()[1]
+    url = client_url(host, port)
+    app = create_app(settings, queue)
+    server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, access_log=False,
+                                           timeout_graceful_shutdown=5, lifespan="off"))
+    sup = Supervisor(settings, n_workers)
+    stopping = {"n": 0}
+
+    def on_signal(signum, frame):       # re-raised by uvicorn after its own shutdown
+        stopping["n"] += 1
+        if stopping["n"] > 1:
+            sup.hurry()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    sup.start()
+    sf = server_file(settings.data_dir)
+    tmp = sf.with_name(f".{SERVER_FILE}.{os.getpid()}")
+    tmp.write_text(json.dumps({"url": url, "pid": os.getpid(), "host": host, "port": port,
+                               "workers": n_workers}))
+    os.replace(tmp, sf)
+    print(f"fraglab service running at {url}{API_PREFIX}  ({n_workers} workers, data in "
+          f"{settings.data_dir})", file=out)
+    print(f"token{' (new)' if created else ''}: {token}", file=out)
+    print(f"    export FRAGLAB_URL={url} FRAGLAB_TOKEN={token}", file=out, flush=True)
+    try:
+        server.run(sockets=[sock])
+    finally:
+        print("fraglab: stopping workers (draining)", file=sys.stderr, flush=True)
+        sup.stop()
+        try:
+            if json.loads(sf.read_text()).get("pid") == os.getpid():
+                sf.unlink()
+        except (OSError, ValueError):
+            pass
+        queue.close()
+    return 0
+
+
+def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
+    """``fraglab worker``: N more supervised workers on this machine (no API)."""
+    Queue(settings.data_dir).close()
+    sup = Supervisor(settings, n_workers)
+    stopping = {"n": 0}
+    import threading
+    done = threading.Event()
+
+    def on_signal(signum, frame):
+        stopping["n"] += 1
+        if stopping["n"] > 1:
+            sup.hurry()
+        done.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    sup.start()
+    print(f"fraglab: {n_workers} worker(s) on {settings.data_dir} (pids {', '.join(map(str, sup.pids()))}); "
+          "SIGTERM or Ctrl-C drains", file=out, flush=True)
+    while not done.wait(1.0):
+        pass
+    sup.stop()
+    return 0

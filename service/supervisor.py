@@ -1,0 +1,123 @@
+"""Supervised worker processes and the reaper, for ``fraglab serve`` and ``fraglab worker``.
+
+Each worker is a separate process (``python -m fraglab.service.worker``) with
+numba single-threaded.  A worker that dies is restarted (with a back-off when it
+keeps dying at start-up); the task it held comes back through its lease, which
+the reaper -- a thread here, and every idle worker too -- returns to the queue.
+Stopping sends SIGTERM (workers drain: finish within the grace period or give
+their task back) and SIGKILLs whatever is still alive after grace + a margin.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+from .config import Settings
+from .queue import Queue
+
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
+
+
+@dataclass
+class _Slot:
+    index: int
+    proc: subprocess.Popen | None = None
+    started: float = 0.0
+    fails: int = 0            # consecutive quick deaths
+    next_start: float = 0.0
+
+
+class Supervisor:
+    def __init__(self, settings: Settings, n_workers: int, log=None):
+        self.settings = settings
+        self.n_workers = n_workers
+        self.slots = [_Slot(i) for i in range(n_workers)]
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.restarts = 0
+        self.log = log or (lambda msg: print(f"fraglab: {msg}", file=sys.stderr, flush=True))
+
+    def _spawn(self, slot: _Slot) -> None:
+        env = {**os.environ, **WORKER_ENV}
+        cmd = [sys.executable, "-m", "fraglab.service.worker", *self.settings.worker_args(),
+               "--parent-pid", str(os.getpid())]
+        slot.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
+        slot.started = time.monotonic()
+
+    def start(self) -> "Supervisor":
+        for slot in self.slots:
+            self._spawn(slot)
+        self._thread = threading.Thread(target=self._loop, name="fraglab-supervisor", daemon=True)
+        self._thread.start()
+        return self
+
+    def pids(self) -> list[int]:
+        return [s.proc.pid for s in self.slots if s.proc is not None and s.proc.poll() is None]
+
+    def _loop(self) -> None:
+        queue = Queue(self.settings.data_dir)
+        next_reap = 0.0
+        while not self._stop.wait(0.25):
+            now = time.monotonic()
+            for slot in self.slots:
+                if slot.proc is None:
+                    if now >= slot.next_start and not self._stop.is_set():
+                        self._spawn(slot)
+                    continue
+                rc = slot.proc.poll()
+                if rc is None:
+                    if now - slot.started > 30:
+                        slot.fails = 0
+                    continue
+                slot.fails = slot.fails + 1 if now - slot.started < 10 else 0
+                delay = min(30.0, 0.5 * 2 ** max(0, slot.fails - 1)) if slot.fails else 0.0
+                self.log(f"worker pid {slot.proc.pid} exited with status {rc}; restarting"
+                         + (f" in {delay:.1f} s" if delay else ""))
+                self.restarts += 1
+                slot.proc = None
+                slot.next_start = now + delay
+            if now >= next_reap:
+                try:
+                    counts = queue.reap(self.settings.retry_backoff_s)
+                    if counts:
+                        self.log("reaper: expired leases -> " + ", ".join(f"{n} {s}" for s, n in counts.items()))
+                except Exception as exc:  # noqa: BLE001 - keep supervising
+                    self.log(f"reaper: {exc}")
+                next_reap = now + self.settings.reap_interval_s
+        queue.close()
+
+    def stop(self, grace_s: float | None = None) -> None:
+        """SIGTERM every worker, wait for the drain, SIGKILL stragglers."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        grace = self.settings.grace_s if grace_s is None else grace_s
+        procs = [s.proc for s in self.slots if s.proc is not None and s.proc.poll() is None]
+        for p in procs:
+            try:
+                p.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + grace + 15.0
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.log(f"worker pid {p.pid} did not stop in time; killing it")
+                p.kill()
+                p.wait()
+
+    def hurry(self) -> None:
+        """A second SIGTERM: tell draining workers to give their tasks back now."""
+        for s in self.slots:
+            if s.proc is not None and s.proc.poll() is None:
+                try:
+                    s.proc.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
