@@ -21,3 +21,35 @@ def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> Rea
         fragment_bbox=np.zeros((n_fragments, 6)), energy_history=np.zeros((2, 5)),
         break_step=np.arange(5, dtype=np.int64), break_beam=np.arange(5, dtype=np.int64),
         break_mode=np.zeros(5, dtype=np.int8))
+
+
+def claim_loop(data_dir: str, worker_id: str, start_at: float, lease_s: float = 30.0,
+               complete: bool = True, max_claims: int | None = None) -> list[int]:
+    """Claim (and complete with a synthetic result) until the queue is empty; returns the
+    claimed task ids.  Runs in a separate process in the concurrency test and the benchmark;
+    ``start_at`` (a time.time() value) lines the processes up."""
+    import time
+
+    from .queue import Queue
+    q = Queue(data_dir)
+    q.register_worker(worker_id)
+    while time.time() < start_at:
+        time.sleep(0.001)
+    got: list[int] = []
+    while max_claims is None or len(got) < max_claims:
+        t = q.claim(worker_id, lease_s)
+        if t is None:
+            break
+        got.append(t.id)
+        if complete:
+            q.complete(t, synthetic_result(t.spec_hash, seed=t.id % 1000, n_fragments=2))
+    q.close()
+    return got
+
+
+def tiny_sweep(n_v0: int = 2, realisations: int = 2, seed: int = 1, thicknesses=(3.0,), **kw):
+    """A SweepSpec of tiny plates with a fixed sound speed (no sound-speed measurement)."""
+    from fraglab.engine.sweepgrid import SweepSpec
+    velocities = [round(0.1 + 0.05 * i, 6) for i in range(n_v0)]
+    return SweepSpec(thicknesses=list(thicknesses), velocities=velocities, realisations=realisations, seed=seed,
+                     sample={"L": 6.0}, impact={"sound_speed": 1.5}, **kw).validate()

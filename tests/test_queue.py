@@ -1,0 +1,291 @@
+"""Queue semantics on a real SQLite file: claims, leases, retries, cancel, priorities, store.
+
+Pure queue tests: results are synthetic (fraglab.service.testing), the engine is not run.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import sqlite3
+import threading
+import time
+
+import pytest
+
+from fraglab.engine.spec import RunCancelled
+from fraglab.service import db
+from fraglab.service.config import Settings
+from fraglab.service.executor import ThreadExecutor
+from fraglab.service.queue import Queue
+from fraglab.service.testing import claim_loop, synthetic_result, tiny_sweep
+from fraglab.service.worker import Worker
+
+
+@pytest.fixture
+def q(tmp_path):
+    queue = Queue(tmp_path)
+    yield queue
+    queue.close()
+
+
+def assert_counters_consistent(q: Queue) -> None:
+    """The trigger-maintained counters of every sweep equal a fresh count of its tasks."""
+    for s in q.conn.execute("SELECT * FROM sweeps"):
+        actual = {st: 0 for st in db.TASK_STATES}
+        for r in q.conn.execute("SELECT status, count(*) FROM tasks WHERE sweep_id = ? GROUP BY status", (s["id"],)):
+            actual[r[0]] = r[1]
+        assert {st: s[f"n_{st}"] for st in db.TASK_STATES} == actual
+        assert sum(actual.values()) == s["n_tasks"]
+
+
+def test_schema_version_and_wal(tmp_path):
+    q = Queue(tmp_path)
+    assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION
+    assert q.conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert q.conn.execute("PRAGMA busy_timeout").fetchone()[0] > 0
+    Queue(tmp_path).close()            # re-opening an up-to-date database is a no-op
+    q.conn.execute(f"PRAGMA user_version = {db.SCHEMA_VERSION + 1}")
+    with pytest.raises(db.DatabaseError, match="newer"):
+        Queue(tmp_path)
+
+
+def test_concurrent_claimers_in_processes_never_share_a_task(tmp_path):
+    q = Queue(tmp_path)
+    sweep = tiny_sweep(n_v0=10, realisations=24)
+    view, created = q.submit_sweep(sweep)
+    assert created and view["n_tasks"] == 240
+    start = time.time() + 1.5
+    with cf.ProcessPoolExecutor(6, mp_context=mp.get_context("spawn")) as pool:
+        futs = [pool.submit(claim_loop, str(tmp_path), f"w{i}", start) for i in range(6)]
+        claimed = [f.result(timeout=120) for f in futs]
+    flat = [t for c in claimed for t in c]
+    assert len(flat) == len(set(flat)) == 240                    # every task once, none twice
+    assert sum(1 for c in claimed if c) >= 2                      # really concurrent
+    rows = q.task_rows(view["id"])
+    assert all(r["status"] == "succeeded" and r["attempts"] == 1 for r in rows)
+    assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 240
+    assert q.get_sweep(view["id"])["state"] == "succeeded"
+    assert_counters_consistent(q)
+
+
+def test_lease_expiry_requeues_and_fences_the_old_owner(q):
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    t1 = q.claim("w1", lease_s=0.2)
+    assert t1 is not None and t1.attempts == 1
+    assert q.claim("w2", lease_s=0.2) is None                     # nothing else to claim
+    time.sleep(0.3)
+    assert q.reap(backoff_s=0.0) == {"queued": 1}
+    row = q.task_rows(view["id"])[0]
+    assert row["status"] == "queued" and "lease expired" in row["error"]
+    t2 = q.claim("w2", lease_s=30)
+    assert t2.id == t1.id and t2.attempts == 2
+    # The presumed-dead first owner wakes up: its heartbeat and completion are refused.
+    assert not q.heartbeat(t1, 30).ok
+    assert q.complete(t1, synthetic_result(t1.spec_hash)) is False
+    row = q.task_rows(view["id"])[0]
+    assert row["status"] == "running" and row["lease_owner"] == "w2"
+    assert q.complete(t2, synthetic_result(t2.spec_hash)) is True
+    assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 1      # stored once
+    assert_counters_consistent(q)
+
+
+def test_retries_then_failed_with_error_text(q):
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1), max_attempts=3)
+    states = []
+    for _ in range(3):
+        t = q.claim("w", 30)
+        assert t is not None
+        states.append(q.fail(t, "RuntimeError: energy blew up", backoff_s=0.0))
+    assert states == ["queued", "queued", "failed"]
+    assert q.claim("w", 30) is None
+    v = q.get_sweep(view["id"])
+    assert v["state"] == "failed" and v["counts"]["failed"] == 1 and v["finished_at"] is not None
+    assert "attempt 3/3" in v["errors"][0]["error"] and "energy blew up" in v["errors"][0]["error"]
+    # Resubmitting the identical sweep resumes it: the failed task is queued again.
+    v2, created = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    assert not created and v2["id"] == view["id"] and v2["counts"]["queued"] == 1
+    assert q.claim("w", 30).attempts == 1
+    assert_counters_consistent(q)
+
+
+def test_backoff_delays_the_retry(q):
+    q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    t = q.claim("w", 30)
+    assert q.fail(t, "boom", backoff_s=0.5) == "queued"
+    assert q.claim("w", 30) is None                  # still backing off
+    time.sleep(0.6)
+    assert q.claim("w", 30) is not None
+
+
+def test_lease_expiry_counts_attempts_then_fails(q):
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1), max_attempts=2)
+    for expected in ({"queued": 1}, {"failed": 1}):
+        assert q.claim("w", lease_s=0.05) is not None
+        time.sleep(0.1)
+        assert q.reap(backoff_s=0.0) == expected
+    row = q.task_rows(view["id"])[0]
+    assert row["status"] == "failed" and "attempt 2/2: lease expired" in row["error"]
+
+
+def test_cancel_queued_at_once_and_running_at_heartbeat(q):
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2))
+    t = q.claim("w", 30)
+    assert q.heartbeat(t, 30).cancel_requested is False
+    v = q.cancel_sweep(view["id"])
+    assert v["counts"] == {"queued": 0, "running": 1, "succeeded": 0, "failed": 0, "cancelled": 3}
+    assert v["state"] == "cancelling"
+    assert q.claim("w2", 30) is None
+    hb = q.heartbeat(t, 30)
+    assert hb.ok and hb.cancel_requested
+    assert q.mark_cancelled(t)
+    v = q.get_sweep(view["id"])
+    assert v["state"] == "cancelled" and v["finished_at"] is not None
+    assert q.cancel_sweep("nope") is None
+    assert_counters_consistent(q)
+
+
+def test_reaper_cancels_an_expired_task_of_a_cancelled_sweep(q):
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    q.claim("w", lease_s=0.05)
+    q.cancel_sweep(view["id"])
+    time.sleep(0.1)
+    assert q.reap(0.0) == {"cancelled": 1}
+    assert q.get_sweep(view["id"])["state"] == "cancelled"
+
+
+def test_priorities_order_the_queue(q):
+    low, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=3, seed=1), priority=-5)
+    high, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=3, seed=2), priority=10)
+    mid, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=3, seed=3), priority=0)
+    order = [q.claim("w", 30).sweep_id for _ in range(9)]
+    assert order == [high["id"]] * 3 + [mid["id"]] * 3 + [low["id"]] * 3
+
+
+def test_identical_resubmission_returns_the_existing_sweep(q):
+    a, created_a = q.submit_sweep(tiny_sweep(), name="first", priority=1)
+    b, created_b = q.submit_sweep(tiny_sweep(), name="second", priority=9)
+    assert created_a and not created_b and a["id"] == b["id"]
+    assert q.conn.execute("SELECT count(*) FROM tasks").fetchone()[0] == a["n_tasks"]
+    c, created_c = q.submit_sweep(tiny_sweep(seed=2))
+    assert created_c and c["id"] != a["id"]
+
+
+def test_result_write_is_idempotent_and_shared_between_sweeps(q):
+    big, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2))
+    # A second sweep asks for a subset of the same realisations while the first runs.
+    sub_spec = tiny_sweep(n_v0=1, realisations=2)
+    sub, created = q.submit_sweep(sub_spec)
+    assert created and sub["counts"]["queued"] == 2
+    t = q.claim("w1", 30)
+    assert t.sweep_id == big["id"]
+    # The other sweep's copy of the running realisation is not handed out meanwhile.
+    claimed = [q.claim("w2", 30) for _ in range(3)]
+    hashes = {c.spec_hash for c in claimed if c}
+    assert t.spec_hash not in hashes
+    assert q.complete(t, synthetic_result(t.spec_hash)) is True
+    assert q.complete(t, synthetic_result(t.spec_hash)) is False          # a repeat changes nothing
+    for c in claimed:
+        if c:
+            q.complete(c, synthetic_result(c.spec_hash))
+    while (c := q.claim("w3", 30)) is not None:
+        q.complete(c, synthetic_result(c.spec_hash))
+    n_results = q.conn.execute("SELECT count(*) FROM results").fetchone()[0]
+    assert n_results == 4                                  # one per distinct realisation
+    vb, vs = q.get_sweep(big["id"]), q.get_sweep(sub["id"])
+    assert vb["state"] == vs["state"] == "succeeded"
+    assert vs["from_store"] >= 1
+    # A sweep whose realisations are all stored completes at submission.
+    again, created = q.submit_sweep(tiny_sweep(n_v0=2, realisations=1))
+    assert created and again["state"] == "succeeded" and again["from_store"] == again["n_tasks"] == 2
+    pts = q.sweep_points(big["id"])
+    assert [(H, v, len(r)) for H, v, r in pts] == [(3.0, 0.1, 2), (3.0, 0.15, 2)]
+    assert_counters_consistent(q)
+
+
+def test_release_on_drain_does_not_count_an_attempt(q):
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    t = q.claim("w", 30)
+    assert q.release(t)
+    row = q.task_rows(view["id"])[0]
+    assert row["status"] == "queued" and row["attempts"] == 0 and row["lease_owner"] is None
+
+
+def test_claim_of_a_stored_realisation_completes_without_running(tmp_path):
+    q = Queue(tmp_path)
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    spec_hash = q.task_rows(view["id"])[0]["spec_hash"]
+    # The result appears in the store after submission (another sweep computed it).
+    q.conn.execute("INSERT INTO results (spec_hash, model_version, data, created_at) VALUES (?, ?, ?, ?)",
+                   (spec_hash, view["model_version"],
+                    __import__("fraglab.service.queue", fromlist=["x"]).encode_result(synthetic_result(spec_hash)),
+                    time.time()))
+
+    def never(spec, progress=None):
+        raise AssertionError("the engine must not run for a stored realisation")
+    w = Worker(Settings(data_dir=tmp_path, lease_s=2, poll_s=0.05), executor=ThreadExecutor(never), queue=q)
+    w.run(max_tasks=1, idle_exit_s=2)
+    assert w.n_run == 0 and w.n_done == 1
+    v = q.get_sweep(view["id"])
+    assert v["state"] == "succeeded" and v["from_store"] == 1
+
+
+def _cooperative_fn(started: threading.Event):
+    """A stand-in for the engine that reports progress until it is cancelled."""
+    def fn(spec, progress=None):
+        started.set()
+        for step in range(100000):
+            progress({"step": step, "t": step * 0.02, "n_broken": 0, "e_kin": 1.0, "e_el": 0.0, "phase": 0})
+            time.sleep(0.01)
+        raise AssertionError("was never cancelled")
+    return fn
+
+
+def test_cancel_stops_a_running_task_at_the_next_heartbeat(tmp_path):
+    q = Queue(tmp_path)
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    started = threading.Event()
+    settings = Settings(data_dir=tmp_path, lease_s=1.5, heartbeat_s=0.2, poll_s=0.05)
+    w = Worker(settings, executor=ThreadExecutor(_cooperative_fn(started)), queue=Queue(tmp_path))
+    th = threading.Thread(target=w.run, kwargs={"max_tasks": 1, "idle_exit_s": 3}, daemon=True)
+    th.start()
+    assert started.wait(10)
+    time.sleep(0.5)
+    v = q.get_sweep(view["id"])
+    assert v["running"] and v["running"][0]["progress"]["step"] > 0        # progress rides on heartbeats
+    t0 = time.monotonic()
+    q.cancel_sweep(view["id"])
+    deadline = time.monotonic() + 5
+    while q.get_sweep(view["id"])["state"] != "cancelled" and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert q.get_sweep(view["id"])["state"] == "cancelled"
+    assert time.monotonic() - t0 < 2.0
+    w.stop()
+    th.join(5)
+
+
+def test_draining_worker_gives_an_unfinished_task_back(tmp_path):
+    q = Queue(tmp_path)
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    started = threading.Event()
+    settings = Settings(data_dir=tmp_path, lease_s=3, heartbeat_s=0.2, poll_s=0.05, grace_s=0.3)
+    w = Worker(settings, executor=ThreadExecutor(_cooperative_fn(started)), queue=Queue(tmp_path))
+    th = threading.Thread(target=w.run, daemon=True)
+    th.start()
+    assert started.wait(10)
+    w.stop()                                 # as SIGTERM does
+    th.join(10)
+    assert not th.is_alive()
+    row = q.task_rows(view["id"])[0]
+    assert row["status"] == "queued" and row["attempts"] == 0
+    assert [x["state"] for x in q.list_workers()] == ["stopped"]
+
+
+def test_busy_database_is_waited_for_not_failed(tmp_path):
+    q = Queue(tmp_path, busy_timeout=5)
+    q.submit_sweep(tiny_sweep(n_v0=1, realisations=2))
+    blocker = sqlite3.connect(str(db.db_path(tmp_path)), isolation_level=None, check_same_thread=False)
+    blocker.execute("BEGIN IMMEDIATE")
+    threading.Timer(0.5, lambda: blocker.execute("COMMIT")).start()
+    t0 = time.monotonic()
+    assert q.claim("w", 30) is not None
+    assert time.monotonic() - t0 >= 0.4
