@@ -24,6 +24,7 @@ range).  Nothing is written before a request is fully validated.
 from __future__ import annotations
 
 import dataclasses
+import re
 import sqlite3
 from typing import Annotated, Any, Union
 
@@ -102,10 +103,13 @@ def _normalise(part: str, values: dict) -> dict:
 
 
 def _spec_error_field(msg: str) -> str:
-    head = msg.split(" = ", 1)[0].strip()
-    if head.startswith("unknown"):
+    """The field a SpecError message is about ("sample.L = ..." -> "sample.L")."""
+    if msg.startswith("total tasks = "):
+        return "realisations"
+    m = re.match(r"([A-Za-z_][\w.]*) = ", msg)
+    if not m:
         return "body"
-    return {"sample.H": "thicknesses", "impact.v0": "velocities", "total tasks": "realisations"}.get(head, head)
+    return {"sample.H": "thicknesses", "impact.v0": "velocities"}.get(m.group(1), m.group(1))
 
 
 def _error(status: int, field: str | None, msg: str, typ: str = "value_error") -> JSONResponse:
