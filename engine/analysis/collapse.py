@@ -17,7 +17,48 @@ caller provides resampled curves, and the half-width where the cost rises by
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize, minimize_scalar
+from scipy.optimize import minimize_scalar
+
+
+def _prepare(curves, log_x):
+    prepared = []
+    for x, y in curves:
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        ok = np.isfinite(x) & np.isfinite(y) & (y > 0)
+        if log_x:
+            ok &= x > 0
+        if ok.sum() < 2:
+            prepared.append(None)
+            continue
+        x, y = x[ok], y[ok]
+        if log_x:
+            x = np.log(x)
+        o = np.argsort(x)
+        prepared.append((x[o], np.log(y[o])))
+    return prepared
+
+
+def _grid_values(prepared, n_grid):
+    """(vals, mask) of shape (n_curves, n_grid): interpolated ln y and coverage."""
+    live = [p for p in prepared if p is not None]
+    if len(live) < 2:
+        return None, None
+    lo = min(p[0][0] for p in live)
+    hi = max(p[0][-1] for p in live)
+    if not hi > lo:
+        return None, None
+    g = np.linspace(lo, hi, n_grid)
+    vals = np.zeros((len(prepared), n_grid))
+    mask = np.zeros((len(prepared), n_grid), dtype=bool)
+    for j, p in enumerate(prepared):
+        if p is None:
+            continue
+        x, ly = p
+        inside = (g >= x[0]) & (g <= x[-1])
+        mask[j] = inside
+        vals[j] = np.interp(g, x, ly)
+    return vals, mask
 
 
 def collapse_cost(curves, *, log_x: bool = False, n_grid: int = 100, min_overlap: int = 10) -> float:
@@ -25,35 +66,17 @@ def collapse_cost(curves, *, log_x: bool = False, n_grid: int = 100, min_overlap
 
     ``curves`` is a list of (x, y) array pairs (each sorted or not).
     """
-    prepared = []
-    for x, y in curves:
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        ok = np.isfinite(x) & np.isfinite(y) & (y > 0) & ((x > 0) if log_x else True)
-        if ok.sum() < 2:
-            continue
-        x, y = x[ok], y[ok]
-        if log_x:
-            x = np.log(x)
-        o = np.argsort(x)
-        prepared.append((x[o], np.log(y[o])))
-    if len(prepared) < 2:
+    vals, mask = _grid_values(_prepare(curves, log_x), n_grid)
+    if vals is None:
         return np.inf
-    lo = min(p[0][0] for p in prepared)
-    hi = max(p[0][-1] for p in prepared)
-    if not hi > lo:
-        return np.inf
-    g = np.linspace(lo, hi, n_grid)
-    vals = np.full((len(prepared), n_grid), np.nan)
-    for j, (x, ly) in enumerate(prepared):
-        inside = (g >= x[0]) & (g <= x[-1])
-        vals[j, inside] = np.interp(g[inside], x, ly)
-    cover = np.isfinite(vals).sum(axis=0)
+    cover = mask.sum(axis=0)
     use = cover >= 2
     if use.sum() < min_overlap:
         return np.inf
-    v = vals[:, use]
-    return float(np.nanmean(np.nanvar(v, axis=0)))
+    v, m, c = vals[:, use], mask[:, use], cover[use]
+    mean = (v * m).sum(axis=0) / c
+    var = (((v - mean) ** 2) * m).sum(axis=0) / c
+    return float(var.mean())
 
 
 def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_steps: int = 200) -> float:
@@ -90,52 +113,75 @@ def thickness_curves(Hs, v_list, y_list, alpha, beta):
     return [(np.asarray(v) / H ** alpha, np.asarray(y) / H ** beta) for H, v, y in zip(Hs, v_list, y_list)]
 
 
+def _beta_profile(Hs, v_list, y_list, alpha, n_grid=100, min_overlap=10):
+    """For fixed alpha the cost is a quadratic in beta (ln y_j = ln Y_j - beta ln H_j shifts
+    each interpolated curve by a constant): returns (beta*, cost(beta*), coefficients)."""
+    prepared = _prepare([(np.asarray(v) / H ** alpha, y) for H, v, y in zip(Hs, v_list, y_list)], False)
+    vals, mask = _grid_values(prepared, n_grid)
+    if vals is None:
+        return np.nan, np.inf, None
+    cover = mask.sum(axis=0)
+    use = cover >= 2
+    if use.sum() < min_overlap:
+        return np.nan, np.inf, None
+    a, m, c = vals[:, use], mask[:, use], cover[use]
+    h = np.log(np.asarray(Hs, dtype=np.float64))[:, None] * np.ones_like(a)
+    ma = (a * m).sum(0) / c
+    mh = (h * m).sum(0) / c
+    Vaa = (((a - ma) ** 2) * m).sum(0) / c
+    Vah = (((a - ma) * (h - mh)) * m).sum(0) / c
+    Vhh = (((h - mh) ** 2) * m).sum(0) / c
+    A, B, C = Vaa.mean(), Vah.mean(), Vhh.mean()
+    beta = B / C if C > 0 else 0.0
+    return float(beta), float(A - 2 * beta * B + beta * beta * C), (A, B, C)
+
+
 def fit_thickness_collapse(Hs, v_list, y_list, *, alpha_range=(-1.5, 1.5), beta_range=(-3.0, 4.0),
-                           n_alpha: int = 61, n_beta: int = 71, n_grid: int = 100, rise: float = 0.1,
-                           boot_curves=None) -> dict:
+                           n_alpha: int = 301, n_grid: int = 100, rise: float = 0.1, boot_curves=None) -> dict:
     """Fit alpha, beta of ``y = H^beta phi(v / H^alpha)`` over several thicknesses.
 
-    ``Hs``: thicknesses; ``v_list[j], y_list[j]``: the curve of Hs[j].
+    ``Hs``: thicknesses; ``v_list[j], y_list[j]``: the curve of Hs[j].  For every trial
+    alpha the cost is minimised over beta exactly (it is quadratic in beta); alpha is
+    found by a grid search over ``alpha_range`` then bounded scalar refinement.
     ``boot_curves``: optional iterable of resampled ``y_list``s (bootstrap over
     realisations); the std of their minima gives ``alpha_err``/``beta_err``; otherwise the
-    10 % cost-rise half-widths are used.  Both are returned when available.
+    half-widths where the cost rises by ``rise`` (alpha: profile with beta re-optimised;
+    beta: at the best alpha) are used.  Both are returned when available.
     """
+    from scipy.optimize import minimize_scalar as _ms
+
     Hs = [float(h) for h in Hs]
     if len(Hs) < 2:
         raise ValueError("a thickness collapse needs at least two H")
 
-    def cost_for(y_lists):
-        return lambda p: collapse_cost(thickness_curves(Hs, v_list, y_lists, p[0], p[1]), n_grid=n_grid)
-
-    def fit(y_lists, start=None):
-        f = cost_for(y_lists)
-        if start is None:
+    def fit(y_lists, centre=None):
+        prof = lambda a_: _beta_profile(Hs, v_list, y_lists, a_, n_grid)[1]
+        if centre is None:
             A = np.linspace(*alpha_range, n_alpha)
-            B = np.linspace(*beta_range, n_beta)
-            best = (np.inf, 0.0, 0.0)
-            for a in A:
-                for b in B:
-                    c = f((a, b))
-                    if c < best[0]:
-                        best = (c, a, b)
-            start = best[1:]
-            da, db = A[1] - A[0], B[1] - B[0]
+            cs = np.array([prof(a_) for a_ in A])
+            k = int(np.argmin(cs))
+            lo, hi = A[max(k - 1, 0)], A[min(k + 1, A.size - 1)]
         else:
-            da, db = 0.05, 0.05
-        res = minimize(f, np.asarray(start, float), method="Nelder-Mead",
-                       options={"xatol": 1e-5, "fatol": 1e-12, "initial_simplex":
-                                np.array([start, (start[0] + da, start[1]), (start[0], start[1] + db)])})
-        return res.x, float(res.fun), f
+            lo, hi = centre - 0.3, centre + 0.3
+        res = _ms(prof, bounds=(lo, hi), method="bounded", options={"xatol": 1e-7})
+        a_ = float(res.x)
+        b_, c_, coef = _beta_profile(Hs, v_list, y_lists, a_, n_grid)
+        return a_, b_, c_, coef, prof
 
-    (a, b), cmin, f = fit(y_list)
-    out = {"alpha": float(a), "beta": float(b), "cost": cmin,
-           "alpha_halfwidth": _profile_halfwidth(lambda x: f((x, b)), a, cmin, rise, 0.005),
-           "beta_halfwidth": _profile_halfwidth(lambda x: f((a, x)), b, cmin, rise, 0.005),
-           "rise": rise}
+    a, b, cmin, coef, prof = fit(y_list)
+    if not np.isfinite(cmin):
+        return {"alpha": float("nan"), "beta": float("nan"), "cost": float("inf"), "alpha_err": float("nan"),
+                "beta_err": float("nan"), "n_boot": 0, "err_method": "no overlap", "rise": rise}
+    A_, B_, C_ = coef
+    # beta half-width at fixed alpha from the quadratic: C (db)^2 = rise * cmin
+    beta_hw = float(np.sqrt(rise * cmin / C_)) if C_ > 0 else float("nan")
+    out = {"alpha": a, "beta": b, "cost": cmin,
+           "alpha_halfwidth": _profile_halfwidth(prof, a, cmin, rise, 0.005), "beta_halfwidth": beta_hw,
+           "rise": rise, "beta_range_checked": bool(beta_range[0] <= b <= beta_range[1])}
     boots = []
     if boot_curves is not None:
         for yl in boot_curves:
-            (ab, bb), cb, _ = fit(yl, start=(a, b))
+            ab, bb, cb, _, _ = fit(yl, centre=a)
             if np.isfinite(cb):
                 boots.append((ab, bb))
     if len(boots) > 1:
@@ -184,7 +230,7 @@ def velocity_curves(v0s, x_list, p_list, gamma):
     return [(np.asarray(x) * v ** gamma, np.asarray(p) * v ** (-gamma)) for v, x, p in zip(v0s, x_list, p_list)]
 
 
-def fit_velocity_collapse(v0s, x_list, p_list, *, gamma_range=(-6.0, 6.0), n_gamma: int = 241, n_grid: int = 100,
+def fit_velocity_collapse(v0s, x_list, p_list, *, gamma_range=(-6.0, 6.0), n_gamma: int = 121, n_grid: int = 100,
                           rise: float = 0.1, boot_lists=None) -> dict:
     """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (MODEL.md 9.7) by the collapse cost
     on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j]."""
@@ -230,9 +276,10 @@ def psi_model(ln_x, lnA, tau, ln_xstar, kappa):
     return lnA - tau * ln_x - np.exp(kappa * (ln_x - ln_xstar))
 
 
-def fit_master_curve(x, psi, counts, *, p0=None) -> dict:
+def fit_master_curve(x, psi, counts, *, p0=None) -> dict | None:
     """Fit Psi(x) = A x^-tau exp(-(x/x*)^kappa) to collapsed points (x, psi) by weighted
-    nonlinear least squares on ln Psi (sigma_ln Psi = 1/sqrt(count)), scipy curve_fit."""
+    nonlinear least squares on ln Psi (sigma_ln Psi = 1/sqrt(count)), scipy curve_fit
+    (Levenberg-Marquardt in ln A, tau, ln x*, ln kappa; errors by the delta method)."""
     from scipy.optimize import curve_fit
 
     x, psi, counts = (np.asarray(a, float) for a in (x, psi, counts))
@@ -240,19 +287,24 @@ def fit_master_curve(x, psi, counts, *, p0=None) -> dict:
     if ok.sum() < 5:
         return None
     lx, ly, n = np.log(x[ok]), np.log(psi[ok]), counts[ok]
+    model = lambda l, lnA, tau, lxs, lk: psi_model(l, lnA, tau, lxs, np.exp(lk))
     if p0 is None:
-        # initial guess: slope of the lower half, cutoff at the upper end
         lo_half = lx < np.median(lx)
         sl = np.polyfit(lx[lo_half], ly[lo_half], 1) if lo_half.sum() >= 2 else (-1.0, ly.mean())
-        p0 = (float(sl[1]), float(-sl[0]), float(np.quantile(lx, 0.9)), 1.0)
+        p0 = (float(sl[1]), float(-sl[0]), float(np.quantile(lx, 0.9)), 0.0)
+    else:
+        p0 = (p0[0], p0[1], p0[2], float(np.log(p0[3])))
     try:
-        popt, pcov = curve_fit(psi_model, lx, ly, p0=p0, sigma=1.0 / np.sqrt(n), absolute_sigma=False,
-                               bounds=([-np.inf, -10.0, -np.inf, 0.05], [np.inf, 10.0, np.inf, 20.0]),
-                               maxfev=20000)
+        with np.errstate(over="ignore", invalid="ignore"):
+            popt, pcov = curve_fit(model, lx, ly, p0=p0, sigma=1.0 / np.sqrt(n), absolute_sigma=False,
+                                   maxfev=3000)
     except (RuntimeError, ValueError):
         return None
+    if not np.all(np.isfinite(pcov)):
+        return None
     perr = np.sqrt(np.diag(pcov))
-    lnA, tau, lxs, kappa = popt
+    lnA, tau, lxs, lk = popt
     return {"tau": float(tau), "tau_err": float(perr[1]), "x_star": float(np.exp(lxs)),
-            "x_star_err": float(np.exp(lxs) * perr[2]), "kappa": float(kappa), "kappa_err": float(perr[3]),
-            "A": float(np.exp(lnA)), "A_err": float(np.exp(lnA) * perr[0]), "n_points": int(ok.sum())}
+            "x_star_err": float(np.exp(lxs) * perr[2]), "kappa": float(np.exp(lk)),
+            "kappa_err": float(np.exp(lk) * perr[3]), "A": float(np.exp(lnA)), "A_err": float(np.exp(lnA) * perr[0]),
+            "n_points": int(ok.sum())}

@@ -158,6 +158,22 @@ class _DiscreteSupport:
         m = Z1 / Z
         return m, max(Z2 / Z - m * m, 0.0)
 
+    def mean_ln_many(self, taus: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """E_tau[ln s] for many tau at once (vectorised; used by the bootstrap)."""
+        taus = np.asarray(taus, dtype=np.float64)
+        out = np.empty(taus.size)
+        if self.b is None:
+            for i, t in enumerate(taus):
+                out[i] = self.moments(t)[0] if t > 1 else np.nan
+            return out
+        for a in range(0, taus.size, chunk):
+            t = taus[a:a + chunk, None]
+            lw = -t * self.ln[None, :]
+            lw -= lw.max(axis=1, keepdims=True)
+            w = np.exp(lw)
+            out[a:a + chunk] = (w * self.ln).sum(axis=1) / w.sum(axis=1)
+        return out
+
     def cdf(self, tau: float) -> np.ndarray:
         lw = -tau * self.ln
         lw -= lw.max()
@@ -254,7 +270,9 @@ def select_lower_bound_continuous(x, hi: float | None, *, n_candidates: int = 10
 def _invert_grid(means: np.ndarray, func, t_lo=-8.0, t_hi=12.0, n=4001) -> np.ndarray:
     """Solve func(t) = mean for many means at once on a fine monotone grid (decreasing func)."""
     grid = np.linspace(t_lo, t_hi, n)
-    vals = np.array([func(t) for t in grid])
+    vals = np.asarray(func(grid), dtype=np.float64)
+    ok = np.isfinite(vals)
+    grid, vals = grid[ok], vals[ok]
     order = np.argsort(vals)
     out = np.interp(means, vals[order], grid[order], left=np.nan, right=np.nan)
     return out
@@ -262,7 +280,9 @@ def _invert_grid(means: np.ndarray, func, t_lo=-8.0, t_hi=12.0, n=4001) -> np.nd
 
 def bootstrap_tau(n_r: np.ndarray, S_r: np.ndarray, mean_func, n_boot: int = 1000, seed: int = 0,
                   t_lo: float = -8.0, t_hi: float = 12.0) -> np.ndarray:
-    """Bootstrap over realisations: resample (n_r, S_r) pairs, solve mean_func(tau) = S/n."""
+    """Bootstrap over realisations: resample (n_r, S_r) pairs, solve mean_func(tau) = S/n.
+
+    ``mean_func`` maps an array of tau to the model's E_tau[ln x] (vectorised)."""
     R = n_r.size
     if R < 2:
         return np.full(0, np.nan)
@@ -306,7 +326,7 @@ def tau_mle_discrete(sizes, offsets, *, s_lo: int | str = "auto", s_hi: int | No
         fit = {**fit, "s_lo": int(s_lo), "s_hi": s_hi, "ks": ks_discrete(sizes, int(s_lo), s_hi, fit["tau"])}
     sup = _DiscreteSupport(fit["s_lo"], s_hi)
     n_r, S_r = _per_realisation_sums(sizes, offsets, fit["s_lo"], np.inf if s_hi is None else s_hi, 1.0)
-    boot = bootstrap_tau(n_r, S_r, lambda t: sup.moments(t)[0], n_boot=n_boot, seed=seed)
+    boot = bootstrap_tau(n_r, S_r, sup.mean_ln_many, n_boot=n_boot, seed=seed)
     fit["err"] = float(boot.std(ddof=1)) if boot.size > 1 else float("nan")
     fit["n_boot"] = int(boot.size)
     fit["method"] = "discrete MLE (Clauset-Shalizi-Newman), truncated, in fragment size s [particles]"
@@ -332,7 +352,7 @@ def tau_mle_continuous(x, offsets, *, lo: float | str = "auto", hi: float | None
     Lw = np.log(hi_v / lo_v) if np.isfinite(hi_v) else np.inf
     n_r, S_r = _per_realisation_sums(x, offsets, lo_v, hi_v, lo_v)
     t_lo = -8.0 if np.isfinite(Lw) else 1.0 + 1e-3
-    boot = bootstrap_tau(n_r, S_r, lambda t: float(_trunc_mean_u(t - 1.0, Lw)), n_boot=n_boot, seed=seed,
+    boot = bootstrap_tau(n_r, S_r, lambda t: _trunc_mean_u(t - 1.0, Lw), n_boot=n_boot, seed=seed,
                          t_lo=t_lo)
     fit["err"] = float(boot.std(ddof=1)) if boot.size > 1 else float("nan")
     fit["n_boot"] = int(boot.size)

@@ -1,0 +1,144 @@
+"""``fraglab analyze`` (table or JSON of a sweep file) and ``fraglab plot`` (figures)."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+PLOT_KINDS = ("massdist", "moments", "subsets", "collapse")
+
+
+def _load(path):
+    from fraglab.engine.results_io import read_sweep_h5
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        return read_sweep_h5(path)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read as HDF5 ({exc})") from None
+
+
+def _fmt(x, err=None, digits=3):
+    if x is None:
+        return "-"
+    s = f"{x:.{digits}g}"
+    if err is not None:
+        s += f" ± {err:.2g}"
+    return s
+
+
+def format_table(summary: dict, attrs: dict) -> str:
+    lines = []
+    n_real = sum(p["realisations"] for p in summary["points"])
+    lines.append(f"{summary['n_points']} points, {n_real} realisations "
+                 f"(fraglab {attrs.get('fraglab_version', '?')}, {attrs.get('model_version', '?')})")
+    head = (f"{'H':>5} {'v0/c':>7} {'real':>5} {'<n_frag>':>9} {'<M2/M1> [m_p]':>17} {'<M2/M1> [M_tot]':>19} "
+            f"{'m_max/M_tot':>12}  {'tau MLE [s window]':<26} {'tau LS [m/M_tot window]':<28}")
+    lines.append(head)
+    lines.append("-" * len(head))
+    for p in summary["points"]:
+        mle, ls = p.get("tau_mle"), p.get("tau_ls")
+        t1 = (f"{_fmt(mle['tau'], mle.get('err'))} [{mle['s_lo']}, {mle['s_hi']}]" if mle and "s_lo" in mle
+              else (f"{_fmt(mle['tau'], mle.get('err'))} [{mle['lo']:.2g}, {mle['hi']:.2g}]" if mle else "-"))
+        t2 = f"{_fmt(ls['tau'], ls.get('err'))} [{ls['lo']:.2g}, {ls['hi']:.2g}]" if ls else "-"
+        lines.append(f"{p['H']:>5g} {p['v0']:>7.4g} {p['realisations']:>5d} {_fmt(p['n_fragments']):>9} "
+                     f"{_fmt(p['M2_over_M1_mp'], p['M2_over_M1_mp_err']):>17} "
+                     f"{_fmt(p['M2_over_M1_Mtot'], p['M2_over_M1_Mtot_err']):>19} "
+                     f"{_fmt(p['largest_fraction']):>12}  {t1:<26} {t2:<28}")
+    lines.append("")
+    lines.append("critical velocity (maximum of <M2/M1>, bootstrap error over realisations):")
+    for t in summary["thickness"]:
+        note = "" if t.get("interior") else "  (maximum at the edge of the v0 grid: not a peak)"
+        lines.append(f"  H = {t['H']:g}: v_c = {_fmt(t.get('v_c'), t.get('v_c_err'))} c, "
+                     f"peak <M2/M1> = {_fmt(t.get('peak_mp'), t.get('peak_mp_err'))} m_p{note}")
+    col = summary.get("collapse")
+    if col:
+        lines.append("")
+        lines.append("thickness collapse <M2/M1> = H^beta phi(v0 / H^alpha):")
+        a = col["direct"]["alpha"]
+        lines.append(f"  direct: alpha = {_fmt(a['exponent'], a['err'])} (v_c ~ H^alpha), "
+                     f"beta = {_fmt(col['direct']['beta_mp']['exponent'], col['direct']['beta_mp']['err'])} [m_p], "
+                     f"{_fmt(col['direct']['beta_Mtot']['exponent'], col['direct']['beta_Mtot']['err'])} [M_tot]")
+        for unit in ("mp", "Mtot"):
+            f = col["fit"].get(unit, {})
+            if "alpha" in f:
+                lines.append(f"  collapse fit [{'m_p' if unit == 'mp' else 'M_tot'}]: "
+                             f"alpha = {_fmt(f['alpha'], f['alpha_err'])}, beta = {_fmt(f['beta'], f['beta_err'])} "
+                             f"(cost {f['cost']:.3g}; errors: {f['err_method']})")
+    else:
+        lines.append("")
+        lines.append("thickness collapse: needs at least two H with an interior maximum of <M2/M1>")
+    for vc in summary.get("velocity_collapse", []):
+        for cls, g in vc["classes"].items():
+            m = g.get("master")
+            ms = (f"; Psi: tau = {_fmt(m['tau'], m['tau_err'])}, x* = {_fmt(m['x_star'], m['x_star_err'])}, "
+                  f"kappa = {_fmt(m['kappa'], m['kappa_err'])}" if m else "")
+            lines.append(f"  velocity collapse H = {vc['H']:g}, {cls}: gamma = {_fmt(g['gamma'], g['gamma_err'])}{ms}")
+    return "\n".join(lines)
+
+
+def cmd_analyze(args) -> int:
+    from fraglab.engine.analysis import sweep_summary
+    try:
+        points, attrs = _load(args.file)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"fraglab: error: {exc}", file=sys.stderr)
+        return 2
+    if not points:
+        print(f"fraglab: error: {args.file}: holds no points", file=sys.stderr)
+        return 2
+    summary = sweep_summary(points, n_boot=args.boot)
+    if args.json:
+        summary["file"] = {k: v for k, v in attrs.items() if isinstance(v, (str, int, float, bool))}
+        json.dump(summary, sys.stdout, indent=1, allow_nan=False)
+        print()
+    else:
+        print(format_table(summary, attrs))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from . import plots
+    try:
+        points, attrs = _load(args.file)
+        if not points:
+            raise ValueError(f"{args.file}: holds no points")
+        Hs = sorted({p.H for p in points})
+        if args.H is not None and not any(abs(args.H - h) < 1e-9 for h in Hs):
+            raise ValueError(f"--H = {args.H:g} is not in the file: choose one of {', '.join(f'{h:g}' for h in Hs)}")
+        fig = plots.make_figure(args.kind, points, H=args.H)
+        fig.savefig(args.output, dpi=args.dpi, bbox_inches="tight")
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"fraglab: error: {exc}", file=sys.stderr)
+        return 2
+    print(args.output)
+    return 0
+
+
+def _positive_int(text):
+    v = int(text)
+    if not 0 <= v <= 100000:
+        raise argparse.ArgumentTypeError(f"{text} is out of range: must be in [0, 100000]")
+    return v
+
+
+def register(sub) -> None:
+    p = sub.add_parser("analyze", help="fragment statistics of a sweep file (table or --json)",
+                       description="Per point: realisations, mean fragment count, <M2/M1> with error, largest "
+                                   "fragment fraction, tau with its window; per H: v_c; collapse exponents.")
+    p.add_argument("file", help="sweep HDF5 file (fraglab sweep --out, or fetched from the service)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--boot", type=_positive_int, default=200, help="bootstrap resamples (default 200)")
+    p.set_defaults(func=cmd_analyze)
+
+    q = sub.add_parser("plot", help="figures from a sweep file",
+                       description="massdist: p(m) for several v0 with power-law guides; moments: <M2/M1> vs v0, "
+                                   "raw and collapsed; subsets: bulk/surface/spanning beside the whole; collapse: "
+                                   "velocity-collapsed partial distributions with the master curve.")
+    q.add_argument("file", help="sweep HDF5 file")
+    q.add_argument("--kind", choices=PLOT_KINDS, default="massdist", help="figure kind (default massdist)")
+    q.add_argument("-o", "--output", default="fig.png", help="output image (png, pdf, svg; default fig.png)")
+    q.add_argument("--H", type=float, help="thickness to draw for massdist/subsets/collapse (default: smallest)")
+    q.add_argument("--dpi", type=int, default=120, choices=range(30, 601), metavar="DPI", help="in [30, 600]")
+    q.set_defaults(func=cmd_plot)

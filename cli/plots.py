@@ -1,0 +1,186 @@
+"""Figures of a sweep (matplotlib, Agg backend): the paper's kinds of plot."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fraglab.engine.analysis import (critical_velocity, fit_master_curve, fit_velocity_collapse,  # noqa: E402
+                                     point_massdist, point_moments, point_tau, sweep_summary)
+from fraglab.engine.analysis.collapse import psi_model  # noqa: E402
+from fraglab.engine.spec import CLASS_NAMES  # noqa: E402
+
+CLASS_COLOURS = {"all": "black", "bulk": "tab:blue", "surface": "tab:orange", "spanning": "tab:green"}
+
+
+def _pick_H(points, H):
+    Hs = sorted({p.H for p in points})
+    H = Hs[0] if H is None else min(Hs, key=lambda h: abs(h - H))
+    return H, sorted([p for p in points if p.H == H], key=lambda p: p.v0)
+
+
+def _subsample(seq, n):
+    if len(seq) <= n:
+        return list(seq)
+    idx = np.unique(np.linspace(0, len(seq) - 1, n).round().astype(int))
+    return [seq[i] for i in idx]
+
+
+def _vc(pts):
+    rat = [point_moments(p)["per_realisation"]["ratio_mp"] for p in pts]
+    rat = [r[np.isfinite(r)] for r in rat]
+    if not all(r.size for r in rat):
+        return float("nan")
+    return critical_velocity([p.v0 for p in pts], rat, n_boot=0)["v_c"]
+
+
+def plot_massdist(points, H=None):
+    H, pts = _pick_H(points, H)
+    pts = _subsample(pts, 8)
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    cmap = plt.get_cmap("viridis")
+    for j, p in enumerate(pts):
+        md = point_massdist(p)
+        col = cmap(j / max(len(pts) - 1, 1))
+        ok = md.p["all"] > 0
+        tau = point_tau(p, md, n_boot=0)["mle"]
+        lab = f"v0/c = {p.v0:.3g}"
+        if tau is not None:
+            lab += f" (τ = {tau['tau']:.2f})"
+        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o-", ms=3, lw=1, color=col, label=lab)
+        if tau is not None and np.isfinite(tau["tau"]):
+            lo, hi = tau["mu_lo"], tau["mu_hi"]
+            xs = np.geomspace(lo, hi, 20)
+            # anchor the guide on the data at the window's geometric middle
+            mid = np.sqrt(lo * hi)
+            k = int(np.argmin(np.abs(np.log(md.bin_centres[ok]) - np.log(mid))))
+            x0, y0 = md.bin_centres[ok][k], md.p["all"][ok][k]
+            ax.plot(xs, y0 * 3.0 * (xs / x0) ** (-tau["tau"]), "--", color=col, lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
+    ax.set_ylabel(r"$p(m)$ [per unit $m/M_\mathrm{tot}$]")
+    ax.set_title(f"mass distribution, H = {H:g} <d> (dashed: MLE power law over its window, shifted up)")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, title=f"H = {H:g} <d>", title_fontsize=7)
+    return fig
+
+
+def plot_moments(points, H=None):
+    Hs = sorted({p.H for p in points})
+    summ = sweep_summary(points, n_boot=50, collapse_boot=0, velocity_collapse=False) if len(Hs) >= 2 else None
+    col = summ.get("collapse") if summ else None
+    ncol = 2 if col and "alpha" in col["fit"].get("mp", {}) else 1
+    fig, axes = plt.subplots(1, ncol, figsize=(6.0 * ncol, 4.6), squeeze=False)
+    ax = axes[0, 0]
+    cmap = plt.get_cmap("plasma")
+    for j, h in enumerate(Hs):
+        pts = sorted([p for p in points if p.H == h], key=lambda p: p.v0)
+        v = np.array([p.v0 for p in pts])
+        mom = [point_moments(p) for p in pts]
+        y = np.array([m["M2_over_M1_mp"] for m in mom])
+        e = np.array([m["M2_over_M1_mp_err"] for m in mom])
+        c = cmap(j / max(len(Hs), 1))
+        ax.errorbar(v, y, yerr=np.nan_to_num(e), fmt="o-", ms=4, capsize=2, color=c, label=f"H = {h:g} <d>")
+        vc = _vc(pts)
+        if np.isfinite(vc):
+            ax.axvline(vc, color=c, ls=":", lw=0.8)
+        if ncol == 2:
+            f = col["fit"]["mp"]
+            axes[0, 1].plot(v / h ** f["alpha"], y / h ** f["beta"], "o-", ms=4, color=c, label=f"H = {h:g} <d>")
+    ax.set_xlabel(r"impact velocity $v_0/c$")
+    ax.set_ylabel(r"$\langle M_2/M_1\rangle$ [particle masses $m_p$]")
+    ax.set_title("average moment ratio (dotted: v_c)")
+    ax.legend(fontsize=8)
+    if ncol == 2:
+        f = col["fit"]["mp"]
+        b = axes[0, 1]
+        b.set_xlabel(rf"$v_0/(c\,H^{{\alpha}})$, $\alpha$ = {f['alpha']:.3f} ± {f['alpha_err']:.2g}")
+        b.set_ylabel(rf"$\langle M_2/M_1\rangle / H^{{\beta}}$ [$m_p$], $\beta$ = {f['beta']:.3f} ± {f['beta_err']:.2g}")
+        b.set_title("thickness collapse (H in <d>)")
+        b.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_subsets(points, H=None):
+    H, pts = _pick_H(points, H)
+    vc = _vc(pts)
+    chosen = [pts[0]]
+    if np.isfinite(vc):
+        chosen.append(min(pts, key=lambda p: abs(p.v0 - vc)))
+    chosen.append(pts[-1])
+    uniq = []
+    for p in chosen:
+        if all(p is not q for q in uniq):
+            uniq.append(p)
+    fig, axes = plt.subplots(1, len(uniq), figsize=(4.4 * len(uniq), 4.2), squeeze=False, sharey=True)
+    for ax, p in zip(axes[0], uniq):
+        md = point_massdist(p)
+        for cls in ("all",) + CLASS_NAMES:
+            ok = md.p[cls] > 0
+            frac = md.counts[cls].sum() / max(md.n_fragments, 1)
+            lab = "all fragments" if cls == "all" else f"{cls} ({100 * frac:.0f} %)"
+            ax.plot(md.bin_centres[ok], md.p[cls][ok], "o-" if cls == "all" else "s--", ms=3, lw=1,
+                    color=CLASS_COLOURS[cls], label=lab)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"$m/M_\mathrm{tot}$")
+        tag = " (≈ v_c)" if np.isfinite(vc) and p is min(pts, key=lambda q: abs(q.v0 - vc)) else ""
+        ax.set_title(f"H = {H:g} <d>, v0/c = {p.v0:.3g}{tag}", fontsize=9)
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel(r"$p_X(m)$ [per unit $m/M_\mathrm{tot}$], normalised by all fragments")
+    fig.tight_layout()
+    return fig
+
+
+def plot_collapse(points, H=None):
+    H, pts = _pick_H(points, H)
+    vc = _vc(pts)
+    above = [p for p in pts if np.isfinite(vc) and p.v0 > vc]
+    note = "v0 > v_c"
+    if len(above) < 2:
+        above, note = pts, "all v0 (fewer than two above v_c)"
+    fig, axes = plt.subplots(2, 2, figsize=(9.5, 7.5), squeeze=False)
+    mds = [point_massdist(p) for p in above]
+    v0s = [p.v0 for p in above]
+    cmap = plt.get_cmap("viridis")
+    for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
+        xs = [m.bin_centres for m in mds]
+        ps = [m.p[cls] for m in mds]
+        ns = [m.counts[cls] for m in mds]
+        gamma = 0.0
+        if len(above) >= 2 and sum(int((n > 0).sum()) for n in ns) >= 6:
+            g = fit_velocity_collapse(v0s, xs, ps)
+            gamma = g["gamma"] if np.isfinite(g["cost"]) else 0.0
+            gtxt = f"γ = {gamma:.3f} ± {g['gamma_err']:.2g}"
+        else:
+            gtxt = "γ not fitted"
+        X, Y, N = [], [], []
+        for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):
+            ok = p_ > 0
+            xx, yy = x[ok] * v ** gamma, p_[ok] * v ** (-gamma)
+            ax.plot(xx, yy, "o", ms=3, color=cmap(j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
+            X.append(xx), Y.append(yy), N.append(n[ok])
+        if X:
+            m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N))
+            if m is not None:
+                xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
+                ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
+                        "r-", lw=1.2, label=f"Ψ: τ = {m['tau']:.2f}, κ = {m['kappa']:.2f}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"$(m/M_\mathrm{tot})\,(v_0/c)^{\gamma}$")
+        ax.set_ylabel(r"$p_X(m)\,(v_0/c)^{-\gamma}$")
+        ax.set_title(f"{cls}: {gtxt}", fontsize=9)
+        ax.legend(fontsize=6)
+    fig.suptitle(f"velocity collapse of partial distributions, H = {H:g} <d>, {note}", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def make_figure(kind, points, H=None):
+    return {"massdist": plot_massdist, "moments": plot_moments, "subsets": plot_subsets,
+            "collapse": plot_collapse}[kind](points, H)

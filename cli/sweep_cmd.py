@@ -1,0 +1,110 @@
+"""``fraglab sweep``: a local parameter sweep with one progress bar, into an HDF5 file."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from fraglab.engine import SpecError
+
+
+def _parse_override(text: str):
+    """``section.key=value`` with value parsed as TOML (numbers, booleans, strings)."""
+    import tomllib
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise SpecError(f"--set {text!r} is not valid: use section.key=value, e.g. impact.sound_speed=1.5")
+    key, value = text.split("=", 1)
+    section, name = key.strip().split(".", 1)
+    if section not in ("sample", "material", "impact", "control"):
+        raise SpecError(f"--set {text!r}: section {section!r} is not one of sample, material, impact, control")
+    try:
+        val = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        val = value.strip()
+    return section, name.strip(), val
+
+
+def build_sweep_spec(args):
+    """SweepSpec from a TOML file (``--spec``) with command-line values taking precedence."""
+    from fraglab.engine.sweep import load_sweep_toml
+    from fraglab.engine.sweepgrid import SweepSpec, parse_range
+
+    d = load_sweep_toml(args.spec) if args.spec else {}
+    out = d.pop("out", None)
+    jobs = d.pop("jobs", None)
+    for key in ("sample", "material", "impact", "control"):
+        d[key] = dict(d.get(key) or {})
+    if args.H is not None:
+        d["thicknesses"] = args.H
+    if args.v0 is not None:
+        vs = []
+        for text in args.v0:
+            vs.extend(parse_range(text))
+        d["velocities"] = vs
+    if args.realisations is not None:
+        d["realisations"] = args.realisations
+    if args.seed is not None:
+        d["seed"] = args.seed
+    if args.L is not None:
+        d["sample"]["L"] = args.L
+    if args.sound_speed is not None:
+        d["impact"]["sound_speed"] = args.sound_speed
+    for text in args.set or []:
+        section, name, val = _parse_override(text)
+        d[section][name] = val
+    for key, flag in (("thicknesses", "--H"), ("velocities", "--v0"), ("realisations", "--realisations")):
+        if key not in d:
+            raise SpecError(f"{flag} is required (or give it in the --spec file)")
+    for v in d["velocities"]:
+        if not (0 < v <= 5):
+            raise SpecError(f"--v0 = {v!r} is out of range: must be in (0, 5] c")
+    spec = SweepSpec.from_dict(d).validate()
+    return spec, (args.out or out), (args.jobs or jobs)
+
+
+def cmd_sweep(args) -> int:
+    from fraglab.engine.sweep import run_local_sweep
+    try:
+        spec, out, jobs = build_sweep_spec(args)
+        if not out:
+            raise SpecError("--out is required (or give out = \"file.h5\" in the --spec file)")
+        if jobs is not None and not (isinstance(jobs, int) and 1 <= jobs <= 4096):
+            raise SpecError(f"--jobs = {jobs!r} is out of range: must be an integer in [1, 4096]")
+        if args.dry_run:
+            print(f"{spec.n_tasks} realisations: H = {list(spec.thicknesses)}, v0 = {list(spec.velocities)}, "
+                  f"{spec.realisations} per point, seed {spec.seed} -> {out}")
+            return 0
+        report = run_local_sweep(spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite)
+    except SpecError as exc:
+        print(f"fraglab: error: {exc}", file=sys.stderr)
+        return 2
+    msg = (f"{report.done} realisations computed, {report.skipped} already in {out}, "
+           f"{len(report.failed)} failed, {report.wall_time:.1f} s")
+    print(msg, file=sys.stderr)
+    for H, v0, r, err in report.failed[:10]:
+        print(f"  failed: H={H} v0={v0} r={r}: {err}", file=sys.stderr)
+    return 1 if report.failed else 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sweep", help="run a local parameter sweep (H x v0 x realisations) into an HDF5 file",
+                       description="Run every realisation of a grid of thicknesses and velocities on local "
+                                   "worker processes, with one progress bar; resumes from --out if it exists.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--spec", metavar="FILE.toml", help="sweep spec file (see examples/sweep_small.toml); "
+                   "command-line options override its values")
+    p.add_argument("--H", type=float, nargs="+", metavar="H", help="plate thicknesses [<d>]")
+    p.add_argument("--v0", nargs="+", metavar="RANGE", help="impact speeds [c]: a:b:n, a,b,c or values")
+    p.add_argument("--realisations", type=int, metavar="N", help="realisations per (H, v0) point")
+    p.add_argument("--seed", type=int, help="sweep seed (realisation seeds derive from it, H, v0 and r)")
+    p.add_argument("--L", type=float, help="side of the square base [<d>] (default 30)")
+    p.add_argument("--sound-speed", type=float, metavar="C",
+                   help="sound speed c in sqrt(E_b/rho_p) (default: measured and cached)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="any spec override, e.g. control.n_quiet=500 (repeatable)")
+    p.add_argument("--out", help="output HDF5 file (resumed if it exists)")
+    p.add_argument("--jobs", type=int, help=f"worker processes (default: all {os.cpu_count()} cores)")
+    p.add_argument("--overwrite", action="store_true", help="start over instead of resuming --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--dry-run", action="store_true", help="print the grid and exit")
+    p.set_defaults(func=cmd_sweep)

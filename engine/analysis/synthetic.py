@@ -1,0 +1,77 @@
+"""Synthetic sweeps with a known structure, for tests, benchmarks and demos (no engine).
+
+``synthetic_point(H, v0, R)`` makes R realisations of a plate of N = phi L^2 H / (pi/6)
+particles: fragments of size s drawn from P(s) ~ s^-tau exp(-s/s*) until a damaged
+fraction f(v0) = 1 - exp(-(v0/v_c)^3) of the particles is used; the rest is one
+residual fragment.  s* = 0.3 N (v_c/v0)^2 and v_c(H) = v_c3 (H/3)^alpha, so <M2/M1>
+has a maximum near v_c.  Masses are s m_p with a relative scatter 0.043/sqrt(s) (the
++-2.5 % diameter spread).  Classes are random with fixed probabilities.  This is a toy
+for exercising the code, not a physical model.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from .point import PointData
+
+
+def _sizes(rng, N, f_damage, tau, s_star):
+    target = int(round(f_damage * N))
+    support = np.arange(1, N + 1, dtype=np.float64)
+    w = support ** (-tau) * np.exp(-support / max(s_star, 1.0))
+    cdf = np.cumsum(w)
+    cdf /= cdf[-1]
+    out, used = [], 0
+    while used < target:
+        batch = np.searchsorted(cdf, rng.random(64)) + 1
+        for s in batch:
+            s = int(min(s, target - used))
+            out.append(s)
+            used += s
+            if used >= target:
+                break
+    rest = N - used
+    if rest > 0:
+        out.append(rest)
+    return np.sort(np.array(out, dtype=np.int64))[::-1]
+
+
+def synthetic_point(H: float, v0: float, realisations: int, *, L: float = 30.0, tau: float = 1.8,
+                    v_c3: float = 0.2, alpha: float = 0.3, seed: int = 0,
+                    class_p=(0.5, 0.4, 0.1)) -> PointData:
+    """One synthetic point (see module docstring); deterministic for a given seed."""
+    rng = np.random.default_rng([int(seed), int(round(1000 * H)), int(round(1e6 * v0))])
+    N = int(round(0.6 * L * L * H / (np.pi / 6)))
+    v_c = v_c3 * (H / 3.0) ** alpha
+    f = 1.0 - np.exp(-(v0 / v_c) ** 3)
+    s_star = 0.3 * N * (v_c / v0) ** 2
+    masses, sizes, classes = [], [], []
+    mp = np.pi / 6
+    for _ in range(realisations):
+        s = _sizes(rng, N, f, tau, s_star)
+        m = s * mp * (1.0 + 0.043 / np.sqrt(s) * rng.standard_normal(s.size))
+        o = np.argsort(-m, kind="stable")
+        s, m = s[o], m[o]
+        c = rng.choice(3, size=s.size, p=class_p).astype(np.int8)
+        c[0] = 2                                        # the residue spans the sample
+        masses.append(m), sizes.append(s), classes.append(c)
+    p = PointData.from_arrays(H, v0, masses, sizes=sizes, classes=classes,
+                              total_mass=[m.sum() for m in masses], mean_particle_mass=mp)
+    p.realisations["total_mass"] = np.array([m.sum() for m in masses])
+    p.realisations["mean_particle_mass"] = p.realisations["total_mass"] / N
+    p.realisations["n_particles"][:] = N
+    p.realisations["n_beams"][:] = 6 * N
+    p.realisations["n_broken"][:] = np.array([int(6 * N * f * 0.5)] * realisations)
+    p.realisations["seed"] = np.arange(realisations, dtype=np.int64) + 1000 * int(seed)
+    p.realisations["spec_hash"] = np.array([hashlib.sha256(f"{seed}/{H}/{v0}/{r}".encode()).hexdigest()
+                                            for r in range(realisations)], dtype=object)
+    p.realisations["model_version"] = np.array(["synthetic"] * realisations, dtype=object)
+    p.realisations["stop_reason"] = np.array(["relaxed"] * realisations, dtype=object)
+    return p
+
+
+def synthetic_sweep(Hs=(3.0, 5.0), v0s=(0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations: int = 20,
+                    **kw) -> list[PointData]:
+    return [synthetic_point(H, v, realisations, **kw) for H in Hs for v in v0s]

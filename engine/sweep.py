@@ -1,0 +1,240 @@
+"""Local sweep runner: a SweepSpec on worker processes of this machine, into one HDF5 file.
+
+``run_local_sweep(sweep, out_path, jobs=None)`` expands the grid with
+:meth:`SweepSpec.tasks`, skips every realisation whose spec hash is already stored in
+``out_path`` (resume), runs the rest on a ``ProcessPoolExecutor`` (spawn context: numba's
+threading layer and fork do not mix; one numba thread per worker) and rewrites the file
+atomically every ``checkpoint_every`` finished realisations or ``checkpoint_seconds``,
+and at the end.  An interrupted sweep therefore loses at most the realisations that were
+running plus those since the last checkpoint.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .analysis.point import PointData
+from .results_io import read_sweep_h5, write_sweep_h5
+from .spec import RealisationSpec, SpecError
+from .sweepgrid import SweepSpec
+
+SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "
+               "round(1e6 v0), r)).generate_state(2, uint32) -> 63-bit integer (fraglab.engine.sweepgrid)")
+
+
+def _worker_init():
+    """One numba and BLAS thread per worker process."""
+    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        import numba
+        numba.set_num_threads(1)
+    except Exception:  # noqa: BLE001 - numba absent or threading layer not started: nothing to limit
+        pass
+
+
+def _strip(result):
+    """Drop what the sweep file does not store (energy history, break logs) before pickling back."""
+    return dataclasses.replace(result, energy_history=np.zeros((0, 5)), break_step=np.zeros(0, np.int64),
+                               break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8))
+
+
+def run_task(spec_dict: dict):
+    """Worker entry: run one realisation from its spec dict (a module-level, picklable function)."""
+    from . import run_realisation
+    spec = RealisationSpec.from_dict(spec_dict)
+    return _strip(run_realisation(spec))
+
+
+@dataclass
+class SweepReport:
+    """What a local sweep did."""
+
+    total: int
+    skipped: int = 0            # already stored in the output file (resume)
+    done: int = 0               # computed now
+    failed: list = field(default_factory=list)   # (H, v0, r, error text)
+    wall_time: float = 0.0
+    path: str = ""
+
+    @property
+    def complete(self) -> bool:
+        return self.skipped + self.done == self.total
+
+
+def sweep_attrs(sweep: SweepSpec, n_done: int) -> dict:
+    return {"sweep_spec": json.dumps(sweep.to_dict(), sort_keys=True), "sweep_hash": sweep.sweep_hash(),
+            "sweep_seed": int(sweep.seed), "seed_scheme": SEED_SCHEME, "n_tasks": sweep.n_tasks,
+            "n_done": int(n_done), "complete": bool(n_done == sweep.n_tasks),
+            "thicknesses": json.dumps(list(sweep.thicknesses)), "velocities": json.dumps(list(sweep.velocities)),
+            "realisations_per_point": int(sweep.realisations)}
+
+
+def load_existing(out_path: str, tasks) -> dict:
+    """Stored realisations of ``out_path`` keyed by spec hash; raises SpecError when the file
+    holds realisations that are not part of this sweep (so they are never overwritten)."""
+    if not os.path.exists(out_path):
+        return {}
+    try:
+        points, _ = read_sweep_h5(out_path)
+    except (OSError, ValueError, KeyError) as exc:
+        raise SpecError(f"--out {out_path}: exists but is not a readable fraglab sweep file ({exc}); "
+                        "choose another path or pass --overwrite") from None
+    wanted = {t[3].spec_hash() for t in tasks}
+    stored, foreign = {}, 0
+    for p in points:
+        for r in range(p.n_realisations):
+            h = str(p.realisations["spec_hash"][r])
+            if h in wanted:
+                stored[h] = p.realisation(r)
+            else:
+                foreign += 1
+    if foreign:
+        raise SpecError(f"--out {out_path}: holds {foreign} realisation(s) that are not part of this sweep; "
+                        "choose another path or pass --overwrite")
+    return stored
+
+
+def _assemble(sweep: SweepSpec, task_list, results: dict) -> list[PointData]:
+    """Group finished results into points in grid order (realisations in index order)."""
+    by_point: dict = {}
+    for H, v0, r, spec in task_list:
+        res = results.get(spec.spec_hash())
+        if res is not None:
+            by_point.setdefault((H, v0), []).append(res)
+    return [PointData.from_results(H, v0, by_point[(H, v0)]) for H in sweep.thicknesses
+            for v0 in sweep.velocities if (H, v0) in by_point]
+
+
+def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progress=True, *,
+                    checkpoint_every: int = 20, checkpoint_seconds: float = 30.0, overwrite: bool = False,
+                    max_tasks: int | None = None, attrs: dict | None = None) -> SweepReport:
+    """Run a sweep on ``jobs`` local processes (default: all cores) into ``out_path``.
+
+    progress: True for a tqdm bar on stderr, False for none, or a callable
+    ``progress(done, total)`` called after every finished realisation.
+    max_tasks: stop after computing that many new realisations (tests, partial runs).
+    Returns a :class:`SweepReport`; failed realisations are reported, not stored, so a
+    rerun retries them.
+    """
+    sweep.validate()
+    out_path = os.fspath(out_path)
+    jobs = int(jobs) if jobs else (os.cpu_count() or 1)
+    if jobs < 1:
+        raise SpecError(f"jobs = {jobs} is out of range: must be an integer >= 1")
+    task_list = list(sweep.tasks())
+    if overwrite and os.path.exists(out_path):
+        results = {}
+    else:
+        results = load_existing(out_path, task_list)
+    todo = [t for t in task_list if t[3].spec_hash() not in results]
+    if max_tasks is not None:
+        todo = todo[:max_tasks]
+    report = SweepReport(total=len(task_list), skipped=len(results), path=out_path)
+    t0 = time.time()
+
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+        bar = tqdm(total=len(task_list), initial=len(results), unit="real", desc="sweep", dynamic_ncols=True,
+                   smoothing=0.1)
+    callback = progress if callable(progress) else None
+
+    extra = dict(attrs or {})
+
+    def checkpoint():
+        att = {**sweep_attrs(sweep, len(results)), **extra}
+        write_sweep_h5(out_path, _assemble(sweep, task_list, results), att)
+
+    last_ckpt, since_ckpt = time.time(), 0
+    if not todo:
+        if not os.path.exists(out_path) or overwrite:
+            checkpoint()
+        if bar is not None:
+            bar.close()
+        report.wall_time = time.time() - t0
+        return report
+
+    ctx = mp.get_context("spawn")
+    ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init)
+    pending = {}
+    it = iter(todo)
+    window = 2 * jobs
+    interrupted = False
+    try:
+        def submit_more():
+            while len(pending) < window:
+                t = next(it, None)
+                if t is None:
+                    return
+                pending[ex.submit(run_task, t[3].to_dict())] = t
+
+        submit_more()
+        while pending:
+            finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            for fut in finished:
+                H, v0, r, spec = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except Exception as exc:  # noqa: BLE001 - report, keep the sweep going
+                    msg = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+                    report.failed.append((H, v0, r, msg))
+                    if bar is not None:
+                        bar.write(f"fraglab: realisation H={H} v0={v0} r={r} failed: {msg}")
+                    continue
+                results[spec.spec_hash()] = res
+                report.done += 1
+                since_ckpt += 1
+                if bar is not None:
+                    bar.update(1)
+                if callback is not None:
+                    callback(report.skipped + report.done, report.total)
+            submit_more()
+            if pending and (since_ckpt >= checkpoint_every or time.time() - last_ckpt >= checkpoint_seconds):
+                checkpoint()
+                last_ckpt, since_ckpt = time.time(), 0
+    except BaseException:
+        interrupted = True
+        for fut in pending:
+            fut.cancel()
+        raise
+    finally:
+        ex.shutdown(wait=not interrupted, cancel_futures=True)
+        if report.done or not os.path.exists(out_path):
+            checkpoint()
+        if bar is not None:
+            bar.close()
+        report.wall_time = time.time() - t0
+    return report
+
+
+def load_sweep_toml(path) -> dict:
+    """Read a sweep spec TOML file (examples/sweep_small.toml) into SweepSpec fields plus
+    the optional runner keys ``out`` and ``jobs``.  ``velocities`` (and ``thicknesses``)
+    may be a list or a range string "a:b:n"."""
+    import tomllib
+
+    from .sweepgrid import parse_range
+    try:
+        with open(path, "rb") as fh:
+            d = tomllib.load(fh)
+    except OSError as exc:
+        raise SpecError(f"--spec {path}: cannot be read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"--spec {path}: is not valid TOML ({exc})") from None
+    d = dict(d.get("sweep", d))
+    for key in ("thicknesses", "velocities"):
+        if isinstance(d.get(key), str):
+            d[key] = parse_range(d[key])
+    return d
+
+
+__all__ = ["run_local_sweep", "SweepReport", "load_sweep_toml", "run_task", "sweep_attrs", "SEED_SCHEME"]
