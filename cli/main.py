@@ -13,6 +13,8 @@ import sys
 COMMAND_MODULES = [
     "fraglab.cli.run_cmd",       # run, soundspeed
     "fraglab.cli.service_cmd",   # serve, worker, token, submit, status, watch, cancel, fetch
+    "fraglab.cli.sweep_cmd",     # sweep
+    "fraglab.cli.analysis_cmd",  # analyze, plot
 ]
 
 
