@@ -4,12 +4,13 @@ The public entry point is :func:`run_realisation`, a pure function of a
 :class:`RealisationSpec`.
 """
 from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,
-                   MaterialSpec, RealisationResult, RealisationSpec, RunCancelled, SampleSpec, SpecError)
+                   MaterialSpec, RealisationResult, RealisationSpec, RunCancelled, SampleSpec, SimulationDiverged,
+                   SpecError)
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
 __all__ = [
     "CLASS_BULK", "CLASS_NAMES", "CLASS_SPANNING", "CLASS_SURFACE", "ControlSpec", "ImpactSpec",
-    "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled",
+    "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled", "SimulationDiverged",
     "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation",
 ]
 

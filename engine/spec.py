@@ -41,6 +41,11 @@ class RunCancelled(Exception):
     """Raised from a progress callback to stop a realisation cleanly (nothing is returned)."""
 
 
+class SimulationDiverged(RuntimeError):
+    """The integration blew up (non-finite state or energy growth); the message names
+    the step and the likely cause."""
+
+
 def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
     if not cond:
         raise SpecError(f"{name} = {value!r} is out of range: must be {allowed}")
@@ -175,6 +180,8 @@ class ControlSpec:
     skin:          Verlet-list skin [<d>].
     energy_interval: steps between energy samples (history and stop checks).
     max_steps:     optional explicit hard step cap (None: from t_max).
+    delta_bb:      bounding-box surface tolerance of the classification [<d>] (MODEL.md 9.6).
+    class_rule:    ``"axis"`` (default) or ``"corners"`` spanning rule (MODEL.md 9.6).
     """
 
     dt: float = 0.02
@@ -187,6 +194,8 @@ class ControlSpec:
     skin: float = 0.15
     energy_interval: int = 50
     max_steps: int | None = None
+    delta_bb: float = 0.2
+    class_rule: str = "axis"
 
     def validate(self) -> None:
         _check(_finite(self.dt) and 0.0 < self.dt <= 0.2, "control.dt", self.dt, "in (0, 0.2] t0")
@@ -202,6 +211,10 @@ class ControlSpec:
         _check(_finite(self.skin) and 0.01 <= self.skin <= 1.0, "control.skin", self.skin, "in [0.01, 1] <d>")
         _check(isinstance(self.energy_interval, int) and 1 <= self.energy_interval <= 10000,
                "control.energy_interval", self.energy_interval, "an integer in [1, 10000]")
+        _check(_finite(self.delta_bb) and 0 <= self.delta_bb <= 5, "control.delta_bb", self.delta_bb,
+               "in [0, 5] <d>")
+        _check(self.class_rule in ("axis", "corners"), "control.class_rule", self.class_rule,
+               "'axis' or 'corners'")
         if self.max_steps is not None:
             _check(isinstance(self.max_steps, int) and self.max_steps >= 1, "control.max_steps",
                    self.max_steps, "an integer >= 1 or null")

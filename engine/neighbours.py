@@ -1,0 +1,145 @@
+"""Verlet pair list built from a sorted cell list (MODEL.md section 4, contact detection).
+
+Cells have side ``cutoff = 2 R_max + skin``.  Instead of a dense grid (which would
+explode once fragments fly apart), particles are sorted by a 64-bit cell key and
+the 27 neighbouring cells of each particle are found by binary search in the
+sorted keys: O(N log N) per rebuild, for any extent of the system, never O(N^2).
+
+The list holds every pair closer than ``cutoff``, bonded or not, with the index of
+the beam joining them (or -1).  The contact kernel skips pairs whose beam is still
+intact, so a broken beam's pair becomes a contact pair without a rebuild.
+The list is rebuilt when some particle has moved more than skin/2 since the
+last build.  Arrays have a fixed capacity; when it is exceeded the builder
+reports the needed size and the caller reallocates (no allocation per step).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_OFFSET = 1 << 20  # cell coordinates are shifted to be positive (range +-1e6 cells)
+
+
+@njit(cache=True)
+def _cell_key(cx, cy, cz):
+    return ((cx + _OFFSET) << 42) | ((cy + _OFFSET) << 21) | (cz + _OFFSET)
+
+
+@njit(cache=True)
+def _find_beam(nb_ptr, nb_other, nb_beam, i, j):
+    """Beam index joining i and j (nb_other sorted per particle), or -1."""
+    lo = nb_ptr[i]
+    hi = nb_ptr[i + 1]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        o = nb_other[mid]
+        if o < j:
+            lo = mid + 1
+        elif o > j:
+            hi = mid
+        else:
+            return nb_beam[mid]
+    return -1
+
+
+@njit(cache=True)
+def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref):
+    """Fill the pair arrays with all pairs i < j closer than ``cutoff``.
+
+    Returns the number of pairs found.  If it exceeds the capacity
+    ``pair_i.size``, only the first ``capacity`` are stored and the caller must
+    reallocate and call again.  ``pos_ref`` receives the positions at build time.
+    """
+    n = pos.shape[0]
+    cap = pair_i.size
+    inv = 1.0 / cutoff
+    cx = np.empty(n, np.int64)
+    cy = np.empty(n, np.int64)
+    cz = np.empty(n, np.int64)
+    keys = np.empty(n, np.int64)
+    for p in range(n):
+        cx[p] = np.int64(np.floor(pos[p, 0] * inv))
+        cy[p] = np.int64(np.floor(pos[p, 1] * inv))
+        cz[p] = np.int64(np.floor(pos[p, 2] * inv))
+        keys[p] = _cell_key(cx[p], cy[p], cz[p])
+        pos_ref[p, 0] = pos[p, 0]
+        pos_ref[p, 1] = pos[p, 1]
+        pos_ref[p, 2] = pos[p, 2]
+    order = np.argsort(keys, kind="mergesort")
+    skeys = keys[order]
+    c2 = cutoff * cutoff
+    count = 0
+    for i in range(n):
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    k = _cell_key(cx[i] + dx, cy[i] + dy, cz[i] + dz)
+                    start = np.searchsorted(skeys, k)
+                    s = start
+                    while s < n and skeys[s] == k:
+                        j = order[s]
+                        s += 1
+                        if j <= i:
+                            continue
+                        ddx = pos[j, 0] - pos[i, 0]
+                        ddy = pos[j, 1] - pos[i, 1]
+                        ddz = pos[j, 2] - pos[i, 2]
+                        if ddx * ddx + ddy * ddy + ddz * ddz < c2:
+                            if count < cap:
+                                pair_i[count] = i
+                                pair_j[count] = j
+                                pair_beam[count] = _find_beam(nb_ptr, nb_other, nb_beam, i, j)
+                            count += 1
+    return count
+
+
+@njit(cache=True)
+def max_displacement_sq(pos, pos_ref):
+    """Largest squared displacement of any particle since the last list build."""
+    m = 0.0
+    for p in range(pos.shape[0]):
+        dx = pos[p, 0] - pos_ref[p, 0]
+        dy = pos[p, 1] - pos_ref[p, 1]
+        dz = pos[p, 2] - pos_ref[p, 2]
+        d = dx * dx + dy * dy + dz * dz
+        if d > m:
+            m = d
+    return m
+
+
+def neighbour_table(n, beam_i, beam_j):
+    """Per-particle sorted list of bonded partners: (ptr, other, beam) in CSR form."""
+    other = np.concatenate([beam_j, beam_i]).astype(np.int64)
+    owner = np.concatenate([beam_i, beam_j]).astype(np.int64)
+    beam = np.concatenate([np.arange(beam_i.size), np.arange(beam_i.size)]).astype(np.int64)
+    order = np.lexsort((other, owner))
+    ptr = np.zeros(n + 1, np.int64)
+    np.add.at(ptr, owner + 1, 1)
+    return np.cumsum(ptr), other[order], beam[order]
+
+
+class PairList:
+    """Capacity-managed Verlet pair list (host side of :func:`build_pairs`)."""
+
+    def __init__(self, n, beam_i, beam_j, cutoff, skin, capacity=None):
+        self.cutoff = float(cutoff)
+        self.half_skin_sq = (0.5 * skin) ** 2
+        self.nb_ptr, self.nb_other, self.nb_beam = neighbour_table(n, beam_i, beam_j)
+        cap = capacity or max(64, 8 * n)
+        self._alloc(cap, n)
+
+    def _alloc(self, cap, n):
+        self.pair_i = np.zeros(cap, np.int64)
+        self.pair_j = np.zeros(cap, np.int64)
+        self.pair_beam = np.full(cap, -1, np.int64)
+        self.pos_ref = np.zeros((n, 3))
+        self.n_pairs = 0
+
+    def build(self, pos):
+        while True:
+            cnt = build_pairs(pos, self.cutoff, self.nb_ptr, self.nb_other, self.nb_beam,
+                              self.pair_i, self.pair_j, self.pair_beam, self.pos_ref)
+            if cnt <= self.pair_i.size:
+                self.n_pairs = cnt
+                return cnt
+            self._alloc(int(cnt * 1.5) + 64, pos.shape[0])

@@ -1,0 +1,292 @@
+"""Random sphere packing by gravity deposition, cut to L x L x H (MODEL.md 1.2).
+
+Protocol (choices of this implementation, MODEL.md 10.2):
+
+1. N_gen = 0.64 L^2 (H + 2) / (pi <d^3>/6) spheres with diameters uniform in
+   [1 - dd/2, 1 + dd/2] are placed in random order on a jittered cubic lattice of
+   spacing 1.15 <d> (solid fraction ~ 0.34, never overlapping) above the floor of a
+   box with walls at x = 0, L, y = 0, L, z = 0, with small random velocities.
+2. They fall under gravity g along -z with the engine's own Hertz contacts (with
+   normal damping ``ZETA_SED`` and viscous-Coulomb friction mu_sed, default 0.1)
+   against each other and the walls.  g is set so that the weight of the whole
+   column gives overlaps of about ``XI_TARGET`` = 4e-3 <d> at the floor
+   (MODEL.md 1.2 suggests ~1e-3; the overlaps only enter the beams' stress-free
+   reference state, so 4e-3 is harmless and twice as fast); the time step
+   resolves the Hertz collision of the fastest fall (>= 15 steps per contact).
+   The spheres start with a common downward 'pouring' velocity of half the
+   free-fall speed plus 10 % random velocities.
+3. After the free fall (1.2 fall times) a viscous drag (rate 10 / fall time) is
+   switched on and the run stops when the kinetic energy per particle is below
+   ``KE_TOL`` = 1e-5 m g <d>, or at a cap of ``SETTLE_STEPS`` more steps (the
+   ``settled`` flag records which).  Choice: MODEL.md 1.2 suggests 1e-10 m g <d>,
+   but with viscous-Coulomb friction (no tangential spring, MODEL.md 4) a pile
+   never stops creeping: its kinetic energy levels off near 1e-6 m g <d>, i.e.
+   particles drift by ~1e-5 <d> per t0, far below any length that matters here.
+4. Cut: keep spheres with z + R <= H (the top face is rough, the others flat);
+   translate so that the bounding box of the centres starts at the origin.
+
+Packings are cached on disk (``cache_dir()/packings``) by a hash of their
+parameters, the protocol version and the seed, so a sweep does not regenerate them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from .dynamics import _contact_pass
+from .hertz import pair_contact as _pair_contact
+from .neighbours import PairList, build_pairs, max_displacement_sq
+
+PROTOCOL_VERSION = "sediment-1"
+ZETA_SED = 0.3
+XI_TARGET = 4e-3
+SPACING = 1.15
+KE_TOL = 1e-5          # settled: kinetic energy per particle below KE_TOL m g <d>
+SETTLE_STEPS = 30000   # step cap after the free fall
+
+
+@dataclass(frozen=True)
+class Packing:
+    """A cut packing: centres (N, 3) with the box of centres starting at 0, radii (N,)."""
+
+    pos: np.ndarray
+    radius: np.ndarray
+    L: float
+    H: float
+    seed: int
+    sediment_steps: int
+    settled: bool
+    build_time: float
+
+    @property
+    def n(self) -> int:
+        return int(self.radius.size)
+
+    @property
+    def packing_fraction(self) -> float:
+        """Particle volume over L^2 H (the effective fill of MODEL.md 1.3)."""
+        return float((4.0 / 3.0) * math.pi * (self.radius ** 3).sum() / (self.L * self.L * self.H))
+
+    def bulk_packing_fraction(self, margin: float = 2.0) -> float:
+        """Solid fraction of the slab more than ``margin`` from every face (centres inside)."""
+        lo = self.pos.min(axis=0) + margin
+        hi = self.pos.max(axis=0) - margin
+        if np.any(hi <= lo):
+            return float("nan")
+        inside = np.all((self.pos > lo) & (self.pos < hi), axis=1)
+        return float((4.0 / 3.0) * math.pi * (self.radius[inside] ** 3).sum() / np.prod(hi - lo))
+
+
+def cache_dir() -> str:
+    """Root of fraglab's on-disk caches: $FRAGLAB_CACHE or ~/.cache/fraglab."""
+    d = os.environ.get("FRAGLAB_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "fraglab")
+    os.makedirs(d, exist_ok=True)
+    return d
+
+
+@njit(cache=True)
+def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque):
+    """Hertz contacts with the planes x = 0, x = L, y = 0, y = L, z = 0 (R_eff = R, m_eff = m)."""
+    for p in range(pos.shape[0]):
+        R = radius[p]
+        for w in range(5):
+            ax = w // 2 if w < 4 else 2
+            if w < 4 and w % 2 == 1:
+                gap = L - pos[p, ax]
+                sgn = 1.0        # outward normal of the sphere toward the wall: +axis
+            else:
+                gap = pos[p, ax]
+                sgn = -1.0
+            xi = R - gap
+            if xi <= 0.0:
+                continue
+            # n points from the sphere to the wall; contact velocity of the wall relative to p
+            nx = sgn if ax == 0 else 0.0
+            ny = sgn if ax == 1 else 0.0
+            nz = sgn if ax == 2 else 0.0
+            # v_c = v_wall - v_p - (R w_p) x n  (wall at rest)
+            wx = R * omg[p, 0]
+            wy = R * omg[p, 1]
+            wz = R * omg[p, 2]
+            vcx = -vel[p, 0] - (wy * nz - wz * ny)
+            vcy = -vel[p, 1] - (wz * nx - wx * nz)
+            vcz = -vel[p, 2] - (wx * ny - wy * nx)
+            fx, fy, fz, ftx, fty, ftz = _pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, R, mass[p],
+                                                      e_star, zeta_n, gamma_t, mu)
+            force[p, 0] -= fx
+            force[p, 1] -= fy
+            force[p, 2] -= fz
+            torque[p, 0] -= R * (ny * ftz - nz * fty)
+            torque[p, 1] -= R * (nz * ftx - nx * ftz)
+            torque[p, 2] -= R * (nx * fty - ny * ftx)
+
+
+@njit(cache=True, parallel=True)
+def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
+    for p in prange(pos.shape[0]):
+        a = 0.5 * dt / mass[p]
+        c = 0.5 * dt / inertia[p]
+        f = math.exp(-drag * dt)
+        for k in range(3):
+            vel[p, k] = (vel[p, k] + a * force[p, k]) * f
+            omg[p, k] = (omg[p, k] + c * torque[p, k]) * f
+            pos[p, k] += dt * vel[p, k]
+
+
+@njit(cache=True)
+def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, L, g,
+                e_star, zeta_n, gamma_t, mu, force, torque):
+    for p in range(pos.shape[0]):
+        force[p, 0] = 0.0
+        force[p, 1] = 0.0
+        force[p, 2] = -mass[p] * g
+        torque[p, 0] = 0.0
+        torque[p, 1] = 0.0
+        torque[p, 2] = 0.0
+    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams,
+                  e_star, zeta_n, gamma_t, mu, force, torque)
+    _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque)
+
+
+@njit(cache=True)
+def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque, pair_i, pair_j, pair_beam,
+                    npairs_box, pos_ref, nb_ptr, nb_other, nb_beam, no_beams, L, g, e_star, zeta_n,
+                    gamma_t, mu, dt, drag, cutoff, half_skin_sq):
+    """Deposition steps (velocity Verlet with an optional exponential drag); returns
+    steps done, or -(steps done) - 1 if the pair list overflowed."""
+    for s in range(nsteps):
+        _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag)
+        if max_displacement_sq(pos, pos_ref) > half_skin_sq:
+            cnt = build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref)
+            if cnt > pair_i.size:
+                return -s - 1
+            npairs_box[0] = cnt
+        _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], no_beams, L, g,
+                    e_star, zeta_n, gamma_t, mu, force, torque)
+        a = 0.5 * dt
+        for p in range(pos.shape[0]):
+            for k in range(3):
+                vel[p, k] += a * force[p, k] / mass[p]
+                omg[p, k] += a * torque[p, k] / inertia[p]
+    return nsteps
+
+
+def _initial_positions(rng, n, L, spacing=SPACING):
+    """Random order on a jittered cubic lattice of ``spacing`` (never overlapping for d <= 1.1)."""
+    m = int(math.floor((L - 1.1) / spacing)) + 1
+    layers = int(math.ceil(n / (m * m)))
+    ix, iy, iz = np.meshgrid(np.arange(m), np.arange(m), np.arange(layers), indexing="ij")
+    sites = np.stack([ix.ravel(), iy.ravel(), iz.ravel()], axis=1).astype(float)
+    sites = sites[np.lexsort((sites[:, 1], sites[:, 0], sites[:, 2]))][:n]   # fill from the bottom
+    offset = 0.5 * (L - (m - 1) * spacing)
+    jitter = (spacing - 1.1) / 2
+    pos = offset + sites * spacing + rng.uniform(-jitter, jitter, sites.shape)
+    pos[:, 2] = 0.6 + sites[:, 2] * spacing + rng.uniform(-jitter, jitter, n)
+    return pos
+
+
+def sediment(L, H, dd, mu_sed, seed, material):
+    """Run the deposition and return the uncut (pos, radius, steps, settled)."""
+    from .dynamics import Particles
+
+    ss = np.random.SeedSequence(seed)
+    rng = np.random.default_rng(ss.spawn(1)[0])
+    mean_vol = math.pi / 6.0 * (1.0 + dd ** 2 / 4.0)   # pi <d^3>/6 for a uniform spread
+    n = int(math.ceil(0.64 * L * L * (H + 2.0) / mean_vol))
+    radius = 0.5 * rng.uniform(1.0 - dd / 2, 1.0 + dd / 2, n)
+    pos = _initial_positions(rng, n, L)
+    part = Particles.at_rest(pos, radius, material.rho_p)
+    mbar = float(part.mass.mean())
+    e_star = material.E_star
+    height = float(pos[:, 2].max())
+    column = 0.64 * (H + 2.0)                        # settled column height
+    f_target = (4.0 / 3.0) * e_star * math.sqrt(0.25) * XI_TARGET ** 1.5
+    g = f_target / (mbar * column * 1.5)
+    v_fall = math.sqrt(2.0 * g * height)
+    k = (4.0 / 3.0) * e_star * math.sqrt(0.25)
+    m_eff = 0.5 * mbar
+    t_c = 3.218 * (m_eff / k) ** 0.4 * max(v_fall, 1e-12) ** -0.2
+    dt = t_c / 15.0
+    part.vel[:] = rng.normal(0.0, 0.1 * v_fall, (n, 3))
+    part.vel[:, 2] -= 0.5 * v_fall
+    skin = 0.3
+    empty = np.zeros(0, np.int64)
+    pl = PairList(n, empty, empty, 2.0 * radius.max() + skin, skin)
+    pl.build(part.pos)
+    npairs = np.array([pl.n_pairs], np.int64)
+    no_beams = np.zeros(0, np.uint8)
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    args_c = (L, g, e_star, ZETA_SED, material.gamma_t, mu_sed)
+    _sed_forces(part.pos, part.vel, part.omega, radius, part.mass, pl.pair_i, pl.pair_j, pl.pair_beam,
+                npairs[0], no_beams, *args_c, force, torque)
+    t_fall = math.sqrt(2.0 * height / g)
+    fall_steps = int(1.2 * t_fall / dt)
+    # drag time scale: a tenth of the fall time
+    drag_rate = 10.0 / t_fall
+    steps = 0
+    settled = False
+    block = 500
+    max_steps = fall_steps + SETTLE_STEPS
+    while steps < max_steps:
+        drag = 0.0 if steps < fall_steps else drag_rate
+        done = _sediment_block(block, part.pos, part.vel, part.omega, radius, part.mass, part.inertia, force,
+                               torque, pl.pair_i, pl.pair_j, pl.pair_beam, npairs, pl.pos_ref, pl.nb_ptr,
+                               pl.nb_other, pl.nb_beam, no_beams, *args_c, dt, drag, pl.cutoff, pl.half_skin_sq)
+        if done < 0:
+            steps += -done - 1
+            pl.build(part.pos)
+            npairs[0] = pl.n_pairs
+            continue
+        steps += done
+        if steps >= fall_steps:
+            ek = 0.5 * (part.mass * (part.vel ** 2).sum(1)).sum() / n
+            if ek < KE_TOL * mbar * g:
+                settled = True
+                break
+    return part.pos.copy(), radius, steps, settled
+
+
+def cut(pos, radius, H):
+    """Keep spheres wholly below z = H; translate the box of centres to start at 0."""
+    keep = pos[:, 2] + radius <= H
+    p = pos[keep]
+    return p - p.min(axis=0), radius[keep].copy()
+
+
+def _cache_key(L, H, dd, mu_sed, seed, material) -> str:
+    key = {"protocol": PROTOCOL_VERSION, "L": float(L), "H": float(H), "dd": float(dd),
+           "mu_sed": float(mu_sed), "seed": int(seed), "E_p": material.E_p, "nu_p": material.nu_p,
+           "rho_p": material.rho_p, "gamma_t": material.gamma_t}
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def make_packing(sample, seed, material, use_cache=True) -> Packing:
+    """The cut packing for ``sample`` (SampleSpec) and ``seed``, from the disk cache if present."""
+    key = _cache_key(sample.L, sample.H, sample.dd, sample.mu_sed, seed, material)
+    path = os.path.join(cache_dir(), "packings", key + ".npz")
+    if use_cache and os.path.exists(path):
+        try:
+            with np.load(path) as z:
+                return Packing(pos=z["pos"], radius=z["radius"], L=sample.L, H=sample.H, seed=seed,
+                               sediment_steps=int(z["steps"]), settled=bool(z["settled"]), build_time=0.0)
+        except (OSError, KeyError, ValueError):
+            pass   # unreadable cache entry: rebuild and overwrite
+    t0 = time.perf_counter()
+    pos, radius, steps, settled = sediment(sample.L, sample.H, sample.dd, sample.mu_sed, seed, material)
+    pos, radius = cut(pos, radius, sample.H)
+    build = time.perf_counter() - t0
+    if use_cache:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.{os.getpid()}.tmp.npz"
+        np.savez(tmp, pos=pos, radius=radius, steps=steps, settled=settled)
+        os.replace(tmp, path)
+    return Packing(pos=pos, radius=radius, L=sample.L, H=sample.H, seed=seed, sediment_steps=steps,
+                   settled=settled, build_time=build)

@@ -1,0 +1,120 @@
+"""One impact realisation end to end: packing, beams, impact, relaxation, fragments.
+
+Stopping (MODEL.md 8):
+* dynamic phase with zeta_b = control.zeta_b; when no beam has broken for
+  n_quiet steps and t >= 2 L/c, switch to the relaxation phase (zeta_b_relax);
+  breaking stays active;
+* stop ("relaxed") when, in the relaxation phase, no beam has broken for n_quiet
+  steps, E_el < e_el_rel E_imp and max f_b < fb_max;
+* hard cap t_max = t_max_crossings L/c (or control.max_steps): the result is
+  returned with relaxed = False and stop_reason "not relaxed: ..." (never silent).
+Energies and stop conditions are evaluated every ``control.energy_interval``
+steps.  Divergence (non-finite energy, or total mechanical energy above 10 x
+E_imp in this dissipative system) raises SimulationDiverged naming the step.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .beams import make_beams
+from .dynamics import Particles, Simulation
+from .fragments import identify, sample_box
+from .impact import impact_velocities, select_impacted
+from .packing import make_packing
+from .spec import RealisationResult, RealisationSpec, SimulationDiverged
+from .version import MODEL_VERSION
+
+PROGRESS_EVERY = 500    # steps between progress callbacks
+
+
+def prepare(spec: RealisationSpec, c: float):
+    """Packing, beams and impact of ``spec``: returns (particles, beams, group, E_imp, packing)."""
+    packing = make_packing(spec.sample, spec.seed, spec.material)
+    part = Particles.at_rest(packing.pos, packing.radius, spec.material.rho_p)
+    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material,
+                       spec.sample.l_cut)
+    imp = spec.impact
+    group = select_impacted(part.pos, part.radius, imp.face, imp.neighbours, beams.i, beams.j)
+    part.vel[group] = impact_velocities(part.pos, part.mass, group, imp.v0 * c, imp.direction)
+    e_imp = 0.5 * float((part.mass[group] * (part.vel[group] ** 2).sum(axis=1)).sum())
+    return part, beams, group, e_imp, packing
+
+
+def run_realisation(spec: RealisationSpec, progress=None) -> RealisationResult:
+    """Run ``spec`` to relaxation; a pure function of the spec (bit-identical on one build).
+
+    ``progress``, if given, is called every PROGRESS_EVERY steps with a dict
+    (step, t, n_broken, e_kin, e_el, phase); raising RunCancelled in it stops the run.
+    """
+    spec.validate()
+    wall0 = time.perf_counter()
+    c = spec.impact.sound_speed
+    if c is None:
+        from .soundspeed import sound_speed
+        c = sound_speed(spec.material, spec.sample)
+    t_prep = time.perf_counter()
+    part, beams, group, e_imp, packing = prepare(spec, c)
+    pos0 = part.pos.copy()
+    ctl = spec.control
+    sim = Simulation(part, beams, spec.material, dt=ctl.dt, zeta_b=ctl.zeta_b, skin=ctl.skin, breaking=True)
+    t_sim = time.perf_counter()
+    L = spec.sample.L
+    t_switch = 2.0 * L / c
+    max_steps = ctl.max_steps or int(math.ceil(ctl.t_max_crossings * L / c / ctl.dt))
+    history = []
+    phase = 0
+    broken_at_switch = 0
+    relaxed = False
+    stop_reason = ""
+    next_progress = PROGRESS_EVERY
+    while True:
+        sim.run(min(ctl.energy_interval, max_steps - sim.step))
+        ek, el, fbmax = sim.energies()
+        history.append((sim.t, ek, el, sim.n_broken, phase))
+        etot = ek + el
+        if not (math.isfinite(etot) and np.isfinite(part.pos).all()) or etot > 10.0 * e_imp:
+            raise SimulationDiverged(
+                f"integration diverged at step {sim.step} (t = {sim.t:.4g} t0): total energy {etot:.4g} "
+                f"vs impact energy {e_imp:.4g}; the time step dt = {ctl.dt} is likely too large for the "
+                f"stiffness (try a smaller control.dt)")
+        quiet = sim.step - max(sim.last_break, 0)
+        if phase == 0 and quiet >= ctl.n_quiet and sim.t >= t_switch:
+            phase = 1
+            broken_at_switch = sim.n_broken
+            sim.set_damping(ctl.zeta_b_relax)
+        elif phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * e_imp and fbmax < ctl.fb_max:
+            relaxed = True
+            stop_reason = "relaxed"
+            break
+        if progress is not None and sim.step >= next_progress:
+            next_progress += PROGRESS_EVERY
+            progress({"step": sim.step, "t": sim.t, "n_broken": sim.n_broken, "e_kin": ek, "e_el": el,
+                      "phase": phase, "max_steps": max_steps})
+        if sim.step >= max_steps:
+            stop_reason = (f"not relaxed: step cap {max_steps} reached (phase {phase}, "
+                           f"E_el/E_imp = {el / e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {quiet} steps)")
+            break
+    t_frag = time.perf_counter()
+    frags = identify(pos0, part.mass, beams.i, beams.j, beams.intact, ctl.delta_bb, ctl.class_rule)
+    broken = np.flatnonzero(sim.break_step >= 0)
+    order = np.lexsort((broken, sim.break_step[broken]))
+    broken = broken[order]
+    wall = time.perf_counter() - wall0
+    return RealisationResult(
+        spec_hash=spec.spec_hash(), model_version=MODEL_VERSION, seed=spec.seed,
+        n_particles=part.n, n_beams=beams.n, n_broken=sim.n_broken, n_impacted=int(group.size),
+        total_mass=float(part.mass.sum()), mean_particle_mass=float(part.mass.mean()),
+        packing_fraction=packing.packing_fraction, sound_speed=float(c), steps=sim.step, relaxed=relaxed,
+        stop_reason=stop_reason, wall_time=wall,
+        fragment_mass=frags.mass, fragment_size=frags.size, fragment_class=frags.cls,
+        fragment_bbox=frags.bbox, energy_history=np.array(history, dtype=np.float64).reshape(-1, 5),
+        break_step=sim.break_step[broken].astype(np.int64), break_beam=broken.astype(np.int64),
+        break_mode=sim.break_mode[broken].astype(np.int8),
+        sample_bbox=tuple(float(v) for v in sample_box(pos0)),
+        broken_in_relaxation=(sim.n_broken - broken_at_switch) if phase == 1 else 0,
+        timings={"packing_and_beams": t_sim - t_prep, "dynamics": t_frag - t_sim,
+                 "fragments": time.perf_counter() - t_frag, "packing_cached": packing.build_time == 0.0},
+    )

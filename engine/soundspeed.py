@@ -1,0 +1,133 @@
+"""Sound speed c of the model material (MODEL.md 7), measured and cached per material.
+
+Protocol (MODEL.md 7, plane-wave variant):
+1. A sample (default L = 30, H = 15) with breaking disabled and all damping off.
+2. The slab x < 1 <d> gets a uniform kick v_p = 1e-4 sqrt(E_b/rho_p) along +x.
+3. For slabs of width 1 <d> centred at x_k = 3, 6, 9, ... <= 0.6 L, the arrival time
+   t_k is the first time the slab-averaged v_x exceeds 10 % of its peak in the
+   recording window (which ends before the wave reflected at the far face returns).
+4. c is the least-squares slope of x_k against t_k; the mean over ``samples``
+   packings is used (default 3; MODEL.md proposes about 5).
+The analytical estimate (affine, axial stiffness only) is
+  c_P = sqrt(C11 / rho_macro) = sqrt(sum_b E_b A_b l_0 / (5 M)),
+since C11 = (1/(5V)) sum_b E_b A_b l_0 and rho_macro = M/V.
+
+Values are cached as JSON in ``cache_dir()/soundspeed`` by a hash of the elastic
+material constants, the packing parameters and the protocol.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+
+import numpy as np
+
+from .beams import make_beams
+from .dynamics import Particles, Simulation
+from .packing import cache_dir, make_packing
+from .spec import MaterialSpec, SampleSpec
+
+PROTOCOL = "plane-kick-1"
+_ELASTIC = ("E_b", "nu_b", "rho_p", "E_p", "nu_p", "rb_rule", "rb_scale")
+
+
+def analytical_estimate(beams, mass, E_b=1.0) -> float:
+    """c_P = sqrt(sum_b E_b A_b l_0 / (5 M)) (MODEL.md 7, affine estimate)."""
+    area = math.pi * beams.r_b ** 2
+    return math.sqrt(E_b * float((area * beams.l0).sum()) / (5.0 * float(mass.sum())))
+
+
+def arrival_times(times, signals, fraction=0.1):
+    """First time each signal (columns) exceeds ``fraction`` of its maximum; NaN if never."""
+    signals = np.asarray(signals)
+    out = np.full(signals.shape[1], np.nan)
+    for k in range(signals.shape[1]):
+        s = signals[:, k]
+        peak = s.max()
+        if peak <= 0:
+            continue
+        idx = np.flatnonzero(s >= fraction * peak)
+        if idx.size:
+            i = idx[0]
+            if i == 0:
+                out[k] = times[0]
+            else:   # linear interpolation between the bracketing samples
+                t0, t1, s0, s1 = times[i - 1], times[i], s[i - 1], s[i]
+                out[k] = t0 + (fraction * peak - s0) * (t1 - t0) / (s1 - s0)
+    return out
+
+
+def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
+                        record_every=5):
+    """Front speed of a plane longitudinal pulse along x in one sample (MODEL.md 7 steps 2-4).
+
+    Returns (c, c_analytical, x_k, t_k).
+    """
+    part = Particles.at_rest(pos, radius, material.rho_p)
+    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, material, l_cut)
+    c_an = analytical_estimate(beams, part.mass, material.E_b) * math.sqrt(1.0 / material.rho_p)
+    L = float(pos[:, 0].max() - pos[:, 0].min())
+    x = pos[:, 0] - pos[:, 0].min()
+    part.vel[x < 1.0, 0] = amplitude
+    xk = np.arange(spacing, 0.6 * L + 1e-9, spacing)
+    slabs = [np.flatnonzero(np.abs(x - xc) < 0.5) for xc in xk]
+    sim = Simulation(part, beams, dataclasses.replace(material, zeta_n=0.0, gamma_t=0.0), dt=dt,
+                     zeta_b=0.0, breaking=False)
+    # window: the reflection from the far face reaches x_max at (2L - x_max)/c
+    t_end = 1.2 * L / c_an
+    nrec = int(t_end / (dt * record_every)) + 1
+    times = np.empty(nrec)
+    sig = np.empty((nrec, xk.size))
+    for r in range(nrec):
+        times[r] = sim.t
+        for k, idx in enumerate(slabs):
+            sig[r, k] = part.vel[idx, 0].mean()
+        sim.run(record_every)
+    tk = arrival_times(times, sig)
+    ok = np.isfinite(tk)
+    slope = np.polyfit(tk[ok], xk[ok], 1)[0]
+    return float(slope), c_an, xk, tk
+
+
+def _key(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
+    d = {k: getattr(material, k) for k in _ELASTIC}
+    d.update(L=sample.L, H=sample.H, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut, samples=samples,
+             protocol=PROTOCOL)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.05, mu_sed=0.1, l_cut=1.6,
+                        seed=0, use_cache=True) -> dict:
+    """Measured c (mean over ``samples`` packings) with its spread and the analytical estimate.
+
+    Returns a dict: c, c_std, c_analytical, samples, values, L, H (cached on disk)."""
+    sample = SampleSpec(L=L, H=H, dd=dd, mu_sed=mu_sed, l_cut=l_cut)
+    path = os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
+    if use_cache and os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)
+    vals, ests = [], []
+    for s in range(samples):
+        pk = make_packing(sample, 10_000 + seed + s, material)
+        c, c_an, _, _ = measure_pulse_speed(pk.pos, pk.radius, material, l_cut=l_cut)
+        vals.append(c)
+        ests.append(c_an)
+    out = {"c": float(np.mean(vals)), "c_std": float(np.std(vals, ddof=1)) if samples > 1 else 0.0,
+           "c_analytical": float(np.mean(ests)), "samples": samples, "values": vals, "L": L, "H": H,
+           "protocol": PROTOCOL}
+    if use_cache:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(out, f)
+        os.replace(tmp, path)
+    return out
+
+
+def sound_speed(material: MaterialSpec, sample: SampleSpec | None = None) -> float:
+    """The c used to scale v0: measured with the default protocol for ``material`` (cached)."""
+    sample = sample or SampleSpec()
+    return measure_sound_speed(material, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut)["c"]
