@@ -1,0 +1,138 @@
+"""The service CLI against a real `fraglab serve` (API only, no workers): one-line
+errors without tracebacks, token show/rotate, submit/status/cancel round trip."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def cli(*args, env=None) -> subprocess.CompletedProcess:
+    e = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_")}
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "fraglab.cli.main", *args], capture_output=True, text=True,
+                          timeout=120, stdin=subprocess.DEVNULL, env=e)
+
+
+def one_line_error(p: subprocess.CompletedProcess, text: str) -> None:
+    assert p.returncode != 0
+    assert "Traceback" not in p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and text in lines[0], p.stderr
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    data = tmp_path_factory.mktemp("cli") / "data"
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(port),
+                             "--workers", "0", "--data", str(data)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            if httpx.get(url + "/api/v1/health", timeout=2).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        assert proc.poll() is None and time.monotonic() < deadline, "serve did not start"
+        time.sleep(0.2)
+    yield url, data, proc
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_serve_prints_url_and_token_and_writes_server_file(server):
+    url, data, proc = server
+    info = json.loads((data / "server.json").read_text())
+    assert info["url"] == url and info["pid"] == proc.pid
+    token = cli("token", "--data", str(data))
+    assert token.returncode == 0 and token.stdout.strip() == (data / "token").read_text().strip()
+    assert oct((data / "token").stat().st_mode & 0o777) == "0o600"
+
+
+def test_submit_status_cancel_roundtrip_via_data_dir(server):
+    url, data, _ = server
+    # no --url: the URL comes from the data dir's server.json, the token from its token file
+    p = cli("submit", "--H", "3", "--v0", "0.1:0.3:3", "-r", "2", "--L", "6", "--seed", "3",
+            "--set", "impact.sound_speed=1.5", "--name", "cli", "--json", "--data", str(data))
+    assert p.returncode == 0, p.stderr
+    created = json.loads(p.stdout)
+    assert created["n_tasks"] == 6 and created["created"]
+    st = cli("status", "--data", str(data))
+    assert created["id"] in st.stdout and "queued" in st.stdout
+    js = json.loads(cli("status", created["id"], "--json", "--data", str(data)).stdout)
+    assert js["spec"]["velocities"] == [0.1, 0.2, 0.3] and js["name"] == "cli"
+    c = cli("cancel", created["id"], "--data", str(data))
+    assert c.returncode == 0 and "cancelled" in c.stdout
+    w = cli("watch", created["id"], "--data", str(data))
+    assert w.returncode == 1 and "cancelled" in w.stdout          # not succeeded -> exit 1
+
+
+def test_env_vars_give_url_and_token(server, tmp_path):
+    url, data, _ = server
+    token = (data / "token").read_text().strip()
+    env = {"FRAGLAB_URL": url, "FRAGLAB_TOKEN": token}
+    p = cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--L", "6", "--seed", "99",
+            "--set", "impact.sound_speed=1.5", "--data", str(tmp_path), env=env)
+    assert p.returncode == 0 and "submitted" in p.stdout, p.stderr
+
+
+def test_http_errors_are_one_line(server, tmp_path):
+    url, data, _ = server
+    conn = ["--url", url, "--data", str(data)]
+    one_line_error(cli("status", "nosuchsweep", *conn), "HTTP 404")
+    one_line_error(cli("cancel", "nosuchsweep", *conn), "HTTP 404")
+    one_line_error(cli("fetch", "nosuchsweep", "-o", str(tmp_path / "x.h5"), *conn), "HTTP 404")
+    assert not (tmp_path / "x.h5").exists()
+    one_line_error(cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--token", "wrong", *conn), "HTTP 401")
+    one_line_error(cli("submit", "--H", "50", "--v0", "0.2", "-r", "1", "--L", "6", *conn), "HTTP 422")
+    one_line_error(cli("submit", "--H", "3", "--v0", "9", "-r", "1", *conn), "less than or equal to 5")
+    one_line_error(cli("submit", "--H", "3", *conn), "missing --v0, --realisations")
+    one_line_error(cli("submit", "--H", "1:2:0", "--v0", "0.2", "-r", "1", *conn), "not valid")
+    one_line_error(cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--set", "L=6", *conn), "PART.FIELD")
+    one_line_error(cli("submit", str(tmp_path / "missing.toml"), *conn), "cannot read")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("thicknesses = [3\n")
+    one_line_error(cli("submit", str(bad), *conn), "not valid TOML")
+
+
+def test_connection_errors_are_one_line(tmp_path):
+    url = f"http://127.0.0.1:{free_port()}"
+    for args in (["status"], ["status", "abc"], ["watch", "abc"], ["cancel", "abc"], ["fetch", "abc"],
+                 ["submit", "--H", "3", "--v0", "0.2", "-r", "1"]):
+        one_line_error(cli(*args, "--url", url, "--data", str(tmp_path)), "cannot connect")
+
+
+def test_token_rotate(tmp_path):
+    first = cli("token", "--data", str(tmp_path)).stdout.strip()
+    assert first and cli("token", "--data", str(tmp_path)).stdout.strip() == first
+    rotated = cli("token", "--rotate", "--data", str(tmp_path)).stdout.strip()
+    assert rotated and rotated != first
+    assert (tmp_path / "token").read_text().strip() == rotated
+
+
+def test_serve_on_a_busy_port_is_one_line(server, tmp_path):
+    url, *_ = server
+    port = url.rsplit(":", 1)[1]
+    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", port, "--workers", "0",
+                        "--data", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    one_line_error(p, "cannot listen")
