@@ -153,7 +153,7 @@ def plot_collapse(points, H=None):
         ns = [m.counts[cls] for m in mds]
         gamma = 0.0
         if len(above) >= 2 and sum(int((n > 0).sum()) for n in ns) >= 6:
-            g = fit_velocity_collapse(v0s, xs, ps)
+            g = fit_velocity_collapse(v0s, xs, ps, counts_list=ns)
             gamma = g["gamma"] if np.isfinite(g["cost"]) else 0.0
             gtxt = f"γ = {gamma:.3f} ± {g['gamma_err']:.2g}"
         else:

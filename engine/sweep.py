@@ -11,6 +11,7 @@ running plus those since the last checkpoint.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import json
 import multiprocessing as mp
@@ -205,6 +206,11 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         interrupted = True
         for fut in pending:
             fut.cancel()
+        # stop the running realisations too (Ctrl-C reaches the workers by itself; a
+        # programmatic interrupt does not)
+        for proc in list(getattr(ex, "_processes", {}).values()):
+            with contextlib.suppress(Exception):
+                proc.terminate()
         raise
     finally:
         ex.shutdown(wait=not interrupted, cancel_futures=True)

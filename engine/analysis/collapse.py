@@ -230,13 +230,24 @@ def velocity_curves(v0s, x_list, p_list, gamma):
     return [(np.asarray(x) * v ** gamma, np.asarray(p) * v ** (-gamma)) for v, x, p in zip(v0s, x_list, p_list)]
 
 
-def fit_velocity_collapse(v0s, x_list, p_list, *, gamma_range=(-6.0, 6.0), n_gamma: int = 121, n_grid: int = 100,
-                          rise: float = 0.1, boot_lists=None) -> dict:
+def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: int = 10,
+                          gamma_range=(-6.0, 6.0), n_gamma: int = 121, n_grid: int = 100, rise: float = 0.1,
+                          boot_lists=None) -> dict:
     """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (MODEL.md 9.7) by the collapse cost
-    on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j]."""
+    on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j].
+
+    ``counts_list``: the fragment counts of the bins; bins with fewer than ``min_count``
+    fragments are left out (their ln p scatters by more than 1/sqrt(min_count) and would
+    dominate the variance), also in the bootstrap lists.
+    """
     v0s = [float(v) for v in v0s]
     if len(v0s) < 2:
         raise ValueError("a velocity collapse needs at least two v0")
+    if counts_list is not None:
+        keep = [np.asarray(n) >= min_count for n in counts_list]
+        p_list = [np.where(k, p, 0.0) for k, p in zip(keep, p_list)]
+        if boot_lists is not None:
+            boot_lists = [[np.where(k, p, 0.0) for k, p in zip(keep, pl)] for pl in boot_lists]
 
     def fit(pl, start=None):
         f = lambda g: collapse_cost(velocity_curves(v0s, x_list, pl, g), log_x=True, n_grid=n_grid)
@@ -276,14 +287,19 @@ def psi_model(ln_x, lnA, tau, ln_xstar, kappa):
     return lnA - tau * ln_x - np.exp(kappa * (ln_x - ln_xstar))
 
 
-def fit_master_curve(x, psi, counts, *, p0=None) -> dict | None:
+def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10) -> dict | None:
     """Fit Psi(x) = A x^-tau exp(-(x/x*)^kappa) to collapsed points (x, psi) by weighted
     nonlinear least squares on ln Psi (sigma_ln Psi = 1/sqrt(count)), scipy curve_fit
-    (Levenberg-Marquardt in ln A, tau, ln x*, ln kappa; errors by the delta method)."""
+    (Levenberg-Marquardt in ln A, tau, ln x*, ln kappa; errors by the delta method).
+
+    Bins with fewer than ``min_count`` fragments are left out: ln of a small Poisson count
+    is biased, and keeping only the non-empty bins of the sparse tail fattens it (which
+    biases kappa low).
+    """
     from scipy.optimize import curve_fit
 
     x, psi, counts = (np.asarray(a, float) for a in (x, psi, counts))
-    ok = (x > 0) & (psi > 0) & (counts > 0)
+    ok = (x > 0) & (psi > 0) & (counts >= max(min_count, 1))
     if ok.sum() < 5:
         return None
     lx, ly, n = np.log(x[ok]), np.log(psi[ok]), counts[ok]

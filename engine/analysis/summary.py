@@ -193,7 +193,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 if sum(int((n > 0).sum()) for n in ns) < 6:
                     continue
                 try:
-                    g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps)
+                    g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns)
                 except ValueError:
                     continue
                 gam = g["gamma"]
