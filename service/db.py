@@ -49,6 +49,7 @@ MIGRATIONS: list[str] = [
         n_succeeded      INTEGER NOT NULL DEFAULT 0,
         n_failed         INTEGER NOT NULL DEFAULT 0,
         n_cancelled      INTEGER NOT NULL DEFAULT 0,
+        n_from_store     INTEGER NOT NULL DEFAULT 0,  -- succeeded without running (shared store)
         cancel_requested INTEGER NOT NULL DEFAULT 0,
         created_at       REAL NOT NULL,
         started_at       REAL,
@@ -118,14 +119,17 @@ MIGRATIONS: list[str] = [
             n_running = n_running + (NEW.status = 'running'),
             n_succeeded = n_succeeded + (NEW.status = 'succeeded'),
             n_failed = n_failed + (NEW.status = 'failed'),
-            n_cancelled = n_cancelled + (NEW.status = 'cancelled')
+            n_cancelled = n_cancelled + (NEW.status = 'cancelled'),
+            n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
         WHERE id = NEW.sweep_id;
     END;
 
     CREATE TRIGGER tasks_status_count AFTER UPDATE OF status ON tasks
     WHEN OLD.status <> NEW.status BEGIN
         UPDATE sweeps SET
-            {", ".join(_counter_expr(s) for s in TASK_STATES)}
+            {", ".join(_counter_expr(s) for s in TASK_STATES)},
+            n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
+                                        - (OLD.status = 'succeeded' AND OLD.from_store = 1)
         WHERE id = NEW.sweep_id;
     END;
     """,

@@ -218,9 +218,6 @@ class Queue:
             remaining = row["n_queued"] + row["n_running"]
             view["rate_per_s"] = rate
             view["eta_s"] = (remaining / rate) if rate else (0.0 if remaining == 0 else None)
-            view["from_store"] = conn.execute("SELECT count(*) FROM tasks WHERE sweep_id = ? AND"
-                                              " status = 'succeeded' AND from_store = 1",
-                                              (sweep_id,)).fetchone()[0]
             view["running"] = [
                 {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
                  "worker": r["lease_owner"], "attempts": r["attempts"],
@@ -243,7 +240,7 @@ class Queue:
         return {
             "id": row["id"], "name": row["name"], "state": sweep_state(row), "priority": row["priority"],
             "model_version": row["model_version"], "n_tasks": row["n_tasks"],
-            "counts": {s: row[f"n_{s}"] for s in db.TASK_STATES},
+            "counts": {s: row[f"n_{s}"] for s in db.TASK_STATES}, "from_store": row["n_from_store"],
             "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
             "cancel_requested": bool(row["cancel_requested"]),
             "created_at": row["created_at"], "started_at": row["started_at"],

@@ -36,6 +36,8 @@ def assert_counters_consistent(q: Queue) -> None:
             actual[r[0]] = r[1]
         assert {st: s[f"n_{st}"] for st in db.TASK_STATES} == actual
         assert sum(actual.values()) == s["n_tasks"]
+        assert s["n_from_store"] == q.conn.execute("SELECT count(*) FROM tasks WHERE sweep_id = ? AND"
+                                                   " status = 'succeeded' AND from_store = 1", (s["id"],)).fetchone()[0]
 
 
 def test_schema_version_and_wal(tmp_path):
