@@ -164,8 +164,10 @@ def plot_collapse(points, H=None):
             xx, yy = x[ok] * v ** gamma, p_[ok] * v ** (-gamma)
             ax.plot(xx, yy, "o", ms=3, color=cmap(j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
             X.append(xx), Y.append(yy), N.append(n[ok])
+        m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N)) if X else None
+        if m is None:
+            gtxt += "; master-curve fit did not converge"
         if X:
-            m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N))
             if m is not None:
                 xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
                 ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),

@@ -311,7 +311,11 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10) -> dict | 
     else:
         p0 = (p0[0], p0[1], p0[2], float(np.log(p0[3])))
     try:
-        with np.errstate(over="ignore", invalid="ignore"):
+        import warnings
+
+        from scipy.optimize import OptimizeWarning
+        with np.errstate(over="ignore", invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)
             popt, pcov = curve_fit(model, lx, ly, p0=p0, sigma=1.0 / np.sqrt(n), absolute_sigma=False,
                                    maxfev=3000)
     except (RuntimeError, ValueError):
