@@ -129,7 +129,9 @@ MIGRATIONS: list[str] = [
         UPDATE sweeps SET
             {", ".join(_counter_expr(s) for s in TASK_STATES)},
             n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
-                                        - (OLD.status = 'succeeded' AND OLD.from_store = 1)
+                                        - (OLD.status = 'succeeded' AND OLD.from_store = 1),
+            started_at = CASE WHEN NEW.status = 'running' THEN coalesce(started_at, NEW.started_at)
+                              ELSE started_at END
         WHERE id = NEW.sweep_id;
     END;
     """,

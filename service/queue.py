@@ -286,12 +286,8 @@ class Queue:
                 "   ORDER BY t.priority DESC, t.id LIMIT 1)"
                 " RETURNING id, sweep_id, h, v0, realisation, seed, spec_hash, attempts, max_attempts",
                 {"w": worker_id, "exp": now + lease_s, "now": now}).fetchone()
-            if row is None:
-                return None
-            conn.execute("UPDATE sweeps SET started_at = :now WHERE id = :s AND started_at IS NULL",
-                         {"now": now, "s": row["sweep_id"]})
-            conn.execute("UPDATE workers SET state = 'running', task_id = ?, last_seen = ? WHERE id = ?",
-                         (row["id"], now, worker_id))
+        if row is None:
+            return None
         return Task(row["id"], row["sweep_id"], float(row["h"]), float(row["v0"]), row["realisation"], row["seed"],
                     row["spec_hash"], row["attempts"], row["max_attempts"], worker_id)
 
@@ -305,7 +301,8 @@ class Queue:
                 " WHERE id = ? AND lease_owner = ? AND status = 'running' RETURNING cancel_requested",
                 (now + lease_s, now, json.dumps(progress) if progress is not None else None,
                  task.id, task.owner)).fetchone()
-            conn.execute("UPDATE workers SET last_seen = ? WHERE id = ?", (now, task.owner))
+            conn.execute("UPDATE workers SET last_seen = ?, state = 'running', task_id = ? WHERE id = ?",
+                         (now, task.id, task.owner))
         if row is None:
             return Heartbeat(False, False)
         return Heartbeat(True, bool(row["cancel_requested"]))
