@@ -5,8 +5,9 @@
    measured for claim only, and for claim + completion (result write + task done).
 2. latency: ``fraglab serve`` on a free loopback port with ``--workers`` real
    workers running the engine on tiny plates; ``--clients`` concurrent HTTP
-   clients (default 50, closed loop, no think time) each send ``--requests``
-   ``GET /api/v1/sweeps/{id}``; p50 / p90 / p99 / max in ms.
+   clients (default 50) each send ``--requests`` ``GET /api/v1/sweeps/{id}``, once
+   in a closed loop (no pause: the worst case) and once paced (a pause of about
+   ``--think`` s between requests, like ``fraglab watch`` polling); p50/p90/p99/max in ms.
 
 Usage:  python bench/service_throughput.py [--tasks 8000] [--claimers 8] [--clients 50]
                                             [--requests 40] [--workers 2] [--json]
@@ -21,6 +22,7 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import random
 import signal
 import socket
 import statistics
@@ -80,7 +82,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _clients(url: str, n_clients: int, n_requests: int) -> list[float]:
+async def _clients(url: str, n_clients: int, n_requests: int, think_s: float = 0.0) -> list[float]:
     import httpx
     lat: list[float] = []
     limits = httpx.Limits(max_connections=n_clients, max_keepalive_connections=n_clients)
@@ -91,11 +93,13 @@ async def _clients(url: str, n_clients: int, n_requests: int) -> list[float]:
                 r = await client.get(url)
                 lat.append(time.perf_counter() - t0)
                 r.raise_for_status()
+                if think_s:
+                    await asyncio.sleep(think_s * (0.5 + random.random()))
         await asyncio.gather(*(one() for _ in range(n_clients)))
     return lat
 
 
-def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int) -> dict:
+def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int, think_s: float = 0.0) -> dict:
     import httpx
     with tempfile.TemporaryDirectory() as d:
         sid = fill_queue(d, n_tasks, seed=2)
@@ -124,7 +128,7 @@ def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int) -
                 time.sleep(0.5)
             view0 = httpx.get(f"{base}/sweeps/{sid}").json()
             t0 = time.perf_counter()
-            lat = asyncio.run(_clients(f"{base}/sweeps/{sid}", n_clients, n_requests))
+            lat = asyncio.run(_clients(f"{base}/sweeps/{sid}", n_clients, n_requests, think_s))
             wall = time.perf_counter() - t0
             view1 = httpx.get(f"{base}/sweeps/{sid}").json()
         finally:
@@ -138,7 +142,7 @@ def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int) -
 
         def pct(p):
             return round(ms[min(len(ms) - 1, int(p / 100 * len(ms)))], 2)
-        return {"case": "GET /sweeps/{id}", "clients": n_clients, "requests": len(ms),
+        return {"case": "GET /sweeps/{id}", "clients": n_clients, "think_s": think_s, "requests": len(ms),
                 "workers": workers, "running_during": view1["counts"]["running"],
                 "tasks_in_sweep": view1["n_tasks"],
                 "succeeded_during": view1["counts"]["succeeded"] - view0["counts"]["succeeded"],
@@ -154,6 +158,8 @@ def main(argv=None) -> int:
     p.add_argument("--clients", type=int, default=50)
     p.add_argument("--requests", type=int, default=40, help="requests per client")
     p.add_argument("--workers", type=int, default=2, help="engine workers running during the latency test")
+    p.add_argument("--think", type=float, default=0.5,
+                   help="mean pause between a client's requests in the paced latency case (s)")
     p.add_argument("--skip-latency", action="store_true")
     p.add_argument("--skip-claims", action="store_true")
     p.add_argument("--json", action="store_true", help="one JSON object per case")
@@ -167,6 +173,8 @@ def main(argv=None) -> int:
         cases.append(bench_claims(a.tasks, a.claimers, complete=True))
     if not a.skip_latency:
         cases.append(bench_latency(a.clients, a.requests, a.workers, n_tasks=4000))
+        if a.think > 0:
+            cases.append(bench_latency(a.clients, a.requests, a.workers, n_tasks=4000, think_s=a.think))
     for c in cases:
         if a.json:
             print(json.dumps(c))
@@ -174,7 +182,8 @@ def main(argv=None) -> int:
             print(f"{c['case']:<16} {c['claimers']} processes: {c['tasks']} tasks in {c['seconds']:.2f} s "
                   f"= {c['per_s']:.0f} claims/s")
         else:
-            print(f"{c['case']:<16} {c['clients']} clients, {c['requests']} requests, {c['workers']} engine "
+            mode = f"paced ~{c['think_s']:g} s" if c["think_s"] else "closed loop"
+            print(f"{c['case']:<16} {c['clients']} clients ({mode}), {c['requests']} requests, {c['workers']} engine "
                   f"workers running ({c['succeeded_during']} tasks finished meanwhile): "
                   f"{c['req_per_s']:.0f} req/s, p50 {c['p50_ms']:.1f} ms, p90 {c['p90_ms']:.1f} ms, "
                   f"p99 {c['p99_ms']:.1f} ms, max {c['max_ms']:.1f} ms")

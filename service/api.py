@@ -244,7 +244,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
 
     @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read])
     def get_sweep(sweep_id: str):
-        return get_or_404(sweep_id)
+        return JSONResponse(get_or_404(sweep_id))       # plain JSON types: skip jsonable_encoder
 
     @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"], dependencies=[Write])
     def cancel_sweep(sweep_id: str):
