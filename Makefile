@@ -1,5 +1,5 @@
 # Two commands do all the set-up on a fresh machine:
-#   make run    -> creates .venv, installs fraglab, starts the service with workers
+#   make run    -> creates .venv, installs fraglab, starts the service with workers (prints URL and token)
 #   make test   -> creates .venv, installs fraglab with test tools, runs pytest
 PYTHON ?= python3
 VENV   ?= .venv
@@ -21,7 +21,7 @@ sysdeps:
 	bash scripts/install-system-deps.sh
 
 run: venv
-	$(BIN)/fraglab run --L 30 --H 3 --v0 0.2 --seed 1
+	$(BIN)/fraglab serve --host 127.0.0.1 --port $(PORT) --workers $(WORKERS) --data $(DATA)
 
 test: venv sysdeps
 	$(BIN)/python -m pytest -q
