@@ -1,5 +1,5 @@
 # Two commands do all the set-up on a fresh machine:
-#   make run    -> creates .venv, installs fraglab, starts the service with workers (prints URL and token)
+#   make run    -> creates .venv, installs fraglab, starts the service with workers
 #   make test   -> creates .venv, installs fraglab with test tools, runs pytest
 PYTHON ?= python3
 VENV   ?= .venv
