@@ -268,7 +268,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read])
     def sweep_summary(sweep_id: str):
         try:
-            out = sweep_summary_json(queue, sweep_id)
+            out = sweep_summary_json(queue, sweep_id, settings.data_dir)
         except ImportError as e:
             raise HTTPException(503, f"analysis unavailable: {e}") from None
         if out is None:

@@ -63,16 +63,28 @@ def export_sweep_h5(queue: Queue, sweep_id: str, data_dir: str | os.PathLike) ->
     return path
 
 
-def sweep_summary_json(queue: Queue, sweep_id: str) -> dict | None:
+def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike) -> dict | None:
     from fraglab.engine.analysis import sweep_summary
 
     view = queue.get_sweep(sweep_id, detail=False)
     if view is None:
         return None
-    points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) if res]
-    summary = sweep_summary(points) if points else {}
+    # The analysis (bootstrap errors) takes a while on big sweeps: cache it per result count.
+    cache = exports_dir(data_dir) / f"{sweep_id}-{view['counts']['succeeded']}.summary.json"
+    try:
+        summary = json.loads(cache.read_text())
+    except (OSError, ValueError):
+        points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) if res]
+        summary = _finite_json(sweep_summary(points)) if points else {}
+        tmp = cache.with_name(f".{cache.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(summary))
+        os.replace(tmp, cache)
+        now = time.time()
+        for old in cache.parent.glob(f"{sweep_id}-*.summary.json"):
+            if old != cache and now - old.stat().st_mtime > KEEP_OLD_S:
+                old.unlink(missing_ok=True)
     return {"id": sweep_id, "state": view["state"], "model_version": MODEL_VERSION,
-            "n_tasks": view["n_tasks"], "counts": view["counts"], "summary": _finite_json(summary)}
+            "n_tasks": view["n_tasks"], "counts": view["counts"], "summary": summary}
 
 
 def _finite_json(obj):

@@ -46,6 +46,7 @@ def _bind(host: str, port: int) -> socket.socket:
 def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 2,
           log_level: str = "warning", out=sys.stdout) -> int:
     queue = Queue(settings.data_dir)                 # creates / migrates the database
+    queue.prune_workers()
     token, created = ensure_token(settings.data_dir)
     try:
         sock = _bind(host, port)
