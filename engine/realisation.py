@@ -43,11 +43,13 @@ def prepare(spec: RealisationSpec, c: float):
     return part, beams, group, e_imp, packing
 
 
-def run_realisation(spec: RealisationSpec, progress=None) -> RealisationResult:
+def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapshot_every=500) -> RealisationResult:
     """Run ``spec`` to relaxation; a pure function of the spec (bit-identical on one build).
 
     ``progress``, if given, is called every PROGRESS_EVERY steps with a dict
     (step, t, n_broken, e_kin, e_el, phase); raising RunCancelled in it stops the run.
+    ``snapshot(sim, pos0, final)``, if given, is called at t = 0, about every
+    ``snapshot_every`` steps and once at the end (final = True); it must not modify the state.
     """
     spec.validate()
     wall0 = time.perf_counter()
@@ -70,6 +72,9 @@ def run_realisation(spec: RealisationSpec, progress=None) -> RealisationResult:
     relaxed = False
     stop_reason = ""
     next_progress = PROGRESS_EVERY
+    next_snapshot = snapshot_every
+    if snapshot is not None:
+        snapshot(sim, pos0, False)
     while True:
         sim.run(min(ctl.energy_interval, max_steps - sim.step))
         ek, el, fbmax = sim.energies()
@@ -93,10 +98,15 @@ def run_realisation(spec: RealisationSpec, progress=None) -> RealisationResult:
             next_progress += PROGRESS_EVERY
             progress({"step": sim.step, "t": sim.t, "n_broken": sim.n_broken, "e_kin": ek, "e_el": el,
                       "phase": phase, "max_steps": max_steps})
+        if snapshot is not None and sim.step >= next_snapshot:
+            next_snapshot += snapshot_every
+            snapshot(sim, pos0, False)
         if sim.step >= max_steps:
             stop_reason = (f"not relaxed: step cap {max_steps} reached (phase {phase}, "
                            f"E_el/E_imp = {el / e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {quiet} steps)")
             break
+    if snapshot is not None:
+        snapshot(sim, pos0, True)
     t_frag = time.perf_counter()
     frags = identify(pos0, part.mass, beams.i, beams.j, beams.intact, ctl.delta_bb, ctl.class_rule)
     broken = np.flatnonzero(sim.break_step >= 0)

@@ -61,18 +61,18 @@ def arrival_times(times, signals, fraction=0.1):
 
 
 def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
-                        record_every=5):
+                        record_every=5, edges=None, x_max_fraction=0.6):
     """Front speed of a plane longitudinal pulse along x in one sample (MODEL.md 7 steps 2-4).
 
-    Returns (c, c_analytical, x_k, t_k).
+    Beams on the Delaunay edges (or on ``edges``).  Returns (c, c_analytical, x_k, t_k).
     """
     part = Particles.at_rest(pos, radius, material.rho_p)
-    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, material, l_cut)
+    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, material, l_cut, edges=edges)
     c_an = analytical_estimate(beams, part.mass, material.E_b) * math.sqrt(1.0 / material.rho_p)
     L = float(pos[:, 0].max() - pos[:, 0].min())
     x = pos[:, 0] - pos[:, 0].min()
     part.vel[x < 1.0, 0] = amplitude
-    xk = np.arange(spacing, 0.6 * L + 1e-9, spacing)
+    xk = np.arange(spacing, x_max_fraction * L + 1e-9, spacing)
     slabs = [np.flatnonzero(np.abs(x - xc) < 0.5) for xc in xk]
     sim = Simulation(part, beams, dataclasses.replace(material, zeta_n=0.0, gamma_t=0.0), dt=dt,
                      zeta_b=0.0, breaking=False)

@@ -1,0 +1,157 @@
+"""``fraglab run`` (one realisation) and ``fraglab soundspeed``."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from fraglab.engine.spec import RealisationSpec, RunCancelled, SimulationDiverged, SpecError
+
+
+def _positive(name):
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--{name} = {text!r} is not a number") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"--{name} = {text} is out of range: must be > 0")
+        return v
+    return conv
+
+
+def _nonneg_int(name):
+    def conv(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--{name} = {text!r} is not an integer") from None
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"--{name} = {text} is out of range: must be >= 0")
+        return v
+    return conv
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="run one impact realisation locally",
+                       description="Run one impact realisation (MODEL.md) and print its fragment statistics.")
+    p.add_argument("--L", type=_positive("L"), default=30.0, help="side of the square base [<d>] (default 30)")
+    p.add_argument("--H", type=_positive("H"), default=3.0, help="plate thickness [<d>] (default 3)")
+    p.add_argument("--v0", type=_positive("v0"), default=0.2, help="impact speed [c] (default 0.2)")
+    p.add_argument("--seed", type=_nonneg_int("seed"), default=1, help="realisation seed (default 1)")
+    p.add_argument("--sound-speed", type=_positive("sound-speed"), default=None,
+                   help="use this c [sqrt(E_b/rho_p)] instead of the measured one")
+    p.add_argument("--dt", type=_positive("dt"), default=None, help="time step [t0] (default 0.02)")
+    p.add_argument("--max-steps", type=int, default=None, help="hard step cap (default from 20 L/c)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--out", metavar="FILE.h5", help="write the realisation as HDF5 (results format)")
+    p.add_argument("--vtk", metavar="DIR", help="write ParaView snapshots (.vtu + .pvd) to DIR")
+    p.add_argument("--vtk-every", type=int, default=500, help="steps between VTK snapshots (default 500)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("soundspeed", help="measure the sound speed c of the model material",
+                       description="Measure c by a plane longitudinal pulse (MODEL.md 7); cached per material.")
+    s.add_argument("--L", type=_positive("L"), default=30.0, help="sample side [<d>] (default 30)")
+    s.add_argument("--H", type=_positive("H"), default=15.0, help="sample thickness [<d>] (default 15)")
+    s.add_argument("--samples", type=int, default=3, help="number of packings (default 3)")
+    s.add_argument("--json", action="store_true", help="print as JSON")
+    s.set_defaults(func=cmd_soundspeed)
+
+
+def _spec(args) -> RealisationSpec:
+    d = {"sample": {"L": args.L, "H": args.H}, "impact": {"v0": args.v0}, "control": {}, "seed": args.seed}
+    if args.sound_speed:
+        d["impact"]["sound_speed"] = args.sound_speed
+    if args.dt:
+        d["control"]["dt"] = args.dt
+    if args.max_steps:
+        d["control"]["max_steps"] = args.max_steps
+    return RealisationSpec.from_dict(d)
+
+
+def summary(result) -> dict:
+    return {
+        "particles": result.n_particles, "beams": result.n_beams, "broken_beams": result.n_broken,
+        "fragments": result.n_fragments, "largest_fragment_fraction": result.largest_fraction,
+        "M2_over_M1": result.m2_over_m1, "steps": result.steps, "relaxed": result.relaxed,
+        "stop_reason": result.stop_reason, "wall_time_s": result.wall_time, "sound_speed": result.sound_speed,
+        "packing_fraction": result.packing_fraction, "impacted": result.n_impacted, "seed": result.seed,
+        "spec_hash": result.spec_hash, "model_version": result.model_version,
+    }
+
+
+def cmd_run(args) -> int:
+    if args.H > args.L:
+        print(f"fraglab: error: --H = {args.H} is out of range: must be <= --L ({args.L})", file=sys.stderr)
+        return 2
+    try:
+        spec = _spec(args)
+    except SpecError as e:
+        print(f"fraglab: error: {e}", file=sys.stderr)
+        return 2
+    from tqdm import tqdm
+
+    from fraglab.engine.realisation import run_realisation
+    bar = None if args.no_progress or args.json else tqdm(total=None, unit="step", desc="impact", file=sys.stderr)
+
+    def progress(d):
+        if bar is not None:
+            if bar.total is None:
+                bar.total = d["max_steps"]
+            bar.update(d["step"] - bar.n)
+            bar.set_postfix(broken=d["n_broken"], E_el=f"{d['e_el']:.2e}", phase=d["phase"])
+
+    try:
+        if args.vtk:
+            result = _run_with_vtk(spec, args.vtk, args.vtk_every, progress)
+        else:
+            result = run_realisation(spec, progress=progress)
+    except (SimulationDiverged, RunCancelled) as e:
+        print(f"fraglab: error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if bar is not None:
+            bar.close()
+    out = summary(result)
+    if args.out:
+        from fraglab.engine.results_io import write_sweep_h5
+        write_sweep_h5(args.out, [(spec.sample.H, spec.impact.v0, [result])],
+                       attrs={"kind": "realisation", "spec_json": json.dumps(spec.to_dict(), sort_keys=True)})
+        out["out"] = os.path.abspath(args.out)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"particles            {out['particles']}")
+        print(f"beams                {out['beams']}")
+        print(f"broken beams         {out['broken_beams']}")
+        print(f"fragments            {out['fragments']}")
+        print(f"largest fragment     {out['largest_fragment_fraction']:.4f} of the mass")
+        print(f"M2/M1                {out['M2_over_M1']:.4g} (largest removed, rho_p <d>^3)")
+        print(f"steps                {out['steps']} ({out['stop_reason']})")
+        print(f"wall time            {out['wall_time_s']:.2f} s")
+        if args.out:
+            print(f"written              {out['out']}")
+    return 0
+
+
+def _run_with_vtk(spec, directory, every, progress):
+    from fraglab.engine.vtk_snapshots import run_with_snapshots
+    return run_with_snapshots(spec, directory, every, progress)
+
+
+def cmd_soundspeed(args) -> int:
+    from fraglab.engine.soundspeed import measure_sound_speed
+    from fraglab.engine.spec import MaterialSpec
+    if args.H > args.L or args.samples < 1:
+        print("fraglab: error: need --H <= --L and --samples >= 1", file=sys.stderr)
+        return 2
+    r = measure_sound_speed(MaterialSpec(), L=args.L, H=args.H, samples=args.samples)
+    if args.json:
+        print(json.dumps(r, indent=2))
+    else:
+        print(f"measured c    {r['c']:.4f} +- {r['c_std']:.4f} sqrt(E_b/rho_p)  ({r['samples']} samples, "
+              f"{r['L']:g} x {r['L']:g} x {r['H']:g})")
+        print(f"analytical    {r['c_analytical']:.4f} sqrt(E_b/rho_p)  (affine axial estimate, MODEL.md 7)")
+    return 0

@@ -1,0 +1,54 @@
+"""Sound speed (MODEL.md 7): arrival detection, a bonded chain against its analytical wave
+speed, and the plane-pulse measurement on packed samples."""
+import math
+
+import numpy as np
+import pytest
+
+from fraglab.engine.packing import make_packing
+from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed
+from fraglab.engine.spec import MaterialSpec, SampleSpec
+
+
+def test_arrival_times_of_synthetic_fronts():
+    """Fronts s_k(t) = ramp(t - x_k/c) give arrivals x_k/c + 0.1 * rise (10 % threshold)."""
+    t = np.linspace(0, 50, 5001)
+    c, rise = 1.7, 2.0
+    xk = np.array([3.0, 6.0, 9.0, 12.0])
+    sig = np.clip((t[:, None] - xk / c) / rise, 0, 1)
+    tk = arrival_times(t, sig)
+    assert np.allclose(tk, xk / c + 0.1 * rise, atol=1e-3)
+    assert np.polyfit(tk, xk, 1)[0] == pytest.approx(c, rel=1e-4)
+
+
+def test_chain_pulse_speed_matches_lattice_wave_speed():
+    """A straight chain of equal spheres (spacing l_0, mass m) bonded by axial beams carries
+    longitudinal waves at c_0 = l_0 sqrt(k_ax/m), k_ax = E_b A/l_0 (long-wavelength limit of the
+    monatomic chain, omega = 2 sqrt(k/m) sin(q l_0/2)); the measured front speed is within 5 %."""
+    n = 100
+    pos = np.zeros((n, 3))
+    pos[:, 0] = np.arange(n, dtype=float)
+    edges = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
+    c, _, _, _ = measure_pulse_speed(pos, np.full(n, 0.5), MaterialSpec(), edges=edges, spacing=5.0)
+    c0 = math.sqrt((math.pi * 0.25) / (math.pi / 6))
+    assert c == pytest.approx(c0, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def bars():
+    mat = MaterialSpec()
+    return mat, [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in (1, 2)]
+
+
+def test_pulse_speed_of_packed_bars(bars):
+    """The plane pulse travels at one speed in two independent packed samples (within 5 %),
+    and that speed is of the order of the affine estimate c_P = sqrt(sum E A l_0 /(5 M))
+    (MODEL.md 7: bending and non-affinity move it by some tens of percent)."""
+    mat, packs = bars
+    res = [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
+    c1, c2 = res[0][0], res[1][0]
+    assert c1 == pytest.approx(c2, rel=0.05)
+    for c, c_an, xk, tk in res:
+        assert 0.6 < c / c_an < 1.6
+        # arrival times increase along the bar: a travelling front
+        assert np.all(np.diff(tk) > 0)
