@@ -59,7 +59,7 @@ def build_sweep_spec(args):
         if not (0 < v <= 5):
             raise SpecError(f"--v0 = {v!r} is out of range: must be in (0, 5] c")
     spec = SweepSpec.from_dict(d).validate()
-    return spec, (args.out or out), (args.jobs or jobs)
+    return spec, (args.out or out), (args.jobs if args.jobs is not None else jobs)
 
 
 def cmd_sweep(args) -> int:

@@ -79,29 +79,28 @@ def collapse_cost(curves, *, log_x: bool = False, n_grid: int = 100, min_overlap
     return float(var.mean())
 
 
-def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_steps: int = 200) -> float:
-    """Half-width of the interval around x0 where f stays below (1 + rise) fmin."""
+def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_doublings: int = 11) -> float:
+    """Half-width of the interval around x0 where f stays below (1 + rise) fmin: the step
+    doubles until f exceeds the level, then bisection (mean of the two sides)."""
     target = fmin * (1.0 + rise) if fmin > 0 else fmin + rise * 1e-12
     ends = []
     for sgn in (-1.0, 1.0):
-        x_prev, x = x0, x0
-        for _ in range(max_steps):
-            x = x + sgn * step
-            if f(x) > target:
+        a, d = x0, step
+        for _ in range(max_doublings):
+            if f(x0 + sgn * d) > target:
                 break
-            x_prev = x
+            a, d = x0 + sgn * d, 2 * d
         else:
             ends.append(np.nan)
             continue
-        # refine by bisection between x_prev (below) and x (above)
-        a, b = x_prev, x
-        for _ in range(30):
-            m = 0.5 * (a + b)
+        lo, hi = a, x0 + sgn * d              # f(lo) <= target < f(hi)
+        for _ in range(25):
+            m = 0.5 * (lo + hi)
             if f(m) > target:
-                b = m
+                hi = m
             else:
-                a = m
-        ends.append(abs(0.5 * (a + b) - x0))
+                lo = m
+        ends.append(abs(0.5 * (lo + hi) - x0))
     return float(np.nanmean(ends)) if np.isfinite(ends).any() else float("nan")
 
 
@@ -110,13 +109,17 @@ def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_
 
 
 def thickness_curves(Hs, v_list, y_list, alpha, beta):
-    return [(np.asarray(v) / H ** alpha, np.asarray(y) / H ** beta) for H, v, y in zip(Hs, v_list, y_list)]
+    with np.errstate(over="ignore", invalid="ignore"):
+        return [(np.asarray(v) / np.float64(H) ** alpha, np.asarray(y) / np.float64(H) ** beta)
+                for H, v, y in zip(Hs, v_list, y_list)]
 
 
 def _beta_profile(Hs, v_list, y_list, alpha, n_grid=100, min_overlap=10):
     """For fixed alpha the cost is a quadratic in beta (ln y_j = ln Y_j - beta ln H_j shifts
     each interpolated curve by a constant): returns (beta*, cost(beta*), coefficients)."""
-    prepared = _prepare([(np.asarray(v) / H ** alpha, y) for H, v, y in zip(Hs, v_list, y_list)], False)
+    with np.errstate(over="ignore", invalid="ignore"):
+        scaled = [(np.asarray(v) / np.float64(H) ** alpha, y) for H, v, y in zip(Hs, v_list, y_list)]
+    prepared = _prepare(scaled, False)
     vals, mask = _grid_values(prepared, n_grid)
     if vals is None:
         return np.nan, np.inf, None
@@ -227,7 +230,9 @@ def power_law_fit(x, y, yerr=None) -> dict:
 
 
 def velocity_curves(v0s, x_list, p_list, gamma):
-    return [(np.asarray(x) * v ** gamma, np.asarray(p) * v ** (-gamma)) for v, x, p in zip(v0s, x_list, p_list)]
+    with np.errstate(over="ignore", invalid="ignore"):
+        return [(np.asarray(x) * np.float64(v) ** gamma, np.asarray(p) * np.float64(v) ** (-gamma))
+                for v, x, p in zip(v0s, x_list, p_list)]
 
 
 def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: int = 10,

@@ -1,0 +1,97 @@
+"""End to end with the real engine: a tiny local sweep on two processes, interrupted and
+resumed, whose file `analyze` and `plot` accept.  Tiny plates (L = 6, H = 3) and a fixed
+sound speed keep it to a few realisations of seconds each."""
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fraglab.engine.realisation")
+
+from fraglab.cli import analysis_cmd, sweep_cmd  # noqa: E402
+from fraglab.cli.main import OneLineErrorParser  # noqa: E402
+from fraglab.engine.results_io import read_sweep_h5  # noqa: E402
+from fraglab.engine.sweep import run_local_sweep  # noqa: E402
+from fraglab.engine.sweepgrid import SweepSpec  # noqa: E402
+
+SPEC = SweepSpec(thicknesses=(3.0,), velocities=(0.2, 0.5), realisations=2, seed=7, sample={"L": 6.0},
+                 impact={"sound_speed": 1.5})
+ARGV = ["--H", "3", "--v0", "0.2,0.5", "--realisations", "2", "--seed", "7", "--L", "6", "--sound-speed", "1.5",
+        "--jobs", "2", "--no-progress"]
+
+
+def cli(argv):
+    parser = OneLineErrorParser(prog="fraglab")
+    sub = parser.add_subparsers(dest="command", parser_class=OneLineErrorParser)
+    sweep_cmd.register(sub)
+    analysis_cmd.register(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def _by_hash(points):
+    return {str(p.realisations["spec_hash"][r]): p.realisation(r) for p in points for r in range(p.n_realisations)}
+
+
+@pytest.fixture(scope="module")
+def resumed(tmp_path_factory):
+    """Interrupt the sweep (KeyboardInterrupt from the progress callback) after the first
+    finished realisation, then resume it with `fraglab sweep` on the same --out."""
+    out = tmp_path_factory.mktemp("e2e") / "tiny.h5"
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_local_sweep(SPEC, out, jobs=2, progress=stop)
+    first, attrs = read_sweep_h5(out)
+    rc = cli(["sweep"] + ARGV + ["--out", str(out)])
+    final, final_attrs = read_sweep_h5(out)
+    return out, first, attrs, rc, final, final_attrs
+
+
+def test_interrupted_sweep_keeps_finished_realisations(resumed):
+    out, first, attrs, *_ = resumed
+    n = sum(p.n_realisations for p in first)
+    assert 1 <= n < SPEC.n_tasks
+    assert attrs["complete"] is False or attrs["complete"] == 0
+    assert attrs["n_done"] == n and attrs["n_tasks"] == 4
+    assert json.loads(attrs["sweep_spec"])["seed"] == 7
+
+
+def test_resume_does_not_recompute(resumed, capsys):
+    """After the resume the file holds all 4 realisations; those stored before the
+    interruption are byte-for-byte the same records (same wall time, same fragments),
+    so they were not recomputed."""
+    out, first, attrs, rc, final, final_attrs = resumed
+    assert rc == 0
+    before, after = _by_hash(first), _by_hash(final)
+    assert len(after) == 4 and set(before) <= set(after)
+    for h, res in before.items():
+        assert after[h].wall_time == res.wall_time
+        np.testing.assert_array_equal(after[h].fragment_mass, res.fragment_mass)
+    assert final_attrs["complete"] in (True, 1) and final_attrs["n_done"] == 4
+    # the seeds are the sweep's documented ones, one per (H, v0, r)
+    expected = {t[3].spec_hash(): t[3].seed for t in SPEC.tasks()}
+    assert {h: r.seed for h, r in after.items()} == expected
+    for p in final:
+        assert p.n_realisations == 2
+        assert np.all(p.realisations["n_particles"] > 20)
+        assert np.all(np.diff(p.realisation_offsets) >= 1)
+    # a third run has nothing to do
+    report = run_local_sweep(SPEC, out, jobs=2, progress=False)
+    assert report.done == 0 and report.skipped == 4
+
+
+def test_analyze_and_plot_accept_the_file(resumed, tmp_path, capsys):
+    out = resumed[0]
+    assert cli(["analyze", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "0.2" in table and "0.5" in table and "v_c" in table
+    assert cli(["analyze", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [p["realisations"] for p in data["points"]] == [2, 2]
+    for kind in ("massdist", "moments", "subsets", "collapse"):
+        png = tmp_path / f"{kind}.png"
+        assert cli(["plot", str(out), "--kind", kind, "-o", str(png)]) == 0
+        assert png.stat().st_size > 5000
