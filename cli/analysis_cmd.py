@@ -71,6 +71,9 @@ def format_table(summary: dict, attrs: dict) -> str:
         lines.append("thickness collapse: needs at least two H with an interior maximum of <M2/M1>")
     for vc in summary.get("velocity_collapse", []):
         for cls, g in vc["classes"].items():
+            if g.get("gamma") is None:
+                lines.append(f"  velocity collapse H = {vc['H']:g}, {cls}: {g.get('note', 'not determined')}")
+                continue
             m = g.get("master")
             ms = (f"; Psi: tau = {_fmt(m['tau'], m['tau_err'])}, x* = {_fmt(m['x_star'], m['x_star_err'])}, "
                   f"kappa = {_fmt(m['kappa'], m['kappa_err'])}" if m else "")

@@ -60,7 +60,7 @@ def _dset(g, name, data, unit=None, **attrs):
     data = np.asarray(data)
     kw = {}
     if data.size > 4096:
-        kw = {"compression": "gzip", "compression_opts": 4, "shuffle": True, "chunks": True}
+        kw = {"compression": "gzip", "compression_opts": 1, "shuffle": True, "chunks": True}
     d = g.create_dataset(name, data=data, **kw)
     if unit is not None:
         d.attrs["unit"] = unit
@@ -118,7 +118,9 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
     mg.attrs["signal"] = "p_all"
     mg.attrs["axes"] = "bin_edges"
     _dset(mg, "bin_edges", md.bin_edges, "M_tot")
-    _dset(mg, "bin_centres", md.bin_centres, "M_tot", description="geometric centres")
+    _dset(mg, "bin_centres", md.bin_centres, "M_tot",
+          description="s m_p/M_tot for the integer-size bins, geometric centres sqrt(e_k e_k+1) above")
+    mg.attrs["n_integer_bins"] = md.n_integer_bins
     for key in ("all",) + CLASS_NAMES:
         _dset(mg, f"counts_{key}", md.counts[key], "fragments")
         _dset(mg, f"p_{key}", md.p[key], "1/M_tot", description="density per unit m/M_tot")

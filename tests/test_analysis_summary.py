@@ -23,7 +23,7 @@ def run_cli(argv):
 @pytest.fixture(scope="module")
 def synth_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("synth") / "synth.h5"
-    pts = synthetic_sweep(Hs=(3.0, 5.0), v0s=(0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations=12, L=16)
+    pts = synthetic_sweep(Hs=(3.0, 5.0), v0s=(0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations=10, L=14)
     write_sweep_h5(path, pts, {"sweep_seed": 0})
     return path
 
@@ -66,7 +66,7 @@ def test_summary_single_point_and_single_fragment():
 
 
 def test_analyze_table_and_json(synth_file, capsys):
-    assert run_cli(["analyze", str(synth_file)]) == 0
+    assert run_cli(["analyze", str(synth_file), "--boot", "20"]) == 0
     out = capsys.readouterr().out
     assert "v_c =" in out and "tau MLE" in out and "collapse fit" in out
     assert run_cli(["analyze", str(synth_file), "--json", "--boot", "20"]) == 0

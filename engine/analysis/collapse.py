@@ -269,7 +269,10 @@ def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: i
         return float(res.x), float(res.fun), f
 
     g, cmin, f = fit(p_list)
-    out = {"gamma": g, "cost": cmin, "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005), "rise": rise}
+    step = (gamma_range[1] - gamma_range[0]) / (n_gamma - 1)
+    at_bound = bool(g <= gamma_range[0] + step or g >= gamma_range[1] - step)
+    out = {"gamma": g, "cost": cmin, "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005), "rise": rise,
+           "at_bound": at_bound}
     boots = []
     if boot_lists is not None:
         for pl in boot_lists:

@@ -61,11 +61,17 @@ class MassDistribution:
     n_realisations: int
     particle_fraction: float   # mean m_p / M_tot used for the small-size bins (NaN if none)
     counts_per_realisation: np.ndarray | None = None   # int64 (R, K), all classes
+    n_integer_bins: int = 0    # leading bins centred on s = 1, 2, ... particles
 
     @property
     def bin_centres(self) -> np.ndarray:
-        """Geometric centres sqrt(e_k e_{k+1})."""
-        return np.sqrt(self.bin_edges[:-1] * self.bin_edges[1:])
+        """Geometric centres sqrt(e_k e_{k+1}) of the log bins; s m_p/M_tot (the arithmetic
+        centre) of the leading integer-size bins."""
+        c = np.sqrt(self.bin_edges[:-1] * self.bin_edges[1:])
+        k = self.n_integer_bins
+        if k:
+            c[:k] = 0.5 * (self.bin_edges[:k] + self.bin_edges[1:k + 1])
+        return c
 
     @property
     def bin_widths(self) -> np.ndarray:
@@ -119,6 +125,13 @@ def point_massdist(point, *, bins_per_decade: int = 10, s_int: int = 10, edges: 
         edges = bin_edges(mu_min, mu_max, particle_fraction=pf if np.isfinite(pf) else None, s_int=s_int,
                           bins_per_decade=bins_per_decade)
     edges = np.asarray(edges, dtype=np.float64)
+    n_int = 0
+    if np.isfinite(pf) and pf > 0:
+        # leading bins of width m_p starting at m_p/2 are the integer-size bins
+        w0 = np.diff(edges)
+        n_int = int(np.argmax(~np.isclose(w0, pf, rtol=1e-9))) if not np.allclose(w0, pf, rtol=1e-9) else w0.size
+        if not np.isclose(edges[0], 0.5 * pf, rtol=1e-9):
+            n_int = 0
     counts, per_r, n_in = histogram(mu, point.fragment_class, edges,
                                     point.realisation_index if per_realisation else None, point.n_realisations)
     N = point.n_fragments
@@ -126,7 +139,7 @@ def point_massdist(point, *, bins_per_decade: int = 10, s_int: int = 10, edges: 
     p = {key: (c / (N * w) if N else np.zeros_like(w)) for key, c in counts.items()}
     return MassDistribution(bin_edges=edges, counts=counts, p=p, n_fragments=N,
                             n_realisations=point.n_realisations, particle_fraction=pf,
-                            counts_per_realisation=per_r)
+                            counts_per_realisation=per_r, n_integer_bins=n_int)
 
 
 def class_mass_fractions(point) -> dict:

@@ -190,11 +190,15 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 xs = [q["md"].bin_centres for q in sub]
                 ps = [q["md"].p[cls] for q in sub]
                 ns = [q["md"].counts[cls] for q in sub]
-                if sum(int((n > 0).sum()) for n in ns) < 6:
+                # at least two velocities with three well-filled bins each
+                if sum(int((n >= 10).sum()) >= 3 for n in ns) < 2:
                     continue
                 try:
                     g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns)
                 except ValueError:
+                    continue
+                if g["at_bound"] or not np.isfinite(g["cost"]):
+                    entry["classes"][cls] = {"gamma": None, "note": "no collapse minimum inside gamma in [-6, 6]"}
                     continue
                 gam = g["gamma"]
                 X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])

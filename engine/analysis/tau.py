@@ -219,25 +219,41 @@ def ks_discrete(s, s_lo: int, s_hi: int | None, tau: float) -> float:
 
 
 def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = None, n_min: int = 50,
-                                min_decades: float = 1.0) -> dict:
+                                min_decades: float = 1.0) -> dict | None:
     """CSN selection of s_lo: the candidate (every integer from 1) that minimises the KS
-    distance, with at least ``n_min`` fragments in the window and s_hi/s_lo >= 10^min_decades."""
+    distance, with at least ``n_min`` fragments in the window and s_hi/s_lo >= 10^min_decades.
+
+    Works on the histogram of s, so each candidate costs O(s_hi), not O(n).
+    """
     s = np.asarray(s).astype(np.int64)
-    top = s.max() if s_hi is None else s_hi
-    cap = int(np.floor(top / 10 ** min_decades)) if np.isfinite(top) else int(s.max())
+    if s.size == 0:
+        return None
+    top = int(s.max()) if s_hi is None else int(s_hi)
+    cap = int(np.floor(top / 10 ** min_decades))
     if s_lo_max is not None:
         cap = min(cap, s_lo_max)
+    s_in = s[(s >= 1) & (s <= top)]
+    hist = np.bincount(s_in, minlength=top + 1).astype(np.float64)      # hist[k] = count of s == k
+    lnk = np.log(np.maximum(np.arange(top + 1), 1))
+    # tail sums from k upwards: n(a) and sum ln s over [a, top]
+    n_tail_from = np.cumsum(hist[::-1])[::-1]
+    S_tail_from = np.cumsum((hist * lnk)[::-1])[::-1]
     best = None
     for a in range(1, max(cap, 0) + 1):
-        n_tail = int(((s >= a) & (s <= top)).sum())
-        if n_tail < n_min:
+        n_tail = int(n_tail_from[a])
+        if n_tail < max(n_min, 2):
             break
-        fit = mle_discrete(s, a, s_hi)
-        if not np.isfinite(fit["tau"]):
+        sup = _DiscreteSupport(a, s_hi)
+        tau = _solve_discrete(sup, S_tail_from[a] / n_tail)
+        if not np.isfinite(tau):
             continue
-        D = ks_discrete(s, a, s_hi, fit["tau"])
+        emp = np.cumsum(hist[a:top + 1]) / n_tail
+        model = sup.cdf(tau)[: emp.size]
+        D = float(np.max(np.abs(emp - model)))
         if best is None or D < best["ks"]:
-            best = {**fit, "s_lo": a, "s_hi": s_hi, "ks": D}
+            var = sup.moments(tau)[1]
+            best = {"tau": float(tau), "err_fisher": float(1.0 / np.sqrt(n_tail * var)) if var > 0 else float("nan"),
+                    "n_tail": n_tail, "s_lo": a, "s_hi": s_hi, "ks": D}
     return best
 
 
