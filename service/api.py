@@ -173,13 +173,14 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         scheme, _, value = h.partition(" ")
         return value.strip() if scheme.lower() == "bearer" and value.strip() else None
 
-    def require_write(request: Request) -> None:
+    # The auth dependencies only stat a small file: async, so they do not cost a thread hop.
+    async def require_write(request: Request) -> None:
         if not tokens.check(bearer(request)):
             raise HTTPException(401, "missing or wrong token: send 'Authorization: Bearer <token>' "
                                      "(the token is printed by `fraglab token`)",
                                 headers={"WWW-Authenticate": "Bearer"})
 
-    def require_read(request: Request) -> None:
+    async def require_read(request: Request) -> None:
         if settings.read_auth == "all":
             return
         host = request.client.host if request.client else ""
@@ -206,7 +207,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         return view
 
     @router.get("/health", tags=["service"])
-    def health() -> dict[str, Any]:
+    async def health() -> dict[str, Any]:        # two tiny reads: on the event loop (see get_sweep)
         stats = queue.stats()
         workers = [w for w in queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))
                    if w["state"] not in ("stopped", "lost")]
@@ -243,8 +244,11 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         return {"sweeps": queue.list_sweeps(limit=limit, offset=offset, state=state)}
 
     @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read])
-    def get_sweep(sweep_id: str):
-        return JSONResponse(get_or_404(sweep_id))       # plain JSON types: skip jsonable_encoder
+    async def get_sweep(sweep_id: str):
+        # The hot polling endpoint runs on the event loop: a WAL read never waits for a
+        # writer and takes well under a millisecond (a few indexed SELECTs), cheaper than
+        # the hop to the thread pool.  Plain JSON types: no jsonable_encoder pass.
+        return JSONResponse(get_or_404(sweep_id))
 
     @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"], dependencies=[Write])
     def cancel_sweep(sweep_id: str):

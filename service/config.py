@@ -34,6 +34,9 @@ class Settings:
     max_realisations: int = 10_000
     max_tasks: int = 100_000
     max_body_bytes: int = 1 << 20
+    #: niceness of worker processes: the API (and the transactions it waits for) keeps
+    #: the CPU when workers saturate every core.  0 = same priority as the API.
+    worker_nice: int = 10
     #: who may read without a token: "loopback" (default), "all" or "none".
     read_auth: str = "loopback"
 
@@ -67,4 +70,4 @@ class Settings:
         return ["--data", str(self.data_dir), "--lease", repr(self.lease_s),
                 "--heartbeat", repr(self.heartbeat_s), "--max-attempts", str(self.max_attempts),
                 "--retry-backoff", repr(self.retry_backoff_s), "--poll", repr(self.poll_s),
-                "--grace", repr(self.grace_s)]
+                "--grace", repr(self.grace_s), "--nice", str(self.worker_nice)]

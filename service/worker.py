@@ -180,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-backoff", type=float, default=None)
     p.add_argument("--poll", type=float, default=None)
     p.add_argument("--grace", type=float, default=None)
+    p.add_argument("--nice", type=int, default=None, help="raise this process's niceness by N (default 10)")
     p.add_argument("--parent-pid", type=int, default=None, help="drain when this parent process dies")
     p.add_argument("--id", default=None, help="worker id (default host:pid:random)")
     return p
@@ -189,7 +190,12 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     settings = Settings.from_env(data_dir=a.data, lease_s=a.lease, heartbeat_s=a.heartbeat,
                                  max_attempts=a.max_attempts, retry_backoff_s=a.retry_backoff,
-                                 poll_s=a.poll, grace_s=a.grace)
+                                 poll_s=a.poll, grace_s=a.grace, worker_nice=a.nice)
+    if settings.worker_nice > 0:
+        try:
+            os.nice(settings.worker_nice)
+        except OSError:
+            pass
     w = Worker(settings, worker_id=a.id, parent_pid=a.parent_pid)
     w.install_signal_handlers()
     return w.run()
