@@ -15,13 +15,14 @@ Protocol (choices of this implementation, MODEL.md 10.2):
    resolves the Hertz collision of the fastest fall (>= 15 steps per contact).
    The spheres start with a common downward 'pouring' velocity of half the
    free-fall speed plus 10 % random velocities.
-3. After the free fall (1.2 fall times) a viscous drag (rate 10 / fall time) is
-   switched on and the run stops when the kinetic energy per particle is below
-   ``KE_TOL`` = 1e-5 m g <d>, or at a cap of ``SETTLE_STEPS`` more steps (the
-   ``settled`` flag records which).  Choice: MODEL.md 1.2 suggests 1e-10 m g <d>,
-   but with viscous-Coulomb friction (no tangential spring, MODEL.md 4) a pile
-   never stops creeping: its kinetic energy levels off near 1e-6 m g <d>, i.e.
-   particles drift by ~1e-5 <d> per t0, far below any length that matters here.
+3. After the free fall (1.2 fall times) a viscous drag (rate 30 / fall time) is
+   switched on and the run stops when every particle is slower than ``V_TOL`` =
+   2 % of the free-fall speed sqrt(2 g h), or at a cap of ``SETTLE_STEPS`` more
+   steps (the ``settled`` flag records which).  Choice: MODEL.md 1.2 suggests a
+   kinetic energy below 1e-10 m g <d>, but with viscous-Coulomb friction (no
+   tangential spring, MODEL.md 4) a pile never stops creeping: under the drag its
+   speeds level off near 1 % of the fall speed, i.e. a few 1e-4 <d> per t0, and
+   the geometry no longer changes on any length that matters here.
 4. Cut: keep spheres with z + R <= H (the top face is rough, the others flat);
    translate so that the bounding box of the centres starts at the origin.
 
@@ -48,8 +49,9 @@ PROTOCOL_VERSION = "sediment-1"
 ZETA_SED = 0.3
 XI_TARGET = 4e-3
 SPACING = 1.15
-KE_TOL = 1e-5          # settled: kinetic energy per particle below KE_TOL m g <d>
+V_TOL = 0.02           # settled: every speed below V_TOL times the free-fall speed
 SETTLE_STEPS = 30000   # step cap after the free fall
+DRAG_FACTOR = 30.0     # drag rate after the fall, in units of 1 / fall time
 
 
 @dataclass(frozen=True)
@@ -216,7 +218,7 @@ def sediment(L, H, dd, mu_sed, seed, material):
     dt = t_c / 15.0
     part.vel[:] = rng.normal(0.0, 0.1 * v_fall, (n, 3))
     part.vel[:, 2] -= 0.5 * v_fall
-    skin = 0.3
+    skin = 0.1
     empty = np.zeros(0, np.int64)
     pl = PairList(n, empty, empty, 2.0 * radius.max() + skin, skin)
     pl.build(part.pos)
@@ -230,7 +232,7 @@ def sediment(L, H, dd, mu_sed, seed, material):
     t_fall = math.sqrt(2.0 * height / g)
     fall_steps = int(1.2 * t_fall / dt)
     # drag time scale: a tenth of the fall time
-    drag_rate = 10.0 / t_fall
+    drag_rate = DRAG_FACTOR / t_fall
     steps = 0
     settled = False
     block = 500
@@ -247,8 +249,7 @@ def sediment(L, H, dd, mu_sed, seed, material):
             continue
         steps += done
         if steps >= fall_steps:
-            ek = 0.5 * (part.mass * (part.vel ** 2).sum(1)).sum() / n
-            if ek < KE_TOL * mbar * g:
+            if np.abs(part.vel).max() < V_TOL * v_fall:
                 settled = True
                 break
     return part.pos.copy(), radius, steps, settled

@@ -9,8 +9,12 @@ Stopping (MODEL.md 8):
 * hard cap t_max = t_max_crossings L/c (or control.max_steps): the result is
   returned with relaxed = False and stop_reason "not relaxed: ..." (never silent).
 Energies and stop conditions are evaluated every ``control.energy_interval``
-steps.  Divergence (non-finite energy, or total mechanical energy above 10 x
-E_imp in this dissipative system) raises SimulationDiverged naming the step.
+steps.  Divergence (a non-finite state, or a total mechanical energy above twice
+its value at t = 0: the system has no energy source after the impact and only
+dissipates) raises SimulationDiverged naming the step.  An unstable step
+also breaks beams, which removes energy, so a moderately too large dt can show up
+as sudden total breakage rather than energy growth: keep dt well below the
+stability limit (~0.3 t0, MODEL.md 5).
 """
 from __future__ import annotations
 
@@ -66,7 +70,9 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     L = spec.sample.L
     t_switch = 2.0 * L / c
     max_steps = ctl.max_steps or int(math.ceil(ctl.t_max_crossings * L / c / ctl.dt))
-    history = []
+    ek0, el0, _ = sim.energies()
+    e_start = ek0 + el0
+    history = [(0.0, ek0, el0, sim.n_broken, 0)]
     phase = 0
     broken_at_switch = 0
     relaxed = False
@@ -80,10 +86,10 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         ek, el, fbmax = sim.energies()
         history.append((sim.t, ek, el, sim.n_broken, phase))
         etot = ek + el
-        if not (math.isfinite(etot) and np.isfinite(part.pos).all()) or etot > 10.0 * e_imp:
+        if not (math.isfinite(etot) and np.isfinite(part.pos).all()) or etot > 2.0 * e_start:
             raise SimulationDiverged(
                 f"integration diverged at step {sim.step} (t = {sim.t:.4g} t0): total energy {etot:.4g} "
-                f"vs impact energy {e_imp:.4g}; the time step dt = {ctl.dt} is likely too large for the "
+                f"vs {e_start:.4g} at t = 0; the time step dt = {ctl.dt} is likely too large for the "
                 f"stiffness (try a smaller control.dt)")
         quiet = sim.step - max(sim.last_break, 0)
         if phase == 0 and quiet >= ctl.n_quiet and sim.t >= t_switch:

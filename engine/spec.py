@@ -198,7 +198,7 @@ class ControlSpec:
     class_rule: str = "axis"
 
     def validate(self) -> None:
-        _check(_finite(self.dt) and 0.0 < self.dt <= 0.2, "control.dt", self.dt, "in (0, 0.2] t0")
+        _check(_finite(self.dt) and 0.0 < self.dt <= 1.0, "control.dt", self.dt, "in (0, 1] t0")
         _check(_finite(self.zeta_b) and self.zeta_b >= 0, "control.zeta_b", self.zeta_b, ">= 0")
         _check(_finite(self.zeta_b_relax) and self.zeta_b_relax >= 0, "control.zeta_b_relax",
                self.zeta_b_relax, ">= 0")
