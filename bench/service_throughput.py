@@ -76,26 +76,54 @@ def bench_claims(n_tasks: int, claimers: int, complete: bool) -> dict:
                 "per_claimer": [len(g) for g in got]}
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) of one process, from /proc."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
-async def _clients(url: str, n_clients: int, n_requests: int, think_s: float = 0.0) -> list[float]:
-    import httpx
+async def _get(reader, writer, request: bytes) -> int:
+    """One keep-alive HTTP/1.1 GET on raw asyncio streams (a load generator far lighter
+    than an HTTP library, so the figures are the server's, not the client's)."""
+    writer.write(request)
+    head = await reader.readuntil(b"\r\n\r\n")
+    status = int(head.split(b" ", 2)[1])
+    length = 0
+    for line in head.split(b"\r\n"):
+        if line[:15].lower() == b"content-length:":
+            length = int(line[15:])
+    await reader.readexactly(length)
+    return status
+
+
+async def _clients(host: str, port: int, path: str, n_clients: int, n_requests: int,
+                   think_s: float = 0.0) -> list[float]:
     lat: list[float] = []
-    limits = httpx.Limits(max_connections=n_clients, max_keepalive_connections=n_clients)
-    async with httpx.AsyncClient(limits=limits, timeout=30) as client:
-        async def one():
+    request = f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nAccept: */*\r\n\r\n".encode()
+
+    async def one():
+        reader, writer = await asyncio.open_connection(host, port)
+        try:
             for _ in range(n_requests):
                 t0 = time.perf_counter()
-                r = await client.get(url)
+                status = await _get(reader, writer, request)
                 lat.append(time.perf_counter() - t0)
-                r.raise_for_status()
+                if status != 200:
+                    raise RuntimeError(f"GET {path} -> {status}")
                 if think_s:
                     await asyncio.sleep(think_s * (0.5 + random.random()))
-        await asyncio.gather(*(one() for _ in range(n_clients)))
+        finally:
+            writer.close()
+    await asyncio.gather(*(one() for _ in range(n_clients)))
     return lat
 
 
@@ -128,7 +156,10 @@ def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int, t
                 time.sleep(0.5)
             view0 = httpx.get(f"{base}/sweeps/{sid}").json()
             t0 = time.perf_counter()
-            lat = asyncio.run(_clients(f"{base}/sweeps/{sid}", n_clients, n_requests, think_s))
+            cpu0 = _cpu_s(proc.pid)
+            lat = asyncio.run(_clients("127.0.0.1", port, f"/api/v1/sweeps/{sid}", n_clients, n_requests,
+                                       think_s))
+            server_cpu = _cpu_s(proc.pid) - cpu0
             wall = time.perf_counter() - t0
             view1 = httpx.get(f"{base}/sweeps/{sid}").json()
         finally:
@@ -147,6 +178,7 @@ def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int, t
                 "tasks_in_sweep": view1["n_tasks"],
                 "succeeded_during": view1["counts"]["succeeded"] - view0["counts"]["succeeded"],
                 "seconds": round(wall, 2), "req_per_s": round(len(ms) / wall, 1),
+                "server_cpu_ms_per_req": round(1000 * server_cpu / len(ms), 2),
                 "p50_ms": pct(50), "p90_ms": pct(90), "p99_ms": pct(99), "max_ms": round(ms[-1], 2),
                 "mean_ms": round(statistics.fmean(ms), 2)}
 
@@ -186,7 +218,8 @@ def main(argv=None) -> int:
             print(f"{c['case']:<16} {c['clients']} clients ({mode}), {c['requests']} requests, {c['workers']} engine "
                   f"workers running ({c['succeeded_during']} tasks finished meanwhile): "
                   f"{c['req_per_s']:.0f} req/s, p50 {c['p50_ms']:.1f} ms, p90 {c['p90_ms']:.1f} ms, "
-                  f"p99 {c['p99_ms']:.1f} ms, max {c['max_ms']:.1f} ms")
+                  f"p99 {c['p99_ms']:.1f} ms, max {c['max_ms']:.1f} ms "
+                  f"(server CPU {c['server_cpu_ms_per_req']:.2f} ms/request)")
     return 0
 
 

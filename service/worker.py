@@ -192,8 +192,12 @@ def main(argv: list[str] | None = None) -> int:
                                  max_attempts=a.max_attempts, retry_backoff_s=a.retry_backoff,
                                  poll_s=a.poll, grace_s=a.grace, worker_nice=a.nice)
     if settings.worker_nice > 0:
+        # Compute workers yield to the API: lower priority, and SCHED_BATCH (no wake-up
+        # preemption of interactive work) where the OS has it.
         try:
             os.nice(settings.worker_nice)
+            if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_BATCH"):
+                os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
         except OSError:
             pass
     w = Worker(settings, worker_id=a.id, parent_pid=a.parent_pid)
