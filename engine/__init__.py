@@ -3,6 +3,34 @@
 The public entry point is :func:`run_realisation`, a pure function of a
 :class:`RealisationSpec`.
 """
+import hashlib as _hashlib
+import os as _os
+import sys as _sys
+
+
+def _numba_cache_dir() -> str:
+    """Numba's on-disk cache, keyed by a hash of the engine's sources.
+
+    Numba invalidates a cached kernel only when its own file changes, not when a
+    kernel it calls (in another module) changes; stale mixtures can crash.  Keying
+    the cache directory by the sources of the whole engine avoids that.  A user's
+    NUMBA_CACHE_DIR is respected.
+    """
+    here = _os.path.dirname(_os.path.abspath(__file__))
+    h = _hashlib.sha256()
+    for name in sorted(_os.listdir(here)):
+        if name.endswith(".py"):
+            with open(_os.path.join(here, name), "rb") as f:
+                h.update(name.encode() + f.read())
+    root = _os.environ.get("FRAGLAB_CACHE") or _os.path.join(_os.path.expanduser("~"), ".cache", "fraglab")
+    return _os.path.join(root, "numba", h.hexdigest()[:16])
+
+
+if "NUMBA_CACHE_DIR" not in _os.environ:
+    _os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
+    if "numba" in _sys.modules:
+        _sys.modules["numba"].config.reload_config()
+
 from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,
                    MaterialSpec, RealisationResult, RealisationSpec, RunCancelled, SampleSpec, SimulationDiverged,
                    SpecError)

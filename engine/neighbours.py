@@ -72,24 +72,32 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
     for i in range(n):
         for dx in range(-1, 2):
             for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    k = _cell_key(cx[i] + dx, cy[i] + dy, cz[i] + dz)
-                    start = np.searchsorted(skeys, k)
-                    s = start
-                    while s < n and skeys[s] == k:
-                        j = order[s]
-                        s += 1
-                        if j <= i:
-                            continue
-                        ddx = pos[j, 0] - pos[i, 0]
-                        ddy = pos[j, 1] - pos[i, 1]
-                        ddz = pos[j, 2] - pos[i, 2]
-                        if ddx * ddx + ddy * ddy + ddz * ddz < c2:
-                            if count < cap:
-                                pair_i[count] = i
-                                pair_j[count] = j
-                                pair_beam[count] = _find_beam(nb_ptr, nb_other, nb_beam, i, j)
-                            count += 1
+                # the z cells cz-1..cz+1 of one (x, y) column are consecutive keys
+                k_lo = _cell_key(cx[i] + dx, cy[i] + dy, cz[i] - 1)
+                k_hi = k_lo + 2
+                lo = 0
+                hi = n
+                while lo < hi:
+                    mid = (lo + hi) >> 1
+                    if skeys[mid] < k_lo:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                s = lo
+                while s < n and skeys[s] <= k_hi:
+                    j = order[s]
+                    s += 1
+                    if j <= i:
+                        continue
+                    ddx = pos[j, 0] - pos[i, 0]
+                    ddy = pos[j, 1] - pos[i, 1]
+                    ddz = pos[j, 2] - pos[i, 2]
+                    if ddx * ddx + ddy * ddy + ddz * ddz < c2:
+                        if count < cap:
+                            pair_i[count] = i
+                            pair_j[count] = j
+                            pair_beam[count] = _find_beam(nb_ptr, nb_other, nb_beam, i, j)
+                        count += 1
     return count
 
 

@@ -1,0 +1,132 @@
+"""Engine throughput on the plate benchmark (../shared/peers/README.md).
+
+Cases (each in its own process, so that peak memory is per case):
+  step-H3, step-H15   L = 30 plate, impact at v0 = 0.2 c, a fixed number of steps
+                      after the impact, on 1 thread and on all cores:
+                      particle-steps/s and beam-steps/s of the stepping
+                      (beams, contacts, breaking checks and integration included)
+  build-H3, build-H15 time to sediment one packing, cut it and put beams on it (no cache)
+  realisation-H3      one whole realisation at v0 = 0.2 c (packing, impact, relaxation)
+
+Usage:  python bench/engine_throughput.py [--steps 2000] [--cases ...] [--json]
+The sound speed is the nominal c = 1.5 sqrt(E_b/rho_p) unless --sound-speed is given
+(throughput does not depend on it beyond the amount of damage).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+CASES = ["build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15"]
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def spec_for(H, c, seed=1):
+    from fraglab.engine import RealisationSpec
+    return RealisationSpec.from_dict({"sample": {"L": 30.0, "H": float(H)},
+                                      "impact": {"v0": 0.2, "sound_speed": c}, "seed": seed})
+
+
+def case_build(H, c):
+    from fraglab.engine.realisation import prepare
+    t = time.perf_counter()
+    part, beams, *_ = prepare(spec_for(H, c), c)
+    return {"case": f"build-H{H}", "H": H, "particles": part.n, "beams": beams.n,
+            "build_s": time.perf_counter() - t}
+
+
+def case_step(H, c, steps):
+    import numba
+
+    from fraglab.engine.dynamics import Simulation
+    from fraglab.engine.realisation import prepare
+    spec = spec_for(H, c)
+    out = []
+    threads_list = sorted({1, numba.config.NUMBA_NUM_THREADS})
+    for threads in threads_list:
+        numba.set_num_threads(threads)
+        part, beams, group, *_ = prepare(spec, c)
+        sim = Simulation(part, beams, spec.material, dt=spec.control.dt, zeta_b=spec.control.zeta_b)
+        sim.run(10)                                   # compile / warm up
+        t = time.perf_counter()
+        cpu = time.process_time()
+        sim.run(steps)
+        wall = time.perf_counter() - t
+        cpu = time.process_time() - cpu
+        out.append({"case": f"step-H{H}", "H": H, "particles": part.n, "beams": beams.n, "steps": steps,
+                    "threads": threads, "wall_s": wall, "cpu_s": cpu,
+                    "particle_steps_per_s": part.n * steps / wall, "beam_steps_per_s": beams.n * steps / wall,
+                    "broken": sim.n_broken, "pairs": int(sim._npairs[0])})
+    return out
+
+
+def case_realisation(H, c):
+    from fraglab.engine import run_realisation
+    r = run_realisation(spec_for(H, c))
+    return {"case": f"realisation-H{H}", "H": H, "particles": r.n_particles, "beams": r.n_beams,
+            "steps": r.steps, "relaxed": r.relaxed, "wall_s": r.wall_time, "fragments": r.n_fragments,
+            "beam_steps_per_s": r.n_beams * r.steps / r.timings["dynamics"], "timings": r.timings}
+
+
+def run_case(name, c, steps):
+    kind, h = name.split("-H")
+    H = int(h)
+    if kind == "build":
+        res = [case_build(H, c)]
+    elif kind == "step":
+        res = case_step(H, c, steps)
+    else:
+        res = [case_realisation(H, c)]
+    for r in res:
+        r["peak_rss_mb"] = peak_rss_mb()
+        r.setdefault("threads", 1)
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--cases", nargs="+", default=CASES, choices=CASES)
+    ap.add_argument("--sound-speed", type=float, default=1.5)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--one", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:
+        print(json.dumps(run_case(args.one, args.sound_speed, args.steps)))
+        return
+    env = dict(os.environ)
+    env.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-"))
+    for name in args.cases:   # step/realisation cases reuse the packing cached by the build case
+        proc = subprocess.run([sys.executable, __file__, "--one", name, "--steps", str(args.steps),
+                               "--sound-speed", str(args.sound_speed)], env=env, capture_output=True, text=True)
+        if proc.returncode:
+            print(proc.stderr, file=sys.stderr)
+            sys.exit(proc.returncode)
+        for r in json.loads(proc.stdout.strip().splitlines()[-1]):
+            if args.json:
+                print(json.dumps(r))
+            else:
+                line = f"{r['case']:16s} N={r['particles']:6d} beams={r['beams']:6d} threads={r['threads']}"
+                if "build_s" in r:
+                    line += f"  build {r['build_s']:.1f} s"
+                elif r["case"].startswith("step"):
+                    line += (f"  steps={r['steps']}  {r['particle_steps_per_s']:.3g} particle-steps/s  "
+                             f"{r['beam_steps_per_s']:.3g} beam-steps/s")
+                else:
+                    line += (f"  steps={r['steps']} relaxed={r['relaxed']}  wall {r['wall_s']:.1f} s  "
+                             f"({r['beam_steps_per_s']:.3g} beam-steps/s in the dynamics)")
+                line += f"  peak RSS {r['peak_rss_mb']:.0f} MB"
+                print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()
