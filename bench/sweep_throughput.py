@@ -1,7 +1,7 @@
 """Sweep throughput: realisations per hour on 1 and on all cores, parallel efficiency, and
 the time to analyse 10^6 synthetic fragments.
 
-    .venv/bin/python bench/sweep_throughput.py                 # L = 8, H = 3, 2 v0 x 4 realisations
+    .venv/bin/python bench/sweep_throughput.py                 # L = 8, H = 3, 2 v0 x 8 realisations
     .venv/bin/python bench/sweep_throughput.py --L 30 --realisations 8 --json
 
 Each core count runs the same grid with a different sweep seed (fresh packings, as in a
@@ -26,13 +26,17 @@ def sweep_rate(jobs: int, args, seed: int) -> dict:
     from fraglab.engine.sweepgrid import SweepSpec
     spec = SweepSpec(thicknesses=(args.H,), velocities=tuple(args.v0), realisations=args.realisations, seed=seed,
                      sample={"L": args.L}, impact={"sound_speed": args.sound_speed})
+    from fraglab.engine.results_io import read_sweep_h5
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
         rep = run_local_sweep(spec, os.path.join(d, "bench.h5"), jobs=jobs, progress=False)
         wall = time.perf_counter() - t
+        points, _ = read_sweep_h5(os.path.join(d, "bench.h5"))
     if rep.failed:
         raise SystemExit(f"bench: {len(rep.failed)} realisations failed: {rep.failed[0]}")
-    return {"jobs": jobs, "realisations": rep.done, "wall_s": wall, "per_hour": 3600.0 * rep.done / wall}
+    busy = float(sum(p.realisations["wall_time"].sum() for p in points))
+    return {"jobs": jobs, "realisations": rep.done, "wall_s": wall, "per_hour": 3600.0 * rep.done / wall,
+            "mean_realisation_s": busy / max(rep.done, 1), "busy_fraction": busy / (jobs * wall)}
 
 
 def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
@@ -76,7 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--L", type=float, default=8.0, help="plate side [<d>] (default 8)")
     ap.add_argument("--H", type=float, default=3.0, help="thickness [<d>] (default 3)")
     ap.add_argument("--v0", type=float, nargs="+", default=[0.2, 0.5], help="velocities [c]")
-    ap.add_argument("--realisations", type=int, default=4, help="per point (default 4)")
+    ap.add_argument("--realisations", type=int, default=8, help="per point (default 8)")
     ap.add_argument("--sound-speed", type=float, default=1.5, help="fixed c (no measurement)")
     ap.add_argument("--jobs", type=int, nargs="+", default=None, help="core counts (default: 1 and all)")
     ap.add_argument("--fragments", type=float, default=1e6, help="fragments for the analysis timing")
@@ -111,7 +115,8 @@ def main(argv=None) -> int:
         for r in result["sweep"]:
             eff = f", efficiency {100 * r['efficiency']:.0f} %" if r["efficiency"] is not None else ""
             print(f"  {r['jobs']:>3} process(es): {r['realisations']} realisations in {r['wall_s']:.1f} s "
-                  f"= {r['per_hour']:.0f} realisations/hour{eff}")
+                  f"= {r['per_hour']:.0f} realisations/hour{eff} (mean realisation {r['mean_realisation_s']:.2f} s, "
+                  f"workers busy {100 * r['busy_fraction']:.0f} % of the wall time)")
     a = result["analysis"]
     print(f"analysis of {a['n_fragments']:.0e} fragments ({a['realisations']} realisations): moments "
           f"{a['moments_s']:.2f} s, p(m) {a['massdist_s']:.2f} s, tau MLE+LS with 1000 bootstraps "

@@ -52,6 +52,13 @@ def format_table(summary: dict, attrs: dict) -> str:
         note = "" if t.get("interior") else "  (maximum at the edge of the v0 grid: not a peak)"
         lines.append(f"  H = {t['H']:g}: v_c = {_fmt(t.get('v_c'), t.get('v_c_err'))} c, "
                      f"peak <M2/M1> = {_fmt(t.get('peak_mp'), t.get('peak_mp_err'))} m_p{note}")
+        taus = []
+        for key, label in (("at_v_c", f"v0 = {t.get('v0_near_v_c', 0):.3g}"), ("at_v0_max", f"v0 = {t['v0_max']:.3g}")):
+            m = t.get(f"tau_mle_{key}")
+            if m:
+                taus.append(f"{label}: tau_MLE = {_fmt(m['tau'], m.get('err'))}")
+        if taus:
+            lines.append("      " + "; ".join(taus))
     col = summary.get("collapse")
     if col:
         lines.append("")
@@ -76,7 +83,8 @@ def format_table(summary: dict, attrs: dict) -> str:
                 continue
             m = g.get("master")
             ms = (f"; Psi: tau = {_fmt(m['tau'], m['tau_err'])}, x* = {_fmt(m['x_star'], m['x_star_err'])}, "
-                  f"kappa = {_fmt(m['kappa'], m['kappa_err'])}" if m else "")
+                  f"kappa = {_fmt(m['kappa'], m['kappa_err'])}" if m and m.get("constrained")
+                  else "; Psi: cutoff not constrained by the data" if m else "")
             lines.append(f"  velocity collapse H = {vc['H']:g}, {cls}: gamma = {_fmt(g['gamma'], g['gamma_err'])}{ms}")
     return "\n".join(lines)
 

@@ -165,8 +165,9 @@ def plot_collapse(points, H=None):
             ax.plot(xx, yy, "o", ms=3, color=cmap(j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
             X.append(xx), Y.append(yy), N.append(n[ok])
         m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N)) if X else None
-        if m is None:
-            gtxt += "; master-curve fit did not converge"
+        if m is None or not m.get("constrained", True):
+            gtxt += "; master curve not constrained" if m is not None else "; master-curve fit did not converge"
+            m = None
         if X:
             if m is not None:
                 xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)

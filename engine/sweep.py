@@ -32,7 +32,10 @@ SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spaw
 
 
 def _worker_init():
-    """One numba and BLAS thread per worker process."""
+    """One numba and BLAS thread per worker process; Ctrl-C is left to the parent, which
+    checkpoints the file and terminates the workers."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:

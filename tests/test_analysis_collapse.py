@@ -84,7 +84,7 @@ def test_velocity_collapse_recovers_gamma_and_master_curve():
     Y = np.concatenate([p * v ** (-g["gamma"]) for p, v in zip(ps, v0s)])
     N = np.concatenate([np.where(p > 0, m.counts["all"], 0) for p, m in zip(ps, mds)])
     m = fit_master_curve(X, Y, N)
-    assert m is not None
+    assert m is not None and m["constrained"]
     assert abs(m["tau"] - tau) < max(3 * m["tau_err"], 0.01) and abs(m["tau"] - tau) < 0.15
     assert abs(m["kappa"] - kappa) < max(3 * m["kappa_err"], 0.02) and abs(m["kappa"] - kappa) < 0.2
     assert abs(m["x_star"] - xstar) < max(3 * m["x_star_err"], 1e-4) and abs(m["x_star"] / xstar - 1) < 0.2

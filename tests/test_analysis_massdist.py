@@ -94,3 +94,21 @@ def test_million_fragments_in_seconds():
     dt = time.perf_counter() - t
     assert md.n_fragments == R * n
     assert dt < 5.0
+
+
+def test_reclassify_with_another_tolerance():
+    """Boxes in a sample box [0,10]x[0,10]x[0,3] (MODEL.md 9.6, axis-spanning rule):
+    a box [4,5]x[4,5]x[1,2] is bulk for any delta < 1; [0.1,2]x[4,5]x[1,2] touches x = 0
+    within 0.2 (surface); [0.3,2]x... is bulk at delta 0.2 and surface at 0.5;
+    [0.1,9.9]x[4,5]x[1,2] spans x; [4,5]x[4,5]x[0.1,2.6] spans z only at delta 0.5."""
+    from fraglab.engine.analysis.massdist import class_fractions_vs_delta, reclassify
+    boxes = np.array([[4, 5, 4, 5, 1, 2], [0.1, 2, 4, 5, 1, 2], [0.3, 2, 4, 5, 1, 2],
+                      [0.1, 9.9, 4, 5, 1, 2], [4, 5, 4, 5, 0.1, 2.6]], float)
+    p = PointData.from_arrays(3, 0.3, [np.array([5.0, 4, 3, 2, 1])], mean_particle_mass=1.0)
+    p.fragment_bbox = boxes
+    p.sample_bbox = np.array([[0, 10, 0, 10, 0, 3]], float)
+    np.testing.assert_array_equal(reclassify(p, 0.2), [0, 1, 0, 2, 1])
+    np.testing.assert_array_equal(reclassify(p, 0.5), [0, 1, 1, 2, 2])
+    f = class_fractions_vs_delta(p)
+    assert f["0.2"]["number"] == {"bulk": 0.4, "surface": 0.4, "spanning": 0.2}
+    assert f["0.5"]["mass"]["spanning"] == pytest.approx(3 / 15)

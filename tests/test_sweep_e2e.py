@@ -10,6 +10,7 @@ pytest.importorskip("fraglab.engine.realisation")
 
 from fraglab.cli import analysis_cmd, sweep_cmd  # noqa: E402
 from fraglab.cli.main import OneLineErrorParser  # noqa: E402
+from fraglab.engine.analysis.massdist import reclassify  # noqa: E402
 from fraglab.engine.results_io import read_sweep_h5  # noqa: E402
 from fraglab.engine.sweep import run_local_sweep  # noqa: E402
 from fraglab.engine.sweepgrid import SweepSpec  # noqa: E402
@@ -78,6 +79,11 @@ def test_resume_does_not_recompute(resumed, capsys):
         assert p.n_realisations == 2
         assert np.all(p.realisations["n_particles"] > 20)
         assert np.all(np.diff(p.realisation_offsets) >= 1)
+        # the stored boxes and sample boxes reproduce the engine's classes (delta = 0.2)
+        np.testing.assert_array_equal(reclassify(p, 0.2), p.fragment_class)
+        # fragment sizes add up to the particle count of every realisation
+        sizes = np.add.reduceat(p.fragment_size, p.realisation_offsets[:-1])
+        np.testing.assert_array_equal(sizes, p.realisations["n_particles"])
     # a third run has nothing to do
     report = run_local_sweep(SPEC, out, jobs=2, progress=False)
     assert report.done == 0 and report.skipped == 4

@@ -332,7 +332,9 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10) -> dict | 
         return None
     perr = np.sqrt(np.diag(pcov))
     lnA, tau, lxs, lk = popt
-    return {"tau": float(tau), "tau_err": float(perr[1]), "x_star": float(np.exp(lxs)),
+    # a cutoff the data do not show leaves x* and kappa unconstrained (relative errors > 1)
+    constrained = bool(perr[1] < 1.0 and perr[2] < 1.0 and perr[3] < 1.0)
+    return {"constrained": constrained,"tau": float(tau), "tau_err": float(perr[1]), "x_star": float(np.exp(lxs)),
             "x_star_err": float(np.exp(lxs) * perr[2]), "kappa": float(np.exp(lk)),
             "kappa_err": float(np.exp(lk) * perr[3]), "A": float(np.exp(lnA)), "A_err": float(np.exp(lnA) * perr[0]),
             "n_points": int(ok.sum())}

@@ -154,3 +154,28 @@ def class_mass_fractions(point) -> dict:
         with np.errstate(invalid="ignore", divide="ignore"):
             out[name] = float(np.nanmean(per / Mt)) if R else float("nan")
     return out
+
+
+def reclassify(point, delta: float, rule: str = "axis") -> np.ndarray:
+    """Classes of every fragment recomputed from the stored boxes with tolerance ``delta``
+    [<d>] (MODEL.md 9.6, the engine's :func:`fraglab.engine.fragments.classify` applied to
+    each realisation's own sample box)."""
+    from ..fragments import classify
+    sb = np.asarray(point.sample_bbox, dtype=float)[point.realisation_index]
+    return classify(point.fragment_bbox, tuple(sb[:, k] for k in range(6)), delta=delta, rule=rule)
+
+
+def class_fractions_vs_delta(point, deltas=(0.2, 0.5)) -> dict | None:
+    """Class fractions by number and by mass for several surface tolerances delta_bb
+    (MODEL.md 9.6.8: the rough top face makes them depend on delta).  None when the
+    boxes are not available (synthetic data without sample boxes)."""
+    if point.sample_bbox is None or point.n_fragments == 0 or not np.any(point.sample_bbox):
+        return None
+    out = {}
+    M = point.fragment_mass.sum()
+    for d in deltas:
+        cls = reclassify(point, d)
+        out[f"{d:g}"] = {"number": {name: float(np.mean(cls == c)) for c, name in enumerate(CLASS_NAMES)},
+                         "mass": {name: float(point.fragment_mass[cls == c].sum() / M)
+                                  for c, name in enumerate(CLASS_NAMES)}}
+    return out

@@ -23,10 +23,10 @@ import numpy as np
 from ..spec import CLASS_NAMES
 from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
 from .critical import critical_velocity
-from .massdist import class_mass_fractions, point_massdist, point_particle_fraction
+from .massdist import class_fractions_vs_delta, class_mass_fractions, point_massdist, point_particle_fraction
 from .moments import point_moments
 from .point import as_points
-from .tau import fit_tau_ls, tau_mle_continuous, tau_mle_discrete
+from .tau import fit_tau_ls, ls_window_scan, tau_mle_continuous, tau_mle_discrete
 
 #: Default fit windows (MODEL.md 9.5): lower end above the discreteness range, upper end
 #: below the hump of the largest fragments.
@@ -111,6 +111,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
         row.update({k: v for k, v in mom.items() if k not in ("per_realisation", "realisations")})
         row["class_fraction"] = md.class_fractions()
         row["class_mass_fraction"] = class_mass_fractions(p)
+        row["class_fraction_vs_delta"] = class_fractions_vs_delta(p)
         row["tau_mle"] = taus["mle"]
         row["tau_ls"] = taus["ls"]
         rows.append(row)
@@ -133,10 +134,23 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                                   "interior": cv["interior"]})
                 entry[f"peak_{unit}"] = cv["peak"]
                 entry[f"peak_{unit}_err"] = cv["peak_err"]
-        # tau at v_c (nearest grid point) and at the largest v0
+        # tau at v_c (nearest grid point) and at the largest v0 (MODEL.md 9.5)
+        rows_H = [r for r in rows if r["H"] == H]
         if "v_c" in entry and np.isfinite(entry["v_c"]):
             j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
             entry["v0_near_v_c"] = v[j]
+            entry["tau_mle_at_v_c"] = rows_H[j]["tau_mle"]
+            entry["tau_ls_at_v_c"] = rows_H[j]["tau_ls"]
+        entry["v0_max"] = v[-1]
+        entry["tau_mle_at_v0_max"] = rows_H[-1]["tau_mle"]
+        entry["tau_ls_at_v0_max"] = rows_H[-1]["tau_ls"]
+        # window dependence of the least-squares tau at the largest v0 (MODEL.md 9.5a)
+        last = sub[-1]
+        pf = last["md"].particle_fraction
+        if np.isfinite(pf):
+            scan = ls_window_scan(last["md"], [(s_ - 0.5) * pf for s_ in (3, 5, 10)], [0.05, 0.1, 0.2], n_boot=0)
+            entry["tau_ls_window_scan"] = [{"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"],
+                                            "err": f["err"]} for f in scan]
         thick.append(entry)
 
     out = {"n_points": len(pts), "thicknesses": Hs,
