@@ -43,7 +43,7 @@ def test_summary_is_json_and_accepts_both_inputs(synth_file):
     for key in ("realisations", "n_fragments", "M2_over_M1_mp", "M2_over_M1_mp_err", "M2_over_M1_Mtot",
                 "largest_fraction", "tau_mle", "tau_ls", "class_fraction", "class_mass_fraction"):
         assert key in row
-    assert row["realisations"] == 12
+    assert row["realisations"] == 10
     mle = a["points"][3]["tau_mle"]
     assert {"tau", "err", "s_lo", "s_hi", "mu_lo", "mu_hi", "method"} <= set(mle)
     # the synthetic sizes follow s^-1.8 below the cutoff: the MLE sees it

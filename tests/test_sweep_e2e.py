@@ -101,3 +101,34 @@ def test_analyze_and_plot_accept_the_file(resumed, tmp_path, capsys):
         png = tmp_path / f"{kind}.png"
         assert cli(["plot", str(out), "--kind", kind, "-o", str(png)]) == 0
         assert png.stat().st_size > 5000
+
+
+def test_ctrl_c_checkpoints_and_exits(tmp_path):
+    """`fraglab sweep` interrupted by SIGINT (Ctrl-C) after its first finished realisation
+    writes what it has, exits 130 and leaves no worker processes behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "ctrlc.h5"
+    argv = [sys.executable, "-m", "fraglab.cli.main", "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
+            "--seed", "11", "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(out)]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path)
+    seen, t0 = b"", time.time()
+    while b"1/6" not in seen and b"2/6" not in seen and time.time() - t0 < 300:
+        chunk = os.read(proc.stderr.fileno(), 4096)
+        if not chunk:
+            break
+        seen += chunk
+    assert b"/6" in seen, seen[-2000:]
+    proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, (seen + rest)[-2000:]
+    points, attrs = read_sweep_h5(out)
+    n = sum(p.n_realisations for p in points)
+    assert 1 <= n <= 6 and attrs["n_done"] == n
+    time.sleep(1)
+    ps = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
+    assert not any(line.split()[1] == str(proc.pid) for line in ps.splitlines()[1:] if line.split())
