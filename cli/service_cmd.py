@@ -47,13 +47,15 @@ def _add_service_settings(p):
     p.add_argument("--grace", type=float, default=None,
                    help="seconds a running task may take to finish on SIGTERM before it is requeued (default 30)")
     p.add_argument("--max-attempts", type=int, default=None, help="attempts before a task is failed (default 3)")
+    p.add_argument("--nice", type=int, default=None,
+                   help="niceness added to worker processes so the API stays responsive (default 10; 0 = none)")
 
 
 def _settings(args, **extra):
     from fraglab.service.config import Settings
     try:
         return Settings.from_env(data_dir=args.data, lease_s=args.lease, grace_s=args.grace,
-                                 max_attempts=args.max_attempts, **extra)
+                                 max_attempts=args.max_attempts, worker_nice=args.nice, **extra)
     except (ValueError, TypeError) as e:
         raise SystemExit(_err(str(e)))
 

@@ -27,7 +27,7 @@ from fraglab.engine.results_io import read_sweep_h5
 
 API = "/api/v1"
 LEASE = "5"          # short lease: a killed worker's task returns within ~7 s
-TIMEOUT = 300        # bound on every wait for the sweep (tiny plates; CI machines are slow)
+TIMEOUT = 600        # bound on every wait for the sweep (tiny plates; busy machines are slow)
 
 SPEC = """\
 name = "e2e"
@@ -98,7 +98,7 @@ class Service:
         self.log = open(log, "a")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(port), "--workers", "2",
-             "--data", str(data), "--lease", LEASE, "--grace", "5"],
+             "--data", str(data), "--lease", LEASE, "--grace", "5", "--nice", "0"],
             stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         self.pgid = self.proc.pid
         wait_for(self.healthy, 60, "the service to answer /health")
@@ -116,6 +116,13 @@ class Service:
         r.raise_for_status()
         return r.json()
 
+    def sweep(self, sid: str) -> dict:
+        """The sweep's view; fails the test at once when tasks fail (e.g. an engine error)."""
+        v = self.get(f"/sweeps/{sid}")
+        if v["counts"]["failed"]:
+            raise AssertionError(f"tasks failed: {v['errors']}")
+        return v
+
     def workers(self) -> list[int]:
         return [p for p in children(self.proc.pid) if alive(p)]
 
@@ -126,6 +133,16 @@ class Service:
             pass
         self.proc.wait(10)
         self.log.close()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def warm_numba_cache():
+    """Compile the engine's kernels once (Numba cache=True) before any worker starts,
+    so that the waits below time the service, not the first compilation."""
+    code = ("from fraglab.engine import RealisationSpec, run_realisation; run_realisation("
+            "RealisationSpec.from_dict({'sample': {'L': 6, 'H': 3}, 'impact': {'v0': 0.3, "
+            "'sound_speed': 1.5}, 'seed': 1}))")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=900, stdin=subprocess.DEVNULL)
 
 
 @pytest.fixture
@@ -144,7 +161,7 @@ def db_rows(data: Path, sql: str, args=()):
         c.close()
 
 
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(1800)
 def test_crash_recovery_end_to_end(tmp_path, services):
     data = tmp_path / "data"
     spec = tmp_path / "sweep.toml"
@@ -160,7 +177,7 @@ def test_crash_recovery_end_to_end(tmp_path, services):
     assert created["created"] and created["n_tasks"] == 6
 
     # 1. SIGKILL a worker in the middle of a task.
-    running = wait_for(lambda: svc.get(f"/sweeps/{sid}")["running"], TIMEOUT, "a running task", 0.1)
+    running = wait_for(lambda: svc.sweep(sid)["running"], TIMEOUT, "a running task", 0.1)
     victim_task, owner = running[0]["task"], running[0]["worker"]
     victim_pid = int(owner.split(":")[1])
     assert victim_pid in svc.workers()
@@ -172,7 +189,7 @@ def test_crash_recovery_end_to_end(tmp_path, services):
     wait_for(lambda: len(svc.workers()) == 2 and victim_pid not in svc.workers(), 30, "a restarted worker")
 
     # 2. SIGKILL the server itself once the sweep has made some progress.
-    wait_for(lambda: svc.get(f"/sweeps/{sid}")["counts"]["succeeded"] >= 1, TIMEOUT, "a first result")
+    wait_for(lambda: svc.sweep(sid)["counts"]["succeeded"] >= 1, TIMEOUT, "a first result")
     orphans = svc.workers()
     os.kill(svc.proc.pid, signal.SIGKILL)
     svc.proc.wait(10)
@@ -185,7 +202,7 @@ def test_crash_recovery_end_to_end(tmp_path, services):
     # 3. Restart on the same data directory: the sweep completes.
     svc2 = Service(data, free_port(), log)
     services.append(svc2)
-    final = wait_for(lambda: (v := svc2.get(f"/sweeps/{sid}"))["state"] in ("succeeded", "failed") and v,
+    final = wait_for(lambda: (v := svc2.sweep(sid))["state"] == "succeeded" and v,
                      TIMEOUT, "the sweep to finish", 0.5)
     assert final["state"] == "succeeded", final
     assert final["counts"] == {"queued": 0, "running": 0, "succeeded": 6, "failed": 0, "cancelled": 0}
