@@ -127,11 +127,16 @@ def cmd_plot(args) -> int:
     return 0
 
 
-def _positive_int(text):
-    v = int(text)
-    if not 0 <= v <= 100000:
-        raise argparse.ArgumentTypeError(f"{text} is out of range: must be in [0, 100000]")
-    return v
+def _int_in(lo, hi):
+    def conv(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is out of range: must be in [{lo}, {hi}]")
+        return v
+    return conv
 
 
 def register(sub) -> None:
@@ -140,7 +145,7 @@ def register(sub) -> None:
                                    "fragment fraction, tau with its window; per H: v_c; collapse exponents.")
     p.add_argument("file", help="sweep HDF5 file (fraglab sweep --out, or fetched from the service)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--boot", type=_positive_int, default=200, help="bootstrap resamples (default 200)")
+    p.add_argument("--boot", type=_int_in(0, 100000), default=200, help="bootstrap resamples (default 200)")
     p.set_defaults(func=cmd_analyze)
 
     q = sub.add_parser("plot", help="figures from a sweep file",
@@ -151,5 +156,5 @@ def register(sub) -> None:
     q.add_argument("--kind", choices=PLOT_KINDS, default="massdist", help="figure kind (default massdist)")
     q.add_argument("-o", "--output", default="fig.png", help="output image (png, pdf, svg; default fig.png)")
     q.add_argument("--H", type=float, help="thickness to draw for massdist/subsets/collapse (default: smallest)")
-    q.add_argument("--dpi", type=int, default=120, choices=range(30, 601), metavar="DPI", help="in [30, 600]")
+    q.add_argument("--dpi", type=_int_in(30, 600), default=120, help="resolution, in [30, 600] (default 120)")
     q.set_defaults(func=cmd_plot)

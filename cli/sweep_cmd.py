@@ -1,7 +1,6 @@
 """``fraglab sweep``: a local parameter sweep with one progress bar, into an HDF5 file."""
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
@@ -89,8 +88,7 @@ def cmd_sweep(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="run a local parameter sweep (H x v0 x realisations) into an HDF5 file",
                        description="Run every realisation of a grid of thicknesses and velocities on local "
-                                   "worker processes, with one progress bar; resumes from --out if it exists.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   "worker processes, with one progress bar; resumes from --out if it exists.")
     p.add_argument("--spec", metavar="FILE.toml", help="sweep spec file (see examples/sweep_small.toml); "
                    "command-line options override its values")
     p.add_argument("--H", type=float, nargs="+", metavar="H", help="plate thicknesses [<d>]")
