@@ -9,6 +9,7 @@ import time
 
 DEFAULT_DATA = os.environ.get("FRAGLAB_DATA", "./fraglab-data")
 TERMINAL = ("succeeded", "failed", "cancelled")
+LOCAL_ONLY_KEYS = ("out", "jobs")
 
 
 def _err(msg: str) -> int:
@@ -110,6 +111,9 @@ def build_body(args) -> dict:
     from fraglab.engine.spec import SpecError
     from fraglab.engine.sweepgrid import parse_range
     body: dict = {}
+    if args.spec and args.spec_opt:
+        raise SystemExit(_err("give the TOML spec once (positional or --spec)"))
+    args.spec = args.spec or args.spec_opt
     if args.spec:
         import tomllib
         try:
@@ -122,6 +126,8 @@ def build_body(args) -> dict:
         doc = doc.get("sweep", doc)
         aliases = {"H": "thicknesses", "v0": "velocities"}
         for k, v in doc.items():
+            if k in LOCAL_ONLY_KEYS:          # options of the local runner (`fraglab sweep`)
+                continue
             body[aliases.get(k, k)] = v
         for key in ("thicknesses", "velocities"):
             if isinstance(body.get(key), str):
@@ -139,6 +145,8 @@ def build_body(args) -> dict:
         body["seed"] = args.seed
     if args.L is not None:
         body.setdefault("sample", {})["L"] = args.L
+    if args.sound_speed is not None:
+        body.setdefault("impact", {})["sound_speed"] = args.sound_speed
     for item in args.set or []:
         key, eq, value = item.partition("=")
         part, dot, field = key.partition(".")
@@ -307,12 +315,15 @@ def register(sub) -> None:
     p = sub.add_parser("submit", help="submit a sweep to the service",
                        description="Submit a grid of thicknesses x velocities with realisations per point. "
                                    "Ranges: a:b:n (n values), a,b,c or a.")
-    p.add_argument("spec", nargs="?", help="TOML sweep spec (keys as the REST body; flags override it)")
+    p.add_argument("spec", nargs="?", help="TOML sweep spec (as for `fraglab sweep`; flags override it)")
+    p.add_argument("--spec", dest="spec_opt", metavar="FILE.toml", help="the same, as an option")
     p.add_argument("--H", nargs="+", metavar="H", help="thicknesses in <d>, e.g. --H 3 5 or --H 3:9:4")
     p.add_argument("--v0", nargs="+", metavar="V0", help="velocities in units of c, e.g. --v0 0.1:0.5:9")
     p.add_argument("--realisations", "-r", type=int, default=None, help="realisations per point")
     p.add_argument("--seed", type=int, default=None, help="sweep seed (default 0)")
     p.add_argument("--L", type=float, default=None, help="plate side in <d> (default 30)")
+    p.add_argument("--sound-speed", type=float, default=None, metavar="C",
+                   help="fixed sound speed c in sqrt(E_b/rho_p) (default: the measured value)")
     p.add_argument("--set", action="append", metavar="PART.FIELD=VALUE",
                    help="override a spec field, e.g. --set impact.sound_speed=1.5 (repeatable)")
     p.add_argument("--priority", type=int, default=None, help="-100..100, larger runs first (default 0)")

@@ -136,3 +136,18 @@ def test_serve_on_a_busy_port_is_one_line(server, tmp_path):
     p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", port, "--workers", "0",
                         "--data", str(tmp_path)], capture_output=True, text=True, timeout=60)
     one_line_error(p, "cannot listen")
+
+
+def test_submit_accepts_the_local_sweep_toml(server):
+    """The example spec of `fraglab sweep` submits as is (runner keys like `out` are ignored)."""
+    url, data, _ = server
+    from pathlib import Path
+    spec = Path(__file__).resolve().parents[1] / "examples" / "sweep_tiny.toml"
+    if not spec.exists():
+        pytest.skip("examples/sweep_tiny.toml not present")
+    p = cli("submit", "--spec", str(spec), "--realisations", "1", "--json", "--url", url, "--data", str(data))
+    assert p.returncode == 0, p.stderr
+    created = json.loads(p.stdout)
+    v = json.loads(cli("status", created["id"], "--json", "--url", url, "--data", str(data)).stdout)
+    assert v["spec"]["realisations"] == 1 and v["spec"]["impact"]["sound_speed"] == 1.5
+    assert cli("cancel", created["id"], "--url", url, "--data", str(data)).returncode == 0
