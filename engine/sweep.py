@@ -83,7 +83,8 @@ def sweep_attrs(sweep: SweepSpec, n_done: int) -> dict:
 
 
 def load_existing(out_path: str, tasks) -> dict:
-    """Stored realisations of ``out_path`` keyed by spec hash; raises SpecError when the file
+    """Stored realisations of ``out_path`` keyed by spec hash (``tasks``: tuples whose last
+    item is the task's spec hash); raises SpecError when the file
     holds realisations that are not part of this sweep (so they are never overwritten)."""
     if not os.path.exists(out_path):
         return {}
@@ -92,7 +93,7 @@ def load_existing(out_path: str, tasks) -> dict:
     except (OSError, ValueError, KeyError) as exc:
         raise SpecError(f"--out {out_path}: exists but is not a readable fraglab sweep file ({exc}); "
                         "choose another path or pass --overwrite") from None
-    wanted = {t[3].spec_hash() for t in tasks}
+    wanted = {t[4] for t in tasks}
     stored, foreign = {}, 0
     for p in points:
         for r in range(p.n_realisations):
@@ -110,8 +111,8 @@ def load_existing(out_path: str, tasks) -> dict:
 def _assemble(sweep: SweepSpec, task_list, results: dict) -> list[PointData]:
     """Group finished results into points in grid order (realisations in index order)."""
     by_point: dict = {}
-    for H, v0, r, spec in task_list:
-        res = results.get(spec.spec_hash())
+    for H, v0, r, spec, h in task_list:
+        res = results.get(h)
         if res is not None:
             by_point.setdefault((H, v0), []).append(res)
     return [PointData.from_results(H, v0, by_point[(H, v0)]) for H in sweep.thicknesses
@@ -134,12 +135,12 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
     jobs = int(jobs) if jobs else (os.cpu_count() or 1)
     if jobs < 1:
         raise SpecError(f"jobs = {jobs} is out of range: must be an integer >= 1")
-    task_list = list(sweep.tasks())
+    task_list = [(H, v0, r, spec, spec.spec_hash()) for H, v0, r, spec in sweep.tasks()]
     if overwrite and os.path.exists(out_path):
         results = {}
     else:
         results = load_existing(out_path, task_list)
-    todo = [t for t in task_list if t[3].spec_hash() not in results]
+    todo = [t for t in task_list if t[4] not in results]
     if max_tasks is not None:
         todo = todo[:max_tasks]
     report = SweepReport(total=len(task_list), skipped=len(results), path=out_path)
@@ -185,7 +186,7 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         while pending:
             finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
             for fut in finished:
-                H, v0, r, spec = pending.pop(fut)
+                H, v0, r, spec, h = pending.pop(fut)
                 try:
                     res = fut.result()
                 except Exception as exc:  # noqa: BLE001 - report, keep the sweep going
@@ -194,7 +195,7 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
                     if bar is not None:
                         bar.write(f"fraglab: realisation H={H} v0={v0} r={r} failed: {msg}")
                     continue
-                results[spec.spec_hash()] = res
+                results[h] = res
                 report.done += 1
                 since_ckpt += 1
                 if bar is not None:
