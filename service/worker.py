@@ -53,7 +53,9 @@ class Worker:
 
     def install_signal_handlers(self) -> None:
         signal.signal(signal.SIGTERM, self.stop)
-        signal.signal(signal.SIGINT, self.stop)
+        # Ctrl-C reaches the whole process group: a supervised worker leaves it to its
+        # supervisor, which drains the workers with SIGTERM (a second Ctrl-C hurries them).
+        signal.signal(signal.SIGINT, signal.SIG_IGN if self.parent_pid is not None else self.stop)
 
     def _parent_gone(self) -> bool:
         return self.parent_pid is not None and os.getppid() != self.parent_pid
