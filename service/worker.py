@@ -147,7 +147,11 @@ class Worker:
                     self.executor.cancel(handle)
                     stop_deadline = now + STOP_WAIT_S
             if stop_deadline is not None and now >= stop_deadline:
-                outcome = None        # the run ignores cancellation; abandon it
+                # The run ignores cancellation: abandon it and end this process (its thread
+                # cannot be killed); the supervisor starts a fresh worker.
+                self.log(f"task {task.id} did not stop within {STOP_WAIT_S:g} s of cancelling; exiting")
+                self.draining.set()
+                outcome = None
                 break
         self._record(task, outcome, lost=lost, cancelled=cancelled, give_back=give_back)
 
