@@ -291,3 +291,25 @@ def test_busy_database_is_waited_for_not_failed(tmp_path):
     t0 = time.monotonic()
     assert q.claim("w", 30) is not None
     assert time.monotonic() - t0 >= 0.4
+
+
+def test_a_run_that_ignores_cancellation_is_abandoned(tmp_path, monkeypatch):
+    import fraglab.service.worker as worker_mod
+    monkeypatch.setattr(worker_mod, "STOP_WAIT_S", 0.3)
+    q = Queue(tmp_path)
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    started = threading.Event()
+
+    def deaf(spec, progress=None):          # never calls progress, so never sees the cancel
+        started.set()
+        time.sleep(5)
+        raise AssertionError("should have been abandoned")
+    w = Worker(Settings(data_dir=tmp_path, lease_s=2, heartbeat_s=0.1, poll_s=0.05),
+               executor=ThreadExecutor(deaf), queue=Queue(tmp_path))
+    th = threading.Thread(target=w.run, daemon=True)
+    th.start()
+    assert started.wait(10)
+    q.cancel_sweep(view["id"])
+    th.join(4)
+    assert not th.is_alive()                 # the worker ended itself (to be restarted fresh)
+    assert q.get_sweep(view["id"])["state"] == "cancelled"
