@@ -33,6 +33,10 @@ import numpy as np
 from numba import njit
 from scipy.spatial import Delaunay
 
+# Fast-math flags that keep IEEE NaN/inf semantics (divergence checks rely on them):
+# fused multiply-add, reciprocal approximations and approximate libm functions.
+FASTMATH = {"contract", "arcp", "nsz", "afn"}
+
 
 @dataclass
 class BeamArrays:
@@ -128,7 +132,7 @@ def incidence(n, beam_i, beam_j):
     return np.cumsum(ptr), beam[order]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def _rot(R, p, v, b):
     """(R[p] @ v[b]) for row-major R."""
     x = v[b, 0]
@@ -139,7 +143,7 @@ def _rot(R, p, v, b):
             R[p, 6] * x + R[p, 7] * y + R[p, 8] * z)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def _end_angle(ax, ay, az, ex, ey, ez):
     """Theta and theta-vector of one beam end: theta = Theta (e x a)/|e x a|.
 
@@ -156,7 +160,7 @@ def _end_angle(ax, ay, az, ex, ey, ez):
     return th, 0.0, 0.0, 0.0, wx, wy, wz, c
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def _transport(yx, yy, yz, wx, wy, wz, c):
     """Carry y by the smallest rotation taking a onto e (w = a x e, c = a.e):
     R y = c y + w x y + w (w.y)/(1 + c)."""
@@ -166,7 +170,7 @@ def _transport(yx, yy, yz, wx, wy, wz, c):
             c * yz + (wx * yy - wy * yx) + f * wz)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax, k_b, k_t,
                   c_ax, c_rot, zeta, fj, ti, tj):
     """Forces and torques of beam b (written to fj[b], ti[b], tj[b]).

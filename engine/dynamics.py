@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .beams import BeamArrays, beam_response, breaking_index, incidence
+from .beams import FASTMATH, BeamArrays, beam_response, breaking_index, incidence
 from .hertz import hertz_energy, pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
 from .rigid import quat_to_rot, rotate_quat
@@ -60,7 +60,7 @@ class Particles:
         return int(self.radius.size)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
 def _beam_pass(pos, rot, vel, omg, bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j,
                intact, fj, ti, tj, zeta, eps_th, theta_th, tension_only, breaking, step,
                break_step, break_mode):
