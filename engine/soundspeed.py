@@ -18,6 +18,7 @@ material constants, the packing parameters and the protocol.
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import json
 import math
@@ -106,9 +107,20 @@ def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.
     Returns a dict: c, c_std, c_analytical, samples, values, L, H (cached on disk)."""
     sample = SampleSpec(L=L, H=H, dd=dd, mu_sed=mu_sed, l_cut=l_cut)
     path = os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
-    if use_cache and os.path.exists(path):
-        with open(path) as f:
-            return json.load(f)
+    if not use_cache:
+        return _measure(material, sample, samples, seed, path, write=False)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    # one process measures, the others (e.g. sweep workers) wait for its result
+    with open(path + ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if os.path.exists(path):
+            with open(path) as f:
+                return json.load(f)
+        return _measure(material, sample, samples, seed, path, write=True)
+
+
+def _measure(material, sample, samples, seed, path, write):
+    L, H, l_cut = sample.L, sample.H, sample.l_cut
     vals, ests = [], []
     for s in range(samples):
         pk = make_packing(sample, 10_000 + seed + s, material)
@@ -118,8 +130,7 @@ def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.
     out = {"c": float(np.mean(vals)), "c_std": float(np.std(vals, ddof=1)) if samples > 1 else 0.0,
            "c_analytical": float(np.mean(ests)), "samples": samples, "values": vals, "L": L, "H": H,
            "protocol": PROTOCOL}
-    if use_cache:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
+    if write:
         tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "w") as f:
             json.dump(out, f)

@@ -52,3 +52,18 @@ def test_pulse_speed_of_packed_bars(bars):
         assert 0.6 < c / c_an < 1.6
         # arrival times increase along the bar: a travelling front
         assert np.all(np.diff(tk) > 0)
+
+
+def test_measured_sound_speed_is_cached(bars, cache_dir):
+    """measure_sound_speed stores its result per material and protocol; the second call reads it
+    back unchanged (seed -9999 reuses the bars fixture's packing of seed 1)."""
+    import os
+
+    from fraglab.engine.soundspeed import measure_sound_speed
+    mat, _ = bars
+    first = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999)
+    files = os.listdir(os.path.join(cache_dir, "soundspeed"))
+    assert any(f.endswith(".json") for f in files)
+    again = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999)
+    assert again == first
+    assert 0.6 < first["c"] / first["c_analytical"] < 1.6
