@@ -1,0 +1,67 @@
+"""Sedimented packings (MODEL.md 1.2) and Delaunay beams (MODEL.md 2.1)."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from fraglab.engine.beams import delaunay_edges, make_beams
+from fraglab.engine.dynamics import Particles
+from fraglab.engine.packing import make_packing
+from fraglab.engine.spec import MaterialSpec, SampleSpec
+
+SAMPLE = SampleSpec(L=6, H=3)
+MAT = MaterialSpec()
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return make_packing(SAMPLE, 1, MAT)
+
+
+def test_deterministic_per_seed_and_cached(packing):
+    """The same seed gives the same packing, from the cache and when rebuilt without it."""
+    again = make_packing(SAMPLE, 1, MAT)
+    fresh = make_packing(SAMPLE, 1, MAT, use_cache=False)
+    assert np.array_equal(again.pos, packing.pos) and np.array_equal(fresh.pos, packing.pos)
+    assert np.array_equal(fresh.radius, packing.radius)
+
+
+def test_geometry_of_the_cut_plate(packing):
+    """Diameters uniform in [1 - dd/2, 1 + dd/2]; centres start at the origin; every sphere lies
+    wholly below the cut plane (z + R <= H in the sediment frame); the plate spans the base L."""
+    d = 2 * packing.radius
+    assert d.min() >= 0.975 and d.max() <= 1.025
+    assert np.allclose(packing.pos.min(axis=0), 0.0)
+    z_top = packing.pos[:, 2] + packing.radius
+    z_floor = packing.pos[:, 2] - packing.radius
+    assert (z_top - z_floor.min()).max() <= SAMPLE.H + 1e-9
+    assert packing.pos[:, 0].max() == pytest.approx(SAMPLE.L - 1.0, abs=0.1)
+    assert packing.settled
+
+
+def test_dense_random_and_barely_overlapping(packing):
+    """Gravity deposition gives a dense packing: effective solid fraction of the cut plate in the
+    range MODEL.md 1.3 expects for thin plates (about 0.45-0.6), and overlaps of at most ~1 % of <d>."""
+    assert 0.4 < packing.packing_fraction < 0.65
+    tree = cKDTree(packing.pos)
+    pairs = np.array(sorted(tree.query_pairs(1.05)))
+    gap = np.linalg.norm(packing.pos[pairs[:, 0]] - packing.pos[pairs[:, 1]], axis=1) \
+        - packing.radius[pairs[:, 0]] - packing.radius[pairs[:, 1]]
+    assert gap.min() > -0.01
+
+
+def test_delaunay_beams_keep_short_edges_only(packing):
+    """Beams are the Delaunay edges no longer than l_cut, each once with i < j, stress free at t = 0."""
+    edges = delaunay_edges(packing.pos)
+    assert np.all(edges[:, 0] < edges[:, 1]) and len(np.unique(edges, axis=0)) == len(edges)
+    p = Particles.at_rest(packing.pos, packing.radius)
+    b = make_beams(p.pos, p.radius, p.mass, p.inertia, p.quat, MAT, SAMPLE.l_cut)
+    assert b.l0.max() <= SAMPLE.l_cut and b.n < len(edges)
+    lengths = np.linalg.norm(packing.pos[edges[:, 1]] - packing.pos[edges[:, 0]], axis=1)
+    assert b.n == int((lengths <= SAMPLE.l_cut).sum())
+    # every touching pair is bonded
+    tree = cKDTree(packing.pos)
+    touching = {tuple(x) for x in tree.query_pairs(0.975)}
+    bonded = set(zip(b.i.tolist(), b.j.tolist()))
+    assert touching <= bonded
+    # mean degree of the order of MODEL.md 1.4 (whole sample of a thin plate: 8-12)
+    assert 7 < 2 * b.n / p.n < 13
