@@ -37,7 +37,10 @@ def spec_for(H, c, seed=1):
 
 
 def case_build(H, c):
+    from fraglab.engine.packing import make_packing
     from fraglab.engine.realisation import prepare
+    from fraglab.engine.spec import MaterialSpec, SampleSpec
+    make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)   # compile the kernels first
     t = time.perf_counter()
     part, beams, *_ = prepare(spec_for(H, c), c)
     return {"case": f"build-H{H}", "H": H, "particles": part.n, "beams": beams.n,
