@@ -45,6 +45,12 @@ class Supervisor:
 
     def _spawn(self, slot: _Slot) -> None:
         env = {**os.environ, **WORKER_ENV}
+        # One Numba cache per worker slot: processes that write one cache directory at the
+        # same time can corrupt it (parallel/gufunc entries; PRACTICE.md 2.5), and a corrupt
+        # entry crashes every later worker.  A slot keeps its cache across restarts.
+        base = os.environ.get("NUMBA_CACHE_DIR")
+        if base and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1":
+            env["NUMBA_CACHE_DIR"] = os.path.join(base, f"worker-{slot.index}")
         cmd = [sys.executable, "-m", "fraglab.service.worker", *self.settings.worker_args(),
                "--parent-pid", str(os.getpid())]
         slot.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)

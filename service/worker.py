@@ -193,6 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import faulthandler
+    faulthandler.enable()          # a crash in compiled code leaves a Python traceback in the log
     a = build_parser().parse_args(argv)
     settings = Settings.from_env(data_dir=a.data, lease_s=a.lease, heartbeat_s=a.heartbeat,
                                  max_attempts=a.max_attempts, retry_backoff_s=a.retry_backoff,
