@@ -28,9 +28,12 @@ RUN pip install .
 
 USER fraglab
 # Compile the Numba kernels once at build time, so workers start warm (PRACTICE.md 2.5).
+# Each worker slot has its own cache (NUMBA_CACHE_DIR/worker-N, see service/supervisor.py):
+# copy the warm cache into the first slots.
 RUN python -c "from fraglab.engine import RealisationSpec, run_realisation; \
 run_realisation(RealisationSpec.from_dict({'sample': {'L': 6, 'H': 3}, \
-'impact': {'v0': 0.3, 'sound_speed': 1.5}, 'seed': 1}))"
+'impact': {'v0': 0.3, 'sound_speed': 1.5}, 'seed': 1}))" \
+ && cd /opt/numba-cache && for i in 0 1 2 3; do mkdir -p worker-$i && cp -r $(ls | grep -v '^worker-') worker-$i/; done
 
 VOLUME ["/data"]
 EXPOSE 8000

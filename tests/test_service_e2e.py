@@ -135,16 +135,6 @@ class Service:
         self.log.close()
 
 
-@pytest.fixture(scope="module", autouse=True)
-def warm_numba_cache():
-    """Compile the engine's kernels once (Numba cache=True) before any worker starts,
-    so that the waits below time the service, not the first compilation."""
-    code = ("from fraglab.engine import RealisationSpec, run_realisation; run_realisation("
-            "RealisationSpec.from_dict({'sample': {'L': 6, 'H': 3}, 'impact': {'v0': 0.3, "
-            "'sound_speed': 1.5}, 'seed': 1}))")
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=900, stdin=subprocess.DEVNULL)
-
-
 @pytest.fixture
 def services():
     started: list[Service] = []
