@@ -134,3 +134,13 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         timings={"packing_and_beams": t_sim - t_prep, "dynamics": t_frag - t_sim,
                  "fragments": time.perf_counter() - t_frag, "packing_cached": packing.build_time == 0.0},
     )
+
+
+def warm_up() -> None:
+    """Compile (or load from Numba's cache) every kernel a realisation uses, with a tiny run.
+
+    Call it in a parent process before starting worker processes that share one cache
+    directory, so that the workers only read the cache and never write it at once."""
+    tiny = RealisationSpec.from_dict({"sample": {"L": 4.0, "H": 3.0}, "impact": {"v0": 0.3, "sound_speed": 1.5},
+                                      "control": {"max_steps": 60}, "seed": 0})
+    run_realisation(tiny)

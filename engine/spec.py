@@ -51,6 +51,14 @@ def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
         raise SpecError(f"{name} = {value!r} is out of range: must be {allowed}")
 
 
+def _coerce_numbers(obj) -> None:
+    """Store integral values of float fields as floats (so 6 and 6.0 give one spec hash)."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if f.type in ("float", "float | None") and isinstance(v, int) and not isinstance(v, bool):
+            object.__setattr__(obj, f.name, float(v))
+
+
 def _finite(x: float) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
@@ -70,6 +78,9 @@ class SampleSpec:
     dd: float = 0.05
     mu_sed: float = 0.1
     l_cut: float = 1.6
+
+    def __post_init__(self):
+        _coerce_numbers(self)
 
     def validate(self) -> None:
         _check(_finite(self.L) and 2.0 <= self.L <= 200.0, "sample.L", self.L, "in [2, 200] <d>")
@@ -119,6 +130,9 @@ class MaterialSpec:
         """Effective Hertz modulus of two identical spheres, E_p / (2 (1 - nu_p^2))."""
         return self.E_p / (2.0 * (1.0 - self.nu_p ** 2))
 
+    def __post_init__(self):
+        _coerce_numbers(self)
+
     def validate(self) -> None:
         for name in ("E_b", "rho_p", "E_p", "eps_th", "theta_th_deg", "rb_scale"):
             v = getattr(self, name)
@@ -152,6 +166,9 @@ class ImpactSpec:
     neighbours: str = "contact"
     direction: str = "common"
     sound_speed: float | None = None
+
+    def __post_init__(self):
+        _coerce_numbers(self)
 
     def validate(self) -> None:
         _check(_finite(self.v0) and 0.0 < self.v0 <= 5.0, "impact.v0", self.v0, "in (0, 5] c")
@@ -196,6 +213,9 @@ class ControlSpec:
     max_steps: int | None = None
     delta_bb: float = 0.2
     class_rule: str = "axis"
+
+    def __post_init__(self):
+        _coerce_numbers(self)
 
     def validate(self) -> None:
         _check(_finite(self.dt) and 0.0 < self.dt <= 1.0, "control.dt", self.dt, "in (0, 1] t0")

@@ -168,6 +168,8 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         report.wall_time = time.time() - t0
         return report
 
+    from .realisation import warm_up
+    warm_up()          # compile once here: the workers then only read Numba's cache
     ctx = mp.get_context("spawn")
     ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init)
     pending = {}

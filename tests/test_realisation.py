@@ -121,3 +121,10 @@ def test_divergence_is_reported_with_step_and_cause():
 def test_bad_spec_names_the_field(field, value, message):
     with pytest.raises(SpecError, match=message):
         RealisationSpec.from_dict({"sample": {field: value}})
+
+
+def test_integral_and_float_values_give_one_hash():
+    """L = 8 and L = 8.0 are the same spec: the store must not hold them twice."""
+    a = RealisationSpec.from_dict({"sample": {"L": 8, "H": 3}, "impact": {"v0": 1}})
+    b = RealisationSpec.from_dict({"sample": {"L": 8.0, "H": 3.0}, "impact": {"v0": 1.0}})
+    assert a.spec_hash() == b.spec_hash() and isinstance(a.sample.L, float)
