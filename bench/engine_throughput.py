@@ -37,9 +37,12 @@ def spec_for(H, c, seed=1):
 
 
 def case_build(H, c):
+    import numba
+
     from fraglab.engine.packing import make_packing
     from fraglab.engine.realisation import prepare
     from fraglab.engine.spec import MaterialSpec, SampleSpec
+    numba.set_num_threads(1)
     make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)   # compile the kernels first
     t = time.perf_counter()
     part, beams, *_ = prepare(spec_for(H, c), c)
@@ -73,10 +76,14 @@ def case_step(H, c, steps):
 
 
 def case_realisation(H, c):
+    import numba
+
     from fraglab.engine import run_realisation
+    numba.set_num_threads(1)          # as in a sweep worker: one realisation per core
     r = run_realisation(spec_for(H, c))
     return {"case": f"realisation-H{H}", "H": H, "particles": r.n_particles, "beams": r.n_beams,
-            "steps": r.steps, "relaxed": r.relaxed, "wall_s": r.wall_time, "fragments": r.n_fragments,
+            "steps": r.steps, "relaxed": r.relaxed, "stop_reason": r.stop_reason, "wall_s": r.wall_time,
+            "last_break_step": int(r.break_step[-1]) if r.break_step.size else -1, "broken": r.n_broken, "fragments": r.n_fragments,
             "beam_steps_per_s": r.n_beams * r.steps / r.timings["dynamics"], "timings": r.timings}
 
 
