@@ -120,9 +120,13 @@ def _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque):
 
 
 @njit(cache=True)
-def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, intact,
+def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, intact, l0, rest_contact,
                   e_star, zeta_n, gamma_t, mu, force, torque):
-    """Add Hertz contact forces of touching pairs with no intact beam (serial, fixed order)."""
+    """Add Hertz contact forces of touching pairs with no intact beam (serial, fixed order).
+
+    With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0): the
+    overlap it had in the stress-free reference state is not a contact (see
+    MaterialSpec.rest_contact)."""
     for k in range(npairs):
         b = pair_beam[k]
         if b >= 0 and intact[b] != 0:
@@ -133,6 +137,8 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
         dy = pos[j, 1] - pos[i, 1]
         dz = pos[j, 2] - pos[i, 2]
         rs = radius[i] + radius[j]
+        if rest_contact and b >= 0 and l0[b] < rs:
+            rs = l0[b]
         d2 = dx * dx + dy * dy + dz * dz
         if d2 >= rs * rs:
             continue
@@ -149,7 +155,7 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
         vcx = vel[j, 0] - vel[i, 0] - (wy * nz - wz * ny)
         vcy = vel[j, 1] - vel[i, 1] - (wz * nx - wx * nz)
         vcz = vel[j, 2] - vel[i, 2] - (wx * ny - wy * nx)
-        r_eff = Ri * Rj / rs
+        r_eff = Ri * Rj / (Ri + Rj)
         m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
         fx, fy, fz, ftx, fty, ftz = pair_contact(rs - dist, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff,
                                                  e_star, zeta_n, gamma_t, mu)
@@ -180,7 +186,7 @@ def compute_forces(P, B, C, prm, iprm, step):
          fj, ti, tj, inc_ptr, inc_beam, break_step, break_mode)
     C = (pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam)
     prm = [dt, zeta_b, eps_th, theta_th, e_star, zeta_n, gamma_t, mu, cutoff, half_skin_sq]
-    iprm = [tension_only, breaking]
+    iprm = [tension_only, breaking, rest_contact]
     """
     pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
     bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j, intact, fj, ti, tj, \
@@ -190,8 +196,8 @@ def compute_forces(P, B, C, prm, iprm, step):
                     intact, fj, ti, tj, prm[1], prm[2], prm[3], iprm[0] != 0, iprm[1] != 0, step,
                     break_step, break_mode)
     _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque)
-    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], intact,
-                  prm[4], prm[5], prm[6], prm[7], force, torque)
+    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], intact, l0,
+                  iprm[2] != 0, prm[4], prm[5], prm[6], prm[7], force, torque)
     return nb
 
 
@@ -279,7 +285,10 @@ def energies(P, B, C, prm, iprm):
         i = pair_i[k]
         j = pair_j[k]
         d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
-        xi = radius[i] + radius[j] - d
+        rs = radius[i] + radius[j]
+        if iprm[2] != 0 and b >= 0 and l0[b] < rs:
+            rs = l0[b]
+        xi = rs - d
         if xi > 0.0:
             eh += hertz_energy(xi, radius[i] * radius[j] / (radius[i] + radius[j]), prm[4])
     return ek, eb + eh, fbmax
@@ -320,7 +329,7 @@ class Simulation:
         self.prm = np.array([dt, zeta_b, material.eps_th, material.theta_th, material.E_star,
                              material.zeta_n, material.gamma_t, material.mu, cutoff,
                              (0.5 * skin) ** 2])
-        self.iprm = np.array([int(material.tension_only), int(breaking)], np.int64)
+        self.iprm = np.array([int(material.tension_only), int(breaking), int(material.rest_contact)], np.int64)
         self.step = 0
         self.n_broken = int(nb - beams.intact.sum())
         self.last_break = -1

@@ -143,7 +143,7 @@ def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
 
 
 @njit(cache=True)
-def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, L, g,
+def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, L, g,
                 e_star, zeta_n, gamma_t, mu, force, torque):
     for p in range(pos.shape[0]):
         force[p, 0] = 0.0
@@ -152,14 +152,14 @@ def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, 
         torque[p, 0] = 0.0
         torque[p, 1] = 0.0
         torque[p, 2] = 0.0
-    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams,
+    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, False,
                   e_star, zeta_n, gamma_t, mu, force, torque)
     _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque)
 
 
 @njit(cache=True)
 def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque, pair_i, pair_j, pair_beam,
-                    npairs_box, pos_ref, nb_ptr, nb_other, nb_beam, no_beams, L, g, e_star, zeta_n,
+                    npairs_box, pos_ref, nb_ptr, nb_other, nb_beam, no_beams, no_l0, L, g, e_star, zeta_n,
                     gamma_t, mu, dt, drag, cutoff, half_skin_sq):
     """Deposition steps (velocity Verlet with an optional exponential drag); returns
     steps done, or -(steps done) - 1 if the pair list overflowed."""
@@ -170,7 +170,7 @@ def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque,
             if cnt > pair_i.size:
                 return -s - 1
             npairs_box[0] = cnt
-        _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], no_beams, L, g,
+        _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], no_beams, no_l0, L, g,
                     e_star, zeta_n, gamma_t, mu, force, torque)
         a = 0.5 * dt
         for p in range(pos.shape[0]):
@@ -224,11 +224,12 @@ def sediment(L, H, dd, mu_sed, seed, material):
     pl.build(part.pos)
     npairs = np.array([pl.n_pairs], np.int64)
     no_beams = np.zeros(0, np.uint8)
+    no_l0 = np.zeros(0)
     force = np.zeros((n, 3))
     torque = np.zeros((n, 3))
     args_c = (L, g, e_star, ZETA_SED, material.gamma_t, mu_sed)
     _sed_forces(part.pos, part.vel, part.omega, radius, part.mass, pl.pair_i, pl.pair_j, pl.pair_beam,
-                npairs[0], no_beams, *args_c, force, torque)
+                npairs[0], no_beams, no_l0, *args_c, force, torque)
     t_fall = math.sqrt(2.0 * height / g)
     fall_steps = int(1.2 * t_fall / dt)
     # drag time scale: a tenth of the fall time
@@ -241,7 +242,8 @@ def sediment(L, H, dd, mu_sed, seed, material):
         drag = 0.0 if steps < fall_steps else drag_rate
         done = _sediment_block(block, part.pos, part.vel, part.omega, radius, part.mass, part.inertia, force,
                                torque, pl.pair_i, pl.pair_j, pl.pair_beam, npairs, pl.pos_ref, pl.nb_ptr,
-                               pl.nb_other, pl.nb_beam, no_beams, *args_c, dt, drag, pl.cutoff, pl.half_skin_sq)
+                               pl.nb_other, pl.nb_beam, no_beams, no_l0, *args_c, dt, drag, pl.cutoff,
+                               pl.half_skin_sq)
         if done < 0:
             steps += -done - 1
             pl.build(part.pos)

@@ -101,6 +101,13 @@ class MaterialSpec:
     (default), ``"min"`` r_b = min(R_i, R_j), ``"harmonic"`` 2 R_i R_j/(R_i+R_j);
     ``rb_scale`` multiplies it.  ``tension_only`` replaces eps by max(eps, 0) in the
     breaking rule (MODEL.md 3, default); False gives the literal eps^2 form.
+    ``rest_contact`` (default True): a pair whose beam broke touches at
+    min(R_i + R_j, l_0) instead of R_i + R_j.  Sedimentation leaves overlaps of up
+    to a few 1e-3 <d> between bonded neighbours; the beams take that geometry as
+    stress free (MODEL.md 1.2 step 5), and so, with this choice, do the contacts
+    that replace broken beams.  Otherwise a broken pair inside an intact fragment
+    pushes against it for ever, a self-stress that the relaxation criterion
+    E_el < 1e-4 E_imp cannot get below.  False gives the plain Hertz overlap.
     """
 
     E_b: float = 1.0
@@ -116,6 +123,7 @@ class MaterialSpec:
     rb_rule: str = "mean"
     rb_scale: float = 1.0
     tension_only: bool = True
+    rest_contact: bool = True
 
     @property
     def G_b(self) -> float:
@@ -145,6 +153,8 @@ class MaterialSpec:
         _check(self.rb_rule in ("mean", "min", "harmonic"), "material.rb_rule", self.rb_rule,
                "one of 'mean', 'min', 'harmonic'")
         _check(isinstance(self.tension_only, bool), "material.tension_only", self.tension_only,
+               "true or false")
+        _check(isinstance(self.rest_contact, bool), "material.rest_contact", self.rest_contact,
                "true or false")
 
 

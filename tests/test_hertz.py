@@ -65,3 +65,22 @@ def test_damping_reduces_restitution():
     """With normal damping zeta_n > 0 the collision dissipates energy: 0 < e < 1."""
     _, e, _, _ = head_on(0.1, zeta_n=0.1)
     assert 0.5 < e < 0.99
+
+
+@pytest.mark.parametrize("rest_contact", [True, False])
+def test_broken_pair_contact_reference(rest_contact):
+    """A pair bonded at a sedimentation overlap (l_0 < R_i + R_j) whose beam breaks: with
+    rest_contact the contact distance is l_0, so the pair at its rest distance feels no force;
+    with plain Hertz it is pushed apart by (4/3) E* sqrt(R_eff) xi^(3/2), xi = R_i + R_j - l_0."""
+    from fraglab.engine.beams import make_beams
+    mat = MaterialSpec(rest_contact=rest_contact, zeta_n=0.0)
+    l0 = 0.996
+    p = Particles.at_rest(np.array([[0.0, 0, 0], [l0, 0, 0]]), np.array([0.5, 0.5]))
+    b = make_beams(p.pos, p.radius, p.mass, p.inertia, p.quat, mat, 1.6, edges=np.array([[0, 1]]))
+    b.intact[0] = 0
+    sim = Simulation(p, b, mat, dt=0.01, zeta_b=0.0)
+    f = sim.force[1, 0]
+    if rest_contact:
+        assert f == 0.0 and sim.energies()[1] == 0.0
+    else:
+        assert f == pytest.approx(4 / 3 * mat.E_star * 0.5 * (1 - l0) ** 1.5, rel=1e-12)
