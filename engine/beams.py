@@ -35,6 +35,8 @@ from scipy.spatial import Delaunay
 
 # Fast-math flags that keep IEEE NaN/inf semantics (divergence checks rely on them):
 # fused multiply-add, reciprocal approximations and approximate libm functions.
+# All kernels use error_model="numpy": a division by zero gives inf/NaN (caught by the
+# divergence check) instead of a per-division Python exception branch (~20 % faster).
 FASTMATH = {"contract", "arcp", "nsz", "afn"}
 
 
@@ -132,7 +134,7 @@ def incidence(n, beam_i, beam_j):
     return np.cumsum(ptr), beam[order]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _rot(R, p, v, b):
     """(R[p] @ v[b]) for row-major R."""
     x = v[b, 0]
@@ -143,7 +145,7 @@ def _rot(R, p, v, b):
             R[p, 6] * x + R[p, 7] * y + R[p, 8] * z)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _end_angle(ax, ay, az, ex, ey, ez):
     """Theta and theta-vector of one beam end: theta = Theta (e x a)/|e x a|.
 
@@ -160,7 +162,7 @@ def _end_angle(ax, ay, az, ex, ey, ez):
     return th, 0.0, 0.0, 0.0, wx, wy, wz, c
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _transport(yx, yy, yz, wx, wy, wz, c):
     """Carry y by the smallest rotation taking a onto e (w = a x e, c = a.e):
     R y = c y + w x y + w (w.y)/(1 + c)."""
@@ -170,7 +172,7 @@ def _transport(yx, yy, yz, wx, wy, wz, c):
             c * yz + (wx * yy - wy * yx) + f * wz)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax, k_b, k_t,
                   c_ax, c_rot, zeta, fj, ti, tj):
     """Forces and torques of beam b (written to fj[b], ti[b], tj[b]).
@@ -235,7 +237,7 @@ def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax,
     return stretch / L0, th_i, th_j, U
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only):
     """f_b = (eps/eps_th)^2 + max(Theta_i, Theta_j)/Theta_th (MODEL.md 3) and whether the
     stretching term dominates.  With ``tension_only`` eps is replaced by max(eps, 0)."""

@@ -60,7 +60,7 @@ class Particles:
         return int(self.radius.size)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _beam_pass(pos, rot, vel, omg, bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j,
                intact, fj, ti, tj, zeta, eps_th, theta_th, tension_only, breaking, step,
                break_step, break_mode):
@@ -85,7 +85,7 @@ def _beam_pass(pos, rot, vel, omg, bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i
     return nbroken
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque):
     """force[p], torque[p] = sum over incident beams, in increasing beam order."""
     for p in prange(force.shape[0]):
@@ -119,7 +119,7 @@ def _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque):
         torque[p, 2] = tz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, intact, l0, rest_contact,
                   e_star, zeta_n, gamma_t, mu, force, torque):
     """Add Hertz contact forces of touching pairs with no intact beam (serial, fixed order).
@@ -177,7 +177,7 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
         torque[j, 2] -= Rj * cz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_forces(P, B, C, prm, iprm, step):
     """Forces and torques at the current state; returns beams broken in this evaluation.
 
@@ -201,7 +201,7 @@ def compute_forces(P, B, C, prm, iprm, step):
     return nb
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _kick(vel, omg, force, torque, mass, inertia, h):
     for p in prange(vel.shape[0]):
         a = h / mass[p]
@@ -211,7 +211,7 @@ def _kick(vel, omg, force, torque, mass, inertia, h):
             omg[p, k] += c * torque[p, k]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _drift(pos, vel, quat, omg, rot, dt):
     for p in prange(pos.shape[0]):
         for k in range(3):
@@ -220,7 +220,7 @@ def _drift(pos, vel, quat, omg, rot, dt):
         quat_to_rot(quat, rot, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(nsteps, resume, step0, P, B, C, prm, iprm):
     """Run up to ``nsteps`` velocity-Verlet steps starting at global step ``step0``.
 
@@ -253,7 +253,7 @@ def advance(nsteps, resume, step0, P, B, C, prm, iprm):
     return nsteps, STATUS_DONE, broken, last_break
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def energies(P, B, C, prm, iprm):
     """(E_kin, E_el, max f_b over intact beams); E_el = beam + Hertz energies (MODEL.md 8)."""
     pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P

@@ -22,7 +22,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hertz_normal(xi, r_eff, m_eff, vn, e_star, zeta_n):
     """Normal force magnitude (>= 0) for overlap ``xi`` > 0 and normal rate ``vn``
     (negative when approaching)."""
@@ -33,13 +33,13 @@ def hertz_normal(xi, r_eff, m_eff, vn, e_star, zeta_n):
     return f if f > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hertz_energy(xi, r_eff, e_star):
     """Elastic energy stored in a Hertz contact, (8/15) E* sqrt(R_eff) xi^(5/2)."""
     return (8.0 / 15.0) * e_star * math.sqrt(r_eff) * xi * xi * math.sqrt(xi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def friction_scale(vt_norm, fn, m_eff, gamma_t, mu):
     """Magnitude of the viscous-Coulomb tangential force: min(gamma_t m_eff |v_t|, mu F_n)."""
     a = gamma_t * m_eff * vt_norm
@@ -47,7 +47,7 @@ def friction_scale(vt_norm, fn, m_eff, gamma_t, mu):
     return a if a < b else b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff, e_star, zeta_n, gamma_t, mu):
     """Total contact force on j (F_n n + F_t) for contact velocity v_c of j relative to i.
 

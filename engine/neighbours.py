@@ -20,12 +20,12 @@ from numba import njit
 _OFFSET = 1 << 20  # cell coordinates are shifted to be positive (range +-1e6 cells)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cell_key(cx, cy, cz):
     return ((cx + _OFFSET) << 42) | ((cy + _OFFSET) << 21) | (cz + _OFFSET)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _find_beam(nb_ptr, nb_other, nb_beam, i, j):
     """Beam index joining i and j (nb_other sorted per particle), or -1."""
     lo = nb_ptr[i]
@@ -42,7 +42,7 @@ def _find_beam(nb_ptr, nb_other, nb_beam, i, j):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref):
     """Fill the pair arrays with all pairs i < j closer than ``cutoff``.
 
@@ -101,7 +101,7 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def max_displacement_sq(pos, pos_ref):
     """Largest squared displacement of any particle since the last list build."""
     m = 0.0

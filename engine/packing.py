@@ -93,7 +93,7 @@ def cache_dir() -> str:
     return d
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque):
     """Hertz contacts with the planes x = 0, x = L, y = 0, y = L, z = 0 (R_eff = R, m_eff = m)."""
     for p in range(pos.shape[0]):
@@ -130,7 +130,7 @@ def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, t
             torque[p, 2] -= R * (nx * fty - ny * ftx)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
     for p in prange(pos.shape[0]):
         a = 0.5 * dt / mass[p]
@@ -142,7 +142,7 @@ def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
             pos[p, k] += dt * vel[p, k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, L, g,
                 e_star, zeta_n, gamma_t, mu, force, torque):
     for p in range(pos.shape[0]):
@@ -157,7 +157,7 @@ def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, 
     _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque, pair_i, pair_j, pair_beam,
                     npairs_box, pos_ref, nb_ptr, nb_other, nb_beam, no_beams, no_l0, L, g, e_star, zeta_n,
                     gamma_t, mu, dt, drag, cutoff, half_skin_sq):

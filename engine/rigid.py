@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quat_to_rot(q, out, p):
     """Write R(q[p]) row-major into out[p, 0:9]."""
     w = q[p, 0]
@@ -31,7 +31,7 @@ def quat_to_rot(q, out, p):
     out[p, 8] = 1.0 - 2.0 * (x * x + y * y)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotate_quat(q, p, wx, wy, wz, dt):
     """q[p] <- exp(dt omega/2) (x) q[p], renormalised (exact rotation by |omega| dt)."""
     wn = math.sqrt(wx * wx + wy * wy + wz * wz)
