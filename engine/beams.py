@@ -146,6 +146,19 @@ def _rot(R, p, v, b):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _angle(s, c):
+    """atan2(s, c) for s = sin(x) >= 0 or signed, c = cos(x) of unit vectors.
+
+    For |s| < 0.1 with c > 0 (every intact beam: Theta < Theta_th = 2 deg) the series
+    asin(s) = s + s^3/6 + 3 s^5/40 + 5 s^7/112 is used; its remainder is below 3e-10
+    relative there, and it is several times cheaper than atan2."""
+    if c > 0.0 and -0.1 < s < 0.1:
+        s2 = s * s
+        return s * (1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0))))
+    return math.atan2(s, c)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _end_angle(ax, ay, az, ex, ey, ez):
     """Theta and theta-vector of one beam end: theta = Theta (e x a)/|e x a|.
 
@@ -155,7 +168,7 @@ def _end_angle(ax, ay, az, ex, ey, ez):
     wz = ax * ey - ay * ex
     c = ax * ex + ay * ey + az * ez
     s = math.sqrt(wx * wx + wy * wy + wz * wz)
-    th = math.atan2(s, c)
+    th = _angle(s, c)
     if s > 1e-14:
         f = -th / s
         return th, f * wx, f * wy, f * wz, wx, wy, wz, c
@@ -203,7 +216,7 @@ def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax,
     crx = piy * pjz - piz * pjy
     cry = piz * pjx - pix * pjz
     crz = pix * pjy - piy * pjx
-    phi = math.atan2(crx * ex + cry * ey + crz * ez, pix * pjx + piy * pjy + piz * pjz)
+    phi = _angle(crx * ex + cry * ey + crz * ez, pix * pjx + piy * pjy + piz * pjz)
     # axial force with dashpot
     stretch = ln - L0
     dvx = vel[j, 0] - vel[i, 0]

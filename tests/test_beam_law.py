@@ -122,3 +122,12 @@ def test_breaking_rule_pure_bending_via_beam():
         *_, eps, th_i, th_j, U = response(p, b)
         fb, stretch = breaking_index(eps, th_i, th_j, MAT.eps_th, MAT.theta_th, True)
         assert (fb >= 1) == breaks and not stretch
+
+
+def test_small_angle_series_matches_atan2():
+    """The asin series used below 0.1 rad agrees with atan2 to 1e-9 relative, and large or
+    obtuse angles fall back to atan2 exactly."""
+    from fraglab.engine.beams import _angle
+    for x in np.concatenate([np.linspace(-0.1, 0.1, 2001), [0.3, 1.0, 2.5, -2.0]]):
+        s, c = math.sin(x), math.cos(x)
+        assert _angle(s, c) == pytest.approx(math.atan2(s, c), rel=1e-9, abs=1e-300)
