@@ -44,10 +44,25 @@ def case_build(H, c):
     from fraglab.engine.spec import MaterialSpec, SampleSpec
     numba.set_num_threads(1)
     make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)   # compile the kernels first
+    import numpy as np
+
+    from fraglab.engine.order import packing_q6
+    from fraglab.engine.beams import make_beams
+    from fraglab.engine.dynamics import Particles
+    spec = spec_for(H, c)
     t = time.perf_counter()
-    part, beams, *_ = prepare(spec_for(H, c), c)
-    return {"case": f"build-H{H}", "H": H, "particles": part.n, "beams": beams.n,
-            "build_s": time.perf_counter() - t}
+    packing = make_packing(spec.sample, spec.seed, spec.material, use_cache=False)
+    part = Particles.at_rest(packing.pos, packing.radius, spec.material.rho_p)
+    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material, spec.sample.l_cut)
+    build = time.perf_counter() - t
+    prepare(spec, c)     # fills the packing cache for the step and realisation cases
+    q6 = packing_q6(packing.pos, packing.radius)
+    lo, hi = packing.pos.min(axis=0) + 2.0, packing.pos.max(axis=0) - 2.0
+    inner = np.all((packing.pos > lo) & (packing.pos < hi), axis=1)
+    return {"case": f"build-H{H}", "H": H, "particles": part.n, "beams": beams.n, "build_s": build,
+            "packing_fraction": packing.packing_fraction, "bulk_packing_fraction": packing.bulk_packing_fraction(),
+            "q6_mean": float(np.nanmean(q6)),
+            "q6_interior": float(np.nanmean(q6[inner])) if inner.any() else None}
 
 
 def case_step(H, c, steps):
@@ -127,7 +142,8 @@ def main():
             else:
                 line = f"{r['case']:16s} N={r['particles']:6d} beams={r['beams']:6d} threads={r['threads']}"
                 if "build_s" in r:
-                    line += f"  build {r['build_s']:.1f} s"
+                    line += (f"  build {r['build_s']:.1f} s  phi {r['packing_fraction']:.3f}"
+                             f"  q6 {r['q6_mean']:.3f} (interior {r['q6_interior'] or float('nan'):.3f})")
                 elif r["case"].startswith("step"):
                     line += (f"  steps={r['steps']}  {r['particle_steps_per_s']:.3g} particle-steps/s  "
                              f"{r['beam_steps_per_s']:.3g} beam-steps/s")
