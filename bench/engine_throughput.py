@@ -56,7 +56,7 @@ def case_build(H, c):
     beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material, spec.sample.l_cut)
     build = time.perf_counter() - t
     prepare(spec, c)     # fills the packing cache for the step and realisation cases
-    q6 = packing_q6(packing.pos, packing.radius)
+    q6 = packing_q6(packing.pos)
     lo, hi = packing.pos.min(axis=0) + 2.0, packing.pos.max(axis=0) - 2.0
     inner = np.all((packing.pos > lo) & (packing.pos < hi), axis=1)
     return {"case": f"build-H{H}", "H": H, "particles": part.n, "beams": beams.n, "build_s": build,

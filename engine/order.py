@@ -6,7 +6,8 @@ PRB 28, 784, 1983):
   q_lm(i) = (1/N_i) sum_j Y_lm(r_ij),   q_l(i) = sqrt(4 pi/(2l+1) sum_m |q_lm(i)|^2).
 
 For l = 6 with the 12 nearest neighbours: fcc 0.5745, hcp 0.4848, simple cubic (6
-neighbours) 0.3536; random close packings give a broad distribution around 0.35-0.45.
+neighbours) 0.3536; random dense packings, with neighbours up to the first minimum of
+g(r), give a broad distribution around 0.35-0.40.
 """
 from __future__ import annotations
 
@@ -35,10 +36,11 @@ def steinhardt_q(pos, pair_i, pair_j, l=6):
         return np.sqrt(4.0 * np.pi / (2 * l + 1) * total) / count
 
 
-def packing_q6(pos, radius, gap=0.1):
-    """q6 of every particle over its touching neighbours (surface gap below ``gap`` <d>)."""
-    tree = cKDTree(pos)
-    pairs = np.array(sorted(tree.query_pairs(2.0 * float(radius.max()) + gap)), dtype=np.int64).reshape(-1, 2)
-    d = np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
-    keep = d - radius[pairs[:, 0]] - radius[pairs[:, 1]] < gap
-    return steinhardt_q(pos, pairs[keep, 0], pairs[keep, 1], 6)
+def packing_q6(pos, cutoff=1.35):
+    """q6 of every particle over the neighbours with centres closer than ``cutoff`` <d>.
+
+    The default 1.35 <d> (near the first minimum of g(r) of a dense packing) gives about
+    12 neighbours, the shell for which the fcc value 0.5745 holds; with contact neighbours
+    only (about 8) even an amorphous packing has q6 ~ 0.45, which is not diagnostic."""
+    pairs = np.array(sorted(cKDTree(pos).query_pairs(cutoff)), dtype=np.int64).reshape(-1, 2)
+    return steinhardt_q(pos, pairs[:, 0], pairs[:, 1], 6)
