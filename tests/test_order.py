@@ -22,3 +22,17 @@ def test_fcc_and_simple_cubic_q6():
     q = steinhardt_q(g, i, j)
     inner = np.all((g > 0) & (g < 5), axis=1)
     assert np.allclose(q[inner], 0.35355, atol=1e-4)
+
+
+def test_sedimented_packing_interior_is_amorphous():
+    """MODEL.md 1.2 warns that slow deposition of near-monodisperse spheres crystallises.
+    Interior spheres of the gravity-deposited packing have mean q6 well below hcp (0.485)
+    and fcc (0.575) over the 12-neighbour shell."""
+    from fraglab.engine.packing import make_packing
+    from fraglab.engine.spec import MaterialSpec, SampleSpec
+    pk = make_packing(SampleSpec(L=14, H=6), 1, MaterialSpec())
+    q = packing_q6(pk.pos)
+    lo, hi = pk.pos.min(axis=0) + 2.0, pk.pos.max(axis=0) - 2.0
+    inner = np.all((pk.pos > lo) & (pk.pos < hi), axis=1)
+    assert inner.sum() > 50
+    assert q[inner].mean() < 0.45
