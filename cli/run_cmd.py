@@ -9,26 +9,17 @@ import sys
 from fraglab.engine.spec import RealisationSpec, RunCancelled, SimulationDiverged, SpecError
 
 
-def _positive(name):
+def _number(name, kind=float, minimum=0.0, strict=True):
+    """argparse type: a ``kind`` number above (or, not strict, at least) ``minimum``."""
     def conv(text):
         try:
-            v = float(text)
+            v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"--{name} = {text!r} is not a number") from None
-        if not v > 0:
-            raise argparse.ArgumentTypeError(f"--{name} = {text} is out of range: must be > 0")
-        return v
-    return conv
-
-
-def _nonneg_int(name):
-    def conv(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"--{name} = {text!r} is not an integer") from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"--{name} = {text} is out of range: must be >= 0")
+            what = "a number" if kind is float else "an integer"
+            raise argparse.ArgumentTypeError(f"--{name} = {text!r} is not {what}") from None
+        if (v <= minimum) if strict else (v < minimum):
+            bound = ">" if strict else ">="
+            raise argparse.ArgumentTypeError(f"--{name} = {text} is out of range: must be {bound} {minimum:g}")
         return v
     return conv
 
@@ -36,13 +27,13 @@ def _nonneg_int(name):
 def register(sub) -> None:
     p = sub.add_parser("run", help="run one impact realisation locally",
                        description="Run one impact realisation (MODEL.md) and print its fragment statistics.")
-    p.add_argument("--L", type=_positive("L"), default=30.0, help="side of the square base [<d>] (default 30)")
-    p.add_argument("--H", type=_positive("H"), default=3.0, help="plate thickness [<d>] (default 3)")
-    p.add_argument("--v0", type=_positive("v0"), default=0.2, help="impact speed [c] (default 0.2)")
-    p.add_argument("--seed", type=_nonneg_int("seed"), default=1, help="realisation seed (default 1)")
-    p.add_argument("--sound-speed", type=_positive("sound-speed"), default=None,
+    p.add_argument("--L", type=_number("L"), default=30.0, help="side of the square base [<d>] (default 30)")
+    p.add_argument("--H", type=_number("H"), default=3.0, help="plate thickness [<d>] (default 3)")
+    p.add_argument("--v0", type=_number("v0"), default=0.2, help="impact speed [c] (default 0.2)")
+    p.add_argument("--seed", type=_number("seed", int, 0, strict=False), default=1, help="realisation seed (default 1)")
+    p.add_argument("--sound-speed", type=_number("sound-speed"), default=None,
                    help="use this c [sqrt(E_b/rho_p)] instead of the measured one")
-    p.add_argument("--dt", type=_positive("dt"), default=None, help="time step [t0] (default 0.02)")
+    p.add_argument("--dt", type=_number("dt"), default=None, help="time step [t0] (default 0.02)")
     p.add_argument("--max-steps", type=int, default=None, help="hard step cap (default from 20 L/c)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--out", metavar="FILE.h5", help="write the realisation as HDF5 (results format)")
@@ -53,8 +44,8 @@ def register(sub) -> None:
 
     s = sub.add_parser("soundspeed", help="measure the sound speed c of the model material",
                        description="Measure c by a plane longitudinal pulse (MODEL.md 7); cached per material.")
-    s.add_argument("--L", type=_positive("L"), default=30.0, help="sample side [<d>] (default 30)")
-    s.add_argument("--H", type=_positive("H"), default=15.0, help="sample thickness [<d>] (default 15)")
+    s.add_argument("--L", type=_number("L"), default=30.0, help="sample side [<d>] (default 30)")
+    s.add_argument("--H", type=_number("H"), default=15.0, help="sample thickness [<d>] (default 15)")
     s.add_argument("--samples", type=int, default=3, help="number of packings (default 3)")
     s.add_argument("--json", action="store_true", help="print as JSON")
     s.set_defaults(func=cmd_soundspeed)

@@ -132,10 +132,10 @@ def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, t
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
+    f = math.exp(-drag * dt)
     for p in prange(pos.shape[0]):
         a = 0.5 * dt / mass[p]
         c = 0.5 * dt / inertia[p]
-        f = math.exp(-drag * dt)
         for k in range(3):
             vel[p, k] = (vel[p, k] + a * force[p, k]) * f
             omg[p, k] = (omg[p, k] + c * torque[p, k]) * f
