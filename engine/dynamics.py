@@ -28,9 +28,10 @@ from numba import njit, prange
 from .beams import FASTMATH, BeamArrays, beam_response, breaking_index, incidence
 from .hertz import hertz_energy, pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
+from .relaxation import damp_fragment_frame, fragment_groups
 from .rigid import quat_to_rot, rotate_quat
 
-STATUS_DONE, STATUS_OVERFLOW = 0, 1
+STATUS_DONE, STATUS_OVERFLOW, STATUS_RELABEL = 0, 1, 2
 
 
 @dataclass
@@ -185,7 +186,8 @@ def compute_forces(P, B, C, prm, iprm, step):
     B = (bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j, intact,
          fj, ti, tj, inc_ptr, inc_beam, break_step, break_mode)
     C = (pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam)
-    prm = [dt, zeta_b, eps_th, theta_th, e_star, zeta_n, gamma_t, mu, cutoff, half_skin_sq]
+    prm = [dt, zeta_b, eps_th, theta_th, e_star, zeta_n, gamma_t, mu, cutoff, half_skin_sq,
+           fragment-frame damping factor e^{-gamma dt} (1: off)]
     iprm = [tension_only, breaking, rest_contact]
     """
     pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
@@ -221,13 +223,17 @@ def _drift(pos, vel, quat, omg, rot, dt):
 
 
 @njit(cache=True, error_model="numpy")
-def advance(nsteps, resume, step0, P, B, C, prm, iprm):
+def advance(nsteps, resume, step0, P, B, C, G, prm, iprm):
     """Run up to ``nsteps`` velocity-Verlet steps starting at global step ``step0``.
 
     Returns (steps_done, status, broken_in_block, last_break_step).  status
     STATUS_OVERFLOW means the pair list outgrew its capacity after the drift of
     step ``step0 + steps_done``: the caller enlarges the list and calls again with
     ``resume = True``, which finishes that step without repeating the drift.
+    With fragment-frame damping on (prm[10] = e^{-gamma dt} < 1, G = (frag_ptr,
+    frag_idx) from :func:`fragment_groups`), each step ends with
+    :func:`damp_fragment_frame`; a step that breaks a beam returns STATUS_RELABEL
+    before damping, so that the caller recomputes the fragments first.
     """
     pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
     pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam = C
@@ -250,6 +256,10 @@ def advance(nsteps, resume, step0, P, B, C, prm, iprm):
             broken += nb
             last_break = step + 1
         _kick(vel, omg, force, torque, mass, inertia, h)
+        if prm[10] < 1.0:
+            if nb > 0:
+                return s + 1, STATUS_RELABEL, broken, last_break
+            damp_fragment_frame(pos, vel, omg, mass, inertia, G[0], G[1], prm[10])
     return nsteps, STATUS_DONE, broken, last_break
 
 
@@ -328,11 +338,13 @@ class Simulation:
         self._npairs = np.array([self.pairs.n_pairs], np.int64)
         self.prm = np.array([dt, zeta_b, material.eps_th, material.theta_th, material.E_star,
                              material.zeta_n, material.gamma_t, material.mu, cutoff,
-                             (0.5 * skin) ** 2])
+                             (0.5 * skin) ** 2, 1.0])
         self.iprm = np.array([int(material.tension_only), int(breaking), int(material.rest_contact)], np.int64)
         self.step = 0
         self.n_broken = int(nb - beams.intact.sum())
         self.last_break = -1
+        self._frag_gamma = 0.0
+        self._groups = (np.zeros(1, np.int64), np.zeros(0, np.int64))
         self._compute_initial_forces()
 
     @property
@@ -345,6 +357,17 @@ class Simulation:
 
     def set_damping(self, zeta_b: float) -> None:
         self.prm[1] = zeta_b
+
+    def set_fragment_damping(self, gamma: float) -> None:
+        """Damp deformation velocities in each fragment's rigid frame at rate ``gamma`` [1/t0]
+        (0: off); see :mod:`fraglab.engine.relaxation`."""
+        self._frag_gamma = float(gamma)
+        self.prm[10] = math.exp(-self._frag_gamma * self.dt) if gamma > 0 else 1.0
+        self._regroup()
+
+    def _regroup(self):
+        if self.prm[10] < 1.0:
+            self._groups = fragment_groups(self.p.n, self.b.i, self.b.j, self.b.intact)
 
     def _tuples(self):
         p, b, pl = self.p, self.b, self.pairs
@@ -371,18 +394,24 @@ class Simulation:
         left = int(nsteps)
         while left > 0:
             P, B, C = self._tuples()
-            done, status, nb, last = advance(left, False, self.step, P, B, C, self.prm, self.iprm)
+            done, status, nb, last = advance(left, False, self.step, P, B, C, self._groups, self.prm,
+                                             self.iprm)
             self.step += done
             left -= done
             self._count_breaks(nb, last)
-            if status == STATUS_OVERFLOW:
+            if status == STATUS_RELABEL:
+                self._regroup()
+            elif status == STATUS_OVERFLOW:
                 self.pairs.build(self.p.pos)         # reallocates, keeps pos_ref consistent
                 self._npairs[0] = self.pairs.n_pairs
                 self.step += 1                       # the resumed call finishes this step
                 left -= 1
                 P, B, C = self._tuples()
-                _, _, nb, last = advance(1, True, self.step - 1, P, B, C, self.prm, self.iprm)
+                _, status, nb, last = advance(1, True, self.step - 1, P, B, C, self._groups, self.prm,
+                                              self.iprm)
                 self._count_breaks(nb, last)
+                if status == STATUS_RELABEL:
+                    self._regroup()
         return self.n_broken - broken0
 
     def energies(self):

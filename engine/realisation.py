@@ -96,6 +96,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
             phase = 1
             broken_at_switch = sim.n_broken
             sim.set_damping(ctl.zeta_b_relax)
+            sim.set_fragment_damping(ctl.gamma_relax)
         elif phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * e_imp and fbmax < ctl.fb_max:
             relaxed = True
             stop_reason = "relaxed"

@@ -200,6 +200,8 @@ class ControlSpec:
     dt:            time step [t0].
     zeta_b:        beam dashpot damping ratio in the dynamic phase.
     zeta_b_relax:  beam dashpot damping ratio in the relaxation phase.
+    gamma_relax:   fragment-frame damping rate of the relaxation phase [1/t0]
+                   (0: off; :mod:`fraglab.engine.relaxation`).
     n_quiet:       steps without a break needed to switch phase and to stop.
     e_el_rel:      stop when E_el < e_el_rel * E_imp.
     fb_max:        stop when max f_b over intact beams < fb_max.
@@ -214,6 +216,7 @@ class ControlSpec:
     dt: float = 0.02
     zeta_b: float = 0.02
     zeta_b_relax: float = 0.5
+    gamma_relax: float = 0.1
     n_quiet: int = 1000
     e_el_rel: float = 1e-4
     fb_max: float = 0.5
@@ -232,6 +235,8 @@ class ControlSpec:
         _check(_finite(self.zeta_b) and self.zeta_b >= 0, "control.zeta_b", self.zeta_b, ">= 0")
         _check(_finite(self.zeta_b_relax) and self.zeta_b_relax >= 0, "control.zeta_b_relax",
                self.zeta_b_relax, ">= 0")
+        _check(_finite(self.gamma_relax) and 0 <= self.gamma_relax <= 10, "control.gamma_relax",
+               self.gamma_relax, "in [0, 10] 1/t0")
         _check(isinstance(self.n_quiet, int) and self.n_quiet >= 1, "control.n_quiet",
                self.n_quiet, "an integer >= 1")
         _check(_finite(self.e_el_rel) and self.e_el_rel > 0, "control.e_el_rel", self.e_el_rel, "> 0")

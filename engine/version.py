@@ -5,7 +5,7 @@ same spec; it is part of every spec hash, so the shared store never mixes models
 """
 from importlib import metadata
 
-MODEL_VERSION = "fraglab-model-1"
+MODEL_VERSION = "fraglab-model-2"
 
 try:
     FRAGLAB_VERSION = metadata.version("fraglab")

@@ -14,6 +14,7 @@ from fraglab.engine import RealisationResult, results_io
 from fraglab.engine.analysis import PointData, point_massdist, realisation_moments
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.version import MODEL_VERSION
 
 
 def _result(seed, masses, classes=None):
@@ -21,7 +22,7 @@ def _result(seed, masses, classes=None):
     m = np.sort(np.asarray(masses, float))[::-1]
     n = m.size
     return RealisationResult(
-        spec_hash=f"{seed:064x}", model_version="fraglab-model-1", seed=seed, n_particles=int(round(m.sum())),
+        spec_hash=f"{seed:064x}", model_version=MODEL_VERSION, seed=seed, n_particles=int(round(m.sum())),
         n_beams=500, n_broken=40 + seed, n_impacted=3, total_mass=float(m.sum()), mean_particle_mass=1.0,
         packing_fraction=0.6, sound_speed=1.5, steps=1234 + seed, relaxed=bool(seed % 2), stop_reason="relaxed",
         wall_time=0.5 + seed, fragment_mass=m, fragment_size=np.rint(m).astype(np.int64),
@@ -54,7 +55,7 @@ def test_round_trip(tmp_path, sweep_points):
                          "model_version", "sample_bbox"):
                 assert getattr(back, name) == getattr(res, name), name
     assert attrs["sweep_seed"] == 7 and attrs["note"] == "hello" and attrs["grid"] == {"H": [3.0]}
-    assert attrs["format"] == "fraglab-sweep" and attrs["model_version"] == "fraglab-model-1"
+    assert attrs["format"] == "fraglab-sweep" and attrs["model_version"] == MODEL_VERSION
     assert attrs["fraglab_version"] and attrs["created"].endswith("+00:00")
     # PointData written again gives the same file content
     write_sweep_h5(tmp_path / "t.h5", points)
