@@ -105,30 +105,64 @@ def test_analyze_and_plot_accept_the_file(resumed, tmp_path, capsys):
 
 def test_ctrl_c_checkpoints_and_exits(tmp_path):
     """`fraglab sweep` interrupted by SIGINT (Ctrl-C) after its first finished realisation
-    writes what it has, exits 130 and leaves no worker processes behind."""
+    writes what it has, exits 130 and leaves no worker processes behind.
+
+    Deterministic (issue 9, item 12): the CLI runs through tests/sweep_gate.py, where only
+    the first task runs the engine and the 5 others wait on a gate this test never opens,
+    so the sweep cannot finish before the SIGINT however fast the machine is."""
     import os
     import signal
     import subprocess
     import sys
     import time
+    from pathlib import Path
 
     out = tmp_path / "ctrlc.h5"
-    argv = [sys.executable, "-m", "fraglab.cli.main", "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "FRAGLAB_GATE_DIR": str(gate), "FRAGLAB_GATE_TIMEOUT_S": "300",
+           "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    argv = [sys.executable, "-c", "from tests.sweep_gate import main; main()",
+            "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
             "--seed", "11", "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(out)]
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path)
-    seen, t0 = b"", time.time()
-    while b"1/6" not in seen and b"2/6" not in seen and time.time() - t0 < 300:
-        chunk = os.read(proc.stderr.fileno(), 4096)
-        if not chunk:
-            break
-        seen += chunk
-    assert b"/6" in seen, seen[-2000:]
-    proc.send_signal(signal.SIGINT)
-    rest = proc.communicate(timeout=120)[1]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path, env=env)
+    try:
+        seen = b""
+        while b"1/6" not in seen:          # bounded: the gated tasks fail after 300 s, then EOF
+            chunk = os.read(proc.stderr.fileno(), 4096)
+            if not chunk:
+                break
+            seen += chunk
+        assert b"1/6" in seen, seen[-2000:]
+        assert proc.poll() is None, "the gated sweep cannot have finished"
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=120)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)
     assert proc.returncode == 130, (seen + rest)[-2000:]
     points, attrs = read_sweep_h5(out)
     n = sum(p.n_realisations for p in points)
-    assert 1 <= n <= 6 and attrs["n_done"] == n
-    time.sleep(1)
-    ps = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
-    assert not any(line.split()[1] == str(proc.pid) for line in ps.splitlines()[1:] if line.split())
+    assert n == 1 and attrs["n_done"] == 1 and attrs["n_tasks"] == 6
+    assert attrs["complete"] is False or attrs["complete"] == 0
+    # every worker that ran a task is gone (bounded wait: the parent terminated them)
+    pids = [int(p.name.split("-", 1)[1]) for p in gate.glob("pid-*")]
+    assert pids
+    deadline = time.monotonic() + 30
+    left = pids
+    while left and time.monotonic() < deadline:
+        left = [pid for pid in pids if _alive(pid)]
+        if left:
+            time.sleep(0.1)
+    assert not left, f"worker processes {left} outlived the interrupted sweep"
+
+
+def _alive(pid: int) -> bool:
+    """True for a running (not zombie) process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
