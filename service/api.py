@@ -32,7 +32,7 @@ from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.routing import APIRoute
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from fraglab.engine.spec import ControlSpec, ImpactSpec, MaterialSpec, SampleSpec, SpecError
@@ -69,6 +69,17 @@ class SweepIn(BaseModel):
     control: Overrides
     priority: int = Field(0, ge=-100, le=100, strict=True, description="larger runs first")
     name: str = Field("", max_length=200)
+
+    @field_validator("thicknesses", "velocities")
+    @classmethod
+    def _distinct(cls, values: list[float], info) -> list[float]:
+        """A grid value given twice is refused (a sweep point is one (H, v0) pair)."""
+        seen: set[float] = set()
+        for v in values:
+            if v in seen:
+                raise ValueError(f"value {v!r} is repeated: each value must be given once")
+            seen.add(v)
+        return values
 
 
 class SweepCreated(BaseModel):

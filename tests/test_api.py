@@ -109,6 +109,10 @@ BAD = [
     ({**BODY, "control": {"n_quiet": 0.5}}, "control.n_quiet", "integer"),
     ({**BODY, "sample": [1, 2]}, "sample", "dictionary"),
     ({k: v for k, v in BODY.items() if k != "velocities"}, "velocities", "Field required"),
+    # issue 9 item 2: a repeated grid value was a 500 (UNIQUE constraint on tasks)
+    ({**BODY, "thicknesses": [2, 2]}, "thicknesses", "repeated"),
+    ({**BODY, "thicknesses": [3, 4, 3.0]}, "thicknesses", "3.0 is repeated"),
+    ({**BODY, "velocities": [0.2, 0.3, 0.2]}, "velocities", "0.2 is repeated"),
 ]
 
 

@@ -313,3 +313,16 @@ def test_a_run_that_ignores_cancellation_is_abandoned(tmp_path, monkeypatch):
     th.join(4)
     assert not th.is_alive()                 # the worker ended itself (to be restarted fresh)
     assert q.get_sweep(view["id"])["state"] == "cancelled"
+
+
+def test_repeated_grid_value_is_refused_before_any_write(q):
+    """Issue 9 item 2: a repeated H or v0 raised sqlite3.IntegrityError (a 500 in the API);
+    the queue now refuses it with a ValueError naming the field, and writes nothing."""
+    from dataclasses import replace
+    base = tiny_sweep(n_v0=2, thicknesses=(3.0, 4.0))
+    for field, sweep in (("thicknesses", replace(base, thicknesses=(3.0, 4.0, 3.0))),
+                         ("velocities", replace(base, velocities=(0.2, 0.2)))):
+        with pytest.raises(ValueError, match=f"{field}: a value is repeated"):
+            q.submit_sweep(sweep)
+    assert q.conn.execute("SELECT count(*) FROM sweeps").fetchone()[0] == 0
+    assert q.conn.execute("SELECT count(*) FROM tasks").fetchone()[0] == 0

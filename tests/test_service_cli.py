@@ -107,6 +107,11 @@ def test_http_errors_are_one_line(server, tmp_path):
     one_line_error(cli("submit", "--H", "50", "--v0", "0.2", "-r", "1", "--L", "6", *conn), "HTTP 422")
     one_line_error(cli("submit", "--H", "3", "--v0", "9", "-r", "1", *conn), "less than or equal to 5")
     one_line_error(cli("submit", "--H", "3", *conn), "missing --v0, --realisations")
+    # issue 9 item 2: a repeated value is a clear 422 naming the field, not a 500
+    one_line_error(cli("submit", "--H", "3", "3", "--v0", "0.2", "-r", "1", "--L", "6", *conn),
+                   "HTTP 422: thicknesses")
+    one_line_error(cli("submit", "--H", "3", "--v0", "0.2,0.3", "0.2", "-r", "1", "--L", "6", *conn),
+                   "velocities: Value error, value 0.2 is repeated")
     one_line_error(cli("submit", "--H", "1:2:0", "--v0", "0.2", "-r", "1", *conn), "not valid")
     one_line_error(cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--set", "L=6", *conn), "PART.FIELD")
     one_line_error(cli("submit", str(tmp_path / "missing.toml"), *conn), "cannot read")
