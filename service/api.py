@@ -47,6 +47,7 @@ from .queue import Queue
 
 API_PREFIX = "/api/v1"
 LOOPBACK = {"127.0.0.1", "::1", "localhost"}
+MAX_LIST_OFFSET = 1_000_000_000      # GET /sweeps?offset= (SQLite integers overflow at 2**63)
 
 Scalar = Union[bool, int, float, str, None]
 Overrides = Annotated[dict[str, Scalar], Field(default_factory=dict, max_length=64)]
@@ -250,7 +251,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
 
     @router.get("/sweeps", tags=["sweeps"], dependencies=[Read])
     def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                    offset: Annotated[int, Query(ge=0)] = 0,
+                    offset: Annotated[int, Query(ge=0, le=MAX_LIST_OFFSET)] = 0,
                     state: Annotated[str | None, Query(pattern="^(queued|running|cancelling|succeeded|failed|cancelled)$")] = None):
         return {"sweeps": queue.list_sweeps(limit=limit, offset=offset, state=state)}
 

@@ -253,3 +253,27 @@ def test_reads_open_on_loopback_token_elsewhere(tmp_path):
     assert client("all", REMOTE).get(f"{API}/sweeps").status_code == 200
     assert client("none", LOCAL).get(f"{API}/sweeps").status_code == 401
     assert client("none", LOCAL).get(f"{API}/sweeps", headers=token).status_code == 200
+
+
+@pytest.mark.parametrize("params,field,text", [
+    ({"offset": "9223372036854775808"}, "offset", "less than or equal to 1000000000"),   # was a 500
+    ({"offset": str(2 ** 63 - 1)}, "offset", "less than or equal to 1000000000"),
+    ({"offset": "-1"}, "offset", "greater than or equal to 0"),
+    ({"offset": "1e3"}, "offset", "integer"),
+    ({"limit": "1001"}, "limit", "less than or equal to 1000"),
+    ({"limit": "99999999999999999999999"}, "limit", "less than or equal to 1000"),
+    ({"limit": "0"}, "limit", "greater than or equal to 1"),
+])
+def test_list_limit_and_offset_are_bounded(env, params, field, text):
+    """Issue 9 item 3: a huge offset raised OverflowError in sqlite3 (a 500, without a token)."""
+    client, *_ = env
+    r = client.get(f"{API}/sweeps", params=params)
+    assert r.status_code == 422, r.text
+    assert r.json()["message"].startswith(f"query.{field}: ") and text in r.json()["message"], r.json()
+
+
+def test_list_offset_at_the_bound_is_empty(env):
+    client, auth, *_ = env
+    client.post(f"{API}/sweeps", json=BODY, headers=auth)
+    assert client.get(f"{API}/sweeps", params={"offset": 10 ** 9, "limit": 1000}).json() == {"sweeps": []}
+    assert len(client.get(f"{API}/sweeps", params={"offset": 0, "limit": 1}).json()["sweeps"]) == 1
