@@ -132,9 +132,9 @@ class Queue:
         queued again (resubmitting resumes).  Tasks whose result is already in the
         store are created as succeeded (``from_store``) and never run.
         """
-        for name, values in (("thicknesses", sweep.thicknesses), ("velocities", sweep.velocities)):
+        for field, values in (("thicknesses", sweep.thicknesses), ("velocities", sweep.velocities)):
             if len(set(values)) != len(values):       # one task per (H, v0, r): UNIQUE in tasks
-                raise ValueError(f"{name}: a value is repeated: each value must be given once")
+                raise ValueError(f"{field}: a value is repeated: each value must be given once")
         key = sweep_key(sweep)
         sid = key[:12]
         now = db.now()
