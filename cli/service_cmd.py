@@ -35,8 +35,8 @@ def _client_command(fn):
 
 
 def _add_conn(p):
-    p.add_argument("--url", default=None, help="service URL (default: $FRAGLAB_URL, the data dir's "
-                                               "server.json, http://127.0.0.1:8000)")
+    p.add_argument("--url", default=None, help="service URL (default: $FRAGLAB_URL, else the server.json of "
+                                               "the fraglab serve running on --data; no other fallback)")
     p.add_argument("--token", default=None, help="write token (default: $FRAGLAB_TOKEN, the data dir's token)")
     p.add_argument("--data", default=DEFAULT_DATA, help="local data directory (default ./fraglab-data)")
 

@@ -1,13 +1,14 @@
 """A small HTTP client of the sweep service (used by the CLI; usable from scripts).
 
 The server URL comes from the argument, else ``FRAGLAB_URL``, else the
-``server.json`` that a running ``fraglab serve`` keeps in its data directory,
-else http://127.0.0.1:8000.  The token: argument, ``FRAGLAB_TOKEN``, the data
-directory's ``token`` file.
+``server.json`` that a running ``fraglab serve`` keeps in its data directory (trusted
+only while that server holds the data directory's lock, see :mod:`.instance`).  There
+is no default URL: a client that found no server refuses to guess, so the write token
+never goes to whatever listens on a well-known port.  The token: argument,
+``FRAGLAB_TOKEN``, the data directory's ``token`` file.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -15,8 +16,7 @@ from typing import Any
 import httpx
 
 from .api import API_PREFIX
-
-DEFAULT_URL = "http://127.0.0.1:8000"
+from .instance import NoServer, running_server_url
 
 
 class ClientError(RuntimeError):
@@ -32,12 +32,12 @@ def resolve_url(url: str | None, data_dir: str | os.PathLike | None) -> str:
         return url.rstrip("/")
     if os.environ.get("FRAGLAB_URL"):
         return os.environ["FRAGLAB_URL"].rstrip("/")
-    if data_dir is not None:
-        try:
-            return json.loads((Path(data_dir) / "server.json").read_text())["url"].rstrip("/")
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
-    return DEFAULT_URL
+    if data_dir is None:
+        raise ClientError("no service URL: give --url or FRAGLAB_URL (or --data of a running fraglab serve)")
+    try:
+        return running_server_url(data_dir)
+    except NoServer as e:
+        raise ClientError(str(e)) from None
 
 
 def resolve_token(token: str | None, data_dir: str | os.PathLike | None) -> str | None:

@@ -6,21 +6,15 @@ import os
 import signal
 import socket
 import sys
-from pathlib import Path
 
 import uvicorn
 
 from .api import API_PREFIX, create_app
 from .auth import ensure_token
 from .config import Settings
+from .instance import SERVER_FILE, AlreadyServing, acquire_server_lock, server_file  # noqa: F401
 from .queue import Queue
 from .supervisor import Supervisor
-
-SERVER_FILE = "server.json"
-
-
-def server_file(data_dir) -> Path:
-    return Path(data_dir) / SERVER_FILE
 
 
 def client_url(host: str, port: int) -> str:
@@ -45,6 +39,18 @@ def _bind(host: str, port: int) -> socket.socket:
 
 def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 2,
           log_level: str = "warning", out=sys.stdout) -> int:
+    try:                                             # one server per data dir (held until exit)
+        lock = acquire_server_lock(settings.data_dir)
+    except AlreadyServing as e:
+        print(f"fraglab: error: {e}", file=sys.stderr)
+        return 1
+    try:
+        return _serve_locked(settings, host, port, n_workers, log_level, out)
+    finally:
+        lock.close()
+
+
+def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_level: str, out) -> int:
     queue = Queue(settings.data_dir)                 # creates / migrates the database
     queue.prune_workers()
     token, created = ensure_token(settings.data_dir)

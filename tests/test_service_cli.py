@@ -80,7 +80,7 @@ def test_submit_status_cancel_roundtrip_via_data_dir(server):
     st = cli("status", "--data", str(data))
     assert created["id"] in st.stdout and "queued" in st.stdout
     js = json.loads(cli("status", created["id"], "--json", "--data", str(data)).stdout)
-    assert js["spec"]["velocities"] == [0.1, 0.2, 0.3] and js["name"] == "cli"
+    assert js["spec"]["velocities"] == [0.1, 0.2, 0.3] and js["name"] == "cli", js
     c = cli("cancel", created["id"], "--data", str(data))
     assert c.returncode == 0 and "cancelled" in c.stdout
     w = cli("watch", created["id"], "--data", str(data))
@@ -156,3 +156,80 @@ def test_submit_accepts_the_local_sweep_toml(server):
     v = json.loads(cli("status", created["id"], "--json", "--url", url, "--data", str(data)).stdout)
     assert v["spec"]["realisations"] == 1 and v["spec"]["impact"]["sound_speed"] == 1.5
     assert cli("cancel", created["id"], "--url", url, "--data", str(data)).returncode == 0
+
+
+# ---- issue 9 item 4: the token goes only to the server of the data dir ---------------------
+def _listener():
+    """A loopback listener that records whether anybody connected (checked after the CLI
+    exited: a finished connect() sits in the accept queue, so the check is not timed)."""
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(16)
+    s.setblocking(False)
+    return s
+
+
+def _connections(s) -> int:
+    n = 0
+    while True:
+        try:
+            conn, _ = s.accept()
+        except BlockingIOError:
+            return n
+        conn.close()
+        n += 1
+
+
+def test_no_server_json_no_fallback_and_no_token_sent(tmp_path):
+    """Without server.json the CLI used to fall back to http://127.0.0.1:8000 and send the
+    token there; now it refuses to guess and connects nowhere."""
+    data = tmp_path / "data"
+    assert cli("token", "--data", str(data)).returncode == 0
+    try:
+        stranger = socket.socket()
+        stranger.bind(("127.0.0.1", 8000))       # the old fallback's port, when it is free here
+        stranger.listen(16)
+        stranger.setblocking(False)
+    except OSError:
+        stranger = None
+    try:
+        for args in (["cancel", "abc"], ["status"], ["submit", "--H", "3", "--v0", "0.2", "-r", "1"]):
+            one_line_error(cli(*args, "--data", str(data)), "no running fraglab serve found")
+        if stranger is not None:
+            assert _connections(stranger) == 0
+    finally:
+        if stranger is not None:
+            stranger.close()
+
+
+def test_stale_server_json_is_not_trusted(tmp_path):
+    """A server.json left by a killed server (nobody holds server.lock) names a port that
+    anybody may listen on now: the CLI refuses it instead of sending the token there."""
+    data = tmp_path / "data"
+    assert cli("token", "--data", str(data)).returncode == 0
+    stranger = _listener()
+    try:
+        port = stranger.getsockname()[1]
+        (data / "server.json").write_text(json.dumps({"url": f"http://127.0.0.1:{port}", "pid": 1,
+                                                      "host": "127.0.0.1", "port": port}))
+        one_line_error(cli("cancel", "abc", "--data", str(data)), "stale")
+        assert _connections(stranger) == 0
+        (data / "server.lock").touch()               # a lock file nobody holds: still stale
+        one_line_error(cli("cancel", "abc", "--data", str(data)), "stale")
+        assert _connections(stranger) == 0
+    finally:
+        stranger.close()
+
+
+def test_second_serve_on_the_same_data_dir_refuses_and_keeps_server_json(server):
+    url, data, proc = server
+    before = (data / "server.json").read_text()
+    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(free_port()),
+                        "--workers", "0", "--data", str(data)], capture_output=True, text=True, timeout=60,
+                       stdin=subprocess.DEVNULL)
+    one_line_error(p, "already running")
+    assert str(proc.pid) in p.stderr
+    assert (data / "server.json").read_text() == before          # the first server's file is intact
+    assert httpx.get(url + "/api/v1/health", timeout=5).status_code == 200
+    c = cli("status", "--data", str(data))                           # the CLI still finds the first server
+    assert c.returncode == 0, c.stderr
