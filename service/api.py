@@ -58,9 +58,10 @@ class SweepIn(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    thicknesses: Annotated[list[Annotated[float, Field(ge=2, le=200, allow_inf_nan=False)]], Field(min_length=1, max_length=1000)] = \
+    # strict: a JSON number only (3 or 3.0), never "3" or true
+    thicknesses: Annotated[list[Annotated[float, Field(ge=2, le=200, allow_inf_nan=False, strict=True)]], Field(min_length=1, max_length=1000)] = \
         Field(description="plate thicknesses H in <d> (each in [2, 200] and not above sample.L)")
-    velocities: Annotated[list[Annotated[float, Field(gt=0, le=5, allow_inf_nan=False)]], Field(min_length=1, max_length=1000)] = \
+    velocities: Annotated[list[Annotated[float, Field(gt=0, le=5, allow_inf_nan=False, strict=True)]], Field(min_length=1, max_length=1000)] = \
         Field(description="impact velocities v0 in units of the sound speed c (each in (0, 5])")
     realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
     seed: int = Field(0, ge=0, lt=2 ** 63, strict=True, description="sweep seed")
@@ -130,8 +131,22 @@ def _error(status: int, field: str | None, msg: str, typ: str = "value_error") -
     return JSONResponse(status_code=status, content={"detail": detail, "message": msg})
 
 
+def _charset(content_type: bytes) -> str | None:
+    """The ``charset`` parameter of a Content-Type header value, lower case, or None."""
+    for part in content_type.decode("latin-1").split(";")[1:]:
+        key, _, value = part.strip().partition("=")
+        if key.strip().lower() == "charset":
+            return value.strip().strip('"').lower()
+    return None
+
+
 class BodyLimit:
-    """Reject request bodies above ``limit`` bytes with 413, before any handler runs."""
+    """Reject request bodies above ``limit`` bytes with 413, and bodies that are not
+    UTF-8 with 422 (415 for a declared other charset), before any handler runs.
+
+    JSON text must be UTF-8 (RFC 8259); ``json.loads(bytes)`` would otherwise guess
+    UTF-16 or UTF-32.  UTF-16/32 of ASCII text is valid UTF-8 byte-wise but holds NUL
+    bytes, which JSON text never contains unescaped, so a NUL is refused as well."""
 
     def __init__(self, app, limit: int):
         self.app, self.limit = app, limit
@@ -140,6 +155,10 @@ class BodyLimit:
         if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
             return await self.app(scope, receive, send)
         headers = dict(scope.get("headers") or [])
+        charset = _charset(headers.get(b"content-type", b""))
+        if charset is not None and charset not in ("utf-8", "utf8"):
+            msg = f"Content-Type charset {charset!r} is not supported: send the JSON body as UTF-8"
+            return await JSONResponse(status_code=415, content={"detail": msg, "message": msg})(scope, receive, send)
         length = headers.get(b"content-length")
         too_big = JSONResponse(status_code=413, content={
             "detail": f"request body too large: the limit is {self.limit} bytes",
@@ -151,8 +170,7 @@ class BodyLimit:
                 n = self.limit + 1
             if n > self.limit:
                 return await too_big(scope, receive, send)
-            return await self.app(scope, receive, send)
-        # No length (chunked): read it all, up to the limit, then replay it.
+        # Read it all, up to the limit (no length: chunked), check it, then replay it.
         chunks, size, more = [], 0, True
         while more:
             msg = await receive()
@@ -164,6 +182,14 @@ class BodyLimit:
                 return await too_big(scope, receive, send)
             more = msg.get("more_body", False)
         body = b"".join(chunks)
+        try:
+            body.decode("utf-8")
+            bad = b"\x00" in body
+        except UnicodeDecodeError:
+            bad = True
+        if bad:
+            msg = "body: not UTF-8 JSON: a JSON body must be UTF-8 (RFC 8259), not UTF-16, UTF-32 or Latin-1"
+            return await _error(422, "body", msg, "json_invalid")(scope, receive, send)
         done = False
 
         async def replay():

@@ -113,6 +113,11 @@ BAD = [
     ({**BODY, "thicknesses": [2, 2]}, "thicknesses", "repeated"),
     ({**BODY, "thicknesses": [3, 4, 3.0]}, "thicknesses", "3.0 is repeated"),
     ({**BODY, "velocities": [0.2, 0.3, 0.2]}, "velocities", "0.2 is repeated"),
+    # issue 9 item 10: numbers are strict (a string or a boolean is not a number)
+    ({**BODY, "thicknesses": ["2"]}, "thicknesses.0", "valid number"),
+    ({**BODY, "thicknesses": [True]}, "thicknesses.0", "valid number"),
+    ({**BODY, "velocities": ["0.2"]}, "velocities.0", "valid number"),
+    ({**BODY, "sample": {"L": "6"}}, "sample.L", "[2, 200]"),
 ]
 
 
@@ -277,3 +282,27 @@ def test_list_offset_at_the_bound_is_empty(env):
     client.post(f"{API}/sweeps", json=BODY, headers=auth)
     assert client.get(f"{API}/sweeps", params={"offset": 10 ** 9, "limit": 1000}).json() == {"sweeps": []}
     assert len(client.get(f"{API}/sweeps", params={"offset": 0, "limit": 1}).json()["sweeps"]) == 1
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-le", "utf-16-be", "utf-32", "latin-1"])
+def test_non_utf8_body_is_a_clear_422(env, encoding):
+    """Issue 9 item 10: json.loads(bytes) guesses UTF-16/32, so such bodies were accepted.
+    A JSON body must be UTF-8 (RFC 8259); anything else is a 422 naming the body."""
+    client, auth, *_ = env
+    raw = json.dumps({**BODY, "name": "caf\u00e9"}, ensure_ascii=False).encode(encoding)
+    r = client.post(f"{API}/sweeps", content=raw, headers={**auth, "content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert r.json()["message"].startswith("body: ") and "UTF-8" in r.json()["message"], r.json()
+    assert n_sweeps(client) == 0
+
+
+def test_declared_non_utf8_charset_is_refused_and_utf8_accepted(env):
+    client, auth, *_ = env
+    raw = json.dumps(BODY).encode()
+    r = client.post(f"{API}/sweeps", content=raw, headers={**auth, "content-type": "application/json; charset=latin-1"})
+    assert r.status_code == 415 and "UTF-8" in r.json()["message"]
+    assert n_sweeps(client) == 0
+    raw = json.dumps({**BODY, "name": "caf\u00e9 \u2603"}, ensure_ascii=False).encode("utf-8")
+    r = client.post(f"{API}/sweeps", content=raw, headers={**auth, "content-type": "application/json; charset=UTF-8"})
+    assert r.status_code == 201, r.text
+    assert client.get(f"{API}/sweeps/{r.json()['id']}").json()["name"] == "caf\u00e9 \u2603"
