@@ -26,7 +26,7 @@ def _number(name, kind=float, minimum=0.0, strict=True):
 
 def register(sub) -> None:
     p = sub.add_parser("run", help="run one impact realisation locally",
-                       description="Run one impact realisation (MODEL.md) and print its fragment statistics.")
+                       description="Run one impact realisation (docs/model.md) and print its fragment statistics.")
     p.add_argument("--L", type=_number("L"), default=30.0, help="side of the square base [<d>] (default 30)")
     p.add_argument("--H", type=_number("H"), default=3.0, help="plate thickness [<d>] (default 3)")
     p.add_argument("--v0", type=_number("v0"), default=0.2, help="impact speed [c] (default 0.2)")
@@ -43,7 +43,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_run)
 
     s = sub.add_parser("soundspeed", help="measure the sound speed c of the model material",
-                       description="Measure c by a plane longitudinal pulse (MODEL.md 7); cached per material.")
+                       description="Measure c by a plane longitudinal pulse (docs/model.md 8); cached per material.")
     s.add_argument("--L", type=_number("L"), default=30.0, help="sample side [<d>] (default 30)")
     s.add_argument("--H", type=_number("H"), default=15.0, help="sample thickness [<d>] (default 15)")
     s.add_argument("--samples", type=int, default=3, help="number of packings (default 3)")
@@ -144,5 +144,5 @@ def cmd_soundspeed(args) -> int:
     else:
         print(f"measured c    {r['c']:.4f} +- {r['c_std']:.4f} sqrt(E_b/rho_p)  ({r['samples']} samples, "
               f"{r['L']:g} x {r['L']:g} x {r['H']:g})")
-        print(f"analytical    {r['c_analytical']:.4f} sqrt(E_b/rho_p)  (affine axial estimate, MODEL.md 7)")
+        print(f"analytical    {r['c_analytical']:.4f} sqrt(E_b/rho_p)  (affine axial estimate, docs/model.md 8.2)")
     return 0

@@ -1,4 +1,4 @@
-"""fraglab.engine: the beam-particle DEM of MODEL.md and the fragment analysis.
+"""fraglab.engine: the beam-particle DEM of docs/model.md and the fragment analysis.
 
 The public entry point is :func:`run_realisation`, a pure function of a
 :class:`RealisationSpec`.

@@ -1,27 +1,27 @@
-"""Beams on Delaunay edges and the co-rotational Euler-Bernoulli beam law (MODEL.md 2, 3).
+"""Beams on Delaunay edges and the co-rotational Euler-Bernoulli beam law (docs/model.md 3, 4).
 
-Topology (MODEL.md 2.1): every distinct edge of the 3D Delaunay triangulation of
+Topology (docs/model.md 3.1): every distinct edge of the 3D Delaunay triangulation of
 the centres (scipy.spatial.Delaunay) with rest length l_0 <= l_cut is a beam.
-Cross section (MODEL.md 10.4, switchable by ``MaterialSpec.rb_rule``): r_b =
+Cross section (docs/model.md 3.2, switchable by ``MaterialSpec.rb_rule``): r_b =
 (R_i + R_j)/2 by default; A = pi r_b^2, I = pi r_b^4/4, J = 2 I.
 
-Stiffnesses (MODEL.md 2.2, small-strain, with l_0):
+Stiffnesses (docs/model.md 3.2, small-strain, with l_0):
   k_ax = E_b A / l_0,  k_b = E_b I / l_0,  k_t = G_b J / l_0.
 
-Kinematics (MODEL.md 2.3): body-frame copies of the beam frame (x0, y0) are stored
+Kinematics (docs/model.md 3.3): body-frame copies of the beam frame (x0, y0) are stored
 for both ends; at time t, a_i = R(q_i) b_i^x, y_i = R(q_i) b_i^y.  With the chord
 e = (r_j - r_i)/l:
   Theta_i = angle(a_i, e),  theta_i = Theta_i (e x a_i)/|e x a_i|,
   twist phi = atan2((y_i' x y_j').e, y_i'.y_j') with y' the y axes carried onto e by
   the smallest rotation,  eps = (l - l_0)/l_0.
-Forces and torques (MODEL.md 2.4), F_j on j, F_i = -F_j:
+Forces and torques (docs/model.md 3.4), F_j on j, F_i = -F_j:
   F_j = -k_ax (l - l_0) e + (6 k_b / l)(theta_i + theta_j) x e
   T_i = -k_b (4 theta_i + 2 theta_j) + k_t phi e
   T_j = -k_b (2 theta_i + 4 theta_j) - k_t phi e
-Dashpots (MODEL.md 2.5): F_j += -zeta c_ax ((v_j - v_i).e) e with c_ax = 2 sqrt(k_ax m_ij);
+Dashpots (docs/model.md 3.5): F_j += -zeta c_ax ((v_j - v_i).e) e with c_ax = 2 sqrt(k_ax m_ij);
   T_j += -zeta c_rot (w_j - w_i), T_i -= the same, c_rot = 2 sqrt(k_b I_ij).
-Energy: U = 1/2 k_ax (l-l_0)^2 + 2 k_b (|th_i|^2 + th_i.th_j + |th_j|^2) + 1/2 k_t phi^2.
-Breaking (MODEL.md 3): f_b = (eps+/eps_th)^2 + max(Theta_i, Theta_j)/Theta_th >= 1,
+Energy (docs/model.md 3.6): U = 1/2 k_ax (l-l_0)^2 + 2 k_b (|th_i|^2 + th_i.th_j + |th_j|^2) + 1/2 k_t phi^2.
+Breaking (docs/model.md 4): f_b = (eps+/eps_th)^2 + max(Theta_i, Theta_j)/Theta_th >= 1,
 eps+ = max(eps, 0) when tension_only (default), eps otherwise.
 """
 from __future__ import annotations
@@ -73,7 +73,7 @@ def delaunay_edges(pos: np.ndarray) -> np.ndarray:
 
 
 def beam_radius(Ri, Rj, rule="mean", scale=1.0):
-    """Beam cross-section radius r_b(R_i, R_j) by ``rule`` (MODEL.md 10.4)."""
+    """Beam cross-section radius r_b(R_i, R_j) by ``rule`` (docs/model.md 3.2)."""
     if rule == "mean":
         r = 0.5 * (Ri + Rj)
     elif rule == "min":
@@ -252,7 +252,7 @@ def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax,
 
 @njit(cache=True, error_model="numpy")
 def breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only):
-    """f_b = (eps/eps_th)^2 + max(Theta_i, Theta_j)/Theta_th (MODEL.md 3) and whether the
+    """f_b = (eps/eps_th)^2 + max(Theta_i, Theta_j)/Theta_th (docs/model.md 4) and whether the
     stretching term dominates.  With ``tension_only`` eps is replaced by max(eps, 0)."""
     e = eps
     if tension_only and e < 0.0:

@@ -1,14 +1,13 @@
-"""Equations of motion of the bonded packing: forces, breaking and velocity Verlet (MODEL.md 3-5).
+"""Equations of motion of the bonded packing: forces, breaking and velocity Verlet (docs/model.md 4-6).
 
-One step (MODEL.md 5, velocity Verlet with half-step velocities in the dashpots):
+One step (docs/model.md 6.2, velocity Verlet with half-step velocities in the dashpots):
   1. v += dt/2 F/m,  w += dt/2 T/I
   2. r += dt v,  q <- exp(dt w/2) (x) q  (exact rotation, renormalised)
   3. forces and torques at the new positions with the half-step v, w
      (beams with dashpots, Hertz contacts of unbonded pairs), then the breaking
      rule on every intact beam; beams that reach f_b >= 1 are marked broken and
      take no part in the next force evaluation (their force of this step is the
-     one just computed; MODEL.md 3: "delete the broken beams before the next
-     force evaluation")
+     one just computed; docs/model.md 4)
   4. v += dt/2 F/m,  w += dt/2 T/I
 Spheres have an isotropic inertia tensor, so the world-frame rotation equation has
 no gyroscopic term.
@@ -265,7 +264,7 @@ def advance(nsteps, resume, step0, P, B, C, G, prm, iprm):
 
 @njit(cache=True, error_model="numpy")
 def energies(P, B, C, prm, iprm):
-    """(E_kin, E_el, max f_b over intact beams); E_el = beam + Hertz energies (MODEL.md 8)."""
+    """(E_kin, E_el, max f_b over intact beams); E_el = beam + Hertz energies (docs/model.md 9.5)."""
     pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
     bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j, intact, fj, ti, tj, \
         inc_ptr, inc_beam, break_step, break_mode = B

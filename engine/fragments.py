@@ -1,4 +1,4 @@
-"""Fragments and their classification (MODEL.md 9.1, 9.6).
+"""Fragments and their classification (docs/model.md 10.1, 10.6).
 
 A fragment is a connected component of the graph of particles joined by intact
 beams (scipy.sparse.csgraph); isolated particles are fragments of size 1.
@@ -6,7 +6,7 @@ Contacts play no part.  Bounding boxes use the particle centres of the
 reassembled (t = 0) sample; the sample box is the box of all initial centres.
 
 Classes with tolerance delta (default 0.2 <d>):
-* ``rule="axis"`` (default, MODEL.md 9.6 [PROPOSED]): spanning if in some axis both
+* ``rule="axis"`` (default, docs/model.md 10.6): spanning if in some axis both
   bounds lie within delta of opposite faces; otherwise surface if any of the 8
   corners of the box lies within delta of the sample surface; otherwise bulk.
 * ``rule="corners"``: the literal rule, spanning if all 8 corners are near the

@@ -1,4 +1,4 @@
-"""Hertz contact between unbonded spheres (MODEL.md section 4).
+"""Hertz contact between unbonded spheres (docs/model.md 5).
 
 Scalar force laws as small ``@njit`` functions; the loops live in
 :mod:`fraglab.engine.dynamics`.  With overlap xi = R_i + R_j - |r_j - r_i| > 0,
@@ -12,7 +12,7 @@ Scalar force laws as small ``@njit`` functions; the loops live in
 * elastic energy        U = (8/15) E* sqrt(R_eff) xi^(5/2)
 
 E* = E_p / (2 (1 - nu_p^2)) for identical spheres (the standard Hertz value; [C08]
-prints E_p/(1 - nu^2), which is only a rescaling of E_p, MODEL.md 10.9).
+prints E_p/(1 - nu^2), which is only a rescaling of E_p, docs/model.md 5.2).
 A sphere against a flat wall uses R_eff = R and m_eff = m.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Impact loading (MODEL.md 6): the particles that receive v0 at t = 0.
+"""Impact loading (docs/model.md 7): the particles that receive v0 at t = 0.
 
 1. Impact face: one side face (default x = 0; ``face`` x0, x1, y0, y1).
 2. Surface particles of the face: x_i - R_i <= x_min + 0.05 <d> (mirrored for the
@@ -45,7 +45,7 @@ def select_impacted(pos, radius, face="x0", neighbours="contact", beam_i=None, b
 
 
 def impact_velocities(pos, mass, group, v0, direction="common"):
-    """(len(group), 3) initial velocities of the impacted group (MODEL.md 6.5)."""
+    """(len(group), 3) initial velocities of the impacted group (docs/model.md 7, step 5)."""
     r_cm = (mass[:, None] * pos).sum(axis=0) / mass.sum()
     if direction == "common":
         d = r_cm - pos[group[0]]

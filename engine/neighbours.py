@@ -1,4 +1,4 @@
-"""Verlet pair list built from a sorted cell list (MODEL.md section 4, contact detection).
+"""Verlet pair list built from a sorted cell list (docs/model.md 5.6, contact detection).
 
 Cells have side ``cutoff = 2 R_max + skin``.  Instead of a dense grid (which would
 explode once fragments fly apart), particles are sorted by a 64-bit cell key and

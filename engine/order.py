@@ -1,4 +1,4 @@
-"""Local bond-orientational order of a packing (MODEL.md 1.2: watch for crystallisation).
+"""Local bond-orientational order of a packing (docs/model.md 2.6: watch for crystallisation).
 
 Steinhardt's q_l of particle i over its neighbours j (Steinhardt, Nelson & Ronchetti,
 PRB 28, 784, 1983):

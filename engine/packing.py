@@ -1,6 +1,6 @@
-"""Random sphere packing by gravity deposition, cut to L x L x H (MODEL.md 1.2).
+"""Random sphere packing by gravity deposition, cut to L x L x H (docs/model.md 2).
 
-Protocol (choices of this implementation, MODEL.md 10.2):
+Protocol (docs/model.md 2.2-2.4; choice 3 of docs/model.md 11):
 
 1. N_gen = 0.64 L^2 (H + 2) / (pi <d^3>/6) spheres with diameters uniform in
    [1 - dd/2, 1 + dd/2] are placed in random order on a jittered cubic lattice of
@@ -10,7 +10,7 @@ Protocol (choices of this implementation, MODEL.md 10.2):
    normal damping ``ZETA_SED`` and viscous-Coulomb friction mu_sed, default 0.1)
    against each other and the walls.  g is set so that the weight of the whole
    column gives overlaps of about ``XI_TARGET`` = 4e-3 <d> at the floor
-   (MODEL.md 1.2 suggests ~1e-3; the overlaps only enter the beams' stress-free
+   (a target of 1e-3 would also do; the overlaps only enter the beams' stress-free
    reference state, so 4e-3 is harmless and twice as fast); the time step
    resolves the Hertz collision of the fastest fall (>= 15 steps per contact).
    The spheres start with a common downward 'pouring' velocity of half the
@@ -18,9 +18,9 @@ Protocol (choices of this implementation, MODEL.md 10.2):
 3. After the free fall (1.2 fall times) a viscous drag (rate 30 / fall time) is
    switched on and the run stops when every particle is slower than ``V_TOL`` =
    2 % of the free-fall speed sqrt(2 g h), or at a cap of ``SETTLE_STEPS`` more
-   steps (the ``settled`` flag records which).  Choice: MODEL.md 1.2 suggests a
-   kinetic energy below 1e-10 m g <d>, but with viscous-Coulomb friction (no
-   tangential spring, MODEL.md 4) a pile never stops creeping: under the drag its
+   steps (the ``settled`` flag records which).  Choice (docs/model.md 2.3): a
+   kinetic energy below, say, 1e-10 m g <d> is never reached: with viscous-Coulomb
+   friction (no tangential spring, docs/model.md 5.4) a pile never stops creeping: under the drag its
    speeds level off near 1 % of the fall speed, i.e. a few 1e-4 <d> per t0, and
    the geometry no longer changes on any length that matters here.
 4. Cut: keep spheres with z + R <= H (the top face is rough, the others flat);
@@ -73,7 +73,7 @@ class Packing:
 
     @property
     def packing_fraction(self) -> float:
-        """Particle volume over L^2 H (the effective fill of MODEL.md 1.3)."""
+        """Particle volume over L^2 H (the effective fill of docs/model.md 2.5)."""
         return float((4.0 / 3.0) * math.pi * (self.radius ** 3).sum() / (self.L * self.L * self.H))
 
     def bulk_packing_fraction(self, margin: float = 2.0) -> float:

@@ -1,8 +1,10 @@
 """One impact realisation end to end: packing, beams, impact, relaxation, fragments.
 
-Stopping (MODEL.md 8):
+Stopping (docs/model.md 9):
 * dynamic phase with zeta_b = control.zeta_b; when no beam has broken for
-  n_quiet steps and t >= 2 L/c, switch to the relaxation phase (zeta_b_relax);
+  n_quiet steps and t >= 2 L/c, switch to the relaxation phase
+  (zeta_b_relax and fragment-frame damping at control.gamma_relax,
+  docs/model.md 9.4);
   breaking stays active;
 * stop ("relaxed") when, in the relaxation phase, no beam has broken for n_quiet
   steps, E_el < e_el_rel E_imp and max f_b < fb_max;
@@ -14,7 +16,7 @@ its value at t = 0: the system has no energy source after the impact and only
 dissipates) raises SimulationDiverged naming the step.  An unstable step
 also breaks beams, which removes energy, so a moderately too large dt can show up
 as sudden total breakage rather than energy growth: keep dt well below the
-stability limit (~0.3 t0, MODEL.md 5).
+stability limit (~0.3 t0, docs/model.md 6.3).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""Fragment-frame damping of the relaxation phase (docs/model.md, "Stopping rule").
+"""Fragment-frame damping of the relaxation phase (docs/model.md 9.4).
 
-Why: the beam dashpots (docs/model.md, beam damping) resist *relative* motion of
+Why: the beam dashpots (docs/model.md 3.5) resist *relative* motion of
 bonded neighbours, so their modal damping ratio grows with the mode's frequency,
 zeta_k ~ zeta_b omega_k / omega_beam.  The lowest flexural modes of a large
 fragment (period ~ L^2 / (H c), some 10^4 steps for a 30 x 30 x 3 plate) are

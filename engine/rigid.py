@@ -1,4 +1,4 @@
-"""Rigid-body helpers: unit quaternions (w, x, y, z) and rotation matrices (MODEL.md 5).
+"""Rigid-body helpers: unit quaternions (w, x, y, z) and rotation matrices (docs/model.md 6).
 
 ``q`` is the rotation from the body frame to the world frame; R(q) is stored
 row-major as 9 numbers per particle.  The orientation update for a world-frame

@@ -1,13 +1,13 @@
-"""Sound speed c of the model material (MODEL.md 7), measured and cached per material.
+"""Sound speed c of the model material (docs/model.md 8), measured and cached per material.
 
-Protocol (MODEL.md 7, plane-wave variant):
+Protocol (docs/model.md 8.1, a plane wave):
 1. A sample (default L = 30, H = 15) with breaking disabled and all damping off.
 2. The slab x < 1 <d> gets a uniform kick v_p = 1e-4 sqrt(E_b/rho_p) along +x.
 3. For slabs of width 1 <d> centred at x_k = 3, 6, 9, ... <= 0.6 L, the arrival time
    t_k is the first time the slab-averaged v_x exceeds 10 % of its peak in the
    recording window (which ends before the wave reflected at the far face returns).
 4. c is the least-squares slope of x_k against t_k; the mean over ``samples``
-   packings is used (default 3; MODEL.md proposes about 5).
+   packings is used (default 3).
 The analytical estimate (affine, axial stiffness only) is
   c_P = sqrt(C11 / rho_macro) = sqrt(sum_b E_b A_b l_0 / (5 M)),
 since C11 = (1/(5V)) sum_b E_b A_b l_0 and rho_macro = M/V.
@@ -36,7 +36,7 @@ _ELASTIC = ("E_b", "nu_b", "rho_p", "E_p", "nu_p", "rb_rule", "rb_scale")
 
 
 def analytical_estimate(beams, mass, E_b=1.0) -> float:
-    """c_P = sqrt(sum_b E_b A_b l_0 / (5 M)) (MODEL.md 7, affine estimate)."""
+    """c_P = sqrt(sum_b E_b A_b l_0 / (5 M)) (docs/model.md 8.2, affine estimate)."""
     area = math.pi * beams.r_b ** 2
     return math.sqrt(E_b * float((area * beams.l0).sum()) / (5.0 * float(mass.sum())))
 
@@ -63,7 +63,7 @@ def arrival_times(times, signals, fraction=0.1):
 
 def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
                         record_every=5, edges=None, x_max_fraction=0.6):
-    """Front speed of a plane longitudinal pulse along x in one sample (MODEL.md 7 steps 2-4).
+    """Front speed of a plane longitudinal pulse along x in one sample (docs/model.md 8.1 steps 2-5).
 
     Beams on the Delaunay edges (or on ``edges``).  Returns (c, c_analytical, x_k, t_k).
     """

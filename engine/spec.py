@@ -6,10 +6,10 @@ dataclass made of four parts (sample, material, impact, control) plus a seed;
 its canonical JSON (sorted keys, floats in ``repr``) is hashed with SHA-256 to
 address results in the shared store.
 
-Units are those of MODEL.md section 0: lengths in the mean diameter <d>,
+Units are those of docs/model.md 1: lengths in the mean diameter <d>,
 particle density rho_p = 1, beam modulus E_b = 1, time t0 = <d> sqrt(rho_p/E_b).
 At this surface the impact velocity ``v0`` is in units of the measured sound
-speed c (MODEL.md section 7).
+speed c (docs/model.md 8).
 """
 from __future__ import annotations
 
@@ -65,12 +65,12 @@ def _finite(x: float) -> bool:
 
 @dataclass(frozen=True)
 class SampleSpec:
-    """Geometry of the plate and of its packing (MODEL.md section 1).
+    """Geometry of the plate and of its packing (docs/model.md 2).
 
     L, H:      side of the square base and thickness [<d>].
     dd:        relative width of the uniform diameter distribution, Delta d/<d>.
-    mu_sed:    friction coefficient during sedimentation (MODEL.md 1.2, default 0.1).
-    l_cut:     longest Delaunay edge kept as a beam [<d>] (MODEL.md 2.1).
+    mu_sed:    friction coefficient during sedimentation (docs/model.md 2.2, default 0.1).
+    l_cut:     longest Delaunay edge kept as a beam [<d>] (docs/model.md 3.1).
     """
 
     L: float = 30.0
@@ -95,16 +95,16 @@ class SampleSpec:
 
 @dataclass(frozen=True)
 class MaterialSpec:
-    """Material constants in units of E_b, rho_p, <d> (MODEL.md section 0 table).
+    """Material constants in units of E_b, rho_p, <d> (docs/model.md 1.2).
 
-    ``rb_rule`` selects the beam radius (MODEL.md 10.4): ``"mean"`` r_b = (R_i+R_j)/2
+    ``rb_rule`` selects the beam radius (docs/model.md 3.2): ``"mean"`` r_b = (R_i+R_j)/2
     (default), ``"min"`` r_b = min(R_i, R_j), ``"harmonic"`` 2 R_i R_j/(R_i+R_j);
     ``rb_scale`` multiplies it.  ``tension_only`` replaces eps by max(eps, 0) in the
-    breaking rule (MODEL.md 3, default); False gives the literal eps^2 form.
-    ``rest_contact`` (default True): a pair whose beam broke touches at
+    breaking rule (docs/model.md 4, default); False gives the literal eps^2 form.
+    ``rest_contact`` (default True, docs/model.md 5.5): a pair whose beam broke touches at
     min(R_i + R_j, l_0) instead of R_i + R_j.  Sedimentation leaves overlaps of up
     to a few 1e-3 <d> between bonded neighbours; the beams take that geometry as
-    stress free (MODEL.md 1.2 step 5), and so, with this choice, do the contacts
+    stress free (docs/model.md 2.4), and so, with this choice, do the contacts
     that replace broken beams.  Otherwise a broken pair inside an intact fragment
     pushes against it for ever, a self-stress that the relaxation criterion
     E_el < 1e-4 E_imp cannot get below.  False gives the plain Hertz overlap.
@@ -160,7 +160,7 @@ class MaterialSpec:
 
 @dataclass(frozen=True)
 class ImpactSpec:
-    """The impact (MODEL.md section 6).
+    """The impact (docs/model.md 7).
 
     v0:           impact speed in units of the measured sound speed c.
     face:         impacted side face, one of ``"x0"`` (default), ``"x1"``, ``"y0"``, ``"y1"``.
@@ -195,7 +195,7 @@ class ImpactSpec:
 
 @dataclass(frozen=True)
 class ControlSpec:
-    """Integration and stopping (MODEL.md sections 5 and 8).
+    """Integration and stopping (docs/model.md 6 and 9).
 
     dt:            time step [t0].
     zeta_b:        beam dashpot damping ratio in the dynamic phase.
@@ -209,8 +209,8 @@ class ControlSpec:
     skin:          Verlet-list skin [<d>].
     energy_interval: steps between energy samples (history and stop checks).
     max_steps:     optional explicit hard step cap (None: from t_max).
-    delta_bb:      bounding-box surface tolerance of the classification [<d>] (MODEL.md 9.6).
-    class_rule:    ``"axis"`` (default) or ``"corners"`` spanning rule (MODEL.md 9.6).
+    delta_bb:      bounding-box surface tolerance of the classification [<d>] (docs/model.md 10.6).
+    class_rule:    ``"axis"`` (default) or ``"corners"`` spanning rule (docs/model.md 10.6).
     """
 
     dt: float = 0.02
@@ -317,7 +317,7 @@ class RealisationSpec:
 
 @dataclass(frozen=True)
 class RealisationResult:
-    """Outcome of one realisation (MODEL.md sections 8 and 9).
+    """Outcome of one realisation (docs/model.md 9 and 10).
 
     Fragment arrays have one entry per fragment, sorted by decreasing mass
     (ties by smallest particle index):
@@ -375,7 +375,7 @@ class RealisationResult:
 
     @property
     def m2_over_m1(self) -> float:
-        """M2/M1 with the largest fragment removed (MODEL.md 9.2); 0 for one fragment."""
+        """M2/M1 with the largest fragment removed (docs/model.md 10.2); 0 for one fragment."""
         m = self.fragment_mass[1:]
         m1 = float(m.sum())
         return float((m ** 2).sum() / m1) if m1 > 0 else 0.0

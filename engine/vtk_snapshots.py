@@ -3,7 +3,7 @@
 Spheres carry radius, velocity, angular velocity and the fragment id of the
 current intact-beam graph; beams are lines with their axial strain and intact
 flag; the final state is also written at the original (t = 0) positions, the
-"reassembled" sample of MODEL.md 9.6.  Files: see :mod:`fraglab.engine.vtk_io`.
+"reassembled" sample of docs/model.md 10.6.  Files: see :mod:`fraglab.engine.vtk_io`.
 """
 from __future__ import annotations
 

@@ -23,8 +23,10 @@ range).  Nothing is written before a request is fully validated.
 """
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import re
+import time
 import sqlite3
 from typing import Annotated, Any, Union
 
@@ -42,7 +44,7 @@ from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 from . import db
 from .auth import TokenChecker
 from .config import Settings
-from .export import export_sweep_h5, sweep_summary_json
+from .export import Exporter, ExportBusy, export_path, sweep_summary_json
 from .queue import Queue
 
 API_PREFIX = "/api/v1"
@@ -235,7 +237,8 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                   description="Impact-fragmentation parameter sweeps: submit, watch, download HDF5.",
                   generate_unique_id_function=_route_id, openapi_url=f"{API_PREFIX}/openapi.json",
                   docs_url=f"{API_PREFIX}/docs", redoc_url=None)
-    app.state.settings, app.state.queue = settings, queue
+    exporter = Exporter(queue, settings.data_dir, workers=settings.export_workers)
+    app.state.settings, app.state.queue, app.state.exporter = settings, queue, exporter
     router = APIRouter(prefix=API_PREFIX)
 
     def get_or_404(sweep_id: str) -> dict:
@@ -298,17 +301,57 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     @router.get("/sweeps/{sweep_id}/results.h5", tags=["sweeps"], dependencies=[Read],
                 response_class=FileResponse,
                 responses={200: {"content": {"application/x-hdf5": {}}, "description": "HDF5 file"}})
-    def sweep_results(sweep_id: str):
+    async def sweep_results(sweep_id: str):
+        # On the event loop: a cached file is served at once; otherwise the export runs on
+        # the exporter's own thread and this request waits for it here (no thread held)
+        # for at most export_wait_s, then answers 202 "exporting" (retry).
+        view = queue.get_sweep(sweep_id, detail=False)
+        if view is None:
+            raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        _check_export_size(view)
+        target = export_path(settings.data_dir, view)
+        if target.exists():
+            return _h5_response(target, sweep_id)
         try:
-            path = export_sweep_h5(queue, sweep_id, settings.data_dir)
+            fut = exporter.request(sweep_id, target)
+        except ExportBusy as e:
+            raise HTTPException(503, str(e), headers={"Retry-After": "5"}) from None
+        deadline = time.monotonic() + settings.export_wait_s
+        pause = 0.005
+        while not fut.done() and time.monotonic() < deadline:
+            await asyncio.sleep(min(pause, max(0.0, deadline - time.monotonic())))
+            pause = min(0.1, pause * 2)
+        if not fut.done():
+            n = view["counts"]["succeeded"]
+            msg = (f"the HDF5 export of sweep {sweep_id} ({n} results) is being written: "
+                   "retry this request in a few seconds")
+            return JSONResponse(status_code=202, headers={"Retry-After": "2"},
+                                content={"state": "exporting", "id": sweep_id, "n_results": n,
+                                         "detail": msg, "message": msg})
+        try:
+            path = fut.result()
         except ImportError as e:
             raise HTTPException(503, f"HDF5 export unavailable: {e}") from None
+        except OSError as e:
+            raise HTTPException(503, f"HDF5 export failed: {e}") from None
         if path is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        return _h5_response(path, sweep_id)
+
+    def _h5_response(path, sweep_id: str) -> FileResponse:
         return FileResponse(path, media_type="application/x-hdf5", filename=f"sweep-{sweep_id}.h5")
+
+    def _check_export_size(view: dict) -> None:
+        n = view["counts"]["succeeded"]
+        if n > settings.max_export_results:
+            raise HTTPException(413, f"sweep {view['id']} has {n} results, above the export limit of "
+                                     f"{settings.max_export_results} per request (FRAGLAB_MAX_EXPORT_RESULTS)")
 
     @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read])
     def sweep_summary(sweep_id: str):
+        view = queue.get_sweep(sweep_id, detail=False)
+        if view is not None:
+            _check_export_size(view)
         try:
             out = sweep_summary_json(queue, sweep_id, settings.data_dir)
         except ImportError as e:

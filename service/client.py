@@ -10,6 +10,7 @@ never goes to whatever listens on a well-known port.  The token: argument,
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -55,11 +56,12 @@ def resolve_token(token: str | None, data_dir: str | os.PathLike | None) -> str 
 
 class ServiceClient:
     def __init__(self, url: str | None = None, token: str | None = None,
-                 data_dir: str | os.PathLike | None = None, timeout: float = 30.0):
+                 data_dir: str | os.PathLike | None = None, timeout: float = 30.0, transport=None):
         self.url = resolve_url(url, data_dir)
         self.token = resolve_token(token, data_dir)
         headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
-        self.http = httpx.Client(base_url=self.url + API_PREFIX, headers=headers, timeout=timeout)
+        self.http = httpx.Client(base_url=self.url + API_PREFIX, headers=headers, timeout=timeout,
+                                 transport=transport)
 
     def close(self) -> None:
         self.http.close()
@@ -105,28 +107,47 @@ class ServiceClient:
     def workers(self) -> list[dict]:
         return self._request("GET", "/workers").json()["workers"]
 
-    def fetch(self, sweep_id: str, out: str | os.PathLike) -> int:
-        """Download the sweep's HDF5 to ``out`` (temporary file, then rename); returns bytes."""
+    def fetch(self, sweep_id: str, out: str | os.PathLike, wait_s: float = 3600.0, sleep=time.sleep) -> int:
+        """Download the sweep's HDF5 to ``out`` (temporary file, then rename); returns bytes.
+        While the server answers 202 (export being written) retry after its Retry-After,
+        for at most ``wait_s`` seconds."""
         out = Path(out)
         tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
+        deadline = time.monotonic() + wait_s
         try:
-            with self.http.stream("GET", f"/sweeps/{sweep_id}/results.h5") as r:
-                if r.status_code >= 400:
-                    r.read()
-                    raise ClientError(f"HTTP {r.status_code}: {_message(r)}", r.status_code)
-                n = 0
-                with open(tmp, "wb") as f:
-                    for chunk in r.iter_bytes(1 << 16):
-                        f.write(chunk)
-                        n += len(chunk)
-            os.replace(tmp, out)
-            return n
+            while True:
+                with self.http.stream("GET", f"/sweeps/{sweep_id}/results.h5") as r:
+                    if r.status_code == 202:
+                        r.read()
+                        if time.monotonic() >= deadline:
+                            raise ClientError(f"the export of sweep {sweep_id} is still being written after "
+                                              f"{wait_s:.0f} s: try again later", 202)
+                        try:
+                            pause = float(r.headers.get("retry-after", "2"))
+                        except ValueError:
+                            pause = 2.0
+                        sleep(max(0.0, min(pause, 30.0, deadline - time.monotonic())))
+                        continue
+                    return self._save(r, tmp, out)
         except httpx.ConnectError:
             raise ClientError(f"cannot connect to the fraglab service at {self.url}") from None
         except httpx.HTTPError as e:
             raise ClientError(f"download from {self.url} failed: {e}") from None
         finally:
             tmp.unlink(missing_ok=True)
+
+    @staticmethod
+    def _save(r: httpx.Response, tmp: Path, out: Path) -> int:
+        if r.status_code >= 400:
+            r.read()
+            raise ClientError(f"HTTP {r.status_code}: {_message(r)}", r.status_code)
+        n = 0
+        with open(tmp, "wb") as f:
+            for chunk in r.iter_bytes(1 << 16):
+                f.write(chunk)
+                n += len(chunk)
+        os.replace(tmp, out)
+        return n
 
 
 def _message(r: httpx.Response) -> str:

@@ -34,6 +34,12 @@ class Settings:
     max_realisations: int = 10_000
     max_tasks: int = 100_000
     max_body_bytes: int = 1 << 20
+    #: GET results.h5 / summary: most results one request may export (413 above).
+    max_export_results: int = 20_000
+    #: seconds a results.h5 request waits for its export before answering 202 "exporting".
+    export_wait_s: float = 10.0
+    #: threads writing HDF5 exports (each export runs on one; requests never do).
+    export_workers: int = 1
     #: niceness of worker processes: the API (and the transactions it waits for) keeps
     #: the CPU when workers saturate every core.  0 = same priority as the API.
     worker_nice: int = 10

@@ -1,4 +1,4 @@
-"""Data collapses (MODEL.md 9.3 and 9.7) on synthetic families with known exponents."""
+"""Data collapses (docs/model.md 10.3 and 10.7) on synthetic families with known exponents."""
 import numpy as np
 import pytest
 
@@ -65,7 +65,7 @@ def _sample_psi(rng, n, tau, xstar, kappa, xmin):
 
 def test_velocity_collapse_recovers_gamma_and_master_curve():
     """If X ~ Psi and m/M_tot = X v0^-gamma then p(m) = v0^gamma Psi(m v0^gamma) exactly
-    (MODEL.md 9.7).  For gamma = 1.3 over v0 = 0.3..0.8 the collapse recovers gamma within
+    (docs/model.md 10.7).  For gamma = 1.3 over v0 = 0.3..0.8 the collapse recovers gamma within
     0.05; the master-curve fit Psi = A x^-tau exp(-(x/x*)^kappa) of the collapsed points
     recovers tau = 1.5, kappa = 1 and x* = 0.02 within 3 errors (and 10 %, 20 %, 20 %)."""
     rng = np.random.default_rng(41)

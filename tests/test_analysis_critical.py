@@ -1,4 +1,4 @@
-"""Critical velocity: maximum of <M2/M1>(v0) by a parabola through 3-5 points (MODEL.md 9.2)."""
+"""Critical velocity: maximum of <M2/M1>(v0) by a parabola through 3-5 points (docs/model.md 10.2)."""
 import numpy as np
 import pytest
 

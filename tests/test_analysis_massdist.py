@@ -1,4 +1,4 @@
-"""Log-binned p(m) and its partial distributions (MODEL.md 9.4, 9.6)."""
+"""Log-binned p(m) and its partial distributions (docs/model.md 10.4, 10.6)."""
 import time
 
 import numpy as np
@@ -26,7 +26,7 @@ def test_whole_distribution_integrates_to_one():
 
 
 def test_partial_distributions_are_fractions_and_add_up():
-    """Partial p_X use the same N_total (MODEL.md 9.6.6): integral of p_X = fraction of class X,
+    """Partial p_X use the same N_total (docs/model.md 10.6 item 6): integral of p_X = fraction of class X,
     and p_bulk + p_surface + p_spanning = p."""
     p = _random_point(1)
     md = point_massdist(p)
@@ -76,7 +76,7 @@ def test_density_of_a_continuous_power_law():
 
 
 def test_class_mass_fractions_sum_to_one():
-    """Mass fractions by class (MODEL.md 9.6.7) add up to 1 when M_tot = sum of masses."""
+    """Mass fractions by class (docs/model.md 10.6 item 7) add up to 1 when M_tot = sum of masses."""
     p = synthetic_point(3, 0.3, 10, L=12)
     f = class_mass_fractions(p)
     assert sum(f.values()) == pytest.approx(1.0)
@@ -97,7 +97,7 @@ def test_million_fragments_in_seconds():
 
 
 def test_reclassify_with_another_tolerance():
-    """Boxes in a sample box [0,10]x[0,10]x[0,3] (MODEL.md 9.6, axis-spanning rule):
+    """Boxes in a sample box [0,10]x[0,10]x[0,3] (docs/model.md 10.6, axis-spanning rule):
     a box [4,5]x[4,5]x[1,2] is bulk for any delta < 1; [0.1,2]x[4,5]x[1,2] touches x = 0
     within 0.2 (surface); [0.3,2]x... is bulk at delta 0.2 and surface at 0.5;
     [0.1,9.9]x[4,5]x[1,2] spans x; [4,5]x[4,5]x[0.1,2.6] spans z only at delta 0.5."""

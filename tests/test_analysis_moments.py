@@ -1,4 +1,4 @@
-"""Moments M_k with the largest fragment removed (MODEL.md 9.2), on hand-computed cases."""
+"""Moments M_k with the largest fragment removed (docs/model.md 10.2), on hand-computed cases."""
 import numpy as np
 import pytest
 
@@ -7,7 +7,7 @@ from fraglab.engine.analysis import PointData, mean_stderr, point_moments, reali
 
 def test_moments_hand_computed():
     """Realisation A: masses 5, 3, 2 -> M1 = 3 + 2 = 5, M2 = 9 + 4 = 13, M2/M1 = 2.6.
-    Realisation B: one fragment (7) -> M1 = M2 = 0 and M2/M1 := 0 (MODEL.md 9.2).
+    Realisation B: one fragment (7) -> M1 = M2 = 0 and M2/M1 := 0 (docs/model.md 10.2).
     Realisation C: 4, 4, 1 (tie for the maximum, only one copy removed) -> M1 = 5, M2 = 17."""
     masses = np.array([5.0, 3.0, 2.0, 7.0, 4.0, 4.0, 1.0])
     offsets = np.array([0, 3, 4, 7])

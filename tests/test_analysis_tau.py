@@ -1,4 +1,4 @@
-"""Power-law exponent tau (MODEL.md 9.5; Clauset, Shalizi & Newman, SIAM Rev. 51, 661, 2009)."""
+"""Power-law exponent tau (docs/model.md 10.5; Clauset, Shalizi & Newman, SIAM Rev. 51, 661, 2009)."""
 import warnings
 import zlib
 

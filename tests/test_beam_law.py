@@ -1,4 +1,4 @@
-"""Single-beam verification of the co-rotational Euler-Bernoulli beam (MODEL.md 2.4, 3)."""
+"""Single-beam verification of the co-rotational Euler-Bernoulli beam (docs/model.md 3.4, 4)."""
 import math
 
 import numpy as np
@@ -28,7 +28,7 @@ def response(p, b, zeta=0.0):
 
 
 def test_axial_stiffness():
-    """Axial force F = E_b A (l - l_0)/l_0 along the chord, pulling j back (MODEL.md 2.4)."""
+    """Axial force F = E_b A (l - l_0)/l_0 along the chord, pulling j back (docs/model.md 3.4)."""
     p, b = pair()
     p.pos[1, 0] += 1e-4
     fj, ti, tj, eps, th_i, th_j, U = response(p, b)
@@ -92,7 +92,7 @@ def test_torsion_stiffness():
 
 
 def test_rigid_rotation_is_force_free():
-    """Objectivity (MODEL.md 2.3): a rigid rotation of a bonded pair produces no force."""
+    """Objectivity (docs/model.md 3.3): a rigid rotation of a bonded pair produces no force."""
     p, b = pair(1.05)
     q = quat_from_axis_angle([1, 2, 3], 0.7)
     R = rotations(q[None, :]).reshape(3, 3)
@@ -104,7 +104,7 @@ def test_rigid_rotation_is_force_free():
 
 @pytest.mark.parametrize("tension_only", [True, False])
 def test_breaking_rule_pure_stretching(tension_only):
-    """f_b = (eps/eps_th)^2 >= 1 breaks exactly at eps = eps_th (MODEL.md 3); compression
+    """f_b = (eps/eps_th)^2 >= 1 breaks exactly at eps = eps_th (docs/model.md 4); compression
     breaks only with the literal eps^2 form."""
     e_th, t_th = 0.002, math.radians(2)
     assert breaking_index(0.999 * e_th, 0, 0, e_th, t_th, tension_only)[0] < 1

@@ -1,5 +1,5 @@
 """Tests of engine/fragments.py: fragments as connected components of the intact-beam
-graph (MODEL.md 9.1) and their bulk / surface / spanning classes (MODEL.md 9.6)."""
+graph (docs/model.md 10.1) and their bulk / surface / spanning classes (docs/model.md 10.6)."""
 from __future__ import annotations
 
 import numpy as np
@@ -27,7 +27,7 @@ def _same_partition(labels, groups):
 
 
 # --------------------------------------------------------------------------------------
-# components (MODEL.md 9.1)
+# components (docs/model.md 10.1)
 # --------------------------------------------------------------------------------------
 
 def test_components_chain_is_one_fragment():
@@ -37,7 +37,7 @@ def test_components_chain_is_one_fragment():
 
 
 def test_components_two_clusters_and_isolated_particles():
-    """MODEL.md 9.1: isolated particles count as fragments of size 1 ("powder")."""
+    """docs/model.md 10.1: isolated particles count as fragments of size 1 ("powder")."""
     bi, bj = _beams([(0, 1), (1, 2), (4, 5), (5, 6), (4, 6)])
     lab = components(9, bi, bj, np.ones(5, bool))
     _same_partition(lab, [[0, 1, 2], [3], [4, 5, 6], [7], [8]])
@@ -155,14 +155,14 @@ def test_sample_box_of_centres():
 
 
 # --------------------------------------------------------------------------------------
-# corner distances and classes (MODEL.md 9.6)
+# corner distances and classes (docs/model.md 10.6)
 # --------------------------------------------------------------------------------------
 
 SAMPLE = np.array([0.0, 10.0, 0.0, 10.0, 0.0, 3.0])   # X0, X1, Y0, Y1, Z0, Z1
 
 
 def test_corner_distances_hand_box():
-    """MODEL.md 9.6 item 4: min over the 6 face distances, for each of the 8 corners."""
+    """docs/model.md 10.6 item 4: min over the 6 face distances, for each of the 8 corners."""
     box = np.array([[1.0, 2.0, 4.0, 9.5, 1.0, 1.5]])
     d = corner_distances(box, SAMPLE)
     assert d.shape == (1, 8)
@@ -178,7 +178,7 @@ def test_corner_distances_point_box():
 
 @pytest.mark.parametrize("rule", ["axis", "corners"])
 def test_classify_bulk_surface_spanning(rule):
-    """MODEL.md 9.6 item 5 on hand-made boxes, under both rules."""
+    """docs/model.md 10.6 item 5 on hand-made boxes, under both rules."""
     boxes = np.array([
         [4.0, 6.0, 4.0, 6.0, 1.0, 2.0],      # bulk: every corner >= 1 from the surface
         [0.1, 6.0, 4.0, 6.0, 1.0, 2.0],      # surface: x0 within delta of X0
@@ -209,7 +209,7 @@ def test_classify_default_rule_is_axis_and_delta_02():
     [0.0, 0.15, 2.0, 8.0, 0.5, 2.5],         # one-layer wall fragment, x0 ~ x1 ~ X0
 ])
 def test_classify_degenerate_wall_boxes(box):
-    """MODEL.md 9.6 item 5, degenerate case: a box lying entirely within delta of one face
+    """docs/model.md 10.6 item 5, degenerate case: a box lying entirely within delta of one face
     is "surface" under rule="axis" ([PROPOSED]) but "spanning" under the literal
     all-corners rule="corners"."""
     b = np.array([box])
@@ -218,7 +218,7 @@ def test_classify_degenerate_wall_boxes(box):
 
 
 def test_classify_rules_agree_on_non_degenerate_boxes():
-    """MODEL.md 9.6: the two rules agree for every box not lying within delta of one face."""
+    """docs/model.md 10.6: the two rules agree for every box not lying within delta of one face."""
     rng = np.random.default_rng(7)
     lo = rng.uniform(0, 1, (500, 3)) * [10, 10, 3]
     hi = lo + rng.uniform(0, 1, (500, 3)) * ([10, 10, 3] - lo)
@@ -236,7 +236,7 @@ def test_classify_rules_agree_on_non_degenerate_boxes():
 
 
 def test_classify_delta_threshold_inclusive():
-    """MODEL.md 9.6 item 4: a corner is near when its distance is <= delta (exact values)."""
+    """docs/model.md 10.6 item 4: a corner is near when its distance is <= delta (exact values)."""
     sample = np.array([0.0, 8.0, 0.0, 8.0, 0.0, 4.0])
     delta = 0.25                                          # exactly representable
     at = np.array([[0.25, 4.0, 3.0, 5.0, 1.0, 3.0]])      # x0 exactly delta from X0
@@ -263,14 +263,14 @@ def test_classify_bad_rule():
 
 
 def test_identify_classes_in_lattice_sample():
-    """MODEL.md 9.6 end to end: a 5 x 5 x 3 lattice cut into pieces, boxes from pos0."""
+    """docs/model.md 10.6 end to end: a 5 x 5 x 3 lattice cut into pieces, boxes from pos0."""
     g = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0), np.arange(3.0), indexing="ij"), -1)
     pos0 = g.reshape(-1, 3)
     n = pos0.shape[0]
     idx = np.arange(n).reshape(5, 5, 3)
     pairs = []
     # fragment A: a 3 x 2 patch of the x = 0 wall layer (y 1..3, z 0..1), one layer thick:
-    # degenerate (MODEL.md 9.6), it spans no axis
+    # degenerate (docs/model.md 10.6), it spans no axis
     for a in range(1, 4):
         for b in range(2):
             if a + 1 < 4:

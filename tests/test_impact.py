@@ -1,5 +1,5 @@
 """Tests of engine/impact.py: selection of the impacted group and its initial velocities
-(MODEL.md 6)."""
+(docs/model.md 7)."""
 from __future__ import annotations
 
 import numpy as np
@@ -20,13 +20,13 @@ def lattice(nx=NX, ny=NY, nz=NZ, spacing=1.0, radius=0.5):
 
 
 def test_tolerances_are_five_hundredths():
-    """MODEL.md 6.2 and 6.4: both tolerances are 0.05 <d>."""
+    """docs/model.md 7, steps 2 and 4: both tolerances are 0.05 <d>."""
     assert SURFACE_TOL == pytest.approx(0.05)
     assert CONTACT_TOL == pytest.approx(0.05)
 
 
 def test_x0_face_centre_particle_and_contact_neighbours():
-    """MODEL.md 6.2-6.4: s is the x0 surface particle nearest (L/2, H/2) in (y, z); its
+    """docs/model.md 7, steps 2-4: s is the x0 surface particle nearest (L/2, H/2) in (y, z); its
     contact neighbours in a simple cubic packing are its 5 face neighbours (gap 0); the
     diagonal ones (gap sqrt(2) - 1) are not in contact."""
     pos, rad, idx = lattice()
@@ -44,7 +44,7 @@ def test_x0_face_centre_particle_and_contact_neighbours():
     ("y1", (3, 4, 1), [(3, 3, 1), (2, 4, 1), (4, 4, 1), (3, 4, 0), (3, 4, 2)]),
 ])
 def test_all_side_faces(face, s, nbrs):
-    """MODEL.md 6.1: any of the four side faces; the face centre uses the other in-plane
+    """docs/model.md 7, step 1: any of the four side faces; the face centre uses the other in-plane
     axis and z."""
     pos, rad, idx = lattice()
     g = select_impacted(pos, rad, face=face)
@@ -53,7 +53,7 @@ def test_all_side_faces(face, s, nbrs):
 
 
 def test_offset_sample_uses_actual_bounding_box():
-    """MODEL.md 6.3: the face centre comes from the sample's actual bounding box."""
+    """docs/model.md 7, step 3: the face centre comes from the sample's actual bounding box."""
     pos, rad, idx = lattice()
     pos = pos + np.array([10.0, -3.0, 2.5])
     assert select_impacted(pos, rad)[0] == idx[0, 2, 1]
@@ -61,7 +61,7 @@ def test_offset_sample_uses_actual_bounding_box():
 
 
 def test_surface_tolerance():
-    """MODEL.md 6.2: x_i - R_i <= x_min + 0.05 <d> is a surface particle."""
+    """docs/model.md 7, step 2: x_i - R_i <= x_min + 0.05 <d> is a surface particle."""
     pos, rad, idx = lattice()
     c = idx[0, 2, 1]
     pos_in = pos.copy()
@@ -113,7 +113,7 @@ def _gap_cloud():
 
 
 def test_contact_neighbours_within_gap_tolerance():
-    """MODEL.md 6.4 default: j with |r_j - r_s| - R_s - R_j <= 0.05 <d>."""
+    """docs/model.md 7, step 4, default: j with |r_j - r_s| - R_s - R_j <= 0.05 <d>."""
     pos, rad, gaps = _gap_cloud()
     g = select_impacted(pos, rad, face="x0", neighbours="contact")
     assert g[0] == 0
@@ -123,7 +123,7 @@ def test_contact_neighbours_within_gap_tolerance():
 
 
 def test_beam_neighbours():
-    """MODEL.md 6.4 option: the particles bonded to s, whichever end of the beam s is."""
+    """docs/model.md 7, step 4, option: the particles bonded to s, whichever end of the beam s is."""
     pos, rad, idx = lattice()
     s = idx[0, 2, 1]
     far1, far2, near = idx[5, 4, 2], idx[3, 0, 0], idx[0, 2, 2]
@@ -157,7 +157,7 @@ def _masses(n, seed=0):
 
 
 def test_common_direction():
-    """MODEL.md 6.5: every particle of the group gets v0 (R_cm - r_s)/|R_cm - r_s|, R_cm the
+    """docs/model.md 7, step 5: every particle of the group gets v0 (R_cm - r_s)/|R_cm - r_s|, R_cm the
     mass-weighted centre of the whole sample."""
     pos, rad, _ = lattice()
     pos = pos + np.random.default_rng(1).normal(0, 0.02, pos.shape)

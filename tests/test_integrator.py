@@ -1,4 +1,4 @@
-"""Velocity Verlet on an unbroken, undamped bonded block (MODEL.md 5 acceptance test)."""
+"""Velocity Verlet on an unbroken, undamped bonded block (docs/model.md 6.3 check)."""
 import numpy as np
 import pytest
 
@@ -34,7 +34,7 @@ def energy_error(dt, t_total=200.0, samples=100):
 
 def test_energy_error_scales_as_dt_squared_without_drift():
     """Velocity Verlet is second order: the largest relative energy error over 10^4 steps at
-    dt = 0.02 t0 is below 1e-3 (MODEL.md 5: about 6e-4) and falls as dt^2 when dt is halved
+    dt = 0.02 t0 is below 1e-3 (docs/model.md 6.3: about 6e-4) and falls as dt^2 when dt is halved
     (ratio 4 within 25 %); the error oscillates without secular drift."""
     e1, _ = energy_error(0.02)
     e2, _ = energy_error(0.01)
@@ -48,7 +48,7 @@ def test_energy_error_scales_as_dt_squared_without_drift():
 
 def test_momentum_conserved_to_round_off():
     """Without external forces total linear and angular momentum are conserved to round-off
-    (the shear force uses the current length, MODEL.md 2.4), with beam damping on as well."""
+    (the shear force uses the current length, docs/model.md 3.4), with beam damping on as well."""
     p, b, mat = block(seed=3)
     sim = Simulation(p, b, mat, dt=0.02, zeta_b=0.5, breaking=False)
     lin0, ang0 = sim.momentum()

@@ -1,4 +1,4 @@
-"""Verlet pair list (MODEL.md 4, contact detection) against brute force."""
+"""Verlet pair list (docs/model.md 5.6, contact detection) against brute force."""
 import numpy as np
 import pytest
 

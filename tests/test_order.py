@@ -25,7 +25,7 @@ def test_fcc_and_simple_cubic_q6():
 
 
 def test_sedimented_packing_interior_is_amorphous():
-    """MODEL.md 1.2 warns that slow deposition of near-monodisperse spheres crystallises.
+    """docs/model.md 2.6 warns that slow deposition of near-monodisperse spheres crystallises.
     Interior spheres of the gravity-deposited packing have mean q6 well below hcp (0.485)
     and fcc (0.575) over the 12-neighbour shell."""
     from fraglab.engine.packing import make_packing

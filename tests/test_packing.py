@@ -1,4 +1,4 @@
-"""Sedimented packings (MODEL.md 1.2) and Delaunay beams (MODEL.md 2.1)."""
+"""Sedimented packings (docs/model.md 2) and Delaunay beams (docs/model.md 3.1)."""
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -40,7 +40,7 @@ def test_geometry_of_the_cut_plate(packing):
 
 def test_dense_random_and_barely_overlapping(packing):
     """Gravity deposition gives a dense packing: effective solid fraction of the cut plate in the
-    range MODEL.md 1.3 expects for thin plates (about 0.45-0.6), and overlaps of at most ~1 % of <d>."""
+    range docs/model.md 2.5 gives for thin plates (about 0.45-0.6), and overlaps of at most ~1 % of <d>."""
     assert 0.4 < packing.packing_fraction < 0.65
     tree = cKDTree(packing.pos)
     pairs = np.array(sorted(tree.query_pairs(1.05)))
@@ -63,5 +63,5 @@ def test_delaunay_beams_keep_short_edges_only(packing):
     touching = {tuple(x) for x in tree.query_pairs(0.975)}
     bonded = set(zip(b.i.tolist(), b.j.tolist()))
     assert touching <= bonded
-    # mean degree of the order of MODEL.md 1.4 (whole sample of a thin plate: 8-12)
+    # mean degree of the order of docs/model.md 2.5 (whole sample of a thin plate: 8-12)
     assert 7 < 2 * b.n / p.n < 13

@@ -56,7 +56,7 @@ def test_identical_in_another_process_with_any_thread_count(high, threads):
 
 
 def test_different_seeds_give_different_packings():
-    """Each seed draws its own packing (the model's only disorder, MODEL.md 1.2)."""
+    """Each seed draws its own packing (the model's only disorder, docs/model.md 2)."""
     s = spec(0.5).sample
     a = make_packing(s, 1, spec(0.5).material)
     b = make_packing(s, 2, spec(0.5).material)

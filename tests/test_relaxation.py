@@ -1,4 +1,4 @@
-"""Fragment-frame damping of the relaxation phase (fraglab.engine.relaxation, docs/model.md 8)."""
+"""Fragment-frame damping of the relaxation phase (fraglab.engine.relaxation, docs/model.md 9.4)."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Sound speed (MODEL.md 7): arrival detection, a bonded chain against its analytical wave
+"""Sound speed (docs/model.md 8): arrival detection, a bonded chain against its analytical wave
 speed, and the plane-pulse measurement on packed samples."""
 import math
 
@@ -43,7 +43,7 @@ def bars():
 def test_pulse_speed_of_packed_bars(bars):
     """The plane pulse travels at one speed in two independent packed samples (within 5 %),
     and that speed is of the order of the affine estimate c_P = sqrt(sum E A l_0 /(5 M))
-    (MODEL.md 7: bending and non-affinity move it by some tens of percent)."""
+    (docs/model.md 8.2: bending and non-affinity move it by some tens of percent)."""
     mat, packs = bars
     res = [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
     c1, c2 = res[0][0], res[1][0]

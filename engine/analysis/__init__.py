@@ -1,4 +1,4 @@
-"""Fragment statistics of sweeps (MODEL.md section 9): plain numpy/scipy, any data source.
+"""Fragment statistics of sweeps (docs/model.md 10, docs/analysis.md): plain numpy/scipy, any data source.
 
 Modules: :mod:`.point` (PointData, the pooled fragments of one (H, v0) point),
 :mod:`.moments` (M_k, <M2/M1>), :mod:`.critical` (v_c), :mod:`.massdist` (log-binned

@@ -1,4 +1,4 @@
-"""Data collapse (MODEL.md 9.3 and 9.7) with a quality measure that needs no guessed
+"""Data collapse (docs/model.md 10.3 and 10.7) with a quality measure that needs no guessed
 scaling function.
 
 Cost of a set of curves (x_j, y_j): every curve's ln y is interpolated linearly (in
@@ -238,7 +238,7 @@ def velocity_curves(v0s, x_list, p_list, gamma):
 def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: int = 10,
                           gamma_range=(-6.0, 6.0), n_gamma: int = 121, n_grid: int = 100, rise: float = 0.1,
                           boot_lists=None) -> dict:
-    """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (MODEL.md 9.7) by the collapse cost
+    """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (docs/model.md 10.7) by the collapse cost
     on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j].
 
     ``counts_list``: the fragment counts of the bins; bins with fewer than ``min_count``

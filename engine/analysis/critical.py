@@ -1,4 +1,4 @@
-"""Critical velocity v_c(H): the position of the maximum of <M2/M1>(v0) (MODEL.md 9.2).
+"""Critical velocity v_c(H): the position of the maximum of <M2/M1>(v0) (docs/model.md 10.2).
 
 The grid maximum is refined by a least-squares parabola through the 3-5 grid points
 around it (5 where the grid allows, never past its ends); the vertex is used when the

@@ -1,4 +1,4 @@
-"""Log-binned fragment-mass distributions p(m), whole and per class (MODEL.md 9.4, 9.6).
+"""Log-binned fragment-mass distributions p(m), whole and per class (docs/model.md 10.4, 10.6).
 
 The variable is the mass fraction ``mu = m / M_tot`` (each fragment divided by the total
 mass of its own realisation), pooled over all realisations of a point.  Bin edges:
@@ -12,7 +12,7 @@ mass of its own realisation), pooled over all realisations of a point.  Bin edge
 Densities: ``p(mu_k) = n_k / (N_frag,total * (e_{k+1} - e_k))`` so that
 ``sum_k p_k (e_{k+1} - e_k) = 1``; the partial densities of the bulk, surface and
 spanning classes use the same denominator N_frag,total, so they integrate to the class
-fractions and add up to p.  The largest fragment is included (MODEL.md 9.4).
+fractions and add up to p.  The largest fragment is included (docs/model.md 10.4).
 """
 from __future__ import annotations
 
@@ -116,7 +116,7 @@ def histogram(mu: np.ndarray, classes: np.ndarray | None, edges: np.ndarray, rea
 
 def point_massdist(point, *, bins_per_decade: int = 10, s_int: int = 10, edges: np.ndarray | None = None,
                    per_realisation: bool = True) -> MassDistribution:
-    """Pooled log-binned p(m/M_tot) of a PointData, whole and per class (MODEL.md 9.4, 9.6)."""
+    """Pooled log-binned p(m/M_tot) of a PointData, whole and per class (docs/model.md 10.4, 10.6)."""
     mu = mass_fractions(point) if point.n_fragments else np.zeros(0)
     pf = point_particle_fraction(point)
     if edges is None:
@@ -143,7 +143,7 @@ def point_massdist(point, *, bins_per_decade: int = 10, s_int: int = 10, edges: 
 
 
 def class_mass_fractions(point) -> dict:
-    """Fraction of the total mass held by each class, averaged over realisations (MODEL.md 9.6.7)."""
+    """Fraction of the total mass held by each class, averaged over realisations (docs/model.md 10.6 item 7)."""
     R = point.n_realisations
     rid = point.realisation_index
     Mt = np.asarray(point.realisations["total_mass"], dtype=float)
@@ -158,7 +158,7 @@ def class_mass_fractions(point) -> dict:
 
 def reclassify(point, delta: float, rule: str = "axis") -> np.ndarray:
     """Classes of every fragment recomputed from the stored boxes with tolerance ``delta``
-    [<d>] (MODEL.md 9.6, the engine's :func:`fraglab.engine.fragments.classify` applied to
+    [<d>] (docs/model.md 10.6, the engine's :func:`fraglab.engine.fragments.classify` applied to
     each realisation's own sample box)."""
     from ..fragments import classify
     sb = np.asarray(point.sample_bbox, dtype=float)[point.realisation_index]
@@ -167,7 +167,7 @@ def reclassify(point, delta: float, rule: str = "axis") -> np.ndarray:
 
 def class_fractions_vs_delta(point, deltas=(0.2, 0.5)) -> dict | None:
     """Class fractions by number and by mass for several surface tolerances delta_bb
-    (MODEL.md 9.6.8: the rough top face makes them depend on delta).  None when the
+    (docs/model.md 10.6 item 8: the rough top face makes them depend on delta).  None when the
     boxes are not available (synthetic data without sample boxes)."""
     if point.sample_bbox is None or point.n_fragments == 0 or not np.any(point.sample_bbox):
         return None

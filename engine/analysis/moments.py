@@ -1,4 +1,4 @@
-"""Moments of the fragment-mass distribution per realisation (MODEL.md 9.2).
+"""Moments of the fragment-mass distribution per realisation (docs/model.md 10.2).
 
 For one realisation ``M_k = sum_f m_f^k - m_max^k`` (the largest fragment removed);
 ``M2/M1`` is set to 0 when only one fragment exists (M1 = 0).  All routines are
@@ -73,9 +73,9 @@ def mean_stderr(x: np.ndarray) -> tuple[float, float]:
 
 
 def point_moments(point) -> dict:
-    """Moment statistics of one :class:`PointData` (MODEL.md 9.2).
+    """Moment statistics of one :class:`PointData` (docs/model.md 10.2).
 
-    ``M2/M1`` is reported in two mass units (MODEL.md 9.2 and 10.17): ``m_p`` (mean
+    ``M2/M1`` is reported in two mass units (docs/model.md 10.2; docs/model.md 11, choice 35): ``m_p`` (mean
     particle mass of each realisation) and ``M_tot`` (each realisation's total mass).
     Returns per-realisation arrays (``per_realisation``) and the averages with
     standard errors.

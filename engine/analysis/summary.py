@@ -28,7 +28,7 @@ from .moments import point_moments
 from .point import as_points
 from .tau import fit_tau_ls, ls_window_scan, tau_mle_continuous, tau_mle_discrete
 
-#: Default fit windows (MODEL.md 9.5): lower end above the discreteness range, upper end
+#: Default fit windows (docs/model.md 10.5): lower end above the discreteness range, upper end
 #: below the hump of the largest fragments.
 S_LO_LS = 5             # least squares: bins with m >= (5 - 1/2) m_p
 MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
@@ -134,7 +134,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                                   "interior": cv["interior"]})
                 entry[f"peak_{unit}"] = cv["peak"]
                 entry[f"peak_{unit}_err"] = cv["peak_err"]
-        # tau at v_c (nearest grid point) and at the largest v0 (MODEL.md 9.5)
+        # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
         rows_H = [r for r in rows if r["H"] == H]
         if "v_c" in entry and np.isfinite(entry["v_c"]):
             j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
@@ -144,7 +144,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
         entry["v0_max"] = v[-1]
         entry["tau_mle_at_v0_max"] = rows_H[-1]["tau_mle"]
         entry["tau_ls_at_v0_max"] = rows_H[-1]["tau_ls"]
-        # window dependence of the least-squares tau at the largest v0 (MODEL.md 9.5a)
+        # window dependence of the least-squares tau at the largest v0 (docs/model.md 10.5)
         last = sub[-1]
         pf = last["md"].particle_fraction
         if np.isfinite(pf):
@@ -185,7 +185,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 col["fit"][unit] = fit_thickness_collapse(Hg, v_list, y_list, boot_curves=boots)
             except ValueError as exc:
                 col["fit"][unit] = {"error": str(exc)}
-        col["note"] = ("beta depends on the mass unit of M2/M1 (MODEL.md 10.17): 'mp' = mean particle mass, "
+        col["note"] = ("beta depends on the mass unit of M2/M1 (docs/model.md 11, choice 35): 'mp' = mean particle mass, "
                        "'Mtot' = total mass; they differ by about 1 because M_tot ~ H")
         out["collapse"] = col
 

@@ -1,4 +1,4 @@
-"""Power-law exponent tau of p(m) ~ m^-tau (MODEL.md 9.5, PRACTICE.md 4.1).
+"""Power-law exponent tau of p(m) ~ m^-tau (docs/model.md 10.5, PRACTICE.md 4.1).
 
 Two estimators, both reported with their fit window:
 
@@ -11,7 +11,7 @@ Two estimators, both reported with their fit window:
     Kolmogorov-Smirnov distance (``select_lower_bound_*``).
 
 Uncertainties: the Fisher-information standard error, and a bootstrap over
-*realisations* (MODEL.md 9.5: fragments of one run are correlated through mass
+*realisations* (docs/model.md 10.5: fragments of one run are correlated through mass
 conservation).  Both MLEs are exponential families in ln m, so the estimate depends on
 the data only through (n, sum ln m) inside the window; the bootstrap resamples those
 per-realisation sums, which makes thousands of resamples cheap.
@@ -83,7 +83,7 @@ def _solve_trunc(mean_u: float, Lw: float) -> float:
 
 def mle_truncated(x, lo: float, hi: float | None) -> dict:
     """Continuous MLE on [lo, hi]: maximises
-    l(tau) = -tau sum ln x + n ln[(tau-1)/(lo^(1-tau) - hi^(1-tau))] (MODEL.md 9.5b).
+    l(tau) = -tau sum ln x + n ln[(tau-1)/(lo^(1-tau) - hi^(1-tau))] (docs/model.md 10.5).
 
     The stationarity condition is E_tau[ln(x/lo)] = mean ln(x/lo); the Fisher error is
     1/sqrt(n Var_tau[ln x]).  ``hi=None`` is the untruncated CSN case.
@@ -190,7 +190,7 @@ def _solve_discrete(support: _DiscreteSupport, mean_ln: float, lo=-8.0, hi=12.0)
 
 
 def mle_discrete(s, s_lo: int, s_hi: int | None = None) -> dict:
-    """Discrete MLE in fragment size s (particles) on [s_lo, s_hi] (MODEL.md 9.5b,
+    """Discrete MLE in fragment size s (particles) on [s_lo, s_hi] (docs/model.md 10.5,
     CSN eq. 3.5): maximises -tau sum ln s - n ln sum_{s'=s_lo}^{s_hi} s'^-tau, i.e. solves
     E_tau[ln s] = mean ln s; Fisher error 1/sqrt(n Var_tau[ln s])."""
     s = np.asarray(s)
@@ -396,7 +396,7 @@ def _wls_line(x, y, w):
 
 def fit_tau_ls(md, lo: float, hi: float, *, n_boot: int = 1000, seed: int = 0, min_bins: int = 3) -> dict | None:
     """Least-squares tau on a MassDistribution over the window [lo, hi] in m/M_tot
-    (MODEL.md 9.5a): bins lying entirely inside the window with n_k > 0, fit of
+    (docs/model.md 10.5): bins lying entirely inside the window with n_k > 0, fit of
     ln p_k = c - tau ln m_k with weights n_k (sigma_ln p = 1/sqrt(n_k)).
 
     ``err`` is the bootstrap-over-realisations standard deviation (when the
