@@ -67,7 +67,7 @@ def cmd_serve(args) -> int:
     if args.workers < 0:
         return _err("--workers must be >= 0")
     settings = _settings(args, max_tasks=args.max_tasks, max_realisations=args.max_realisations,
-                         read_auth=args.read_auth)
+                         read_auth=args.read_auth, allowed_hosts=args.allowed_hosts)
     return serve(settings, host=args.host, port=args.port, n_workers=args.workers, log_level=args.log_level)
 
 
@@ -299,6 +299,9 @@ def register(sub) -> None:
     p.add_argument("--max-realisations", type=int, default=None, help="most realisations per point (default 10000)")
     p.add_argument("--read-auth", choices=("loopback", "all", "none"), default=None,
                    help="who reads without a token: loopback clients (default), all, none")
+    p.add_argument("--allowed-hosts", default=None, metavar="NAMES",
+                   help="Host header names accepted besides localhost, 127.0.0.1, ::1 and --host "
+                        "(comma-separated; * = no check). Guards loopback servers against DNS rebinding")
     p.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
     p.set_defaults(func=cmd_serve)
 

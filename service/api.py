@@ -133,6 +133,65 @@ def _error(status: int, field: str | None, msg: str, typ: str = "value_error") -
     return JSONResponse(status_code=status, content={"detail": detail, "message": msg})
 
 
+LOCAL_HOST_NAMES = frozenset({"localhost", "127.0.0.1", "::1"})
+WILDCARD_BINDS = ("0.0.0.0", "::", "")
+
+
+def parse_host(value: str) -> str | None:
+    """The name of a Host header value without its port, lower case (``[::1]:80`` -> ``::1``);
+    None for anything that is not ``name[:port]`` or ``[v6][:port]``."""
+    v = value.strip().lower()
+    if not v or any(c in v for c in "@/ \\?#"):
+        return None
+    if v.startswith("["):
+        end = v.find("]")
+        name, rest = v[1:end], v[end + 1:]
+        if end < 0 or (rest and not (rest[0] == ":" and rest[1:].isdigit())):
+            return None
+        return name
+    if v.count(":") > 1:
+        return None
+    name, _, port = v.partition(":")
+    if _ and not port.isdigit():
+        return None
+    return name.rstrip(".") or None
+
+
+def host_policy(settings: Settings) -> tuple[frozenset[str] | None, bool]:
+    """``(allowed Host names or None for no check, strict)``.  Strict: a request with any
+    other Host is refused (403); not strict (bound to a wildcard address, whose public
+    names are unknown): such a request gets no open loopback read."""
+    extra = {h.strip().lower().strip("[]").rstrip(".") for h in settings.allowed_hosts.split(",") if h.strip()}
+    if "*" in extra:
+        return None, False
+    bind = settings.bind_host
+    if bind is None and not extra:
+        return None, False
+    allowed = set(LOCAL_HOST_NAMES) | extra
+    bind = (bind or "").strip("[]").lower()
+    if bind not in WILDCARD_BINDS:
+        allowed.add(bind)
+    return frozenset(allowed), bind not in WILDCARD_BINDS or bool(extra)
+
+
+class HostCheck:
+    """Refuse (403) a request whose Host is not one of the server's own names: a web page
+    that rebinds its DNS name to 127.0.0.1 then cannot read the store through a browser."""
+
+    def __init__(self, app, allowed: frozenset[str]):
+        self.app, self.allowed = app, allowed
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] in ("http", "websocket"):
+            raw = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
+            if parse_host(raw) not in self.allowed:
+                msg = (f"Host {raw!r} is not a name of this server (DNS rebinding guard): use one of "
+                       f"{', '.join(sorted(self.allowed))}, or start the server with --allowed-hosts NAME")
+                return await JSONResponse(status_code=403, content={"detail": msg, "message": msg})(
+                    scope, receive, send)
+        return await self.app(scope, receive, send)
+
+
 def _charset(content_type: bytes) -> str | None:
     """The ``charset`` parameter of a Content-Type header value, lower case, or None."""
     for part in content_type.decode("latin-1").split(";")[1:]:
@@ -220,13 +279,20 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                                      "(the token is printed by `fraglab token`)",
                                 headers={"WWW-Authenticate": "Bearer"})
 
+    allowed_hosts, strict_hosts = host_policy(settings)
+
     async def require_read(request: Request) -> None:
         if settings.read_auth == "all":
             return
         host = request.client.host if request.client else ""
-        if settings.read_auth == "loopback" and host in LOOPBACK:
+        local_name = allowed_hosts is None or parse_host(request.headers.get("host", "")) in allowed_hosts
+        if settings.read_auth == "loopback" and host in LOOPBACK and local_name:
             return
         if not tokens.check(bearer(request)):
+            if host in LOOPBACK and settings.read_auth == "loopback":
+                raise HTTPException(401, f"Host {request.headers.get('host', '')!r} is not a local name: reading "
+                                         "needs the token (send 'Authorization: Bearer <token>', or add the name "
+                                         "with --allowed-hosts)", headers={"WWW-Authenticate": "Bearer"})
             raise HTTPException(401, "reading from a non-loopback address needs the token: send "
                                      "'Authorization: Bearer <token>'", headers={"WWW-Authenticate": "Bearer"})
 
@@ -395,4 +461,6 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                             content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"})
 
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    if allowed_hosts is not None and strict_hosts:
+        app.add_middleware(HostCheck, allowed=allowed_hosts)      # outermost: before anything else
     return app

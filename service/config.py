@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +46,12 @@ class Settings:
     worker_nice: int = 10
     #: who may read without a token: "loopback" (default), "all" or "none".
     read_auth: str = "loopback"
+    #: the address `fraglab serve` listens on (set by serve; None: unknown, no Host check
+    #: unless allowed_hosts is given).
+    bind_host: str | None = None
+    #: extra Host header names accepted besides localhost, 127.0.0.1, ::1 and the bound
+    #: address (comma-separated; "*" turns the DNS-rebinding check off).
+    allowed_hosts: str = ""
 
     def __post_init__(self):
         self.data_dir = Path(self.data_dir)
@@ -54,6 +61,11 @@ class Settings:
             raise ValueError(f"read_auth = {self.read_auth!r}: must be 'loopback', 'all' or 'none'")
         if not self.lease_s > 0 or not self.heartbeat_s < self.lease_s:
             raise ValueError(f"lease_s = {self.lease_s} must be > 0 and > heartbeat_s = {self.heartbeat_s}")
+        for h in self.allowed_hosts.split(","):
+            h = h.strip()
+            if h and not re.fullmatch(r"\*|\[?[A-Za-z0-9.\-:]+\]?", h):
+                raise ValueError(f"allowed_hosts entry {h!r} is not a host name or address "
+                                 "(comma-separated names, or *)")
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts = {self.max_attempts} must be >= 1")
 

@@ -61,6 +61,7 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
         return 1
     port = sock.getsockname()[1]
     url = client_url(host, port)
+    settings.bind_host = host                        # the Host header check (DNS rebinding)
     app = create_app(settings, queue)
     server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, access_log=False,
                                            timeout_graceful_shutdown=5, lifespan="off"))

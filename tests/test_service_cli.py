@@ -233,3 +233,13 @@ def test_second_serve_on_the_same_data_dir_refuses_and_keeps_server_json(server)
     assert httpx.get(url + "/api/v1/health", timeout=5).status_code == 200
     c = cli("status", "--data", str(data))                           # the CLI still finds the first server
     assert c.returncode == 0, c.stderr
+
+
+def test_real_server_refuses_a_rebinding_host_header(server):
+    """Issue 9 item 8 against the real `fraglab serve` (bound to 127.0.0.1)."""
+    url, *_ = server
+    assert httpx.get(url + "/api/v1/sweeps", timeout=10).status_code == 200
+    r = httpx.get(url + "/api/v1/sweeps", headers={"Host": "evil.example:80"}, timeout=10)
+    assert r.status_code == 403 and "DNS rebinding" in r.json()["message"]
+    port = url.rsplit(":", 1)[1]
+    assert httpx.get(url + "/api/v1/health", headers={"Host": f"localhost:{port}"}, timeout=10).status_code == 200
