@@ -67,7 +67,8 @@ def cmd_serve(args) -> int:
     if args.workers < 0:
         return _err("--workers must be >= 0")
     settings = _settings(args, max_tasks=args.max_tasks, max_realisations=args.max_realisations,
-                         read_auth=args.read_auth, allowed_hosts=args.allowed_hosts)
+                         read_auth=args.read_auth, allowed_hosts=args.allowed_hosts,
+                         max_queued_tasks=args.max_queued_tasks)
     return serve(settings, host=args.host, port=args.port, n_workers=args.workers, log_level=args.log_level)
 
 
@@ -297,6 +298,8 @@ def register(sub) -> None:
     _add_service_settings(p)
     p.add_argument("--max-tasks", type=int, default=None, help="largest sweep accepted (tasks, default 100000)")
     p.add_argument("--max-realisations", type=int, default=None, help="most realisations per point (default 10000)")
+    p.add_argument("--max-queued-tasks", type=int, default=None,
+                   help="quota on queued + running tasks over all sweeps (default 1000000; 429 beyond)")
     p.add_argument("--read-auth", choices=("loopback", "all", "none"), default=None,
                    help="who reads without a token: loopback clients (default), all, none")
     p.add_argument("--allowed-hosts", default=None, metavar="NAMES",

@@ -45,7 +45,7 @@ from . import db
 from .auth import TokenChecker
 from .config import Settings
 from .export import Exporter, ExportBusy, export_path, sweep_summary_json
-from .queue import Queue
+from .queue import Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
 LOOPBACK = {"127.0.0.1", "::1", "localhost"}
@@ -338,8 +338,14 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             return _error(422, _spec_error_field(str(e)), str(e))
         except (TypeError, ValueError, OverflowError) as e:
             return _error(422, "body", f"invalid sweep: {e}")
-        view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
-                                           max_attempts=settings.max_attempts)
+        try:
+            view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
+                                               max_attempts=settings.max_attempts,
+                                               max_open_tasks=settings.max_queued_tasks)
+        except QuotaExceeded as e:
+            resp = _error(429, "body", str(e), "quota_exceeded")
+            resp.headers["Retry-After"] = "60"
+            return resp
         out = SweepCreated(id=view["id"], created=created, n_tasks=view["n_tasks"], state=view["state"],
                            counts=view["counts"], url=f"{API_PREFIX}/sweeps/{view['id']}")
         return JSONResponse(status_code=201 if created else 200, content=out.model_dump())

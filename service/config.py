@@ -35,6 +35,9 @@ class Settings:
     max_realisations: int = 10_000
     max_tasks: int = 100_000
     max_body_bytes: int = 1 << 20
+    #: quota on queued + running tasks over all sweeps (429 beyond it); max_tasks above
+    #: is the quota per submission (422 beyond it).
+    max_queued_tasks: int = 1_000_000
     #: GET results.h5 / summary: most results one request may export (413 above).
     max_export_results: int = 20_000
     #: seconds a results.h5 request waits for its export before answering 202 "exporting".

@@ -82,6 +82,16 @@ def decode_result(data: bytes, encoding: str = "json+zlib") -> RealisationResult
     return RealisationResult.from_dict(json.loads(zlib.decompress(data)))
 
 
+class QuotaExceeded(RuntimeError):
+    """A submission would put more tasks in the queue than its quota allows."""
+
+    def __init__(self, open_now: int, adding: int, quota: int):
+        self.open_now, self.adding, self.quota = open_now, adding, quota
+        super().__init__(f"queue quota exceeded: {open_now} tasks are queued or running and this sweep would "
+                         f"add {adding}, above the quota of {quota} (max_queued_tasks); wait for sweeps to "
+                         "finish or cancel some")
+
+
 def sweep_state(row) -> str:
     """queued, running, cancelling, succeeded, failed or cancelled, from a sweeps row."""
     open_ = row["n_queued"] + row["n_running"]
@@ -124,13 +134,18 @@ class Queue:
 
     # ---- sweeps ----------------------------------------------------------------------
     def submit_sweep(self, sweep: SweepSpec, *, name: str = "", priority: int = 0,
-                     max_attempts: int = 3) -> tuple[dict, bool]:
+                     max_attempts: int = 3, max_open_tasks: int | None = None) -> tuple[dict, bool]:
         """Create the sweep and its tasks; return ``(sweep view, created)``.
 
         The caller validates ``sweep`` first.  Resubmitting an identical sweep (same
         key) returns the existing one; if it had cancelled or failed tasks, those are
         queued again (resubmitting resumes).  Tasks whose result is already in the
         store are created as succeeded (``from_store``) and never run.
+
+        ``max_open_tasks``: quota on queued + running tasks over all sweeps; a submission
+        that would queue tasks beyond it raises :class:`QuotaExceeded` and writes
+        nothing (checked inside the write transaction, so concurrent submissions cannot
+        overshoot it together).
         """
         for field, values in (("thicknesses", sweep.thicknesses), ("velocities", sweep.velocities)):
             if len(set(values)) != len(values):       # one task per (H, v0, r): UNIQUE in tasks
@@ -145,16 +160,22 @@ class Queue:
         with db.write_txn(conn):
             row = conn.execute("SELECT id FROM sweeps WHERE sweep_key = ?", (key,)).fetchone()
             if row is not None:
+                if max_open_tasks is not None:
+                    r = conn.execute("SELECT n_failed + n_cancelled FROM sweeps WHERE id = ?",
+                                     (row["id"],)).fetchone()
+                    self._check_quota(r[0], max_open_tasks)
                 self._resume(row["id"], now)
                 created = False
                 sid = row["id"]
             else:
+                stored = self._stored_hashes({r[4] for r in rows})
+                if max_open_tasks is not None:
+                    self._check_quota(sum(1 for r in rows if r[4] not in stored), max_open_tasks)
                 conn.execute(
                     "INSERT INTO sweeps (id, sweep_key, name, spec_json, model_version, priority, n_tasks,"
                     " created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                     (sid, key, name, json.dumps(sweep.to_dict(), sort_keys=True), MODEL_VERSION,
                      int(priority), len(rows), now))
-                stored = self._stored_hashes({r[4] for r in rows})
                 conn.executemany(
                     "INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, priority,"
                     " max_attempts, from_store, created_at, finished_at)"
@@ -165,6 +186,17 @@ class Queue:
                 self._finish_sweeps([sid], now)
                 created = True
         return self.get_sweep(sid), created
+
+    def open_tasks(self) -> int:
+        """Queued + running tasks over all sweeps (from the trigger-kept counters)."""
+        return self.conn.execute("SELECT coalesce(sum(n_queued + n_running), 0) FROM sweeps").fetchone()[0]
+
+    def _check_quota(self, adding: int, quota: int) -> None:
+        if adding <= 0:
+            return
+        open_now = self.open_tasks()
+        if open_now + adding > quota:
+            raise QuotaExceeded(open_now, adding, quota)
 
     def _stored_hashes(self, hashes: set[str]) -> set[str]:
         out: set[str] = set()
@@ -493,5 +525,5 @@ def worker_identity() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
 
 
-__all__ = ["Queue", "Task", "Heartbeat", "sweep_key", "sweep_state", "encode_result", "decode_result",
+__all__ = ["Queue", "QuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state", "encode_result", "decode_result",
            "worker_identity", "time"]

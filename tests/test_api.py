@@ -456,3 +456,28 @@ def test_wildcard_bind_open_loopback_reads_need_an_allowed_host(tmp_path):
     assert r.status_code == 401 and "Host" in r.json()["message"]
     assert client.get(f"{API}/sweeps", headers={"Host": "evil.example:8000", **auth}).status_code == 200
     assert client.get(f"{API}/health", headers={"Host": "labbox:8000"}).status_code == 200
+
+
+# ---- issue 9 item 9: quota on queued tasks -----------------------------------------------------
+def test_queue_quota_gives_429_and_writes_nothing(tmp_path):
+    client = TestClient(create_app(Settings(data_dir=tmp_path, max_queued_tasks=6, max_tasks=5)), client=LOCAL)
+    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
+    first = client.post(f"{API}/sweeps", json=BODY, headers=auth)           # 4 tasks
+    assert first.status_code == 201
+    r = client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth)  # 4 more: 8 > 6
+    assert r.status_code == 429 and r.headers["retry-after"] == "60"
+    assert "4 tasks are queued or running and this sweep would add 4, above the quota of 6" in r.json()["message"]
+    assert n_sweeps(client) == 1
+    # per submission: max_tasks is a 422 naming the field
+    r = client.post(f"{API}/sweeps", json={**BODY, "velocities": [0.1, 0.2, 0.3], "seed": 3}, headers=auth)
+    assert r.status_code == 422 and "<= 5" in r.json()["message"]
+    # an identical resubmission adds nothing: still fine
+    assert client.post(f"{API}/sweeps", json=BODY, headers=auth).status_code == 200
+    _complete_some(tmp_path, 2)                                             # 2 open now: 2 + 4 <= 6
+    assert client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).status_code == 201
+    # resuming a cancelled sweep counts its requeued tasks
+    sid = first.json()["id"]
+    client.post(f"{API}/sweeps/{sid}/cancel", headers=auth)                 # 2 cancelled, 4 + 0 open
+    client.post(f"{API}/sweeps", json={**BODY, "seed": 4, "realisations": 1}, headers=auth)  # 2 more: 6 open
+    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)
+    assert r.status_code == 429 and "would add 2" in r.json()["message"]

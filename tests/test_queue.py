@@ -326,3 +326,21 @@ def test_repeated_grid_value_is_refused_before_any_write(q):
             q.submit_sweep(sweep)
     assert q.conn.execute("SELECT count(*) FROM sweeps").fetchone()[0] == 0
     assert q.conn.execute("SELECT count(*) FROM tasks").fetchone()[0] == 0
+
+
+def test_queue_quota_counts_only_tasks_that_would_queue(q):
+    """Issue 9 item 9: the quota is checked in the write transaction; stored results
+    (from_store tasks) do not count, and a refused submission writes nothing."""
+    from fraglab.service.queue import QuotaExceeded
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2, seed=1), max_open_tasks=4)
+    assert view["counts"]["queued"] == 4
+    with pytest.raises(QuotaExceeded, match="above the quota of 4"):
+        q.submit_sweep(tiny_sweep(n_v0=1, realisations=1, seed=2), max_open_tasks=4)
+    assert q.conn.execute("SELECT count(*) FROM sweeps").fetchone()[0] == 1
+    while (t := q.claim("w", 30)) is not None:
+        q.complete(t, synthetic_result(t.spec_hash, seed=t.id))
+    # the same realisations under another sweep come from the store: nothing queued, no quota used
+    view, created = q.submit_sweep(tiny_sweep(n_v0=1, realisations=2, seed=1), name="subset", max_open_tasks=0)
+    assert created and view["state"] == "succeeded" and view["from_store"] == 2
+    assert q.open_tasks() == 0
+    assert_counters_consistent(q)
