@@ -45,7 +45,7 @@ from . import db
 from .auth import TokenChecker
 from .config import Settings
 from .export import Exporter, ExportBusy, export_path, sweep_summary_json
-from .queue import Queue, QuotaExceeded
+from .queue import CorruptResult, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
 LOOPBACK = {"127.0.0.1", "::1", "localhost"}
@@ -381,7 +381,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         if view is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         _check_export_size(view)
-        target = export_path(settings.data_dir, view)
+        try:
+            target = export_path(settings.data_dir, view)
+        except OSError as e:
+            raise HTTPException(503, f"HDF5 export failed: the exports directory cannot be used: {e}") from None
         if target.exists():
             return _h5_response(target, sweep_id)
         try:
@@ -406,6 +409,8 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(503, f"HDF5 export unavailable: {e}") from None
         except OSError as e:
             raise HTTPException(503, f"HDF5 export failed: {e}") from None
+        except CorruptResult as e:
+            raise HTTPException(500, f"HDF5 export failed: {e}") from None
         if path is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         return _h5_response(path, sweep_id)
@@ -428,6 +433,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             out = sweep_summary_json(queue, sweep_id, settings.data_dir)
         except ImportError as e:
             raise HTTPException(503, f"analysis unavailable: {e}") from None
+        except CorruptResult as e:
+            raise HTTPException(500, f"summary failed: {e}") from None
+        except OSError as e:
+            raise HTTPException(503, f"summary failed: the exports directory cannot be used: {e}") from None
         if out is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         return out
@@ -463,8 +472,20 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
 
     @app.exception_handler(sqlite3.OperationalError)
     async def db_busy(request: Request, exc: sqlite3.OperationalError):
-        return JSONResponse(status_code=503, headers={"Retry-After": "1"},
-                            content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"})
+        text = str(exc)
+        if "locked" in text.lower() or "busy" in text.lower():       # transient: a retry may succeed
+            return JSONResponse(status_code=503, headers={"Retry-After": "1"},
+                                content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"})
+        # read-only file, disk I/O error, cannot open: a retry would fail the same way
+        msg = (f"storage error: {text} (the database in the data directory cannot be used: check its "
+               "permissions, the disk, and the server log)")
+        return JSONResponse(status_code=503, content={"detail": msg, "message": msg})
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, exc: Exception):
+        # the documented JSON error shape even for a bug (Starlette still logs the traceback)
+        msg = f"internal error: {type(exc).__name__}: {exc}"[:500]
+        return JSONResponse(status_code=500, content={"detail": msg, "message": msg})
 
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     if allowed_hosts is not None and strict_hosts:

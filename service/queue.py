@@ -82,6 +82,10 @@ def decode_result(data: bytes, encoding: str = "json+zlib") -> RealisationResult
     return RealisationResult.from_dict(json.loads(zlib.decompress(data)))
 
 
+class CorruptResult(RuntimeError):
+    """A stored result cannot be decoded."""
+
+
 class QuotaExceeded(RuntimeError):
     """A submission would put more tasks in the queue than its quota allows."""
 
@@ -475,11 +479,17 @@ class Queue:
         points: dict[tuple[float, float], list] = {(float(H), float(v)): [] for H in spec.thicknesses
                                                    for v in spec.velocities}
         for r in self.conn.execute(
-                "SELECT t.h, t.v0, r.encoding, r.data FROM tasks t JOIN results r"
+                "SELECT t.h, t.v0, t.spec_hash, r.encoding, r.data FROM tasks t JOIN results r"
                 " ON r.spec_hash = t.spec_hash AND r.model_version = ?"
                 " WHERE t.sweep_id = ? AND t.status = 'succeeded' ORDER BY t.h, t.v0, t.realisation",
                 (row["model_version"], sweep_id)):
-            points.setdefault((float(r["h"]), float(r["v0"])), []).append(decode_result(r["data"], r["encoding"]))
+            try:
+                res = decode_result(r["data"], r["encoding"])
+            except (zlib.error, ValueError, KeyError, TypeError) as e:
+                raise CorruptResult(f"the stored result of H = {r['h']}, v0 = {r['v0']} (spec hash "
+                                    f"{r['spec_hash'][:16]}) is corrupt and cannot be read: {type(e).__name__}: {e}") \
+                    from None
+            points.setdefault((float(r["h"]), float(r["v0"])), []).append(res)
         return [(H, v, res) for (H, v), res in points.items()]
 
     def task_rows(self, sweep_id: str) -> list[dict]:
@@ -525,5 +535,5 @@ def worker_identity() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
 
 
-__all__ = ["Queue", "QuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state", "encode_result", "decode_result",
+__all__ = ["Queue", "CorruptResult", "QuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state", "encode_result", "decode_result",
            "worker_identity", "time"]

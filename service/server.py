@@ -5,6 +5,7 @@ import json
 import os
 import signal
 import socket
+import sqlite3
 import sys
 
 import uvicorn
@@ -12,6 +13,7 @@ import uvicorn
 from .api import API_PREFIX, create_app
 from .auth import ensure_token
 from .config import Settings
+from .db import DatabaseError
 from .instance import SERVER_FILE, AlreadyServing, acquire_server_lock, server_file  # noqa: F401
 from .queue import Queue
 from .supervisor import Supervisor
@@ -51,8 +53,12 @@ def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_worke
 
 
 def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_level: str, out) -> int:
-    queue = Queue(settings.data_dir)                 # creates / migrates the database
-    queue.prune_workers()
+    try:
+        queue = Queue(settings.data_dir)             # creates / migrates the database
+        queue.prune_workers()
+    except (sqlite3.Error, DatabaseError, OSError) as e:
+        print(f"fraglab: error: cannot use the database in {settings.data_dir}: {e}", file=sys.stderr)
+        return 1
     token, created = ensure_token(settings.data_dir)
     try:
         sock = _bind(host, port)
@@ -101,7 +107,11 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
 
 def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     """``fraglab worker``: N more supervised workers on this machine (no API)."""
-    Queue(settings.data_dir).close()
+    try:
+        Queue(settings.data_dir).close()
+    except (sqlite3.Error, DatabaseError, OSError) as e:
+        print(f"fraglab: error: cannot use the database in {settings.data_dir}: {e}", file=sys.stderr)
+        return 1
     sup = Supervisor(settings, n_workers)
     stopping = {"n": 0}
     import threading

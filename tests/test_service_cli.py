@@ -243,3 +243,13 @@ def test_real_server_refuses_a_rebinding_host_header(server):
     assert r.status_code == 403 and "DNS rebinding" in r.json()["message"]
     port = url.rsplit(":", 1)[1]
     assert httpx.get(url + "/api/v1/health", headers={"Host": f"localhost:{port}"}, timeout=10).status_code == 200
+
+
+def test_serve_on_a_broken_database_is_one_line(tmp_path):
+    """Issue 9 item 7: a database that cannot be opened was a raw traceback at start-up."""
+    (tmp_path / "fraglab.sqlite").write_bytes(b"this is not an SQLite database" * 100)
+    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(free_port()),
+                        "--workers", "0", "--data", str(tmp_path)], capture_output=True, text=True, timeout=60,
+                       stdin=subprocess.DEVNULL)
+    one_line_error(p, "cannot use the database")
+    assert not (tmp_path / "server.json").exists()
