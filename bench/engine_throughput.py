@@ -86,7 +86,7 @@ def case_step(H, c, steps):
         out.append({"case": f"step-H{H}", "H": H, "particles": part.n, "beams": beams.n, "steps": steps,
                     "threads": threads, "wall_s": wall, "cpu_s": cpu,
                     "particle_steps_per_s": part.n * steps / wall, "beam_steps_per_s": beams.n * steps / wall,
-                    "broken": sim.n_broken, "pairs": int(sim._npairs[0])})
+                    "broken": sim.n_broken, "pairs": sim.n_pairs, "pair_rebuilds": sim.pair_rebuilds})
     return out
 
 

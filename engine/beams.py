@@ -190,8 +190,9 @@ def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax,
                   c_ax, c_rot, zeta, fj, ti, tj):
     """Forces and torques of beam b (written to fj[b], ti[b], tj[b]).
 
-    Returns (eps, Theta_i, Theta_j, U): axial strain, end bending angles and the
-    stored elastic energy, see the module docstring for the formulas.
+    Returns (eps, Theta_i, Theta_j, U, P): axial strain, end bending angles, the
+    stored elastic energy and the power dissipated by the dashpots,
+    P = zeta c_ax ((v_j - v_i).e)^2 + zeta c_rot |w_j - w_i|^2 (module docstring).
     """
     dx = pos[j, 0] - pos[i, 0]
     dy = pos[j, 1] - pos[i, 1]
@@ -233,9 +234,12 @@ def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax,
     fj[b, 1] = fax * ey + g * (sz * ex - sx * ez)
     fj[b, 2] = fax * ez + g * (sx * ey - sy * ex)
     cr = zeta * c_rot[b]
-    rwx = cr * (omg[j, 0] - omg[i, 0])
-    rwy = cr * (omg[j, 1] - omg[i, 1])
-    rwz = cr * (omg[j, 2] - omg[i, 2])
+    dwx = omg[j, 0] - omg[i, 0]
+    dwy = omg[j, 1] - omg[i, 1]
+    dwz = omg[j, 2] - omg[i, 2]
+    rwx = cr * dwx
+    rwy = cr * dwy
+    rwz = cr * dwz
     tq = kt * phi
     ti[b, 0] = -kb * (4.0 * tix + 2.0 * tjx) + tq * ex + rwx
     ti[b, 1] = -kb * (4.0 * tiy + 2.0 * tjy) + tq * ey + rwy
@@ -247,7 +251,8 @@ def beam_response(b, i, j, pos, rot, vel, omg, bx_i, by_i, bx_j, by_j, l0, k_ax,
          + 2.0 * kb * (tix * tix + tiy * tiy + tiz * tiz + tix * tjx + tiy * tjy + tiz * tjz
                        + tjx * tjx + tjy * tjy + tjz * tjz)
          + 0.5 * kt * phi * phi)
-    return stretch / L0, th_i, th_j, U
+    p_damp = zeta * c_ax[b] * vn * vn + (rwx * dwx + rwy * dwy + rwz * dwz)
+    return stretch / L0, th_i, th_j, U, p_damp
 
 
 @njit(cache=True, error_model="numpy")

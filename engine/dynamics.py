@@ -12,6 +12,11 @@ One step (docs/model.md 6.2, velocity Verlet with half-step velocities in the da
 Spheres have an isotropic inertia tensor, so the world-frame rotation equation has
 no gyroscopic term.
 
+Kernel interfaces are named tuples of arrays (:class:`ParticleState`, :class:`BeamState`,
+:class:`PairState`, :class:`~fraglab.engine.relaxation.FragmentGroups`) and of scalars
+(:class:`StepParams`).  Every dissipated or released energy is booked (``sinks`` and the
+per-beam ``w_damp``, ``e_break``) for the energy budget of a realisation.
+
 Determinism: beam forces are computed per beam (in parallel) into per-beam arrays
 and gathered per particle in a fixed (beam index) order; contacts are summed
 serially.  The result is bit-identical whatever the number of Numba threads.
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -27,7 +33,7 @@ from numba import njit, prange
 from .beams import FASTMATH, BeamArrays, beam_response, breaking_index, incidence
 from .hertz import hertz_energy, pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
-from .relaxation import damp_fragment_frame, fragment_groups
+from .relaxation import damp_fragment_frame, fragment_groups, no_groups
 from .rigid import quat_to_rot, rotate_quat
 
 STATUS_DONE, STATUS_OVERFLOW, STATUS_RELABEL = 0, 1, 2
@@ -60,11 +66,121 @@ class Particles:
         return int(self.radius.size)
 
 
+class ParticleState(NamedTuple):
+    """Particle arrays as the kernels see them (struct of arrays, N rows)."""
+
+    pos: np.ndarray       # (N, 3)
+    vel: np.ndarray       # (N, 3)
+    quat: np.ndarray      # (N, 4) body -> world
+    omg: np.ndarray       # (N, 3) world frame
+    rot: np.ndarray       # (N, 9) R(quat), row-major, refreshed by every drift
+    radius: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    force: np.ndarray     # (N, 3) total force of the last evaluation
+    torque: np.ndarray    # (N, 3)
+
+
+class BeamState(NamedTuple):
+    """Beam arrays as the kernels see them (B rows; see :class:`BeamArrays`)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    l0: np.ndarray
+    k_ax: np.ndarray
+    k_b: np.ndarray
+    k_t: np.ndarray
+    c_ax: np.ndarray
+    c_rot: np.ndarray
+    bx_i: np.ndarray
+    by_i: np.ndarray
+    bx_j: np.ndarray
+    by_j: np.ndarray
+    intact: np.ndarray
+    fj: np.ndarray          # (B, 3) force on j of the last evaluation (force on i is -fj)
+    ti: np.ndarray          # (B, 3) torque on i
+    tj: np.ndarray          # (B, 3) torque on j
+    inc_ptr: np.ndarray     # CSR of the beams incident to each particle, increasing beam order
+    inc_beam: np.ndarray
+    break_step: np.ndarray  # int64, step at which the beam broke (-1: intact)
+    break_mode: np.ndarray  # int8, 0 stretching / 1 bending dominated
+    w_damp: np.ndarray      # energy dissipated by the beam's dashpots so far
+    e_break: np.ndarray     # elastic energy the beam held when it broke
+
+
+class PairState(NamedTuple):
+    """The Verlet pair list (:mod:`fraglab.engine.neighbours`) as the kernels see it."""
+
+    pair_i: np.ndarray
+    pair_j: np.ndarray
+    pair_beam: np.ndarray   # beam joining the pair, or -1
+    meta: np.ndarray        # int64 [number of pairs, rebuilds so far]
+    pos_ref: np.ndarray
+    nb_ptr: np.ndarray
+    nb_other: np.ndarray
+    nb_beam: np.ndarray
+
+
+class StepParams(NamedTuple):
+    """Scalar parameters of a step (units of docs/model.md 1)."""
+
+    dt: float
+    zeta_b: float            # beam dashpot damping ratio of the current phase
+    eps_th: float
+    theta_th: float
+    e_star: float
+    zeta_n: float
+    gamma_t: float
+    mu: float
+    cutoff: float            # pair-list cutoff 2 R_max + skin
+    half_skin_sq: float      # rebuild when a particle moved more than skin / 2
+    relax_factor: float      # e^{-gamma_relax dt} of the fragment-frame damping; 1: off
+    tension_only: bool
+    breaking: bool
+    rest_contact: bool
+
+
+#: Entries of the ``sinks`` array: energy dissipated by contact normal damping, by
+#: contact friction and by the fragment-frame damping of the relaxation phase.
+SINK_NORMAL, SINK_FRICTION, SINK_RELAX = 0, 1, 2
+
+
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _beam_pass(pos, rot, vel, omg, bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j,
-               intact, fj, ti, tj, zeta, eps_th, theta_th, tension_only, breaking, step,
-               break_step, break_mode):
-    """Per-beam forces and the breaking rule; returns the number of beams broken now."""
+def _beam_pass(P, B, prm, step):
+    """Per-beam forces, dashpot work and the breaking rule; returns the beams broken now."""
+    # Arrays are taken out of the named tuples before the prange loop, one per statement:
+    # Numba 0.68 loses the writes of a parallel loop to an array reached through a tuple
+    # attribute, or bound by a multiple assignment ``a, b = T.a, T.b`` (tests/test_energy_ledger.py fails without it).
+    pos = P.pos
+    rot = P.rot
+    vel = P.vel
+    omg = P.omg
+    bi = B.i
+    bj = B.j
+    l0 = B.l0
+    k_ax = B.k_ax
+    k_b = B.k_b
+    k_t = B.k_t
+    c_ax = B.c_ax
+    c_rot = B.c_rot
+    bx_i = B.bx_i
+    by_i = B.by_i
+    bx_j = B.bx_j
+    by_j = B.by_j
+    intact = B.intact
+    fj = B.fj
+    ti = B.ti
+    tj = B.tj
+    w_damp = B.w_damp
+    e_break = B.e_break
+    break_step = B.break_step
+    break_mode = B.break_mode
+    zeta = prm.zeta_b
+    dt = prm.dt
+    breaking = prm.breaking
+    eps_th = prm.eps_th
+    theta_th = prm.theta_th
+    tension_only = prm.tension_only
     nbroken = 0
     for b in prange(bi.size):
         if intact[b] == 0:
@@ -73,21 +189,31 @@ def _beam_pass(pos, rot, vel, omg, bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i
                 ti[b, k] = 0.0
                 tj[b, k] = 0.0
             continue
-        eps, th_i, th_j, _ = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
-                                           l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj)
+        eps, th_i, th_j, U, p_damp = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
+                                                   l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj)
+        w_damp[b] += dt * p_damp
         if breaking:
             fb, stretch_dom = breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only)
             if fb >= 1.0:
                 intact[b] = 0
                 break_step[b] = step
                 break_mode[b] = 0 if stretch_dom else 1
+                e_break[b] = U
                 nbroken += 1
     return nbroken
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque):
+def _gather(P, B):
     """force[p], torque[p] = sum over incident beams, in increasing beam order."""
+    force = P.force
+    torque = P.torque
+    bj = B.j
+    fj = B.fj
+    ti = B.ti
+    tj = B.tj
+    inc_ptr = B.inc_ptr
+    inc_beam = B.inc_beam
     for p in prange(force.shape[0]):
         fx = 0.0
         fy = 0.0
@@ -121,12 +247,15 @@ def _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque):
 
 @njit(cache=True, error_model="numpy")
 def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, intact, l0, rest_contact,
-                  e_star, zeta_n, gamma_t, mu, force, torque):
-    """Add Hertz contact forces of touching pairs with no intact beam (serial, fixed order).
+                  e_star, zeta_n, gamma_t, mu, force, torque, sinks, dt):
+    """Add Hertz contact forces of touching pairs with no intact beam (serial, fixed order);
+    add the energy their damping and friction dissipate in this step to ``sinks``.
 
     With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0): the
     overlap it had in the stress-free reference state is not a contact (see
     MaterialSpec.rest_contact)."""
+    w_n = 0.0
+    w_t = 0.0
     for k in range(npairs):
         b = pair_beam[k]
         if b >= 0 and intact[b] != 0:
@@ -157,8 +286,10 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
         vcz = vel[j, 2] - vel[i, 2] - (wx * ny - wy * nx)
         r_eff = Ri * Rj / (Ri + Rj)
         m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-        fx, fy, fz, ftx, fty, ftz = pair_contact(rs - dist, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff,
-                                                 e_star, zeta_n, gamma_t, mu)
+        fx, fy, fz, ftx, fty, ftz, p_n, p_t = pair_contact(rs - dist, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff,
+                                                           e_star, zeta_n, gamma_t, mu)
+        w_n += p_n
+        w_t += p_t
         force[j, 0] += fx
         force[j, 1] += fy
         force[j, 2] += fz
@@ -175,35 +306,30 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
         torque[j, 0] -= Rj * cx
         torque[j, 1] -= Rj * cy
         torque[j, 2] -= Rj * cz
+    sinks[SINK_NORMAL] += dt * w_n
+    sinks[SINK_FRICTION] += dt * w_t
 
 
 @njit(cache=True, error_model="numpy")
-def compute_forces(P, B, C, prm, iprm, step):
-    """Forces and torques at the current state; returns beams broken in this evaluation.
-
-    P = (pos, vel, quat, omg, rot, radius, mass, inertia, force, torque)
-    B = (bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j, intact,
-         fj, ti, tj, inc_ptr, inc_beam, break_step, break_mode)
-    C = (pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam)
-    prm = [dt, zeta_b, eps_th, theta_th, e_star, zeta_n, gamma_t, mu, cutoff, half_skin_sq,
-           fragment-frame damping factor e^{-gamma dt} (1: off)]
-    iprm = [tension_only, breaking, rest_contact]
-    """
-    pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
-    bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j, intact, fj, ti, tj, \
-        inc_ptr, inc_beam, break_step, break_mode = B
-    pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam = C
-    nb = _beam_pass(pos, rot, vel, omg, bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j,
-                    intact, fj, ti, tj, prm[1], prm[2], prm[3], iprm[0] != 0, iprm[1] != 0, step,
-                    break_step, break_mode)
-    _gather(bi, bj, fj, ti, tj, inc_ptr, inc_beam, force, torque)
-    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], intact, l0,
-                  iprm[2] != 0, prm[4], prm[5], prm[6], prm[7], force, torque)
+def compute_forces(P, B, C, prm, sinks, step):
+    """Forces and torques at the current state (beams, then contacts); returns the beams broken
+    in this evaluation."""
+    nb = _beam_pass(P, B, prm, step)
+    _gather(P, B)
+    _contact_pass(P.pos, P.vel, P.omg, P.radius, P.mass, C.pair_i, C.pair_j, C.pair_beam, C.meta[0],
+                  B.intact, B.l0, prm.rest_contact, prm.e_star, prm.zeta_n, prm.gamma_t, prm.mu,
+                  P.force, P.torque, sinks, prm.dt)
     return nb
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick(vel, omg, force, torque, mass, inertia, h):
+def _kick(P, h):
+    vel = P.vel
+    omg = P.omg
+    force = P.force
+    torque = P.torque
+    mass = P.mass
+    inertia = P.inertia
     for p in prange(vel.shape[0]):
         a = h / mass[p]
         c = h / inertia[p]
@@ -213,8 +339,23 @@ def _kick(vel, omg, force, torque, mass, inertia, h):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _drift(pos, vel, quat, omg, rot, dt):
+def _kick_drift(P, h, dt):
+    """Half kick, then the drift r += dt v and the exact rotation of q, fused in one pass."""
+    pos = P.pos
+    vel = P.vel
+    quat = P.quat
+    omg = P.omg
+    rot = P.rot
+    force = P.force
+    torque = P.torque
+    mass = P.mass
+    inertia = P.inertia
     for p in prange(pos.shape[0]):
+        a = h / mass[p]
+        c = h / inertia[p]
+        for k in range(3):
+            vel[p, k] += a * force[p, k]
+            omg[p, k] += c * torque[p, k]
         for k in range(3):
             pos[p, k] += dt * vel[p, k]
         rotate_quat(quat, p, omg[p, 0], omg[p, 1], omg[p, 2], dt)
@@ -222,84 +363,87 @@ def _drift(pos, vel, quat, omg, rot, dt):
 
 
 @njit(cache=True, error_model="numpy")
-def advance(nsteps, resume, step0, P, B, C, G, prm, iprm):
+def advance(nsteps, resume, step0, P, B, C, G, prm, sinks):
     """Run up to ``nsteps`` velocity-Verlet steps starting at global step ``step0``.
 
     Returns (steps_done, status, broken_in_block, last_break_step).  status
     STATUS_OVERFLOW means the pair list outgrew its capacity after the drift of
     step ``step0 + steps_done``: the caller enlarges the list and calls again with
     ``resume = True``, which finishes that step without repeating the drift.
-    With fragment-frame damping on (prm[10] = e^{-gamma dt} < 1, G = (frag_ptr,
-    frag_idx) from :func:`fragment_groups`), each step ends with
-    :func:`damp_fragment_frame`; a step that breaks a beam returns STATUS_RELABEL
-    before damping, so that the caller recomputes the fragments first.
+    With fragment-frame damping on (prm.relax_factor < 1, G from
+    :func:`fragment_groups`), each step ends with :func:`damp_fragment_frame`; a step
+    that breaks a beam returns STATUS_RELABEL before damping, so that the caller
+    recomputes the fragments first.
     """
-    pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
-    pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam = C
-    dt = prm[0]
-    h = 0.5 * dt
+    h = 0.5 * prm.dt
     broken = 0
     last_break = -1
     for s in range(nsteps):
         step = step0 + s
         if not (resume and s == 0):
-            _kick(vel, omg, force, torque, mass, inertia, h)
-            _drift(pos, vel, quat, omg, rot, dt)
-            if max_displacement_sq(pos, pos_ref) > prm[9]:
-                cnt = build_pairs(pos, prm[8], nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref)
-                if cnt > pair_i.size:
+            _kick_drift(P, h, prm.dt)
+            if max_displacement_sq(P.pos, C.pos_ref) > prm.half_skin_sq:
+                cnt = build_pairs(P.pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j,
+                                  C.pair_beam, C.pos_ref)
+                if cnt > C.pair_i.size:
                     return s, STATUS_OVERFLOW, broken, last_break
-                npairs_box[0] = cnt
-        nb = compute_forces(P, B, C, prm, iprm, step + 1)
+                C.meta[0] = cnt
+                C.meta[1] += 1
+        nb = compute_forces(P, B, C, prm, sinks, step + 1)
         if nb > 0:
             broken += nb
             last_break = step + 1
-        _kick(vel, omg, force, torque, mass, inertia, h)
-        if prm[10] < 1.0:
+        _kick(P, h)
+        if prm.relax_factor < 1.0:
             if nb > 0:
                 return s + 1, STATUS_RELABEL, broken, last_break
-            damp_fragment_frame(pos, vel, omg, mass, inertia, G[0], G[1], prm[10])
+            damp_fragment_frame(P.pos, P.vel, P.omg, P.mass, P.inertia, G.ptr, G.idx, prm.relax_factor, G.loss)
+            for g in range(G.loss.size):
+                sinks[SINK_RELAX] += G.loss[g]
     return nsteps, STATUS_DONE, broken, last_break
 
 
 @njit(cache=True, error_model="numpy")
-def energies(P, B, C, prm, iprm):
+def energies(P, B, C, prm):
     """(E_kin, E_el, max f_b over intact beams); E_el = beam + Hertz energies (docs/model.md 9.5)."""
-    pos, vel, quat, omg, rot, radius, mass, inertia, force, torque = P
-    bi, bj, l0, k_ax, k_b, k_t, c_ax, c_rot, bx_i, by_i, bx_j, by_j, intact, fj, ti, tj, \
-        inc_ptr, inc_beam, break_step, break_mode = B
-    pair_i, pair_j, pair_beam, npairs_box, pos_ref, nb_ptr, nb_other, nb_beam = C
+    pos = P.pos
+    vel = P.vel
+    omg = P.omg
+    mass = P.mass
+    inertia = P.inertia
+    radius = P.radius
     ek = 0.0
     for p in range(pos.shape[0]):
         ek += 0.5 * mass[p] * (vel[p, 0] ** 2 + vel[p, 1] ** 2 + vel[p, 2] ** 2)
         ek += 0.5 * inertia[p] * (omg[p, 0] ** 2 + omg[p, 1] ** 2 + omg[p, 2] ** 2)
     eb = 0.0
     fbmax = 0.0
-    for b in range(bi.size):
-        if intact[b] == 0:
+    for b in range(B.i.size):
+        if B.intact[b] == 0:
             continue
         # fj, ti, tj serve as scratch here: they are already gathered into force/torque
         # and are recomputed at the next force evaluation.
-        eps, th_i, th_j, U = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
-                                           l0, k_ax, k_b, k_t, c_ax, c_rot, 0.0, fj, ti, tj)
+        eps, th_i, th_j, U, _ = beam_response(b, B.i[b], B.j[b], pos, P.rot, vel, omg, B.bx_i, B.by_i, B.bx_j,
+                                              B.by_j, B.l0, B.k_ax, B.k_b, B.k_t, B.c_ax, B.c_rot, 0.0,
+                                              B.fj, B.ti, B.tj)
         eb += U
-        fb, _ = breaking_index(eps, th_i, th_j, prm[2], prm[3], iprm[0] != 0)
+        fb, _ = breaking_index(eps, th_i, th_j, prm.eps_th, prm.theta_th, prm.tension_only)
         if fb > fbmax:
             fbmax = fb
     eh = 0.0
-    for k in range(npairs_box[0]):
-        b = pair_beam[k]
-        if b >= 0 and intact[b] != 0:
+    for k in range(C.meta[0]):
+        b = C.pair_beam[k]
+        if b >= 0 and B.intact[b] != 0:
             continue
-        i = pair_i[k]
-        j = pair_j[k]
+        i = C.pair_i[k]
+        j = C.pair_j[k]
         d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
         rs = radius[i] + radius[j]
-        if iprm[2] != 0 and b >= 0 and l0[b] < rs:
-            rs = l0[b]
+        if prm.rest_contact and b >= 0 and B.l0[b] < rs:
+            rs = B.l0[b]
         xi = rs - d
         if xi > 0.0:
-            eh += hertz_energy(xi, radius[i] * radius[j] / (radius[i] + radius[j]), prm[4])
+            eh += hertz_energy(xi, radius[i] * radius[j] / (radius[i] + radius[j]), prm.e_star)
     return ek, eb + eh, fbmax
 
 
@@ -325,62 +469,64 @@ class Simulation:
         self.force = np.zeros((n, 3))
         self.torque = np.zeros((n, 3))
         nb = beams.n
-        self.fj = np.zeros((nb, 3))
-        self.ti = np.zeros((nb, 3))
-        self.tj = np.zeros((nb, 3))
-        self.inc_ptr, self.inc_beam = incidence(n, beams.i, beams.j)
+        inc_ptr, inc_beam = incidence(n, beams.i, beams.j)
         self.break_step = np.full(nb, -1, np.int64)
         self.break_mode = np.full(nb, -1, np.int8)
+        self.P = ParticleState(particles.pos, particles.vel, particles.quat, particles.omega, self.rot,
+                               particles.radius, particles.mass, particles.inertia, self.force, self.torque)
+        self.B = BeamState(beams.i, beams.j, beams.l0, beams.k_ax, beams.k_b, beams.k_t, beams.c_ax, beams.c_rot,
+                           beams.bx_i, beams.by_i, beams.bx_j, beams.by_j, beams.intact, np.zeros((nb, 3)),
+                           np.zeros((nb, 3)), np.zeros((nb, 3)), inc_ptr, inc_beam, self.break_step,
+                           self.break_mode, np.zeros(nb), np.zeros(nb))
         cutoff = 2.0 * float(particles.radius.max()) + skin
         self.pairs = PairList(n, beams.i, beams.j, cutoff, skin)
         self.pairs.build(particles.pos)
-        self._npairs = np.array([self.pairs.n_pairs], np.int64)
-        self.prm = np.array([dt, zeta_b, material.eps_th, material.theta_th, material.E_star,
-                             material.zeta_n, material.gamma_t, material.mu, cutoff,
-                             (0.5 * skin) ** 2, 1.0])
-        self.iprm = np.array([int(material.tension_only), int(breaking), int(material.rest_contact)], np.int64)
+        self._meta = np.array([self.pairs.n_pairs, 1], np.int64)
+        self.sinks = np.zeros(3)
+        self.prm = StepParams(float(dt), float(zeta_b), material.eps_th, material.theta_th, material.E_star,
+                              material.zeta_n, material.gamma_t, material.mu, cutoff, (0.5 * skin) ** 2, 1.0,
+                              bool(material.tension_only), bool(breaking), bool(material.rest_contact))
+        self.groups = no_groups()
         self.step = 0
         self.n_broken = int(nb - beams.intact.sum())
         self.last_break = -1
-        self._frag_gamma = 0.0
-        self._groups = (np.zeros(1, np.int64), np.zeros(0, np.int64))
-        self._compute_initial_forces()
+        nb0 = compute_forces(self.P, self.B, self._pair_state(), self.prm, self.sinks, 0)
+        self._count_breaks(nb0, 0)
 
     @property
     def dt(self) -> float:
-        return float(self.prm[0])
+        return self.prm.dt
 
     @property
     def t(self) -> float:
         return self.step * self.dt
 
+    @property
+    def n_pairs(self) -> int:
+        return int(self._meta[0])
+
+    @property
+    def pair_rebuilds(self) -> int:
+        return int(self._meta[1])
+
     def set_damping(self, zeta_b: float) -> None:
-        self.prm[1] = zeta_b
+        self.prm = self.prm._replace(zeta_b=float(zeta_b))
 
     def set_fragment_damping(self, gamma: float) -> None:
         """Damp deformation velocities in each fragment's rigid frame at rate ``gamma`` [1/t0]
         (0: off); see :mod:`fraglab.engine.relaxation`."""
-        self._frag_gamma = float(gamma)
-        self.prm[10] = math.exp(-self._frag_gamma * self.dt) if gamma > 0 else 1.0
+        factor = math.exp(-float(gamma) * self.dt) if gamma > 0 else 1.0
+        self.prm = self.prm._replace(relax_factor=factor)
         self._regroup()
 
     def _regroup(self):
-        if self.prm[10] < 1.0:
-            self._groups = fragment_groups(self.p.n, self.b.i, self.b.j, self.b.intact)
+        if self.prm.relax_factor < 1.0:
+            self.groups = fragment_groups(self.p.n, self.b.i, self.b.j, self.b.intact)
 
-    def _tuples(self):
-        p, b, pl = self.p, self.b, self.pairs
-        P = (p.pos, p.vel, p.quat, p.omega, self.rot, p.radius, p.mass, p.inertia, self.force, self.torque)
-        B = (b.i, b.j, b.l0, b.k_ax, b.k_b, b.k_t, b.c_ax, b.c_rot, b.bx_i, b.by_i, b.bx_j, b.by_j,
-             b.intact, self.fj, self.ti, self.tj, self.inc_ptr, self.inc_beam, self.break_step,
-             self.break_mode)
-        C = (pl.pair_i, pl.pair_j, pl.pair_beam, self._npairs, pl.pos_ref, pl.nb_ptr, pl.nb_other, pl.nb_beam)
-        return P, B, C
-
-    def _compute_initial_forces(self):
-        P, B, C = self._tuples()
-        nb = compute_forces(P, B, C, self.prm, self.iprm, 0)
-        self._count_breaks(nb, 0)
+    def _pair_state(self) -> PairState:
+        pl = self.pairs
+        return PairState(pl.pair_i, pl.pair_j, pl.pair_beam, self._meta, pl.pos_ref, pl.nb_ptr, pl.nb_other,
+                         pl.nb_beam)
 
     def _count_breaks(self, nb, last):
         if nb:
@@ -392,9 +538,8 @@ class Simulation:
         broken0 = self.n_broken
         left = int(nsteps)
         while left > 0:
-            P, B, C = self._tuples()
-            done, status, nb, last = advance(left, False, self.step, P, B, C, self._groups, self.prm,
-                                             self.iprm)
+            done, status, nb, last = advance(left, False, self.step, self.P, self.B, self._pair_state(),
+                                             self.groups, self.prm, self.sinks)
             self.step += done
             left -= done
             self._count_breaks(nb, last)
@@ -402,12 +547,12 @@ class Simulation:
                 self._regroup()
             elif status == STATUS_OVERFLOW:
                 self.pairs.build(self.p.pos)         # reallocates, keeps pos_ref consistent
-                self._npairs[0] = self.pairs.n_pairs
+                self._meta[0] = self.pairs.n_pairs
+                self._meta[1] += 1
                 self.step += 1                       # the resumed call finishes this step
                 left -= 1
-                P, B, C = self._tuples()
-                _, status, nb, last = advance(1, True, self.step - 1, P, B, C, self._groups, self.prm,
-                                              self.iprm)
+                _, status, nb, last = advance(1, True, self.step - 1, self.P, self.B, self._pair_state(),
+                                              self.groups, self.prm, self.sinks)
                 self._count_breaks(nb, last)
                 if status == STATUS_RELABEL:
                     self._regroup()
@@ -415,8 +560,14 @@ class Simulation:
 
     def energies(self):
         """(E_kin, E_el, max f_b) of the current state."""
-        P, B, C = self._tuples()
-        return energies(P, B, C, self.prm, self.iprm)
+        return energies(self.P, self.B, self._pair_state(), self.prm)
+
+    def ledger(self):
+        """Energy dissipated or released so far (docs/model.md 9.7, energy budget):
+        (beam dashpots, contact normal damping, contact friction, fragment-frame damping,
+        elastic energy of broken beams)."""
+        return (float(self.B.w_damp.sum()), float(self.sinks[SINK_NORMAL]), float(self.sinks[SINK_FRICTION]),
+                float(self.sinks[SINK_RELAX]), float(self.B.e_break.sum()))
 
     def momentum(self):
         """Total linear momentum and angular momentum about the origin."""

@@ -51,8 +51,11 @@ def friction_scale(vt_norm, fn, m_eff, gamma_t, mu):
 def pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff, e_star, zeta_n, gamma_t, mu):
     """Total contact force on j (F_n n + F_t) for contact velocity v_c of j relative to i.
 
-    Returns (fx, fy, fz, tx, ty, tz) where (tx, ty, tz) = F_t, the tangential part,
-    from which the caller forms the torques -R_i n x F_t and -R_j n x F_t.
+    Returns (fx, fy, fz, tx, ty, tz, p_n, p_t) where (tx, ty, tz) = F_t, the tangential
+    part, from which the caller forms the torques -R_i n x F_t and -R_j n x F_t, and
+    p_n = -(F_n - F_el) v_n >= 0, p_t = -F_t . v_t >= 0 are the powers dissipated by the
+    normal damping (including the no-tension clip) and by friction (energy ledger,
+    docs/model.md 9.7).
     """
     vn = vcx * nx + vcy * ny + vcz * nz
     fn = hertz_normal(xi, r_eff, m_eff, vn, e_star, zeta_n)
@@ -68,7 +71,10 @@ def pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff, e_star, zeta_n, ga
         ftx = -s * vtx
         fty = -s * vty
         ftz = -s * vtz
-    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz
+    f_el = (4.0 / 3.0) * e_star * math.sqrt(r_eff * xi) * xi
+    p_n = -(fn - f_el) * vn
+    p_t = -(ftx * vtx + fty * vty + ftz * vtz)
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, p_n, p_t
 
 
 def hertz_collision_time(m_eff, r_eff, e_star, v_rel):

@@ -120,8 +120,8 @@ def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, t
             vcx = -vel[p, 0] - (wy * nz - wz * ny)
             vcy = -vel[p, 1] - (wz * nx - wx * nz)
             vcz = -vel[p, 2] - (wx * ny - wy * nx)
-            fx, fy, fz, ftx, fty, ftz = _pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, R, mass[p],
-                                                      e_star, zeta_n, gamma_t, mu)
+            fx, fy, fz, ftx, fty, ftz, _, _ = _pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, R, mass[p],
+                                                            e_star, zeta_n, gamma_t, mu)
             force[p, 0] -= fx
             force[p, 1] -= fy
             force[p, 2] -= fz
@@ -144,7 +144,9 @@ def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
 
 @njit(cache=True, error_model="numpy")
 def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, L, g,
-                e_star, zeta_n, gamma_t, mu, force, torque):
+                e_star, zeta_n, gamma_t, mu, force, torque, scratch):
+    """Gravity, sphere-sphere and wall contacts; ``scratch`` (3,) takes the contact pass's
+    dissipation ledger, which the deposition does not use."""
     for p in range(pos.shape[0]):
         force[p, 0] = 0.0
         force[p, 1] = 0.0
@@ -153,7 +155,7 @@ def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, 
         torque[p, 1] = 0.0
         torque[p, 2] = 0.0
     _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, False,
-                  e_star, zeta_n, gamma_t, mu, force, torque)
+                  e_star, zeta_n, gamma_t, mu, force, torque, scratch, 0.0)
     _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque)
 
 
@@ -163,6 +165,7 @@ def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque,
                     gamma_t, mu, dt, drag, cutoff, half_skin_sq):
     """Deposition steps (velocity Verlet with an optional exponential drag); returns
     steps done, or -(steps done) - 1 if the pair list overflowed."""
+    scratch = np.zeros(3)
     for s in range(nsteps):
         _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag)
         if max_displacement_sq(pos, pos_ref) > half_skin_sq:
@@ -171,7 +174,7 @@ def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque,
                 return -s - 1
             npairs_box[0] = cnt
         _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], no_beams, no_l0, L, g,
-                    e_star, zeta_n, gamma_t, mu, force, torque)
+                    e_star, zeta_n, gamma_t, mu, force, torque, scratch)
         a = 0.5 * dt
         for p in range(pos.shape[0]):
             for k in range(3):
@@ -229,7 +232,7 @@ def sediment(L, H, dd, mu_sed, seed, material):
     torque = np.zeros((n, 3))
     args_c = (L, g, e_star, ZETA_SED, material.gamma_t, mu_sed)
     _sed_forces(part.pos, part.vel, part.omega, radius, part.mass, pl.pair_i, pl.pair_j, pl.pair_beam,
-                npairs[0], no_beams, no_l0, *args_c, force, torque)
+                npairs[0], no_beams, no_l0, *args_c, force, torque, np.zeros(3))
     t_fall = math.sqrt(2.0 * height / g)
     fall_steps = int(1.2 * t_fall / dt)
     # drag time scale: a tenth of the fall time

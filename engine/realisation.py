@@ -30,7 +30,7 @@ from .dynamics import Particles, Simulation
 from .fragments import identify, sample_box
 from .impact import impact_velocities, select_impacted
 from .packing import make_packing
-from .spec import RealisationResult, RealisationSpec, SimulationDiverged
+from .spec import HISTORY_COLUMNS, RealisationResult, RealisationSpec, SimulationDiverged
 from .version import MODEL_VERSION
 
 PROGRESS_EVERY = 500    # steps between progress callbacks
@@ -74,7 +74,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     max_steps = ctl.max_steps or int(math.ceil(ctl.t_max_crossings * L / c / ctl.dt))
     ek0, el0, _ = sim.energies()
     e_start = ek0 + el0
-    history = [(0.0, ek0, el0, sim.n_broken, 0)]
+    history = [(0.0, ek0, el0, sim.n_broken, 0, *sim.ledger())]
     phase = 0
     broken_at_switch = 0
     relaxed = False
@@ -86,7 +86,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     while True:
         sim.run(min(ctl.energy_interval, max_steps - sim.step))
         ek, el, fbmax = sim.energies()
-        history.append((sim.t, ek, el, sim.n_broken, phase))
+        history.append((sim.t, ek, el, sim.n_broken, phase, *sim.ledger()))
         etot = ek + el
         if not (math.isfinite(etot) and np.isfinite(part.pos).all()) or etot > 2.0 * e_start:
             raise SimulationDiverged(
@@ -129,14 +129,22 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         packing_fraction=packing.packing_fraction, sound_speed=float(c), steps=sim.step, relaxed=relaxed,
         stop_reason=stop_reason, wall_time=wall,
         fragment_mass=frags.mass, fragment_size=frags.size, fragment_class=frags.cls,
-        fragment_bbox=frags.bbox, energy_history=np.array(history, dtype=np.float64).reshape(-1, 5),
+        fragment_bbox=frags.bbox,
+        energy_history=np.array(history, dtype=np.float64).reshape(-1, len(HISTORY_COLUMNS)),
         break_step=sim.break_step[broken].astype(np.int64), break_beam=broken.astype(np.int64),
         break_mode=sim.break_mode[broken].astype(np.int8),
         sample_bbox=tuple(float(v) for v in sample_box(pos0)),
         broken_in_relaxation=(sim.n_broken - broken_at_switch) if phase == 1 else 0,
         timings={"packing_and_beams": t_sim - t_prep, "dynamics": t_frag - t_sim,
-                 "fragments": time.perf_counter() - t_frag, "packing_cached": packing.build_time == 0.0},
+                 "fragments": time.perf_counter() - t_frag, "packing_cached": packing.build_time == 0.0,
+                 "pair_rebuilds": sim.pair_rebuilds},
+        e_imp=e_imp, e_kin_final=float(ek), e_el_final=float(el), **_ledger_fields(sim),
     )
+
+
+def _ledger_fields(sim) -> dict:
+    names = ("e_beam_dashpots", "e_contact_normal", "e_contact_friction", "e_relax_damping", "e_broken_beams")
+    return dict(zip(names, sim.ledger()))
 
 
 def warm_up() -> None:

@@ -36,13 +36,28 @@ is recomputed (host side) whenever a beam breaks in this phase.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, prange
 
 from .fragments import components
 
 
-def fragment_groups(n, beam_i, beam_j, intact):
+class FragmentGroups(NamedTuple):
+    """Fragments with two or more particles: members of group g are idx[ptr[g]:ptr[g+1]];
+    loss[g] is scratch for the energy the damping removed from group g in one step."""
+
+    ptr: np.ndarray
+    idx: np.ndarray
+    loss: np.ndarray
+
+
+def no_groups() -> FragmentGroups:
+    return FragmentGroups(np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0))
+
+
+def fragment_groups(n, beam_i, beam_j, intact) -> FragmentGroups:
     """Members of every fragment with two or more particles, as CSR (ptr, idx).
 
     Members are listed in increasing particle index, fragments in increasing
@@ -59,7 +74,7 @@ def fragment_groups(n, beam_i, beam_j, intact):
     counts = counts[counts > 0]
     ptr = np.zeros(counts.size + 1, np.int64)
     np.cumsum(counts, out=ptr[1:])
-    return ptr, idx
+    return FragmentGroups(ptr, idx, np.zeros(counts.size))
 
 
 @njit(cache=True, error_model="numpy")
@@ -79,8 +94,12 @@ def _solve_sym3(a00, a01, a02, a11, a12, a22, b0, b1, b2):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def damp_fragment_frame(pos, vel, omg, mass, inertia, frag_ptr, frag_idx, factor):
-    """Scale every fragment's deformation velocities by ``factor`` = e^{-gamma dt} (see module doc)."""
+def damp_fragment_frame(pos, vel, omg, mass, inertia, frag_ptr, frag_idx, factor, loss):
+    """Scale every fragment's deformation velocities by ``factor`` = e^{-gamma dt} (see module doc).
+
+    ``loss[g]`` receives the kinetic energy removed from fragment g, (1 - factor^2) K_def with
+    K_def = sum_i [m_i |v_i - v_rig,i|^2 + I_i |omega_i - Omega|^2] / 2 (the rigid and the
+    deformation parts are mass-orthogonal, so the rigid part keeps its energy)."""
     for g in prange(frag_ptr.size - 1):
         a = frag_ptr[g]
         b = frag_ptr[g + 1]
@@ -137,6 +156,7 @@ def damp_fragment_frame(pos, vel, omg, mass, inertia, frag_ptr, frag_idx, factor
             j02 -= m * dx * dz
             j12 -= m * dy * dz
         Wx, Wy, Wz = _solve_sym3(j00, j01, j02, j11, j12, j22, Lx, Ly, Lz)
+        kdef = 0.0
         for k in range(a, b):
             p = frag_idx[k]
             dx = pos[p, 0] - rx
@@ -145,9 +165,17 @@ def damp_fragment_frame(pos, vel, omg, mass, inertia, frag_ptr, frag_idx, factor
             vrx = Vx + (Wy * dz - Wz * dy)
             vry = Vy + (Wz * dx - Wx * dz)
             vrz = Vz + (Wx * dy - Wy * dx)
-            vel[p, 0] = vrx + factor * (vel[p, 0] - vrx)
-            vel[p, 1] = vry + factor * (vel[p, 1] - vry)
-            vel[p, 2] = vrz + factor * (vel[p, 2] - vrz)
-            omg[p, 0] = Wx + factor * (omg[p, 0] - Wx)
-            omg[p, 1] = Wy + factor * (omg[p, 1] - Wy)
-            omg[p, 2] = Wz + factor * (omg[p, 2] - Wz)
+            ux = vel[p, 0] - vrx
+            uy = vel[p, 1] - vry
+            uz = vel[p, 2] - vrz
+            sx = omg[p, 0] - Wx
+            sy = omg[p, 1] - Wy
+            sz = omg[p, 2] - Wz
+            kdef += mass[p] * (ux * ux + uy * uy + uz * uz) + inertia[p] * (sx * sx + sy * sy + sz * sz)
+            vel[p, 0] = vrx + factor * ux
+            vel[p, 1] = vry + factor * uy
+            vel[p, 2] = vrz + factor * uz
+            omg[p, 0] = Wx + factor * sx
+            omg[p, 1] = Wy + factor * sy
+            omg[p, 2] = Wz + factor * sz
+        loss[g] = 0.5 * (1.0 - factor * factor) * kdef

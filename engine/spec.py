@@ -24,6 +24,12 @@ import numpy as np
 
 from .version import MODEL_VERSION
 
+#: Columns of ``RealisationResult.energy_history`` (energies in rho_p <d>^3 E_b/rho_p units):
+#: time [t0], kinetic and elastic energy, beams broken so far, phase (0 dynamic, 1 relaxation),
+#: then the energy booked so far by each sink of the ledger (docs/model.md 9.7).
+HISTORY_COLUMNS = ("t", "E_kin", "E_el", "n_broken", "phase", "W_beam_dashpots", "W_contact_normal",
+                   "W_contact_friction", "W_relax_damping", "E_broken_beams")
+
 #: Fragment class codes stored in ``RealisationResult.fragment_class``.
 CLASS_BULK, CLASS_SURFACE, CLASS_SPANNING = 0, 1, 2
 CLASS_NAMES = ("bulk", "surface", "spanning")
@@ -326,7 +332,11 @@ class RealisationResult:
       fragment_class  int8, CLASS_BULK / CLASS_SURFACE / CLASS_SPANNING
       fragment_bbox   float64 (n, 6): x0, x1, y0, y1, z0, z1 of particle centres
                       in the reassembled (t = 0) sample [<d>]
-    energy_history: float64 (k, 5) columns t [t0], E_kin, E_el, n_broken, phase (0/1).
+    energy_history: float64 (k, len(HISTORY_COLUMNS)), sampled every control.energy_interval steps.
+    Energy budget (docs/model.md 9.7), final values: e_imp (kinetic energy given at t = 0),
+      e_kin_final, e_el_final, and the energy dissipated by e_beam_dashpots, e_contact_normal
+      (normal damping), e_contact_friction, e_relax_damping (fragment-frame damping) and held by
+      the beams when they broke (e_broken_beams).  Their sum equals e_imp to the integration error.
     break_step, break_beam, break_mode: the beam-breaking log in order of step;
       mode 0 = stretching dominated ((eps/eps_th)^2 >= Theta/Theta_th), 1 = bending.
     stop_reason: "relaxed" or "not relaxed: step cap ..." (relaxed is False then).
@@ -358,6 +368,14 @@ class RealisationResult:
     sample_bbox: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     broken_in_relaxation: int = 0
     timings: dict = field(default_factory=dict)
+    e_imp: float = 0.0
+    e_kin_final: float = 0.0
+    e_el_final: float = 0.0
+    e_beam_dashpots: float = 0.0
+    e_contact_normal: float = 0.0
+    e_contact_friction: float = 0.0
+    e_relax_damping: float = 0.0
+    e_broken_beams: float = 0.0
 
     _ARRAYS = {
         "fragment_mass": np.float64, "fragment_size": np.int64, "fragment_class": np.int8,
@@ -395,8 +413,8 @@ class RealisationResult:
             arr = np.asarray(kw[name], dtype=dtype)
             if name == "fragment_bbox":
                 arr = arr.reshape(-1, 6)
-            elif name == "energy_history":
-                arr = arr.reshape(-1, 5)
+            elif name == "energy_history" and arr.ndim != 2:
+                arr = arr.reshape(-1, len(HISTORY_COLUMNS))
             kw[name] = arr
         kw["sample_bbox"] = tuple(kw.get("sample_bbox", (0.0,) * 6))
         return cls(**kw)

@@ -24,7 +24,7 @@ import numpy as np
 
 from .analysis.point import PointData
 from .results_io import read_sweep_h5, write_sweep_h5
-from .spec import RealisationSpec, SpecError
+from .spec import HISTORY_COLUMNS, RealisationSpec, SpecError
 from .sweepgrid import SweepSpec
 
 SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "
@@ -47,7 +47,7 @@ def _worker_init():
 
 def _strip(result):
     """Drop what the sweep file does not store (energy history, break logs) before pickling back."""
-    return dataclasses.replace(result, energy_history=np.zeros((0, 5)), break_step=np.zeros(0, np.int64),
+    return dataclasses.replace(result, energy_history=np.zeros((0, len(HISTORY_COLUMNS))), break_step=np.zeros(0, np.int64),
                                break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8))
 
 

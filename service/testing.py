@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fraglab.engine.spec import RealisationResult
+from fraglab.engine.spec import HISTORY_COLUMNS, RealisationResult
 from fraglab.engine.version import MODEL_VERSION
 
 
@@ -18,7 +18,7 @@ def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> Rea
         stop_reason="relaxed", wall_time=0.01, fragment_mass=masses,
         fragment_size=np.arange(n_fragments, 0, -1, dtype=np.int64),
         fragment_class=np.zeros(n_fragments, dtype=np.int8),
-        fragment_bbox=np.zeros((n_fragments, 6)), energy_history=np.zeros((2, 5)),
+        fragment_bbox=np.zeros((n_fragments, 6)), energy_history=np.zeros((2, len(HISTORY_COLUMNS))),
         break_step=np.arange(5, dtype=np.int64), break_beam=np.arange(5, dtype=np.int64),
         break_mode=np.zeros(5, dtype=np.int8))
 

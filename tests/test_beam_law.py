@@ -22,7 +22,7 @@ def pair(l0=1.0, R=0.5):
 def response(p, b, zeta=0.0):
     fj, ti, tj = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
     rot = rotations(p.quat)
-    eps, th_i, th_j, U = beam_response(0, 0, 1, p.pos, rot, p.vel, p.omega, b.bx_i, b.by_i, b.bx_j, b.by_j,
+    eps, th_i, th_j, U, _ = beam_response(0, 0, 1, p.pos, rot, p.vel, p.omega, b.bx_i, b.by_i, b.bx_j, b.by_j,
                                        b.l0, b.k_ax, b.k_b, b.k_t, b.c_ax, b.c_rot, zeta, fj, ti, tj)
     return fj[0], ti[0], tj[0], eps, th_i, th_j, U
 

@@ -9,7 +9,7 @@ import pytest
 
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
 from fraglab.engine.packing import make_packing
-from fraglab.engine.spec import RunCancelled, SpecError
+from fraglab.engine.spec import HISTORY_COLUMNS, RunCancelled, SpecError
 
 C_NOMINAL = 1.5   # c given explicitly so that no sound-speed measurement runs in tests
 
@@ -71,7 +71,7 @@ def test_provenance_and_conservation(high):
     assert high.relaxed and high.stop_reason == "relaxed"
     assert high.fragment_mass.sum() == pytest.approx(high.total_mass, rel=1e-12)
     assert high.fragment_size.sum() == high.n_particles
-    assert high.energy_history.shape[1] == 5 and high.energy_history.shape[0] >= 1
+    assert high.energy_history.shape[1] == len(HISTORY_COLUMNS) and high.energy_history.shape[0] >= 1
     assert high.break_beam.size == high.n_broken
     assert np.all(np.diff(high.break_step) >= 0)
     assert set(np.unique(high.break_mode)) <= {0, 1}
@@ -79,6 +79,23 @@ def test_provenance_and_conservation(high):
     # round trip through the JSON form used by the store
     back = type(high).from_dict(json.loads(json.dumps(high.to_dict())))
     assert np.array_equal(back.fragment_mass, high.fragment_mass)
+
+
+def test_energy_budget_accounts_for_the_impact_energy(high):
+    """Where E_imp went (docs/model.md 9.7): the final kinetic and elastic energy plus every sink
+    (dashpots, contact damping and friction, fragment-frame damping, broken beams) add up to
+    E_imp = 1/2 sum m v0^2 of the impacted group, to the first-order booking error of the
+    dashpots (a few per cent at most); the history's ledger columns only grow."""
+    booked = (high.e_beam_dashpots + high.e_contact_normal + high.e_contact_friction + high.e_relax_damping
+              + high.e_broken_beams)
+    total = high.e_kin_final + high.e_el_final + booked
+    assert high.e_imp == pytest.approx(0.5 * high.mean_particle_mass * high.n_impacted * (0.5 * C_NOMINAL) ** 2,
+                                       rel=0.1)
+    assert total == pytest.approx(high.e_imp, rel=0.03)
+    ledger = high.energy_history[:, 5:]
+    assert np.all(np.diff(ledger, axis=0) >= -1e-15)
+    assert np.allclose(ledger[-1], [high.e_beam_dashpots, high.e_contact_normal, high.e_contact_friction,
+                                    high.e_relax_damping, high.e_broken_beams])
 
 
 def test_high_velocity_breaks_into_many_pieces(high):

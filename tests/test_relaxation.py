@@ -25,10 +25,10 @@ def test_fragment_groups_lists_multi_member_fragments_only():
     """Two bonded pairs and an isolated sphere: CSR of the two pairs, members sorted."""
     i = np.array([0, 3])
     j = np.array([2, 4])
-    ptr, idx = fragment_groups(5, i, j, np.ones(2, np.uint8))
+    ptr, idx, _ = fragment_groups(5, i, j, np.ones(2, np.uint8))
     assert ptr.tolist() == [0, 2, 4]
     assert idx.tolist() == [0, 2, 3, 4]
-    ptr, idx = fragment_groups(5, i, j, np.array([0, 1], np.uint8))
+    ptr, idx, _ = fragment_groups(5, i, j, np.array([0, 1], np.uint8))
     assert ptr.tolist() == [0, 2] and idx.tolist() == [3, 4]
 
 
@@ -46,7 +46,7 @@ def test_rigid_motion_is_untouched_and_deformation_scaled():
     p.omega[:] = W
     ptr, idx = np.array([0, 20]), np.arange(20)
     v0, w0 = p.vel.copy(), p.omega.copy()
-    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3)
+    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3, np.zeros(1))
     np.testing.assert_allclose(p.vel, v0, atol=1e-14)
     np.testing.assert_allclose(p.omega, w0, atol=1e-14)
     # deformation: project a random field, then check scaling of its non-rigid part
@@ -56,14 +56,14 @@ def test_rigid_motion_is_untouched_and_deformation_scaled():
     p.omega[:] = w0 + dw
     P0, L0 = _fragment_momenta(p, idx)
     before_v, before_w = p.vel.copy(), p.omega.copy()
-    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3)
+    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3, np.zeros(1))
     P1, L1 = _fragment_momenta(p, idx)
     np.testing.assert_allclose(P1, P0, rtol=0, atol=1e-15)
     np.testing.assert_allclose(L1, L0, rtol=0, atol=1e-14)
     # applying it again scales the remaining deformation part by 0.3 once more
     rig_v = (p.vel - 0.3 * before_v) / 0.7
     rig_w = (p.omega - 0.3 * before_w) / 0.7
-    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3)
+    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3, np.zeros(1))
     np.testing.assert_allclose(p.vel - rig_v, 0.3 * (0.3 * (before_v - rig_v)), atol=1e-13)
     np.testing.assert_allclose(p.omega - rig_w, 0.09 * (before_w - rig_w), atol=1e-13)
 
@@ -146,7 +146,7 @@ def test_breaking_in_the_relaxation_phase_regroups():
     sim.set_fragment_damping(0.5)
     sim.run(2000)
     assert b.intact[0] == 0
-    assert sim._groups[0].size == 1        # no multi-member fragment is left
+    assert sim.groups.ptr.size == 1        # no multi-member fragment is left
     # after the break each sphere moves freely: its momentum no longer changes
     v = p.vel.copy()
     sim.run(100)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..spec import RealisationResult
+from ..spec import HISTORY_COLUMNS, RealisationResult
 
 #: Per-realisation scalar fields, with dtype, stored beside the fragment arrays.
 REALISATION_FIELDS = {
@@ -36,6 +36,14 @@ REALISATION_FIELDS = {
     "stop_reason": str,
     "wall_time": np.float64,
     "broken_in_relaxation": np.int64,
+    "e_imp": np.float64,
+    "e_kin_final": np.float64,
+    "e_el_final": np.float64,
+    "e_beam_dashpots": np.float64,
+    "e_contact_normal": np.float64,
+    "e_contact_friction": np.float64,
+    "e_relax_damping": np.float64,
+    "e_broken_beams": np.float64,
 }
 
 
@@ -147,7 +155,7 @@ class PointData:
         return RealisationResult(
             fragment_mass=self.fragment_mass[a:b].copy(), fragment_size=self.fragment_size[a:b].copy(),
             fragment_class=self.fragment_class[a:b].copy(), fragment_bbox=self.fragment_bbox[a:b].copy(),
-            energy_history=np.zeros((0, 5)), break_step=np.zeros(0, np.int64),
+            energy_history=np.zeros((0, len(HISTORY_COLUMNS))), break_step=np.zeros(0, np.int64),
             break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8), sample_bbox=sb, **kw)
 
     def to_results(self) -> list[RealisationResult]:
