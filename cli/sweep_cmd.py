@@ -5,6 +5,7 @@ import os
 import sys
 
 from fraglab.engine import SpecError
+from fraglab.engine.spec import V0_BOUND
 
 
 def _parse_override(text: str):
@@ -55,8 +56,8 @@ def build_sweep_spec(args):
         if key not in d:
             raise SpecError(f"{flag} is required (or give it in the --spec file)")
     for v in d["velocities"]:
-        if not (0 < v <= 5):
-            raise SpecError(f"--v0 = {v!r} is out of range: must be in (0, 5] c")
+        if not V0_BOUND.contains(v):
+            raise SpecError(f"--v0 = {v!r} is out of range: must be {V0_BOUND.text()}")
     spec = SweepSpec.from_dict(d).validate()
     return spec, (args.out or out), (args.jobs if args.jobs is not None else jobs)
 

@@ -70,6 +70,39 @@ def _finite(x: float) -> bool:
 
 
 @dataclass(frozen=True)
+class Bound:
+    """An allowed interval of one spec field, written once here and read by the API (its
+    request model) and the CLI (its argument checks) as well as by ``validate``.
+
+    ``lo_open`` / ``hi_open``: the end is excluded.  ``unit`` follows the range in messages."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    hi_open: bool = False
+    unit: str = ""
+
+    def contains(self, x) -> bool:
+        if not _finite(x):
+            return False
+        above = x > self.lo if self.lo_open else x >= self.lo
+        below = x < self.hi if self.hi_open else x <= self.hi
+        return above and below
+
+    def text(self, unit: bool = True) -> str:
+        """``"in [2, 200] <d>"``: the allowed range as the error messages write it."""
+        lo, hi = ("(" if self.lo_open else "["), (")" if self.hi_open else "]")
+        return f"in {lo}{self.lo:g}, {self.hi:g}{hi}" + (f" {self.unit}" if unit and self.unit else "")
+
+
+#: The bounds that the service's request model and the CLI check too (sample.H is also <= sample.L).
+L_BOUND = Bound(2.0, 200.0, unit="<d>")
+H_BOUND = Bound(2.0, 200.0, unit="<d>")
+V0_BOUND = Bound(0.0, 5.0, lo_open=True, unit="c")
+SEED_LIMIT = 2 ** 63          # seeds are integers in [0, SEED_LIMIT)
+
+
+@dataclass(frozen=True)
 class SampleSpec:
     """Geometry of the plate and of its packing (docs/model.md 2).
 
@@ -89,9 +122,9 @@ class SampleSpec:
         _coerce_numbers(self)
 
     def validate(self) -> None:
-        _check(_finite(self.L) and 2.0 <= self.L <= 200.0, "sample.L", self.L, "in [2, 200] <d>")
-        _check(_finite(self.H) and 2.0 <= self.H <= self.L, "sample.H", self.H,
-               f"in [2, sample.L = {self.L}] <d>")
+        _check(L_BOUND.contains(self.L), "sample.L", self.L, L_BOUND.text())
+        _check(H_BOUND.contains(self.H) and self.H <= self.L, "sample.H", self.H,
+               f"in [{H_BOUND.lo:g}, sample.L = {self.L}] <d>")
         _check(_finite(self.dd) and 0.0 <= self.dd <= 0.5, "sample.dd", self.dd, "in [0, 0.5]")
         _check(_finite(self.mu_sed) and 0.0 <= self.mu_sed <= 2.0, "sample.mu_sed", self.mu_sed,
                "in [0, 2]")
@@ -187,7 +220,7 @@ class ImpactSpec:
         _coerce_numbers(self)
 
     def validate(self) -> None:
-        _check(_finite(self.v0) and 0.0 < self.v0 <= 5.0, "impact.v0", self.v0, "in (0, 5] c")
+        _check(V0_BOUND.contains(self.v0), "impact.v0", self.v0, V0_BOUND.text())
         _check(self.face in ("x0", "x1", "y0", "y1"), "impact.face", self.face,
                "one of 'x0', 'x1', 'y0', 'y1'")
         _check(self.neighbours in ("contact", "beam"), "impact.neighbours", self.neighbours,
@@ -275,7 +308,7 @@ class RealisationSpec:
     seed: int = 0
 
     def validate(self) -> "RealisationSpec":
-        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed < 2 ** 63,
+        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed < SEED_LIMIT,
                "seed", self.seed, "an integer in [0, 2^63)")
         for part in _PARTS:
             getattr(self, part).validate()

@@ -37,7 +37,8 @@ from fastapi.routing import APIRoute
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from fraglab.engine.spec import ControlSpec, ImpactSpec, MaterialSpec, SampleSpec, SpecError
+from fraglab.engine.spec import (H_BOUND, SEED_LIMIT, V0_BOUND, ControlSpec, ImpactSpec, MaterialSpec, SampleSpec,
+                                 SpecError)
 from fraglab.engine.sweepgrid import SweepSpec
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
@@ -55,18 +56,26 @@ Scalar = Union[bool, int, float, str, None]
 Overrides = Annotated[dict[str, Scalar], Field(default_factory=dict, max_length=64)]
 
 
+def _bound(b) -> dict[str, float]:
+    """pydantic Field constraints of an engine :class:`~fraglab.engine.spec.Bound`."""
+    return {("gt" if b.lo_open else "ge"): b.lo, ("lt" if b.hi_open else "le"): b.hi}
+
+
 class SweepIn(BaseModel):
     """Body of ``POST /sweeps``: a grid of thicknesses x velocities with realisations per point."""
 
     model_config = ConfigDict(extra="forbid")
 
     # strict: a JSON number only (3 or 3.0), never "3" or true
-    thicknesses: Annotated[list[Annotated[float, Field(ge=2, le=200, allow_inf_nan=False, strict=True)]], Field(min_length=1, max_length=1000)] = \
-        Field(description="plate thicknesses H in <d> (each in [2, 200] and not above sample.L)")
-    velocities: Annotated[list[Annotated[float, Field(gt=0, le=5, allow_inf_nan=False, strict=True)]], Field(min_length=1, max_length=1000)] = \
-        Field(description="impact velocities v0 in units of the sound speed c (each in (0, 5])")
+    # the bounds are those of fraglab.engine.spec (H_BOUND, V0_BOUND, SEED_LIMIT)
+    thicknesses: Annotated[list[Annotated[float, Field(**_bound(H_BOUND), allow_inf_nan=False, strict=True)]],
+                           Field(min_length=1, max_length=1000)] = \
+        Field(description=f"plate thicknesses H in <d> (each {H_BOUND.text(unit=False)} and not above sample.L)")
+    velocities: Annotated[list[Annotated[float, Field(**_bound(V0_BOUND), allow_inf_nan=False, strict=True)]],
+                          Field(min_length=1, max_length=1000)] = \
+        Field(description=f"impact velocities v0 in units of the sound speed c (each {V0_BOUND.text(unit=False)})")
     realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
-    seed: int = Field(0, ge=0, lt=2 ** 63, strict=True, description="sweep seed")
+    seed: int = Field(0, ge=0, lt=SEED_LIMIT, strict=True, description="sweep seed")
     sample: Overrides
     material: Overrides
     impact: Overrides
