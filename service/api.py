@@ -136,10 +136,14 @@ def _spec_error_field(msg: str) -> str:
     return {"sample.H": "thicknesses", "impact.v0": "velocities"}.get(m.group(1), m.group(1))
 
 
-def _error(status: int, field: str | None, msg: str, typ: str = "value_error") -> JSONResponse:
+def _error_content(field: str | None, msg: str, typ: str = "value_error") -> dict:
     detail = [{"loc": ["body", *field.split(".")] if field and field != "body" else ["body"],
                "msg": msg, "type": typ}]
-    return JSONResponse(status_code=status, content={"detail": detail, "message": msg})
+    return {"detail": detail, "message": msg}
+
+
+def _error(status: int, field: str | None, msg: str, typ: str = "value_error") -> JSONResponse:
+    return JSONResponse(status_code=status, content=_error_content(field, msg, typ))
 
 
 LOCAL_HOST_NAMES = frozenset({"localhost", "127.0.0.1", "::1"})
@@ -271,6 +275,31 @@ class BodyLimit:
         return await self.app(scope, replay, send)
 
 
+def validation_message(errors) -> tuple[list[dict], str]:
+    """``(detail, message)`` of a 422 from pydantic's error list: the message names the
+    first field and its rule (``thicknesses.0: Input should be greater than or equal to 2``).
+    Shared by the API and the web submit form, so both say the same."""
+    detail = []
+    for e in errors:
+        item = {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        ctx = e.get("ctx")
+        if ctx:
+            item["ctx"] = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
+                           for k, v in ctx.items()}
+        detail.append(item)
+    first = detail[0] if detail else {"loc": [], "msg": "invalid request"}
+    loc = ".".join(str(x) for x in first["loc"] if x != "body") or "body"
+    if first.get("type") == "json_invalid":
+        loc = "body"
+    n = len(detail)
+    more = f" (and {n - 1} more)" if n > 1 else ""
+    return detail, f"{loc}: {first['msg']}{more}"
+
+
+#: the cookie of the web pages' login (service/web): the write token, HttpOnly, SameSite=Strict
+TOKEN_COOKIE = "fraglab_token"
+
+
 def create_app(settings: Settings | None = None, queue: Queue | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     queue = queue or Queue(settings.data_dir)
@@ -297,7 +326,9 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         local_name = allowed_hosts is None or parse_host(request.headers.get("host", "")) in allowed_hosts
         if settings.read_auth == "loopback" and host in LOOPBACK and local_name:
             return
-        if not tokens.check(bearer(request)):
+        # a read may also carry the web login's cookie (SameSite=Strict: never sent cross-site);
+        # writes never accept it (the API has no CSRF token)
+        if not tokens.check(bearer(request) or request.cookies.get(TOKEN_COOKIE)):
             if host in LOOPBACK and settings.read_auth == "loopback":
                 raise HTTPException(401, f"Host {request.headers.get('host', '')!r} is not a local name: reading "
                                          "needs the token (send 'Authorization: Bearer <token>', or add the name "
@@ -335,6 +366,14 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                  dependencies=[Write], responses={200: {"model": SweepCreated,
                                                         "description": "an identical sweep exists"}})
     def submit_sweep(body: SweepIn, request: Request):
+        status, content, headers = submit_body(body)
+        return JSONResponse(status_code=status, content=content, headers=headers)
+
+    def submit_body(body: SweepIn) -> tuple[int, dict, dict]:
+        """Validate and queue a parsed body: ``(status, JSON content, headers)``; the web
+        submit form calls it too (same rules, same messages)."""
+        def refuse(status, field, msg, typ="value_error", headers=None):
+            return status, _error_content(field, msg, typ), headers or {}
         try:
             sweep = SweepSpec(thicknesses=body.thicknesses, velocities=body.velocities,
                               realisations=body.realisations, seed=body.seed,
@@ -344,20 +383,18 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                               control=_normalise("control", body.control))
             sweep.validate(max_realisations=settings.max_realisations, max_tasks=settings.max_tasks)
         except SpecError as e:
-            return _error(422, _spec_error_field(str(e)), str(e))
+            return refuse(422, _spec_error_field(str(e)), str(e))
         except (TypeError, ValueError, OverflowError) as e:
-            return _error(422, "body", f"invalid sweep: {e}")
+            return refuse(422, "body", f"invalid sweep: {e}")
         try:
             view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
                                                max_attempts=settings.max_attempts,
                                                max_open_tasks=settings.max_queued_tasks)
         except QuotaExceeded as e:
-            resp = _error(429, "body", str(e), "quota_exceeded")
-            resp.headers["Retry-After"] = "60"
-            return resp
+            return refuse(429, "body", str(e), "quota_exceeded", {"Retry-After": "60"})
         out = SweepCreated(id=view["id"], created=created, n_tasks=view["n_tasks"], state=view["state"],
                            counts=view["counts"], url=f"{API_PREFIX}/sweeps/{view['id']}")
-        return JSONResponse(status_code=201 if created else 200, content=out.model_dump())
+        return (201 if created else 200), out.model_dump(), {}
 
     @router.get("/sweeps", tags=["sweeps"], dependencies=[Read])
     def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
@@ -455,24 +492,13 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         return {"workers": queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))}
 
     app.include_router(router)
+    # what the web pages (service/web) share with the API: one auth, one submit path
+    app.state.tokens, app.state.require_read, app.state.submit_body = tokens, require_read, submit_body
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):
-        detail = []
-        for e in exc.errors():
-            item = {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
-            ctx = e.get("ctx")
-            if ctx:
-                item["ctx"] = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
-                               for k, v in ctx.items()}
-            detail.append(item)
-        first = detail[0] if detail else {"loc": [], "msg": "invalid request"}
-        loc = ".".join(str(x) for x in first["loc"] if x != "body") or "body"
-        if first.get("type") == "json_invalid":
-            loc = "body"
-        n = len(detail)
-        more = f" (and {n - 1} more)" if n > 1 else ""
-        return JSONResponse(status_code=422, content={"detail": detail, "message": f"{loc}: {first['msg']}{more}"})
+        detail, message = validation_message(exc.errors())
+        return JSONResponse(status_code=422, content={"detail": detail, "message": message})
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException):
