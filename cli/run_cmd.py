@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -47,6 +48,9 @@ def register(sub) -> None:
     s.add_argument("--L", type=_number("L"), default=30.0, help="sample side [<d>] (default 30)")
     s.add_argument("--H", type=_number("H"), default=15.0, help="sample thickness [<d>] (default 15)")
     s.add_argument("--samples", type=int, default=3, help="number of packings (default 3)")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a material or sample field, the value read as TOML, e.g. material.mu=0.5 "
+                        "or sample.dd=0.1 (repeatable; as for `fraglab sweep`)")
     s.add_argument("--json", action="store_true", help="print as JSON")
     s.set_defaults(func=cmd_soundspeed)
 
@@ -132,13 +136,39 @@ def _run_with_vtk(spec, directory, every, progress):
     return run_with_snapshots(spec, directory, every, progress)
 
 
+SOUNDSPEED_PARTS = ("material", "sample")
+
+
+def soundspeed_specs(args):
+    """``(MaterialSpec, SampleSpec)`` of ``fraglab soundspeed``: the defaults, --L and --H,
+    then the --set overrides (material.* and sample.*)."""
+    from fraglab.engine.spec import MaterialSpec, SampleSpec
+
+    from .sweep_cmd import apply_set_options
+    d = apply_set_options({"material": {}, "sample": {"L": args.L, "H": args.H}}, args.set, SOUNDSPEED_PARTS)
+    for part, klass in (("material", MaterialSpec), ("sample", SampleSpec)):
+        allowed = {f.name for f in dataclasses.fields(klass)}
+        bad = sorted(f"{part}.{k}" for k in d[part] if k not in allowed)
+        if bad:
+            raise SpecError(f"--set: unknown field(s) {bad}: allowed are {sorted(allowed)}")
+    material, sample = MaterialSpec(**d["material"]), SampleSpec(**d["sample"])
+    material.validate()
+    sample.validate()
+    return material, sample
+
+
 def cmd_soundspeed(args) -> int:
     from fraglab.engine.soundspeed import measure_sound_speed
-    from fraglab.engine.spec import MaterialSpec
     if args.H > args.L or args.samples < 1:
         print("fraglab: error: need --H <= --L and --samples >= 1", file=sys.stderr)
         return 2
-    r = measure_sound_speed(MaterialSpec(), L=args.L, H=args.H, samples=args.samples)
+    try:
+        material, sample = soundspeed_specs(args)
+    except SpecError as e:
+        print(f"fraglab: error: {e}", file=sys.stderr)
+        return 2
+    r = measure_sound_speed(material, L=sample.L, H=sample.H, samples=args.samples, dd=sample.dd,
+                            mu_sed=sample.mu_sed, l_cut=sample.l_cut)
     if args.json:
         print(json.dumps(r, indent=2))
     else:

@@ -9,7 +9,6 @@ import time
 
 DEFAULT_DATA = os.environ.get("FRAGLAB_DATA", "./fraglab-data")
 TERMINAL = ("succeeded", "failed", "cancelled")
-LOCAL_ONLY_KEYS = ("out", "jobs")
 
 
 def _err(msg: str) -> int:
@@ -94,67 +93,34 @@ def cmd_token(args) -> int:
 
 
 # ---- submit --------------------------------------------------------------------------------
-def _parse_value(text: str):
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low in ("null", "none"):
-        return None
-    return text
-
-
 def build_body(args) -> dict:
     from fraglab.engine.spec import SpecError
-    from fraglab.engine.sweepgrid import parse_range
+    from fraglab.engine.sweepgrid import RUNNER_KEYS, parse_range
+
+    from .sweep_cmd import apply_set_options, load_spec_file
     body: dict = {}
     if args.spec and args.spec_opt:
         raise SystemExit(_err("give the TOML spec once (positional or --spec)"))
     args.spec = args.spec or args.spec_opt
-    if args.spec:
-        import tomllib
-        try:
-            with open(args.spec, "rb") as f:
-                doc = tomllib.load(f)
-        except OSError as e:
-            raise SystemExit(_err(f"cannot read {args.spec}: {e.strerror}"))
-        except tomllib.TOMLDecodeError as e:
-            raise SystemExit(_err(f"{args.spec} is not valid TOML: {e}"))
-        doc = doc.get("sweep", doc)
-        aliases = {"H": "thicknesses", "v0": "velocities"}
-        for k, v in doc.items():
-            if k in LOCAL_ONLY_KEYS:          # options of the local runner (`fraglab sweep`)
-                continue
-            body[aliases.get(k, k)] = v
-        for key in ("thicknesses", "velocities"):
-            if isinstance(body.get(key), str):
-                body[key] = parse_range(body[key])
     try:
+        if args.spec:
+            # options of the local runner (`fraglab sweep`) are not part of the sweep
+            body = {k: v for k, v in load_spec_file(args.spec).items() if k not in RUNNER_KEYS}
         if args.H:
             body["thicknesses"] = [x for t in args.H for x in parse_range(t)]
         if args.v0:
             body["velocities"] = [x for t in args.v0 for x in parse_range(t)]
+        if args.realisations is not None:
+            body["realisations"] = args.realisations
+        if args.seed is not None:
+            body["seed"] = args.seed
+        if args.L is not None:
+            body["sample"] = {**(body.get("sample") or {}), "L": args.L}
+        if args.sound_speed is not None:
+            body["impact"] = {**(body.get("impact") or {}), "sound_speed": args.sound_speed}
+        apply_set_options(body, args.set)
     except SpecError as e:
         raise SystemExit(_err(str(e)))
-    if args.realisations is not None:
-        body["realisations"] = args.realisations
-    if args.seed is not None:
-        body["seed"] = args.seed
-    if args.L is not None:
-        body.setdefault("sample", {})["L"] = args.L
-    if args.sound_speed is not None:
-        body.setdefault("impact", {})["sound_speed"] = args.sound_speed
-    for item in args.set or []:
-        key, eq, value = item.partition("=")
-        part, dot, field = key.partition(".")
-        if not eq or not dot or part not in ("sample", "material", "impact", "control"):
-            raise SystemExit(_err(f"--set {item!r}: use PART.FIELD=VALUE with PART one of sample, "
-                                  "material, impact, control"))
-        body.setdefault(part, {})[field] = _parse_value(value)
     if args.priority is not None:
         body["priority"] = args.priority
     if args.name is not None:
@@ -330,8 +296,9 @@ def register(sub) -> None:
     p.add_argument("--L", type=float, default=None, help="plate side in <d> (default 30)")
     p.add_argument("--sound-speed", type=float, default=None, metavar="C",
                    help="fixed sound speed c in sqrt(E_b/rho_p) (default: the measured value)")
-    p.add_argument("--set", action="append", metavar="PART.FIELD=VALUE",
-                   help="override a spec field, e.g. --set impact.sound_speed=1.5 (repeatable)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a spec field, the value read as TOML, e.g. --set impact.sound_speed=1.5 "
+                        "(repeatable)")
     p.add_argument("--priority", type=int, default=None, help="-100..100, larger runs first (default 0)")
     p.add_argument("--name", default=None, help="a label for the sweep")
     p.add_argument("--watch", action="store_true", help="then show a progress bar until done")

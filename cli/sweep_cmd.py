@@ -8,28 +8,29 @@ from fraglab.engine import SpecError
 from fraglab.engine.spec import V0_BOUND
 
 
-def _parse_override(text: str):
-    """``section.key=value`` with value parsed as TOML (numbers, booleans, strings)."""
-    import tomllib
-    if "=" not in text or "." not in text.split("=", 1)[0]:
-        raise SpecError(f"--set {text!r} is not valid: use section.key=value, e.g. impact.sound_speed=1.5")
-    key, value = text.split("=", 1)
-    section, name = key.strip().split(".", 1)
-    if section not in ("sample", "material", "impact", "control"):
-        raise SpecError(f"--set {text!r}: section {section!r} is not one of sample, material, impact, control")
+def load_spec_file(path) -> dict:
+    """The sweep file of ``--spec``, its errors naming the flag."""
+    from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml
     try:
-        val = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        val = value.strip()
-    return section, name.strip(), val
+        return load_sweep_toml(path)
+    except SweepFileError as exc:
+        raise SpecError(f"--spec {exc}") from None
+
+
+def apply_set_options(d: dict, texts, parts=None) -> dict:
+    """``--set SECTION.KEY=VALUE`` options applied to ``d``, their errors naming the flag."""
+    from fraglab.engine.sweepgrid import SPEC_PARTS, apply_overrides
+    try:
+        return apply_overrides(d, texts, parts or SPEC_PARTS)
+    except SpecError as exc:
+        raise SpecError(f"--set {exc}") from None
 
 
 def build_sweep_spec(args):
     """SweepSpec from a TOML file (``--spec``) with command-line values taking precedence."""
-    from fraglab.engine.sweep import load_sweep_toml
     from fraglab.engine.sweepgrid import SweepSpec, parse_range
 
-    d = load_sweep_toml(args.spec) if args.spec else {}
+    d = load_spec_file(args.spec) if args.spec else {}
     out = d.pop("out", None)
     jobs = d.pop("jobs", None)
     for key in ("sample", "material", "impact", "control"):
@@ -49,9 +50,7 @@ def build_sweep_spec(args):
         d["sample"]["L"] = args.L
     if args.sound_speed is not None:
         d["impact"]["sound_speed"] = args.sound_speed
-    for text in args.set or []:
-        section, name, val = _parse_override(text)
-        d[section][name] = val
+    apply_set_options(d, args.set)
     for key, flag in (("thicknesses", "--H"), ("velocities", "--v0"), ("realisations", "--realisations")):
         if key not in d:
             raise SpecError(f"{flag} is required (or give it in the --spec file)")

@@ -25,7 +25,7 @@ import numpy as np
 from .analysis.point import PointData
 from .results_io import read_sweep_h5, write_sweep_h5
 from .spec import HISTORY_COLUMNS, RealisationSpec, SpecError
-from .sweepgrid import SweepSpec
+from .sweepgrid import SweepSpec, load_sweep_toml
 
 SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "
                "round(1e6 v0), r)).generate_state(2, uint32) -> 63-bit integer (fraglab.engine.sweepgrid)")
@@ -226,27 +226,6 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
             bar.close()
         report.wall_time = time.time() - t0
     return report
-
-
-def load_sweep_toml(path) -> dict:
-    """Read a sweep spec TOML file (examples/sweep_small.toml) into SweepSpec fields plus
-    the optional runner keys ``out`` and ``jobs``.  ``velocities`` (and ``thicknesses``)
-    may be a list or a range string "a:b:n"."""
-    import tomllib
-
-    from .sweepgrid import parse_range
-    try:
-        with open(path, "rb") as fh:
-            d = tomllib.load(fh)
-    except OSError as exc:
-        raise SpecError(f"--spec {path}: cannot be read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"--spec {path}: is not valid TOML ({exc})") from None
-    d = dict(d.get("sweep", d))
-    for key in ("thicknesses", "velocities"):
-        if isinstance(d.get(key), str):
-            d[key] = parse_range(d[key])
-    return d
 
 
 __all__ = ["run_local_sweep", "SweepReport", "load_sweep_toml", "run_task", "sweep_attrs", "SEED_SCHEME"]

@@ -10,6 +10,13 @@ where ``H_milli = round(1000 H)`` and ``v0_micro = round(1e6 v0)``.  Choice: the
 key uses the *values* of H and v0 rather than their grid indices, so that two
 sweeps that share a point (same seed, H, v0, overrides) share the realisations in
 the lab store, and any single task can be recomputed alone.
+
+Sweep files and overrides are read here, once, for every client (``fraglab sweep``,
+``fraglab submit``, ``fraglab soundspeed``, the Python API): :func:`load_sweep_toml`
+(a TOML file, with the ``H`` / ``v0`` aliases and ``"a:b:n"`` ranges) and
+:func:`parse_override` / :func:`apply_overrides` (``SECTION.KEY=VALUE``, the value read
+as TOML).  Their errors are :class:`SpecError` messages that name the file or the
+override, never a command-line flag: the CLI adds the flag.
 """
 from __future__ import annotations
 
@@ -21,6 +28,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .spec import ControlSpec, ImpactSpec, MaterialSpec, RealisationSpec, SampleSpec, SpecError
+
+#: The parts of a RealisationSpec that a sweep overrides (SweepSpec fields of the same names).
+SPEC_PARTS = ("sample", "material", "impact", "control")
+#: Short names a sweep file may use for the grid fields.
+GRID_ALIASES = {"H": "thicknesses", "v0": "velocities"}
+#: Keys of a sweep file that configure the local runner, not the sweep itself.
+RUNNER_KEYS = ("out", "jobs")
 
 
 def realisation_seed(sweep_seed: int, H: float, v0: float, realisation: int) -> int:
@@ -78,7 +92,7 @@ class SweepSpec:
         n = self.n_tasks
         if n > max_tasks:
             raise SpecError(f"total tasks = {n} is out of range: must be <= {max_tasks}")
-        if "H" in self.sample or "seed" in self.impact or "v0" in self.impact:
+        if "H" in self.sample or "v0" in self.impact:
             raise SpecError("sample.H and impact.v0 come from thicknesses and velocities, not overrides")
         for H in self.thicknesses:          # validates every point's full spec once
             for v0 in self.velocities:
@@ -125,5 +139,84 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
 
+class SweepFileError(SpecError):
+    """A sweep file cannot be read or parsed; ``path`` and ``reason`` are kept apart so
+    that a caller can name the file its own way (the CLI: ``--spec PATH``)."""
+
+    def __init__(self, path, reason: str):
+        self.path, self.reason = str(path), reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+def load_sweep_toml(path) -> dict:
+    """Read a sweep spec TOML file (examples/sweep_small.toml) into SweepSpec fields plus
+    the optional runner keys ``out`` and ``jobs`` (:data:`RUNNER_KEYS`).
+
+    The fields may sit at the top level or under ``[sweep]``; ``H`` and ``v0`` are
+    accepted for ``thicknesses`` and ``velocities``, and either may be a list or a range
+    string ``"a:b:n"`` (:func:`parse_range`).  Raises :class:`SweepFileError`."""
+    import tomllib
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except OSError as exc:
+        raise SweepFileError(path, f"cannot be read (cannot read the file: {exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepFileError(path, f"is not valid TOML ({exc})") from None
+    doc = doc.get("sweep", doc)
+    if not isinstance(doc, dict):
+        raise SweepFileError(path, "[sweep] must be a table")
+    d: dict = {}
+    for key, value in doc.items():
+        name = GRID_ALIASES.get(key, key)
+        if name in d:
+            raise SweepFileError(path, f"gives {name} twice (as {key!r} and as its alias)")
+        d[name] = value
+    for key in ("thicknesses", "velocities"):
+        if isinstance(d.get(key), str):
+            d[key] = parse_range(d[key])
+    return d
+
+
+def parse_value(text: str):
+    """An override value read as TOML (``1.5``, ``500``, ``true``, ``"x1"``); ``null`` or
+    ``none`` is None; anything else that is not TOML is the plain string (``x1``)."""
+    import tomllib
+    text = text.strip()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("null", "none"):
+        return None
+    return text
+
+
+def parse_override(text: str, parts=SPEC_PARTS) -> tuple[str, str, object]:
+    """``"SECTION.KEY=VALUE"`` -> ``(section, key, value)``; ``parts``: the sections allowed."""
+    key, eq, value = text.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not eq or not dot or not name.strip():
+        raise SpecError(f"{text!r} is not valid: use SECTION.KEY=VALUE (PART.FIELD=VALUE with PART one of "
+                        f"{', '.join(parts)}), e.g. impact.sound_speed=1.5")
+    if section not in parts:
+        raise SpecError(f"{text!r}: section {section!r} is not one of {', '.join(parts)}")
+    return section, name.strip(), parse_value(value)
+
+
+def apply_overrides(d: dict, overrides, parts=SPEC_PARTS) -> dict:
+    """Apply ``SECTION.KEY=VALUE`` texts to the nested dict ``d`` (in place; returned)."""
+    for text in overrides or ():
+        section, name, value = parse_override(text, parts)
+        sub = d.get(section)
+        d[section] = sub = dict(sub or {})
+        sub[name] = value
+    return d
+
+
 __all__ = ["SweepSpec", "realisation_seed", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
-           "ControlSpec"]
+           "ControlSpec", "SPEC_PARTS", "GRID_ALIASES", "RUNNER_KEYS", "SweepFileError", "load_sweep_toml",
+           "parse_value", "parse_override", "apply_overrides"]

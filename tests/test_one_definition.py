@@ -34,3 +34,65 @@ def test_spec_validation_follows_the_bounds(field, value, ok):
 def test_bound_text_is_the_message_range():
     assert V0_BOUND.text() == "in (0, 5] c" and L_BOUND.text() == "in [2, 200] <d>"
     assert V0_BOUND.text(unit=False) == "in (0, 5]"
+
+
+# ---- one TOML / --set parser (engine.sweepgrid) for sweep, submit and soundspeed ------------------
+def _sweep_args(argv):
+    from fraglab.cli.main import build_parser
+    return build_parser().parse_args(argv)
+
+
+def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
+    """The H / v0 aliases and ranges, the [sweep] table and TOML-typed --set values give
+    one sweep whichever command reads the file."""
+    from fraglab.cli.service_cmd import build_body
+    from fraglab.cli.sweep_cmd import build_sweep_spec
+    from fraglab.engine.sweepgrid import SweepSpec
+    f = tmp_path / "s.toml"
+    f.write_text('[sweep]\nH = [3]\nv0 = "0.2:0.4:3"\nrealisations = 2\nout = "x.h5"\njobs = 1\n'
+                 '[sweep.impact]\nsound_speed = 1.5\n')
+    sets = ["--set", "control.n_quiet=500", "--set", "impact.face=x1", "--set", "material.tension_only=false"]
+    local, out, jobs = build_sweep_spec(_sweep_args(["sweep", "--spec", str(f), *sets]))
+    body = build_body(_sweep_args(["submit", str(f), *sets]))
+    assert out == "x.h5" and jobs == 1 and "out" not in body and "jobs" not in body
+    remote = SweepSpec.from_dict(body).validate()
+    assert remote == local
+    assert local.control["n_quiet"] == 500 and isinstance(body["control"]["n_quiet"], int)
+    assert local.material["tension_only"] is False and local.impact["face"] == "x1"
+
+
+@pytest.mark.parametrize("text,value", [("1.5", 1.5), ("500", 500), ("true", True), ("False", False),
+                                        ('"x1"', "x1"), ("x1", "x1"), ("null", None), ("1e-3", 1e-3)])
+def test_override_values_are_toml(text, value):
+    from fraglab.engine.sweepgrid import parse_override
+    assert parse_override(f"impact.field={text}") == ("impact", "field", value)
+
+
+def test_engine_parser_errors_name_no_flag(tmp_path):
+    from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml, parse_override
+    for bad in ("L=6", "x.y=1", "impact.v0"):
+        with pytest.raises(SpecError) as e:
+            parse_override(bad)
+        assert "--" not in str(e.value)
+    with pytest.raises(SweepFileError) as e:
+        load_sweep_toml(tmp_path / "missing.toml")
+    assert "cannot be read" in str(e.value) and "--" not in str(e.value)
+
+
+def test_soundspeed_takes_set_overrides(monkeypatch, capsys):
+    """`fraglab soundspeed --set` reaches the measurement (material and sample fields)."""
+    import fraglab.engine.soundspeed as ss
+    seen = {}
+
+    def fake(material, **kw):
+        seen.update(material=material, **kw)
+        return {"c": 1.0, "c_std": 0.0, "c_analytical": 1.0, "samples": kw["samples"], "L": kw["L"], "H": kw["H"]}
+    monkeypatch.setattr(ss, "measure_sound_speed", fake)
+    from fraglab.cli.main import main
+    assert main(["soundspeed", "--L", "20", "--H", "10", "--set", "material.mu=0.5", "--set", "sample.dd=0.1",
+                 "--json"]) == 0
+    assert seen["material"].mu == 0.5 and seen["dd"] == 0.1 and seen["L"] == 20
+    assert main(["soundspeed", "--set", "impact.v0=1"]) == 2
+    assert "--set" in capsys.readouterr().err
+    assert main(["soundspeed", "--set", "material.bogus=1"]) == 2
+    assert "material.bogus" in capsys.readouterr().err
