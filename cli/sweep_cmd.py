@@ -62,7 +62,7 @@ def build_sweep_spec(args):
 
 
 def cmd_sweep(args) -> int:
-    from fraglab.engine.sweep import run_local_sweep
+    from fraglab.engine.sweep import OutputFileError, run_local_sweep
     try:
         spec, out, jobs = build_sweep_spec(args)
         if not out:
@@ -74,6 +74,10 @@ def cmd_sweep(args) -> int:
                   f"{spec.realisations} per point, seed {spec.seed} -> {out}")
             return 0
         report = run_local_sweep(spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite)
+    except OutputFileError as exc:
+        print(f"fraglab: error: --out {exc.path}: {exc.reason}; choose another path or pass --overwrite",
+              file=sys.stderr)
+        return 2
     except SpecError as exc:
         print(f"fraglab: error: {exc}", file=sys.stderr)
         return 2

@@ -82,17 +82,25 @@ def sweep_attrs(sweep: SweepSpec, n_done: int) -> dict:
             "realisations_per_point": int(sweep.realisations)}
 
 
+class OutputFileError(SpecError):
+    """The output file of a sweep exists and cannot be resumed: ``path`` and ``reason``
+    apart, so that the CLI can name its own flags (``--out``, ``--overwrite``)."""
+
+    def __init__(self, path, reason: str):
+        self.path, self.reason = str(path), reason
+        super().__init__(f"{self.path}: {reason}; choose another path or start over with overwrite=True")
+
+
 def load_existing(out_path: str, tasks) -> dict:
     """Stored realisations of ``out_path`` keyed by spec hash (``tasks``: tuples whose last
-    item is the task's spec hash); raises SpecError when the file
+    item is the task's spec hash); raises OutputFileError when the file
     holds realisations that are not part of this sweep (so they are never overwritten)."""
     if not os.path.exists(out_path):
         return {}
     try:
         points, _ = read_sweep_h5(out_path)
     except (OSError, ValueError, KeyError) as exc:
-        raise SpecError(f"--out {out_path}: exists but is not a readable fraglab sweep file ({exc}); "
-                        "choose another path or pass --overwrite") from None
+        raise OutputFileError(out_path, f"exists but is not a readable fraglab sweep file ({exc})") from None
     wanted = {t[4] for t in tasks}
     stored, foreign = {}, 0
     for p in points:
@@ -103,8 +111,7 @@ def load_existing(out_path: str, tasks) -> dict:
             else:
                 foreign += 1
     if foreign:
-        raise SpecError(f"--out {out_path}: holds {foreign} realisation(s) that are not part of this sweep; "
-                        "choose another path or pass --overwrite")
+        raise OutputFileError(out_path, f"holds {foreign} realisation(s) that are not part of this sweep")
     return stored
 
 
@@ -228,4 +235,4 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
     return report
 
 
-__all__ = ["run_local_sweep", "SweepReport", "load_sweep_toml", "run_task", "sweep_attrs", "SEED_SCHEME"]
+__all__ = ["run_local_sweep", "SweepReport", "OutputFileError", "load_sweep_toml", "run_task", "sweep_attrs", "SEED_SCHEME"]

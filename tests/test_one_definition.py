@@ -96,3 +96,19 @@ def test_soundspeed_takes_set_overrides(monkeypatch, capsys):
     assert "--set" in capsys.readouterr().err
     assert main(["soundspeed", "--set", "material.bogus=1"]) == 2
     assert "material.bogus" in capsys.readouterr().err
+
+
+def test_engine_sweep_errors_name_no_cli_flag(tmp_path):
+    """run_local_sweep refuses a foreign output file without naming --out / --overwrite
+    (the engine has no flags); `fraglab sweep` adds them (tests/test_sweep.py)."""
+    from fraglab.engine.analysis.synthetic import synthetic_point
+    from fraglab.engine.results_io import write_sweep_h5
+    from fraglab.engine.sweep import OutputFileError, run_local_sweep
+    from fraglab.engine.sweepgrid import SweepSpec
+    out = tmp_path / "other.h5"
+    write_sweep_h5(out, [synthetic_point(3, 0.2, 2, L=8)])
+    sweep = SweepSpec((3.0,), (0.2,), 1, sample={"L": 6}, impact={"sound_speed": 1.5})
+    with pytest.raises(OutputFileError) as e:
+        run_local_sweep(sweep, out, jobs=1, progress=False)
+    assert "not part of this sweep" in str(e.value) and "--" not in str(e.value)
+    assert e.value.path == str(out)
