@@ -26,6 +26,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
+from fraglab.engine.jsonutil import jsonable
 from fraglab.engine.spec import RealisationResult, RealisationSpec, RunCancelled
 
 OK, ERROR, CANCELLED = "ok", "error", "cancelled"
@@ -116,16 +117,14 @@ class ThreadExecutor:
         pass
 
 
+def _scalar(v: Any) -> Any:
+    """A progress value that is no JSON type: as a number if it is one, else as text."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return str(v)
+
+
 def _jsonable(info: Any) -> dict | None:
-    if not isinstance(info, dict):
-        return None
-    out = {}
-    for k, v in info.items():
-        if isinstance(v, (bool, int, float, str)) or v is None:
-            out[str(k)] = v
-        else:
-            try:
-                out[str(k)] = float(v)
-            except (TypeError, ValueError):
-                out[str(k)] = str(v)
-    return out
+    """A progress report as JSON (engine.jsonutil.jsonable: NaN becomes null)."""
+    return jsonable(info, fallback=_scalar) if isinstance(info, dict) else None

@@ -25,6 +25,7 @@ import threading
 import time
 from pathlib import Path
 
+from fraglab.engine.jsonutil import jsonable
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from .queue import Queue
@@ -148,7 +149,7 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
         summary = json.loads(cache.read_text())
     except (OSError, ValueError):
         points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) if res]
-        summary = _finite_json(sweep_summary(points)) if points else {}
+        summary = jsonable(sweep_summary(points)) if points else {}
         tmp = cache.with_name(f".{cache.name}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps(summary))
         os.replace(tmp, cache)
@@ -158,21 +159,3 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
                 old.unlink(missing_ok=True)
     return {"id": sweep_id, "state": view["state"], "model_version": MODEL_VERSION,
             "n_tasks": view["n_tasks"], "counts": view["counts"], "summary": summary}
-
-
-def _finite_json(obj):
-    """NaN/inf are not JSON: replace them by None (recursively; numpy scalars to Python)."""
-    import math
-
-    import numpy as np
-    if isinstance(obj, dict):
-        return {str(k): _finite_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite_json(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

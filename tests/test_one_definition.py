@@ -112,3 +112,26 @@ def test_engine_sweep_errors_name_no_cli_flag(tmp_path):
         run_local_sweep(sweep, out, jobs=1, progress=False)
     assert "not part of this sweep" in str(e.value) and "--" not in str(e.value)
     assert e.value.path == str(out)
+
+
+# ---- one JSON sanitiser ------------------------------------------------------------------------
+def test_one_json_sanitiser_everywhere():
+    """The analysis summary, the service's summary and the progress reports share
+    engine.jsonutil.jsonable: numpy to Python, NaN/inf to null."""
+    import json
+
+    import numpy as np
+
+    import fraglab.engine.analysis as analysis
+    from fraglab.engine.jsonutil import jsonable
+    from fraglab.service import executor, export
+    assert analysis.jsonable is jsonable and export.jsonable is jsonable
+    obj = {"a": np.float64("nan"), 1: (np.int64(3), np.bool_(True)), "arr": np.array([1.0, np.inf]),
+           "s": np.str_("x"), "n": None}
+    out = jsonable(obj)
+    assert out == {"a": None, "1": [3, True], "arr": [1.0, None], "s": "x", "n": None}
+    json.dumps(out, allow_nan=False)
+    progress = executor._jsonable({"step": np.int64(5), "e_el": float("nan"), "phase": object.__new__(object)})
+    assert progress["step"] == 5 and progress["e_el"] is None and isinstance(progress["phase"], str)
+    json.dumps(progress, allow_nan=False)
+    assert executor._jsonable([1, 2]) is None

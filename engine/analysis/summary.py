@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from ..jsonutil import jsonable
 from ..spec import CLASS_NAMES
 from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
 from .critical import critical_velocity
@@ -32,24 +33,6 @@ from .tau import fit_tau_ls, ls_window_scan, tau_mle_continuous, tau_mle_discret
 #: below the hump of the largest fragments.
 S_LO_LS = 5             # least squares: bins with m >= (5 - 1/2) m_p
 MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
-
-
-def jsonable(obj):
-    """Recursively convert numpy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    return obj
 
 
 def point_tau(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
