@@ -12,7 +12,10 @@ from fraglab.engine.analysis import (critical_velocity, fit_master_curve, fit_ve
 from fraglab.engine.analysis.collapse import psi_model  # noqa: E402
 from fraglab.engine.spec import CLASS_NAMES  # noqa: E402
 
-CLASS_COLOURS = {"all": "black", "bulk": "tab:blue", "surface": "tab:orange", "spanning": "tab:green"}
+# Okabe-Ito colours (readable with the common colour-vision deficiencies) and one marker
+# per class, so that the subsets differ by more than their colour.
+CLASS_COLOURS = {"all": "black", "bulk": "#0072B2", "surface": "#E69F00", "spanning": "#009E73"}
+CLASS_MARKERS = {"all": "o-", "bulk": "s--", "surface": "^--", "spanning": "D:"}
 
 
 def _pick_H(points, H):
@@ -123,7 +126,7 @@ def plot_subsets(points, H=None):
             ok = md.p[cls] > 0
             frac = md.counts[cls].sum() / max(md.n_fragments, 1)
             lab = "all fragments" if cls == "all" else f"{cls} ({100 * frac:.0f} %)"
-            ax.plot(md.bin_centres[ok], md.p[cls][ok], "o-" if cls == "all" else "s--", ms=3, lw=1,
+            ax.plot(md.bin_centres[ok], md.p[cls][ok], CLASS_MARKERS[cls], ms=3, lw=1,
                     color=CLASS_COLOURS[cls], label=lab)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -168,6 +171,10 @@ def plot_collapse(points, H=None):
         if m is None or not m.get("constrained", True):
             gtxt += "; master curve not constrained" if m is not None else "; master-curve fit did not converge"
             m = None
+        if not any(len(x) for x in X):      # no fragment of this class: an empty log axis cannot be drawn
+            ax.text(0.5, 0.5, f"no {cls} fragments", transform=ax.transAxes, ha="center", va="center")
+            ax.set_title(f"{cls}: no fragments", fontsize=9)
+            continue
         if X:
             if m is not None:
                 xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
