@@ -494,6 +494,8 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     app.include_router(router)
     # what the web pages (service/web) share with the API: one auth, one submit path
     app.state.tokens, app.state.require_read, app.state.submit_body = tokens, require_read, submit_body
+    from .web import mount_web          # the pages: /, /sweeps/{id}, /workers, /submit, /login
+    mount_web(app)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):

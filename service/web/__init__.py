@@ -1,0 +1,508 @@
+"""The service's web pages: server-rendered (Jinja2) views of the store on the API's origin.
+
+Pages::
+
+    GET  /                       sweeps: state filter, name search, paging, live progress
+    GET  /sweeps/{id}            one sweep: grid by progress, analysis table, figures,
+                                 downloads, failed tasks, cancel
+    GET  /sweeps/{id}/figures/{kind}.png[?H=]   a figure (cached until the result count changes)
+    POST /sweeps/{id}/cancel     cancel (login + CSRF)
+    GET  /workers                workers, their task and progress, last heartbeat
+    GET  /submit, POST /submit   the grid flags of `fraglab submit` (login + CSRF)
+    GET  /login, POST /login, POST /logout
+
+Reads follow the API's read-auth rule (``Settings.read_auth``); a page a reader may not
+see shows the login form (401).  Writes need the write token, asked once on the login
+page and kept in the cookie ``fraglab_token`` (HttpOnly, SameSite=Strict, Secure over
+TLS).  Every form carries a CSRF token: an HMAC, under a per-process key, of a random
+``fraglab_csrf`` cookie (double submit, signed), and a POST whose ``Origin`` is another
+host, or whose ``Sec-Fetch-Site`` says cross-site, is refused.  The pages work without
+JavaScript; ``static/live.js`` only refreshes the live parts (``?fragment=...``).
+"""
+from __future__ import annotations
+
+import hashlib
+import hmac
+import math
+import secrets
+import time
+import urllib.parse
+from pathlib import Path
+
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
+from fastapi.staticfiles import StaticFiles
+from fastapi.templating import Jinja2Templates
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
+
+from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, parse_host, validation_message
+from ..queue import CorruptResult
+from . import figures
+
+HERE = Path(__file__).resolve().parent
+CSRF_COOKIE = "fraglab_csrf"
+PAGE_SIZE = 25
+MAX_PAGE = 1_000_000
+STATES = ("queued", "running", "cancelling", "succeeded", "failed", "cancelled")
+TERMINAL = ("succeeded", "failed", "cancelled")
+LIVE_MS = 2000
+
+#: SQL of queue.sweep_state, so that filtering by state happens before paging
+_OPEN = "(n_queued + n_running)"
+_DONE = "(n_succeeded + n_failed + n_cancelled)"
+STATE_SQL = {
+    "succeeded": f"{_OPEN} = 0 AND n_cancelled = 0 AND n_failed = 0",
+    "failed": f"{_OPEN} = 0 AND n_cancelled = 0 AND n_failed > 0",
+    "cancelled": f"{_OPEN} = 0 AND n_cancelled > 0",
+    "cancelling": f"{_OPEN} > 0 AND cancel_requested",
+    "running": f"{_OPEN} > 0 AND NOT cancel_requested AND (n_running > 0 OR {_DONE} > 0)",
+    "queued": f"{_OPEN} > 0 AND NOT cancel_requested AND n_running = 0 AND {_DONE} = 0",
+}
+
+SECURITY_HEADERS = {
+    "Content-Security-Policy": "default-src 'self'; img-src 'self'; style-src 'self'; script-src 'self'; "
+                               "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "same-origin",
+    "X-Frame-Options": "DENY",
+}
+
+
+def fmt_eta(s) -> str:
+    if s is None:
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+def fmt_time(t) -> str:
+    return "" if t is None else time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
+
+
+def iso_time(t) -> str:
+    return "" if t is None else time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))
+
+
+def fmt_num(x, err=None, digits=3) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    s = f"{x:.{digits}g}"
+    if err is not None and not (isinstance(err, float) and not math.isfinite(err)):
+        s += f" ± {err:.2g}"
+    return s
+
+
+def safe_next(value: str | None) -> str:
+    """A local path to go to after login (never another site)."""
+    if not value or not value.startswith("/") or value.startswith("//") or "\\" in value:
+        return "/"
+    return value
+
+
+def grid_cells(conn, view: dict) -> list[dict]:
+    """Rows of the (H x v0) grid: per point the counts per task state and its state."""
+    counts: dict[tuple[float, float], dict[str, int]] = {}
+    for r in conn.execute("SELECT h, v0, status, count(*) AS n FROM tasks WHERE sweep_id = ? "
+                          "GROUP BY h, v0, status", (view["id"],)):
+        counts.setdefault((float(r["h"]), float(r["v0"])), {})[r["status"]] = r["n"]
+    spec = view["spec"]
+    rows = []
+    for H in spec["thicknesses"]:
+        cells = []
+        for v in spec["velocities"]:
+            c = counts.get((float(H), float(v)), {})
+            total = sum(c.values())
+            if c.get("failed"):
+                state = "failed"
+            elif c.get("running"):
+                state = "running"
+            elif total and c.get("succeeded", 0) == total:
+                state = "done"
+            elif c.get("cancelled") and not c.get("queued"):
+                state = "cancelled"
+            elif c.get("succeeded"):
+                state = "running"        # partly done, more to come
+            else:
+                state = "queued"
+            cells.append({"v0": v, "state": state, "counts": c, "total": total,
+                          "done": c.get("succeeded", 0)})
+        rows.append({"H": H, "cells": cells})
+    return rows
+
+
+def mount_web(app: FastAPI) -> None:
+    """Add the pages to the API's app (same origin; uses the app's queue, settings and auth)."""
+    settings, queue, tokens = app.state.settings, app.state.queue, app.state.tokens
+    require_read, submit_body = app.state.require_read, app.state.submit_body
+    templates = Jinja2Templates(directory=str(HERE / "templates"))
+    env = templates.env
+    env.filters.update(eta=fmt_eta, time=fmt_time, iso=iso_time, num=fmt_num)
+    env.globals.update(version=FRAGLAB_VERSION, model_version=MODEL_VERSION, api=API_PREFIX,
+                       live_ms=LIVE_MS, states=STATES)
+    csrf_key = secrets.token_bytes(32)
+
+    # ---- auth, CSRF ------------------------------------------------------------------------
+    async def can_read(request: Request) -> bool:
+        try:
+            await require_read(request)
+            return True
+        except HTTPException:
+            return False
+
+    def logged_in(request: Request) -> bool:
+        return tokens.check(request.cookies.get(TOKEN_COOKIE))
+
+    def csrf_seed(request: Request) -> tuple[str, bool]:
+        seed = request.cookies.get(CSRF_COOKIE, "")
+        if 16 <= len(seed) <= 64 and seed.replace("-", "").replace("_", "").isalnum():
+            return seed, False
+        return secrets.token_urlsafe(24), True
+
+    def csrf_token(seed: str) -> str:
+        return hmac.new(csrf_key, seed.encode(), hashlib.sha256).hexdigest()
+
+    def csrf_ok(request: Request, form: dict) -> str | None:
+        """None if the form is ours; otherwise why not."""
+        site = request.headers.get("sec-fetch-site")
+        if site and site not in ("same-origin", "none"):
+            return "cross-site form submission refused"
+        origin = request.headers.get("origin")
+        if origin and origin != "null":
+            o = urllib.parse.urlsplit(origin)
+            if parse_host(o.netloc) != parse_host(request.headers.get("host", "")) or not o.netloc:
+                return f"form posted from another origin ({origin}) refused"
+        seed = request.cookies.get(CSRF_COOKIE, "")
+        sent = form.get("csrf", "")
+        if not seed or not sent or not hmac.compare_digest(sent, csrf_token(seed)):
+            return ("the form has expired or did not come from this site (the server may have restarted): "
+                    "reload the page and submit it again")
+        return None
+
+    def page(request: Request, name: str, ctx: dict | None = None, status: int = 200) -> HTMLResponse:
+        ctx = dict(ctx or {})
+        seed, new = csrf_seed(request)
+        ctx.update(request=request, csrf=csrf_token(seed), logged_in=logged_in(request),
+                   read_auth=settings.read_auth, path=request.url.path)
+        resp = templates.TemplateResponse(request, name, ctx, status_code=status, headers=SECURITY_HEADERS)
+        if new:
+            resp.set_cookie(CSRF_COOKIE, seed, httponly=True, samesite="strict", path="/",
+                            secure=request.url.scheme == "https")
+        resp.headers["Cache-Control"] = "no-store"
+        return resp
+
+    def login_page(request: Request, message: str = "", status: int = 401, next_url: str | None = None):
+        nxt = next_url or (request.url.path + (f"?{request.url.query}" if request.url.query else ""))
+        return page(request, "login.html", {"message": message, "next": safe_next(nxt)}, status)
+
+    def error_page(request: Request, status: int, message: str) -> HTMLResponse:
+        return page(request, "error.html", {"status": status, "message": message}, status)
+
+    async def read_form(request: Request) -> dict:
+        raw = (await request.body()).decode("utf-8", "replace")
+        return {k: v[-1] for k, v in urllib.parse.parse_qs(raw, keep_blank_values=True).items()}
+
+    def need_read_message() -> str:
+        return ("Reading this store needs the token here: log in with the write token "
+                "(`fraglab token` prints it).")
+
+    # ---- sweeps list ----------------------------------------------------------------------
+    def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[dict], int]:
+        where, args = [], []
+        if state:
+            where.append(STATE_SQL[state])
+        if q:
+            like = "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+            where.append("(name LIKE ? ESCAPE '\\' OR id LIKE ? ESCAPE '\\')")
+            args += [like, like]
+        sql_where = (" WHERE " + " AND ".join(where)) if where else ""
+        conn = queue.conn
+        total = conn.execute(f"SELECT count(*) FROM sweeps{sql_where}", args).fetchone()[0]
+        rows = conn.execute(f"SELECT id FROM sweeps{sql_where} ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+                            [*args, PAGE_SIZE, (page_no - 1) * PAGE_SIZE]).fetchall()
+        views = [queue.get_sweep(r["id"]) for r in rows]
+        return [v for v in views if v is not None], total
+
+    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    async def sweeps_page(request: Request, state: str = "", q: str = "", page: str = "1", fragment: str = ""):
+        if not await can_read(request):
+            return login_page(request, need_read_message())
+        return await run_in_threadpool(_sweeps_page, request, state, q, page, fragment)
+
+    def _sweeps_page(request: Request, state: str, q: str, page_arg: str, fragment: str):
+        notice = ""
+        if state and state not in STATES:
+            notice, state = f"unknown state {state!r}: showing every state", ""
+        try:
+            page_no = min(max(1, int(page_arg)), MAX_PAGE)
+        except ValueError:
+            page_no = 1
+        q = q.strip()[:200]
+        rows, total = list_rows(state or None, q, page_no)
+        pages = max(1, math.ceil(total / PAGE_SIZE))
+        ctx = {"rows": rows, "total": total, "state": state, "q": q, "page_no": page_no, "pages": pages,
+               "notice": notice, "live": any(r["state"] not in TERMINAL for r in rows) or page_no == 1}
+
+        def link(p):
+            return "/?" + urllib.parse.urlencode({k: v for k, v in (("state", state), ("q", q), ("page", p)) if v})
+        ctx["prev_url"] = link(page_no - 1) if page_no > 1 else None
+        ctx["next_url"] = link(page_no + 1) if page_no < pages else None
+        ctx["live_url"] = link(page_no) + "&fragment=rows"
+        if fragment == "rows":
+            return page(request, "_sweep_rows.html", ctx)
+        return page(request, "sweeps.html", ctx)
+
+    # ---- one sweep ------------------------------------------------------------------------
+    def sweep_context(view: dict) -> dict:
+        spec = view["spec"]
+        c = view["counts"]
+        return {"view": view, "spec": spec, "grid": grid_cells(queue.conn, view),
+                "done": c["succeeded"] + c["failed"] + c["cancelled"],
+                "final": view["state"] in TERMINAL,
+                "can_cancel": view["state"] in ("queued", "running"),
+                "n_results": c["succeeded"]}
+
+    def results_context(view: dict) -> dict:
+        """The analysis table and the figures (needs the results: may take a while)."""
+        from ..export import sweep_summary_json
+        n = view["counts"]["succeeded"]
+        out = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
+        if n == 0:
+            return out
+        if n > settings.max_export_results:
+            out["summary_error"] = (f"{n} results: above the limit of {settings.max_export_results} that one "
+                                    "request may analyse (FRAGLAB_MAX_EXPORT_RESULTS); download the HDF5 file")
+            return out
+        try:
+            summ = (sweep_summary_json(queue, view["id"], settings.data_dir) or {}).get("summary") or {}
+        except (CorruptResult, OSError, ImportError, ValueError) as e:
+            out["summary_error"] = f"analysis failed: {e}"
+            summ = {}
+        out["summary"] = summ
+        pts = summ.get("points", [])
+        Hs = sorted({p["H"] for p in pts})
+        thickness = summ.get("thickness", [])
+        for kind, (title, per_h) in figures.KINDS.items():
+            for H in (Hs[:figures.MAX_H_FIGURES] if per_h else [None]):
+                v0s = sorted({p["v0"] for p in pts if H is None or p["H"] == H})
+                query = {"n": n} if H is None else {"H": f"{H:g}", "n": n}
+                out["figures"].append({
+                    "kind": kind, "H": H, "title": title + (f", H = {H:g} <d>" if H is not None else ""),
+                    "url": f"/sweeps/{view['id']}/figures/{kind}.png?" + urllib.parse.urlencode(query),
+                    "alt": figures.alt_text(kind, H, Hs, v0s, thickness)})
+        return out
+
+    @app.get("/sweeps/{sweep_id}", response_class=HTMLResponse, include_in_schema=False)
+    async def sweep_page(request: Request, sweep_id: str, fragment: str = "", cancelled: str = ""):
+        if not await can_read(request):
+            return login_page(request, need_read_message())
+        return await run_in_threadpool(_sweep_page, request, sweep_id, fragment, cancelled)
+
+    def _sweep_page(request: Request, sweep_id: str, fragment: str, cancelled: str):
+        view = queue.get_sweep(sweep_id)
+        if view is None:
+            return error_page(request, 404, f"no sweep with id {sweep_id!r}")
+        ctx = sweep_context(view)
+        ctx["flash"] = "Cancel requested." if cancelled else ""
+        if fragment == "live":
+            return page(request, "_sweep_live.html", ctx)
+        ctx.update(results_context(view))
+        if fragment == "results":
+            return page(request, "_sweep_results.html", ctx)
+        return page(request, "sweep.html", ctx)
+
+    @app.get("/sweeps/{sweep_id}/figures/{kind}.png", include_in_schema=False)
+    async def figure(request: Request, sweep_id: str, kind: str, H: float | None = None):
+        if not await can_read(request):
+            return Response("reading needs the token: log in at /login", status_code=401, media_type="text/plain")
+        return await run_in_threadpool(_figure, sweep_id, kind, H)
+
+    def _figure(sweep_id: str, kind: str, H: float | None):
+        view = queue.get_sweep(sweep_id, detail=False)
+        if view is None or kind not in figures.KINDS:
+            return Response("no such figure", status_code=404, media_type="text/plain")
+        per_h = figures.KINDS[kind][1]
+        if per_h:
+            Hs = [float(h) for h in view["spec"]["thicknesses"]]
+            if H is None:
+                H = min(Hs)
+            elif not any(abs(H - h) < 1e-9 for h in Hs):
+                return Response(f"H = {H:g} is not a thickness of this sweep", status_code=404,
+                                media_type="text/plain")
+        else:
+            H = None
+        if view["counts"]["succeeded"] > settings.max_export_results:
+            return Response("too many results to draw here: download the HDF5 file", status_code=413,
+                            media_type="text/plain")
+        try:
+            path = figures.figure_png(queue, settings.data_dir, view, kind, H)
+        except figures.NoResults as e:
+            return Response(str(e), status_code=404, media_type="text/plain")
+        except Exception as e:  # noqa: BLE001 - a figure that cannot be drawn is a message, not a crash
+            return Response(f"figure failed: {type(e).__name__}: {e}", status_code=500, media_type="text/plain")
+        return FileResponse(path, media_type="image/png",
+                            headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS})
+
+    @app.post("/sweeps/{sweep_id}/cancel", response_class=HTMLResponse, include_in_schema=False)
+    async def cancel(request: Request, sweep_id: str):
+        form = await read_form(request)
+        bad = csrf_ok(request, form)
+        if bad:
+            return error_page(request, 403, bad)
+        if not logged_in(request):
+            return login_page(request, "Cancelling a sweep needs the write token: log in first.",
+                              next_url=f"/sweeps/{sweep_id}")
+        view = await run_in_threadpool(queue.cancel_sweep, sweep_id)
+        if view is None:
+            return error_page(request, 404, f"no sweep with id {sweep_id!r}")
+        return RedirectResponse(f"/sweeps/{sweep_id}?cancelled=1", status_code=303)
+
+    # ---- workers --------------------------------------------------------------------------
+    @app.get("/workers", response_class=HTMLResponse, include_in_schema=False)
+    async def workers_page(request: Request, fragment: str = ""):
+        if not await can_read(request):
+            return login_page(request, need_read_message())
+        return await run_in_threadpool(_workers_page, request, fragment)
+
+    def _workers_page(request: Request, fragment: str):
+        import json
+
+        workers = queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))
+        ids = [w["task_id"] for w in workers if w.get("task_id")]
+        tasks = {}
+        if ids:
+            for r in queue.conn.execute(f"SELECT id, sweep_id, h, v0, realisation, status, progress_json FROM tasks "
+                                        f"WHERE id IN ({','.join('?' * len(ids))})", ids):
+                d = dict(r)
+                d["progress"] = json.loads(d.pop("progress_json")) if d["progress_json"] else None
+                tasks[d["id"]] = d
+        now = time.time()
+        for w in workers:
+            w["task"] = tasks.get(w.get("task_id")) if w["state"] == "running" else None
+            w["ago"] = max(0.0, now - w["last_seen"])
+        ctx = {"workers": workers}
+        if fragment == "rows":
+            return page(request, "_worker_rows.html", ctx)
+        return page(request, "workers.html", ctx)
+
+    # ---- submit ---------------------------------------------------------------------------
+    FIELDS = ("name", "H", "v0", "realisations", "seed", "L", "sound_speed", "set", "priority")
+
+    def form_body(form: dict) -> dict:
+        """The REST body from the form, as `fraglab submit` builds it from its flags; values that
+        are not numbers stay strings so that the API's model names them."""
+        from fraglab.engine.spec import SpecError
+        from fraglab.engine.sweepgrid import parse_range
+
+        def number(text, conv):
+            try:
+                return conv(text)
+            except ValueError:
+                try:
+                    return conv(float(text)) if conv is int and float(text).is_integer() else text
+                except ValueError:
+                    return text
+
+        def value(text):
+            for conv in (int, float):
+                try:
+                    return conv(text)
+                except ValueError:
+                    pass
+            low = text.lower()
+            return {"true": True, "false": False, "null": None, "none": None}.get(low, text)
+
+        body: dict = {}
+        for key, field in (("H", "thicknesses"), ("v0", "velocities")):
+            text = form.get(key, "").strip()
+            if text:
+                try:
+                    body[field] = [x for t in text.replace(";", " ").split() for x in parse_range(t)]
+                except SpecError as e:
+                    raise FormError(f"{field}: {e}") from None
+        for key in ("realisations", "seed", "priority"):
+            text = form.get(key, "").strip()
+            if text:
+                body[key] = number(text, int)
+        if form.get("name", "").strip():
+            body["name"] = form["name"].strip()
+        if form.get("L", "").strip():
+            body.setdefault("sample", {})["L"] = number(form["L"].strip(), float)
+        if form.get("sound_speed", "").strip():
+            body.setdefault("impact", {})["sound_speed"] = number(form["sound_speed"].strip(), float)
+        for line in form.get("set", "").splitlines():
+            item = line.strip()
+            if not item:
+                continue
+            key, eq, val = item.partition("=")
+            part, dot, field = key.strip().partition(".")
+            if not eq or not dot or part not in ("sample", "material", "impact", "control"):
+                raise FormError(f"set {item!r}: use PART.FIELD=VALUE with PART one of sample, material, "
+                                "impact, control")
+            body.setdefault(part, {})[field] = value(val.strip())
+        return body
+
+    @app.get("/submit", response_class=HTMLResponse, include_in_schema=False)
+    async def submit_form(request: Request):
+        return page(request, "submit.html", {"form": {}, "message": ""})
+
+    @app.post("/submit", response_class=HTMLResponse, include_in_schema=False)
+    async def submit(request: Request):
+        form = await read_form(request)
+        bad = csrf_ok(request, form)
+        if bad:
+            return error_page(request, 403, bad)
+        if not logged_in(request):
+            return login_page(request, "Submitting a sweep needs the write token: log in first.",
+                              next_url="/submit")
+        kept = {k: form.get(k, "") for k in FIELDS}
+        try:
+            body = form_body(form)
+            model = SweepIn.model_validate(body)
+        except FormError as e:
+            return page(request, "submit.html", {"form": kept, "message": str(e)}, 422)
+        except ValidationError as e:
+            return page(request, "submit.html", {"form": kept, "message": validation_message(e.errors())[1]}, 422)
+        status, content, _ = await run_in_threadpool(submit_body, model)
+        if status >= 400:
+            return page(request, "submit.html", {"form": kept, "message": content["message"]}, status)
+        return RedirectResponse(f"/sweeps/{content['id']}", status_code=303)
+
+    # ---- login ----------------------------------------------------------------------------
+    @app.get("/login", response_class=HTMLResponse, include_in_schema=False)
+    async def login_form(request: Request, next: str = "/"):
+        return page(request, "login.html", {"message": "", "next": safe_next(next)})
+
+    @app.post("/login", response_class=HTMLResponse, include_in_schema=False)
+    async def login(request: Request):
+        form = await read_form(request)
+        bad = csrf_ok(request, form)
+        if bad:
+            return error_page(request, 403, bad)
+        token = form.get("token", "").strip()
+        nxt = safe_next(form.get("next"))
+        if not tokens.check(token):
+            return login_page(request, "Wrong token: `fraglab token` prints the current one.", next_url=nxt)
+        resp = RedirectResponse(nxt, status_code=303)
+        resp.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", path="/",
+                        secure=request.url.scheme == "https", max_age=30 * 24 * 3600)
+        return resp
+
+    @app.post("/logout", include_in_schema=False)
+    async def logout(request: Request):
+        form = await read_form(request)
+        bad = csrf_ok(request, form)
+        if bad:
+            return error_page(request, 403, bad)
+        resp = RedirectResponse("/", status_code=303)
+        resp.delete_cookie(TOKEN_COOKIE, path="/", httponly=True, samesite="strict",
+                           secure=request.url.scheme == "https")
+        return resp
+
+    app.mount("/static", StaticFiles(directory=str(HERE / "static")), name="static")
+
+
+class FormError(ValueError):
+    """A form field that cannot be turned into the REST body (with the CLI's message)."""

@@ -1,0 +1,66 @@
+// Live updates of the server-rendered pages: every element with data-live="URL" is
+// refreshed from that URL (the same page with ?fragment=...).  Without JavaScript the
+// pages still work; they only stop updating by themselves.
+"use strict";
+(function () {
+  var EVERY = 2000;
+
+  function get(url) {
+    return fetch(url, {credentials: "same-origin", headers: {"Accept": "text/html"}, cache: "no-store"})
+      .then(function (r) { if (!r.ok) { throw new Error("HTTP " + r.status); } return r.text(); });
+  }
+
+  function bump(el) {
+    el.setAttribute("data-live-updates", String(Number(el.getAttribute("data-live-updates") || 0) + 1));
+  }
+
+  // On a sweep page: when the result count changes, refresh the analysis and the figures;
+  // stop once the sweep is over and its results are shown.  Returns a promise of "go on".
+  function afterSweepLive(el) {
+    var body = el.querySelector("[data-n]");
+    var results = document.getElementById("results");
+    if (!body) { return Promise.resolve(true); }
+    var more = body.getAttribute("data-final") !== "1";
+    if (results && results.getAttribute("data-n") !== body.getAttribute("data-n")) {
+      var n = body.getAttribute("data-n");
+      return get(results.getAttribute("data-url")).then(function (html) {
+        results.innerHTML = html;
+        results.setAttribute("data-n", n);
+        bump(results);
+        return more;
+      });
+    }
+    return Promise.resolve(more);
+  }
+
+  function poll(el) {
+    var url = el.getAttribute("data-live");
+    var after = el.id === "live" ? afterSweepLive : function () { return Promise.resolve(true); };
+    var wait = EVERY;
+    function tick() {
+      if (document.hidden) { setTimeout(tick, EVERY); return; }
+      get(url).then(function (html) {
+        el.innerHTML = html;
+        bump(el);
+        wait = EVERY;
+        return after(el);
+      }).then(function (more) {
+        if (more) { setTimeout(tick, wait); } else { el.setAttribute("data-live-done", "1"); }
+      }).catch(function () {
+        wait = Math.min(wait * 2, 30000);
+        setTimeout(tick, wait);
+      });
+    }
+    setTimeout(tick, EVERY);
+  }
+
+  function start() {
+    var els = document.querySelectorAll("[data-live]");
+    for (var i = 0; i < els.length; i++) { poll(els[i]); }
+  }
+  if (document.readyState === "loading") {
+    document.addEventListener("DOMContentLoaded", start);
+  } else {
+    start();
+  }
+})();

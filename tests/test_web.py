@@ -1,0 +1,225 @@
+"""The web pages (service/web) in-process: read auth, login cookie, CSRF, the submit form's
+messages, state filter/search/paging, and the figure cache.  The real browser tests are in
+tests/test_web_browser.py."""
+from __future__ import annotations
+
+import html
+import itertools
+import re
+import sqlite3
+
+import pytest
+from fastapi.testclient import TestClient
+
+from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.service.api import create_app
+from fraglab.service.auth import read_token
+from fraglab.service.config import Settings
+from fraglab.service.queue import Queue, sweep_state
+from fraglab.service.testing import synthetic_result
+from fraglab.service.web import STATE_SQL, figures
+
+LOCAL = ("127.0.0.1", 50000)
+
+
+def make(tmp_path, read_auth="loopback", base_url="http://127.0.0.1", client=LOCAL):
+    settings = Settings(data_dir=tmp_path / "data", bind_host="127.0.0.1", read_auth=read_auth)
+    queue = Queue(settings.data_dir)
+    app = create_app(settings, queue)
+    return TestClient(app, base_url=base_url, client=client, follow_redirects=False), queue, settings
+
+
+def tiny(queue, name="demo", seed=1, Hs=(3.0,), r=2):
+    view, _ = queue.submit_sweep(SweepSpec(thicknesses=Hs, velocities=(0.1, 0.2), realisations=r, seed=seed,
+                                           sample={"L": 6.0}), name=name)
+    return view["id"]
+
+
+def finish(queue, n, seed0=0):
+    for i in range(n):
+        t = queue.claim("w1", 30)
+        assert t is not None
+        queue.complete(t, synthetic_result(t.spec_hash, seed=seed0 + i, n_fragments=6))
+
+
+def csrf_of(page: str) -> str:
+    return html.unescape(re.search(r'name="csrf" value="([^"]+)"', page).group(1))
+
+
+def login(c, settings):
+    tok = read_token(settings.data_dir)
+    r = c.post("/login", data={"csrf": csrf_of(c.get("/login").text), "token": tok, "next": "/submit"})
+    assert r.status_code == 303 and r.headers["location"] == "/submit"
+    return tok, r
+
+
+def test_state_sql_matches_sweep_state():
+    conn = sqlite3.connect(":memory:")
+    conn.row_factory = sqlite3.Row
+    cols = ["n_queued", "n_running", "n_succeeded", "n_failed", "n_cancelled", "cancel_requested"]
+    conn.execute(f"CREATE TABLE sweeps ({', '.join(cols)})")
+    conn.executemany(f"INSERT INTO sweeps VALUES ({', '.join('?' * len(cols))})",
+                     itertools.product((0, 1), repeat=len(cols)))
+    rows = conn.execute("SELECT rowid, * FROM sweeps").fetchall()
+    for state, sql in STATE_SQL.items():
+        got = {r[0] for r in conn.execute(f"SELECT rowid FROM sweeps WHERE {sql}")}
+        assert got == {r["rowid"] for r in rows if sweep_state(r) == state}, state
+
+
+def test_pages_render_on_loopback_without_login(tmp_path):
+    c, q, _ = make(tmp_path)
+    sid = tiny(q)
+    for path in ("/", f"/sweeps/{sid}", "/workers", "/submit", "/login"):
+        r = c.get(path)
+        assert r.status_code == 200, path
+        assert r.headers["content-type"].startswith("text/html")
+        assert "script-src 'self'" in r.headers["content-security-policy"]
+        assert "<script>" not in r.text               # no inline script (CSP)
+    assert sid in c.get("/").text
+    assert c.get("/sweeps/nosuch").status_code == 404
+    r = c.get("/static/live.js")
+    assert r.status_code == 200 and "data-live" in r.text
+
+
+def test_reads_follow_read_auth(tmp_path):
+    c, q, settings = make(tmp_path, read_auth="none")
+    sid = tiny(q)
+    r = c.get(f"/sweeps/{sid}")
+    assert r.status_code == 401 and 'name="token"' in r.text          # the login form
+    assert c.get(f"/sweeps/{sid}/figures/moments.png").status_code == 401
+    login(c, settings)
+    assert c.get(f"/sweeps/{sid}").status_code == 200
+    assert c.get(f"/api/v1/sweeps/{sid}").status_code == 200           # the cookie is a read credential
+
+
+def test_reads_from_another_address_need_login(tmp_path):
+    c, q, settings = make(tmp_path, client=("10.1.2.3", 4000))
+    tiny(q)
+    assert c.get("/").status_code == 401
+    login(c, settings)
+    assert c.get("/").status_code == 200
+
+
+def test_login_cookie_flags_and_wrong_token(tmp_path):
+    c, q, settings = make(tmp_path)
+    r = c.post("/login", data={"csrf": csrf_of(c.get("/login").text), "token": "wrong", "next": "/"})
+    assert r.status_code == 401 and "Wrong token" in r.text
+    _, r = login(c, settings)
+    cookie = r.headers["set-cookie"]
+    assert "fraglab_token=" in cookie and "HttpOnly" in cookie and "SameSite=strict" in cookie.replace(
+        "SameSite=Strict", "SameSite=strict")
+    assert "Secure" not in cookie
+    # over TLS the cookie is Secure
+    c2, _, s2 = make(tmp_path / "tls", base_url="https://127.0.0.1")
+    _, r2 = login(c2, s2)
+    assert "Secure" in r2.headers["set-cookie"]
+    # next= never leads to another site
+    r3 = c.post("/login", data={"csrf": csrf_of(c.get("/login").text), "token": read_token(settings.data_dir),
+                                "next": "//evil.example/x"})
+    assert r3.headers["location"] == "/"
+
+
+def test_cancel_needs_login_and_csrf(tmp_path):
+    c, q, settings = make(tmp_path)
+    sid = tiny(q)
+    page = c.get(f"/sweeps/{sid}").text
+    token = csrf_of(page)
+    r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token})
+    assert r.status_code == 401 and "needs the write token" in r.text
+    assert q.get_sweep(sid)["state"] == "queued"
+    tok, _ = login(c, settings)
+    assert c.post(f"/sweeps/{sid}/cancel", data={}).status_code == 403                   # no CSRF token
+    assert c.post(f"/sweeps/{sid}/cancel", data={"csrf": "0" * 64}).status_code == 403   # a wrong one
+    r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://evil.example"})
+    assert r.status_code == 403 and "another origin" in r.text
+    r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Sec-Fetch-Site": "cross-site"})
+    assert r.status_code == 403
+    assert q.get_sweep(sid)["state"] == "queued"
+    r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://127.0.0.1"})
+    assert r.status_code == 303 and q.get_sweep(sid)["state"] == "cancelled"
+    # the API itself never takes the cookie for a write
+    r = c.post(f"/api/v1/sweeps/{sid}/cancel")
+    assert r.status_code == 401
+
+
+def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
+    c, q, settings = make(tmp_path)
+    tok, _ = login(c, settings)
+    token = csrf_of(c.get("/submit").text)
+    form = {"csrf": token, "H": "-3", "v0": "0.1:0.3:3", "realisations": "2", "L": "6", "seed": "4"}
+    r = c.post("/submit", data=form)
+    api = c.post("/api/v1/sweeps", headers={"Authorization": f"Bearer {tok}"},
+                 json={"thicknesses": [-3.0], "velocities": [0.1, 0.2, 0.3], "realisations": 2, "seed": 4,
+                       "sample": {"L": 6.0}})
+    assert r.status_code == 422 == api.status_code
+    assert html.escape(api.json()["message"], quote=False) in r.text
+    assert 'value="-3"' in r.text                                   # the form keeps what was typed
+    cases = [({"H": "3 3"}, {"thicknesses": [3.0, 3.0]}),          # repeated value
+             ({"H": "40"}, {"thicknesses": [40.0]}),               # above L: the SpecError path
+             ({"realisations": "two"}, {"realisations": "two"}),
+             ({"v0": "9"}, {"velocities": [9.0]})]
+    base = {"thicknesses": [3.0], "velocities": [0.2], "realisations": 1, "sample": {"L": 6.0}}
+    for change, api_change in cases:
+        f = {"csrf": token, "H": "3", "v0": "0.2", "realisations": "1", "L": "6", **change}
+        r = c.post("/submit", data=f)
+        a = c.post("/api/v1/sweeps", headers={"Authorization": f"Bearer {tok}"}, json={**base, **api_change})
+        assert r.status_code == a.status_code == 422, change
+        assert html.escape(a.json()["message"], quote=False) in r.text, (change, a.json()["message"])
+    r = c.post("/submit", data={"csrf": token, "H": "1:2:0", "v0": "0.2", "realisations": "1"})
+    assert r.status_code == 422 and "is not valid" in r.text
+    r = c.post("/submit", data={"csrf": token, "name": "from the form", "H": "3", "v0": "0.2,0.3",
+                                "realisations": "2", "L": "6", "set": "impact.sound_speed=1.5\n"})
+    assert r.status_code == 303
+    sid = r.headers["location"].rsplit("/", 1)[1]
+    v = q.get_sweep(sid)
+    assert v["name"] == "from the form" and v["n_tasks"] == 4 and v["spec"]["impact"] == {"sound_speed": 1.5}
+
+
+def test_submit_needs_login(tmp_path):
+    c, q, _ = make(tmp_path)
+    token = csrf_of(c.get("/submit").text)
+    r = c.post("/submit", data={"csrf": token, "H": "3", "v0": "0.2", "realisations": "1"})
+    assert r.status_code == 401 and not q.list_sweeps()
+
+
+def test_list_filter_search_and_paging(tmp_path):
+    c, q, _ = make(tmp_path)
+    ids = [tiny(q, name=f"plate {i}", seed=i) for i in range(30)]
+    q.cancel_sweep(ids[0])
+    text = c.get("/").text
+    assert "30 sweeps, page 1 of 2" in text and ids[-1] in text and ids[0] not in text
+    assert ids[0] in c.get("/?page=2").text
+    r = c.get("/?state=cancelled").text
+    assert "1 sweep." in r and ids[0] in r
+    r = c.get("/?q=plate 1").text                                   # plate 1, plate 10..19
+    assert "11 sweeps" in r
+    assert "0 sweeps" in c.get("/?q=100%25").text                     # % is literal
+    rows = c.get("/?fragment=rows").text
+    assert rows.lstrip().startswith("<tr") and "<html" not in rows
+    assert "unknown state" in c.get("/?state=bogus").text
+
+
+def test_figures_cached_until_the_result_count_changes(tmp_path):
+    c, q, settings = make(tmp_path)
+    sid = tiny(q, Hs=(3.0, 5.0))
+    assert c.get(f"/sweeps/{sid}/figures/moments.png").status_code == 404       # no result yet
+    finish(q, 4)
+    page = c.get(f"/sweeps/{sid}").text
+    imgs = re.findall(r'<img src="([^"]+)" alt="([^"]+)"', page)
+    assert {html.unescape(u).split("/figures/")[1].split(".png")[0] for u, _ in imgs} == set(figures.KINDS)
+    assert all(len(alt) > 40 for _, alt in imgs)
+    url = html.unescape(imgs[0][0])
+    r = c.get(url)
+    assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
+    d = settings.data_dir / "exports" / "figures"
+    first = sorted(d.glob(f"{sid}-4-moments.png"))
+    assert len(first) == 1
+    mtime = first[0].stat().st_mtime_ns
+    assert c.get(url).content == r.content and first[0].stat().st_mtime_ns == mtime    # served from the cache
+    finish(q, 1, seed0=10)
+    assert c.get(url).status_code == 200
+    assert [p.name for p in d.glob(f"{sid}-*-moments.png")] == [f"{sid}-5-moments.png"]
+    assert c.get(f"/sweeps/{sid}/figures/massdist.png?H=7").status_code == 404
+    assert c.get(f"/sweeps/{sid}/figures/nosuch.png").status_code == 404
+    for kind in figures.KINDS:
+        assert c.get(f"/sweeps/{sid}/figures/{kind}.png?H=5").status_code == 200, kind
