@@ -40,22 +40,15 @@ def _add_conn(p):
     p.add_argument("--data", default=DEFAULT_DATA, help="local data directory (default ./fraglab-data)")
 
 
-def _add_service_settings(p):
-    p.add_argument("--data", default=DEFAULT_DATA, help="data directory: database, token, exports "
-                                                       "(default ./fraglab-data)")
-    p.add_argument("--lease", type=float, default=None, help="task lease in seconds (default 30)")
-    p.add_argument("--grace", type=float, default=None,
-                   help="seconds a running task may take to finish on SIGTERM before it is requeued (default 30)")
-    p.add_argument("--max-attempts", type=int, default=None, help="attempts before a task is failed (default 3)")
-    p.add_argument("--nice", type=int, default=None,
-                   help="niceness added to worker processes so the API stays responsive (default 10; 0 = none)")
+def _add_service_settings(p, serve: bool = False):
+    from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, Settings
+    Settings.add_arguments(p, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
 
 
-def _settings(args, **extra):
-    from fraglab.service.config import Settings
+def _settings(args, serve: bool = False):
+    from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, Settings
     try:
-        return Settings.from_env(data_dir=args.data, lease_s=args.lease, grace_s=args.grace,
-                                 max_attempts=args.max_attempts, worker_nice=args.nice, **extra)
+        return Settings.from_args(args, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
     except (ValueError, TypeError) as e:
         raise SystemExit(_err(str(e)))
 
@@ -65,9 +58,7 @@ def cmd_serve(args) -> int:
     from fraglab.service.server import serve
     if args.workers < 0:
         return _err("--workers must be >= 0")
-    settings = _settings(args, max_tasks=args.max_tasks, max_realisations=args.max_realisations,
-                         read_auth=args.read_auth, allowed_hosts=args.allowed_hosts,
-                         max_queued_tasks=args.max_queued_tasks)
+    settings = _settings(args, serve=True)
     return serve(settings, host=args.host, port=args.port, n_workers=args.workers, log_level=args.log_level)
 
 
@@ -261,16 +252,7 @@ def register(sub) -> None:
     p.add_argument("--host", default="127.0.0.1", help="listen address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0 = API only)")
-    _add_service_settings(p)
-    p.add_argument("--max-tasks", type=int, default=None, help="largest sweep accepted (tasks, default 100000)")
-    p.add_argument("--max-realisations", type=int, default=None, help="most realisations per point (default 10000)")
-    p.add_argument("--max-queued-tasks", type=int, default=None,
-                   help="quota on queued + running tasks over all sweeps (default 1000000; 429 beyond)")
-    p.add_argument("--read-auth", choices=("loopback", "all", "none"), default=None,
-                   help="who reads without a token: loopback clients (default), all, none")
-    p.add_argument("--allowed-hosts", default=None, metavar="NAMES",
-                   help="Host header names accepted besides localhost, 127.0.0.1, ::1 and --host "
-                        "(comma-separated; * = no check). Guards loopback servers against DNS rebinding")
+    _add_service_settings(p, serve=True)
     p.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
     p.set_defaults(func=cmd_serve)
 

@@ -1,7 +1,10 @@
 """Service settings: one validated object, from defaults, environment and flags.
 
 Every knob has an environment variable ``FRAGLAB_<NAME>`` (e.g. ``FRAGLAB_LEASE_S``);
-command-line flags of ``fraglab serve`` / ``fraglab worker`` override it.
+command-line flags of ``fraglab serve`` / ``fraglab worker`` override it.  The fields of
+:class:`Settings` are the one table: each carries its flag and help text
+(:func:`_knob`), from which :meth:`Settings.from_env`, :meth:`Settings.add_arguments`
+(the flags of serve, worker and the worker child) and :meth:`Settings.worker_args` are made.
 """
 from __future__ import annotations
 
@@ -14,47 +17,66 @@ from pathlib import Path
 DEFAULT_DATA_DIR = "./fraglab-data"
 
 
+def _knob(default=None, flag: str | None = None, help: str = "", default_factory=None, **argparse_kw):
+    """A Settings field with its command-line flag (None: environment only) and help text:
+    the one table from which the environment, the flags and the worker's argv are made."""
+    meta = {"flag": flag, "help": help, "argparse": argparse_kw}
+    if default_factory is not None:
+        return field(default_factory=default_factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
 @dataclass
 class Settings:
-    data_dir: Path = field(default_factory=lambda: Path(os.environ.get("FRAGLAB_DATA", DEFAULT_DATA_DIR)))
+    data_dir: Path = _knob(flag="--data", help="data directory: database, token, exports",
+                           default_factory=lambda: Path(os.environ.get("FRAGLAB_DATA", DEFAULT_DATA_DIR)))
     #: seconds a claimed task's lease lasts; the worker renews it every heartbeat_s.
-    lease_s: float = 30.0
+    lease_s: float = _knob(30.0, "--lease", "task lease in seconds")
     #: seconds between heartbeats (None: lease_s / 3).
-    heartbeat_s: float | None = None
+    heartbeat_s: float | None = _knob(None, "--heartbeat", "seconds between heartbeats (default: lease / 3)")
     #: attempts (claims) before a task that keeps failing or losing its worker is failed.
-    max_attempts: int = 3
-    #: retry delay after a failure: retry_backoff_s * 2**(attempt-1), capped at 60 s.
-    retry_backoff_s: float = 2.0
+    max_attempts: int = _knob(3, "--max-attempts", "attempts before a task is failed")
+    #: retry delay after a failure: retry_backoff_s * 2**(attempt-1), capped at 60 s
+    #: (fraglab.service.db.retry_delay).
+    retry_backoff_s: float = _knob(2.0, "--retry-backoff", "base of the retry delay after a failure, seconds "
+                                                           "(doubled per attempt, at most 60)")
     #: seconds between reaper passes (expired leases back to the queue).
-    reap_interval_s: float = 2.0
+    reap_interval_s: float = _knob(2.0)
     #: seconds an idle worker waits between claim attempts.
-    poll_s: float = 0.5
+    poll_s: float = _knob(0.5, "--poll", "seconds an idle worker waits between claim attempts")
     #: seconds a draining worker (SIGTERM) lets its running task finish before requeueing it.
-    grace_s: float = 30.0
+    grace_s: float = _knob(30.0, "--grace", "seconds a running task may take to finish on SIGTERM before it is "
+                                            "requeued")
     #: request limits of POST /sweeps.
-    max_realisations: int = 10_000
-    max_tasks: int = 100_000
-    max_body_bytes: int = 1 << 20
+    max_realisations: int = _knob(10_000, "--max-realisations", "most realisations per point")
+    max_tasks: int = _knob(100_000, "--max-tasks", "largest sweep accepted (tasks)")
+    max_body_bytes: int = _knob(1 << 20)
     #: quota on queued + running tasks over all sweeps (429 beyond it); max_tasks above
     #: is the quota per submission (422 beyond it).
-    max_queued_tasks: int = 1_000_000
+    max_queued_tasks: int = _knob(1_000_000, "--max-queued-tasks",
+                                  "quota on queued + running tasks over all sweeps (429 beyond)")
     #: GET results.h5 / summary: most results one request may export (413 above).
-    max_export_results: int = 20_000
+    max_export_results: int = _knob(20_000)
     #: seconds a results.h5 request waits for its export before answering 202 "exporting".
-    export_wait_s: float = 10.0
+    export_wait_s: float = _knob(10.0)
     #: threads writing HDF5 exports (each export runs on one; requests never do).
-    export_workers: int = 1
+    export_workers: int = _knob(1)
     #: niceness of worker processes: the API (and the transactions it waits for) keeps
     #: the CPU when workers saturate every core.  0 = same priority as the API.
-    worker_nice: int = 10
+    worker_nice: int = _knob(10, "--nice", "niceness added to worker processes so the API stays responsive "
+                                          "(0 = none)")
     #: who may read without a token: "loopback" (default), "all" or "none".
-    read_auth: str = "loopback"
+    read_auth: str = _knob("loopback", "--read-auth", "who reads without a token: loopback clients, all, none",
+                           choices=("loopback", "all", "none"))
     #: the address `fraglab serve` listens on (set by serve; None: unknown, no Host check
     #: unless allowed_hosts is given).
-    bind_host: str | None = None
+    bind_host: str | None = _knob(None)
     #: extra Host header names accepted besides localhost, 127.0.0.1, ::1 and the bound
     #: address (comma-separated; "*" turns the DNS-rebinding check off).
-    allowed_hosts: str = ""
+    allowed_hosts: str = _knob("", "--allowed-hosts",
+                               "Host header names accepted besides localhost, 127.0.0.1, ::1 and --host "
+                               "(comma-separated; * = no check). Guards loopback servers against DNS rebinding",
+                               metavar="NAMES")
 
     def __post_init__(self):
         self.data_dir = Path(self.data_dir)
@@ -72,23 +94,63 @@ class Settings:
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts = {self.max_attempts} must be >= 1")
 
+    @staticmethod
+    def env_name(name: str) -> str:
+        """The environment variable of a setting: ``FRAGLAB_<NAME>`` (``FRAGLAB_DATA`` for data_dir)."""
+        return "FRAGLAB_DATA" if name == "data_dir" else "FRAGLAB_" + name.upper()
+
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
-        kw = {}
+        """Defaults, then the environment, then ``overrides`` (None values ignored)."""
+        kw: dict = {}
         for f in dataclasses.fields(cls):
-            env = os.environ.get("FRAGLAB_" + f.name.upper())
-            if env is None or f.name == "data_dir":
-                continue
-            typ = {"float": float, "int": int, "str": str, "float | None": float}.get(str(f.type), str)
-            kw[f.name] = typ(env)
-        if "FRAGLAB_DATA" in os.environ:
-            kw["data_dir"] = os.environ["FRAGLAB_DATA"]
+            env = os.environ.get(cls.env_name(f.name))
+            if env is not None:
+                kw[f.name] = _converter(f)(env)
         kw.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**kw)
 
+    @classmethod
+    def add_arguments(cls, parser, names) -> None:
+        """Add the flags of the settings ``names`` to an argparse parser (dest = the field
+        name, default None so that the environment and the defaults apply)."""
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for name in names:
+            f = fields[name]
+            meta = f.metadata
+            default = DEFAULT_DATA_DIR if name == "data_dir" else f.default
+            shown = "" if default is None or "default" in meta["help"] else f"default {default if default != '' else 'none'}; "
+            kw = dict(meta["argparse"])
+            if "choices" not in kw:
+                kw.setdefault("metavar", "DIR" if name == "data_dir" else "S" if name.endswith("_s")
+                              else "N" if _converter(f) is int else "X")
+            parser.add_argument(meta["flag"], dest=name, type=_converter(f), default=None,
+                                help=f"{meta['help']} ({shown}${cls.env_name(name)})", **kw)
+
+    @classmethod
+    def from_args(cls, args, names, **extra) -> "Settings":
+        """Settings from parsed flags (those of :meth:`add_arguments`) over the environment."""
+        return cls.from_env(**{n: getattr(args, n, None) for n in names}, **extra)
+
     def worker_args(self) -> list[str]:
         """Flags that hand these settings to a ``python -m fraglab.service.worker`` child."""
-        return ["--data", str(self.data_dir), "--lease", repr(self.lease_s),
-                "--heartbeat", repr(self.heartbeat_s), "--max-attempts", str(self.max_attempts),
-                "--retry-backoff", repr(self.retry_backoff_s), "--poll", repr(self.poll_s),
-                "--grace", repr(self.grace_s), "--nice", str(self.worker_nice)]
+        fields = {f.name: f for f in dataclasses.fields(self)}
+        out: list[str] = []
+        for name in WORKER_SETTINGS:
+            v = getattr(self, name)
+            out += [fields[name].metadata["flag"], repr(v) if isinstance(v, float) else str(v)]
+        return out
+
+
+def _converter(f):
+    """The type that reads a setting from text (environment or flag)."""
+    return {"float": float, "int": int, "str": str, "float | None": float, "Path": Path}.get(str(f.type), str)
+
+
+#: The settings of each process, in the order of their flags.
+WORKER_SETTINGS = ("data_dir", "lease_s", "heartbeat_s", "max_attempts", "retry_backoff_s", "poll_s", "grace_s",
+                   "worker_nice")
+#: Settings flags of ``fraglab worker`` (and ``fraglab serve``).
+SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice")
+#: Settings flags of ``fraglab serve`` only (the API's).
+SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "read_auth", "allowed_hosts")

@@ -23,7 +23,7 @@ import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 
-from .config import Settings  # noqa: E402
+from .config import WORKER_SETTINGS, Settings  # noqa: E402
 from .executor import CANCELLED, ERROR, OK, Executor, ThreadExecutor  # noqa: E402
 from .queue import Queue, Task, worker_identity  # noqa: E402
 
@@ -179,14 +179,7 @@ class Worker:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m fraglab.service.worker", description="one fraglab worker")
-    p.add_argument("--data", default=None, help="data directory (default ./fraglab-data)")
-    p.add_argument("--lease", type=float, default=None, help="lease seconds")
-    p.add_argument("--heartbeat", type=float, default=None, help="heartbeat seconds")
-    p.add_argument("--max-attempts", type=int, default=None)
-    p.add_argument("--retry-backoff", type=float, default=None)
-    p.add_argument("--poll", type=float, default=None)
-    p.add_argument("--grace", type=float, default=None)
-    p.add_argument("--nice", type=int, default=None, help="raise this process's niceness by N (default 10)")
+    Settings.add_arguments(p, WORKER_SETTINGS)
     p.add_argument("--parent-pid", type=int, default=None, help="drain when this parent process dies")
     p.add_argument("--id", default=None, help="worker id (default host:pid:random)")
     return p
@@ -196,9 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     import faulthandler
     faulthandler.enable()          # a crash in compiled code leaves a Python traceback in the log
     a = build_parser().parse_args(argv)
-    settings = Settings.from_env(data_dir=a.data, lease_s=a.lease, heartbeat_s=a.heartbeat,
-                                 max_attempts=a.max_attempts, retry_backoff_s=a.retry_backoff,
-                                 poll_s=a.poll, grace_s=a.grace, worker_nice=a.nice)
+    settings = Settings.from_args(a, WORKER_SETTINGS)
     if settings.worker_nice > 0:
         # Compute workers yield to the API: lower priority, and SCHED_BATCH (no wake-up
         # preemption of interactive work) where the OS has it.

@@ -135,3 +135,25 @@ def test_one_json_sanitiser_everywhere():
     assert progress["step"] == 5 and progress["e_el"] is None and isinstance(progress["phase"], str)
     json.dumps(progress, allow_nan=False)
     assert executor._jsonable([1, 2]) is None
+
+
+# ---- settings: one table for environment, flags and the worker's argv ------------------------
+def test_settings_flags_environment_and_worker_argv_agree(monkeypatch):
+    import argparse
+
+    from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, WORKER_SETTINGS, Settings
+    from fraglab.service.worker import build_parser
+    monkeypatch.setenv("FRAGLAB_LEASE_S", "12.5")
+    monkeypatch.setenv("FRAGLAB_DATA", "/tmp/fraglab-x")
+    s = Settings.from_env(max_attempts=5)
+    assert s.lease_s == 12.5 and str(s.data_dir) == "/tmp/fraglab-x" and s.max_attempts == 5
+    # what a supervisor hands its worker child is read back as the same settings
+    child = Settings.from_args(build_parser().parse_args(s.worker_args()), WORKER_SETTINGS)
+    for name in WORKER_SETTINGS:
+        assert getattr(child, name) == getattr(s, name), name
+    p = argparse.ArgumentParser()
+    Settings.add_arguments(p, SERVICE_SETTINGS + SERVE_SETTINGS)
+    a = p.parse_args(["--lease", "9", "--read-auth", "all", "--max-queued-tasks", "7"])
+    t = Settings.from_args(a, SERVICE_SETTINGS + SERVE_SETTINGS)
+    assert (t.lease_s, t.read_auth, t.max_queued_tasks, t.grace_s) == (9.0, "all", 7, 30.0)
+    assert "$FRAGLAB_LEASE_S" in p.format_help()
