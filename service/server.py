@@ -87,8 +87,8 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     tmp.write_text(json.dumps({"url": url, "pid": os.getpid(), "host": host, "port": port,
                                "workers": n_workers}))
     os.replace(tmp, sf)
-    print(f"fraglab service running at {url}{API_PREFIX}  ({n_workers} workers, data in "
-          f"{settings.data_dir})", file=out)
+    print(f"fraglab service running at {url}/  (web pages; API at {url}{API_PREFIX}, {n_workers} workers, "
+          f"data in {settings.data_dir})", file=out)
     print(f"token{' (new)' if created else ''}: {token}", file=out)
     print(f"    export FRAGLAB_URL={url} FRAGLAB_TOKEN={token}", file=out, flush=True)
     try:

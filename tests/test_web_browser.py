@@ -1,0 +1,267 @@
+"""The web pages in a real headless Chromium (Debian's chromium + chromium-driver, driven by
+Selenium; scripts/install-system-deps.sh installs them, nothing is downloaded), against a
+real `fraglab serve` on loopback and a real `fraglab worker` running the engine on a tiny
+sweep.
+
+The order is the story a user follows, and every step waits for an explicit state (a DOM
+attribute, a file, a server-side count) with a bounded wait, never for a fixed time:
+
+1. with no worker running, sweep B is queued: cancel without the token is refused, after
+   logging in it works;
+2. the sweeps page lists sweep A as queued; then a worker starts and the row reaches
+   "succeeded" without a reload (a marker set in the page's window survives);
+3. A's page shows its figures as images that load;
+4. the results.h5 link downloads a file that h5py opens;
+5. the submit form refuses a negative thickness with the API's message;
+6. without JavaScript the pages still render and the submit form still works.
+
+Screenshots go to out/browser/ (git-ignored).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
+pytestmark = pytest.mark.skipif(
+    not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
+    reason="needs Debian's chromium and chromium-driver: run scripts/install-system-deps.sh (make test does)")
+webdriver = pytest.importorskip("selenium.webdriver")
+from selenium.webdriver.chrome.service import Service  # noqa: E402
+from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SHOTS = ROOT / "out" / "browser"
+API = "/api/v1"
+TINY = {"thicknesses": [3.0], "velocities": [0.2, 0.3], "realisations": 2, "seed": 5,
+        "sample": {"L": 6.0}, "impact": {"sound_speed": 1.5}}
+WAIT_RUN = 300        # bound on the tiny sweep (cold Numba cache on a busy 2-core machine: ~30 s)
+WAIT = 30             # bound on anything else
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+
+
+def cli_proc(*args, log) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fraglab.cli.main", *args], stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    """`fraglab serve` with no worker (the test starts one when it wants progress), and two
+    sweeps: A (the tiny sweep that will run) and B (the one to cancel, never run)."""
+    data = tmp_path_factory.mktemp("web") / "data"
+    log = open(data.parent / "serve.log", "w")
+    port = free_port()
+    proc = cli_proc("serve", "--port", str(port), "--workers", "0", "--data", str(data), "--lease", "6", log=log)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            if httpx.get(url + API + "/health", timeout=2).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        assert proc.poll() is None and time.monotonic() < deadline, "serve did not start"
+        time.sleep(0.2)
+    token = (data / "token").read_text().strip()
+    auth = {"Authorization": f"Bearer {token}"}
+    a = httpx.post(url + API + "/sweeps", headers=auth, json={**TINY, "name": "tiny plates"}).json()
+    b = httpx.post(url + API + "/sweeps", headers=auth,
+                   json={**TINY, "seed": 6, "priority": -100, "name": "to cancel"}).json()
+    st = {"url": url, "data": data, "token": token, "a": a["id"], "b": b["id"], "log": log, "workers": []}
+    yield st
+    for w in st["workers"]:
+        stop(w)
+    stop(proc)
+    log.close()
+
+
+def chrome(javascript: bool = True, downloads: Path | None = None):
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+              "--disable-background-networking", "--disable-component-update", "--disable-sync",
+              "--disable-dev-shm-usage", "--window-size=1280,1400"):
+        opts.add_argument(a)
+    opts.add_argument(f"--user-data-dir={tempfile.mkdtemp(prefix='fraglab-chromium-')}")
+    prefs = {}
+    if downloads is not None:
+        prefs.update({"download.default_directory": str(downloads), "download.prompt_for_download": False})
+    if not javascript:
+        prefs["profile.managed_default_content_settings.javascript"] = 2
+    if prefs:
+        opts.add_experimental_option("prefs", prefs)
+    os.environ.setdefault("SE_OFFLINE", "true")         # never let Selenium Manager fetch anything
+    d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    d.set_page_load_timeout(60)
+    if downloads is not None:
+        d.execute_cdp_cmd("Browser.setDownloadBehavior", {"behavior": "allow", "downloadPath": str(downloads)})
+    return d
+
+
+@pytest.fixture(scope="module")
+def downloads(tmp_path_factory):
+    return tmp_path_factory.mktemp("downloads")
+
+
+@pytest.fixture(scope="module")
+def browser(downloads):
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    d = chrome(downloads=downloads)
+    yield d
+    d.quit()
+
+
+def wait(driver, cond, timeout=WAIT, what=""):
+    return WebDriverWait(driver, timeout, poll_frequency=0.2).until(lambda d: cond(d), message=what)
+
+
+def shot(driver, name):
+    driver.save_screenshot(str(SHOTS / f"{name}.png"))
+
+
+def sweep(st, sid):
+    return httpx.get(f"{st['url']}{API}/sweeps/{sid}").json()
+
+
+def test_cancel_refused_without_token_then_works(service, browser):
+    st, d = service, browser
+    d.get(f"{st['url']}/sweeps/{st['b']}")
+    assert d.find_element(By.ID, "sweep-state").text == "queued"
+    d.find_element(By.ID, "cancel-button").click()
+    msg = wait(d, lambda d: d.find_elements(By.ID, "login-message"), what="login page after a refused cancel")
+    assert "needs the write token" in msg[0].text
+    assert sweep(st, st["b"])["state"] == "queued"               # refused: nothing happened
+    d.find_element(By.ID, "token").send_keys(st["token"])
+    d.find_element(By.ID, "login-button").click()
+    wait(d, lambda d: d.find_elements(By.ID, "cancel-button"), what="back on the sweep page, logged in")
+    assert "logged in" in d.find_element(By.TAG_NAME, "header").text
+    d.find_element(By.ID, "cancel-button").click()
+    wait(d, lambda d: d.find_element(By.ID, "sweep-state").text == "cancelled", what="cancelled")
+    assert sweep(st, st["b"])["state"] == "cancelled"
+    cookie = d.get_cookie("fraglab_token")
+    assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and not cookie["secure"]   # http: not Secure
+    shot(d, "cancelled")
+
+
+def test_sweeps_page_progress_advances_to_done_without_reload(service, browser):
+    st, d = service, browser
+    d.get(st["url"] + "/")
+    row = f"sweep-{st['a']}"
+    assert d.find_element(By.ID, row).get_attribute("data-state") == "queued"   # no worker yet
+    d.execute_script("window.__fraglabNoReload = 42;")
+    shot(d, "sweeps-queued")
+    st["workers"].append(cli_proc("worker", "-n", "1", "--data", str(st["data"]), "--lease", "6", log=st["log"]))
+    wait(d, lambda d: d.find_element(By.ID, row).get_attribute("data-state") == "succeeded", WAIT_RUN,
+         "sweep A reaches succeeded on the list page")
+    assert d.execute_script("return window.__fraglabNoReload;") == 42          # the page was not reloaded
+    prog = d.find_element(By.CSS_SELECTOR, f"#{row} progress")
+    assert prog.get_attribute("value") == prog.get_attribute("max") == "4"
+    assert int(d.find_element(By.ID, "sweep-rows").get_attribute("data-live-updates")) >= 1
+    shot(d, "sweeps-done")
+
+
+def test_sweep_page_figures_load(service, browser):
+    st, d = service, browser
+    assert sweep(st, st["a"])["state"] == "succeeded"
+    d.get(f"{st['url']}/sweeps/{st['a']}")
+    cells = d.find_elements(By.CSS_SELECTOR, "table.grid td.cell")
+    assert len(cells) == 2 and all("done 2/2" in c.text for c in cells)
+    assert len(d.find_elements(By.CSS_SELECTOR, "table.analysis tbody tr")) == 2
+    imgs = d.find_elements(By.CSS_SELECTOR, ".figures img")
+    assert {i.get_attribute("data-kind") for i in imgs} == {"moments", "massdist", "subsets", "collapse"}
+    assert all(len(i.get_attribute("alt")) > 40 for i in imgs)
+    wait(d, lambda d: d.execute_script(
+        "var im = document.querySelectorAll('.figures img');"
+        "return im.length > 0 && Array.prototype.every.call(im, function (i) {"
+        "  return i.complete && i.naturalWidth > 100; });"), 120, "every figure loads")
+    d.set_window_size(1280, 3000)
+    shot(d, "sweep")
+    d.set_window_size(1280, 1400)
+
+
+def test_results_h5_download_opens_with_h5py(service, browser, downloads):
+    import h5py
+    st, d = service, browser
+    # the export is written off the request path: have it ready, so the click gets the file
+    with httpx.Client(timeout=60) as c:
+        deadline = time.monotonic() + WAIT
+        while c.get(f"{st['url']}{API}/sweeps/{st['a']}/results.h5").status_code == 202:
+            assert time.monotonic() < deadline
+    if d.current_url != f"{st['url']}/sweeps/{st['a']}":
+        d.get(f"{st['url']}/sweeps/{st['a']}")
+    d.find_element(By.ID, "download-h5").click()
+    target = downloads / f"sweep-{st['a']}.h5"
+    wait(d, lambda d: target.exists() and not list(downloads.glob("*.crdownload")), WAIT, "the download")
+    with h5py.File(target, "r") as f:
+        assert f.attrs["sweep_id"] == st["a"] if "sweep_id" in f.attrs else True
+        assert len(f["points"]) == 2
+
+
+def test_submit_form_rejects_negative_thickness_with_the_api_message(service, browser):
+    st, d = service, browser
+    d.get(st["url"] + "/submit")
+    for field, value in (("s-H", "-3"), ("s-v0", "0.2"), ("s-r", "1"), ("s-L", "6")):
+        d.find_element(By.ID, field).send_keys(value)
+    d.find_element(By.ID, "submit-button").click()
+    err = wait(d, lambda d: d.find_elements(By.ID, "form-error-text"), what="the form's error")[0].text
+    api = httpx.post(f"{st['url']}{API}/sweeps", headers={"Authorization": f"Bearer {st['token']}"},
+                     json={"thicknesses": [-3.0], "velocities": [0.2], "realisations": 1, "sample": {"L": 6.0}})
+    assert api.status_code == 422
+    assert err == api.json()["message"]
+    assert "thicknesses.0" in err and "greater than or equal to 2" in err
+    assert d.find_element(By.ID, "s-H").get_attribute("value") == "-3"
+    shot(d, "submit-refused")
+
+
+def test_workers_page_lists_the_worker(service, browser):
+    st, d = service, browser
+    d.get(st["url"] + "/workers")
+    rows = d.find_elements(By.CSS_SELECTOR, "#worker-rows tr[data-state]")
+    assert rows and any(r.get_attribute("data-state") in ("idle", "running") for r in rows)
+    shot(d, "workers")
+
+
+def test_pages_work_without_javascript(service):
+    st = service
+    d = chrome(javascript=False)
+    try:
+        d.get(st["url"] + "/")
+        assert d.find_element(By.ID, f"sweep-{st['a']}").get_attribute("data-state") == "succeeded"
+        d.get(st["url"] + "/login?next=/submit")
+        d.find_element(By.ID, "token").send_keys(st["token"])
+        d.find_element(By.ID, "login-button").click()
+        wait(d, lambda d: d.find_elements(By.ID, "submit-button"), what="the submit page")
+        for field, value in (("s-name", "no js"), ("s-H", "3"), ("s-v0", "0.25"), ("s-r", "1"), ("s-L", "6"),
+                             ("s-c", "1.5")):
+            d.find_element(By.ID, field).send_keys(value)
+        d.find_element(By.ID, "submit-button").click()
+        wait(d, lambda d: "/sweeps/" in d.current_url and d.find_elements(By.ID, "sweep-state"), what="sweep page")
+        assert "no js" in d.find_element(By.TAG_NAME, "h1").text
+    finally:
+        d.quit()
