@@ -46,7 +46,7 @@ def plot_massdist(points, H=None):
     cmap = plt.get_cmap("viridis")
     for j, p in enumerate(pts):
         md = point_massdist(p)
-        col = cmap(j / max(len(pts) - 1, 1))
+        col = cmap(0.85 * j / max(len(pts) - 1, 1))     # viridis without its palest yellow
         ok = md.p["all"] > 0
         tau = point_tau(p, md, n_boot=0)["mle"]
         lab = f"v0/c = {p.v0:.3g}"
@@ -165,7 +165,7 @@ def plot_collapse(points, H=None):
         for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):
             ok = p_ > 0
             xx, yy = x[ok] * v ** gamma, p_[ok] * v ** (-gamma)
-            ax.plot(xx, yy, "o", ms=3, color=cmap(j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
+            ax.plot(xx, yy, "o", ms=3, color=cmap(0.85 * j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
             X.append(xx), Y.append(yy), N.append(n[ok])
         m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N)) if X else None
         if m is None or not m.get("constrained", True):
