@@ -3,18 +3,23 @@
 Modules: :mod:`.point` (PointData, the pooled fragments of one (H, v0) point),
 :mod:`.moments` (M_k, <M2/M1>), :mod:`.critical` (v_c), :mod:`.massdist` (log-binned
 p(m), whole and per class), :mod:`.tau` (power-law exponent, MLE and least squares),
+:mod:`.gof` (CSN goodness of fit), :mod:`.compare` (Vuong likelihood ratios against
+alternatives), :mod:`.taureport` (MLE and LS side by side with diagnostics),
 :mod:`.collapse` (thickness and velocity collapses, master curve), :mod:`.summary`
 (the JSON summary of a sweep).
 """
 from .collapse import (collapse_cost, fit_master_curve, fit_thickness_collapse, fit_velocity_collapse,
                        power_law_fit)
+from .compare import compare_discrete
 from .critical import critical_velocity, parabola_peak
+from .gof import gof_discrete
 from .massdist import MassDistribution, bin_edges, class_mass_fractions, point_massdist
 from .moments import mean_stderr, point_moments, realisation_moments
 from .point import PointData, as_points
 from .summary import jsonable, point_tau, sweep_summary
 from .tau import (fit_tau_ls, mle_continuous, mle_discrete, mle_truncated, select_lower_bound_continuous,
                   select_lower_bound_discrete, tau_mle_continuous, tau_mle_discrete)
+from .taureport import singles_diagnostic, tau_report
 
 __all__ = [
     "PointData", "as_points", "realisation_moments", "point_moments", "mean_stderr", "critical_velocity",
@@ -22,5 +27,5 @@ __all__ = [
     "mle_continuous", "mle_truncated", "mle_discrete", "select_lower_bound_discrete",
     "select_lower_bound_continuous", "tau_mle_discrete", "tau_mle_continuous", "collapse_cost",
     "fit_thickness_collapse", "fit_velocity_collapse", "fit_master_curve", "power_law_fit", "sweep_summary",
-    "point_tau", "jsonable",
+    "point_tau", "jsonable", "gof_discrete", "compare_discrete", "tau_report", "singles_diagnostic",
 ]

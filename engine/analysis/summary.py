@@ -5,7 +5,9 @@
 
 * ``points``: per (H, v0): realisations, mean fragment count, <M2/M1> +- stderr in
   m_p and M_tot units, largest-fragment fraction, class fractions (by number and by
-  mass), tau by discrete MLE and by least squares, each with its window;
+  mass), tau by discrete MLE and by least squares, each with its window, the MLE's
+  goodness of fit and model comparisons, the single-sphere diagnostic and the agreement
+  flag (:mod:`.taureport`);
 * ``thickness``: per H: v_c +- bootstrap error and the peak height;
 * ``collapse`` (>= 2 H with an interior maximum): alpha and beta, directly (v_c ~ H^alpha,
   peak ~ H^beta) and by the collapse fit, in both mass units;
@@ -16,54 +18,25 @@ Non-finite numbers become None so the dict is valid JSON.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..jsonutil import jsonable
 from ..spec import CLASS_NAMES
 from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
 from .critical import critical_velocity
-from .massdist import class_fractions_vs_delta, class_mass_fractions, point_massdist, point_particle_fraction
+from .gof import N_GOF_DEFAULT
+from .massdist import class_fractions_vs_delta, class_mass_fractions, point_massdist
 from .moments import point_moments
 from .point import as_points
-from .tau import fit_tau_ls, ls_window_scan, tau_mle_continuous, tau_mle_discrete
-
-#: Default fit windows (docs/model.md 10.5): lower end above the discreteness range, upper end
-#: below the hump of the largest fragments.
-S_LO_LS = 5             # least squares: bins with m >= (5 - 1/2) m_p
-MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
-
+from .tau import S_MIN_DEFAULT, ls_window_scan
+from .taureport import MU_HI, S_LO_LS, tau_report
 
 def point_tau(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
-              seed: int = 0) -> dict:
-    """tau of one point by discrete MLE (s_lo by KS, s_hi = mu_hi N) and by LS on p(m)."""
-    md = md if md is not None else point_massdist(point)
-    pf = point_particle_fraction(point)
-    out = {"mle": None, "ls": None}
-    if np.isfinite(pf) and point.n_fragments:
-        N = 1.0 / pf                                     # mean particles per sample
-        s_hi = int(math.floor(mu_hi * N))
-        if s_hi >= 10:
-            fit = tau_mle_discrete(point.fragment_size, point.realisation_offsets, s_lo="auto", s_hi=s_hi,
-                                   n_boot=n_boot, seed=seed)
-            if fit is not None:
-                fit["mu_lo"] = fit["s_lo"] * pf
-                fit["mu_hi"] = fit["s_hi"] * pf
-            out["mle"] = fit
-        lo = (s_lo_ls - 0.5) * pf
-        out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
-        if out["ls"] is not None:
-            out["ls"]["s_lo"] = s_lo_ls
-    elif point.n_fragments:
-        mu = point.fragment_mass / point.fragment_total_mass()
-        out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot,
-                                        seed=seed)
-        if out["mle"] is not None:
-            out["mle"]["mu_lo"], out["mle"]["mu_hi"] = out["mle"]["lo"], mu_hi
-        mu_lo = out["mle"]["lo"] if out["mle"] else mu.min()
-        out["ls"] = fit_tau_ls(md, mu_lo, mu_hi, n_boot=n_boot, seed=seed)
-    return out
+              seed: int = 0, **kw) -> dict:
+    """tau of one point by discrete MLE (s_lo by KS over s >= 2, s_hi = mu_hi N) and by LS
+    on p(m), side by side with the diagnostics of :func:`.taureport.tau_report` (keywords
+    ``include_singles``, ``s_lo``, ``n_gof``, ``compare``, ``progress`` pass through)."""
+    return tau_report(point, md, mu_hi=mu_hi, s_lo_ls=s_lo_ls, n_boot=n_boot, seed=seed, **kw)
 
 
 def _bootstrap_point_means(points, key, n_boot, rng):
@@ -80,14 +53,20 @@ def _bootstrap_point_means(points, key, n_boot, rng):
 
 
 def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: int = 0,
-                  velocity_collapse: bool = True) -> dict:
-    """JSON-able summary of a sweep (see module docstring)."""
+                  velocity_collapse: bool = True, include_singles: bool = False, n_gof: int = N_GOF_DEFAULT,
+                  progress: bool = False) -> dict:
+    """JSON-able summary of a sweep (see module docstring).
+
+    ``include_singles``: let the MLE window start at s = 1 (default s >= 2); ``n_gof``:
+    goodness-of-fit bootstrap sets per point (0: none); ``progress``: a tqdm bar per point
+    for the goodness-of-fit bootstrap."""
     pts = sorted(as_points(points), key=lambda p: (p.H, p.v0))
     rows, internal = [], []
     for p in pts:
         mom = point_moments(p)
         md = point_massdist(p)
-        taus = point_tau(p, md, n_boot=n_boot, seed=seed)
+        taus = point_tau(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=n_gof,
+                         progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None)
         row = {"H": p.H, "v0": p.v0, "realisations": p.n_realisations,
                "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
                "n_fragments": p.n_fragments}
@@ -97,6 +76,8 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
         row["class_fraction_vs_delta"] = class_fractions_vs_delta(p)
         row["tau_mle"] = taus["mle"]
         row["tau_ls"] = taus["ls"]
+        row["tau_singles"] = taus["singles"]
+        row["tau_agreement"] = taus["agreement"]
         rows.append(row)
         pr = mom["per_realisation"]
         internal.append({"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
@@ -141,7 +122,8 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
            "units": {"H": "<d>", "v0": "c (measured sound speed)", "M2_over_M1_mp": "mean particle mass m_p",
                      "M2_over_M1_Mtot": "total mass M_tot", "M2_over_M1": "rho_p <d>^3",
                      "largest_fraction": "M_tot", "tau window": "s in particles, mu = m/M_tot"},
-           "windows": {"mle": f"discrete in s, s_lo by KS distance, s_hi = {MU_HI} N",
+           "windows": {"mle": f"discrete in s, s_lo by KS distance over s >= {1 if include_singles else S_MIN_DEFAULT}, "
+                              f"s_hi = {MU_HI} N",
                        "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]"}}
 
     # thickness collapse

@@ -75,3 +75,44 @@ def synthetic_point(H: float, v0: float, realisations: int, *, L: float = 30.0, 
 def synthetic_sweep(Hs=(3.0, 5.0), v0s=(0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations: int = 20,
                     **kw) -> list[PointData]:
     return [synthetic_point(H, v, realisations, **kw) for H in Hs for v in v0s]
+
+
+# ----------------------------------------------------------------------------------------
+# samples with a known exponent (tests of the estimators in .tau, .gof, .compare)
+
+
+def discrete_power_law(rng, n: int, tau: float, s_max: int = 10000, s_star: float | None = None) -> np.ndarray:
+    """n exact samples of P(s) ~ s^-tau (times exp(-s/s_star)) on s = 1 .. s_max."""
+    s = np.arange(1, int(s_max) + 1, dtype=np.float64)
+    w = s ** (-float(tau)) * (np.exp(-s / s_star) if s_star else 1.0)
+    cdf = np.cumsum(w)
+    cdf /= cdf[-1]
+    return (np.searchsorted(cdf, rng.random(int(n)), side="right") + 1).astype(np.int64)
+
+
+def with_debris(rng, s: np.ndarray, singles_fraction: float = 0.8) -> np.ndarray:
+    """Add single spheres (s = 1) until they are ``singles_fraction`` of all fragments (a
+    debris peak on top of whatever s = 1 count ``s`` already has), shuffled."""
+    s = np.asarray(s, dtype=np.int64)
+    rest = s[s > 1]
+    n1 = int(round(singles_fraction / (1 - singles_fraction) * rest.size))
+    out = np.concatenate([rest, np.ones(n1, dtype=np.int64)])
+    rng.shuffle(out)
+    return out
+
+
+def discrete_lognormal(rng, n: int, mu: float, sigma: float, s_max: int = 10000) -> np.ndarray:
+    """n samples of round(exp(N(mu, sigma))) kept in 1 .. s_max."""
+    out = np.zeros(0, dtype=np.int64)
+    while out.size < n:
+        x = np.rint(np.exp(rng.normal(mu, sigma, 2 * int(n)))).astype(np.int64)
+        out = np.concatenate([out, x[(x >= 1) & (x <= s_max)]])
+    return out[: int(n)]
+
+
+def sizes_point(sizes_per_realisation, N: int, H: float = 3.0, v0: float = 0.3) -> PointData:
+    """A PointData of given fragment sizes (one array per realisation), m = s m_p with
+    m_p = 1 and M_tot = N particles, so the analysis window s_hi = 0.1 N."""
+    sizes = [np.asarray(s, dtype=np.int64) for s in sizes_per_realisation]
+    return PointData.from_arrays(H, v0, [s * 1.0 for s in sizes], sizes=sizes, total_mass=float(N),
+                                 mean_particle_mass=1.0)

@@ -218,16 +218,39 @@ def ks_discrete(s, s_lo: int, s_hi: int | None, tau: float) -> float:
     return float(np.max(np.abs(emp - sup.cdf(tau))))
 
 
+#: Smallest fragment size the lower bound s_lo may take by default: single spheres (s = 1)
+#: are the debris peak of the simulated plates and are excluded unless asked for.
+S_MIN_DEFAULT = 2
+
+
+def lower_bound_candidates(s_min: int, cap: int, max_candidates: int = 40) -> np.ndarray:
+    """Candidate lower bounds s_lo: every integer in [s_min, cap] when there are at most
+    ``max_candidates``, else the first ``max_candidates // 2`` integers and log-spaced
+    integers above them (the KS distance varies slowly at large s_lo)."""
+    s_min, cap = int(s_min), int(cap)
+    if cap < s_min:
+        return np.zeros(0, dtype=np.int64)
+    if cap - s_min + 1 <= max_candidates:
+        return np.arange(s_min, cap + 1, dtype=np.int64)
+    k = max_candidates // 2
+    head = np.arange(s_min, s_min + k, dtype=np.int64)
+    tail = np.unique(np.rint(np.geomspace(s_min + k, cap, max_candidates - k)).astype(np.int64))
+    return np.unique(np.concatenate([head, tail]))
+
+
 def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = None, n_min: int = 50,
-                                min_decades: float = 1.0) -> dict | None:
-    """CSN selection of s_lo: the candidate (every integer from 1) that minimises the KS
-    distance, with at least ``n_min`` fragments in the window and s_hi/s_lo >= 10^min_decades.
+                                min_decades: float = 1.0, s_min: int = S_MIN_DEFAULT) -> dict | None:
+    """CSN selection of s_lo: the candidate (integers from ``s_min``, see
+    :func:`lower_bound_candidates`) that minimises the KS distance, with at least ``n_min``
+    fragments in the window and s_hi/s_lo >= 10^min_decades.  ``s_min = 2`` (default)
+    leaves single spheres out; ``s_min = 1`` lets the window start at s = 1.
 
     Works on the histogram of s, so each candidate costs O(s_hi), not O(n).
     """
     s = np.asarray(s).astype(np.int64)
     if s.size == 0:
         return None
+    s_min = max(int(s_min), 1)
     top = int(s.max()) if s_hi is None else int(s_hi)
     cap = int(np.floor(top / 10 ** min_decades))
     if s_lo_max is not None:
@@ -239,7 +262,8 @@ def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = N
     n_tail_from = np.cumsum(hist[::-1])[::-1]
     S_tail_from = np.cumsum((hist * lnk)[::-1])[::-1]
     best = None
-    for a in range(1, max(cap, 0) + 1):
+    for a in lower_bound_candidates(s_min, cap):
+        a = int(a)
         n_tail = int(n_tail_from[a])
         if n_tail < max(n_min, 2):
             break
@@ -254,6 +278,9 @@ def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = N
             var = sup.moments(tau)[1]
             best = {"tau": float(tau), "err_fisher": float(1.0 / np.sqrt(n_tail * var)) if var > 0 else float("nan"),
                     "n_tail": n_tail, "s_lo": a, "s_hi": s_hi, "ks": D}
+    if best is not None:
+        best["s_min"] = s_min
+        best["n_candidates"] = int(lower_bound_candidates(s_min, cap).size)
     return best
 
 
@@ -326,25 +353,41 @@ def _per_realisation_sums(values, offsets, lo, hi, ref):
 
 
 def tau_mle_discrete(sizes, offsets, *, s_lo: int | str = "auto", s_hi: int | None = None, n_boot: int = 1000,
-                     seed: int = 0, n_min: int = 50) -> dict | None:
+                     seed: int = 0, n_min: int = 50, s_min: int = S_MIN_DEFAULT) -> dict | None:
     """Discrete MLE of tau on fragment sizes of many realisations, with the window,
-    the Fisher error and the bootstrap-over-realisations error (``err``)."""
+    the Fisher error and the bootstrap-over-realisations error (``err``).
+
+    ``s_lo="auto"``: chosen by KS distance over s_lo >= ``s_min`` (2: single spheres
+    excluded; 1: included); an integer fixes it."""
     sizes = np.asarray(sizes).astype(np.int64)
     offsets = np.asarray(offsets, dtype=np.int64)
     if s_lo == "auto":
-        fit = select_lower_bound_discrete(sizes, s_hi, n_min=n_min)
+        fit = select_lower_bound_discrete(sizes, s_hi, n_min=n_min, s_min=s_min)
         if fit is None:
             return None
+        fit["s_lo_method"] = f"KS distance minimised over s_lo >= {fit['s_min']}"
     else:
         fit = mle_discrete(sizes, int(s_lo), s_hi)
         if fit["n_tail"] < max(n_min, 2) or not np.isfinite(fit["tau"]):
             return None
-        fit = {**fit, "s_lo": int(s_lo), "s_hi": s_hi, "ks": ks_discrete(sizes, int(s_lo), s_hi, fit["tau"])}
+        fit = {**fit, "s_lo": int(s_lo), "s_hi": s_hi, "ks": ks_discrete(sizes, int(s_lo), s_hi, fit["tau"]),
+               "s_min": int(s_lo), "s_lo_method": "fixed"}
     sup = _DiscreteSupport(fit["s_lo"], s_hi)
     n_r, S_r = _per_realisation_sums(sizes, offsets, fit["s_lo"], np.inf if s_hi is None else s_hi, 1.0)
     boot = bootstrap_tau(n_r, S_r, sup.mean_ln_many, n_boot=n_boot, seed=seed)
-    fit["err"] = float(boot.std(ddof=1)) if boot.size > 1 else float("nan")
+    fit["err_fixed_window"] = float(boot.std(ddof=1)) if boot.size > 1 else float("nan")
+    fit["err"] = fit["err_fixed_window"]
     fit["n_boot"] = int(boot.size)
+    fit["err_method"] = "bootstrap over realisations, window fixed"
+    if s_lo == "auto" and s_hi is not None and n_boot > 0:
+        # the window choice scatters too: every resample chooses s_lo again (CSN 3.3)
+        from .gof import bootstrap_tau_reselect
+        rb = bootstrap_tau_reselect(sizes, offsets, s_hi, s_min=s_min, n_min=n_min, n_boot=n_boot, seed=seed)
+        if rb["tau"].size > 1:
+            fit["err"] = float(rb["tau"].std(ddof=1))
+            fit["n_boot"] = int(rb["tau"].size)
+            fit["err_method"] = "bootstrap over realisations, s_lo chosen again by KS in every resample"
+            fit["s_lo_boot_range"] = [int(np.percentile(rb["s_lo"], 2.5)), int(np.percentile(rb["s_lo"], 97.5))]
     fit["method"] = "discrete MLE (Clauset-Shalizi-Newman), truncated, in fragment size s [particles]"
     return fit
 
@@ -412,7 +455,7 @@ def fit_tau_ls(md, lo: float, hi: float, *, n_boot: int = 1000, seed: int = 0, m
     y = np.log(md.p["all"][use])
     slope, err_fit, c, chi2 = _wls_line(x, y, n[use].astype(float))
     out = {"tau": -slope, "err_fit": err_fit, "chi2_red": chi2, "intercept": c, "lo": float(lo), "hi": float(hi),
-           "n_bins": int(use.sum()), "n_tail": int(n[use].sum()),
+           "n_bins": int(use.sum()), "n_tail": int(n[use].sum()), "n_sparse_bins": int(np.sum(n[use] < 10)),
            "method": "weighted least squares of ln p on ln m, log bins, weights n_k"}
     cpr = md.counts_per_realisation
     if cpr is not None and cpr.shape[0] > 1 and n_boot > 0:

@@ -1,0 +1,166 @@
+"""The tau report of one point: MLE and least squares side by side, with the window, the
+goodness of fit, the model comparison, the single-sphere diagnostic and a flag when the
+two estimators disagree (docs/analysis.md, "tau").
+
+:func:`tau_report` is what ``point_tau`` (the summary, ``fraglab analyze``, ``fraglab
+plot`` and the HDF5 ``tau`` group) calls.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .compare import ALTERNATIVES, compare_discrete
+from .gof import N_GOF_DEFAULT, gof_discrete
+from .massdist import point_massdist, point_particle_fraction
+from .tau import S_MIN_DEFAULT, fit_tau_ls, mle_discrete, tau_mle_continuous, tau_mle_discrete
+
+#: Default fit windows (docs/model.md 10.5): lower end above the discreteness range, upper end
+#: below the hump of the largest fragments.
+S_LO_LS = 5             # least squares: bins with m >= (5 - 1/2) m_p
+MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
+N_MIN = 50              # fewest fragments in a window worth a fit
+P_REJECT = 0.1          # CSN: a goodness-of-fit p at or below this rules the power law out
+Z_DISAGREE = 2.0        # |tau_MLE - tau_LS| > Z_DISAGREE * sqrt(err_MLE^2 + err_LS^2): disagree
+DEBRIS_EXCESS = 1.25    # singles above this factor times the s >= 2 power law (and 3 sigma): a debris peak
+
+
+def singles_diagnostic(s, s_hi: int) -> dict | None:
+    """Do the single spheres continue the power law?  The discrete MLE on [2, s_hi]
+    extrapolated to s = 1 predicts ``n1_expected = n(2..s_hi) / sum_{s=2}^{s_hi} s^-tau``;
+    ``excess = n1 / n1_expected`` and the Poisson ``z``.  ``debris_peak`` when excess >
+    DEBRIS_EXCESS and z > 3 (then a window from s = 1 mixes the peak into the fit)."""
+    s = np.asarray(s).astype(np.int64)
+    s = s[s <= s_hi]
+    n1 = int(np.sum(s == 1))
+    fit = mle_discrete(s, 2, s_hi)
+    if not np.isfinite(fit["tau"]) or fit["n_tail"] < 2:
+        return None
+    k = np.arange(2, s_hi + 1, dtype=np.float64)
+    n1e = fit["n_tail"] / float(np.sum(k ** -fit["tau"]))
+    z = (n1 - n1e) / math.sqrt(n1e) if n1e > 0 else float("nan")
+    excess = n1 / n1e if n1e > 0 else float("nan")
+    return {"n1": n1, "fraction_of_fragments": float(n1 / max(s.size, 1)), "n1_expected": float(n1e),
+            "excess": float(excess), "z": float(z), "tau_s_ge_2": fit["tau"],
+            "debris_peak": bool(excess > DEBRIS_EXCESS and z > 3.0)}
+
+
+def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> dict:
+    """Compare the two estimators; list the likely reasons when they disagree."""
+    fin = lambda v: v is not None and math.isfinite(v)
+    e1 = mle["err"] if fin(mle.get("err")) else mle.get("err_fisher", float("nan"))
+    e2 = ls["err"] if fin(ls.get("err")) else ls.get("err_fit", float("nan"))
+    diff = mle["tau"] - ls["tau"]
+    comb = math.sqrt(e1 ** 2 + e2 ** 2) if math.isfinite(e1) and math.isfinite(e2) else float("nan")
+    z = abs(diff) / comb if comb > 0 else float("inf")
+    agree = bool(z <= Z_DISAGREE)
+    out = {"agree": agree, "difference": float(diff), "combined_err": float(comb), "z": float(z),
+           "criterion": f"|tau_MLE - tau_LS| <= {Z_DISAGREE:g} sqrt(err_MLE^2 + err_LS^2)", "reasons": []}
+    if agree:
+        return out
+    r = out["reasons"]
+    if mle.get("s_lo") == 1 and singles is not None and singles["debris_peak"]:
+        r.append(f"MLE window includes the debris peak: single spheres are {singles['excess']:.1f} times the "
+                 f"power law of s >= 2")
+    for name, f in (("MLE", mle), ("LS", ls)):
+        if f.get("n_tail", 0) < N_MIN:
+            r.append(f"fewer than {N_MIN} fragments in the {name} window ({f.get('n_tail', 0)})")
+    if gof is not None and math.isfinite(gof.get("p", float("nan"))) and gof["p"] <= P_REJECT:
+        r.append(f"the power law is rejected in the MLE window (goodness-of-fit p = {gof['p']:.2g}): "
+                 "the slope depends on the window")
+    if ls.get("chi2_red", 0) > 2.0:
+        r.append(f"LS residuals exceed the counting noise (chi2/dof = {ls['chi2_red']:.2g}): p(m) is curved "
+                 "in the LS window")
+    if ls.get("n_sparse_bins", 0) > 0:
+        r.append(f"{ls['n_sparse_bins']} of {ls['n_bins']} LS bins hold fewer than 10 fragments: the log of "
+                 "small counts biases the slope")
+    if "s_lo" in mle and "s_lo" in ls and mle["s_lo"] != ls["s_lo"]:
+        r.append(f"the windows differ (MLE from s = {mle['s_lo']}, LS from s = {ls['s_lo']}): a curved p(m) "
+                 "gives each window another slope")
+    if not r:
+        r.append("no known cause: few realisations make both bootstrap errors uncertain")
+    return out
+
+
+def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
+               seed: int = 0, include_singles: bool = False, s_lo: int | str = "auto", n_gof: int = N_GOF_DEFAULT,
+               compare: bool = True, progress=None, n_min: int = N_MIN, sizes=None, offsets=None) -> dict:
+    """tau of one point by discrete MLE and by least squares, with diagnostics.
+
+    * ``mle``: window [s_lo, s_hi] with s_hi = floor(mu_hi N) and s_lo chosen by KS over
+      s >= 2 (``include_singles=True``: s >= 1; an integer ``s_lo`` fixes it), the
+      bootstrap-over-realisations ``err``, the goodness of fit ``gof`` (``p_gof``), the
+      Vuong comparisons ``compare`` and ``flags``;
+    * ``ls``: weighted least squares on p(m) over [(s_lo_ls - 1/2) m_p, mu_hi M_tot];
+    * ``singles``: :func:`singles_diagnostic`; ``agreement``: the comparison of both.
+
+    ``sizes``/``offsets`` restrict the MLE to a subset of the fragments (a class); ``md``
+    must then be that subset's distribution.
+    """
+    md = md if md is not None else point_massdist(point)
+    pf = point_particle_fraction(point)
+    s_min = 1 if include_singles else S_MIN_DEFAULT
+    out = {"mle": None, "ls": None, "singles": None, "agreement": None, "include_singles": bool(include_singles),
+           "s_min": s_min}
+    sizes = point.fragment_size if sizes is None else np.asarray(sizes)
+    offsets = point.realisation_offsets if offsets is None else np.asarray(offsets)
+    if np.isfinite(pf) and sizes.size:
+        N = 1.0 / pf                                     # mean particles per sample
+        s_hi = int(math.floor(mu_hi * N))
+        gof = None
+        if s_hi >= 10:
+            fit = tau_mle_discrete(sizes, offsets, s_lo=s_lo, s_hi=s_hi, n_boot=n_boot, seed=seed, n_min=n_min,
+                                   s_min=s_min)
+            if fit is not None:
+                fit["mu_lo"] = fit["s_lo"] * pf
+                fit["mu_hi"] = fit["s_hi"] * pf
+                fit["flags"] = []
+                gof = gof_discrete(sizes, s_hi, s_min=fit["s_min"], n_min=n_min,
+                                   s_lo=None if s_lo == "auto" else int(s_lo), n_gof=n_gof, seed=seed,
+                                   progress=progress)
+                fit["gof"] = gof
+                fit["p_gof"] = gof["p"] if gof else None
+                if gof and math.isfinite(gof["p"]) and gof["p"] <= P_REJECT:
+                    fit["flags"].append(f"power law rejected in its window (goodness-of-fit p = {gof['p']:.2g} "
+                                        f"<= {P_REJECT:g})")
+                fit["compare"] = compare_discrete(sizes, fit["s_lo"], s_hi, tau=fit["tau"]) if compare else None
+                if fit["compare"]:
+                    for alt in ALTERNATIVES:
+                        c = fit["compare"][alt]
+                        if c["verdict"] == alt:
+                            fit["flags"].append(f"{alt.replace('_', ' ')} fits better (R = {c['R']:.3g}, "
+                                                f"p = {c['p']:.2g})")
+                if fit["n_tail"] < N_MIN:
+                    fit["flags"].append(f"fewer than {N_MIN} fragments in the window")
+            out["mle"] = fit
+            out["singles"] = singles_diagnostic(sizes, s_hi)
+            if fit is not None and fit["s_lo"] == 1 and out["singles"] is not None:
+                sg = out["singles"]
+                fit["flags"].append(
+                    f"window includes the debris peak at s = 1: {sg['n1']} single spheres, {sg['excess']:.2g} times "
+                    f"the power law of s >= 2" if sg["debris_peak"] else
+                    f"window includes single spheres (s = 1); they continue the power law of s >= 2 "
+                    f"(n1 / expected = {sg['excess']:.2g})")
+        lo = (s_lo_ls - 0.5) * pf
+        out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
+        if out["ls"] is not None:
+            out["ls"]["s_lo"] = s_lo_ls
+    elif point.n_fragments:
+        mu = point.fragment_mass / point.fragment_total_mass()
+        out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot,
+                                        seed=seed)
+        if out["mle"] is not None:
+            out["mle"]["mu_lo"], out["mle"]["mu_hi"] = out["mle"]["lo"], mu_hi
+            out["mle"]["gof"] = out["mle"]["compare"] = out["mle"]["p_gof"] = None
+            out["mle"]["flags"] = ["no goodness of fit or model comparison: fragment sizes need the particle mass"]
+        mu_lo = out["mle"]["lo"] if out["mle"] else mu.min()
+        out["ls"] = fit_tau_ls(md, mu_lo, mu_hi, n_boot=n_boot, seed=seed)
+    if out["ls"] is not None:
+        out["ls"]["mu_lo"], out["ls"]["mu_hi"] = out["ls"]["lo"], out["ls"]["hi"]
+        out["ls"]["flags"] = []
+        if out["ls"]["n_tail"] < N_MIN:
+            out["ls"]["flags"].append(f"fewer than {N_MIN} fragments in the window")
+    if out["mle"] is not None and out["ls"] is not None:
+        out["agreement"] = _agreement(out["mle"], out["ls"], out["singles"], out["mle"].get("gof"))
+    return out
