@@ -46,7 +46,7 @@ from . import db
 from .auth import TokenChecker
 from .config import Settings
 from .export import Exporter, ExportBusy, export_path, sweep_summary_json
-from .queue import CorruptResult, Queue, QuotaExceeded
+from .queue import SWEEP_STATES, CorruptResult, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
 LOOPBACK = {"127.0.0.1", "::1", "localhost"}
@@ -399,7 +399,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     @router.get("/sweeps", tags=["sweeps"], dependencies=[Read])
     def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                     offset: Annotated[int, Query(ge=0, le=MAX_LIST_OFFSET)] = 0,
-                    state: Annotated[str | None, Query(pattern="^(queued|running|cancelling|succeeded|failed|cancelled)$")] = None):
+                    state: Annotated[str | None, Query(pattern=f"^({'|'.join(SWEEP_STATES)})$")] = None):
         return {"sweeps": queue.list_sweeps(limit=limit, offset=offset, state=state)}
 
     @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read])

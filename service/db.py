@@ -15,6 +15,7 @@ Rules (PRACTICE.md 2.2):
 from __future__ import annotations
 
 import contextlib
+import enum
 import os
 import sqlite3
 import time
@@ -24,9 +25,38 @@ DB_NAME = "fraglab.sqlite"
 MIN_SQLITE = (3, 35, 0)          # UPDATE ... RETURNING
 BUSY_TIMEOUT_S = 30.0
 
-# Task states.  A task is one realisation of a sweep point.
-QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
-TASK_STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
+class TaskState(enum.StrEnum):
+    """The states of a task (one realisation of a sweep point): the values stored in
+    ``tasks.status``, checked there by the CHECK constraint made from this enum."""
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = TaskState
+TASK_STATES = tuple(TaskState)
+
+#: Retry delay after a failed or lost attempt: base * 2**(attempts - 1), at most this.
+RETRY_CAP_S = 60.0
+
+
+def retry_delay(attempts: int, base: float) -> float:
+    """Seconds before a task that failed its ``attempts``-th attempt may run again: the one
+    back-off formula, used from Python and, as the SQL function ``retry_delay(attempts,
+    base)`` that :func:`connect` registers, from SQL."""
+    return min(RETRY_CAP_S, float(base) * 2.0 ** max(0, int(attempts) - 1))
+
+
+def sql_list(values) -> str:
+    """``('a', 'b')``: constant strings (an enum's values) as an SQL list."""
+    return "(" + ", ".join(f"'{v}'" for v in values) + ")"
+
+
+def _insert_counts() -> str:
+    return ",\n            ".join(f"n_{st} = n_{st} + (NEW.status = '{st}')" for st in TASK_STATES) + ","
 
 
 def _counter_expr(state: str) -> str:
@@ -65,7 +95,7 @@ MIGRATIONS: list[str] = [
         seed             INTEGER NOT NULL,
         spec_hash        TEXT NOT NULL,
         status           TEXT NOT NULL DEFAULT 'queued'
-                         CHECK (status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')),
+                         CHECK (status IN {sql_list(TASK_STATES)}),
         priority         INTEGER NOT NULL DEFAULT 0,
         attempts         INTEGER NOT NULL DEFAULT 0,
         max_attempts     INTEGER NOT NULL DEFAULT 3,
@@ -115,11 +145,7 @@ MIGRATIONS: list[str] = [
 
     CREATE TRIGGER tasks_insert_count AFTER INSERT ON tasks BEGIN
         UPDATE sweeps SET
-            n_queued = n_queued + (NEW.status = 'queued'),
-            n_running = n_running + (NEW.status = 'running'),
-            n_succeeded = n_succeeded + (NEW.status = 'succeeded'),
-            n_failed = n_failed + (NEW.status = 'failed'),
-            n_cancelled = n_cancelled + (NEW.status = 'cancelled'),
+            {_insert_counts()}
             n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
         WHERE id = NEW.sweep_id;
     END;
@@ -168,6 +194,7 @@ def connect(path: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S) -> sq
     conn.execute("PRAGMA synchronous = NORMAL")
     conn.execute("PRAGMA foreign_keys = ON")
     conn.execute("PRAGMA temp_store = MEMORY")
+    conn.create_function("retry_delay", 2, retry_delay, deterministic=True)
     return conn
 
 

@@ -23,6 +23,7 @@ A sweep (``SweepSpec``) expands into one task per realisation.  Task life cycle:
 """
 from __future__ import annotations
 
+import enum
 import hashlib
 import json
 import os
@@ -40,9 +41,41 @@ from fraglab.engine.sweepgrid import SweepSpec
 from fraglab.engine.version import MODEL_VERSION
 
 from . import db
-from .db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED
+from .db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED, TaskState
 
 RATE_WINDOW_S = 300.0
+
+#: The fence of every transition of a running task: it applies only while the worker
+#: (``:owner``) still holds the lease of task ``:task_id`` (heartbeat, complete, fail,
+#: mark-cancelled, release; :meth:`Queue._end_run`).
+FENCE = f"id = :task_id AND lease_owner = :owner AND status = '{RUNNING}'"
+
+
+class SweepState(enum.StrEnum):
+    """The state of a sweep, derived from its task counters (:func:`sweep_state`)."""
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    CANCELLING = "cancelling"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+SWEEP_STATES = tuple(SweepState)
+
+_OPEN = "(n_queued + n_running)"
+_DONE = "(n_succeeded + n_failed + n_cancelled)"
+#: :func:`sweep_state` as SQL conditions on a sweeps row, so that listing by state filters
+#: before paging (tests check that both agree on every row).
+SWEEP_STATE_SQL = {
+    SweepState.SUCCEEDED: f"{_OPEN} = 0 AND n_cancelled = 0 AND n_failed = 0",
+    SweepState.FAILED: f"{_OPEN} = 0 AND n_cancelled = 0 AND n_failed > 0",
+    SweepState.CANCELLED: f"{_OPEN} = 0 AND n_cancelled > 0",
+    SweepState.CANCELLING: f"{_OPEN} > 0 AND cancel_requested",
+    SweepState.RUNNING: f"{_OPEN} > 0 AND NOT cancel_requested AND (n_running > 0 OR {_DONE} > 0)",
+    SweepState.QUEUED: f"{_OPEN} > 0 AND NOT cancel_requested AND n_running = 0 AND {_DONE} = 0",
+}
 
 
 @dataclass(frozen=True)
@@ -96,18 +129,19 @@ class QuotaExceeded(RuntimeError):
                          "finish or cancel some")
 
 
-def sweep_state(row) -> str:
-    """queued, running, cancelling, succeeded, failed or cancelled, from a sweeps row."""
+def sweep_state(row) -> SweepState:
+    """queued, running, cancelling, succeeded, failed or cancelled, from a sweeps row
+    (in SQL: :data:`SWEEP_STATE_SQL`)."""
     open_ = row["n_queued"] + row["n_running"]
     if open_ == 0:
         if row["n_cancelled"]:
-            return CANCELLED
-        return FAILED if row["n_failed"] else SUCCEEDED
+            return SweepState.CANCELLED
+        return SweepState.FAILED if row["n_failed"] else SweepState.SUCCEEDED
     if row["cancel_requested"]:
-        return "cancelling"
+        return SweepState.CANCELLING
     if row["n_running"] or row["n_succeeded"] + row["n_failed"] + row["n_cancelled"]:
-        return RUNNING
-    return QUEUED
+        return SweepState.RUNNING
+    return SweepState.QUEUED
 
 
 class Queue:
@@ -216,9 +250,10 @@ class Queue:
     def _resume(self, sid: str, now: float) -> None:
         c = self.conn
         c.execute("UPDATE sweeps SET cancel_requested = 0 WHERE id = ?", (sid,))
-        c.execute("UPDATE tasks SET cancel_requested = 0 WHERE sweep_id = ? AND status = 'running'", (sid,))
-        cur = c.execute("UPDATE tasks SET status = 'queued', attempts = 0, error = NULL, run_after = 0,"
-                        " finished_at = NULL WHERE sweep_id = ? AND status IN ('failed', 'cancelled')", (sid,))
+        c.execute(f"UPDATE tasks SET cancel_requested = 0 WHERE sweep_id = ? AND status = '{RUNNING}'", (sid,))
+        cur = c.execute(f"UPDATE tasks SET status = '{QUEUED}', attempts = 0, error = NULL, run_after = 0,"
+                        f" finished_at = NULL WHERE sweep_id = ? AND status IN {db.sql_list((FAILED, CANCELLED))}",
+                        (sid,))
         if cur.rowcount:
             c.execute("UPDATE sweeps SET finished_at = NULL WHERE id = ?", (sid,))
 
@@ -247,9 +282,9 @@ class Queue:
                 return view
             now = db.now()
             started = view["started_at"]
-            if started is not None and view["state"] in (RUNNING, "cancelling", QUEUED):
+            if started is not None and view["state"] in (SweepState.RUNNING, SweepState.CANCELLING, SweepState.QUEUED):
                 window = max(1e-9, min(RATE_WINDOW_S, now - started))
-                n = conn.execute("SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'"
+                n = conn.execute(f"SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = '{SUCCEEDED}'"
                                  " AND from_store = 0 AND finished_at >= ?", (sweep_id, now - window)).fetchone()[0]
                 rate = n / window if window >= 1.0 else None
             else:
@@ -262,13 +297,13 @@ class Queue:
                  "worker": r["lease_owner"], "attempts": r["attempts"],
                  "progress": json.loads(r["progress_json"]) if r["progress_json"] else None}
                 for r in conn.execute("SELECT id, h, v0, realisation, lease_owner, attempts, progress_json"
-                                      " FROM tasks WHERE sweep_id = ? AND status = 'running' ORDER BY id"
+                                      f" FROM tasks WHERE sweep_id = ? AND status = '{RUNNING}' ORDER BY id"
                                       " LIMIT 20", (sweep_id,))]
             view["errors"] = [
                 {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
                  "attempts": r["attempts"], "error": r["error"]}
                 for r in conn.execute("SELECT id, h, v0, realisation, attempts, error FROM tasks"
-                                      " WHERE sweep_id = ? AND status = 'failed' ORDER BY id LIMIT 10",
+                                      f" WHERE sweep_id = ? AND status = '{FAILED}' ORDER BY id LIMIT 10",
                                       (sweep_id,))]
         return view
 
@@ -277,9 +312,9 @@ class Queue:
         spec = json.loads(row["spec_json"])
         done = row["n_succeeded"] + row["n_failed"] + row["n_cancelled"]
         return {
-            "id": row["id"], "name": row["name"], "state": sweep_state(row), "priority": row["priority"],
+            "id": row["id"], "name": row["name"], "state": sweep_state(row).value, "priority": row["priority"],
             "model_version": row["model_version"], "n_tasks": row["n_tasks"],
-            "counts": {s: row[f"n_{s}"] for s in db.TASK_STATES}, "from_store": row["n_from_store"],
+            "counts": {s.value: row[f"n_{s}"] for s in db.TASK_STATES}, "from_store": row["n_from_store"],
             "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
             "cancel_requested": bool(row["cancel_requested"]),
             "created_at": row["created_at"], "started_at": row["started_at"],
@@ -287,12 +322,13 @@ class Queue:
         }
 
     def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None) -> list[dict]:
-        rows = self.conn.execute("SELECT * FROM sweeps ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+        """Newest first; ``state`` filters in SQL, before LIMIT/OFFSET (full pages)."""
+        if state and state not in SWEEP_STATE_SQL:
+            raise ValueError(f"state {state!r} is not one of {', '.join(SWEEP_STATES)}")
+        where = f" WHERE {SWEEP_STATE_SQL[SweepState(state)]}" if state else ""
+        rows = self.conn.execute(f"SELECT * FROM sweeps{where} ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
                                  (limit, offset)).fetchall()
-        views = [self._sweep_view(r) for r in rows]
-        if state:
-            views = [v for v in views if v["state"] == state]
-        return views
+        return [self._sweep_view(r) for r in rows]
 
     def cancel_sweep(self, sweep_id: str) -> dict | None:
         """Cancel queued tasks now; flag running ones (their workers stop at the next heartbeat)."""
@@ -302,9 +338,9 @@ class Queue:
             if conn.execute("SELECT 1 FROM sweeps WHERE id = ?", (sweep_id,)).fetchone() is None:
                 return None
             conn.execute("UPDATE sweeps SET cancel_requested = 1 WHERE id = ?", (sweep_id,))
-            conn.execute("UPDATE tasks SET status = 'cancelled', finished_at = ? WHERE sweep_id = ?"
-                         " AND status = 'queued'", (now, sweep_id))
-            conn.execute("UPDATE tasks SET cancel_requested = 1 WHERE sweep_id = ? AND status = 'running'",
+            conn.execute(f"UPDATE tasks SET status = '{CANCELLED}', finished_at = ? WHERE sweep_id = ?"
+                         f" AND status = '{QUEUED}'", (now, sweep_id))
+            conn.execute(f"UPDATE tasks SET cancel_requested = 1 WHERE sweep_id = ? AND status = '{RUNNING}'",
                          (sweep_id,))
             self._finish_sweeps([sweep_id], now)
         return self.get_sweep(sweep_id)
@@ -316,12 +352,12 @@ class Queue:
         conn = self.conn
         with db.write_txn(conn):
             row = conn.execute(
-                "UPDATE tasks SET status = 'running', lease_owner = :w, lease_expires_at = :exp,"
+                f"UPDATE tasks SET status = '{RUNNING}', lease_owner = :w, lease_expires_at = :exp,"
                 " heartbeat_at = :now, attempts = attempts + 1, started_at = coalesce(started_at, :now),"
                 " cancel_requested = 0, progress_json = NULL"
-                " WHERE id = (SELECT t.id FROM tasks t WHERE t.status = 'queued' AND t.run_after <= :now"
+                f" WHERE id = (SELECT t.id FROM tasks t WHERE t.status = '{QUEUED}' AND t.run_after <= :now"
                 "   AND NOT EXISTS (SELECT 1 FROM tasks o WHERE o.spec_hash = t.spec_hash"
-                "                   AND o.status = 'running')"
+                f"                   AND o.status = '{RUNNING}')"
                 "   ORDER BY t.priority DESC, t.id LIMIT 1)"
                 " RETURNING id, sweep_id, h, v0, realisation, seed, spec_hash, attempts, max_attempts",
                 {"w": worker_id, "exp": now + lease_s, "now": now}).fetchone()
@@ -336,15 +372,38 @@ class Queue:
         conn = self.conn
         with db.write_txn(conn):
             row = conn.execute(
-                "UPDATE tasks SET lease_expires_at = ?, heartbeat_at = ?, progress_json = ?"
-                " WHERE id = ? AND lease_owner = ? AND status = 'running' RETURNING cancel_requested",
-                (now + lease_s, now, json.dumps(progress) if progress is not None else None,
-                 task.id, task.owner)).fetchone()
-            conn.execute("UPDATE workers SET last_seen = ?, state = 'running', task_id = ? WHERE id = ?",
+                f"UPDATE tasks SET lease_expires_at = :exp, heartbeat_at = :now, progress_json = :progress"
+                f" WHERE {FENCE} RETURNING cancel_requested",
+                {"exp": now + lease_s, "now": now, "progress": json.dumps(progress) if progress is not None else None,
+                 "task_id": task.id, "owner": task.owner}).fetchone()
+            conn.execute(f"UPDATE workers SET last_seen = ?, state = '{RUNNING}', task_id = ? WHERE id = ?",
                          (now, task.id, task.owner))
         if row is None:
             return Heartbeat(False, False)
         return Heartbeat(True, bool(row["cancel_requested"]))
+
+    def _end_run(self, task: Task, set_sql: str, params: dict | None = None, *, worker_state: str = "idle",
+                 count_done: bool = False, before=None, after=None) -> bool:
+        """The one fenced transition out of ``running``: in one write transaction, run
+        ``before(conn, now)``, then ``UPDATE tasks SET <set_sql>`` (plus the lease cleared)
+        where this worker still holds the task's lease, then ``after(conn, now, ok)`` (which
+        may return more sweep ids touched), then mark the worker ``worker_state`` and close
+        finished sweeps.  ``set_sql`` may use ``:now`` and the keys of ``params``.  Returns
+        False when the lease was lost (the task is not changed)."""
+        now = db.now()
+        conn = self.conn
+        with db.write_txn(conn):
+            if before is not None:
+                before(conn, now)
+            cur = conn.execute(f"UPDATE tasks SET {set_sql}, lease_owner = NULL, lease_expires_at = NULL"
+                               f" WHERE {FENCE}",
+                               {**(params or {}), "now": now, "task_id": task.id, "owner": task.owner})
+            ok = cur.rowcount == 1
+            touched = list(after(conn, now, ok) or ()) if after is not None else []
+            conn.execute("UPDATE workers SET state = ?, task_id = NULL, last_seen = ?, n_done = n_done + ?"
+                         " WHERE id = ?", (worker_state, now, int(ok and count_done), task.owner))
+            self._finish_sweeps([task.sweep_id, *touched], now)
+        return ok
 
     def complete(self, task: Task, result: RealisationResult | None, *, from_store: bool = False) -> bool:
         """Store the result and mark the task succeeded, in one transaction.
@@ -353,10 +412,9 @@ class Queue:
         it is the same for whoever computes it).  ``result=None`` with
         ``from_store=True`` completes a task whose result is already stored.
         """
-        now = db.now()
-        conn = self.conn
         blob = encode_result(result) if result is not None else None
-        with db.write_txn(conn):
+
+        def store(conn, now):
             if blob is not None:
                 conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data,"
                              " n_fragments, wall_time, task_id, created_at) VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?)",
@@ -365,20 +423,15 @@ class Queue:
             elif conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
                               (task.spec_hash, MODEL_VERSION)).fetchone() is None:
                 raise ValueError(f"task {task.id}: no stored result for spec {task.spec_hash[:12]}")
-            cur = conn.execute(
-                "UPDATE tasks SET status = 'succeeded', finished_at = ?, lease_owner = NULL,"
-                " lease_expires_at = NULL, from_store = ?, error = NULL"
-                " WHERE id = ? AND lease_owner = ? AND status = 'running'",
-                (now, int(from_store), task.id, task.owner))
-            ok = cur.rowcount == 1
+
+        def share(conn, now, ok):
             # Everyone else waiting for the same realisation is done too.
-            shared = [r[0] for r in conn.execute(
-                "UPDATE tasks SET status = 'succeeded', from_store = 1, finished_at = ?"
-                " WHERE spec_hash = ? AND status = 'queued' RETURNING sweep_id", (now, task.spec_hash))]
-            conn.execute("UPDATE workers SET state = 'idle', task_id = NULL, last_seen = ?,"
-                         " n_done = n_done + ? WHERE id = ?", (now, int(ok and not from_store), task.owner))
-            self._finish_sweeps([task.sweep_id, *shared], now)
-        return ok
+            return [r[0] for r in conn.execute(
+                f"UPDATE tasks SET status = '{SUCCEEDED}', from_store = 1, finished_at = ?"
+                f" WHERE spec_hash = ? AND status = '{QUEUED}' RETURNING sweep_id", (now, task.spec_hash))]
+
+        return self._end_run(task, f"status = '{SUCCEEDED}', finished_at = :now, from_store = :fs, error = NULL",
+                             {"fs": int(from_store)}, count_done=not from_store, before=store, after=share)
 
     def has_result(self, spec_hash: str) -> bool:
         return self.conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
@@ -390,77 +443,54 @@ class Queue:
         return decode_result(row["data"], row["encoding"]) if row else None
 
     def backoff(self, attempts: int, base: float) -> float:
-        return min(60.0, base * 2.0 ** max(0, attempts - 1))
+        """The retry delay after ``attempts`` attempts (:func:`fraglab.service.db.retry_delay`)."""
+        return db.retry_delay(attempts, base)
 
     def fail(self, task: Task, error: str, *, backoff_s: float = 2.0, permanent: bool = False) -> str | None:
         """Record a failed attempt: back to the queue after a back-off, or failed when
         no attempts are left (or ``permanent``).  Returns the new state, None if the lease was lost."""
-        now = db.now()
-        conn = self.conn
         final = permanent or task.attempts >= task.max_attempts
         state = FAILED if final else QUEUED
         err = f"attempt {task.attempts}/{task.max_attempts}: {error}"[:4000]
-        with db.write_txn(conn):
-            cur = conn.execute(
-                "UPDATE tasks SET status = ?, error = ?, run_after = ?, lease_owner = NULL,"
-                " lease_expires_at = NULL, finished_at = ? WHERE id = ? AND lease_owner = ? AND status = 'running'",
-                (state, err, now + (0 if final else self.backoff(task.attempts, backoff_s)),
-                 now if final else None, task.id, task.owner))
-            conn.execute("UPDATE workers SET state = 'idle', task_id = NULL, last_seen = ? WHERE id = ?",
-                         (now, task.owner))
-            self._finish_sweeps([task.sweep_id], now)
-        return state if cur.rowcount == 1 else None
+        ok = self._end_run(task, "status = :state, error = :err, run_after = :now + :delay,"
+                                 " finished_at = CASE WHEN :final THEN :now ELSE NULL END",
+                           {"state": state, "err": err, "final": int(final),
+                            "delay": 0.0 if final else db.retry_delay(task.attempts, backoff_s)})
+        return state.value if ok else None
 
     def mark_cancelled(self, task: Task) -> bool:
         """The worker stopped a run because its sweep was cancelled."""
-        now = db.now()
-        conn = self.conn
-        with db.write_txn(conn):
-            cur = conn.execute("UPDATE tasks SET status = 'cancelled', finished_at = ?, lease_owner = NULL,"
-                               " lease_expires_at = NULL WHERE id = ? AND lease_owner = ? AND status = 'running'",
-                               (now, task.id, task.owner))
-            conn.execute("UPDATE workers SET state = 'idle', task_id = NULL, last_seen = ? WHERE id = ?",
-                         (now, task.owner))
-            self._finish_sweeps([task.sweep_id], now)
-        return cur.rowcount == 1
+        return self._end_run(task, f"status = '{CANCELLED}', finished_at = :now")
 
     def release(self, task: Task) -> bool:
         """Give a task back unharmed (a draining worker): queued again, the attempt not counted."""
-        now = db.now()
-        conn = self.conn
-        with db.write_txn(conn):
-            cur = conn.execute(
-                "UPDATE tasks SET status = CASE WHEN cancel_requested = 1 THEN 'cancelled' ELSE 'queued' END,"
-                " attempts = max(attempts - 1, 0), lease_owner = NULL, lease_expires_at = NULL,"
-                " run_after = 0, progress_json = NULL,"
-                " finished_at = CASE WHEN cancel_requested = 1 THEN ? ELSE NULL END"
-                " WHERE id = ? AND lease_owner = ? AND status = 'running'", (now, task.id, task.owner))
-            conn.execute("UPDATE workers SET state = 'draining', task_id = NULL, last_seen = ? WHERE id = ?",
-                         (now, task.owner))
-            self._finish_sweeps([task.sweep_id], now)
-        return cur.rowcount == 1
+        return self._end_run(
+            task, f"status = CASE WHEN cancel_requested = 1 THEN '{CANCELLED}' ELSE '{QUEUED}' END,"
+                  " attempts = max(attempts - 1, 0), run_after = 0, progress_json = NULL,"
+                  " finished_at = CASE WHEN cancel_requested = 1 THEN :now ELSE NULL END",
+            worker_state="draining")
 
     def reap(self, backoff_s: float = 2.0) -> dict[str, int]:
         """Expired leases (the worker died or hung): back to the queue, or failed when no
         attempts are left, or cancelled when their sweep was cancelled."""
         now = db.now()
         conn = self.conn
-        if conn.execute("SELECT 1 FROM tasks WHERE status = 'running' AND lease_expires_at < ? LIMIT 1",
+        if conn.execute(f"SELECT 1 FROM tasks WHERE status = '{RUNNING}' AND lease_expires_at < ? LIMIT 1",
                         (now,)).fetchone() is None:
             return {}
         counts: dict[str, int] = {}
         with db.write_txn(conn):
             rows = conn.execute(
                 "UPDATE tasks SET"
-                " status = CASE WHEN cancel_requested = 1 THEN 'cancelled'"
-                "               WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END,"
+                f" status = CASE WHEN cancel_requested = 1 THEN '{CANCELLED}'"
+                f"               WHEN attempts >= max_attempts THEN '{FAILED}' ELSE '{QUEUED}' END,"
                 " error = 'attempt ' || attempts || '/' || max_attempts || ': lease expired (worker '"
                 "         || coalesce(lease_owner, '?') || ' lost)',"
-                " run_after = :now + min(60.0, :base * (1 << max(0, attempts - 1))),"
+                " run_after = :now + retry_delay(attempts, :base),"
                 " finished_at = CASE WHEN cancel_requested = 1 OR attempts >= max_attempts THEN :now"
                 "                    ELSE NULL END,"
                 " lease_owner = NULL, lease_expires_at = NULL, progress_json = NULL"
-                " WHERE status = 'running' AND lease_expires_at < :now RETURNING sweep_id, status",
+                f" WHERE status = '{RUNNING}' AND lease_expires_at < :now RETURNING sweep_id, status",
                 {"now": now, "base": backoff_s}).fetchall()
             for r in rows:
                 counts[r["status"]] = counts.get(r["status"], 0) + 1
@@ -481,7 +511,7 @@ class Queue:
         for r in self.conn.execute(
                 "SELECT t.h, t.v0, t.spec_hash, r.encoding, r.data FROM tasks t JOIN results r"
                 " ON r.spec_hash = t.spec_hash AND r.model_version = ?"
-                " WHERE t.sweep_id = ? AND t.status = 'succeeded' ORDER BY t.h, t.v0, t.realisation",
+                f" WHERE t.sweep_id = ? AND t.status = '{SUCCEEDED}' ORDER BY t.h, t.v0, t.realisation",
                 (row["model_version"], sweep_id)):
             try:
                 res = decode_result(r["data"], r["encoding"])
@@ -528,12 +558,13 @@ class Queue:
     def stats(self) -> dict[str, Any]:
         row = self.conn.execute("SELECT count(*), " + ", ".join(f"coalesce(sum(n_{s}), 0)" for s in db.TASK_STATES)
                                 + " FROM sweeps").fetchone()
-        return {"sweeps": row[0], "tasks": {s: row[i + 1] for i, s in enumerate(db.TASK_STATES)}}
+        return {"sweeps": row[0], "tasks": {s.value: row[i + 1] for i, s in enumerate(db.TASK_STATES)}}
 
 
 def worker_identity() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
 
 
-__all__ = ["Queue", "CorruptResult", "QuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state", "encode_result", "decode_result",
+__all__ = ["Queue", "CorruptResult", "QuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
+           "SweepState", "SWEEP_STATES", "SWEEP_STATE_SQL", "TaskState", "FENCE", "encode_result", "decode_result",
            "worker_identity", "time"]

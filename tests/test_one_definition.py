@@ -1,5 +1,7 @@
 """Each concept is defined once (issue 10 section 1): the API and the CLI read the engine's
 spec bounds, parsers and sanitisers instead of writing their own copies."""
+import time
+
 import pytest
 
 from fraglab.engine.spec import H_BOUND, L_BOUND, SEED_LIMIT, V0_BOUND, RealisationSpec, SpecError
@@ -157,3 +159,80 @@ def test_settings_flags_environment_and_worker_argv_agree(monkeypatch):
     t = Settings.from_args(a, SERVICE_SETTINGS + SERVE_SETTINGS)
     assert (t.lease_s, t.read_auth, t.max_queued_tasks, t.grace_s) == (9.0, "all", 7, 30.0)
     assert "$FRAGLAB_LEASE_S" in p.format_help()
+
+
+# ---- task states: one enum, one fenced transition, one back-off, SQL-side state filter ------
+def test_task_state_enum_is_the_check_constraint(tmp_path):
+    import sqlite3
+
+    from fraglab.service import db
+    from fraglab.service.queue import Queue
+    q = Queue(tmp_path)
+    sql = q.conn.execute("SELECT sql FROM sqlite_master WHERE name = 'tasks'").fetchone()[0]
+    assert f"CHECK (status IN {db.sql_list(db.TASK_STATES)})" in sql
+    assert [s.value for s in db.TaskState] == ["queued", "running", "succeeded", "failed", "cancelled"]
+    with pytest.raises(sqlite3.IntegrityError):
+        q.conn.execute("INSERT INTO sweeps (id, sweep_key, spec_json, model_version, n_tasks, created_at)"
+                       " VALUES ('s', 'k', '{}', 'm', 1, 0)")
+        q.conn.execute("INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, created_at)"
+                       " VALUES ('s', 3, 0.2, 0, 0, 'x', 'lost', 0)")
+    q.close()
+
+
+def test_one_backoff_formula_in_python_and_sql(tmp_path):
+    from fraglab.service import db
+    from fraglab.service.queue import Queue
+    q = Queue(tmp_path)
+    for attempts in range(0, 9):
+        for base in (0.0, 0.5, 2.0, 30.0):
+            sql = q.conn.execute("SELECT retry_delay(?, ?)", (attempts, base)).fetchone()[0]
+            assert sql == db.retry_delay(attempts, base) == q.backoff(attempts, base)
+    assert db.retry_delay(3, 2.0) == 8.0 and db.retry_delay(20, 2.0) == db.RETRY_CAP_S
+    q.close()
+
+
+def test_every_end_of_a_run_is_fenced(tmp_path):
+    """complete, fail, mark_cancelled and release leave a task alone once its lease has
+    passed to another worker (they all go through Queue._end_run)."""
+    from fraglab.service.queue import Queue
+    from fraglab.service.testing import synthetic_result, tiny_sweep
+    q = Queue(tmp_path)
+    sweep = tiny_sweep()
+    q.submit_sweep(sweep)
+    calls = {"complete": lambda t: q.complete(t, synthetic_result(t.spec_hash, t.seed)),
+             "fail": lambda t: q.fail(t, "boom", backoff_s=0.0) is not None,
+             "mark_cancelled": q.mark_cancelled, "release": q.release}
+    for name, call in calls.items():
+        stale = q.claim("w-old", lease_s=0.0)
+        assert stale is not None
+        time.sleep(0.01)
+        q.reap(backoff_s=0.0)                               # the lease expired: queued again
+        fresh = q.claim("w-new", lease_s=60.0)
+        assert fresh is not None and fresh.id == stale.id
+        assert call(stale) is False, name                   # the old owner changes nothing
+        row = q.conn.execute("SELECT status, lease_owner FROM tasks WHERE id = ?", (fresh.id,)).fetchone()
+        assert (row["status"], row["lease_owner"]) == ("running", "w-new"), name
+        assert q.complete(fresh, synthetic_result(fresh.spec_hash, fresh.seed)) is True
+    q.close()
+
+
+def test_list_sweeps_filters_by_state_before_paging(tmp_path):
+    """GET /sweeps?state=... pages over the sweeps in that state (it used to filter one page
+    after LIMIT and return short pages)."""
+    from fraglab.service.queue import SWEEP_STATE_SQL, Queue, SweepState
+    from fraglab.service.testing import tiny_sweep
+    q = Queue(tmp_path)
+    ids = []
+    for seed in range(6):
+        view, _ = q.submit_sweep(tiny_sweep(seed=seed))
+        ids.append(view["id"])
+    for sid in ids[::2]:
+        q.cancel_sweep(sid)
+    page = q.list_sweeps(limit=2, state="cancelled")
+    assert len(page) == 2 and all(v["state"] == "cancelled" for v in page)
+    assert len(q.list_sweeps(limit=2, offset=2, state="cancelled")) == 1
+    assert len(q.list_sweeps(limit=10, state="queued")) == 3
+    assert set(SWEEP_STATE_SQL) == set(SweepState)
+    with pytest.raises(ValueError):
+        q.list_sweeps(state="lost")
+    q.close()

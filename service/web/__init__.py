@@ -39,28 +39,19 @@ from starlette.concurrency import run_in_threadpool
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, parse_host, validation_message
-from ..queue import CorruptResult
+from ..queue import SWEEP_STATE_SQL, SWEEP_STATES, CorruptResult
 from . import figures
 
 HERE = Path(__file__).resolve().parent
 CSRF_COOKIE = "fraglab_csrf"
 PAGE_SIZE = 25
 MAX_PAGE = 1_000_000
-STATES = ("queued", "running", "cancelling", "succeeded", "failed", "cancelled")
+STATES = tuple(s.value for s in SWEEP_STATES)
 TERMINAL = ("succeeded", "failed", "cancelled")
 LIVE_MS = 2000
 
-#: SQL of queue.sweep_state, so that filtering by state happens before paging
-_OPEN = "(n_queued + n_running)"
-_DONE = "(n_succeeded + n_failed + n_cancelled)"
-STATE_SQL = {
-    "succeeded": f"{_OPEN} = 0 AND n_cancelled = 0 AND n_failed = 0",
-    "failed": f"{_OPEN} = 0 AND n_cancelled = 0 AND n_failed > 0",
-    "cancelled": f"{_OPEN} = 0 AND n_cancelled > 0",
-    "cancelling": f"{_OPEN} > 0 AND cancel_requested",
-    "running": f"{_OPEN} > 0 AND NOT cancel_requested AND (n_running > 0 OR {_DONE} > 0)",
-    "queued": f"{_OPEN} > 0 AND NOT cancel_requested AND n_running = 0 AND {_DONE} = 0",
-}
+#: SQL of queue.sweep_state, so that filtering by state happens before paging (defined in queue)
+STATE_SQL = {str(k): v for k, v in SWEEP_STATE_SQL.items()}
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self'; style-src 'self'; script-src 'self'; "
