@@ -36,6 +36,7 @@ pytestmark = pytest.mark.skipif(
     not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
     reason="needs Debian's chromium and chromium-driver: run scripts/install-system-deps.sh (make test does)")
 webdriver = pytest.importorskip("selenium.webdriver")
+from selenium.common.exceptions import StaleElementReferenceException  # noqa: E402
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
@@ -138,7 +139,21 @@ def browser(downloads):
 
 
 def wait(driver, cond, timeout=WAIT, what=""):
-    return WebDriverWait(driver, timeout, poll_frequency=0.2).until(lambda d: cond(d), message=what)
+    return WebDriverWait(driver, timeout, poll_frequency=0.2, ignored_exceptions=(StaleElementReferenceException,)
+                         ).until(lambda d: cond(d), message=what)
+
+
+def attr(driver, selector, name):
+    """An attribute read in one step inside the page: live.js replaces the live parts every
+    2 s, so an element found by WebDriver may be gone before its attribute is read."""
+    return driver.execute_script("var e = document.querySelector(arguments[0]);"
+                                 "return e ? e.getAttribute(arguments[1]) : null;", selector, name)
+
+
+def click(driver, element_id):
+    """Click an element that live.js may be replacing: a stale element was not clicked, so
+    find it again and retry (bounded)."""
+    wait(driver, lambda d: d.find_element(By.ID, element_id).click() or True, what=f"click #{element_id}")
 
 
 def shot(driver, name):
@@ -152,8 +167,8 @@ def sweep(st, sid):
 def test_cancel_refused_without_token_then_works(service, browser):
     st, d = service, browser
     d.get(f"{st['url']}/sweeps/{st['b']}")
-    assert d.find_element(By.ID, "sweep-state").text == "queued"
-    d.find_element(By.ID, "cancel-button").click()
+    assert attr(d, "#live [data-state]", "data-state") == "queued"
+    click(d, "cancel-button")
     msg = wait(d, lambda d: d.find_elements(By.ID, "login-message"), what="login page after a refused cancel")
     assert "needs the write token" in msg[0].text
     assert sweep(st, st["b"])["state"] == "queued"               # refused: nothing happened
@@ -161,8 +176,8 @@ def test_cancel_refused_without_token_then_works(service, browser):
     d.find_element(By.ID, "login-button").click()
     wait(d, lambda d: d.find_elements(By.ID, "cancel-button"), what="back on the sweep page, logged in")
     assert "logged in" in d.find_element(By.TAG_NAME, "header").text
-    d.find_element(By.ID, "cancel-button").click()
-    wait(d, lambda d: d.find_element(By.ID, "sweep-state").text == "cancelled", what="cancelled")
+    click(d, "cancel-button")
+    wait(d, lambda d: attr(d, "#live [data-state]", "data-state") == "cancelled", what="cancelled")
     assert sweep(st, st["b"])["state"] == "cancelled"
     cookie = d.get_cookie("fraglab_token")
     assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and not cookie["secure"]   # http: not Secure
@@ -173,16 +188,15 @@ def test_sweeps_page_progress_advances_to_done_without_reload(service, browser):
     st, d = service, browser
     d.get(st["url"] + "/")
     row = f"sweep-{st['a']}"
-    assert d.find_element(By.ID, row).get_attribute("data-state") == "queued"   # no worker yet
+    assert attr(d, f"#{row}", "data-state") == "queued"                        # no worker yet
     d.execute_script("window.__fraglabNoReload = 42;")
     shot(d, "sweeps-queued")
     st["workers"].append(cli_proc("worker", "-n", "1", "--data", str(st["data"]), "--lease", "6", log=st["log"]))
-    wait(d, lambda d: d.find_element(By.ID, row).get_attribute("data-state") == "succeeded", WAIT_RUN,
+    wait(d, lambda d: attr(d, f"#{row}", "data-state") == "succeeded", WAIT_RUN,
          "sweep A reaches succeeded on the list page")
     assert d.execute_script("return window.__fraglabNoReload;") == 42          # the page was not reloaded
-    prog = d.find_element(By.CSS_SELECTOR, f"#{row} progress")
-    assert prog.get_attribute("value") == prog.get_attribute("max") == "4"
-    assert int(d.find_element(By.ID, "sweep-rows").get_attribute("data-live-updates")) >= 1
+    assert attr(d, f"#{row} progress", "value") == attr(d, f"#{row} progress", "max") == "4"
+    assert int(attr(d, "#sweep-rows", "data-live-updates")) >= 1
     shot(d, "sweeps-done")
 
 
@@ -190,8 +204,9 @@ def test_sweep_page_figures_load(service, browser):
     st, d = service, browser
     assert sweep(st, st["a"])["state"] == "succeeded"
     d.get(f"{st['url']}/sweeps/{st['a']}")
-    cells = d.find_elements(By.CSS_SELECTOR, "table.grid td.cell")
-    assert len(cells) == 2 and all("done 2/2" in c.text for c in cells)
+    cells = d.execute_script("return Array.prototype.map.call(document.querySelectorAll('table.grid td.cell'),"
+                             "function (c) { return c.textContent; });")
+    assert len(cells) == 2 and all("done 2/2" in c for c in cells), cells
     assert len(d.find_elements(By.CSS_SELECTOR, "table.analysis tbody tr")) == 2
     imgs = d.find_elements(By.CSS_SELECTOR, ".figures img")
     assert {i.get_attribute("data-kind") for i in imgs} == {"moments", "massdist", "subsets", "collapse"}
@@ -242,8 +257,10 @@ def test_submit_form_rejects_negative_thickness_with_the_api_message(service, br
 def test_workers_page_lists_the_worker(service, browser):
     st, d = service, browser
     d.get(st["url"] + "/workers")
-    rows = d.find_elements(By.CSS_SELECTOR, "#worker-rows tr[data-state]")
-    assert rows and any(r.get_attribute("data-state") in ("idle", "running") for r in rows)
+    states = d.execute_script("return Array.prototype.map.call("
+                              "document.querySelectorAll('#worker-rows tr[data-state]'),"
+                              "function (r) { return r.getAttribute('data-state'); });")
+    assert set(states) & {"idle", "running"}, states
     shot(d, "workers")
 
 
