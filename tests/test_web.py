@@ -17,7 +17,7 @@ from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue, sweep_state
 from fraglab.service.testing import synthetic_result
-from fraglab.service.web import STATE_SQL, figures
+from fraglab.service.web import STATE_SQL, figures, safe_next
 
 LOCAL = ("127.0.0.1", 50000)
 
@@ -223,3 +223,11 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     assert c.get(f"/sweeps/{sid}/figures/nosuch.png").status_code == 404
     for kind in figures.KINDS:
         assert c.get(f"/sweeps/{sid}/figures/{kind}.png?H=5").status_code == 200, kind
+
+
+def test_login_next_stays_on_this_site():
+    for ok in ("/", "/submit", "/sweeps/abc?x=1&y=2"):
+        assert safe_next(ok) == ok
+    for bad in ("//evil.example", "/\\evil.example", "/\t/evil.example", "https://evil.example", "", None,
+                "/a b", "javascript:alert(1)"):
+        assert safe_next(bad) == "/", bad

@@ -9,7 +9,9 @@ attribute, a file, a server-side count) with a bounded wait, never for a fixed t
 1. with no worker running, sweep B is queued: cancel without the token is refused, after
    logging in it works;
 2. the sweeps page lists sweep A as queued; then a worker starts and the row reaches
-   "succeeded" without a reload (a marker set in the page's window survives);
+   "succeeded" without a reload (a marker set in the page's window survives); a second
+   browser on A's page, opened before any result, ends with the finished state and the
+   figures, also without a reload, and stops polling;
 3. A's page shows its figures as images that load;
 4. the results.h5 link downloads a file that h5py opens;
 5. the submit form refuses a negative thickness with the API's message;
@@ -191,13 +193,28 @@ def test_sweeps_page_progress_advances_to_done_without_reload(service, browser):
     assert attr(d, f"#{row}", "data-state") == "queued"                        # no worker yet
     d.execute_script("window.__fraglabNoReload = 42;")
     shot(d, "sweeps-queued")
-    st["workers"].append(cli_proc("worker", "-n", "1", "--data", str(st["data"]), "--lease", "6", log=st["log"]))
-    wait(d, lambda d: attr(d, f"#{row}", "data-state") == "succeeded", WAIT_RUN,
-         "sweep A reaches succeeded on the list page")
-    assert d.execute_script("return window.__fraglabNoReload;") == 42          # the page was not reloaded
-    assert attr(d, f"#{row} progress", "value") == attr(d, f"#{row} progress", "max") == "4"
-    assert int(attr(d, "#sweep-rows", "data-live-updates")) >= 1
-    shot(d, "sweeps-done")
+    # a second browser on A's own page, opened before any result exists
+    d2 = chrome()
+    try:
+        d2.get(f"{st['url']}/sweeps/{st['a']}")
+        assert attr(d2, "#results", "data-n") == "0" and not d2.find_elements(By.CSS_SELECTOR, ".figures img")
+        d2.execute_script("window.__fraglabNoReload = 43;")
+        st["workers"].append(cli_proc("worker", "-n", "1", "--data", str(st["data"]), "--lease", "6",
+                                      log=st["log"]))
+        wait(d, lambda d: attr(d, f"#{row}", "data-state") == "succeeded", WAIT_RUN,
+             "sweep A reaches succeeded on the list page")
+        assert d.execute_script("return window.__fraglabNoReload;") == 42      # the page was not reloaded
+        assert attr(d, f"#{row} progress", "value") == attr(d, f"#{row} progress", "max") == "4"
+        assert int(attr(d, "#sweep-rows", "data-live-updates")) >= 1
+        shot(d, "sweeps-done")
+        # the sweep page follows by itself: state, grid, then the analysis and figures of all 4 results
+        wait(d2, lambda d: attr(d, "#live [data-state]", "data-state") == "succeeded"
+             and attr(d, "#results", "data-n") == "4" and d.find_elements(By.CSS_SELECTOR, ".figures img"),
+             WAIT, "the sweep page shows the finished sweep and its figures")
+        assert d2.execute_script("return window.__fraglabNoReload;") == 43
+        wait(d2, lambda d: attr(d, "#live", "data-live-done") == "1", WAIT, "polling stops once the sweep is over")
+    finally:
+        d2.quit()
 
 
 def test_sweep_page_figures_load(service, browser):

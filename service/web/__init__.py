@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
+import re
 import secrets
 import time
 import urllib.parse
@@ -86,9 +87,13 @@ def fmt_num(x, err=None, digits=3) -> str:
     return s
 
 
+_LOCAL_PATH = re.compile(r"/(?![/\\])[A-Za-z0-9._~!$&'()*+,;=:@%/?-]*")
+
+
 def safe_next(value: str | None) -> str:
-    """A local path to go to after login (never another site)."""
-    if not value or not value.startswith("/") or value.startswith("//") or "\\" in value:
+    r"""A local path to go to after login, never another site: ``//host``, ``/\host`` and
+    paths with spaces or control characters (which browsers strip: ``/<TAB>/host``) give ``/``."""
+    if not value or not _LOCAL_PATH.fullmatch(value):
         return "/"
     return value
 

@@ -14,14 +14,20 @@
     el.setAttribute("data-live-updates", String(Number(el.getAttribute("data-live-updates") || 0) + 1));
   }
 
-  // On a sweep page: when the result count changes, refresh the analysis and the figures;
-  // stop once the sweep is over and its results are shown.  Returns a promise of "go on".
+  // On a sweep page: when the result count changes, refresh the analysis and the figures
+  // (at most every RESULTS_EVERY ms while the sweep runs: each new count is a new analysis
+  // and new figures on the server); stop once the sweep is over and its results are shown.
+  // Returns a promise of "go on".
+  var RESULTS_EVERY = 30000;
+  var resultsAt = Date.now();
   function afterSweepLive(el) {
     var body = el.querySelector("[data-n]");
     var results = document.getElementById("results");
     if (!body) { return Promise.resolve(true); }
     var more = body.getAttribute("data-final") !== "1";
-    if (results && results.getAttribute("data-n") !== body.getAttribute("data-n")) {
+    var due = results && (!more || Date.now() - resultsAt >= RESULTS_EVERY || results.getAttribute("data-n") === "0");
+    if (due && results.getAttribute("data-n") !== body.getAttribute("data-n")) {
+      resultsAt = Date.now();
       var n = body.getAttribute("data-n");
       return get(results.getAttribute("data-url")).then(function (html) {
         results.innerHTML = html;
