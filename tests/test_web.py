@@ -167,6 +167,8 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
         assert html.escape(a.json()["message"], quote=False) in r.text, (change, a.json()["message"])
     r = c.post("/submit", data={"csrf": token, "H": "1:2:0", "v0": "0.2", "realisations": "1"})
     assert r.status_code == 422 and "is not valid" in r.text
+    r = c.post("/submit", data={"csrf": token, "H": "3", "v0": "0.2", "realisations": "1", "set": "L=6"})
+    assert r.status_code == 422 and "SECTION.KEY=VALUE" in r.text
     r = c.post("/submit", data={"csrf": token, "name": "from the form", "H": "3", "v0": "0.2,0.3",
                                 "realisations": "2", "L": "6", "set": "impact.sound_speed=1.5\n"})
     assert r.status_code == 303

@@ -390,7 +390,7 @@ def mount_web(app: FastAPI) -> None:
         """The REST body from the form, as `fraglab submit` builds it from its flags; values that
         are not numbers stay strings so that the API's model names them."""
         from fraglab.engine.spec import SpecError
-        from fraglab.engine.sweepgrid import parse_range
+        from fraglab.engine.sweepgrid import parse_override, parse_range
 
         def number(text, conv):
             try:
@@ -400,15 +400,6 @@ def mount_web(app: FastAPI) -> None:
                     return conv(float(text)) if conv is int and float(text).is_integer() else text
                 except ValueError:
                     return text
-
-        def value(text):
-            for conv in (int, float):
-                try:
-                    return conv(text)
-                except ValueError:
-                    pass
-            low = text.lower()
-            return {"true": True, "false": False, "null": None, "none": None}.get(low, text)
 
         body: dict = {}
         for key, field in (("H", "thicknesses"), ("v0", "velocities")):
@@ -428,16 +419,13 @@ def mount_web(app: FastAPI) -> None:
             body.setdefault("sample", {})["L"] = number(form["L"].strip(), float)
         if form.get("sound_speed", "").strip():
             body.setdefault("impact", {})["sound_speed"] = number(form["sound_speed"].strip(), float)
-        for line in form.get("set", "").splitlines():
-            item = line.strip()
-            if not item:
-                continue
-            key, eq, val = item.partition("=")
-            part, dot, field = key.strip().partition(".")
-            if not eq or not dot or part not in ("sample", "material", "impact", "control"):
-                raise FormError(f"set {item!r}: use PART.FIELD=VALUE with PART one of sample, material, "
-                                "impact, control")
-            body.setdefault(part, {})[field] = value(val.strip())
+        for line in form.get("set", "").splitlines():       # as `fraglab submit --set` reads them
+            if line.strip():
+                try:
+                    part, field, val = parse_override(line.strip())
+                except SpecError as e:
+                    raise FormError(f"set: {e}") from None
+                body.setdefault(part, {})[field] = val
         return body
 
     @app.get("/submit", response_class=HTMLResponse, include_in_schema=False)
