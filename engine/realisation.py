@@ -7,7 +7,10 @@ Stopping (docs/model.md 9):
   docs/model.md 9.4);
   breaking stays active;
 * stop ("relaxed") when, in the relaxation phase, no beam has broken for n_quiet
-  steps, E_el < e_el_rel E_imp and max f_b < fb_max;
+  steps and either (A) E_el < e_el_rel E_imp and max f_b < fb_max (stress free), or
+  (B) the last n_quiet steps were static in the fragments' frames (E_el changed, and
+  the dampers and contacts dissipated, less than e_el_rel E_imp) with max f_b < 1:
+  a steady residual stress, named in stop_reason (see :func:`steady`);
 * hard cap t_max = t_max_crossings L/c (or control.max_steps): the result is
   returned with relaxed = False and stop_reason "not relaxed: ..." (never silent).
 Energies and stop conditions are evaluated every ``control.energy_interval``
@@ -49,6 +52,37 @@ def prepare(spec: RealisationSpec, c: float):
     return part, beams, group, e_imp, packing
 
 
+#: Ledger columns of the history that dissipate inside or between fragments (docs/model.md 9.7).
+_DISSIPATION = slice(HISTORY_COLUMNS.index("W_beam_dashpots"), HISTORY_COLUMNS.index("E_broken_beams"))
+_E_EL = HISTORY_COLUMNS.index("E_el")
+
+
+def steady(history, fb_history, window, t_from, tol) -> bool:
+    """Whether the last ``window`` of time [t0], all of it after ``t_from``, was static in the
+    fragments' frames (docs/model.md 9.5, stop condition B): E_el varied by less than ``tol``,
+    the dampers and contacts dissipated less than ``tol`` in it, and the largest breaking index
+    max f_b did not grow (by more than 0.01).
+
+    ``history`` is the list of energy-history rows (``HISTORY_COLUMNS``), ``fb_history`` the
+    max f_b of each row.  A damaged fragment
+    can hold a self-equilibrated residual stress (crushed contacts inside it, pressing on
+    intact beams) that no damping removes; this condition ends such runs, while a fragment
+    that still rings keeps dissipating and changing E_el.
+    """
+    now = history[-1]
+    t_start = now[0] - window
+    if t_start < t_from:
+        return False
+    k = len(history) - 1
+    while k > 0 and history[k][0] > t_start:
+        k -= 1
+    then = history[k]
+    e_el = [row[_E_EL] for row in history[k:]]
+    d_el = max(e_el) - min(e_el)
+    d_w = sum(now[_DISSIPATION]) - sum(then[_DISSIPATION])
+    return d_el < tol and d_w < tol and fb_history[-1] <= fb_history[k] + 0.01
+
+
 def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapshot_every=500) -> RealisationResult:
     """Run ``spec`` to relaxation; a pure function of the spec (bit-identical on one build).
 
@@ -75,7 +109,9 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     ek0, el0, _ = sim.energies()
     e_start = ek0 + el0
     history = [(0.0, ek0, el0, sim.n_broken, 0, *sim.ledger())]
+    fb_history = [0.0]
     phase = 0
+    switch_t = math.inf
     broken_at_switch = 0
     relaxed = False
     stop_reason = ""
@@ -87,6 +123,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         sim.run(min(ctl.energy_interval, max_steps - sim.step))
         ek, el, fbmax = sim.energies()
         history.append((sim.t, ek, el, sim.n_broken, phase, *sim.ledger()))
+        fb_history.append(fbmax)
         etot = ek + el
         if not (math.isfinite(etot) and np.isfinite(part.pos).all()) or etot > 2.0 * e_start:
             raise SimulationDiverged(
@@ -96,12 +133,19 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         quiet = sim.step - max(sim.last_break, 0)
         if phase == 0 and quiet >= ctl.n_quiet and sim.t >= t_switch:
             phase = 1
+            switch_t = sim.t
             broken_at_switch = sim.n_broken
             sim.set_damping(ctl.zeta_b_relax)
             sim.set_fragment_damping(ctl.gamma_relax)
         elif phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * e_imp and fbmax < ctl.fb_max:
             relaxed = True
             stop_reason = "relaxed"
+            break
+        elif phase == 1 and quiet >= ctl.n_quiet and fbmax < 1.0 and steady(
+                history, fb_history, ctl.n_quiet * ctl.dt, switch_t, ctl.e_el_rel * e_imp):
+            relaxed = True
+            stop_reason = (f"relaxed: steady residual stress (E_el/E_imp = {el / e_imp:.3g}, "
+                           f"max f_b = {fbmax:.3g})")
             break
         if progress is not None and sim.step >= next_progress:
             next_progress += PROGRESS_EVERY
