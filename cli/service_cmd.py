@@ -59,7 +59,9 @@ def cmd_serve(args) -> int:
     if args.workers < 0:
         return _err("--workers must be >= 0")
     settings = _settings(args, serve=True)
-    return serve(settings, host=args.host, port=args.port, n_workers=args.workers, log_level=args.log_level)
+    # --log-level (every command) sets fraglab's loggers and, given explicitly, uvicorn's (default warning)
+    return serve(settings, host=args.host, port=args.port, n_workers=args.workers,
+                 log_level=getattr(args, "log_level", None) or "warning")
 
 
 def cmd_worker(args) -> int:
@@ -253,7 +255,6 @@ def register(sub) -> None:
     p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0 = API only)")
     _add_service_settings(p, serve=True)
-    p.add_argument("--log-level", default="warning", help="uvicorn log level (default warning)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("worker", help="add worker processes on this machine to a service's data directory")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -15,8 +16,20 @@ from .auth import ensure_token
 from .config import Settings
 from .db import DatabaseError
 from .instance import SERVER_FILE, AlreadyServing, acquire_server_lock, server_file  # noqa: F401
+from .logs import add_json_log, json_log_path
 from .queue import Queue
 from .supervisor import Supervisor
+
+
+log = logging.getLogger(__name__)
+
+
+def _json_log(settings: Settings) -> None:
+    """JSON lines of this process and its workers in <data dir>/logs/fraglab.jsonl."""
+    try:
+        add_json_log(json_log_path(settings.data_dir))
+    except OSError as e:
+        log.warning("no JSON log file in %s: %s", settings.data_dir, e)
 
 
 def client_url(host: str, port: int) -> str:
@@ -46,6 +59,7 @@ def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_worke
     except AlreadyServing as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
         return 1
+    _json_log(settings)
     try:
         return _serve_locked(settings, host, port, n_workers, log_level, out)
     finally:
@@ -94,7 +108,7 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     try:
         server.run(sockets=[sock])
     finally:
-        print("fraglab: stopping workers (draining)", file=sys.stderr, flush=True)
+        log.info("stopping workers (draining)")
         sup.stop()
         try:
             if json.loads(sf.read_text()).get("pid") == os.getpid():
@@ -112,6 +126,7 @@ def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     except (sqlite3.Error, DatabaseError, OSError) as e:
         print(f"fraglab: error: cannot use the database in {settings.data_dir}: {e}", file=sys.stderr)
         return 1
+    _json_log(settings)
     sup = Supervisor(settings, n_workers)
     stopping = {"n": 0}
     import threading

@@ -9,6 +9,7 @@ their task back) and SIGKILLs whatever is still alive after grace + a margin.
 """
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
@@ -18,7 +19,10 @@ import time
 from dataclasses import dataclass
 
 from .config import Settings
+from .logs import child_env
 from .queue import Queue
+
+log_ = logging.getLogger(__name__)
 
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1"}
@@ -41,10 +45,16 @@ class Supervisor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.restarts = 0
-        self.log = log or (lambda msg: print(f"fraglab: {msg}", file=sys.stderr, flush=True))
+        self.log = log              # None: this module's logger
+
+    def _log(self, level: int, msg: str) -> None:
+        if self.log is not None:
+            self.log(msg)
+        else:
+            log_.log(level, msg)
 
     def _spawn(self, slot: _Slot) -> None:
-        env = {**os.environ, **WORKER_ENV}
+        env = {**os.environ, **WORKER_ENV, **child_env()}
         # One Numba cache per worker slot: processes that write one cache directory at the
         # same time can corrupt it (parallel/gufunc entries; PRACTICE.md 2.5), and a corrupt
         # entry crashes every later worker.  A slot keeps its cache across restarts.
@@ -83,7 +93,7 @@ class Supervisor:
                     continue
                 slot.fails = slot.fails + 1 if now - slot.started < 10 else 0
                 delay = min(30.0, 0.5 * 2 ** max(0, slot.fails - 1)) if slot.fails else 0.0
-                self.log(f"worker pid {slot.proc.pid} exited with status {rc}; restarting"
+                self._log(logging.WARNING, f"worker pid {slot.proc.pid} exited with status {rc}; restarting"
                          + (f" in {delay:.1f} s" if delay else ""))
                 self.restarts += 1
                 slot.proc = None
@@ -92,9 +102,9 @@ class Supervisor:
                 try:
                     counts = queue.reap(self.settings.retry_backoff_s)
                     if counts:
-                        self.log("reaper: expired leases -> " + ", ".join(f"{n} {s}" for s, n in counts.items()))
+                        self._log(logging.INFO, "reaper: expired leases -> " + ", ".join(f"{n} {s}" for s, n in counts.items()))
                 except Exception as exc:  # noqa: BLE001 - keep supervising
-                    self.log(f"reaper: {exc}")
+                    self._log(logging.WARNING, f"reaper: {exc}")
                 next_reap = now + self.settings.reap_interval_s
         queue.close()
 
@@ -115,7 +125,7 @@ class Supervisor:
             try:
                 p.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                self.log(f"worker pid {p.pid} did not stop in time; killing it")
+                self._log(logging.WARNING, f"worker pid {p.pid} did not stop in time; killing it")
                 p.kill()
                 p.wait()
 

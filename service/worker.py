@@ -18,6 +18,7 @@ import os
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")   # before anything imports numba
 
 import argparse  # noqa: E402
+import logging  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -25,7 +26,10 @@ import time  # noqa: E402
 
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
 from .executor import CANCELLED, ERROR, OK, Executor, ThreadExecutor  # noqa: E402
+from .logs import setup_child_logging  # noqa: E402
 from .queue import Queue, Task, worker_identity  # noqa: E402
+
+log_ = logging.getLogger("fraglab.service.worker")     # not __name__: also run as __main__
 
 STOP_WAIT_S = 10.0    # after cancelling a run, how long to wait for it to stop
 
@@ -42,7 +46,13 @@ class Worker:
         self.hard_stop = threading.Event()
         self.n_run = 0            # tasks this worker ran through the executor
         self.n_done = 0           # tasks it completed (run or from the store)
-        self.log = log or (lambda msg: print(f"fraglab worker {self.id}: {msg}", file=sys.stderr, flush=True))
+        self.log = log            # None: this module's logger, the message prefixed by the worker id
+
+    def _log(self, level: int, msg: str) -> None:
+        if self.log is not None:
+            self.log(msg)
+        else:
+            log_.log(level, "worker %s: %s", self.id, msg)
 
     # ---- control ------------------------------------------------------------------
     def stop(self, *_args) -> None:
@@ -64,12 +74,13 @@ class Worker:
     def run(self, max_tasks: int | None = None, idle_exit_s: float | None = None) -> int:
         s = self.settings
         self.queue.register_worker(self.id)
+        self._log(logging.INFO, f"started (pid {os.getpid()})")
         next_reap = 0.0
         idle_since = time.monotonic()
         try:
             while not self.draining.is_set():
                 if self._parent_gone():
-                    self.log("supervisor is gone; draining")
+                    self._log(logging.INFO, "supervisor is gone; draining")
                     self.draining.set()
                     break
                 if max_tasks is not None and self.n_done >= max_tasks:
@@ -93,6 +104,7 @@ class Worker:
             except Exception:  # noqa: BLE001 - shutting down anyway
                 pass
             self.executor.shutdown()
+            self._log(logging.INFO, f"stopped after {self.n_done} task(s)")
         return 0
 
     def process(self, task: Task) -> None:
@@ -125,11 +137,11 @@ class Worker:
                 try:
                     hb = q.heartbeat(task, s.lease_s, self.executor.progress(handle))
                 except Exception as exc:  # noqa: BLE001 - a busy database: try again next beat
-                    self.log(f"heartbeat failed: {exc}")
+                    self._log(logging.WARNING, f"heartbeat failed: {exc}")
                     hb = None
                 next_hb = now + s.heartbeat_s
                 if hb is not None and not hb.ok:
-                    self.log(f"lost the lease of task {task.id}; stopping it")
+                    self._log(logging.WARNING, f"lost the lease of task {task.id}; stopping it")
                     lost = True
                     self.executor.cancel(handle)
                     stop_deadline = now + STOP_WAIT_S
@@ -141,7 +153,7 @@ class Worker:
                 if drain_deadline is None:
                     self.draining.set()
                     drain_deadline = now + s.grace_s
-                    self.log(f"draining: task {task.id} has {s.grace_s:g} s to finish")
+                    self._log(logging.INFO, f"draining: task {task.id} has {s.grace_s:g} s to finish")
                 if self.hard_stop.is_set() or now >= drain_deadline:
                     give_back = True
                     self.executor.cancel(handle)
@@ -149,7 +161,7 @@ class Worker:
             if stop_deadline is not None and now >= stop_deadline:
                 # The run ignores cancellation: abandon it and end this process (its thread
                 # cannot be killed); the supervisor starts a fresh worker.
-                self.log(f"task {task.id} did not stop within {STOP_WAIT_S:g} s of cancelling; exiting")
+                self._log(logging.WARNING, f"task {task.id} did not stop within {STOP_WAIT_S:g} s of cancelling; exiting")
                 self.draining.set()
                 outcome = None
                 break
@@ -167,14 +179,14 @@ class Worker:
             return
         if outcome is not None and outcome.kind == ERROR:
             state = q.fail(task, outcome.error or "unknown error", backoff_s=self.settings.retry_backoff_s)
-            self.log(f"task {task.id} failed ({state}): {outcome.error}")
+            self._log(logging.WARNING, f"task {task.id} failed ({state}): {outcome.error}")
             return
         # cancelled by us, or abandoned
         if cancelled:
             q.mark_cancelled(task)
         else:
             q.release(task)
-            self.log(f"gave task {task.id} back to the queue")
+            self._log(logging.INFO, f"gave task {task.id} back to the queue")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -189,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     import faulthandler
     faulthandler.enable()          # a crash in compiled code leaves a Python traceback in the log
     a = build_parser().parse_args(argv)
+    setup_child_logging()          # the level and JSON log file of the supervisor (environment)
     settings = Settings.from_args(a, WORKER_SETTINGS)
     if settings.worker_nice > 0:
         # Compute workers yield to the API: lower priority, and SCHED_BATCH (no wake-up
