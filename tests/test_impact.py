@@ -20,9 +20,23 @@ def lattice(nx=NX, ny=NY, nz=NZ, spacing=1.0, radius=0.5):
 
 
 def test_tolerances_are_five_hundredths():
-    """docs/model.md 7, steps 2 and 4: both tolerances are 0.05 <d>."""
+    """docs/model.md 7, steps 2 and 4: both tolerances are 0.05 <d>, and the selection uses
+    them: a neighbour at a surface gap just under 0.05 <d> is in the group, just over it is
+    not; a particle just under 0.05 <d> behind the face is still a surface particle, just
+    over it is not (comparing the constants alone could not fail with the selection)."""
     assert SURFACE_TOL == pytest.approx(0.05)
     assert CONTACT_TOL == pytest.approx(0.05)
+    pos, rad, idx = lattice()
+    s, behind = idx[0, 2, 1], idx[1, 2, 1]
+    for gap, inside in ((0.049, True), (0.051, False)):
+        p = pos.copy()
+        p[idx[1:, :, :].ravel(), 0] += gap          # every deeper layer moves back by the gap
+        g = select_impacted(p, rad)
+        assert g[0] == s and (behind in g[1:]) is inside, gap
+    for depth, surface in ((0.049, True), (0.051, False)):
+        p = pos.copy()
+        p[s, 0] += depth                            # the centre particle sinks into the face
+        assert bool(select_impacted(p, rad)[0] == s) is surface, depth
 
 
 def test_x0_face_centre_particle_and_contact_neighbours():

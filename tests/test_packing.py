@@ -17,12 +17,18 @@ def packing():
     return make_packing(SAMPLE, 1, MAT)
 
 
-def test_deterministic_per_seed_and_cached(packing):
-    """The same seed gives the same packing, from the cache and when rebuilt without it."""
+def test_deterministic_per_seed_and_cached(packing, cache_dir):
+    """The same seed gives the same packing, from the cache and when rebuilt without it.
+    The second call is a cache hit (build_time 0, one file per key), not a silent rebuild:
+    a deterministic rebuild would equal the cached copy too."""
+    import os
     again = make_packing(SAMPLE, 1, MAT)
     fresh = make_packing(SAMPLE, 1, MAT, use_cache=False)
     assert np.array_equal(again.pos, packing.pos) and np.array_equal(fresh.pos, packing.pos)
     assert np.array_equal(fresh.radius, packing.radius)
+    assert again.build_time == 0.0, "the second call rebuilt the packing instead of reading the cache"
+    assert fresh.build_time > 0.0
+    assert len([f for f in os.listdir(os.path.join(cache_dir, "packings")) if f.endswith(".npz")]) >= 1
 
 
 def test_geometry_of_the_cut_plate(packing):

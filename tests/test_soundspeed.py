@@ -48,22 +48,31 @@ def test_pulse_speed_of_packed_bars(bars):
     res = [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
     c1, c2 = res[0][0], res[1][0]
     assert c1 == pytest.approx(c2, rel=0.05)
-    for c, c_an, xk, tk in res:
+    for c, c_an, _xk, tk in res:
         assert 0.6 < c / c_an < 1.6
         # arrival times increase along the bar: a travelling front
         assert np.all(np.diff(tk) > 0)
 
 
-def test_measured_sound_speed_is_cached(bars, cache_dir):
+def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
     """measure_sound_speed stores its result per material and protocol; the second call reads it
-    back unchanged (seed -9999 reuses the bars fixture's packing of seed 1)."""
+    back unchanged without measuring again (a spy on the measurement: a recomputation would
+    pass an equality check as well as a cache hit).  Seed -9999 reuses the bars fixture's
+    packing of seed 1."""
     import os
 
+    from fraglab.engine import soundspeed
     from fraglab.engine.soundspeed import measure_sound_speed
     mat, _ = bars
+    measured = []
+    real = soundspeed._measure
+    monkeypatch.setattr(soundspeed, "_measure", lambda *a, **k: measured.append(a) or real(*a, **k))
     first = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999)
     files = os.listdir(os.path.join(cache_dir, "soundspeed"))
     assert any(f.endswith(".json") for f in files)
+    n_first = len(measured)
+    assert n_first <= 1
     again = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999)
     assert again == first
+    assert len(measured) == n_first, "the second call measured again instead of reading the cache"
     assert 0.6 < first["c"] / first["c_analytical"] < 1.6
