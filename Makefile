@@ -14,7 +14,7 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/pip install -e '.[test]'
 	touch $@
 
-.PHONY: venv sysdeps run test bench
+.PHONY: venv sysdeps run test bench lint typecheck
 venv: $(BIN)/.installed
 
 sysdeps:
@@ -23,8 +23,17 @@ sysdeps:
 run: venv
 	$(BIN)/fraglab serve --host 127.0.0.1 --port $(PORT) --workers $(WORKERS) --data $(DATA)
 
-test: venv sysdeps
+test: venv sysdeps lint
 	$(BIN)/python -m pytest -q
+
+lint: venv
+	$(BIN)/ruff check .
+
+# mypy sees the import names (fraglab.engine, ...) through a tree of links to the folders
+typecheck: venv
+	mkdir -p $(VENV)/mypy-src/fraglab
+	for d in engine service cli; do ln -sfn "$(CURDIR)/$$d" "$(VENV)/mypy-src/fraglab/$$d"; done
+	MYPYPATH=$(VENV)/mypy-src $(BIN)/mypy -p fraglab.engine -p fraglab.service -p fraglab.cli
 
 bench: venv
 	$(BIN)/python bench/engine_throughput.py

@@ -1,7 +1,6 @@
 """Service commands: serve, worker, token, submit, status, watch, cancel, fetch."""
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -50,7 +49,7 @@ def _settings(args, serve: bool = False):
     try:
         return Settings.from_args(args, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
     except (ValueError, TypeError) as e:
-        raise SystemExit(_err(str(e)))
+        raise SystemExit(_err(str(e))) from None
 
 
 # ---- serve / worker / token ---------------------------------------------------------------
@@ -113,7 +112,7 @@ def build_body(args) -> dict:
             body["impact"] = {**(body.get("impact") or {}), "sound_speed": args.sound_speed}
         apply_set_options(body, args.set)
     except SpecError as e:
-        raise SystemExit(_err(str(e)))
+        raise SystemExit(_err(str(e))) from None
     if args.priority is not None:
         body["priority"] = args.priority
     if args.name is not None:
@@ -151,7 +150,7 @@ def _line(v: dict) -> str:
     done = c["succeeded"] + c["failed"] + c["cancelled"]
     rate = v.get("rate_per_s")
     extra = ""
-    if v.get("rate_per_s") is not None:
+    if rate is not None:
         extra = f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}"
     return (f"{v['id']}  {v['state']:<10} {done}/{v['n_tasks']} done ({100 * v['progress']:.0f}%): "
             f"{c['succeeded']} succeeded ({v.get('from_store', 0)} from store), {c['running']} running, "

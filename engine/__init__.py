@@ -31,10 +31,10 @@ if "NUMBA_CACHE_DIR" not in _os.environ:
     if "numba" in _sys.modules:
         _sys.modules["numba"].config.reload_config()
 
-from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,
+from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,  # noqa: E402
                    MaterialSpec, RealisationResult, RealisationSpec, RunCancelled, SampleSpec, SimulationDiverged,
                    SpecError)
-from .version import FRAGLAB_VERSION, MODEL_VERSION
+from .version import FRAGLAB_VERSION, MODEL_VERSION  # noqa: E402 - after NUMBA_CACHE_DIR is set
 
 __all__ = [
     "CLASS_BULK", "CLASS_NAMES", "CLASS_SPANNING", "CLASS_SURFACE", "ControlSpec", "ImpactSpec",

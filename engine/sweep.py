@@ -118,7 +118,7 @@ def load_existing(out_path: str, tasks) -> dict:
 def _assemble(sweep: SweepSpec, task_list, results: dict) -> list[PointData]:
     """Group finished results into points in grid order (realisations in index order)."""
     by_point: dict = {}
-    for H, v0, r, spec, h in task_list:
+    for H, v0, _r, _spec, h in task_list:
         res = results.get(h)
         if res is not None:
             by_point.setdefault((H, v0), []).append(res)
@@ -179,7 +179,7 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
     warm_up()          # compile once here: the workers then only read Numba's cache
     ctx = mp.get_context("spawn")
     ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init)
-    pending = {}
+    pending: dict[cf.Future, tuple] = {}
     it = iter(todo)
     window = 2 * jobs
     interrupted = False

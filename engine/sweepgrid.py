@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,8 +51,8 @@ def parse_range(text: str) -> list[float]:
     text = text.strip()
     try:
         if ":" in text:
-            a, b, n = text.split(":")
-            n = int(n)
+            a, b, count = text.split(":")
+            n = int(count)
             if n < 1:
                 raise ValueError
             return [float(x) for x in np.linspace(float(a), float(b), n)]
@@ -68,8 +69,8 @@ class SweepSpec:
     corresponding RealisationSpec parts (dicts of field -> value), e.g. ``{"L": 12}``.
     """
 
-    thicknesses: tuple[float, ...]
-    velocities: tuple[float, ...]
+    thicknesses: Sequence[float]          # stored as tuples of floats
+    velocities: Sequence[float]
     realisations: int
     seed: int = 0
     sample: dict = field(default_factory=dict)

@@ -281,7 +281,8 @@ def validation_message(errors) -> tuple[list[dict], str]:
     Shared by the API and the web submit form, so both say the same."""
     detail = []
     for e in errors:
-        item = {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+        item: dict[str, Any] = {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")),
+                                "type": str(e.get("type", ""))}
         ctx = e.get("ctx")
         if ctx:
             item["ctx"] = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))

@@ -61,7 +61,7 @@ class TokenChecker:
     def __init__(self, data_dir: str | os.PathLike):
         self.path = token_path(data_dir)
         self._lock = threading.Lock()
-        self._mtime = None
+        self._mtime: tuple[int, int, int] | None = None
         self._token = ""
         ensure_token(data_dir)
 

@@ -71,7 +71,7 @@ def export_sweep_h5(queue: Queue, sweep_id: str, data_dir: str | os.PathLike) ->
         fcntl.flock(lock, fcntl.LOCK_EX)
         if path.exists():
             return path
-        points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) if res]
+        points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) or [] if res]
         write_sweep_h5(path, points, attrs=sweep_attrs(view))
         now = time.time()
         for old in d.glob(f"{sweep_id}-*.h5"):
@@ -148,7 +148,7 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
     try:
         summary = json.loads(cache.read_text())
     except (OSError, ValueError):
-        points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) if res]
+        points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) or [] if res]
         summary = jsonable(sweep_summary(points)) if points else {}
         tmp = cache.with_name(f".{cache.name}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps(summary))

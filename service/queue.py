@@ -223,7 +223,9 @@ class Queue:
                      for H, v0, r, seed, h in rows])
                 self._finish_sweeps([sid], now)
                 created = True
-        return self.get_sweep(sid), created
+        view = self.get_sweep(sid)
+        assert view is not None          # written in the transaction above
+        return view, created
 
     def open_tasks(self) -> int:
         """Queued + running tasks over all sweeps (from the trigger-kept counters)."""
@@ -238,9 +240,9 @@ class Queue:
 
     def _stored_hashes(self, hashes: set[str]) -> set[str]:
         out: set[str] = set()
-        hashes = list(hashes)
-        for i in range(0, len(hashes), 500):
-            chunk = hashes[i:i + 500]
+        todo = list(hashes)
+        for i in range(0, len(todo), 500):
+            chunk = todo[i:i + 500]
             q = ",".join("?" * len(chunk))
             out.update(r[0] for r in self.conn.execute(
                 f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})",

@@ -25,7 +25,7 @@ import threading  # noqa: E402
 import time  # noqa: E402
 
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
-from .executor import CANCELLED, ERROR, OK, Executor, ThreadExecutor  # noqa: E402
+from .executor import ERROR, OK, Executor, ThreadExecutor  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
 from .queue import Queue, Task, worker_identity  # noqa: E402
 
@@ -124,12 +124,13 @@ class Worker:
             return
         handle = self.executor.submit(str(task.id), spec)
         self.n_run += 1
-        next_hb = time.monotonic() + s.heartbeat_s
+        beat = s.heartbeat_s if s.heartbeat_s is not None else s.lease_s / 3.0    # set by Settings
+        next_hb = time.monotonic() + beat
         drain_deadline = None
         lost = cancelled = give_back = False
         stop_deadline = None
         while True:
-            outcome = self.executor.poll(handle, timeout=min(0.2, s.heartbeat_s / 2))
+            outcome = self.executor.poll(handle, timeout=min(0.2, beat / 2))
             if outcome is not None:
                 break
             now = time.monotonic()
@@ -139,7 +140,7 @@ class Worker:
                 except Exception as exc:  # noqa: BLE001 - a busy database: try again next beat
                     self._log(logging.WARNING, f"heartbeat failed: {exc}")
                     hb = None
-                next_hb = now + s.heartbeat_s
+                next_hb = now + beat
                 if hb is not None and not hb.ok:
                     self._log(logging.WARNING, f"lost the lease of task {task.id}; stopping it")
                     lost = True

@@ -28,7 +28,7 @@ def gated_run_task(spec_dict: dict):
         deadline = time.monotonic() + float(os.environ.get("FRAGLAB_GATE_TIMEOUT_S", "300"))
         while not (gate / "open").exists():
             if time.monotonic() > deadline:
-                raise RuntimeError("sweep_gate: the gate was never opened")
+                raise RuntimeError("sweep_gate: the gate was never opened") from None
             time.sleep(0.05)
     else:
         os.close(fd)

@@ -1,7 +1,6 @@
 """The sweep summary and the analyze/plot commands on a synthetic sweep file (no engine)."""
 import json
 
-import numpy as np
 import pytest
 
 from fraglab.cli import analysis_cmd

@@ -1,5 +1,4 @@
 """Hertz contact verification (docs/model.md 5)."""
-import math
 
 import numpy as np
 import pytest

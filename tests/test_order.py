@@ -1,6 +1,5 @@
 """Steinhardt q6 (Steinhardt, Nelson & Ronchetti 1983) on lattices with known values."""
 import numpy as np
-import pytest
 from scipy.spatial import cKDTree
 
 from fraglab.engine.order import packing_q6, steinhardt_q

@@ -12,7 +12,6 @@ import time
 
 import pytest
 
-from fraglab.engine.spec import RunCancelled
 from fraglab.service import db
 from fraglab.service.config import Settings
 from fraglab.service.executor import ThreadExecutor

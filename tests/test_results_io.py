@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fraglab.engine import RealisationResult, results_io
-from fraglab.engine.analysis import PointData, point_massdist, realisation_moments
+from fraglab.engine.analysis import point_massdist, realisation_moments
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
 from fraglab.engine.version import MODEL_VERSION

@@ -3,7 +3,6 @@ import pytest
 
 from fraglab.cli import sweep_cmd
 from fraglab.cli.main import OneLineErrorParser
-from fraglab.engine import SpecError
 from fraglab.engine.sweep import load_sweep_toml
 
 

@@ -8,7 +8,6 @@ import itertools
 import re
 import sqlite3
 
-import pytest
 from fastapi.testclient import TestClient
 
 from fraglab.engine.sweepgrid import SweepSpec
