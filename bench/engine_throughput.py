@@ -6,7 +6,8 @@ Cases (each in its own process, so that peak memory is per case):
                       particle-steps/s and beam-steps/s of the stepping
                       (beams, contacts, breaking checks and integration included)
   build-H3, build-H15 time to sediment one packing, cut it and put beams on it (no cache)
-  realisation-H3      one whole realisation at v0 = 0.2 c (packing, impact, relaxation)
+  realisation-H3/H15  one whole realisation at --v0 (default 0.2 c): packing, impact, relaxation
+                      (--uncached-packing: the packing is built inside the timed call)
 
 Usage:  python bench/engine_throughput.py [--steps 2000] [--cases ...] [--json]
 The sound speed is the nominal c = 1.5 sqrt(E_b/rho_p) unless --sound-speed is given
@@ -23,17 +24,17 @@ import sys
 import tempfile
 import time
 
-CASES = ["build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15"]
+CASES = ["build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15", "realisation-H15"]
 
 
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def spec_for(H, c, seed=1):
+def spec_for(H, c, seed=1, v0=0.2):
     from fraglab.engine import RealisationSpec
     return RealisationSpec.from_dict({"sample": {"L": 30.0, "H": float(H)},
-                                      "impact": {"v0": 0.2, "sound_speed": c}, "seed": seed})
+                                      "impact": {"v0": float(v0), "sound_speed": c}, "seed": seed})
 
 
 def case_build(H, c):
@@ -90,19 +91,27 @@ def case_step(H, c, steps):
     return out
 
 
-def case_realisation(H, c):
+def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
+    """One whole realisation on one thread; with ``cached_packing=False`` its packing is built
+    inside the timed call (as in a sweep, where every realisation has a packing of its own)."""
     import numba
 
     from fraglab.engine import run_realisation
+    from fraglab.engine.packing import make_packing
+    from fraglab.engine.spec import MaterialSpec, SampleSpec
     numba.set_num_threads(1)          # as in a sweep worker: one realisation per core
-    r = run_realisation(spec_for(H, c))
-    return {"case": f"realisation-H{H}", "H": H, "particles": r.n_particles, "beams": r.n_beams,
+    make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)   # compile the kernels first
+    spec = spec_for(H, c, seed=seed, v0=v0)
+    if not cached_packing:
+        os.environ["FRAGLAB_CACHE"] = tempfile.mkdtemp(prefix="fraglab-bench-nocache-")
+    r = run_realisation(spec)
+    return {"case": f"realisation-H{H}", "H": H, "v0": v0, "particles": r.n_particles, "beams": r.n_beams,
             "steps": r.steps, "relaxed": r.relaxed, "stop_reason": r.stop_reason, "wall_s": r.wall_time,
             "last_break_step": int(r.break_step[-1]) if r.break_step.size else -1, "broken": r.n_broken, "fragments": r.n_fragments,
             "beam_steps_per_s": r.n_beams * r.steps / r.timings["dynamics"], "timings": r.timings}
 
 
-def run_case(name, c, steps):
+def run_case(name, c, steps, v0=0.2, uncached_packing=False):
     kind, h = name.split("-H")
     H = int(h)
     if kind == "build":
@@ -110,7 +119,7 @@ def run_case(name, c, steps):
     elif kind == "step":
         res = case_step(H, c, steps)
     else:
-        res = [case_realisation(H, c)]
+        res = [case_realisation(H, c, v0=v0, cached_packing=not uncached_packing)]
     for r in res:
         r["peak_rss_mb"] = peak_rss_mb()
         r.setdefault("threads", 1)
@@ -122,17 +131,22 @@ def main():
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--cases", nargs="+", default=CASES, choices=CASES)
     ap.add_argument("--sound-speed", type=float, default=1.5)
+    ap.add_argument("--v0", type=float, default=0.2, help="impact speed of the realisation cases [c]")
+    ap.add_argument("--uncached-packing", action="store_true",
+                    help="realisation cases build their packing inside the timed call")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(run_case(args.one, args.sound_speed, args.steps)))
+        print(json.dumps(run_case(args.one, args.sound_speed, args.steps, args.v0, args.uncached_packing)))
         return
     env = dict(os.environ)
     env.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-"))
     for name in args.cases:   # step/realisation cases reuse the packing cached by the build case
+        extra = ["--v0", str(args.v0)] + (["--uncached-packing"] if args.uncached_packing else [])
         proc = subprocess.run([sys.executable, __file__, "--one", name, "--steps", str(args.steps),
-                               "--sound-speed", str(args.sound_speed)], env=env, capture_output=True, text=True)
+                               "--sound-speed", str(args.sound_speed), *extra], env=env, capture_output=True,
+                              text=True)
         if proc.returncode:
             print(proc.stderr, file=sys.stderr)
             sys.exit(proc.returncode)
