@@ -7,6 +7,7 @@ import os
 import sys
 
 PLOT_KINDS = ("massdist", "moments", "subsets", "collapse")
+N_GOF_DEFAULT, N_GOF_MAX = 1000, 20000     # as fraglab.engine.analysis.gof (not imported: keeps --help fast)
 
 
 def _load(path):
@@ -28,6 +29,48 @@ def _fmt(x, err=None, digits=3):
     return s
 
 
+def format_tau_diagnostics(summary: dict) -> list[str]:
+    """Per point: the MLE window and how it was chosen, goodness of fit, likelihood ratios,
+    the single-sphere check, and the MLE/LS agreement flag with its likely reasons."""
+    w = summary.get("windows", {})
+    lines = [f"tau diagnostics (MLE: {w.get('mle', '?')}; LS: {w.get('ls', '?')}):"]
+    for p in summary["points"]:
+        mle, ls = p.get("tau_mle"), p.get("tau_ls")
+        head = f"  H = {p['H']:g}, v0 = {p['v0']:.4g}:"
+        if not mle:
+            lines.append(f"{head} no MLE fit (fewer than 50 fragments in any window)")
+            continue
+        win = (f"s in [{mle['s_lo']}, {mle['s_hi']}] ({mle.get('s_lo_method', '')})" if "s_lo" in mle
+               else f"m/M_tot in [{mle['lo']:.3g}, {mle['hi']:.3g}]")
+        g = mle.get("gof")
+        gof = (f"goodness of fit p = {g['p']:.3g} ± {g['p_err']:.1g} ({g['n_gof']} sets)"
+               if g and g.get("p") is not None else "goodness of fit not computed")
+        lines.append(f"{head} MLE tau = {_fmt(mle['tau'], mle.get('err'))}, {mle['n_tail']} fragments, {win}; {gof}")
+        c = mle.get("compare")
+        if c:
+            parts = []
+            for alt, label in (("lognormal", "log-normal"), ("stretched_exponential", "stretched exp."),
+                               ("exponential", "exponential"), ("truncated_power_law", "cut-off")):
+                if alt in c:
+                    parts.append(f"{label} R = {c[alt]['R']:.3g} (p = {c[alt]['p']:.2g})")
+            lines.append("      likelihood ratio power law vs " + ", ".join(parts) + "  [R > 0 favours the power law]")
+        sg = p.get("tau_singles")
+        if sg:
+            lines.append(f"      single spheres: {sg['n1']} ({100 * sg['fraction_of_fragments']:.0f} % of fragments), "
+                         f"{sg['excess']:.2g} x the power law of s >= 2"
+                         + (" -> debris peak, kept out of the window" if sg["debris_peak"] and mle.get("s_lo", 0) >= 2
+                            else " -> debris peak" if sg["debris_peak"] else " -> continue the power law"))
+        if ls:
+            lines.append(f"      LS tau = {_fmt(ls['tau'], ls.get('err'))} over m/M_tot in [{ls['lo']:.3g}, {ls['hi']:.3g}]"
+                         f" ({ls['n_bins']} bins, {ls['n_tail']} fragments, chi2/dof {ls['chi2_red']:.2g})")
+        ag = p.get("tau_agreement")
+        if ag and not ag["agree"]:
+            lines.append(f"      ! MLE and LS disagree ({ag['z']:.1f} combined errors): " + "; ".join(ag["reasons"]))
+        for f in mle.get("flags") or []:
+            lines.append(f"      ! MLE: {f}")
+    return lines
+
+
 def format_table(summary: dict, attrs: dict) -> str:
     lines = []
     n_real = sum(p["realisations"] for p in summary["points"])
@@ -46,6 +89,8 @@ def format_table(summary: dict, attrs: dict) -> str:
                      f"{_fmt(p['M2_over_M1_mp'], p['M2_over_M1_mp_err']):>17} "
                      f"{_fmt(p['M2_over_M1_Mtot'], p['M2_over_M1_Mtot_err']):>19} "
                      f"{_fmt(p['largest_fraction']):>12}  {t1:<26} {t2:<28}")
+    lines.append("")
+    lines.extend(format_tau_diagnostics(summary))
     lines.append("")
     lines.append("critical velocity (maximum of <M2/M1>, bootstrap error over realisations):")
     for t in summary["thickness"]:
@@ -99,7 +144,8 @@ def cmd_analyze(args) -> int:
     if not points:
         print(f"fraglab: error: {args.file}: holds no points", file=sys.stderr)
         return 2
-    summary = sweep_summary(points, n_boot=args.boot)
+    summary = sweep_summary(points, n_boot=args.boot, n_gof=args.gof, include_singles=args.include_singles,
+                            progress=args.progress)
     if args.json:
         summary["file"] = {k: v for k, v in attrs.items() if isinstance(v, (str, int, float, bool))}
         json.dump(summary, sys.stdout, indent=1, allow_nan=False)
@@ -146,6 +192,13 @@ def register(sub) -> None:
     p.add_argument("file", help="sweep HDF5 file (fraglab sweep --out, or fetched from the service)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--boot", type=_int_in(0, 100000), default=200, help="bootstrap resamples (default 200)")
+    p.add_argument("--gof", type=_int_in(0, N_GOF_MAX), default=N_GOF_DEFAULT, metavar="N",
+                   help=f"goodness-of-fit bootstrap sets per point, in [0, {N_GOF_MAX}] (default {N_GOF_DEFAULT}; "
+                        "0: no p-value)")
+    p.add_argument("--include-singles", action="store_true",
+                   help="let the MLE window start at s = 1 (default: s >= 2, single spheres left out); right "
+                        "when the single spheres continue the power law (see the single-sphere line)")
+    p.add_argument("--progress", action="store_true", help="progress bar for the goodness-of-fit bootstrap")
     p.set_defaults(func=cmd_analyze)
 
     q = sub.add_parser("plot", help="figures from a sweep file",

@@ -39,35 +39,59 @@ def _vc(pts):
     return critical_velocity([p.v0 for p in pts], rat, n_boot=0)["v_c"]
 
 
-def plot_massdist(points, H=None):
+def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30):
+    """The MLE power law as a density in m/M_tot over its own window, at the data's level:
+    p(mu) = (n_window / N_frag) P(s) / (m_p/M_tot) at mu = s m_p/M_tot, P(s) = s^-tau / Z on
+    [s_lo, s_hi] (continuous fits: the truncated density on [lo, hi])."""
+    lo, hi, t = tau["mu_lo"], tau["mu_hi"], tau["tau"]
+    xs = np.geomspace(lo, hi, n)
+    frac = tau["n_tail"] / max(n_fragments, 1)
+    if "s_lo" in tau and np.isfinite(pf):
+        s = np.arange(tau["s_lo"], tau["s_hi"] + 1, dtype=float)
+        Z = np.sum(s ** -t)
+        return xs, frac * (xs / pf) ** -t / Z / pf
+    norm = (1 - t) / (hi ** (1 - t) - lo ** (1 - t)) if abs(t - 1) > 1e-9 else 1 / np.log(hi / lo)
+    return xs, frac * norm * xs ** -t
+
+
+def ls_guide(ls: dict, n: int = 30):
+    """The LS line exp(c) mu^-tau over its own window (its intercept: already at the data's level)."""
+    xs = np.geomspace(ls["lo"], ls["hi"], n)
+    return xs, np.exp(ls["intercept"]) * xs ** -ls["tau"]
+
+
+def plot_massdist(points, H=None, *, n_gof: int = 200, include_singles: bool = False):
     H, pts = _pick_H(points, H)
     pts = _subsample(pts, 8)
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    fig, ax = plt.subplots(figsize=(7.2, 5.4))
     cmap = plt.get_cmap("viridis")
     for j, p in enumerate(pts):
         md = point_massdist(p)
-        col = cmap(0.85 * j / max(len(pts) - 1, 1))     # viridis without its palest yellow
+        col = cmap(j / max(len(pts) - 1, 1))
         ok = md.p["all"] > 0
-        tau = point_tau(p, md, n_boot=0)["mle"]
-        lab = f"v0/c = {p.v0:.3g}"
-        if tau is not None:
-            lab += f" (τ = {tau['tau']:.2f})"
-        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o-", ms=3, lw=1, color=col, label=lab)
+        rep = point_tau(p, md, n_boot=100, n_gof=n_gof, include_singles=include_singles, compare=False)
+        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o", ms=3, color=col, label=f"v0/c = {p.v0:.3g}")
+        tau, ls = rep["mle"], rep["ls"]
         if tau is not None and np.isfinite(tau["tau"]):
-            lo, hi = tau["mu_lo"], tau["mu_hi"]
-            xs = np.geomspace(lo, hi, 20)
-            # anchor the guide on the data at the window's geometric middle
-            mid = np.sqrt(lo * hi)
-            k = int(np.argmin(np.abs(np.log(md.bin_centres[ok]) - np.log(mid))))
-            x0, y0 = md.bin_centres[ok][k], md.p["all"][ok][k]
-            ax.plot(xs, y0 * 3.0 * (xs / x0) ** (-tau["tau"]), "--", color=col, lw=0.8)
+            xs, ys = mle_guide(tau, md.n_fragments, md.particle_fraction)
+            pv = tau.get("p_gof")
+            win = f"s ≥ {tau['s_lo']}" if "s_lo" in tau else f"m ≥ {tau['mu_lo']:.2g}"
+            lab = (f"  MLE τ = {tau['tau']:.2f} ± {tau.get('err', float('nan')):.2f}"
+                   + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "") + f" ({win})")
+            ax.plot(xs, ys, "--", color=col, lw=1.2, label=lab)
+        if ls is not None and np.isfinite(ls["tau"]):
+            xs, ys = ls_guide(ls)
+            flag = "" if (rep["agreement"] is None or rep["agreement"]["agree"]) else ", disagrees with MLE"
+            ax.plot(xs, ys, ":", color=col, lw=1.2,
+                    label=f"  LS τ = {ls['tau']:.2f} ± {ls.get('err', float('nan')):.2f} (s ≥ {ls.get('s_lo', '?')}){flag}")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"$p(m)$ [per unit $m/M_\mathrm{tot}$]")
-    ax.set_title(f"mass distribution, H = {H:g} <d> (dashed: MLE power law over its window, shifted up)")
-    ax.title.set_fontsize(9)
-    ax.legend(fontsize=7, title=f"H = {H:g} <d>", title_fontsize=7)
+    ax.set_title(f"mass distribution, H = {H:g} <d>: dashed MLE, dotted LS power law, each over its own window "
+                 f"at the data's level (p: goodness of fit)")
+    ax.title.set_fontsize(8)
+    ax.legend(fontsize=5.5, title=f"H = {H:g} <d>", title_fontsize=7, ncol=1, loc="lower left")
     return fig
 
 

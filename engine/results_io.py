@@ -17,6 +17,9 @@ One file holds one sweep (or one point).  Layout (all names fixed)::
         realisations/       per-realisation records (seed, spec_hash, n_particles, ...)
         massdist/           bin_edges (K+1,), bin_centres (K,), counts_* int64 (K,),
                             p_all, p_bulk, p_surface, p_spanning float64 (K,)
+        tau/                attrs: the tau fits of the point (MLE and LS with windows, errors,
+                            goodness-of-fit p, likelihood ratios, agreement flag); report_json
+                            holds the whole report (docs/results-format.md)
 
 Writes are atomic: a temporary file in the destination directory, flushed and fsynced,
 then ``os.replace`` onto the destination; an interrupted write leaves the old file.
@@ -37,6 +40,7 @@ import numpy as np
 from .analysis.massdist import point_massdist
 from .analysis.moments import realisation_moments
 from .analysis.point import REALISATION_FIELDS, PointData, as_points
+from .jsonutil import jsonable
 from .spec import CLASS_NAMES
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
@@ -124,6 +128,50 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
     for key in ("all",) + CLASS_NAMES:
         _dset(mg, f"counts_{key}", md.counts[key], "fragments")
         _dset(mg, f"p_{key}", md.p[key], "1/M_tot", description="density per unit m/M_tot")
+    _write_tau(g, p)
+
+
+#: Resamples for the tau fits stored with every point (a sweep rewrites its file at every
+#: checkpoint, so these are kept small; ``fraglab analyze`` recomputes with its own).
+SUMMARY_N_BOOT = 200
+SUMMARY_N_GOF = 200
+
+
+def _write_tau(g: h5py.Group, p: PointData) -> None:
+    """The ``tau`` group: scalar attributes for plain readers, the full report as JSON."""
+    from .analysis.taureport import tau_report
+    tg = g.create_group("tau")
+    tg.attrs["n_boot"] = SUMMARY_N_BOOT
+    tg.attrs["n_gof"] = SUMMARY_N_GOF
+    try:
+        rep = jsonable(tau_report(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF))
+    except Exception as exc:        # an analysis failure must never lose the raw results
+        tg.attrs["error"] = f"{type(exc).__name__}: {exc}"
+        return
+    tg.create_dataset("report_json", data=json.dumps(rep, sort_keys=True, allow_nan=False), dtype=_STR)
+    mle, ls, ag = rep.get("mle"), rep.get("ls"), rep.get("agreement")
+    nan = float("nan")
+    val = lambda d, k: (nan if d is None or d.get(k) is None else d[k])
+    tg.attrs["include_singles"] = int(rep["include_singles"])
+    tg.attrs["s_min"] = int(rep["s_min"])
+    for key, d in (("mle", mle), ("ls", ls)):
+        tg.attrs[f"{key}_tau"] = float(val(d, "tau"))
+        tg.attrs[f"{key}_err"] = float(val(d, "err"))
+        tg.attrs[f"{key}_mu_lo"] = float(val(d, "mu_lo"))
+        tg.attrs[f"{key}_mu_hi"] = float(val(d, "mu_hi"))
+        tg.attrs[f"{key}_n_tail"] = int(val(d, "n_tail")) if d is not None else -1
+    tg.attrs["mle_s_lo"] = int(mle["s_lo"]) if mle and mle.get("s_lo") is not None else -1
+    tg.attrs["mle_s_hi"] = int(mle["s_hi"]) if mle and mle.get("s_hi") is not None else -1
+    tg.attrs["ls_s_lo"] = int(ls["s_lo"]) if ls and ls.get("s_lo") is not None else -1
+    tg.attrs["mle_p_gof"] = float(val(mle, "p_gof"))
+    cmp_ = (mle or {}).get("compare") or {}
+    for alt in ("lognormal", "stretched_exponential", "exponential", "truncated_power_law"):
+        c = cmp_.get(alt) or {}
+        tg.attrs[f"lr_{alt}_R"] = float(c.get("R") if c.get("R") is not None else nan)
+        tg.attrs[f"lr_{alt}_p"] = float(c.get("p") if c.get("p") is not None else nan)
+    tg.attrs["agree"] = -1 if ag is None else int(ag["agree"])
+    tg.attrs["disagreement_reasons"] = "; ".join(ag["reasons"]) if ag else ""
+    tg.attrs["mle_flags"] = "; ".join((mle or {}).get("flags") or [])
 
 
 def _root_attrs(f: h5py.File, attrs: dict | None, points: list[PointData]) -> None:

@@ -200,6 +200,9 @@ def compare_discrete(s, s_lo: int, s_hi: int, *, tau: float | None = None, alter
     Per alternative: its parameters, ``R``, ``p``, ``R_normalised`` and ``verdict``:
     "power law" (R > 0, p < p_level), the alternative's name (R < 0, p < p_level) or
     "inconclusive"."""
+    from .gof import K_MAX
+    if s_hi - s_lo + 1 > K_MAX:          # too wide for the exact sums (samples of > ~2 10^5 particles)
+        return None
     w = DiscreteWindow(s, s_lo, s_hi)
     if w.n < 2:
         return None

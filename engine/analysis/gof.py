@@ -30,6 +30,9 @@ from .tau import lower_bound_candidates
 N_GOF_DEFAULT = 1000
 #: Upper bound on n_gof accepted anywhere (CSN's 2500 gives p to +-0.01).
 N_GOF_MAX = 20000
+#: Widest window (s_hi - s_min + 1 sizes) the histogram bootstraps handle; wider windows
+#: (samples of more than ~2 10^5 particles) get no p-value and a fixed-window error.
+K_MAX = 20000
 
 
 def progress_bar(total: int, label: str = "goodness of fit"):
@@ -153,6 +156,9 @@ def gof_discrete(s, s_hi: int, *, s_min: int = 2, n_min: int = 50, min_decades: 
                       "values below s_lo resampled from the data, each set refitted (s_lo by KS, tau by MLE)")}
     if n_gof == 0:
         return out
+    if K > K_MAX:
+        out["note"] = f"window of {K} sizes is wider than K_MAX = {K_MAX}: no bootstrap p-value"
+        return out
     if progress is True or isinstance(progress, str):
         progress = progress_bar(n_gof, progress if isinstance(progress, str) else "goodness of fit")
     rng = np.random.default_rng(seed)
@@ -191,7 +197,7 @@ def bootstrap_tau_reselect(sizes, offsets, s_hi: int, *, s_min: int = 2, n_min: 
     R = offsets.size - 1
     s_min, s_hi = max(int(s_min), 1), int(s_hi)
     empty = {"tau": np.zeros(0), "s_lo": np.zeros(0, dtype=np.int64)}
-    if R < 2 or n_boot <= 0 or s_hi < s_min:
+    if R < 2 or n_boot <= 0 or s_hi < s_min or s_hi - s_min + 1 > K_MAX:
         return empty
     K = s_hi - s_min + 1
     rid = np.repeat(np.arange(R), np.diff(offsets))
