@@ -3,9 +3,10 @@
 The public entry point is :func:`run_realisation`, a pure function of a
 :class:`RealisationSpec`.
 """
-import hashlib as _hashlib
 import os as _os
 import sys as _sys
+
+from .version import engine_source_digest as _engine_source_digest
 
 
 def _numba_cache_dir() -> str:
@@ -16,14 +17,8 @@ def _numba_cache_dir() -> str:
     the cache directory by the sources of the whole engine avoids that.  A user's
     NUMBA_CACHE_DIR is respected.
     """
-    here = _os.path.dirname(_os.path.abspath(__file__))
-    h = _hashlib.sha256()
-    for name in sorted(_os.listdir(here)):
-        if name.endswith(".py"):
-            with open(_os.path.join(here, name), "rb") as f:
-                h.update(name.encode() + f.read())
     root = _os.environ.get("FRAGLAB_CACHE") or _os.path.join(_os.path.expanduser("~"), ".cache", "fraglab")
-    return _os.path.join(root, "numba", h.hexdigest()[:16])
+    return _os.path.join(root, "numba", _engine_source_digest())
 
 
 if "NUMBA_CACHE_DIR" not in _os.environ:

@@ -27,7 +27,9 @@ Protocol (docs/model.md 2.2-2.4; choice 3 of docs/model.md 11):
    translate so that the bounding box of the centres starts at the origin.
 
 Packings are cached on disk (``cache_dir()/packings``) by a hash of their
-parameters, the protocol version and the seed, so a sweep does not regenerate them.
+parameters, the protocol version, the engine's source digest
+(:func:`fraglab.engine.version.engine_source_digest`: a packing made by other code is
+never reused) and the seed, so a sweep does not regenerate them.
 """
 from __future__ import annotations
 
@@ -44,6 +46,7 @@ from numba import njit, prange
 from .dynamics import _contact_pass
 from .hertz import pair_contact as _pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
+from .version import engine_source_digest
 
 PROTOCOL_VERSION = "sediment-1"
 ZETA_SED = 0.3
@@ -268,7 +271,7 @@ def cut(pos, radius, H):
 
 
 def _cache_key(L, H, dd, mu_sed, seed, material) -> str:
-    key = {"protocol": PROTOCOL_VERSION, "L": float(L), "H": float(H), "dd": float(dd),
+    key = {"protocol": PROTOCOL_VERSION, "engine": engine_source_digest(), "L": float(L), "H": float(H), "dd": float(dd),
            "mu_sed": float(mu_sed), "seed": int(seed), "E_p": material.E_p, "nu_p": material.nu_p,
            "rho_p": material.rho_p, "gamma_t": material.gamma_t}
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:32]

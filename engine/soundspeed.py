@@ -13,7 +13,10 @@ The analytical estimate (affine, axial stiffness only) is
 since C11 = (1/(5V)) sum_b E_b A_b l_0 and rho_macro = M/V.
 
 Values are cached as JSON in ``cache_dir()/soundspeed`` by a hash of the elastic
-material constants, the packing parameters and the protocol.
+material constants, the packing parameters, the protocol and the engine's source digest.
+A spec that leaves c to the measured value is therefore tied to the c of its own code:
+the spec hash holds MODEL_VERSION and the material, and the cache never serves a c
+measured by other code (the c used is stored in every result, ``sound_speed``).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from .beams import make_beams
 from .dynamics import Particles, Simulation
 from .packing import cache_dir, make_packing
 from .spec import MaterialSpec, SampleSpec
+from .version import engine_source_digest
 
 PROTOCOL = "plane-kick-1"
 _ELASTIC = ("E_b", "nu_b", "rho_p", "E_p", "nu_p", "rb_rule", "rb_scale")
@@ -96,7 +100,7 @@ def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-
 def _key(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
     d = {k: getattr(material, k) for k in _ELASTIC}
     d.update(L=sample.L, H=sample.H, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut, samples=samples,
-             protocol=PROTOCOL)
+             protocol=PROTOCOL, engine=engine_source_digest())
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 
