@@ -5,6 +5,8 @@ Cases (each in its own process, so that peak memory is per case):
                       after the impact, on 1 thread and on all cores:
                       particle-steps/s and beam-steps/s of the stepping
                       (beams, contacts, breaking checks and integration included)
+  startup             a fresh process to the end of its first (tiny) realisation, with an
+                      empty and with a warm Numba cache
   build-H3, build-H15 time to sediment one packing, cut it and put beams on it (no cache)
   realisation-H3/H15  one whole realisation at --v0 (default 0.2 c): packing, impact, relaxation
                       (--uncached-packing: the packing is built inside the timed call)
@@ -24,7 +26,7 @@ import sys
 import tempfile
 import time
 
-CASES = ["build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15", "realisation-H15"]
+CASES = ["startup", "build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15", "realisation-H15"]
 
 
 def peak_rss_mb() -> float:
@@ -111,7 +113,26 @@ def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
             "beam_steps_per_s": r.n_beams * r.steps / r.timings["dynamics"], "timings": r.timings}
 
 
+_FIRST_STEP = ("import time; t = time.perf_counter(); from fraglab.engine.realisation import warm_up; warm_up(); "
+               "print(time.perf_counter() - t)")
+
+
+def case_startup():
+    """Time from a fresh process to the end of its first realisation (warm_up: a tiny plate),
+    once with an empty Numba cache (every kernel compiles) and once with the cache it left
+    (what a seeded worker slot pays, service/supervisor.py)."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="fraglab-numba-")}
+    times = []
+    for _ in range(2):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", _FIRST_STEP], env=env, check=True, capture_output=True)
+        times.append(time.perf_counter() - t)
+    return {"case": "startup", "particles": 0, "beams": 0, "cold_s": times[0], "warm_s": times[1]}
+
+
 def run_case(name, c, steps, v0=0.2, uncached_packing=False):
+    if name == "startup":
+        return [case_startup()]
     kind, h = name.split("-H")
     H = int(h)
     if kind == "build":
@@ -155,7 +176,10 @@ def main():
                 print(json.dumps(r))
             else:
                 line = f"{r['case']:16s} N={r['particles']:6d} beams={r['beams']:6d} threads={r['threads']}"
-                if "build_s" in r:
+                if r["case"] == "startup":
+                    line = (f"startup: fresh process to its first realisation {r['cold_s']:.1f} s with an empty "
+                            f"Numba cache, {r['warm_s']:.1f} s with a warm one")
+                elif "build_s" in r:
                     line += (f"  build {r['build_s']:.1f} s  phi {r['packing_fraction']:.3f}"
                              f"  q6 {r['q6_mean']:.3f} (interior {r['q6_interior'] or float('nan'):.3f})")
                 elif r["case"].startswith("step"):

@@ -141,7 +141,7 @@ def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     sup.start()
-    print(f"fraglab: {n_workers} worker(s) on {settings.data_dir} (pids {', '.join(map(str, sup.pids()))}); "
+    print(f"fraglab: {n_workers} worker(s) on {settings.data_dir} (starting once the kernels are warm); "
           "SIGTERM or Ctrl-C drains", file=out, flush=True)
     while not done.wait(1.0):
         pass

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -53,25 +54,84 @@ class Supervisor:
         else:
             log_.log(level, msg)
 
+    @staticmethod
+    def _slot_caches() -> bool:
+        return bool(os.environ.get("NUMBA_CACHE_DIR")) and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1"
+
+    def _slot_cache(self, slot: _Slot) -> str:
+        return os.path.join(os.environ["NUMBA_CACHE_DIR"], f"worker-{slot.index}")
+
+    def warm_caches(self, timeout_s: float = 900.0) -> None:
+        """Compile the kernels once, into the parent's Numba cache, then seed every worker
+        slot's cache with a copy, so that no worker pays the compilation (about 30 s
+        per kernel set; loading a warm cache takes about 1 s).
+
+        The compilation runs in one child process with the workers' environment
+        (``warm_up``: a tiny realisation); copying keeps the slots' caches separate,
+        so two workers never write one cache directory (see :meth:`_spawn`).
+        A failure only costs the workers their warm start (they compile themselves)."""
+        if not self._slot_caches():
+            return
+        base = os.environ["NUMBA_CACHE_DIR"]
+        env = {**os.environ, **WORKER_ENV, **child_env(), "NUMBA_CACHE_DIR": base}
+        cmd = [sys.executable, "-c", "from fraglab.engine.realisation import warm_up; warm_up()"]
+        t0 = time.monotonic()
+        try:
+            proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
+        except OSError as exc:
+            self._log(logging.WARNING, f"kernel warm-up failed to start ({exc}); workers compile on their own")
+            return
+        while proc.poll() is None:
+            if self._stop.wait(0.2) or time.monotonic() - t0 > timeout_s:
+                proc.kill()
+                proc.wait()
+                if not self._stop.is_set():
+                    self._log(logging.WARNING, "kernel warm-up timed out; workers compile on their own")
+                return
+        if proc.returncode != 0:
+            self._log(logging.WARNING, f"kernel warm-up exited with status {proc.returncode}; "
+                      "workers compile on their own")
+            return
+        entries = [e for e in os.listdir(base) if not e.startswith("worker-")]
+        for slot in self.slots:
+            dst = self._slot_cache(slot)
+            for e in entries:
+                src = os.path.join(base, e)
+                if os.path.isdir(src):
+                    shutil.copytree(src, os.path.join(dst, e), dirs_exist_ok=True)
+                else:
+                    os.makedirs(dst, exist_ok=True)
+                    shutil.copy2(src, os.path.join(dst, e))
+        self._log(logging.INFO, f"kernels warm in {time.monotonic() - t0:.1f} s; {len(self.slots)} worker caches seeded")
+
     def _spawn(self, slot: _Slot) -> None:
         env = {**os.environ, **WORKER_ENV, **child_env()}
         # One Numba cache per worker slot: processes that write one cache directory at the
-        # same time can corrupt it (parallel/gufunc entries; PRACTICE.md 2.5), and a corrupt
-        # entry crashes every later worker.  A slot keeps its cache across restarts.
-        base = os.environ.get("NUMBA_CACHE_DIR")
-        if base and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1":
-            env["NUMBA_CACHE_DIR"] = os.path.join(base, f"worker-{slot.index}")
+        # same time can corrupt it (parallel/gufunc entries were seen to), and a corrupt
+        # entry crashes every later worker.  A slot keeps its cache across restarts; it is
+        # seeded from the parent's warm cache by warm_caches().
+        if self._slot_caches():
+            env["NUMBA_CACHE_DIR"] = self._slot_cache(slot)
         cmd = [sys.executable, "-m", "fraglab.service.worker", *self.settings.worker_args(),
                "--parent-pid", str(os.getpid())]
         slot.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
         slot.started = time.monotonic()
+        self._log(logging.INFO, f"worker slot {slot.index}: pid {slot.proc.pid}")
 
     def start(self) -> "Supervisor":
-        for slot in self.slots:
-            self._spawn(slot)
-        self._thread = threading.Thread(target=self._loop, name="fraglab-supervisor", daemon=True)
+        """Warm the kernels and start the workers from the supervisor thread (the API
+        answers meanwhile; queued tasks wait for the workers)."""
+        self._thread = threading.Thread(target=self._run, name="fraglab-supervisor", daemon=True)
         self._thread.start()
         return self
+
+    def _run(self) -> None:
+        self.warm_caches()
+        if self._stop.is_set():
+            return
+        for slot in self.slots:
+            self._spawn(slot)
+        self._loop()
 
     def pids(self) -> list[int]:
         return [s.proc.pid for s in self.slots if s.proc is not None and s.proc.poll() is None]
