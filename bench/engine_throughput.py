@@ -131,11 +131,11 @@ def case_startup():
 
 
 def run_case(name, c, steps, v0=0.2, uncached_packing=False):
-    if name == "startup":
-        return [case_startup()]
-    kind, h = name.split("-H")
+    kind, h = name.split("-H") if "-H" in name else (name, "0")
     H = int(h)
-    if kind == "build":
+    if kind == "startup":
+        res = [case_startup()]
+    elif kind == "build":
         res = [case_build(H, c)]
     elif kind == "step":
         res = case_step(H, c, steps)
