@@ -31,11 +31,25 @@ SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spaw
                "round(1e6 v0), r)).generate_state(2, uint32) -> 63-bit integer (fraglab.engine.sweepgrid)")
 
 
+def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
+    """Daemon thread of a worker: end the process once its parent is gone (re-parented),
+    so a killed sweep leaves no orphan computing tasks that nobody will collect."""
+    import threading
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(interval)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="fraglab-parent-watch", daemon=True).start()
+
+
 def _worker_init():
     """One numba and BLAS thread per worker process; Ctrl-C is left to the parent, which
-    checkpoints the file and terminates the workers."""
+    checkpoints the file and terminates the workers; a worker ends itself if the parent dies."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent(os.getppid())
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:

@@ -159,6 +159,54 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
     assert not left, f"worker processes {left} outlived the interrupted sweep"
 
 
+def test_killed_sweep_leaves_no_workers(tmp_path):
+    """A local sweep whose parent is SIGKILLed (no chance to clean up) leaves no orphan: each
+    worker watches its parent and ends itself once it is gone (engine.sweep._exit_with_parent).
+    Deterministic: the gated tasks would otherwise wait 300 s for a gate that never opens."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "FRAGLAB_GATE_DIR": str(gate), "FRAGLAB_GATE_TIMEOUT_S": "300",
+           "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    argv = [sys.executable, "-c", "from tests.sweep_gate import main; main()",
+            "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
+            "--seed", "12", "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(tmp_path / "k.h5")]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path, env=env)
+    try:
+        seen = b""
+        while b"1/6" not in seen:          # bounded: the gated tasks fail after 300 s, then EOF
+            chunk = os.read(proc.stderr.fileno(), 4096)
+            if not chunk:
+                break
+            seen += chunk
+        assert b"1/6" in seen, seen[-2000:]
+        deadline = time.monotonic() + 60    # both workers have started a task (pid files)
+        while len(list(gate.glob("pid-*"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pids = [int(p.name.split("-", 1)[1]) for p in gate.glob("pid-*")]
+        assert len(pids) >= 2
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)
+    deadline = time.monotonic() + 60
+    left = pids
+    while left and time.monotonic() < deadline:
+        left = [pid for pid in pids if _alive(pid)]
+        if left:
+            time.sleep(0.1)
+    assert not left, f"worker processes {left} outlived their killed parent"
+
+
 def _alive(pid: int) -> bool:
     """True for a running (not zombie) process."""
     try:
