@@ -34,9 +34,10 @@ CAMPAIGN_VELOCITIES = 10
 
 
 def run_fraglab_case(case: str, steps: int, extra=()) -> list[dict]:
-    """One case of bench/engine_throughput.py in its own process (its JSON records)."""
+    """One case of bench/engine_throughput.py in its own process (its JSON records).  All cases
+    share one cache directory (main sets FRAGLAB_CACHE): kernels compile once, packings of
+    the step cases are built once."""
     env = dict(os.environ)
-    env.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-"))
     cmd = [sys.executable, os.path.join(HERE, "engine_throughput.py"), "--json", "--cases", case,
            "--steps", str(steps), *extra]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
@@ -67,10 +68,13 @@ def main():
     ap.add_argument("--peers", default=os.environ.get("FRAGLAB_PEERS",
                                                       os.path.join(HERE, "..", "..", "shared", "peers")))
     ap.add_argument("--thicknesses", type=int, nargs="+", default=[3, 15], choices=[3, 15])
+    ap.add_argument("--sound-speed", type=float, default=1.91,
+                    help="c [sqrt(E_b/rho_p)] of the realisation cases (default: the measured c of the default material)")
     ap.add_argument("--skip-peers", action="store_true")
     ap.add_argument("--skip-realisations", action="store_true")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    os.environ.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-"))
     records = []
     if not args.skip_peers and not os.path.exists(os.path.join(args.peers, "run_lammps.sh")):
         ap.error(f"--peers {args.peers}: run_lammps.sh not found (give the peers folder or --skip-peers)")
@@ -93,7 +97,8 @@ def main():
         seconds: dict[int, list[float]] = {}
         for H in args.thicknesses:
             for v0 in (0.2, 0.5):
-                r = run_fraglab_case(f"realisation-H{H}", args.steps, ["--v0", str(v0), "--uncached-packing"])[0]
+                r = run_fraglab_case(f"realisation-H{H}", args.steps, ["--v0", str(v0), "--uncached-packing",
+                                                                        "--sound-speed", str(args.sound_speed)])[0]
                 seconds.setdefault(H, []).append(r["wall_s"])
                 records.append({"case": "realisation", **r})
                 log.info("realisation H=%2d v0=%.1f c: %.1f s (%d steps, %s; packing %.1f s, dynamics %.1f s)", H, v0,

@@ -99,10 +99,9 @@ def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
     import numba
 
     from fraglab.engine import run_realisation
-    from fraglab.engine.packing import make_packing
-    from fraglab.engine.spec import MaterialSpec, SampleSpec
+    from fraglab.engine.realisation import warm_up
     numba.set_num_threads(1)          # as in a sweep worker: one realisation per core
-    make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)   # compile the kernels first
+    warm_up()                         # compile (or load) every kernel first: the timing is the run's
     spec = spec_for(H, c, seed=seed, v0=v0)
     if not cached_packing:
         os.environ["FRAGLAB_CACHE"] = tempfile.mkdtemp(prefix="fraglab-bench-nocache-")
