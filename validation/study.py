@@ -123,9 +123,9 @@ def table_variants(rows):
         vc = r["vc"]
         edge = "" if vc.get("interior") else " (edge)"
         a = r["at02"]
+        at02 = f"{_fmt(a['m_max'])} | {a['singles']:.2f}" if a else "- | -"
         lines.append(f"| {r['name']} | {r['c']:.3f} | {r['R']} | {r['relaxed']:.0%} | "
-                     f"{vc['v_c']:.3g} ± {vc['err']:.2g}{edge} | {vc['peak']:.3g} ± {vc['peak_err']:.2g} | "
-                     f"{_fmt(a['m_max']) if a else '-'} | {a['singles']:.2f} |" if a else "- |")
+                     f"{vc['v_c']:.3g} ± {vc['err']:.2g}{edge} | {vc['peak']:.3g} ± {vc['peak_err']:.2g} | {at02} |")
     return "\n".join(lines)
 
 
