@@ -8,6 +8,7 @@ import sys
 
 PLOT_KINDS = ("massdist", "moments", "subsets", "collapse")
 N_GOF_DEFAULT, N_GOF_MAX = 1000, 20000     # as fraglab.engine.analysis.gof (not imported: keeps --help fast)
+CLASS_N_GOF = 200                          # as fraglab.engine.analysis.taureport
 
 
 def _load(path):
@@ -29,45 +30,57 @@ def _fmt(x, err=None, digits=3):
     return s
 
 
+def _report_lines(head: str, mle, ls, sg, ag, indent: str = "      ") -> list[str]:
+    """The lines of one tau report (whole point or one class)."""
+    lines = []
+    if not mle:
+        lines.append(f"{head} no MLE fit (fewer than 50 fragments in any window)")
+        if ls:
+            lines.append(f"{indent}LS tau = {_fmt(ls['tau'], ls.get('err'))} over m/M_tot in [{ls['lo']:.3g}, "
+                         f"{ls['hi']:.3g}] ({ls['n_bins']} bins, {ls['n_tail']} fragments)")
+        return lines
+    win = (f"s in [{mle['s_lo']}, {mle['s_hi']}] ({mle.get('s_lo_method', '')})" if "s_lo" in mle
+           else f"m/M_tot in [{mle['lo']:.3g}, {mle['hi']:.3g}]")
+    g = mle.get("gof")
+    gof = (f"goodness of fit p = {g['p']:.3g} ± {g['p_err']:.1g} ({g['n_gof']} sets)"
+           if g and g.get("p") is not None else "goodness of fit not computed")
+    lines.append(f"{head} MLE tau = {_fmt(mle['tau'], mle.get('err'))}, {mle['n_tail']} fragments, {win}; {gof}")
+    c = mle.get("compare")
+    if c:
+        parts = []
+        for alt, label in (("lognormal", "log-normal"), ("stretched_exponential", "stretched exp."),
+                           ("exponential", "exponential"), ("truncated_power_law", "cut-off")):
+            if alt in c:
+                parts.append(f"{label} R = {c[alt]['R']:.3g} (p = {c[alt]['p']:.2g})")
+        lines.append(f"{indent}likelihood ratio power law vs " + ", ".join(parts) + "  [R > 0 favours the power law]")
+    if sg:
+        lines.append(f"{indent}single spheres: {sg['n1']} ({100 * sg['fraction_of_fragments']:.0f} % of fragments), "
+                     f"{sg['excess']:.2g} x the power law of s >= 2"
+                     + (" -> debris peak, kept out of the window" if sg["debris_peak"] and mle.get("s_lo", 0) >= 2
+                        else " -> debris peak" if sg["debris_peak"] else " -> continue the power law"))
+    if ls:
+        lines.append(f"{indent}LS tau = {_fmt(ls['tau'], ls.get('err'))} over m/M_tot in [{ls['lo']:.3g}, {ls['hi']:.3g}]"
+                     f" ({ls['n_bins']} bins, {ls['n_tail']} fragments, chi2/dof {ls['chi2_red']:.2g})")
+    if ag and not ag["agree"]:
+        lines.append(f"{indent}! MLE and LS disagree ({ag['z']:.1f} combined errors): " + "; ".join(ag["reasons"]))
+    for f in mle.get("flags") or []:
+        lines.append(f"{indent}! MLE: {f}")
+    return lines
+
+
 def format_tau_diagnostics(summary: dict) -> list[str]:
     """Per point: the MLE window and how it was chosen, goodness of fit, likelihood ratios,
-    the single-sphere check, and the MLE/LS agreement flag with its likely reasons."""
+    the single-sphere check, and the MLE/LS agreement flag with its likely reasons; then the
+    same for each fragment class (bulk, surface, spanning) when the summary has them."""
     w = summary.get("windows", {})
     lines = [f"tau diagnostics (MLE: {w.get('mle', '?')}; LS: {w.get('ls', '?')}):"]
     for p in summary["points"]:
-        mle, ls = p.get("tau_mle"), p.get("tau_ls")
         head = f"  H = {p['H']:g}, v0 = {p['v0']:.4g}:"
-        if not mle:
-            lines.append(f"{head} no MLE fit (fewer than 50 fragments in any window)")
-            continue
-        win = (f"s in [{mle['s_lo']}, {mle['s_hi']}] ({mle.get('s_lo_method', '')})" if "s_lo" in mle
-               else f"m/M_tot in [{mle['lo']:.3g}, {mle['hi']:.3g}]")
-        g = mle.get("gof")
-        gof = (f"goodness of fit p = {g['p']:.3g} ± {g['p_err']:.1g} ({g['n_gof']} sets)"
-               if g and g.get("p") is not None else "goodness of fit not computed")
-        lines.append(f"{head} MLE tau = {_fmt(mle['tau'], mle.get('err'))}, {mle['n_tail']} fragments, {win}; {gof}")
-        c = mle.get("compare")
-        if c:
-            parts = []
-            for alt, label in (("lognormal", "log-normal"), ("stretched_exponential", "stretched exp."),
-                               ("exponential", "exponential"), ("truncated_power_law", "cut-off")):
-                if alt in c:
-                    parts.append(f"{label} R = {c[alt]['R']:.3g} (p = {c[alt]['p']:.2g})")
-            lines.append("      likelihood ratio power law vs " + ", ".join(parts) + "  [R > 0 favours the power law]")
-        sg = p.get("tau_singles")
-        if sg:
-            lines.append(f"      single spheres: {sg['n1']} ({100 * sg['fraction_of_fragments']:.0f} % of fragments), "
-                         f"{sg['excess']:.2g} x the power law of s >= 2"
-                         + (" -> debris peak, kept out of the window" if sg["debris_peak"] and mle.get("s_lo", 0) >= 2
-                            else " -> debris peak" if sg["debris_peak"] else " -> continue the power law"))
-        if ls:
-            lines.append(f"      LS tau = {_fmt(ls['tau'], ls.get('err'))} over m/M_tot in [{ls['lo']:.3g}, {ls['hi']:.3g}]"
-                         f" ({ls['n_bins']} bins, {ls['n_tail']} fragments, chi2/dof {ls['chi2_red']:.2g})")
-        ag = p.get("tau_agreement")
-        if ag and not ag["agree"]:
-            lines.append(f"      ! MLE and LS disagree ({ag['z']:.1f} combined errors): " + "; ".join(ag["reasons"]))
-        for f in mle.get("flags") or []:
-            lines.append(f"      ! MLE: {f}")
+        lines.extend(_report_lines(head, p.get("tau_mle"), p.get("tau_ls"), p.get("tau_singles"),
+                                   p.get("tau_agreement")))
+        for cls, r in (p.get("tau_classes") or {}).items():
+            lines.extend(_report_lines(f"    {cls} ({r.get('n_fragments', 0)} fragments):", r.get("mle"), r.get("ls"),
+                                       r.get("singles"), r.get("agreement"), indent="        "))
     return lines
 
 
@@ -128,8 +141,9 @@ def format_table(summary: dict, attrs: dict) -> str:
                 continue
             m = g.get("master")
             ms = (f"; Psi: tau = {_fmt(m['tau'], m['tau_err'])}, x* = {_fmt(m['x_star'], m['x_star_err'])}, "
-                  f"kappa = {_fmt(m['kappa'], m['kappa_err'])}" if m and m.get("constrained")
-                  else "; Psi: cutoff not constrained by the data" if m else "")
+                  f"kappa = {_fmt(m['kappa'], m['kappa_err'])} (errors: {m.get('err_method', 'covariance')}"
+                  + (f"; chi2/dof {m['chi2_red']:.2g}" if m.get("chi2_red") is not None else "") + ")"
+                  if m and m.get("constrained") else "; Psi: cutoff not constrained by the data" if m else "")
             lines.append(f"  velocity collapse H = {vc['H']:g}, {cls}: gamma = {_fmt(g['gamma'], g['gamma_err'])}{ms}")
     return "\n".join(lines)
 
@@ -145,7 +159,7 @@ def cmd_analyze(args) -> int:
         print(f"fraglab: error: {args.file}: holds no points", file=sys.stderr)
         return 2
     summary = sweep_summary(points, n_boot=args.boot, n_gof=args.gof, include_singles=args.include_singles,
-                            progress=args.progress)
+                            progress=args.progress, classes=not args.no_classes, n_gof_classes=args.class_gof)
     if args.json:
         summary["file"] = {k: v for k, v in attrs.items() if isinstance(v, (str, int, float, bool))}
         json.dump(summary, sys.stdout, indent=1, allow_nan=False)
@@ -198,6 +212,10 @@ def register(sub) -> None:
     p.add_argument("--include-singles", action="store_true",
                    help="let the MLE window start at s = 1 (default: s >= 2, single spheres left out); right "
                         "when the single spheres continue the power law (see the single-sphere line)")
+    p.add_argument("--class-gof", type=_int_in(0, N_GOF_MAX), default=CLASS_N_GOF, metavar="N",
+                   help=f"goodness-of-fit sets per point for each fragment class (bulk, surface, spanning), at most "
+                        f"--gof (default {CLASS_N_GOF}; 0: no p-value)")
+    p.add_argument("--no-classes", action="store_true", help="skip the tau reports of the fragment classes")
     p.add_argument("--progress", action="store_true", help="progress bar for the goodness-of-fit bootstrap")
     p.set_defaults(func=cmd_analyze)
 

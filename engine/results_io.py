@@ -19,7 +19,8 @@ One file holds one sweep (or one point).  Layout (all names fixed)::
                             p_all, p_bulk, p_surface, p_spanning float64 (K,)
         tau/                attrs: the tau fits of the point (MLE and LS with windows, errors,
                             goodness-of-fit p, likelihood ratios, agreement flag); report_json
-                            holds the whole report (docs/results-format.md)
+                            holds the whole report; bulk/, surface/, spanning/: the same
+                            per fragment class (docs/results-format.md)
 
 Writes are atomic: a temporary file in the destination directory, flushed and fsynced,
 then ``os.replace`` onto the destination; an interrupted write leaves the old file.
@@ -138,16 +139,33 @@ SUMMARY_N_GOF = 200
 
 
 def _write_tau(g: h5py.Group, p: PointData) -> None:
-    """The ``tau`` group: scalar attributes for plain readers, the full report as JSON."""
-    from .analysis.taureport import tau_report
+    """The ``tau`` group: scalar attributes for plain readers, the full report as JSON;
+    subgroups ``bulk``, ``surface``, ``spanning`` hold the same for each fragment class."""
+    from .analysis.taureport import class_tau_reports, tau_report
     tg = g.create_group("tau")
-    tg.attrs["n_boot"] = SUMMARY_N_BOOT
-    tg.attrs["n_gof"] = SUMMARY_N_GOF
     try:
         rep = jsonable(tau_report(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF))
     except Exception as exc:        # an analysis failure must never lose the raw results
+        tg.attrs["n_boot"] = SUMMARY_N_BOOT
+        tg.attrs["n_gof"] = SUMMARY_N_GOF
         tg.attrs["error"] = f"{type(exc).__name__}: {exc}"
         return
+    _tau_attrs(tg, rep)
+    try:
+        reps = class_tau_reports(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF)
+    except Exception as exc:
+        tg.attrs["classes_error"] = f"{type(exc).__name__}: {exc}"
+        return
+    for name, r in reps.items():
+        cg = tg.create_group(name)
+        _tau_attrs(cg, jsonable(r))
+        cg.attrs["n_fragments"] = int(r["n_fragments"])
+
+
+def _tau_attrs(tg: h5py.Group, rep: dict) -> None:
+    """Attributes and ``report_json`` of one tau report (whole point or one class)."""
+    tg.attrs["n_boot"] = SUMMARY_N_BOOT
+    tg.attrs["n_gof"] = SUMMARY_N_GOF
     tg.create_dataset("report_json", data=json.dumps(rep, sort_keys=True, allow_nan=False), dtype=_STR)
     mle, ls, ag = rep.get("mle"), rep.get("ls"), rep.get("agreement")
     nan = float("nan")

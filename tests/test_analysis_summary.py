@@ -31,10 +31,11 @@ def test_summary_is_json_and_accepts_both_inputs(synth_file):
     """sweep_summary takes read_sweep_h5's points or (H, v0, list[RealisationResult]) triples,
     gives the same numbers, and is strict JSON (no NaN)."""
     points, attrs = read_sweep_h5(synth_file)
-    a = sweep_summary(points, n_boot=50, collapse_boot=5)
+    # classes=False: the per-class tau reports (tests/test_analysis_classes_master.py) triple the cost
+    a = sweep_summary(points, n_boot=50, collapse_boot=5, classes=False)
     triples = [(p.H, p.v0, p.to_results()) for p in points]
-    b = sweep_summary(triples, n_boot=50, collapse_boot=5)
-    c = sweep_summary((points, attrs), n_boot=50, collapse_boot=5)
+    b = sweep_summary(triples, n_boot=50, collapse_boot=5, classes=False)
+    c = sweep_summary((points, attrs), n_boot=50, collapse_boot=5, classes=False)
     text = json.dumps(a, allow_nan=False)
     assert json.dumps(b, allow_nan=False) == text == json.dumps(c, allow_nan=False)
     assert a["n_points"] == 14 and a["thicknesses"] == [3.0, 5.0]
@@ -68,9 +69,10 @@ def test_analyze_table_and_json(synth_file, capsys):
     assert run_cli(["analyze", str(synth_file), "--boot", "20"]) == 0
     out = capsys.readouterr().out
     assert "v_c =" in out and "tau MLE" in out and "collapse fit" in out
-    assert run_cli(["analyze", str(synth_file), "--json", "--boot", "20"]) == 0
+    assert run_cli(["analyze", str(synth_file), "--json", "--boot", "20", "--no-classes"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["n_points"] == 14 and data["file"]["format"] == "fraglab-sweep"
+    assert "tau_classes" not in data["points"][0]
 
 
 def test_analyze_errors_are_one_line(tmp_path, capsys):

@@ -19,7 +19,7 @@ from .point import PointData, as_points
 from .summary import jsonable, point_tau, sweep_summary
 from .tau import (fit_tau_ls, mle_continuous, mle_discrete, mle_truncated, select_lower_bound_continuous,
                   select_lower_bound_discrete, tau_mle_continuous, tau_mle_discrete)
-from .taureport import singles_diagnostic, tau_report
+from .taureport import class_point, class_tau_reports, singles_diagnostic, tau_report
 
 __all__ = [
     "PointData", "as_points", "realisation_moments", "point_moments", "mean_stderr", "critical_velocity",
@@ -28,4 +28,5 @@ __all__ = [
     "select_lower_bound_continuous", "tau_mle_discrete", "tau_mle_continuous", "collapse_cost",
     "fit_thickness_collapse", "fit_velocity_collapse", "fit_master_curve", "power_law_fit", "sweep_summary",
     "point_tau", "jsonable", "gof_discrete", "compare_discrete", "tau_report", "singles_diagnostic",
+    "class_tau_reports", "class_point",
 ]

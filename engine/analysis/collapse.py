@@ -237,13 +237,15 @@ def velocity_curves(v0s, x_list, p_list, gamma):
 
 def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: int = 10,
                           gamma_range=(-6.0, 6.0), n_gamma: int = 121, n_grid: int = 100, rise: float = 0.1,
-                          boot_lists=None) -> dict:
+                          boot_lists=None, keep_boot: bool = False) -> dict:
     """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (docs/model.md 10.7) by the collapse cost
     on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j].
 
     ``counts_list``: the fragment counts of the bins; bins with fewer than ``min_count``
     fragments are left out (their ln p scatters by more than 1/sqrt(min_count) and would
-    dominate the variance), also in the bootstrap lists.
+    dominate the variance), also in the bootstrap lists.  ``boot_lists``: resampled
+    ``p_list``s (bootstrap over realisations); ``keep_boot``: also return the gamma of each
+    resample (``gamma_boot``, NaN where its fit failed).
     """
     v0s = [float(v) for v in v0s]
     if len(v0s) < 2:
@@ -273,12 +275,15 @@ def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: i
     at_bound = bool(g <= gamma_range[0] + step or g >= gamma_range[1] - step)
     out = {"gamma": g, "cost": cmin, "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005), "rise": rise,
            "at_bound": at_bound}
-    boots = []
+    boots, all_boots = [], []
     if boot_lists is not None:
         for pl in boot_lists:
             gb, cb, _ = fit(pl, start=g)
+            all_boots.append(gb if np.isfinite(cb) else float("nan"))
             if np.isfinite(cb):
                 boots.append(gb)
+    if keep_boot:
+        out["gamma_boot"] = all_boots
     if len(boots) > 1:
         out["gamma_err"] = float(np.std(boots, ddof=1))
         out["n_boot"] = len(boots)
@@ -295,16 +300,32 @@ def psi_model(ln_x, lnA, tau, ln_xstar, kappa):
     return lnA - tau * ln_x - np.exp(kappa * (ln_x - ln_xstar))
 
 
-def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10) -> dict | None:
+def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None) -> dict | None:
     """Fit Psi(x) = A x^-tau exp(-(x/x*)^kappa) to collapsed points (x, psi) by weighted
     nonlinear least squares on ln Psi (sigma_ln Psi = 1/sqrt(count)), scipy curve_fit
-    (Levenberg-Marquardt in ln A, tau, ln x*, ln kappa; errors by the delta method).
+    (Levenberg-Marquardt in ln A, tau, ln x*, ln kappa).
 
     Bins with fewer than ``min_count`` fragments are left out: ln of a small Poisson count
     is biased, and keeping only the non-empty bins of the sparse tail fattens it (which
     biases kappa low).
+
+    Parameter errors:
+
+    * ``*_err_cov``: from the covariance ``pcov = s^2 (J^T W J)^-1`` of the weighted fit
+      (``s^2 = chi2/dof``, i.e. scaled by the misfit, ``absolute_sigma=False``), carried to
+      A, x*, kappa by the delta method (``err(e^u) = e^u err(u)``);
+    * ``*_err_boot`` (when ``boot`` is given): the standard deviation of the parameters
+      refitted, from this fit's parameters, to each resampled set ``(x_b, psi_b, counts_b)``
+      of ``boot`` (a bootstrap over realisations: it carries the correlations between bins
+      and, when the caller refits gamma per resample, the error of the collapse exponent);
+    * ``*_err``: the bootstrap error when at least 5 resamples were fitted, else the
+      covariance error (``err_method`` says which).
+
+    Also ``chi2_red = chi2/dof`` and its p-value ``p_chi2`` (chi-square with dof = points - 4):
+    a goodness of fit of the scaling form under Poisson errors.
     """
     from scipy.optimize import curve_fit
+    from scipy.stats import chi2 as _chi2
 
     x, psi, counts = (np.asarray(a, float) for a in (x, psi, counts))
     ok = (x > 0) & (psi > 0) & (counts >= max(min_count, 1))
@@ -332,9 +353,35 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10) -> dict | 
         return None
     perr = np.sqrt(np.diag(pcov))
     lnA, tau, lxs, lk = popt
+    dof = int(ok.sum()) - 4
+    with np.errstate(over="ignore", invalid="ignore"):
+        chi2 = float(np.sum(n * (ly - model(lx, *popt)) ** 2))
     # a cutoff the data do not show leaves x* and kappa unconstrained (relative errors > 1)
     constrained = bool(perr[1] < 1.0 and perr[2] < 1.0 and perr[3] < 1.0)
-    return {"constrained": constrained,"tau": float(tau), "tau_err": float(perr[1]), "x_star": float(np.exp(lxs)),
-            "x_star_err": float(np.exp(lxs) * perr[2]), "kappa": float(np.exp(lk)),
-            "kappa_err": float(np.exp(lk) * perr[3]), "A": float(np.exp(lnA)), "A_err": float(np.exp(lnA) * perr[0]),
-            "n_points": int(ok.sum())}
+    vals = {"A": float(np.exp(lnA)), "tau": float(tau), "x_star": float(np.exp(lxs)), "kappa": float(np.exp(lk))}
+    cov_err = {"A": vals["A"] * perr[0], "tau": perr[1], "x_star": vals["x_star"] * perr[2],
+               "kappa": vals["kappa"] * perr[3]}
+    out = {"constrained": constrained, "n_points": int(ok.sum()), "dof": dof,
+           "chi2_red": chi2 / dof if dof > 0 else float("nan"),
+           "p_chi2": float(_chi2.sf(chi2, dof)) if dof > 0 else float("nan")}
+    for k, v in vals.items():
+        out[k] = v
+        out[f"{k}_err_cov"] = float(cov_err[k])
+    fits = []
+    if boot is not None:
+        start = (float(lnA), float(tau), float(lxs), float(np.exp(lk)))
+        for xb, pb, nb in boot:
+            fb = fit_master_curve(xb, pb, nb, p0=start, min_count=min_count)
+            if fb is not None:
+                fits.append([fb[k] for k in vals])
+    fits = np.asarray(fits, dtype=float).reshape(-1, len(vals))
+    fits = fits[np.all(np.isfinite(fits), axis=1)]
+    out["n_boot"] = int(fits.shape[0])
+    use_boot = fits.shape[0] >= 5
+    for j, k in enumerate(vals):
+        with np.errstate(over="ignore", invalid="ignore"):
+            out[f"{k}_err_boot"] = float(np.std(fits[:, j], ddof=1)) if fits.shape[0] > 1 else float("nan")
+        out[f"{k}_err"] = out[f"{k}_err_boot"] if use_boot else out[f"{k}_err_cov"]
+    out["err_method"] = ("bootstrap over realisations" if use_boot else
+                         "covariance of the weighted least squares (scaled by chi2/dof), delta method")
+    return out

@@ -7,12 +7,14 @@
   m_p and M_tot units, largest-fragment fraction, class fractions (by number and by
   mass), tau by discrete MLE and by least squares, each with its window, the MLE's
   goodness of fit and model comparisons, the single-sphere diagnostic and the agreement
-  flag (:mod:`.taureport`);
+  flag (:mod:`.taureport`); ``tau_classes``: the same report for the bulk, surface and
+  spanning fragments alone (:func:`.taureport.class_tau_reports`);
 * ``thickness``: per H: v_c +- bootstrap error and the peak height;
 * ``collapse`` (>= 2 H with an interior maximum): alpha and beta, directly (v_c ~ H^alpha,
   peak ~ H^beta) and by the collapse fit, in both mass units;
 * ``velocity_collapse``: per H and class, gamma of p_X = v0^gamma Psi(m v0^gamma) over
-  v0 > v_c and the master-curve fit (tau, x*, kappa).
+  v0 > v_c and the master-curve fit (tau, x*, kappa), gamma and the master-curve
+  parameters with bootstrap-over-realisations errors (``collapse_boot`` resamples).
 
 Non-finite numbers become None so the dict is valid JSON.
 """
@@ -29,7 +31,7 @@ from .massdist import class_fractions_vs_delta, class_mass_fractions, point_mass
 from .moments import point_moments
 from .point import as_points
 from .tau import S_MIN_DEFAULT, ls_window_scan
-from .taureport import MU_HI, S_LO_LS, tau_report
+from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_report
 
 def point_tau(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
               seed: int = 0, **kw) -> dict:
@@ -54,12 +56,13 @@ def _bootstrap_point_means(points, key, n_boot, rng):
 
 def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: int = 0,
                   velocity_collapse: bool = True, include_singles: bool = False, n_gof: int = N_GOF_DEFAULT,
-                  progress: bool = False) -> dict:
+                  progress: bool = False, classes: bool = True, n_gof_classes: int = CLASS_N_GOF) -> dict:
     """JSON-able summary of a sweep (see module docstring).
 
     ``include_singles``: let the MLE window start at s = 1 (default s >= 2); ``n_gof``:
     goodness-of-fit bootstrap sets per point (0: none); ``progress``: a tqdm bar per point
-    for the goodness-of-fit bootstrap."""
+    for the goodness-of-fit bootstrap; ``classes``: the same tau report per fragment class
+    (``tau_classes``), with ``n_gof_classes`` goodness-of-fit sets each."""
     pts = sorted(as_points(points), key=lambda p: (p.H, p.v0))
     rows, internal = [], []
     for p in pts:
@@ -78,6 +81,9 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
         row["tau_ls"] = taus["ls"]
         row["tau_singles"] = taus["singles"]
         row["tau_agreement"] = taus["agreement"]
+        if classes:
+            row["tau_classes"] = class_tau_reports(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles,
+                                                   n_gof=min(n_gof, n_gof_classes))
         rows.append(row)
         pr = mom["per_realisation"]
         internal.append({"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
@@ -165,6 +171,14 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
             if len(sub) < 2:
                 continue
             entry = {"H": t["H"], "v0": [q["v0"] for q in sub], "velocity_unit": "c", "classes": {}}
+            # bootstrap over realisations (each v0 resampled on its own): p(m) per resample on the same edges
+            boot_md = []
+            if collapse_boot > 0 and all(q["point"].n_realisations > 1 for q in sub):
+                rng_v = np.random.default_rng([seed, int(round(1000 * t["H"]))])
+                for _ in range(collapse_boot):
+                    boot_md.append([point_massdist(q["point"].select(rng_v.integers(0, q["point"].n_realisations,
+                                                                                     q["point"].n_realisations)),
+                                                   edges=q["md"].bin_edges, per_realisation=False) for q in sub])
             for cls in ("all",) + CLASS_NAMES:
                 xs = [q["md"].bin_centres for q in sub]
                 ps = [q["md"].p[cls] for q in sub]
@@ -172,10 +186,13 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 # at least two velocities with three well-filled bins each
                 if sum(int((n >= 10).sum()) >= 3 for n in ns) < 2:
                     continue
+                boot_p = [[b.p[cls] for b in row] for row in boot_md] or None
                 try:
-                    g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns)
+                    g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns, boot_lists=boot_p,
+                                              keep_boot=True)
                 except ValueError:
                     continue
+                g_boot = g.pop("gamma_boot", [])
                 if g["at_bound"] or not np.isfinite(g["cost"]):
                     entry["classes"][cls] = {"gamma": None, "note": "no collapse minimum inside gamma in [-6, 6]"}
                     continue
@@ -183,7 +200,12 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
                 Y = np.concatenate([p_ * q["v0"] ** (-gam) for p_, q in zip(ps, sub)])
                 Nn = np.concatenate(ns)
-                g["master"] = fit_master_curve(X, Y, Nn) if np.isfinite(g["cost"]) else None
+                # master-curve resamples: each at its own gamma (so the error carries gamma's)
+                mboot = [(np.concatenate([x * q["v0"] ** gb for x, q in zip(xs, sub)]),
+                          np.concatenate([b.p[cls] * q["v0"] ** (-gb) for b, q in zip(row, sub)]),
+                          np.concatenate([b.counts[cls] for b in row]))
+                         for gb, row in zip(g_boot, boot_md) if np.isfinite(gb)]
+                g["master"] = fit_master_curve(X, Y, Nn, boot=mboot or None) if np.isfinite(g["cost"]) else None
                 entry["classes"][cls] = g
             vc_out.append(entry)
         out["velocity_collapse"] = vc_out

@@ -23,6 +23,9 @@ MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
 N_MIN = 50              # fewest fragments in a window worth a fit
 P_REJECT = 0.1          # CSN: a goodness-of-fit p at or below this rules the power law out
 Z_DISAGREE = 2.0        # |tau_MLE - tau_LS| > Z_DISAGREE * sqrt(err_MLE^2 + err_LS^2): disagree
+#: Goodness-of-fit sets per class in ``fraglab analyze`` (three more reports per point; the
+#: whole point keeps N_GOF_DEFAULT): p to about +-0.03, so the command stays interactive.
+CLASS_N_GOF = 200
 DEBRIS_EXCESS = 1.25    # singles above this factor times the s >= 2 power law (and 3 sigma): a debris peak
 
 
@@ -163,4 +166,42 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
             out["ls"]["flags"].append(f"fewer than {N_MIN} fragments in the window")
     if out["mle"] is not None and out["ls"] is not None:
         out["agreement"] = _agreement(out["mle"], out["ls"], out["singles"], out["mle"].get("gof"))
+    return out
+
+
+def class_point(point, cls):
+    """The fragments of one class (``cls``: 0/1/2 or a name of :data:`CLASS_NAMES`) of a
+    PointData, with the realisations, their records (M_tot, m_p) and the realisation
+    offsets kept: ``m/M_tot`` stays each fragment's fraction of its whole sample, so the
+    windows (s_hi = 0.1 N) are those of the whole point."""
+    import dataclasses
+
+    from ..spec import CLASS_NAMES
+    c = CLASS_NAMES.index(cls) if isinstance(cls, str) else int(cls)
+    keep = np.asarray(point.fragment_class) == c
+    rid = point.realisation_index[keep]
+    off = np.zeros(point.n_realisations + 1, dtype=np.int64)
+    off[1:] = np.cumsum(np.bincount(rid, minlength=point.n_realisations))
+    return dataclasses.replace(point, fragment_mass=point.fragment_mass[keep],
+                               fragment_size=point.fragment_size[keep], fragment_class=point.fragment_class[keep],
+                               fragment_bbox=point.fragment_bbox[keep], realisation_offsets=off)
+
+
+def class_tau_reports(point, md=None, **kw) -> dict:
+    """:func:`tau_report` for each fragment class (bulk, surface, spanning): the same window
+    choice (KS over s >= 2), bootstrap error over realisations, goodness of fit, Vuong
+    comparisons and MLE/LS agreement, on the fragments of that class alone.  The LS fit uses
+    the partial density p_X on the whole point's bin edges (``md``; its normalisation by
+    N_frag,total does not change the slope).  Keywords pass through to :func:`tau_report`.
+
+    Returns ``{class name: report}``; each report has ``n_fragments`` (of the class) too."""
+    from ..spec import CLASS_NAMES
+    md = md if md is not None else point_massdist(point)
+    out = {}
+    for c, name in enumerate(CLASS_NAMES):
+        sub = class_point(point, c)
+        mds = point_massdist(sub, edges=md.bin_edges)
+        rep = tau_report(sub, mds, **kw)
+        rep["n_fragments"] = int(sub.n_fragments)
+        out[name] = rep
     return out
