@@ -7,8 +7,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fraglab.engine.analysis import (critical_velocity, fit_master_curve, fit_velocity_collapse,  # noqa: E402
-                                     point_massdist, point_moments, point_tau, sweep_summary)
+from fraglab.engine.analysis import (class_tau_reports, critical_velocity, fit_master_curve,  # noqa: E402
+                                     fit_velocity_collapse, point_massdist, point_moments, point_tau,
+                                     sweep_summary)
 from fraglab.engine.analysis.collapse import psi_model  # noqa: E402
 from fraglab.engine.spec import CLASS_NAMES  # noqa: E402
 
@@ -97,7 +98,8 @@ def plot_massdist(points, H=None, *, n_gof: int = 200, include_singles: bool = F
 
 def plot_moments(points, H=None):
     Hs = sorted({p.H for p in points})
-    summ = sweep_summary(points, n_boot=50, collapse_boot=0, velocity_collapse=False) if len(Hs) >= 2 else None
+    summ = sweep_summary(points, n_boot=50, collapse_boot=0, velocity_collapse=False, n_gof=0,
+                         classes=False) if len(Hs) >= 2 else None
     col = summ.get("collapse") if summ else None
     ncol = 2 if col and "alpha" in col["fit"].get("mp", {}) else 1
     fig, axes = plt.subplots(1, ncol, figsize=(6.0 * ncol, 4.6), squeeze=False)
@@ -132,7 +134,9 @@ def plot_moments(points, H=None):
     return fig
 
 
-def plot_subsets(points, H=None):
+def plot_subsets(points, H=None, *, n_gof: int = 100):
+    """p_X(m) of the classes beside the whole at three v0, each class with its own MLE guide
+    (:func:`class_tau_reports`: window by KS over s >= 2, tau +- bootstrap error, p-value)."""
     H, pts = _pick_H(points, H)
     vc = _vc(pts)
     chosen = [pts[0]]
@@ -152,6 +156,16 @@ def plot_subsets(points, H=None):
             lab = "all fragments" if cls == "all" else f"{cls} ({100 * frac:.0f} %)"
             ax.plot(md.bin_centres[ok], md.p[cls][ok], CLASS_MARKERS[cls], ms=3, lw=1,
                     color=CLASS_COLOURS[cls], label=lab)
+        reps = class_tau_reports(p, md, n_boot=100, n_gof=n_gof, compare=False)
+        for cls, rep in reps.items():
+            t = rep.get("mle")
+            if t is None or "mu_lo" not in t:
+                continue
+            xs, ys = mle_guide(t, md.n_fragments, md.particle_fraction)
+            pv = t.get("p_gof")
+            ax.plot(xs, ys, "-", color=CLASS_COLOURS[cls], lw=2, alpha=0.6,
+                    label=f"  τ = {t['tau']:.2f} ± {t.get('err', float('nan')):.2f}"
+                          + (f", p = {pv:.2f}" if pv is not None else "") + f" (s ≥ {t.get('s_lo', '?')})")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(r"$m/M_\mathrm{tot}$")
@@ -203,7 +217,8 @@ def plot_collapse(points, H=None):
             if m is not None:
                 xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
                 ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
-                        "r-", lw=1.2, label=f"Ψ: τ = {m['tau']:.2f}, κ = {m['kappa']:.2f}")
+                        "r-", lw=1.2, label=f"Ψ: τ = {m['tau']:.2f} ± {m['tau_err']:.2g}, "
+                                            f"κ = {m['kappa']:.2f} ± {m['kappa_err']:.2g}")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(r"$(m/M_\mathrm{tot})\,(v_0/c)^{\gamma}$")

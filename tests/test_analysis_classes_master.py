@@ -170,3 +170,21 @@ def test_master_curve_bootstrap_errors_match_covariance():
         assert f[f"{k}_err"] == f[f"{k}_err_boot"]
         assert 1 / 1.6 < f[f"{k}_err_boot"] / f[f"{k}_err_cov"] < 1.6, (k, f[f"{k}_err_boot"], f[f"{k}_err_cov"])
         assert abs(f[k] - PSI_TRUE[k]) < 3 * f[f"{k}_err"]
+
+
+def test_summary_master_curve_errors_by_bootstrap_over_realisations():
+    """In the sweep summary the velocity collapse resamples each v0's realisations: gamma's
+    error and the master curve's parameter errors come from that bootstrap (both error kinds
+    reported), and the summary stays strict JSON."""
+    from fraglab.engine.analysis import sweep_summary
+    from fraglab.engine.analysis.synthetic import synthetic_sweep
+    pts = synthetic_sweep(Hs=(3.0,), v0s=(0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations=8, L=14)
+    s = sweep_summary(pts, n_boot=20, collapse_boot=10, classes=False, n_gof=0)
+    json.dumps(s, allow_nan=False)
+    g = s["velocity_collapse"][0]["classes"]["all"]
+    assert g["err_method"] == "bootstrap over realisations" and g["n_boot"] >= 5
+    m = g["master"]
+    assert m["err_method"] == "bootstrap over realisations" and m["n_boot"] >= 5
+    for k in ("tau", "x_star", "kappa", "A"):
+        assert m[f"{k}_err"] == m[f"{k}_err_boot"] and m[f"{k}_err_cov"] > 0
+    assert m["chi2_red"] > 0 and 0 <= m["p_chi2"] <= 1
