@@ -270,18 +270,18 @@ class ControlSpec:
         _coerce_numbers(self)
 
     def validate(self) -> None:
-        _check(_finite(self.dt) and 0.0 < self.dt <= 1.0, "control.dt", self.dt, "in (0, 1] t0")
+        _check(_finite(self.dt) and 1e-4 <= self.dt <= 1.0, "control.dt", self.dt, "in [1e-4, 1] t0")
         _check(_finite(self.zeta_b) and self.zeta_b >= 0, "control.zeta_b", self.zeta_b, ">= 0")
         _check(_finite(self.zeta_b_relax) and self.zeta_b_relax >= 0, "control.zeta_b_relax",
                self.zeta_b_relax, ">= 0")
         _check(_finite(self.gamma_relax) and 0 <= self.gamma_relax <= 10, "control.gamma_relax",
                self.gamma_relax, "in [0, 10] 1/t0")
-        _check(isinstance(self.n_quiet, int) and self.n_quiet >= 1, "control.n_quiet",
-               self.n_quiet, "an integer >= 1")
+        _check(isinstance(self.n_quiet, int) and 1 <= self.n_quiet <= 10 ** 6, "control.n_quiet",
+               self.n_quiet, "an integer in [1, 10^6]")
         _check(_finite(self.e_el_rel) and self.e_el_rel > 0, "control.e_el_rel", self.e_el_rel, "> 0")
         _check(_finite(self.fb_max) and 0 < self.fb_max <= 1, "control.fb_max", self.fb_max, "in (0, 1]")
-        _check(_finite(self.t_max_crossings) and self.t_max_crossings > 0, "control.t_max_crossings",
-               self.t_max_crossings, "> 0")
+        _check(_finite(self.t_max_crossings) and 0 < self.t_max_crossings <= 1000, "control.t_max_crossings",
+               self.t_max_crossings, "in (0, 1000]")
         _check(_finite(self.skin) and 0.01 <= self.skin <= 1.0, "control.skin", self.skin, "in [0.01, 1] <d>")
         _check(isinstance(self.energy_interval, int) and 1 <= self.energy_interval <= 10000,
                "control.energy_interval", self.energy_interval, "an integer in [1, 10000]")
@@ -290,8 +290,8 @@ class ControlSpec:
         _check(self.class_rule in ("axis", "corners"), "control.class_rule", self.class_rule,
                "'axis' or 'corners'")
         if self.max_steps is not None:
-            _check(isinstance(self.max_steps, int) and self.max_steps >= 1, "control.max_steps",
-                   self.max_steps, "an integer >= 1 or null")
+            _check(isinstance(self.max_steps, int) and 1 <= self.max_steps <= 10 ** 9, "control.max_steps",
+                   self.max_steps, "an integer in [1, 10^9] or null")
 
 
 _PARTS = {"sample": SampleSpec, "material": MaterialSpec, "impact": ImpactSpec, "control": ControlSpec}

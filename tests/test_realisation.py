@@ -140,6 +140,17 @@ def test_bad_spec_names_the_field(field, value, message):
         RealisationSpec.from_dict({"sample": {field: value}})
 
 
+@pytest.mark.parametrize("field,value", [
+    ("dt", 1e-300), ("n_quiet", 2 ** 70), ("n_quiet", 10 ** 9), ("t_max_crossings", 1e9),
+    ("max_steps", 10 ** 30),
+])
+def test_unbounded_control_values_are_refused(field, value):
+    """No spec makes a realisation run without end (issue 9, item 6): the step size, the quiet
+    window, the cap and the explicit step limit have upper (dt: lower) bounds, named in the error."""
+    with pytest.raises(SpecError, match=rf"control\.{field} = .* must be"):
+        RealisationSpec.from_dict({"control": {field: value}})
+
+
 def test_integral_and_float_values_give_one_hash():
     """L = 8 and L = 8.0 are the same spec: the store must not hold them twice."""
     a = RealisationSpec.from_dict({"sample": {"L": 8, "H": 3}, "impact": {"v0": 1}})
