@@ -103,21 +103,15 @@ def test_analyze_and_plot_accept_the_file(resumed, tmp_path, capsys):
         assert png.stat().st_size > 5000
 
 
-def test_ctrl_c_checkpoints_and_exits(tmp_path):
-    """`fraglab sweep` interrupted by SIGINT (Ctrl-C) after its first finished realisation
-    writes what it has, exits 130 and leaves no worker processes behind.
-
-    Deterministic (issue 9, item 12): the CLI runs through tests/sweep_gate.py, where only
-    the first task runs the engine and the 5 others wait on a gate this test never opens,
-    so the sweep cannot finish before the SIGINT however fast the machine is."""
+def _start_gated_sweep(tmp_path, out, seed):
+    """Start `fraglab sweep` through tests/sweep_gate.py (only the first task runs the engine,
+    the 5 others wait on a gate that stays shut) and return (process, gate dir, stderr so far)
+    once the first realisation is done (bounded: the gated tasks fail after 300 s, then EOF)."""
     import os
-    import signal
     import subprocess
     import sys
-    import time
     from pathlib import Path
 
-    out = tmp_path / "ctrlc.h5"
     gate = tmp_path / "gate"
     gate.mkdir()
     root = str(Path(__file__).resolve().parents[1])
@@ -125,15 +119,45 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
            "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
     argv = [sys.executable, "-c", "from tests.sweep_gate import main; main()",
             "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
-            "--seed", "11", "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(out)]
+            "--seed", str(seed), "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(out)]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path, env=env)
+    seen = b""
     try:
-        seen = b""
-        while b"1/6" not in seen:          # bounded: the gated tasks fail after 300 s, then EOF
+        while b"1/6" not in seen:
             chunk = os.read(proc.stderr.fileno(), 4096)
             if not chunk:
                 break
             seen += chunk
+    except BaseException:
+        proc.kill()
+        raise
+    return proc, gate, seen
+
+
+def _wait_gone(pids, timeout=60.0):
+    """The pids still running (not zombies) after waiting up to ``timeout`` s for them to end."""
+    import time
+    deadline = time.monotonic() + timeout
+    left = list(pids)
+    while left and time.monotonic() < deadline:
+        left = [pid for pid in pids if _alive(pid)]
+        if left:
+            time.sleep(0.1)
+    return left
+
+
+def test_ctrl_c_checkpoints_and_exits(tmp_path):
+    """`fraglab sweep` interrupted by SIGINT (Ctrl-C) after its first finished realisation
+    writes what it has, exits 130 and leaves no worker processes behind.
+
+    Deterministic (issue 9, item 12): the CLI runs through tests/sweep_gate.py, where only
+    the first task runs the engine and the 5 others wait on a gate this test never opens,
+    so the sweep cannot finish before the SIGINT however fast the machine is."""
+    import signal
+
+    out = tmp_path / "ctrlc.h5"
+    proc, gate, seen = _start_gated_sweep(tmp_path, out, seed=11)
+    try:
         assert b"1/6" in seen, seen[-2000:]
         assert proc.poll() is None, "the gated sweep cannot have finished"
         proc.send_signal(signal.SIGINT)
@@ -150,12 +174,7 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
     # every worker that ran a task is gone (bounded wait: the parent terminated them)
     pids = [int(p.name.split("-", 1)[1]) for p in gate.glob("pid-*")]
     assert pids
-    deadline = time.monotonic() + 30
-    left = pids
-    while left and time.monotonic() < deadline:
-        left = [pid for pid in pids if _alive(pid)]
-        if left:
-            time.sleep(0.1)
+    left = _wait_gone(pids, 30.0)
     assert not left, f"worker processes {left} outlived the interrupted sweep"
 
 
@@ -163,29 +182,11 @@ def test_killed_sweep_leaves_no_workers(tmp_path):
     """A local sweep whose parent is SIGKILLed (no chance to clean up) leaves no orphan: each
     worker watches its parent and ends itself once it is gone (engine.sweep._exit_with_parent).
     Deterministic: the gated tasks would otherwise wait 300 s for a gate that never opens."""
-    import os
     import signal
-    import subprocess
-    import sys
     import time
-    from pathlib import Path
 
-    gate = tmp_path / "gate"
-    gate.mkdir()
-    root = str(Path(__file__).resolve().parents[1])
-    env = {**os.environ, "FRAGLAB_GATE_DIR": str(gate), "FRAGLAB_GATE_TIMEOUT_S": "300",
-           "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    argv = [sys.executable, "-c", "from tests.sweep_gate import main; main()",
-            "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
-            "--seed", "12", "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(tmp_path / "k.h5")]
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path, env=env)
+    proc, gate, seen = _start_gated_sweep(tmp_path, tmp_path / "k.h5", seed=12)
     try:
-        seen = b""
-        while b"1/6" not in seen:          # bounded: the gated tasks fail after 300 s, then EOF
-            chunk = os.read(proc.stderr.fileno(), 4096)
-            if not chunk:
-                break
-            seen += chunk
         assert b"1/6" in seen, seen[-2000:]
         deadline = time.monotonic() + 60    # both workers have started a task (pid files)
         while len(list(gate.glob("pid-*"))) < 2 and time.monotonic() < deadline:
@@ -198,12 +199,7 @@ def test_killed_sweep_leaves_no_workers(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait(30)
-    deadline = time.monotonic() + 60
-    left = pids
-    while left and time.monotonic() < deadline:
-        left = [pid for pid in pids if _alive(pid)]
-        if left:
-            time.sleep(0.1)
+    left = _wait_gone(pids, 60.0)
     assert not left, f"worker processes {left} outlived their killed parent"
 
 
