@@ -1,6 +1,7 @@
 """Service commands: serve, worker, token, submit, status, watch, cancel, fetch."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -72,6 +73,8 @@ def cmd_worker(args) -> int:
 
 def cmd_token(args) -> int:
     from fraglab.service.auth import ensure_token, rotate_token
+    if getattr(args, "token_cmd", None):
+        return _cmd_user_token(args)
     if args.rotate:
         token = rotate_token(args.data)
         print(token)
@@ -82,6 +85,45 @@ def cmd_token(args) -> int:
         if created:
             print(f"fraglab: created a new token in {args.data}", file=sys.stderr)
     return 0
+
+
+def _cmd_user_token(args) -> int:
+    """``fraglab token create NAME [--admin] | list | revoke NAME``: per-user tokens in the
+    data directory's database (only their hashes are stored)."""
+    import sqlite3
+
+    from fraglab.service import auth
+    from fraglab.service.db import DatabaseError
+    from fraglab.service.queue import Queue
+    try:
+        q = Queue(args.data)
+    except (DatabaseError, OSError, sqlite3.Error) as e:
+        return _err(f"cannot open the database in {args.data}: {e}")
+    try:
+        if args.token_cmd == "create":
+            try:
+                token = auth.create_token(q.conn, args.name, admin=args.admin)
+            except ValueError as e:
+                return _err(str(e))
+            print(token)
+            print(f"fraglab: created the {'admin ' if args.admin else ''}token of {args.name!r}: it is shown "
+                  "only this once (only its hash is stored)", file=sys.stderr)
+        elif args.token_cmd == "list":
+            rows = auth.list_tokens(q.conn)
+            if args.json:
+                print(json.dumps(rows))
+                return 0
+            print(f"{auth.ADMIN_NAME:<24} admin  (the data directory's token file)")
+            for r in rows:
+                created = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["created_at"]))
+                print(f"{r['name']:<24} {'admin' if r['admin'] else 'user ':<6} created {created}")
+        else:
+            if not auth.revoke_token(q.conn, args.name):
+                return _err(f"no valid token named {args.name!r} (see `fraglab token list`)")
+            print(f"fraglab: revoked the token of {args.name!r}; it no longer works", file=sys.stderr)
+        return 0
+    finally:
+        q.close()
 
 
 # ---- submit --------------------------------------------------------------------------------
@@ -261,10 +303,22 @@ def register(sub) -> None:
     _add_service_settings(p)
     p.set_defaults(func=cmd_worker)
 
-    p = sub.add_parser("token", help="show (or rotate) the service's write token")
+    p = sub.add_parser("token", help="show (or rotate) the service's admin token; create, list, revoke per-user tokens")
     p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
     p.add_argument("--rotate", action="store_true", help="replace the token by a new one")
     p.set_defaults(func=cmd_token)
+    tsub = p.add_subparsers(dest="token_cmd", metavar="{create,list,revoke}",
+                            help="per-user tokens (without one: show the data directory's admin token)")
+    tp = tsub.add_parser("create", help="create a user's token and print it (once: only its hash is stored)")
+    tp.add_argument("name", help="the user (owner of the sweeps submitted with the token)")
+    tp.add_argument("--admin", action="store_true", help="an admin token: may cancel any user's sweep")
+    tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
+    tp = tsub.add_parser("list", help="list the tokens: names, created, admin flag (never the tokens)")
+    tp.add_argument("--json", action="store_true")
+    tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
+    tp = tsub.add_parser("revoke", help="revoke a user's token (at once, also for a running server)")
+    tp.add_argument("name")
+    tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
 
     p = sub.add_parser("submit", help="submit a sweep to the service",
                        description="Submit a grid of thicknesses x velocities with realisations per point. "

@@ -6,12 +6,14 @@ Endpoints::
     POST /api/v1/sweeps                   submit (token)   -> 201 new, 200 existing identical sweep
     GET  /api/v1/sweeps                   list
     GET  /api/v1/sweeps/{id}              counts per state, progress, rate, ETA, running tasks, errors
-    POST /api/v1/sweeps/{id}/cancel       cancel (token)
+    POST /api/v1/sweeps/{id}/cancel       cancel (the owner's token or an admin token; 403 otherwise)
     GET  /api/v1/sweeps/{id}/results.h5   HDF5 mass distributions (partial while running)
     GET  /api/v1/sweeps/{id}/summary      the analysis table as JSON
     GET  /api/v1/workers                  the worker registry
 
-Access: writes always need ``Authorization: Bearer <token>`` (401 otherwise).
+Access: writes always need ``Authorization: Bearer <token>`` (401 otherwise): the
+data directory's token (the admin) or a per-user token (:mod:`fraglab.service.auth`);
+a sweep's owner is the user who submitted it.
 Reads are open to clients on the loopback interface and need the token from
 anywhere else (``Settings.read_auth``: "loopback" default, "all", "none").
 Behind a reverse proxy on the same host, requests arrive from loopback: set
@@ -43,7 +45,7 @@ from fraglab.engine.sweepgrid import SweepSpec
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from . import db
-from .auth import TokenChecker
+from .auth import ADMIN_NAME, Principal, TokenChecker
 from .config import Settings
 from .export import Exporter, ExportBusy, export_path, sweep_summary_json
 from .queue import SWEEP_STATES, CorruptResult, Queue, QuotaExceeded
@@ -304,19 +306,26 @@ TOKEN_COOKIE = "fraglab_token"
 def create_app(settings: Settings | None = None, queue: Queue | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     queue = queue or Queue(settings.data_dir)
-    tokens = TokenChecker(settings.data_dir)
+    tokens = TokenChecker(settings.data_dir, conn=lambda: queue.conn)
 
     def bearer(request: Request) -> str | None:
         h = request.headers.get("authorization", "")
         scheme, _, value = h.partition(" ")
         return value.strip() if scheme.lower() == "bearer" and value.strip() else None
 
-    # The auth dependencies only stat a small file: async, so they do not cost a thread hop.
-    async def require_write(request: Request) -> None:
-        if not tokens.check(bearer(request)):
+    # The auth dependencies stat a small file and do one indexed read: async, so they do not
+    # cost a thread hop.
+    async def require_write(request: Request) -> Principal:
+        presented = bearer(request)
+        who = tokens.identify(presented)
+        if who is None:
+            if tokens.revoked(presented):
+                raise HTTPException(401, "this token has been revoked: ask for a new one "
+                                         "(`fraglab token create NAME`)", headers={"WWW-Authenticate": "Bearer"})
             raise HTTPException(401, "missing or wrong token: send 'Authorization: Bearer <token>' "
                                      "(the token is printed by `fraglab token`)",
                                 headers={"WWW-Authenticate": "Bearer"})
+        return who
 
     allowed_hosts, strict_hosts = host_policy(settings)
 
@@ -337,7 +346,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(401, "reading from a non-loopback address needs the token: send "
                                      "'Authorization: Bearer <token>'", headers={"WWW-Authenticate": "Bearer"})
 
-    Write = Depends(require_write)
+    Writer = Depends(require_write)          # a parameter default: the annotations are strings here
     Read = Depends(require_read)
 
     app = FastAPI(title="fraglab sweep service", version=FRAGLAB_VERSION,
@@ -364,13 +373,12 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                 "workers": len(workers)}
 
     @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated,
-                 dependencies=[Write], responses={200: {"model": SweepCreated,
-                                                        "description": "an identical sweep exists"}})
-    def submit_sweep(body: SweepIn, request: Request):
-        status, content, headers = submit_body(body)
+                 responses={200: {"model": SweepCreated, "description": "an identical sweep exists"}})
+    def submit_sweep(body: SweepIn, request: Request, who: Principal = Writer):
+        status, content, headers = submit_body(body, who)
         return JSONResponse(status_code=status, content=content, headers=headers)
 
-    def submit_body(body: SweepIn) -> tuple[int, dict, dict]:
+    def submit_body(body: SweepIn, who: Principal | None = None) -> tuple[int, dict, dict]:
         """Validate and queue a parsed body: ``(status, JSON content, headers)``; the web
         submit form calls it too (same rules, same messages)."""
         def refuse(status, field, msg, typ="value_error", headers=None):
@@ -390,7 +398,9 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         try:
             view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
                                                max_attempts=settings.max_attempts,
-                                               max_open_tasks=settings.max_queued_tasks)
+                                               max_open_tasks=settings.max_queued_tasks,
+                                               owner=who.name if who else ADMIN_NAME,
+                                               max_open_per_owner=settings.max_queued_per_user)
         except QuotaExceeded as e:
             return refuse(429, "body", str(e), "quota_exceeded", {"Retry-After": "60"})
         out = SweepCreated(id=view["id"], created=created, n_tasks=view["n_tasks"], state=view["state"],
@@ -410,8 +420,19 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         # the hop to the thread pool.  Plain JSON types: no jsonable_encoder pass.
         return JSONResponse(get_or_404(sweep_id))
 
-    @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"], dependencies=[Write])
-    def cancel_sweep(sweep_id: str):
+    def may_cancel(sweep_id: str, who: Principal) -> None:
+        """404 for no such sweep, 403 unless ``who`` owns it or is an admin."""
+        owner = queue.sweep_owner(sweep_id)
+        if owner is None:
+            raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+        if not who.admin and owner != who.name:
+            raise HTTPException(403, f"sweep {sweep_id} belongs to {owner!r}: only its owner or an admin token "
+                                     f"may cancel it (this token is {who.name!r})")
+
+    @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"],
+                 responses={403: {"description": "the sweep belongs to another user"}})
+    def cancel_sweep(sweep_id: str, who: Principal = Writer):
+        may_cancel(sweep_id, who)
         view = queue.cancel_sweep(sweep_id)
         if view is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
@@ -495,6 +516,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     app.include_router(router)
     # what the web pages (service/web) share with the API: one auth, one submit path
     app.state.tokens, app.state.require_read, app.state.submit_body = tokens, require_read, submit_body
+    app.state.may_cancel = may_cancel
     from .web import mount_web          # the pages: /, /sweeps/{id}, /workers, /submit, /login
     mount_web(app)
 

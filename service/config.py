@@ -55,6 +55,9 @@ class Settings:
     #: is the quota per submission (422 beyond it).
     max_queued_tasks: int = _knob(1_000_000, "--max-queued-tasks",
                                   "quota on queued + running tasks over all sweeps (429 beyond)")
+    #: quota on the queued + running tasks of one user's sweeps (per token name; 429 beyond it).
+    max_queued_per_user: int = _knob(1_000_000, "--max-queued-per-user",
+                                     "quota on the queued + running tasks of one user's sweeps (429 beyond)")
     #: GET results.h5 / summary: most results one request may export (413 above).
     max_export_results: int = _knob(20_000)
     #: seconds a results.h5 request waits for its export before answering 202 "exporting".
@@ -153,4 +156,4 @@ WORKER_SETTINGS = ("data_dir", "lease_s", "heartbeat_s", "max_attempts", "retry_
 #: Settings flags of ``fraglab worker`` (and ``fraglab serve``).
 SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice")
 #: Settings flags of ``fraglab serve`` only (the API's).
-SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "read_auth", "allowed_hosts")
+SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "max_queued_per_user", "read_auth", "allowed_hosts")

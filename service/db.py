@@ -161,6 +161,22 @@ MIGRATIONS: list[str] = [
         WHERE id = NEW.sweep_id;
     END;
     """,
+    # ---- version 2: per-user tokens (hashed) and sweep owners -------------------------
+    # Sweeps that existed before were all submitted with the data dir's single token, the
+    # admin token of the zero-configuration mode: their owner is "admin".
+    """
+    ALTER TABLE sweeps ADD COLUMN owner TEXT NOT NULL DEFAULT 'admin';
+    CREATE INDEX sweeps_owner ON sweeps (owner);
+
+    -- One row per named token: only the SHA-256 of the token is stored, never the token.
+    CREATE TABLE tokens (
+        name        TEXT PRIMARY KEY,
+        token_hash  TEXT NOT NULL UNIQUE,              -- hex SHA-256 of the token
+        admin       INTEGER NOT NULL DEFAULT 0,
+        created_at  REAL NOT NULL,
+        revoked_at  REAL                               -- NULL: valid
+    );
+    """,
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)

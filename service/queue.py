@@ -129,6 +129,17 @@ class QuotaExceeded(RuntimeError):
                          "finish or cancel some")
 
 
+class UserQuotaExceeded(QuotaExceeded):
+    """A submission would put more of one user's tasks in the queue than the per-user quota allows."""
+
+    def __init__(self, owner: str, open_now: int, adding: int, quota: int):
+        self.owner, self.open_now, self.adding, self.quota = owner, open_now, adding, quota
+        RuntimeError.__init__(
+            self, f"per-user queue quota exceeded: user {owner!r} has {open_now} tasks queued or running and "
+                  f"this sweep would add {adding}, above the per-user quota of {quota} (max_queued_per_user); "
+                  "wait for your sweeps to finish or cancel some")
+
+
 def sweep_state(row) -> SweepState:
     """queued, running, cancelling, succeeded, failed or cancelled, from a sweeps row
     (in SQL: :data:`SWEEP_STATE_SQL`)."""
@@ -172,7 +183,8 @@ class Queue:
 
     # ---- sweeps ----------------------------------------------------------------------
     def submit_sweep(self, sweep: SweepSpec, *, name: str = "", priority: int = 0,
-                     max_attempts: int = 3, max_open_tasks: int | None = None) -> tuple[dict, bool]:
+                     max_attempts: int = 3, max_open_tasks: int | None = None, owner: str = "admin",
+                     max_open_per_owner: int | None = None) -> tuple[dict, bool]:
         """Create the sweep and its tasks; return ``(sweep view, created)``.
 
         The caller validates ``sweep`` first.  Resubmitting an identical sweep (same
@@ -183,7 +195,9 @@ class Queue:
         ``max_open_tasks``: quota on queued + running tasks over all sweeps; a submission
         that would queue tasks beyond it raises :class:`QuotaExceeded` and writes
         nothing (checked inside the write transaction, so concurrent submissions cannot
-        overshoot it together).
+        overshoot it together).  ``max_open_per_owner``: the same quota on the queued +
+        running tasks of the sweeps of ``owner`` (the user submitting; a new sweep is
+        theirs, a resubmitted one keeps its owner) (:class:`UserQuotaExceeded`).
         """
         for field, values in (("thicknesses", sweep.thicknesses), ("velocities", sweep.velocities)):
             if len(set(values)) != len(values):       # one task per (H, v0, r): UNIQUE in tasks
@@ -202,6 +216,10 @@ class Queue:
                     r = conn.execute("SELECT n_failed + n_cancelled FROM sweeps WHERE id = ?",
                                      (row["id"],)).fetchone()
                     self._check_quota(r[0], max_open_tasks)
+                if max_open_per_owner is not None:
+                    r = conn.execute("SELECT n_failed + n_cancelled FROM sweeps WHERE id = ?",
+                                     (row["id"],)).fetchone()
+                    self._check_owner_quota(owner, r[0], max_open_per_owner)
                 self._resume(row["id"], now)
                 created = False
                 sid = row["id"]
@@ -209,11 +227,13 @@ class Queue:
                 stored = self._stored_hashes({r[4] for r in rows})
                 if max_open_tasks is not None:
                     self._check_quota(sum(1 for r in rows if r[4] not in stored), max_open_tasks)
+                if max_open_per_owner is not None:
+                    self._check_owner_quota(owner, sum(1 for r in rows if r[4] not in stored), max_open_per_owner)
                 conn.execute(
                     "INSERT INTO sweeps (id, sweep_key, name, spec_json, model_version, priority, n_tasks,"
-                    " created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    " created_at, owner) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (sid, key, name, json.dumps(sweep.to_dict(), sort_keys=True), MODEL_VERSION,
-                     int(priority), len(rows), now))
+                     int(priority), len(rows), now, owner))
                 conn.executemany(
                     "INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, priority,"
                     " max_attempts, from_store, created_at, finished_at)"
@@ -237,6 +257,23 @@ class Queue:
         open_now = self.open_tasks()
         if open_now + adding > quota:
             raise QuotaExceeded(open_now, adding, quota)
+
+    def open_tasks_of(self, owner: str) -> int:
+        """Queued + running tasks of the sweeps of ``owner``."""
+        return self.conn.execute("SELECT coalesce(sum(n_queued + n_running), 0) FROM sweeps WHERE owner = ?",
+                                 (owner,)).fetchone()[0]
+
+    def _check_owner_quota(self, owner: str, adding: int, quota: int) -> None:
+        if adding <= 0:
+            return
+        open_now = self.open_tasks_of(owner)
+        if open_now + adding > quota:
+            raise UserQuotaExceeded(owner, open_now, adding, quota)
+
+    def sweep_owner(self, sweep_id: str) -> str | None:
+        """The user who submitted the sweep (None: no such sweep)."""
+        row = self.conn.execute("SELECT owner FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+        return None if row is None else row[0]
 
     def _stored_hashes(self, hashes: set[str]) -> set[str]:
         out: set[str] = set()
@@ -314,7 +351,7 @@ class Queue:
         spec = json.loads(row["spec_json"])
         done = row["n_succeeded"] + row["n_failed"] + row["n_cancelled"]
         return {
-            "id": row["id"], "name": row["name"], "state": sweep_state(row).value, "priority": row["priority"],
+            "id": row["id"], "name": row["name"], "owner": row["owner"], "state": sweep_state(row).value, "priority": row["priority"],
             "model_version": row["model_version"], "n_tasks": row["n_tasks"],
             "counts": {s.value: row[f"n_{s}"] for s in db.TASK_STATES}, "from_store": row["n_from_store"],
             "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
@@ -567,6 +604,6 @@ def worker_identity() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
 
 
-__all__ = ["Queue", "CorruptResult", "QuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
+__all__ = ["Queue", "CorruptResult", "QuotaExceeded", "UserQuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
            "SweepState", "SWEEP_STATES", "SWEEP_STATE_SQL", "TaskState", "FENCE", "encode_result", "decode_result",
            "worker_identity", "time"]

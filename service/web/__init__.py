@@ -350,6 +350,10 @@ def mount_web(app: FastAPI) -> None:
         if not logged_in(request):
             return login_page(request, "Cancelling a sweep needs the write token: log in first.",
                               next_url=f"/sweeps/{sweep_id}")
+        try:
+            app.state.may_cancel(sweep_id, tokens.identify(request.cookies.get(TOKEN_COOKIE)))
+        except HTTPException as e:
+            return error_page(request, e.status_code, str(e.detail))
         view = await run_in_threadpool(queue.cancel_sweep, sweep_id)
         if view is None:
             return error_page(request, 404, f"no sweep with id {sweep_id!r}")
@@ -449,7 +453,8 @@ def mount_web(app: FastAPI) -> None:
             return page(request, "submit.html", {"form": kept, "message": str(e)}, 422)
         except ValidationError as e:
             return page(request, "submit.html", {"form": kept, "message": validation_message(e.errors())[1]}, 422)
-        status, content, _ = await run_in_threadpool(submit_body, model)
+        who = tokens.identify(request.cookies.get(TOKEN_COOKIE))
+        status, content, _ = await run_in_threadpool(submit_body, model, who)
         if status >= 400:
             return page(request, "submit.html", {"form": kept, "message": content["message"]}, status)
         return RedirectResponse(f"/sweeps/{content['id']}", status_code=303)
