@@ -1,7 +1,18 @@
 """fraglab.engine: the beam-particle DEM of docs/model.md and the fragment analysis.
 
-The public entry point is :func:`run_realisation`, a pure function of a
-:class:`RealisationSpec`.
+The Python API (docs/python-api.md), the same steps as the CLI:
+
+* :func:`run_realisation` - one impact, a pure function of a :class:`RealisationSpec`;
+* :func:`run_sweep` - a grid of thicknesses x velocities x realisations on local
+  processes into one HDF5 file (``fraglab sweep``);
+* :func:`read_sweep` - the points and attributes of a sweep file;
+* :func:`analyse` - the summary of a sweep (``fraglab analyze --json``);
+* :func:`draw_massdist`, :func:`draw_moments`, :func:`draw_subsets`,
+  :func:`draw_collapse` - the figures of ``fraglab plot``, drawn onto a matplotlib Axes
+  or Figure that the caller owns (:mod:`fraglab.engine.plots`).
+
+Importing this package is cheap: numba, h5py, scipy and matplotlib are imported on first
+use of the function that needs them.
 """
 import os as _os
 import sys as _sys
@@ -34,11 +45,68 @@ from .version import FRAGLAB_VERSION, MODEL_VERSION  # noqa: E402 - after NUMBA_
 __all__ = [
     "CLASS_BULK", "CLASS_NAMES", "CLASS_SPANNING", "CLASS_SURFACE", "ControlSpec", "ImpactSpec",
     "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled", "SimulationDiverged",
-    "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation",
+    "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation", "run_sweep", "read_sweep", "analyse",
+    "draw_massdist", "draw_moments", "draw_subsets", "draw_collapse", "plots",
 ]
+
+# lazy names: attribute -> (module, attribute); matplotlib is imported on first use only
+_LAZY = {"plots": (".plots", None), "draw_massdist": (".plots", "massdist"), "draw_moments": (".plots", "moments"),
+         "draw_subsets": (".plots", "subsets"), "draw_collapse": (".plots", "collapse")}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        mod_name, attr = _LAZY[name]
+        mod = importlib.import_module(mod_name, __name__)
+        return mod if attr is None else getattr(mod, attr)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 
 def run_realisation(spec, progress=None):
     """Run one impact realisation; see :func:`fraglab.engine.realisation.run_realisation`."""
     from .realisation import run_realisation as _run
     return _run(spec, progress=progress)
+
+
+def run_sweep(thicknesses, velocities, realisations: int, out, *, seed: int = 0, sample=None, material=None,
+              impact=None, control=None, jobs: int | None = None, progress=False, overwrite: bool = False, **kw):
+    """Run a sweep (``fraglab sweep``) into the HDF5 file ``out`` and return its
+    :class:`fraglab.engine.sweep.SweepReport` (``done``, ``skipped``, ``failed``, ``path``).
+
+    thicknesses (H in <d>) x velocities (v0/c) x ``realisations`` per point, seeded by
+    ``seed``; ``sample``, ``material``, ``impact`` and ``control`` are partial overrides
+    of the RealisationSpec parts (dicts of field -> value, e.g. ``sample={"L": 12}``,
+    ``impact={"sound_speed": 1.5}``).  ``jobs``: worker processes (default: all cores);
+    ``progress``: True for a bar, a callable ``progress(done, total)``, or False.  An
+    existing ``out`` of the same sweep is resumed unless ``overwrite``.  Other keywords
+    pass to :func:`fraglab.engine.sweep.run_local_sweep`.
+    """
+    from .sweep import run_local_sweep
+    from .sweepgrid import SweepSpec
+    sweep = SweepSpec(thicknesses=thicknesses, velocities=velocities, realisations=realisations, seed=seed,
+                      sample=dict(sample or {}), material=dict(material or {}), impact=dict(impact or {}),
+                      control=dict(control or {}))
+    return run_local_sweep(sweep, out, jobs=jobs, progress=progress, overwrite=overwrite, **kw)
+
+
+def read_sweep(path):
+    """``(points, attrs)`` of a sweep file: a list of PointData (one per (H, v0), in grid
+    order) and the file's attributes; see :func:`fraglab.engine.results_io.read_sweep_h5`."""
+    from .results_io import read_sweep_h5
+    return read_sweep_h5(path)
+
+
+def analyse(sweep, **kw) -> dict:
+    """The JSON-able summary of a sweep (``fraglab analyze --json``): ``sweep`` is a file path,
+    the ``(points, attrs)`` of :func:`read_sweep`, or points; keywords (``n_boot``, ``n_gof``,
+    ``collapse_boot``, ``classes``, ...) pass to
+    :func:`fraglab.engine.analysis.summary.sweep_summary`."""
+    from .analysis.summary import sweep_summary
+    if isinstance(sweep, (str, _os.PathLike)):
+        sweep = read_sweep(sweep)[0]
+    return sweep_summary(sweep, **kw)

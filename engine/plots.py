@@ -1,0 +1,284 @@
+"""Figures of a sweep, drawn onto matplotlib objects that the caller owns.
+
+One function per figure kind of ``fraglab plot``:
+
+* :func:`massdist` (one Axes): p(m) at up to eight v0 of one thickness, each with its
+  MLE (dashed) and least-squares (dotted) power law over its own window;
+* :func:`moments` (one Axes, optionally a second for the thickness collapse):
+  <M2/M1> against v0 per thickness, v_c dotted;
+* :func:`subsets` (a Figure: one panel per chosen v0): p_X(m) of the bulk, surface and
+  spanning fragments beside the whole, each class with its own MLE guide;
+* :func:`collapse` (a Figure: 2 x 2 panels): the velocity collapse of the partial
+  distributions with the master curve Psi.
+
+``points`` is what :func:`fraglab.engine.results_io.read_sweep_h5` returns first (or
+anything :func:`fraglab.engine.analysis.as_points` accepts).  Each function returns
+what it drew on.  This module never imports ``matplotlib.pyplot`` and never picks a
+backend: it works in notebooks and in the Agg backend of the CLI (``cli/plots.py``).
+"""
+from __future__ import annotations
+
+import matplotlib
+import numpy as np
+
+from .analysis import (as_points, class_tau_reports, critical_velocity, fit_master_curve, fit_velocity_collapse,
+                       point_massdist, point_moments, point_tau, sweep_summary)
+from .analysis.collapse import psi_model
+from .spec import CLASS_NAMES
+
+# Okabe-Ito colours (readable with the common colour-vision deficiencies) and one marker
+# per class, so that the subsets differ by more than their colour.
+CLASS_COLOURS = {"all": "black", "bulk": "#0072B2", "surface": "#E69F00", "spanning": "#009E73"}
+CLASS_MARKERS = {"all": "o-", "bulk": "s--", "surface": "^--", "spanning": "D:"}
+
+KINDS = ("massdist", "moments", "subsets", "collapse")
+
+
+def _cmap(name):
+    return matplotlib.colormaps[name]
+
+
+def _points(points):
+    return as_points(points)
+
+
+def pick_H(points, H=None):
+    """The thickness of ``points`` nearest ``H`` (the smallest when None) and its points by v0."""
+    Hs = sorted({p.H for p in points})
+    H = Hs[0] if H is None else min(Hs, key=lambda h: abs(h - H))
+    return H, sorted([p for p in points if p.H == H], key=lambda p: p.v0)
+
+
+def _subsample(seq, n):
+    if len(seq) <= n:
+        return list(seq)
+    idx = np.unique(np.linspace(0, len(seq) - 1, n).round().astype(int))
+    return [seq[i] for i in idx]
+
+
+def _vc(pts):
+    rat = [point_moments(p)["per_realisation"]["ratio_mp"] for p in pts]
+    rat = [r[np.isfinite(r)] for r in rat]
+    if not all(r.size for r in rat):
+        return float("nan")
+    return critical_velocity([p.v0 for p in pts], rat, n_boot=0)["v_c"]
+
+
+def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30):
+    """The MLE power law as a density in m/M_tot over its own window, at the data's level:
+    p(mu) = (n_window / N_frag) P(s) / (m_p/M_tot) at mu = s m_p/M_tot, P(s) = s^-tau / Z on
+    [s_lo, s_hi] (continuous fits: the truncated density on [lo, hi])."""
+    lo, hi, t = tau["mu_lo"], tau["mu_hi"], tau["tau"]
+    xs = np.geomspace(lo, hi, n)
+    frac = tau["n_tail"] / max(n_fragments, 1)
+    if "s_lo" in tau and np.isfinite(pf):
+        s = np.arange(tau["s_lo"], tau["s_hi"] + 1, dtype=float)
+        Z = np.sum(s ** -t)
+        return xs, frac * (xs / pf) ** -t / Z / pf
+    norm = (1 - t) / (hi ** (1 - t) - lo ** (1 - t)) if abs(t - 1) > 1e-9 else 1 / np.log(hi / lo)
+    return xs, frac * norm * xs ** -t
+
+
+def ls_guide(ls: dict, n: int = 30):
+    """The LS line exp(c) mu^-tau over its own window (its intercept: already at the data's level)."""
+    xs = np.geomspace(ls["lo"], ls["hi"], n)
+    return xs, np.exp(ls["intercept"]) * xs ** -ls["tau"]
+
+
+def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = False):
+    """p(m) at one thickness (nearest ``H``; up to eight v0) on ``ax``, with the MLE and LS
+    power laws (``n_gof``: goodness-of-fit resamples, 0 for none).  Returns ``ax``."""
+    H, pts = pick_H(_points(points), H)
+    pts = _subsample(pts, 8)
+    cmap = _cmap("viridis")
+    for j, p in enumerate(pts):
+        md = point_massdist(p)
+        col = cmap(j / max(len(pts) - 1, 1))
+        ok = md.p["all"] > 0
+        rep = point_tau(p, md, n_boot=100, n_gof=n_gof, include_singles=include_singles, compare=False)
+        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o", ms=3, color=col, label=f"v0/c = {p.v0:.3g}")
+        tau, ls = rep["mle"], rep["ls"]
+        if tau is not None and np.isfinite(tau["tau"]):
+            xs, ys = mle_guide(tau, md.n_fragments, md.particle_fraction)
+            pv = tau.get("p_gof")
+            win = f"s ≥ {tau['s_lo']}" if "s_lo" in tau else f"m ≥ {tau['mu_lo']:.2g}"
+            lab = (f"  MLE τ = {tau['tau']:.2f} ± {tau.get('err', float('nan')):.2f}"
+                   + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "") + f" ({win})")
+            ax.plot(xs, ys, "--", color=col, lw=1.2, label=lab)
+        if ls is not None and np.isfinite(ls["tau"]):
+            xs, ys = ls_guide(ls)
+            flag = "" if (rep["agreement"] is None or rep["agreement"]["agree"]) else ", disagrees with MLE"
+            ax.plot(xs, ys, ":", color=col, lw=1.2,
+                    label=f"  LS τ = {ls['tau']:.2f} ± {ls.get('err', float('nan')):.2f} (s ≥ {ls.get('s_lo', '?')}){flag}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
+    ax.set_ylabel(r"$p(m)$ [per unit $m/M_\mathrm{tot}$]")
+    ax.set_title(f"mass distribution, H = {H:g} <d>: dashed MLE, dotted LS power law, each over its own window "
+                 f"at the data's level (p: goodness of fit)")
+    ax.title.set_fontsize(8)
+    ax.legend(fontsize=5.5, title=f"H = {H:g} <d>", title_fontsize=7, ncol=1, loc="lower left")
+    return ax
+
+
+def thickness_collapse_fit(points):
+    """The thickness-collapse fit of <M2/M1> in m_p units (dict with alpha, beta and their
+    errors), or None when the sweep has fewer than two thicknesses or no collapse."""
+    points = _points(points)
+    if len({p.H for p in points}) < 2:
+        return None
+    summ = sweep_summary(points, n_boot=50, collapse_boot=0, velocity_collapse=False, n_gof=0, classes=False)
+    col = summ.get("collapse")
+    f = col["fit"].get("mp", {}) if col else {}
+    return f if "alpha" in f else None
+
+
+def moments(ax, points, H=None, *, collapse_ax=None, fit=None):
+    """<M2/M1> (m_p units) against v0, one curve per thickness, v_c dotted, on ``ax``.
+
+    With ``collapse_ax``, the thickness collapse v0/H^alpha, <M2/M1>/H^beta is drawn there
+    (``fit``: :func:`thickness_collapse_fit`, computed when None; nothing is drawn when
+    there is no collapse).  ``H`` is accepted for symmetry with the other kinds and
+    unused: every thickness is drawn.  Returns ``ax``."""
+    points = _points(points)
+    Hs = sorted({p.H for p in points})
+    if collapse_ax is not None and fit is None:
+        fit = thickness_collapse_fit(points)
+    two = collapse_ax is not None and fit is not None
+    cmap = _cmap("plasma")
+    for j, h in enumerate(Hs):
+        pts = sorted([p for p in points if p.H == h], key=lambda p: p.v0)
+        v = np.array([p.v0 for p in pts])
+        mom = [point_moments(p) for p in pts]
+        y = np.array([m["M2_over_M1_mp"] for m in mom])
+        e = np.array([m["M2_over_M1_mp_err"] for m in mom])
+        c = cmap(j / max(len(Hs), 1))
+        ax.errorbar(v, y, yerr=np.nan_to_num(e), fmt="o-", ms=4, capsize=2, color=c, label=f"H = {h:g} <d>")
+        vc = _vc(pts)
+        if np.isfinite(vc):
+            ax.axvline(vc, color=c, ls=":", lw=0.8)
+        if two:
+            collapse_ax.plot(v / h ** fit["alpha"], y / h ** fit["beta"], "o-", ms=4, color=c, label=f"H = {h:g} <d>")
+    ax.set_xlabel(r"impact velocity $v_0/c$")
+    ax.set_ylabel(r"$\langle M_2/M_1\rangle$ [particle masses $m_p$]")
+    ax.set_title("average moment ratio (dotted: v_c)")
+    ax.legend(fontsize=8)
+    if two:
+        b = collapse_ax
+        b.set_xlabel(rf"$v_0/(c\,H^{{\alpha}})$, $\alpha$ = {fit['alpha']:.3f} ± {fit['alpha_err']:.2g}")
+        b.set_ylabel(rf"$\langle M_2/M_1\rangle / H^{{\beta}}$ [$m_p$], $\beta$ = {fit['beta']:.3f} ± {fit['beta_err']:.2g}")
+        b.set_title("thickness collapse (H in <d>)")
+        b.legend(fontsize=8)
+    return ax
+
+
+def subset_points(points, H=None):
+    """``(H, chosen, v_c)`` of :func:`subsets`: the thickness nearest ``H`` and the points
+    drawn (lowest v0, the one nearest v_c when v_c exists, highest v0; no repeats)."""
+    H, pts = pick_H(_points(points), H)
+    vc = _vc(pts)
+    chosen = [pts[0]]
+    if np.isfinite(vc):
+        chosen.append(min(pts, key=lambda p: abs(p.v0 - vc)))
+    chosen.append(pts[-1])
+    uniq = []
+    for p in chosen:
+        if all(p is not q for q in uniq):
+            uniq.append(p)
+    return H, uniq, vc
+
+
+def subsets(fig, points, H=None, *, n_gof: int = 100):
+    """p_X(m) of the classes beside the whole at up to three v0 (:func:`subset_points`), one
+    panel each in a row added to ``fig`` (shared y axis), each class with its own MLE guide
+    (:func:`class_tau_reports`: window by KS over s >= 2, tau +- bootstrap error, p-value).
+    Returns ``fig``."""
+    H, uniq, vc = subset_points(points, H)
+    near_vc = min(uniq, key=lambda q: abs(q.v0 - vc)) if np.isfinite(vc) else None
+    axes = fig.subplots(1, len(uniq), squeeze=False, sharey=True)
+    for ax, p in zip(axes[0], uniq):
+        md = point_massdist(p)
+        for cls in ("all",) + CLASS_NAMES:
+            ok = md.p[cls] > 0
+            frac = md.counts[cls].sum() / max(md.n_fragments, 1)
+            lab = "all fragments" if cls == "all" else f"{cls} ({100 * frac:.0f} %)"
+            ax.plot(md.bin_centres[ok], md.p[cls][ok], CLASS_MARKERS[cls], ms=3, lw=1,
+                    color=CLASS_COLOURS[cls], label=lab)
+        reps = class_tau_reports(p, md, n_boot=100, n_gof=n_gof, compare=False)
+        for cls, rep in reps.items():
+            t = rep.get("mle")
+            if t is None or "mu_lo" not in t:
+                continue
+            xs, ys = mle_guide(t, md.n_fragments, md.particle_fraction)
+            pv = t.get("p_gof")
+            ax.plot(xs, ys, "-", color=CLASS_COLOURS[cls], lw=2, alpha=0.6,
+                    label=f"  τ = {t['tau']:.2f} ± {t.get('err', float('nan')):.2f}"
+                          + (f", p = {pv:.2f}" if pv is not None else "") + f" (s ≥ {t.get('s_lo', '?')})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"$m/M_\mathrm{tot}$")
+        tag = " (≈ v_c)" if p is near_vc else ""
+        ax.set_title(f"H = {H:g} <d>, v0/c = {p.v0:.3g}{tag}", fontsize=9)
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel(r"$p_X(m)$ [per unit $m/M_\mathrm{tot}$], normalised by all fragments")
+    return fig
+
+
+def collapse(fig, points, H=None):
+    """The velocity collapse p_X(m) (v0/c)^-gamma against (m/M_tot) (v0/c)^gamma over v0 > v_c
+    (all v0 when fewer than two lie above), one of 2 x 2 panels added to ``fig`` per class
+    (all, bulk, surface, spanning), with the master curve Psi where it is constrained.
+    Returns ``fig``."""
+    H, pts = pick_H(_points(points), H)
+    vc = _vc(pts)
+    above = [p for p in pts if np.isfinite(vc) and p.v0 > vc]
+    note = "v0 > v_c"
+    if len(above) < 2:
+        above, note = pts, "all v0 (fewer than two above v_c)"
+    axes = fig.subplots(2, 2, squeeze=False)
+    mds = [point_massdist(p) for p in above]
+    v0s = [p.v0 for p in above]
+    cmap = _cmap("viridis")
+    for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
+        xs = [m.bin_centres for m in mds]
+        ps = [m.p[cls] for m in mds]
+        ns = [m.counts[cls] for m in mds]
+        gamma = 0.0
+        if len(above) >= 2 and sum(int((n > 0).sum()) for n in ns) >= 6:
+            g = fit_velocity_collapse(v0s, xs, ps, counts_list=ns)
+            gamma = g["gamma"] if np.isfinite(g["cost"]) else 0.0
+            gtxt = f"γ = {gamma:.3f} ± {g['gamma_err']:.2g}"
+        else:
+            gtxt = "γ not fitted"
+        X, Y, N = [], [], []
+        for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):
+            ok = p_ > 0
+            xx, yy = x[ok] * v ** gamma, p_[ok] * v ** (-gamma)
+            ax.plot(xx, yy, "o", ms=3, color=cmap(0.85 * j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
+            X.append(xx), Y.append(yy), N.append(n[ok])
+        m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N)) if X else None
+        if m is None or not m.get("constrained", True):
+            gtxt += "; master curve not constrained" if m is not None else "; master-curve fit did not converge"
+            m = None
+        if not any(len(x) for x in X):      # no fragment of this class: an empty log axis cannot be drawn
+            ax.text(0.5, 0.5, f"no {cls} fragments", transform=ax.transAxes, ha="center", va="center")
+            ax.set_title(f"{cls}: no fragments", fontsize=9)
+            continue
+        if X:
+            if m is not None:
+                xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
+                ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
+                        "r-", lw=1.2, label=f"Ψ: τ = {m['tau']:.2f} ± {m['tau_err']:.2g}, "
+                                            f"κ = {m['kappa']:.2f} ± {m['kappa_err']:.2g}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(r"$(m/M_\mathrm{tot})\,(v_0/c)^{\gamma}$")
+        ax.set_ylabel(r"$p_X(m)\,(v_0/c)^{-\gamma}$")
+        ax.set_title(f"{cls}: {gtxt}", fontsize=9)
+        ax.legend(fontsize=6)
+    fig.suptitle(f"velocity collapse of partial distributions, H = {H:g} <d>, {note}", fontsize=10)
+    return fig
+
+
+__all__ = ["massdist", "moments", "subsets", "collapse", "thickness_collapse_fit", "subset_points", "pick_H",
+           "mle_guide", "ls_guide", "CLASS_COLOURS", "CLASS_MARKERS", "KINDS"]
