@@ -47,7 +47,7 @@ from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 from . import db
 from .auth import ADMIN_NAME, Principal, TokenChecker
 from .config import Settings
-from .export import Exporter, ExportBusy, export_path, sweep_summary_json
+from .export import Exporter, ExportBusy, export_is_valid, export_path, sweep_summary_json
 from .queue import SWEEP_STATES, CorruptResult, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
@@ -453,7 +453,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             target = export_path(settings.data_dir, view)
         except OSError as e:
             raise HTTPException(503, f"HDF5 export failed: the exports directory cannot be used: {e}") from None
-        if target.exists():
+        if export_is_valid(target):
             return _h5_response(target, sweep_id)
         try:
             fut = exporter.request(sweep_id, target)

@@ -5,7 +5,8 @@ this module only gathers a sweep's results and calls its single writer.  Exports
 to ``<data dir>/exports/<sweep id>-<n results>.h5``: one writer at a time per sweep
 (an ``flock`` on a lock file, so several API processes are safe too), the writer
 itself writes a temporary file and renames it, and a file once written is reused
-until the sweep has more results.  A partial export of a running sweep is allowed.
+until the sweep has more results, if it still matches the SHA-256 recorded beside it
+(``<file>.sha256``): a damaged export is written again, never served.  A partial export of a running sweep is allowed.
 Only grid points that have results are written (a 100 000-task sweep with no result
 is an empty file, not 100 000 empty groups).
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import fcntl
+import hashlib
 import json
 import os
 import queue as queue_mod
@@ -57,6 +59,34 @@ def export_path(data_dir: str | os.PathLike, view: dict) -> Path:
     return exports_dir(data_dir) / f"{view['id']}-{n}{'' if final else '-partial'}.h5"
 
 
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _checksum_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def export_is_valid(path: Path) -> bool:
+    """Whether ``path`` is a complete export: it exists and matches the SHA-256 recorded when
+    it was written (a truncated or altered file is not served; it is written again)."""
+    try:
+        return _checksum_path(path).read_text().strip() == _sha256(path)
+    except OSError:
+        return False
+
+
+def _record_checksum(path: Path) -> None:
+    cs = _checksum_path(path)
+    tmp = cs.with_name(f".{cs.name}.{os.getpid()}.tmp")
+    tmp.write_text(_sha256(path) + "\n")
+    os.replace(tmp, cs)
+
+
 def export_sweep_h5(queue: Queue, sweep_id: str, data_dir: str | os.PathLike) -> Path | None:
     """Path of an up-to-date HDF5 file of the sweep (written if needed); None if unknown.
     Blocking: the API calls it through :class:`Exporter`, never in a request thread."""
@@ -69,14 +99,16 @@ def export_sweep_h5(queue: Queue, sweep_id: str, data_dir: str | os.PathLike) ->
     d = path.parent
     with open(d / f".{sweep_id}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if path.exists():
+        if export_is_valid(path):
             return path
         points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) or [] if res]
         write_sweep_h5(path, points, attrs=sweep_attrs(view))
+        _record_checksum(path)
         now = time.time()
         for old in d.glob(f"{sweep_id}-*.h5"):
             if old != path and now - old.stat().st_mtime > KEEP_OLD_S:
                 old.unlink(missing_ok=True)
+                _checksum_path(old).unlink(missing_ok=True)
     return path
 
 

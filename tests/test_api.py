@@ -327,6 +327,24 @@ def test_export_writes_only_points_with_results(env, tmp_path):
     assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 1)] and attrs["n_tasks"] == 6
 
 
+def test_damaged_cached_export_is_written_again(env, tmp_path):
+    """Issue 9, item 5: a cached export that was truncated after it was written no longer
+    matches the SHA-256 recorded beside it, so it is written again instead of served."""
+    client, auth, *_ = env
+    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
+    _complete_some(tmp_path, 1)
+    good = client.get(f"{API}/sweeps/{sid}/results.h5").content
+    (cached,) = [p for p in (tmp_path / "exports").glob(f"{sid}-*.h5")]
+    assert (tmp_path / "exports" / (cached.name + ".sha256")).exists()
+    with open(cached, "r+b") as f:
+        f.truncate(len(good) // 2)
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")
+    assert r.status_code == 200 and len(r.content) == len(good)
+    (tmp_path / "again.h5").write_bytes(r.content)
+    points, _ = read_sweep_h5(tmp_path / "again.h5")
+    assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 1)]
+
+
 def test_export_above_the_limit_is_a_clear_413(tmp_path):
     settings = Settings(data_dir=tmp_path, max_export_results=2)
     client = TestClient(create_app(settings), client=LOCAL)
