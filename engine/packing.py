@@ -238,7 +238,7 @@ def sediment(L, H, dd, mu_sed, seed, material):
                 npairs[0], no_beams, no_l0, *args_c, force, torque, np.zeros(3))
     t_fall = math.sqrt(2.0 * height / g)
     fall_steps = int(1.2 * t_fall / dt)
-    # drag time scale: a tenth of the fall time
+    # drag rate DRAG_FACTOR / t_fall: a time scale of 1/30 of the fall time
     drag_rate = DRAG_FACTOR / t_fall
     steps = 0
     settled = False
