@@ -10,6 +10,7 @@ import argparse
 import importlib
 import os
 import sys
+from typing import NoReturn
 
 COMMAND_MODULES = [
     "fraglab.cli.run_cmd",       # run, soundspeed
@@ -85,6 +86,22 @@ def _quiet_broken_pipe() -> int:
     return 141
 
 
+def _leave_now(code: int) -> NoReturn:
+    """End the process after a Ctrl-C, once the command has saved its work (a sweep has
+    checkpointed its file and reaped its workers): flush, then exit without the
+    interpreter's teardown, which joins the threads of a process pool and can block on
+    them when its workers were terminated mid-task (CPython concurrent.futures)."""
+    import logging
+
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)      # --help and --version print here
@@ -95,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         return rc
     except KeyboardInterrupt:
         print("fraglab: interrupted", file=sys.stderr)
-        return 130
+        _leave_now(130)
     except BrokenPipeError:
         return _quiet_broken_pipe()
 

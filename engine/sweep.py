@@ -31,6 +31,9 @@ SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spaw
                "round(1e6 v0), r)).generate_state(2, uint32) -> 63-bit integer (fraglab.engine.sweepgrid)")
 
 
+_POLL_S = 0.5    # longest the main loop blocks without looking at signals
+
+
 def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
     """Daemon thread of a worker: end the process once its parent is gone (re-parented),
     so a killed sweep leaves no orphan computing tasks that nobody will collect."""
@@ -42,6 +45,23 @@ def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="fraglab-parent-watch", daemon=True).start()
+
+
+def _stop_workers(procs, grace_s: float = 5.0) -> None:
+    """End the worker processes of an interrupted sweep and reap them: SIGTERM, then
+    SIGKILL for any still alive after ``grace_s``.  The workers ignore SIGINT, so an
+    interrupt reaches their tasks only this way; reaping them here means the
+    executor's own shutdown finds no live child to wait for."""
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(grace_s)
 
 
 def _worker_init():
@@ -207,7 +227,9 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
 
         submit_more()
         while pending:
-            finished, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            # bounded waits: the main thread then sees a Ctrl-C within _POLL_S even when the
+            # kernel delivered the signal to one of the executor's threads
+            finished, _ = cf.wait(list(pending), timeout=_POLL_S, return_when=cf.FIRST_COMPLETED)
             for fut in finished:
                 H, v0, r, spec, h = pending.pop(fut)
                 try:
@@ -233,11 +255,7 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         interrupted = True
         for fut in pending:
             fut.cancel()
-        # stop the running realisations too (Ctrl-C reaches the workers by itself; a
-        # programmatic interrupt does not)
-        for proc in list(getattr(ex, "_processes", {}).values()):
-            with contextlib.suppress(Exception):
-                proc.terminate()
+        _stop_workers(list(getattr(ex, "_processes", {}).values()))
         raise
     finally:
         ex.shutdown(wait=not interrupted, cancel_futures=True)

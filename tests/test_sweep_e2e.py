@@ -115,7 +115,7 @@ def _start_gated_sweep(tmp_path, out, seed):
     gate = tmp_path / "gate"
     gate.mkdir()
     root = str(Path(__file__).resolve().parents[1])
-    env = {**os.environ, "FRAGLAB_GATE_DIR": str(gate), "FRAGLAB_GATE_TIMEOUT_S": "300",
+    env = {**os.environ, "FRAGLAB_GATE_DIR": str(gate), "FRAGLAB_GATE_TIMEOUT_S": "300", "PYTHONFAULTHANDLER": "1",
            "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
     argv = [sys.executable, "-c", "from tests.sweep_gate import main; main()",
             "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
@@ -154,6 +154,7 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
     the first task runs the engine and the 5 others wait on a gate this test never opens,
     so the sweep cannot finish before the SIGINT however fast the machine is."""
     import signal
+    import subprocess
 
     out = tmp_path / "ctrlc.h5"
     proc, gate, seen = _start_gated_sweep(tmp_path, out, seed=11)
@@ -161,7 +162,12 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
         assert b"1/6" in seen, seen[-2000:]
         assert proc.poll() is None, "the gated sweep cannot have finished"
         proc.send_signal(signal.SIGINT)
-        rest = proc.communicate(timeout=120)[1]
+        try:
+            rest = proc.communicate(timeout=120)[1]
+        except subprocess.TimeoutExpired:     # show where it hangs (faulthandler dumps every thread)
+            proc.send_signal(signal.SIGABRT)
+            rest = proc.communicate(timeout=30)[1]
+            pytest.fail("the interrupted sweep did not exit within 120 s:\n" + rest.decode(errors="replace")[-6000:])
     finally:
         if proc.poll() is None:
             proc.kill()
