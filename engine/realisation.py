@@ -11,8 +11,10 @@ Stopping (docs/model.md 9):
   (B) the last n_quiet steps were static in the fragments' frames (E_el changed, and
   the dampers and contacts dissipated, less than e_el_rel E_imp) with max f_b < 1:
   a steady residual stress, named in stop_reason (see :func:`steady`);
-* hard cap t_max = t_max_crossings L/c (or control.max_steps): the result is
-  returned with relaxed = False and stop_reason "not relaxed: ..." (never silent).
+* caps (docs/model.md 9.6): the dynamic phase may last t_max_crossings L/c, the
+  relaxation phase t_relax_max from the switch, the whole run control.max_steps
+  steps; a run that reaches a cap is returned with relaxed = False and stop_reason
+  "not relaxed: ..." (never silent).
 Energies and stop conditions are evaluated every ``control.energy_interval``
 steps.  Divergence (a non-finite state, or a total mechanical energy above twice
 its value at t = 0: the system has no energy source after the impact and only
@@ -105,7 +107,10 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     t_sim = time.perf_counter()
     L = spec.sample.L
     t_switch = 2.0 * L / c
-    max_steps = ctl.max_steps or int(math.ceil(ctl.t_max_crossings * L / c / ctl.dt))
+    dynamic_steps = int(math.ceil(ctl.t_max_crossings * L / c / ctl.dt))
+    relax_steps = int(math.ceil(ctl.t_relax_max / ctl.dt))
+    hard_cap = ctl.max_steps if ctl.max_steps is not None else dynamic_steps + relax_steps
+    max_steps = min(dynamic_steps, hard_cap)       # after the switch: switch step + relax_steps
     ek0, el0, _ = sim.energies()
     e_start = ek0 + el0
     history = [(0.0, ek0, el0, sim.n_broken, 0, *sim.ledger())]
@@ -137,6 +142,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
             broken_at_switch = sim.n_broken
             sim.set_damping(ctl.zeta_b_relax)
             sim.set_fragment_damping(ctl.gamma_relax)
+            max_steps = min(sim.step + relax_steps, hard_cap)
         elif phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * e_imp and fbmax < ctl.fb_max:
             relaxed = True
             stop_reason = "relaxed"

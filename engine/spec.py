@@ -244,10 +244,14 @@ class ControlSpec:
     n_quiet:       steps without a break needed to switch phase and to stop.
     e_el_rel:      stop when E_el < e_el_rel * E_imp.
     fb_max:        stop when max f_b over intact beams < fb_max.
-    t_max_crossings: hard cap t_max = t_max_crossings * L / c.
+    t_max_crossings: longest dynamic phase, t_max_crossings * L / c: a run still
+                   breaking then ends "not relaxed".
+    t_relax_max:   longest relaxation phase [t0], counted from the switch: a run not
+                   relaxed by then ends "not relaxed" (docs/model.md 9.6).
     skin:          Verlet-list skin [<d>].
     energy_interval: steps between energy samples (history and stop checks).
-    max_steps:     optional explicit hard step cap (None: from t_max).
+    max_steps:     optional explicit hard step cap on the whole run (None: the two
+                   phase limits alone).
     delta_bb:      bounding-box surface tolerance of the classification [<d>] (docs/model.md 10.6).
     class_rule:    ``"axis"`` (default) or ``"corners"`` spanning rule (docs/model.md 10.6).
     """
@@ -260,6 +264,7 @@ class ControlSpec:
     e_el_rel: float = 1e-4
     fb_max: float = 0.5
     t_max_crossings: float = 20.0
+    t_relax_max: float = 300.0
     skin: float = 0.15
     energy_interval: int = 50
     max_steps: int | None = None
@@ -282,6 +287,8 @@ class ControlSpec:
         _check(_finite(self.fb_max) and 0 < self.fb_max <= 1, "control.fb_max", self.fb_max, "in (0, 1]")
         _check(_finite(self.t_max_crossings) and 0 < self.t_max_crossings <= 1000, "control.t_max_crossings",
                self.t_max_crossings, "in (0, 1000]")
+        _check(_finite(self.t_relax_max) and 0 < self.t_relax_max <= 10 ** 4, "control.t_relax_max",
+               self.t_relax_max, "in (0, 10^4] t0")
         _check(_finite(self.skin) and 0.01 <= self.skin <= 1.0, "control.skin", self.skin, "in [0.01, 1] <d>")
         _check(isinstance(self.energy_interval, int) and 1 <= self.energy_interval <= 10000,
                "control.energy_interval", self.energy_interval, "an integer in [1, 10000]")

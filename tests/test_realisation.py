@@ -117,6 +117,25 @@ def test_step_cap_reports_not_relaxed():
     assert not r.relaxed and r.stop_reason.startswith("not relaxed") and r.steps == 200
 
 
+def test_dynamic_phase_cap_is_t_max_crossings_crossing_times():
+    """A run still breaking at t = t_max_crossings L/c ends there, in the dynamic phase
+    (docs/model.md 9.6): L = 8, c = 1.5, dt = 0.02 and 1 crossing give ceil(8/1.5/0.02) = 267 steps."""
+    r = run_realisation(spec(0.5, t_max_crossings=1.0))
+    assert not r.relaxed and r.steps == 267 and "phase 0" in r.stop_reason
+
+
+def test_relaxation_cap_counts_from_the_switch():
+    """The relaxation phase gets t_relax_max of its own, whenever it starts (docs/model.md 9.6):
+    with t_relax_max = 5 t0 (250 steps) shorter than the quiet window, the run cannot relax and
+    ends exactly 250 steps after the switch, whose step the history's phase column gives."""
+    r = run_realisation(spec(0.003, t_relax_max=5.0))
+    phase = r.energy_history[:, HISTORY_COLUMNS.index("phase")]
+    t = r.energy_history[:, HISTORY_COLUMNS.index("t")]
+    switch_step = round(t[np.flatnonzero(phase == 1)[0] - 1] / 0.02)
+    assert not r.relaxed and "phase 1" in r.stop_reason
+    assert r.steps - switch_step == 250
+
+
 def test_progress_callback_can_cancel():
     """Raising RunCancelled from the progress callback stops the run cleanly."""
     def cancel(d):
@@ -142,7 +161,7 @@ def test_bad_spec_names_the_field(field, value, message):
 
 @pytest.mark.parametrize("field,value", [
     ("dt", 1e-300), ("n_quiet", 2 ** 70), ("n_quiet", 10 ** 9), ("t_max_crossings", 1e9),
-    ("max_steps", 10 ** 30),
+    ("t_relax_max", 1e9), ("max_steps", 10 ** 30),
 ])
 def test_unbounded_control_values_are_refused(field, value):
     """No spec makes a realisation run without end (issue 9, item 6): the step size, the quiet
