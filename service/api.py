@@ -48,6 +48,7 @@ from . import db
 from .auth import ADMIN_NAME, Principal, TokenChecker
 from .config import Settings
 from .export import Exporter, ExportBusy, export_is_valid, export_path, sweep_summary_json
+from .limits import LimitExceeded, check_limits
 from .queue import SWEEP_STATES, CorruptResult, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
@@ -391,6 +392,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                               impact=_normalise("impact", body.impact),
                               control=_normalise("control", body.control))
             sweep.validate(max_realisations=settings.max_realisations, max_tasks=settings.max_tasks)
+            check_limits(sweep, max_particles=settings.max_particles, max_task_steps=settings.max_task_steps,
+                         max_n_quiet=settings.max_n_quiet)
+        except LimitExceeded as e:
+            return refuse(422, e.field, str(e))
         except SpecError as e:
             return refuse(422, _spec_error_field(str(e)), str(e))
         except (TypeError, ValueError, OverflowError) as e:

@@ -58,6 +58,19 @@ class Settings:
     #: quota on the queued + running tasks of one user's sweeps (per token name; 429 beyond it).
     max_queued_per_user: int = _knob(1_000_000, "--max-queued-per-user",
                                      "quota on the queued + running tasks of one user's sweeps (429 beyond)")
+    #: per-task limits (issue 9 item 6, service side; the engine's own bounds are in
+    #: fraglab.engine.spec): a worker ends a task that runs longer than max_task_wall_s
+    #: (failed, not retried; 0 = no limit); a submission whose plates would hold more than
+    #: max_particles spheres, whose realisations may take more than max_task_steps steps,
+    #: or whose control.n_quiet is above max_n_quiet is a 422 naming the field.
+    max_task_wall_s: float = _knob(43_200.0, "--max-task-wall",
+                                   "seconds one task may run before its worker ends it (failed, not retried; "
+                                   "0 = no limit)")
+    max_particles: int = _knob(200_000, "--max-particles",
+                               "most particles per plate, N ~ 0.62 L^2 H / (pi/6) (422 beyond)")
+    max_task_steps: int = _knob(10_000_000, "--max-task-steps",
+                                "most time steps one realisation may take in the worst case (422 beyond)")
+    max_n_quiet: int = _knob(100_000, "--max-n-quiet", "largest control.n_quiet accepted (422 beyond)")
     #: GET results.h5 / summary: most results one request may export (413 above).
     max_export_results: int = _knob(20_000)
     #: seconds a results.h5 request waits for its export before answering 202 "exporting".
@@ -96,6 +109,11 @@ class Settings:
                                  "(comma-separated names, or *)")
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts = {self.max_attempts} must be >= 1")
+        if not self.max_task_wall_s >= 0:
+            raise ValueError(f"max_task_wall_s = {self.max_task_wall_s} must be >= 0 (0 = no limit)")
+        for name in ("max_particles", "max_task_steps", "max_n_quiet"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} = {getattr(self, name)} must be >= 1")
 
     @staticmethod
     def env_name(name: str) -> str:
@@ -152,8 +170,9 @@ def _converter(f):
 
 #: The settings of each process, in the order of their flags.
 WORKER_SETTINGS = ("data_dir", "lease_s", "heartbeat_s", "max_attempts", "retry_backoff_s", "poll_s", "grace_s",
-                   "worker_nice")
+                   "worker_nice", "max_task_wall_s")
 #: Settings flags of ``fraglab worker`` (and ``fraglab serve``).
-SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice")
+SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice", "max_task_wall_s")
 #: Settings flags of ``fraglab serve`` only (the API's).
-SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "max_queued_per_user", "read_auth", "allowed_hosts")
+SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "max_queued_per_user", "max_particles",
+                  "max_task_steps", "max_n_quiet", "read_auth", "allowed_hosts")

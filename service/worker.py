@@ -19,6 +19,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")   # before anything imports numb
 
 import argparse  # noqa: E402
 import logging  # noqa: E402
+import math  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -127,8 +128,10 @@ class Worker:
         beat = s.heartbeat_s if s.heartbeat_s is not None else s.lease_s / 3.0    # set by Settings
         next_hb = time.monotonic() + beat
         drain_deadline = None
-        lost = cancelled = give_back = False
+        lost = cancelled = give_back = overtime = False
         stop_deadline = None
+        wall = s.max_task_wall_s
+        wall_deadline = time.monotonic() + wall if wall > 0 else None
         while True:
             outcome = self.executor.poll(handle, timeout=min(0.2, beat / 2))
             if outcome is not None:
@@ -150,6 +153,11 @@ class Worker:
                     cancelled = True
                     self.executor.cancel(handle)
                     stop_deadline = now + STOP_WAIT_S
+            if wall_deadline is not None and now >= wall_deadline and not overtime:
+                overtime = True
+                self._log(logging.WARNING, f"task {task.id} ran past max_task_wall_s = {wall:g} s; stopping it")
+                self.executor.cancel(handle)
+                stop_deadline = min(stop_deadline or math.inf, now + STOP_WAIT_S)
             if (self.draining.is_set() or self._parent_gone()) and not give_back:
                 if drain_deadline is None:
                     self.draining.set()
@@ -166,9 +174,10 @@ class Worker:
                 self.draining.set()
                 outcome = None
                 break
-        self._record(task, outcome, lost=lost, cancelled=cancelled, give_back=give_back)
+        self._record(task, outcome, lost=lost, cancelled=cancelled, give_back=give_back, overtime=overtime)
 
-    def _record(self, task: Task, outcome, *, lost: bool, cancelled: bool, give_back: bool) -> None:
+    def _record(self, task: Task, outcome, *, lost: bool, cancelled: bool, give_back: bool,
+                overtime: bool = False) -> None:
         q = self.queue
         if lost:
             if outcome is not None and outcome.kind == OK:
@@ -185,6 +194,12 @@ class Worker:
         # cancelled by us, or abandoned
         if cancelled:
             q.mark_cancelled(task)
+        elif overtime:
+            # a realisation is a pure function of its spec: run again, it would take as long
+            wall = self.settings.max_task_wall_s
+            q.fail(task, f"wall-clock limit: the run took longer than max_task_wall_s = {wall:g} s "
+                         "(--max-task-wall, FRAGLAB_MAX_TASK_WALL_S) and was stopped; not retried", permanent=True)
+            self._log(logging.WARNING, f"task {task.id} failed: over the wall-clock limit of {wall:g} s")
         else:
             q.release(task)
             self._log(logging.INFO, f"gave task {task.id} back to the queue")

@@ -1,0 +1,99 @@
+"""Service-side size limits of a submitted sweep (issue 9 item 6).
+
+The engine bounds every field on its own (:meth:`fraglab.engine.spec.ControlSpec.validate`);
+these limits are the service's, configurable (:class:`~fraglab.service.config.Settings`:
+``max_particles``, ``max_task_steps``, ``max_n_quiet``), and checked before anything is
+written.  A refusal is a :class:`LimitExceeded` naming the field, the allowed range and
+the setting; the API answers it with a 422.  The per-task wall-clock limit
+(``max_task_wall_s``) is enforced by the worker (:mod:`fraglab.service.worker`).
+"""
+from __future__ import annotations
+
+import math
+
+from fraglab.engine.spec import H_BOUND, SpecError
+from fraglab.engine.sweepgrid import SweepSpec
+
+#: random close packing of spheres of diameter 1: N ~ PACKING L^2 H / SPHERE_VOLUME
+PACKING = 0.62
+SPHERE_VOLUME = math.pi / 6.0
+#: the sound speed assumed in the step estimate when the spec leaves c to the measured value
+#: (the default material measures c ~ 1.9 sqrt(E_b / rho_p))
+C_ESTIMATE = 1.9
+
+
+class LimitExceeded(SpecError):
+    """A sweep is above a service limit; ``field`` is the request field to change."""
+
+    def __init__(self, field: str, msg: str):
+        self.field = field
+        super().__init__(msg)
+
+
+def particles(L: float, H: float) -> float:
+    """The estimated number of spheres of an L x L x H plate: 0.62 L^2 H / (pi/6)."""
+    return PACKING * L * L * H / SPHERE_VOLUME
+
+
+def worst_case_steps(L: float, c: float, dt: float, t_max_crossings: float, t_relax_max: float,
+                     max_steps: int | None) -> tuple[float, float, float]:
+    """``(total, dynamic, relaxation)``: the most steps a run may take, dynamic phase
+    t_max_crossings L / c / dt plus relaxation t_relax_max / dt, or control.max_steps."""
+    dyn, rel = t_max_crossings * L / c / dt, t_relax_max / dt
+    total = dyn + rel if max_steps is None else min(dyn + rel, float(max_steps))
+    return total, dyn, rel
+
+
+def _g(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def check_limits(sweep: SweepSpec, *, max_particles: int, max_task_steps: int, max_n_quiet: int) -> None:
+    """Raise :class:`LimitExceeded` if one realisation of ``sweep`` is above a limit.
+    ``sweep`` has passed :meth:`SweepSpec.validate` (every field is within the engine's bounds)."""
+    spec = sweep.point_spec(max(sweep.thicknesses), min(sweep.velocities), 0)
+    L, H, ctl = spec.sample.L, spec.sample.H, spec.control
+
+    n = particles(L, H)
+    if n > max_particles:
+        h_max = max_particles * SPHERE_VOLUME / (PACKING * L * L)
+        rule = (f"(N ~ {PACKING} L^2 H / (pi/6) spheres of diameter 1, at most max_particles = {max_particles}, "
+                "FRAGLAB_MAX_PARTICLES)")
+        if h_max >= H_BOUND.lo:
+            raise LimitExceeded("thicknesses", f"thicknesses: H = {H:g} with sample.L = {L:g} gives about {n:.0f} "
+                                f"particles: each H must be <= {_g(h_max)} for this L {rule}")
+        l_max = math.sqrt(max_particles * SPHERE_VOLUME / (PACKING * min(sweep.thicknesses)))
+        raise LimitExceeded("sample.L", f"sample.L = {L:g} is out of range: must be <= {_g(l_max)} for "
+                            f"H = {min(sweep.thicknesses):g}, which gives about "
+                            f"{particles(L, min(sweep.thicknesses)):.0f} particles {rule}")
+
+    if ctl.n_quiet > max_n_quiet:
+        raise LimitExceeded("control.n_quiet", f"control.n_quiet = {ctl.n_quiet} is out of range: must be an "
+                            f"integer in [1, {max_n_quiet}] (max_n_quiet, FRAGLAB_MAX_N_QUIET)")
+
+    c_given = spec.impact.sound_speed
+    c = c_given if c_given is not None else C_ESTIMATE
+    total, dyn, rel = worst_case_steps(L, c, ctl.dt, ctl.t_max_crossings, ctl.t_relax_max, ctl.max_steps)
+    if total <= max_task_steps:
+        return
+    what = (f"a run may take {total:.4g} steps (dynamic phase t_max_crossings L / c / dt = {dyn:.4g} with "
+            f"c = {c:g}{'' if c_given is not None else ' assumed'}, relaxation phase t_relax_max / dt = {rel:.4g}), "
+            f"above max_task_steps = {max_task_steps} (FRAGLAB_MAX_TASK_STEPS)")
+    if ctl.max_steps is not None:
+        raise LimitExceeded("control.max_steps", f"control.max_steps = {ctl.max_steps} is out of range: must be "
+                            f"an integer in [1, {max_task_steps}]: {what}")
+    cap = f"; or set control.max_steps <= {max_task_steps}"
+    dt_min = (dyn + rel) * ctl.dt / max_task_steps
+    if dyn >= rel:
+        bound = (max_task_steps * ctl.dt - ctl.t_relax_max) * c / L
+        if bound > 0:
+            raise LimitExceeded("control.t_max_crossings", f"control.t_max_crossings = {ctl.t_max_crossings:g} is "
+                                f"out of range: must be <= {_g(bound)} for control.dt = {ctl.dt:g} and "
+                                f"sample.L = {L:g}: {what}{cap}")
+    else:
+        bound = max_task_steps * ctl.dt - ctl.t_max_crossings * L / c
+        if bound > 0:
+            raise LimitExceeded("control.t_relax_max", f"control.t_relax_max = {ctl.t_relax_max:g} is out of "
+                                f"range: must be <= {_g(bound)} t0 for control.dt = {ctl.dt:g}: {what}{cap}")
+    raise LimitExceeded("control.dt", f"control.dt = {ctl.dt:g} is out of range: must be >= {_g(dt_min)} t0 "
+                        f"for these phase limits: {what}{cap}")
