@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import hashlib
 import os
 import sqlite3
 import time
@@ -48,6 +49,12 @@ def retry_delay(attempts: int, base: float) -> float:
     back-off formula, used from Python and, as the SQL function ``retry_delay(attempts,
     base)`` that :func:`connect` registers, from SQL."""
     return min(RETRY_CAP_S, float(base) * 2.0 ** max(0, int(attempts) - 1))
+
+
+def sha256_hex(data: bytes) -> str:
+    """Hex SHA-256 of stored bytes (the checksum of ``results.data``); also the SQL function
+    ``sha256_hex(blob)`` that :func:`connect` registers."""
+    return hashlib.sha256(bytes(data)).hexdigest()
 
 
 def sql_list(values) -> str:
@@ -177,6 +184,13 @@ MIGRATIONS: list[str] = [
         revoked_at  REAL                               -- NULL: valid
     );
     """,
+    # ---- version 3: a checksum of every stored result -------------------------------
+    # The SHA-256 of the stored bytes (results.data), verified on every read; rows stored
+    # before this version get the checksum of the bytes they hold at migration.
+    """
+    ALTER TABLE results ADD COLUMN sha256 TEXT NOT NULL DEFAULT '';
+    UPDATE results SET sha256 = sha256_hex(data);
+    """,
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)
@@ -211,6 +225,7 @@ def connect(path: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S) -> sq
     conn.execute("PRAGMA foreign_keys = ON")
     conn.execute("PRAGMA temp_store = MEMORY")
     conn.create_function("retry_delay", 2, retry_delay, deterministic=True)
+    conn.create_function("sha256_hex", 1, sha256_hex, deterministic=True)
     return conn
 
 

@@ -116,7 +116,22 @@ def decode_result(data: bytes, encoding: str = "json+zlib") -> RealisationResult
 
 
 class CorruptResult(RuntimeError):
-    """A stored result cannot be decoded."""
+    """A stored result cannot be decoded, or its bytes no longer match their SHA-256."""
+
+
+def read_stored(row, what: str) -> RealisationResult:
+    """Decode a ``results`` row (``data``, ``encoding``, ``sha256``) after checking its
+    checksum; :class:`CorruptResult` names ``what`` (the result) when either fails."""
+    data = bytes(row["data"])
+    got = db.sha256_hex(data)
+    if got != row["sha256"]:
+        raise CorruptResult(f"the stored result of {what} is corrupt: its bytes do not match the SHA-256 stored "
+                            f"with them (stored {row['sha256'][:16] or 'none'}, now {got[:16]})")
+    try:
+        return decode_result(data, row["encoding"])
+    except (zlib.error, ValueError, KeyError, TypeError) as e:
+        raise CorruptResult(f"the stored result of {what} is corrupt and cannot be read: "
+                            f"{type(e).__name__}: {e}") from None
 
 
 class QuotaExceeded(RuntimeError):
@@ -455,10 +470,11 @@ class Queue:
 
         def store(conn, now):
             if blob is not None:
-                conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data,"
-                             " n_fragments, wall_time, task_id, created_at) VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?)",
-                             (task.spec_hash, MODEL_VERSION, blob, result.n_fragments, float(result.wall_time),
-                              task.id, now))
+                conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data, sha256,"
+                             " n_fragments, wall_time, task_id, created_at)"
+                             " VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?, ?)",
+                             (task.spec_hash, MODEL_VERSION, blob, db.sha256_hex(blob), result.n_fragments,
+                              float(result.wall_time), task.id, now))
             elif conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
                               (task.spec_hash, MODEL_VERSION)).fetchone() is None:
                 raise ValueError(f"task {task.id}: no stored result for spec {task.spec_hash[:12]}")
@@ -477,9 +493,10 @@ class Queue:
                                  (spec_hash, MODEL_VERSION)).fetchone() is not None
 
     def get_result(self, spec_hash: str) -> RealisationResult | None:
-        row = self.conn.execute("SELECT encoding, data FROM results WHERE spec_hash = ? AND model_version = ?",
+        """The stored result (checksum verified: :class:`CorruptResult` otherwise), or None."""
+        row = self.conn.execute("SELECT encoding, data, sha256 FROM results WHERE spec_hash = ? AND model_version = ?",
                                 (spec_hash, MODEL_VERSION)).fetchone()
-        return decode_result(row["data"], row["encoding"]) if row else None
+        return read_stored(row, f"spec hash {spec_hash[:16]}") if row else None
 
     def backoff(self, attempts: int, base: float) -> float:
         """The retry delay after ``attempts`` attempts (:func:`fraglab.service.db.retry_delay`)."""
@@ -548,16 +565,11 @@ class Queue:
         points: dict[tuple[float, float], list] = {(float(H), float(v)): [] for H in spec.thicknesses
                                                    for v in spec.velocities}
         for r in self.conn.execute(
-                "SELECT t.h, t.v0, t.spec_hash, r.encoding, r.data FROM tasks t JOIN results r"
+                "SELECT t.h, t.v0, t.spec_hash, r.encoding, r.data, r.sha256 FROM tasks t JOIN results r"
                 " ON r.spec_hash = t.spec_hash AND r.model_version = ?"
                 f" WHERE t.sweep_id = ? AND t.status = '{SUCCEEDED}' ORDER BY t.h, t.v0, t.realisation",
                 (row["model_version"], sweep_id)):
-            try:
-                res = decode_result(r["data"], r["encoding"])
-            except (zlib.error, ValueError, KeyError, TypeError) as e:
-                raise CorruptResult(f"the stored result of H = {r['h']}, v0 = {r['v0']} (spec hash "
-                                    f"{r['spec_hash'][:16]}) is corrupt and cannot be read: {type(e).__name__}: {e}") \
-                    from None
+            res = read_stored(r, f"H = {r['h']}, v0 = {r['v0']} (spec hash {r['spec_hash'][:16]})")
             points.setdefault((float(r["h"]), float(r["v0"])), []).append(res)
         return [(H, v, res) for (H, v), res in points.items()]
 
@@ -604,6 +616,6 @@ def worker_identity() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
 
 
-__all__ = ["Queue", "CorruptResult", "QuotaExceeded", "UserQuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
+__all__ = ["Queue", "CorruptResult", "read_stored", "QuotaExceeded", "UserQuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
            "SweepState", "SWEEP_STATES", "SWEEP_STATE_SQL", "TaskState", "FENCE", "encode_result", "decode_result",
            "worker_identity", "time"]

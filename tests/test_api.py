@@ -25,13 +25,18 @@ BODY = {"thicknesses": [3], "velocities": [0.2, 0.3], "realisations": 2, "seed":
         "sample": {"L": 6}, "impact": {"sound_speed": 1.5}, "name": "tiny", "priority": 3}
 
 
-@pytest.fixture
-def env(tmp_path):
+def make_env(tmp_path):
+    """(TestClient on loopback, the token's header, settings, app) on a fresh data dir."""
     settings = Settings(data_dir=tmp_path, max_realisations=50, max_tasks=200, max_body_bytes=20_000)
     app = create_app(settings)
     client = TestClient(app, client=LOCAL)
     token = read_token(tmp_path)
     return client, {"Authorization": f"Bearer {token}"}, settings, app
+
+
+@pytest.fixture
+def env(tmp_path):
+    return make_env(tmp_path)
 
 
 def n_sweeps(client):
@@ -501,52 +506,7 @@ def test_queue_quota_gives_429_and_writes_nothing(tmp_path):
     assert r.status_code == 429 and "would add 2" in r.json()["message"]
 
 
-# ---- issue 9 item 7: storage faults give clear JSON errors ---------------------------------
-def test_storage_errors_are_clear_and_only_busy_invites_a_retry(env, monkeypatch):
-    import sqlite3
-    client, auth, settings, app = env
-    q = app.state.queue
-
-    def raiser(msg):
-        def f(*a, **k):
-            raise sqlite3.OperationalError(msg)
-        return f
-    monkeypatch.setattr(q, "submit_sweep", raiser("attempt to write a readonly database"))
-    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)
-    assert r.status_code == 503 and "retry-after" not in r.headers
-    assert r.json()["message"].startswith("storage error: attempt to write a readonly database")
-    monkeypatch.setattr(q, "submit_sweep", raiser("disk I/O error"))
-    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)
-    assert r.status_code == 503 and "retry-after" not in r.headers and "disk I/O error" in r.json()["message"]
-    monkeypatch.setattr(q, "submit_sweep", raiser("database is locked"))
-    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)
-    assert r.status_code == 503 and r.headers["retry-after"] == "1" and "database busy" in r.json()["message"]
-
-
-def test_corrupt_stored_result_is_a_json_error(env, tmp_path):
-    client, auth, settings, app = env
-    sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 1)
-    q = Queue(tmp_path)
-    q.conn.execute("UPDATE results SET data = X'00112233'")
-    q.close()
-    for path in ("results.h5", "summary"):
-        r = client.get(f"{API}/sweeps/{sid}/{path}")
-        assert r.status_code == 500 and r.headers["content-type"] == "application/json", (path, r.text)
-        assert "corrupt" in r.json()["message"] and "stored result" in r.json()["message"], r.json()
-
-
-def test_unwritable_exports_dir_is_a_json_error(env, tmp_path):
-    client, auth, *_ = env
-    sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 1)
-    (tmp_path / "exports").write_text("not a directory")        # fails for root too (chmod would not)
-    for path in ("results.h5", "summary"):
-        r = client.get(f"{API}/sweeps/{sid}/{path}")
-        assert r.status_code == 503 and r.headers["content-type"] == "application/json", (path, r.text)
-        assert "exports" in r.json()["message"], r.json()
-
-
+# ---- issue 9 item 7: storage faults are in tests/test_storage.py ----------------------------
 def test_any_unexpected_error_is_json(tmp_path, monkeypatch):
     app = create_app(Settings(data_dir=tmp_path))
     client = TestClient(app, client=LOCAL, raise_server_exceptions=False)
