@@ -353,7 +353,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     app = FastAPI(title="fraglab sweep service", version=FRAGLAB_VERSION,
                   description="Impact-fragmentation parameter sweeps: submit, watch, download HDF5.",
                   generate_unique_id_function=_route_id, openapi_url=f"{API_PREFIX}/openapi.json",
-                  docs_url=f"{API_PREFIX}/docs", redoc_url=None)
+                  docs_url=None, redoc_url=None)       # Swagger UI would load from a CDN: not offline
     exporter = Exporter(queue, settings.data_dir, workers=settings.export_workers)
     app.state.settings, app.state.queue, app.state.exporter = settings, queue, exporter
     router = APIRouter(prefix=API_PREFIX)
@@ -367,7 +367,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     @router.get("/health", tags=["service"])
     async def health() -> dict[str, Any]:        # two tiny reads: on the event loop (see get_sweep)
         stats = queue.stats()
-        workers = [w for w in queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))
+        workers = [w for w in queue.list_workers(stale_s=settings.worker_stale_s)
                    if w["state"] not in ("stopped", "lost")]
         return {"status": "ok", "version": FRAGLAB_VERSION, "model_version": MODEL_VERSION,
                 "schema_version": db.SCHEMA_VERSION, "sweeps": stats["sweeps"], "tasks": stats["tasks"],
@@ -514,9 +514,15 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         return out
 
+    @router.get("/docs", include_in_schema=False)
+    async def no_docs_ui():
+        msg = (f"no interactive API docs here: Swagger UI loads from a CDN, which needs the internet; the OpenAPI "
+               f"schema is at {API_PREFIX}/openapi.json (open it with any OpenAPI viewer)")
+        return JSONResponse(status_code=404, content={"detail": msg, "message": msg})
+
     @router.get("/workers", tags=["service"], dependencies=[Read])
     def list_workers():
-        return {"workers": queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))}
+        return {"workers": queue.list_workers(stale_s=settings.worker_stale_s)}
 
     app.include_router(router)
     # what the web pages (service/web) share with the API: one auth, one submit path

@@ -115,6 +115,12 @@ class Settings:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)} must be >= 1")
 
+    @property
+    def worker_stale_s(self) -> float:
+        """Seconds without news after which ``/workers`` shows a worker as lost: one lease
+        (a busy worker heartbeats every heartbeat_s), and at least two idle check-ins."""
+        return max(self.lease_s, 2 * self.reap_interval_s + self.poll_s)
+
     @staticmethod
     def env_name(name: str) -> str:
         """The environment variable of a setting: ``FRAGLAB_<NAME>`` (``FRAGLAB_DATA`` for data_dir)."""

@@ -415,6 +415,9 @@ class Queue:
                 "   ORDER BY t.priority DESC, t.id LIMIT 1)"
                 " RETURNING id, sweep_id, h, v0, realisation, seed, spec_hash, attempts, max_attempts",
                 {"w": worker_id, "exp": now + lease_s, "now": now}).fetchone()
+            if row is not None:         # busy from the claim on, not from its first heartbeat
+                conn.execute(f"UPDATE workers SET state = '{RUNNING}', task_id = ?, last_seen = ? WHERE id = ?",
+                             (row["id"], now, worker_id))
         if row is None:
             return None
         return Task(row["id"], row["sweep_id"], float(row["h"]), float(row["v0"]), row["realisation"], row["seed"],
@@ -592,24 +595,53 @@ class Queue:
         else:
             self.conn.execute("UPDATE workers SET last_seen = ?, state = ? WHERE id = ?", (now, state, worker_id))
 
-    def list_workers(self, stale_s: float = 120.0) -> list[dict]:
+    def list_workers(self, stale_s: float = 30.0) -> list[dict]:
+        """The registry.  A worker shows as ``lost`` once its supervisor saw it exit
+        (:meth:`worker_exited`), when it ran on this host and its pid is gone, or when it
+        has not been heard from for ``stale_s`` (the API passes the lease: a busy worker
+        heartbeats every lease / 3, an idle one every few seconds)."""
         now = db.now()
+        here = socket.gethostname()
         out = []
         for r in self.conn.execute("SELECT * FROM workers ORDER BY started_at"):
             d = dict(r)
-            if d["state"] != "stopped" and now - d["last_seen"] > stale_s:
+            if d["state"] not in ("stopped", "lost") and (now - d["last_seen"] > stale_s
+                                                          or (d["host"] == here and not _pid_alive(d["pid"]))):
                 d["state"] = "lost"
             out.append(d)
         return out
 
+    def worker_exited(self, pid: int, host: str | None = None) -> int:
+        """The supervisor saw worker process ``pid`` exit: its row (unless it stopped
+        cleanly) is ``lost`` at once.  Returns the rows changed."""
+        with db.write_txn(self.conn):
+            return self.conn.execute("UPDATE workers SET state = 'lost', last_seen = ? WHERE pid = ? AND host = ?"
+                                     " AND state NOT IN ('stopped', 'lost')",
+                                     (db.now(), int(pid), host or socket.gethostname())).rowcount
+
     def prune_workers(self, older_than_s: float = 3600.0) -> None:
-        self.conn.execute("DELETE FROM workers WHERE state = 'stopped' AND last_seen < ?",
+        self.conn.execute("DELETE FROM workers WHERE state IN ('stopped', 'lost') AND last_seen < ?",
                           (db.now() - older_than_s,))
 
     def stats(self) -> dict[str, Any]:
         row = self.conn.execute("SELECT count(*), " + ", ".join(f"coalesce(sum(n_{s}), 0)" for s in db.TASK_STATES)
                                 + " FROM sweeps").fetchone()
         return {"sweeps": row[0], "tasks": {s.value: row[i + 1] for i, s in enumerate(db.TASK_STATES)}}
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (a zombie counts as gone)."""
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    try:
+        with open(f"/proc/{int(pid)}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 def worker_identity() -> str:

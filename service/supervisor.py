@@ -39,6 +39,9 @@ class _Slot:
 
 
 class Supervisor:
+    #: the module each worker process runs (``python -m``); tests may name a wrapper of it
+    worker_module = "fraglab.service.worker"
+
     def __init__(self, settings: Settings, n_workers: int, log=None):
         self.settings = settings
         self.n_workers = n_workers
@@ -112,7 +115,7 @@ class Supervisor:
         # seeded from the parent's warm cache by warm_caches().
         if self._slot_caches():
             env["NUMBA_CACHE_DIR"] = self._slot_cache(slot)
-        cmd = [sys.executable, "-m", "fraglab.service.worker", *self.settings.worker_args(),
+        cmd = [sys.executable, "-m", self.worker_module, *self.settings.worker_args(),
                "--parent-pid", str(os.getpid())]
         slot.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
         slot.started = time.monotonic()
@@ -155,6 +158,7 @@ class Supervisor:
                 delay = min(30.0, 0.5 * 2 ** max(0, slot.fails - 1)) if slot.fails else 0.0
                 self._log(logging.WARNING, f"worker pid {slot.proc.pid} exited with status {rc}; restarting"
                          + (f" in {delay:.1f} s" if delay else ""))
+                self._mark_exited(queue, slot.proc.pid)
                 self.restarts += 1
                 slot.proc = None
                 slot.next_start = now + delay
@@ -167,6 +171,19 @@ class Supervisor:
                     self._log(logging.WARNING, f"reaper: {exc}")
                 next_reap = now + self.settings.reap_interval_s
         queue.close()
+
+    def _mark_exited(self, queue: Queue | None, pid: int) -> None:
+        """/workers shows a worker that died as lost at once (a clean exit says stopped itself)."""
+        own = queue is None
+        try:
+            if queue is None:
+                queue = Queue(self.settings.data_dir)
+            queue.worker_exited(pid)
+        except Exception as exc:  # noqa: BLE001 - keep supervising
+            self._log(logging.WARNING, f"cannot mark worker pid {pid} lost: {exc}")
+        finally:
+            if own and queue is not None:
+                queue.close()
 
     def stop(self, grace_s: float | None = None) -> None:
         """SIGTERM every worker, wait for the drain, SIGKILL stragglers."""
@@ -188,6 +205,7 @@ class Supervisor:
                 self._log(logging.WARNING, f"worker pid {p.pid} did not stop in time; killing it")
                 p.kill()
                 p.wait()
+                self._mark_exited(None, p.pid)
 
     def hurry(self) -> None:
         """A second SIGTERM: tell draining workers to give their tasks back now."""

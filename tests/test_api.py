@@ -513,3 +513,26 @@ def test_any_unexpected_error_is_json(tmp_path, monkeypatch):
     monkeypatch.setattr(app.state.queue, "list_workers", lambda **k: 1 / 0)
     r = client.get(f"{API}/workers")
     assert r.status_code == 500 and r.json()["message"] == "internal error: ZeroDivisionError: division by zero"
+
+
+def test_docs_ui_is_off_and_says_where_the_schema_is(env):
+    """Issue 9 item 13: Swagger UI came from a CDN (no use offline); the schema stays served."""
+    client, *_ = env
+    r = client.get(f"{API}/docs")
+    assert r.status_code == 404 and f"{API}/openapi.json" in r.json()["message"] and "CDN" in r.json()["message"]
+    assert client.get(f"{API}/openapi.json").json()["info"]["title"] == "fraglab sweep service"
+    assert f"{API}/docs" not in client.get(f"{API}/openapi.json").json()["paths"]
+    for page in ("/", "/workers"):
+        html = client.get(page).text
+        assert "cdn" not in html.lower() and f'href="{API}/openapi.json"' in html
+
+
+def test_workers_endpoint_shows_a_claimed_task_at_once(env, tmp_path):
+    client, auth, *_ = env
+    client.post(f"{API}/sweeps", json=BODY, headers=auth)
+    q = Queue(tmp_path)
+    q.register_worker("w1")
+    task = q.claim("w1", 30)
+    (w,) = client.get(f"{API}/workers").json()["workers"]
+    assert w["state"] == "running" and w["task_id"] == task.id
+    q.close()

@@ -343,3 +343,36 @@ def test_queue_quota_counts_only_tasks_that_would_queue(q):
     assert created and view["state"] == "succeeded" and view["from_store"] == 2
     assert q.open_tasks() == 0
     assert_counters_consistent(q)
+
+
+# ---- issue 9 item 13: the worker registry tells the truth -------------------------------------
+def test_a_worker_is_busy_from_its_claim_not_its_first_heartbeat(q):
+    q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    q.register_worker("w1")
+    assert [w["state"] for w in q.list_workers()] == ["idle"]
+    task = q.claim("w1", 30)
+    (w,) = q.list_workers()
+    assert w["state"] == "running" and w["task_id"] == task.id            # no heartbeat yet
+    q.complete(task, synthetic_result(task.spec_hash))
+    assert [(w["state"], w["task_id"], w["n_done"]) for w in q.list_workers()] == [("idle", None, 1)]
+
+
+def test_a_dead_worker_shows_lost_at_once(q):
+    import subprocess
+    import sys
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()                                              # a pid that no longer exists
+    q.register_worker("dead", pid=gone.pid)
+    q.register_worker("alive")                               # this process
+    q.register_worker("stopped")
+    q.worker_seen("stopped", "stopped")
+    states = {w["id"]: w["state"] for w in q.list_workers()}
+    assert states == {"dead": "lost", "alive": "idle", "stopped": "stopped"}
+    # the supervisor saw it exit: stored as lost (whatever host the registry is read from)
+    assert q.worker_exited(gone.pid) == 1
+    assert q.conn.execute("SELECT state FROM workers WHERE id = 'dead'").fetchone()[0] == "lost"
+    assert q.worker_exited(gone.pid) == 0                    # once
+    # a worker not heard from for longer than stale_s is lost too (another host, or a hung one)
+    q.conn.execute("UPDATE workers SET last_seen = last_seen - 100 WHERE id = 'alive'")
+    assert {w["id"]: w["state"] for w in q.list_workers(stale_s=60)}["alive"] == "lost"
+    assert Settings(lease_s=30).worker_stale_s == 30 and Settings(lease_s=1).worker_stale_s == 4.5

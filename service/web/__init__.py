@@ -369,7 +369,7 @@ def mount_web(app: FastAPI) -> None:
     def _workers_page(request: Request, fragment: str):
         import json
 
-        workers = queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))
+        workers = queue.list_workers(stale_s=settings.worker_stale_s)
         ids = [w["task_id"] for w in workers if w.get("task_id")]
         tasks = {}
         if ids:
