@@ -73,7 +73,7 @@ class Supervisor:
         (``warm_up``: a tiny realisation); copying keeps the slots' caches separate,
         so two workers never write one cache directory (see :meth:`_spawn`).
         A failure only costs the workers their warm start (they compile themselves)."""
-        if not self._slot_caches():
+        if not self._slot_caches() or not self.slots:
             return
         base = os.environ["NUMBA_CACHE_DIR"]
         env = {**os.environ, **WORKER_ENV, **child_env(), "NUMBA_CACHE_DIR": base}

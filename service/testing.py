@@ -1,6 +1,8 @@
 """Helpers for the service's tests and benchmarks (never used by the production path)."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from fraglab.engine.spec import HISTORY_COLUMNS, RealisationResult
@@ -53,3 +55,207 @@ def tiny_sweep(n_v0: int = 2, realisations: int = 2, seed: int = 1, thicknesses=
     velocities = [round(0.1 + 0.05 * i, 6) for i in range(n_v0)]
     return SweepSpec(thicknesses=list(thicknesses), velocities=velocities, realisations=realisations, seed=seed,
                      sample={"L": 6.0}, impact={"sound_speed": 1.5}, **kw).validate()
+
+
+def _wait(cond, timeout_s: float, what: str, interval_s: float = 0.05):
+    """Poll ``cond`` until it returns a true value (returned), at most ``timeout_s``."""
+    import time
+    deadline = time.monotonic() + timeout_s
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        time.sleep(interval_s)
+
+
+class LiveServer:
+    """A real ``fraglab serve`` on loopback (port chosen by the OS), in its own process group.
+
+    ``entry``: the argv prefix that runs the CLI (default ``python -m fraglab.cli.main``;
+    the fault suite passes a wrapper).  The URL comes from the ``server.json`` the server
+    writes once it is bound; :meth:`start` returns when ``/health`` answers."""
+
+    def __init__(self, data_dir, *, workers: int = 0, args=(), env: dict | None = None, entry=None,
+                 log_path=None, start_timeout_s: float = 120.0):
+        import sys
+        from pathlib import Path
+        self.data_dir = Path(data_dir)
+        self.entry = list(entry or [sys.executable, "-m", "fraglab.cli.main"])
+        self.argv = ["serve", "--host", "127.0.0.1", "--port", "0", "--workers", str(workers),
+                     "--data", str(self.data_dir), *map(str, args)]
+        self.env, self.log_path, self.start_timeout_s = env, log_path, start_timeout_s
+        self.proc = None
+        self.url = ""
+
+    def start(self) -> "LiveServer":
+        import json
+        import os
+        import subprocess
+
+        import httpx
+
+        from .instance import server_file
+        env = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_") or k == "FRAGLAB_CACHE"}
+        env.update(self.env or {})
+        log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL
+        try:
+            self.proc = subprocess.Popen(self.entry + self.argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                         stderr=subprocess.STDOUT, start_new_session=True)
+        finally:
+            if self.log_path:
+                log.close()
+
+        def bound():
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"fraglab serve exited with status {self.proc.returncode} (log: {self.log_path})")
+            try:
+                info = json.loads(server_file(self.data_dir).read_text())
+            except (OSError, ValueError):
+                return None
+            return info["url"] if info.get("pid") == self.proc.pid else None
+        self.url = _wait(bound, self.start_timeout_s, "fraglab serve to bind")
+
+        def healthy():
+            bound()
+            try:
+                return httpx.get(self.url + "/api/v1/health", timeout=5).status_code == 200
+            except httpx.HTTPError:
+                return False
+        _wait(healthy, self.start_timeout_s, "/api/v1/health")
+        return self
+
+    @property
+    def token(self) -> str:
+        from .auth import read_token
+        return read_token(self.data_dir)
+
+    @property
+    def auth(self) -> dict:
+        return {"Authorization": f"Bearer {self.token}"}
+
+    def children(self) -> list[int]:
+        """Live child processes of the server (its workers)."""
+        from .queue import _pid_alive
+        out = []
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                try:
+                    with open(f"/proc/{d}/stat") as f:
+                        ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                except (OSError, IndexError, ValueError):
+                    continue
+                if ppid == self.proc.pid and _pid_alive(int(d)):
+                    out.append(int(d))
+        return out
+
+    def kill(self, group: bool = True) -> None:
+        """SIGKILL the server (``group``: and its workers at once) and reap it."""
+        import signal
+        try:
+            if group:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            else:
+                self.proc.kill()
+        except ProcessLookupError:
+            pass
+        self.proc.wait(30)
+
+    def stop(self, timeout_s: float = 60.0) -> None:
+        """SIGTERM (drain), then SIGKILL the group if it is not gone in ``timeout_s``."""
+        import signal
+        import subprocess
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                pass
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)     # whatever is left of the group
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.proc.wait(30)
+
+    def __enter__(self) -> "LiveServer":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float = 120.0, seed: int = 0,
+             sweep_ids=(), max_requests: int | None = None) -> dict:
+    """Fuzz a live server from its own OpenAPI schema with schemathesis (positive and negative
+    cases of every operation, with the write token; operations on ``{sweep_id}`` also with
+    each of ``sweep_ids``).  Bounded: ``examples`` cases per operation, mode and id, and no
+    request after ``time_budget_s`` or ``max_requests``.  Returns the counts:
+    ``requests``, ``by_status``, ``server_errors`` (5xx: method, path, status, body) and
+    ``transport_errors`` (no answer at all), ``unsendable`` (cases the client refused)."""
+    import collections
+    import time
+
+    import requests
+    import schemathesis
+    from hypothesis import HealthCheck, Phase, given, settings
+    from hypothesis import seed as hypothesis_seed
+    from hypothesis.errors import HypothesisException
+
+    auth = {"Authorization": f"Bearer {token}"}
+    schema = schemathesis.openapi.from_url(f"{url}/api/v1/openapi.json", headers=auth, timeout=30)
+    out: dict = {"requests": 0, "by_status": collections.Counter(), "server_errors": [], "transport_errors": [],
+                 "unsendable": 0, "operations": 0, "runs": 0, "stopped_early": False}
+    deadline = time.monotonic() + time_budget_s
+    session = requests.Session()
+
+    def over() -> bool:
+        return time.monotonic() > deadline or (max_requests is not None and out["requests"] >= max_requests)
+
+    for result in schema.get_all_operations():
+        op = result.ok()
+        out["operations"] += 1
+        variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if "{sweep_id}" in op.path else [])
+        # negative cases need a query or a body to break (a string path parameter cannot be)
+        modes = [schemathesis.GenerationMode.POSITIVE]
+        if list(op.query) or list(op.body):
+            modes.append(schemathesis.GenerationMode.NEGATIVE)
+        started = time.monotonic()
+        for mode in modes:
+            for fixed in variants if mode == schemathesis.GenerationMode.POSITIVE else [None]:
+                if over():
+                    out["stopped_early"] = True
+                    return out
+                strategy = op.as_strategy(generation_mode=mode, path_parameters=fixed)
+
+                @hypothesis_seed(seed)
+                @settings(max_examples=examples, deadline=None, database=None, phases=[Phase.generate],
+                          suppress_health_check=list(HealthCheck))
+                @given(strategy)
+                def one(case) -> None:
+                    if over():
+                        return
+                    try:
+                        resp = case.call(base_url=url, session=session, headers=auth, timeout=30)
+                    except (requests.exceptions.InvalidHeader, requests.exceptions.InvalidURL, ValueError,
+                            UnicodeError):
+                        out["unsendable"] += 1
+                        return
+                    except requests.exceptions.RequestException as e:
+                        out["transport_errors"].append((case.method, case.formatted_path, repr(e)[:300]))
+                        return
+                    out["requests"] += 1
+                    out["by_status"][resp.status_code] += 1
+                    if resp.status_code >= 500:
+                        out["server_errors"].append((case.method, case.formatted_path, resp.status_code,
+                                                     resp.text[:500]))
+                try:
+                    one()
+                    out["runs"] += 1
+                except HypothesisException as e:      # e.g. no case can be generated
+                    out.setdefault("not_generated", []).append((op.method.upper(), op.path, mode.value,
+                                                                type(e).__name__))
+        out.setdefault("seconds", {})[f"{op.method.upper()} {op.path}"] = round(time.monotonic() - started, 1)
+    return out
