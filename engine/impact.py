@@ -5,8 +5,8 @@
    x1/y1 faces).
 3. Selected particle s: the surface particle whose centre is closest, in the
    in-face coordinates, to the face centre of the sample's bounding box.
-4. Its neighbours: ``"contact"`` (default) all j with gap |r_j - r_s| - R_s - R_j <= 0.05 <d>,
-   or ``"beam"``: all j bonded to s.
+4. Its neighbours: ``"beam"`` (the spec's default) all j bonded to s, or ``"contact"``
+   all j with gap |r_j - r_s| - R_s - R_j <= 0.05 <d>.
 5. Velocity: ``"common"`` (default) all get v0 (R_cm - r_s)/|R_cm - r_s| with R_cm the
    mass-weighted centre; ``"each"`` each particle toward R_cm from its own centre.
 """

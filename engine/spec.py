@@ -203,7 +203,9 @@ class ImpactSpec:
 
     v0:           impact speed in units of the measured sound speed c.
     face:         impacted side face, one of ``"x0"`` (default), ``"x1"``, ``"y0"``, ``"y1"``.
-    neighbours:   ``"contact"`` (surface gap <= 0.05 <d>, default) or ``"beam"``.
+    neighbours:   ``"beam"`` (the spheres bonded to the selected one, default) or
+                  ``"contact"`` (surface gap <= 0.05 <d>); docs/model.md 7 and
+                  docs/calibration.md 4.
     direction:    ``"common"`` (one direction s -> centre of mass, default) or
                   ``"each"`` (each particle toward the centre of mass).
     sound_speed:  c in sqrt(E_b/rho_p); None means the value measured for the
@@ -212,7 +214,7 @@ class ImpactSpec:
 
     v0: float = 0.2
     face: str = "x0"
-    neighbours: str = "contact"
+    neighbours: str = "beam"
     direction: str = "common"
     sound_speed: float | None = None
 

@@ -8,7 +8,7 @@ import hashlib
 import os
 from importlib import metadata
 
-MODEL_VERSION = "fraglab-model-2"
+MODEL_VERSION = "fraglab-model-3"
 
 
 @functools.lru_cache(maxsize=1)

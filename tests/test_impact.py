@@ -231,14 +231,15 @@ def test_impact_energy(direction):
 
 
 def test_prepare_on_real_packing_energy_and_group():
-    """On a generated packing (L = 6, H = 3): the group is s plus its contact neighbours,
-    s lies on the x0 face, every group particle has speed v0 c and E_imp = 1/2 sum m (v0 c)^2."""
+    """On a generated packing (L = 6, H = 3): the group is s plus the spheres bonded to it
+    (the default, docs/model.md 7), s lies on the x0 face, every group particle has speed v0 c and E_imp = 1/2 sum m (v0 c)^2."""
     from fraglab.engine.realisation import prepare
     from fraglab.engine.spec import RealisationSpec
     spec = RealisationSpec.from_dict({"sample": {"L": 6.0, "H": 3.0}, "impact": {"v0": 0.3}, "seed": 1})
     c = 1.5
     part, beams, group, e_imp, _ = prepare(spec, c)
-    np.testing.assert_array_equal(group, select_impacted(part.pos, part.radius))
+    np.testing.assert_array_equal(group, select_impacted(part.pos, part.radius, neighbours="beam",
+                                                         beam_i=beams.i, beam_j=beams.j))
     s = group[0]
     depth = part.pos[:, 0] - part.radius
     assert depth[s] <= depth.min() + SURFACE_TOL
