@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 
 import numpy as np
 
@@ -86,26 +87,30 @@ class LiveServer:
         self.argv = ["serve", "--host", "127.0.0.1", "--port", "0", "--workers", str(workers),
                      "--data", str(self.data_dir), *map(str, args)]
         self.env, self.log_path, self.start_timeout_s = env, log_path, start_timeout_s
-        self.proc = None
+        self._proc: subprocess.Popen | None = None
         self.url = ""
+
+    @property
+    def proc(self) -> subprocess.Popen:
+        if self._proc is None:
+            raise RuntimeError("the server was not started")
+        return self._proc
 
     def start(self) -> "LiveServer":
         import json
-        import os
-        import subprocess
 
         import httpx
 
         from .instance import server_file
         env = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_") or k == "FRAGLAB_CACHE"}
         env.update(self.env or {})
-        log = open(self.log_path, "ab") if self.log_path else subprocess.DEVNULL
-        try:
-            self.proc = subprocess.Popen(self.entry + self.argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                         stderr=subprocess.STDOUT, start_new_session=True)
-        finally:
-            if self.log_path:
-                log.close()
+        if self.log_path:
+            with open(self.log_path, "ab") as log:
+                self._proc = subprocess.Popen(self.entry + self.argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                              stderr=subprocess.STDOUT, start_new_session=True)
+        else:
+            self._proc = subprocess.Popen(self.entry + self.argv, env=env, stdin=subprocess.DEVNULL,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
 
         def bound():
             if self.proc.poll() is not None:
@@ -165,8 +170,7 @@ class LiveServer:
     def stop(self, timeout_s: float = 60.0) -> None:
         """SIGTERM (drain), then SIGKILL the group if it is not gone in ``timeout_s``."""
         import signal
-        import subprocess
-        if self.proc is None:
+        if self._proc is None:
             return
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
@@ -215,7 +219,7 @@ def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float =
         return time.monotonic() > deadline or (max_requests is not None and out["requests"] >= max_requests)
 
     for result in schema.get_all_operations():
-        op = result.ok()
+        op = result.ok()                  # type: ignore[union-attr]  # an invalid schema raises here
         out["operations"] += 1
         variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if "{sweep_id}" in op.path else [])
         # negative cases need a query or a body to break (a string path parameter cannot be)
