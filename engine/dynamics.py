@@ -245,6 +245,19 @@ def _gather(P, B):
         torque[p, 2] = tz
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def touch_distance(b, i, j, radius, intact, l0, rest_contact):
+    """Distance below which pair (i, j) is a Hertz contact (docs/model.md 5.1, 5.5), or -1 if
+    an intact beam ``b`` joins it (bonded pairs interact only through their beam; b < 0: no
+    beam ever).  With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0)."""
+    if b >= 0 and intact[b] != 0:
+        return -1.0
+    rs = radius[i] + radius[j]
+    if rest_contact and b >= 0 and l0[b] < rs:
+        rs = l0[b]
+    return rs
+
+
 @njit(cache=True, error_model="numpy")
 def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, intact, l0, rest_contact,
                   e_star, zeta_n, gamma_t, mu, force, torque, sinks, dt):
@@ -257,17 +270,14 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
     w_n = 0.0
     w_t = 0.0
     for k in range(npairs):
-        b = pair_beam[k]
-        if b >= 0 and intact[b] != 0:
-            continue
         i = pair_i[k]
         j = pair_j[k]
+        rs = touch_distance(pair_beam[k], i, j, radius, intact, l0, rest_contact)
+        if rs < 0.0:
+            continue
         dx = pos[j, 0] - pos[i, 0]
         dy = pos[j, 1] - pos[i, 1]
         dz = pos[j, 2] - pos[i, 2]
-        rs = radius[i] + radius[j]
-        if rest_contact and b >= 0 and l0[b] < rs:
-            rs = l0[b]
         d2 = dx * dx + dy * dy + dz * dz
         if d2 >= rs * rs:
             continue
@@ -432,15 +442,12 @@ def energies(P, B, C, prm):
             fbmax = fb
     eh = 0.0
     for k in range(C.meta[0]):
-        b = C.pair_beam[k]
-        if b >= 0 and B.intact[b] != 0:
-            continue
         i = C.pair_i[k]
         j = C.pair_j[k]
+        rs = touch_distance(C.pair_beam[k], i, j, radius, B.intact, B.l0, prm.rest_contact)
+        if rs < 0.0:
+            continue
         d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
-        rs = radius[i] + radius[j]
-        if prm.rest_contact and b >= 0 and B.l0[b] < rs:
-            rs = B.l0[b]
         xi = rs - d
         if xi > 0.0:
             eh += hertz_energy(xi, radius[i] * radius[j] / (radius[i] + radius[j]), prm.e_star)
