@@ -2,7 +2,10 @@
 
     python validation/study.py points FILE.h5 [...]          per-point statistics (Markdown)
     python validation/study.py compare A.h5 B.h5             A against B, point by point, with z-scores
-    python validation/study.py variants DIR [--fig PNG]      one row per L15_<variant>.h5 in DIR
+    python validation/study.py paired A.h5 B.h5              the same realisations (seeds) in A and B:
+                                                             how many changed, mean differences
+    python validation/study.py variants FILE.h5 [...] [--fig PNG --title T]
+                                                             one row per variant file (L15_<name>.h5 ...)
 
 Statistics per point (docs/model.md 10): realisations, fraction relaxed, mean +- standard error
 of the fragment count, of m_max/M_tot and of <M2/M1> (largest fragment removed, in units of the
@@ -13,7 +16,6 @@ bootstrap error over realisations (fraglab.engine.analysis.critical).
 from __future__ import annotations
 
 import argparse
-import glob
 import os
 
 import numpy as np
@@ -102,10 +104,49 @@ def table_compare(a_path, b_path):
     return "\n".join(rows)
 
 
-def variant_rows(directory):
+def _per_seed(p) -> dict:
+    """seed -> (n_frag, m_max/M_tot, M2/M1 [m_p], n_broken) of every realisation of a point."""
+    rec = p.realisations
+    mom = realisation_moments(p.fragment_mass, p.realisation_offsets)
+    return {int(seed): (int(n), float(mx / mt), float(r / mp), int(nb)) for seed, n, mx, mt, r, mp, nb in zip(
+        rec["seed"], np.diff(p.realisation_offsets), mom["m_max"], rec["total_mass"], mom["ratio"],
+        rec["mean_particle_mass"], rec["n_broken"])}
+
+
+def table_paired(a_path, b_path):
+    """Realisations present in both files (same seed at the same point), compared one by one:
+    the number whose largest fragment changed, and the mean paired difference B - A with its
+    standard error, which is far smaller than the unpaired error when most pairs agree."""
+    a_pts, _ = read_sweep_h5(a_path)
+    b_by = {(p.H, p.v0): p for p in read_sweep_h5(b_path)[0]}
+    rows = ["| v0/c | pairs | m_max changed | d n_frag | d n_broken | d m_max/M_tot | d <M2/M1> [m_p] |",
+            "|---|---|---|---|---|---|---|"]
+    for pa in a_pts:
+        pb = b_by.get((pa.H, pa.v0))
+        if pb is None:
+            continue
+        A, B = _per_seed(pa), _per_seed(pb)
+        common = sorted(set(A) & set(B))
+        if len(common) < 2:
+            continue
+        d = np.array([[B[k][i] - A[k][i] for i in range(4)] for k in common], float)
+        changed = int((np.abs(d[:, 1]) > 1e-9).sum())
+        rows.append(f"| {pa.v0:g} | {len(common)} | {changed} | " + " | ".join(
+            _fmt(_mean_err(d[:, i])) for i in (0, 3, 1, 2)) + " |")
+    return "\n".join(rows)
+
+
+def variant_name(path: str) -> str:
+    """L15_nodiss.h5 -> nodiss: the file name without its size prefix."""
+    name = os.path.basename(path)[:-3]
+    head, _, rest = name.partition("_")
+    return rest if head[:1] == "L" and head[1:].isdigit() and rest else name
+
+
+def variant_rows(paths):
     out = []
-    for path in sorted(glob.glob(os.path.join(directory, "L15_*.h5"))):
-        name = os.path.basename(path)[4:-3]
+    for path in paths:
+        name = variant_name(path)
         pts, _ = read_sweep_h5(path)
         pts = sorted(pts, key=lambda p: p.v0)
         stats = [point_stats(p) for p in pts]
@@ -129,7 +170,7 @@ def table_variants(rows):
     return "\n".join(lines)
 
 
-def figure_variants(rows, path):
+def figure_variants(rows, path, title):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -145,7 +186,7 @@ def figure_variants(rows, path):
     ax.set_ylabel("<M2/M1>  [m_p]")
     ax.axvline(0.2, color="0.6", ls=":", lw=1)
     ax.legend(fontsize=7, ncol=2)
-    ax.set_title("L = 15, H = 3: <M2/M1>(v0) per model variant")
+    ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
@@ -159,9 +200,13 @@ def main():
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")
+    pr = sub.add_parser("paired")
+    pr.add_argument("a")
+    pr.add_argument("b")
     v = sub.add_parser("variants")
-    v.add_argument("dir")
+    v.add_argument("files", nargs="+")
     v.add_argument("--fig")
+    v.add_argument("--title", default="H = 3: <M2/M1>(v0) per model variant")
     args = ap.parse_args()
     if args.cmd == "points":
         print(table_points(args.files))
@@ -170,11 +215,13 @@ def main():
             print(table_budget(args.files))
     elif args.cmd == "compare":
         print(table_compare(args.a, args.b))
+    elif args.cmd == "paired":
+        print(table_paired(args.a, args.b))
     else:
-        rows = variant_rows(args.dir)
+        rows = variant_rows(args.files)
         print(table_variants(rows))
         if args.fig:
-            figure_variants(rows, args.fig)
+            figure_variants(rows, args.fig, args.title)
 
 
 if __name__ == "__main__":
