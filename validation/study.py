@@ -4,6 +4,7 @@
     python validation/study.py compare A.h5 B.h5             A against B, point by point, with z-scores
     python validation/study.py paired A.h5 B.h5              the same realisations (seeds) in A and B:
                                                              how many changed, mean differences
+    python validation/study.py cost FILE.h5 [...]              core-hours: the realisations' own wall times
     python validation/study.py variants FILE.h5 [...] [--fig PNG --title T]
                                                              one row per variant file (L15_<name>.h5 ...)
 
@@ -136,6 +137,21 @@ def table_paired(a_path, b_path):
     return "\n".join(rows)
 
 
+def table_cost(paths):
+    """Core-hours per file from each realisation's recorded wall time (one realisation runs on
+    one core; the sound-speed measurement of a sweep and its start-up are not included)."""
+    rows = ["| file | realisations | core-hours |", "|---|---|---|"]
+    total_n, total_s = 0, 0.0
+    for path in paths:
+        pts, _ = read_sweep_h5(path)
+        w = np.concatenate([np.asarray(p.realisations["wall_time"], float) for p in pts]) if pts else np.zeros(0)
+        total_n += w.size
+        total_s += float(w.sum())
+        rows.append(f"| {os.path.relpath(path)} | {w.size} | {w.sum() / 3600:.2f} |")
+    rows.append(f"| total | {total_n} | {total_s / 3600:.2f} |")
+    return "\n".join(rows)
+
+
 def variant_name(path: str) -> str:
     """L15_nodiss.h5 -> nodiss: the file name without its size prefix."""
     name = os.path.basename(path)[:-3]
@@ -203,6 +219,8 @@ def main():
     pr = sub.add_parser("paired")
     pr.add_argument("a")
     pr.add_argument("b")
+    co = sub.add_parser("cost")
+    co.add_argument("files", nargs="+")
     v = sub.add_parser("variants")
     v.add_argument("files", nargs="+")
     v.add_argument("--fig")
@@ -215,6 +233,8 @@ def main():
             print(table_budget(args.files))
     elif args.cmd == "compare":
         print(table_compare(args.a, args.b))
+    elif args.cmd == "cost":
+        print(table_cost(args.files))
     elif args.cmd == "paired":
         print(table_paired(args.a, args.b))
     else:
