@@ -107,9 +107,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     t_sim = time.perf_counter()
     L = spec.sample.L
     t_switch = 2.0 * L / c
-    dynamic_steps = int(math.ceil(ctl.t_max_crossings * L / c / ctl.dt))
-    relax_steps = int(math.ceil(ctl.t_relax_max / ctl.dt))
-    hard_cap = ctl.max_steps if ctl.max_steps is not None else dynamic_steps + relax_steps
+    dynamic_steps, relax_steps, hard_cap = ctl.step_caps(L, c)
     max_steps = min(dynamic_steps, hard_cap)       # after the switch: switch step + relax_steps
     ek0, el0, _ = sim.energies()
     e_start = ek0 + el0

@@ -276,6 +276,14 @@ class ControlSpec:
     def __post_init__(self):
         _coerce_numbers(self)
 
+    def step_caps(self, L: float, c: float) -> tuple[int, int, int]:
+        """``(dynamic, relaxation, whole run)`` step caps (docs/model.md 9.6): the dynamic
+        phase ceil(t_max_crossings L / c / dt), the relaxation phase ceil(t_relax_max / dt)
+        from the switch, the whole run control.max_steps (or the sum of the two)."""
+        dynamic = int(math.ceil(self.t_max_crossings * L / c / self.dt))
+        relax = int(math.ceil(self.t_relax_max / self.dt))
+        return dynamic, relax, self.max_steps if self.max_steps is not None else dynamic + relax
+
     def validate(self) -> None:
         _check(_finite(self.dt) and 1e-4 <= self.dt <= 1.0, "control.dt", self.dt, "in [1e-4, 1] t0")
         _check(_finite(self.zeta_b) and self.zeta_b >= 0, "control.zeta_b", self.zeta_b, ">= 0")

@@ -35,13 +35,11 @@ def particles(L: float, H: float) -> float:
     return PACKING * L * L * H / SPHERE_VOLUME
 
 
-def worst_case_steps(L: float, c: float, dt: float, t_max_crossings: float, t_relax_max: float,
-                     max_steps: int | None) -> tuple[float, float, float]:
-    """``(total, dynamic, relaxation)``: the most steps a run may take, dynamic phase
-    t_max_crossings L / c / dt plus relaxation t_relax_max / dt, or control.max_steps."""
-    dyn, rel = t_max_crossings * L / c / dt, t_relax_max / dt
-    total = dyn + rel if max_steps is None else min(dyn + rel, float(max_steps))
-    return total, dyn, rel
+def worst_case_steps(control, L: float, c: float) -> tuple[int, int, int]:
+    """``(total, dynamic, relaxation)``: the most steps a run may take, from the engine's own
+    caps (:meth:`fraglab.engine.spec.ControlSpec.step_caps`, docs/model.md 9.6)."""
+    dyn, rel, whole = control.step_caps(L, c)
+    return min(dyn + rel, whole), dyn, rel
 
 
 def _g(x: float) -> str:
@@ -73,7 +71,7 @@ def check_limits(sweep: SweepSpec, *, max_particles: int, max_task_steps: int, m
 
     c_given = spec.impact.sound_speed
     c = c_given if c_given is not None else C_ESTIMATE
-    total, dyn, rel = worst_case_steps(L, c, ctl.dt, ctl.t_max_crossings, ctl.t_relax_max, ctl.max_steps)
+    total, dyn, rel = worst_case_steps(ctl, L, c)
     if total <= max_task_steps:
         return
     what = (f"a run may take {total:.4g} steps (dynamic phase t_max_crossings L / c / dt = {dyn:.4g} with "

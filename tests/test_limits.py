@@ -14,6 +14,7 @@ from fraglab.service.api import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, WORKER_SETTINGS, Settings
 from fraglab.service.executor import ThreadExecutor
+from fraglab.engine.spec import ControlSpec
 from fraglab.service.limits import particles, worst_case_steps
 from fraglab.service.queue import Queue
 from fraglab.service.testing import tiny_sweep
@@ -119,9 +120,9 @@ def test_limit_settings_have_flags_and_env(monkeypatch):
 
 def test_estimates():
     assert round(particles(30, 3)) == 3197
-    total, dyn, rel = worst_case_steps(30, 1.9, 0.02, 20, 300, None)
-    assert round(dyn) == 15789 and rel == 15000 and total == dyn + rel
-    assert worst_case_steps(30, 1.9, 0.02, 20, 300, 100)[0] == 100
+    total, dyn, rel = worst_case_steps(ControlSpec(), 30, 1.9)   # ceil(20 * 30 / 1.9 / 0.02) = 15790
+    assert dyn == 15790 and rel == 15000 and total == dyn + rel
+    assert worst_case_steps(ControlSpec(max_steps=100), 30, 1.9)[0] == 100
 
 
 def _endless(started: threading.Event, cooperative: bool):
