@@ -185,8 +185,9 @@ def _tau_attrs(tg: h5py.Group, rep: dict) -> None:
     cmp_ = (mle or {}).get("compare") or {}
     for alt in ("lognormal", "stretched_exponential", "exponential", "truncated_power_law"):
         c = cmp_.get(alt) or {}
-        tg.attrs[f"lr_{alt}_R"] = float(c.get("R") if c.get("R") is not None else nan)
-        tg.attrs[f"lr_{alt}_p"] = float(c.get("p") if c.get("p") is not None else nan)
+        for q in ("R", "p"):
+            value = c.get(q)
+            tg.attrs[f"lr_{alt}_{q}"] = nan if value is None else float(value)
     tg.attrs["agree"] = -1 if ag is None else int(ag["agree"])
     tg.attrs["disagreement_reasons"] = "; ".join(ag["reasons"]) if ag else ""
     tg.attrs["mle_flags"] = "; ".join((mle or {}).get("flags") or [])

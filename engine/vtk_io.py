@@ -131,6 +131,10 @@ def _atomic_write(path: Path, payload: bytes) -> None:
     os.replace(tmp, path)
 
 
+#: points, connectivity, offsets, cell type, point data, cell data: the geometry of one .vtu
+VtuArgs = tuple[np.ndarray, np.ndarray, np.ndarray, int, list, list]
+
+
 def _write_vtu(path, points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray,
                cell_type: int, point_data: list, cell_data: list, time, encoding: str) -> None:
     if encoding not in ("raw", "base64"):
@@ -186,7 +190,7 @@ def _write_vtu(path, points: np.ndarray, connectivity: np.ndarray, offsets: np.n
     _atomic_write(Path(path), "".join(xml).encode() + b"".join(blocks) + tail.encode())
 
 
-def _particles(pos, radius, velocity, fragment_id, omega, point_data):
+def _particles(pos, radius, velocity, fragment_id, omega, point_data) -> VtuArgs:
     """Validate particle arrays; return the arguments of :func:`_write_vtu` (no file I/O)."""
     pts = _points(pos)
     n = len(pts)
@@ -285,7 +289,7 @@ def write_beams_vtu(path, pos, beam_i, beam_j, strain, intact, *,
     _write_vtu(path, *_beams(pos, beam_i, beam_j, strain, intact, cell_data), time, encoding)
 
 
-def _beams(pos, beam_i, beam_j, strain, intact, cell_data):
+def _beams(pos, beam_i, beam_j, strain, intact, cell_data) -> VtuArgs:
     """Validate beam arrays; return the arguments of :func:`_write_vtu` (no file I/O)."""
     pts = _points(pos)
     conn = _beam_index(beam_i, beam_j, len(pts))
