@@ -16,6 +16,8 @@ caller provides resampled curves, and the half-width where the cost rises by
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -181,14 +183,14 @@ def fit_thickness_collapse(Hs, v_list, y_list, *, alpha_range=(-1.5, 1.5), beta_
     out = {"alpha": a, "beta": b, "cost": cmin,
            "alpha_halfwidth": _profile_halfwidth(prof, a, cmin, rise, 0.005), "beta_halfwidth": beta_hw,
            "rise": rise, "beta_range_checked": bool(beta_range[0] <= b <= beta_range[1])}
-    boots = []
+    boot_fits: list[tuple[float, float]] = []
     if boot_curves is not None:
         for yl in boot_curves:
             ab, bb, cb, _, _ = fit(yl, centre=a)
             if np.isfinite(cb):
-                boots.append((ab, bb))
-    if len(boots) > 1:
-        boots = np.asarray(boots)
+                boot_fits.append((ab, bb))
+    if len(boot_fits) > 1:
+        boots = np.asarray(boot_fits)
         out["alpha_err"] = float(boots[:, 0].std(ddof=1))
         out["beta_err"] = float(boots[:, 1].std(ddof=1))
         out["n_boot"] = int(len(boots))
@@ -208,6 +210,7 @@ def power_law_fit(x, y, yerr=None) -> dict:
     if ok.sum() < 2:
         return {"exponent": float("nan"), "err": float("nan")}
     lx, ly = np.log(x[ok]), np.log(y[ok])
+    w: np.ndarray | None
     if yerr is not None:
         s = np.asarray(yerr, float)[ok] / y[ok]
         w = np.where(np.isfinite(s) & (s > 0), 1.0 / np.maximum(s, 1e-12) ** 2, np.nan)
@@ -361,20 +364,21 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
     vals = {"A": float(np.exp(lnA)), "tau": float(tau), "x_star": float(np.exp(lxs)), "kappa": float(np.exp(lk))}
     cov_err = {"A": vals["A"] * perr[0], "tau": perr[1], "x_star": vals["x_star"] * perr[2],
                "kappa": vals["kappa"] * perr[3]}
+    out: dict[str, Any]
     out = {"constrained": constrained, "n_points": int(ok.sum()), "dof": dof,
            "chi2_red": chi2 / dof if dof > 0 else float("nan"),
            "p_chi2": float(_chi2.sf(chi2, dof)) if dof > 0 else float("nan")}
     for k, v in vals.items():
         out[k] = v
         out[f"{k}_err_cov"] = float(cov_err[k])
-    fits = []
+    boot_fits: list[list[float]] = []
     if boot is not None:
         start = (float(lnA), float(tau), float(lxs), float(np.exp(lk)))
         for xb, pb, nb in boot:
             fb = fit_master_curve(xb, pb, nb, p0=start, min_count=min_count)
             if fb is not None:
-                fits.append([fb[k] for k in vals])
-    fits = np.asarray(fits, dtype=float).reshape(-1, len(vals))
+                boot_fits.append([fb[k] for k in vals])
+    fits = np.asarray(boot_fits, dtype=float).reshape(-1, len(vals))
     fits = fits[np.all(np.isfinite(fits), axis=1)]
     out["n_boot"] = int(fits.shape[0])
     use_boot = fits.shape[0] >= 5

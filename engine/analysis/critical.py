@@ -50,7 +50,8 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
     mean = np.array([r.mean() if r.size else np.nan for r in ratios])
     out = parabola_peak(v0s, mean, n_fit)
     rng = np.random.default_rng(seed)
-    vcs, peaks = [], []
+    vc_list: list[float] = []
+    peak_list: list[float] = []
     sizes = [r.size for r in ratios]
     if n_boot > 0 and all(s >= 2 for s in sizes):
         # resample every v0 independently, vectorised per v0
@@ -58,9 +59,9 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
                               axis=1)                                # (B, n_v)
         for row in boot_means:
             pk = parabola_peak(v0s, row, n_fit)
-            vcs.append(pk["v_c"])
-            peaks.append(pk["peak"])
-    vcs, peaks = np.asarray(vcs), np.asarray(peaks)
+            vc_list.append(pk["v_c"])
+            peak_list.append(pk["peak"])
+    vcs, peaks = np.asarray(vc_list), np.asarray(peak_list)
     out["err"] = float(vcs.std(ddof=1)) if vcs.size > 1 else float("nan")
     out["peak_err"] = float(peaks.std(ddof=1)) if peaks.size > 1 else float("nan")
     out["n_boot"] = int(vcs.size)

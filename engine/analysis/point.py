@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -146,7 +147,7 @@ class PointData:
     def realisation(self, r: int) -> RealisationResult:
         """Rebuild realisation ``r`` as a RealisationResult (energy and break logs empty)."""
         a, b = int(self.realisation_offsets[r]), int(self.realisation_offsets[r + 1])
-        kw = {}
+        kw: dict[str, Any] = {}
         for name, dt in REALISATION_FIELDS.items():
             v = self.realisations[name][r]
             kw[name] = str(v) if dt is str else (bool(v) if dt is np.bool_ else

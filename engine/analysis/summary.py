@@ -20,6 +20,8 @@ Non-finite numbers become None so the dict is valid JSON.
 """
 from __future__ import annotations
 
+from typing import Any, TypedDict
+
 import numpy as np
 
 from ..jsonutil import jsonable
@@ -27,11 +29,21 @@ from ..spec import CLASS_NAMES
 from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
 from .critical import critical_velocity
 from .gof import N_GOF_DEFAULT
-from .massdist import class_fractions_vs_delta, class_mass_fractions, point_massdist
+from .massdist import MassDistribution, class_fractions_vs_delta, class_mass_fractions, point_massdist
 from .moments import point_moments
-from .point import as_points
+from .point import PointData, as_points
 from .tau import S_MIN_DEFAULT, ls_window_scan
 from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_report
+
+
+class _PointRecord(TypedDict):
+    """What :func:`sweep_summary` keeps of each point for v_c and the collapses."""
+    H: float
+    v0: float
+    _ratio: dict[str, np.ndarray]     # "mp", "Mtot" -> per-realisation M2/M1
+    md: MassDistribution
+    point: PointData
+
 
 def point_tau(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
               seed: int = 0, **kw) -> dict:
@@ -64,12 +76,14 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
     for the goodness-of-fit bootstrap; ``classes``: the same tau report per fragment class
     (``tau_classes``), with ``n_gof_classes`` goodness-of-fit sets each."""
     pts = sorted(as_points(points), key=lambda p: (p.H, p.v0))
-    rows, internal = [], []
+    rows: list[dict[str, Any]] = []
+    internal: list[_PointRecord] = []
     for p in pts:
         mom = point_moments(p)
         md = point_massdist(p)
         taus = point_tau(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=n_gof,
                          progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None)
+        row: dict[str, Any]
         row = {"H": p.H, "v0": p.v0, "realisations": p.n_realisations,
                "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
                "n_fragments": p.n_fragments}
@@ -90,11 +104,11 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                          "md": md, "point": p})
 
     Hs = sorted({p.H for p in pts})
-    thick = []
+    thick: list[dict[str, Any]] = []
     for H in Hs:
         sub = [q for q in internal if q["H"] == H]
         v = [q["v0"] for q in sub]
-        entry = {"H": H, "n_v0": len(sub)}
+        entry: dict[str, Any] = {"H": H, "n_v0": len(sub)}
         for unit in ("mp", "Mtot"):
             rat = [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub]
             if len(sub) >= 1 and all(r.size for r in rat):
@@ -123,6 +137,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                                             "err": f["err"]} for f in scan]
         thick.append(entry)
 
+    out: dict[str, Any]
     out = {"n_points": len(pts), "thicknesses": Hs,
            "velocities": sorted({p.v0 for p in pts}), "points": rows, "thickness": thick,
            "units": {"H": "<d>", "v0": "c (measured sound speed)", "M2_over_M1_mp": "mean particle mass m_p",
@@ -135,7 +150,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
     # thickness collapse
     good = [t for t in thick if t.get("interior") and np.isfinite(t.get("v_c", np.nan))]
     if len(good) >= 2:
-        col = {"direct": {}, "fit": {}}
+        col: dict[str, Any] = {"direct": {}, "fit": {}}
         Hg = [t["H"] for t in good]
         col["direct"]["alpha"] = power_law_fit(Hg, [t["v_c"] for t in good], [t["v_c_err"] for t in good])
         rng = np.random.default_rng(seed)
@@ -172,7 +187,7 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 continue
             entry = {"H": t["H"], "v0": [q["v0"] for q in sub], "velocity_unit": "c", "classes": {}}
             # bootstrap over realisations (each v0 resampled on its own): p(m) per resample on the same edges
-            boot_md = []
+            boot_md: list[list[MassDistribution]] = []
             if collapse_boot > 0 and all(q["point"].n_realisations > 1 for q in sub):
                 rng_v = np.random.default_rng([seed, int(round(1000 * t["H"]))])
                 for _ in range(collapse_boot):

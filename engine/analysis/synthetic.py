@@ -56,7 +56,9 @@ def synthetic_point(H: float, v0: float, realisations: int, *, L: float = 30.0, 
         s, m = s[o], m[o]
         c = rng.choice(3, size=s.size, p=class_p).astype(np.int8)
         c[0] = 2                                        # the residue spans the sample
-        masses.append(m), sizes.append(s), classes.append(c)
+        masses.append(m)
+        sizes.append(s)
+        classes.append(c)
     p = PointData.from_arrays(H, v0, masses, sizes=sizes, classes=classes,
                               total_mass=[m.sum() for m in masses], mean_particle_mass=mp)
     p.realisations["total_mass"] = np.array([m.sum() for m in masses])

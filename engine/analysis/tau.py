@@ -18,6 +18,8 @@ per-realisation sums, which makes thousands of resamples cheap.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.optimize import brentq
 
@@ -261,7 +263,7 @@ def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = N
     # tail sums from k upwards: n(a) and sum ln s over [a, top]
     n_tail_from = np.cumsum(hist[::-1])[::-1]
     S_tail_from = np.cumsum((hist * lnk)[::-1])[::-1]
-    best = None
+    best: dict[str, Any] | None = None
     for a in lower_bound_candidates(s_min, cap):
         a = int(a)
         n_tail = int(n_tail_from[a])
@@ -285,9 +287,10 @@ def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = N
 
 
 def select_lower_bound_continuous(x, hi: float | None, *, n_candidates: int = 100, n_min: int = 50,
-                                  min_decades: float = 1.0) -> dict:
+                                  min_decades: float = 1.0) -> dict | None:
     """CSN selection of the lower bound for continuous data: candidates are data values
-    (at most ``n_candidates`` spread by rank), KS distance minimised."""
+    (at most ``n_candidates`` spread by rank), KS distance minimised; None when no candidate
+    leaves ``n_min`` values in the window."""
     x = np.sort(np.asarray(x, dtype=np.float64))
     hi_v = np.inf if hi is None else float(hi)
     x_in = x[x <= hi_v]
@@ -295,7 +298,7 @@ def select_lower_bound_continuous(x, hi: float | None, *, n_candidates: int = 10
     cand = np.unique(x_in[x_in <= upper])
     if cand.size > n_candidates:
         cand = cand[np.unique(np.linspace(0, cand.size - 1, n_candidates).astype(int))]
-    best = None
+    best: dict | None = None
     for lo in cand:
         fit = mle_truncated(x_in, lo, hi)
         if fit["n_tail"] < n_min or not np.isfinite(fit["tau"]):
@@ -463,7 +466,7 @@ def fit_tau_ls(md, lo: float, hi: float, *, n_boot: int = 1000, seed: int = 0, m
         R = cpr.shape[0]
         nfr = cpr.sum(axis=1)  # fragments inside the edges per realisation
         w = md.bin_widths
-        boot = []
+        boot_list: list[float] = []
         cu = cpr[:, use]
         for chunk in np.array_split(np.arange(n_boot), max(1, n_boot // 200)):
             idx = rng.integers(0, R, size=(chunk.size, R))
@@ -474,8 +477,8 @@ def fit_tau_ls(md, lo: float, hi: float, *, n_boot: int = 1000, seed: int = 0, m
                 if ok.sum() < min_bins:
                     continue
                 yy = np.log(cnt[ok] / (Nt * w[use][ok]))
-                boot.append(-_wls_line(x[ok], yy, cnt[ok])[0])
-        boot = np.asarray(boot)
+                boot_list.append(-_wls_line(x[ok], yy, cnt[ok])[0])
+        boot = np.asarray(boot_list)
         out["err"] = float(boot.std(ddof=1)) if boot.size > 1 else float("nan")
         out["n_boot"] = int(boot.size)
     else:

@@ -8,6 +8,7 @@ plot`` and the HDF5 ``tau`` group) calls.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +59,7 @@ def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> d
     comb = math.sqrt(e1 ** 2 + e2 ** 2) if math.isfinite(e1) and math.isfinite(e2) else float("nan")
     z = abs(diff) / comb if comb > 0 else float("inf")
     agree = bool(z <= Z_DISAGREE)
+    out: dict[str, Any]
     out = {"agree": agree, "difference": float(diff), "combined_err": float(comb), "z": float(z),
            "criterion": f"|tau_MLE - tau_LS| <= {Z_DISAGREE:g} sqrt(err_MLE^2 + err_LS^2)", "reasons": []}
     if agree:
@@ -104,6 +106,7 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
     md = md if md is not None else point_massdist(point)
     pf = point_particle_fraction(point)
     s_min = 1 if include_singles else S_MIN_DEFAULT
+    out: dict[str, Any]
     out = {"mle": None, "ls": None, "singles": None, "agreement": None, "include_singles": bool(include_singles),
            "s_min": s_min}
     sizes = point.fragment_size if sizes is None else np.asarray(sizes)
