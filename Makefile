@@ -1,6 +1,6 @@
 # Two commands do all the set-up on a fresh machine:
 #   make run    -> creates .venv, installs fraglab, starts the service with workers
-#   make test   -> creates .venv, installs fraglab with test tools, runs pytest
+#   make test   -> creates .venv, installs fraglab with test tools and the Dask extra, runs pytest
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -11,7 +11,7 @@ WORKERS ?= 2
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
-	$(BIN)/pip install -e '.[test]'
+	$(BIN)/pip install -e '.[test,dask]'
 	touch $@
 
 .PHONY: venv sysdeps run test bench lint typecheck

@@ -69,11 +69,14 @@ def cmd_sweep(args) -> int:
             raise SpecError("--out is required (or give out = \"file.h5\" in the --spec file)")
         if jobs is not None and not (isinstance(jobs, int) and 1 <= jobs <= 4096):
             raise SpecError(f"--jobs = {jobs!r} is out of range: must be an integer in [1, 4096]")
+        if args.scheduler and args.jobs is not None:
+            raise SpecError("--jobs sets local processes: with --scheduler the cluster's workers run the sweep")
         if args.dry_run:
             print(f"{spec.n_tasks} realisations: H = {list(spec.thicknesses)}, v0 = {list(spec.velocities)}, "
                   f"{spec.realisations} per point, seed {spec.seed} -> {out}")
             return 0
-        report = run_local_sweep(spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite)
+        report = run_local_sweep(spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite,
+                                 scheduler=args.scheduler)
     except OutputFileError as exc:
         print(f"fraglab: error: --out {exc.path}: {exc.reason}; choose another path or pass --overwrite",
               file=sys.stderr)
@@ -81,6 +84,12 @@ def cmd_sweep(args) -> int:
     except SpecError as exc:
         print(f"fraglab: error: {exc}", file=sys.stderr)
         return 2
+    except (ImportError, OSError) as exc:
+        if not args.scheduler:
+            raise
+        # no dask installed, or no scheduler answering at the address
+        print(f"fraglab: error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        return 1
     msg = (f"{report.done} realisations computed, {report.skipped} already in {out}, "
            f"{len(report.failed)} failed, {report.wall_time:.1f} s")
     print(msg, file=sys.stderr)
@@ -106,6 +115,9 @@ def register(sub) -> None:
                    help="any spec override, e.g. control.n_quiet=500 (repeatable)")
     p.add_argument("--out", help="output HDF5 file (resumed if it exists)")
     p.add_argument("--jobs", type=int, help=f"worker processes (default: all {os.cpu_count()} cores)")
+    p.add_argument("--scheduler", metavar="ADDR", default=None,
+                   help="run on the workers of the Dask cluster whose scheduler is at ADDR (tcp://HOST:PORT; "
+                        "needs fraglab[dask]) instead of local processes")
     p.add_argument("--overwrite", action="store_true", help="start over instead of resuming --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="print the grid and exit")

@@ -3,7 +3,9 @@
 ``run_local_sweep(sweep, out_path, jobs=None)`` expands the grid with
 :meth:`SweepSpec.tasks`, skips every realisation whose spec hash is already stored in
 ``out_path`` (resume), runs the rest on a ``ProcessPoolExecutor`` (spawn context: numba's
-threading layer and fork do not mix; one numba thread per worker) and rewrites the file
+threading layer and fork do not mix; one numba thread per worker), or with
+``scheduler=ADDR`` on the workers of a Dask cluster (:mod:`fraglab.engine.dask_cluster`),
+and rewrites the file
 atomically every ``checkpoint_every`` finished realisations or ``checkpoint_seconds``,
 and at the end.  An interrupted sweep therefore loses at most the realisations that were
 running plus those since the last checkpoint.
@@ -64,6 +66,15 @@ def _stop_workers(procs, grace_s: float = 5.0) -> None:
                 proc.join(grace_s)
 
 
+def limit_threads() -> None:
+    """One Numba thread for the realisations of this thread (numba's setting is per thread)."""
+    try:
+        import numba
+        numba.set_num_threads(1)
+    except Exception:  # noqa: BLE001 - numba absent or threading layer not started: nothing to limit
+        pass
+
+
 def _worker_init():
     """One numba and BLAS thread per worker process; Ctrl-C is left to the parent, which
     checkpoints the file and terminates the workers; a worker ends itself if the parent dies."""
@@ -72,15 +83,11 @@ def _worker_init():
     _exit_with_parent(os.getppid())
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
-    try:
-        import numba
-        numba.set_num_threads(1)
-    except Exception:  # noqa: BLE001 - numba absent or threading layer not started: nothing to limit
-        pass
+    limit_threads()
 
 
-def _strip(result):
-    """Drop what the sweep file does not store (energy history, break logs) before pickling back."""
+def strip_result(result):
+    """Drop what the sweep file does not store (energy history, break logs) before sending it back."""
     return dataclasses.replace(result, energy_history=np.zeros((0, len(HISTORY_COLUMNS))), break_step=np.zeros(0, np.int64),
                                break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8))
 
@@ -89,7 +96,45 @@ def run_task(spec_dict: dict):
     """Worker entry: run one realisation from its spec dict (a module-level, picklable function)."""
     from . import run_realisation
     spec = RealisationSpec.from_dict(spec_dict)
-    return _strip(run_realisation(spec))
+    return strip_result(run_realisation(spec))
+
+
+class _ProcessPool:
+    """The realisations of a sweep on ``jobs`` processes of this machine."""
+
+    def __init__(self, jobs: int, n_tasks: int):
+        from .realisation import warm_up
+        warm_up()          # compile once here: the workers then only read Numba's cache
+        self.window = 2 * jobs
+        self.ex = cf.ProcessPoolExecutor(max_workers=min(jobs, n_tasks), mp_context=mp.get_context("spawn"),
+                                         initializer=_worker_init)
+
+    def submit(self, spec_dict: dict) -> cf.Future:
+        return self.ex.submit(run_task, spec_dict)
+
+    def close(self, interrupted: bool) -> None:
+        if interrupted:
+            _stop_workers(list(getattr(self.ex, "_processes", {}).values()))
+        self.ex.shutdown(wait=not interrupted, cancel_futures=True)
+
+
+class _DaskPool:
+    """The realisations of a sweep on the workers of a Dask cluster (``scheduler``: its address)."""
+
+    def __init__(self, scheduler: str):
+        from .dask_cluster import connect, worker_threads
+        self.client = connect(scheduler)
+        self.window = 2 * max(1, worker_threads(self.client))
+        self.ex = self.client.get_executor(pure=False, retries=0)
+
+    def submit(self, spec_dict: dict) -> cf.Future:
+        from .dask_cluster import run_on_worker
+        return self.ex.submit(run_on_worker, spec_dict, strip=True)
+
+    def close(self, interrupted: bool) -> None:
+        # running tasks finish on their workers and are dropped: a rerun resumes from the file
+        self.ex.shutdown(wait=not interrupted)
+        self.client.close()
 
 
 @dataclass
@@ -162,8 +207,10 @@ def _assemble(sweep: SweepSpec, task_list, results: dict) -> list[PointData]:
 
 def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progress=True, *,
                     checkpoint_every: int = 20, checkpoint_seconds: float = 30.0, overwrite: bool = False,
-                    max_tasks: int | None = None, attrs: dict | None = None) -> SweepReport:
-    """Run a sweep on ``jobs`` local processes (default: all cores) into ``out_path``.
+                    max_tasks: int | None = None, attrs: dict | None = None,
+                    scheduler: str | None = None) -> SweepReport:
+    """Run a sweep on ``jobs`` local processes (default: all cores) into ``out_path``, or on
+    the workers of the Dask cluster whose scheduler is at ``scheduler`` (``jobs`` unused).
 
     progress: True for a tqdm bar on stderr, False for none, or a callable
     ``progress(done, total)`` called after every finished realisation.
@@ -209,21 +256,17 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         report.wall_time = time.time() - t0
         return report
 
-    from .realisation import warm_up
-    warm_up()          # compile once here: the workers then only read Numba's cache
-    ctx = mp.get_context("spawn")
-    ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=_worker_init)
+    pool = _DaskPool(scheduler) if scheduler else _ProcessPool(jobs, len(todo))
     pending: dict[cf.Future, tuple] = {}
     it = iter(todo)
-    window = 2 * jobs
     interrupted = False
     try:
         def submit_more():
-            while len(pending) < window:
+            while len(pending) < pool.window:
                 t = next(it, None)
                 if t is None:
                     return
-                pending[ex.submit(run_task, t[3].to_dict())] = t
+                pending[pool.submit(t[3].to_dict())] = t
 
         submit_more()
         while pending:
@@ -255,10 +298,9 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         interrupted = True
         for fut in pending:
             fut.cancel()
-        _stop_workers(list(getattr(ex, "_processes", {}).values()))
         raise
     finally:
-        ex.shutdown(wait=not interrupted, cancel_futures=True)
+        pool.close(interrupted)
         if report.done or not os.path.exists(out_path):
             checkpoint()
         if bar is not None:
@@ -267,4 +309,5 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
     return report
 
 
-__all__ = ["run_local_sweep", "SweepReport", "OutputFileError", "load_sweep_toml", "run_task", "sweep_attrs", "SEED_SCHEME"]
+__all__ = ["run_local_sweep", "SweepReport", "OutputFileError", "load_sweep_toml", "run_task", "strip_result",
+           "limit_threads", "sweep_attrs", "SEED_SCHEME"]

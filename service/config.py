@@ -68,6 +68,20 @@ class Settings:
     #: the CPU when workers saturate every core.  0 = same priority as the API.
     worker_nice: int = _knob(10, "--nice", "niceness added to worker processes so the API stays responsive "
                                           "(0 = none)")
+    #: where the realisations run: "local" (worker processes of this machine) or "dask"
+    #: (a Dask cluster: dask_scheduler, or a LocalCluster of dask_local processes).
+    executor: str = _knob("local", "--executor", "where realisations run: local worker processes, or a Dask "
+                                                 "cluster (--scheduler or --dask-local)", choices=("local", "dask"))
+    #: the Dask scheduler of executor = dask (tcp://HOST:PORT).
+    dask_scheduler: str = _knob("", "--scheduler", "address of the Dask scheduler for --executor dask "
+                                                      "(tcp://HOST:PORT)", metavar="ADDR")
+    #: executor = dask without a scheduler: start a LocalCluster of this many worker processes.
+    dask_local: int = _knob(0, "--dask-local", "for --executor dask: start a LocalCluster of N worker processes "
+                                               "instead of connecting to --scheduler")
+    #: tasks kept waiting on the Dask scheduler beyond its worker threads: a backlog that
+    #: lets an adaptive cluster (adapt()) see work and scale up.
+    dask_backlog: int = _knob(0, "--dask-backlog", "tasks queued on the Dask scheduler beyond its worker threads "
+                                                   "(for adaptive clusters)")
     #: who may read without a token: "loopback" (default), "all" or "none".
     read_auth: str = _knob("loopback", "--read-auth", "who reads without a token: loopback clients, all, none",
                            choices=("loopback", "all", "none"))
@@ -96,6 +110,16 @@ class Settings:
                                  "(comma-separated names, or *)")
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts = {self.max_attempts} must be >= 1")
+        if self.executor not in ("local", "dask"):
+            raise ValueError(f"executor = {self.executor!r}: must be 'local' or 'dask'")
+        if self.dask_local < 0 or self.dask_backlog < 0:
+            raise ValueError("dask_local and dask_backlog must be >= 0")
+        dask_where = bool(self.dask_scheduler) + bool(self.dask_local)
+        if self.executor == "dask" and dask_where != 1:
+            raise ValueError("executor = dask needs either a scheduler address (--scheduler tcp://HOST:PORT) "
+                             "or a local cluster (--dask-local N), not both")
+        if self.executor == "local" and dask_where:
+            raise ValueError("--scheduler and --dask-local need --executor dask")
 
     @staticmethod
     def env_name(name: str) -> str:
@@ -151,9 +175,10 @@ def _converter(f):
 
 
 #: The settings of each process, in the order of their flags.
+DASK_SETTINGS = ("executor", "dask_scheduler", "dask_local", "dask_backlog")
 WORKER_SETTINGS = ("data_dir", "lease_s", "heartbeat_s", "max_attempts", "retry_backoff_s", "poll_s", "grace_s",
-                   "worker_nice")
+                   "worker_nice", *DASK_SETTINGS)
 #: Settings flags of ``fraglab worker`` (and ``fraglab serve``).
-SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice")
+SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice", *DASK_SETTINGS)
 #: Settings flags of ``fraglab serve`` only (the API's).
 SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "max_queued_per_user", "read_auth", "allowed_hosts")

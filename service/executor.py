@@ -2,22 +2,24 @@
 
 The worker loop (:mod:`fraglab.service.worker`) owns the queue protocol -- claim,
 heartbeat, complete, fail, release -- and hands the computation to an
-:class:`Executor`, which only needs four calls:
+:class:`Executor`:
 
-    handle = executor.submit(key, spec)       # start running spec (non-blocking)
+    executor.available()                       # False: it has nowhere to run (claim nothing)
+    executor.capacity()                        # runs it can hold at once now
+    handle = executor.submit(key, spec)        # start running spec (non-blocking)
+    executor.wait(handles, timeout)            # until one of them is done, at most timeout
     outcome = executor.poll(handle, timeout)   # None while running, else an Outcome
     executor.progress(handle)                  # latest progress dict, or None
     executor.cancel(handle)                    # ask the run to stop (cooperative)
+    executor.abandon(handle)                   # give up on a run that ignores cancel()
 
 Nothing here assumes a local process pool.  ``ThreadExecutor`` (the default)
-runs the engine in a thread of the worker process itself, so one worker process
-is one unit of isolation: if the engine crashes the process, the supervisor
-restarts it and the task comes back through its lease.  A Dask executor maps
-one-to-one: ``submit`` -> ``client.submit(run_realisation, spec, key=key,
-pure=False, retries=0)`` (retries stay the queue's job), ``poll`` ->
-``future.done()`` / ``future.result()``, ``cancel`` -> ``future.cancel()`` plus a
-``distributed.Event(key)`` that the remote progress callback checks to raise
-``RunCancelled``; SQLite stays the durable source of truth (PRACTICE.md 2.5).
+runs the engine in a thread of the worker process itself, one run at a time, so one
+worker process is one unit of isolation: if the engine crashes the process, the
+supervisor restarts it and the task comes back through its lease.
+``DaskExecutor`` (:mod:`fraglab.service.dask_executor`) runs each spec as a future on
+a Dask cluster and holds as many runs as the cluster has worker threads; SQLite stays
+the durable source of truth (PRACTICE.md 2.5).
 """
 from __future__ import annotations
 
@@ -29,22 +31,38 @@ from typing import Any, Callable, Protocol
 from fraglab.engine.jsonutil import jsonable
 from fraglab.engine.spec import RealisationResult, RealisationSpec, RunCancelled
 
-OK, ERROR, CANCELLED = "ok", "error", "cancelled"
+#: Outcome kinds.  LOST: the executor lost the run through no fault of the run (e.g. the
+#: Dask scheduler went away): the task goes back to the queue, the attempt not counted.
+OK, ERROR, CANCELLED, LOST = "ok", "error", "cancelled", "lost"
 
 
 @dataclass
 class Outcome:
-    kind: str                                   # "ok", "error" or "cancelled"
+    kind: str                                   # OK, ERROR, CANCELLED or LOST
     result: RealisationResult | None = None
     error: str | None = None
 
 
 class Executor(Protocol):
+    def available(self) -> bool: ...
+    def capacity(self) -> int: ...
     def submit(self, key: str, spec: RealisationSpec) -> Any: ...
+    def wait(self, handles: list, timeout: float) -> None: ...
     def poll(self, handle: Any, timeout: float = 0.0) -> Outcome | None: ...
     def progress(self, handle: Any) -> dict | None: ...
     def cancel(self, handle: Any) -> None: ...
+    def abandon(self, handle: Any) -> bool: ...
     def shutdown(self) -> None: ...
+
+
+def make_executor(settings) -> Executor:
+    """The executor of ``settings.executor``: a ThreadExecutor, or a DaskExecutor (imported
+    only then: the plain install has no Dask)."""
+    if settings.executor == "dask":
+        from .dask_executor import DaskExecutor
+        return DaskExecutor(scheduler=settings.dask_scheduler or None, local_workers=settings.dask_local,
+                            backlog=settings.dask_backlog)
+    return ThreadExecutor()
 
 
 def _default_run(spec, progress=None):
@@ -79,6 +97,13 @@ class ThreadExecutor:
 
     def __init__(self, fn: Callable[..., RealisationResult] | None = None):
         self.fn = fn or _default_run
+        self._finished = threading.Event()      # set whenever a run ends (wait)
+
+    def available(self) -> bool:
+        return True
+
+    def capacity(self) -> int:
+        return 1
 
     def submit(self, key: str, spec: RealisationSpec) -> _Run:
         run = _Run(key)
@@ -97,10 +122,16 @@ class ThreadExecutor:
                 run.outcome = Outcome(ERROR, error=format_error(exc))
             finally:
                 run.done.set()
+                self._finished.set()
 
         run.thread = threading.Thread(target=target, name=f"fraglab-run-{key}", daemon=True)
         run.thread.start()
         return run
+
+    def wait(self, handles: list[_Run], timeout: float) -> None:
+        if not any(h.done.is_set() for h in handles):
+            self._finished.wait(timeout)
+        self._finished.clear()
 
     def poll(self, handle: _Run, timeout: float = 0.0) -> Outcome | None:
         if handle.done.wait(timeout):
@@ -112,6 +143,10 @@ class ThreadExecutor:
 
     def cancel(self, handle: _Run) -> None:
         handle.cancel_event.set()
+
+    def abandon(self, handle: _Run) -> bool:
+        """A thread cannot be stopped: False, this process must end to be rid of it."""
+        return False
 
     def shutdown(self) -> None:
         pass

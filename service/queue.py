@@ -407,19 +407,26 @@ class Queue:
 
     def heartbeat(self, task: Task, lease_s: float, progress: dict | None = None) -> Heartbeat:
         """Renew the lease (fenced); the reply carries the cancel flag."""
+        return self.heartbeat_many([(task, progress)], lease_s)[0]
+
+    def heartbeat_many(self, runs: list[tuple[Task, dict | None]], lease_s: float) -> list[Heartbeat]:
+        """:meth:`heartbeat` for several ``(task, progress)`` of one worker, in one transaction."""
         now = db.now()
         conn = self.conn
+        beats = []
         with db.write_txn(conn):
-            row = conn.execute(
-                f"UPDATE tasks SET lease_expires_at = :exp, heartbeat_at = :now, progress_json = :progress"
-                f" WHERE {FENCE} RETURNING cancel_requested",
-                {"exp": now + lease_s, "now": now, "progress": json.dumps(progress) if progress is not None else None,
-                 "task_id": task.id, "owner": task.owner}).fetchone()
+            for task, progress in runs:
+                row = conn.execute(
+                    f"UPDATE tasks SET lease_expires_at = :exp, heartbeat_at = :now, progress_json = :progress"
+                    f" WHERE {FENCE} RETURNING cancel_requested",
+                    {"exp": now + lease_s, "now": now,
+                     "progress": json.dumps(progress) if progress is not None else None,
+                     "task_id": task.id, "owner": task.owner}).fetchone()
+                beats.append(Heartbeat(False, False) if row is None else Heartbeat(True, bool(row["cancel_requested"])))
+            task = runs[-1][0]
             conn.execute(f"UPDATE workers SET last_seen = ?, state = '{RUNNING}', task_id = ? WHERE id = ?",
                          (now, task.id, task.owner))
-        if row is None:
-            return Heartbeat(False, False)
-        return Heartbeat(True, bool(row["cancel_requested"]))
+        return beats
 
     def _end_run(self, task: Task, set_sql: str, params: dict | None = None, *, worker_state: str = "idle",
                  count_done: bool = False, before=None, after=None) -> bool:

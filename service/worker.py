@@ -1,12 +1,14 @@
-"""A worker: claim a task, run it through the executor, heartbeat, record the outcome.
+"""A worker: claim tasks, run them through the executor, heartbeat, record the outcomes.
 
-One worker process runs one realisation at a time (numba single-threaded,
-``NUMBA_NUM_THREADS=1``), so N workers use N cores.  SIGTERM (or SIGINT, or the
-death of the supervising parent) makes it *drain*: it claims nothing more, lets
-the running task finish within the grace period, and otherwise stops the run
-and gives the task back to the queue unharmed.  A second signal stops at once
-(the task is given back).  Nothing is ever half-written: a result is stored and
-its task marked done in one transaction, or not at all.
+It holds as many runs as its executor has room for (``Executor.capacity``): with the
+default executor one realisation at a time (numba single-threaded,
+``NUMBA_NUM_THREADS=1``), so N workers use N cores; with the Dask executor as many
+as the cluster has worker threads, their leases renewed here while the futures run.
+SIGTERM (or SIGINT, or the death of the supervising parent) makes it *drain*: it
+claims nothing more, lets the running tasks finish within the grace period, and
+otherwise stops the runs and gives the tasks back to the queue unharmed.  A second
+signal stops at once (the tasks are given back).  Nothing is ever half-written: a
+result is stored and its task marked done in one transaction, or not at all.
 
 Run as ``python -m fraglab.service.worker --data DIR`` (what ``fraglab serve`` and
 ``fraglab worker`` start).
@@ -23,15 +25,30 @@ import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from typing import Any  # noqa: E402
 
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
-from .executor import ERROR, OK, Executor, ThreadExecutor  # noqa: E402
+from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
 from .queue import Queue, Task, worker_identity  # noqa: E402
 
 log_ = logging.getLogger("fraglab.service.worker")     # not __name__: also run as __main__
 
 STOP_WAIT_S = 10.0    # after cancelling a run, how long to wait for it to stop
+
+
+@dataclass
+class _InFlight:
+    """A claimed task whose run the executor holds, and what the worker decided about it."""
+
+    task: Task
+    handle: Any
+    next_hb: float
+    lost: bool = False                  # the lease was lost: stop it, keep a result only in the store
+    cancelled: bool = False             # its sweep was cancelled
+    give_back: bool = False             # draining: stopped, to be given back to the queue
+    stop_deadline: float | None = None  # after cancel(): when to stop waiting for the run
 
 
 class Worker:
@@ -44,9 +61,12 @@ class Worker:
         self.queue = queue or Queue(settings.data_dir)
         self.draining = threading.Event()
         self.hard_stop = threading.Event()
+        self.runs: list[_InFlight] = []
         self.n_run = 0            # tasks this worker ran through the executor
         self.n_done = 0           # tasks it completed (run or from the store)
         self.log = log            # None: this module's logger, the message prefixed by the worker id
+        self._drain_deadline: float | None = None
+        self._available: bool | None = None
 
     def _log(self, level: int, msg: str) -> None:
         if self.log is not None:
@@ -56,7 +76,7 @@ class Worker:
 
     # ---- control ------------------------------------------------------------------
     def stop(self, *_args) -> None:
-        """Begin draining; a second call stops the running task at once."""
+        """Begin draining; a second call stops the running tasks at once."""
         if self.draining.is_set():
             self.hard_stop.set()
         self.draining.set()
@@ -70,34 +90,42 @@ class Worker:
     def _parent_gone(self) -> bool:
         return self.parent_pid is not None and os.getppid() != self.parent_pid
 
+    @property
+    def _beat(self) -> float:
+        s = self.settings
+        return s.heartbeat_s if s.heartbeat_s is not None else s.lease_s / 3.0    # set by Settings
+
     # ---- main loop ------------------------------------------------------------------
     def run(self, max_tasks: int | None = None, idle_exit_s: float | None = None) -> int:
+        """Claim tasks while the executor has room, tend the runs in flight, until drained
+        (or ``max_tasks`` completed, or idle for ``idle_exit_s``)."""
         s = self.settings
         self.queue.register_worker(self.id)
         self._log(logging.INFO, f"started (pid {os.getpid()})")
         next_reap = 0.0
         idle_since = time.monotonic()
         try:
-            while not self.draining.is_set():
-                if self._parent_gone():
+            while True:
+                if self._parent_gone() and not self.draining.is_set():
                     self._log(logging.INFO, "supervisor is gone; draining")
                     self.draining.set()
-                    break
-                if max_tasks is not None and self.n_done >= max_tasks:
-                    break
-                task = self.queue.claim(self.id, s.lease_s)
-                if task is None:
-                    now = time.monotonic()
-                    if now >= next_reap:
-                        self.queue.reap(s.retry_backoff_s)
-                        self.queue.worker_seen(self.id, "idle")
-                        next_reap = now + s.reap_interval_s
-                    if idle_exit_s is not None and now - idle_since > idle_exit_s:
+                if self.draining.is_set() or (max_tasks is not None and self.n_done >= max_tasks):
+                    if not self.runs:
                         break
-                    self.draining.wait(s.poll_s)
+                elif self._claim(max_tasks):
+                    idle_since = time.monotonic()
+                if self.runs:
+                    self._tend()
+                    idle_since = time.monotonic()
                     continue
-                self.process(task)
-                idle_since = time.monotonic()
+                now = time.monotonic()
+                if now >= next_reap:
+                    self.queue.reap(s.retry_backoff_s)
+                    self.queue.worker_seen(self.id, "unavailable" if self._available is False else "idle")
+                    next_reap = now + s.reap_interval_s
+                if idle_exit_s is not None and now - idle_since > idle_exit_s:
+                    break
+                self.draining.wait(s.poll_s)
         finally:
             try:
                 self.queue.worker_seen(self.id, "stopped")
@@ -107,8 +135,29 @@ class Worker:
             self._log(logging.INFO, f"stopped after {self.n_done} task(s)")
         return 0
 
-    def process(self, task: Task) -> None:
-        s, q = self.settings, self.queue
+    def _claim(self, max_tasks: int | None) -> int:
+        """Claim and start tasks until the executor is full (or the queue is empty); returns
+        how many were claimed."""
+        available = self.executor.available()
+        if available != self._available:
+            self._available = available
+            if not available:
+                self._log(logging.WARNING, "the executor is unavailable: claiming nothing until it is back")
+            self.queue.worker_seen(self.id, "idle" if available else "unavailable")
+        if not available:
+            return 0
+        room = self.executor.capacity() - len(self.runs)
+        if max_tasks is not None:
+            room = min(room, max_tasks - self.n_done - len(self.runs))
+        for n in range(max(0, room)):
+            task = self.queue.claim(self.id, self.settings.lease_s)
+            if task is None:
+                return n
+            self._start(task)
+        return max(0, room)
+
+    def _start(self, task: Task) -> None:
+        q = self.queue
         try:
             spec = q.sweep_spec(task.sweep_id).point_spec(task.h, task.v0, task.realisation)
         except Exception as exc:  # noqa: BLE001
@@ -124,53 +173,68 @@ class Worker:
             return
         handle = self.executor.submit(str(task.id), spec)
         self.n_run += 1
-        beat = s.heartbeat_s if s.heartbeat_s is not None else s.lease_s / 3.0    # set by Settings
-        next_hb = time.monotonic() + beat
-        drain_deadline = None
-        lost = cancelled = give_back = False
-        stop_deadline = None
-        while True:
-            outcome = self.executor.poll(handle, timeout=min(0.2, beat / 2))
-            if outcome is not None:
-                break
-            now = time.monotonic()
-            if now >= next_hb and not lost:
-                try:
-                    hb = q.heartbeat(task, s.lease_s, self.executor.progress(handle))
-                except Exception as exc:  # noqa: BLE001 - a busy database: try again next beat
-                    self._log(logging.WARNING, f"heartbeat failed: {exc}")
-                    hb = None
-                next_hb = now + beat
-                if hb is not None and not hb.ok:
-                    self._log(logging.WARNING, f"lost the lease of task {task.id}; stopping it")
-                    lost = True
-                    self.executor.cancel(handle)
-                    stop_deadline = now + STOP_WAIT_S
-                elif hb is not None and hb.cancel_requested and not cancelled:
-                    cancelled = True
-                    self.executor.cancel(handle)
-                    stop_deadline = now + STOP_WAIT_S
-            if (self.draining.is_set() or self._parent_gone()) and not give_back:
-                if drain_deadline is None:
-                    self.draining.set()
-                    drain_deadline = now + s.grace_s
-                    self._log(logging.INFO, f"draining: task {task.id} has {s.grace_s:g} s to finish")
-                if self.hard_stop.is_set() or now >= drain_deadline:
-                    give_back = True
-                    self.executor.cancel(handle)
-                    stop_deadline = now + STOP_WAIT_S
-            if stop_deadline is not None and now >= stop_deadline:
-                # The run ignores cancellation: abandon it and end this process (its thread
-                # cannot be killed); the supervisor starts a fresh worker.
-                self._log(logging.WARNING, f"task {task.id} did not stop within {STOP_WAIT_S:g} s of cancelling; exiting")
-                self.draining.set()
-                outcome = None
-                break
-        self._record(task, outcome, lost=lost, cancelled=cancelled, give_back=give_back)
+        self.runs.append(_InFlight(task, handle, time.monotonic() + self._beat))
 
-    def _record(self, task: Task, outcome, *, lost: bool, cancelled: bool, give_back: bool) -> None:
-        q = self.queue
-        if lost:
+    def _tend(self) -> None:
+        """One round over the runs in flight: record the finished ones, heartbeat, stop
+        those whose sweep was cancelled or whose lease was lost, drain."""
+        self.executor.wait([r.handle for r in self.runs], timeout=min(0.2, self._beat / 2))
+        for run in list(self.runs):
+            outcome = self.executor.poll(run.handle, 0)
+            if outcome is not None:
+                self.runs.remove(run)
+                self._record(run, outcome)
+        now = time.monotonic()
+        due = [r for r in self.runs if now >= r.next_hb and not r.lost]
+        if due:
+            self._heartbeat(due, now)
+        if self.draining.is_set() or self._parent_gone():
+            if self._drain_deadline is None:
+                self.draining.set()
+                self._drain_deadline = now + self.settings.grace_s
+                self._log(logging.INFO, f"draining: {len(self.runs)} task(s) have {self.settings.grace_s:g} s "
+                                        "to finish")
+            if self.hard_stop.is_set() or now >= self._drain_deadline:
+                for r in self.runs:
+                    if not r.give_back:
+                        r.give_back = True
+                        self._stop(r, now)
+        for r in [r for r in self.runs if r.stop_deadline is not None and now >= r.stop_deadline]:
+            self.runs.remove(r)
+            if self.executor.abandon(r.handle):
+                self._log(logging.WARNING, f"task {r.task.id} did not stop within {STOP_WAIT_S:g} s of "
+                                           "cancelling; abandoned")
+            else:
+                # Its thread cannot be killed: end this process; the supervisor starts a fresh worker.
+                self._log(logging.WARNING, f"task {r.task.id} did not stop within {STOP_WAIT_S:g} s of "
+                                           "cancelling; exiting")
+                self.draining.set()
+            self._record(r, None)
+
+    def _stop(self, run: _InFlight, now: float) -> None:
+        self.executor.cancel(run.handle)
+        run.stop_deadline = now + STOP_WAIT_S
+
+    def _heartbeat(self, runs: list[_InFlight], now: float) -> None:
+        try:
+            beats = self.queue.heartbeat_many([(r.task, self.executor.progress(r.handle)) for r in runs],
+                                              self.settings.lease_s)
+        except Exception as exc:  # noqa: BLE001 - a busy database: try again next beat
+            self._log(logging.WARNING, f"heartbeat failed: {exc}")
+            beats = [None] * len(runs)
+        for r, hb in zip(runs, beats):
+            r.next_hb = now + self._beat
+            if hb is not None and not hb.ok:
+                self._log(logging.WARNING, f"lost the lease of task {r.task.id}; stopping it")
+                r.lost = True
+                self._stop(r, now)
+            elif hb is not None and hb.cancel_requested and not r.cancelled:
+                r.cancelled = True
+                self._stop(r, now)
+
+    def _record(self, run: _InFlight, outcome: Outcome | None) -> None:
+        q, task = self.queue, run.task
+        if run.lost:
             if outcome is not None and outcome.kind == OK:
                 q.complete(task, outcome.result)      # fenced: stores the result only
             return
@@ -182,12 +246,13 @@ class Worker:
             state = q.fail(task, outcome.error or "unknown error", backoff_s=self.settings.retry_backoff_s)
             self._log(logging.WARNING, f"task {task.id} failed ({state}): {outcome.error}")
             return
-        # cancelled by us, or abandoned
-        if cancelled:
+        # cancelled by us, lost by the executor, or abandoned
+        if run.cancelled:
             q.mark_cancelled(task)
         else:
             q.release(task)
-            self._log(logging.INFO, f"gave task {task.id} back to the queue")
+            why = f" (the executor lost it: {outcome.error})" if outcome is not None and outcome.kind == LOST else ""
+            self._log(logging.INFO, f"gave task {task.id} back to the queue{why}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -213,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
                 os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
         except OSError:
             pass
-    w = Worker(settings, worker_id=a.id, parent_pid=a.parent_pid)
+    w = Worker(settings, executor=make_executor(settings), worker_id=a.id, parent_pid=a.parent_pid)
     w.install_signal_handlers()
     return w.run()
 

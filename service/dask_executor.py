@@ -1,0 +1,203 @@
+"""The Dask executor: each claimed realisation runs as a future on a Dask cluster.
+
+The worker loop (:mod:`fraglab.service.worker`) stays the one owner of the queue: it
+claims as many tasks as :meth:`DaskExecutor.capacity` (the cluster's worker threads,
+plus ``backlog``), renews their leases while the futures run, and stores each result
+in the transaction that marks its task succeeded.  Here:
+
+* ``submit`` -> ``client.submit(run_on_worker, spec, key=..., pure=False, retries=0)``;
+  the scheduler's own re-runs after a worker death are off too
+  (:func:`fraglab.engine.dask_cluster.connect`), so a dead worker is a failed attempt
+  (``KilledWorker``) and the queue retries it.
+* progress: the remote run publishes it on a topic this client subscribes to;
+  ``cancel`` sets the run's ``distributed.Event``, which the remote progress callback
+  reads and raises ``RunCancelled``.
+* a scheduler that goes away cancels every future (reason
+  ``scheduler-connection-lost``): they come back as ``LOST`` and the worker gives their
+  tasks back to the queue; :meth:`available` is False until a new client connects
+  (tried every :data:`RECONNECT_S` s).
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+from fraglab.engine import dask_cluster
+from fraglab.engine.spec import RealisationSpec, RunCancelled
+
+from .executor import CANCELLED, ERROR, LOST, OK, Outcome, format_error
+
+log = logging.getLogger(__name__)
+
+RECONNECT_S = 2.0            # between attempts to reach a scheduler that is away
+CAPACITY_REFRESH_S = 1.0     # the cluster's thread count is asked for at most this often
+CLOSE_TIMEOUT_S = 5.0
+
+
+@dataclass
+class _DaskRun:
+    key: str                       # the Dask key, also the name of its cancel event and progress
+    future: Any
+    cancel_sent: bool = False
+
+
+@dataclass
+class _Capacity:
+    threads: int = 0
+    asked_at: float = field(default=-1e9)
+
+
+class DaskExecutor:
+    """Runs specs on the cluster of the scheduler at ``scheduler``, or on a LocalCluster of
+    ``local_workers`` processes started here (and closed by :meth:`shutdown`)."""
+
+    def __init__(self, scheduler: str | None = None, local_workers: int = 0, backlog: int = 0):
+        if bool(scheduler) == bool(local_workers):
+            raise ValueError("DaskExecutor: give either a scheduler address or local_workers")
+        self.address = scheduler
+        self.backlog = int(backlog)
+        self.cluster = dask_cluster.local_cluster(local_workers) if local_workers else None
+        self.client = None
+        self._changed = threading.Event()          # set whenever a future finishes (wait)
+        self._progress: dict[str, dict] = {}
+        self._capacity = _Capacity()
+        self._next_connect = 0.0
+        self._connect()
+
+    @property
+    def where(self) -> str:
+        return self.address or self.cluster.scheduler_address
+
+    # ---- the connection -----------------------------------------------------------
+    def _connect(self) -> None:
+        self._next_connect = time.monotonic() + RECONNECT_S
+        try:
+            client = dask_cluster.connect(self.cluster or self.address)
+        except (OSError, TimeoutError) as exc:
+            log.warning("no Dask scheduler at %s (%s); trying again every %g s", self.where, exc, RECONNECT_S)
+            return
+        client.subscribe_topic(dask_cluster.PROGRESS_TOPIC, self._on_progress)
+        self.client = client
+        self._capacity = _Capacity()
+        log.info("connected to the Dask scheduler at %s: %d worker threads", self.where, self.capacity())
+
+    def _drop_client(self) -> None:
+        client, self.client = self.client, None
+        log.warning("lost the Dask scheduler at %s: the runs in flight go back to the queue", self.where)
+        try:
+            client.close(timeout=CLOSE_TIMEOUT_S)
+        except Exception as exc:  # noqa: BLE001 - a client whose scheduler is gone may not close cleanly
+            log.debug("closing the old client: %s", exc)
+
+    def available(self) -> bool:
+        if self.client is not None and self.client.status != "running":
+            self._drop_client()
+        if self.client is None and time.monotonic() >= self._next_connect:
+            self._connect()
+        return self.client is not None
+
+    def capacity(self) -> int:
+        if self.client is None:
+            return 0
+        now = time.monotonic()
+        if now - self._capacity.asked_at >= CAPACITY_REFRESH_S:
+            try:
+                self._capacity = _Capacity(dask_cluster.worker_threads(self.client), now)
+            except (OSError, TimeoutError):
+                return 0
+        return self._capacity.threads + self.backlog if self._capacity.threads else 0
+
+    def _on_progress(self, event) -> None:
+        msg = event[1]
+        if isinstance(msg, dict) and msg.get("name") in self._progress:
+            self._progress[msg["name"]] = msg.get("progress")
+
+    # ---- runs ---------------------------------------------------------------------
+    def submit(self, key: str, spec: RealisationSpec) -> _DaskRun:
+        if self.client is None:
+            raise RuntimeError("the Dask executor is unavailable")
+        dkey = f"fraglab-{key}-{uuid.uuid4().hex[:12]}"
+        self._progress[dkey] = None
+        fut = self.client.submit(dask_cluster.run_on_worker, spec.to_dict(), dkey, spec.spec_hash(), key=dkey,
+                                 pure=False, retries=0)
+        fut.add_done_callback(lambda _f: self._changed.set())
+        return _DaskRun(dkey, fut)
+
+    def wait(self, handles: list[_DaskRun], timeout: float) -> None:
+        if not any(h.future.done() for h in handles):
+            self._changed.wait(timeout)
+        self._changed.clear()
+
+    def poll(self, handle: _DaskRun, timeout: float = 0.0) -> Outcome | None:
+        if timeout and not handle.future.done():
+            self.wait([handle], timeout)
+        if not handle.future.done():
+            return None
+        outcome = self._outcome(handle.future)
+        self._forget(handle)
+        return outcome
+
+    @staticmethod
+    def _outcome(fut) -> Outcome:
+        status = fut.status
+        if status == "cancelled":
+            return Outcome(LOST, error="the Dask future was cancelled (the scheduler went away)")
+        try:
+            return Outcome(OK, result=fut.result())
+        except RunCancelled:
+            return Outcome(CANCELLED)
+        except Exception as exc:  # noqa: BLE001 - every failure is reported to the queue
+            from distributed import KilledWorker
+            if isinstance(exc, KilledWorker):
+                return Outcome(ERROR, error=f"the Dask worker died running it ({exc})")
+            if fut.status == "cancelled":            # lost while its result was fetched
+                return Outcome(LOST, error=format_error(exc))
+            return Outcome(ERROR, error=format_error(exc))
+
+    def _forget(self, handle: _DaskRun) -> None:
+        self._progress.pop(handle.key, None)
+        if handle.cancel_sent and self.client is not None:
+            try:
+                self._event(handle).clear()
+            except (OSError, TimeoutError):
+                pass
+
+    def _event(self, handle: _DaskRun):
+        from distributed import Event
+        return Event(dask_cluster.cancel_event_name(handle.key), client=self.client)
+
+    def progress(self, handle: _DaskRun) -> dict | None:
+        return self._progress.get(handle.key)
+
+    def cancel(self, handle: _DaskRun) -> None:
+        if self.client is None or handle.cancel_sent:
+            return
+        try:
+            self._event(handle).set()
+            handle.cancel_sent = True
+        except (OSError, TimeoutError) as exc:
+            log.warning("could not cancel %s on the cluster: %s", handle.key, exc)
+
+    def abandon(self, handle: _DaskRun) -> bool:
+        """Drop the future (its event stays set, so the remote run stops at its next check)."""
+        self._progress.pop(handle.key, None)
+        try:
+            handle.future.cancel()
+        except Exception as exc:  # noqa: BLE001 - the scheduler may be gone; nothing is kept
+            log.debug("cancelling %s: %s", handle.key, exc)
+        return True
+
+    def shutdown(self) -> None:
+        if self.client is not None:
+            try:
+                self.client.close(timeout=CLOSE_TIMEOUT_S)
+            except Exception as exc:  # noqa: BLE001 - shutting down anyway
+                log.debug("closing the client: %s", exc)
+            self.client = None
+        if self.cluster is not None:
+            self.cluster.close(timeout=CLOSE_TIMEOUT_S)
+            self.cluster = None
