@@ -294,7 +294,8 @@ def register(sub) -> None:
                                    "on the SQLite store in the data directory; prints the URL and the token.")
     p.add_argument("--host", default="127.0.0.1", help="listen address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0 = API only)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0 = API only; with "
+                   "--executor dask one worker runs the whole cluster)")
     _add_service_settings(p, serve=True)
     p.set_defaults(func=cmd_serve)
 

@@ -303,6 +303,18 @@ def validation_message(errors) -> tuple[list[dict], str]:
 TOKEN_COOKIE = "fraglab_token"
 
 
+def executor_health(settings: Settings, live_workers: list[dict]) -> dict[str, Any]:
+    """The executor on /health: its kind and state, "available" (a live worker can run
+    tasks), "unavailable" (every live worker has lost its executor, e.g. the Dask scheduler
+    is away: tasks wait in the queue) or "none" (no live worker)."""
+    states = {w["state"] for w in live_workers}
+    state = "none" if not states else "unavailable" if states == {"unavailable"} else "available"
+    out: dict[str, Any] = {"kind": settings.executor, "state": state}
+    if settings.executor == "dask":
+        out["scheduler"] = settings.dask_scheduler or f"LocalCluster of {settings.dask_local} processes"
+    return out
+
+
 def create_app(settings: Settings | None = None, queue: Queue | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     queue = queue or Queue(settings.data_dir)
@@ -368,9 +380,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         stats = queue.stats()
         workers = [w for w in queue.list_workers(stale_s=max(60.0, 4 * settings.lease_s))
                    if w["state"] not in ("stopped", "lost")]
-        return {"status": "ok", "version": FRAGLAB_VERSION, "model_version": MODEL_VERSION,
-                "schema_version": db.SCHEMA_VERSION, "sweeps": stats["sweeps"], "tasks": stats["tasks"],
-                "workers": len(workers)}
+        executor = executor_health(settings, workers)
+        return {"status": "degraded" if executor["state"] == "unavailable" else "ok", "version": FRAGLAB_VERSION,
+                "model_version": MODEL_VERSION, "schema_version": db.SCHEMA_VERSION, "sweeps": stats["sweeps"],
+                "tasks": stats["tasks"], "workers": len(workers), "executor": executor}
 
     @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated,
                  responses={200: {"model": SweepCreated, "description": "an identical sweep exists"}})

@@ -1,4 +1,5 @@
-"""``fraglab serve``: the API (uvicorn) plus N supervised workers in one command."""
+"""``fraglab serve``: the API (uvicorn) plus N supervised workers in one command (with the
+Dask executor, one supervised worker that runs every task on the cluster)."""
 from __future__ import annotations
 
 import json
@@ -52,8 +53,37 @@ def _bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _check_executor(settings: Settings) -> bool:
+    """False (with one line on stderr) when the Dask executor is asked for without Dask."""
+    if settings.executor != "dask":
+        return True
+    from fraglab.engine.dask_cluster import require_distributed
+    try:
+        require_distributed()
+    except ImportError as e:
+        print(f"fraglab: error: --executor dask: {e}", file=sys.stderr)
+        return False
+    return True
+
+
+def _processes(settings: Settings, n_workers: int) -> int:
+    """Worker processes to supervise: with the Dask executor, one (it holds every run of the
+    cluster), unless none was asked for."""
+    return min(n_workers, 1) if settings.executor == "dask" else n_workers
+
+
+def _executor_text(settings: Settings, n_workers: int) -> str:
+    if settings.executor != "dask":
+        return f"{n_workers} workers"
+    where = settings.dask_scheduler or f"a LocalCluster of {settings.dask_local} processes"
+    return f"Dask executor on {where}" if n_workers else "Dask executor off (--workers 0)"
+
+
 def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 2,
           log_level: str = "warning", out=sys.stdout) -> int:
+    if not _check_executor(settings):
+        return 1
+    n_workers = _processes(settings, n_workers)
     try:                                             # one server per data dir (held until exit)
         lock = acquire_server_lock(settings.data_dir)
     except AlreadyServing as e:
@@ -99,10 +129,10 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     sf = server_file(settings.data_dir)
     tmp = sf.with_name(f".{SERVER_FILE}.{os.getpid()}")
     tmp.write_text(json.dumps({"url": url, "pid": os.getpid(), "host": host, "port": port,
-                               "workers": n_workers}))
+                               "workers": n_workers, "executor": settings.executor}))
     os.replace(tmp, sf)
-    print(f"fraglab service running at {url}/  (web pages; API at {url}{API_PREFIX}, {n_workers} workers, "
-          f"data in {settings.data_dir})", file=out)
+    print(f"fraglab service running at {url}/  (web pages; API at {url}{API_PREFIX}, "
+          f"{_executor_text(settings, n_workers)}, data in {settings.data_dir})", file=out)
     print(f"token{' (new)' if created else ''}: {token}", file=out)
     print(f"    export FRAGLAB_URL={url} FRAGLAB_TOKEN={token}", file=out, flush=True)
     try:
@@ -121,6 +151,9 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
 
 def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     """``fraglab worker``: N more supervised workers on this machine (no API)."""
+    if not _check_executor(settings):
+        return 1
+    n_workers = _processes(settings, n_workers)
     try:
         Queue(settings.data_dir).close()
     except (sqlite3.Error, DatabaseError, OSError) as e:
@@ -141,8 +174,8 @@ def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     sup.start()
-    print(f"fraglab: {n_workers} worker(s) on {settings.data_dir} (starting once the kernels are warm); "
-          "SIGTERM or Ctrl-C drains", file=out, flush=True)
+    print(f"fraglab: {_executor_text(settings, n_workers)} on {settings.data_dir} (starting once the kernels "
+          "are warm); SIGTERM or Ctrl-C drains", file=out, flush=True)
     while not done.wait(1.0):
         pass
     sup.stop()

@@ -54,9 +54,11 @@ class Supervisor:
         else:
             log_.log(level, msg)
 
-    @staticmethod
-    def _slot_caches() -> bool:
-        return bool(os.environ.get("NUMBA_CACHE_DIR")) and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1"
+    def _slot_caches(self) -> bool:
+        """One Numba cache per worker slot?  Not for the Dask executor: its worker runs no
+        kernel, and the cluster's workers take turns to fill a cold cache (engine.dask_cluster)."""
+        return (bool(os.environ.get("NUMBA_CACHE_DIR")) and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1"
+                and self.settings.executor != "dask")
 
     def _slot_cache(self, slot: _Slot) -> str:
         return os.path.join(os.environ["NUMBA_CACHE_DIR"], f"worker-{slot.index}")
