@@ -7,9 +7,9 @@ the plain install never needs it.
 
 On the workers, :func:`run_on_worker` runs :func:`fraglab.engine.run_realisation` with
 one Numba thread (the kernels hold the GIL, so give each worker process one thread).
-The first call in a process loads the Numba kernels under a file lock on the Numba
-cache directory, so processes that share a cold cache compile it one at a time
-instead of writing it at once (which can corrupt it).  With a ``name``, the progress
+The first call in a process loads the Numba kernels with ``warm_up``, under its file
+lock on the Numba cache directory, so processes that share a cold cache compile it
+one at a time instead of writing it at once (which can corrupt it).  With a ``name``, the progress
 callback publishes the run's progress on the topic :data:`PROGRESS_TOPIC` and raises
 ``RunCancelled`` once the ``distributed.Event`` :func:`cancel_event_name` ``(name)`` is set;
 both are looked at every :data:`CHECK_EVERY_S` seconds at most.
@@ -17,7 +17,6 @@ both are looked at every :data:`CHECK_EVERY_S` seconds at most.
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 
@@ -85,20 +84,14 @@ _warm = False
 
 
 def _load_kernels() -> None:
-    """Load (or compile) the Numba kernels once per process, under a file lock on the cache."""
+    """Load (or compile) the Numba kernels once per process (``warm_up`` takes turns with
+    the other processes on the cache)."""
     global _warm
     with _warm_lock:
-        if _warm:
-            return
-        import fcntl
-
-        from .realisation import warm_up
-        cache = os.environ.get("NUMBA_CACHE_DIR") or "."
-        os.makedirs(cache, exist_ok=True)
-        with open(os.path.join(cache, ".fraglab-warm.lock"), "w") as f:
-            fcntl.flock(f, fcntl.LOCK_EX)
+        if not _warm:
+            from .realisation import warm_up
             warm_up()
-        _warm = True
+            _warm = True
 
 
 class _RemoteControl:

@@ -25,7 +25,9 @@ stability limit (~0.3 t0, docs/model.md 6.3).
 """
 from __future__ import annotations
 
+import fcntl
 import math
+import os
 import time
 
 import numpy as np
@@ -201,7 +203,13 @@ def warm_up() -> None:
     """Compile (or load from Numba's cache) every kernel a realisation uses, with a tiny run.
 
     Call it in a parent process before starting worker processes that share one cache
-    directory, so that the workers only read the cache and never write it at once."""
+    directory, so that the workers only read the cache and never write it at once.
+    Processes that warm up at the same time take turns (an exclusive lock on a file in
+    Numba's cache directory), so a cold cache is written by one process at a time."""
     tiny = RealisationSpec.from_dict({"sample": {"L": 4.0, "H": 3.0}, "impact": {"v0": 0.3, "sound_speed": 1.5},
                                       "control": {"max_steps": 60}, "seed": 0})
-    run_realisation(tiny)
+    cache = os.environ.get("NUMBA_CACHE_DIR") or "."
+    os.makedirs(cache, exist_ok=True)
+    with open(os.path.join(cache, ".fraglab-warm-up.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        run_realisation(tiny)

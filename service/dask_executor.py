@@ -15,7 +15,8 @@ in the transaction that marks its task succeeded.  Here:
 * a scheduler that goes away cancels every future (reason
   ``scheduler-connection-lost``): they come back as ``LOST`` and the worker gives their
   tasks back to the queue; :meth:`available` is False until a new client connects
-  (tried every :data:`RECONNECT_S` s).
+  (tried every :data:`RECONNECT_S` s, in a thread, so that the worker loop never waits
+  for it).
 """
 from __future__ import annotations
 
@@ -66,38 +67,45 @@ class DaskExecutor:
         self._progress: dict[str, dict] = {}
         self._capacity = _Capacity()
         self._next_connect = 0.0
-        self._connect()
+        self._reconnecting: threading.Thread | None = None
+        self._connect(None)
 
     @property
     def where(self) -> str:
         return self.address or self.cluster.scheduler_address
 
     # ---- the connection -----------------------------------------------------------
-    def _connect(self) -> None:
-        self._next_connect = time.monotonic() + RECONNECT_S
+    def _connect(self, old_client) -> None:
+        """Close ``old_client`` (if any) and connect a new client (blocks up to the connect
+        timeout: after the first time, it runs in a thread of its own)."""
+        if old_client is not None:
+            try:
+                old_client.close(timeout=CLOSE_TIMEOUT_S)
+            except Exception as exc:  # noqa: BLE001 - a client whose scheduler is gone may not close cleanly
+                log.debug("closing the old client: %s", exc)
         try:
             client = dask_cluster.connect(self.cluster or self.address)
         except (OSError, TimeoutError) as exc:
             log.warning("no Dask scheduler at %s (%s); trying again every %g s", self.where, exc, RECONNECT_S)
+            self._next_connect = time.monotonic() + RECONNECT_S
             return
         client.subscribe_topic(dask_cluster.PROGRESS_TOPIC, self._on_progress)
-        self.client = client
         self._capacity = _Capacity()
+        self.client = client
         log.info("connected to the Dask scheduler at %s: %d worker threads", self.where, self.capacity())
 
-    def _drop_client(self) -> None:
-        client, self.client = self.client, None
-        log.warning("lost the Dask scheduler at %s: the runs in flight go back to the queue", self.where)
-        try:
-            client.close(timeout=CLOSE_TIMEOUT_S)
-        except Exception as exc:  # noqa: BLE001 - a client whose scheduler is gone may not close cleanly
-            log.debug("closing the old client: %s", exc)
-
     def available(self) -> bool:
-        if self.client is not None and self.client.status != "running":
-            self._drop_client()
-        if self.client is None and time.monotonic() >= self._next_connect:
-            self._connect()
+        """Connected to a scheduler?  When not, a thread tries to connect every RECONNECT_S s."""
+        client = self.client
+        if client is not None and client.status != "running":
+            log.warning("lost the Dask scheduler at %s: the runs in flight go back to the queue", self.where)
+            self.client = None
+        busy = self._reconnecting is not None and self._reconnecting.is_alive()
+        if self.client is None and not busy and time.monotonic() >= self._next_connect:
+            old = client if client is not None and client.status != "running" else None
+            self._reconnecting = threading.Thread(target=self._connect, args=(old,), name="fraglab-dask-connect",
+                                                  daemon=True)
+            self._reconnecting.start()
         return self.client is not None
 
     def capacity(self) -> int:
@@ -192,6 +200,8 @@ class DaskExecutor:
         return True
 
     def shutdown(self) -> None:
+        if self._reconnecting is not None:
+            self._reconnecting.join(dask_cluster.CONNECT_TIMEOUT_S + CLOSE_TIMEOUT_S)
         if self.client is not None:
             try:
                 self.client.close(timeout=CLOSE_TIMEOUT_S)
