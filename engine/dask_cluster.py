@@ -35,7 +35,7 @@ def require_distributed():
     try:
         import distributed
     except ImportError as exc:
-        raise ImportError("the Dask executor needs dask.distributed: pip install 'fraglab[dask]'") from exc
+        raise ImportError("dask.distributed is not installed: pip install 'fraglab[dask]'") from exc
     return distributed
 
 

@@ -140,9 +140,11 @@ class Worker:
         how many were claimed."""
         available = self.executor.available()
         if available != self._available:
-            self._available = available
             if not available:
                 self._log(logging.WARNING, "the executor is unavailable: claiming nothing until it is back")
+            elif self._available is False:
+                self._log(logging.INFO, "the executor is back")
+            self._available = available
             self.queue.worker_seen(self.id, "idle" if available else "unavailable")
         if not available:
             return 0
