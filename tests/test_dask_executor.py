@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -36,6 +37,7 @@ API = "/api/v1"
 TIMEOUT = 300              # bound on every wait (tiny plates; a busy machine is slow)
 LEASE = "6"                # heartbeats every 2 s: a cancel reaches the dispatcher within 2 s
 GATE = Path(__file__).with_name("dask_gate.py")
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TINY = ["--H", "3", "--L", "6", "--sound-speed", "1.5"]
 NOT_COMPARED = {"wall_time", "timings"}        # the only fields that depend on the machine
 
@@ -281,3 +283,20 @@ def test_local_sweep_on_a_scheduler_writes_and_resumes_its_file(tmp_path, cluste
     assert "3 realisations computed, 1 already in" in p.stderr
     points, attrs = read_sweep_h5(out)
     assert attrs["complete"] and sorted((pt.v0, pt.n_realisations) for pt in points) == [(0.2, 2), (0.3, 2)]
+
+
+def test_the_slurm_example_makes_jobs_of_one_thread_workers():
+    """examples/slurm_cluster.py (docs/cluster.md) builds with the installed dask-jobqueue;
+    its job script (not submitted) runs one-thread workers with fraglab's environment."""
+    pytest.importorskip("dask_jobqueue")
+    spec = importlib.util.spec_from_file_location("slurm_cluster", EXAMPLES / "slurm_cluster.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    cluster = example.make_cluster(port=0, interface="lo")
+    try:
+        script = cluster.job_script()
+    finally:
+        cluster.close()
+    for needle in ("#SBATCH --cpus-per-task=32", "#SBATCH -t 12:00:00", "--nthreads 1", "--nworkers 32",
+                   "--lifetime 11h40m", "NUMBA_NUM_THREADS=1", "export FRAGLAB_CACHE="):
+        assert needle in script, (needle, script)
