@@ -84,7 +84,8 @@ def run_sweep(thicknesses, velocities, realisations: int, out, *, seed: int = 0,
     ``impact={"sound_speed": 1.5}``).  ``jobs``: worker processes (default: all cores);
     ``progress``: True for a bar, a callable ``progress(done, total)``, or False.  An
     existing ``out`` of the same sweep is resumed unless ``overwrite``.  Other keywords
-    pass to :func:`fraglab.engine.sweep.run_local_sweep`.
+    pass to :func:`fraglab.engine.sweep.run_local_sweep` (``scheduler="tcp://HOST:PORT"``:
+    on the workers of a Dask cluster, docs/cluster.md).
     """
     from .sweep import run_local_sweep
     from .sweepgrid import SweepSpec

@@ -4,7 +4,7 @@ Run it on a host that may submit Slurm jobs and that the compute nodes can reach
 scheduler lives in this process); it prints the scheduler's address and keeps the
 cluster up until Ctrl-C:
 
-    python examples/slurm_cluster.py --jobs 10                       # 10 nodes x 32 workers
+    python examples/slurm_cluster.py --jobs 10                       # keep 10 nodes x 32 workers
     python examples/slurm_cluster.py --adapt 1 10                    # 1 to 10 nodes, as the queue needs
     fraglab serve --executor dask --scheduler tcp://HEAD:8786 --data /local/fraglab-data
 
@@ -52,17 +52,17 @@ def make_cluster(port: int = 8786, interface: str = "ib0"):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="a Dask cluster on Slurm for fraglab serve --executor dask")
-    p.add_argument("--jobs", type=int, default=1, help="Slurm jobs (nodes) to keep running")
+    p.add_argument("--jobs", type=int, default=1, help="Slurm jobs (nodes) to keep running (a job that ends at "
+                                                       "its walltime is replaced)")
     p.add_argument("--adapt", type=int, nargs=2, metavar=("MIN", "MAX"),
                    help="scale between MIN and MAX jobs with the work queued on the scheduler "
                         "(run fraglab serve with --dask-backlog so that the scheduler sees queued work)")
     p.add_argument("--port", type=int, default=8786)
     a = p.parse_args(argv)
     cluster = make_cluster(a.port)
-    if a.adapt:
-        cluster.adapt(minimum_jobs=a.adapt[0], maximum_jobs=a.adapt[1])
-    else:
-        cluster.scale(jobs=a.jobs)
+    # adapt() replaces jobs that end (scale() would not): with minimum = maximum it keeps that many
+    lo, hi = a.adapt or (a.jobs, a.jobs)
+    cluster.adapt(minimum_jobs=lo, maximum_jobs=hi)
     print(f"scheduler at {cluster.scheduler_address}", flush=True)
     try:
         while True:
