@@ -67,6 +67,7 @@ class Worker:
         self.log = log            # None: this module's logger, the message prefixed by the worker id
         self._drain_deadline: float | None = None
         self._available: bool | None = None
+        self._next_claim = 0.0    # runs in flight and the queue found empty: look again after poll_s
 
     def _log(self, level: int, msg: str) -> None:
         if self.log is not None:
@@ -146,7 +147,7 @@ class Worker:
                 self._log(logging.INFO, "the executor is back")
             self._available = available
             self.queue.worker_seen(self.id, "idle" if available else "unavailable")
-        if not available:
+        if not available or (self.runs and time.monotonic() < self._next_claim):
             return 0
         room = self.executor.capacity() - len(self.runs)
         if max_tasks is not None:
@@ -154,6 +155,7 @@ class Worker:
         for n in range(max(0, room)):
             task = self.queue.claim(self.id, self.settings.lease_s)
             if task is None:
+                self._next_claim = time.monotonic() + self.settings.poll_s
                 return n
             self._start(task)
         return max(0, room)
