@@ -24,7 +24,7 @@ import logging
 import threading
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from fraglab.engine import dask_cluster
@@ -49,7 +49,7 @@ class _DaskRun:
 @dataclass
 class _Capacity:
     threads: int = 0
-    asked_at: float = field(default=-1e9)
+    asked_at: float = -1e9
 
 
 class DaskExecutor:
@@ -68,19 +68,21 @@ class DaskExecutor:
         self._capacity = _Capacity()
         self._next_connect = 0.0
         self._reconnecting: threading.Thread | None = None
-        self._connect(None)
+        self._dropped = None                       # a client that lost its scheduler, to close
+        self._connect()
 
     @property
     def where(self) -> str:
         return self.address or self.cluster.scheduler_address
 
     # ---- the connection -----------------------------------------------------------
-    def _connect(self, old_client) -> None:
-        """Close ``old_client`` (if any) and connect a new client (blocks up to the connect
-        timeout: after the first time, it runs in a thread of its own)."""
-        if old_client is not None:
+    def _connect(self) -> None:
+        """Close a client that lost its scheduler, connect a new one (blocks up to the
+        connect timeout: after the first time, this runs in a thread of its own)."""
+        old, self._dropped = self._dropped, None
+        if old is not None:
             try:
-                old_client.close(timeout=CLOSE_TIMEOUT_S)
+                old.close(timeout=CLOSE_TIMEOUT_S)
             except Exception as exc:  # noqa: BLE001 - a client whose scheduler is gone may not close cleanly
                 log.debug("closing the old client: %s", exc)
         try:
@@ -96,15 +98,12 @@ class DaskExecutor:
 
     def available(self) -> bool:
         """Connected to a scheduler?  When not, a thread tries to connect every RECONNECT_S s."""
-        client = self.client
-        if client is not None and client.status != "running":
+        if self.client is not None and self.client.status != "running":
             log.warning("lost the Dask scheduler at %s: the runs in flight go back to the queue", self.where)
-            self.client = None
+            self._dropped, self.client = self.client, None
         busy = self._reconnecting is not None and self._reconnecting.is_alive()
         if self.client is None and not busy and time.monotonic() >= self._next_connect:
-            old = client if client is not None and client.status != "running" else None
-            self._reconnecting = threading.Thread(target=self._connect, args=(old,), name="fraglab-dask-connect",
-                                                  daemon=True)
+            self._reconnecting = threading.Thread(target=self._connect, name="fraglab-dask-connect", daemon=True)
             self._reconnecting.start()
         return self.client is not None
 
@@ -117,7 +116,7 @@ class DaskExecutor:
                 self._capacity = _Capacity(dask_cluster.worker_threads(self.client), now)
             except (OSError, TimeoutError):
                 return 0
-        return self._capacity.threads + self.backlog if self._capacity.threads else 0
+        return self._capacity.threads + self.backlog
 
     def _on_progress(self, event) -> None:
         msg = event[1]
