@@ -59,12 +59,12 @@ class DaskExecutor:
     def __init__(self, scheduler: str | None = None, local_workers: int = 0, backlog: int = 0):
         if bool(scheduler) == bool(local_workers):
             raise ValueError("DaskExecutor: give either a scheduler address or local_workers")
-        self.address = scheduler
+        self.address = scheduler or ""
         self.backlog = int(backlog)
         self.cluster = dask_cluster.local_cluster(local_workers) if local_workers else None
         self.client = None
         self._changed = threading.Event()          # set whenever a future finishes (wait)
-        self._progress: dict[str, dict] = {}
+        self._progress: dict[str, dict | None] = {}    # latest progress of each run in flight
         self._capacity = _Capacity()
         self._next_connect = 0.0
         self._reconnecting: threading.Thread | None = None
@@ -73,7 +73,7 @@ class DaskExecutor:
 
     @property
     def where(self) -> str:
-        return self.address or self.cluster.scheduler_address
+        return self.cluster.scheduler_address if self.cluster is not None else self.address
 
     # ---- the connection -----------------------------------------------------------
     def _connect(self) -> None:

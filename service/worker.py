@@ -31,7 +31,7 @@ from typing import Any  # noqa: E402
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
-from .queue import Queue, Task, worker_identity  # noqa: E402
+from .queue import Heartbeat, Queue, Task, worker_identity  # noqa: E402
 
 log_ = logging.getLogger("fraglab.service.worker")     # not __name__: also run as __main__
 
@@ -220,9 +220,10 @@ class Worker:
         run.stop_deadline = now + STOP_WAIT_S
 
     def _heartbeat(self, runs: list[_InFlight], now: float) -> None:
+        beats: list[Heartbeat | None]
         try:
-            beats = self.queue.heartbeat_many([(r.task, self.executor.progress(r.handle)) for r in runs],
-                                              self.settings.lease_s)
+            beats = list(self.queue.heartbeat_many([(r.task, self.executor.progress(r.handle)) for r in runs],
+                                                   self.settings.lease_s))
         except Exception as exc:  # noqa: BLE001 - a busy database: try again next beat
             self._log(logging.WARNING, f"heartbeat failed: {exc}")
             beats = [None] * len(runs)
