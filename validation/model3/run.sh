@@ -14,3 +14,5 @@ $F sweep --H 3 --v0 0.1 0.2 0.3 --realisations 3 --L 30 $J --out accept_H3.h5
 # 3. sensitivity of the model-3 transition to the beam dashpots of the dynamic phase
 $F sweep --H 3 --L 30 --v0 0.1,0.15,0.2,0.3,0.5 --realisations 10 --seed 41 $J --out L30_zb0.h5 \
    --set control.zeta_b=0
+# 4. the relaxed fraction at H = 15 under model 3's caps
+$F sweep --H 15 --L 30 --v0 0.01,0.1,0.3,0.5,1.0 --realisations 2 --seed 101 $J --out relaxed_H15.h5
