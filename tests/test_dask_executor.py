@@ -193,14 +193,25 @@ def test_local_cluster_results_are_bit_identical_to_the_local_executor(tmp_path,
     assert len(on_dask) == 4 and on_dask == local
 
 
-@pytest.mark.timeout(600)
-def test_killed_dask_worker_and_restarted_service_run_every_task_once(tmp_path, clusters, services):
+def gated_cluster(tmp_path: Path, clusters: list) -> tuple[Path, DaskCluster]:
+    """A Dask cluster whose tasks wait at ``tmp_path/gate`` (tests/dask_gate.py) until it opens."""
     gate = tmp_path / "gate"
     gate.mkdir()
     cluster = DaskCluster(tmp_path, gate)
     clusters.append(cluster)
+    return gate, cluster
+
+
+def dask_flags(cluster, *extra: str) -> tuple[str, ...]:
+    """``fraglab serve`` flags of a service on ``cluster``'s scheduler."""
+    return ("--executor", "dask", "--scheduler", cluster.address, "--lease", LEASE, *extra)
+
+
+@pytest.mark.timeout(600)
+def test_killed_dask_worker_and_restarted_service_run_every_task_once(tmp_path, clusters, services):
+    gate, cluster = gated_cluster(tmp_path, clusters)
     data, log = tmp_path / "data", tmp_path / "serve.log"
-    flags = ("--executor", "dask", "--scheduler", cluster.address, "--grace", "1", "--lease", LEASE)
+    flags = dask_flags(cluster, "--grace", "1")
     svc = Service(data, log, *flags)
     services.append(svc)
     sid = svc.submit("--v0", "0.2", "-r", "3", "--seed", "8")
@@ -227,12 +238,8 @@ def test_killed_dask_worker_and_restarted_service_run_every_task_once(tmp_path, 
 
 @pytest.mark.timeout(600)
 def test_cancelled_sweep_stops_its_runs_on_the_cluster(tmp_path, clusters, services):
-    gate = tmp_path / "gate"
-    gate.mkdir()
-    cluster = DaskCluster(tmp_path, gate)
-    clusters.append(cluster)
-    svc = Service(tmp_path / "data", tmp_path / "serve.log", "--executor", "dask", "--scheduler", cluster.address,
-                  "--lease", LEASE)
+    gate, cluster = gated_cluster(tmp_path, clusters)
+    svc = Service(tmp_path / "data", tmp_path / "serve.log", *dask_flags(cluster))
     services.append(svc)
     sid = svc.submit("--v0", "0.2", "-r", "3", "--seed", "9")
     started = wait_for(lambda: len(s := gate_files(gate, "started")) == 2 and s, TIMEOUT, "two running tasks")
@@ -245,12 +252,9 @@ def test_cancelled_sweep_stops_its_runs_on_the_cluster(tmp_path, clusters, servi
 
 @pytest.mark.timeout(600)
 def test_scheduler_stopped_mid_sweep_then_back_completes_the_sweep(tmp_path, clusters, services):
-    gate = tmp_path / "gate"
-    gate.mkdir()
-    cluster = DaskCluster(tmp_path, gate)
-    clusters.append(cluster)
+    gate, cluster = gated_cluster(tmp_path, clusters)
     data = tmp_path / "data"
-    svc = Service(data, tmp_path / "serve.log", "--executor", "dask", "--scheduler", cluster.address, "--lease", LEASE)
+    svc = Service(data, tmp_path / "serve.log", *dask_flags(cluster))
     services.append(svc)
     sid = svc.submit("--v0", "0.2", "-r", "3", "--seed", "10")
     wait_for(lambda: len(gate_files(gate, "started")) == 2, TIMEOUT, "two running tasks")
