@@ -30,6 +30,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from .beam_block import (BLOCK, F_FJ, F_TI, F_TJ, N_CONST, N_FORCE, block_law, block_scratch, blocked_constants,
+                          book_block, gather_block, n_blocks)
 from .beams import FASTMATH, BeamArrays, beam_response, breaking_index, incidence
 from .hertz import hertz_energy, pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
@@ -97,15 +99,17 @@ class BeamState(NamedTuple):
     bx_j: np.ndarray
     by_j: np.ndarray
     intact: np.ndarray
-    fj: np.ndarray          # (B, 3) force on j of the last evaluation (force on i is -fj)
-    ti: np.ndarray          # (B, 3) torque on i
-    tj: np.ndarray          # (B, 3) torque on j
+    fj: np.ndarray          # (B, 3) scratch of beam_response: force on j (force on i is -fj)
+    ti: np.ndarray          # (B, 3) scratch of beam_response: torque on i
+    tj: np.ndarray          # (B, 3) scratch of beam_response: torque on j
     inc_ptr: np.ndarray     # CSR of the beams incident to each particle, increasing beam order
     inc_beam: np.ndarray
     break_step: np.ndarray  # int64, step at which the beam broke (-1: intact)
     break_mode: np.ndarray  # int8, 0 stretching / 1 bending dominated
     w_damp: np.ndarray      # energy dissipated by the beam's dashpots so far
     e_break: np.ndarray     # elastic energy the beam held when it broke
+    blocked: np.ndarray     # the constants above in block-major order (beam_block.blocked_constants)
+    ft: np.ndarray          # (B, 9) force on j, torques on i and on j of the last evaluation (beam_block.F_*)
 
 
 class PairState(NamedTuple):
@@ -147,7 +151,8 @@ SINK_NORMAL, SINK_FRICTION, SINK_RELAX = 0, 1, 2
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _beam_pass(P, B, prm, step):
-    """Per-beam forces, dashpot work and the breaking rule; returns the beams broken now."""
+    """Per-beam forces (into B.ft), dashpot work and the breaking rule, block by block in parallel
+    (:mod:`fraglab.engine.beam_block`); returns the beams broken now."""
     # Arrays are taken out of the named tuples before the prange loop, one per statement:
     # Numba 0.68 loses the writes of a parallel loop to an array reached through a tuple
     # attribute, or bound by a multiple assignment ``a, b = T.a, T.b`` (tests/test_energy_ledger.py fails without it).
@@ -181,25 +186,19 @@ def _beam_pass(P, B, prm, step):
     eps_th = prm.eps_th
     theta_th = prm.theta_th
     tension_only = prm.tension_only
+    K = B.blocked
+    ft = B.ft
     nbroken = 0
-    for b in prange(bi.size):
-        if intact[b] == 0:
-            for k in range(3):
-                fj[b, k] = 0.0
-                ti[b, k] = 0.0
-                tj[b, k] = 0.0
-            continue
-        eps, th_i, th_j, U, p_damp = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
-                                                   l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj)
-        w_damp[b] += dt * p_damp
-        if breaking:
-            fb, stretch_dom = breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only)
-            if fb >= 1.0:
-                intact[b] = 0
-                break_step[b] = step
-                break_mode[b] = 0 if stretch_dom else 1
-                e_break[b] = U
-                nbroken += 1
+    for blk in prange(n_blocks(bi.size)):
+        S, O = block_scratch()
+        b0 = blk * BLOCK
+        n = min(BLOCK, bi.size - b0)
+        gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj)
+        k0 = blk * N_CONST * BLOCK
+        block_law(S, K[k0:k0 + N_CONST * BLOCK], O, zeta)
+        nbroken += book_block(O, b0, n, step, dt, breaking, eps_th, theta_th, tension_only, pos, rot, vel, omg,
+                              bi, bj, bx_i, by_i, bx_j, by_j, l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj, ft,
+                              w_damp, e_break, intact, break_step, break_mode)
     return nbroken
 
 
@@ -209,9 +208,7 @@ def _gather(P, B):
     force = P.force
     torque = P.torque
     bj = B.j
-    fj = B.fj
-    ti = B.ti
-    tj = B.tj
+    ft = B.ft
     inc_ptr = B.inc_ptr
     inc_beam = B.inc_beam
     for p in prange(force.shape[0]):
@@ -224,19 +221,19 @@ def _gather(P, B):
         for k in range(inc_ptr[p], inc_ptr[p + 1]):
             b = inc_beam[k]
             if bj[b] == p:
-                fx += fj[b, 0]
-                fy += fj[b, 1]
-                fz += fj[b, 2]
-                tx += tj[b, 0]
-                ty += tj[b, 1]
-                tz += tj[b, 2]
+                fx += ft[b, F_FJ]
+                fy += ft[b, F_FJ + 1]
+                fz += ft[b, F_FJ + 2]
+                tx += ft[b, F_TJ]
+                ty += ft[b, F_TJ + 1]
+                tz += ft[b, F_TJ + 2]
             else:
-                fx -= fj[b, 0]
-                fy -= fj[b, 1]
-                fz -= fj[b, 2]
-                tx += ti[b, 0]
-                ty += ti[b, 1]
-                tz += ti[b, 2]
+                fx -= ft[b, F_FJ]
+                fy -= ft[b, F_FJ + 1]
+                fz -= ft[b, F_FJ + 2]
+                tx += ft[b, F_TI]
+                ty += ft[b, F_TI + 1]
+                tz += ft[b, F_TI + 2]
         force[p, 0] = fx
         force[p, 1] = fy
         force[p, 2] = fz
@@ -484,7 +481,8 @@ class Simulation:
         self.B = BeamState(beams.i, beams.j, beams.l0, beams.k_ax, beams.k_b, beams.k_t, beams.c_ax, beams.c_rot,
                            beams.bx_i, beams.by_i, beams.bx_j, beams.by_j, beams.intact, np.zeros((nb, 3)),
                            np.zeros((nb, 3)), np.zeros((nb, 3)), inc_ptr, inc_beam, self.break_step,
-                           self.break_mode, np.zeros(nb), np.zeros(nb))
+                           self.break_mode, np.zeros(nb), np.zeros(nb), blocked_constants(beams),
+                           np.zeros((nb, N_FORCE)))
         cutoff = 2.0 * float(particles.radius.max()) + skin
         self.pairs = PairList(n, beams.i, beams.j, cutoff, skin)
         self.pairs.build(particles.pos)
