@@ -2,19 +2,18 @@
 
 Stopping (docs/model.md 9):
 * dynamic phase with zeta_b = control.zeta_b; when no beam has broken for
-  n_quiet steps and t >= 2 L/c, switch to the relaxation phase
-  (zeta_b_relax and fragment-frame damping at control.gamma_relax,
-  docs/model.md 9.4);
-  breaking stays active;
+  n_quiet steps and t >= 2 L/c, or at the latest when the dynamic phase has lasted
+  t_max_crossings L/c (a forced switch, named in stop_reason), switch to the
+  relaxation phase (zeta_b_relax and fragment-frame damping at control.gamma_relax,
+  docs/model.md 9.4); breaking stays active;
 * stop ("relaxed") when, in the relaxation phase, no beam has broken for n_quiet
   steps and either (A) E_el < e_el_rel E_imp and max f_b < fb_max (stress free), or
   (B) the last n_quiet steps were static in the fragments' frames (E_el changed, and
   the dampers and contacts dissipated, less than e_el_rel E_imp) with max f_b < 1:
   a steady residual stress, named in stop_reason (see :func:`steady`);
-* caps (docs/model.md 9.6): the dynamic phase may last t_max_crossings L/c, the
-  relaxation phase t_relax_max from the switch, the whole run control.max_steps
-  steps; a run that reaches a cap is returned with relaxed = False and stop_reason
-  "not relaxed: ..." (never silent).
+* caps (docs/model.md 9.6): the relaxation phase may last t_relax_max from the
+  switch, the whole run control.max_steps steps; a run that reaches a cap is returned
+  with relaxed = False and stop_reason "not relaxed: ..." (never silent).
 Energies and stop conditions are evaluated every ``control.energy_interval``
 steps.  Divergence (a non-finite state, or a total mechanical energy above twice
 its value at t = 0: the system has no energy source after the impact and only
@@ -118,6 +117,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     phase = 0
     switch_t = math.inf
     broken_at_switch = 0
+    forced = ""
     relaxed = False
     stop_reason = ""
     next_progress = PROGRESS_EVERY
@@ -136,7 +136,9 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
                 f"vs {e_start:.4g} at t = 0; the time step dt = {ctl.dt} is likely too large for the "
                 f"stiffness (try a smaller control.dt)")
         quiet = sim.step - max(sim.last_break, 0)
-        if phase == 0 and quiet >= ctl.n_quiet and sim.t >= t_switch:
+        if phase == 0 and ((quiet >= ctl.n_quiet and sim.t >= t_switch) or sim.step >= dynamic_steps):
+            if quiet < ctl.n_quiet or sim.t < t_switch:
+                forced = f"; switch forced at the dynamic cap (step {sim.step}, quiet {quiet} steps)"
             phase = 1
             switch_t = sim.t
             broken_at_switch = sim.n_broken
@@ -145,13 +147,13 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
             max_steps = min(sim.step + relax_steps, hard_cap)
         elif phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * e_imp and fbmax < ctl.fb_max:
             relaxed = True
-            stop_reason = "relaxed"
+            stop_reason = "relaxed" + forced
             break
         elif phase == 1 and quiet >= ctl.n_quiet and fbmax < 1.0 and steady(
                 history, fb_history, ctl.n_quiet * ctl.dt, switch_t, ctl.e_el_rel * e_imp):
             relaxed = True
             stop_reason = (f"relaxed: steady residual stress (E_el/E_imp = {el / e_imp:.3g}, "
-                           f"max f_b = {fbmax:.3g})")
+                           f"max f_b = {fbmax:.3g})" + forced)
             break
         if progress is not None and sim.step >= next_progress:
             next_progress += PROGRESS_EVERY
@@ -162,7 +164,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
             snapshot(sim, pos0, False)
         if sim.step >= max_steps:
             stop_reason = (f"not relaxed: step cap {max_steps} reached (phase {phase}, "
-                           f"E_el/E_imp = {el / e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {quiet} steps)")
+                           f"E_el/E_imp = {el / e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {quiet} steps)" + forced)
             break
     if snapshot is not None:
         snapshot(sim, pos0, True)

@@ -247,7 +247,8 @@ class ControlSpec:
     e_el_rel:      stop when E_el < e_el_rel * E_imp.
     fb_max:        stop when max f_b over intact beams < fb_max.
     t_max_crossings: longest dynamic phase, t_max_crossings * L / c: a run still
-                   breaking then ends "not relaxed".
+                   breaking then is switched to the relaxation phase (a forced
+                   switch, named in stop_reason; docs/model.md 9.2).
     t_relax_max:   longest relaxation phase [t0], counted from the switch: a run not
                    relaxed by then ends "not relaxed" (docs/model.md 9.6).
     skin:          Verlet-list skin [<d>].

@@ -117,11 +117,17 @@ def test_step_cap_reports_not_relaxed():
     assert not r.relaxed and r.stop_reason.startswith("not relaxed") and r.steps == 200
 
 
-def test_dynamic_phase_cap_is_t_max_crossings_crossing_times():
-    """A run still breaking at t = t_max_crossings L/c ends there, in the dynamic phase
-    (docs/model.md 9.6): L = 8, c = 1.5, dt = 0.02 and 1 crossing give ceil(8/1.5/0.02) = 267 steps."""
-    r = run_realisation(spec(0.5, t_max_crossings=1.0))
-    assert not r.relaxed and r.steps == 267 and "phase 0" in r.stop_reason
+def test_dynamic_phase_cap_forces_the_switch_after_t_max_crossings_crossing_times():
+    """A run still breaking at t = t_max_crossings L/c is switched to the relaxation phase there
+    (docs/model.md 9.2, 9.6), and says so: L = 8, c = 1.5, dt = 0.02 and 1 crossing give
+    ceil(8/1.5/0.02) = 267 steps; with t_relax_max = 5 t0 (250 steps) the run then ends at the
+    relaxation cap, 267 + 250 = 517 steps."""
+    r = run_realisation(spec(0.5, t_max_crossings=1.0, t_relax_max=5.0))
+    phase = r.energy_history[:, HISTORY_COLUMNS.index("phase")]
+    t = r.energy_history[:, HISTORY_COLUMNS.index("t")]
+    assert round(t[np.flatnonzero(phase == 1)[0] - 1] / 0.02) == 267
+    assert "switch forced at the dynamic cap (step 267" in r.stop_reason
+    assert not r.relaxed and "phase 1" in r.stop_reason and r.steps == 517
 
 
 def test_relaxation_cap_counts_from_the_switch():
