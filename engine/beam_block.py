@@ -214,22 +214,6 @@ def block_law(S, K, O, zeta):
         O[OUT_SERIES_OK * BLOCK + l] = 1.0 if ok else 0.0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _book(b, step, dt, breaking, eps_th, theta_th, tension_only, eps, th_i, th_j, U, p_damp, w_damp, e_break, intact,
-          break_step, break_mode):
-    """Dashpot work dt P and the breaking rule of beam b (docs/model.md 4); 1 if it broke now."""
-    w_damp[b] += dt * p_damp
-    if breaking:
-        fb, stretch_dom = breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only)
-        if fb >= 1.0:
-            intact[b] = 0
-            break_step[b] = step
-            break_mode[b] = 0 if stretch_dom else 1
-            e_break[b] = U
-            return 1
-    return 0
-
-
 @njit(cache=True, error_model="numpy")
 def book_block(O, b0, n, step, dt, breaking, eps_th, theta_th, tension_only, pos, rot, vel, omg, bi, bj,
                bx_i, by_i, bx_j, by_j, l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj, ft, w_damp, e_break,
@@ -239,29 +223,33 @@ def book_block(O, b0, n, step, dt, breaking, eps_th, theta_th, tension_only, pos
     the series' range is evaluated again by ``beam_response`` (into the scratch rows fj[b],
     ti[b], tj[b])."""
     nbroken = 0
-    slow = np.empty(BLOCK, np.int64)
-    n_slow = 0
     for l in range(n):
         b = b0 + l
         for k in range(N_FORCE):
             ft[b, k] = O[(OUT_F + k) * BLOCK + l]
         if intact[b] == 0:
             continue
-        if O[OUT_SERIES_OK * BLOCK + l] == 0.0:
-            slow[n_slow] = l
-            n_slow += 1
-            continue
-        nbroken += _book(b, step, dt, breaking, eps_th, theta_th, tension_only, O[OUT_EPS * BLOCK + l],
-                         O[OUT_THI * BLOCK + l], O[OUT_THJ * BLOCK + l], O[OUT_U * BLOCK + l],
-                         O[OUT_PDAMP * BLOCK + l], w_damp, e_break, intact, break_step, break_mode)
-    for s in range(n_slow):
-        b = b0 + slow[s]
-        eps, th_i, th_j, U, p_damp = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
-                                                   l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj)
-        for k in range(3):
-            ft[b, F_FJ + k] = fj[b, k]
-            ft[b, F_TI + k] = ti[b, k]
-            ft[b, F_TJ + k] = tj[b, k]
-        nbroken += _book(b, step, dt, breaking, eps_th, theta_th, tension_only, eps, th_i, th_j, U, p_damp,
-                         w_damp, e_break, intact, break_step, break_mode)
+        if O[OUT_SERIES_OK * BLOCK + l] != 0.0:
+            eps = O[OUT_EPS * BLOCK + l]
+            th_i = O[OUT_THI * BLOCK + l]
+            th_j = O[OUT_THJ * BLOCK + l]
+            U = O[OUT_U * BLOCK + l]
+            p_damp = O[OUT_PDAMP * BLOCK + l]
+        else:
+            eps, th_i, th_j, U, p_damp = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
+                                                       l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj)
+            for k in range(3):
+                ft[b, F_FJ + k] = fj[b, k]
+                ft[b, F_TI + k] = ti[b, k]
+                ft[b, F_TJ + k] = tj[b, k]
+        # inline, not a helper taking the arrays: that would cost reference counts per lane
+        w_damp[b] += dt * p_damp
+        if breaking:
+            fb, stretch_dom = breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only)
+            if fb >= 1.0:
+                intact[b] = 0
+                break_step[b] = step
+                break_mode[b] = 0 if stretch_dom else 1
+                e_break[b] = U
+                nbroken += 1
     return nbroken

@@ -243,16 +243,16 @@ def _gather(P, B):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def touch_distance(b, i, j, radius, intact, l0, rest_contact):
-    """Distance below which pair (i, j) is a Hertz contact (docs/model.md 5.1, 5.5), or -1 if
-    an intact beam ``b`` joins it (bonded pairs interact only through their beam; b < 0: no
-    beam ever).  With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0)."""
-    if b >= 0 and intact[b] != 0:
-        return -1.0
-    rs = radius[i] + radius[j]
-    if rest_contact and b >= 0 and l0[b] < rs:
-        rs = l0[b]
-    return rs
+def touch_distance(r_sum, l0_b, rest_contact):
+    """Distance below which an unbonded pair is a Hertz contact (docs/model.md 5.1, 5.5):
+    R_i + R_j (``r_sum``), or with ``rest_contact`` min(R_i + R_j, l_0) for a pair whose beam
+    broke (``l0_b``: its rest length, inf for a pair that never had a beam).  A pair joined by
+    an intact beam is no contact at all (it interacts through its beam only): callers skip it
+    first.  Scalar arguments only: an array argument of a helper called per pair costs a
+    reference-count update per call where its branches keep Numba from pruning them."""
+    if rest_contact and l0_b < r_sum:
+        return l0_b
+    return r_sum
 
 
 @njit(cache=True, error_model="numpy")
@@ -267,11 +267,12 @@ def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs
     w_n = 0.0
     w_t = 0.0
     for k in range(npairs):
+        b = pair_beam[k]
+        if b >= 0 and intact[b] != 0:
+            continue                # bonded: the beam carries the interaction (docs/model.md 5.1)
         i = pair_i[k]
         j = pair_j[k]
-        rs = touch_distance(pair_beam[k], i, j, radius, intact, l0, rest_contact)
-        if rs < 0.0:
-            continue
+        rs = touch_distance(radius[i] + radius[j], l0[b] if b >= 0 else math.inf, rest_contact)
         dx = pos[j, 0] - pos[i, 0]
         dy = pos[j, 1] - pos[i, 1]
         dz = pos[j, 2] - pos[i, 2]
@@ -439,11 +440,12 @@ def energies(P, B, C, prm):
             fbmax = fb
     eh = 0.0
     for k in range(C.meta[0]):
+        b = C.pair_beam[k]
+        if b >= 0 and B.intact[b] != 0:
+            continue                # bonded: the beam carries the interaction (docs/model.md 5.1)
         i = C.pair_i[k]
         j = C.pair_j[k]
-        rs = touch_distance(C.pair_beam[k], i, j, radius, B.intact, B.l0, prm.rest_contact)
-        if rs < 0.0:
-            continue
+        rs = touch_distance(radius[i] + radius[j], B.l0[b] if b >= 0 else math.inf, prm.rest_contact)
         d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
         xi = rs - d
         if xi > 0.0:
