@@ -253,3 +253,38 @@ def book_block(O, b0, n, step, dt, breaking, eps_th, theta_th, tension_only, pos
                 e_break[b] = U
                 nbroken += 1
     return nbroken
+
+
+@njit(cache=True, error_model="numpy")
+def beam_energy(pos, rot, vel, omg, bi, bj, bx_i, by_i, bx_j, by_j, l0, k_ax, k_b, k_t, c_ax, c_rot, K, intact,
+                eps_th, theta_th, tension_only, fj, ti, tj):
+    """(sum of U over intact beams, max f_b over intact beams), docs/model.md 3.6 and 4, block by
+    block and summed in beam order; fj, ti, tj are scratch for the lanes outside the series'
+    range."""
+    S, O = block_scratch()
+    eb = 0.0
+    fbmax = 0.0
+    nb = bi.size
+    for blk in range(n_blocks(nb)):
+        b0 = blk * BLOCK
+        n = min(BLOCK, nb - b0)
+        gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj)
+        k0 = blk * N_CONST * BLOCK
+        block_law(S, K[k0:k0 + N_CONST * BLOCK], O, 0.0)
+        for l in range(n):
+            b = b0 + l
+            if intact[b] == 0:
+                continue
+            if O[OUT_SERIES_OK * BLOCK + l] != 0.0:
+                eps = O[OUT_EPS * BLOCK + l]
+                th_i = O[OUT_THI * BLOCK + l]
+                th_j = O[OUT_THJ * BLOCK + l]
+                U = O[OUT_U * BLOCK + l]
+            else:
+                eps, th_i, th_j, U, _ = beam_response(b, bi[b], bj[b], pos, rot, vel, omg, bx_i, by_i, bx_j, by_j,
+                                                      l0, k_ax, k_b, k_t, c_ax, c_rot, 0.0, fj, ti, tj)
+            eb += U
+            fb, _ = breaking_index(eps, th_i, th_j, eps_th, theta_th, tension_only)
+            if fb > fbmax:
+                fbmax = fb
+    return eb, fbmax

@@ -30,9 +30,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from .beam_block import (BLOCK, F_FJ, F_TI, F_TJ, N_CONST, N_FORCE, block_law, block_scratch, blocked_constants,
-                          book_block, gather_block, n_blocks)
-from .beams import FASTMATH, BeamArrays, beam_response, breaking_index, incidence
+from .beam_block import (BLOCK, F_FJ, F_TI, F_TJ, N_CONST, N_FORCE, beam_energy, block_law, block_scratch,
+                          blocked_constants, book_block, gather_block, n_blocks)
+from .beams import FASTMATH, BeamArrays, incidence
 from .hertz import hertz_energy, pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
 from .relaxation import damp_fragment_frame, fragment_groups, no_groups
@@ -424,20 +424,10 @@ def energies(P, B, C, prm):
     for p in range(pos.shape[0]):
         ek += 0.5 * mass[p] * (vel[p, 0] ** 2 + vel[p, 1] ** 2 + vel[p, 2] ** 2)
         ek += 0.5 * inertia[p] * (omg[p, 0] ** 2 + omg[p, 1] ** 2 + omg[p, 2] ** 2)
-    eb = 0.0
-    fbmax = 0.0
-    for b in range(B.i.size):
-        if B.intact[b] == 0:
-            continue
-        # fj, ti, tj serve as scratch here: they are already gathered into force/torque
-        # and are recomputed at the next force evaluation.
-        eps, th_i, th_j, U, _ = beam_response(b, B.i[b], B.j[b], pos, P.rot, vel, omg, B.bx_i, B.by_i, B.bx_j,
-                                              B.by_j, B.l0, B.k_ax, B.k_b, B.k_t, B.c_ax, B.c_rot, 0.0,
-                                              B.fj, B.ti, B.tj)
-        eb += U
-        fb, _ = breaking_index(eps, th_i, th_j, prm.eps_th, prm.theta_th, prm.tension_only)
-        if fb > fbmax:
-            fbmax = fb
+    # fj, ti, tj serve as scratch: the forces of the last evaluation are in B.ft
+    eb, fbmax = beam_energy(pos, P.rot, vel, omg, B.i, B.j, B.bx_i, B.by_i, B.bx_j, B.by_j, B.l0, B.k_ax, B.k_b,
+                            B.k_t, B.c_ax, B.c_rot, B.blocked, B.intact, prm.eps_th, prm.theta_th, prm.tension_only,
+                            B.fj, B.ti, B.tj)
     eh = 0.0
     for k in range(C.meta[0]):
         b = C.pair_beam[k]
