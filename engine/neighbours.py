@@ -1,9 +1,11 @@
 """Verlet pair list built from a sorted cell list (docs/model.md 5.6, contact detection).
 
-Cells have side ``cutoff = 2 R_max + skin``.  Instead of a dense grid (which would
-explode once fragments fly apart), particles are sorted by a 64-bit cell key and
-the 27 neighbouring cells of each particle are found by binary search in the
-sorted keys: O(N log N) per rebuild, for any extent of the system, never O(N^2).
+Cells have side ``cutoff = 2 R_max + skin``.  While the particles' cells fit a dense
+grid of a few cells per particle, the grid is filled by a counting sort (O(N) per
+rebuild).  Once fragments fly apart the dense grid would explode, so the particles are
+then sorted by a 64-bit cell key instead and the 27 neighbouring cells of each particle
+are found by binary search in the sorted keys: O(N log N) per rebuild, for any extent
+of the system, never O(N^2).  Both give the same pairs in the same order.
 
 The list holds every pair closer than ``cutoff``, bonded or not, with the index of
 the beam joining them (or -1).  The contact kernel skips pairs whose beam is still
@@ -42,6 +44,10 @@ def _find_beam(nb_ptr, nb_other, nb_beam, i, j):
     return -1
 
 
+#: a dense cell grid is used while it has at most this many cells per particle
+DENSE_CELLS_PER_PARTICLE = 8
+
+
 @njit(cache=True, error_model="numpy")
 def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref):
     """Fill the pair arrays with all pairs i < j closer than ``cutoff``.
@@ -49,6 +55,13 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
     Returns the number of pairs found.  If it exceeds the capacity
     ``pair_i.size``, only the first ``capacity`` are stored and the caller must
     reallocate and call again.  ``pos_ref`` receives the positions at build time.
+
+    Order: for each i, the columns (dx, dy) = (-1..1, -1..1) of cells around it, and in
+    each column the particles of cells cz-1..cz+1 sorted by (cell, index).  While the
+    bounding box of the cells holds at most DENSE_CELLS_PER_PARTICLE cells per particle,
+    the cells are a dense grid filled by a counting sort (O(N)); otherwise (fragments
+    flown apart) the particles are sorted by a 64-bit cell key and each column is found
+    by binary search (O(N log N)).  Both give the same list in the same order.
     """
     n = pos.shape[0]
     cap = pair_i.size
@@ -56,37 +69,77 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
     cx = np.empty(n, np.int64)
     cy = np.empty(n, np.int64)
     cz = np.empty(n, np.int64)
-    keys = np.empty(n, np.int64)
     for p in range(n):
         cx[p] = np.int64(np.floor(pos[p, 0] * inv))
         cy[p] = np.int64(np.floor(pos[p, 1] * inv))
         cz[p] = np.int64(np.floor(pos[p, 2] * inv))
-        keys[p] = _cell_key(cx[p], cy[p], cz[p])
         pos_ref[p, 0] = pos[p, 0]
         pos_ref[p, 1] = pos[p, 1]
         pos_ref[p, 2] = pos[p, 2]
-    order = np.argsort(keys, kind="mergesort")
-    skeys = keys[order]
+    x0 = cx.min() if n else 0
+    y0 = cy.min() if n else 0
+    z0 = cz.min() if n else 0
+    nx = (cx.max() - x0 + 1) if n else 1
+    ny = (cy.max() - y0 + 1) if n else 1
+    nz = (cz.max() - z0 + 1) if n else 1
+    dense = nx * ny * nz <= DENSE_CELLS_PER_PARTICLE * n + 64
+    if dense:
+        # counting sort by cell: order[start[c]:start[c + 1]] are the particles of cell c, by index
+        ncell = nx * ny * nz
+        start = np.zeros(ncell + 1, np.int64)
+        cell = np.empty(n, np.int64)
+        for p in range(n):
+            c = ((cx[p] - x0) * ny + (cy[p] - y0)) * nz + (cz[p] - z0)
+            cell[p] = c
+            start[c + 1] += 1
+        for c in range(ncell):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        order = np.empty(n, np.int64)
+        for p in range(n):
+            order[fill[cell[p]]] = p
+            fill[cell[p]] += 1
+        skeys = np.empty(0, np.int64)
+    else:
+        keys = np.empty(n, np.int64)
+        for p in range(n):
+            keys[p] = _cell_key(cx[p], cy[p], cz[p])
+        order = np.argsort(keys, kind="mergesort")
+        skeys = keys[order]
+        start = np.empty(0, np.int64)
     c2 = cutoff * cutoff
     count = 0
     for i in range(n):
         for dx in range(-1, 2):
             for dy in range(-1, 2):
-                # the z cells cz-1..cz+1 of one (x, y) column are consecutive keys
-                k_lo = _cell_key(cx[i] + dx, cy[i] + dy, cz[i] - 1)
-                k_hi = k_lo + 2
-                lo = 0
-                hi = n
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if skeys[mid] < k_lo:
-                        lo = mid + 1
-                    else:
-                        hi = mid
-                s = lo
-                while s < n and skeys[s] <= k_hi:
-                    j = order[s]
-                    s += 1
+                if dense:
+                    ux = cx[i] + dx - x0
+                    uy = cy[i] + dy - y0
+                    if ux < 0 or ux >= nx or uy < 0 or uy >= ny:
+                        continue
+                    base = (ux * ny + uy) * nz
+                    lo_z = max(cz[i] - 1 - z0, 0)
+                    hi_z = min(cz[i] + 1 - z0, nz - 1)
+                    s = start[base + lo_z]
+                    s_end = start[base + hi_z + 1]
+                else:
+                    # the z cells cz-1..cz+1 of one (x, y) column are consecutive keys
+                    k_lo = _cell_key(cx[i] + dx, cy[i] + dy, cz[i] - 1)
+                    k_hi = k_lo + 2
+                    lo = 0
+                    hi = n
+                    while lo < hi:
+                        mid = (lo + hi) >> 1
+                        if skeys[mid] < k_lo:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    s = lo
+                    s_end = lo
+                    while s_end < n and skeys[s_end] <= k_hi:
+                        s_end += 1
+                for t in range(s, s_end):
+                    j = order[t]
                     if j <= i:
                         continue
                     ddx = pos[j, 0] - pos[i, 0]

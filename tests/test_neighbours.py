@@ -34,3 +34,20 @@ def test_neighbour_table_is_sorted_per_particle():
     assert ptr.tolist() == [0, 2, 4, 5, 6]
     assert other[ptr[0]:ptr[1]].tolist() == [1, 3] and beam[ptr[0]:ptr[1]].tolist() == [1, 0]
     assert other[ptr[1]:ptr[2]].tolist() == [0, 2]
+
+
+def test_dense_and_sparse_cells_give_the_same_list_in_the_same_order():
+    """The dense cell grid (compact systems) and the sorted cell keys (spread systems) list the
+    same pairs in the same order, so results do not depend on which one a rebuild used: one far
+    particle appended to a compact cloud switches the build to sorted keys and adds no pair."""
+    rng = np.random.default_rng(5)
+    n = 500
+    pos = rng.uniform(0, 7.0, (n, 3))
+    far = np.vstack([pos, [[1e6, -1e6, 3e5]]])
+    lists = []
+    for p in (pos, far):
+        pl = PairList(p.shape[0], np.zeros(0, np.int64), np.zeros(0, np.int64), cutoff=1.15, skin=0.15)
+        cnt = pl.build(p)
+        lists.append((pl.pair_i[:cnt].copy(), pl.pair_j[:cnt].copy()))
+    assert lists[0][0].size == len(brute(pos, 1.15)) > 0
+    assert np.array_equal(lists[0][0], lists[1][0]) and np.array_equal(lists[0][1], lists[1][1])
