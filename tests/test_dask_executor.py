@@ -84,7 +84,10 @@ class DaskCluster:
                              self.env)
 
     def stop(self) -> None:
-        for p in (self.workers, self.scheduler):
+        """Kill the scheduler first, then the workers: a scheduler that outlived its workers
+        for a moment would report their runs as failed (KilledWorker, one attempt each)
+        instead of losing the connection, and whether it does depends on the machine's load."""
+        for p in (self.scheduler, self.workers):
             if p is not None:
                 stop(p)
 
