@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .beams import FASTMATH, beam_response, breaking_index
+from .beams import FASTMATH, _transport, beam_response, breaking_index
 
 BLOCK = 64
 
@@ -106,6 +106,20 @@ def gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
+def _series_end_angle(ax, ay, az, ex, ey, ez):
+    """``beams._end_angle`` with the series for Theta and no branch on the angle's range:
+    (Theta, theta vector, w = a x e, c = a.e, s = |w|)."""
+    wx = ay * ez - az * ey
+    wy = az * ex - ax * ez
+    wz = ax * ey - ay * ex
+    c = ax * ex + ay * ey + az * ez
+    s = math.sqrt(wx * wx + wy * wy + wz * wz)
+    th = _asin_series(s)
+    f = -th / s if s > 1e-14 else 0.0
+    return th, f * wx, f * wy, f * wz, wx, wy, wz, c, s
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _rotated(S, r_row, K, v_at, l):
     """R v for the rotation in rows r_row.. of S and the body-frame vector at K[v_at + k BLOCK]."""
     x = K[v_at + l]
@@ -135,40 +149,16 @@ def block_law(S, K, O, zeta):
         L0 = K[K_L0 * BLOCK + l]
         kb = K[K_KB * BLOCK + l]
         kt = K[K_KT * BLOCK + l]
-        # end i: Theta_i, theta_i = -Theta_i (a x e)/|a x e|, w = a x e, c = a.e
+        # end angles: Theta, theta = -Theta (a x e)/|a x e|, w = a x e, c = a.e
         aix, aiy, aiz = _rotated(S, IN_RI, K, K_BXI * BLOCK, l)
-        wix = aiy * ez - aiz * ey
-        wiy = aiz * ex - aix * ez
-        wiz = aix * ey - aiy * ex
-        ci = aix * ex + aiy * ey + aiz * ez
-        si = math.sqrt(wix * wix + wiy * wiy + wiz * wiz)
-        th_i = _asin_series(si)
-        f = -th_i / si if si > 1e-14 else 0.0
-        tix = f * wix
-        tiy = f * wiy
-        tiz = f * wiz
+        th_i, tix, tiy, tiz, wix, wiy, wiz, ci, si = _series_end_angle(aix, aiy, aiz, ex, ey, ez)
         ajx, ajy, ajz = _rotated(S, IN_RJ, K, K_BXJ * BLOCK, l)
-        wjx = ajy * ez - ajz * ey
-        wjy = ajz * ex - ajx * ez
-        wjz = ajx * ey - ajy * ex
-        cj = ajx * ex + ajy * ey + ajz * ez
-        sj = math.sqrt(wjx * wjx + wjy * wjy + wjz * wjz)
-        th_j = _asin_series(sj)
-        f = -th_j / sj if sj > 1e-14 else 0.0
-        tjx = f * wjx
-        tjy = f * wjy
-        tjz = f * wjz
-        # twist: y axes carried onto the chord by the smallest rotation, R y = c y + w x y + w (w.y)/(1 + c)
+        th_j, tjx, tjy, tjz, wjx, wjy, wjz, cj, sj = _series_end_angle(ajx, ajy, ajz, ex, ey, ez)
+        # twist: y axes carried onto the chord by the smallest rotation (beams._transport)
         yx, yy, yz = _rotated(S, IN_RI, K, K_BYI * BLOCK, l)
-        f = (wix * yx + wiy * yy + wiz * yz) / (1.0 + ci)
-        pix = ci * yx + (wiy * yz - wiz * yy) + f * wix
-        piy = ci * yy + (wiz * yx - wix * yz) + f * wiy
-        piz = ci * yz + (wix * yy - wiy * yx) + f * wiz
+        pix, piy, piz = _transport(yx, yy, yz, wix, wiy, wiz, ci)
         yx, yy, yz = _rotated(S, IN_RJ, K, K_BYJ * BLOCK, l)
-        f = (wjx * yx + wjy * yy + wjz * yz) / (1.0 + cj)
-        pjx = cj * yx + (wjy * yz - wjz * yy) + f * wjx
-        pjy = cj * yy + (wjz * yx - wjx * yz) + f * wjy
-        pjz = cj * yz + (wjx * yy - wjy * yx) + f * wjz
+        pjx, pjy, pjz = _transport(yx, yy, yz, wjx, wjy, wjz, cj)
         crx = piy * pjz - piz * pjy
         cry = piz * pjx - pix * pjz
         crz = pix * pjy - piy * pjx
