@@ -8,6 +8,8 @@ Protocol (docs/model.md 8.1, a plane wave):
    recording window (which ends before the wave reflected at the far face returns).
 4. c is the least-squares slope of x_k against t_k; the mean over ``samples``
    packings is used (default 3).
+The same recording gives the speed of the peak, ``c_peak`` (docs/model.md 8.3): the slope of
+x_k against the time of each slab's first peak. It is reported beside c, never used to scale v0.
 The analytical estimate (affine, axial stiffness only) is
   c_P = sqrt(C11 / rho_macro) = sqrt(sum_b E_b A_b l_0 / (5 M)),
 since C11 = (1/(5V)) sum_b E_b A_b l_0 and rho_macro = M/V.
@@ -26,6 +28,7 @@ import hashlib
 import json
 import math
 import os
+from typing import NamedTuple
 
 import numpy as np
 
@@ -65,12 +68,47 @@ def arrival_times(times, signals, fraction=0.1):
     return out
 
 
+def peak_times(times, signals, fraction=0.5):
+    """Time of each signal's first peak: the first local maximum at or above ``fraction`` of
+    the signal's maximum, refined by the parabola through it and its two neighbours; NaN if none."""
+    signals = np.asarray(signals)
+    out = np.full(signals.shape[1], np.nan)
+    for k in range(signals.shape[1]):
+        s = signals[:, k]
+        if s.size < 3 or s.max() <= 0:
+            continue
+        inner = s[1:-1]
+        idx = np.flatnonzero((inner >= s[:-2]) & (inner > s[2:]) & (inner >= fraction * s.max())) + 1
+        if idx.size == 0:
+            continue
+        i = idx[0]
+        y0, y1, y2 = s[i - 1], s[i], s[i + 1]
+        curv = y0 - 2.0 * y1 + y2
+        shift = 0.5 * (y0 - y2) / curv if curv < 0 else 0.0
+        out[k] = times[i] + shift * (times[i + 1] - times[i - 1]) / 2.0
+    return out
+
+
+class PulseSpeed(NamedTuple):
+    """One plane-pulse measurement: front and peak speeds, the affine estimate, the slab
+    positions x_k and their front and peak arrival times."""
+    c: float
+    c_peak: float
+    c_analytical: float
+    x: np.ndarray
+    t_front: np.ndarray
+    t_peak: np.ndarray
+
+
+def _slope(t, x):
+    ok = np.isfinite(t)
+    return float(np.polyfit(t[ok], x[ok], 1)[0])
+
+
 def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
                         record_every=5, edges=None, x_max_fraction=0.6):
-    """Front speed of a plane longitudinal pulse along x in one sample (docs/model.md 8.1 steps 2-5).
-
-    Beams on the Delaunay edges (or on ``edges``).  Returns (c, c_analytical, x_k, t_k).
-    """
+    """Front and peak speeds of a plane longitudinal pulse along x in one sample
+    (docs/model.md 8.1 steps 2-5, 8.3).  Beams on the Delaunay edges (or on ``edges``)."""
     part = Particles.at_rest(pos, radius, material.rho_p)
     beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, material, l_cut, edges=edges)
     c_an = analytical_estimate(beams, part.mass, material.E_b) * math.sqrt(1.0 / material.rho_p)
@@ -92,9 +130,8 @@ def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-
             sig[r, k] = part.vel[idx, 0].mean()
         sim.run(record_every)
     tk = arrival_times(times, sig)
-    ok = np.isfinite(tk)
-    slope = np.polyfit(tk[ok], xk[ok], 1)[0]
-    return float(slope), c_an, xk, tk
+    tp = peak_times(times, sig)
+    return PulseSpeed(_slope(tk, xk), _slope(tp, xk), c_an, xk, tk, tp)
 
 
 def _key(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
@@ -108,7 +145,7 @@ def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.
                         seed=0, use_cache=True) -> dict:
     """Measured c (mean over ``samples`` packings) with its spread and the analytical estimate.
 
-    Returns a dict: c, c_std, c_analytical, samples, values, L, H (cached on disk)."""
+    Returns a dict: c, c_std, c_peak, c_peak_std, c_analytical, samples, values, L, H (cached on disk)."""
     sample = SampleSpec(L=L, H=H, dd=dd, mu_sed=mu_sed, l_cut=l_cut)
     path = os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
     if not use_cache:
@@ -125,15 +162,15 @@ def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.
 
 def _measure(material, sample, samples, seed, path, write):
     L, H, l_cut = sample.L, sample.H, sample.l_cut
-    vals, ests = [], []
-    for s in range(samples):
-        pk = make_packing(sample, 10_000 + seed + s, material)
-        c, c_an, _, _ = measure_pulse_speed(pk.pos, pk.radius, material, l_cut=l_cut)
-        vals.append(c)
-        ests.append(c_an)
-    out = {"c": float(np.mean(vals)), "c_std": float(np.std(vals, ddof=1)) if samples > 1 else 0.0,
-           "c_analytical": float(np.mean(ests)), "samples": samples, "values": vals, "L": L, "H": H,
-           "protocol": PROTOCOL}
+    res = [measure_pulse_speed(pk.pos, pk.radius, material, l_cut=l_cut)
+           for pk in (make_packing(sample, 10_000 + seed + s, material) for s in range(samples))]
+    vals, peaks = [r.c for r in res], [r.c_peak for r in res]
+
+    def std(v):
+        return float(np.std(v, ddof=1)) if samples > 1 else 0.0
+    out = {"c": float(np.mean(vals)), "c_std": std(vals), "c_peak": float(np.mean(peaks)), "c_peak_std": std(peaks),
+           "c_analytical": float(np.mean([r.c_analytical for r in res])), "samples": samples, "values": vals,
+           "peak_values": peaks, "L": L, "H": H, "protocol": PROTOCOL}
     if write:
         tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "w") as f:

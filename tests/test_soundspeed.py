@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fraglab.engine.packing import make_packing
-from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed
+from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed, peak_times
 from fraglab.engine.spec import MaterialSpec, SampleSpec
 
 
@@ -21,17 +21,36 @@ def test_arrival_times_of_synthetic_fronts():
     assert np.polyfit(tk, xk, 1)[0] == pytest.approx(c, rel=1e-4)
 
 
+def test_peak_times_of_synthetic_pulses():
+    """Gaussian pulses exp(-(t - x_k/c)^2 / (2 w^2)), sampled coarsely (dt = w/4), peak at
+    x_k/c: the parabolic refinement recovers it to better than dt/10.  A later, larger lobe
+    does not count while the first one reaches half the maximum (docs/model.md 8.3)."""
+    dt, w, c = 0.5, 2.0, 1.3
+    t = np.arange(0, 60, dt)
+    xk = np.array([3.1, 6.2, 9.7, 12.4])
+    sig = np.exp(-((t[:, None] - xk / c) ** 2) / (2 * w * w))
+    assert np.allclose(peak_times(t, sig), xk / c, atol=dt / 10)
+    assert np.polyfit(peak_times(t, sig), xk, 1)[0] == pytest.approx(c, rel=1e-3)
+    later = sig + 1.5 * np.exp(-((t[:, None] - xk / c - 20.0) ** 2) / (2 * w * w))
+    assert np.allclose(peak_times(t, later), xk / c, atol=dt / 10)
+    small_first = 0.4 * sig + np.exp(-((t[:, None] - xk / c - 20.0) ** 2) / (2 * w * w))
+    assert np.allclose(peak_times(t, small_first), xk / c + 20.0, atol=dt / 10)
+
+
 def test_chain_pulse_speed_matches_lattice_wave_speed():
     """A straight chain of equal spheres (spacing l_0, mass m) bonded by axial beams carries
     longitudinal waves at c_0 = l_0 sqrt(k_ax/m), k_ax = E_b A/l_0 (long-wavelength limit of the
-    monatomic chain, omega = 2 sqrt(k/m) sin(q l_0/2)); the measured front speed is within 5 %."""
+    monatomic chain, omega = 2 sqrt(k/m) sin(q l_0/2)); the measured front speed is within 5 %.
+    Every group velocity of the chain, c_0 cos(q l_0/2), is below c_0, so the peak of the
+    spreading pulse travels a little slower than c_0 (within 5 %)."""
     n = 100
     pos = np.zeros((n, 3))
     pos[:, 0] = np.arange(n, dtype=float)
     edges = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
-    c, _, _, _ = measure_pulse_speed(pos, np.full(n, 0.5), MaterialSpec(), edges=edges, spacing=5.0)
+    r = measure_pulse_speed(pos, np.full(n, 0.5), MaterialSpec(), edges=edges, spacing=5.0)
     c0 = math.sqrt((math.pi * 0.25) / (math.pi / 6))
-    assert c == pytest.approx(c0, rel=0.05)
+    assert r.c == pytest.approx(c0, rel=0.05)
+    assert 0.95 * c0 < r.c_peak < c0
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +65,13 @@ def test_pulse_speed_of_packed_bars(bars):
     (docs/model.md 8.2: bending and non-affinity move it by some tens of percent)."""
     mat, packs = bars
     res = [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
-    c1, c2 = res[0][0], res[1][0]
+    c1, c2 = res[0].c, res[1].c
     assert c1 == pytest.approx(c2, rel=0.05)
-    for c, c_an, _xk, tk in res:
-        assert 0.6 < c / c_an < 1.6
-        # arrival times increase along the bar: a travelling front
-        assert np.all(np.diff(tk) > 0)
+    for r in res:
+        assert 0.6 < r.c / r.c_analytical < 1.6
+        # arrival times increase along the bar: a travelling front, its peak behind it
+        assert np.all(np.diff(r.t_front) > 0) and np.all(np.diff(r.t_peak) > 0)
+        assert np.all(r.t_peak > r.t_front)
 
 
 def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
