@@ -5,8 +5,9 @@
    x1/y1 faces).
 3. Selected particle s: the surface particle whose centre is closest, in the
    in-face coordinates, to the face centre of the sample's bounding box.
-4. Its neighbours: ``"beam"`` (the spec's default) all j bonded to s, or ``"contact"``
-   all j with gap |r_j - r_s| - R_s - R_j <= 0.05 <d>.
+4. Its neighbours: ``"beam"`` (the spec's default) all j bonded to s, ``"contact"``
+   all j with gap |r_j - r_s| - R_s - R_j <= 0.05 <d>, or ``"radius"`` all j with
+   |r_j - r_s| <= group_radius.
 5. Velocity: ``"common"`` (default) all get v0 (R_cm - r_s)/|R_cm - r_s| with R_cm the
    mass-weighted centre; ``"each"`` each particle toward R_cm from its own centre.
 """
@@ -18,7 +19,7 @@ SURFACE_TOL = 0.05
 CONTACT_TOL = 0.05
 
 
-def select_impacted(pos, radius, face="x0", neighbours="contact", beam_i=None, beam_j=None):
+def select_impacted(pos, radius, face="x0", neighbours="contact", beam_i=None, beam_j=None, group_radius=None):
     """Indices of the impacted group, selected particle first."""
     axis = 0 if face[0] == "x" else 1
     other = 1 - axis
@@ -38,8 +39,10 @@ def select_impacted(pos, radius, face="x0", neighbours="contact", beam_i=None, b
         group = np.flatnonzero(gap <= CONTACT_TOL)
     elif neighbours == "beam":
         group = np.union1d(beam_j[beam_i == s], beam_i[beam_j == s])
+    elif neighbours == "radius":
+        group = np.flatnonzero(np.linalg.norm(pos - pos[s], axis=1) <= group_radius)
     else:
-        raise ValueError(f"impact.neighbours = {neighbours!r}: must be 'contact' or 'beam'")
+        raise ValueError(f"impact.neighbours = {neighbours!r}: must be 'contact', 'beam' or 'radius'")
     group = group[group != s]
     return np.concatenate([[s], np.sort(group)]).astype(np.int64)
 

@@ -49,7 +49,7 @@ def prepare(spec: RealisationSpec, c: float):
     beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material,
                        spec.sample.l_cut)
     imp = spec.impact
-    group = select_impacted(part.pos, part.radius, imp.face, imp.neighbours, beams.i, beams.j)
+    group = select_impacted(part.pos, part.radius, imp.face, imp.neighbours, beams.i, beams.j, imp.group_radius)
     part.vel[group] = impact_velocities(part.pos, part.mass, group, imp.v0 * c, imp.direction)
     e_imp = 0.5 * float((part.mass[group] * (part.vel[group] ** 2).sum(axis=1)).sum())
     return part, beams, group, e_imp, packing

@@ -203,9 +203,11 @@ class ImpactSpec:
 
     v0:           impact speed in units of the measured sound speed c.
     face:         impacted side face, one of ``"x0"`` (default), ``"x1"``, ``"y0"``, ``"y1"``.
-    neighbours:   ``"beam"`` (the spheres bonded to the selected one, default) or
-                  ``"contact"`` (surface gap <= 0.05 <d>); docs/model.md 7 and
-                  docs/calibration.md 4.
+    neighbours:   ``"beam"`` (the spheres bonded to the selected one, default),
+                  ``"contact"`` (surface gap <= 0.05 <d>) or ``"radius"`` (centres
+                  within ``group_radius``); docs/model.md 7 and docs/calibration.md 4.
+    group_radius: reach of the ``"radius"`` group [<d>], centre to centre (default
+                  1.6, the beam cutoff l_cut); unused by the other groups.
     direction:    ``"common"`` (one direction s -> centre of mass, default) or
                   ``"each"`` (each particle toward the centre of mass).
     sound_speed:  c in sqrt(E_b/rho_p); None means the value measured for the
@@ -215,6 +217,7 @@ class ImpactSpec:
     v0: float = 0.2
     face: str = "x0"
     neighbours: str = "beam"
+    group_radius: float = 1.6
     direction: str = "common"
     sound_speed: float | None = None
 
@@ -225,8 +228,10 @@ class ImpactSpec:
         _check(V0_BOUND.contains(self.v0), "impact.v0", self.v0, V0_BOUND.text())
         _check(self.face in ("x0", "x1", "y0", "y1"), "impact.face", self.face,
                "one of 'x0', 'x1', 'y0', 'y1'")
-        _check(self.neighbours in ("contact", "beam"), "impact.neighbours", self.neighbours,
-               "'contact' or 'beam'")
+        _check(self.neighbours in ("contact", "beam", "radius"), "impact.neighbours", self.neighbours,
+               "'contact', 'beam' or 'radius'")
+        _check(_finite(self.group_radius) and 0.5 <= self.group_radius <= 5.0, "impact.group_radius",
+               self.group_radius, "[0.5, 5] <d>")
         _check(self.direction in ("common", "each"), "impact.direction", self.direction,
                "'common' or 'each'")
         if self.sound_speed is not None:

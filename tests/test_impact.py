@@ -160,6 +160,25 @@ def test_beam_neighbours_duplicates_collapsed():
     np.testing.assert_array_equal(g, [s, a])
 
 
+def test_radius_neighbours_are_the_lattice_shells_within_reach():
+    """docs/model.md 7, step 4, option "radius": on a simple cubic lattice of spacing 1 the
+    neighbours of s within |r_j - r_s| <= R are the sites with integer offsets n,
+    |n|^2 <= R^2: the 6 faces' shell (|n| = 1) and the 12 edges' (sqrt 2) for R = 1.5,
+    plus the 8 corners' (sqrt 3) for R = 1.8, cut by the sample's boundary."""
+    pos, rad, idx = lattice()
+    g0 = select_impacted(pos, rad)                        # the selected particle s
+    s = g0[0]
+    off = np.rint(pos - pos[s]).astype(int)
+    for reach, shells in ((1.5, 2), (1.8, 3)):
+        g = select_impacted(pos, rad, neighbours="radius", group_radius=reach)
+        assert g[0] == s
+        n2 = (off ** 2).sum(axis=1)
+        expected = np.flatnonzero((n2 >= 1) & (n2 <= shells))
+        np.testing.assert_array_equal(g[1:], expected)
+    # s on the x = 0 face: 5 face neighbours (none at -x) and 8 edge neighbours
+    assert select_impacted(pos, rad, neighbours="radius", group_radius=1.5).size == 1 + 5 + 8
+
+
 def test_bad_neighbours_option():
     pos, rad, _ = lattice()
     with pytest.raises(ValueError, match="neighbours"):
