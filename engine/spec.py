@@ -358,8 +358,13 @@ class RealisationSpec:
         return cls(seed=int(d.get("seed", 0)), **parts).validate()
 
     def canonical_json(self) -> str:
-        return json.dumps({"model_version": MODEL_VERSION, "spec": self.to_dict()},
-                          sort_keys=True, separators=(",", ":"))
+        """The spec as hashed: every field, except ``impact.group_radius`` unless the
+        ``"radius"`` group uses it (a field without effect must not split one result into
+        two keys, nor change the keys stored before it existed)."""
+        d = self.to_dict()
+        if self.impact.neighbours != "radius":
+            del d["impact"]["group_radius"]
+        return json.dumps({"model_version": MODEL_VERSION, "spec": d}, sort_keys=True, separators=(",", ":"))
 
     def spec_hash(self) -> str:
         """SHA-256 of the canonical JSON of the spec and the engine's model version."""

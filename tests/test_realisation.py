@@ -181,3 +181,16 @@ def test_integral_and_float_values_give_one_hash():
     a = RealisationSpec.from_dict({"sample": {"L": 8, "H": 3}, "impact": {"v0": 1}})
     b = RealisationSpec.from_dict({"sample": {"L": 8.0, "H": 3.0}, "impact": {"v0": 1.0}})
     assert a.spec_hash() == b.spec_hash() and isinstance(a.sample.L, float)
+
+
+def test_group_radius_enters_the_hash_only_where_the_radius_group_uses_it():
+    """impact.group_radius has no effect on the bonded or contact group, so it must neither
+    split their results into two keys nor change the keys stored before the field existed
+    (the canonical JSON of such a spec has no group_radius); for the radius group it counts."""
+    def h(**impact):
+        return RealisationSpec.from_dict({"impact": impact}).spec_hash()
+    assert h(group_radius=1.6) == h(group_radius=2.5) == h()
+    assert h(neighbours="contact", group_radius=1.0) == h(neighbours="contact")
+    assert h(neighbours="radius", group_radius=1.6) != h(neighbours="radius", group_radius=2.5)
+    assert "group_radius" not in RealisationSpec().canonical_json()
+    assert "group_radius" in RealisationSpec.from_dict({"impact": {"neighbours": "radius"}}).canonical_json()
