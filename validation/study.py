@@ -6,7 +6,8 @@
                                                              how many changed, mean differences
     python validation/study.py cost FILE.h5 [...]              core-hours: the realisations' own wall times
     python validation/study.py variants FILE.h5 [...] [--fig PNG --title T]
-                                                             one row per variant file (L15_<name>.h5 ...)
+                                                             one row per variant file (L15_<name>.h5 ...;
+                                                             A.h5+B.h5 pools the velocities of two files)
 
 Statistics per point (docs/model.md 10): realisations, fraction relaxed, mean +- standard error
 of the fragment count, of m_max/M_tot and of <M2/M1> (largest fragment removed, in units of the
@@ -159,12 +160,21 @@ def variant_name(path: str) -> str:
     return rest if head[:1] == "L" and head[1:].isdigit() and rest else name
 
 
+def variant_points(path: str):
+    """The points of one variant: one file, or several joined by '+' (e.g. a grid and its
+    extension to lower v0), each velocity taken from one file only."""
+    pts = [p for part in path.split("+") for p in read_sweep_h5(part)[0]]
+    v0 = [p.v0 for p in pts]
+    if len(set(v0)) != len(v0):
+        raise SystemExit(f"{path}: a velocity appears in more than one file")
+    return sorted(pts, key=lambda p: p.v0)
+
+
 def variant_rows(paths):
     out = []
     for path in paths:
-        name = variant_name(path)
-        pts, _ = read_sweep_h5(path)
-        pts = sorted(pts, key=lambda p: p.v0)
+        name = variant_name(path.split("+")[0])
+        pts = variant_points(path)
         stats = [point_stats(p) for p in pts]
         vc = critical_velocity([s["v0"] for s in stats], [s["M2M1_values"] for s in stats], n_boot=300)
         at02 = next((s for s in stats if abs(s["v0"] - 0.2) < 1e-9), None)
