@@ -1,4 +1,6 @@
-"""Golden digests of a few small realisations (tests/test_golden.py).
+"""Golden digests of a few small realisations (tests/test_golden.py) and of the pulse speeds
+measured on two small packed bars (tests/test_soundspeed.py): the measured c scales v0 in
+every spec that leaves it to the material, so it is a result too.
 
     python -m tests.golden        # rewrite tests/data/golden.json after a MODEL_VERSION bump
 """
@@ -7,6 +9,9 @@ import json
 import os
 
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
+from fraglab.engine.packing import make_packing
+from fraglab.engine.soundspeed import measure_pulse_speed
+from fraglab.engine.spec import MaterialSpec, SampleSpec
 
 PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "golden.json")
 SPECS = [
@@ -17,6 +22,23 @@ SPECS = [
     {"sample": {"L": 6, "H": 4}, "impact": {"v0": 0.5, "sound_speed": 1.5}, "material": {"tension_only": False},
      "seed": 13},
 ]
+
+
+BAR_SEEDS = (1, 2)      # packings of 14 x 14 x 6, slabs every 2 <d>
+
+
+def bar_pulses():
+    """The plane-pulse measurement (docs/model.md 8.1, 8.3) on the two packed bars."""
+    mat = MaterialSpec()
+    packs = [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in BAR_SEEDS]
+    return [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
+
+
+def pulse_digest(pulses) -> list:
+    """SHA-256 of each bar's front and peak arrival times (exact hex floats): the speeds are
+    their least-squares slopes, left out so that the digest does not depend on LAPACK."""
+    return [hashlib.sha256(" ".join(float(t).hex() for t in [*r.t_front, *r.t_peak]).encode()).hexdigest()
+            for r in pulses]
 
 
 def digest(result) -> dict:
@@ -32,7 +54,8 @@ def digest(result) -> dict:
 
 def compute() -> dict:
     return {"model_version": MODEL_VERSION,
-            "cases": [{"spec": s, **digest(run_realisation(RealisationSpec.from_dict(s)))} for s in SPECS]}
+            "cases": [{"spec": s, **digest(run_realisation(RealisationSpec.from_dict(s)))} for s in SPECS],
+            "pulse_speeds": pulse_digest(bar_pulses())}
 
 
 if __name__ == "__main__":

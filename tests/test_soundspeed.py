@@ -1,5 +1,6 @@
 """Sound speed (docs/model.md 8): arrival detection, a bonded chain against its analytical wave
 speed, and the plane-pulse measurement on packed samples."""
+import json
 import math
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from fraglab.engine.packing import make_packing
 from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed, peak_times
 from fraglab.engine.spec import MaterialSpec, SampleSpec
+from tests import golden
 
 
 def test_arrival_times_of_synthetic_fronts():
@@ -56,15 +58,19 @@ def test_chain_pulse_speed_matches_lattice_wave_speed():
 @pytest.fixture(scope="module")
 def bars():
     mat = MaterialSpec()
-    return mat, [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in (1, 2)]
+    return mat, [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in golden.BAR_SEEDS]
 
 
-def test_pulse_speed_of_packed_bars(bars):
+@pytest.fixture(scope="module")
+def bar_pulses():
+    return golden.bar_pulses()
+
+
+def test_pulse_speed_of_packed_bars(bar_pulses):
     """The plane pulse travels at one speed in two independent packed samples (within 5 %),
     and that speed is of the order of the affine estimate c_P = sqrt(sum E A l_0 /(5 M))
     (docs/model.md 8.2: bending and non-affinity move it by some tens of percent)."""
-    mat, packs = bars
-    res = [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
+    res = bar_pulses
     c1, c2 = res[0].c, res[1].c
     assert c1 == pytest.approx(c2, rel=0.05)
     for r in res:
@@ -72,6 +78,17 @@ def test_pulse_speed_of_packed_bars(bars):
         # arrival times increase along the bar: a travelling front, its peak behind it
         assert np.all(np.diff(r.t_front) > 0) and np.all(np.diff(r.t_peak) > 0)
         assert np.all(r.t_peak > r.t_front)
+
+
+def test_pulse_speeds_unchanged_without_a_model_version_bump(bar_pulses):
+    """The measured c scales v0 in every spec that leaves it to the material, and the spec hash
+    cannot see it: the bars' front and peak arrival times must match tests/data/golden.json bit
+    for bit while MODEL_VERSION stays (a change of the packing or of the pulse run moves them)."""
+    with open(golden.PATH) as f:
+        recorded = json.load(f)["pulse_speeds"]
+    assert golden.pulse_digest(bar_pulses) == recorded, (
+        "the measured sound speed changed: a change that can change a result must bump MODEL_VERSION "
+        "in engine/version.py (then run `python -m tests.golden`)")
 
 
 def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
