@@ -37,6 +37,7 @@ from .hertz import hertz_energy, pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
 from .relaxation import damp_fragment_frame, fragment_groups, no_groups
 from .rigid import quat_to_rot, rotate_quat
+from .spec import ControlSpec
 
 STATUS_DONE, STATUS_OVERFLOW, STATUS_RELABEL = 0, 1, 2
 
@@ -454,8 +455,8 @@ class Simulation:
     breaking : evaluate the breaking rule (False for wave-speed and conservation tests).
     """
 
-    def __init__(self, particles: Particles, beams: BeamArrays, material, dt=0.02, zeta_b=0.02,
-                 skin=0.15, breaking=True):
+    def __init__(self, particles: Particles, beams: BeamArrays, material, dt=ControlSpec.dt,
+                 zeta_b=ControlSpec.zeta_b, skin=ControlSpec.skin, breaking=True):
         self.p = particles
         self.b = beams
         n = particles.n

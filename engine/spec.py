@@ -150,9 +150,9 @@ class MaterialSpec:
     """
 
     E_b: float = 1.0
-    nu_b: float = 0.25            # G_b = E_b / (2 (1 + nu_b))
+    nu_b: float = -0.5            # G_b = E_b / (2 (1 + nu_b)): G_b = E_b as in [C08] Table I (model 5)
     rho_p: float = 1.0
-    E_p: float = 1.0              # particle Young's modulus (Hertz)
+    E_p: float = 2.0              # particle Young's modulus (Hertz): [C08]'s printed E* = E_p/(1 - nu^2) at E_p = E_b (model 5)
     nu_p: float = 0.25
     mu: float = 1.0               # contact Coulomb friction
     zeta_n: float = 0.1           # normal contact damping ratio
@@ -265,7 +265,7 @@ class ControlSpec:
     """
 
     dt: float = 0.02
-    zeta_b: float = 0.02
+    zeta_b: float = 0.0
     zeta_b_relax: float = 0.5
     gamma_relax: float = 0.1
     n_quiet: int = 1000
