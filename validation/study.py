@@ -7,7 +7,8 @@
     python validation/study.py cost FILE.h5 [...]              core-hours: the realisations' own wall times
     python validation/study.py variants FILE.h5 [...] [--fig PNG --title T]
                                                              one row per variant file (L15_<name>.h5 ...;
-                                                             A.h5+B.h5 pools the velocities of two files)
+                                                             A.h5+B.h5 pools the velocities of two files,
+                                                             NAME=FILE.h5 names the row)
 
 Statistics per point (docs/model.md 10): realisations, fraction relaxed, mean +- standard error
 of the fragment count, of m_max/M_tot and of <M2/M1> (largest fragment removed, in units of the
@@ -172,8 +173,9 @@ def variant_points(path: str):
 
 def variant_rows(paths):
     out = []
-    for path in paths:
-        name = variant_name(path.split("+")[0])
+    for arg in paths:
+        label, _, path = arg.rpartition("=")
+        name = label or variant_name(path.split("+")[0])
         pts = variant_points(path)
         stats = [point_stats(p) for p in pts]
         vc = critical_velocity([s["v0"] for s in stats], [s["M2M1_values"] for s in stats], n_boot=300)
