@@ -174,7 +174,8 @@ def cmd_soundspeed(args) -> int:
     else:
         print(f"measured c    {r['c']:.4f} +- {r['c_std']:.4f} sqrt(E_b/rho_p)  ({r['samples']} samples, "
               f"{r['L']:g} x {r['L']:g} x {r['H']:g})")
-        print(f"peak speed    {r['c_peak']:.4f} +- {r['c_peak_std']:.4f} sqrt(E_b/rho_p)  "
-              f"(arrival of the first peak, docs/model.md 8.3; not used to scale v0)")
+        if r.get("c_peak") is not None:
+            print(f"peak speed    {r['c_peak']:.4f} +- {r['c_peak_std']:.4f} sqrt(E_b/rho_p)  "
+                  f"(arrival of the first peak, docs/model.md 8.3; not used to scale v0)")
         print(f"analytical    {r['c_analytical']:.4f} sqrt(E_b/rho_p)  (affine axial estimate, docs/model.md 8.2)")
     return 0

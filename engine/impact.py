@@ -40,6 +40,8 @@ def select_impacted(pos, radius, face="x0", neighbours="contact", beam_i=None, b
     elif neighbours == "beam":
         group = np.union1d(beam_j[beam_i == s], beam_i[beam_j == s])
     elif neighbours == "radius":
+        if group_radius is None:
+            raise ValueError("impact.neighbours = 'radius' needs impact.group_radius")
         group = np.flatnonzero(np.linalg.norm(pos - pos[s], axis=1) <= group_radius)
     else:
         raise ValueError(f"impact.neighbours = {neighbours!r}: must be 'contact', 'beam' or 'radius'")

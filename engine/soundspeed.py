@@ -5,7 +5,8 @@ Protocol (docs/model.md 8.1, a plane wave):
 2. The slab x < 1 <d> gets a uniform kick v_p = 1e-4 sqrt(E_b/rho_p) along +x.
 3. For slabs of width 1 <d> centred at x_k = 3, 6, 9, ... <= 0.6 L, the arrival time
    t_k is the first time the slab-averaged v_x exceeds 10 % of its peak in the
-   recording window (which ends before the wave reflected at the far face returns).
+   recording window, 1.2 L/c_an (every slab's front and first peak arrive in it; the
+   wave reflected at the far face reaches the farthest slabs shortly before it ends).
 4. c is the least-squares slope of x_k against t_k; the mean over ``samples``
    packings is used (default 3).
 The same recording gives the speed of the peak, ``c_peak`` (docs/model.md 8.3): the slope of
@@ -70,7 +71,9 @@ def arrival_times(times, signals, fraction=0.1):
 
 def peak_times(times, signals, fraction=0.5):
     """Time of each signal's first peak: the first local maximum at or above ``fraction`` of
-    the signal's maximum, refined by the parabola through it and its two neighbours; NaN if none."""
+    the signal's maximum, refined by the parabola through it and its two neighbours; NaN if none
+    (or if it is the first or last sample).  A ripple on the rising edge above ``fraction``
+    would count as the peak: the slab averages of a plane pulse are smooth."""
     signals = np.asarray(signals)
     out = np.full(signals.shape[1], np.nan)
     for k in range(signals.shape[1]):
@@ -83,8 +86,7 @@ def peak_times(times, signals, fraction=0.5):
             continue
         i = idx[0]
         y0, y1, y2 = s[i - 1], s[i], s[i + 1]
-        curv = y0 - 2.0 * y1 + y2
-        shift = 0.5 * (y0 - y2) / curv if curv < 0 else 0.0
+        shift = 0.5 * (y0 - y2) / (y0 - 2.0 * y1 + y2)    # y1 >= y0, y1 > y2: the curvature is < 0
         out[k] = times[i] + shift * (times[i + 1] - times[i - 1]) / 2.0
     return out
 
@@ -101,8 +103,9 @@ class PulseSpeed(NamedTuple):
 
 
 def _slope(t, x):
+    """Least-squares slope of x against t over the finite t; NaN with fewer than two."""
     ok = np.isfinite(t)
-    return float(np.polyfit(t[ok], x[ok], 1)[0])
+    return float(np.polyfit(t[ok], x[ok], 1)[0]) if ok.sum() >= 2 else math.nan
 
 
 def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
@@ -145,7 +148,8 @@ def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.
                         seed=0, use_cache=True) -> dict:
     """Measured c (mean over ``samples`` packings) with its spread and the analytical estimate.
 
-    Returns a dict: c, c_std, c_peak, c_peak_std, c_analytical, samples, values, L, H (cached on disk)."""
+    Returns a dict (cached on disk): c, c_std, c_peak, c_peak_std (None where a sample had
+    no measurable peak), c_analytical, samples, values, peak_values, L, H, protocol."""
     sample = SampleSpec(L=L, H=H, dd=dd, mu_sed=mu_sed, l_cut=l_cut)
     path = os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
     if not use_cache:
@@ -168,9 +172,12 @@ def _measure(material, sample, samples, seed, path, write):
 
     def std(v):
         return float(np.std(v, ddof=1)) if samples > 1 else 0.0
-    out = {"c": float(np.mean(vals)), "c_std": std(vals), "c_peak": float(np.mean(peaks)), "c_peak_std": std(peaks),
+    # the peak speed is reported only; a sample without a measurable peak must not cost c
+    peak_ok = all(math.isfinite(p) for p in peaks)
+    out = {"c": float(np.mean(vals)), "c_std": std(vals),
+           "c_peak": float(np.mean(peaks)) if peak_ok else None, "c_peak_std": std(peaks) if peak_ok else None,
            "c_analytical": float(np.mean([r.c_analytical for r in res])), "samples": samples, "values": vals,
-           "peak_values": peaks, "L": L, "H": H, "protocol": PROTOCOL}
+           "peak_values": [p if math.isfinite(p) else None for p in peaks], "L": L, "H": H, "protocol": PROTOCOL}
     if write:
         tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "w") as f:

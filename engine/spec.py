@@ -152,7 +152,7 @@ class MaterialSpec:
     E_b: float = 1.0
     nu_b: float = -0.5            # G_b = E_b / (2 (1 + nu_b)): G_b = E_b as in [C08] Table I (model 5)
     rho_p: float = 1.0
-    E_p: float = 2.0              # particle Young's modulus (Hertz): [C08]'s printed E* = E_p/(1 - nu^2) at E_p = E_b (model 5)
+    E_p: float = 2.0              # particle Young's modulus (Hertz): 2 E_b makes the standard E* = E_p/(2(1 - nu^2)) equal [C08]'s printed E_b/(1 - nu^2) (model 5)
     nu_p: float = 0.25
     mu: float = 1.0               # contact Coulomb friction
     zeta_n: float = 0.1           # normal contact damping ratio
@@ -207,7 +207,8 @@ class ImpactSpec:
                   ``"contact"`` (surface gap <= 0.05 <d>) or ``"radius"`` (centres
                   within ``group_radius``); docs/model.md 7 and docs/calibration.md 4.
     group_radius: reach of the ``"radius"`` group [<d>], centre to centre (default
-                  1.6, the beam cutoff l_cut); unused by the other groups.
+                  1.6, the default beam cutoff l_cut; it does not follow sample.l_cut);
+                  unused by the other groups.
     direction:    ``"common"`` (one direction s -> centre of mass, default) or
                   ``"each"`` (each particle toward the centre of mass).
     sound_speed:  c in sqrt(E_b/rho_p); None means the value measured for the
@@ -231,7 +232,7 @@ class ImpactSpec:
         _check(self.neighbours in ("contact", "beam", "radius"), "impact.neighbours", self.neighbours,
                "'contact', 'beam' or 'radius'")
         _check(_finite(self.group_radius) and 0.5 <= self.group_radius <= 5.0, "impact.group_radius",
-               self.group_radius, "[0.5, 5] <d>")
+               self.group_radius, "in [0.5, 5] <d>")
         _check(self.direction in ("common", "each"), "impact.direction", self.direction,
                "'common' or 'each'")
         if self.sound_speed is not None:

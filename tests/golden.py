@@ -35,10 +35,10 @@ def bar_pulses():
 
 
 def pulse_digest(pulses) -> list:
-    """SHA-256 of each bar's front and peak arrival times (exact hex floats): the speeds are
-    their least-squares slopes, left out so that the digest does not depend on LAPACK."""
-    return [hashlib.sha256(" ".join(float(t).hex() for t in [*r.t_front, *r.t_peak]).encode()).hexdigest()
-            for r in pulses]
+    """SHA-256 of each bar's front arrival times (exact hex floats), what c is made of: c is
+    their least-squares slope, left out so that the digest does not depend on LAPACK.  The
+    peak times never reach a result and are not pinned."""
+    return [hashlib.sha256(" ".join(float(t).hex() for t in r.t_front).encode()).hexdigest() for r in pulses]
 
 
 def digest(result) -> dict:

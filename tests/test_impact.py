@@ -268,3 +268,25 @@ def test_prepare_on_real_packing_energy_and_group():
     rest = np.setdiff1d(np.arange(part.n), group)
     assert np.all(speed[rest] == 0)
     assert e_imp == pytest.approx(0.5 * part.mass[group].sum() * (0.3 * c) ** 2, rel=1e-12)
+
+
+@pytest.mark.parametrize("reach", [1.2, 2.0])
+def test_prepare_passes_the_group_radius(reach):
+    """realisation.prepare hands impact.group_radius to the radius group: the impacted
+    particles are exactly those whose centres lie within the reach of s (docs/model.md 7)."""
+    from fraglab.engine.realisation import prepare
+    from fraglab.engine.spec import RealisationSpec
+    spec = RealisationSpec.from_dict({"sample": {"L": 6.0, "H": 3.0},
+                                      "impact": {"v0": 0.3, "neighbours": "radius", "group_radius": reach},
+                                      "seed": 1})
+    part, _beams, group, _e, _ = prepare(spec, 1.5)
+    s = group[0]
+    within = np.flatnonzero(np.linalg.norm(part.pos - part.pos[s], axis=1) <= reach)
+    np.testing.assert_array_equal(np.sort(group), within)
+    assert np.flatnonzero(np.linalg.norm(part.vel, axis=1) > 0).size == within.size
+
+
+def test_radius_group_needs_its_radius():
+    pos, rad, _ = lattice()
+    with pytest.raises(ValueError, match="group_radius"):
+        select_impacted(pos, rad, neighbours="radius")

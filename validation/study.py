@@ -8,7 +8,8 @@
     python validation/study.py variants FILE.h5 [...] [--fig PNG --title T]
                                                              one row per variant file (L15_<name>.h5 ...;
                                                              A.h5+B.h5 pools the velocities of two files,
-                                                             NAME=FILE.h5 names the row)
+                                                             NAME=FILE.h5 names the row; a path must not
+                                                             contain '=')
 
 Statistics per point (docs/model.md 10): realisations, fraction relaxed, mean +- standard error
 of the fragment count, of m_max/M_tot and of <M2/M1> (largest fragment removed, in units of the
@@ -163,12 +164,15 @@ def variant_name(path: str) -> str:
 
 def variant_points(path: str):
     """The points of one variant: one file, or several joined by '+' (e.g. a grid and its
-    extension to lower v0), each velocity taken from one file only."""
+    extension to lower v0), each (H, v0) taken from one file only, all at one c."""
     pts = [p for part in path.split("+") for p in read_sweep_h5(part)[0]]
-    v0 = [p.v0 for p in pts]
-    if len(set(v0)) != len(v0):
-        raise SystemExit(f"{path}: a velocity appears in more than one file")
-    return sorted(pts, key=lambda p: p.v0)
+    keys = [(p.H, p.v0) for p in pts]
+    if len(set(keys)) != len(keys):
+        raise SystemExit(f"{path}: a point (H, v0) appears more than once")
+    c = {float(v) for p in pts for v in np.asarray(p.realisations["sound_speed"])}
+    if max(c) - min(c) > 1e-9 * max(c):
+        raise SystemExit(f"{path}: the files were made at different c ({sorted(c)})")
+    return sorted(pts, key=lambda p: (p.H, p.v0))
 
 
 def variant_rows(paths):
