@@ -5,7 +5,7 @@ from scipy.spatial import cKDTree
 
 from fraglab.engine.beams import delaunay_edges, make_beams
 from fraglab.engine.dynamics import Particles
-from fraglab.engine.packing import make_packing
+from fraglab.engine.packing import XI_TARGET, make_packing
 from fraglab.engine.spec import MaterialSpec, SampleSpec
 
 SAMPLE = SampleSpec(L=6, H=3)
@@ -46,13 +46,22 @@ def test_geometry_of_the_cut_plate(packing):
 
 def test_dense_random_and_barely_overlapping(packing):
     """Gravity deposition gives a dense packing: effective solid fraction of the cut plate in the
-    range docs/model.md 2.5 gives for thin plates (about 0.45-0.6), and overlaps of at most ~1 % of <d>."""
+    range docs/model.md 2.5 gives for thin plates (about 0.45-0.6).  Gravity is set so that the
+    column's weight presses the lowest spheres together by XI_TARGET (docs/model.md 2.2): the
+    median overlap of the touching pairs lies between 0.6 and 1.25 XI_TARGET (the upper layers
+    carry less; twice the gravity would give 2^(2/3) = 1.6 times the overlap).  Contact forces in a granular pack spread
+    about exponentially, so the largest of ~200 is about ln 200 = 5.3 times the mean, and the
+    Hertz overlap grows as F^(2/3): the largest overlap is some 3 times the typical one, below
+    4 XI_TARGET (1.6 % of <d>)."""
     assert 0.4 < packing.packing_fraction < 0.65
     tree = cKDTree(packing.pos)
     pairs = np.array(sorted(tree.query_pairs(1.05)))
     gap = np.linalg.norm(packing.pos[pairs[:, 0]] - packing.pos[pairs[:, 1]], axis=1) \
         - packing.radius[pairs[:, 0]] - packing.radius[pairs[:, 1]]
-    assert gap.min() > -0.01
+    overlap = -gap[gap < 0]
+    assert overlap.size > 100
+    assert 0.6 * XI_TARGET < np.median(overlap) < 1.25 * XI_TARGET
+    assert overlap.max() < 4 * XI_TARGET
 
 
 def test_delaunay_beams_keep_short_edges_only(packing):
