@@ -10,7 +10,7 @@ cd "$(dirname "$0")"
 F=${FRAGLAB:-../../.venv/bin/fraglab}
 J="--jobs ${JOBS:-2} --no-progress"
 $F sweep --H 3 --L 30 --v0 0.05,0.25,0.4,0.7,1.0 --realisations 10 --seed 41 $J --out curve_H3.h5
-$F sweep --H 15 --L 30 --v0 0.01,0.1,0.3,0.5,1.0 --realisations ${R15:-2} --seed 101 $J --out relaxed_H15.h5
+$F sweep --H 15 --L 30 --v0 0.01,0.1,0.3,0.5,1.0 --realisations 4 --seed 101 $J --out relaxed_H15.h5
 $F sweep --H 3 --v0 0.1 0.2 0.3 --realisations 3 --L 30 $J --out accept_H3.h5
 $F sweep --H 3 --L 30 --v0 0.01,0.02,0.03 --realisations 10 --seed 41 $J --out low_H3.h5
 # the shortest Delaunay cutoff, l_cut = 1.4 (the top v_c-lowering variant at L = 15, calibration.md 3.3),
