@@ -225,6 +225,15 @@ class ImpactSpec:
     def __post_init__(self):
         _coerce_numbers(self)
 
+    def hashed(self) -> dict:
+        """The fields that can change a result: ``group_radius`` only for the ``"radius"``
+        group (a field without effect must not split one result into two keys, nor change
+        the keys stored before it existed)."""
+        d = dataclasses.asdict(self)
+        if self.neighbours != "radius":
+            del d["group_radius"]
+        return d
+
     def validate(self) -> None:
         _check(V0_BOUND.contains(self.v0), "impact.v0", self.v0, V0_BOUND.text())
         _check(self.face in ("x0", "x1", "y0", "y1"), "impact.face", self.face,
@@ -359,12 +368,8 @@ class RealisationSpec:
         return cls(seed=int(d.get("seed", 0)), **parts).validate()
 
     def canonical_json(self) -> str:
-        """The spec as hashed: every field, except ``impact.group_radius`` unless the
-        ``"radius"`` group uses it (a field without effect must not split one result into
-        two keys, nor change the keys stored before it existed)."""
-        d = self.to_dict()
-        if self.impact.neighbours != "radius":
-            del d["impact"]["group_radius"]
+        """The spec as hashed: every field, the impact's as ``ImpactSpec.hashed`` gives them."""
+        d = {**self.to_dict(), "impact": self.impact.hashed()}
         return json.dumps({"model_version": MODEL_VERSION, "spec": d}, sort_keys=True, separators=(",", ":"))
 
     def spec_hash(self) -> str:

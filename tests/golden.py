@@ -27,10 +27,15 @@ SPECS = [
 BAR_SEEDS = (1, 2)      # packings of 14 x 14 x 6, slabs every 2 <d>
 
 
+def bar_packings():
+    """The default material and its two packed bars."""
+    mat = MaterialSpec()
+    return mat, [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in BAR_SEEDS]
+
+
 def bar_pulses():
     """The plane-pulse measurement (docs/model.md 8.1, 8.3) on the two packed bars."""
-    mat = MaterialSpec()
-    packs = [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in BAR_SEEDS]
+    mat, packs = bar_packings()
     return [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
 
 

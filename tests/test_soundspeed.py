@@ -6,9 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from fraglab.engine.packing import make_packing
 from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed, peak_times
-from fraglab.engine.spec import MaterialSpec, SampleSpec
+from fraglab.engine.spec import MaterialSpec
 from tests import golden
 
 
@@ -57,8 +56,7 @@ def test_chain_pulse_speed_matches_lattice_wave_speed():
 
 @pytest.fixture(scope="module")
 def bars():
-    mat = MaterialSpec()
-    return mat, [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in golden.BAR_SEEDS]
+    return golden.bar_packings()
 
 
 @pytest.fixture(scope="module")
