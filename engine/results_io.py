@@ -23,7 +23,8 @@ One file holds one sweep (or one point).  Layout (all names fixed)::
                             per fragment class (docs/results-format.md)
 
 Writes are atomic: a temporary file in the destination directory, flushed and fsynced,
-then ``os.replace`` onto the destination; an interrupted write leaves the old file.
+then ``os.replace`` onto the destination; an interrupted write leaves the old file.  The
+file's mode is 0o666 less the umask, as for any file the user creates.
 """
 from __future__ import annotations
 
@@ -32,8 +33,8 @@ import datetime as _dt
 import json
 import os
 import platform
+import secrets
 import sys
-import tempfile
 
 import h5py
 import numpy as np
@@ -230,8 +231,10 @@ def write_sweep_h5(path, points, attrs: dict | None = None) -> str:
     pts = as_points(points)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    os.close(fd)
+    # created with mode 0o666 less the umask, like any file the user writes (mkstemp's 0o600
+    # would keep the results from colleagues in a shared lab directory)
+    tmp = os.path.join(d, f".{os.path.basename(path)}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     try:
         with h5py.File(tmp, "w") as f:
             _root_attrs(f, attrs, pts)

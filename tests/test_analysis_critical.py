@@ -38,3 +38,37 @@ def test_bootstrap_error_covers_the_true_peak():
         errs.append(out["err"])
     assert hits >= 32
     assert 0.001 < np.median(errs) < 0.05
+
+
+def test_coarse_uneven_grid_keeps_v_c_at_the_maximum():
+    """f(v) = 300 (v / 0.23) exp(1 - v / 0.23) has its maximum at v = 0.23 exactly (f' = 0
+    there) and a long tail above it.  On the coarse, uneven grid 0.05, 0.25, 0.4, 0.7, 1 the
+    5-point parabola's vertex lies near 0.5 (far outside the grid maximum's cell); v_c must
+    stay in the cell [0.15, 0.325] of the grid maximum 0.25, with an error of at least the
+    cell's w / sqrt(12) and the true 0.23 within two errors."""
+    v = np.array([0.05, 0.25, 0.4, 0.7, 1.0])
+    f = 300 * (v / 0.23) * np.exp(1 - v / 0.23)
+    c2, c1, _ = np.polyfit(v, f, 2)
+    assert -c1 / (2 * c2) > 0.325                       # the old estimate's failure on this grid
+    rng = np.random.default_rng(3)
+    out = critical_velocity(v, [fv * (1 + 0.3 * rng.standard_normal(10)) for fv in f], n_boot=300, seed=2)
+    assert out["interior"] and out["cell"] == pytest.approx([0.15, 0.325])
+    assert 0.15 <= out["v_c"] <= 0.325
+    assert out["err_grid"] == pytest.approx(0.175 / np.sqrt(12))
+    assert out["err"] >= out["err_grid"] and out["err"] >= out["err_stat"]
+    assert abs(out["v_c"] - 0.23) < 2 * out["err"]
+
+
+def test_three_point_vertex_lies_between_the_midpoints():
+    """For any three points with the middle one the largest, the interpolating parabola's
+    vertex lies between the midpoints (divided differences, module docstring): checked on
+    random uneven triples, each the whole grid so only the 3-point rule applies."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        v = np.sort(rng.uniform(0, 1, 3))
+        y = rng.uniform(0, 1, 3)
+        y[1] = y.max() + rng.uniform(1e-6, 1)
+        pk = parabola_peak(v, y)
+        assert pk["method"] == "parabola through 3 points"
+        assert 0.5 * (v[0] + v[1]) <= pk["v_c"] <= 0.5 * (v[1] + v[2])
+        assert pk["peak"] >= y[1] - 1e-12

@@ -184,3 +184,15 @@ def test_empty_realisation_list_and_not_a_sweep_file(tmp_path):
         f["x"] = 1
     with pytest.raises(ValueError, match="not a fraglab sweep file"):
         read_sweep_h5(other)
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_file_mode_follows_the_umask(tmp_path, sweep_points, umask, mode):
+    """A results file is created like any file of the user's (POSIX open(2): mode 0o666 &
+    ~umask), so colleagues in a shared lab directory read it under the usual umask 022."""
+    old = os.umask(umask)
+    try:
+        out = write_sweep_h5(tmp_path / "s.h5", sweep_points)
+    finally:
+        os.umask(old)
+    assert os.stat(out).st_mode & 0o777 == mode

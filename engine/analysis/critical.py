@@ -1,47 +1,69 @@
 """Critical velocity v_c(H): the position of the maximum of <M2/M1>(v0) (docs/model.md 10.2).
 
-The grid maximum is refined by a least-squares parabola through the 3-5 grid points
-around it (5 where the grid allows, never past its ends); the vertex is used when the
-parabola opens downwards and its vertex lies inside the fitted points, else the grid
-maximum.  Uncertainty: bootstrap over realisations (each v0's realisations resampled
-with replacement, independently).
+The grid maximum v_i is refined by a least-squares parabola through the points
+around it, centred on it: 5 where the grid has two points on each side, else 3.  The
+vertex is kept only inside the maximum's own cell, the half-way points to its
+neighbours [(v_{i-1} + v_i)/2, (v_i + v_{i+1})/2]; a 5-point vertex outside it (a coarse
+or uneven grid, a skewed peak) falls back to the 3-point parabola, whose vertex always
+lies in the cell when y_i is the largest (with divided differences,
+x* = (v_{i-1} + v_i)/2 - f[v_{i-1}, v_i] / (2 f[v_{i-1}, v_i, v_{i+1}]) >= (v_{i-1} + v_i)/2,
+and symmetrically on the right).  A maximum at either end of the grid is not a peak:
+v_c is then the grid maximum and ``interior`` is False.
+
+Uncertainty: ``err_stat`` is the bootstrap over realisations (each v0's realisations
+resampled with replacement, independently); ``err_grid`` = w / sqrt(12) is the standard
+deviation of a position known only to lie in the cell of width w (the grid's
+resolution); ``err`` is their quadrature sum.
 """
 from __future__ import annotations
 
 import numpy as np
 
 
+def _vertex(v: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
+    """Vertex (position, height) of the least-squares parabola through (v, y), None unless concave."""
+    c2, c1, c0 = np.polyfit(v, y, 2)
+    if not c2 < 0:
+        return None
+    return float(-c1 / (2 * c2)), float(c0 - c1 ** 2 / (4 * c2))
+
+
 def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
-    """Refined maximum of y(v) on a grid: vertex of the parabola through n_fit points."""
+    """Refined maximum of y(v) on a grid (v ascending): the parabola vertex inside the
+    grid maximum's cell (module docstring).  Returns v_c, peak, method, fit_points and
+    cell (its two ends; None at the edge of the grid)."""
     v = np.asarray(v, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     ok = np.isfinite(y)
     v, y = v[ok], y[ok]
     if v.size == 0:
-        return {"v_c": float("nan"), "peak": float("nan"), "method": "none"}
+        return {"v_c": float("nan"), "peak": float("nan"), "method": "none", "fit_points": [], "cell": None}
     i = int(np.argmax(y))
-    n_fit = int(min(max(n_fit, 3), 5, v.size))
-    if v.size < 3 or i == 0 or i == v.size - 1:
-        return {"v_c": float(v[i]), "peak": float(y[i]), "method": "grid maximum (at the edge or < 3 points)",
-                "fit_points": [float(v[i])]}
-    half = n_fit // 2
-    a = max(0, min(i - half, v.size - n_fit))
-    sl = slice(a, a + n_fit)
-    vv, yy = v[sl], y[sl]
-    c2, c1, c0 = np.polyfit(vv, yy, 2)
-    if c2 < 0:
-        vc = -c1 / (2 * c2)
-        if vv[0] <= vc <= vv[-1]:
-            return {"v_c": float(vc), "peak": float(c0 - c1 ** 2 / (4 * c2)),
-                    "method": f"parabola through {n_fit} points", "fit_points": [float(x) for x in vv]}
-    return {"v_c": float(v[i]), "peak": float(y[i]), "method": "grid maximum (parabola not concave)",
-            "fit_points": [float(x) for x in vv]}
+    if i == 0 or i == v.size - 1:
+        return {"v_c": float(v[i]), "peak": float(y[i]), "method": "grid maximum at the edge of the grid: not a peak",
+                "fit_points": [float(v[i])], "cell": None}
+    lo, hi = 0.5 * (v[i - 1] + v[i]), 0.5 * (v[i] + v[i + 1])
+    half = min(int(n_fit) // 2, 2, i, v.size - 1 - i)
+    if half >= 2:
+        sl = slice(i - 2, i + 3)
+        vert = _vertex(v[sl], y[sl])
+        if vert is not None and lo <= vert[0] <= hi:
+            return {"v_c": vert[0], "peak": vert[1], "method": "parabola through 5 points",
+                    "fit_points": [float(x) for x in v[sl]], "cell": [float(lo), float(hi)]}
+    # three points with the middle one the largest: concave, vertex in the cell (clipped
+    # only against rounding)
+    sl = slice(i - 1, i + 2)
+    c2, c1, c0 = np.polyfit(v[sl], y[sl], 2)
+    x = float(np.clip(-c1 / (2 * c2), lo, hi))
+    return {"v_c": x, "peak": float(np.polyval([c2, c1, c0], x)), "method": "parabola through 3 points",
+            "fit_points": [float(u) for u in v[sl]], "cell": [float(lo), float(hi)]}
 
 
 def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: int = 0) -> dict:
     """v_c from per-realisation M2/M1 values: ``ratios[i]`` is the array of one v0.
 
-    Returns v_c, its bootstrap error ``err``, the peak height <M2/M1>_max and its error.
+    Returns v_c, its error ``err`` (bootstrap ``err_stat`` and grid ``err_grid`` in
+    quadrature), the peak height <M2/M1>_max and its bootstrap error, and ``interior``.
     """
     v0s = np.asarray(v0s, dtype=np.float64)
     order = np.argsort(v0s)
@@ -62,8 +84,11 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
             vc_list.append(pk["v_c"])
             peak_list.append(pk["peak"])
     vcs, peaks = np.asarray(vc_list), np.asarray(peak_list)
-    out["err"] = float(vcs.std(ddof=1)) if vcs.size > 1 else float("nan")
+    out["err_stat"] = float(vcs.std(ddof=1)) if vcs.size > 1 else float("nan")
+    cell = out["cell"]
+    out["err_grid"] = float((cell[1] - cell[0]) / np.sqrt(12.0)) if cell else float("nan")
+    out["err"] = float(np.hypot(out["err_stat"], out["err_grid"])) if cell else out["err_stat"]
     out["peak_err"] = float(peaks.std(ddof=1)) if peaks.size > 1 else float("nan")
     out["n_boot"] = int(vcs.size)
-    out["interior"] = bool(0 < int(np.nanargmax(mean)) < v0s.size - 1) if np.isfinite(mean).any() else False
+    out["interior"] = cell is not None
     return out
