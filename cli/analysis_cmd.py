@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import math
 import sys
 
 PLOT_KINDS = ("massdist", "moments", "subsets", "collapse")
@@ -22,10 +23,11 @@ def _load(path):
 
 
 def _fmt(x, err=None, digits=3):
-    if x is None:
+    """``x ± err``; "-" for a missing or non-finite x, no ± where the error is unknown."""
+    if x is None or not math.isfinite(x):
         return "-"
     s = f"{x:.{digits}g}"
-    if err is not None:
+    if err is not None and math.isfinite(err):
         s += f" ± {err:.2g}"
     return s
 
@@ -105,9 +107,14 @@ def format_table(summary: dict, attrs: dict) -> str:
     lines.append("")
     lines.extend(format_tau_diagnostics(summary))
     lines.append("")
-    lines.append("critical velocity (maximum of <M2/M1>, bootstrap error over realisations):")
+    lines.append("critical velocity (maximum of <M2/M1>; error: bootstrap over realisations and the grid's "
+                 "resolution in quadrature):")
     for t in summary["thickness"]:
-        note = "" if t.get("interior") else "  (maximum at the edge of the v0 grid: not a peak)"
+        if t.get("interior"):
+            note = (f"  ({t['v_c_method']} in [{t['v_c_cell'][0]:.3g}, {t['v_c_cell'][1]:.3g}]; "
+                    f"stat {_fmt(t.get('v_c_err_stat'))}, grid {_fmt(t.get('v_c_err_grid'))})")
+        else:
+            note = "  (maximum at the edge of the v0 grid: not a peak, v_c not placed)"
         lines.append(f"  H = {t['H']:g}: v_c = {_fmt(t.get('v_c'), t.get('v_c_err'))} c, "
                      f"peak <M2/M1> = {_fmt(t.get('peak_mp'), t.get('peak_mp_err'))} m_p{note}")
         taus = []

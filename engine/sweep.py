@@ -18,6 +18,8 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -34,12 +36,29 @@ SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spaw
 
 
 _POLL_S = 0.5    # longest the main loop blocks without looking at signals
+_JOIN_S = 10.0   # longest an interrupted sweep waits for the executor's manager thread
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Hold a SIGINT that arrives inside the block until its end, then raise
+    KeyboardInterrupt (main thread only: elsewhere signals cannot arrive as exceptions)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def _exit_with_parent(parent: int, interval: float = 1.0) -> None:
     """Daemon thread of a worker: end the process once its parent is gone (re-parented),
     so a killed sweep leaves no orphan computing tasks that nobody will collect."""
-    import threading
 
     def watch():
         while os.getppid() == parent:
@@ -78,7 +97,6 @@ def limit_threads() -> None:
 def _worker_init():
     """One numba and BLAS thread per worker process; Ctrl-C is left to the parent, which
     checkpoints the file and terminates the workers; a worker ends itself if the parent dies."""
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with_parent(os.getppid())
     for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -113,9 +131,18 @@ class _ProcessPool:
         return self.ex.submit(run_task, spec_dict)
 
     def close(self, interrupted: bool) -> None:
-        if interrupted:
-            _stop_workers(list(getattr(self.ex, "_processes", {}).values()))
-        self.ex.shutdown(wait=not interrupted, cancel_futures=True)
+        if not interrupted:
+            self.ex.shutdown(wait=True)
+            return
+        # The executor cancels its queued futures itself (cancel_futures): a future cancelled
+        # from outside would make its manager thread fail (InvalidStateError) when it marks
+        # the pending futures broken after the workers are stopped.
+        procs = list((getattr(self.ex, "_processes", None) or {}).values())
+        manager = getattr(self.ex, "_executor_manager_thread", None)
+        self.ex.shutdown(wait=False, cancel_futures=True)
+        _stop_workers(procs)
+        if manager is not None:
+            manager.join(_JOIN_S)        # it closes the queues (no leaked semaphores)
 
 
 class _DaskPool:
@@ -296,16 +323,24 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
                 last_ckpt, since_ckpt = time.time(), 0
     except BaseException:
         interrupted = True
-        for fut in pending:
-            fut.cancel()
         raise
     finally:
-        pool.close(interrupted)
-        if report.done or not os.path.exists(out_path):
-            checkpoint()
-        if bar is not None:
-            bar.close()
-        report.wall_time = time.time() - t0
+        # the finished realisations reach the file first, whatever the moment of a Ctrl-C:
+        # one that arrives during the write waits for its end
+        try:
+            with interrupts_deferred():
+                if report.done or not os.path.exists(out_path):
+                    checkpoint()
+        finally:
+            try:
+                pool.close(interrupted)
+            except BaseException:
+                pool.close(True)
+                raise
+            finally:
+                if bar is not None:
+                    bar.close()
+                report.wall_time = time.time() - t0
     return report
 
 

@@ -173,6 +173,10 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
             proc.kill()
             proc.wait(30)
     assert proc.returncode == 130, (seen + rest)[-2000:]
+    # SIGINT to the parent alone: one line, no traceback of the executor's threads
+    # (InvalidStateError), no leaked semaphores
+    for needle in (b"Traceback", b"InvalidStateError", b"leaked semaphore"):
+        assert needle not in rest, rest.decode(errors="replace")[-3000:]
     points, attrs = read_sweep_h5(out)
     n = sum(p.n_realisations for p in points)
     assert n == 1 and attrs["n_done"] == 1 and attrs["n_tasks"] == 6
@@ -216,3 +220,38 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+@pytest.mark.parametrize("moment", ["last result", "final write"])
+def test_ctrl_c_at_the_end_keeps_every_result(tmp_path, monkeypatch, moment):
+    """A Ctrl-C when the sweep reaches 100 % loses nothing (issue 23, item 1): SIGINT is
+    sent to this process exactly when the last realisation has come back ("last result",
+    from the progress callback) or while the final checkpoint writes the file ("final
+    write", from the writer's hook after its first point).  Checkpoints are held off until
+    the end, so only that last write can save the results: the file must hold all 4
+    realisations, and the interrupt still ends the sweep (KeyboardInterrupt)."""
+    import os
+    import signal
+
+    from fraglab.engine import results_io
+
+    out = tmp_path / "end.h5"
+    sent = []
+
+    def sigint():
+        if not sent:
+            sent.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def at_last(done, total):
+        if done == total:
+            sigint()
+
+    if moment == "final write":
+        monkeypatch.setattr(results_io, "_after_point_hook", lambda i: sigint())
+    with pytest.raises(KeyboardInterrupt):
+        run_local_sweep(SPEC, out, jobs=2, progress=at_last if moment == "last result" else False,
+                        checkpoint_every=10**6, checkpoint_seconds=1e9)
+    assert sent
+    points, attrs = read_sweep_h5(out)
+    assert sum(p.n_realisations for p in points) == 4 and attrs["n_done"] == 4

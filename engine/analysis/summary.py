@@ -114,8 +114,9 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
             if len(sub) >= 1 and all(r.size for r in rat):
                 cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
                 if unit == "mp":
-                    entry.update({"v_c": cv["v_c"], "v_c_err": cv["err"], "v_c_method": cv["method"],
-                                  "interior": cv["interior"]})
+                    entry.update({"v_c": cv["v_c"], "v_c_err": cv["err"], "v_c_err_stat": cv["err_stat"],
+                                  "v_c_err_grid": cv["err_grid"], "v_c_cell": cv["cell"],
+                                  "v_c_method": cv["method"], "interior": cv["interior"]})
                 entry[f"peak_{unit}"] = cv["peak"]
                 entry[f"peak_{unit}_err"] = cv["peak_err"]
         # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
