@@ -1,9 +1,9 @@
 """docs/python-api.md: its python code blocks run as written (one realisation, a tiny
 sweep to a temporary file, read, analysed, one figure on an Axes) and the API it shows
 is what fraglab.engine exports."""
+import os
 import re
 import subprocess
-import tempfile
 import sys
 from pathlib import Path
 
@@ -33,13 +33,18 @@ def test_import_is_cheap_and_exports_the_api():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
-@pytest.mark.filterwarnings("ignore::RuntimeWarning")
-def test_doc_example_runs(tmp_path, monkeypatch, capsys):
+def test_doc_example_runs_as_a_script(tmp_path):
+    """The example, saved as a file and run with `python example.py` as a user would paste it:
+    the sweep's spawned workers import that file, so this checks the guard as well as the
+    API (issue 23, item 3: in-process exec() cannot see a missing guard)."""
     pytest.importorskip("fraglab.engine.realisation")
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))     # the example's mkdtemp lands here
-    for i, block in enumerate(code_blocks(DOC.read_text(encoding="utf-8"))):
-        exec(compile(block, f"{DOC.name}[python block {i}]", "exec"), {"__name__": "python_api_doc"})
-    out = capsys.readouterr().out
+    blocks = code_blocks(DOC.read_text(encoding="utf-8"))
+    script = tmp_path / "example.py"
+    script.write_text(blocks[0], encoding="utf-8")
+    env = {**os.environ, "TMPDIR": str(tmp_path)}             # the example's mkdtemp lands here
+    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = run.stdout
     assert "particles," in out and "H = 3, v0 = 0.5: 2 realisations" in out and "v_c at H = 3:" in out
     assert list(tmp_path.glob("*/tiny.h5")) and list(tmp_path.glob("*/moments.png"))
