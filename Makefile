@@ -1,21 +1,28 @@
 # Two commands do all the set-up on a fresh machine:
-#   make run    -> creates .venv, installs fraglab, starts the service with workers
-#   make test   -> creates .venv, installs fraglab with test tools and the Dask extra, runs pytest
+#   make run    -> creates .venv, installs fraglab (what serving needs), starts the service with workers
+#   make test   -> adds the test tools and the Dask extra to .venv, installs the Debian tools, runs pytest
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 DATA   ?= ./fraglab-data
 PORT   ?= 8000
 WORKERS ?= 2
+PIP    := $(BIN)/pip --disable-pip-version-check --quiet
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --upgrade pip
-	$(BIN)/pip install -e '.[test,dask]'
+	@echo "installing fraglab and what it needs into $(VENV) (a few minutes on a fresh machine)"
+	$(PIP) install -e .
 	touch $@
 
-.PHONY: venv sysdeps run test bench lint typecheck
+$(BIN)/.installed-test: pyproject.toml $(BIN)/.installed
+	@echo "installing the test tools and the Dask extra into $(VENV)"
+	$(PIP) install -e '.[test,dask]'
+	touch $@
+
+.PHONY: venv venv-test sysdeps run test bench lint typecheck
 venv: $(BIN)/.installed
+venv-test: $(BIN)/.installed-test
 
 sysdeps:
 	bash scripts/install-system-deps.sh
@@ -23,14 +30,14 @@ sysdeps:
 run: venv
 	$(BIN)/fraglab serve --host 127.0.0.1 --port $(PORT) --workers $(WORKERS) --data $(DATA)
 
-test: venv sysdeps lint
+test: venv-test sysdeps lint
 	$(BIN)/python -m pytest -q
 
-lint: venv
+lint: venv-test
 	$(BIN)/ruff check .
 
 # mypy sees the import names (fraglab.engine, ...) through a tree of links to the folders
-typecheck: venv
+typecheck: venv-test
 	mkdir -p $(VENV)/mypy-src/fraglab
 	for d in engine service cli; do ln -sfn "$(CURDIR)/$$d" "$(VENV)/mypy-src/fraglab/$$d"; done
 	MYPYPATH=$(VENV)/mypy-src $(BIN)/mypy -p fraglab.engine -p fraglab.service -p fraglab.cli
