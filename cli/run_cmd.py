@@ -6,6 +6,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 
 from fraglab.engine.spec import RealisationSpec, RunCancelled, SimulationDiverged, SpecError
 
@@ -89,14 +90,17 @@ def cmd_run(args) -> int:
     from tqdm import tqdm
 
     from fraglab.engine.realisation import run_realisation
-    bar = None if args.no_progress or args.json else tqdm(total=None, unit="step", desc="impact", file=sys.stderr)
+    quiet = args.no_progress or args.json
+    c_seconds = measure_sound_speed_first(spec, show=not quiet)
+    # the step count is open-ended (the run ends when the body has relaxed): a counter
+    # with the phase as its label, not a bar towards the step cap
+    bar = None if quiet else tqdm(total=None, unit="step", desc="impact", file=sys.stderr)
 
     def progress(d):
         if bar is not None:
-            if bar.total is None:
-                bar.total = d["max_steps"]
+            bar.set_description_str(PHASES[d["phase"]], refresh=False)
             bar.update(d["step"] - bar.n)
-            bar.set_postfix(broken=d["n_broken"], E_el=f"{d['e_el']:.2e}", phase=d["phase"])
+            bar.set_postfix(broken=d["n_broken"], E_el=f"{d['e_el']:.2e}")
 
     try:
         if args.vtk:
@@ -110,6 +114,8 @@ def cmd_run(args) -> int:
         if bar is not None:
             bar.close()
     out = summary(result)
+    if c_seconds is not None:
+        out["sound_speed_measurement_s"] = c_seconds
     if args.out:
         from fraglab.engine.results_io import write_sweep_h5
         write_sweep_h5(args.out, [(spec.sample.H, spec.impact.v0, [result])],
@@ -126,9 +132,50 @@ def cmd_run(args) -> int:
         print(f"M2/M1                {out['M2_over_M1']:.4g} (largest removed, rho_p <d>^3)")
         print(f"steps                {out['steps']} ({out['stop_reason']})")
         print(f"wall time            {out['wall_time_s']:.2f} s")
+        if c_seconds is not None:
+            print(f"sound speed c        {out['sound_speed']:.4g} sqrt(E_b/rho_p), measured first in {c_seconds:.0f} s "
+                  "(once: cached for later runs)")
         if args.out:
             print(f"written              {out['out']}")
     return 0
+
+
+PHASES = {0: "impact", 1: "relaxation"}     # the run's phases (docs/model.md 9.4)
+
+
+def measure_sound_speed_first(spec, show: bool = True, bar: bool = True) -> float | None:
+    """Measure the sound speed c of ``spec``'s material now, with a message and a bar
+    on stderr, when the run will need it and it is not cached (docs/model.md 8: three
+    30 x 30 x 15 packings and a pulse through each, minutes, once per material);
+    ``show``: the messages, ``bar``: the bar as well.  Returns the seconds it took, or
+    None when nothing was measured."""
+    from fraglab.engine.soundspeed import PROTOCOL_SAMPLES, sound_speed, sound_speed_cached
+    if spec.impact.sound_speed is not None or sound_speed_cached(spec.material, spec.sample):
+        return None
+    t0 = time.perf_counter()
+    if show:
+        print("fraglab: measuring the sound speed c of this material first, once (a pulse through "
+              f"{PROTOCOL_SAMPLES} packings of 30 x 30 x 15 <d>: several minutes; cached for every later run)",
+              file=sys.stderr)
+    meter = None
+    if show and bar:
+        from tqdm import tqdm
+        meter = tqdm(total=2 * PROTOCOL_SAMPLES, unit="stage", desc="sound speed", file=sys.stderr)
+
+    def progress(done, total, stage):
+        if meter is not None:
+            meter.update(done - meter.n)
+            meter.set_postfix_str(stage)
+
+    try:
+        c = sound_speed(spec.material, spec.sample, progress=progress)
+    finally:
+        if meter is not None:
+            meter.close()
+    seconds = time.perf_counter() - t0
+    if show:
+        print(f"fraglab: c = {c:.4g} sqrt(E_b/rho_p), measured in {seconds:.0f} s", file=sys.stderr)
+    return seconds
 
 
 def _run_with_vtk(spec, directory, every, progress):

@@ -61,6 +61,32 @@ def build_sweep_spec(args):
     return spec, (args.out or out), (args.jobs if args.jobs is not None else jobs)
 
 
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2g} h" if seconds >= 5400 else f"{max(1, round(seconds / 60))} min"
+
+
+def dry_run_text(spec, out: str, jobs) -> str:
+    """What ``--dry-run`` prints: the grid, what the output file already holds, and the
+    expected cost (fraglab.engine.sweepgrid.realisation_seconds)."""
+    from fraglab.engine.sweep import load_existing
+    tasks = [(H, v0, r, t, t.spec_hash()) for H, v0, r, t in spec.tasks()]
+    stored = len(load_existing(out, tasks))
+    todo = spec.n_tasks - stored
+    procs = jobs or os.cpu_count() or 1
+    per_task = spec.core_seconds() / spec.n_tasks
+    hs = ", ".join(f"{h:g}" for h in spec.thicknesses)
+    vs = ", ".join(f"{v:g}" for v in spec.velocities)
+    n = spec.n_tasks
+    lines = [f"{n} realisation{'s' if n != 1 else ''}: H = [{hs}], v0 = [{vs}] c, {spec.realisations} per point, "
+             f"seed {spec.seed} -> {out}"]
+    if stored:
+        lines.append(f"{stored} already in {out}, {todo} to compute")
+    lines.append(f"expected cost: about {_hours(todo * per_task)} of one core, {_hours(todo * per_task / procs)} "
+                 f"on {procs} process{'es' if procs != 1 else ''} (quiet cores as in bench/README.md; "
+                 f"a loaded machine or low velocities can take 2-3x longer)")
+    return "\n".join(lines)
+
+
 def cmd_sweep(args) -> int:
     from fraglab.engine.sweep import OutputFileError, run_local_sweep
     try:
@@ -72,9 +98,11 @@ def cmd_sweep(args) -> int:
         if args.scheduler and args.jobs is not None:
             raise SpecError("--jobs sets local processes: with --scheduler the cluster's workers run the sweep")
         if args.dry_run:
-            print(f"{spec.n_tasks} realisations: H = {list(spec.thicknesses)}, v0 = {list(spec.velocities)}, "
-                  f"{spec.realisations} per point, seed {spec.seed} -> {out}")
+            print(dry_run_text(spec, out, jobs))
             return 0
+        if not args.scheduler:      # a cluster's workers measure c where they run
+            from fraglab.cli.run_cmd import measure_sound_speed_first
+            measure_sound_speed_first(next(spec.tasks())[3], bar=not args.no_progress)
         report = run_local_sweep(spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite,
                                  scheduler=args.scheduler)
     except OutputFileError as exc:

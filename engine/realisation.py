@@ -95,12 +95,11 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     ``snapshot_every`` steps and once at the end (final = True); it must not modify the state.
     """
     spec.validate()
-    wall0 = time.perf_counter()
     c = spec.impact.sound_speed
     if c is None:
         from .soundspeed import sound_speed
         c = sound_speed(spec.material, spec.sample)
-    t_prep = time.perf_counter()
+    wall0 = t_prep = time.perf_counter()      # the wall time leaves out a one-off measurement of c
     part, beams, group, e_imp, packing = prepare(spec, c)
     pos0 = part.pos.copy()
     ctl = spec.control

@@ -144,16 +144,26 @@ def _key(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.05, mu_sed=0.1, l_cut=1.6,
-                        seed=0, use_cache=True) -> dict:
+#: the default protocol's samples: three packings of L x L x H (docs/model.md 8.1)
+PROTOCOL_L, PROTOCOL_H, PROTOCOL_SAMPLES = 30.0, 15.0, 3
+
+
+def _cache_path(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
+    return os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
+
+
+def measure_sound_speed(material: MaterialSpec, L=PROTOCOL_L, H=PROTOCOL_H, samples=PROTOCOL_SAMPLES, dd=0.05,
+                        mu_sed=0.1, l_cut=1.6, seed=0, use_cache=True, progress=None) -> dict:
     """Measured c (mean over ``samples`` packings) with its spread and the analytical estimate.
 
     Returns a dict (cached on disk): c, c_std, c_peak, c_peak_std (None where a sample had
-    no measurable peak), c_analytical, samples, values, peak_values, L, H, protocol."""
+    no measurable peak), c_analytical, samples, values, peak_values, L, H, protocol.
+    ``progress(done, total, stage)``, if given, is called after each packing and each pulse
+    (2 ``samples`` stages) of a measurement (not for a cached value)."""
     sample = SampleSpec(L=L, H=H, dd=dd, mu_sed=mu_sed, l_cut=l_cut)
-    path = os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
+    path = _cache_path(material, sample, samples)
     if not use_cache:
-        return _measure(material, sample, samples, seed, path, write=False)
+        return _measure(material, sample, samples, seed, path, write=False, progress=progress)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     # one process measures, the others (e.g. sweep workers) wait for its result
     with open(path + ".lock", "w") as lock:
@@ -161,13 +171,18 @@ def measure_sound_speed(material: MaterialSpec, L=30.0, H=15.0, samples=3, dd=0.
         if os.path.exists(path):
             with open(path) as f:
                 return json.load(f)
-        return _measure(material, sample, samples, seed, path, write=True)
+        return _measure(material, sample, samples, seed, path, write=True, progress=progress)
 
 
-def _measure(material, sample, samples, seed, path, write):
+def _measure(material, sample, samples, seed, path, write, progress=None):
     L, H, l_cut = sample.L, sample.H, sample.l_cut
-    res = [measure_pulse_speed(pk.pos, pk.radius, material, l_cut=l_cut)
-           for pk in (make_packing(sample, 10_000 + seed + s, material) for s in range(samples))]
+    report = progress or (lambda done, total, stage: None)
+    res = []
+    for s in range(samples):
+        pk = make_packing(sample, 10_000 + seed + s, material)
+        report(2 * s + 1, 2 * samples, f"sample {s + 1}/{samples}: packing built")
+        res.append(measure_pulse_speed(pk.pos, pk.radius, material, l_cut=l_cut))
+        report(2 * s + 2, 2 * samples, f"sample {s + 1}/{samples}: pulse measured")
     vals, peaks = [r.c for r in res], [r.c_peak for r in res]
 
     def std(v):
@@ -186,7 +201,16 @@ def _measure(material, sample, samples, seed, path, write):
     return out
 
 
-def sound_speed(material: MaterialSpec, sample: SampleSpec | None = None) -> float:
-    """The c used to scale v0: measured with the default protocol for ``material`` (cached)."""
+def sound_speed(material: MaterialSpec, sample: SampleSpec | None = None, progress=None) -> float:
+    """The c used to scale v0: measured with the default protocol for ``material`` (cached;
+    ``progress`` as in :func:`measure_sound_speed`)."""
     sample = sample or SampleSpec()
-    return measure_sound_speed(material, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut)["c"]
+    return measure_sound_speed(material, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut,
+                               progress=progress)["c"]
+
+
+def sound_speed_cached(material: MaterialSpec, sample: SampleSpec | None = None) -> bool:
+    """Whether :func:`sound_speed` of ``material`` would answer from the cache (no measurement)."""
+    sample = sample or SampleSpec()
+    protocol = SampleSpec(L=PROTOCOL_L, H=PROTOCOL_H, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut)
+    return os.path.exists(_cache_path(material, protocol, PROTOCOL_SAMPLES))

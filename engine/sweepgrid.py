@@ -61,6 +61,23 @@ def parse_range(text: str) -> list[float]:
         raise SpecError(f"range {text!r} is not valid: use a:b:n (n >= 1) or a,b,c") from None
 
 
+#: one whole realisation on a quiet core (packing included), bench/README.md 2026-12-17:
+#: 15 s at L = 30, H = 3 (2530 particles) and 0.2 c, where a run takes 8,600 steps; below
+#: v_c runs take up to 14,000 (validation/model5), so 20 s is the average over a grid of
+#: 0.05-1 c; 195 s at H = 15 (15240 particles) gives t ~ N^1.43
+COST_REF_S, COST_REF_N, COST_EXPONENT = 20.0, 2530.0, 1.43
+PARTICLES_PER_VOLUME = 2530.0 / (30.0 * 30.0 * 3.0)     # spheres per <d>^3 of plate
+
+
+def realisation_seconds(L: float, H: float) -> float:
+    """Expected wall time of one realisation of an L x L x H plate on a quiet core: the
+    time at L = 30, H = 3 (COST_REF_S) scaled by (N / 2530)^1.43, N = 0.937 L^2 H spheres
+    (the exponent fits the measured H = 15 time).  A guide for planning, not a promise:
+    velocities and a loaded machine move it by a factor of up to 2-3."""
+    n = PARTICLES_PER_VOLUME * L * L * H
+    return COST_REF_S * (n / COST_REF_N) ** COST_EXPONENT
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     """A grid (thicknesses x velocities) with ``realisations`` per point.
@@ -134,6 +151,11 @@ class SweepSpec:
         if bad:
             raise SpecError(f"unknown sweep field(s) {sorted(bad)}: allowed are {sorted(allowed)}")
         return cls(**d)
+
+    def core_seconds(self) -> float:
+        """Expected cost in core-seconds on a quiet core (:func:`realisation_seconds` per task)."""
+        L = float(self.sample.get("L", 30.0))
+        return self.realisations * len(self.velocities) * sum(realisation_seconds(L, H) for H in self.thicknesses)
 
     def sweep_hash(self) -> str:
         """Hash of the canonical sweep spec (an idempotency key for resubmission)."""
@@ -218,6 +240,6 @@ def apply_overrides(d: dict, overrides, parts=SPEC_PARTS) -> dict:
     return d
 
 
-__all__ = ["SweepSpec", "realisation_seed", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
+__all__ = ["SweepSpec", "realisation_seed", "realisation_seconds", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
            "ControlSpec", "SPEC_PARTS", "GRID_ALIASES", "RUNNER_KEYS", "SweepFileError", "load_sweep_toml",
            "parse_value", "parse_override", "apply_overrides"]

@@ -174,3 +174,33 @@ def _read_raw_vtu(path):
         out[a.get("Name")] = np.frombuffer(data[off + 8:off + 8 + nbytes], types[a.get("type")])
     piece = next(head.iter("Piece"))
     return out, int(piece.get("NumberOfPoints"))
+
+
+def test_first_run_says_it_measures_c(monkeypatch, capsys):
+    """The first `fraglab run` of a material says that it measures c first, shows the
+    stages, and reports the measurement's time apart from the run's wall time (issue 23,
+    item 4).  The measurement itself (minutes at 30 x 30 x 15) is replaced here by one that
+    reports its stages and returns c = 1.5 after a pause of 1 s; its real stages are tested
+    in test_soundspeed.py."""
+    import time as _time
+
+    from fraglab.engine import soundspeed
+
+    def fake_sound_speed(material, sample=None, progress=None):
+        for k in range(1, 7):
+            if progress is not None:
+                progress(k, 6, f"stage {k}")
+        _time.sleep(1.0)
+        return 1.5
+
+    monkeypatch.setattr(soundspeed, "sound_speed_cached", lambda material, sample=None: False)
+    monkeypatch.setattr(soundspeed, "sound_speed", fake_sound_speed)
+    argv = ["run", "--L", "6", "--H", "3", "--v0", "0.3", "--seed", "1", "--max-steps", "3000"]
+    assert _call(argv) == 0
+    cap = capsys.readouterr()
+    assert "measuring the sound speed c of this material first" in cap.err
+    assert "c = 1.5 sqrt(E_b/rho_p), measured in" in cap.err
+    assert "sound speed c        1.5 sqrt(E_b/rho_p), measured first in" in cap.out
+    assert _call(argv + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sound_speed_measurement_s"] >= 1.0

@@ -102,12 +102,16 @@ def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
     measured = []
     real = soundspeed._measure
     monkeypatch.setattr(soundspeed, "_measure", lambda *a, **k: measured.append(a) or real(*a, **k))
-    first = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999)
+    stages = []
+    first = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999,
+                                progress=lambda done, total, stage: stages.append((done, total)))
+    assert stages == [(1, 2), (2, 2)]          # packing built, pulse measured
     files = os.listdir(os.path.join(cache_dir, "soundspeed"))
     assert any(f.endswith(".json") for f in files)
     n_first = len(measured)
     assert n_first <= 1
-    again = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999)
-    assert again == first
+    again = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999,
+                                progress=lambda done, total, stage: stages.append((done, total)))
+    assert again == first and len(stages) == 2          # a cached value reports no stages
     assert len(measured) == n_first, "the second call measured again instead of reading the cache"
     assert 0.6 < first["c"] / first["c_analytical"] < 1.6
