@@ -8,7 +8,8 @@ import os
 import sys
 import time
 
-from fraglab.engine.spec import RealisationSpec, RunCancelled, SimulationDiverged, SpecError
+from fraglab.engine.spec import (H_BOUND, L_BOUND, V0_BOUND, RealisationSpec, RunCancelled, SimulationDiverged,
+                                  SpecError)
 
 
 def _number(name, kind=float, minimum=0.0, strict=True):
@@ -26,12 +27,26 @@ def _number(name, kind=float, minimum=0.0, strict=True):
     return conv
 
 
+def _bounded(name, bound):
+    """argparse type: a number inside the spec's ``bound`` (fraglab.engine.spec.Bound), with
+    the message the spec itself gives for that field."""
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--{name} = {text!r} is not a number") from None
+        if not bound.contains(v):
+            raise argparse.ArgumentTypeError(f"--{name} = {text} is out of range: must be {bound.text()}")
+        return v
+    return conv
+
+
 def register(sub) -> None:
     p = sub.add_parser("run", help="run one impact realisation locally",
                        description="Run one impact realisation (docs/model.md) and print its fragment statistics.")
-    p.add_argument("--L", type=_number("L"), default=30.0, help="side of the square base [<d>] (default 30)")
-    p.add_argument("--H", type=_number("H"), default=3.0, help="plate thickness [<d>] (default 3)")
-    p.add_argument("--v0", type=_number("v0"), default=0.2, help="impact speed [c] (default 0.2)")
+    p.add_argument("--L", type=_bounded("L", L_BOUND), default=30.0, help="side of the square base [<d>] (default 30)")
+    p.add_argument("--H", type=_bounded("H", H_BOUND), default=3.0, help="plate thickness [<d>] (default 3)")
+    p.add_argument("--v0", type=_bounded("v0", V0_BOUND), default=0.2, help="impact speed [c] (default 0.2)")
     p.add_argument("--seed", type=_number("seed", int, 0, strict=False), default=1, help="realisation seed (default 1)")
     p.add_argument("--sound-speed", type=_number("sound-speed"), default=None,
                    help="use this c [sqrt(E_b/rho_p)] instead of the measured one")

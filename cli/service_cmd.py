@@ -7,13 +7,22 @@ import os
 import sys
 import time
 
+from .text import plural
+
 DEFAULT_DATA = os.environ.get("FRAGLAB_DATA", "./fraglab-data")
 TERMINAL = ("succeeded", "failed", "cancelled")
 
 
 def _err(msg: str) -> int:
+    """One line on stderr; exit code 1 (the work or the service failed)."""
     print(f"fraglab: error: {msg}", file=sys.stderr)
     return 1
+
+
+def _usage(msg: str) -> int:
+    """One line on stderr; exit code 2 (bad usage: a value out of range, an unreadable file)."""
+    _err(msg)
+    return 2
 
 
 def _client(args):
@@ -21,10 +30,14 @@ def _client(args):
     return ServiceClient(url=args.url, token=args.token, data_dir=args.data)
 
 
-def _client_command(fn):
-    """Run fn(args, client); connection and HTTP errors become one line on stderr."""
+def _client_command(fn, prepare=None):
+    """Run fn(args, client); connection and HTTP errors become one line on stderr.
+    ``prepare(args)``, if given, checks the command's own input before the server is
+    asked for (a usage error exits 2 whether or not a server runs)."""
     def run(args):
         from fraglab.service.client import ClientError
+        if prepare is not None:
+            prepare(args)
         try:
             with _client(args) as c:
                 return fn(args, c)
@@ -134,7 +147,7 @@ def build_body(args) -> dict:
     from .sweep_cmd import apply_set_options, load_spec_file
     body: dict = {}
     if args.spec and args.spec_opt:
-        raise SystemExit(_err("give the TOML spec once (positional or --spec)"))
+        raise SystemExit(_usage("give the TOML spec once (positional or --spec)"))
     args.spec = args.spec or args.spec_opt
     try:
         if args.spec:
@@ -154,7 +167,7 @@ def build_body(args) -> dict:
             body["impact"] = {**(body.get("impact") or {}), "sound_speed": args.sound_speed}
         apply_set_options(body, args.set)
     except SpecError as e:
-        raise SystemExit(_err(str(e))) from None
+        raise SystemExit(_usage(str(e))) from None
     if args.priority is not None:
         body["priority"] = args.priority
     if args.name is not None:
@@ -162,18 +175,21 @@ def build_body(args) -> dict:
     missing = [k for k in ("thicknesses", "velocities", "realisations") if k not in body]
     if missing:
         flags = {"thicknesses": "--H", "velocities": "--v0", "realisations": "--realisations"}
-        raise SystemExit(_err("missing " + ", ".join(flags[m] for m in missing) + " (or give a TOML spec)"))
+        raise SystemExit(_usage("missing " + ", ".join(flags[m] for m in missing) + " (or give a TOML spec)"))
     return body
 
 
+def _prepare_submit(args) -> None:
+    args.body = build_body(args)
+
+
 def cmd_submit(args, client) -> int:
-    body = build_body(args)
-    created = client.submit(body)
+    created = client.submit(args.body)
     if args.json:
         print(json.dumps(created))
     else:
         what = "submitted" if created["created"] else "already known (identical sweep)"
-        print(f"sweep {created['id']} {what}: {created['n_tasks']} tasks, state {created['state']}")
+        print(f"sweep {created['id']} {what}: {plural(created['n_tasks'], 'task')}, state {created['state']}")
     if args.watch:
         return _watch(client, created["id"], args.interval, quiet_json=args.json)
     return 0
@@ -266,7 +282,7 @@ def cmd_cancel(args, client) -> int:
     if args.json:
         print(json.dumps(v))
     else:
-        print(f"sweep {v['id']}: {v['state']} ({v['counts']['cancelled']} tasks cancelled, "
+        print(f"sweep {v['id']}: {v['state']} ({plural(v['counts']['cancelled'], 'task')} cancelled, "
               f"{v['counts']['running']} running tasks stop at their next heartbeat)")
     return 0
 
@@ -342,7 +358,7 @@ def register(sub) -> None:
     p.add_argument("--interval", type=float, default=1.0, help="seconds between polls with --watch")
     p.add_argument("--json", action="store_true", help="print the created sweep as JSON")
     _add_conn(p)
-    p.set_defaults(func=_client_command(cmd_submit))
+    p.set_defaults(func=_client_command(cmd_submit, prepare=_prepare_submit))
 
     p = sub.add_parser("status", help="list sweeps, or show one sweep's progress")
     p.add_argument("id", nargs="?", help="sweep id")

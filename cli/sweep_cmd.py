@@ -7,6 +7,8 @@ import sys
 from fraglab.engine import SpecError
 from fraglab.engine.spec import V0_BOUND
 
+from .text import plural
+
 
 def load_spec_file(path) -> dict:
     """The sweep file of ``--spec``, its errors naming the flag."""
@@ -77,12 +79,12 @@ def dry_run_text(spec, out: str, jobs) -> str:
     hs = ", ".join(f"{h:g}" for h in spec.thicknesses)
     vs = ", ".join(f"{v:g}" for v in spec.velocities)
     n = spec.n_tasks
-    lines = [f"{n} realisation{'s' if n != 1 else ''}: H = [{hs}], v0 = [{vs}] c, {spec.realisations} per point, "
+    lines = [f"{plural(n, 'realisation')}: H = [{hs}], v0 = [{vs}] c, {spec.realisations} per point, "
              f"seed {spec.seed} -> {out}"]
     if stored:
         lines.append(f"{stored} already in {out}, {todo} to compute")
     lines.append(f"expected cost: about {_hours(todo * per_task)} of one core, {_hours(todo * per_task / procs)} "
-                 f"on {procs} process{'es' if procs != 1 else ''} (quiet cores as in bench/README.md; "
+                 f"on {plural(procs, 'process', 'processes')} (quiet cores as in bench/README.md; "
                  f"a loaded machine or low velocities can take 2-3x longer)")
     return "\n".join(lines)
 
@@ -118,7 +120,7 @@ def cmd_sweep(args) -> int:
         # no dask installed, or no scheduler answering at the address
         print(f"fraglab: error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 1
-    msg = (f"{report.done} realisations computed, {report.skipped} already in {out}, "
+    msg = (f"{plural(report.done, 'realisation')} computed, {report.skipped} already in {out}, "
            f"{len(report.failed)} failed, {report.wall_time:.1f} s")
     print(msg, file=sys.stderr)
     for H, v0, r, err in report.failed[:10]:

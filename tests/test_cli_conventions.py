@@ -86,3 +86,18 @@ def test_json_log_lines_and_child_environment(tmp_path):
     assert lines[1]["level"] == "error" and "RuntimeError: boom" in lines[1]["exc"]
     text = (tmp_path / "stderr.txt").read_text()
     assert f"fraglab[{os.getpid()}] INFO fraglab.service.worker: worker w1: started" in text
+
+
+@pytest.mark.parametrize("command", ["sweep", "submit"])
+def test_unreadable_spec_file_is_a_usage_error(command, tmp_path, capsys):
+    """A missing TOML spec is bad usage (exit 2) for `sweep` and `submit` alike, and `submit`
+    says so before it looks for a server (none runs on this empty data dir)."""
+    missing = tmp_path / "nope.toml"
+    argv = [command, "--spec", str(missing)] + (["--data", str(tmp_path)] if command == "submit" else [])
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--spec" in err[0] and "nope.toml" in err[0]

@@ -54,6 +54,15 @@ def test_bad_arguments(capsys, argv, name):
     assert out == ""
 
 
+@pytest.mark.parametrize("v0", ["-0.1", "0", "7"])
+def test_v0_out_of_range_names_the_spec_range(capsys, v0):
+    """Every v0 outside the spec's bound gets the same message with the whole range, as the
+    sweep and the service give it (fraglab.engine.spec.V0_BOUND)."""
+    from fraglab.engine.spec import V0_BOUND
+    assert _call(["run", "--v0", v0]) == 2
+    assert f"--v0 = {v0} is out of range: must be {V0_BOUND.text()}" in capsys.readouterr().err
+
+
 def test_bad_argument_via_subprocess(tmp_path):
     """The installed entry point: exit status 2 and a one-line error on stderr."""
     exe = os.path.join(os.path.dirname(sys.executable), "fraglab")
