@@ -30,36 +30,45 @@ def _fmt(x, err=None, digits=3):
     return s
 
 
-def _report_lines(head: str, mle, ls, sg, ag, indent: str = "      ") -> list[str]:
-    """The lines of one tau report (whole point or one class)."""
-    lines = []
+def _quoted(v) -> bool:
+    """Whether a verdict quotes a tau (only then does the text print exponents)."""
+    return bool(v) and v.get("tau") is not None
+
+
+def _report_lines(head: str, mle, ls, sg, ag, v, indent: str = "      ") -> list[str]:
+    """The lines of one tau report (whole point or one class): the verdict first, then the
+    fits behind it; exponents are printed only where the verdict quotes a tau (--json has
+    every number)."""
+    lines = [f"{head} {v['text'] if v else 'no verdict'}"]
+    for f in (v or {}).get("flags") or []:
+        lines.append(f"{indent}! {f}")
+    q = _quoted(v) and (v or {}).get("kind") == "power_law"
     if not mle:
-        lines.append(f"{head} no MLE fit (fewer than 50 fragments in any window)")
-        if ls:
-            lines.append(f"{indent}LS tau = {_fmt(ls['tau'], ls.get('err'))} over m/M_tot in [{ls['lo']:.3g}, "
-                         f"{ls['hi']:.3g}] ({ls['n_bins']} bins, {ls['n_tail']} fragments)")
         return lines
-    win = (f"s in [{mle['s_lo']}, {mle['s_hi']}] ({mle.get('s_lo_method', '')})" if "s_lo" in mle
-           else f"m/M_tot in [{mle['lo']:.3g}, {mle['hi']:.3g}]")
+    win = (f"s in [{mle['s_lo']}, {mle['s_hi']}] ({mle.get('s_lo_method', '')}; upper end "
+           f"{mle.get('s_hi_method', '0.1 N')})" if "s_lo" in mle else f"m/M_tot in [{mle['lo']:.3g}, {mle['hi']:.3g}]")
     g = mle.get("gof")
     gof = (f"goodness of fit p = {g['p']:.3g} ± {g['p_err']:.1g} ({g['n_gof']} sets)"
            if g and g.get("p") is not None else "goodness of fit not computed")
-    lines.append(f"{head} MLE tau = {_fmt(mle['tau'], mle.get('err'))}, {mle['n_tail']} fragments, {win}; {gof}")
+    est = f"tau = {_fmt(mle['tau'], mle.get('err'))}" if q else "exponent not quoted (see the verdict)"
+    lines.append(f"{indent}MLE {est}, {mle['n_tail']} fragments, {win}; {gof}")
     c = mle.get("compare")
     if c:
         parts = []
         for alt, label in (("lognormal", "log-normal"), ("stretched_exponential", "stretched exp."),
                            ("exponential", "exponential"), ("truncated_power_law", "cut-off")):
             if alt in c:
-                parts.append(f"{label} R = {c[alt]['R']:.3g} (p = {c[alt]['p']:.2g})")
+                parts.append(f"{label} " + ("indistinguishable" if c[alt].get("verdict") == "indistinguishable"
+                                            else f"R = {c[alt]['R']:.3g} (p = {c[alt]['p']:.2g})"))
         lines.append(f"{indent}likelihood ratio power law vs " + ", ".join(parts) + "  [R > 0 favours the power law]")
     if sg:
-        lines.append(f"{indent}single spheres: {sg['n1']} ({100 * sg['fraction_of_fragments']:.0f} % of fragments), "
-                     f"{sg['excess']:.2g} x the power law of s >= 2"
-                     + (" -> debris peak, kept out of the window" if sg["debris_peak"] and mle.get("s_lo", 0) >= 2
-                        else " -> debris peak" if sg["debris_peak"] else " -> continue the power law"))
+        sizes = "; ".join(f"s = {b['s']}: {b['n_obs']} vs {b['n_exp']:.0f} ± {b['n_exp_err']:.0f} expected "
+                          f"({b['excess']:.2g} x, z = {b['z']:.1f}) -> {b['label']}" for b in sg["by_size"])
+        lines.append(f"{indent}small fragments against the power law of s in [{sg['fit_window'][0]}, "
+                     f"{sg['fit_window'][1]}]: {sizes}")
     if ls:
-        lines.append(f"{indent}LS tau = {_fmt(ls['tau'], ls.get('err'))} over m/M_tot in [{ls['lo']:.3g}, {ls['hi']:.3g}]"
+        est = f"LS tau = {_fmt(ls['tau'], ls.get('err'))}" if q else "LS slope not quoted"
+        lines.append(f"{indent}{est} over m/M_tot in [{ls['lo']:.3g}, {ls['hi']:.3g}]"
                      f" ({ls['n_bins']} bins, {ls['n_tail']} fragments, chi2/dof {ls['chi2_red']:.2g})")
     if ag and not ag["agree"]:
         lines.append(f"{indent}! MLE and LS disagree ({ag['z']:.1f} combined errors): " + "; ".join(ag["reasons"]))
@@ -69,19 +78,34 @@ def _report_lines(head: str, mle, ls, sg, ag, indent: str = "      ") -> list[st
 
 
 def format_tau_diagnostics(summary: dict) -> list[str]:
-    """Per point: the MLE window and how it was chosen, goodness of fit, likelihood ratios,
-    the single-sphere check, and the MLE/LS agreement flag with its likely reasons; then the
-    same for each fragment class (bulk, surface, spanning) when the summary has them."""
+    """Per point: the verdict, the MLE window and how it was chosen, goodness of fit,
+    likelihood ratios, the single-sphere check, and the MLE/LS agreement flag with its likely
+    reasons; then the same for each fragment class (bulk, surface, spanning) when the
+    summary has them."""
     w = summary.get("windows", {})
     lines = [f"tau diagnostics (MLE: {w.get('mle', '?')}; LS: {w.get('ls', '?')}):"]
     for p in summary["points"]:
         head = f"  H = {p['H']:g}, v0 = {p['v0']:.4g}:"
         lines.extend(_report_lines(head, p.get("tau_mle"), p.get("tau_ls"), p.get("tau_singles"),
-                                   p.get("tau_agreement")))
+                                   p.get("tau_agreement"), p.get("tau_verdict")))
         for cls, r in (p.get("tau_classes") or {}).items():
             lines.extend(_report_lines(f"    {cls} ({r.get('n_fragments', 0)} fragments):", r.get("mle"), r.get("ls"),
-                                       r.get("singles"), r.get("agreement"), indent="        "))
+                                       r.get("singles"), r.get("agreement"), r.get("verdict"), indent="        "))
     return lines
+
+
+def verdict_cell(v) -> str:
+    """The verdict in a few words for the table: "power law 2.01 ± 0.03 [3, 250]", ..."""
+    if not v:
+        return "-"
+    kind = v["kind"]
+    win = f" [{v['s_lo']}, {v['s_hi']}]" if "s_lo" in v else ""
+    if kind == "power_law":
+        return f"power law {_fmt(v['tau'], v['err'])}{win}"
+    if kind == "cutoff" and _quoted(v):
+        return f"cut-off: τ {_fmt(v['tau'], v['err'])}, s* {_fmt(v['s_star'])}{win}"
+    return {"curved": "curved: no single τ", "too_few": "too few fragments", "cutoff": "cut-off",
+            "out_of_range": "exponent out of (1, 4)"}.get(kind, kind) + win
 
 
 def format_table(summary: dict, attrs: dict) -> str:
@@ -90,18 +114,14 @@ def format_table(summary: dict, attrs: dict) -> str:
     lines.append(f"{summary['n_points']} points, {n_real} realisations "
                  f"(fraglab {attrs.get('fraglab_version', '?')}, {attrs.get('model_version', '?')})")
     head = (f"{'H':>5} {'v0/c':>7} {'real':>5} {'<n_frag>':>9} {'<M2/M1> [m_p]':>17} {'<M2/M1> [M_tot]':>19} "
-            f"{'m_max/M_tot':>12}  {'tau MLE [s window]':<26} {'tau LS [m/M_tot window]':<28}")
+            f"{'m_max/M_tot':>12}  {'verdict on p(s) [s window]':<44}")
     lines.append(head)
     lines.append("-" * len(head))
     for p in summary["points"]:
-        mle, ls = p.get("tau_mle"), p.get("tau_ls")
-        t1 = (f"{_fmt(mle['tau'], mle.get('err'))} [{mle['s_lo']}, {mle['s_hi']}]" if mle and "s_lo" in mle
-              else (f"{_fmt(mle['tau'], mle.get('err'))} [{mle['lo']:.2g}, {mle['hi']:.2g}]" if mle else "-"))
-        t2 = f"{_fmt(ls['tau'], ls.get('err'))} [{ls['lo']:.2g}, {ls['hi']:.2g}]" if ls else "-"
         lines.append(f"{p['H']:>5g} {p['v0']:>7.4g} {p['realisations']:>5d} {_fmt(p['n_fragments']):>9} "
                      f"{_fmt(p['M2_over_M1_mp'], p['M2_over_M1_mp_err']):>17} "
                      f"{_fmt(p['M2_over_M1_Mtot'], p['M2_over_M1_Mtot_err']):>19} "
-                     f"{_fmt(p['largest_fraction']):>12}  {t1:<26} {t2:<28}")
+                     f"{_fmt(p['largest_fraction']):>12}  {verdict_cell(p.get('tau_verdict')):<44}")
     lines.append("")
     lines.extend(format_tau_diagnostics(summary))
     lines.append("")
@@ -112,9 +132,9 @@ def format_table(summary: dict, attrs: dict) -> str:
                      f"peak <M2/M1> = {_fmt(t.get('peak_mp'), t.get('peak_mp_err'))} m_p{note}")
         taus = []
         for key, label in (("at_v_c", f"v0 = {t.get('v0_near_v_c', 0):.3g}"), ("at_v0_max", f"v0 = {t['v0_max']:.3g}")):
-            m = t.get(f"tau_mle_{key}")
-            if m:
-                taus.append(f"{label}: tau_MLE = {_fmt(m['tau'], m.get('err'))}")
+            v = t.get(f"tau_verdict_{key}")
+            if v:
+                taus.append(f"{label}: {verdict_cell(v)}")
         if taus:
             lines.append("      " + "; ".join(taus))
     col = summary.get("collapse")

@@ -26,7 +26,12 @@ the ``powerlaw`` package (Alstott et al., PLoS ONE 9, e85777, 2014):
 favours the power law, R < 0 the alternative; the sign means something only when p is
 small (p < 0.1).  The non-nested form is used for all three alternatives, as ``powerlaw``
 does for them (none of their names contains "power_law").  The normalised ratio
-``R / sqrt(n sigma^2)`` is reported too.
+``R / sqrt(n sigma^2)`` is reported too.  When an alternative's fit has collapsed onto the
+power law (a parameter at its power-law bound, or |R| and sigma at rounding level,
+:data:`COLLAPSE_TOL`) the outcome is "indistinguishable", never a sign read from noise.
+
+Every exponential-family model (power law, log-normal, truncated power law and the
+curvature models of :mod:`.shape`) is fitted by one routine, :func:`fit_expfam`.
 
 All likelihoods are computed on the histogram of s, so the cost is O(b - a) per
 evaluation, independent of the number of fragments.
@@ -34,7 +39,7 @@ evaluation, independent of the number of fragments.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq, minimize, minimize_scalar
+from scipy.optimize import brentq, minimize_scalar
 from scipy.special import erfc
 
 ALTERNATIVES = ("lognormal", "stretched_exponential", "exponential", "truncated_power_law")
@@ -63,15 +68,85 @@ def _expfam_fit_1d(T: np.ndarray, base: np.ndarray, tbar: float, lo: float = 0.0
     return brentq(lambda th: mean_T(th) - tbar, lo, hi, xtol=1e-14, rtol=1e-12)
 
 
+#: Sufficient statistics of the exponential-family models on the window.
+STATISTICS = {"ln": lambda w: w.ln, "ln2": lambda w: w.ln ** 2, "s": lambda w: w.x}
+
+
+def fit_expfam(T: np.ndarray, h: np.ndarray, nonneg=None, tol: float = 1e-12, max_iter: int = 200) -> dict:
+    """Maximum likelihood in the discrete exponential family ``P(s) ~ exp(-theta . T(s))`` on
+    the window's support (``T``: (d, K) statistics, ``h``: (K,) histogram).
+
+    The mean negative log-likelihood ``theta . tbar + ln Z(theta)`` is convex, with gradient
+    ``tbar - E_theta[T]`` and Hessian ``Cov_theta[T]``: damped Newton (step halving) from
+    the uniform distribution.  Components flagged in ``nonneg`` are constrained >= 0 (active
+    set: when the free optimum has one below 0 it is fixed at 0 and the rest refitted).
+    Returns ``theta``, ``ll`` (ln P on the support), ``err`` (Fisher: diagonal of
+    (n Cov)^-1 over the free components, 0 at a bound), ``at_bound`` (per component) and
+    ``ok``."""
+    T = np.atleast_2d(np.asarray(T, dtype=np.float64))
+    d = T.shape[0]
+    n = float(h.sum())
+    nonneg = np.zeros(d, bool) if nonneg is None else np.asarray(nonneg, bool)
+    tbar = T @ h / n
+
+    def nll(th):
+        lw = -(th @ T)
+        return float(th @ tbar + _logZ(lw))
+
+    def solve(free):
+        th = np.zeros(d)
+        f = nll(th)
+        for _ in range(max_iter):
+            lw = -(th @ T)
+            P = np.exp(lw - _logZ(lw))
+            m = T @ P
+            g = (tbar - m)[free]
+            C = ((T * P) @ T.T - np.outer(m, m))[np.ix_(free, free)]
+            try:
+                step = -np.linalg.solve(C, g)
+            except np.linalg.LinAlgError:
+                return th, False
+            t, full = 1.0, np.zeros(d)
+            while True:
+                full[free] = t * step
+                f_new = nll(th + full)
+                if f_new <= f + 1e-4 * t * float(g @ step) or t < 1e-10:
+                    break
+                t *= 0.5
+            th, f = th + full, f_new
+            if np.max(np.abs(g)) <= tol * (1.0 + np.max(np.abs(tbar))) or np.max(np.abs(full)) <= tol * (1 + np.max(np.abs(th))):
+                return th, True
+        return th, True
+
+    free = np.ones(d, bool)
+    th, ok = solve(free)
+    if np.any(nonneg & (th < 0)):
+        free = ~nonneg | (th > 0)
+        th, ok = solve(free)
+    lw = -(th @ T)
+    ll = lw - _logZ(lw)
+    P = np.exp(ll)
+    m = T @ P
+    C = ((T * P) @ T.T - np.outer(m, m))[np.ix_(free, free)]
+    err = np.zeros(d)
+    try:
+        err[free] = np.sqrt(np.diag(np.linalg.inv(n * C)))
+    except np.linalg.LinAlgError:
+        err[free] = np.nan
+    return {"theta": th, "ll": ll, "err": err, "at_bound": ~free, "ok": bool(ok)}
+
+
 class DiscreteWindow:
     """Histogram of the fragment sizes in [a, b] and the fits of every model on it."""
 
-    def __init__(self, s, a: int, b: int):
-        s = np.asarray(s).astype(np.int64)
+    def __init__(self, s, a: int, b: int, h: np.ndarray | None = None):
         self.a, self.b = int(a), int(b)
-        sel = s[(s >= self.a) & (s <= self.b)]
         self.x = np.arange(self.a, self.b + 1, dtype=np.float64)
-        self.h = np.bincount(sel - self.a, minlength=self.x.size).astype(np.float64)
+        if h is None:
+            s = np.asarray(s).astype(np.int64)
+            sel = s[(s >= self.a) & (s <= self.b)]
+            h = np.bincount(sel - self.a, minlength=self.x.size)
+        self.h = np.asarray(h, dtype=np.float64)
         self.n = int(self.h.sum())
         self.ln = np.log(self.x)
 
@@ -81,6 +156,16 @@ class DiscreteWindow:
 
     def _mean(self, v):
         return float((self.h * v).sum() / self.n)
+
+    def expfam(self, stats, nonneg=()):
+        """:func:`fit_expfam` of ``P(s) ~ exp(-sum_k theta_k T_k(s))`` with ``T_k`` named in
+        ``stats`` (keys of :data:`STATISTICS`), the components named in ``nonneg`` >= 0."""
+        T = np.stack([STATISTICS[k](self) for k in stats])
+        return fit_expfam(T, self.h, [k in nonneg for k in stats])
+
+    def loglik(self, ll: np.ndarray) -> float:
+        """Total log-likelihood of the window's data under ln P = ``ll`` on the support."""
+        return float((self.h * ll).sum())
 
     # -- fits: each returns (params dict, ln P on the support)
     def power_law(self, tau: float | None = None):
@@ -93,68 +178,25 @@ class DiscreteWindow:
         return {"lambda": float(lam)}, self._ll(-lam * self.x)
 
     def lognormal(self):
-        ln, ln2 = self.ln, self.ln ** 2
-        t1, t2 = self._mean(ln), self._mean(ln2)
-
-        def nll(c):
-            lw = (c[0] - 1.0) * ln - c[1] * ln2
-            m = lw.max()
-            w = np.exp(lw - m)
-            Z = w.sum()
-            e1, e2 = (w * ln).sum() / Z, (w * ln2).sum() / Z
-            val = -((c[0] - 1.0) * t1 - c[1] * t2 - (m + np.log(Z)))
-            return val, np.array([-(t1 - e1), (t2 - e2)])
-
-        best = None
-        for c0 in ((-1.0, 0.0), (t1, 0.5)):          # the problem is convex: the starts only guard round-off
-            r = minimize(nll, np.array(c0, float), jac=True, method="L-BFGS-B",
-                         bounds=[(None, None), (0.0, None)], options={"maxiter": 500, "gtol": 1e-10, "ftol": 1e-15})
-            if best is None or r.fun < best.fun:
-                best = r
-        c1, c2 = float(best.x[0]), float(best.x[1])
+        """``s^(c1-1) exp(-c2 ln^2 s)``, c2 >= 0 (theta = (1 - c1, c2) on (ln s, ln^2 s))."""
+        f = self.expfam(("ln", "ln2"), nonneg=("ln2",))
+        c1, c2 = 1.0 - float(f["theta"][0]), float(f["theta"][1])
         sigma = float(np.sqrt(0.5 / c2)) if c2 > 0 else float("inf")
         mu = float(c1 / (2.0 * c2)) if c2 > 0 else (float("-inf") if c1 < 0 else float("inf"))
-        return ({"mu": mu, "sigma": sigma, "c1": c1, "c2": c2},
-                self._ll((c1 - 1.0) * ln - c2 * ln2))
+        return {"mu": mu, "sigma": sigma, "c1": c1, "c2": c2, "at_power_law": bool(f["at_bound"][1])}, f["ll"]
 
     def truncated_power_law(self):
-        """tau and the cut-off s* of P(s) ~ s^-tau exp(-s/s*) on the window, with Fisher errors."""
-        T = np.stack([self.ln, self.x])                       # sufficient statistics
-        tbar = (self.h * T).sum(axis=1) / self.n
-        th = np.array([self.power_law()[0]["tau"], 0.0])      # (tau, 1/s*), start at the power law
-
-        def moments(th):
-            lw = -th @ T
-            w = np.exp(lw - lw.max())
-            w /= w.sum()
-            m = T @ w
-            cov = (T * w) @ T.T - np.outer(m, m)
-            return m, cov
-
-        for _ in range(100):
-            m, cov = moments(th)
-            g = m - tbar                                       # gradient of the mean log-likelihood
-            try:
-                step = np.linalg.solve(cov, g)
-            except np.linalg.LinAlgError:
-                break
-            new = th + step
-            if new[1] < 0:                                     # constrained 1/s* >= 0: power law
-                new = np.array([_expfam_fit_1d(self.ln, np.zeros_like(self.ln), tbar[0], lo=-50.0), 0.0])
-            th = new
-            if np.max(np.abs(step)) < 1e-12 * (1 + np.max(np.abs(th))):
-                break
-        m, cov = moments(th)
-        at_bound = bool(th[1] <= 0)
-        try:
-            ferr = np.sqrt(np.diag(np.linalg.inv(self.n * cov)))
-        except np.linalg.LinAlgError:
-            ferr = np.full(2, np.nan)
-        inv = float(th[1])
-        out = {"tau": float(th[0]), "tau_err": float(ferr[0]), "inv_s_star": inv, "inv_s_star_err": float(ferr[1]),
+        """tau and the cut-off s* of P(s) ~ s^-tau exp(-s/s*) on the window, 1/s* >= 0, with
+        Fisher errors (inverse of n Cov[(ln s, s)])."""
+        f = self.expfam(("ln", "s"), nonneg=("s",))
+        (tau, inv), (tau_err, inv_err) = f["theta"], f["err"]
+        inv = float(inv)
+        at_bound = bool(f["at_bound"][1])
+        out = {"tau": float(tau), "tau_err": float(tau_err), "inv_s_star": inv,
+               "inv_s_star_err": float(inv_err) if not at_bound else float("nan"),
                "s_star": float(1.0 / inv) if inv > 0 else float("inf"),
-               "s_star_err": float(ferr[1] / inv ** 2) if inv > 0 else float("nan"), "at_power_law": at_bound}
-        return out, self._ll(-th @ T)
+               "s_star_err": float(inv_err / inv ** 2) if inv > 0 else float("nan"), "at_power_law": at_bound}
+        return out, f["ll"]
 
     def stretched_exponential(self, beta_range=(0.02, 3.0)):
         def profile(beta):
@@ -174,22 +216,31 @@ class DiscreteWindow:
         return {"beta": beta, "lambda": float(lam)}, ll
 
 
+#: Below this per-fragment size the log-likelihood differences are rounding noise: the
+#: alternative has collapsed onto the power law (``|R| <= COLLAPSE_TOL n`` and the standard
+#: deviation of the pointwise differences ``<= COLLAPSE_TOL``; ln P is O(10), float64 rounds
+#: it at ~1e-15).
+COLLAPSE_TOL = 1e-8
+
+
 def vuong(h: np.ndarray, ll1: np.ndarray, ll2: np.ndarray, nested: bool = False) -> dict:
     """Vuong's test from per-value log-likelihoods on a histogram (weights h): non-nested
-    ``p = erfc(|R| / sqrt(2 n sigma^2))``, nested ``p = P(chi2_1 > 2|R|)`` (Wilks)."""
+    ``p = erfc(|R| / sqrt(2 n sigma^2))``, nested ``p = P(chi2_1 > 2|R|)`` (Wilks).
+    ``collapsed``: R and sigma are rounding noise (:data:`COLLAPSE_TOL`); then p = 1."""
     n = float(h.sum())
     d = ll1 - ll2
     R = float((h * d).sum())
     dbar = R / n if n else 0.0
     var = float((h * (d - dbar) ** 2).sum() / n) if n else 0.0
-    if n == 0 or var <= 0:
-        return {"R": R, "p": 1.0, "R_normalised": 0.0}
+    collapsed = bool(n == 0 or (abs(R) <= COLLAPSE_TOL * n and np.sqrt(var) <= COLLAPSE_TOL))
+    if collapsed or var <= 0:
+        return {"R": R, "p": 1.0, "R_normalised": 0.0, "collapsed": collapsed}
     if nested:
         from scipy.stats import chi2
         p = float(chi2.sf(2.0 * abs(R), 1))
     else:
         p = float(erfc(abs(R) / np.sqrt(2.0 * n * var)))
-    return {"R": R, "p": p, "R_normalised": float(R / np.sqrt(n * var))}
+    return {"R": R, "p": p, "R_normalised": float(R / np.sqrt(n * var)), "collapsed": collapsed}
 
 
 def compare_discrete(s, s_lo: int, s_hi: int, *, tau: float | None = None, alternatives=ALTERNATIVES,
@@ -198,8 +249,10 @@ def compare_discrete(s, s_lo: int, s_hi: int, *, tau: float | None = None, alter
     alternative fitted by maximum likelihood on the same window (module docstring).
 
     Per alternative: its parameters, ``R``, ``p``, ``R_normalised`` and ``verdict``:
-    "power law" (R > 0, p < p_level), the alternative's name (R < 0, p < p_level) or
-    "inconclusive"."""
+    "indistinguishable" when the alternative's fit has collapsed onto the power law (a
+    parameter at the power-law bound, ``at_power_law``, or R and its variance rounding
+    noise, ``collapsed``), else "power law" (R > 0, p < p_level), the alternative's name
+    (R < 0, p < p_level) or "inconclusive"."""
     from .gof import K_MAX
     if s_hi - s_lo + 1 > K_MAX:          # too wide for the exact sums (samples of > ~2 10^5 particles)
         return None
@@ -213,6 +266,9 @@ def compare_discrete(s, s_lo: int, s_hi: int, *, tau: float | None = None, alter
         par, ll = getattr(w, name)()
         v = vuong(w.h, ll_pl, ll, nested=name in NESTED)
         v["nested"] = name in NESTED
-        v["verdict"] = ("inconclusive" if v["p"] >= p_level else ("power law" if v["R"] > 0 else name))
+        if par.get("at_power_law") or v["collapsed"]:
+            v["verdict"] = "indistinguishable"
+        else:
+            v["verdict"] = "inconclusive" if v["p"] >= p_level else ("power law" if v["R"] > 0 else name)
         out[name] = {**par, **v}
     return out

@@ -95,6 +95,9 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
         row["tau_ls"] = taus["ls"]
         row["tau_singles"] = taus["singles"]
         row["tau_agreement"] = taus["agreement"]
+        row["tau_verdict"] = taus["verdict"]
+        row["tau_shape"] = taus["shape"]
+        row["tau_cutoff"] = taus["cutoff"]
         if classes:
             row["tau_classes"] = class_tau_reports(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles,
                                                    n_gof=min(n_gof, n_gof_classes))
@@ -125,9 +128,11 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
             entry["v0_near_v_c"] = v[j]
             entry["tau_mle_at_v_c"] = rows_H[j]["tau_mle"]
             entry["tau_ls_at_v_c"] = rows_H[j]["tau_ls"]
+            entry["tau_verdict_at_v_c"] = rows_H[j]["tau_verdict"]
         entry["v0_max"] = v[-1]
         entry["tau_mle_at_v0_max"] = rows_H[-1]["tau_mle"]
         entry["tau_ls_at_v0_max"] = rows_H[-1]["tau_ls"]
+        entry["tau_verdict_at_v0_max"] = rows_H[-1]["tau_verdict"]
         # window dependence of the least-squares tau at the largest v0 (docs/model.md 10.5)
         last = sub[-1]
         pf = last["md"].particle_fraction

@@ -118,3 +118,66 @@ def sizes_point(sizes_per_realisation, N: int, H: float = 3.0, v0: float = 0.3) 
     sizes = [np.asarray(s, dtype=np.int64) for s in sizes_per_realisation]
     return PointData.from_arrays(H, v0, [s * 1.0 for s in sizes], sizes=sizes, total_mass=float(N),
                                  mean_particle_mass=1.0)
+
+
+def discrete_from_weights(rng, n: int, w) -> np.ndarray:
+    """n samples of s = 1 .. len(w) with P(s) ~ w[s - 1]."""
+    cdf = np.cumsum(np.asarray(w, dtype=np.float64))
+    cdf /= cdf[-1]
+    return (np.searchsorted(cdf, rng.random(int(n)), side="right") + 1).astype(np.int64)
+
+
+def with_excess(rng, s: np.ndarray, factors: dict) -> np.ndarray:
+    """Multiply the count at each size k of ``factors`` by ``factors[k]`` (a debris excess
+    at s = 1, 2, ...), shuffled."""
+    s = np.asarray(s, dtype=np.int64)
+    extra = [np.full(int(round((f - 1.0) * np.sum(s == k))), k, dtype=np.int64) for k, f in factors.items()]
+    out = np.concatenate([s, *extra])
+    rng.shuffle(out)
+    return out
+
+
+def _realisations(rng, R, n, draw):
+    return [draw(rng, n) for _ in range(R)]
+
+
+#: Samples with a known answer for the verdict (docs/analysis.md, "Verdict"): name ->
+#: (description, expected verdict kind, true tau or None, builder(rng) -> PointData).  Each
+#: has 20 realisations; N sets the window's upper end 0.1 N.
+_S5000 = np.arange(1, 5001, dtype=np.float64)
+
+
+def _case(N, n, draw, R=20):
+    return lambda rng: sizes_point(_realisations(rng, R, n, draw), N)
+
+
+def _residue(rng, n):
+    """tau = 2 fragments plus one large residue per realisation inside the window (s in [80, 200])."""
+    return np.concatenate([discrete_power_law(rng, n, 2.0, s_max=2000), rng.integers(80, 201, size=1)])
+
+
+VERDICT_CASES = {
+    "power law 1.5": ("P(s) ~ s^-1.5, N = 5000", "power_law", 1.5,
+                      _case(5000, 1000, lambda r, n: discrete_power_law(r, n, 1.5, s_max=5000))),
+    "power law 2.0": ("P(s) ~ s^-2, N = 5000", "power_law", 2.0,
+                      _case(5000, 1000, lambda r, n: discrete_power_law(r, n, 2.0, s_max=5000))),
+    "power law 2.6": ("P(s) ~ s^-2.6, N = 5000", "power_law", 2.6,
+                      _case(5000, 1000, lambda r, n: discrete_power_law(r, n, 2.6, s_max=5000))),
+    "cut-off": ("P(s) ~ s^-1.7 exp(-s/60), N = 5000 (s* = 60 inside [2, 500])", "cutoff", 1.7,
+                _case(5000, 1000, lambda r, n: discrete_power_law(r, n, 1.7, s_max=5000, s_star=60.0))),
+    "residue": ("s^-2 (300 per realisation) plus one residue in s = 80..200, N = 2000", "power_law", 2.0,
+                _case(2000, 300, _residue)),
+    "debris at s = 1, 2": ("s^-2 with 3x the single spheres and 2x the pairs, N = 5000", "power_law", 2.0,
+                           _case(5000, 1000, lambda r, n: with_excess(r, discrete_power_law(r, n, 2.0, s_max=5000),
+                                                                      {1: 3.0, 2: 2.0}))),
+    "log-normal": ("round(exp(N(1.5, 1))), N = 5000", "curved", None,
+                   _case(5000, 1000, lambda r, n: discrete_lognormal(r, n, 1.5, 1.0, s_max=5000))),
+    "upward mixture": ("s^-3 + 10^-1.5 s^-1.5 (steeper at small s, equal at s = 10), N = 2000", "curved", None,
+                       _case(2000, 1000, lambda r, n: discrete_from_weights(
+                           r, n, _S5000[:2000] ** -3.0 + 10 ** -1.5 * _S5000[:2000] ** -1.5))),
+    "downward bend": ("s^-1.3 (1 + (s/15)^2)^-0.85: local slope 1.3 -> 3.0, N = 2000", "curved", None,
+                      _case(2000, 1000, lambda r, n: discrete_from_weights(
+                          r, n, _S5000[:2000] ** -1.3 * (1 + (_S5000[:2000] / 15.0) ** 2) ** -0.85))),
+    "too steep": ("P(s) ~ s^-5, 200 per realisation, N = 5000: s >= 2 spans less than a decade", "too_few", None,
+                  _case(5000, 200, lambda r, n: discrete_power_law(r, n, 5.0, s_max=5000))),
+}

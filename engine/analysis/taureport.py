@@ -15,7 +15,8 @@ import numpy as np
 from .compare import ALTERNATIVES, compare_discrete
 from .gof import N_GOF_DEFAULT, gof_discrete
 from .massdist import point_massdist, point_particle_fraction
-from .tau import S_MIN_DEFAULT, fit_tau_ls, mle_discrete, tau_mle_continuous, tau_mle_discrete
+from .tau import S_MIN_DEFAULT, fit_tau_ls, tau_mle_continuous, tau_mle_discrete
+from .verdict import assess_shape, cutoff_fit, verdict, verdict_text
 
 #: Default fit windows (docs/model.md 10.5): lower end above the discreteness range, upper end
 #: below the hump of the largest fragments.
@@ -30,24 +31,33 @@ CLASS_N_GOF = 200
 DEBRIS_EXCESS = 1.25    # singles above this factor times the s >= 2 power law (and 3 sigma): a debris peak
 
 
-def singles_diagnostic(s, s_hi: int) -> dict | None:
-    """Do the single spheres continue the power law?  The discrete MLE on [2, s_hi]
-    extrapolated to s = 1 predicts ``n1_expected = n(2..s_hi) / sum_{s=2}^{s_hi} s^-tau``;
-    ``excess = n1 / n1_expected`` and the Poisson ``z``.  ``debris_peak`` when excess >
-    DEBRIS_EXCESS and z > 3 (then a window from s = 1 mixes the peak into the fit)."""
+def singles_diagnostic(s, s_hi: int, fit_lo: int = 3) -> dict | None:
+    """Do the single spheres (and pairs) continue the power law?  The discrete MLE on
+    [``fit_lo``, s_hi] (s = 1 and 2 left out, so a debris excess at either does not bend
+    the fit) is extrapolated to s = 1 and to s = 2 (:func:`.shape.extrapolated_count`:
+    ``n_exp = n_fit s^-tau / sum_{fit_lo}^{s_hi} k^-tau`` with the extrapolation's own
+    error), giving ``excess = n_obs / n_exp`` and ``z = (n_obs - n_exp) / sqrt(n_exp + Var
+    n_exp)``.  Each size is labelled "debris excess" (excess > DEBRIS_EXCESS, z > 3),
+    "deficit" (excess < 1/DEBRIS_EXCESS, z < -3) or "continues the power law".  The top
+    level describes s = 1 (``debris_peak``: its debris excess); ``by_size`` holds both."""
+    from .shape import extrapolated_count
     s = np.asarray(s).astype(np.int64)
     s = s[s <= s_hi]
-    n1 = int(np.sum(s == 1))
-    fit = mle_discrete(s, 2, s_hi)
-    if not np.isfinite(fit["tau"]) or fit["n_tail"] < 2:
+    if s_hi < fit_lo + 1:
         return None
-    k = np.arange(2, s_hi + 1, dtype=np.float64)
-    n1e = fit["n_tail"] / float(np.sum(k ** -fit["tau"]))
-    z = (n1 - n1e) / math.sqrt(n1e) if n1e > 0 else float("nan")
-    excess = n1 / n1e if n1e > 0 else float("nan")
-    return {"n1": n1, "fraction_of_fragments": float(n1 / max(s.size, 1)), "n1_expected": float(n1e),
-            "excess": float(excess), "z": float(z), "tau_s_ge_2": fit["tau"],
-            "debris_peak": bool(excess > DEBRIS_EXCESS and z > 3.0)}
+    by_size = []
+    for k in (1, 2):
+        e = extrapolated_count(s, fit_lo, s_hi, k, k)
+        if e is None or not e["n_exp"] > 0:
+            return None
+        label = ("debris excess" if e["excess"] > DEBRIS_EXCESS and e["z"] > 3.0 else
+                 "deficit" if e["excess"] < 1.0 / DEBRIS_EXCESS and e["z"] < -3.0 else "continues the power law")
+        by_size.append({"s": k, **e, "label": label})
+    one = by_size[0]
+    return {"n1": one["n_obs"], "fraction_of_fragments": float(one["n_obs"] / max(s.size, 1)),
+            "n1_expected": one["n_exp"], "n1_expected_err": one["n_exp_err"], "excess": one["excess"], "z": one["z"],
+            "label": one["label"], "tau_fit": one["tau_fit"], "fit_window": one["fit_window"],
+            "debris_peak": one["label"] == "debris excess", "by_size": by_size}
 
 
 def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> dict:
@@ -108,22 +118,29 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
     s_min = 1 if include_singles else S_MIN_DEFAULT
     out: dict[str, Any]
     out = {"mle": None, "ls": None, "singles": None, "agreement": None, "include_singles": bool(include_singles),
-           "s_min": s_min}
+           "s_min": s_min, "verdict": None, "shape": None, "cutoff": None}
     sizes = point.fragment_size if sizes is None else np.asarray(sizes)
     offsets = point.realisation_offsets if offsets is None else np.asarray(offsets)
     if np.isfinite(pf) and sizes.size:
         N = 1.0 / pf                                     # mean particles per sample
-        s_hi = int(math.floor(mu_hi * N))
-        gof = None
-        if s_hi >= 10:
+        s_hi_max = int(math.floor(mu_hi * N))
+        fixed = None if s_lo == "auto" else int(s_lo)
+        shape = assess_shape(sizes, s_hi_max, offsets.size - 1, s_min=s_min, n_min=n_min, s_lo=fixed)
+        out["shape"] = shape
+        fit = cut = None
+        if "s_hi" in shape:
+            s_hi = shape["s_hi"]
             fit = tau_mle_discrete(sizes, offsets, s_lo=s_lo, s_hi=s_hi, n_boot=n_boot, seed=seed, n_min=n_min,
                                    s_min=s_min)
             if fit is not None:
                 fit["mu_lo"] = fit["s_lo"] * pf
                 fit["mu_hi"] = fit["s_hi"] * pf
+                fit["s_hi_max"] = s_hi_max
+                fit["s_hi_method"] = ("0.1 N" if shape["upper_end"]["rule"] == "0.1 N" else
+                                      "below a hump of large fragments (excess z = "
+                                      f"{shape['upper_end']['z_max']:.2g} above s = {s_hi})")
                 fit["flags"] = []
-                gof = gof_discrete(sizes, s_hi, s_min=fit["s_min"], n_min=n_min,
-                                   s_lo=None if s_lo == "auto" else int(s_lo), n_gof=n_gof, seed=seed,
+                gof = gof_discrete(sizes, s_hi, s_min=fit["s_min"], n_min=n_min, s_lo=fixed, n_gof=n_gof, seed=seed,
                                    progress=progress)
                 fit["gof"] = gof
                 fit["p_gof"] = gof["p"] if gof else None
@@ -139,20 +156,27 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
                                                 f"p = {c['p']:.2g})")
                 if fit["n_tail"] < N_MIN:
                     fit["flags"].append(f"fewer than {N_MIN} fragments in the window")
-            out["mle"] = fit
-            out["singles"] = singles_diagnostic(sizes, s_hi)
-            if fit is not None and fit["s_lo"] == 1 and out["singles"] is not None:
-                sg = out["singles"]
-                fit["flags"].append(
-                    f"window includes the debris peak at s = 1: {sg['n1']} single spheres, {sg['excess']:.2g} times "
-                    f"the power law of s >= 2" if sg["debris_peak"] else
-                    f"window includes single spheres (s = 1); they continue the power law of s >= 2 "
-                    f"(n1 / expected = {sg['excess']:.2g})")
+            if shape["kind"] == "cutoff":
+                cut = cutoff_fit(sizes, offsets, s_hi, s_min=s_min, n_min=n_min, s_lo=fixed, n_boot=n_boot, seed=seed)
+                if cut is not None:
+                    cut["mu_lo"], cut["mu_hi"] = cut["s_lo"] * pf, cut["s_hi"] * pf
+        out["mle"] = fit
+        out["cutoff"] = cut
+        out["singles"] = singles_diagnostic(sizes, shape.get("s_hi", s_hi_max))
+        out["verdict"] = verdict(shape, fit, cut, pf)
+        if fit is not None and fit["s_lo"] == 1 and out["singles"] is not None:
+            sg = out["singles"]
+            fit["flags"].append(
+                f"window includes the debris peak at s = 1: {sg['n1']} single spheres, {sg['excess']:.2g} times "
+                f"the power law of s >= 3" if sg["debris_peak"] else
+                f"window includes single spheres (s = 1); they continue the power law of s >= 3 "
+                f"(n1 / expected = {sg['excess']:.2g})")
         lo = (s_lo_ls - 0.5) * pf
         out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
         if out["ls"] is not None:
             out["ls"]["s_lo"] = s_lo_ls
     elif point.n_fragments:
+        out["verdict"] = verdict(None, None, None)
         mu = point.fragment_mass / point.fragment_total_mass()
         out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot,
                                         seed=seed)
@@ -169,7 +193,24 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
             out["ls"]["flags"].append(f"fewer than {N_MIN} fragments in the window")
     if out["mle"] is not None and out["ls"] is not None:
         out["agreement"] = _agreement(out["mle"], out["ls"], out["singles"], out["mle"].get("gof"))
+    out["verdict"] = out["verdict"] or {"kind": "too_few", "reason": "no fragments", "tau": None, "err": None}
+    out["verdict"].setdefault("text", verdict_text(out["verdict"]))
+    out["verdict"]["flags"] = _verdict_flags(out)
     return out
+
+
+def _verdict_flags(rep: dict) -> list[str]:
+    """What a reader should know beside a quoted tau: the power law's goodness of fit, the
+    least-squares disagreement."""
+    v, mle, ag = rep["verdict"], rep["mle"], rep["agreement"]
+    flags = []
+    if v["kind"] == "power_law" and mle is not None:
+        p = mle.get("p_gof")
+        if p is not None and math.isfinite(p) and p <= P_REJECT:
+            flags.append(f"goodness-of-fit p = {p:.2g} <= {P_REJECT:g}")
+        if ag is not None and not ag["agree"]:
+            flags.append(f"least squares disagree ({ag['z']:.1f} combined errors)")
+    return flags
 
 
 def class_point(point, cls):
