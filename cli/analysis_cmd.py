@@ -6,7 +6,7 @@ import json
 import os
 import sys
 
-PLOT_KINDS = ("massdist", "moments", "subsets", "collapse")
+PLOT_KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
 N_GOF_DEFAULT, N_GOF_MAX = 1000, 20000     # as fraglab.engine.analysis.gof (not imported: keeps --help fast)
 CLASS_N_GOF = 200                          # as fraglab.engine.analysis.taureport
 
@@ -242,7 +242,8 @@ def register(sub) -> None:
     q = sub.add_parser("plot", help="figures from a sweep file",
                        description="massdist: p(m) for several v0 with power-law guides; moments: <M2/M1> vs v0, "
                                    "raw and collapsed; subsets: bulk/surface/spanning beside the whole; collapse: "
-                                   "velocity-collapsed partial distributions with the master curve.")
+                                   "velocity-collapsed partial distributions with the master curve; slope: the local slope "
+                                   "d ln p / d ln m against m with its bootstrap band.")
     q.add_argument("file", help="sweep HDF5 file")
     q.add_argument("--kind", choices=PLOT_KINDS, default="massdist", help="figure kind (default massdist)")
     q.add_argument("-o", "--output", default="fig.png", help="output image (png, pdf, svg; default fig.png)")

@@ -46,10 +46,16 @@ def plot_collapse(points, H=None):
     return fig
 
 
+def plot_slope(points, H=None):
+    fig, ax = plt.subplots(figsize=(7.2, 5.0))
+    _eplots.slope(ax, points, H)
+    return fig
+
+
 def make_figure(kind, points, H=None):
     return {"massdist": plot_massdist, "moments": plot_moments, "subsets": plot_subsets,
-            "collapse": plot_collapse}[kind](points, H)
+            "collapse": plot_collapse, "slope": plot_slope}[kind](points, H)
 
 
-__all__ = ["plot_massdist", "plot_moments", "plot_subsets", "plot_collapse", "make_figure", "mle_guide", "ls_guide",
+__all__ = ["plot_massdist", "plot_moments", "plot_subsets", "plot_collapse", "plot_slope", "make_figure", "mle_guide", "ls_guide",
            "CLASS_COLOURS", "CLASS_MARKERS", "KINDS"]

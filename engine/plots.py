@@ -9,7 +9,12 @@ One function per figure kind of ``fraglab plot``:
 * :func:`subsets` (a Figure: one panel per chosen v0): p_X(m) of the bulk, surface and
   spanning fragments beside the whole, each class with its own MLE guide;
 * :func:`collapse` (a Figure: 2 x 2 panels): the velocity collapse of the partial
-  distributions with the master curve Psi.
+  distributions with the master curve Psi;
+* :func:`slope` (one Axes): the local slope -d ln p / d ln m against m with its bootstrap
+  band and the verdict.
+
+Power-law guides are drawn only where the point's verdict (:mod:`.analysis.verdict`) is a
+power law (the truncated power law where it is a cut-off).
 
 ``points`` is what :func:`fraglab.engine.results_io.read_sweep_h5` returns first (or
 anything :func:`fraglab.engine.analysis.as_points` accepts).  Each function returns
@@ -24,6 +29,9 @@ import numpy as np
 from .analysis import (as_points, class_tau_reports, critical_velocity, fit_master_curve, fit_velocity_collapse,
                        point_massdist, point_moments, point_tau, sweep_summary)
 from .analysis.collapse import psi_model
+from .analysis.shape import local_slope
+from .analysis.tau import S_MIN_DEFAULT
+from .analysis.taureport import MU_HI
 from .spec import CLASS_NAMES
 
 # Okabe-Ito colours (readable with the common colour-vision deficiencies) and one marker
@@ -31,7 +39,7 @@ from .spec import CLASS_NAMES
 CLASS_COLOURS = {"all": "black", "bulk": "#0072B2", "surface": "#E69F00", "spanning": "#009E73"}
 CLASS_MARKERS = {"all": "o-", "bulk": "s--", "surface": "^--", "spanning": "D:"}
 
-KINDS = ("massdist", "moments", "subsets", "collapse")
+KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
 
 
 def _cmap(name):
@@ -79,6 +87,61 @@ def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30):
     return xs, frac * norm * xs ** -t
 
 
+def cutoff_guide(cut: dict, n_fragments: int, pf: float, n: int = 30):
+    """The truncated power law of a cut-off verdict at the data's level over its window:
+    p(mu) = (n_window / N_frag) s^-tau exp(-s/s*) / Z / (m_p/M_tot), Z summed over [s_lo, s_hi]."""
+    s = np.arange(cut["s_lo"], cut["s_hi"] + 1, dtype=float)
+    lw = lambda x: -cut["tau"] * np.log(x) - x / cut["s_star"]
+    Z = np.sum(np.exp(lw(s)))
+    xs = np.geomspace(cut["mu_lo"], cut["mu_hi"], n)
+    return xs, cut["n_tail"] / max(n_fragments, 1) * np.exp(lw(xs / pf)) / Z / pf
+
+
+def verdict_label(v: dict) -> str:
+    """A verdict in a few words for a legend."""
+    return {"curved": "curved, no single τ", "too_few": "too few fragments", "cutoff": "power law with cut-off",
+            "out_of_range": "exponent out of (1, 4)", "power_law": "power law"}.get(v["kind"], v["kind"])
+
+
+def slope(ax, points, H=None, *, n_boot: int = 200):
+    """The local slope -d ln p / d ln m against m/M_tot (:func:`.analysis.shape.local_slope`:
+    the MLE on sliding half-decade windows from s = 2 to 0.1 N, 16-84 % bootstrap band over
+    realisations) at up to four v0 of one thickness, with the verdict's tau over its window
+    where the verdict is a power law, and the fitted truncated power law's slope for a
+    cut-off.  Returns ``ax``."""
+    H, pts = pick_H(_points(points), H)
+    pts = _subsample(pts, 4)
+    cmap = _cmap("viridis")
+    for j, p in enumerate(pts):
+        md = point_massdist(p)
+        pf = md.particle_fraction
+        col = cmap(j / max(len(pts) - 1, 1))
+        rep = point_tau(p, md, n_boot=100, n_gof=0, compare=False)
+        v = rep["verdict"]
+        if not np.isfinite(pf):
+            continue
+        prof = local_slope(p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)),
+                           n_boot=n_boot)
+        if not prof:
+            continue
+        x = np.array([q["s"] for q in prof]) * pf
+        ax.fill_between(x, [q["band"][0] for q in prof], [q["band"][1] for q in prof], color=col, alpha=0.25, lw=0)
+        ax.plot(x, [q["tau"] for q in prof], "o-", ms=3, color=col, label=f"v0/c = {p.v0:.3g}: {verdict_label(v)}")
+        if v["kind"] == "power_law":
+            ax.hlines(v["tau"], v["mu_lo"], v["mu_hi"], colors=[col], linestyles="--",
+                      label=f"  τ = {v['tau']:.2f} ± {v['err']:.2f} (s in [{v['s_lo']}, {v['s_hi']}])")
+        elif v["kind"] == "cutoff" and v["tau"] is not None:
+            s = np.geomspace(v["s_lo"], v["s_hi"], 40)
+            ax.plot(s * pf, v["tau"] + s / v["s_star"], "-.", color=col, label=f"  cut-off: τ = {v['tau']:.2f} + s/s*")
+    ax.set_xscale("log")
+    ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
+    ax.set_ylabel(r"local slope $-\mathrm{d}\ln p / \mathrm{d}\ln m$")
+    ax.set_title(f"local slope, H = {H:g} <d>: MLE on half-decade windows, band 16-84 % bootstrap over realisations",
+                 fontsize=8)
+    ax.legend(fontsize=6)
+    return ax
+
+
 def ls_guide(ls: dict, n: int = 30):
     """The LS line exp(c) mu^-tau over its own window (its intercept: already at the data's level)."""
     xs = np.geomspace(ls["lo"], ls["hi"], n)
@@ -96,8 +159,14 @@ def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = Fa
         col = cmap(j / max(len(pts) - 1, 1))
         ok = md.p["all"] > 0
         rep = point_tau(p, md, n_boot=100, n_gof=n_gof, include_singles=include_singles, compare=False)
-        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o", ms=3, color=col, label=f"v0/c = {p.v0:.3g}")
-        tau, ls = rep["mle"], rep["ls"]
+        v = rep["verdict"]
+        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o", ms=3, color=col,
+                label=f"v0/c = {p.v0:.3g}" + ("" if v["kind"] == "power_law" else f": {verdict_label(v)}"))
+        tau, ls = (rep["mle"], rep["ls"]) if v["kind"] == "power_law" else (None, None)
+        if v["kind"] == "cutoff" and v["tau"] is not None:
+            xs, ys = cutoff_guide(rep["cutoff"], md.n_fragments, md.particle_fraction)
+            ax.plot(xs, ys, "-.", color=col, lw=1.2, label=f"  cut-off τ = {v['tau']:.2f} ± {v['err']:.2f}, "
+                                                         f"s* = {v['s_star']:.3g}")
         if tau is not None and np.isfinite(tau["tau"]):
             xs, ys = mle_guide(tau, md.n_fragments, md.particle_fraction)
             pv = tau.get("p_gof")
@@ -115,7 +184,8 @@ def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = Fa
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"$p(m)$ [per unit $m/M_\mathrm{tot}$]")
     ax.set_title(f"mass distribution, H = {H:g} <d>: dashed MLE, dotted LS power law, each over its own window "
-                 f"at the data's level (p: goodness of fit)")
+                 f"at the data's level (p: goodness of fit), drawn only where the verdict is a power law "
+                 f"(dash-dot: truncated power law)")
     ax.title.set_fontsize(8)
     ax.legend(fontsize=5.5, title=f"H = {H:g} <d>", title_fontsize=7, ncol=1, loc="lower left")
     return ax
@@ -207,7 +277,7 @@ def subsets(fig, points, H=None, *, n_gof: int = 100):
         reps = class_tau_reports(p, md, n_boot=100, n_gof=n_gof, compare=False)
         for cls, rep in reps.items():
             t = rep.get("mle")
-            if t is None or "mu_lo" not in t:
+            if t is None or "mu_lo" not in t or rep["verdict"]["kind"] != "power_law":
                 continue
             xs, ys = mle_guide(t, md.n_fragments, md.particle_fraction)
             pv = t.get("p_gof")
@@ -280,5 +350,5 @@ def collapse(fig, points, H=None):
     return fig
 
 
-__all__ = ["massdist", "moments", "subsets", "collapse", "thickness_collapse_fit", "subset_points", "pick_H",
-           "mle_guide", "ls_guide", "CLASS_COLOURS", "CLASS_MARKERS", "KINDS"]
+__all__ = ["massdist", "moments", "subsets", "collapse", "slope", "thickness_collapse_fit", "subset_points", "pick_H",
+           "mle_guide", "ls_guide", "cutoff_guide", "verdict_label", "CLASS_COLOURS", "CLASS_MARKERS", "KINDS"]
