@@ -42,7 +42,8 @@ def test_analyze_text_shows_window_gof_lr_and_singles(debris_file, capsys):
     out = capsys.readouterr().out
     assert "tau diagnostics" in out and "s_lo >= 2" in out
     assert "goodness of fit p =" in out and "likelihood ratio power law vs log-normal" in out
-    assert "debris peak, kept out of the window" in out
+    assert "s = 1: " in out and "-> debris excess" in out
+    assert "power law, τ = " in out              # the verdict of each point (issue 20)
 
 
 def test_analyze_json_fields_and_switches(debris_file, capsys):

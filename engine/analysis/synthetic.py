@@ -129,10 +129,17 @@ def discrete_from_weights(rng, n: int, w) -> np.ndarray:
 
 def with_excess(rng, s: np.ndarray, factors: dict) -> np.ndarray:
     """Multiply the count at each size k of ``factors`` by ``factors[k]`` (a debris excess
-    at s = 1, 2, ...), shuffled."""
+    at s = 1, 2, ..., or a deficit below 1), shuffled."""
     s = np.asarray(s, dtype=np.int64)
-    extra = [np.full(int(round((f - 1.0) * np.sum(s == k))), k, dtype=np.int64) for k, f in factors.items()]
-    out = np.concatenate([s, *extra])
+    keep = np.ones(s.size, bool)
+    extra = []
+    for k, f in factors.items():
+        idx = np.flatnonzero(s == k)
+        if f >= 1.0:
+            extra.append(np.full(int(round((f - 1.0) * idx.size)), k, dtype=np.int64))
+        else:
+            keep[idx[: int(round((1.0 - f) * idx.size))]] = False
+    out = np.concatenate([s[keep], *extra])
     rng.shuffle(out)
     return out
 
