@@ -61,7 +61,8 @@ def test_class_tau_recovered_within_error(class_reports):
     _, reps = class_reports
     for name, tau in TAU_CLASS.items():
         m = reps[name]["mle"]
-        assert m is not None and m["s_lo"] >= 2 and m["s_hi"] == N_PART // 10
+        # the upper end is chosen by the data (issue 20): 0.1 N, or below an excess of large fragments
+        assert m is not None and m["s_lo"] >= 2 and m["s_hi_max"] == N_PART // 10 >= m["s_hi"] >= 10 * m["s_lo"]
         assert abs(m["tau"] - tau) < 3 * m["err"], (name, m["tau"], m["err"])
         assert m["p_gof"] is not None and m["p_gof"] > 0.01
         assert reps[name]["ls"] is not None
