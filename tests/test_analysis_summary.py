@@ -68,7 +68,7 @@ def test_summary_single_point_and_single_fragment():
 def test_analyze_table_and_json(synth_file, capsys):
     assert run_cli(["analyze", str(synth_file), "--boot", "20"]) == 0
     out = capsys.readouterr().out
-    assert "v_c =" in out and "tau MLE" in out and "collapse fit" in out
+    assert "v_c =" in out and "verdict on p(s)" in out and "collapse fit" in out
     assert run_cli(["analyze", str(synth_file), "--json", "--boot", "20", "--no-classes"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["n_points"] == 14 and data["file"]["format"] == "fraglab-sweep"
