@@ -16,7 +16,7 @@ from fraglab.engine.plots import CLASS_COLOURS, CLASS_MARKERS, KINDS, ls_guide, 
 
 
 def plot_massdist(points, H=None, *, n_gof: int = 200, include_singles: bool = False):
-    fig, ax = plt.subplots(figsize=(7.2, 5.4))
+    fig, ax = plt.subplots(figsize=(6.4, 5.0))       # its legend goes to the right (saved with bbox "tight")
     _eplots.massdist(ax, points, H, n_gof=n_gof, include_singles=include_singles)
     return fig
 

@@ -42,6 +42,40 @@ CLASS_MARKERS = {"all": "o-", "bulk": "s--", "surface": "^--", "spanning": "D:"}
 KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
 
 
+#: the smallest font a figure uses (points): readable at the web pages' 100 dpi as in print
+LEGEND_FS, TITLE_FS = 7.5, 9
+
+
+def pm(x, err=None, digits: int = 3) -> str:
+    """``x ± err`` for titles and legends: "?" for a non-finite x, no ± where the error is unknown."""
+    if x is None or not np.isfinite(x):
+        return "?"
+    out = f"{x:.{digits}g}"
+    if err is not None and np.isfinite(err):
+        out += f" ± {err:.2g}"
+    return out
+
+
+def log_axes(ax, y: bool = True) -> None:
+    """Log scales with labels that cannot overlap: on an axis spanning less than 1.5
+    decades the majors are 1, 2, 5 x 10^k and the minor ticks carry no label."""
+    from matplotlib.ticker import LogLocator, NullFormatter
+    ax.set_xscale("log")
+    if y:
+        ax.set_yscale("log")
+    for axis, lim in ((ax.xaxis, ax.get_xlim()),) + (((ax.yaxis, ax.get_ylim()),) if y else ()):
+        lo, hi = sorted(lim)
+        if lo > 0 and np.log10(hi / lo) < 1.5:
+            axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        axis.set_minor_formatter(NullFormatter())
+
+
+def data_max(md, cls: str = "all") -> float:
+    """The largest bin centre (m/M_tot) holding a fragment of ``cls``: guides end there."""
+    occupied = md.counts[cls] > 0
+    return float(md.bin_centres[occupied].max()) if occupied.any() else float("nan")
+
+
 def _cmap(name):
     return matplotlib.colormaps[name]
 
@@ -72,12 +106,13 @@ def _vc(pts):
     return critical_velocity([p.v0 for p in pts], rat, n_boot=0)["v_c"]
 
 
-def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30):
+def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30, x_max: float = np.inf):
     """The MLE power law as a density in m/M_tot over its own window, at the data's level:
     p(mu) = (n_window / N_frag) P(s) / (m_p/M_tot) at mu = s m_p/M_tot, P(s) = s^-tau / Z on
-    [s_lo, s_hi] (continuous fits: the truncated density on [lo, hi])."""
+    [s_lo, s_hi] (continuous fits: the truncated density on [lo, hi]).  Drawn up to the
+    window's end or ``x_max`` (the largest fragment), whichever comes first."""
     lo, hi, t = tau["mu_lo"], tau["mu_hi"], tau["tau"]
-    xs = np.geomspace(lo, hi, n)
+    xs = np.geomspace(lo, max(lo, min(hi, x_max)), n)
     frac = tau["n_tail"] / max(n_fragments, 1)
     if "s_lo" in tau and np.isfinite(pf):
         s = np.arange(tau["s_lo"], tau["s_hi"] + 1, dtype=float)
@@ -87,13 +122,14 @@ def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30):
     return xs, frac * norm * xs ** -t
 
 
-def cutoff_guide(cut: dict, n_fragments: int, pf: float, n: int = 30):
-    """The truncated power law of a cut-off verdict at the data's level over its window:
-    p(mu) = (n_window / N_frag) s^-tau exp(-s/s*) / Z / (m_p/M_tot), Z summed over [s_lo, s_hi]."""
+def cutoff_guide(cut: dict, n_fragments: int, pf: float, n: int = 30, x_max: float = np.inf):
+    """The truncated power law of a cut-off verdict at the data's level over its window (up
+    to ``x_max``): p(mu) = (n_window / N_frag) s^-tau exp(-s/s*) / Z / (m_p/M_tot), Z summed
+    over [s_lo, s_hi]."""
     s = np.arange(cut["s_lo"], cut["s_hi"] + 1, dtype=float)
     lw = lambda x: -cut["tau"] * np.log(x) - x / cut["s_star"]
     Z = np.sum(np.exp(lw(s)))
-    xs = np.geomspace(cut["mu_lo"], cut["mu_hi"], n)
+    xs = np.geomspace(cut["mu_lo"], max(cut["mu_lo"], min(cut["mu_hi"], x_max)), n)
     return xs, cut["n_tail"] / max(n_fragments, 1) * np.exp(lw(xs / pf)) / Z / pf
 
 
@@ -128,23 +164,24 @@ def slope(ax, points, H=None, *, n_boot: int = 200):
         ax.fill_between(x, [q["band"][0] for q in prof], [q["band"][1] for q in prof], color=col, alpha=0.25, lw=0)
         ax.plot(x, [q["tau"] for q in prof], "o-", ms=3, color=col, label=f"v0/c = {p.v0:.3g}: {verdict_label(v)}")
         if v["kind"] == "power_law":
-            ax.hlines(v["tau"], v["mu_lo"], v["mu_hi"], colors=[col], linestyles="--",
-                      label=f"  τ = {v['tau']:.2f} ± {v['err']:.2f} (s in [{v['s_lo']}, {v['s_hi']}])")
+            ax.hlines(v["tau"], v["mu_lo"], min(v["mu_hi"], data_max(md)), colors=[col], linestyles="--",
+                      label=f"  τ = {pm(v['tau'], v['err'])} (s in [{v['s_lo']}, {v['s_hi']}])")
         elif v["kind"] == "cutoff" and v["tau"] is not None:
             s = np.geomspace(v["s_lo"], v["s_hi"], 40)
             ax.plot(s * pf, v["tau"] + s / v["s_star"], "-.", color=col, label=f"  cut-off: τ = {v['tau']:.2f} + s/s*")
-    ax.set_xscale("log")
+    log_axes(ax, y=False)
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"local slope $-\mathrm{d}\ln p / \mathrm{d}\ln m$")
-    ax.set_title(f"local slope, H = {H:g} <d>: MLE on half-decade windows, band 16-84 % bootstrap over realisations",
-                 fontsize=8)
-    ax.legend(fontsize=6)
+    ax.set_title(f"local slope, H = {H:g} <d>: MLE on half-decade windows,\nband 16-84 % bootstrap over realisations",
+                 fontsize=TITLE_FS)
+    ax.legend(fontsize=LEGEND_FS)
     return ax
 
 
-def ls_guide(ls: dict, n: int = 30):
-    """The LS line exp(c) mu^-tau over its own window (its intercept: already at the data's level)."""
-    xs = np.geomspace(ls["lo"], ls["hi"], n)
+def ls_guide(ls: dict, n: int = 30, x_max: float = np.inf):
+    """The LS line exp(c) mu^-tau over its own window, up to ``x_max`` (its intercept: already
+    at the data's level)."""
+    xs = np.geomspace(ls["lo"], max(ls["lo"], min(ls["hi"], x_max)), n)
     return xs, np.exp(ls["intercept"]) * xs ** -ls["tau"]
 
 
@@ -164,30 +201,28 @@ def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = Fa
                 label=f"v0/c = {p.v0:.3g}" + ("" if v["kind"] == "power_law" else f": {verdict_label(v)}"))
         tau, ls = (rep["mle"], rep["ls"]) if v["kind"] == "power_law" else (None, None)
         if v["kind"] == "cutoff" and v["tau"] is not None:
-            xs, ys = cutoff_guide(rep["cutoff"], md.n_fragments, md.particle_fraction)
-            ax.plot(xs, ys, "-.", color=col, lw=1.2, label=f"  cut-off τ = {v['tau']:.2f} ± {v['err']:.2f}, "
+            xs, ys = cutoff_guide(rep["cutoff"], md.n_fragments, md.particle_fraction, x_max=data_max(md))
+            ax.plot(xs, ys, "-.", color=col, lw=1.2, label=f"  cut-off τ = {pm(v['tau'], v['err'])}, "
                                                          f"s* = {v['s_star']:.3g}")
         if tau is not None and np.isfinite(tau["tau"]):
-            xs, ys = mle_guide(tau, md.n_fragments, md.particle_fraction)
+            xs, ys = mle_guide(tau, md.n_fragments, md.particle_fraction, x_max=data_max(md))
             pv = tau.get("p_gof")
             win = f"s ≥ {tau['s_lo']}" if "s_lo" in tau else f"m ≥ {tau['mu_lo']:.2g}"
-            lab = (f"  MLE τ = {tau['tau']:.2f} ± {tau.get('err', float('nan')):.2f}"
+            lab = (f"  MLE τ = {pm(tau['tau'], tau.get('err'))}"
                    + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "") + f" ({win})")
             ax.plot(xs, ys, "--", color=col, lw=1.2, label=lab)
         if ls is not None and np.isfinite(ls["tau"]):
-            xs, ys = ls_guide(ls)
+            xs, ys = ls_guide(ls, x_max=data_max(md))
             flag = "" if (rep["agreement"] is None or rep["agreement"]["agree"]) else ", disagrees with MLE"
             ax.plot(xs, ys, ":", color=col, lw=1.2,
-                    label=f"  LS τ = {ls['tau']:.2f} ± {ls.get('err', float('nan')):.2f} (s ≥ {ls.get('s_lo', '?')}){flag}")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+                    label=f"  LS τ = {pm(ls['tau'], ls.get('err'))} (s ≥ {ls.get('s_lo', '?')}){flag}")
+    log_axes(ax)
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"$p(m)$ [per unit $m/M_\mathrm{tot}$]")
-    ax.set_title(f"mass distribution, H = {H:g} <d>: dashed MLE, dotted LS power law, each over its own window "
-                 f"at the data's level (p: goodness of fit), drawn only where the verdict is a power law "
-                 f"(dash-dot: truncated power law)")
-    ax.title.set_fontsize(8)
-    ax.legend(fontsize=5.5, title=f"H = {H:g} <d>", title_fontsize=7, ncol=1, loc="lower left")
+    ax.set_title(f"mass distribution, H = {H:g} <d>", fontsize=TITLE_FS)
+    ax.legend(fontsize=LEGEND_FS, title_fontsize=LEGEND_FS, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+              title="guides where the verdict is a power law:\ndashed MLE, dotted LS, dash-dot truncated\n"
+                    "(p: goodness of fit)")
     return ax
 
 
@@ -231,14 +266,14 @@ def moments(ax, points, H=None, *, collapse_ax=None, fit=None):
             collapse_ax.plot(v / h ** fit["alpha"], y / h ** fit["beta"], "o-", ms=4, color=c, label=f"H = {h:g} <d>")
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel(r"$\langle M_2/M_1\rangle$ [particle masses $m_p$]")
-    ax.set_title("average moment ratio (dotted: v_c)")
-    ax.legend(fontsize=8)
+    ax.set_title("average moment ratio (dotted: v_c)", fontsize=TITLE_FS)
+    ax.legend(fontsize=LEGEND_FS)
     if two:
         b = collapse_ax
         b.set_xlabel(rf"$v_0/(c\,H^{{\alpha}})$, $\alpha$ = {fit['alpha']:.3f} ± {fit['alpha_err']:.2g}")
         b.set_ylabel(rf"$\langle M_2/M_1\rangle / H^{{\beta}}$ [$m_p$], $\beta$ = {fit['beta']:.3f} ± {fit['beta_err']:.2g}")
-        b.set_title("thickness collapse (H in <d>)")
-        b.legend(fontsize=8)
+        b.set_title("thickness collapse (H in <d>)", fontsize=TITLE_FS)
+        b.legend(fontsize=LEGEND_FS)
     return ax
 
 
@@ -279,26 +314,43 @@ def subsets(fig, points, H=None, *, n_gof: int = 100):
             t = rep.get("mle")
             if t is None or "mu_lo" not in t or rep["verdict"]["kind"] != "power_law":
                 continue
-            xs, ys = mle_guide(t, md.n_fragments, md.particle_fraction)
+            xs, ys = mle_guide(t, md.n_fragments, md.particle_fraction, x_max=data_max(md, cls))
             pv = t.get("p_gof")
             ax.plot(xs, ys, "-", color=CLASS_COLOURS[cls], lw=2, alpha=0.6,
-                    label=f"  τ = {t['tau']:.2f} ± {t.get('err', float('nan')):.2f}"
-                          + (f", p = {pv:.2f}" if pv is not None else "") + f" (s ≥ {t.get('s_lo', '?')})")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+                    label=f"  τ = {pm(t['tau'], t.get('err'))}"
+                          + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "")
+                          + f" (s ≥ {t.get('s_lo', '?')})")
+        log_axes(ax)
         ax.set_xlabel(r"$m/M_\mathrm{tot}$")
         tag = " (≈ v_c)" if p is near_vc else ""
-        ax.set_title(f"H = {H:g} <d>, v0/c = {p.v0:.3g}{tag}", fontsize=9)
-        ax.legend(fontsize=7)
+        ax.set_title(f"H = {H:g} <d>, v0/c = {p.v0:.3g}{tag}", fontsize=TITLE_FS)
+        ax.legend(fontsize=LEGEND_FS)
     axes[0, 0].set_ylabel(r"$p_X(m)$ [per unit $m/M_\mathrm{tot}$], normalised by all fragments")
     return fig
+
+
+def _gamma_text(g: dict | None) -> str:
+    """What a panel's title says of the collapse exponent: its value and error, or why not."""
+    if g is None:
+        return "γ not fitted (fewer than 6 occupied bins)"
+    if not np.isfinite(g["cost"]):
+        return "γ not fitted (the curves do not overlap)"
+    if g["at_bound"]:
+        return f"γ at the end of its range ({g['gamma']:.2g}): not determined"
+    return f"γ = {pm(g['gamma'], g['gamma_err'])}"
+
+
+def _master_text(m: dict | None) -> str:
+    if m is None:
+        return "Ψ = A x^-τ exp(-(x/x*)^κ) does not fit these points"
+    return "" if m["constrained"] else "the points do not constrain Ψ's cut-off"
 
 
 def collapse(fig, points, H=None):
     """The velocity collapse p_X(m) (v0/c)^-gamma against (m/M_tot) (v0/c)^gamma over v0 > v_c
     (all v0 when fewer than two lie above), one of 2 x 2 panels added to ``fig`` per class
-    (all, bulk, surface, spanning), with the master curve Psi where it is constrained.
-    Returns ``fig``."""
+    (all, bulk, surface, spanning), with the master curve Psi where it is constrained.  A
+    thickness with one v0 has no collapse: its panels say so.  Returns ``fig``."""
     H, pts = pick_H(_points(points), H)
     vc = _vc(pts)
     above = [p for p in pts if np.isfinite(vc) and p.v0 > vc]
@@ -306,6 +358,14 @@ def collapse(fig, points, H=None):
     if len(above) < 2:
         above, note = pts, "all v0 (fewer than two above v_c)"
     axes = fig.subplots(2, 2, squeeze=False)
+    if len(above) < 2:
+        for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
+            ax.text(0.5, 0.5, f"a velocity collapse needs at least two v0;\nH = {H:g} has {len(pts)}",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=TITLE_FS)
+            ax.set_title(cls, fontsize=TITLE_FS)
+            ax.set_axis_off()
+        fig.suptitle(f"velocity collapse, H = {H:g} <d>: not drawn", fontsize=10)
+        return fig
     mds = [point_massdist(p) for p in above]
     v0s = [p.v0 for p in above]
     cmap = _cmap("viridis")
@@ -313,42 +373,35 @@ def collapse(fig, points, H=None):
         xs = [m.bin_centres for m in mds]
         ps = [m.p[cls] for m in mds]
         ns = [m.counts[cls] for m in mds]
-        gamma = 0.0
-        if len(above) >= 2 and sum(int((n > 0).sum()) for n in ns) >= 6:
-            g = fit_velocity_collapse(v0s, xs, ps, counts_list=ns)
-            gamma = g["gamma"] if np.isfinite(g["cost"]) else 0.0
-            gtxt = f"γ = {gamma:.3f} ± {g['gamma_err']:.2g}"
-        else:
-            gtxt = "γ not fitted"
+        g = (fit_velocity_collapse(v0s, xs, ps, counts_list=ns)
+             if sum(int((n > 0).sum()) for n in ns) >= 6 else None)
+        good = g is not None and np.isfinite(g["cost"]) and not g["at_bound"]
+        gamma = g["gamma"] if good else 0.0
         X, Y, N = [], [], []
         for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):
             ok = p_ > 0
             xx, yy = x[ok] * v ** gamma, p_[ok] * v ** (-gamma)
             ax.plot(xx, yy, "o", ms=3, color=cmap(0.85 * j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
             X.append(xx), Y.append(yy), N.append(n[ok])
-        m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N)) if X else None
-        if m is None or not m.get("constrained", True):
-            gtxt += "; master curve not constrained" if m is not None else "; master-curve fit did not converge"
-            m = None
         if not any(len(x) for x in X):      # no fragment of this class: an empty log axis cannot be drawn
             ax.text(0.5, 0.5, f"no {cls} fragments", transform=ax.transAxes, ha="center", va="center")
-            ax.set_title(f"{cls}: no fragments", fontsize=9)
+            ax.set_title(f"{cls}: no fragments", fontsize=TITLE_FS)
             continue
-        if X:
-            if m is not None:
-                xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
-                ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
-                        "r-", lw=1.2, label=f"Ψ: τ = {m['tau']:.2f} ± {m['tau_err']:.2g}, "
-                                            f"κ = {m['kappa']:.2f} ± {m['kappa_err']:.2g}")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N))
+        if m is not None and m["constrained"]:
+            xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
+            ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
+                    "r-", lw=1.2, label=f"Ψ: τ = {pm(m['tau'], m['tau_err'])}, κ = {pm(m['kappa'], m['kappa_err'])}")
+        log_axes(ax)
         ax.set_xlabel(r"$(m/M_\mathrm{tot})\,(v_0/c)^{\gamma}$")
         ax.set_ylabel(r"$p_X(m)\,(v_0/c)^{-\gamma}$")
-        ax.set_title(f"{cls}: {gtxt}", fontsize=9)
-        ax.legend(fontsize=6)
+        ax.set_title(f"{cls}: {_gamma_text(g)}" + (f"\n{_master_text(m)}" if _master_text(m) else ""),
+                     fontsize=TITLE_FS)
+        ax.legend(fontsize=LEGEND_FS)
     fig.suptitle(f"velocity collapse of partial distributions, H = {H:g} <d>, {note}", fontsize=10)
     return fig
 
 
 __all__ = ["massdist", "moments", "subsets", "collapse", "slope", "thickness_collapse_fit", "subset_points", "pick_H",
-           "mle_guide", "ls_guide", "cutoff_guide", "verdict_label", "CLASS_COLOURS", "CLASS_MARKERS", "KINDS"]
+           "mle_guide", "ls_guide", "cutoff_guide", "verdict_label", "pm", "log_axes", "data_max", "CLASS_COLOURS",
+           "CLASS_MARKERS", "KINDS", "LEGEND_FS", "TITLE_FS"]

@@ -361,7 +361,10 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
         chi2 = float(np.sum(n * (ly - model(lx, *popt)) ** 2))
     # a cutoff the data do not show leaves x* and kappa unconstrained (relative errors > 1)
     constrained = bool(perr[1] < 1.0 and perr[2] < 1.0 and perr[3] < 1.0)
-    vals = {"A": float(np.exp(lnA)), "tau": float(tau), "x_star": float(np.exp(lxs)), "kappa": float(np.exp(lk))}
+    with np.errstate(over="ignore"):        # a runaway fit: infinite A or x*, refused just below
+        vals = {"A": float(np.exp(lnA)), "tau": float(tau), "x_star": float(np.exp(lxs)), "kappa": float(np.exp(lk))}
+    if not all(np.isfinite(v) for v in vals.values()):
+        return None
     cov_err = {"A": vals["A"] * perr[0], "tau": perr[1], "x_star": vals["x_star"] * perr[2],
                "kappa": vals["kappa"] * perr[3]}
     out: dict[str, Any]

@@ -22,7 +22,7 @@ KINDS = {
     "collapse": ("velocity collapse", True),
 }
 MAX_H_FIGURES = 6          # per-H figures for at most this many thicknesses
-DPI = 80
+DPI = 100          # legends at 7.5 pt stay readable (engine.plots.LEGEND_FS)
 
 _render_lock = threading.Lock()
 
