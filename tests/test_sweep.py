@@ -15,7 +15,8 @@ def parse(argv):
 
 def test_example_specs_load_and_validate():
     """Both example files give valid SweepSpecs (ranges "a:b:n" expanded)."""
-    for name, n in (("examples/sweep_small.toml", 2 * 9 * 20), ("examples/sweep_tiny.toml", 3 * 4)):
+    for name, n in (("examples/sweep_small.toml", 2 * 9 * 20), ("examples/sweep_tiny.toml", 3 * 4),
+                    ("examples/transition_H3.toml", 6 * 3)):
         spec, out, jobs = sweep_cmd.build_sweep_spec(parse(["--spec", name]))
         assert spec.n_tasks == n and out.endswith(".h5")
     d = load_sweep_toml("examples/sweep_small.toml")
