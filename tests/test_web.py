@@ -151,7 +151,9 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
                  json={"thicknesses": [-3.0], "velocities": [0.1, 0.2, 0.3], "realisations": 2, "seed": 4,
                        "sample": {"L": 6.0}})
     assert r.status_code == 422 == api.status_code
-    assert html.escape(api.json()["message"], quote=False) in r.text
+    # the same rule; the form names the value typed where the API names the list index
+    assert api.json()["message"].startswith("thicknesses.0: ")
+    assert html.escape("H = -3: " + api.json()["message"].split(": ", 1)[1], quote=False) in r.text
     assert 'value="-3"' in r.text                                   # the form keeps what was typed
     cases = [({"H": "3 3"}, {"thicknesses": [3.0, 3.0]}),          # repeated value
              ({"H": "40"}, {"thicknesses": [40.0]}),               # above L: the SpecError path
@@ -163,7 +165,12 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
         r = c.post("/submit", data=f)
         a = c.post("/api/v1/sweeps", headers={"Authorization": f"Bearer {tok}"}, json={**base, **api_change})
         assert r.status_code == a.status_code == 422, change
-        assert html.escape(a.json()["message"], quote=False) in r.text, (change, a.json()["message"])
+        msg = a.json()["message"]
+        if msg.startswith(("thicknesses.", "velocities.")):        # an entry of a list: named by its value
+            label = {"thicknesses": "H", "velocities": "v0"}[msg.split(".", 1)[0]]
+            value = next(iter(change.values())).split()[-1]
+            msg = f"{label} = {value}: " + msg.split(": ", 1)[1]
+        assert html.escape(msg, quote=False) in r.text, (change, msg)
     r = c.post("/submit", data={"csrf": token, "H": "1:2:0", "v0": "0.2", "realisations": "1"})
     assert r.status_code == 422 and "is not valid" in r.text
     r = c.post("/submit", data={"csrf": token, "H": "3", "v0": "0.2", "realisations": "1", "set": "L=6"})
@@ -177,10 +184,28 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
 
 
 def test_submit_needs_login(tmp_path):
-    c, q, _ = make(tmp_path)
+    """Logged out, a submission without the token (or with a wrong one) is refused and the
+    form comes back with what was typed; with the token in the form's own field it is
+    accepted and logs in (issue 23, item 9)."""
+    c, q, settings = make(tmp_path)
     token = csrf_of(c.get("/submit").text)
-    r = c.post("/submit", data={"csrf": token, "H": "3", "v0": "0.2", "realisations": "1"})
-    assert r.status_code == 401 and not q.list_sweeps()
+    typed = {"csrf": token, "name": "typed", "H": "3", "v0": "0.2,0.3", "realisations": "1", "L": "6"}
+    for extra in ({}, {"token": "not-the-token"}):
+        r = c.post("/submit", data={**typed, **extra})
+        assert r.status_code == 401 and not q.list_sweeps()
+        assert 'value="typed"' in r.text and 'value="0.2,0.3"' in r.text and 'name="token"' in r.text
+    r = c.post("/submit", data={**typed, "token": read_token(settings.data_dir)})
+    assert r.status_code == 303 and len(q.list_sweeps()) == 1
+    assert "fraglab_token" in r.headers.get("set-cookie", "")
+    assert 'name="token"' not in c.get("/submit").text              # now logged in
+
+
+def test_favicon(tmp_path):
+    c, _, _ = make(tmp_path)
+    r = c.get("/favicon.ico")
+    assert r.status_code == 301 and r.headers["location"] == "/static/favicon.svg"
+    assert c.get("/static/favicon.svg").text.startswith("<svg")
+    assert 'rel="icon"' in c.get("/submit").text
 
 
 def test_list_filter_search_and_paging(tmp_path):

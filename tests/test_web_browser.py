@@ -265,8 +265,10 @@ def test_submit_form_rejects_negative_thickness_with_the_api_message(service, br
     api = httpx.post(f"{st['url']}{API}/sweeps", headers={"Authorization": f"Bearer {st['token']}"},
                      json={"thicknesses": [-3.0], "velocities": [0.2], "realisations": 1, "sample": {"L": 6.0}})
     assert api.status_code == 422
-    assert err == api.json()["message"]
-    assert "thicknesses.0" in err and "greater than or equal to 2" in err
+    # the API's rule, the form naming the value typed instead of the list index (thicknesses.0)
+    assert api.json()["message"].startswith("thicknesses.0: ")
+    assert err == "H = -3: " + api.json()["message"].split(": ", 1)[1]
+    assert "greater than or equal to 2" in err
     assert d.find_element(By.ID, "s-H").get_attribute("value") == "-3"
     shot(d, "submit-refused")
 

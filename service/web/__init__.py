@@ -442,22 +442,27 @@ def mount_web(app: FastAPI) -> None:
         bad = csrf_ok(request, form)
         if bad:
             return error_page(request, 403, bad)
-        if not logged_in(request):
-            return login_page(request, "Submitting a sweep needs the write token: log in first.",
-                              next_url="/submit")
         kept = {k: form.get(k, "") for k in FIELDS}
+        # logged out, the form carries its own token field: what was typed is never lost
+        token = request.cookies.get(TOKEN_COOKIE) if logged_in(request) else form.get("token", "").strip()
+        if not tokens.check(token):
+            message = ("Wrong token: `fraglab token` prints the current one." if token else
+                       "Submitting a sweep needs the write token: give it below.")
+            return page(request, "submit.html", {"form": kept, "message": message}, 401)
         try:
             body = form_body(form)
             model = SweepIn.model_validate(body)
         except FormError as e:
             return page(request, "submit.html", {"form": kept, "message": str(e)}, 422)
         except ValidationError as e:
-            return page(request, "submit.html", {"form": kept, "message": validation_message(e.errors())[1]}, 422)
-        who = tokens.identify(request.cookies.get(TOKEN_COOKIE))
-        status, content, _ = await run_in_threadpool(submit_body, model, who)
+            return page(request, "submit.html", {"form": kept, "message": form_message(e.errors())}, 422)
+        status, content, _ = await run_in_threadpool(submit_body, model, tokens.identify(token))
         if status >= 400:
             return page(request, "submit.html", {"form": kept, "message": content["message"]}, status)
-        return RedirectResponse(f"/sweeps/{content['id']}", status_code=303)
+        resp = RedirectResponse(f"/sweeps/{content['id']}", status_code=303)
+        if not logged_in(request):           # the token typed into the form logs in, as /login does
+            set_login_cookie(request, resp, token)
+        return resp
 
     # ---- login ----------------------------------------------------------------------------
     @app.get("/login", response_class=HTMLResponse, include_in_schema=False)
@@ -475,8 +480,7 @@ def mount_web(app: FastAPI) -> None:
         if not tokens.check(token):
             return login_page(request, "Wrong token: `fraglab token` prints the current one.", next_url=nxt)
         resp = RedirectResponse(nxt, status_code=303)
-        resp.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", path="/",
-                        secure=request.url.scheme == "https", max_age=30 * 24 * 3600)
+        set_login_cookie(request, resp, token)
         return resp
 
     @app.post("/logout", include_in_schema=False)
@@ -490,7 +494,35 @@ def mount_web(app: FastAPI) -> None:
                            secure=request.url.scheme == "https")
         return resp
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    async def favicon():
+        return RedirectResponse("/static/favicon.svg", status_code=301)
+
     app.mount("/static", StaticFiles(directory=str(HERE / "static")), name="static")
+
+
+def set_login_cookie(request: Request, resp: Response, token: str) -> None:
+    """The web login: the token as an HttpOnly, SameSite=Strict cookie for 30 days."""
+    resp.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", path="/",
+                    secure=request.url.scheme == "https", max_age=30 * 24 * 3600)
+
+
+#: the form's name for each list field of the request, as the page labels it
+FORM_LABELS = {"thicknesses": "H", "velocities": "v0"}
+
+
+def form_message(errors) -> str:
+    """The web form's message of a refused request: an entry of a list names the value the
+    user typed (``v0 = 0: Input should be greater than 0``), not its zero-based index as
+    the REST answer does (``velocities.3: ...``)."""
+    first = errors[0] if errors else {}
+    loc = [x for x in first.get("loc", ()) if x != "body"]
+    if len(loc) >= 2 and loc[0] in FORM_LABELS and isinstance(loc[1], int) and "input" in first:
+        value = first["input"]
+        shown = f"{value:g}" if isinstance(value, float) else str(value)
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        return f"{FORM_LABELS[loc[0]]} = {shown}: {first.get('msg', '')}{more}"
+    return validation_message(errors)[1]
 
 
 class FormError(ValueError):
