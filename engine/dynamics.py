@@ -42,6 +42,15 @@ from .spec import ControlSpec
 STATUS_DONE, STATUS_OVERFLOW, STATUS_RELABEL = 0, 1, 2
 
 
+def cubes(x) -> np.ndarray:
+    """``x ** 3`` element by element through libm's ``pow``, the same bits on every CPU:
+    numpy's vectorised power (SVML on AVX-512 machines) differs in the last bit for a few
+    radii, which changed the particle masses, and so the results, from one machine to
+    another (the golden digests of tests/test_golden.py were not reproduced there)."""
+    return np.fromiter((math.pow(v, 3.0) for v in np.asarray(x, np.float64).ravel()), np.float64,
+                       count=np.size(x)).reshape(np.shape(x))
+
+
 @dataclass
 class Particles:
     """Struct of arrays for N spheres."""
@@ -57,7 +66,7 @@ class Particles:
     @classmethod
     def at_rest(cls, pos, radius, rho=1.0):
         n = pos.shape[0]
-        mass = rho * (4.0 / 3.0) * math.pi * radius ** 3
+        mass = rho * (4.0 / 3.0) * math.pi * cubes(radius)
         quat = np.zeros((n, 4))
         quat[:, 0] = 1.0
         return cls(pos=np.ascontiguousarray(pos, dtype=np.float64), vel=np.zeros((n, 3)), quat=quat,

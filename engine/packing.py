@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .dynamics import _contact_pass
+from .dynamics import _contact_pass, cubes
 from .hertz import pair_contact as _pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
 from .version import engine_source_digest
@@ -77,7 +77,7 @@ class Packing:
     @property
     def packing_fraction(self) -> float:
         """Particle volume over L^2 H (the effective fill of docs/model.md 2.5)."""
-        return float((4.0 / 3.0) * math.pi * (self.radius ** 3).sum() / (self.L * self.L * self.H))
+        return float((4.0 / 3.0) * math.pi * cubes(self.radius).sum() / (self.L * self.L * self.H))
 
     def bulk_packing_fraction(self, margin: float = 2.0) -> float:
         """Solid fraction of the slab more than ``margin`` from every face (centres inside)."""
@@ -86,7 +86,7 @@ class Packing:
         if np.any(hi <= lo):
             return float("nan")
         inside = np.all((self.pos > lo) & (self.pos < hi), axis=1)
-        return float((4.0 / 3.0) * math.pi * (self.radius[inside] ** 3).sum() / np.prod(hi - lo))
+        return float((4.0 / 3.0) * math.pi * cubes(self.radius[inside]).sum() / np.prod(hi - lo))
 
 
 def cache_dir() -> str:
