@@ -1,28 +1,18 @@
-"""Golden digests of a few small realisations (tests/test_golden.py) and of the pulse speeds
-measured on two small packed bars (tests/test_soundspeed.py): the measured c scales v0 in
-every spec that leaves it to the material, so it is a result too.
+"""Golden digests of a few small realisations (tests/test_golden.py; the cases, their digest
+and the recorded file are :mod:`fraglab.engine.golden`, which the service's workers check at
+start too) and of the pulse speeds measured on two small packed bars (tests/test_soundspeed.py):
+the measured c scales v0 in every spec that leaves it to the material, so it is a result too.
 
-    python -m tests.golden        # rewrite tests/data/golden.json after a MODEL_VERSION bump
+    python -m tests.golden        # rewrite engine/golden.json after a MODEL_VERSION bump
 """
 import hashlib
 import json
-import os
 
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
+from fraglab.engine.golden import PATH, SPECS, digest
 from fraglab.engine.packing import make_packing
 from fraglab.engine.soundspeed import measure_pulse_speed
 from fraglab.engine.spec import MaterialSpec, SampleSpec
-
-PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "golden.json")
-SPECS = [
-    {"sample": {"L": 6, "H": 3}, "impact": {"v0": 0.3, "sound_speed": 1.5}, "control": {"max_steps": 1500},
-     "seed": 11},
-    {"sample": {"L": 6, "H": 3}, "impact": {"v0": 0.8, "sound_speed": 1.5, "neighbours": "beam"},
-     "control": {"max_steps": 1500}, "seed": 12},
-    {"sample": {"L": 6, "H": 4}, "impact": {"v0": 0.5, "sound_speed": 1.5}, "material": {"tension_only": False},
-     "seed": 13},
-]
-
 
 BAR_SEEDS = (1, 2)      # packings of 14 x 14 x 6, slabs every 2 <d>
 
@@ -44,17 +34,6 @@ def pulse_digest(pulses) -> list:
     their least-squares slope, left out so that the digest does not depend on LAPACK.  The
     peak times never reach a result and are not pinned."""
     return [hashlib.sha256(" ".join(float(t).hex() for t in r.t_front).encode()).hexdigest() for r in pulses]
-
-
-def digest(result) -> dict:
-    """What a result is judged by: SHA-256 of its fragment masses (exact hex floats), sizes and
-    classes, and of its breaking log, plus the step count."""
-    h = hashlib.sha256()
-    for m, s, c in zip(result.fragment_mass.tolist(), result.fragment_size.tolist(), result.fragment_class.tolist()):
-        h.update(f"{m.hex()} {s} {c};".encode())
-    b = hashlib.sha256(result.break_beam.tobytes() + result.break_step.tobytes())
-    return {"fragments": h.hexdigest(), "breaks": b.hexdigest(), "steps": int(result.steps),
-            "n_fragments": int(result.n_fragments)}
 
 
 def compute() -> dict:

@@ -1,22 +1,19 @@
 """Results are tied to the code that made them: small realisations must reproduce the digests
-recorded for the current MODEL_VERSION (tests/data/golden.json), bit for bit."""
-import json
-
+recorded for the current MODEL_VERSION (engine/golden.json), bit for bit."""
 import pytest
 
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
-from tests.golden import PATH, digest
+from fraglab.engine.golden import digest, recorded
 
 
 def _golden():
-    with open(PATH) as f:
-        return json.load(f)
+    return recorded()
 
 
 def test_golden_file_belongs_to_this_model_version():
     """After a MODEL_VERSION bump the digests must be regenerated (python -m tests.golden)."""
     assert _golden()["model_version"] == MODEL_VERSION, (
-        f"tests/data/golden.json was made by {_golden()['model_version']}, the engine is {MODEL_VERSION}: "
+        f"engine/golden.json was made by {_golden()['model_version']}, the engine is {MODEL_VERSION}: "
         "regenerate it with `python -m tests.golden`")
 
 

@@ -80,7 +80,7 @@ def test_pulse_speed_of_packed_bars(bar_pulses):
 
 def test_pulse_speeds_unchanged_without_a_model_version_bump(bar_pulses):
     """The measured c scales v0 in every spec that leaves it to the material, and the spec hash
-    cannot see it: the bars' front arrival times must match tests/data/golden.json bit for bit
+    cannot see it: the bars' front arrival times must match engine/golden.json bit for bit
     while MODEL_VERSION stays (a change of the packing or of the pulse run moves them)."""
     with open(golden.PATH) as f:
         recorded = json.load(f)["pulse_speeds"]
