@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 
 from .config import Settings
+from .fingerprint import EXIT_REFUSED
 from .logs import child_env
 from .queue import Queue
 
@@ -155,6 +156,12 @@ class Supervisor:
                 if rc is None:
                     if now - slot.started > 30:
                         slot.fails = 0
+                    continue
+                if rc == EXIT_REFUSED:
+                    self._log(logging.ERROR, f"worker pid {slot.proc.pid} refused to claim work: its code does not "
+                              "reproduce the golden results of its MODEL_VERSION (see its log line); not restarted")
+                    slot.proc = None
+                    slot.next_start = float("inf")
                     continue
                 slot.fails = slot.fails + 1 if now - slot.started < 10 else 0
                 delay = min(30.0, 0.5 * 2 ** max(0, slot.fails - 1)) if slot.fails else 0.0

@@ -22,20 +22,28 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")   # before anything imports numb
 import argparse  # noqa: E402
 import logging  # noqa: E402
 import signal  # noqa: E402
+import sqlite3  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from typing import Any  # noqa: E402
 
+from fraglab.engine.version import MODEL_VERSION  # noqa: E402
+
+from . import fingerprint  # noqa: E402
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
+from .db import DatabaseError  # noqa: E402
+from .health import integrity_problem  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
-from .queue import Heartbeat, Queue, Task, worker_identity  # noqa: E402
+from .queue import Heartbeat, Queue, ResultConflict, Task, worker_identity  # noqa: E402
 
 log_ = logging.getLogger("fraglab.service.worker")     # not __name__: also run as __main__
 
 STOP_WAIT_S = 10.0    # after cancelling a run, how long to wait for it to stop
+#: exit status of a worker whose database cannot be used (EX_TEMPFAIL): restarted after a back-off
+EXIT_STORAGE = 75
 
 
 @dataclass
@@ -250,13 +258,16 @@ class Worker:
 
     def _record(self, run: _InFlight, outcome: Outcome | None) -> None:
         q, task = self.queue, run.task
-        if run.lost:
-            if outcome is not None and outcome.kind == OK:
-                q.complete(task, outcome.result)      # fenced: stores the result only
-            return
         if outcome is not None and outcome.kind == OK:
-            if q.complete(task, outcome.result):
-                self.n_done += 1
+            try:
+                if q.complete(task, outcome.result) and not run.lost:     # fenced: a lost lease stores only
+                    self.n_done += 1
+            except ResultConflict as e:
+                self._log(logging.ERROR, f"task {task.id}: {e}")
+                if not run.lost:
+                    q.fail(task, str(e), permanent=True)
+            return
+        if run.lost:
             return
         if outcome is not None and outcome.kind == ERROR:
             state = q.fail(task, outcome.error or "unknown error", backoff_s=self.settings.retry_backoff_s)
@@ -300,9 +311,28 @@ def main(argv: list[str] | None = None) -> int:
                 os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
         except OSError:
             pass
-    w = Worker(settings, executor=make_executor(settings), worker_id=a.id, parent_pid=a.parent_pid)
-    w.install_signal_handlers()
-    return w.run()
+    try:
+        w = Worker(settings, executor=make_executor(settings), worker_id=a.id, parent_pid=a.parent_pid)
+        w.install_signal_handlers()
+        damage = integrity_problem(w.queue.conn)
+        if damage:
+            log_.error("worker %s: not claiming work: the database in %s failed its integrity check (%s)", w.id,
+                       settings.data_dir, damage)
+            return EXIT_STORAGE
+        try:
+            proof = fingerprint.verify()
+        except fingerprint.FingerprintMismatch as e:
+            log_.error("worker %s: refusing to claim work: %s", w.id, e)
+            w.queue.register_worker(w.id)
+            w.queue.worker_seen(w.id, "refused")
+            return fingerprint.EXIT_REFUSED
+        log_.info("worker %s: engine %s reproduces the golden results of %s (%s)", w.id, proof.engine_digest,
+                  MODEL_VERSION, "proof found" if proof.from_proof else f"{proof.seconds:.1f} s")
+        return w.run()
+    except (sqlite3.Error, DatabaseError, OSError) as e:
+        # a full disk, a damaged or unreadable database: one line, and the supervisor retries later
+        log_.error("worker stopped: the database in %s cannot be used: %s", settings.data_dir, e)
+        return EXIT_STORAGE
 
 
 if __name__ == "__main__":
