@@ -191,6 +191,25 @@ MIGRATIONS: list[str] = [
     ALTER TABLE results ADD COLUMN sha256 TEXT NOT NULL DEFAULT '';
     UPDATE results SET sha256 = sha256_hex(data);
     """,
+    # ---- version 4: results tied to the code that made them; damaged rows set aside ------
+    # engine_digest: the engine source digest of the worker that stored the row ('' before).
+    # results_damaged: rows whose bytes failed their checksum, kept for inspection while the
+    # realisation is computed again (service/store.py).
+    """
+    ALTER TABLE results ADD COLUMN engine_digest TEXT NOT NULL DEFAULT '';
+    CREATE TABLE results_damaged (
+        id            INTEGER PRIMARY KEY AUTOINCREMENT,
+        spec_hash     TEXT NOT NULL,
+        model_version TEXT NOT NULL,
+        encoding      TEXT NOT NULL,
+        data          BLOB NOT NULL,
+        sha256        TEXT NOT NULL,
+        engine_digest TEXT NOT NULL,
+        created_at    REAL NOT NULL,
+        set_aside_at  REAL NOT NULL,
+        reason        TEXT NOT NULL
+    );
+    """,
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)

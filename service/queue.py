@@ -31,19 +31,22 @@ import socket
 import sqlite3
 import threading
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
 from fraglab.engine.spec import RealisationResult
 from fraglab.engine.sweepgrid import SweepSpec
-from fraglab.engine.version import MODEL_VERSION
+from fraglab.engine.version import MODEL_VERSION, engine_source_digest
 
-from . import db
+from . import db, store
 from .db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED, TaskState
+from .store import CorruptResult, ResultConflict, decode_result, encode_result, read_stored
 
 RATE_WINDOW_S = 300.0
+#: worker states of a worker that runs nothing any more: exited cleanly, died, or refused to
+#: claim work (its code failed the fingerprint, :mod:`fraglab.service.fingerprint`)
+GONE = ("stopped", "lost", "refused")
 
 #: The fence of every transition of a running task: it applies only while the worker
 #: (``:owner``) still holds the lease of task ``:task_id`` (heartbeat, complete, fail,
@@ -105,35 +108,6 @@ def sweep_key(sweep: SweepSpec) -> str:
     return hashlib.sha256(f"{sweep.sweep_hash()}:{MODEL_VERSION}".encode()).hexdigest()
 
 
-def encode_result(result: RealisationResult) -> bytes:
-    return zlib.compress(json.dumps(result.to_dict(), separators=(",", ":")).encode(), 6)
-
-
-def decode_result(data: bytes, encoding: str = "json+zlib") -> RealisationResult:
-    if encoding != "json+zlib":
-        raise ValueError(f"unknown result encoding {encoding!r}")
-    return RealisationResult.from_dict(json.loads(zlib.decompress(data)))
-
-
-class CorruptResult(RuntimeError):
-    """A stored result cannot be decoded, or its bytes no longer match their SHA-256."""
-
-
-def read_stored(row, what: str) -> RealisationResult:
-    """Decode a ``results`` row (``data``, ``encoding``, ``sha256``) after checking its
-    checksum; :class:`CorruptResult` names ``what`` (the result) when either fails."""
-    data = bytes(row["data"])
-    got = db.sha256_hex(data)
-    if got != row["sha256"]:
-        raise CorruptResult(f"the stored result of {what} is corrupt: its bytes do not match the SHA-256 stored "
-                            f"with them (stored {row['sha256'][:16] or 'none'}, now {got[:16]})")
-    try:
-        return decode_result(data, row["encoding"])
-    except (zlib.error, ValueError, KeyError, TypeError) as e:
-        raise CorruptResult(f"the stored result of {what} is corrupt and cannot be read: "
-                            f"{type(e).__name__}: {e}") from None
-
-
 class QuotaExceeded(RuntimeError):
     """A submission would put more tasks in the queue than its quota allows."""
 
@@ -153,6 +127,17 @@ class UserQuotaExceeded(QuotaExceeded):
             self, f"per-user queue quota exceeded: user {owner!r} has {open_now} tasks queued or running and "
                   f"this sweep would add {adding}, above the per-user quota of {quota} (max_queued_per_user); "
                   "wait for your sweeps to finish or cancel some")
+
+
+class NotYourSweep(PermissionError):
+    """Resubmitting someone else's cancelled or failed sweep would resume it under its owner."""
+
+    def __init__(self, sweep_id: str, owner: str, who: str):
+        self.sweep_id, self.owner, self.who = sweep_id, owner, who
+        super().__init__(f"an identical sweep {sweep_id} exists and belongs to {owner!r}; it has cancelled or "
+                         f"failed tasks, and only its owner or an admin token may resume it (this token is "
+                         f"{who!r}): its results so far are readable at /api/v1/sweeps/{sweep_id}, or submit "
+                         "with another seed")
 
 
 def sweep_state(row) -> SweepState:
@@ -199,20 +184,22 @@ class Queue:
     # ---- sweeps ----------------------------------------------------------------------
     def submit_sweep(self, sweep: SweepSpec, *, name: str = "", priority: int = 0,
                      max_attempts: int = 3, max_open_tasks: int | None = None, owner: str = "admin",
-                     max_open_per_owner: int | None = None) -> tuple[dict, bool]:
+                     max_open_per_owner: int | None = None, admin: bool = True) -> tuple[dict, bool]:
         """Create the sweep and its tasks; return ``(sweep view, created)``.
 
         The caller validates ``sweep`` first.  Resubmitting an identical sweep (same
         key) returns the existing one; if it had cancelled or failed tasks, those are
-        queued again (resubmitting resumes).  Tasks whose result is already in the
-        store are created as succeeded (``from_store``) and never run.
+        queued again (resubmitting resumes), which only its owner or an ``admin`` may do
+        (:class:`NotYourSweep` otherwise).  Tasks whose result is already in the store
+        are created as succeeded (``from_store``) and never run; a stored result that
+        fails its checksum is set aside and computed again (:mod:`fraglab.service.store`).
 
         ``max_open_tasks``: quota on queued + running tasks over all sweeps; a submission
         that would queue tasks beyond it raises :class:`QuotaExceeded` and writes
         nothing (checked inside the write transaction, so concurrent submissions cannot
         overshoot it together).  ``max_open_per_owner``: the same quota on the queued +
-        running tasks of the sweeps of ``owner`` (the user submitting; a new sweep is
-        theirs, a resubmitted one keeps its owner) (:class:`UserQuotaExceeded`).
+        running tasks of the sweeps of one owner: the user submitting a new sweep, the
+        sweep's owner for a resumed one (:class:`UserQuotaExceeded`).
         """
         for field, values in (("thicknesses", sweep.thicknesses), ("velocities", sweep.velocities)):
             if len(set(values)) != len(values):       # one task per (H, v0, r): UNIQUE in tasks
@@ -227,19 +214,27 @@ class Queue:
         with db.write_txn(conn):
             row = conn.execute("SELECT id FROM sweeps WHERE sweep_key = ?", (key,)).fetchone()
             if row is not None:
-                if max_open_tasks is not None:
-                    r = conn.execute("SELECT n_failed + n_cancelled FROM sweeps WHERE id = ?",
-                                     (row["id"],)).fetchone()
-                    self._check_quota(r[0], max_open_tasks)
-                if max_open_per_owner is not None:
-                    r = conn.execute("SELECT n_failed + n_cancelled FROM sweeps WHERE id = ?",
-                                     (row["id"],)).fetchone()
-                    self._check_owner_quota(owner, r[0], max_open_per_owner)
-                self._resume(row["id"], now)
-                created = False
                 sid = row["id"]
+                r = conn.execute("SELECT n_failed + n_cancelled, owner FROM sweeps WHERE id = ?", (sid,)).fetchone()
+                resuming, sweep_owner = r[0], r[1]
+                if resuming and sweep_owner != owner and not admin:
+                    raise NotYourSweep(sid, sweep_owner, owner)
+                if max_open_tasks is not None:
+                    self._check_quota(resuming, max_open_tasks)
+                if max_open_per_owner is not None:        # the resumed tasks are the owner's
+                    self._check_owner_quota(sweep_owner, resuming, max_open_per_owner)
+                self._resume(sid, now)
+                done = [t[0] for t in conn.execute(f"SELECT spec_hash FROM tasks WHERE sweep_id = ?"
+                                                   f" AND status = '{SUCCEEDED}'", (sid,))]
+                store.set_aside(conn, store.damaged_hashes(conn, done), "its bytes do not match their SHA-256 "
+                                "(found when the sweep was submitted again)", now)
+                created = False
             else:
                 stored = self._stored_hashes({r[4] for r in rows})
+                damaged = store.damaged_hashes(conn, stored)
+                store.set_aside(conn, damaged, "its bytes do not match their SHA-256 (found when a sweep "
+                                "wanted it)", now)
+                stored -= damaged
                 if max_open_tasks is not None:
                     self._check_quota(sum(1 for r in rows if r[4] not in stored), max_open_tasks)
                 if max_open_per_owner is not None:
@@ -474,17 +469,16 @@ class Queue:
 
         Returns False when the lease was lost (the result is still kept in the store:
         it is the same for whoever computes it).  ``result=None`` with
-        ``from_store=True`` completes a task whose result is already stored.
+        ``from_store=True`` completes a task whose result is already stored.  A result that
+        differs from the one already stored for its spec raises :class:`ResultConflict`
+        (nothing is written; :func:`fraglab.service.store.insert_result`).
         """
         blob = encode_result(result) if result is not None else None
 
-        def store(conn, now):
-            if blob is not None:
-                conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data, sha256,"
-                             " n_fragments, wall_time, task_id, created_at)"
-                             " VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?, ?)",
-                             (task.spec_hash, MODEL_VERSION, blob, db.sha256_hex(blob), result.n_fragments,
-                              float(result.wall_time), task.id, now))
+        def keep(conn, now):
+            if result is not None and blob is not None:
+                store.insert_result(conn, task.spec_hash, result, blob, task_id=task.id, now=now,
+                                    engine_digest=engine_source_digest())
             elif conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
                               (task.spec_hash, MODEL_VERSION)).fetchone() is None:
                 raise ValueError(f"task {task.id}: no stored result for spec {task.spec_hash[:12]}")
@@ -496,11 +490,24 @@ class Queue:
                 f" WHERE spec_hash = ? AND status = '{QUEUED}' RETURNING sweep_id", (now, task.spec_hash))]
 
         return self._end_run(task, f"status = '{SUCCEEDED}', finished_at = :now, from_store = :fs, error = NULL",
-                             {"fs": int(from_store)}, count_done=not from_store, before=store, after=share)
+                             {"fs": int(from_store)}, count_done=not from_store, before=keep, after=share)
 
     def has_result(self, spec_hash: str) -> bool:
-        return self.conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
-                                 (spec_hash, MODEL_VERSION)).fetchone() is not None
+        """Whether a sound result is stored; a damaged one is set aside (and counts as missing)."""
+        if self.conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
+                             (spec_hash, MODEL_VERSION)).fetchone() is None:
+            return False
+        if not store.damaged_hashes(self.conn, [spec_hash]):
+            return True
+        self.set_aside([spec_hash], "its bytes do not match their SHA-256 (found before reuse)")
+        return False
+
+    def set_aside(self, spec_hashes: Iterable[str], reason: str) -> set[str]:
+        """Set damaged stored results aside and queue their tasks again (:func:`store.set_aside`)."""
+        now = db.now()
+        with db.write_txn(self.conn):
+            touched = store.set_aside(self.conn, spec_hashes, reason, now)
+        return touched
 
     def get_result(self, spec_hash: str) -> RealisationResult | None:
         """The stored result (checksum verified: :class:`CorruptResult` otherwise), or None."""
@@ -579,9 +586,22 @@ class Queue:
                 " ON r.spec_hash = t.spec_hash AND r.model_version = ?"
                 f" WHERE t.sweep_id = ? AND t.status = '{SUCCEEDED}' ORDER BY t.h, t.v0, t.realisation",
                 (row["model_version"], sweep_id)):
-            res = read_stored(r, f"H = {r['h']}, v0 = {r['v0']} (spec hash {r['spec_hash'][:16]})")
+            try:
+                res = read_stored(r, f"H = {r['h']}, v0 = {r['v0']} (spec hash {r['spec_hash'][:16]})")
+            except CorruptResult as e:
+                self._set_aside_or_keep(r["spec_hash"], e)
+                raise CorruptResult(f"{e}; it has been set aside and its realisation queued again: it will be "
+                                    "computed afresh (retry once it is done)") from None
             points.setdefault((float(r["h"]), float(r["v0"])), []).append(res)
         return [(H, v, res) for (H, v), res in points.items()]
+
+    def _set_aside_or_keep(self, spec_hash: str, error: CorruptResult) -> None:
+        """Set a damaged result found by a read aside; if the store cannot be written now, the
+        read still reports the damage (and the next submission or claim sets it aside)."""
+        try:
+            self.set_aside([spec_hash], str(error))
+        except sqlite3.Error:
+            raise error from None
 
     def task_rows(self, sweep_id: str) -> list[dict]:
         return [dict(r) for r in self.conn.execute("SELECT * FROM tasks WHERE sweep_id = ? ORDER BY id",
@@ -612,7 +632,7 @@ class Queue:
         out = []
         for r in self.conn.execute("SELECT * FROM workers ORDER BY started_at"):
             d = dict(r)
-            if d["state"] not in ("stopped", "lost") and (now - d["last_seen"] > stale_s
+            if d["state"] not in GONE and (now - d["last_seen"] > stale_s
                                                           or (d["host"] == here and not _pid_alive(d["pid"]))):
                 d["state"] = "lost"
             out.append(d)
@@ -623,11 +643,11 @@ class Queue:
         cleanly) is ``lost`` at once.  Returns the rows changed."""
         with db.write_txn(self.conn):
             return self.conn.execute("UPDATE workers SET state = 'lost', last_seen = ? WHERE pid = ? AND host = ?"
-                                     " AND state NOT IN ('stopped', 'lost')",
+                                     f" AND state NOT IN {db.sql_list(GONE)}",
                                      (db.now(), int(pid), host or socket.gethostname())).rowcount
 
     def prune_workers(self, older_than_s: float = 3600.0) -> None:
-        self.conn.execute("DELETE FROM workers WHERE state IN ('stopped', 'lost') AND last_seen < ?",
+        self.conn.execute(f"DELETE FROM workers WHERE state IN {db.sql_list(GONE)} AND last_seen < ?",
                           (db.now() - older_than_s,))
 
     def stats(self) -> dict[str, Any]:
@@ -655,6 +675,6 @@ def worker_identity() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{os.urandom(3).hex()}"
 
 
-__all__ = ["Queue", "CorruptResult", "read_stored", "QuotaExceeded", "UserQuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
+__all__ = ["Queue", "GONE", "CorruptResult", "ResultConflict", "NotYourSweep", "read_stored", "QuotaExceeded", "UserQuotaExceeded", "Task", "Heartbeat", "sweep_key", "sweep_state",
            "SweepState", "SWEEP_STATES", "SWEEP_STATE_SQL", "TaskState", "FENCE", "encode_result", "decode_result",
            "worker_identity", "time"]

@@ -15,7 +15,7 @@ import pytest
 from fraglab.service import db
 from fraglab.service.config import Settings
 from fraglab.service.executor import ThreadExecutor
-from fraglab.service.queue import Queue
+from fraglab.service.queue import Queue, encode_result
 from fraglab.service.testing import claim_loop, synthetic_result, tiny_sweep
 from fraglab.service.worker import Worker
 
@@ -216,10 +216,9 @@ def test_claim_of_a_stored_realisation_completes_without_running(tmp_path):
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     spec_hash = q.task_rows(view["id"])[0]["spec_hash"]
     # The result appears in the store after submission (another sweep computed it).
-    q.conn.execute("INSERT INTO results (spec_hash, model_version, data, created_at) VALUES (?, ?, ?, ?)",
-                   (spec_hash, view["model_version"],
-                    __import__("fraglab.service.queue", fromlist=["x"]).encode_result(synthetic_result(spec_hash)),
-                    time.time()))
+    blob = encode_result(synthetic_result(spec_hash))
+    q.conn.execute("INSERT INTO results (spec_hash, model_version, data, sha256, created_at) VALUES (?, ?, ?, ?, ?)",
+                   (spec_hash, view["model_version"], blob, db.sha256_hex(blob), time.time()))
 
     def never(spec, progress=None):
         raise AssertionError("the engine must not run for a stored realisation")

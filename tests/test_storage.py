@@ -22,7 +22,7 @@ from fraglab.service.api import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import CorruptResult, Queue, encode_result
-from fraglab.service.testing import synthetic_result
+from fraglab.service.testing import claim_loop, synthetic_result
 
 from .test_api import API, BODY, LOCAL, _complete_some, make_env
 
@@ -36,7 +36,8 @@ def snapshot(data_dir) -> dict:
     """Every row that matters, for 'nothing lost' comparisons."""
     c = sqlite3.connect(str(db.db_path(data_dir)))
     try:
-        return {t: c.execute(f"SELECT * FROM {t} ORDER BY 1, 2").fetchall() for t in ("sweeps", "tasks", "results")}
+        c.row_factory = sqlite3.Row
+        return {t: [dict(r) for r in c.execute(f"SELECT * FROM {t} ORDER BY 1, 2")] for t in ("sweeps", "tasks", "results")}
     finally:
         c.close()
 
@@ -86,8 +87,10 @@ def test_read_only_database_refuses_writes_clearly_serves_reads_and_loses_nothin
         msg = r.json()["message"]
         assert msg.startswith("storage error: attempt to write a readonly database") and "permissions" in msg, msg
         assert "retry-after" not in r.headers                  # a retry would fail the same way
-    for path in ("/health", "/sweeps", f"/sweeps/{sid}", "/workers", f"/sweeps/{sid}/summary"):
+    for path in ("/sweeps", f"/sweeps/{sid}", "/workers", f"/sweeps/{sid}/summary"):
         assert client.get(API + path).status_code == 200, path          # reads go on
+    h = client.get(API + "/health")                                      # and /health says why writes fail
+    assert h.status_code == 503 and any("readonly" in p for p in h.json()["problems"]), h.text
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     assert r.status_code == 200
     (tmp_path / "ro.h5").write_bytes(r.content)
@@ -124,15 +127,11 @@ def _other_result_blob(tmp_path) -> bytes:
     return encode_result(synthetic_result("f" * 64, seed=99, n_fragments=7))
 
 
-@pytest.mark.parametrize("damage", ["undecodable", "swapped", "bit-flip"])
-def test_corrupt_stored_result_is_a_json_error_and_nothing_else_is_lost(env, tmp_path, damage):
-    client, auth, *_ = env
-    sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    other = client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).json()["id"]
-    _complete_some(tmp_path, 8)                                        # both sweeps finish
+def _damage(tmp_path, sweep_id: str, damage: str) -> tuple[str, bytes]:
+    """Damage the stored result of the first task of ``sweep_id``; returns (spec hash, new bytes)."""
     q = Queue(tmp_path)
     victim = q.conn.execute("SELECT r.spec_hash, r.data FROM results r JOIN tasks t ON t.spec_hash = r.spec_hash"
-                            " WHERE t.sweep_id = ? ORDER BY t.id LIMIT 1", (sid,)).fetchone()
+                            " WHERE t.sweep_id = ? ORDER BY t.id LIMIT 1", (sweep_id,)).fetchone()
     data = bytearray(victim["data"])
     if damage == "undecodable":
         data = bytearray(b"\x00\x11\x22\x33")
@@ -141,25 +140,81 @@ def test_corrupt_stored_result_is_a_json_error_and_nothing_else_is_lost(env, tmp
     else:
         data[len(data) // 2] ^= 0x01
     q.conn.execute("UPDATE results SET data = ? WHERE spec_hash = ?", (bytes(data), victim["spec_hash"]))
+    q.close()
+    return victim["spec_hash"], bytes(data)
+
+
+def _damaged_rows(tmp_path) -> list:
+    c = sqlite3.connect(str(db.db_path(tmp_path)))
+    try:
+        return c.execute("SELECT spec_hash, data, reason FROM results_damaged").fetchall()
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("damage", ["undecodable", "swapped", "bit-flip"])
+def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again(env, tmp_path, damage):
+    """A read that meets a damaged row answers a clear JSON error once, sets the row aside (bytes
+    kept in results_damaged) and queues its realisation again; nothing else is touched."""
+    client, auth, *_ = env
+    sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
+    other = client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).json()["id"]
+    _complete_some(tmp_path, 8)                                        # both sweeps finish
+    victim, data = _damage(tmp_path, sid, damage)
     before = snapshot(tmp_path)
+    q = Queue(tmp_path)
     with pytest.raises(CorruptResult, match="corrupt"):
-        q.get_result(victim["spec_hash"])
-    for path in ("results.h5", "summary"):
-        r = client.get(f"{API}/sweeps/{sid}/{path}")
-        assert r.status_code == 500 and r.headers["content-type"] == "application/json", (path, r.text)
-        msg = r.json()["message"]
-        assert "stored result of H = 3.0" in msg and "corrupt" in msg and victim["spec_hash"][:16] in msg, msg
-        if damage != "undecodable":
-            assert "SHA-256" in msg, msg                   # decodable bytes: only the checksum tells
-    # nothing else is lost: the other sweep exports, the damaged one is still listed and counted
+        q.get_result(victim)
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")
+    assert r.status_code == 500 and r.headers["content-type"] == "application/json", r.text
+    msg = r.json()["message"]
+    assert "stored result of H = 3.0" in msg and "corrupt" in msg and victim[:16] in msg, msg
+    assert "set aside" in msg and "computed afresh" in msg, msg
+    if damage != "undecodable":
+        assert "SHA-256" in msg, msg                   # decodable bytes: only the checksum tells
+    assert [(h, bytes(d)) for h, d, _ in _damaged_rows(tmp_path)] == [(victim, data)]      # kept aside
+    v = client.get(f"{API}/sweeps/{sid}").json()
+    assert v["counts"]["succeeded"] == 3 and v["counts"]["queued"] == 1 and v["state"] == "running", v
+    # the reads go on: the 3 sound results, the other sweep whole
+    r = client.get(f"{API}/sweeps/{sid}/summary")
+    assert r.status_code == 200, r.text
     r = client.get(f"{API}/sweeps/{other}/results.h5")
     assert r.status_code == 200
     (tmp_path / "other.h5").write_bytes(r.content)
     assert sorted(p.n_realisations for p in read_sweep_h5(tmp_path / "other.h5")[0]) == [2, 2]
-    assert client.get(f"{API}/sweeps/{sid}").json()["counts"]["succeeded"] == 4
-    assert client.post(f"{API}/sweeps", json={**BODY, "seed": 3}, headers=auth).status_code == 201
     after = snapshot(tmp_path)
-    assert after["results"] == before["results"] and after["tasks"][:8] == before["tasks"]
+    changed = [a for a, b in zip(after["tasks"], before["tasks"]) if a != b]
+    assert len(changed) == 1 and changed[0]["spec_hash"] == victim and changed[0]["status"] == "queued"
+    assert [r for r in before["results"] if r["spec_hash"] != victim] == after["results"]
+    # computed again: the sweep is whole
+    assert len(claim_loop(str(tmp_path), "again", 0.0)) == 1
+    assert client.get(f"{API}/sweeps/{sid}").json()["state"] == "succeeded"
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")
+    (tmp_path / "again.h5").write_bytes(r.content)
+    assert sorted(p.n_realisations for p in read_sweep_h5(tmp_path / "again.h5")[0]) == [2, 2]
+    q.close()
+
+
+def test_a_flipped_bit_is_never_reused_from_the_store(env, tmp_path):
+    """Issue 24 item 6: resubmitting the sweep, a new sweep that shares the damaged point, and a
+    worker that claims it all count the damaged result as missing: it is computed again."""
+    client, auth, *_ = env
+    sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
+    _complete_some(tmp_path, 4)
+    victim, data = _damage(tmp_path, sid, "bit-flip")
+    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)              # resubmitted
+    assert r.status_code == 200 and r.json()["state"] != "succeeded" and r.json()["counts"]["queued"] == 1, r.json()
+    assert [bytes(d) for _, d, _ in _damaged_rows(tmp_path)] == [data]
+    # a wider sweep with the same seed shares the 4 points: 3 from the store, the damaged one queued
+    wider = client.post(f"{API}/sweeps", json={**BODY, "velocities": [0.2, 0.3, 0.4]}, headers=auth).json()
+    assert wider["counts"] == {**wider["counts"], "succeeded": 3, "queued": 3}, wider
+    assert len(claim_loop(str(tmp_path), "again", 0.0)) == 3      # the damaged point once, the 2 new ones
+    assert client.get(f"{API}/sweeps/{sid}").json()["state"] == "succeeded"
+    assert client.get(f"{API}/sweeps/{wider['id']}").json()["state"] == "succeeded"
+    # and a claim of a task whose stored result went bad meanwhile runs it instead of reusing it
+    q = Queue(tmp_path)
+    _damage(tmp_path, sid, "bit-flip")
+    assert not q.has_result(victim) and len(_damaged_rows(tmp_path)) == 2
     q.close()
 
 

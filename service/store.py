@@ -1,0 +1,131 @@
+"""The result store's rules (table ``results``), inside the queue's transactions.
+
+* Every row holds its bytes (zlib-compressed JSON of a ``RealisationResult``), their SHA-256,
+  and the engine source digest of the code that computed it (schema version 4).
+* A result computed again for a spec already stored must agree with the stored one on
+  everything a result is judged by (:func:`fraglab.engine.golden.result_digest`): a
+  different result is a :class:`ResultConflict`, never a silent replacement, and the stored
+  row stays.  Bit-identical code (a refactor: another source digest, the same results)
+  keeps the store.
+* A row whose bytes fail their checksum counts as missing: it is set aside into
+  ``results_damaged`` (bytes kept for inspection), and every task that took its result
+  from it is queued again, so that the realisation is computed afresh (:func:`set_aside`).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import zlib
+from typing import Iterable
+
+from fraglab.engine.golden import result_digest
+from fraglab.engine.spec import RealisationResult
+from fraglab.engine.version import MODEL_VERSION
+
+from . import db
+from .db import QUEUED, SUCCEEDED
+
+log = logging.getLogger(__name__)
+
+
+class CorruptResult(RuntimeError):
+    """A stored result cannot be decoded, or its bytes no longer match their SHA-256."""
+
+
+class ResultConflict(RuntimeError):
+    """A result computed again differs from the one stored for the same spec and model version."""
+
+
+def encode_result(result: RealisationResult) -> bytes:
+    return zlib.compress(json.dumps(result.to_dict(), separators=(",", ":")).encode(), 6)
+
+
+def decode_result(data: bytes, encoding: str = "json+zlib") -> RealisationResult:
+    if encoding != "json+zlib":
+        raise ValueError(f"unknown result encoding {encoding!r}")
+    return RealisationResult.from_dict(json.loads(zlib.decompress(data)))
+
+
+def read_stored(row, what: str) -> RealisationResult:
+    """Decode a ``results`` row (``data``, ``encoding``, ``sha256``) after checking its
+    checksum; :class:`CorruptResult` names ``what`` (the result) when either fails."""
+    data = bytes(row["data"])
+    got = db.sha256_hex(data)
+    if got != row["sha256"]:
+        raise CorruptResult(f"the stored result of {what} is corrupt: its bytes do not match the SHA-256 stored "
+                            f"with them (stored {row['sha256'][:16] or 'none'}, now {got[:16]})")
+    try:
+        return decode_result(data, row["encoding"])
+    except (zlib.error, ValueError, KeyError, TypeError) as e:
+        raise CorruptResult(f"the stored result of {what} is corrupt and cannot be read: "
+                            f"{type(e).__name__}: {e}") from None
+
+
+def _chunks(values: list[str], n: int = 500):
+    for i in range(0, len(values), n):
+        yield values[i:i + n]
+
+
+def insert_result(conn, spec_hash: str, result: RealisationResult, blob: bytes, *, task_id: int, now: float,
+                  engine_digest: str) -> None:
+    """Store ``result`` (its bytes ``blob``) unless the same spec is stored already; then the
+    two must agree (:class:`ResultConflict` otherwise), and a stored row that fails its
+    checksum is set aside and replaced.  Runs inside the caller's write transaction."""
+    def insert():
+        return conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data, sha256,"
+                            " n_fragments, wall_time, task_id, created_at, engine_digest)"
+                            " VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?, ?, ?)",
+                            (spec_hash, MODEL_VERSION, blob, db.sha256_hex(blob), result.n_fragments,
+                             float(result.wall_time), task_id, now, engine_digest)).rowcount
+    if insert():
+        return
+    row = conn.execute("SELECT encoding, data, sha256, engine_digest FROM results"
+                       " WHERE spec_hash = ? AND model_version = ?", (spec_hash, MODEL_VERSION)).fetchone()
+    try:
+        stored = read_stored(row, f"spec hash {spec_hash[:16]}")
+    except CorruptResult as e:
+        set_aside(conn, [spec_hash], str(e), now)
+        insert()
+        return
+    if result_digest(stored) != result_digest(result):
+        raise ResultConflict(
+            f"the result computed for spec hash {spec_hash[:16]} differs from the one stored for {MODEL_VERSION} "
+            f"(stored by engine {row['engine_digest'] or 'unknown'}, computed by engine {engine_digest}): the "
+            "stored result is kept; code that changes results must bump MODEL_VERSION")
+
+
+def set_aside(conn, spec_hashes: Iterable[str], reason: str, now: float) -> set[str]:
+    """Move damaged rows into ``results_damaged`` and queue again every task that took its
+    result from them; returns the sweep ids touched.  Inside the caller's write transaction."""
+    hashes = sorted(set(spec_hashes))
+    touched: set[str] = set()
+    for chunk in _chunks(hashes):
+        q = ",".join("?" * len(chunk))
+        conn.execute("INSERT INTO results_damaged (spec_hash, model_version, encoding, data, sha256, engine_digest,"
+                     " created_at, set_aside_at, reason)"
+                     " SELECT spec_hash, model_version, encoding, data, sha256, engine_digest, created_at, ?, ?"
+                     f" FROM results WHERE model_version = ? AND spec_hash IN ({q})",
+                     (now, reason[:1000], MODEL_VERSION, *chunk))
+        conn.execute(f"DELETE FROM results WHERE model_version = ? AND spec_hash IN ({q})", (MODEL_VERSION, *chunk))
+        touched.update(r[0] for r in conn.execute(
+            f"UPDATE tasks SET status = '{QUEUED}', from_store = 0, attempts = 0, run_after = 0, error = NULL,"
+            f" finished_at = NULL WHERE status = '{SUCCEEDED}' AND spec_hash IN ({q})"
+            " AND sweep_id IN (SELECT id FROM sweeps WHERE model_version = ?) RETURNING sweep_id",
+            (*chunk, MODEL_VERSION)))
+    for sid in touched:
+        conn.execute("UPDATE sweeps SET finished_at = NULL WHERE id = ?", (sid,))
+    if hashes:
+        log.error("set aside %d damaged stored result(s) (%s), their tasks queued again: %s", len(hashes),
+                  ", ".join(h[:16] for h in hashes[:5]), reason)
+    return touched
+
+
+def damaged_hashes(conn, hashes: Iterable[str]) -> set[str]:
+    """Those of ``hashes`` whose stored row fails its checksum (absent ones are not damaged)."""
+    out: set[str] = set()
+    for chunk in _chunks(sorted(set(hashes))):
+        q = ",".join("?" * len(chunk))
+        out.update(r[0] for r in conn.execute(
+            f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})"
+            " AND sha256_hex(data) <> sha256", (MODEL_VERSION, *chunk)))
+    return out
