@@ -1,4 +1,4 @@
-"""Service commands: serve, worker, token, submit, status, watch, cancel, fetch."""
+"""Service commands: serve, worker, token, backup, restore, submit, status, watch, cancel, fetch."""
 from __future__ import annotations
 
 import argparse
@@ -84,6 +84,27 @@ def cmd_token(args) -> int:
         print(token)
         if created:
             print(f"fraglab: created a new token in {args.data}", file=sys.stderr)
+    return 0
+
+
+def cmd_backup(args) -> int:
+    from fraglab.service.backup import BackupError, backup_to_dir
+    t0 = time.monotonic()
+    try:
+        path = backup_to_dir(args.data, args.dir)
+    except BackupError as e:
+        return _err(str(e))
+    print(f"wrote {path} ({path.stat().st_size / 1024:.1f} KiB, integrity checked, {time.monotonic() - t0:.2f} s)")
+    return 0
+
+
+def cmd_restore(args) -> int:
+    from fraglab.service.backup import BackupError, restore
+    try:
+        aside = restore(args.data, args.file)
+    except (BackupError, OSError) as e:
+        return _err(str(e))
+    print(f"restored the database of {args.data} from {args.file}; the files it replaced are in {aside}")
     return 0
 
 
@@ -320,6 +341,21 @@ def register(sub) -> None:
     tp = tsub.add_parser("revoke", help="revoke a user's token (at once, also for a running server)")
     tp.add_argument("name")
     tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
+
+    p = sub.add_parser("backup", help="copy the service's database, online, into a directory",
+                       description="An online, integrity-checked copy of DATA/fraglab.sqlite (SQLite's backup "
+                                   "API; the service may run meanwhile) as DIR/fraglab-<UTC time>.sqlite.")
+    p.add_argument("dir", help="directory for the copy (created if missing)")
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
+    p.set_defaults(func=cmd_backup)
+
+    p = sub.add_parser("restore", help="put a backup in place of the service's database (server stopped)",
+                       description="Check FILE, move DATA/fraglab.sqlite and its WAL aside into "
+                                   "DATA/damaged-<time>/, and put FILE in its place. Refused while a fraglab "
+                                   "serve runs on DATA. Snapshots that serve keeps are in DATA/snapshots/.")
+    p.add_argument("file", help="a backup (fraglab backup) or a snapshot (DATA/snapshots/fraglab-*.sqlite)")
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
+    p.set_defaults(func=cmd_restore)
 
     p = sub.add_parser("submit", help="submit a sweep to the service",
                        description="Submit a grid of thicknesses x velocities with realisations per point. "

@@ -35,6 +35,7 @@ from typing import Annotated, Any, Union
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
+from fastapi.concurrency import run_in_threadpool
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -49,7 +50,8 @@ from .auth import ADMIN_NAME, Principal, TokenChecker
 from .config import Settings
 from .export import Exporter, ExportBusy, export_is_valid, export_path, sweep_summary_json
 from .limits import LimitExceeded, check_limits
-from .queue import SWEEP_STATES, CorruptResult, Queue, QuotaExceeded
+from .health import StoreFailed, StoreHealth, is_transient
+from .queue import GONE, SWEEP_STATES, CorruptResult, NotYourSweep, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
 LOOPBACK = {"127.0.0.1", "::1", "localhost"}
@@ -96,6 +98,21 @@ class SweepIn(BaseModel):
                 raise ValueError(f"value {v!r} is repeated: each value must be given once")
             seen.add(v)
         return values
+
+
+class HealthOut(BaseModel):
+    """``GET /health``: ``ok`` (200), or ``degraded`` (503) with the reasons in ``problems``."""
+
+    status: str
+    problems: list[str]
+    version: str
+    model_version: str
+    schema_version: int
+    sweeps: int | None
+    tasks: dict[str, int]
+    workers: int
+    executor: dict[str, Any]
+    store: dict[str, Any]
 
 
 class SweepCreated(BaseModel):
@@ -320,6 +337,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     settings = settings or Settings.from_env()
     queue = queue or Queue(settings.data_dir)
     tokens = TokenChecker(settings.data_dir, conn=lambda: queue.conn)
+    store_health = StoreHealth(settings.data_dir, settings.min_free_bytes)
 
     def bearer(request: Request) -> str | None:
         h = request.headers.get("authorization", "")
@@ -368,6 +386,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                   docs_url=None, redoc_url=None)       # Swagger UI would load from a CDN: not offline
     exporter = Exporter(queue, settings.data_dir, workers=settings.export_workers)
     app.state.settings, app.state.queue, app.state.exporter = settings, queue, exporter
+    app.state.store_health = store_health
     router = APIRouter(prefix=API_PREFIX)
 
     def get_or_404(sweep_id: str) -> dict:
@@ -376,15 +395,30 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         return view
 
-    @router.get("/health", tags=["service"])
-    async def health() -> dict[str, Any]:        # two tiny reads: on the event loop (see get_sweep)
-        stats = queue.stats()
-        workers = [w for w in queue.list_workers(stale_s=settings.worker_stale_s)
-                   if w["state"] not in ("stopped", "lost")]
+    @router.get("/health", tags=["service"], response_model=HealthOut,
+                responses={503: {"model": HealthOut, "description": "degraded: see `problems`"}})
+    def health():        # in the thread pool: the write probe may wait a moment for the write lock
+        problems: list[str] = []
+        stats: dict[str, Any] = {"sweeps": None, "tasks": {}}
+        workers: list[dict] = []
+        try:
+            stats = queue.stats()
+            workers = [w for w in queue.list_workers(stale_s=settings.worker_stale_s) if w["state"] not in GONE]
+        except sqlite3.DatabaseError as e:
+            store_health.note_error(e)
+            problems.append(f"the database cannot be read: {e}")
+        store = store_health.report()
+        problems += store.pop("problems")
         executor = executor_health(settings, workers)
-        return {"status": "degraded" if executor["state"] == "unavailable" else "ok", "version": FRAGLAB_VERSION,
-                "model_version": MODEL_VERSION, "schema_version": db.SCHEMA_VERSION, "sweeps": stats["sweeps"],
-                "tasks": stats["tasks"], "workers": len(workers), "executor": executor}
+        if executor["state"] == "unavailable":
+            problems.append("every live worker has lost its executor: tasks wait in the queue")
+        queued = stats["tasks"].get("queued", 0)
+        if queued and not workers:
+            problems.append(f"no live worker while {queued} tasks are queued")
+        out = HealthOut(status="degraded" if problems else "ok", problems=problems, version=FRAGLAB_VERSION,
+                        model_version=MODEL_VERSION, schema_version=db.SCHEMA_VERSION, sweeps=stats["sweeps"],
+                        tasks=stats["tasks"], workers=len(workers), executor=executor, store=store)
+        return JSONResponse(status_code=503 if problems else 200, content=out.model_dump())
 
     @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated,
                  responses={200: {"model": SweepCreated, "description": "an identical sweep exists"}})
@@ -414,13 +448,19 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         except (TypeError, ValueError, OverflowError) as e:
             return refuse(422, "body", f"invalid sweep: {e}")
         try:
+            store_health.ensure_writable()
             view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
                                                max_attempts=settings.max_attempts,
                                                max_open_tasks=settings.max_queued_tasks,
                                                owner=who.name if who else ADMIN_NAME,
-                                               max_open_per_owner=settings.max_queued_per_user)
+                                               max_open_per_owner=settings.max_queued_per_user,
+                                               admin=who.admin if who else True)
+        except StoreFailed as e:
+            return refuse(503, "body", str(e), "storage_error")
         except QuotaExceeded as e:
             return refuse(429, "body", str(e), "quota_exceeded", {"Retry-After": "60"})
+        except NotYourSweep as e:
+            return refuse(403, "body", str(e), "not_owner")
         out = SweepCreated(id=view["id"], created=created, n_tasks=view["n_tasks"], state=view["state"],
                            counts=view["counts"], url=f"{API_PREFIX}/sweeps/{view['id']}")
         return (201 if created else 200), out.model_dump(), {}
@@ -439,7 +479,12 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         return JSONResponse(get_or_404(sweep_id))
 
     def may_cancel(sweep_id: str, who: Principal) -> None:
-        """404 for no such sweep, 403 unless ``who`` owns it or is an admin."""
+        """404 for no such sweep, 403 unless ``who`` owns it or is an admin; 503 while writes are
+        stopped (the database failed its check)."""
+        try:
+            store_health.ensure_writable()
+        except StoreFailed as e:
+            raise HTTPException(503, str(e)) from None
         owner = queue.sweep_owner(sweep_id)
         if owner is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
@@ -554,13 +599,16 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
                             headers=getattr(exc, "headers", None))
 
-    @app.exception_handler(sqlite3.OperationalError)
-    async def db_busy(request: Request, exc: sqlite3.OperationalError):
+    @app.exception_handler(sqlite3.DatabaseError)
+    async def db_error(request: Request, exc: sqlite3.DatabaseError):
         text = str(exc)
-        if "locked" in text.lower() or "busy" in text.lower():       # transient: a retry may succeed
+        if isinstance(exc, (sqlite3.IntegrityError, sqlite3.ProgrammingError)):      # a bug, not the storage
+            return await internal_error(request, exc)
+        if is_transient(exc):                                          # transient: a retry may succeed
             return JSONResponse(status_code=503, headers={"Retry-After": "1"},
                                 content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"})
-        # read-only file, disk I/O error, cannot open: a retry would fail the same way
+        # read-only file, disk I/O error, full disk, a damaged file: a retry would fail the same way
+        await run_in_threadpool(store_health.note_error, exc)          # a damaged file stops the writes
         msg = (f"storage error: {text} (the database in the data directory cannot be used: check its "
                "permissions, the disk, and the server log)")
         return JSONResponse(status_code=503, content={"detail": msg, "message": msg})

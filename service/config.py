@@ -95,6 +95,15 @@ class Settings:
     #: lets an adaptive cluster (adapt()) see work and scale up.
     dask_backlog: int = _knob(0, "--dask-backlog", "tasks queued on the Dask scheduler beyond its worker threads "
                                                    "(for adaptive clusters)")
+    #: keeping the store (service/backup.py): a WAL checkpoint every checkpoint_interval_s
+    #: (and at start and stop), a checked snapshot in <data dir>/snapshots every
+    #: snapshot_interval_s (0 = none), the newest snapshots_keep kept.
+    checkpoint_interval_s: float = _knob(30.0)
+    snapshot_interval_s: float = _knob(3600.0, "--snapshot-interval",
+                                       "seconds between snapshots of the database in DATA/snapshots (0 = none)")
+    snapshots_keep: int = _knob(24, "--snapshots-keep", "snapshots kept in DATA/snapshots (the newest)")
+    #: /health says degraded when the data directory's file system has less free space.
+    min_free_bytes: int = _knob(16 << 20)
     #: who may read without a token: "loopback" (default), "all" or "none".
     read_auth: str = _knob("loopback", "--read-auth", "who reads without a token: loopback clients, all, none",
                            choices=("loopback", "all", "none"))
@@ -121,6 +130,11 @@ class Settings:
             if h and not re.fullmatch(r"\*|\[?[A-Za-z0-9.\-:]+\]?", h):
                 raise ValueError(f"allowed_hosts entry {h!r} is not a host name or address "
                                  "(comma-separated names, or *)")
+        if not self.checkpoint_interval_s > 0 or not self.snapshot_interval_s >= 0:
+            raise ValueError(f"checkpoint_interval_s = {self.checkpoint_interval_s} must be > 0 and "
+                             f"snapshot_interval_s = {self.snapshot_interval_s} >= 0 (0 = no snapshots)")
+        if self.snapshots_keep < 1:
+            raise ValueError(f"snapshots_keep = {self.snapshots_keep} must be >= 1")
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts = {self.max_attempts} must be >= 1")
         if not self.max_task_wall_s >= 0:
@@ -207,4 +221,5 @@ SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_ni
                     *DASK_SETTINGS)
 #: Settings flags of ``fraglab serve`` only (the API's).
 SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "max_queued_per_user", "max_particles",
-                  "max_task_steps", "max_n_quiet", "read_auth", "allowed_hosts")
+                  "max_task_steps", "max_n_quiet", "read_auth", "allowed_hosts", "snapshot_interval_s",
+                  "snapshots_keep")

@@ -14,6 +14,7 @@ import uvicorn
 
 from .api import API_PREFIX, create_app
 from .auth import ensure_token
+from .backup import Maintenance
 from .config import Settings
 from .db import DatabaseError
 from .instance import SERVER_FILE, AlreadyServing, acquire_server_lock, server_file  # noqa: F401
@@ -113,6 +114,7 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     url = client_url(host, port)
     settings.bind_host = host                        # the Host header check (DNS rebinding)
     app = create_app(settings, queue)
+    keeper = Maintenance(settings, app.state.store_health).start()   # checkpoint, check, snapshot
     server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, access_log=False,
                                            timeout_graceful_shutdown=5, lifespan="off"))
     sup = Supervisor(settings, n_workers)
@@ -140,6 +142,7 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     finally:
         log.info("stopping workers (draining)")
         sup.stop()
+        keeper.stop()                                # the last checkpoint: the WAL is emptied
         try:
             if json.loads(sf.read_text()).get("pid") == os.getpid():
                 sf.unlink()

@@ -122,10 +122,10 @@ class LiveServer:
             return info["url"] if info.get("pid") == self.proc.pid else None
         self.url = _wait(bound, self.start_timeout_s, "fraglab serve to bind")
 
-        def healthy():
+        def healthy():          # answering: ok (200), or degraded (503: e.g. workers still starting)
             bound()
             try:
-                return httpx.get(self.url + "/api/v1/health", timeout=5).status_code == 200
+                return httpx.get(self.url + "/api/v1/health", timeout=5).status_code in (200, 503)
             except httpx.HTTPError:
                 return False
         _wait(healthy, self.start_timeout_s, "/api/v1/health")
