@@ -196,3 +196,28 @@ def test_cli_create_list_revoke(tmp_path):
     assert again.returncode != 0 and "no valid token" in again.stderr
     # `fraglab token` (no subcommand) still shows the data dir's admin token
     assert cli("token", "--data", data).stdout.strip() == read_token(tmp_path / "data")
+
+
+def test_another_user_cannot_resume_a_cancelled_sweep_under_its_owner(env):
+    """Issue 24 item 5: ann (alice here) submits 4 tasks of her quota of 6 and cancels; bob POSTs the
+    identical body: a 403 naming the owner, alice's sweep stays cancelled, her quota free."""
+    client, tok, q = env
+    sid = submit(client, tok["alice"]).json()["id"]
+    assert client.post(f"{API}/sweeps/{sid}/cancel", headers=bearer(tok["alice"])).status_code == 200
+    r = submit(client, tok["bob"], name="mine now")
+    assert r.status_code == 403, r.text
+    msg = r.json()["message"]
+    assert sid in msg and "'alice'" in msg and "'bob'" in msg and "only its owner or an admin" in msg, msg
+    v = client.get(f"{API}/sweeps/{sid}").json()
+    assert v["state"] == "cancelled" and v["owner"] == "alice" and v["counts"]["queued"] == 0
+    assert q.open_tasks_of("alice") == 0
+    assert submit(client, tok["alice"], seed=2).status_code == 201         # her next sweep fits her quota
+    # the owner (and an admin) may resume it; the resumed tasks count against the owner's quota
+    r = submit(client, tok["alice"])
+    assert r.status_code == 429 and "'alice'" in r.json()["message"]       # 4 queued + 4 resumed > 6
+    client.post(f"{API}/sweeps/{q.list_sweeps()[0]['id']}/cancel", headers=bearer(tok["alice"]))
+    r = submit(client, tok["carol"])
+    assert r.status_code == 200 and r.json()["counts"]["queued"] == 4, r.text
+    assert client.get(f"{API}/sweeps/{sid}").json()["owner"] == "alice"
+    # an identical sweep with nothing to resume is simply shared: 200, nothing changes
+    assert submit(client, tok["bob"]).status_code == 200
