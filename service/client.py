@@ -3,9 +3,14 @@
 The server URL comes from the argument, else ``FRAGLAB_URL``, else the
 ``server.json`` that a running ``fraglab serve`` keeps in its data directory (trusted
 only while that server holds the data directory's lock, see :mod:`.instance`).  There
-is no default URL: a client that found no server refuses to guess, so the write token
-never goes to whatever listens on a well-known port.  The token: argument,
-``FRAGLAB_TOKEN``, the data directory's ``token`` file.
+is no default URL: a client that found no server refuses to guess.
+
+The token: the argument or ``FRAGLAB_TOKEN`` (given explicitly: sent to the URL in use),
+else the data directory's ``token`` file, which goes **only** to the server that data
+directory names while it is live (its ``server.json`` under a held lock, whether the URL
+came from there or was given and is the same).  A listener that took the port of a server
+that stopped never sees that token.  Writes carry the token; reads carry none unless the
+server asks for it (a 401), then they are sent once more with it.
 """
 from __future__ import annotations
 
@@ -41,27 +46,38 @@ def resolve_url(url: str | None, data_dir: str | os.PathLike | None) -> str:
         raise ClientError(str(e)) from None
 
 
-def resolve_token(token: str | None, data_dir: str | os.PathLike | None) -> str | None:
+def _same_url(a: str, b: str) -> bool:
+    ua, ub = httpx.URL(a.rstrip("/")), httpx.URL(b.rstrip("/"))
+    return (ua.scheme, ua.host, ua.port or 0) == (ub.scheme, ub.host, ub.port or 0)
+
+
+def resolve_token(token: str | None, data_dir: str | os.PathLike | None, url: str | None = None) -> str | None:
+    """The explicit token (argument, ``FRAGLAB_TOKEN``), else the data directory's token if
+    ``url`` is the live server of that data directory; else None."""
     if token:
         return token
     if os.environ.get("FRAGLAB_TOKEN"):
         return os.environ["FRAGLAB_TOKEN"]
-    if data_dir is not None:
-        try:
-            return (Path(data_dir) / "token").read_text().strip() or None
-        except OSError:
-            pass
-    return None
+    if data_dir is None or url is None:
+        return None
+    try:
+        if not _same_url(url, running_server_url(data_dir)):
+            return None
+        return (Path(data_dir) / "token").read_text().strip() or None
+    except (NoServer, OSError):
+        return None
 
 
 class ServiceClient:
     def __init__(self, url: str | None = None, token: str | None = None,
                  data_dir: str | os.PathLike | None = None, timeout: float = 30.0, transport=None):
         self.url = resolve_url(url, data_dir)
-        self.token = resolve_token(token, data_dir)
-        headers = {"Authorization": f"Bearer {self.token}"} if self.token else {}
-        self.http = httpx.Client(base_url=self.url + API_PREFIX, headers=headers, timeout=timeout,
-                                 transport=transport)
+        self.token = resolve_token(token, data_dir, self.url)
+        self.http = httpx.Client(base_url=self.url + API_PREFIX, timeout=timeout, transport=transport)
+
+    @property
+    def _auth(self) -> dict:
+        return {"Authorization": f"Bearer {self.token}"} if self.token else {}
 
     def close(self) -> None:
         self.http.close()
@@ -72,9 +88,12 @@ class ServiceClient:
     def __exit__(self, *exc):
         self.close()
 
-    def _request(self, method: str, path: str, **kw) -> httpx.Response:
+    def _request(self, method: str, path: str, write: bool = False, **kw) -> httpx.Response:
+        """A write carries the token; a read carries it only when the server asked (401)."""
         try:
-            r = self.http.request(method, path, **kw)
+            r = self.http.request(method, path, headers=self._auth if write else None, **kw)
+            if r.status_code == 401 and not write and self.token:
+                r = self.http.request(method, path, headers=self._auth, **kw)
         except httpx.ConnectError:
             raise ClientError(f"cannot connect to the fraglab service at {self.url} "
                               "(is `fraglab serve` running? set --url or FRAGLAB_URL)") from None
@@ -90,7 +109,7 @@ class ServiceClient:
         return self._request("GET", "/health").json()
 
     def submit(self, body: dict) -> dict:
-        return self._request("POST", "/sweeps", json=body).json()
+        return self._request("POST", "/sweeps", write=True, json=body).json()
 
     def sweeps(self, limit: int = 100) -> list[dict]:
         return self._request("GET", "/sweeps", params={"limit": limit}).json()["sweeps"]
@@ -99,7 +118,7 @@ class ServiceClient:
         return self._request("GET", f"/sweeps/{sweep_id}").json()
 
     def cancel(self, sweep_id: str) -> dict:
-        return self._request("POST", f"/sweeps/{sweep_id}/cancel").json()
+        return self._request("POST", f"/sweeps/{sweep_id}/cancel", write=True).json()
 
     def summary(self, sweep_id: str) -> dict:
         return self._request("GET", f"/sweeps/{sweep_id}/summary").json()
@@ -114,9 +133,14 @@ class ServiceClient:
         out = Path(out)
         tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
         deadline = time.monotonic() + wait_s
+        headers: dict = {}
         try:
             while True:
-                with self.http.stream("GET", f"/sweeps/{sweep_id}/results.h5") as r:
+                with self.http.stream("GET", f"/sweeps/{sweep_id}/results.h5", headers=headers) as r:
+                    if r.status_code == 401 and self.token and not headers:
+                        r.read()
+                        headers = self._auth            # the server asks for the token: once more with it
+                        continue
                     if r.status_code == 202:
                         r.read()
                         if time.monotonic() >= deadline:

@@ -45,7 +45,7 @@ def server(tmp_path_factory):
     deadline = time.monotonic() + 60
     while True:
         try:
-            if httpx.get(url + "/api/v1/health", timeout=2).status_code == 200:
+            if httpx.get(url + "/api/v1/health", timeout=2).status_code in (200, 503):
                 break
         except httpx.HTTPError:
             pass
@@ -221,6 +221,80 @@ def test_stale_server_json_is_not_trusted(tmp_path):
         stranger.close()
 
 
+class _Recorder:
+    """A plain HTTP listener on loopback that records the Authorization header of every request
+    (before it answers, so the record is complete once the CLI has exited).  It answers 401 to
+    a read when ``demand`` is set, else a JSON reply that the CLI accepts."""
+
+    def __init__(self, demand: bool = False):
+        import http.server
+        import threading
+        seen = self.seen = []
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def _answer(self):
+                length = int(self.headers.get("content-length") or 0)
+                self.rfile.read(length)
+                auth = self.headers.get("authorization")
+                seen.append((self.command, self.path, auth))
+                status, body = 200, {"sweeps": []}
+                if demand and auth is None:
+                    status, body = 401, {"message": "token needed"}
+                elif self.command == "POST":
+                    status, body = 401, {"message": "wrong token"}
+                data = json.dumps(body).encode()
+                self.send_response(status)
+                self.send_header("content-type", "application/json")
+                self.send_header("content-length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+            do_GET = do_POST = _answer
+
+            def log_message(self, *a):
+                pass
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def test_the_data_dirs_token_goes_only_to_its_live_server(server, tmp_path):
+    """Issue 24 item 4: FRAGLAB_URL (or --url) naming another listener gets no token of the data
+    dir, live server or not; an explicit --token / FRAGLAB_TOKEN goes where it is told, on
+    writes, and on reads only when the server asks; the data dir's own server gets its token."""
+    url, data, proc = server
+    token = (data / "token").read_text().strip()
+    rec = _Recorder()
+    try:
+        for args in (["status"], ["cancel", "abc"], ["fetch", "abc", "-o", str(tmp_path / "x.h5")]):
+            cli(*args, "--data", str(data), env={"FRAGLAB_URL": rec.url})
+            cli(*args, "--data", str(data), "--url", rec.url)
+        assert len(rec.seen) == 6 and all(a is None for _, _, a in rec.seen), rec.seen
+        rec.seen.clear()
+        one_line_error(cli("cancel", "abc", "--data", str(data), "--url", rec.url, "--token", "explicit"), "401")
+        assert cli("status", "--data", str(data), env={"FRAGLAB_URL": rec.url, "FRAGLAB_TOKEN": "explicit"}
+                   ).returncode == 0
+        assert rec.seen == [("POST", "/api/v1/sweeps/abc/cancel", "Bearer explicit"),
+                            ("GET", "/api/v1/sweeps?limit=50", None)], rec.seen
+    finally:
+        rec.close()
+    demanding = _Recorder(demand=True)
+    try:
+        assert cli("status", "--url", demanding.url, "--token", "explicit").returncode == 0
+        assert [a for _, _, a in demanding.seen] == [None, "Bearer explicit"]        # asked, then sent
+    finally:
+        demanding.close()
+    # the data dir's live server, named by its server.json or given as the same URL, gets the token
+    for extra in ([], ["--url", url]):
+        p = cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--L", "6", "--sound-speed", "1.5", "--seed", "77",
+                "--data", str(data), *extra)
+        assert p.returncode == 0, p.stderr
+    assert token
+
+
 def test_second_serve_on_the_same_data_dir_refuses_and_keeps_server_json(server):
     url, data, proc = server
     before = (data / "server.json").read_text()
@@ -230,7 +304,7 @@ def test_second_serve_on_the_same_data_dir_refuses_and_keeps_server_json(server)
     one_line_error(p, "already running")
     assert str(proc.pid) in p.stderr
     assert (data / "server.json").read_text() == before          # the first server's file is intact
-    assert httpx.get(url + "/api/v1/health", timeout=5).status_code == 200
+    assert httpx.get(url + "/api/v1/health", timeout=5).json()["status"] in ("ok", "degraded")     # it answers
     c = cli("status", "--data", str(data))                           # the CLI still finds the first server
     assert c.returncode == 0, c.stderr
 
@@ -242,7 +316,8 @@ def test_real_server_refuses_a_rebinding_host_header(server):
     r = httpx.get(url + "/api/v1/sweeps", headers={"Host": "evil.example:80"}, timeout=10)
     assert r.status_code == 403 and "DNS rebinding" in r.json()["message"]
     port = url.rsplit(":", 1)[1]
-    assert httpx.get(url + "/api/v1/health", headers={"Host": f"localhost:{port}"}, timeout=10).status_code == 200
+    r = httpx.get(url + "/api/v1/health", headers={"Host": f"localhost:{port}"}, timeout=10)
+    assert r.json()["status"] in ("ok", "degraded")        # answered (degraded: queued work, --workers 0)
 
 
 def test_serve_on_a_broken_database_is_one_line(tmp_path):
