@@ -232,3 +232,23 @@ def test_login_next_stays_on_this_site():
     for bad in ("//evil.example", "/\\evil.example", "/\t/evil.example", "https://evil.example", "", None,
                 "/a b", "javascript:alert(1)"):
         assert safe_next(bad) == "/", bad
+
+
+def test_csrf_origin_check_compares_scheme_host_and_port(tmp_path):
+    """Issue 24 item 7: with a valid CSRF pair and a login, a POST whose Origin differs from the
+    page's by port or by scheme is refused on /submit, cancel and /login (it did the write)."""
+    c, q, settings = make(tmp_path, base_url="http://127.0.0.1:8123")
+    sid = tiny(q)
+    tok, _ = login(c, settings)
+    token = csrf_of(c.get(f"/sweeps/{sid}").text)
+    foreign = ["http://127.0.0.1:1", "https://127.0.0.1:8123", "http://127.0.0.1", "https://127.0.0.1",
+               "http://localhost:8123", "ftp://127.0.0.1:8123"]
+    body = {"csrf": token, "H": "3", "v0": "0.2", "r": "1", "L": "6", "sound_speed": "1.5", "seed": "5"}
+    for origin in foreign:
+        for path, data in ((f"/sweeps/{sid}/cancel", {"csrf": token}), ("/submit", body),
+                           ("/login", {"csrf": token, "token": tok, "next": "/"})):
+            r = c.post(path, data=data, headers={"Origin": origin})
+            assert r.status_code == 403 and "another origin" in r.text, (origin, path, r.status_code)
+    assert q.get_sweep(sid)["state"] == "queued" and len(q.list_sweeps()) == 1
+    r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://127.0.0.1:8123"})
+    assert r.status_code == 303 and q.get_sweep(sid)["state"] == "cancelled"

@@ -129,6 +129,22 @@ def grid_cells(conn, view: dict) -> list[dict]:
     return rows
 
 
+DEFAULT_PORTS = {"http": 80, "https": 443}
+
+
+def same_origin(origin: str, scheme: str, host_header: str) -> bool:
+    """Whether an ``Origin`` header names this page's own origin: the same scheme, host and
+    port (RFC 6454) as the request (its scheme and its ``Host``, default ports filled in)."""
+    try:
+        o = urllib.parse.urlsplit(origin)
+        here = urllib.parse.urlsplit(f"{scheme}://{host_header}")
+        ports = (o.port or DEFAULT_PORTS.get(o.scheme), here.port or DEFAULT_PORTS.get(scheme))
+    except ValueError:
+        return False
+    return (bool(o.netloc) and o.scheme == scheme and parse_host(o.netloc) == parse_host(host_header)
+            and ports[0] == ports[1])
+
+
 def mount_web(app: FastAPI) -> None:
     """Add the pages to the API's app (same origin; uses the app's queue, settings and auth)."""
     settings, queue, tokens = app.state.settings, app.state.queue, app.state.tokens
@@ -166,10 +182,8 @@ def mount_web(app: FastAPI) -> None:
         if site and site not in ("same-origin", "none"):
             return "cross-site form submission refused"
         origin = request.headers.get("origin")
-        if origin and origin != "null":
-            o = urllib.parse.urlsplit(origin)
-            if parse_host(o.netloc) != parse_host(request.headers.get("host", "")) or not o.netloc:
-                return f"form posted from another origin ({origin}) refused"
+        if origin and origin != "null" and not same_origin(origin, request.url.scheme, request.headers.get("host", "")):
+            return f"form posted from another origin ({origin}) refused"
         seed = request.cookies.get(CSRF_COOKIE, "")
         sent = form.get("csrf", "")
         if not seed or not sent or not hmac.compare_digest(sent, csrf_token(seed)):
