@@ -54,11 +54,20 @@ def _settings(args, serve: bool = False):
 
 
 # ---- serve / worker / token ---------------------------------------------------------------
+def _data_dir_ok(data_dir) -> None:
+    from fraglab.service.instance import DataDirError, check_data_dir
+    try:
+        check_data_dir(data_dir)
+    except DataDirError as e:
+        raise SystemExit(_err(str(e))) from None
+
+
 def cmd_serve(args) -> int:
     from fraglab.service.server import serve
     if args.workers < 0:
         return _err("--workers must be >= 0")
     settings = _settings(args, serve=True)
+    _data_dir_ok(settings.data_dir)
     # --log-level (every command) sets fraglab's loggers and, given explicitly, uvicorn's (default warning)
     return serve(settings, host=args.host, port=args.port, n_workers=args.workers,
                  log_level=getattr(args, "log_level", None) or "warning")
@@ -68,11 +77,14 @@ def cmd_worker(args) -> int:
     from fraglab.service.server import run_workers
     if args.workers < 1:
         return _err("--workers must be >= 1")
-    return run_workers(_settings(args), n_workers=args.workers)
+    settings = _settings(args)
+    _data_dir_ok(settings.data_dir)
+    return run_workers(settings, n_workers=args.workers)
 
 
 def cmd_token(args) -> int:
     from fraglab.service.auth import ensure_token, rotate_token
+    _data_dir_ok(args.data)
     if getattr(args, "token_cmd", None):
         return _cmd_user_token(args)
     if args.rotate:

@@ -32,6 +32,21 @@ class NoServer(RuntimeError):
     """No running ``fraglab serve`` was found for a data directory."""
 
 
+class DataDirError(RuntimeError):
+    """The data directory cannot be used (one line for the CLI)."""
+
+
+def check_data_dir(data_dir) -> None:
+    """Refuse, in one line, a data directory that cannot be one: a dangling symbolic link
+    (``mkdir`` would raise FileExistsError), or a file."""
+    p = Path(data_dir)
+    if p.is_symlink() and not p.exists():
+        raise DataDirError(f"the data directory {p} is a symbolic link to {os.readlink(p)}, which does not exist: "
+                           "create it, or give another --data")
+    if p.exists() and not p.is_dir():
+        raise DataDirError(f"the data directory {p} is not a directory: give another --data")
+
+
 def server_file(data_dir) -> Path:
     return Path(data_dir) / SERVER_FILE
 

@@ -319,11 +319,11 @@ def main(argv: list[str] | None = None) -> int:
             log_.error("worker %s: not claiming work: the database in %s failed its integrity check (%s)", w.id,
                        settings.data_dir, damage)
             return EXIT_STORAGE
+        w.queue.register_worker(w.id)          # a full disk fails here: one line, before any engine run
         try:
             proof = fingerprint.verify()
         except fingerprint.FingerprintMismatch as e:
             log_.error("worker %s: refusing to claim work: %s", w.id, e)
-            w.queue.register_worker(w.id)
             w.queue.worker_seen(w.id, "refused")
             return fingerprint.EXIT_REFUSED
         log_.info("worker %s: engine %s reproduces the golden results of %s (%s)", w.id, proof.engine_digest,

@@ -328,3 +328,13 @@ def test_serve_on_a_broken_database_is_one_line(tmp_path):
                        stdin=subprocess.DEVNULL)
     one_line_error(p, "cannot use the database")
     assert not (tmp_path / "server.json").exists()
+
+
+@pytest.mark.parametrize("command", [["serve", "--port", "0", "--workers", "0"], ["token"], ["worker"]])
+def test_a_dangling_link_data_dir_is_one_line(tmp_path, command):
+    """Issue 24 item 9: `--data X` where X is a dangling symbolic link printed a FileExistsError traceback."""
+    link = tmp_path / "data"
+    link.symlink_to(tmp_path / "gone")
+    p = cli(*command, "--data", str(link))
+    one_line_error(p, "is a symbolic link to")
+    assert p.returncode == 1 and str(tmp_path / "gone") in p.stderr

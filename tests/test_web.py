@@ -252,3 +252,18 @@ def test_csrf_origin_check_compares_scheme_host_and_port(tmp_path):
     assert q.get_sweep(sid)["state"] == "queued" and len(q.list_sweeps()) == 1
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://127.0.0.1:8123"})
     assert r.status_code == 303 and q.get_sweep(sid)["state"] == "cancelled"
+
+
+def test_a_figure_that_cannot_be_stored_is_one_json_line(tmp_path):
+    """Issue 24 item 9: an unusable exports/figures (a file in its place: fails for root too, as a
+    full disk does) is a 503 in the API's JSON shape naming the directory, not an OSError text."""
+    c, q, settings = make(tmp_path)
+    sid = tiny(q)
+    finish(q, 2)
+    (settings.data_dir / "exports").mkdir(exist_ok=True)
+    (settings.data_dir / "exports" / "figures").write_text("not a directory")
+    r = c.get(f"/sweeps/{sid}/figures/moments.png")
+    assert r.status_code == 503 and r.headers["content-type"] == "application/json", r.text
+    msg = r.json()["message"]
+    assert msg.startswith("storage error: the figure cannot be written to") and "exports/figures" in msg, msg
+    assert "\n" not in msg and "Errno" not in msg

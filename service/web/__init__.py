@@ -31,7 +31,7 @@ import urllib.parse
 from pathlib import Path
 
 from fastapi import FastAPI, HTTPException, Request
-from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from pydantic import ValidationError
@@ -350,6 +350,10 @@ def mount_web(app: FastAPI) -> None:
             path = figures.figure_png(queue, settings.data_dir, view, kind, H)
         except figures.NoResults as e:
             return Response(str(e), status_code=404, media_type="text/plain")
+        except OSError as e:        # a full disk, an unusable exports/: the storage, in the API's JSON shape
+            msg = (f"storage error: the figure cannot be written to {settings.data_dir}/exports/figures: "
+                   f"{e.strerror or e}")
+            return JSONResponse(status_code=503, content={"detail": msg, "message": msg})
         except Exception as e:  # noqa: BLE001 - a figure that cannot be drawn is a message, not a crash
             return Response(f"figure failed: {type(e).__name__}: {e}", status_code=500, media_type="text/plain")
         return FileResponse(path, media_type="image/png",
