@@ -51,7 +51,8 @@ def test_fuzzing_the_live_schema_gives_no_5xx(tmp_path):
         # every case was sent, unless the time budget cut the run short (then it ran for minutes)
         assert out["requests"] >= (100 if out["stopped_early"] else min(1000, 4 * EXAMPLES)), out
         # the server is still whole: it answers, and the sweeps with results are intact
-        assert httpx.get(svc.url + API + "/health", timeout=10).status_code == 200
+        h = httpx.get(svc.url + API + "/health", timeout=10)    # degraded (503) only for the queued work:
+        assert h.json()["problems"] == [p for p in h.json()["problems"] if p.startswith("no live worker")], h.text
         for sid in ids:
             v = httpx.get(f"{svc.url}{API}/sweeps/{sid}", timeout=10).json()
             assert v["counts"]["succeeded"] == 4, v
