@@ -1,4 +1,4 @@
-"""Service commands: serve, worker, token, submit, status, watch, cancel, fetch."""
+"""Service commands: serve, worker, token, backup, restore, submit, status, watch, cancel, fetch."""
 from __future__ import annotations
 
 import argparse
@@ -67,11 +67,20 @@ def _settings(args, serve: bool = False):
 
 
 # ---- serve / worker / token ---------------------------------------------------------------
+def _data_dir_ok(data_dir) -> None:
+    from fraglab.service.instance import DataDirError, check_data_dir
+    try:
+        check_data_dir(data_dir)
+    except DataDirError as e:
+        raise SystemExit(_err(str(e))) from None
+
+
 def cmd_serve(args) -> int:
     from fraglab.service.server import serve
     if args.workers < 0:
         return _err("--workers must be >= 0")
     settings = _settings(args, serve=True)
+    _data_dir_ok(settings.data_dir)
     # --log-level (every command) sets fraglab's loggers and, given explicitly, uvicorn's (default warning)
     return serve(settings, host=args.host, port=args.port, n_workers=args.workers,
                  log_level=getattr(args, "log_level", None) or "warning")
@@ -81,11 +90,14 @@ def cmd_worker(args) -> int:
     from fraglab.service.server import run_workers
     if args.workers < 1:
         return _err("--workers must be >= 1")
-    return run_workers(_settings(args), n_workers=args.workers)
+    settings = _settings(args)
+    _data_dir_ok(settings.data_dir)
+    return run_workers(settings, n_workers=args.workers)
 
 
 def cmd_token(args) -> int:
     from fraglab.service.auth import ensure_token, rotate_token
+    _data_dir_ok(args.data)
     if getattr(args, "token_cmd", None):
         return _cmd_user_token(args)
     if args.rotate:
@@ -97,6 +109,27 @@ def cmd_token(args) -> int:
         print(token)
         if created:
             print(f"fraglab: created a new token in {args.data}", file=sys.stderr)
+    return 0
+
+
+def cmd_backup(args) -> int:
+    from fraglab.service.backup import BackupError, backup_to_dir
+    t0 = time.monotonic()
+    try:
+        path = backup_to_dir(args.data, args.dir)
+    except BackupError as e:
+        return _err(str(e))
+    print(f"wrote {path} ({path.stat().st_size / 1024:.1f} KiB, integrity checked, {time.monotonic() - t0:.2f} s)")
+    return 0
+
+
+def cmd_restore(args) -> int:
+    from fraglab.service.backup import BackupError, restore
+    try:
+        aside = restore(args.data, args.file)
+    except (BackupError, OSError) as e:
+        return _err(str(e))
+    print(f"restored the database of {args.data} from {args.file}; the files it replaced are in {aside}")
     return 0
 
 
@@ -336,6 +369,21 @@ def register(sub) -> None:
     tp = tsub.add_parser("revoke", help="revoke a user's token (at once, also for a running server)")
     tp.add_argument("name")
     tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
+
+    p = sub.add_parser("backup", help="copy the service's database, online, into a directory",
+                       description="An online, integrity-checked copy of DATA/fraglab.sqlite (SQLite's backup "
+                                   "API; the service may run meanwhile) as DIR/fraglab-<UTC time>.sqlite.")
+    p.add_argument("dir", help="directory for the copy (created if missing)")
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
+    p.set_defaults(func=cmd_backup)
+
+    p = sub.add_parser("restore", help="put a backup in place of the service's database (server stopped)",
+                       description="Check FILE, move DATA/fraglab.sqlite and its WAL aside into "
+                                   "DATA/damaged-<time>/, and put FILE in its place. Refused while a fraglab "
+                                   "serve runs on DATA. Snapshots that serve keeps are in DATA/snapshots/.")
+    p.add_argument("file", help="a backup (fraglab backup) or a snapshot (DATA/snapshots/fraglab-*.sqlite)")
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
+    p.set_defaults(func=cmd_restore)
 
     p = sub.add_parser("submit", help="submit a sweep to the service",
                        description="Submit a grid of thicknesses x velocities with realisations per point. "
