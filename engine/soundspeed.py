@@ -102,10 +102,24 @@ class PulseSpeed(NamedTuple):
     t_peak: np.ndarray
 
 
+def exact_mean(v) -> float:
+    """Mean by a correctly rounded sum (math.fsum): the same bits on every CPU and library."""
+    v = [float(a) for a in v]
+    return math.fsum(v) / len(v)
+
+
 def _slope(t, x):
-    """Least-squares slope of x against t over the finite t; NaN with fewer than two."""
+    """Least-squares slope of x against t over the finite t; NaN with fewer than two.
+
+    slope = sum (t - <t>)(x - <x>) / sum (t - <t>)^2, every sum correctly rounded
+    (math.fsum): c scales v0 in every spec that leaves it to the material, so it must be
+    the same bits on every machine, which LAPACK's least squares (np.polyfit) is not."""
     ok = np.isfinite(t)
-    return float(np.polyfit(t[ok], x[ok], 1)[0]) if ok.sum() >= 2 else math.nan
+    if ok.sum() < 2:
+        return math.nan
+    t, x = [float(a) for a in t[ok]], [float(a) for a in x[ok]]
+    tm, xm = exact_mean(t), exact_mean(x)
+    return math.fsum((a - tm) * (b - xm) for a, b in zip(t, x)) / math.fsum((a - tm) ** 2 for a in t)
 
 
 def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
@@ -189,7 +203,7 @@ def _measure(material, sample, samples, seed, path, write, progress=None):
         return float(np.std(v, ddof=1)) if samples > 1 else 0.0
     # the peak speed is reported only; a sample without a measurable peak must not cost c
     peak_ok = all(math.isfinite(p) for p in peaks)
-    out = {"c": float(np.mean(vals)), "c_std": std(vals),
+    out = {"c": exact_mean(vals), "c_std": std(vals),
            "c_peak": float(np.mean(peaks)) if peak_ok else None, "c_peak_std": std(peaks) if peak_ok else None,
            "c_analytical": float(np.mean([r.c_analytical for r in res])), "samples": samples, "values": vals,
            "peak_values": [p if math.isfinite(p) else None for p in peaks], "L": L, "H": H, "protocol": PROTOCOL}

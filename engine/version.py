@@ -8,7 +8,7 @@ import hashlib
 import os
 from importlib import metadata
 
-MODEL_VERSION = "fraglab-model-5"
+MODEL_VERSION = "fraglab-model-6"
 
 
 @functools.lru_cache(maxsize=1)

@@ -30,10 +30,11 @@ def bar_pulses():
 
 
 def pulse_digest(pulses) -> list:
-    """SHA-256 of each bar's front arrival times (exact hex floats), what c is made of: c is
-    their least-squares slope, left out so that the digest does not depend on LAPACK.  The
-    peak times never reach a result and are not pinned."""
-    return [hashlib.sha256(" ".join(float(t).hex() for t in r.t_front).encode()).hexdigest() for r in pulses]
+    """SHA-256 of each bar's front arrival times and of its c, their least-squares slope
+    (exact hex floats; the slope's sums are correctly rounded since model 6, so c is pinned
+    too).  The peak times never reach a result and are not pinned."""
+    return [hashlib.sha256((" ".join(float(t).hex() for t in r.t_front) + f" c={float(r.c).hex()}").encode())
+            .hexdigest() for r in pulses]
 
 
 def compute() -> dict:

@@ -115,3 +115,22 @@ def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
     assert again == first and len(stages) == 2          # a cached value reports no stages
     assert len(measured) == n_first, "the second call measured again instead of reading the cache"
     assert 0.6 < first["c"] / first["c_analytical"] < 1.6
+
+
+def test_slope_is_exact_least_squares_and_order_free():
+    """The front-speed slope (engine.soundspeed._slope) is the least-squares slope
+    sum (t - <t>)(x - <x>) / sum (t - <t>)^2 with correctly rounded sums: it agrees with
+    np.polyfit to rounding, and its bits do not depend on the order of the points (what makes
+    c, and so every v0 = (v0/c) c, the same on every CPU and LAPACK; model 6)."""
+    from fraglab.engine.soundspeed import _slope
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(0, 30, 40))
+    x = 1.9 * t + 0.3 + rng.normal(0, 0.05, t.size)
+    s = _slope(t, x)
+    assert s == pytest.approx(np.polyfit(t, x, 1)[0], rel=1e-12)
+    for _ in range(5):
+        k = rng.permutation(t.size)
+        assert _slope(t[k], x[k]) == s                # bit for bit
+    t_nan = t.copy()
+    t_nan[3] = np.nan
+    assert np.isfinite(_slope(t_nan, x)) and np.isnan(_slope(t[:1], x[:1]))
