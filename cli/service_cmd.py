@@ -238,7 +238,7 @@ def _fmt_eta(s):
 
 def _line(v: dict) -> str:
     c = v["counts"]
-    done = c["succeeded"] + c["failed"] + c["cancelled"]
+    done = v["done"]
     rate = v.get("rate_per_s")
     extra = ""
     if rate is not None:
@@ -274,8 +274,7 @@ def cmd_status(args, client) -> int:
     if not sweeps:
         print("no sweeps")
     for v in sweeps:
-        c = v["counts"]
-        done = c["succeeded"] + c["failed"] + c["cancelled"]
+        done = v["done"]
         created = time.strftime("%Y-%m-%d %H:%M", time.localtime(v["created_at"]))
         print(f"{v['id']}  {v['state']:<10} {done:>6}/{v['n_tasks']:<6} {created}  {v['name']}")
     return 0
@@ -289,7 +288,7 @@ def _watch(client, sweep_id: str, interval: float, quiet_json: bool = False) -> 
     try:
         while True:
             c = v["counts"]
-            bar.n = c["succeeded"] + c["failed"] + c["cancelled"]
+            bar.n = v["done"]
             rate = v.get("rate_per_s")
             bar.set_postfix_str(f"{v['state']}, {c['running']} running"
                                 + (f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}" if rate else ""),

@@ -341,6 +341,8 @@ class Queue:
             remaining = row["n_queued"] + row["n_running"]
             view["rate_per_s"] = rate
             view["eta_s"] = (remaining / rate) if rate else (0.0 if remaining == 0 else None)
+            if view["state"] == SweepState.CANCELLING:     # what remains is being stopped, not run
+                view["rate_per_s"] = view["eta_s"] = None
             view["running"] = [
                 {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
                  "worker": r["lease_owner"], "attempts": r["attempts"],
@@ -359,12 +361,14 @@ class Queue:
     @staticmethod
     def _sweep_view(row) -> dict:
         spec = json.loads(row["spec_json"])
-        done = row["n_succeeded"] + row["n_failed"] + row["n_cancelled"]
+        # done: the tasks that ran to an end (cancelled ones are not progress: a cancelled
+        # sweep's bar stops where its work stopped)
+        done = row["n_succeeded"] + row["n_failed"]
         return {
             "id": row["id"], "name": row["name"], "owner": row["owner"], "state": sweep_state(row).value, "priority": row["priority"],
             "model_version": row["model_version"], "n_tasks": row["n_tasks"],
             "counts": {s.value: row[f"n_{s}"] for s in db.TASK_STATES}, "from_store": row["n_from_store"],
-            "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
+            "done": done, "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
             "cancel_requested": bool(row["cancel_requested"]),
             "created_at": row["created_at"], "started_at": row["started_at"],
             "finished_at": row["finished_at"], "spec": spec,

@@ -145,6 +145,24 @@ def test_cancel_queued_at_once_and_running_at_heartbeat(q):
     assert_counters_consistent(q)
 
 
+def test_cancelled_tasks_are_not_progress(q):
+    """A cancel leaves the bar where the work stopped (issue 23, item 9): 1 of 4 tasks done is
+    25 % while cancelling and once cancelled, with no rate or ETA while the running task
+    stops (the cancelled tasks used to count as done: a full bar with an ETA)."""
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2))
+    t1 = q.claim("w", 30)
+    assert q.complete(t1, synthetic_result(t1.spec_hash))
+    t2 = q.claim("w", 30)
+    v = q.cancel_sweep(view["id"])
+    v = q.get_sweep(view["id"])
+    assert v["state"] == "cancelling" and v["done"] == 1 and v["progress"] == 0.25
+    assert v["eta_s"] is None and v["rate_per_s"] is None
+    assert q.mark_cancelled(t2)
+    v = q.get_sweep(view["id"])
+    assert v["state"] == "cancelled" and v["done"] == 1 and v["progress"] == 0.25
+    assert v["counts"]["cancelled"] == 3
+
+
 def test_reaper_cancels_an_expired_task_of_a_cancelled_sweep(q):
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     q.claim("w", lease_s=0.05)

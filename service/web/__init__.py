@@ -269,7 +269,7 @@ def mount_web(app: FastAPI) -> None:
         spec = view["spec"]
         c = view["counts"]
         return {"view": view, "spec": spec, "grid": grid_cells(queue.conn, view),
-                "done": c["succeeded"] + c["failed"] + c["cancelled"],
+                "done": view["done"],
                 "final": view["state"] in TERMINAL,
                 "can_cancel": view["state"] in ("queued", "running"),
                 "n_results": c["succeeded"]}
