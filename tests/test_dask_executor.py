@@ -117,7 +117,9 @@ class Service:
             r = httpx.get(self.url + API + "/health", timeout=5)
         except httpx.HTTPError:
             return None
-        return r.json() if r.status_code == 200 else None
+        # 503 is /health's documented "degraded" answer (e.g. no live executor while work
+        # waits), with the same body
+        return r.json() if r.status_code in (200, 503) else None
 
     def executor_state(self) -> str | None:
         h = self.health()

@@ -237,6 +237,10 @@ def test_ctrl_c_at_the_end_keeps_every_result(tmp_path, monkeypatch, moment):
 
     out = tmp_path / "end.h5"
     sent = []
+    # Python's own Ctrl-C: other modules of the suite install handlers of their own at import
+    # (dask_jobqueue's runner turns SIGINT into SystemExit)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    request_restore = lambda: signal.signal(signal.SIGINT, previous)
 
     def sigint():
         if not sent:
@@ -249,9 +253,12 @@ def test_ctrl_c_at_the_end_keeps_every_result(tmp_path, monkeypatch, moment):
 
     if moment == "final write":
         monkeypatch.setattr(results_io, "_after_point_hook", lambda i: sigint())
-    with pytest.raises(KeyboardInterrupt):
-        run_local_sweep(SPEC, out, jobs=2, progress=at_last if moment == "last result" else False,
-                        checkpoint_every=10**6, checkpoint_seconds=1e9)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_local_sweep(SPEC, out, jobs=2, progress=at_last if moment == "last result" else False,
+                            checkpoint_every=10**6, checkpoint_seconds=1e9)
+    finally:
+        request_restore()
     assert sent
     points, attrs = read_sweep_h5(out)
     assert sum(p.n_realisations for p in points) == 4 and attrs["n_done"] == 4
