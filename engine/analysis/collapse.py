@@ -204,7 +204,9 @@ def fit_thickness_collapse(Hs, v_list, y_list, *, alpha_range=(-1.5, 1.5), beta_
 
 
 def power_law_fit(x, y, yerr=None) -> dict:
-    """Least squares of ln y = c + e ln x (weights from yerr/y when given): exponent e and error."""
+    """Least squares of ln y = c + e ln x (weights from yerr/y when given): exponent e and error;
+    weighted with three or more points also ``chi2``, ``dof`` (points - 2), ``chi2_red`` and
+    its chi-square p-value ``p_chi2`` (the errors taken as absolute)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     ok = (x > 0) & (y > 0) & np.isfinite(y)
     if ok.sum() < 2:
@@ -225,7 +227,14 @@ def power_law_fit(x, y, yerr=None) -> dict:
             err = float(np.sqrt(1 / w[0] + 1 / w[1]) / abs(lx[1] - lx[0]))
         return {"exponent": float(e), "err": err, "prefactor": float(np.exp(ly[0] - e * lx[0]))}
     coef, cov = np.polyfit(lx, ly, 1, w=None if w is None else np.sqrt(w), cov="unscaled" if w is not None else True)
-    return {"exponent": float(coef[0]), "err": float(np.sqrt(cov[0, 0])), "prefactor": float(np.exp(coef[1]))}
+    out = {"exponent": float(coef[0]), "err": float(np.sqrt(cov[0, 0])), "prefactor": float(np.exp(coef[1]))}
+    if w is not None:
+        # the fit's quality under the given errors: chi2 of the residuals, dof = n - 2
+        from scipy.stats import chi2 as _chi2
+        chi2 = float(np.sum(w * (ly - np.polyval(coef, lx)) ** 2))
+        dof = int(ok.sum()) - 2
+        out.update({"chi2": chi2, "dof": dof, "chi2_red": chi2 / dof, "p_chi2": float(_chi2.sf(chi2, dof))})
+    return out
 
 
 # ----------------------------------------------------------------------------------------
