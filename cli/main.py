@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "fraglab.cli.service_cmd",   # serve, worker, token, submit, status, watch, cancel, fetch
     "fraglab.cli.sweep_cmd",     # sweep
     "fraglab.cli.analysis_cmd",  # analyze, plot
+    "fraglab.cli.report_cmd",    # report
 ]
 
 

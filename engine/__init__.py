@@ -9,7 +9,9 @@ The Python API (docs/python-api.md), the same steps as the CLI:
 * :func:`analyse` - the summary of a sweep (``fraglab analyze --json``);
 * :func:`draw_massdist`, :func:`draw_moments`, :func:`draw_subsets`,
   :func:`draw_collapse` - the figures of ``fraglab plot``, drawn onto a matplotlib Axes
-  or Figure that the caller owns (:mod:`fraglab.engine.plots`).
+  or Figure that the caller owns (:mod:`fraglab.engine.plots`);
+* :func:`build_report` - the campaign report of a set of sweep files as Markdown, PNG and
+  JSON (``fraglab report``, :mod:`fraglab.engine.report`).
 
 Importing this package is cheap: numba, h5py, scipy and matplotlib are imported on first
 use of the function that needs them.
@@ -46,12 +48,13 @@ __all__ = [
     "CLASS_BULK", "CLASS_NAMES", "CLASS_SPANNING", "CLASS_SURFACE", "ControlSpec", "ImpactSpec",
     "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled", "SimulationDiverged",
     "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation", "run_sweep", "read_sweep", "analyse",
-    "draw_massdist", "draw_moments", "draw_subsets", "draw_collapse", "plots",
+    "draw_massdist", "draw_moments", "draw_subsets", "draw_collapse", "plots", "report", "build_report",
 ]
 
 # lazy names: attribute -> (module, attribute); matplotlib is imported on first use only
 _LAZY = {"plots": (".plots", None), "draw_massdist": (".plots", "massdist"), "draw_moments": (".plots", "moments"),
-         "draw_subsets": (".plots", "subsets"), "draw_collapse": (".plots", "collapse")}
+         "draw_subsets": (".plots", "subsets"), "draw_collapse": (".plots", "collapse"),
+         "report": (".report", None), "build_report": (".report", "build_report")}
 
 
 def __getattr__(name):

@@ -29,7 +29,7 @@ DPI = 110
 
 def _save(fig: Figure, out_dir: str, name: str) -> str:
     fig.savefig(os.path.join(out_dir, name), dpi=DPI, bbox_inches="tight")
-    log.info("wrote %s", os.path.join(out_dir, name))
+    log.debug("wrote %s", os.path.join(out_dir, name))
     return name
 
 

@@ -229,7 +229,8 @@ def item_predictions(items: dict) -> dict:
         for key, label in (("at_v_c", "at v_c"), ("at_half_c", f"at {items['3']['v_half']:g} c")):
             v = a[f"verdict_{key}"] or {}
             rows.append({"quantity": f"tau {label}", "H": a["H"], "value": v.get("tau"), "err": v.get("err"),
-                         "note": f"v0 = {a[f'v0_{key}']:.3g} c" if a[f"v0_{key}"] is not None else "",
+                         "note": (f"v0 = {a[f'v0_{key}']:.3g} c" + (", power law with cut-off" if v.get("kind") == "cutoff"
+                                                                   else "")) if a[f"v0_{key}"] is not None else "",
                          "verdict": v})
     for e in items["5"]["by_H"]:
         if not e["classes"]:

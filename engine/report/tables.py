@@ -126,13 +126,21 @@ def md_subsets(it: dict, figs=None) -> str:
                           "Verdict per class at every point:", allv], figs)
 
 
+def _param(m: dict, key: str) -> str:
+    """A master-curve parameter, "not determined" where its error exceeds its size."""
+    v, e = m.get(key), m.get(f"{key}_err")
+    if finite(v) and finite(e) and e > abs(v):
+        return f"{ND} ({num(v)} ± {num(e, 2)})"
+    return pm(v, e)
+
+
 def _master(m) -> list[str]:
     if not m:
         return ["Ψ does not fit: not determined"] + [ND] * 4
     cut = m.get("constrained")
     q = f"{num(m.get('chi2_red'), 2)} (p = {num(m.get('p_chi2'), 2)})"
-    return [pm(m["tau"], m.get("tau_err")), pm(m["x_star"], m.get("x_star_err")) if cut else ND + " (no cut-off)",
-            pm(m["kappa"], m.get("kappa_err")) if cut else ND + " (no cut-off)", pm(m["A"], m.get("A_err")), q]
+    return [_param(m, "tau"), _param(m, "x_star") if cut else ND + " (no cut-off)",
+            _param(m, "kappa") if cut else ND + " (no cut-off)", _param(m, "A"), q]
 
 
 def md_velocity(it: dict, figs=None) -> str:
@@ -149,7 +157,8 @@ def md_velocity(it: dict, figs=None) -> str:
     t = table(["H", "fragments", "γ", "Ψ: τ", "x*", "κ", "A", "χ²/dof (p)"], rows)
     note = ("γ by the collapse cost over the v0 above v_c, its error the bootstrap over realisations; Ψ = A x^-τ "
             "exp(-(x/x*)^κ) fitted to the collapsed points (errors: bootstrap with γ refitted, docs/analysis.md). "
-            "Where the data show no cut-off, x* and κ are not determined.")
+            "Where the data show no cut-off, x* and κ are not determined; a parameter whose error exceeds its size "
+            "is not determined either.")
     return _section("5", [note, t], figs)
 
 

@@ -18,12 +18,13 @@ def num(x, digits: int = 3) -> str:
 
 
 def pm(x, err=None, digits: int = 3) -> str:
-    """``x ± err``; "not determined" for a missing x, "(error not determined)" for a missing error."""
+    """``x ± err``; "not determined" for a missing x, "(error not determined)" for a missing or zero error."""
     if not finite(x):
         return ND
     if err is None:
         return num(x, digits)
-    return f"{x:.{digits}g} ± {err:.2g}" if finite(err) else f"{x:.{digits}g} (error not determined)"
+    # an error of exactly 0 (every resample gave the same value) is no error estimate either
+    return f"{x:.{digits}g} ± {err:.2g}" if finite(err) and err > 0 else f"{x:.{digits}g} (error not determined)"
 
 
 def pct(x) -> str:
