@@ -1,7 +1,7 @@
 """Item 7 of the report: what the campaign cost and how to run it again.
 
-Cost: the realisations' own recorded wall times (``wall_time``, one core each: a
-realisation runs on one process, docs/model.md 9), summed per thickness over the pooled
+Cost: the realisations' own recorded wall times (``wall_time``, one core each: a sweep
+runs one realisation per worker process, engine.sweep), summed per thickness over the pooled
 realisations (each counted once), in core-hours.  The sound-speed measurement and the
 start-up of a sweep are not included.
 

@@ -2,8 +2,10 @@
 taken from the sweep summary (:func:`fraglab.engine.analysis.summary.sweep_summary`) and
 the pooled points: one function per item, each returning a JSON-able dict.
 
-Nothing here re-derives a concept: moments, v_c, tau and its verdict, the collapses come
-from the summary; this module selects, arranges and compares them.  The one quantity
+Nothing here re-derives a concept: moments and v_c (docs/model.md 10.2), the thickness
+collapse (10.3), tau and its verdict (10.5), the classes (10.6) and the velocity collapse
+(10.7) come from the summary; this module selects, arranges and compares them.  "At v_c"
+means the grid point nearest an interior v_c: a maximum at the edge of the grid is no v_c.  The one quantity
 computed here is the mean-mass rescaling of item 3, by the collapse cost of
 :func:`fraglab.engine.analysis.collapse.collapse_cost` (docs/model.md 10.7).
 """
@@ -38,8 +40,9 @@ def nearest(rows: list[dict], v0: float) -> dict:
 
 
 def _vc(t: dict) -> float:
+    """v_c of a thickness entry of the summary, NaN unless the maximum is interior."""
     v = t.get("v_c")
-    return v if v is not None else float("nan")
+    return v if v is not None and t.get("interior") else float("nan")
 
 
 def item_critical(summary: dict) -> dict:
@@ -133,7 +136,7 @@ def item_tau(summary: dict, points: list) -> dict:
         vc = _vc(thick[H])
         a = nearest(rs, vc) if math.isfinite(vc) else None
         b = nearest(rs, V_HALF)
-        at.append({"H": H, "v_c": thick[H].get("v_c"), "v0_at_v_c": a["v0"] if a else None,
+        at.append({"H": H, "v_c": vc, "v0_at_v_c": a["v0"] if a else None,
                    "verdict_at_v_c": a["tau_verdict"] if a else None, "v0_at_half_c": b["v0"],
                    "verdict_at_half_c": b["tau_verdict"]})
         pts = sorted((p for p in points if p.H == H), key=lambda p: p.v0)

@@ -6,12 +6,12 @@ that were seeded from one another.  :func:`pool_sweeps` reads them all and retur
 :class:`~fraglab.engine.analysis.point.PointData` per (H, v0):
 
 * points of the same (H, v0) from different files are merged; H and v0 are matched as the
-  seed scheme keys them (round(1000 H), round(1e6 v0): docs/model.md 1, engine.sweepgrid);
+  seed scheme keys them (round(1000 H), round(1e6 v0): engine.sweepgrid.realisation_seed);
 * a realisation is counted once: two files that hold the same spec hash (one file seeded
   from another, or the same sweep fetched twice) contribute it once, from the first file
   given;
 * files of different model versions, or whose realisations recorded different sound
-  speeds c (velocities are in units of c, docs/model.md 8), are refused: pooled, their
+  speeds c (velocities are in units of c, docs/model.md 1.1 and 8), are refused: pooled, their
   points would not be one experiment.
 """
 from __future__ import annotations
@@ -79,8 +79,10 @@ def find_sweep_files(paths) -> list[str]:
             raise ReportInputError(f"{p}: no such file or directory")
     if not out:
         raise ReportInputError("no sweep file given")
-    seen: set[str] = set()
-    return [f for f in out if not (os.path.realpath(f) in seen or seen.add(os.path.realpath(f)))]
+    unique: dict[str, str] = {}             # a file named twice (or by two paths) is read once
+    for f in out:
+        unique.setdefault(os.path.realpath(f), f)
+    return list(unique.values())
 
 
 def _sound_speed_label(c: float) -> str:
