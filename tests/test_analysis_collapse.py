@@ -113,3 +113,22 @@ def test_velocity_collapse_with_noise_bootstrap():
     assert g["n_boot"] == 15
     assert abs(g["gamma"] - gamma) < max(3 * g["gamma_err"], 0.02)
     assert abs(g["gamma"] - gamma) < 0.1
+
+
+def test_weighted_power_law_fit_reports_its_chi2():
+    """With errors, the fit's quality: chi2 of the residuals in ln y, dof = n - 2, its p-value
+    (exact data: chi2 = 0, p = 1; one point off by 3 of its errors: chi2 near 9, less what the
+    fit absorbs; the relative error of ln y is err/y of the data)."""
+    from scipy.stats import chi2 as chi2_dist
+    H = np.array([3.0, 5.0, 7.0, 11.0, 15.0])
+    y = 0.2 * (H / 3) ** 0.3
+    err = 0.05 * y
+    exact = power_law_fit(H, y, err)
+    assert exact["exponent"] == pytest.approx(0.3) and exact["dof"] == 3
+    assert exact["chi2"] == pytest.approx(0.0, abs=1e-12) and exact["p_chi2"] == pytest.approx(1.0)
+    off = y * np.exp(np.array([0, 0, 3 * 0.05, 0, 0]))
+    fit = power_law_fit(H, off, err)
+    r = np.log(off) - np.log(fit["prefactor"]) - fit["exponent"] * np.log(H)
+    assert fit["chi2"] == pytest.approx(np.sum((r / (err / off)) ** 2)) and 3 < fit["chi2"] < 10
+    assert fit["p_chi2"] == pytest.approx(chi2_dist.sf(fit["chi2"], 3)) and fit["chi2_red"] == fit["chi2"] / 3
+    assert "chi2" not in power_law_fit(H, y)          # unweighted: no quality measure
