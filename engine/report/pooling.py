@@ -9,7 +9,7 @@ that were seeded from one another.  :func:`pool_sweeps` reads them all and retur
   seed scheme keys them (round(1000 H), round(1e6 v0): engine.sweepgrid.realisation_seed);
 * a realisation is counted once: two files that hold the same spec hash (one file seeded
   from another, or the same sweep fetched twice) contribute it once, from the first file
-  given;
+  given (a realisation without a recorded spec hash cannot be matched and is kept);
 * files of different model versions, or whose realisations recorded different sound
   speeds c (velocities are in units of c, docs/model.md 1.1 and 8), are refused: pooled, their
   points would not be one experiment.

@@ -42,7 +42,7 @@ def md_critical(it: dict, figs=None) -> str:
         fit = "Power-law fit v_c ∝ H^α: not determined (needs two thicknesses with an interior maximum)."
     else:
         q = (f"χ²/dof = {num(f['chi2_red'])} with {f['dof']} degrees of freedom, p = {num(f['p_chi2'], 2)}"
-             if finite(f.get("chi2_red")) else "no quality measure (two thicknesses: no degree of freedom)")
+             if finite(f.get("chi2_red")) else "no quality measure (it needs three thicknesses with v_c errors)")
         fit = (f"Weighted power-law fit v_c ∝ H^α over H = {', '.join(f'{h:g}' for h in it['fit_thicknesses'])}: "
                f"**α = {pm(f['exponent'], f.get('err'))}**; {q}.")
     return _section("1", [f"Errors: {it['errors']}.", pts, vcs, fit], figs)
