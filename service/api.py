@@ -30,11 +30,11 @@ import dataclasses
 import re
 import time
 import sqlite3
-from typing import Annotated, Any, Union
+from typing import Annotated, Any, Literal, Union
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -66,6 +66,11 @@ def _bound(b) -> dict[str, float]:
     return {("gt" if b.lo_open else "ge"): b.lo, ("lt" if b.hi_open else "le"): b.hi}
 
 
+#: the grid lists refuse a repeated value (``SweepIn._distinct``): the schema says so. JSON Schema compares
+#: numbers by value, so 3 and 3.0 are one item there as they are for the API.
+UNIQUE_ITEMS = {"uniqueItems": True}
+
+
 class SweepIn(BaseModel):
     """Body of ``POST /sweeps``: a grid of thicknesses x velocities with realisations per point."""
 
@@ -74,10 +79,10 @@ class SweepIn(BaseModel):
     # strict: a JSON number only (3 or 3.0), never "3" or true
     # the bounds are those of fraglab.engine.spec (H_BOUND, V0_BOUND, SEED_LIMIT)
     thicknesses: Annotated[list[Annotated[float, Field(**_bound(H_BOUND), allow_inf_nan=False, strict=True)]],
-                           Field(min_length=1, max_length=1000)] = \
+                           Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS)] = \
         Field(description=f"plate thicknesses H in <d> (each {H_BOUND.text(unit=False)} and not above sample.L)")
     velocities: Annotated[list[Annotated[float, Field(**_bound(V0_BOUND), allow_inf_nan=False, strict=True)]],
-                          Field(min_length=1, max_length=1000)] = \
+                          Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS)] = \
         Field(description=f"impact velocities v0 in units of the sound speed c (each {V0_BOUND.text(unit=False)})")
     realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
     seed: int = Field(0, ge=0, lt=SEED_LIMIT, strict=True, description="sweep seed")
@@ -122,6 +127,89 @@ class SweepCreated(BaseModel):
     state: str
     counts: dict[str, int]
     url: str
+
+
+class ErrorItem(BaseModel):
+    """One entry of a 422's ``detail``: where (``loc``), what (``msg``) and pydantic's ``type``."""
+
+    loc: list[str | int]
+    msg: str
+    type: str
+    ctx: dict[str, Any] | None = None
+
+
+class ErrorOut(BaseModel):
+    """The body of every error answer (4xx and 5xx, the exception handlers and the middleware alike):
+    ``message`` is one line; ``detail`` is the same text, or for a 422 the list of every problem."""
+
+    detail: str | list[ErrorItem]
+    message: str
+
+
+class ExportPending(BaseModel):
+    """``202`` of ``GET /sweeps/{id}/results.h5``: the export is being written; retry after ``Retry-After`` s."""
+
+    state: Literal["exporting"]
+    id: str
+    n_results: int
+    detail: str
+    message: str
+
+
+def _header(description: str, required: bool = False) -> dict[str, Any]:
+    return {"description": description, "required": required, "schema": {"type": "integer", "minimum": 0}}
+
+
+RETRY_AFTER = {"Retry-After": _header("seconds to wait before retrying")}
+#: what each error status of the API means; ``_responses`` picks those a route can return
+ERRORS: dict[int, dict[str, Any]] = {
+    401: {"description": "missing, wrong or revoked token (reads need one off loopback)",
+          "headers": {"WWW-Authenticate": {"description": "`Bearer`", "required": True, "schema": {"type": "string"}}}},
+    403: {"description": "the Host header is not a name of this server (DNS rebinding guard)"},
+    404: {"description": "no sweep with this id"},
+    413: {"description": "request body above the limit (1 MiB)"},
+    415: {"description": "a Content-Type charset other than UTF-8"},
+    422: {"description": "invalid request: `message` names the first field and its allowed range, `detail` lists all"},
+    429: {"description": "queue quota exceeded (all users, or this user)", "headers": RETRY_AFTER},
+    500: {"description": "internal error (a bug), in the same JSON shape"},
+    503: {"description": "storage error, database busy (with `Retry-After`), or writes stopped after a failed "
+                         "integrity check", "headers": RETRY_AFTER},
+}
+#: where a POST body is checked by the body middleware before any handler: too large, another charset, not UTF-8
+BODY_ERRORS = (413, 415, 422)
+
+
+def _responses(*codes: int, **special: str) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` for the error statuses ``codes``, each with the :class:`ErrorOut` model;
+    ``special`` (``e404="..."``) replaces a status's description for this route."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in sorted({403, 500, *codes}):          # the Host check and the JSON 500 apply everywhere
+        doc = {**ERRORS[code], "model": ErrorOut}
+        if f"e{code}" in special:
+            doc["description"] = special[f"e{code}"]
+        out[code] = doc
+    return out
+
+
+#: the security of the operations, for the schema: writes need the bearer token, reads need it off loopback
+BEARER_SCHEME = {"bearer": {"type": "http", "scheme": "bearer",
+                            "description": "the data directory's admin token or a per-user token (`fraglab token`)"}}
+WRITE_SECURITY = {"security": [{"bearer": []}]}
+READ_SECURITY = {"security": [{}, {"bearer": []}]}       # {}: open on loopback (`--read-auth loopback`)
+
+
+def allowed_methods(app, scope) -> list[str]:
+    """The methods that the app's own routing sends to an endpoint for ``scope``'s path (Starlette
+    names only the first route of the path in a 405's ``Allow``: ``POST`` for ``/sweeps``, not ``GET``)."""
+    from starlette.routing import Match
+    keys = ("type", "path", "raw_path", "root_path", "app_root_path", "headers", "query_string", "scheme",
+            "server", "client", "http_version")
+    found = []
+    for method in ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"):
+        probe = {k: scope[k] for k in keys if k in scope} | {"method": method}
+        if any(route.matches(dict(probe))[0] == Match.FULL for route in app.router.routes):
+            found.append(method)
+    return found + ["OPTIONS"] if found else []
 
 
 def _route_id(route: APIRoute) -> str:
@@ -396,7 +484,9 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         return view
 
     @router.get("/health", tags=["service"], response_model=HealthOut,
-                responses={503: {"model": HealthOut, "description": "degraded: see `problems`"}})
+                responses={**_responses(), 503: {"model": HealthOut | ErrorOut, "description":
+                           "degraded: see `problems` (HealthOut); a database error that /health itself "
+                           "meets is the error shape"}})
     def health():        # in the thread pool: the write probe may wait a moment for the write lock
         problems: list[str] = []
         stats: dict[str, Any] = {"sweeps": None, "tasks": {}}
@@ -420,8 +510,14 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                         tasks=stats["tasks"], workers=len(workers), executor=executor, store=store)
         return JSONResponse(status_code=503 if problems else 200, content=out.model_dump())
 
-    @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated,
-                 responses={200: {"model": SweepCreated, "description": "an identical sweep exists"}})
+    @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated, openapi_extra=WRITE_SECURITY,
+                 responses={200: {"model": SweepCreated, "description": "an identical sweep exists"},
+                            **_responses(401, *BODY_ERRORS, 429, 503,
+                                         e403="the Host check, or resubmitting another user's cancelled or failed "
+                                              "sweep (only its owner or an admin may)",
+                                         e422="invalid sweep: `message` names the field and its allowed range "
+                                              "(the schema's bounds, H <= sample.L, and the service's limits), "
+                                              "`detail` lists every problem")})
     def submit_sweep(body: SweepIn, request: Request, who: Principal = Writer):
         status, content, headers = submit_body(body, who)
         return JSONResponse(status_code=status, content=content, headers=headers)
@@ -465,13 +561,15 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                            counts=view["counts"], url=f"{API_PREFIX}/sweeps/{view['id']}")
         return (201 if created else 200), out.model_dump(), {}
 
-    @router.get("/sweeps", tags=["sweeps"], dependencies=[Read])
+    @router.get("/sweeps", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
+                responses=_responses(401, 422, 503, e422="a query parameter out of range: `message` names it"))
     def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                     offset: Annotated[int, Query(ge=0, le=MAX_LIST_OFFSET)] = 0,
                     state: Annotated[str | None, Query(pattern=f"^({'|'.join(SWEEP_STATES)})$")] = None):
         return {"sweeps": queue.list_sweeps(limit=limit, offset=offset, state=state)}
 
-    @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read])
+    @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
+                responses=_responses(401, 404, 503))
     async def get_sweep(sweep_id: str):
         # The hot polling endpoint runs on the event loop: a WAL read never waits for a
         # writer and takes well under a millisecond (a few indexed SELECTs), cheaper than
@@ -492,8 +590,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(403, f"sweep {sweep_id} belongs to {owner!r}: only its owner or an admin token "
                                      f"may cancel it (this token is {who.name!r})")
 
-    @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"],
-                 responses={403: {"description": "the sweep belongs to another user"}})
+    @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"], openapi_extra=WRITE_SECURITY,
+                 responses=_responses(401, 404, *BODY_ERRORS, 503,
+                                      e403="the sweep belongs to another user (or the Host check)",
+                                      e422="a request body that is not UTF-8 (the body is not used)"))
     def cancel_sweep(sweep_id: str, who: Principal = Writer):
         may_cancel(sweep_id, who)
         view = queue.cancel_sweep(sweep_id)
@@ -503,7 +603,15 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
 
     @router.get("/sweeps/{sweep_id}/results.h5", tags=["sweeps"], dependencies=[Read],
                 response_class=FileResponse,
-                responses={200: {"content": {"application/x-hdf5": {}}, "description": "HDF5 file"}})
+                openapi_extra=READ_SECURITY,
+                responses={200: {"content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
+                                 "description": "HDF5 file (docs/results-format.md)"},
+                           202: {"model": ExportPending, "headers": {"Retry-After": _header("seconds", True)},
+                                 "description": "the export is being written: retry after `Retry-After` seconds"},
+                           **_responses(401, 404, 413, 503, e413="more results than `max_export_results`",
+                                        e500="a stored result is corrupt (set aside and computed again), or a bug",
+                                        e503="the export cannot be written now (busy, with `Retry-After`; the "
+                                             "exports directory; h5py missing), or a storage error")})
     async def sweep_results(sweep_id: str):
         # On the event loop: a cached file is served at once; otherwise the export runs on
         # the exporter's own thread and this request waits for it here (no thread held)
@@ -555,7 +663,9 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(413, f"sweep {view['id']} has {n} results, above the export limit of "
                                      f"{settings.max_export_results} per request (FRAGLAB_MAX_EXPORT_RESULTS)")
 
-    @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read])
+    @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
+                responses=_responses(401, 404, 413, 503, e413="more results than `max_export_results`",
+                                     e500="a stored result is corrupt (set aside and computed again), or a bug"))
     def sweep_summary(sweep_id: str):
         view = queue.get_sweep(sweep_id, detail=False)
         if view is not None:
@@ -578,7 +688,8 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                f"schema is at {API_PREFIX}/openapi.json (open it with any OpenAPI viewer)")
         return JSONResponse(status_code=404, content={"detail": msg, "message": msg})
 
-    @router.get("/workers", tags=["service"], dependencies=[Read])
+    @router.get("/workers", tags=["service"], dependencies=[Read], openapi_extra=READ_SECURITY,
+                responses=_responses(401, 503))
     def list_workers():
         return {"workers": queue.list_workers(stale_s=settings.worker_stale_s)}
 
@@ -596,8 +707,16 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException):
+        headers = getattr(exc, "headers", None)
+        if exc.status_code == 405:
+            # Starlette's 405 names only the first route of the path ("Allow: POST" on /sweeps): name them all
+            allow = ", ".join(allowed_methods(request.app, request.scope))
+            if request.method == "OPTIONS":        # OPTIONS asks which methods the path has: that is the answer
+                return Response(status_code=204, headers={"Allow": allow})
+            msg = f"method {request.method} is not allowed on {request.url.path}: use {allow}"
+            return JSONResponse(status_code=405, content={"detail": msg, "message": msg}, headers={"Allow": allow})
         return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
-                            headers=getattr(exc, "headers", None))
+                            headers=headers)
 
     @app.exception_handler(sqlite3.DatabaseError)
     async def db_error(request: Request, exc: sqlite3.DatabaseError):
@@ -618,6 +737,28 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         # the documented JSON error shape even for a bug (Starlette still logs the traceback)
         msg = f"internal error: {type(exc).__name__}: {exc}"[:500]
         return JSONResponse(status_code=500, content={"detail": msg, "message": msg})
+
+    generated_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        """FastAPI's schema with the API's own error model: FastAPI adds a 422 (its HTTPValidationError)
+        to every operation with parameters; where the only parameters are path strings no request can
+        fail validation, so it goes, and elsewhere the documented 422 is :class:`ErrorOut`."""
+        schema = generated_openapi()
+        for item in schema["paths"].values():
+            for op in item.values():
+                default = op["responses"].get("422", {}).get("content", {}).get("application/json", {})
+                if default.get("schema", {}).get("$ref", "").endswith("/HTTPValidationError"):
+                    if "requestBody" in op or any(p["in"] != "path" or p["schema"].get("type") != "string"
+                                                  for p in op.get("parameters", [])):
+                        default["schema"] = {"$ref": "#/components/schemas/ErrorOut"}
+                    else:
+                        del op["responses"]["422"]
+        for name in ("HTTPValidationError", "ValidationError"):
+            schema["components"]["schemas"].pop(name, None)
+        schema["components"]["securitySchemes"] = BEARER_SCHEME
+        return schema
+    app.openapi = openapi           # type: ignore[method-assign]
 
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     if allowed_hosts is not None and strict_hosts:
