@@ -19,9 +19,11 @@ anywhere else (``Settings.read_auth``: "loopback" default, "all", "none").
 Behind a reverse proxy on the same host, requests arrive from loopback: set
 ``read_auth="none"`` there (``FRAGLAB_READ_AUTH=none``).
 
-Every bad request is a 4xx with a JSON body: ``detail`` (FastAPI's list of
-``{loc, msg, type}``) and ``message`` (one line naming the field and its allowed
-range).  Nothing is written before a request is fully validated.
+Every error is a JSON body :class:`ErrorOut`: ``message`` (one line naming the field and its
+allowed range) and ``detail`` (the same, or for a 422 the list of ``{loc, msg, type}``).  The
+OpenAPI schema documents every status of every operation (``_responses``); a 405 names all the
+methods of the path and OPTIONS answers them (``allowed_methods``).  Nothing is written before a
+request is fully validated.
 """
 from __future__ import annotations
 
