@@ -56,6 +56,7 @@ def _live():
 
 
 APP, AUTH, IDS, _TMP = _live()
+POSITIVE = ["2xx", "3xx", "401", "403", "404", "409", "429", "5xx"]      # schemathesis's default
 CONFIG = schemathesis.Config.from_dict({
     # the sweeps with results stand beside generated ids, so export, summary and cancel run on data
     "dictionaries": {"sweeps": {"values": IDS}},
@@ -68,7 +69,7 @@ CONFIG = schemathesis.Config.from_dict({
         # a body within the schema may still break a rule across fields (H <= sample.L, the
         # service's limits per task, total tasks): 422 naming the field, as documented
         {"include-operation-id": "sweeps-submit_sweep",
-         "checks": {"positive_data_acceptance": {"expected-statuses": ["2xx", "422", "429"]}}},
+         "checks": {"positive_data_acceptance": {"expected-statuses": POSITIVE + ["422"]}}},
     ],
 })
 schema = schemathesis.openapi.from_asgi(f"{API}/openapi.json", APP, config=CONFIG)
@@ -141,3 +142,14 @@ def test_options_and_405_name_every_method_of_the_path(live, path, allow):
     assert r.status_code == 405 and r.headers["allow"] == allow
     assert r.json()["message"] == f"method DELETE is not allowed on {API}{path}: use {allow}"
     assert client.options(f"{API}/no-such-path").status_code == 404
+
+
+def test_every_schemathesis_check_is_on():
+    """The conformance run above uses schemathesis's default set: every check it has, none turned off."""
+    from schemathesis.checks import CHECKS, load_all_checks
+    load_all_checks()
+    assert set(ALL_CHECKS) <= set(CHECKS.get_all_names())
+    for result in schema.get_all_operations():
+        config = schema.config.checks_config_for(operation=result.ok(), phase=None)
+        for name in CHECKS.get_all_names():
+            assert config.get_by_name(name=name).enabled, name
