@@ -337,6 +337,9 @@ def _gamma_text(g: dict | None) -> str:
         return "γ not fitted (the curves do not overlap)"
     if g["at_bound"]:
         return f"γ at the end of its range ({g['gamma']:.2g}): not determined"
+    if not g["determined"]:
+        return (f"γ not determined (at {g['gamma']:.2g} the curves share only "
+                f"{100 * g['common_range']:.0f} % of their range)")
     return f"γ = {pm(g['gamma'], g['gamma_err'])}"
 
 
@@ -375,7 +378,7 @@ def collapse(fig, points, H=None):
         ns = [m.counts[cls] for m in mds]
         g = (fit_velocity_collapse(v0s, xs, ps, counts_list=ns)
              if sum(int((n > 0).sum()) for n in ns) >= 6 else None)
-        good = g is not None and np.isfinite(g["cost"]) and not g["at_bound"]
+        good = g is not None and g["determined"]
         gamma = g["gamma"] if good else 0.0
         X, Y, N = [], [], []
         for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):

@@ -132,3 +132,37 @@ def test_weighted_power_law_fit_reports_its_chi2():
     assert fit["chi2"] == pytest.approx(np.sum((r / (err / off)) ** 2)) and 3 < fit["chi2"] < 10
     assert fit["p_chi2"] == pytest.approx(chi2_dist.sf(fit["chi2"], 3)) and fit["chi2_red"] == fit["chi2"] / 3
     assert "chi2" not in power_law_fit(H, y)          # unweighted: no quality measure
+
+
+def test_common_range_of_curves():
+    """common_range = (min upper end - max lower end) / (max upper - min lower) in ln x:
+    ln-ranges [0, 2] and [1, 3] share 1 of 3; disjoint ones share nothing."""
+    import numpy as np
+
+    from fraglab.engine.analysis.collapse import common_range
+    e = np.exp
+    a = (e(np.linspace(0, 2, 20)), np.ones(20))
+    b = (e(np.linspace(1, 3, 20)), np.ones(20))
+    c = (e(np.linspace(5, 6, 20)), np.ones(20))
+    assert common_range([a, b], log_x=True) == pytest.approx(1 / 3)
+    assert common_range([a, c], log_x=True) == 0.0
+    assert common_range([a, a], log_x=True) == pytest.approx(1.0)
+
+
+def test_collapse_determined_flag():
+    """p_j(x) = v_j^g Psi(x v_j^g) with g = 0.5 on a common grid is recovered, its rescaled
+    curves share most of their range, and it is `determined`; three curves on disjoint
+    ranges of x cannot collapse (the cost has no overlap anywhere near gamma = 0) and are
+    not (issue 23, item 5: a spanning gamma of -4.3 was quoted)."""
+    import numpy as np
+
+    from fraglab.engine.analysis.collapse import fit_velocity_collapse
+    x = np.geomspace(1e-3, 1, 40)
+    psi = lambda u: u ** -1.5 * np.exp(-u / 0.05)
+    v0s = [0.4, 0.7, 1.0]
+    good = fit_velocity_collapse(v0s, [x] * 3, [v ** 0.5 * psi(x * v ** 0.5) for v in v0s])
+    assert good["determined"] and good["gamma"] == pytest.approx(0.5, abs=0.02)
+    assert good["common_range"] > 0.8
+    xs = [np.geomspace(1e-6, 1e-5, 10), np.geomspace(1e-3, 1e-2, 10), np.geomspace(1, 10, 10)]
+    apart = fit_velocity_collapse(v0s, xs, [u ** -2.0 for u in xs])
+    assert not apart["determined"]

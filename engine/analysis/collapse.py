@@ -81,6 +81,22 @@ def collapse_cost(curves, *, log_x: bool = False, n_grid: int = 100, min_overlap
     return float(var.mean())
 
 
+#: a collapse is judged on the range all its curves share: below this fraction of their
+#: union (in ln x) the cost minimum can come from sliding the curves apart, not together
+MIN_COMMON_RANGE = 0.3
+
+
+def common_range(curves, *, log_x: bool = False) -> float:
+    """The fraction of the curves' union in x (ln x with ``log_x``) that every curve covers:
+    (min of the upper ends - max of the lower ends) / (max upper - min lower), 0 if disjoint."""
+    live = [c for c in _prepare(curves, log_x) if c is not None]
+    if len(live) < 2:
+        return 0.0
+    lo, hi = max(c[0][0] for c in live), min(c[0][-1] for c in live)
+    span = max(c[0][-1] for c in live) - min(c[0][0] for c in live)
+    return float(max(hi - lo, 0.0) / span) if span > 0 else 0.0
+
+
 def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_doublings: int = 11) -> float:
     """Half-width of the interval around x0 where f stays below (1 + rise) fmin: the step
     doubles until f exceeds the level, then bisection (mean of the two sides)."""
@@ -257,7 +273,9 @@ def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: i
     fragments are left out (their ln p scatters by more than 1/sqrt(min_count) and would
     dominate the variance), also in the bootstrap lists.  ``boot_lists``: resampled
     ``p_list``s (bootstrap over realisations); ``keep_boot``: also return the gamma of each
-    resample (``gamma_boot``, NaN where its fit failed).
+    resample (``gamma_boot``, NaN where its fit failed).  ``determined`` is False when the
+    minimum lies at the end of ``gamma_range`` or the rescaled curves share less than
+    MIN_COMMON_RANGE of their range (:func:`common_range`).
     """
     v0s = [float(v) for v in v0s]
     if len(v0s) < 2:
@@ -285,8 +303,10 @@ def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: i
     g, cmin, f = fit(p_list)
     step = (gamma_range[1] - gamma_range[0]) / (n_gamma - 1)
     at_bound = bool(g <= gamma_range[0] + step or g >= gamma_range[1] - step)
+    common = common_range(velocity_curves(v0s, x_list, p_list, g), log_x=True)
     out = {"gamma": g, "cost": cmin, "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005), "rise": rise,
-           "at_bound": at_bound}
+           "at_bound": at_bound, "common_range": common,
+           "determined": bool(np.isfinite(cmin) and not at_bound and common >= MIN_COMMON_RANGE)}
     boots, all_boots = [], []
     if boot_lists is not None:
         for pl in boot_lists:

@@ -214,8 +214,11 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 except ValueError:
                     continue
                 g_boot = g.pop("gamma_boot", [])
-                if g["at_bound"] or not np.isfinite(g["cost"]):
-                    entry["classes"][cls] = {"gamma": None, "note": "no collapse minimum inside gamma in [-6, 6]"}
+                if not g["determined"]:
+                    note = ("no collapse minimum inside gamma in [-6, 6]" if g["at_bound"] or not np.isfinite(g["cost"])
+                            else f"at gamma = {g['gamma']:.3g} the rescaled curves share only "
+                                 f"{100 * g['common_range']:.0f} % of their range: not a collapse")
+                    entry["classes"][cls] = {"gamma": None, "note": note}
                     continue
                 gam = g["gamma"]
                 X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
