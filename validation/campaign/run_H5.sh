@@ -1,12 +1,27 @@
 #!/usr/bin/env bash
 # Validation campaign (docs/validation.md), H = 5, L = 30, model 6, the material's measured c.
 #   H5.h5        seed 41: the coarse pass (5 realisations at 0.05-1 c) that locates the maximum
-#                of <M2/M1>; the refined grid (10 a point) is run into the same file once the
-#                coarse pass is in (its velocities contain the coarse ones: nothing is recomputed)
-# Resumable: rerun to finish an interrupted sweep. FRAGLAB may point at a frozen install.
+#                of <M2/M1>, run through the service as a lab would (fraglab serve, submit,
+#                fetch: the fetched file is a sweep file like any other); the refined grid (10
+#                a point) is then run locally into the same file (its velocities contain the
+#                coarse ones, the spec hashes are the service's: nothing is recomputed)
+# Resumable: rerun to finish an interrupted sweep (the service part resumes from its data
+# dir, DATA, while that lives). FRAGLAB may point at a frozen install.
 set -euo pipefail
 cd "$(dirname "$0")"
 F=${FRAGLAB:-../../.venv/bin/fraglab}
-J="--H 5 --L 30 --jobs ${JOBS:-2} --no-progress"
-# coarse pass
-$F sweep $J --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 41 --out H5.h5
+D=${DATA:-${TMPDIR:-/tmp}/fraglab-campaign-H5}
+COARSE="--H 5 --L 30 --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 41"
+if [ ! -e H5.h5 ]; then
+  # coarse pass through the service: serve (background), submit and watch, fetch, stop
+  $F serve --port 0 --workers "${JOBS:-2}" --data "$D" > "$D.serve.log" 2>&1 &
+  SERVE=$!
+  trap 'kill $SERVE 2>/dev/null || true' EXIT
+  until [ -s "$D/server.json" ]; do sleep 2; kill -0 $SERVE || { cat "$D.serve.log"; exit 1; }; done
+  ID=$($F submit --data "$D" $COARSE --json | python3 -c 'import json, sys; print(json.load(sys.stdin)["id"])')
+  $F watch --data "$D" "$ID" > /dev/null 2>&1 || true
+  $F status --data "$D" "$ID"
+  $F fetch --data "$D" "$ID" -o H5.h5
+  kill $SERVE; wait $SERVE || true
+  trap - EXIT
+fi
