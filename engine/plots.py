@@ -338,8 +338,8 @@ def _gamma_text(g: dict | None) -> str:
     if g["at_bound"]:
         return f"γ at the end of its range ({g['gamma']:.2g}): not determined"
     if not g["determined"]:
-        return (f"γ not determined (at {g['gamma']:.2g} the curves share only "
-                f"{100 * g['common_range']:.0f} % of their range)")
+        return (f"γ not determined (at {g['gamma']:.2g} consecutive curves share only "
+                f"{100 * g['common_range']:.0f} % of their ranges)")
     return f"γ = {pm(g['gamma'], g['gamma_err'])}"
 
 

@@ -135,8 +135,9 @@ def test_weighted_power_law_fit_reports_its_chi2():
 
 
 def test_common_range_of_curves():
-    """common_range = (min upper end - max lower end) / (max upper - min lower) in ln x:
-    ln-ranges [0, 2] and [1, 3] share 1 of 3; disjoint ones share nothing."""
+    """common_range: the mean over consecutive curves of (min upper end - max lower end) /
+    (max upper - min lower) in ln x: ln-ranges [0, 2] and [1, 3] share 1 of 3; disjoint ones
+    share nothing; [0, 2], [1, 3], [0, 2] share 1/3 pair by pair."""
     import numpy as np
 
     from fraglab.engine.analysis.collapse import common_range
@@ -147,6 +148,7 @@ def test_common_range_of_curves():
     assert common_range([a, b], log_x=True) == pytest.approx(1 / 3)
     assert common_range([a, c], log_x=True) == 0.0
     assert common_range([a, a], log_x=True) == pytest.approx(1.0)
+    assert common_range([a, b, a], log_x=True) == pytest.approx(1 / 3)
 
 
 def test_collapse_determined_flag():

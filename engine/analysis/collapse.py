@@ -81,20 +81,26 @@ def collapse_cost(curves, *, log_x: bool = False, n_grid: int = 100, min_overlap
     return float(var.mean())
 
 
-#: a collapse is judged on the range all its curves share: below this fraction of their
-#: union (in ln x) the cost minimum can come from sliding the curves apart, not together
+#: a collapse is judged on the ranges its curves share: below this mean fraction the cost
+#: minimum can come from sliding the curves apart, not together
 MIN_COMMON_RANGE = 0.3
 
 
+def _shared(a, b) -> float:
+    """The fraction of the union of two sorted x ranges that both cover (0 if disjoint)."""
+    lo, hi = max(a[0], b[0]), min(a[-1], b[-1])
+    span = max(a[-1], b[-1]) - min(a[0], b[0])
+    return float(max(hi - lo, 0.0) / span) if span > 0 else 1.0
+
+
 def common_range(curves, *, log_x: bool = False) -> float:
-    """The fraction of the curves' union in x (ln x with ``log_x``) that every curve covers:
+    """The mean, over consecutive curves (in the order given: by v0 for a velocity
+    collapse), of the fraction of their union in x (ln x with ``log_x``) that both cover:
     (min of the upper ends - max of the lower ends) / (max upper - min lower), 0 if disjoint."""
-    live = [c for c in _prepare(curves, log_x) if c is not None]
+    live = [c[0] for c in _prepare(curves, log_x) if c is not None]
     if len(live) < 2:
         return 0.0
-    lo, hi = max(c[0][0] for c in live), min(c[0][-1] for c in live)
-    span = max(c[0][-1] for c in live) - min(c[0][0] for c in live)
-    return float(max(hi - lo, 0.0) / span) if span > 0 else 0.0
+    return float(np.mean([_shared(a, b) for a, b in zip(live[:-1], live[1:])]))
 
 
 def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_doublings: int = 11) -> float:
@@ -274,8 +280,8 @@ def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: i
     dominate the variance), also in the bootstrap lists.  ``boot_lists``: resampled
     ``p_list``s (bootstrap over realisations); ``keep_boot``: also return the gamma of each
     resample (``gamma_boot``, NaN where its fit failed).  ``determined`` is False when the
-    minimum lies at the end of ``gamma_range`` or the rescaled curves share less than
-    MIN_COMMON_RANGE of their range (:func:`common_range`).
+    minimum lies at the end of ``gamma_range`` or consecutive rescaled curves share less
+    than MIN_COMMON_RANGE of their ranges on average (:func:`common_range`).
     """
     v0s = [float(v) for v in v0s]
     if len(v0s) < 2:

@@ -216,8 +216,8 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
                 g_boot = g.pop("gamma_boot", [])
                 if not g["determined"]:
                     note = ("no collapse minimum inside gamma in [-6, 6]" if g["at_bound"] or not np.isfinite(g["cost"])
-                            else f"at gamma = {g['gamma']:.3g} the rescaled curves share only "
-                                 f"{100 * g['common_range']:.0f} % of their range: not a collapse")
+                            else f"at gamma = {g['gamma']:.3g} consecutive rescaled curves share only "
+                                 f"{100 * g['common_range']:.0f} % of their ranges: not a collapse")
                     entry["classes"][cls] = {"gamma": None, "note": note}
                     continue
                 gam = g["gamma"]
