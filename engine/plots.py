@@ -58,8 +58,9 @@ def pm(x, err=None, digits: int = 3) -> str:
 
 def log_axes(ax, y: bool = True) -> None:
     """Log scales with labels that cannot overlap: on an axis spanning less than 1.5
-    decades the majors are 1, 2, 5 x 10^k and the minor ticks carry no label."""
-    from matplotlib.ticker import LogLocator, NullFormatter
+    decades the majors are 1, 2, 5 x 10^k, written as plain numbers (0.2, not 2 x 10^-1),
+    and the minor ticks carry no label."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     ax.set_xscale("log")
     if y:
         ax.set_yscale("log")
@@ -67,6 +68,7 @@ def log_axes(ax, y: bool = True) -> None:
         lo, hi = sorted(lim)
         if lo > 0 and np.log10(hi / lo) < 1.5:
             axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         axis.set_minor_formatter(NullFormatter())
 
 
