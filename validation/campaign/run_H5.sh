@@ -25,3 +25,7 @@ if [ ! -e H5.h5 ]; then
   kill $SERVE; wait $SERVE || true
   trap - EXIT
 fi
+# refined grid: the coarse pass puts the maximum near 0.4-0.5 c (582 +- 250 m_p at 0.4, 562 +- 68
+# at 0.5; v_c = 0.44 +- 0.12 c), broad and noisy from 0.2 c: 4 below, 0.3-0.6 around it, 0.7, 1
+$F sweep --H 5 --L 30 --jobs "${JOBS:-2}" --no-progress --v0 0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4,0.45,0.5,0.6,0.7,1.0 \
+  --realisations 10 --seed 41 --out H5.h5
