@@ -4,7 +4,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import math
 import sys
 
 PLOT_KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
@@ -24,12 +23,8 @@ def _load(path):
 
 def _fmt(x, err=None, digits=3):
     """``x ± err``; "-" for a missing or non-finite x, no ± where the error is unknown."""
-    if x is None or not math.isfinite(x):
-        return "-"
-    s = f"{x:.{digits}g}"
-    if err is not None and math.isfinite(err):
-        s += f" ± {err:.2g}"
-    return s
+    from fraglab.engine.textfmt import pm
+    return pm(x, err, digits, missing="-")
 
 
 def _quoted(v) -> bool:

@@ -23,11 +23,14 @@ backend: it works in notebooks and in the Agg backend of the CLI (``cli/plots.py
 """
 from __future__ import annotations
 
+import functools
+
 import matplotlib
 import numpy as np
 
 from .analysis import (as_points, class_tau_reports, critical_velocity, fit_master_curve, fit_velocity_collapse,
                        point_massdist, point_moments, point_tau, sweep_summary)
+from . import textfmt
 from .analysis.collapse import psi_model
 from .analysis.shape import local_slope
 from .analysis.tau import S_MIN_DEFAULT
@@ -46,14 +49,8 @@ KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
 LEGEND_FS, TITLE_FS = 7.5, 9
 
 
-def pm(x, err=None, digits: int = 3) -> str:
-    """``x ± err`` for titles and legends: "?" for a non-finite x, no ± where the error is unknown."""
-    if x is None or not np.isfinite(x):
-        return "?"
-    out = f"{x:.{digits}g}"
-    if err is not None and np.isfinite(err):
-        out += f" ± {err:.2g}"
-    return out
+#: ``x ± err`` for titles and legends: "?" for a non-finite x, no ± where the error is unknown
+pm = functools.partial(textfmt.pm, missing="?")
 
 
 def log_axes(ax, y: bool = True) -> None:

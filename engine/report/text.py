@@ -2,14 +2,10 @@
 number is missing or not finite (no NaN in any text)."""
 from __future__ import annotations
 
-import math
+from .. import textfmt
+from ..textfmt import finite
 
 ND = "not determined"
-
-
-def finite(x) -> bool:
-    """Whether ``x`` is a finite number (None, NaN and infinities are not)."""
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def num(x, digits: int = 3) -> str:
@@ -19,12 +15,7 @@ def num(x, digits: int = 3) -> str:
 
 def pm(x, err=None, digits: int = 3) -> str:
     """``x ± err``; "not determined" for a missing x, "(error not determined)" for a missing or zero error."""
-    if not finite(x):
-        return ND
-    if err is None:
-        return num(x, digits)
-    # an error of exactly 0 (every resample gave the same value) is no error estimate either
-    return f"{x:.{digits}g} ± {err:.2g}" if finite(err) and err > 0 else f"{x:.{digits}g} (error not determined)"
+    return textfmt.pm(x, err, digits, missing=ND, unknown_error=" (error not determined)")
 
 
 def pct(x) -> str:

@@ -1,0 +1,22 @@
+"""Numbers with their errors in text: the one formatter of the CLI's tables, the figures'
+titles and legends and the report (no NaN in any text)."""
+from __future__ import annotations
+
+import math
+
+
+def finite(x) -> bool:
+    """Whether ``x`` is a finite number (None, NaN, infinities and bools are not)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def pm(x, err=None, digits: int = 3, *, missing: str = "-", unknown_error: str = "") -> str:
+    """``x ± err`` to ``digits`` significant figures.  ``missing`` stands for a missing or
+    non-finite x; an error that is given but not finite or not positive (every resample
+    gave the same value: no error estimate) is left out, with ``unknown_error`` after x."""
+    if not finite(x):
+        return missing
+    out = f"{x:.{digits}g}"
+    if err is None:
+        return out
+    return out + (f" ± {err:.2g}" if finite(err) and err > 0 else unknown_error)
