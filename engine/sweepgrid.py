@@ -38,10 +38,15 @@ GRID_ALIASES = {"H": "thicknesses", "v0": "velocities"}
 RUNNER_KEYS = ("out", "jobs")
 
 
+def point_key(H: float, v0: float) -> tuple[int, int]:
+    """A sweep point (H, v0) as the seeds key it: (round(1000 H), round(1e6 v0)); two points
+    with one key share their realisations."""
+    return int(round(1000 * H)), int(round(1e6 * v0))
+
+
 def realisation_seed(sweep_seed: int, H: float, v0: float, realisation: int) -> int:
     """Seed of one realisation of a sweep point, an integer in [0, 2^63)."""
-    ss = np.random.SeedSequence(int(sweep_seed), spawn_key=(int(round(1000 * H)), int(round(1e6 * v0)),
-                                                            int(realisation)))
+    ss = np.random.SeedSequence(int(sweep_seed), spawn_key=(*point_key(H, v0), int(realisation)))
     hi, lo = ss.generate_state(2, dtype=np.uint32)
     return int((int(hi) << 32 | int(lo)) & ((1 << 63) - 1))
 
@@ -240,6 +245,6 @@ def apply_overrides(d: dict, overrides, parts=SPEC_PARTS) -> dict:
     return d
 
 
-__all__ = ["SweepSpec", "realisation_seed", "realisation_seconds", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
+__all__ = ["SweepSpec", "realisation_seed", "point_key", "realisation_seconds", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
            "ControlSpec", "SPEC_PARTS", "GRID_ALIASES", "RUNNER_KEYS", "SweepFileError", "load_sweep_toml",
            "parse_value", "parse_override", "apply_overrides"]

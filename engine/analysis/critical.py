@@ -43,19 +43,17 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
         return {"v_c": float(v[i]), "peak": float(y[i]), "method": "grid maximum at the edge of the grid: not a peak",
                 "fit_points": [float(v[i])], "cell": None}
     lo, hi = 0.5 * (v[i - 1] + v[i]), 0.5 * (v[i] + v[i + 1])
-    half = min(int(n_fit) // 2, 2, i, v.size - 1 - i)
-    if half >= 2:
+    if n_fit >= 5 and 2 <= i <= v.size - 3:
         sl = slice(i - 2, i + 3)
         vert = _vertex(v[sl], y[sl])
         if vert is not None and lo <= vert[0] <= hi:
             return {"v_c": vert[0], "peak": vert[1], "method": "parabola through 5 points",
                     "fit_points": [float(x) for x in v[sl]], "cell": [float(lo), float(hi)]}
-    # three points with the middle one the largest: concave, vertex in the cell (clipped
-    # only against rounding)
+    # three points, the middle one the largest (argmax takes the first maximum, so
+    # y_{i-1} < y_i >= y_{i+1}): strictly concave, its vertex in the cell (clipped against rounding)
     sl = slice(i - 1, i + 2)
-    c2, c1, c0 = np.polyfit(v[sl], y[sl], 2)
-    x = float(np.clip(-c1 / (2 * c2), lo, hi))
-    return {"v_c": x, "peak": float(np.polyval([c2, c1, c0], x)), "method": "parabola through 3 points",
+    x, peak = _vertex(v[sl], y[sl])
+    return {"v_c": float(np.clip(x, lo, hi)), "peak": peak, "method": "parabola through 3 points",
             "fit_points": [float(u) for u in v[sl]], "cell": [float(lo), float(hi)]}
 
 

@@ -180,6 +180,22 @@ class PointData:
                                    fragment_bbox=self.fragment_bbox[fidx], realisation_offsets=new_off,
                                    realisations=recs, sample_bbox=sb)
 
+    @classmethod
+    def concat(cls, parts: list["PointData"]) -> "PointData":
+        """One PointData holding the realisations of ``parts`` (points of one (H, v0)), in order."""
+        if len(parts) == 1:
+            return parts[0]
+        first = parts[0]
+        sizes = np.concatenate([np.diff(p.realisation_offsets) for p in parts])
+        offsets = np.zeros(sizes.size + 1, dtype=np.int64)
+        offsets[1:] = np.cumsum(sizes)
+        recs = {k: np.concatenate([p.realisations[k] for p in parts]) for k in first.realisations}
+        boxes = [p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6)) for p in parts]
+        cat = lambda name: np.concatenate([getattr(p, name) for p in parts])
+        return cls(H=first.H, v0=first.v0, fragment_mass=cat("fragment_mass"), fragment_size=cat("fragment_size"),
+                   fragment_class=cat("fragment_class"), fragment_bbox=cat("fragment_bbox").reshape(-1, 6),
+                   realisation_offsets=offsets, realisations=recs, sample_bbox=np.concatenate(boxes).reshape(-1, 6))
+
 
 def as_points(points) -> list[PointData]:
     """Normalise a sweep: PointData objects, or ``(H, v0, list[RealisationResult])`` triples,

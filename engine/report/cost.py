@@ -17,8 +17,7 @@ import os
 
 import numpy as np
 
-from ..sweepgrid import SPEC_PARTS
-from .pooling import point_key
+from ..sweepgrid import SPEC_PARTS, point_key
 
 
 def cost_by_thickness(points: list) -> dict:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.point import PointData
+from ..sweepgrid import point_key
 
 log = logging.getLogger(__name__)
 
@@ -140,27 +141,6 @@ def _same_speed(a, b) -> bool:
     return abs(a - b) <= SOUND_SPEED_RTOL * max(a, b)
 
 
-def point_key(H: float, v0: float) -> tuple[int, int]:
-    """(H, v0) as the seed scheme keys a point (engine.sweepgrid.realisation_seed)."""
-    return int(round(1000 * H)), int(round(1e6 * v0))
-
-
-def merge_points(parts: list[PointData]) -> PointData:
-    """One PointData holding the realisations of ``parts`` (points of one (H, v0)), in order."""
-    if len(parts) == 1:
-        return parts[0]
-    first = parts[0]
-    sizes = np.concatenate([np.diff(p.realisation_offsets) for p in parts])
-    offsets = np.zeros(sizes.size + 1, dtype=np.int64)
-    offsets[1:] = np.cumsum(sizes)
-    recs = {k: np.concatenate([p.realisations[k] for p in parts]) for k in first.realisations}
-    boxes = [p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6)) for p in parts]
-    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])
-    return PointData(H=first.H, v0=first.v0, fragment_mass=cat("fragment_mass"), fragment_size=cat("fragment_size"),
-                     fragment_class=cat("fragment_class"), fragment_bbox=cat("fragment_bbox").reshape(-1, 6),
-                     realisation_offsets=offsets, realisations=recs, sample_bbox=np.concatenate(boxes).reshape(-1, 6))
-
-
 def pool_points(files: list[SweepFile]) -> tuple[list[PointData], dict]:
     """Points merged by (H, v0), each realisation once by spec hash (first file first).
     Returns the points sorted by (H, v0) and the duplicates left out, per file."""
@@ -177,7 +157,7 @@ def pool_points(files: list[SweepFile]) -> tuple[list[PointData], dict]:
             if keep:
                 parts.setdefault(point_key(p.H, p.v0), []).append(p if len(keep) == len(hashes) else p.select(keep))
         dups[f.path] = n_dup
-    points = [merge_points(v) for _, v in sorted(parts.items())]
+    points = [PointData.concat(v) for _, v in sorted(parts.items())]
     return points, dups
 
 
