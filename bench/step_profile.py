@@ -34,6 +34,7 @@ def profile(H, v0, warm_steps, calls, repeats, c=1.5):
 
     from fraglab.engine import RealisationSpec
     from fraglab.engine import dynamics as dyn
+    from fraglab.engine.contacts import contact_pass
     from fraglab.engine.neighbours import build_pairs, max_displacement_sq
     from fraglab.engine.realisation import prepare
     numba.set_num_threads(1)
@@ -50,9 +51,7 @@ def profile(H, v0, warm_steps, calls, repeats, c=1.5):
         "displacement check": lambda: max_displacement_sq(P.pos, C.pos_ref),
         "beam pass": lambda: dyn._beam_pass(P, B, prm, 0),
         "gather": lambda: dyn._gather(P, B),
-        "contacts": lambda: dyn._contact_pass(P.pos, P.vel, P.omg, P.radius, P.mass, C.pair_i, C.pair_j,
-                                              C.pair_beam, C.meta[0], B.intact, B.l0, prm.rest_contact, prm.e_star,
-                                              prm.zeta_n, prm.gamma_t, prm.mu, P.force, P.torque, sim.sinks, prm.dt),
+        "contacts": lambda: contact_pass(P, B, C, prm, sim.sinks),
         "half kick": lambda: dyn._kick(P, 0.0),
         "pair-list rebuild": lambda: build_pairs(P.pos, prm.cutoff, pl.nb_ptr, pl.nb_other, pl.nb_beam, pl.pair_i,
                                                  pl.pair_j, pl.pair_beam, C.pos_ref),

@@ -12,151 +12,34 @@ One step (docs/model.md 6.2, velocity Verlet with half-step velocities in the da
 Spheres have an isotropic inertia tensor, so the world-frame rotation equation has
 no gyroscopic term.
 
-Kernel interfaces are named tuples of arrays (:class:`ParticleState`, :class:`BeamState`,
-:class:`PairState`, :class:`~fraglab.engine.relaxation.FragmentGroups`) and of scalars
-(:class:`StepParams`).  Every dissipated or released energy is booked (``sinks`` and the
+Kernel interfaces are named tuples of arrays (:mod:`fraglab.engine.state`: ``ParticleState``,
+``BeamState``, ``PairState``; :class:`~fraglab.engine.relaxation.FragmentGroups`) and of scalars
+(``StepParams``).  Every dissipated or released energy is booked (``sinks`` and the
 per-beam ``w_damp``, ``e_break``) for the energy budget of a realisation.
 
 Determinism: beam forces are computed per beam (in parallel) into per-beam arrays
 and gathered per particle in a fixed (beam index) order; contacts are summed
-serially.  The result is bit-identical whatever the number of Numba threads.
+serially (:mod:`fraglab.engine.contacts`).  The result is bit-identical whatever the number of Numba threads.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from .beam_block import (BLOCK, F_FJ, F_TI, F_TJ, N_CONST, N_FORCE, beam_energy, block_law, block_scratch,
                           blocked_constants, book_block, gather_block, n_blocks)
-from .beams import FASTMATH, BeamArrays, incidence
-from .hertz import hertz_energy, pair_contact
+from .beam_law import FASTMATH
+from .beams import BeamArrays, incidence
+from .contacts import contact_energy, contact_pass
 from .neighbours import PairList, build_pairs, max_displacement_sq
 from .relaxation import damp_fragment_frame, fragment_groups, no_groups
 from .rigid import quat_to_rot, rotate_quat
 from .spec import ControlSpec
+from .state import SINK_FRICTION, SINK_NORMAL, SINK_RELAX, BeamState, PairState, Particles, ParticleState, StepParams
 
 STATUS_DONE, STATUS_OVERFLOW, STATUS_RELABEL = 0, 1, 2
-
-
-def cubes(x) -> np.ndarray:
-    """``x ** 3`` element by element through libm's ``pow``, the same bits on every CPU:
-    numpy's vectorised power (SVML on AVX-512 machines) differs in the last bit for a few
-    radii, which changed the particle masses, and so the results, from one machine to
-    another (the golden digests of tests/test_golden.py were not reproduced there)."""
-    return np.fromiter((math.pow(v, 3.0) for v in np.asarray(x, np.float64).ravel()), np.float64,
-                       count=np.size(x)).reshape(np.shape(x))
-
-
-@dataclass
-class Particles:
-    """Struct of arrays for N spheres."""
-
-    pos: np.ndarray       # (N, 3)
-    vel: np.ndarray       # (N, 3)
-    quat: np.ndarray      # (N, 4) w, x, y, z
-    omega: np.ndarray     # (N, 3) world frame
-    radius: np.ndarray    # (N,)
-    mass: np.ndarray      # (N,)
-    inertia: np.ndarray   # (N,) (2/5) m R^2
-
-    @classmethod
-    def at_rest(cls, pos, radius, rho=1.0):
-        n = pos.shape[0]
-        mass = rho * (4.0 / 3.0) * math.pi * cubes(radius)
-        quat = np.zeros((n, 4))
-        quat[:, 0] = 1.0
-        return cls(pos=np.ascontiguousarray(pos, dtype=np.float64), vel=np.zeros((n, 3)), quat=quat,
-                   omega=np.zeros((n, 3)), radius=np.asarray(radius, np.float64).copy(), mass=mass,
-                   inertia=0.4 * mass * radius ** 2)
-
-    @property
-    def n(self) -> int:
-        return int(self.radius.size)
-
-
-class ParticleState(NamedTuple):
-    """Particle arrays as the kernels see them (struct of arrays, N rows)."""
-
-    pos: np.ndarray       # (N, 3)
-    vel: np.ndarray       # (N, 3)
-    quat: np.ndarray      # (N, 4) body -> world
-    omg: np.ndarray       # (N, 3) world frame
-    rot: np.ndarray       # (N, 9) R(quat), row-major, refreshed by every drift
-    radius: np.ndarray
-    mass: np.ndarray
-    inertia: np.ndarray
-    force: np.ndarray     # (N, 3) total force of the last evaluation
-    torque: np.ndarray    # (N, 3)
-
-
-class BeamState(NamedTuple):
-    """Beam arrays as the kernels see them (B rows; see :class:`BeamArrays`)."""
-
-    i: np.ndarray
-    j: np.ndarray
-    l0: np.ndarray
-    k_ax: np.ndarray
-    k_b: np.ndarray
-    k_t: np.ndarray
-    c_ax: np.ndarray
-    c_rot: np.ndarray
-    bx_i: np.ndarray
-    by_i: np.ndarray
-    bx_j: np.ndarray
-    by_j: np.ndarray
-    intact: np.ndarray
-    fj: np.ndarray          # (B, 3) scratch of beam_response: force on j (force on i is -fj)
-    ti: np.ndarray          # (B, 3) scratch of beam_response: torque on i
-    tj: np.ndarray          # (B, 3) scratch of beam_response: torque on j
-    inc_ptr: np.ndarray     # CSR of the beams incident to each particle, increasing beam order
-    inc_beam: np.ndarray
-    break_step: np.ndarray  # int64, step at which the beam broke (-1: intact)
-    break_mode: np.ndarray  # int8, 0 stretching / 1 bending dominated
-    w_damp: np.ndarray      # energy dissipated by the beam's dashpots so far
-    e_break: np.ndarray     # elastic energy the beam held when it broke
-    blocked: np.ndarray     # the constants above in block-major order (beam_block.blocked_constants)
-    ft: np.ndarray          # (B, 9) force on j, torques on i and on j of the last evaluation (beam_block.F_*)
-
-
-class PairState(NamedTuple):
-    """The Verlet pair list (:mod:`fraglab.engine.neighbours`) as the kernels see it."""
-
-    pair_i: np.ndarray
-    pair_j: np.ndarray
-    pair_beam: np.ndarray   # beam joining the pair, or -1
-    meta: np.ndarray        # int64 [number of pairs, rebuilds so far]
-    pos_ref: np.ndarray
-    nb_ptr: np.ndarray
-    nb_other: np.ndarray
-    nb_beam: np.ndarray
-
-
-class StepParams(NamedTuple):
-    """Scalar parameters of a step (units of docs/model.md 1)."""
-
-    dt: float
-    zeta_b: float            # beam dashpot damping ratio of the current phase
-    eps_th: float
-    theta_th: float
-    e_star: float
-    zeta_n: float
-    gamma_t: float
-    mu: float
-    cutoff: float            # pair-list cutoff 2 R_max + skin
-    half_skin_sq: float      # rebuild when a particle moved more than skin / 2
-    relax_factor: float      # e^{-gamma_relax dt} of the fragment-frame damping; 1: off
-    tension_only: bool
-    breaking: bool
-    rest_contact: bool
-
-
-#: Entries of the ``sinks`` array: energy dissipated by contact normal damping, by
-#: contact friction and by the fragment-frame damping of the relaxation phase.
-SINK_NORMAL, SINK_FRICTION, SINK_RELAX = 0, 1, 2
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -165,39 +48,17 @@ def _beam_pass(P, B, prm, step):
     (:mod:`fraglab.engine.beam_block`); returns the beams broken now."""
     # Arrays are taken out of the named tuples before the prange loop, one per statement:
     # Numba 0.68 loses the writes of a parallel loop to an array reached through a tuple
-    # attribute, or bound by a multiple assignment ``a, b = T.a, T.b`` (tests/test_energy_ledger.py fails without it).
+    # attribute, or bound by a multiple assignment ``a, b = T.a, T.b`` (tests/test_energy_ledger.py
+    # fails without it); book_block, a function of its own, takes the named tuple B.
     pos = P.pos
     rot = P.rot
     vel = P.vel
     omg = P.omg
     bi = B.i
     bj = B.j
-    l0 = B.l0
-    k_ax = B.k_ax
-    k_b = B.k_b
-    k_t = B.k_t
-    c_ax = B.c_ax
-    c_rot = B.c_rot
-    bx_i = B.bx_i
-    by_i = B.by_i
-    bx_j = B.bx_j
-    by_j = B.by_j
     intact = B.intact
-    fj = B.fj
-    ti = B.ti
-    tj = B.tj
-    w_damp = B.w_damp
-    e_break = B.e_break
-    break_step = B.break_step
-    break_mode = B.break_mode
-    zeta = prm.zeta_b
-    dt = prm.dt
-    breaking = prm.breaking
-    eps_th = prm.eps_th
-    theta_th = prm.theta_th
-    tension_only = prm.tension_only
     K = B.blocked
-    ft = B.ft
+    zeta = prm.zeta_b
     nbroken = 0
     for blk in prange(n_blocks(bi.size)):
         S, O = block_scratch()
@@ -205,10 +66,9 @@ def _beam_pass(P, B, prm, step):
         n = min(BLOCK, bi.size - b0)
         gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj)
         k0 = blk * N_CONST * BLOCK
-        block_law(S, K[k0:k0 + N_CONST * BLOCK], O, zeta)
-        nbroken += book_block(O, b0, n, step, dt, breaking, eps_th, theta_th, tension_only, pos, rot, vel, omg,
-                              bi, bj, bx_i, by_i, bx_j, by_j, l0, k_ax, k_b, k_t, c_ax, c_rot, zeta, fj, ti, tj, ft,
-                              w_damp, e_break, intact, break_step, break_mode)
+        Kb = K[k0:k0 + N_CONST * BLOCK]
+        block_law(S, Kb, O, zeta)
+        nbroken += book_block(S, Kb, O, b0, n, step, prm, B)
     return nbroken
 
 
@@ -252,91 +112,13 @@ def _gather(P, B):
         torque[p, 2] = tz
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def touch_distance(r_sum, l0_b, rest_contact):
-    """Distance below which an unbonded pair is a Hertz contact (docs/model.md 5.1, 5.5):
-    R_i + R_j (``r_sum``), or with ``rest_contact`` min(R_i + R_j, l_0) for a pair whose beam
-    broke (``l0_b``: its rest length, inf for a pair that never had a beam).  A pair joined by
-    an intact beam is no contact at all (it interacts through its beam only): callers skip it
-    first.  Scalar arguments only: an array argument of a helper called per pair costs a
-    reference-count update per call where its branches keep Numba from pruning them."""
-    if rest_contact and l0_b < r_sum:
-        return l0_b
-    return r_sum
-
-
-@njit(cache=True, error_model="numpy")
-def _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, intact, l0, rest_contact,
-                  e_star, zeta_n, gamma_t, mu, force, torque, sinks, dt):
-    """Add Hertz contact forces of touching pairs with no intact beam (serial, fixed order);
-    add the energy their damping and friction dissipate in this step to ``sinks``.
-
-    With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0): the
-    overlap it had in the stress-free reference state is not a contact (see
-    MaterialSpec.rest_contact)."""
-    w_n = 0.0
-    w_t = 0.0
-    for k in range(npairs):
-        b = pair_beam[k]
-        if b >= 0 and intact[b] != 0:
-            continue                # bonded: the beam carries the interaction (docs/model.md 5.1)
-        i = pair_i[k]
-        j = pair_j[k]
-        rs = touch_distance(radius[i] + radius[j], l0[b] if b >= 0 else math.inf, rest_contact)
-        dx = pos[j, 0] - pos[i, 0]
-        dy = pos[j, 1] - pos[i, 1]
-        dz = pos[j, 2] - pos[i, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if d2 >= rs * rs:
-            continue
-        dist = math.sqrt(d2)
-        nx = dx / dist
-        ny = dy / dist
-        nz = dz / dist
-        Ri = radius[i]
-        Rj = radius[j]
-        # v_c = v_j - v_i - (R_i w_i + R_j w_j) x n
-        wx = Ri * omg[i, 0] + Rj * omg[j, 0]
-        wy = Ri * omg[i, 1] + Rj * omg[j, 1]
-        wz = Ri * omg[i, 2] + Rj * omg[j, 2]
-        vcx = vel[j, 0] - vel[i, 0] - (wy * nz - wz * ny)
-        vcy = vel[j, 1] - vel[i, 1] - (wz * nx - wx * nz)
-        vcz = vel[j, 2] - vel[i, 2] - (wx * ny - wy * nx)
-        r_eff = Ri * Rj / (Ri + Rj)
-        m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-        fx, fy, fz, ftx, fty, ftz, p_n, p_t = pair_contact(rs - dist, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff,
-                                                           e_star, zeta_n, gamma_t, mu)
-        w_n += p_n
-        w_t += p_t
-        force[j, 0] += fx
-        force[j, 1] += fy
-        force[j, 2] += fz
-        force[i, 0] -= fx
-        force[i, 1] -= fy
-        force[i, 2] -= fz
-        # torques -R n x F_t on both
-        cx = ny * ftz - nz * fty
-        cy = nz * ftx - nx * ftz
-        cz = nx * fty - ny * ftx
-        torque[i, 0] -= Ri * cx
-        torque[i, 1] -= Ri * cy
-        torque[i, 2] -= Ri * cz
-        torque[j, 0] -= Rj * cx
-        torque[j, 1] -= Rj * cy
-        torque[j, 2] -= Rj * cz
-    sinks[SINK_NORMAL] += dt * w_n
-    sinks[SINK_FRICTION] += dt * w_t
-
-
 @njit(cache=True, error_model="numpy")
 def compute_forces(P, B, C, prm, sinks, step):
     """Forces and torques at the current state (beams, then contacts); returns the beams broken
     in this evaluation."""
     nb = _beam_pass(P, B, prm, step)
     _gather(P, B)
-    _contact_pass(P.pos, P.vel, P.omg, P.radius, P.mass, C.pair_i, C.pair_j, C.pair_beam, C.meta[0],
-                  B.intact, B.l0, prm.rest_contact, prm.e_star, prm.zeta_n, prm.gamma_t, prm.mu,
-                  P.force, P.torque, sinks, prm.dt)
+    contact_pass(P, B, C, prm, sinks)
     return nb
 
 
@@ -424,33 +206,16 @@ def advance(nsteps, resume, step0, P, B, C, G, prm, sinks):
 @njit(cache=True, error_model="numpy")
 def energies(P, B, C, prm):
     """(E_kin, E_el, max f_b over intact beams); E_el = beam + Hertz energies (docs/model.md 9.5)."""
-    pos = P.pos
     vel = P.vel
     omg = P.omg
     mass = P.mass
     inertia = P.inertia
-    radius = P.radius
     ek = 0.0
-    for p in range(pos.shape[0]):
+    for p in range(vel.shape[0]):
         ek += 0.5 * mass[p] * (vel[p, 0] ** 2 + vel[p, 1] ** 2 + vel[p, 2] ** 2)
         ek += 0.5 * inertia[p] * (omg[p, 0] ** 2 + omg[p, 1] ** 2 + omg[p, 2] ** 2)
-    # fj, ti, tj serve as scratch: the forces of the last evaluation are in B.ft
-    eb, fbmax = beam_energy(pos, P.rot, vel, omg, B.i, B.j, B.bx_i, B.by_i, B.bx_j, B.by_j, B.l0, B.k_ax, B.k_b,
-                            B.k_t, B.c_ax, B.c_rot, B.blocked, B.intact, prm.eps_th, prm.theta_th, prm.tension_only,
-                            B.fj, B.ti, B.tj)
-    eh = 0.0
-    for k in range(C.meta[0]):
-        b = C.pair_beam[k]
-        if b >= 0 and B.intact[b] != 0:
-            continue                # bonded: the beam carries the interaction (docs/model.md 5.1)
-        i = C.pair_i[k]
-        j = C.pair_j[k]
-        rs = touch_distance(radius[i] + radius[j], B.l0[b] if b >= 0 else math.inf, prm.rest_contact)
-        d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
-        xi = rs - d
-        if xi > 0.0:
-            eh += hertz_energy(xi, radius[i] * radius[j] / (radius[i] + radius[j]), prm.e_star)
-    return ek, eb + eh, fbmax
+    eb, fbmax = beam_energy(P, B, prm)
+    return ek, eb + contact_energy(P, B, C, prm), fbmax
 
 
 class Simulation:
@@ -478,21 +243,24 @@ class Simulation:
         inc_ptr, inc_beam = incidence(n, beams.i, beams.j)
         self.break_step = np.full(nb, -1, np.int64)
         self.break_mode = np.full(nb, -1, np.int8)
-        self.P = ParticleState(particles.pos, particles.vel, particles.quat, particles.omega, self.rot,
-                               particles.radius, particles.mass, particles.inertia, self.force, self.torque)
-        self.B = BeamState(beams.i, beams.j, beams.l0, beams.k_ax, beams.k_b, beams.k_t, beams.c_ax, beams.c_rot,
-                           beams.bx_i, beams.by_i, beams.bx_j, beams.by_j, beams.intact, np.zeros((nb, 3)),
-                           np.zeros((nb, 3)), np.zeros((nb, 3)), inc_ptr, inc_beam, self.break_step,
-                           self.break_mode, np.zeros(nb), np.zeros(nb), blocked_constants(beams),
-                           np.zeros((nb, N_FORCE)))
+        self.P = ParticleState(pos=particles.pos, vel=particles.vel, quat=particles.quat, omg=particles.omega,
+                               rot=self.rot, radius=particles.radius, mass=particles.mass,
+                               inertia=particles.inertia, force=self.force, torque=self.torque)
+        self.B = BeamState(i=beams.i, j=beams.j, intact=beams.intact, blocked=blocked_constants(beams),
+                           ft=np.zeros((nb, N_FORCE)), inc_ptr=inc_ptr, inc_beam=inc_beam,
+                           break_step=self.break_step, break_mode=self.break_mode, w_damp=np.zeros(nb),
+                           e_break=np.zeros(nb))
         cutoff = 2.0 * float(particles.radius.max()) + skin
         self.pairs = PairList(n, beams.i, beams.j, cutoff, skin)
         self.pairs.build(particles.pos)
         self._meta = np.array([self.pairs.n_pairs, 1], np.int64)
         self.sinks = np.zeros(3)
-        self.prm = StepParams(float(dt), float(zeta_b), material.eps_th, material.theta_th, material.E_star,
-                              material.zeta_n, material.gamma_t, material.mu, cutoff, (0.5 * skin) ** 2, 1.0,
-                              bool(material.tension_only), bool(breaking), bool(material.rest_contact))
+        self.prm = StepParams(dt=float(dt), zeta_b=float(zeta_b), eps_th=material.eps_th,
+                              theta_th=material.theta_th, e_star=material.E_star, zeta_n=material.zeta_n,
+                              gamma_t=material.gamma_t, mu=material.mu, cutoff=cutoff,
+                              half_skin_sq=(0.5 * skin) ** 2, relax_factor=1.0,
+                              tension_only=bool(material.tension_only), breaking=bool(breaking),
+                              rest_contact=bool(material.rest_contact))
         self.groups = no_groups()
         self.step = 0
         self.n_broken = int(nb - beams.intact.sum())
@@ -532,8 +300,8 @@ class Simulation:
 
     def _pair_state(self) -> PairState:
         pl = self.pairs
-        return PairState(pl.pair_i, pl.pair_j, pl.pair_beam, self._meta, pl.pos_ref, pl.nb_ptr, pl.nb_other,
-                         pl.nb_beam)
+        return PairState(pair_i=pl.pair_i, pair_j=pl.pair_j, pair_beam=pl.pair_beam, meta=self._meta,
+                         pos_ref=pl.pos_ref, nb_ptr=pl.nb_ptr, nb_other=pl.nb_other, nb_beam=pl.nb_beam)
 
     def _count_breaks(self, nb, last):
         if nb:

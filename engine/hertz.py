@@ -48,8 +48,10 @@ def friction_scale(vt_norm, fn, m_eff, gamma_t, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff, e_star, zeta_n, gamma_t, mu):
-    """Total contact force on j (F_n n + F_t) for contact velocity v_c of j relative to i.
+def pair_contact(xi, n, vc, r_eff, m_eff, prm):
+    """Total contact force on j (F_n n + F_t) for overlap ``xi``, unit normal ``n`` (from i to
+    j) and contact velocity ``vc`` of j relative to i (3-tuples); ``prm`` carries the
+    material's e_star, zeta_n, gamma_t and mu (:class:`~fraglab.engine.state.StepParams`).
 
     Returns (fx, fy, fz, tx, ty, tz, p_n, p_t) where (tx, ty, tz) = F_t, the tangential
     part, from which the caller forms the torques -R_i n x F_t and -R_j n x F_t, and
@@ -57,8 +59,10 @@ def pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff, e_star, zeta_n, ga
     normal damping (including the no-tension clip) and by friction (energy ledger,
     docs/model.md 9.7).
     """
+    nx, ny, nz = n
+    vcx, vcy, vcz = vc
     vn = vcx * nx + vcy * ny + vcz * nz
-    fn = hertz_normal(xi, r_eff, m_eff, vn, e_star, zeta_n)
+    fn = hertz_normal(xi, r_eff, m_eff, vn, prm.e_star, prm.zeta_n)
     vtx = vcx - vn * nx
     vty = vcy - vn * ny
     vtz = vcz - vn * nz
@@ -67,11 +71,11 @@ def pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, r_eff, m_eff, e_star, zeta_n, ga
     fty = 0.0
     ftz = 0.0
     if vt > 1e-300 and fn > 0.0:
-        s = friction_scale(vt, fn, m_eff, gamma_t, mu) / vt
+        s = friction_scale(vt, fn, m_eff, prm.gamma_t, prm.mu) / vt
         ftx = -s * vtx
         fty = -s * vty
         ftz = -s * vtz
-    f_el = (4.0 / 3.0) * e_star * math.sqrt(r_eff * xi) * xi
+    f_el = (4.0 / 3.0) * prm.e_star * math.sqrt(r_eff * xi) * xi
     p_n = -(fn - f_el) * vn
     p_t = -(ftx * vtx + fty * vty + ftz * vtz)
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, p_n, p_t

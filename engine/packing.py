@@ -39,13 +39,16 @@ import math
 import os
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from .dynamics import _contact_pass, cubes
-from .hertz import pair_contact as _pair_contact
+from .beam_block import N_FORCE
+from .contacts import contact_pass
+from .hertz import pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
+from .state import BeamState, PairState, Particles, ParticleState, StepParams, cubes
 from .version import engine_source_digest
 
 PROTOCOL_VERSION = "sediment-1"
@@ -97,8 +100,15 @@ def cache_dir() -> str:
 
 
 @njit(cache=True, error_model="numpy")
-def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque):
+def _walls(P, prm, L):
     """Hertz contacts with the planes x = 0, x = L, y = 0, y = L, z = 0 (R_eff = R, m_eff = m)."""
+    pos = P.pos
+    vel = P.vel
+    omg = P.omg
+    force = P.force
+    torque = P.torque
+    radius = P.radius
+    mass = P.mass
     for p in range(pos.shape[0]):
         R = radius[p]
         for w in range(5):
@@ -123,8 +133,7 @@ def _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, t
             vcx = -vel[p, 0] - (wy * nz - wz * ny)
             vcy = -vel[p, 1] - (wz * nx - wx * nz)
             vcz = -vel[p, 2] - (wx * ny - wy * nx)
-            fx, fy, fz, ftx, fty, ftz, _, _ = _pair_contact(xi, nx, ny, nz, vcx, vcy, vcz, R, mass[p],
-                                                            e_star, zeta_n, gamma_t, mu)
+            fx, fy, fz, ftx, fty, ftz, _, _ = pair_contact(xi, (nx, ny, nz), (vcx, vcy, vcz), R, mass[p], prm)
             force[p, 0] -= fx
             force[p, 1] -= fy
             force[p, 2] -= fz
@@ -146,44 +155,85 @@ def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
 
 
 @njit(cache=True, error_model="numpy")
-def _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, L, g,
-                e_star, zeta_n, gamma_t, mu, force, torque, scratch):
-    """Gravity, sphere-sphere and wall contacts; ``scratch`` (3,) takes the contact pass's
+def _sed_forces(P, B, C, prm, wall, sinks):
+    """Gravity, sphere-sphere and wall contacts; ``sinks`` (3,) takes the contact pass's
     dissipation ledger, which the deposition does not use."""
-    for p in range(pos.shape[0]):
+    force = P.force
+    torque = P.torque
+    mass = P.mass
+    g = wall.g
+    for p in range(force.shape[0]):
         force[p, 0] = 0.0
         force[p, 1] = 0.0
         force[p, 2] = -mass[p] * g
         torque[p, 0] = 0.0
         torque[p, 1] = 0.0
         torque[p, 2] = 0.0
-    _contact_pass(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs, no_beams, no_l0, False,
-                  e_star, zeta_n, gamma_t, mu, force, torque, scratch, 0.0)
-    _walls(pos, vel, omg, radius, mass, L, e_star, zeta_n, gamma_t, mu, force, torque)
+    contact_pass(P, B, C, prm, sinks)
+    _walls(P, prm, wall.L)
 
 
 @njit(cache=True, error_model="numpy")
-def _sediment_block(nsteps, pos, vel, omg, radius, mass, inertia, force, torque, pair_i, pair_j, pair_beam,
-                    npairs_box, pos_ref, nb_ptr, nb_other, nb_beam, no_beams, no_l0, L, g, e_star, zeta_n,
-                    gamma_t, mu, dt, drag, cutoff, half_skin_sq):
-    """Deposition steps (velocity Verlet with an optional exponential drag); returns
+def _sediment_block(nsteps, P, B, C, prm, wall):
+    """Deposition steps (velocity Verlet with the exponential drag ``wall.drag``); returns
     steps done, or -(steps done) - 1 if the pair list overflowed."""
-    scratch = np.zeros(3)
+    sinks = np.zeros(3)
+    pos = P.pos
+    vel = P.vel
+    omg = P.omg
+    force = P.force
+    torque = P.torque
+    mass = P.mass
+    inertia = P.inertia
+    dt = prm.dt
     for s in range(nsteps):
-        _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag)
-        if max_displacement_sq(pos, pos_ref) > half_skin_sq:
-            cnt = build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref)
-            if cnt > pair_i.size:
+        _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, wall.drag)
+        if max_displacement_sq(pos, C.pos_ref) > prm.half_skin_sq:
+            cnt = build_pairs(pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j, C.pair_beam,
+                              C.pos_ref)
+            if cnt > C.pair_i.size:
                 return -s - 1
-            npairs_box[0] = cnt
-        _sed_forces(pos, vel, omg, radius, mass, pair_i, pair_j, pair_beam, npairs_box[0], no_beams, no_l0, L, g,
-                    e_star, zeta_n, gamma_t, mu, force, torque, scratch)
+            C.meta[0] = cnt
+        _sed_forces(P, B, C, prm, wall, sinks)
         a = 0.5 * dt
         for p in range(pos.shape[0]):
             for k in range(3):
                 vel[p, k] += a * force[p, k] / mass[p]
                 omg[p, k] += a * torque[p, k] / inertia[p]
     return nsteps
+
+
+class _Deposition(NamedTuple):
+    """The deposition's own scalars: the box side L of the walls, gravity g, the drag rate."""
+
+    L: float
+    g: float
+    drag: float
+
+
+def _deposition_states(part, pl, dt, material, mu_sed):
+    """The named states of :mod:`fraglab.engine.state` for the deposition: the spheres (no
+    rotations are integrated), no beams, the pair list and the contact law's parameters."""
+    n = part.n
+    P = ParticleState(pos=part.pos, vel=part.vel, quat=part.quat, omg=part.omega, rot=np.zeros((0, 9)),
+                      radius=part.radius, mass=part.mass, inertia=part.inertia, force=np.zeros((n, 3)),
+                      torque=np.zeros((n, 3)))
+    none_i = np.zeros(0, np.int64)
+    B = BeamState(i=none_i, j=none_i, intact=np.zeros(0, np.uint8), blocked=np.zeros(0), ft=np.zeros((0, N_FORCE)),
+                  inc_ptr=np.zeros(n + 1, np.int64), inc_beam=none_i, break_step=none_i,
+                  break_mode=np.zeros(0, np.int8), w_damp=np.zeros(0), e_break=np.zeros(0))
+    prm = StepParams(dt=dt, zeta_b=0.0, eps_th=material.eps_th, theta_th=material.theta_th, e_star=material.E_star,
+                     zeta_n=ZETA_SED, gamma_t=material.gamma_t, mu=mu_sed, cutoff=pl.cutoff,
+                     half_skin_sq=pl.half_skin_sq, relax_factor=1.0, tension_only=True, breaking=False,
+                     rest_contact=False)
+    return P, B, _pair_state(pl), prm
+
+
+def _pair_state(pl):
+    """The pair list ``pl`` as a :class:`~fraglab.engine.state.PairState` (no beams)."""
+    return PairState(pair_i=pl.pair_i, pair_j=pl.pair_j, pair_beam=pl.pair_beam,
+                     meta=np.array([pl.n_pairs, 1], np.int64), pos_ref=pl.pos_ref, nb_ptr=pl.nb_ptr,
+                     nb_other=pl.nb_other, nb_beam=pl.nb_beam)
 
 
 def _initial_positions(rng, n, L, spacing=SPACING):
@@ -202,8 +252,6 @@ def _initial_positions(rng, n, L, spacing=SPACING):
 
 def sediment(L, H, dd, mu_sed, seed, material):
     """Run the deposition and return the uncut (pos, radius, steps, settled)."""
-    from .dynamics import Particles
-
     ss = np.random.SeedSequence(seed)
     rng = np.random.default_rng(ss.spawn(1)[0])
     mean_vol = math.pi / 6.0 * (1.0 + dd ** 2 / 4.0)   # pi <d^3>/6 for a uniform spread
@@ -228,14 +276,8 @@ def sediment(L, H, dd, mu_sed, seed, material):
     empty = np.zeros(0, np.int64)
     pl = PairList(n, empty, empty, 2.0 * radius.max() + skin, skin)
     pl.build(part.pos)
-    npairs = np.array([pl.n_pairs], np.int64)
-    no_beams = np.zeros(0, np.uint8)
-    no_l0 = np.zeros(0)
-    force = np.zeros((n, 3))
-    torque = np.zeros((n, 3))
-    args_c = (L, g, e_star, ZETA_SED, material.gamma_t, mu_sed)
-    _sed_forces(part.pos, part.vel, part.omega, radius, part.mass, pl.pair_i, pl.pair_j, pl.pair_beam,
-                npairs[0], no_beams, no_l0, *args_c, force, torque, np.zeros(3))
+    P, B, C, prm = _deposition_states(part, pl, dt, material, mu_sed)
+    _sed_forces(P, B, C, prm, _Deposition(L=float(L), g=float(g), drag=0.0), np.zeros(3))
     t_fall = math.sqrt(2.0 * height / g)
     fall_steps = int(1.2 * t_fall / dt)
     # drag rate DRAG_FACTOR / t_fall: a time scale of 1/30 of the fall time
@@ -245,15 +287,12 @@ def sediment(L, H, dd, mu_sed, seed, material):
     block = 500
     max_steps = fall_steps + SETTLE_STEPS
     while steps < max_steps:
-        drag = 0.0 if steps < fall_steps else drag_rate
-        done = _sediment_block(block, part.pos, part.vel, part.omega, radius, part.mass, part.inertia, force,
-                               torque, pl.pair_i, pl.pair_j, pl.pair_beam, npairs, pl.pos_ref, pl.nb_ptr,
-                               pl.nb_other, pl.nb_beam, no_beams, no_l0, *args_c, dt, drag, pl.cutoff,
-                               pl.half_skin_sq)
+        wall = _Deposition(L=float(L), g=float(g), drag=0.0 if steps < fall_steps else drag_rate)
+        done = _sediment_block(block, P, B, C, prm, wall)
         if done < 0:
             steps += -done - 1
             pl.build(part.pos)
-            npairs[0] = pl.n_pairs
+            C = _pair_state(pl)
             continue
         steps += done
         if steps >= fall_steps:

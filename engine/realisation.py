@@ -32,7 +32,8 @@ import time
 import numpy as np
 
 from .beams import make_beams
-from .dynamics import Particles, Simulation
+from .dynamics import Simulation
+from .state import Particles
 from .fragments import identify, sample_box
 from .impact import impact_velocities, select_impacted
 from .packing import make_packing

@@ -34,7 +34,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .beams import make_beams
-from .dynamics import Particles, Simulation
+from .dynamics import Simulation
+from .state import Particles
 from .packing import cache_dir, make_packing
 from .spec import MaterialSpec, SampleSpec
 from .version import engine_source_digest

@@ -1,19 +1,24 @@
-"""The blocked beam pass (engine/beam_block.py) against the one-beam law ``beams.beam_response``.
+"""The blocked beam pass (engine/beam_block.py) against the beam law of docs/model.md 3.4-3.6
+written again here, independently, in numpy with atan2 angles.
 
-Both evaluate the co-rotational beam law of docs/model.md 3.4 (forces, torques, dashpots) and
-the energy of 3.6; the blocked pass must agree with the reference beam by beam, also for beams
-beyond the small-angle series (evaluated again through the atan2 branch), for broken beams
-(zero force) and for a last, partial block.  Bit-identity of whole runs with the engine's
-previous scalar pass is held by tests/test_golden.py.
+The engine evaluates the law once (engine/beam_law.py) with two angle rules: the branch-free
+series of the vectorised blocks and the exact rule (atan2 beyond the series' range) for the
+lanes that leave it.  The pass must agree with the reference beam by beam, also for beams
+beyond the series (settled with the exact rule), for broken beams (zero force) and for a
+last, partial block; the two rules must give the same bits where the series holds.
+Bit-identity of whole runs is held by tests/test_golden.py.
 """
 import numpy as np
 import pytest
 
 from fraglab.engine import dynamics as dyn
 from fraglab.engine.beam_block import BLOCK, F_FJ, F_TI, F_TJ
-from fraglab.engine.beams import beam_response, make_beams
-from fraglab.engine.rigid import quat_from_axis_angle
+from fraglab.engine.beams import make_beams
+from fraglab.engine.rigid import quat_from_axis_angle, rotations
 from fraglab.engine.spec import MaterialSpec
+from fraglab.engine.state import Particles
+
+from .beam_eval import evaluate_beams
 
 MAT = MaterialSpec()
 
@@ -22,7 +27,7 @@ def _straight_chain(n):
     """n spheres 0.5 apart along x, bonded i -> i+1 and i -> i+2, at rest."""
     pos = np.zeros((n, 3))
     pos[:, 0] = np.arange(n) * 0.5
-    part = dyn.Particles.at_rest(pos, np.full(n, 0.25))
+    part = Particles.at_rest(pos, np.full(n, 0.25))
     edges = np.array([(i, i + d) for i in range(n) for d in (1, 2) if i + d < n], np.int64)
     return part, make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, MAT, 10.0, edges=edges)
 
@@ -33,7 +38,7 @@ def _chain(n, rng, tilt):
     pos = np.zeros((n, 3))
     pos[:, 0] = np.arange(n) * 0.5
     pos += 0.02 * rng.standard_normal((n, 3))
-    part = dyn.Particles.at_rest(pos, np.full(n, 0.25))
+    part = Particles.at_rest(pos, np.full(n, 0.25))
     edges = np.array([(i, i + d) for i in range(n) for d in (1, 2) if i + d < n], np.int64)
     beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, MAT, 10.0, edges=edges)
     part.pos += 1e-3 * rng.standard_normal((n, 3))
@@ -44,35 +49,74 @@ def _chain(n, rng, tilt):
     return part, beams
 
 
+def _transport(y, w, c):
+    """y carried by the smallest rotation taking a onto e: c y + w x y + w (w.y)/(1 + c)."""
+    return c[:, None] * y + np.cross(w, y) + w * (np.sum(w * y, axis=1) / (1.0 + c))[:, None]
+
+
+def reference_law(part, beams, zeta):
+    """docs/model.md 3.3-3.6 for every beam, in numpy: (F_j, T_i, T_j, dashpot power)."""
+    R = rotations(part.quat).reshape(-1, 3, 3)
+    i, j = beams.i, beams.j
+    d = part.pos[j] - part.pos[i]
+    ln = np.linalg.norm(d, axis=1)
+    e = d / ln[:, None]
+    ends = []
+    for idx, bx, by in ((i, beams.bx_i, beams.by_i), (j, beams.bx_j, beams.by_j)):
+        a = np.einsum("bkl,bl->bk", R[idx], bx)
+        w = np.cross(a, e)
+        c = np.sum(a * e, axis=1)
+        s = np.linalg.norm(w, axis=1)
+        theta = -(np.arctan2(s, c) / s)[:, None] * w          # Theta (e x a)/|e x a|
+        ends.append((theta, _transport(np.einsum("bkl,bl->bk", R[idx], by), w, c)))
+    (th_i, yi), (th_j, yj) = ends
+    phi = np.arctan2(np.sum(np.cross(yi, yj) * e, axis=1), np.sum(yi * yj, axis=1))
+    dv = part.vel[j] - part.vel[i]
+    dw = part.omega[j] - part.omega[i]
+    vn = np.sum(dv * e, axis=1)
+    fax = -beams.k_ax * (ln - beams.l0) - zeta * beams.c_ax * vn
+    f_j = fax[:, None] * e + (6.0 * beams.k_b / ln)[:, None] * np.cross(th_i + th_j, e)
+    rot_damp = (zeta * beams.c_rot)[:, None] * dw
+    tq = (beams.k_t * phi)[:, None] * e
+    t_i = -beams.k_b[:, None] * (4.0 * th_i + 2.0 * th_j) + tq + rot_damp
+    t_j = -beams.k_b[:, None] * (2.0 * th_i + 4.0 * th_j) - tq - rot_damp
+    p_damp = zeta * beams.c_ax * vn ** 2 + zeta * beams.c_rot * np.sum(dw * dw, axis=1)
+    return f_j, t_i, t_j, p_damp
+
+
 @pytest.mark.parametrize("tilt", [0.01, 0.5])      # all beams in the series' range / many beyond it
-def test_blocked_pass_matches_the_one_beam_law(tilt):
+def test_blocked_pass_matches_the_beam_law(tilt):
     rng = np.random.default_rng(7)
     part, beams = _chain(2 * BLOCK + 13, rng, tilt)          # two full blocks and a partial one
     beams.intact[::7] = 0                                    # some broken beams
     sim = dyn.Simulation(part, beams, MAT, zeta_b=0.3, breaking=False)
-    B, P = sim.B, sim.P
+    B = sim.B
     w0 = B.w_damp.copy()
-    dyn._beam_pass(P, B, sim.prm, 0)
-    ref_f = np.zeros((beams.n, 3))
-    ref_ti = np.zeros((beams.n, 3))
-    ref_tj = np.zeros((beams.n, 3))
-    scale = 0.0
-    for b in range(beams.n):
-        if beams.intact[b] == 0:
-            continue
-        fj, ti, tj = np.zeros((beams.n, 3)), np.zeros((beams.n, 3)), np.zeros((beams.n, 3))
-        *_, p_damp = beam_response(b, beams.i[b], beams.j[b], P.pos, P.rot, P.vel, P.omg, beams.bx_i, beams.by_i,
-                                   beams.bx_j, beams.by_j, beams.l0, beams.k_ax, beams.k_b, beams.k_t, beams.c_ax,
-                                   beams.c_rot, sim.prm.zeta_b, fj, ti, tj)
-        ref_f[b], ref_ti[b], ref_tj[b] = fj[b], ti[b], tj[b]
-        scale = max(scale, np.abs(fj[b]).max(), np.abs(ti[b]).max())
-        assert B.w_damp[b] - w0[b] == pytest.approx(sim.prm.dt * p_damp, rel=1e-12, abs=1e-300)
-    tol = 1e-12 * scale
-    np.testing.assert_allclose(B.ft[:, F_FJ:F_FJ + 3], ref_f, rtol=0, atol=tol)
-    np.testing.assert_allclose(B.ft[:, F_TI:F_TI + 3], ref_ti, rtol=0, atol=tol)
-    np.testing.assert_allclose(B.ft[:, F_TJ:F_TJ + 3], ref_tj, rtol=0, atol=tol)
-    assert np.all(B.ft[beams.intact == 0] == 0.0)
+    dyn._beam_pass(sim.P, B, sim.prm, 0)
+    ref_f, ref_ti, ref_tj, ref_p = reference_law(part, beams, sim.prm.zeta_b)
+    live = beams.intact != 0
+    scale = max(np.abs(ref_f[live]).max(), np.abs(ref_ti[live]).max())
+    # the series' remainder (below 3e-10 relative in an angle, docs/model.md 3.3) bounds the gap
+    tol = 1e-9 * scale
+    np.testing.assert_allclose(B.ft[live, F_FJ:F_FJ + 3], ref_f[live], rtol=0, atol=tol)
+    np.testing.assert_allclose(B.ft[live, F_TI:F_TI + 3], ref_ti[live], rtol=0, atol=tol)
+    np.testing.assert_allclose(B.ft[live, F_TJ:F_TJ + 3], ref_tj[live], rtol=0, atol=tol)
+    np.testing.assert_allclose((B.w_damp - w0)[live], sim.prm.dt * ref_p[live], rtol=1e-9, atol=1e-300)
+    assert np.all(B.ft[~live] == 0.0) and np.all(B.w_damp[~live] == w0[~live])
+    in_series = evaluate_beams(sim)["in_series"]
+    assert in_series[live].all() if tilt < 0.1 else (~in_series[live]).sum() > 10
     assert scale > 0.0
+
+
+def test_series_and_exact_rules_agree_bit_for_bit_in_the_series_range():
+    """One law, two angle rules: where every angle is in the series' range the exact rule gives
+    the series' bits, so the blocked pass and its settled lanes cannot drift apart."""
+    part, beams = _chain(BLOCK + 9, np.random.default_rng(3), 0.01)
+    sim = dyn.Simulation(part, beams, MAT, zeta_b=0.3, breaking=False)
+    series, exact = evaluate_beams(sim), evaluate_beams(sim, exact=True)
+    assert series["in_series"].all()
+    for key in ("f_j", "t_i", "t_j", "U", "p_damp", "eps", "theta_i", "theta_j"):
+        assert np.array_equal(series[key], exact[key]), key
 
 
 def test_blocked_pass_breaks_like_the_rule():

@@ -4,10 +4,14 @@ import math
 import numpy as np
 import pytest
 
-from fraglab.engine.beams import beam_response, breaking_index, make_beams
-from fraglab.engine.dynamics import Particles
+from fraglab.engine.beam_law import breaking_index, exact_angle, series_angle
+from fraglab.engine.beams import make_beams
+from fraglab.engine.dynamics import Simulation
 from fraglab.engine.rigid import quat_from_axis_angle, rotations
 from fraglab.engine.spec import MaterialSpec
+from fraglab.engine.state import Particles
+
+from .beam_eval import evaluate_beams
 
 MAT = MaterialSpec()
 
@@ -20,11 +24,9 @@ def pair(l0=1.0, R=0.5):
 
 
 def response(p, b, zeta=0.0):
-    fj, ti, tj = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3))
-    rot = rotations(p.quat)
-    eps, th_i, th_j, U, _ = beam_response(0, 0, 1, p.pos, rot, p.vel, p.omega, b.bx_i, b.by_i, b.bx_j, b.by_j,
-                                       b.l0, b.k_ax, b.k_b, b.k_t, b.c_ax, b.c_rot, zeta, fj, ti, tj)
-    return fj[0], ti[0], tj[0], eps, th_i, th_j, U
+    """The engine's beam law for the pair's one beam (tests/beam_eval.py)."""
+    r = evaluate_beams(Simulation(p, b, MAT, zeta_b=zeta, breaking=False))
+    return r["f_j"][0], r["t_i"][0], r["t_j"][0], r["eps"][0], r["theta_i"][0], r["theta_j"][0], r["U"][0]
 
 
 def test_axial_stiffness():
@@ -125,9 +127,12 @@ def test_breaking_rule_pure_bending_via_beam():
 
 
 def test_small_angle_series_matches_atan2():
-    """The asin series used below 0.1 rad agrees with atan2 to 1e-9 relative, and large or
-    obtuse angles fall back to atan2 exactly."""
-    from fraglab.engine.beams import _angle
+    """The asin series used below 0.1 rad agrees with atan2 to 1e-9 relative; the exact rule
+    gives the series' very bits there, and atan2 exactly for large or obtuse angles."""
     for x in np.concatenate([np.linspace(-0.1, 0.1, 2001), [0.3, 1.0, 2.5, -2.0]]):
         s, c = math.sin(x), math.cos(x)
-        assert _angle(s, c) == pytest.approx(math.atan2(s, c), rel=1e-9, abs=1e-300)
+        assert exact_angle(s, c) == pytest.approx(math.atan2(s, c), rel=1e-9, abs=1e-300)
+        if abs(s) < 0.1 and c > 0:
+            assert exact_angle(s, c) == series_angle(s, c)
+        else:
+            assert exact_angle(s, c) == math.atan2(s, c)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from fraglab.engine.beams import BeamArrays
-from fraglab.engine.dynamics import Particles, Simulation
+from fraglab.engine.dynamics import Simulation
+from fraglab.engine.state import Particles
 from fraglab.engine.hertz import hertz_collision_time, hertz_energy, hertz_normal
 from fraglab.engine.spec import MaterialSpec
 

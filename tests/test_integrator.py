@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from fraglab.engine.beams import make_beams
-from fraglab.engine.dynamics import Particles, Simulation
+from fraglab.engine.dynamics import Simulation
+from fraglab.engine.state import Particles
 from fraglab.engine.spec import MaterialSpec
 
 

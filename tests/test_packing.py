@@ -4,7 +4,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from fraglab.engine.beams import delaunay_edges, make_beams
-from fraglab.engine.dynamics import Particles
+from fraglab.engine.state import Particles
 from fraglab.engine.packing import XI_TARGET, make_packing
 from fraglab.engine.spec import MaterialSpec, SampleSpec
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from fraglab.engine.beams import make_beams
-from fraglab.engine.dynamics import Particles, Simulation
+from fraglab.engine.dynamics import Simulation
+from fraglab.engine.state import Particles
 from fraglab.engine.relaxation import damp_fragment_frame, fragment_groups
 from fraglab.engine.spec import MaterialSpec
 from tests.test_integrator import block
