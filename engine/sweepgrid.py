@@ -4,7 +4,7 @@
 service (``POST /api/v1/sweeps``): both expand it with :meth:`SweepSpec.tasks`
 into one :class:`RealisationSpec` per realisation.
 
-Seeds (DESIGN.md, randomness): the seed of realisation ``r`` at point (H, v0) is
+Seeds: the seed of realisation ``r`` at point (H, v0) is
 drawn from ``numpy.random.SeedSequence(sweep_seed, spawn_key=(H_milli, v0_micro, r))``
 where ``H_milli = round(1000 H)`` and ``v0_micro = round(1e6 v0)``.  Choice: the
 key uses the *values* of H and v0 rather than their grid indices, so that two

@@ -3,7 +3,7 @@
 One database file, ``<data dir>/fraglab.sqlite``, holds the queue (sweeps,
 tasks), the shared result store (results) and the worker registry (workers).
 
-Rules (PRACTICE.md 2.2):
+Rules (SQLite's own advice for many processes on one host):
   * WAL journal, ``synchronous=NORMAL``, a busy timeout on every connection,
     foreign keys on; all processes on one host (WAL does not work over NFS).
   * ``isolation_level=None`` (autocommit) and explicit ``BEGIN IMMEDIATE`` for

@@ -19,7 +19,7 @@ worker process is one unit of isolation: if the engine crashes the process, the
 supervisor restarts it and the task comes back through its lease.
 ``DaskExecutor`` (:mod:`fraglab.service.dask_executor`) runs each spec as a future on
 a Dask cluster and holds as many runs as the cluster has worker threads; SQLite stays
-the durable source of truth (PRACTICE.md 2.5).
+the durable source of truth (a lost future is a task whose lease runs out, never a lost result).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Power-law exponent tau of p(m) ~ m^-tau (docs/model.md 10.5, PRACTICE.md 4.1).
+"""Power-law exponent tau of p(m) ~ m^-tau (docs/model.md 10.5).
 
 Two estimators, both reported with their fit window:
 
