@@ -30,7 +30,7 @@ sysdeps:
 run: venv
 	$(BIN)/fraglab serve --host 127.0.0.1 --port $(PORT) --workers $(WORKERS) --data $(DATA)
 
-test: venv-test sysdeps lint
+test: venv-test sysdeps lint typecheck
 	$(BIN)/python -m pytest -q
 
 lint: venv-test

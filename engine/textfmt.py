@@ -3,9 +3,10 @@ titles and legends and the report (no NaN in any text)."""
 from __future__ import annotations
 
 import math
+from typing import TypeGuard
 
 
-def finite(x) -> bool:
+def finite(x) -> TypeGuard[float]:
     """Whether ``x`` is a finite number (None, NaN, infinities and bools are not)."""
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 

@@ -196,8 +196,8 @@ def _responses(*codes: int, **special: str) -> dict[int | str, dict[str, Any]]:
 #: the security of the operations, for the schema: writes need the bearer token, reads need it off loopback
 BEARER_SCHEME = {"bearer": {"type": "http", "scheme": "bearer",
                             "description": "the data directory's admin token or a per-user token (`fraglab token`)"}}
-WRITE_SECURITY = {"security": [{"bearer": []}]}
-READ_SECURITY = {"security": [{}, {"bearer": []}]}       # {}: open on loopback (`--read-auth loopback`)
+WRITE_SECURITY: dict[str, Any] = {"security": [{"bearer": []}]}
+READ_SECURITY: dict[str, Any] = {"security": [{}, {"bearer": []}]}       # {}: open on loopback (`--read-auth loopback`)
 
 
 def allowed_methods(app, scope) -> list[str]:

@@ -52,7 +52,9 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
     # three points, the middle one the largest (argmax takes the first maximum, so
     # y_{i-1} < y_i >= y_{i+1}): strictly concave, its vertex in the cell (clipped against rounding)
     sl = slice(i - 1, i + 2)
-    x, peak = _vertex(v[sl], y[sl])
+    vert = _vertex(v[sl], y[sl])
+    assert vert is not None, "three points with a strict interior maximum make a concave parabola"
+    x, peak = vert
     return {"v_c": float(np.clip(x, lo, hi)), "peak": peak, "method": "parabola through 3 points",
             "fit_points": [float(u) for u in v[sl]], "cell": [float(lo), float(hi)]}
 

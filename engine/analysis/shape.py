@@ -24,6 +24,8 @@ windows half a decade wide, with a bootstrap band over realisations (16-84 %).
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.stats import chi2
 
@@ -109,7 +111,7 @@ def select_lower_bound_model(s, s_hi: int, name: str, *, s_min: int = 2, n_min: 
     :func:`.tau.lower_bound_candidates`) minimising the KS distance of that model's fit on
     [s_lo, s_hi], with at least ``n_min`` fragments and a decade."""
     s = np.asarray(s).astype(np.int64)
-    best = None
+    best: dict[str, Any] | None = None
     for a in lower_bound_candidates(s_min, int(np.floor(s_hi / 10 ** min_decades))):
         w = DiscreteWindow(s, int(a), s_hi)
         if w.n < max(n_min, 2):

@@ -56,7 +56,7 @@ KINDS = {"power_law": "power law", "cutoff": "power law with cut-off", "curved":
 def upper_end(s, s_lo: int, s_hi_max: int, n_realisations: int, *, min_decades: float = 1.0) -> dict:
     """The upper end of the window chosen by the data (rule 2 of the module docstring):
     ``s_hi``, ``rule`` ("0.1 N" or "hump"), the excess ``z_max`` and the ``scan``."""
-    scan = []
+    scan: list[dict] = []
     k = 1
     while True:
         t = int(math.floor(s_hi_max * 10 ** (-k / HI_STEPS)))

@@ -42,7 +42,7 @@ def tau_cell(v: dict | None) -> str:
     if v.get("tau") is not None and kind == "cutoff":
         return f"cut-off, τ = {pm(v['tau'], v.get('err'))}, s* = {pm(v.get('s_star'), v.get('s_star_err'))}{win}"
     return {"curved": "curved: no single τ", "too_few": "too few fragments", "cutoff": "cut-off (τ not quoted)",
-            "out_of_range": "exponent out of (1, 4)", "untested": "no verdict"}.get(kind, str(kind)) + win
+            "out_of_range": "exponent out of (1, 4)", "untested": "no verdict"}.get(str(kind), str(kind)) + win
 
 
 def hname(H: float) -> str:

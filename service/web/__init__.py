@@ -462,7 +462,7 @@ def mount_web(app: FastAPI) -> None:
             return error_page(request, 403, bad)
         kept = {k: form.get(k, "") for k in FIELDS}
         # logged out, the form carries its own token field: what was typed is never lost
-        token = request.cookies.get(TOKEN_COOKIE) if logged_in(request) else form.get("token", "").strip()
+        token = (request.cookies.get(TOKEN_COOKIE) or "") if logged_in(request) else str(form.get("token", "")).strip()
         if not tokens.check(token):
             message = ("Wrong token: `fraglab token` prints the current one." if token else
                        "Submitting a sweep needs the write token: give it below.")
