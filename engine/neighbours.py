@@ -49,6 +49,70 @@ DENSE_CELLS_PER_PARTICLE = 8
 
 
 @njit(cache=True, error_model="numpy")
+def _cells(pos, inv, pos_ref):
+    """Cell coordinates floor(r / cutoff) of every particle; copies ``pos`` into ``pos_ref``."""
+    n = pos.shape[0]
+    cx = np.empty(n, np.int64)
+    cy = np.empty(n, np.int64)
+    cz = np.empty(n, np.int64)
+    for p in range(n):
+        cx[p] = np.int64(np.floor(pos[p, 0] * inv))
+        cy[p] = np.int64(np.floor(pos[p, 1] * inv))
+        cz[p] = np.int64(np.floor(pos[p, 2] * inv))
+        pos_ref[p, 0] = pos[p, 0]
+        pos_ref[p, 1] = pos[p, 1]
+        pos_ref[p, 2] = pos[p, 2]
+    return cx, cy, cz
+
+
+@njit(cache=True, error_model="numpy")
+def _dense_order(cx, cy, cz, grid):
+    """Counting sort by cell of the dense grid ``grid`` = (x0, y0, z0, nx, ny, nz):
+    order[start[c]:start[c + 1]] are the particles of cell c, by index."""
+    x0, y0, z0, nx, ny, nz = grid
+    n = cx.size
+    ncell = nx * ny * nz
+    start = np.zeros(ncell + 1, np.int64)
+    cell = np.empty(n, np.int64)
+    for p in range(n):
+        c = ((cx[p] - x0) * ny + (cy[p] - y0)) * nz + (cz[p] - z0)
+        cell[p] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for p in range(n):
+        order[fill[cell[p]]] = p
+        fill[cell[p]] += 1
+    return start, order
+
+
+@njit(cache=True, error_model="numpy")
+def _sorted_order(cx, cy, cz):
+    """The particles sorted by their 64-bit cell key (stable): (order, sorted keys)."""
+    keys = np.empty(cx.size, np.int64)
+    for p in range(cx.size):
+        keys[p] = _cell_key(cx[p], cy[p], cz[p])
+    order = np.argsort(keys, kind="mergesort")
+    return order, keys[order]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_at_least(a, v):
+    """First index of the sorted array ``a`` whose value is >= v (binary search)."""
+    lo = 0
+    hi = a.size
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, error_model="numpy")
 def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_beam, pos_ref):
     """Fill the pair arrays with all pairs i < j closer than ``cutoff``.
 
@@ -65,17 +129,7 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
     """
     n = pos.shape[0]
     cap = pair_i.size
-    inv = 1.0 / cutoff
-    cx = np.empty(n, np.int64)
-    cy = np.empty(n, np.int64)
-    cz = np.empty(n, np.int64)
-    for p in range(n):
-        cx[p] = np.int64(np.floor(pos[p, 0] * inv))
-        cy[p] = np.int64(np.floor(pos[p, 1] * inv))
-        cz[p] = np.int64(np.floor(pos[p, 2] * inv))
-        pos_ref[p, 0] = pos[p, 0]
-        pos_ref[p, 1] = pos[p, 1]
-        pos_ref[p, 2] = pos[p, 2]
+    cx, cy, cz = _cells(pos, 1.0 / cutoff, pos_ref)
     x0 = cx.min() if n else 0
     y0 = cy.min() if n else 0
     z0 = cz.min() if n else 0
@@ -84,28 +138,10 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
     nz = (cz.max() - z0 + 1) if n else 1
     dense = nx * ny * nz <= DENSE_CELLS_PER_PARTICLE * n + 64
     if dense:
-        # counting sort by cell: order[start[c]:start[c + 1]] are the particles of cell c, by index
-        ncell = nx * ny * nz
-        start = np.zeros(ncell + 1, np.int64)
-        cell = np.empty(n, np.int64)
-        for p in range(n):
-            c = ((cx[p] - x0) * ny + (cy[p] - y0)) * nz + (cz[p] - z0)
-            cell[p] = c
-            start[c + 1] += 1
-        for c in range(ncell):
-            start[c + 1] += start[c]
-        fill = start[:-1].copy()
-        order = np.empty(n, np.int64)
-        for p in range(n):
-            order[fill[cell[p]]] = p
-            fill[cell[p]] += 1
+        start, order = _dense_order(cx, cy, cz, (x0, y0, z0, nx, ny, nz))
         skeys = np.empty(0, np.int64)
     else:
-        keys = np.empty(n, np.int64)
-        for p in range(n):
-            keys[p] = _cell_key(cx[p], cy[p], cz[p])
-        order = np.argsort(keys, kind="mergesort")
-        skeys = keys[order]
+        order, skeys = _sorted_order(cx, cy, cz)
         start = np.empty(0, np.int64)
     c2 = cutoff * cutoff
     count = 0
@@ -118,25 +154,14 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
                     if ux < 0 or ux >= nx or uy < 0 or uy >= ny:
                         continue
                     base = (ux * ny + uy) * nz
-                    lo_z = max(cz[i] - 1 - z0, 0)
-                    hi_z = min(cz[i] + 1 - z0, nz - 1)
-                    s = start[base + lo_z]
-                    s_end = start[base + hi_z + 1]
+                    s = start[base + max(cz[i] - 1 - z0, 0)]
+                    s_end = start[base + min(cz[i] + 1 - z0, nz - 1) + 1]
                 else:
                     # the z cells cz-1..cz+1 of one (x, y) column are consecutive keys
                     k_lo = _cell_key(cx[i] + dx, cy[i] + dy, cz[i] - 1)
-                    k_hi = k_lo + 2
-                    lo = 0
-                    hi = n
-                    while lo < hi:
-                        mid = (lo + hi) >> 1
-                        if skeys[mid] < k_lo:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    s = lo
-                    s_end = lo
-                    while s_end < n and skeys[s_end] <= k_hi:
+                    s = _first_at_least(skeys, k_lo)
+                    s_end = s
+                    while s_end < n and skeys[s_end] <= k_lo + 2:
                         s_end += 1
                 for t in range(s, s_end):
                     j = order[t]
