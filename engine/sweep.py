@@ -232,6 +232,81 @@ def _assemble(sweep: SweepSpec, task_list, results: dict) -> list[PointData]:
             for v0 in sweep.velocities if (H, v0) in by_point]
 
 
+class _Progress:
+    """What a running sweep reports and keeps: the finished results by spec hash, the report,
+    the progress bar or callback, and the checkpoints of the output file."""
+
+    def __init__(self, sweep, out_path, task_list, results, progress, attrs, checkpoint_every, checkpoint_seconds):
+        self.sweep, self.out_path, self.task_list, self.results = sweep, out_path, task_list, results
+        self.report = SweepReport(total=len(task_list), skipped=len(results), path=out_path)
+        self.bar = None
+        if progress is True:
+            from tqdm import tqdm
+            self.bar = tqdm(total=len(task_list), initial=len(results), unit="real", desc="sweep",
+                            dynamic_ncols=True, smoothing=0.1)
+        self.callback = progress if callable(progress) else None
+        self.attrs = dict(attrs or {})
+        self.every, self.seconds = checkpoint_every, checkpoint_seconds
+        self.last_ckpt, self.since_ckpt = time.time(), 0
+
+    def checkpoint(self) -> None:
+        att = {**sweep_attrs(self.sweep, len(self.results)), **self.attrs}
+        write_sweep_h5(self.out_path, _assemble(self.sweep, self.task_list, self.results), att)
+        self.last_ckpt, self.since_ckpt = time.time(), 0
+
+    def checkpoint_due(self) -> bool:
+        return self.since_ckpt >= self.every or time.time() - self.last_ckpt >= self.seconds
+
+    def record(self, fut: cf.Future, task: tuple) -> None:
+        """A finished future: its result kept, or its failure reported (not stored, so a rerun
+        retries it)."""
+        H, v0, r, _spec, h = task
+        try:
+            res = fut.result()
+        except Exception as exc:  # noqa: BLE001 - report, keep the sweep going
+            msg = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+            self.report.failed.append((H, v0, r, msg))
+            if self.bar is not None:
+                self.bar.write(f"fraglab: realisation H={H} v0={v0} r={r} failed: {msg}")
+            return
+        self.results[h] = res
+        self.report.done += 1
+        self.since_ckpt += 1
+        if self.bar is not None:
+            self.bar.update(1)
+        if self.callback is not None:
+            self.callback(self.report.skipped + self.report.done, self.report.total)
+
+    def close(self, t0: float) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.report.wall_time = time.time() - t0
+
+
+def _drain(pool, todo, prog: _Progress) -> None:
+    """Keep ``pool.window`` realisations of ``todo`` in flight until all are done, checkpointing."""
+    pending: dict[cf.Future, tuple] = {}
+    it = iter(todo)
+
+    def submit_more():
+        while len(pending) < pool.window:
+            t = next(it, None)
+            if t is None:
+                return
+            pending[pool.submit(t[3].to_dict())] = t
+
+    submit_more()
+    while pending:
+        # bounded waits: the main thread then sees a Ctrl-C within _POLL_S even when the
+        # kernel delivered the signal to one of the executor's threads
+        finished, _ = cf.wait(list(pending), timeout=_POLL_S, return_when=cf.FIRST_COMPLETED)
+        for fut in finished:
+            prog.record(fut, pending.pop(fut))
+        submit_more()
+        if pending and prog.checkpoint_due():
+            prog.checkpoint()
+
+
 def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progress=True, *,
                     checkpoint_every: int = 20, checkpoint_seconds: float = 30.0, overwrite: bool = False,
                     max_tasks: int | None = None, attrs: dict | None = None,
@@ -251,76 +326,22 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
     if jobs < 1:
         raise SpecError(f"jobs = {jobs} is out of range: must be an integer >= 1")
     task_list = [(H, v0, r, spec, spec.spec_hash()) for H, v0, r, spec in sweep.tasks()]
-    if overwrite and os.path.exists(out_path):
-        results = {}
-    else:
-        results = load_existing(out_path, task_list)
+    results = {} if overwrite and os.path.exists(out_path) else load_existing(out_path, task_list)
     todo = [t for t in task_list if t[4] not in results]
     if max_tasks is not None:
         todo = todo[:max_tasks]
-    report = SweepReport(total=len(task_list), skipped=len(results), path=out_path)
     t0 = time.time()
-
-    bar = None
-    if progress is True:
-        from tqdm import tqdm
-        bar = tqdm(total=len(task_list), initial=len(results), unit="real", desc="sweep", dynamic_ncols=True,
-                   smoothing=0.1)
-    callback = progress if callable(progress) else None
-
-    extra = dict(attrs or {})
-
-    def checkpoint():
-        att = {**sweep_attrs(sweep, len(results)), **extra}
-        write_sweep_h5(out_path, _assemble(sweep, task_list, results), att)
-
-    last_ckpt, since_ckpt = time.time(), 0
+    prog = _Progress(sweep, out_path, task_list, results, progress, attrs, checkpoint_every, checkpoint_seconds)
     if not todo:
         if not os.path.exists(out_path) or overwrite:
-            checkpoint()
-        if bar is not None:
-            bar.close()
-        report.wall_time = time.time() - t0
-        return report
+            prog.checkpoint()
+        prog.close(t0)
+        return prog.report
 
     pool = _DaskPool(scheduler) if scheduler else _ProcessPool(jobs, len(todo))
-    pending: dict[cf.Future, tuple] = {}
-    it = iter(todo)
     interrupted = False
     try:
-        def submit_more():
-            while len(pending) < pool.window:
-                t = next(it, None)
-                if t is None:
-                    return
-                pending[pool.submit(t[3].to_dict())] = t
-
-        submit_more()
-        while pending:
-            # bounded waits: the main thread then sees a Ctrl-C within _POLL_S even when the
-            # kernel delivered the signal to one of the executor's threads
-            finished, _ = cf.wait(list(pending), timeout=_POLL_S, return_when=cf.FIRST_COMPLETED)
-            for fut in finished:
-                H, v0, r, spec, h = pending.pop(fut)
-                try:
-                    res = fut.result()
-                except Exception as exc:  # noqa: BLE001 - report, keep the sweep going
-                    msg = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-                    report.failed.append((H, v0, r, msg))
-                    if bar is not None:
-                        bar.write(f"fraglab: realisation H={H} v0={v0} r={r} failed: {msg}")
-                    continue
-                results[h] = res
-                report.done += 1
-                since_ckpt += 1
-                if bar is not None:
-                    bar.update(1)
-                if callback is not None:
-                    callback(report.skipped + report.done, report.total)
-            submit_more()
-            if pending and (since_ckpt >= checkpoint_every or time.time() - last_ckpt >= checkpoint_seconds):
-                checkpoint()
-                last_ckpt, since_ckpt = time.time(), 0
+        _drain(pool, todo, prog)
     except BaseException:
         interrupted = True
         raise
@@ -329,8 +350,8 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
         # one that arrives during the write waits for its end
         try:
             with interrupts_deferred():
-                if report.done or not os.path.exists(out_path):
-                    checkpoint()
+                if prog.report.done or not os.path.exists(out_path):
+                    prog.checkpoint()
         finally:
             try:
                 pool.close(interrupted)
@@ -338,10 +359,8 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
                 pool.close(True)
                 raise
             finally:
-                if bar is not None:
-                    bar.close()
-                report.wall_time = time.time() - t0
-    return report
+                prog.close(t0)
+    return prog.report
 
 
 __all__ = ["run_local_sweep", "SweepReport", "OutputFileError", "load_sweep_toml", "run_task", "strip_result",
