@@ -5,6 +5,7 @@
 #                fetch: the fetched file is a sweep file like any other); the refined grid (10
 #                a point) is then run locally into the same file (its velocities contain the
 #                coarse ones, the spec hashes are the service's: nothing is recomputed)
+#   H5_focus.h5  seed 42: 10 more at the 5 velocities around the maximum and at 0.5 c (20 there)
 # Resumable: rerun to finish an interrupted sweep (the service part resumes from its data
 # dir, DATA, while that lives). FRAGLAB may point at a frozen install.
 set -euo pipefail
@@ -29,3 +30,7 @@ fi
 # at 0.5; v_c = 0.44 +- 0.12 c), broad and noisy from 0.2 c: 4 below, 0.3-0.6 around it, 0.7, 1
 $F sweep --H 5 --L 30 --jobs "${JOBS:-2}" --no-progress --v0 0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4,0.45,0.5,0.6,0.7,1.0 \
   --realisations 10 --seed 41 --out H5.h5
+# focus: the refined grid puts the maximum at 0.36 +- 0.065 c on a plateau 0.35-0.6 c: the five
+# velocities within about +-30 % of it (0.25-0.45 c) and 0.5 c get 10 more (seed 42)
+$F sweep --H 5 --L 30 --jobs "${JOBS:-2}" --no-progress --v0 0.25,0.3,0.35,0.4,0.45,0.5 \
+  --realisations 10 --seed 42 --out H5_focus.h5
