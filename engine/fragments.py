@@ -2,8 +2,9 @@
 
 A fragment is a connected component of the graph of particles joined by intact
 beams (scipy.sparse.csgraph); isolated particles are fragments of size 1.
-Contacts play no part.  Bounding boxes use the particle centres of the
-reassembled (t = 0) sample; the sample box is the box of all initial centres.
+Contacts play no part.  Bounding boxes and centres of mass use the particle
+centres of the reassembled (t = 0) sample; the sample box is the box of all
+initial centres.
 
 Classes with tolerance delta (default 0.2 <d>):
 * ``rule="axis"`` (default, docs/model.md 10.6): spanning if in some axis both
@@ -29,6 +30,7 @@ class Fragments:
     """Fragments sorted by decreasing mass (ties: smallest member index first).
 
     labels: (N,) fragment index of every particle, consistent with the sort.
+    com: (n, 3) mass-weighted centre of each fragment in the reassembled t = 0 sample.
     """
 
     labels: np.ndarray
@@ -36,6 +38,7 @@ class Fragments:
     size: np.ndarray
     bbox: np.ndarray
     cls: np.ndarray
+    com: np.ndarray
 
     @property
     def n(self) -> int:
@@ -49,6 +52,16 @@ def components(n, beam_i, beam_j, intact):
     graph = coo_matrix((np.ones(i.size, np.int8), (i, j)), shape=(n, n)).tocsr()
     _, labels = connected_components(graph, directed=False)
     return labels
+
+
+def centres_of_mass(labels, pos0, mass, n_fragments: int) -> np.ndarray:
+    """(n_fragments, 3) mass-weighted centre of each fragment: ``sum m_i r_i / sum m_i`` over
+    the particles with that label, at their t = 0 positions ``pos0`` (docs/model.md 10.1)."""
+    m = np.bincount(labels, weights=mass, minlength=n_fragments)
+    com = np.empty((n_fragments, 3))
+    for a in range(3):
+        com[:, a] = np.bincount(labels, weights=mass * pos0[:, a], minlength=n_fragments) / m
+    return com
 
 
 def corner_distances(bbox, sample_bbox):
@@ -105,7 +118,7 @@ def identify(pos0, mass, beam_i, beam_j, intact, delta=0.2, rule="axis") -> Frag
         bbox[:, 2 * a], bbox[:, 2 * a + 1] = lo, hi
     sample_bbox = sample_box(pos0)
     return Fragments(labels=labels, mass=fmass[order], size=fsize[order], bbox=bbox,
-                     cls=classify(bbox, sample_bbox, delta, rule))
+                     cls=classify(bbox, sample_bbox, delta, rule), com=centres_of_mass(labels, pos0, mass, nf))
 
 
 def sample_box(pos0):

@@ -11,6 +11,9 @@ One file holds one sweep (or one point).  Layout (all names fixed)::
         fragment_size       int64   (n,)  unit "particles"
         fragment_class      int8    (n,)  0 bulk, 1 surface, 2 spanning (attr class_names)
         fragment_bbox       float64 (n,6) x0,x1,y0,y1,z0,z1 of particle centres, unit "<d>"
+        fragment_com        float64 (n,3) centre of mass at t = 0, unit "<d>" (format 2; where recorded)
+        fragment_r_plane, fragment_r_3d, fragment_depth
+                            float64 (n,)  place from the impact site (format 2; attr source)
         realisation_offsets int64   (R+1,) fragments of realisation r: [off[r], off[r+1])
         M1, M2, m_max       float64 (R,)  moments with the largest fragment removed
         M2_over_M1          float64 (R,)  0 for one fragment
@@ -47,7 +50,7 @@ from .spec import CLASS_NAMES
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
 FORMAT = "fraglab-sweep"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MASS_UNIT = "rho_p <d>^3"
 _STR = h5py.string_dtype(encoding="utf-8")
 
@@ -91,6 +94,7 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
           columns="x0,x1,y0,y1,z0,z1", description="box of particle centres in the reassembled t=0 sample")
     _dset(g, "realisation_offsets", p.realisation_offsets.astype(np.int64), None,
           description="fragments of realisation r are [offsets[r], offsets[r+1])")
+    _write_places(g, p)
     mom = realisation_moments(p.fragment_mass, p.realisation_offsets)
     desc = "M_k = sum m^k - m_max^k per realisation (largest fragment removed)"
     _dset(g, "M1", mom["M1"], MASS_UNIT, description=desc)
@@ -111,6 +115,9 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
         rg[name].attrs["unit"] = unit
     sb = p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6))
     _dset(rg, "sample_bbox", np.asarray(sb, dtype=np.float64).reshape(-1, 6), "<d>", columns="X0,X1,Y0,Y1,Z0,Z1")
+    if p.impact_site is not None:
+        _dset(rg, "impact_site", np.asarray(p.impact_site, dtype=np.float64).reshape(-1, 3), "<d>",
+              columns="x,y,z", description="t = 0 centre of the selected sphere (docs/model.md 7, step 3)")
     md = point_massdist(p, per_realisation=False)
     mg = g.create_group("massdist")
     mg.attrs["variable"] = "m/M_tot"
@@ -131,6 +138,21 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
         _dset(mg, f"counts_{key}", md.counts[key], "fragments")
         _dset(mg, f"p_{key}", md.p[key], "1/M_tot", description="density per unit m/M_tot")
     _write_tau(g, p)
+
+
+def _write_places(g: h5py.Group, p: PointData) -> None:
+    """The centre of mass where recorded, and each fragment's place from the impact site
+    (:func:`fraglab.engine.analysis.regions.fragment_places`: derived, with its ``source``)."""
+    from .analysis.regions import fragment_places
+    if p.fragment_com is not None:
+        _dset(g, "fragment_com", np.asarray(p.fragment_com, dtype=np.float64).reshape(-1, 3), "<d>",
+              columns="x,y,z", description="centre of mass in the reassembled t=0 sample")
+    places = fragment_places(p)
+    what = {"r_plane": "distance from the impact site in the plane of the plate (x, y)",
+            "r_3d": "distance from the impact site in 3D", "depth": "distance from the plane of the impact face"}
+    for key, desc in what.items():
+        _dset(g, f"fragment_{key}", places[key], "<d>", description=desc, source=places["source"],
+              site=places["site_source"])
 
 
 #: Resamples for the tau fits stored with every point (a sweep rewrites its file at every
@@ -277,7 +299,9 @@ def _read_point(g: h5py.Group) -> PointData:
                      fragment_size=g["fragment_size"][()], fragment_class=g["fragment_class"][()],
                      fragment_bbox=g["fragment_bbox"][()].reshape(-1, 6),
                      realisation_offsets=g["realisation_offsets"][()], realisations=recs,
-                     sample_bbox=rg["sample_bbox"][()].reshape(-1, 6) if "sample_bbox" in rg else None)
+                     sample_bbox=rg["sample_bbox"][()].reshape(-1, 6) if "sample_bbox" in rg else None,
+                     fragment_com=g["fragment_com"][()].reshape(-1, 3) if "fragment_com" in g else None,
+                     impact_site=rg["impact_site"][()].reshape(-1, 3) if "impact_site" in rg else None)
 
 
 def read_sweep_h5(path) -> tuple[list[PointData], dict]:

@@ -399,6 +399,10 @@ class RealisationResult:
       fragment_class  int8, CLASS_BULK / CLASS_SURFACE / CLASS_SPANNING
       fragment_bbox   float64 (n, 6): x0, x1, y0, y1, z0, z1 of particle centres
                       in the reassembled (t = 0) sample [<d>]
+      fragment_com    float64 (n, 3): centre of mass in the reassembled sample [<d>]
+                      (None in results made before it was recorded)
+    impact_site: the t = 0 centre of the selected particle s (docs/model.md 7, step 3) [<d>],
+      impact_face: the impacted face (None / "" where not recorded).
     energy_history: float64 (k, len(HISTORY_COLUMNS)), sampled every control.energy_interval steps.
     Energy budget (docs/model.md 9.7), final values: e_imp (kinetic energy given at t = 0),
       e_kin_final, e_el_final, and the energy dissipated by e_beam_dashpots, e_contact_normal
@@ -443,6 +447,9 @@ class RealisationResult:
     e_contact_friction: float = 0.0
     e_relax_damping: float = 0.0
     e_broken_beams: float = 0.0
+    fragment_com: np.ndarray | None = None
+    impact_site: tuple | None = None
+    impact_face: str = ""
 
     _ARRAYS = {
         "fragment_mass": np.float64, "fragment_size": np.int64, "fragment_class": np.int8,
@@ -484,4 +491,8 @@ class RealisationResult:
                 arr = arr.reshape(-1, len(HISTORY_COLUMNS))
             kw[name] = arr
         kw["sample_bbox"] = tuple(kw.get("sample_bbox", (0.0,) * 6))
+        if kw.get("fragment_com") is not None:
+            kw["fragment_com"] = np.asarray(kw["fragment_com"], dtype=np.float64).reshape(-1, 3)
+        if kw.get("impact_site") is not None:
+            kw["impact_site"] = tuple(float(v) for v in kw["impact_site"])
         return cls(**kw)

@@ -45,6 +45,7 @@ REALISATION_FIELDS = {
     "e_contact_friction": np.float64,
     "e_relax_damping": np.float64,
     "e_broken_beams": np.float64,
+    "impact_face": str,
 }
 
 
@@ -68,6 +69,8 @@ class PointData:
     realisation_offsets: np.ndarray                # int64, length R + 1
     realisations: dict = field(default_factory=_empty_realisations)  # name -> array (R,)
     sample_bbox: np.ndarray | None = None          # float64 (R, 6) [<d>]
+    fragment_com: np.ndarray | None = None         # float64 (n, 3) [<d>]; None: not recorded
+    impact_site: np.ndarray | None = None          # float64 (R, 3) [<d>]; None: not recorded
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -85,11 +88,17 @@ class PointData:
             vals = [getattr(r, name) for r in results]
             recs[name] = np.array(vals, dtype=object) if dt is str else np.array(vals, dtype=dt).reshape(-1)
         sb = np.array([tuple(r.sample_bbox) for r in results], dtype=np.float64).reshape(-1, 6)
+        # the region fields count only where every realisation recorded them (one source per point)
+        com = (cat("fragment_com", np.float64, (0, 3))
+               if all(r.fragment_com is not None for r in results) else None)
+        site = (np.array([tuple(r.impact_site) for r in results], dtype=np.float64).reshape(-1, 3)
+                if all(r.impact_site is not None for r in results) else None)
         return cls(H=float(H), v0=float(v0), fragment_mass=cat("fragment_mass", np.float64),
                    fragment_size=cat("fragment_size", np.int64),
                    fragment_class=cat("fragment_class", np.int8),
                    fragment_bbox=cat("fragment_bbox", np.float64, (0, 6)),
-                   realisation_offsets=offsets, realisations=recs, sample_bbox=sb)
+                   realisation_offsets=offsets, realisations=recs, sample_bbox=sb, fragment_com=com,
+                   impact_site=site)
 
     @classmethod
     def from_arrays(cls, H: float, v0: float, masses: list, *, sizes=None, classes=None,
@@ -153,6 +162,8 @@ class PointData:
             kw[name] = str(v) if dt is str else (bool(v) if dt is np.bool_ else
                                                    (int(v) if np.issubdtype(dt, np.integer) else float(v)))
         sb = tuple(float(x) for x in self.sample_bbox[r]) if self.sample_bbox is not None else (0.0,) * 6
+        kw["fragment_com"] = self.fragment_com[a:b].copy() if self.fragment_com is not None else None
+        kw["impact_site"] = tuple(float(x) for x in self.impact_site[r]) if self.impact_site is not None else None
         return RealisationResult(
             fragment_mass=self.fragment_mass[a:b].copy(), fragment_size=self.fragment_size[a:b].copy(),
             fragment_class=self.fragment_class[a:b].copy(), fragment_bbox=self.fragment_bbox[a:b].copy(),
@@ -178,7 +189,21 @@ class PointData:
                                    fragment_size=self.fragment_size[fidx],
                                    fragment_class=self.fragment_class[fidx],
                                    fragment_bbox=self.fragment_bbox[fidx], realisation_offsets=new_off,
-                                   realisations=recs, sample_bbox=sb)
+                                   realisations=recs, sample_bbox=sb,
+                                   fragment_com=self.fragment_com[fidx] if self.fragment_com is not None else None,
+                                   impact_site=self.impact_site[idx] if self.impact_site is not None else None)
+
+    def subset(self, keep) -> "PointData":
+        """The fragments where the boolean mask ``keep`` is true, with every realisation, its
+        records (M_tot, m_p) and the offsets kept: ``m/M_tot`` stays each fragment's fraction
+        of its whole sample, so the fit windows (s_hi = 0.1 N) are those of the whole point."""
+        keep = np.asarray(keep, dtype=bool)
+        off = np.zeros(self.n_realisations + 1, dtype=np.int64)
+        off[1:] = np.cumsum(np.bincount(self.realisation_index[keep], minlength=self.n_realisations))
+        return dataclasses.replace(self, fragment_mass=self.fragment_mass[keep], fragment_size=self.fragment_size[keep],
+                                   fragment_class=self.fragment_class[keep], fragment_bbox=self.fragment_bbox[keep],
+                                   realisation_offsets=off,
+                                   fragment_com=self.fragment_com[keep] if self.fragment_com is not None else None)
 
     @classmethod
     def concat(cls, parts: list["PointData"]) -> "PointData":
@@ -192,9 +217,12 @@ class PointData:
         recs = {k: np.concatenate([p.realisations[k] for p in parts]) for k in first.realisations}
         boxes = [p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6)) for p in parts]
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])
+        whole = lambda name: all(getattr(p, name) is not None for p in parts)   # one source per point
         return cls(H=first.H, v0=first.v0, fragment_mass=cat("fragment_mass"), fragment_size=cat("fragment_size"),
                    fragment_class=cat("fragment_class"), fragment_bbox=cat("fragment_bbox").reshape(-1, 6),
-                   realisation_offsets=offsets, realisations=recs, sample_bbox=np.concatenate(boxes).reshape(-1, 6))
+                   realisation_offsets=offsets, realisations=recs, sample_bbox=np.concatenate(boxes).reshape(-1, 6),
+                   fragment_com=cat("fragment_com").reshape(-1, 3) if whole("fragment_com") else None,
+                   impact_site=cat("impact_site").reshape(-1, 3) if whole("impact_site") else None)
 
 
 def as_points(points) -> list[PointData]:

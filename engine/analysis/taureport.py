@@ -218,17 +218,9 @@ def class_point(point, cls):
     PointData, with the realisations, their records (M_tot, m_p) and the realisation
     offsets kept: ``m/M_tot`` stays each fragment's fraction of its whole sample, so the
     windows (s_hi = 0.1 N) are those of the whole point."""
-    import dataclasses
-
     from ..spec import CLASS_NAMES
     c = CLASS_NAMES.index(cls) if isinstance(cls, str) else int(cls)
-    keep = np.asarray(point.fragment_class) == c
-    rid = point.realisation_index[keep]
-    off = np.zeros(point.n_realisations + 1, dtype=np.int64)
-    off[1:] = np.cumsum(np.bincount(rid, minlength=point.n_realisations))
-    return dataclasses.replace(point, fragment_mass=point.fragment_mass[keep],
-                               fragment_size=point.fragment_size[keep], fragment_class=point.fragment_class[keep],
-                               fragment_bbox=point.fragment_bbox[keep], realisation_offsets=off)
+    return point.subset(np.asarray(point.fragment_class) == c)
 
 
 def class_tau_reports(point, md=None, **kw) -> dict:
