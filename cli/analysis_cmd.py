@@ -6,7 +6,8 @@ import json
 import os
 import sys
 
-PLOT_KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
+PLOT_KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")
+REGION_VARIABLES = ("r_plane", "r_3d", "depth")   # as fraglab.engine.analysis.regions.VARIABLES
 N_GOF_DEFAULT, N_GOF_MAX = 1000, 20000     # as fraglab.engine.analysis.gof (not imported: keeps --help fast)
 CLASS_N_GOF = 200                          # as fraglab.engine.analysis.taureport
 
@@ -88,6 +89,39 @@ def format_tau_diagnostics(summary: dict) -> list[str]:
         for cls, r in (p.get("tau_classes") or {}).items():
             lines.extend(_report_lines(f"    {cls} ({r.get('n_fragments', 0)} fragments):", r.get("mle"), r.get("ls"),
                                        r.get("singles"), r.get("agreement"), r.get("verdict"), indent="        "))
+        for reg in (p.get("regions") or {}).get("regions", []):
+            r = reg["tau"]
+            lines.extend(_report_lines(f"    {reg['name']} ({reg['n_fragments']} fragments):", r.get("mle"), r.get("ls"),
+                                       r.get("singles"), r.get("agreement"), r.get("verdict"), indent="        "))
+    return lines
+
+
+def _pct(x) -> str:
+    return f"{100 * x:.0f} %" if x is not None else "-"
+
+
+def format_regions(summary: dict) -> list[str]:
+    """Per point the region split: the boundaries and how they were chosen, then per region
+    its share of the fragments and of the mass, its single spheres and its verdict."""
+    pts = [p for p in summary["points"] if p.get("regions")]
+    if not pts:
+        return []
+    first = pts[0]["regions"]
+    lines = [f"regions of the plate ({first['variable']} [<d>] of the fragments' {first['source']} from the impact "
+             f"site, {first['site_source']}; rule: {first['rule']}):"]
+    for p in pts:
+        rg = p["regions"]
+        dz = rg.get("destroyed_zone")
+        head = f"  H = {p['H']:g}, v0 = {p['v0']:.4g}:"
+        if dz is not None:
+            head += (f" destroyed zone r_d = {_fmt(dz['r_d'], dz['err'])}" if dz["r_d"] is not None else
+                     " destroyed zone not determined (the single-sphere fraction never falls below "
+                     f"{dz['threshold']:g})")
+        lines.append(head)
+        for reg in rg["regions"]:
+            lines.append(f"    {reg['name']:<24} {_pct(reg['fragment_share']):>5} of the fragments, "
+                         f"{_pct(reg['mass_share']):>5} of the mass ({_pct(reg['mass_share_without_largest'])} without "
+                         f"the largest), {_pct(reg['single_fraction'])} single spheres: {verdict_cell(reg['verdict'])}")
     return lines
 
 
@@ -120,6 +154,9 @@ def format_table(summary: dict, attrs: dict) -> str:
                      f"{_fmt(p['M2_over_M1_Mtot'], p['M2_over_M1_Mtot_err']):>19} "
                      f"{_fmt(p['largest_fraction']):>12}  {verdict_cell(p.get('tau_verdict')):<44}")
     lines.append("")
+    reg = format_regions(summary)
+    if reg:
+        lines.extend(reg + [""])
     lines.extend(format_tau_diagnostics(summary))
     lines.append("")
     lines.append("critical velocity (maximum of <M2/M1>; error: bootstrap over realisations and the grid's "
@@ -172,6 +209,12 @@ def format_table(summary: dict, attrs: dict) -> str:
 
 def cmd_analyze(args) -> int:
     from fraglab.engine.analysis import sweep_summary
+    from fraglab.engine.analysis.regions import parse_regions
+    try:
+        regions = parse_regions(args.regions)
+    except ValueError as exc:
+        print(f"fraglab: error: --{exc}", file=sys.stderr)        # the message names "regions"
+        return 2
     try:
         points, attrs = _load(args.file)
     except (FileNotFoundError, ValueError) as exc:
@@ -181,7 +224,8 @@ def cmd_analyze(args) -> int:
         print(f"fraglab: error: {args.file}: holds no points", file=sys.stderr)
         return 2
     summary = sweep_summary(points, n_boot=args.boot, n_gof=args.gof, include_singles=args.include_singles,
-                            progress=args.progress, classes=not args.no_classes, n_gof_classes=args.class_gof)
+                            progress=args.progress, classes=not args.no_classes, n_gof_classes=args.class_gof,
+                            regions=regions, region_by=args.region_by)
     if args.json:
         summary["file"] = {k: v for k, v in attrs.items() if isinstance(v, (str, int, float, bool))}
         json.dump(summary, sys.stdout, indent=1, allow_nan=False)
@@ -238,6 +282,13 @@ def register(sub) -> None:
                    help=f"goodness-of-fit sets per point for each fragment class (bulk, surface, spanning), at most "
                         f"--gof (default {CLASS_N_GOF}; 0: no p-value)")
     p.add_argument("--no-classes", action="store_true", help="skip the tau reports of the fragment classes")
+    p.add_argument("--regions", default="auto", metavar="auto|none|B1,B2,...",
+                   help="regions of the plate for p(m) by region: 'auto' (default: the destroyed zone, where most "
+                        "fragments are single spheres, and the rest), 'none', or boundaries in <d> such as 0,8,16 "
+                        "(the last region open above); docs/analysis.md")
+    p.add_argument("--region-by", choices=REGION_VARIABLES, default="r_plane",
+                   help="the fragments' place the regions divide: distance from the impact site in the plane "
+                        "(default), in 3D, or depth from the impact face")
     p.add_argument("--progress", action="store_true", help="progress bar for the goodness-of-fit bootstrap")
     p.set_defaults(func=cmd_analyze)
 
@@ -245,10 +296,11 @@ def register(sub) -> None:
                        description="massdist: p(m) for several v0 with power-law guides; moments: <M2/M1> vs v0, "
                                    "raw and collapsed; subsets: bulk/surface/spanning beside the whole; collapse: "
                                    "velocity-collapsed partial distributions with the master curve; slope: the local slope "
-                                   "d ln p / d ln m against m with its bootstrap band.")
+                                   "d ln p / d ln m against m with its bootstrap band; regions: p(m) per region of "
+                                   "the plate (destroyed zone and the rest) and the regions' shares against v0.")
     q.add_argument("file", help="sweep HDF5 file")
     q.add_argument("--kind", choices=PLOT_KINDS, default="massdist", help="figure kind (default massdist)")
     q.add_argument("-o", "--output", default="fig.png", help="output image (png, pdf, svg; default fig.png)")
-    q.add_argument("--H", type=float, help="thickness to draw for massdist/subsets/collapse (default: smallest)")
+    q.add_argument("--H", type=float, help="thickness to draw for massdist/subsets/collapse/regions (default: smallest)")
     q.add_argument("--dpi", type=_int_in(30, 600), default=120, help="resolution, in [30, 600] (default 120)")
     q.set_defaults(func=cmd_plot)

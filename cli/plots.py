@@ -52,10 +52,21 @@ def plot_slope(points, H=None):
     return fig
 
 
+def plot_regions(points, H=None):
+    """p(m) per region of the plate at three v0 and the regions' shares against v0
+    (:func:`fraglab.engine.regionplots.regions`)."""
+    from fraglab.engine.regionplots import regions
+    n = len(_eplots.subset_points(points, H)[1]) + 1
+    fig = plt.figure(figsize=(4.6 * n, 4.4))
+    regions(fig, points, H)
+    fig.tight_layout()
+    return fig
+
+
 def make_figure(kind, points, H=None):
     return {"massdist": plot_massdist, "moments": plot_moments, "subsets": plot_subsets,
-            "collapse": plot_collapse, "slope": plot_slope}[kind](points, H)
+            "collapse": plot_collapse, "slope": plot_slope, "regions": plot_regions}[kind](points, H)
 
 
-__all__ = ["plot_massdist", "plot_moments", "plot_subsets", "plot_collapse", "plot_slope", "make_figure", "mle_guide", "ls_guide",
+__all__ = ["plot_massdist", "plot_moments", "plot_subsets", "plot_collapse", "plot_slope", "plot_regions", "make_figure", "mle_guide", "ls_guide",
            "CLASS_COLOURS", "CLASS_MARKERS", "KINDS"]

@@ -42,7 +42,7 @@ from .spec import CLASS_NAMES
 CLASS_COLOURS = {"all": "black", "bulk": "#0072B2", "surface": "#E69F00", "spanning": "#009E73"}
 CLASS_MARKERS = {"all": "o-", "bulk": "s--", "surface": "^--", "spanning": "D:"}
 
-KINDS = ("massdist", "moments", "subsets", "collapse", "slope")
+KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")   # regions: engine/regionplots.py
 
 
 #: the smallest font a figure uses (points): readable at the web pages' 100 dpi as in print

@@ -8,7 +8,9 @@
   mass), tau by discrete MLE and by least squares, each with its window, the MLE's
   goodness of fit and model comparisons, the single-sphere diagnostic and the agreement
   flag (:mod:`.taureport`); ``tau_classes``: the same report for the bulk, surface and
-  spanning fragments alone (:func:`.taureport.class_tau_reports`);
+  spanning fragments alone (:func:`.taureport.class_tau_reports`); ``regions``: p(m) by
+  region of the plate with the same report per region, the shares of fragments and mass
+  (:func:`.regions.region_split`);
 * ``thickness``: per H: v_c +- bootstrap error and the peak height;
 * ``collapse`` (>= 2 H with an interior maximum): alpha and beta, directly (v_c ~ H^alpha,
   peak ~ H^beta) and by the collapse fit, in both mass units;
@@ -32,6 +34,7 @@ from .gof import N_GOF_DEFAULT
 from .massdist import MassDistribution, class_fractions_vs_delta, class_mass_fractions, point_massdist
 from .moments import point_moments
 from .point import PointData, as_points
+from .regions import parse_regions, region_split
 from .tau import S_MIN_DEFAULT, ls_window_scan
 from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_report
 
@@ -68,14 +71,18 @@ def _bootstrap_point_means(points, key, n_boot, rng):
 
 def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: int = 0,
                   velocity_collapse: bool = True, include_singles: bool = False, n_gof: int = N_GOF_DEFAULT,
-                  progress: bool = False, classes: bool = True, n_gof_classes: int = CLASS_N_GOF) -> dict:
+                  progress: bool = False, classes: bool = True, n_gof_classes: int = CLASS_N_GOF,
+                  regions="auto", region_by: str = "r_plane") -> dict:
     """JSON-able summary of a sweep (see module docstring).
 
     ``include_singles``: let the MLE window start at s = 1 (default s >= 2); ``n_gof``:
     goodness-of-fit bootstrap sets per point (0: none); ``progress``: a tqdm bar per point
     for the goodness-of-fit bootstrap; ``classes``: the same tau report per fragment class
-    (``tau_classes``), with ``n_gof_classes`` goodness-of-fit sets each."""
+    (``tau_classes``), with ``n_gof_classes`` goodness-of-fit sets each; ``regions``: region
+    boundaries (``"auto"``, a tuple or ``"0,8,16"``; None: no region split) of the variable
+    ``region_by`` (:mod:`.regions`), each region's report with ``n_gof_classes`` sets."""
     pts = sorted(as_points(points), key=lambda p: (p.H, p.v0))
+    regions = parse_regions(regions)
     rows: list[dict[str, Any]] = []
     internal: list[_PointRecord] = []
     for p in pts:
@@ -101,6 +108,9 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
         if classes:
             row["tau_classes"] = class_tau_reports(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles,
                                                    n_gof=min(n_gof, n_gof_classes))
+        if regions is not None:
+            row["regions"] = region_split(p, regions, region_by, md, n_boot=n_boot, seed=seed,
+                                          include_singles=include_singles, n_gof=min(n_gof, n_gof_classes))
         rows.append(row)
         pr = mom["per_realisation"]
         internal.append({"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},

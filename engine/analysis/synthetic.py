@@ -188,3 +188,37 @@ VERDICT_CASES = {
     "too steep": ("P(s) ~ s^-5, 200 per realisation, N = 5000: s >= 2 spans less than a decade", "too_few", None,
                   _case(5000, 200, lambda r, n: discrete_power_law(r, n, 5.0, s_max=5000))),
 }
+
+
+def region_point(realisations: int = 10, *, L: float = 30.0, H: float = 3.0, r_d: float = 8.0,
+                 n_inner: int = 600, n_outer: int = 400, tau_inner: float = 3.0, tau_outer: float = 1.6,
+                 N: int = 5000, seed: int = 0) -> PointData:
+    """A point with two planted regions of the plate (docs/analysis.md, "Regions of the plate"):
+    per realisation ``n_inner`` fragments with P(s) ~ s^-tau_inner, centres uniform in the
+    half-disc of radius ``r_d`` around the impact site (0, L/2, H/2) of the face x0, and
+    ``n_outer`` with s^-tau_outer, uniform over the rest of the L x L plate; sizes up to
+    0.1 N (m_p = 1, M_tot = N), so the default window ends where the sizes do."""
+    rng = np.random.default_rng([int(seed), 25])
+    s_max = N // 10
+    site = np.array([0.0, L / 2, H / 2])
+    masses, coms = [], []
+    for _ in range(realisations):
+        s = np.concatenate([discrete_power_law(rng, n_inner, tau_inner, s_max),
+                            discrete_power_law(rng, n_outer, tau_outer, s_max)])
+        rho, phi = r_d * np.sqrt(rng.random(n_inner)), rng.uniform(-np.pi / 2, np.pi / 2, n_inner)
+        inner = np.stack([rho * np.cos(phi), L / 2 + rho * np.sin(phi)], axis=1)
+        outer = np.zeros((0, 2))
+        while outer.shape[0] < n_outer:                # uniform on the plate outside the half-disc
+            xy = rng.uniform(0.0, L, size=(2 * n_outer, 2))
+            outer = np.concatenate([outer, xy[np.hypot(xy[:, 0], xy[:, 1] - L / 2) >= r_d]])
+        xy = np.concatenate([inner, outer[:n_outer]])
+        masses.append(s.astype(np.float64))
+        coms.append(np.column_stack([xy, np.full(s.size, H / 2)]))
+    sizes = [m.astype(np.int64) for m in masses]
+    p = PointData.from_arrays(H, 0.3, masses, sizes=sizes, total_mass=float(N), mean_particle_mass=1.0)
+    p.fragment_com = np.concatenate(coms)
+    p.fragment_bbox = np.repeat(p.fragment_com, 2, axis=1)
+    p.impact_site = np.tile(site, (realisations, 1))
+    p.sample_bbox = np.tile([0.0, L, 0.0, L, 0.0, H], (realisations, 1))
+    p.realisations["impact_face"] = np.array(["x0"] * realisations, dtype=object)
+    return p

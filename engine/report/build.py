@@ -1,4 +1,5 @@
-"""``build_report``: a campaign's sweep files -> the report of issue 18 (items 1-8) as
+"""``build_report``: a campaign's sweep files -> the report of issue 18 (items 1-8; 9: the
+regions of the plate, issue 25) as
 Markdown, PNG figures and one JSON file (docs/analysis.md, "The report").
 
 The steps: pool the files (:mod:`.pooling`: one model version and one sound speed, each
@@ -26,13 +27,14 @@ log = logging.getLogger(__name__)
 
 #: The Markdown file of each item, beside report.md which holds them all.
 ITEM_FILES = {"1": "1_critical_velocity.md", "2": "2_thickness_collapse.md", "3": "3_tau.md", "4": "4_subsets.md",
-              "5": "5_velocity_collapse.md", "6": "6_below_v_c.md", "7": "7_cost.md", "8": "8_predictions.md"}
+              "5": "5_velocity_collapse.md", "6": "6_below_v_c.md", "7": "7_cost.md", "8": "8_predictions.md",
+              "9": "9_regions.md"}
 #: Goodness-of-fit sets behind the figures' labels (the tables use ``n_gof``).
 FIGURE_N_GOF = 200
 
 
 def compute_items(pooled: Pooled, summary: dict) -> dict:
-    """The numbers of items 1-8 (JSON-able)."""
+    """The numbers of items 1-9 (JSON-able)."""
     pts = pooled.points
     out: dict = {"1": it.item_critical(summary)}
     out["2"] = it.item_collapse(summary, out["1"])
@@ -42,6 +44,7 @@ def compute_items(pooled: Pooled, summary: dict) -> dict:
     out["6"] = it.item_below(summary, pts)
     out["7"] = item_cost(pooled)
     out["8"] = it.item_predictions(out)
+    out["9"] = it.item_regions(summary)
     return jsonable(out)
 
 

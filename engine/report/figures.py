@@ -201,9 +201,19 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
     return _save(fig, out_dir, "below_v_c.png")
 
 
+def fig_regions(points, H: float, out_dir: str, n_gof: int) -> str:
+    """Item 9: p(m) per region of the plate at three v0 and the regions' shares (regionplots.regions)."""
+    from ..regionplots import regions
+    n = len(plots.subset_points(points, H)[1]) + 1
+    fig = Figure(figsize=(4.6 * n, 4.4))
+    regions(fig, points, H, n_gof=n_gof)
+    fig.tight_layout()
+    return _save(fig, out_dir, f"regions_{hname(H)}.png")
+
+
 def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) -> dict[str, list]:
-    """Every figure of items 1-6: ``{item: [(file name, caption), ...]}``."""
-    figs: dict[str, list] = {k: [] for k in "123456"}
+    """Every figure of items 1-6 and 9: ``{item: [(file name, caption), ...]}``."""
+    figs: dict[str, list] = {k: [] for k in "1234569"}
     figs["1"].append((fig_critical(points, items["1"], out_dir), "<M2/M1> against v0 per H (dotted: v_c) and v_c(H)"))
     name = fig_thickness_collapse(points, items["2"], out_dir)
     if name:
@@ -221,6 +231,12 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
         figs["4"].append((fig_subsets(points, H, out_dir, n_gof), f"p_X(m) per class, H = {H:g}"))
         figs["5"].append((fig_velocity_collapse(points, H, out_dir), f"velocity collapse, H = {H:g}"))
     figs["6"].append((fig_below(points, summary, out_dir), "m_max/M_tot and single spheres against v0/v_c"))
+    how = items["9"]["how"]
+    if how is not None:
+        for H in sorted({p.H for p in points}):
+            figs["9"].append((fig_regions(points, H, out_dir, n_gof),
+                              f"p(m) per region of the plate and the regions' shares, H = {H:g} "
+                              f"({how['variable']} of the fragments' {how['source']})"))
     for H in sorted({it3["thin"], it3["thick"]}):
         below = [r["v0"] for r in items["6"]["rows"] if r["H"] == H]
         if below:

@@ -212,6 +212,25 @@ def item_below(summary: dict, points: list) -> dict:
     return {"rows": out}
 
 
+def item_regions(summary: dict) -> dict:
+    """Item 9: per point the region split of the plate (:func:`fraglab.engine.analysis.regions.region_split`):
+    the boundaries and how they were chosen (the destroyed zone's r_d with its error), and per
+    region its share of the fragments and of the mass, its single spheres and its verdict."""
+    rows, how = [], None
+    for r in summary["points"]:
+        rg = r.get("regions")
+        if not rg:
+            continue
+        how = how or {k: rg[k] for k in ("variable", "unit", "source", "site_source", "rule")}
+        dz = rg.get("destroyed_zone") or {}
+        rows.append({"H": r["H"], "v0": r["v0"], "boundaries": rg["boundaries"], "r_d": dz.get("r_d"),
+                     "r_d_err": dz.get("err"),
+                     "regions": [{k: g[k] for k in ("name", "lo", "hi", "n_fragments", "fragment_share", "mass_share",
+                                                    "mass_share_without_largest", "single_fraction", "verdict")}
+                                 for g in rg["regions"]]})
+    return {"how": how, "rows": rows}
+
+
 def item_predictions(items: dict) -> dict:
     """Item 8: the predictions in one list, each with its error, as a reader would quote them."""
     rows = []

@@ -13,7 +13,8 @@ TITLES = {"1": "<M2/M1> against v0 and the critical velocity v_c(H)",
           "5": "The velocity collapse p(m) = v0^γ Ψ(m v0^γ)",
           "6": "Below v_c: the residue and the small fragments",
           "7": "Cost and commands",
-          "8": "The predictions in one table"}
+          "8": "The predictions in one table",
+          "9": "Where the fragments come from: p(m) by region of the plate"}
 
 
 def _figures(figs) -> str:
@@ -197,5 +198,26 @@ def md_predictions(it: dict) -> str:
     return _section("8", [table(["quantity", "H", "value ± error", "note"], rows)])
 
 
+def md_regions(it: dict, figs=None) -> str:
+    how = it["how"]
+    if how is None:
+        return _section("9", ["No region split (the summary was made without regions)."])
+    intro = (f"Each fragment's place: {how['variable']} [{how['unit']}] of its {how['source']} from the impact site "
+             f"({how['site_source']}). Regions: {how['rule']}. Shares: of the fragments, of the mass (mean of "
+             "region mass / M_tot over realisations) and of the mass without each realisation's largest fragment; "
+             "verdict on the region's p(s) (τ where quoted; docs/analysis.md, \"Regions of the plate\").")
+    rows = []
+    for r in it["rows"]:
+        rd = pm(r["r_d"], r["r_d_err"]) if r["r_d"] is not None else ND
+        for g in r["regions"]:
+            rows.append([f"{r['H']:g}", f"{r['v0']:.4g}", rd, g["name"], g["n_fragments"], pct(g["fragment_share"]),
+                         pct(g["mass_share"]), pct(g["mass_share_without_largest"]), pct(g["single_fraction"]),
+                         tau_cell(g["verdict"])])
+    tab = table(["H", "v0/c", "r_d [<d>]", "region", "fragments", "share (number)", "share (mass)",
+                 "share (mass without the largest)", "single spheres", "verdict"], rows)
+    return _section("9", [intro, tab], figs)
+
+
 RENDER = {"1": md_critical, "2": md_collapse, "3": md_tau, "4": md_subsets, "5": md_velocity, "6": md_below,
-          "7": lambda it, figs=None: md_cost(it), "8": lambda it, figs=None: md_predictions(it)}
+          "7": lambda it, figs=None: md_cost(it), "8": lambda it, figs=None: md_predictions(it),
+          "9": md_regions}
