@@ -114,7 +114,9 @@ def format_regions(summary: dict) -> list[str]:
         dz = rg.get("destroyed_zone")
         head = f"  H = {p['H']:g}, v0 = {p['v0']:.4g}:"
         if dz is not None:
-            head += (f" destroyed zone r_d = {_fmt(dz['r_d'], dz['err'])}" if dz["r_d"] is not None else
+            head += (f" destroyed zone r_d = {_fmt(dz['r_d'], dz['err'])}" if dz["r_d"] else
+                     " no destroyed zone (single spheres below the threshold from the first ring)"
+                     if dz["r_d"] is not None else
                      " destroyed zone not determined (the single-sphere fraction never falls below "
                      f"{dz['threshold']:g})")
         lines.append(head)

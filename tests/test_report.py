@@ -148,7 +148,8 @@ def test_cli_writes_every_file(tmp_path, cheap_writes, capsys):
     expected = ["report.md", "report.json", *ITEM_FILES.values(), "critical_velocity.png", "thickness_collapse.png",
                 "massdist_H3.png", "massdist_H6.png", "tau_v0.png", "mean_mass_rescaling.png", "subset_shares.png",
                 "subsets_H3.png", "subsets_H6.png", "velocity_collapse_H3.png", "velocity_collapse_H6.png",
-                "below_v_c.png", "below_v_c_massdist_H3.png", "below_v_c_massdist_H6.png"]
+                "below_v_c.png", "below_v_c_massdist_H3.png", "below_v_c_massdist_H6.png", "regions_H3.png",
+                "regions_H6.png"]
     for name in expected:
         assert (out / name).stat().st_size > 0, name
         assert name in text
@@ -159,5 +160,5 @@ def test_cli_writes_every_file(tmp_path, cheap_writes, capsys):
     pngs = {p.name for p in out.glob("*.png")}
     assert pngs <= {n for n in re.findall(r"\]\(([^)]+\.png)\)", report)}      # every figure is in the report
     numbers = json.loads((out / "report.json").read_text())
-    assert set(numbers["items"]) == set("12345678") and numbers["inputs"]["sound_speed"] == C
+    assert set(numbers["items"]) == set("123456789") and numbers["inputs"]["sound_speed"] == C
     assert not math.isnan(numbers["items"]["7"]["total_core_hours"])

@@ -292,3 +292,17 @@ def test_a_figure_that_cannot_be_stored_is_one_json_line(tmp_path):
     msg = r.json()["message"]
     assert msg.startswith("storage error: the figure cannot be written to") and "exports/figures" in msg, msg
     assert "\n" not in msg and "Errno" not in msg
+
+
+def test_sweep_page_shows_the_region_split(tmp_path):
+    """The analysis table has the region split per point: synthetic results without centres of mass
+    lie at r = 0 in the fallback, with 1 single sphere in 6 fragments (below the destroyed-zone
+    threshold from the first ring): one region holding every fragment; the source is stated."""
+    c, q, _ = make(tmp_path)
+    sid = tiny(q)
+    finish(q, 4)
+    page = c.get(f"/sweeps/{sid}").text
+    assert "regions: share of the fragments, verdict" in page
+    cells = re.findall(r'<td class="regions">([^<]*)</td>', page)
+    assert len(cells) == 2 and all(html.unescape(x).startswith("no destroyed zone; r_plane >= 0: 100 %, ") for x in cells), cells
+    assert "bounding-box centre (centre of mass not recorded)" in page

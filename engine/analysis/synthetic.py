@@ -192,13 +192,13 @@ VERDICT_CASES = {
 
 def region_point(realisations: int = 10, *, L: float = 30.0, H: float = 3.0, r_d: float = 8.0,
                  n_inner: int = 600, n_outer: int = 400, tau_inner: float = 3.0, tau_outer: float = 1.6,
-                 N: int = 5000, seed: int = 0) -> PointData:
+                 N: int = 5000, v0: float = 0.3, seed: int = 0) -> PointData:
     """A point with two planted regions of the plate (docs/analysis.md, "Regions of the plate"):
     per realisation ``n_inner`` fragments with P(s) ~ s^-tau_inner, centres uniform in the
     half-disc of radius ``r_d`` around the impact site (0, L/2, H/2) of the face x0, and
     ``n_outer`` with s^-tau_outer, uniform over the rest of the L x L plate; sizes up to
     0.1 N (m_p = 1, M_tot = N), so the default window ends where the sizes do."""
-    rng = np.random.default_rng([int(seed), 25])
+    rng = np.random.default_rng([int(seed), 25, int(round(1000 * H)), int(round(1e6 * v0))])
     s_max = N // 10
     site = np.array([0.0, L / 2, H / 2])
     masses, coms = [], []
@@ -215,10 +215,13 @@ def region_point(realisations: int = 10, *, L: float = 30.0, H: float = 3.0, r_d
         masses.append(s.astype(np.float64))
         coms.append(np.column_stack([xy, np.full(s.size, H / 2)]))
     sizes = [m.astype(np.int64) for m in masses]
-    p = PointData.from_arrays(H, 0.3, masses, sizes=sizes, total_mass=float(N), mean_particle_mass=1.0)
+    p = PointData.from_arrays(H, v0, masses, sizes=sizes, total_mass=float(N), mean_particle_mass=1.0)
     p.fragment_com = np.concatenate(coms)
     p.fragment_bbox = np.repeat(p.fragment_com, 2, axis=1)
     p.impact_site = np.tile(site, (realisations, 1))
     p.sample_bbox = np.tile([0.0, L, 0.0, L, 0.0, H], (realisations, 1))
     p.realisations["impact_face"] = np.array(["x0"] * realisations, dtype=object)
+    p.realisations["spec_hash"] = np.array([hashlib.sha256(f"regions/{seed}/{H}/{v0}/{r}".encode()).hexdigest()
+                                            for r in range(realisations)], dtype=object)
+    p.realisations["model_version"] = np.array(["synthetic"] * realisations, dtype=object)
     return p
