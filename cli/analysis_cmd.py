@@ -240,9 +240,13 @@ def cmd_analyze(args) -> int:
 def cmd_plot(args) -> int:
     from . import plots
     try:
-        points, attrs = _load(args.file)
+        if len(args.file) == 1:
+            points, _ = _load(args.file[0])
+        else:                    # several files: pooled as the report pools them (one model, one c)
+            from fraglab.engine.report.pooling import pool_sweeps
+            points = pool_sweeps(args.file).points
         if not points:
-            raise ValueError(f"{args.file}: holds no points")
+            raise ValueError(f"{', '.join(args.file)}: holds no points")
         Hs = sorted({p.H for p in points})
         if args.H is not None and not any(abs(args.H - h) < 1e-9 for h in Hs):
             raise ValueError(f"--H = {args.H:g} is not in the file: choose one of {', '.join(f'{h:g}' for h in Hs)}")
@@ -300,7 +304,8 @@ def register(sub) -> None:
                                    "velocity-collapsed partial distributions with the master curve; slope: the local slope "
                                    "d ln p / d ln m against m with its bootstrap band; regions: p(m) per region of "
                                    "the plate (destroyed zone and the rest) and the regions' shares against v0.")
-    q.add_argument("file", help="sweep HDF5 file")
+    q.add_argument("file", nargs="+", help="sweep HDF5 file(s); several are pooled as by fraglab report (points "
+                                            "of one (H, v0) merged, each realisation once)")
     q.add_argument("--kind", choices=PLOT_KINDS, default="massdist", help="figure kind (default massdist)")
     q.add_argument("-o", "--output", default="fig.png", help="output image (png, pdf, svg; default fig.png)")
     q.add_argument("--H", type=float, help="thickness to draw for massdist/subsets/collapse/regions (default: smallest)")
