@@ -175,3 +175,12 @@ def test_report_item_9_for_every_thickness(tmp_path):
     text = (tmp_path / "out" / "9_regions.md").read_text(encoding="utf-8")
     assert "regions_H3.png" in text and "regions_H5.png" in text and "power law, τ = " in text
     assert (tmp_path / "out" / "regions_H5.png").stat().st_size > 0
+
+
+def test_cli_copies_of_the_region_names_agree():
+    """The CLI keeps its own copies (its --help does not import the analysis): they must agree."""
+    from fraglab.cli import analysis_cmd
+    from fraglab.engine import plots
+    from fraglab.engine.analysis import regions
+    assert analysis_cmd.REGION_VARIABLES == regions.VARIABLES
+    assert set(analysis_cmd.PLOT_KINDS) == set(plots.KINDS)
