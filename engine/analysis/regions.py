@@ -230,13 +230,13 @@ def region_split(point, regions="auto", variable: str = "r_plane", md=None, *, n
         sub = point.subset(sel)
         mass = np.bincount(rid[sel], weights=point.fragment_mass[sel], minlength=R)
         debris = np.bincount(rid[sel & ~big], weights=point.fragment_mass[sel & ~big], minlength=R)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mass_share, debris_share = np.nanmean(mass / Mt), np.nanmean(debris / m1)
+        ok = m1 > 0                                # M1 = 0: a single fragment, no share without it
+        mass_share = float(np.mean(mass / Mt)) if R else None
+        debris_share = float(np.mean(debris[ok] / m1[ok])) if ok.any() else None
         rep = tau_report(sub, point_massdist(sub, edges=md.bin_edges), n_boot=n_boot, seed=seed, **tau_kw)
         out.append({"name": name, "lo": bounds[j], "hi": bounds[j + 1] if j + 1 < len(bounds) else None,
                     "n_fragments": int(sel.sum()), "fragment_share": float(sel.mean()) if sel.size else None,
-                    "mass_share": float(mass_share) if R else None,
-                    "mass_share_without_largest": float(debris_share) if R else None,
+                    "mass_share": mass_share, "mass_share_without_largest": debris_share,
                     "single_fraction": float(np.mean(point.fragment_size[sel] == 1)) if sel.any() else None,
                     "verdict": rep["verdict"], "tau": rep})
     return {"variable": variable, "unit": "<d>", "source": places["source"], "site_source": places["site_source"],
