@@ -1,4 +1,4 @@
-"""Engine throughput on the plate benchmark (../shared/peers/README.md).
+"""Engine throughput on the plate benchmark (bench/README.md; LAMMPS on the same plates: bench/lammps/).
 
 Cases (each in its own process, so that peak memory is per case):
   step-H3, step-H15   L = 30 plate, impact at v0 = 0.2 c, a fixed number of steps
@@ -26,6 +26,8 @@ import sys
 import tempfile
 import time
 
+#: The nominal sound speed c = 1.5 sqrt(E_b/rho_p) of the step cases (throughput hardly depends on it).
+NOMINAL_SOUND_SPEED = 1.5
 CASES = ["startup", "build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15", "realisation-H15"]
 
 
@@ -150,7 +152,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--cases", nargs="+", default=CASES, choices=CASES)
-    ap.add_argument("--sound-speed", type=float, default=1.5)
+    ap.add_argument("--sound-speed", type=float, default=NOMINAL_SOUND_SPEED)
     ap.add_argument("--v0", type=float, default=0.2, help="impact speed of the realisation cases [c]")
     ap.add_argument("--uncached-packing", action="store_true",
                     help="realisation cases build their packing inside the timed call")
