@@ -238,7 +238,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from . import plots
+    from fraglab.engine import figures as plots
     try:
         if len(args.file) == 1:
             points, _ = _load(args.file[0])

@@ -19,7 +19,7 @@ power law (the truncated power law where it is a cut-off).
 ``points`` is what :func:`fraglab.engine.results_io.read_sweep_h5` returns first (or
 anything :func:`fraglab.engine.analysis.as_points` accepts).  Each function returns
 what it drew on.  This module never imports ``matplotlib.pyplot`` and never picks a
-backend: it works in notebooks and in the Agg backend of the CLI (``cli/plots.py``).
+backend: it works in notebooks and in the whole figures of ``fraglab plot`` and the web pages (:mod:`fraglab.engine.figures`).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Figures of a sweep for the web pages: the plots of ``fraglab plot`` (cli/plots.py),
+"""Figures of a sweep for the web pages: the plots of ``fraglab plot`` (engine/figures.py),
 rendered on the server from the store and cached on disk until the sweep's result
 count changes (``<data>/exports/figures/<id>-<n results>-<kind>[-H<H>].png``).
 
@@ -51,20 +51,15 @@ def figure_png(queue, data_dir, view: dict, kind: str, H: float | None) -> Path:
     with _render_lock:
         if path.exists():
             return path
-        import matplotlib.pyplot as plt
-
-        from fraglab.cli.plots import make_figure
         from fraglab.engine.analysis.point import as_points
+        from fraglab.engine.figures import make_figure
 
         points = as_points([(h, v, res) for h, v, res in queue.sweep_points(view["id"]) if res])
         if not points:
             raise NoResults(f"sweep {view['id']} has no result yet")
         fig = make_figure(kind, points, H=H)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-        try:
-            fig.savefig(tmp, dpi=DPI, format="png", bbox_inches="tight")
-        finally:
-            plt.close(fig)
+        fig.savefig(tmp, dpi=DPI, format="png", bbox_inches="tight")
         os.replace(tmp, path)
         # older counts of this figure are stale now
         for old in path.parent.glob(f"{view['id']}-*-{kind}{_h_tag(H)}.png"):

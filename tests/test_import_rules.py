@@ -1,0 +1,53 @@
+"""The layers of docs/architecture.md hold: no engine module imports the service or the CLI, and
+no service module imports the CLI (the engine is the model, the service serves it, the CLI
+drives both)."""
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FORBIDDEN = {"engine": ("fraglab.service", "fraglab.cli"), "service": ("fraglab.cli",)}
+
+
+def imported_modules(path: Path, package: str) -> set[str]:
+    """Every module ``path`` imports, relative imports resolved against ``package``."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)
+    return out
+
+
+def package_of(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = ["fraglab", *rel.parts]
+    return ".".join(parts if rel.name == "__init__" else parts[:-1]).removesuffix(".__init__")
+
+
+@pytest.mark.parametrize("layer", sorted(FORBIDDEN))
+def test_no_layer_imports_the_layers_above_it(layer):
+    bad = []
+    for path in sorted((ROOT / layer).rglob("*.py")):
+        for mod in imported_modules(path, package_of(path)):
+            if mod.startswith(FORBIDDEN[layer]):
+                bad.append(f"{path.relative_to(ROOT)} imports {mod}")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_rule_sees_relative_and_absolute_imports(tmp_path):
+    """A reach out of the layer is seen however it is written (the check cannot pass vacuously)."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("from ...cli.main import main\nimport fraglab.cli.text\nfrom . import helpers\n")
+    mods = imported_modules(probe, "fraglab.service.web")
+    assert {"fraglab.cli.main", "fraglab.cli.text", "fraglab.service.web.helpers"} <= mods
+    assert package_of(ROOT / "service" / "__init__.py") == "fraglab.service"
+    assert package_of(ROOT / "service" / "web" / "figures.py") == "fraglab.service.web"
