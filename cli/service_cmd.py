@@ -175,7 +175,7 @@ def _cmd_user_token(args) -> int:
 # ---- submit --------------------------------------------------------------------------------
 def build_body(args) -> dict:
     from fraglab.engine.spec import SpecError
-    from fraglab.engine.sweepgrid import RUNNER_KEYS, parse_range
+    from fraglab.engine.sweepgrid import RUNNER_KEYS, grid_from_flags
 
     from .sweep_cmd import apply_set_options, load_spec_file
     body: dict = {}
@@ -186,18 +186,8 @@ def build_body(args) -> dict:
         if args.spec:
             # options of the local runner (`fraglab sweep`) are not part of the sweep
             body = {k: v for k, v in load_spec_file(args.spec).items() if k not in RUNNER_KEYS}
-        if args.H:
-            body["thicknesses"] = [x for t in args.H for x in parse_range(t)]
-        if args.v0:
-            body["velocities"] = [x for t in args.v0 for x in parse_range(t)]
-        if args.realisations is not None:
-            body["realisations"] = args.realisations
-        if args.seed is not None:
-            body["seed"] = args.seed
-        if args.L is not None:
-            body["sample"] = {**(body.get("sample") or {}), "L": args.L}
-        if args.sound_speed is not None:
-            body["impact"] = {**(body.get("impact") or {}), "sound_speed": args.sound_speed}
+        body = grid_from_flags(body, H=args.H or (), v0=args.v0 or (), realisations=args.realisations,
+                               seed=args.seed, L=args.L, sound_speed=args.sound_speed)
         apply_set_options(body, args.set)
     except SpecError as e:
         raise SystemExit(_usage(str(e))) from None

@@ -30,28 +30,13 @@ def apply_set_options(d: dict, texts, parts=None) -> dict:
 
 def build_sweep_spec(args):
     """SweepSpec from a TOML file (``--spec``) with command-line values taking precedence."""
-    from fraglab.engine.sweepgrid import SweepSpec, parse_range
+    from fraglab.engine.sweepgrid import SweepSpec, grid_from_flags
 
     d = load_spec_file(args.spec) if args.spec else {}
     out = d.pop("out", None)
     jobs = d.pop("jobs", None)
-    for key in ("sample", "material", "impact", "control"):
-        d[key] = dict(d.get(key) or {})
-    if args.H is not None:
-        d["thicknesses"] = args.H
-    if args.v0 is not None:
-        vs = []
-        for text in args.v0:
-            vs.extend(parse_range(text))
-        d["velocities"] = vs
-    if args.realisations is not None:
-        d["realisations"] = args.realisations
-    if args.seed is not None:
-        d["seed"] = args.seed
-    if args.L is not None:
-        d["sample"]["L"] = args.L
-    if args.sound_speed is not None:
-        d["impact"]["sound_speed"] = args.sound_speed
+    d = grid_from_flags(d, H=args.H or (), v0=args.v0 or (), realisations=args.realisations, seed=args.seed,
+                        L=args.L, sound_speed=args.sound_speed)
     apply_set_options(d, args.set)
     for key, flag in (("thicknesses", "--H"), ("velocities", "--v0"), ("realisations", "--realisations")):
         if key not in d:
@@ -134,7 +119,7 @@ def register(sub) -> None:
                                    "worker processes, with one progress bar; resumes from --out if it exists.")
     p.add_argument("--spec", metavar="FILE.toml", help="sweep spec file (see examples/sweep_small.toml); "
                    "command-line options override its values")
-    p.add_argument("--H", type=float, nargs="+", metavar="H", help="plate thicknesses [<d>]")
+    p.add_argument("--H", nargs="+", metavar="RANGE", help="plate thicknesses [<d>]: a:b:n, a,b,c or values")
     p.add_argument("--v0", nargs="+", metavar="RANGE", help="impact speeds [c]: a:b:n, a,b,c or values")
     p.add_argument("--realisations", type=int, metavar="N", help="realisations per (H, v0) point")
     p.add_argument("--seed", type=int, help="sweep seed (realisation seeds derive from it, H, v0 and r)")

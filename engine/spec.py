@@ -39,8 +39,13 @@ class SpecError(ValueError):
     """A specification field is outside its allowed range.
 
     The message names the field and the allowed range, e.g.
-    ``"sample.H = -1 is out of range: must be > 0 and <= sample.L (30)"``.
+    ``"sample.H = -1 is out of range: must be > 0 and <= sample.L (30)"``; ``field`` holds the
+    field's dotted name (``"sample.H"``), or None where the error is about no single field.
     """
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
 
 
 class RunCancelled(Exception):
@@ -54,7 +59,7 @@ class SimulationDiverged(RuntimeError):
 
 def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
     if not cond:
-        raise SpecError(f"{name} = {value!r} is out of range: must be {allowed}")
+        raise SpecError(f"{name} = {value!r} is out of range: must be {allowed}", name)
 
 
 def _coerce_numbers(obj) -> None:

@@ -51,6 +51,36 @@ def realisation_seed(sweep_seed: int, H: float, v0: float, realisation: int) -> 
     return int((int(hi) << 32 | int(lo)) & ((1 << 63) - 1))
 
 
+def refuse_repeated(values, field: str) -> None:
+    """A grid value given twice is refused: a sweep point is one (H, v0) pair (3 and 3.0 are
+    one value)."""
+    seen: set[float] = set()
+    for v in values:
+        if v in seen:
+            raise SpecError(f"value {v!r} is repeated in {field}: each value must be given once", field)
+        seen.add(v)
+
+
+def grid_from_flags(base: dict | None = None, *, H=(), v0=(), realisations=None, seed=None, L=None,
+                    sound_speed=None, overrides=()) -> dict:
+    """A sweep dict (:meth:`SweepSpec.from_dict`) from ``base`` (a spec file's dict) and the values
+    the CLI's flags and the web form give, which take precedence: range texts for ``H`` and ``v0``
+    (:func:`parse_range`), ``SECTION.KEY=VALUE`` texts for ``overrides``.  Values are passed on as
+    given, so that the validation names a field that is not a number."""
+    d = {k: (dict(v) if k in SPEC_PARTS and v else v) for k, v in (base or {}).items()}
+    if H:
+        d["thicknesses"] = [x for t in H for x in parse_range(str(t))]
+    if v0:
+        d["velocities"] = [x for t in v0 for x in parse_range(str(t))]
+    for key, value in (("realisations", realisations), ("seed", seed)):
+        if value is not None:
+            d[key] = value
+    for part, key, value in (("sample", "L", L), ("impact", "sound_speed", sound_speed)):
+        if value is not None:
+            d[part] = {**(d.get(part) or {}), key: value}
+    return apply_overrides(d, overrides)
+
+
 def parse_range(text: str) -> list[float]:
     """Parse ``"a:b:n"`` (n values from a to b inclusive) or ``"a,b,c"`` or ``"a"``."""
     text = text.strip()
@@ -63,7 +93,7 @@ def parse_range(text: str) -> list[float]:
             return [float(x) for x in np.linspace(float(a), float(b), n)]
         return [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise SpecError(f"range {text!r} is not valid: use a:b:n (n >= 1) or a,b,c") from None
+        raise SpecError(f"range {text!r} is not valid: use a:b:n (n >= 1) or a,b,c", "range") from None
 
 
 #: one whole realisation on a quiet core (packing included), bench/README.md 2026-12-17:
@@ -106,17 +136,20 @@ class SweepSpec:
 
     def validate(self, max_realisations: int = 100000, max_tasks: int = 10 ** 6) -> "SweepSpec":
         if not self.thicknesses:
-            raise SpecError("thicknesses = [] is out of range: must list at least one H")
+            raise SpecError("thicknesses = [] is out of range: must list at least one H", "thicknesses")
         if not self.velocities:
-            raise SpecError("velocities = [] is out of range: must list at least one v0")
+            raise SpecError("velocities = [] is out of range: must list at least one v0", "velocities")
+        refuse_repeated(self.thicknesses, "thicknesses")
+        refuse_repeated(self.velocities, "velocities")
         if not (isinstance(self.realisations, int) and 1 <= self.realisations <= max_realisations):
             raise SpecError(f"realisations = {self.realisations!r} is out of range: "
-                            f"must be an integer in [1, {max_realisations}]")
+                            f"must be an integer in [1, {max_realisations}]", "realisations")
         n = self.n_tasks
         if n > max_tasks:
-            raise SpecError(f"total tasks = {n} is out of range: must be <= {max_tasks}")
+            raise SpecError(f"total tasks = {n} is out of range: must be <= {max_tasks}", "realisations")
         if "H" in self.sample or "v0" in self.impact:
-            raise SpecError("sample.H and impact.v0 come from thicknesses and velocities, not overrides")
+            raise SpecError("sample.H and impact.v0 come from thicknesses and velocities, not overrides",
+                            "sample" if "H" in self.sample else "impact")
         for H in self.thicknesses:          # validates every point's full spec once
             for v0 in self.velocities:
                 self.point_spec(H, v0, 0)
@@ -247,4 +280,4 @@ def apply_overrides(d: dict, overrides, parts=SPEC_PARTS) -> dict:
 
 __all__ = ["SweepSpec", "realisation_seed", "point_key", "realisation_seconds", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
            "ControlSpec", "SPEC_PARTS", "GRID_ALIASES", "RUNNER_KEYS", "SweepFileError", "load_sweep_toml",
-           "parse_value", "parse_override", "apply_overrides"]
+           "parse_value", "parse_override", "apply_overrides", "grid_from_flags", "refuse_repeated"]

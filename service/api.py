@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import re
 import time
 import sqlite3
 from typing import Annotated, Any, Literal, Union
@@ -44,7 +43,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from fraglab.engine.spec import (H_BOUND, SEED_LIMIT, V0_BOUND, ControlSpec, ImpactSpec, MaterialSpec, SampleSpec,
                                  SpecError)
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.sweepgrid import SweepSpec, refuse_repeated
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from . import db
@@ -99,11 +98,7 @@ class SweepIn(BaseModel):
     @classmethod
     def _distinct(cls, values: list[float], info) -> list[float]:
         """A grid value given twice is refused (a sweep point is one (H, v0) pair)."""
-        seen: set[float] = set()
-        for v in values:
-            if v in seen:
-                raise ValueError(f"value {v!r} is repeated: each value must be given once")
-            seen.add(v)
+        refuse_repeated(values, info.field_name)
         return values
 
 
@@ -236,14 +231,13 @@ def _normalise(part: str, values: dict) -> dict:
     return out
 
 
-def _spec_error_field(msg: str) -> str:
-    """The field a SpecError message is about ("sample.L = ..." -> "sample.L")."""
-    if msg.startswith("total tasks = "):
-        return "realisations"
-    m = re.match(r"([A-Za-z_][\w.]*) = ", msg)
-    if not m:
-        return "body"
-    return {"sample.H": "thicknesses", "impact.v0": "velocities"}.get(m.group(1), m.group(1))
+#: a realisation's fields that a sweep sets through its grid, by the request field that holds them
+_GRID_FIELDS = {"sample.H": "thicknesses", "impact.v0": "velocities"}
+
+
+def _spec_error_field(e: SpecError) -> str:
+    """The request field a SpecError is about (``e.field``; "body" where it names none)."""
+    return _GRID_FIELDS.get(e.field, e.field) if e.field else "body"
 
 
 def _error_content(field: str | None, msg: str, typ: str = "value_error") -> dict:
@@ -542,7 +536,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         except LimitExceeded as e:
             return refuse(422, e.field, str(e))
         except SpecError as e:
-            return refuse(422, _spec_error_field(str(e)), str(e))
+            return refuse(422, _spec_error_field(e), str(e))
         except (TypeError, ValueError, OverflowError) as e:
             return refuse(422, "body", f"invalid sweep: {e}")
         try:

@@ -26,8 +26,7 @@ class LimitExceeded(SpecError):
     """A sweep is above a service limit; ``field`` is the request field to change."""
 
     def __init__(self, field: str, msg: str):
-        self.field = field
-        super().__init__(msg)
+        super().__init__(msg, field)
 
 
 def particles(L: float, H: float) -> float:

@@ -108,7 +108,7 @@ BAD = [
     ({**BODY, "sample": {"L": -3}}, "sample.L", "[2, 200]"),
     ({**BODY, "sample": {"L": "big"}}, "sample.L", "[2, 200]"),
     ({**BODY, "sample": {"shape": 1}}, "body", "unknown field"),
-    ({**BODY, "sample": {"H": 3}}, "body", "thicknesses and velocities"),
+    ({**BODY, "sample": {"H": 3}}, "sample", "thicknesses and velocities"),
     ({**BODY, "material": {"eps_th": 0}}, "material.eps_th", "> 0"),
     ({**BODY, "impact": {"face": "z9"}}, "impact.face", "one of"),
     ({**BODY, "control": {"n_quiet": 0.5}}, "control.n_quiet", "integer"),

@@ -128,7 +128,7 @@ def test_repeated_grid_values_are_still_refused_with_their_message(live):
     app, auth, _ = live
     r = TestClient(app).post(f"{API}/sweeps", json={**BODY, "thicknesses": [3, 3.0]}, headers=auth)
     assert r.status_code == 422
-    assert r.json()["message"] == "thicknesses: Value error, value 3.0 is repeated: each value must be given once"
+    assert r.json()["message"] == "thicknesses: Value error, value 3.0 is repeated in thicknesses: each value must be given once"
 
 
 @pytest.mark.parametrize("path, allow", [("/sweeps", "GET, POST, OPTIONS"), ("/sweeps/x", "GET, OPTIONS"),

@@ -3,7 +3,9 @@ import pytest
 
 from fraglab.cli import sweep_cmd
 from fraglab.cli.main import OneLineErrorParser
+from fraglab.engine.spec import SpecError
 from fraglab.engine.sweep import load_sweep_toml
+from fraglab.engine.sweepgrid import SweepSpec
 
 
 def parse(argv):
@@ -76,3 +78,28 @@ def test_foreign_output_file_is_not_overwritten(tmp_path, capsys):
                                     "--sound-speed", "1.5", "--out", str(out), "--no-progress"]))
     assert rc == 2 and "not part of this sweep" in capsys.readouterr().err
     assert out.read_bytes() == before
+
+
+def test_grid_from_flags_is_the_one_reading_of_the_grid_flags():
+    """fraglab sweep, fraglab submit and the web form build the grid through grid_from_flags:
+    ranges parsed (a:b:n, a,b,c), flags over the spec file, overrides applied."""
+    from fraglab.engine.sweepgrid import grid_from_flags
+    base = {"thicknesses": [9.0], "sample": {"dd": 0.1}, "realisations": 4}
+    d = grid_from_flags(base, H=["3:5:2"], v0=["0.1,0.2", "0.5"], seed=7, L=20.0, sound_speed=1.5,
+                        overrides=["control.n_quiet=100"])
+    assert d == {"thicknesses": [3.0, 5.0], "velocities": [0.1, 0.2, 0.5], "realisations": 4, "seed": 7,
+                 "sample": {"dd": 0.1, "L": 20.0}, "impact": {"sound_speed": 1.5}, "control": {"n_quiet": 100}}
+    assert base == {"thicknesses": [9.0], "sample": {"dd": 0.1}, "realisations": 4}      # not modified
+
+
+@pytest.mark.parametrize("d,field", [
+    ({"thicknesses": [3, 3.0], "velocities": [0.1], "realisations": 1}, "thicknesses"),
+    ({"thicknesses": [3], "velocities": [0.1, 0.1], "realisations": 1}, "velocities"),
+    ({"thicknesses": [3], "velocities": [0.1], "realisations": 0}, "realisations"),
+    ({"thicknesses": [3], "velocities": [0.1], "realisations": 1, "sample": {"L": -3}}, "sample.L"),
+    ({"thicknesses": [3], "velocities": [0.1], "realisations": 1, "sample": {"H": 3}}, "sample"),
+])
+def test_spec_errors_carry_the_field_they_name(d, field):
+    with pytest.raises(SpecError) as exc:
+        SweepSpec.from_dict(d).validate()
+    assert exc.value.field == field and field.split(".")[-1] in str(exc.value)
