@@ -69,6 +69,157 @@ def _bootstrap_point_means(points, key, n_boot, rng):
     return np.stack(rows, axis=1) if rows else np.zeros((n_boot, 0))
 
 
+def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, progress, classes, n_gof_classes):
+    """One point's row of the summary, and what the thickness entries and collapses need of it."""
+    mom = point_moments(p)
+    md = point_massdist(p)
+    taus = point_tau(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=n_gof,
+                     progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None)
+    row: dict[str, Any]
+    row = {"H": p.H, "v0": p.v0, "realisations": p.n_realisations,
+           "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
+           "n_fragments": p.n_fragments}
+    row.update({k: v for k, v in mom.items() if k not in ("per_realisation", "realisations")})
+    row["class_fraction"] = md.class_fractions()
+    row["class_mass_fraction"] = class_mass_fractions(p)
+    row["class_fraction_vs_delta"] = class_fractions_vs_delta(p)
+    for key in ("mle", "ls", "singles", "agreement", "verdict", "shape", "cutoff"):
+        row[f"tau_{key}"] = taus[key]
+    if classes:
+        row["tau_classes"] = class_tau_reports(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles,
+                                               n_gof=min(n_gof, n_gof_classes))
+    if regions is not None:
+        row["regions"] = region_split(p, regions, region_by, md, n_boot=n_boot, seed=seed,
+                                      include_singles=include_singles, n_gof=min(n_gof, n_gof_classes))
+    pr = mom["per_realisation"]
+    record: _PointRecord = {"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
+                            "md": md, "point": p}
+    return row, record
+
+
+def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
+    """v_c, the peak of <M2/M1> and tau at v_c and at the largest v0 for thickness H."""
+    sub = [q for q in internal if q["H"] == H]
+    v = [q["v0"] for q in sub]
+    entry: dict[str, Any] = {"H": H, "n_v0": len(sub)}
+    for unit in ("mp", "Mtot"):
+        rat = [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub]
+        if len(sub) >= 1 and all(r.size for r in rat):
+            cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
+            if unit == "mp":
+                entry.update({"v_c": cv["v_c"], "v_c_err": cv["err"], "v_c_err_stat": cv["err_stat"],
+                              "v_c_err_grid": cv["err_grid"], "v_c_cell": cv["cell"],
+                              "v_c_method": cv["method"], "interior": cv["interior"]})
+            entry[f"peak_{unit}"] = cv["peak"]
+            entry[f"peak_{unit}_err"] = cv["peak_err"]
+    # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
+    rows_H = [r for r in rows if r["H"] == H]
+    if "v_c" in entry and np.isfinite(entry["v_c"]):
+        j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
+        entry["v0_near_v_c"] = v[j]
+        entry["tau_mle_at_v_c"] = rows_H[j]["tau_mle"]
+        entry["tau_ls_at_v_c"] = rows_H[j]["tau_ls"]
+        entry["tau_verdict_at_v_c"] = rows_H[j]["tau_verdict"]
+    entry["v0_max"] = v[-1]
+    entry["tau_mle_at_v0_max"] = rows_H[-1]["tau_mle"]
+    entry["tau_ls_at_v0_max"] = rows_H[-1]["tau_ls"]
+    entry["tau_verdict_at_v0_max"] = rows_H[-1]["tau_verdict"]
+    # window dependence of the least-squares tau at the largest v0 (docs/model.md 10.5)
+    last = sub[-1]
+    pf = last["md"].particle_fraction
+    if np.isfinite(pf):
+        scan = ls_window_scan(last["md"], [(s_ - 0.5) * pf for s_ in (3, 5, 10)], [0.05, 0.1, 0.2], n_boot=0)
+        entry["tau_ls_window_scan"] = [{"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"],
+                                        "err": f["err"]} for f in scan]
+    return entry
+
+
+def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any]:
+    """alpha and beta from v_c(H) and the peaks directly, and the collapse fit of <M2/M1>(v0, H)
+    (docs/model.md 10.4) over the thicknesses ``good`` (interior, finite v_c)."""
+    col: dict[str, Any] = {"direct": {}, "fit": {}}
+    Hg = [t["H"] for t in good]
+    col["direct"]["alpha"] = power_law_fit(Hg, [t["v_c"] for t in good], [t["v_c_err"] for t in good])
+    rng = np.random.default_rng(seed)
+    for unit in ("mp", "Mtot"):
+        col["direct"][f"beta_{unit}"] = power_law_fit(Hg, [t[f"peak_{unit}"] for t in good],
+                                                      [t[f"peak_{unit}_err"] for t in good])
+        v_list, y_list, sub_all = [], [], []
+        for H in Hg:
+            sub = [q for q in internal if q["H"] == H]
+            v_list.append(np.array([q["v0"] for q in sub]))
+            y_list.append(np.array([np.nanmean(q["_ratio"][unit]) for q in sub]))
+            sub_all.append(sub)
+        boots = None
+        if collapse_boot > 0:
+            per_H = [_bootstrap_point_means(sub, unit, collapse_boot, rng) for sub in sub_all]
+            boots = [[per_H[j][b] for j in range(len(Hg))] for b in range(collapse_boot)]
+        try:
+            col["fit"][unit] = fit_thickness_collapse(Hg, v_list, y_list, boot_curves=boots)
+        except ValueError as exc:
+            col["fit"][unit] = {"error": str(exc)}
+    col["note"] = ("beta depends on the mass unit of M2/M1 (docs/model.md 11, choice 35): 'mp' = mean particle mass, "
+                   "'Mtot' = total mass; they differ by about 1 because M_tot ~ H")
+    return col
+
+
+def _velocity_collapse_class(cls, sub, boot_md):
+    """The velocity collapse of p_cls(m) over the points ``sub`` above v_c (docs/model.md 10.4), or
+    None where too few bins are filled or the fit fails."""
+    xs = [q["md"].bin_centres for q in sub]
+    ps = [q["md"].p[cls] for q in sub]
+    ns = [q["md"].counts[cls] for q in sub]
+    # at least two velocities with three well-filled bins each
+    if sum(int((n >= 10).sum()) >= 3 for n in ns) < 2:
+        return None
+    boot_p = [[b.p[cls] for b in row] for row in boot_md] or None
+    try:
+        g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns, boot_lists=boot_p, keep_boot=True)
+    except ValueError:
+        return None
+    g_boot = g.pop("gamma_boot", [])
+    if not g["determined"]:
+        note = ("no collapse minimum inside gamma in [-6, 6]" if g["at_bound"] or not np.isfinite(g["cost"])
+                else f"at gamma = {g['gamma']:.3g} consecutive rescaled curves share only "
+                     f"{100 * g['common_range']:.0f} % of their ranges: not a collapse")
+        return {"gamma": None, "note": note}
+    gam = g["gamma"]
+    X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
+    Y = np.concatenate([p_ * q["v0"] ** (-gam) for p_, q in zip(ps, sub)])
+    Nn = np.concatenate(ns)
+    # master-curve resamples: each at its own gamma (so the error carries gamma's)
+    mboot = [(np.concatenate([x * q["v0"] ** gb for x, q in zip(xs, sub)]),
+              np.concatenate([b.p[cls] * q["v0"] ** (-gb) for b, q in zip(row, sub)]),
+              np.concatenate([b.counts[cls] for b in row]))
+             for gb, row in zip(g_boot, boot_md) if np.isfinite(gb)]
+    g["master"] = fit_master_curve(X, Y, Nn, boot=mboot or None) if np.isfinite(g["cost"]) else None
+    return g
+
+
+def _velocity_collapse(t, internal, *, collapse_boot, seed) -> dict[str, Any] | None:
+    """The velocity collapse of the partial distributions for v0 > v_c at thickness t["H"]."""
+    vc = t.get("v_c", np.nan)
+    if not np.isfinite(vc):
+        return None
+    sub = [q for q in internal if q["H"] == t["H"] and q["v0"] > vc]
+    if len(sub) < 2:
+        return None
+    entry: dict[str, Any] = {"H": t["H"], "v0": [q["v0"] for q in sub], "velocity_unit": "c", "classes": {}}
+    # bootstrap over realisations (each v0 resampled on its own): p(m) per resample on the same edges
+    boot_md: list[list[MassDistribution]] = []
+    if collapse_boot > 0 and all(q["point"].n_realisations > 1 for q in sub):
+        rng_v = np.random.default_rng([seed, int(round(1000 * t["H"]))])
+        for _ in range(collapse_boot):
+            boot_md.append([point_massdist(q["point"].select(rng_v.integers(0, q["point"].n_realisations,
+                                                                             q["point"].n_realisations)),
+                                           edges=q["md"].bin_edges, per_realisation=False) for q in sub])
+    for cls in ("all",) + CLASS_NAMES:
+        g = _velocity_collapse_class(cls, sub, boot_md)
+        if g is not None:
+            entry["classes"][cls] = g
+    return entry
+
+
 def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: int = 0,
                   velocity_collapse: bool = True, include_singles: bool = False, n_gof: int = N_GOF_DEFAULT,
                   progress: bool = False, classes: bool = True, n_gof_classes: int = CLASS_N_GOF,
@@ -86,73 +237,12 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
     rows: list[dict[str, Any]] = []
     internal: list[_PointRecord] = []
     for p in pts:
-        mom = point_moments(p)
-        md = point_massdist(p)
-        taus = point_tau(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=n_gof,
-                         progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None)
-        row: dict[str, Any]
-        row = {"H": p.H, "v0": p.v0, "realisations": p.n_realisations,
-               "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
-               "n_fragments": p.n_fragments}
-        row.update({k: v for k, v in mom.items() if k not in ("per_realisation", "realisations")})
-        row["class_fraction"] = md.class_fractions()
-        row["class_mass_fraction"] = class_mass_fractions(p)
-        row["class_fraction_vs_delta"] = class_fractions_vs_delta(p)
-        row["tau_mle"] = taus["mle"]
-        row["tau_ls"] = taus["ls"]
-        row["tau_singles"] = taus["singles"]
-        row["tau_agreement"] = taus["agreement"]
-        row["tau_verdict"] = taus["verdict"]
-        row["tau_shape"] = taus["shape"]
-        row["tau_cutoff"] = taus["cutoff"]
-        if classes:
-            row["tau_classes"] = class_tau_reports(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles,
-                                                   n_gof=min(n_gof, n_gof_classes))
-        if regions is not None:
-            row["regions"] = region_split(p, regions, region_by, md, n_boot=n_boot, seed=seed,
-                                          include_singles=include_singles, n_gof=min(n_gof, n_gof_classes))
+        row, record = _point_row(p, regions, region_by, n_boot=n_boot, seed=seed, include_singles=include_singles,
+                                 n_gof=n_gof, progress=progress, classes=classes, n_gof_classes=n_gof_classes)
         rows.append(row)
-        pr = mom["per_realisation"]
-        internal.append({"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
-                         "md": md, "point": p})
-
+        internal.append(record)
     Hs = sorted({p.H for p in pts})
-    thick: list[dict[str, Any]] = []
-    for H in Hs:
-        sub = [q for q in internal if q["H"] == H]
-        v = [q["v0"] for q in sub]
-        entry: dict[str, Any] = {"H": H, "n_v0": len(sub)}
-        for unit in ("mp", "Mtot"):
-            rat = [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub]
-            if len(sub) >= 1 and all(r.size for r in rat):
-                cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
-                if unit == "mp":
-                    entry.update({"v_c": cv["v_c"], "v_c_err": cv["err"], "v_c_err_stat": cv["err_stat"],
-                                  "v_c_err_grid": cv["err_grid"], "v_c_cell": cv["cell"],
-                                  "v_c_method": cv["method"], "interior": cv["interior"]})
-                entry[f"peak_{unit}"] = cv["peak"]
-                entry[f"peak_{unit}_err"] = cv["peak_err"]
-        # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
-        rows_H = [r for r in rows if r["H"] == H]
-        if "v_c" in entry and np.isfinite(entry["v_c"]):
-            j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
-            entry["v0_near_v_c"] = v[j]
-            entry["tau_mle_at_v_c"] = rows_H[j]["tau_mle"]
-            entry["tau_ls_at_v_c"] = rows_H[j]["tau_ls"]
-            entry["tau_verdict_at_v_c"] = rows_H[j]["tau_verdict"]
-        entry["v0_max"] = v[-1]
-        entry["tau_mle_at_v0_max"] = rows_H[-1]["tau_mle"]
-        entry["tau_ls_at_v0_max"] = rows_H[-1]["tau_ls"]
-        entry["tau_verdict_at_v0_max"] = rows_H[-1]["tau_verdict"]
-        # window dependence of the least-squares tau at the largest v0 (docs/model.md 10.5)
-        last = sub[-1]
-        pf = last["md"].particle_fraction
-        if np.isfinite(pf):
-            scan = ls_window_scan(last["md"], [(s_ - 0.5) * pf for s_ in (3, 5, 10)], [0.05, 0.1, 0.2], n_boot=0)
-            entry["tau_ls_window_scan"] = [{"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"],
-                                            "err": f["err"]} for f in scan]
-        thick.append(entry)
-
+    thick = [_thickness_entry(H, internal, rows, n_boot=n_boot, seed=seed) for H in Hs]
     out: dict[str, Any]
     out = {"n_points": len(pts), "thicknesses": Hs,
            "velocities": sorted({p.v0 for p in pts}), "points": rows, "thickness": thick,
@@ -162,85 +252,10 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
            "windows": {"mle": f"discrete in s, s_lo by KS distance over s >= {1 if include_singles else S_MIN_DEFAULT}, "
                               f"s_hi = {MU_HI} N",
                        "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]"}}
-
-    # thickness collapse
     good = [t for t in thick if t.get("interior") and np.isfinite(t.get("v_c", np.nan))]
     if len(good) >= 2:
-        col: dict[str, Any] = {"direct": {}, "fit": {}}
-        Hg = [t["H"] for t in good]
-        col["direct"]["alpha"] = power_law_fit(Hg, [t["v_c"] for t in good], [t["v_c_err"] for t in good])
-        rng = np.random.default_rng(seed)
-        for unit in ("mp", "Mtot"):
-            col["direct"][f"beta_{unit}"] = power_law_fit(Hg, [t[f"peak_{unit}"] for t in good],
-                                                          [t[f"peak_{unit}_err"] for t in good])
-            v_list, y_list, sub_all = [], [], []
-            for H in Hg:
-                sub = [q for q in internal if q["H"] == H]
-                v_list.append(np.array([q["v0"] for q in sub]))
-                y_list.append(np.array([np.nanmean(q["_ratio"][unit]) for q in sub]))
-                sub_all.append(sub)
-            boots = None
-            if collapse_boot > 0:
-                per_H = [_bootstrap_point_means(sub, unit, collapse_boot, rng) for sub in sub_all]
-                boots = [[per_H[j][b] for j in range(len(Hg))] for b in range(collapse_boot)]
-            try:
-                col["fit"][unit] = fit_thickness_collapse(Hg, v_list, y_list, boot_curves=boots)
-            except ValueError as exc:
-                col["fit"][unit] = {"error": str(exc)}
-        col["note"] = ("beta depends on the mass unit of M2/M1 (docs/model.md 11, choice 35): 'mp' = mean particle mass, "
-                       "'Mtot' = total mass; they differ by about 1 because M_tot ~ H")
-        out["collapse"] = col
-
-    # velocity collapse of partial distributions for v0 > v_c
+        out["collapse"] = _thickness_collapse(good, internal, collapse_boot=collapse_boot, seed=seed)
     if velocity_collapse:
-        vc_out = []
-        for t in thick:
-            vc = t.get("v_c", np.nan)
-            if not np.isfinite(vc):
-                continue
-            sub = [q for q in internal if q["H"] == t["H"] and q["v0"] > vc]
-            if len(sub) < 2:
-                continue
-            entry = {"H": t["H"], "v0": [q["v0"] for q in sub], "velocity_unit": "c", "classes": {}}
-            # bootstrap over realisations (each v0 resampled on its own): p(m) per resample on the same edges
-            boot_md: list[list[MassDistribution]] = []
-            if collapse_boot > 0 and all(q["point"].n_realisations > 1 for q in sub):
-                rng_v = np.random.default_rng([seed, int(round(1000 * t["H"]))])
-                for _ in range(collapse_boot):
-                    boot_md.append([point_massdist(q["point"].select(rng_v.integers(0, q["point"].n_realisations,
-                                                                                     q["point"].n_realisations)),
-                                                   edges=q["md"].bin_edges, per_realisation=False) for q in sub])
-            for cls in ("all",) + CLASS_NAMES:
-                xs = [q["md"].bin_centres for q in sub]
-                ps = [q["md"].p[cls] for q in sub]
-                ns = [q["md"].counts[cls] for q in sub]
-                # at least two velocities with three well-filled bins each
-                if sum(int((n >= 10).sum()) >= 3 for n in ns) < 2:
-                    continue
-                boot_p = [[b.p[cls] for b in row] for row in boot_md] or None
-                try:
-                    g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns, boot_lists=boot_p,
-                                              keep_boot=True)
-                except ValueError:
-                    continue
-                g_boot = g.pop("gamma_boot", [])
-                if not g["determined"]:
-                    note = ("no collapse minimum inside gamma in [-6, 6]" if g["at_bound"] or not np.isfinite(g["cost"])
-                            else f"at gamma = {g['gamma']:.3g} consecutive rescaled curves share only "
-                                 f"{100 * g['common_range']:.0f} % of their ranges: not a collapse")
-                    entry["classes"][cls] = {"gamma": None, "note": note}
-                    continue
-                gam = g["gamma"]
-                X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
-                Y = np.concatenate([p_ * q["v0"] ** (-gam) for p_, q in zip(ps, sub)])
-                Nn = np.concatenate(ns)
-                # master-curve resamples: each at its own gamma (so the error carries gamma's)
-                mboot = [(np.concatenate([x * q["v0"] ** gb for x, q in zip(xs, sub)]),
-                          np.concatenate([b.p[cls] * q["v0"] ** (-gb) for b, q in zip(row, sub)]),
-                          np.concatenate([b.counts[cls] for b in row]))
-                         for gb, row in zip(g_boot, boot_md) if np.isfinite(gb)]
-                g["master"] = fit_master_curve(X, Y, Nn, boot=mboot or None) if np.isfinite(g["cost"]) else None
-                entry["classes"][cls] = g
-            vc_out.append(entry)
-        out["velocity_collapse"] = vc_out
+        vcs = [_velocity_collapse(t, internal, collapse_boot=collapse_boot, seed=seed) for t in thick]
+        out["velocity_collapse"] = [e for e in vcs if e is not None]
     return jsonable(out)
