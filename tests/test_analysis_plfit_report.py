@@ -6,7 +6,8 @@ import h5py
 import numpy as np
 import pytest
 
-from fraglab.cli import analysis_cmd, plots
+from fraglab.cli import analysis_cmd
+from fraglab.engine import figures, plots
 from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import gof, point_massdist
 from fraglab.engine.analysis.synthetic import discrete_power_law, sizes_point, with_debris
@@ -100,7 +101,7 @@ def test_guides_follow_the_data():
 def test_plot_massdist_labels(debris_file, tmp_path):
     """The massdist figure labels each guide with tau +- error (and the MLE's p)."""
     points, _ = read_sweep_h5(debris_file)
-    fig = plots.plot_massdist(points, n_gof=20)
+    fig = figures.plot_massdist(points, n_gof=20)
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert any(lab.strip().startswith("MLE τ =") and "±" in lab and "p =" in lab for lab in labels)
     assert any(lab.strip().startswith("LS τ =") and "±" in lab for lab in labels)

@@ -100,7 +100,7 @@ def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> d
 
 def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
                seed: int = 0, include_singles: bool = False, s_lo: int | str = "auto", n_gof: int = N_GOF_DEFAULT,
-               compare: bool = True, progress=None, n_min: int = N_MIN, sizes=None, offsets=None) -> dict:
+               compare: bool = True, progress=None, n_min: int = N_MIN) -> dict:
     """tau of one point by discrete MLE and by least squares, with diagnostics.
 
     * ``mle``: window [s_lo, s_hi] with s_hi = floor(mu_hi N) and s_lo chosen by KS over
@@ -110,8 +110,8 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
     * ``ls``: weighted least squares on p(m) over [(s_lo_ls - 1/2) m_p, mu_hi M_tot];
     * ``singles``: :func:`singles_diagnostic`; ``agreement``: the comparison of both.
 
-    ``sizes``/``offsets`` restrict the MLE to a subset of the fragments (a class); ``md``
-    must then be that subset's distribution.
+    A subset of the fragments (a class, a region) is a point of its own
+    (:meth:`~fraglab.engine.analysis.point.PointData.subset`), with ``md`` its distribution.
     """
     md = md if md is not None else point_massdist(point)
     pf = point_particle_fraction(point)
@@ -119,8 +119,8 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
     out: dict[str, Any]
     out = {"mle": None, "ls": None, "singles": None, "agreement": None, "include_singles": bool(include_singles),
            "s_min": s_min, "verdict": None, "shape": None, "cutoff": None}
-    sizes = point.fragment_size if sizes is None else np.asarray(sizes)
-    offsets = point.realisation_offsets if offsets is None else np.asarray(offsets)
+    sizes = point.fragment_size
+    offsets = point.realisation_offsets
     if np.isfinite(pf) and sizes.size:
         N = 1.0 / pf                                     # mean particles per sample
         s_hi_max = int(math.floor(mu_hi * N))
