@@ -87,6 +87,79 @@ def steady(history, fb_history, window, t_from, tol) -> bool:
     return d_el < tol and d_w < tol and fb_history[-1] <= fb_history[k] + 0.01
 
 
+class _StopRule:
+    """The phases and the stop rule of one run (docs/model.md 9): the dynamic phase until the
+    body is quiet after t = 2 L / c (or its cap), then the relaxation phase until the elastic
+    energy is spent, the stress is steady, or the step cap is reached."""
+
+    def __init__(self, sim, ctl, L: float, c: float, e_imp: float):
+        self.sim, self.ctl, self.e_imp = sim, ctl, e_imp
+        self.t_switch = 2.0 * L / c
+        self.dynamic_steps, self.relax_steps, self.hard_cap = ctl.step_caps(L, c)
+        self.max_steps = min(self.dynamic_steps, self.hard_cap)     # after the switch: switch step + relax_steps
+        ek0, el0, _ = sim.energies()
+        self.e_start = ek0 + el0
+        self.history = [(0.0, ek0, el0, sim.n_broken, 0, *sim.ledger())]
+        self.fb_history = [0.0]
+        self.phase = 0
+        self.switch_t = math.inf
+        self.broken_at_switch = 0
+        self.forced = ""
+        self.relaxed = False
+        self.stop_reason = ""
+
+    def advance(self) -> tuple[float, float, float]:
+        """One energy interval of steps: (E_kin, E_el, max f_b) after it, the history booked;
+        SimulationDiverged if the energy is not finite or has doubled."""
+        sim, ctl = self.sim, self.ctl
+        sim.run(min(ctl.energy_interval, self.max_steps - sim.step))
+        ek, el, fbmax = sim.energies()
+        self.history.append((sim.t, ek, el, sim.n_broken, self.phase, *sim.ledger()))
+        self.fb_history.append(fbmax)
+        etot = ek + el
+        if not (math.isfinite(etot) and np.isfinite(sim.p.pos).all()) or etot > 2.0 * self.e_start:
+            raise SimulationDiverged(
+                f"integration diverged at step {sim.step} (t = {sim.t:.4g} t0): total energy {etot:.4g} "
+                f"vs {self.e_start:.4g} at t = 0; the time step dt = {ctl.dt} is likely too large for the "
+                f"stiffness (try a smaller control.dt)")
+        return ek, el, fbmax
+
+    def quiet(self) -> int:
+        return self.sim.step - max(self.sim.last_break, 0)
+
+    def settled(self, el: float, fbmax: float) -> bool:
+        """Switch to the relaxation phase when due; True when the run has relaxed (stop_reason set)."""
+        sim, ctl = self.sim, self.ctl
+        quiet = self.quiet()
+        if self.phase == 0 and ((quiet >= ctl.n_quiet and sim.t >= self.t_switch) or sim.step >= self.dynamic_steps):
+            if quiet < ctl.n_quiet or sim.t < self.t_switch:
+                self.forced = f"; switch forced at the dynamic cap (step {sim.step}, quiet {quiet} steps)"
+            self.phase = 1
+            self.switch_t = sim.t
+            self.broken_at_switch = sim.n_broken
+            sim.set_damping(ctl.zeta_b_relax)
+            sim.set_fragment_damping(ctl.gamma_relax)
+            self.max_steps = min(sim.step + self.relax_steps, self.hard_cap)
+        elif self.phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * self.e_imp and fbmax < ctl.fb_max:
+            self.relaxed = True
+            self.stop_reason = "relaxed" + self.forced
+        elif self.phase == 1 and quiet >= ctl.n_quiet and fbmax < 1.0 and steady(
+                self.history, self.fb_history, ctl.n_quiet * ctl.dt, self.switch_t, ctl.e_el_rel * self.e_imp):
+            self.relaxed = True
+            self.stop_reason = (f"relaxed: steady residual stress (E_el/E_imp = {el / self.e_imp:.3g}, "
+                                f"max f_b = {fbmax:.3g})" + self.forced)
+        return self.relaxed
+
+    def capped(self, el: float, fbmax: float) -> bool:
+        """True at the step cap (stop_reason set: not relaxed)."""
+        if self.sim.step < self.max_steps:
+            return False
+        self.stop_reason = (f"not relaxed: step cap {self.max_steps} reached (phase {self.phase}, "
+                            f"E_el/E_imp = {el / self.e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {self.quiet()} steps)"
+                            + self.forced)
+        return True
+
+
 def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapshot_every=500) -> RealisationResult:
     """Run ``spec`` to relaxation; a pure function of the spec (bit-identical on one build).
 
@@ -106,65 +179,23 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     ctl = spec.control
     sim = Simulation(part, beams, spec.material, dt=ctl.dt, zeta_b=ctl.zeta_b, skin=ctl.skin, breaking=True)
     t_sim = time.perf_counter()
-    L = spec.sample.L
-    t_switch = 2.0 * L / c
-    dynamic_steps, relax_steps, hard_cap = ctl.step_caps(L, c)
-    max_steps = min(dynamic_steps, hard_cap)       # after the switch: switch step + relax_steps
-    ek0, el0, _ = sim.energies()
-    e_start = ek0 + el0
-    history = [(0.0, ek0, el0, sim.n_broken, 0, *sim.ledger())]
-    fb_history = [0.0]
-    phase = 0
-    switch_t = math.inf
-    broken_at_switch = 0
-    forced = ""
-    relaxed = False
-    stop_reason = ""
+    rule = _StopRule(sim, ctl, spec.sample.L, c, e_imp)
     next_progress = PROGRESS_EVERY
     next_snapshot = snapshot_every
     if snapshot is not None:
         snapshot(sim, pos0, False)
     while True:
-        sim.run(min(ctl.energy_interval, max_steps - sim.step))
-        ek, el, fbmax = sim.energies()
-        history.append((sim.t, ek, el, sim.n_broken, phase, *sim.ledger()))
-        fb_history.append(fbmax)
-        etot = ek + el
-        if not (math.isfinite(etot) and np.isfinite(part.pos).all()) or etot > 2.0 * e_start:
-            raise SimulationDiverged(
-                f"integration diverged at step {sim.step} (t = {sim.t:.4g} t0): total energy {etot:.4g} "
-                f"vs {e_start:.4g} at t = 0; the time step dt = {ctl.dt} is likely too large for the "
-                f"stiffness (try a smaller control.dt)")
-        quiet = sim.step - max(sim.last_break, 0)
-        if phase == 0 and ((quiet >= ctl.n_quiet and sim.t >= t_switch) or sim.step >= dynamic_steps):
-            if quiet < ctl.n_quiet or sim.t < t_switch:
-                forced = f"; switch forced at the dynamic cap (step {sim.step}, quiet {quiet} steps)"
-            phase = 1
-            switch_t = sim.t
-            broken_at_switch = sim.n_broken
-            sim.set_damping(ctl.zeta_b_relax)
-            sim.set_fragment_damping(ctl.gamma_relax)
-            max_steps = min(sim.step + relax_steps, hard_cap)
-        elif phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * e_imp and fbmax < ctl.fb_max:
-            relaxed = True
-            stop_reason = "relaxed" + forced
-            break
-        elif phase == 1 and quiet >= ctl.n_quiet and fbmax < 1.0 and steady(
-                history, fb_history, ctl.n_quiet * ctl.dt, switch_t, ctl.e_el_rel * e_imp):
-            relaxed = True
-            stop_reason = (f"relaxed: steady residual stress (E_el/E_imp = {el / e_imp:.3g}, "
-                           f"max f_b = {fbmax:.3g})" + forced)
+        ek, el, fbmax = rule.advance()
+        if rule.settled(el, fbmax):
             break
         if progress is not None and sim.step >= next_progress:
             next_progress += PROGRESS_EVERY
             progress({"step": sim.step, "t": sim.t, "n_broken": sim.n_broken, "e_kin": ek, "e_el": el,
-                      "phase": phase, "max_steps": max_steps})
+                      "phase": rule.phase, "max_steps": rule.max_steps})
         if snapshot is not None and sim.step >= next_snapshot:
             next_snapshot += snapshot_every
             snapshot(sim, pos0, False)
-        if sim.step >= max_steps:
-            stop_reason = (f"not relaxed: step cap {max_steps} reached (phase {phase}, "
-                           f"E_el/E_imp = {el / e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {quiet} steps)" + forced)
+        if rule.capped(el, fbmax):
             break
     if snapshot is not None:
         snapshot(sim, pos0, True)
@@ -178,16 +209,16 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         spec_hash=spec.spec_hash(), model_version=MODEL_VERSION, seed=spec.seed,
         n_particles=part.n, n_beams=beams.n, n_broken=sim.n_broken, n_impacted=int(group.size),
         total_mass=float(part.mass.sum()), mean_particle_mass=float(part.mass.mean()),
-        packing_fraction=packing.packing_fraction, sound_speed=float(c), steps=sim.step, relaxed=relaxed,
-        stop_reason=stop_reason, wall_time=wall,
+        packing_fraction=packing.packing_fraction, sound_speed=float(c), steps=sim.step, relaxed=rule.relaxed,
+        stop_reason=rule.stop_reason, wall_time=wall,
         fragment_mass=frags.mass, fragment_size=frags.size, fragment_class=frags.cls,
         fragment_bbox=frags.bbox, fragment_com=frags.com,
         impact_site=tuple(float(v) for v in pos0[group[0]]), impact_face=spec.impact.face,
-        energy_history=np.array(history, dtype=np.float64).reshape(-1, len(HISTORY_COLUMNS)),
+        energy_history=np.array(rule.history, dtype=np.float64).reshape(-1, len(HISTORY_COLUMNS)),
         break_step=sim.break_step[broken].astype(np.int64), break_beam=broken.astype(np.int64),
         break_mode=sim.break_mode[broken].astype(np.int8),
         sample_bbox=tuple(float(v) for v in sample_box(pos0)),
-        broken_in_relaxation=(sim.n_broken - broken_at_switch) if phase == 1 else 0,
+        broken_in_relaxation=(sim.n_broken - rule.broken_at_switch) if rule.phase == 1 else 0,
         timings={"packing_and_beams": t_sim - t_prep, "dynamics": t_frag - t_sim,
                  "fragments": time.perf_counter() - t_frag, "packing_cached": packing.build_time == 0.0,
                  "pair_rebuilds": sim.pair_rebuilds},
