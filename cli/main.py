@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "fraglab.cli.sweep_cmd",     # sweep
     "fraglab.cli.analysis_cmd",  # analyze, plot
     "fraglab.cli.report_cmd",    # report
+    "fraglab.cli.picture_cmd",   # picture
 ]
 
 

@@ -56,6 +56,10 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="FILE.h5", help="write the realisation as HDF5 (results format)")
     p.add_argument("--vtk", metavar="DIR", help="write ParaView snapshots (.vtu + .pvd) to DIR")
     p.add_argument("--vtk-every", type=int, default=500, help="steps between VTK snapshots (default 500)")
+    p.add_argument("--pictures", metavar="DIR", help="draw the pictures of the fragments into DIR: plate.png, "
+                   "regions.png, classes.png (docs/python-api.md, Pictures)")
+    p.add_argument("--animate", action="store_true", help="with --pictures: also the breakup in time "
+                   "(animation.gif and the print panel frames.png)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -97,6 +101,12 @@ def cmd_run(args) -> int:
     if args.H > args.L:
         print(f"fraglab: error: --H = {args.H} is out of range: must be <= --L ({args.L})", file=sys.stderr)
         return 2
+    if args.animate and not args.pictures:
+        print("fraglab: error: --animate needs --pictures DIR", file=sys.stderr)
+        return 2
+    if args.vtk and args.pictures:
+        print("fraglab: error: --vtk and --pictures cannot be combined: run twice", file=sys.stderr)
+        return 2
     try:
         spec = _spec(args)
     except SpecError as e:
@@ -118,8 +128,12 @@ def cmd_run(args) -> int:
             bar.set_postfix(broken=d["n_broken"], E_el=f"{d['e_el']:.2e}")
 
     try:
+        plate = frames = None
         if args.vtk:
             result = _run_with_vtk(spec, args.vtk, args.vtk_every, progress)
+        elif args.pictures:
+            from fraglab.engine.pictures import recompute
+            plate, result, frames = recompute(spec, frames=args.animate, progress=progress)
         else:
             result = run_realisation(spec, progress=progress)
     except (SimulationDiverged, RunCancelled) as e:
@@ -134,8 +148,12 @@ def cmd_run(args) -> int:
     if args.out:
         from fraglab.engine.results_io import write_sweep_h5
         write_sweep_h5(args.out, [(spec.sample.H, spec.impact.v0, [result])],
-                       attrs={"kind": "realisation", "spec_json": json.dumps(spec.to_dict(), sort_keys=True)})
+                       attrs={"kind": "realisation", "spec_json": json.dumps(spec.to_dict(), sort_keys=True)},
+                       labels={result.spec_hash: plate.labels} if plate is not None else None)
         out["out"] = os.path.abspath(args.out)
+    if plate is not None:
+        from fraglab.engine.pictures import write_pictures
+        out["pictures"] = {k: os.path.abspath(v) for k, v in write_pictures(args.pictures, plate, frames).items()}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -152,6 +170,8 @@ def cmd_run(args) -> int:
                   "(once: cached for later runs)")
         if args.out:
             print(f"written              {out['out']}")
+        for kind, path in out.get("pictures", {}).items():
+            print(f"picture {kind:<12} {path}")
     return 0
 
 

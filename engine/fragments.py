@@ -85,8 +85,14 @@ def classify(bbox, sample_bbox, delta=0.2, rule="axis"):
 
 def identify(pos0, mass, beam_i, beam_j, intact, delta=0.2, rule="axis") -> Fragments:
     """Fragments of the final beam state, boxed in the reassembled sample ``pos0``."""
+    raw = components(pos0.shape[0], beam_i, beam_j, intact)
+    return from_components(pos0, mass, raw, delta, rule)
+
+
+def from_components(pos0, mass, raw, delta=0.2, rule="axis") -> Fragments:
+    """Fragments of particles labelled ``raw`` (any integer component label per particle),
+    sorted and boxed as by :func:`identify`; labels already sorted come back unchanged."""
     n = pos0.shape[0]
-    raw = components(n, beam_i, beam_j, intact)
     nf = int(raw.max()) + 1 if n else 0
     fmass = np.bincount(raw, weights=mass, minlength=nf)
     fsize = np.bincount(raw, minlength=nf).astype(np.int64)

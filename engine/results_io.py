@@ -15,6 +15,8 @@ One file holds one sweep (or one point).  Layout (all names fixed)::
         M1, M2, m_max       float64 (R,)  moments with the largest fragment removed
         M2_over_M1          float64 (R,)  0 for one fragment
         realisations/       per-realisation records (seed, spec_hash, n_particles, ...)
+        fragment_labels/    optional (format 2): r0000 ... int32 (N,) the fragment of every sphere
+                            of realisation r, numbered as its fragments (0 = the largest)
         massdist/           bin_edges (K+1,), bin_centres (K,), counts_* int64 (K,),
                             p_all, p_bulk, p_surface, p_spanning float64 (K,)
         tau/                attrs: the tau fits of the point (MLE and LS with windows, errors,
@@ -47,7 +49,7 @@ from .spec import CLASS_NAMES
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
 FORMAT = "fraglab-sweep"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2       # 2: optional fragment_labels/ per point (format 1 files read as before)
 MASS_UNIT = "rho_p <d>^3"
 _STR = h5py.string_dtype(encoding="utf-8")
 
@@ -73,6 +75,18 @@ def _dset(g, name, data, unit=None, **attrs):
     for k, v in attrs.items():
         d.attrs[k] = v
     return d
+
+
+def _write_labels(g: h5py.Group, p: PointData, labels: dict) -> None:
+    """``fragment_labels/rNNNN`` for the realisations of ``p`` whose spec hash is in ``labels``."""
+    kept = [(r, labels[h]) for r, h in enumerate(p.realisations["spec_hash"]) if str(h) in labels]
+    if not kept:
+        return
+    lg = g.create_group("fragment_labels")
+    lg.attrs["description"] = ("fragment of every sphere (packing order) of realisation r, numbered as the "
+                               "realisation's fragments: 0 is the largest")
+    for r, lab in kept:
+        _dset(lg, f"r{r:04d}", np.asarray(lab, dtype=np.int32), None)
 
 
 def _write_point(g: h5py.Group, p: PointData) -> None:
@@ -221,9 +235,10 @@ def _root_attrs(f: h5py.File, attrs: dict | None, points: list[PointData]) -> No
         f.attrs[k] = val
 
 
-def write_sweep_h5(path, points, attrs: dict | None = None) -> str:
+def write_sweep_h5(path, points, attrs: dict | None = None, labels: dict | None = None) -> str:
     """Write a sweep atomically.  ``points``: iterable of ``(H, v0, list[RealisationResult])``
-    or of PointData; ``attrs``: sweep-level attributes (str / number / JSON-able).
+    or of PointData; ``attrs``: sweep-level attributes (str / number / JSON-able);
+    ``labels``: spec hash -> (N,) fragment of every sphere, kept for those realisations.
 
     Returns the path written.
     """
@@ -241,6 +256,8 @@ def write_sweep_h5(path, points, attrs: dict | None = None) -> str:
             pg = f.create_group("points")
             for i, p in enumerate(pts):
                 _write_point(pg.create_group(f"p{i:04d}"), p)
+                if labels:
+                    _write_labels(pg[f"p{i:04d}"], p, labels)
                 if _after_point_hook is not None:
                     _after_point_hook(i)
             f.flush()
@@ -301,10 +318,24 @@ def read_sweep_h5(path) -> tuple[list[PointData], dict]:
     return points, attrs
 
 
+def read_fragment_labels(path, point: int, realisation: int) -> np.ndarray | None:
+    """The stored fragment of every sphere of ``realisation`` of point number ``point``
+    (the order of :func:`read_sweep_h5`), or None when the file did not keep them."""
+    with h5py.File(os.fspath(path), "r") as f:
+        names = sorted(f["points"].keys()) if "points" in f else []
+        if not 0 <= point < len(names):
+            raise IndexError(f"{path}: point {point} out of range: the file has {len(names)} points")
+        g = f["points"][names[point]]
+        key = f"r{realisation:04d}"
+        if "fragment_labels" not in g or key not in g["fragment_labels"]:
+            return None
+        return g["fragment_labels"][key][()].astype(np.int64)
+
+
 def stored_spec_hashes(path) -> set[str]:
     """The spec hashes of every realisation stored in a sweep file (for resuming)."""
     points, _ = read_sweep_h5(path)
     return {str(h) for p in points for h in p.realisations["spec_hash"]}
 
 
-__all__ = ["write_sweep_h5", "read_sweep_h5", "stored_spec_hashes", "PointData", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["write_sweep_h5", "read_sweep_h5", "read_fragment_labels", "stored_spec_hashes", "PointData", "FORMAT", "FORMAT_VERSION"]

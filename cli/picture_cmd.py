@@ -1,0 +1,50 @@
+"""``fraglab picture``: the pictures of one stored realisation (docs/python-api.md, Pictures)."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+KINDS = ("plate", "regions", "classes", "animation", "frames")
+
+
+def _point(text: str) -> tuple[float, float]:
+    try:
+        H, v0 = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--point = {text!r}: must be H,v0 (two numbers, e.g. 3,0.22)") from None
+    return H, v0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("picture", help="draw a stored realisation's fragments (plate, regions, classes, animation)",
+                       description="Draw the pictures of one realisation of a results file: the reassembled "
+                                   "plate, the mass ranges of p(m), the classes with their boxes, or the "
+                                   "breakup in time. Uses the file's fragment labels where it kept them, "
+                                   "otherwise runs the realisation again (deterministic: the same fragments).")
+    p.add_argument("file", metavar="FILE.h5", help="a results file (fraglab run --out, sweep, fetch)")
+    p.add_argument("--point", type=_point, required=True, metavar="H,v0", help="the grid point, e.g. 3,0.22")
+    p.add_argument("--realisation", type=int, default=0, metavar="K", help="realisation index at the point (default 0)")
+    p.add_argument("--kind", choices=KINDS, default="plate", help="which picture (default plate)")
+    p.add_argument("-o", "--out", required=True, metavar="OUT", help="output file: .png (.gif or .mp4 for animation)")
+    p.set_defaults(func=cmd_picture)
+
+
+def cmd_picture(args) -> int:
+    from fraglab.engine.pictures import NotTheStoredResult, stored_plate, write_picture
+    from fraglab.engine.spec import SpecError
+    if not os.path.isfile(args.file):
+        print(f"fraglab: error: FILE.h5 = {args.file!r}: no such file", file=sys.stderr)
+        return 2
+    H, v0 = args.point
+    try:
+        plate, frames = stored_plate(args.file, H, v0, args.realisation, frames=args.kind in ("animation", "frames"))
+        path = write_picture(args.kind, plate, args.out, frames)
+    except (SpecError, ValueError, OSError) as e:
+        print(f"fraglab: error: {e}", file=sys.stderr)
+        return 2
+    except NotTheStoredResult as e:
+        print(f"fraglab: error: {e}", file=sys.stderr)
+        return 1
+    print(os.path.abspath(path))
+    return 0
