@@ -512,6 +512,9 @@ def mount_web(app: FastAPI) -> None:
                            secure=request.url.scheme == "https")
         return resp
 
+    from .realisation import mount_realisations
+    mount_realisations(app, page, error_page, can_read, login_page, need_read_message)
+
     @app.get("/favicon.ico", include_in_schema=False)
     async def favicon():
         return RedirectResponse("/static/favicon.svg", status_code=301)

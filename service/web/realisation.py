@@ -1,0 +1,119 @@
+"""Pages of a sweep's grid point and of one realisation, with its pictures.
+
+    GET /sweeps/{id}/point?H=&v0=                  the realisations of a grid point
+    GET /sweeps/{id}/realisation?H=&v0=&k=[&animate=1]
+                                                   pictures 1-3 of realisation k (recomputed on
+                                                   demand, progress shown) and, asked, picture 4
+    GET /sweeps/{id}/realisation/{kind}?H=&v0=&k=  one picture file (PNG, the animation a GIF)
+
+The sweep's grid links each point here: a realisation's pictures are two clicks from the
+sweep's page.  The pictures are made by :mod:`.picture_jobs`.
+"""
+from __future__ import annotations
+
+import urllib.parse
+
+from fastapi import FastAPI, Request
+from fastapi.responses import FileResponse, HTMLResponse, Response
+from starlette.concurrency import run_in_threadpool
+
+from fraglab.engine.pictures import KINDS, STILL
+
+from ..export import exports_dir
+from .picture_jobs import ANIMATION, PictureJobs
+
+TITLES = {"plate": "The reassembled plate, spheres coloured by their final fragment",
+          "regions": "Where each part of p(m) comes from",
+          "classes": "The largest bulk, surface and spanning fragments with their boxes",
+          "frames": "The breakup in time (four frames)", "animation": "The breakup in time (animation)"}
+
+
+def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, need_read_message) -> None:
+    """Add the point and realisation pages to the app (helpers from :func:`..mount_web`)."""
+    queue, settings = app.state.queue, app.state.settings
+    app.state.picture_jobs = PictureJobs(exports_dir(settings.data_dir) / "pictures")
+
+    def point_tasks(sweep_id: str, H: float, v0: float) -> list[dict]:
+        rows = queue.conn.execute(
+            "SELECT t.realisation, t.status, t.spec_hash, r.n_fragments FROM tasks t JOIN sweeps s ON s.id = t.sweep_id"
+            " LEFT JOIN results r ON r.spec_hash = t.spec_hash AND r.model_version = s.model_version"
+            " WHERE t.sweep_id = ? AND abs(t.h - ?) < 1e-9 AND abs(t.v0 - ?) < 1e-9 ORDER BY t.realisation",
+            (sweep_id, H, v0)).fetchall()
+        return [dict(r) for r in rows]
+
+    def link(sweep_id, what, **q):
+        return f"/sweeps/{sweep_id}/{what}?" + urllib.parse.urlencode({k: f"{v:g}" if isinstance(v, float) else v
+                                                                        for k, v in q.items()})
+
+    def locate(request, sweep_id, H, v0, k=None):
+        """(view, tasks, task) or an error page."""
+        view = queue.get_sweep(sweep_id, detail=False)
+        if view is None:
+            return error_page(request, 404, f"no sweep with id {sweep_id!r}")
+        tasks = point_tasks(sweep_id, H, v0)
+        if not tasks:
+            return error_page(request, 404, f"H = {H:g}, v0 = {v0:g} is not a grid point of sweep {sweep_id}")
+        if k is None:
+            return view, tasks, None
+        task = next((t for t in tasks if t["realisation"] == k), None)
+        if task is None:
+            return error_page(request, 404, f"realisation = {k} is out of range: the point has 0 to {len(tasks) - 1}")
+        return view, tasks, task
+
+    @app.get("/sweeps/{sweep_id}/point", response_class=HTMLResponse, include_in_schema=False)
+    async def point_page(request: Request, sweep_id: str, H: float, v0: float):
+        if not await can_read(request):
+            return login_page(request, need_read_message())
+        return await run_in_threadpool(_point_page, request, sweep_id, H, v0)
+
+    def _point_page(request, sweep_id, H, v0):
+        found = locate(request, sweep_id, H, v0)
+        if isinstance(found, Response):
+            return found
+        view, tasks, _ = found
+        for t in tasks:
+            t["url"] = link(sweep_id, "realisation", H=H, v0=v0, k=t["realisation"])
+        return page(request, "point.html", {"view": view, "H": H, "v0": v0, "tasks": tasks})
+
+    @app.get("/sweeps/{sweep_id}/realisation", response_class=HTMLResponse, include_in_schema=False)
+    async def realisation_page(request: Request, sweep_id: str, H: float, v0: float, k: int, animate: int = 0):
+        if not await can_read(request):
+            return login_page(request, need_read_message())
+        return await run_in_threadpool(_realisation_page, request, sweep_id, H, v0, k, bool(animate))
+
+    def _realisation_page(request, sweep_id, H, v0, k, animate):
+        found = locate(request, sweep_id, H, v0, k)
+        if isinstance(found, Response):
+            return found
+        view, _, task = found
+        ctx = {"view": view, "H": H, "v0": v0, "k": k, "task": task, "job": None, "pictures": [],
+               "point_url": link(sweep_id, "point", H=H, v0=v0),
+               "animate_url": link(sweep_id, "realisation", H=H, v0=v0, k=k, animate=1)}
+        if task["status"] != "succeeded":
+            ctx["message"] = f"this realisation is {task['status']}: its pictures come once it has succeeded"
+            return page(request, "realisation.html", ctx)
+        result = queue.get_result(task["spec_hash"])
+        spec = queue.sweep_spec(sweep_id).point_spec(H, v0, k)
+        jobs = app.state.picture_jobs
+        animate = animate or jobs.have(task["spec_hash"], ANIMATION)
+        job = jobs.request(spec, result.fragment_mass, animate)
+        ctx.update(job=job, result=result, animate=animate)
+        if job.state == "done":
+            kinds = STILL + (("frames", "animation") if animate else ())
+            ctx["pictures"] = [{"kind": kind, "title": TITLES[kind],
+                                "url": link(sweep_id, f"realisation/{kind}", H=H, v0=v0, k=k)} for kind in kinds]
+        return page(request, "realisation.html", ctx)
+
+    @app.get("/sweeps/{sweep_id}/realisation/{kind}", include_in_schema=False)
+    async def picture_file(request: Request, sweep_id: str, kind: str, H: float, v0: float, k: int):
+        if not await can_read(request):
+            return Response("reading needs the token: log in at /login", status_code=401, media_type="text/plain")
+        found = await run_in_threadpool(locate, request, sweep_id, H, v0, k)
+        if isinstance(found, Response) or kind not in KINDS:
+            return Response("no such picture", status_code=404, media_type="text/plain")
+        path = app.state.picture_jobs.path(found[2]["spec_hash"], kind)
+        if not path.exists():
+            return Response("this picture is not made yet: open the realisation's page", status_code=404,
+                            media_type="text/plain")
+        media = "image/gif" if path.suffix == ".gif" else "image/png"
+        return FileResponse(path, media_type=media, headers={"Cache-Control": "private, max-age=300"})
