@@ -13,7 +13,8 @@ attribute, a file, a server-side count) with a bounded wait, never for a fixed t
    browser on A's page, opened before any result, ends with the finished state and the
    figures, also without a reload, and stops polling;
 3. A's page shows its figures as images that load;
-4. the results.h5 link downloads a file that h5py opens;
+4. two clicks lead from A's page to a realisation's pictures (recomputed on demand);
+   the results.h5 link downloads a file that h5py opens;
 5. the submit form refuses a negative thickness with the API's message;
 6. without JavaScript the pages still render and the submit form still works.
 
@@ -234,6 +235,30 @@ def test_sweep_page_figures_load(service, browser):
         "  return i.complete && i.naturalWidth > 100; });"), 120, "every figure loads")
     d.set_window_size(1280, 3000)
     shot(d, "sweep")
+    d.set_window_size(1280, 1400)
+
+
+def test_realisation_pictures_two_clicks_from_the_sweep(service, browser):
+    """Sweep page -> grid point (click 1) -> realisation (click 2): the page answers at once
+    and reloads itself until the recomputed pictures are there, then shows them."""
+    st, d = service, browser
+    assert sweep(st, st["a"])["state"] == "succeeded"
+    d.get(f"{st['url']}/sweeps/{st['a']}")
+    wait(d, lambda d: d.find_element(By.CSS_SELECTOR, "a.point-link").click() or True, what="click a grid point")
+    wait(d, lambda d: "/point?" in d.current_url, what="the point page")
+    links = d.find_elements(By.CSS_SELECTOR, "a.realisation-link")
+    assert len(links) == 2
+    links[0].click()
+    wait(d, lambda d: "/realisation?" in d.current_url, what="the realisation page")
+    wait(d, lambda d: d.execute_script(
+        "var im = document.querySelectorAll('#pictures img');"
+        "return im.length == 3 && Array.prototype.every.call(im, function (i) {"
+        "  return i.complete && i.naturalWidth > 500; });"), WAIT_RUN, "the three pictures load")
+    kinds = [i.get_attribute("data-kind") for i in d.find_elements(By.CSS_SELECTOR, "#pictures img")]
+    assert kinds == ["plate", "regions", "classes"]
+    assert d.find_element(By.ID, "animate-link").is_displayed()
+    d.set_window_size(1280, 3600)
+    shot(d, "realisation")
     d.set_window_size(1280, 1400)
 
 

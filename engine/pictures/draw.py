@@ -58,7 +58,7 @@ def plate_figure(plate, width: float = 11.0) -> Figure:
     L, H = s[1] - s[0], s[5] - s[4]
     fig = Figure(figsize=(width, width * 0.62))
     gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.0), height_ratios=(max(H / L, 0.2) + 0.25, 1.0),
-                          left=0.06, right=0.99, top=0.9, bottom=0.22, wspace=0.12, hspace=0.3)
+                          left=0.06, right=0.99, top=0.9, bottom=0.22, wspace=0.12, hspace=0.45)
     top = fig.add_subplot(gs[:, 0])
     colours = draw_plate(top, plate, "top")
     draw_plate(fig.add_subplot(gs[0, 1]), plate, "face", colours=colours)
@@ -174,7 +174,7 @@ def largest_of_classes(plate) -> dict:
     return {name: int(np.flatnonzero(cls == c)[0]) for c, name in enumerate(CLASS_NAMES) if (cls == c).any()}
 
 
-def draw_classes(ax, plate):
+def draw_classes(ax, plate, *, legend: bool = True):
     """Picture 3 on a 3D Axes: the largest bulk, surface and spanning fragments in their
     class colours, each with its bounding box (of the sphere centres) as a wire frame, the
     sample's box in thin black, the rest in pale grey.  Returns the (N, 4) sphere colours."""
@@ -193,16 +193,18 @@ def draw_classes(ax, plate):
     if missing:
         ax.plot([], [], " ", label="no " + " or ".join(missing) + " fragment")
     ax.plot([], [], "s", color=(0.8, 0.8, 0.8), label="other fragments")
-    ax.legend(fontsize=LEGEND_FS, loc="upper left", bbox_to_anchor=(0.0, 1.0))
+    if legend:
+        ax.legend(fontsize=LEGEND_FS, loc="upper left")
     return colours
 
 
 def classes_figure(plate) -> Figure:
     """Picture 3 as a Figure."""
-    fig = Figure(figsize=(9.0, 5.6))
+    fig = Figure(figsize=(9.0, 6.4))
     ax = fig.add_subplot(projection="3d")
-    fig.subplots_adjust(left=0.0, right=1.0, top=0.98, bottom=-0.05)
-    draw_classes(ax, plate)
+    fig.subplots_adjust(left=0.0, right=1.0, top=0.97, bottom=0.1)
+    draw_classes(ax, plate, legend=False)
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=LEGEND_FS, loc="lower center", ncol=2, frameon=False)
     fig.suptitle(f"The largest fragment of each class with its bounding box (docs/model.md 10.6)\n{plate.title}",
                  fontsize=TITLE_FS + 1)
     return fig

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.collections import EllipseCollection
 from matplotlib.colors import to_rgba
+from matplotlib.ticker import MaxNLocator
 
 #: Distinct colours for the largest fragments (tab10 without its grey, then the pale tab20 halves).
 DISTINCT = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
@@ -96,6 +97,7 @@ def draw_3d(ax, plate, colours, *, site: bool = True, alpha=None, sizes=None):
     for name, setter in zip(AXIS_NAMES, (ax.set_xlabel, ax.set_ylabel, ax.set_zlabel)):
         setter(f"{name} [<d>]", fontsize=7, labelpad=-2)
     ax.tick_params(labelsize=6, pad=0)
+    ax.zaxis.set_major_locator(MaxNLocator(3))
     if site:
         ax.scatter(*plate.site, label="impact site", **{**SITE_STYLE, "zorder": None})
     return ax

@@ -7,6 +7,9 @@ Pages::
                                  downloads, failed tasks, cancel
     GET  /sweeps/{id}/figures/{kind}.png[?H=]   a figure (cached until the result count changes)
     POST /sweeps/{id}/cancel     cancel (login + CSRF)
+    GET  /sweeps/{id}/point?H=&v0=, /sweeps/{id}/realisation?H=&v0=&k=
+                                 a grid point's realisations; one realisation's pictures
+                                 (realisation.py, picture_jobs.py)
     GET  /workers                workers, their task and progress, last heartbeat
     GET  /submit, POST /submit   the grid flags of `fraglab submit` (login + CSRF)
     GET  /login, POST /login, POST /logout
@@ -24,7 +27,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import math
-import re
 import secrets
 import time
 import urllib.parse
@@ -39,9 +41,10 @@ from starlette.concurrency import run_in_threadpool
 
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
-from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, parse_host, validation_message
+from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, validation_message
 from ..queue import SWEEP_STATE_SQL, SWEEP_STATES, CorruptResult
 from . import figures
+from .helpers import fmt_eta, fmt_num, fmt_time, grid_cells, iso_time, safe_next, same_origin
 
 HERE = Path(__file__).resolve().parent
 CSRF_COOKIE = "fraglab_csrf"
@@ -61,88 +64,6 @@ SECURITY_HEADERS = {
     "Referrer-Policy": "same-origin",
     "X-Frame-Options": "DENY",
 }
-
-
-def fmt_eta(s) -> str:
-    if s is None:
-        return "?"
-    s = int(round(s))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
-
-
-def fmt_time(t) -> str:
-    return "" if t is None else time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
-
-
-def iso_time(t) -> str:
-    return "" if t is None else time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))
-
-
-def fmt_num(x, err=None, digits=3) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "–"
-    s = f"{x:.{digits}g}"
-    if err is not None and not (isinstance(err, float) and not math.isfinite(err)):
-        s += f" ± {err:.2g}"
-    return s
-
-
-_LOCAL_PATH = re.compile(r"/(?![/\\])[A-Za-z0-9._~!$&'()*+,;=:@%/?-]*")
-
-
-def safe_next(value: str | None) -> str:
-    r"""A local path to go to after login, never another site: ``//host``, ``/\host`` and
-    paths with spaces or control characters (which browsers strip: ``/<TAB>/host``) give ``/``."""
-    if not value or not _LOCAL_PATH.fullmatch(value):
-        return "/"
-    return value
-
-
-def grid_cells(conn, view: dict) -> list[dict]:
-    """Rows of the (H x v0) grid: per point the counts per task state and its state."""
-    counts: dict[tuple[float, float], dict[str, int]] = {}
-    for r in conn.execute("SELECT h, v0, status, count(*) AS n FROM tasks WHERE sweep_id = ? "
-                          "GROUP BY h, v0, status", (view["id"],)):
-        counts.setdefault((float(r["h"]), float(r["v0"])), {})[r["status"]] = r["n"]
-    spec = view["spec"]
-    rows = []
-    for H in spec["thicknesses"]:
-        cells = []
-        for v in spec["velocities"]:
-            c = counts.get((float(H), float(v)), {})
-            total = sum(c.values())
-            if c.get("failed"):
-                state = "failed"
-            elif c.get("running"):
-                state = "running"
-            elif total and c.get("succeeded", 0) == total:
-                state = "done"
-            elif c.get("cancelled") and not c.get("queued"):
-                state = "cancelled"
-            elif c.get("succeeded"):
-                state = "running"        # partly done, more to come
-            else:
-                state = "queued"
-            cells.append({"v0": v, "state": state, "counts": c, "total": total,
-                          "done": c.get("succeeded", 0)})
-        rows.append({"H": H, "cells": cells})
-    return rows
-
-
-DEFAULT_PORTS = {"http": 80, "https": 443}
-
-
-def same_origin(origin: str, scheme: str, host_header: str) -> bool:
-    """Whether an ``Origin`` header names this page's own origin: the same scheme, host and
-    port (RFC 6454) as the request (its scheme and its ``Host``, default ports filled in)."""
-    try:
-        o = urllib.parse.urlsplit(origin)
-        here = urllib.parse.urlsplit(f"{scheme}://{host_header}")
-        ports = (o.port or DEFAULT_PORTS.get(o.scheme), here.port or DEFAULT_PORTS.get(scheme))
-    except ValueError:
-        return False
-    return (bool(o.netloc) and o.scheme == scheme and parse_host(o.netloc) == parse_host(host_header)
-            and ports[0] == ports[1])
 
 
 def mount_web(app: FastAPI) -> None:
