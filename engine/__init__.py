@@ -49,12 +49,16 @@ __all__ = [
     "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled", "SimulationDiverged",
     "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation", "run_sweep", "read_sweep", "analyse",
     "draw_massdist", "draw_moments", "draw_subsets", "draw_collapse", "plots", "report", "build_report",
+    "pictures", "draw_plate", "draw_regions", "draw_classes", "animate",
 ]
 
 # lazy names: attribute -> (module, attribute); matplotlib is imported on first use only
 _LAZY = {"plots": (".plots", None), "draw_massdist": (".plots", "massdist"), "draw_moments": (".plots", "moments"),
          "draw_subsets": (".plots", "subsets"), "draw_collapse": (".plots", "collapse"),
-         "report": (".report", None), "build_report": (".report", "build_report")}
+         "report": (".report", None), "build_report": (".report", "build_report"),
+         "pictures": (".pictures", None), "draw_plate": (".pictures", "draw_plate"),
+         "draw_regions": (".pictures", "draw_regions"), "draw_classes": (".pictures", "draw_classes"),
+         "animate": (".pictures", "animate")}
 
 
 def __getattr__(name):

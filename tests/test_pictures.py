@@ -186,3 +186,20 @@ def test_cli_run_pictures_and_picture(run, tmp_path):
     assert rc == 2 and "realisation = 4" in err
     rc, _, err = _call(["picture", str(h5), "--point", "3", "-o", str(tmp_path / "x.png")])
     assert rc == 2 and "--point" in err
+
+
+def test_python_api_pictures_example_runs(tmp_path, monkeypatch):
+    """The pictures block of docs/python-api.md runs as written."""
+    from pathlib import Path
+
+    from .test_python_api import code_blocks
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "python-api.md").read_text(encoding="utf-8")
+    block = next(b for b in code_blocks(doc) if "draw_regions" in b)
+    import matplotlib
+    matplotlib.use("Agg")
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    exec(compile(block, "python-api.md", "exec"), {})
+    made = {p.name for p in tmp_path.glob("*/*")}
+    assert {"plate_and_regions.png", "breakup.gif", "plate.png", "regions.png", "classes.png"} <= made

@@ -20,6 +20,7 @@ from starlette.concurrency import run_in_threadpool
 from fraglab.engine.pictures import KINDS, STILL
 
 from ..export import exports_dir
+from . import SECURITY_HEADERS
 from .picture_jobs import ANIMATION, PictureJobs
 
 TITLES = {"plate": "The reassembled plate, spheres coloured by their final fragment",
@@ -116,4 +117,4 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
             return Response("this picture is not made yet: open the realisation's page", status_code=404,
                             media_type="text/plain")
         media = "image/gif" if path.suffix == ".gif" else "image/png"
-        return FileResponse(path, media_type=media, headers={"Cache-Control": "private, max-age=300"})
+        return FileResponse(path, media_type=media, headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS})
