@@ -13,7 +13,8 @@ from fraglab.cli.main import main
 from fraglab.engine.fragments import identify
 from fraglab.engine.pictures import (NotTheStoredResult, check_same, draw_classes, draw_plate, draw_regions,
                                      plate_from_labels, recompute, stored_plate, write_pictures)
-from fraglab.engine.pictures.draw import default_ranges, largest_of_classes
+from fraglab.engine.pictures.draw import LARGE, default_ranges, largest_of_classes
+from fraglab.engine.plots import CLASS_COLOURS
 from fraglab.engine.pictures.views import DISTINCT, box_edges, fragment_colours
 from fraglab.engine.realisation import run_realisation
 from fraglab.engine.results_io import read_fragment_labels, write_sweep_h5
@@ -128,9 +129,11 @@ def test_classes_highlight_the_largest_of_each_class(run):
     cls = plate.fragments.cls
     for name, k in big.items():
         assert k == int(np.flatnonzero(cls == ("bulk", "surface", "spanning").index(name))[0])
-        assert (colours[plate.labels == k][:, 3] == 1).all()
+        np.testing.assert_allclose(colours[plate.labels == k][:, :3], to_rgba(CLASS_COLOURS[name])[:3])
+        large = plate.fragments.size[k] > LARGE * plate.labels.size
+        assert (colours[plate.labels == k][:, 3] == (0.1 if large else 1.0)).all()
     others = ~np.isin(plate.labels, list(big.values()))
-    assert (colours[others][:, 3] < 1).all()
+    assert (colours[others][:, :3] == 0.8).all() and (colours[others][:, 3] < 0.2).all()
 
 
 def test_box_edges_are_the_twelve_edges_of_the_box():

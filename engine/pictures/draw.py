@@ -26,6 +26,7 @@ from .views import (DISTINCT, SINGLE_GREY, SITE_STYLE, draw_3d, draw_box_3d, dra
                     marker_area)
 
 REST_GREY = (0.75, 0.75, 0.75, 1.0)
+LARGE = 0.05        # draw_classes: fragments above this share of the spheres are translucent
 #: colours of the mass ranges, smallest first (single spheres in grey)
 RANGE_COLOURS = ("#bdbdbd", "#56B4E9", "#009E73", "#E69F00", "#D55E00", "#CC79A7", "#0072B2", "#F0E442")
 
@@ -177,18 +178,24 @@ def largest_of_classes(plate) -> dict:
 def draw_classes(ax, plate, *, legend: bool = True):
     """Picture 3 on a 3D Axes: the largest bulk, surface and spanning fragments in their
     class colours, each with its bounding box (of the sphere centres) as a wire frame, the
-    sample's box in thin black, the rest in pale grey.  Returns the (N, 4) sphere colours."""
+    sample's box in thin black, the rest in pale grey; a highlighted fragment of more than
+    ``LARGE`` of the spheres is translucent.  Returns the (N, 4) sphere colours."""
     big = largest_of_classes(plate)
     colours = np.tile(np.array([0.8, 0.8, 0.8, 0.12]), (plate.labels.size, 1))
     sizes = marker_area(ax, plate)
-    for name, k in big.items():
-        colours[plate.labels == k] = to_rgba(CLASS_COLOURS[name])
-    draw_3d(ax, plate, colours, sizes=np.where(colours[:, 3] < 1, 0.3, 1.0) * sizes)
+    n = plate.labels.size
+    for name, k in big.items():     # a fragment of more than LARGE of the spheres is drawn translucent,
+        colours[plate.labels == k] = to_rgba(CLASS_COLOURS[name], 1.0 if plate.fragments.size[k] <= LARGE * n
+                                             else 0.1)    # so that the others and the boxes show through it
+    ax.computed_zorder = False      # the boxes (drawn after) stay in front of the spheres
+    rest = ~np.isin(plate.labels, list(big.values()))
+    draw_3d(ax, plate, colours, sizes=np.where(rest, 0.3, 1.0) * sizes)
     draw_box_3d(ax, plate.sample_bbox, "black", lw=0.6, ls=":", label="sample box (sphere centres)")
     fr, mt = plate.fragments, plate.mass.sum()
     for name, k in big.items():
+        see_through = " (drawn translucent)" if fr.size[k] > LARGE * n else ""
         draw_box_3d(ax, fr.bbox[k], CLASS_COLOURS[name], label=f"largest {name}: {fr.size[k]} spheres, "
-                    f"{fr.mass[k] / mt:.1%} of the mass, and its box")
+                    f"{fr.mass[k] / mt:.1%} of the mass, and its box{see_through}")
     missing = [n for n in CLASS_NAMES if n not in big]
     if missing:
         ax.plot([], [], " ", label="no " + " or ".join(missing) + " fragment")

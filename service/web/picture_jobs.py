@@ -79,6 +79,8 @@ class PictureJobs:
                                                    "reload this page in a minute")
                 return job
             self.jobs[key] = job
+            for old in [k for k, j in self.jobs.items() if j.state == "failed"][:-MAX_CACHED]:
+                del self.jobs[old]          # the failed jobs remembered stay bounded too
             if self.thread is None or not self.thread.is_alive():
                 self.thread = threading.Thread(target=self._work, name="fraglab-pictures", daemon=True)
                 self.thread.start()
@@ -106,6 +108,8 @@ class PictureJobs:
                     tmp.replace(d / KINDS[kind])
             self._prune()
             job.state = "done"
+            with self.lock:             # the files are the record now; failed jobs stay, to be shown
+                self.jobs.pop(job.key, None)
         except Exception as e:  # noqa: BLE001 - a failed picture is a message on its page
             log.exception("pictures of %s failed", job.key[:16])
             job.state, job.error = "failed", f"{type(e).__name__}: {e}"

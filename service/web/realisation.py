@@ -20,6 +20,7 @@ from starlette.concurrency import run_in_threadpool
 from fraglab.engine.pictures import KINDS, STILL
 
 from ..export import exports_dir
+from ..queue import CorruptResult
 from . import SECURITY_HEADERS
 from .picture_jobs import ANIMATION, PictureJobs
 
@@ -36,7 +37,8 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
 
     def point_tasks(sweep_id: str, H: float, v0: float) -> list[dict]:
         rows = queue.conn.execute(
-            "SELECT t.realisation, t.status, t.spec_hash, r.n_fragments FROM tasks t JOIN sweeps s ON s.id = t.sweep_id"
+            "SELECT t.realisation, t.h, t.v0, t.status, t.spec_hash, r.n_fragments FROM tasks t"
+            " JOIN sweeps s ON s.id = t.sweep_id"
             " LEFT JOIN results r ON r.spec_hash = t.spec_hash AND r.model_version = s.model_version"
             " WHERE t.sweep_id = ? AND abs(t.h - ?) < 1e-9 AND abs(t.v0 - ?) < 1e-9 ORDER BY t.realisation",
             (sweep_id, H, v0)).fetchall()
@@ -93,8 +95,14 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
         if task["status"] != "succeeded":
             ctx["message"] = f"this realisation is {task['status']}: its pictures come once it has succeeded"
             return page(request, "realisation.html", ctx)
-        result = queue.get_result(task["spec_hash"])
-        spec = queue.sweep_spec(sweep_id).point_spec(H, v0, k)
+        try:
+            result = queue.get_result(task["spec_hash"])
+        except CorruptResult as e:
+            result, ctx["message"] = None, str(e)
+        spec = queue.sweep_spec(sweep_id).point_spec(task["h"], task["v0"], k)
+        if result is None or spec.spec_hash() != task["spec_hash"]:
+            ctx.setdefault("message", "the stored result of this realisation cannot be found")
+            return page(request, "realisation.html", ctx)
         jobs = app.state.picture_jobs
         animate = animate or jobs.have(task["spec_hash"], ANIMATION)
         job = jobs.request(spec, result.fragment_mass, animate)
