@@ -5,6 +5,8 @@ import argparse
 import os
 import sys
 
+from .run_cmd import PHASES
+
 KINDS = ("plate", "regions", "classes", "animation", "frames")
 
 
@@ -26,25 +28,48 @@ def register(sub) -> None:
     p.add_argument("--point", type=_point, required=True, metavar="H,v0", help="the grid point, e.g. 3,0.22")
     p.add_argument("--realisation", type=int, default=0, metavar="K", help="realisation index at the point (default 0)")
     p.add_argument("--kind", choices=KINDS, default="plate", help="which picture (default plate)")
+    p.add_argument("--pooled", action="store_true",
+                   help="regions: p(m) of the whole point (all its realisations) instead of this realisation's")
     p.add_argument("-o", "--out", required=True, metavar="OUT", help="output file: .png (.gif or .mp4 for animation)")
     p.set_defaults(func=cmd_picture)
 
 
 def cmd_picture(args) -> int:
-    from fraglab.engine.pictures import NotTheStoredResult, stored_plate, write_picture
+    from fraglab.engine.pictures import DPI, NotTheStoredResult, stored_plate, write_picture
     from fraglab.engine.spec import SpecError
     if not os.path.isfile(args.file):
         print(f"fraglab: error: FILE.h5 = {args.file!r}: no such file", file=sys.stderr)
         return 2
     H, v0 = args.point
+    bar = {}
+
+    def progress(d):            # called only when the realisation runs again
+        if "bar" not in bar:
+            from tqdm import tqdm
+            bar["bar"] = tqdm(total=None, unit="step", desc="recomputing", file=sys.stderr)
+        bar["bar"].set_description_str(f"recomputing ({PHASES[d['phase']]})", refresh=False)
+        bar["bar"].update(d["step"] - bar["bar"].n)
+
     try:
-        plate, frames = stored_plate(args.file, H, v0, args.realisation, frames=args.kind in ("animation", "frames"))
-        path = write_picture(args.kind, plate, args.out, frames)
+        plate, frames = stored_plate(args.file, H, v0, args.realisation, frames=args.kind in ("animation", "frames"),
+                                     progress=progress)
+        if args.pooled and args.kind == "regions":
+            from fraglab.engine.pictures import regions_figure
+            from fraglab.engine.pictures.stored import find_point
+            from fraglab.engine.results_io import read_sweep_h5
+            points, _ = read_sweep_h5(args.file)
+            regions_figure(plate, point=points[find_point(points, H, v0)]).savefig(args.out, dpi=DPI)
+            path = args.out
+        else:
+            path = write_picture(args.kind, plate, args.out, frames)
     except (SpecError, ValueError, OSError) as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
         return 2
     except NotTheStoredResult as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
         return 1
+    finally:
+        if "bar" in bar:
+            bar["bar"].close()
     print(os.path.abspath(path))
     return 0

@@ -129,7 +129,8 @@ def test_classes_highlight_the_largest_of_each_class(run):
     cls = plate.fragments.cls
     for name, k in big.items():
         assert k == int(np.flatnonzero(cls == ("bulk", "surface", "spanning").index(name))[0])
-        np.testing.assert_allclose(colours[plate.labels == k][:, :3], to_rgba(CLASS_COLOURS[name])[:3])
+        mine = colours[plate.labels == k]
+        np.testing.assert_allclose(mine[:, :3], np.tile(to_rgba(CLASS_COLOURS[name])[:3], (len(mine), 1)))
         large = plate.fragments.size[k] > LARGE * plate.labels.size
         assert (colours[plate.labels == k][:, 3] == (0.1 if large else 1.0)).all()
     others = ~np.isin(plate.labels, list(big.values()))
@@ -183,6 +184,9 @@ def test_cli_run_pictures_and_picture(run, tmp_path):
     rc, out, err = _call(["picture", str(h5), "--point", "3,0.4", "--kind", "classes", "-o", str(tmp_path / "c.png")])
     assert rc == 0, err
     assert (tmp_path / "c.png").stat().st_size > 0
+    rc, out, err = _call(["picture", str(h5), "--point", "3,0.4", "--kind", "regions", "--pooled",
+                          "-o", str(tmp_path / "r.png")])
+    assert rc == 0 and out.strip().endswith("r.png"), err
     rc, _, err = _call(["picture", str(h5), "--point", "5,0.4", "-o", str(tmp_path / "x.png")])
     assert rc == 2 and "H = 5" in err and "3,0.4" in err
     rc, _, err = _call(["picture", str(h5), "--point", "3,0.4", "--realisation", "4", "-o", str(tmp_path / "x.png")])

@@ -91,3 +91,22 @@ def test_point_and_realisation_errors(tmp_path):
     assert c.get(f"/sweeps/{sid}/realisation/nosuch?H=3&v0=0.4&k=0").status_code == 404
     rows = c.get(f"/sweeps/{sid}/point?H=3&v0=0.4").text
     assert np.count_nonzero([m for m in re.findall(r'class="realisation-link"', rows)]) == 2
+
+
+def test_the_breakup_in_time_on_demand(tmp_path):
+    c, q, _ = make(tmp_path)
+    sid = finished_sweep(q)
+    jobs = c.app.state.picture_jobs
+    url = f"/sweeps/{sid}/realisation?H=3&v0=0.4&k=0"
+    c.get(url)
+    next(iter(jobs.jobs.values())).done.wait(120)
+    page = c.get(url).text
+    assert 'id="animate-link"' in page and 'data-kind="animation"' not in page
+    c.get(html.unescape(re.search(r'id="animate-link" href="([^"]+)"|href="([^"]+)" id="animate-link"', page)
+                        .group(2)))
+    job = next(iter(jobs.jobs.values()))
+    assert job.animate and job.done.wait(180) and job.state == "done", job.error
+    page = c.get(url).text                        # once made, the animation stays on the page
+    assert re.findall(r'data-kind="(\w+)"', page) == ["plate", "regions", "classes", "frames", "animation"]
+    gif = c.get(f"/sweeps/{sid}/realisation/animation?H=3&v0=0.4&k=0")
+    assert gif.status_code == 200 and gif.headers["content-type"] == "image/gif" and gif.content[:6] == b"GIF89a"

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from fraglab.engine.pictures import KINDS, STILL, check_same, recompute, write_picture
 
+from ..export import exports_dir
 from . import figures
 
 log = logging.getLogger(__name__)
@@ -44,16 +45,21 @@ class Job:
 
 
 class PictureJobs:
-    """The queue of picture jobs and their cache (``root``); ``runner(spec, frames, progress)``
+    """The queue of picture jobs and their cache (under ``data_dir``); ``runner(spec, frames, progress)``
     returns ``(plate, result, frames)`` (default: :func:`fraglab.engine.pictures.recompute`)."""
 
-    def __init__(self, root, runner=None):
-        self.root = Path(root)
+    def __init__(self, data_dir, runner=None):
+        self.data_dir = data_dir
         self.runner = runner or (lambda spec, frames, progress: recompute(spec, frames=frames, progress=progress))
         self.jobs: dict[str, Job] = {}
         self.lock = threading.Lock()
         self.pending: queue_mod.Queue = queue_mod.Queue(MAX_PENDING)
         self.thread: threading.Thread | None = None
+
+    @property
+    def root(self) -> Path:
+        """``<data>/exports/pictures`` (made on first use, as the figures' directory)."""
+        return exports_dir(self.data_dir) / "pictures"
 
     def path(self, spec_hash: str, kind: str) -> Path:
         return self.root / spec_hash / KINDS[kind]

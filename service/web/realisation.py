@@ -19,7 +19,6 @@ from starlette.concurrency import run_in_threadpool
 
 from fraglab.engine.pictures import KINDS, STILL
 
-from ..export import exports_dir
 from ..queue import CorruptResult
 from . import SECURITY_HEADERS
 from .picture_jobs import ANIMATION, PictureJobs
@@ -33,7 +32,7 @@ TITLES = {"plate": "The reassembled plate, spheres coloured by their final fragm
 def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, need_read_message) -> None:
     """Add the point and realisation pages to the app (helpers from :func:`..mount_web`)."""
     queue, settings = app.state.queue, app.state.settings
-    app.state.picture_jobs = PictureJobs(exports_dir(settings.data_dir) / "pictures")
+    app.state.picture_jobs = PictureJobs(settings.data_dir)
 
     def point_tasks(sweep_id: str, H: float, v0: float) -> list[dict]:
         rows = queue.conn.execute(
@@ -104,8 +103,12 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
             ctx.setdefault("message", "the stored result of this realisation cannot be found")
             return page(request, "realisation.html", ctx)
         jobs = app.state.picture_jobs
-        animate = animate or jobs.have(task["spec_hash"], ANIMATION)
-        job = jobs.request(spec, result.fragment_mass, animate)
+        try:
+            animate = animate or jobs.have(task["spec_hash"], ANIMATION)
+            job = jobs.request(spec, result.fragment_mass, animate)
+        except OSError as e:        # an unusable exports/: the storage, said on the page
+            return error_page(request, 503, f"storage error: the pictures cannot be kept in "
+                                            f"{settings.data_dir}/exports/pictures: {e.strerror or e}")
         ctx.update(job=job, result=result, animate=animate)
         if job.state == "done":
             kinds = STILL + (("frames", "animation") if animate else ())
@@ -120,7 +123,10 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
         found = await run_in_threadpool(locate, request, sweep_id, H, v0, k)
         if isinstance(found, Response) or kind not in KINDS:
             return Response("no such picture", status_code=404, media_type="text/plain")
-        path = app.state.picture_jobs.path(found[2]["spec_hash"], kind)
+        try:
+            path = app.state.picture_jobs.path(found[2]["spec_hash"], kind)
+        except OSError as e:
+            return Response(f"storage error: {e.strerror or e}", status_code=503, media_type="text/plain")
         if not path.exists():
             return Response("this picture is not made yet: open the realisation's page", status_code=404,
                             media_type="text/plain")
