@@ -60,4 +60,4 @@ def write_pictures(directory, plate, frames=None, kinds=None) -> dict:
 
 __all__ = ["Plate", "Frames", "NotTheStoredResult", "recompute", "plate_from_labels", "stored_plate", "check_same",
            "draw_plate", "draw_regions", "draw_classes", "draw_frame", "animate", "plate_figure", "regions_figure",
-           "classes_figure", "frames_figure", "figure_of", "write_picture", "write_pictures", "KINDS", "STILL"]
+           "classes_figure", "frames_figure", "figure_of", "write_picture", "write_pictures", "KINDS", "STILL", "DPI"]
