@@ -10,7 +10,6 @@ against the stored fragment masses before anything is drawn.
 """
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,8 +21,6 @@ from ..packing import make_packing
 from ..realisation import run_realisation
 from ..spec import RealisationSpec
 from ..vtk_snapshots import beam_strain
-
-log = logging.getLogger(__name__)
 
 #: Frames kept for the animation: at most this many over the dynamic phase (2 L/c), plus the last.
 MAX_FRAMES = 36
