@@ -57,8 +57,12 @@ def cmd_picture(args) -> int:
             from fraglab.engine.pictures import regions_figure
             from fraglab.engine.pictures.stored import find_point
             from fraglab.engine.results_io import read_sweep_h5
+            from fraglab.engine.analysis.regions import region_boundaries
             points, _ = read_sweep_h5(args.file)
-            regions_figure(plate, point=points[find_point(points, H, v0)]).savefig(args.out, dpi=DPI)
+            point = points[find_point(points, H, v0)]
+            # the destroyed zone of the point (docs/analysis.md, "Regions of the plate") as a circle
+            zone = region_boundaries(point, "auto", "r_plane", n_boot=0)[0][1:]
+            regions_figure(plate, point=point, region_radii=zone).savefig(args.out, dpi=DPI)
             path = args.out
         else:
             path = write_picture(args.kind, plate, args.out, frames)
