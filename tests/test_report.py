@@ -162,3 +162,21 @@ def test_cli_writes_every_file(tmp_path, cheap_writes, capsys):
     numbers = json.loads((out / "report.json").read_text())
     assert set(numbers["items"]) == set("123456789") and numbers["inputs"]["sound_speed"] == C
     assert not math.isnan(numbers["items"]["7"]["total_core_hours"])
+
+
+def test_a_sweep_under_way_is_reported_as_preliminary():
+    """A resumable partial file (complete = False) is named in the inputs as under way, with its
+    counts, and the report says its thicknesses are preliminary; a finished one is complete."""
+    from fraglab.engine.report.build import md_inputs, sweep_state
+    assert sweep_state({"complete": True, "n_done": 45, "n_tasks": 45}) == "complete"
+    assert sweep_state({"complete": False, "n_done": 24, "n_tasks": 45}) == "under way: 24 of 45"
+    assert sweep_state({}) == "not recorded"
+    files = [{"path": "H3.h5", "points": 14, "realisations": 140, "duplicates_left_out": 0, "sweep_state": "complete"},
+             {"path": "H11.h5", "points": 5, "realisations": 24, "duplicates_left_out": 0,
+              "sweep_state": "under way: 24 of 45"}]
+    inp = {"files": files, "sound_speed": C, "model_version": "m", "thicknesses": [3.0, 11.0], "points": 19,
+           "realisations": 164, "duplicates_left_out": 0,
+           "parameters": {"n_boot": 1, "n_gof": 0, "n_gof_classes": 0, "collapse_boot": 0, "seed": 0}}
+    text = md_inputs(inp)
+    assert "| H11.h5 | 5 | 24 | 0 | under way: 24 of 45 |" in text and "**Preliminary**: H11.h5 is a sweep" in text
+    assert "Preliminary" not in md_inputs({**inp, "files": files[:1]})

@@ -51,22 +51,38 @@ def compute_items(pooled: Pooled, summary: dict) -> dict:
 def inputs(pooled: Pooled, params: dict) -> dict:
     """What the report was made from: the files, the model, c, the pooled counts, the parameters."""
     return jsonable({"files": [{"path": f.path, "points": len(f.points), "realisations": f.n_realisations,
-                                "duplicates_left_out": pooled.duplicates_by_file.get(f.path, 0)} for f in pooled.files],
+                                "duplicates_left_out": pooled.duplicates_by_file.get(f.path, 0),
+                                "sweep_state": sweep_state(f.attrs)} for f in pooled.files],
                      "model_version": pooled.model_version, "sound_speed": pooled.sound_speed,
                      "thicknesses": sorted({p.H for p in pooled.points}), "points": len(pooled.points),
                      "realisations": int(sum(p.n_realisations for p in pooled.points)),
                      "duplicates_left_out": pooled.n_duplicates, "parameters": params})
 
 
+def sweep_state(attrs: dict) -> str:
+    """"complete", "under way: n of N" (a resumable partial file: its points are preliminary,
+    a maximum of <M2/M1> may lie beyond its last velocity) or "not recorded"."""
+    if "complete" not in attrs:
+        return "not recorded"
+    if bool(attrs["complete"]):
+        return "complete"
+    return f"under way: {int(attrs.get('n_done', 0))} of {int(attrs.get('n_tasks', 0))}"
+
+
 def md_inputs(inp: dict) -> str:
-    files = table(["file", "points", "realisations", "left out as duplicates"],
-                  [[f["path"], f["points"], f["realisations"], f["duplicates_left_out"]] for f in inp["files"]])
+    files = table(["file", "points", "realisations", "left out as duplicates", "sweep"],
+                  [[f["path"], f["points"], f["realisations"], f["duplicates_left_out"], f["sweep_state"]]
+                   for f in inp["files"]])
+    partial = [f["path"] for f in inp["files"] if f["sweep_state"].startswith("under way")]
+    warn = (f"\n\n**Preliminary**: {', '.join(partial)} {'is a sweep' if len(partial) == 1 else 'are sweeps'} still "
+            "under way; the thicknesses they hold are reported as they stand (a maximum of <M2/M1> may lie beyond the "
+            "last velocity computed)." if partial else "")
     c = num(inp["sound_speed"], 6) + " sqrt(E_b/rho_p)" if inp["sound_speed"] else "not recorded"
     p = inp["parameters"]
     return (f"Model {inp['model_version']}, sound speed c = {c}; thicknesses H = "
             f"{', '.join(f'{h:g}' for h in inp['thicknesses'])} <d>; {inp['points']} points, {inp['realisations']} "
             f"realisations pooled ({inp['duplicates_left_out']} held by more than one file, counted once).\n\n"
-            f"{files}\n\nAnalysis: {p['n_boot']} bootstrap resamples, {p['n_gof']} goodness-of-fit sets per point "
+            f"{files}{warn}\n\nAnalysis: {p['n_boot']} bootstrap resamples, {p['n_gof']} goodness-of-fit sets per point "
             f"({p['n_gof_classes']} per class), {p['collapse_boot']} collapse resamples, seed {p['seed']}.\n")
 
 
