@@ -1,7 +1,10 @@
 """SQLite plumbing: connections, pragmas, schema and migrations.
 
 One database file, ``<data dir>/fraglab.sqlite``, holds the queue (sweeps,
-tasks), the shared result store (results) and the worker registry (workers).
+tasks), the shared result store (results), the worker registry (workers) and
+the per-user tokens (tokens).  The data layer (:mod:`fraglab.service.data`) is
+the only code that reads or writes them; :class:`Database` gives it one
+connection per thread and the clock.
 
 Rules (SQLite's own advice for many processes on one host):
   * WAL journal, ``synchronous=NORMAL``, a busy timeout on every connection,
@@ -19,8 +22,10 @@ import enum
 import hashlib
 import os
 import sqlite3
+import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 DB_NAME = "fraglab.sqlite"
 MIN_SQLITE = (3, 35, 0)          # UPDATE ... RETURNING
@@ -39,6 +44,22 @@ class TaskState(enum.StrEnum):
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = TaskState
 TASK_STATES = tuple(TaskState)
+
+
+class WorkerState(enum.StrEnum):
+    """The states of a worker in the registry: the values stored in ``workers.state``,
+    checked there by the CHECK constraint made from this enum (schema version 5)."""
+
+    IDLE = "idle"                  # polling for work
+    RUNNING = "running"            # holds at least one task's lease
+    UNAVAILABLE = "unavailable"    # its executor is gone (a lost Dask scheduler): claims nothing
+    DRAINING = "draining"          # stopping (SIGTERM): gives its unfinished tasks back
+    STOPPED = "stopped"            # exited cleanly
+    LOST = "lost"                  # died, or not heard from for too long
+    REFUSED = "refused"            # its code failed the fingerprint check: claims nothing
+
+
+WORKER_STATES = tuple(WorkerState)
 
 #: Retry delay after a failed or lost attempt: base * 2**(attempts - 1), at most this.
 RETRY_CAP_S = 60.0
@@ -194,7 +215,7 @@ MIGRATIONS: list[str] = [
     # ---- version 4: results tied to the code that made them; damaged rows set aside ------
     # engine_digest: the engine source digest of the worker that stored the row ('' before).
     # results_damaged: rows whose bytes failed their checksum, kept for inspection while the
-    # realisation is computed again (service/store.py).
+    # realisation is computed again (service/data/results.py).
     """
     ALTER TABLE results ADD COLUMN engine_digest TEXT NOT NULL DEFAULT '';
     CREATE TABLE results_damaged (
@@ -209,6 +230,26 @@ MIGRATIONS: list[str] = [
         set_aside_at  REAL NOT NULL,
         reason        TEXT NOT NULL
     );
+    """,
+    # ---- version 5: worker states checked by the schema -------------------------------
+    # SQLite cannot add a CHECK to a column: the table is rebuilt.  A state this version
+    # does not know (none was ever written) would become 'lost'.
+    f"""
+    CREATE TABLE workers_v5 (
+        id          TEXT PRIMARY KEY,
+        pid         INTEGER NOT NULL,
+        host        TEXT NOT NULL,
+        state       TEXT NOT NULL CHECK (state IN {sql_list(WORKER_STATES)}),
+        task_id     INTEGER,
+        started_at  REAL NOT NULL,
+        last_seen   REAL NOT NULL,
+        n_done      INTEGER NOT NULL DEFAULT 0
+    );
+    INSERT INTO workers_v5 (id, pid, host, state, task_id, started_at, last_seen, n_done)
+        SELECT id, pid, host, CASE WHEN state IN {sql_list(WORKER_STATES)} THEN state ELSE 'lost' END,
+               task_id, started_at, last_seen, n_done FROM workers;
+    DROP TABLE workers;
+    ALTER TABLE workers_v5 RENAME TO workers;
     """,
 ]
 
@@ -305,5 +346,31 @@ def _split_sql(script: str) -> list[str]:
     return out
 
 
-def now() -> float:
-    return time.time()
+class Database:
+    """The database of a data directory: one connection per thread (opened on first use,
+    the schema migrated on opening) and the clock every timestamp comes from (``clock``:
+    ``time.time`` in production, a fake clock that a test advances)."""
+
+    def __init__(self, data_dir: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S,
+                 clock: Callable[[], float] = time.time):
+        self.data_dir = Path(data_dir)
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.path = db_path(self.data_dir)
+        self.busy_timeout = busy_timeout
+        self.now = clock
+        self._local = threading.local()
+        migrate(self.conn)
+
+    @property
+    def conn(self) -> sqlite3.Connection:
+        c = getattr(self._local, "conn", None)
+        if c is None:
+            c = self._local.conn = connect(self.path, self.busy_timeout)
+        return c
+
+    def close(self) -> None:
+        """Close this thread's connection (another use opens a new one)."""
+        c = getattr(self._local, "conn", None)
+        if c is not None:
+            c.close()
+            self._local.conn = None

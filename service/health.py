@@ -110,7 +110,8 @@ class StoreHealth:
                 conn.execute("CREATE TABLE fraglab_write_probe (pad BLOB)")
                 conn.execute("INSERT INTO fraglab_write_probe VALUES (zeroblob(?))", (4 * size,))
             finally:
-                conn.execute("ROLLBACK")
+                if conn.in_transaction:      # a full database may have rolled it back already
+                    conn.execute("ROLLBACK")
         except sqlite3.DatabaseError as e:
             if is_transient(e):
                 return None             # a long writer holds the lock: it is writing, so the store is

@@ -26,6 +26,22 @@ def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> Rea
         break_mode=np.zeros(5, dtype=np.int8))
 
 
+class FakeClock:
+    """A clock for the data layer (``Queue(data_dir, clock=FakeClock())``) that moves only
+    when the test says so: leases expire and back-offs pass without sleeping."""
+
+    def __init__(self, start: float = 1_700_000_000.0):
+        self.t = float(start)
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError(f"seconds = {seconds}: a clock only moves forward")
+        self.t += seconds
+
+
 def claim_loop(data_dir: str, worker_id: str, start_at: float, lease_s: float = 30.0,
                complete: bool = True, max_claims: int | None = None) -> list[int]:
     """Claim (and complete with a synthetic result) until the queue is empty; returns the
@@ -142,7 +158,7 @@ class LiveServer:
 
     def children(self) -> list[int]:
         """Live child processes of the server (its workers)."""
-        from .queue import _pid_alive
+        from .data.workers import pid_alive
         out = []
         for d in os.listdir("/proc"):
             if d.isdigit():
@@ -151,7 +167,7 @@ class LiveServer:
                         ppid = int(f.read().rsplit(")", 1)[1].split()[1])
                 except (OSError, IndexError, ValueError):
                     continue
-                if ppid == self.proc.pid and _pid_alive(int(d)):
+                if ppid == self.proc.pid and pid_alive(int(d)):
                     out.append(int(d))
         return out
 

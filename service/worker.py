@@ -37,7 +37,7 @@ from .db import DatabaseError  # noqa: E402
 from .health import integrity_problem  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
-from .queue import Heartbeat, Queue, ResultConflict, Task, worker_identity  # noqa: E402
+from .queue import Heartbeat, Queue, ResultConflict, Task, WorkerState, worker_identity  # noqa: E402
 
 log_ = logging.getLogger("fraglab.service.worker")     # not __name__: also run as __main__
 
@@ -132,14 +132,14 @@ class Worker:
                 now = time.monotonic()
                 if now >= next_reap:
                     self.queue.reap(s.retry_backoff_s)
-                    self.queue.worker_seen(self.id, "unavailable" if self._available is False else "idle")
+                    self.queue.worker_seen(self.id, WorkerState.UNAVAILABLE if self._available is False else WorkerState.IDLE)
                     next_reap = now + s.reap_interval_s
                 if idle_exit_s is not None and now - idle_since > idle_exit_s:
                     break
                 self.draining.wait(s.poll_s)
         finally:
             try:
-                self.queue.worker_seen(self.id, "stopped")
+                self.queue.worker_seen(self.id, WorkerState.STOPPED)
             except Exception:  # noqa: BLE001 - shutting down anyway
                 pass
             self.executor.shutdown()
@@ -156,7 +156,7 @@ class Worker:
             elif self._available is False:
                 self._log(logging.INFO, "the executor is back")
             self._available = available
-            self.queue.worker_seen(self.id, "idle" if available else "unavailable")
+            self.queue.worker_seen(self.id, WorkerState.IDLE if available else WorkerState.UNAVAILABLE)
         if not available or (self.runs and time.monotonic() < self._next_claim):
             return 0
         room = self.executor.capacity() - len(self.runs)
@@ -324,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
             proof = fingerprint.verify()
         except fingerprint.FingerprintMismatch as e:
             log_.error("worker %s: refusing to claim work: %s", w.id, e)
-            w.queue.worker_seen(w.id, "refused")
+            w.queue.worker_seen(w.id, WorkerState.REFUSED)
             return fingerprint.EXIT_REFUSED
         log_.info("worker %s: engine %s reproduces the golden results of %s (%s)", w.id, proof.engine_digest,
                   MODEL_VERSION, "proof found" if proof.from_proof else f"{proof.seconds:.1f} s")

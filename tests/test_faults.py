@@ -28,7 +28,7 @@ import pytest
 
 from fraglab.engine.results_io import read_sweep_h5
 from fraglab.service.export import export_is_valid
-from fraglab.service.queue import _pid_alive
+from fraglab.service.data.workers import pid_alive
 from fraglab.service.testing import LiveServer, _wait
 
 log = logging.getLogger(__name__)
@@ -136,7 +136,7 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
             elif action == "server":
                 orphans = svc.children()
                 svc.kill(group=False)
-                _wait(lambda orphans=orphans: not any(_pid_alive(p) for p in orphans), WAIT_S,
+                _wait(lambda orphans=orphans: not any(pid_alive(p) for p in orphans), WAIT_S,
                       "orphaned workers to drain and exit")
                 svc = lab.start()
             else:

@@ -20,7 +20,8 @@ from pathlib import Path
 import pytest
 
 from fraglab.engine.version import engine_source_digest
-from fraglab.service import fingerprint, store
+from fraglab.service import fingerprint
+from fraglab.service.data import results as store
 from fraglab.service.config import Settings
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import Queue, ResultConflict

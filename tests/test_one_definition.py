@@ -1,6 +1,5 @@
 """Each concept is defined once (issue 10 section 1): the API and the CLI read the engine's
 spec bounds, parsers and sanitisers instead of writing their own copies."""
-import time
 
 import pytest
 
@@ -195,8 +194,9 @@ def test_every_end_of_a_run_is_fenced(tmp_path):
     """complete, fail, mark_cancelled and release leave a task alone once its lease has
     passed to another worker (they all go through Queue._end_run)."""
     from fraglab.service.queue import Queue
-    from fraglab.service.testing import synthetic_result, tiny_sweep
-    q = Queue(tmp_path)
+    from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
+    clock = FakeClock()
+    q = Queue(tmp_path, clock=clock)
     sweep = tiny_sweep()
     q.submit_sweep(sweep)
     calls = {"complete": lambda t: q.complete(t, synthetic_result(t.spec_hash, t.seed)),
@@ -205,7 +205,7 @@ def test_every_end_of_a_run_is_fenced(tmp_path):
     for name, call in calls.items():
         stale = q.claim("w-old", lease_s=0.0)
         assert stale is not None
-        time.sleep(0.01)
+        clock.advance(0.01)
         q.reap(backoff_s=0.0)                               # the lease expired: queued again
         fresh = q.claim("w-new", lease_s=60.0)
         assert fresh is not None and fresh.id == stale.id

@@ -16,13 +16,19 @@ from fraglab.service import db
 from fraglab.service.config import Settings
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import Queue, encode_result
-from fraglab.service.testing import claim_loop, synthetic_result, tiny_sweep
+from fraglab.service.testing import FakeClock, _wait, claim_loop, synthetic_result, tiny_sweep
 from fraglab.service.worker import Worker
 
 
 @pytest.fixture
-def q(tmp_path):
-    queue = Queue(tmp_path)
+def clock():
+    return FakeClock()
+
+
+@pytest.fixture
+def q(tmp_path, clock):
+    """A queue on the fake ``clock``: leases and back-offs pass when the test advances it."""
+    queue = Queue(tmp_path, clock=clock)
     yield queue
     queue.close()
 
@@ -69,12 +75,14 @@ def test_concurrent_claimers_in_processes_never_share_a_task(tmp_path):
     assert_counters_consistent(q)
 
 
-def test_lease_expiry_requeues_and_fences_the_old_owner(q):
+def test_lease_expiry_requeues_and_fences_the_old_owner(q, clock):
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     t1 = q.claim("w1", lease_s=0.2)
     assert t1 is not None and t1.attempts == 1
     assert q.claim("w2", lease_s=0.2) is None                     # nothing else to claim
-    time.sleep(0.3)
+    clock.advance(0.2)
+    assert q.reap(backoff_s=0.0) == {}                            # expires after the lease, not at it
+    clock.advance(0.01)
     assert q.reap(backoff_s=0.0) == {"queued": 1}
     row = q.task_rows(view["id"])[0]
     assert row["status"] == "queued" and "lease expired" in row["error"]
@@ -109,20 +117,28 @@ def test_retries_then_failed_with_error_text(q):
     assert_counters_consistent(q)
 
 
-def test_backoff_delays_the_retry(q):
+def test_backoff_delays_the_retry(q, clock):
+    """A failed attempt waits base * 2**(attempts - 1) before its retry (db.retry_delay)."""
     q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     t = q.claim("w", 30)
     assert q.fail(t, "boom", backoff_s=0.5) == "queued"
+    clock.advance(0.49)
     assert q.claim("w", 30) is None                  # still backing off
-    time.sleep(0.6)
+    clock.advance(0.01)
+    t = q.claim("w", 30)
+    assert t is not None and t.attempts == 2
+    assert q.fail(t, "boom", backoff_s=0.5) == "queued"
+    clock.advance(0.99)                              # the second back-off is twice the first
+    assert q.claim("w", 30) is None
+    clock.advance(0.01)
     assert q.claim("w", 30) is not None
 
 
-def test_lease_expiry_counts_attempts_then_fails(q):
+def test_lease_expiry_counts_attempts_then_fails(q, clock):
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1), max_attempts=2)
     for expected in ({"queued": 1}, {"failed": 1}):
         assert q.claim("w", lease_s=0.05) is not None
-        time.sleep(0.1)
+        clock.advance(0.1)
         assert q.reap(backoff_s=0.0) == expected
     row = q.task_rows(view["id"])[0]
     assert row["status"] == "failed" and "attempt 2/2: lease expired" in row["error"]
@@ -163,11 +179,11 @@ def test_cancelled_tasks_are_not_progress(q):
     assert v["counts"]["cancelled"] == 3
 
 
-def test_reaper_cancels_an_expired_task_of_a_cancelled_sweep(q):
+def test_reaper_cancels_an_expired_task_of_a_cancelled_sweep(q, clock):
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     q.claim("w", lease_s=0.05)
     q.cancel_sweep(view["id"])
-    time.sleep(0.1)
+    clock.advance(0.1)
     assert q.reap(0.0) == {"cancelled": 1}
     assert q.get_sweep(view["id"])["state"] == "cancelled"
 
@@ -267,15 +283,14 @@ def test_cancel_stops_a_running_task_at_the_next_heartbeat(tmp_path):
     th = threading.Thread(target=w.run, kwargs={"max_tasks": 1, "idle_exit_s": 3}, daemon=True)
     th.start()
     assert started.wait(10)
-    time.sleep(0.5)
-    v = q.get_sweep(view["id"])
-    assert v["running"] and v["running"][0]["progress"]["step"] > 0        # progress rides on heartbeats
+
+    def progress_step():
+        running = q.get_sweep(view["id"])["running"]
+        return running and (running[0]["progress"] or {}).get("step")
+    assert _wait(progress_step, 10, "the first progress on a heartbeat") > 0       # progress rides on heartbeats
     t0 = time.monotonic()
     q.cancel_sweep(view["id"])
-    deadline = time.monotonic() + 5
-    while q.get_sweep(view["id"])["state"] != "cancelled" and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert q.get_sweep(view["id"])["state"] == "cancelled"
+    _wait(lambda: q.get_sweep(view["id"])["state"] == "cancelled", 5, "the cancel to stop the run")
     assert time.monotonic() - t0 < 2.0
     w.stop()
     th.join(5)
@@ -374,7 +389,7 @@ def test_a_worker_is_busy_from_its_claim_not_its_first_heartbeat(q):
     assert [(w["state"], w["task_id"], w["n_done"]) for w in q.list_workers()] == [("idle", None, 1)]
 
 
-def test_a_dead_worker_shows_lost_at_once(q):
+def test_a_dead_worker_shows_lost_at_once(q, clock):
     import subprocess
     import sys
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -390,6 +405,37 @@ def test_a_dead_worker_shows_lost_at_once(q):
     assert q.conn.execute("SELECT state FROM workers WHERE id = 'dead'").fetchone()[0] == "lost"
     assert q.worker_exited(gone.pid) == 0                    # once
     # a worker not heard from for longer than stale_s is lost too (another host, or a hung one)
-    q.conn.execute("UPDATE workers SET last_seen = last_seen - 100 WHERE id = 'alive'")
+    clock.advance(100)
     assert {w["id"]: w["state"] for w in q.list_workers(stale_s=60)}["alive"] == "lost"
     assert Settings(lease_s=30).worker_stale_s == 30 and Settings(lease_s=1).worker_stale_s == 4.5
+
+
+def test_worker_states_are_checked_by_the_schema(q):
+    """workers.state holds a WorkerState (schema version 5): another value is refused."""
+    q.register_worker("w")
+    with pytest.raises(sqlite3.IntegrityError, match="CHECK"):
+        q.conn.execute("UPDATE workers SET state = 'napping' WHERE id = 'w'")
+    with pytest.raises(ValueError):
+        q.worker_seen("w", "napping")
+    assert [w["state"] for w in q.list_workers()] == ["idle"]
+
+
+def test_a_version_4_registry_migrates_to_checked_states(tmp_path):
+    """An existing database's workers keep their rows; a state this version does not know
+    (none was ever written) becomes lost."""
+    conn = db.connect(db.db_path(tmp_path))
+    for version in range(4):
+        for stmt in db._split_sql(db.MIGRATIONS[version]):
+            conn.execute(stmt)
+    conn.execute("PRAGMA user_version = 4")
+    conn.executemany("INSERT INTO workers (id, pid, host, state, task_id, started_at, last_seen, n_done)"
+                     " VALUES (?, 1, 'elsewhere', ?, NULL, 1.0, 2.0, 3)", [("a", "stopped"), ("b", "confused")])
+    conn.close()
+    q = Queue(tmp_path)
+    assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION == 5
+    rows = [tuple(r) for r in q.conn.execute("SELECT id, pid, host, state, started_at, last_seen, n_done"
+                                              " FROM workers ORDER BY id")]
+    assert rows == [("a", 1, "elsewhere", "stopped", 1.0, 2.0, 3), ("b", 1, "elsewhere", "lost", 1.0, 2.0, 3)]
+    sql = q.conn.execute("SELECT sql FROM sqlite_master WHERE name = 'workers'").fetchone()[0]
+    assert all(f"'{s}'" in sql for s in db.WorkerState)
+    q.close()

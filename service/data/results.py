@@ -1,4 +1,8 @@
-"""The result store's rules (table ``results``), inside the queue's transactions.
+"""The result store (table ``results``): its rules, inside the queue's transactions, and
+:class:`ResultStore`, the reads and repairs of stored results.
+
+* The store is keyed by (spec hash, model version): a realisation is a pure function of
+  its spec, so a duplicate run (at-least-once delivery) stores nothing twice.
 
 * Every row holds its bytes (zlib-compressed JSON of a ``RealisationResult``), their SHA-256,
   and the engine source digest of the code that computed it (schema version 4).
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sqlite3
 import zlib
 from typing import Iterable
 
@@ -22,8 +27,8 @@ from fraglab.engine.golden import result_digest
 from fraglab.engine.spec import RealisationResult
 from fraglab.engine.version import MODEL_VERSION
 
-from . import db
-from .db import QUEUED, SUCCEEDED
+from .. import db
+from ..db import QUEUED, SUCCEEDED
 
 log = logging.getLogger(__name__)
 
@@ -129,3 +134,55 @@ def damaged_hashes(conn, hashes: Iterable[str]) -> set[str]:
             f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})"
             " AND sha256_hex(data) <> sha256", (MODEL_VERSION, *chunk)))
     return out
+
+
+def stored_hashes(conn, hashes: Iterable[str]) -> set[str]:
+    """Those of ``hashes`` with a row in the store (sound or not)."""
+    out: set[str] = set()
+    for chunk in _chunks(sorted(set(hashes))):
+        q = ",".join("?" * len(chunk))
+        out.update(r[0] for r in conn.execute(
+            f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})", (MODEL_VERSION, *chunk)))
+    return out
+
+
+def is_stored(conn, spec_hash: str) -> bool:
+    """Whether the store holds a row for ``spec_hash`` (sound or not)."""
+    return conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
+                        (spec_hash, MODEL_VERSION)).fetchone() is not None
+
+
+class ResultStore:
+    """Reads and repairs of the stored results of one database (:class:`fraglab.service.db.Database`)."""
+
+    def __init__(self, database: db.Database):
+        self.db = database
+
+    def has_result(self, spec_hash: str) -> bool:
+        """Whether a sound result is stored; a damaged one is set aside (and counts as missing)."""
+        conn = self.db.conn
+        if not is_stored(conn, spec_hash):
+            return False
+        if not damaged_hashes(conn, [spec_hash]):
+            return True
+        self.set_aside([spec_hash], "its bytes do not match their SHA-256 (found before reuse)")
+        return False
+
+    def get_result(self, spec_hash: str) -> RealisationResult | None:
+        """The stored result (checksum verified: :class:`CorruptResult` otherwise), or None."""
+        row = self.db.conn.execute("SELECT encoding, data, sha256 FROM results WHERE spec_hash = ?"
+                                   " AND model_version = ?", (spec_hash, MODEL_VERSION)).fetchone()
+        return read_stored(row, f"spec hash {spec_hash[:16]}") if row else None
+
+    def set_aside(self, spec_hashes: Iterable[str], reason: str) -> set[str]:
+        """Set damaged stored results aside and queue their tasks again (:func:`set_aside`)."""
+        with db.write_txn(self.db.conn):
+            return set_aside(self.db.conn, spec_hashes, reason, self.db.now())
+
+    def set_aside_or_keep(self, spec_hash: str, error: CorruptResult) -> None:
+        """Set a damaged result found by a read aside; if the store cannot be written now, the
+        read still reports the damage (and the next submission or claim sets it aside)."""
+        try:
+            self.set_aside([spec_hash], str(error))
+        except sqlite3.Error:
+            raise error from None
