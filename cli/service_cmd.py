@@ -7,10 +7,11 @@ import os
 import sys
 import time
 
+from fraglab.service.data.states import TERMINAL
+
 from .text import plural
 
 DEFAULT_DATA = os.environ.get("FRAGLAB_DATA", "./fraglab-data")
-TERMINAL = ("succeeded", "failed", "cancelled")
 
 
 def _err(msg: str) -> int:
@@ -148,14 +149,14 @@ def _cmd_user_token(args) -> int:
     try:
         if args.token_cmd == "create":
             try:
-                token = auth.create_token(q.conn, args.name, admin=args.admin)
+                token = auth.create_token(q.tokens, args.name, admin=args.admin)
             except ValueError as e:
                 return _err(str(e))
             print(token)
             print(f"fraglab: created the {'admin ' if args.admin else ''}token of {args.name!r}: it is shown "
                   "only this once (only its hash is stored)", file=sys.stderr)
         elif args.token_cmd == "list":
-            rows = auth.list_tokens(q.conn)
+            rows = q.tokens.listing()
             if args.json:
                 print(json.dumps(rows))
                 return 0
@@ -164,7 +165,7 @@ def _cmd_user_token(args) -> int:
                 created = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["created_at"]))
                 print(f"{r['name']:<24} {'admin' if r['admin'] else 'user ':<6} created {created}")
         else:
-            if not auth.revoke_token(q.conn, args.name):
+            if not q.tokens.revoke(args.name):
                 return _err(f"no valid token named {args.name!r} (see `fraglab token list`)")
             print(f"fraglab: revoked the token of {args.name!r}; it no longer works", file=sys.stderr)
         return 0

@@ -426,7 +426,7 @@ def executor_health(settings: Settings, live_workers: list[dict]) -> dict[str, A
 def create_app(settings: Settings | None = None, queue: Queue | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     queue = queue or Queue(settings.data_dir)
-    tokens = TokenChecker(settings.data_dir, conn=lambda: queue.conn)
+    tokens = TokenChecker(settings.data_dir, queue.tokens)
     store_health = StoreHealth(settings.data_dir, settings.min_free_bytes)
 
     def bearer(request: Request) -> str | None:

@@ -6,9 +6,9 @@ replaces it; a running server notices the new file at once (the file's mtime is
 checked on every request).  It is the admin token, and its user is named ``admin``.
 
 Per-user tokens (``fraglab token create NAME [--admin]``, ``list``, ``revoke NAME``)
-live in the database's ``tokens`` table, which holds only the SHA-256 of each token
-(32 random bytes, URL-safe base64), never the token: it is printed once, on
-creation.  A request's token is hashed and looked up; the stored hash is compared
+live in the database's ``tokens`` table (:class:`fraglab.service.data.tokens.TokenTable`),
+which holds only the SHA-256 of each token (32 random bytes, URL-safe base64), never
+the token: it is printed once, on creation.  A request's token is hashed and looked up; the stored hash is compared
 with :func:`hmac.compare_digest`.  Revoking takes effect on the next request.
 """
 from __future__ import annotations
@@ -18,11 +18,11 @@ import hmac
 import os
 import re
 import secrets
-import sqlite3
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from .data.tokens import TokenTable
 
 TOKEN_FILE = "token"
 #: the user of the data directory's token file (and the owner of sweeps made before per-user tokens)
@@ -95,60 +95,37 @@ def check_name(name: str) -> str:
     return name
 
 
-def create_token(conn: sqlite3.Connection, name: str, admin: bool = False) -> str:
+def create_token(table: TokenTable, name: str, admin: bool = False) -> str:
     """Create the token of user ``name`` and return it (the only time it is seen: only its
     hash is stored).  A revoked name may be given a new token; a valid one may not."""
-    from .db import write_txn
     check_name(name)
     token = secrets.token_urlsafe(32)
-    with write_txn(conn):
-        row = conn.execute("SELECT revoked_at FROM tokens WHERE name = ?", (name,)).fetchone()
-        if row is not None and row[0] is None:
-            raise ValueError(f"a token named {name!r} exists: revoke it first (`fraglab token revoke {name}`)")
-        conn.execute("INSERT OR REPLACE INTO tokens (name, token_hash, admin, created_at, revoked_at)"
-                     " VALUES (?, ?, ?, ?, NULL)", (name, hash_token(token), int(bool(admin)), time.time()))
+    table.add(name, hash_token(token), admin)
     return token
 
 
-def list_tokens(conn: sqlite3.Connection, include_revoked: bool = False) -> list[dict]:
-    """Names, creation times and admin flags (never the token, nor its hash)."""
-    where = "" if include_revoked else " WHERE revoked_at IS NULL"
-    return [{"name": r[0], "admin": bool(r[1]), "created_at": r[2], "revoked_at": r[3]}
-            for r in conn.execute(f"SELECT name, admin, created_at, revoked_at FROM tokens{where} ORDER BY name")]
-
-
-def revoke_token(conn: sqlite3.Connection, name: str) -> bool:
-    """Revoke ``name``'s token (at once, also for a running server); False if there is none."""
-    from .db import write_txn
-    with write_txn(conn):
-        cur = conn.execute("UPDATE tokens SET revoked_at = ? WHERE name = ? AND revoked_at IS NULL",
-                           (time.time(), name))
-    return cur.rowcount > 0
-
-
-def lookup_token(conn: sqlite3.Connection, token: str) -> tuple[Principal | None, bool]:
+def lookup_token(table: TokenTable, token: str) -> tuple[Principal | None, bool]:
     """``(principal, revoked)`` of a per-user token: ``(None, False)`` if unknown."""
     h = hash_token(token)
-    row = conn.execute("SELECT name, token_hash, admin, revoked_at FROM tokens WHERE token_hash = ?",
-                       (h,)).fetchone()
+    row = table.find(h)
     if row is None or not hmac.compare_digest(row[1].encode(), h.encode()):
         return None, False
-    if row[3] is not None:
+    name, _, admin, revoked_at = row
+    if revoked_at is not None:
         return None, True
-    return Principal(row[0], bool(row[2])), False
+    return Principal(name, admin), False
 
 
 class TokenChecker:
     """Who a presented token belongs to: the token file on disk (re-read when the file
-    changes; the admin) or a per-user token in the database (``conn()`` gives a connection
-    of the calling thread)."""
+    changes; the admin) or a per-user token in the database's ``table``."""
 
-    def __init__(self, data_dir: str | os.PathLike, conn=None):
+    def __init__(self, data_dir: str | os.PathLike, table: TokenTable | None = None):
         self.path = token_path(data_dir)
         self._lock = threading.Lock()
         self._mtime: tuple[int, int, int] | None = None
         self._token = ""
-        self._conn = conn
+        self._table = table
         ensure_token(data_dir)
 
     def current(self) -> str:
@@ -170,15 +147,15 @@ class TokenChecker:
         tok = self.current()
         if tok and hmac.compare_digest(presented.encode(), tok.encode()):
             return Principal(ADMIN_NAME, True)
-        if self._conn is None or len(presented) > 256:
+        if self._table is None or len(presented) > 256:
             return None
-        return lookup_token(self._conn(), presented)[0]
+        return lookup_token(self._table, presented)[0]
 
     def revoked(self, presented: str | None) -> bool:
         """Whether ``presented`` is a revoked per-user token (for the 401's message)."""
-        if not presented or self._conn is None or len(presented) > 256:
+        if not presented or self._table is None or len(presented) > 256:
             return False
-        return lookup_token(self._conn(), presented)[1]
+        return lookup_token(self._table, presented)[1]
 
     def check(self, presented: str | None) -> bool:
         return self.identify(presented) is not None

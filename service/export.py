@@ -30,6 +30,7 @@ from pathlib import Path
 from fraglab.engine.jsonutil import jsonable
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
+from .data.states import TERMINAL
 from .queue import Queue
 
 KEEP_OLD_S = 120.0   # older exports of a sweep are removed after this many seconds
@@ -55,7 +56,7 @@ def sweep_attrs(view: dict) -> dict:
 def export_path(data_dir: str | os.PathLike, view: dict) -> Path:
     """Where the export of a sweep in the state ``view`` (a sweep view) lives."""
     n = view["counts"]["succeeded"]
-    final = view["state"] in ("succeeded", "failed", "cancelled")
+    final = view["state"] in TERMINAL
     return exports_dir(data_dir) / f"{view['id']}-{n}{'' if final else '-partial'}.h5"
 
 

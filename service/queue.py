@@ -15,17 +15,18 @@ from typing import Any, Callable, Iterable
 from fraglab.engine.spec import RealisationResult
 from fraglab.engine.sweepgrid import SweepSpec
 
-from . import db
+from . import db, health
 from .data.results import CorruptResult, ResultConflict, ResultStore, decode_result, encode_result, read_stored
 from .data.states import SWEEP_STATE_SQL, SWEEP_STATES, SweepState, sweep_state
 from .data.sweeps import NotYourSweep, QuotaExceeded, SweepCatalogue, UserQuotaExceeded, sweep_key
 from .data.tasks import FENCE, Heartbeat, Task, TaskQueue
+from .data.tokens import TokenTable
 from .data.workers import GONE, WorkerRegistry, worker_identity
 from .db import TaskState, WorkerState
 
 
 class Queue:
-    """Queue, catalogue, store and registry on ``<data_dir>/fraglab.sqlite``; one
+    """Queue, catalogue, store, registry and tokens on ``<data_dir>/fraglab.sqlite``; one
     connection per thread; every timestamp from ``clock`` (a fake one in tests)."""
 
     def __init__(self, data_dir: str | os.PathLike, busy_timeout: float = db.BUSY_TIMEOUT_S,
@@ -36,6 +37,7 @@ class Queue:
         self.tasks = TaskQueue(self.db)
         self.results = ResultStore(self.db)
         self.workers = WorkerRegistry(self.db)
+        self.tokens = TokenTable(self.db)
 
     @property
     def conn(self) -> sqlite3.Connection:
@@ -44,6 +46,10 @@ class Queue:
 
     def close(self) -> None:
         self.db.close()
+
+    def integrity_problem(self) -> str | None:
+        """SQLite's quick check of the database file (:func:`fraglab.service.health.integrity_problem`)."""
+        return health.integrity_problem(self.db.conn)
 
     # ---- sweeps (SweepCatalogue) ------------------------------------------------------------
     def submit_sweep(self, sweep: SweepSpec, **kw) -> tuple[dict, bool]:
@@ -56,6 +62,12 @@ class Queue:
     def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None, **kw) -> list[dict]:
         """:meth:`SweepCatalogue.listing`."""
         return self.sweeps.listing(limit, offset, state, **kw)
+
+    def count_sweeps(self, state: str | None = None, *, search: str = "") -> int:
+        return self.sweeps.count(state, search=search)
+
+    def grid_counts(self, sweep_id: str) -> dict[tuple[float, float], dict[str, int]]:
+        return self.sweeps.grid_counts(sweep_id)
 
     def cancel_sweep(self, sweep_id: str) -> dict | None:
         return self.sweeps.cancel(sweep_id)
@@ -106,6 +118,9 @@ class Queue:
 
     def reap(self, backoff_s: float = 2.0) -> dict[str, int]:
         return self.tasks.reap(backoff_s)
+
+    def task_summaries(self, task_ids: list[int]) -> dict[int, dict]:
+        return self.tasks.summaries(task_ids)
 
     def backoff(self, attempts: int, base: float) -> float:
         """The retry delay after ``attempts`` attempts (:func:`fraglab.service.db.retry_delay`)."""

@@ -34,7 +34,6 @@ from fraglab.engine.version import MODEL_VERSION  # noqa: E402
 from . import fingerprint  # noqa: E402
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
 from .db import DatabaseError  # noqa: E402
-from .health import integrity_problem  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
 from .queue import Heartbeat, Queue, ResultConflict, Task, WorkerState, worker_identity  # noqa: E402
@@ -314,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         w = Worker(settings, executor=make_executor(settings), worker_id=a.id, parent_pid=a.parent_pid)
         w.install_signal_handlers()
-        damage = integrity_problem(w.queue.conn)
+        damage = w.queue.integrity_problem()
         if damage:
             log_.error("worker %s: not claiming work: the database in %s failed its integrity check (%s)", w.id,
                        settings.data_dir, damage)

@@ -236,3 +236,45 @@ def test_list_sweeps_filters_by_state_before_paging(tmp_path):
     with pytest.raises(ValueError):
         q.list_sweeps(state="lost")
     q.close()
+
+
+def test_the_service_sql_lives_in_its_data_layer():
+    """Issue 21: every query of the service's tables is in service/data/ (and the schema in
+    service/db.py); the API, the web pages, auth and the rest ask the data layer.  The
+    health and backup modules run SQLite's own checks (PRAGMA, a rolled-back write probe,
+    the online backup) on their own connections, on no table of the service."""
+    import re
+    from pathlib import Path
+    service = Path(__file__).resolve().parents[1] / "service"
+    allowed = {service / "db.py", service / "health.py", service / "backup.py"}
+    offenders = [str(p.relative_to(service)) for p in sorted(service.rglob("*.py"))
+                 if p not in allowed and service / "data" not in p.parents
+                 and re.search(r"\.execute(many)?\(|\bqueue\.conn\b|\.conn\.", p.read_text())]
+    assert offenders == []
+
+
+def test_a_listing_gives_each_sweep_the_pace_of_its_detail(tmp_path):
+    """The sweeps page lists one page in two queries (with each sweep's rate and ETA), where
+    it used to read one sweep detail per row: both give the same pace.  Planted: one task of
+    four completed 10 s after the sweep started, read 20 s after the start: rate 1/20 per s
+    (the window is the 20 s since the start), ETA 3 / (1/20) = 60 s."""
+    from fraglab.service.queue import Queue
+    from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
+    clock = FakeClock()
+    q = Queue(tmp_path, clock=clock)
+    busy, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2, seed=1))
+    idle, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1, seed=2))
+    t = q.claim("w", 300)
+    assert t.sweep_id == busy["id"]
+    clock.advance(10)
+    assert q.complete(t, synthetic_result(t.spec_hash))
+    clock.advance(10)
+    listed = {v["id"]: v for v in q.list_sweeps(pace=True)}
+    for sid in (busy["id"], idle["id"]):
+        detail = q.get_sweep(sid)
+        assert (listed[sid]["rate_per_s"], listed[sid]["eta_s"]) == (detail["rate_per_s"], detail["eta_s"])
+    assert listed[busy["id"]]["rate_per_s"] == pytest.approx(1 / 20) and listed[busy["id"]]["eta_s"] == pytest.approx(60)
+    assert listed[idle["id"]]["rate_per_s"] is None and listed[idle["id"]]["eta_s"] is None     # not started
+    assert "rate_per_s" not in q.list_sweeps()[0]                                  # the API's listing: no pace
+    assert q.count_sweeps(search="zzz") == 0 and q.count_sweeps() == 2
+    q.close()

@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 
 from fraglab.service import auth, db
 from fraglab.service.api import create_app
-from fraglab.service.auth import create_token, read_token, revoke_token
+from fraglab.service.auth import create_token, read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue
 
@@ -33,8 +33,8 @@ def env(tmp_path):
     app = create_app(settings)
     client = TestClient(app, client=LOCAL)
     q = app.state.queue
-    tokens = {"admin": read_token(tmp_path), "alice": create_token(q.conn, "alice"),
-              "bob": create_token(q.conn, "bob"), "carol": create_token(q.conn, "carol", admin=True)}
+    tokens = {"admin": read_token(tmp_path), "alice": create_token(q.tokens, "alice"),
+              "bob": create_token(q.tokens, "bob"), "carol": create_token(q.tokens, "carol", admin=True)}
     return client, tokens, q
 
 
@@ -84,13 +84,13 @@ def test_admin_tokens_may_cancel_any_sweep(env, who):
 def test_revoked_token_gets_401_at_once(env):
     client, tok, q = env
     assert submit(client, tok["bob"]).status_code == 201
-    assert revoke_token(q.conn, "bob")
+    assert q.tokens.revoke("bob")
     r = submit(client, tok["bob"], seed=5)
     assert r.status_code == 401 and "revoked" in r.json()["message"]
     assert r.headers["www-authenticate"] == "Bearer"
     assert submit(client, "not-a-token", seed=5).status_code == 401
     # a revoked name may get a new token; the old one stays dead
-    new = create_token(q.conn, "bob")
+    new = create_token(q.tokens, "bob")
     assert submit(client, new, seed=6, realisations=1).status_code == 201       # 4 + 2 tasks: the quota of 6
     assert submit(client, tok["bob"], seed=7).status_code == 401
 
@@ -103,7 +103,7 @@ def test_tokens_are_never_stored_in_plain_text(env, tmp_path):
         assert tok[name].encode() not in raw
         assert auth.hash_token(tok[name]).encode() in raw
     assert tok["admin"].encode() not in raw
-    listed = auth.list_tokens(q.conn)
+    listed = q.tokens.listing()
     assert {r["name"] for r in listed} == {"alice", "bob", "carol"}
     assert all(set(r) == {"name", "admin", "created_at", "revoked_at"} for r in listed)
 
@@ -161,7 +161,7 @@ def test_old_database_migrates(tmp_path):
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION
     v = q.get_sweep("abc")
     assert v["owner"] == "admin" and v["counts"]["queued"] == 1 and v["name"] == "old"
-    alice = create_token(q.conn, "alice")
+    alice = create_token(q.tokens, "alice")
     client = TestClient(create_app(Settings(data_dir=tmp_path), q), client=LOCAL)
     assert client.post(f"{API}/sweeps/abc/cancel", headers=bearer(alice)).status_code == 403
     r = client.post(f"{API}/sweeps/abc/cancel", headers=bearer(read_token(tmp_path)))

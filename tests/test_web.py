@@ -14,9 +14,10 @@ from fraglab.engine.sweepgrid import SweepSpec
 from fraglab.service.api import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
-from fraglab.service.queue import Queue, sweep_state
+from fraglab.service.data.states import SWEEP_STATE_SQL, sweep_state
+from fraglab.service.queue import Queue
 from fraglab.service.testing import synthetic_result
-from fraglab.service.web import STATE_SQL, figures, safe_next
+from fraglab.service.web import figures, safe_next
 
 LOCAL = ("127.0.0.1", 50000)
 
@@ -60,7 +61,7 @@ def test_state_sql_matches_sweep_state():
     conn.executemany(f"INSERT INTO sweeps VALUES ({', '.join('?' * len(cols))})",
                      itertools.product((0, 1), repeat=len(cols)))
     rows = conn.execute("SELECT rowid, * FROM sweeps").fetchall()
-    for state, sql in STATE_SQL.items():
+    for state, sql in SWEEP_STATE_SQL.items():
         got = {r[0] for r in conn.execute(f"SELECT rowid FROM sweeps WHERE {sql}")}
         assert got == {r["rowid"] for r in rows if sweep_state(r) == state}, state
 

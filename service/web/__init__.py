@@ -40,7 +40,9 @@ from starlette.concurrency import run_in_threadpool
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, parse_host, validation_message
-from ..queue import SWEEP_STATE_SQL, SWEEP_STATES, CorruptResult
+from ..data.states import CANCELLABLE, SWEEP_STATES, TERMINAL, cell_state
+from ..db import WorkerState
+from ..queue import CorruptResult
 from . import figures
 
 HERE = Path(__file__).resolve().parent
@@ -48,11 +50,7 @@ CSRF_COOKIE = "fraglab_csrf"
 PAGE_SIZE = 25
 MAX_PAGE = 1_000_000
 STATES = tuple(s.value for s in SWEEP_STATES)
-TERMINAL = ("succeeded", "failed", "cancelled")
 LIVE_MS = 2000
-
-#: SQL of queue.sweep_state, so that filtering by state happens before paging (defined in queue)
-STATE_SQL = {str(k): v for k, v in SWEEP_STATE_SQL.items()}
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self'; style-src 'self'; script-src 'self'; "
@@ -98,32 +96,16 @@ def safe_next(value: str | None) -> str:
     return value
 
 
-def grid_cells(conn, view: dict) -> list[dict]:
-    """Rows of the (H x v0) grid: per point the counts per task state and its state."""
-    counts: dict[tuple[float, float], dict[str, int]] = {}
-    for r in conn.execute("SELECT h, v0, status, count(*) AS n FROM tasks WHERE sweep_id = ? "
-                          "GROUP BY h, v0, status", (view["id"],)):
-        counts.setdefault((float(r["h"]), float(r["v0"])), {})[r["status"]] = r["n"]
+def grid_cells(counts: dict[tuple[float, float], dict[str, int]], view: dict) -> list[dict]:
+    """Rows of the (H x v0) grid: per point the counts per task state (``counts``, from
+    :meth:`fraglab.service.data.sweeps.SweepCatalogue.grid_counts`) and its state."""
     spec = view["spec"]
     rows = []
     for H in spec["thicknesses"]:
         cells = []
         for v in spec["velocities"]:
             c = counts.get((float(H), float(v)), {})
-            total = sum(c.values())
-            if c.get("failed"):
-                state = "failed"
-            elif c.get("running"):
-                state = "running"
-            elif total and c.get("succeeded", 0) == total:
-                state = "done"
-            elif c.get("cancelled") and not c.get("queued"):
-                state = "cancelled"
-            elif c.get("succeeded"):
-                state = "running"        # partly done, more to come
-            else:
-                state = "queued"
-            cells.append({"v0": v, "state": state, "counts": c, "total": total,
+            cells.append({"v0": v, "state": cell_state(c).value, "counts": c, "total": sum(c.values()),
                           "done": c.get("succeeded", 0)})
         rows.append({"H": H, "cells": cells})
     return rows
@@ -220,20 +202,8 @@ def mount_web(app: FastAPI) -> None:
 
     # ---- sweeps list ----------------------------------------------------------------------
     def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[dict], int]:
-        where, args = [], []
-        if state:
-            where.append(STATE_SQL[state])
-        if q:
-            like = "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-            where.append("(name LIKE ? ESCAPE '\\' OR id LIKE ? ESCAPE '\\')")
-            args += [like, like]
-        sql_where = (" WHERE " + " AND ".join(where)) if where else ""
-        conn = queue.conn
-        total = conn.execute(f"SELECT count(*) FROM sweeps{sql_where}", args).fetchone()[0]
-        rows = conn.execute(f"SELECT id FROM sweeps{sql_where} ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
-                            [*args, PAGE_SIZE, (page_no - 1) * PAGE_SIZE]).fetchall()
-        views = [queue.get_sweep(r["id"]) for r in rows]
-        return [v for v in views if v is not None], total
+        rows = queue.list_sweeps(limit=PAGE_SIZE, offset=(page_no - 1) * PAGE_SIZE, state=state, search=q, pace=True)
+        return rows, queue.count_sweeps(state, search=q)
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     async def sweeps_page(request: Request, state: str = "", q: str = "", page: str = "1", fragment: str = ""):
@@ -268,10 +238,10 @@ def mount_web(app: FastAPI) -> None:
     def sweep_context(view: dict) -> dict:
         spec = view["spec"]
         c = view["counts"]
-        return {"view": view, "spec": spec, "grid": grid_cells(queue.conn, view),
+        return {"view": view, "spec": spec, "grid": grid_cells(queue.grid_counts(view["id"]), view),
                 "done": view["done"],
                 "final": view["state"] in TERMINAL,
-                "can_cancel": view["state"] in ("queued", "running"),
+                "can_cancel": view["state"] in CANCELLABLE,
                 "n_results": c["succeeded"]}
 
     def results_context(view: dict) -> dict:
@@ -385,20 +355,11 @@ def mount_web(app: FastAPI) -> None:
         return await run_in_threadpool(_workers_page, request, fragment)
 
     def _workers_page(request: Request, fragment: str):
-        import json
-
         workers = queue.list_workers(stale_s=settings.worker_stale_s)
-        ids = [w["task_id"] for w in workers if w.get("task_id")]
-        tasks = {}
-        if ids:
-            for r in queue.conn.execute(f"SELECT id, sweep_id, h, v0, realisation, status, progress_json FROM tasks "
-                                        f"WHERE id IN ({','.join('?' * len(ids))})", ids):
-                d = dict(r)
-                d["progress"] = json.loads(d.pop("progress_json")) if d["progress_json"] else None
-                tasks[d["id"]] = d
-        now = time.time()
+        tasks = queue.task_summaries([w["task_id"] for w in workers if w.get("task_id")])
+        now = queue.db.now()
         for w in workers:
-            w["task"] = tasks.get(w.get("task_id")) if w["state"] == "running" else None
+            w["task"] = tasks.get(w.get("task_id")) if w["state"] == WorkerState.RUNNING else None
             w["ago"] = max(0.0, now - w["last_seen"])
         ctx = {"workers": workers}
         if fragment == "rows":
