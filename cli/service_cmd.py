@@ -158,12 +158,12 @@ def _cmd_user_token(args) -> int:
         elif args.token_cmd == "list":
             rows = q.tokens.listing()
             if args.json:
-                print(json.dumps(rows))
+                print(json.dumps([r.to_json() for r in rows]))
                 return 0
             print(f"{auth.ADMIN_NAME:<24} admin  (the data directory's token file)")
             for r in rows:
-                created = time.strftime("%Y-%m-%d %H:%M", time.localtime(r["created_at"]))
-                print(f"{r['name']:<24} {'admin' if r['admin'] else 'user ':<6} created {created}")
+                created = time.strftime("%Y-%m-%d %H:%M", time.localtime(r.created_at))
+                print(f"{r.name:<24} {'admin' if r.admin else 'user ':<6} created {created}")
         else:
             if not q.tokens.revoke(args.name):
                 return _err(f"no valid token named {args.name!r} (see `fraglab token list`)")

@@ -53,6 +53,7 @@ from .config import Settings
 from .export import Exporter, ExportBusy, export_is_valid, export_path, sweep_summary_json
 from .limits import LimitExceeded, check_limits
 from .health import StoreFailed, StoreHealth, is_transient
+from .data.views import SweepView, WorkerView
 from .queue import GONE, SWEEP_STATES, CorruptResult, NotYourSweep, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
@@ -411,11 +412,11 @@ def validation_message(errors) -> tuple[list[dict], str]:
 TOKEN_COOKIE = "fraglab_token"
 
 
-def executor_health(settings: Settings, live_workers: list[dict]) -> dict[str, Any]:
+def executor_health(settings: Settings, live_workers: list[WorkerView]) -> dict[str, Any]:
     """The executor on /health: its kind and state, "available" (a live worker can run
     tasks), "unavailable" (every live worker has lost its executor, e.g. the Dask scheduler
     is away: tasks wait in the queue) or "none" (no live worker)."""
-    states = {w["state"] for w in live_workers}
+    states = {w.state for w in live_workers}
     state = "none" if not states else "unavailable" if states == {"unavailable"} else "available"
     out: dict[str, Any] = {"kind": settings.executor, "state": state}
     if settings.executor == "dask":
@@ -479,7 +480,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     app.state.store_health = store_health
     router = APIRouter(prefix=API_PREFIX)
 
-    def get_or_404(sweep_id: str) -> dict:
+    def get_or_404(sweep_id: str) -> SweepView:
         view = queue.get_sweep(sweep_id)
         if view is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
@@ -491,11 +492,13 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
                            "meets is the error shape"}})
     def health():        # in the thread pool: the write probe may wait a moment for the write lock
         problems: list[str] = []
-        stats: dict[str, Any] = {"sweeps": None, "tasks": {}}
-        workers: list[dict] = []
+        n_sweeps: int | None = None
+        tasks: dict[str, int] = {}
+        workers: list[WorkerView] = []
         try:
             stats = queue.stats()
-            workers = [w for w in queue.list_workers(stale_s=settings.worker_stale_s) if w["state"] not in GONE]
+            n_sweeps, tasks = stats.sweeps, stats.tasks.to_json()
+            workers = [w for w in queue.list_workers(stale_s=settings.worker_stale_s) if w.state not in GONE]
         except sqlite3.DatabaseError as e:
             store_health.note_error(e)
             problems.append(f"the database cannot be read: {e}")
@@ -504,12 +507,12 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         executor = executor_health(settings, workers)
         if executor["state"] == "unavailable":
             problems.append("every live worker has lost its executor: tasks wait in the queue")
-        queued = stats["tasks"].get("queued", 0)
+        queued = tasks.get("queued", 0)
         if queued and not workers:
             problems.append(f"no live worker while {queued} tasks are queued")
         out = HealthOut(status="degraded" if problems else "ok", problems=problems, version=FRAGLAB_VERSION,
-                        model_version=MODEL_VERSION, schema_version=db.SCHEMA_VERSION, sweeps=stats["sweeps"],
-                        tasks=stats["tasks"], workers=len(workers), executor=executor, store=store)
+                        model_version=MODEL_VERSION, schema_version=db.SCHEMA_VERSION, sweeps=n_sweeps,
+                        tasks=tasks, workers=len(workers), executor=executor, store=store)
         return JSONResponse(status_code=503 if problems else 200, content=out.model_dump())
 
     @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated, openapi_extra=WRITE_SECURITY,
@@ -559,8 +562,8 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             return refuse(429, "body", str(e), "quota_exceeded", {"Retry-After": "60"})
         except NotYourSweep as e:
             return refuse(403, "body", str(e), "not_owner")
-        out = SweepCreated(id=view["id"], created=created, n_tasks=view["n_tasks"], state=view["state"],
-                           counts=view["counts"], url=f"{API_PREFIX}/sweeps/{view['id']}")
+        out = SweepCreated(id=view.id, created=created, n_tasks=view.n_tasks, state=view.state,
+                           counts=view.counts.to_json(), url=f"{API_PREFIX}/sweeps/{view.id}")
         return (201 if created else 200), out.model_dump(), {}
 
     @router.get("/sweeps", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
@@ -568,7 +571,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
                     offset: Annotated[int, Query(ge=0, le=MAX_LIST_OFFSET)] = 0,
                     state: Annotated[str | None, Query(pattern=f"^({'|'.join(SWEEP_STATES)})$")] = None):
-        return {"sweeps": queue.list_sweeps(limit=limit, offset=offset, state=state)}
+        return {"sweeps": [v.to_json() for v in queue.list_sweeps(limit=limit, offset=offset, state=state)]}
 
     @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
                 responses=_responses(401, 404, 503))
@@ -576,7 +579,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         # The hot polling endpoint runs on the event loop: a WAL read never waits for a
         # writer and takes well under a millisecond (a few indexed SELECTs), cheaper than
         # the hop to the thread pool.  Plain JSON types: no jsonable_encoder pass.
-        return JSONResponse(get_or_404(sweep_id))
+        return JSONResponse(get_or_404(sweep_id).to_json())
 
     def may_cancel(sweep_id: str, who: Principal) -> None:
         """404 for no such sweep, 403 unless ``who`` owns it or is an admin; 503 while writes are
@@ -601,7 +604,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         view = queue.cancel_sweep(sweep_id)
         if view is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
-        return view
+        return view.to_json()
 
     @router.get("/sweeps/{sweep_id}/results.h5", tags=["sweeps"], dependencies=[Read],
                 response_class=FileResponse,
@@ -638,7 +641,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             await asyncio.sleep(min(pause, max(0.0, deadline - time.monotonic())))
             pause = min(0.1, pause * 2)
         if not fut.done():
-            n = view["counts"]["succeeded"]
+            n = view.n_results
             msg = (f"the HDF5 export of sweep {sweep_id} ({n} results) is being written: "
                    "retry this request in a few seconds")
             return JSONResponse(status_code=202, headers={"Retry-After": "2"},
@@ -659,10 +662,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     def _h5_response(path, sweep_id: str) -> FileResponse:
         return FileResponse(path, media_type="application/x-hdf5", filename=f"sweep-{sweep_id}.h5")
 
-    def _check_export_size(view: dict) -> None:
-        n = view["counts"]["succeeded"]
+    def _check_export_size(view: SweepView) -> None:
+        n = view.n_results
         if n > settings.max_export_results:
-            raise HTTPException(413, f"sweep {view['id']} has {n} results, above the export limit of "
+            raise HTTPException(413, f"sweep {view.id} has {n} results, above the export limit of "
                                      f"{settings.max_export_results} per request (FRAGLAB_MAX_EXPORT_RESULTS)")
 
     @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
@@ -693,7 +696,7 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     @router.get("/workers", tags=["service"], dependencies=[Read], openapi_extra=READ_SECURITY,
                 responses=_responses(401, 503))
     def list_workers():
-        return {"workers": queue.list_workers(stale_s=settings.worker_stale_s)}
+        return {"workers": [w.to_json() for w in queue.list_workers(stale_s=settings.worker_stale_s)]}
 
     app.include_router(router)
     # what the web pages (service/web) share with the API: one auth, one submit path

@@ -30,7 +30,8 @@ from pathlib import Path
 from fraglab.engine.jsonutil import jsonable
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
-from .data.states import TERMINAL
+from .data.states import TERMINAL, SweepState
+from .data.views import SweepView
 from .queue import Queue
 
 KEEP_OLD_S = 120.0   # older exports of a sweep are removed after this many seconds
@@ -42,22 +43,22 @@ def exports_dir(data_dir: str | os.PathLike) -> Path:
     return d
 
 
-def sweep_attrs(view: dict) -> dict:
+def sweep_attrs(view: SweepView) -> dict:
     return {
-        "sweep_id": view["id"], "sweep_name": view["name"], "sweep_state": view["state"],
-        "sweep_spec": json.dumps(view["spec"], sort_keys=True), "n_tasks": view["n_tasks"],
-        "n_succeeded": view["counts"]["succeeded"], "n_failed": view["counts"]["failed"],
-        "n_cancelled": view["counts"]["cancelled"], "complete": view["state"] == "succeeded",
-        "model_version": view["model_version"], "fraglab_version": FRAGLAB_VERSION,
+        "sweep_id": view.id, "sweep_name": view.name, "sweep_state": view.state.value,
+        "sweep_spec": json.dumps(view.spec, sort_keys=True), "n_tasks": view.n_tasks,
+        "n_succeeded": view.counts.succeeded, "n_failed": view.counts.failed,
+        "n_cancelled": view.counts.cancelled, "complete": view.state == SweepState.SUCCEEDED,
+        "model_version": view.model_version, "fraglab_version": FRAGLAB_VERSION,
         "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "source": "fraglab service",
     }
 
 
-def export_path(data_dir: str | os.PathLike, view: dict) -> Path:
+def export_path(data_dir: str | os.PathLike, view: SweepView) -> Path:
     """Where the export of a sweep in the state ``view`` (a sweep view) lives."""
-    n = view["counts"]["succeeded"]
-    final = view["state"] in TERMINAL
-    return exports_dir(data_dir) / f"{view['id']}-{n}{'' if final else '-partial'}.h5"
+    n = view.counts.succeeded
+    final = view.state in TERMINAL
+    return exports_dir(data_dir) / f"{view.id}-{n}{'' if final else '-partial'}.h5"
 
 
 def _sha256(path: Path) -> str:
@@ -177,7 +178,7 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
     if view is None:
         return None
     # The analysis (bootstrap errors) takes a while on big sweeps: cache it per result count.
-    cache = exports_dir(data_dir) / f"{sweep_id}-{view['counts']['succeeded']}.summary.json"
+    cache = exports_dir(data_dir) / f"{sweep_id}-{view.counts.succeeded}.summary.json"
     try:
         summary = json.loads(cache.read_text())
     except (OSError, ValueError):
@@ -190,5 +191,5 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
         for old in cache.parent.glob(f"{sweep_id}-*.summary.json"):
             if old != cache and now - old.stat().st_mtime > KEEP_OLD_S:
                 old.unlink(missing_ok=True)
-    return {"id": sweep_id, "state": view["state"], "model_version": MODEL_VERSION,
-            "n_tasks": view["n_tasks"], "counts": view["counts"], "summary": summary}
+    return {"id": sweep_id, "state": view.state.value, "model_version": MODEL_VERSION,
+            "n_tasks": view.n_tasks, "counts": view.counts.to_json(), "summary": summary}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import sqlite3
 import time
-from typing import Any, Callable, Iterable
+from typing import Callable, Iterable
 
 from fraglab.engine.spec import RealisationResult
 from fraglab.engine.sweepgrid import SweepSpec
@@ -21,6 +21,7 @@ from .data.states import SWEEP_STATE_SQL, SWEEP_STATES, SweepState, sweep_state
 from .data.sweeps import NotYourSweep, QuotaExceeded, SweepCatalogue, UserQuotaExceeded, sweep_key
 from .data.tasks import FENCE, Heartbeat, Task, TaskQueue
 from .data.tokens import TokenTable
+from .data.views import GridRow, QueueStats, SweepDetail, SweepView, TaskBrief, WorkerView
 from .data.workers import GONE, WorkerRegistry, worker_identity
 from .db import TaskState, WorkerState
 
@@ -52,24 +53,24 @@ class Queue:
         return health.integrity_problem(self.db.conn)
 
     # ---- sweeps (SweepCatalogue) ------------------------------------------------------------
-    def submit_sweep(self, sweep: SweepSpec, **kw) -> tuple[dict, bool]:
+    def submit_sweep(self, sweep: SweepSpec, **kw) -> tuple[SweepDetail, bool]:
         """:meth:`SweepCatalogue.submit`."""
         return self.sweeps.submit(sweep, **kw)
 
-    def get_sweep(self, sweep_id: str, detail: bool = True) -> dict | None:
+    def get_sweep(self, sweep_id: str, detail: bool = True) -> SweepView | None:
         return self.sweeps.get(sweep_id, detail)
 
-    def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None, **kw) -> list[dict]:
+    def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None, **kw) -> list[SweepView]:
         """:meth:`SweepCatalogue.listing`."""
         return self.sweeps.listing(limit, offset, state, **kw)
 
     def count_sweeps(self, state: str | None = None, *, search: str = "") -> int:
         return self.sweeps.count(state, search=search)
 
-    def grid_counts(self, sweep_id: str) -> dict[tuple[float, float], dict[str, int]]:
-        return self.sweeps.grid_counts(sweep_id)
+    def sweep_grid(self, sweep_id: str) -> list[GridRow] | None:
+        return self.sweeps.grid(sweep_id)
 
-    def cancel_sweep(self, sweep_id: str) -> dict | None:
+    def cancel_sweep(self, sweep_id: str) -> SweepView | None:
         return self.sweeps.cancel(sweep_id)
 
     def sweep_owner(self, sweep_id: str) -> str | None:
@@ -91,7 +92,7 @@ class Queue:
     def open_tasks_of(self, owner: str) -> int:
         return self.sweeps.open_tasks(owner)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> QueueStats:
         return self.sweeps.stats()
 
     # ---- the worker side (TaskQueue) --------------------------------------------------------
@@ -119,7 +120,7 @@ class Queue:
     def reap(self, backoff_s: float = 2.0) -> dict[str, int]:
         return self.tasks.reap(backoff_s)
 
-    def task_summaries(self, task_ids: list[int]) -> dict[int, dict]:
+    def task_summaries(self, task_ids: list[int]) -> dict[int, TaskBrief]:
         return self.tasks.summaries(task_ids)
 
     def backoff(self, attempts: int, base: float) -> float:
@@ -143,7 +144,7 @@ class Queue:
     def worker_seen(self, worker_id: str, state: WorkerState | None = None) -> None:
         self.workers.seen(worker_id, state)
 
-    def list_workers(self, stale_s: float = 30.0) -> list[dict]:
+    def list_workers(self, stale_s: float = 30.0) -> list[WorkerView]:
         return self.workers.listing(stale_s)
 
     def worker_exited(self, pid: int, host: str | None = None) -> int:

@@ -536,3 +536,35 @@ def test_workers_endpoint_shows_a_claimed_task_at_once(env, tmp_path):
     (w,) = client.get(f"{API}/workers").json()["workers"]
     assert w["state"] == "running" and w["task_id"] == task.id
     q.close()
+
+
+#: the keys of the API's sweep JSON, in the order it has always sent them (docs/service.md)
+SWEEP_KEYS = ["id", "name", "owner", "state", "priority", "model_version", "n_tasks", "counts", "from_store", "done",
+              "progress", "cancel_requested", "created_at", "started_at", "finished_at", "spec"]
+DETAIL_KEYS = SWEEP_KEYS + ["rate_per_s", "eta_s", "running", "errors"]
+
+
+def test_the_json_of_the_typed_views_keeps_its_shape(env, tmp_path):
+    """Issue 21: the data layer returns dataclasses; the JSON the API makes of them has the
+    keys (and their order) that clients read (service/client.py, the CLI)."""
+    client, auth, *_ = env
+    sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
+    q = Queue(tmp_path)
+    q.register_worker("w1")
+    failed = q.claim("w1", 30)
+    q.fail(failed, "boom", permanent=True)
+    running = q.claim("w1", 30)
+    q.heartbeat(running, 30, {"step": 3})
+    v = client.get(f"{API}/sweeps/{sid}").json()
+    assert list(v) == DETAIL_KEYS
+    assert list(v["counts"]) == ["queued", "running", "succeeded", "failed", "cancelled"]
+    assert v["running"] == [{"task": running.id, "H": 3.0, "v0": running.v0, "realisation": running.realisation,
+                             "worker": "w1", "attempts": 1, "progress": {"step": 3}}]
+    assert v["errors"] == [{"task": failed.id, "H": 3.0, "v0": failed.v0, "realisation": failed.realisation,
+                            "attempts": 1, "error": "attempt 1/3: boom"}]
+    assert [list(s) for s in client.get(f"{API}/sweeps").json()["sweeps"]] == [SWEEP_KEYS]
+    (w,) = client.get(f"{API}/workers").json()["workers"]
+    assert list(w) == ["id", "pid", "host", "state", "task_id", "started_at", "last_seen", "n_done"]
+    assert (w["state"], w["task_id"]) == ("running", running.id)
+    assert list(client.post(f"{API}/sweeps/{sid}/cancel", headers=auth).json()) == DETAIL_KEYS
+    q.close()

@@ -66,9 +66,9 @@ def test_a_worker_with_a_changed_kernel_constant_refuses_to_claim_work(tmp_path)
     assert p.returncode == fingerprint.EXIT_REFUSED, p.stderr[-3000:]
     assert "refusing to claim work" in p.stderr and "does not reproduce the golden results" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
-    rows = q.task_rows(view["id"])
+    rows = q.task_rows(view.id)
     assert [(r["status"], r["attempts"], r["lease_owner"]) for r in rows] == [("queued", 0, None)] * 2
-    assert [w["state"] for w in q.list_workers()] == ["refused"]
+    assert [w.state for w in q.list_workers()] == ["refused"]
     assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 0
     assert not list((tmp_path / "cache").glob("fingerprints/*.json"))           # no proof for that code
     q.close()
@@ -118,7 +118,7 @@ def test_a_worker_fails_a_task_whose_result_conflicts_with_the_store(tmp_path):
     failed (not retried) with the conflict, and the stored result stays."""
     q = Queue(tmp_path)
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
-    spec_hash = q.task_rows(view["id"])[0]["spec_hash"]
+    spec_hash = q.task_rows(view.id)[0]["spec_hash"]
     other = synthetic_result(spec_hash, seed=5)
 
     def run(spec, progress=None):
@@ -130,7 +130,7 @@ def test_a_worker_fails_a_task_whose_result_conflicts_with_the_store(tmp_path):
         return synthetic_result(spec_hash, seed=6, n_fragments=5)
     w = Worker(Settings(data_dir=tmp_path, lease_s=5, poll_s=0.05), executor=ThreadExecutor(run), queue=q)
     w.run(max_tasks=1, idle_exit_s=1)
-    row = q.task_rows(view["id"])[0]
+    row = q.task_rows(view.id)[0]
     assert row["status"] == "failed" and "differs from the one stored" in row["error"], row
     assert "elsewhere0000000" in row["error"]
     c = sqlite3.connect(str(tmp_path / "fraglab.sqlite"))

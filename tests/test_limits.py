@@ -151,8 +151,8 @@ def test_a_task_past_the_wall_clock_limit_fails_and_is_not_retried(tmp_path, mon
     assert started.wait(30)
     th.join(60)                                  # the worker ends the task, then idles out (or exits)
     assert not th.is_alive()
-    row = q.task_rows(view["id"])[0]
+    row = q.task_rows(view.id)[0]
     assert row["status"] == "failed" and row["attempts"] == 1, row            # one attempt of 3: not retried
     assert "max_task_wall_s = 0.5 s" in row["error"] and "not retried" in row["error"], row["error"]
-    assert q.get_sweep(view["id"])["state"] == "failed"
+    assert q.get_sweep(view.id).state == "failed"
     assert w.n_run == 1

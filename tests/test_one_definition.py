@@ -192,7 +192,7 @@ def test_one_backoff_formula_in_python_and_sql(tmp_path):
 
 def test_every_end_of_a_run_is_fenced(tmp_path):
     """complete, fail, mark_cancelled and release leave a task alone once its lease has
-    passed to another worker (they all go through Queue._end_run)."""
+    passed to another worker (they all go through TaskQueue._end_run)."""
     from fraglab.service.queue import Queue
     from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
     clock = FakeClock()
@@ -225,11 +225,11 @@ def test_list_sweeps_filters_by_state_before_paging(tmp_path):
     ids = []
     for seed in range(6):
         view, _ = q.submit_sweep(tiny_sweep(seed=seed))
-        ids.append(view["id"])
+        ids.append(view.id)
     for sid in ids[::2]:
         q.cancel_sweep(sid)
     page = q.list_sweeps(limit=2, state="cancelled")
-    assert len(page) == 2 and all(v["state"] == "cancelled" for v in page)
+    assert len(page) == 2 and all(v.state == "cancelled" for v in page)
     assert len(q.list_sweeps(limit=2, offset=2, state="cancelled")) == 1
     assert len(q.list_sweeps(limit=10, state="queued")) == 3
     assert set(SWEEP_STATE_SQL) == set(SweepState)
@@ -265,16 +265,38 @@ def test_a_listing_gives_each_sweep_the_pace_of_its_detail(tmp_path):
     busy, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2, seed=1))
     idle, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1, seed=2))
     t = q.claim("w", 300)
-    assert t.sweep_id == busy["id"]
+    assert t.sweep_id == busy.id
     clock.advance(10)
     assert q.complete(t, synthetic_result(t.spec_hash))
     clock.advance(10)
-    listed = {v["id"]: v for v in q.list_sweeps(pace=True)}
-    for sid in (busy["id"], idle["id"]):
+    listed = {v.id: v for v in q.list_sweeps(pace=True)}
+    for sid in (busy.id, idle.id):
         detail = q.get_sweep(sid)
-        assert (listed[sid]["rate_per_s"], listed[sid]["eta_s"]) == (detail["rate_per_s"], detail["eta_s"])
-    assert listed[busy["id"]]["rate_per_s"] == pytest.approx(1 / 20) and listed[busy["id"]]["eta_s"] == pytest.approx(60)
-    assert listed[idle["id"]]["rate_per_s"] is None and listed[idle["id"]]["eta_s"] is None     # not started
-    assert "rate_per_s" not in q.list_sweeps()[0]                                  # the API's listing: no pace
+        assert (listed[sid].rate_per_s, listed[sid].eta_s) == (detail.rate_per_s, detail.eta_s)
+    assert listed[busy.id].rate_per_s == pytest.approx(1 / 20) and listed[busy.id].eta_s == pytest.approx(60)
+    assert listed[idle.id].rate_per_s is None and listed[idle.id].eta_s is None     # not started
+    assert "rate_per_s" not in q.list_sweeps()[0].to_json()                        # the API's listing: no pace
     assert q.count_sweeps(search="zzz") == 0 and q.count_sweeps() == 2
     q.close()
+
+
+def test_task_counts_have_one_field_per_task_state():
+    """The typed counts of a sweep (service/data/views.py) follow the TaskState enum, in its order
+    (the order of the API's ``counts``)."""
+    import dataclasses
+
+    from fraglab.service.data.views import TaskCounts
+    from fraglab.service.db import TaskState
+    assert tuple(f.name for f in dataclasses.fields(TaskCounts)) == tuple(TaskState)
+
+
+@pytest.mark.parametrize("counts, state", [
+    ({}, "queued"), ({"queued": 2}, "queued"), ({"queued": 1, "succeeded": 1}, "running"),
+    ({"running": 1, "queued": 1}, "running"), ({"succeeded": 2}, "done"),
+    ({"succeeded": 1, "failed": 1}, "failed"), ({"failed": 1, "running": 1}, "failed"),
+    ({"cancelled": 1, "succeeded": 1}, "cancelled"), ({"cancelled": 1, "queued": 1}, "queued")])
+def test_a_grid_cells_state_from_its_task_counts(counts, state):
+    """The grid's rule (service/data/states.py): failed first, then running (or partly done with
+    more to come), done when all succeeded, cancelled when nothing is left queued."""
+    from fraglab.service.data.states import cell_state
+    assert cell_state(counts) == state

@@ -70,7 +70,7 @@ def test_other_user_gets_403(env):
     assert r.status_code == 403
     msg = r.json()["message"]
     assert "alice" in msg and "owner" in msg and "admin" in msg and "bob" in msg
-    assert q.get_sweep(sid)["state"] == "queued" and not q.get_sweep(sid)["cancel_requested"]
+    assert q.get_sweep(sid).state == "queued" and not q.get_sweep(sid).cancel_requested
 
 
 @pytest.mark.parametrize("who", ["carol", "admin"])
@@ -104,8 +104,8 @@ def test_tokens_are_never_stored_in_plain_text(env, tmp_path):
         assert auth.hash_token(tok[name]).encode() in raw
     assert tok["admin"].encode() not in raw
     listed = q.tokens.listing()
-    assert {r["name"] for r in listed} == {"alice", "bob", "carol"}
-    assert all(set(r) == {"name", "admin", "created_at", "revoked_at"} for r in listed)
+    assert {r.name for r in listed} == {"alice", "bob", "carol"}
+    assert all(set(r.to_json()) == {"name", "admin", "created_at", "revoked_at"} for r in listed)     # no hash
 
 
 def test_per_user_quota_429_names_the_quota(env):
@@ -160,7 +160,7 @@ def test_old_database_migrates(tmp_path):
     q = Queue(tmp_path)
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION
     v = q.get_sweep("abc")
-    assert v["owner"] == "admin" and v["counts"]["queued"] == 1 and v["name"] == "old"
+    assert v.owner == "admin" and v.counts.queued == 1 and v.name == "old"
     alice = create_token(q.tokens, "alice")
     client = TestClient(create_app(Settings(data_dir=tmp_path), q), client=LOCAL)
     assert client.post(f"{API}/sweeps/abc/cancel", headers=bearer(alice)).status_code == 403
@@ -215,7 +215,7 @@ def test_another_user_cannot_resume_a_cancelled_sweep_under_its_owner(env):
     # the owner (and an admin) may resume it; the resumed tasks count against the owner's quota
     r = submit(client, tok["alice"])
     assert r.status_code == 429 and "'alice'" in r.json()["message"]       # 4 queued + 4 resumed > 6
-    client.post(f"{API}/sweeps/{q.list_sweeps()[0]['id']}/cancel", headers=bearer(tok["alice"]))
+    client.post(f"{API}/sweeps/{q.list_sweeps()[0].id}/cancel", headers=bearer(tok["alice"]))
     r = submit(client, tok["carol"])
     assert r.status_code == 200 and r.json()["counts"]["queued"] == 4, r.text
     assert client.get(f"{API}/sweeps/{sid}").json()["owner"] == "alice"

@@ -32,7 +32,7 @@ def make(tmp_path, read_auth="loopback", base_url="http://127.0.0.1", client=LOC
 def tiny(queue, name="demo", seed=1, Hs=(3.0,), r=2):
     view, _ = queue.submit_sweep(SweepSpec(thicknesses=Hs, velocities=(0.1, 0.2), realisations=r, seed=seed,
                                            sample={"L": 6.0}), name=name)
-    return view["id"]
+    return view.id
 
 
 def finish(queue, n, seed0=0):
@@ -126,7 +126,7 @@ def test_cancel_needs_login_and_csrf(tmp_path):
     token = csrf_of(page)
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token})
     assert r.status_code == 401 and "needs the write token" in r.text
-    assert q.get_sweep(sid)["state"] == "queued"
+    assert q.get_sweep(sid).state == "queued"
     tok, _ = login(c, settings)
     assert c.post(f"/sweeps/{sid}/cancel", data={}).status_code == 403                   # no CSRF token
     assert c.post(f"/sweeps/{sid}/cancel", data={"csrf": "0" * 64}).status_code == 403   # a wrong one
@@ -134,9 +134,9 @@ def test_cancel_needs_login_and_csrf(tmp_path):
     assert r.status_code == 403 and "another origin" in r.text
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Sec-Fetch-Site": "cross-site"})
     assert r.status_code == 403
-    assert q.get_sweep(sid)["state"] == "queued"
+    assert q.get_sweep(sid).state == "queued"
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://127.0.0.1"})
-    assert r.status_code == 303 and q.get_sweep(sid)["state"] == "cancelled"
+    assert r.status_code == 303 and q.get_sweep(sid).state == "cancelled"
     # the API itself never takes the cookie for a write
     r = c.post(f"/api/v1/sweeps/{sid}/cancel")
     assert r.status_code == 401
@@ -181,7 +181,7 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
     assert r.status_code == 303
     sid = r.headers["location"].rsplit("/", 1)[1]
     v = q.get_sweep(sid)
-    assert v["name"] == "from the form" and v["n_tasks"] == 4 and v["spec"]["impact"] == {"sound_speed": 1.5}
+    assert v.name == "from the form" and v.n_tasks == 4 and v.spec["impact"] == {"sound_speed": 1.5}
 
 
 def test_submit_needs_login(tmp_path):
@@ -275,9 +275,9 @@ def test_csrf_origin_check_compares_scheme_host_and_port(tmp_path):
                            ("/login", {"csrf": token, "token": tok, "next": "/"})):
             r = c.post(path, data=data, headers={"Origin": origin})
             assert r.status_code == 403 and "another origin" in r.text, (origin, path, r.status_code)
-    assert q.get_sweep(sid)["state"] == "queued" and len(q.list_sweeps()) == 1
+    assert q.get_sweep(sid).state == "queued" and len(q.list_sweeps()) == 1
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://127.0.0.1:8123"})
-    assert r.status_code == 303 and q.get_sweep(sid)["state"] == "cancelled"
+    assert r.status_code == 303 and q.get_sweep(sid).state == "cancelled"
 
 
 def test_a_figure_that_cannot_be_stored_is_one_json_line(tmp_path):

@@ -24,7 +24,8 @@ from fraglab.engine.version import MODEL_VERSION
 from .. import db
 from ..db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED
 from . import results as store
-from .states import SWEEP_STATE_SQL, SWEEP_STATES, TERMINAL, SweepState, sweep_state
+from .states import SWEEP_STATE_SQL, SWEEP_STATES, TERMINAL, SweepState, cell_state, sweep_state
+from .views import FailedTask, GridCell, GridRow, PacedSweep, QueueStats, RunningTask, SweepDetail, SweepView, TaskCounts
 
 #: the window over which a sweep's rate of completed tasks is measured (seconds)
 RATE_WINDOW_S = 300.0
@@ -92,15 +93,13 @@ def _search_where(state: str | None, search: str) -> tuple[str, list[str]]:
     return (" WHERE " + " AND ".join(where)) if where else "", args
 
 
-def _summary(row) -> dict[str, Any]:
-    """The view of a sweeps row: its counters, state and progress."""
-    # done: the tasks that ran to an end (cancelled ones are not progress: a cancelled
-    # sweep's bar stops where its work stopped)
-    done = row["n_succeeded"] + row["n_failed"]
+def _fields(row) -> dict[str, Any]:
+    """The fields of a :class:`SweepView` from a sweeps row: its counters, state and progress."""
+    done = row["n_succeeded"] + row["n_failed"]        # cancelled tasks are not progress
     return {
-        "id": row["id"], "name": row["name"], "owner": row["owner"], "state": sweep_state(row).value,
+        "id": row["id"], "name": row["name"], "owner": row["owner"], "state": sweep_state(row),
         "priority": row["priority"], "model_version": row["model_version"], "n_tasks": row["n_tasks"],
-        "counts": {s.value: row[f"n_{s}"] for s in db.TASK_STATES}, "from_store": row["n_from_store"],
+        "counts": TaskCounts(**{s.value: row[f"n_{s}"] for s in db.TASK_STATES}), "from_store": row["n_from_store"],
         "done": done, "progress": done / row["n_tasks"] if row["n_tasks"] else 1.0,
         "cancel_requested": bool(row["cancel_requested"]),
         "created_at": row["created_at"], "started_at": row["started_at"],
@@ -138,7 +137,7 @@ class SweepCatalogue:
     # ---- submitting ----------------------------------------------------------------------
     def submit(self, sweep: SweepSpec, *, name: str = "", priority: int = 0, max_attempts: int = 3,
                max_open_tasks: int | None = None, owner: str = "admin", max_open_per_owner: int | None = None,
-               admin: bool = True) -> tuple[dict, bool]:
+               admin: bool = True) -> tuple[SweepDetail, bool]:
         """Create the sweep and its tasks; return ``(sweep view, created)``.
 
         The caller validates ``sweep`` first.  Resubmitting an identical sweep (same
@@ -180,7 +179,7 @@ class SweepCatalogue:
                 self._create(sid, key, sweep, rows, name=name, priority=priority, max_attempts=max_attempts,
                              owner=owner, quotas=quotas, now=now)
         view = self.get(sid)
-        assert view is not None          # written in the transaction above
+        assert isinstance(view, SweepDetail)          # written in the transaction above
         return view, created
 
     def _create(self, sid: str, key: str, sweep: SweepSpec, rows: list, *, name: str, priority: int,
@@ -241,7 +240,7 @@ class SweepCatalogue:
         return self.db.conn.execute(f"SELECT coalesce(sum(n_queued + n_running), 0) FROM sweeps{where}",
                                     args).fetchone()[0]
 
-    def cancel(self, sweep_id: str) -> dict | None:
+    def cancel(self, sweep_id: str) -> SweepView | None:
         """Cancel queued tasks now; flag running ones (their workers stop at the next heartbeat)."""
         conn = self.db.conn
         now = self.db.now()
@@ -284,75 +283,89 @@ class SweepCatalogue:
             f" AND t.finished_at >= ? - max(1e-9, min({RATE_WINDOW_S}, ? - s.started_at))"
             " GROUP BY t.sweep_id", (*live, now, now)).fetchall())
 
-    def get(self, sweep_id: str, detail: bool = True) -> dict | None:
-        """The sweep's view (None: no such sweep); ``detail`` adds its pace (rate, ETA), its
-        running tasks and its failed ones, read in one snapshot."""
+    def get(self, sweep_id: str, detail: bool = True) -> SweepView | None:
+        """The sweep's view (None: no such sweep); ``detail`` gives a :class:`SweepDetail`:
+        its pace (rate, ETA), its first running tasks and its first failed ones, read in one
+        snapshot."""
         conn = self.db.conn
         with db.read_txn(conn):
             row = conn.execute("SELECT * FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
             if row is None:
                 return None
-            view = _summary(row)
             if not detail:
-                return view
+                return SweepView(**_fields(row))
             now = self.db.now()
-            view["rate_per_s"], view["eta_s"] = _pace(row, self._recent([row], now).get(sweep_id, 0), now)
-            view["running"] = [
-                {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
-                 "worker": r["lease_owner"], "attempts": r["attempts"],
-                 "progress": json.loads(r["progress_json"]) if r["progress_json"] else None}
+            rate, eta = _pace(row, self._recent([row], now).get(sweep_id, 0), now)
+            running = [
+                RunningTask(task=r["id"], H=r["h"], v0=r["v0"], realisation=r["realisation"], worker=r["lease_owner"],
+                            attempts=r["attempts"], progress=json.loads(r["progress_json"]) if r["progress_json"] else None)
                 for r in conn.execute("SELECT id, h, v0, realisation, lease_owner, attempts, progress_json"
                                       f" FROM tasks WHERE sweep_id = ? AND status = '{RUNNING}' ORDER BY id"
                                       " LIMIT ?", (sweep_id, MAX_RUNNING_LISTED))]
-            view["errors"] = [
-                {"task": r["id"], "H": r["h"], "v0": r["v0"], "realisation": r["realisation"],
-                 "attempts": r["attempts"], "error": r["error"]}
+            errors = [
+                FailedTask(task=r["id"], H=r["h"], v0=r["v0"], realisation=r["realisation"], attempts=r["attempts"],
+                           error=r["error"])
                 for r in conn.execute("SELECT id, h, v0, realisation, attempts, error FROM tasks"
                                       f" WHERE sweep_id = ? AND status = '{FAILED}' ORDER BY id LIMIT ?",
                                       (sweep_id, MAX_ERRORS_LISTED))]
-        return view
+        return SweepDetail(**_fields(row), rate_per_s=rate, eta_s=eta, running=running, errors=errors)
 
     def listing(self, limit: int = 100, offset: int = 0, state: str | None = None, *, search: str = "",
-             pace: bool = False) -> list[dict]:
+                pace: bool = False) -> list[SweepView]:
         """Newest first; ``state`` (a :class:`SweepState`) and ``search`` (in names and ids)
-        filter in SQL, before LIMIT/OFFSET (full pages).  ``pace`` adds each sweep's rate and
-        ETA (one more query for the whole page)."""
+        filter in SQL, before LIMIT/OFFSET (full pages).  ``pace`` gives :class:`PacedSweep`
+        views, with each sweep's rate and ETA (one more query for the whole page)."""
         where, args = _search_where(state, search)
         conn = self.db.conn
         with db.read_txn(conn):
             rows = conn.execute(f"SELECT * FROM sweeps{where} ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
                                 (*args, limit, offset)).fetchall()
+            if not pace:
+                return [SweepView(**_fields(r)) for r in rows]
             now = self.db.now()
-            recent = self._recent(rows, now) if pace else {}
-        views = [_summary(r) for r in rows]
-        if pace:
-            for v, r in zip(views, rows):
-                v["rate_per_s"], v["eta_s"] = _pace(r, recent.get(r["id"], 0), now)
-        return views
+            recent = self._recent(rows, now)
+        paced: list[SweepView] = []
+        for r in rows:
+            rate, eta = _pace(r, recent.get(r["id"], 0), now)
+            paced.append(PacedSweep(**_fields(r), rate_per_s=rate, eta_s=eta))
+        return paced
 
     def count(self, state: str | None = None, *, search: str = "") -> int:
         """How many sweeps :meth:`listing` pages over."""
         where, args = _search_where(state, search)
         return self.db.conn.execute(f"SELECT count(*) FROM sweeps{where}", args).fetchone()[0]
 
-    def grid_counts(self, sweep_id: str) -> dict[tuple[float, float], dict[str, int]]:
-        """Per (H, v0) point with tasks, the number of its tasks in each task state."""
+    def grid(self, sweep_id: str) -> list[GridRow] | None:
+        """The (H x v0) grid of the sweep, one row per H: per point the number of its tasks in
+        each task state and its state (:func:`cell_state`); None for no such sweep."""
+        try:
+            spec = self.spec(sweep_id)
+        except KeyError:
+            return None
         counts: dict[tuple[float, float], dict[str, int]] = {}
         for r in self.db.conn.execute("SELECT h, v0, status, count(*) AS n FROM tasks WHERE sweep_id = ?"
                                       " GROUP BY h, v0, status", (sweep_id,)):
             counts.setdefault((float(r["h"]), float(r["v0"])), {})[r["status"]] = r["n"]
-        return counts
+        rows = []
+        for H in spec.thicknesses:
+            cells = []
+            for v in spec.velocities:
+                c = counts.get((float(H), float(v)), {})
+                cells.append(GridCell(v0=v, state=cell_state(c), counts=c, total=sum(c.values()),
+                                      done=c.get("succeeded", 0)))
+            rows.append(GridRow(H=H, cells=cells))
+        return rows
 
     def task_rows(self, sweep_id: str) -> list[dict]:
         """Every column of every task of the sweep (for tests and inspection)."""
         return [dict(r) for r in self.db.conn.execute("SELECT * FROM tasks WHERE sweep_id = ? ORDER BY id",
                                                       (sweep_id,))]
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> QueueStats:
         """The number of sweeps and of tasks in each task state."""
         row = self.db.conn.execute("SELECT count(*), " + ", ".join(f"coalesce(sum(n_{s}), 0)" for s in db.TASK_STATES)
                                    + " FROM sweeps").fetchone()
-        return {"sweeps": row[0], "tasks": {s.value: row[i + 1] for i, s in enumerate(db.TASK_STATES)}}
+        return QueueStats(sweeps=row[0], tasks=TaskCounts(*row[1:]))
 
     # ---- the results of a sweep ------------------------------------------------------------
     def points(self, sweep_id: str, results: store.ResultStore) -> list[tuple[float, float, list[RealisationResult]]] | None:

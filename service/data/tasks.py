@@ -35,6 +35,7 @@ from ..db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED, TaskState, Worke
 from . import results as store
 from . import workers
 from .sweeps import finish_sweeps
+from .views import TaskBrief
 
 #: The fence of every transition of a running task: it applies only while the worker
 #: (``:owner``) still holds the lease of task ``:task_id`` (heartbeat, complete, fail,
@@ -215,16 +216,12 @@ class TaskQueue:
             finish_sweeps(conn, [r["sweep_id"] for r in rows], now)
         return counts
 
-    def summaries(self, task_ids: list[int]) -> dict[int, dict]:
+    def summaries(self, task_ids: list[int]) -> dict[int, TaskBrief]:
         """Where the tasks ``task_ids`` are (their sweep, point, state and last progress), by id."""
         if not task_ids:
             return {}
-        out = {}
-        for r in self.db.conn.execute("SELECT id, sweep_id, h, v0, realisation, status, progress_json FROM tasks"
-                                      f" WHERE id IN ({','.join('?' * len(task_ids))})", task_ids):
-            d = dict(r)
-            progress = d.pop("progress_json")
-            d["progress"] = json.loads(progress) if progress else None
-            out[d["id"]] = d
-        return out
-
+        return {r["id"]: TaskBrief(id=r["id"], sweep_id=r["sweep_id"], h=r["h"], v0=r["v0"], realisation=r["realisation"],
+                                   status=TaskState(r["status"]),
+                                   progress=json.loads(r["progress_json"]) if r["progress_json"] else None)
+                for r in self.db.conn.execute("SELECT id, sweep_id, h, v0, realisation, status, progress_json"
+                                              f" FROM tasks WHERE id IN ({','.join('?' * len(task_ids))})", task_ids)}

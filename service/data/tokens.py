@@ -2,9 +2,8 @@
 the token (:mod:`fraglab.service.auth` makes and checks them)."""
 from __future__ import annotations
 
-from typing import Any
-
 from .. import db
+from .views import TokenInfo
 
 
 class TokenTable:
@@ -24,10 +23,10 @@ class TokenTable:
             conn.execute("INSERT OR REPLACE INTO tokens (name, token_hash, admin, created_at, revoked_at)"
                          " VALUES (?, ?, ?, ?, NULL)", (name, token_hash, int(bool(admin)), self.db.now()))
 
-    def listing(self, include_revoked: bool = False) -> list[dict[str, Any]]:
+    def listing(self, include_revoked: bool = False) -> list[TokenInfo]:
         """Names, admin flags, creation and revocation times (never a hash), by name."""
         where = "" if include_revoked else " WHERE revoked_at IS NULL"
-        return [{"name": r[0], "admin": bool(r[1]), "created_at": r[2], "revoked_at": r[3]}
+        return [TokenInfo(name=r[0], admin=bool(r[1]), created_at=r[2], revoked_at=r[3])
                 for r in self.db.conn.execute(f"SELECT name, admin, created_at, revoked_at FROM tokens{where}"
                                               " ORDER BY name")]
 

@@ -10,10 +10,9 @@ from __future__ import annotations
 import os
 import socket
 import sqlite3
-from typing import Any
-
 from .. import db
 from ..db import WorkerState
+from .views import WorkerView
 
 #: worker states of a worker that runs nothing any more: exited cleanly, died, or refused to
 #: claim work (its code failed the fingerprint, :mod:`fraglab.service.fingerprint`)
@@ -50,7 +49,7 @@ class WorkerRegistry:
             self.db.conn.execute("UPDATE workers SET last_seen = ?, state = ? WHERE id = ?",
                                  (now, WorkerState(state), worker_id))
 
-    def listing(self, stale_s: float = 30.0) -> list[dict[str, Any]]:
+    def listing(self, stale_s: float = 30.0) -> list[WorkerView]:
         """The registry.  A worker shows as ``lost`` once its supervisor saw it exit
         (:meth:`exited`), when it ran on this host and its pid is gone, or when it has not
         been heard from for ``stale_s`` (the API passes the lease: a busy worker heartbeats
@@ -58,12 +57,13 @@ class WorkerRegistry:
         now = self.db.now()
         here = socket.gethostname()
         out = []
-        for r in self.db.conn.execute("SELECT * FROM workers ORDER BY started_at"):
+        for r in self.db.conn.execute("SELECT id, pid, host, state, task_id, started_at, last_seen, n_done"
+                                      " FROM workers ORDER BY started_at"):
             d = dict(r)
-            if d["state"] not in GONE and (now - d["last_seen"] > stale_s
-                                           or (d["host"] == here and not pid_alive(d["pid"]))):
-                d["state"] = WorkerState.LOST.value
-            out.append(d)
+            state = WorkerState(d.pop("state"))
+            if state not in GONE and (now - d["last_seen"] > stale_s or (d["host"] == here and not pid_alive(d["pid"]))):
+                state = WorkerState.LOST
+            out.append(WorkerView(state=state, **d))
         return out
 
     def exited(self, pid: int, host: str | None = None) -> int:

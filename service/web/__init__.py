@@ -29,6 +29,7 @@ import secrets
 import time
 import urllib.parse
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
@@ -40,7 +41,8 @@ from starlette.concurrency import run_in_threadpool
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, parse_host, validation_message
-from ..data.states import CANCELLABLE, SWEEP_STATES, TERMINAL, cell_state
+from ..data.states import CANCELLABLE, SWEEP_STATES, TERMINAL
+from ..data.views import SweepView
 from ..db import WorkerState
 from ..queue import CorruptResult
 from . import figures
@@ -94,21 +96,6 @@ def safe_next(value: str | None) -> str:
     if not value or not _LOCAL_PATH.fullmatch(value):
         return "/"
     return value
-
-
-def grid_cells(counts: dict[tuple[float, float], dict[str, int]], view: dict) -> list[dict]:
-    """Rows of the (H x v0) grid: per point the counts per task state (``counts``, from
-    :meth:`fraglab.service.data.sweeps.SweepCatalogue.grid_counts`) and its state."""
-    spec = view["spec"]
-    rows = []
-    for H in spec["thicknesses"]:
-        cells = []
-        for v in spec["velocities"]:
-            c = counts.get((float(H), float(v)), {})
-            cells.append({"v0": v, "state": cell_state(c).value, "counts": c, "total": sum(c.values()),
-                          "done": c.get("succeeded", 0)})
-        rows.append({"H": H, "cells": cells})
-    return rows
 
 
 DEFAULT_PORTS = {"http": 80, "https": 443}
@@ -201,7 +188,7 @@ def mount_web(app: FastAPI) -> None:
                 "(`fraglab token` prints it).")
 
     # ---- sweeps list ----------------------------------------------------------------------
-    def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[dict], int]:
+    def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[SweepView], int]:
         rows = queue.list_sweeps(limit=PAGE_SIZE, offset=(page_no - 1) * PAGE_SIZE, state=state, search=q, pace=True)
         return rows, queue.count_sweeps(state, search=q)
 
@@ -223,7 +210,7 @@ def mount_web(app: FastAPI) -> None:
         rows, total = list_rows(state or None, q, page_no)
         pages = max(1, math.ceil(total / PAGE_SIZE))
         ctx = {"rows": rows, "total": total, "state": state, "q": q, "page_no": page_no, "pages": pages,
-               "notice": notice, "live": any(r["state"] not in TERMINAL for r in rows) or page_no == 1}
+               "notice": notice, "live": any(r.state not in TERMINAL for r in rows) or page_no == 1}
 
         def link(p):
             return "/?" + urllib.parse.urlencode({k: v for k, v in (("state", state), ("q", q), ("page", p)) if v})
@@ -235,20 +222,16 @@ def mount_web(app: FastAPI) -> None:
         return page(request, "sweeps.html", ctx)
 
     # ---- one sweep ------------------------------------------------------------------------
-    def sweep_context(view: dict) -> dict:
-        spec = view["spec"]
-        c = view["counts"]
-        return {"view": view, "spec": spec, "grid": grid_cells(queue.grid_counts(view["id"]), view),
-                "done": view["done"],
-                "final": view["state"] in TERMINAL,
-                "can_cancel": view["state"] in CANCELLABLE,
-                "n_results": c["succeeded"]}
+    def sweep_context(view: SweepView) -> dict:
+        return {"view": view, "spec": view.spec, "grid": queue.sweep_grid(view.id) or [], "done": view.done,
+                "final": view.state in TERMINAL, "can_cancel": view.state in CANCELLABLE,
+                "n_results": view.n_results}
 
-    def results_context(view: dict) -> dict:
+    def results_context(view: SweepView) -> dict:
         """The analysis table and the figures (needs the results: may take a while)."""
         from ..export import sweep_summary_json
-        n = view["counts"]["succeeded"]
-        out = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
+        n = view.n_results
+        out: dict[str, Any] = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
         if n == 0:
             return out
         if n > settings.max_export_results:
@@ -256,7 +239,7 @@ def mount_web(app: FastAPI) -> None:
                                     "request may analyse (FRAGLAB_MAX_EXPORT_RESULTS); download the HDF5 file")
             return out
         try:
-            summ = (sweep_summary_json(queue, view["id"], settings.data_dir) or {}).get("summary") or {}
+            summ = (sweep_summary_json(queue, view.id, settings.data_dir) or {}).get("summary") or {}
         except (CorruptResult, OSError, ImportError, ValueError) as e:
             out["summary_error"] = f"analysis failed: {e}"
             summ = {}
@@ -270,7 +253,7 @@ def mount_web(app: FastAPI) -> None:
                 query = {"n": n} if H is None else {"H": f"{H:g}", "n": n}
                 out["figures"].append({
                     "kind": kind, "H": H, "title": title + (f", H = {H:g} <d>" if H is not None else ""),
-                    "url": f"/sweeps/{view['id']}/figures/{kind}.png?" + urllib.parse.urlencode(query),
+                    "url": f"/sweeps/{view.id}/figures/{kind}.png?" + urllib.parse.urlencode(query),
                     "alt": figures.alt_text(kind, H, Hs, v0s, thickness)})
         return out
 
@@ -305,7 +288,7 @@ def mount_web(app: FastAPI) -> None:
             return Response("no such figure", status_code=404, media_type="text/plain")
         per_h = figures.KINDS[kind][1]
         if per_h:
-            Hs = [float(h) for h in view["spec"]["thicknesses"]]
+            Hs = [float(h) for h in view.spec["thicknesses"]]
             if H is None:
                 H = min(Hs)
             elif not any(abs(H - h) < 1e-9 for h in Hs):
@@ -313,7 +296,7 @@ def mount_web(app: FastAPI) -> None:
                                 media_type="text/plain")
         else:
             H = None
-        if view["counts"]["succeeded"] > settings.max_export_results:
+        if view.n_results > settings.max_export_results:
             return Response("too many results to draw here: download the HDF5 file", status_code=413,
                             media_type="text/plain")
         try:
@@ -356,12 +339,12 @@ def mount_web(app: FastAPI) -> None:
 
     def _workers_page(request: Request, fragment: str):
         workers = queue.list_workers(stale_s=settings.worker_stale_s)
-        tasks = queue.task_summaries([w["task_id"] for w in workers if w.get("task_id")])
+        tasks = queue.task_summaries([w.task_id for w in workers if w.task_id])
         now = queue.db.now()
-        for w in workers:
-            w["task"] = tasks.get(w.get("task_id")) if w["state"] == WorkerState.RUNNING else None
-            w["ago"] = max(0.0, now - w["last_seen"])
-        ctx = {"workers": workers}
+        # a row of the page: the worker's fields, its task while it runs one, seconds since heard from
+        rows = [{**w.to_json(), "task": tasks.get(w.task_id) if w.state == WorkerState.RUNNING and w.task_id else None,
+                 "ago": max(0.0, now - w.last_seen)} for w in workers]
+        ctx = {"workers": rows}
         if fragment == "rows":
             return page(request, "_worker_rows.html", ctx)
         return page(request, "workers.html", ctx)

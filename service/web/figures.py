@@ -12,6 +12,7 @@ import os
 import threading
 from pathlib import Path
 
+from ..data.views import SweepView
 from ..export import exports_dir
 
 #: kind -> (title, drawn per thickness)
@@ -35,19 +36,19 @@ def _h_tag(H: float | None) -> str:
     return "" if H is None else f"-H{H:g}"
 
 
-def figure_path(data_dir, view: dict, kind: str, H: float | None) -> Path:
+def figure_path(data_dir, view: SweepView, kind: str, H: float | None) -> Path:
     d = exports_dir(data_dir) / "figures"
     d.mkdir(exist_ok=True)
-    return d / f"{view['id']}-{view['counts']['succeeded']}-{kind}{_h_tag(H)}.png"
+    return d / f"{view.id}-{view.counts.succeeded}-{kind}{_h_tag(H)}.png"
 
 
-def figure_png(queue, data_dir, view: dict, kind: str, H: float | None) -> Path:
+def figure_png(queue, data_dir, view: SweepView, kind: str, H: float | None) -> Path:
     """Path of the PNG of ``kind`` for the sweep in state ``view`` (rendered if needed)."""
     path = figure_path(data_dir, view, kind, H)
     if path.exists():
         return path
-    if view["counts"]["succeeded"] == 0:
-        raise NoResults(f"sweep {view['id']} has no result yet")
+    if view.counts.succeeded == 0:
+        raise NoResults(f"sweep {view.id} has no result yet")
     with _render_lock:
         if path.exists():
             return path
@@ -56,9 +57,9 @@ def figure_png(queue, data_dir, view: dict, kind: str, H: float | None) -> Path:
         from fraglab.cli.plots import make_figure
         from fraglab.engine.analysis.point import as_points
 
-        points = as_points([(h, v, res) for h, v, res in queue.sweep_points(view["id"]) if res])
+        points = as_points([(h, v, res) for h, v, res in queue.sweep_points(view.id) if res])
         if not points:
-            raise NoResults(f"sweep {view['id']} has no result yet")
+            raise NoResults(f"sweep {view.id} has no result yet")
         fig = make_figure(kind, points, H=H)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         try:
@@ -67,7 +68,7 @@ def figure_png(queue, data_dir, view: dict, kind: str, H: float | None) -> Path:
             plt.close(fig)
         os.replace(tmp, path)
         # older counts of this figure are stale now
-        for old in path.parent.glob(f"{view['id']}-*-{kind}{_h_tag(H)}.png"):
+        for old in path.parent.glob(f"{view.id}-*-{kind}{_h_tag(H)}.png"):
             if old != path:
                 old.unlink(missing_ok=True)
     return path
