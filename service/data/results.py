@@ -125,25 +125,25 @@ def set_aside(conn, spec_hashes: Iterable[str], reason: str, now: float) -> set[
     return touched
 
 
-def damaged_hashes(conn, hashes: Iterable[str]) -> set[str]:
-    """Those of ``hashes`` whose stored row fails its checksum (absent ones are not damaged)."""
+def _stored_among(conn, hashes: Iterable[str], condition: str = "") -> set[str]:
+    """Those of ``hashes`` with a row in the store that meets ``condition`` (SQL on ``results``)."""
     out: set[str] = set()
     for chunk in _chunks(sorted(set(hashes))):
         q = ",".join("?" * len(chunk))
         out.update(r[0] for r in conn.execute(
-            f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})"
-            " AND sha256_hex(data) <> sha256", (MODEL_VERSION, *chunk)))
+            f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q}){condition}",
+            (MODEL_VERSION, *chunk)))
     return out
+
+
+def damaged_hashes(conn, hashes: Iterable[str]) -> set[str]:
+    """Those of ``hashes`` whose stored row fails its checksum (absent ones are not damaged)."""
+    return _stored_among(conn, hashes, " AND sha256_hex(data) <> sha256")
 
 
 def stored_hashes(conn, hashes: Iterable[str]) -> set[str]:
     """Those of ``hashes`` with a row in the store (sound or not)."""
-    out: set[str] = set()
-    for chunk in _chunks(sorted(set(hashes))):
-        q = ",".join("?" * len(chunk))
-        out.update(r[0] for r in conn.execute(
-            f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q})", (MODEL_VERSION, *chunk)))
-    return out
+    return _stored_among(conn, hashes)
 
 
 def is_stored(conn, spec_hash: str) -> bool:
