@@ -22,7 +22,7 @@ def finished_sweep(queue):
     view, _ = queue.submit_sweep(SWEEP, name="pictures")
     while (t := queue.claim("w1", 30)) is not None:
         queue.complete(t, run_realisation(SWEEP.point_spec(t.h, t.v0, t.realisation)))
-    return view["id"]
+    return view.id
 
 
 def links(page: str, cls: str) -> list[str]:

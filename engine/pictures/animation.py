@@ -33,7 +33,7 @@ def draw_frame(ax, plate, frames, k: int, *, colours=None, scale=None, legend: b
     pos = frames.pos[k]
     live = frames.intact[k]
     segs = np.stack([pos[frames.beam_i[live], :2], pos[frames.beam_j[live], :2]], axis=1)
-    lines = LineCollection(segs, cmap=STRAIN_CMAP, norm=Normalize(-scale, scale), linewidths=0.6, zorder=2)
+    lines = LineCollection(list(segs), cmap=STRAIN_CMAP, norm=Normalize(-scale, scale), linewidths=0.6, zorder=2)
     lines.set_array(frames.strain[k][live])
     ax.scatter(pos[:, 0], pos[:, 1], s=2.0, c=colours, linewidths=0, zorder=1)
     ax.add_collection(lines)
@@ -84,6 +84,7 @@ def animate(plate, frames, path, *, fps: int = 6, dpi: int = 80) -> str:
     """Write the animation of ``frames`` to ``path`` (.gif through Pillow; .mp4 needs ffmpeg)."""
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
     path = str(path)
+    writer: FFMpegWriter | PillowWriter
     if path.endswith(".mp4"):
         if shutil.which("ffmpeg") is None:
             raise RuntimeError(f"{path}: MP4 needs ffmpeg, which is not installed; write a .gif instead")

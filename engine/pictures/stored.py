@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Iterable
 
 from ..analysis.point import PointData
 from ..results_io import read_fragment_labels, read_sweep_h5
@@ -30,7 +31,7 @@ def realisation_spec(attrs: dict, point: PointData, k: int) -> RealisationSpec:
     or the sweep's ``sweep_spec``, matched to the stored spec hash."""
     want = str(point.realisations["spec_hash"][k])
     if "spec_json" in attrs:
-        specs = [RealisationSpec.from_dict(json.loads(attrs["spec_json"]))]
+        specs: Iterable[RealisationSpec] = [RealisationSpec.from_dict(json.loads(attrs["spec_json"]))]
     elif "sweep_spec" in attrs:
         raw = attrs["sweep_spec"]
         sweep = SweepSpec.from_dict(json.loads(raw) if isinstance(raw, str) else raw)

@@ -6,6 +6,8 @@ read what was drawn (not the PNG).  Never imports ``matplotlib.pyplot``.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from matplotlib.collections import EllipseCollection
 from matplotlib.colors import to_rgba
@@ -15,7 +17,7 @@ from matplotlib.ticker import MaxNLocator
 DISTINCT = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
             "#17becf", "#aec7e8", "#ffbb78", "#98df8a")
 SINGLE_GREY = (0.86, 0.86, 0.86, 1.0)
-SITE_STYLE = {"marker": "*", "s": 160, "color": "red", "edgecolor": "black", "linewidths": 0.6, "zorder": 10}
+SITE_STYLE: dict[str, Any] = {"marker": "*", "s": 160, "color": "red", "edgecolor": "black", "linewidths": 0.6, "zorder": 10}
 
 #: view -> (horizontal axis, vertical axis, depth axis, depth drawn last is the larger one, title)
 VIEWS = {

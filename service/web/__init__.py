@@ -28,9 +28,9 @@ import hashlib
 import hmac
 import math
 import secrets
-import time
 import urllib.parse
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
@@ -42,20 +42,19 @@ from starlette.concurrency import run_in_threadpool
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, validation_message
-from ..queue import SWEEP_STATE_SQL, SWEEP_STATES, CorruptResult
+from ..data.states import CANCELLABLE, SWEEP_STATES, TERMINAL
+from ..data.views import SweepView
+from ..db import WorkerState
+from ..queue import CorruptResult
 from . import figures
-from .helpers import fmt_eta, fmt_num, fmt_time, grid_cells, iso_time, safe_next, same_origin
+from .helpers import fmt_eta, fmt_num, fmt_time, iso_time, safe_next, same_origin
 
 HERE = Path(__file__).resolve().parent
 CSRF_COOKIE = "fraglab_csrf"
 PAGE_SIZE = 25
 MAX_PAGE = 1_000_000
 STATES = tuple(s.value for s in SWEEP_STATES)
-TERMINAL = ("succeeded", "failed", "cancelled")
 LIVE_MS = 2000
-
-#: SQL of queue.sweep_state, so that filtering by state happens before paging (defined in queue)
-STATE_SQL = {str(k): v for k, v in SWEEP_STATE_SQL.items()}
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self'; style-src 'self'; script-src 'self'; "
@@ -140,21 +139,9 @@ def mount_web(app: FastAPI) -> None:
                 "(`fraglab token` prints it).")
 
     # ---- sweeps list ----------------------------------------------------------------------
-    def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[dict], int]:
-        where, args = [], []
-        if state:
-            where.append(STATE_SQL[state])
-        if q:
-            like = "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-            where.append("(name LIKE ? ESCAPE '\\' OR id LIKE ? ESCAPE '\\')")
-            args += [like, like]
-        sql_where = (" WHERE " + " AND ".join(where)) if where else ""
-        conn = queue.conn
-        total = conn.execute(f"SELECT count(*) FROM sweeps{sql_where}", args).fetchone()[0]
-        rows = conn.execute(f"SELECT id FROM sweeps{sql_where} ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
-                            [*args, PAGE_SIZE, (page_no - 1) * PAGE_SIZE]).fetchall()
-        views = [queue.get_sweep(r["id"]) for r in rows]
-        return [v for v in views if v is not None], total
+    def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[SweepView], int]:
+        rows = queue.list_sweeps(limit=PAGE_SIZE, offset=(page_no - 1) * PAGE_SIZE, state=state, search=q, pace=True)
+        return rows, queue.count_sweeps(state, search=q)
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     async def sweeps_page(request: Request, state: str = "", q: str = "", page: str = "1", fragment: str = ""):
@@ -174,7 +161,7 @@ def mount_web(app: FastAPI) -> None:
         rows, total = list_rows(state or None, q, page_no)
         pages = max(1, math.ceil(total / PAGE_SIZE))
         ctx = {"rows": rows, "total": total, "state": state, "q": q, "page_no": page_no, "pages": pages,
-               "notice": notice, "live": any(r["state"] not in TERMINAL for r in rows) or page_no == 1}
+               "notice": notice, "live": any(r.state not in TERMINAL for r in rows) or page_no == 1}
 
         def link(p):
             return "/?" + urllib.parse.urlencode({k: v for k, v in (("state", state), ("q", q), ("page", p)) if v})
@@ -186,20 +173,16 @@ def mount_web(app: FastAPI) -> None:
         return page(request, "sweeps.html", ctx)
 
     # ---- one sweep ------------------------------------------------------------------------
-    def sweep_context(view: dict) -> dict:
-        spec = view["spec"]
-        c = view["counts"]
-        return {"view": view, "spec": spec, "grid": grid_cells(queue.conn, view),
-                "done": view["done"],
-                "final": view["state"] in TERMINAL,
-                "can_cancel": view["state"] in ("queued", "running"),
-                "n_results": c["succeeded"]}
+    def sweep_context(view: SweepView) -> dict:
+        return {"view": view, "spec": view.spec, "grid": queue.sweep_grid(view.id) or [], "done": view.done,
+                "final": view.state in TERMINAL, "can_cancel": view.state in CANCELLABLE,
+                "n_results": view.n_results}
 
-    def results_context(view: dict) -> dict:
+    def results_context(view: SweepView) -> dict:
         """The analysis table and the figures (needs the results: may take a while)."""
         from ..export import sweep_summary_json
-        n = view["counts"]["succeeded"]
-        out = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
+        n = view.n_results
+        out: dict[str, Any] = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
         if n == 0:
             return out
         if n > settings.max_export_results:
@@ -207,7 +190,7 @@ def mount_web(app: FastAPI) -> None:
                                     "request may analyse (FRAGLAB_MAX_EXPORT_RESULTS); download the HDF5 file")
             return out
         try:
-            summ = (sweep_summary_json(queue, view["id"], settings.data_dir) or {}).get("summary") or {}
+            summ = (sweep_summary_json(queue, view.id, settings.data_dir) or {}).get("summary") or {}
         except (CorruptResult, OSError, ImportError, ValueError) as e:
             out["summary_error"] = f"analysis failed: {e}"
             summ = {}
@@ -221,7 +204,7 @@ def mount_web(app: FastAPI) -> None:
                 query = {"n": n} if H is None else {"H": f"{H:g}", "n": n}
                 out["figures"].append({
                     "kind": kind, "H": H, "title": title + (f", H = {H:g} <d>" if H is not None else ""),
-                    "url": f"/sweeps/{view['id']}/figures/{kind}.png?" + urllib.parse.urlencode(query),
+                    "url": f"/sweeps/{view.id}/figures/{kind}.png?" + urllib.parse.urlencode(query),
                     "alt": figures.alt_text(kind, H, Hs, v0s, thickness)})
         return out
 
@@ -256,7 +239,7 @@ def mount_web(app: FastAPI) -> None:
             return Response("no such figure", status_code=404, media_type="text/plain")
         per_h = figures.KINDS[kind][1]
         if per_h:
-            Hs = [float(h) for h in view["spec"]["thicknesses"]]
+            Hs = [float(h) for h in view.spec["thicknesses"]]
             if H is None:
                 H = min(Hs)
             elif not any(abs(H - h) < 1e-9 for h in Hs):
@@ -264,7 +247,7 @@ def mount_web(app: FastAPI) -> None:
                                 media_type="text/plain")
         else:
             H = None
-        if view["counts"]["succeeded"] > settings.max_export_results:
+        if view.n_results > settings.max_export_results:
             return Response("too many results to draw here: download the HDF5 file", status_code=413,
                             media_type="text/plain")
         try:
@@ -306,22 +289,13 @@ def mount_web(app: FastAPI) -> None:
         return await run_in_threadpool(_workers_page, request, fragment)
 
     def _workers_page(request: Request, fragment: str):
-        import json
-
         workers = queue.list_workers(stale_s=settings.worker_stale_s)
-        ids = [w["task_id"] for w in workers if w.get("task_id")]
-        tasks = {}
-        if ids:
-            for r in queue.conn.execute(f"SELECT id, sweep_id, h, v0, realisation, status, progress_json FROM tasks "
-                                        f"WHERE id IN ({','.join('?' * len(ids))})", ids):
-                d = dict(r)
-                d["progress"] = json.loads(d.pop("progress_json")) if d["progress_json"] else None
-                tasks[d["id"]] = d
-        now = time.time()
-        for w in workers:
-            w["task"] = tasks.get(w.get("task_id")) if w["state"] == "running" else None
-            w["ago"] = max(0.0, now - w["last_seen"])
-        ctx = {"workers": workers}
+        tasks = queue.task_summaries([w.task_id for w in workers if w.task_id])
+        now = queue.db.now()
+        # a row of the page: the worker's fields, its task while it runs one, seconds since heard from
+        rows = [{**w.to_json(), "task": tasks.get(w.task_id) if w.state == WorkerState.RUNNING and w.task_id else None,
+                 "ago": max(0.0, now - w.last_seen)} for w in workers]
+        ctx = {"workers": rows}
         if fragment == "rows":
             return page(request, "_worker_rows.html", ctx)
         return page(request, "workers.html", ctx)

@@ -45,37 +45,6 @@ def safe_next(value: str | None) -> str:
     return value
 
 
-def grid_cells(conn, view: dict) -> list[dict]:
-    """Rows of the (H x v0) grid: per point the counts per task state and its state."""
-    counts: dict[tuple[float, float], dict[str, int]] = {}
-    for r in conn.execute("SELECT h, v0, status, count(*) AS n FROM tasks WHERE sweep_id = ? "
-                          "GROUP BY h, v0, status", (view["id"],)):
-        counts.setdefault((float(r["h"]), float(r["v0"])), {})[r["status"]] = r["n"]
-    spec = view["spec"]
-    rows = []
-    for H in spec["thicknesses"]:
-        cells = []
-        for v in spec["velocities"]:
-            c = counts.get((float(H), float(v)), {})
-            total = sum(c.values())
-            if c.get("failed"):
-                state = "failed"
-            elif c.get("running"):
-                state = "running"
-            elif total and c.get("succeeded", 0) == total:
-                state = "done"
-            elif c.get("cancelled") and not c.get("queued"):
-                state = "cancelled"
-            elif c.get("succeeded"):
-                state = "running"        # partly done, more to come
-            else:
-                state = "queued"
-            cells.append({"v0": v, "state": state, "counts": c, "total": total,
-                          "done": c.get("succeeded", 0)})
-        rows.append({"H": H, "cells": cells})
-    return rows
-
-
 DEFAULT_PORTS = {"http": 80, "https": 443}
 
 

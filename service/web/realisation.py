@@ -34,15 +34,6 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
     queue, settings = app.state.queue, app.state.settings
     app.state.picture_jobs = PictureJobs(settings.data_dir)
 
-    def point_tasks(sweep_id: str, H: float, v0: float) -> list[dict]:
-        rows = queue.conn.execute(
-            "SELECT t.realisation, t.h, t.v0, t.status, t.spec_hash, r.n_fragments FROM tasks t"
-            " JOIN sweeps s ON s.id = t.sweep_id"
-            " LEFT JOIN results r ON r.spec_hash = t.spec_hash AND r.model_version = s.model_version"
-            " WHERE t.sweep_id = ? AND abs(t.h - ?) < 1e-9 AND abs(t.v0 - ?) < 1e-9 ORDER BY t.realisation",
-            (sweep_id, H, v0)).fetchall()
-        return [dict(r) for r in rows]
-
     def link(sweep_id, what, **q):
         return f"/sweeps/{sweep_id}/{what}?" + urllib.parse.urlencode({k: f"{v:g}" if isinstance(v, float) else v
                                                                         for k, v in q.items()})
@@ -52,7 +43,7 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
         view = queue.get_sweep(sweep_id, detail=False)
         if view is None:
             return error_page(request, 404, f"no sweep with id {sweep_id!r}")
-        tasks = point_tasks(sweep_id, H, v0)
+        tasks = queue.point_tasks(sweep_id, H, v0)
         if not tasks:
             return error_page(request, 404, f"H = {H:g}, v0 = {v0:g} is not a grid point of sweep {sweep_id}")
         if k is None:
