@@ -39,9 +39,9 @@ if "NUMBA_CACHE_DIR" not in _os.environ:
     if "numba" in _sys.modules:
         _sys.modules["numba"].config.reload_config()
 
+from .result import RealisationResult  # noqa: E402
 from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,  # noqa: E402
-                   MaterialSpec, RealisationResult, RealisationSpec, RunCancelled, SampleSpec, SimulationDiverged,
-                   SpecError)
+                   MaterialSpec, RealisationSpec, RunCancelled, SampleSpec, SimulationDiverged, SpecError)
 from .version import FRAGLAB_VERSION, MODEL_VERSION  # noqa: E402 - after NUMBA_CACHE_DIR is set
 
 __all__ = [

@@ -37,7 +37,8 @@ from .state import Particles
 from .fragments import identify, sample_box
 from .impact import impact_velocities, select_impacted
 from .packing import make_packing
-from .spec import HISTORY_COLUMNS, RealisationResult, RealisationSpec, SimulationDiverged
+from .result import HISTORY_COLUMNS, RealisationResult
+from .spec import RealisationSpec, SimulationDiverged
 from .version import MODEL_VERSION
 
 PROGRESS_EVERY = 500    # steps between progress callbacks

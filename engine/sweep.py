@@ -28,7 +28,8 @@ import numpy as np
 
 from .analysis.point import PointData
 from .results_io import read_sweep_h5, write_sweep_h5
-from .spec import HISTORY_COLUMNS, RealisationSpec, SpecError
+from .result import HISTORY_COLUMNS
+from .spec import RealisationSpec, SpecError
 from .sweepgrid import SweepSpec, load_sweep_toml
 
 SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "

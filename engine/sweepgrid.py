@@ -68,10 +68,12 @@ def grid_from_flags(base: dict | None = None, *, H=(), v0=(), realisations=None,
     (:func:`parse_range`), ``SECTION.KEY=VALUE`` texts for ``overrides``.  Values are passed on as
     given, so that the validation names a field that is not a number."""
     d = {k: (dict(v) if k in SPEC_PARTS and v else v) for k, v in (base or {}).items()}
-    if H:
-        d["thicknesses"] = [x for t in H for x in parse_range(str(t))]
-    if v0:
-        d["velocities"] = [x for t in v0 for x in parse_range(str(t))]
+    for name, texts in (("thicknesses", H), ("velocities", v0)):
+        if texts:
+            try:
+                d[name] = [x for t in texts for x in parse_range(str(t))]
+            except SpecError as e:
+                raise SpecError(f"{name}: {e}", name) from None
     for key, value in (("realisations", realisations), ("seed", seed)):
         if value is not None:
             d[key] = value

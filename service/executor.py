@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
 from fraglab.engine.jsonutil import jsonable
-from fraglab.engine.spec import RealisationResult, RealisationSpec, RunCancelled
+from fraglab.engine.result import RealisationResult
+from fraglab.engine.spec import RealisationSpec, RunCancelled
 
 #: Outcome kinds.  LOST: the executor lost the run through no fault of the run (e.g. the
 #: Dask scheduler went away): the task goes back to the queue, the attempt not counted.

@@ -12,7 +12,7 @@ import sqlite3
 import time
 from typing import Callable, Iterable
 
-from fraglab.engine.spec import RealisationResult
+from fraglab.engine.result import RealisationResult
 from fraglab.engine.sweepgrid import SweepSpec
 
 from . import db, health

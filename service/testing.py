@@ -6,7 +6,7 @@ import subprocess
 
 import numpy as np
 
-from fraglab.engine.spec import HISTORY_COLUMNS, RealisationResult
+from fraglab.engine.result import HISTORY_COLUMNS, RealisationResult
 from fraglab.engine.version import MODEL_VERSION
 
 

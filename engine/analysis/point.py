@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..spec import HISTORY_COLUMNS, RealisationResult
+from ..result import HISTORY_COLUMNS, RealisationResult
 
 #: Per-realisation scalar fields, with dtype, stored beside the fragment arrays.
 REALISATION_FIELDS = {

@@ -24,7 +24,7 @@ import zlib
 from typing import Iterable
 
 from fraglab.engine.golden import result_digest
-from fraglab.engine.spec import RealisationResult
+from fraglab.engine.result import RealisationResult
 from fraglab.engine.version import MODEL_VERSION
 
 from .. import db

@@ -17,7 +17,7 @@ import json
 import sqlite3
 from typing import Any, Iterable
 
-from fraglab.engine.spec import RealisationResult
+from fraglab.engine.result import RealisationResult
 from fraglab.engine.sweepgrid import SweepSpec
 from fraglab.engine.version import MODEL_VERSION
 

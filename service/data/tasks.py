@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from fraglab.engine.spec import RealisationResult
+from fraglab.engine.result import RealisationResult
 from fraglab.engine.version import engine_source_digest
 
 from .. import db

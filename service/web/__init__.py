@@ -307,7 +307,7 @@ def mount_web(app: FastAPI) -> None:
         """The REST body from the form, as `fraglab submit` builds it from its flags; values that
         are not numbers stay strings so that the API's model names them."""
         from fraglab.engine.spec import SpecError
-        from fraglab.engine.sweepgrid import parse_override, parse_range
+        from fraglab.engine.sweepgrid import grid_from_flags, parse_override
 
         def number(text, conv):
             try:
@@ -318,24 +318,21 @@ def mount_web(app: FastAPI) -> None:
                 except ValueError:
                     return text
 
-        body: dict = {}
-        for key, field in (("H", "thicknesses"), ("v0", "velocities")):
+        def value(key, conv):
             text = form.get(key, "").strip()
-            if text:
-                try:
-                    body[field] = [x for t in text.replace(";", " ").split() for x in parse_range(t)]
-                except SpecError as e:
-                    raise FormError(f"{field}: {e}") from None
-        for key in ("realisations", "seed", "priority"):
-            text = form.get(key, "").strip()
-            if text:
-                body[key] = number(text, int)
+            return number(text, conv) if text else None
+
+        try:       # the grid as `fraglab sweep` and `fraglab submit` read their flags
+            body = grid_from_flags({}, H=form.get("H", "").replace(";", " ").split(),
+                                   v0=form.get("v0", "").replace(";", " ").split(),
+                                   realisations=value("realisations", int), seed=value("seed", int),
+                                   L=value("L", float), sound_speed=value("sound_speed", float))
+        except SpecError as e:
+            raise FormError(str(e)) from None
+        if value("priority", int) is not None:
+            body["priority"] = value("priority", int)
         if form.get("name", "").strip():
             body["name"] = form["name"].strip()
-        if form.get("L", "").strip():
-            body.setdefault("sample", {})["L"] = number(form["L"].strip(), float)
-        if form.get("sound_speed", "").strip():
-            body.setdefault("impact", {})["sound_speed"] = number(form["sound_speed"].strip(), float)
         for line in form.get("set", "").splitlines():       # as `fraglab submit --set` reads them
             if line.strip():
                 try:
