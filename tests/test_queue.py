@@ -354,7 +354,7 @@ def test_repeated_grid_value_is_refused_before_any_write(q):
     base = tiny_sweep(n_v0=2, thicknesses=(3.0, 4.0))
     for field, sweep in (("thicknesses", replace(base, thicknesses=(3.0, 4.0, 3.0))),
                          ("velocities", replace(base, velocities=(0.2, 0.2)))):
-        with pytest.raises(ValueError, match=f"{field}: a value is repeated"):
+        with pytest.raises(ValueError, match=f"is repeated in {field}"):
             q.submit_sweep(sweep)
     assert q.conn.execute("SELECT count(*) FROM sweeps").fetchone()[0] == 0
     assert q.conn.execute("SELECT count(*) FROM tasks").fetchone()[0] == 0

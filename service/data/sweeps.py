@@ -18,7 +18,7 @@ import sqlite3
 from typing import Any, Iterable
 
 from fraglab.engine.result import RealisationResult
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.sweepgrid import SweepSpec, refuse_repeated
 from fraglab.engine.version import MODEL_VERSION
 
 from .. import db
@@ -153,9 +153,9 @@ class SweepCatalogue:
         the sweeps of one owner: the user submitting a new sweep, the sweep's owner for a
         resumed one (:class:`UserQuotaExceeded`).
         """
-        for field, values in (("thicknesses", sweep.thicknesses), ("velocities", sweep.velocities)):
-            if len(set(values)) != len(values):       # one task per (H, v0, r): UNIQUE in tasks
-                raise ValueError(f"{field}: a value is repeated: each value must be given once")
+        # one task per (H, v0, r): UNIQUE in tasks (a SpecError, so a ValueError naming the field)
+        refuse_repeated(sweep.thicknesses, "thicknesses")
+        refuse_repeated(sweep.velocities, "velocities")
         key = sweep_key(sweep)
         now = self.db.now()
         conn = self.db.conn
