@@ -35,6 +35,7 @@ test: venv-test sysdeps lint typecheck
 
 lint: venv-test
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 # mypy sees the import names (fraglab.engine, ...) through a tree of links to the folders
 typecheck: venv-test

@@ -16,6 +16,7 @@ Usage:
 The harness installs LAMMPS's PyPI wheel into $PEERS_OUT (default /tmp/fraglab-peers) on
 first use (bench/README.md).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,8 +40,16 @@ def run_fraglab_case(case: str, steps: int, extra=()) -> list[dict]:
     share one cache directory (main sets FRAGLAB_CACHE): kernels compile once, packings of
     the step cases are built once."""
     env = dict(os.environ)
-    cmd = [sys.executable, os.path.join(HERE, "engine_throughput.py"), "--json", "--cases", case,
-           "--steps", str(steps), *extra]
+    cmd = [
+        sys.executable,
+        os.path.join(HERE, "engine_throughput.py"),
+        "--json",
+        "--cases",
+        case,
+        "--steps",
+        str(steps),
+        *extra,
+    ]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
 
@@ -57,6 +66,7 @@ def campaign_core_hours(seconds_at: dict[int, float]) -> float:
     """Core-hours of 2000 x 10 x H = 3..15 from measured seconds per realisation at some H
     (linear interpolation in H, constant extrapolation outside the measured range)."""
     import numpy as np
+
     hs = sorted(seconds_at)
     t = np.interp(CAMPAIGN_H, hs, [seconds_at[h] for h in hs])
     return float(t.sum() * CAMPAIGN_REALISATIONS * CAMPAIGN_VELOCITIES / 3600.0)
@@ -68,8 +78,12 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--thicknesses", type=int, nargs="+", default=[3, 15], choices=[3, 15])
-    ap.add_argument("--sound-speed", type=float, default=1.91,
-                    help="c [sqrt(E_b/rho_p)] of the realisation cases (default: the measured c of the default material)")
+    ap.add_argument(
+        "--sound-speed",
+        type=float,
+        default=1.91,
+        help="c [sqrt(E_b/rho_p)] of the realisation cases (default: the measured c of the default material)",
+    )
     ap.add_argument("--skip-peers", action="store_true")
     ap.add_argument("--skip-realisations", action="store_true")
     ap.add_argument("--json", action="store_true")
@@ -80,29 +94,56 @@ def main():
         for H in args.thicknesses:
             peer = None if args.skip_peers else run_lammps_case(H, args.steps)
             fl = [r for r in run_fraglab_case(f"step-H{H}", args.steps) if r["threads"] == 1][0]
-            rec = {"round": rnd, "H": H, "fraglab_beam_steps_per_s": fl["beam_steps_per_s"],
-                   "fraglab_particles": fl["particles"], "fraglab_beams": fl["beams"],
-                   "fraglab_broken": fl["broken"]}
+            rec = {
+                "round": rnd,
+                "H": H,
+                "fraglab_beam_steps_per_s": fl["beam_steps_per_s"],
+                "fraglab_particles": fl["particles"],
+                "fraglab_beams": fl["beams"],
+                "fraglab_broken": fl["broken"],
+            }
             if peer is not None:
-                rec.update(lammps_bond_steps_per_s=peer["bond_steps_per_s"], lammps_particles=peer["particles"],
-                           lammps_bonds=peer["bonds"], lammps_broken=peer["bonds"] - peer["bonds_intact_end"],
-                           ratio=fl["beam_steps_per_s"] / peer["bond_steps_per_s"])
+                rec.update(
+                    lammps_bond_steps_per_s=peer["bond_steps_per_s"],
+                    lammps_particles=peer["particles"],
+                    lammps_bonds=peer["bonds"],
+                    lammps_broken=peer["bonds"] - peer["bonds_intact_end"],
+                    ratio=fl["beam_steps_per_s"] / peer["bond_steps_per_s"],
+                )
             records.append(rec)
-            log.info("round %d H=%2d  fraglab %.3g beam-steps/s (%d beams, %d broken)%s", rnd, H,
-                     rec["fraglab_beam_steps_per_s"], rec["fraglab_beams"], rec["fraglab_broken"], "" if peer is None else
-                     f"  LAMMPS {rec['lammps_bond_steps_per_s']:.3g} bond-steps/s ({rec['lammps_bonds']} bonds, "
-                     f"{rec['lammps_broken']} broken)  ratio {rec['ratio']:.2f}")
+            log.info(
+                "round %d H=%2d  fraglab %.3g beam-steps/s (%d beams, %d broken)%s",
+                rnd,
+                H,
+                rec["fraglab_beam_steps_per_s"],
+                rec["fraglab_beams"],
+                rec["fraglab_broken"],
+                ""
+                if peer is None
+                else f"  LAMMPS {rec['lammps_bond_steps_per_s']:.3g} bond-steps/s ({rec['lammps_bonds']} bonds, "
+                f"{rec['lammps_broken']} broken)  ratio {rec['ratio']:.2f}",
+            )
     if not args.skip_realisations:
         seconds: dict[int, list[float]] = {}
         for H in args.thicknesses:
             for v0 in (0.2, 0.5):
-                r = run_fraglab_case(f"realisation-H{H}", args.steps, ["--v0", str(v0), "--uncached-packing",
-                                                                        "--sound-speed", str(args.sound_speed)])[0]
+                r = run_fraglab_case(
+                    f"realisation-H{H}",
+                    args.steps,
+                    ["--v0", str(v0), "--uncached-packing", "--sound-speed", str(args.sound_speed)],
+                )[0]
                 seconds.setdefault(H, []).append(r["wall_s"])
                 records.append({"case": "realisation", **r})
-                log.info("realisation H=%2d v0=%.1f c: %.1f s (%d steps, %s; packing %.1f s, dynamics %.1f s)", H, v0,
-                         r["wall_s"], r["steps"], r["stop_reason"], r["timings"]["packing_and_beams"],
-                         r["timings"]["dynamics"])
+                log.info(
+                    "realisation H=%2d v0=%.1f c: %.1f s (%d steps, %s; packing %.1f s, dynamics %.1f s)",
+                    H,
+                    v0,
+                    r["wall_s"],
+                    r["steps"],
+                    r["stop_reason"],
+                    r["timings"]["packing_and_beams"],
+                    r["timings"]["dynamics"],
+                )
         mean = {H: sum(v) / len(v) for H, v in seconds.items()}
         ch = campaign_core_hours(mean)
         records.append({"case": "campaign", "core_hours": ch, "seconds_per_realisation": mean})

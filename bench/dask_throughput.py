@@ -15,6 +15,7 @@ overhead per task = (slots x wall - sum of engine times) / tasks: the time a slo
 not running the engine (claim, dispatch, result transfer, the store's transaction, idle
 waits).  Everything runs on loopback in temporary directories; all waits are bounded.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,6 +38,7 @@ TIMEOUT_S = 1800
 
 def _get(url: str):
     import httpx
+
     try:
         r = httpx.get(url, timeout=5)
     except httpx.HTTPError:
@@ -58,26 +60,50 @@ def _wait(cond, what: str, proc: subprocess.Popen):
 
 def _submit(url: str, token: str, body: dict) -> str:
     import httpx
+
     r = httpx.post(f"{url}/api/v1/sweeps", json=body, headers={"Authorization": f"Bearer {token}"}, timeout=30)
     r.raise_for_status()
     return r.json()["id"]
 
 
 def run_case(executor: str, args, seed: int, numba_cache: str) -> dict:
-    grid = {"thicknesses": [args.H], "velocities": args.v0, "sample": {"L": args.L},
-            "impact": {"sound_speed": args.sound_speed}}
+    grid = {
+        "thicknesses": [args.H],
+        "velocities": args.v0,
+        "sample": {"L": args.L},
+        "impact": {"sound_speed": args.sound_speed},
+    }
     with tempfile.TemporaryDirectory() as d:
         data = Path(d) / "data"
         env = {**os.environ, "FRAGLAB_CACHE": str(Path(d) / "cache"), "NUMBA_CACHE_DIR": numba_cache}
         port = free_port()
         url = f"http://127.0.0.1:{port}"
-        proc = subprocess.Popen([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(port), "--data",
-                                 str(data), "--nice", "0", *EXECUTORS[executor]], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "fraglab.cli.main",
+                "serve",
+                "--port",
+                str(port),
+                "--data",
+                str(data),
+                "--nice",
+                "0",
+                *EXECUTORS[executor],
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         try:
-            _wait(lambda: (h := _get(f"{url}/api/v1/health")) and h["executor"]["state"] == "available",
-                  "the executor", proc)
+            _wait(
+                lambda: (h := _get(f"{url}/api/v1/health")) and h["executor"]["state"] == "available",
+                "the executor",
+                proc,
+            )
             token = (data / "token").read_text().strip()
 
             def done(sid):
@@ -100,12 +126,21 @@ def run_case(executor: str, args, seed: int, numba_cache: str) -> dict:
         created = c.execute("SELECT created_at FROM sweeps WHERE id = ?", (sid,)).fetchone()[0]
         n, last, engine = c.execute(
             "SELECT count(*), max(t.finished_at), sum(r.wall_time) FROM tasks t JOIN results r"
-            " ON r.spec_hash = t.spec_hash WHERE t.sweep_id = ?", (sid,)).fetchone()
+            " ON r.spec_hash = t.spec_hash WHERE t.sweep_id = ?",
+            (sid,),
+        ).fetchone()
         c.close()
     wall = last - created
-    return {"executor": executor, "seed": seed, "slots": SLOTS, "realisations": n, "wall_s": round(wall, 2),
-            "per_hour": round(3600.0 * n / wall, 1), "engine_s_per_task": round(engine / n, 3),
-            "overhead_s_per_task": round((SLOTS * wall - engine) / n, 3)}
+    return {
+        "executor": executor,
+        "seed": seed,
+        "slots": SLOTS,
+        "realisations": n,
+        "wall_s": round(wall, 2),
+        "per_hour": round(3600.0 * n / wall, 1),
+        "engine_s_per_task": round(engine / n, 3),
+        "overhead_s_per_task": round((SLOTS * wall - engine) / n, 3),
+    }
 
 
 def main(argv=None) -> int:
@@ -121,8 +156,11 @@ def main(argv=None) -> int:
     print(f"# machine: {machine()}", file=sys.stderr)
     print(f"# command: python bench/dask_throughput.py {' '.join(argv or sys.argv[1:])}", file=sys.stderr)
     numba_cache = tempfile.mkdtemp(prefix="fraglab-bench-numba-")
-    subprocess.run([sys.executable, "-c", "from fraglab.engine.realisation import warm_up; warm_up()"], check=True,
-                   env={**os.environ, "NUMBA_CACHE_DIR": numba_cache, "FRAGLAB_CACHE": tempfile.mkdtemp()})
+    subprocess.run(
+        [sys.executable, "-c", "from fraglab.engine.realisation import warm_up; warm_up()"],
+        check=True,
+        env={**os.environ, "NUMBA_CACHE_DIR": numba_cache, "FRAGLAB_CACHE": tempfile.mkdtemp()},
+    )
     for rnd in range(a.rounds):
         for executor in EXECUTORS:
             c = run_case(executor, a, seed=100 + rnd, numba_cache=numba_cache)
@@ -130,9 +168,12 @@ def main(argv=None) -> int:
             if a.json:
                 print(json.dumps(c), flush=True)
             else:
-                print(f"round {c['round']} {executor:<5} {c['realisations']} realisations on {c['slots']} slots in "
-                      f"{c['wall_s']:.1f} s = {c['per_hour']:.0f}/hour; engine {c['engine_s_per_task']:.2f} s/task, "
-                      f"overhead {c['overhead_s_per_task']:.3f} s/task", flush=True)
+                print(
+                    f"round {c['round']} {executor:<5} {c['realisations']} realisations on {c['slots']} slots in "
+                    f"{c['wall_s']:.1f} s = {c['per_hour']:.0f}/hour; engine {c['engine_s_per_task']:.2f} s/task, "
+                    f"overhead {c['overhead_s_per_task']:.3f} s/task",
+                    flush=True,
+                )
     return 0
 
 

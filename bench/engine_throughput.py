@@ -15,6 +15,7 @@ Usage:  python bench/engine_throughput.py [--steps 2000] [--cases ...] [--json]
 The sound speed is the nominal c = 1.5 sqrt(E_b/rho_p) unless --sound-speed is given
 (throughput does not depend on it beyond the amount of damage).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,44 +38,53 @@ def peak_rss_mb() -> float:
 
 def spec_for(H, c, seed=1, v0=0.2):
     from fraglab.engine import RealisationSpec
-    return RealisationSpec.from_dict({"sample": {"L": 30.0, "H": float(H)},
-                                      "impact": {"v0": float(v0), "sound_speed": c}, "seed": seed})
+
+    return RealisationSpec.from_dict(
+        {"sample": {"L": 30.0, "H": float(H)}, "impact": {"v0": float(v0), "sound_speed": c}, "seed": seed}
+    )
 
 
 def case_build(H, c):
     import numba
-
     from fraglab.engine.packing import make_packing
     from fraglab.engine.realisation import prepare
     from fraglab.engine.spec import MaterialSpec, SampleSpec
-    numba.set_num_threads(1)
-    make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)   # compile the kernels first
-    import numpy as np
 
-    from fraglab.engine.order import packing_q6
+    numba.set_num_threads(1)
+    make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)  # compile the kernels first
+    import numpy as np
     from fraglab.engine.beams import make_beams
     from fraglab.engine.dynamics import Particles
+    from fraglab.engine.order import packing_q6
+
     spec = spec_for(H, c)
     t = time.perf_counter()
     packing = make_packing(spec.sample, spec.seed, spec.material, use_cache=False)
     part = Particles.at_rest(packing.pos, packing.radius, spec.material.rho_p)
     beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material, spec.sample.l_cut)
     build = time.perf_counter() - t
-    prepare(spec, c)     # fills the packing cache for the step and realisation cases
+    prepare(spec, c)  # fills the packing cache for the step and realisation cases
     q6 = packing_q6(packing.pos)
     lo, hi = packing.pos.min(axis=0) + 2.0, packing.pos.max(axis=0) - 2.0
     inner = np.all((packing.pos > lo) & (packing.pos < hi), axis=1)
-    return {"case": f"build-H{H}", "H": H, "particles": part.n, "beams": beams.n, "build_s": build,
-            "packing_fraction": packing.packing_fraction, "bulk_packing_fraction": packing.bulk_packing_fraction(),
-            "q6_mean": float(np.nanmean(q6)),
-            "q6_interior": float(np.nanmean(q6[inner])) if inner.any() else None}
+    return {
+        "case": f"build-H{H}",
+        "H": H,
+        "particles": part.n,
+        "beams": beams.n,
+        "build_s": build,
+        "packing_fraction": packing.packing_fraction,
+        "bulk_packing_fraction": packing.bulk_packing_fraction(),
+        "q6_mean": float(np.nanmean(q6)),
+        "q6_interior": float(np.nanmean(q6[inner])) if inner.any() else None,
+    }
 
 
 def case_step(H, c, steps):
     import numba
-
     from fraglab.engine.dynamics import Simulation
     from fraglab.engine.realisation import prepare
+
     spec = spec_for(H, c)
     out = []
     threads_list = sorted({1, numba.config.NUMBA_NUM_THREADS})
@@ -82,16 +92,29 @@ def case_step(H, c, steps):
         numba.set_num_threads(threads)
         part, beams, group, *_ = prepare(spec, c)
         sim = Simulation(part, beams, spec.material, dt=spec.control.dt, zeta_b=spec.control.zeta_b)
-        sim.run(10)                                   # compile / warm up
+        sim.run(10)  # compile / warm up
         t = time.perf_counter()
         cpu = time.process_time()
         sim.run(steps)
         wall = time.perf_counter() - t
         cpu = time.process_time() - cpu
-        out.append({"case": f"step-H{H}", "H": H, "particles": part.n, "beams": beams.n, "steps": steps,
-                    "threads": threads, "wall_s": wall, "cpu_s": cpu,
-                    "particle_steps_per_s": part.n * steps / wall, "beam_steps_per_s": beams.n * steps / wall,
-                    "broken": sim.n_broken, "pairs": sim.n_pairs, "pair_rebuilds": sim.pair_rebuilds})
+        out.append(
+            {
+                "case": f"step-H{H}",
+                "H": H,
+                "particles": part.n,
+                "beams": beams.n,
+                "steps": steps,
+                "threads": threads,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "particle_steps_per_s": part.n * steps / wall,
+                "beam_steps_per_s": beams.n * steps / wall,
+                "broken": sim.n_broken,
+                "pairs": sim.n_pairs,
+                "pair_rebuilds": sim.pair_rebuilds,
+            }
+        )
     return out
 
 
@@ -99,23 +122,37 @@ def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
     """One whole realisation on one thread; with ``cached_packing=False`` its packing is built
     inside the timed call (as in a sweep, where every realisation has a packing of its own)."""
     import numba
-
     from fraglab.engine import run_realisation
     from fraglab.engine.realisation import warm_up
-    numba.set_num_threads(1)          # as in a sweep worker: one realisation per core
-    warm_up()                         # compile (or load) every kernel first: the timing is the run's
+
+    numba.set_num_threads(1)  # as in a sweep worker: one realisation per core
+    warm_up()  # compile (or load) every kernel first: the timing is the run's
     spec = spec_for(H, c, seed=seed, v0=v0)
     if not cached_packing:
         os.environ["FRAGLAB_CACHE"] = tempfile.mkdtemp(prefix="fraglab-bench-nocache-")
     r = run_realisation(spec)
-    return {"case": f"realisation-H{H}", "H": H, "v0": v0, "particles": r.n_particles, "beams": r.n_beams,
-            "steps": r.steps, "relaxed": r.relaxed, "stop_reason": r.stop_reason, "wall_s": r.wall_time,
-            "last_break_step": int(r.break_step[-1]) if r.break_step.size else -1, "broken": r.n_broken, "fragments": r.n_fragments,
-            "beam_steps_per_s": r.n_beams * r.steps / r.timings["dynamics"], "timings": r.timings}
+    return {
+        "case": f"realisation-H{H}",
+        "H": H,
+        "v0": v0,
+        "particles": r.n_particles,
+        "beams": r.n_beams,
+        "steps": r.steps,
+        "relaxed": r.relaxed,
+        "stop_reason": r.stop_reason,
+        "wall_s": r.wall_time,
+        "last_break_step": int(r.break_step[-1]) if r.break_step.size else -1,
+        "broken": r.n_broken,
+        "fragments": r.n_fragments,
+        "beam_steps_per_s": r.n_beams * r.steps / r.timings["dynamics"],
+        "timings": r.timings,
+    }
 
 
-_FIRST_STEP = ("import time; t = time.perf_counter(); from fraglab.engine.realisation import warm_up; warm_up(); "
-               "print(time.perf_counter() - t)")
+_FIRST_STEP = (
+    "import time; t = time.perf_counter(); from fraglab.engine.realisation import warm_up; warm_up(); "
+    "print(time.perf_counter() - t)"
+)
 
 
 def case_startup():
@@ -154,8 +191,9 @@ def main():
     ap.add_argument("--cases", nargs="+", default=CASES, choices=CASES)
     ap.add_argument("--sound-speed", type=float, default=NOMINAL_SOUND_SPEED)
     ap.add_argument("--v0", type=float, default=0.2, help="impact speed of the realisation cases [c]")
-    ap.add_argument("--uncached-packing", action="store_true",
-                    help="realisation cases build their packing inside the timed call")
+    ap.add_argument(
+        "--uncached-packing", action="store_true", help="realisation cases build their packing inside the timed call"
+    )
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -164,11 +202,24 @@ def main():
         return
     env = dict(os.environ)
     env.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-"))
-    for name in args.cases:   # step/realisation cases reuse the packing cached by the build case
+    for name in args.cases:  # step/realisation cases reuse the packing cached by the build case
         extra = ["--v0", str(args.v0)] + (["--uncached-packing"] if args.uncached_packing else [])
-        proc = subprocess.run([sys.executable, __file__, "--one", name, "--steps", str(args.steps),
-                               "--sound-speed", str(args.sound_speed), *extra], env=env, capture_output=True,
-                              text=True)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                name,
+                "--steps",
+                str(args.steps),
+                "--sound-speed",
+                str(args.sound_speed),
+                *extra,
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if proc.returncode:
             print(proc.stderr, file=sys.stderr)
             sys.exit(proc.returncode)
@@ -178,17 +229,25 @@ def main():
             else:
                 line = f"{r['case']:16s} N={r['particles']:6d} beams={r['beams']:6d} threads={r['threads']}"
                 if r["case"] == "startup":
-                    line = (f"startup: fresh process to its first realisation {r['cold_s']:.1f} s with an empty "
-                            f"Numba cache, {r['warm_s']:.1f} s with a warm one")
+                    line = (
+                        f"startup: fresh process to its first realisation {r['cold_s']:.1f} s with an empty "
+                        f"Numba cache, {r['warm_s']:.1f} s with a warm one"
+                    )
                 elif "build_s" in r:
-                    line += (f"  build {r['build_s']:.1f} s  phi {r['packing_fraction']:.3f}"
-                             f"  q6 {r['q6_mean']:.3f} (interior {r['q6_interior'] or float('nan'):.3f})")
+                    line += (
+                        f"  build {r['build_s']:.1f} s  phi {r['packing_fraction']:.3f}"
+                        f"  q6 {r['q6_mean']:.3f} (interior {r['q6_interior'] or float('nan'):.3f})"
+                    )
                 elif r["case"].startswith("step"):
-                    line += (f"  steps={r['steps']}  {r['particle_steps_per_s']:.3g} particle-steps/s  "
-                             f"{r['beam_steps_per_s']:.3g} beam-steps/s")
+                    line += (
+                        f"  steps={r['steps']}  {r['particle_steps_per_s']:.3g} particle-steps/s  "
+                        f"{r['beam_steps_per_s']:.3g} beam-steps/s"
+                    )
                 else:
-                    line += (f"  steps={r['steps']} relaxed={r['relaxed']}  wall {r['wall_s']:.1f} s  "
-                             f"({r['beam_steps_per_s']:.3g} beam-steps/s in the dynamics)")
+                    line += (
+                        f"  steps={r['steps']} relaxed={r['relaxed']}  wall {r['wall_s']:.1f} s  "
+                        f"({r['beam_steps_per_s']:.3g} beam-steps/s in the dynamics)"
+                    )
                 line += f"  peak RSS {r['peak_rss_mb']:.0f} MB"
                 print(line, flush=True)
 

@@ -13,6 +13,7 @@ Usage:  python bench/service_throughput.py [--tasks 8000] [--claimers 8] [--clie
                                             [--requests 40] [--workers 2] [--json]
 Everything runs on loopback in a temporary directory; all loops are bounded.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,16 +44,24 @@ def machine() -> str:
     except OSError:
         pass
     import sqlite3
+
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, SQLite {sqlite3.sqlite_version}"
 
 
 def fill_queue(data_dir: str, n_tasks: int, seed: int = 1) -> str:
     from fraglab.engine.sweepgrid import SweepSpec
     from fraglab.service.queue import Queue
+
     n_v0 = 40
     reals = max(1, n_tasks // n_v0)
-    sweep = SweepSpec(thicknesses=[3.0], velocities=[0.1 + 0.01 * i for i in range(n_v0)], realisations=reals,
-                      seed=seed, sample={"L": 6.0}, impact={"sound_speed": 1.5}).validate(max_tasks=10 ** 7)
+    sweep = SweepSpec(
+        thicknesses=[3.0],
+        velocities=[0.1 + 0.01 * i for i in range(n_v0)],
+        realisations=reals,
+        seed=seed,
+        sample={"L": 6.0},
+        impact={"sound_speed": 1.5},
+    ).validate(max_tasks=10**7)
     q = Queue(data_dir)
     view, _ = q.submit_sweep(sweep, name="bench")
     q.close()
@@ -61,6 +70,7 @@ def fill_queue(data_dir: str, n_tasks: int, seed: int = 1) -> str:
 
 def bench_claims(n_tasks: int, claimers: int, complete: bool) -> dict:
     from fraglab.service.testing import claim_loop
+
     with tempfile.TemporaryDirectory() as d:
         fill_queue(d, n_tasks)
         start = time.time() + 2.0
@@ -71,9 +81,14 @@ def bench_claims(n_tasks: int, claimers: int, complete: bool) -> dict:
         flat = [t for g in got for t in g]
         assert len(flat) == len(set(flat)), "a task was claimed twice"
         n = len(flat)
-        return {"case": "claim+complete" if complete else "claim", "claimers": claimers, "tasks": n,
-                "seconds": round(end - start, 3), "per_s": round(n / (end - start), 1),
-                "per_claimer": [len(g) for g in got]}
+        return {
+            "case": "claim+complete" if complete else "claim",
+            "claimers": claimers,
+            "tasks": n,
+            "seconds": round(end - start, 3),
+            "per_s": round(n / (end - start), 1),
+            "per_claimer": [len(g) for g in got],
+        }
 
 
 def _cpu_s(pid: int) -> float:
@@ -105,8 +120,9 @@ async def _get(reader, writer, request: bytes) -> int:
     return status
 
 
-async def _clients(host: str, port: int, path: str, n_clients: int, n_requests: int,
-                   think_s: float = 0.0) -> list[float]:
+async def _clients(
+    host: str, port: int, path: str, n_clients: int, n_requests: int, think_s: float = 0.0
+) -> list[float]:
     lat: list[float] = []
     request = f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nAccept: */*\r\n\r\n".encode()
 
@@ -123,19 +139,24 @@ async def _clients(host: str, port: int, path: str, n_clients: int, n_requests: 
                     await asyncio.sleep(think_s * (0.5 + random.random()))
         finally:
             writer.close()
+
     await asyncio.gather(*(one() for _ in range(n_clients)))
     return lat
 
 
 def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int, think_s: float = 0.0) -> dict:
     import httpx
+
     with tempfile.TemporaryDirectory() as d:
         sid = fill_queue(d, n_tasks, seed=2)
         port = free_port()
-        code = ("import sys; from fraglab.service.server import serve; from fraglab.service.config import Settings;"
-                f"sys.exit(serve(Settings.from_env(data_dir={d!r}), port={port}, n_workers={workers}))")
-        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=True)
+        code = (
+            "import sys; from fraglab.service.server import serve; from fraglab.service.config import Settings;"
+            f"sys.exit(serve(Settings.from_env(data_dir={d!r}), port={port}, n_workers={workers}))"
+        )
+        proc = subprocess.Popen(
+            [sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+        )
         base = f"http://127.0.0.1:{port}/api/v1"
         try:
             deadline = time.monotonic() + 60
@@ -157,8 +178,7 @@ def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int, t
             view0 = httpx.get(f"{base}/sweeps/{sid}").json()
             t0 = time.perf_counter()
             cpu0 = _cpu_s(proc.pid)
-            lat = asyncio.run(_clients("127.0.0.1", port, f"/api/v1/sweeps/{sid}", n_clients, n_requests,
-                                       think_s))
+            lat = asyncio.run(_clients("127.0.0.1", port, f"/api/v1/sweeps/{sid}", n_clients, n_requests, think_s))
             server_cpu = _cpu_s(proc.pid) - cpu0
             wall = time.perf_counter() - t0
             view1 = httpx.get(f"{base}/sweeps/{sid}").json()
@@ -173,14 +193,25 @@ def bench_latency(n_clients: int, n_requests: int, workers: int, n_tasks: int, t
 
         def pct(p):
             return round(ms[min(len(ms) - 1, int(p / 100 * len(ms)))], 2)
-        return {"case": "GET /sweeps/{id}", "clients": n_clients, "think_s": think_s, "requests": len(ms),
-                "workers": workers, "running_during": view1["counts"]["running"],
-                "tasks_in_sweep": view1["n_tasks"],
-                "succeeded_during": view1["counts"]["succeeded"] - view0["counts"]["succeeded"],
-                "seconds": round(wall, 2), "req_per_s": round(len(ms) / wall, 1),
-                "server_cpu_ms_per_req": round(1000 * server_cpu / len(ms), 2),
-                "p50_ms": pct(50), "p90_ms": pct(90), "p99_ms": pct(99), "max_ms": round(ms[-1], 2),
-                "mean_ms": round(statistics.fmean(ms), 2)}
+
+        return {
+            "case": "GET /sweeps/{id}",
+            "clients": n_clients,
+            "think_s": think_s,
+            "requests": len(ms),
+            "workers": workers,
+            "running_during": view1["counts"]["running"],
+            "tasks_in_sweep": view1["n_tasks"],
+            "succeeded_during": view1["counts"]["succeeded"] - view0["counts"]["succeeded"],
+            "seconds": round(wall, 2),
+            "req_per_s": round(len(ms) / wall, 1),
+            "server_cpu_ms_per_req": round(1000 * server_cpu / len(ms), 2),
+            "p50_ms": pct(50),
+            "p90_ms": pct(90),
+            "p99_ms": pct(99),
+            "max_ms": round(ms[-1], 2),
+            "mean_ms": round(statistics.fmean(ms), 2),
+        }
 
 
 def main(argv=None) -> int:
@@ -190,8 +221,9 @@ def main(argv=None) -> int:
     p.add_argument("--clients", type=int, default=50)
     p.add_argument("--requests", type=int, default=40, help="requests per client")
     p.add_argument("--workers", type=int, default=2, help="engine workers running during the latency test")
-    p.add_argument("--think", type=float, default=0.5,
-                   help="mean pause between a client's requests in the paced latency case (s)")
+    p.add_argument(
+        "--think", type=float, default=0.5, help="mean pause between a client's requests in the paced latency case (s)"
+    )
     p.add_argument("--skip-latency", action="store_true")
     p.add_argument("--skip-claims", action="store_true")
     p.add_argument("--json", action="store_true", help="one JSON object per case")
@@ -211,15 +243,19 @@ def main(argv=None) -> int:
         if a.json:
             print(json.dumps(c))
         elif "per_s" in c:
-            print(f"{c['case']:<16} {c['claimers']} processes: {c['tasks']} tasks in {c['seconds']:.2f} s "
-                  f"= {c['per_s']:.0f} claims/s")
+            print(
+                f"{c['case']:<16} {c['claimers']} processes: {c['tasks']} tasks in {c['seconds']:.2f} s "
+                f"= {c['per_s']:.0f} claims/s"
+            )
         else:
             mode = f"paced ~{c['think_s']:g} s" if c["think_s"] else "closed loop"
-            print(f"{c['case']:<16} {c['clients']} clients ({mode}), {c['requests']} requests, {c['workers']} engine "
-                  f"workers running ({c['succeeded_during']} tasks finished meanwhile): "
-                  f"{c['req_per_s']:.0f} req/s, p50 {c['p50_ms']:.1f} ms, p90 {c['p90_ms']:.1f} ms, "
-                  f"p99 {c['p99_ms']:.1f} ms, max {c['max_ms']:.1f} ms "
-                  f"(server CPU {c['server_cpu_ms_per_req']:.2f} ms/request)")
+            print(
+                f"{c['case']:<16} {c['clients']} clients ({mode}), {c['requests']} requests, {c['workers']} engine "
+                f"workers running ({c['succeeded_during']} tasks finished meanwhile): "
+                f"{c['req_per_s']:.0f} req/s, p50 {c['p50_ms']:.1f} ms, p90 {c['p90_ms']:.1f} ms, "
+                f"p99 {c['p99_ms']:.1f} ms, max {c['max_ms']:.1f} ms "
+                f"(server CPU {c['server_cpu_ms_per_req']:.2f} ms/request)"
+            )
     return 0
 
 

@@ -10,6 +10,7 @@ same beams.
 
 Usage:  python bench/step_profile.py [--H 3] [--v0 0.2] [--warm-steps 500] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,15 +32,16 @@ def best_time(fn, calls, repeats):
 
 def profile(H, v0, warm_steps, calls, repeats, c=1.5):
     import numba
-
     from fraglab.engine import RealisationSpec
     from fraglab.engine import dynamics as dyn
     from fraglab.engine.contacts import contact_pass
     from fraglab.engine.neighbours import build_pairs, max_displacement_sq
     from fraglab.engine.realisation import prepare
+
     numba.set_num_threads(1)
-    spec = RealisationSpec.from_dict({"sample": {"L": 30.0, "H": float(H)},
-                                      "impact": {"v0": float(v0), "sound_speed": c}, "seed": 1})
+    spec = RealisationSpec.from_dict(
+        {"sample": {"L": 30.0, "H": float(H)}, "impact": {"v0": float(v0), "sound_speed": c}, "seed": 1}
+    )
     part, beams, *_ = prepare(spec, c)
     sim = dyn.Simulation(part, beams, spec.material, dt=spec.control.dt, zeta_b=spec.control.zeta_b)
     sim.run(warm_steps)
@@ -53,16 +55,27 @@ def profile(H, v0, warm_steps, calls, repeats, c=1.5):
         "gather": lambda: dyn._gather(P, B),
         "contacts": lambda: contact_pass(P, B, C, prm, sim.sinks),
         "half kick": lambda: dyn._kick(P, 0.0),
-        "pair-list rebuild": lambda: build_pairs(P.pos, prm.cutoff, pl.nb_ptr, pl.nb_other, pl.nb_beam, pl.pair_i,
-                                                 pl.pair_j, pl.pair_beam, C.pos_ref),
+        "pair-list rebuild": lambda: build_pairs(
+            P.pos, prm.cutoff, pl.nb_ptr, pl.nb_other, pl.nb_beam, pl.pair_i, pl.pair_j, pl.pair_beam, C.pos_ref
+        ),
     }
-    times = {name: best_time(fn, calls if "rebuild" not in name else max(1, calls // 10), repeats)
-             for name, fn in parts.items()}
+    times = {
+        name: best_time(fn, calls if "rebuild" not in name else max(1, calls // 10), repeats)
+        for name, fn in parts.items()
+    }
     intact = int(B.intact.sum())
     t_run = best_time(lambda: sim.run(20), 1, repeats) / 20
-    return {"H": H, "v0": v0, "particles": part.n, "beams": beams.n, "intact": intact, "pairs": sim.n_pairs,
-            "rebuilds_per_step": sim.pair_rebuilds / max(sim.step, 1), "parts_us": {k: v * 1e6 for k, v in times.items()},
-            "step_us": t_run * 1e6}
+    return {
+        "H": H,
+        "v0": v0,
+        "particles": part.n,
+        "beams": beams.n,
+        "intact": intact,
+        "pairs": sim.n_pairs,
+        "rebuilds_per_step": sim.pair_rebuilds / max(sim.step, 1),
+        "parts_us": {k: v * 1e6 for k, v in times.items()},
+        "step_us": t_run * 1e6,
+    }
 
 
 def main():
@@ -78,8 +91,10 @@ def main():
     if a.json:
         print(json.dumps(r))
         return
-    print(f"H = {r['H']}, v0 = {r['v0']} c: {r['particles']} spheres, {r['intact']} of {r['beams']} beams intact, "
-          f"{r['pairs']} pairs, a rebuild every {1 / max(r['rebuilds_per_step'], 1e-9):.0f} steps")
+    print(
+        f"H = {r['H']}, v0 = {r['v0']} c: {r['particles']} spheres, {r['intact']} of {r['beams']} beams intact, "
+        f"{r['pairs']} pairs, a rebuild every {1 / max(r['rebuilds_per_step'], 1e-9):.0f} steps"
+    )
     for name, us in r["parts_us"].items():
         print(f"  {name:20s} {us:9.1f} us   {us * 1e3 / r['intact']:6.1f} ns per intact beam")
     print(f"  {'whole step':20s} {r['step_us']:9.1f} us   {r['step_us'] * 1e3 / r['intact']:6.1f} ns per intact beam")

@@ -8,6 +8,7 @@ Each core count runs the same grid with a different sweep seed (fresh packings, 
 real sweep), after one in-process warm-up realisation that loads the compiled kernels.
 Packings and sound speeds are cached in a temporary FRAGLAB_CACHE for the run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,9 +25,17 @@ import numpy as np
 def sweep_rate(jobs: int, args, seed: int) -> dict:
     from fraglab.engine.sweep import run_local_sweep
     from fraglab.engine.sweepgrid import SweepSpec
-    spec = SweepSpec(thicknesses=(args.H,), velocities=tuple(args.v0), realisations=args.realisations, seed=seed,
-                     sample={"L": args.L}, impact={"sound_speed": args.sound_speed})
+
+    spec = SweepSpec(
+        thicknesses=(args.H,),
+        velocities=tuple(args.v0),
+        realisations=args.realisations,
+        seed=seed,
+        sample={"L": args.L},
+        impact={"sound_speed": args.sound_speed},
+    )
     from fraglab.engine.results_io import read_sweep_h5
+
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
         rep = run_local_sweep(spec, os.path.join(d, "bench.h5"), jobs=jobs, progress=False)
@@ -35,8 +44,14 @@ def sweep_rate(jobs: int, args, seed: int) -> dict:
     if rep.failed:
         raise SystemExit(f"bench: {len(rep.failed)} realisations failed: {rep.failed[0]}")
     busy = float(sum(p.realisations["wall_time"].sum() for p in points))
-    return {"jobs": jobs, "realisations": rep.done, "wall_s": wall, "per_hour": 3600.0 * rep.done / wall,
-            "mean_realisation_s": busy / max(rep.done, 1), "busy_fraction": busy / (jobs * wall)}
+    return {
+        "jobs": jobs,
+        "realisations": rep.done,
+        "wall_s": wall,
+        "per_hour": 3600.0 * rep.done / wall,
+        "mean_realisation_s": busy / max(rep.done, 1),
+        "busy_fraction": busy / (jobs * wall),
+    }
 
 
 def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
@@ -45,12 +60,14 @@ def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
     write + read of the same point."""
     from fraglab.engine.analysis import PointData, point_massdist, point_moments, point_tau
     from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
+
     rng = np.random.default_rng(0)
     per = n_fragments // realisations
     s = np.minimum(rng.zipf(1.8, size=per * realisations), 3000)
     masses = np.split(s * (1 + 0.01 * rng.standard_normal(s.size)), realisations)
-    p = PointData.from_arrays(3, 0.3, masses, sizes=np.split(s, realisations), total_mass=3000.0,
-                              mean_particle_mass=1.0)
+    p = PointData.from_arrays(
+        3, 0.3, masses, sizes=np.split(s, realisations), total_mass=3000.0, mean_particle_mass=1.0
+    )
     out = {"n_fragments": int(p.n_fragments), "realisations": realisations}
     t = time.perf_counter()
     point_moments(p)
@@ -90,15 +107,24 @@ def main(argv=None) -> int:
     os.environ.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-cache-"))
     ncpu = os.cpu_count() or 1
     jobs_list = args.jobs or sorted({1, ncpu})
-    result = {"machine": f"{platform.node()} {platform.processor() or platform.machine()}, {ncpu} cores",
-              "python": platform.python_version(), "grid": {"L": args.L, "H": args.H, "v0": args.v0,
-                                                              "realisations": args.realisations}}
+    result = {
+        "machine": f"{platform.node()} {platform.processor() or platform.machine()}, {ncpu} cores",
+        "python": platform.python_version(),
+        "grid": {"L": args.L, "H": args.H, "v0": args.v0, "realisations": args.realisations},
+    }
     if not args.skip_sweep:
         # warm-up: compile / load the kernels once, so the first timing is not a compile
         from fraglab.engine import RealisationSpec, run_realisation
-        run_realisation(RealisationSpec.from_dict({"sample": {"L": args.L, "H": args.H},
-                                                   "impact": {"v0": args.v0[0], "sound_speed": args.sound_speed},
-                                                   "seed": 999}))
+
+        run_realisation(
+            RealisationSpec.from_dict(
+                {
+                    "sample": {"L": args.L, "H": args.H},
+                    "impact": {"v0": args.v0[0], "sound_speed": args.sound_speed},
+                    "seed": 999,
+                }
+            )
+        )
         runs = [sweep_rate(j, args, seed=100 + k) for k, j in enumerate(jobs_list)]
         base = next((r for r in runs if r["jobs"] == 1), None)
         for r in runs:
@@ -114,14 +140,18 @@ def main(argv=None) -> int:
         print(f"grid: L = {g['L']:g}, H = {g['H']:g}, v0 = {g['v0']}, {g['realisations']} realisations per point")
         for r in result["sweep"]:
             eff = f", efficiency {100 * r['efficiency']:.0f} %" if r["efficiency"] is not None else ""
-            print(f"  {r['jobs']:>3} process(es): {r['realisations']} realisations in {r['wall_s']:.1f} s "
-                  f"= {r['per_hour']:.0f} realisations/hour{eff} (mean realisation {r['mean_realisation_s']:.2f} s, "
-                  f"workers busy {100 * r['busy_fraction']:.0f} % of the wall time)")
+            print(
+                f"  {r['jobs']:>3} process(es): {r['realisations']} realisations in {r['wall_s']:.1f} s "
+                f"= {r['per_hour']:.0f} realisations/hour{eff} (mean realisation {r['mean_realisation_s']:.2f} s, "
+                f"workers busy {100 * r['busy_fraction']:.0f} % of the wall time)"
+            )
     a = result["analysis"]
-    print(f"analysis of {a['n_fragments']:.0e} fragments ({a['realisations']} realisations): moments "
-          f"{a['moments_s']:.2f} s, p(m) {a['massdist_s']:.2f} s, tau MLE+LS with 1000 bootstraps "
-          f"{a['tau_mle_and_ls_s']:.2f} s, total {a['analysis_total_s']:.2f} s; HDF5 write {a['h5_write_s']:.2f} s "
-          f"({a['h5_size_mb']:.0f} MB), read {a['h5_read_s']:.2f} s")
+    print(
+        f"analysis of {a['n_fragments']:.0e} fragments ({a['realisations']} realisations): moments "
+        f"{a['moments_s']:.2f} s, p(m) {a['massdist_s']:.2f} s, tau MLE+LS with 1000 bootstraps "
+        f"{a['tau_mle_and_ls_s']:.2f} s, total {a['analysis_total_s']:.2f} s; HDF5 write {a['h5_write_s']:.2f} s "
+        f"({a['h5_size_mb']:.0f} MB), read {a['h5_read_s']:.2f} s"
+    )
     return 0
 
 

@@ -4,6 +4,7 @@ Each module listed in ``COMMAND_MODULES`` has ``register(subparsers)`` which add
 its subcommands; a subcommand's parser sets ``func`` to a callable taking the
 parsed arguments and returning an exit code.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -13,12 +14,12 @@ import sys
 from typing import NoReturn
 
 COMMAND_MODULES = [
-    "fraglab.cli.run_cmd",       # run, soundspeed
-    "fraglab.cli.service_cmd",   # serve, worker, token, submit, status, watch, cancel, fetch
-    "fraglab.cli.sweep_cmd",     # sweep
+    "fraglab.cli.run_cmd",  # run, soundspeed
+    "fraglab.cli.service_cmd",  # serve, worker, token, submit, status, watch, cancel, fetch
+    "fraglab.cli.sweep_cmd",  # sweep
     "fraglab.cli.analysis_cmd",  # analyze, plot
-    "fraglab.cli.report_cmd",    # report
-    "fraglab.cli.picture_cmd",   # picture
+    "fraglab.cli.report_cmd",  # report
+    "fraglab.cli.picture_cmd",  # picture
 ]
 
 
@@ -42,25 +43,32 @@ LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 
 def _version() -> str:
     from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
+
     return f"fraglab {FRAGLAB_VERSION} (model {MODEL_VERSION})"
 
 
 def _add_log_level(p: argparse.ArgumentParser, default) -> None:
-    p.add_argument("--log-level", choices=LOG_LEVELS, default=default, type=str.lower,
-                   help="diagnostics shown on stderr (default info, or $FRAGLAB_LOG_LEVEL); for serve also "
-                        "the web server's level (default warning)")
+    p.add_argument(
+        "--log-level",
+        choices=LOG_LEVELS,
+        default=default,
+        type=str.lower,
+        help="diagnostics shown on stderr (default info, or $FRAGLAB_LOG_LEVEL); for serve also "
+        "the web server's level (default warning)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="fraglab", description="Impact fragmentation laboratory", epilog=EXIT_CODES,
-                                formatter_class=_Formatter)
+    parser = OneLineErrorParser(
+        prog="fraglab", description="Impact fragmentation laboratory", epilog=EXIT_CODES, formatter_class=_Formatter
+    )
     parser.add_argument("--version", action="version", version=_version())
     _add_log_level(parser, None)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineErrorParser)
     sub.required = True
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
-    for p in sub.choices.values():          # every command takes it too, after its name
+    for p in sub.choices.values():  # every command takes it too, after its name
         _add_log_level(p, argparse.SUPPRESS)
         if p.epilog is None and p.formatter_class is argparse.HelpFormatter:
             p.epilog = EXIT_CODES
@@ -106,8 +114,9 @@ def _leave_now(code: int) -> NoReturn:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)      # --help and --version print here
+        args = build_parser().parse_args(argv)  # --help and --version print here
         from fraglab.service.logs import setup_logging
+
         setup_logging(getattr(args, "log_level", None))
         rc = int(args.func(args) or 0)
         sys.stdout.flush()

@@ -1,4 +1,5 @@
 """``fraglab picture``: the pictures of one stored realisation (docs/python-api.md, Pictures)."""
+
 from __future__ import annotations
 
 import argparse
@@ -19,17 +20,23 @@ def _point(text: str) -> tuple[float, float]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("picture", help="draw a stored realisation's fragments (plate, regions, classes, animation)",
-                       description="Draw the pictures of one realisation of a results file: the reassembled "
-                                   "plate, the mass ranges of p(m), the classes with their boxes, or the "
-                                   "breakup in time. Uses the file's fragment labels where it kept them, "
-                                   "otherwise runs the realisation again (deterministic: the same fragments).")
+    p = sub.add_parser(
+        "picture",
+        help="draw a stored realisation's fragments (plate, regions, classes, animation)",
+        description="Draw the pictures of one realisation of a results file: the reassembled "
+        "plate, the mass ranges of p(m), the classes with their boxes, or the "
+        "breakup in time. Uses the file's fragment labels where it kept them, "
+        "otherwise runs the realisation again (deterministic: the same fragments).",
+    )
     p.add_argument("file", metavar="FILE.h5", help="a results file (fraglab run --out, sweep, fetch)")
     p.add_argument("--point", type=_point, required=True, metavar="H,v0", help="the grid point, e.g. 3,0.22")
     p.add_argument("--realisation", type=int, default=0, metavar="K", help="realisation index at the point (default 0)")
     p.add_argument("--kind", choices=KINDS, default="plate", help="which picture (default plate)")
-    p.add_argument("--pooled", action="store_true",
-                   help="regions: p(m) of the whole point (all its realisations) instead of this realisation's")
+    p.add_argument(
+        "--pooled",
+        action="store_true",
+        help="regions: p(m) of the whole point (all its realisations) instead of this realisation's",
+    )
     p.add_argument("-o", "--out", required=True, metavar="OUT", help="output file: .png (.gif or .mp4 for animation)")
     p.set_defaults(func=cmd_picture)
 
@@ -37,27 +44,31 @@ def register(sub) -> None:
 def cmd_picture(args) -> int:
     from fraglab.engine.pictures import DPI, NotTheStoredResult, stored_plate, write_picture
     from fraglab.engine.spec import SpecError
+
     if not os.path.isfile(args.file):
         print(f"fraglab: error: FILE.h5 = {args.file!r}: no such file", file=sys.stderr)
         return 2
     H, v0 = args.point
     bar = {}
 
-    def progress(d):            # called only when the realisation runs again
+    def progress(d):  # called only when the realisation runs again
         if "bar" not in bar:
             from tqdm import tqdm
+
             bar["bar"] = tqdm(total=None, unit="step", desc="recomputing", file=sys.stderr)
         bar["bar"].set_description_str(f"recomputing ({PHASES[d['phase']]})", refresh=False)
         bar["bar"].update(d["step"] - bar["bar"].n)
 
     try:
-        plate, frames = stored_plate(args.file, H, v0, args.realisation, frames=args.kind in ("animation", "frames"),
-                                     progress=progress)
+        plate, frames = stored_plate(
+            args.file, H, v0, args.realisation, frames=args.kind in ("animation", "frames"), progress=progress
+        )
         if args.pooled and args.kind == "regions":
+            from fraglab.engine.analysis.regions import region_boundaries
             from fraglab.engine.pictures import regions_figure
             from fraglab.engine.pictures.stored import find_point
             from fraglab.engine.results_io import read_sweep_h5
-            from fraglab.engine.analysis.regions import region_boundaries
+
             points, _ = read_sweep_h5(args.file)
             point = points[find_point(points, H, v0)]
             # the destroyed zone of the point (docs/analysis.md, "Regions of the plate") as a circle

@@ -1,4 +1,5 @@
 """Service commands: serve, worker, token, backup, restore, submit, status, watch, cancel, fetch."""
+
 from __future__ import annotations
 
 import argparse
@@ -28,6 +29,7 @@ def _usage(msg: str) -> int:
 
 def _client(args):
     from fraglab.service.client import ServiceClient
+
     return ServiceClient(url=args.url, token=args.token, data_dir=args.data)
 
 
@@ -35,8 +37,10 @@ def _client_command(fn, prepare=None):
     """Run fn(args, client); connection and HTTP errors become one line on stderr.
     ``prepare(args)``, if given, checks the command's own input before the server is
     asked for (a usage error exits 2 whether or not a server runs)."""
+
     def run(args):
         from fraglab.service.client import ClientError
+
         if prepare is not None:
             prepare(args)
         try:
@@ -44,23 +48,30 @@ def _client_command(fn, prepare=None):
                 return fn(args, c)
         except ClientError as e:
             return _err(str(e))
+
     return run
 
 
 def _add_conn(p):
-    p.add_argument("--url", default=None, help="service URL (default: $FRAGLAB_URL, else the server.json of "
-                                               "the fraglab serve running on --data; no other fallback)")
+    p.add_argument(
+        "--url",
+        default=None,
+        help="service URL (default: $FRAGLAB_URL, else the server.json of "
+        "the fraglab serve running on --data; no other fallback)",
+    )
     p.add_argument("--token", default=None, help="write token (default: $FRAGLAB_TOKEN, the data dir's token)")
     p.add_argument("--data", default=DEFAULT_DATA, help="local data directory (default ./fraglab-data)")
 
 
 def _add_service_settings(p, serve: bool = False):
     from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, Settings
+
     Settings.add_arguments(p, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
 
 
 def _settings(args, serve: bool = False):
     from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, Settings
+
     try:
         return Settings.from_args(args, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
     except (ValueError, TypeError) as e:
@@ -70,6 +81,7 @@ def _settings(args, serve: bool = False):
 # ---- serve / worker / token ---------------------------------------------------------------
 def _data_dir_ok(data_dir) -> None:
     from fraglab.service.instance import DataDirError, check_data_dir
+
     try:
         check_data_dir(data_dir)
     except DataDirError as e:
@@ -78,17 +90,24 @@ def _data_dir_ok(data_dir) -> None:
 
 def cmd_serve(args) -> int:
     from fraglab.service.server import serve
+
     if args.workers < 0:
         return _err("--workers must be >= 0")
     settings = _settings(args, serve=True)
     _data_dir_ok(settings.data_dir)
     # --log-level (every command) sets fraglab's loggers and, given explicitly, uvicorn's (default warning)
-    return serve(settings, host=args.host, port=args.port, n_workers=args.workers,
-                 log_level=getattr(args, "log_level", None) or "warning")
+    return serve(
+        settings,
+        host=args.host,
+        port=args.port,
+        n_workers=args.workers,
+        log_level=getattr(args, "log_level", None) or "warning",
+    )
 
 
 def cmd_worker(args) -> int:
     from fraglab.service.server import run_workers
+
     if args.workers < 1:
         return _err("--workers must be >= 1")
     settings = _settings(args)
@@ -98,6 +117,7 @@ def cmd_worker(args) -> int:
 
 def cmd_token(args) -> int:
     from fraglab.service.auth import ensure_token, rotate_token
+
     _data_dir_ok(args.data)
     if getattr(args, "token_cmd", None):
         return _cmd_user_token(args)
@@ -115,6 +135,7 @@ def cmd_token(args) -> int:
 
 def cmd_backup(args) -> int:
     from fraglab.service.backup import BackupError, backup_to_dir
+
     t0 = time.monotonic()
     try:
         path = backup_to_dir(args.data, args.dir)
@@ -126,6 +147,7 @@ def cmd_backup(args) -> int:
 
 def cmd_restore(args) -> int:
     from fraglab.service.backup import BackupError, restore
+
     try:
         aside = restore(args.data, args.file)
     except (BackupError, OSError) as e:
@@ -142,6 +164,7 @@ def _cmd_user_token(args) -> int:
     from fraglab.service import auth
     from fraglab.service.db import DatabaseError
     from fraglab.service.queue import Queue
+
     try:
         q = Queue(args.data)
     except (DatabaseError, OSError, sqlite3.Error) as e:
@@ -153,8 +176,11 @@ def _cmd_user_token(args) -> int:
             except ValueError as e:
                 return _err(str(e))
             print(token)
-            print(f"fraglab: created the {'admin ' if args.admin else ''}token of {args.name!r}: it is shown "
-                  "only this once (only its hash is stored)", file=sys.stderr)
+            print(
+                f"fraglab: created the {'admin ' if args.admin else ''}token of {args.name!r}: it is shown "
+                "only this once (only its hash is stored)",
+                file=sys.stderr,
+            )
         elif args.token_cmd == "list":
             rows = q.tokens.listing()
             if args.json:
@@ -179,6 +205,7 @@ def build_body(args) -> dict:
     from fraglab.engine.sweepgrid import RUNNER_KEYS, grid_from_flags
 
     from .sweep_cmd import apply_set_options, load_spec_file
+
     body: dict = {}
     if args.spec and args.spec_opt:
         raise SystemExit(_usage("give the TOML spec once (positional or --spec)"))
@@ -187,8 +214,15 @@ def build_body(args) -> dict:
         if args.spec:
             # options of the local runner (`fraglab sweep`) are not part of the sweep
             body = {k: v for k, v in load_spec_file(args.spec).items() if k not in RUNNER_KEYS}
-        body = grid_from_flags(body, H=args.H or (), v0=args.v0 or (), realisations=args.realisations,
-                               seed=args.seed, L=args.L, sound_speed=args.sound_speed)
+        body = grid_from_flags(
+            body,
+            H=args.H or (),
+            v0=args.v0 or (),
+            realisations=args.realisations,
+            seed=args.seed,
+            L=args.L,
+            sound_speed=args.sound_speed,
+        )
         apply_set_options(body, args.set)
     except SpecError as e:
         raise SystemExit(_usage(str(e))) from None
@@ -234,9 +268,11 @@ def _line(v: dict) -> str:
     extra = ""
     if rate is not None:
         extra = f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}"
-    return (f"{v['id']}  {v['state']:<10} {done}/{v['n_tasks']} done ({100 * v['progress']:.0f}%): "
-            f"{c['succeeded']} succeeded ({v.get('from_store', 0)} from store), {c['running']} running, "
-            f"{c['queued']} queued, {c['failed']} failed, {c['cancelled']} cancelled{extra}")
+    return (
+        f"{v['id']}  {v['state']:<10} {done}/{v['n_tasks']} done ({100 * v['progress']:.0f}%): "
+        f"{c['succeeded']} succeeded ({v.get('from_store', 0)} from store), {c['running']} running, "
+        f"{c['queued']} queued, {c['failed']} failed, {c['cancelled']} cancelled{extra}"
+    )
 
 
 def cmd_status(args, client) -> int:
@@ -249,12 +285,16 @@ def cmd_status(args, client) -> int:
         if v.get("name"):
             print(f"  name: {v['name']}")
         sp = v["spec"]
-        print(f"  H = {sp['thicknesses']}  v0/c = {sp['velocities']}  realisations = {sp['realisations']}"
-              f"  seed = {sp['seed']}")
+        print(
+            f"  H = {sp['thicknesses']}  v0/c = {sp['velocities']}  realisations = {sp['realisations']}"
+            f"  seed = {sp['seed']}"
+        )
         for r in v.get("running", []):
             p = r.get("progress") or {}
-            print(f"  running task {r['task']} (H={r['H']:g}, v0={r['v0']:g}, r={r['realisation']}) on "
-                  f"{r['worker']}: step {p.get('step', '?')}, broken {p.get('n_broken', '?')}")
+            print(
+                f"  running task {r['task']} (H={r['H']:g}, v0={r['v0']:g}, r={r['realisation']}) on "
+                f"{r['worker']}: step {p.get('step', '?')}, broken {p.get('n_broken', '?')}"
+            )
         for e in v.get("errors", []):
             print(f"  failed task {e['task']} (H={e['H']:g}, v0={e['v0']:g}, r={e['realisation']}): {e['error']}")
         return 0
@@ -273,17 +313,26 @@ def cmd_status(args, client) -> int:
 
 def _watch(client, sweep_id: str, interval: float, quiet_json: bool = False) -> int:
     from tqdm import tqdm
+
     v = client.sweep(sweep_id)
-    bar = tqdm(total=v["n_tasks"], unit="task", desc=sweep_id, file=sys.stderr, dynamic_ncols=True,
-               bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
+    bar = tqdm(
+        total=v["n_tasks"],
+        unit="task",
+        desc=sweep_id,
+        file=sys.stderr,
+        dynamic_ncols=True,
+        bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]",
+    )
     try:
         while True:
             c = v["counts"]
             bar.n = v["done"]
             rate = v.get("rate_per_s")
-            bar.set_postfix_str(f"{v['state']}, {c['running']} running"
-                                + (f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}" if rate else ""),
-                                refresh=False)
+            bar.set_postfix_str(
+                f"{v['state']}, {c['running']} running"
+                + (f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}" if rate else ""),
+                refresh=False,
+            )
             bar.refresh()
             if v["state"] in TERMINAL:
                 break
@@ -305,8 +354,10 @@ def cmd_cancel(args, client) -> int:
     if args.json:
         print(json.dumps(v))
     else:
-        print(f"sweep {v['id']}: {v['state']} ({plural(v['counts']['cancelled'], 'task')} cancelled, "
-              f"{v['counts']['running']} running tasks stop at their next heartbeat)")
+        print(
+            f"sweep {v['id']}: {v['state']} ({plural(v['counts']['cancelled'], 'task')} cancelled, "
+            f"{v['counts']['running']} running tasks stop at their next heartbeat)"
+        )
     return 0
 
 
@@ -328,13 +379,20 @@ def cmd_fetch(args, client) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("serve", help="run the sweep service: REST API and supervised workers",
-                       description="Start the REST API under /api/v1 with N supervised worker processes "
-                                   "on the SQLite store in the data directory; prints the URL and the token.")
+    p = sub.add_parser(
+        "serve",
+        help="run the sweep service: REST API and supervised workers",
+        description="Start the REST API under /api/v1 with N supervised worker processes "
+        "on the SQLite store in the data directory; prints the URL and the token.",
+    )
     p.add_argument("--host", default="127.0.0.1", help="listen address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 0 = API only; with "
-                   "--executor dask one worker runs the whole cluster)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="worker processes (default 2; 0 = API only; with --executor dask one worker runs the whole cluster)",
+    )
     _add_service_settings(p, serve=True)
     p.set_defaults(func=cmd_serve)
 
@@ -347,8 +405,11 @@ def register(sub) -> None:
     p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
     p.add_argument("--rotate", action="store_true", help="replace the token by a new one")
     p.set_defaults(func=cmd_token)
-    tsub = p.add_subparsers(dest="token_cmd", metavar="{create,list,revoke}",
-                            help="per-user tokens (without one: show the data directory's admin token)")
+    tsub = p.add_subparsers(
+        dest="token_cmd",
+        metavar="{create,list,revoke}",
+        help="per-user tokens (without one: show the data directory's admin token)",
+    )
     tp = tsub.add_parser("create", help="create a user's token and print it (once: only its hash is stored)")
     tp.add_argument("name", help="the user (owner of the sweeps submitted with the token)")
     tp.add_argument("--admin", action="store_true", help="an admin token: may cancel any user's sweep")
@@ -360,24 +421,33 @@ def register(sub) -> None:
     tp.add_argument("name")
     tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
 
-    p = sub.add_parser("backup", help="copy the service's database, online, into a directory",
-                       description="An online, integrity-checked copy of DATA/fraglab.sqlite (SQLite's backup "
-                                   "API; the service may run meanwhile) as DIR/fraglab-<UTC time>.sqlite.")
+    p = sub.add_parser(
+        "backup",
+        help="copy the service's database, online, into a directory",
+        description="An online, integrity-checked copy of DATA/fraglab.sqlite (SQLite's backup "
+        "API; the service may run meanwhile) as DIR/fraglab-<UTC time>.sqlite.",
+    )
     p.add_argument("dir", help="directory for the copy (created if missing)")
     p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
     p.set_defaults(func=cmd_backup)
 
-    p = sub.add_parser("restore", help="put a backup in place of the service's database (server stopped)",
-                       description="Check FILE, move DATA/fraglab.sqlite and its WAL aside into "
-                                   "DATA/damaged-<time>/, and put FILE in its place. Refused while a fraglab "
-                                   "serve runs on DATA. Snapshots that serve keeps are in DATA/snapshots/.")
+    p = sub.add_parser(
+        "restore",
+        help="put a backup in place of the service's database (server stopped)",
+        description="Check FILE, move DATA/fraglab.sqlite and its WAL aside into "
+        "DATA/damaged-<time>/, and put FILE in its place. Refused while a fraglab "
+        "serve runs on DATA. Snapshots that serve keeps are in DATA/snapshots/.",
+    )
     p.add_argument("file", help="a backup (fraglab backup) or a snapshot (DATA/snapshots/fraglab-*.sqlite)")
     p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
     p.set_defaults(func=cmd_restore)
 
-    p = sub.add_parser("submit", help="submit a sweep to the service",
-                       description="Submit a grid of thicknesses x velocities with realisations per point. "
-                                   "Ranges: a:b:n (n values), a,b,c or a.")
+    p = sub.add_parser(
+        "submit",
+        help="submit a sweep to the service",
+        description="Submit a grid of thicknesses x velocities with realisations per point. "
+        "Ranges: a:b:n (n values), a,b,c or a.",
+    )
     p.add_argument("spec", nargs="?", help="TOML sweep spec (as for `fraglab sweep`; flags override it)")
     p.add_argument("--spec", dest="spec_opt", metavar="FILE.toml", help="the same, as an option")
     p.add_argument("--H", nargs="+", metavar="H", help="thicknesses in <d>, e.g. --H 3 5 or --H 3:9:4")
@@ -385,11 +455,19 @@ def register(sub) -> None:
     p.add_argument("--realisations", "-r", type=int, default=None, help="realisations per point")
     p.add_argument("--seed", type=int, default=None, help="sweep seed (default 0)")
     p.add_argument("--L", type=float, default=None, help="plate side in <d> (default 30)")
-    p.add_argument("--sound-speed", type=float, default=None, metavar="C",
-                   help="fixed sound speed c in sqrt(E_b/rho_p) (default: the measured value)")
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="override a spec field, the value read as TOML, e.g. --set impact.sound_speed=1.5 "
-                        "(repeatable)")
+    p.add_argument(
+        "--sound-speed",
+        type=float,
+        default=None,
+        metavar="C",
+        help="fixed sound speed c in sqrt(E_b/rho_p) (default: the measured value)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="override a spec field, the value read as TOML, e.g. --set impact.sound_speed=1.5 (repeatable)",
+    )
     p.add_argument("--priority", type=int, default=None, help="-100..100, larger runs first (default 0)")
     p.add_argument("--name", default=None, help="a label for the sweep")
     p.add_argument("--watch", action="store_true", help="then show a progress bar until done")

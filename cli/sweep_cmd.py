@@ -1,4 +1,5 @@
 """``fraglab sweep``: a local parameter sweep with one progress bar, into an HDF5 file."""
+
 from __future__ import annotations
 
 import os
@@ -13,6 +14,7 @@ from .text import plural
 def load_spec_file(path) -> dict:
     """The sweep file of ``--spec``, its errors naming the flag."""
     from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml
+
     try:
         return load_sweep_toml(path)
     except SweepFileError as exc:
@@ -22,6 +24,7 @@ def load_spec_file(path) -> dict:
 def apply_set_options(d: dict, texts, parts=None) -> dict:
     """``--set SECTION.KEY=VALUE`` options applied to ``d``, their errors naming the flag."""
     from fraglab.engine.sweepgrid import SPEC_PARTS, apply_overrides
+
     try:
         return apply_overrides(d, texts, parts or SPEC_PARTS)
     except SpecError as exc:
@@ -35,8 +38,15 @@ def build_sweep_spec(args):
     d = load_spec_file(args.spec) if args.spec else {}
     out = d.pop("out", None)
     jobs = d.pop("jobs", None)
-    d = grid_from_flags(d, H=args.H or (), v0=args.v0 or (), realisations=args.realisations, seed=args.seed,
-                        L=args.L, sound_speed=args.sound_speed)
+    d = grid_from_flags(
+        d,
+        H=args.H or (),
+        v0=args.v0 or (),
+        realisations=args.realisations,
+        seed=args.seed,
+        L=args.L,
+        sound_speed=args.sound_speed,
+    )
     apply_set_options(d, args.set)
     for key, flag in (("thicknesses", "--H"), ("velocities", "--v0"), ("realisations", "--realisations")):
         if key not in d:
@@ -56,6 +66,7 @@ def dry_run_text(spec, out: str, jobs) -> str:
     """What ``--dry-run`` prints: the grid, what the output file already holds, and the
     expected cost (fraglab.engine.sweepgrid.realisation_seconds)."""
     from fraglab.engine.sweep import load_existing
+
     tasks = [(H, v0, r, t, t.spec_hash()) for H, v0, r, t in spec.tasks()]
     stored = len(load_existing(out, tasks))
     todo = spec.n_tasks - stored
@@ -64,22 +75,27 @@ def dry_run_text(spec, out: str, jobs) -> str:
     hs = ", ".join(f"{h:g}" for h in spec.thicknesses)
     vs = ", ".join(f"{v:g}" for v in spec.velocities)
     n = spec.n_tasks
-    lines = [f"{plural(n, 'realisation')}: H = [{hs}], v0 = [{vs}] c, {spec.realisations} per point, "
-             f"seed {spec.seed} -> {out}"]
+    lines = [
+        f"{plural(n, 'realisation')}: H = [{hs}], v0 = [{vs}] c, {spec.realisations} per point, "
+        f"seed {spec.seed} -> {out}"
+    ]
     if stored:
         lines.append(f"{stored} already in {out}, {todo} to compute")
-    lines.append(f"expected cost: about {_hours(todo * per_task)} of one core, {_hours(todo * per_task / procs)} "
-                 f"on {plural(procs, 'process', 'processes')} (quiet cores as in bench/README.md; "
-                 f"a loaded machine or low velocities can take 2-3x longer)")
+    lines.append(
+        f"expected cost: about {_hours(todo * per_task)} of one core, {_hours(todo * per_task / procs)} "
+        f"on {plural(procs, 'process', 'processes')} (quiet cores as in bench/README.md; "
+        f"a loaded machine or low velocities can take 2-3x longer)"
+    )
     return "\n".join(lines)
 
 
 def cmd_sweep(args) -> int:
     from fraglab.engine.sweep import OutputFileError, run_local_sweep
+
     try:
         spec, out, jobs = build_sweep_spec(args)
         if not out:
-            raise SpecError("--out is required (or give out = \"file.h5\" in the --spec file)")
+            raise SpecError('--out is required (or give out = "file.h5" in the --spec file)')
         if jobs is not None and not (isinstance(jobs, int) and 1 <= jobs <= 4096):
             raise SpecError(f"--jobs = {jobs!r} is out of range: must be an integer in [1, 4096]")
         if args.scheduler and args.jobs is not None:
@@ -87,14 +103,17 @@ def cmd_sweep(args) -> int:
         if args.dry_run:
             print(dry_run_text(spec, out, jobs))
             return 0
-        if not args.scheduler:      # a cluster's workers measure c where they run
+        if not args.scheduler:  # a cluster's workers measure c where they run
             from fraglab.cli.run_cmd import measure_sound_speed_first
+
             measure_sound_speed_first(next(spec.tasks())[3], bar=not args.no_progress)
-        report = run_local_sweep(spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite,
-                                 scheduler=args.scheduler)
+        report = run_local_sweep(
+            spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite, scheduler=args.scheduler
+        )
     except OutputFileError as exc:
-        print(f"fraglab: error: --out {exc.path}: {exc.reason}; choose another path or pass --overwrite",
-              file=sys.stderr)
+        print(
+            f"fraglab: error: --out {exc.path}: {exc.reason}; choose another path or pass --overwrite", file=sys.stderr
+        )
         return 2
     except SpecError as exc:
         print(f"fraglab: error: {exc}", file=sys.stderr)
@@ -105,8 +124,10 @@ def cmd_sweep(args) -> int:
         # no dask installed, or no scheduler answering at the address
         print(f"fraglab: error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 1
-    msg = (f"{plural(report.done, 'realisation')} computed, {report.skipped} already in {out}, "
-           f"{len(report.failed)} failed, {report.wall_time:.1f} s")
+    msg = (
+        f"{plural(report.done, 'realisation')} computed, {report.skipped} already in {out}, "
+        f"{len(report.failed)} failed, {report.wall_time:.1f} s"
+    )
     print(msg, file=sys.stderr)
     for H, v0, r, err in report.failed[:10]:
         print(f"  failed: H={H} v0={v0} r={r}: {err}", file=sys.stderr)
@@ -114,25 +135,40 @@ def cmd_sweep(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("sweep", help="run a local parameter sweep (H x v0 x realisations) into an HDF5 file",
-                       description="Run every realisation of a grid of thicknesses and velocities on local "
-                                   "worker processes, with one progress bar; resumes from --out if it exists.")
-    p.add_argument("--spec", metavar="FILE.toml", help="sweep spec file (see examples/sweep_small.toml); "
-                   "command-line options override its values")
+    p = sub.add_parser(
+        "sweep",
+        help="run a local parameter sweep (H x v0 x realisations) into an HDF5 file",
+        description="Run every realisation of a grid of thicknesses and velocities on local "
+        "worker processes, with one progress bar; resumes from --out if it exists.",
+    )
+    p.add_argument(
+        "--spec",
+        metavar="FILE.toml",
+        help="sweep spec file (see examples/sweep_small.toml); command-line options override its values",
+    )
     p.add_argument("--H", nargs="+", metavar="RANGE", help="plate thicknesses [<d>]: a:b:n, a,b,c or values")
     p.add_argument("--v0", nargs="+", metavar="RANGE", help="impact speeds [c]: a:b:n, a,b,c or values")
     p.add_argument("--realisations", type=int, metavar="N", help="realisations per (H, v0) point")
     p.add_argument("--seed", type=int, help="sweep seed (realisation seeds derive from it, H, v0 and r)")
     p.add_argument("--L", type=float, help="side of the square base [<d>] (default 30)")
-    p.add_argument("--sound-speed", type=float, metavar="C",
-                   help="sound speed c in sqrt(E_b/rho_p) (default: measured and cached)")
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="any spec override, e.g. control.n_quiet=500 (repeatable)")
+    p.add_argument(
+        "--sound-speed", type=float, metavar="C", help="sound speed c in sqrt(E_b/rho_p) (default: measured and cached)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="any spec override, e.g. control.n_quiet=500 (repeatable)",
+    )
     p.add_argument("--out", help="output HDF5 file (resumed if it exists)")
     p.add_argument("--jobs", type=int, help=f"worker processes (default: all {os.cpu_count()} cores)")
-    p.add_argument("--scheduler", metavar="ADDR", default=None,
-                   help="run on the workers of the Dask cluster whose scheduler is at ADDR (tcp://HOST:PORT; "
-                        "needs fraglab[dask]) instead of local processes")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        default=None,
+        help="run on the workers of the Dask cluster whose scheduler is at ADDR (tcp://HOST:PORT; "
+        "needs fraglab[dask]) instead of local processes",
+    )
     p.add_argument("--overwrite", action="store_true", help="start over instead of resuming --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="print the grid and exit")

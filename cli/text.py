@@ -1,4 +1,5 @@
 """Small wording helpers of the CLI's messages."""
+
 from __future__ import annotations
 
 

@@ -16,6 +16,7 @@ The Python API (docs/python-api.md), the same steps as the CLI:
 Importing this package is cheap: numba, h5py, scipy and matplotlib are imported on first
 use of the function that needs them.
 """
+
 import os as _os
 import sys as _sys
 
@@ -40,30 +41,77 @@ if "NUMBA_CACHE_DIR" not in _os.environ:
         _sys.modules["numba"].config.reload_config()
 
 from .result import RealisationResult  # noqa: E402
-from .spec import (CLASS_BULK, CLASS_NAMES, CLASS_SPANNING, CLASS_SURFACE, ControlSpec, ImpactSpec,  # noqa: E402
-                   MaterialSpec, RealisationSpec, RunCancelled, SampleSpec, SimulationDiverged, SpecError)
+from .spec import (  # noqa: E402
+    CLASS_BULK,
+    CLASS_NAMES,
+    CLASS_SPANNING,
+    CLASS_SURFACE,
+    ControlSpec,
+    ImpactSpec,
+    MaterialSpec,
+    RealisationSpec,
+    RunCancelled,
+    SampleSpec,
+    SimulationDiverged,
+    SpecError,
+)
 from .version import FRAGLAB_VERSION, MODEL_VERSION  # noqa: E402 - after NUMBA_CACHE_DIR is set
 
 __all__ = [
-    "CLASS_BULK", "CLASS_NAMES", "CLASS_SPANNING", "CLASS_SURFACE", "ControlSpec", "ImpactSpec",
-    "MaterialSpec", "RealisationResult", "RealisationSpec", "SampleSpec", "SpecError", "RunCancelled", "SimulationDiverged",
-    "FRAGLAB_VERSION", "MODEL_VERSION", "run_realisation", "run_sweep", "read_sweep", "analyse",
-    "draw_massdist", "draw_moments", "draw_subsets", "draw_collapse", "plots", "report", "build_report",
-    "pictures", "draw_plate", "draw_regions", "draw_classes", "animate",
+    "CLASS_BULK",
+    "CLASS_NAMES",
+    "CLASS_SPANNING",
+    "CLASS_SURFACE",
+    "ControlSpec",
+    "ImpactSpec",
+    "MaterialSpec",
+    "RealisationResult",
+    "RealisationSpec",
+    "SampleSpec",
+    "SpecError",
+    "RunCancelled",
+    "SimulationDiverged",
+    "FRAGLAB_VERSION",
+    "MODEL_VERSION",
+    "run_realisation",
+    "run_sweep",
+    "read_sweep",
+    "analyse",
+    "draw_massdist",
+    "draw_moments",
+    "draw_subsets",
+    "draw_collapse",
+    "plots",
+    "report",
+    "build_report",
+    "pictures",
+    "draw_plate",
+    "draw_regions",
+    "draw_classes",
+    "animate",
 ]
 
 # lazy names: attribute -> (module, attribute); matplotlib is imported on first use only
-_LAZY = {"plots": (".plots", None), "draw_massdist": (".plots", "massdist"), "draw_moments": (".plots", "moments"),
-         "draw_subsets": (".plots", "subsets"), "draw_collapse": (".plots", "collapse"),
-         "report": (".report", None), "build_report": (".report", "build_report"),
-         "pictures": (".pictures", None), "draw_plate": (".pictures", "draw_plate"),
-         "draw_regions": (".pictures", "draw_regions"), "draw_classes": (".pictures", "draw_classes"),
-         "animate": (".pictures", "animate")}
+_LAZY = {
+    "plots": (".plots", None),
+    "draw_massdist": (".plots", "massdist"),
+    "draw_moments": (".plots", "moments"),
+    "draw_subsets": (".plots", "subsets"),
+    "draw_collapse": (".plots", "collapse"),
+    "report": (".report", None),
+    "build_report": (".report", "build_report"),
+    "pictures": (".pictures", None),
+    "draw_plate": (".pictures", "draw_plate"),
+    "draw_regions": (".pictures", "draw_regions"),
+    "draw_classes": (".pictures", "draw_classes"),
+    "animate": (".pictures", "animate"),
+}
 
 
 def __getattr__(name):
     if name in _LAZY:
         import importlib
+
         mod_name, attr = _LAZY[name]
         mod = importlib.import_module(mod_name, __name__)
         return mod if attr is None else getattr(mod, attr)
@@ -77,11 +125,26 @@ def __dir__():
 def run_realisation(spec, progress=None):
     """Run one impact realisation; see :func:`fraglab.engine.realisation.run_realisation`."""
     from .realisation import run_realisation as _run
+
     return _run(spec, progress=progress)
 
 
-def run_sweep(thicknesses, velocities, realisations: int, out, *, seed: int = 0, sample=None, material=None,
-              impact=None, control=None, jobs: int | None = None, progress=False, overwrite: bool = False, **kw):
+def run_sweep(
+    thicknesses,
+    velocities,
+    realisations: int,
+    out,
+    *,
+    seed: int = 0,
+    sample=None,
+    material=None,
+    impact=None,
+    control=None,
+    jobs: int | None = None,
+    progress=False,
+    overwrite: bool = False,
+    **kw,
+):
     """Run a sweep (``fraglab sweep``) into the HDF5 file ``out`` and return its
     :class:`fraglab.engine.sweep.SweepReport` (``done``, ``skipped``, ``failed``, ``path``).
 
@@ -96,9 +159,17 @@ def run_sweep(thicknesses, velocities, realisations: int, out, *, seed: int = 0,
     """
     from .sweep import run_local_sweep
     from .sweepgrid import SweepSpec
-    sweep = SweepSpec(thicknesses=thicknesses, velocities=velocities, realisations=realisations, seed=seed,
-                      sample=dict(sample or {}), material=dict(material or {}), impact=dict(impact or {}),
-                      control=dict(control or {}))
+
+    sweep = SweepSpec(
+        thicknesses=thicknesses,
+        velocities=velocities,
+        realisations=realisations,
+        seed=seed,
+        sample=dict(sample or {}),
+        material=dict(material or {}),
+        impact=dict(impact or {}),
+        control=dict(control or {}),
+    )
     return run_local_sweep(sweep, out, jobs=jobs, progress=progress, overwrite=overwrite, **kw)
 
 
@@ -106,6 +177,7 @@ def read_sweep(path):
     """``(points, attrs)`` of a sweep file: a list of PointData (one per (H, v0), in grid
     order) and the file's attributes; see :func:`fraglab.engine.results_io.read_sweep_h5`."""
     from .results_io import read_sweep_h5
+
     return read_sweep_h5(path)
 
 
@@ -115,6 +187,7 @@ def analyse(sweep, **kw) -> dict:
     ``collapse_boot``, ``classes``, ...) pass to
     :func:`fraglab.engine.analysis.summary.sweep_summary`."""
     from .analysis.summary import sweep_summary
+
     if isinstance(sweep, (str, _os.PathLike)):
         sweep = read_sweep(sweep)[0]
     return sweep_summary(sweep, **kw)

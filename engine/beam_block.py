@@ -18,6 +18,7 @@ it.  The beams are taken ``BLOCK`` at a time (beam b is lane b % BLOCK of block 
 A broken beam is a lane with zero force.  Each lane's result depends only on its own beam,
 so results are the same whatever the number of threads (tests/test_beam_block.py).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -54,9 +55,15 @@ def blocked_constants(beams) -> np.ndarray:
     cols = np.zeros((N_CONST, nblk * BLOCK))
     cols[[K_BXI, K_BXJ, K_BYI + 1, K_BYJ + 1, K_L0], nb:] = 1.0
     for row, v in ((K_BXI, beams.bx_i), (K_BYI, beams.by_i), (K_BXJ, beams.bx_j), (K_BYJ, beams.by_j)):
-        cols[row:row + 3, :nb] = v.T
-    for row, v in ((K_L0, beams.l0), (K_KAX, beams.k_ax), (K_KB, beams.k_b), (K_KT, beams.k_t),
-                   (K_CAX, beams.c_ax), (K_CROT, beams.c_rot)):
+        cols[row : row + 3, :nb] = v.T
+    for row, v in (
+        (K_L0, beams.l0),
+        (K_KAX, beams.k_ax),
+        (K_KB, beams.k_b),
+        (K_KT, beams.k_t),
+        (K_CAX, beams.c_ax),
+        (K_CROT, beams.c_rot),
+    ):
         cols[row, :nb] = v
     return np.ascontiguousarray(cols.reshape(N_CONST, nblk, BLOCK).transpose(1, 0, 2)).reshape(-1)
 
@@ -93,7 +100,6 @@ def gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj):
                 S[(IN_RJ + k) * BLOCK + l] = 1.0
 
 
-
 @njit(cache=True, error_model="numpy", inline="always")
 def rest_length(K, b):
     """l_0 of beam b from the block-major constants K."""
@@ -106,9 +112,11 @@ def _rotated(S, r_row, K, v_row, l):
     x = K[v_row * BLOCK + l]
     y = K[(v_row + 1) * BLOCK + l]
     z = K[(v_row + 2) * BLOCK + l]
-    return (S[r_row * BLOCK + l] * x + S[(r_row + 1) * BLOCK + l] * y + S[(r_row + 2) * BLOCK + l] * z,
-            S[(r_row + 3) * BLOCK + l] * x + S[(r_row + 4) * BLOCK + l] * y + S[(r_row + 5) * BLOCK + l] * z,
-            S[(r_row + 6) * BLOCK + l] * x + S[(r_row + 7) * BLOCK + l] * y + S[(r_row + 8) * BLOCK + l] * z)
+    return (
+        S[r_row * BLOCK + l] * x + S[(r_row + 1) * BLOCK + l] * y + S[(r_row + 2) * BLOCK + l] * z,
+        S[(r_row + 3) * BLOCK + l] * x + S[(r_row + 4) * BLOCK + l] * y + S[(r_row + 5) * BLOCK + l] * z,
+        S[(r_row + 6) * BLOCK + l] * x + S[(r_row + 7) * BLOCK + l] * y + S[(r_row + 8) * BLOCK + l] * z,
+    )
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
@@ -120,11 +128,26 @@ def _row3(A, row, l):
 def _eval_lane(S, K, O, l, zeta, angle):
     """:func:`~fraglab.engine.beam_law.beam_law` for lane l of the gathered block S with the
     constants K, into the rows OUT_* of O (zero forces where the lane is not alive)."""
-    k = BeamConstants(K[K_L0 * BLOCK + l], K[K_KAX * BLOCK + l], K[K_KB * BLOCK + l], K[K_KT * BLOCK + l],
-                      K[K_CAX * BLOCK + l], K[K_CROT * BLOCK + l])
-    r = beam_law(_row3(S, IN_DX, l), _row3(S, IN_DVX, l), _row3(S, IN_DWX, l),
-                 _rotated(S, IN_RI, K, K_BXI, l), _rotated(S, IN_RJ, K, K_BXJ, l),
-                 _rotated(S, IN_RI, K, K_BYI, l), _rotated(S, IN_RJ, K, K_BYJ, l), k, zeta, angle)
+    k = BeamConstants(
+        K[K_L0 * BLOCK + l],
+        K[K_KAX * BLOCK + l],
+        K[K_KB * BLOCK + l],
+        K[K_KT * BLOCK + l],
+        K[K_CAX * BLOCK + l],
+        K[K_CROT * BLOCK + l],
+    )
+    r = beam_law(
+        _row3(S, IN_DX, l),
+        _row3(S, IN_DVX, l),
+        _row3(S, IN_DWX, l),
+        _rotated(S, IN_RI, K, K_BXI, l),
+        _rotated(S, IN_RJ, K, K_BXJ, l),
+        _rotated(S, IN_RI, K, K_BYI, l),
+        _rotated(S, IN_RJ, K, K_BYJ, l),
+        k,
+        zeta,
+        angle,
+    )
     alive = S[IN_ALIVE * BLOCK + l] != 0.0
     for c in range(3):
         O[(OUT_F + F_FJ + c) * BLOCK + l] = r.f_j[c] if alive else 0.0
@@ -181,8 +204,14 @@ def book_block(S, K, O, b0, n, step, prm, B):
             continue
         w_damp[b] += dt * O[OUT_PDAMP * BLOCK + l]
         if prm.breaking:
-            fb, stretch_dom = breaking_index(O[OUT_EPS * BLOCK + l], O[OUT_THI * BLOCK + l], O[OUT_THJ * BLOCK + l],
-                                             prm.eps_th, prm.theta_th, prm.tension_only)
+            fb, stretch_dom = breaking_index(
+                O[OUT_EPS * BLOCK + l],
+                O[OUT_THI * BLOCK + l],
+                O[OUT_THJ * BLOCK + l],
+                prm.eps_th,
+                prm.theta_th,
+                prm.tension_only,
+            )
             if fb >= 1.0:
                 intact[b] = 0
                 break_step[b] = step
@@ -207,7 +236,7 @@ def beam_energy(P, B, prm):
         n = min(BLOCK, nb - b0)
         gather_block(S, b0, n, intact, P.pos, P.rot, P.vel, P.omg, B.i, B.j)
         k0 = blk * N_CONST * BLOCK
-        K = blocked[k0:k0 + N_CONST * BLOCK]
+        K = blocked[k0 : k0 + N_CONST * BLOCK]
         block_law(S, K, O, 0.0)
         for l in range(n):
             if intact[b0 + l] == 0:
@@ -215,8 +244,14 @@ def beam_energy(P, B, prm):
             if O[OUT_SERIES_OK * BLOCK + l] == 0.0:
                 settle_lane(S, K, O, l, 0.0)
             eb += O[OUT_U * BLOCK + l]
-            fb, _ = breaking_index(O[OUT_EPS * BLOCK + l], O[OUT_THI * BLOCK + l], O[OUT_THJ * BLOCK + l],
-                                   prm.eps_th, prm.theta_th, prm.tension_only)
+            fb, _ = breaking_index(
+                O[OUT_EPS * BLOCK + l],
+                O[OUT_THI * BLOCK + l],
+                O[OUT_THJ * BLOCK + l],
+                prm.eps_th,
+                prm.theta_th,
+                prm.tension_only,
+            )
             if fb > fbmax:
                 fbmax = fb
     return eb, fbmax

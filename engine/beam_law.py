@@ -19,6 +19,7 @@ Energy (3.6): U = 1/2 k_ax (l-l_0)^2 + 2 k_b (|th_i|^2 + th_i.th_j + |th_j|^2) +
 Breaking (4): f_b = (eps+/eps_th)^2 + max(Theta_i, Theta_j)/Theta_th >= 1,
 eps+ = max(eps, 0) when tension_only (default), eps otherwise.
 """
+
 from __future__ import annotations
 
 import math
@@ -45,20 +46,20 @@ class BeamConstants(NamedTuple):
     k_ax: float
     k_b: float
     k_t: float
-    c_ax: float      # 2 sqrt(k_ax m_ij), per unit zeta
-    c_rot: float     # 2 sqrt(k_b I_ij)
+    c_ax: float  # 2 sqrt(k_ax m_ij), per unit zeta
+    c_rot: float  # 2 sqrt(k_b I_ij)
 
 
 class BeamResponse(NamedTuple):
     """What :func:`beam_law` gives for one beam."""
 
-    f_j: tuple       # force on j (on i it is minus that)
-    t_i: tuple       # torque on i
-    t_j: tuple       # torque on j
-    U: float         # stored elastic energy (3.6)
-    p_damp: float    # power dissipated by the dashpots, zeta c_ax v_n^2 + zeta c_rot |w_j - w_i|^2
-    eps: float       # axial strain
-    theta_i: float   # end bending angles Theta_i, Theta_j
+    f_j: tuple  # force on j (on i it is minus that)
+    t_i: tuple  # torque on i
+    t_j: tuple  # torque on j
+    U: float  # stored elastic energy (3.6)
+    p_damp: float  # power dissipated by the dashpots, zeta c_ax v_n^2 + zeta c_rot |w_j - w_i|^2
+    eps: float  # axial strain
+    theta_i: float  # end bending angles Theta_i, Theta_j
     theta_j: float
     in_series: bool  # every angle within the series' range
 
@@ -98,9 +99,11 @@ def _transport(y, w, c):
     """Carry y by the smallest rotation taking a onto e (w = a x e, c = a.e):
     R y = c y + w x y + w (w.y)/(1 + c)."""
     f = (w[0] * y[0] + w[1] * y[1] + w[2] * y[2]) / (1.0 + c)
-    return (c * y[0] + (w[1] * y[2] - w[2] * y[1]) + f * w[0],
-            c * y[1] + (w[2] * y[0] - w[0] * y[2]) + f * w[1],
-            c * y[2] + (w[0] * y[1] - w[1] * y[0]) + f * w[2])
+    return (
+        c * y[0] + (w[1] * y[2] - w[2] * y[1]) + f * w[0],
+        c * y[1] + (w[2] * y[0] - w[0] * y[2]) + f * w[1],
+        c * y[2] + (w[0] * y[1] - w[1] * y[0]) + f * w[2],
+    )
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
@@ -132,28 +135,54 @@ def beam_law(d, dv, dw, a_i, a_j, y_i, y_j, k, zeta, angle):
     sy = ti[1] + tj[1]
     sz = ti[2] + tj[2]
     g = 6.0 * k.k_b * inv
-    f_j = (fax * e[0] + g * (sy * e[2] - sz * e[1]),
-           fax * e[1] + g * (sz * e[0] - sx * e[2]),
-           fax * e[2] + g * (sx * e[1] - sy * e[0]))
+    f_j = (
+        fax * e[0] + g * (sy * e[2] - sz * e[1]),
+        fax * e[1] + g * (sz * e[0] - sx * e[2]),
+        fax * e[2] + g * (sx * e[1] - sy * e[0]),
+    )
     cr = zeta * k.c_rot
     rwx = cr * dw[0]
     rwy = cr * dw[1]
     rwz = cr * dw[2]
     kb = k.k_b
     tq = k.k_t * phi
-    t_i = (-kb * (4.0 * ti[0] + 2.0 * tj[0]) + tq * e[0] + rwx,
-           -kb * (4.0 * ti[1] + 2.0 * tj[1]) + tq * e[1] + rwy,
-           -kb * (4.0 * ti[2] + 2.0 * tj[2]) + tq * e[2] + rwz)
-    t_j = (-kb * (2.0 * ti[0] + 4.0 * tj[0]) - tq * e[0] - rwx,
-           -kb * (2.0 * ti[1] + 4.0 * tj[1]) - tq * e[1] - rwy,
-           -kb * (2.0 * ti[2] + 4.0 * tj[2]) - tq * e[2] - rwz)
-    U = (0.5 * k.k_ax * stretch * stretch
-         + 2.0 * kb * (ti[0] * ti[0] + ti[1] * ti[1] + ti[2] * ti[2] + ti[0] * tj[0] + ti[1] * tj[1] + ti[2] * tj[2]
-                       + tj[0] * tj[0] + tj[1] * tj[1] + tj[2] * tj[2])
-         + 0.5 * k.k_t * phi * phi)
+    t_i = (
+        -kb * (4.0 * ti[0] + 2.0 * tj[0]) + tq * e[0] + rwx,
+        -kb * (4.0 * ti[1] + 2.0 * tj[1]) + tq * e[1] + rwy,
+        -kb * (4.0 * ti[2] + 2.0 * tj[2]) + tq * e[2] + rwz,
+    )
+    t_j = (
+        -kb * (2.0 * ti[0] + 4.0 * tj[0]) - tq * e[0] - rwx,
+        -kb * (2.0 * ti[1] + 4.0 * tj[1]) - tq * e[1] - rwy,
+        -kb * (2.0 * ti[2] + 4.0 * tj[2]) - tq * e[2] - rwz,
+    )
+    U = (
+        0.5 * k.k_ax * stretch * stretch
+        + 2.0
+        * kb
+        * (
+            ti[0] * ti[0]
+            + ti[1] * ti[1]
+            + ti[2] * ti[2]
+            + ti[0] * tj[0]
+            + ti[1] * tj[1]
+            + ti[2] * tj[2]
+            + tj[0] * tj[0]
+            + tj[1] * tj[1]
+            + tj[2] * tj[2]
+        )
+        + 0.5 * k.k_t * phi * phi
+    )
     p_damp = cax * vn * vn + (rwx * dw[0] + rwy * dw[1] + rwz * dw[2])
-    ok = ((ci > 0.0) & (si < SERIES_SIN_MAX) & (cj > 0.0) & (sj < SERIES_SIN_MAX) & (cp > 0.0)
-          & (sp < SERIES_SIN_MAX) & (sp > -SERIES_SIN_MAX))
+    ok = (
+        (ci > 0.0)
+        & (si < SERIES_SIN_MAX)
+        & (cj > 0.0)
+        & (sj < SERIES_SIN_MAX)
+        & (cp > 0.0)
+        & (sp < SERIES_SIN_MAX)
+        & (sp > -SERIES_SIN_MAX)
+    )
     return BeamResponse(f_j, t_i, t_j, U, p_damp, stretch / k.l0, th_i, th_j, ok)
 
 

@@ -12,6 +12,7 @@ Kinematics: body-frame copies of the beam frame (x0, y0) are stored for both end
 (docs/model.md 3.3); the law that turns them into forces, torques, energy and the breaking
 index is :mod:`fraglab.engine.beam_law`.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,20 +26,20 @@ from scipy.spatial import Delaunay
 class BeamArrays:
     """Struct of arrays for B beams (all float64 unless noted)."""
 
-    i: np.ndarray          # int64 (B,)
-    j: np.ndarray          # int64 (B,)
+    i: np.ndarray  # int64 (B,)
+    j: np.ndarray  # int64 (B,)
     l0: np.ndarray
     r_b: np.ndarray
     k_ax: np.ndarray
     k_b: np.ndarray
     k_t: np.ndarray
-    c_ax: np.ndarray       # 2 sqrt(k_ax m_ij): dashpot coefficient per unit zeta
-    c_rot: np.ndarray      # 2 sqrt(k_b I_ij)
-    bx_i: np.ndarray       # (B, 3) body-frame beam axis at end i
+    c_ax: np.ndarray  # 2 sqrt(k_ax m_ij): dashpot coefficient per unit zeta
+    c_rot: np.ndarray  # 2 sqrt(k_b I_ij)
+    bx_i: np.ndarray  # (B, 3) body-frame beam axis at end i
     by_i: np.ndarray
     bx_j: np.ndarray
     by_j: np.ndarray
-    intact: np.ndarray     # uint8 (B,)
+    intact: np.ndarray  # uint8 (B,)
 
     @property
     def n(self) -> int:
@@ -78,8 +79,8 @@ def make_beams(pos, radius, mass, inertia, quat, material, l_cut, edges=None) ->
     keep = l0 <= l_cut
     i, j, d, l0 = i[keep], j[keep], d[keep], l0[keep]
     r_b = beam_radius(radius[i], radius[j], material.rb_rule, material.rb_scale)
-    area = math.pi * r_b ** 2
-    I_b = math.pi * r_b ** 4 / 4.0
+    area = math.pi * r_b**2
+    I_b = math.pi * r_b**4 / 4.0
     J_b = 2.0 * I_b
     k_ax = material.E_b * area / l0
     k_b = material.E_b * I_b / l0
@@ -98,11 +99,22 @@ def make_beams(pos, radius, mass, inertia, quat, material, l_cut, edges=None) ->
     by_i = np.einsum("bkl,bk->bl", R[i], y0)
     bx_j = np.einsum("bkl,bk->bl", R[j], x0)
     by_j = np.einsum("bkl,bk->bl", R[j], y0)
-    return BeamArrays(i=i, j=j, l0=l0, r_b=r_b, k_ax=k_ax, k_b=k_b, k_t=k_t,
-                      c_ax=2.0 * np.sqrt(k_ax * m_ij), c_rot=2.0 * np.sqrt(k_b * I_ij),
-                      bx_i=np.ascontiguousarray(bx_i), by_i=np.ascontiguousarray(by_i),
-                      bx_j=np.ascontiguousarray(bx_j), by_j=np.ascontiguousarray(by_j),
-                      intact=np.ones(i.size, np.uint8))
+    return BeamArrays(
+        i=i,
+        j=j,
+        l0=l0,
+        r_b=r_b,
+        k_ax=k_ax,
+        k_b=k_b,
+        k_t=k_t,
+        c_ax=2.0 * np.sqrt(k_ax * m_ij),
+        c_rot=2.0 * np.sqrt(k_b * I_ij),
+        bx_i=np.ascontiguousarray(bx_i),
+        by_i=np.ascontiguousarray(by_i),
+        bx_j=np.ascontiguousarray(bx_j),
+        by_j=np.ascontiguousarray(by_j),
+        intact=np.ones(i.size, np.uint8),
+    )
 
 
 def incidence(n, beam_i, beam_j):

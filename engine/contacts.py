@@ -4,6 +4,7 @@ The force law is :func:`fraglab.engine.hertz.pair_contact`; here it is summed ov
 list, serially and in list order (deterministic), for the dynamics and for the deposition.
 A pair joined by an intact beam interacts through its beam only (5.1).
 """
+
 from __future__ import annotations
 
 import math
@@ -55,7 +56,7 @@ def contact_pass(P, B, C, prm, sinks):
     for k in range(C.meta[0]):
         b = pair_beam[k]
         if b >= 0 and intact[b] != 0:
-            continue                # bonded: the beam carries the interaction (docs/model.md 5.1)
+            continue  # bonded: the beam carries the interaction (docs/model.md 5.1)
         i = pair_i[k]
         j = pair_j[k]
         rs = touch_distance(radius[i] + radius[j], rest_length(blocked, b) if b >= 0 else math.inf, rest_contact)
@@ -80,8 +81,7 @@ def contact_pass(P, B, C, prm, sinks):
         vcz = vel[j, 2] - vel[i, 2] - (wx * ny - wy * nx)
         r_eff = Ri * Rj / (Ri + Rj)
         m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-        fx, fy, fz, ftx, fty, ftz, p_n, p_t = pair_contact(rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff,
-                                                           prm)
+        fx, fy, fz, ftx, fty, ftz, p_n, p_t = pair_contact(rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm)
         w_n += p_n
         w_t += p_t
         force[j, 0] += fx
@@ -122,8 +122,7 @@ def contact_energy(P, B, C, prm):
             continue
         i = pair_i[k]
         j = pair_j[k]
-        rs = touch_distance(radius[i] + radius[j], rest_length(blocked, b) if b >= 0 else math.inf,
-                            prm.rest_contact)
+        rs = touch_distance(radius[i] + radius[j], rest_length(blocked, b) if b >= 0 else math.inf, prm.rest_contact)
         d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
         xi = rs - d
         if xi > 0.0:

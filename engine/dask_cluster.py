@@ -14,6 +14,7 @@ callback publishes the run's progress on the topic :data:`PROGRESS_TOPIC` and ra
 ``RunCancelled`` once the ``distributed.Event`` :func:`cancel_event_name` ``(name)`` is set;
 both are looked at every :data:`CHECK_EVERY_S` seconds at most.
 """
+
 from __future__ import annotations
 
 import logging
@@ -26,8 +27,8 @@ from .spec import RealisationSpec, RunCancelled, SpecError
 log = logging.getLogger(__name__)
 
 PROGRESS_TOPIC = "fraglab-progress"
-CHECK_EVERY_S = 1.0          # most often a remote run reports progress and looks for a cancel
-CONNECT_TIMEOUT_S = 10.0     # for a scheduler to answer a new client
+CHECK_EVERY_S = 1.0  # most often a remote run reports progress and looks for a cancel
+CONNECT_TIMEOUT_S = 10.0  # for a scheduler to answer a new client
 
 
 def require_distributed():
@@ -43,8 +44,9 @@ def local_cluster(n_workers: int):
     """A ``LocalCluster`` of ``n_workers`` processes of one thread each, on loopback, without
     dashboards; its workers inherit this process's environment (NUMBA_NUM_THREADS, caches)."""
     d = require_distributed()
-    return d.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None)
+    return d.LocalCluster(
+        n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    )
 
 
 def connect(where, timeout: float = CONNECT_TIMEOUT_S):
@@ -54,14 +56,17 @@ def connect(where, timeout: float = CONNECT_TIMEOUT_S):
     d = require_distributed()
     client = d.Client(where, timeout=timeout, set_as_default=False)
 
-    def no_reruns(dask_scheduler=None):        # a closure: pickled by value, so the scheduler
-        dask_scheduler.allowed_failures = 0    # needs no fraglab to run it
+    def no_reruns(dask_scheduler=None):  # a closure: pickled by value, so the scheduler
+        dask_scheduler.allowed_failures = 0  # needs no fraglab to run it
 
     try:
         client.run_on_scheduler(no_reruns)
     except Exception as exc:  # noqa: BLE001 - a scheduler that refuses: its own setting stays
-        log.warning("could not set the scheduler's allowed-failures to 0 (%s): set "
-                    "distributed.scheduler.allowed-failures: 0 in its configuration", exc)
+        log.warning(
+            "could not set the scheduler's allowed-failures to 0 (%s): set "
+            "distributed.scheduler.allowed-failures: 0 in its configuration",
+            exc,
+        )
     return client
 
 
@@ -90,6 +95,7 @@ def _load_kernels() -> None:
     with _warm_lock:
         if not _warm:
             from .realisation import warm_up
+
             warm_up()
             _warm = True
 
@@ -99,6 +105,7 @@ class _RemoteControl:
 
     def __init__(self, name: str):
         from distributed import Event, get_worker
+
         self.name, self.worker = name, get_worker()
         self.event = Event(cancel_event_name(name))
         self.next_check = 0.0
@@ -106,7 +113,7 @@ class _RemoteControl:
     def check(self) -> None:
         try:
             cancelled = self.event.is_set()
-        except OSError as exc:      # the scheduler is away: nobody can cancel, nobody collects
+        except OSError as exc:  # the scheduler is away: nobody can cancel, nobody collects
             log.debug("run %s: cannot reach the scheduler (%s)", self.name, exc)
             return
         if cancelled:
@@ -129,20 +136,33 @@ def run_on_worker(spec_dict: dict, name: str | None = None, spec_hash: str | Non
     the hash the caller expects (a worker whose engine differs refuses the run);
     ``strip``: drop what a sweep file does not store (:func:`fraglab.engine.sweep.run_task`)."""
     from . import sweep
+
     sweep.limit_threads()
     _load_kernels()
     spec = RealisationSpec.from_dict(spec_dict)
     if spec_hash is not None and spec.spec_hash() != spec_hash:
-        raise SpecMismatch(f"this Dask worker's fraglab gives the spec hash {spec.spec_hash()[:12]}, "
-                           f"the caller expects {spec_hash[:12]}: install the same fraglab on every worker")
+        raise SpecMismatch(
+            f"this Dask worker's fraglab gives the spec hash {spec.spec_hash()[:12]}, "
+            f"the caller expects {spec_hash[:12]}: install the same fraglab on every worker"
+        )
     control = None
     if name is not None:
         control = _RemoteControl(name)
-        control.check()                      # cancelled while it waited for a thread
-    from . import run_realisation            # looked up per call (tests patch it on the worker)
+        control.check()  # cancelled while it waited for a thread
+    from . import run_realisation  # looked up per call (tests patch it on the worker)
+
     result = run_realisation(spec, progress=control)
     return sweep.strip_result(result) if strip else result
 
 
-__all__ = ["PROGRESS_TOPIC", "CHECK_EVERY_S", "require_distributed", "local_cluster", "connect", "worker_threads",
-           "cancel_event_name", "run_on_worker", "SpecMismatch"]
+__all__ = [
+    "PROGRESS_TOPIC",
+    "CHECK_EVERY_S",
+    "require_distributed",
+    "local_cluster",
+    "connect",
+    "worker_threads",
+    "cancel_event_name",
+    "run_on_worker",
+    "SpecMismatch",
+]

@@ -21,6 +21,7 @@ Determinism: beam forces are computed per beam (in parallel) into per-beam array
 and gathered per particle in a fixed (beam index) order; contacts are summed
 serially (:mod:`fraglab.engine.contacts`).  The result is bit-identical whatever the number of Numba threads.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,8 +29,21 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .beam_block import (BLOCK, F_FJ, F_TI, F_TJ, N_CONST, N_FORCE, beam_energy, block_law, block_scratch,
-                          blocked_constants, book_block, gather_block, n_blocks)
+from .beam_block import (
+    BLOCK,
+    F_FJ,
+    F_TI,
+    F_TJ,
+    N_CONST,
+    N_FORCE,
+    beam_energy,
+    block_law,
+    block_scratch,
+    blocked_constants,
+    book_block,
+    gather_block,
+    n_blocks,
+)
 from .beam_law import FASTMATH
 from .beams import BeamArrays, incidence
 from .contacts import contact_energy, contact_pass
@@ -66,7 +80,7 @@ def _beam_pass(P, B, prm, step):
         n = min(BLOCK, bi.size - b0)
         gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj)
         k0 = blk * N_CONST * BLOCK
-        Kb = K[k0:k0 + N_CONST * BLOCK]
+        Kb = K[k0 : k0 + N_CONST * BLOCK]
         block_law(S, Kb, O, zeta)
         nbroken += book_block(S, Kb, O, b0, n, step, prm, B)
     return nbroken
@@ -183,8 +197,9 @@ def advance(nsteps, resume, step0, P, B, C, G, prm, sinks):
         if not (resume and s == 0):
             _kick_drift(P, h, prm.dt)
             if max_displacement_sq(P.pos, C.pos_ref) > prm.half_skin_sq:
-                cnt = build_pairs(P.pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j,
-                                  C.pair_beam, C.pos_ref)
+                cnt = build_pairs(
+                    P.pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j, C.pair_beam, C.pos_ref
+                )
                 if cnt > C.pair_i.size:
                     return s, STATUS_OVERFLOW, broken, last_break
                 C.meta[0] = cnt
@@ -229,8 +244,16 @@ class Simulation:
     breaking : evaluate the breaking rule (False for wave-speed and conservation tests).
     """
 
-    def __init__(self, particles: Particles, beams: BeamArrays, material, dt=ControlSpec.dt,
-                 zeta_b=ControlSpec.zeta_b, skin=ControlSpec.skin, breaking=True):
+    def __init__(
+        self,
+        particles: Particles,
+        beams: BeamArrays,
+        material,
+        dt=ControlSpec.dt,
+        zeta_b=ControlSpec.zeta_b,
+        skin=ControlSpec.skin,
+        breaking=True,
+    ):
         self.p = particles
         self.b = beams
         n = particles.n
@@ -243,24 +266,52 @@ class Simulation:
         inc_ptr, inc_beam = incidence(n, beams.i, beams.j)
         self.break_step = np.full(nb, -1, np.int64)
         self.break_mode = np.full(nb, -1, np.int8)
-        self.P = ParticleState(pos=particles.pos, vel=particles.vel, quat=particles.quat, omg=particles.omega,
-                               rot=self.rot, radius=particles.radius, mass=particles.mass,
-                               inertia=particles.inertia, force=self.force, torque=self.torque)
-        self.B = BeamState(i=beams.i, j=beams.j, intact=beams.intact, blocked=blocked_constants(beams),
-                           ft=np.zeros((nb, N_FORCE)), inc_ptr=inc_ptr, inc_beam=inc_beam,
-                           break_step=self.break_step, break_mode=self.break_mode, w_damp=np.zeros(nb),
-                           e_break=np.zeros(nb))
+        self.P = ParticleState(
+            pos=particles.pos,
+            vel=particles.vel,
+            quat=particles.quat,
+            omg=particles.omega,
+            rot=self.rot,
+            radius=particles.radius,
+            mass=particles.mass,
+            inertia=particles.inertia,
+            force=self.force,
+            torque=self.torque,
+        )
+        self.B = BeamState(
+            i=beams.i,
+            j=beams.j,
+            intact=beams.intact,
+            blocked=blocked_constants(beams),
+            ft=np.zeros((nb, N_FORCE)),
+            inc_ptr=inc_ptr,
+            inc_beam=inc_beam,
+            break_step=self.break_step,
+            break_mode=self.break_mode,
+            w_damp=np.zeros(nb),
+            e_break=np.zeros(nb),
+        )
         cutoff = 2.0 * float(particles.radius.max()) + skin
         self.pairs = PairList(n, beams.i, beams.j, cutoff, skin)
         self.pairs.build(particles.pos)
         self._meta = np.array([self.pairs.n_pairs, 1], np.int64)
         self.sinks = np.zeros(3)
-        self.prm = StepParams(dt=float(dt), zeta_b=float(zeta_b), eps_th=material.eps_th,
-                              theta_th=material.theta_th, e_star=material.E_star, zeta_n=material.zeta_n,
-                              gamma_t=material.gamma_t, mu=material.mu, cutoff=cutoff,
-                              half_skin_sq=(0.5 * skin) ** 2, relax_factor=1.0,
-                              tension_only=bool(material.tension_only), breaking=bool(breaking),
-                              rest_contact=bool(material.rest_contact))
+        self.prm = StepParams(
+            dt=float(dt),
+            zeta_b=float(zeta_b),
+            eps_th=material.eps_th,
+            theta_th=material.theta_th,
+            e_star=material.E_star,
+            zeta_n=material.zeta_n,
+            gamma_t=material.gamma_t,
+            mu=material.mu,
+            cutoff=cutoff,
+            half_skin_sq=(0.5 * skin) ** 2,
+            relax_factor=1.0,
+            tension_only=bool(material.tension_only),
+            breaking=bool(breaking),
+            rest_contact=bool(material.rest_contact),
+        )
         self.groups = no_groups()
         self.step = 0
         self.n_broken = int(nb - beams.intact.sum())
@@ -300,8 +351,16 @@ class Simulation:
 
     def _pair_state(self) -> PairState:
         pl = self.pairs
-        return PairState(pair_i=pl.pair_i, pair_j=pl.pair_j, pair_beam=pl.pair_beam, meta=self._meta,
-                         pos_ref=pl.pos_ref, nb_ptr=pl.nb_ptr, nb_other=pl.nb_other, nb_beam=pl.nb_beam)
+        return PairState(
+            pair_i=pl.pair_i,
+            pair_j=pl.pair_j,
+            pair_beam=pl.pair_beam,
+            meta=self._meta,
+            pos_ref=pl.pos_ref,
+            nb_ptr=pl.nb_ptr,
+            nb_other=pl.nb_other,
+            nb_beam=pl.nb_beam,
+        )
 
     def _count_breaks(self, nb, last):
         if nb:
@@ -313,21 +372,23 @@ class Simulation:
         broken0 = self.n_broken
         left = int(nsteps)
         while left > 0:
-            done, status, nb, last = advance(left, False, self.step, self.P, self.B, self._pair_state(),
-                                             self.groups, self.prm, self.sinks)
+            done, status, nb, last = advance(
+                left, False, self.step, self.P, self.B, self._pair_state(), self.groups, self.prm, self.sinks
+            )
             self.step += done
             left -= done
             self._count_breaks(nb, last)
             if status == STATUS_RELABEL:
                 self._regroup()
             elif status == STATUS_OVERFLOW:
-                self.pairs.build(self.p.pos)         # reallocates, keeps pos_ref consistent
+                self.pairs.build(self.p.pos)  # reallocates, keeps pos_ref consistent
                 self._meta[0] = self.pairs.n_pairs
                 self._meta[1] += 1
-                self.step += 1                       # the resumed call finishes this step
+                self.step += 1  # the resumed call finishes this step
                 left -= 1
-                _, status, nb, last = advance(1, True, self.step - 1, self.P, self.B, self._pair_state(),
-                                              self.groups, self.prm, self.sinks)
+                _, status, nb, last = advance(
+                    1, True, self.step - 1, self.P, self.B, self._pair_state(), self.groups, self.prm, self.sinks
+                )
                 self._count_breaks(nb, last)
                 if status == STATUS_RELABEL:
                     self._regroup()
@@ -341,8 +402,13 @@ class Simulation:
         """Energy dissipated or released so far (docs/model.md 9.7, energy budget):
         (beam dashpots, contact normal damping, contact friction, fragment-frame damping,
         elastic energy of broken beams)."""
-        return (float(self.B.w_damp.sum()), float(self.sinks[SINK_NORMAL]), float(self.sinks[SINK_FRICTION]),
-                float(self.sinks[SINK_RELAX]), float(self.B.e_break.sum()))
+        return (
+            float(self.B.w_damp.sum()),
+            float(self.sinks[SINK_NORMAL]),
+            float(self.sinks[SINK_FRICTION]),
+            float(self.sinks[SINK_RELAX]),
+            float(self.B.e_break.sum()),
+        )
 
     def momentum(self):
         """Total linear momentum and angular momentum about the origin."""

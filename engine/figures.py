@@ -7,6 +7,7 @@ The figures are plain :class:`matplotlib.figure.Figure` objects, outside pyplot:
 backend is chosen, nothing global is touched (so a server may draw in several threads),
 and ``fig.savefig`` writes PNG through Agg.
 """
+
 from __future__ import annotations
 
 from matplotlib.figure import Figure
@@ -17,7 +18,7 @@ from .regionplots import regions
 
 def plot_massdist(points, H=None, *, n_gof: int = 200, include_singles: bool = False):
     fig = Figure(figsize=(6.4, 5.0))
-    ax = fig.subplots()       # its legend goes to the right (saved with bbox "tight")
+    ax = fig.subplots()  # its legend goes to the right (saved with bbox "tight")
     _eplots.massdist(ax, points, H, n_gof=n_gof, include_singles=include_singles)
     return fig
 
@@ -67,8 +68,22 @@ def plot_regions(points, H=None):
 
 def make_figure(kind, points, H=None) -> Figure:
     """The figure of ``kind`` (one of :data:`fraglab.engine.plots.KINDS`) for ``points``."""
-    return {"massdist": plot_massdist, "moments": plot_moments, "subsets": plot_subsets,
-            "collapse": plot_collapse, "slope": plot_slope, "regions": plot_regions}[kind](points, H)
+    return {
+        "massdist": plot_massdist,
+        "moments": plot_moments,
+        "subsets": plot_subsets,
+        "collapse": plot_collapse,
+        "slope": plot_slope,
+        "regions": plot_regions,
+    }[kind](points, H)
 
 
-__all__ = ["plot_massdist", "plot_moments", "plot_subsets", "plot_collapse", "plot_slope", "plot_regions", "make_figure"]
+__all__ = [
+    "plot_massdist",
+    "plot_moments",
+    "plot_subsets",
+    "plot_collapse",
+    "plot_slope",
+    "plot_regions",
+    "make_figure",
+]

@@ -14,6 +14,7 @@ Classes with tolerance delta (default 0.2 <d>):
   surface.  The two rules differ only for boxes lying entirely within delta of
   one face (single particles and one-layer wall fragments).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -111,7 +112,7 @@ def from_components(pos0, mass, raw, delta=0.2, rule="axis") -> Fragments:
     fsize = np.bincount(raw, minlength=nf).astype(np.int64)
     first = np.full(nf, n, np.int64)
     np.minimum.at(first, raw, np.arange(n))
-    order = np.lexsort((first, -fmass))          # decreasing mass, then smallest member
+    order = np.lexsort((first, -fmass))  # decreasing mass, then smallest member
     rank = np.empty(nf, np.int64)
     rank[order] = np.arange(nf)
     labels = rank[raw]
@@ -123,8 +124,14 @@ def from_components(pos0, mass, raw, delta=0.2, rule="axis") -> Fragments:
         np.maximum.at(hi, labels, pos0[:, a])
         bbox[:, 2 * a], bbox[:, 2 * a + 1] = lo, hi
     sample_bbox = sample_box(pos0)
-    return Fragments(labels=labels, mass=fmass[order], size=fsize[order], bbox=bbox,
-                     cls=classify(bbox, sample_bbox, delta, rule), com=centres_of_mass(labels, pos0, mass, nf))
+    return Fragments(
+        labels=labels,
+        mass=fmass[order],
+        size=fsize[order],
+        bbox=bbox,
+        cls=classify(bbox, sample_bbox, delta, rule),
+        com=centres_of_mass(labels, pos0, mass, nf),
+    )
 
 
 def sample_box(pos0):

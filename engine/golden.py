@@ -6,6 +6,7 @@ worker runs them at start (:mod:`fraglab.service.fingerprint`) and refuses to cl
 when its code does not reproduce them.  ``python -m tests.golden`` rewrites the file after
 a MODEL_VERSION bump.
 """
+
 from __future__ import annotations
 
 import functools
@@ -17,12 +18,19 @@ PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden.json")
 
 #: the golden realisations (tiny plates, a fixed sound speed: about a second together)
 SPECS = [
-    {"sample": {"L": 6, "H": 3}, "impact": {"v0": 0.3, "sound_speed": 1.5}, "control": {"max_steps": 1500},
-     "seed": 11},
-    {"sample": {"L": 6, "H": 3}, "impact": {"v0": 0.8, "sound_speed": 1.5, "neighbours": "beam"},
-     "control": {"max_steps": 1500}, "seed": 12},
-    {"sample": {"L": 6, "H": 4}, "impact": {"v0": 0.5, "sound_speed": 1.5}, "material": {"tension_only": False},
-     "seed": 13},
+    {"sample": {"L": 6, "H": 3}, "impact": {"v0": 0.3, "sound_speed": 1.5}, "control": {"max_steps": 1500}, "seed": 11},
+    {
+        "sample": {"L": 6, "H": 3},
+        "impact": {"v0": 0.8, "sound_speed": 1.5, "neighbours": "beam"},
+        "control": {"max_steps": 1500},
+        "seed": 12,
+    },
+    {
+        "sample": {"L": 6, "H": 4},
+        "impact": {"v0": 0.5, "sound_speed": 1.5},
+        "material": {"tension_only": False},
+        "seed": 13,
+    },
 ]
 
 
@@ -33,8 +41,12 @@ def digest(result) -> dict:
     for m, s, c in zip(result.fragment_mass.tolist(), result.fragment_size.tolist(), result.fragment_class.tolist()):
         h.update(f"{m.hex()} {s} {c};".encode())
     b = hashlib.sha256(result.break_beam.tobytes() + result.break_step.tobytes())
-    return {"fragments": h.hexdigest(), "breaks": b.hexdigest(), "steps": int(result.steps),
-            "n_fragments": int(result.n_fragments)}
+    return {
+        "fragments": h.hexdigest(),
+        "breaks": b.hexdigest(),
+        "steps": int(result.steps),
+        "n_fragments": int(result.n_fragments),
+    }
 
 
 def result_digest(result) -> str:

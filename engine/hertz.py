@@ -15,6 +15,7 @@ E* = E_p / (2 (1 - nu_p^2)) for identical spheres (the standard Hertz value; [C0
 prints E_p/(1 - nu^2), which is only a rescaling of E_p, docs/model.md 5.2).
 A sphere against a flat wall uses R_eff = R and m_eff = m.
 """
+
 from __future__ import annotations
 
 import math
@@ -90,6 +91,7 @@ def hertz_collision_time(m_eff, r_eff, e_star, v_rel):
     (Landau & Lifshitz, Theory of Elasticity, section 9; Poeschel & Schwager eq. 3.23).
     """
     from scipy.special import beta
+
     k = (4.0 / 3.0) * e_star * math.sqrt(r_eff)
-    xi_m = (5.0 * m_eff * v_rel ** 2 / (4.0 * k)) ** 0.4
+    xi_m = (5.0 * m_eff * v_rel**2 / (4.0 * k)) ** 0.4
     return 2.0 * xi_m / v_rel * 0.4 * beta(0.4, 0.5)

@@ -11,6 +11,7 @@
 5. Velocity: ``"common"`` (default) all get v0 (R_cm - r_s)/|R_cm - r_s| with R_cm the
    mass-weighted centre; ``"each"`` each particle toward R_cm from its own centre.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@ JSON has no NaN or infinity and no numpy types; every JSON that fraglab writes (
 analysis summary, the service's summaries and progress reports, ``--json`` output) goes
 through :func:`jsonable` first, so it is valid under ``json.dumps(..., allow_nan=False)``.
 """
+
 from __future__ import annotations
 
 import math

@@ -14,6 +14,7 @@ The list is rebuilt when some particle has moved more than skin/2 since the
 last build.  Arrays have a fixed capacity; when it is exceeded the builder
 reports the needed size and the caller reallocates (no allocation per step).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -223,8 +224,17 @@ class PairList:
 
     def build(self, pos):
         while True:
-            cnt = build_pairs(pos, self.cutoff, self.nb_ptr, self.nb_other, self.nb_beam,
-                              self.pair_i, self.pair_j, self.pair_beam, self.pos_ref)
+            cnt = build_pairs(
+                pos,
+                self.cutoff,
+                self.nb_ptr,
+                self.nb_other,
+                self.nb_beam,
+                self.pair_i,
+                self.pair_j,
+                self.pair_beam,
+                self.pos_ref,
+            )
             if cnt <= self.pair_i.size:
                 self.n_pairs = cnt
                 return cnt

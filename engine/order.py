@@ -9,6 +9,7 @@ For l = 6 with the 12 nearest neighbours: fcc 0.5745, hcp 0.4848, simple cubic (
 neighbours) 0.3536; random dense packings, with neighbours up to the first minimum of
 g(r), give a broad distribution around 0.35-0.40.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,7 +32,7 @@ def steinhardt_q(pos, pair_i, pair_j, l=6):
         y = sph_harm_y(l, m, theta, phi)
         re = np.bincount(src, weights=y.real, minlength=n)
         im = np.bincount(src, weights=y.imag, minlength=n)
-        total += re ** 2 + im ** 2
+        total += re**2 + im**2
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.sqrt(4.0 * np.pi / (2 * l + 1) * total) / count
 

@@ -31,6 +31,7 @@ parameters, the protocol version, the engine's source digest
 (:func:`fraglab.engine.version.engine_source_digest`: a packing made by other code is
 never reused) and the seed, so a sweep does not regenerate them.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -55,9 +56,9 @@ PROTOCOL_VERSION = "sediment-1"
 ZETA_SED = 0.3
 XI_TARGET = 4e-3
 SPACING = 1.15
-V_TOL = 0.02           # settled: every speed below V_TOL times the free-fall speed
-SETTLE_STEPS = 30000   # step cap after the free fall
-DRAG_FACTOR = 30.0     # drag rate after the fall, in units of 1 / fall time
+V_TOL = 0.02  # settled: every speed below V_TOL times the free-fall speed
+SETTLE_STEPS = 30000  # step cap after the free fall
+DRAG_FACTOR = 30.0  # drag rate after the fall, in units of 1 / fall time
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,7 @@ def _walls(P, prm, L):
             ax = w // 2 if w < 4 else 2
             if w < 4 and w % 2 == 1:
                 gap = L - pos[p, ax]
-                sgn = 1.0        # outward normal of the sphere toward the wall: +axis
+                sgn = 1.0  # outward normal of the sphere toward the wall: +axis
             else:
                 gap = pos[p, ax]
                 sgn = -1.0
@@ -189,8 +190,9 @@ def _sediment_block(nsteps, P, B, C, prm, wall):
     for s in range(nsteps):
         _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, wall.drag)
         if max_displacement_sq(pos, C.pos_ref) > prm.half_skin_sq:
-            cnt = build_pairs(pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j, C.pair_beam,
-                              C.pos_ref)
+            cnt = build_pairs(
+                pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j, C.pair_beam, C.pos_ref
+            )
             if cnt > C.pair_i.size:
                 return -s - 1
             C.meta[0] = cnt
@@ -215,25 +217,63 @@ def _deposition_states(part, pl, dt, material, mu_sed):
     """The named states of :mod:`fraglab.engine.state` for the deposition: the spheres (no
     rotations are integrated), no beams, the pair list and the contact law's parameters."""
     n = part.n
-    P = ParticleState(pos=part.pos, vel=part.vel, quat=part.quat, omg=part.omega, rot=np.zeros((0, 9)),
-                      radius=part.radius, mass=part.mass, inertia=part.inertia, force=np.zeros((n, 3)),
-                      torque=np.zeros((n, 3)))
+    P = ParticleState(
+        pos=part.pos,
+        vel=part.vel,
+        quat=part.quat,
+        omg=part.omega,
+        rot=np.zeros((0, 9)),
+        radius=part.radius,
+        mass=part.mass,
+        inertia=part.inertia,
+        force=np.zeros((n, 3)),
+        torque=np.zeros((n, 3)),
+    )
     none_i = np.zeros(0, np.int64)
-    B = BeamState(i=none_i, j=none_i, intact=np.zeros(0, np.uint8), blocked=np.zeros(0), ft=np.zeros((0, N_FORCE)),
-                  inc_ptr=np.zeros(n + 1, np.int64), inc_beam=none_i, break_step=none_i,
-                  break_mode=np.zeros(0, np.int8), w_damp=np.zeros(0), e_break=np.zeros(0))
-    prm = StepParams(dt=dt, zeta_b=0.0, eps_th=material.eps_th, theta_th=material.theta_th, e_star=material.E_star,
-                     zeta_n=ZETA_SED, gamma_t=material.gamma_t, mu=mu_sed, cutoff=pl.cutoff,
-                     half_skin_sq=pl.half_skin_sq, relax_factor=1.0, tension_only=True, breaking=False,
-                     rest_contact=False)
+    B = BeamState(
+        i=none_i,
+        j=none_i,
+        intact=np.zeros(0, np.uint8),
+        blocked=np.zeros(0),
+        ft=np.zeros((0, N_FORCE)),
+        inc_ptr=np.zeros(n + 1, np.int64),
+        inc_beam=none_i,
+        break_step=none_i,
+        break_mode=np.zeros(0, np.int8),
+        w_damp=np.zeros(0),
+        e_break=np.zeros(0),
+    )
+    prm = StepParams(
+        dt=dt,
+        zeta_b=0.0,
+        eps_th=material.eps_th,
+        theta_th=material.theta_th,
+        e_star=material.E_star,
+        zeta_n=ZETA_SED,
+        gamma_t=material.gamma_t,
+        mu=mu_sed,
+        cutoff=pl.cutoff,
+        half_skin_sq=pl.half_skin_sq,
+        relax_factor=1.0,
+        tension_only=True,
+        breaking=False,
+        rest_contact=False,
+    )
     return P, B, _pair_state(pl), prm
 
 
 def _pair_state(pl):
     """The pair list ``pl`` as a :class:`~fraglab.engine.state.PairState` (no beams)."""
-    return PairState(pair_i=pl.pair_i, pair_j=pl.pair_j, pair_beam=pl.pair_beam,
-                     meta=np.array([pl.n_pairs, 1], np.int64), pos_ref=pl.pos_ref, nb_ptr=pl.nb_ptr,
-                     nb_other=pl.nb_other, nb_beam=pl.nb_beam)
+    return PairState(
+        pair_i=pl.pair_i,
+        pair_j=pl.pair_j,
+        pair_beam=pl.pair_beam,
+        meta=np.array([pl.n_pairs, 1], np.int64),
+        pos_ref=pl.pos_ref,
+        nb_ptr=pl.nb_ptr,
+        nb_other=pl.nb_other,
+        nb_beam=pl.nb_beam,
+    )
 
 
 def _initial_positions(rng, n, L, spacing=SPACING):
@@ -242,7 +282,7 @@ def _initial_positions(rng, n, L, spacing=SPACING):
     layers = int(math.ceil(n / (m * m)))
     ix, iy, iz = np.meshgrid(np.arange(m), np.arange(m), np.arange(layers), indexing="ij")
     sites = np.stack([ix.ravel(), iy.ravel(), iz.ravel()], axis=1).astype(float)
-    sites = sites[np.lexsort((sites[:, 1], sites[:, 0], sites[:, 2]))][:n]   # fill from the bottom
+    sites = sites[np.lexsort((sites[:, 1], sites[:, 0], sites[:, 2]))][:n]  # fill from the bottom
     offset = 0.5 * (L - (m - 1) * spacing)
     jitter = (spacing - 1.1) / 2
     pos = offset + sites * spacing + rng.uniform(-jitter, jitter, sites.shape)
@@ -254,7 +294,7 @@ def sediment(L, H, dd, mu_sed, seed, material):
     """Run the deposition and return the uncut (pos, radius, steps, settled)."""
     ss = np.random.SeedSequence(seed)
     rng = np.random.default_rng(ss.spawn(1)[0])
-    mean_vol = math.pi / 6.0 * (1.0 + dd ** 2 / 4.0)   # pi <d^3>/6 for a uniform spread
+    mean_vol = math.pi / 6.0 * (1.0 + dd**2 / 4.0)  # pi <d^3>/6 for a uniform spread
     n = int(math.ceil(0.64 * L * L * (H + 2.0) / mean_vol))
     radius = 0.5 * rng.uniform(1.0 - dd / 2, 1.0 + dd / 2, n)
     pos = _initial_positions(rng, n, L)
@@ -262,8 +302,8 @@ def sediment(L, H, dd, mu_sed, seed, material):
     mbar = float(part.mass.mean())
     e_star = material.E_star
     height = float(pos[:, 2].max())
-    column = 0.64 * (H + 2.0)                        # settled column height
-    f_target = (4.0 / 3.0) * e_star * math.sqrt(0.25) * XI_TARGET ** 1.5
+    column = 0.64 * (H + 2.0)  # settled column height
+    f_target = (4.0 / 3.0) * e_star * math.sqrt(0.25) * XI_TARGET**1.5
     g = f_target / (mbar * column * 1.5)
     v_fall = math.sqrt(2.0 * g * height)
     k = (4.0 / 3.0) * e_star * math.sqrt(0.25)
@@ -310,9 +350,19 @@ def cut(pos, radius, H):
 
 
 def _cache_key(L, H, dd, mu_sed, seed, material) -> str:
-    key = {"protocol": PROTOCOL_VERSION, "engine": engine_source_digest(), "L": float(L), "H": float(H), "dd": float(dd),
-           "mu_sed": float(mu_sed), "seed": int(seed), "E_p": material.E_p, "nu_p": material.nu_p,
-           "rho_p": material.rho_p, "gamma_t": material.gamma_t}
+    key = {
+        "protocol": PROTOCOL_VERSION,
+        "engine": engine_source_digest(),
+        "L": float(L),
+        "H": float(H),
+        "dd": float(dd),
+        "mu_sed": float(mu_sed),
+        "seed": int(seed),
+        "E_p": material.E_p,
+        "nu_p": material.nu_p,
+        "rho_p": material.rho_p,
+        "gamma_t": material.gamma_t,
+    }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -323,10 +373,18 @@ def make_packing(sample, seed, material, use_cache=True) -> Packing:
     if use_cache and os.path.exists(path):
         try:
             with np.load(path) as z:
-                return Packing(pos=z["pos"], radius=z["radius"], L=sample.L, H=sample.H, seed=seed,
-                               sediment_steps=int(z["steps"]), settled=bool(z["settled"]), build_time=0.0)
+                return Packing(
+                    pos=z["pos"],
+                    radius=z["radius"],
+                    L=sample.L,
+                    H=sample.H,
+                    seed=seed,
+                    sediment_steps=int(z["steps"]),
+                    settled=bool(z["settled"]),
+                    build_time=0.0,
+                )
         except (OSError, KeyError, ValueError):
-            pass   # unreadable cache entry: rebuild and overwrite
+            pass  # unreadable cache entry: rebuild and overwrite
     t0 = time.perf_counter()
     pos, radius, steps, settled = sediment(sample.L, sample.H, sample.dd, sample.mu_sed, seed, material)
     pos, radius = cut(pos, radius, sample.H)
@@ -336,5 +394,13 @@ def make_packing(sample, seed, material, use_cache=True) -> Packing:
         tmp = f"{path}.{os.getpid()}.tmp.npz"
         np.savez(tmp, pos=pos, radius=radius, steps=steps, settled=settled)
         os.replace(tmp, path)
-    return Packing(pos=pos, radius=radius, L=sample.L, H=sample.H, seed=seed, sediment_steps=steps,
-                   settled=settled, build_time=build)
+    return Packing(
+        pos=pos,
+        radius=radius,
+        L=sample.L,
+        H=sample.H,
+        seed=seed,
+        sediment_steps=steps,
+        settled=settled,
+        build_time=build,
+    )

@@ -21,6 +21,7 @@ anything :func:`fraglab.engine.analysis.as_points` accepts).  Each function retu
 what it drew on.  This module never imports ``matplotlib.pyplot`` and never picks a
 backend: it works in notebooks and in the whole figures of ``fraglab plot`` and the web pages (:mod:`fraglab.engine.figures`).
 """
+
 from __future__ import annotations
 
 import functools
@@ -28,9 +29,18 @@ import functools
 import matplotlib
 import numpy as np
 
-from .analysis import (as_points, class_tau_reports, critical_velocity, fit_master_curve, fit_velocity_collapse,
-                       point_massdist, point_moments, point_tau, sweep_summary)
 from . import textfmt
+from .analysis import (
+    as_points,
+    class_tau_reports,
+    critical_velocity,
+    fit_master_curve,
+    fit_velocity_collapse,
+    point_massdist,
+    point_moments,
+    point_tau,
+    sweep_summary,
+)
 from .analysis.collapse import psi_model
 from .analysis.shape import local_slope
 from .analysis.tau import S_MIN_DEFAULT
@@ -42,7 +52,7 @@ from .spec import CLASS_NAMES
 CLASS_COLOURS = {"all": "black", "bulk": "#0072B2", "surface": "#E69F00", "spanning": "#009E73"}
 CLASS_MARKERS = {"all": "o-", "bulk": "s--", "surface": "^--", "spanning": "D:"}
 
-KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")   # regions: engine/regionplots.py
+KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")  # regions: engine/regionplots.py
 
 
 #: the smallest font a figure uses (points): readable at the web pages' 100 dpi as in print
@@ -58,6 +68,7 @@ def log_axes(ax, y: bool = True) -> None:
     decades the majors are 1, 2, 5 x 10^k, written as plain numbers (0.2, not 2 x 10^-1),
     and the minor ticks carry no label."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
     ax.set_xscale("log")
     if y:
         ax.set_yscale("log")
@@ -115,10 +126,10 @@ def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30, x_max: float 
     frac = tau["n_tail"] / max(n_fragments, 1)
     if "s_lo" in tau and np.isfinite(pf):
         s = np.arange(tau["s_lo"], tau["s_hi"] + 1, dtype=float)
-        Z = np.sum(s ** -t)
+        Z = np.sum(s**-t)
         return xs, frac * (xs / pf) ** -t / Z / pf
     norm = (1 - t) / (hi ** (1 - t) - lo ** (1 - t)) if abs(t - 1) > 1e-9 else 1 / np.log(hi / lo)
-    return xs, frac * norm * xs ** -t
+    return xs, frac * norm * xs**-t
 
 
 def cutoff_guide(cut: dict, n_fragments: int, pf: float, n: int = 30, x_max: float = np.inf):
@@ -134,8 +145,13 @@ def cutoff_guide(cut: dict, n_fragments: int, pf: float, n: int = 30, x_max: flo
 
 def verdict_label(v: dict) -> str:
     """A verdict in a few words for a legend."""
-    return {"curved": "curved, no single τ", "too_few": "too few fragments", "cutoff": "power law with cut-off",
-            "out_of_range": "exponent out of (1, 4)", "power_law": "power law"}.get(v["kind"], v["kind"])
+    return {
+        "curved": "curved, no single τ",
+        "too_few": "too few fragments",
+        "cutoff": "power law with cut-off",
+        "out_of_range": "exponent out of (1, 4)",
+        "power_law": "power law",
+    }.get(v["kind"], v["kind"])
 
 
 def slope(ax, points, H=None, *, n_boot: int = 200):
@@ -155,24 +171,33 @@ def slope(ax, points, H=None, *, n_boot: int = 200):
         v = rep["verdict"]
         if not np.isfinite(pf):
             continue
-        prof = local_slope(p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)),
-                           n_boot=n_boot)
+        prof = local_slope(
+            p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)), n_boot=n_boot
+        )
         if not prof:
             continue
         x = np.array([q["s"] for q in prof]) * pf
         ax.fill_between(x, [q["band"][0] for q in prof], [q["band"][1] for q in prof], color=col, alpha=0.25, lw=0)
         ax.plot(x, [q["tau"] for q in prof], "o-", ms=3, color=col, label=f"v0/c = {p.v0:.3g}: {verdict_label(v)}")
         if v["kind"] == "power_law":
-            ax.hlines(v["tau"], v["mu_lo"], min(v["mu_hi"], data_max(md)), colors=[col], linestyles="--",
-                      label=f"  τ = {pm(v['tau'], v['err'])} (s in [{v['s_lo']}, {v['s_hi']}])")
+            ax.hlines(
+                v["tau"],
+                v["mu_lo"],
+                min(v["mu_hi"], data_max(md)),
+                colors=[col],
+                linestyles="--",
+                label=f"  τ = {pm(v['tau'], v['err'])} (s in [{v['s_lo']}, {v['s_hi']}])",
+            )
         elif v["kind"] == "cutoff" and v["tau"] is not None:
             s = np.geomspace(v["s_lo"], v["s_hi"], 40)
             ax.plot(s * pf, v["tau"] + s / v["s_star"], "-.", color=col, label=f"  cut-off: τ = {v['tau']:.2f} + s/s*")
     log_axes(ax, y=False)
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"local slope $-\mathrm{d}\ln p / \mathrm{d}\ln m$")
-    ax.set_title(f"local slope, H = {H:g} <d>: MLE on half-decade windows,\nband 16-84 % bootstrap over realisations",
-                 fontsize=TITLE_FS)
+    ax.set_title(
+        f"local slope, H = {H:g} <d>: MLE on half-decade windows,\nband 16-84 % bootstrap over realisations",
+        fontsize=TITLE_FS,
+    )
     ax.legend(fontsize=LEGEND_FS)
     return ax
 
@@ -196,32 +221,53 @@ def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = Fa
         ok = md.p["all"] > 0
         rep = point_tau(p, md, n_boot=100, n_gof=n_gof, include_singles=include_singles, compare=False)
         v = rep["verdict"]
-        ax.plot(md.bin_centres[ok], md.p["all"][ok], "o", ms=3, color=col,
-                label=f"v0/c = {p.v0:.3g}" + ("" if v["kind"] == "power_law" else f": {verdict_label(v)}"))
+        ax.plot(
+            md.bin_centres[ok],
+            md.p["all"][ok],
+            "o",
+            ms=3,
+            color=col,
+            label=f"v0/c = {p.v0:.3g}" + ("" if v["kind"] == "power_law" else f": {verdict_label(v)}"),
+        )
         tau, ls = (rep["mle"], rep["ls"]) if v["kind"] == "power_law" else (None, None)
         if v["kind"] == "cutoff" and v["tau"] is not None:
             xs, ys = cutoff_guide(rep["cutoff"], md.n_fragments, md.particle_fraction, x_max=data_max(md))
-            ax.plot(xs, ys, "-.", color=col, lw=1.2, label=f"  cut-off τ = {pm(v['tau'], v['err'])}, "
-                                                         f"s* = {v['s_star']:.3g}")
+            ax.plot(
+                xs, ys, "-.", color=col, lw=1.2, label=f"  cut-off τ = {pm(v['tau'], v['err'])}, s* = {v['s_star']:.3g}"
+            )
         if tau is not None and np.isfinite(tau["tau"]):
             xs, ys = mle_guide(tau, md.n_fragments, md.particle_fraction, x_max=data_max(md))
             pv = tau.get("p_gof")
             win = f"s ≥ {tau['s_lo']}" if "s_lo" in tau else f"m ≥ {tau['mu_lo']:.2g}"
-            lab = (f"  MLE τ = {pm(tau['tau'], tau.get('err'))}"
-                   + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "") + f" ({win})")
+            lab = (
+                f"  MLE τ = {pm(tau['tau'], tau.get('err'))}"
+                + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "")
+                + f" ({win})"
+            )
             ax.plot(xs, ys, "--", color=col, lw=1.2, label=lab)
         if ls is not None and np.isfinite(ls["tau"]):
             xs, ys = ls_guide(ls, x_max=data_max(md))
             flag = "" if (rep["agreement"] is None or rep["agreement"]["agree"]) else ", disagrees with MLE"
-            ax.plot(xs, ys, ":", color=col, lw=1.2,
-                    label=f"  LS τ = {pm(ls['tau'], ls.get('err'))} (s ≥ {ls.get('s_lo', '?')}){flag}")
+            ax.plot(
+                xs,
+                ys,
+                ":",
+                color=col,
+                lw=1.2,
+                label=f"  LS τ = {pm(ls['tau'], ls.get('err'))} (s ≥ {ls.get('s_lo', '?')}){flag}",
+            )
     log_axes(ax)
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"$p(m)$ [per unit $m/M_\mathrm{tot}$]")
     ax.set_title(f"mass distribution, H = {H:g} <d>", fontsize=TITLE_FS)
-    ax.legend(fontsize=LEGEND_FS, title_fontsize=LEGEND_FS, loc="upper left", bbox_to_anchor=(1.02, 1.0),
-              title="guides where the verdict is a power law:\ndashed MLE, dotted LS, dash-dot truncated\n"
-                    "(p: goodness of fit)")
+    ax.legend(
+        fontsize=LEGEND_FS,
+        title_fontsize=LEGEND_FS,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        title="guides where the verdict is a power law:\ndashed MLE, dotted LS, dash-dot truncated\n"
+        "(p: goodness of fit)",
+    )
     return ax
 
 
@@ -270,7 +316,9 @@ def moments(ax, points, H=None, *, collapse_ax=None, fit=None):
     if two:
         b = collapse_ax
         b.set_xlabel(rf"$v_0/(c\,H^{{\alpha}})$, $\alpha$ = {fit['alpha']:.3f} ± {fit['alpha_err']:.2g}")
-        b.set_ylabel(rf"$\langle M_2/M_1\rangle / H^{{\beta}}$ [$m_p$], $\beta$ = {fit['beta']:.3f} ± {fit['beta_err']:.2g}")
+        b.set_ylabel(
+            rf"$\langle M_2/M_1\rangle / H^{{\beta}}$ [$m_p$], $\beta$ = {fit['beta']:.3f} ± {fit['beta_err']:.2g}"
+        )
         b.set_title("thickness collapse (H in <d>)", fontsize=TITLE_FS)
         b.legend(fontsize=LEGEND_FS)
     return ax
@@ -306,8 +354,9 @@ def subsets(fig, points, H=None, *, n_gof: int = 100):
             ok = md.p[cls] > 0
             frac = md.counts[cls].sum() / max(md.n_fragments, 1)
             lab = "all fragments" if cls == "all" else f"{cls} ({100 * frac:.0f} %)"
-            ax.plot(md.bin_centres[ok], md.p[cls][ok], CLASS_MARKERS[cls], ms=3, lw=1,
-                    color=CLASS_COLOURS[cls], label=lab)
+            ax.plot(
+                md.bin_centres[ok], md.p[cls][ok], CLASS_MARKERS[cls], ms=3, lw=1, color=CLASS_COLOURS[cls], label=lab
+            )
         reps = class_tau_reports(p, md, n_boot=100, n_gof=n_gof, compare=False)
         for cls, rep in reps.items():
             t = rep.get("mle")
@@ -315,10 +364,17 @@ def subsets(fig, points, H=None, *, n_gof: int = 100):
                 continue
             xs, ys = mle_guide(t, md.n_fragments, md.particle_fraction, x_max=data_max(md, cls))
             pv = t.get("p_gof")
-            ax.plot(xs, ys, "-", color=CLASS_COLOURS[cls], lw=2, alpha=0.6,
-                    label=f"  τ = {pm(t['tau'], t.get('err'))}"
-                          + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "")
-                          + f" (s ≥ {t.get('s_lo', '?')})")
+            ax.plot(
+                xs,
+                ys,
+                "-",
+                color=CLASS_COLOURS[cls],
+                lw=2,
+                alpha=0.6,
+                label=f"  τ = {pm(t['tau'], t.get('err'))}"
+                + (f", p = {pv:.2f}" if pv is not None and np.isfinite(pv) else "")
+                + f" (s ≥ {t.get('s_lo', '?')})",
+            )
         log_axes(ax)
         ax.set_xlabel(r"$m/M_\mathrm{tot}$")
         tag = " (≈ v_c)" if p is near_vc else ""
@@ -337,8 +393,10 @@ def _gamma_text(g: dict | None) -> str:
     if g["at_bound"]:
         return f"γ at the end of its range ({g['gamma']:.2g}): not determined"
     if not g["determined"]:
-        return (f"γ not determined (at {g['gamma']:.2g} consecutive curves share only "
-                f"{100 * g['common_range']:.0f} % of their ranges)")
+        return (
+            f"γ not determined (at {g['gamma']:.2g} consecutive curves share only "
+            f"{100 * g['common_range']:.0f} % of their ranges)"
+        )
     return f"γ = {pm(g['gamma'], g['gamma_err'])}"
 
 
@@ -362,8 +420,15 @@ def collapse(fig, points, H=None):
     axes = fig.subplots(2, 2, squeeze=False)
     if len(above) < 2:
         for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
-            ax.text(0.5, 0.5, f"a velocity collapse needs at least two v0;\nH = {H:g} has {len(pts)}",
-                    transform=ax.transAxes, ha="center", va="center", fontsize=TITLE_FS)
+            ax.text(
+                0.5,
+                0.5,
+                f"a velocity collapse needs at least two v0;\nH = {H:g} has {len(pts)}",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=TITLE_FS,
+            )
             ax.set_title(cls, fontsize=TITLE_FS)
             ax.set_axis_off()
         fig.suptitle(f"velocity collapse, H = {H:g} <d>: not drawn", fontsize=10)
@@ -375,35 +440,59 @@ def collapse(fig, points, H=None):
         xs = [m.bin_centres for m in mds]
         ps = [m.p[cls] for m in mds]
         ns = [m.counts[cls] for m in mds]
-        g = (fit_velocity_collapse(v0s, xs, ps, counts_list=ns)
-             if sum(int((n > 0).sum()) for n in ns) >= 6 else None)
+        g = fit_velocity_collapse(v0s, xs, ps, counts_list=ns) if sum(int((n > 0).sum()) for n in ns) >= 6 else None
         good = g is not None and g["determined"]
         gamma = g["gamma"] if good else 0.0
         X, Y, N = [], [], []
         for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):
             ok = p_ > 0
-            xx, yy = x[ok] * v ** gamma, p_[ok] * v ** (-gamma)
+            xx, yy = x[ok] * v**gamma, p_[ok] * v ** (-gamma)
             ax.plot(xx, yy, "o", ms=3, color=cmap(0.85 * j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
             X.append(xx), Y.append(yy), N.append(n[ok])
-        if not any(len(x) for x in X):      # no fragment of this class: an empty log axis cannot be drawn
+        if not any(len(x) for x in X):  # no fragment of this class: an empty log axis cannot be drawn
             ax.text(0.5, 0.5, f"no {cls} fragments", transform=ax.transAxes, ha="center", va="center")
             ax.set_title(f"{cls}: no fragments", fontsize=TITLE_FS)
             continue
         m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N))
         if m is not None and m["constrained"]:
             xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
-            ax.plot(xg, np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
-                    "r-", lw=1.2, label=f"Ψ: τ = {pm(m['tau'], m['tau_err'])}, κ = {pm(m['kappa'], m['kappa_err'])}")
+            ax.plot(
+                xg,
+                np.exp(psi_model(np.log(xg), np.log(m["A"]), m["tau"], np.log(m["x_star"]), m["kappa"])),
+                "r-",
+                lw=1.2,
+                label=f"Ψ: τ = {pm(m['tau'], m['tau_err'])}, κ = {pm(m['kappa'], m['kappa_err'])}",
+            )
         log_axes(ax)
         ax.set_xlabel(r"$(m/M_\mathrm{tot})\,(v_0/c)^{\gamma}$")
         ax.set_ylabel(r"$p_X(m)\,(v_0/c)^{-\gamma}$")
-        ax.set_title(f"{cls}: {_gamma_text(g)}" + (f"\n{_master_text(m)}" if _master_text(m) else ""),
-                     fontsize=TITLE_FS)
+        ax.set_title(
+            f"{cls}: {_gamma_text(g)}" + (f"\n{_master_text(m)}" if _master_text(m) else ""), fontsize=TITLE_FS
+        )
         ax.legend(fontsize=LEGEND_FS)
     fig.suptitle(f"velocity collapse of partial distributions, H = {H:g} <d>, {note}", fontsize=10)
     return fig
 
 
-__all__ = ["massdist", "moments", "subsets", "collapse", "slope", "thickness_collapse_fit", "subset_points", "pick_H",
-           "mle_guide", "ls_guide", "cutoff_guide", "verdict_label", "pm", "log_axes", "data_max", "CLASS_COLOURS",
-           "CLASS_MARKERS", "KINDS", "LEGEND_FS", "TITLE_FS"]
+__all__ = [
+    "massdist",
+    "moments",
+    "subsets",
+    "collapse",
+    "slope",
+    "thickness_collapse_fit",
+    "subset_points",
+    "pick_H",
+    "mle_guide",
+    "ls_guide",
+    "cutoff_guide",
+    "verdict_label",
+    "pm",
+    "log_axes",
+    "data_max",
+    "CLASS_COLOURS",
+    "CLASS_MARKERS",
+    "KINDS",
+    "LEGEND_FS",
+    "TITLE_FS",
+]

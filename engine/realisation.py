@@ -22,6 +22,7 @@ also breaks beams, which removes energy, so a moderately too large dt can show u
 as sudden total breakage rather than energy growth: keep dt well below the
 stability limit (~0.3 t0, docs/model.md 6.3).
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -33,23 +34,22 @@ import numpy as np
 
 from .beams import make_beams
 from .dynamics import Simulation
-from .state import Particles
 from .fragments import identify, sample_box
 from .impact import impact_velocities, select_impacted
 from .packing import make_packing
 from .result import HISTORY_COLUMNS, RealisationResult
 from .spec import RealisationSpec, SimulationDiverged
+from .state import Particles
 from .version import MODEL_VERSION
 
-PROGRESS_EVERY = 500    # steps between progress callbacks
+PROGRESS_EVERY = 500  # steps between progress callbacks
 
 
 def prepare(spec: RealisationSpec, c: float):
     """Packing, beams and impact of ``spec``: returns (particles, beams, group, E_imp, packing)."""
     packing = make_packing(spec.sample, spec.seed, spec.material)
     part = Particles.at_rest(packing.pos, packing.radius, spec.material.rho_p)
-    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material,
-                       spec.sample.l_cut)
+    beams = make_beams(part.pos, part.radius, part.mass, part.inertia, part.quat, spec.material, spec.sample.l_cut)
     imp = spec.impact
     group = select_impacted(part.pos, part.radius, imp.face, imp.neighbours, beams.i, beams.j, imp.group_radius)
     part.vel[group] = impact_velocities(part.pos, part.mass, group, imp.v0 * c, imp.direction)
@@ -97,7 +97,7 @@ class _StopRule:
         self.sim, self.ctl, self.e_imp = sim, ctl, e_imp
         self.t_switch = 2.0 * L / c
         self.dynamic_steps, self.relax_steps, self.hard_cap = ctl.step_caps(L, c)
-        self.max_steps = min(self.dynamic_steps, self.hard_cap)     # after the switch: switch step + relax_steps
+        self.max_steps = min(self.dynamic_steps, self.hard_cap)  # after the switch: switch step + relax_steps
         ek0, el0, _ = sim.energies()
         self.e_start = ek0 + el0
         self.history = [(0.0, ek0, el0, sim.n_broken, 0, *sim.ledger())]
@@ -122,7 +122,8 @@ class _StopRule:
             raise SimulationDiverged(
                 f"integration diverged at step {sim.step} (t = {sim.t:.4g} t0): total energy {etot:.4g} "
                 f"vs {self.e_start:.4g} at t = 0; the time step dt = {ctl.dt} is likely too large for the "
-                f"stiffness (try a smaller control.dt)")
+                f"stiffness (try a smaller control.dt)"
+            )
         return ek, el, fbmax
 
     def quiet(self) -> int:
@@ -144,20 +145,27 @@ class _StopRule:
         elif self.phase == 1 and quiet >= ctl.n_quiet and el < ctl.e_el_rel * self.e_imp and fbmax < ctl.fb_max:
             self.relaxed = True
             self.stop_reason = "relaxed" + self.forced
-        elif self.phase == 1 and quiet >= ctl.n_quiet and fbmax < 1.0 and steady(
-                self.history, self.fb_history, ctl.n_quiet * ctl.dt, self.switch_t, ctl.e_el_rel * self.e_imp):
+        elif (
+            self.phase == 1
+            and quiet >= ctl.n_quiet
+            and fbmax < 1.0
+            and steady(self.history, self.fb_history, ctl.n_quiet * ctl.dt, self.switch_t, ctl.e_el_rel * self.e_imp)
+        ):
             self.relaxed = True
-            self.stop_reason = (f"relaxed: steady residual stress (E_el/E_imp = {el / self.e_imp:.3g}, "
-                                f"max f_b = {fbmax:.3g})" + self.forced)
+            self.stop_reason = (
+                f"relaxed: steady residual stress (E_el/E_imp = {el / self.e_imp:.3g}, "
+                f"max f_b = {fbmax:.3g})" + self.forced
+            )
         return self.relaxed
 
     def capped(self, el: float, fbmax: float) -> bool:
         """True at the step cap (stop_reason set: not relaxed)."""
         if self.sim.step < self.max_steps:
             return False
-        self.stop_reason = (f"not relaxed: step cap {self.max_steps} reached (phase {self.phase}, "
-                            f"E_el/E_imp = {el / self.e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {self.quiet()} steps)"
-                            + self.forced)
+        self.stop_reason = (
+            f"not relaxed: step cap {self.max_steps} reached (phase {self.phase}, "
+            f"E_el/E_imp = {el / self.e_imp:.3g}, max f_b = {fbmax:.3g}, quiet {self.quiet()} steps)" + self.forced
+        )
         return True
 
 
@@ -173,8 +181,9 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     c = spec.impact.sound_speed
     if c is None:
         from .soundspeed import sound_speed
+
         c = sound_speed(spec.material, spec.sample)
-    wall0 = t_prep = time.perf_counter()      # the wall time leaves out a one-off measurement of c
+    wall0 = t_prep = time.perf_counter()  # the wall time leaves out a one-off measurement of c
     part, beams, group, e_imp, packing = prepare(spec, c)
     pos0 = part.pos.copy()
     ctl = spec.control
@@ -191,8 +200,17 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
             break
         if progress is not None and sim.step >= next_progress:
             next_progress += PROGRESS_EVERY
-            progress({"step": sim.step, "t": sim.t, "n_broken": sim.n_broken, "e_kin": ek, "e_el": el,
-                      "phase": rule.phase, "max_steps": rule.max_steps})
+            progress(
+                {
+                    "step": sim.step,
+                    "t": sim.t,
+                    "n_broken": sim.n_broken,
+                    "e_kin": ek,
+                    "e_el": el,
+                    "phase": rule.phase,
+                    "max_steps": rule.max_steps,
+                }
+            )
         if snapshot is not None and sim.step >= next_snapshot:
             next_snapshot += snapshot_every
             snapshot(sim, pos0, False)
@@ -207,23 +225,45 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     broken = broken[order]
     wall = time.perf_counter() - wall0
     return RealisationResult(
-        spec_hash=spec.spec_hash(), model_version=MODEL_VERSION, seed=spec.seed,
-        n_particles=part.n, n_beams=beams.n, n_broken=sim.n_broken, n_impacted=int(group.size),
-        total_mass=float(part.mass.sum()), mean_particle_mass=float(part.mass.mean()),
-        packing_fraction=packing.packing_fraction, sound_speed=float(c), steps=sim.step, relaxed=rule.relaxed,
-        stop_reason=rule.stop_reason, wall_time=wall,
-        fragment_mass=frags.mass, fragment_size=frags.size, fragment_class=frags.cls,
-        fragment_bbox=frags.bbox, fragment_com=frags.com,
-        impact_site=tuple(float(v) for v in pos0[group[0]]), impact_face=spec.impact.face,
+        spec_hash=spec.spec_hash(),
+        model_version=MODEL_VERSION,
+        seed=spec.seed,
+        n_particles=part.n,
+        n_beams=beams.n,
+        n_broken=sim.n_broken,
+        n_impacted=int(group.size),
+        total_mass=float(part.mass.sum()),
+        mean_particle_mass=float(part.mass.mean()),
+        packing_fraction=packing.packing_fraction,
+        sound_speed=float(c),
+        steps=sim.step,
+        relaxed=rule.relaxed,
+        stop_reason=rule.stop_reason,
+        wall_time=wall,
+        fragment_mass=frags.mass,
+        fragment_size=frags.size,
+        fragment_class=frags.cls,
+        fragment_bbox=frags.bbox,
+        fragment_com=frags.com,
+        impact_site=tuple(float(v) for v in pos0[group[0]]),
+        impact_face=spec.impact.face,
         energy_history=np.array(rule.history, dtype=np.float64).reshape(-1, len(HISTORY_COLUMNS)),
-        break_step=sim.break_step[broken].astype(np.int64), break_beam=broken.astype(np.int64),
+        break_step=sim.break_step[broken].astype(np.int64),
+        break_beam=broken.astype(np.int64),
         break_mode=sim.break_mode[broken].astype(np.int8),
         sample_bbox=tuple(float(v) for v in sample_box(pos0)),
         broken_in_relaxation=(sim.n_broken - rule.broken_at_switch) if rule.phase == 1 else 0,
-        timings={"packing_and_beams": t_sim - t_prep, "dynamics": t_frag - t_sim,
-                 "fragments": time.perf_counter() - t_frag, "packing_cached": packing.build_time == 0.0,
-                 "pair_rebuilds": sim.pair_rebuilds},
-        e_imp=e_imp, e_kin_final=float(ek), e_el_final=float(el), **_ledger_fields(sim),
+        timings={
+            "packing_and_beams": t_sim - t_prep,
+            "dynamics": t_frag - t_sim,
+            "fragments": time.perf_counter() - t_frag,
+            "packing_cached": packing.build_time == 0.0,
+            "pair_rebuilds": sim.pair_rebuilds,
+        },
+        e_imp=e_imp,
+        e_kin_final=float(ek),
+        e_el_final=float(el),
+        **_ledger_fields(sim),
     )
 
 
@@ -239,8 +279,14 @@ def warm_up() -> None:
     directory, so that the workers only read the cache and never write it at once.
     Processes that warm up at the same time take turns (an exclusive lock on a file in
     Numba's cache directory), so a cold cache is written by one process at a time."""
-    tiny = RealisationSpec.from_dict({"sample": {"L": 4.0, "H": 3.0}, "impact": {"v0": 0.3, "sound_speed": 1.5},
-                                      "control": {"max_steps": 60}, "seed": 0})
+    tiny = RealisationSpec.from_dict(
+        {
+            "sample": {"L": 4.0, "H": 3.0},
+            "impact": {"v0": 0.3, "sound_speed": 1.5},
+            "control": {"max_steps": 60},
+            "seed": 0,
+        }
+    )
     cache = os.environ.get("NUMBA_CACHE_DIR") or "."
     os.makedirs(cache, exist_ok=True)
     with open(os.path.join(cache, ".fraglab-warm-up.lock"), "w") as lock:

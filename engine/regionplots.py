@@ -7,6 +7,7 @@ the regions add up to p(m), with the MLE guide where the region's verdict is a p
 and the share of each region, of the fragments and of the mass, against v0.  The regions
 are those of :func:`.analysis.regions.region_split` (docs/analysis.md, "Regions of the plate").
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,13 +35,27 @@ def region_massdist(ax, p, split: dict, H: float, tag: str = "") -> None:
     for j, (reg, n) in enumerate(zip(split["regions"], counts)):
         dens = n / (max(md.n_fragments, 1) * width)
         sel = dens > 0
-        ax.plot(md.bin_centres[sel], dens[sel], REGION_MARKERS[j % 6] + "--", ms=3, lw=1, color=_colour(j),
-                label=f"{reg['name']} ({100 * reg['fragment_share']:.0f} %): {plots.verdict_label(reg['verdict'])}")
+        ax.plot(
+            md.bin_centres[sel],
+            dens[sel],
+            REGION_MARKERS[j % 6] + "--",
+            ms=3,
+            lw=1,
+            color=_colour(j),
+            label=f"{reg['name']} ({100 * reg['fragment_share']:.0f} %): {plots.verdict_label(reg['verdict'])}",
+        )
         t, v = reg["tau"].get("mle"), reg["verdict"]
         if t is not None and "mu_lo" in t and v["kind"] == "power_law":
             xs, ys = plots.mle_guide(t, md.n_fragments, md.particle_fraction, x_max=md.bin_centres[sel].max())
-            ax.plot(xs, ys, "-", color=_colour(j), lw=2, alpha=0.6,
-                    label=f"  τ = {plots.pm(v['tau'], v.get('err'))} (s in [{v['s_lo']}, {v['s_hi']}])")
+            ax.plot(
+                xs,
+                ys,
+                "-",
+                color=_colour(j),
+                lw=2,
+                alpha=0.6,
+                label=f"  τ = {plots.pm(v['tau'], v.get('err'))} (s in [{v['s_lo']}, {v['s_hi']}])",
+            )
     plots.log_axes(ax)
     ax.set_xlabel(r"$m/M_\mathrm{tot}$")
     dz = split.get("destroyed_zone")
@@ -50,7 +65,7 @@ def region_massdist(ax, p, split: dict, H: float, tag: str = "") -> None:
 
 
 def region_label(split: dict, j: int) -> str:
-    """"destroyed zone" / "outside it" for the automatic regions (their boundary moves with v0),
+    """ "destroyed zone" / "outside it" for the automatic regions (their boundary moves with v0),
     else the region's name."""
     if split.get("destroyed_zone") is not None and len(split["regions"]) == 2:
         return ("destroyed zone", "outside it")[j]
@@ -63,18 +78,26 @@ def region_shares(ax, rows: list) -> None:
     n = len(widest["regions"])
     for j in range(n):
         v = [(v0, s["regions"][j]) for v0, s in rows if j < len(s["regions"])]
-        for key, ls, lab in (("fragment_share", "-", "fragments"), ("mass_share_without_largest", ":",
-                                                                    "mass without the largest")):
-            ax.plot([a for a, _ in v], [r[key] for _, r in v], ls=ls, marker=REGION_MARKERS[j % 6], ms=3,
-                    color=_colour(j), label=f"{region_label(widest, j)}: {lab}")
+        for key, ls, lab in (
+            ("fragment_share", "-", "fragments"),
+            ("mass_share_without_largest", ":", "mass without the largest"),
+        ):
+            ax.plot(
+                [a for a, _ in v],
+                [r[key] for _, r in v],
+                ls=ls,
+                marker=REGION_MARKERS[j % 6],
+                ms=3,
+                color=_colour(j),
+                label=f"{region_label(widest, j)}: {lab}",
+            )
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel("share")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=plots.LEGEND_FS)
 
 
-def regions(fig, points, H=None, *, regions="auto", variable: str = "r_plane", n_gof: int = 100,
-            n_boot: int = 100):
+def regions(fig, points, H=None, *, regions="auto", variable: str = "r_plane", n_gof: int = 100, n_boot: int = 100):
     """p(m) per region at up to three v0 and the regions' shares against v0, one row of panels
     added to ``fig``.  Returns ``fig``."""
     H, uniq, vc = plots.subset_points(points, H)
@@ -87,6 +110,7 @@ def regions(fig, points, H=None, *, regions="auto", variable: str = "r_plane", n
     axes[0].set_ylabel(r"$p(m)$ per region [per unit $m/M_\mathrm{tot}$], normalised by all fragments")
     region_shares(axes[-1], [(p.v0, splits[id(p)]) for p in pts])
     first = splits[id(pts[0])]
-    axes[-1].set_title(f"share per region ({first['variable']} of the {first['source'].split(' (')[0]})",
-                       fontsize=plots.TITLE_FS)
+    axes[-1].set_title(
+        f"share per region ({first['variable']} of the {first['source'].split(' (')[0]})", fontsize=plots.TITLE_FS
+    )
     return fig

@@ -34,6 +34,7 @@ Properties (tests/test_relaxation.py):
 Single spheres have no deformation part and are left alone.  Fragment membership
 is recomputed (host side) whenever a beam breaks in this phase.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -88,9 +89,11 @@ def _solve_sym3(a00, a01, a02, a11, a12, a22, b0, b1, b2):
     c22 = a00 * a11 - a01 * a01
     det = a00 * c00 + a01 * c01 + a02 * c02
     inv = 1.0 / det
-    return ((c00 * b0 + c01 * b1 + c02 * b2) * inv,
-            (c01 * b0 + c11 * b1 + c12 * b2) * inv,
-            (c02 * b0 + c12 * b1 + c22 * b2) * inv)
+    return (
+        (c00 * b0 + c01 * b1 + c02 * b2) * inv,
+        (c01 * b0 + c11 * b1 + c12 * b2) * inv,
+        (c02 * b0 + c12 * b1 + c22 * b2) * inv,
+    )
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -1,5 +1,6 @@
 """The result of one impact realisation: what :func:`fraglab.engine.run_realisation` returns,
 the service stores and the results format writes (docs/results-format.md)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -10,8 +11,18 @@ import numpy as np
 #: Columns of ``RealisationResult.energy_history`` (energies in rho_p <d>^3 E_b/rho_p units):
 #: time [t0], kinetic and elastic energy, beams broken so far, phase (0 dynamic, 1 relaxation),
 #: then the energy booked so far by each sink of the ledger (docs/model.md 9.7).
-HISTORY_COLUMNS = ("t", "E_kin", "E_el", "n_broken", "phase", "W_beam_dashpots", "W_contact_normal",
-                   "W_contact_friction", "W_relax_damping", "E_broken_beams")
+HISTORY_COLUMNS = (
+    "t",
+    "E_kin",
+    "E_el",
+    "n_broken",
+    "phase",
+    "W_beam_dashpots",
+    "W_contact_normal",
+    "W_contact_friction",
+    "W_relax_damping",
+    "E_broken_beams",
+)
 
 
 @dataclass(frozen=True)
@@ -78,9 +89,14 @@ class RealisationResult:
     impact_face: str = ""
 
     _ARRAYS = {
-        "fragment_mass": np.float64, "fragment_size": np.int64, "fragment_class": np.int8,
-        "fragment_bbox": np.float64, "energy_history": np.float64, "break_step": np.int64,
-        "break_beam": np.int64, "break_mode": np.int8,
+        "fragment_mass": np.float64,
+        "fragment_size": np.int64,
+        "fragment_class": np.int8,
+        "fragment_bbox": np.float64,
+        "energy_history": np.float64,
+        "break_step": np.int64,
+        "break_beam": np.int64,
+        "break_mode": np.int8,
     }
 
     @property
@@ -96,7 +112,7 @@ class RealisationResult:
         """M2/M1 with the largest fragment removed (docs/model.md 10.2); 0 for one fragment."""
         m = self.fragment_mass[1:]
         m1 = float(m.sum())
-        return float((m ** 2).sum() / m1) if m1 > 0 else 0.0
+        return float((m**2).sum() / m1) if m1 > 0 else 0.0
 
     def to_dict(self) -> dict:
         """JSON-serialisable dict (arrays as nested lists); inverse of ``from_dict``."""

@@ -31,6 +31,7 @@ Writes are atomic: a temporary file in the destination directory, flushed and fs
 then ``os.replace`` onto the destination; an interrupted write leaves the old file.  The
 file's mode is 0o666 less the umask, as for any file the user creates.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -52,7 +53,7 @@ from .spec import CLASS_NAMES
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
 FORMAT = "fraglab-sweep"
-FORMAT_VERSION = 2       # 2: fragment centres and the impact site, optional fragment_labels/ (1 reads as before)
+FORMAT_VERSION = 2  # 2: fragment centres and the impact site, optional fragment_labels/ (1 reads as before)
 MASS_UNIT = "rho_p <d>^3"
 _STR = h5py.string_dtype(encoding="utf-8")
 
@@ -86,8 +87,10 @@ def _write_labels(g: h5py.Group, p: PointData, labels: dict) -> None:
     if not kept:
         return
     lg = g.create_group("fragment_labels")
-    lg.attrs["description"] = ("fragment of every sphere (packing order) of realisation r, numbered as the "
-                               "realisation's fragments: 0 is the largest")
+    lg.attrs["description"] = (
+        "fragment of every sphere (packing order) of realisation r, numbered as the "
+        "realisation's fragments: 0 is the largest"
+    )
     for r, lab in kept:
         _dset(lg, f"r{r:04d}", np.asarray(lab, dtype=np.int32), None)
 
@@ -99,15 +102,37 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
     g.attrs["v0_unit"] = "c"
     g.attrs["n_realisations"] = p.n_realisations
     g.attrs["n_fragments"] = p.n_fragments
-    _dset(g, "fragment_mass", p.fragment_mass.astype(np.float64), MASS_UNIT,
-          description="fragment masses of all realisations concatenated (sorted decreasing per realisation)")
+    _dset(
+        g,
+        "fragment_mass",
+        p.fragment_mass.astype(np.float64),
+        MASS_UNIT,
+        description="fragment masses of all realisations concatenated (sorted decreasing per realisation)",
+    )
     _dset(g, "fragment_size", p.fragment_size.astype(np.int64), "particles")
-    _dset(g, "fragment_class", p.fragment_class.astype(np.int8), None,
-          class_names=",".join(CLASS_NAMES), description="0 bulk, 1 surface, 2 spanning")
-    _dset(g, "fragment_bbox", p.fragment_bbox.astype(np.float64).reshape(-1, 6), "<d>",
-          columns="x0,x1,y0,y1,z0,z1", description="box of particle centres in the reassembled t=0 sample")
-    _dset(g, "realisation_offsets", p.realisation_offsets.astype(np.int64), None,
-          description="fragments of realisation r are [offsets[r], offsets[r+1])")
+    _dset(
+        g,
+        "fragment_class",
+        p.fragment_class.astype(np.int8),
+        None,
+        class_names=",".join(CLASS_NAMES),
+        description="0 bulk, 1 surface, 2 spanning",
+    )
+    _dset(
+        g,
+        "fragment_bbox",
+        p.fragment_bbox.astype(np.float64).reshape(-1, 6),
+        "<d>",
+        columns="x0,x1,y0,y1,z0,z1",
+        description="box of particle centres in the reassembled t=0 sample",
+    )
+    _dset(
+        g,
+        "realisation_offsets",
+        p.realisation_offsets.astype(np.int64),
+        None,
+        description="fragments of realisation r are [offsets[r], offsets[r+1])",
+    )
     _write_places(g, p)
     mom = realisation_moments(p.fragment_mass, p.realisation_offsets)
     desc = "M_k = sum m^k - m_max^k per realisation (largest fragment removed)"
@@ -124,29 +149,49 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
             rg.create_dataset(name, data=np.asarray(vals, dtype=np.int8)).attrs["boolean"] = 1
         else:
             rg.create_dataset(name, data=np.asarray(vals, dtype=dt))
-    for name, unit in (("total_mass", MASS_UNIT), ("mean_particle_mass", MASS_UNIT), ("wall_time", "s"),
-                       ("sound_speed", "sqrt(E_b/rho_p)")):
+    for name, unit in (
+        ("total_mass", MASS_UNIT),
+        ("mean_particle_mass", MASS_UNIT),
+        ("wall_time", "s"),
+        ("sound_speed", "sqrt(E_b/rho_p)"),
+    ):
         rg[name].attrs["unit"] = unit
     sb = p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6))
     _dset(rg, "sample_bbox", np.asarray(sb, dtype=np.float64).reshape(-1, 6), "<d>", columns="X0,X1,Y0,Y1,Z0,Z1")
     if p.impact_site is not None:
-        _dset(rg, "impact_site", np.asarray(p.impact_site, dtype=np.float64).reshape(-1, 3), "<d>",
-              columns="x,y,z", description="t = 0 centre of the selected sphere (docs/model.md 7, step 3)")
+        _dset(
+            rg,
+            "impact_site",
+            np.asarray(p.impact_site, dtype=np.float64).reshape(-1, 3),
+            "<d>",
+            columns="x,y,z",
+            description="t = 0 centre of the selected sphere (docs/model.md 7, step 3)",
+        )
     md = point_massdist(p, per_realisation=False)
     mg = g.create_group("massdist")
     mg.attrs["variable"] = "m/M_tot"
-    mg.attrs["normalisation"] = ("p_k = n_k / (N_frag_total * width_k); sum p_all*width = 1; partial p_X use "
-                                 "the same N_frag_total so p_bulk + p_surface + p_spanning = p_all")
-    mg.attrs["binning"] = ("integer-size bins with edges (s +- 1/2) m_p/M_tot for s = 1..10, then 10 log bins "
-                           "per decade" if np.isfinite(md.particle_fraction) else "10 log bins per decade")
+    mg.attrs["normalisation"] = (
+        "p_k = n_k / (N_frag_total * width_k); sum p_all*width = 1; partial p_X use "
+        "the same N_frag_total so p_bulk + p_surface + p_spanning = p_all"
+    )
+    mg.attrs["binning"] = (
+        "integer-size bins with edges (s +- 1/2) m_p/M_tot for s = 1..10, then 10 log bins per decade"
+        if np.isfinite(md.particle_fraction)
+        else "10 log bins per decade"
+    )
     mg.attrs["particle_fraction"] = md.particle_fraction
     mg.attrs["n_fragments"] = md.n_fragments
     mg.attrs["n_realisations"] = md.n_realisations
     mg.attrs["signal"] = "p_all"
     mg.attrs["axes"] = "bin_edges"
     _dset(mg, "bin_edges", md.bin_edges, "M_tot")
-    _dset(mg, "bin_centres", md.bin_centres, "M_tot",
-          description="s m_p/M_tot for the integer-size bins, geometric centres sqrt(e_k e_k+1) above")
+    _dset(
+        mg,
+        "bin_centres",
+        md.bin_centres,
+        "M_tot",
+        description="s m_p/M_tot for the integer-size bins, geometric centres sqrt(e_k e_k+1) above",
+    )
     mg.attrs["n_integer_bins"] = md.n_integer_bins
     for key in ("all",) + CLASS_NAMES:
         _dset(mg, f"counts_{key}", md.counts[key], "fragments")
@@ -158,15 +203,32 @@ def _write_places(g: h5py.Group, p: PointData) -> None:
     """The centre of mass where recorded, and each fragment's place from the impact site
     (:func:`fraglab.engine.analysis.regions.fragment_places`: derived, with its ``source``)."""
     from .analysis.regions import fragment_places
+
     if p.fragment_com is not None:
-        _dset(g, "fragment_com", np.asarray(p.fragment_com, dtype=np.float64).reshape(-1, 3), "<d>",
-              columns="x,y,z", description="centre of mass in the reassembled t=0 sample")
+        _dset(
+            g,
+            "fragment_com",
+            np.asarray(p.fragment_com, dtype=np.float64).reshape(-1, 3),
+            "<d>",
+            columns="x,y,z",
+            description="centre of mass in the reassembled t=0 sample",
+        )
     places = fragment_places(p)
-    what = {"r_plane": "distance from the impact site in the plane of the plate (x, y)",
-            "r_3d": "distance from the impact site in 3D", "depth": "distance from the plane of the impact face"}
+    what = {
+        "r_plane": "distance from the impact site in the plane of the plate (x, y)",
+        "r_3d": "distance from the impact site in 3D",
+        "depth": "distance from the plane of the impact face",
+    }
     for key, desc in what.items():
-        _dset(g, f"fragment_{key}", places[key], "<d>", description=desc, source=places["source"],
-              site=places["site_source"])
+        _dset(
+            g,
+            f"fragment_{key}",
+            places[key],
+            "<d>",
+            description=desc,
+            source=places["source"],
+            site=places["site_source"],
+        )
 
 
 #: Resamples for the tau fits stored with every point (a sweep rewrites its file at every
@@ -179,10 +241,11 @@ def _write_tau(g: h5py.Group, p: PointData) -> None:
     """The ``tau`` group: scalar attributes for plain readers, the full report as JSON;
     subgroups ``bulk``, ``surface``, ``spanning`` hold the same for each fragment class."""
     from .analysis.taureport import class_tau_reports, tau_report
+
     tg = g.create_group("tau")
     try:
         rep = jsonable(tau_report(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF))
-    except Exception as exc:        # an analysis failure must never lose the raw results
+    except Exception as exc:  # an analysis failure must never lose the raw results
         tg.attrs["n_boot"] = SUMMARY_N_BOOT
         tg.attrs["n_gof"] = SUMMARY_N_GOF
         tg.attrs["error"] = f"{type(exc).__name__}: {exc}"
@@ -206,7 +269,7 @@ def _tau_attrs(tg: h5py.Group, rep: dict) -> None:
     tg.create_dataset("report_json", data=json.dumps(rep, sort_keys=True, allow_nan=False), dtype=_STR)
     mle, ls, ag = rep.get("mle"), rep.get("ls"), rep.get("agreement")
     nan = float("nan")
-    val = lambda d, k: (nan if d is None or d.get(k) is None else d[k])
+    val = lambda d, k: nan if d is None or d.get(k) is None else d[k]
     tg.attrs["include_singles"] = int(rep["include_singles"])
     tg.attrs["s_min"] = int(rep["s_min"])
     for key, d in (("mle", mle), ("ls", ls)):
@@ -245,15 +308,21 @@ def _root_attrs(f: h5py.File, attrs: dict | None, points: list[PointData]) -> No
     f.attrs["platform"] = platform.platform()
     f.attrs["n_points"] = len(points)
     f.attrs["n_realisations"] = int(sum(p.n_realisations for p in points))
-    f.attrs["units"] = json.dumps({"length": "<d> (mean particle diameter)", "velocity": "c (sound speed)",
-                                   "mass": MASS_UNIT, "time": "t0 = <d> sqrt(rho_p/E_b)"})
+    f.attrs["units"] = json.dumps(
+        {
+            "length": "<d> (mean particle diameter)",
+            "velocity": "c (sound speed)",
+            "mass": MASS_UNIT,
+            "time": "t0 = <d> sqrt(rho_p/E_b)",
+        }
+    )
     attrs = dict(attrs or {})
     pg = f.create_group("parameters")
     pg.create_dataset("attrs_json", data=json.dumps(attrs, sort_keys=True, default=str), dtype=_STR)
     for k, v in attrs.items():
         val = _attr_value(v)
         if isinstance(val, str) and len(val.encode()) > 32000:
-            continue            # too large for an attribute: only in /parameters/attrs_json
+            continue  # too large for an attribute: only in /parameters/attrs_json
         f.attrs[k] = val
 
 
@@ -286,7 +355,7 @@ def write_sweep_h5(path, points, attrs: dict | None = None, labels: dict | None 
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-        with contextlib.suppress(OSError):     # make the rename durable
+        with contextlib.suppress(OSError):  # make the rename durable
             dfd = os.open(d, os.O_RDONLY)
             try:
                 os.fsync(dfd)
@@ -312,13 +381,19 @@ def _read_point(g: h5py.Group) -> PointData:
             recs[name] = np.array([v.decode() if isinstance(v, bytes) else str(v) for v in raw], dtype=object)
         else:
             recs[name] = np.asarray(raw).astype(dt)
-    return PointData(H=float(g.attrs["H"]), v0=float(g.attrs["v0"]), fragment_mass=g["fragment_mass"][()],
-                     fragment_size=g["fragment_size"][()], fragment_class=g["fragment_class"][()],
-                     fragment_bbox=g["fragment_bbox"][()].reshape(-1, 6),
-                     realisation_offsets=g["realisation_offsets"][()], realisations=recs,
-                     sample_bbox=rg["sample_bbox"][()].reshape(-1, 6) if "sample_bbox" in rg else None,
-                     fragment_com=g["fragment_com"][()].reshape(-1, 3) if "fragment_com" in g else None,
-                     impact_site=rg["impact_site"][()].reshape(-1, 3) if "impact_site" in rg else None)
+    return PointData(
+        H=float(g.attrs["H"]),
+        v0=float(g.attrs["v0"]),
+        fragment_mass=g["fragment_mass"][()],
+        fragment_size=g["fragment_size"][()],
+        fragment_class=g["fragment_class"][()],
+        fragment_bbox=g["fragment_bbox"][()].reshape(-1, 6),
+        realisation_offsets=g["realisation_offsets"][()],
+        realisations=recs,
+        sample_bbox=rg["sample_bbox"][()].reshape(-1, 6) if "sample_bbox" in rg else None,
+        fragment_com=g["fragment_com"][()].reshape(-1, 3) if "fragment_com" in g else None,
+        impact_site=rg["impact_site"][()].reshape(-1, 3) if "impact_site" in rg else None,
+    )
 
 
 def read_sweep_h5(path) -> tuple[list[PointData], dict]:
@@ -362,4 +437,12 @@ def stored_spec_hashes(path) -> set[str]:
     return {str(h) for p in points for h in p.realisations["spec_hash"]}
 
 
-__all__ = ["write_sweep_h5", "read_sweep_h5", "read_fragment_labels", "stored_spec_hashes", "PointData", "FORMAT", "FORMAT_VERSION"]
+__all__ = [
+    "write_sweep_h5",
+    "read_sweep_h5",
+    "read_fragment_labels",
+    "stored_spec_hashes",
+    "PointData",
+    "FORMAT",
+    "FORMAT_VERSION",
+]

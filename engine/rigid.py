@@ -5,6 +5,7 @@ row-major as 9 numbers per particle.  The orientation update for a world-frame
 angular velocity omega over dt is the exact rotation by |omega| dt about omega:
 q <- exp(dt omega / 2) (x) q, then renormalised.
 """
+
 from __future__ import annotations
 
 import math

@@ -21,6 +21,7 @@ A spec that leaves c to the measured value is therefore tied to the c of its own
 the spec hash holds MODEL_VERSION and the material, and the cache never serves a c
 measured by other code (the c used is stored in every result, ``sound_speed``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -35,9 +36,9 @@ import numpy as np
 
 from .beams import make_beams
 from .dynamics import Simulation
-from .state import Particles
 from .packing import cache_dir, make_packing
 from .spec import MaterialSpec, SampleSpec
+from .state import Particles
 from .version import engine_source_digest
 
 PROTOCOL = "plane-kick-1"
@@ -46,7 +47,7 @@ _ELASTIC = ("E_b", "nu_b", "rho_p", "E_p", "nu_p", "rb_rule", "rb_scale")
 
 def analytical_estimate(beams, mass, E_b=1.0) -> float:
     """c_P = sqrt(sum_b E_b A_b l_0 / (5 M)) (docs/model.md 8.2, affine estimate)."""
-    area = math.pi * beams.r_b ** 2
+    area = math.pi * beams.r_b**2
     return math.sqrt(E_b * float((area * beams.l0).sum()) / (5.0 * float(mass.sum())))
 
 
@@ -64,7 +65,7 @@ def arrival_times(times, signals, fraction=0.1):
             i = idx[0]
             if i == 0:
                 out[k] = times[0]
-            else:   # linear interpolation between the bracketing samples
+            else:  # linear interpolation between the bracketing samples
                 t0, t1, s0, s1 = times[i - 1], times[i], s[i - 1], s[i]
                 out[k] = t0 + (fraction * peak - s0) * (t1 - t0) / (s1 - s0)
     return out
@@ -87,7 +88,7 @@ def peak_times(times, signals, fraction=0.5):
             continue
         i = idx[0]
         y0, y1, y2 = s[i - 1], s[i], s[i + 1]
-        shift = 0.5 * (y0 - y2) / (y0 - 2.0 * y1 + y2)    # y1 >= y0, y1 > y2: the curvature is < 0
+        shift = 0.5 * (y0 - y2) / (y0 - 2.0 * y1 + y2)  # y1 >= y0, y1 > y2: the curvature is < 0
         out[k] = times[i] + shift * (times[i + 1] - times[i - 1]) / 2.0
     return out
 
@@ -95,6 +96,7 @@ def peak_times(times, signals, fraction=0.5):
 class PulseSpeed(NamedTuple):
     """One plane-pulse measurement: front and peak speeds, the affine estimate, the slab
     positions x_k and their front and peak arrival times."""
+
     c: float
     c_peak: float
     c_analytical: float
@@ -123,8 +125,18 @@ def _slope(t, x):
     return math.fsum((a - tm) * (b - xm) for a, b in zip(t, x)) / math.fsum((a - tm) ** 2 for a in t)
 
 
-def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-4, spacing=3.0,
-                        record_every=5, edges=None, x_max_fraction=0.6):
+def measure_pulse_speed(
+    pos,
+    radius,
+    material,
+    l_cut=1.6,
+    dt=0.02,
+    amplitude=1e-4,
+    spacing=3.0,
+    record_every=5,
+    edges=None,
+    x_max_fraction=0.6,
+):
     """Front and peak speeds of a plane longitudinal pulse along x in one sample
     (docs/model.md 8.1 steps 2-5, 8.3).  Beams on the Delaunay edges (or on ``edges``)."""
     part = Particles.at_rest(pos, radius, material.rho_p)
@@ -135,8 +147,9 @@ def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-
     part.vel[x < 1.0, 0] = amplitude
     xk = np.arange(spacing, x_max_fraction * L + 1e-9, spacing)
     slabs = [np.flatnonzero(np.abs(x - xc) < 0.5) for xc in xk]
-    sim = Simulation(part, beams, dataclasses.replace(material, zeta_n=0.0, gamma_t=0.0), dt=dt,
-                     zeta_b=0.0, breaking=False)
+    sim = Simulation(
+        part, beams, dataclasses.replace(material, zeta_n=0.0, gamma_t=0.0), dt=dt, zeta_b=0.0, breaking=False
+    )
     # window: the reflection from the far face reaches x_max at (2L - x_max)/c
     t_end = 1.2 * L / c_an
     nrec = int(t_end / (dt * record_every)) + 1
@@ -154,8 +167,16 @@ def measure_pulse_speed(pos, radius, material, l_cut=1.6, dt=0.02, amplitude=1e-
 
 def _key(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
     d = {k: getattr(material, k) for k in _ELASTIC}
-    d.update(L=sample.L, H=sample.H, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut, samples=samples,
-             protocol=PROTOCOL, engine=engine_source_digest())
+    d.update(
+        L=sample.L,
+        H=sample.H,
+        dd=sample.dd,
+        mu_sed=sample.mu_sed,
+        l_cut=sample.l_cut,
+        samples=samples,
+        protocol=PROTOCOL,
+        engine=engine_source_digest(),
+    )
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -167,8 +188,18 @@ def _cache_path(material: MaterialSpec, sample: SampleSpec, samples: int) -> str
     return os.path.join(cache_dir(), "soundspeed", _key(material, sample, samples) + ".json")
 
 
-def measure_sound_speed(material: MaterialSpec, L=PROTOCOL_L, H=PROTOCOL_H, samples=PROTOCOL_SAMPLES, dd=0.05,
-                        mu_sed=0.1, l_cut=1.6, seed=0, use_cache=True, progress=None) -> dict:
+def measure_sound_speed(
+    material: MaterialSpec,
+    L=PROTOCOL_L,
+    H=PROTOCOL_H,
+    samples=PROTOCOL_SAMPLES,
+    dd=0.05,
+    mu_sed=0.1,
+    l_cut=1.6,
+    seed=0,
+    use_cache=True,
+    progress=None,
+) -> dict:
     """Measured c (mean over ``samples`` packings) with its spread and the analytical estimate.
 
     Returns a dict (cached on disk): c, c_std, c_peak, c_peak_std (None where a sample had
@@ -202,12 +233,22 @@ def _measure(material, sample, samples, seed, path, write, progress=None):
 
     def std(v):
         return float(np.std(v, ddof=1)) if samples > 1 else 0.0
+
     # the peak speed is reported only; a sample without a measurable peak must not cost c
     peak_ok = all(math.isfinite(p) for p in peaks)
-    out = {"c": exact_mean(vals), "c_std": std(vals),
-           "c_peak": float(np.mean(peaks)) if peak_ok else None, "c_peak_std": std(peaks) if peak_ok else None,
-           "c_analytical": float(np.mean([r.c_analytical for r in res])), "samples": samples, "values": vals,
-           "peak_values": [p if math.isfinite(p) else None for p in peaks], "L": L, "H": H, "protocol": PROTOCOL}
+    out = {
+        "c": exact_mean(vals),
+        "c_std": std(vals),
+        "c_peak": float(np.mean(peaks)) if peak_ok else None,
+        "c_peak_std": std(peaks) if peak_ok else None,
+        "c_analytical": float(np.mean([r.c_analytical for r in res])),
+        "samples": samples,
+        "values": vals,
+        "peak_values": [p if math.isfinite(p) else None for p in peaks],
+        "L": L,
+        "H": H,
+        "protocol": PROTOCOL,
+    }
     if write:
         tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "w") as f:
@@ -220,8 +261,7 @@ def sound_speed(material: MaterialSpec, sample: SampleSpec | None = None, progre
     """The c used to scale v0: measured with the default protocol for ``material`` (cached;
     ``progress`` as in :func:`measure_sound_speed`)."""
     sample = sample or SampleSpec()
-    return measure_sound_speed(material, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut,
-                               progress=progress)["c"]
+    return measure_sound_speed(material, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut, progress=progress)["c"]
 
 
 def sound_speed_cached(material: MaterialSpec, sample: SampleSpec | None = None) -> bool:

@@ -11,6 +11,7 @@ particle density rho_p = 1, beam modulus E_b = 1, time t0 = <d> sqrt(rho_p/E_b).
 At this surface the impact velocity ``v0`` is in units of the measured sound
 speed c (docs/model.md 8).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -19,7 +20,6 @@ import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
-
 
 from .version import MODEL_VERSION
 
@@ -97,7 +97,7 @@ class Bound:
 L_BOUND = Bound(2.0, 200.0, unit="<d>")
 H_BOUND = Bound(2.0, 200.0, unit="<d>")
 V0_BOUND = Bound(0.0, 5.0, lo_open=True, unit="c")
-SEED_LIMIT = 2 ** 63          # seeds are integers in [0, SEED_LIMIT)
+SEED_LIMIT = 2**63  # seeds are integers in [0, SEED_LIMIT)
 
 
 @dataclass(frozen=True)
@@ -121,13 +121,15 @@ class SampleSpec:
 
     def validate(self) -> None:
         _check(L_BOUND.contains(self.L), "sample.L", self.L, L_BOUND.text())
-        _check(H_BOUND.contains(self.H) and self.H <= self.L, "sample.H", self.H,
-               f"in [{H_BOUND.lo:g}, sample.L = {self.L}] <d>")
+        _check(
+            H_BOUND.contains(self.H) and self.H <= self.L,
+            "sample.H",
+            self.H,
+            f"in [{H_BOUND.lo:g}, sample.L = {self.L}] <d>",
+        )
         _check(_finite(self.dd) and 0.0 <= self.dd <= 0.5, "sample.dd", self.dd, "in [0, 0.5]")
-        _check(_finite(self.mu_sed) and 0.0 <= self.mu_sed <= 2.0, "sample.mu_sed", self.mu_sed,
-               "in [0, 2]")
-        _check(_finite(self.l_cut) and 1.0 <= self.l_cut <= 3.0, "sample.l_cut", self.l_cut,
-               "in [1, 3] <d>")
+        _check(_finite(self.mu_sed) and 0.0 <= self.mu_sed <= 2.0, "sample.mu_sed", self.mu_sed, "in [0, 2]")
+        _check(_finite(self.l_cut) and 1.0 <= self.l_cut <= 3.0, "sample.l_cut", self.l_cut, "in [1, 3] <d>")
 
 
 @dataclass(frozen=True)
@@ -148,13 +150,13 @@ class MaterialSpec:
     """
 
     E_b: float = 1.0
-    nu_b: float = -0.5            # G_b = E_b / (2 (1 + nu_b)): G_b = E_b as in [C08] Table I (model 5)
+    nu_b: float = -0.5  # G_b = E_b / (2 (1 + nu_b)): G_b = E_b as in [C08] Table I (model 5)
     rho_p: float = 1.0
-    E_p: float = 2.0              # particle Young's modulus (Hertz): 2 E_b makes the standard E* = E_p/(2(1 - nu^2)) equal [C08]'s printed E_b/(1 - nu^2) (model 5)
+    E_p: float = 2.0  # particle Young's modulus (Hertz): 2 E_b makes the standard E* = E_p/(2(1 - nu^2)) equal [C08]'s printed E_b/(1 - nu^2) (model 5)
     nu_p: float = 0.25
-    mu: float = 1.0               # contact Coulomb friction
-    zeta_n: float = 0.1           # normal contact damping ratio
-    gamma_t: float = 1.0          # tangential viscous coefficient [1/t0], times m_eff
+    mu: float = 1.0  # contact Coulomb friction
+    zeta_n: float = 0.1  # normal contact damping ratio
+    gamma_t: float = 1.0  # tangential viscous coefficient [1/t0], times m_eff
     eps_th: float = 0.002
     theta_th_deg: float = 2.0
     rb_rule: str = "mean"
@@ -173,7 +175,7 @@ class MaterialSpec:
     @property
     def E_star(self) -> float:
         """Effective Hertz modulus of two identical spheres, E_p / (2 (1 - nu_p^2))."""
-        return self.E_p / (2.0 * (1.0 - self.nu_p ** 2))
+        return self.E_p / (2.0 * (1.0 - self.nu_p**2))
 
     def __post_init__(self):
         _coerce_numbers(self)
@@ -187,12 +189,14 @@ class MaterialSpec:
         for name in ("mu", "zeta_n", "gamma_t"):
             v = getattr(self, name)
             _check(_finite(v) and v >= 0, f"material.{name}", v, ">= 0")
-        _check(self.rb_rule in ("mean", "min", "harmonic"), "material.rb_rule", self.rb_rule,
-               "one of 'mean', 'min', 'harmonic'")
-        _check(isinstance(self.tension_only, bool), "material.tension_only", self.tension_only,
-               "true or false")
-        _check(isinstance(self.rest_contact, bool), "material.rest_contact", self.rest_contact,
-               "true or false")
+        _check(
+            self.rb_rule in ("mean", "min", "harmonic"),
+            "material.rb_rule",
+            self.rb_rule,
+            "one of 'mean', 'min', 'harmonic'",
+        )
+        _check(isinstance(self.tension_only, bool), "material.tension_only", self.tension_only, "true or false")
+        _check(isinstance(self.rest_contact, bool), "material.rest_contact", self.rest_contact, "true or false")
 
 
 @dataclass(frozen=True)
@@ -234,17 +238,27 @@ class ImpactSpec:
 
     def validate(self) -> None:
         _check(V0_BOUND.contains(self.v0), "impact.v0", self.v0, V0_BOUND.text())
-        _check(self.face in ("x0", "x1", "y0", "y1"), "impact.face", self.face,
-               "one of 'x0', 'x1', 'y0', 'y1'")
-        _check(self.neighbours in ("contact", "beam", "radius"), "impact.neighbours", self.neighbours,
-               "'contact', 'beam' or 'radius'")
-        _check(_finite(self.group_radius) and 0.5 <= self.group_radius <= 5.0, "impact.group_radius",
-               self.group_radius, "in [0.5, 5] <d>")
-        _check(self.direction in ("common", "each"), "impact.direction", self.direction,
-               "'common' or 'each'")
+        _check(self.face in ("x0", "x1", "y0", "y1"), "impact.face", self.face, "one of 'x0', 'x1', 'y0', 'y1'")
+        _check(
+            self.neighbours in ("contact", "beam", "radius"),
+            "impact.neighbours",
+            self.neighbours,
+            "'contact', 'beam' or 'radius'",
+        )
+        _check(
+            _finite(self.group_radius) and 0.5 <= self.group_radius <= 5.0,
+            "impact.group_radius",
+            self.group_radius,
+            "in [0.5, 5] <d>",
+        )
+        _check(self.direction in ("common", "each"), "impact.direction", self.direction, "'common' or 'each'")
         if self.sound_speed is not None:
-            _check(_finite(self.sound_speed) and self.sound_speed > 0, "impact.sound_speed",
-                   self.sound_speed, "> 0 or null")
+            _check(
+                _finite(self.sound_speed) and self.sound_speed > 0,
+                "impact.sound_speed",
+                self.sound_speed,
+                "> 0 or null",
+            )
 
 
 @dataclass(frozen=True)
@@ -301,28 +315,49 @@ class ControlSpec:
     def validate(self) -> None:
         _check(_finite(self.dt) and 1e-4 <= self.dt <= 1.0, "control.dt", self.dt, "in [1e-4, 1] t0")
         _check(_finite(self.zeta_b) and self.zeta_b >= 0, "control.zeta_b", self.zeta_b, ">= 0")
-        _check(_finite(self.zeta_b_relax) and self.zeta_b_relax >= 0, "control.zeta_b_relax",
-               self.zeta_b_relax, ">= 0")
-        _check(_finite(self.gamma_relax) and 0 <= self.gamma_relax <= 10, "control.gamma_relax",
-               self.gamma_relax, "in [0, 10] 1/t0")
-        _check(isinstance(self.n_quiet, int) and 1 <= self.n_quiet <= 10 ** 6, "control.n_quiet",
-               self.n_quiet, "an integer in [1, 10^6]")
+        _check(_finite(self.zeta_b_relax) and self.zeta_b_relax >= 0, "control.zeta_b_relax", self.zeta_b_relax, ">= 0")
+        _check(
+            _finite(self.gamma_relax) and 0 <= self.gamma_relax <= 10,
+            "control.gamma_relax",
+            self.gamma_relax,
+            "in [0, 10] 1/t0",
+        )
+        _check(
+            isinstance(self.n_quiet, int) and 1 <= self.n_quiet <= 10**6,
+            "control.n_quiet",
+            self.n_quiet,
+            "an integer in [1, 10^6]",
+        )
         _check(_finite(self.e_el_rel) and self.e_el_rel > 0, "control.e_el_rel", self.e_el_rel, "> 0")
         _check(_finite(self.fb_max) and 0 < self.fb_max <= 1, "control.fb_max", self.fb_max, "in (0, 1]")
-        _check(_finite(self.t_max_crossings) and 0 < self.t_max_crossings <= 1000, "control.t_max_crossings",
-               self.t_max_crossings, "in (0, 1000]")
-        _check(_finite(self.t_relax_max) and 0 < self.t_relax_max <= 10 ** 4, "control.t_relax_max",
-               self.t_relax_max, "in (0, 10^4] t0")
+        _check(
+            _finite(self.t_max_crossings) and 0 < self.t_max_crossings <= 1000,
+            "control.t_max_crossings",
+            self.t_max_crossings,
+            "in (0, 1000]",
+        )
+        _check(
+            _finite(self.t_relax_max) and 0 < self.t_relax_max <= 10**4,
+            "control.t_relax_max",
+            self.t_relax_max,
+            "in (0, 10^4] t0",
+        )
         _check(_finite(self.skin) and 0.01 <= self.skin <= 1.0, "control.skin", self.skin, "in [0.01, 1] <d>")
-        _check(isinstance(self.energy_interval, int) and 1 <= self.energy_interval <= 10000,
-               "control.energy_interval", self.energy_interval, "an integer in [1, 10000]")
-        _check(_finite(self.delta_bb) and 0 <= self.delta_bb <= 5, "control.delta_bb", self.delta_bb,
-               "in [0, 5] <d>")
-        _check(self.class_rule in ("axis", "corners"), "control.class_rule", self.class_rule,
-               "'axis' or 'corners'")
+        _check(
+            isinstance(self.energy_interval, int) and 1 <= self.energy_interval <= 10000,
+            "control.energy_interval",
+            self.energy_interval,
+            "an integer in [1, 10000]",
+        )
+        _check(_finite(self.delta_bb) and 0 <= self.delta_bb <= 5, "control.delta_bb", self.delta_bb, "in [0, 5] <d>")
+        _check(self.class_rule in ("axis", "corners"), "control.class_rule", self.class_rule, "'axis' or 'corners'")
         if self.max_steps is not None:
-            _check(isinstance(self.max_steps, int) and 1 <= self.max_steps <= 10 ** 9, "control.max_steps",
-                   self.max_steps, "an integer in [1, 10^9] or null")
+            _check(
+                isinstance(self.max_steps, int) and 1 <= self.max_steps <= 10**9,
+                "control.max_steps",
+                self.max_steps,
+                "an integer in [1, 10^9] or null",
+            )
 
 
 _PARTS = {"sample": SampleSpec, "material": MaterialSpec, "impact": ImpactSpec, "control": ControlSpec}
@@ -339,8 +374,12 @@ class RealisationSpec:
     seed: int = 0
 
     def validate(self) -> "RealisationSpec":
-        _check(isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed < SEED_LIMIT,
-               "seed", self.seed, "an integer in [0, 2^63)")
+        _check(
+            isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed < SEED_LIMIT,
+            "seed",
+            self.seed,
+            "an integer in [0, 2^63)",
+        )
         for part in _PARTS:
             getattr(self, part).validate()
         return self
@@ -360,8 +399,9 @@ class RealisationSpec:
             allowed = {f.name for f in dataclasses.fields(klass)}
             bad = set(sub) - allowed
             if bad:
-                raise SpecError(f"unknown field(s) {sorted(name + '.' + b for b in bad)}: "
-                                f"allowed are {sorted(allowed)}")
+                raise SpecError(
+                    f"unknown field(s) {sorted(name + '.' + b for b in bad)}: allowed are {sorted(allowed)}"
+                )
             parts[name] = klass(**sub)
         return cls(seed=int(d.get("seed", 0)), **parts).validate()
 

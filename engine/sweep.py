@@ -10,6 +10,7 @@ atomically every ``checkpoint_every`` finished realisations or ``checkpoint_seco
 and at the end.  An interrupted sweep therefore loses at most the realisations that were
 running plus those since the last checkpoint.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -27,17 +28,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis.point import PointData
-from .results_io import read_sweep_h5, write_sweep_h5
 from .result import HISTORY_COLUMNS
+from .results_io import read_sweep_h5, write_sweep_h5
 from .spec import RealisationSpec, SpecError
 from .sweepgrid import SweepSpec, load_sweep_toml
 
-SEED_SCHEME = ("seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "
-               "round(1e6 v0), r)).generate_state(2, uint32) -> 63-bit integer (fraglab.engine.sweepgrid)")
+SEED_SCHEME = (
+    "seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "
+    "round(1e6 v0), r)).generate_state(2, uint32) -> 63-bit integer (fraglab.engine.sweepgrid)"
+)
 
 
-_POLL_S = 0.5    # longest the main loop blocks without looking at signals
-_JOIN_S = 10.0   # longest an interrupted sweep waits for the executor's manager thread
+_POLL_S = 0.5  # longest the main loop blocks without looking at signals
+_JOIN_S = 10.0  # longest an interrupted sweep waits for the executor's manager thread
 
 
 @contextlib.contextmanager
@@ -90,6 +93,7 @@ def limit_threads() -> None:
     """One Numba thread for the realisations of this thread (numba's setting is per thread)."""
     try:
         import numba
+
         numba.set_num_threads(1)
     except Exception:  # noqa: BLE001 - numba absent or threading layer not started: nothing to limit
         pass
@@ -107,13 +111,19 @@ def _worker_init():
 
 def strip_result(result):
     """Drop what the sweep file does not store (energy history, break logs) before sending it back."""
-    return dataclasses.replace(result, energy_history=np.zeros((0, len(HISTORY_COLUMNS))), break_step=np.zeros(0, np.int64),
-                               break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8))
+    return dataclasses.replace(
+        result,
+        energy_history=np.zeros((0, len(HISTORY_COLUMNS))),
+        break_step=np.zeros(0, np.int64),
+        break_beam=np.zeros(0, np.int64),
+        break_mode=np.zeros(0, np.int8),
+    )
 
 
 def run_task(spec_dict: dict):
     """Worker entry: run one realisation from its spec dict (a module-level, picklable function)."""
     from . import run_realisation
+
     spec = RealisationSpec.from_dict(spec_dict)
     return strip_result(run_realisation(spec))
 
@@ -123,10 +133,12 @@ class _ProcessPool:
 
     def __init__(self, jobs: int, n_tasks: int):
         from .realisation import warm_up
-        warm_up()          # compile once here: the workers then only read Numba's cache
+
+        warm_up()  # compile once here: the workers then only read Numba's cache
         self.window = 2 * jobs
-        self.ex = cf.ProcessPoolExecutor(max_workers=min(jobs, n_tasks), mp_context=mp.get_context("spawn"),
-                                         initializer=_worker_init)
+        self.ex = cf.ProcessPoolExecutor(
+            max_workers=min(jobs, n_tasks), mp_context=mp.get_context("spawn"), initializer=_worker_init
+        )
 
     def submit(self, spec_dict: dict) -> cf.Future:
         return self.ex.submit(run_task, spec_dict)
@@ -143,7 +155,7 @@ class _ProcessPool:
         self.ex.shutdown(wait=False, cancel_futures=True)
         _stop_workers(procs)
         if manager is not None:
-            manager.join(_JOIN_S)        # it closes the queues (no leaked semaphores)
+            manager.join(_JOIN_S)  # it closes the queues (no leaked semaphores)
 
 
 class _DaskPool:
@@ -151,12 +163,14 @@ class _DaskPool:
 
     def __init__(self, scheduler: str):
         from .dask_cluster import connect, worker_threads
+
         self.client = connect(scheduler)
         self.window = 2 * max(1, worker_threads(self.client))
         self.ex = self.client.get_executor(pure=False, retries=0)
 
     def submit(self, spec_dict: dict) -> cf.Future:
         from .dask_cluster import run_on_worker
+
         return self.ex.submit(run_on_worker, spec_dict, strip=True)
 
     def close(self, interrupted: bool) -> None:
@@ -170,9 +184,9 @@ class SweepReport:
     """What a local sweep did."""
 
     total: int
-    skipped: int = 0            # already stored in the output file (resume)
-    done: int = 0               # computed now
-    failed: list = field(default_factory=list)   # (H, v0, r, error text)
+    skipped: int = 0  # already stored in the output file (resume)
+    done: int = 0  # computed now
+    failed: list = field(default_factory=list)  # (H, v0, r, error text)
     wall_time: float = 0.0
     path: str = ""
 
@@ -182,11 +196,18 @@ class SweepReport:
 
 
 def sweep_attrs(sweep: SweepSpec, n_done: int) -> dict:
-    return {"sweep_spec": json.dumps(sweep.to_dict(), sort_keys=True), "sweep_hash": sweep.sweep_hash(),
-            "sweep_seed": int(sweep.seed), "seed_scheme": SEED_SCHEME, "n_tasks": sweep.n_tasks,
-            "n_done": int(n_done), "complete": bool(n_done == sweep.n_tasks),
-            "thicknesses": json.dumps(list(sweep.thicknesses)), "velocities": json.dumps(list(sweep.velocities)),
-            "realisations_per_point": int(sweep.realisations)}
+    return {
+        "sweep_spec": json.dumps(sweep.to_dict(), sort_keys=True),
+        "sweep_hash": sweep.sweep_hash(),
+        "sweep_seed": int(sweep.seed),
+        "seed_scheme": SEED_SCHEME,
+        "n_tasks": sweep.n_tasks,
+        "n_done": int(n_done),
+        "complete": bool(n_done == sweep.n_tasks),
+        "thicknesses": json.dumps(list(sweep.thicknesses)),
+        "velocities": json.dumps(list(sweep.velocities)),
+        "realisations_per_point": int(sweep.realisations),
+    }
 
 
 class OutputFileError(SpecError):
@@ -229,8 +250,12 @@ def _assemble(sweep: SweepSpec, task_list, results: dict) -> list[PointData]:
         res = results.get(h)
         if res is not None:
             by_point.setdefault((H, v0), []).append(res)
-    return [PointData.from_results(H, v0, by_point[(H, v0)]) for H in sweep.thicknesses
-            for v0 in sweep.velocities if (H, v0) in by_point]
+    return [
+        PointData.from_results(H, v0, by_point[(H, v0)])
+        for H in sweep.thicknesses
+        for v0 in sweep.velocities
+        if (H, v0) in by_point
+    ]
 
 
 class _Progress:
@@ -243,8 +268,10 @@ class _Progress:
         self.bar = None
         if progress is True:
             from tqdm import tqdm
-            self.bar = tqdm(total=len(task_list), initial=len(results), unit="real", desc="sweep",
-                            dynamic_ncols=True, smoothing=0.1)
+
+            self.bar = tqdm(
+                total=len(task_list), initial=len(results), unit="real", desc="sweep", dynamic_ncols=True, smoothing=0.1
+            )
         self.callback = progress if callable(progress) else None
         self.attrs = dict(attrs or {})
         self.every, self.seconds = checkpoint_every, checkpoint_seconds
@@ -308,10 +335,19 @@ def _drain(pool, todo, prog: _Progress) -> None:
             prog.checkpoint()
 
 
-def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progress=True, *,
-                    checkpoint_every: int = 20, checkpoint_seconds: float = 30.0, overwrite: bool = False,
-                    max_tasks: int | None = None, attrs: dict | None = None,
-                    scheduler: str | None = None) -> SweepReport:
+def run_local_sweep(
+    sweep: SweepSpec,
+    out_path,
+    jobs: int | None = None,
+    progress=True,
+    *,
+    checkpoint_every: int = 20,
+    checkpoint_seconds: float = 30.0,
+    overwrite: bool = False,
+    max_tasks: int | None = None,
+    attrs: dict | None = None,
+    scheduler: str | None = None,
+) -> SweepReport:
     """Run a sweep on ``jobs`` local processes (default: all cores) into ``out_path``, or on
     the workers of the Dask cluster whose scheduler is at ``scheduler`` (``jobs`` unused).
 
@@ -364,5 +400,14 @@ def run_local_sweep(sweep: SweepSpec, out_path, jobs: int | None = None, progres
     return prog.report
 
 
-__all__ = ["run_local_sweep", "SweepReport", "OutputFileError", "load_sweep_toml", "run_task", "strip_result",
-           "limit_threads", "sweep_attrs", "SEED_SCHEME"]
+__all__ = [
+    "run_local_sweep",
+    "SweepReport",
+    "OutputFileError",
+    "load_sweep_toml",
+    "run_task",
+    "strip_result",
+    "limit_threads",
+    "sweep_attrs",
+    "SEED_SCHEME",
+]

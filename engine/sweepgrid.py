@@ -18,6 +18,7 @@ Sweep files and overrides are read here, once, for every client (``fraglab sweep
 as TOML).  Their errors are :class:`SpecError` messages that name the file or the
 override, never a command-line flag: the CLI adds the flag.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -61,8 +62,9 @@ def refuse_repeated(values, field: str) -> None:
         seen.add(v)
 
 
-def grid_from_flags(base: dict | None = None, *, H=(), v0=(), realisations=None, seed=None, L=None,
-                    sound_speed=None, overrides=()) -> dict:
+def grid_from_flags(
+    base: dict | None = None, *, H=(), v0=(), realisations=None, seed=None, L=None, sound_speed=None, overrides=()
+) -> dict:
     """A sweep dict (:meth:`SweepSpec.from_dict`) from ``base`` (a spec file's dict) and the values
     the CLI's flags and the web form give, which take precedence: range texts for ``H`` and ``v0``
     (:func:`parse_range`), ``SECTION.KEY=VALUE`` texts for ``overrides``.  Values are passed on as
@@ -103,7 +105,7 @@ def parse_range(text: str) -> list[float]:
 #: v_c runs take up to 14,000 (validation/model5), so 20 s is the average over a grid of
 #: 0.05-1 c; 195 s at H = 15 (15240 particles) gives t ~ N^1.43
 COST_REF_S, COST_REF_N, COST_EXPONENT = 20.0, 2530.0, 1.43
-PARTICLES_PER_VOLUME = 2530.0 / (30.0 * 30.0 * 3.0)     # spheres per <d>^3 of plate
+PARTICLES_PER_VOLUME = 2530.0 / (30.0 * 30.0 * 3.0)  # spheres per <d>^3 of plate
 
 
 def realisation_seconds(L: float, H: float) -> float:
@@ -123,7 +125,7 @@ class SweepSpec:
     corresponding RealisationSpec parts (dicts of field -> value), e.g. ``{"L": 12}``.
     """
 
-    thicknesses: Sequence[float]          # stored as tuples of floats
+    thicknesses: Sequence[float]  # stored as tuples of floats
     velocities: Sequence[float]
     realisations: int
     seed: int = 0
@@ -136,7 +138,7 @@ class SweepSpec:
         object.__setattr__(self, "thicknesses", tuple(float(h) for h in self.thicknesses))
         object.__setattr__(self, "velocities", tuple(float(v) for v in self.velocities))
 
-    def validate(self, max_realisations: int = 100000, max_tasks: int = 10 ** 6) -> "SweepSpec":
+    def validate(self, max_realisations: int = 100000, max_tasks: int = 10**6) -> "SweepSpec":
         if not self.thicknesses:
             raise SpecError("thicknesses = [] is out of range: must list at least one H", "thicknesses")
         if not self.velocities:
@@ -144,15 +146,19 @@ class SweepSpec:
         refuse_repeated(self.thicknesses, "thicknesses")
         refuse_repeated(self.velocities, "velocities")
         if not (isinstance(self.realisations, int) and 1 <= self.realisations <= max_realisations):
-            raise SpecError(f"realisations = {self.realisations!r} is out of range: "
-                            f"must be an integer in [1, {max_realisations}]", "realisations")
+            raise SpecError(
+                f"realisations = {self.realisations!r} is out of range: must be an integer in [1, {max_realisations}]",
+                "realisations",
+            )
         n = self.n_tasks
         if n > max_tasks:
             raise SpecError(f"total tasks = {n} is out of range: must be <= {max_tasks}", "realisations")
         if "H" in self.sample or "v0" in self.impact:
-            raise SpecError("sample.H and impact.v0 come from thicknesses and velocities, not overrides",
-                            "sample" if "H" in self.sample else "impact")
-        for H in self.thicknesses:          # validates every point's full spec once
+            raise SpecError(
+                "sample.H and impact.v0 come from thicknesses and velocities, not overrides",
+                "sample" if "H" in self.sample else "impact",
+            )
+        for H in self.thicknesses:  # validates every point's full spec once
             for v0 in self.velocities:
                 self.point_spec(H, v0, 0)
         return self
@@ -219,6 +225,7 @@ def load_sweep_toml(path) -> dict:
     accepted for ``thicknesses`` and ``velocities``, and either may be a list or a range
     string ``"a:b:n"`` (:func:`parse_range`).  Raises :class:`SweepFileError`."""
     import tomllib
+
     try:
         with open(path, "rb") as fh:
             doc = tomllib.load(fh)
@@ -245,6 +252,7 @@ def parse_value(text: str):
     """An override value read as TOML (``1.5``, ``500``, ``true``, ``"x1"``); ``null`` or
     ``none`` is None; anything else that is not TOML is the plain string (``x1``)."""
     import tomllib
+
     text = text.strip()
     try:
         return tomllib.loads(f"v = {text}")["v"]
@@ -263,8 +271,10 @@ def parse_override(text: str, parts=SPEC_PARTS) -> tuple[str, str, object]:
     key, eq, value = text.partition("=")
     section, dot, name = key.strip().partition(".")
     if not eq or not dot or not name.strip():
-        raise SpecError(f"{text!r} is not valid: use SECTION.KEY=VALUE (PART.FIELD=VALUE with PART one of "
-                        f"{', '.join(parts)}), e.g. impact.sound_speed=1.5")
+        raise SpecError(
+            f"{text!r} is not valid: use SECTION.KEY=VALUE (PART.FIELD=VALUE with PART one of "
+            f"{', '.join(parts)}), e.g. impact.sound_speed=1.5"
+        )
     if section not in parts:
         raise SpecError(f"{text!r}: section {section!r} is not one of {', '.join(parts)}")
     return section, name.strip(), parse_value(value)
@@ -280,6 +290,24 @@ def apply_overrides(d: dict, overrides, parts=SPEC_PARTS) -> dict:
     return d
 
 
-__all__ = ["SweepSpec", "realisation_seed", "point_key", "realisation_seconds", "parse_range", "SampleSpec", "MaterialSpec", "ImpactSpec",
-           "ControlSpec", "SPEC_PARTS", "GRID_ALIASES", "RUNNER_KEYS", "SweepFileError", "load_sweep_toml",
-           "parse_value", "parse_override", "apply_overrides", "grid_from_flags", "refuse_repeated"]
+__all__ = [
+    "SweepSpec",
+    "realisation_seed",
+    "point_key",
+    "realisation_seconds",
+    "parse_range",
+    "SampleSpec",
+    "MaterialSpec",
+    "ImpactSpec",
+    "ControlSpec",
+    "SPEC_PARTS",
+    "GRID_ALIASES",
+    "RUNNER_KEYS",
+    "SweepFileError",
+    "load_sweep_toml",
+    "parse_value",
+    "parse_override",
+    "apply_overrides",
+    "grid_from_flags",
+    "refuse_repeated",
+]

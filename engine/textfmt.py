@@ -1,5 +1,6 @@
 """Numbers with their errors in text: the one formatter of the CLI's tables, the figures'
 titles and legends and the report (no NaN in any text)."""
+
 from __future__ import annotations
 
 import math

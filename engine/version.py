@@ -3,6 +3,7 @@
 MODEL_VERSION changes whenever a change to the engine can change a result for the
 same spec; it is part of every spec hash, so the shared store never mixes models.
 """
+
 import functools
 import hashlib
 import os
@@ -26,6 +27,7 @@ def engine_source_digest() -> str:
             with open(os.path.join(here, name), "rb") as f:
                 h.update(name.encode() + f.read())
     return h.hexdigest()[:16]
+
 
 try:
     FRAGLAB_VERSION = metadata.version("fraglab")

@@ -25,6 +25,7 @@ representation (Gaussian radius / scale array ``radius``, shader "Sphere") or ap
 sphere has radius 0.5) and colour by ``fragment_id``; open ``beams.pvd`` and apply
 *Threshold* on ``intact`` (0..0 shows broken beams, 1..1 intact ones), colour by ``strain``.
 """
+
 from __future__ import annotations
 
 import base64
@@ -37,7 +38,11 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 __all__ = [
-    "VTK_VERTEX", "VTK_LINE", "write_particles_vtu", "write_beams_vtu", "write_pvd",
+    "VTK_VERTEX",
+    "VTK_LINE",
+    "write_particles_vtu",
+    "write_beams_vtu",
+    "write_pvd",
     "SnapshotWriter",
 ]
 
@@ -46,14 +51,18 @@ VTK_VERTEX = 1
 VTK_LINE = 3
 
 _VTK_TYPES = {
-    np.dtype("<f8"): "Float64", np.dtype("<f4"): "Float32",
-    np.dtype("<i8"): "Int64", np.dtype("<i4"): "Int32",
-    np.dtype("<u1"): "UInt8", np.dtype("<i1"): "Int8",
+    np.dtype("<f8"): "Float64",
+    np.dtype("<f4"): "Float32",
+    np.dtype("<i8"): "Int64",
+    np.dtype("<i4"): "Int32",
+    np.dtype("<u1"): "UInt8",
+    np.dtype("<i1"): "Int8",
 }
 _HEADER = np.dtype("<u8")  # header_type="UInt64": byte count before each appended block
 
 
 # --------------------------------------------------------------------------- validation
+
 
 def _float_array(name: str, a, shape: tuple) -> np.ndarray:
     """Return ``a`` as little-endian float64 of ``shape`` (``-1`` = any), else ValueError."""
@@ -122,6 +131,7 @@ def _extra(kind: str, data: Mapping | None, n: int, taken: Iterable[str]) -> lis
 
 # --------------------------------------------------------------------------- VTU writer
 
+
 def _atomic_write(path: Path, payload: bytes) -> None:
     """Write via a temporary file + rename, so a reader never sees a half-written file."""
     path = Path(path)
@@ -135,8 +145,17 @@ def _atomic_write(path: Path, payload: bytes) -> None:
 VtuArgs = tuple[np.ndarray, np.ndarray, np.ndarray, int, list, list]
 
 
-def _write_vtu(path, points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray,
-               cell_type: int, point_data: list, cell_data: list, time, encoding: str) -> None:
+def _write_vtu(
+    path,
+    points: np.ndarray,
+    connectivity: np.ndarray,
+    offsets: np.ndarray,
+    cell_type: int,
+    point_data: list,
+    cell_data: list,
+    time,
+    encoding: str,
+) -> None:
     if encoding not in ("raw", "base64"):
         raise ValueError(f"encoding must be 'raw' or 'base64', got {encoding!r}")
     ncells = len(offsets)
@@ -160,32 +179,39 @@ def _write_vtu(path, points: np.ndarray, connectivity: np.ndarray, offsets: np.n
         pos += len(block)
         return f"        <DataArray {attrs}/>\n"
 
-    xml = ['<?xml version="1.0"?>\n',
-           '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
-           'header_type="UInt64">\n',
-           "  <UnstructuredGrid>\n"]
+    xml = [
+        '<?xml version="1.0"?>\n',
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n',
+        "  <UnstructuredGrid>\n",
+    ]
     if time is not None:
         t = float(time)
         if not math.isfinite(t):
             raise ValueError(f"time must be finite, got {time!r}")
-        xml += ["    <FieldData>\n",
-                array("TimeValue", np.array([t], dtype="<f8"), ' NumberOfTuples="1"'),
-                "    </FieldData>\n"]
+        xml += [
+            "    <FieldData>\n",
+            array("TimeValue", np.array([t], dtype="<f8"), ' NumberOfTuples="1"'),
+            "    </FieldData>\n",
+        ]
     xml.append(f'    <Piece NumberOfPoints="{len(points)}" NumberOfCells="{ncells}">\n')
     for tag, items in (("PointData", point_data), ("CellData", cell_data)):
         if items:
             xml.append(f"      <{tag}>\n")
             xml += [array(name, arr) for name, arr in items]
             xml.append(f"      </{tag}>\n")
-    xml += ["      <Points>\n", array("Points", points), "      </Points>\n",
-            "      <Cells>\n",
-            array("connectivity", connectivity),
-            array("offsets", offsets),
-            array("types", np.full(ncells, cell_type, dtype="<u1")),
-            "      </Cells>\n",
-            "    </Piece>\n",
-            "  </UnstructuredGrid>\n",
-            f'  <AppendedData encoding="{encoding}">\n   _']
+    xml += [
+        "      <Points>\n",
+        array("Points", points),
+        "      </Points>\n",
+        "      <Cells>\n",
+        array("connectivity", connectivity),
+        array("offsets", offsets),
+        array("types", np.full(ncells, cell_type, dtype="<u1")),
+        "      </Cells>\n",
+        "    </Piece>\n",
+        "  </UnstructuredGrid>\n",
+        f'  <AppendedData encoding="{encoding}">\n   _',
+    ]
     tail = "\n  </AppendedData>\n</VTKFile>\n"
     _atomic_write(Path(path), "".join(xml).encode() + b"".join(blocks) + tail.encode())
 
@@ -205,9 +231,18 @@ def _particles(pos, radius, velocity, fragment_id, omega, point_data) -> VtuArgs
     return pts, idx, idx + 1, VTK_VERTEX, data, []
 
 
-def write_particles_vtu(path, pos, radius, velocity, fragment_id, omega=None, *,
-                        point_data: Mapping | None = None, time: float | None = None,
-                        encoding: str = "raw") -> None:
+def write_particles_vtu(
+    path,
+    pos,
+    radius,
+    velocity,
+    fragment_id,
+    omega=None,
+    *,
+    point_data: Mapping | None = None,
+    time: float | None = None,
+    encoding: str = "raw",
+) -> None:
     """Write particles as a ``.vtu`` of VTK_VERTEX cells (one per particle centre).
 
     In ParaView show them with the *Point Gaussian* representation (scale array ``radius``)
@@ -240,8 +275,7 @@ def write_particles_vtu(path, pos, radius, velocity, fragment_id, omega=None, *,
     ValueError
         If an array has the wrong shape or type; the message names the argument.
     """
-    _write_vtu(path, *_particles(pos, radius, velocity, fragment_id, omega, point_data),
-               time, encoding)
+    _write_vtu(path, *_particles(pos, radius, velocity, fragment_id, omega, point_data), time, encoding)
 
 
 def _beam_index(beam_i, beam_j, n: int | None) -> np.ndarray:
@@ -253,9 +287,18 @@ def _beam_index(beam_i, beam_j, n: int | None) -> np.ndarray:
     return np.ascontiguousarray(np.stack([bi, bj], axis=1).reshape(-1), dtype="<i8")
 
 
-def write_beams_vtu(path, pos, beam_i, beam_j, strain, intact, *,
-                    cell_data: Mapping | None = None, time: float | None = None,
-                    encoding: str = "raw") -> None:
+def write_beams_vtu(
+    path,
+    pos,
+    beam_i,
+    beam_j,
+    strain,
+    intact,
+    *,
+    cell_data: Mapping | None = None,
+    time: float | None = None,
+    encoding: str = "raw",
+) -> None:
     """Write beams as a ``.vtu`` of VTK_LINE cells between particle centres.
 
     The points are all particle centres (same order as :func:`write_particles_vtu`); cell
@@ -294,14 +337,14 @@ def _beams(pos, beam_i, beam_j, strain, intact, cell_data) -> VtuArgs:
     pts = _points(pos)
     conn = _beam_index(beam_i, beam_j, len(pts))
     nb = len(conn) // 2
-    data = [("strain", _float_array("strain", strain, (nb,))),
-            ("intact", _bool01("intact", intact, nb))]
+    data = [("strain", _float_array("strain", strain, (nb,))), ("intact", _bool01("intact", intact, nb))]
     data += _extra("cell_data", cell_data, nb, ["strain", "intact"])
     offsets = 2 * np.arange(1, nb + 1, dtype="<i8")
     return pts, conn, offsets, VTK_LINE, [], data
 
 
 # --------------------------------------------------------------------------- PVD
+
 
 def write_pvd(path, entries: Iterable[Sequence]) -> None:
     """Write a ``.pvd`` collection so ParaView loads the files as one time series.
@@ -323,9 +366,11 @@ def write_pvd(path, entries: Iterable[Sequence]) -> None:
     """
     path = Path(path)
     base = path.parent.resolve()
-    lines = ['<?xml version="1.0"?>\n',
-             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n',
-             "  <Collection>\n"]
+    lines = [
+        '<?xml version="1.0"?>\n',
+        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n',
+        "  <Collection>\n",
+    ]
     for k, entry in enumerate(entries):
         try:
             t, fname, part = entry
@@ -342,13 +387,13 @@ def write_pvd(path, entries: Iterable[Sequence]) -> None:
         f = Path(fname)
         if f.is_absolute():
             f = Path(os.path.relpath(f, base))
-        lines.append(f'    <DataSet timestep="{t!r}" group="" part="{int(part)}" '
-                     f"file={quoteattr(f.as_posix())}/>\n")
+        lines.append(f'    <DataSet timestep="{t!r}" group="" part="{int(part)}" file={quoteattr(f.as_posix())}/>\n')
     lines += ["  </Collection>\n", "</VTKFile>\n"]
     _atomic_write(path, "".join(lines).encode())
 
 
 # --------------------------------------------------------------------------- snapshots
+
 
 class SnapshotWriter:
     """Write numbered particle/beam snapshots of one realisation and keep the ``.pvd`` current.
@@ -383,8 +428,20 @@ class SnapshotWriter:
         """Number of snapshots written by :meth:`add`."""
         return len(self.times)
 
-    def add(self, t, pos, radius, velocity, fragment_id, strain, intact, omega=None, *,
-            point_data: Mapping | None = None, cell_data: Mapping | None = None) -> int:
+    def add(
+        self,
+        t,
+        pos,
+        radius,
+        velocity,
+        fragment_id,
+        strain,
+        intact,
+        omega=None,
+        *,
+        point_data: Mapping | None = None,
+        cell_data: Mapping | None = None,
+    ) -> int:
         """Write snapshot number :attr:`count` at time ``t`` and update both ``.pvd`` files.
 
         Parameters
@@ -408,8 +465,7 @@ class SnapshotWriter:
         if not math.isfinite(t):
             raise ValueError(f"t must be finite, got {t!r}")
         if self.times and t <= self.times[-1]:
-            raise ValueError(f"t = {t!r} must be larger than the previous snapshot time "
-                             f"{self.times[-1]!r}")
+            raise ValueError(f"t = {t!r} must be larger than the previous snapshot time {self.times[-1]!r}")
         k = len(self.times)
         # validate everything before writing anything: a rejected call leaves no file behind
         parts = _particles(pos, radius, velocity, fragment_id, omega, point_data)
@@ -418,8 +474,9 @@ class SnapshotWriter:
         _write_vtu(self.directory / f"beams_{k:04d}.vtu", *beams, t, self.encoding)
         self.times.append(t)
         for prefix in ("particles", "beams"):
-            write_pvd(self.directory / f"{prefix}.pvd",
-                      [(tk, f"{prefix}_{i:04d}.vtu", 0) for i, tk in enumerate(self.times)])
+            write_pvd(
+                self.directory / f"{prefix}.pvd", [(tk, f"{prefix}_{i:04d}.vtu", 0) for i, tk in enumerate(self.times)]
+            )
         return k
 
     def add_reassembled(self, pos0, radius, fragment_id, strain, intact) -> None:

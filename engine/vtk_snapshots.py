@@ -5,6 +5,7 @@ current intact-beam graph; beams are lines with their axial strain and intact
 flag; the final state is also written at the original (t = 0) positions, the
 "reassembled" sample of docs/model.md 10.6.  Files: see :mod:`fraglab.engine.vtk_io`.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -10,6 +10,7 @@ cluster up until Ctrl-C:
 
 Edit the partition, account, paths and sizes below for your site.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,7 +18,7 @@ import time
 
 import dask
 
-SHARED = "/shared/fraglab"            # the software (a virtual environment with fraglab[dask])
+SHARED = "/shared/fraglab"  # the software (a virtual environment with fraglab[dask])
 
 
 def make_cluster(port: int = 8786, interface: str = "ib0"):
@@ -29,13 +30,13 @@ def make_cluster(port: int = 8786, interface: str = "ib0"):
     return SLURMCluster(
         queue="compute",
         account="mylab",
-        cores=32,                      # one job = one node of 32 cores ...
-        processes=32,                  # ... as 32 worker processes of one thread (the kernels hold the GIL)
-        memory="64GB",                 # 2 GB per worker (an L = 30 realisation peaks near 0.3 GB)
+        cores=32,  # one job = one node of 32 cores ...
+        processes=32,  # ... as 32 worker processes of one thread (the kernels hold the GIL)
+        memory="64GB",  # 2 GB per worker (an L = 30 realisation peaks near 0.3 GB)
         walltime="12:00:00",
-        interface=interface,           # the network the workers and the scheduler share
+        interface=interface,  # the network the workers and the scheduler share
         scheduler_options={"port": port, "dashboard_address": ":8787"},
-        local_directory="$TMPDIR",     # Dask's spill space on node-local disk
+        local_directory="$TMPDIR",  # Dask's spill space on node-local disk
         log_directory=f"{SHARED}/dask-logs",
         python=f"{SHARED}/.venv/bin/python",
         job_script_prologue=[
@@ -52,11 +53,20 @@ def make_cluster(port: int = 8786, interface: str = "ib0"):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="a Dask cluster on Slurm for fraglab serve --executor dask")
-    p.add_argument("--jobs", type=int, default=1, help="Slurm jobs (nodes) to keep running (a job that ends at "
-                                                       "its walltime is replaced)")
-    p.add_argument("--adapt", type=int, nargs=2, metavar=("MIN", "MAX"),
-                   help="scale between MIN and MAX jobs with the work queued on the scheduler "
-                        "(run fraglab serve with --dask-backlog so that the scheduler sees queued work)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="Slurm jobs (nodes) to keep running (a job that ends at its walltime is replaced)",
+    )
+    p.add_argument(
+        "--adapt",
+        type=int,
+        nargs=2,
+        metavar=("MIN", "MAX"),
+        help="scale between MIN and MAX jobs with the work queued on the scheduler "
+        "(run fraglab serve with --dask-backlog so that the scheduler sees queued work)",
+    )
     p.add_argument("--port", type=int, default=8786)
     a = p.parse_args(argv)
     cluster = make_cluster(a.port)

@@ -8,6 +8,7 @@ many per operation (about 12 000 requests, some 2 minutes here).  Exit status 1 
 request got a 5xx or no answer.  All traffic stays on 127.0.0.1; the data directory is a
 temporary one unless ``--data`` is given.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,12 +21,16 @@ import time
 from pathlib import Path
 
 import httpx
-
 from fraglab.service.testing import LiveServer, claim_loop, fuzz_api
 
 log = logging.getLogger("fuzz_service")
-BODY = {"thicknesses": [3.0], "velocities": [0.2, 0.3], "realisations": 2, "sample": {"L": 6.0},
-        "impact": {"sound_speed": 1.5}}
+BODY = {
+    "thicknesses": [3.0],
+    "velocities": [0.2, 0.3],
+    "realisations": 2,
+    "sample": {"L": 6.0},
+    "impact": {"sound_speed": 1.5},
+}
 
 
 def main(argv=None) -> int:
@@ -37,23 +42,35 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)
-    seed = a.seed if a.seed is not None else random.SystemRandom().randrange(10 ** 6)
+    seed = a.seed if a.seed is not None else random.SystemRandom().randrange(10**6)
     root = Path(tempfile.mkdtemp(prefix="fraglab-fuzz-"))
     data = a.data or root / "data"
     with LiveServer(data, args=["--max-tasks", "200", "--max-realisations", "50"], log_path=root / "serve.log") as svc:
-        ids = [httpx.post(svc.url + "/api/v1/sweeps", json={**BODY, "seed": s}, headers=svc.auth,
-                          timeout=30).json()["id"] for s in (1, 2)]
+        ids = [
+            httpx.post(svc.url + "/api/v1/sweeps", json={**BODY, "seed": s}, headers=svc.auth, timeout=30).json()["id"]
+            for s in (1, 2)
+        ]
         claim_loop(str(data), "fuzz-setup", 0.0)
         t0 = time.monotonic()
         out = fuzz_api(svc.url, svc.token, examples=a.examples, time_budget_s=a.budget, seed=seed, sweep_ids=ids)
         alive = svc.proc.poll() is None and httpx.get(svc.url + "/api/v1/health", timeout=10).status_code == 200
     out["by_status"] = dict(out["by_status"])
-    log.info("seed %d: %d requests in %.0f s, %s", seed, out["requests"], time.monotonic() - t0,
-             json.dumps({k: v for k, v in out.items() if k != "requests"}, default=str))
+    log.info(
+        "seed %d: %d requests in %.0f s, %s",
+        seed,
+        out["requests"],
+        time.monotonic() - t0,
+        json.dumps({k: v for k, v in out.items() if k != "requests"}, default=str),
+    )
     bad = out["server_errors"] or out["transport_errors"] or not alive
     if bad:
-        log.error("FAILED: %d 5xx, %d without an answer, server alive: %s (log %s)", len(out["server_errors"]),
-                  len(out["transport_errors"]), alive, root / "serve.log")
+        log.error(
+            "FAILED: %d 5xx, %d without an answer, server alive: %s (log %s)",
+            len(out["server_errors"]),
+            len(out["transport_errors"]),
+            alive,
+            root / "serve.log",
+        )
     return 1 if bad else 0
 
 

@@ -25,39 +25,47 @@ OpenAPI schema documents every status of every operation (``_responses``); a 405
 methods of the path and OPTIONS answers them (``allowed_methods``).  Nothing is written before a
 request is fully validated.
 """
+
 from __future__ import annotations
 
 import asyncio
 import dataclasses
-import time
 import sqlite3
+import time
 from typing import Annotated, Any, Literal, Union
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
-from fastapi.concurrency import run_in_threadpool
 from fastapi.routing import APIRoute
-from pydantic import BaseModel, ConfigDict, Field, field_validator
-from starlette.exceptions import HTTPException as StarletteHTTPException
-
-from fraglab.engine.spec import (H_BOUND, SEED_LIMIT, V0_BOUND, ControlSpec, ImpactSpec, MaterialSpec, SampleSpec,
-                                 SpecError)
+from fraglab.engine.spec import (
+    H_BOUND,
+    SEED_LIMIT,
+    V0_BOUND,
+    ControlSpec,
+    ImpactSpec,
+    MaterialSpec,
+    SampleSpec,
+    SpecError,
+)
 from fraglab.engine.sweepgrid import SweepSpec, refuse_repeated
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from . import db
 from .auth import ADMIN_NAME, Principal, TokenChecker
 from .config import Settings
-from .export import Exporter, ExportBusy, export_is_valid, export_path, sweep_summary_json
-from .limits import LimitExceeded, check_limits
-from .health import StoreFailed, StoreHealth, is_transient
 from .data.views import SweepView, WorkerView
+from .export import ExportBusy, Exporter, export_is_valid, export_path, sweep_summary_json
+from .health import StoreFailed, StoreHealth, is_transient
+from .limits import LimitExceeded, check_limits
 from .queue import GONE, SWEEP_STATES, CorruptResult, NotYourSweep, Queue, QuotaExceeded
 
 API_PREFIX = "/api/v1"
 LOOPBACK = {"127.0.0.1", "::1", "localhost"}
-MAX_LIST_OFFSET = 1_000_000_000      # GET /sweeps?offset= (SQLite integers overflow at 2**63)
+MAX_LIST_OFFSET = 1_000_000_000  # GET /sweeps?offset= (SQLite integers overflow at 2**63)
 
 Scalar = Union[bool, int, float, str, None]
 Overrides = Annotated[dict[str, Scalar], Field(default_factory=dict, max_length=64)]
@@ -80,12 +88,14 @@ class SweepIn(BaseModel):
 
     # strict: a JSON number only (3 or 3.0), never "3" or true
     # the bounds are those of fraglab.engine.spec (H_BOUND, V0_BOUND, SEED_LIMIT)
-    thicknesses: Annotated[list[Annotated[float, Field(**_bound(H_BOUND), allow_inf_nan=False, strict=True)]],
-                           Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS)] = \
-        Field(description=f"plate thicknesses H in <d> (each {H_BOUND.text(unit=False)} and not above sample.L)")
-    velocities: Annotated[list[Annotated[float, Field(**_bound(V0_BOUND), allow_inf_nan=False, strict=True)]],
-                          Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS)] = \
-        Field(description=f"impact velocities v0 in units of the sound speed c (each {V0_BOUND.text(unit=False)})")
+    thicknesses: Annotated[
+        list[Annotated[float, Field(**_bound(H_BOUND), allow_inf_nan=False, strict=True)]],
+        Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS),
+    ] = Field(description=f"plate thicknesses H in <d> (each {H_BOUND.text(unit=False)} and not above sample.L)")
+    velocities: Annotated[
+        list[Annotated[float, Field(**_bound(V0_BOUND), allow_inf_nan=False, strict=True)]],
+        Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS),
+    ] = Field(description=f"impact velocities v0 in units of the sound speed c (each {V0_BOUND.text(unit=False)})")
     realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
     seed: int = Field(0, ge=0, lt=SEED_LIMIT, strict=True, description="sweep seed")
     sample: Overrides
@@ -161,8 +171,10 @@ def _header(description: str, required: bool = False) -> dict[str, Any]:
 RETRY_AFTER = {"Retry-After": _header("seconds to wait before retrying")}
 #: what each error status of the API means; ``_responses`` picks those a route can return
 ERRORS: dict[int, dict[str, Any]] = {
-    401: {"description": "missing, wrong or revoked token (reads need one off loopback)",
-          "headers": {"WWW-Authenticate": {"description": "`Bearer`", "required": True, "schema": {"type": "string"}}}},
+    401: {
+        "description": "missing, wrong or revoked token (reads need one off loopback)",
+        "headers": {"WWW-Authenticate": {"description": "`Bearer`", "required": True, "schema": {"type": "string"}}},
+    },
     403: {"description": "the Host header is not a name of this server (DNS rebinding guard)"},
     404: {"description": "no sweep with this id"},
     413: {"description": "request body above the limit (1 MiB)"},
@@ -170,8 +182,11 @@ ERRORS: dict[int, dict[str, Any]] = {
     422: {"description": "invalid request: `message` names the first field and its allowed range, `detail` lists all"},
     429: {"description": "queue quota exceeded (all users, or this user)", "headers": RETRY_AFTER},
     500: {"description": "internal error (a bug), in the same JSON shape"},
-    503: {"description": "storage error, database busy (with `Retry-After`), or writes stopped after a failed "
-                         "integrity check", "headers": RETRY_AFTER},
+    503: {
+        "description": "storage error, database busy (with `Retry-After`), or writes stopped after a failed "
+        "integrity check",
+        "headers": RETRY_AFTER,
+    },
 }
 #: where a POST body is checked by the body middleware before any handler: too large, another charset, not UTF-8
 BODY_ERRORS = (413, 415, 422)
@@ -181,7 +196,7 @@ def _responses(*codes: int, **special: str) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` for the error statuses ``codes``, each with the :class:`ErrorOut` model;
     ``special`` (``e404="..."``) replaces a status's description for this route."""
     out: dict[int | str, dict[str, Any]] = {}
-    for code in sorted({403, 500, *codes}):          # the Host check and the JSON 500 apply everywhere
+    for code in sorted({403, 500, *codes}):  # the Host check and the JSON 500 apply everywhere
         doc = {**ERRORS[code], "model": ErrorOut}
         if f"e{code}" in special:
             doc["description"] = special[f"e{code}"]
@@ -190,18 +205,35 @@ def _responses(*codes: int, **special: str) -> dict[int | str, dict[str, Any]]:
 
 
 #: the security of the operations, for the schema: writes need the bearer token, reads need it off loopback
-BEARER_SCHEME = {"bearer": {"type": "http", "scheme": "bearer",
-                            "description": "the data directory's admin token or a per-user token (`fraglab token`)"}}
+BEARER_SCHEME = {
+    "bearer": {
+        "type": "http",
+        "scheme": "bearer",
+        "description": "the data directory's admin token or a per-user token (`fraglab token`)",
+    }
+}
 WRITE_SECURITY: dict[str, Any] = {"security": [{"bearer": []}]}
-READ_SECURITY: dict[str, Any] = {"security": [{}, {"bearer": []}]}       # {}: open on loopback (`--read-auth loopback`)
+READ_SECURITY: dict[str, Any] = {"security": [{}, {"bearer": []}]}  # {}: open on loopback (`--read-auth loopback`)
 
 
 def allowed_methods(app, scope) -> list[str]:
     """The methods that the app's own routing sends to an endpoint for ``scope``'s path (Starlette
     names only the first route of the path in a 405's ``Allow``: ``POST`` for ``/sweeps``, not ``GET``)."""
     from starlette.routing import Match
-    keys = ("type", "path", "raw_path", "root_path", "app_root_path", "headers", "query_string", "scheme",
-            "server", "client", "http_version")
+
+    keys = (
+        "type",
+        "path",
+        "raw_path",
+        "root_path",
+        "app_root_path",
+        "headers",
+        "query_string",
+        "scheme",
+        "server",
+        "client",
+        "http_version",
+    )
     found = []
     for method in ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"):
         probe = {k: scope[k] for k in keys if k in scope} | {"method": method}
@@ -242,8 +274,7 @@ def _spec_error_field(e: SpecError) -> str:
 
 
 def _error_content(field: str | None, msg: str, typ: str = "value_error") -> dict:
-    detail = [{"loc": ["body", *field.split(".")] if field and field != "body" else ["body"],
-               "msg": msg, "type": typ}]
+    detail = [{"loc": ["body", *field.split(".")] if field and field != "body" else ["body"], "msg": msg, "type": typ}]
     return {"detail": detail, "message": msg}
 
 
@@ -263,7 +294,7 @@ def parse_host(value: str) -> str | None:
         return None
     if v.startswith("["):
         end = v.find("]")
-        name, rest = v[1:end], v[end + 1:]
+        name, rest = v[1:end], v[end + 1 :]
         if end < 0 or (rest and not (rest[0] == ":" and rest[1:].isdigit())):
             return None
         return name
@@ -303,10 +334,13 @@ class HostCheck:
         if scope["type"] in ("http", "websocket"):
             raw = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
             if parse_host(raw) not in self.allowed:
-                msg = (f"Host {raw!r} is not a name of this server (DNS rebinding guard): use one of "
-                       f"{', '.join(sorted(self.allowed))}, or start the server with --allowed-hosts NAME")
+                msg = (
+                    f"Host {raw!r} is not a name of this server (DNS rebinding guard): use one of "
+                    f"{', '.join(sorted(self.allowed))}, or start the server with --allowed-hosts NAME"
+                )
                 return await JSONResponse(status_code=403, content={"detail": msg, "message": msg})(
-                    scope, receive, send)
+                    scope, receive, send
+                )
         return await self.app(scope, receive, send)
 
 
@@ -339,9 +373,13 @@ class BodyLimit:
             msg = f"Content-Type charset {charset!r} is not supported: send the JSON body as UTF-8"
             return await JSONResponse(status_code=415, content={"detail": msg, "message": msg})(scope, receive, send)
         length = headers.get(b"content-length")
-        too_big = JSONResponse(status_code=413, content={
-            "detail": f"request body too large: the limit is {self.limit} bytes",
-            "message": f"request body too large: the limit is {self.limit} bytes"})
+        too_big = JSONResponse(
+            status_code=413,
+            content={
+                "detail": f"request body too large: the limit is {self.limit} bytes",
+                "message": f"request body too large: the limit is {self.limit} bytes",
+            },
+        )
         if length is not None:
             try:
                 n = int(length)
@@ -377,6 +415,7 @@ class BodyLimit:
                 done = True
                 return {"type": "http.request", "body": body, "more_body": False}
             return await receive()
+
         return await self.app(scope, replay, send)
 
 
@@ -386,12 +425,16 @@ def validation_message(errors) -> tuple[list[dict], str]:
     Shared by the API and the web submit form, so both say the same."""
     detail = []
     for e in errors:
-        item: dict[str, Any] = {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")),
-                                "type": str(e.get("type", ""))}
+        item: dict[str, Any] = {
+            "loc": list(e.get("loc", ())),
+            "msg": str(e.get("msg", "")),
+            "type": str(e.get("type", "")),
+        }
         ctx = e.get("ctx")
         if ctx:
-            item["ctx"] = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
-                           for k, v in ctx.items()}
+            item["ctx"] = {
+                k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v)) for k, v in ctx.items()
+            }
         detail.append(item)
     first = detail[0] if detail else {"loc": [], "msg": "invalid request"}
     loc = ".".join(str(x) for x in first["loc"] if x != "body") or "body"
@@ -436,11 +479,17 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         who = tokens.identify(presented)
         if who is None:
             if tokens.revoked(presented):
-                raise HTTPException(401, "this token has been revoked: ask for a new one "
-                                         "(`fraglab token create NAME`)", headers={"WWW-Authenticate": "Bearer"})
-            raise HTTPException(401, "missing or wrong token: send 'Authorization: Bearer <token>' "
-                                     "(the token is printed by `fraglab token`)",
-                                headers={"WWW-Authenticate": "Bearer"})
+                raise HTTPException(
+                    401,
+                    "this token has been revoked: ask for a new one (`fraglab token create NAME`)",
+                    headers={"WWW-Authenticate": "Bearer"},
+                )
+            raise HTTPException(
+                401,
+                "missing or wrong token: send 'Authorization: Bearer <token>' "
+                "(the token is printed by `fraglab token`)",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
         return who
 
     allowed_hosts, strict_hosts = host_policy(settings)
@@ -456,19 +505,31 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         # writes never accept it (the API has no CSRF token)
         if not tokens.check(bearer(request) or request.cookies.get(TOKEN_COOKIE)):
             if host in LOOPBACK and settings.read_auth == "loopback":
-                raise HTTPException(401, f"Host {request.headers.get('host', '')!r} is not a local name: reading "
-                                         "needs the token (send 'Authorization: Bearer <token>', or add the name "
-                                         "with --allowed-hosts)", headers={"WWW-Authenticate": "Bearer"})
-            raise HTTPException(401, "reading from a non-loopback address needs the token: send "
-                                     "'Authorization: Bearer <token>'", headers={"WWW-Authenticate": "Bearer"})
+                raise HTTPException(
+                    401,
+                    f"Host {request.headers.get('host', '')!r} is not a local name: reading "
+                    "needs the token (send 'Authorization: Bearer <token>', or add the name "
+                    "with --allowed-hosts)",
+                    headers={"WWW-Authenticate": "Bearer"},
+                )
+            raise HTTPException(
+                401,
+                "reading from a non-loopback address needs the token: send 'Authorization: Bearer <token>'",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
 
-    Writer = Depends(require_write)          # a parameter default: the annotations are strings here
+    Writer = Depends(require_write)  # a parameter default: the annotations are strings here
     Read = Depends(require_read)
 
-    app = FastAPI(title="fraglab sweep service", version=FRAGLAB_VERSION,
-                  description="Impact-fragmentation parameter sweeps: submit, watch, download HDF5.",
-                  generate_unique_id_function=_route_id, openapi_url=f"{API_PREFIX}/openapi.json",
-                  docs_url=None, redoc_url=None)       # Swagger UI would load from a CDN: not offline
+    app = FastAPI(
+        title="fraglab sweep service",
+        version=FRAGLAB_VERSION,
+        description="Impact-fragmentation parameter sweeps: submit, watch, download HDF5.",
+        generate_unique_id_function=_route_id,
+        openapi_url=f"{API_PREFIX}/openapi.json",
+        docs_url=None,
+        redoc_url=None,
+    )  # Swagger UI would load from a CDN: not offline
     exporter = Exporter(queue, settings.data_dir, workers=settings.export_workers)
     app.state.settings, app.state.queue, app.state.exporter = settings, queue, exporter
     app.state.store_health = store_health
@@ -480,11 +541,20 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         return view
 
-    @router.get("/health", tags=["service"], response_model=HealthOut,
-                responses={**_responses(), 503: {"model": HealthOut | ErrorOut, "description":
-                           "degraded: see `problems` (HealthOut); a database error that /health itself "
-                           "meets is the error shape"}})
-    def health():        # in the thread pool: the write probe may wait a moment for the write lock
+    @router.get(
+        "/health",
+        tags=["service"],
+        response_model=HealthOut,
+        responses={
+            **_responses(),
+            503: {
+                "model": HealthOut | ErrorOut,
+                "description": "degraded: see `problems` (HealthOut); a database error that /health itself "
+                "meets is the error shape",
+            },
+        },
+    )
+    def health():  # in the thread pool: the write probe may wait a moment for the write lock
         problems: list[str] = []
         n_sweeps: int | None = None
         tasks: dict[str, int] = {}
@@ -504,19 +574,41 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         queued = tasks.get("queued", 0)
         if queued and not workers:
             problems.append(f"no live worker while {queued} tasks are queued")
-        out = HealthOut(status="degraded" if problems else "ok", problems=problems, version=FRAGLAB_VERSION,
-                        model_version=MODEL_VERSION, schema_version=db.SCHEMA_VERSION, sweeps=n_sweeps,
-                        tasks=tasks, workers=len(workers), executor=executor, store=store)
+        out = HealthOut(
+            status="degraded" if problems else "ok",
+            problems=problems,
+            version=FRAGLAB_VERSION,
+            model_version=MODEL_VERSION,
+            schema_version=db.SCHEMA_VERSION,
+            sweeps=n_sweeps,
+            tasks=tasks,
+            workers=len(workers),
+            executor=executor,
+            store=store,
+        )
         return JSONResponse(status_code=503 if problems else 200, content=out.model_dump())
 
-    @router.post("/sweeps", tags=["sweeps"], status_code=201, response_model=SweepCreated, openapi_extra=WRITE_SECURITY,
-                 responses={200: {"model": SweepCreated, "description": "an identical sweep exists"},
-                            **_responses(401, *BODY_ERRORS, 429, 503,
-                                         e403="the Host check, or resubmitting another user's cancelled or failed "
-                                              "sweep (only its owner or an admin may)",
-                                         e422="invalid sweep: `message` names the field and its allowed range "
-                                              "(the schema's bounds, H <= sample.L, and the service's limits), "
-                                              "`detail` lists every problem")})
+    @router.post(
+        "/sweeps",
+        tags=["sweeps"],
+        status_code=201,
+        response_model=SweepCreated,
+        openapi_extra=WRITE_SECURITY,
+        responses={
+            200: {"model": SweepCreated, "description": "an identical sweep exists"},
+            **_responses(
+                401,
+                *BODY_ERRORS,
+                429,
+                503,
+                e403="the Host check, or resubmitting another user's cancelled or failed "
+                "sweep (only its owner or an admin may)",
+                e422="invalid sweep: `message` names the field and its allowed range "
+                "(the schema's bounds, H <= sample.L, and the service's limits), "
+                "`detail` lists every problem",
+            ),
+        },
+    )
     def submit_sweep(body: SweepIn, request: Request, who: Principal = Writer):
         status, content, headers = submit_body(body, who)
         return JSONResponse(status_code=status, content=content, headers=headers)
@@ -524,18 +616,28 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     def submit_body(body: SweepIn, who: Principal | None = None) -> tuple[int, dict, dict]:
         """Validate and queue a parsed body: ``(status, JSON content, headers)``; the web
         submit form calls it too (same rules, same messages)."""
+
         def refuse(status, field, msg, typ="value_error", headers=None):
             return status, _error_content(field, msg, typ), headers or {}
+
         try:
-            sweep = SweepSpec(thicknesses=body.thicknesses, velocities=body.velocities,
-                              realisations=body.realisations, seed=body.seed,
-                              sample=_normalise("sample", body.sample),
-                              material=_normalise("material", body.material),
-                              impact=_normalise("impact", body.impact),
-                              control=_normalise("control", body.control))
+            sweep = SweepSpec(
+                thicknesses=body.thicknesses,
+                velocities=body.velocities,
+                realisations=body.realisations,
+                seed=body.seed,
+                sample=_normalise("sample", body.sample),
+                material=_normalise("material", body.material),
+                impact=_normalise("impact", body.impact),
+                control=_normalise("control", body.control),
+            )
             sweep.validate(max_realisations=settings.max_realisations, max_tasks=settings.max_tasks)
-            check_limits(sweep, max_particles=settings.max_particles, max_task_steps=settings.max_task_steps,
-                         max_n_quiet=settings.max_n_quiet)
+            check_limits(
+                sweep,
+                max_particles=settings.max_particles,
+                max_task_steps=settings.max_task_steps,
+                max_n_quiet=settings.max_n_quiet,
+            )
         except LimitExceeded as e:
             return refuse(422, e.field, str(e))
         except SpecError as e:
@@ -544,31 +646,53 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             return refuse(422, "body", f"invalid sweep: {e}")
         try:
             store_health.ensure_writable()
-            view, created = queue.submit_sweep(sweep, name=body.name, priority=body.priority,
-                                               max_attempts=settings.max_attempts,
-                                               max_open_tasks=settings.max_queued_tasks,
-                                               owner=who.name if who else ADMIN_NAME,
-                                               max_open_per_owner=settings.max_queued_per_user,
-                                               admin=who.admin if who else True)
+            view, created = queue.submit_sweep(
+                sweep,
+                name=body.name,
+                priority=body.priority,
+                max_attempts=settings.max_attempts,
+                max_open_tasks=settings.max_queued_tasks,
+                owner=who.name if who else ADMIN_NAME,
+                max_open_per_owner=settings.max_queued_per_user,
+                admin=who.admin if who else True,
+            )
         except StoreFailed as e:
             return refuse(503, "body", str(e), "storage_error")
         except QuotaExceeded as e:
             return refuse(429, "body", str(e), "quota_exceeded", {"Retry-After": "60"})
         except NotYourSweep as e:
             return refuse(403, "body", str(e), "not_owner")
-        out = SweepCreated(id=view.id, created=created, n_tasks=view.n_tasks, state=view.state,
-                           counts=view.counts.to_json(), url=f"{API_PREFIX}/sweeps/{view.id}")
+        out = SweepCreated(
+            id=view.id,
+            created=created,
+            n_tasks=view.n_tasks,
+            state=view.state,
+            counts=view.counts.to_json(),
+            url=f"{API_PREFIX}/sweeps/{view.id}",
+        )
         return (201 if created else 200), out.model_dump(), {}
 
-    @router.get("/sweeps", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
-                responses=_responses(401, 422, 503, e422="a query parameter out of range: `message` names it"))
-    def list_sweeps(limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                    offset: Annotated[int, Query(ge=0, le=MAX_LIST_OFFSET)] = 0,
-                    state: Annotated[str | None, Query(pattern=f"^({'|'.join(SWEEP_STATES)})$")] = None):
+    @router.get(
+        "/sweeps",
+        tags=["sweeps"],
+        dependencies=[Read],
+        openapi_extra=READ_SECURITY,
+        responses=_responses(401, 422, 503, e422="a query parameter out of range: `message` names it"),
+    )
+    def list_sweeps(
+        limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+        offset: Annotated[int, Query(ge=0, le=MAX_LIST_OFFSET)] = 0,
+        state: Annotated[str | None, Query(pattern=f"^({'|'.join(SWEEP_STATES)})$")] = None,
+    ):
         return {"sweeps": [v.to_json() for v in queue.list_sweeps(limit=limit, offset=offset, state=state)]}
 
-    @router.get("/sweeps/{sweep_id}", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
-                responses=_responses(401, 404, 503))
+    @router.get(
+        "/sweeps/{sweep_id}",
+        tags=["sweeps"],
+        dependencies=[Read],
+        openapi_extra=READ_SECURITY,
+        responses=_responses(401, 404, 503),
+    )
     async def get_sweep(sweep_id: str):
         # The hot polling endpoint runs on the event loop: a WAL read never waits for a
         # writer and takes well under a millisecond (a few indexed SELECTs), cheaper than
@@ -586,13 +710,25 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         if owner is None:
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         if not who.admin and owner != who.name:
-            raise HTTPException(403, f"sweep {sweep_id} belongs to {owner!r}: only its owner or an admin token "
-                                     f"may cancel it (this token is {who.name!r})")
+            raise HTTPException(
+                403,
+                f"sweep {sweep_id} belongs to {owner!r}: only its owner or an admin token "
+                f"may cancel it (this token is {who.name!r})",
+            )
 
-    @router.post("/sweeps/{sweep_id}/cancel", tags=["sweeps"], openapi_extra=WRITE_SECURITY,
-                 responses=_responses(401, 404, *BODY_ERRORS, 503,
-                                      e403="the sweep belongs to another user (or the Host check)",
-                                      e422="a request body that is not UTF-8 (the body is not used)"))
+    @router.post(
+        "/sweeps/{sweep_id}/cancel",
+        tags=["sweeps"],
+        openapi_extra=WRITE_SECURITY,
+        responses=_responses(
+            401,
+            404,
+            *BODY_ERRORS,
+            503,
+            e403="the sweep belongs to another user (or the Host check)",
+            e422="a request body that is not UTF-8 (the body is not used)",
+        ),
+    )
     def cancel_sweep(sweep_id: str, who: Principal = Writer):
         may_cancel(sweep_id, who)
         view = queue.cancel_sweep(sweep_id)
@@ -600,17 +736,34 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             raise HTTPException(404, f"no sweep with id {sweep_id!r}")
         return view.to_json()
 
-    @router.get("/sweeps/{sweep_id}/results.h5", tags=["sweeps"], dependencies=[Read],
-                response_class=FileResponse,
-                openapi_extra=READ_SECURITY,
-                responses={200: {"content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
-                                 "description": "HDF5 file (docs/results-format.md)"},
-                           202: {"model": ExportPending, "headers": {"Retry-After": _header("seconds", True)},
-                                 "description": "the export is being written: retry after `Retry-After` seconds"},
-                           **_responses(401, 404, 413, 503, e413="more results than `max_export_results`",
-                                        e500="a stored result is corrupt (set aside and computed again), or a bug",
-                                        e503="the export cannot be written now (busy, with `Retry-After`; the "
-                                             "exports directory; h5py missing), or a storage error")})
+    @router.get(
+        "/sweeps/{sweep_id}/results.h5",
+        tags=["sweeps"],
+        dependencies=[Read],
+        response_class=FileResponse,
+        openapi_extra=READ_SECURITY,
+        responses={
+            200: {
+                "content": {"application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}},
+                "description": "HDF5 file (docs/results-format.md)",
+            },
+            202: {
+                "model": ExportPending,
+                "headers": {"Retry-After": _header("seconds", True)},
+                "description": "the export is being written: retry after `Retry-After` seconds",
+            },
+            **_responses(
+                401,
+                404,
+                413,
+                503,
+                e413="more results than `max_export_results`",
+                e500="a stored result is corrupt (set aside and computed again), or a bug",
+                e503="the export cannot be written now (busy, with `Retry-After`; the "
+                "exports directory; h5py missing), or a storage error",
+            ),
+        },
+    )
     async def sweep_results(sweep_id: str):
         # On the event loop: a cached file is served at once; otherwise the export runs on
         # the exporter's own thread and this request waits for it here (no thread held)
@@ -636,11 +789,15 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             pause = min(0.1, pause * 2)
         if not fut.done():
             n = view.n_results
-            msg = (f"the HDF5 export of sweep {sweep_id} ({n} results) is being written: "
-                   "retry this request in a few seconds")
-            return JSONResponse(status_code=202, headers={"Retry-After": "2"},
-                                content={"state": "exporting", "id": sweep_id, "n_results": n,
-                                         "detail": msg, "message": msg})
+            msg = (
+                f"the HDF5 export of sweep {sweep_id} ({n} results) is being written: "
+                "retry this request in a few seconds"
+            )
+            return JSONResponse(
+                status_code=202,
+                headers={"Retry-After": "2"},
+                content={"state": "exporting", "id": sweep_id, "n_results": n, "detail": msg, "message": msg},
+            )
         try:
             path = fut.result()
         except ImportError as e:
@@ -659,12 +816,26 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     def _check_export_size(view: SweepView) -> None:
         n = view.n_results
         if n > settings.max_export_results:
-            raise HTTPException(413, f"sweep {view.id} has {n} results, above the export limit of "
-                                     f"{settings.max_export_results} per request (FRAGLAB_MAX_EXPORT_RESULTS)")
+            raise HTTPException(
+                413,
+                f"sweep {view.id} has {n} results, above the export limit of "
+                f"{settings.max_export_results} per request (FRAGLAB_MAX_EXPORT_RESULTS)",
+            )
 
-    @router.get("/sweeps/{sweep_id}/summary", tags=["sweeps"], dependencies=[Read], openapi_extra=READ_SECURITY,
-                responses=_responses(401, 404, 413, 503, e413="more results than `max_export_results`",
-                                     e500="a stored result is corrupt (set aside and computed again), or a bug"))
+    @router.get(
+        "/sweeps/{sweep_id}/summary",
+        tags=["sweeps"],
+        dependencies=[Read],
+        openapi_extra=READ_SECURITY,
+        responses=_responses(
+            401,
+            404,
+            413,
+            503,
+            e413="more results than `max_export_results`",
+            e500="a stored result is corrupt (set aside and computed again), or a bug",
+        ),
+    )
     def sweep_summary(sweep_id: str):
         view = queue.get_sweep(sweep_id, detail=False)
         if view is not None:
@@ -683,12 +854,15 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
 
     @router.get("/docs", include_in_schema=False)
     async def no_docs_ui():
-        msg = (f"no interactive API docs here: Swagger UI loads from a CDN, which needs the internet; the OpenAPI "
-               f"schema is at {API_PREFIX}/openapi.json (open it with any OpenAPI viewer)")
+        msg = (
+            f"no interactive API docs here: Swagger UI loads from a CDN, which needs the internet; the OpenAPI "
+            f"schema is at {API_PREFIX}/openapi.json (open it with any OpenAPI viewer)"
+        )
         return JSONResponse(status_code=404, content={"detail": msg, "message": msg})
 
-    @router.get("/workers", tags=["service"], dependencies=[Read], openapi_extra=READ_SECURITY,
-                responses=_responses(401, 503))
+    @router.get(
+        "/workers", tags=["service"], dependencies=[Read], openapi_extra=READ_SECURITY, responses=_responses(401, 503)
+    )
     def list_workers():
         return {"workers": [w.to_json() for w in queue.list_workers(stale_s=settings.worker_stale_s)]}
 
@@ -696,7 +870,8 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
     # what the web pages (service/web) share with the API: one auth, one submit path
     app.state.tokens, app.state.require_read, app.state.submit_body = tokens, require_read, submit_body
     app.state.may_cancel = may_cancel
-    from .web import mount_web          # the pages: /, /sweeps/{id}, /workers, /submit, /login
+    from .web import mount_web  # the pages: /, /sweeps/{id}, /workers, /submit, /login
+
     mount_web(app)
 
     @app.exception_handler(RequestValidationError)
@@ -710,25 +885,31 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
         if exc.status_code == 405:
             # Starlette's 405 names only the first route of the path ("Allow: POST" on /sweeps): name them all
             allow = ", ".join(allowed_methods(request.app, request.scope))
-            if request.method == "OPTIONS":        # OPTIONS asks which methods the path has: that is the answer
+            if request.method == "OPTIONS":  # OPTIONS asks which methods the path has: that is the answer
                 return Response(status_code=204, headers={"Allow": allow})
             msg = f"method {request.method} is not allowed on {request.url.path}: use {allow}"
             return JSONResponse(status_code=405, content={"detail": msg, "message": msg}, headers={"Allow": allow})
-        return JSONResponse(status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)},
-                            headers=headers)
+        return JSONResponse(
+            status_code=exc.status_code, content={"detail": exc.detail, "message": str(exc.detail)}, headers=headers
+        )
 
     @app.exception_handler(sqlite3.DatabaseError)
     async def db_error(request: Request, exc: sqlite3.DatabaseError):
         text = str(exc)
-        if isinstance(exc, (sqlite3.IntegrityError, sqlite3.ProgrammingError)):      # a bug, not the storage
+        if isinstance(exc, (sqlite3.IntegrityError, sqlite3.ProgrammingError)):  # a bug, not the storage
             return await internal_error(request, exc)
-        if is_transient(exc):                                          # transient: a retry may succeed
-            return JSONResponse(status_code=503, headers={"Retry-After": "1"},
-                                content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"})
+        if is_transient(exc):  # transient: a retry may succeed
+            return JSONResponse(
+                status_code=503,
+                headers={"Retry-After": "1"},
+                content={"detail": f"database busy: {exc}", "message": f"database busy: {exc}"},
+            )
         # read-only file, disk I/O error, full disk, a damaged file: a retry would fail the same way
-        await run_in_threadpool(store_health.note_error, exc)          # a damaged file stops the writes
-        msg = (f"storage error: {text} (the database in the data directory cannot be used: check its "
-               "permissions, the disk, and the server log)")
+        await run_in_threadpool(store_health.note_error, exc)  # a damaged file stops the writes
+        msg = (
+            f"storage error: {text} (the database in the data directory cannot be used: check its "
+            "permissions, the disk, and the server log)"
+        )
         return JSONResponse(status_code=503, content={"detail": msg, "message": msg})
 
     @app.exception_handler(Exception)
@@ -748,8 +929,9 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             for op in item.values():
                 default = op["responses"].get("422", {}).get("content", {}).get("application/json", {})
                 if default.get("schema", {}).get("$ref", "").endswith("/HTTPValidationError"):
-                    if "requestBody" in op or any(p["in"] != "path" or p["schema"].get("type") != "string"
-                                                  for p in op.get("parameters", [])):
+                    if "requestBody" in op or any(
+                        p["in"] != "path" or p["schema"].get("type") != "string" for p in op.get("parameters", [])
+                    ):
                         default["schema"] = {"$ref": "#/components/schemas/ErrorOut"}
                     else:
                         del op["responses"]["422"]
@@ -757,9 +939,10 @@ def create_app(settings: Settings | None = None, queue: Queue | None = None) -> 
             schema["components"]["schemas"].pop(name, None)
         schema["components"]["securitySchemes"] = BEARER_SCHEME
         return schema
-    app.openapi = openapi           # type: ignore[method-assign]
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     if allowed_hosts is not None and strict_hosts:
-        app.add_middleware(HostCheck, allowed=allowed_hosts)      # outermost: before anything else
+        app.add_middleware(HostCheck, allowed=allowed_hosts)  # outermost: before anything else
     return app

@@ -11,6 +11,7 @@ which holds only the SHA-256 of each token (32 random bytes, URL-safe base64), n
 the token: it is printed once, on creation.  A request's token is hashed and looked up; the stored hash is compared
 with :func:`hmac.compare_digest`.  Revoking takes effect on the next request.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -87,11 +88,11 @@ def hash_token(token: str) -> str:
 
 def check_name(name: str) -> str:
     if not NAME_RE.fullmatch(name or ""):
-        raise ValueError(f"token name {name!r}: use 1-64 letters, digits, '_', '.', '@' or '-', "
-                         "starting with a letter or digit")
+        raise ValueError(
+            f"token name {name!r}: use 1-64 letters, digits, '_', '.', '@' or '-', starting with a letter or digit"
+        )
     if name == ADMIN_NAME:
-        raise ValueError(f"token name {ADMIN_NAME!r} is reserved for the data directory's token "
-                         "(`fraglab token`)")
+        raise ValueError(f"token name {ADMIN_NAME!r} is reserved for the data directory's token (`fraglab token`)")
     return name
 
 

@@ -14,6 +14,7 @@
 * **Restore**: ``fraglab restore FILE`` (no server running) checks FILE, moves the damaged
   database and its WAL aside into ``<data dir>/damaged-<time>/`` and puts FILE in its place.
 """
+
 from __future__ import annotations
 
 import logging
@@ -31,7 +32,7 @@ from .instance import server_is_running
 log = logging.getLogger(__name__)
 
 SNAPSHOT_DIR = "snapshots"
-CHECKPOINT_BUSY_S = 2.0       # a scheduled checkpoint waits at most this long for readers and writers
+CHECKPOINT_BUSY_S = 2.0  # a scheduled checkpoint waits at most this long for readers and writers
 
 
 class BackupError(RuntimeError):
@@ -63,7 +64,7 @@ def backup_file(data_dir, dest: Path) -> Path:
         dst = sqlite3.connect(str(tmp))
         try:
             src.backup(dst)
-            dst.execute("PRAGMA journal_mode = DELETE")        # one self-contained file
+            dst.execute("PRAGMA journal_mode = DELETE")  # one self-contained file
             problem = integrity_problem(dst)
         finally:
             dst.close()
@@ -74,8 +75,10 @@ def backup_file(data_dir, dest: Path) -> Path:
         src.close()
     if problem:
         tmp.unlink(missing_ok=True)
-        raise BackupError(f"the database {src_path} fails its integrity check ({problem}): not backed up "
-                          "(restore an earlier backup instead)")
+        raise BackupError(
+            f"the database {src_path} fails its integrity check ({problem}): not backed up "
+            "(restore an earlier backup instead)"
+        )
     os.replace(tmp, dest)
     return dest
 
@@ -158,7 +161,7 @@ class Maintenance:
         self.checkpoint("TRUNCATE")
         problem = self.store.check()
         existing = snapshots(self.settings.data_dir)
-        if existing and self.settings.snapshot_interval_s > 0:      # the schedule goes on across restarts
+        if existing and self.settings.snapshot_interval_s > 0:  # the schedule goes on across restarts
             self._next_snapshot = existing[-1].stat().st_mtime + self.settings.snapshot_interval_s
         if problem is None:
             self.tick(time.time())
@@ -176,8 +179,13 @@ class Maintenance:
         try:
             busy, frames, done = checkpoint(self.path, mode)
             if busy:
-                log.info("checkpoint (%s) of %s: %d of %d WAL frames (readers or writers kept it short)", mode,
-                         self.path, done, frames)
+                log.info(
+                    "checkpoint (%s) of %s: %d of %d WAL frames (readers or writers kept it short)",
+                    mode,
+                    self.path,
+                    done,
+                    frames,
+                )
         except (sqlite3.Error, db.DatabaseError) as e:
             log.warning("checkpoint (%s) of %s failed: %s", mode, self.path, e)
             self.store.note_error(e)

@@ -12,6 +12,7 @@ came from there or was given and is the same).  A listener that took the port of
 that stopped never sees that token.  Writes carry the token; reads carry none unless the
 server asks for it (a 401), then they are sent once more with it.
 """
+
 from __future__ import annotations
 
 import os
@@ -69,8 +70,14 @@ def resolve_token(token: str | None, data_dir: str | os.PathLike | None, url: st
 
 
 class ServiceClient:
-    def __init__(self, url: str | None = None, token: str | None = None,
-                 data_dir: str | os.PathLike | None = None, timeout: float = 30.0, transport=None):
+    def __init__(
+        self,
+        url: str | None = None,
+        token: str | None = None,
+        data_dir: str | os.PathLike | None = None,
+        timeout: float = 30.0,
+        transport=None,
+    ):
         self.url = resolve_url(url, data_dir)
         self.token = resolve_token(token, data_dir, self.url)
         self.http = httpx.Client(base_url=self.url + API_PREFIX, timeout=timeout, transport=transport)
@@ -95,8 +102,10 @@ class ServiceClient:
             if r.status_code == 401 and not write and self.token:
                 r = self.http.request(method, path, headers=self._auth, **kw)
         except httpx.ConnectError:
-            raise ClientError(f"cannot connect to the fraglab service at {self.url} "
-                              "(is `fraglab serve` running? set --url or FRAGLAB_URL)") from None
+            raise ClientError(
+                f"cannot connect to the fraglab service at {self.url} "
+                "(is `fraglab serve` running? set --url or FRAGLAB_URL)"
+            ) from None
         except httpx.TimeoutException:
             raise ClientError(f"the fraglab service at {self.url} did not answer in time") from None
         except httpx.HTTPError as e:
@@ -139,13 +148,16 @@ class ServiceClient:
                 with self.http.stream("GET", f"/sweeps/{sweep_id}/results.h5", headers=headers) as r:
                     if r.status_code == 401 and self.token and not headers:
                         r.read()
-                        headers = self._auth            # the server asks for the token: once more with it
+                        headers = self._auth  # the server asks for the token: once more with it
                         continue
                     if r.status_code == 202:
                         r.read()
                         if time.monotonic() >= deadline:
-                            raise ClientError(f"the export of sweep {sweep_id} is still being written after "
-                                              f"{wait_s:.0f} s: try again later", 202)
+                            raise ClientError(
+                                f"the export of sweep {sweep_id} is still being written after "
+                                f"{wait_s:.0f} s: try again later",
+                                202,
+                            )
                         try:
                             pause = float(r.headers.get("retry-after", "2"))
                         except ValueError:

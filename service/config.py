@@ -6,6 +6,7 @@ command-line flags of ``fraglab serve`` / ``fraglab worker`` override it.  The f
 (:func:`_knob`), from which :meth:`Settings.from_env`, :meth:`Settings.add_arguments`
 (the flags of serve, worker and the worker child) and :meth:`Settings.worker_args` are made.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,8 +29,11 @@ def _knob(default=None, flag: str | None = None, help: str = "", default_factory
 
 @dataclass
 class Settings:
-    data_dir: Path = _knob(flag="--data", help="data directory: database, token, exports",
-                           default_factory=lambda: Path(os.environ.get("FRAGLAB_DATA", DEFAULT_DATA_DIR)))
+    data_dir: Path = _knob(
+        flag="--data",
+        help="data directory: database, token, exports",
+        default_factory=lambda: Path(os.environ.get("FRAGLAB_DATA", DEFAULT_DATA_DIR)),
+    )
     #: seconds a claimed task's lease lasts; the worker renews it every heartbeat_s.
     lease_s: float = _knob(30.0, "--lease", "task lease in seconds")
     #: seconds between heartbeats (None: lease_s / 3).
@@ -38,38 +42,46 @@ class Settings:
     max_attempts: int = _knob(3, "--max-attempts", "attempts before a task is failed")
     #: retry delay after a failure: retry_backoff_s * 2**(attempt-1), capped at 60 s
     #: (fraglab.service.db.retry_delay).
-    retry_backoff_s: float = _knob(2.0, "--retry-backoff", "base of the retry delay after a failure, seconds "
-                                                           "(doubled per attempt, at most 60)")
+    retry_backoff_s: float = _knob(
+        2.0, "--retry-backoff", "base of the retry delay after a failure, seconds (doubled per attempt, at most 60)"
+    )
     #: seconds between reaper passes (expired leases back to the queue).
     reap_interval_s: float = _knob(2.0)
     #: seconds an idle worker waits between claim attempts.
     poll_s: float = _knob(0.5, "--poll", "seconds an idle worker waits between claim attempts")
     #: seconds a draining worker (SIGTERM) lets its running task finish before requeueing it.
-    grace_s: float = _knob(30.0, "--grace", "seconds a running task may take to finish on SIGTERM before it is "
-                                            "requeued")
+    grace_s: float = _knob(
+        30.0, "--grace", "seconds a running task may take to finish on SIGTERM before it is requeued"
+    )
     #: request limits of POST /sweeps.
     max_realisations: int = _knob(10_000, "--max-realisations", "most realisations per point")
     max_tasks: int = _knob(100_000, "--max-tasks", "largest sweep accepted (tasks)")
     max_body_bytes: int = _knob(1 << 20)
     #: quota on queued + running tasks over all sweeps (429 beyond it); max_tasks above
     #: is the quota per submission (422 beyond it).
-    max_queued_tasks: int = _knob(1_000_000, "--max-queued-tasks",
-                                  "quota on queued + running tasks over all sweeps (429 beyond)")
+    max_queued_tasks: int = _knob(
+        1_000_000, "--max-queued-tasks", "quota on queued + running tasks over all sweeps (429 beyond)"
+    )
     #: quota on the queued + running tasks of one user's sweeps (per token name; 429 beyond it).
-    max_queued_per_user: int = _knob(1_000_000, "--max-queued-per-user",
-                                     "quota on the queued + running tasks of one user's sweeps (429 beyond)")
+    max_queued_per_user: int = _knob(
+        1_000_000, "--max-queued-per-user", "quota on the queued + running tasks of one user's sweeps (429 beyond)"
+    )
     #: per-task limits (issue 9 item 6, service side; the engine's own bounds are in
     #: fraglab.engine.spec): a worker ends a task that runs longer than max_task_wall_s
     #: (failed, not retried; 0 = no limit); a submission whose plates would hold more than
     #: max_particles spheres, whose realisations may take more than max_task_steps steps,
     #: or whose control.n_quiet is above max_n_quiet is a 422 naming the field.
-    max_task_wall_s: float = _knob(43_200.0, "--max-task-wall",
-                                   "seconds one task may run before its worker ends it (failed, not retried; "
-                                   "0 = no limit)")
-    max_particles: int = _knob(200_000, "--max-particles",
-                               "most particles per plate, N ~ 0.62 L^2 H / (pi/6) (422 beyond)")
-    max_task_steps: int = _knob(10_000_000, "--max-task-steps",
-                                "most time steps one realisation may take in the worst case (422 beyond)")
+    max_task_wall_s: float = _knob(
+        43_200.0,
+        "--max-task-wall",
+        "seconds one task may run before its worker ends it (failed, not retried; 0 = no limit)",
+    )
+    max_particles: int = _knob(
+        200_000, "--max-particles", "most particles per plate, N ~ 0.62 L^2 H / (pi/6) (422 beyond)"
+    )
+    max_task_steps: int = _knob(
+        10_000_000, "--max-task-steps", "most time steps one realisation may take in the worst case (422 beyond)"
+    )
     max_n_quiet: int = _knob(100_000, "--max-n-quiet", "largest control.n_quiet accepted (422 beyond)")
     #: GET results.h5 / summary: most results one request may export (413 above).
     max_export_results: int = _knob(20_000)
@@ -79,43 +91,59 @@ class Settings:
     export_workers: int = _knob(1)
     #: niceness of worker processes: the API (and the transactions it waits for) keeps
     #: the CPU when workers saturate every core.  0 = same priority as the API.
-    worker_nice: int = _knob(10, "--nice", "niceness added to worker processes so the API stays responsive "
-                                          "(0 = none)")
+    worker_nice: int = _knob(10, "--nice", "niceness added to worker processes so the API stays responsive (0 = none)")
     #: where the realisations run: "local" (worker processes of this machine) or "dask"
     #: (a Dask cluster: dask_scheduler, or a LocalCluster of dask_local processes).
-    executor: str = _knob("local", "--executor", "where realisations run: local worker processes, or a Dask "
-                                                 "cluster (--scheduler or --dask-local)", choices=("local", "dask"))
+    executor: str = _knob(
+        "local",
+        "--executor",
+        "where realisations run: local worker processes, or a Dask cluster (--scheduler or --dask-local)",
+        choices=("local", "dask"),
+    )
     #: the Dask scheduler of executor = dask (tcp://HOST:PORT).
-    dask_scheduler: str = _knob("", "--scheduler", "address of the Dask scheduler for --executor dask "
-                                                      "(tcp://HOST:PORT)", metavar="ADDR")
+    dask_scheduler: str = _knob(
+        "", "--scheduler", "address of the Dask scheduler for --executor dask (tcp://HOST:PORT)", metavar="ADDR"
+    )
     #: executor = dask without a scheduler: start a LocalCluster of this many worker processes.
-    dask_local: int = _knob(0, "--dask-local", "for --executor dask: start a LocalCluster of N worker processes "
-                                               "instead of connecting to --scheduler")
+    dask_local: int = _knob(
+        0,
+        "--dask-local",
+        "for --executor dask: start a LocalCluster of N worker processes instead of connecting to --scheduler",
+    )
     #: tasks kept waiting on the Dask scheduler beyond its worker threads: a backlog that
     #: lets an adaptive cluster (adapt()) see work and scale up.
-    dask_backlog: int = _knob(0, "--dask-backlog", "tasks queued on the Dask scheduler beyond its worker threads "
-                                                   "(for adaptive clusters)")
+    dask_backlog: int = _knob(
+        0, "--dask-backlog", "tasks queued on the Dask scheduler beyond its worker threads (for adaptive clusters)"
+    )
     #: keeping the store (service/backup.py): a WAL checkpoint every checkpoint_interval_s
     #: (and at start and stop), a checked snapshot in <data dir>/snapshots every
     #: snapshot_interval_s (0 = none), the newest snapshots_keep kept.
     checkpoint_interval_s: float = _knob(30.0)
-    snapshot_interval_s: float = _knob(3600.0, "--snapshot-interval",
-                                       "seconds between snapshots of the database in DATA/snapshots (0 = none)")
+    snapshot_interval_s: float = _knob(
+        3600.0, "--snapshot-interval", "seconds between snapshots of the database in DATA/snapshots (0 = none)"
+    )
     snapshots_keep: int = _knob(24, "--snapshots-keep", "snapshots kept in DATA/snapshots (the newest)")
     #: /health says degraded when the data directory's file system has less free space.
     min_free_bytes: int = _knob(16 << 20)
     #: who may read without a token: "loopback" (default), "all" or "none".
-    read_auth: str = _knob("loopback", "--read-auth", "who reads without a token: loopback clients, all, none",
-                           choices=("loopback", "all", "none"))
+    read_auth: str = _knob(
+        "loopback",
+        "--read-auth",
+        "who reads without a token: loopback clients, all, none",
+        choices=("loopback", "all", "none"),
+    )
     #: the address `fraglab serve` listens on (set by serve; None: unknown, no Host check
     #: unless allowed_hosts is given).
     bind_host: str | None = _knob(None)
     #: extra Host header names accepted besides localhost, 127.0.0.1, ::1 and the bound
     #: address (comma-separated; "*" turns the DNS-rebinding check off).
-    allowed_hosts: str = _knob("", "--allowed-hosts",
-                               "Host header names accepted besides localhost, 127.0.0.1, ::1 and --host "
-                               "(comma-separated; * = no check). Guards loopback servers against DNS rebinding",
-                               metavar="NAMES")
+    allowed_hosts: str = _knob(
+        "",
+        "--allowed-hosts",
+        "Host header names accepted besides localhost, 127.0.0.1, ::1 and --host "
+        "(comma-separated; * = no check). Guards loopback servers against DNS rebinding",
+        metavar="NAMES",
+    )
 
     def __post_init__(self):
         self.data_dir = Path(self.data_dir)
@@ -128,11 +156,14 @@ class Settings:
         for h in self.allowed_hosts.split(","):
             h = h.strip()
             if h and not re.fullmatch(r"\*|\[?[A-Za-z0-9.\-:]+\]?", h):
-                raise ValueError(f"allowed_hosts entry {h!r} is not a host name or address "
-                                 "(comma-separated names, or *)")
+                raise ValueError(
+                    f"allowed_hosts entry {h!r} is not a host name or address (comma-separated names, or *)"
+                )
         if not self.checkpoint_interval_s > 0 or not self.snapshot_interval_s >= 0:
-            raise ValueError(f"checkpoint_interval_s = {self.checkpoint_interval_s} must be > 0 and "
-                             f"snapshot_interval_s = {self.snapshot_interval_s} >= 0 (0 = no snapshots)")
+            raise ValueError(
+                f"checkpoint_interval_s = {self.checkpoint_interval_s} must be > 0 and "
+                f"snapshot_interval_s = {self.snapshot_interval_s} >= 0 (0 = no snapshots)"
+            )
         if self.snapshots_keep < 1:
             raise ValueError(f"snapshots_keep = {self.snapshots_keep} must be >= 1")
         if self.max_attempts < 1:
@@ -148,8 +179,10 @@ class Settings:
             raise ValueError("dask_local and dask_backlog must be >= 0")
         dask_where = bool(self.dask_scheduler) + bool(self.dask_local)
         if self.executor == "dask" and dask_where != 1:
-            raise ValueError("executor = dask needs either a scheduler address (--scheduler tcp://HOST:PORT) "
-                             "or a local cluster (--dask-local N), not both")
+            raise ValueError(
+                "executor = dask needs either a scheduler address (--scheduler tcp://HOST:PORT) "
+                "or a local cluster (--dask-local N), not both"
+            )
         if self.executor == "local" and dask_where:
             raise ValueError("--scheduler and --dask-local need --executor dask")
 
@@ -184,13 +217,31 @@ class Settings:
             f = fields[name]
             meta = f.metadata
             default = DEFAULT_DATA_DIR if name == "data_dir" else f.default
-            shown = "" if default is None or "default" in meta["help"] else f"default {default if default != '' else 'none'}; "
+            shown = (
+                ""
+                if default is None or "default" in meta["help"]
+                else f"default {default if default != '' else 'none'}; "
+            )
             kw = dict(meta["argparse"])
             if "choices" not in kw:
-                kw.setdefault("metavar", "DIR" if name == "data_dir" else "S" if name.endswith("_s")
-                              else "N" if _converter(f) is int else "X")
-            parser.add_argument(meta["flag"], dest=name, type=_converter(f), default=None,
-                                help=f"{meta['help']} ({shown}${cls.env_name(name)})", **kw)
+                kw.setdefault(
+                    "metavar",
+                    "DIR"
+                    if name == "data_dir"
+                    else "S"
+                    if name.endswith("_s")
+                    else "N"
+                    if _converter(f) is int
+                    else "X",
+                )
+            parser.add_argument(
+                meta["flag"],
+                dest=name,
+                type=_converter(f),
+                default=None,
+                help=f"{meta['help']} ({shown}${cls.env_name(name)})",
+                **kw,
+            )
 
     @classmethod
     def from_args(cls, args, names, **extra) -> "Settings":
@@ -214,12 +265,31 @@ def _converter(f):
 
 #: The settings of each process, in the order of their flags.
 DASK_SETTINGS = ("executor", "dask_scheduler", "dask_local", "dask_backlog")
-WORKER_SETTINGS = ("data_dir", "lease_s", "heartbeat_s", "max_attempts", "retry_backoff_s", "poll_s", "grace_s",
-                   "worker_nice", "max_task_wall_s", *DASK_SETTINGS)
+WORKER_SETTINGS = (
+    "data_dir",
+    "lease_s",
+    "heartbeat_s",
+    "max_attempts",
+    "retry_backoff_s",
+    "poll_s",
+    "grace_s",
+    "worker_nice",
+    "max_task_wall_s",
+    *DASK_SETTINGS,
+)
 #: Settings flags of ``fraglab worker`` (and ``fraglab serve``).
-SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice", "max_task_wall_s",
-                    *DASK_SETTINGS)
+SERVICE_SETTINGS = ("data_dir", "lease_s", "grace_s", "max_attempts", "worker_nice", "max_task_wall_s", *DASK_SETTINGS)
 #: Settings flags of ``fraglab serve`` only (the API's).
-SERVE_SETTINGS = ("max_tasks", "max_realisations", "max_queued_tasks", "max_queued_per_user", "max_particles",
-                  "max_task_steps", "max_n_quiet", "read_auth", "allowed_hosts", "snapshot_interval_s",
-                  "snapshots_keep")
+SERVE_SETTINGS = (
+    "max_tasks",
+    "max_realisations",
+    "max_queued_tasks",
+    "max_queued_per_user",
+    "max_particles",
+    "max_task_steps",
+    "max_n_quiet",
+    "read_auth",
+    "allowed_hosts",
+    "snapshot_interval_s",
+    "snapshots_keep",
+)

@@ -18,6 +18,7 @@ in the transaction that marks its task succeeded.  Here:
   (tried every :data:`RECONNECT_S` s, in a thread, so that the worker loop never waits
   for it).
 """
+
 from __future__ import annotations
 
 import logging
@@ -34,14 +35,14 @@ from .executor import CANCELLED, ERROR, LOST, OK, Outcome, format_error
 
 log = logging.getLogger(__name__)
 
-RECONNECT_S = 2.0            # between attempts to reach a scheduler that is away
-CAPACITY_REFRESH_S = 1.0     # the cluster's thread count is asked for at most this often
+RECONNECT_S = 2.0  # between attempts to reach a scheduler that is away
+CAPACITY_REFRESH_S = 1.0  # the cluster's thread count is asked for at most this often
 CLOSE_TIMEOUT_S = 5.0
 
 
 @dataclass
 class _DaskRun:
-    key: str                       # the Dask key, also the name of its cancel event and progress
+    key: str  # the Dask key, also the name of its cancel event and progress
     future: Any
     cancel_sent: bool = False
 
@@ -63,12 +64,12 @@ class DaskExecutor:
         self.backlog = int(backlog)
         self.cluster = dask_cluster.local_cluster(local_workers) if local_workers else None
         self.client = None
-        self._changed = threading.Event()          # set whenever a future finishes (wait)
-        self._progress: dict[str, dict | None] = {}    # latest progress of each run in flight
+        self._changed = threading.Event()  # set whenever a future finishes (wait)
+        self._progress: dict[str, dict | None] = {}  # latest progress of each run in flight
         self._capacity = _Capacity()
         self._next_connect = 0.0
         self._reconnecting: threading.Thread | None = None
-        self._dropped = None                       # a client that lost its scheduler, to close
+        self._dropped = None  # a client that lost its scheduler, to close
         self._connect()
 
     @property
@@ -129,8 +130,9 @@ class DaskExecutor:
             raise RuntimeError("the Dask executor is unavailable")
         dkey = f"fraglab-{key}-{uuid.uuid4().hex[:12]}"
         self._progress[dkey] = None
-        fut = self.client.submit(dask_cluster.run_on_worker, spec.to_dict(), dkey, spec.spec_hash(), key=dkey,
-                                 pure=False, retries=0)
+        fut = self.client.submit(
+            dask_cluster.run_on_worker, spec.to_dict(), dkey, spec.spec_hash(), key=dkey, pure=False, retries=0
+        )
         fut.add_done_callback(lambda _f: self._changed.set())
         return _DaskRun(dkey, fut)
 
@@ -159,9 +161,10 @@ class DaskExecutor:
             return Outcome(CANCELLED)
         except Exception as exc:  # noqa: BLE001 - every failure is reported to the queue
             from distributed import KilledWorker
+
             if isinstance(exc, KilledWorker):
                 return Outcome(ERROR, error=f"the Dask worker died running it ({exc})")
-            if fut.status == "cancelled":            # lost while its result was fetched
+            if fut.status == "cancelled":  # lost while its result was fetched
                 return Outcome(LOST, error=format_error(exc))
             return Outcome(ERROR, error=format_error(exc))
 
@@ -175,6 +178,7 @@ class DaskExecutor:
 
     def _event(self, handle: _DaskRun):
         from distributed import Event
+
         return Event(dask_cluster.cancel_event_name(handle.key), client=self.client)
 
     def progress(self, handle: _DaskRun) -> dict | None:

@@ -15,6 +15,7 @@ Rules (SQLite's own advice for many processes on one host):
   * Schema version in ``PRAGMA user_version``; migrations are applied in order,
     each in its own IMMEDIATE transaction, by whichever process opens first.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -28,8 +29,9 @@ from pathlib import Path
 from typing import Callable
 
 DB_NAME = "fraglab.sqlite"
-MIN_SQLITE = (3, 35, 0)          # UPDATE ... RETURNING
+MIN_SQLITE = (3, 35, 0)  # UPDATE ... RETURNING
 BUSY_TIMEOUT_S = 30.0
+
 
 class TaskState(enum.StrEnum):
     """The states of a task (one realisation of a sweep point): the values stored in
@@ -50,13 +52,13 @@ class WorkerState(enum.StrEnum):
     """The states of a worker in the registry: the values stored in ``workers.state``,
     checked there by the CHECK constraint made from this enum (schema version 5)."""
 
-    IDLE = "idle"                  # polling for work
-    RUNNING = "running"            # holds at least one task's lease
-    UNAVAILABLE = "unavailable"    # its executor is gone (a lost Dask scheduler): claims nothing
-    DRAINING = "draining"          # stopping (SIGTERM): gives its unfinished tasks back
-    STOPPED = "stopped"            # exited cleanly
-    LOST = "lost"                  # died, or not heard from for too long
-    REFUSED = "refused"            # its code failed the fingerprint check: claims nothing
+    IDLE = "idle"  # polling for work
+    RUNNING = "running"  # holds at least one task's lease
+    UNAVAILABLE = "unavailable"  # its executor is gone (a lost Dask scheduler): claims nothing
+    DRAINING = "draining"  # stopping (SIGTERM): gives its unfinished tasks back
+    STOPPED = "stopped"  # exited cleanly
+    LOST = "lost"  # died, or not heard from for too long
+    REFUSED = "refused"  # its code failed the fingerprint check: claims nothing
 
 
 WORKER_STATES = tuple(WorkerState)
@@ -262,8 +264,10 @@ class DatabaseError(RuntimeError):
 
 def check_sqlite_version() -> None:
     if sqlite3.sqlite_version_info < MIN_SQLITE:
-        raise DatabaseError(f"SQLite {sqlite3.sqlite_version} is too old: fraglab needs >= "
-                            f"{'.'.join(map(str, MIN_SQLITE))} (UPDATE ... RETURNING)")
+        raise DatabaseError(
+            f"SQLite {sqlite3.sqlite_version} is too old: fraglab needs >= "
+            f"{'.'.join(map(str, MIN_SQLITE))} (UPDATE ... RETURNING)"
+        )
 
 
 def db_path(data_dir: str | os.PathLike) -> Path:
@@ -273,14 +277,14 @@ def db_path(data_dir: str | os.PathLike) -> Path:
 def connect(path: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S) -> sqlite3.Connection:
     """Open one connection with fraglab's pragmas (autocommit; use :func:`write_txn`)."""
     check_sqlite_version()
-    conn = sqlite3.connect(str(path), timeout=busy_timeout, isolation_level=None,
-                           check_same_thread=False)
+    conn = sqlite3.connect(str(path), timeout=busy_timeout, isolation_level=None, check_same_thread=False)
     conn.row_factory = sqlite3.Row
     conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout * 1000)}")
     mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
     if mode.lower() != "wal":
-        raise DatabaseError(f"cannot switch {path} to WAL mode (got {mode!r}); "
-                            "is the data directory on a network file system?")
+        raise DatabaseError(
+            f"cannot switch {path} to WAL mode (got {mode!r}); is the data directory on a network file system?"
+        )
     conn.execute("PRAGMA synchronous = NORMAL")
     conn.execute("PRAGMA foreign_keys = ON")
     conn.execute("PRAGMA temp_store = MEMORY")
@@ -316,8 +320,9 @@ def migrate(conn: sqlite3.Connection) -> int:
     while True:
         version = conn.execute("PRAGMA user_version").fetchone()[0]
         if version > SCHEMA_VERSION:
-            raise DatabaseError(f"database schema version {version} is newer than this fraglab "
-                                f"({SCHEMA_VERSION}); upgrade fraglab")
+            raise DatabaseError(
+                f"database schema version {version} is newer than this fraglab ({SCHEMA_VERSION}); upgrade fraglab"
+            )
         if version == SCHEMA_VERSION:
             return version
         with write_txn(conn):
@@ -351,8 +356,9 @@ class Database:
     the schema migrated on opening) and the clock every timestamp comes from (``clock``:
     ``time.time`` in production, a fake clock that a test advances)."""
 
-    def __init__(self, data_dir: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S,
-                 clock: Callable[[], float] = time.time):
+    def __init__(
+        self, data_dir: str | os.PathLike, busy_timeout: float = BUSY_TIMEOUT_S, clock: Callable[[], float] = time.time
+    ):
         self.data_dir = Path(data_dir)
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.path = db_path(self.data_dir)

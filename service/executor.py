@@ -21,6 +21,7 @@ supervisor restarts it and the task comes back through its lease.
 a Dask cluster and holds as many runs as the cluster has worker threads; SQLite stays
 the durable source of truth (a lost future is a task whose lease runs out, never a lost result).
 """
+
 from __future__ import annotations
 
 import threading
@@ -39,7 +40,7 @@ OK, ERROR, CANCELLED, LOST = "ok", "error", "cancelled", "lost"
 
 @dataclass
 class Outcome:
-    kind: str                                   # OK, ERROR, CANCELLED or LOST
+    kind: str  # OK, ERROR, CANCELLED or LOST
     result: RealisationResult | None = None
     error: str | None = None
 
@@ -61,13 +62,16 @@ def make_executor(settings) -> Executor:
     only then: the plain install has no Dask)."""
     if settings.executor == "dask":
         from .dask_executor import DaskExecutor
-        return DaskExecutor(scheduler=settings.dask_scheduler or None, local_workers=settings.dask_local,
-                            backlog=settings.dask_backlog)
+
+        return DaskExecutor(
+            scheduler=settings.dask_scheduler or None, local_workers=settings.dask_local, backlog=settings.dask_backlog
+        )
     return ThreadExecutor()
 
 
 def _default_run(spec, progress=None):
     from fraglab.engine import run_realisation
+
     return run_realisation(spec, progress=progress)
 
 
@@ -98,7 +102,7 @@ class ThreadExecutor:
 
     def __init__(self, fn: Callable[..., RealisationResult] | None = None):
         self.fn = fn or _default_run
-        self._finished = threading.Event()      # set whenever a run ends (wait)
+        self._finished = threading.Event()  # set whenever a run ends (wait)
 
     def available(self) -> bool:
         return True

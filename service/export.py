@@ -15,6 +15,7 @@ its own daemon threads (``export_workers``, default 1), one job per target file 
 many clients ask, and a request waits for its job on the event loop (no thread held)
 for at most ``export_wait_s`` before answering 202 "exporting".
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -34,7 +35,7 @@ from .data.states import TERMINAL, SweepState
 from .data.views import SweepView
 from .queue import Queue
 
-KEEP_OLD_S = 120.0   # older exports of a sweep are removed after this many seconds
+KEEP_OLD_S = 120.0  # older exports of a sweep are removed after this many seconds
 
 
 def exports_dir(data_dir: str | os.PathLike) -> Path:
@@ -45,12 +46,19 @@ def exports_dir(data_dir: str | os.PathLike) -> Path:
 
 def sweep_attrs(view: SweepView) -> dict:
     return {
-        "sweep_id": view.id, "sweep_name": view.name, "sweep_state": view.state.value,
-        "sweep_spec": json.dumps(view.spec, sort_keys=True), "n_tasks": view.n_tasks,
-        "n_succeeded": view.counts.succeeded, "n_failed": view.counts.failed,
-        "n_cancelled": view.counts.cancelled, "complete": view.state == SweepState.SUCCEEDED,
-        "model_version": view.model_version, "fraglab_version": FRAGLAB_VERSION,
-        "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "source": "fraglab service",
+        "sweep_id": view.id,
+        "sweep_name": view.name,
+        "sweep_state": view.state.value,
+        "sweep_spec": json.dumps(view.spec, sort_keys=True),
+        "n_tasks": view.n_tasks,
+        "n_succeeded": view.counts.succeeded,
+        "n_failed": view.counts.failed,
+        "n_cancelled": view.counts.cancelled,
+        "complete": view.state == SweepState.SUCCEEDED,
+        "model_version": view.model_version,
+        "fraglab_version": FRAGLAB_VERSION,
+        "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "source": "fraglab service",
     }
 
 
@@ -128,11 +136,12 @@ class Exporter:
     does not wait for an export (its temporary file is left; the next export of that
     sweep writes a new one)."""
 
-    def __init__(self, queue: Queue, data_dir: str | os.PathLike, workers: int = 1, max_pending: int = 16,
-                 export_fn=None):
+    def __init__(
+        self, queue: Queue, data_dir: str | os.PathLike, workers: int = 1, max_pending: int = 16, export_fn=None
+    ):
         self.queue, self.data_dir = queue, Path(data_dir)
         self.workers, self.max_pending = max(1, int(workers)), max(1, int(max_pending))
-        self.export_fn = export_fn            # None: export_sweep_h5 (looked up at run time)
+        self.export_fn = export_fn  # None: export_sweep_h5 (looked up at run time)
         self._jobs: dict[Path, cf.Future] = {}
         self._todo: queue_mod.SimpleQueue = queue_mod.SimpleQueue()
         self._lock = threading.Lock()
@@ -191,5 +200,11 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
         for old in cache.parent.glob(f"{sweep_id}-*.summary.json"):
             if old != cache and now - old.stat().st_mtime > KEEP_OLD_S:
                 old.unlink(missing_ok=True)
-    return {"id": sweep_id, "state": view.state.value, "model_version": MODEL_VERSION,
-            "n_tasks": view.n_tasks, "counts": view.counts.to_json(), "summary": summary}
+    return {
+        "id": sweep_id,
+        "state": view.state.value,
+        "model_version": MODEL_VERSION,
+        "n_tasks": view.n_tasks,
+        "counts": view.counts.to_json(),
+        "summary": summary,
+    }

@@ -14,6 +14,7 @@ llvmlite, the CPU and its features): another worker of exactly that code on exac
 machine reads the proof instead of running the cases again.  Any change of code, library
 or CPU is another key, hence a fresh run.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -40,8 +41,8 @@ class FingerprintMismatch(RuntimeError):
 
 @dataclass(frozen=True)
 class Fingerprint:
-    engine_digest: str        # engine_source_digest() of the code that passed
-    seconds: float            # the run (0 when a proof of this exact code and machine was found)
+    engine_digest: str  # engine_source_digest() of the code that passed
+    seconds: float  # the run (0 when a proof of this exact code and machine was found)
     from_proof: bool
 
 
@@ -51,15 +52,24 @@ def toolchain() -> dict:
     import llvmlite.binding as llvm
     import numba
     import numpy
-    return {"python": platform.python_version(), "numpy": numpy.__version__, "numba": numba.__version__,
-            "llvmlite": llvmlite.__version__, "machine": platform.machine(), "cpu": llvm.get_host_cpu_name(),
-            "cpu_features": llvm.get_host_cpu_features().flatten()}
+
+    return {
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "numba": numba.__version__,
+        "llvmlite": llvmlite.__version__,
+        "machine": platform.machine(),
+        "cpu": llvm.get_host_cpu_name(),
+        "cpu_features": llvm.get_host_cpu_features().flatten(),
+    }
 
 
 def proof_path() -> Path:
     from fraglab.engine.packing import cache_dir
-    key = hashlib.sha256(json.dumps([MODEL_VERSION, engine_source_digest(), toolchain()],
-                                    sort_keys=True).encode()).hexdigest()[:24]
+
+    key = hashlib.sha256(
+        json.dumps([MODEL_VERSION, engine_source_digest(), toolchain()], sort_keys=True).encode()
+    ).hexdigest()[:24]
     return Path(cache_dir()) / "fingerprints" / f"{key}.json"
 
 
@@ -67,10 +77,13 @@ def run_cases() -> float:
     """Run the golden cases; :class:`FingerprintMismatch` names the first that differs.
     Returns the seconds taken."""
     from fraglab.engine import RealisationSpec, run_realisation
+
     golden = recorded()
     if golden["model_version"] != MODEL_VERSION:
-        raise FingerprintMismatch(f"the golden digests in the package are those of {golden['model_version']}, "
-                                  f"this engine is {MODEL_VERSION}: regenerate them (python -m tests.golden)")
+        raise FingerprintMismatch(
+            f"the golden digests in the package are those of {golden['model_version']}, "
+            f"this engine is {MODEL_VERSION}: regenerate them (python -m tests.golden)"
+        )
     t0 = time.perf_counter()
     for case in golden["cases"]:
         got = digest(run_realisation(RealisationSpec.from_dict(case["spec"])))
@@ -80,7 +93,8 @@ def run_cases() -> float:
                 f"this engine (source digest {engine_source_digest()}) does not reproduce the golden results "
                 f"of {MODEL_VERSION}: case {case['spec']} differs in {', '.join(wrong)} "
                 f"({', '.join(f'{k} {str(case[k])[:12]} recorded, {str(got[k])[:12]} now' for k in wrong)}); "
-                "a change that changes results must bump MODEL_VERSION (engine/version.py)")
+                "a change that changes results must bump MODEL_VERSION (engine/version.py)"
+            )
     return time.perf_counter() - t0
 
 
@@ -97,9 +111,18 @@ def verify() -> Fingerprint:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}")
-        tmp.write_text(json.dumps({"model_version": MODEL_VERSION, "engine_digest": engine_source_digest(),
-                                   "toolchain": toolchain(), "seconds": round(seconds, 3), "at": time.time()}))
+        tmp.write_text(
+            json.dumps(
+                {
+                    "model_version": MODEL_VERSION,
+                    "engine_digest": engine_source_digest(),
+                    "toolchain": toolchain(),
+                    "seconds": round(seconds, 3),
+                    "at": time.time(),
+                }
+            )
+        )
         os.replace(tmp, path)
-    except OSError as e:                 # no proof left: the next worker runs the cases again
+    except OSError as e:  # no proof left: the next worker runs the cases again
         log.warning("cannot record the fingerprint proof in %s: %s", path, e)
     return Fingerprint(engine_source_digest(), seconds, False)

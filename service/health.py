@@ -9,6 +9,7 @@
   reaches the disk: it sees a read-only file, SQLite's own limits and a lock that never
   goes) and the free space of the data directory's file system (at least ``min_free_bytes``).
 """
+
 from __future__ import annotations
 
 import logging
@@ -21,8 +22,8 @@ from . import db
 
 log = logging.getLogger(__name__)
 
-PROBE_BUSY_S = 1.0       # the write probe waits at most this long for the write lock
-CHECK_EVERY_S = 60.0     # /health runs the integrity check again when the last one is older
+PROBE_BUSY_S = 1.0  # the write probe waits at most this long for the write lock
+CHECK_EVERY_S = 60.0  # /health runs the integrity check again when the last one is older
 DAMAGE_MARKERS = ("malformed", "not a database", "corrupt")
 
 
@@ -49,9 +50,9 @@ class StoreHealth:
         self.path = db.db_path(data_dir)
         self.data_dir = data_dir
         self.min_free_bytes = min_free_bytes
-        self.failed: str | None = None          # the failed check: sticky until a restore and restart
+        self.failed: str | None = None  # the failed check: sticky until a restore and restart
         self._lock = threading.Lock()
-        self._checked_at: float | None = None   # time.monotonic() of the last check
+        self._checked_at: float | None = None  # time.monotonic() of the last check
 
     def _connect(self, busy_s: float = db.BUSY_TIMEOUT_S) -> sqlite3.Connection:
         return db.connect(self.path, busy_s)
@@ -70,8 +71,13 @@ class StoreHealth:
                     conn.close()
             self._checked_at = time.monotonic()
             if problem and not self.failed:
-                log.error("the database %s failed its integrity check: %s; writes are stopped until it is "
-                          "restored (fraglab restore BACKUP --data %s)", self.path, problem, self.data_dir)
+                log.error(
+                    "the database %s failed its integrity check: %s; writes are stopped until it is "
+                    "restored (fraglab restore BACKUP --data %s)",
+                    self.path,
+                    problem,
+                    self.data_dir,
+                )
                 self.failed = problem
             return problem
 
@@ -82,9 +88,11 @@ class StoreHealth:
 
     def ensure_writable(self) -> None:
         if self.failed:
-            raise StoreFailed(f"storage error: the database failed its integrity check ({self.failed}): writes "
-                              "are stopped until it is restored from a backup (fraglab restore BACKUP --data DIR; "
-                              f"snapshots in {os.path.join(str(self.data_dir), 'snapshots')})")
+            raise StoreFailed(
+                f"storage error: the database failed its integrity check ({self.failed}): writes "
+                "are stopped until it is restored from a backup (fraglab restore BACKUP --data DIR; "
+                f"snapshots in {os.path.join(str(self.data_dir), 'snapshots')})"
+            )
 
     def free_bytes(self) -> int | None:
         try:
@@ -97,8 +105,9 @@ class StoreHealth:
         """Why the store cannot be written now, or None."""
         free = self.free_bytes()
         if free is not None and free < self.min_free_bytes:
-            return (f"the data directory's file system has {free} bytes free, below min_free_bytes = "
-                    f"{self.min_free_bytes}")
+            return (
+                f"the data directory's file system has {free} bytes free, below min_free_bytes = {self.min_free_bytes}"
+            )
         try:
             conn = self._connect(PROBE_BUSY_S)
         except (sqlite3.Error, db.DatabaseError) as e:
@@ -110,11 +119,11 @@ class StoreHealth:
                 conn.execute("CREATE TABLE fraglab_write_probe (pad BLOB)")
                 conn.execute("INSERT INTO fraglab_write_probe VALUES (zeroblob(?))", (4 * size,))
             finally:
-                if conn.in_transaction:      # a full database may have rolled it back already
+                if conn.in_transaction:  # a full database may have rolled it back already
                     conn.execute("ROLLBACK")
         except sqlite3.DatabaseError as e:
             if is_transient(e):
-                return None             # a long writer holds the lock: it is writing, so the store is
+                return None  # a long writer holds the lock: it is writing, so the store is
             return f"a write fails: {e}"
         finally:
             conn.close()
@@ -130,5 +139,10 @@ class StoreHealth:
         not_writable = self.probe()
         if not_writable:
             problems.append(f"the store cannot be written: {not_writable}")
-        return {"writable": not_writable is None and not self.failed, "check": "failed" if self.failed else "ok",
-                "free_bytes": self.free_bytes(), "problems": problems, "checked_at": time.time()}
+        return {
+            "writable": not_writable is None and not self.failed,
+            "check": "failed" if self.failed else "ok",
+            "free_bytes": self.free_bytes(),
+            "problems": problems,
+            "checked_at": time.time(),
+        }

@@ -12,6 +12,7 @@ whole life and only then writes ``<data dir>/server.json`` (URL, pid).  So:
 The lock goes away with the process (SIGKILL included); the fd is not inherited by the
 worker processes (PEP 446), so an orphaned worker does not keep it.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -41,8 +42,10 @@ def check_data_dir(data_dir) -> None:
     (``mkdir`` would raise FileExistsError), or a file."""
     p = Path(data_dir)
     if p.is_symlink() and not p.exists():
-        raise DataDirError(f"the data directory {p} is a symbolic link to {os.readlink(p)}, which does not exist: "
-                           "create it, or give another --data")
+        raise DataDirError(
+            f"the data directory {p} is a symbolic link to {os.readlink(p)}, which does not exist: "
+            "create it, or give another --data"
+        )
     if p.exists() and not p.is_dir():
         raise DataDirError(f"the data directory {p} is not a directory: give another --data")
 
@@ -71,8 +74,10 @@ def acquire_server_lock(data_dir, wait_s: float = 2.0):
             if time.monotonic() >= deadline:
                 f.close()
                 other = _describe(data_dir)
-                raise AlreadyServing(f"another fraglab serve is already running on {data_dir}{other}: "
-                                     "stop it first, or use another --data") from None
+                raise AlreadyServing(
+                    f"another fraglab serve is already running on {data_dir}{other}: "
+                    "stop it first, or use another --data"
+                ) from None
             time.sleep(0.05)
     f.seek(0)
     f.truncate()
@@ -112,12 +117,17 @@ def running_server_url(data_dir) -> str:
         info = json.loads(sf.read_text())
         url = str(info["url"]).rstrip("/")
     except FileNotFoundError:
-        raise NoServer(f"no running fraglab serve found for --data {data_dir} (no {SERVER_FILE}); "
-                       "start one, or give --url / FRAGLAB_URL") from None
+        raise NoServer(
+            f"no running fraglab serve found for --data {data_dir} (no {SERVER_FILE}); "
+            "start one, or give --url / FRAGLAB_URL"
+        ) from None
     except (OSError, ValueError, KeyError, TypeError) as e:
-        raise NoServer(f"no running fraglab serve found for --data {data_dir}: {sf} is unreadable ({e}); "
-                       "give --url / FRAGLAB_URL") from None
+        raise NoServer(
+            f"no running fraglab serve found for --data {data_dir}: {sf} is unreadable ({e}); give --url / FRAGLAB_URL"
+        ) from None
     if not server_is_running(data_dir):
-        raise NoServer(f"no running fraglab serve found for --data {data_dir}: {sf} is stale (no server "
-                       f"holds {LOCK_FILE}); start one, or give --url / FRAGLAB_URL")
+        raise NoServer(
+            f"no running fraglab serve found for --data {data_dir}: {sf} is stale (no server "
+            f"holds {LOCK_FILE}); start one, or give --url / FRAGLAB_URL"
+        )
     return url

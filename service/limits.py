@@ -7,6 +7,7 @@ written.  A refusal is a :class:`LimitExceeded` naming the field, the allowed ra
 the setting; the API answers it with a 422.  The per-task wall-clock limit
 (``max_task_wall_s``) is enforced by the worker (:mod:`fraglab.service.worker`).
 """
+
 from __future__ import annotations
 
 import math
@@ -54,43 +55,66 @@ def check_limits(sweep: SweepSpec, *, max_particles: int, max_task_steps: int, m
     n = particles(L, H)
     if n > max_particles:
         h_max = max_particles * SPHERE_VOLUME / (PACKING * L * L)
-        rule = (f"(N ~ {PACKING} L^2 H / (pi/6) spheres of diameter 1, at most max_particles = {max_particles}, "
-                "FRAGLAB_MAX_PARTICLES)")
+        rule = (
+            f"(N ~ {PACKING} L^2 H / (pi/6) spheres of diameter 1, at most max_particles = {max_particles}, "
+            "FRAGLAB_MAX_PARTICLES)"
+        )
         if h_max >= H_BOUND.lo:
-            raise LimitExceeded("thicknesses", f"thicknesses: H = {H:g} with sample.L = {L:g} gives about {n:.0f} "
-                                f"particles: each H must be <= {_g(h_max)} for this L {rule}")
+            raise LimitExceeded(
+                "thicknesses",
+                f"thicknesses: H = {H:g} with sample.L = {L:g} gives about {n:.0f} "
+                f"particles: each H must be <= {_g(h_max)} for this L {rule}",
+            )
         l_max = math.sqrt(max_particles * SPHERE_VOLUME / (PACKING * min(sweep.thicknesses)))
-        raise LimitExceeded("sample.L", f"sample.L = {L:g} is out of range: must be <= {_g(l_max)} for "
-                            f"H = {min(sweep.thicknesses):g}, which gives about "
-                            f"{particles(L, min(sweep.thicknesses)):.0f} particles {rule}")
+        raise LimitExceeded(
+            "sample.L",
+            f"sample.L = {L:g} is out of range: must be <= {_g(l_max)} for "
+            f"H = {min(sweep.thicknesses):g}, which gives about "
+            f"{particles(L, min(sweep.thicknesses)):.0f} particles {rule}",
+        )
 
     if ctl.n_quiet > max_n_quiet:
-        raise LimitExceeded("control.n_quiet", f"control.n_quiet = {ctl.n_quiet} is out of range: must be an "
-                            f"integer in [1, {max_n_quiet}] (max_n_quiet, FRAGLAB_MAX_N_QUIET)")
+        raise LimitExceeded(
+            "control.n_quiet",
+            f"control.n_quiet = {ctl.n_quiet} is out of range: must be an "
+            f"integer in [1, {max_n_quiet}] (max_n_quiet, FRAGLAB_MAX_N_QUIET)",
+        )
 
     c_given = spec.impact.sound_speed
     c = c_given if c_given is not None else C_ESTIMATE
     total, dyn, rel = worst_case_steps(ctl, L, c)
     if total <= max_task_steps:
         return
-    what = (f"a run may take {total:.4g} steps (dynamic phase t_max_crossings L / c / dt = {dyn:.4g} with "
-            f"c = {c:g}{'' if c_given is not None else ' assumed'}, relaxation phase t_relax_max / dt = {rel:.4g}), "
-            f"above max_task_steps = {max_task_steps} (FRAGLAB_MAX_TASK_STEPS)")
+    what = (
+        f"a run may take {total:.4g} steps (dynamic phase t_max_crossings L / c / dt = {dyn:.4g} with "
+        f"c = {c:g}{'' if c_given is not None else ' assumed'}, relaxation phase t_relax_max / dt = {rel:.4g}), "
+        f"above max_task_steps = {max_task_steps} (FRAGLAB_MAX_TASK_STEPS)"
+    )
     if ctl.max_steps is not None:
-        raise LimitExceeded("control.max_steps", f"control.max_steps = {ctl.max_steps} is out of range: must be "
-                            f"an integer in [1, {max_task_steps}]: {what}")
+        raise LimitExceeded(
+            "control.max_steps",
+            f"control.max_steps = {ctl.max_steps} is out of range: must be an integer in [1, {max_task_steps}]: {what}",
+        )
     cap = f"; or set control.max_steps <= {max_task_steps}"
     dt_min = (dyn + rel) * ctl.dt / max_task_steps
     if dyn >= rel:
         bound = (max_task_steps * ctl.dt - ctl.t_relax_max) * c / L
         if bound > 0:
-            raise LimitExceeded("control.t_max_crossings", f"control.t_max_crossings = {ctl.t_max_crossings:g} is "
-                                f"out of range: must be <= {_g(bound)} for control.dt = {ctl.dt:g} and "
-                                f"sample.L = {L:g}: {what}{cap}")
+            raise LimitExceeded(
+                "control.t_max_crossings",
+                f"control.t_max_crossings = {ctl.t_max_crossings:g} is "
+                f"out of range: must be <= {_g(bound)} for control.dt = {ctl.dt:g} and "
+                f"sample.L = {L:g}: {what}{cap}",
+            )
     else:
         bound = max_task_steps * ctl.dt - ctl.t_max_crossings * L / c
         if bound > 0:
-            raise LimitExceeded("control.t_relax_max", f"control.t_relax_max = {ctl.t_relax_max:g} is out of "
-                                f"range: must be <= {_g(bound)} t0 for control.dt = {ctl.dt:g}: {what}{cap}")
-    raise LimitExceeded("control.dt", f"control.dt = {ctl.dt:g} is out of range: must be >= {_g(dt_min)} t0 "
-                        f"for these phase limits: {what}{cap}")
+            raise LimitExceeded(
+                "control.t_relax_max",
+                f"control.t_relax_max = {ctl.t_relax_max:g} is out of "
+                f"range: must be <= {_g(bound)} t0 for control.dt = {ctl.dt:g}: {what}{cap}",
+            )
+    raise LimitExceeded(
+        "control.dt",
+        f"control.dt = {ctl.dt:g} is out of range: must be >= {_g(dt_min)} t0 for these phase limits: {what}{cap}",
+    )

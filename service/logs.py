@@ -13,6 +13,7 @@ configured once per process here.
 A supervisor hands the level and the JSON file to its worker children through the
 environment (``FRAGLAB_LOG_LEVEL``, ``FRAGLAB_LOG_JSON``).
 """
+
 from __future__ import annotations
 
 import json
@@ -40,10 +41,13 @@ class JsonFormatter(logging.Formatter):
     and ``exc`` (the formatted traceback) when there is one."""
 
     def format(self, record: logging.LogRecord) -> str:
-        out = {"time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))
-                       + f".{int(record.msecs):03d}Z",
-               "level": record.levelname.lower(), "logger": record.name, "pid": record.process,
-               "message": record.getMessage()}
+        out = {
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created)) + f".{int(record.msecs):03d}Z",
+            "level": record.levelname.lower(),
+            "logger": record.name,
+            "pid": record.process,
+            "message": record.getMessage(),
+        }
         if record.exc_info:
             out["exc"] = self.formatException(record.exc_info)
         return json.dumps(out, ensure_ascii=False)
@@ -84,7 +88,7 @@ def add_json_log(path: str | os.PathLike) -> logging.Handler:
     """Append JSON lines of the ``fraglab`` logger (and :data:`EXTRA_LOGGERS`) to ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    for h in logging.getLogger("fraglab").handlers:          # once per file and process
+    for h in logging.getLogger("fraglab").handlers:  # once per file and process
         if isinstance(h, logging.FileHandler) and Path(h.baseFilename) == path.resolve():
             return h
     handler = logging.handlers.WatchedFileHandler(path, encoding="utf-8")
@@ -111,5 +115,13 @@ def setup_child_logging() -> None:
         add_json_log(os.environ[ENV_JSON])
 
 
-__all__ = ["setup_logging", "add_json_log", "child_env", "json_log_path", "setup_child_logging", "JsonFormatter", "LEVELS",
-           "parse_level"]
+__all__ = [
+    "setup_logging",
+    "add_json_log",
+    "child_env",
+    "json_log_path",
+    "setup_child_logging",
+    "JsonFormatter",
+    "LEVELS",
+    "parse_level",
+]

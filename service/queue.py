@@ -5,6 +5,7 @@ worker registry and the token table over one :class:`fraglab.service.db.Database
 keeps the callers' one vocabulary (``submit_sweep``, ``claim``, ``sweep_points``, ...).
 The rules live in the parts; this module only wires them together.
 """
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,12 @@ class Queue:
     """Queue, catalogue, store, registry and tokens on ``<data_dir>/fraglab.sqlite``; one
     connection per thread; every timestamp from ``clock`` (a fake one in tests)."""
 
-    def __init__(self, data_dir: str | os.PathLike, busy_timeout: float = db.BUSY_TIMEOUT_S,
-                 clock: Callable[[], float] = time.time):
+    def __init__(
+        self,
+        data_dir: str | os.PathLike,
+        busy_timeout: float = db.BUSY_TIMEOUT_S,
+        clock: Callable[[], float] = time.time,
+    ):
         self.db = db.Database(data_dir, busy_timeout, clock)
         self.data_dir, self.path = self.db.data_dir, self.db.path
         self.sweeps = SweepCatalogue(self.db)
@@ -157,6 +162,26 @@ class Queue:
         self.workers.prune(older_than_s)
 
 
-__all__ = ["FENCE", "GONE", "SWEEP_STATES", "SWEEP_STATE_SQL", "CorruptResult", "Heartbeat", "NotYourSweep", "Queue",
-           "QuotaExceeded", "ResultConflict", "SweepState", "Task", "TaskState", "UserQuotaExceeded", "WorkerState",
-           "decode_result", "encode_result", "read_stored", "sweep_key", "sweep_state", "worker_identity"]
+__all__ = [
+    "FENCE",
+    "GONE",
+    "SWEEP_STATES",
+    "SWEEP_STATE_SQL",
+    "CorruptResult",
+    "Heartbeat",
+    "NotYourSweep",
+    "Queue",
+    "QuotaExceeded",
+    "ResultConflict",
+    "SweepState",
+    "Task",
+    "TaskState",
+    "UserQuotaExceeded",
+    "WorkerState",
+    "decode_result",
+    "encode_result",
+    "read_stored",
+    "sweep_key",
+    "sweep_state",
+    "worker_identity",
+]

@@ -1,5 +1,6 @@
 """``fraglab serve``: the API (uvicorn) plus N supervised workers in one command (with the
 Dask executor, one supervised worker that runs every task on the cluster)."""
+
 from __future__ import annotations
 
 import json
@@ -21,7 +22,6 @@ from .instance import SERVER_FILE, AlreadyServing, acquire_server_lock, server_f
 from .logs import add_json_log, json_log_path
 from .queue import Queue
 from .supervisor import Supervisor
-
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,7 @@ def _check_executor(settings: Settings) -> bool:
     if settings.executor != "dask":
         return True
     from fraglab.engine.dask_cluster import require_distributed
+
     try:
         require_distributed()
     except ImportError as e:
@@ -80,12 +81,18 @@ def _executor_text(settings: Settings, n_workers: int) -> str:
     return f"Dask executor on {where}" if n_workers else "Dask executor off (--workers 0)"
 
 
-def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 2,
-          log_level: str = "warning", out=sys.stdout) -> int:
+def serve(
+    settings: Settings,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    n_workers: int = 2,
+    log_level: str = "warning",
+    out=sys.stdout,
+) -> int:
     if not _check_executor(settings):
         return 1
     n_workers = _processes(settings, n_workers)
-    try:                                             # one server per data dir (held until exit)
+    try:  # one server per data dir (held until exit)
         lock = acquire_server_lock(settings.data_dir)
     except AlreadyServing as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
@@ -99,7 +106,7 @@ def serve(settings: Settings, host: str = "127.0.0.1", port: int = 8000, n_worke
 
 def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_level: str, out) -> int:
     try:
-        queue = Queue(settings.data_dir)             # creates / migrates the database
+        queue = Queue(settings.data_dir)  # creates / migrates the database
         queue.prune_workers()
     except (sqlite3.Error, DatabaseError, OSError) as e:
         print(f"fraglab: error: cannot use the database in {settings.data_dir}: {e}", file=sys.stderr)
@@ -112,15 +119,16 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
         return 1
     port = sock.getsockname()[1]
     url = client_url(host, port)
-    settings.bind_host = host                        # the Host header check (DNS rebinding)
+    settings.bind_host = host  # the Host header check (DNS rebinding)
     app = create_app(settings, queue)
-    keeper = Maintenance(settings, app.state.store_health).start()   # checkpoint, check, snapshot
-    server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, access_log=False,
-                                           timeout_graceful_shutdown=5, lifespan="off"))
+    keeper = Maintenance(settings, app.state.store_health).start()  # checkpoint, check, snapshot
+    server = uvicorn.Server(
+        uvicorn.Config(app, log_level=log_level, access_log=False, timeout_graceful_shutdown=5, lifespan="off")
+    )
     sup = Supervisor(settings, n_workers)
     stopping = {"n": 0}
 
-    def on_signal(signum, frame):       # re-raised by uvicorn after its own shutdown
+    def on_signal(signum, frame):  # re-raised by uvicorn after its own shutdown
         stopping["n"] += 1
         if stopping["n"] > 1:
             sup.hurry()
@@ -130,11 +138,24 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     sup.start()
     sf = server_file(settings.data_dir)
     tmp = sf.with_name(f".{SERVER_FILE}.{os.getpid()}")
-    tmp.write_text(json.dumps({"url": url, "pid": os.getpid(), "host": host, "port": port,
-                               "workers": n_workers, "executor": settings.executor}))
+    tmp.write_text(
+        json.dumps(
+            {
+                "url": url,
+                "pid": os.getpid(),
+                "host": host,
+                "port": port,
+                "workers": n_workers,
+                "executor": settings.executor,
+            }
+        )
+    )
     os.replace(tmp, sf)
-    print(f"fraglab service running at {url}/  (web pages; API at {url}{API_PREFIX}, "
-          f"{_executor_text(settings, n_workers)}, data in {settings.data_dir})", file=out)
+    print(
+        f"fraglab service running at {url}/  (web pages; API at {url}{API_PREFIX}, "
+        f"{_executor_text(settings, n_workers)}, data in {settings.data_dir})",
+        file=out,
+    )
     print(f"token{' (new)' if created else ''}: {token}", file=out)
     print(f"    export FRAGLAB_URL={url} FRAGLAB_TOKEN={token}", file=out, flush=True)
     try:
@@ -142,7 +163,7 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     finally:
         log.info("stopping workers (draining)")
         sup.stop()
-        keeper.stop()                                # the last checkpoint: the WAL is emptied
+        keeper.stop()  # the last checkpoint: the WAL is emptied
         try:
             if json.loads(sf.read_text()).get("pid") == os.getpid():
                 sf.unlink()
@@ -166,6 +187,7 @@ def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     sup = Supervisor(settings, n_workers)
     stopping = {"n": 0}
     import threading
+
     done = threading.Event()
 
     def on_signal(signum, frame):
@@ -177,8 +199,12 @@ def run_workers(settings: Settings, n_workers: int = 1, out=sys.stdout) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     sup.start()
-    print(f"fraglab: {_executor_text(settings, n_workers)} on {settings.data_dir} (starting once the kernels "
-          "are warm); SIGTERM or Ctrl-C drains", file=out, flush=True)
+    print(
+        f"fraglab: {_executor_text(settings, n_workers)} on {settings.data_dir} (starting once the kernels "
+        "are warm); SIGTERM or Ctrl-C drains",
+        file=out,
+        flush=True,
+    )
     while not done.wait(1.0):
         pass
     sup.stop()

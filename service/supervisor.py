@@ -7,6 +7,7 @@ the reaper -- a thread here, and every idle worker too -- returns to the queue.
 Stopping sends SIGTERM (workers drain: finish within the grace period or give
 their task back) and SIGKILLs whatever is still alive after grace + a margin.
 """
+
 from __future__ import annotations
 
 import logging
@@ -26,8 +27,7 @@ from .queue import Queue
 
 log_ = logging.getLogger(__name__)
 
-WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "MKL_NUM_THREADS": "1"}
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 @dataclass
@@ -35,7 +35,7 @@ class _Slot:
     index: int
     proc: subprocess.Popen | None = None
     started: float = 0.0
-    fails: int = 0            # consecutive quick deaths
+    fails: int = 0  # consecutive quick deaths
     next_start: float = 0.0
 
 
@@ -50,7 +50,7 @@ class Supervisor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.restarts = 0
-        self.log = log              # None: this module's logger
+        self.log = log  # None: this module's logger
 
     def _log(self, level: int, msg: str) -> None:
         if self.log is not None:
@@ -61,8 +61,11 @@ class Supervisor:
     def _slot_caches(self) -> bool:
         """One Numba cache per worker slot?  Not for the Dask executor: its worker runs no
         kernel, and the cluster's workers take turns to fill a cold cache (engine.dask_cluster)."""
-        return (bool(os.environ.get("NUMBA_CACHE_DIR")) and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1"
-                and self.settings.executor != "dask")
+        return (
+            bool(os.environ.get("NUMBA_CACHE_DIR"))
+            and os.environ.get("FRAGLAB_SHARED_NUMBA_CACHE", "0") != "1"
+            and self.settings.executor != "dask"
+        )
 
     def _slot_cache(self, slot: _Slot) -> str:
         return os.path.join(os.environ["NUMBA_CACHE_DIR"], f"worker-{slot.index}")
@@ -95,8 +98,9 @@ class Supervisor:
                     self._log(logging.WARNING, "kernel warm-up timed out; workers compile on their own")
                 return
         if proc.returncode != 0:
-            self._log(logging.WARNING, f"kernel warm-up exited with status {proc.returncode}; "
-                      "workers compile on their own")
+            self._log(
+                logging.WARNING, f"kernel warm-up exited with status {proc.returncode}; workers compile on their own"
+            )
             return
         entries = [e for e in os.listdir(base) if not e.startswith("worker-")]
         for slot in self.slots:
@@ -108,7 +112,9 @@ class Supervisor:
                 else:
                     os.makedirs(dst, exist_ok=True)
                     shutil.copy2(src, os.path.join(dst, e))
-        self._log(logging.INFO, f"kernels warm in {time.monotonic() - t0:.1f} s; {len(self.slots)} worker caches seeded")
+        self._log(
+            logging.INFO, f"kernels warm in {time.monotonic() - t0:.1f} s; {len(self.slots)} worker caches seeded"
+        )
 
     def _spawn(self, slot: _Slot) -> None:
         env = {**os.environ, **WORKER_ENV, **child_env()}
@@ -118,8 +124,7 @@ class Supervisor:
         # seeded from the parent's warm cache by warm_caches().
         if self._slot_caches():
             env["NUMBA_CACHE_DIR"] = self._slot_cache(slot)
-        cmd = [sys.executable, "-m", self.worker_module, *self.settings.worker_args(),
-               "--parent-pid", str(os.getpid())]
+        cmd = [sys.executable, "-m", self.worker_module, *self.settings.worker_args(), "--parent-pid", str(os.getpid())]
         slot.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
         slot.started = time.monotonic()
         self._log(logging.INFO, f"worker slot {slot.index}: pid {slot.proc.pid}")
@@ -158,15 +163,21 @@ class Supervisor:
                         slot.fails = 0
                     continue
                 if rc == EXIT_REFUSED:
-                    self._log(logging.ERROR, f"worker pid {slot.proc.pid} refused to claim work: its code does not "
-                              "reproduce the golden results of its MODEL_VERSION (see its log line); not restarted")
+                    self._log(
+                        logging.ERROR,
+                        f"worker pid {slot.proc.pid} refused to claim work: its code does not "
+                        "reproduce the golden results of its MODEL_VERSION (see its log line); not restarted",
+                    )
                     slot.proc = None
                     slot.next_start = float("inf")
                     continue
                 slot.fails = slot.fails + 1 if now - slot.started < 10 else 0
                 delay = min(30.0, 0.5 * 2 ** max(0, slot.fails - 1)) if slot.fails else 0.0
-                self._log(logging.WARNING, f"worker pid {slot.proc.pid} exited with status {rc}; restarting"
-                         + (f" in {delay:.1f} s" if delay else ""))
+                self._log(
+                    logging.WARNING,
+                    f"worker pid {slot.proc.pid} exited with status {rc}; restarting"
+                    + (f" in {delay:.1f} s" if delay else ""),
+                )
                 self._mark_exited(queue, slot.proc.pid)
                 self.restarts += 1
                 slot.proc = None
@@ -175,7 +186,10 @@ class Supervisor:
                 try:
                     counts = queue.reap(self.settings.retry_backoff_s)
                     if counts:
-                        self._log(logging.INFO, "reaper: expired leases -> " + ", ".join(f"{n} {s}" for s, n in counts.items()))
+                        self._log(
+                            logging.INFO,
+                            "reaper: expired leases -> " + ", ".join(f"{n} {s}" for s, n in counts.items()),
+                        )
                 except Exception as exc:  # noqa: BLE001 - keep supervising
                     self._log(logging.WARNING, f"reaper: {exc}")
                 next_reap = now + self.settings.reap_interval_s

@@ -1,11 +1,11 @@
 """Helpers for the service's tests and benchmarks (never used by the production path)."""
+
 from __future__ import annotations
 
 import os
 import subprocess
 
 import numpy as np
-
 from fraglab.engine.result import HISTORY_COLUMNS, RealisationResult
 from fraglab.engine.version import MODEL_VERSION
 
@@ -15,15 +15,30 @@ def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> Rea
     rng = np.random.default_rng(seed)
     masses = np.sort(rng.uniform(0.5, 10.0, n_fragments))[::-1].copy()
     return RealisationResult(
-        spec_hash=spec_hash, model_version=MODEL_VERSION, seed=seed, n_particles=10 * n_fragments,
-        n_beams=40 * n_fragments, n_broken=5, n_impacted=2, total_mass=float(masses.sum()),
-        mean_particle_mass=0.5, packing_fraction=0.6, sound_speed=1.5, steps=100, relaxed=True,
-        stop_reason="relaxed", wall_time=0.01, fragment_mass=masses,
+        spec_hash=spec_hash,
+        model_version=MODEL_VERSION,
+        seed=seed,
+        n_particles=10 * n_fragments,
+        n_beams=40 * n_fragments,
+        n_broken=5,
+        n_impacted=2,
+        total_mass=float(masses.sum()),
+        mean_particle_mass=0.5,
+        packing_fraction=0.6,
+        sound_speed=1.5,
+        steps=100,
+        relaxed=True,
+        stop_reason="relaxed",
+        wall_time=0.01,
+        fragment_mass=masses,
         fragment_size=np.arange(n_fragments, 0, -1, dtype=np.int64),
         fragment_class=np.zeros(n_fragments, dtype=np.int8),
-        fragment_bbox=np.zeros((n_fragments, 6)), energy_history=np.zeros((2, len(HISTORY_COLUMNS))),
-        break_step=np.arange(5, dtype=np.int64), break_beam=np.arange(5, dtype=np.int64),
-        break_mode=np.zeros(5, dtype=np.int8))
+        fragment_bbox=np.zeros((n_fragments, 6)),
+        energy_history=np.zeros((2, len(HISTORY_COLUMNS))),
+        break_step=np.arange(5, dtype=np.int64),
+        break_beam=np.arange(5, dtype=np.int64),
+        break_mode=np.zeros(5, dtype=np.int8),
+    )
 
 
 class FakeClock:
@@ -42,14 +57,21 @@ class FakeClock:
         self.t += seconds
 
 
-def claim_loop(data_dir: str, worker_id: str, start_at: float, lease_s: float = 30.0,
-               complete: bool = True, max_claims: int | None = None) -> list[int]:
+def claim_loop(
+    data_dir: str,
+    worker_id: str,
+    start_at: float,
+    lease_s: float = 30.0,
+    complete: bool = True,
+    max_claims: int | None = None,
+) -> list[int]:
     """Claim (and complete with a synthetic result) until the queue is empty; returns the
     claimed task ids.  Runs in a separate process in the concurrency test and the benchmark;
     ``start_at`` (a time.time() value) lines the processes up."""
     import time
 
     from .queue import Queue
+
     q = Queue(data_dir)
     q.register_worker(worker_id)
     while time.time() < start_at:
@@ -69,14 +91,23 @@ def claim_loop(data_dir: str, worker_id: str, start_at: float, lease_s: float = 
 def tiny_sweep(n_v0: int = 2, realisations: int = 2, seed: int = 1, thicknesses=(3.0,), **kw):
     """A SweepSpec of tiny plates with a fixed sound speed (no sound-speed measurement)."""
     from fraglab.engine.sweepgrid import SweepSpec
+
     velocities = [round(0.1 + 0.05 * i, 6) for i in range(n_v0)]
-    return SweepSpec(thicknesses=list(thicknesses), velocities=velocities, realisations=realisations, seed=seed,
-                     sample={"L": 6.0}, impact={"sound_speed": 1.5}, **kw).validate()
+    return SweepSpec(
+        thicknesses=list(thicknesses),
+        velocities=velocities,
+        realisations=realisations,
+        seed=seed,
+        sample={"L": 6.0},
+        impact={"sound_speed": 1.5},
+        **kw,
+    ).validate()
 
 
 def _wait(cond, timeout_s: float, what: str, interval_s: float = 0.05):
     """Poll ``cond`` until it returns a true value (returned), at most ``timeout_s``."""
     import time
+
     deadline = time.monotonic() + timeout_s
     while True:
         v = cond()
@@ -94,14 +125,34 @@ class LiveServer:
     the fault suite passes a wrapper).  The URL comes from the ``server.json`` the server
     writes once it is bound; :meth:`start` returns when ``/health`` answers."""
 
-    def __init__(self, data_dir, *, workers: int = 0, args=(), env: dict | None = None, entry=None,
-                 log_path=None, start_timeout_s: float = 120.0):
+    def __init__(
+        self,
+        data_dir,
+        *,
+        workers: int = 0,
+        args=(),
+        env: dict | None = None,
+        entry=None,
+        log_path=None,
+        start_timeout_s: float = 120.0,
+    ):
         import sys
         from pathlib import Path
+
         self.data_dir = Path(data_dir)
         self.entry = list(entry or [sys.executable, "-m", "fraglab.cli.main"])
-        self.argv = ["serve", "--host", "127.0.0.1", "--port", "0", "--workers", str(workers),
-                     "--data", str(self.data_dir), *map(str, args)]
+        self.argv = [
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--workers",
+            str(workers),
+            "--data",
+            str(self.data_dir),
+            *map(str, args),
+        ]
         self.env, self.log_path, self.start_timeout_s = env, log_path, start_timeout_s
         self._proc: subprocess.Popen | None = None
         self.url = ""
@@ -118,15 +169,28 @@ class LiveServer:
         import httpx
 
         from .instance import server_file
+
         env = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_") or k == "FRAGLAB_CACHE"}
         env.update(self.env or {})
         if self.log_path:
             with open(self.log_path, "ab") as log:
-                self._proc = subprocess.Popen(self.entry + self.argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                              stderr=subprocess.STDOUT, start_new_session=True)
+                self._proc = subprocess.Popen(
+                    self.entry + self.argv,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    start_new_session=True,
+                )
         else:
-            self._proc = subprocess.Popen(self.entry + self.argv, env=env, stdin=subprocess.DEVNULL,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+            self._proc = subprocess.Popen(
+                self.entry + self.argv,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
 
         def bound():
             if self.proc.poll() is not None:
@@ -136,20 +200,23 @@ class LiveServer:
             except (OSError, ValueError):
                 return None
             return info["url"] if info.get("pid") == self.proc.pid else None
+
         self.url = _wait(bound, self.start_timeout_s, "fraglab serve to bind")
 
-        def healthy():          # answering: ok (200), or degraded (503: e.g. workers still starting)
+        def healthy():  # answering: ok (200), or degraded (503: e.g. workers still starting)
             bound()
             try:
                 return httpx.get(self.url + "/api/v1/health", timeout=5).status_code in (200, 503)
             except httpx.HTTPError:
                 return False
+
         _wait(healthy, self.start_timeout_s, "/api/v1/health")
         return self
 
     @property
     def token(self) -> str:
         from .auth import read_token
+
         return read_token(self.data_dir)
 
     @property
@@ -159,6 +226,7 @@ class LiveServer:
     def children(self) -> list[int]:
         """Live child processes of the server (its workers)."""
         from .data.workers import pid_alive
+
         out = []
         for d in os.listdir("/proc"):
             if d.isdigit():
@@ -174,6 +242,7 @@ class LiveServer:
     def kill(self, group: bool = True) -> None:
         """SIGKILL the server (``group``: and its workers at once) and reap it."""
         import signal
+
         try:
             if group:
                 os.killpg(self.proc.pid, signal.SIGKILL)
@@ -186,6 +255,7 @@ class LiveServer:
     def stop(self, timeout_s: float = 60.0) -> None:
         """SIGTERM (drain), then SIGKILL the group if it is not gone in ``timeout_s``."""
         import signal
+
         if self._proc is None:
             return
         if self.proc.poll() is None:
@@ -195,7 +265,7 @@ class LiveServer:
             except subprocess.TimeoutExpired:
                 pass
         try:
-            os.killpg(self.proc.pid, signal.SIGKILL)     # whatever is left of the group
+            os.killpg(self.proc.pid, signal.SIGKILL)  # whatever is left of the group
         except (ProcessLookupError, PermissionError):
             pass
         self.proc.wait(30)
@@ -207,8 +277,16 @@ class LiveServer:
         self.stop()
 
 
-def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float = 120.0, seed: int = 0,
-             sweep_ids=(), max_requests: int | None = None) -> dict:
+def fuzz_api(
+    url: str,
+    token: str,
+    *,
+    examples: int = 60,
+    time_budget_s: float = 120.0,
+    seed: int = 0,
+    sweep_ids=(),
+    max_requests: int | None = None,
+) -> dict:
     """Fuzz a live server from its own OpenAPI schema with schemathesis (positive and negative
     cases of every operation, with the write token; operations on ``{sweep_id}`` also with
     each of ``sweep_ids``).  Bounded: ``examples`` cases per operation, mode and id, and no
@@ -226,8 +304,16 @@ def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float =
 
     auth = {"Authorization": f"Bearer {token}"}
     schema = schemathesis.openapi.from_url(f"{url}/api/v1/openapi.json", headers=auth, timeout=30)
-    out: dict = {"requests": 0, "by_status": collections.Counter(), "server_errors": [], "transport_errors": [],
-                 "unsendable": 0, "operations": 0, "runs": 0, "stopped_early": False}
+    out: dict = {
+        "requests": 0,
+        "by_status": collections.Counter(),
+        "server_errors": [],
+        "transport_errors": [],
+        "unsendable": 0,
+        "operations": 0,
+        "runs": 0,
+        "stopped_early": False,
+    }
     deadline = time.monotonic() + time_budget_s
     session = requests.Session()
 
@@ -235,7 +321,7 @@ def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float =
         return time.monotonic() > deadline or (max_requests is not None and out["requests"] >= max_requests)
 
     for result in schema.get_all_operations():
-        op = result.ok()                  # type: ignore[union-attr]  # an invalid schema raises here
+        op = result.ok()  # type: ignore[union-attr]  # an invalid schema raises here
         out["operations"] += 1
         variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if "{sweep_id}" in op.path else [])
         # negative cases need a query or a body to break (a string path parameter cannot be)
@@ -251,16 +337,25 @@ def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float =
                 strategy = op.as_strategy(generation_mode=mode, path_parameters=fixed)
 
                 @hypothesis_seed(seed)
-                @settings(max_examples=examples, deadline=None, database=None, phases=[Phase.generate],
-                          suppress_health_check=list(HealthCheck))
+                @settings(
+                    max_examples=examples,
+                    deadline=None,
+                    database=None,
+                    phases=[Phase.generate],
+                    suppress_health_check=list(HealthCheck),
+                )
                 @given(strategy)
                 def one(case) -> None:
                     if over():
                         return
                     try:
                         resp = case.call(base_url=url, session=session, headers=auth, timeout=30)
-                    except (requests.exceptions.InvalidHeader, requests.exceptions.InvalidURL, ValueError,
-                            UnicodeError):
+                    except (
+                        requests.exceptions.InvalidHeader,
+                        requests.exceptions.InvalidURL,
+                        ValueError,
+                        UnicodeError,
+                    ):
                         out["unsendable"] += 1
                         return
                     except requests.exceptions.RequestException as e:
@@ -269,13 +364,16 @@ def fuzz_api(url: str, token: str, *, examples: int = 60, time_budget_s: float =
                     out["requests"] += 1
                     out["by_status"][resp.status_code] += 1
                     if resp.status_code >= 500:
-                        out["server_errors"].append((case.method, case.formatted_path, resp.status_code,
-                                                     resp.text[:500]))
+                        out["server_errors"].append(
+                            (case.method, case.formatted_path, resp.status_code, resp.text[:500])
+                        )
+
                 try:
                     one()
                     out["runs"] += 1
-                except HypothesisException as e:      # e.g. no case can be generated
-                    out.setdefault("not_generated", []).append((op.method.upper(), op.path, mode.value,
-                                                                type(e).__name__))
+                except HypothesisException as e:  # e.g. no case can be generated
+                    out.setdefault("not_generated", []).append(
+                        (op.method.upper(), op.path, mode.value, type(e).__name__)
+                    )
         out.setdefault("seconds", {})[f"{op.method.upper()} {op.path}"] = round(time.monotonic() - started, 1)
     return out

@@ -13,11 +13,12 @@ result is stored and its task marked done in one transaction, or not at all.
 Run as ``python -m fraglab.service.worker --data DIR`` (what ``fraglab serve`` and
 ``fraglab worker`` start).
 """
+
 from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")   # before anything imports numba
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before anything imports numba
 
 import argparse  # noqa: E402
 import logging  # noqa: E402
@@ -38,9 +39,9 @@ from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_e
 from .logs import setup_child_logging  # noqa: E402
 from .queue import Heartbeat, Queue, ResultConflict, Task, WorkerState, worker_identity  # noqa: E402
 
-log_ = logging.getLogger("fraglab.service.worker")     # not __name__: also run as __main__
+log_ = logging.getLogger("fraglab.service.worker")  # not __name__: also run as __main__
 
-STOP_WAIT_S = 10.0    # after cancelling a run, how long to wait for it to stop
+STOP_WAIT_S = 10.0  # after cancelling a run, how long to wait for it to stop
 #: exit status of a worker whose database cannot be used (EX_TEMPFAIL): restarted after a back-off
 EXIT_STORAGE = 75
 
@@ -52,17 +53,24 @@ class _InFlight:
     task: Task
     handle: Any
     next_hb: float
-    lost: bool = False                  # the lease was lost: stop it, keep a result only in the store
-    cancelled: bool = False             # its sweep was cancelled
-    give_back: bool = False             # draining: stopped, to be given back to the queue
+    lost: bool = False  # the lease was lost: stop it, keep a result only in the store
+    cancelled: bool = False  # its sweep was cancelled
+    give_back: bool = False  # draining: stopped, to be given back to the queue
     stop_deadline: float | None = None  # after cancel(): when to stop waiting for the run
     wall_deadline: float | None = None  # when it passes max_task_wall_s (None: no limit)
-    overtime: bool = False              # stopped for running past max_task_wall_s
+    overtime: bool = False  # stopped for running past max_task_wall_s
 
 
 class Worker:
-    def __init__(self, settings: Settings, executor: Executor | None = None, worker_id: str | None = None,
-                 parent_pid: int | None = None, queue: Queue | None = None, log=None):
+    def __init__(
+        self,
+        settings: Settings,
+        executor: Executor | None = None,
+        worker_id: str | None = None,
+        parent_pid: int | None = None,
+        queue: Queue | None = None,
+        log=None,
+    ):
         self.settings = settings
         self.executor = executor or ThreadExecutor()
         self.id = worker_id or worker_identity()
@@ -71,12 +79,12 @@ class Worker:
         self.draining = threading.Event()
         self.hard_stop = threading.Event()
         self.runs: list[_InFlight] = []
-        self.n_run = 0            # tasks this worker ran through the executor
-        self.n_done = 0           # tasks it completed (run or from the store)
-        self.log = log            # None: this module's logger, the message prefixed by the worker id
+        self.n_run = 0  # tasks this worker ran through the executor
+        self.n_done = 0  # tasks it completed (run or from the store)
+        self.log = log  # None: this module's logger, the message prefixed by the worker id
         self._drain_deadline: float | None = None
         self._available: bool | None = None
-        self._next_claim = 0.0    # runs in flight and the queue found empty: look again after poll_s
+        self._next_claim = 0.0  # runs in flight and the queue found empty: look again after poll_s
 
     def _log(self, level: int, msg: str) -> None:
         if self.log is not None:
@@ -103,7 +111,7 @@ class Worker:
     @property
     def _beat(self) -> float:
         s = self.settings
-        return s.heartbeat_s if s.heartbeat_s is not None else s.lease_s / 3.0    # set by Settings
+        return s.heartbeat_s if s.heartbeat_s is not None else s.lease_s / 3.0  # set by Settings
 
     # ---- main loop ------------------------------------------------------------------
     def run(self, max_tasks: int | None = None, idle_exit_s: float | None = None) -> int:
@@ -131,7 +139,9 @@ class Worker:
                 now = time.monotonic()
                 if now >= next_reap:
                     self.queue.reap(s.retry_backoff_s)
-                    self.queue.worker_seen(self.id, WorkerState.UNAVAILABLE if self._available is False else WorkerState.IDLE)
+                    self.queue.worker_seen(
+                        self.id, WorkerState.UNAVAILABLE if self._available is False else WorkerState.IDLE
+                    )
                     next_reap = now + s.reap_interval_s
                 if idle_exit_s is not None and now - idle_since > idle_exit_s:
                     break
@@ -177,8 +187,12 @@ class Worker:
             q.fail(task, f"cannot build the realisation spec: {exc}", permanent=True)
             return
         if spec.spec_hash() != task.spec_hash:
-            q.fail(task, "spec hash mismatch: this worker's engine model version differs from the one "
-                         "the sweep was submitted with", permanent=True)
+            q.fail(
+                task,
+                "spec hash mismatch: this worker's engine model version differs from the one "
+                "the sweep was submitted with",
+                permanent=True,
+            )
             return
         if q.has_result(task.spec_hash):
             if q.complete(task, None, from_store=True):
@@ -214,8 +228,9 @@ class Worker:
             if self._drain_deadline is None:
                 self.draining.set()
                 self._drain_deadline = now + self.settings.grace_s
-                self._log(logging.INFO, f"draining: {len(self.runs)} task(s) have {self.settings.grace_s:g} s "
-                                        "to finish")
+                self._log(
+                    logging.INFO, f"draining: {len(self.runs)} task(s) have {self.settings.grace_s:g} s to finish"
+                )
             if self.hard_stop.is_set() or now >= self._drain_deadline:
                 for r in self.runs:
                     if not r.give_back:
@@ -224,12 +239,14 @@ class Worker:
         for r in [r for r in self.runs if r.stop_deadline is not None and now >= r.stop_deadline]:
             self.runs.remove(r)
             if self.executor.abandon(r.handle):
-                self._log(logging.WARNING, f"task {r.task.id} did not stop within {STOP_WAIT_S:g} s of "
-                                           "cancelling; abandoned")
+                self._log(
+                    logging.WARNING, f"task {r.task.id} did not stop within {STOP_WAIT_S:g} s of cancelling; abandoned"
+                )
             else:
                 # Its thread cannot be killed: end this process; the supervisor starts a fresh worker.
-                self._log(logging.WARNING, f"task {r.task.id} did not stop within {STOP_WAIT_S:g} s of "
-                                           "cancelling; exiting")
+                self._log(
+                    logging.WARNING, f"task {r.task.id} did not stop within {STOP_WAIT_S:g} s of cancelling; exiting"
+                )
                 self.draining.set()
             self._record(r, None)
 
@@ -240,8 +257,11 @@ class Worker:
     def _heartbeat(self, runs: list[_InFlight], now: float) -> None:
         beats: list[Heartbeat | None]
         try:
-            beats = list(self.queue.heartbeat_many([(r.task, self.executor.progress(r.handle)) for r in runs],
-                                                   self.settings.lease_s))
+            beats = list(
+                self.queue.heartbeat_many(
+                    [(r.task, self.executor.progress(r.handle)) for r in runs], self.settings.lease_s
+                )
+            )
         except Exception as exc:  # noqa: BLE001 - a busy database: try again next beat
             self._log(logging.WARNING, f"heartbeat failed: {exc}")
             beats = [None] * len(runs)
@@ -259,7 +279,7 @@ class Worker:
         q, task = self.queue, run.task
         if outcome is not None and outcome.kind == OK:
             try:
-                if q.complete(task, outcome.result) and not run.lost:     # fenced: a lost lease stores only
+                if q.complete(task, outcome.result) and not run.lost:  # fenced: a lost lease stores only
                     self.n_done += 1
             except ResultConflict as e:
                 self._log(logging.ERROR, f"task {task.id}: {e}")
@@ -278,8 +298,12 @@ class Worker:
         elif run.overtime:
             # a realisation is a pure function of its spec: run again, it would take as long
             wall = self.settings.max_task_wall_s
-            q.fail(task, f"wall-clock limit: the run took longer than max_task_wall_s = {wall:g} s "
-                         "(--max-task-wall, FRAGLAB_MAX_TASK_WALL_S) and was stopped; not retried", permanent=True)
+            q.fail(
+                task,
+                f"wall-clock limit: the run took longer than max_task_wall_s = {wall:g} s "
+                "(--max-task-wall, FRAGLAB_MAX_TASK_WALL_S) and was stopped; not retried",
+                permanent=True,
+            )
             self._log(logging.WARNING, f"task {task.id} failed: over the wall-clock limit of {wall:g} s")
         else:
             q.release(task)
@@ -297,9 +321,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     import faulthandler
-    faulthandler.enable()          # a crash in compiled code leaves a Python traceback in the log
+
+    faulthandler.enable()  # a crash in compiled code leaves a Python traceback in the log
     a = build_parser().parse_args(argv)
-    setup_child_logging()          # the level and JSON log file of the supervisor (environment)
+    setup_child_logging()  # the level and JSON log file of the supervisor (environment)
     settings = Settings.from_args(a, WORKER_SETTINGS)
     if settings.worker_nice > 0:
         # Compute workers yield to the API: lower priority, and SCHED_BATCH (no wake-up
@@ -315,18 +340,27 @@ def main(argv: list[str] | None = None) -> int:
         w.install_signal_handlers()
         damage = w.queue.integrity_problem()
         if damage:
-            log_.error("worker %s: not claiming work: the database in %s failed its integrity check (%s)", w.id,
-                       settings.data_dir, damage)
+            log_.error(
+                "worker %s: not claiming work: the database in %s failed its integrity check (%s)",
+                w.id,
+                settings.data_dir,
+                damage,
+            )
             return EXIT_STORAGE
-        w.queue.register_worker(w.id)          # a full disk fails here: one line, before any engine run
+        w.queue.register_worker(w.id)  # a full disk fails here: one line, before any engine run
         try:
             proof = fingerprint.verify()
         except fingerprint.FingerprintMismatch as e:
             log_.error("worker %s: refusing to claim work: %s", w.id, e)
             w.queue.worker_seen(w.id, WorkerState.REFUSED)
             return fingerprint.EXIT_REFUSED
-        log_.info("worker %s: engine %s reproduces the golden results of %s (%s)", w.id, proof.engine_digest,
-                  MODEL_VERSION, "proof found" if proof.from_proof else f"{proof.seconds:.1f} s")
+        log_.info(
+            "worker %s: engine %s reproduces the golden results of %s (%s)",
+            w.id,
+            proof.engine_digest,
+            MODEL_VERSION,
+            "proof found" if proof.from_proof else f"{proof.seconds:.1f} s",
+        )
         return w.run()
     except (sqlite3.Error, DatabaseError, OSError) as e:
         # a full disk, a damaged or unreadable database: one line, and the supervisor retries later

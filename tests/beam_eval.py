@@ -1,7 +1,7 @@
 """Every beam of a simulation evaluated through the engine's own blocks, nothing booked: the
 tests' window on the beam law (engine/beam_law.py) as the dynamics evaluates it."""
-import numpy as np
 
+import numpy as np
 from fraglab.engine import beam_block as bb
 
 
@@ -15,20 +15,28 @@ def evaluate_beams(sim, zeta=None, exact=False):
     nb = B.i.size
     S, O = bb.block_scratch()
     rows = np.zeros((nb, bb.N_OUT))
-    alive = np.ones(nb, np.uint8)          # evaluate broken beams too (their forces are zero)
+    alive = np.ones(nb, np.uint8)  # evaluate broken beams too (their forces are zero)
     for blk in range(bb.n_blocks(nb)):
         b0 = blk * bb.BLOCK
         n = min(bb.BLOCK, nb - b0)
         bb.gather_block(S, b0, n, alive, P.pos, P.rot, P.vel, P.omg, B.i, B.j)
-        K = B.blocked[blk * bb.N_CONST * bb.BLOCK:(blk + 1) * bb.N_CONST * bb.BLOCK]
+        K = B.blocked[blk * bb.N_CONST * bb.BLOCK : (blk + 1) * bb.N_CONST * bb.BLOCK]
         bb.block_law(S, K, O, zeta)
-        ok = O[bb.OUT_SERIES_OK * bb.BLOCK:(bb.OUT_SERIES_OK + 1) * bb.BLOCK].copy()
+        ok = O[bb.OUT_SERIES_OK * bb.BLOCK : (bb.OUT_SERIES_OK + 1) * bb.BLOCK].copy()
         for lane in range(n):
             if exact or ok[lane] == 0.0:
                 bb.settle_lane(S, K, O, lane, zeta)
-        O[bb.OUT_SERIES_OK * bb.BLOCK:(bb.OUT_SERIES_OK + 1) * bb.BLOCK] = ok
-        rows[b0:b0 + n] = O.reshape(bb.N_OUT, bb.BLOCK)[:, :n].T
-    f = rows[:, bb.OUT_F:bb.OUT_F + bb.N_FORCE]
-    return {"f_j": f[:, bb.F_FJ:bb.F_FJ + 3], "t_i": f[:, bb.F_TI:bb.F_TI + 3], "t_j": f[:, bb.F_TJ:bb.F_TJ + 3],
-            "eps": rows[:, bb.OUT_EPS], "theta_i": rows[:, bb.OUT_THI], "theta_j": rows[:, bb.OUT_THJ],
-            "U": rows[:, bb.OUT_U], "p_damp": rows[:, bb.OUT_PDAMP], "in_series": rows[:, bb.OUT_SERIES_OK] != 0}
+        O[bb.OUT_SERIES_OK * bb.BLOCK : (bb.OUT_SERIES_OK + 1) * bb.BLOCK] = ok
+        rows[b0 : b0 + n] = O.reshape(bb.N_OUT, bb.BLOCK)[:, :n].T
+    f = rows[:, bb.OUT_F : bb.OUT_F + bb.N_FORCE]
+    return {
+        "f_j": f[:, bb.F_FJ : bb.F_FJ + 3],
+        "t_i": f[:, bb.F_TI : bb.F_TI + 3],
+        "t_j": f[:, bb.F_TJ : bb.F_TJ + 3],
+        "eps": rows[:, bb.OUT_EPS],
+        "theta_i": rows[:, bb.OUT_THI],
+        "theta_j": rows[:, bb.OUT_THJ],
+        "U": rows[:, bb.OUT_U],
+        "p_damp": rows[:, bb.OUT_PDAMP],
+        "in_series": rows[:, bb.OUT_SERIES_OK] != 0,
+    }

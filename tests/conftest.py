@@ -2,18 +2,30 @@
 so tests never read or write the user's ~/.cache/fraglab; and the ``slow`` marker on the
 suites that start servers, browsers, clusters or kill processes, so that
 ``pytest -m "not slow"`` gives a quick loop (CI runs everything)."""
+
 import os
 
 import pytest
 
 #: the fault, fuzz, Dask, OpenAPI, browser and end-to-end suites
-SLOW_MODULES = frozenset({"test_faults", "test_fuzz", "test_dask_executor", "test_service_e2e", "test_sweep_e2e",
-                          "test_web_browser", "test_openapi", "test_golden"})
+SLOW_MODULES = frozenset(
+    {
+        "test_faults",
+        "test_fuzz",
+        "test_dask_executor",
+        "test_service_e2e",
+        "test_sweep_e2e",
+        "test_web_browser",
+        "test_openapi",
+        "test_golden",
+    }
+)
 
 
 def pytest_configure(config):
     if "FRAGLAB_CACHE" not in os.environ:
         import tempfile
+
         os.environ["FRAGLAB_CACHE"] = tempfile.mkdtemp(prefix="fraglab-test-cache-")
     os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 

@@ -10,6 +10,7 @@ runs the real realisation.  So a test knows a task is running on a worker, and i
 cannot finish before the test says so, whatever the speed of the machine.  The wait
 is bounded (``FRAGLAB_GATE_TIMEOUT_S``, default 300 s): the run then fails.
 """
+
 from __future__ import annotations
 
 import os
@@ -41,4 +42,5 @@ def dask_setup(worker) -> None:
     import functools
 
     import fraglab.engine as engine
+
     engine.run_realisation = functools.partial(gated_run, _real=engine.run_realisation)

@@ -13,6 +13,7 @@
 Every wait is bounded (``FRAGLAB_GATE_TIMEOUT_S``, default 300 s): a task then fails, so
 a broken test ends rather than hangs.  Each completed run touches ``ran-<hash16>-<pid>``.
 """
+
 from __future__ import annotations
 
 import os
@@ -56,8 +57,9 @@ def export_hook(i: int) -> None:
 
 
 def main(argv: list[str]) -> int:
-    if argv[:1] != ["serve"]:                    # a worker child: the supervisor's worker flags
+    if argv[:1] != ["serve"]:  # a worker child: the supervisor's worker flags
         from fraglab.service import executor, worker
+
         executor._default_run = gated_run
         return worker.main(argv)
     from fraglab.cli.main import main as cli_main

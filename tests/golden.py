@@ -5,6 +5,7 @@ the measured c scales v0 in every spec that leaves it to the material, so it is 
 
     python -m tests.golden        # rewrite engine/golden.json after a MODEL_VERSION bump
 """
+
 import hashlib
 import json
 
@@ -14,7 +15,7 @@ from fraglab.engine.packing import make_packing
 from fraglab.engine.soundspeed import measure_pulse_speed
 from fraglab.engine.spec import MaterialSpec, SampleSpec
 
-BAR_SEEDS = (1, 2)      # packings of 14 x 14 x 6, slabs every 2 <d>
+BAR_SEEDS = (1, 2)  # packings of 14 x 14 x 6, slabs every 2 <d>
 
 
 def bar_packings():
@@ -33,14 +34,18 @@ def pulse_digest(pulses) -> list:
     """SHA-256 of each bar's front arrival times and of its c, their least-squares slope
     (exact hex floats; the slope's sums are correctly rounded since model 6, so c is pinned
     too).  The peak times never reach a result and are not pinned."""
-    return [hashlib.sha256((" ".join(float(t).hex() for t in r.t_front) + f" c={float(r.c).hex()}").encode())
-            .hexdigest() for r in pulses]
+    return [
+        hashlib.sha256((" ".join(float(t).hex() for t in r.t_front) + f" c={float(r.c).hex()}").encode()).hexdigest()
+        for r in pulses
+    ]
 
 
 def compute() -> dict:
-    return {"model_version": MODEL_VERSION,
-            "cases": [{"spec": s, **digest(run_realisation(RealisationSpec.from_dict(s)))} for s in SPECS],
-            "pulse_speeds": pulse_digest(bar_pulses())}
+    return {
+        "model_version": MODEL_VERSION,
+        "cases": [{"spec": s, **digest(run_realisation(RealisationSpec.from_dict(s)))} for s in SPECS],
+        "pulse_speeds": pulse_digest(bar_pulses()),
+    }
 
 
 if __name__ == "__main__":

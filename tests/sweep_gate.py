@@ -9,6 +9,7 @@ bounded (``FRAGLAB_GATE_TIMEOUT_S``, default 300 s): a task then fails, so a bro
 test ends rather than hangs.  Every task writes ``pid-<pid>`` into the gate directory
 so the test can check that no worker outlives the interrupted sweep.
 """
+
 from __future__ import annotations
 
 import os

@@ -1,12 +1,12 @@
 """Issue 13, second part: the tau report per fragment class (bulk, surface, spanning) and the
 parameter errors of the master-curve fit Psi(x) = A x^-tau exp(-(x/x*)^kappa), on synthetic
 data with known answers (engine/analysis/synthetic.py).  Small samples, fixed seeds."""
+
 import json
 
 import h5py
 import numpy as np
 import pytest
-
 from fraglab.engine.analysis import PointData, fit_master_curve
 from fraglab.engine.analysis.synthetic import discrete_power_law, with_debris
 from fraglab.engine.analysis.taureport import class_point, class_tau_reports
@@ -14,7 +14,7 @@ from fraglab.engine.results_io import write_sweep_h5
 
 #: Known exponents of the three classes (bulk with an 80 % debris peak of single spheres).
 TAU_CLASS = {"bulk": 2.0, "surface": 2.6, "spanning": 1.5}
-N_PART = 5000           # M_tot = N m_p, so the MLE window ends at s_hi = 0.1 N = 500
+N_PART = 5000  # M_tot = N m_p, so the MLE window ends at s_hi = 0.1 N = 500
 
 
 def class_sample(seed=5, R=10, n=(300, 250, 200)):
@@ -33,8 +33,15 @@ def class_sample(seed=5, R=10, n=(300, 250, 200)):
             cl.append(np.full(s.size, c, dtype=np.int8))
         sizes.append(np.concatenate(parts))
         classes.append(np.concatenate(cl))
-    return PointData.from_arrays(3.0, 0.3, [s * 1.0 for s in sizes], sizes=sizes, classes=classes,
-                                 total_mass=float(N_PART), mean_particle_mass=1.0)
+    return PointData.from_arrays(
+        3.0,
+        0.3,
+        [s * 1.0 for s in sizes],
+        sizes=sizes,
+        classes=classes,
+        total_mass=float(N_PART),
+        mean_particle_mass=1.0,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -84,6 +91,7 @@ def test_class_reports_in_hdf5_and_analyze(tmp_path, class_reports, capsys):
     (additively: the whole-point attributes stay), and ``fraglab analyze`` prints a line per
     class in the text and a ``tau_classes`` entry in --json."""
     from tests.test_analysis_summary import run_cli
+
     p, _ = class_reports
     path = tmp_path / "cls.h5"
     write_sweep_h5(path, [p])
@@ -113,7 +121,7 @@ PSI_TRUE = {"A": 1.0, "tau": 1.5, "x_star": 0.3, "kappa": 1.2}
 
 
 def psi_true(x):
-    return PSI_TRUE["A"] * x ** -PSI_TRUE["tau"] * np.exp(-(x / PSI_TRUE["x_star"]) ** PSI_TRUE["kappa"])
+    return PSI_TRUE["A"] * x ** -PSI_TRUE["tau"] * np.exp(-((x / PSI_TRUE["x_star"]) ** PSI_TRUE["kappa"]))
 
 
 def psi_sample(rng, R=20, n_total=2e5):
@@ -179,6 +187,7 @@ def test_summary_master_curve_errors_by_bootstrap_over_realisations():
     reported), and the summary stays strict JSON."""
     from fraglab.engine.analysis import sweep_summary
     from fraglab.engine.analysis.synthetic import synthetic_sweep
+
     pts = synthetic_sweep(Hs=(3.0,), v0s=(0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations=8, L=14)
     s = sweep_summary(pts, n_boot=20, collapse_boot=10, classes=False, n_gof=0)
     json.dumps(s, allow_nan=False)

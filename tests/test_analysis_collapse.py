@@ -1,20 +1,27 @@
 """Data collapses (docs/model.md 10.3 and 10.7) on synthetic families with known exponents."""
+
 import numpy as np
 import pytest
-
-from fraglab.engine.analysis import (PointData, collapse_cost, fit_master_curve, fit_thickness_collapse,
-                                     fit_velocity_collapse, point_massdist, power_law_fit)
+from fraglab.engine.analysis import (
+    PointData,
+    collapse_cost,
+    fit_master_curve,
+    fit_thickness_collapse,
+    fit_velocity_collapse,
+    point_massdist,
+    power_law_fit,
+)
 
 
 def phi(x):
     """A peaked scaling function: a log-normal bump on a small background."""
-    return np.exp(-((np.log(x) - np.log(0.1)) / 0.5) ** 2) + 0.05
+    return np.exp(-(((np.log(x) - np.log(0.1)) / 0.5) ** 2)) + 0.05
 
 
 def _thickness_family(rng, alpha, beta, Hs=(3.0, 5.0, 11.0, 15.0), R=30, noise=0.3):
     """Per-realisation values y_r(v, H) = H^beta phi(v / H^alpha) (1 + noise eps) on one v grid."""
     v = np.linspace(0.05, 0.6, 23)
-    per = [[H ** beta * phi(vv / H ** alpha) * (1 + noise * rng.standard_normal(R)) for vv in v] for H in Hs]
+    per = [[H**beta * phi(vv / H**alpha) * (1 + noise * rng.standard_normal(R)) for vv in v] for H in Hs]
     return list(Hs), v, per
 
 
@@ -23,8 +30,8 @@ def test_cost_zero_for_a_perfect_collapse():
     positive cost elsewhere (Var over curves of ln y on the common grid)."""
     Hs = [3.0, 5.0, 11.0]
     v = np.linspace(0.05, 0.6, 40)
-    ys = [H ** 1.5 * phi(v / H ** 0.3) for H in Hs]
-    curves = lambda a, b: [(v / H ** a, y / H ** b) for H, y in zip(Hs, ys)]
+    ys = [H**1.5 * phi(v / H**0.3) for H in Hs]
+    curves = lambda a, b: [(v / H**a, y / H**b) for H, y in zip(Hs, ys)]
     assert collapse_cost(curves(0.3, 1.5)) < 1e-4
     assert collapse_cost(curves(0.5, 1.5)) > 1e-2
     assert collapse_cost(curves(0.3, 1.0)) > 1e-2
@@ -50,7 +57,7 @@ def test_thickness_collapse_recovers_alpha_beta(alpha, beta):
 def test_direct_estimates_agree():
     """v_c ~ H^alpha and peak ~ H^beta by least squares on logs: exact for exact data."""
     Hs = np.array([3.0, 5.0, 11.0, 15.0])
-    out = power_law_fit(Hs, 0.1 * Hs ** 0.37)
+    out = power_law_fit(Hs, 0.1 * Hs**0.37)
     assert out["exponent"] == pytest.approx(0.37, abs=1e-10)
 
 
@@ -59,7 +66,7 @@ def _sample_psi(rng, n, tau, xstar, kappa, xmin):
     out = []
     while sum(o.size for o in out) < n:
         x = xmin * (1 - rng.random(4 * n)) ** (-1 / (tau - 1))
-        out.append(x[rng.random(x.size) < np.exp(-(x / xstar) ** kappa)])
+        out.append(x[rng.random(x.size) < np.exp(-((x / xstar) ** kappa))])
     return np.concatenate(out)[:n]
 
 
@@ -77,7 +84,7 @@ def test_velocity_collapse_recovers_gamma_and_master_curve():
         mds.append(point_massdist(PointData.from_arrays(3, v, masses, total_mass=1.0)))
     # drop the partially filled bins next to each curve's lower edge (x >= 3 xmin)
     xs = [m.bin_centres for m in mds]
-    ps = [np.where(m.bin_edges[:-1] * v ** gamma >= 3 * xmin, m.p["all"], 0.0) for m, v in zip(mds, v0s)]
+    ps = [np.where(m.bin_edges[:-1] * v**gamma >= 3 * xmin, m.p["all"], 0.0) for m, v in zip(mds, v0s)]
     g = fit_velocity_collapse(v0s, xs, ps, counts_list=[m.counts["all"] for m in mds])
     assert g["gamma"] == pytest.approx(gamma, abs=0.05)
     X = np.concatenate([x * v ** g["gamma"] for x, v in zip(xs, v0s)])
@@ -95,10 +102,14 @@ def test_velocity_collapse_with_noise_bootstrap():
     rng = np.random.default_rng(42)
     gamma = -0.8
     v0s = [0.3, 0.45, 0.6, 0.9]
-    pts = [PointData.from_arrays(3, v, [_sample_psi(rng, 1500, 1.8, 0.05, 1.0, 1e-4) * v ** (-gamma)
-                                        for _ in range(12)], total_mass=1.0) for v in v0s]
+    pts = [
+        PointData.from_arrays(
+            3, v, [_sample_psi(rng, 1500, 1.8, 0.05, 1.0, 1e-4) * v ** (-gamma) for _ in range(12)], total_mass=1.0
+        )
+        for v in v0s
+    ]
     mds = [point_massdist(p) for p in pts]
-    edges_ok = [m.bin_edges[:-1] * v ** gamma >= 3e-4 for m, v in zip(mds, v0s)]
+    edges_ok = [m.bin_edges[:-1] * v**gamma >= 3e-4 for m, v in zip(mds, v0s)]
     xs = [m.bin_centres for m in mds]
     ps = [np.where(ok, m.p["all"], 0.0) for m, ok in zip(mds, edges_ok)]
     boots = []
@@ -120,6 +131,7 @@ def test_weighted_power_law_fit_reports_its_chi2():
     (exact data: chi2 = 0, p = 1; one point off by 3 of its errors: chi2 near 9, less what the
     fit absorbs; the relative error of ln y is err/y of the data)."""
     from scipy.stats import chi2 as chi2_dist
+
     H = np.array([3.0, 5.0, 7.0, 11.0, 15.0])
     y = 0.2 * (H / 3) ** 0.3
     err = 0.05 * y
@@ -131,7 +143,7 @@ def test_weighted_power_law_fit_reports_its_chi2():
     r = np.log(off) - np.log(fit["prefactor"]) - fit["exponent"] * np.log(H)
     assert fit["chi2"] == pytest.approx(np.sum((r / (err / off)) ** 2)) and 3 < fit["chi2"] < 10
     assert fit["p_chi2"] == pytest.approx(chi2_dist.sf(fit["chi2"], 3)) and fit["chi2_red"] == fit["chi2"] / 3
-    assert "chi2" not in power_law_fit(H, y)          # unweighted: no quality measure
+    assert "chi2" not in power_law_fit(H, y)  # unweighted: no quality measure
 
 
 def test_common_range_of_curves():
@@ -139,8 +151,8 @@ def test_common_range_of_curves():
     (max upper - min lower) in ln x: ln-ranges [0, 2] and [1, 3] share 1 of 3; disjoint ones
     share nothing; [0, 2], [1, 3], [0, 2] share 1/3 pair by pair."""
     import numpy as np
-
     from fraglab.engine.analysis.collapse import common_range
+
     e = np.exp
     a = (e(np.linspace(0, 2, 20)), np.ones(20))
     b = (e(np.linspace(1, 3, 20)), np.ones(20))
@@ -157,14 +169,14 @@ def test_collapse_determined_flag():
     ranges of x cannot collapse (the cost has no overlap anywhere near gamma = 0) and are
     not (issue 23, item 5: a spanning gamma of -4.3 was quoted)."""
     import numpy as np
-
     from fraglab.engine.analysis.collapse import fit_velocity_collapse
+
     x = np.geomspace(1e-3, 1, 40)
-    psi = lambda u: u ** -1.5 * np.exp(-u / 0.05)
+    psi = lambda u: u**-1.5 * np.exp(-u / 0.05)
     v0s = [0.4, 0.7, 1.0]
-    good = fit_velocity_collapse(v0s, [x] * 3, [v ** 0.5 * psi(x * v ** 0.5) for v in v0s])
+    good = fit_velocity_collapse(v0s, [x] * 3, [v**0.5 * psi(x * v**0.5) for v in v0s])
     assert good["determined"] and good["gamma"] == pytest.approx(0.5, abs=0.02)
     assert good["common_range"] > 0.8
     xs = [np.geomspace(1e-6, 1e-5, 10), np.geomspace(1e-3, 1e-2, 10), np.geomspace(1, 10, 10)]
-    apart = fit_velocity_collapse(v0s, xs, [u ** -2.0 for u in xs])
+    apart = fit_velocity_collapse(v0s, xs, [u**-2.0 for u in xs])
     assert not apart["determined"]

@@ -1,7 +1,7 @@
 """Critical velocity: maximum of <M2/M1>(v0) by a parabola through 3-5 points (docs/model.md 10.2)."""
+
 import numpy as np
 import pytest
-
 from fraglab.engine.analysis import critical_velocity, parabola_peak
 
 
@@ -29,7 +29,7 @@ def test_bootstrap_error_covers_the_true_peak():
     0.27 in most trials (the parabola's bias on this smooth peak is far below the error)."""
     rng = np.random.default_rng(21)
     v = np.arange(0.1, 0.51, 0.04)
-    f = 10 * np.exp(-((v - 0.27) / 0.2) ** 2)
+    f = 10 * np.exp(-(((v - 0.27) / 0.2) ** 2))
     hits, errs = 0, []
     for _ in range(40):
         ratios = [fv * (1 + 0.5 * rng.standard_normal(30)) for fv in f]
@@ -49,7 +49,7 @@ def test_coarse_uneven_grid_keeps_v_c_at_the_maximum():
     v = np.array([0.05, 0.25, 0.4, 0.7, 1.0])
     f = 300 * (v / 0.23) * np.exp(1 - v / 0.23)
     c2, c1, _ = np.polyfit(v, f, 2)
-    assert -c1 / (2 * c2) > 0.325                       # the old estimate's failure on this grid
+    assert -c1 / (2 * c2) > 0.325  # the old estimate's failure on this grid
     rng = np.random.default_rng(3)
     out = critical_velocity(v, [fv * (1 + 0.3 * rng.standard_normal(10)) for fv in f], n_boot=300, seed=2)
     assert out["interior"] and out["cell"] == pytest.approx([0.15, 0.325])

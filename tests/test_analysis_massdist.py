@@ -1,9 +1,9 @@
 """Log-binned p(m) and its partial distributions (docs/model.md 10.4, 10.6)."""
+
 import time
 
 import numpy as np
 import pytest
-
 from fraglab.engine.analysis import PointData, bin_edges, class_mass_fractions, point_massdist
 from fraglab.engine.analysis.synthetic import synthetic_point
 
@@ -46,7 +46,7 @@ def test_small_sizes_get_integer_bins():
     e = bin_edges(1e-3, 1.0, particle_fraction=1e-3)
     np.testing.assert_allclose(e[:11], (np.arange(1, 12) - 0.5) * 1e-3)
     ratios = e[12:] / e[11:-1]
-    np.testing.assert_allclose(ratios, 10 ** 0.1)
+    np.testing.assert_allclose(ratios, 10**0.1)
     assert e[-1] >= 1.0
     # fragments of s = 1..10 particles (masses +-7.5 %) each land in their own bin
     s = np.arange(1, 11)
@@ -102,8 +102,17 @@ def test_reclassify_with_another_tolerance():
     within 0.2 (surface); [0.3,2]x... is bulk at delta 0.2 and surface at 0.5;
     [0.1,9.9]x[4,5]x[1,2] spans x; [4,5]x[4,5]x[0.1,2.6] spans z only at delta 0.5."""
     from fraglab.engine.analysis.massdist import class_fractions_vs_delta, reclassify
-    boxes = np.array([[4, 5, 4, 5, 1, 2], [0.1, 2, 4, 5, 1, 2], [0.3, 2, 4, 5, 1, 2],
-                      [0.1, 9.9, 4, 5, 1, 2], [4, 5, 4, 5, 0.1, 2.6]], float)
+
+    boxes = np.array(
+        [
+            [4, 5, 4, 5, 1, 2],
+            [0.1, 2, 4, 5, 1, 2],
+            [0.3, 2, 4, 5, 1, 2],
+            [0.1, 9.9, 4, 5, 1, 2],
+            [4, 5, 4, 5, 0.1, 2.6],
+        ],
+        float,
+    )
     p = PointData.from_arrays(3, 0.3, [np.array([5.0, 4, 3, 2, 1])], mean_particle_mass=1.0)
     p.fragment_bbox = boxes
     p.sample_bbox = np.array([[0, 10, 0, 10, 0, 3]], float)

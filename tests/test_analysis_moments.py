@@ -1,7 +1,7 @@
 """Moments M_k with the largest fragment removed (docs/model.md 10.2), on hand-computed cases."""
+
 import numpy as np
 import pytest
-
 from fraglab.engine.analysis import PointData, mean_stderr, point_moments, realisation_moments
 
 
@@ -42,8 +42,9 @@ def test_point_moments_units_and_stderr():
     """<M2/M1> in m_p units is the raw ratio / m_p, in M_tot units the raw ratio / M_tot;
     the error is std(ddof=1)/sqrt(R).  Two realisations with ratios 2.6 and 3.4 (masses in
     units m_p = 0.5): mean 3.0, stderr 0.4/sqrt(2)*sqrt(2) = 0.4."""
-    p = PointData.from_arrays(3, 0.2, [[5.0, 3.0, 2.0], [4.0, 4.0, 1.0]], total_mass=[10.0, 9.0],
-                              mean_particle_mass=0.5)
+    p = PointData.from_arrays(
+        3, 0.2, [[5.0, 3.0, 2.0], [4.0, 4.0, 1.0]], total_mass=[10.0, 9.0], mean_particle_mass=0.5
+    )
     s = point_moments(p)
     assert s["M2_over_M1"] == pytest.approx(3.0)
     assert s["M2_over_M1_err"] == pytest.approx(0.4)

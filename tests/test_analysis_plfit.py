@@ -6,16 +6,15 @@ References: Clauset, Shalizi & Newman, SIAM Rev. 51, 661 (2009) ("CSN"); Vuong,
 Econometrica 57, 307 (1989); Alstott, Bullmore & Plenz, PLoS ONE 9, e85777 (2014)
 (the ``powerlaw`` package used for the cross-checks).
 """
+
 import warnings
 import zlib
 
 import numpy as np
 import pytest
-
 from fraglab.engine.analysis.compare import DiscreteWindow, compare_discrete, vuong
 from fraglab.engine.analysis.gof import gof_discrete
-from fraglab.engine.analysis.synthetic import (discrete_lognormal, discrete_power_law, sizes_point,
-                                               with_debris)
+from fraglab.engine.analysis.synthetic import discrete_lognormal, discrete_power_law, sizes_point, with_debris
 from fraglab.engine.analysis.tau import select_lower_bound_discrete, tau_mle_discrete
 from fraglab.engine.analysis.taureport import singles_diagnostic, tau_report
 
@@ -48,8 +47,10 @@ def test_default_window_recovers_tau_with_coverage(tau):
         est.append(fit["tau"])
         errs.append(fit["err"])
     RECOVERED[f"pure tau={tau}"] = (float(np.mean(est)), float(np.std(est)), float(np.mean(errs)))
-    print(f"tau = {tau}: mean tau_hat = {np.mean(est):.4f}, spread {np.std(est):.4f}, mean err "
-          f"{np.mean(errs):.4f}, within 1 err {in1}/{trials}, within 2 err {in2}/{trials}")
+    print(
+        f"tau = {tau}: mean tau_hat = {np.mean(est):.4f}, spread {np.std(est):.4f}, mean err "
+        f"{np.mean(errs):.4f}, within 1 err {in1}/{trials}, within 2 err {in2}/{trials}"
+    )
     assert in2 >= 25
     assert in1 / trials >= 0.5
     assert np.mean(est) == pytest.approx(tau, abs=3 * np.mean(errs) / np.sqrt(trials) + 0.005)
@@ -170,14 +171,15 @@ def _pl_dists(a, b, c, s):
     tp = c["truncated_power_law"]
     return {
         "power_law": powerlaw.Power_Law(xmax=b, parameters=[c["power_law"]["tau"]], **kw),
-        "lognormal": powerlaw.Lognormal(xmax=b, discrete_normalization="sum",
-                                        parameters=[c["lognormal"]["mu"], c["lognormal"]["sigma"]], **kw),
+        "lognormal": powerlaw.Lognormal(
+            xmax=b, discrete_normalization="sum", parameters=[c["lognormal"]["mu"], c["lognormal"]["sigma"]], **kw
+        ),
         "stretched_exponential": powerlaw.Stretched_Exponential(
-            xmax=b, discrete_normalization="sum", parameters=[se["lambda"] ** (1 / se["beta"]), se["beta"]], **kw),
+            xmax=b, discrete_normalization="sum", parameters=[se["lambda"] ** (1 / se["beta"]), se["beta"]], **kw
+        ),
         # powerlaw's closed-form discrete normalisers with xmax sum over [xmin, xmax - 1]
         "exponential": powerlaw.Exponential(xmax=b + 1, parameters=[c["exponential"]["lambda"]], **kw),
-        "truncated_power_law": powerlaw.Truncated_Power_Law(xmax=b + 1, parameters=[tp["tau"], tp["inv_s_star"]],
-                                                            **kw),
+        "truncated_power_law": powerlaw.Truncated_Power_Law(xmax=b + 1, parameters=[tp["tau"], tp["inv_s_star"]], **kw),
     }
 
 
@@ -187,8 +189,12 @@ def test_vuong_matches_powerlaw_package():
     discrete distributions with our parameters (round-off), and powerlaw.Fit's
     distribution_compare with its own fits (discrete_normalization='sum') to 1e-4 in R."""
     rng = np.random.default_rng(26)
-    s = np.concatenate([discrete_lognormal(rng, 15000, 1.5, 1.0, s_max=5000),
-                        discrete_power_law(rng, 5000, 1.8, s_max=5000, s_star=300.0)])
+    s = np.concatenate(
+        [
+            discrete_lognormal(rng, 15000, 1.5, 1.0, s_max=5000),
+            discrete_power_law(rng, 5000, 1.8, s_max=5000, s_star=300.0),
+        ]
+    )
     a, b = 3, 300
     c = compare_discrete(s, a, b)
     data = s[(s >= a) & (s <= b)]
@@ -221,10 +227,11 @@ def test_gof_bounded_and_progress():
     rng = np.random.default_rng(27)
     s = discrete_power_law(rng, 2000, 2.0, s_max=2000)
     with pytest.raises(ValueError, match="n_gof"):
-        gof_discrete(s, 200, n_gof=10 ** 6)
+        gof_discrete(s, 200, n_gof=10**6)
     seen = []
-    g1 = gof_discrete(s, 200, n_gof=60, seed=3, progress=lambda done, total: seen.append((done, total)),
-                      max_elements=20000)
+    g1 = gof_discrete(
+        s, 200, n_gof=60, seed=3, progress=lambda done, total: seen.append((done, total)), max_elements=20000
+    )
     g2 = gof_discrete(s, 200, n_gof=60, seed=3)
     assert seen[-1] == (60, 60) and len(seen) > 1
     assert g1["p"] == g2["p"] and g1["n_gof"] == 60

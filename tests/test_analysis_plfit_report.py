@@ -1,14 +1,14 @@
 """Issue 13 in the outputs: ``fraglab analyze`` (text and --json), ``fraglab plot --kind
 massdist`` guide lines, and the per-point ``tau`` group of the HDF5 file."""
+
 import json
 
 import h5py
 import numpy as np
 import pytest
-
 from fraglab.cli import analysis_cmd
-from fraglab.engine import figures, plots
 from fraglab.cli.main import OneLineErrorParser
+from fraglab.engine import figures, plots
 from fraglab.engine.analysis import gof, point_massdist
 from fraglab.engine.analysis.synthetic import discrete_power_law, sizes_point, with_debris
 from fraglab.engine.analysis.taureport import tau_report
@@ -44,7 +44,7 @@ def test_analyze_text_shows_window_gof_lr_and_singles(debris_file, capsys):
     assert "tau diagnostics" in out and "s_lo >= 2" in out
     assert "goodness of fit p =" in out and "likelihood ratio power law vs log-normal" in out
     assert "s = 1: " in out and "-> debris excess" in out
-    assert "power law, τ = " in out              # the verdict of each point (issue 20)
+    assert "power law, τ = " in out  # the verdict of each point (issue 20)
 
 
 def test_analyze_json_fields_and_switches(debris_file, capsys):
@@ -86,8 +86,7 @@ def test_guides_follow_the_data():
     md = point_massdist(p)
     rep = tau_report(p, md, n_boot=50, n_gof=0, compare=False)
     for kind, fit in (("mle", rep["mle"]), ("ls", rep["ls"])):
-        xs, ys = (plots.mle_guide(fit, md.n_fragments, md.particle_fraction) if kind == "mle"
-                  else plots.ls_guide(fit))
+        xs, ys = plots.mle_guide(fit, md.n_fragments, md.particle_fraction) if kind == "mle" else plots.ls_guide(fit)
         assert xs[0] == pytest.approx(fit["mu_lo"]) and xs[-1] == pytest.approx(fit["mu_hi"])
         c = md.bin_centres
         smooth = (np.arange(c.size) < md.n_integer_bins) | (c / md.particle_fraction > 30)

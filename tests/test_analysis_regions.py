@@ -2,13 +2,21 @@
 places from the impact site, the bounding-box fallback, the destroyed-zone rule, tau per
 region on planted regions with known exponents, and a small realisation whose centres of
 mass are known by construction."""
+
 import numpy as np
 import pytest
-
 from fraglab.engine import RealisationSpec, run_realisation
 from fraglab.engine.analysis.point import PointData
-from fraglab.engine.analysis.regions import (SOURCE_BBOX, SOURCE_COM, destroyed_zone, fragment_places,
-                                             parse_regions, region_index, region_names, region_split)
+from fraglab.engine.analysis.regions import (
+    SOURCE_BBOX,
+    SOURCE_COM,
+    destroyed_zone,
+    fragment_places,
+    parse_regions,
+    region_index,
+    region_names,
+    region_split,
+)
 from fraglab.engine.analysis.synthetic import region_point
 from fraglab.engine.fragments import identify
 from fraglab.engine.golden import SPECS
@@ -43,7 +51,7 @@ def test_bbox_fallback_uses_box_centres_and_the_face_centre():
     p.sample_bbox = np.array([[0.0, 10.0, 0.0, 12.0, 0.0, 2.0]])
     pl = fragment_places(p)
     assert pl["source"] == SOURCE_BBOX and "x0, the default, assumed" in pl["site_source"]
-    np.testing.assert_allclose(pl["r_plane"], [3.0, 1.0])          # centres (3, 6, 1), (1, 6, 1); site (0, 6, 1)
+    np.testing.assert_allclose(pl["r_plane"], [3.0, 1.0])  # centres (3, 6, 1), (1, 6, 1); site (0, 6, 1)
     np.testing.assert_allclose(pl["depth"], [3.0, 1.0])
 
 
@@ -123,7 +131,7 @@ def test_realisation_records_centres_of_mass_and_site(tmp_path):
     np.testing.assert_array_equal(p.fragment_com, r.fragment_com)
     np.testing.assert_array_equal(p.impact_site[0], r.impact_site)
     old = PointData.from_results(3.0, 0.3, [r])
-    old.fragment_com = old.impact_site = None          # a file of format 1
+    old.fragment_com = old.impact_site = None  # a file of format 1
     assert fragment_places(old)["source"] == SOURCE_BBOX
     np.testing.assert_allclose(fragment_places(old)["depth"][one], fragment_places(p)["depth"][one], atol=1e-12)
 
@@ -144,6 +152,7 @@ def test_cli_analyze_json_and_plot_give_the_region_split(tmp_path, planted, caps
     import json
 
     from fraglab.cli.main import main
+
     path = tmp_path / "planted.h5"
     write_sweep_h5(path, [planted])
     assert main(["analyze", str(path), "--json", "--boot", "20", "--gof", "0", "--no-classes", "--regions", "0,8"]) == 0
@@ -163,6 +172,7 @@ def test_report_item_9_for_every_thickness(tmp_path):
     [7, 9] (the rule on the planted step at 8), both regions with their verdicts, and one
     figure per thickness."""
     from fraglab.engine.report import build_report
+
     for H in (3.0, 5.0):
         write_sweep_h5(tmp_path / f"H{H:g}.h5", [region_point(6, H=H, v0=v, seed=3) for v in (0.2, 0.3, 0.4)])
     rep = build_report(tmp_path, tmp_path / "out", n_boot=10, n_gof=0, collapse_boot=0)
@@ -182,5 +192,6 @@ def test_cli_copies_of_the_region_names_agree():
     from fraglab.cli import analysis_cmd
     from fraglab.engine import plots
     from fraglab.engine.analysis import regions
+
     assert analysis_cmd.REGION_VARIABLES == regions.VARIABLES
     assert set(analysis_cmd.PLOT_KINDS) == set(plots.KINDS)

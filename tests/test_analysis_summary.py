@@ -1,8 +1,8 @@
 """The sweep summary and the analyze/plot commands on a synthetic sweep file (no engine)."""
+
 import json
 
 import pytest
-
 from fraglab.cli import analysis_cmd
 from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import PointData, sweep_summary
@@ -40,8 +40,18 @@ def test_summary_is_json_and_accepts_both_inputs(synth_file):
     assert json.dumps(b, allow_nan=False) == text == json.dumps(c, allow_nan=False)
     assert a["n_points"] == 14 and a["thicknesses"] == [3.0, 5.0]
     row = a["points"][0]
-    for key in ("realisations", "n_fragments", "M2_over_M1_mp", "M2_over_M1_mp_err", "M2_over_M1_Mtot",
-                "largest_fraction", "tau_mle", "tau_ls", "class_fraction", "class_mass_fraction"):
+    for key in (
+        "realisations",
+        "n_fragments",
+        "M2_over_M1_mp",
+        "M2_over_M1_mp_err",
+        "M2_over_M1_Mtot",
+        "largest_fraction",
+        "tau_mle",
+        "tau_ls",
+        "class_fraction",
+        "class_mass_fraction",
+    ):
         assert key in row
     assert row["realisations"] == 10
     mle = a["points"][3]["tau_mle"]

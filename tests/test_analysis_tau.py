@@ -1,13 +1,21 @@
 """Power-law exponent tau (docs/model.md 10.5; Clauset, Shalizi & Newman, SIAM Rev. 51, 661, 2009)."""
+
 import warnings
 import zlib
 
 import numpy as np
 import pytest
-
-from fraglab.engine.analysis import (PointData, fit_tau_ls, mle_continuous, mle_discrete, mle_truncated,
-                                     point_massdist, select_lower_bound_discrete, tau_mle_continuous,
-                                     tau_mle_discrete)
+from fraglab.engine.analysis import (
+    PointData,
+    fit_tau_ls,
+    mle_continuous,
+    mle_discrete,
+    mle_truncated,
+    point_massdist,
+    select_lower_bound_discrete,
+    tau_mle_continuous,
+    tau_mle_discrete,
+)
 
 powerlaw = pytest.importorskip("powerlaw")
 
@@ -35,8 +43,10 @@ def _realisations(samples, R):
     return np.arange(0, samples.size + 1, samples.size // R)[: R + 1]
 
 
-@pytest.mark.parametrize("kind,tau,cut", [("continuous", 2.0, None), ("continuous", 1.6, 1e4),
-                                          ("discrete", 1.8, None), ("discrete", 2.2, 2e4)])
+@pytest.mark.parametrize(
+    "kind,tau,cut",
+    [("continuous", 2.0, None), ("continuous", 1.6, 1e4), ("discrete", 1.8, None), ("discrete", 2.2, 2e4)],
+)
 def test_mle_recovers_tau_within_reported_error(kind, tau, cut):
     """In 60 seeded trials of 20 realisations each, the truncated MLE on the window
     [1, 100] (continuous) or s in [1, 200] (discrete) lies within its bootstrap-over-
@@ -84,8 +94,7 @@ def test_truncated_mle_matches_powerlaw_package():
     ours = mle_truncated(x, 1.0, 50.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        pl = powerlaw.Power_Law(xmin=1.0, xmax=50.0, data=x, discrete=False, force_numerical_fit=True,
-                                verbose=False)
+        pl = powerlaw.Power_Law(xmin=1.0, xmax=50.0, data=x, discrete=False, force_numerical_fit=True, verbose=False)
     assert abs(ours["tau"] - pl.alpha) < 0.05 * ours["err_fisher"]
 
 

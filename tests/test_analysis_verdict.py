@@ -6,9 +6,9 @@ References: Clauset, Shalizi & Newman, SIAM Rev. 51, 661 (2009) ("CSN": discrete
 Vuong, Econometrica 57, 307 (1989) (nested: Wilks' chi2_1).  The larger coverage run is
 ``validation/tau_verdict.py`` (table in docs/analysis.md).
 """
+
 import numpy as np
 import pytest
-
 from fraglab.engine.analysis.compare import DiscreteWindow, compare_discrete, vuong
 from fraglab.engine.analysis.shape import extrapolated_count, local_slope, shape_tests
 from fraglab.engine.analysis.synthetic import VERDICT_CASES, discrete_power_law, sizes_point, with_excess
@@ -25,8 +25,19 @@ def _report(name, seed, **kw):
     return tau_report(build(np.random.default_rng([seed, len(name)])), n_boot=100, n_gof=0, compare=False, **kw)
 
 
-@pytest.mark.parametrize("name", ["power law 2.0", "cut-off", "residue", "debris at s = 1, 2", "log-normal",
-                                  "upward mixture", "downward bend", "too steep"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "power law 2.0",
+        "cut-off",
+        "residue",
+        "debris at s = 1, 2",
+        "log-normal",
+        "upward mixture",
+        "downward bend",
+        "too steep",
+    ],
+)
 def test_coverage_and_verdict(name):
     """Over 10 seeds (40 in validation/tau_verdict.py): the verdict is the known one in >= 90 %
     of the runs, and where a tau is quoted the 2-error interval holds the true tau in >= 90 %
@@ -178,7 +189,7 @@ def test_collapsed_alternatives_are_indistinguishable():
                 n_indist += 1
             if r["verdict"] == alt:
                 assert not r["at_power_law"] and abs(r["R"]) > 1e-3
-    assert n_indist >= 50            # half the draws bend the wrong way: the alternative sits at its bound
+    assert n_indist >= 50  # half the draws bend the wrong way: the alternative sits at its bound
     w = DiscreteWindow(s, 2, 300)
     _, ll = w.power_law()
     noise = ll * (1 + 1e-15 * np.random.default_rng(0).standard_normal(ll.size))

@@ -1,6 +1,7 @@
 """REST API contract (FastAPI TestClient on a real SQLite data directory): every
 endpoint, every 4xx path, auth.  Results come from synthetic realisations stored
 through the real queue (the engine is exercised by the end-to-end test)."""
+
 from __future__ import annotations
 
 import json
@@ -9,7 +10,6 @@ import random
 import h5py
 import pytest
 from fastapi.testclient import TestClient
-
 from fraglab.engine.results_io import read_sweep_h5
 from fraglab.service.api import create_app
 from fraglab.service.auth import read_token, rotate_token
@@ -21,8 +21,16 @@ API = "/api/v1"
 LOCAL = ("127.0.0.1", 40000)
 REMOTE = ("192.0.2.7", 40000)
 
-BODY = {"thicknesses": [3], "velocities": [0.2, 0.3], "realisations": 2, "seed": 1,
-        "sample": {"L": 6}, "impact": {"sound_speed": 1.5}, "name": "tiny", "priority": 3}
+BODY = {
+    "thicknesses": [3],
+    "velocities": [0.2, 0.3],
+    "realisations": 2,
+    "seed": 1,
+    "sample": {"L": 6},
+    "impact": {"sound_speed": 1.5},
+    "name": "tiny",
+    "priority": 3,
+}
 
 
 def make_env(tmp_path):
@@ -68,8 +76,9 @@ def test_submit_created_then_existing(env):
     assert r3.status_code == 201 and r3.json()["id"] != created["id"]
 
 
-@pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer wrong"}, {"Authorization": "Basic abc"},
-                                     {"Authorization": "Bearer "}])
+@pytest.mark.parametrize(
+    "headers", [{}, {"Authorization": "Bearer wrong"}, {"Authorization": "Basic abc"}, {"Authorization": "Bearer "}]
+)
 def test_writes_need_the_token(env, headers):
     client, auth, *_ = env
     r = client.post(f"{API}/sweeps", json=BODY, headers=headers)
@@ -93,12 +102,12 @@ def test_token_rotation_takes_effect_at_once(env, tmp_path):
 BAD = [
     ({**BODY, "thicknesses": [-1]}, "thicknesses.0", "greater than or equal to 2"),
     ({**BODY, "thicknesses": []}, "thicknesses", "at least 1"),
-    ({**BODY, "thicknesses": [40]}, "thicknesses", "sample.L"),            # H above L
+    ({**BODY, "thicknesses": [40]}, "thicknesses", "sample.L"),  # H above L
     ({**BODY, "velocities": [0]}, "velocities.0", "greater than 0"),
     ({**BODY, "velocities": [7.5]}, "velocities.0", "less than or equal to 5"),
     ({**BODY, "velocities": "fast"}, "velocities", "list"),
     ({**BODY, "realisations": 0}, "realisations", "greater than or equal to 1"),
-    ({**BODY, "realisations": 51}, "realisations", "[1, 50]"),             # configured limit
+    ({**BODY, "realisations": 51}, "realisations", "[1, 50]"),  # configured limit
     ({**BODY, "realisations": "2"}, "realisations", "integer"),
     ({**BODY, "velocities": [0.1 + 0.01 * i for i in range(30)], "realisations": 10}, "realisations", "<= 200"),
     ({**BODY, "seed": -1}, "seed", "greater than or equal to 0"),
@@ -135,13 +144,22 @@ def test_bad_bodies_get_422_naming_field_and_range(env, body, field, text):
     assert text in out["message"], out
     locs = [".".join(str(x) for x in d["loc"][1:]) or "body" for d in out["detail"]]
     assert field in locs or out["message"].startswith(field), out
-    assert n_sweeps(client) == 0                        # nothing half-created
+    assert n_sweeps(client) == 0  # nothing half-created
 
 
-@pytest.mark.parametrize("raw", [b"{not json", b"[1, 2]", b"null", b'"text"', b"",
-                                 b'{"thicknesses": [NaN], "velocities": [0.1], "realisations": 1}',
-                                 b'{"thicknesses": [3], "velocities": [Infinity], "realisations": 1}',
-                                 b'{"thicknesses": [3], "velocities": [0.1], "realisations": 1e400}'])
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b"{not json",
+        b"[1, 2]",
+        b"null",
+        b'"text"',
+        b"",
+        b'{"thicknesses": [NaN], "velocities": [0.1], "realisations": 1}',
+        b'{"thicknesses": [3], "velocities": [Infinity], "realisations": 1}',
+        b'{"thicknesses": [3], "velocities": [0.1], "realisations": 1e400}',
+    ],
+)
 def test_malformed_json_gets_422(env, raw):
     client, auth, *_ = env
     r = client.post(f"{API}/sweeps", content=raw, headers={**auth, "content-type": "application/json"})
@@ -156,9 +174,10 @@ def test_body_size_limit(env):
     r = client.post(f"{API}/sweeps", content=big, headers={**auth, "content-type": "application/json"})
     assert r.status_code == 413 and "limit" in r.json()["message"]
 
-    def chunks():                                    # no Content-Length: streamed body
+    def chunks():  # no Content-Length: streamed body
         for _ in range(30):
             yield b" " * 1000
+
     r = client.post(f"{API}/sweeps", content=chunks(), headers={**auth, "content-type": "application/json"})
     assert r.status_code == 413
     assert n_sweeps(client) == 0
@@ -167,7 +186,7 @@ def test_body_size_limit(env):
 def test_random_junk_never_gives_500(env):
     client, auth, *_ = env
     rng = random.Random(4)
-    values = [None, True, -1, 0, 1, 2.5, 1e308, -1e308, "", "x", [], {}, [1], {"a": 1}, [3, "a"], 2 ** 70]
+    values = [None, True, -1, 0, 1, 2.5, 1e308, -1e308, "", "x", [], {}, [1], {"a": 1}, [3, "a"], 2**70]
     keys = list(BODY) + ["material", "control", "other"]
     for _ in range(150):
         body = {k: rng.choice(values) for k in rng.sample(keys, rng.randint(0, len(keys)))}
@@ -215,7 +234,7 @@ def _complete_some(data_dir, n):
 def test_results_h5_and_summary(env, tmp_path):
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 3)                            # partial: 3 of 4
+    _complete_some(tmp_path, 3)  # partial: 3 of 4
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     assert r.status_code == 200 and r.headers["content-type"] == "application/x-hdf5"
     path = tmp_path / "partial.h5"
@@ -226,7 +245,7 @@ def test_results_h5_and_summary(env, tmp_path):
     _complete_some(tmp_path, 1)
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     path.write_bytes(r.content)
-    with h5py.File(path, "r") as f:                     # plain h5py
+    with h5py.File(path, "r") as f:  # plain h5py
         assert f.attrs["n_realisations"] == 4
     points, attrs = read_sweep_h5(path)
     assert [p.n_realisations for p in points] == [2, 2] and attrs["n_succeeded"] == 4
@@ -242,22 +261,28 @@ def test_workers_endpoint_and_openapi(env):
     assert client.get(f"{API}/workers").json() == {"workers": []}
     spec = client.get(f"{API}/openapi.json").json()
     paths = set(spec["paths"])
-    assert {f"{API}/sweeps", f"{API}/sweeps/{{sweep_id}}", f"{API}/sweeps/{{sweep_id}}/cancel",
-            f"{API}/sweeps/{{sweep_id}}/results.h5", f"{API}/sweeps/{{sweep_id}}/summary",
-            f"{API}/health"} <= paths
+    assert {
+        f"{API}/sweeps",
+        f"{API}/sweeps/{{sweep_id}}",
+        f"{API}/sweeps/{{sweep_id}}/cancel",
+        f"{API}/sweeps/{{sweep_id}}/results.h5",
+        f"{API}/sweeps/{{sweep_id}}/summary",
+        f"{API}/health",
+    } <= paths
     assert spec["paths"][f"{API}/sweeps"]["post"]["operationId"] == "sweeps-submit_sweep"
 
 
 def test_reads_open_on_loopback_token_elsewhere(tmp_path):
     def client(read_auth, addr):
         return TestClient(create_app(Settings(data_dir=tmp_path, read_auth=read_auth)), client=addr)
+
     token = {"Authorization": f"Bearer {read_token(tmp_path) if (tmp_path / 'token').exists() else ''}"}
     assert client("loopback", LOCAL).get(f"{API}/sweeps").status_code == 200
     token = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     remote = client("loopback", REMOTE)
     r = remote.get(f"{API}/sweeps")
     assert r.status_code == 401 and "loopback" in r.json()["message"]
-    assert remote.get(f"{API}/sweeps/x").status_code == 401           # 401 before 404
+    assert remote.get(f"{API}/sweeps/x").status_code == 401  # 401 before 404
     assert remote.get(f"{API}/workers").status_code == 401
     assert remote.get(f"{API}/sweeps", headers=token).status_code == 200
     assert client("all", REMOTE).get(f"{API}/sweeps").status_code == 200
@@ -265,15 +290,18 @@ def test_reads_open_on_loopback_token_elsewhere(tmp_path):
     assert client("none", LOCAL).get(f"{API}/sweeps", headers=token).status_code == 200
 
 
-@pytest.mark.parametrize("params,field,text", [
-    ({"offset": "9223372036854775808"}, "offset", "less than or equal to 1000000000"),   # was a 500
-    ({"offset": str(2 ** 63 - 1)}, "offset", "less than or equal to 1000000000"),
-    ({"offset": "-1"}, "offset", "greater than or equal to 0"),
-    ({"offset": "1e3"}, "offset", "integer"),
-    ({"limit": "1001"}, "limit", "less than or equal to 1000"),
-    ({"limit": "99999999999999999999999"}, "limit", "less than or equal to 1000"),
-    ({"limit": "0"}, "limit", "greater than or equal to 1"),
-])
+@pytest.mark.parametrize(
+    "params,field,text",
+    [
+        ({"offset": "9223372036854775808"}, "offset", "less than or equal to 1000000000"),  # was a 500
+        ({"offset": str(2**63 - 1)}, "offset", "less than or equal to 1000000000"),
+        ({"offset": "-1"}, "offset", "greater than or equal to 0"),
+        ({"offset": "1e3"}, "offset", "integer"),
+        ({"limit": "1001"}, "limit", "less than or equal to 1000"),
+        ({"limit": "99999999999999999999999"}, "limit", "less than or equal to 1000"),
+        ({"limit": "0"}, "limit", "greater than or equal to 1"),
+    ],
+)
 def test_list_limit_and_offset_are_bounded(env, params, field, text):
     """Issue 9 item 3: a huge offset raised OverflowError in sqlite3 (a 500, without a token)."""
     client, *_ = env
@@ -285,7 +313,7 @@ def test_list_limit_and_offset_are_bounded(env, params, field, text):
 def test_list_offset_at_the_bound_is_empty(env):
     client, auth, *_ = env
     client.post(f"{API}/sweeps", json=BODY, headers=auth)
-    assert client.get(f"{API}/sweeps", params={"offset": 10 ** 9, "limit": 1000}).json() == {"sweeps": []}
+    assert client.get(f"{API}/sweeps", params={"offset": 10**9, "limit": 1000}).json() == {"sweeps": []}
     assert len(client.get(f"{API}/sweeps", params={"offset": 0, "limit": 1}).json()["sweeps"]) == 1
 
 
@@ -320,7 +348,7 @@ GRID = {**BODY, "thicknesses": [3, 4], "velocities": [0.2, 0.3, 0.4], "realisati
 def test_export_writes_only_points_with_results(env, tmp_path):
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
-    r = client.get(f"{API}/sweeps/{sid}/results.h5")           # no result yet: an empty file, not 6 groups
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")  # no result yet: an empty file, not 6 groups
     assert r.status_code == 200
     (tmp_path / "empty.h5").write_bytes(r.content)
     with h5py.File(tmp_path / "empty.h5", "r") as f:
@@ -389,13 +417,14 @@ def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
     app.state.exporter.export_fn = gated
     try:
         with cf.ThreadPoolExecutor(16) as pool:
-            answers = list(pool.map(lambda _: TestClient(app, client=LOCAL).get(f"{API}/sweeps/{sid}/results.h5"),
-                                    range(45)))
+            answers = list(
+                pool.map(lambda _: TestClient(app, client=LOCAL).get(f"{API}/sweeps/{sid}/results.h5"), range(45))
+            )
         assert {r.status_code for r in answers} == {202}
         body = answers[0].json()
         assert body["state"] == "exporting" and body["n_results"] == 2 and "retry" in body["message"]
         assert answers[0].headers["retry-after"] == "2"
-        assert calls == [sid]                                   # one job for all 45 requests
+        assert calls == [sid]  # one job for all 45 requests
         # the rest of the API is not held up by the running export
         assert client.get(f"{API}/sweeps").status_code == 200
         assert client.get(f"{API}/workers").status_code == 200
@@ -403,24 +432,26 @@ def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
         assert client.post(f"{API}/sweeps", json={**GRID, "seed": 9}, headers=auth).status_code == 201
     finally:
         gate.set()
-    for _ in range(600):                                        # bounded: the job ends once the gate is open
+    for _ in range(600):  # bounded: the job ends once the gate is open
         if app.state.exporter.pending() == 0:
             break
         threading.Event().wait(0.05)
     assert app.state.exporter.pending() == 0
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
-    assert r.status_code == 200 and calls == [sid]              # served from the file the job wrote
+    assert r.status_code == 200 and calls == [sid]  # served from the file the job wrote
     (tmp_path / "got.h5").write_bytes(r.content)
     assert sum(p.n_realisations for p in read_sweep_h5(tmp_path / "got.h5")[0]) == 2
 
 
 def test_client_fetch_waits_through_202(tmp_path):
     import httpx
-
     from fraglab.service.client import ServiceClient
-    answers = [httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
-               httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
-               httpx.Response(200, content=b"HDF5-bytes")]
+
+    answers = [
+        httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
+        httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
+        httpx.Response(200, content=b"HDF5-bytes"),
+    ]
     slept = []
     transport = httpx.MockTransport(lambda request: answers.pop(0))
     with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
@@ -428,6 +459,7 @@ def test_client_fetch_waits_through_202(tmp_path):
     assert (tmp_path / "x.h5").read_bytes() == b"HDF5-bytes" and slept == [1.0, 1.0]
     answers[:] = [httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"})] * 3
     from fraglab.service.client import ClientError
+
     with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
         with pytest.raises(ClientError, match="still being written"):
             c.fetch("abc", tmp_path / "y.h5", wait_s=0, sleep=slept.append)
@@ -447,8 +479,14 @@ def test_loopback_server_refuses_foreign_host_headers(tmp_path):
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     for host in ("127.0.0.1:8000", "localhost:8000", "LOCALHOST", "[::1]:8000", "127.0.0.1", "localhost."):
         assert client.get(f"{API}/sweeps", headers={"Host": host}).status_code == 200, host
-    for host in ("evil.example:8000", "evil.example", "127.0.0.1.evil.example", "[::2]:8000", "",
-                 "localhost:8000@evil"):
+    for host in (
+        "evil.example:8000",
+        "evil.example",
+        "127.0.0.1.evil.example",
+        "[::2]:8000",
+        "",
+        "localhost:8000@evil",
+    ):
         for path in ("/sweeps", "/health", "/openapi.json", "/docs"):
             r = client.get(API + path, headers={"Host": host})
             assert r.status_code == 403, (host, path, r.status_code)
@@ -485,7 +523,7 @@ def test_wildcard_bind_open_loopback_reads_need_an_allowed_host(tmp_path):
 def test_queue_quota_gives_429_and_writes_nothing(tmp_path):
     client = TestClient(create_app(Settings(data_dir=tmp_path, max_queued_tasks=6, max_tasks=5)), client=LOCAL)
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
-    first = client.post(f"{API}/sweeps", json=BODY, headers=auth)           # 4 tasks
+    first = client.post(f"{API}/sweeps", json=BODY, headers=auth)  # 4 tasks
     assert first.status_code == 201
     r = client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth)  # 4 more: 8 > 6
     assert r.status_code == 429 and r.headers["retry-after"] == "60"
@@ -496,11 +534,11 @@ def test_queue_quota_gives_429_and_writes_nothing(tmp_path):
     assert r.status_code == 422 and "<= 5" in r.json()["message"]
     # an identical resubmission adds nothing: still fine
     assert client.post(f"{API}/sweeps", json=BODY, headers=auth).status_code == 200
-    _complete_some(tmp_path, 2)                                             # 2 open now: 2 + 4 <= 6
+    _complete_some(tmp_path, 2)  # 2 open now: 2 + 4 <= 6
     assert client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).status_code == 201
     # resuming a cancelled sweep counts its requeued tasks
     sid = first.json()["id"]
-    client.post(f"{API}/sweeps/{sid}/cancel", headers=auth)                 # 2 cancelled, 4 + 0 open
+    client.post(f"{API}/sweeps/{sid}/cancel", headers=auth)  # 2 cancelled, 4 + 0 open
     client.post(f"{API}/sweeps", json={**BODY, "seed": 4, "realisations": 1}, headers=auth)  # 2 more: 6 open
     r = client.post(f"{API}/sweeps", json=BODY, headers=auth)
     assert r.status_code == 429 and "would add 2" in r.json()["message"]
@@ -539,8 +577,24 @@ def test_workers_endpoint_shows_a_claimed_task_at_once(env, tmp_path):
 
 
 #: the keys of the API's sweep JSON, in the order it has always sent them (docs/service.md)
-SWEEP_KEYS = ["id", "name", "owner", "state", "priority", "model_version", "n_tasks", "counts", "from_store", "done",
-              "progress", "cancel_requested", "created_at", "started_at", "finished_at", "spec"]
+SWEEP_KEYS = [
+    "id",
+    "name",
+    "owner",
+    "state",
+    "priority",
+    "model_version",
+    "n_tasks",
+    "counts",
+    "from_store",
+    "done",
+    "progress",
+    "cancel_requested",
+    "created_at",
+    "started_at",
+    "finished_at",
+    "spec",
+]
 DETAIL_KEYS = SWEEP_KEYS + ["rate_per_s", "eta_s", "running", "errors"]
 
 
@@ -558,10 +612,27 @@ def test_the_json_of_the_typed_views_keeps_its_shape(env, tmp_path):
     v = client.get(f"{API}/sweeps/{sid}").json()
     assert list(v) == DETAIL_KEYS
     assert list(v["counts"]) == ["queued", "running", "succeeded", "failed", "cancelled"]
-    assert v["running"] == [{"task": running.id, "H": 3.0, "v0": running.v0, "realisation": running.realisation,
-                             "worker": "w1", "attempts": 1, "progress": {"step": 3}}]
-    assert v["errors"] == [{"task": failed.id, "H": 3.0, "v0": failed.v0, "realisation": failed.realisation,
-                            "attempts": 1, "error": "attempt 1/3: boom"}]
+    assert v["running"] == [
+        {
+            "task": running.id,
+            "H": 3.0,
+            "v0": running.v0,
+            "realisation": running.realisation,
+            "worker": "w1",
+            "attempts": 1,
+            "progress": {"step": 3},
+        }
+    ]
+    assert v["errors"] == [
+        {
+            "task": failed.id,
+            "H": 3.0,
+            "v0": failed.v0,
+            "realisation": failed.realisation,
+            "attempts": 1,
+            "error": "attempt 1/3: boom",
+        }
+    ]
     assert [list(s) for s in client.get(f"{API}/sweeps").json()["sweeps"]] == [SWEEP_KEYS]
     (w,) = client.get(f"{API}/workers").json()["workers"]
     assert list(w) == ["id", "pid", "host", "state", "task_id", "started_at", "last_seen", "n_done"]

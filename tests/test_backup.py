@@ -5,6 +5,7 @@ truncated WAL loses nothing; ``fraglab backup`` makes online, checked copies and
 keeps snapshots; a malformed database is a 503 ``storage error`` that stops every write; and
 ``fraglab restore`` brings back every finished result from a backup.
 """
+
 from __future__ import annotations
 
 import sqlite3
@@ -12,7 +13,6 @@ import subprocess
 import sys
 
 from fastapi.testclient import TestClient
-
 from fraglab.service import backup, db
 from fraglab.service.api import create_app
 from fraglab.service.auth import read_token
@@ -51,7 +51,7 @@ def test_a_checkpoint_leaves_nothing_only_in_the_wal(tmp_path):
     assert (tmp_path / "fraglab.sqlite").stat().st_size > 4096
     client.app.state.queue.close()
     del client
-    with open(_wal(tmp_path), "r+b") as f:           # damage: the WAL cut after its header
+    with open(_wal(tmp_path), "r+b") as f:  # damage: the WAL cut after its header
         f.truncate(32)
     (tmp_path / "fraglab.sqlite-shm").unlink(missing_ok=True)
     assert snapshot(tmp_path) == before
@@ -63,14 +63,14 @@ def test_serve_checkpoints_at_start_and_stop_and_keeps_snapshots(tmp_path):
     assert _wal(data).stat().st_size > 0
     with LiveServer(data, args=["--snapshots-keep", "2"], log_path=tmp_path / "serve.log"):
         pass
-    assert not _wal(data).exists() or _wal(data).stat().st_size == 0      # checkpointed at stop: WAL empty
+    assert not _wal(data).exists() or _wal(data).stat().st_size == 0  # checkpointed at stop: WAL empty
     snaps = backup.snapshots(data)
-    assert len(snaps) == 1                                                 # one at start (none was there)
+    assert len(snaps) == 1  # one at start (none was there)
     c = sqlite3.connect(str(snaps[0]))
     assert c.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     assert c.execute("SELECT count(*) FROM results").fetchone()[0] == 2
     c.close()
-    for _ in range(3):                                                     # at most snapshots_keep are kept
+    for _ in range(3):  # at most snapshots_keep are kept
         backup.snapshot(data, keep=2)
     assert len(backup.snapshots(data)) == 2
 
@@ -84,7 +84,7 @@ def test_a_malformed_database_is_a_storage_error_stops_writes_and_restores_from_
     before = snapshot(data)
     backup.checkpoint(db.db_path(data))
     client.app.state.queue.close()
-    client = TestClient(create_app(Settings(data_dir=data)), client=LOCAL)     # a live server, then
+    client = TestClient(create_app(Settings(data_dir=data)), client=LOCAL)  # a live server, then
     # the damage: the database file cut to its first page, the WAL emptied (the issue's two truncations)
     with open(db.db_path(data), "r+b") as f:
         f.truncate(4096)
@@ -108,8 +108,11 @@ def test_a_malformed_database_is_a_storage_error_stops_writes_and_restores_from_
     aside = list(data.glob("damaged-*/fraglab.sqlite"))
     assert len(aside) == 1 and aside[0].stat().st_size == 4096
     client = TestClient(create_app(Settings(data_dir=data)), client=LOCAL)
-    assert client.get(f"{API}/sweeps/{ids[0]}").json()["counts"]["succeeded"] + \
-        client.get(f"{API}/sweeps/{ids[1]}").json()["counts"]["succeeded"] == 4
+    assert (
+        client.get(f"{API}/sweeps/{ids[0]}").json()["counts"]["succeeded"]
+        + client.get(f"{API}/sweeps/{ids[1]}").json()["counts"]["succeeded"]
+        == 4
+    )
     assert client.post(f"{API}/sweeps", json={**BODY, "seed": 7}, headers=auth).status_code == 201
 
 
@@ -119,10 +122,12 @@ def test_backup_and_restore_refuse_clearly(tmp_path):
     assert out.returncode == 1 and out.stderr.startswith("fraglab: error: no database to back up"), out.stderr
     (tmp_path / "junk.sqlite").write_bytes(b"not a database" * 100)
     _store(data, n_done=0)
-    out = subprocess.run([*CLI, "restore", str(tmp_path / "junk.sqlite"), "--data", str(data)], capture_output=True,
-                         text=True)
+    out = subprocess.run(
+        [*CLI, "restore", str(tmp_path / "junk.sqlite"), "--data", str(data)], capture_output=True, text=True
+    )
     assert out.returncode == 1 and "not a sound fraglab database" in out.stderr and "Traceback" not in out.stderr
     with LiveServer(data, log_path=tmp_path / "serve.log"):
-        out = subprocess.run([*CLI, "restore", str(tmp_path / "junk.sqlite"), "--data", str(data)],
-                             capture_output=True, text=True)
+        out = subprocess.run(
+            [*CLI, "restore", str(tmp_path / "junk.sqlite"), "--data", str(data)], capture_output=True, text=True
+        )
     assert out.returncode == 1 and "is running" in out.stderr, out.stderr

@@ -8,9 +8,9 @@ beyond the series (settled with the exact rule), for broken beams (zero force) a
 last, partial block; the two rules must give the same bits where the series holds.
 Bit-identity of whole runs is held by tests/test_golden.py.
 """
+
 import numpy as np
 import pytest
-
 from fraglab.engine import dynamics as dyn
 from fraglab.engine.beam_block import BLOCK, F_FJ, F_TI, F_TJ
 from fraglab.engine.beams import make_beams
@@ -67,7 +67,7 @@ def reference_law(part, beams, zeta):
         w = np.cross(a, e)
         c = np.sum(a * e, axis=1)
         s = np.linalg.norm(w, axis=1)
-        theta = -(np.arctan2(s, c) / s)[:, None] * w          # Theta (e x a)/|e x a|
+        theta = -(np.arctan2(s, c) / s)[:, None] * w  # Theta (e x a)/|e x a|
         ends.append((theta, _transport(np.einsum("bkl,bl->bk", R[idx], by), w, c)))
     (th_i, yi), (th_j, yj) = ends
     phi = np.arctan2(np.sum(np.cross(yi, yj) * e, axis=1), np.sum(yi * yj, axis=1))
@@ -80,15 +80,15 @@ def reference_law(part, beams, zeta):
     tq = (beams.k_t * phi)[:, None] * e
     t_i = -beams.k_b[:, None] * (4.0 * th_i + 2.0 * th_j) + tq + rot_damp
     t_j = -beams.k_b[:, None] * (2.0 * th_i + 4.0 * th_j) - tq - rot_damp
-    p_damp = zeta * beams.c_ax * vn ** 2 + zeta * beams.c_rot * np.sum(dw * dw, axis=1)
+    p_damp = zeta * beams.c_ax * vn**2 + zeta * beams.c_rot * np.sum(dw * dw, axis=1)
     return f_j, t_i, t_j, p_damp
 
 
-@pytest.mark.parametrize("tilt", [0.01, 0.5])      # all beams in the series' range / many beyond it
+@pytest.mark.parametrize("tilt", [0.01, 0.5])  # all beams in the series' range / many beyond it
 def test_blocked_pass_matches_the_beam_law(tilt):
     rng = np.random.default_rng(7)
-    part, beams = _chain(2 * BLOCK + 13, rng, tilt)          # two full blocks and a partial one
-    beams.intact[::7] = 0                                    # some broken beams
+    part, beams = _chain(2 * BLOCK + 13, rng, tilt)  # two full blocks and a partial one
+    beams.intact[::7] = 0  # some broken beams
     sim = dyn.Simulation(part, beams, MAT, zeta_b=0.3, breaking=False)
     B = sim.B
     w0 = B.w_damp.copy()
@@ -98,9 +98,9 @@ def test_blocked_pass_matches_the_beam_law(tilt):
     scale = max(np.abs(ref_f[live]).max(), np.abs(ref_ti[live]).max())
     # the series' remainder (below 3e-10 relative in an angle, docs/model.md 3.3) bounds the gap
     tol = 1e-9 * scale
-    np.testing.assert_allclose(B.ft[live, F_FJ:F_FJ + 3], ref_f[live], rtol=0, atol=tol)
-    np.testing.assert_allclose(B.ft[live, F_TI:F_TI + 3], ref_ti[live], rtol=0, atol=tol)
-    np.testing.assert_allclose(B.ft[live, F_TJ:F_TJ + 3], ref_tj[live], rtol=0, atol=tol)
+    np.testing.assert_allclose(B.ft[live, F_FJ : F_FJ + 3], ref_f[live], rtol=0, atol=tol)
+    np.testing.assert_allclose(B.ft[live, F_TI : F_TI + 3], ref_ti[live], rtol=0, atol=tol)
+    np.testing.assert_allclose(B.ft[live, F_TJ : F_TJ + 3], ref_tj[live], rtol=0, atol=tol)
     np.testing.assert_allclose((B.w_damp - w0)[live], sim.prm.dt * ref_p[live], rtol=1e-9, atol=1e-300)
     assert np.all(B.ft[~live] == 0.0) and np.all(B.w_damp[~live] == w0[~live])
     in_series = evaluate_beams(sim)["in_series"]

@@ -1,9 +1,9 @@
 """Single-beam verification of the co-rotational Euler-Bernoulli beam (docs/model.md 3.4, 4)."""
+
 import math
 
 import numpy as np
 import pytest
-
 from fraglab.engine.beam_law import breaking_index, exact_angle, series_angle
 from fraglab.engine.beams import make_beams
 from fraglab.engine.dynamics import Simulation
@@ -38,7 +38,7 @@ def test_axial_stiffness():
     assert fj[0] == pytest.approx(-MAT.E_b * A * 1e-4 / 1.0, rel=1e-9)
     assert np.allclose(fj[1:], 0) and np.allclose(ti, 0) and np.allclose(tj, 0)
     assert eps == pytest.approx(1e-4, rel=1e-9)
-    assert U == pytest.approx(0.5 * MAT.E_b * A * 1e-4 ** 2, rel=1e-6)
+    assert U == pytest.approx(0.5 * MAT.E_b * A * 1e-4**2, rel=1e-6)
 
 
 def test_cantilever_tip_force_and_rotation():
@@ -48,16 +48,16 @@ def test_cantilever_tip_force_and_rotation():
     and zero moment at j.  Here delta = 1e-5, phi = 3 delta/(2 l)."""
     l0 = 1.0
     p, b = pair(l0)
-    E, I = MAT.E_b, math.pi * 0.5 ** 4 / 4
+    E, I = MAT.E_b, math.pi * 0.5**4 / 4
     delta = 1e-5
     phi = 1.5 * delta / l0
     p.pos[1, 1] += delta
     p.quat[1] = quat_from_axis_angle([0, 0, 1], phi)
     fj, ti, tj, *_ = response(p, b)
-    P = 3 * E * I * delta / l0 ** 3
+    P = 3 * E * I * delta / l0**3
     # the chord frame is rotated by ~delta/l: compare in the world frame to first order
-    assert fj[1] == pytest.approx(-P, rel=2e-4)          # restoring tip force
-    assert abs(tj[2]) < 1e-4 * P * l0                      # free end: no moment
+    assert fj[1] == pytest.approx(-P, rel=2e-4)  # restoring tip force
+    assert abs(tj[2]) < 1e-4 * P * l0  # free end: no moment
     # the beam's moment on the clamp: M_i = +P l about z (the chord turned by +delta/l)
     assert ti[2] == pytest.approx(P * l0, rel=2e-4)
     # moment balance of the whole beam: l e x F_j + T_i + T_j = 0
@@ -73,12 +73,12 @@ def test_end_rotation_moments():
     p, b = pair(l0)
     p.quat[1] = quat_from_axis_angle([0, 0, 1], th)
     fj, ti, tj, eps, th_i, th_j, U = response(p, b)
-    EI_l = MAT.E_b * math.pi * 0.5 ** 4 / 4 / l0
+    EI_l = MAT.E_b * math.pi * 0.5**4 / 4 / l0
     assert tj[2] == pytest.approx(-4 * EI_l * th, rel=1e-6)
     assert ti[2] == pytest.approx(-2 * EI_l * th, rel=1e-6)
     assert fj[1] == pytest.approx(6 * EI_l * th / l0, rel=1e-6)
     assert th_j == pytest.approx(th, rel=1e-6) and th_i == pytest.approx(0, abs=1e-12)
-    assert U == pytest.approx(2 * EI_l * th ** 2, rel=1e-6)
+    assert U == pytest.approx(2 * EI_l * th**2, rel=1e-6)
 
 
 def test_torsion_stiffness():
@@ -87,7 +87,7 @@ def test_torsion_stiffness():
     p, b = pair(l0)
     p.quat[1] = quat_from_axis_angle([1, 0, 0], phi)
     fj, ti, tj, *_ = response(p, b)
-    GJ_l = MAT.G_b * math.pi * 0.5 ** 4 / 2 / l0
+    GJ_l = MAT.G_b * math.pi * 0.5**4 / 2 / l0
     assert tj[0] == pytest.approx(-GJ_l * phi, rel=1e-6)
     assert ti[0] == pytest.approx(GJ_l * phi, rel=1e-6)
     assert np.allclose(fj, 0, atol=1e-15)

@@ -1,5 +1,6 @@
 """CLI conventions (issue 10 section 2): --version, exit codes in --help, --log-level,
 quiet end when the output pipe closes, JSON logs of the service."""
+
 import json
 import logging
 import os
@@ -7,12 +8,12 @@ import subprocess
 import sys
 
 import pytest
-
 from fraglab.cli.main import EXIT_CODES, main
 
 
 def test_version_names_the_model(capsys):
     from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
+
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0
@@ -27,7 +28,7 @@ def test_help_lists_the_exit_codes(argv, capsys):
     out = capsys.readouterr().out
     for code in ("0 ", "1 ", "2 ", "130", "141"):
         assert f"\n  {code}" in out
-    assert EXIT_CODES.splitlines()[1] in out          # kept verbatim, not re-wrapped
+    assert EXIT_CODES.splitlines()[1] in out  # kept verbatim, not re-wrapped
 
 
 def test_log_level_is_taken_by_every_command(capsys, tmp_path):
@@ -44,13 +45,19 @@ def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
     """`fraglab ... | head -2` ends without a BrokenPipeError traceback (exit 141)."""
     from fraglab.engine.analysis.synthetic import synthetic_point
     from fraglab.engine.results_io import write_sweep_h5
+
     f = tmp_path / "s.h5"
     write_sweep_h5(f, [synthetic_point(3, v, 3, L=8) for v in (0.1, 0.2, 0.3)])
     r, w = os.pipe()
-    os.close(r)                                   # the reader is gone before we write
+    os.close(r)  # the reader is gone before we write
     try:
-        p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "analyze", str(f), "--boot", "0"],
-                           stdout=w, stderr=subprocess.PIPE, text=True, timeout=300)
+        p = subprocess.run(
+            [sys.executable, "-m", "fraglab.cli.main", "analyze", str(f), "--boot", "0"],
+            stdout=w,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=300,
+        )
     finally:
         os.close(w)
     assert "Traceback" not in p.stderr and "BrokenPipeError" not in p.stderr, p.stderr
@@ -59,12 +66,13 @@ def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
 
 def test_json_log_lines_and_child_environment(tmp_path):
     from fraglab.service import logs
+
     stream = open(tmp_path / "stderr.txt", "w")
     logs.setup_logging("info", stream=stream)
     path = logs.json_log_path(tmp_path)
     h = logs.add_json_log(path)
     try:
-        assert logs.add_json_log(path) is h                     # once per file
+        assert logs.add_json_log(path) is h  # once per file
         log = logging.getLogger("fraglab.service.worker")
         log.info("worker %s: started", "w1")
         try:

@@ -3,6 +3,7 @@
 The first realisation in a process compiles the Numba kernels, so the module runs one
 tiny realisation (with --json, --out and --vtk together) and shares its outputs.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -16,11 +17,24 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 import pytest
-
 from fraglab.cli.main import main
 
-TINY = ["run", "--L", "6", "--H", "3", "--v0", "0.3", "--sound-speed", "1.5", "--seed", "1",
-        "--json", "--max-steps", "3000"]
+TINY = [
+    "run",
+    "--L",
+    "6",
+    "--H",
+    "3",
+    "--v0",
+    "0.3",
+    "--sound-speed",
+    "1.5",
+    "--seed",
+    "1",
+    "--json",
+    "--max-steps",
+    "3000",
+]
 
 
 def _call(argv):
@@ -35,14 +49,18 @@ def _call(argv):
 # bad arguments: non-zero exit, one-line error naming the argument
 # --------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("argv, name", [
-    (["--L", "-1"], "--L"),
-    (["--v0", "0"], "--v0"),
-    (["--H", "9", "--L", "8"], "--H"),
-    (["--bogus"], "--bogus"),
-    (["--L", "abc"], "--L"),
-    (["--seed", "-2"], "--seed"),
-])
+
+@pytest.mark.parametrize(
+    "argv, name",
+    [
+        (["--L", "-1"], "--L"),
+        (["--v0", "0"], "--v0"),
+        (["--H", "9", "--L", "8"], "--H"),
+        (["--bogus"], "--bogus"),
+        (["--L", "abc"], "--L"),
+        (["--seed", "-2"], "--seed"),
+    ],
+)
 def test_bad_arguments(capsys, argv, name):
     rc = _call(["run", *argv])
     out, err = capsys.readouterr()
@@ -59,6 +77,7 @@ def test_v0_out_of_range_names_the_spec_range(capsys, v0):
     """Every v0 outside the spec's bound gets the same message with the whole range, as the
     sweep and the service give it (fraglab.engine.spec.V0_BOUND)."""
     from fraglab.engine.spec import V0_BOUND
+
     assert _call(["run", "--v0", v0]) == 2
     assert f"--v0 = {v0} is out of range: must be {V0_BOUND.text()}" in capsys.readouterr().err
 
@@ -67,8 +86,7 @@ def test_bad_argument_via_subprocess(tmp_path):
     """The installed entry point: exit status 2 and a one-line error on stderr."""
     exe = os.path.join(os.path.dirname(sys.executable), "fraglab")
     cmd = [exe] if os.access(exe, os.X_OK) else [sys.executable, "-m", "fraglab.cli.main"]
-    p = subprocess.run([*cmd, "run", "--v0", "0"], capture_output=True, text=True, timeout=120,
-                       cwd=tmp_path)
+    p = subprocess.run([*cmd, "run", "--v0", "0"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "--v0" in lines[0] and lines[0].startswith("fraglab: error:")
@@ -78,6 +96,7 @@ def test_bad_argument_via_subprocess(tmp_path):
 # --------------------------------------------------------------------------------------
 # one tiny realisation
 # --------------------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
@@ -93,8 +112,15 @@ def tiny_run(tmp_path_factory):
 def test_tiny_run_json(tiny_run):
     assert tiny_run["rc"] == 0, tiny_run["stderr"]
     s = json.loads(tiny_run["stdout"])
-    for key in ("particles", "beams", "broken_beams", "fragments", "largest_fragment_fraction",
-                "M2_over_M1", "wall_time_s"):
+    for key in (
+        "particles",
+        "beams",
+        "broken_beams",
+        "fragments",
+        "largest_fragment_fraction",
+        "M2_over_M1",
+        "wall_time_s",
+    ):
         assert key in s, key
     assert isinstance(s["particles"], int) and s["particles"] > 10
     assert isinstance(s["beams"], int) and s["beams"] > s["particles"]
@@ -119,8 +145,16 @@ def test_tiny_run_hdf5(tiny_run):
         g = f["points"][groups[0]]
         assert g.attrs["H"] == pytest.approx(3.0)
         assert g.attrs["v0"] == pytest.approx(0.3)
-        for name in ("fragment_mass", "fragment_size", "fragment_class", "fragment_bbox",
-                     "realisation_offsets", "M1", "M2", "M2_over_M1"):
+        for name in (
+            "fragment_mass",
+            "fragment_size",
+            "fragment_class",
+            "fragment_bbox",
+            "realisation_offsets",
+            "M1",
+            "M2",
+            "M2_over_M1",
+        ):
             assert name in g, name
         m = g["fragment_mass"][()]
         size = g["fragment_size"][()]
@@ -131,9 +165,9 @@ def test_tiny_run_hdf5(tiny_run):
         assert g["M2_over_M1"][0] == pytest.approx(s["M2_over_M1"], rel=1e-12)
         assert int(g["realisations/n_particles"][0]) == s["particles"]
     assert m.size == size.size == cls.size == bbox.shape[0] == s["fragments"]
-    assert m.sum() == pytest.approx(total, rel=1e-12)        # mass conservation
+    assert m.sum() == pytest.approx(total, rel=1e-12)  # mass conservation
     assert size.sum() == s["particles"]
-    assert np.all(np.diff(m) <= 0)                           # sorted by decreasing mass
+    assert np.all(np.diff(m) <= 0)  # sorted by decreasing mass
     assert m[0] / total == pytest.approx(s["largest_fragment_fraction"], rel=1e-12)
     assert set(np.unique(cls)) <= {0, 1, 2}
     assert np.all(bbox[:, 0::2] <= bbox[:, 1::2])
@@ -147,7 +181,7 @@ def test_tiny_run_vtk(tiny_run):
     for pvd in ("particles.pvd", "beams.pvd"):
         root = ET.parse(d / pvd).getroot()
         files = [ds.get("file") for ds in root.iter("DataSet")]
-        assert len(files) >= 2                          # t = 0 and the final state at least
+        assert len(files) >= 2  # t = 0 and the final state at least
         for fn in files:
             assert not os.path.isabs(fn)
             assert (d / fn).is_file(), fn
@@ -163,8 +197,12 @@ def test_tiny_run_vtk(tiny_run):
     with h5py.File(tiny_run["h5"], "r") as f:
         sb = f["points"][list(f["points"])[0]]["realisations/sample_bbox"][0]
     # drawn at the t = 0 positions: the box of the points is the sample box
-    np.testing.assert_allclose([pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max(),
-                                pts[:, 2].min(), pts[:, 2].max()], sb, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        [pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max(), pts[:, 2].min(), pts[:, 2].max()],
+        sb,
+        rtol=1e-12,
+        atol=1e-12,
+    )
 
 
 def _read_raw_vtu(path):
@@ -173,14 +211,14 @@ def _read_raw_vtu(path):
     start = raw.index(b"<AppendedData")
     head = ET.fromstring(raw[:start].decode() + "</VTKFile>")
     assert head.get("header_type") == "UInt64"
-    data = raw[raw.index(b"_", start) + 1:]
+    data = raw[raw.index(b"_", start) + 1 :]
     types = {"Float64": "<f8", "Int64": "<i8", "UInt8": "u1", "Float32": "<f4", "Int32": "<i4"}
     out = {}
     for a in head.iter("DataArray"):
         assert a.get("format") == "appended"
         off = int(a.get("offset"))
-        nbytes = int(np.frombuffer(data[off:off + 8], "<u8")[0])
-        out[a.get("Name")] = np.frombuffer(data[off + 8:off + 8 + nbytes], types[a.get("type")])
+        nbytes = int(np.frombuffer(data[off : off + 8], "<u8")[0])
+        out[a.get("Name")] = np.frombuffer(data[off + 8 : off + 8 + nbytes], types[a.get("type")])
     piece = next(head.iter("Piece"))
     return out, int(piece.get("NumberOfPoints"))
 

@@ -10,6 +10,7 @@
   and once a scheduler is back the sweep completes;
 * ``fraglab sweep --scheduler`` writes its HDF5 file and resumes it.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -34,17 +35,23 @@ from fraglab.service.queue import decode_result  # noqa: E402
 from .test_service_e2e import cli, db_rows, free_port, wait_for  # noqa: E402
 
 API = "/api/v1"
-TIMEOUT = 300              # bound on every wait (tiny plates; a busy machine is slow)
-LEASE = "6"                # heartbeats every 2 s: a cancel reaches the dispatcher within 2 s
+TIMEOUT = 300  # bound on every wait (tiny plates; a busy machine is slow)
+LEASE = "6"  # heartbeats every 2 s: a cancel reaches the dispatcher within 2 s
 GATE = Path(__file__).with_name("dask_gate.py")
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TINY = ["--H", "3", "--L", "6", "--sound-speed", "1.5"]
-NOT_COMPARED = {"wall_time", "timings"}        # the only fields that depend on the machine
+NOT_COMPARED = {"wall_time", "timings"}  # the only fields that depend on the machine
 
 
 def spawn(args, log: Path, env=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *args], stdout=open(log, "a"), stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+    return subprocess.Popen(
+        [sys.executable, *args],
+        stdout=open(log, "a"),
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
 
 
 def stop(proc: subprocess.Popen, sig=signal.SIGKILL) -> None:
@@ -75,13 +82,30 @@ class DaskCluster:
         self.start()
 
     def start(self) -> None:
-        self.scheduler = spawn(["-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
-                                str(self.port), "--no-dashboard"], self.tmp / "scheduler.log", self.env)
+        self.scheduler = spawn(
+            ["-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", str(self.port), "--no-dashboard"],
+            self.tmp / "scheduler.log",
+            self.env,
+        )
         wait_for(lambda: listening(self.port), 60, "the Dask scheduler to listen")
         preload = ["--preload", str(GATE)] if self.gate is not None else []
-        self.workers = spawn(["-m", "distributed.cli.dask_worker", self.address, "--nworkers", "2", "--nthreads",
-                              "1", "--no-dashboard", "--host", "127.0.0.1", *preload], self.tmp / "workers.log",
-                             self.env)
+        self.workers = spawn(
+            [
+                "-m",
+                "distributed.cli.dask_worker",
+                self.address,
+                "--nworkers",
+                "2",
+                "--nthreads",
+                "1",
+                "--no-dashboard",
+                "--host",
+                "127.0.0.1",
+                *preload,
+            ],
+            self.tmp / "workers.log",
+            self.env,
+        )
 
     def stop(self) -> None:
         """Kill the scheduler first, then the workers: a scheduler that outlived its workers
@@ -106,8 +130,10 @@ class Service:
     def __init__(self, data: Path, log: Path, *flags: str):
         self.data, self.port = data, free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.proc = spawn(["-m", "fraglab.cli.main", "serve", "--port", str(self.port), "--data", str(data),
-                           "--nice", "0", *flags], log)
+        self.proc = spawn(
+            ["-m", "fraglab.cli.main", "serve", "--port", str(self.port), "--data", str(data), "--nice", "0", *flags],
+            log,
+        )
         wait_for(self.health, 60, "the service to answer /health")
 
     def health(self) -> dict | None:
@@ -133,8 +159,11 @@ class Service:
         return json.loads(out.stdout)["id"]
 
     def wait_done(self, sid: str, state: str = "succeeded") -> dict:
-        v = wait_for(lambda: (v := self.sweep(sid))["state"] in ("succeeded", "failed", "cancelled") and v,
-                     TIMEOUT, f"sweep {sid} to end")
+        v = wait_for(
+            lambda: (v := self.sweep(sid))["state"] in ("succeeded", "failed", "cancelled") and v,
+            TIMEOUT,
+            f"sweep {sid} to end",
+        )
         assert v["state"] == state, v
         return v
 
@@ -149,8 +178,12 @@ def services():
 
 def results(data: Path, sid: str) -> dict[str, dict]:
     """The stored results of a sweep's tasks by spec hash, as dicts without the machine-dependent fields."""
-    rows = db_rows(data, "SELECT r.spec_hash, r.encoding, r.data FROM tasks t JOIN results r "
-                         "ON r.spec_hash = t.spec_hash WHERE t.sweep_id = ?", (sid,))
+    rows = db_rows(
+        data,
+        "SELECT r.spec_hash, r.encoding, r.data FROM tasks t JOIN results r "
+        "ON r.spec_hash = t.spec_hash WHERE t.sweep_id = ?",
+        (sid,),
+    )
     out = {}
     for h, enc, blob in rows:
         d = decode_result(blob, enc).to_dict()
@@ -163,8 +196,11 @@ def assert_each_task_once(data: Path, sid: str, n: int) -> dict[int, int]:
     tasks = db_rows(data, "SELECT id, spec_hash, status, attempts FROM tasks WHERE sweep_id = ?", (sid,))
     assert len(tasks) == n and all(t[2] == "succeeded" for t in tasks), tasks
     hashes = sorted(t[1] for t in tasks)
-    stored = db_rows(data, f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({','.join('?' * n)})"
-                           " GROUP BY spec_hash", hashes)
+    stored = db_rows(
+        data,
+        f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({','.join('?' * n)}) GROUP BY spec_hash",
+        hashes,
+    )
     assert sorted(h for h, _ in stored) == hashes and all(c == 1 for _, c in stored)
     return {t[0]: t[3] for t in tasks}
 
@@ -175,8 +211,9 @@ def gate_files(gate: Path, prefix: str) -> dict[str, int]:
 
 
 def task_of(data: Path, sid: str, hash_prefix: str) -> int:
-    return db_rows(data, "SELECT id FROM tasks WHERE sweep_id = ? AND substr(spec_hash, 1, 16) = ?",
-                   (sid, hash_prefix))[0][0]
+    return db_rows(
+        data, "SELECT id FROM tasks WHERE sweep_id = ? AND substr(spec_hash, 1, 16) = ?", (sid, hash_prefix)
+    )[0][0]
 
 
 @pytest.mark.timeout(600)
@@ -187,10 +224,10 @@ def test_local_cluster_results_are_bit_identical_to_the_local_executor(tmp_path,
     services.append(local_svc)
     wait_for(lambda: dask_svc.executor_state() == "available", TIMEOUT, "/health: executor available")
     health = dask_svc.health()
-    assert health["executor"]["kind"] == "dask" and health["workers"] == 1      # one worker holds the cluster
+    assert health["executor"]["kind"] == "dask" and health["workers"] == 1  # one worker holds the cluster
     grid = ["--v0", "0.2", "0.3", "-r", "2", "--seed", "5"]
     sid = dask_svc.submit(*grid)
-    assert local_svc.submit(*grid) == sid                                       # the same sweep key
+    assert local_svc.submit(*grid) == sid  # the same sweep key
     for svc in (dask_svc, local_svc):
         svc.wait_done(sid)
         assert_each_task_once(svc.data, sid, 4)
@@ -226,8 +263,13 @@ def test_killed_dask_worker_and_restarted_service_run_every_task_once(tmp_path, 
     victim_hash, victim_pid = sorted(started.items())[0]
     victim = task_of(data, sid, victim_hash)
     os.kill(victim_pid, signal.SIGKILL)
-    wait_for(lambda: "Dask worker died" in (db_rows(data, "SELECT coalesce(error, '') FROM tasks WHERE id = ?",
-                                                    (victim,))[0][0]), TIMEOUT, "the killed attempt to be failed")
+    wait_for(
+        lambda: (
+            "Dask worker died" in (db_rows(data, "SELECT coalesce(error, '') FROM tasks WHERE id = ?", (victim,))[0][0])
+        ),
+        TIMEOUT,
+        "the killed attempt to be failed",
+    )
 
     # 2. restart the service while futures run (SIGTERM drains: the runs are cancelled and given back)
     svc.proc.send_signal(signal.SIGTERM)
@@ -238,7 +280,7 @@ def test_killed_dask_worker_and_restarted_service_run_every_task_once(tmp_path, 
     (gate / "open").touch()
     svc.wait_done(sid)
     attempts = assert_each_task_once(data, sid, 3)
-    assert attempts.pop(victim) == 2 and set(attempts.values()) == {1}      # the dead worker's attempt counted
+    assert attempts.pop(victim) == 2 and set(attempts.values()) == {1}  # the dead worker's attempt counted
 
 
 @pytest.mark.timeout(600)
@@ -250,7 +292,7 @@ def test_cancelled_sweep_stops_its_runs_on_the_cluster(tmp_path, clusters, servi
     started = wait_for(lambda: len(s := gate_files(gate, "started")) == 2 and s, TIMEOUT, "two running tasks")
     cli("cancel", sid, "--url", svc.url, "--data", str(svc.data))
     stopped = wait_for(lambda: len(s := gate_files(gate, "stopped")) == 2 and s, TIMEOUT, "the runs to stop")
-    assert stopped.keys() == started.keys()                  # the remote runs themselves raised RunCancelled
+    assert stopped.keys() == started.keys()  # the remote runs themselves raised RunCancelled
     v = svc.wait_done(sid, "cancelled")
     assert v["counts"]["cancelled"] == 3 and not results(svc.data, sid)
 
@@ -264,14 +306,14 @@ def test_scheduler_stopped_mid_sweep_then_back_completes_the_sweep(tmp_path, clu
     sid = svc.submit("--v0", "0.2", "-r", "3", "--seed", "10")
     wait_for(lambda: len(gate_files(gate, "started")) == 2, TIMEOUT, "two running tasks")
 
-    cluster.stop()                                           # scheduler and workers gone
+    cluster.stop()  # scheduler and workers gone
     assert wait_for(lambda: svc.executor_state() == "unavailable", TIMEOUT, "/health: executor unavailable")
     assert svc.health()["status"] == "degraded"
     wait_for(lambda: svc.sweep(sid)["counts"]["queued"] == 3, TIMEOUT, "the tasks back in the queue")
-    assert all(a == 0 for (a,) in db_rows(data, "SELECT attempts FROM tasks"))   # given back, not failed
+    assert all(a == 0 for (a,) in db_rows(data, "SELECT attempts FROM tasks"))  # given back, not failed
 
     (gate / "open").touch()
-    cluster.start()                                          # the same address again
+    cluster.start()  # the same address again
     wait_for(lambda: svc.executor_state() == "available", TIMEOUT, "/health: executor available")
     svc.wait_done(sid)
     attempts = assert_each_task_once(data, sid, 3)
@@ -282,13 +324,32 @@ def test_scheduler_stopped_mid_sweep_then_back_completes_the_sweep(tmp_path, clu
 def test_local_sweep_on_a_scheduler_writes_and_resumes_its_file(tmp_path, clusters):
     cluster = DaskCluster(tmp_path, None)
     clusters.append(cluster)
-    sweep = SweepSpec(thicknesses=(3.0,), velocities=(0.2, 0.3), realisations=2, seed=11, sample={"L": 6.0},
-                      impact={"sound_speed": 1.5})
+    sweep = SweepSpec(
+        thicknesses=(3.0,),
+        velocities=(0.2, 0.3),
+        realisations=2,
+        seed=11,
+        sample={"L": 6.0},
+        impact={"sound_speed": 1.5},
+    )
     out = tmp_path / "sweep.h5"
     first = run_local_sweep(sweep, out, progress=False, scheduler=cluster.address, max_tasks=1)
     assert first.done == 1 and sum(p.n_realisations for p in read_sweep_h5(out)[0]) == 1
-    p = cli("sweep", *TINY, "--v0", "0.2,0.3", "--realisations", "2", "--seed", "11", "--no-progress",
-            "--scheduler", cluster.address, "--out", str(out))
+    p = cli(
+        "sweep",
+        *TINY,
+        "--v0",
+        "0.2,0.3",
+        "--realisations",
+        "2",
+        "--seed",
+        "11",
+        "--no-progress",
+        "--scheduler",
+        cluster.address,
+        "--out",
+        str(out),
+    )
     assert "3 realisations computed, 1 already in" in p.stderr
     points, attrs = read_sweep_h5(out)
     assert attrs["complete"] and sorted((pt.v0, pt.n_realisations) for pt in points) == [(0.2, 2), (0.3, 2)]
@@ -306,6 +367,13 @@ def test_the_slurm_example_makes_jobs_of_one_thread_workers():
         script = cluster.job_script()
     finally:
         cluster.close()
-    for needle in ("#SBATCH --cpus-per-task=32", "#SBATCH -t 12:00:00", "--nthreads 1", "--nworkers 32",
-                   "--lifetime 11h40m", "NUMBA_NUM_THREADS=1", "export FRAGLAB_CACHE="):
+    for needle in (
+        "#SBATCH --cpus-per-task=32",
+        "#SBATCH -t 12:00:00",
+        "--nthreads 1",
+        "--nworkers 32",
+        "--lifetime 11h40m",
+        "NUMBA_NUM_THREADS=1",
+        "export FRAGLAB_CACHE=",
+    ):
         assert needle in script, (needle, script)

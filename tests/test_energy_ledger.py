@@ -2,13 +2,14 @@
 energy is booked, so  E(0) = E_kin + E_el + W_dashpot + W_normal + W_friction + W_relax + E_broken
 holds to the integration error (docs/model.md 6): O(dt^2) for the contacts and the
 fragment-frame damping, O(zeta omega dt) for the beam dashpots (see the dashpot test)."""
+
 import numpy as np
 import pytest
-
 from fraglab.engine.beams import make_beams
 from fraglab.engine.dynamics import Simulation
-from fraglab.engine.state import Particles
 from fraglab.engine.spec import MaterialSpec
+from fraglab.engine.state import Particles
+
 from tests.test_hertz import no_beams
 from tests.test_integrator import block
 
@@ -27,11 +28,11 @@ def test_damped_head_on_collision_books_the_lost_kinetic_energy():
     p.vel[0, 0], p.vel[1, 0] = 0.05, -0.05
     sim = Simulation(p, no_beams(), mat, dt=0.002, zeta_b=0.0, breaking=False)
     e0 = sum(sim.energies()[:2])
-    sim.run(40000)                                   # long after separation
+    sim.run(40000)  # long after separation
     assert np.linalg.norm(p.pos[1] - p.pos[0]) > 1.0
     w_dash, w_n, w_t, w_relax, e_br = sim.ledger()
     ek = sim.energies()[0]
-    assert e0 - ek > 0.05 * e0                      # the collision was inelastic
+    assert e0 - ek > 0.05 * e0  # the collision was inelastic
     assert w_n == pytest.approx(e0 - ek, rel=1e-3)
     assert w_t == 0.0 and w_dash == 0.0 and w_relax == 0.0 and e_br == 0.0
 

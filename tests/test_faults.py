@@ -11,6 +11,7 @@ directory.  Then the server is SIGKILLed in the middle of an HDF5 export.  At th
 consistent, and the export written before the crash intact.  Every wait is bounded and
 waits for an event (a task running, a worker gone, a file written), never for a time.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -25,10 +26,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-
 from fraglab.engine.results_io import read_sweep_h5
-from fraglab.service.export import export_is_valid
 from fraglab.service.data.workers import pid_alive
+from fraglab.service.export import export_is_valid
 from fraglab.service.testing import LiveServer, _wait
 
 log = logging.getLogger(__name__)
@@ -36,10 +36,17 @@ log = logging.getLogger(__name__)
 API = "/api/v1"
 ROOT = Path(__file__).resolve().parents[1]
 ROUNDS = int(os.environ.get("FRAGLAB_FAULT_ROUNDS", "6"))
-WAIT_S = 120.0            # bound on every wait for an event
+WAIT_S = 120.0  # bound on every wait for an event
 # 4 points x 3 realisations (more for more rounds: each round and the export release one)
-BODY = {"thicknesses": [3.0], "velocities": [0.1, 0.2, 0.3, 0.4], "realisations": max(3, (ROUNDS + 5) // 4),
-        "seed": 11, "sample": {"L": 6.0}, "impact": {"sound_speed": 1.5}, "name": "faults"}
+BODY = {
+    "thicknesses": [3.0],
+    "velocities": [0.1, 0.2, 0.3, 0.4],
+    "realisations": max(3, (ROUNDS + 5) // 4),
+    "seed": 11,
+    "sample": {"L": 6.0},
+    "impact": {"sound_speed": 1.5},
+    "name": "faults",
+}
 
 
 def rows(data: Path, sql: str, args=()) -> list:
@@ -60,16 +67,28 @@ class Lab:
     def __init__(self, tmp: Path):
         self.data, self.gate, self.log = tmp / "data", tmp / "gate", tmp / "serve.log"
         self.gate.mkdir()
-        self.env = {"FRAGLAB_GATE_DIR": str(self.gate), "PYTHONPATH": str(ROOT), "FRAGLAB_SHARED_NUMBA_CACHE": "1",
-                    "FRAGLAB_RETRY_BACKOFF_S": "0.2", "FRAGLAB_REAP_INTERVAL_S": "0.5", "FRAGLAB_POLL_S": "0.05",
-                    "FRAGLAB_EXPORT_WAIT_S": "1", "FRAGLAB_GATE_TIMEOUT_S": "300"}
+        self.env = {
+            "FRAGLAB_GATE_DIR": str(self.gate),
+            "PYTHONPATH": str(ROOT),
+            "FRAGLAB_SHARED_NUMBA_CACHE": "1",
+            "FRAGLAB_RETRY_BACKOFF_S": "0.2",
+            "FRAGLAB_REAP_INTERVAL_S": "0.5",
+            "FRAGLAB_POLL_S": "0.05",
+            "FRAGLAB_EXPORT_WAIT_S": "1",
+            "FRAGLAB_GATE_TIMEOUT_S": "300",
+        }
         self.svc: LiveServer | None = None
         self.starts = 0
 
     def start(self) -> LiveServer:
-        self.svc = LiveServer(self.data, workers=2, entry=[sys.executable, "-m", "tests.fault_entry"],
-                              args=["--lease", "2", "--grace", "1", "--nice", "0", "--max-attempts", "1000"],
-                              env=self.env, log_path=self.log).start()
+        self.svc = LiveServer(
+            self.data,
+            workers=2,
+            entry=[sys.executable, "-m", "tests.fault_entry"],
+            args=["--lease", "2", "--grace", "1", "--nice", "0", "--max-attempts", "1000"],
+            env=self.env,
+            log_path=self.log,
+        ).start()
         self.starts += 1
         return self.svc
 
@@ -88,6 +107,7 @@ class Lab:
 
     def fetch_h5(self, sid: str, out: Path) -> Path:
         """GET results.h5, following 202 "exporting" (bounded)."""
+
         def got():
             r = self.get(f"/sweeps/{sid}/results.h5")
             assert r.status_code in (200, 202), r.text
@@ -95,13 +115,14 @@ class Lab:
                 out.write_bytes(r.content)
                 return True
             return False
+
         _wait(got, WAIT_S, "the HDF5 export", 0.2)
         return out
 
 
 @pytest.mark.timeout(900)
 def test_random_kills_lose_and_double_nothing(tmp_path):
-    seed = int(os.environ.get("FRAGLAB_FAULT_SEED", str(random.SystemRandom().randrange(10 ** 6))))
+    seed = int(os.environ.get("FRAGLAB_FAULT_SEED", str(random.SystemRandom().randrange(10**6))))
     rng = random.Random(seed)
     lab = Lab(tmp_path)
     faults: Counter = Counter()
@@ -116,28 +137,38 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
         def release_running() -> list[tuple[int, str, int]]:
             """Release one realisation that a live worker holds (a queued one might wait
             for ever behind two held ones); returns the running tasks."""
-            running = _wait(lambda: [t for t in lab.running() if hashes[t[0]] not in released], WAIT_S,
-                            "a running task not yet released")
+            running = _wait(
+                lambda: [t for t in lab.running() if hashes[t[0]] not in released],
+                WAIT_S,
+                "a running task not yet released",
+            )
             h = hashes[rng.choice(running)[0]]
             released.add(h)
             (lab.gate / f"go-{h[:16]}").touch()
             return running
 
         for rnd in range(ROUNDS):
-            running = release_running()          # it completes now, or races the kill below
+            running = release_running()  # it completes now, or races the kill below
             action = rng.choice(["worker", "worker", "server", "group"])
             if action == "worker":
                 tid, owner, pid = rng.choice(running)
                 os.kill(pid, signal.SIGKILL)
                 # /workers shows it lost once the supervisor saw it exit (issue 9 item 13)
-                _wait(lambda owner=owner: any(w["id"] == owner and w["state"] == "lost"
-                                              for w in lab.get("/workers").json()["workers"]),
-                      WAIT_S, "the killed worker lost")
+                _wait(
+                    lambda owner=owner: any(
+                        w["id"] == owner and w["state"] == "lost" for w in lab.get("/workers").json()["workers"]
+                    ),
+                    WAIT_S,
+                    "the killed worker lost",
+                )
             elif action == "server":
                 orphans = svc.children()
                 svc.kill(group=False)
-                _wait(lambda orphans=orphans: not any(pid_alive(p) for p in orphans), WAIT_S,
-                      "orphaned workers to drain and exit")
+                _wait(
+                    lambda orphans=orphans: not any(pid_alive(p) for p in orphans),
+                    WAIT_S,
+                    "orphaned workers to drain and exit",
+                )
                 svc = lab.start()
             else:
                 svc.kill(group=True)
@@ -146,15 +177,26 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
             log.info("round %d: %s (%d tasks were running)", rnd, action, len(running))
 
         # ---- a kill in the middle of an HDF5 export; the export before it survives ------
-        _wait(lambda: rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'",
-                           (sid,))[0][0], WAIT_S, "a first result")
+        _wait(
+            lambda: rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][
+                0
+            ],
+            WAIT_S,
+            "a first result",
+        )
         old = lab.fetch_h5(sid, tmp_path / "old.h5")
         done = sum(p.n_realisations for p in read_sweep_h5(old)[0])
         (cached,) = [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")]
         old_sha = sha256(cached)
-        release_running()                                                   # one more result: a new export
-        _wait(lambda: rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'",
-                           (sid,))[0][0] > done, WAIT_S, "one more result")
+        release_running()  # one more result: a new export
+        _wait(
+            lambda: (
+                rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][0]
+                > done
+            ),
+            WAIT_S,
+            "one more result",
+        )
         (lab.gate / "export-hold").touch()
         r = lab.get(f"/sweeps/{sid}/results.h5")
         assert r.status_code == 202 and r.json()["state"] == "exporting", r.text
@@ -163,14 +205,18 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
         faults["export"] += 1
         assert cached.exists() and export_is_valid(cached) and sha256(cached) == old_sha
         assert sha256(old) == old_sha and sum(p.n_realisations for p in read_sweep_h5(cached)[0]) == done
-        assert [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")] == [cached]     # nothing half-written served
+        assert [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")] == [cached]  # nothing half-written served
 
         # ---- let everything finish on a fresh server --------------------------------------
         (lab.gate / "export-hold").unlink()
         (lab.gate / "open").touch()
         svc = lab.start()
-        final = _wait(lambda: (v := lab.get(f"/sweeps/{sid}").json())["state"] == "succeeded" and v,
-                      WAIT_S, "the sweep to finish", 0.2)
+        final = _wait(
+            lambda: (v := lab.get(f"/sweeps/{sid}").json())["state"] == "succeeded" and v,
+            WAIT_S,
+            "the sweep to finish",
+            0.2,
+        )
         assert final["counts"] == {"queued": 0, "running": 0, "succeeded": n_tasks, "failed": 0, "cancelled": 0}
 
         # 0 lost, 0 doubled: one succeeded task and one stored result per realisation
@@ -178,21 +224,35 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
         assert len(tasks) == n_tasks and {t[2] for t in tasks} == {"succeeded"}
         assert sorted(t[1] for t in tasks) == sorted(hashes.values())
         q = ",".join("?" * n_tasks)
-        stored = rows(lab.data, f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY 1",
-                      list(hashes.values()))
+        stored = rows(
+            lab.data,
+            f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY 1",
+            list(hashes.values()),
+        )
         assert len(stored) == n_tasks and all(n == 1 for _, n in stored)
-        counters = rows(lab.data, "SELECT n_queued, n_running, n_succeeded, n_failed, n_cancelled FROM sweeps"
-                                  " WHERE id = ?", (sid,))[0]
+        counters = rows(
+            lab.data, "SELECT n_queued, n_running, n_succeeded, n_failed, n_cancelled FROM sweeps WHERE id = ?", (sid,)
+        )[0]
         assert counters == (0, 0, n_tasks, 0, 0)
         final_h5 = lab.fetch_h5(sid, tmp_path / "final.h5")
         points, attrs = read_sweep_h5(final_h5)
         in_file = [str(h) for p in points for h in p.realisations["spec_hash"]]
-        assert sorted(in_file) == sorted(hashes.values())                  # each exactly once
+        assert sorted(in_file) == sorted(hashes.values())  # each exactly once
         assert attrs["n_succeeded"] == n_tasks
         runs = len(list(lab.gate.glob("ran-*")))
         attempts = sum(t[3] for t in tasks)
-        log.info("fault suite (seed %d): %d rounds, faults %s, %d server starts, %d tasks, %d runs, %d attempts, "
-                 "%d results checked", seed, ROUNDS, dict(faults), lab.starts, n_tasks, runs, attempts, len(stored))
+        log.info(
+            "fault suite (seed %d): %d rounds, faults %s, %d server starts, %d tasks, %d runs, %d attempts, "
+            "%d results checked",
+            seed,
+            ROUNDS,
+            dict(faults),
+            lab.starts,
+            n_tasks,
+            runs,
+            attempts,
+            len(stored),
+        )
         assert runs >= n_tasks
     except BaseException:
         if lab.log.exists():

@@ -7,6 +7,7 @@
 * a result computed again that differs from the stored one is an error, never a silent
   replacement; a bit-identical one (another engine digest, a refactor) keeps the store.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,11 +19,10 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from fraglab.engine.version import engine_source_digest
 from fraglab.service import fingerprint
-from fraglab.service.data import results as store
 from fraglab.service.config import Settings
+from fraglab.service.data import results as store
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import Queue, ResultConflict
 from fraglab.service.testing import synthetic_result, tiny_sweep
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_this_code_reproduces_the_golden_digests_and_leaves_a_proof(tmp_path, monkeypatch):
-    monkeypatch.setenv("FRAGLAB_CACHE", str(tmp_path))        # a fresh proof directory
+    monkeypatch.setenv("FRAGLAB_CACHE", str(tmp_path))  # a fresh proof directory
     first = fingerprint.verify()
     assert not first.from_proof and first.engine_digest == engine_source_digest()
     assert fingerprint.proof_path().is_file()
@@ -49,7 +49,9 @@ def _copy_with_changed_constant(dst: Path) -> Path:
     hertz = src / "fraglab" / "engine" / "hertz.py"
     text = hertz.read_text()
     assert "f_el = (4.0 / 3.0) * e_star * sq * xi" in text
-    hertz.write_text(text.replace("f_el = (4.0 / 3.0) * e_star * sq * xi", "f_el = (4.0 / 3.0) * 1.001 * e_star * sq * xi"))
+    hertz.write_text(
+        text.replace("f_el = (4.0 / 3.0) * e_star * sq * xi", "f_el = (4.0 / 3.0) * 1.001 * e_star * sq * xi")
+    )
     return src
 
 
@@ -59,10 +61,16 @@ def test_a_worker_with_a_changed_kernel_constant_refuses_to_claim_work(tmp_path)
     q = Queue(data)
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=2))
     src = _copy_with_changed_constant(tmp_path)
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}     # the copy keys its own cache
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}  # the copy keys its own cache
     env.update(PYTHONPATH=str(src), FRAGLAB_CACHE=str(tmp_path / "cache"))
-    p = subprocess.run([sys.executable, "-m", "fraglab.service.worker", "--data", str(data), "--poll", "0.05",
-                        "--nice", "0"], env=env, cwd=tmp_path, capture_output=True, text=True, timeout=880)
+    p = subprocess.run(
+        [sys.executable, "-m", "fraglab.service.worker", "--data", str(data), "--poll", "0.05", "--nice", "0"],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=880,
+    )
     assert p.returncode == fingerprint.EXIT_REFUSED, p.stderr[-3000:]
     assert "refusing to claim work" in p.stderr and "does not reproduce the golden results" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
@@ -70,7 +78,7 @@ def test_a_worker_with_a_changed_kernel_constant_refuses_to_claim_work(tmp_path)
     assert [(r["status"], r["attempts"], r["lease_owner"]) for r in rows] == [("queued", 0, None)] * 2
     assert [w.state for w in q.list_workers()] == ["refused"]
     assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 0
-    assert not list((tmp_path / "cache").glob("fingerprints/*.json"))           # no proof for that code
+    assert not list((tmp_path / "cache").glob("fingerprints/*.json"))  # no proof for that code
     q.close()
 
 
@@ -107,8 +115,15 @@ def test_a_different_result_for_a_stored_spec_is_an_error_and_keeps_the_stored_o
     # the same result again (another wall time, another engine digest: a bit-identical refactor) is fine
     again = dataclasses.replace(synthetic_result(first.spec_hash, seed=1), wall_time=123.0)
     with q.conn:
-        store.insert_result(q.conn, first.spec_hash, again, store.encode_result(again), task_id=first.id, now=0.0,
-                            engine_digest="0123456789abcdef")
+        store.insert_result(
+            q.conn,
+            first.spec_hash,
+            again,
+            store.encode_result(again),
+            task_id=first.id,
+            now=0.0,
+            engine_digest="0123456789abcdef",
+        )
     assert q.conn.execute("SELECT data, sha256 FROM results").fetchall() == stored
     q.close()
 
@@ -124,10 +139,18 @@ def test_a_worker_fails_a_task_whose_result_conflicts_with_the_store(tmp_path):
     def run(spec, progress=None):
         side = Queue(tmp_path)
         with side.conn:
-            store.insert_result(side.conn, spec_hash, other, store.encode_result(other), task_id=0, now=0.0,
-                                engine_digest="elsewhere0000000")
+            store.insert_result(
+                side.conn,
+                spec_hash,
+                other,
+                store.encode_result(other),
+                task_id=0,
+                now=0.0,
+                engine_digest="elsewhere0000000",
+            )
         side.close()
         return synthetic_result(spec_hash, seed=6, n_fragments=5)
+
     w = Worker(Settings(data_dir=tmp_path, lease_s=5, poll_s=0.05), executor=ThreadExecutor(run), queue=q)
     w.run(max_tasks=1, idle_exit_s=1)
     row = q.task_rows(view.id)[0]

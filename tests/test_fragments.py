@@ -1,10 +1,10 @@
 """Tests of engine/fragments.py: fragments as connected components of the intact-beam
 graph (docs/model.md 10.1) and their bulk / surface / spanning classes (docs/model.md 10.6)."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from fraglab.engine.fragments import classify, components, corner_distances, identify, sample_box
 from fraglab.engine.spec import CLASS_BULK, CLASS_SPANNING, CLASS_SURFACE
 
@@ -30,6 +30,7 @@ def _same_partition(labels, groups):
 # components (docs/model.md 10.1)
 # --------------------------------------------------------------------------------------
 
+
 def test_components_chain_is_one_fragment():
     bi, bj = _beams([(0, 1), (1, 2), (2, 3), (3, 4)])
     lab = components(5, bi, bj, np.ones(4, bool))
@@ -51,7 +52,7 @@ def test_components_no_beams_all_isolated():
 def test_components_broken_beam_splits_chain():
     bi, bj = _beams([(0, 1), (1, 2), (2, 3), (3, 4), (4, 5)])
     intact = np.ones(5, bool)
-    intact[2] = False                               # beam 2-3 broken
+    intact[2] = False  # beam 2-3 broken
     _same_partition(components(6, bi, bj, intact), [[0, 1, 2], [3, 4, 5]])
 
 
@@ -71,6 +72,7 @@ def test_components_beam_order_reversed_indices():
 # --------------------------------------------------------------------------------------
 # identify: masses, sizes, sort order, labels, boxes
 # --------------------------------------------------------------------------------------
+
 
 def _line_pos(n, spacing=1.0):
     pos = np.zeros((n, 3))
@@ -124,10 +126,7 @@ def test_identify_ties_broken_by_smallest_member_index():
 
 
 def test_identify_bboxes_from_original_positions():
-    pos0 = np.array([[0.0, 0.0, 0.0],
-                     [1.0, 2.0, -1.0],
-                     [0.5, -3.0, 4.0],
-                     [7.0, 7.0, 7.0]])
+    pos0 = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, -1.0], [0.5, -3.0, 4.0], [7.0, 7.0, 7.0]])
     mass = np.array([1.0, 1.0, 1.0, 0.5])
     bi, bj = _beams([(0, 1), (1, 2)])
     fr = identify(pos0, mass, bi, bj, np.ones(2, bool))
@@ -158,7 +157,7 @@ def test_sample_box_of_centres():
 # corner distances and classes (docs/model.md 10.6)
 # --------------------------------------------------------------------------------------
 
-SAMPLE = np.array([0.0, 10.0, 0.0, 10.0, 0.0, 3.0])   # X0, X1, Y0, Y1, Z0, Z1
+SAMPLE = np.array([0.0, 10.0, 0.0, 10.0, 0.0, 3.0])  # X0, X1, Y0, Y1, Z0, Z1
 
 
 def test_corner_distances_hand_box():
@@ -166,8 +165,7 @@ def test_corner_distances_hand_box():
     box = np.array([[1.0, 2.0, 4.0, 9.5, 1.0, 1.5]])
     d = corner_distances(box, SAMPLE)
     assert d.shape == (1, 8)
-    expect = sorted(min(x, 10 - x, y, 10 - y, z, 3 - z)
-                    for x in (1.0, 2.0) for y in (4.0, 9.5) for z in (1.0, 1.5))
+    expect = sorted(min(x, 10 - x, y, 10 - y, z, 3 - z) for x in (1.0, 2.0) for y in (4.0, 9.5) for z in (1.0, 1.5))
     np.testing.assert_allclose(sorted(d[0]), expect)
 
 
@@ -179,18 +177,21 @@ def test_corner_distances_point_box():
 @pytest.mark.parametrize("rule", ["axis", "corners"])
 def test_classify_bulk_surface_spanning(rule):
     """docs/model.md 10.6 item 5 on hand-made boxes, under both rules."""
-    boxes = np.array([
-        [4.0, 6.0, 4.0, 6.0, 1.0, 2.0],      # bulk: every corner >= 1 from the surface
-        [0.1, 6.0, 4.0, 6.0, 1.0, 2.0],      # surface: x0 within delta of X0
-        [4.0, 6.0, 4.0, 6.0, 1.0, 2.9],      # surface: top face
-        [0.1, 9.9, 4.0, 6.0, 1.0, 2.0],      # spanning in x
-        [4.0, 6.0, 0.0, 10.0, 1.0, 2.0],     # spanning in y
-        [4.0, 6.0, 4.0, 6.0, 0.15, 2.85],    # spanning in z (thickness)
-        [0.0, 10.0, 0.0, 10.0, 0.0, 3.0],    # the whole sample
-    ])
+    boxes = np.array(
+        [
+            [4.0, 6.0, 4.0, 6.0, 1.0, 2.0],  # bulk: every corner >= 1 from the surface
+            [0.1, 6.0, 4.0, 6.0, 1.0, 2.0],  # surface: x0 within delta of X0
+            [4.0, 6.0, 4.0, 6.0, 1.0, 2.9],  # surface: top face
+            [0.1, 9.9, 4.0, 6.0, 1.0, 2.0],  # spanning in x
+            [4.0, 6.0, 0.0, 10.0, 1.0, 2.0],  # spanning in y
+            [4.0, 6.0, 4.0, 6.0, 0.15, 2.85],  # spanning in z (thickness)
+            [0.0, 10.0, 0.0, 10.0, 0.0, 3.0],  # the whole sample
+        ]
+    )
     cls = classify(boxes, SAMPLE, delta=0.2, rule=rule)
-    np.testing.assert_array_equal(cls, [CLASS_BULK, CLASS_SURFACE, CLASS_SURFACE, CLASS_SPANNING,
-                                        CLASS_SPANNING, CLASS_SPANNING, CLASS_SPANNING])
+    np.testing.assert_array_equal(
+        cls, [CLASS_BULK, CLASS_SURFACE, CLASS_SURFACE, CLASS_SPANNING, CLASS_SPANNING, CLASS_SPANNING, CLASS_SPANNING]
+    )
     assert cls.dtype == np.int8
 
 
@@ -202,12 +203,15 @@ def test_classify_default_rule_is_axis_and_delta_02():
     assert classify(np.array([[0.25, 0.25, 5, 5, 1.5, 1.5]]), SAMPLE)[0] == CLASS_BULK
 
 
-@pytest.mark.parametrize("box", [
-    [0.1, 0.1, 5.0, 5.0, 1.5, 1.5],          # size-1 fragment in the x0 wall layer
-    [5.0, 5.0, 9.9, 9.9, 1.5, 1.5],          # size-1 fragment in the y1 wall layer
-    [5.0, 5.0, 5.0, 5.0, 2.95, 2.95],        # size-1 fragment in the top layer
-    [0.0, 0.15, 2.0, 8.0, 0.5, 2.5],         # one-layer wall fragment, x0 ~ x1 ~ X0
-])
+@pytest.mark.parametrize(
+    "box",
+    [
+        [0.1, 0.1, 5.0, 5.0, 1.5, 1.5],  # size-1 fragment in the x0 wall layer
+        [5.0, 5.0, 9.9, 9.9, 1.5, 1.5],  # size-1 fragment in the y1 wall layer
+        [5.0, 5.0, 5.0, 5.0, 2.95, 2.95],  # size-1 fragment in the top layer
+        [0.0, 0.15, 2.0, 8.0, 0.5, 2.5],  # one-layer wall fragment, x0 ~ x1 ~ X0
+    ],
+)
 def test_classify_degenerate_wall_boxes(box):
     """docs/model.md 10.6 item 5, degenerate case: a box lying entirely within delta of one face
     is "surface" under rule="axis" ([PROPOSED]) but "spanning" under the literal
@@ -238,16 +242,16 @@ def test_classify_rules_agree_on_non_degenerate_boxes():
 def test_classify_delta_threshold_inclusive():
     """docs/model.md 10.6 item 4: a corner is near when its distance is <= delta (exact values)."""
     sample = np.array([0.0, 8.0, 0.0, 8.0, 0.0, 4.0])
-    delta = 0.25                                          # exactly representable
-    at = np.array([[0.25, 4.0, 3.0, 5.0, 1.0, 3.0]])      # x0 exactly delta from X0
-    beyond = np.array([[0.25 + 2 ** -20, 4.0, 3.0, 5.0, 1.0, 3.0]])
+    delta = 0.25  # exactly representable
+    at = np.array([[0.25, 4.0, 3.0, 5.0, 1.0, 3.0]])  # x0 exactly delta from X0
+    beyond = np.array([[0.25 + 2**-20, 4.0, 3.0, 5.0, 1.0, 3.0]])
     assert classify(at, sample, delta)[0] == CLASS_SURFACE
     assert classify(beyond, sample, delta)[0] == CLASS_BULK
     # spanning with both bounds exactly at delta of opposite faces
     span = np.array([[0.25, 7.75, 3.0, 5.0, 1.0, 3.0]])
     assert classify(span, sample, delta, "axis")[0] == CLASS_SPANNING
     assert classify(span, sample, delta, "corners")[0] == CLASS_SPANNING
-    short = np.array([[0.25, 7.75 - 2 ** -20, 3.0, 5.0, 1.0, 3.0]])
+    short = np.array([[0.25, 7.75 - 2**-20, 3.0, 5.0, 1.0, 3.0]])
     assert classify(short, sample, delta, "axis")[0] == CLASS_SURFACE
 
 

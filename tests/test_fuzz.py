@@ -8,6 +8,7 @@ cases per operation and mode (default 250, about 2 000 requests), at most
 ``FRAGLAB_FUZZ_BUDGET_S`` seconds (default 300; it takes about 20).  The seed is ``FRAGLAB_FUZZ_SEED`` (default
 random, printed on failure).  The longer profile is ``scripts/fuzz_service.py``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -25,33 +26,46 @@ log = logging.getLogger(__name__)
 
 API = "/api/v1"
 EXAMPLES = int(os.environ.get("FRAGLAB_FUZZ_EXAMPLES", "250"))
-BUDGET_S = float(os.environ.get("FRAGLAB_FUZZ_BUDGET_S", "300"))      # a safety net: ~20 s here
-BODY = {"thicknesses": [3.0], "velocities": [0.2, 0.3], "realisations": 2, "sample": {"L": 6.0},
-        "impact": {"sound_speed": 1.5}}
+BUDGET_S = float(os.environ.get("FRAGLAB_FUZZ_BUDGET_S", "300"))  # a safety net: ~20 s here
+BODY = {
+    "thicknesses": [3.0],
+    "velocities": [0.2, 0.3],
+    "realisations": 2,
+    "sample": {"L": 6.0},
+    "impact": {"sound_speed": 1.5},
+}
 
 
 @pytest.mark.timeout(600)
 def test_fuzzing_the_live_schema_gives_no_5xx(tmp_path):
-    seed = int(os.environ.get("FRAGLAB_FUZZ_SEED", str(random.SystemRandom().randrange(10 ** 6))))
+    seed = int(os.environ.get("FRAGLAB_FUZZ_SEED", str(random.SystemRandom().randrange(10**6))))
     data = tmp_path / "data"
-    with LiveServer(data, args=["--max-tasks", "200", "--max-realisations", "50"],
-                    log_path=tmp_path / "serve.log") as svc:
+    with LiveServer(
+        data, args=["--max-tasks", "200", "--max-realisations", "50"], log_path=tmp_path / "serve.log"
+    ) as svc:
         ids = []
         for s in (1, 2):
             r = httpx.post(svc.url + API + "/sweeps", json={**BODY, "seed": s}, headers=svc.auth, timeout=30)
             assert r.status_code == 201, r.text
             ids.append(r.json()["id"])
-        assert len(claim_loop(str(data), "fuzz-setup", 0.0)) == 8     # results, synthetic (no workers)
+        assert len(claim_loop(str(data), "fuzz-setup", 0.0)) == 8  # results, synthetic (no workers)
         out = fuzz_api(svc.url, svc.token, examples=EXAMPLES, time_budget_s=BUDGET_S, seed=seed, sweep_ids=ids)
-        log.info("fuzz (seed %d): %d requests over %d operations, statuses %s, %d unsendable, seconds %s", seed,
-                 out["requests"], out["operations"], dict(out["by_status"]), out["unsendable"], out.get("seconds"))
+        log.info(
+            "fuzz (seed %d): %d requests over %d operations, statuses %s, %d unsendable, seconds %s",
+            seed,
+            out["requests"],
+            out["operations"],
+            dict(out["by_status"]),
+            out["unsendable"],
+            out.get("seconds"),
+        )
         assert not out["server_errors"], f"seed {seed}: 5xx answers: {out['server_errors'][:5]}"
         assert not out["transport_errors"], f"seed {seed}: no answer: {out['transport_errors'][:5]}"
         assert out["operations"] == 8, out
         # every case was sent, unless the time budget cut the run short (then it ran for minutes)
         assert out["requests"] >= (100 if out["stopped_early"] else min(1000, 4 * EXAMPLES)), out
         # the server is still whole: it answers, and the sweeps with results are intact
-        h = httpx.get(svc.url + API + "/health", timeout=10)    # degraded (503) only for the queued work:
+        h = httpx.get(svc.url + API + "/health", timeout=10)  # degraded (503) only for the queued work:
         assert h.json()["problems"] == [p for p in h.json()["problems"] if p.startswith("no live worker")], h.text
         for sid in ids:
             v = httpx.get(f"{svc.url}{API}/sweeps/{sid}", timeout=10).json()

@@ -2,6 +2,7 @@
 when the store cannot be written (a full disk: a small tmpfs where this machine may mount
 one, and SQLite's own page limit everywhere), when the database fails its check (a malformed
 file), or when no worker is alive while work is queued."""
+
 from __future__ import annotations
 
 import os
@@ -9,7 +10,6 @@ import subprocess
 
 import pytest
 from fastapi.testclient import TestClient
-
 from fraglab.service import db
 from fraglab.service.api import create_app
 from fraglab.service.auth import read_token
@@ -40,7 +40,7 @@ def test_health_is_ok_then_degraded_while_work_waits_for_no_worker(tmp_path):
     body = _degraded(client, "no live worker while 4 tasks are queued")
     assert body["workers"] == 0
     q = Queue(tmp_path)
-    q.register_worker("alive", pid=os.getpid())           # a live worker on this host
+    q.register_worker("alive", pid=os.getpid())  # a live worker on this host
     r = client.get(f"{API}/health")
     assert r.status_code == 200 and r.json()["workers"] == 1, r.text
     q.close()
@@ -56,11 +56,12 @@ def test_health_at_sqlites_page_limit_is_degraded(tmp_path, monkeypatch):
         n = conn.execute("PRAGMA page_count").fetchone()[0]
         conn.execute(f"PRAGMA max_page_count = {n}")
         return conn
+
     monkeypatch.setattr(db, "connect", at_the_limit)
     client, auth = _app(tmp_path)
     body = _degraded(client, "cannot be written", "full")
     assert body["store"]["writable"] is False
-    r = client.post(f"{API}/sweeps", json={**BODY, "realisations": 50}, headers=auth)       # 100 tasks
+    r = client.post(f"{API}/sweeps", json={**BODY, "realisations": 50}, headers=auth)  # 100 tasks
     assert r.status_code == 503 and r.json()["message"].startswith("storage error: database or disk is full"), r.text
     monkeypatch.setattr(db, "connect", connect)
     client, auth = _app(tmp_path)
@@ -71,8 +72,11 @@ def test_health_at_sqlites_page_limit_is_degraded(tmp_path, monkeypatch):
 def small_tmpfs(tmp_path):
     mnt = tmp_path / "mnt"
     mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode != 0:
+    if (
+        os.geteuid() != 0
+        or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], capture_output=True).returncode
+        != 0
+    ):
         pytest.skip("this machine does not let the tests mount a tmpfs (the page-limit test covers it)")
     yield mnt
     subprocess.run(["umount", "-l", str(mnt)], check=False)
@@ -84,7 +88,7 @@ def test_health_on_a_full_disk_is_degraded(small_tmpfs):
     assert client.post(f"{API}/sweeps", json=BODY, headers=auth).status_code == 201
     Queue(data).register_worker("alive", pid=os.getpid())
     assert client.get(f"{API}/health").status_code == 200
-    with open(small_tmpfs / "filler", "wb") as f:            # fill the disk
+    with open(small_tmpfs / "filler", "wb") as f:  # fill the disk
         try:
             while True:
                 f.write(b"\0" * (64 << 10))
@@ -103,7 +107,7 @@ def test_health_on_a_malformed_database_is_degraded_and_writes_stop(tmp_path):
     q = Queue(tmp_path)
     q.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     q.close()
-    with open(db.db_path(tmp_path), "r+b") as f:             # the live server's file: pages after the first zeroed
+    with open(db.db_path(tmp_path), "r+b") as f:  # the live server's file: pages after the first zeroed
         f.seek(4096)
         size = os.path.getsize(db.db_path(tmp_path))
         f.write(b"\0" * (size - 4096))

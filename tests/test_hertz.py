@@ -2,27 +2,40 @@
 
 import numpy as np
 import pytest
-
 from fraglab.engine.beams import BeamArrays
 from fraglab.engine.dynamics import Simulation
-from fraglab.engine.state import Particles
 from fraglab.engine.hertz import hertz_collision_time, hertz_energy, hertz_normal
 from fraglab.engine.spec import MaterialSpec
+from fraglab.engine.state import Particles
 
 
 def no_beams():
     z3 = np.zeros((0, 3))
     z = np.zeros(0)
     zi = np.zeros(0, np.int64)
-    return BeamArrays(i=zi, j=zi.copy(), l0=z, r_b=z, k_ax=z, k_b=z, k_t=z, c_ax=z, c_rot=z, bx_i=z3, by_i=z3,
-                      bx_j=z3, by_j=z3, intact=np.zeros(0, np.uint8))
+    return BeamArrays(
+        i=zi,
+        j=zi.copy(),
+        l0=z,
+        r_b=z,
+        k_ax=z,
+        k_b=z,
+        k_t=z,
+        c_ax=z,
+        c_rot=z,
+        bx_i=z3,
+        by_i=z3,
+        bx_j=z3,
+        by_j=z3,
+        intact=np.zeros(0, np.uint8),
+    )
 
 
 def test_normal_force_law():
     """F_n = (4/3) E* sqrt(R_eff) xi^(3/2) without damping, U = (8/15) E* sqrt(R_eff) xi^(5/2),
     and dU/dxi = F_n."""
     e_star, r_eff, xi = 0.5333, 0.25, 1e-3
-    assert hertz_normal(xi, r_eff, 0.1, 0.0, e_star, 0.0) == pytest.approx(4 / 3 * e_star * 0.5 * xi ** 1.5)
+    assert hertz_normal(xi, r_eff, 0.1, 0.0, e_star, 0.0) == pytest.approx(4 / 3 * e_star * 0.5 * xi**1.5)
     h = 1e-7
     dU = (hertz_energy(xi + h, r_eff, e_star) - hertz_energy(xi - h, r_eff, e_star)) / (2 * h)
     assert dU == pytest.approx(hertz_normal(xi, r_eff, 0.1, 0.0, e_star, 0.0), rel=1e-6)
@@ -73,6 +86,7 @@ def test_broken_pair_contact_reference(rest_contact):
     rest_contact the contact distance is l_0, so the pair at its rest distance feels no force;
     with plain Hertz it is pushed apart by (4/3) E* sqrt(R_eff) xi^(3/2), xi = R_i + R_j - l_0."""
     from fraglab.engine.beams import make_beams
+
     mat = MaterialSpec(rest_contact=rest_contact, zeta_n=0.0)
     l0 = 0.996
     p = Particles.at_rest(np.array([[0.0, 0, 0], [l0, 0, 0]]), np.array([0.5, 0.5]))

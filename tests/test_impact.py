@@ -1,13 +1,13 @@
 """Tests of engine/impact.py: selection of the impacted group and its initial velocities
 (docs/model.md 7)."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from fraglab.engine.impact import CONTACT_TOL, SURFACE_TOL, impact_velocities, select_impacted
 
-NX, NY, NZ = 7, 5, 3          # non-square on purpose: a swapped axis shows up
+NX, NY, NZ = 7, 5, 3  # non-square on purpose: a swapped axis shows up
 
 
 def lattice(nx=NX, ny=NY, nz=NZ, spacing=1.0, radius=0.5):
@@ -30,12 +30,12 @@ def test_tolerances_are_five_hundredths():
     s, behind = idx[0, 2, 1], idx[1, 2, 1]
     for gap, inside in ((0.049, True), (0.051, False)):
         p = pos.copy()
-        p[idx[1:, :, :].ravel(), 0] += gap          # every deeper layer moves back by the gap
+        p[idx[1:, :, :].ravel(), 0] += gap  # every deeper layer moves back by the gap
         g = select_impacted(p, rad)
         assert g[0] == s and (behind in g[1:]) is inside, gap
     for depth, surface in ((0.049, True), (0.051, False)):
         p = pos.copy()
-        p[s, 0] += depth                            # the centre particle sinks into the face
+        p[s, 0] += depth  # the centre particle sinks into the face
         assert bool(select_impacted(p, rad)[0] == s) is surface, depth
 
 
@@ -44,19 +44,22 @@ def test_x0_face_centre_particle_and_contact_neighbours():
     contact neighbours in a simple cubic packing are its 5 face neighbours (gap 0); the
     diagonal ones (gap sqrt(2) - 1) are not in contact."""
     pos, rad, idx = lattice()
-    g = select_impacted(pos, rad)                        # defaults: face x0, contact
+    g = select_impacted(pos, rad)  # defaults: face x0, contact
     assert g.dtype == np.int64
     assert g[0] == idx[0, 2, 1]
     expect = sorted([idx[1, 2, 1], idx[0, 1, 1], idx[0, 3, 1], idx[0, 2, 0], idx[0, 2, 2]])
     np.testing.assert_array_equal(g[1:], expect)
 
 
-@pytest.mark.parametrize("face, s, nbrs", [
-    ("x0", (0, 2, 1), [(1, 2, 1), (0, 1, 1), (0, 3, 1), (0, 2, 0), (0, 2, 2)]),
-    ("x1", (6, 2, 1), [(5, 2, 1), (6, 1, 1), (6, 3, 1), (6, 2, 0), (6, 2, 2)]),
-    ("y0", (3, 0, 1), [(3, 1, 1), (2, 0, 1), (4, 0, 1), (3, 0, 0), (3, 0, 2)]),
-    ("y1", (3, 4, 1), [(3, 3, 1), (2, 4, 1), (4, 4, 1), (3, 4, 0), (3, 4, 2)]),
-])
+@pytest.mark.parametrize(
+    "face, s, nbrs",
+    [
+        ("x0", (0, 2, 1), [(1, 2, 1), (0, 1, 1), (0, 3, 1), (0, 2, 0), (0, 2, 2)]),
+        ("x1", (6, 2, 1), [(5, 2, 1), (6, 1, 1), (6, 3, 1), (6, 2, 0), (6, 2, 2)]),
+        ("y0", (3, 0, 1), [(3, 1, 1), (2, 0, 1), (4, 0, 1), (3, 0, 0), (3, 0, 2)]),
+        ("y1", (3, 4, 1), [(3, 3, 1), (2, 4, 1), (4, 4, 1), (3, 4, 0), (3, 4, 2)]),
+    ],
+)
 def test_all_side_faces(face, s, nbrs):
     """docs/model.md 7, step 1: any of the four side faces; the face centre uses the other in-plane
     axis and z."""
@@ -79,17 +82,17 @@ def test_surface_tolerance():
     pos, rad, idx = lattice()
     c = idx[0, 2, 1]
     pos_in = pos.copy()
-    pos_in[c, 0] += 0.04                    # recessed but within tolerance: still selected
+    pos_in[c, 0] += 0.04  # recessed but within tolerance: still selected
     assert select_impacted(pos_in, rad)[0] == c
     pos_out = pos.copy()
-    pos_out[c, 0] += 0.06                   # recessed beyond the tolerance: not surface
+    pos_out[c, 0] += 0.06  # recessed beyond the tolerance: not surface
     s = select_impacted(pos_out, rad)[0]
     assert s != c
     assert s in {idx[0, 1, 1], idx[0, 3, 1], idx[0, 2, 0], idx[0, 2, 2]}
     # a smaller particle whose surface reaches the wall is a surface particle
     pos_r, rad_r = pos.copy(), rad.copy()
     rad_r[c] = 0.4
-    pos_r[c, 0] = -0.1 + 0.03               # x - R = -0.47 <= -0.5 + 0.05
+    pos_r[c, 0] = -0.1 + 0.03  # x - R = -0.47 <= -0.5 + 0.05
     assert select_impacted(pos_r, rad_r)[0] == c
 
 
@@ -105,7 +108,7 @@ def test_surface_tolerance_x1_mirrored():
 
 def _gap_cloud():
     """s at the origin on the x0 face with neighbours at known surface gaps."""
-    pos = [[0.0, 0.0, 0.0]]                 # 0: s
+    pos = [[0.0, 0.0, 0.0]]  # 0: s
     rad = [0.5]
     gaps = {}
 
@@ -114,15 +117,15 @@ def _gap_cloud():
         rad.append(r)
         gaps[len(pos) - 1] = gap
 
-    add([1.0 + 0.03, 0.0, 0.0], 0.5, 0.03)          # 1 in
-    add([0.0, 1.0 + 0.07, 0.0], 0.5, 0.07)          # 2 out (but a surface particle)
-    add([0.0, -(1.0 + 0.049), 0.0], 0.5, 0.049)     # 3 in
-    add([0.0, 0.0, 0.9 + 0.04], 0.4, 0.04)          # 4 in, other radius
-    add([0.0, 0.0, -(0.9 + 0.06)], 0.4, 0.06)       # 5 out
-    add([0.95, 0.0, 0.0 + 0.0], 0.45, -0.0)         # 6 overlapping (gap 0) - in
-    add([3.0, 0.0, 0.0], 0.5, 2.0)                  # 7 far
-    add([0.7, 0.7, 0.0], 0.5, np.hypot(0.7, 0.7) - 1.0)    # 8 overlapping, gap < 0 - in
-    add([0.0, 0.6, 0.9], 0.5, np.hypot(0.6, 0.9) - 1.0)    # 9 gap ~0.0817 - out
+    add([1.0 + 0.03, 0.0, 0.0], 0.5, 0.03)  # 1 in
+    add([0.0, 1.0 + 0.07, 0.0], 0.5, 0.07)  # 2 out (but a surface particle)
+    add([0.0, -(1.0 + 0.049), 0.0], 0.5, 0.049)  # 3 in
+    add([0.0, 0.0, 0.9 + 0.04], 0.4, 0.04)  # 4 in, other radius
+    add([0.0, 0.0, -(0.9 + 0.06)], 0.4, 0.06)  # 5 out
+    add([0.95, 0.0, 0.0 + 0.0], 0.45, -0.0)  # 6 overlapping (gap 0) - in
+    add([3.0, 0.0, 0.0], 0.5, 2.0)  # 7 far
+    add([0.7, 0.7, 0.0], 0.5, np.hypot(0.7, 0.7) - 1.0)  # 8 overlapping, gap < 0 - in
+    add([0.0, 0.6, 0.9], 0.5, np.hypot(0.6, 0.9) - 1.0)  # 9 gap ~0.0817 - out
     return np.array(pos), np.array(rad), gaps
 
 
@@ -145,7 +148,7 @@ def test_beam_neighbours():
     beam_i = np.array([s, far1, other, s, near, idx[1, 2, 1]], np.int64)
     beam_j = np.array([far1, other, idx[6, 2, 1], near, idx[0, 3, 2], idx[2, 2, 1]], np.int64)
     beam_i = np.append(beam_i, far2)
-    beam_j = np.append(beam_j, s)                    # s as the j end
+    beam_j = np.append(beam_j, s)  # s as the j end
     g = select_impacted(pos, rad, neighbours="beam", beam_i=beam_i, beam_j=beam_j)
     assert g[0] == s
     np.testing.assert_array_equal(g[1:], sorted([far1, near, far2]))
@@ -155,8 +158,9 @@ def test_beam_neighbours_duplicates_collapsed():
     pos, rad, idx = lattice()
     s = idx[0, 2, 1]
     a = idx[1, 2, 1]
-    g = select_impacted(pos, rad, neighbours="beam", beam_i=np.array([s, a], np.int64),
-                        beam_j=np.array([a, s], np.int64))
+    g = select_impacted(
+        pos, rad, neighbours="beam", beam_i=np.array([s, a], np.int64), beam_j=np.array([a, s], np.int64)
+    )
     np.testing.assert_array_equal(g, [s, a])
 
 
@@ -166,13 +170,13 @@ def test_radius_neighbours_are_the_lattice_shells_within_reach():
     |n|^2 <= R^2: the 6 faces' shell (|n| = 1) and the 12 edges' (sqrt 2) for R = 1.5,
     plus the 8 corners' (sqrt 3) for R = 1.8, cut by the sample's boundary."""
     pos, rad, idx = lattice()
-    g0 = select_impacted(pos, rad)                        # the selected particle s
+    g0 = select_impacted(pos, rad)  # the selected particle s
     s = g0[0]
     off = np.rint(pos - pos[s]).astype(int)
     for reach, shells in ((1.5, 2), (1.8, 3)):
         g = select_impacted(pos, rad, neighbours="radius", group_radius=reach)
         assert g[0] == s
-        n2 = (off ** 2).sum(axis=1)
+        n2 = (off**2).sum(axis=1)
         expected = np.flatnonzero((n2 >= 1) & (n2 <= shells))
         np.testing.assert_array_equal(g[1:], expected)
     # s on the x = 0 face: 5 face neighbours (none at -x) and 8 edge neighbours
@@ -197,14 +201,14 @@ def test_common_direction():
     mass = _masses(pos.shape[0])
     g = select_impacted(pos, rad)
     v0 = 0.37
-    vel = impact_velocities(pos, mass, g, v0)               # default "common"
+    vel = impact_velocities(pos, mass, g, v0)  # default "common"
     r_cm = (mass[:, None] * pos).sum(0) / mass.sum()
     d = r_cm - pos[g[0]]
     expect = v0 * d / np.linalg.norm(d)
     assert vel.shape == (g.size, 3)
     np.testing.assert_allclose(vel, np.tile(expect, (g.size, 1)), rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(np.linalg.norm(vel, axis=1), v0, rtol=1e-12)
-    assert vel[0, 0] > 0.9 * v0          # x0 face: inward, roughly along +x
+    assert vel[0, 0] > 0.9 * v0  # x0 face: inward, roughly along +x
     # R_cm is mass weighted: not the plain mean
     mass2 = mass.copy()
     mass2[-1] *= 50.0
@@ -245,8 +249,8 @@ def test_impact_energy(direction):
     g = select_impacted(pos, rad)
     v0 = 0.45
     vel = impact_velocities(pos, mass, g, v0, direction)
-    e = 0.5 * float((mass[g] * (vel ** 2).sum(axis=1)).sum())
-    assert e == pytest.approx(0.5 * mass[g].sum() * v0 ** 2, rel=1e-12)
+    e = 0.5 * float((mass[g] * (vel**2).sum(axis=1)).sum())
+    assert e == pytest.approx(0.5 * mass[g].sum() * v0**2, rel=1e-12)
 
 
 def test_prepare_on_real_packing_energy_and_group():
@@ -254,11 +258,13 @@ def test_prepare_on_real_packing_energy_and_group():
     (the default, docs/model.md 7), s lies on the x0 face, every group particle has speed v0 c and E_imp = 1/2 sum m (v0 c)^2."""
     from fraglab.engine.realisation import prepare
     from fraglab.engine.spec import RealisationSpec
+
     spec = RealisationSpec.from_dict({"sample": {"L": 6.0, "H": 3.0}, "impact": {"v0": 0.3}, "seed": 1})
     c = 1.5
     part, beams, group, e_imp, _ = prepare(spec, c)
-    np.testing.assert_array_equal(group, select_impacted(part.pos, part.radius, neighbours="beam",
-                                                         beam_i=beams.i, beam_j=beams.j))
+    np.testing.assert_array_equal(
+        group, select_impacted(part.pos, part.radius, neighbours="beam", beam_i=beams.i, beam_j=beams.j)
+    )
     s = group[0]
     depth = part.pos[:, 0] - part.radius
     assert depth[s] <= depth.min() + SURFACE_TOL
@@ -276,9 +282,14 @@ def test_prepare_passes_the_group_radius(reach):
     particles are exactly those whose centres lie within the reach of s (docs/model.md 7)."""
     from fraglab.engine.realisation import prepare
     from fraglab.engine.spec import RealisationSpec
-    spec = RealisationSpec.from_dict({"sample": {"L": 6.0, "H": 3.0},
-                                      "impact": {"v0": 0.3, "neighbours": "radius", "group_radius": reach},
-                                      "seed": 1})
+
+    spec = RealisationSpec.from_dict(
+        {
+            "sample": {"L": 6.0, "H": 3.0},
+            "impact": {"v0": 0.3, "neighbours": "radius", "group_radius": reach},
+            "seed": 1,
+        }
+    )
     part, _beams, group, _e, _ = prepare(spec, 1.5)
     s = group[0]
     within = np.flatnonzero(np.linalg.norm(part.pos - part.pos[s], axis=1) <= reach)

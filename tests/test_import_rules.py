@@ -1,6 +1,7 @@
 """The layers of docs/architecture.md hold: no engine module imports the service or the CLI, and
 no service module imports the CLI (the engine is the model, the service serves it, the CLI
 drives both)."""
+
 import ast
 from pathlib import Path
 

@@ -1,11 +1,11 @@
 """Velocity Verlet on an unbroken, undamped bonded block (docs/model.md 6.3 check)."""
+
 import numpy as np
 import pytest
-
 from fraglab.engine.beams import make_beams
 from fraglab.engine.dynamics import Simulation
-from fraglab.engine.state import Particles
 from fraglab.engine.spec import MaterialSpec
+from fraglab.engine.state import Particles
 
 
 def block(seed=1, n=6):
@@ -63,9 +63,11 @@ def test_momentum_conserved_to_round_off():
 def test_free_rotation_is_exact():
     """A single sphere spinning freely keeps |q| = 1 and rotates by |w| t (exact exponential update)."""
     from fraglab.engine.rigid import rotations
+
     p = Particles.at_rest(np.zeros((1, 3)), np.array([0.5]))
     p.omega[0] = [0.0, 0.0, 0.3]
     from tests.test_hertz import no_beams
+
     sim = Simulation(p, no_beams(), MaterialSpec(), dt=0.02, breaking=False)
     sim.run(1000)
     angle = 0.3 * 20.0

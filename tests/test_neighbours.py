@@ -1,7 +1,7 @@
 """Verlet pair list (docs/model.md 5.6, contact detection) against brute force."""
+
 import numpy as np
 import pytest
-
 from fraglab.engine.neighbours import PairList, neighbour_table
 
 
@@ -11,7 +11,7 @@ def brute(pos, cutoff):
     return set(zip(i.tolist(), j.tolist()))
 
 
-@pytest.mark.parametrize("spread", [6.0, 1e4])   # compact and exploded systems
+@pytest.mark.parametrize("spread", [6.0, 1e4])  # compact and exploded systems
 def test_pairs_equal_brute_force(spread):
     """Every pair closer than the cutoff is found once, compact or spread out, with its beam index."""
     rng = np.random.default_rng(3)
@@ -20,7 +20,7 @@ def test_pairs_equal_brute_force(spread):
     pos[: n // 2] += rng.uniform(0, spread, (n // 2, 3)) if spread > 100 else 0.0
     bi = np.array([0, 5, 7], np.int64)
     bj = np.array([1, 9, 300], np.int64)
-    pl = PairList(n, bi, bj, cutoff=1.15, skin=0.15, capacity=8)     # tiny capacity: forces reallocation
+    pl = PairList(n, bi, bj, cutoff=1.15, skin=0.15, capacity=8)  # tiny capacity: forces reallocation
     cnt = pl.build(pos)
     found = set(zip(pl.pair_i[:cnt].tolist(), pl.pair_j[:cnt].tolist()))
     assert found == brute(pos, 1.15) and cnt == len(found)
@@ -32,8 +32,8 @@ def test_pairs_equal_brute_force(spread):
 def test_neighbour_table_is_sorted_per_particle():
     ptr, other, beam = neighbour_table(4, np.array([0, 0, 2]), np.array([3, 1, 1]))
     assert ptr.tolist() == [0, 2, 4, 5, 6]
-    assert other[ptr[0]:ptr[1]].tolist() == [1, 3] and beam[ptr[0]:ptr[1]].tolist() == [1, 0]
-    assert other[ptr[1]:ptr[2]].tolist() == [0, 2]
+    assert other[ptr[0] : ptr[1]].tolist() == [1, 3] and beam[ptr[0] : ptr[1]].tolist() == [1, 0]
+    assert other[ptr[1] : ptr[2]].tolist() == [0, 2]
 
 
 def test_dense_and_sparse_cells_give_the_same_list_in_the_same_order():

@@ -2,12 +2,12 @@
 spec bounds, parsers and sanitisers instead of writing their own copies."""
 
 import pytest
-
 from fraglab.engine.spec import H_BOUND, L_BOUND, SEED_LIMIT, V0_BOUND, RealisationSpec, SpecError
 
 
 def test_api_request_model_uses_the_spec_bounds():
     from fraglab.service.api import SweepIn
+
     props = SweepIn.model_json_schema()["properties"]
     v, h = props["velocities"]["items"], props["thicknesses"]["items"]
     assert v["exclusiveMinimum"] == V0_BOUND.lo and v["maximum"] == V0_BOUND.hi
@@ -15,11 +15,17 @@ def test_api_request_model_uses_the_spec_bounds():
     assert props["seed"]["exclusiveMaximum"] == SEED_LIMIT
 
 
-@pytest.mark.parametrize("field,value,ok", [
-    ("impact.v0", V0_BOUND.hi, True), ("impact.v0", V0_BOUND.lo, False),
-    ("impact.v0", V0_BOUND.hi * 1.001, False), ("sample.L", L_BOUND.hi, True),
-    ("sample.L", L_BOUND.hi + 1, False), ("sample.L", L_BOUND.lo - 0.5, False),
-])
+@pytest.mark.parametrize(
+    "field,value,ok",
+    [
+        ("impact.v0", V0_BOUND.hi, True),
+        ("impact.v0", V0_BOUND.lo, False),
+        ("impact.v0", V0_BOUND.hi * 1.001, False),
+        ("sample.L", L_BOUND.hi, True),
+        ("sample.L", L_BOUND.hi + 1, False),
+        ("sample.L", L_BOUND.lo - 0.5, False),
+    ],
+)
 def test_spec_validation_follows_the_bounds(field, value, ok):
     part, name = field.split(".")
     d = {part: {name: value}}
@@ -40,6 +46,7 @@ def test_bound_text_is_the_message_range():
 # ---- one TOML / --set parser (engine.sweepgrid) for sweep, submit and soundspeed ------------------
 def _sweep_args(argv):
     from fraglab.cli.main import build_parser
+
     return build_parser().parse_args(argv)
 
 
@@ -49,9 +56,12 @@ def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
     from fraglab.cli.service_cmd import build_body
     from fraglab.cli.sweep_cmd import build_sweep_spec
     from fraglab.engine.sweepgrid import SweepSpec
+
     f = tmp_path / "s.toml"
-    f.write_text('[sweep]\nH = [3]\nv0 = "0.2:0.4:3"\nrealisations = 2\nout = "x.h5"\njobs = 1\n'
-                 '[sweep.impact]\nsound_speed = 1.5\n')
+    f.write_text(
+        '[sweep]\nH = [3]\nv0 = "0.2:0.4:3"\nrealisations = 2\nout = "x.h5"\njobs = 1\n'
+        "[sweep.impact]\nsound_speed = 1.5\n"
+    )
     sets = ["--set", "control.n_quiet=500", "--set", "impact.face=x1", "--set", "material.tension_only=false"]
     local, out, jobs = build_sweep_spec(_sweep_args(["sweep", "--spec", str(f), *sets]))
     body = build_body(_sweep_args(["submit", str(f), *sets]))
@@ -62,15 +72,28 @@ def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
     assert local.material["tension_only"] is False and local.impact["face"] == "x1"
 
 
-@pytest.mark.parametrize("text,value", [("1.5", 1.5), ("500", 500), ("true", True), ("False", False),
-                                        ('"x1"', "x1"), ("x1", "x1"), ("null", None), ("1e-3", 1e-3)])
+@pytest.mark.parametrize(
+    "text,value",
+    [
+        ("1.5", 1.5),
+        ("500", 500),
+        ("true", True),
+        ("False", False),
+        ('"x1"', "x1"),
+        ("x1", "x1"),
+        ("null", None),
+        ("1e-3", 1e-3),
+    ],
+)
 def test_override_values_are_toml(text, value):
     from fraglab.engine.sweepgrid import parse_override
+
     assert parse_override(f"impact.field={text}") == ("impact", "field", value)
 
 
 def test_engine_parser_errors_name_no_flag(tmp_path):
     from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml, parse_override
+
     for bad in ("L=6", "x.y=1", "impact.v0"):
         with pytest.raises(SpecError) as e:
             parse_override(bad)
@@ -83,15 +106,20 @@ def test_engine_parser_errors_name_no_flag(tmp_path):
 def test_soundspeed_takes_set_overrides(monkeypatch, capsys):
     """`fraglab soundspeed --set` reaches the measurement (material and sample fields)."""
     import fraglab.engine.soundspeed as ss
+
     seen = {}
 
     def fake(material, **kw):
         seen.update(material=material, **kw)
         return {"c": 1.0, "c_std": 0.0, "c_analytical": 1.0, "samples": kw["samples"], "L": kw["L"], "H": kw["H"]}
+
     monkeypatch.setattr(ss, "measure_sound_speed", fake)
     from fraglab.cli.main import main
-    assert main(["soundspeed", "--L", "20", "--H", "10", "--set", "material.mu=0.5", "--set", "sample.dd=0.1",
-                 "--json"]) == 0
+
+    assert (
+        main(["soundspeed", "--L", "20", "--H", "10", "--set", "material.mu=0.5", "--set", "sample.dd=0.1", "--json"])
+        == 0
+    )
     assert seen["material"].mu == 0.5 and seen["dd"] == 0.1 and seen["L"] == 20
     assert main(["soundspeed", "--set", "impact.v0=1"]) == 2
     assert "--set" in capsys.readouterr().err
@@ -106,6 +134,7 @@ def test_engine_sweep_errors_name_no_cli_flag(tmp_path):
     from fraglab.engine.results_io import write_sweep_h5
     from fraglab.engine.sweep import OutputFileError, run_local_sweep
     from fraglab.engine.sweepgrid import SweepSpec
+
     out = tmp_path / "other.h5"
     write_sweep_h5(out, [synthetic_point(3, 0.2, 2, L=8)])
     sweep = SweepSpec((3.0,), (0.2,), 1, sample={"L": 6}, impact={"sound_speed": 1.5})
@@ -121,14 +150,19 @@ def test_one_json_sanitiser_everywhere():
     engine.jsonutil.jsonable: numpy to Python, NaN/inf to null."""
     import json
 
-    import numpy as np
-
     import fraglab.engine.analysis as analysis
+    import numpy as np
     from fraglab.engine.jsonutil import jsonable
     from fraglab.service import executor, export
+
     assert analysis.jsonable is jsonable and export.jsonable is jsonable
-    obj = {"a": np.float64("nan"), 1: (np.int64(3), np.bool_(True)), "arr": np.array([1.0, np.inf]),
-           "s": np.str_("x"), "n": None}
+    obj = {
+        "a": np.float64("nan"),
+        1: (np.int64(3), np.bool_(True)),
+        "arr": np.array([1.0, np.inf]),
+        "s": np.str_("x"),
+        "n": None,
+    }
     out = jsonable(obj)
     assert out == {"a": None, "1": [3, True], "arr": [1.0, None], "s": "x", "n": None}
     json.dumps(out, allow_nan=False)
@@ -144,6 +178,7 @@ def test_settings_flags_environment_and_worker_argv_agree(monkeypatch):
 
     from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, WORKER_SETTINGS, Settings
     from fraglab.service.worker import build_parser
+
     monkeypatch.setenv("FRAGLAB_LEASE_S", "12.5")
     monkeypatch.setenv("FRAGLAB_DATA", "/tmp/fraglab-x")
     s = Settings.from_env(max_attempts=5)
@@ -166,21 +201,27 @@ def test_task_state_enum_is_the_check_constraint(tmp_path):
 
     from fraglab.service import db
     from fraglab.service.queue import Queue
+
     q = Queue(tmp_path)
     sql = q.conn.execute("SELECT sql FROM sqlite_master WHERE name = 'tasks'").fetchone()[0]
     assert f"CHECK (status IN {db.sql_list(db.TASK_STATES)})" in sql
     assert [s.value for s in db.TaskState] == ["queued", "running", "succeeded", "failed", "cancelled"]
     with pytest.raises(sqlite3.IntegrityError):
-        q.conn.execute("INSERT INTO sweeps (id, sweep_key, spec_json, model_version, n_tasks, created_at)"
-                       " VALUES ('s', 'k', '{}', 'm', 1, 0)")
-        q.conn.execute("INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, created_at)"
-                       " VALUES ('s', 3, 0.2, 0, 0, 'x', 'lost', 0)")
+        q.conn.execute(
+            "INSERT INTO sweeps (id, sweep_key, spec_json, model_version, n_tasks, created_at)"
+            " VALUES ('s', 'k', '{}', 'm', 1, 0)"
+        )
+        q.conn.execute(
+            "INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, created_at)"
+            " VALUES ('s', 3, 0.2, 0, 0, 'x', 'lost', 0)"
+        )
     q.close()
 
 
 def test_one_backoff_formula_in_python_and_sql(tmp_path):
     from fraglab.service import db
     from fraglab.service.queue import Queue
+
     q = Queue(tmp_path)
     for attempts in range(0, 9):
         for base in (0.0, 0.5, 2.0, 30.0):
@@ -195,21 +236,25 @@ def test_every_end_of_a_run_is_fenced(tmp_path):
     passed to another worker (they all go through TaskQueue._end_run)."""
     from fraglab.service.queue import Queue
     from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
+
     clock = FakeClock()
     q = Queue(tmp_path, clock=clock)
     sweep = tiny_sweep()
     q.submit_sweep(sweep)
-    calls = {"complete": lambda t: q.complete(t, synthetic_result(t.spec_hash, t.seed)),
-             "fail": lambda t: q.fail(t, "boom", backoff_s=0.0) is not None,
-             "mark_cancelled": q.mark_cancelled, "release": q.release}
+    calls = {
+        "complete": lambda t: q.complete(t, synthetic_result(t.spec_hash, t.seed)),
+        "fail": lambda t: q.fail(t, "boom", backoff_s=0.0) is not None,
+        "mark_cancelled": q.mark_cancelled,
+        "release": q.release,
+    }
     for name, call in calls.items():
         stale = q.claim("w-old", lease_s=0.0)
         assert stale is not None
         clock.advance(0.01)
-        q.reap(backoff_s=0.0)                               # the lease expired: queued again
+        q.reap(backoff_s=0.0)  # the lease expired: queued again
         fresh = q.claim("w-new", lease_s=60.0)
         assert fresh is not None and fresh.id == stale.id
-        assert call(stale) is False, name                   # the old owner changes nothing
+        assert call(stale) is False, name  # the old owner changes nothing
         row = q.conn.execute("SELECT status, lease_owner FROM tasks WHERE id = ?", (fresh.id,)).fetchone()
         assert (row["status"], row["lease_owner"]) == ("running", "w-new"), name
         assert q.complete(fresh, synthetic_result(fresh.spec_hash, fresh.seed)) is True
@@ -221,6 +266,7 @@ def test_list_sweeps_filters_by_state_before_paging(tmp_path):
     after LIMIT and return short pages)."""
     from fraglab.service.queue import SWEEP_STATE_SQL, Queue, SweepState
     from fraglab.service.testing import tiny_sweep
+
     q = Queue(tmp_path)
     ids = []
     for seed in range(6):
@@ -245,11 +291,16 @@ def test_the_service_sql_lives_in_its_data_layer():
     the online backup) on their own connections, on no table of the service."""
     import re
     from pathlib import Path
+
     service = Path(__file__).resolve().parents[1] / "service"
     allowed = {service / "db.py", service / "health.py", service / "backup.py"}
-    offenders = [str(p.relative_to(service)) for p in sorted(service.rglob("*.py"))
-                 if p not in allowed and service / "data" not in p.parents
-                 and re.search(r"\.execute(many)?\(|\bqueue\.conn\b|\.conn\.", p.read_text())]
+    offenders = [
+        str(p.relative_to(service))
+        for p in sorted(service.rglob("*.py"))
+        if p not in allowed
+        and service / "data" not in p.parents
+        and re.search(r"\.execute(many)?\(|\bqueue\.conn\b|\.conn\.", p.read_text())
+    ]
     assert offenders == []
 
 
@@ -260,6 +311,7 @@ def test_a_listing_gives_each_sweep_the_pace_of_its_detail(tmp_path):
     (the window is the 20 s since the start), ETA 3 / (1/20) = 60 s."""
     from fraglab.service.queue import Queue
     from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
+
     clock = FakeClock()
     q = Queue(tmp_path, clock=clock)
     busy, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2, seed=1))
@@ -274,8 +326,8 @@ def test_a_listing_gives_each_sweep_the_pace_of_its_detail(tmp_path):
         detail = q.get_sweep(sid)
         assert (listed[sid].rate_per_s, listed[sid].eta_s) == (detail.rate_per_s, detail.eta_s)
     assert listed[busy.id].rate_per_s == pytest.approx(1 / 20) and listed[busy.id].eta_s == pytest.approx(60)
-    assert listed[idle.id].rate_per_s is None and listed[idle.id].eta_s is None     # not started
-    assert "rate_per_s" not in q.list_sweeps()[0].to_json()                        # the API's listing: no pace
+    assert listed[idle.id].rate_per_s is None and listed[idle.id].eta_s is None  # not started
+    assert "rate_per_s" not in q.list_sweeps()[0].to_json()  # the API's listing: no pace
     assert q.count_sweeps(search="zzz") == 0 and q.count_sweeps() == 2
     q.close()
 
@@ -287,16 +339,27 @@ def test_task_counts_have_one_field_per_task_state():
 
     from fraglab.service.data.views import TaskCounts
     from fraglab.service.db import TaskState
+
     assert tuple(f.name for f in dataclasses.fields(TaskCounts)) == tuple(TaskState)
 
 
-@pytest.mark.parametrize("counts, state", [
-    ({}, "queued"), ({"queued": 2}, "queued"), ({"queued": 1, "succeeded": 1}, "running"),
-    ({"running": 1, "queued": 1}, "running"), ({"succeeded": 2}, "done"),
-    ({"succeeded": 1, "failed": 1}, "failed"), ({"failed": 1, "running": 1}, "failed"),
-    ({"cancelled": 1, "succeeded": 1}, "cancelled"), ({"cancelled": 1, "queued": 1}, "queued")])
+@pytest.mark.parametrize(
+    "counts, state",
+    [
+        ({}, "queued"),
+        ({"queued": 2}, "queued"),
+        ({"queued": 1, "succeeded": 1}, "running"),
+        ({"running": 1, "queued": 1}, "running"),
+        ({"succeeded": 2}, "done"),
+        ({"succeeded": 1, "failed": 1}, "failed"),
+        ({"failed": 1, "running": 1}, "failed"),
+        ({"cancelled": 1, "succeeded": 1}, "cancelled"),
+        ({"cancelled": 1, "queued": 1}, "queued"),
+    ],
+)
 def test_a_grid_cells_state_from_its_task_counts(counts, state):
     """The grid's rule (service/data/states.py): failed first, then running (or partly done with
     more to come), done when all succeeded, cancelled when nothing is left queued."""
     from fraglab.service.data.states import cell_state
+
     assert cell_state(counts) == state

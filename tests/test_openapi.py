@@ -8,6 +8,7 @@ limits, so the run does not depend on the machine's speed.  Bounded and determin
 derandomised, at most ``EXAMPLES`` (100, ``FRAGLAB_OPENAPI_EXAMPLES``) generated cases per operation
 besides the coverage phase's own (35 s on 2 cores at load 5).
 """
+
 from __future__ import annotations
 
 import os
@@ -20,28 +21,43 @@ from fastapi.testclient import TestClient
 pytest.importorskip("schemathesis")
 
 import schemathesis  # noqa: E402
-from hypothesis import HealthCheck, settings  # noqa: E402
-
 from fraglab.service.api import create_app  # noqa: E402
 from fraglab.service.auth import read_token  # noqa: E402
 from fraglab.service.config import Settings  # noqa: E402
 from fraglab.service.testing import claim_loop  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 API = "/api/v1"
 EXAMPLES = int(os.environ.get("FRAGLAB_OPENAPI_EXAMPLES", "100"))
-BODY = {"thicknesses": [3.0], "velocities": [0.2, 0.3], "realisations": 2, "sample": {"L": 6.0},
-        "impact": {"sound_speed": 1.5}}
-ALL_CHECKS = ["not_a_server_error", "status_code_conformance", "content_type_conformance",
-              "response_schema_conformance", "response_headers_conformance", "negative_data_rejection",
-              "positive_data_acceptance", "missing_required_header", "unsupported_method",
-              "allow_header_conformance", "use_after_free", "ensure_resource_availability", "ignored_auth"]
+BODY = {
+    "thicknesses": [3.0],
+    "velocities": [0.2, 0.3],
+    "realisations": 2,
+    "sample": {"L": 6.0},
+    "impact": {"sound_speed": 1.5},
+}
+ALL_CHECKS = [
+    "not_a_server_error",
+    "status_code_conformance",
+    "content_type_conformance",
+    "response_schema_conformance",
+    "response_headers_conformance",
+    "negative_data_rejection",
+    "positive_data_acceptance",
+    "missing_required_header",
+    "unsupported_method",
+    "allow_header_conformance",
+    "use_after_free",
+    "ensure_resource_availability",
+    "ignored_auth",
+]
 
 
 def _live():
     """The app on a fresh data dir holding 2 sweeps with (synthetic) results: ``(app, auth, ids, tmp)``.
     Made at import: ``@schema.parametrize()`` needs the schema when the tests are collected (its lazy
     ``from_fixture`` does not work with pytest 9); it takes a fraction of a second."""
-    tmp = tempfile.TemporaryDirectory(prefix="fraglab-openapi-")        # removed at exit
+    tmp = tempfile.TemporaryDirectory(prefix="fraglab-openapi-")  # removed at exit
     data = Path(tmp.name) / "data"
     app = create_app(Settings(data_dir=data, max_realisations=50, max_tasks=200))
     auth = {"Authorization": f"Bearer {read_token(data)}"}
@@ -56,22 +72,28 @@ def _live():
 
 
 APP, AUTH, IDS, _TMP = _live()
-POSITIVE = ["2xx", "3xx", "401", "403", "404", "409", "429", "5xx"]      # schemathesis's default
-CONFIG = schemathesis.Config.from_dict({
-    # the sweeps with results stand beside generated ids, so export, summary and cancel run on data
-    "dictionaries": {"sweeps": {"values": IDS}},
-    "parameters": {"path.sweep_id": {"dictionary": "sweeps", "probability": 0.5}},
-    "operations": [
-        # /health's 503 is its documented "degraded" answer (HealthOut), not a server error: here
-        # the queued sweeps of the run have no worker (asserted in the test below)
-        {"include-operation-id": "service-health",
-         "checks": {"not_a_server_error": {"expected-statuses": ["2xx", "3xx", "4xx", "503"]}}},
-        # a body within the schema may still break a rule across fields (H <= sample.L, the
-        # service's limits per task, total tasks): 422 naming the field, as documented
-        {"include-operation-id": "sweeps-submit_sweep",
-         "checks": {"positive_data_acceptance": {"expected-statuses": POSITIVE + ["422"]}}},
-    ],
-})
+POSITIVE = ["2xx", "3xx", "401", "403", "404", "409", "429", "5xx"]  # schemathesis's default
+CONFIG = schemathesis.Config.from_dict(
+    {
+        # the sweeps with results stand beside generated ids, so export, summary and cancel run on data
+        "dictionaries": {"sweeps": {"values": IDS}},
+        "parameters": {"path.sweep_id": {"dictionary": "sweeps", "probability": 0.5}},
+        "operations": [
+            # /health's 503 is its documented "degraded" answer (HealthOut), not a server error: here
+            # the queued sweeps of the run have no worker (asserted in the test below)
+            {
+                "include-operation-id": "service-health",
+                "checks": {"not_a_server_error": {"expected-statuses": ["2xx", "3xx", "4xx", "503"]}},
+            },
+            # a body within the schema may still break a rule across fields (H <= sample.L, the
+            # service's limits per task, total tasks): 422 naming the field, as documented
+            {
+                "include-operation-id": "sweeps-submit_sweep",
+                "checks": {"positive_data_acceptance": {"expected-statuses": POSITIVE + ["422"]}},
+            },
+        ],
+    }
+)
 schema = schemathesis.openapi.from_asgi(f"{API}/openapi.json", APP, config=CONFIG)
 
 
@@ -82,8 +104,9 @@ def live():
 
 @pytest.mark.timeout(600)
 @schema.parametrize()
-@settings(max_examples=EXAMPLES, derandomize=True, database=None, deadline=None,
-          suppress_health_check=list(HealthCheck))
+@settings(
+    max_examples=EXAMPLES, derandomize=True, database=None, deadline=None, suppress_health_check=list(HealthCheck)
+)
 def test_the_live_app_conforms_to_its_schema(case, live):
     _, auth, _ = live
     response = case.call_and_validate(headers=auth)
@@ -128,11 +151,21 @@ def test_repeated_grid_values_are_still_refused_with_their_message(live):
     app, auth, _ = live
     r = TestClient(app).post(f"{API}/sweeps", json={**BODY, "thicknesses": [3, 3.0]}, headers=auth)
     assert r.status_code == 422
-    assert r.json()["message"] == "thicknesses: Value error, value 3.0 is repeated in thicknesses: each value must be given once"
+    assert (
+        r.json()["message"]
+        == "thicknesses: Value error, value 3.0 is repeated in thicknesses: each value must be given once"
+    )
 
 
-@pytest.mark.parametrize("path, allow", [("/sweeps", "GET, POST, OPTIONS"), ("/sweeps/x", "GET, OPTIONS"),
-                                         ("/sweeps/x/cancel", "POST, OPTIONS"), ("/health", "GET, OPTIONS")])
+@pytest.mark.parametrize(
+    "path, allow",
+    [
+        ("/sweeps", "GET, POST, OPTIONS"),
+        ("/sweeps/x", "GET, OPTIONS"),
+        ("/sweeps/x/cancel", "POST, OPTIONS"),
+        ("/health", "GET, OPTIONS"),
+    ],
+)
 def test_options_and_405_name_every_method_of_the_path(live, path, allow):
     app, _, _ = live
     client = TestClient(app)
@@ -147,6 +180,7 @@ def test_options_and_405_name_every_method_of_the_path(live, path, allow):
 def test_every_schemathesis_check_is_on():
     """The conformance run above uses schemathesis's default set: every check it has, none turned off."""
     from schemathesis.checks import CHECKS, load_all_checks
+
     load_all_checks()
     assert set(ALL_CHECKS) <= set(CHECKS.get_all_names())
     for result in schema.get_all_operations():

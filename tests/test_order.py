@@ -1,8 +1,8 @@
 """Steinhardt q6 (Steinhardt, Nelson & Ronchetti 1983) on lattices with known values."""
-import numpy as np
-from scipy.spatial import cKDTree
 
+import numpy as np
 from fraglab.engine.order import packing_q6, steinhardt_q
+from scipy.spatial import cKDTree
 
 
 def lattice_pairs(pos, r):
@@ -29,6 +29,7 @@ def test_sedimented_packing_interior_is_amorphous():
     and fcc (0.575) over the 12-neighbour shell."""
     from fraglab.engine.packing import make_packing
     from fraglab.engine.spec import MaterialSpec, SampleSpec
+
     pk = make_packing(SampleSpec(L=14, H=6), 1, MaterialSpec())
     q = packing_q6(pk.pos)
     lo, hi = pk.pos.min(axis=0) + 2.0, pk.pos.max(axis=0) - 2.0

@@ -1,12 +1,12 @@
 """Sedimented packings (docs/model.md 2) and Delaunay beams (docs/model.md 3.1)."""
+
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
-
 from fraglab.engine.beams import delaunay_edges, make_beams
-from fraglab.engine.state import Particles
 from fraglab.engine.packing import XI_TARGET, make_packing
 from fraglab.engine.spec import MaterialSpec, SampleSpec
+from fraglab.engine.state import Particles
+from scipy.spatial import cKDTree
 
 SAMPLE = SampleSpec(L=6, H=3)
 MAT = MaterialSpec()
@@ -22,6 +22,7 @@ def test_deterministic_per_seed_and_cached(packing, cache_dir):
     The second call is a cache hit (build_time 0, one file per key), not a silent rebuild:
     a deterministic rebuild would equal the cached copy too."""
     import os
+
     again = make_packing(SAMPLE, 1, MAT)
     fresh = make_packing(SAMPLE, 1, MAT, use_cache=False)
     assert np.array_equal(again.pos, packing.pos) and np.array_equal(fresh.pos, packing.pos)
@@ -56,8 +57,11 @@ def test_dense_random_and_barely_overlapping(packing):
     assert 0.4 < packing.packing_fraction < 0.65
     tree = cKDTree(packing.pos)
     pairs = np.array(sorted(tree.query_pairs(1.05)))
-    gap = np.linalg.norm(packing.pos[pairs[:, 0]] - packing.pos[pairs[:, 1]], axis=1) \
-        - packing.radius[pairs[:, 0]] - packing.radius[pairs[:, 1]]
+    gap = (
+        np.linalg.norm(packing.pos[pairs[:, 0]] - packing.pos[pairs[:, 1]], axis=1)
+        - packing.radius[pairs[:, 0]]
+        - packing.radius[pairs[:, 1]]
+    )
     overlap = -gap[gap < 0]
     assert overlap.size > 100
     assert 0.6 * XI_TARGET < np.median(overlap) < 1.25 * XI_TARGET

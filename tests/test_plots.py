@@ -2,17 +2,17 @@
 no NaN in any text, power-law guides that end at the data, log axes whose labels cannot
 overlap, and no velocity collapse from a single v0.  Synthetic sweeps (fraglab.engine.
 analysis.synthetic) stand in for simulations."""
+
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from matplotlib.ticker import NullFormatter  # noqa: E402
-
-from fraglab.engine.figures import make_figure  # noqa: E402
 from fraglab.engine import plots  # noqa: E402
 from fraglab.engine.analysis.synthetic import synthetic_point  # noqa: E402
+from fraglab.engine.figures import make_figure  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 
 def _texts(fig):
@@ -23,7 +23,7 @@ def _texts(fig):
 
 @pytest.fixture(scope="module")
 def sweeps():
-    one = [synthetic_point(3, 0.3, 2, L=8, seed=1)]              # one v0, two realisations
+    one = [synthetic_point(3, 0.3, 2, L=8, seed=1)]  # one v0, two realisations
     few = [synthetic_point(3, v, 3, L=10, seed=k) for k, v in enumerate((0.1, 0.2, 0.3, 0.5))]
     return {"one v0": one, "four v0": few}
 

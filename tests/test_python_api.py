@@ -1,6 +1,7 @@
 """docs/python-api.md: its python code blocks run as written (one realisation, a tiny
 sweep to a temporary file, read, analysed, one figure on an Axes) and the API it shows
 is what fraglab.engine exports."""
+
 import os
 import re
 import subprocess
@@ -24,12 +25,14 @@ def test_doc_has_a_python_example():
 
 def test_import_is_cheap_and_exports_the_api():
     """Importing fraglab.engine loads neither numba, h5py nor matplotlib; the lazy names resolve."""
-    code = ("import sys, fraglab.engine as fe\n"
-            "heavy = [m for m in ('numba', 'h5py', 'matplotlib', 'scipy') if m in sys.modules]\n"
-            "assert not heavy, heavy\n"
-            "for name in fe.__all__: getattr(fe, name)\n"
-            "assert fe.draw_massdist is fe.plots.massdist and fe.draw_collapse is fe.plots.collapse\n"
-            "assert 'matplotlib.pyplot' not in sys.modules\n")
+    code = (
+        "import sys, fraglab.engine as fe\n"
+        "heavy = [m for m in ('numba', 'h5py', 'matplotlib', 'scipy') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+        "for name in fe.__all__: getattr(fe, name)\n"
+        "assert fe.draw_massdist is fe.plots.massdist and fe.draw_collapse is fe.plots.collapse\n"
+        "assert 'matplotlib.pyplot' not in sys.modules\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
@@ -41,9 +44,10 @@ def test_doc_example_runs_as_a_script(tmp_path):
     blocks = code_blocks(DOC.read_text(encoding="utf-8"))
     script = tmp_path / "example.py"
     script.write_text(blocks[0], encoding="utf-8")
-    env = {**os.environ, "TMPDIR": str(tmp_path)}             # the example's mkdtemp lands here
-    run = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=600)
+    env = {**os.environ, "TMPDIR": str(tmp_path)}  # the example's mkdtemp lands here
+    run = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     out = run.stdout
     assert "particles," in out and "H = 3, v0 = 0.5: 2 realisations" in out and "v_c at H = 3:" in out

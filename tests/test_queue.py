@@ -2,6 +2,7 @@
 
 Pure queue tests: results are synthetic (fraglab.service.testing), the engine is not run.
 """
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -11,11 +12,10 @@ import threading
 import time
 
 import pytest
-
 from fraglab.service import db
 from fraglab.service.config import Settings
-from fraglab.service.executor import ThreadExecutor
 from fraglab.service.data.views import TaskCounts
+from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import Queue, encode_result
 from fraglab.service.testing import FakeClock, _wait, claim_loop, synthetic_result, tiny_sweep
 from fraglab.service.worker import Worker
@@ -42,8 +42,12 @@ def assert_counters_consistent(q: Queue) -> None:
             actual[r[0]] = r[1]
         assert {st: s[f"n_{st}"] for st in db.TASK_STATES} == actual
         assert sum(actual.values()) == s["n_tasks"]
-        assert s["n_from_store"] == q.conn.execute("SELECT count(*) FROM tasks WHERE sweep_id = ? AND"
-                                                   " status = 'succeeded' AND from_store = 1", (s["id"],)).fetchone()[0]
+        assert (
+            s["n_from_store"]
+            == q.conn.execute(
+                "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded' AND from_store = 1", (s["id"],)
+            ).fetchone()[0]
+        )
 
 
 def test_schema_version_and_wal(tmp_path):
@@ -51,7 +55,7 @@ def test_schema_version_and_wal(tmp_path):
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION
     assert q.conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert q.conn.execute("PRAGMA busy_timeout").fetchone()[0] > 0
-    Queue(tmp_path).close()            # re-opening an up-to-date database is a no-op
+    Queue(tmp_path).close()  # re-opening an up-to-date database is a no-op
     q.conn.execute(f"PRAGMA user_version = {db.SCHEMA_VERSION + 1}")
     with pytest.raises(db.DatabaseError, match="newer"):
         Queue(tmp_path)
@@ -67,8 +71,8 @@ def test_concurrent_claimers_in_processes_never_share_a_task(tmp_path):
         futs = [pool.submit(claim_loop, str(tmp_path), f"w{i}", start) for i in range(6)]
         claimed = [f.result(timeout=120) for f in futs]
     flat = [t for c in claimed for t in c]
-    assert len(flat) == len(set(flat)) == 240                    # every task once, none twice
-    assert sum(1 for c in claimed if c) >= 2                      # really concurrent
+    assert len(flat) == len(set(flat)) == 240  # every task once, none twice
+    assert sum(1 for c in claimed if c) >= 2  # really concurrent
     rows = q.task_rows(view.id)
     assert all(r["status"] == "succeeded" and r["attempts"] == 1 for r in rows)
     assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 240
@@ -80,9 +84,9 @@ def test_lease_expiry_requeues_and_fences_the_old_owner(q, clock):
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     t1 = q.claim("w1", lease_s=0.2)
     assert t1 is not None and t1.attempts == 1
-    assert q.claim("w2", lease_s=0.2) is None                     # nothing else to claim
+    assert q.claim("w2", lease_s=0.2) is None  # nothing else to claim
     clock.advance(0.2)
-    assert q.reap(backoff_s=0.0) == {}                            # expires after the lease, not at it
+    assert q.reap(backoff_s=0.0) == {}  # expires after the lease, not at it
     clock.advance(0.01)
     assert q.reap(backoff_s=0.0) == {"queued": 1}
     row = q.task_rows(view.id)[0]
@@ -95,7 +99,7 @@ def test_lease_expiry_requeues_and_fences_the_old_owner(q, clock):
     row = q.task_rows(view.id)[0]
     assert row["status"] == "running" and row["lease_owner"] == "w2"
     assert q.complete(t2, synthetic_result(t2.spec_hash)) is True
-    assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 1      # stored once
+    assert q.conn.execute("SELECT count(*) FROM results").fetchone()[0] == 1  # stored once
     assert_counters_consistent(q)
 
 
@@ -124,12 +128,12 @@ def test_backoff_delays_the_retry(q, clock):
     t = q.claim("w", 30)
     assert q.fail(t, "boom", backoff_s=0.5) == "queued"
     clock.advance(0.49)
-    assert q.claim("w", 30) is None                  # still backing off
+    assert q.claim("w", 30) is None  # still backing off
     clock.advance(0.01)
     t = q.claim("w", 30)
     assert t is not None and t.attempts == 2
     assert q.fail(t, "boom", backoff_s=0.5) == "queued"
-    clock.advance(0.99)                              # the second back-off is twice the first
+    clock.advance(0.99)  # the second back-off is twice the first
     assert q.claim("w", 30) is None
     clock.advance(0.01)
     assert q.claim("w", 30) is not None
@@ -219,14 +223,14 @@ def test_result_write_is_idempotent_and_shared_between_sweeps(q):
     hashes = {c.spec_hash for c in claimed if c}
     assert t.spec_hash not in hashes
     assert q.complete(t, synthetic_result(t.spec_hash)) is True
-    assert q.complete(t, synthetic_result(t.spec_hash)) is False          # a repeat changes nothing
+    assert q.complete(t, synthetic_result(t.spec_hash)) is False  # a repeat changes nothing
     for c in claimed:
         if c:
             q.complete(c, synthetic_result(c.spec_hash))
     while (c := q.claim("w3", 30)) is not None:
         q.complete(c, synthetic_result(c.spec_hash))
     n_results = q.conn.execute("SELECT count(*) FROM results").fetchone()[0]
-    assert n_results == 4                                  # one per distinct realisation
+    assert n_results == 4  # one per distinct realisation
     vb, vs = q.get_sweep(big.id), q.get_sweep(sub.id)
     assert vb.state == vs.state == "succeeded"
     assert vs.from_store >= 1
@@ -252,11 +256,14 @@ def test_claim_of_a_stored_realisation_completes_without_running(tmp_path):
     spec_hash = q.task_rows(view.id)[0]["spec_hash"]
     # The result appears in the store after submission (another sweep computed it).
     blob = encode_result(synthetic_result(spec_hash))
-    q.conn.execute("INSERT INTO results (spec_hash, model_version, data, sha256, created_at) VALUES (?, ?, ?, ?, ?)",
-                   (spec_hash, view.model_version, blob, db.sha256_hex(blob), time.time()))
+    q.conn.execute(
+        "INSERT INTO results (spec_hash, model_version, data, sha256, created_at) VALUES (?, ?, ?, ?, ?)",
+        (spec_hash, view.model_version, blob, db.sha256_hex(blob), time.time()),
+    )
 
     def never(spec, progress=None):
         raise AssertionError("the engine must not run for a stored realisation")
+
     w = Worker(Settings(data_dir=tmp_path, lease_s=2, poll_s=0.05), executor=ThreadExecutor(never), queue=q)
     w.run(max_tasks=1, idle_exit_s=2)
     assert w.n_run == 0 and w.n_done == 1
@@ -266,12 +273,14 @@ def test_claim_of_a_stored_realisation_completes_without_running(tmp_path):
 
 def _cooperative_fn(started: threading.Event):
     """A stand-in for the engine that reports progress until it is cancelled."""
+
     def fn(spec, progress=None):
         started.set()
         for step in range(100000):
             progress({"step": step, "t": step * 0.02, "n_broken": 0, "e_kin": 1.0, "e_el": 0.0, "phase": 0})
             time.sleep(0.01)
         raise AssertionError("was never cancelled")
+
     return fn
 
 
@@ -288,7 +297,8 @@ def test_cancel_stops_a_running_task_at_the_next_heartbeat(tmp_path):
     def progress_step():
         running = q.get_sweep(view.id).running
         return running and (running[0].progress or {}).get("step")
-    assert _wait(progress_step, 10, "the first progress on a heartbeat") > 0       # progress rides on heartbeats
+
+    assert _wait(progress_step, 10, "the first progress on a heartbeat") > 0  # progress rides on heartbeats
     t0 = time.monotonic()
     q.cancel_sweep(view.id)
     _wait(lambda: q.get_sweep(view.id).state == "cancelled", 5, "the cancel to stop the run")
@@ -306,7 +316,7 @@ def test_draining_worker_gives_an_unfinished_task_back(tmp_path):
     th = threading.Thread(target=w.run, daemon=True)
     th.start()
     assert started.wait(10)
-    w.stop()                                 # as SIGTERM does
+    w.stop()  # as SIGTERM does
     th.join(10)
     assert not th.is_alive()
     row = q.task_rows(view.id)[0]
@@ -327,23 +337,28 @@ def test_busy_database_is_waited_for_not_failed(tmp_path):
 
 def test_a_run_that_ignores_cancellation_is_abandoned(tmp_path, monkeypatch):
     import fraglab.service.worker as worker_mod
+
     monkeypatch.setattr(worker_mod, "STOP_WAIT_S", 0.3)
     q = Queue(tmp_path)
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     started = threading.Event()
 
-    def deaf(spec, progress=None):          # never calls progress, so never sees the cancel
+    def deaf(spec, progress=None):  # never calls progress, so never sees the cancel
         started.set()
         time.sleep(5)
         raise AssertionError("should have been abandoned")
-    w = Worker(Settings(data_dir=tmp_path, lease_s=2, heartbeat_s=0.1, poll_s=0.05),
-               executor=ThreadExecutor(deaf), queue=Queue(tmp_path))
+
+    w = Worker(
+        Settings(data_dir=tmp_path, lease_s=2, heartbeat_s=0.1, poll_s=0.05),
+        executor=ThreadExecutor(deaf),
+        queue=Queue(tmp_path),
+    )
     th = threading.Thread(target=w.run, daemon=True)
     th.start()
     assert started.wait(10)
     q.cancel_sweep(view.id)
     th.join(4)
-    assert not th.is_alive()                 # the worker ended itself (to be restarted fresh)
+    assert not th.is_alive()  # the worker ended itself (to be restarted fresh)
     assert q.get_sweep(view.id).state == "cancelled"
 
 
@@ -351,9 +366,12 @@ def test_repeated_grid_value_is_refused_before_any_write(q):
     """Issue 9 item 2: a repeated H or v0 raised sqlite3.IntegrityError (a 500 in the API);
     the queue now refuses it with a ValueError naming the field, and writes nothing."""
     from dataclasses import replace
+
     base = tiny_sweep(n_v0=2, thicknesses=(3.0, 4.0))
-    for field, sweep in (("thicknesses", replace(base, thicknesses=(3.0, 4.0, 3.0))),
-                         ("velocities", replace(base, velocities=(0.2, 0.2)))):
+    for field, sweep in (
+        ("thicknesses", replace(base, thicknesses=(3.0, 4.0, 3.0))),
+        ("velocities", replace(base, velocities=(0.2, 0.2))),
+    ):
         with pytest.raises(ValueError, match=f"is repeated in {field}"):
             q.submit_sweep(sweep)
     assert q.conn.execute("SELECT count(*) FROM sweeps").fetchone()[0] == 0
@@ -364,6 +382,7 @@ def test_queue_quota_counts_only_tasks_that_would_queue(q):
     """Issue 9 item 9: the quota is checked in the write transaction; stored results
     (from_store tasks) do not count, and a refused submission writes nothing."""
     from fraglab.service.queue import QuotaExceeded
+
     view, _ = q.submit_sweep(tiny_sweep(n_v0=2, realisations=2, seed=1), max_open_tasks=4)
     assert view.counts.queued == 4
     with pytest.raises(QuotaExceeded, match="above the quota of 4"):
@@ -385,7 +404,7 @@ def test_a_worker_is_busy_from_its_claim_not_its_first_heartbeat(q):
     assert [w.state for w in q.list_workers()] == ["idle"]
     task = q.claim("w1", 30)
     (w,) = q.list_workers()
-    assert w.state == "running" and w.task_id == task.id            # no heartbeat yet
+    assert w.state == "running" and w.task_id == task.id  # no heartbeat yet
     q.complete(task, synthetic_result(task.spec_hash))
     assert [(w.state, w.task_id, w.n_done) for w in q.list_workers()] == [("idle", None, 1)]
 
@@ -393,10 +412,11 @@ def test_a_worker_is_busy_from_its_claim_not_its_first_heartbeat(q):
 def test_a_dead_worker_shows_lost_at_once(q, clock):
     import subprocess
     import sys
+
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
-    gone.wait()                                              # a pid that no longer exists
+    gone.wait()  # a pid that no longer exists
     q.register_worker("dead", pid=gone.pid)
-    q.register_worker("alive")                               # this process
+    q.register_worker("alive")  # this process
     q.register_worker("stopped")
     q.worker_seen("stopped", "stopped")
     states = {w.id: w.state for w in q.list_workers()}
@@ -404,7 +424,7 @@ def test_a_dead_worker_shows_lost_at_once(q, clock):
     # the supervisor saw it exit: stored as lost (whatever host the registry is read from)
     assert q.worker_exited(gone.pid) == 1
     assert q.conn.execute("SELECT state FROM workers WHERE id = 'dead'").fetchone()[0] == "lost"
-    assert q.worker_exited(gone.pid) == 0                    # once
+    assert q.worker_exited(gone.pid) == 0  # once
     # a worker not heard from for longer than stale_s is lost too (another host, or a hung one)
     clock.advance(100)
     assert {w.id: w.state for w in q.list_workers(stale_s=60)}["alive"] == "lost"
@@ -429,13 +449,18 @@ def test_a_version_4_registry_migrates_to_checked_states(tmp_path):
         for stmt in db._split_sql(db.MIGRATIONS[version]):
             conn.execute(stmt)
     conn.execute("PRAGMA user_version = 4")
-    conn.executemany("INSERT INTO workers (id, pid, host, state, task_id, started_at, last_seen, n_done)"
-                     " VALUES (?, 1, 'elsewhere', ?, NULL, 1.0, 2.0, 3)", [("a", "stopped"), ("b", "confused")])
+    conn.executemany(
+        "INSERT INTO workers (id, pid, host, state, task_id, started_at, last_seen, n_done)"
+        " VALUES (?, 1, 'elsewhere', ?, NULL, 1.0, 2.0, 3)",
+        [("a", "stopped"), ("b", "confused")],
+    )
     conn.close()
     q = Queue(tmp_path)
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION == 5
-    rows = [tuple(r) for r in q.conn.execute("SELECT id, pid, host, state, started_at, last_seen, n_done"
-                                              " FROM workers ORDER BY id")]
+    rows = [
+        tuple(r)
+        for r in q.conn.execute("SELECT id, pid, host, state, started_at, last_seen, n_done FROM workers ORDER BY id")
+    ]
     assert rows == [("a", 1, "elsewhere", "stopped", 1.0, 2.0, 3), ("b", 1, "elsewhere", "lost", 1.0, 2.0, 3)]
     sql = q.conn.execute("SELECT sql FROM sqlite_master WHERE name = 'workers'").fetchone()[0]
     assert all(f"'{s}'" in sql for s in db.WorkerState)

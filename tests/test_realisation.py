@@ -1,4 +1,5 @@
 """End-to-end realisations: determinism, provenance, stopping, and the low/high v0 limits."""
+
 import json
 import os
 import subprocess
@@ -6,18 +7,18 @@ import sys
 
 import numpy as np
 import pytest
-
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
 from fraglab.engine.packing import make_packing
 from fraglab.engine.result import HISTORY_COLUMNS
 from fraglab.engine.spec import RunCancelled, SpecError
 
-C_NOMINAL = 1.5   # c given explicitly so that no sound-speed measurement runs in tests
+C_NOMINAL = 1.5  # c given explicitly so that no sound-speed measurement runs in tests
 
 
 def spec(v0, seed=1, L=8, **control):
-    return RealisationSpec.from_dict({"sample": {"L": L, "H": 3}, "impact": {"v0": v0, "sound_speed": C_NOMINAL},
-                                      "control": control, "seed": seed})
+    return RealisationSpec.from_dict(
+        {"sample": {"L": L, "H": 3}, "impact": {"v0": v0, "sound_speed": C_NOMINAL}, "control": control, "seed": seed}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +51,13 @@ print(json.dumps([x.hex() for x in r.fragment_mass.tolist()]))
 def test_identical_in_another_process_with_any_thread_count(high, threads):
     """The same spec in a fresh process with 1 or 2 Numba threads gives the same masses bit for bit
     (per-beam forces gathered in a fixed order; contacts summed serially)."""
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(threads), json.dumps(spec(0.5).to_dict())],
-                         capture_output=True, text=True, check=True, env={**os.environ})
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(threads), json.dumps(spec(0.5).to_dict())],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ},
+    )
     masses = [float.fromhex(h) for h in json.loads(out.stdout.strip().splitlines()[-1])]
     assert masses == high.fragment_mass.tolist()
 
@@ -87,16 +93,30 @@ def test_energy_budget_accounts_for_the_impact_energy(high):
     (dashpots, contact damping and friction, fragment-frame damping, broken beams) add up to
     E_imp = 1/2 sum m v0^2 of the impacted group, to the first-order booking error of the
     dashpots (a few per cent at most); the history's ledger columns only grow."""
-    booked = (high.e_beam_dashpots + high.e_contact_normal + high.e_contact_friction + high.e_relax_damping
-              + high.e_broken_beams)
+    booked = (
+        high.e_beam_dashpots
+        + high.e_contact_normal
+        + high.e_contact_friction
+        + high.e_relax_damping
+        + high.e_broken_beams
+    )
     total = high.e_kin_final + high.e_el_final + booked
-    assert high.e_imp == pytest.approx(0.5 * high.mean_particle_mass * high.n_impacted * (0.5 * C_NOMINAL) ** 2,
-                                       rel=0.1)
+    assert high.e_imp == pytest.approx(
+        0.5 * high.mean_particle_mass * high.n_impacted * (0.5 * C_NOMINAL) ** 2, rel=0.1
+    )
     assert total == pytest.approx(high.e_imp, rel=0.03)
     ledger = high.energy_history[:, 5:]
     assert np.all(np.diff(ledger, axis=0) >= -1e-15)
-    assert np.allclose(ledger[-1], [high.e_beam_dashpots, high.e_contact_normal, high.e_contact_friction,
-                                    high.e_relax_damping, high.e_broken_beams])
+    assert np.allclose(
+        ledger[-1],
+        [
+            high.e_beam_dashpots,
+            high.e_contact_normal,
+            high.e_contact_friction,
+            high.e_relax_damping,
+            high.e_broken_beams,
+        ],
+    )
 
 
 def test_high_velocity_breaks_into_many_pieces(high):
@@ -145,8 +165,10 @@ def test_relaxation_cap_counts_from_the_switch():
 
 def test_progress_callback_can_cancel():
     """Raising RunCancelled from the progress callback stops the run cleanly."""
+
     def cancel(d):
         raise RunCancelled("stop")
+
     with pytest.raises(RunCancelled):
         run_realisation(spec(0.5), progress=cancel)
 
@@ -154,22 +176,34 @@ def test_progress_callback_can_cancel():
 def test_divergence_is_reported_with_step_and_cause():
     """A time step far above the stability limit (~0.3 t0, here 0.8) blows up; the error names the step and dt."""
     from fraglab.engine.spec import SimulationDiverged
+
     with pytest.raises(SimulationDiverged, match=r"step \d+.*dt = 0.8"):
         run_realisation(spec(0.5, dt=0.8))
 
 
-@pytest.mark.parametrize("field,value,message", [
-    ("H", 50.0, "sample.H"), ("L", -1.0, "sample.L"),
-])
+@pytest.mark.parametrize(
+    "field,value,message",
+    [
+        ("H", 50.0, "sample.H"),
+        ("L", -1.0, "sample.L"),
+    ],
+)
 def test_bad_spec_names_the_field(field, value, message):
     with pytest.raises(SpecError, match=message):
         RealisationSpec.from_dict({"sample": {field: value}})
 
 
-@pytest.mark.parametrize("field,value", [
-    ("dt", 1e-300), ("n_quiet", 2 ** 70), ("n_quiet", 10 ** 9), ("t_max_crossings", 1e9),
-    ("t_relax_max", 1e9), ("max_steps", 10 ** 30),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("dt", 1e-300),
+        ("n_quiet", 2**70),
+        ("n_quiet", 10**9),
+        ("t_max_crossings", 1e9),
+        ("t_relax_max", 1e9),
+        ("max_steps", 10**30),
+    ],
+)
 def test_unbounded_control_values_are_refused(field, value):
     """No spec makes a realisation run without end (issue 9, item 6): the step size, the quiet
     window, the cap and the explicit step limit have upper (dt: lower) bounds, named in the error."""
@@ -188,8 +222,10 @@ def test_group_radius_enters_the_hash_only_where_the_radius_group_uses_it():
     """impact.group_radius has no effect on the bonded or contact group, so it must neither
     split their results into two keys nor change the keys stored before the field existed
     (the canonical JSON of such a spec has no group_radius); for the radius group it counts."""
+
     def h(**impact):
         return RealisationSpec.from_dict({"impact": impact}).spec_hash()
+
     assert h(group_radius=1.6) == h(group_radius=2.5) == h()
     assert h(neighbours="contact", group_radius=1.0) == h(neighbours="contact")
     assert h(neighbours="radius", group_radius=1.6) != h(neighbours="radius", group_radius=2.5)

@@ -1,14 +1,15 @@
 """Fragment-frame damping of the relaxation phase (fraglab.engine.relaxation, docs/model.md 9.4)."""
+
 import math
 
 import numpy as np
 import pytest
-
 from fraglab.engine.beams import make_beams
 from fraglab.engine.dynamics import Simulation
-from fraglab.engine.state import Particles
 from fraglab.engine.relaxation import damp_fragment_frame, fragment_groups
 from fraglab.engine.spec import MaterialSpec
+from fraglab.engine.state import Particles
+
 from tests.test_integrator import block
 
 
@@ -17,8 +18,7 @@ def _fragment_momenta(p, members):
     M = m.sum()
     R = (m[:, None] * p.pos[members]).sum(0) / M
     P = (m[:, None] * p.vel[members]).sum(0)
-    L = (np.cross(p.pos[members] - R, m[:, None] * p.vel[members])
-         + p.inertia[members, None] * p.omega[members]).sum(0)
+    L = (np.cross(p.pos[members] - R, m[:, None] * p.vel[members]) + p.inertia[members, None] * p.omega[members]).sum(0)
     return P, L
 
 
@@ -72,8 +72,7 @@ def test_rigid_motion_is_untouched_and_deformation_scaled():
 def dimer(stretch=1e-3, spin=0.0, drift=(0.0, 0.0, 0.0)):
     pos = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     p = Particles.at_rest(pos, np.array([0.5, 0.5]))
-    b = make_beams(p.pos, p.radius, p.mass, p.inertia, p.quat, MaterialSpec(), 1.6,
-                   edges=np.array([[0, 1]]))
+    b = make_beams(p.pos, p.radius, p.mass, p.inertia, p.quat, MaterialSpec(), 1.6, edges=np.array([[0, 1]]))
     p.pos[1, 0] += stretch
     p.vel[:] = np.asarray(drift)
     return p, b
@@ -102,7 +101,7 @@ def test_ringing_dimer_decays_at_gamma_over_two():
     slope = np.polyfit(t[peaks], np.log(x[peaks]), 1)[0]
     assert slope == pytest.approx(-gamma / 2, rel=0.01)
     period = np.diff(t[peaks]).mean()
-    assert period == pytest.approx(2 * math.pi / math.sqrt(omega ** 2 - gamma ** 2 / 4), rel=2e-3)
+    assert period == pytest.approx(2 * math.pi / math.sqrt(omega**2 - gamma**2 / 4), rel=2e-3)
     np.testing.assert_allclose((p.mass[:, None] * p.vel).sum(0), P0, atol=1e-16)
 
 
@@ -121,7 +120,7 @@ def test_ringing_spinning_block_keeps_momenta_and_loses_deformation_energy():
     lin0, ang0 = sim.momentum()
     el0 = sim.energies()[1]
     sim.set_fragment_damping(0.2)
-    sim.run(3000)                      # t = 60 t0: e^{-0.2 * 60} ~ 6e-6 for every under-damped mode
+    sim.run(3000)  # t = 60 t0: e^{-0.2 * 60} ~ 6e-6 for every under-damped mode
     lin, ang = sim.momentum()
     np.testing.assert_allclose(lin, lin0, rtol=0, atol=1e-13 * np.abs(lin0).max())
     np.testing.assert_allclose(ang, ang0, rtol=0, atol=1e-13 * np.abs(ang0).max() + 1e-16)
@@ -132,8 +131,9 @@ def test_ringing_spinning_block_keeps_momenta_and_loses_deformation_energy():
     Pf, Lf = _fragment_momenta(p, idx)
     Rf = (p.mass[:, None] * p.pos).sum(0) / M
     d = p.pos - Rf
-    J = (p.mass[:, None, None] * ((d ** 2).sum(1)[:, None, None] * np.eye(3) - d[:, :, None] * d[:, None, :])
-         ).sum(0) + p.inertia.sum() * np.eye(3)
+    J = (p.mass[:, None, None] * ((d**2).sum(1)[:, None, None] * np.eye(3) - d[:, :, None] * d[:, None, :])).sum(
+        0
+    ) + p.inertia.sum() * np.eye(3)
     e_rigid = Pf @ Pf / (2 * M) + 0.5 * Lf @ np.linalg.solve(J, Lf)
     assert ek == pytest.approx(e_rigid, rel=1e-6)
 
@@ -142,12 +142,12 @@ def test_breaking_in_the_relaxation_phase_regroups():
     """A beam broken while the damping is on splits the fragment: the groups are recomputed,
     so the two halves are damped as two fragments (their momenta are kept separately)."""
     p, b = dimer(stretch=0.0)
-    p.vel[1] = [1e-2, 0.0, 0.0]            # pulls the dimer apart: strain crosses eps_th quickly
+    p.vel[1] = [1e-2, 0.0, 0.0]  # pulls the dimer apart: strain crosses eps_th quickly
     sim = Simulation(p, b, MaterialSpec(), dt=0.01, zeta_b=0.0, breaking=True)
     sim.set_fragment_damping(0.5)
     sim.run(2000)
     assert b.intact[0] == 0
-    assert sim.groups.ptr.size == 1        # no multi-member fragment is left
+    assert sim.groups.ptr.size == 1  # no multi-member fragment is left
     # after the break each sphere moves freely: its momentum no longer changes
     v = p.vel.copy()
     sim.run(100)

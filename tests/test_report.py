@@ -2,13 +2,13 @@
 answers (engine.analysis.synthetic): a planted v_c(H) = 0.2 (H/3)^0.3 and tau = 2, files
 of two model versions or two sound speeds refused, shared realisations counted once, and
 the CLI writing every file of the report."""
+
 import json
 import math
 import re
 
 import numpy as np
 import pytest
-
 from fraglab.engine import results_io
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.report import ITEM_FILES, ReportInputError, build_report, pool_sweeps
@@ -29,9 +29,20 @@ def point(H, v0, R, *, seed=1, c=C, version=None, L=8.0):
 
 
 def spec_attrs(H, v0s, R, seed=1):
-    return {"sweep_spec": json.dumps({"thicknesses": [H], "velocities": list(v0s), "realisations": R, "seed": seed,
-                                      "sample": {"L": 8.0}, "impact": {"sound_speed": C}, "material": {},
-                                      "control": {"n_quiet": 500}})}
+    return {
+        "sweep_spec": json.dumps(
+            {
+                "thicknesses": [H],
+                "velocities": list(v0s),
+                "realisations": R,
+                "seed": seed,
+                "sample": {"L": 8.0},
+                "impact": {"sound_speed": C},
+                "material": {},
+                "control": {"n_quiet": 500},
+            }
+        )
+    }
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +89,7 @@ def test_known_tau_is_recovered_where_the_verdict_is_a_power_law(planted):
     assert len(quoted) >= 2
     for v in quoted:
         assert abs(v["tau"] - TAU) < 3 * v["err"], v
-    for r in it["tau_v0"]:                 # a tau only where the verdict quotes one
+    for r in it["tau_v0"]:  # a tau only where the verdict quotes one
         if r["verdict"]["kind"] not in ("power_law", "cutoff"):
             assert r["verdict"]["tau"] is None and r["ls_tau"] is None
     assert {r["H"] for r in it["mean_rescaling"]} == {3.0, 6.0, 12.0}
@@ -89,7 +100,7 @@ def test_no_nan_in_any_text(planted):
     for name in ["report.md", *ITEM_FILES.values()]:
         text = open(f"{out}/{name}", encoding="utf-8").read()
         assert not re.search(r"\bnan\b|\binf\b", text, re.I), name
-    json.loads(open(planted["json"]).read())           # strict JSON: no NaN
+    json.loads(open(planted["json"]).read())  # strict JSON: no NaN
     assert "not determined" in open(f"{out}/5_velocity_collapse.md", encoding="utf-8").read()
 
 
@@ -116,6 +127,7 @@ def test_files_sharing_realisations_are_pooled_once(tmp_path, cheap_writes):
 @pytest.mark.parametrize("kind", ["model version", "sound speed"])
 def test_mixed_files_are_refused(tmp_path, cheap_writes, capsys, kind):
     from fraglab.cli.main import main
+
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
     results_io.write_sweep_h5(a, [point(3, 0.2, 2, version="fraglab-model-5")])
     other = {"version": "fraglab-model-6"} if kind == "model version" else {"c": 1.7, "version": "fraglab-model-5"}
@@ -132,8 +144,9 @@ def test_mixed_files_are_refused(tmp_path, cheap_writes, capsys, kind):
 
 def test_missing_input_is_a_usage_error(tmp_path, capsys):
     from fraglab.cli.main import main
+
     assert main(["report", str(tmp_path / "none.h5"), "-o", str(tmp_path / "out")]) == 2
-    assert main(["report", str(tmp_path), "-o", str(tmp_path / "out")]) == 2      # a directory without *.h5
+    assert main(["report", str(tmp_path), "-o", str(tmp_path / "out")]) == 2  # a directory without *.h5
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "none.h5: no such file" in err[0] and "holds no sweep file" in err[1]
 
@@ -141,15 +154,32 @@ def test_missing_input_is_a_usage_error(tmp_path, capsys):
 def test_cli_writes_every_file(tmp_path, cheap_writes, capsys):
     """Two thicknesses, five velocities, five realisations: every table, figure and the JSON."""
     from fraglab.cli.main import main
+
     d = write_campaign(tmp_path / "campaign", (3, 6), (0.4, 0.7, 1.0, 1.4, 2.0), 5)
     out = tmp_path / "report"
     assert main(["report", str(d), "-o", str(out), "--boot", "10", "--gof", "0", "--collapse-boot", "0"]) == 0
     text = capsys.readouterr().out
-    expected = ["report.md", "report.json", *ITEM_FILES.values(), "critical_velocity.png", "thickness_collapse.png",
-                "massdist_H3.png", "massdist_H6.png", "tau_v0.png", "mean_mass_rescaling.png", "subset_shares.png",
-                "subsets_H3.png", "subsets_H6.png", "velocity_collapse_H3.png", "velocity_collapse_H6.png",
-                "below_v_c.png", "below_v_c_massdist_H3.png", "below_v_c_massdist_H6.png", "regions_H3.png",
-                "regions_H6.png"]
+    expected = [
+        "report.md",
+        "report.json",
+        *ITEM_FILES.values(),
+        "critical_velocity.png",
+        "thickness_collapse.png",
+        "massdist_H3.png",
+        "massdist_H6.png",
+        "tau_v0.png",
+        "mean_mass_rescaling.png",
+        "subset_shares.png",
+        "subsets_H3.png",
+        "subsets_H6.png",
+        "velocity_collapse_H3.png",
+        "velocity_collapse_H6.png",
+        "below_v_c.png",
+        "below_v_c_massdist_H3.png",
+        "below_v_c_massdist_H6.png",
+        "regions_H3.png",
+        "regions_H6.png",
+    ]
     for name in expected:
         assert (out / name).stat().st_size > 0, name
         assert name in text
@@ -158,7 +188,7 @@ def test_cli_writes_every_file(tmp_path, cheap_writes, capsys):
     for k in ITEM_FILES:
         assert f"\n## {k}. " in report
     pngs = {p.name for p in out.glob("*.png")}
-    assert pngs <= {n for n in re.findall(r"\]\(([^)]+\.png)\)", report)}      # every figure is in the report
+    assert pngs <= {n for n in re.findall(r"\]\(([^)]+\.png)\)", report)}  # every figure is in the report
     numbers = json.loads((out / "report.json").read_text())
     assert set(numbers["items"]) == set("123456789") and numbers["inputs"]["sound_speed"] == C
     assert not math.isnan(numbers["items"]["7"]["total_core_hours"])
@@ -168,15 +198,30 @@ def test_a_sweep_under_way_is_reported_as_preliminary():
     """A resumable partial file (complete = False) is named in the inputs as under way, with its
     counts, and the report says its thicknesses are preliminary; a finished one is complete."""
     from fraglab.engine.report.build import md_inputs, sweep_state
+
     assert sweep_state({"complete": True, "n_done": 45, "n_tasks": 45}) == "complete"
     assert sweep_state({"complete": False, "n_done": 24, "n_tasks": 45}) == "under way: 24 of 45"
     assert sweep_state({}) == "not recorded"
-    files = [{"path": "H3.h5", "points": 14, "realisations": 140, "duplicates_left_out": 0, "sweep_state": "complete"},
-             {"path": "H11.h5", "points": 5, "realisations": 24, "duplicates_left_out": 0,
-              "sweep_state": "under way: 24 of 45"}]
-    inp = {"files": files, "sound_speed": C, "model_version": "m", "thicknesses": [3.0, 11.0], "points": 19,
-           "realisations": 164, "duplicates_left_out": 0,
-           "parameters": {"n_boot": 1, "n_gof": 0, "n_gof_classes": 0, "collapse_boot": 0, "seed": 0}}
+    files = [
+        {"path": "H3.h5", "points": 14, "realisations": 140, "duplicates_left_out": 0, "sweep_state": "complete"},
+        {
+            "path": "H11.h5",
+            "points": 5,
+            "realisations": 24,
+            "duplicates_left_out": 0,
+            "sweep_state": "under way: 24 of 45",
+        },
+    ]
+    inp = {
+        "files": files,
+        "sound_speed": C,
+        "model_version": "m",
+        "thicknesses": [3.0, 11.0],
+        "points": 19,
+        "realisations": 164,
+        "duplicates_left_out": 0,
+        "parameters": {"n_boot": 1, "n_gof": 0, "n_gof_classes": 0, "collapse_boot": 0, "seed": 0},
+    }
     text = md_inputs(inp)
     assert "| H11.h5 | 5 | 24 | 0 | under way: 24 of 45 |" in text and "**Preliminary**: H11.h5 is a sweep" in text
     assert "Preliminary" not in md_inputs({**inp, "files": files[:1]})

@@ -1,4 +1,5 @@
 """The HDF5 results format (docs/results-format.md): round trip, atomic writes, plain readers."""
+
 import json
 import os
 import shutil
@@ -9,7 +10,6 @@ import textwrap
 import h5py
 import numpy as np
 import pytest
-
 from fraglab.engine import RealisationResult, results_io
 from fraglab.engine.analysis import point_massdist, realisation_moments
 from fraglab.engine.analysis.synthetic import synthetic_point
@@ -22,20 +22,39 @@ def _result(seed, masses, classes=None):
     m = np.sort(np.asarray(masses, float))[::-1]
     n = m.size
     return RealisationResult(
-        spec_hash=f"{seed:064x}", model_version=MODEL_VERSION, seed=seed, n_particles=int(round(m.sum())),
-        n_beams=500, n_broken=40 + seed, n_impacted=3, total_mass=float(m.sum()), mean_particle_mass=1.0,
-        packing_fraction=0.6, sound_speed=1.5, steps=1234 + seed, relaxed=bool(seed % 2), stop_reason="relaxed",
-        wall_time=0.5 + seed, fragment_mass=m, fragment_size=np.rint(m).astype(np.int64),
+        spec_hash=f"{seed:064x}",
+        model_version=MODEL_VERSION,
+        seed=seed,
+        n_particles=int(round(m.sum())),
+        n_beams=500,
+        n_broken=40 + seed,
+        n_impacted=3,
+        total_mass=float(m.sum()),
+        mean_particle_mass=1.0,
+        packing_fraction=0.6,
+        sound_speed=1.5,
+        steps=1234 + seed,
+        relaxed=bool(seed % 2),
+        stop_reason="relaxed",
+        wall_time=0.5 + seed,
+        fragment_mass=m,
+        fragment_size=np.rint(m).astype(np.int64),
         fragment_class=(np.zeros(n, np.int8) if classes is None else np.asarray(classes, np.int8)),
-        fragment_bbox=np.arange(6 * n, dtype=float).reshape(n, 6), energy_history=np.zeros((0, 5)),
-        break_step=np.zeros(0, np.int64), break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8),
-        sample_bbox=(0.0, 6.0, 0.0, 6.0, 0.0, 3.0))
+        fragment_bbox=np.arange(6 * n, dtype=float).reshape(n, 6),
+        energy_history=np.zeros((0, 5)),
+        break_step=np.zeros(0, np.int64),
+        break_beam=np.zeros(0, np.int64),
+        break_mode=np.zeros(0, np.int8),
+        sample_bbox=(0.0, 6.0, 0.0, 6.0, 0.0, 3.0),
+    )
 
 
 @pytest.fixture
 def sweep_points():
-    return [(3.0, 0.2, [_result(1, [50, 3, 2, 1, 1], [2, 1, 0, 0, 1]), _result(2, [57])]),
-            (3.0, 0.4, [_result(3, [20, 10, 10, 5, 5, 3, 2, 2, 1, 1], [1, 1, 0, 0, 0, 2, 0, 0, 1, 0])])]
+    return [
+        (3.0, 0.2, [_result(1, [50, 3, 2, 1, 1], [2, 1, 0, 0, 1]), _result(2, [57])]),
+        (3.0, 0.4, [_result(3, [20, 10, 10, 5, 5, 3, 2, 2, 1, 1], [1, 1, 0, 0, 0, 2, 0, 0, 1, 0])]),
+    ]
 
 
 def test_round_trip(tmp_path, sweep_points):
@@ -50,9 +69,22 @@ def test_round_trip(tmp_path, sweep_points):
             back = p.realisation(r)
             for name in ("fragment_mass", "fragment_size", "fragment_class", "fragment_bbox"):
                 np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
-            for name in ("spec_hash", "seed", "n_particles", "n_beams", "n_broken", "steps", "relaxed",
-                         "total_mass", "mean_particle_mass", "sound_speed", "stop_reason", "wall_time",
-                         "model_version", "sample_bbox"):
+            for name in (
+                "spec_hash",
+                "seed",
+                "n_particles",
+                "n_beams",
+                "n_broken",
+                "steps",
+                "relaxed",
+                "total_mass",
+                "mean_particle_mass",
+                "sound_speed",
+                "stop_reason",
+                "wall_time",
+                "model_version",
+                "sample_bbox",
+            ):
                 assert getattr(back, name) == getattr(res, name), name
     assert attrs["sweep_seed"] == 7 and attrs["note"] == "hello" and attrs["grid"] == {"H": [3.0]}
     assert attrs["format"] == "fraglab-sweep" and attrs["model_version"] == MODEL_VERSION
@@ -123,6 +155,7 @@ def test_atomic_write_keeps_old_file_on_exception(tmp_path, sweep_points, monkey
 
     def boom(i):
         raise RuntimeError("disk on fire")
+
     monkeypatch.setattr(results_io, "_after_point_hook", boom)
     with pytest.raises(RuntimeError):
         write_sweep_h5(path, sweep_points, {"version": "new"})

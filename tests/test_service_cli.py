@@ -1,5 +1,6 @@
 """The service CLI against a real `fraglab serve` (API only, no workers): one-line
 errors without tracebacks, token show/rotate, submit/status/cancel round trip."""
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,14 @@ def free_port() -> int:
 def cli(*args, env=None) -> subprocess.CompletedProcess:
     e = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_")}
     e.update(env or {})
-    return subprocess.run([sys.executable, "-m", "fraglab.cli.main", *args], capture_output=True, text=True,
-                          timeout=120, stdin=subprocess.DEVNULL, env=e)
+    return subprocess.run(
+        [sys.executable, "-m", "fraglab.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+        env=e,
+    )
 
 
 def one_line_error(p: subprocess.CompletedProcess, text: str) -> None:
@@ -38,9 +45,13 @@ def one_line_error(p: subprocess.CompletedProcess, text: str) -> None:
 def server(tmp_path_factory):
     data = tmp_path_factory.mktemp("cli") / "data"
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(port),
-                             "--workers", "0", "--data", str(data)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(port), "--workers", "0", "--data", str(data)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60
     while True:
@@ -72,8 +83,26 @@ def test_serve_prints_url_and_token_and_writes_server_file(server):
 def test_submit_status_cancel_roundtrip_via_data_dir(server):
     url, data, _ = server
     # no --url: the URL comes from the data dir's server.json, the token from its token file
-    p = cli("submit", "--H", "3", "--v0", "0.1:0.3:3", "-r", "2", "--L", "6", "--seed", "3",
-            "--set", "impact.sound_speed=1.5", "--name", "cli", "--json", "--data", str(data))
+    p = cli(
+        "submit",
+        "--H",
+        "3",
+        "--v0",
+        "0.1:0.3:3",
+        "-r",
+        "2",
+        "--L",
+        "6",
+        "--seed",
+        "3",
+        "--set",
+        "impact.sound_speed=1.5",
+        "--name",
+        "cli",
+        "--json",
+        "--data",
+        str(data),
+    )
     assert p.returncode == 0, p.stderr
     created = json.loads(p.stdout)
     assert created["n_tasks"] == 6 and created["created"]
@@ -84,15 +113,31 @@ def test_submit_status_cancel_roundtrip_via_data_dir(server):
     c = cli("cancel", created["id"], "--data", str(data))
     assert c.returncode == 0 and "cancelled" in c.stdout
     w = cli("watch", created["id"], "--data", str(data))
-    assert w.returncode == 1 and "cancelled" in w.stdout          # not succeeded -> exit 1
+    assert w.returncode == 1 and "cancelled" in w.stdout  # not succeeded -> exit 1
 
 
 def test_env_vars_give_url_and_token(server, tmp_path):
     url, data, _ = server
     token = (data / "token").read_text().strip()
     env = {"FRAGLAB_URL": url, "FRAGLAB_TOKEN": token}
-    p = cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--L", "6", "--seed", "99",
-            "--set", "impact.sound_speed=1.5", "--data", str(tmp_path), env=env)
+    p = cli(
+        "submit",
+        "--H",
+        "3",
+        "--v0",
+        "0.2",
+        "-r",
+        "1",
+        "--L",
+        "6",
+        "--seed",
+        "99",
+        "--set",
+        "impact.sound_speed=1.5",
+        "--data",
+        str(tmp_path),
+        env=env,
+    )
     assert p.returncode == 0 and "submitted" in p.stdout, p.stderr
 
 
@@ -108,10 +153,11 @@ def test_http_errors_are_one_line(server, tmp_path):
     one_line_error(cli("submit", "--H", "3", "--v0", "9", "-r", "1", *conn), "less than or equal to 5")
     one_line_error(cli("submit", "--H", "3", *conn), "missing --v0, --realisations")
     # issue 9 item 2: a repeated value is a clear 422 naming the field, not a 500
-    one_line_error(cli("submit", "--H", "3", "3", "--v0", "0.2", "-r", "1", "--L", "6", *conn),
-                   "HTTP 422: thicknesses")
-    one_line_error(cli("submit", "--H", "3", "--v0", "0.2,0.3", "0.2", "-r", "1", "--L", "6", *conn),
-                   "velocities: Value error, value 0.2 is repeated")
+    one_line_error(cli("submit", "--H", "3", "3", "--v0", "0.2", "-r", "1", "--L", "6", *conn), "HTTP 422: thicknesses")
+    one_line_error(
+        cli("submit", "--H", "3", "--v0", "0.2,0.3", "0.2", "-r", "1", "--L", "6", *conn),
+        "velocities: Value error, value 0.2 is repeated",
+    )
     one_line_error(cli("submit", "--H", "1:2:0", "--v0", "0.2", "-r", "1", *conn), "not valid")
     one_line_error(cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--set", "L=6", *conn), "PART.FIELD")
     one_line_error(cli("submit", str(tmp_path / "missing.toml"), *conn), "cannot read")
@@ -122,8 +168,14 @@ def test_http_errors_are_one_line(server, tmp_path):
 
 def test_connection_errors_are_one_line(tmp_path):
     url = f"http://127.0.0.1:{free_port()}"
-    for args in (["status"], ["status", "abc"], ["watch", "abc"], ["cancel", "abc"], ["fetch", "abc"],
-                 ["submit", "--H", "3", "--v0", "0.2", "-r", "1"]):
+    for args in (
+        ["status"],
+        ["status", "abc"],
+        ["watch", "abc"],
+        ["cancel", "abc"],
+        ["fetch", "abc"],
+        ["submit", "--H", "3", "--v0", "0.2", "-r", "1"],
+    ):
         one_line_error(cli(*args, "--url", url, "--data", str(tmp_path)), "cannot connect")
 
 
@@ -138,8 +190,12 @@ def test_token_rotate(tmp_path):
 def test_serve_on_a_busy_port_is_one_line(server, tmp_path):
     url, *_ = server
     port = url.rsplit(":", 1)[1]
-    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", port, "--workers", "0",
-                        "--data", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "fraglab.cli.main", "serve", "--port", port, "--workers", "0", "--data", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     one_line_error(p, "cannot listen")
 
 
@@ -147,6 +203,7 @@ def test_submit_accepts_the_local_sweep_toml(server):
     """The example spec of `fraglab sweep` submits as is (runner keys like `out` are ignored)."""
     url, data, _ = server
     from pathlib import Path
+
     spec = Path(__file__).resolve().parents[1] / "examples" / "sweep_tiny.toml"
     if not spec.exists():
         pytest.skip("examples/sweep_tiny.toml not present")
@@ -187,7 +244,7 @@ def test_no_server_json_no_fallback_and_no_token_sent(tmp_path):
     assert cli("token", "--data", str(data)).returncode == 0
     try:
         stranger = socket.socket()
-        stranger.bind(("127.0.0.1", 8000))       # the old fallback's port, when it is free here
+        stranger.bind(("127.0.0.1", 8000))  # the old fallback's port, when it is free here
         stranger.listen(16)
         stranger.setblocking(False)
     except OSError:
@@ -210,11 +267,12 @@ def test_stale_server_json_is_not_trusted(tmp_path):
     stranger = _listener()
     try:
         port = stranger.getsockname()[1]
-        (data / "server.json").write_text(json.dumps({"url": f"http://127.0.0.1:{port}", "pid": 1,
-                                                      "host": "127.0.0.1", "port": port}))
+        (data / "server.json").write_text(
+            json.dumps({"url": f"http://127.0.0.1:{port}", "pid": 1, "host": "127.0.0.1", "port": port})
+        )
         one_line_error(cli("cancel", "abc", "--data", str(data)), "stale")
         assert _connections(stranger) == 0
-        (data / "server.lock").touch()               # a lock file nobody holds: still stale
+        (data / "server.lock").touch()  # a lock file nobody holds: still stale
         one_line_error(cli("cancel", "abc", "--data", str(data)), "stale")
         assert _connections(stranger) == 0
     finally:
@@ -229,6 +287,7 @@ class _Recorder:
     def __init__(self, demand: bool = False):
         import http.server
         import threading
+
         seen = self.seen = []
 
         class Handler(http.server.BaseHTTPRequestHandler):
@@ -248,10 +307,12 @@ class _Recorder:
                 self.send_header("content-length", str(len(data)))
                 self.end_headers()
                 self.wfile.write(data)
+
             do_GET = do_POST = _answer
 
             def log_message(self, *a):
                 pass
+
         self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
         threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
@@ -275,22 +336,42 @@ def test_the_data_dirs_token_goes_only_to_its_live_server(server, tmp_path):
         assert len(rec.seen) == 6 and all(a is None for _, _, a in rec.seen), rec.seen
         rec.seen.clear()
         one_line_error(cli("cancel", "abc", "--data", str(data), "--url", rec.url, "--token", "explicit"), "401")
-        assert cli("status", "--data", str(data), env={"FRAGLAB_URL": rec.url, "FRAGLAB_TOKEN": "explicit"}
-                   ).returncode == 0
-        assert rec.seen == [("POST", "/api/v1/sweeps/abc/cancel", "Bearer explicit"),
-                            ("GET", "/api/v1/sweeps?limit=50", None)], rec.seen
+        assert (
+            cli("status", "--data", str(data), env={"FRAGLAB_URL": rec.url, "FRAGLAB_TOKEN": "explicit"}).returncode
+            == 0
+        )
+        assert rec.seen == [
+            ("POST", "/api/v1/sweeps/abc/cancel", "Bearer explicit"),
+            ("GET", "/api/v1/sweeps?limit=50", None),
+        ], rec.seen
     finally:
         rec.close()
     demanding = _Recorder(demand=True)
     try:
         assert cli("status", "--url", demanding.url, "--token", "explicit").returncode == 0
-        assert [a for _, _, a in demanding.seen] == [None, "Bearer explicit"]        # asked, then sent
+        assert [a for _, _, a in demanding.seen] == [None, "Bearer explicit"]  # asked, then sent
     finally:
         demanding.close()
     # the data dir's live server, named by its server.json or given as the same URL, gets the token
     for extra in ([], ["--url", url]):
-        p = cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--L", "6", "--sound-speed", "1.5", "--seed", "77",
-                "--data", str(data), *extra)
+        p = cli(
+            "submit",
+            "--H",
+            "3",
+            "--v0",
+            "0.2",
+            "-r",
+            "1",
+            "--L",
+            "6",
+            "--sound-speed",
+            "1.5",
+            "--seed",
+            "77",
+            "--data",
+            str(data),
+            *extra,
+        )
         assert p.returncode == 0, p.stderr
     assert token
 
@@ -298,14 +379,29 @@ def test_the_data_dirs_token_goes_only_to_its_live_server(server, tmp_path):
 def test_second_serve_on_the_same_data_dir_refuses_and_keeps_server_json(server):
     url, data, proc = server
     before = (data / "server.json").read_text()
-    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(free_port()),
-                        "--workers", "0", "--data", str(data)], capture_output=True, text=True, timeout=60,
-                       stdin=subprocess.DEVNULL)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fraglab.cli.main",
+            "serve",
+            "--port",
+            str(free_port()),
+            "--workers",
+            "0",
+            "--data",
+            str(data),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
     one_line_error(p, "already running")
     assert str(proc.pid) in p.stderr
-    assert (data / "server.json").read_text() == before          # the first server's file is intact
-    assert httpx.get(url + "/api/v1/health", timeout=5).json()["status"] in ("ok", "degraded")     # it answers
-    c = cli("status", "--data", str(data))                           # the CLI still finds the first server
+    assert (data / "server.json").read_text() == before  # the first server's file is intact
+    assert httpx.get(url + "/api/v1/health", timeout=5).json()["status"] in ("ok", "degraded")  # it answers
+    c = cli("status", "--data", str(data))  # the CLI still finds the first server
     assert c.returncode == 0, c.stderr
 
 
@@ -317,15 +413,30 @@ def test_real_server_refuses_a_rebinding_host_header(server):
     assert r.status_code == 403 and "DNS rebinding" in r.json()["message"]
     port = url.rsplit(":", 1)[1]
     r = httpx.get(url + "/api/v1/health", headers={"Host": f"localhost:{port}"}, timeout=10)
-    assert r.json()["status"] in ("ok", "degraded")        # answered (degraded: queued work, --workers 0)
+    assert r.json()["status"] in ("ok", "degraded")  # answered (degraded: queued work, --workers 0)
 
 
 def test_serve_on_a_broken_database_is_one_line(tmp_path):
     """Issue 9 item 7: a database that cannot be opened was a raw traceback at start-up."""
     (tmp_path / "fraglab.sqlite").write_bytes(b"this is not an SQLite database" * 100)
-    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(free_port()),
-                        "--workers", "0", "--data", str(tmp_path)], capture_output=True, text=True, timeout=60,
-                       stdin=subprocess.DEVNULL)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fraglab.cli.main",
+            "serve",
+            "--port",
+            str(free_port()),
+            "--workers",
+            "0",
+            "--data",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
     one_line_error(p, "cannot use the database")
     assert not (tmp_path / "server.json").exists()
 

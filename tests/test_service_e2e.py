@@ -8,6 +8,7 @@ the expected realisation counts.  Then: an identical resubmission returns the
 finished sweep, a sweep of already computed points completes from the store
 without running the engine, and SIGTERM drains the service cleanly.
 """
+
 from __future__ import annotations
 
 import json
@@ -22,12 +23,11 @@ from pathlib import Path
 
 import httpx
 import pytest
-
 from fraglab.engine.results_io import read_sweep_h5
 
 API = "/api/v1"
-LEASE = "5"          # short lease: a killed worker's task returns within ~7 s
-TIMEOUT = 600        # bound on every wait for the sweep (tiny plates; busy machines are slow)
+LEASE = "5"  # short lease: a killed worker's task returns within ~7 s
+TIMEOUT = 600  # bound on every wait for the sweep (tiny plates; busy machines are slow)
 
 SPEC = """\
 name = "e2e"
@@ -51,8 +51,13 @@ def free_port() -> int:
 
 
 def cli(*args, check=True, timeout=120) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, "-m", "fraglab.cli.main", *args], capture_output=True, text=True,
-                       timeout=timeout, stdin=subprocess.DEVNULL)
+    p = subprocess.run(
+        [sys.executable, "-m", "fraglab.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
     if check and p.returncode != 0:
         raise AssertionError(f"fraglab {' '.join(args)} -> {p.returncode}\n{p.stdout}\n{p.stderr}")
     return p
@@ -76,7 +81,7 @@ def alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    try:   # a zombie is dead for our purposes
+    try:  # a zombie is dead for our purposes
         return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
     except OSError:
         return False
@@ -97,9 +102,29 @@ class Service:
         self.data, self.port, self.url = data, port, f"http://127.0.0.1:{port}"
         self.log = open(log, "a")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "fraglab.cli.main", "serve", "--port", str(port), "--workers", "2",
-             "--data", str(data), "--lease", LEASE, "--grace", "5", "--nice", "0"],
-            stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+            [
+                sys.executable,
+                "-m",
+                "fraglab.cli.main",
+                "serve",
+                "--port",
+                str(port),
+                "--workers",
+                "2",
+                "--data",
+                str(data),
+                "--lease",
+                LEASE,
+                "--grace",
+                "5",
+                "--nice",
+                "0",
+            ],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         self.pgid = self.proc.pid
         wait_for(self.healthy, 60, "the service to answer /health")
 
@@ -192,8 +217,7 @@ def test_crash_recovery_end_to_end(tmp_path, services):
     # 3. Restart on the same data directory: the sweep completes.
     svc2 = Service(data, free_port(), log)
     services.append(svc2)
-    final = wait_for(lambda: (v := svc2.sweep(sid))["state"] == "succeeded" and v,
-                     TIMEOUT, "the sweep to finish", 0.5)
+    final = wait_for(lambda: (v := svc2.sweep(sid))["state"] == "succeeded" and v, TIMEOUT, "the sweep to finish", 0.5)
     assert final["state"] == "succeeded", final
     assert final["counts"] == {"queued": 0, "running": 0, "succeeded": 6, "failed": 0, "cancelled": 0}
 
@@ -201,12 +225,13 @@ def test_crash_recovery_end_to_end(tmp_path, services):
     hashes = [t[1] for t in tasks]
     assert len(tasks) == 6 and len(set(hashes)) == 6 and all(t[2] == "succeeded" for t in tasks)
     q = ",".join("?" * 6)
-    stored = db_rows(data, f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY spec_hash",
-                     hashes)
+    stored = db_rows(
+        data, f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY spec_hash", hashes
+    )
     assert sorted(h for h, _ in stored) == sorted(hashes) and all(n == 1 for _, n in stored)
     print("tasks (id, hash, status, attempts):", [(t[0], t[1][:8], t[2], t[3]) for t in tasks])
     if killed_mid_task:
-        assert dict((t[0], t[3]) for t in tasks)[victim_task] >= 2     # the lost attempt counted
+        assert dict((t[0], t[3]) for t in tasks)[victim_task] >= 2  # the lost attempt counted
 
     out = tmp_path / "sweep.h5"
     conn2 = ["--url", svc2.url, "--data", str(data)]
@@ -226,8 +251,25 @@ def test_crash_recovery_end_to_end(tmp_path, services):
 
     # 5. A new sweep over already computed realisations completes from the store, engine untouched.
     runs_before = db_rows(data, "SELECT coalesce(sum(n_done), 0) FROM workers")[0][0]
-    sub = json.loads(cli("submit", "--H", "3", "--v0", "0.2", "--realisations", "2", "--seed", "5",
-                         "--L", "6", "--set", "impact.sound_speed=1.5", "--json", *conn2).stdout)
+    sub = json.loads(
+        cli(
+            "submit",
+            "--H",
+            "3",
+            "--v0",
+            "0.2",
+            "--realisations",
+            "2",
+            "--seed",
+            "5",
+            "--L",
+            "6",
+            "--set",
+            "impact.sound_speed=1.5",
+            "--json",
+            *conn2,
+        ).stdout
+    )
     assert sub["created"] and sub["id"] != sid
     assert sub["state"] == "succeeded" and sub["counts"]["succeeded"] == 2
     v = svc2.get(f"/sweeps/{sub['id']}")

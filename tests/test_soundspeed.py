@@ -1,13 +1,14 @@
 """Sound speed (docs/model.md 8): arrival detection, a bonded chain against its analytical wave
 speed, and the plane-pulse measurement on packed samples."""
+
 import json
 import math
 
 import numpy as np
 import pytest
-
 from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed, peak_times
 from fraglab.engine.spec import MaterialSpec
+
 from tests import golden
 
 
@@ -86,7 +87,8 @@ def test_pulse_speeds_unchanged_without_a_model_version_bump(bar_pulses):
         recorded = json.load(f)["pulse_speeds"]
     assert golden.pulse_digest(bar_pulses) == recorded, (
         "the measured sound speed changed: a change that can change a result must bump MODEL_VERSION "
-        "in engine/version.py (then run `python -m tests.golden`)")
+        "in engine/version.py (then run `python -m tests.golden`)"
+    )
 
 
 def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
@@ -98,21 +100,24 @@ def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
 
     from fraglab.engine import soundspeed
     from fraglab.engine.soundspeed import measure_sound_speed
+
     mat, _ = bars
     measured = []
     real = soundspeed._measure
     monkeypatch.setattr(soundspeed, "_measure", lambda *a, **k: measured.append(a) or real(*a, **k))
     stages = []
-    first = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999,
-                                progress=lambda done, total, stage: stages.append((done, total)))
-    assert stages == [(1, 2), (2, 2)]          # packing built, pulse measured
+    first = measure_sound_speed(
+        mat, L=14, H=6, samples=1, seed=-9999, progress=lambda done, total, stage: stages.append((done, total))
+    )
+    assert stages == [(1, 2), (2, 2)]  # packing built, pulse measured
     files = os.listdir(os.path.join(cache_dir, "soundspeed"))
     assert any(f.endswith(".json") for f in files)
     n_first = len(measured)
     assert n_first <= 1
-    again = measure_sound_speed(mat, L=14, H=6, samples=1, seed=-9999,
-                                progress=lambda done, total, stage: stages.append((done, total)))
-    assert again == first and len(stages) == 2          # a cached value reports no stages
+    again = measure_sound_speed(
+        mat, L=14, H=6, samples=1, seed=-9999, progress=lambda done, total, stage: stages.append((done, total))
+    )
+    assert again == first and len(stages) == 2  # a cached value reports no stages
     assert len(measured) == n_first, "the second call measured again instead of reading the cache"
     assert 0.6 < first["c"] / first["c_analytical"] < 1.6
 
@@ -123,6 +128,7 @@ def test_slope_is_exact_least_squares_and_order_free():
     np.polyfit to rounding, and its bits do not depend on the order of the points (what makes
     c, and so every v0 = (v0/c) c, the same on every CPU and LAPACK; model 6)."""
     from fraglab.engine.soundspeed import _slope
+
     rng = np.random.default_rng(4)
     t = np.sort(rng.uniform(0, 30, 40))
     x = 1.9 * t + 0.3 + rng.normal(0, 0.05, t.size)
@@ -130,7 +136,7 @@ def test_slope_is_exact_least_squares_and_order_free():
     assert s == pytest.approx(np.polyfit(t, x, 1)[0], rel=1e-12)
     for _ in range(5):
         k = rng.permutation(t.size)
-        assert _slope(t[k], x[k]) == s                # bit for bit
+        assert _slope(t[k], x[k]) == s  # bit for bit
     t_nan = t.copy()
     t_nan[3] = np.nan
     assert np.isfinite(_slope(t_nan, x)) and np.isnan(_slope(t[:1], x[:1]))

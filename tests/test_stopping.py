@@ -1,11 +1,11 @@
 """Stop condition B of the relaxation phase (docs/model.md 9.5): a window that was static in the
 fragments' frames, tested on synthetic energy histories with known answers."""
-import numpy as np
 
+import numpy as np
 from fraglab.engine.realisation import steady
 from fraglab.engine.result import HISTORY_COLUMNS
 
-DT_SAMPLE = 1.0       # t0 between rows
+DT_SAMPLE = 1.0  # t0 between rows
 TOL = 1e-4
 
 

@@ -7,6 +7,7 @@ so the refusals are SQLite's own (``attempt to write a readonly database``, SQLI
 as root, ``chmod`` would not make the file read-only.  Stored results carry a SHA-256 of
 their bytes (schema version 3), verified on every read.
 """
+
 from __future__ import annotations
 
 import json
@@ -15,7 +16,6 @@ import zlib
 
 import pytest
 from fastapi.testclient import TestClient
-
 from fraglab.engine.results_io import read_sweep_h5
 from fraglab.service import db
 from fraglab.service.api import create_app
@@ -37,7 +37,9 @@ def snapshot(data_dir) -> dict:
     c = sqlite3.connect(str(db.db_path(data_dir)))
     try:
         c.row_factory = sqlite3.Row
-        return {t: [dict(r) for r in c.execute(f"SELECT * FROM {t} ORDER BY 1, 2")] for t in ("sweeps", "tasks", "results")}
+        return {
+            t: [dict(r) for r in c.execute(f"SELECT * FROM {t} ORDER BY 1, 2")] for t in ("sweeps", "tasks", "results")
+        }
     finally:
         c.close()
 
@@ -50,7 +52,9 @@ def test_storage_errors_are_clear_and_only_busy_invites_a_retry(env, monkeypatch
     def raiser(msg):
         def f(*a, **k):
             raise sqlite3.OperationalError(msg)
+
         return f
+
     monkeypatch.setattr(q, "submit_sweep", raiser("attempt to write a readonly database"))
     r = client.post(f"{API}/sweeps", json=BODY, headers=auth)
     assert r.status_code == 503 and "retry-after" not in r.headers
@@ -77,6 +81,7 @@ def test_read_only_database_refuses_writes_clearly_serves_reads_and_loses_nothin
         conn = connect(*a, **k)
         conn.execute("PRAGMA query_only = 1")
         return conn
+
     monkeypatch.setattr(db, "connect", read_only)
     # a server on the read-only database: every connection it opens is read-only
     client = TestClient(create_app(Settings(data_dir=tmp_path)), client=LOCAL)
@@ -86,18 +91,18 @@ def test_read_only_database_refuses_writes_clearly_serves_reads_and_loses_nothin
         assert r.status_code == 503 and r.headers["content-type"] == "application/json", (path, r.text)
         msg = r.json()["message"]
         assert msg.startswith("storage error: attempt to write a readonly database") and "permissions" in msg, msg
-        assert "retry-after" not in r.headers                  # a retry would fail the same way
+        assert "retry-after" not in r.headers  # a retry would fail the same way
     for path in ("/sweeps", f"/sweeps/{sid}", "/workers", f"/sweeps/{sid}/summary"):
-        assert client.get(API + path).status_code == 200, path          # reads go on
-    h = client.get(API + "/health")                                      # and /health says why writes fail
+        assert client.get(API + path).status_code == 200, path  # reads go on
+    h = client.get(API + "/health")  # and /health says why writes fail
     assert h.status_code == 503 and any("readonly" in p for p in h.json()["problems"]), h.text
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     assert r.status_code == 200
     (tmp_path / "ro.h5").write_bytes(r.content)
     assert sum(p.n_realisations for p in read_sweep_h5(tmp_path / "ro.h5")[0]) == 2
 
-    monkeypatch.setattr(db, "connect", connect)   # the disk is writable again; the server restarts
-    assert snapshot(tmp_path) == before           # nothing lost, nothing half-written
+    monkeypatch.setattr(db, "connect", connect)  # the disk is writable again; the server restarts
+    assert snapshot(tmp_path) == before  # nothing lost, nothing half-written
     client = TestClient(create_app(Settings(data_dir=tmp_path)), client=LOCAL)
     assert client.post(f"{API}/sweeps", json={**BODY, "seed": 9}, headers=auth).status_code == 201
     assert client.post(f"{API}/sweeps/{sid}/cancel", headers=auth).status_code == 200
@@ -109,7 +114,7 @@ def test_unwritable_exports_dir_is_a_json_error_and_loses_nothing(env, tmp_path)
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
     _complete_some(tmp_path, 1)
     before = snapshot(tmp_path)
-    (tmp_path / "exports").write_text("not a directory")        # fails for root too (chmod would not)
+    (tmp_path / "exports").write_text("not a directory")  # fails for root too (chmod would not)
     for path in ("results.h5", "summary"):
         r = client.get(f"{API}/sweeps/{sid}/{path}")
         assert r.status_code == 503 and r.headers["content-type"] == "application/json", (path, r.text)
@@ -130,8 +135,11 @@ def _other_result_blob(tmp_path) -> bytes:
 def _damage(tmp_path, sweep_id: str, damage: str) -> tuple[str, bytes]:
     """Damage the stored result of the first task of ``sweep_id``; returns (spec hash, new bytes)."""
     q = Queue(tmp_path)
-    victim = q.conn.execute("SELECT r.spec_hash, r.data FROM results r JOIN tasks t ON t.spec_hash = r.spec_hash"
-                            " WHERE t.sweep_id = ? ORDER BY t.id LIMIT 1", (sweep_id,)).fetchone()
+    victim = q.conn.execute(
+        "SELECT r.spec_hash, r.data FROM results r JOIN tasks t ON t.spec_hash = r.spec_hash"
+        " WHERE t.sweep_id = ? ORDER BY t.id LIMIT 1",
+        (sweep_id,),
+    ).fetchone()
     data = bytearray(victim["data"])
     if damage == "undecodable":
         data = bytearray(b"\x00\x11\x22\x33")
@@ -159,7 +167,7 @@ def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
     other = client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).json()["id"]
-    _complete_some(tmp_path, 8)                                        # both sweeps finish
+    _complete_some(tmp_path, 8)  # both sweeps finish
     victim, data = _damage(tmp_path, sid, damage)
     before = snapshot(tmp_path)
     q = Queue(tmp_path)
@@ -171,8 +179,8 @@ def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again
     assert "stored result of H = 3.0" in msg and "corrupt" in msg and victim[:16] in msg, msg
     assert "set aside" in msg and "computed afresh" in msg, msg
     if damage != "undecodable":
-        assert "SHA-256" in msg, msg                   # decodable bytes: only the checksum tells
-    assert [(h, bytes(d)) for h, d, _ in _damaged_rows(tmp_path)] == [(victim, data)]      # kept aside
+        assert "SHA-256" in msg, msg  # decodable bytes: only the checksum tells
+    assert [(h, bytes(d)) for h, d, _ in _damaged_rows(tmp_path)] == [(victim, data)]  # kept aside
     v = client.get(f"{API}/sweeps/{sid}").json()
     assert v["counts"]["succeeded"] == 3 and v["counts"]["queued"] == 1 and v["state"] == "running", v
     # the reads go on: the 3 sound results, the other sweep whole
@@ -202,13 +210,13 @@ def test_a_flipped_bit_is_never_reused_from_the_store(env, tmp_path):
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
     _complete_some(tmp_path, 4)
     victim, data = _damage(tmp_path, sid, "bit-flip")
-    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)              # resubmitted
+    r = client.post(f"{API}/sweeps", json=BODY, headers=auth)  # resubmitted
     assert r.status_code == 200 and r.json()["state"] != "succeeded" and r.json()["counts"]["queued"] == 1, r.json()
     assert [bytes(d) for _, d, _ in _damaged_rows(tmp_path)] == [data]
     # a wider sweep with the same seed shares the 4 points: 3 from the store, the damaged one queued
     wider = client.post(f"{API}/sweeps", json={**BODY, "velocities": [0.2, 0.3, 0.4]}, headers=auth).json()
     assert wider["counts"] == {**wider["counts"], "succeeded": 3, "queued": 3}, wider
-    assert len(claim_loop(str(tmp_path), "again", 0.0)) == 3      # the damaged point once, the 2 new ones
+    assert len(claim_loop(str(tmp_path), "again", 0.0)) == 3  # the damaged point once, the 2 new ones
     assert client.get(f"{API}/sweeps/{sid}").json()["state"] == "succeeded"
     assert client.get(f"{API}/sweeps/{wider['id']}").json()["state"] == "succeeded"
     # and a claim of a task whose stored result went bad meanwhile runs it instead of reusing it
@@ -221,6 +229,7 @@ def test_a_flipped_bit_is_never_reused_from_the_store(env, tmp_path):
 def test_every_stored_result_carries_the_sha256_of_its_bytes(tmp_path):
     q = Queue(tmp_path)
     from fraglab.service.testing import tiny_sweep
+
     q.submit_sweep(tiny_sweep(n_v0=2, realisations=2))
     _complete_some(tmp_path, 4)
     rows = q.conn.execute("SELECT data, sha256 FROM results").fetchall()
@@ -237,16 +246,24 @@ def test_a_version_2_store_migrates_with_checksums(tmp_path):
     conn.execute("PRAGMA user_version = 2")
     from fraglab.engine.version import MODEL_VERSION
     from fraglab.service.testing import tiny_sweep
+
     sweep = tiny_sweep(n_v0=1, realisations=1)
     H, v0, r, spec = next(sweep.tasks())
     h = spec.spec_hash()
     blob = zlib.compress(json.dumps(synthetic_result(h).to_dict()).encode())
-    conn.execute("INSERT INTO sweeps (id, sweep_key, spec_json, model_version, n_tasks, created_at)"
-                 " VALUES ('old', 'oldkey', ?, ?, 1, 0)", (json.dumps(sweep.to_dict()), MODEL_VERSION))
-    conn.execute("INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, created_at)"
-                 " VALUES ('old', ?, ?, 0, ?, ?, 'succeeded', 0)", (H, v0, spec.seed, h))
-    conn.execute("INSERT INTO results (spec_hash, model_version, data, created_at) VALUES (?, ?, ?, 0)",
-                 (h, MODEL_VERSION, blob))
+    conn.execute(
+        "INSERT INTO sweeps (id, sweep_key, spec_json, model_version, n_tasks, created_at)"
+        " VALUES ('old', 'oldkey', ?, ?, 1, 0)",
+        (json.dumps(sweep.to_dict()), MODEL_VERSION),
+    )
+    conn.execute(
+        "INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, status, created_at)"
+        " VALUES ('old', ?, ?, 0, ?, ?, 'succeeded', 0)",
+        (H, v0, spec.seed, h),
+    )
+    conn.execute(
+        "INSERT INTO results (spec_hash, model_version, data, created_at) VALUES (?, ?, ?, 0)", (h, MODEL_VERSION, blob)
+    )
     conn.close()
     q = Queue(tmp_path)
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION >= 3

@@ -1,5 +1,6 @@
 """Workers start warm: the supervisor compiles the kernels once and seeds every worker slot's
 own Numba cache with a copy (service/supervisor.py, Supervisor.warm_caches)."""
+
 import os
 import shutil
 
@@ -22,14 +23,14 @@ def test_warm_caches_seeds_every_slot(tmp_path, monkeypatch):
     directories, so no two workers write one cache."""
     base = tmp_path / "numba"
     src = os.environ.get("NUMBA_CACHE_DIR")
-    if src and os.path.isdir(src):            # start from this session's cache: the warm-up only loads
+    if src and os.path.isdir(src):  # start from this session's cache: the warm-up only loads
         shutil.copytree(src, base, ignore=shutil.ignore_patterns("worker-*"))
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(base))
     monkeypatch.delenv("FRAGLAB_SHARED_NUMBA_CACHE", raising=False)
     sup = Supervisor(Settings(data_dir=tmp_path / "data"), 2)
     sup.warm_caches()
     parent = _files(base)
-    assert any(name.endswith(".nbi") for name in parent)       # the warm-up wrote an index
+    assert any(name.endswith(".nbi") for name in parent)  # the warm-up wrote an index
     for slot in sup.slots:
         d = base / f"worker-{slot.index}"
         assert _files(d) >= parent

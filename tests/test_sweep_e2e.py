@@ -1,6 +1,7 @@
 """End to end with the real engine: a tiny local sweep on two processes, interrupted and
 resumed, whose file `analyze` and `plot` accept.  Tiny plates (L = 6, H = 3) and a fixed
 sound speed keep it to a few realisations of seconds each."""
+
 import json
 
 import numpy as np
@@ -15,10 +16,26 @@ from fraglab.engine.results_io import read_sweep_h5  # noqa: E402
 from fraglab.engine.sweep import run_local_sweep  # noqa: E402
 from fraglab.engine.sweepgrid import SweepSpec  # noqa: E402
 
-SPEC = SweepSpec(thicknesses=(3.0,), velocities=(0.2, 0.5), realisations=2, seed=7, sample={"L": 6.0},
-                 impact={"sound_speed": 1.5})
-ARGV = ["--H", "3", "--v0", "0.2,0.5", "--realisations", "2", "--seed", "7", "--L", "6", "--sound-speed", "1.5",
-        "--jobs", "2", "--no-progress"]
+SPEC = SweepSpec(
+    thicknesses=(3.0,), velocities=(0.2, 0.5), realisations=2, seed=7, sample={"L": 6.0}, impact={"sound_speed": 1.5}
+)
+ARGV = [
+    "--H",
+    "3",
+    "--v0",
+    "0.2,0.5",
+    "--realisations",
+    "2",
+    "--seed",
+    "7",
+    "--L",
+    "6",
+    "--sound-speed",
+    "1.5",
+    "--jobs",
+    "2",
+    "--no-progress",
+]
 
 
 def cli(argv):
@@ -115,11 +132,35 @@ def _start_gated_sweep(tmp_path, out, seed):
     gate = tmp_path / "gate"
     gate.mkdir()
     root = str(Path(__file__).resolve().parents[1])
-    env = {**os.environ, "FRAGLAB_GATE_DIR": str(gate), "FRAGLAB_GATE_TIMEOUT_S": "300", "PYTHONFAULTHANDLER": "1",
-           "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    argv = [sys.executable, "-c", "from tests.sweep_gate import main; main()",
-            "sweep", "--H", "3", "--v0", "0.2,0.5", "--realisations", "3",
-            "--seed", str(seed), "--L", "6", "--sound-speed", "1.5", "--jobs", "2", "--out", str(out)]
+    env = {
+        **os.environ,
+        "FRAGLAB_GATE_DIR": str(gate),
+        "FRAGLAB_GATE_TIMEOUT_S": "300",
+        "PYTHONFAULTHANDLER": "1",
+        "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+    }
+    argv = [
+        sys.executable,
+        "-c",
+        "from tests.sweep_gate import main; main()",
+        "sweep",
+        "--H",
+        "3",
+        "--v0",
+        "0.2,0.5",
+        "--realisations",
+        "3",
+        "--seed",
+        str(seed),
+        "--L",
+        "6",
+        "--sound-speed",
+        "1.5",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+    ]
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=tmp_path, env=env)
     seen = b""
     try:
@@ -137,6 +178,7 @@ def _start_gated_sweep(tmp_path, out, seed):
 def _wait_gone(pids, timeout=60.0):
     """The pids still running (not zombies) after waiting up to ``timeout`` s for them to end."""
     import time
+
     deadline = time.monotonic() + timeout
     left = list(pids)
     while left and time.monotonic() < deadline:
@@ -164,7 +206,7 @@ def test_ctrl_c_checkpoints_and_exits(tmp_path):
         proc.send_signal(signal.SIGINT)
         try:
             rest = proc.communicate(timeout=120)[1]
-        except subprocess.TimeoutExpired:     # show where it hangs (faulthandler dumps every thread)
+        except subprocess.TimeoutExpired:  # show where it hangs (faulthandler dumps every thread)
             proc.send_signal(signal.SIGABRT)
             rest = proc.communicate(timeout=30)[1]
             pytest.fail("the interrupted sweep did not exit within 120 s:\n" + rest.decode(errors="replace")[-6000:])
@@ -198,7 +240,7 @@ def test_killed_sweep_leaves_no_workers(tmp_path):
     proc, gate, seen = _start_gated_sweep(tmp_path, tmp_path / "k.h5", seed=12)
     try:
         assert b"1/6" in seen, seen[-2000:]
-        deadline = time.monotonic() + 60    # both workers have started a task (pid files)
+        deadline = time.monotonic() + 60  # both workers have started a task (pid files)
         while len(list(gate.glob("pid-*"))) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
         pids = [int(p.name.split("-", 1)[1]) for p in gate.glob("pid-*")]
@@ -255,8 +297,14 @@ def test_ctrl_c_at_the_end_keeps_every_result(tmp_path, monkeypatch, moment):
         monkeypatch.setattr(results_io, "_after_point_hook", lambda i: sigint())
     try:
         with pytest.raises(KeyboardInterrupt):
-            run_local_sweep(SPEC, out, jobs=2, progress=at_last if moment == "last result" else False,
-                            checkpoint_every=10**6, checkpoint_seconds=1e9)
+            run_local_sweep(
+                SPEC,
+                out,
+                jobs=2,
+                progress=at_last if moment == "last result" else False,
+                checkpoint_every=10**6,
+                checkpoint_seconds=1e9,
+            )
     finally:
         request_restore()
     assert sent

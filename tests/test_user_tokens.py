@@ -1,6 +1,7 @@
 """Per-user tokens (issue 9): `fraglab token create/list/revoke`, tokens stored hashed,
 sweep owners, cancel by the owner or an admin only, the per-user quota, and the
 migration of a database made before owners existed."""
+
 from __future__ import annotations
 
 import json
@@ -10,7 +11,6 @@ import sys
 
 import pytest
 from fastapi.testclient import TestClient
-
 from fraglab.service import auth, db
 from fraglab.service.api import create_app
 from fraglab.service.auth import create_token, read_token
@@ -19,8 +19,15 @@ from fraglab.service.queue import Queue
 
 API = "/api/v1"
 LOCAL = ("127.0.0.1", 40000)
-BODY = {"thicknesses": [3], "velocities": [0.2, 0.3], "realisations": 2, "seed": 1,
-        "sample": {"L": 6}, "impact": {"sound_speed": 1.5}, "name": "tiny"}
+BODY = {
+    "thicknesses": [3],
+    "velocities": [0.2, 0.3],
+    "realisations": 2,
+    "seed": 1,
+    "sample": {"L": 6},
+    "impact": {"sound_speed": 1.5},
+    "name": "tiny",
+}
 
 
 def bearer(token: str) -> dict:
@@ -33,8 +40,12 @@ def env(tmp_path):
     app = create_app(settings)
     client = TestClient(app, client=LOCAL)
     q = app.state.queue
-    tokens = {"admin": read_token(tmp_path), "alice": create_token(q.tokens, "alice"),
-              "bob": create_token(q.tokens, "bob"), "carol": create_token(q.tokens, "carol", admin=True)}
+    tokens = {
+        "admin": read_token(tmp_path),
+        "alice": create_token(q.tokens, "alice"),
+        "bob": create_token(q.tokens, "bob"),
+        "carol": create_token(q.tokens, "carol", admin=True),
+    }
     return client, tokens, q
 
 
@@ -91,7 +102,7 @@ def test_revoked_token_gets_401_at_once(env):
     assert submit(client, "not-a-token", seed=5).status_code == 401
     # a revoked name may get a new token; the old one stays dead
     new = create_token(q.tokens, "bob")
-    assert submit(client, new, seed=6, realisations=1).status_code == 201       # 4 + 2 tasks: the quota of 6
+    assert submit(client, new, seed=6, realisations=1).status_code == 201  # 4 + 2 tasks: the quota of 6
     assert submit(client, tok["bob"], seed=7).status_code == 401
 
 
@@ -105,13 +116,13 @@ def test_tokens_are_never_stored_in_plain_text(env, tmp_path):
     assert tok["admin"].encode() not in raw
     listed = q.tokens.listing()
     assert {r.name for r in listed} == {"alice", "bob", "carol"}
-    assert all(set(r.to_json()) == {"name", "admin", "created_at", "revoked_at"} for r in listed)     # no hash
+    assert all(set(r.to_json()) == {"name", "admin", "created_at", "revoked_at"} for r in listed)  # no hash
 
 
 def test_per_user_quota_429_names_the_quota(env):
     client, tok, _ = env
-    assert submit(client, tok["alice"]).status_code == 201                 # 4 tasks of 6
-    r = submit(client, tok["alice"], seed=2)                                # 4 more: 8 > 6
+    assert submit(client, tok["alice"]).status_code == 201  # 4 tasks of 6
+    r = submit(client, tok["alice"], seed=2)  # 4 more: 8 > 6
     assert r.status_code == 429
     msg = r.json()["message"]
     assert "per-user" in msg and "max_queued_per_user" in msg and "alice" in msg and "6" in msg
@@ -126,6 +137,7 @@ def test_quota_setting_has_flag_and_env(monkeypatch):
     import argparse
 
     from fraglab.service.config import SERVE_SETTINGS
+
     p = argparse.ArgumentParser()
     Settings.add_arguments(p, SERVE_SETTINGS)
     args = p.parse_args(["--max-queued-per-user", "3"])
@@ -139,6 +151,7 @@ def test_web_cancel_checks_the_owner(env):
     page = client.get(f"/sweeps/{sid}").text
     assert "owner alice" in page
     import re
+
     csrf = re.search(r'name="csrf" value="([^"]+)"', page).group(1)
     r = client.post(f"/sweeps/{sid}/cancel", data={"csrf": csrf}, follow_redirects=False)
     assert r.status_code == 403 and "alice" in r.text
@@ -150,12 +163,23 @@ def test_old_database_migrates(tmp_path):
     for stmt in db._split_sql(db.MIGRATIONS[0]):
         conn.execute(stmt)
     conn.execute("PRAGMA user_version = 1")
-    spec = {"thicknesses": [3.0], "velocities": [0.2], "realisations": 1, "seed": 1,
-            "sample": {"L": 6.0}, "impact": {"sound_speed": 1.5}}
-    conn.execute("INSERT INTO sweeps (id, sweep_key, name, spec_json, model_version, n_tasks, created_at)"
-                 " VALUES ('abc', 'abckey', 'old', ?, 'm', 1, 0)", (json.dumps(spec),))
-    conn.execute("INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, created_at)"
-                 " VALUES ('abc', 3.0, 0.2, 0, 7, 'h', 0)")
+    spec = {
+        "thicknesses": [3.0],
+        "velocities": [0.2],
+        "realisations": 1,
+        "seed": 1,
+        "sample": {"L": 6.0},
+        "impact": {"sound_speed": 1.5},
+    }
+    conn.execute(
+        "INSERT INTO sweeps (id, sweep_key, name, spec_json, model_version, n_tasks, created_at)"
+        " VALUES ('abc', 'abckey', 'old', ?, 'm', 1, 0)",
+        (json.dumps(spec),),
+    )
+    conn.execute(
+        "INSERT INTO tasks (sweep_id, h, v0, realisation, seed, spec_hash, created_at)"
+        " VALUES ('abc', 3.0, 0.2, 0, 7, 'h', 0)"
+    )
     conn.close()
     q = Queue(tmp_path)
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION
@@ -170,8 +194,14 @@ def test_old_database_migrates(tmp_path):
 
 def cli(*args):
     e = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_")}
-    return subprocess.run([sys.executable, "-m", "fraglab.cli.main", *args], capture_output=True, text=True,
-                          timeout=120, stdin=subprocess.DEVNULL, env=e)
+    return subprocess.run(
+        [sys.executable, "-m", "fraglab.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+        env=e,
+    )
 
 
 def test_cli_create_list_revoke(tmp_path):
@@ -211,10 +241,10 @@ def test_another_user_cannot_resume_a_cancelled_sweep_under_its_owner(env):
     v = client.get(f"{API}/sweeps/{sid}").json()
     assert v["state"] == "cancelled" and v["owner"] == "alice" and v["counts"]["queued"] == 0
     assert q.open_tasks_of("alice") == 0
-    assert submit(client, tok["alice"], seed=2).status_code == 201         # her next sweep fits her quota
+    assert submit(client, tok["alice"], seed=2).status_code == 201  # her next sweep fits her quota
     # the owner (and an admin) may resume it; the resumed tasks count against the owner's quota
     r = submit(client, tok["alice"])
-    assert r.status_code == 429 and "'alice'" in r.json()["message"]       # 4 queued + 4 resumed > 6
+    assert r.status_code == 429 and "'alice'" in r.json()["message"]  # 4 queued + 4 resumed > 6
     client.post(f"{API}/sweeps/{q.list_sweeps()[0].id}/cancel", headers=bearer(tok["alice"]))
     r = submit(client, tok["carol"])
     assert r.status_code == 200 and r.json()["counts"]["queued"] == 4, r.text

@@ -1,5 +1,6 @@
 """The package version moves with the model (CHANGELOG.md): 0.M.P for fraglab-model-M, and the
 changelog has a section for the version being built."""
+
 import re
 import tomllib
 from pathlib import Path
@@ -14,5 +15,6 @@ def test_package_version_carries_the_model_number():
     model = int(re.fullmatch(r"fraglab-model-(\d+)", MODEL_VERSION).group(1))
     major, minor, _patch = (int(x) for x in version.split("."))
     assert (major, minor) == (0, model), f"pyproject version {version} for {MODEL_VERSION}: expected 0.{model}.P"
-    assert re.search(rf"^## {re.escape(version)} ", (ROOT / "CHANGELOG.md").read_text(), re.M), \
+    assert re.search(rf"^## {re.escape(version)} ", (ROOT / "CHANGELOG.md").read_text(), re.M), (
         f"CHANGELOG.md has no section for {version}"
+    )

@@ -1,4 +1,5 @@
 """Tests of fraglab.engine.vtk_io: files are decoded independently (xml.etree + numpy)."""
+
 import base64
 import os
 import shutil
@@ -6,12 +7,10 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-
 from fraglab.engine import vtk_io
 from fraglab.engine.vtk_io import SnapshotWriter, write_beams_vtu, write_particles_vtu, write_pvd
 
-NUMPY_OF = {"Float64": "<f8", "Float32": "<f4", "Int64": "<i8", "Int32": "<i4",
-            "UInt8": "<u1", "Int8": "<i1"}
+NUMPY_OF = {"Float64": "<f8", "Float32": "<f4", "Int64": "<i8", "Int32": "<i4", "UInt8": "<u1", "Int8": "<i1"}
 
 # tiny hand-made system: 4 particles, 3 beams
 POS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.9, 0.0], [0.5, 0.3, 0.8]])
@@ -47,13 +46,13 @@ def read_vtu(path):
             off = int(da.get("offset"))
             dtype = np.dtype(NUMPY_OF[da.get("type")])
             if encoding == "raw":
-                nbytes = int(np.frombuffer(blob[off:off + 8], "<u8")[0])
-                data = blob[off + 8:off + 8 + nbytes]
+                nbytes = int(np.frombuffer(blob[off : off + 8], "<u8")[0])
+                data = blob[off + 8 : off + 8 + nbytes]
             else:
                 assert encoding == "base64"
-                nbytes = int(np.frombuffer(base64.b64decode(blob[off:off + 12]), "<u8")[0])
+                nbytes = int(np.frombuffer(base64.b64decode(blob[off : off + 12]), "<u8")[0])
                 nchar = 4 * ((nbytes + 2) // 3)
-                data = base64.b64decode(blob[off + 12:off + 12 + nchar])
+                data = base64.b64decode(blob[off + 12 : off + 12 + nchar])
                 assert len(data) == nbytes
             arr = np.frombuffer(data, dtype)
             ncomp = int(da.get("NumberOfComponents", "1"))
@@ -67,8 +66,10 @@ def read_vtu(path):
 def read_pvd(path):
     root = ET.parse(path).getroot()
     assert root.get("type") == "Collection"
-    return [(float(d.get("timestep")), d.get("file"), int(d.get("part")))
-            for d in root.find("Collection").findall("DataSet")]
+    return [
+        (float(d.get("timestep")), d.get("file"), int(d.get("part")))
+        for d in root.find("Collection").findall("DataSet")
+    ]
 
 
 def check_particles(path, pos, rad, fid, vel=None, omega=None, time=None):
@@ -105,8 +106,9 @@ def check_beams(path, pos, bi, bj, strain, intact, time=None):
     assert int(piece.get("NumberOfCells")) == len(bi)
     np.testing.assert_array_equal(a[("Points", "Points")], pos)
     np.testing.assert_array_equal(a[("Cells", "types")], np.full(len(bi), vtk_io.VTK_LINE))
-    np.testing.assert_array_equal(a[("Cells", "connectivity")].reshape(-1, 2),
-                                  np.stack([bi, bj], axis=1).reshape(-1, 2))
+    np.testing.assert_array_equal(
+        a[("Cells", "connectivity")].reshape(-1, 2), np.stack([bi, bj], axis=1).reshape(-1, 2)
+    )
     np.testing.assert_array_equal(a[("Cells", "offsets")], 2 * np.arange(1, len(bi) + 1))
     np.testing.assert_array_equal(a[("CellData", "strain")], strain)
     assert a[("CellData", "intact")].dtype == np.uint8
@@ -129,8 +131,14 @@ def test_particles_roundtrip(tmp_path, encoding):
 def test_particles_without_omega_and_extra_point_data(tmp_path):
     p = tmp_path / "p.vtu"
     mass = np.array([1.0, 2.0, 3.0, 4.0])
-    write_particles_vtu(p, POS.tolist(), RAD.tolist(), VEL, FID.tolist(),
-                        point_data={"mass": mass, "surface": [True, False, False, True]})
+    write_particles_vtu(
+        p,
+        POS.tolist(),
+        RAD.tolist(),
+        VEL,
+        FID.tolist(),
+        point_data={"mass": mass, "surface": [True, False, False, True]},
+    )
     a = check_particles(p, POS, RAD, FID, vel=VEL)
     np.testing.assert_array_equal(a[("PointData", "mass")], mass)
     np.testing.assert_array_equal(a[("PointData", "surface")], [1, 0, 0, 1])
@@ -140,8 +148,9 @@ def test_particles_without_omega_and_extra_point_data(tmp_path):
 def test_beams_roundtrip(tmp_path, encoding):
     p = tmp_path / "b.vtu"
     force = np.arange(9.0).reshape(3, 3)
-    write_beams_vtu(p, POS, BI, BJ, STRAIN, INTACT.astype(np.uint8), cell_data={"force": force},
-                    time=1.5, encoding=encoding)
+    write_beams_vtu(
+        p, POS, BI, BJ, STRAIN, INTACT.astype(np.uint8), cell_data={"force": force}, time=1.5, encoding=encoding
+    )
     a = check_beams(p, POS, BI, BJ, STRAIN, INTACT, time=1.5)
     np.testing.assert_array_equal(a[("CellData", "force")], force)
 
@@ -155,15 +164,27 @@ def test_beams_empty(tmp_path):
 def test_pvd_relative_paths_and_parts(tmp_path):
     p = tmp_path / "out" / "series.pvd"
     p.parent.mkdir()
-    write_pvd(p, [(0.0, "a_0000.vtu", 0), (0.1, "sub/b_0000.vtu", 1),
-                  (1e-5, str(tmp_path / "out" / "sub" / "c.vtu"), 0),
-                  (np.float64(2.5), tmp_path / "other.vtu", np.int64(2))])
-    assert read_pvd(p) == [(0.0, "a_0000.vtu", 0), (0.1, "sub/b_0000.vtu", 1),
-                           (1e-5, "sub/c.vtu", 0), (2.5, "../other.vtu", 2)]
+    write_pvd(
+        p,
+        [
+            (0.0, "a_0000.vtu", 0),
+            (0.1, "sub/b_0000.vtu", 1),
+            (1e-5, str(tmp_path / "out" / "sub" / "c.vtu"), 0),
+            (np.float64(2.5), tmp_path / "other.vtu", np.int64(2)),
+        ],
+    )
+    assert read_pvd(p) == [
+        (0.0, "a_0000.vtu", 0),
+        (0.1, "sub/b_0000.vtu", 1),
+        (1e-5, "sub/c.vtu", 0),
+        (2.5, "../other.vtu", 2),
+    ]
 
 
-@pytest.mark.parametrize("bad", [[(0.0, "a.vtu")], [(float("nan"), "a.vtu", 0)],
-                                 [(0.0, "a.vtu", -1)], [("x", "a.vtu", 0)], [(0.0, "a.vtu", 1.0)]])
+@pytest.mark.parametrize(
+    "bad",
+    [[(0.0, "a.vtu")], [(float("nan"), "a.vtu", 0)], [(0.0, "a.vtu", -1)], [("x", "a.vtu", 0)], [(0.0, "a.vtu", 1.0)]],
+)
 def test_pvd_bad_entries(tmp_path, bad):
     with pytest.raises(ValueError, match=r"entries\[0\]"):
         write_pvd(tmp_path / "s.pvd", bad)
@@ -180,10 +201,10 @@ def test_snapshot_writer_series_and_reassembled(tmp_path):
         omega = OMEGA if k == 1 else None
         assert w.add(t, pos, RAD, VEL, fid, STRAIN * k, intact, omega=omega) == k
         assert w.count == k + 1
-        assert read_pvd(d / "particles.pvd") == [(tt, f"particles_{i:04d}.vtu", 0)
-                                                 for i, tt in enumerate(times[:k + 1])]
-        assert read_pvd(d / "beams.pvd") == [(tt, f"beams_{i:04d}.vtu", 0)
-                                             for i, tt in enumerate(times[:k + 1])]
+        assert read_pvd(d / "particles.pvd") == [
+            (tt, f"particles_{i:04d}.vtu", 0) for i, tt in enumerate(times[: k + 1])
+        ]
+        assert read_pvd(d / "beams.pvd") == [(tt, f"beams_{i:04d}.vtu", 0) for i, tt in enumerate(times[: k + 1])]
         check_particles(d / f"particles_{k:04d}.vtu", pos, RAD, fid, vel=VEL, omega=omega, time=t)
         check_beams(d / f"beams_{k:04d}.vtu", pos, BI, BJ, STRAIN * k, intact, time=t)
     w.add_reassembled(POS, RAD, FID, STRAIN, [0, 0, 1])
@@ -215,19 +236,26 @@ def test_snapshot_writer_rejects_bad_time_and_sizes(tmp_path):
     assert w.count == 1
     # rejected calls wrote nothing and left the series unchanged
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "beams.pvd", "beams_0000.vtu", "particles.pvd", "particles_0000.vtu"]
+        "beams.pvd",
+        "beams_0000.vtu",
+        "particles.pvd",
+        "particles_0000.vtu",
+    ]
     assert read_pvd(tmp_path / "particles.pvd") == [(1.0, "particles_0000.vtu", 0)]
 
 
-@pytest.mark.parametrize("arg, kwargs", [
-    ("pos", dict(pos=POS[:, :2])),
-    ("radius", dict(radius=RAD[:3])),
-    ("velocity", dict(velocity=VEL[:3])),
-    ("fragment_id", dict(fragment_id=FID[:3])),
-    ("fragment_id", dict(fragment_id=FID.astype(float))),
-    ("omega", dict(omega=OMEGA[:, :2])),
-    ("point_data", dict(point_data={"mass": np.ones(3)})),
-])
+@pytest.mark.parametrize(
+    "arg, kwargs",
+    [
+        ("pos", dict(pos=POS[:, :2])),
+        ("radius", dict(radius=RAD[:3])),
+        ("velocity", dict(velocity=VEL[:3])),
+        ("fragment_id", dict(fragment_id=FID[:3])),
+        ("fragment_id", dict(fragment_id=FID.astype(float))),
+        ("omega", dict(omega=OMEGA[:, :2])),
+        ("point_data", dict(point_data={"mass": np.ones(3)})),
+    ],
+)
 def test_particles_bad_input_names_argument(tmp_path, arg, kwargs):
     args = dict(pos=POS, radius=RAD, velocity=VEL, fragment_id=FID, omega=OMEGA)
     args.update(kwargs)
@@ -236,16 +264,19 @@ def test_particles_bad_input_names_argument(tmp_path, arg, kwargs):
     assert not (tmp_path / "p.vtu").exists()
 
 
-@pytest.mark.parametrize("arg, kwargs", [
-    ("pos", dict(pos=POS.ravel())),
-    ("beam_j", dict(beam_j=BJ[:2])),
-    ("beam_i", dict(beam_i=BI + 10)),
-    ("beam_j", dict(beam_j=BJ - 5)),
-    ("beam_i", dict(beam_i=BI.astype(float))),
-    ("strain", dict(strain=STRAIN[:2])),
-    ("intact", dict(intact=INTACT[:2])),
-    ("intact", dict(intact=[0, 2, 1])),
-])
+@pytest.mark.parametrize(
+    "arg, kwargs",
+    [
+        ("pos", dict(pos=POS.ravel())),
+        ("beam_j", dict(beam_j=BJ[:2])),
+        ("beam_i", dict(beam_i=BI + 10)),
+        ("beam_j", dict(beam_j=BJ - 5)),
+        ("beam_i", dict(beam_i=BI.astype(float))),
+        ("strain", dict(strain=STRAIN[:2])),
+        ("intact", dict(intact=INTACT[:2])),
+        ("intact", dict(intact=[0, 2, 1])),
+    ],
+)
 def test_beams_bad_input_names_argument(tmp_path, arg, kwargs):
     args = dict(pos=POS, beam_i=BI, beam_j=BJ, strain=STRAIN, intact=INTACT)
     args.update(kwargs)

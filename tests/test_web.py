@@ -1,6 +1,7 @@
 """The web pages (service/web) in-process: read auth, login cookie, CSRF, the submit form's
 messages, state filter/search/paging, and the figure cache.  The real browser tests are in
 tests/test_web_browser.py."""
+
 from __future__ import annotations
 
 import html
@@ -9,7 +10,6 @@ import re
 import sqlite3
 
 from fastapi.testclient import TestClient
-
 from fraglab.engine.sweepgrid import SweepSpec
 from fraglab.service.api import create_app
 from fraglab.service.auth import read_token
@@ -30,8 +30,9 @@ def make(tmp_path, read_auth="loopback", base_url="http://127.0.0.1", client=LOC
 
 
 def tiny(queue, name="demo", seed=1, Hs=(3.0,), r=2):
-    view, _ = queue.submit_sweep(SweepSpec(thicknesses=Hs, velocities=(0.1, 0.2), realisations=r, seed=seed,
-                                           sample={"L": 6.0}), name=name)
+    view, _ = queue.submit_sweep(
+        SweepSpec(thicknesses=Hs, velocities=(0.1, 0.2), realisations=r, seed=seed, sample={"L": 6.0}), name=name
+    )
     return view.id
 
 
@@ -58,8 +59,9 @@ def test_state_sql_matches_sweep_state():
     conn.row_factory = sqlite3.Row
     cols = ["n_queued", "n_running", "n_succeeded", "n_failed", "n_cancelled", "cancel_requested"]
     conn.execute(f"CREATE TABLE sweeps ({', '.join(cols)})")
-    conn.executemany(f"INSERT INTO sweeps VALUES ({', '.join('?' * len(cols))})",
-                     itertools.product((0, 1), repeat=len(cols)))
+    conn.executemany(
+        f"INSERT INTO sweeps VALUES ({', '.join('?' * len(cols))})", itertools.product((0, 1), repeat=len(cols))
+    )
     rows = conn.execute("SELECT rowid, * FROM sweeps").fetchall()
     for state, sql in SWEEP_STATE_SQL.items():
         got = {r[0] for r in conn.execute(f"SELECT rowid FROM sweeps WHERE {sql}")}
@@ -74,7 +76,7 @@ def test_pages_render_on_loopback_without_login(tmp_path):
         assert r.status_code == 200, path
         assert r.headers["content-type"].startswith("text/html")
         assert "script-src 'self'" in r.headers["content-security-policy"]
-        assert "<script>" not in r.text               # no inline script (CSP)
+        assert "<script>" not in r.text  # no inline script (CSP)
     assert sid in c.get("/").text
     assert c.get("/sweeps/nosuch").status_code == 404
     r = c.get("/static/live.js")
@@ -85,11 +87,11 @@ def test_reads_follow_read_auth(tmp_path):
     c, q, settings = make(tmp_path, read_auth="none")
     sid = tiny(q)
     r = c.get(f"/sweeps/{sid}")
-    assert r.status_code == 401 and 'name="token"' in r.text          # the login form
+    assert r.status_code == 401 and 'name="token"' in r.text  # the login form
     assert c.get(f"/sweeps/{sid}/figures/moments.png").status_code == 401
     login(c, settings)
     assert c.get(f"/sweeps/{sid}").status_code == 200
-    assert c.get(f"/api/v1/sweeps/{sid}").status_code == 200           # the cookie is a read credential
+    assert c.get(f"/api/v1/sweeps/{sid}").status_code == 200  # the cookie is a read credential
 
 
 def test_reads_from_another_address_need_login(tmp_path):
@@ -106,16 +108,25 @@ def test_login_cookie_flags_and_wrong_token(tmp_path):
     assert r.status_code == 401 and "Wrong token" in r.text
     _, r = login(c, settings)
     cookie = r.headers["set-cookie"]
-    assert "fraglab_token=" in cookie and "HttpOnly" in cookie and "SameSite=strict" in cookie.replace(
-        "SameSite=Strict", "SameSite=strict")
+    assert (
+        "fraglab_token=" in cookie
+        and "HttpOnly" in cookie
+        and "SameSite=strict" in cookie.replace("SameSite=Strict", "SameSite=strict")
+    )
     assert "Secure" not in cookie
     # over TLS the cookie is Secure
     c2, _, s2 = make(tmp_path / "tls", base_url="https://127.0.0.1")
     _, r2 = login(c2, s2)
     assert "Secure" in r2.headers["set-cookie"]
     # next= never leads to another site
-    r3 = c.post("/login", data={"csrf": csrf_of(c.get("/login").text), "token": read_token(settings.data_dir),
-                                "next": "//evil.example/x"})
+    r3 = c.post(
+        "/login",
+        data={
+            "csrf": csrf_of(c.get("/login").text),
+            "token": read_token(settings.data_dir),
+            "next": "//evil.example/x",
+        },
+    )
     assert r3.headers["location"] == "/"
 
 
@@ -128,8 +139,8 @@ def test_cancel_needs_login_and_csrf(tmp_path):
     assert r.status_code == 401 and "needs the write token" in r.text
     assert q.get_sweep(sid).state == "queued"
     tok, _ = login(c, settings)
-    assert c.post(f"/sweeps/{sid}/cancel", data={}).status_code == 403                   # no CSRF token
-    assert c.post(f"/sweeps/{sid}/cancel", data={"csrf": "0" * 64}).status_code == 403   # a wrong one
+    assert c.post(f"/sweeps/{sid}/cancel", data={}).status_code == 403  # no CSRF token
+    assert c.post(f"/sweeps/{sid}/cancel", data={"csrf": "0" * 64}).status_code == 403  # a wrong one
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Origin": "http://evil.example"})
     assert r.status_code == 403 and "another origin" in r.text
     r = c.post(f"/sweeps/{sid}/cancel", data={"csrf": token}, headers={"Sec-Fetch-Site": "cross-site"})
@@ -148,18 +159,22 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
     token = csrf_of(c.get("/submit").text)
     form = {"csrf": token, "H": "-3", "v0": "0.1:0.3:3", "realisations": "2", "L": "6", "seed": "4"}
     r = c.post("/submit", data=form)
-    api = c.post("/api/v1/sweeps", headers={"Authorization": f"Bearer {tok}"},
-                 json={"thicknesses": [-3.0], "velocities": [0.1, 0.2, 0.3], "realisations": 2, "seed": 4,
-                       "sample": {"L": 6.0}})
+    api = c.post(
+        "/api/v1/sweeps",
+        headers={"Authorization": f"Bearer {tok}"},
+        json={"thicknesses": [-3.0], "velocities": [0.1, 0.2, 0.3], "realisations": 2, "seed": 4, "sample": {"L": 6.0}},
+    )
     assert r.status_code == 422 == api.status_code
     # the same rule; the form names the value typed where the API names the list index
     assert api.json()["message"].startswith("thicknesses.0: ")
     assert html.escape("H = -3: " + api.json()["message"].split(": ", 1)[1], quote=False) in r.text
-    assert 'value="-3"' in r.text                                   # the form keeps what was typed
-    cases = [({"H": "3 3"}, {"thicknesses": [3.0, 3.0]}),          # repeated value
-             ({"H": "40"}, {"thicknesses": [40.0]}),               # above L: the SpecError path
-             ({"realisations": "two"}, {"realisations": "two"}),
-             ({"v0": "9"}, {"velocities": [9.0]})]
+    assert 'value="-3"' in r.text  # the form keeps what was typed
+    cases = [
+        ({"H": "3 3"}, {"thicknesses": [3.0, 3.0]}),  # repeated value
+        ({"H": "40"}, {"thicknesses": [40.0]}),  # above L: the SpecError path
+        ({"realisations": "two"}, {"realisations": "two"}),
+        ({"v0": "9"}, {"velocities": [9.0]}),
+    ]
     base = {"thicknesses": [3.0], "velocities": [0.2], "realisations": 1, "sample": {"L": 6.0}}
     for change, api_change in cases:
         f = {"csrf": token, "H": "3", "v0": "0.2", "realisations": "1", "L": "6", **change}
@@ -167,7 +182,7 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
         a = c.post("/api/v1/sweeps", headers={"Authorization": f"Bearer {tok}"}, json={**base, **api_change})
         assert r.status_code == a.status_code == 422, change
         msg = a.json()["message"]
-        if msg.startswith(("thicknesses.", "velocities.")):        # an entry of a list: named by its value
+        if msg.startswith(("thicknesses.", "velocities.")):  # an entry of a list: named by its value
             label = {"thicknesses": "H", "velocities": "v0"}[msg.split(".", 1)[0]]
             value = next(iter(change.values())).split()[-1]
             msg = f"{label} = {value}: " + msg.split(": ", 1)[1]
@@ -176,8 +191,18 @@ def test_submit_form_uses_the_api_rules_and_messages(tmp_path):
     assert r.status_code == 422 and "is not valid" in r.text
     r = c.post("/submit", data={"csrf": token, "H": "3", "v0": "0.2", "realisations": "1", "set": "L=6"})
     assert r.status_code == 422 and "SECTION.KEY=VALUE" in r.text
-    r = c.post("/submit", data={"csrf": token, "name": "from the form", "H": "3", "v0": "0.2,0.3",
-                                "realisations": "2", "L": "6", "set": "impact.sound_speed=1.5\n"})
+    r = c.post(
+        "/submit",
+        data={
+            "csrf": token,
+            "name": "from the form",
+            "H": "3",
+            "v0": "0.2,0.3",
+            "realisations": "2",
+            "L": "6",
+            "set": "impact.sound_speed=1.5\n",
+        },
+    )
     assert r.status_code == 303
     sid = r.headers["location"].rsplit("/", 1)[1]
     v = q.get_sweep(sid)
@@ -198,7 +223,7 @@ def test_submit_needs_login(tmp_path):
     r = c.post("/submit", data={**typed, "token": read_token(settings.data_dir)})
     assert r.status_code == 303 and len(q.list_sweeps()) == 1
     assert "fraglab_token" in r.headers.get("set-cookie", "")
-    assert 'name="token"' not in c.get("/submit").text              # now logged in
+    assert 'name="token"' not in c.get("/submit").text  # now logged in
 
 
 def test_favicon(tmp_path):
@@ -218,9 +243,9 @@ def test_list_filter_search_and_paging(tmp_path):
     assert ids[0] in c.get("/?page=2").text
     r = c.get("/?state=cancelled").text
     assert "1 sweep." in r and ids[0] in r
-    r = c.get("/?q=plate 1").text                                   # plate 1, plate 10..19
+    r = c.get("/?q=plate 1").text  # plate 1, plate 10..19
     assert "11 sweeps" in r
-    assert "0 sweeps" in c.get("/?q=100%25").text                     # % is literal
+    assert "0 sweeps" in c.get("/?q=100%25").text  # % is literal
     rows = c.get("/?fragment=rows").text
     assert rows.lstrip().startswith("<tr") and "<html" not in rows
     assert "unknown state" in c.get("/?state=bogus").text
@@ -229,7 +254,7 @@ def test_list_filter_search_and_paging(tmp_path):
 def test_figures_cached_until_the_result_count_changes(tmp_path):
     c, q, settings = make(tmp_path)
     sid = tiny(q, Hs=(3.0, 5.0))
-    assert c.get(f"/sweeps/{sid}/figures/moments.png").status_code == 404       # no result yet
+    assert c.get(f"/sweeps/{sid}/figures/moments.png").status_code == 404  # no result yet
     finish(q, 4)
     page = c.get(f"/sweeps/{sid}").text
     imgs = re.findall(r'<img src="([^"]+)" alt="([^"]+)"', page)
@@ -242,7 +267,7 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     first = sorted(d.glob(f"{sid}-4-moments.png"))
     assert len(first) == 1
     mtime = first[0].stat().st_mtime_ns
-    assert c.get(url).content == r.content and first[0].stat().st_mtime_ns == mtime    # served from the cache
+    assert c.get(url).content == r.content and first[0].stat().st_mtime_ns == mtime  # served from the cache
     finish(q, 1, seed0=10)
     assert c.get(url).status_code == 200
     assert [p.name for p in d.glob(f"{sid}-*-moments.png")] == [f"{sid}-5-moments.png"]
@@ -255,8 +280,16 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
 def test_login_next_stays_on_this_site():
     for ok in ("/", "/submit", "/sweeps/abc?x=1&y=2"):
         assert safe_next(ok) == ok
-    for bad in ("//evil.example", "/\\evil.example", "/\t/evil.example", "https://evil.example", "", None,
-                "/a b", "javascript:alert(1)"):
+    for bad in (
+        "//evil.example",
+        "/\\evil.example",
+        "/\t/evil.example",
+        "https://evil.example",
+        "",
+        None,
+        "/a b",
+        "javascript:alert(1)",
+    ):
         assert safe_next(bad) == "/", bad
 
 
@@ -267,12 +300,21 @@ def test_csrf_origin_check_compares_scheme_host_and_port(tmp_path):
     sid = tiny(q)
     tok, _ = login(c, settings)
     token = csrf_of(c.get(f"/sweeps/{sid}").text)
-    foreign = ["http://127.0.0.1:1", "https://127.0.0.1:8123", "http://127.0.0.1", "https://127.0.0.1",
-               "http://localhost:8123", "ftp://127.0.0.1:8123"]
+    foreign = [
+        "http://127.0.0.1:1",
+        "https://127.0.0.1:8123",
+        "http://127.0.0.1",
+        "https://127.0.0.1",
+        "http://localhost:8123",
+        "ftp://127.0.0.1:8123",
+    ]
     body = {"csrf": token, "H": "3", "v0": "0.2", "r": "1", "L": "6", "sound_speed": "1.5", "seed": "5"}
     for origin in foreign:
-        for path, data in ((f"/sweeps/{sid}/cancel", {"csrf": token}), ("/submit", body),
-                           ("/login", {"csrf": token, "token": tok, "next": "/"})):
+        for path, data in (
+            (f"/sweeps/{sid}/cancel", {"csrf": token}),
+            ("/submit", body),
+            ("/login", {"csrf": token, "token": tok, "next": "/"}),
+        ):
             r = c.post(path, data=data, headers={"Origin": origin})
             assert r.status_code == 403 and "another origin" in r.text, (origin, path, r.status_code)
     assert q.get_sweep(sid).state == "queued" and len(q.list_sweeps()) == 1
@@ -305,5 +347,7 @@ def test_sweep_page_shows_the_region_split(tmp_path):
     page = c.get(f"/sweeps/{sid}").text
     assert "regions: share of the fragments, verdict" in page
     cells = re.findall(r'<td class="regions">([^<]*)</td>', page)
-    assert len(cells) == 2 and all(html.unescape(x).startswith("no destroyed zone; r_plane >= 0: 100 %, ") for x in cells), cells
+    assert len(cells) == 2 and all(
+        html.unescape(x).startswith("no destroyed zone; r_plane >= 0: 100 %, ") for x in cells
+    ), cells
     assert "bounding-box centre (centre of mass not recorded)" in page

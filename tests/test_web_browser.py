@@ -20,6 +20,7 @@ attribute, a file, a server-side count) with a bounded wait, never for a fixed t
 
 Screenshots go to out/browser/ (git-ignored).
 """
+
 from __future__ import annotations
 
 import os
@@ -37,7 +38,8 @@ import pytest
 CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 pytestmark = pytest.mark.skipif(
     not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
-    reason="needs Debian's chromium and chromium-driver: run scripts/install-system-deps.sh (make test does)")
+    reason="needs Debian's chromium and chromium-driver: run scripts/install-system-deps.sh (make test does)",
+)
 webdriver = pytest.importorskip("selenium.webdriver")
 from selenium.common.exceptions import StaleElementReferenceException  # noqa: E402
 from selenium.webdriver.chrome.service import Service  # noqa: E402
@@ -47,10 +49,16 @@ from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "out" / "browser"
 API = "/api/v1"
-TINY = {"thicknesses": [3.0], "velocities": [0.2, 0.3], "realisations": 2, "seed": 5,
-        "sample": {"L": 6.0}, "impact": {"sound_speed": 1.5}}
-WAIT_RUN = 300        # bound on the tiny sweep (cold Numba cache on a busy 2-core machine: ~30 s)
-WAIT = 30             # bound on anything else
+TINY = {
+    "thicknesses": [3.0],
+    "velocities": [0.2, 0.3],
+    "realisations": 2,
+    "seed": 5,
+    "sample": {"L": 6.0},
+    "impact": {"sound_speed": 1.5},
+}
+WAIT_RUN = 300  # bound on the tiny sweep (cold Numba cache on a busy 2-core machine: ~30 s)
+WAIT = 30  # bound on anything else
 
 
 def free_port() -> int:
@@ -70,8 +78,13 @@ def stop(proc: subprocess.Popen) -> None:
 
 
 def cli_proc(*args, log) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "fraglab.cli.main", *args], stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "fraglab.cli.main", *args],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -95,8 +108,9 @@ def service(tmp_path_factory):
     token = (data / "token").read_text().strip()
     auth = {"Authorization": f"Bearer {token}"}
     a = httpx.post(url + API + "/sweeps", headers=auth, json={**TINY, "name": "tiny plates"}).json()
-    b = httpx.post(url + API + "/sweeps", headers=auth,
-                   json={**TINY, "seed": 6, "priority": -100, "name": "to cancel"}).json()
+    b = httpx.post(
+        url + API + "/sweeps", headers=auth, json={**TINY, "seed": 6, "priority": -100, "name": "to cancel"}
+    ).json()
     st = {"url": url, "data": data, "token": token, "a": a["id"], "b": b["id"], "log": log, "workers": []}
     yield st
     for w in st["workers"]:
@@ -108,9 +122,18 @@ def service(tmp_path_factory):
 def chrome(javascript: bool = True, downloads: Path | None = None):
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
-    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-              "--disable-background-networking", "--disable-component-update", "--disable-sync",
-              "--disable-dev-shm-usage", "--window-size=1280,1400"):
+    for a in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-dev-shm-usage",
+        "--window-size=1280,1400",
+    ):
         opts.add_argument(a)
     opts.add_argument(f"--user-data-dir={tempfile.mkdtemp(prefix='fraglab-chromium-')}")
     prefs = {}
@@ -120,7 +143,7 @@ def chrome(javascript: bool = True, downloads: Path | None = None):
         prefs["profile.managed_default_content_settings.javascript"] = 2
     if prefs:
         opts.add_experimental_option("prefs", prefs)
-    os.environ.setdefault("SE_OFFLINE", "true")         # never let Selenium Manager fetch anything
+    os.environ.setdefault("SE_OFFLINE", "true")  # never let Selenium Manager fetch anything
     d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
     d.set_page_load_timeout(60)
     if downloads is not None:
@@ -142,15 +165,17 @@ def browser(downloads):
 
 
 def wait(driver, cond, timeout=WAIT, what=""):
-    return WebDriverWait(driver, timeout, poll_frequency=0.2, ignored_exceptions=(StaleElementReferenceException,)
-                         ).until(lambda d: cond(d), message=what)
+    return WebDriverWait(
+        driver, timeout, poll_frequency=0.2, ignored_exceptions=(StaleElementReferenceException,)
+    ).until(lambda d: cond(d), message=what)
 
 
 def attr(driver, selector, name):
     """An attribute read in one step inside the page: live.js replaces the live parts every
     2 s, so an element found by WebDriver may be gone before its attribute is read."""
-    return driver.execute_script("var e = document.querySelector(arguments[0]);"
-                                 "return e ? e.getAttribute(arguments[1]) : null;", selector, name)
+    return driver.execute_script(
+        "var e = document.querySelector(arguments[0]);return e ? e.getAttribute(arguments[1]) : null;", selector, name
+    )
 
 
 def click(driver, element_id):
@@ -174,7 +199,7 @@ def test_cancel_refused_without_token_then_works(service, browser):
     click(d, "cancel-button")
     msg = wait(d, lambda d: d.find_elements(By.ID, "login-message"), what="login page after a refused cancel")
     assert "needs the write token" in msg[0].text
-    assert sweep(st, st["b"])["state"] == "queued"               # refused: nothing happened
+    assert sweep(st, st["b"])["state"] == "queued"  # refused: nothing happened
     d.find_element(By.ID, "token").send_keys(st["token"])
     d.find_element(By.ID, "login-button").click()
     wait(d, lambda d: d.find_elements(By.ID, "cancel-button"), what="back on the sweep page, logged in")
@@ -183,7 +208,7 @@ def test_cancel_refused_without_token_then_works(service, browser):
     wait(d, lambda d: attr(d, "#live [data-state]", "data-state") == "cancelled", what="cancelled")
     assert sweep(st, st["b"])["state"] == "cancelled"
     cookie = d.get_cookie("fraglab_token")
-    assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and not cookie["secure"]   # http: not Secure
+    assert cookie["httpOnly"] and cookie["sameSite"] == "Strict" and not cookie["secure"]  # http: not Secure
     shot(d, "cancelled")
 
 
@@ -191,7 +216,7 @@ def test_sweeps_page_progress_advances_to_done_without_reload(service, browser):
     st, d = service, browser
     d.get(st["url"] + "/")
     row = f"sweep-{st['a']}"
-    assert attr(d, f"#{row}", "data-state") == "queued"                        # no worker yet
+    assert attr(d, f"#{row}", "data-state") == "queued"  # no worker yet
     d.execute_script("window.__fraglabNoReload = 42;")
     shot(d, "sweeps-queued")
     # a second browser on A's own page, opened before any result exists
@@ -200,18 +225,28 @@ def test_sweeps_page_progress_advances_to_done_without_reload(service, browser):
         d2.get(f"{st['url']}/sweeps/{st['a']}")
         assert attr(d2, "#results", "data-n") == "0" and not d2.find_elements(By.CSS_SELECTOR, ".figures img")
         d2.execute_script("window.__fraglabNoReload = 43;")
-        st["workers"].append(cli_proc("worker", "-n", "1", "--data", str(st["data"]), "--lease", "6",
-                                      log=st["log"]))
-        wait(d, lambda d: attr(d, f"#{row}", "data-state") == "succeeded", WAIT_RUN,
-             "sweep A reaches succeeded on the list page")
-        assert d.execute_script("return window.__fraglabNoReload;") == 42      # the page was not reloaded
+        st["workers"].append(cli_proc("worker", "-n", "1", "--data", str(st["data"]), "--lease", "6", log=st["log"]))
+        wait(
+            d,
+            lambda d: attr(d, f"#{row}", "data-state") == "succeeded",
+            WAIT_RUN,
+            "sweep A reaches succeeded on the list page",
+        )
+        assert d.execute_script("return window.__fraglabNoReload;") == 42  # the page was not reloaded
         assert attr(d, f"#{row} progress", "value") == attr(d, f"#{row} progress", "max") == "4"
         assert int(attr(d, "#sweep-rows", "data-live-updates")) >= 1
         shot(d, "sweeps-done")
         # the sweep page follows by itself: state, grid, then the analysis and figures of all 4 results
-        wait(d2, lambda d: attr(d, "#live [data-state]", "data-state") == "succeeded"
-             and attr(d, "#results", "data-n") == "4" and d.find_elements(By.CSS_SELECTOR, ".figures img"),
-             WAIT, "the sweep page shows the finished sweep and its figures")
+        wait(
+            d2,
+            lambda d: (
+                attr(d, "#live [data-state]", "data-state") == "succeeded"
+                and attr(d, "#results", "data-n") == "4"
+                and d.find_elements(By.CSS_SELECTOR, ".figures img")
+            ),
+            WAIT,
+            "the sweep page shows the finished sweep and its figures",
+        )
         assert d2.execute_script("return window.__fraglabNoReload;") == 43
         wait(d2, lambda d: attr(d, "#live", "data-live-done") == "1", WAIT, "polling stops once the sweep is over")
     finally:
@@ -222,17 +257,25 @@ def test_sweep_page_figures_load(service, browser):
     st, d = service, browser
     assert sweep(st, st["a"])["state"] == "succeeded"
     d.get(f"{st['url']}/sweeps/{st['a']}")
-    cells = d.execute_script("return Array.prototype.map.call(document.querySelectorAll('table.grid td.cell'),"
-                             "function (c) { return c.textContent; });")
+    cells = d.execute_script(
+        "return Array.prototype.map.call(document.querySelectorAll('table.grid td.cell'),"
+        "function (c) { return c.textContent; });"
+    )
     assert len(cells) == 2 and all("done 2/2" in c for c in cells), cells
     assert len(d.find_elements(By.CSS_SELECTOR, "table.analysis tbody tr")) == 2
     imgs = d.find_elements(By.CSS_SELECTOR, ".figures img")
     assert {i.get_attribute("data-kind") for i in imgs} == {"moments", "massdist", "subsets", "collapse"}
     assert all(len(i.get_attribute("alt")) > 40 for i in imgs)
-    wait(d, lambda d: d.execute_script(
-        "var im = document.querySelectorAll('.figures img');"
-        "return im.length > 0 && Array.prototype.every.call(im, function (i) {"
-        "  return i.complete && i.naturalWidth > 100; });"), 120, "every figure loads")
+    wait(
+        d,
+        lambda d: d.execute_script(
+            "var im = document.querySelectorAll('.figures img');"
+            "return im.length > 0 && Array.prototype.every.call(im, function (i) {"
+            "  return i.complete && i.naturalWidth > 100; });"
+        ),
+        120,
+        "every figure loads",
+    )
     d.set_window_size(1280, 3000)
     shot(d, "sweep")
     d.set_window_size(1280, 1400)
@@ -250,10 +293,16 @@ def test_realisation_pictures_two_clicks_from_the_sweep(service, browser):
     assert len(links) == 2
     links[0].click()
     wait(d, lambda d: "/realisation?" in d.current_url, what="the realisation page")
-    wait(d, lambda d: d.execute_script(
-        "var im = document.querySelectorAll('#pictures img');"
-        "return im.length == 3 && Array.prototype.every.call(im, function (i) {"
-        "  return i.complete && i.naturalWidth > 500; });"), WAIT_RUN, "the three pictures load")
+    wait(
+        d,
+        lambda d: d.execute_script(
+            "var im = document.querySelectorAll('#pictures img');"
+            "return im.length == 3 && Array.prototype.every.call(im, function (i) {"
+            "  return i.complete && i.naturalWidth > 500; });"
+        ),
+        WAIT_RUN,
+        "the three pictures load",
+    )
     kinds = [i.get_attribute("data-kind") for i in d.find_elements(By.CSS_SELECTOR, "#pictures img")]
     assert kinds == ["plate", "regions", "classes"]
     assert d.find_element(By.ID, "animate-link").is_displayed()
@@ -264,6 +313,7 @@ def test_realisation_pictures_two_clicks_from_the_sweep(service, browser):
 
 def test_results_h5_download_opens_with_h5py(service, browser, downloads):
     import h5py
+
     st, d = service, browser
     # the export is written off the request path: have it ready, so the click gets the file
     with httpx.Client(timeout=60) as c:
@@ -287,8 +337,11 @@ def test_submit_form_rejects_negative_thickness_with_the_api_message(service, br
         d.find_element(By.ID, field).send_keys(value)
     d.find_element(By.ID, "submit-button").click()
     err = wait(d, lambda d: d.find_elements(By.ID, "form-error-text"), what="the form's error")[0].text
-    api = httpx.post(f"{st['url']}{API}/sweeps", headers={"Authorization": f"Bearer {st['token']}"},
-                     json={"thicknesses": [-3.0], "velocities": [0.2], "realisations": 1, "sample": {"L": 6.0}})
+    api = httpx.post(
+        f"{st['url']}{API}/sweeps",
+        headers={"Authorization": f"Bearer {st['token']}"},
+        json={"thicknesses": [-3.0], "velocities": [0.2], "realisations": 1, "sample": {"L": 6.0}},
+    )
     assert api.status_code == 422
     # the API's rule, the form naming the value typed instead of the list index (thicknesses.0)
     assert api.json()["message"].startswith("thicknesses.0: ")
@@ -301,9 +354,11 @@ def test_submit_form_rejects_negative_thickness_with_the_api_message(service, br
 def test_workers_page_lists_the_worker(service, browser):
     st, d = service, browser
     d.get(st["url"] + "/workers")
-    states = d.execute_script("return Array.prototype.map.call("
-                              "document.querySelectorAll('#worker-rows tr[data-state]'),"
-                              "function (r) { return r.getAttribute('data-state'); });")
+    states = d.execute_script(
+        "return Array.prototype.map.call("
+        "document.querySelectorAll('#worker-rows tr[data-state]'),"
+        "function (r) { return r.getAttribute('data-state'); });"
+    )
     assert set(states) & {"idle", "running"}, states
     shot(d, "workers")
 
@@ -318,8 +373,14 @@ def test_pages_work_without_javascript(service):
         d.find_element(By.ID, "token").send_keys(st["token"])
         d.find_element(By.ID, "login-button").click()
         wait(d, lambda d: d.find_elements(By.ID, "submit-button"), what="the submit page")
-        for field, value in (("s-name", "no js"), ("s-H", "3"), ("s-v0", "0.25"), ("s-r", "1"), ("s-L", "6"),
-                             ("s-c", "1.5")):
+        for field, value in (
+            ("s-name", "no js"),
+            ("s-H", "3"),
+            ("s-v0", "0.25"),
+            ("s-r", "1"),
+            ("s-L", "6"),
+            ("s-c", "1.5"),
+        ):
             d.find_element(By.ID, field).send_keys(value)
         d.find_element(By.ID, "submit-button").click()
         wait(d, lambda d: "/sweeps/" in d.current_url and d.find_elements(By.ID, "sweep-state"), what="sweep page")

@@ -1,5 +1,6 @@
 """The point and realisation pages (service/web/realisation.py): two clicks from a finished
 sweep to a realisation's pictures, made by a recomputation that the page does not wait for."""
+
 from __future__ import annotations
 
 import html
@@ -7,15 +8,21 @@ import re
 import threading
 
 import numpy as np
-
 from fraglab.engine.pictures import recompute
 from fraglab.engine.realisation import run_realisation
 from fraglab.engine.sweepgrid import SweepSpec
 
 from .test_web import make
 
-SWEEP = SweepSpec(thicknesses=(3.0,), velocities=(0.4,), realisations=2, seed=3,
-                  sample={"L": 6.0}, impact={"sound_speed": 1.5}, control={"max_steps": 3000})
+SWEEP = SweepSpec(
+    thicknesses=(3.0,),
+    velocities=(0.4,),
+    realisations=2,
+    seed=3,
+    sample={"L": 6.0},
+    impact={"sound_speed": 1.5},
+    control={"max_steps": 3000},
+)
 
 
 def finished_sweep(queue):
@@ -42,16 +49,16 @@ def test_sweep_to_pictures_in_two_clicks_while_the_recomputation_runs(tmp_path):
 
     jobs = c.app.state.picture_jobs
     jobs.runner = held_recompute
-    point_url = links(c.get(f"/sweeps/{sid}").text, "point-link")[0]                     # click 1
-    real_url = links(c.get(point_url).text, "realisation-link")[1]                      # click 2
+    point_url = links(c.get(f"/sweeps/{sid}").text, "point-link")[0]  # click 1
+    real_url = links(c.get(point_url).text, "realisation-link")[1]  # click 2
     first = c.get(real_url)
     assert first.status_code == 200 and 'id="picture-state"' in first.text
     job = next(iter(jobs.jobs.values()))
-    assert job.state in ("queued", "running")           # the page answered while the job waits at the gate
-    again = c.get(real_url)                              # asked again: the same job, not a second one
+    assert job.state in ("queued", "running")  # the page answered while the job waits at the gate
+    again = c.get(real_url)  # asked again: the same job, not a second one
     assert again.status_code == 200 and '<meta http-equiv="refresh"' in again.text
     assert len(jobs.jobs) == 1
-    assert c.get(real_url.replace("/realisation?", "/realisation/plate?")).status_code == 404   # not made yet
+    assert c.get(real_url.replace("/realisation?", "/realisation/plate?")).status_code == 404  # not made yet
     gate.set()
     assert job.done.wait(120) and job.state == "done", job.error
     page = c.get(real_url).text
@@ -68,7 +75,7 @@ def test_a_recomputation_that_differs_from_the_store_is_refused(tmp_path):
     sid = finished_sweep(q)
     jobs = c.app.state.picture_jobs
 
-    def other_realisation(spec, frames, progress):        # a planted wrong recomputation: seed 0's fragments
+    def other_realisation(spec, frames, progress):  # a planted wrong recomputation: seed 0's fragments
         return recompute(SWEEP.point_spec(3.0, 0.4, 0), frames=frames, progress=progress)
 
     jobs.runner = other_realisation
@@ -102,11 +109,10 @@ def test_the_breakup_in_time_on_demand(tmp_path):
     next(iter(jobs.jobs.values())).done.wait(120)
     page = c.get(url).text
     assert 'id="animate-link"' in page and 'data-kind="animation"' not in page
-    c.get(html.unescape(re.search(r'id="animate-link" href="([^"]+)"|href="([^"]+)" id="animate-link"', page)
-                        .group(2)))
+    c.get(html.unescape(re.search(r'id="animate-link" href="([^"]+)"|href="([^"]+)" id="animate-link"', page).group(2)))
     job = next(iter(jobs.jobs.values()))
     assert job.animate and job.done.wait(180) and job.state == "done", job.error
-    page = c.get(url).text                        # once made, the animation stays on the page
+    page = c.get(url).text  # once made, the animation stays on the page
     assert re.findall(r'data-kind="(\w+)"', page) == ["plate", "regions", "classes", "frames", "animation"]
     gif = c.get(f"/sweeps/{sid}/realisation/animation?H=3&v0=0.4&k=0")
     assert gif.status_code == 200 and gif.headers["content-type"] == "image/gif" and gif.content[:6] == b"GIF89a"

@@ -27,6 +27,7 @@ one LAMMPS bond type carries one set of coefficients):
   set so that x eta_n = gamma_t m_eff for two mean spheres at an overlap of XI_REF;
   ``limit_damping`` (a contact never pulls).
 """
+
 from __future__ import annotations
 
 import math
@@ -61,19 +62,33 @@ def bond_coeff(beams, material, zeta_b: float) -> list[float]:
     k_b = float(np.mean(beams.k_b))
     g_n = zeta_b * float(np.mean(beams.c_ax))
     g_rot = zeta_b * float(np.mean(beams.c_rot))
-    return [k_r, k_s, k_t, k_b, k_r * material.eps_th, k_s * material.theta_th, UNREACHABLE,
-            k_b * material.theta_th, g_n, 0.0, g_rot, g_rot]
+    return [
+        k_r,
+        k_s,
+        k_t,
+        k_b,
+        k_r * material.eps_th,
+        k_s * material.theta_th,
+        UNREACHABLE,
+        k_b * material.theta_th,
+        g_n,
+        0.0,
+        g_rot,
+        g_rot,
+    ]
 
 
 def pair_coeff(material) -> str:
     """The ``pair_coeff * *`` arguments of pair_style granular for fraglab's Hertz contacts."""
     e = tsuji_restitution(2.0 * material.zeta_n * math.sqrt(1.5))
-    m_eff = 0.5 * material.rho_p * math.pi / 6.0            # two mean spheres, d = 1
+    m_eff = 0.5 * material.rho_p * math.pi / 6.0  # two mean spheres, d = 1
     r_eff = 0.25
     eta_n = 2.0 * material.zeta_n * math.sqrt(m_eff * 2.0 * material.E_star * math.sqrt(r_eff * XI_REF))
     x_t = material.gamma_t * m_eff / eta_n
-    return (f"hertz/material {material.E_p!r} {e:.10g} {material.nu_p!r} damping tsuji "
-            f"tangential linear_nohistory {x_t:.10g} {material.mu!r} limit_damping")
+    return (
+        f"hertz/material {material.E_p!r} {e:.10g} {material.nu_p!r} damping tsuji "
+        f"tangential linear_nohistory {x_t:.10g} {material.mu!r} limit_damping"
+    )
 
 
 def write_coeffs(path: str, beams, material, zeta_b: float) -> None:

@@ -11,6 +11,7 @@ steps at fraglab's time step and skin, and prints particles, bonds, steps, secon
 "Loop time": the stepping alone), particle-steps/s and bond-steps/s.  Logs and data files
 stay in $PEERS_OUT/lammps.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,7 +23,7 @@ import subprocess
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))      # bench/: the step cases' spec
+sys.path.insert(0, os.path.dirname(HERE))  # bench/: the step cases' spec
 
 from engine_throughput import NOMINAL_SOUND_SPEED, spec_for  # noqa: E402
 from plate_data import write_coeffs, write_data  # noqa: E402
@@ -50,32 +51,66 @@ def parse_log(text: str) -> dict:
     cpu = re.search(r"(\S+)% CPU use", text)
     if not (loop and bonds and intact):
         raise RuntimeError("LAMMPS log without 'Loop time', the bond count or INTACT_BONDS: see the log")
-    sections = dict(re.findall(r"^(\w+)\s*\|.*\|\s*(\S+)\s*$", text[loop.end():], re.M))
-    return {"seconds": float(loop.group(1)), "steps": int(loop.group(2)), "particles": int(loop.group(3)),
-            "bonds": int(bonds.group(1)), "bonds_intact_end": round(float(intact.group(1))),
-            "cpu_percent": float(cpu.group(1)) if cpu else None,
-            "section_percent": {k: float(v) for k, v in sections.items() if k != "Section"}}
+    sections = dict(re.findall(r"^(\w+)\s*\|.*\|\s*(\S+)\s*$", text[loop.end() :], re.M))
+    return {
+        "seconds": float(loop.group(1)),
+        "steps": int(loop.group(2)),
+        "particles": int(loop.group(3)),
+        "bonds": int(bonds.group(1)),
+        "bonds_intact_end": round(float(intact.group(1))),
+        "cpu_percent": float(cpu.group(1)) if cpu else None,
+        "section_percent": {k: float(v) for k, v in sections.items() if k != "Section"},
+    }
 
 
 def run_case(H: int, steps: int, c: float, out: str) -> dict:
     """Build the step case's plate, run LAMMPS on it once, return its figures."""
     from fraglab.engine.realisation import prepare
+
     venv = lammps_venv(out)
     work = os.path.join(out, "lammps")
     os.makedirs(work, exist_ok=True)
     spec = spec_for(H, c)
     part, beams, group, _, _ = prepare(spec, c)
     data, coeffs = os.path.join(work, f"plate-H{H}.data"), os.path.join(work, f"plate-H{H}.coeffs")
-    write_data(data, part, beams, spec.material.rho_p,
-               f"fraglab step-H{H} plate: L = {spec.sample.L:g}, seed {spec.seed}, v0 = {spec.impact.v0:g} c, c = {c:g}")
+    write_data(
+        data,
+        part,
+        beams,
+        spec.material.rho_p,
+        f"fraglab step-H{H} plate: L = {spec.sample.L:g}, seed {spec.seed}, v0 = {spec.impact.v0:g} c, c = {c:g}",
+    )
     write_coeffs(coeffs, beams, spec.material, spec.control.zeta_b)
     logfile = os.path.join(work, f"log.plate-H{H}")
-    env = dict(os.environ, OMP_NUM_THREADS="1",
-               LD_LIBRARY_PATH=os.pathsep.join(p for p in (os.path.join(venv, "lib"),
-                                                           os.environ.get("LD_LIBRARY_PATH")) if p))
-    cmd = [os.path.join(venv, "bin", "lmp"), "-in", os.path.join(HERE, "plate.in"), "-log", logfile,
-           "-screen", "none", "-var", "data", data, "-var", "coeffs", coeffs, "-var", "nsteps", str(steps),
-           "-var", "dt", repr(spec.control.dt), "-var", "skin", repr(spec.control.skin)]
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS="1",
+        LD_LIBRARY_PATH=os.pathsep.join(p for p in (os.path.join(venv, "lib"), os.environ.get("LD_LIBRARY_PATH")) if p),
+    )
+    cmd = [
+        os.path.join(venv, "bin", "lmp"),
+        "-in",
+        os.path.join(HERE, "plate.in"),
+        "-log",
+        logfile,
+        "-screen",
+        "none",
+        "-var",
+        "data",
+        data,
+        "-var",
+        "coeffs",
+        coeffs,
+        "-var",
+        "nsteps",
+        str(steps),
+        "-var",
+        "dt",
+        repr(spec.control.dt),
+        "-var",
+        "skin",
+        repr(spec.control.skin),
+    ]
     subprocess.run(cmd, check=True, env=env, cwd=work)
     with open(logfile) as f:
         text = f.read()
@@ -92,13 +127,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--H", type=int, default=3, choices=[3, 15], help="plate thickness of the step case")
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--sound-speed", type=float, default=NOMINAL_SOUND_SPEED,
-                    help="c [sqrt(E_b/rho_p)] that sets the impact speed 0.2 c, as in the step cases")
+    ap.add_argument(
+        "--sound-speed",
+        type=float,
+        default=NOMINAL_SOUND_SPEED,
+        help="c [sqrt(E_b/rho_p)] that sets the impact speed 0.2 c, as in the step cases",
+    )
     args = ap.parse_args()
     if args.steps < 1:
         ap.error(f"--steps {args.steps}: must be >= 1")
-    print(json.dumps(run_case(args.H, args.steps, args.sound_speed,
-                              os.environ.get("PEERS_OUT", "/tmp/fraglab-peers"))), flush=True)
+    print(
+        json.dumps(run_case(args.H, args.steps, args.sound_speed, os.environ.get("PEERS_OUT", "/tmp/fraglab-peers"))),
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

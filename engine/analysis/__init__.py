@@ -8,8 +8,8 @@ alternatives), :mod:`.taureport` (MLE and LS side by side with diagnostics),
 :mod:`.collapse` (thickness and velocity collapses, master curve), :mod:`.summary`
 (the JSON summary of a sweep).
 """
-from .collapse import (collapse_cost, fit_master_curve, fit_thickness_collapse, fit_velocity_collapse,
-                       power_law_fit)
+
+from .collapse import collapse_cost, fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
 from .compare import compare_discrete
 from .critical import critical_velocity, parabola_peak
 from .gof import gof_discrete
@@ -17,16 +17,50 @@ from .massdist import MassDistribution, bin_edges, class_mass_fractions, point_m
 from .moments import mean_stderr, point_moments, realisation_moments
 from .point import PointData, as_points
 from .summary import jsonable, point_tau, sweep_summary
-from .tau import (fit_tau_ls, mle_continuous, mle_discrete, mle_truncated, select_lower_bound_continuous,
-                  select_lower_bound_discrete, tau_mle_continuous, tau_mle_discrete)
+from .tau import (
+    fit_tau_ls,
+    mle_continuous,
+    mle_discrete,
+    mle_truncated,
+    select_lower_bound_continuous,
+    select_lower_bound_discrete,
+    tau_mle_continuous,
+    tau_mle_discrete,
+)
 from .taureport import class_point, class_tau_reports, singles_diagnostic, tau_report
 
 __all__ = [
-    "PointData", "as_points", "realisation_moments", "point_moments", "mean_stderr", "critical_velocity",
-    "parabola_peak", "bin_edges", "point_massdist", "MassDistribution", "class_mass_fractions", "fit_tau_ls",
-    "mle_continuous", "mle_truncated", "mle_discrete", "select_lower_bound_discrete",
-    "select_lower_bound_continuous", "tau_mle_discrete", "tau_mle_continuous", "collapse_cost",
-    "fit_thickness_collapse", "fit_velocity_collapse", "fit_master_curve", "power_law_fit", "sweep_summary",
-    "point_tau", "jsonable", "gof_discrete", "compare_discrete", "tau_report", "singles_diagnostic",
-    "class_tau_reports", "class_point",
+    "PointData",
+    "as_points",
+    "realisation_moments",
+    "point_moments",
+    "mean_stderr",
+    "critical_velocity",
+    "parabola_peak",
+    "bin_edges",
+    "point_massdist",
+    "MassDistribution",
+    "class_mass_fractions",
+    "fit_tau_ls",
+    "mle_continuous",
+    "mle_truncated",
+    "mle_discrete",
+    "select_lower_bound_discrete",
+    "select_lower_bound_continuous",
+    "tau_mle_discrete",
+    "tau_mle_continuous",
+    "collapse_cost",
+    "fit_thickness_collapse",
+    "fit_velocity_collapse",
+    "fit_master_curve",
+    "power_law_fit",
+    "sweep_summary",
+    "point_tau",
+    "jsonable",
+    "gof_discrete",
+    "compare_discrete",
+    "tau_report",
+    "singles_diagnostic",
+    "class_tau_reports",
+    "class_point",
 ]

@@ -14,6 +14,7 @@ Uncertainty: the spread of the minima under a bootstrap over realisations when t
 caller provides resampled curves, and the half-width where the cost rises by
 ``rise`` (10 %) above its minimum (profile in each parameter).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -117,7 +118,7 @@ def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_
         else:
             ends.append(np.nan)
             continue
-        lo, hi = a, x0 + sgn * d              # f(lo) <= target < f(hi)
+        lo, hi = a, x0 + sgn * d  # f(lo) <= target < f(hi)
         for _ in range(25):
             m = 0.5 * (lo + hi)
             if f(m) > target:
@@ -134,8 +135,10 @@ def _profile_halfwidth(f, x0: float, fmin: float, rise: float, step: float, max_
 
 def thickness_curves(Hs, v_list, y_list, alpha, beta):
     with np.errstate(over="ignore", invalid="ignore"):
-        return [(np.asarray(v) / np.float64(H) ** alpha, np.asarray(y) / np.float64(H) ** beta)
-                for H, v, y in zip(Hs, v_list, y_list)]
+        return [
+            (np.asarray(v) / np.float64(H) ** alpha, np.asarray(y) / np.float64(H) ** beta)
+            for H, v, y in zip(Hs, v_list, y_list)
+        ]
 
 
 def _beta_profile(Hs, v_list, y_list, alpha, n_grid=100, min_overlap=10):
@@ -163,8 +166,18 @@ def _beta_profile(Hs, v_list, y_list, alpha, n_grid=100, min_overlap=10):
     return float(beta), float(A - 2 * beta * B + beta * beta * C), (A, B, C)
 
 
-def fit_thickness_collapse(Hs, v_list, y_list, *, alpha_range=(-1.5, 1.5), beta_range=(-3.0, 4.0),
-                           n_alpha: int = 301, n_grid: int = 100, rise: float = 0.1, boot_curves=None) -> dict:
+def fit_thickness_collapse(
+    Hs,
+    v_list,
+    y_list,
+    *,
+    alpha_range=(-1.5, 1.5),
+    beta_range=(-3.0, 4.0),
+    n_alpha: int = 301,
+    n_grid: int = 100,
+    rise: float = 0.1,
+    boot_curves=None,
+) -> dict:
     """Fit alpha, beta of ``y = H^beta phi(v / H^alpha)`` over several thicknesses.
 
     ``Hs``: thicknesses; ``v_list[j], y_list[j]``: the curve of Hs[j].  For every trial
@@ -197,14 +210,28 @@ def fit_thickness_collapse(Hs, v_list, y_list, *, alpha_range=(-1.5, 1.5), beta_
 
     a, b, cmin, coef, prof = fit(y_list)
     if not np.isfinite(cmin):
-        return {"alpha": float("nan"), "beta": float("nan"), "cost": float("inf"), "alpha_err": float("nan"),
-                "beta_err": float("nan"), "n_boot": 0, "err_method": "no overlap", "rise": rise}
+        return {
+            "alpha": float("nan"),
+            "beta": float("nan"),
+            "cost": float("inf"),
+            "alpha_err": float("nan"),
+            "beta_err": float("nan"),
+            "n_boot": 0,
+            "err_method": "no overlap",
+            "rise": rise,
+        }
     A_, B_, C_ = coef
     # beta half-width at fixed alpha from the quadratic: C (db)^2 = rise * cmin
     beta_hw = float(np.sqrt(rise * cmin / C_)) if C_ > 0 else float("nan")
-    out = {"alpha": a, "beta": b, "cost": cmin,
-           "alpha_halfwidth": _profile_halfwidth(prof, a, cmin, rise, 0.005), "beta_halfwidth": beta_hw,
-           "rise": rise, "beta_range_checked": bool(beta_range[0] <= b <= beta_range[1])}
+    out = {
+        "alpha": a,
+        "beta": b,
+        "cost": cmin,
+        "alpha_halfwidth": _profile_halfwidth(prof, a, cmin, rise, 0.005),
+        "beta_halfwidth": beta_hw,
+        "rise": rise,
+        "beta_range_checked": bool(beta_range[0] <= b <= beta_range[1]),
+    }
     boot_fits: list[tuple[float, float]] = []
     if boot_curves is not None:
         for yl in boot_curves:
@@ -253,6 +280,7 @@ def power_law_fit(x, y, yerr=None) -> dict:
     if w is not None:
         # the fit's quality under the given errors: chi2 of the residuals, dof = n - 2
         from scipy.stats import chi2 as _chi2
+
         chi2 = float(np.sum(w * (ly - np.polyval(coef, lx)) ** 2))
         dof = int(ok.sum()) - 2
         out.update({"chi2": chi2, "dof": dof, "chi2_red": chi2 / dof, "p_chi2": float(_chi2.sf(chi2, dof))})
@@ -265,13 +293,26 @@ def power_law_fit(x, y, yerr=None) -> dict:
 
 def velocity_curves(v0s, x_list, p_list, gamma):
     with np.errstate(over="ignore", invalid="ignore"):
-        return [(np.asarray(x) * np.float64(v) ** gamma, np.asarray(p) * np.float64(v) ** (-gamma))
-                for v, x, p in zip(v0s, x_list, p_list)]
+        return [
+            (np.asarray(x) * np.float64(v) ** gamma, np.asarray(p) * np.float64(v) ** (-gamma))
+            for v, x, p in zip(v0s, x_list, p_list)
+        ]
 
 
-def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: int = 10,
-                          gamma_range=(-6.0, 6.0), n_gamma: int = 121, n_grid: int = 100, rise: float = 0.1,
-                          boot_lists=None, keep_boot: bool = False) -> dict:
+def fit_velocity_collapse(
+    v0s,
+    x_list,
+    p_list,
+    *,
+    counts_list=None,
+    min_count: int = 10,
+    gamma_range=(-6.0, 6.0),
+    n_gamma: int = 121,
+    n_grid: int = 100,
+    rise: float = 0.1,
+    boot_lists=None,
+    keep_boot: bool = False,
+) -> dict:
     """Fit gamma of ``p(m) = v0^gamma Psi(m v0^gamma)`` (docs/model.md 10.7) by the collapse cost
     on a log-x grid; ``x_list[j], p_list[j]``: bin centres and density at velocity v0s[j].
 
@@ -302,17 +343,24 @@ def fit_velocity_collapse(v0s, x_list, p_list, *, counts_list=None, min_count: i
             start = G[k]
         else:
             dg = 0.1
-        res = minimize_scalar(f, bracket=None, bounds=(start - dg, start + dg), method="bounded",
-                              options={"xatol": 1e-6})
+        res = minimize_scalar(
+            f, bracket=None, bounds=(start - dg, start + dg), method="bounded", options={"xatol": 1e-6}
+        )
         return float(res.x), float(res.fun), f
 
     g, cmin, f = fit(p_list)
     step = (gamma_range[1] - gamma_range[0]) / (n_gamma - 1)
     at_bound = bool(g <= gamma_range[0] + step or g >= gamma_range[1] - step)
     common = common_range(velocity_curves(v0s, x_list, p_list, g), log_x=True)
-    out = {"gamma": g, "cost": cmin, "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005), "rise": rise,
-           "at_bound": at_bound, "common_range": common,
-           "determined": bool(np.isfinite(cmin) and not at_bound and common >= MIN_COMMON_RANGE)}
+    out = {
+        "gamma": g,
+        "cost": cmin,
+        "gamma_halfwidth": _profile_halfwidth(f, g, cmin, rise, 0.005),
+        "rise": rise,
+        "at_bound": at_bound,
+        "common_range": common,
+        "determined": bool(np.isfinite(cmin) and not at_bound and common >= MIN_COMMON_RANGE),
+    }
     boots, all_boots = [], []
     if boot_lists is not None:
         for pl in boot_lists:
@@ -381,10 +429,10 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
         import warnings
 
         from scipy.optimize import OptimizeWarning
+
         with np.errstate(over="ignore", invalid="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)
-            popt, pcov = curve_fit(model, lx, ly, p0=p0, sigma=1.0 / np.sqrt(n), absolute_sigma=False,
-                                   maxfev=3000)
+            popt, pcov = curve_fit(model, lx, ly, p0=p0, sigma=1.0 / np.sqrt(n), absolute_sigma=False, maxfev=3000)
     except (RuntimeError, ValueError):
         return None
     if not np.all(np.isfinite(pcov)):
@@ -396,16 +444,24 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
         chi2 = float(np.sum(n * (ly - model(lx, *popt)) ** 2))
     # a cutoff the data do not show leaves x* and kappa unconstrained (relative errors > 1)
     constrained = bool(perr[1] < 1.0 and perr[2] < 1.0 and perr[3] < 1.0)
-    with np.errstate(over="ignore"):        # a runaway fit: infinite A or x*, refused just below
+    with np.errstate(over="ignore"):  # a runaway fit: infinite A or x*, refused just below
         vals = {"A": float(np.exp(lnA)), "tau": float(tau), "x_star": float(np.exp(lxs)), "kappa": float(np.exp(lk))}
     if not all(np.isfinite(v) for v in vals.values()):
         return None
-    cov_err = {"A": vals["A"] * perr[0], "tau": perr[1], "x_star": vals["x_star"] * perr[2],
-               "kappa": vals["kappa"] * perr[3]}
+    cov_err = {
+        "A": vals["A"] * perr[0],
+        "tau": perr[1],
+        "x_star": vals["x_star"] * perr[2],
+        "kappa": vals["kappa"] * perr[3],
+    }
     out: dict[str, Any]
-    out = {"constrained": constrained, "n_points": int(ok.sum()), "dof": dof,
-           "chi2_red": chi2 / dof if dof > 0 else float("nan"),
-           "p_chi2": float(_chi2.sf(chi2, dof)) if dof > 0 else float("nan")}
+    out = {
+        "constrained": constrained,
+        "n_points": int(ok.sum()),
+        "dof": dof,
+        "chi2_red": chi2 / dof if dof > 0 else float("nan"),
+        "p_chi2": float(_chi2.sf(chi2, dof)) if dof > 0 else float("nan"),
+    }
     for k, v in vals.items():
         out[k] = v
         out[f"{k}_err_cov"] = float(cov_err[k])
@@ -424,6 +480,9 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
         with np.errstate(over="ignore", invalid="ignore"):
             out[f"{k}_err_boot"] = float(np.std(fits[:, j], ddof=1)) if fits.shape[0] > 1 else float("nan")
         out[f"{k}_err"] = out[f"{k}_err_boot"] if use_boot else out[f"{k}_err_cov"]
-    out["err_method"] = ("bootstrap over realisations" if use_boot else
-                         "covariance of the weighted least squares (scaled by chi2/dof), delta method")
+    out["err_method"] = (
+        "bootstrap over realisations"
+        if use_boot
+        else "covariance of the weighted least squares (scaled by chi2/dof), delta method"
+    )
     return out

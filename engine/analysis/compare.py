@@ -36,6 +36,7 @@ curvature models of :mod:`.shape`) is fitted by one routine, :func:`fit_expfam`.
 All likelihoods are computed on the histogram of s, so the cost is O(b - a) per
 evaluation, independent of the number of fragments.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -54,10 +55,12 @@ def _logZ(lw: np.ndarray) -> float:
 def _expfam_fit_1d(T: np.ndarray, base: np.ndarray, tbar: float, lo: float = 0.0) -> float:
     """theta >= lo maximising sum_i [base(s_i) - theta T(s_i)] - n ln Z: solves E_theta[T] = tbar
     (E decreases in theta); returns lo when the unconstrained optimum lies below it."""
+
     def mean_T(th):
         lw = base - th * T
         w = np.exp(lw - lw.max())
         return float((w * T).sum() / w.sum())
+
     if mean_T(lo) <= tbar:
         return lo
     hi = max(1.0, abs(lo))
@@ -69,7 +72,7 @@ def _expfam_fit_1d(T: np.ndarray, base: np.ndarray, tbar: float, lo: float = 0.0
 
 
 #: Sufficient statistics of the exponential-family models on the window.
-STATISTICS = {"ln": lambda w: w.ln, "ln2": lambda w: w.ln ** 2, "s": lambda w: w.x}
+STATISTICS = {"ln": lambda w: w.ln, "ln2": lambda w: w.ln**2, "s": lambda w: w.x}
 
 
 def fit_expfam(T: np.ndarray, h: np.ndarray, nonneg=None, tol: float = 1e-12, max_iter: int = 200) -> dict:
@@ -114,7 +117,9 @@ def fit_expfam(T: np.ndarray, h: np.ndarray, nonneg=None, tol: float = 1e-12, ma
                     break
                 t *= 0.5
             th, f = th + full, f_new
-            if np.max(np.abs(g)) <= tol * (1.0 + np.max(np.abs(tbar))) or np.max(np.abs(full)) <= tol * (1 + np.max(np.abs(th))):
+            if np.max(np.abs(g)) <= tol * (1.0 + np.max(np.abs(tbar))) or np.max(np.abs(full)) <= tol * (
+                1 + np.max(np.abs(th))
+            ):
                 return th, True
         return th, True
 
@@ -192,15 +197,20 @@ class DiscreteWindow:
         (tau, inv), (tau_err, inv_err) = f["theta"], f["err"]
         inv = float(inv)
         at_bound = bool(f["at_bound"][1])
-        out = {"tau": float(tau), "tau_err": float(tau_err), "inv_s_star": inv,
-               "inv_s_star_err": float(inv_err) if not at_bound else float("nan"),
-               "s_star": float(1.0 / inv) if inv > 0 else float("inf"),
-               "s_star_err": float(inv_err / inv ** 2) if inv > 0 else float("nan"), "at_power_law": at_bound}
+        out = {
+            "tau": float(tau),
+            "tau_err": float(tau_err),
+            "inv_s_star": inv,
+            "inv_s_star_err": float(inv_err) if not at_bound else float("nan"),
+            "s_star": float(1.0 / inv) if inv > 0 else float("inf"),
+            "s_star_err": float(inv_err / inv**2) if inv > 0 else float("nan"),
+            "at_power_law": at_bound,
+        }
         return out, f["ll"]
 
     def stretched_exponential(self, beta_range=(0.02, 3.0)):
         def profile(beta):
-            T = self.x ** beta
+            T = self.x**beta
             base = (beta - 1.0) * self.ln
             lam = _expfam_fit_1d(T, base, self._mean(T), lo=0.0)
             ll = self._ll(base - lam * T)
@@ -237,14 +247,16 @@ def vuong(h: np.ndarray, ll1: np.ndarray, ll2: np.ndarray, nested: bool = False)
         return {"R": R, "p": 1.0, "R_normalised": 0.0, "collapsed": collapsed}
     if nested:
         from scipy.stats import chi2
+
         p = float(chi2.sf(2.0 * abs(R), 1))
     else:
         p = float(erfc(abs(R) / np.sqrt(2.0 * n * var)))
     return {"R": R, "p": p, "R_normalised": float(R / np.sqrt(n * var)), "collapsed": collapsed}
 
 
-def compare_discrete(s, s_lo: int, s_hi: int, *, tau: float | None = None, alternatives=ALTERNATIVES,
-                     p_level: float = 0.1) -> dict | None:
+def compare_discrete(
+    s, s_lo: int, s_hi: int, *, tau: float | None = None, alternatives=ALTERNATIVES, p_level: float = 0.1
+) -> dict | None:
     """The power law on [s_lo, s_hi] (exponent ``tau``, default its MLE) against each
     alternative fitted by maximum likelihood on the same window (module docstring).
 
@@ -254,14 +266,19 @@ def compare_discrete(s, s_lo: int, s_hi: int, *, tau: float | None = None, alter
     noise, ``collapsed``), else "power law" (R > 0, p < p_level), the alternative's name
     (R < 0, p < p_level) or "inconclusive"."""
     from .gof import K_MAX
-    if s_hi - s_lo + 1 > K_MAX:          # too wide for the exact sums (samples of > ~2 10^5 particles)
+
+    if s_hi - s_lo + 1 > K_MAX:  # too wide for the exact sums (samples of > ~2 10^5 particles)
         return None
     w = DiscreteWindow(s, s_lo, s_hi)
     if w.n < 2:
         return None
     par_pl, ll_pl = w.power_law(tau)
-    out = {"window": [w.a, w.b], "n": w.n, "power_law": par_pl,
-           "method": "Vuong likelihood ratio, discrete models normalised on the window (numpy/scipy)"}
+    out = {
+        "window": [w.a, w.b],
+        "n": w.n,
+        "power_law": par_pl,
+        "method": "Vuong likelihood ratio, discrete models normalised on the window (numpy/scipy)",
+    }
     for name in alternatives:
         par, ll = getattr(w, name)()
         v = vuong(w.h, ll_pl, ll, nested=name in NESTED)

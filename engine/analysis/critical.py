@@ -15,6 +15,7 @@ resampled with replacement, independently); ``err_grid`` = w / sqrt(12) is the s
 deviation of a position known only to lie in the cell of width w (the grid's
 resolution); ``err`` is their quadrature sum.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,7 +26,7 @@ def _vertex(v: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
     c2, c1, c0 = np.polyfit(v, y, 2)
     if not c2 < 0:
         return None
-    return float(-c1 / (2 * c2)), float(c0 - c1 ** 2 / (4 * c2))
+    return float(-c1 / (2 * c2)), float(c0 - c1**2 / (4 * c2))
 
 
 def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
@@ -40,23 +41,38 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
         return {"v_c": float("nan"), "peak": float("nan"), "method": "none", "fit_points": [], "cell": None}
     i = int(np.argmax(y))
     if i == 0 or i == v.size - 1:
-        return {"v_c": float(v[i]), "peak": float(y[i]), "method": "grid maximum at the edge of the grid: not a peak",
-                "fit_points": [float(v[i])], "cell": None}
+        return {
+            "v_c": float(v[i]),
+            "peak": float(y[i]),
+            "method": "grid maximum at the edge of the grid: not a peak",
+            "fit_points": [float(v[i])],
+            "cell": None,
+        }
     lo, hi = 0.5 * (v[i - 1] + v[i]), 0.5 * (v[i] + v[i + 1])
     if n_fit >= 5 and 2 <= i <= v.size - 3:
         sl = slice(i - 2, i + 3)
         vert = _vertex(v[sl], y[sl])
         if vert is not None and lo <= vert[0] <= hi:
-            return {"v_c": vert[0], "peak": vert[1], "method": "parabola through 5 points",
-                    "fit_points": [float(x) for x in v[sl]], "cell": [float(lo), float(hi)]}
+            return {
+                "v_c": vert[0],
+                "peak": vert[1],
+                "method": "parabola through 5 points",
+                "fit_points": [float(x) for x in v[sl]],
+                "cell": [float(lo), float(hi)],
+            }
     # three points, the middle one the largest (argmax takes the first maximum, so
     # y_{i-1} < y_i >= y_{i+1}): strictly concave, its vertex in the cell (clipped against rounding)
     sl = slice(i - 1, i + 2)
     vert = _vertex(v[sl], y[sl])
     assert vert is not None, "three points with a strict interior maximum make a concave parabola"
     x, peak = vert
-    return {"v_c": float(np.clip(x, lo, hi)), "peak": peak, "method": "parabola through 3 points",
-            "fit_points": [float(u) for u in v[sl]], "cell": [float(lo), float(hi)]}
+    return {
+        "v_c": float(np.clip(x, lo, hi)),
+        "peak": peak,
+        "method": "parabola through 3 points",
+        "fit_points": [float(u) for u in v[sl]],
+        "cell": [float(lo), float(hi)],
+    }
 
 
 def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: int = 0) -> dict:
@@ -77,8 +93,9 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
     sizes = [r.size for r in ratios]
     if n_boot > 0 and all(s >= 2 for s in sizes):
         # resample every v0 independently, vectorised per v0
-        boot_means = np.stack([r[rng.integers(0, r.size, size=(n_boot, r.size))].mean(axis=1) for r in ratios],
-                              axis=1)                                # (B, n_v)
+        boot_means = np.stack(
+            [r[rng.integers(0, r.size, size=(n_boot, r.size))].mean(axis=1) for r in ratios], axis=1
+        )  # (B, n_v)
         for row in boot_means:
             pk = parabola_peak(v0s, row, n_fit)
             vc_list.append(pk["v_c"])

@@ -19,6 +19,7 @@ The bootstrap treats the fragments as independent, as CSN do; fragments of one
 realisation are weakly correlated by mass conservation, which this does not capture
 (the tau *error* is a bootstrap over realisations, see :mod:`.tau`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -38,17 +39,18 @@ K_MAX = 20000
 def progress_bar(total: int, label: str = "goodness of fit"):
     """A tqdm bar on stderr as a ``(done, total)`` callable (closes itself at the end)."""
     from tqdm import tqdm
+
     bar = tqdm(total=total, desc=label, unit="set", dynamic_ncols=True, leave=False)
 
     def update(done: int, _total: int) -> None:
         bar.update(done - bar.n)
         if done >= _total:
             bar.close()
+
     return update
 
 
-def _batch_ks_fits(H: np.ndarray, ln: np.ndarray, offs: np.ndarray, tau0: np.ndarray, n_min: int,
-                   iters: int = 12):
+def _batch_ks_fits(H: np.ndarray, ln: np.ndarray, offs: np.ndarray, tau0: np.ndarray, n_min: int, iters: int = 12):
     """KS-selected power-law fits of a batch of histograms.
 
     ``H``: (B, K) counts on the support s = s_min .. s_hi (``ln`` = ln s, (K,)); ``offs``:
@@ -57,14 +59,14 @@ def _batch_ks_fits(H: np.ndarray, ln: np.ndarray, offs: np.ndarray, tau0: np.nda
     """
     B, K = H.shape
     C = offs.size
-    maskf = (np.arange(K)[None, :] >= offs[:, None]).astype(np.float64)    # (C, K)
-    T3 = np.stack([np.ones(K), ln, ln * ln], axis=1)                         # (K, 3)
-    rc = np.cumsum(H[:, ::-1], axis=1)[:, ::-1]                            # counts from k upwards
+    maskf = (np.arange(K)[None, :] >= offs[:, None]).astype(np.float64)  # (C, K)
+    T3 = np.stack([np.ones(K), ln, ln * ln], axis=1)  # (K, 3)
+    rc = np.cumsum(H[:, ::-1], axis=1)[:, ::-1]  # counts from k upwards
     rS = np.cumsum((H * ln)[:, ::-1], axis=1)[:, ::-1]
-    n = rc[:, offs]                                                         # (B, C)
+    n = rc[:, offs]  # (B, C)
     mean = np.where(n > 0, rS[:, offs] / np.maximum(n, 1), 0.0)
     tau = np.broadcast_to(tau0, (B, C)).copy()
-    live = n >= max(n_min, 2)                                                # candidates worth fitting
+    live = n >= max(n_min, 2)  # candidates worth fitting
     ln_a, ln_b = ln[offs][None, :], ln[-1]
 
     def weights(tau):
@@ -77,10 +79,10 @@ def _batch_ks_fits(H: np.ndarray, ln: np.ndarray, offs: np.ndarray, tau0: np.nda
 
     for _ in range(iters):
         w = weights(tau)
-        M = w @ T3                                                          # (B, C, 3): Z, Z1, Z2
+        M = w @ T3  # (B, C, 3): Z, Z1, Z2
         m1 = M[..., 1] / M[..., 0]
         var = np.maximum(M[..., 2] / M[..., 0] - m1 * m1, 1e-300)
-        step = np.where(live, np.clip((m1 - mean) / var, -1.0, 1.0), 0.0)   # dE/dtau = -Var
+        step = np.where(live, np.clip((m1 - mean) / var, -1.0, 1.0), 0.0)  # dE/dtau = -Var
         new = np.clip(tau + step, -8.0, 12.0)
         change = np.max(np.abs(new - tau)) if new.size else 0.0
         tau = new
@@ -90,7 +92,7 @@ def _batch_ks_fits(H: np.ndarray, ln: np.ndarray, offs: np.ndarray, tau0: np.nda
     model = np.cumsum(w, axis=2)
     model /= model[..., -1:]
     cH = np.cumsum(H, axis=1)
-    before = np.where(offs > 0, cH[:, np.maximum(offs - 1, 0)], 0.0)       # (B, C) counts below a
+    before = np.where(offs > 0, cH[:, np.maximum(offs - 1, 0)], 0.0)  # (B, C) counts below a
     emp = (cH[:, None, :] - before[..., None]) / np.maximum(n, 1)[..., None]
     emp -= model
     np.abs(emp, out=emp)
@@ -108,9 +110,19 @@ def _candidate_taus(hist: np.ndarray, ln: np.ndarray, offs: np.ndarray) -> np.nd
     return _batch_ks_fits(hist[None], ln, offs, np.full(offs.size, 2.0), 0, iters=60)[4][0]
 
 
-def gof_discrete(s, s_hi: int, *, s_min: int = 2, n_min: int = 50, min_decades: float = 1.0,
-                 s_lo: int | None = None, n_gof: int = N_GOF_DEFAULT, seed: int = 0, progress=None,
-                 max_elements: int = 2_000_000) -> dict | None:
+def gof_discrete(
+    s,
+    s_hi: int,
+    *,
+    s_min: int = 2,
+    n_min: int = 50,
+    min_decades: float = 1.0,
+    s_lo: int | None = None,
+    n_gof: int = N_GOF_DEFAULT,
+    seed: int = 0,
+    progress=None,
+    max_elements: int = 2_000_000,
+) -> dict | None:
     """CSN goodness-of-fit p-value of the discrete power law on [s_lo, s_hi] (module docstring).
 
     ``s_lo=None``: the lower bound is chosen by KS over s_lo >= ``s_min`` for the data and
@@ -131,7 +143,7 @@ def gof_discrete(s, s_hi: int, *, s_min: int = 2, n_min: int = 50, min_decades: 
     hist = np.bincount(s - s_min, minlength=K).astype(np.float64)
     ln = np.log(np.arange(s_min, s_hi + 1, dtype=np.float64))
     if s_lo is None:
-        cand = lower_bound_candidates(s_min, int(np.floor(s_hi / 10 ** min_decades)))
+        cand = lower_bound_candidates(s_min, int(np.floor(s_hi / 10**min_decades)))
     else:
         cand = np.array([int(s_lo)], dtype=np.int64)
     cand = cand[(cand >= s_min) & (cand <= s_hi)]
@@ -149,11 +161,23 @@ def gof_discrete(s, s_hi: int, *, s_min: int = 2, n_min: int = 50, min_decades: 
     lw = -tau_hat * ln[a_idx:]
     pl = np.exp(lw - lw.max())
     pl /= pl.sum()
-    out = {"ks": D0, "tau": tau_hat, "s_lo": int(s_min + a_idx), "s_hi": s_hi, "s_min": s_min, "n": n,
-           "n_tail": n_tail, "n_gof": 0, "p": float("nan"), "p_err": float("nan"),
-           "s_lo_search": s_lo is None,
-           "method": ("Clauset-Shalizi-Newman semi-parametric bootstrap: tail from the fitted power law, "
-                      "values below s_lo resampled from the data, each set refitted (s_lo by KS, tau by MLE)")}
+    out = {
+        "ks": D0,
+        "tau": tau_hat,
+        "s_lo": int(s_min + a_idx),
+        "s_hi": s_hi,
+        "s_min": s_min,
+        "n": n,
+        "n_tail": n_tail,
+        "n_gof": 0,
+        "p": float("nan"),
+        "p_err": float("nan"),
+        "s_lo_search": s_lo is None,
+        "method": (
+            "Clauset-Shalizi-Newman semi-parametric bootstrap: tail from the fitted power law, "
+            "values below s_lo resampled from the data, each set refitted (s_lo by KS, tau by MLE)"
+        ),
+    }
     if n_gof == 0:
         return out
     if K > K_MAX:
@@ -180,14 +204,28 @@ def gof_discrete(s, s_hi: int, *, s_min: int = 2, n_min: int = 50, min_decades: 
         if progress:
             progress(done, n_gof)
     p = ge / valid if valid else float("nan")
-    out.update({"n_gof": int(valid), "p": float(p),
-                "p_err": float(np.sqrt(max(p * (1 - p), 1.0 / valid) / valid)) if valid else float("nan")})
+    out.update(
+        {
+            "n_gof": int(valid),
+            "p": float(p),
+            "p_err": float(np.sqrt(max(p * (1 - p), 1.0 / valid) / valid)) if valid else float("nan"),
+        }
+    )
     return out
 
 
-def bootstrap_tau_reselect(sizes, offsets, s_hi: int, *, s_min: int = 2, n_min: int = 50,
-                           min_decades: float = 1.0, n_boot: int = 1000, seed: int = 0,
-                           max_elements: int = 2_000_000) -> dict:
+def bootstrap_tau_reselect(
+    sizes,
+    offsets,
+    s_hi: int,
+    *,
+    s_min: int = 2,
+    n_min: int = 50,
+    min_decades: float = 1.0,
+    n_boot: int = 1000,
+    seed: int = 0,
+    max_elements: int = 2_000_000,
+) -> dict:
     """Bootstrap over realisations of the full fit: every resample (realisations drawn with
     replacement) chooses s_lo again by KS distance and refits tau, so the error includes
     the scatter of the window choice (CSN section 3.3 recommend this).  Returns the
@@ -203,7 +241,7 @@ def bootstrap_tau_reselect(sizes, offsets, s_hi: int, *, s_min: int = 2, n_min: 
     rid = np.repeat(np.arange(R), np.diff(offsets))
     sel = (sizes >= s_min) & (sizes <= s_hi)
     hist_r = np.bincount(rid[sel] * K + (sizes[sel] - s_min), minlength=R * K).reshape(R, K).astype(np.float64)
-    cand = lower_bound_candidates(s_min, int(np.floor(s_hi / 10 ** min_decades)))
+    cand = lower_bound_candidates(s_min, int(np.floor(s_hi / 10**min_decades)))
     if cand.size == 0:
         return empty
     offs = (cand - s_min).astype(np.int64)

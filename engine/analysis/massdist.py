@@ -14,6 +14,7 @@ Densities: ``p(mu_k) = n_k / (N_frag,total * (e_{k+1} - e_k))`` so that
 spanning classes use the same denominator N_frag,total, so they integrate to the class
 fractions and add up to p.  The largest fragment is included (docs/model.md 10.4).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,8 +24,14 @@ import numpy as np
 from ..spec import CLASS_NAMES
 
 
-def bin_edges(mu_min: float, mu_max: float = 1.0, *, particle_fraction: float | None = None,
-              s_int: int = 10, bins_per_decade: int = 10) -> np.ndarray:
+def bin_edges(
+    mu_min: float,
+    mu_max: float = 1.0,
+    *,
+    particle_fraction: float | None = None,
+    s_int: int = 10,
+    bins_per_decade: int = 10,
+) -> np.ndarray:
     """Bin edges in m/M_tot (see module docstring).
 
     ``particle_fraction`` is m_p / M_tot (None: pure log bins from ``mu_min``).
@@ -35,11 +42,11 @@ def bin_edges(mu_min: float, mu_max: float = 1.0, *, particle_fraction: float | 
     top = max(float(mu_max), 1.0) * (1 + 1e-12)
     if particle_fraction is not None and np.isfinite(particle_fraction) and particle_fraction > 0:
         pf = float(particle_fraction)
-        lin = (np.arange(1, s_int + 2) - 0.5) * pf          # (s - 1/2) m_p, s = 1 .. s_int + 1
+        lin = (np.arange(1, s_int + 2) - 0.5) * pf  # (s - 1/2) m_p, s = 1 .. s_int + 1
         start = lin[-1]
     else:
         lin = np.zeros(0)
-        start = float(mu_min) / b ** 0.5 if mu_min > 0 else 1e-12
+        start = float(mu_min) / b**0.5 if mu_min > 0 else 1e-12
     if start >= top:
         log_edges = np.array([start])
     else:
@@ -55,13 +62,13 @@ class MassDistribution:
     """Pooled p(m/M_tot) of one point: edges (K+1,), counts and densities (K,) per set."""
 
     bin_edges: np.ndarray
-    counts: dict          # "all", "bulk", "surface", "spanning" -> int64 (K,)
-    p: dict               # same keys -> float64 (K,), density per unit m/M_tot
+    counts: dict  # "all", "bulk", "surface", "spanning" -> int64 (K,)
+    p: dict  # same keys -> float64 (K,), density per unit m/M_tot
     n_fragments: int
     n_realisations: int
-    particle_fraction: float   # mean m_p / M_tot used for the small-size bins (NaN if none)
-    counts_per_realisation: np.ndarray | None = None   # int64 (R, K), all classes
-    n_integer_bins: int = 0    # leading bins centred on s = 1, 2, ... particles
+    particle_fraction: float  # mean m_p / M_tot used for the small-size bins (NaN if none)
+    counts_per_realisation: np.ndarray | None = None  # int64 (R, K), all classes
+    n_integer_bins: int = 0  # leading bins centred on s = 1, 2, ... particles
 
     @property
     def bin_centres(self) -> np.ndarray:
@@ -70,7 +77,7 @@ class MassDistribution:
         c = np.sqrt(self.bin_edges[:-1] * self.bin_edges[1:])
         k = self.n_integer_bins
         if k:
-            c[:k] = 0.5 * (self.bin_edges[:k] + self.bin_edges[1:k + 1])
+            c[:k] = 0.5 * (self.bin_edges[:k] + self.bin_edges[1 : k + 1])
         return c
 
     @property
@@ -96,8 +103,7 @@ def point_particle_fraction(point) -> float:
     return float(np.mean(mp[ok] / Mt[ok])) if ok.any() else float("nan")
 
 
-def histogram(mu: np.ndarray, classes: np.ndarray | None, edges: np.ndarray, realisation=None,
-              n_realisations: int = 0):
+def histogram(mu: np.ndarray, classes: np.ndarray | None, edges: np.ndarray, realisation=None, n_realisations: int = 0):
     """Counts per bin for all fragments and per class (vectorised searchsorted + bincount)."""
     K = edges.size - 1
     k = np.searchsorted(edges, mu, side="right") - 1
@@ -114,16 +120,22 @@ def histogram(mu: np.ndarray, classes: np.ndarray | None, edges: np.ndarray, rea
     return counts, per_r, int(inside.sum())
 
 
-def point_massdist(point, *, bins_per_decade: int = 10, s_int: int = 10, edges: np.ndarray | None = None,
-                   per_realisation: bool = True) -> MassDistribution:
+def point_massdist(
+    point, *, bins_per_decade: int = 10, s_int: int = 10, edges: np.ndarray | None = None, per_realisation: bool = True
+) -> MassDistribution:
     """Pooled log-binned p(m/M_tot) of a PointData, whole and per class (docs/model.md 10.4, 10.6)."""
     mu = mass_fractions(point) if point.n_fragments else np.zeros(0)
     pf = point_particle_fraction(point)
     if edges is None:
         mu_min = float(mu.min()) if mu.size else 1e-6
         mu_max = float(mu.max()) if mu.size else 1.0
-        edges = bin_edges(mu_min, mu_max, particle_fraction=pf if np.isfinite(pf) else None, s_int=s_int,
-                          bins_per_decade=bins_per_decade)
+        edges = bin_edges(
+            mu_min,
+            mu_max,
+            particle_fraction=pf if np.isfinite(pf) else None,
+            s_int=s_int,
+            bins_per_decade=bins_per_decade,
+        )
     edges = np.asarray(edges, dtype=np.float64)
     n_int = 0
     if np.isfinite(pf) and pf > 0:
@@ -132,14 +144,22 @@ def point_massdist(point, *, bins_per_decade: int = 10, s_int: int = 10, edges: 
         n_int = int(np.argmax(~np.isclose(w0, pf, rtol=1e-9))) if not np.allclose(w0, pf, rtol=1e-9) else w0.size
         if not np.isclose(edges[0], 0.5 * pf, rtol=1e-9):
             n_int = 0
-    counts, per_r, n_in = histogram(mu, point.fragment_class, edges,
-                                    point.realisation_index if per_realisation else None, point.n_realisations)
+    counts, per_r, n_in = histogram(
+        mu, point.fragment_class, edges, point.realisation_index if per_realisation else None, point.n_realisations
+    )
     N = point.n_fragments
     w = np.diff(edges)
     p = {key: (c / (N * w) if N else np.zeros_like(w)) for key, c in counts.items()}
-    return MassDistribution(bin_edges=edges, counts=counts, p=p, n_fragments=N,
-                            n_realisations=point.n_realisations, particle_fraction=pf,
-                            counts_per_realisation=per_r, n_integer_bins=n_int)
+    return MassDistribution(
+        bin_edges=edges,
+        counts=counts,
+        p=p,
+        n_fragments=N,
+        n_realisations=point.n_realisations,
+        particle_fraction=pf,
+        counts_per_realisation=per_r,
+        n_integer_bins=n_int,
+    )
 
 
 def class_mass_fractions(point) -> dict:
@@ -161,6 +181,7 @@ def reclassify(point, delta: float, rule: str = "axis") -> np.ndarray:
     [<d>] (docs/model.md 10.6, the engine's :func:`fraglab.engine.fragments.classify` applied to
     each realisation's own sample box)."""
     from ..fragments import classify
+
     sb = np.asarray(point.sample_bbox, dtype=float)[point.realisation_index]
     return classify(point.fragment_bbox, tuple(sb[:, k] for k in range(6)), delta=delta, rule=rule)
 
@@ -175,7 +196,8 @@ def class_fractions_vs_delta(point, deltas=(0.2, 0.5)) -> dict | None:
     M = point.fragment_mass.sum()
     for d in deltas:
         cls = reclassify(point, d)
-        out[f"{d:g}"] = {"number": {name: float(np.mean(cls == c)) for c, name in enumerate(CLASS_NAMES)},
-                         "mass": {name: float(point.fragment_mass[cls == c].sum() / M)
-                                  for c, name in enumerate(CLASS_NAMES)}}
+        out[f"{d:g}"] = {
+            "number": {name: float(np.mean(cls == c)) for c, name in enumerate(CLASS_NAMES)},
+            "mass": {name: float(point.fragment_mass[cls == c].sum() / M) for c, name in enumerate(CLASS_NAMES)},
+        }
     return out

@@ -4,6 +4,7 @@ For one realisation ``M_k = sum_f m_f^k - m_max^k`` (the largest fragment remove
 ``M2/M1`` is set to 0 when only one fragment exists (M1 = 0).  All routines are
 vectorised over the concatenated fragments of many realisations (``offsets``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,7 +36,7 @@ def realisation_moments(masses: np.ndarray, offsets: np.ndarray) -> dict:
     S1 = _segment_reduce(m, off, np.add, 0.0)
     S2 = _segment_reduce(m * m, off, np.add, 0.0)
     M1 = S1 - m_max
-    M2 = S2 - m_max ** 2
+    M2 = S2 - m_max**2
     # exact zeros for a single fragment, guard the subtraction round-off
     single = counts <= 1
     M1[single] = 0.0
@@ -58,8 +59,14 @@ def realisation_moments(masses: np.ndarray, offsets: np.ndarray) -> dict:
         m2nd = np.zeros(R)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(M1 > 0, M2 / np.where(M1 > 0, M1, 1.0), 0.0)
-    return {"M1": M1, "M2": M2, "m_max": m_max, "m_second": m2nd, "n_fragments": counts.astype(np.int64),
-            "ratio": ratio}
+    return {
+        "M1": M1,
+        "M2": M2,
+        "m_max": m_max,
+        "m_second": m2nd,
+        "n_fragments": counts.astype(np.int64),
+        "ratio": ratio,
+    }
 
 
 def mean_stderr(x: np.ndarray) -> tuple[float, float]:
@@ -92,13 +99,28 @@ def point_moments(point) -> dict:
         second = np.where(Mtot > 0, mom["m_second"] / Mtot, np.nan)
         nb = np.asarray(recs["n_beams"], dtype=np.float64)
         broken = np.where(nb > 0, np.asarray(recs["n_broken"], dtype=np.float64) / np.where(nb > 0, nb, 1), np.nan)
-    out = {"realisations": point.n_realisations,
-           "per_realisation": {"M1": mom["M1"], "M2": mom["M2"], "m_max": mom["m_max"],
-                               "ratio": ratio_raw, "ratio_mp": ratio_mp, "ratio_mtot": ratio_mtot,
-                               "largest_fraction": largest, "n_fragments": mom["n_fragments"]}}
-    for key, arr in (("M2_over_M1", ratio_raw), ("M2_over_M1_mp", ratio_mp), ("M2_over_M1_Mtot", ratio_mtot),
-                     ("n_fragments", mom["n_fragments"]), ("largest_fraction", largest),
-                     ("second_largest_fraction", second), ("broken_fraction", broken)):
+    out = {
+        "realisations": point.n_realisations,
+        "per_realisation": {
+            "M1": mom["M1"],
+            "M2": mom["M2"],
+            "m_max": mom["m_max"],
+            "ratio": ratio_raw,
+            "ratio_mp": ratio_mp,
+            "ratio_mtot": ratio_mtot,
+            "largest_fraction": largest,
+            "n_fragments": mom["n_fragments"],
+        },
+    }
+    for key, arr in (
+        ("M2_over_M1", ratio_raw),
+        ("M2_over_M1_mp", ratio_mp),
+        ("M2_over_M1_Mtot", ratio_mtot),
+        ("n_fragments", mom["n_fragments"]),
+        ("largest_fraction", largest),
+        ("second_largest_fraction", second),
+        ("broken_fraction", broken),
+    ):
         mean, err = mean_stderr(arr[np.isfinite(arr)] if np.issubdtype(np.asarray(arr).dtype, np.floating) else arr)
         out[key] = mean
         out[key + "_err"] = err

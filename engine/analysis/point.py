@@ -9,6 +9,7 @@ Layout: the fragments of realisation ``r`` are ``fragment_*[offsets[r]:offsets[r
 Masses are in the engine's unit rho_p <d>^3; ``total_mass`` and ``mean_particle_mass``
 per realisation convert them to M_tot and particle-mass units.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -62,15 +63,15 @@ class PointData:
 
     H: float
     v0: float
-    fragment_mass: np.ndarray                      # float64 [rho_p <d>^3]
-    fragment_size: np.ndarray                      # int64 [particles]
-    fragment_class: np.ndarray                     # int8, 0 bulk 1 surface 2 spanning
-    fragment_bbox: np.ndarray                      # float64 (n, 6) [<d>]
-    realisation_offsets: np.ndarray                # int64, length R + 1
+    fragment_mass: np.ndarray  # float64 [rho_p <d>^3]
+    fragment_size: np.ndarray  # int64 [particles]
+    fragment_class: np.ndarray  # int8, 0 bulk 1 surface 2 spanning
+    fragment_bbox: np.ndarray  # float64 (n, 6) [<d>]
+    realisation_offsets: np.ndarray  # int64, length R + 1
     realisations: dict = field(default_factory=_empty_realisations)  # name -> array (R,)
-    sample_bbox: np.ndarray | None = None          # float64 (R, 6) [<d>]
-    fragment_com: np.ndarray | None = None         # float64 (n, 3) [<d>]; None: not recorded
-    impact_site: np.ndarray | None = None          # float64 (R, 3) [<d>]; None: not recorded
+    sample_bbox: np.ndarray | None = None  # float64 (R, 6) [<d>]
+    fragment_com: np.ndarray | None = None  # float64 (n, 3) [<d>]; None: not recorded
+    impact_site: np.ndarray | None = None  # float64 (R, 3) [<d>]; None: not recorded
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -80,29 +81,41 @@ class PointData:
         sizes = [r.n_fragments for r in results]
         offsets = np.zeros(len(results) + 1, dtype=np.int64)
         offsets[1:] = np.cumsum(sizes)
-        cat = (lambda name, dt, shape=(0,): np.concatenate([np.asarray(getattr(r, name), dtype=dt)
-                                                             .reshape((-1,) + shape[1:]) for r in results])
-               if results else np.zeros(shape, dtype=dt))
+        cat = lambda name, dt, shape=(0,): (
+            np.concatenate([np.asarray(getattr(r, name), dtype=dt).reshape((-1,) + shape[1:]) for r in results])
+            if results
+            else np.zeros(shape, dtype=dt)
+        )
         recs = {}
         for name, dt in REALISATION_FIELDS.items():
             vals = [getattr(r, name) for r in results]
             recs[name] = np.array(vals, dtype=object) if dt is str else np.array(vals, dtype=dt).reshape(-1)
         sb = np.array([tuple(r.sample_bbox) for r in results], dtype=np.float64).reshape(-1, 6)
         # the region fields count only where every realisation recorded them (one source per point)
-        com = (cat("fragment_com", np.float64, (0, 3))
-               if all(r.fragment_com is not None for r in results) else None)
-        site = (np.array([tuple(r.impact_site) for r in results], dtype=np.float64).reshape(-1, 3)
-                if all(r.impact_site is not None for r in results) else None)
-        return cls(H=float(H), v0=float(v0), fragment_mass=cat("fragment_mass", np.float64),
-                   fragment_size=cat("fragment_size", np.int64),
-                   fragment_class=cat("fragment_class", np.int8),
-                   fragment_bbox=cat("fragment_bbox", np.float64, (0, 6)),
-                   realisation_offsets=offsets, realisations=recs, sample_bbox=sb, fragment_com=com,
-                   impact_site=site)
+        com = cat("fragment_com", np.float64, (0, 3)) if all(r.fragment_com is not None for r in results) else None
+        site = (
+            np.array([tuple(r.impact_site) for r in results], dtype=np.float64).reshape(-1, 3)
+            if all(r.impact_site is not None for r in results)
+            else None
+        )
+        return cls(
+            H=float(H),
+            v0=float(v0),
+            fragment_mass=cat("fragment_mass", np.float64),
+            fragment_size=cat("fragment_size", np.int64),
+            fragment_class=cat("fragment_class", np.int8),
+            fragment_bbox=cat("fragment_bbox", np.float64, (0, 6)),
+            realisation_offsets=offsets,
+            realisations=recs,
+            sample_bbox=sb,
+            fragment_com=com,
+            impact_site=site,
+        )
 
     @classmethod
-    def from_arrays(cls, H: float, v0: float, masses: list, *, sizes=None, classes=None,
-                    total_mass=None, mean_particle_mass=None) -> "PointData":
+    def from_arrays(
+        cls, H: float, v0: float, masses: list, *, sizes=None, classes=None, total_mass=None, mean_particle_mass=None
+    ) -> "PointData":
         """Build from one mass array per realisation (synthetic data, tests).
 
         ``total_mass`` defaults to the sum of each realisation's masses; ``sizes``
@@ -115,8 +128,11 @@ class PointData:
         offsets[1:] = np.cumsum([m.size for m in masses])
         fm = np.concatenate(masses) if R else np.zeros(0)
         recs = _empty_realisations(R)
-        recs["total_mass"] = (np.array([m.sum() for m in masses]) if total_mass is None
-                              else np.broadcast_to(np.asarray(total_mass, dtype=np.float64), (R,)).copy())
+        recs["total_mass"] = (
+            np.array([m.sum() for m in masses])
+            if total_mass is None
+            else np.broadcast_to(np.asarray(total_mass, dtype=np.float64), (R,)).copy()
+        )
         if mean_particle_mass is not None:
             recs["mean_particle_mass"] = np.broadcast_to(np.asarray(mean_particle_mass, float), (R,)).copy()
             recs["n_particles"] = np.rint(recs["total_mass"] / recs["mean_particle_mass"]).astype(np.int64)
@@ -124,15 +140,29 @@ class PointData:
             recs["mean_particle_mass"] = np.full(R, np.nan)
         recs["relaxed"][:] = True
         if sizes is None:
-            fs = (np.maximum(1, np.rint(fm / mean_particle_mass)).astype(np.int64) if mean_particle_mass is not None
-                  else np.ones(fm.size, dtype=np.int64))
+            fs = (
+                np.maximum(1, np.rint(fm / mean_particle_mass)).astype(np.int64)
+                if mean_particle_mass is not None
+                else np.ones(fm.size, dtype=np.int64)
+            )
         else:
             fs = np.concatenate([np.asarray(s, dtype=np.int64) for s in sizes]) if R else np.zeros(0, np.int64)
-        fc = (np.zeros(fm.size, dtype=np.int8) if classes is None
-              else np.concatenate([np.asarray(c, dtype=np.int8) for c in classes]))
-        return cls(H=float(H), v0=float(v0), fragment_mass=fm, fragment_size=fs, fragment_class=fc,
-                   fragment_bbox=np.zeros((fm.size, 6)), realisation_offsets=offsets, realisations=recs,
-                   sample_bbox=np.zeros((R, 6)))
+        fc = (
+            np.zeros(fm.size, dtype=np.int8)
+            if classes is None
+            else np.concatenate([np.asarray(c, dtype=np.int8) for c in classes])
+        )
+        return cls(
+            H=float(H),
+            v0=float(v0),
+            fragment_mass=fm,
+            fragment_size=fs,
+            fragment_class=fc,
+            fragment_bbox=np.zeros((fm.size, 6)),
+            realisation_offsets=offsets,
+            realisations=recs,
+            sample_bbox=np.zeros((R, 6)),
+        )
 
     # ------------------------------------------------------------ accessors
     @property
@@ -159,16 +189,26 @@ class PointData:
         kw: dict[str, Any] = {}
         for name, dt in REALISATION_FIELDS.items():
             v = self.realisations[name][r]
-            kw[name] = str(v) if dt is str else (bool(v) if dt is np.bool_ else
-                                                   (int(v) if np.issubdtype(dt, np.integer) else float(v)))
+            kw[name] = (
+                str(v)
+                if dt is str
+                else (bool(v) if dt is np.bool_ else (int(v) if np.issubdtype(dt, np.integer) else float(v)))
+            )
         sb = tuple(float(x) for x in self.sample_bbox[r]) if self.sample_bbox is not None else (0.0,) * 6
         kw["fragment_com"] = self.fragment_com[a:b].copy() if self.fragment_com is not None else None
         kw["impact_site"] = tuple(float(x) for x in self.impact_site[r]) if self.impact_site is not None else None
         return RealisationResult(
-            fragment_mass=self.fragment_mass[a:b].copy(), fragment_size=self.fragment_size[a:b].copy(),
-            fragment_class=self.fragment_class[a:b].copy(), fragment_bbox=self.fragment_bbox[a:b].copy(),
-            energy_history=np.zeros((0, len(HISTORY_COLUMNS))), break_step=np.zeros(0, np.int64),
-            break_beam=np.zeros(0, np.int64), break_mode=np.zeros(0, np.int8), sample_bbox=sb, **kw)
+            fragment_mass=self.fragment_mass[a:b].copy(),
+            fragment_size=self.fragment_size[a:b].copy(),
+            fragment_class=self.fragment_class[a:b].copy(),
+            fragment_bbox=self.fragment_bbox[a:b].copy(),
+            energy_history=np.zeros((0, len(HISTORY_COLUMNS))),
+            break_step=np.zeros(0, np.int64),
+            break_beam=np.zeros(0, np.int64),
+            break_mode=np.zeros(0, np.int8),
+            sample_bbox=sb,
+            **kw,
+        )
 
     def to_results(self) -> list[RealisationResult]:
         return [self.realisation(r) for r in range(self.n_realisations)]
@@ -185,13 +225,18 @@ class PointData:
         fidx = np.arange(new_off[-1], dtype=np.int64) + starts
         recs = {k: v[idx] for k, v in self.realisations.items()}
         sb = self.sample_bbox[idx] if self.sample_bbox is not None else None
-        return dataclasses.replace(self, fragment_mass=self.fragment_mass[fidx],
-                                   fragment_size=self.fragment_size[fidx],
-                                   fragment_class=self.fragment_class[fidx],
-                                   fragment_bbox=self.fragment_bbox[fidx], realisation_offsets=new_off,
-                                   realisations=recs, sample_bbox=sb,
-                                   fragment_com=self.fragment_com[fidx] if self.fragment_com is not None else None,
-                                   impact_site=self.impact_site[idx] if self.impact_site is not None else None)
+        return dataclasses.replace(
+            self,
+            fragment_mass=self.fragment_mass[fidx],
+            fragment_size=self.fragment_size[fidx],
+            fragment_class=self.fragment_class[fidx],
+            fragment_bbox=self.fragment_bbox[fidx],
+            realisation_offsets=new_off,
+            realisations=recs,
+            sample_bbox=sb,
+            fragment_com=self.fragment_com[fidx] if self.fragment_com is not None else None,
+            impact_site=self.impact_site[idx] if self.impact_site is not None else None,
+        )
 
     def subset(self, keep) -> "PointData":
         """The fragments where the boolean mask ``keep`` is true, with every realisation, its
@@ -200,10 +245,15 @@ class PointData:
         keep = np.asarray(keep, dtype=bool)
         off = np.zeros(self.n_realisations + 1, dtype=np.int64)
         off[1:] = np.cumsum(np.bincount(self.realisation_index[keep], minlength=self.n_realisations))
-        return dataclasses.replace(self, fragment_mass=self.fragment_mass[keep], fragment_size=self.fragment_size[keep],
-                                   fragment_class=self.fragment_class[keep], fragment_bbox=self.fragment_bbox[keep],
-                                   realisation_offsets=off,
-                                   fragment_com=self.fragment_com[keep] if self.fragment_com is not None else None)
+        return dataclasses.replace(
+            self,
+            fragment_mass=self.fragment_mass[keep],
+            fragment_size=self.fragment_size[keep],
+            fragment_class=self.fragment_class[keep],
+            fragment_bbox=self.fragment_bbox[keep],
+            realisation_offsets=off,
+            fragment_com=self.fragment_com[keep] if self.fragment_com is not None else None,
+        )
 
     @classmethod
     def concat(cls, parts: list["PointData"]) -> "PointData":
@@ -217,12 +267,20 @@ class PointData:
         recs = {k: np.concatenate([p.realisations[k] for p in parts]) for k in first.realisations}
         boxes = [p.sample_bbox if p.sample_bbox is not None else np.zeros((p.n_realisations, 6)) for p in parts]
         cat = lambda name: np.concatenate([getattr(p, name) for p in parts])
-        whole = lambda name: all(getattr(p, name) is not None for p in parts)   # one source per point
-        return cls(H=first.H, v0=first.v0, fragment_mass=cat("fragment_mass"), fragment_size=cat("fragment_size"),
-                   fragment_class=cat("fragment_class"), fragment_bbox=cat("fragment_bbox").reshape(-1, 6),
-                   realisation_offsets=offsets, realisations=recs, sample_bbox=np.concatenate(boxes).reshape(-1, 6),
-                   fragment_com=cat("fragment_com").reshape(-1, 3) if whole("fragment_com") else None,
-                   impact_site=cat("impact_site").reshape(-1, 3) if whole("impact_site") else None)
+        whole = lambda name: all(getattr(p, name) is not None for p in parts)  # one source per point
+        return cls(
+            H=first.H,
+            v0=first.v0,
+            fragment_mass=cat("fragment_mass"),
+            fragment_size=cat("fragment_size"),
+            fragment_class=cat("fragment_class"),
+            fragment_bbox=cat("fragment_bbox").reshape(-1, 6),
+            realisation_offsets=offsets,
+            realisations=recs,
+            sample_bbox=np.concatenate(boxes).reshape(-1, 6),
+            fragment_com=cat("fragment_com").reshape(-1, 3) if whole("fragment_com") else None,
+            impact_site=cat("impact_site").reshape(-1, 3) if whole("impact_site") else None,
+        )
 
 
 def as_points(points) -> list[PointData]:

@@ -20,6 +20,7 @@ Regions are intervals of one of these variables: given boundaries ``0 < b1 < b2 
 with r_d from the single-sphere fraction (:func:`destroyed_zone`).  The issue-22 pictures
 import :func:`fragment_places`, :func:`region_index` and :func:`region_names` to draw them.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,8 +54,9 @@ def parse_regions(text) -> str | tuple[float, ...] | None:
     try:
         vals = [float(v) for v in t.split(",") if v.strip()]
     except ValueError:
-        raise ValueError(f"regions = {text!r}: must be 'auto', 'none' or increasing boundaries in <d>, "
-                         "e.g. 0,8,16") from None
+        raise ValueError(
+            f"regions = {text!r}: must be 'auto', 'none' or increasing boundaries in <d>, e.g. 0,8,16"
+        ) from None
     if not vals or len(vals) > 20 or not all(math.isfinite(v) and v >= 0 for v in vals):
         raise ValueError(f"regions = {text!r}: 1 to 20 finite boundaries >= 0 in <d>, e.g. 0,8,16")
     if vals[0] > 0:
@@ -103,7 +105,8 @@ def fragment_places(point) -> dict:
             sel = np.array([x == f for x in faces], dtype=bool)
             site[sel] = face_centre(sb[sel], f)
         site_source = "the centre of the impact face of the sample box" + (
-            "" if faces_known else f" (face not recorded: {DEFAULT_FACE}, the default, assumed)")
+            "" if faces_known else f" (face not recorded: {DEFAULT_FACE}, the default, assumed)"
+        )
     d = centre - site[rid]
     depth = np.empty(point.n_fragments)
     for f in set(faces):
@@ -111,8 +114,13 @@ def fragment_places(point) -> dict:
         axis, side = "xy".index(f[0]), int(f[1])
         plane = sb[rid[sel], 2 * axis + side]
         depth[sel] = (centre[sel, axis] - plane) * (1 - 2 * side)
-    return {"r_plane": np.hypot(d[:, 0], d[:, 1]), "r_3d": np.linalg.norm(d, axis=1), "depth": depth,
-            "source": SOURCE_COM if recorded else SOURCE_BBOX, "site_source": site_source}
+    return {
+        "r_plane": np.hypot(d[:, 0], d[:, 1]),
+        "r_3d": np.linalg.norm(d, axis=1),
+        "depth": depth,
+        "source": SOURCE_COM if recorded else SOURCE_BBOX,
+        "site_source": site_source,
+    }
 
 
 def region_index(values, boundaries) -> np.ndarray:
@@ -148,8 +156,16 @@ def _crossing(n: np.ndarray, n1: np.ndarray, ring: float, threshold: float, min_
     return float(centre[j - 1] + (f0 - threshold) / (f0 - f1) * (centre[j] - centre[j - 1]))
 
 
-def destroyed_zone(point, values=None, *, ring: float = RING, threshold: float = THRESHOLD,
-                   min_ring: int = MIN_RING, n_boot: int = 200, seed: int = 0) -> dict:
+def destroyed_zone(
+    point,
+    values=None,
+    *,
+    ring: float = RING,
+    threshold: float = THRESHOLD,
+    min_ring: int = MIN_RING,
+    n_boot: int = 200,
+    seed: int = 0,
+) -> dict:
     """The radius r_d of the destroyed zone (docs/analysis.md, "Regions of the plate"): fragments
     pooled over realisations in rings ``[k ring, (k+1) ring)`` of ``values`` (default r_plane);
     f_k = single spheres / fragments of ring k, over rings with at least ``min_ring``
@@ -171,13 +187,24 @@ def destroyed_zone(point, values=None, *, ring: float = RING, threshold: float =
         boots = [_crossing(nb[b], n1b[b], ring, threshold, min_ring) for b in range(n_boot)]
     fin = [b for b in boots if math.isfinite(b)]
     tot = n.sum(0)
-    return {"r_d": r_d if math.isfinite(r_d) else None, "err": float(np.std(fin, ddof=1)) if len(fin) > 1 else None,
-            "n_boot": len(boots), "n_boot_determined": len(fin), "ring": ring, "threshold": threshold,
-            "min_ring": min_ring,
-            "rule": (f"single spheres / fragments in rings of {ring:g} <d> first below {threshold:g} (rings with at "
-                     f"least {min_ring} fragments; linear between ring centres)"),
-            "profile": {"r": ((np.arange(K) + 0.5) * ring).tolist(), "n": tot.tolist(),
-                        "single_fraction": [float(a / b) if b else None for a, b in zip(n1.sum(0), tot)]}}
+    return {
+        "r_d": r_d if math.isfinite(r_d) else None,
+        "err": float(np.std(fin, ddof=1)) if len(fin) > 1 else None,
+        "n_boot": len(boots),
+        "n_boot_determined": len(fin),
+        "ring": ring,
+        "threshold": threshold,
+        "min_ring": min_ring,
+        "rule": (
+            f"single spheres / fragments in rings of {ring:g} <d> first below {threshold:g} (rings with at "
+            f"least {min_ring} fragments; linear between ring centres)"
+        ),
+        "profile": {
+            "r": ((np.arange(K) + 0.5) * ring).tolist(),
+            "n": tot.tolist(),
+            "single_fraction": [float(a / b) if b else None for a, b in zip(n1.sum(0), tot)],
+        },
+    }
 
 
 def _largest_mask(point) -> np.ndarray:
@@ -190,8 +217,9 @@ def _largest_mask(point) -> np.ndarray:
     return out
 
 
-def region_boundaries(point, regions="auto", variable: str = "r_plane", *, values=None, n_boot: int = 200,
-                      seed: int = 0) -> tuple[tuple[float, ...], dict | None, str]:
+def region_boundaries(
+    point, regions="auto", variable: str = "r_plane", *, values=None, n_boot: int = 200, seed: int = 0
+) -> tuple[tuple[float, ...], dict | None, str]:
     """``(boundaries, destroyed zone or None, rule)`` of one point: the given boundaries, or for
     ``"auto"`` ``(0, r_d)`` (just ``(0,)`` where r_d is 0 or not determined)."""
     regions = parse_regions(regions)
@@ -205,8 +233,9 @@ def region_boundaries(point, regions="auto", variable: str = "r_plane", *, value
     return b, dz, f"destroyed zone: {dz['rule']}"
 
 
-def region_split(point, regions="auto", variable: str = "r_plane", md=None, *, n_boot: int = 200, seed: int = 0,
-                 **tau_kw) -> dict:
+def region_split(
+    point, regions="auto", variable: str = "r_plane", md=None, *, n_boot: int = 200, seed: int = 0, **tau_kw
+) -> dict:
     """p(m) of one point by region of the plate, with the tau report and verdict of each region
     (:func:`.taureport.tau_report` on the region's fragments, all realisations and their
     M_tot kept, LS on the whole point's bin edges, as for the classes), the share of the
@@ -215,6 +244,7 @@ def region_split(point, regions="auto", variable: str = "r_plane", md=None, *, n
     single spheres.  ``tau_kw`` pass to tau_report (``n_gof``, ``include_singles``, ...)."""
     from .massdist import point_massdist
     from .taureport import tau_report
+
     md = md if md is not None else point_massdist(point)
     places = fragment_places(point)
     v = places[variable]
@@ -230,23 +260,41 @@ def region_split(point, regions="auto", variable: str = "r_plane", md=None, *, n
         sub = point.subset(sel)
         mass = np.bincount(rid[sel], weights=point.fragment_mass[sel], minlength=R)
         debris = np.bincount(rid[sel & ~big], weights=point.fragment_mass[sel & ~big], minlength=R)
-        ok = m1 > 0                                # M1 = 0: a single fragment, no share without it
+        ok = m1 > 0  # M1 = 0: a single fragment, no share without it
         mass_share = float(np.mean(mass / Mt)) if R else None
         debris_share = float(np.mean(debris[ok] / m1[ok])) if ok.any() else None
         rep = tau_report(sub, point_massdist(sub, edges=md.bin_edges), n_boot=n_boot, seed=seed, **tau_kw)
-        out.append({"name": name, "lo": bounds[j], "hi": bounds[j + 1] if j + 1 < len(bounds) else None,
-                    "n_fragments": int(sel.sum()), "fragment_share": float(sel.mean()) if sel.size else None,
-                    "mass_share": mass_share, "mass_share_without_largest": debris_share,
-                    "single_fraction": float(np.mean(point.fragment_size[sel] == 1)) if sel.any() else None,
-                    "verdict": rep["verdict"], "tau": rep})
-    return {"variable": variable, "unit": "<d>", "source": places["source"], "site_source": places["site_source"],
-            "rule": rule, "boundaries": list(bounds), "destroyed_zone": dz, "regions": out}
+        out.append(
+            {
+                "name": name,
+                "lo": bounds[j],
+                "hi": bounds[j + 1] if j + 1 < len(bounds) else None,
+                "n_fragments": int(sel.sum()),
+                "fragment_share": float(sel.mean()) if sel.size else None,
+                "mass_share": mass_share,
+                "mass_share_without_largest": debris_share,
+                "single_fraction": float(np.mean(point.fragment_size[sel] == 1)) if sel.any() else None,
+                "verdict": rep["verdict"],
+                "tau": rep,
+            }
+        )
+    return {
+        "variable": variable,
+        "unit": "<d>",
+        "source": places["source"],
+        "site_source": places["site_source"],
+        "rule": rule,
+        "boundaries": list(bounds),
+        "destroyed_zone": dz,
+        "regions": out,
+    }
 
 
 def region_counts(point, md, boundaries, variable: str = "r_plane") -> list[np.ndarray]:
     """Fragments per bin of ``md`` (the whole point's edges) in each region: the partial
     densities ``counts / (N_frag,total width)`` add up to p(m), as the classes' do."""
     from .massdist import mass_fractions
+
     k = region_index(fragment_places(point)[variable], boundaries)
     mu = mass_fractions(point)
     return [np.histogram(mu[k == j], md.bin_edges)[0] for j in range(len(boundaries))]

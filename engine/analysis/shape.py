@@ -22,6 +22,7 @@ fragments as independent, as CSN's goodness of fit does.
 The local slope (``fraglab plot --kind slope``): the discrete MLE of tau on sliding
 windows half a decade wide, with a bootstrap band over realisations (16-84 %).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -35,8 +36,12 @@ from .tau import _DiscreteSupport, _per_realisation_sums, _solve_discrete, boots
 #: A shape departure counts below this p (two-sided 3 sigma).
 P_SHAPE = 0.003
 #: model name -> (statistics, components constrained >= 0); theta[0] is tau in every model.
-MODELS = {"power_law": (("ln",), ()), "cutoff": (("ln", "s"), ("s",)), "curved": (("ln", "ln2"), ()),
-          "curved_cutoff": (("ln", "s", "ln2"), ("s",))}
+MODELS = {
+    "power_law": (("ln",), ()),
+    "cutoff": (("ln", "s"), ("s",)),
+    "curved": (("ln", "ln2"), ()),
+    "curved_cutoff": (("ln", "s", "ln2"), ("s",)),
+}
 
 
 def fit_model(w: DiscreteWindow, name: str) -> dict:
@@ -84,19 +89,38 @@ def shape_tests(s, a: int, b: int, h: np.ndarray | None = None) -> dict:
     cur = nested_test(w, pl, fits["curved"])
     c, c_err = float(fits["curved"]["theta"][1]), float(fits["curved"]["err"][1])
     L = float(np.log(b / a))
-    cur.update({"c": c, "c_err": c_err, "slope_change": 2 * c * L, "slope_change_err": 2 * c_err * L,
-                "direction": "downward" if c > 0 else "upward",
-                "local_slope": [float(v) for v in local_slope_of(fits["curved"], [a, b])]})
+    cur.update(
+        {
+            "c": c,
+            "c_err": c_err,
+            "slope_change": 2 * c * L,
+            "slope_change_err": 2 * c_err * L,
+            "direction": "downward" if c > 0 else "upward",
+            "local_slope": [float(v) for v in local_slope_of(fits["curved"], [a, b])],
+        }
+    )
     cut = nested_test(w, pl, fits["cutoff"])
     inv = float(fits["cutoff"]["theta"][1])
-    cut.update({"tau": float(fits["cutoff"]["theta"][0]), "tau_err": float(fits["cutoff"]["err"][0]),
-                "s_star": float(1.0 / inv) if inv > 0 else float("inf"),
-                "s_star_err": float(fits["cutoff"]["err"][1] / inv ** 2) if inv > 0 else float("nan")})
+    cut.update(
+        {
+            "tau": float(fits["cutoff"]["theta"][0]),
+            "tau_err": float(fits["cutoff"]["err"][0]),
+            "s_star": float(1.0 / inv) if inv > 0 else float("inf"),
+            "s_star_err": float(fits["cutoff"]["err"][1] / inv**2) if inv > 0 else float("nan"),
+        }
+    )
     beyond = nested_test(w, fits["cutoff"], fits["curved_cutoff"])
-    return {"window": [int(a), int(b)], "n": w.n, "tau": float(pl["theta"][0]), "curvature": cur, "cutoff": cut,
-            "beyond_cutoff": beyond, "one_power_law": not (cur["significant"] or cut["significant"]),
-            "method": "nested likelihood ratios (Wilks, chi2_1) of power law, cut-off and quadratic ln p(ln s)",
-            "p_level": P_SHAPE}
+    return {
+        "window": [int(a), int(b)],
+        "n": w.n,
+        "tau": float(pl["theta"][0]),
+        "curvature": cur,
+        "cutoff": cut,
+        "beyond_cutoff": beyond,
+        "one_power_law": not (cur["significant"] or cut["significant"]),
+        "method": "nested likelihood ratios (Wilks, chi2_1) of power law, cut-off and quadratic ln p(ln s)",
+        "p_level": P_SHAPE,
+    }
 
 
 def ks_distance(w: DiscreteWindow, ll: np.ndarray) -> float:
@@ -105,14 +129,15 @@ def ks_distance(w: DiscreteWindow, ll: np.ndarray) -> float:
     return float(np.max(np.abs(emp - np.cumsum(np.exp(ll)))))
 
 
-def select_lower_bound_model(s, s_hi: int, name: str, *, s_min: int = 2, n_min: int = 50,
-                             min_decades: float = 1.0) -> dict | None:
+def select_lower_bound_model(
+    s, s_hi: int, name: str, *, s_min: int = 2, n_min: int = 50, min_decades: float = 1.0
+) -> dict | None:
     """CSN's choice of the lower bound for model ``name``: the candidate s_lo (as
     :func:`.tau.lower_bound_candidates`) minimising the KS distance of that model's fit on
     [s_lo, s_hi], with at least ``n_min`` fragments and a decade."""
     s = np.asarray(s).astype(np.int64)
     best: dict[str, Any] | None = None
-    for a in lower_bound_candidates(s_min, int(np.floor(s_hi / 10 ** min_decades))):
+    for a in lower_bound_candidates(s_min, int(np.floor(s_hi / 10**min_decades))):
         w = DiscreteWindow(s, int(a), s_hi)
         if w.n < max(n_min, 2):
             break
@@ -151,8 +176,18 @@ def bootstrap_model(sizes, offsets, a: int, b: int, name: str, *, n_boot: int = 
     return np.asarray(out).reshape(-1, len(MODELS[name][0]))
 
 
-def local_slope(sizes, offsets, s_from: int, s_to: int, *, width_decades: float = 0.5, per_decade: int = 5,
-                n_boot: int = 200, seed: int = 0, n_min: int = 20) -> list[dict]:
+def local_slope(
+    sizes,
+    offsets,
+    s_from: int,
+    s_to: int,
+    *,
+    width_decades: float = 0.5,
+    per_decade: int = 5,
+    n_boot: int = 200,
+    seed: int = 0,
+    n_min: int = 20,
+) -> list[dict]:
     """The local exponent tau(s) = -d ln p / d ln s: the discrete MLE (CSN eq. 3.5) on
     sliding windows [c 10^(-w/2), c 10^(w/2)] (``width_decades`` w) centred at
     ``per_decade`` points per decade between ``s_from`` and ``s_to``, each with the 16-84 %
@@ -177,8 +212,16 @@ def local_slope(sizes, offsets, s_from: int, s_to: int, *, width_decades: float 
         n_r, S_r = _per_realisation_sums(sizes, offsets, a, b, 1.0)
         boot = bootstrap_tau(n_r, S_r, sup.mean_ln_many, n_boot=n_boot, seed=seed)
         band = np.percentile(boot, [16, 84]) if boot.size > 1 else (np.nan, np.nan)
-        out.append({"s": float(np.sqrt(a * b)), "s_lo": a, "s_hi": b, "n": int(sel.size), "tau": float(tau),
-                    "band": [float(band[0]), float(band[1])]})
+        out.append(
+            {
+                "s": float(np.sqrt(a * b)),
+                "s_lo": a,
+                "s_hi": b,
+                "n": int(sel.size),
+                "tau": float(tau),
+                "band": [float(band[0]), float(band[1])],
+            }
+        )
     return out
 
 
@@ -202,12 +245,19 @@ def extrapolated_count(s, fit_lo: int, fit_hi: int, lo: int, hi: int) -> dict | 
     out_sup = _DiscreteSupport(lo, hi)
     m_out = out_sup.moments(tau)[0]
     k_fit, k_out = sup.s, out_sup.s
-    ln_ratio = np.log(np.sum(k_out ** -tau)) - np.log(np.sum(k_fit ** -tau))
+    ln_ratio = np.log(np.sum(k_out**-tau)) - np.log(np.sum(k_fit**-tau))
     n_exp = n_fit * float(np.exp(ln_ratio))
     var_tau = 1.0 / (n_fit * v_fit) if v_fit > 0 else float("inf")
-    var_exp = n_exp ** 2 * (1.0 / n_fit + (m_fit - m_out) ** 2 * var_tau)
+    var_exp = n_exp**2 * (1.0 / n_fit + (m_fit - m_out) ** 2 * var_tau)
     n_obs = int(np.sum((s >= lo) & (s <= hi)))
     z = (n_obs - n_exp) / np.sqrt(n_exp + var_exp) if n_exp > 0 else float("nan")
-    return {"n_obs": n_obs, "n_exp": float(n_exp), "n_exp_err": float(np.sqrt(var_exp)), "z": float(z),
-            "excess": float(n_obs / n_exp) if n_exp > 0 else float("nan"), "tau_fit": float(tau),
-            "fit_window": [int(fit_lo), int(fit_hi)], "range": [int(lo), int(hi)]}
+    return {
+        "n_obs": n_obs,
+        "n_exp": float(n_exp),
+        "n_exp_err": float(np.sqrt(var_exp)),
+        "z": float(z),
+        "excess": float(n_obs / n_exp) if n_exp > 0 else float("nan"),
+        "tau_fit": float(tau),
+        "fit_window": [int(fit_lo), int(fit_hi)],
+        "range": [int(lo), int(hi)],
+    }

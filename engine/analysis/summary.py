@@ -20,6 +20,7 @@
 
 Non-finite numbers become None so the dict is valid JSON.
 """
+
 from __future__ import annotations
 
 from typing import Any, TypedDict
@@ -41,15 +42,17 @@ from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_repor
 
 class _PointRecord(TypedDict):
     """What :func:`sweep_summary` keeps of each point for v_c and the collapses."""
+
     H: float
     v0: float
-    _ratio: dict[str, np.ndarray]     # "mp", "Mtot" -> per-realisation M2/M1
+    _ratio: dict[str, np.ndarray]  # "mp", "Mtot" -> per-realisation M2/M1
     md: MassDistribution
     point: PointData
 
 
-def point_tau(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
-              seed: int = 0, **kw) -> dict:
+def point_tau(
+    point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500, seed: int = 0, **kw
+) -> dict:
     """tau of one point by discrete MLE (s_lo by KS over s >= 2, s_hi = mu_hi N) and by LS
     on p(m), side by side with the diagnostics of :func:`.taureport.tau_report` (keywords
     ``include_singles``, ``s_lo``, ``n_gof``, ``compare``, ``progress`` pass through)."""
@@ -73,12 +76,23 @@ def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, p
     """One point's row of the summary, and what the thickness entries and collapses need of it."""
     mom = point_moments(p)
     md = point_massdist(p)
-    taus = point_tau(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=n_gof,
-                     progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None)
+    taus = point_tau(
+        p,
+        md,
+        n_boot=n_boot,
+        seed=seed,
+        include_singles=include_singles,
+        n_gof=n_gof,
+        progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None,
+    )
     row: dict[str, Any]
-    row = {"H": p.H, "v0": p.v0, "realisations": p.n_realisations,
-           "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
-           "n_fragments": p.n_fragments}
+    row = {
+        "H": p.H,
+        "v0": p.v0,
+        "realisations": p.n_realisations,
+        "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
+        "n_fragments": p.n_fragments,
+    }
     row.update({k: v for k, v in mom.items() if k not in ("per_realisation", "realisations")})
     row["class_fraction"] = md.class_fractions()
     row["class_mass_fraction"] = class_mass_fractions(p)
@@ -86,14 +100,28 @@ def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, p
     for key in ("mle", "ls", "singles", "agreement", "verdict", "shape", "cutoff"):
         row[f"tau_{key}"] = taus[key]
     if classes:
-        row["tau_classes"] = class_tau_reports(p, md, n_boot=n_boot, seed=seed, include_singles=include_singles,
-                                               n_gof=min(n_gof, n_gof_classes))
+        row["tau_classes"] = class_tau_reports(
+            p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=min(n_gof, n_gof_classes)
+        )
     if regions is not None:
-        row["regions"] = region_split(p, regions, region_by, md, n_boot=n_boot, seed=seed,
-                                      include_singles=include_singles, n_gof=min(n_gof, n_gof_classes))
+        row["regions"] = region_split(
+            p,
+            regions,
+            region_by,
+            md,
+            n_boot=n_boot,
+            seed=seed,
+            include_singles=include_singles,
+            n_gof=min(n_gof, n_gof_classes),
+        )
     pr = mom["per_realisation"]
-    record: _PointRecord = {"H": p.H, "v0": p.v0, "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
-                            "md": md, "point": p}
+    record: _PointRecord = {
+        "H": p.H,
+        "v0": p.v0,
+        "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
+        "md": md,
+        "point": p,
+    }
     return row, record
 
 
@@ -107,9 +135,17 @@ def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
         if len(sub) >= 1 and all(r.size for r in rat):
             cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
             if unit == "mp":
-                entry.update({"v_c": cv["v_c"], "v_c_err": cv["err"], "v_c_err_stat": cv["err_stat"],
-                              "v_c_err_grid": cv["err_grid"], "v_c_cell": cv["cell"],
-                              "v_c_method": cv["method"], "interior": cv["interior"]})
+                entry.update(
+                    {
+                        "v_c": cv["v_c"],
+                        "v_c_err": cv["err"],
+                        "v_c_err_stat": cv["err_stat"],
+                        "v_c_err_grid": cv["err_grid"],
+                        "v_c_cell": cv["cell"],
+                        "v_c_method": cv["method"],
+                        "interior": cv["interior"],
+                    }
+                )
             entry[f"peak_{unit}"] = cv["peak"]
             entry[f"peak_{unit}_err"] = cv["peak_err"]
     # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
@@ -129,8 +165,9 @@ def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
     pf = last["md"].particle_fraction
     if np.isfinite(pf):
         scan = ls_window_scan(last["md"], [(s_ - 0.5) * pf for s_ in (3, 5, 10)], [0.05, 0.1, 0.2], n_boot=0)
-        entry["tau_ls_window_scan"] = [{"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"],
-                                        "err": f["err"]} for f in scan]
+        entry["tau_ls_window_scan"] = [
+            {"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"], "err": f["err"]} for f in scan
+        ]
     return entry
 
 
@@ -142,8 +179,9 @@ def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any
     col["direct"]["alpha"] = power_law_fit(Hg, [t["v_c"] for t in good], [t["v_c_err"] for t in good])
     rng = np.random.default_rng(seed)
     for unit in ("mp", "Mtot"):
-        col["direct"][f"beta_{unit}"] = power_law_fit(Hg, [t[f"peak_{unit}"] for t in good],
-                                                      [t[f"peak_{unit}_err"] for t in good])
+        col["direct"][f"beta_{unit}"] = power_law_fit(
+            Hg, [t[f"peak_{unit}"] for t in good], [t[f"peak_{unit}_err"] for t in good]
+        )
         v_list, y_list, sub_all = [], [], []
         for H in Hg:
             sub = [q for q in internal if q["H"] == H]
@@ -158,8 +196,10 @@ def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any
             col["fit"][unit] = fit_thickness_collapse(Hg, v_list, y_list, boot_curves=boots)
         except ValueError as exc:
             col["fit"][unit] = {"error": str(exc)}
-    col["note"] = ("beta depends on the mass unit of M2/M1 (docs/model.md 11, choice 35): 'mp' = mean particle mass, "
-                   "'Mtot' = total mass; they differ by about 1 because M_tot ~ H")
+    col["note"] = (
+        "beta depends on the mass unit of M2/M1 (docs/model.md 11, choice 35): 'mp' = mean particle mass, "
+        "'Mtot' = total mass; they differ by about 1 because M_tot ~ H"
+    )
     return col
 
 
@@ -179,19 +219,27 @@ def _velocity_collapse_class(cls, sub, boot_md):
         return None
     g_boot = g.pop("gamma_boot", [])
     if not g["determined"]:
-        note = ("no collapse minimum inside gamma in [-6, 6]" if g["at_bound"] or not np.isfinite(g["cost"])
-                else f"at gamma = {g['gamma']:.3g} consecutive rescaled curves share only "
-                     f"{100 * g['common_range']:.0f} % of their ranges: not a collapse")
+        note = (
+            "no collapse minimum inside gamma in [-6, 6]"
+            if g["at_bound"] or not np.isfinite(g["cost"])
+            else f"at gamma = {g['gamma']:.3g} consecutive rescaled curves share only "
+            f"{100 * g['common_range']:.0f} % of their ranges: not a collapse"
+        )
         return {"gamma": None, "note": note}
     gam = g["gamma"]
     X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
     Y = np.concatenate([p_ * q["v0"] ** (-gam) for p_, q in zip(ps, sub)])
     Nn = np.concatenate(ns)
     # master-curve resamples: each at its own gamma (so the error carries gamma's)
-    mboot = [(np.concatenate([x * q["v0"] ** gb for x, q in zip(xs, sub)]),
-              np.concatenate([b.p[cls] * q["v0"] ** (-gb) for b, q in zip(row, sub)]),
-              np.concatenate([b.counts[cls] for b in row]))
-             for gb, row in zip(g_boot, boot_md) if np.isfinite(gb)]
+    mboot = [
+        (
+            np.concatenate([x * q["v0"] ** gb for x, q in zip(xs, sub)]),
+            np.concatenate([b.p[cls] * q["v0"] ** (-gb) for b, q in zip(row, sub)]),
+            np.concatenate([b.counts[cls] for b in row]),
+        )
+        for gb, row in zip(g_boot, boot_md)
+        if np.isfinite(gb)
+    ]
     g["master"] = fit_master_curve(X, Y, Nn, boot=mboot or None) if np.isfinite(g["cost"]) else None
     return g
 
@@ -210,9 +258,16 @@ def _velocity_collapse(t, internal, *, collapse_boot, seed) -> dict[str, Any] | 
     if collapse_boot > 0 and all(q["point"].n_realisations > 1 for q in sub):
         rng_v = np.random.default_rng([seed, int(round(1000 * t["H"]))])
         for _ in range(collapse_boot):
-            boot_md.append([point_massdist(q["point"].select(rng_v.integers(0, q["point"].n_realisations,
-                                                                             q["point"].n_realisations)),
-                                           edges=q["md"].bin_edges, per_realisation=False) for q in sub])
+            boot_md.append(
+                [
+                    point_massdist(
+                        q["point"].select(rng_v.integers(0, q["point"].n_realisations, q["point"].n_realisations)),
+                        edges=q["md"].bin_edges,
+                        per_realisation=False,
+                    )
+                    for q in sub
+                ]
+            )
     for cls in ("all",) + CLASS_NAMES:
         g = _velocity_collapse_class(cls, sub, boot_md)
         if g is not None:
@@ -220,10 +275,21 @@ def _velocity_collapse(t, internal, *, collapse_boot, seed) -> dict[str, Any] | 
     return entry
 
 
-def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: int = 0,
-                  velocity_collapse: bool = True, include_singles: bool = False, n_gof: int = N_GOF_DEFAULT,
-                  progress: bool = False, classes: bool = True, n_gof_classes: int = CLASS_N_GOF,
-                  regions="auto", region_by: str = "r_plane") -> dict:
+def sweep_summary(
+    points,
+    *,
+    n_boot: int = 200,
+    collapse_boot: int = 30,
+    seed: int = 0,
+    velocity_collapse: bool = True,
+    include_singles: bool = False,
+    n_gof: int = N_GOF_DEFAULT,
+    progress: bool = False,
+    classes: bool = True,
+    n_gof_classes: int = CLASS_N_GOF,
+    regions="auto",
+    region_by: str = "r_plane",
+) -> dict:
     """JSON-able summary of a sweep (see module docstring).
 
     ``include_singles``: let the MLE window start at s = 1 (default s >= 2); ``n_gof``:
@@ -237,21 +303,44 @@ def sweep_summary(points, *, n_boot: int = 200, collapse_boot: int = 30, seed: i
     rows: list[dict[str, Any]] = []
     internal: list[_PointRecord] = []
     for p in pts:
-        row, record = _point_row(p, regions, region_by, n_boot=n_boot, seed=seed, include_singles=include_singles,
-                                 n_gof=n_gof, progress=progress, classes=classes, n_gof_classes=n_gof_classes)
+        row, record = _point_row(
+            p,
+            regions,
+            region_by,
+            n_boot=n_boot,
+            seed=seed,
+            include_singles=include_singles,
+            n_gof=n_gof,
+            progress=progress,
+            classes=classes,
+            n_gof_classes=n_gof_classes,
+        )
         rows.append(row)
         internal.append(record)
     Hs = sorted({p.H for p in pts})
     thick = [_thickness_entry(H, internal, rows, n_boot=n_boot, seed=seed) for H in Hs]
     out: dict[str, Any]
-    out = {"n_points": len(pts), "thicknesses": Hs,
-           "velocities": sorted({p.v0 for p in pts}), "points": rows, "thickness": thick,
-           "units": {"H": "<d>", "v0": "c (measured sound speed)", "M2_over_M1_mp": "mean particle mass m_p",
-                     "M2_over_M1_Mtot": "total mass M_tot", "M2_over_M1": "rho_p <d>^3",
-                     "largest_fraction": "M_tot", "tau window": "s in particles, mu = m/M_tot"},
-           "windows": {"mle": f"discrete in s, s_lo by KS distance over s >= {1 if include_singles else S_MIN_DEFAULT}, "
-                              f"s_hi = {MU_HI} N",
-                       "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]"}}
+    out = {
+        "n_points": len(pts),
+        "thicknesses": Hs,
+        "velocities": sorted({p.v0 for p in pts}),
+        "points": rows,
+        "thickness": thick,
+        "units": {
+            "H": "<d>",
+            "v0": "c (measured sound speed)",
+            "M2_over_M1_mp": "mean particle mass m_p",
+            "M2_over_M1_Mtot": "total mass M_tot",
+            "M2_over_M1": "rho_p <d>^3",
+            "largest_fraction": "M_tot",
+            "tau window": "s in particles, mu = m/M_tot",
+        },
+        "windows": {
+            "mle": f"discrete in s, s_lo by KS distance over s >= {1 if include_singles else S_MIN_DEFAULT}, "
+            f"s_hi = {MU_HI} N",
+            "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]",
+        },
+    }
     good = [t for t in thick if t.get("interior") and np.isfinite(t.get("v_c", np.nan))]
     if len(good) >= 2:
         out["collapse"] = _thickness_collapse(good, internal, collapse_boot=collapse_boot, seed=seed)

@@ -16,6 +16,7 @@ conservation).  Both MLEs are exponential families in ln m, so the estimate depe
 the data only through (n, sum ln m) inside the window; the bootstrap resamples those
 per-realisation sums, which makes thousands of resamples cheap.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -44,12 +45,12 @@ def _trunc_var_u(lam, Lw):
     """Var[u] of the same distribution: Lw^2 (1/t^2 - 1/(4 sinh^2(t/2))), t = lam Lw."""
     lam = np.asarray(lam, dtype=np.float64)
     if np.isinf(Lw):
-        return 1.0 / lam ** 2
+        return 1.0 / lam**2
     t = lam * Lw
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-        v = Lw ** 2 * (1.0 / t ** 2 - 1.0 / (4.0 * np.sinh(t / 2.0) ** 2))
+        v = Lw**2 * (1.0 / t**2 - 1.0 / (4.0 * np.sinh(t / 2.0) ** 2))
     small = np.abs(t) < 1e-3
-    return np.where(small, Lw ** 2 * (1.0 / 12.0 - t ** 2 / 240.0), v)
+    return np.where(small, Lw**2 * (1.0 / 12.0 - t**2 / 240.0), v)
 
 
 def mle_continuous(x, xmin: float) -> dict:
@@ -100,8 +101,11 @@ def mle_truncated(x, lo: float, hi: float | None) -> dict:
     mean_u = float(np.log(sel / lo).mean())
     lam = _solve_trunc(mean_u, Lw)
     var = float(_trunc_var_u(lam, Lw)) if np.isfinite(lam) else float("nan")
-    return {"tau": float(1.0 + lam), "err_fisher": float(1.0 / np.sqrt(n * var)) if var > 0 else float("nan"),
-            "n_tail": int(n)}
+    return {
+        "tau": float(1.0 + lam),
+        "err_fisher": float(1.0 / np.sqrt(n * var)) if var > 0 else float("nan"),
+        "n_tail": int(n),
+    }
 
 
 def ks_truncated(x, lo: float, hi: float | None, tau: float) -> float:
@@ -146,7 +150,7 @@ class _DiscreteSupport:
         lw = -tau * self.ln
         lw -= lw.max()
         w = np.exp(lw)
-        Z, Z1, Z2 = w.sum(), (w * self.ln).sum(), (w * self.ln ** 2).sum()
+        Z, Z1, Z2 = w.sum(), (w * self.ln).sum(), (w * self.ln**2).sum()
         if self.b is None and tau > 1:
             # tail beyond top + 1/2 by integrals of s^-tau, ln s s^-tau, ln^2 s s^-tau (scaled like w)
             c = np.exp(-tau * np.log(self.top + 0.5) - (-tau * self.ln).max())
@@ -155,7 +159,7 @@ class _DiscreteSupport:
             lT = np.log(T)
             t0 = c * T / k
             t1 = t0 * (lT + 1.0 / k)
-            t2 = t0 * (lT ** 2 + 2 * lT / k + 2.0 / k ** 2)
+            t2 = t0 * (lT**2 + 2 * lT / k + 2.0 / k**2)
             Z, Z1, Z2 = Z + t0, Z1 + t1, Z2 + t2
         m = Z1 / Z
         return m, max(Z2 / Z - m * m, 0.0)
@@ -169,11 +173,11 @@ class _DiscreteSupport:
                 out[i] = self.moments(t)[0] if t > 1 else np.nan
             return out
         for a in range(0, taus.size, chunk):
-            t = taus[a:a + chunk, None]
+            t = taus[a : a + chunk, None]
             lw = -t * self.ln[None, :]
             lw -= lw.max(axis=1, keepdims=True)
             w = np.exp(lw)
-            out[a:a + chunk] = (w * self.ln).sum(axis=1) / w.sum(axis=1)
+            out[a : a + chunk] = (w * self.ln).sum(axis=1) / w.sum(axis=1)
         return out
 
     def cdf(self, tau: float) -> np.ndarray:
@@ -204,8 +208,11 @@ def mle_discrete(s, s_lo: int, s_hi: int | None = None) -> dict:
     sup = _DiscreteSupport(s_lo, s_hi)
     tau = _solve_discrete(sup, float(np.log(sel).mean()))
     var = sup.moments(tau)[1] if np.isfinite(tau) else float("nan")
-    return {"tau": float(tau), "err_fisher": float(1.0 / np.sqrt(n * var)) if var > 0 else float("nan"),
-            "n_tail": int(n)}
+    return {
+        "tau": float(tau),
+        "err_fisher": float(1.0 / np.sqrt(n * var)) if var > 0 else float("nan"),
+        "n_tail": int(n),
+    }
 
 
 def ks_discrete(s, s_lo: int, s_hi: int | None, tau: float) -> float:
@@ -240,8 +247,15 @@ def lower_bound_candidates(s_min: int, cap: int, max_candidates: int = 40) -> np
     return np.unique(np.concatenate([head, tail]))
 
 
-def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = None, n_min: int = 50,
-                                min_decades: float = 1.0, s_min: int = S_MIN_DEFAULT) -> dict | None:
+def select_lower_bound_discrete(
+    s,
+    s_hi: int | None,
+    *,
+    s_lo_max: int | None = None,
+    n_min: int = 50,
+    min_decades: float = 1.0,
+    s_min: int = S_MIN_DEFAULT,
+) -> dict | None:
     """CSN selection of s_lo: the candidate (integers from ``s_min``, see
     :func:`lower_bound_candidates`) that minimises the KS distance, with at least ``n_min``
     fragments in the window and s_hi/s_lo >= 10^min_decades.  ``s_min = 2`` (default)
@@ -254,11 +268,11 @@ def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = N
         return None
     s_min = max(int(s_min), 1)
     top = int(s.max()) if s_hi is None else int(s_hi)
-    cap = int(np.floor(top / 10 ** min_decades))
+    cap = int(np.floor(top / 10**min_decades))
     if s_lo_max is not None:
         cap = min(cap, s_lo_max)
     s_in = s[(s >= 1) & (s <= top)]
-    hist = np.bincount(s_in, minlength=top + 1).astype(np.float64)      # hist[k] = count of s == k
+    hist = np.bincount(s_in, minlength=top + 1).astype(np.float64)  # hist[k] = count of s == k
     lnk = np.log(np.maximum(np.arange(top + 1), 1))
     # tail sums from k upwards: n(a) and sum ln s over [a, top]
     n_tail_from = np.cumsum(hist[::-1])[::-1]
@@ -273,28 +287,35 @@ def select_lower_bound_discrete(s, s_hi: int | None, *, s_lo_max: int | None = N
         tau = _solve_discrete(sup, S_tail_from[a] / n_tail)
         if not np.isfinite(tau):
             continue
-        emp = np.cumsum(hist[a:top + 1]) / n_tail
+        emp = np.cumsum(hist[a : top + 1]) / n_tail
         model = sup.cdf(tau)[: emp.size]
         D = float(np.max(np.abs(emp - model)))
         if best is None or D < best["ks"]:
             var = sup.moments(tau)[1]
-            best = {"tau": float(tau), "err_fisher": float(1.0 / np.sqrt(n_tail * var)) if var > 0 else float("nan"),
-                    "n_tail": n_tail, "s_lo": a, "s_hi": s_hi, "ks": D}
+            best = {
+                "tau": float(tau),
+                "err_fisher": float(1.0 / np.sqrt(n_tail * var)) if var > 0 else float("nan"),
+                "n_tail": n_tail,
+                "s_lo": a,
+                "s_hi": s_hi,
+                "ks": D,
+            }
     if best is not None:
         best["s_min"] = s_min
         best["n_candidates"] = int(lower_bound_candidates(s_min, cap).size)
     return best
 
 
-def select_lower_bound_continuous(x, hi: float | None, *, n_candidates: int = 100, n_min: int = 50,
-                                  min_decades: float = 1.0) -> dict | None:
+def select_lower_bound_continuous(
+    x, hi: float | None, *, n_candidates: int = 100, n_min: int = 50, min_decades: float = 1.0
+) -> dict | None:
     """CSN selection of the lower bound for continuous data: candidates are data values
     (at most ``n_candidates`` spread by rank), KS distance minimised; None when no candidate
     leaves ``n_min`` values in the window."""
     x = np.sort(np.asarray(x, dtype=np.float64))
     hi_v = np.inf if hi is None else float(hi)
     x_in = x[x <= hi_v]
-    upper = hi_v / 10 ** min_decades if np.isfinite(hi_v) else x_in[-n_min] if x_in.size >= n_min else -np.inf
+    upper = hi_v / 10**min_decades if np.isfinite(hi_v) else x_in[-n_min] if x_in.size >= n_min else -np.inf
     cand = np.unique(x_in[x_in <= upper])
     if cand.size > n_candidates:
         cand = cand[np.unique(np.linspace(0, cand.size - 1, n_candidates).astype(int))]
@@ -324,8 +345,15 @@ def _invert_grid(means: np.ndarray, func, t_lo=-8.0, t_hi=12.0, n=4001) -> np.nd
     return out
 
 
-def bootstrap_tau(n_r: np.ndarray, S_r: np.ndarray, mean_func, n_boot: int = 1000, seed: int = 0,
-                  t_lo: float = -8.0, t_hi: float = 12.0) -> np.ndarray:
+def bootstrap_tau(
+    n_r: np.ndarray,
+    S_r: np.ndarray,
+    mean_func,
+    n_boot: int = 1000,
+    seed: int = 0,
+    t_lo: float = -8.0,
+    t_hi: float = 12.0,
+) -> np.ndarray:
     """Bootstrap over realisations: resample (n_r, S_r) pairs, solve mean_func(tau) = S/n.
 
     ``mean_func`` maps an array of tau to the model's E_tau[ln x] (vectorised)."""
@@ -355,8 +383,17 @@ def _per_realisation_sums(values, offsets, lo, hi, ref):
     return n_r, S_r
 
 
-def tau_mle_discrete(sizes, offsets, *, s_lo: int | str = "auto", s_hi: int | None = None, n_boot: int = 1000,
-                     seed: int = 0, n_min: int = 50, s_min: int = S_MIN_DEFAULT) -> dict | None:
+def tau_mle_discrete(
+    sizes,
+    offsets,
+    *,
+    s_lo: int | str = "auto",
+    s_hi: int | None = None,
+    n_boot: int = 1000,
+    seed: int = 0,
+    n_min: int = 50,
+    s_min: int = S_MIN_DEFAULT,
+) -> dict | None:
     """Discrete MLE of tau on fragment sizes of many realisations, with the window,
     the Fisher error and the bootstrap-over-realisations error (``err``).
 
@@ -373,8 +410,14 @@ def tau_mle_discrete(sizes, offsets, *, s_lo: int | str = "auto", s_hi: int | No
         fit = mle_discrete(sizes, int(s_lo), s_hi)
         if fit["n_tail"] < max(n_min, 2) or not np.isfinite(fit["tau"]):
             return None
-        fit = {**fit, "s_lo": int(s_lo), "s_hi": s_hi, "ks": ks_discrete(sizes, int(s_lo), s_hi, fit["tau"]),
-               "s_min": int(s_lo), "s_lo_method": "fixed"}
+        fit = {
+            **fit,
+            "s_lo": int(s_lo),
+            "s_hi": s_hi,
+            "ks": ks_discrete(sizes, int(s_lo), s_hi, fit["tau"]),
+            "s_min": int(s_lo),
+            "s_lo_method": "fixed",
+        }
     sup = _DiscreteSupport(fit["s_lo"], s_hi)
     n_r, S_r = _per_realisation_sums(sizes, offsets, fit["s_lo"], np.inf if s_hi is None else s_hi, 1.0)
     boot = bootstrap_tau(n_r, S_r, sup.mean_ln_many, n_boot=n_boot, seed=seed)
@@ -385,6 +428,7 @@ def tau_mle_discrete(sizes, offsets, *, s_lo: int | str = "auto", s_hi: int | No
     if s_lo == "auto" and s_hi is not None and n_boot > 0:
         # the window choice scatters too: every resample chooses s_lo again (CSN 3.3)
         from .gof import bootstrap_tau_reselect
+
         rb = bootstrap_tau_reselect(sizes, offsets, s_hi, s_min=s_min, n_min=n_min, n_boot=n_boot, seed=seed)
         if rb["tau"].size > 1:
             fit["err"] = float(rb["tau"].std(ddof=1))
@@ -395,8 +439,9 @@ def tau_mle_discrete(sizes, offsets, *, s_lo: int | str = "auto", s_hi: int | No
     return fit
 
 
-def tau_mle_continuous(x, offsets, *, lo: float | str = "auto", hi: float | None = None, n_boot: int = 1000,
-                       seed: int = 0, n_min: int = 50) -> dict | None:
+def tau_mle_continuous(
+    x, offsets, *, lo: float | str = "auto", hi: float | None = None, n_boot: int = 1000, seed: int = 0, n_min: int = 50
+) -> dict | None:
     """Continuous truncated MLE of tau on masses of many realisations (see tau_mle_discrete)."""
     x = np.asarray(x, dtype=np.float64)
     offsets = np.asarray(offsets, dtype=np.int64)
@@ -414,8 +459,7 @@ def tau_mle_continuous(x, offsets, *, lo: float | str = "auto", hi: float | None
     Lw = np.log(hi_v / lo_v) if np.isfinite(hi_v) else np.inf
     n_r, S_r = _per_realisation_sums(x, offsets, lo_v, hi_v, lo_v)
     t_lo = -8.0 if np.isfinite(Lw) else 1.0 + 1e-3
-    boot = bootstrap_tau(n_r, S_r, lambda t: _trunc_mean_u(t - 1.0, Lw), n_boot=n_boot, seed=seed,
-                         t_lo=t_lo)
+    boot = bootstrap_tau(n_r, S_r, lambda t: _trunc_mean_u(t - 1.0, Lw), n_boot=n_boot, seed=seed, t_lo=t_lo)
     fit["err"] = float(boot.std(ddof=1)) if boot.size > 1 else float("nan")
     fit["n_boot"] = int(boot.size)
     fit["method"] = "continuous MLE (Clauset-Shalizi-Newman), truncated"
@@ -436,7 +480,7 @@ def _wls_line(x, y, w):
     c = ym - slope * xm
     resid = y - c - slope * x
     dof = max(x.size - 2, 1)
-    chi2 = float((w * resid ** 2).sum() / dof)
+    chi2 = float((w * resid**2).sum() / dof)
     return float(slope), float(np.sqrt(1.0 / Sxx)), float(c), chi2
 
 
@@ -457,9 +501,18 @@ def fit_tau_ls(md, lo: float, hi: float, *, n_boot: int = 1000, seed: int = 0, m
     x = np.log(md.bin_centres[use])
     y = np.log(md.p["all"][use])
     slope, err_fit, c, chi2 = _wls_line(x, y, n[use].astype(float))
-    out = {"tau": -slope, "err_fit": err_fit, "chi2_red": chi2, "intercept": c, "lo": float(lo), "hi": float(hi),
-           "n_bins": int(use.sum()), "n_tail": int(n[use].sum()), "n_sparse_bins": int(np.sum(n[use] < 10)),
-           "method": "weighted least squares of ln p on ln m, log bins, weights n_k"}
+    out = {
+        "tau": -slope,
+        "err_fit": err_fit,
+        "chi2_red": chi2,
+        "intercept": c,
+        "lo": float(lo),
+        "hi": float(hi),
+        "n_bins": int(use.sum()),
+        "n_tail": int(n[use].sum()),
+        "n_sparse_bins": int(np.sum(n[use] < 10)),
+        "method": "weighted least squares of ln p on ln m, log bins, weights n_k",
+    }
     cpr = md.counts_per_realisation
     if cpr is not None and cpr.shape[0] > 1 and n_boot > 0:
         rng = np.random.default_rng(seed)
@@ -470,7 +523,7 @@ def fit_tau_ls(md, lo: float, hi: float, *, n_boot: int = 1000, seed: int = 0, m
         cu = cpr[:, use]
         for chunk in np.array_split(np.arange(n_boot), max(1, n_boot // 200)):
             idx = rng.integers(0, R, size=(chunk.size, R))
-            counts = cu[idx].sum(axis=1).astype(float)             # (B, K_use)
+            counts = cu[idx].sum(axis=1).astype(float)  # (B, K_use)
             Ntot = nfr[idx].sum(axis=1).astype(float)
             for cnt, Nt in zip(counts, Ntot):
                 ok = cnt > 0

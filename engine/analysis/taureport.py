@@ -5,6 +5,7 @@ two estimators disagree (docs/analysis.md, "tau").
 :func:`tau_report` is what ``point_tau`` (the summary, ``fraglab analyze``, ``fraglab
 plot`` and the HDF5 ``tau`` group) calls.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,15 +21,15 @@ from .verdict import assess_shape, cutoff_fit, verdict, verdict_text
 
 #: Default fit windows (docs/model.md 10.5): lower end above the discreteness range, upper end
 #: below the hump of the largest fragments.
-S_LO_LS = 5             # least squares: bins with m >= (5 - 1/2) m_p
-MU_HI = 0.1             # upper bound of both windows: m <= 0.1 M_tot
-N_MIN = 50              # fewest fragments in a window worth a fit
-P_REJECT = 0.1          # CSN: a goodness-of-fit p at or below this rules the power law out
-Z_DISAGREE = 2.0        # |tau_MLE - tau_LS| > Z_DISAGREE * sqrt(err_MLE^2 + err_LS^2): disagree
+S_LO_LS = 5  # least squares: bins with m >= (5 - 1/2) m_p
+MU_HI = 0.1  # upper bound of both windows: m <= 0.1 M_tot
+N_MIN = 50  # fewest fragments in a window worth a fit
+P_REJECT = 0.1  # CSN: a goodness-of-fit p at or below this rules the power law out
+Z_DISAGREE = 2.0  # |tau_MLE - tau_LS| > Z_DISAGREE * sqrt(err_MLE^2 + err_LS^2): disagree
 #: Goodness-of-fit sets per class in ``fraglab analyze`` (three more reports per point; the
 #: whole point keeps N_GOF_DEFAULT): p to about +-0.03, so the command stays interactive.
 CLASS_N_GOF = 200
-DEBRIS_EXCESS = 1.25    # singles above this factor times the s >= 2 power law (and 3 sigma): a debris peak
+DEBRIS_EXCESS = 1.25  # singles above this factor times the s >= 2 power law (and 3 sigma): a debris peak
 
 
 def singles_diagnostic(s, s_hi: int, fit_lo: int = 3) -> dict | None:
@@ -41,6 +42,7 @@ def singles_diagnostic(s, s_hi: int, fit_lo: int = 3) -> dict | None:
     "deficit" (excess < 1/DEBRIS_EXCESS, z < -3) or "continues the power law".  The top
     level describes s = 1 (``debris_peak``: its debris excess); ``by_size`` holds both."""
     from .shape import extrapolated_count
+
     s = np.asarray(s).astype(np.int64)
     s = s[s <= s_hi]
     if s_hi < fit_lo + 1:
@@ -50,14 +52,28 @@ def singles_diagnostic(s, s_hi: int, fit_lo: int = 3) -> dict | None:
         e = extrapolated_count(s, fit_lo, s_hi, k, k)
         if e is None or not e["n_exp"] > 0:
             return None
-        label = ("debris excess" if e["excess"] > DEBRIS_EXCESS and e["z"] > 3.0 else
-                 "deficit" if e["excess"] < 1.0 / DEBRIS_EXCESS and e["z"] < -3.0 else "continues the power law")
+        label = (
+            "debris excess"
+            if e["excess"] > DEBRIS_EXCESS and e["z"] > 3.0
+            else "deficit"
+            if e["excess"] < 1.0 / DEBRIS_EXCESS and e["z"] < -3.0
+            else "continues the power law"
+        )
         by_size.append({"s": k, **e, "label": label})
     one = by_size[0]
-    return {"n1": one["n_obs"], "fraction_of_fragments": float(one["n_obs"] / max(s.size, 1)),
-            "n1_expected": one["n_exp"], "n1_expected_err": one["n_exp_err"], "excess": one["excess"], "z": one["z"],
-            "label": one["label"], "tau_fit": one["tau_fit"], "fit_window": one["fit_window"],
-            "debris_peak": one["label"] == "debris excess", "by_size": by_size}
+    return {
+        "n1": one["n_obs"],
+        "fraction_of_fragments": float(one["n_obs"] / max(s.size, 1)),
+        "n1_expected": one["n_exp"],
+        "n1_expected_err": one["n_exp_err"],
+        "excess": one["excess"],
+        "z": one["z"],
+        "label": one["label"],
+        "tau_fit": one["tau_fit"],
+        "fit_window": one["fit_window"],
+        "debris_peak": one["label"] == "debris excess",
+        "by_size": by_size,
+    }
 
 
 def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> dict:
@@ -66,41 +82,68 @@ def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> d
     e1 = mle["err"] if fin(mle.get("err")) else mle.get("err_fisher", float("nan"))
     e2 = ls["err"] if fin(ls.get("err")) else ls.get("err_fit", float("nan"))
     diff = mle["tau"] - ls["tau"]
-    comb = math.sqrt(e1 ** 2 + e2 ** 2) if math.isfinite(e1) and math.isfinite(e2) else float("nan")
+    comb = math.sqrt(e1**2 + e2**2) if math.isfinite(e1) and math.isfinite(e2) else float("nan")
     z = abs(diff) / comb if comb > 0 else float("inf")
     agree = bool(z <= Z_DISAGREE)
     out: dict[str, Any]
-    out = {"agree": agree, "difference": float(diff), "combined_err": float(comb), "z": float(z),
-           "criterion": f"|tau_MLE - tau_LS| <= {Z_DISAGREE:g} sqrt(err_MLE^2 + err_LS^2)", "reasons": []}
+    out = {
+        "agree": agree,
+        "difference": float(diff),
+        "combined_err": float(comb),
+        "z": float(z),
+        "criterion": f"|tau_MLE - tau_LS| <= {Z_DISAGREE:g} sqrt(err_MLE^2 + err_LS^2)",
+        "reasons": [],
+    }
     if agree:
         return out
     r = out["reasons"]
     if mle.get("s_lo") == 1 and singles is not None and singles["debris_peak"]:
-        r.append(f"MLE window includes the debris peak: single spheres are {singles['excess']:.1f} times the "
-                 f"power law of s >= 2")
+        r.append(
+            f"MLE window includes the debris peak: single spheres are {singles['excess']:.1f} times the "
+            f"power law of s >= 2"
+        )
     for name, f in (("MLE", mle), ("LS", ls)):
         if f.get("n_tail", 0) < N_MIN:
             r.append(f"fewer than {N_MIN} fragments in the {name} window ({f.get('n_tail', 0)})")
     if gof is not None and math.isfinite(gof.get("p", float("nan"))) and gof["p"] <= P_REJECT:
-        r.append(f"the power law is rejected in the MLE window (goodness-of-fit p = {gof['p']:.2g}): "
-                 "the slope depends on the window")
+        r.append(
+            f"the power law is rejected in the MLE window (goodness-of-fit p = {gof['p']:.2g}): "
+            "the slope depends on the window"
+        )
     if ls.get("chi2_red", 0) > 2.0:
-        r.append(f"LS residuals exceed the counting noise (chi2/dof = {ls['chi2_red']:.2g}): p(m) is curved "
-                 "in the LS window")
+        r.append(
+            f"LS residuals exceed the counting noise (chi2/dof = {ls['chi2_red']:.2g}): p(m) is curved in the LS window"
+        )
     if ls.get("n_sparse_bins", 0) > 0:
-        r.append(f"{ls['n_sparse_bins']} of {ls['n_bins']} LS bins hold fewer than 10 fragments: the log of "
-                 "small counts biases the slope")
+        r.append(
+            f"{ls['n_sparse_bins']} of {ls['n_bins']} LS bins hold fewer than 10 fragments: the log of "
+            "small counts biases the slope"
+        )
     if "s_lo" in mle and "s_lo" in ls and mle["s_lo"] != ls["s_lo"]:
-        r.append(f"the windows differ (MLE from s = {mle['s_lo']}, LS from s = {ls['s_lo']}): a curved p(m) "
-                 "gives each window another slope")
+        r.append(
+            f"the windows differ (MLE from s = {mle['s_lo']}, LS from s = {ls['s_lo']}): a curved p(m) "
+            "gives each window another slope"
+        )
     if not r:
         r.append("no known cause: few realisations make both bootstrap errors uncertain")
     return out
 
 
-def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500,
-               seed: int = 0, include_singles: bool = False, s_lo: int | str = "auto", n_gof: int = N_GOF_DEFAULT,
-               compare: bool = True, progress=None, n_min: int = N_MIN) -> dict:
+def tau_report(
+    point,
+    md=None,
+    *,
+    mu_hi: float = MU_HI,
+    s_lo_ls: int = S_LO_LS,
+    n_boot: int = 500,
+    seed: int = 0,
+    include_singles: bool = False,
+    s_lo: int | str = "auto",
+    n_gof: int = N_GOF_DEFAULT,
+    compare: bool = True,
+    progress=None,
+    n_min: int = N_MIN,
+) -> dict:
     """tau of one point by discrete MLE and by least squares, with diagnostics.
 
     * ``mle``: window [s_lo, s_hi] with s_hi = floor(mu_hi N) and s_lo chosen by KS over
@@ -117,12 +160,21 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
     pf = point_particle_fraction(point)
     s_min = 1 if include_singles else S_MIN_DEFAULT
     out: dict[str, Any]
-    out = {"mle": None, "ls": None, "singles": None, "agreement": None, "include_singles": bool(include_singles),
-           "s_min": s_min, "verdict": None, "shape": None, "cutoff": None}
+    out = {
+        "mle": None,
+        "ls": None,
+        "singles": None,
+        "agreement": None,
+        "include_singles": bool(include_singles),
+        "s_min": s_min,
+        "verdict": None,
+        "shape": None,
+        "cutoff": None,
+    }
     sizes = point.fragment_size
     offsets = point.realisation_offsets
     if np.isfinite(pf) and sizes.size:
-        N = 1.0 / pf                                     # mean particles per sample
+        N = 1.0 / pf  # mean particles per sample
         s_hi_max = int(math.floor(mu_hi * N))
         fixed = None if s_lo == "auto" else int(s_lo)
         shape = assess_shape(sizes, s_hi_max, offsets.size - 1, s_min=s_min, n_min=n_min, s_lo=fixed)
@@ -130,30 +182,37 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
         fit = cut = None
         if "s_hi" in shape:
             s_hi = shape["s_hi"]
-            fit = tau_mle_discrete(sizes, offsets, s_lo=s_lo, s_hi=s_hi, n_boot=n_boot, seed=seed, n_min=n_min,
-                                   s_min=s_min)
+            fit = tau_mle_discrete(
+                sizes, offsets, s_lo=s_lo, s_hi=s_hi, n_boot=n_boot, seed=seed, n_min=n_min, s_min=s_min
+            )
             if fit is not None:
                 fit["mu_lo"] = fit["s_lo"] * pf
                 fit["mu_hi"] = fit["s_hi"] * pf
                 fit["s_hi_max"] = s_hi_max
-                fit["s_hi_method"] = ("0.1 N" if shape["upper_end"]["rule"] == "0.1 N" else
-                                      "below a hump of large fragments (excess z = "
-                                      f"{shape['upper_end']['z_max']:.2g} above s = {s_hi})")
+                fit["s_hi_method"] = (
+                    "0.1 N"
+                    if shape["upper_end"]["rule"] == "0.1 N"
+                    else "below a hump of large fragments (excess z = "
+                    f"{shape['upper_end']['z_max']:.2g} above s = {s_hi})"
+                )
                 fit["flags"] = []
-                gof = gof_discrete(sizes, s_hi, s_min=fit["s_min"], n_min=n_min, s_lo=fixed, n_gof=n_gof, seed=seed,
-                                   progress=progress)
+                gof = gof_discrete(
+                    sizes, s_hi, s_min=fit["s_min"], n_min=n_min, s_lo=fixed, n_gof=n_gof, seed=seed, progress=progress
+                )
                 fit["gof"] = gof
                 fit["p_gof"] = gof["p"] if gof else None
                 if gof and math.isfinite(gof["p"]) and gof["p"] <= P_REJECT:
-                    fit["flags"].append(f"power law rejected in its window (goodness-of-fit p = {gof['p']:.2g} "
-                                        f"<= {P_REJECT:g})")
+                    fit["flags"].append(
+                        f"power law rejected in its window (goodness-of-fit p = {gof['p']:.2g} <= {P_REJECT:g})"
+                    )
                 fit["compare"] = compare_discrete(sizes, fit["s_lo"], s_hi, tau=fit["tau"]) if compare else None
                 if fit["compare"]:
                     for alt in ALTERNATIVES:
                         c = fit["compare"][alt]
                         if c["verdict"] == alt:
-                            fit["flags"].append(f"{alt.replace('_', ' ')} fits better (R = {c['R']:.3g}, "
-                                                f"p = {c['p']:.2g})")
+                            fit["flags"].append(
+                                f"{alt.replace('_', ' ')} fits better (R = {c['R']:.3g}, p = {c['p']:.2g})"
+                            )
                 if fit["n_tail"] < N_MIN:
                     fit["flags"].append(f"fewer than {N_MIN} fragments in the window")
             if shape["kind"] == "cutoff":
@@ -168,9 +227,11 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
             sg = out["singles"]
             fit["flags"].append(
                 f"window includes the debris peak at s = 1: {sg['n1']} single spheres, {sg['excess']:.2g} times "
-                f"the power law of s >= 3" if sg["debris_peak"] else
-                f"window includes single spheres (s = 1); they continue the power law of s >= 3 "
-                f"(n1 / expected = {sg['excess']:.2g})")
+                f"the power law of s >= 3"
+                if sg["debris_peak"]
+                else f"window includes single spheres (s = 1); they continue the power law of s >= 3 "
+                f"(n1 / expected = {sg['excess']:.2g})"
+            )
         lo = (s_lo_ls - 0.5) * pf
         out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
         if out["ls"] is not None:
@@ -178,8 +239,7 @@ def tau_report(point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, 
     elif point.n_fragments:
         out["verdict"] = verdict(None, None, None)
         mu = point.fragment_mass / point.fragment_total_mass()
-        out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot,
-                                        seed=seed)
+        out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot, seed=seed)
         if out["mle"] is not None:
             out["mle"]["mu_lo"], out["mle"]["mu_hi"] = out["mle"]["lo"], mu_hi
             out["mle"]["gof"] = out["mle"]["compare"] = out["mle"]["p_gof"] = None
@@ -219,6 +279,7 @@ def class_point(point, cls):
     offsets kept: ``m/M_tot`` stays each fragment's fraction of its whole sample, so the
     windows (s_hi = 0.1 N) are those of the whole point."""
     from ..spec import CLASS_NAMES
+
     c = CLASS_NAMES.index(cls) if isinstance(cls, str) else int(cls)
     return point.subset(np.asarray(point.fragment_class) == c)
 
@@ -232,6 +293,7 @@ def class_tau_reports(point, md=None, **kw) -> dict:
 
     Returns ``{class name: report}``; each report has ``n_fragments`` (of the class) too."""
     from ..spec import CLASS_NAMES
+
     md = md if md is not None else point_massdist(point)
     out = {}
     for c, name in enumerate(CLASS_NAMES):

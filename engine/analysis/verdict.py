@@ -23,6 +23,7 @@ show.  The rules, in order:
 4. **Quoting**: a tau is quoted only from a window of at least :data:`N_QUOTE` fragments and
    inside :data:`TAU_RANGE`; otherwise "too few fragments" or "exponent out of range".
 """
+
 from __future__ import annotations
 
 import math
@@ -49,8 +50,14 @@ HI_STEPS = 10
 #: cannot pass for curvature.
 FLEX_S_MIN = 3
 #: Verdict kinds and their headline.
-KINDS = {"power_law": "power law", "cutoff": "power law with cut-off", "curved": "curved: no single τ",
-         "too_few": "too few fragments", "out_of_range": "exponent out of range", "untested": "no verdict"}
+KINDS = {
+    "power_law": "power law",
+    "cutoff": "power law with cut-off",
+    "curved": "curved: no single τ",
+    "too_few": "too few fragments",
+    "out_of_range": "exponent out of range",
+    "untested": "no verdict",
+}
 
 
 def upper_end(s, s_lo: int, s_hi_max: int, n_realisations: int, *, min_decades: float = 1.0) -> dict:
@@ -60,15 +67,20 @@ def upper_end(s, s_lo: int, s_hi_max: int, n_realisations: int, *, min_decades: 
     k = 1
     while True:
         t = int(math.floor(s_hi_max * 10 ** (-k / HI_STEPS)))
-        if t < 10 ** min_decades * s_lo:
+        if t < 10**min_decades * s_lo:
             break
         if not scan or t != scan[-1]["t"]:
             e = extrapolated_count(s, s_lo, t, t + 1, s_hi_max)
             if e is not None:
                 scan.append({"t": t, **e})
         k += 1
-    out: dict[str, Any] = {"s_hi_max": int(s_hi_max), "s_hi": int(s_hi_max), "rule": "0.1 N", "z_max": None,
-                           "scan": scan}
+    out: dict[str, Any] = {
+        "s_hi_max": int(s_hi_max),
+        "s_hi": int(s_hi_max),
+        "rule": "0.1 N",
+        "z_max": None,
+        "scan": scan,
+    }
     if scan:
         best = max(scan, key=lambda e: e["z"])
         out["z_max"] = best["z"]
@@ -81,8 +93,9 @@ def _too_few(reason: str) -> dict:
     return {"kind": "too_few", "reason": reason}
 
 
-def assess_shape(sizes, s_hi_max: int, n_realisations: int, *, s_min: int = 2, n_min: int = 50,
-                 s_lo: int | None = None) -> dict:
+def assess_shape(
+    sizes, s_hi_max: int, n_realisations: int, *, s_min: int = 2, n_min: int = 50, s_lo: int | None = None
+) -> dict:
     """Window and shape of one point's p(s) (rules 1-3 of the module docstring).
 
     Returns ``kind`` ("power_law", "cutoff", "curved" or "too_few" with ``reason``), and
@@ -97,8 +110,10 @@ def assess_shape(sizes, s_hi_max: int, n_realisations: int, *, s_min: int = 2, n
     if inside.size < n_min:
         return _too_few(f"{inside.size} fragments with s in [{lo}, {s_hi_max}]: fewer than {n_min} for any fit")
     if inside.max() < 10 * lo:
-        return _too_few(f"the {inside.size} fragments with s in [{lo}, {s_hi_max}] span less than a decade "
-                        f"(largest s = {inside.max()} < {10 * lo})")
+        return _too_few(
+            f"the {inside.size} fragments with s in [{lo}, {s_hi_max}] span less than a decade "
+            f"(largest s = {inside.max()} < {10 * lo})"
+        )
 
     def pl_window(s_hi):
         if s_lo is not None:
@@ -114,10 +129,14 @@ def assess_shape(sizes, s_hi_max: int, n_realisations: int, *, s_min: int = 2, n
     if s_hi != s_hi_max:
         a = pl_window(s_hi)
         if a is None:
-            return _too_few(f"below the hump at s > {s_hi} no window from s >= {s_min} spanning a decade holds "
-                            f"{n_min} fragments")
-    flex = a if s_lo is not None else select_lower_bound_model(s, s_hi, "curved_cutoff", s_min=max(s_min, FLEX_S_MIN),
-                                                               n_min=n_min)
+            return _too_few(
+                f"below the hump at s > {s_hi} no window from s >= {s_min} spanning a decade holds {n_min} fragments"
+            )
+    flex = (
+        a
+        if s_lo is not None
+        else select_lower_bound_model(s, s_hi, "curved_cutoff", s_min=max(s_min, FLEX_S_MIN), n_min=n_min)
+    )
     a_flex = flex if isinstance(flex, int) else (a if flex is None else flex["s_lo"])
     tests = {"power_law_window": shape_tests(s, a, s_hi)}
     if a_flex != a:
@@ -130,18 +149,34 @@ def assess_shape(sizes, s_hi_max: int, n_realisations: int, *, s_min: int = 2, n
         kind, by = "curved", ("curvature", sig("curvature")[0])
     else:
         kind, by = "power_law", None
-    return {"kind": kind, "s_lo": int(a), "s_hi": int(s_hi), "upper_end": up,
-            "windows": {"power_law_window": [int(a), int(s_hi)], "flexible_window": [int(a_flex), int(s_hi)]},
-            "tests": tests, "decided_by": None if by is None else {"test": by[0], "window": by[1]}}
+    return {
+        "kind": kind,
+        "s_lo": int(a),
+        "s_hi": int(s_hi),
+        "upper_end": up,
+        "windows": {"power_law_window": [int(a), int(s_hi)], "flexible_window": [int(a_flex), int(s_hi)]},
+        "tests": tests,
+        "decided_by": None if by is None else {"test": by[0], "window": by[1]},
+    }
 
 
-def cutoff_fit(sizes, offsets, s_hi: int, *, s_min: int = 2, n_min: int = 50, s_lo: int | None = None,
-               n_boot: int = 200, seed: int = 0) -> dict | None:
+def cutoff_fit(
+    sizes,
+    offsets,
+    s_hi: int,
+    *,
+    s_min: int = 2,
+    n_min: int = 50,
+    s_lo: int | None = None,
+    n_boot: int = 200,
+    seed: int = 0,
+) -> dict | None:
     """The truncated power law s^-tau exp(-s/s*) reported for a cut-off: its lower end by
     its own KS distance (or ``s_lo``), tau and s* with bootstrap-over-realisations errors
     (window fixed; Fisher errors when there are fewer than two realisations)."""
     from .compare import DiscreteWindow
     from .shape import fit_model
+
     if s_lo is None:
         sel = select_lower_bound_model(sizes, s_hi, "cutoff", s_min=s_min, n_min=n_min)
         if sel is None:
@@ -158,10 +193,17 @@ def cutoff_fit(sizes, offsets, s_hi: int, *, s_min: int = 2, n_min: int = 50, s_
     else:
         err, inv_err, method = float(f["err"][0]), float(f["err"][1]), "Fisher"
     n = int(np.sum((np.asarray(sizes) >= a) & (np.asarray(sizes) <= s_hi)))
-    return {"tau": tau, "err": err, "s_star": 1.0 / inv if inv > 0 else float("inf"),
-            "s_star_err": inv_err / inv ** 2 if inv > 0 else float("nan"), "s_lo": int(a), "s_hi": int(s_hi),
-            "n_tail": n, "err_method": method,
-            "method": "discrete truncated power law s^-tau exp(-s/s*), maximum likelihood, s_lo by KS"}
+    return {
+        "tau": tau,
+        "err": err,
+        "s_star": 1.0 / inv if inv > 0 else float("inf"),
+        "s_star_err": inv_err / inv**2 if inv > 0 else float("nan"),
+        "s_lo": int(a),
+        "s_hi": int(s_hi),
+        "n_tail": n,
+        "err_method": method,
+        "method": "discrete truncated power law s^-tau exp(-s/s*), maximum likelihood, s_lo by KS",
+    }
 
 
 def _quotable(tau: float, n: int, window: str) -> dict | None:
@@ -169,8 +211,10 @@ def _quotable(tau: float, n: int, window: str) -> dict | None:
     if n < N_QUOTE:
         return {"kind": "too_few", "reason": f"{n} fragments in the window {window}: a tau needs at least {N_QUOTE}"}
     if not (TAU_RANGE[0] < tau < TAU_RANGE[1]):
-        return {"kind": "out_of_range",
-                "reason": f"the fitted exponent lies outside ({TAU_RANGE[0]:g}, {TAU_RANGE[1]:g}): not quoted as tau"}
+        return {
+            "kind": "out_of_range",
+            "reason": f"the fitted exponent lies outside ({TAU_RANGE[0]:g}, {TAU_RANGE[1]:g}): not quoted as tau",
+        }
     return None
 
 
@@ -190,18 +234,32 @@ def verdict(shape: dict | None, mle: dict | None, cutoff: dict | None, pf: float
         t = shape["tests"][shape["decided_by"]["window"]]
         a, b = t["window"]
         s0, s1 = t["curvature"]["local_slope"]
-        out.update({"s_lo": a, "s_hi": b, "local_slope": [s0, s1], "n": t["n"],
-                    "reason": f"local slope {s0:.2f} at s = {a} to {s1:.2f} at s = {b} "
-                              f"({shape['decided_by']['test'].replace('_', ' ')} test p = "
-                              f"{t[shape['decided_by']['test']]['p']:.2g})"})
+        out.update(
+            {
+                "s_lo": a,
+                "s_hi": b,
+                "local_slope": [s0, s1],
+                "n": t["n"],
+                "reason": f"local slope {s0:.2f} at s = {a} to {s1:.2f} at s = {b} "
+                f"({shape['decided_by']['test'].replace('_', ' ')} test p = "
+                f"{t[shape['decided_by']['test']]['p']:.2g})",
+            }
+        )
     elif shape["kind"] == "cutoff":
         fit = cutoff
         if fit is None:
             out.update({"kind": "curved", "reason": "cut-off significant but no truncated power law could be fitted"})
         else:
             win = f"[{fit['s_lo']}, {fit['s_hi']}]"
-            out.update({"s_lo": fit["s_lo"], "s_hi": fit["s_hi"], "n": fit["n_tail"], "s_star": fit["s_star"],
-                        "s_star_err": fit["s_star_err"]})
+            out.update(
+                {
+                    "s_lo": fit["s_lo"],
+                    "s_hi": fit["s_hi"],
+                    "n": fit["n_tail"],
+                    "s_star": fit["s_star"],
+                    "s_star_err": fit["s_star_err"],
+                }
+            )
             q = _quotable(fit["tau"], fit["n_tail"], win)
             if q:
                 out.update(q)
@@ -233,9 +291,11 @@ def verdict_text(v: dict) -> str:
             txt += f" (ends below a hump of large fragments; 0.1 N = {up['s_hi_max']})"
         return txt
     if kind == "cutoff":
-        return (f"power law with cut-off, τ = {v['tau']:.3g} ± {v['err']:.2g}, s* = {v['s_star']:.3g}"
-                + (f" ± {v['s_star_err']:.2g}" if math.isfinite(v.get("s_star_err", float("nan"))) else "")
-                + f" over s in [{v['s_lo']}, {v['s_hi']}] (truncated power law reported)")
+        return (
+            f"power law with cut-off, τ = {v['tau']:.3g} ± {v['err']:.2g}, s* = {v['s_star']:.3g}"
+            + (f" ± {v['s_star_err']:.2g}" if math.isfinite(v.get("s_star_err", float("nan"))) else "")
+            + f" over s in [{v['s_lo']}, {v['s_hi']}] (truncated power law reported)"
+        )
     if kind == "curved":
         where = f" over s in [{v['s_lo']}, {v['s_hi']}]" if "s_lo" in v else ""
         return f"curved: no single τ{where}; {v['reason']}"

@@ -8,6 +8,7 @@
 Data: :class:`Plate` and :class:`Frames` (:mod:`.data`), from a run (:func:`recompute`), from
 stored labels (:func:`plate_from_labels`) or from a results file (:func:`stored_plate`).
 """
+
 from __future__ import annotations
 
 import os
@@ -18,8 +19,13 @@ from .draw import classes_figure, draw_classes, draw_plate, draw_regions, plate_
 from .stored import stored_plate
 
 #: picture kind -> file name, for ``fraglab run --pictures`` and ``fraglab picture``
-KINDS = {"plate": "plate.png", "regions": "regions.png", "classes": "classes.png",
-         "animation": "animation.gif", "frames": "frames.png"}
+KINDS = {
+    "plate": "plate.png",
+    "regions": "regions.png",
+    "classes": "classes.png",
+    "animation": "animation.gif",
+    "frames": "frames.png",
+}
 STILL = ("plate", "regions", "classes")
 DPI = 110
 
@@ -58,6 +64,27 @@ def write_pictures(directory, plate, frames=None, kinds=None) -> dict:
     return {k: write_picture(k, plate, os.path.join(directory, KINDS[k]), frames) for k in kinds}
 
 
-__all__ = ["Plate", "Frames", "NotTheStoredResult", "recompute", "plate_from_labels", "stored_plate", "check_same",
-           "draw_plate", "draw_regions", "draw_classes", "draw_frame", "animate", "plate_figure", "regions_figure",
-           "classes_figure", "frames_figure", "figure_of", "write_picture", "write_pictures", "KINDS", "STILL", "DPI"]
+__all__ = [
+    "Plate",
+    "Frames",
+    "NotTheStoredResult",
+    "recompute",
+    "plate_from_labels",
+    "stored_plate",
+    "check_same",
+    "draw_plate",
+    "draw_regions",
+    "draw_classes",
+    "draw_frame",
+    "animate",
+    "plate_figure",
+    "regions_figure",
+    "classes_figure",
+    "frames_figure",
+    "figure_of",
+    "write_picture",
+    "write_pictures",
+    "KINDS",
+    "STILL",
+    "DPI",
+]

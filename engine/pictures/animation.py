@@ -3,6 +3,7 @@ coloured by their axial strain (blue compressed, red stretched: the wave front s
 spheres by their final fragment; as an animation (GIF through Pillow, or MP4 through
 ffmpeg where it is installed) and as a panel of a few frames for print.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -75,14 +76,17 @@ def frames_figure(plate, frames, n: int = 4) -> Figure:
         if ax is not axes[0]:
             ax.set_ylabel("")
     _colourbar(fig, lines, list(axes))
-    fig.suptitle(f"The breakup in time, seen from above (spheres in their final fragment's colour)\n{plate.title}",
-                 fontsize=TITLE_FS + 1)
+    fig.suptitle(
+        f"The breakup in time, seen from above (spheres in their final fragment's colour)\n{plate.title}",
+        fontsize=TITLE_FS + 1,
+    )
     return fig
 
 
 def animate(plate, frames, path, *, fps: int = 6, dpi: int = 80) -> str:
     """Write the animation of ``frames`` to ``path`` (.gif through Pillow; .mp4 needs ffmpeg)."""
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+
     path = str(path)
     writer: FFMpegWriter | PillowWriter
     if path.endswith(".mp4"):

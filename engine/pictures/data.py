@@ -8,6 +8,7 @@ by running the realisation again: ``run_realisation`` is deterministic, so the
 recomputation gives the same fragments bit for bit, which :func:`check_same` verifies
 against the stored fragment masses before anything is drawn.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -36,11 +37,11 @@ class Plate:
     """
 
     spec: RealisationSpec
-    pos0: np.ndarray           # (N, 3)
-    radius: np.ndarray         # (N,)
-    mass: np.ndarray           # (N,) [rho_p <d>^3]
+    pos0: np.ndarray  # (N, 3)
+    radius: np.ndarray  # (N,)
+    mass: np.ndarray  # (N,) [rho_p <d>^3]
     fragments: Fragments
-    site: np.ndarray           # (3,)
+    site: np.ndarray  # (3,)
 
     @property
     def labels(self) -> np.ndarray:
@@ -53,8 +54,10 @@ class Plate:
     @property
     def title(self) -> str:
         s = self.spec
-        return (f"L = {s.sample.L:g}, H = {s.sample.H:g} <d>, v0 = {s.impact.v0:g} c, seed {s.seed}: "
-                f"{self.fragments.n} fragments")
+        return (
+            f"L = {s.sample.L:g}, H = {s.sample.H:g} <d>, v0 = {s.impact.v0:g} c, seed {s.seed}: "
+            f"{self.fragments.n} fragments"
+        )
 
 
 @dataclass(frozen=True)
@@ -85,8 +88,10 @@ def plate_from_labels(spec: RealisationSpec, labels) -> Plate:
     part = _particles(spec)
     labels = np.asarray(labels, np.int64)
     if labels.shape != (part.n,):
-        raise ValueError(f"fragment_labels has {labels.size} entries but the packing of seed {spec.seed} has "
-                         f"{part.n} spheres: the labels belong to another realisation")
+        raise ValueError(
+            f"fragment_labels has {labels.size} entries but the packing of seed {spec.seed} has "
+            f"{part.n} spheres: the labels belong to another realisation"
+        )
     frags = from_components(part.pos, part.mass, labels, spec.control.delta_bb, spec.control.class_rule)
     return Plate(spec, part.pos, part.radius, part.mass, frags, impact_site(spec, part.pos, part.radius))
 
@@ -112,21 +117,27 @@ def recompute(spec: RealisationSpec, *, frames: bool = False, progress=None):
             state["intact"].append(b.intact != 0)
             state["ij"] = (b.i.copy(), b.j.copy())
 
-    every = _frame_every(spec) if frames else 10 ** 9
+    every = _frame_every(spec) if frames else 10**9
     result = run_realisation(spec, progress=progress, snapshot=snap, snapshot_every=every)
     pos0, radius, mass, bi, bj, intact = state["final"]
     frags = identify(pos0, mass, bi, bj, intact, spec.control.delta_bb, spec.control.class_rule)
     plate = Plate(spec, pos0, radius, mass, frags, impact_site(spec, pos0, radius))
     fr = None
     if frames:
-        fr = Frames(np.array(state["t"]), np.stack(state["pos"]), np.stack(state["strain"]),
-                    np.stack(state["intact"]), *state["ij"])
+        fr = Frames(
+            np.array(state["t"]),
+            np.stack(state["pos"]),
+            np.stack(state["strain"]),
+            np.stack(state["intact"]),
+            *state["ij"],
+        )
     return plate, result, fr
 
 
 def _frame_every(spec: RealisationSpec) -> int:
     """Steps between frames: the dynamic phase (2 L/c) in MAX_FRAMES - 1 frames."""
     from ..soundspeed import sound_speed
+
     c = spec.impact.sound_speed or sound_speed(spec.material, spec.sample)
     steps = 2.0 * spec.sample.L / c / spec.control.dt
     return max(10, int(steps / (MAX_FRAMES - 1)))
@@ -143,4 +154,5 @@ def check_same(plate: Plate, fragment_mass, what: str) -> None:
     if stored.shape != plate.fragments.mass.shape or not np.array_equal(stored, plate.fragments.mass):
         raise NotTheStoredResult(
             f"the fragments of seed {plate.spec.seed} ({plate.fragments.n}) differ from those of {what} "
-            f"({stored.size}): the result was computed by another model version or for another spec")
+            f"({stored.size}): the result was computed by another model version or for another spec"
+        )

@@ -11,6 +11,7 @@ Each takes a caller's Axes (or Figure) and returns what it drew: the per-sphere 
 so that tests compare them with ``fragments.identify``.  ``*_figure`` helpers build a
 ``matplotlib.figure.Figure`` (no pyplot) for the CLI and the web pages.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,11 +23,10 @@ from ..analysis.massdist import point_massdist
 from ..analysis.point import PointData
 from ..plots import CLASS_COLOURS, LEGEND_FS, TITLE_FS, log_axes
 from ..spec import CLASS_NAMES
-from .views import (DISTINCT, SINGLE_GREY, SITE_STYLE, draw_3d, draw_box_3d, draw_spheres, fragment_colours,
-                    marker_area)
+from .views import DISTINCT, SINGLE_GREY, SITE_STYLE, draw_3d, draw_box_3d, draw_spheres, fragment_colours, marker_area
 
 REST_GREY = (0.75, 0.75, 0.75, 1.0)
-LARGE = 0.05        # draw_classes: fragments above this share of the spheres are translucent
+LARGE = 0.05  # draw_classes: fragments above this share of the spheres are translucent
 #: colours of the mass ranges, smallest first (single spheres in grey)
 RANGE_COLOURS = ("#bdbdbd", "#56B4E9", "#009E73", "#E69F00", "#D55E00", "#CC79A7", "#0072B2", "#F0E442")
 
@@ -46,8 +46,13 @@ def draw_plate(ax, plate, view: str = "top", *, colours=None):
 
 def _fragment_legend(plate, distinct):
     fr, mt = plate.fragments, plate.mass.sum()
-    handles = [Patch(color=DISTINCT[k], label=f"#{k + 1}: {fr.size[k]} spheres, {fr.mass[k] / mt:.1%} "
-                     f"of the mass, {CLASS_NAMES[fr.cls[k]]}") for k in distinct]
+    handles = [
+        Patch(
+            color=DISTINCT[k],
+            label=f"#{k + 1}: {fr.size[k]} spheres, {fr.mass[k] / mt:.1%} of the mass, {CLASS_NAMES[fr.cls[k]]}",
+        )
+        for k in distinct
+    ]
     handles.append(Patch(color=(0.55, 0.55, 0.55), label="smaller fragments (greys)"))
     handles.append(Patch(color=SINGLE_GREY, label="single spheres"))
     return handles
@@ -58,16 +63,33 @@ def plate_figure(plate, width: float = 11.0) -> Figure:
     s = plate.sample_bbox
     L, H = s[1] - s[0], s[5] - s[4]
     fig = Figure(figsize=(width, width * 0.62))
-    gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.0), height_ratios=(max(H / L, 0.2) + 0.25, 1.0),
-                          left=0.06, right=0.99, top=0.9, bottom=0.22, wspace=0.12, hspace=0.45)
+    gs = fig.add_gridspec(
+        2,
+        2,
+        width_ratios=(1.0, 1.0),
+        height_ratios=(max(H / L, 0.2) + 0.25, 1.0),
+        left=0.06,
+        right=0.99,
+        top=0.9,
+        bottom=0.22,
+        wspace=0.12,
+        hspace=0.45,
+    )
     top = fig.add_subplot(gs[:, 0])
     colours = draw_plate(top, plate, "top")
     draw_plate(fig.add_subplot(gs[0, 1]), plate, "face", colours=colours)
     draw_plate(fig.add_subplot(gs[1, 1], projection="3d"), plate, "3d", colours=colours)
     _, distinct = fragment_colours(plate)
     handles = _fragment_legend(plate, distinct) + [top.scatter([], [], label="impact site", **SITE_STYLE)]
-    fig.legend(handles=handles, fontsize=LEGEND_FS, loc="lower center", ncol=3, frameon=False,
-               title="fragments, largest first (#k: size, share of the mass, class)", title_fontsize=LEGEND_FS)
+    fig.legend(
+        handles=handles,
+        fontsize=LEGEND_FS,
+        loc="lower center",
+        ncol=3,
+        frameon=False,
+        title="fragments, largest first (#k: size, share of the mass, class)",
+        title_fontsize=LEGEND_FS,
+    )
     fig.suptitle(f"Reassembled plate, spheres coloured by final fragment\n{plate.title}", fontsize=TITLE_FS + 1)
     return fig
 
@@ -75,9 +97,15 @@ def plate_figure(plate, width: float = 11.0) -> Figure:
 def plate_point(plate) -> PointData:
     """The fragments of ``plate`` as a one-realisation PointData (for p(m))."""
     fr = plate.fragments
-    return PointData.from_arrays(plate.spec.sample.H, plate.spec.impact.v0, [fr.mass], sizes=[fr.size],
-                                 classes=[fr.cls], total_mass=[plate.mass.sum()],
-                                 mean_particle_mass=[plate.mass.mean()])
+    return PointData.from_arrays(
+        plate.spec.sample.H,
+        plate.spec.impact.v0,
+        [fr.mass],
+        sizes=[fr.size],
+        classes=[fr.cls],
+        total_mass=[plate.mass.sum()],
+        mean_particle_mass=[plate.mass.mean()],
+    )
 
 
 def default_ranges(particle_fraction: float) -> list[tuple[float, float, str]]:
@@ -89,8 +117,15 @@ def default_ranges(particle_fraction: float) -> list[tuple[float, float, str]]:
     edges.append((1.0 + 1e-12, ""))
     out = []
     for k, ((lo, lo_name), (hi, hi_name)) in enumerate(zip(edges[:-1], edges[1:])):
-        label = ("single spheres" if k == 0 else "2-10 spheres" if k == 1 else
-                 f"over {lo_name} of M_tot" if not hi_name else f"{lo_name} to {hi_name} of M_tot")
+        label = (
+            "single spheres"
+            if k == 0
+            else "2-10 spheres"
+            if k == 1
+            else f"over {lo_name} of M_tot"
+            if not hi_name
+            else f"{lo_name} to {hi_name} of M_tot"
+        )
         out.append((lo, hi, label))
     return out
 
@@ -103,8 +138,9 @@ def range_of_fragment(mu, ranges) -> np.ndarray:
     return out
 
 
-def draw_regions(ax_pm, ax_plate, plate, *, point: PointData | None = None, ranges=None, region_radii=(),
-                 view: str = "top"):
+def draw_regions(
+    ax_pm, ax_plate, plate, *, point: PointData | None = None, ranges=None, region_radii=(), view: str = "top"
+):
     """Picture 2: p(m) (of ``point``, default the plate's own realisation) with the mass
     ``ranges`` shaded on ``ax_pm``, and the plate on ``ax_plate`` with every sphere coloured by
     the range of its fragment.  ``region_radii`` [<d>]: circles around the impact site in the
@@ -115,12 +151,17 @@ def draw_regions(ax_pm, ax_plate, plate, *, point: PointData | None = None, rang
     ranges = list(ranges) if ranges is not None else default_ranges(pf)
     if len(ranges) > len(RANGE_COLOURS):
         raise ValueError(f"ranges: at most {len(RANGE_COLOURS)} mass ranges, got {len(ranges)}")
-    cols = RANGE_COLOURS[:len(ranges)]
+    cols = RANGE_COLOURS[: len(ranges)]
     md = point_massdist(point if point is not None else mine, per_realisation=False)
     ok = md.p["all"] > 0
-    ax_pm.plot(md.bin_centres[ok], md.p["all"][ok], "ko-", ms=3.5, lw=1,
-               label="p(m), " + ("this realisation" if point is None else f"the point ({md.n_realisations} "
-                                                                           "realisations)"))
+    ax_pm.plot(
+        md.bin_centres[ok],
+        md.p["all"][ok],
+        "ko-",
+        ms=3.5,
+        lw=1,
+        label="p(m), " + ("this realisation" if point is None else f"the point ({md.n_realisations} realisations)"),
+    )
     mu = plate.fragments.mass / plate.mass.sum()
     which = range_of_fragment(mu, ranges)
     handles = ax_pm.get_legend_handles_labels()[0]
@@ -138,21 +179,30 @@ def draw_regions(ax_pm, ax_plate, plate, *, point: PointData | None = None, rang
     colours = np.array([to_rgba(cols[k]) if k >= 0 else REST_GREY for k in range(len(ranges))] + [REST_GREY])
     draw_spheres(ax_plate, plate, colours[sphere_range], view)
     _region_circles(ax_plate, plate, region_radii, view)
-    ax_plate.set_title(f"spheres coloured by the mass range of their fragment, {ax_plate.get_title()}",
-                       fontsize=TITLE_FS)
+    ax_plate.set_title(
+        f"spheres coloured by the mass range of their fragment, {ax_plate.get_title()}", fontsize=TITLE_FS
+    )
     return sphere_range
 
 
 def _region_circles(ax, plate, radii, view):
     """Circles (arcs inside the plate) of ``radii`` around the impact site, in the view's plane."""
     from .views import VIEWS
+
     h, v = VIEWS[view][:2]
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
     clip = Rectangle((x0, y0), x1 - x0, y1 - y0, transform=ax.transData)
     for k, r in enumerate(radii):
-        c = Circle((plate.site[h], plate.site[v]), float(r), fill=False, ls="--", lw=1.0, color="black",
-                   label="regions around the impact site" if k == 0 else None)
+        c = Circle(
+            (plate.site[h], plate.site[v]),
+            float(r),
+            fill=False,
+            ls="--",
+            lw=1.0,
+            color="black",
+            label="regions around the impact site" if k == 0 else None,
+        )
         ax.add_patch(c)
         c.set_clip_path(clip)
     if len(radii):
@@ -184,18 +234,23 @@ def draw_classes(ax, plate, *, legend: bool = True):
     colours = np.tile(np.array([0.8, 0.8, 0.8, 0.12]), (plate.labels.size, 1))
     sizes = marker_area(ax, plate)
     n = plate.labels.size
-    for name, k in big.items():     # a fragment of more than LARGE of the spheres is drawn translucent,
-        colours[plate.labels == k] = to_rgba(CLASS_COLOURS[name], 1.0 if plate.fragments.size[k] <= LARGE * n
-                                             else 0.1)    # so that the others and the boxes show through it
-    ax.computed_zorder = False      # the boxes (drawn after) stay in front of the spheres
+    for name, k in big.items():  # a fragment of more than LARGE of the spheres is drawn translucent,
+        colours[plate.labels == k] = to_rgba(
+            CLASS_COLOURS[name], 1.0 if plate.fragments.size[k] <= LARGE * n else 0.1
+        )  # so that the others and the boxes show through it
+    ax.computed_zorder = False  # the boxes (drawn after) stay in front of the spheres
     rest = ~np.isin(plate.labels, list(big.values()))
     draw_3d(ax, plate, colours, sizes=np.where(rest, 0.3, 1.0) * sizes)
     draw_box_3d(ax, plate.sample_bbox, "black", lw=0.6, ls=":", label="sample box (sphere centres)")
     fr, mt = plate.fragments, plate.mass.sum()
     for name, k in big.items():
         see_through = " (drawn translucent)" if fr.size[k] > LARGE * n else ""
-        draw_box_3d(ax, fr.bbox[k], CLASS_COLOURS[name], label=f"largest {name}: {fr.size[k]} spheres, "
-                    f"{fr.mass[k] / mt:.1%} of the mass, and its box{see_through}")
+        draw_box_3d(
+            ax,
+            fr.bbox[k],
+            CLASS_COLOURS[name],
+            label=f"largest {name}: {fr.size[k]} spheres, {fr.mass[k] / mt:.1%} of the mass, and its box{see_through}",
+        )
     missing = [n for n in CLASS_NAMES if n not in big]
     if missing:
         ax.plot([], [], " ", label="no " + " or ".join(missing) + " fragment")
@@ -212,6 +267,8 @@ def classes_figure(plate) -> Figure:
     fig.subplots_adjust(left=0.0, right=1.0, top=0.97, bottom=0.1)
     draw_classes(ax, plate, legend=False)
     fig.legend(*ax.get_legend_handles_labels(), fontsize=LEGEND_FS, loc="lower center", ncol=2, frameon=False)
-    fig.suptitle(f"The largest fragment of each class with its bounding box (docs/model.md 10.6)\n{plate.title}",
-                 fontsize=TITLE_FS + 1)
+    fig.suptitle(
+        f"The largest fragment of each class with its bounding box (docs/model.md 10.6)\n{plate.title}",
+        fontsize=TITLE_FS + 1,
+    )
     return fig

@@ -2,6 +2,7 @@
 from the file's attributes, its labels from ``fragment_labels`` where the file kept them,
 otherwise from a recomputation (:func:`fraglab.engine.pictures.data.recompute`).
 """
+
 from __future__ import annotations
 
 import json
@@ -41,8 +42,10 @@ def realisation_spec(attrs: dict, point: PointData, k: int) -> RealisationSpec:
     for spec in specs:
         if spec.spec_hash() == want:
             return spec
-    raise SpecError(f"no spec of the file's sweep has the stored spec hash {want[:16]} of realisation {k}: "
-                    "it was computed by another model version")
+    raise SpecError(
+        f"no spec of the file's sweep has the stored spec hash {want[:16]} of realisation {k}: "
+        "it was computed by another model version"
+    )
 
 
 def stored_plate(path, H: float, v0: float, k: int, *, frames: bool = False, progress=None):
@@ -56,10 +59,12 @@ def stored_plate(path, H: float, v0: float, k: int, *, frames: bool = False, pro
     i = find_point(points, H, v0)
     point = points[i]
     if not 0 <= k < point.n_realisations:
-        raise SpecError(f"realisation = {k} is out of range: the point holds {point.n_realisations} "
-                        f"(0 to {point.n_realisations - 1})")
+        raise SpecError(
+            f"realisation = {k} is out of range: the point holds {point.n_realisations} "
+            f"(0 to {point.n_realisations - 1})"
+        )
     spec = realisation_spec(attrs, point, k)
-    stored_mass = point.fragment_mass[point.realisation_offsets[k]:point.realisation_offsets[k + 1]]
+    stored_mass = point.fragment_mass[point.realisation_offsets[k] : point.realisation_offsets[k + 1]]
     labels = None if frames else read_fragment_labels(path, i, k)
     if labels is not None:
         plate, fr = plate_from_labels(spec, labels), None

@@ -4,6 +4,7 @@ face, from above, in 3D), the colours of the fragments and the wire-frame boxes.
 Every drawing function returns the per-sphere RGBA colours it used, so that a test can
 read what was drawn (not the PNG).  Never imports ``matplotlib.pyplot``.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -14,10 +15,29 @@ from matplotlib.colors import to_rgba
 from matplotlib.ticker import MaxNLocator
 
 #: Distinct colours for the largest fragments (tab10 without its grey, then the pale tab20 halves).
-DISTINCT = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
-            "#17becf", "#aec7e8", "#ffbb78", "#98df8a")
+DISTINCT = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#bcbd22",
+    "#17becf",
+    "#aec7e8",
+    "#ffbb78",
+    "#98df8a",
+)
 SINGLE_GREY = (0.86, 0.86, 0.86, 1.0)
-SITE_STYLE: dict[str, Any] = {"marker": "*", "s": 160, "color": "red", "edgecolor": "black", "linewidths": 0.6, "zorder": 10}
+SITE_STYLE: dict[str, Any] = {
+    "marker": "*",
+    "s": 160,
+    "color": "red",
+    "edgecolor": "black",
+    "linewidths": 0.6,
+    "zorder": 10,
+}
 
 #: view -> (horizontal axis, vertical axis, depth axis, depth drawn last is the larger one, title)
 VIEWS = {
@@ -48,9 +68,17 @@ def fragment_colours(plate, n_distinct: int = len(DISTINCT), min_size: int = 2):
 
 
 def _sphere_patches(ax, xy, radius, colours, order):
-    coll = EllipseCollection(2 * radius[order], 2 * radius[order], np.zeros(order.size), units="xy",
-                             offsets=xy[order], offset_transform=ax.transData, facecolors=colours[order],
-                             edgecolors=(0, 0, 0, 0.35), linewidths=0.15)
+    coll = EllipseCollection(
+        2 * radius[order],
+        2 * radius[order],
+        np.zeros(order.size),
+        units="xy",
+        offsets=xy[order],
+        offset_transform=ax.transData,
+        facecolors=colours[order],
+        edgecolors=(0, 0, 0, 0.35),
+        linewidths=0.15,
+    )
     ax.add_collection(coll)
     return coll
 
@@ -92,8 +120,15 @@ def draw_3d(ax, plate, colours, *, site: bool = True, alpha=None, sizes=None):
     if alpha is not None:
         colours = colours.copy()
         colours[:, 3] = alpha
-    ax.scatter(pos[:, 0], pos[:, 1], pos[:, 2], c=colours, s=marker_area(ax, plate) if sizes is None else sizes,
-               depthshade=True, linewidths=0)
+    ax.scatter(
+        pos[:, 0],
+        pos[:, 1],
+        pos[:, 2],
+        c=colours,
+        s=marker_area(ax, plate) if sizes is None else sizes,
+        depthshade=True,
+        linewidths=0,
+    )
     ax.set_box_aspect(tuple(np.ptp(pos, axis=0) + 1.0))
     ax.view_init(elev=28, azim=-60)
     for name, setter in zip(AXIS_NAMES, (ax.set_xlabel, ax.set_ylabel, ax.set_zlabel)):

@@ -6,6 +6,7 @@ power law, the thickness collapse, tau(v0) with its verdicts and the mean-mass r
 the fragment classes, the velocity collapse, the regime below v_c, the cost and commands,
 and the predictions in one table.
 """
+
 from .build import ITEM_FILES, build_report
 from .pooling import Pooled, ReportInputError, find_sweep_files, pool_sweeps
 

@@ -8,6 +8,7 @@ realisation once), the sweep summary of the pooled points
 collapses), the items' numbers (:mod:`.items`, :mod:`.cost`), the figures
 (:mod:`.figures`), the tables (:mod:`.tables`).
 """
+
 from __future__ import annotations
 
 import json
@@ -26,9 +27,17 @@ from .text import num, table
 log = logging.getLogger(__name__)
 
 #: The Markdown file of each item, beside report.md which holds them all.
-ITEM_FILES = {"1": "1_critical_velocity.md", "2": "2_thickness_collapse.md", "3": "3_tau.md", "4": "4_subsets.md",
-              "5": "5_velocity_collapse.md", "6": "6_below_v_c.md", "7": "7_cost.md", "8": "8_predictions.md",
-              "9": "9_regions.md"}
+ITEM_FILES = {
+    "1": "1_critical_velocity.md",
+    "2": "2_thickness_collapse.md",
+    "3": "3_tau.md",
+    "4": "4_subsets.md",
+    "5": "5_velocity_collapse.md",
+    "6": "6_below_v_c.md",
+    "7": "7_cost.md",
+    "8": "8_predictions.md",
+    "9": "9_regions.md",
+}
 #: Goodness-of-fit sets behind the figures' labels (the tables use ``n_gof``).
 FIGURE_N_GOF = 200
 
@@ -50,17 +59,31 @@ def compute_items(pooled: Pooled, summary: dict) -> dict:
 
 def inputs(pooled: Pooled, params: dict) -> dict:
     """What the report was made from: the files, the model, c, the pooled counts, the parameters."""
-    return jsonable({"files": [{"path": f.path, "points": len(f.points), "realisations": f.n_realisations,
-                                "duplicates_left_out": pooled.duplicates_by_file.get(f.path, 0),
-                                "sweep_state": sweep_state(f.attrs)} for f in pooled.files],
-                     "model_version": pooled.model_version, "sound_speed": pooled.sound_speed,
-                     "thicknesses": sorted({p.H for p in pooled.points}), "points": len(pooled.points),
-                     "realisations": int(sum(p.n_realisations for p in pooled.points)),
-                     "duplicates_left_out": pooled.n_duplicates, "parameters": params})
+    return jsonable(
+        {
+            "files": [
+                {
+                    "path": f.path,
+                    "points": len(f.points),
+                    "realisations": f.n_realisations,
+                    "duplicates_left_out": pooled.duplicates_by_file.get(f.path, 0),
+                    "sweep_state": sweep_state(f.attrs),
+                }
+                for f in pooled.files
+            ],
+            "model_version": pooled.model_version,
+            "sound_speed": pooled.sound_speed,
+            "thicknesses": sorted({p.H for p in pooled.points}),
+            "points": len(pooled.points),
+            "realisations": int(sum(p.n_realisations for p in pooled.points)),
+            "duplicates_left_out": pooled.n_duplicates,
+            "parameters": params,
+        }
+    )
 
 
 def sweep_state(attrs: dict) -> str:
-    """"complete", "under way: n of N" (a resumable partial file: its points are preliminary,
+    """ "complete", "under way: n of N" (a resumable partial file: its points are preliminary,
     a maximum of <M2/M1> may lie beyond its last velocity) or "not recorded"."""
     if "complete" not in attrs:
         return "not recorded"
@@ -70,24 +93,40 @@ def sweep_state(attrs: dict) -> str:
 
 
 def md_inputs(inp: dict) -> str:
-    files = table(["file", "points", "realisations", "left out as duplicates", "sweep"],
-                  [[f["path"], f["points"], f["realisations"], f["duplicates_left_out"], f["sweep_state"]]
-                   for f in inp["files"]])
+    files = table(
+        ["file", "points", "realisations", "left out as duplicates", "sweep"],
+        [[f["path"], f["points"], f["realisations"], f["duplicates_left_out"], f["sweep_state"]] for f in inp["files"]],
+    )
     partial = [f["path"] for f in inp["files"] if f["sweep_state"].startswith("under way")]
-    warn = (f"\n\n**Preliminary**: {', '.join(partial)} {'is a sweep' if len(partial) == 1 else 'are sweeps'} still "
-            "under way; the thicknesses they hold are reported as they stand (a maximum of <M2/M1> may lie beyond the "
-            "last velocity computed)." if partial else "")
+    warn = (
+        f"\n\n**Preliminary**: {', '.join(partial)} {'is a sweep' if len(partial) == 1 else 'are sweeps'} still "
+        "under way; the thicknesses they hold are reported as they stand (a maximum of <M2/M1> may lie beyond the "
+        "last velocity computed)."
+        if partial
+        else ""
+    )
     c = num(inp["sound_speed"], 6) + " sqrt(E_b/rho_p)" if inp["sound_speed"] else "not recorded"
     p = inp["parameters"]
-    return (f"Model {inp['model_version']}, sound speed c = {c}; thicknesses H = "
-            f"{', '.join(f'{h:g}' for h in inp['thicknesses'])} <d>; {inp['points']} points, {inp['realisations']} "
-            f"realisations pooled ({inp['duplicates_left_out']} held by more than one file, counted once).\n\n"
-            f"{files}{warn}\n\nAnalysis: {p['n_boot']} bootstrap resamples, {p['n_gof']} goodness-of-fit sets per point "
-            f"({p['n_gof_classes']} per class), {p['collapse_boot']} collapse resamples, seed {p['seed']}.\n")
+    return (
+        f"Model {inp['model_version']}, sound speed c = {c}; thicknesses H = "
+        f"{', '.join(f'{h:g}' for h in inp['thicknesses'])} <d>; {inp['points']} points, {inp['realisations']} "
+        f"realisations pooled ({inp['duplicates_left_out']} held by more than one file, counted once).\n\n"
+        f"{files}{warn}\n\nAnalysis: {p['n_boot']} bootstrap resamples, {p['n_gof']} goodness-of-fit sets per point "
+        f"({p['n_gof_classes']} per class), {p['collapse_boot']} collapse resamples, seed {p['seed']}.\n"
+    )
 
 
-def build_report(paths_or_dir, out_dir, *, n_boot: int = 200, seed: int = 0, n_gof: int = N_GOF_DEFAULT,
-                 n_gof_classes: int = 200, collapse_boot: int = 30, figures: bool = True) -> dict:
+def build_report(
+    paths_or_dir,
+    out_dir,
+    *,
+    n_boot: int = 200,
+    seed: int = 0,
+    n_gof: int = N_GOF_DEFAULT,
+    n_gof_classes: int = 200,
+    collapse_boot: int = 30,
+    figures: bool = True,
+) -> dict:
     """Write the report of the sweep files ``paths_or_dir`` (a path, a directory searched
     for ``*.h5``, or a list of them) into ``out_dir``: ``report.md`` (every item), one
     Markdown file per item (:data:`ITEM_FILES`), the PNG figures and ``report.json`` (every
@@ -99,30 +138,53 @@ def build_report(paths_or_dir, out_dir, *, n_boot: int = 200, seed: int = 0, n_g
         paths_or_dir = [paths_or_dir]
     pooled = pool_sweeps(paths_or_dir)
     os.makedirs(out_dir, exist_ok=True)
-    params = {"n_boot": n_boot, "seed": seed, "n_gof": n_gof, "n_gof_classes": min(n_gof, n_gof_classes),
-              "collapse_boot": collapse_boot}
-    log.info("summary of %d points (%d bootstrap resamples, %d goodness-of-fit sets)", len(pooled.points), n_boot,
-             n_gof)
-    summary = sweep_summary(pooled.points, n_boot=n_boot, collapse_boot=collapse_boot, seed=seed, n_gof=n_gof,
-                            n_gof_classes=params["n_gof_classes"])
+    params = {
+        "n_boot": n_boot,
+        "seed": seed,
+        "n_gof": n_gof,
+        "n_gof_classes": min(n_gof, n_gof_classes),
+        "collapse_boot": collapse_boot,
+    }
+    log.info(
+        "summary of %d points (%d bootstrap resamples, %d goodness-of-fit sets)", len(pooled.points), n_boot, n_gof
+    )
+    summary = sweep_summary(
+        pooled.points,
+        n_boot=n_boot,
+        collapse_boot=collapse_boot,
+        seed=seed,
+        n_gof=n_gof,
+        n_gof_classes=params["n_gof_classes"],
+    )
     numbers = {"inputs": inputs(pooled, params), "items": compute_items(pooled, summary)}
     figs: dict = {}
     if figures:
         from .figures import draw_all
+
         figs = draw_all(pooled.points, summary, numbers["items"], os.fspath(out_dir), n_gof=min(n_gof, FIGURE_N_GOF))
     sections = {k: RENDER[k](numbers["items"][k], figs.get(k)) for k in ITEM_FILES}
     written = []
     for k, name in ITEM_FILES.items():
         written.append(_write(out_dir, name, sections[k]))
-    whole = ("# fraglab report\n\n" + md_inputs(numbers["inputs"]) + "\n"
-             + "\n".join(f"{k}. [{TITLES[k]}]({ITEM_FILES[k]})" for k in ITEM_FILES) + "\n\n"
-             + "\n".join(sections.values()))
+    whole = (
+        "# fraglab report\n\n"
+        + md_inputs(numbers["inputs"])
+        + "\n"
+        + "\n".join(f"{k}. [{TITLES[k]}]({ITEM_FILES[k]})" for k in ITEM_FILES)
+        + "\n\n"
+        + "\n".join(sections.values())
+    )
     written.insert(0, _write(out_dir, "report.md", whole))
     js = os.path.join(out_dir, "report.json")
     with open(js, "w", encoding="utf-8") as fh:
         json.dump(numbers, fh, indent=1, allow_nan=False)
-    return {"out_dir": os.fspath(out_dir), "markdown": written, "json": js, "numbers": numbers,
-            "figures": [os.path.join(out_dir, n) for k in sorted(figs) for n, _ in figs[k]]}
+    return {
+        "out_dir": os.fspath(out_dir),
+        "markdown": written,
+        "json": js,
+        "numbers": numbers,
+        "figures": [os.path.join(out_dir, n) for k in sorted(figs) for n, _ in figs[k]],
+    }
 
 
 def _write(out_dir, name: str, text: str) -> str:

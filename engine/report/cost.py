@@ -10,6 +10,7 @@ Commands: each file's ``sweep_spec`` attribute is the SweepSpec it was written f
 reconstructs the ``fraglab sweep`` (or, for a file fetched from the service, ``fraglab
 submit``) command that computes it.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,8 +28,15 @@ def cost_by_thickness(points: list) -> dict:
         w = np.concatenate([np.asarray(p.realisations["wall_time"], float) for p in points if p.H == H])
         w = w[np.isfinite(w) & (w > 0)]
         R = int(sum(p.n_realisations for p in points if p.H == H))
-        rows.append({"H": H, "realisations": R, "timed": int(w.size), "core_hours": float(w.sum() / 3600),
-                     "mean_s": float(w.mean()) if w.size else None})
+        rows.append(
+            {
+                "H": H,
+                "realisations": R,
+                "timed": int(w.size),
+                "core_hours": float(w.sum() / 3600),
+                "mean_s": float(w.mean()) if w.size else None,
+            }
+        )
         total_s += float(w.sum())
         total_r += R
     return {"by_H": rows, "total_core_hours": total_s / 3600, "total_realisations": total_r}
@@ -52,9 +60,18 @@ def sweep_command(attrs: dict, path: str) -> dict:
     if not isinstance(spec, dict):
         return {"command": None, "source": "unknown", "note": "the file records no sweep_spec"}
     service = attrs.get("source") == "fraglab service"
-    words = ["fraglab", "submit" if service else "sweep", "--H", *(_number(h) for h in spec["thicknesses"]),
-             "--v0", ",".join(_number(v) for v in spec["velocities"]), "--realisations", str(spec["realisations"]),
-             "--seed", str(spec.get("seed", 0))]
+    words = [
+        "fraglab",
+        "submit" if service else "sweep",
+        "--H",
+        *(_number(h) for h in spec["thicknesses"]),
+        "--v0",
+        ",".join(_number(v) for v in spec["velocities"]),
+        "--realisations",
+        str(spec["realisations"]),
+        "--seed",
+        str(spec.get("seed", 0)),
+    ]
     for part in SPEC_PARTS:
         for key, value in sorted((spec.get(part) or {}).items()):
             if part == "sample" and key == "L":
@@ -92,12 +109,24 @@ def item_cost(pooled) -> dict:
         spec = f.attrs.get("sweep_spec")
         extra = extra_points(json.loads(spec) if isinstance(spec, str) else spec, f.points)
         if extra:
-            cmd["note"] = "; ".join(x for x in (cmd["note"], f"{len(extra)} points outside the command's grid "
-                                                "(copied from another file)") if x)
+            cmd["note"] = "; ".join(
+                x
+                for x in (cmd["note"], f"{len(extra)} points outside the command's grid (copied from another file)")
+                if x
+            )
         w = np.concatenate([np.asarray(p.realisations["wall_time"], float) for p in f.points])
-        files.append({"file": f.path, "realisations": f.n_realisations,
-                      "duplicates": pooled.duplicates_by_file.get(f.path, 0),
-                      "core_hours": float(w[np.isfinite(w) & (w > 0)].sum() / 3600), **cmd})
-    return {**cost_by_thickness(pooled.points), "files": files,
-            "note": "wall times recorded by each realisation on one core; the sound-speed measurement and sweep "
-                    "start-up are not included; a realisation held by several files is counted once"}
+        files.append(
+            {
+                "file": f.path,
+                "realisations": f.n_realisations,
+                "duplicates": pooled.duplicates_by_file.get(f.path, 0),
+                "core_hours": float(w[np.isfinite(w) & (w > 0)].sum() / 3600),
+                **cmd,
+            }
+        )
+    return {
+        **cost_by_thickness(pooled.points),
+        "files": files,
+        "note": "wall times recorded by each realisation on one core; the sound-speed measurement and sweep "
+        "start-up are not included; a realisation held by several files is counted once",
+    }

@@ -6,6 +6,7 @@ Each function draws one figure, saves it under ``out_dir`` and returns its file 
 :func:`draw_all` draws every figure of items 1-6 and returns, per item, the list of
 ``(file name, caption)``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -46,13 +47,24 @@ def fig_critical(points, item1: dict, out_dir: str) -> str:
     vc = [t for t in item1["v_c"] if t["interior"] and t["v_c"] is not None]
     if vc:
         H = np.array([t["H"] for t in vc])
-        bx.errorbar(H, [t["v_c"] for t in vc], yerr=[t["v_c_err"] or 0.0 for t in vc], fmt="o", capsize=3,
-                    color="black", label="v_c(H)")
+        bx.errorbar(
+            H,
+            [t["v_c"] for t in vc],
+            yerr=[t["v_c_err"] or 0.0 for t in vc],
+            fmt="o",
+            capsize=3,
+            color="black",
+            label="v_c(H)",
+        )
         fit = item1["fit"]
         if fit and fit.get("exponent") is not None and fit.get("prefactor") is not None:
             hg = np.geomspace(H.min(), H.max(), 50)
-            bx.plot(hg, fit["prefactor"] * hg ** fit["exponent"], "r--",
-                    label=f"v_c ∝ H^α, α = {plots.pm(fit['exponent'], fit.get('err'))}")
+            bx.plot(
+                hg,
+                fit["prefactor"] * hg ** fit["exponent"],
+                "r--",
+                label=f"v_c ∝ H^α, α = {plots.pm(fit['exponent'], fit.get('err'))}",
+            )
         plots.log_axes(bx)
         bx.legend(fontsize=plots.LEGEND_FS)
     else:
@@ -96,12 +108,22 @@ def fig_tau_v0(item3: dict, out_dir: str) -> str:
     for j, H in enumerate(Hs):
         c = cmap(j / max(len(Hs), 1))
         for kind, mfc in (("power_law", c), ("cutoff", "none")):
-            rs = [r for r in item3["tau_v0"] if r["H"] == H and r["verdict"].get("kind") == kind
-                  and r["verdict"].get("tau") is not None]
+            rs = [
+                r
+                for r in item3["tau_v0"]
+                if r["H"] == H and r["verdict"].get("kind") == kind and r["verdict"].get("tau") is not None
+            ]
             if rs:
-                ax.errorbar([r["v0"] for r in rs], [r["verdict"]["tau"] for r in rs],
-                            yerr=[r["verdict"].get("err") or 0.0 for r in rs], fmt="o-", mfc=mfc, color=c, capsize=2,
-                            label=f"H = {H:g}" + (" (cut-off)" if kind == "cutoff" else ""))
+                ax.errorbar(
+                    [r["v0"] for r in rs],
+                    [r["verdict"]["tau"] for r in rs],
+                    yerr=[r["verdict"].get("err") or 0.0 for r in rs],
+                    fmt="o-",
+                    mfc=mfc,
+                    color=c,
+                    capsize=2,
+                    label=f"H = {H:g}" + (" (cut-off)" if kind == "cutoff" else ""),
+                )
                 n += len(rs)
     if not n:
         ax.text(0.5, 0.5, "no verdict quotes a τ", transform=ax.transAxes, ha="center")
@@ -126,13 +148,23 @@ def fig_mean_rescaled(points, item3: dict, out_dir: str) -> str:
         for j, (p, m) in enumerate(zip(pts, res["mean_mass"])):
             md = point_massdist(p, per_realisation=False)
             ok = md.counts["all"] > 0
-            ax.plot(md.bin_centres[ok] / m["mean_mass"], md.p["all"][ok] * m["mean_mass"], "o-", ms=3, lw=0.8,
-                    color=cmap(0.85 * j / max(len(pts) - 1, 1)), label=f"v0/c = {p.v0:.3g}")
+            ax.plot(
+                md.bin_centres[ok] / m["mean_mass"],
+                md.p["all"][ok] * m["mean_mass"],
+                "o-",
+                ms=3,
+                lw=0.8,
+                color=cmap(0.85 * j / max(len(pts) - 1, 1)),
+                label=f"v0/c = {p.v0:.3g}",
+            )
         plots.log_axes(ax)
         ax.set_xlabel(r"$m/\langle m\rangle$")
         ax.set_ylabel(r"$\langle m\rangle\,p(m)$")
-        ax.set_title(f"H = {H:g} <d>, {res['v0_set']}: rms of ln p {plots.pm(res['rms_raw'], digits=2)} raw, "
-                     f"{plots.pm(res['rms_rescaled'], digits=2)} rescaled", fontsize=plots.TITLE_FS)
+        ax.set_title(
+            f"H = {H:g} <d>, {res['v0_set']}: rms of ln p {plots.pm(res['rms_raw'], digits=2)} raw, "
+            f"{plots.pm(res['rms_rescaled'], digits=2)} rescaled",
+            fontsize=plots.TITLE_FS,
+        )
         ax.legend(fontsize=plots.LEGEND_FS)
     return _save(fig, out_dir, "mean_mass_rescaling.png")
 
@@ -147,9 +179,15 @@ def fig_shares(item4: dict, out_dir: str) -> str:
         for j, H in enumerate(Hs):
             rs = [r for r in item4["shares"] if r["H"] == H]
             for cls in CLASS_NAMES:
-                ax.plot([r["v0"] for r in rs], [r[key][cls] for r in rs], marker=plots.CLASS_MARKERS[cls][0], ms=3,
-                        ls=styles[j % len(styles)], color=plots.CLASS_COLOURS[cls],
-                        label=f"{cls}, H = {H:g}" if len(Hs) > 1 else cls)
+                ax.plot(
+                    [r["v0"] for r in rs],
+                    [r[key][cls] for r in rs],
+                    marker=plots.CLASS_MARKERS[cls][0],
+                    ms=3,
+                    ls=styles[j % len(styles)],
+                    color=plots.CLASS_COLOURS[cls],
+                    label=f"{cls}, H = {H:g}" if len(Hs) > 1 else cls,
+                )
         ax.set_xlabel(r"impact velocity $v_0/c$")
         ax.set_title(f"share of the {what}", fontsize=plots.TITLE_FS)
         ax.legend(fontsize=plots.LEGEND_FS, ncol=max(1, len(Hs) // 3))
@@ -188,8 +226,16 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
         c = cmap(j / max(len(vcs), 1))
         lf = [rows[(p.H, p.v0)]["largest_fraction"] for p in pts]
         le = [rows[(p.H, p.v0)]["largest_fraction_err"] or 0.0 for p in pts]
-        ax.errorbar(x, [v if v is not None else math.nan for v in lf], yerr=le, fmt="o-", ms=3, capsize=2, color=c,
-                    label=f"H = {H:g}")
+        ax.errorbar(
+            x,
+            [v if v is not None else math.nan for v in lf],
+            yerr=le,
+            fmt="o-",
+            ms=3,
+            capsize=2,
+            color=c,
+            label=f"H = {H:g}",
+        )
         bx.plot(x, [singles_fraction(p) for p in pts], "o-", ms=3, color=c, label=f"H = {H:g}")
     for a, lab in ((ax, r"largest fragment $m_\max/M_\mathrm{tot}$"), (bx, "fraction of single spheres (s = 1)")):
         a.axvline(1.0, color="grey", ls=":", lw=0.8)
@@ -204,6 +250,7 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
 def fig_regions(points, H: float, out_dir: str, n_gof: int) -> str:
     """Item 9: p(m) per region of the plate at three v0 and the regions' shares (regionplots.regions)."""
     from ..regionplots import regions
+
     n = len(plots.subset_points(points, H)[1]) + 1
     fig = Figure(figsize=(4.6 * n, 4.4))
     regions(fig, points, H, n_gof=n_gof)
@@ -222,8 +269,14 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
     for H in sorted({it3["thin"], it3["thick"]}):
         a = next(x for x in it3["at"] if x["H"] == H)
         v0s = [v for v in (a["v0_at_v_c"], a["v0_at_half_c"]) if v is not None]
-        figs["3"].append((fig_massdist(points, H, v0s, out_dir, f"massdist_{hname(H)}.png", n_gof,
-                                       f"p(m) at v_c and {it3['v_half']:g} c"), f"p(m) at v_c and 0.5 c, H = {H:g}"))
+        figs["3"].append(
+            (
+                fig_massdist(
+                    points, H, v0s, out_dir, f"massdist_{hname(H)}.png", n_gof, f"p(m) at v_c and {it3['v_half']:g} c"
+                ),
+                f"p(m) at v_c and 0.5 c, H = {H:g}",
+            )
+        )
     figs["3"].append((fig_tau_v0(it3, out_dir), "τ(v0) per H where the verdict quotes one"))
     figs["3"].append((fig_mean_rescaled(points, it3, out_dir), "p(m) rescaled by the mean fragment mass"))
     figs["4"].append((fig_shares(items["4"], out_dir), "share of the fragments and of the mass per class"))
@@ -234,12 +287,22 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
     how = items["9"]["how"]
     if how is not None:
         for H in sorted({p.H for p in points}):
-            figs["9"].append((fig_regions(points, H, out_dir, n_gof),
-                              f"p(m) per region of the plate and the regions' shares, H = {H:g} "
-                              f"({how['variable']} of the fragments' {how['source']})"))
+            figs["9"].append(
+                (
+                    fig_regions(points, H, out_dir, n_gof),
+                    f"p(m) per region of the plate and the regions' shares, H = {H:g} "
+                    f"({how['variable']} of the fragments' {how['source']})",
+                )
+            )
     for H in sorted({it3["thin"], it3["thick"]}):
         below = [r["v0"] for r in items["6"]["rows"] if r["H"] == H]
         if below:
-            figs["6"].append((fig_massdist(points, H, below, out_dir, f"below_v_c_massdist_{hname(H)}.png", n_gof,
-                                           "p(m) below v_c"), f"p(m) below v_c, H = {H:g}"))
+            figs["6"].append(
+                (
+                    fig_massdist(
+                        points, H, below, out_dir, f"below_v_c_massdist_{hname(H)}.png", n_gof, "p(m) below v_c"
+                    ),
+                    f"p(m) below v_c, H = {H:g}",
+                )
+            )
     return figs

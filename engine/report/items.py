@@ -9,6 +9,7 @@ means the grid point nearest an interior v_c: a maximum at the edge of the grid 
 computed here is the mean-mass rescaling of item 3, by the collapse cost of
 :func:`fraglab.engine.analysis.collapse.collapse_cost` (docs/model.md 10.7).
 """
+
 from __future__ import annotations
 
 import math
@@ -48,18 +49,42 @@ def _vc(t: dict) -> float:
 def item_critical(summary: dict) -> dict:
     """Item 1: <M2/M1>(v0) per H with its errors, v_c(H) with its errors, and the weighted
     fit v_c ~ H^alpha over the thicknesses with an interior maximum, with chi2/dof and p."""
-    pts = [{"H": r["H"], "v0": r["v0"], "realisations": r["realisations"], "n_fragments": r["n_fragments"],
-            "M2_over_M1_mp": r["M2_over_M1_mp"], "M2_over_M1_mp_err": r["M2_over_M1_mp_err"]}
-           for r in summary["points"]]
-    keys = ("H", "n_v0", "v_c", "v_c_err", "v_c_err_stat", "v_c_err_grid", "v_c_cell", "v_c_method", "interior",
-            "peak_mp", "peak_mp_err")
+    pts = [
+        {
+            "H": r["H"],
+            "v0": r["v0"],
+            "realisations": r["realisations"],
+            "n_fragments": r["n_fragments"],
+            "M2_over_M1_mp": r["M2_over_M1_mp"],
+            "M2_over_M1_mp_err": r["M2_over_M1_mp_err"],
+        }
+        for r in summary["points"]
+    ]
+    keys = (
+        "H",
+        "n_v0",
+        "v_c",
+        "v_c_err",
+        "v_c_err_stat",
+        "v_c_err_grid",
+        "v_c_cell",
+        "v_c_method",
+        "interior",
+        "peak_mp",
+        "peak_mp_err",
+    )
     vcs = [{k: t.get(k) for k in keys} for t in summary["thickness"]]
     col = summary.get("collapse")
     fit = col["direct"]["alpha"] if col else None
     used = [t["H"] for t in vcs if t["interior"] and t["v_c"] is not None]
-    return {"points": pts, "v_c": vcs, "fit": fit, "fit_thicknesses": used if fit else [],
-            "errors": "<M2/M1>: standard error of the mean over realisations; v_c: bootstrap over realisations "
-                      "and the grid cell's w/sqrt(12) in quadrature (engine.analysis.critical)"}
+    return {
+        "points": pts,
+        "v_c": vcs,
+        "fit": fit,
+        "fit_thicknesses": used if fit else [],
+        "errors": "<M2/M1>: standard error of the mean over realisations; v_c: bootstrap over realisations "
+        "and the grid cell's w/sqrt(12) in quadrature (engine.analysis.critical)",
+    }
 
 
 def item_collapse(summary: dict, critical: dict) -> dict:
@@ -75,16 +100,23 @@ def item_collapse(summary: dict, critical: dict) -> dict:
         if f.get("cost") is not None:
             f["rms_scatter_ln"] = math.sqrt(f["cost"])
         fits[unit] = f
-    out = {"fit": fits, "direct_beta": {u: col["direct"][f"beta_{u}"] for u in ("mp", "Mtot")}, "note": col["note"],
-           "thicknesses": critical["fit_thicknesses"]}
+    out = {
+        "fit": fits,
+        "direct_beta": {u: col["direct"][f"beta_{u}"] for u in ("mp", "Mtot")},
+        "note": col["note"],
+        "thicknesses": critical["fit_thicknesses"],
+    }
     a1, a2 = critical["fit"], fits.get("mp", {})
     if a1 and a1.get("err") is not None and a2.get("alpha_err") is not None:
         diff = a2["alpha"] - a1["exponent"]
         comb = math.hypot(a1["err"], a2["alpha_err"])
-        out["alpha_agreement"] = {"difference": diff, "combined_err": comb,
-                                  "z": abs(diff) / comb if comb > 0 else None,
-                                  "agree": bool(comb > 0 and abs(diff) <= 2 * comb),
-                                  "criterion": "|alpha_collapse - alpha_v_c| <= 2 sqrt(err_1^2 + err_2^2)"}
+        out["alpha_agreement"] = {
+            "difference": diff,
+            "combined_err": comb,
+            "z": abs(diff) / comb if comb > 0 else None,
+            "agree": bool(comb > 0 and abs(diff) <= 2 * comb),
+            "criterion": "|alpha_collapse - alpha_v_c| <= 2 sqrt(err_1^2 + err_2^2)",
+        }
     return out
 
 
@@ -92,13 +124,23 @@ def _tau_row(r: dict) -> dict:
     """One point's tau: the verdict, the MLE window and its diagnostics, LS where quoted."""
     v, mle, ls, ag = r.get("tau_verdict") or {}, r.get("tau_mle") or {}, r.get("tau_ls") or {}, r.get("tau_agreement")
     cmp_ = mle.get("compare") or {}
-    favoured = sorted(alt for alt in ALTERNATIVES if isinstance(cmp_.get(alt), dict) and cmp_[alt].get("verdict") == alt)
+    favoured = sorted(
+        alt for alt in ALTERNATIVES if isinstance(cmp_.get(alt), dict) and cmp_[alt].get("verdict") == alt
+    )
     quoted = v.get("kind") == "power_law" and v.get("tau") is not None
-    return {"H": r["H"], "v0": r["v0"], "n_fragments": r["n_fragments"], "verdict": v,
-            "mle_window": [mle.get("s_lo"), mle.get("s_hi")] if mle else None, "p_gof": mle.get("p_gof"),
-            "alternatives_favoured": favoured, "mle_ls_agree": ag.get("agree") if ag else None,
-            "mle_ls_z": ag.get("z") if ag else None,
-            "ls_tau": ls.get("tau") if quoted else None, "ls_err": ls.get("err") if quoted else None}
+    return {
+        "H": r["H"],
+        "v0": r["v0"],
+        "n_fragments": r["n_fragments"],
+        "verdict": v,
+        "mle_window": [mle.get("s_lo"), mle.get("s_hi")] if mle else None,
+        "p_gof": mle.get("p_gof"),
+        "alternatives_favoured": favoured,
+        "mle_ls_agree": ag.get("agree") if ag else None,
+        "mle_ls_z": ag.get("z") if ag else None,
+        "ls_tau": ls.get("tau") if quoted else None,
+        "ls_err": ls.get("err") if quoted else None,
+    }
 
 
 def mean_rescaling(points: list, v_c: float) -> dict:
@@ -120,9 +162,16 @@ def mean_rescaling(points: list, v_c: float) -> dict:
     c_raw = collapse_cost(raw, log_x=True) if len(use) >= 2 else float("inf")
     c_sc = collapse_cost(scaled, log_x=True) if len(use) >= 2 else float("inf")
     ok = math.isfinite(c_raw) and math.isfinite(c_sc)
-    return {"v0_set": label, "v0": [p.v0 for p in use], "mean_mass": means, "cost_raw": c_raw, "cost_rescaled": c_sc,
-            "rms_raw": math.sqrt(c_raw) if ok else None, "rms_rescaled": math.sqrt(c_sc) if ok else None,
-            "ratio": c_sc / c_raw if ok and c_raw > 0 else None}
+    return {
+        "v0_set": label,
+        "v0": [p.v0 for p in use],
+        "mean_mass": means,
+        "cost_raw": c_raw,
+        "cost_rescaled": c_sc,
+        "rms_raw": math.sqrt(c_raw) if ok else None,
+        "rms_rescaled": math.sqrt(c_sc) if ok else None,
+        "ratio": c_sc / c_raw if ok and c_raw > 0 else None,
+    }
 
 
 def item_tau(summary: dict, points: list) -> dict:
@@ -136,14 +185,27 @@ def item_tau(summary: dict, points: list) -> dict:
         vc = _vc(thick[H])
         a = nearest(rs, vc) if math.isfinite(vc) else None
         b = nearest(rs, V_HALF)
-        at.append({"H": H, "v_c": vc, "v0_at_v_c": a["v0"] if a else None,
-                   "verdict_at_v_c": a["tau_verdict"] if a else None, "v0_at_half_c": b["v0"],
-                   "verdict_at_half_c": b["tau_verdict"]})
+        at.append(
+            {
+                "H": H,
+                "v_c": vc,
+                "v0_at_v_c": a["v0"] if a else None,
+                "verdict_at_v_c": a["tau_verdict"] if a else None,
+                "v0_at_half_c": b["v0"],
+                "verdict_at_half_c": b["tau_verdict"],
+            }
+        )
         pts = sorted((p for p in points if p.H == H), key=lambda p: p.v0)
         rescale.append({"H": H, **mean_rescaling(pts, vc)})
     hs = list(rows)
-    return {"at": at, "thin": hs[0], "thick": hs[-1], "v_half": V_HALF,
-            "tau_v0": [_tau_row(r) for rs in rows.values() for r in rs], "mean_rescaling": rescale}
+    return {
+        "at": at,
+        "thin": hs[0],
+        "thick": hs[-1],
+        "v_half": V_HALF,
+        "tau_v0": [_tau_row(r) for rs in rows.values() for r in rs],
+        "mean_rescaling": rescale,
+    }
 
 
 def _class_verdicts(r: dict) -> dict:
@@ -155,14 +217,30 @@ def item_subsets(summary: dict) -> dict:
     its verdict on p_X(m) (tau where quoted) at every point, at v_c and at the highest v0."""
     rows = _by_H(summary["points"])
     thick = {t["H"]: t for t in summary["thickness"]}
-    shares = [{"H": r["H"], "v0": r["v0"], "number": r["class_fraction"], "mass": r["class_mass_fraction"],
-               "verdicts": _class_verdicts(r)} for rs in rows.values() for r in rs]
+    shares = [
+        {
+            "H": r["H"],
+            "v0": r["v0"],
+            "number": r["class_fraction"],
+            "mass": r["class_mass_fraction"],
+            "verdicts": _class_verdicts(r),
+        }
+        for rs in rows.values()
+        for r in rs
+    ]
     at = []
     for H, rs in rows.items():
         vc = _vc(thick[H])
         a = nearest(rs, vc) if math.isfinite(vc) else None
-        at.append({"H": H, "v0_at_v_c": a["v0"] if a else None, "at_v_c": _class_verdicts(a) if a else None,
-                   "v0_max": rs[-1]["v0"], "at_v0_max": _class_verdicts(rs[-1])})
+        at.append(
+            {
+                "H": H,
+                "v0_at_v_c": a["v0"] if a else None,
+                "at_v_c": _class_verdicts(a) if a else None,
+                "v0_max": rs[-1]["v0"],
+                "at_v0_max": _class_verdicts(rs[-1]),
+            }
+        )
     return {"shares": shares, "at": at}
 
 
@@ -203,12 +281,23 @@ def item_below(summary: dict, points: list) -> dict:
         vc = _vc(thick[r["H"]])
         if not (math.isfinite(vc) and r["v0"] < vc):
             continue
-        out.append({"H": r["H"], "v0": r["v0"], "v0_over_v_c": r["v0"] / vc, "realisations": r["realisations"],
-                    "largest_fraction": r["largest_fraction"], "largest_fraction_err": r["largest_fraction_err"],
-                    "second_largest_fraction": r["second_largest_fraction"], "n_fragments": r["n_fragments"],
-                    "n_fragments_err": r["n_fragments_err"], "singles_fraction": singles[(r["H"], r["v0"])],
-                    "M2_over_M1_mp": r["M2_over_M1_mp"], "M2_over_M1_mp_err": r["M2_over_M1_mp_err"],
-                    "verdict": r["tau_verdict"]})
+        out.append(
+            {
+                "H": r["H"],
+                "v0": r["v0"],
+                "v0_over_v_c": r["v0"] / vc,
+                "realisations": r["realisations"],
+                "largest_fraction": r["largest_fraction"],
+                "largest_fraction_err": r["largest_fraction_err"],
+                "second_largest_fraction": r["second_largest_fraction"],
+                "n_fragments": r["n_fragments"],
+                "n_fragments_err": r["n_fragments_err"],
+                "singles_fraction": singles[(r["H"], r["v0"])],
+                "M2_over_M1_mp": r["M2_over_M1_mp"],
+                "M2_over_M1_mp_err": r["M2_over_M1_mp_err"],
+                "verdict": r["tau_verdict"],
+            }
+        )
     return {"rows": out}
 
 
@@ -223,11 +312,32 @@ def item_regions(summary: dict) -> dict:
             continue
         how = how or {k: rg[k] for k in ("variable", "unit", "source", "site_source", "rule")}
         dz = rg.get("destroyed_zone") or {}
-        rows.append({"H": r["H"], "v0": r["v0"], "boundaries": rg["boundaries"], "r_d": dz.get("r_d"),
-                     "r_d_err": dz.get("err"),
-                     "regions": [{k: g[k] for k in ("name", "lo", "hi", "n_fragments", "fragment_share", "mass_share",
-                                                    "mass_share_without_largest", "single_fraction", "verdict")}
-                                 for g in rg["regions"]]})
+        rows.append(
+            {
+                "H": r["H"],
+                "v0": r["v0"],
+                "boundaries": rg["boundaries"],
+                "r_d": dz.get("r_d"),
+                "r_d_err": dz.get("err"),
+                "regions": [
+                    {
+                        k: g[k]
+                        for k in (
+                            "name",
+                            "lo",
+                            "hi",
+                            "n_fragments",
+                            "fragment_share",
+                            "mass_share",
+                            "mass_share_without_largest",
+                            "single_fraction",
+                            "verdict",
+                        )
+                    }
+                    for g in rg["regions"]
+                ],
+            }
+        )
     return {"how": how, "rows": rows}
 
 
@@ -235,29 +345,69 @@ def item_predictions(items: dict) -> dict:
     """Item 8: the predictions in one list, each with its error, as a reader would quote them."""
     rows = []
     for t in items["1"]["v_c"]:
-        rows.append({"quantity": "v_c / c", "H": t["H"], "value": t["v_c"] if t["interior"] else None,
-                     "err": t["v_c_err"] if t["interior"] else None,
-                     "note": "" if t["interior"] else "maximum at the edge of the grid"})
+        rows.append(
+            {
+                "quantity": "v_c / c",
+                "H": t["H"],
+                "value": t["v_c"] if t["interior"] else None,
+                "err": t["v_c_err"] if t["interior"] else None,
+                "note": "" if t["interior"] else "maximum at the edge of the grid",
+            }
+        )
     fit = items["1"]["fit"]
-    rows.append({"quantity": "alpha from v_c ~ H^alpha", "H": None, "value": fit["exponent"] if fit else None,
-                 "err": fit["err"] if fit else None,
-                 "note": (f"chi2/dof = {fit['chi2_red']:.3g}, p = {fit['p_chi2']:.2g}"
-                          if fit and fit.get("chi2_red") is not None else "")})
+    rows.append(
+        {
+            "quantity": "alpha from v_c ~ H^alpha",
+            "H": None,
+            "value": fit["exponent"] if fit else None,
+            "err": fit["err"] if fit else None,
+            "note": (
+                f"chi2/dof = {fit['chi2_red']:.3g}, p = {fit['p_chi2']:.2g}"
+                if fit and fit.get("chi2_red") is not None
+                else ""
+            ),
+        }
+    )
     col = (items["2"].get("fit") or {}).get("mp") or {}
     for k in ("alpha", "beta"):
-        rows.append({"quantity": f"{k} from the thickness collapse [m_p]", "H": None, "value": col.get(k),
-                     "err": col.get(f"{k}_err"), "note": col.get("err_method", "")})
+        rows.append(
+            {
+                "quantity": f"{k} from the thickness collapse [m_p]",
+                "H": None,
+                "value": col.get(k),
+                "err": col.get(f"{k}_err"),
+                "note": col.get("err_method", ""),
+            }
+        )
     for a in items["3"]["at"]:
         for key, label in (("at_v_c", "at v_c"), ("at_half_c", f"at {items['3']['v_half']:g} c")):
             v = a[f"verdict_{key}"] or {}
-            rows.append({"quantity": f"tau {label}", "H": a["H"], "value": v.get("tau"), "err": v.get("err"),
-                         "note": (f"v0 = {a[f'v0_{key}']:.3g} c" + (", power law with cut-off" if v.get("kind") == "cutoff"
-                                                                   else "")) if a[f"v0_{key}"] is not None else "",
-                         "verdict": v})
+            rows.append(
+                {
+                    "quantity": f"tau {label}",
+                    "H": a["H"],
+                    "value": v.get("tau"),
+                    "err": v.get("err"),
+                    "note": (
+                        f"v0 = {a[f'v0_{key}']:.3g} c"
+                        + (", power law with cut-off" if v.get("kind") == "cutoff" else "")
+                    )
+                    if a[f"v0_{key}"] is not None
+                    else "",
+                    "verdict": v,
+                }
+            )
     for e in items["5"]["by_H"]:
         if not e["classes"]:
             rows.append({"quantity": "gamma", "H": e["H"], "value": None, "err": None, "note": e["reason"]})
         for cls, g in e["classes"].items():
-            rows.append({"quantity": f"gamma ({cls})", "H": e["H"], "value": g.get("gamma"),
-                         "err": g.get("gamma_err"), "note": g.get("note", e.get("reason", ""))})
+            rows.append(
+                {
+                    "quantity": f"gamma ({cls})",
+                    "H": e["H"],
+                    "value": g.get("gamma"),
+                    "err": g.get("gamma_err"),
+                    "note": g.get("note", e.get("reason", "")),
+                }
+            )
     return {"rows": rows}

@@ -14,6 +14,7 @@ that were seeded from one another.  :func:`pool_sweeps` reads them all and retur
   speeds c (velocities are in units of c, docs/model.md 1.1 and 8), are refused: pooled, their
   points would not be one experiment.
 """
+
 from __future__ import annotations
 
 import logging
@@ -41,6 +42,7 @@ class ReportInputError(ValueError):
 @dataclass
 class SweepFile:
     """One input file: its points and attributes, and what it holds."""
+
     path: str
     points: list
     attrs: dict
@@ -55,6 +57,7 @@ class SweepFile:
 @dataclass
 class Pooled:
     """The pooled campaign: points by (H, v0), the files, and what the pooling did."""
+
     points: list
     files: list
     model_version: str
@@ -80,7 +83,7 @@ def find_sweep_files(paths) -> list[str]:
             raise ReportInputError(f"{p}: no such file or directory")
     if not out:
         raise ReportInputError("no sweep file given")
-    unique: dict[str, str] = {}             # a file named twice (or by two paths) is read once
+    unique: dict[str, str] = {}  # a file named twice (or by two paths) is read once
     for f in out:
         unique.setdefault(os.path.realpath(f), f)
     return list(unique.values())
@@ -94,6 +97,7 @@ def read_file(path: str) -> SweepFile:
     """Read one sweep file and list the model versions and sound speeds its realisations
     recorded (a record of 0 or NaN is "not recorded", None)."""
     from ..results_io import read_sweep_h5
+
     try:
         points, attrs = read_sweep_h5(path)
     except OSError as exc:
@@ -130,8 +134,10 @@ def check_consistent(files: list[SweepFile]) -> tuple[str, float | None]:
                 speeds.append(c)
     if len(speeds) > 1:
         names = "; ".join(f"{f.path}: c = {', '.join(_sound_speed_label(c) for c in f.sound_speeds)}" for f in files)
-        raise ReportInputError(f"the files' realisations recorded different sound speeds ({names}); velocities in "
-                               "units of c pool only for one c")
+        raise ReportInputError(
+            f"the files' realisations recorded different sound speeds ({names}); velocities in "
+            "units of c pool only for one c"
+        )
     return (versions[0] if versions else "not recorded"), (speeds[0] if speeds else None)
 
 
@@ -167,7 +173,13 @@ def pool_sweeps(paths) -> Pooled:
     version, c = check_consistent(files)
     points, dups = pool_points(files)
     n_dup = int(sum(dups.values()))
-    log.info("pooled %d files: %d points, %d realisations (%d duplicates left out)", len(files), len(points),
-             sum(p.n_realisations for p in points), n_dup)
-    return Pooled(points=points, files=files, model_version=version, sound_speed=c, n_duplicates=n_dup,
-                  duplicates_by_file=dups)
+    log.info(
+        "pooled %d files: %d points, %d realisations (%d duplicates left out)",
+        len(files),
+        len(points),
+        sum(p.n_realisations for p in points),
+        n_dup,
+    )
+    return Pooled(
+        points=points, files=files, model_version=version, sound_speed=c, n_duplicates=n_dup, duplicates_by_file=dups
+    )

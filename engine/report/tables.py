@@ -1,20 +1,23 @@
 """The report's Markdown: one section per item (issue 18, items 1-8), from the numbers of
 :mod:`.items` and :mod:`.cost`, with the item's figures linked.  Every number goes through
 :mod:`.text`, so a missing one reads "not determined", never NaN."""
+
 from __future__ import annotations
 
 from ..spec import CLASS_NAMES
 from .text import ND, finite, num, pct, pm, table, tau_cell
 
-TITLES = {"1": "<M2/M1> against v0 and the critical velocity v_c(H)",
-          "2": "The thickness collapse <M2/M1>(v0, H) = H^β φ(v0/H^α)",
-          "3": "p(m) at v_c and at 0.5 c, τ(v0), and the mean-mass rescaling",
-          "4": "The bulk, surface and spanning subsets",
-          "5": "The velocity collapse p(m) = v0^γ Ψ(m v0^γ)",
-          "6": "Below v_c: the residue and the small fragments",
-          "7": "Cost and commands",
-          "8": "The predictions in one table",
-          "9": "Where the fragments come from: p(m) by region of the plate"}
+TITLES = {
+    "1": "<M2/M1> against v0 and the critical velocity v_c(H)",
+    "2": "The thickness collapse <M2/M1>(v0, H) = H^β φ(v0/H^α)",
+    "3": "p(m) at v_c and at 0.5 c, τ(v0), and the mean-mass rescaling",
+    "4": "The bulk, surface and spanning subsets",
+    "5": "The velocity collapse p(m) = v0^γ Ψ(m v0^γ)",
+    "6": "Below v_c: the residue and the small fragments",
+    "7": "Cost and commands",
+    "8": "The predictions in one table",
+    "9": "Where the fragments come from: p(m) by region of the plate",
+}
 
 
 def _figures(figs) -> str:
@@ -29,23 +32,50 @@ def _section(key: str, body: list[str], figs=None) -> str:
 
 
 def md_critical(it: dict, figs=None) -> str:
-    pts = table(["H", "v0/c", "realisations", "<n_frag>", "<M2/M1> [m_p]"],
-                [[f"{r['H']:g}", f"{r['v0']:.4g}", r["realisations"], num(r["n_fragments"]),
-                  pm(r["M2_over_M1_mp"], r["M2_over_M1_mp_err"])] for r in it["points"]])
-    vcs = table(["H", "v0 points", "v_c/c", "error (stat, grid)", "method", "peak <M2/M1> [m_p]"],
-                [[f"{t['H']:g}", t["n_v0"], pm(t["v_c"], t["v_c_err"]) if t["interior"] else ND,
-                  f"{num(t['v_c_err_stat'], 2)}, {num(t['v_c_err_grid'], 2)}" if t["interior"] else ND,
-                  (f"{t['v_c_method']} in [{t['v_c_cell'][0]:.3g}, {t['v_c_cell'][1]:.3g}]" if t["interior"] else
-                   "maximum at the edge of the v0 grid: not a peak"), pm(t["peak_mp"], t["peak_mp_err"])]
-                 for t in it["v_c"]])
+    pts = table(
+        ["H", "v0/c", "realisations", "<n_frag>", "<M2/M1> [m_p]"],
+        [
+            [
+                f"{r['H']:g}",
+                f"{r['v0']:.4g}",
+                r["realisations"],
+                num(r["n_fragments"]),
+                pm(r["M2_over_M1_mp"], r["M2_over_M1_mp_err"]),
+            ]
+            for r in it["points"]
+        ],
+    )
+    vcs = table(
+        ["H", "v0 points", "v_c/c", "error (stat, grid)", "method", "peak <M2/M1> [m_p]"],
+        [
+            [
+                f"{t['H']:g}",
+                t["n_v0"],
+                pm(t["v_c"], t["v_c_err"]) if t["interior"] else ND,
+                f"{num(t['v_c_err_stat'], 2)}, {num(t['v_c_err_grid'], 2)}" if t["interior"] else ND,
+                (
+                    f"{t['v_c_method']} in [{t['v_c_cell'][0]:.3g}, {t['v_c_cell'][1]:.3g}]"
+                    if t["interior"]
+                    else "maximum at the edge of the v0 grid: not a peak"
+                ),
+                pm(t["peak_mp"], t["peak_mp_err"]),
+            ]
+            for t in it["v_c"]
+        ],
+    )
     f = it["fit"]
     if not f or not finite(f.get("exponent")):
         fit = "Power-law fit v_c ∝ H^α: not determined (needs two thicknesses with an interior maximum)."
     else:
-        q = (f"χ²/dof = {num(f['chi2_red'])} with {f['dof']} degrees of freedom, p = {num(f['p_chi2'], 2)}"
-             if finite(f.get("chi2_red")) else "no quality measure (it needs three thicknesses with v_c errors)")
-        fit = (f"Weighted power-law fit v_c ∝ H^α over H = {', '.join(f'{h:g}' for h in it['fit_thicknesses'])}: "
-               f"**α = {pm(f['exponent'], f.get('err'))}**; {q}.")
+        q = (
+            f"χ²/dof = {num(f['chi2_red'])} with {f['dof']} degrees of freedom, p = {num(f['p_chi2'], 2)}"
+            if finite(f.get("chi2_red"))
+            else "no quality measure (it needs three thicknesses with v_c errors)"
+        )
+        fit = (
+            f"Weighted power-law fit v_c ∝ H^α over H = {', '.join(f'{h:g}' for h in it['fit_thicknesses'])}: "
+            f"**α = {pm(f['exponent'], f.get('err'))}**; {q}."
+        )
     return _section("1", [f"Errors: {it['errors']}.", pts, vcs, fit], figs)
 
 
@@ -57,23 +87,38 @@ def md_collapse(it: dict, figs=None) -> str:
         if "alpha" not in f:
             rows.append([unit, ND, ND, ND, ND, f.get("error", "")])
             continue
-        rows.append(["m_p" if unit == "mp" else "M_tot", pm(f["alpha"], f["alpha_err"]), pm(f["beta"], f["beta_err"]),
-                     num(f["cost"]), num(f.get("rms_scatter_ln"), 2), f"{f['err_method']} ({f['n_boot']} resamples)"])
+        rows.append(
+            [
+                "m_p" if unit == "mp" else "M_tot",
+                pm(f["alpha"], f["alpha_err"]),
+                pm(f["beta"], f["beta_err"]),
+                num(f["cost"]),
+                num(f.get("rms_scatter_ln"), 2),
+                f"{f['err_method']} ({f['n_boot']} resamples)",
+            ]
+        )
     t = table(["<M2/M1> unit", "α", "β", "cost", "rms scatter of ln <M2/M1>", "errors"], rows)
     d = it["direct_beta"]
-    direct = (f"Direct β from the peak heights <M2/M1>_max ∝ H^β: {pm(d['mp']['exponent'], d['mp']['err'])} [m_p], "
-              f"{pm(d['Mtot']['exponent'], d['Mtot']['err'])} [M_tot] ({it['note']}).")
+    direct = (
+        f"Direct β from the peak heights <M2/M1>_max ∝ H^β: {pm(d['mp']['exponent'], d['mp']['err'])} [m_p], "
+        f"{pm(d['Mtot']['exponent'], d['Mtot']['err'])} [M_tot] ({it['note']})."
+    )
     ag = it.get("alpha_agreement")
     if ag and finite(ag.get("z")):
-        agree = (f"α from the collapse against α from v_c(H) (item 1): difference {num(ag['difference'])}, "
-                 f"{num(ag['z'], 2)} combined errors: **{'they agree' if ag['agree'] else 'they disagree'}** "
-                 f"({ag['criterion']}).")
+        agree = (
+            f"α from the collapse against α from v_c(H) (item 1): difference {num(ag['difference'])}, "
+            f"{num(ag['z'], 2)} combined errors: **{'they agree' if ag['agree'] else 'they disagree'}** "
+            f"({ag['criterion']})."
+        )
     else:
         agree = "Agreement of α from the collapse with α from v_c(H): not determined (an error is missing)."
-    qual = ("Quality: the cost is the mean over the common v0/H^α grid of the variance of ln <M2/M1> between "
-            "the collapsed curves (docs/analysis.md); its square root is their rms relative scatter.")
-    return _section("2", [f"Thicknesses: {', '.join(f'{h:g}' for h in it['thicknesses'])}.", t, qual, direct, agree],
-                    figs)
+    qual = (
+        "Quality: the cost is the mean over the common v0/H^α grid of the variance of ln <M2/M1> between "
+        "the collapsed curves (docs/analysis.md); its square root is their rms relative scatter."
+    )
+    return _section(
+        "2", [f"Thicknesses: {', '.join(f'{h:g}' for h in it['thicknesses'])}.", t, qual, direct, agree], figs
+    )
 
 
 def _window(w) -> str:
@@ -88,43 +133,98 @@ def _mle_ls(r: dict) -> str:
 
 
 def md_tau(it: dict, figs=None) -> str:
-    at = table(["H", "v_c/c", "v0/c nearest v_c", "verdict on p(m)", f"v0/c nearest {it['v_half']:g} c", "verdict"],
-               [[f"{a['H']:g}", num(a["v_c"]), num(a["v0_at_v_c"]), tau_cell(a["verdict_at_v_c"]),
-                 num(a["v0_at_half_c"]), tau_cell(a["verdict_at_half_c"])] for a in it["at"]])
-    rows = [[f"{r['H']:g}", f"{r['v0']:.4g}", num(r["n_fragments"]), tau_cell(r["verdict"]), _window(r["mle_window"]),
-             num(r["p_gof"], 2) if r["p_gof"] is not None else "not computed",
-             ", ".join(a.replace("_", " ") for a in r["alternatives_favoured"]) or "none", _mle_ls(r)]
-            for r in it["tau_v0"]]
-    tv = table(["H", "v0/c", "<n_frag>", "verdict (τ where quoted)", "MLE window s", "goodness-of-fit p",
-                "alternatives favoured (Vuong)", "MLE vs LS"], rows)
-    resc = table(["H", "v0 used", "rms of ln p, raw", "rms of ln p, m/<m>", "cost ratio rescaled/raw"],
-                 [[f"{r['H']:g}", r["v0_set"], num(r["rms_raw"], 2), num(r["rms_rescaled"], 2), num(r["ratio"], 2)]
-                  for r in it["mean_rescaling"]])
-    note = ("τ is the discrete MLE with its bootstrap error, quoted only where the verdict quotes one "
-            "(docs/analysis.md, \"Verdict\"); the window, the goodness of fit and the model comparison are those "
-            "of the power-law fit.")
-    resc_note = ("Mean-mass rescaling: x = m/<m>, y = <m> p(m) with <m> the mean fragment mass of each point; "
-                 "the rms is the square root of the collapse cost (variance of ln p between curves, bins of at "
-                 "least 10 fragments). A ratio well below 1 means that the rescaling collapses the curves.")
+    at = table(
+        ["H", "v_c/c", "v0/c nearest v_c", "verdict on p(m)", f"v0/c nearest {it['v_half']:g} c", "verdict"],
+        [
+            [
+                f"{a['H']:g}",
+                num(a["v_c"]),
+                num(a["v0_at_v_c"]),
+                tau_cell(a["verdict_at_v_c"]),
+                num(a["v0_at_half_c"]),
+                tau_cell(a["verdict_at_half_c"]),
+            ]
+            for a in it["at"]
+        ],
+    )
+    rows = [
+        [
+            f"{r['H']:g}",
+            f"{r['v0']:.4g}",
+            num(r["n_fragments"]),
+            tau_cell(r["verdict"]),
+            _window(r["mle_window"]),
+            num(r["p_gof"], 2) if r["p_gof"] is not None else "not computed",
+            ", ".join(a.replace("_", " ") for a in r["alternatives_favoured"]) or "none",
+            _mle_ls(r),
+        ]
+        for r in it["tau_v0"]
+    ]
+    tv = table(
+        [
+            "H",
+            "v0/c",
+            "<n_frag>",
+            "verdict (τ where quoted)",
+            "MLE window s",
+            "goodness-of-fit p",
+            "alternatives favoured (Vuong)",
+            "MLE vs LS",
+        ],
+        rows,
+    )
+    resc = table(
+        ["H", "v0 used", "rms of ln p, raw", "rms of ln p, m/<m>", "cost ratio rescaled/raw"],
+        [
+            [f"{r['H']:g}", r["v0_set"], num(r["rms_raw"], 2), num(r["rms_rescaled"], 2), num(r["ratio"], 2)]
+            for r in it["mean_rescaling"]
+        ],
+    )
+    note = (
+        "τ is the discrete MLE with its bootstrap error, quoted only where the verdict quotes one "
+        '(docs/analysis.md, "Verdict"); the window, the goodness of fit and the model comparison are those '
+        "of the power-law fit."
+    )
+    resc_note = (
+        "Mean-mass rescaling: x = m/<m>, y = <m> p(m) with <m> the mean fragment mass of each point; "
+        "the rms is the square root of the collapse cost (variance of ln p between curves, bins of at "
+        "least 10 fragments). A ratio well below 1 means that the rescaling collapses the curves."
+    )
     return _section("3", [at, note, tv, resc_note, resc], figs)
 
 
 def md_subsets(it: dict, figs=None) -> str:
-    sh = table(["H", "v0/c"] + [f"{c} (number)" for c in CLASS_NAMES] + [f"{c} (mass)" for c in CLASS_NAMES],
-               [[f"{r['H']:g}", f"{r['v0']:.4g}"] + [pct(r["number"][c]) for c in CLASS_NAMES]
-                + [pct(r["mass"][c]) for c in CLASS_NAMES] for r in it["shares"]])
+    sh = table(
+        ["H", "v0/c"] + [f"{c} (number)" for c in CLASS_NAMES] + [f"{c} (mass)" for c in CLASS_NAMES],
+        [
+            [f"{r['H']:g}", f"{r['v0']:.4g}"]
+            + [pct(r["number"][c]) for c in CLASS_NAMES]
+            + [pct(r["mass"][c]) for c in CLASS_NAMES]
+            for r in it["shares"]
+        ],
+    )
     at_rows = []
     for a in it["at"]:
         for label, v0, vs in (("≈ v_c", a["v0_at_v_c"], a["at_v_c"]), ("highest v0", a["v0_max"], a["at_v0_max"])):
             if vs is not None:
                 at_rows.append([f"{a['H']:g}", f"{label}: {v0:.4g}"] + [tau_cell(vs[c]) for c in CLASS_NAMES])
     at = table(["H", "v0/c"] + list(CLASS_NAMES), at_rows)
-    allv = table(["H", "v0/c"] + list(CLASS_NAMES),
-                 [[f"{r['H']:g}", f"{r['v0']:.4g}"] + [tau_cell(r["verdicts"][c]) for c in CLASS_NAMES]
-                  for r in it["shares"]])
-    return _section("4", ["Share of the fragments (number) and of the mass, per class:", sh,
-                          "Verdict on p_X(m) per class at v_c and at the highest v0 (τ where quoted):", at,
-                          "Verdict per class at every point:", allv], figs)
+    allv = table(
+        ["H", "v0/c"] + list(CLASS_NAMES),
+        [[f"{r['H']:g}", f"{r['v0']:.4g}"] + [tau_cell(r["verdicts"][c]) for c in CLASS_NAMES] for r in it["shares"]],
+    )
+    return _section(
+        "4",
+        [
+            "Share of the fragments (number) and of the mass, per class:",
+            sh,
+            "Verdict on p_X(m) per class at v_c and at the highest v0 (τ where quoted):",
+            at,
+            "Verdict per class at every point:",
+            allv,
+        ],
+        figs,
+    )
 
 
 def _param(m: dict, key: str) -> str:
@@ -140,8 +240,13 @@ def _master(m) -> list[str]:
         return ["Ψ does not fit: not determined"] + [ND] * 4
     cut = m.get("constrained")
     q = f"{num(m.get('chi2_red'), 2)} (p = {num(m.get('p_chi2'), 2)})"
-    return [_param(m, "tau"), _param(m, "x_star") if cut else ND + " (no cut-off)",
-            _param(m, "kappa") if cut else ND + " (no cut-off)", _param(m, "A"), q]
+    return [
+        _param(m, "tau"),
+        _param(m, "x_star") if cut else ND + " (no cut-off)",
+        _param(m, "kappa") if cut else ND + " (no cut-off)",
+        _param(m, "A"),
+        q,
+    ]
 
 
 def md_velocity(it: dict, figs=None) -> str:
@@ -153,47 +258,90 @@ def md_velocity(it: dict, figs=None) -> str:
             if g.get("gamma") is None:
                 rows.append([f"{e['H']:g}", cls, f"not determined: {g.get('note', '')}"] + [ND] * 5)
                 continue
-            rows.append([f"{e['H']:g}", cls, f"{pm(g['gamma'], g.get('gamma_err'))} ({g.get('n_boot', 0)} resamples)"]
-                        + _master(g.get("master")))
+            rows.append(
+                [f"{e['H']:g}", cls, f"{pm(g['gamma'], g.get('gamma_err'))} ({g.get('n_boot', 0)} resamples)"]
+                + _master(g.get("master"))
+            )
     t = table(["H", "fragments", "γ", "Ψ: τ", "x*", "κ", "A", "χ²/dof (p)"], rows)
-    note = ("γ by the collapse cost over the v0 above v_c, its error the bootstrap over realisations; Ψ = A x^-τ "
-            "exp(-(x/x*)^κ) fitted to the collapsed points (errors: bootstrap with γ refitted, docs/analysis.md). "
-            "Where the data show no cut-off, x* and κ are not determined; a parameter whose error exceeds its size "
-            "is not determined either.")
+    note = (
+        "γ by the collapse cost over the v0 above v_c, its error the bootstrap over realisations; Ψ = A x^-τ "
+        "exp(-(x/x*)^κ) fitted to the collapsed points (errors: bootstrap with γ refitted, docs/analysis.md). "
+        "Where the data show no cut-off, x* and κ are not determined; a parameter whose error exceeds its size "
+        "is not determined either."
+    )
     return _section("5", [note, t], figs)
 
 
 def md_below(it: dict, figs=None) -> str:
     if not it["rows"]:
         return _section("6", ["No point lies below v_c (or no v_c is determined)."], figs)
-    t = table(["H", "v0/c", "v0/v_c", "realisations", "m_max/M_tot", "m_2nd/M_tot", "<n_frag>", "single spheres",
-               "<M2/M1> [m_p]", "verdict on p(m)"],
-              [[f"{r['H']:g}", f"{r['v0']:.4g}", num(r["v0_over_v_c"], 2), r["realisations"],
-                pm(r["largest_fraction"], r["largest_fraction_err"]), num(r["second_largest_fraction"]),
-                pm(r["n_fragments"], r["n_fragments_err"]), pct(r["singles_fraction"]),
-                pm(r["M2_over_M1_mp"], r["M2_over_M1_mp_err"]), tau_cell(r["verdict"])] for r in it["rows"]])
-    return _section("6", ["Every point below v_c: the largest fragment (the residue), the second largest, the "
-                          "fragment count and the share of single spheres among the fragments.", t], figs)
+    t = table(
+        [
+            "H",
+            "v0/c",
+            "v0/v_c",
+            "realisations",
+            "m_max/M_tot",
+            "m_2nd/M_tot",
+            "<n_frag>",
+            "single spheres",
+            "<M2/M1> [m_p]",
+            "verdict on p(m)",
+        ],
+        [
+            [
+                f"{r['H']:g}",
+                f"{r['v0']:.4g}",
+                num(r["v0_over_v_c"], 2),
+                r["realisations"],
+                pm(r["largest_fraction"], r["largest_fraction_err"]),
+                num(r["second_largest_fraction"]),
+                pm(r["n_fragments"], r["n_fragments_err"]),
+                pct(r["singles_fraction"]),
+                pm(r["M2_over_M1_mp"], r["M2_over_M1_mp_err"]),
+                tau_cell(r["verdict"]),
+            ]
+            for r in it["rows"]
+        ],
+    )
+    return _section(
+        "6",
+        [
+            "Every point below v_c: the largest fragment (the residue), the second largest, the "
+            "fragment count and the share of single spheres among the fragments.",
+            t,
+        ],
+        figs,
+    )
 
 
 def md_cost(it: dict) -> str:
-    t = table(["H", "realisations", "timed", "core-hours", "mean per realisation [s]"],
-              [[f"{r['H']:g}", r["realisations"], r["timed"], f"{r['core_hours']:.3g}", num(r["mean_s"])]
-               for r in it["by_H"]] + [["all", it["total_realisations"], "", f"{it['total_core_hours']:.3g}", ""]])
-    files = table(["file", "realisations", "left out as duplicates", "core-hours", "note"],
-                  [[f["file"], f["realisations"], f["duplicates"], f"{f['core_hours']:.3g}", f["note"] or ""]
-                   for f in it["files"]])
+    t = table(
+        ["H", "realisations", "timed", "core-hours", "mean per realisation [s]"],
+        [[f"{r['H']:g}", r["realisations"], r["timed"], f"{r['core_hours']:.3g}", num(r["mean_s"])] for r in it["by_H"]]
+        + [["all", it["total_realisations"], "", f"{it['total_core_hours']:.3g}", ""]],
+    )
+    files = table(
+        ["file", "realisations", "left out as duplicates", "core-hours", "note"],
+        [
+            [f["file"], f["realisations"], f["duplicates"], f"{f['core_hours']:.3g}", f["note"] or ""]
+            for f in it["files"]
+        ],
+    )
     cmds = "\n".join(f"# {f['file']}\n{f['command'] or '# no command recorded'}" for f in it["files"])
-    return _section("7", [f"Core-hours from {it['note']}.", t, files, "Commands (from each file's sweep_spec):",
-                          f"```\n{cmds}\n```"])
+    return _section(
+        "7",
+        [f"Core-hours from {it['note']}.", t, files, "Commands (from each file's sweep_spec):", f"```\n{cmds}\n```"],
+    )
 
 
 def md_predictions(it: dict) -> str:
     rows = []
     for r in it["rows"]:
         v = r.get("verdict")
-        val = pm(r["value"], r["err"]) if finite(r["value"]) else (
-            f"not quoted: {tau_cell(v)}" if v is not None else ND)
+        val = (
+            pm(r["value"], r["err"]) if finite(r["value"]) else (f"not quoted: {tau_cell(v)}" if v is not None else ND)
+        )
         rows.append([r["quantity"], f"{r['H']:g}" if r["H"] is not None else "all", val, r.get("note") or ""])
     return _section("8", [table(["quantity", "H", "value ± error", "note"], rows)])
 
@@ -202,22 +350,56 @@ def md_regions(it: dict, figs=None) -> str:
     how = it["how"]
     if how is None:
         return _section("9", ["No region split (the summary was made without regions)."])
-    intro = (f"Each fragment's place: {how['variable']} [{how['unit']}] of its {how['source']} from the impact site "
-             f"({how['site_source']}). Regions: {how['rule']}. Shares: of the fragments, of the mass (mean of "
-             "region mass / M_tot over realisations) and of the mass without each realisation's largest fragment; "
-             "verdict on the region's p(s) (τ where quoted; docs/analysis.md, \"Regions of the plate\").")
+    intro = (
+        f"Each fragment's place: {how['variable']} [{how['unit']}] of its {how['source']} from the impact site "
+        f"({how['site_source']}). Regions: {how['rule']}. Shares: of the fragments, of the mass (mean of "
+        "region mass / M_tot over realisations) and of the mass without each realisation's largest fragment; "
+        'verdict on the region\'s p(s) (τ where quoted; docs/analysis.md, "Regions of the plate").'
+    )
     rows = []
     for r in it["rows"]:
         rd = pm(r["r_d"], r["r_d_err"]) if r["r_d"] is not None else ND
         for g in r["regions"]:
-            rows.append([f"{r['H']:g}", f"{r['v0']:.4g}", rd, g["name"], g["n_fragments"], pct(g["fragment_share"]),
-                         pct(g["mass_share"]), pct(g["mass_share_without_largest"]), pct(g["single_fraction"]),
-                         tau_cell(g["verdict"])])
-    tab = table(["H", "v0/c", "r_d [<d>]", "region", "fragments", "share (number)", "share (mass)",
-                 "share (mass without the largest)", "single spheres", "verdict"], rows)
+            rows.append(
+                [
+                    f"{r['H']:g}",
+                    f"{r['v0']:.4g}",
+                    rd,
+                    g["name"],
+                    g["n_fragments"],
+                    pct(g["fragment_share"]),
+                    pct(g["mass_share"]),
+                    pct(g["mass_share_without_largest"]),
+                    pct(g["single_fraction"]),
+                    tau_cell(g["verdict"]),
+                ]
+            )
+    tab = table(
+        [
+            "H",
+            "v0/c",
+            "r_d [<d>]",
+            "region",
+            "fragments",
+            "share (number)",
+            "share (mass)",
+            "share (mass without the largest)",
+            "single spheres",
+            "verdict",
+        ],
+        rows,
+    )
     return _section("9", [intro, tab], figs)
 
 
-RENDER = {"1": md_critical, "2": md_collapse, "3": md_tau, "4": md_subsets, "5": md_velocity, "6": md_below,
-          "7": lambda it, figs=None: md_cost(it), "8": lambda it, figs=None: md_predictions(it),
-          "9": md_regions}
+RENDER = {
+    "1": md_critical,
+    "2": md_collapse,
+    "3": md_tau,
+    "4": md_subsets,
+    "5": md_velocity,
+    "6": md_below,
+    "7": lambda it, figs=None: md_cost(it),
+    "8": lambda it, figs=None: md_predictions(it),
+    "9": md_regions,
+}

@@ -1,5 +1,6 @@
 """The wording of the report's tables: numbers with errors, and "not determined" where a
 number is missing or not finite (no NaN in any text)."""
+
 from __future__ import annotations
 
 from .. import textfmt
@@ -41,8 +42,13 @@ def tau_cell(v: dict | None) -> str:
         return f"power law, τ = {pm(v['tau'], v.get('err'))}{win}"
     if v.get("tau") is not None and kind == "cutoff":
         return f"cut-off, τ = {pm(v['tau'], v.get('err'))}, s* = {pm(v.get('s_star'), v.get('s_star_err'))}{win}"
-    return {"curved": "curved: no single τ", "too_few": "too few fragments", "cutoff": "cut-off (τ not quoted)",
-            "out_of_range": "exponent out of (1, 4)", "untested": "no verdict"}.get(str(kind), str(kind)) + win
+    return {
+        "curved": "curved: no single τ",
+        "too_few": "too few fragments",
+        "cutoff": "cut-off (τ not quoted)",
+        "out_of_range": "exponent out of (1, 4)",
+        "untested": "no verdict",
+    }.get(str(kind), str(kind)) + win
 
 
 def hname(H: float) -> str:

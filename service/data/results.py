@@ -15,6 +15,7 @@
   ``results_damaged`` (bytes kept for inspection), and every task that took its result
   from it is queued again, so that the realisation is computed afresh (:func:`set_aside`).
 """
+
 from __future__ import annotations
 
 import json
@@ -57,35 +58,54 @@ def read_stored(row, what: str) -> RealisationResult:
     data = bytes(row["data"])
     got = db.sha256_hex(data)
     if got != row["sha256"]:
-        raise CorruptResult(f"the stored result of {what} is corrupt: its bytes do not match the SHA-256 stored "
-                            f"with them (stored {row['sha256'][:16] or 'none'}, now {got[:16]})")
+        raise CorruptResult(
+            f"the stored result of {what} is corrupt: its bytes do not match the SHA-256 stored "
+            f"with them (stored {row['sha256'][:16] or 'none'}, now {got[:16]})"
+        )
     try:
         return decode_result(data, row["encoding"])
     except (zlib.error, ValueError, KeyError, TypeError) as e:
-        raise CorruptResult(f"the stored result of {what} is corrupt and cannot be read: "
-                            f"{type(e).__name__}: {e}") from None
+        raise CorruptResult(
+            f"the stored result of {what} is corrupt and cannot be read: {type(e).__name__}: {e}"
+        ) from None
 
 
 def _chunks(values: list[str], n: int = 500):
     for i in range(0, len(values), n):
-        yield values[i:i + n]
+        yield values[i : i + n]
 
 
-def insert_result(conn, spec_hash: str, result: RealisationResult, blob: bytes, *, task_id: int, now: float,
-                  engine_digest: str) -> None:
+def insert_result(
+    conn, spec_hash: str, result: RealisationResult, blob: bytes, *, task_id: int, now: float, engine_digest: str
+) -> None:
     """Store ``result`` (its bytes ``blob``) unless the same spec is stored already; then the
     two must agree (:class:`ResultConflict` otherwise), and a stored row that fails its
     checksum is set aside and replaced.  Runs inside the caller's write transaction."""
+
     def insert():
-        return conn.execute("INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data, sha256,"
-                            " n_fragments, wall_time, task_id, created_at, engine_digest)"
-                            " VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?, ?, ?)",
-                            (spec_hash, MODEL_VERSION, blob, db.sha256_hex(blob), result.n_fragments,
-                             float(result.wall_time), task_id, now, engine_digest)).rowcount
+        return conn.execute(
+            "INSERT OR IGNORE INTO results (spec_hash, model_version, encoding, data, sha256,"
+            " n_fragments, wall_time, task_id, created_at, engine_digest)"
+            " VALUES (?, ?, 'json+zlib', ?, ?, ?, ?, ?, ?, ?)",
+            (
+                spec_hash,
+                MODEL_VERSION,
+                blob,
+                db.sha256_hex(blob),
+                result.n_fragments,
+                float(result.wall_time),
+                task_id,
+                now,
+                engine_digest,
+            ),
+        ).rowcount
+
     if insert():
         return
-    row = conn.execute("SELECT encoding, data, sha256, engine_digest FROM results"
-                       " WHERE spec_hash = ? AND model_version = ?", (spec_hash, MODEL_VERSION)).fetchone()
+    row = conn.execute(
+        "SELECT encoding, data, sha256, engine_digest FROM results WHERE spec_hash = ? AND model_version = ?",
+        (spec_hash, MODEL_VERSION),
+    ).fetchone()
     try:
         stored = read_stored(row, f"spec hash {spec_hash[:16]}")
     except CorruptResult as e:
@@ -96,7 +116,8 @@ def insert_result(conn, spec_hash: str, result: RealisationResult, blob: bytes, 
         raise ResultConflict(
             f"the result computed for spec hash {spec_hash[:16]} differs from the one stored for {MODEL_VERSION} "
             f"(stored by engine {row['engine_digest'] or 'unknown'}, computed by engine {engine_digest}): the "
-            "stored result is kept; code that changes results must bump MODEL_VERSION")
+            "stored result is kept; code that changes results must bump MODEL_VERSION"
+        )
 
 
 def set_aside(conn, spec_hashes: Iterable[str], reason: str, now: float) -> set[str]:
@@ -106,22 +127,32 @@ def set_aside(conn, spec_hashes: Iterable[str], reason: str, now: float) -> set[
     touched: set[str] = set()
     for chunk in _chunks(hashes):
         q = ",".join("?" * len(chunk))
-        conn.execute("INSERT INTO results_damaged (spec_hash, model_version, encoding, data, sha256, engine_digest,"
-                     " created_at, set_aside_at, reason)"
-                     " SELECT spec_hash, model_version, encoding, data, sha256, engine_digest, created_at, ?, ?"
-                     f" FROM results WHERE model_version = ? AND spec_hash IN ({q})",
-                     (now, reason[:1000], MODEL_VERSION, *chunk))
+        conn.execute(
+            "INSERT INTO results_damaged (spec_hash, model_version, encoding, data, sha256, engine_digest,"
+            " created_at, set_aside_at, reason)"
+            " SELECT spec_hash, model_version, encoding, data, sha256, engine_digest, created_at, ?, ?"
+            f" FROM results WHERE model_version = ? AND spec_hash IN ({q})",
+            (now, reason[:1000], MODEL_VERSION, *chunk),
+        )
         conn.execute(f"DELETE FROM results WHERE model_version = ? AND spec_hash IN ({q})", (MODEL_VERSION, *chunk))
-        touched.update(r[0] for r in conn.execute(
-            f"UPDATE tasks SET status = '{QUEUED}', from_store = 0, attempts = 0, run_after = 0, error = NULL,"
-            f" finished_at = NULL WHERE status = '{SUCCEEDED}' AND spec_hash IN ({q})"
-            " AND sweep_id IN (SELECT id FROM sweeps WHERE model_version = ?) RETURNING sweep_id",
-            (*chunk, MODEL_VERSION)))
+        touched.update(
+            r[0]
+            for r in conn.execute(
+                f"UPDATE tasks SET status = '{QUEUED}', from_store = 0, attempts = 0, run_after = 0, error = NULL,"
+                f" finished_at = NULL WHERE status = '{SUCCEEDED}' AND spec_hash IN ({q})"
+                " AND sweep_id IN (SELECT id FROM sweeps WHERE model_version = ?) RETURNING sweep_id",
+                (*chunk, MODEL_VERSION),
+            )
+        )
     for sid in touched:
         conn.execute("UPDATE sweeps SET finished_at = NULL WHERE id = ?", (sid,))
     if hashes:
-        log.error("set aside %d damaged stored result(s) (%s), their tasks queued again: %s", len(hashes),
-                  ", ".join(h[:16] for h in hashes[:5]), reason)
+        log.error(
+            "set aside %d damaged stored result(s) (%s), their tasks queued again: %s",
+            len(hashes),
+            ", ".join(h[:16] for h in hashes[:5]),
+            reason,
+        )
     return touched
 
 
@@ -130,9 +161,13 @@ def _stored_among(conn, hashes: Iterable[str], condition: str = "") -> set[str]:
     out: set[str] = set()
     for chunk in _chunks(sorted(set(hashes))):
         q = ",".join("?" * len(chunk))
-        out.update(r[0] for r in conn.execute(
-            f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q}){condition}",
-            (MODEL_VERSION, *chunk)))
+        out.update(
+            r[0]
+            for r in conn.execute(
+                f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q}){condition}",
+                (MODEL_VERSION, *chunk),
+            )
+        )
     return out
 
 
@@ -148,8 +183,12 @@ def stored_hashes(conn, hashes: Iterable[str]) -> set[str]:
 
 def is_stored(conn, spec_hash: str) -> bool:
     """Whether the store holds a row for ``spec_hash`` (sound or not)."""
-    return conn.execute("SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?",
-                        (spec_hash, MODEL_VERSION)).fetchone() is not None
+    return (
+        conn.execute(
+            "SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?", (spec_hash, MODEL_VERSION)
+        ).fetchone()
+        is not None
+    )
 
 
 class ResultStore:
@@ -170,8 +209,10 @@ class ResultStore:
 
     def get_result(self, spec_hash: str) -> RealisationResult | None:
         """The stored result (checksum verified: :class:`CorruptResult` otherwise), or None."""
-        row = self.db.conn.execute("SELECT encoding, data, sha256 FROM results WHERE spec_hash = ?"
-                                   " AND model_version = ?", (spec_hash, MODEL_VERSION)).fetchone()
+        row = self.db.conn.execute(
+            "SELECT encoding, data, sha256 FROM results WHERE spec_hash = ? AND model_version = ?",
+            (spec_hash, MODEL_VERSION),
+        ).fetchone()
         return read_stored(row, f"spec hash {spec_hash[:16]}") if row else None
 
     def set_aside(self, spec_hashes: Iterable[str], reason: str) -> set[str]:

@@ -5,6 +5,7 @@ counts of its tasks, and which sweep states are terminal.
 A task's and a worker's states are stored, not derived: :class:`fraglab.service.db.TaskState`
 and :class:`fraglab.service.db.WorkerState`, each checked by the schema.
 """
+
 from __future__ import annotations
 
 import enum
@@ -81,5 +82,5 @@ def cell_state(counts: Mapping[str, int]) -> CellState:
     if counts.get("cancelled") and not counts.get("queued"):
         return CellState.CANCELLED
     if counts.get("succeeded"):
-        return CellState.RUNNING          # partly done, more to come
+        return CellState.RUNNING  # partly done, more to come
     return CellState.QUEUED

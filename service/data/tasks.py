@@ -22,6 +22,7 @@ Task life cycle::
 * Every time (leases, back-offs, finish times) comes from the database's clock
   (:class:`fraglab.service.db.Database`).
 """
+
 from __future__ import annotations
 
 import json
@@ -61,8 +62,8 @@ class Task:
 
 @dataclass(frozen=True)
 class Heartbeat:
-    ok: bool                  # False: the lease is lost, stop and forget the task
-    cancel_requested: bool    # True: the sweep was cancelled, stop the run
+    ok: bool  # False: the lease is lost, stop and forget the task
+    cancel_requested: bool  # True: the sweep was cancelled, stop the run
 
 
 class TaskQueue:
@@ -85,13 +86,24 @@ class TaskQueue:
                 f"                   AND o.status = '{RUNNING}')"
                 "   ORDER BY t.priority DESC, t.id LIMIT 1)"
                 " RETURNING id, sweep_id, h, v0, realisation, seed, spec_hash, attempts, max_attempts",
-                {"w": worker_id, "exp": now + lease_s, "now": now}).fetchone()
-            if row is not None:         # busy from the claim on, not from its first heartbeat
+                {"w": worker_id, "exp": now + lease_s, "now": now},
+            ).fetchone()
+            if row is not None:  # busy from the claim on, not from its first heartbeat
                 workers.mark(conn, worker_id, WorkerState.RUNNING, now, task_id=row["id"])
         if row is None:
             return None
-        return Task(row["id"], row["sweep_id"], float(row["h"]), float(row["v0"]), row["realisation"], row["seed"],
-                    row["spec_hash"], row["attempts"], row["max_attempts"], worker_id)
+        return Task(
+            row["id"],
+            row["sweep_id"],
+            float(row["h"]),
+            float(row["v0"]),
+            row["realisation"],
+            row["seed"],
+            row["spec_hash"],
+            row["attempts"],
+            row["max_attempts"],
+            worker_id,
+        )
 
     def heartbeat(self, task: Task, lease_s: float, progress: dict | None = None) -> Heartbeat:
         """Renew the lease (fenced); the reply carries the cancel flag."""
@@ -107,17 +119,30 @@ class TaskQueue:
                 row = conn.execute(
                     f"UPDATE tasks SET lease_expires_at = :exp, heartbeat_at = :now, progress_json = :progress"
                     f" WHERE {FENCE} RETURNING cancel_requested",
-                    {"exp": now + lease_s, "now": now,
-                     "progress": json.dumps(progress) if progress is not None else None,
-                     "task_id": task.id, "owner": task.owner}).fetchone()
+                    {
+                        "exp": now + lease_s,
+                        "now": now,
+                        "progress": json.dumps(progress) if progress is not None else None,
+                        "task_id": task.id,
+                        "owner": task.owner,
+                    },
+                ).fetchone()
                 beats.append(Heartbeat(False, False) if row is None else Heartbeat(True, bool(row["cancel_requested"])))
             task = runs[-1][0]
             workers.mark(conn, task.owner, WorkerState.RUNNING, now, task_id=task.id)
         return beats
 
-    def _end_run(self, task: Task, set_sql: str, params: dict | None = None, *,
-                 worker_state: WorkerState = WorkerState.IDLE, count_done: bool = False,
-                 before=None, after=None) -> bool:
+    def _end_run(
+        self,
+        task: Task,
+        set_sql: str,
+        params: dict | None = None,
+        *,
+        worker_state: WorkerState = WorkerState.IDLE,
+        count_done: bool = False,
+        before=None,
+        after=None,
+    ) -> bool:
         """The one fenced transition out of ``running``: in one write transaction, run
         ``before(conn, now)``, then ``UPDATE tasks SET <set_sql>`` (plus the lease cleared)
         where this worker still holds the task's lease, then ``after(conn, now, ok)`` (which
@@ -129,9 +154,10 @@ class TaskQueue:
         with db.write_txn(conn):
             if before is not None:
                 before(conn, now)
-            cur = conn.execute(f"UPDATE tasks SET {set_sql}, lease_owner = NULL, lease_expires_at = NULL"
-                               f" WHERE {FENCE}",
-                               {**(params or {}), "now": now, "task_id": task.id, "owner": task.owner})
+            cur = conn.execute(
+                f"UPDATE tasks SET {set_sql}, lease_owner = NULL, lease_expires_at = NULL WHERE {FENCE}",
+                {**(params or {}), "now": now, "task_id": task.id, "owner": task.owner},
+            )
             ok = cur.rowcount == 1
             touched = list(after(conn, now, ok) or ()) if after is not None else []
             workers.mark(conn, task.owner, worker_state, now, done=int(ok and count_done))
@@ -151,19 +177,31 @@ class TaskQueue:
 
         def keep(conn, now):
             if result is not None and blob is not None:
-                store.insert_result(conn, task.spec_hash, result, blob, task_id=task.id, now=now,
-                                    engine_digest=engine_source_digest())
+                store.insert_result(
+                    conn, task.spec_hash, result, blob, task_id=task.id, now=now, engine_digest=engine_source_digest()
+                )
             elif not store.is_stored(conn, task.spec_hash):
                 raise ValueError(f"task {task.id}: no stored result for spec {task.spec_hash[:12]}")
 
         def share(conn, now, ok):
             # Everyone else waiting for the same realisation is done too.
-            return [r[0] for r in conn.execute(
-                f"UPDATE tasks SET status = '{SUCCEEDED}', from_store = 1, finished_at = ?"
-                f" WHERE spec_hash = ? AND status = '{QUEUED}' RETURNING sweep_id", (now, task.spec_hash))]
+            return [
+                r[0]
+                for r in conn.execute(
+                    f"UPDATE tasks SET status = '{SUCCEEDED}', from_store = 1, finished_at = ?"
+                    f" WHERE spec_hash = ? AND status = '{QUEUED}' RETURNING sweep_id",
+                    (now, task.spec_hash),
+                )
+            ]
 
-        return self._end_run(task, f"status = '{SUCCEEDED}', finished_at = :now, from_store = :fs, error = NULL",
-                             {"fs": int(from_store)}, count_done=not from_store, before=keep, after=share)
+        return self._end_run(
+            task,
+            f"status = '{SUCCEEDED}', finished_at = :now, from_store = :fs, error = NULL",
+            {"fs": int(from_store)},
+            count_done=not from_store,
+            before=keep,
+            after=share,
+        )
 
     def fail(self, task: Task, error: str, *, backoff_s: float = 2.0, permanent: bool = False) -> TaskState | None:
         """Record a failed attempt: back to the queue after a back-off, or failed when
@@ -171,10 +209,17 @@ class TaskQueue:
         final = permanent or task.attempts >= task.max_attempts
         state = FAILED if final else QUEUED
         err = f"attempt {task.attempts}/{task.max_attempts}: {error}"[:4000]
-        ok = self._end_run(task, "status = :state, error = :err, run_after = :now + :delay,"
-                                 " finished_at = CASE WHEN :final THEN :now ELSE NULL END",
-                           {"state": state, "err": err, "final": int(final),
-                            "delay": 0.0 if final else db.retry_delay(task.attempts, backoff_s)})
+        ok = self._end_run(
+            task,
+            "status = :state, error = :err, run_after = :now + :delay,"
+            " finished_at = CASE WHEN :final THEN :now ELSE NULL END",
+            {
+                "state": state,
+                "err": err,
+                "final": int(final),
+                "delay": 0.0 if final else db.retry_delay(task.attempts, backoff_s),
+            },
+        )
         return state if ok else None
 
     def mark_cancelled(self, task: Task) -> bool:
@@ -184,18 +229,24 @@ class TaskQueue:
     def release(self, task: Task) -> bool:
         """Give a task back unharmed (a draining worker): queued again, the attempt not counted."""
         return self._end_run(
-            task, f"status = CASE WHEN cancel_requested = 1 THEN '{CANCELLED}' ELSE '{QUEUED}' END,"
-                  " attempts = max(attempts - 1, 0), run_after = 0, progress_json = NULL,"
-                  " finished_at = CASE WHEN cancel_requested = 1 THEN :now ELSE NULL END",
-            worker_state=WorkerState.DRAINING)
+            task,
+            f"status = CASE WHEN cancel_requested = 1 THEN '{CANCELLED}' ELSE '{QUEUED}' END,"
+            " attempts = max(attempts - 1, 0), run_after = 0, progress_json = NULL,"
+            " finished_at = CASE WHEN cancel_requested = 1 THEN :now ELSE NULL END",
+            worker_state=WorkerState.DRAINING,
+        )
 
     def reap(self, backoff_s: float = 2.0) -> dict[str, int]:
         """Expired leases (the worker died or hung): back to the queue, or failed when no
         attempts are left, or cancelled when their sweep was cancelled."""
         now = self.db.now()
         conn = self.db.conn
-        if conn.execute(f"SELECT 1 FROM tasks WHERE status = '{RUNNING}' AND lease_expires_at < ? LIMIT 1",
-                        (now,)).fetchone() is None:
+        if (
+            conn.execute(
+                f"SELECT 1 FROM tasks WHERE status = '{RUNNING}' AND lease_expires_at < ? LIMIT 1", (now,)
+            ).fetchone()
+            is None
+        ):
             return {}
         counts: dict[str, int] = {}
         with db.write_txn(conn):
@@ -210,7 +261,8 @@ class TaskQueue:
                 "                    ELSE NULL END,"
                 " lease_owner = NULL, lease_expires_at = NULL, progress_json = NULL"
                 f" WHERE status = '{RUNNING}' AND lease_expires_at < :now RETURNING sweep_id, status",
-                {"now": now, "base": backoff_s}).fetchall()
+                {"now": now, "base": backoff_s},
+            ).fetchall()
             for r in rows:
                 counts[r["status"]] = counts.get(r["status"], 0) + 1
             finish_sweeps(conn, [r["sweep_id"] for r in rows], now)
@@ -220,8 +272,19 @@ class TaskQueue:
         """Where the tasks ``task_ids`` are (their sweep, point, state and last progress), by id."""
         if not task_ids:
             return {}
-        return {r["id"]: TaskBrief(id=r["id"], sweep_id=r["sweep_id"], h=r["h"], v0=r["v0"], realisation=r["realisation"],
-                                   status=TaskState(r["status"]),
-                                   progress=json.loads(r["progress_json"]) if r["progress_json"] else None)
-                for r in self.db.conn.execute("SELECT id, sweep_id, h, v0, realisation, status, progress_json"
-                                              f" FROM tasks WHERE id IN ({','.join('?' * len(task_ids))})", task_ids)}
+        return {
+            r["id"]: TaskBrief(
+                id=r["id"],
+                sweep_id=r["sweep_id"],
+                h=r["h"],
+                v0=r["v0"],
+                realisation=r["realisation"],
+                status=TaskState(r["status"]),
+                progress=json.loads(r["progress_json"]) if r["progress_json"] else None,
+            )
+            for r in self.db.conn.execute(
+                "SELECT id, sweep_id, h, v0, realisation, status, progress_json"
+                f" FROM tasks WHERE id IN ({','.join('?' * len(task_ids))})",
+                task_ids,
+            )
+        }

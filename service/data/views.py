@@ -3,6 +3,7 @@
 ``to_json()`` gives the REST API's JSON of a view (the keys in the order the API has always
 sent them; docs/service.md).  Jinja templates read ``view.field`` as they read dict keys.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -78,7 +79,7 @@ class RunningTask(View):
     realisation: int
     worker: str
     attempts: int
-    progress: dict[str, Any] | None      # the last heartbeat's progress report
+    progress: dict[str, Any] | None  # the last heartbeat's progress report
 
 
 @dataclass(frozen=True)

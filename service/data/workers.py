@@ -5,11 +5,13 @@ every heartbeat, and takes the state ``running`` from its claim on (the claim an
 worker's row change in one transaction: :mod:`fraglab.service.data.tasks`).  A worker's
 state is a :class:`fraglab.service.db.WorkerState`, checked by the schema.
 """
+
 from __future__ import annotations
 
 import os
 import socket
 import sqlite3
+
 from .. import db
 from ..db import WorkerState
 from .views import WorkerView
@@ -19,12 +21,21 @@ from .views import WorkerView
 GONE = (WorkerState.STOPPED, WorkerState.LOST, WorkerState.REFUSED)
 
 
-def mark(conn: sqlite3.Connection, worker_id: str, state: WorkerState, now: float, *,
-         task_id: int | None = None, done: int = 0) -> None:
+def mark(
+    conn: sqlite3.Connection,
+    worker_id: str,
+    state: WorkerState,
+    now: float,
+    *,
+    task_id: int | None = None,
+    done: int = 0,
+) -> None:
     """Set a worker's state and task (``done``: tasks it finished now), inside the caller's
     write transaction (a claim or the end of a run)."""
-    conn.execute("UPDATE workers SET state = ?, task_id = ?, last_seen = ?, n_done = n_done + ? WHERE id = ?",
-                 (state, task_id, now, int(done), worker_id))
+    conn.execute(
+        "UPDATE workers SET state = ?, task_id = ?, last_seen = ?, n_done = n_done + ? WHERE id = ?",
+        (state, task_id, now, int(done), worker_id),
+    )
 
 
 class WorkerRegistry:
@@ -36,9 +47,11 @@ class WorkerRegistry:
     def register(self, worker_id: str, pid: int | None = None) -> None:
         now = self.db.now()
         with db.write_txn(self.db.conn):
-            self.db.conn.execute("INSERT OR REPLACE INTO workers (id, pid, host, state, started_at, last_seen)"
-                                 " VALUES (?, ?, ?, ?, ?, ?)", (worker_id, pid or os.getpid(), socket.gethostname(),
-                                                                WorkerState.IDLE, now, now))
+            self.db.conn.execute(
+                "INSERT OR REPLACE INTO workers (id, pid, host, state, started_at, last_seen)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (worker_id, pid or os.getpid(), socket.gethostname(), WorkerState.IDLE, now, now),
+            )
 
     def seen(self, worker_id: str, state: WorkerState | None = None) -> None:
         """The worker is alive (and now in ``state``, if given)."""
@@ -46,8 +59,9 @@ class WorkerRegistry:
         if state is None:
             self.db.conn.execute("UPDATE workers SET last_seen = ? WHERE id = ?", (now, worker_id))
         else:
-            self.db.conn.execute("UPDATE workers SET last_seen = ?, state = ? WHERE id = ?",
-                                 (now, WorkerState(state), worker_id))
+            self.db.conn.execute(
+                "UPDATE workers SET last_seen = ?, state = ? WHERE id = ?", (now, WorkerState(state), worker_id)
+            )
 
     def listing(self, stale_s: float = 30.0) -> list[WorkerView]:
         """The registry.  A worker shows as ``lost`` once its supervisor saw it exit
@@ -57,11 +71,14 @@ class WorkerRegistry:
         now = self.db.now()
         here = socket.gethostname()
         out = []
-        for r in self.db.conn.execute("SELECT id, pid, host, state, task_id, started_at, last_seen, n_done"
-                                      " FROM workers ORDER BY started_at"):
+        for r in self.db.conn.execute(
+            "SELECT id, pid, host, state, task_id, started_at, last_seen, n_done FROM workers ORDER BY started_at"
+        ):
             d = dict(r)
             state = WorkerState(d.pop("state"))
-            if state not in GONE and (now - d["last_seen"] > stale_s or (d["host"] == here and not pid_alive(d["pid"]))):
+            if state not in GONE and (
+                now - d["last_seen"] > stale_s or (d["host"] == here and not pid_alive(d["pid"]))
+            ):
                 state = WorkerState.LOST
             out.append(WorkerView(state=state, **d))
         return out
@@ -73,12 +90,14 @@ class WorkerRegistry:
             return self.db.conn.execute(
                 f"UPDATE workers SET state = '{WorkerState.LOST}', last_seen = ? WHERE pid = ? AND host = ?"
                 f" AND state NOT IN {db.sql_list(GONE)}",
-                (self.db.now(), int(pid), host or socket.gethostname())).rowcount
+                (self.db.now(), int(pid), host or socket.gethostname()),
+            ).rowcount
 
     def prune(self, older_than_s: float = 3600.0) -> None:
         """Forget the workers gone for longer than ``older_than_s``."""
-        self.db.conn.execute(f"DELETE FROM workers WHERE state IN {db.sql_list(GONE)} AND last_seen < ?",
-                             (self.db.now() - older_than_s,))
+        self.db.conn.execute(
+            f"DELETE FROM workers WHERE state IN {db.sql_list(GONE)} AND last_seen < ?", (self.db.now() - older_than_s,)
+        )
 
 
 def pid_alive(pid: int) -> bool:

@@ -22,6 +22,7 @@ TLS).  Every form carries a CSRF token: an HMAC, under a per-process key, of a r
 host, or whose ``Sec-Fetch-Site`` says cross-site, is refused.  The pages work without
 JavaScript; ``static/live.js`` only refreshes the live parts (``?fragment=...``).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -36,10 +37,9 @@ from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
+from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
-
-from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from ..api import API_PREFIX, TOKEN_COOKIE, SweepIn, validation_message
 from ..data.states import CANCELLABLE, SWEEP_STATES, TERMINAL
@@ -58,7 +58,7 @@ LIVE_MS = 2000
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self'; style-src 'self'; script-src 'self'; "
-                               "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'",
+    "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'",
     "X-Content-Type-Options": "nosniff",
     "Referrer-Policy": "same-origin",
     "X-Frame-Options": "DENY",
@@ -72,8 +72,9 @@ def mount_web(app: FastAPI) -> None:
     templates = Jinja2Templates(directory=str(HERE / "templates"))
     env = templates.env
     env.filters.update(eta=fmt_eta, time=fmt_time, iso=iso_time, num=fmt_num)
-    env.globals.update(version=FRAGLAB_VERSION, model_version=MODEL_VERSION, api=API_PREFIX,
-                       live_ms=LIVE_MS, states=STATES)
+    env.globals.update(
+        version=FRAGLAB_VERSION, model_version=MODEL_VERSION, api=API_PREFIX, live_ms=LIVE_MS, states=STATES
+    )
     csrf_key = secrets.token_bytes(32)
 
     # ---- auth, CSRF ------------------------------------------------------------------------
@@ -107,19 +108,27 @@ def mount_web(app: FastAPI) -> None:
         seed = request.cookies.get(CSRF_COOKIE, "")
         sent = form.get("csrf", "")
         if not seed or not sent or not hmac.compare_digest(sent, csrf_token(seed)):
-            return ("the form has expired or did not come from this site (the server may have restarted): "
-                    "reload the page and submit it again")
+            return (
+                "the form has expired or did not come from this site (the server may have restarted): "
+                "reload the page and submit it again"
+            )
         return None
 
     def page(request: Request, name: str, ctx: dict | None = None, status: int = 200) -> HTMLResponse:
         ctx = dict(ctx or {})
         seed, new = csrf_seed(request)
-        ctx.update(request=request, csrf=csrf_token(seed), logged_in=logged_in(request),
-                   read_auth=settings.read_auth, path=request.url.path)
+        ctx.update(
+            request=request,
+            csrf=csrf_token(seed),
+            logged_in=logged_in(request),
+            read_auth=settings.read_auth,
+            path=request.url.path,
+        )
         resp = templates.TemplateResponse(request, name, ctx, status_code=status, headers=SECURITY_HEADERS)
         if new:
-            resp.set_cookie(CSRF_COOKIE, seed, httponly=True, samesite="strict", path="/",
-                            secure=request.url.scheme == "https")
+            resp.set_cookie(
+                CSRF_COOKIE, seed, httponly=True, samesite="strict", path="/", secure=request.url.scheme == "https"
+            )
         resp.headers["Cache-Control"] = "no-store"
         return resp
 
@@ -135,8 +144,7 @@ def mount_web(app: FastAPI) -> None:
         return {k: v[-1] for k, v in urllib.parse.parse_qs(raw, keep_blank_values=True).items()}
 
     def need_read_message() -> str:
-        return ("Reading this store needs the token here: log in with the write token "
-                "(`fraglab token` prints it).")
+        return "Reading this store needs the token here: log in with the write token (`fraglab token` prints it)."
 
     # ---- sweeps list ----------------------------------------------------------------------
     def list_rows(state: str | None, q: str, page_no: int) -> tuple[list[SweepView], int]:
@@ -160,11 +168,20 @@ def mount_web(app: FastAPI) -> None:
         q = q.strip()[:200]
         rows, total = list_rows(state or None, q, page_no)
         pages = max(1, math.ceil(total / PAGE_SIZE))
-        ctx = {"rows": rows, "total": total, "state": state, "q": q, "page_no": page_no, "pages": pages,
-               "notice": notice, "live": any(r.state not in TERMINAL for r in rows) or page_no == 1}
+        ctx = {
+            "rows": rows,
+            "total": total,
+            "state": state,
+            "q": q,
+            "page_no": page_no,
+            "pages": pages,
+            "notice": notice,
+            "live": any(r.state not in TERMINAL for r in rows) or page_no == 1,
+        }
 
         def link(p):
             return "/?" + urllib.parse.urlencode({k: v for k, v in (("state", state), ("q", q), ("page", p)) if v})
+
         ctx["prev_url"] = link(page_no - 1) if page_no > 1 else None
         ctx["next_url"] = link(page_no + 1) if page_no < pages else None
         ctx["live_url"] = link(page_no) + "&fragment=rows"
@@ -174,20 +191,29 @@ def mount_web(app: FastAPI) -> None:
 
     # ---- one sweep ------------------------------------------------------------------------
     def sweep_context(view: SweepView) -> dict:
-        return {"view": view, "spec": view.spec, "grid": queue.sweep_grid(view.id) or [], "done": view.done,
-                "final": view.state in TERMINAL, "can_cancel": view.state in CANCELLABLE,
-                "n_results": view.n_results}
+        return {
+            "view": view,
+            "spec": view.spec,
+            "grid": queue.sweep_grid(view.id) or [],
+            "done": view.done,
+            "final": view.state in TERMINAL,
+            "can_cancel": view.state in CANCELLABLE,
+            "n_results": view.n_results,
+        }
 
     def results_context(view: SweepView) -> dict:
         """The analysis table and the figures (needs the results: may take a while)."""
         from ..export import sweep_summary_json
+
         n = view.n_results
         out: dict[str, Any] = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
         if n == 0:
             return out
         if n > settings.max_export_results:
-            out["summary_error"] = (f"{n} results: above the limit of {settings.max_export_results} that one "
-                                    "request may analyse (FRAGLAB_MAX_EXPORT_RESULTS); download the HDF5 file")
+            out["summary_error"] = (
+                f"{n} results: above the limit of {settings.max_export_results} that one "
+                "request may analyse (FRAGLAB_MAX_EXPORT_RESULTS); download the HDF5 file"
+            )
             return out
         try:
             summ = (sweep_summary_json(queue, view.id, settings.data_dir) or {}).get("summary") or {}
@@ -199,13 +225,18 @@ def mount_web(app: FastAPI) -> None:
         Hs = sorted({p["H"] for p in pts})
         thickness = summ.get("thickness", [])
         for kind, (title, per_h) in figures.KINDS.items():
-            for H in (Hs[:figures.MAX_H_FIGURES] if per_h else [None]):
+            for H in Hs[: figures.MAX_H_FIGURES] if per_h else [None]:
                 v0s = sorted({p["v0"] for p in pts if H is None or p["H"] == H})
                 query = {"n": n} if H is None else {"H": f"{H:g}", "n": n}
-                out["figures"].append({
-                    "kind": kind, "H": H, "title": title + (f", H = {H:g} <d>" if H is not None else ""),
-                    "url": f"/sweeps/{view.id}/figures/{kind}.png?" + urllib.parse.urlencode(query),
-                    "alt": figures.alt_text(kind, H, Hs, v0s, thickness)})
+                out["figures"].append(
+                    {
+                        "kind": kind,
+                        "H": H,
+                        "title": title + (f", H = {H:g} <d>" if H is not None else ""),
+                        "url": f"/sweeps/{view.id}/figures/{kind}.png?" + urllib.parse.urlencode(query),
+                        "alt": figures.alt_text(kind, H, Hs, v0s, thickness),
+                    }
+                )
         return out
 
     @app.get("/sweeps/{sweep_id}", response_class=HTMLResponse, include_in_schema=False)
@@ -243,25 +274,27 @@ def mount_web(app: FastAPI) -> None:
             if H is None:
                 H = min(Hs)
             elif not any(abs(H - h) < 1e-9 for h in Hs):
-                return Response(f"H = {H:g} is not a thickness of this sweep", status_code=404,
-                                media_type="text/plain")
+                return Response(f"H = {H:g} is not a thickness of this sweep", status_code=404, media_type="text/plain")
         else:
             H = None
         if view.n_results > settings.max_export_results:
-            return Response("too many results to draw here: download the HDF5 file", status_code=413,
-                            media_type="text/plain")
+            return Response(
+                "too many results to draw here: download the HDF5 file", status_code=413, media_type="text/plain"
+            )
         try:
             path = figures.figure_png(queue, settings.data_dir, view, kind, H)
         except figures.NoResults as e:
             return Response(str(e), status_code=404, media_type="text/plain")
-        except OSError as e:        # a full disk, an unusable exports/: the storage, in the API's JSON shape
-            msg = (f"storage error: the figure cannot be written to {settings.data_dir}/exports/figures: "
-                   f"{e.strerror or e}")
+        except OSError as e:  # a full disk, an unusable exports/: the storage, in the API's JSON shape
+            msg = (
+                f"storage error: the figure cannot be written to {settings.data_dir}/exports/figures: {e.strerror or e}"
+            )
             return JSONResponse(status_code=503, content={"detail": msg, "message": msg})
         except Exception as e:  # noqa: BLE001 - a figure that cannot be drawn is a message, not a crash
             return Response(f"figure failed: {type(e).__name__}: {e}", status_code=500, media_type="text/plain")
-        return FileResponse(path, media_type="image/png",
-                            headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS})
+        return FileResponse(
+            path, media_type="image/png", headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS}
+        )
 
     @app.post("/sweeps/{sweep_id}/cancel", response_class=HTMLResponse, include_in_schema=False)
     async def cancel(request: Request, sweep_id: str):
@@ -270,8 +303,9 @@ def mount_web(app: FastAPI) -> None:
         if bad:
             return error_page(request, 403, bad)
         if not logged_in(request):
-            return login_page(request, "Cancelling a sweep needs the write token: log in first.",
-                              next_url=f"/sweeps/{sweep_id}")
+            return login_page(
+                request, "Cancelling a sweep needs the write token: log in first.", next_url=f"/sweeps/{sweep_id}"
+            )
         try:
             app.state.may_cancel(sweep_id, tokens.identify(request.cookies.get(TOKEN_COOKIE)))
         except HTTPException as e:
@@ -293,8 +327,14 @@ def mount_web(app: FastAPI) -> None:
         tasks = queue.task_summaries([w.task_id for w in workers if w.task_id])
         now = queue.db.now()
         # a row of the page: the worker's fields, its task while it runs one, seconds since heard from
-        rows = [{**w.to_json(), "task": tasks.get(w.task_id) if w.state == WorkerState.RUNNING and w.task_id else None,
-                 "ago": max(0.0, now - w.last_seen)} for w in workers]
+        rows = [
+            {
+                **w.to_json(),
+                "task": tasks.get(w.task_id) if w.state == WorkerState.RUNNING and w.task_id else None,
+                "ago": max(0.0, now - w.last_seen),
+            }
+            for w in workers
+        ]
         ctx = {"workers": rows}
         if fragment == "rows":
             return page(request, "_worker_rows.html", ctx)
@@ -322,18 +362,23 @@ def mount_web(app: FastAPI) -> None:
             text = form.get(key, "").strip()
             return number(text, conv) if text else None
 
-        try:       # the grid as `fraglab sweep` and `fraglab submit` read their flags
-            body = grid_from_flags({}, H=form.get("H", "").replace(";", " ").split(),
-                                   v0=form.get("v0", "").replace(";", " ").split(),
-                                   realisations=value("realisations", int), seed=value("seed", int),
-                                   L=value("L", float), sound_speed=value("sound_speed", float))
+        try:  # the grid as `fraglab sweep` and `fraglab submit` read their flags
+            body = grid_from_flags(
+                {},
+                H=form.get("H", "").replace(";", " ").split(),
+                v0=form.get("v0", "").replace(";", " ").split(),
+                realisations=value("realisations", int),
+                seed=value("seed", int),
+                L=value("L", float),
+                sound_speed=value("sound_speed", float),
+            )
         except SpecError as e:
             raise FormError(str(e)) from None
         if value("priority", int) is not None:
             body["priority"] = value("priority", int)
         if form.get("name", "").strip():
             body["name"] = form["name"].strip()
-        for line in form.get("set", "").splitlines():       # as `fraglab submit --set` reads them
+        for line in form.get("set", "").splitlines():  # as `fraglab submit --set` reads them
             if line.strip():
                 try:
                     part, field, val = parse_override(line.strip())
@@ -356,8 +401,11 @@ def mount_web(app: FastAPI) -> None:
         # logged out, the form carries its own token field: what was typed is never lost
         token = (request.cookies.get(TOKEN_COOKIE) or "") if logged_in(request) else str(form.get("token", "")).strip()
         if not tokens.check(token):
-            message = ("Wrong token: `fraglab token` prints the current one." if token else
-                       "Submitting a sweep needs the write token: give it below.")
+            message = (
+                "Wrong token: `fraglab token` prints the current one."
+                if token
+                else "Submitting a sweep needs the write token: give it below."
+            )
             return page(request, "submit.html", {"form": kept, "message": message}, 401)
         try:
             body = form_body(form)
@@ -370,7 +418,7 @@ def mount_web(app: FastAPI) -> None:
         if status >= 400:
             return page(request, "submit.html", {"form": kept, "message": content["message"]}, status)
         resp = RedirectResponse(f"/sweeps/{content['id']}", status_code=303)
-        if not logged_in(request):           # the token typed into the form logs in, as /login does
+        if not logged_in(request):  # the token typed into the form logs in, as /login does
             set_login_cookie(request, resp, token)
         return resp
 
@@ -400,11 +448,13 @@ def mount_web(app: FastAPI) -> None:
         if bad:
             return error_page(request, 403, bad)
         resp = RedirectResponse("/", status_code=303)
-        resp.delete_cookie(TOKEN_COOKIE, path="/", httponly=True, samesite="strict",
-                           secure=request.url.scheme == "https")
+        resp.delete_cookie(
+            TOKEN_COOKIE, path="/", httponly=True, samesite="strict", secure=request.url.scheme == "https"
+        )
         return resp
 
     from .realisation import mount_realisations
+
     mount_realisations(app, page, error_page, can_read, login_page, need_read_message)
 
     @app.get("/favicon.ico", include_in_schema=False)
@@ -416,8 +466,15 @@ def mount_web(app: FastAPI) -> None:
 
 def set_login_cookie(request: Request, resp: Response, token: str) -> None:
     """The web login: the token as an HttpOnly, SameSite=Strict cookie for 30 days."""
-    resp.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict", path="/",
-                    secure=request.url.scheme == "https", max_age=30 * 24 * 3600)
+    resp.set_cookie(
+        TOKEN_COOKIE,
+        token,
+        httponly=True,
+        samesite="strict",
+        path="/",
+        secure=request.url.scheme == "https",
+        max_age=30 * 24 * 3600,
+    )
 
 
 #: the form's name for each list field of the request, as the page labels it

@@ -6,6 +6,7 @@ Rendering is blocking (matplotlib): the pages call :func:`figure_png` from a thr
 the pool, never on the event loop, and one lock serialises matplotlib (pyplot is not
 thread-safe).  A figure already cached is served without taking the lock.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,8 @@ KINDS = {
     "subsets": ("bulk / surface / spanning subsets", True),
     "collapse": ("velocity collapse", True),
 }
-MAX_H_FIGURES = 6          # per-H figures for at most this many thicknesses
-DPI = 100          # legends at 7.5 pt stay readable (engine.plots.LEGEND_FS)
+MAX_H_FIGURES = 6  # per-H figures for at most this many thicknesses
+DPI = 100  # legends at 7.5 pt stay readable (engine.plots.LEGEND_FS)
 
 _render_lock = threading.Lock()
 
@@ -75,15 +76,23 @@ def alt_text(kind: str, H: float | None, Hs: list[float], v0s: list[float], thic
     vs = ", ".join(f"{v:.3g}" for v in v0s[:8]) + (" ..." if len(v0s) > 8 else "")
     if kind == "moments":
         vc = [f"v_c = {t['v_c']:.3g} c at H = {t['H']:g}" for t in thickness if t.get("v_c") is not None]
-        return (f"Line plot of the average moment ratio <M2/M1>, in particle masses, against the impact "
-                f"velocity v0/c, one line with error bars per thickness H = {hs} <d>; a dotted vertical line "
-                f"marks each critical velocity" + (f" ({'; '.join(vc)})." if vc else "."))
+        return (
+            f"Line plot of the average moment ratio <M2/M1>, in particle masses, against the impact "
+            f"velocity v0/c, one line with error bars per thickness H = {hs} <d>; a dotted vertical line "
+            f"marks each critical velocity" + (f" ({'; '.join(vc)})." if vc else ".")
+        )
     if kind == "massdist":
-        return (f"Log-log plot of the fragment mass distribution p(m) against m/M_tot at H = {H:g} <d>, one "
-                f"curve per impact velocity v0/c = {vs}, with dashed power-law guides of the fitted exponent tau.")
+        return (
+            f"Log-log plot of the fragment mass distribution p(m) against m/M_tot at H = {H:g} <d>, one "
+            f"curve per impact velocity v0/c = {vs}, with dashed power-law guides of the fitted exponent tau."
+        )
     if kind == "subsets":
-        return (f"Log-log plots of p(m) at H = {H:g} <d> for all fragments and for the bulk, surface and "
-                "spanning subsets, at the lowest velocity, the one nearest v_c and the highest velocity.")
-    return (f"Four log-log panels (all, bulk, surface, spanning fragments) of the mass distributions at "
-            f"H = {H:g} <d> rescaled by powers of v0/c so that the velocities collapse, with the fitted "
-            "master curve where the data constrain it.")
+        return (
+            f"Log-log plots of p(m) at H = {H:g} <d> for all fragments and for the bulk, surface and "
+            "spanning subsets, at the lowest velocity, the one nearest v_c and the highest velocity."
+        )
+    return (
+        f"Four log-log panels (all, bulk, surface, spanning fragments) of the mass distributions at "
+        f"H = {H:g} <d> rescaled by powers of v0/c so that the velocities collapse, with the fitted "
+        "master curve where the data constrain it."
+    )

@@ -1,5 +1,6 @@
 """Small pure helpers of the web pages: the template filters, the (H x v0) grid of a sweep,
 the same-origin test of the CSRF check and the local redirect after login."""
+
 from __future__ import annotations
 
 import math
@@ -57,5 +58,9 @@ def same_origin(origin: str, scheme: str, host_header: str) -> bool:
         ports = (o.port or DEFAULT_PORTS.get(o.scheme), here.port or DEFAULT_PORTS.get(scheme))
     except ValueError:
         return False
-    return (bool(o.netloc) and o.scheme == scheme and parse_host(o.netloc) == parse_host(host_header)
-            and ports[0] == ports[1])
+    return (
+        bool(o.netloc)
+        and o.scheme == scheme
+        and parse_host(o.netloc) == parse_host(host_header)
+        and ports[0] == ports[1]
+    )

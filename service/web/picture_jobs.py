@@ -10,6 +10,7 @@ Bounded work: at most ``MAX_PENDING`` jobs wait; a request beyond that is refuse
 page says so); at most ``MAX_CACHED`` realisations keep their pictures on disk (the oldest
 are removed first).
 """
+
 from __future__ import annotations
 
 import logging
@@ -76,17 +77,19 @@ class PictureJobs:
             if self.have(key, want):
                 return Job(key, spec, stored_mass, animate, state="done")
             if job is not None and job.state in ("queued", "running", "failed") and (job.animate or not animate):
-                return job          # a failed job stays failed: a recomputation is deterministic
+                return job  # a failed job stays failed: a recomputation is deterministic
             job = Job(key, spec, stored_mass, animate)
             try:
                 self.pending.put_nowait(job)
             except queue_mod.Full:
-                job.state, job.error = "refused", (f"{MAX_PENDING} pictures are being made already: "
-                                                   "reload this page in a minute")
+                job.state, job.error = (
+                    "refused",
+                    (f"{MAX_PENDING} pictures are being made already: reload this page in a minute"),
+                )
                 return job
             self.jobs[key] = job
             for old in [k for k, j in self.jobs.items() if j.state == "failed"][:-MAX_CACHED]:
-                del self.jobs[old]          # the failed jobs remembered stay bounded too
+                del self.jobs[old]  # the failed jobs remembered stay bounded too
             if self.thread is None or not self.thread.is_alive():
                 self.thread = threading.Thread(target=self._work, name="fraglab-pictures", daemon=True)
                 self.thread.start()
@@ -109,12 +112,12 @@ class PictureJobs:
             d.mkdir(parents=True, exist_ok=True)
             with figures._render_lock:
                 for kind in STILL + (ANIMATION if job.animate else ()):
-                    tmp = d / f".tmp-{KINDS[kind]}"          # then renamed: a page never sees half a file
+                    tmp = d / f".tmp-{KINDS[kind]}"  # then renamed: a page never sees half a file
                     write_picture(kind, plate, tmp, frames)
                     tmp.replace(d / KINDS[kind])
             self._prune()
             job.state = "done"
-            with self.lock:             # the files are the record now; failed jobs stay, to be shown
+            with self.lock:  # the files are the record now; failed jobs stay, to be shown
                 self.jobs.pop(job.key, None)
         except Exception as e:  # noqa: BLE001 - a failed picture is a message on its page
             log.exception("pictures of %s failed", job.key[:16])
@@ -124,5 +127,5 @@ class PictureJobs:
 
     def _prune(self) -> None:
         dirs = sorted((p for p in self.root.iterdir() if p.is_dir()), key=lambda p: p.stat().st_mtime)
-        for old in dirs[:max(0, len(dirs) - MAX_CACHED)]:
+        for old in dirs[: max(0, len(dirs) - MAX_CACHED)]:
             shutil.rmtree(old, ignore_errors=True)

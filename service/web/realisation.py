@@ -9,24 +9,27 @@
 The sweep's grid links each point here: a realisation's pictures are two clicks from the
 sweep's page.  The pictures are made by :mod:`.picture_jobs`.
 """
+
 from __future__ import annotations
 
 import urllib.parse
 
 from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, HTMLResponse, Response
-from starlette.concurrency import run_in_threadpool
-
 from fraglab.engine.pictures import KINDS, STILL
+from starlette.concurrency import run_in_threadpool
 
 from ..queue import CorruptResult
 from . import SECURITY_HEADERS
 from .picture_jobs import ANIMATION, PictureJobs
 
-TITLES = {"plate": "The reassembled plate, spheres coloured by their final fragment",
-          "regions": "Where each part of p(m) comes from",
-          "classes": "The largest bulk, surface and spanning fragments with their boxes",
-          "frames": "The breakup in time (four frames)", "animation": "The breakup in time (animation)"}
+TITLES = {
+    "plate": "The reassembled plate, spheres coloured by their final fragment",
+    "regions": "Where each part of p(m) comes from",
+    "classes": "The largest bulk, surface and spanning fragments with their boxes",
+    "frames": "The breakup in time (four frames)",
+    "animation": "The breakup in time (animation)",
+}
 
 
 def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, need_read_message) -> None:
@@ -35,8 +38,9 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
     app.state.picture_jobs = PictureJobs(settings.data_dir)
 
     def link(sweep_id, what, **q):
-        return f"/sweeps/{sweep_id}/{what}?" + urllib.parse.urlencode({k: f"{v:g}" if isinstance(v, float) else v
-                                                                        for k, v in q.items()})
+        return f"/sweeps/{sweep_id}/{what}?" + urllib.parse.urlencode(
+            {k: f"{v:g}" if isinstance(v, float) else v for k, v in q.items()}
+        )
 
     def locate(request, sweep_id, H, v0, k=None):
         """(view, tasks, task) or an error page."""
@@ -79,9 +83,17 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
         if isinstance(found, Response):
             return found
         view, _, task = found
-        ctx = {"view": view, "H": H, "v0": v0, "k": k, "task": task, "job": None, "pictures": [],
-               "point_url": link(sweep_id, "point", H=H, v0=v0),
-               "animate_url": link(sweep_id, "realisation", H=H, v0=v0, k=k, animate=1)}
+        ctx = {
+            "view": view,
+            "H": H,
+            "v0": v0,
+            "k": k,
+            "task": task,
+            "job": None,
+            "pictures": [],
+            "point_url": link(sweep_id, "point", H=H, v0=v0),
+            "animate_url": link(sweep_id, "realisation", H=H, v0=v0, k=k, animate=1),
+        }
         if task["status"] != "succeeded":
             ctx["message"] = f"this realisation is {task['status']}: its pictures come once it has succeeded"
             return page(request, "realisation.html", ctx)
@@ -97,14 +109,20 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
         try:
             animate = animate or jobs.have(task["spec_hash"], ANIMATION)
             job = jobs.request(spec, result.fragment_mass, animate)
-        except OSError as e:        # an unusable exports/: the storage, said on the page
-            return error_page(request, 503, f"storage error: the pictures cannot be kept in "
-                                            f"{settings.data_dir}/exports/pictures: {e.strerror or e}")
+        except OSError as e:  # an unusable exports/: the storage, said on the page
+            return error_page(
+                request,
+                503,
+                f"storage error: the pictures cannot be kept in "
+                f"{settings.data_dir}/exports/pictures: {e.strerror or e}",
+            )
         ctx.update(job=job, result=result, animate=animate)
         if job.state == "done":
             kinds = STILL + (("frames", "animation") if animate else ())
-            ctx["pictures"] = [{"kind": kind, "title": TITLES[kind],
-                                "url": link(sweep_id, f"realisation/{kind}", H=H, v0=v0, k=k)} for kind in kinds]
+            ctx["pictures"] = [
+                {"kind": kind, "title": TITLES[kind], "url": link(sweep_id, f"realisation/{kind}", H=H, v0=v0, k=k)}
+                for kind in kinds
+            ]
         return page(request, "realisation.html", ctx)
 
     @app.get("/sweeps/{sweep_id}/realisation/{kind}", include_in_schema=False)
@@ -119,7 +137,10 @@ def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, nee
         except OSError as e:
             return Response(f"storage error: {e.strerror or e}", status_code=503, media_type="text/plain")
         if not path.exists():
-            return Response("this picture is not made yet: open the realisation's page", status_code=404,
-                            media_type="text/plain")
+            return Response(
+                "this picture is not made yet: open the realisation's page", status_code=404, media_type="text/plain"
+            )
         media = "image/gif" if path.suffix == ".gif" else "image/png"
-        return FileResponse(path, media_type=media, headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS})
+        return FileResponse(
+            path, media_type=media, headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS}
+        )
