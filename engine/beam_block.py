@@ -179,6 +179,33 @@ def settle_lane(S, K, O, l, zeta):
 
 
 @njit(cache=True, error_model="numpy")
+def evaluate_block(S, O, blk, P, B, zeta):
+    """Gather block ``blk`` of the beams B at the particle state P into S and evaluate the law on
+    all its lanes into O (:func:`block_law`); returns (b0, n, K): its first beam, its number of
+    lanes and its constants."""
+    b0 = blk * BLOCK
+    n = min(BLOCK, B.i.size - b0)
+    gather_block(S, b0, n, B.intact, P.pos, P.rot, P.vel, P.omg, B.i, B.j)
+    k0 = blk * N_CONST * BLOCK
+    K = B.blocked[k0 : k0 + N_CONST * BLOCK]
+    block_law(S, K, O, zeta)
+    return b0, n, K
+
+
+@njit(cache=True, error_model="numpy")
+def lane_breaking_index(O, l, prm):
+    """(f_b, stretching dominates) of lane l of an evaluated block, docs/model.md 4."""
+    return breaking_index(
+        O[OUT_EPS * BLOCK + l],
+        O[OUT_THI * BLOCK + l],
+        O[OUT_THJ * BLOCK + l],
+        prm.eps_th,
+        prm.theta_th,
+        prm.tension_only,
+    )
+
+
+@njit(cache=True, error_model="numpy")
 def book_block(S, K, O, b0, n, step, prm, B):
     """Write the forces of an evaluated block to B.ft[b0:b0+n] (per-beam rows F_*), and book
     its intact beams (dashpot work, breaking rule, docs/model.md 4); returns the beams broken
@@ -204,14 +231,7 @@ def book_block(S, K, O, b0, n, step, prm, B):
             continue
         w_damp[b] += dt * O[OUT_PDAMP * BLOCK + l]
         if prm.breaking:
-            fb, stretch_dom = breaking_index(
-                O[OUT_EPS * BLOCK + l],
-                O[OUT_THI * BLOCK + l],
-                O[OUT_THJ * BLOCK + l],
-                prm.eps_th,
-                prm.theta_th,
-                prm.tension_only,
-            )
+            fb, stretch_dom = lane_breaking_index(O, l, prm)
             if fb >= 1.0:
                 intact[b] = 0
                 break_step[b] = step
@@ -227,31 +247,17 @@ def beam_energy(P, B, prm):
     block and summed in beam order."""
     S, O = block_scratch()
     intact = B.intact
-    blocked = B.blocked
     eb = 0.0
     fbmax = 0.0
-    nb = intact.size
-    for blk in range(n_blocks(nb)):
-        b0 = blk * BLOCK
-        n = min(BLOCK, nb - b0)
-        gather_block(S, b0, n, intact, P.pos, P.rot, P.vel, P.omg, B.i, B.j)
-        k0 = blk * N_CONST * BLOCK
-        K = blocked[k0 : k0 + N_CONST * BLOCK]
-        block_law(S, K, O, 0.0)
+    for blk in range(n_blocks(intact.size)):
+        b0, n, K = evaluate_block(S, O, blk, P, B, 0.0)
         for l in range(n):
             if intact[b0 + l] == 0:
                 continue
             if O[OUT_SERIES_OK * BLOCK + l] == 0.0:
                 settle_lane(S, K, O, l, 0.0)
             eb += O[OUT_U * BLOCK + l]
-            fb, _ = breaking_index(
-                O[OUT_EPS * BLOCK + l],
-                O[OUT_THI * BLOCK + l],
-                O[OUT_THJ * BLOCK + l],
-                prm.eps_th,
-                prm.theta_th,
-                prm.tension_only,
-            )
+            fb, _ = lane_breaking_index(O, l, prm)
             if fb > fbmax:
                 fbmax = fb
     return eb, fbmax

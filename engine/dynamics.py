@@ -30,18 +30,15 @@ import numpy as np
 from numba import njit, prange
 
 from .beam_block import (
-    BLOCK,
     F_FJ,
     F_TI,
     F_TJ,
-    N_CONST,
     N_FORCE,
     beam_energy,
-    block_law,
     block_scratch,
     blocked_constants,
     book_block,
-    gather_block,
+    evaluate_block,
     n_blocks,
 )
 from .beam_law import FASTMATH
@@ -60,29 +57,16 @@ STATUS_DONE, STATUS_OVERFLOW, STATUS_RELABEL = 0, 1, 2
 def _beam_pass(P, B, prm, step):
     """Per-beam forces (into B.ft), dashpot work and the breaking rule, block by block in parallel
     (:mod:`fraglab.engine.beam_block`); returns the beams broken now."""
-    # Arrays are taken out of the named tuples before the prange loop, one per statement:
     # Numba 0.68 loses the writes of a parallel loop to an array reached through a tuple
-    # attribute, or bound by a multiple assignment ``a, b = T.a, T.b`` (tests/test_energy_ledger.py
-    # fails without it); book_block, a function of its own, takes the named tuple B.
-    pos = P.pos
-    rot = P.rot
-    vel = P.vel
-    omg = P.omg
-    bi = B.i
-    bj = B.j
-    intact = B.intact
-    K = B.blocked
+    # attribute in the loop's body (tests/test_energy_ledger.py fails then); the functions it
+    # calls (evaluate_block, book_block) take the named tuples themselves.
     zeta = prm.zeta_b
     nbroken = 0
-    for blk in prange(n_blocks(bi.size)):
+    nblk = n_blocks(B.i.size)
+    for blk in prange(nblk):
         S, O = block_scratch()
-        b0 = blk * BLOCK
-        n = min(BLOCK, bi.size - b0)
-        gather_block(S, b0, n, intact, pos, rot, vel, omg, bi, bj)
-        k0 = blk * N_CONST * BLOCK
-        Kb = K[k0 : k0 + N_CONST * BLOCK]
-        block_law(S, Kb, O, zeta)
-        nbroken += book_block(S, Kb, O, b0, n, step, prm, B)
+        b0, n, K = evaluate_block(S, O, blk, P, B, zeta)
+        nbroken += book_block(S, K, O, b0, n, step, prm, B)
     return nbroken
 
 
@@ -136,6 +120,16 @@ def compute_forces(P, B, C, prm, sinks, step):
     return nb
 
 
+@njit(cache=True, error_model="numpy")
+def _half_kick(p, h, vel, omg, force, torque, mass, inertia):
+    """Steps 1 and 4 of docs/model.md 6.2 for particle p: v += h F/m, w += h T/I (h = dt/2)."""
+    a = h / mass[p]
+    c = h / inertia[p]
+    for k in range(3):
+        vel[p, k] += a * force[p, k]
+        omg[p, k] += c * torque[p, k]
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _kick(P, h):
     vel = P.vel
@@ -145,11 +139,7 @@ def _kick(P, h):
     mass = P.mass
     inertia = P.inertia
     for p in prange(vel.shape[0]):
-        a = h / mass[p]
-        c = h / inertia[p]
-        for k in range(3):
-            vel[p, k] += a * force[p, k]
-            omg[p, k] += c * torque[p, k]
+        _half_kick(p, h, vel, omg, force, torque, mass, inertia)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -165,11 +155,7 @@ def _kick_drift(P, h, dt):
     mass = P.mass
     inertia = P.inertia
     for p in prange(pos.shape[0]):
-        a = h / mass[p]
-        c = h / inertia[p]
-        for k in range(3):
-            vel[p, k] += a * force[p, k]
-            omg[p, k] += c * torque[p, k]
+        _half_kick(p, h, vel, omg, force, torque, mass, inertia)
         for k in range(3):
             pos[p, k] += dt * vel[p, k]
         rotate_quat(quat, p, omg[p, 0], omg[p, 1], omg[p, 2], dt)
