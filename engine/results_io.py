@@ -140,6 +140,13 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
     _dset(g, "M2", mom["M2"], MASS_UNIT + " squared", description=desc)
     _dset(g, "m_max", mom["m_max"], MASS_UNIT)
     _dset(g, "M2_over_M1", mom["ratio"], MASS_UNIT, description="M2/M1, 0 for a single fragment")
+    _write_realisations(g, p)
+    _write_massdist(g, p)
+    _write_tau(g, p)
+
+
+def _write_realisations(g: h5py.Group, p: PointData) -> None:
+    """The point's per-realisation records (docs/results-format.md, group ``realisations``)."""
     rg = g.create_group("realisations")
     for name, dt in REALISATION_FIELDS.items():
         vals = p.realisations[name]
@@ -167,6 +174,10 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
             columns="x,y,z",
             description="t = 0 centre of the selected sphere (docs/model.md 7, step 3)",
         )
+
+
+def _write_massdist(g: h5py.Group, p: PointData) -> None:
+    """The point's pooled p(m) per class (docs/results-format.md, group ``massdist``)."""
     md = point_massdist(p, per_realisation=False)
     mg = g.create_group("massdist")
     mg.attrs["variable"] = "m/M_tot"
@@ -196,7 +207,6 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
     for key in ("all",) + CLASS_NAMES:
         _dset(mg, f"counts_{key}", md.counts[key], "fragments")
         _dset(mg, f"p_{key}", md.p[key], "1/M_tot", description="density per unit m/M_tot")
-    _write_tau(g, p)
 
 
 def _write_places(g: h5py.Group, p: PointData) -> None:

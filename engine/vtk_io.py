@@ -4,7 +4,7 @@ Pure NumPy writer of VTK XML ``UnstructuredGrid`` files (``.vtu``, format versio
 little-endian, ``header_type="UInt64"``, data in an appended block, raw binary by default
 or base64) and of ``.pvd`` time collections.  No dependency beyond NumPy.
 
-Layout written by :class:`SnapshotWriter` (one folder per realisation)::
+Layout written by :class:`fraglab.engine.vtk_snapshots.SnapshotWriter` (one folder per realisation)::
 
     particles.pvd                 time series of the particles (one part)
     beams.pvd                     time series of the beams (one part)
@@ -32,7 +32,7 @@ import base64
 import math
 import os
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Iterable, Mapping
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -42,8 +42,6 @@ __all__ = [
     "VTK_LINE",
     "write_particles_vtu",
     "write_beams_vtu",
-    "write_pvd",
-    "SnapshotWriter",
 ]
 
 #: VTK cell type codes used here.
@@ -132,7 +130,7 @@ def _extra(kind: str, data: Mapping | None, n: int, taken: Iterable[str]) -> lis
 # --------------------------------------------------------------------------- VTU writer
 
 
-def _atomic_write(path: Path, payload: bytes) -> None:
+def atomic_write(path: Path, payload: bytes) -> None:
     """Write via a temporary file + rename, so a reader never sees a half-written file."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
@@ -145,7 +143,7 @@ def _atomic_write(path: Path, payload: bytes) -> None:
 VtuArgs = tuple[np.ndarray, np.ndarray, np.ndarray, int, list, list]
 
 
-def _write_vtu(
+def write_vtu(
     path,
     points: np.ndarray,
     connectivity: np.ndarray,
@@ -213,11 +211,11 @@ def _write_vtu(
         f'  <AppendedData encoding="{encoding}">\n   _',
     ]
     tail = "\n  </AppendedData>\n</VTKFile>\n"
-    _atomic_write(Path(path), "".join(xml).encode() + b"".join(blocks) + tail.encode())
+    atomic_write(Path(path), "".join(xml).encode() + b"".join(blocks) + tail.encode())
 
 
-def _particles(pos, radius, velocity, fragment_id, omega, point_data) -> VtuArgs:
-    """Validate particle arrays; return the arguments of :func:`_write_vtu` (no file I/O)."""
+def particle_args(pos, radius, velocity, fragment_id, omega, point_data) -> VtuArgs:
+    """Validate particle arrays; return the arguments of :func:`write_vtu` (no file I/O)."""
     pts = _points(pos)
     n = len(pts)
     data = [("radius", _float_array("radius", radius, (n,)))]
@@ -275,10 +273,10 @@ def write_particles_vtu(
     ValueError
         If an array has the wrong shape or type; the message names the argument.
     """
-    _write_vtu(path, *_particles(pos, radius, velocity, fragment_id, omega, point_data), time, encoding)
+    write_vtu(path, *particle_args(pos, radius, velocity, fragment_id, omega, point_data), time, encoding)
 
 
-def _beam_index(beam_i, beam_j, n: int | None) -> np.ndarray:
+def beam_index(beam_i, beam_j, n: int | None) -> np.ndarray:
     bi = _int_array("beam_i", beam_i, -1)
     bj = _int_array("beam_j", beam_j, len(bi))
     for name, b in (("beam_i", bi), ("beam_j", bj)):
@@ -329,173 +327,15 @@ def write_beams_vtu(
     ValueError
         If an array has the wrong shape, type or an index is out of range.
     """
-    _write_vtu(path, *_beams(pos, beam_i, beam_j, strain, intact, cell_data), time, encoding)
+    write_vtu(path, *beam_args(pos, beam_i, beam_j, strain, intact, cell_data), time, encoding)
 
 
-def _beams(pos, beam_i, beam_j, strain, intact, cell_data) -> VtuArgs:
-    """Validate beam arrays; return the arguments of :func:`_write_vtu` (no file I/O)."""
+def beam_args(pos, beam_i, beam_j, strain, intact, cell_data) -> VtuArgs:
+    """Validate beam arrays; return the arguments of :func:`write_vtu` (no file I/O)."""
     pts = _points(pos)
-    conn = _beam_index(beam_i, beam_j, len(pts))
+    conn = beam_index(beam_i, beam_j, len(pts))
     nb = len(conn) // 2
     data = [("strain", _float_array("strain", strain, (nb,))), ("intact", _bool01("intact", intact, nb))]
     data += _extra("cell_data", cell_data, nb, ["strain", "intact"])
     offsets = 2 * np.arange(1, nb + 1, dtype="<i8")
     return pts, conn, offsets, VTK_LINE, [], data
-
-
-# --------------------------------------------------------------------------- PVD
-
-
-def write_pvd(path, entries: Iterable[Sequence]) -> None:
-    """Write a ``.pvd`` collection so ParaView loads the files as one time series.
-
-    Parameters
-    ----------
-    path : str or Path
-        Output ``.pvd`` file, written atomically.
-    entries : iterable of (time, file, part)
-        ``time`` float (finite), ``file`` path of a ``.vtu`` *relative to the folder of
-        ``path``* (an absolute path is converted to a relative one), ``part`` int >= 0
-        (datasets with the same time and different parts are shown together).  Order is
-        kept; ParaView sorts by time.
-
-    Raises
-    ------
-    ValueError
-        If an entry is malformed (not a triple, non-finite time, negative part).
-    """
-    path = Path(path)
-    base = path.parent.resolve()
-    lines = [
-        '<?xml version="1.0"?>\n',
-        '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n',
-        "  <Collection>\n",
-    ]
-    for k, entry in enumerate(entries):
-        try:
-            t, fname, part = entry
-        except (TypeError, ValueError):
-            raise ValueError(f"entries[{k}] must be (time, file, part), got {entry!r}") from None
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ValueError(f"entries[{k}] time {t!r} is not a number") from None
-        if not math.isfinite(t):
-            raise ValueError(f"entries[{k}] time must be finite, got {t!r}")
-        if isinstance(part, bool) or not isinstance(part, (int, np.integer)) or part < 0:
-            raise ValueError(f"entries[{k}] part must be an int >= 0, got {part!r}")
-        f = Path(fname)
-        if f.is_absolute():
-            f = Path(os.path.relpath(f, base))
-        lines.append(f'    <DataSet timestep="{t!r}" group="" part="{int(part)}" file={quoteattr(f.as_posix())}/>\n')
-    lines += ["  </Collection>\n", "</VTKFile>\n"]
-    _atomic_write(path, "".join(lines).encode())
-
-
-# --------------------------------------------------------------------------- snapshots
-
-
-class SnapshotWriter:
-    """Write numbered particle/beam snapshots of one realisation and keep the ``.pvd`` current.
-
-    Each :meth:`add` writes ``particles_NNNN.vtu`` and ``beams_NNNN.vtu`` (NNNN = 0000,
-    0001, ...) and rewrites ``particles.pvd`` and ``beams.pvd`` (separate collections, part
-    0 each, relative paths), so the run can be watched in ParaView while it goes on.
-
-    Parameters
-    ----------
-    directory : str or Path
-        Output folder, created if missing.  Existing snapshot files are overwritten.
-    beam_i, beam_j : (B,) int
-        Beam end indices, fixed for the whole run.
-    encoding : {"raw", "base64"}
-        Appended data encoding of the ``.vtu`` files.
-    """
-
-    def __init__(self, directory, beam_i, beam_j, *, encoding: str = "raw"):
-        if encoding not in ("raw", "base64"):
-            raise ValueError(f"encoding must be 'raw' or 'base64', got {encoding!r}")
-        self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
-        self._conn = _beam_index(beam_i, beam_j, None)
-        self.beam_i = self._conn[0::2].copy()
-        self.beam_j = self._conn[1::2].copy()
-        self.encoding = encoding
-        self.times: list[float] = []
-
-    @property
-    def count(self) -> int:
-        """Number of snapshots written by :meth:`add`."""
-        return len(self.times)
-
-    def add(
-        self,
-        t,
-        pos,
-        radius,
-        velocity,
-        fragment_id,
-        strain,
-        intact,
-        omega=None,
-        *,
-        point_data: Mapping | None = None,
-        cell_data: Mapping | None = None,
-    ) -> int:
-        """Write snapshot number :attr:`count` at time ``t`` and update both ``.pvd`` files.
-
-        Parameters
-        ----------
-        t : float
-            Simulation time; must be finite and larger than the previous snapshot's.
-        pos, radius, velocity, fragment_id, omega, point_data
-            As in :func:`write_particles_vtu`.
-        strain, intact, cell_data
-            As in :func:`write_beams_vtu` (one value per beam given at construction).
-
-        Returns
-        -------
-        int
-            The snapshot index NNNN.
-        """
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ValueError(f"t must be a number, got {t!r}") from None
-        if not math.isfinite(t):
-            raise ValueError(f"t must be finite, got {t!r}")
-        if self.times and t <= self.times[-1]:
-            raise ValueError(f"t = {t!r} must be larger than the previous snapshot time {self.times[-1]!r}")
-        k = len(self.times)
-        # validate everything before writing anything: a rejected call leaves no file behind
-        parts = _particles(pos, radius, velocity, fragment_id, omega, point_data)
-        beams = _beams(pos, self.beam_i, self.beam_j, strain, intact, cell_data)
-        _write_vtu(self.directory / f"particles_{k:04d}.vtu", *parts, t, self.encoding)
-        _write_vtu(self.directory / f"beams_{k:04d}.vtu", *beams, t, self.encoding)
-        self.times.append(t)
-        for prefix in ("particles", "beams"):
-            write_pvd(
-                self.directory / f"{prefix}.pvd", [(tk, f"{prefix}_{i:04d}.vtu", 0) for i, tk in enumerate(self.times)]
-            )
-        return k
-
-    def add_reassembled(self, pos0, radius, fragment_id, strain, intact) -> None:
-        """Write the final state at the initial positions (fragments shown in place).
-
-        Writes ``reassembled_particles.vtu`` (point data ``radius``, ``fragment_id``; no
-        velocity) and ``reassembled_beams.vtu`` (cell data ``strain``, ``intact``), not
-        part of the ``.pvd`` time series.
-
-        Parameters
-        ----------
-        pos0 : (N, 3) float
-            Initial particle centres.
-        radius, fragment_id
-            Final particle radius and fragment label, as in :func:`write_particles_vtu`.
-        strain, intact
-            Final beam strain and intact flag, as in :func:`write_beams_vtu`.
-        """
-        parts = _particles(pos0, radius, None, fragment_id, None, None)
-        beams = _beams(pos0, self.beam_i, self.beam_j, strain, intact, None)
-        _write_vtu(self.directory / "reassembled_particles.vtu", *parts, None, self.encoding)
-        _write_vtu(self.directory / "reassembled_beams.vtu", *beams, None, self.encoding)

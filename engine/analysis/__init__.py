@@ -18,7 +18,6 @@ from .moments import mean_stderr, point_moments, realisation_moments
 from .point import PointData, as_points
 from .summary import jsonable, point_tau, sweep_summary
 from .tau import (
-    fit_tau_ls,
     mle_continuous,
     mle_discrete,
     mle_truncated,
@@ -27,6 +26,7 @@ from .tau import (
     tau_mle_continuous,
     tau_mle_discrete,
 )
+from .tau_ls import fit_tau_ls
 from .taureport import class_point, class_tau_reports, singles_diagnostic, tau_report
 
 __all__ = [

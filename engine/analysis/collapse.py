@@ -465,18 +465,23 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
     for k, v in vals.items():
         out[k] = v
         out[f"{k}_err_cov"] = float(cov_err[k])
-    boot_fits: list[list[float]] = []
     if boot is not None:
         start = (float(lnA), float(tau), float(lxs), float(np.exp(lk)))
-        for xb, pb, nb in boot:
-            fb = fit_master_curve(xb, pb, nb, p0=start, min_count=min_count)
-            if fb is not None:
-                boot_fits.append([fb[k] for k in vals])
-    fits = np.asarray(boot_fits, dtype=float).reshape(-1, len(vals))
+        boot = [fit_master_curve(xb, pb, nb, p0=start, min_count=min_count) for xb, pb, nb in boot]
+    _add_boot_errors(out, list(vals), boot or [])
+    return out
+
+
+def _add_boot_errors(out: dict, names: list[str], boot_fits: list) -> None:
+    """Per parameter of a master-curve fit: ``*_err_boot`` (standard deviation over the refitted
+    resamples, None entries skipped) and ``*_err`` (that, with at least 5 resamples, else
+    ``*_err_cov``); ``n_boot`` and ``err_method``."""
+    rows = [[fb[k] for k in names] for fb in boot_fits if fb is not None]
+    fits = np.asarray(rows, dtype=float).reshape(-1, len(names))
     fits = fits[np.all(np.isfinite(fits), axis=1)]
     out["n_boot"] = int(fits.shape[0])
     use_boot = fits.shape[0] >= 5
-    for j, k in enumerate(vals):
+    for j, k in enumerate(names):
         with np.errstate(over="ignore", invalid="ignore"):
             out[f"{k}_err_boot"] = float(np.std(fits[:, j], ddof=1)) if fits.shape[0] > 1 else float("nan")
         out[f"{k}_err"] = out[f"{k}_err_boot"] if use_boot else out[f"{k}_err_cov"]
@@ -485,4 +490,3 @@ def fit_master_curve(x, psi, counts, *, p0=None, min_count: int = 10, boot=None)
         if use_boot
         else "covariance of the weighted least squares (scaled by chi2/dof), delta method"
     )
-    return out

@@ -110,6 +110,27 @@ def _candidate_taus(hist: np.ndarray, ln: np.ndarray, offs: np.ndarray) -> np.nd
     return _batch_ks_fits(hist[None], ln, offs, np.full(offs.size, 2.0), 0, iters=60)[4][0]
 
 
+GOF_METHOD = (
+    "Clauset-Shalizi-Newman semi-parametric bootstrap: tail from the fitted power law, "
+    "values below s_lo resampled from the data, each set refitted (s_lo by KS, tau by MLE)"
+)
+
+
+def _synthetic_histograms(rng, b: int, hist, a_idx: int, pl) -> np.ndarray:
+    """``b`` synthetic histograms of the data's size n (CSN section 4.1): each draws its tail
+    count from Binomial(n, n_tail/n), the tail from the fitted power law ``pl`` on sizes
+    a_idx.. and the rest from the data's own histogram below a_idx."""
+    n = int(hist.sum())
+    body = hist[:a_idx]
+    body_p = body / body.sum() if body.sum() > 0 else None
+    nt = rng.binomial(n, hist[a_idx:].sum() / n, size=b) if body_p is not None else np.full(b, n)
+    Hs = np.zeros((b, hist.size))
+    Hs[:, a_idx:] = rng.multinomial(nt, pl)
+    if body_p is not None:
+        Hs[:, :a_idx] = rng.multinomial(n - nt, body_p)
+    return Hs
+
+
 def gof_discrete(
     s,
     s_hi: int,
@@ -157,7 +178,6 @@ def gof_discrete(
     D0, tau_hat, a_idx = float(D0[0]), float(tau_hat[0]), int(offs[j0[0]])
     n = int(hist.sum())
     n_tail = int(hist[a_idx:].sum())
-    body = hist[:a_idx]
     lw = -tau_hat * ln[a_idx:]
     pl = np.exp(lw - lw.max())
     pl /= pl.sum()
@@ -173,10 +193,7 @@ def gof_discrete(
         "p": float("nan"),
         "p_err": float("nan"),
         "s_lo_search": s_lo is None,
-        "method": (
-            "Clauset-Shalizi-Newman semi-parametric bootstrap: tail from the fitted power law, "
-            "values below s_lo resampled from the data, each set refitted (s_lo by KS, tau by MLE)"
-        ),
+        "method": GOF_METHOD,
     }
     if n_gof == 0:
         return out
@@ -189,14 +206,9 @@ def gof_discrete(
     tau0 = tau_c
     chunk = max(1, min(n_gof, max_elements // max(offs.size * K, 1)))
     ge, done, valid = 0, 0, 0
-    body_p = body / body.sum() if body.sum() > 0 else None
     while done < n_gof:
         b = min(chunk, n_gof - done)
-        nt = rng.binomial(n, n_tail / n, size=b) if body_p is not None else np.full(b, n)
-        Hs = np.zeros((b, K))
-        Hs[:, a_idx:] = rng.multinomial(nt, pl)
-        if body_p is not None:
-            Hs[:, :a_idx] = rng.multinomial(n - nt, body_p)
+        Hs = _synthetic_histograms(rng, b, hist, a_idx, pl)
         Ds, _, _, ok, _ = _batch_ks_fits(Hs, ln, offs, tau0, n_min)
         ge += int(np.sum(Ds[ok] >= D0))
         valid += int(ok.sum())

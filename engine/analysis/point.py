@@ -195,13 +195,9 @@ class PointData:
                 else (bool(v) if dt is np.bool_ else (int(v) if np.issubdtype(dt, np.integer) else float(v)))
             )
         sb = tuple(float(x) for x in self.sample_bbox[r]) if self.sample_bbox is not None else (0.0,) * 6
-        kw["fragment_com"] = self.fragment_com[a:b].copy() if self.fragment_com is not None else None
         kw["impact_site"] = tuple(float(x) for x in self.impact_site[r]) if self.impact_site is not None else None
         return RealisationResult(
-            fragment_mass=self.fragment_mass[a:b].copy(),
-            fragment_size=self.fragment_size[a:b].copy(),
-            fragment_class=self.fragment_class[a:b].copy(),
-            fragment_bbox=self.fragment_bbox[a:b].copy(),
+            **self._fragments(np.arange(a, b)),
             energy_history=np.zeros((0, len(HISTORY_COLUMNS))),
             break_step=np.zeros(0, np.int64),
             break_beam=np.zeros(0, np.int64),
@@ -227,14 +223,10 @@ class PointData:
         sb = self.sample_bbox[idx] if self.sample_bbox is not None else None
         return dataclasses.replace(
             self,
-            fragment_mass=self.fragment_mass[fidx],
-            fragment_size=self.fragment_size[fidx],
-            fragment_class=self.fragment_class[fidx],
-            fragment_bbox=self.fragment_bbox[fidx],
+            **self._fragments(fidx),
             realisation_offsets=new_off,
             realisations=recs,
             sample_bbox=sb,
-            fragment_com=self.fragment_com[fidx] if self.fragment_com is not None else None,
             impact_site=self.impact_site[idx] if self.impact_site is not None else None,
         )
 
@@ -245,15 +237,18 @@ class PointData:
         keep = np.asarray(keep, dtype=bool)
         off = np.zeros(self.n_realisations + 1, dtype=np.int64)
         off[1:] = np.cumsum(np.bincount(self.realisation_index[keep], minlength=self.n_realisations))
-        return dataclasses.replace(
-            self,
-            fragment_mass=self.fragment_mass[keep],
-            fragment_size=self.fragment_size[keep],
-            fragment_class=self.fragment_class[keep],
-            fragment_bbox=self.fragment_bbox[keep],
-            realisation_offsets=off,
-            fragment_com=self.fragment_com[keep] if self.fragment_com is not None else None,
-        )
+        return dataclasses.replace(self, **self._fragments(keep), realisation_offsets=off)
+
+    def _fragments(self, sel) -> dict[str, Any]:
+        """The per-fragment arrays taken at ``sel`` (an index array or a boolean mask: copies)."""
+        com = self.fragment_com[sel] if self.fragment_com is not None else None
+        return {
+            "fragment_mass": self.fragment_mass[sel],
+            "fragment_size": self.fragment_size[sel],
+            "fragment_class": self.fragment_class[sel],
+            "fragment_bbox": self.fragment_bbox[sel],
+            "fragment_com": com,
+        }
 
     @classmethod
     def concat(cls, parts: list["PointData"]) -> "PointData":

@@ -36,7 +36,8 @@ from .massdist import MassDistribution, class_fractions_vs_delta, class_mass_fra
 from .moments import point_moments
 from .point import PointData, as_points
 from .regions import parse_regions, region_split
-from .tau import S_MIN_DEFAULT, ls_window_scan
+from .tau import S_MIN_DEFAULT
+from .tau_ls import ls_window_scan
 from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_report
 
 

@@ -16,7 +16,8 @@ import numpy as np
 from .compare import ALTERNATIVES, compare_discrete
 from .gof import N_GOF_DEFAULT, gof_discrete
 from .massdist import point_massdist, point_particle_fraction
-from .tau import S_MIN_DEFAULT, fit_tau_ls, tau_mle_continuous, tau_mle_discrete
+from .tau import S_MIN_DEFAULT, tau_mle_continuous, tau_mle_discrete
+from .tau_ls import fit_tau_ls
 from .verdict import assess_shape, cutoff_fit, verdict, verdict_text
 
 #: Default fit windows (docs/model.md 10.5): lower end above the discreteness range, upper end
@@ -195,26 +196,9 @@ def tau_report(
                     else "below a hump of large fragments (excess z = "
                     f"{shape['upper_end']['z_max']:.2g} above s = {s_hi})"
                 )
-                fit["flags"] = []
-                gof = gof_discrete(
-                    sizes, s_hi, s_min=fit["s_min"], n_min=n_min, s_lo=fixed, n_gof=n_gof, seed=seed, progress=progress
+                _judge_fit(
+                    fit, sizes, s_hi, fixed, n_min=n_min, n_gof=n_gof, seed=seed, progress=progress, compare=compare
                 )
-                fit["gof"] = gof
-                fit["p_gof"] = gof["p"] if gof else None
-                if gof and math.isfinite(gof["p"]) and gof["p"] <= P_REJECT:
-                    fit["flags"].append(
-                        f"power law rejected in its window (goodness-of-fit p = {gof['p']:.2g} <= {P_REJECT:g})"
-                    )
-                fit["compare"] = compare_discrete(sizes, fit["s_lo"], s_hi, tau=fit["tau"]) if compare else None
-                if fit["compare"]:
-                    for alt in ALTERNATIVES:
-                        c = fit["compare"][alt]
-                        if c["verdict"] == alt:
-                            fit["flags"].append(
-                                f"{alt.replace('_', ' ')} fits better (R = {c['R']:.3g}, p = {c['p']:.2g})"
-                            )
-                if fit["n_tail"] < N_MIN:
-                    fit["flags"].append(f"fewer than {N_MIN} fragments in the window")
             if shape["kind"] == "cutoff":
                 cut = cutoff_fit(sizes, offsets, s_hi, s_min=s_min, n_min=n_min, s_lo=fixed, n_boot=n_boot, seed=seed)
                 if cut is not None:
@@ -224,28 +208,14 @@ def tau_report(
         out["singles"] = singles_diagnostic(sizes, shape.get("s_hi", s_hi_max))
         out["verdict"] = verdict(shape, fit, cut, pf)
         if fit is not None and fit["s_lo"] == 1 and out["singles"] is not None:
-            sg = out["singles"]
-            fit["flags"].append(
-                f"window includes the debris peak at s = 1: {sg['n1']} single spheres, {sg['excess']:.2g} times "
-                f"the power law of s >= 3"
-                if sg["debris_peak"]
-                else f"window includes single spheres (s = 1); they continue the power law of s >= 3 "
-                f"(n1 / expected = {sg['excess']:.2g})"
-            )
+            fit["flags"].append(_singles_flag(out["singles"]))
         lo = (s_lo_ls - 0.5) * pf
         out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
         if out["ls"] is not None:
             out["ls"]["s_lo"] = s_lo_ls
     elif point.n_fragments:
         out["verdict"] = verdict(None, None, None)
-        mu = point.fragment_mass / point.fragment_total_mass()
-        out["mle"] = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot, seed=seed)
-        if out["mle"] is not None:
-            out["mle"]["mu_lo"], out["mle"]["mu_hi"] = out["mle"]["lo"], mu_hi
-            out["mle"]["gof"] = out["mle"]["compare"] = out["mle"]["p_gof"] = None
-            out["mle"]["flags"] = ["no goodness of fit or model comparison: fragment sizes need the particle mass"]
-        mu_lo = out["mle"]["lo"] if out["mle"] else mu.min()
-        out["ls"] = fit_tau_ls(md, mu_lo, mu_hi, n_boot=n_boot, seed=seed)
+        out["mle"], out["ls"] = _continuous_fits(point, md, mu_hi, n_boot=n_boot, seed=seed)
     if out["ls"] is not None:
         out["ls"]["mu_lo"], out["ls"]["mu_hi"] = out["ls"]["lo"], out["ls"]["hi"]
         out["ls"]["flags"] = []
@@ -257,6 +227,53 @@ def tau_report(
     out["verdict"].setdefault("text", verdict_text(out["verdict"]))
     out["verdict"]["flags"] = _verdict_flags(out)
     return out
+
+
+def _judge_fit(fit, sizes, s_hi, fixed, *, n_min, n_gof, seed, progress, compare) -> None:
+    """Add to a discrete MLE fit its goodness of fit (``gof``, ``p_gof``), its Vuong comparisons
+    (``compare``) and the ``flags`` they raise (docs/analysis.md)."""
+    fit["flags"] = []
+    gof = gof_discrete(
+        sizes, s_hi, s_min=fit["s_min"], n_min=n_min, s_lo=fixed, n_gof=n_gof, seed=seed, progress=progress
+    )
+    fit["gof"] = gof
+    fit["p_gof"] = gof["p"] if gof else None
+    if gof and math.isfinite(gof["p"]) and gof["p"] <= P_REJECT:
+        fit["flags"].append(f"power law rejected in its window (goodness-of-fit p = {gof['p']:.2g} <= {P_REJECT:g})")
+    fit["compare"] = compare_discrete(sizes, fit["s_lo"], s_hi, tau=fit["tau"]) if compare else None
+    if fit["compare"]:
+        for alt in ALTERNATIVES:
+            c = fit["compare"][alt]
+            if c["verdict"] == alt:
+                fit["flags"].append(f"{alt.replace('_', ' ')} fits better (R = {c['R']:.3g}, p = {c['p']:.2g})")
+    if fit["n_tail"] < N_MIN:
+        fit["flags"].append(f"fewer than {N_MIN} fragments in the window")
+
+
+def _singles_flag(sg: dict) -> str:
+    """The flag of an MLE window that reaches down to single spheres (s = 1)."""
+    if sg["debris_peak"]:
+        return (
+            f"window includes the debris peak at s = 1: {sg['n1']} single spheres, {sg['excess']:.2g} times "
+            f"the power law of s >= 3"
+        )
+    return (
+        f"window includes single spheres (s = 1); they continue the power law of s >= 3 "
+        f"(n1 / expected = {sg['excess']:.2g})"
+    )
+
+
+def _continuous_fits(point, md, mu_hi: float, *, n_boot: int, seed: int) -> tuple[dict | None, dict | None]:
+    """(MLE, LS) of a point without a particle mass: the continuous MLE on m/M_tot with its lower
+    bound chosen by KS, and least squares from that bound."""
+    mu = point.fragment_mass / point.fragment_total_mass()
+    mle = tau_mle_continuous(mu, point.realisation_offsets, lo="auto", hi=mu_hi, n_boot=n_boot, seed=seed)
+    if mle is not None:
+        mle["mu_lo"], mle["mu_hi"] = mle["lo"], mu_hi
+        mle["gof"] = mle["compare"] = mle["p_gof"] = None
+        mle["flags"] = ["no goodness of fit or model comparison: fragment sizes need the particle mass"]
+    mu_lo = mle["lo"] if mle else mu.min()
+    return mle, fit_tau_ls(md, mu_lo, mu_hi, n_boot=n_boot, seed=seed)
 
 
 def _verdict_flags(rep: dict) -> list[str]:
