@@ -27,9 +27,10 @@ Protocol (docs/model.md 2.2-2.4; choice 3 of docs/model.md 11):
    translate so that the bounding box of the centres starts at the origin.
 
 Packings are cached on disk (``cache_dir()/packings``) by a hash of their
-parameters, the protocol version, the engine's source digest
-(:func:`fraglab.engine.version.engine_source_digest`: a packing made by other code is
-never reused) and the seed, so a sweep does not regenerate them.
+parameters, the protocol version, the digest of the code that builds them
+(:func:`fraglab.engine.version.source_digest` of this module and what it imports: a packing
+made by other code is never reused, while an edit of the dynamics keeps them) and the seed,
+so a sweep does not regenerate them.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from .contacts import contact_pass
 from .hertz import pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
 from .state import BeamState, PairState, Particles, ParticleState, StepParams, cubes
-from .version import engine_source_digest
+from .version import source_digest
 
 PROTOCOL_VERSION = "sediment-1"
 ZETA_SED = 0.3
@@ -352,7 +353,7 @@ def cut(pos, radius, H):
 def _cache_key(L, H, dd, mu_sed, seed, material) -> str:
     key = {
         "protocol": PROTOCOL_VERSION,
-        "engine": engine_source_digest(),
+        "engine": source_digest("packing"),
         "L": float(L),
         "H": float(H),
         "dd": float(dd),

@@ -39,7 +39,7 @@ from .dynamics import Simulation
 from .packing import cache_dir, make_packing
 from .spec import MaterialSpec, SampleSpec
 from .state import Particles
-from .version import engine_source_digest
+from .version import source_digest
 
 PROTOCOL = "plane-kick-1"
 _ELASTIC = ("E_b", "nu_b", "rho_p", "E_p", "nu_p", "rb_rule", "rb_scale")
@@ -175,7 +175,7 @@ def _key(material: MaterialSpec, sample: SampleSpec, samples: int) -> str:
         l_cut=sample.l_cut,
         samples=samples,
         protocol=PROTOCOL,
-        engine=engine_source_digest(),
+        engine=source_digest("soundspeed"),
     )
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
 

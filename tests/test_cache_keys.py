@@ -1,0 +1,57 @@
+"""Cache keys follow the code that fills the cache (engine/version.py): a packing is keyed by the
+sources of packing.py and of every engine module it imports, so an edit of the dynamics keeps
+the cached packings while an edit of any code that builds them rebuilds them."""
+
+from fraglab.engine.version import module_closure, source_digest
+
+
+def _tree(root, files):
+    for name, text in files.items():
+        path = root / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+def test_closure_follows_relative_imports_transitively(tmp_path):
+    _tree(
+        tmp_path,
+        {
+            "a.py": "from .b import f\nimport numpy\n",
+            "b.py": "def f():\n    from .c import g\n    return g\n",
+            "c.py": "from . import d_unused_name\nfrom .sub.x import y\n",
+            "d_unused_name.py": "",
+            "e.py": "from .a import f\n",  # imports a, but a does not import e
+            "sub/__init__.py": "",
+            "sub/x.py": "y = 1\n",
+        },
+    )
+    assert module_closure("a", str(tmp_path)) == ["a", "b", "c", "d_unused_name", "sub"]
+    assert module_closure("e", str(tmp_path)) == ["a", "b", "c", "d_unused_name", "e", "sub"]
+
+
+def test_digest_changes_with_the_closure_only(tmp_path):
+    _tree(tmp_path, {"a.py": "from .b import f\n", "b.py": "def f(): pass\n", "c.py": "x = 1\n"})
+    before = source_digest("a", str(tmp_path))
+    (tmp_path / "c.py").write_text("x = 2\n")  # outside a's closure
+    source_digest.cache_clear()
+    assert source_digest("a", str(tmp_path)) == before
+    (tmp_path / "b.py").write_text("def f(): return 1\n")  # inside it, reached through a.py's import
+    source_digest.cache_clear()
+    assert source_digest("a", str(tmp_path)) != before
+
+
+def test_packing_key_ignores_the_dynamics():
+    closure = module_closure("packing")
+    # what builds a packing: the deposition's contacts, Hertz law, pair list and states
+    assert {"packing", "contacts", "hertz", "neighbours", "state", "beam_block"} <= set(closure)
+    # what only runs an impact on it
+    assert not {"dynamics", "realisation", "impact", "relaxation", "fragments"} & set(closure)
+
+
+def test_packing_key_moves_with_its_digest(monkeypatch):
+    from fraglab.engine import packing
+
+    material = type("M", (), {"E_p": 1.0, "nu_p": 0.25, "rho_p": 1.0, "gamma_t": 0.1})()
+    key = packing._cache_key(30.0, 3.0, 0.5, 0.5, 1, material)
+    monkeypatch.setattr(packing, "source_digest", lambda module: "other code")
+    assert packing._cache_key(30.0, 3.0, 0.5, 0.5, 1, material) != key
