@@ -184,6 +184,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
 
         c = sound_speed(spec.material, spec.sample)
     wall0 = t_prep = time.perf_counter()  # the wall time leaves out a one-off measurement of c
+    cpu0 = time.process_time()  # the core-seconds, which a loaded machine does not inflate
     part, beams, group, e_imp, packing = prepare(spec, c)
     pos0 = part.pos.copy()
     ctl = spec.control
@@ -224,6 +225,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     order = np.lexsort((broken, sim.break_step[broken]))
     broken = broken[order]
     wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
     return RealisationResult(
         spec_hash=spec.spec_hash(),
         model_version=MODEL_VERSION,
@@ -240,6 +242,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         relaxed=rule.relaxed,
         stop_reason=rule.stop_reason,
         wall_time=wall,
+        cpu_time=cpu,
         fragment_mass=frags.mass,
         fragment_size=frags.size,
         fragment_class=frags.cls,

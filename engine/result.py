@@ -87,6 +87,7 @@ class RealisationResult:
     fragment_com: np.ndarray | None = None
     impact_site: tuple | None = None
     impact_face: str = ""
+    cpu_time: float = 0.0  # CPU seconds of the process over the realisation, all its threads (0: not recorded)
 
     _ARRAYS = {
         "fragment_mass": np.float64,

@@ -160,6 +160,7 @@ def _write_realisations(g: h5py.Group, p: PointData) -> None:
         ("total_mass", MASS_UNIT),
         ("mean_particle_mass", MASS_UNIT),
         ("wall_time", "s"),
+        ("cpu_time", "s"),
         ("sound_speed", "sqrt(E_b/rho_p)"),
     ):
         rg[name].attrs["unit"] = unit

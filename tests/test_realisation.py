@@ -82,7 +82,7 @@ def test_provenance_and_conservation(high):
     assert high.break_beam.size == high.n_broken
     assert np.all(np.diff(high.break_step) >= 0)
     assert set(np.unique(high.break_mode)) <= {0, 1}
-    assert high.wall_time > 0
+    assert high.wall_time > 0 and high.cpu_time > 0
     # round trip through the JSON form used by the store
     back = type(high).from_dict(json.loads(json.dumps(high.to_dict())))
     assert np.array_equal(back.fragment_mass, high.fragment_mass)

@@ -12,6 +12,7 @@ import pytest
 from fraglab.engine import results_io
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.report import ITEM_FILES, ReportInputError, build_report, pool_sweeps
+from fraglab.engine.report.cost import core_seconds, cost_by_thickness
 
 ALPHA, VC3, TAU = 0.3, 0.2, 2.0
 #: velocities as multiples of each thickness's planted v_c
@@ -110,6 +111,19 @@ def test_cost_and_commands(planted):
     cmd = it["files"][0]["command"]
     assert cmd.startswith("fraglab sweep --H 12 --v0 ") and "--realisations 20 --seed 1 --L 8" in cmd
     assert "--sound-speed 1.9" in cmd and "--set control.n_quiet=500" in cmd and cmd.endswith("--out H12.h5")
+
+
+def test_cost_counts_cpu_time_where_recorded_else_wall_time():
+    """A realisation's core-seconds are its CPU time; files from before fraglab 0.6.2 hold 0 there
+    and fall back to the wall time; one with neither is left untimed."""
+    p = point(3, 0.2, 5)
+    p.realisations["cpu_time"][:] = [10.0, 0.0, 20.0, np.nan, 0.0]
+    p.realisations["wall_time"][:] = [36.0, 36.0, 36.0, 36.0, 0.0]
+    seconds, by_cpu = core_seconds([p])
+    assert sorted(seconds) == [10.0, 20.0, 36.0, 36.0] and by_cpu == 2
+    row = cost_by_thickness([p])["by_H"][0]
+    assert (row["realisations"], row["timed"], row["cpu_timed"]) == (5, 4, 2)
+    assert row["core_hours"] == pytest.approx(102.0 / 3600)
 
 
 def test_files_sharing_realisations_are_pooled_once(tmp_path, cheap_writes):

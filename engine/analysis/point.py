@@ -37,6 +37,7 @@ REALISATION_FIELDS = {
     "relaxed": np.bool_,
     "stop_reason": str,
     "wall_time": np.float64,
+    "cpu_time": np.float64,
     "broken_in_relaxation": np.int64,
     "e_imp": np.float64,
     "e_kin_final": np.float64,

@@ -1,9 +1,12 @@
 """Item 7 of the report: what the campaign cost and how to run it again.
 
-Cost: the realisations' own recorded wall times (``wall_time``, one core each: a sweep
-runs one realisation per worker process, engine.sweep), summed per thickness over the pooled
-realisations (each counted once), in core-hours.  The sound-speed measurement and the
-start-up of a sweep are not included.
+Cost: each realisation's own recorded CPU time (``cpu_time``, all threads of its process:
+its core-seconds), or its wall time (``wall_time``) where the CPU time was not recorded
+(files before fraglab 0.6.2; one core each: a sweep runs one realisation per worker process,
+engine.sweep), summed per thickness over the pooled realisations (each counted once), in
+core-hours.  A wall time counts the waits of a loaded or niced machine too, so it
+overstates the cost; the tables say how many realisations were timed by CPU.  The
+sound-speed measurement and the start-up of a sweep are not included.
 
 Commands: each file's ``sweep_spec`` attribute is the SweepSpec it was written for
 (engine.sweep.sweep_attrs, service.export.sweep_attrs); :func:`sweep_command`
@@ -21,18 +24,30 @@ import numpy as np
 from ..sweepgrid import SPEC_PARTS, point_key
 
 
+def core_seconds(points: list) -> tuple[np.ndarray, int]:
+    """The timed realisations' core-seconds (CPU time where recorded, else wall time; untimed
+    ones left out) and how many of them were timed by CPU."""
+    if not points:
+        return np.zeros(0), 0
+    cpu = np.concatenate([np.asarray(p.realisations["cpu_time"], float) for p in points])
+    wall = np.concatenate([np.asarray(p.realisations["wall_time"], float) for p in points])
+    by_cpu = np.isfinite(cpu) & (cpu > 0)
+    t = np.where(by_cpu, cpu, wall)
+    return t[np.isfinite(t) & (t > 0)], int(by_cpu.sum())
+
+
 def cost_by_thickness(points: list) -> dict:
-    """Core-hours per H and in all from the pooled realisations' wall times."""
+    """Core-hours per H and in all from the pooled realisations' :func:`core_seconds`."""
     rows, total_s, total_r = [], 0.0, 0
     for H in sorted({p.H for p in points}):
-        w = np.concatenate([np.asarray(p.realisations["wall_time"], float) for p in points if p.H == H])
-        w = w[np.isfinite(w) & (w > 0)]
+        w, n_cpu = core_seconds([p for p in points if p.H == H])
         R = int(sum(p.n_realisations for p in points if p.H == H))
         rows.append(
             {
                 "H": H,
                 "realisations": R,
                 "timed": int(w.size),
+                "cpu_timed": n_cpu,
                 "core_hours": float(w.sum() / 3600),
                 "mean_s": float(w.mean()) if w.size else None,
             }
@@ -114,19 +129,22 @@ def item_cost(pooled) -> dict:
                 for x in (cmd["note"], f"{len(extra)} points outside the command's grid (copied from another file)")
                 if x
             )
-        w = np.concatenate([np.asarray(p.realisations["wall_time"], float) for p in f.points])
+        w, n_cpu = core_seconds(f.points)
         files.append(
             {
                 "file": f.path,
                 "realisations": f.n_realisations,
                 "duplicates": pooled.duplicates_by_file.get(f.path, 0),
-                "core_hours": float(w[np.isfinite(w) & (w > 0)].sum() / 3600),
+                "core_hours": float(w.sum() / 3600),
+                "cpu_timed": n_cpu,
                 **cmd,
             }
         )
     return {
         **cost_by_thickness(pooled.points),
         "files": files,
-        "note": "wall times recorded by each realisation on one core; the sound-speed measurement and sweep "
-        "start-up are not included; a realisation held by several files is counted once",
+        "note": "each realisation's recorded CPU time (all its threads), or its wall time on one core where "
+        "no CPU time was recorded (files before fraglab 0.6.2: a loaded or niced machine inflates a wall "
+        "time); the sound-speed measurement and sweep start-up are not included; a realisation held by "
+        "several files is counted once",
     }

@@ -317,14 +317,17 @@ def md_below(it: dict, figs=None) -> str:
 
 def md_cost(it: dict) -> str:
     t = table(
-        ["H", "realisations", "timed", "core-hours", "mean per realisation [s]"],
-        [[f"{r['H']:g}", r["realisations"], r["timed"], f"{r['core_hours']:.3g}", num(r["mean_s"])] for r in it["by_H"]]
-        + [["all", it["total_realisations"], "", f"{it['total_core_hours']:.3g}", ""]],
+        ["H", "realisations", "timed", "of them by CPU", "core-hours", "mean per realisation [s]"],
+        [
+            [f"{r['H']:g}", r["realisations"], r["timed"], r["cpu_timed"], f"{r['core_hours']:.3g}", num(r["mean_s"])]
+            for r in it["by_H"]
+        ]
+        + [["all", it["total_realisations"], "", "", f"{it['total_core_hours']:.3g}", ""]],
     )
     files = table(
-        ["file", "realisations", "left out as duplicates", "core-hours", "note"],
+        ["file", "realisations", "left out as duplicates", "timed by CPU", "core-hours", "note"],
         [
-            [f["file"], f["realisations"], f["duplicates"], f"{f['core_hours']:.3g}", f["note"] or ""]
+            [f["file"], f["realisations"], f["duplicates"], f["cpu_timed"], f"{f['core_hours']:.3g}", f["note"] or ""]
             for f in it["files"]
         ],
     )
