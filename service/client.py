@@ -22,8 +22,8 @@ from typing import Any
 
 import httpx
 
-from .api import API_PREFIX
 from .instance import NoServer, running_server_url
+from .schemas import API_PREFIX
 
 
 class ClientError(RuntimeError):

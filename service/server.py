@@ -13,7 +13,7 @@ import sys
 
 import uvicorn
 
-from .api import API_PREFIX, create_app
+from .app import assemble, build_services
 from .auth import ensure_token
 from .backup import Maintenance
 from .config import Settings
@@ -21,6 +21,7 @@ from .db import DatabaseError
 from .instance import SERVER_FILE, AlreadyServing, acquire_server_lock, server_file  # noqa: F401
 from .logs import add_json_log, json_log_path
 from .queue import Queue
+from .schemas import API_PREFIX
 from .supervisor import Supervisor
 
 log = logging.getLogger(__name__)
@@ -120,8 +121,9 @@ def _serve_locked(settings: Settings, host: str, port: int, n_workers: int, log_
     port = sock.getsockname()[1]
     url = client_url(host, port)
     settings.bind_host = host  # the Host header check (DNS rebinding)
-    app = create_app(settings, queue)
-    keeper = Maintenance(settings, app.state.store_health).start()  # checkpoint, check, snapshot
+    services = build_services(settings, queue)
+    app = assemble(services)
+    keeper = Maintenance(settings, services.store_health).start()  # checkpoint, check, snapshot
     server = uvicorn.Server(
         uvicorn.Config(app, log_level=log_level, access_log=False, timeout_graceful_shutdown=5, lifespan="off")
     )

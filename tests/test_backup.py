@@ -14,7 +14,7 @@ import sys
 
 from fastapi.testclient import TestClient
 from fraglab.service import backup, db
-from fraglab.service.api import create_app
+from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.health import StoreHealth

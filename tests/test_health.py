@@ -11,7 +11,7 @@ import subprocess
 import pytest
 from fastapi.testclient import TestClient
 from fraglab.service import db
-from fraglab.service.api import create_app
+from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue

@@ -1,8 +1,11 @@
 """The layers of docs/architecture.md hold: no engine module imports the service or the CLI, and
 no service module imports the CLI (the engine is the model, the service serves it, the CLI
-drives both)."""
+drives both).  Inside the service, the HTTP app is assembled in one place: the REST routers
+(service/routes) and the web pages (service/web) do not import each other, and only the
+assembly (service/app.py) and its dependencies (service/deps.py) touch the app's state."""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -52,3 +55,46 @@ def test_the_rule_sees_relative_and_absolute_imports(tmp_path):
     assert {"fraglab.cli.main", "fraglab.cli.text", "fraglab.service.web.helpers"} <= mods
     assert package_of(ROOT / "service" / "__init__.py") == "fraglab.service"
     assert package_of(ROOT / "service" / "web" / "figures.py") == "fraglab.service.web"
+
+
+#: the two halves of the HTTP app, and what neither may import: the other half, or the assembly
+APP_HALVES = {
+    "routes": ("fraglab.service.web", "fraglab.service.app"),
+    "web": ("fraglab.service.routes", "fraglab.service.app"),
+}
+
+
+@pytest.mark.parametrize("half", sorted(APP_HALVES))
+def test_the_api_and_the_web_pages_do_not_import_each_other(half):
+    bad = []
+    for path in sorted((ROOT / "service" / half).rglob("*.py")):
+        for mod in imported_modules(path, package_of(path)):
+            if mod.startswith(APP_HALVES[half]):
+                bad.append(f"{path.relative_to(ROOT)} imports {mod}")
+    assert not bad, "\n".join(bad)
+
+
+def test_only_the_assembly_imports_the_app():
+    """``fraglab.service.app`` is imported by the server that runs it, never by a part of it."""
+    users = {
+        str(path.relative_to(ROOT))
+        for path in sorted((ROOT / "service").rglob("*.py"))
+        if any(m.startswith("fraglab.service.app") for m in imported_modules(path, package_of(path)))
+    }
+    assert users == {"service/server.py"}
+
+
+APP_STATE = re.compile(r"\bapp\.state\b")
+
+
+def test_only_the_assembly_and_its_dependencies_touch_the_app_state():
+    """The routes receive the app's objects through ``Depends`` (service/deps.py); service/app.py
+    builds them once; no other module of the service reaches into ``app.state``."""
+    service = ROOT / "service"
+    touching = {str(p.relative_to(service)) for p in sorted(service.rglob("*.py")) if APP_STATE.search(p.read_text())}
+    assert touching == {"app.py", "deps.py"}
+
+
+def test_the_app_state_rule_sees_what_it_looks_for():
+    assert APP_STATE.search("queue = request.app.state.queue") and APP_STATE.search("app.state = svc")
+    assert not APP_STATE.search("view.state, job.state, webapp.state_of(x)")

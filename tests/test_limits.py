@@ -11,7 +11,7 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 from fraglab.engine.spec import ControlSpec
-from fraglab.service.api import create_app
+from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, WORKER_SETTINGS, Settings
 from fraglab.service.executor import ThreadExecutor

@@ -6,7 +6,7 @@ from fraglab.engine.spec import H_BOUND, L_BOUND, SEED_LIMIT, V0_BOUND, Realisat
 
 
 def test_api_request_model_uses_the_spec_bounds():
-    from fraglab.service.api import SweepIn
+    from fraglab.service.schemas import SweepIn
 
     props = SweepIn.model_json_schema()["properties"]
     v, h = props["velocities"]["items"], props["thicknesses"]["items"]

@@ -21,7 +21,7 @@ from fastapi.testclient import TestClient
 pytest.importorskip("schemathesis")
 
 import schemathesis  # noqa: E402
-from fraglab.service.api import create_app  # noqa: E402
+from fraglab.service.app import create_app  # noqa: E402
 from fraglab.service.auth import read_token  # noqa: E402
 from fraglab.service.config import Settings  # noqa: E402
 from fraglab.service.testing import claim_loop  # noqa: E402

@@ -18,7 +18,7 @@ import pytest
 from fastapi.testclient import TestClient
 from fraglab.engine.results_io import read_sweep_h5
 from fraglab.service import db
-from fraglab.service.api import create_app
+from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import CorruptResult, Queue, encode_result

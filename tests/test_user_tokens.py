@@ -12,7 +12,7 @@ import sys
 import pytest
 from fastapi.testclient import TestClient
 from fraglab.service import auth, db
-from fraglab.service.api import create_app
+from fraglab.service.app import create_app
 from fraglab.service.auth import create_token, read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue

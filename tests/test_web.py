@@ -11,13 +11,14 @@ import sqlite3
 
 from fastapi.testclient import TestClient
 from fraglab.engine.sweepgrid import SweepSpec
-from fraglab.service.api import create_app
+from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.data.states import SWEEP_STATE_SQL, sweep_state
 from fraglab.service.queue import Queue
 from fraglab.service.testing import synthetic_result
-from fraglab.service.web import figures, safe_next
+from fraglab.service.web import figures
+from fraglab.service.web.helpers import safe_next
 
 LOCAL = ("127.0.0.1", 50000)
 

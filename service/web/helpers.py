@@ -8,7 +8,7 @@ import re
 import time
 import urllib.parse
 
-from ..api import parse_host
+from ..middleware import parse_host
 
 
 def fmt_eta(s) -> str:

@@ -7,21 +7,22 @@
     GET /sweeps/{id}/realisation/{kind}?H=&v0=&k=  one picture file (PNG, the animation a GIF)
 
 The sweep's grid links each point here: a realisation's pictures are two clicks from the
-sweep's page.  The pictures are made by :mod:`.picture_jobs`.
+sweep's page.  The pictures are made by :mod:`.picture_jobs` (the app's ``picture_jobs``).
 """
 
 from __future__ import annotations
 
 import urllib.parse
 
-from fastapi import FastAPI, Request
+from fastapi import APIRouter
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from fraglab.engine.pictures import KINDS, STILL
 from starlette.concurrency import run_in_threadpool
 
+from ..deps import Readable, Services, Svc
 from ..queue import CorruptResult
-from . import SECURITY_HEADERS
-from .picture_jobs import ANIMATION, PictureJobs
+from .pages import FILE_HEADERS, NEED_READ, NEED_READ_FILE, PageDep, Pages, text
+from .picture_jobs import ANIMATION
 
 TITLES = {
     "plate": "The reassembled plate, spheres coloured by their final fragment",
@@ -32,115 +33,118 @@ TITLES = {
 }
 
 
-def mount_realisations(app: FastAPI, page, error_page, can_read, login_page, need_read_message) -> None:
-    """Add the point and realisation pages to the app (helpers from :func:`..mount_web`)."""
-    queue, settings = app.state.queue, app.state.settings
-    app.state.picture_jobs = PictureJobs(settings.data_dir)
+router = APIRouter(include_in_schema=False)
 
-    def link(sweep_id, what, **q):
-        return f"/sweeps/{sweep_id}/{what}?" + urllib.parse.urlencode(
-            {k: f"{v:g}" if isinstance(v, float) else v for k, v in q.items()}
+
+def link(sweep_id, what, **q) -> str:
+    return f"/sweeps/{sweep_id}/{what}?" + urllib.parse.urlencode(
+        {k: f"{v:g}" if isinstance(v, float) else v for k, v in q.items()}
+    )
+
+
+def locate(pages: Pages, svc: Services, sweep_id, H, v0, k=None):
+    """(view, tasks, task) or an error page."""
+    view = svc.queue.get_sweep(sweep_id, detail=False)
+    if view is None:
+        return pages.error(404, f"no sweep with id {sweep_id!r}")
+    tasks = svc.queue.point_tasks(sweep_id, H, v0)
+    if not tasks:
+        return pages.error(404, f"H = {H:g}, v0 = {v0:g} is not a grid point of sweep {sweep_id}")
+    if k is None:
+        return view, tasks, None
+    task = next((t for t in tasks if t["realisation"] == k), None)
+    if task is None:
+        return pages.error(404, f"realisation = {k} is out of range: the point has 0 to {len(tasks) - 1}")
+    return view, tasks, task
+
+
+@router.get("/sweeps/{sweep_id}/point", response_class=HTMLResponse)
+async def point_page(pages: PageDep, readable: Readable, svc: Svc, sweep_id: str, H: float, v0: float):
+    if not readable:
+        return pages.login(NEED_READ)
+    return await run_in_threadpool(_point_page, pages, svc, sweep_id, H, v0)
+
+
+def _point_page(pages: Pages, svc: Services, sweep_id, H, v0):
+    found = locate(pages, svc, sweep_id, H, v0)
+    if isinstance(found, Response):
+        return found
+    view, tasks, _ = found
+    for t in tasks:
+        t["url"] = link(sweep_id, "realisation", H=H, v0=v0, k=t["realisation"])
+    return pages.render("point.html", {"view": view, "H": H, "v0": v0, "tasks": tasks})
+
+
+@router.get("/sweeps/{sweep_id}/realisation", response_class=HTMLResponse)
+async def realisation_page(
+    pages: PageDep, readable: Readable, svc: Svc, sweep_id: str, H: float, v0: float, k: int, animate: int = 0
+):
+    if not readable:
+        return pages.login(NEED_READ)
+    return await run_in_threadpool(_realisation_page, pages, svc, sweep_id, H, v0, k, bool(animate))
+
+
+def _realisation_page(pages: Pages, svc: Services, sweep_id, H, v0, k, animate):
+    found = locate(pages, svc, sweep_id, H, v0, k)
+    if isinstance(found, Response):
+        return found
+    view, _, task = found
+    ctx = {
+        "view": view,
+        "H": H,
+        "v0": v0,
+        "k": k,
+        "task": task,
+        "job": None,
+        "pictures": [],
+        "point_url": link(sweep_id, "point", H=H, v0=v0),
+        "animate_url": link(sweep_id, "realisation", H=H, v0=v0, k=k, animate=1),
+    }
+    if task["status"] != "succeeded":
+        ctx["message"] = f"this realisation is {task['status']}: its pictures come once it has succeeded"
+        return pages.render("realisation.html", ctx)
+    try:
+        result = svc.queue.get_result(task["spec_hash"])
+    except CorruptResult as e:
+        result, ctx["message"] = None, str(e)
+    spec = svc.queue.sweep_spec(sweep_id).point_spec(task["h"], task["v0"], k)
+    if result is None or spec.spec_hash() != task["spec_hash"]:
+        ctx.setdefault("message", "the stored result of this realisation cannot be found")
+        return pages.render("realisation.html", ctx)
+    jobs = svc.picture_jobs
+    try:
+        animate = animate or jobs.have(task["spec_hash"], ANIMATION)
+        job = jobs.request(spec, result.fragment_mass, animate)
+    except OSError as e:  # an unusable exports/: the storage, said on the page
+        return pages.error(
+            503,
+            f"storage error: the pictures cannot be kept in "
+            f"{svc.settings.data_dir}/exports/pictures: {e.strerror or e}",
         )
+    ctx.update(job=job, result=result, animate=animate)
+    if job.state == "done":
+        kinds = STILL + (("frames", "animation") if animate else ())
+        ctx["pictures"] = [
+            {"kind": kind, "title": TITLES[kind], "url": link(sweep_id, f"realisation/{kind}", H=H, v0=v0, k=k)}
+            for kind in kinds
+        ]
+    return pages.render("realisation.html", ctx)
 
-    def locate(request, sweep_id, H, v0, k=None):
-        """(view, tasks, task) or an error page."""
-        view = queue.get_sweep(sweep_id, detail=False)
-        if view is None:
-            return error_page(request, 404, f"no sweep with id {sweep_id!r}")
-        tasks = queue.point_tasks(sweep_id, H, v0)
-        if not tasks:
-            return error_page(request, 404, f"H = {H:g}, v0 = {v0:g} is not a grid point of sweep {sweep_id}")
-        if k is None:
-            return view, tasks, None
-        task = next((t for t in tasks if t["realisation"] == k), None)
-        if task is None:
-            return error_page(request, 404, f"realisation = {k} is out of range: the point has 0 to {len(tasks) - 1}")
-        return view, tasks, task
 
-    @app.get("/sweeps/{sweep_id}/point", response_class=HTMLResponse, include_in_schema=False)
-    async def point_page(request: Request, sweep_id: str, H: float, v0: float):
-        if not await can_read(request):
-            return login_page(request, need_read_message())
-        return await run_in_threadpool(_point_page, request, sweep_id, H, v0)
-
-    def _point_page(request, sweep_id, H, v0):
-        found = locate(request, sweep_id, H, v0)
-        if isinstance(found, Response):
-            return found
-        view, tasks, _ = found
-        for t in tasks:
-            t["url"] = link(sweep_id, "realisation", H=H, v0=v0, k=t["realisation"])
-        return page(request, "point.html", {"view": view, "H": H, "v0": v0, "tasks": tasks})
-
-    @app.get("/sweeps/{sweep_id}/realisation", response_class=HTMLResponse, include_in_schema=False)
-    async def realisation_page(request: Request, sweep_id: str, H: float, v0: float, k: int, animate: int = 0):
-        if not await can_read(request):
-            return login_page(request, need_read_message())
-        return await run_in_threadpool(_realisation_page, request, sweep_id, H, v0, k, bool(animate))
-
-    def _realisation_page(request, sweep_id, H, v0, k, animate):
-        found = locate(request, sweep_id, H, v0, k)
-        if isinstance(found, Response):
-            return found
-        view, _, task = found
-        ctx = {
-            "view": view,
-            "H": H,
-            "v0": v0,
-            "k": k,
-            "task": task,
-            "job": None,
-            "pictures": [],
-            "point_url": link(sweep_id, "point", H=H, v0=v0),
-            "animate_url": link(sweep_id, "realisation", H=H, v0=v0, k=k, animate=1),
-        }
-        if task["status"] != "succeeded":
-            ctx["message"] = f"this realisation is {task['status']}: its pictures come once it has succeeded"
-            return page(request, "realisation.html", ctx)
-        try:
-            result = queue.get_result(task["spec_hash"])
-        except CorruptResult as e:
-            result, ctx["message"] = None, str(e)
-        spec = queue.sweep_spec(sweep_id).point_spec(task["h"], task["v0"], k)
-        if result is None or spec.spec_hash() != task["spec_hash"]:
-            ctx.setdefault("message", "the stored result of this realisation cannot be found")
-            return page(request, "realisation.html", ctx)
-        jobs = app.state.picture_jobs
-        try:
-            animate = animate or jobs.have(task["spec_hash"], ANIMATION)
-            job = jobs.request(spec, result.fragment_mass, animate)
-        except OSError as e:  # an unusable exports/: the storage, said on the page
-            return error_page(
-                request,
-                503,
-                f"storage error: the pictures cannot be kept in "
-                f"{settings.data_dir}/exports/pictures: {e.strerror or e}",
-            )
-        ctx.update(job=job, result=result, animate=animate)
-        if job.state == "done":
-            kinds = STILL + (("frames", "animation") if animate else ())
-            ctx["pictures"] = [
-                {"kind": kind, "title": TITLES[kind], "url": link(sweep_id, f"realisation/{kind}", H=H, v0=v0, k=k)}
-                for kind in kinds
-            ]
-        return page(request, "realisation.html", ctx)
-
-    @app.get("/sweeps/{sweep_id}/realisation/{kind}", include_in_schema=False)
-    async def picture_file(request: Request, sweep_id: str, kind: str, H: float, v0: float, k: int):
-        if not await can_read(request):
-            return Response("reading needs the token: log in at /login", status_code=401, media_type="text/plain")
-        found = await run_in_threadpool(locate, request, sweep_id, H, v0, k)
-        if isinstance(found, Response) or kind not in KINDS:
-            return Response("no such picture", status_code=404, media_type="text/plain")
-        try:
-            path = app.state.picture_jobs.path(found[2]["spec_hash"], kind)
-        except OSError as e:
-            return Response(f"storage error: {e.strerror or e}", status_code=503, media_type="text/plain")
-        if not path.exists():
-            return Response(
-                "this picture is not made yet: open the realisation's page", status_code=404, media_type="text/plain"
-            )
-        media = "image/gif" if path.suffix == ".gif" else "image/png"
-        return FileResponse(
-            path, media_type=media, headers={"Cache-Control": "private, max-age=300", **SECURITY_HEADERS}
-        )
+@router.get("/sweeps/{sweep_id}/realisation/{kind}")
+async def picture_file(
+    pages: PageDep, readable: Readable, svc: Svc, sweep_id: str, kind: str, H: float, v0: float, k: int
+):
+    if not readable:
+        return text(NEED_READ_FILE, 401)
+    found = await run_in_threadpool(locate, pages, svc, sweep_id, H, v0, k)
+    if isinstance(found, Response) or kind not in KINDS:
+        return text("no such picture", 404)
+    try:
+        path = svc.picture_jobs.path(found[2]["spec_hash"], kind)
+    except OSError as e:
+        return text(f"storage error: {e.strerror or e}", 503)
+    if not path.exists():
+        return text("this picture is not made yet: open the realisation's page", 404)
+    media = "image/gif" if path.suffix == ".gif" else "image/png"
+    return FileResponse(path, media_type=media, headers=FILE_HEADERS)
