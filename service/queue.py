@@ -1,7 +1,8 @@
 """The queue: one object over the data layer (:mod:`fraglab.service.data`) of a data directory.
 
-:class:`Queue` composes the sweep catalogue, the task state machine, the result store, the
-worker registry and the token table over one :class:`fraglab.service.db.Database`, and
+:class:`Queue` composes the sweep catalogue (its writes and its reads), the task state machine,
+the result store, the worker registry and the token table over one
+:class:`fraglab.service.db.Database`, and
 keeps the callers' one vocabulary (``submit_sweep``, ``claim``, ``sweep_points``, ...).
 The rules live in the parts; this module only wires them together.
 """
@@ -19,6 +20,7 @@ from fraglab.engine.sweepgrid import SweepSpec
 from . import db, health
 from .data.results import CorruptResult, ResultConflict, ResultStore, decode_result, encode_result, read_stored
 from .data.states import SWEEP_STATE_SQL, SWEEP_STATES, SweepState, sweep_state
+from .data.sweep_reads import SweepReads
 from .data.sweeps import NotYourSweep, QuotaExceeded, SweepCatalogue, UserQuotaExceeded, sweep_key
 from .data.tasks import FENCE, Heartbeat, Task, TaskQueue
 from .data.tokens import TokenTable
@@ -39,7 +41,8 @@ class Queue:
     ):
         self.db = db.Database(data_dir, busy_timeout, clock)
         self.data_dir, self.path = self.db.data_dir, self.db.path
-        self.sweeps = SweepCatalogue(self.db)
+        self.sweep_reads = SweepReads(self.db)
+        self.sweeps = SweepCatalogue(self.db, self.sweep_reads)
         self.tasks = TaskQueue(self.db)
         self.results = ResultStore(self.db)
         self.workers = WorkerRegistry(self.db)
@@ -57,42 +60,13 @@ class Queue:
         """SQLite's quick check of the database file (:func:`fraglab.service.health.integrity_problem`)."""
         return health.integrity_problem(self.db.conn)
 
-    # ---- sweeps (SweepCatalogue) ------------------------------------------------------------
+    # ---- sweeps (SweepCatalogue: the writes) ------------------------------------------------
     def submit_sweep(self, sweep: SweepSpec, **kw) -> tuple[SweepDetail, bool]:
         """:meth:`SweepCatalogue.submit`."""
         return self.sweeps.submit(sweep, **kw)
 
-    def get_sweep(self, sweep_id: str, detail: bool = True) -> SweepView | None:
-        return self.sweeps.get(sweep_id, detail)
-
-    def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None, **kw) -> list[SweepView]:
-        """:meth:`SweepCatalogue.listing`."""
-        return self.sweeps.listing(limit, offset, state, **kw)
-
-    def count_sweeps(self, state: str | None = None, *, search: str = "") -> int:
-        return self.sweeps.count(state, search=search)
-
-    def sweep_grid(self, sweep_id: str) -> list[GridRow] | None:
-        return self.sweeps.grid(sweep_id)
-
-    def point_tasks(self, sweep_id: str, H: float, v0: float) -> list[dict]:
-        return self.sweeps.point_tasks(sweep_id, H, v0)
-
     def cancel_sweep(self, sweep_id: str) -> SweepView | None:
         return self.sweeps.cancel(sweep_id)
-
-    def sweep_owner(self, sweep_id: str) -> str | None:
-        return self.sweeps.owner(sweep_id)
-
-    def sweep_spec(self, sweep_id: str) -> SweepSpec:
-        return self.sweeps.spec(sweep_id)
-
-    def sweep_points(self, sweep_id: str) -> list[tuple[float, float, list[RealisationResult]]] | None:
-        """:meth:`SweepCatalogue.points`: ``[(H, v0, [results])]`` over the grid, None for no such sweep."""
-        return self.sweeps.points(sweep_id, self.results)
-
-    def task_rows(self, sweep_id: str) -> list[dict]:
-        return self.sweeps.task_rows(sweep_id)
 
     def open_tasks(self) -> int:
         return self.sweeps.open_tasks()
@@ -100,8 +74,38 @@ class Queue:
     def open_tasks_of(self, owner: str) -> int:
         return self.sweeps.open_tasks(owner)
 
+    # ---- sweeps (SweepReads) ----------------------------------------------------------------
+    def get_sweep(self, sweep_id: str, detail: bool = True) -> SweepView | None:
+        return self.sweep_reads.get(sweep_id, detail)
+
+    def list_sweeps(self, limit: int = 100, offset: int = 0, state: str | None = None, **kw) -> list[SweepView]:
+        """:meth:`SweepReads.listing`."""
+        return self.sweep_reads.listing(limit, offset, state, **kw)
+
+    def count_sweeps(self, state: str | None = None, *, search: str = "") -> int:
+        return self.sweep_reads.count(state, search=search)
+
+    def sweep_grid(self, sweep_id: str) -> list[GridRow] | None:
+        return self.sweep_reads.grid(sweep_id)
+
+    def point_tasks(self, sweep_id: str, H: float, v0: float) -> list[dict]:
+        return self.sweep_reads.point_tasks(sweep_id, H, v0)
+
+    def sweep_owner(self, sweep_id: str) -> str | None:
+        return self.sweep_reads.owner(sweep_id)
+
+    def sweep_spec(self, sweep_id: str) -> SweepSpec:
+        return self.sweep_reads.spec(sweep_id)
+
+    def sweep_points(self, sweep_id: str) -> list[tuple[float, float, list[RealisationResult]]] | None:
+        """:meth:`SweepReads.points`: ``[(H, v0, [results])]`` over the grid, None for no such sweep."""
+        return self.sweep_reads.points(sweep_id, self.results)
+
+    def task_rows(self, sweep_id: str) -> list[dict]:
+        return self.sweep_reads.task_rows(sweep_id)
+
     def stats(self) -> QueueStats:
-        return self.sweeps.stats()
+        return self.sweep_reads.stats()
 
     # ---- the worker side (TaskQueue) --------------------------------------------------------
     def claim(self, worker_id: str, lease_s: float) -> Task | None:

@@ -1,7 +1,7 @@
 """The service's data layer: every read and write of the database goes through it.
 
-* :mod:`.sweeps` -- the sweep catalogue: submit, resume, cancel, a sweep's view, listings,
-  its grid and its results;
+* :mod:`.sweeps` -- the sweep catalogue's writes: submit, resume, cancel, the quotas;
+* :mod:`.sweep_reads` -- its reads: a sweep's view and detail, listings, its grid and its results;
 * :mod:`.tasks` -- the task state machine the workers drive: claim, heartbeat, complete,
   fail, release, and the reaper of expired leases;
 * :mod:`.results` -- the result store: its rules (checksums, conflicts, setting damaged
