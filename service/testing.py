@@ -277,6 +277,38 @@ class LiveServer:
         self.stop()
 
 
+def _send(case, url: str, session, auth: dict, out: dict) -> None:
+    """Send one generated case and count its answer in ``out`` (:func:`fuzz_api`)."""
+    import requests
+
+    try:
+        resp = case.call(base_url=url, session=session, headers=auth, timeout=30)
+    except (requests.exceptions.InvalidHeader, requests.exceptions.InvalidURL, ValueError, UnicodeError):
+        out["unsendable"] += 1
+        return
+    except requests.exceptions.RequestException as e:
+        out["transport_errors"].append((case.method, case.formatted_path, repr(e)[:300]))
+        return
+    out["requests"] += 1
+    out["by_status"][resp.status_code] += 1
+    if resp.status_code >= 500:
+        out["server_errors"].append((case.method, case.formatted_path, resp.status_code, resp.text[:500]))
+
+
+def _fuzz_runs(op, sweep_ids) -> list:
+    """``(generation mode, fixed path parameters)`` of each run over ``op``: positive cases, and on
+    ``{sweep_id}`` paths positive cases with each of ``sweep_ids``; negative cases once, where a
+    query or a body can break (a string path parameter cannot)."""
+    import schemathesis
+
+    positive, negative = schemathesis.GenerationMode.POSITIVE, schemathesis.GenerationMode.NEGATIVE
+    variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if "{sweep_id}" in op.path else [])
+    runs = [(positive, fixed) for fixed in variants]
+    if list(op.query) or list(op.body):
+        runs.append((negative, None))
+    return runs
+
+
 def fuzz_api(
     url: str,
     token: str,
@@ -323,57 +355,29 @@ def fuzz_api(
     for result in schema.get_all_operations():
         op = result.ok()  # type: ignore[union-attr]  # an invalid schema raises here
         out["operations"] += 1
-        variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if "{sweep_id}" in op.path else [])
-        # negative cases need a query or a body to break (a string path parameter cannot be)
-        modes = [schemathesis.GenerationMode.POSITIVE]
-        if list(op.query) or list(op.body):
-            modes.append(schemathesis.GenerationMode.NEGATIVE)
         started = time.monotonic()
-        for mode in modes:
-            for fixed in variants if mode == schemathesis.GenerationMode.POSITIVE else [None]:
-                if over():
-                    out["stopped_early"] = True
-                    return out
-                strategy = op.as_strategy(generation_mode=mode, path_parameters=fixed)
+        for mode, fixed in _fuzz_runs(op, sweep_ids):
+            if over():
+                out["stopped_early"] = True
+                return out
 
-                @hypothesis_seed(seed)
-                @settings(
-                    max_examples=examples,
-                    deadline=None,
-                    database=None,
-                    phases=[Phase.generate],
-                    suppress_health_check=list(HealthCheck),
-                )
-                @given(strategy)
-                def one(case) -> None:
-                    if over():
-                        return
-                    try:
-                        resp = case.call(base_url=url, session=session, headers=auth, timeout=30)
-                    except (
-                        requests.exceptions.InvalidHeader,
-                        requests.exceptions.InvalidURL,
-                        ValueError,
-                        UnicodeError,
-                    ):
-                        out["unsendable"] += 1
-                        return
-                    except requests.exceptions.RequestException as e:
-                        out["transport_errors"].append((case.method, case.formatted_path, repr(e)[:300]))
-                        return
-                    out["requests"] += 1
-                    out["by_status"][resp.status_code] += 1
-                    if resp.status_code >= 500:
-                        out["server_errors"].append(
-                            (case.method, case.formatted_path, resp.status_code, resp.text[:500])
-                        )
+            @hypothesis_seed(seed)
+            @settings(
+                max_examples=examples,
+                deadline=None,
+                database=None,
+                phases=[Phase.generate],
+                suppress_health_check=list(HealthCheck),
+            )
+            @given(op.as_strategy(generation_mode=mode, path_parameters=fixed))
+            def one(case) -> None:
+                if not over():
+                    _send(case, url, session, auth, out)
 
-                try:
-                    one()
-                    out["runs"] += 1
-                except HypothesisException as e:  # e.g. no case can be generated
-                    out.setdefault("not_generated", []).append(
-                        (op.method.upper(), op.path, mode.value, type(e).__name__)
-                    )
+            try:
+                one()
+                out["runs"] += 1
+            except HypothesisException as e:  # e.g. no case can be generated
+                out.setdefault("not_generated", []).append((op.method.upper(), op.path, mode.value, type(e).__name__))
         out.setdefault("seconds", {})[f"{op.method.upper()} {op.path}"] = round(time.monotonic() - started, 1)
     return out
