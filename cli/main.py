@@ -15,7 +15,9 @@ from typing import NoReturn
 
 COMMAND_MODULES = [
     "fraglab.cli.run_cmd",  # run, soundspeed
-    "fraglab.cli.service_cmd",  # serve, worker, token, submit, status, watch, cancel, fetch
+    "fraglab.cli.serve_cmd",  # serve, worker
+    "fraglab.cli.store_cmd",  # token, backup, restore
+    "fraglab.cli.client_cmd",  # submit, status, watch, cancel, fetch
     "fraglab.cli.sweep_cmd",  # sweep
     "fraglab.cli.analysis_cmd",  # analyze, plot
     "fraglab.cli.report_cmd",  # report

@@ -53,7 +53,7 @@ def _sweep_args(argv):
 def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
     """The H / v0 aliases and ranges, the [sweep] table and TOML-typed --set values give
     one sweep whichever command reads the file."""
-    from fraglab.cli.service_cmd import build_body
+    from fraglab.cli.client_cmd import build_body
     from fraglab.cli.sweep_cmd import build_sweep_spec
     from fraglab.engine.sweepgrid import SweepSpec
 

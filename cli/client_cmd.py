@@ -1,30 +1,16 @@
-"""Service commands: serve, worker, token, backup, restore, submit, status, watch, cancel, fetch."""
+"""The commands that talk to a running service over HTTP (:class:`fraglab.service.client.ServiceClient`):
+``fraglab submit``, ``status``, ``watch``, ``cancel`` and ``fetch``."""
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
 import sys
 import time
 
 from fraglab.service.data.states import TERMINAL
 
-from .text import plural
-
-DEFAULT_DATA = os.environ.get("FRAGLAB_DATA", "./fraglab-data")
-
-
-def _err(msg: str) -> int:
-    """One line on stderr; exit code 1 (the work or the service failed)."""
-    print(f"fraglab: error: {msg}", file=sys.stderr)
-    return 1
-
-
-def _usage(msg: str) -> int:
-    """One line on stderr; exit code 2 (bad usage: a value out of range, an unreadable file)."""
-    _err(msg)
-    return 2
+from .serve_cmd import DEFAULT_DATA
+from .text import fail, plural, usage_error
 
 
 def _client(args):
@@ -47,7 +33,7 @@ def _client_command(fn, prepare=None):
             with _client(args) as c:
                 return fn(args, c)
         except ClientError as e:
-            return _err(str(e))
+            return fail(str(e))
 
     return run
 
@@ -63,143 +49,6 @@ def _add_conn(p):
     p.add_argument("--data", default=DEFAULT_DATA, help="local data directory (default ./fraglab-data)")
 
 
-def _add_service_settings(p, serve: bool = False):
-    from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, Settings
-
-    Settings.add_arguments(p, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
-
-
-def _settings(args, serve: bool = False):
-    from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, Settings
-
-    try:
-        return Settings.from_args(args, SERVICE_SETTINGS + (SERVE_SETTINGS if serve else ()))
-    except (ValueError, TypeError) as e:
-        raise SystemExit(_err(str(e))) from None
-
-
-# ---- serve / worker / token ---------------------------------------------------------------
-def _data_dir_ok(data_dir) -> None:
-    from fraglab.service.instance import DataDirError, check_data_dir
-
-    try:
-        check_data_dir(data_dir)
-    except DataDirError as e:
-        raise SystemExit(_err(str(e))) from None
-
-
-def cmd_serve(args) -> int:
-    from fraglab.service.server import serve
-
-    if args.workers < 0:
-        return _err("--workers must be >= 0")
-    settings = _settings(args, serve=True)
-    _data_dir_ok(settings.data_dir)
-    # --log-level (every command) sets fraglab's loggers and, given explicitly, uvicorn's (default warning)
-    return serve(
-        settings,
-        host=args.host,
-        port=args.port,
-        n_workers=args.workers,
-        log_level=getattr(args, "log_level", None) or "warning",
-    )
-
-
-def cmd_worker(args) -> int:
-    from fraglab.service.server import run_workers
-
-    if args.workers < 1:
-        return _err("--workers must be >= 1")
-    settings = _settings(args)
-    _data_dir_ok(settings.data_dir)
-    return run_workers(settings, n_workers=args.workers)
-
-
-def cmd_token(args) -> int:
-    from fraglab.service.auth import ensure_token, rotate_token
-
-    _data_dir_ok(args.data)
-    if getattr(args, "token_cmd", None):
-        return _cmd_user_token(args)
-    if args.rotate:
-        token = rotate_token(args.data)
-        print(token)
-        print("fraglab: token rotated; the old one no longer works", file=sys.stderr)
-    else:
-        token, created = ensure_token(args.data)
-        print(token)
-        if created:
-            print(f"fraglab: created a new token in {args.data}", file=sys.stderr)
-    return 0
-
-
-def cmd_backup(args) -> int:
-    from fraglab.service.backup import BackupError, backup_to_dir
-
-    t0 = time.monotonic()
-    try:
-        path = backup_to_dir(args.data, args.dir)
-    except BackupError as e:
-        return _err(str(e))
-    print(f"wrote {path} ({path.stat().st_size / 1024:.1f} KiB, integrity checked, {time.monotonic() - t0:.2f} s)")
-    return 0
-
-
-def cmd_restore(args) -> int:
-    from fraglab.service.backup import BackupError, restore
-
-    try:
-        aside = restore(args.data, args.file)
-    except (BackupError, OSError) as e:
-        return _err(str(e))
-    print(f"restored the database of {args.data} from {args.file}; the files it replaced are in {aside}")
-    return 0
-
-
-def _cmd_user_token(args) -> int:
-    """``fraglab token create NAME [--admin] | list | revoke NAME``: per-user tokens in the
-    data directory's database (only their hashes are stored)."""
-    import sqlite3
-
-    from fraglab.service import auth
-    from fraglab.service.db import DatabaseError
-    from fraglab.service.queue import Queue
-
-    try:
-        q = Queue(args.data)
-    except (DatabaseError, OSError, sqlite3.Error) as e:
-        return _err(f"cannot open the database in {args.data}: {e}")
-    try:
-        if args.token_cmd == "create":
-            try:
-                token = auth.create_token(q.tokens, args.name, admin=args.admin)
-            except ValueError as e:
-                return _err(str(e))
-            print(token)
-            print(
-                f"fraglab: created the {'admin ' if args.admin else ''}token of {args.name!r}: it is shown "
-                "only this once (only its hash is stored)",
-                file=sys.stderr,
-            )
-        elif args.token_cmd == "list":
-            rows = q.tokens.listing()
-            if args.json:
-                print(json.dumps([r.to_json() for r in rows]))
-                return 0
-            print(f"{auth.ADMIN_NAME:<24} admin  (the data directory's token file)")
-            for r in rows:
-                created = time.strftime("%Y-%m-%d %H:%M", time.localtime(r.created_at))
-                print(f"{r.name:<24} {'admin' if r.admin else 'user ':<6} created {created}")
-        else:
-            if not q.tokens.revoke(args.name):
-                return _err(f"no valid token named {args.name!r} (see `fraglab token list`)")
-            print(f"fraglab: revoked the token of {args.name!r}; it no longer works", file=sys.stderr)
-        return 0
-    finally:
-        q.close()
-
-
-# ---- submit --------------------------------------------------------------------------------
 def build_body(args) -> dict:
     from fraglab.engine.spec import SpecError
     from fraglab.engine.sweepgrid import RUNNER_KEYS, grid_from_flags
@@ -208,7 +57,7 @@ def build_body(args) -> dict:
 
     body: dict = {}
     if args.spec and args.spec_opt:
-        raise SystemExit(_usage("give the TOML spec once (positional or --spec)"))
+        raise SystemExit(usage_error("give the TOML spec once (positional or --spec)"))
     args.spec = args.spec or args.spec_opt
     try:
         if args.spec:
@@ -225,7 +74,7 @@ def build_body(args) -> dict:
         )
         apply_set_options(body, args.set)
     except SpecError as e:
-        raise SystemExit(_usage(str(e))) from None
+        raise SystemExit(usage_error(str(e))) from None
     if args.priority is not None:
         body["priority"] = args.priority
     if args.name is not None:
@@ -233,7 +82,7 @@ def build_body(args) -> dict:
     missing = [k for k in ("thicknesses", "velocities", "realisations") if k not in body]
     if missing:
         flags = {"thicknesses": "--H", "velocities": "--v0", "realisations": "--realisations"}
-        raise SystemExit(_usage("missing " + ", ".join(flags[m] for m in missing) + " (or give a TOML spec)"))
+        raise SystemExit(usage_error("missing " + ", ".join(flags[m] for m in missing) + " (or give a TOML spec)"))
     return body
 
 
@@ -379,69 +228,6 @@ def cmd_fetch(args, client) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "serve",
-        help="run the sweep service: REST API and supervised workers",
-        description="Start the REST API under /api/v1 with N supervised worker processes "
-        "on the SQLite store in the data directory; prints the URL and the token.",
-    )
-    p.add_argument("--host", default="127.0.0.1", help="listen address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 picks a free one)")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=2,
-        help="worker processes (default 2; 0 = API only; with --executor dask one worker runs the whole cluster)",
-    )
-    _add_service_settings(p, serve=True)
-    p.set_defaults(func=cmd_serve)
-
-    p = sub.add_parser("worker", help="add worker processes on this machine to a service's data directory")
-    p.add_argument("--workers", "-n", type=int, default=1, help="worker processes (default 1)")
-    _add_service_settings(p)
-    p.set_defaults(func=cmd_worker)
-
-    p = sub.add_parser("token", help="show (or rotate) the service's admin token; create, list, revoke per-user tokens")
-    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
-    p.add_argument("--rotate", action="store_true", help="replace the token by a new one")
-    p.set_defaults(func=cmd_token)
-    tsub = p.add_subparsers(
-        dest="token_cmd",
-        metavar="{create,list,revoke}",
-        help="per-user tokens (without one: show the data directory's admin token)",
-    )
-    tp = tsub.add_parser("create", help="create a user's token and print it (once: only its hash is stored)")
-    tp.add_argument("name", help="the user (owner of the sweeps submitted with the token)")
-    tp.add_argument("--admin", action="store_true", help="an admin token: may cancel any user's sweep")
-    tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
-    tp = tsub.add_parser("list", help="list the tokens: names, created, admin flag (never the tokens)")
-    tp.add_argument("--json", action="store_true")
-    tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
-    tp = tsub.add_parser("revoke", help="revoke a user's token (at once, also for a running server)")
-    tp.add_argument("name")
-    tp.add_argument("--data", default=argparse.SUPPRESS, help="data directory (default ./fraglab-data)")
-
-    p = sub.add_parser(
-        "backup",
-        help="copy the service's database, online, into a directory",
-        description="An online, integrity-checked copy of DATA/fraglab.sqlite (SQLite's backup "
-        "API; the service may run meanwhile) as DIR/fraglab-<UTC time>.sqlite.",
-    )
-    p.add_argument("dir", help="directory for the copy (created if missing)")
-    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
-    p.set_defaults(func=cmd_backup)
-
-    p = sub.add_parser(
-        "restore",
-        help="put a backup in place of the service's database (server stopped)",
-        description="Check FILE, move DATA/fraglab.sqlite and its WAL aside into "
-        "DATA/damaged-<time>/, and put FILE in its place. Refused while a fraglab "
-        "serve runs on DATA. Snapshots that serve keeps are in DATA/snapshots/.",
-    )
-    p.add_argument("file", help="a backup (fraglab backup) or a snapshot (DATA/snapshots/fraglab-*.sqlite)")
-    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
-    p.set_defaults(func=cmd_restore)
-
     p = sub.add_parser(
         "submit",
         help="submit a sweep to the service",
