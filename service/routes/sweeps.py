@@ -7,12 +7,11 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import JSONResponse
 
+from .. import writes
 from ..deps import Read, Svc, Writer
 from ..openapi import BODY_ERRORS, READ_SECURITY, WRITE_SECURITY, responses
 from ..queue import SWEEP_STATES
 from ..schemas import API_PREFIX, SweepCreated, SweepIn
-from ..writes import may_cancel
-from ..writes import submit_sweep as submit
 
 MAX_LIST_OFFSET = 1_000_000_000  # GET /sweeps?offset= (SQLite integers overflow at 2**63)
 
@@ -40,7 +39,7 @@ router = APIRouter(prefix=API_PREFIX, tags=["sweeps"])
     },
 )
 def submit_sweep(body: SweepIn, who: Writer, svc: Svc):
-    status, content, headers = submit(body, who, svc)
+    status, content, headers = writes.submit_sweep(body, who, svc)
     return JSONResponse(status_code=status, content=content, headers=headers)
 
 
@@ -83,7 +82,7 @@ async def get_sweep(sweep_id: str, svc: Svc):
     ),
 )
 def cancel_sweep(sweep_id: str, who: Writer, svc: Svc):
-    may_cancel(sweep_id, who, svc)
+    writes.may_cancel(sweep_id, who, svc)
     view = svc.queue.cancel_sweep(sweep_id)
     if view is None:
         raise HTTPException(404, f"no sweep with id {sweep_id!r}")
