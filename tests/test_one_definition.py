@@ -6,7 +6,7 @@ from fraglab.engine.spec import H_BOUND, L_BOUND, SEED_LIMIT, V0_BOUND, Realisat
 
 
 def test_api_request_model_uses_the_spec_bounds():
-    from fraglab.service.api import SweepIn
+    from fraglab.service.schemas import SweepIn
 
     props = SweepIn.model_json_schema()["properties"]
     v, h = props["velocities"]["items"], props["thicknesses"]["items"]
@@ -53,7 +53,7 @@ def _sweep_args(argv):
 def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
     """The H / v0 aliases and ranges, the [sweep] table and TOML-typed --set values give
     one sweep whichever command reads the file."""
-    from fraglab.cli.service_cmd import build_body
+    from fraglab.cli.client_cmd import build_body
     from fraglab.cli.sweep_cmd import build_sweep_spec
     from fraglab.engine.sweepgrid import SweepSpec
 
