@@ -7,6 +7,7 @@ import json
 import sys
 import time
 
+from fraglab.engine.textfmt import fmt_eta
 from fraglab.service.data.states import TERMINAL
 
 from .serve_cmd import DEFAULT_DATA
@@ -103,20 +104,13 @@ def cmd_submit(args, client) -> int:
 
 
 # ---- status / watch / cancel / fetch --------------------------------------------------------
-def _fmt_eta(s):
-    if s is None:
-        return "?"
-    s = int(round(s))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
-
-
 def _line(v: dict) -> str:
     c = v["counts"]
     done = v["done"]
     rate = v.get("rate_per_s")
     extra = ""
     if rate is not None:
-        extra = f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}"
+        extra = f", {rate * 60:.1f}/min, ETA {fmt_eta(v.get('eta_s'))}"
     return (
         f"{v['id']}  {v['state']:<10} {done}/{v['n_tasks']} done ({100 * v['progress']:.0f}%): "
         f"{c['succeeded']} succeeded ({v.get('from_store', 0)} from store), {c['running']} running, "
@@ -179,7 +173,7 @@ def _watch(client, sweep_id: str, interval: float, quiet_json: bool = False) -> 
             rate = v.get("rate_per_s")
             bar.set_postfix_str(
                 f"{v['state']}, {c['running']} running"
-                + (f", {rate * 60:.1f}/min, ETA {_fmt_eta(v.get('eta_s'))}" if rate else ""),
+                + (f", {rate * 60:.1f}/min, ETA {fmt_eta(v.get('eta_s'))}" if rate else ""),
                 refresh=False,
             )
             bar.refresh()

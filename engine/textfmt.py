@@ -22,3 +22,11 @@ def pm(x, err=None, digits: int = 3, *, missing: str = "-", unknown_error: str =
     if err is None:
         return out
     return out + (f" ± {err:.2g}" if finite(err) and err > 0 else unknown_error)
+
+
+def fmt_eta(s) -> str:
+    """A duration in seconds as m:ss, or h:mm:ss from an hour on; ``?`` for None."""
+    if s is None:
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"

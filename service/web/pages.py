@@ -19,12 +19,13 @@ from typing import Annotated
 from fastapi import Depends, FastAPI, Request
 from fastapi.responses import HTMLResponse, Response
 from fastapi.templating import Jinja2Templates
+from fraglab.engine.textfmt import fmt_eta
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
 from ..data.states import SWEEP_STATES
 from ..deps import TOKEN_COOKIE, Svc
 from ..schemas import API_PREFIX
-from .helpers import fmt_eta, fmt_num, fmt_time, iso_time, safe_next, same_origin
+from .helpers import fmt_num, fmt_time, iso_time, safe_next, same_origin
 
 HERE = Path(__file__).resolve().parent
 CSRF_COOKIE = "fraglab_csrf"
