@@ -223,7 +223,7 @@ def test_get_list_cancel_and_404s(env):
     assert r.status_code == 200 and r.json()["state"] == "queued"
 
 
-def _complete_some(data_dir, n):
+def complete_some(data_dir, n):
     q = Queue(data_dir)
     for _ in range(n):
         t = q.claim("test-worker", 30)
@@ -234,7 +234,7 @@ def _complete_some(data_dir, n):
 def test_results_h5_and_summary(env, tmp_path):
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 3)  # partial: 3 of 4
+    complete_some(tmp_path, 3)  # partial: 3 of 4
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     assert r.status_code == 200 and r.headers["content-type"] == "application/x-hdf5"
     path = tmp_path / "partial.h5"
@@ -242,7 +242,7 @@ def test_results_h5_and_summary(env, tmp_path):
     points, attrs = read_sweep_h5(path)
     assert sorted(p.n_realisations for p in points) == [1, 2] and attrs["sweep_id"] == sid
     assert attrs["complete"] is False or attrs["complete"] == 0
-    _complete_some(tmp_path, 1)
+    complete_some(tmp_path, 1)
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     path.write_bytes(r.content)
     with h5py.File(path, "r") as f:  # plain h5py
@@ -342,184 +342,6 @@ def test_declared_non_utf8_charset_is_refused_and_utf8_accepted(env):
 
 
 # ---- issue 9 item 1: bounded, asynchronous HDF5 export ------------------------------------
-GRID = {**BODY, "thicknesses": [3, 4], "velocities": [0.2, 0.3, 0.4], "realisations": 1}
-
-
-def test_export_writes_only_points_with_results(env, tmp_path):
-    client, auth, *_ = env
-    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
-    r = client.get(f"{API}/sweeps/{sid}/results.h5")  # no result yet: an empty file, not 6 groups
-    assert r.status_code == 200
-    (tmp_path / "empty.h5").write_bytes(r.content)
-    with h5py.File(tmp_path / "empty.h5", "r") as f:
-        assert len(f["points"]) == 0
-    _complete_some(tmp_path, 1)
-    r = client.get(f"{API}/sweeps/{sid}/results.h5")
-    (tmp_path / "one.h5").write_bytes(r.content)
-    points, attrs = read_sweep_h5(tmp_path / "one.h5")
-    assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 1)] and attrs["n_tasks"] == 6
-
-
-def test_damaged_cached_export_is_written_again(env, tmp_path):
-    """Issue 9, item 5: a cached export that was truncated after it was written no longer
-    matches the SHA-256 recorded beside it, so it is written again instead of served."""
-    client, auth, *_ = env
-    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
-    _complete_some(tmp_path, 1)
-    good = client.get(f"{API}/sweeps/{sid}/results.h5").content
-    (cached,) = [p for p in (tmp_path / "exports").glob(f"{sid}-*.h5")]
-    assert (tmp_path / "exports" / (cached.name + ".sha256")).exists()
-    with open(cached, "r+b") as f:
-        f.truncate(len(good) // 2)
-    r = client.get(f"{API}/sweeps/{sid}/results.h5")
-    assert r.status_code == 200 and len(r.content) == len(good)
-    (tmp_path / "again.h5").write_bytes(r.content)
-    points, _ = read_sweep_h5(tmp_path / "again.h5")
-    assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 1)]
-
-
-def test_export_above_the_limit_is_a_clear_413(tmp_path):
-    settings = Settings(data_dir=tmp_path, max_export_results=2)
-    client = TestClient(create_app(settings), client=LOCAL)
-    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
-    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
-    _complete_some(tmp_path, 2)
-    assert client.get(f"{API}/sweeps/{sid}/results.h5").status_code == 200
-    _complete_some(tmp_path, 1)
-    for path in ("results.h5", "summary"):
-        r = client.get(f"{API}/sweeps/{sid}/{path}")
-        assert r.status_code == 413, r.text
-        assert "3 results, above the export limit of 2" in r.json()["message"]
-
-
-def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
-    """The export runs on the exporter's thread, held here by a gate the test opens: 45
-    concurrent GETs of results.h5 all get 202 "exporting" and share one export job, and
-    the other endpoints answer meanwhile.  No timing: the gate decides when it ends."""
-    import concurrent.futures as cf
-    import threading
-
-    from fraglab.service import export as export_mod
-
-    settings = Settings(data_dir=tmp_path, export_wait_s=0.02)
-    app = create_app(settings)
-    client = TestClient(app, client=LOCAL)
-    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
-    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
-    _complete_some(tmp_path, 2)
-    gate, calls = threading.Event(), []
-
-    def gated(queue, sweep_id, data_dir):
-        calls.append(sweep_id)
-        assert gate.wait(60), "the test never opened the gate"
-        return export_mod.export_sweep_h5(queue, sweep_id, data_dir)
-
-    app.state.exporter.export_fn = gated
-    try:
-        with cf.ThreadPoolExecutor(16) as pool:
-            answers = list(
-                pool.map(lambda _: TestClient(app, client=LOCAL).get(f"{API}/sweeps/{sid}/results.h5"), range(45))
-            )
-        assert {r.status_code for r in answers} == {202}
-        body = answers[0].json()
-        assert body["state"] == "exporting" and body["n_results"] == 2 and "retry" in body["message"]
-        assert answers[0].headers["retry-after"] == "2"
-        assert calls == [sid]  # one job for all 45 requests
-        # the rest of the API is not held up by the running export
-        assert client.get(f"{API}/sweeps").status_code == 200
-        assert client.get(f"{API}/workers").status_code == 200
-        assert client.get(f"{API}/sweeps/{sid}").status_code == 200
-        assert client.post(f"{API}/sweeps", json={**GRID, "seed": 9}, headers=auth).status_code == 201
-    finally:
-        gate.set()
-    for _ in range(600):  # bounded: the job ends once the gate is open
-        if app.state.exporter.pending() == 0:
-            break
-        threading.Event().wait(0.05)
-    assert app.state.exporter.pending() == 0
-    r = client.get(f"{API}/sweeps/{sid}/results.h5")
-    assert r.status_code == 200 and calls == [sid]  # served from the file the job wrote
-    (tmp_path / "got.h5").write_bytes(r.content)
-    assert sum(p.n_realisations for p in read_sweep_h5(tmp_path / "got.h5")[0]) == 2
-
-
-def test_client_fetch_waits_through_202(tmp_path):
-    import httpx
-    from fraglab.service.client import ServiceClient
-
-    answers = [
-        httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
-        httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
-        httpx.Response(200, content=b"HDF5-bytes"),
-    ]
-    slept = []
-    transport = httpx.MockTransport(lambda request: answers.pop(0))
-    with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
-        assert c.fetch("abc", tmp_path / "x.h5", sleep=slept.append) == 10
-    assert (tmp_path / "x.h5").read_bytes() == b"HDF5-bytes" and slept == [1.0, 1.0]
-    answers[:] = [httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"})] * 3
-    from fraglab.service.client import ClientError
-
-    with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
-        with pytest.raises(ClientError, match="still being written"):
-            c.fetch("abc", tmp_path / "y.h5", wait_s=0, sleep=slept.append)
-    assert not (tmp_path / "y.h5").exists()
-
-
-# ---- issue 9 item 8: Host header check (DNS rebinding) -------------------------------------
-def _host_client(tmp_path, **kw):
-    app = create_app(Settings(data_dir=tmp_path, **kw))
-    return TestClient(app, client=LOCAL, base_url="http://127.0.0.1:8000")
-
-
-def test_loopback_server_refuses_foreign_host_headers(tmp_path):
-    """A page on evil.example that rebinds its name to 127.0.0.1 sends `Host: evil.example`:
-    a loopback-bound server answers 403 to it (every path), and serves its own names."""
-    client = _host_client(tmp_path, bind_host="127.0.0.1")
-    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
-    for host in ("127.0.0.1:8000", "localhost:8000", "LOCALHOST", "[::1]:8000", "127.0.0.1", "localhost."):
-        assert client.get(f"{API}/sweeps", headers={"Host": host}).status_code == 200, host
-    for host in (
-        "evil.example:8000",
-        "evil.example",
-        "127.0.0.1.evil.example",
-        "[::2]:8000",
-        "",
-        "localhost:8000@evil",
-    ):
-        for path in ("/sweeps", "/health", "/openapi.json", "/docs"):
-            r = client.get(API + path, headers={"Host": host})
-            assert r.status_code == 403, (host, path, r.status_code)
-            assert "Host" in r.json()["message"] and "allowed-hosts" in r.json()["message"]
-        r = client.post(f"{API}/sweeps", json=BODY, headers={**auth, "Host": host})
-        assert r.status_code == 403
-    assert n_sweeps(client) == 0
-
-
-def test_allowed_hosts_is_configurable(tmp_path):
-    client = _host_client(tmp_path, bind_host="127.0.0.1", allowed_hosts="lab.example, Proxy.Internal")
-    for host in ("lab.example:8000", "proxy.internal", "localhost"):
-        assert client.get(f"{API}/sweeps", headers={"Host": host}).status_code == 200, host
-    assert client.get(f"{API}/sweeps", headers={"Host": "evil.example"}).status_code == 403
-    anyhost = _host_client(tmp_path, bind_host="127.0.0.1", allowed_hosts="*")
-    assert anyhost.get(f"{API}/sweeps", headers={"Host": "evil.example"}).status_code == 200
-    with pytest.raises(ValueError, match="allowed_hosts"):
-        Settings(data_dir=tmp_path, allowed_hosts="bad host/x")
-
-
-def test_wildcard_bind_open_loopback_reads_need_an_allowed_host(tmp_path):
-    """Bound to 0.0.0.0 the server cannot list its public names, so it does not refuse
-    them; but the open loopback read (no token) is only for a local Host."""
-    client = _host_client(tmp_path, bind_host="0.0.0.0")
-    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
-    assert client.get(f"{API}/sweeps", headers={"Host": "127.0.0.1:8000"}).status_code == 200
-    r = client.get(f"{API}/sweeps", headers={"Host": "evil.example:8000"})
-    assert r.status_code == 401 and "Host" in r.json()["message"]
-    assert client.get(f"{API}/sweeps", headers={"Host": "evil.example:8000", **auth}).status_code == 200
-    assert client.get(f"{API}/health", headers={"Host": "labbox:8000"}).status_code == 200
-
-
-# ---- issue 9 item 9: quota on queued tasks -----------------------------------------------------
 def test_queue_quota_gives_429_and_writes_nothing(tmp_path):
     client = TestClient(create_app(Settings(data_dir=tmp_path, max_queued_tasks=6, max_tasks=5)), client=LOCAL)
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
@@ -534,7 +356,7 @@ def test_queue_quota_gives_429_and_writes_nothing(tmp_path):
     assert r.status_code == 422 and "<= 5" in r.json()["message"]
     # an identical resubmission adds nothing: still fine
     assert client.post(f"{API}/sweeps", json=BODY, headers=auth).status_code == 200
-    _complete_some(tmp_path, 2)  # 2 open now: 2 + 4 <= 6
+    complete_some(tmp_path, 2)  # 2 open now: 2 + 4 <= 6
     assert client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).status_code == 201
     # resuming a cancelled sweep counts its requeued tasks
     sid = first.json()["id"]

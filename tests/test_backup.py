@@ -20,7 +20,7 @@ from fraglab.service.config import Settings
 from fraglab.service.health import StoreHealth
 from fraglab.service.testing import LiveServer
 
-from .test_api import API, BODY, LOCAL, _complete_some
+from .test_api import API, BODY, LOCAL, complete_some
 from .test_storage import snapshot
 
 CLI = [sys.executable, "-m", "fraglab.cli.main"]
@@ -31,7 +31,7 @@ def _store(tmp_path, n_done=3):
     client = TestClient(create_app(Settings(data_dir=tmp_path)), client=LOCAL)
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     ids = [client.post(f"{API}/sweeps", json={**BODY, "seed": s}, headers=auth).json()["id"] for s in (1, 2)]
-    _complete_some(tmp_path, n_done)
+    complete_some(tmp_path, n_done)
     return client, auth, ids
 
 

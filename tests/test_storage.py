@@ -24,7 +24,7 @@ from fraglab.service.config import Settings
 from fraglab.service.queue import CorruptResult, Queue, encode_result
 from fraglab.service.testing import claim_loop, synthetic_result
 
-from .test_api import API, BODY, LOCAL, _complete_some, make_env
+from .test_api import API, BODY, LOCAL, complete_some, make_env
 
 
 @pytest.fixture
@@ -72,7 +72,7 @@ def test_read_only_database_refuses_writes_clearly_serves_reads_and_loses_nothin
     client = TestClient(create_app(Settings(data_dir=tmp_path)), client=LOCAL)
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 2)
+    complete_some(tmp_path, 2)
     before = snapshot(tmp_path)
 
     connect = db.connect
@@ -112,7 +112,7 @@ def test_read_only_database_refuses_writes_clearly_serves_reads_and_loses_nothin
 def test_unwritable_exports_dir_is_a_json_error_and_loses_nothing(env, tmp_path):
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 1)
+    complete_some(tmp_path, 1)
     before = snapshot(tmp_path)
     (tmp_path / "exports").write_text("not a directory")  # fails for root too (chmod would not)
     for path in ("results.h5", "summary"):
@@ -167,7 +167,7 @@ def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
     other = client.post(f"{API}/sweeps", json={**BODY, "seed": 2}, headers=auth).json()["id"]
-    _complete_some(tmp_path, 8)  # both sweeps finish
+    complete_some(tmp_path, 8)  # both sweeps finish
     victim, data = _damage(tmp_path, sid, damage)
     before = snapshot(tmp_path)
     q = Queue(tmp_path)
@@ -208,7 +208,7 @@ def test_a_flipped_bit_is_never_reused_from_the_store(env, tmp_path):
     worker that claims it all count the damaged result as missing: it is computed again."""
     client, auth, *_ = env
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
-    _complete_some(tmp_path, 4)
+    complete_some(tmp_path, 4)
     victim, data = _damage(tmp_path, sid, "bit-flip")
     r = client.post(f"{API}/sweeps", json=BODY, headers=auth)  # resubmitted
     assert r.status_code == 200 and r.json()["state"] != "succeeded" and r.json()["counts"]["queued"] == 1, r.json()
@@ -231,7 +231,7 @@ def test_every_stored_result_carries_the_sha256_of_its_bytes(tmp_path):
     from fraglab.service.testing import tiny_sweep
 
     q.submit_sweep(tiny_sweep(n_v0=2, realisations=2))
-    _complete_some(tmp_path, 4)
+    complete_some(tmp_path, 4)
     rows = q.conn.execute("SELECT data, sha256 FROM results").fetchall()
     assert len(rows) == 4 and all(r["sha256"] == db.sha256_hex(r["data"]) and len(r["sha256"]) == 64 for r in rows)
     q.close()

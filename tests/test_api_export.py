@@ -1,0 +1,147 @@
+"""The REST API's results export (`GET /sweeps/{id}/results.h5`): only points with results,
+a damaged cached export written again, the size limit, a long export that blocks nothing, and
+the client waiting through 202 (FastAPI TestClient on a real SQLite data directory)."""
+
+from __future__ import annotations
+
+import h5py
+import pytest
+from fastapi.testclient import TestClient
+from fraglab.engine.results_io import read_sweep_h5
+from fraglab.service.app import create_app
+from fraglab.service.auth import read_token
+from fraglab.service.config import Settings
+
+from .test_api import API, BODY, LOCAL, complete_some, make_env
+
+
+@pytest.fixture
+def env(tmp_path):
+    return make_env(tmp_path)
+
+
+GRID = {**BODY, "thicknesses": [3, 4], "velocities": [0.2, 0.3, 0.4], "realisations": 1}
+
+
+def test_export_writes_only_points_with_results(env, tmp_path):
+    client, auth, *_ = env
+    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")  # no result yet: an empty file, not 6 groups
+    assert r.status_code == 200
+    (tmp_path / "empty.h5").write_bytes(r.content)
+    with h5py.File(tmp_path / "empty.h5", "r") as f:
+        assert len(f["points"]) == 0
+    complete_some(tmp_path, 1)
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")
+    (tmp_path / "one.h5").write_bytes(r.content)
+    points, attrs = read_sweep_h5(tmp_path / "one.h5")
+    assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 1)] and attrs["n_tasks"] == 6
+
+
+def test_damaged_cached_export_is_written_again(env, tmp_path):
+    """Issue 9, item 5: a cached export that was truncated after it was written no longer
+    matches the SHA-256 recorded beside it, so it is written again instead of served."""
+    client, auth, *_ = env
+    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
+    complete_some(tmp_path, 1)
+    good = client.get(f"{API}/sweeps/{sid}/results.h5").content
+    (cached,) = [p for p in (tmp_path / "exports").glob(f"{sid}-*.h5")]
+    assert (tmp_path / "exports" / (cached.name + ".sha256")).exists()
+    with open(cached, "r+b") as f:
+        f.truncate(len(good) // 2)
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")
+    assert r.status_code == 200 and len(r.content) == len(good)
+    (tmp_path / "again.h5").write_bytes(r.content)
+    points, _ = read_sweep_h5(tmp_path / "again.h5")
+    assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 1)]
+
+
+def test_export_above_the_limit_is_a_clear_413(tmp_path):
+    settings = Settings(data_dir=tmp_path, max_export_results=2)
+    client = TestClient(create_app(settings), client=LOCAL)
+    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
+    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
+    complete_some(tmp_path, 2)
+    assert client.get(f"{API}/sweeps/{sid}/results.h5").status_code == 200
+    complete_some(tmp_path, 1)
+    for path in ("results.h5", "summary"):
+        r = client.get(f"{API}/sweeps/{sid}/{path}")
+        assert r.status_code == 413, r.text
+        assert "3 results, above the export limit of 2" in r.json()["message"]
+
+
+def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
+    """The export runs on the exporter's thread, held here by a gate the test opens: 45
+    concurrent GETs of results.h5 all get 202 "exporting" and share one export job, and
+    the other endpoints answer meanwhile.  No timing: the gate decides when it ends."""
+    import concurrent.futures as cf
+    import threading
+
+    from fraglab.service import export as export_mod
+
+    settings = Settings(data_dir=tmp_path, export_wait_s=0.02)
+    app = create_app(settings)
+    client = TestClient(app, client=LOCAL)
+    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
+    sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
+    complete_some(tmp_path, 2)
+    gate, calls = threading.Event(), []
+
+    def gated(queue, sweep_id, data_dir):
+        calls.append(sweep_id)
+        assert gate.wait(60), "the test never opened the gate"
+        return export_mod.export_sweep_h5(queue, sweep_id, data_dir)
+
+    app.state.exporter.export_fn = gated
+    try:
+        with cf.ThreadPoolExecutor(16) as pool:
+            answers = list(
+                pool.map(lambda _: TestClient(app, client=LOCAL).get(f"{API}/sweeps/{sid}/results.h5"), range(45))
+            )
+        assert {r.status_code for r in answers} == {202}
+        body = answers[0].json()
+        assert body["state"] == "exporting" and body["n_results"] == 2 and "retry" in body["message"]
+        assert answers[0].headers["retry-after"] == "2"
+        assert calls == [sid]  # one job for all 45 requests
+        # the rest of the API is not held up by the running export
+        assert client.get(f"{API}/sweeps").status_code == 200
+        assert client.get(f"{API}/workers").status_code == 200
+        assert client.get(f"{API}/sweeps/{sid}").status_code == 200
+        assert client.post(f"{API}/sweeps", json={**GRID, "seed": 9}, headers=auth).status_code == 201
+    finally:
+        gate.set()
+    for _ in range(600):  # bounded: the job ends once the gate is open
+        if app.state.exporter.pending() == 0:
+            break
+        threading.Event().wait(0.05)
+    assert app.state.exporter.pending() == 0
+    r = client.get(f"{API}/sweeps/{sid}/results.h5")
+    assert r.status_code == 200 and calls == [sid]  # served from the file the job wrote
+    (tmp_path / "got.h5").write_bytes(r.content)
+    assert sum(p.n_realisations for p in read_sweep_h5(tmp_path / "got.h5")[0]) == 2
+
+
+def test_client_fetch_waits_through_202(tmp_path):
+    import httpx
+    from fraglab.service.client import ServiceClient
+
+    answers = [
+        httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
+        httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
+        httpx.Response(200, content=b"HDF5-bytes"),
+    ]
+    slept = []
+    transport = httpx.MockTransport(lambda request: answers.pop(0))
+    with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
+        assert c.fetch("abc", tmp_path / "x.h5", sleep=slept.append) == 10
+    assert (tmp_path / "x.h5").read_bytes() == b"HDF5-bytes" and slept == [1.0, 1.0]
+    answers[:] = [httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"})] * 3
+    from fraglab.service.client import ClientError
+
+    with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
+        with pytest.raises(ClientError, match="still being written"):
+            c.fetch("abc", tmp_path / "y.h5", wait_s=0, sleep=slept.append)
+    assert not (tmp_path / "y.h5").exists()
+
+
+# ---- issue 9 item 8: Host header check (DNS rebinding) -------------------------------------
