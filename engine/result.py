@@ -25,6 +25,11 @@ HISTORY_COLUMNS = (
 )
 
 
+#: The fields of a result that depend on the machine and its load, not on the spec: two runs of
+#: one spec agree on everything else, bit for bit.
+MACHINE_FIELDS = frozenset({"wall_time", "cpu_time", "timings"})
+
+
 @dataclass(frozen=True)
 class RealisationResult:
     """Outcome of one realisation (docs/model.md 9 and 10).

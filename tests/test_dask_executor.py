@@ -27,6 +27,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
+from fraglab.engine.result import MACHINE_FIELDS  # noqa: E402
 from fraglab.engine.results_io import read_sweep_h5  # noqa: E402
 from fraglab.engine.sweep import run_local_sweep  # noqa: E402
 from fraglab.engine.sweepgrid import SweepSpec  # noqa: E402
@@ -40,7 +41,6 @@ LEASE = "6"  # heartbeats every 2 s: a cancel reaches the dispatcher within 2 s
 GATE = Path(__file__).with_name("dask_gate.py")
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TINY = ["--H", "3", "--L", "6", "--sound-speed", "1.5"]
-NOT_COMPARED = {"wall_time", "timings"}  # the only fields that depend on the machine
 
 
 def spawn(args, log: Path, env=None) -> subprocess.Popen:
@@ -187,7 +187,7 @@ def results(data: Path, sid: str) -> dict[str, dict]:
     out = {}
     for h, enc, blob in rows:
         d = decode_result(blob, enc).to_dict()
-        out[h] = {k: v for k, v in d.items() if k not in NOT_COMPARED}
+        out[h] = {k: v for k, v in d.items() if k not in MACHINE_FIELDS}
     return out
 
 

@@ -120,6 +120,105 @@ class Lab:
         return out
 
 
+def succeeded(lab: Lab, sid: str) -> int:
+    return rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][0]
+
+
+class Releaser:
+    """Releases, one at a time, realisations that a live worker holds."""
+
+    def __init__(self, lab: Lab, hashes: dict, rng: random.Random):
+        self.lab, self.hashes, self.rng = lab, hashes, rng
+        self.released: set[str] = set()
+
+    def __call__(self) -> list[tuple[int, str, int]]:
+        """Release one running realisation (a queued one might wait for ever behind two held
+        ones); returns the running tasks."""
+        running = _wait(
+            lambda: [t for t in self.lab.running() if self.hashes[t[0]] not in self.released],
+            WAIT_S,
+            "a running task not yet released",
+        )
+        h = self.hashes[self.rng.choice(running)[0]]
+        self.released.add(h)
+        (self.lab.gate / f"go-{h[:16]}").touch()
+        return running
+
+
+def kill_at_random(lab: Lab, svc: LiveServer, release: Releaser, rng: random.Random, faults: Counter) -> LiveServer:
+    """ROUNDS rounds: release one realisation, then SIGKILL a worker holding a task, the server
+    alone or the whole group (restarting the server); returns the live server."""
+    for rnd in range(ROUNDS):
+        running = release()  # it completes now, or races the kill below
+        action = rng.choice(["worker", "worker", "server", "group"])
+        if action == "worker":
+            tid, owner, pid = rng.choice(running)
+            os.kill(pid, signal.SIGKILL)
+            # /workers shows it lost once the supervisor saw it exit (issue 9 item 13)
+            _wait(
+                lambda owner=owner: any(
+                    w["id"] == owner and w["state"] == "lost" for w in lab.get("/workers").json()["workers"]
+                ),
+                WAIT_S,
+                "the killed worker lost",
+            )
+        elif action == "server":
+            orphans = svc.children()
+            svc.kill(group=False)
+            _wait(
+                lambda orphans=orphans: not any(pid_alive(p) for p in orphans),
+                WAIT_S,
+                "orphaned workers to drain and exit",
+            )
+            svc = lab.start()
+        else:
+            svc.kill(group=True)
+            svc = lab.start()
+        faults[action] += 1
+        log.info("round %d: %s (%d tasks were running)", rnd, action, len(running))
+    return svc
+
+
+def kill_during_export(lab: Lab, svc: LiveServer, sid: str, release: Releaser, tmp_path: Path) -> None:
+    """SIGKILL the server while it writes an HDF5 export: the export before it survives, whole,
+    and nothing half-written is served."""
+    _wait(lambda: succeeded(lab, sid), WAIT_S, "a first result")
+    old = lab.fetch_h5(sid, tmp_path / "old.h5")
+    done = sum(p.n_realisations for p in read_sweep_h5(old)[0])
+    (cached,) = [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")]
+    old_sha = sha256(cached)
+    release()  # one more result: a new export
+    _wait(lambda: succeeded(lab, sid) > done, WAIT_S, "one more result")
+    (lab.gate / "export-hold").touch()
+    r = lab.get(f"/sweeps/{sid}/results.h5")
+    assert r.status_code == 202 and r.json()["state"] == "exporting", r.text
+    _wait(lambda: (lab.gate / "exporting").exists(), WAIT_S, "the export to start writing")
+    svc.kill(group=True)
+    assert cached.exists() and export_is_valid(cached) and sha256(cached) == old_sha
+    assert sha256(old) == old_sha and sum(p.n_realisations for p in read_sweep_h5(cached)[0]) == done
+    assert [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")] == [cached]  # nothing half-written served
+
+
+def assert_each_stored_once(lab: Lab, sid: str, hashes: dict, tmp_path: Path) -> list:
+    """0 lost, 0 doubled: one succeeded task and one stored result per realisation, counters
+    consistent, and each realisation in the final export exactly once; returns the tasks."""
+    n_tasks = len(hashes)
+    tasks = rows(lab.data, "SELECT id, spec_hash, status, attempts FROM tasks WHERE sweep_id = ?", (sid,))
+    assert len(tasks) == n_tasks and {t[2] for t in tasks} == {"succeeded"}
+    assert sorted(t[1] for t in tasks) == sorted(hashes.values())
+    q = ",".join("?" * n_tasks)
+    sql = f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY 1"
+    stored = rows(lab.data, sql, list(hashes.values()))
+    assert len(stored) == n_tasks and all(n == 1 for _, n in stored)
+    sql = "SELECT n_queued, n_running, n_succeeded, n_failed, n_cancelled FROM sweeps WHERE id = ?"
+    assert rows(lab.data, sql, (sid,))[0] == (0, 0, n_tasks, 0, 0)
+    points, attrs = read_sweep_h5(lab.fetch_h5(sid, tmp_path / "final.h5"))
+    in_file = [str(h) for p in points for h in p.realisations["spec_hash"]]
+    assert sorted(in_file) == sorted(hashes.values())  # each exactly once
+    assert attrs["n_succeeded"] == n_tasks
+    return tasks
+
+
 @pytest.mark.timeout(900)
 def test_random_kills_lose_and_double_nothing(tmp_path):
     seed = int(os.environ.get("FRAGLAB_FAULT_SEED", str(random.SystemRandom().randrange(10**6))))
@@ -132,80 +231,10 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
         assert r.status_code == 201, r.text
         sid, n_tasks = r.json()["id"], r.json()["n_tasks"]
         hashes = {tid: h for tid, h in rows(lab.data, "SELECT id, spec_hash FROM tasks WHERE sweep_id = ?", (sid,))}
-        released: set[str] = set()
-
-        def release_running() -> list[tuple[int, str, int]]:
-            """Release one realisation that a live worker holds (a queued one might wait
-            for ever behind two held ones); returns the running tasks."""
-            running = _wait(
-                lambda: [t for t in lab.running() if hashes[t[0]] not in released],
-                WAIT_S,
-                "a running task not yet released",
-            )
-            h = hashes[rng.choice(running)[0]]
-            released.add(h)
-            (lab.gate / f"go-{h[:16]}").touch()
-            return running
-
-        for rnd in range(ROUNDS):
-            running = release_running()  # it completes now, or races the kill below
-            action = rng.choice(["worker", "worker", "server", "group"])
-            if action == "worker":
-                tid, owner, pid = rng.choice(running)
-                os.kill(pid, signal.SIGKILL)
-                # /workers shows it lost once the supervisor saw it exit (issue 9 item 13)
-                _wait(
-                    lambda owner=owner: any(
-                        w["id"] == owner and w["state"] == "lost" for w in lab.get("/workers").json()["workers"]
-                    ),
-                    WAIT_S,
-                    "the killed worker lost",
-                )
-            elif action == "server":
-                orphans = svc.children()
-                svc.kill(group=False)
-                _wait(
-                    lambda orphans=orphans: not any(pid_alive(p) for p in orphans),
-                    WAIT_S,
-                    "orphaned workers to drain and exit",
-                )
-                svc = lab.start()
-            else:
-                svc.kill(group=True)
-                svc = lab.start()
-            faults[action] += 1
-            log.info("round %d: %s (%d tasks were running)", rnd, action, len(running))
-
-        # ---- a kill in the middle of an HDF5 export; the export before it survives ------
-        _wait(
-            lambda: rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][
-                0
-            ],
-            WAIT_S,
-            "a first result",
-        )
-        old = lab.fetch_h5(sid, tmp_path / "old.h5")
-        done = sum(p.n_realisations for p in read_sweep_h5(old)[0])
-        (cached,) = [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")]
-        old_sha = sha256(cached)
-        release_running()  # one more result: a new export
-        _wait(
-            lambda: (
-                rows(lab.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][0]
-                > done
-            ),
-            WAIT_S,
-            "one more result",
-        )
-        (lab.gate / "export-hold").touch()
-        r = lab.get(f"/sweeps/{sid}/results.h5")
-        assert r.status_code == 202 and r.json()["state"] == "exporting", r.text
-        _wait(lambda: (lab.gate / "exporting").exists(), WAIT_S, "the export to start writing")
-        svc.kill(group=True)
+        release = Releaser(lab, hashes, rng)
+        svc = kill_at_random(lab, svc, release, rng, faults)
+        kill_during_export(lab, svc, sid, release, tmp_path)
         faults["export"] += 1
-        assert cached.exists() and export_is_valid(cached) and sha256(cached) == old_sha
-        assert sha256(old) == old_sha and sum(p.n_realisations for p in read_sweep_h5(cached)[0]) == done
-        assert [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")] == [cached]  # nothing half-written served
 
         # ---- let everything finish on a fresh server --------------------------------------
         (lab.gate / "export-hold").unlink()
@@ -218,40 +247,17 @@ def test_random_kills_lose_and_double_nothing(tmp_path):
             0.2,
         )
         assert final["counts"] == {"queued": 0, "running": 0, "succeeded": n_tasks, "failed": 0, "cancelled": 0}
-
-        # 0 lost, 0 doubled: one succeeded task and one stored result per realisation
-        tasks = rows(lab.data, "SELECT id, spec_hash, status, attempts FROM tasks WHERE sweep_id = ?", (sid,))
-        assert len(tasks) == n_tasks and {t[2] for t in tasks} == {"succeeded"}
-        assert sorted(t[1] for t in tasks) == sorted(hashes.values())
-        q = ",".join("?" * n_tasks)
-        stored = rows(
-            lab.data,
-            f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY 1",
-            list(hashes.values()),
-        )
-        assert len(stored) == n_tasks and all(n == 1 for _, n in stored)
-        counters = rows(
-            lab.data, "SELECT n_queued, n_running, n_succeeded, n_failed, n_cancelled FROM sweeps WHERE id = ?", (sid,)
-        )[0]
-        assert counters == (0, 0, n_tasks, 0, 0)
-        final_h5 = lab.fetch_h5(sid, tmp_path / "final.h5")
-        points, attrs = read_sweep_h5(final_h5)
-        in_file = [str(h) for p in points for h in p.realisations["spec_hash"]]
-        assert sorted(in_file) == sorted(hashes.values())  # each exactly once
-        assert attrs["n_succeeded"] == n_tasks
+        tasks = assert_each_stored_once(lab, sid, hashes, tmp_path)
         runs = len(list(lab.gate.glob("ran-*")))
-        attempts = sum(t[3] for t in tasks)
         log.info(
-            "fault suite (seed %d): %d rounds, faults %s, %d server starts, %d tasks, %d runs, %d attempts, "
-            "%d results checked",
+            "fault suite (seed %d): %d rounds, faults %s, %d server starts, %d tasks, %d runs, %d attempts",
             seed,
             ROUNDS,
             dict(faults),
             lab.starts,
             n_tasks,
             runs,
-            attempts,
-            len(stored),
+            sum(t[3] for t in tasks),
         )
         assert runs >= n_tasks
     except BaseException:

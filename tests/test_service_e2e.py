@@ -12,6 +12,7 @@ without running the engine, and SIGTERM drains the service cleanly.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -24,6 +25,8 @@ from pathlib import Path
 import httpx
 import pytest
 from fraglab.engine.results_io import read_sweep_h5
+
+log = logging.getLogger(__name__)
 
 API = "/api/v1"
 LEASE = "5"  # short lease: a killed worker's task returns within ~7 s
@@ -177,50 +180,37 @@ def db_rows(data: Path, sql: str, args=()):
 
 
 @pytest.mark.timeout(1800)
-def test_crash_recovery_end_to_end(tmp_path, services):
-    data = tmp_path / "data"
-    spec = tmp_path / "sweep.toml"
-    spec.write_text(SPEC)
-    log = tmp_path / "serve.log"
-    svc = Service(data, free_port(), log)
-    services.append(svc)
-    assert (data / "token").exists() and "token" in log.read_text()
-    conn = ["--url", svc.url, "--data", str(data)]
-
-    created = json.loads(cli("submit", str(spec), "--json", *conn).stdout)
-    sid = created["id"]
-    assert created["created"] and created["n_tasks"] == 6
-
-    # 1. SIGKILL a worker in the middle of a task.
+def kill_a_worker_mid_task(svc, sid: str) -> tuple[int, bool]:
+    """SIGKILL a worker that holds a task and wait for its restart; returns (the task, whether
+    it was still running when the worker died)."""
     running = wait_for(lambda: svc.sweep(sid)["running"], TIMEOUT, "a running task", 0.1)
     victim_task, owner = running[0]["task"], running[0]["worker"]
     victim_pid = int(owner.split(":")[1])
     assert victim_pid in svc.workers()
     os.kill(victim_pid, signal.SIGKILL)
-    status, lease_owner = db_rows(data, "SELECT status, lease_owner FROM tasks WHERE id = ?", (victim_task,))[0]
+    status, lease_owner = db_rows(svc.data, "SELECT status, lease_owner FROM tasks WHERE id = ?", (victim_task,))[0]
     killed_mid_task = status == "running" and lease_owner == owner
-    print(f"killed worker {victim_pid} holding task {victim_task} (mid-task: {killed_mid_task})")
+    log.info("killed worker %d holding task %d (mid-task: %s)", victim_pid, victim_task, killed_mid_task)
     # the supervisor restarts it
     wait_for(lambda: len(svc.workers()) == 2 and victim_pid not in svc.workers(), 30, "a restarted worker")
+    return victim_task, killed_mid_task
 
-    # 2. SIGKILL the server itself once the sweep has made some progress.
+
+def kill_the_server(svc, sid: str) -> None:
+    """SIGKILL the server once the sweep has made some progress; its orphaned workers drain."""
     wait_for(lambda: svc.sweep(sid)["counts"]["succeeded"] >= 1, TIMEOUT, "a first result")
     orphans = svc.workers()
     os.kill(svc.proc.pid, signal.SIGKILL)
     svc.proc.wait(10)
     # orphaned workers notice and drain (finish within grace or give the task back)
     wait_for(lambda: not any(alive(p) for p in orphans), 60, "orphaned workers to drain and exit")
-    mid = db_rows(data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][0]
+    mid = db_rows(svc.data, "SELECT count(*) FROM tasks WHERE sweep_id = ? AND status = 'succeeded'", (sid,))[0][0]
     assert mid < 6, "the sweep finished before the server was killed; make it bigger"
-    print(f"server killed with {mid}/6 tasks done")
+    log.info("server killed with %d/6 tasks done", mid)
 
-    # 3. Restart on the same data directory: the sweep completes.
-    svc2 = Service(data, free_port(), log)
-    services.append(svc2)
-    final = wait_for(lambda: (v := svc2.sweep(sid))["state"] == "succeeded" and v, TIMEOUT, "the sweep to finish", 0.5)
-    assert final["state"] == "succeeded", final
-    assert final["counts"] == {"queued": 0, "running": 0, "succeeded": 6, "failed": 0, "cancelled": 0}
 
+def each_stored_once(data: Path, sid: str) -> list:
+    """The sweep's 6 tasks all succeeded, each with exactly one stored result; returns them."""
     tasks = db_rows(data, "SELECT id, spec_hash, status, attempts FROM tasks WHERE sweep_id = ?", (sid,))
     hashes = [t[1] for t in tasks]
     assert len(tasks) == 6 and len(set(hashes)) == 6 and all(t[2] == "succeeded" for t in tasks)
@@ -229,7 +219,51 @@ def test_crash_recovery_end_to_end(tmp_path, services):
         data, f"SELECT spec_hash, count(*) FROM results WHERE spec_hash IN ({q}) GROUP BY spec_hash", hashes
     )
     assert sorted(h for h, _ in stored) == sorted(hashes) and all(n == 1 for _, n in stored)
-    print("tasks (id, hash, status, attempts):", [(t[0], t[1][:8], t[2], t[3]) for t in tasks])
+    log.info("tasks (id, hash, status, attempts): %s", [(t[0], t[1][:8], t[2], t[3]) for t in tasks])
+    return tasks
+
+
+def new_sweep_from_the_store(svc, conn: list[str], sid: str) -> None:
+    """A new sweep over already computed realisations completes from the store, engine untouched."""
+    data = svc.data
+    runs_before = db_rows(data, "SELECT coalesce(sum(n_done), 0) FROM workers")[0][0]
+    flags = ["--H", "3", "--v0", "0.2", "--realisations", "2", "--seed", "5", "--L", "6"]
+    sub = json.loads(cli("submit", *flags, "--set", "impact.sound_speed=1.5", "--json", *conn).stdout)
+    assert sub["created"] and sub["id"] != sid
+    assert sub["state"] == "succeeded" and sub["counts"]["succeeded"] == 2
+    v = svc.get(f"/sweeps/{sub['id']}")
+    assert v["from_store"] == 2
+    assert all(a == 0 for (a,) in db_rows(data, "SELECT attempts FROM tasks WHERE sweep_id = ?", (sub["id"],)))
+    assert db_rows(data, "SELECT coalesce(sum(n_done), 0) FROM workers")[0][0] == runs_before
+    assert cli("watch", sub["id"], *conn).returncode == 0
+
+
+def test_crash_recovery_end_to_end(tmp_path, services):
+    data = tmp_path / "data"
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(SPEC)
+    log_path = tmp_path / "serve.log"
+    svc = Service(data, free_port(), log_path)
+    services.append(svc)
+    assert (data / "token").exists() and "token" in log_path.read_text()
+    conn = ["--url", svc.url, "--data", str(data)]
+
+    created = json.loads(cli("submit", str(spec), "--json", *conn).stdout)
+    sid = created["id"]
+    assert created["created"] and created["n_tasks"] == 6
+
+    # 1. SIGKILL a worker in the middle of a task; 2. SIGKILL the server itself.
+    victim_task, killed_mid_task = kill_a_worker_mid_task(svc, sid)
+    kill_the_server(svc, sid)
+
+    # 3. Restart on the same data directory: the sweep completes.
+    svc2 = Service(data, free_port(), log_path)
+    services.append(svc2)
+    final = wait_for(lambda: (v := svc2.sweep(sid))["state"] == "succeeded" and v, TIMEOUT, "the sweep to finish", 0.5)
+    assert final["state"] == "succeeded", final
+    assert final["counts"] == {"queued": 0, "running": 0, "succeeded": 6, "failed": 0, "cancelled": 0}
+    tasks = each_stored_once(data, sid)
+    hashes = [t[1] for t in tasks]
     if killed_mid_task:
         assert dict((t[0], t[3]) for t in tasks)[victim_task] >= 2  # the lost attempt counted
 
@@ -249,35 +283,8 @@ def test_crash_recovery_end_to_end(tmp_path, services):
     again = json.loads(cli("submit", str(spec), "--json", *conn2).stdout)
     assert again["id"] == sid and again["created"] is False and again["state"] == "succeeded"
 
-    # 5. A new sweep over already computed realisations completes from the store, engine untouched.
-    runs_before = db_rows(data, "SELECT coalesce(sum(n_done), 0) FROM workers")[0][0]
-    sub = json.loads(
-        cli(
-            "submit",
-            "--H",
-            "3",
-            "--v0",
-            "0.2",
-            "--realisations",
-            "2",
-            "--seed",
-            "5",
-            "--L",
-            "6",
-            "--set",
-            "impact.sound_speed=1.5",
-            "--json",
-            *conn2,
-        ).stdout
-    )
-    assert sub["created"] and sub["id"] != sid
-    assert sub["state"] == "succeeded" and sub["counts"]["succeeded"] == 2
-    v = svc2.get(f"/sweeps/{sub['id']}")
-    assert v["from_store"] == 2
-    assert all(a == 0 for (a,) in db_rows(data, "SELECT attempts FROM tasks WHERE sweep_id = ?", (sub["id"],)))
-    assert db_rows(data, "SELECT coalesce(sum(n_done), 0) FROM workers")[0][0] == runs_before
-    w = cli("watch", sub["id"], *conn2)
-    assert w.returncode == 0
+    # 5. A new sweep over already computed realisations completes from the store.
+    new_sweep_from_the_store(svc2, conn2, sid)
 
     # 6. SIGTERM drains: the server and its workers exit, nothing is left running.
     workers = svc2.workers()
