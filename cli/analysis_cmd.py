@@ -121,23 +121,12 @@ def format_tau_diagnostics(summary: dict) -> list[str]:
                 p.get("tau_verdict"),
             )
         )
-        for cls, r in (p.get("tau_classes") or {}).items():
+        subsets = [(cls, r.get("n_fragments", 0), r) for cls, r in (p.get("tau_classes") or {}).items()]
+        subsets += [(g["name"], g["n_fragments"], g["tau"]) for g in (p.get("regions") or {}).get("regions", [])]
+        for name, n, r in subsets:
             lines.extend(
                 _report_lines(
-                    f"    {cls} ({r.get('n_fragments', 0)} fragments):",
-                    r.get("mle"),
-                    r.get("ls"),
-                    r.get("singles"),
-                    r.get("agreement"),
-                    r.get("verdict"),
-                    indent="        ",
-                )
-            )
-        for reg in (p.get("regions") or {}).get("regions", []):
-            r = reg["tau"]
-            lines.extend(
-                _report_lines(
-                    f"    {reg['name']} ({reg['n_fragments']} fragments):",
+                    f"    {name} ({n} fragments):",
                     r.get("mle"),
                     r.get("ls"),
                     r.get("singles"),
@@ -369,6 +358,19 @@ def _int_in(lo, hi):
     return conv
 
 
+def add_resampling_flags(p) -> None:
+    """``--boot`` and ``--gof``: the bootstrap resamples of the errors and the goodness-of-fit sets
+    per point, for the commands that analyse sweep files (analyze, report)."""
+    p.add_argument("--boot", type=_int_in(0, 100000), default=200, help="bootstrap resamples (default 200)")
+    p.add_argument(
+        "--gof",
+        type=_int_in(0, N_GOF_MAX),
+        default=N_GOF_DEFAULT,
+        metavar="N",
+        help=f"goodness-of-fit bootstrap sets per point, in [0, {N_GOF_MAX}] (default {N_GOF_DEFAULT}; 0: no p-value)",
+    )
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "analyze",
@@ -378,14 +380,7 @@ def register(sub) -> None:
     )
     p.add_argument("file", help="sweep HDF5 file (fraglab sweep --out, or fetched from the service)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--boot", type=_int_in(0, 100000), default=200, help="bootstrap resamples (default 200)")
-    p.add_argument(
-        "--gof",
-        type=_int_in(0, N_GOF_MAX),
-        default=N_GOF_DEFAULT,
-        metavar="N",
-        help=f"goodness-of-fit bootstrap sets per point, in [0, {N_GOF_MAX}] (default {N_GOF_DEFAULT}; 0: no p-value)",
-    )
+    add_resampling_flags(p)
     p.add_argument(
         "--include-singles",
         action="store_true",

@@ -10,6 +10,7 @@ import time
 from fraglab.engine.textfmt import fmt_eta
 from fraglab.service.data.states import TERMINAL
 
+from .grid_flags import add_grid_flags
 from .serve_cmd import DEFAULT_DATA
 from .text import fail, plural, usage_error
 
@@ -52,9 +53,9 @@ def _add_conn(p):
 
 def build_body(args) -> dict:
     from fraglab.engine.spec import SpecError
-    from fraglab.engine.sweepgrid import RUNNER_KEYS, grid_from_flags
+    from fraglab.engine.sweepgrid import RUNNER_KEYS
 
-    from .sweep_cmd import apply_set_options, load_spec_file
+    from .grid_flags import grid_from_args, load_spec_file
 
     body: dict = {}
     if args.spec and args.spec_opt:
@@ -64,16 +65,7 @@ def build_body(args) -> dict:
         if args.spec:
             # options of the local runner (`fraglab sweep`) are not part of the sweep
             body = {k: v for k, v in load_spec_file(args.spec).items() if k not in RUNNER_KEYS}
-        body = grid_from_flags(
-            body,
-            H=args.H or (),
-            v0=args.v0 or (),
-            realisations=args.realisations,
-            seed=args.seed,
-            L=args.L,
-            sound_speed=args.sound_speed,
-        )
-        apply_set_options(body, args.set)
+        body = grid_from_args(body, args)
     except SpecError as e:
         raise SystemExit(usage_error(str(e))) from None
     if args.priority is not None:
@@ -230,24 +222,7 @@ def register(sub) -> None:
     )
     p.add_argument("spec", nargs="?", help="TOML sweep spec (as for `fraglab sweep`; flags override it)")
     p.add_argument("--spec", dest="spec_opt", metavar="FILE.toml", help="the same, as an option")
-    p.add_argument("--H", nargs="+", metavar="H", help="thicknesses in <d>, e.g. --H 3 5 or --H 3:9:4")
-    p.add_argument("--v0", nargs="+", metavar="V0", help="velocities in units of c, e.g. --v0 0.1:0.5:9")
-    p.add_argument("--realisations", "-r", type=int, default=None, help="realisations per point")
-    p.add_argument("--seed", type=int, default=None, help="sweep seed (default 0)")
-    p.add_argument("--L", type=float, default=None, help="plate side in <d> (default 30)")
-    p.add_argument(
-        "--sound-speed",
-        type=float,
-        default=None,
-        metavar="C",
-        help="fixed sound speed c in sqrt(E_b/rho_p) (default: the measured value)",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="SECTION.KEY=VALUE",
-        help="override a spec field, the value read as TOML, e.g. --set impact.sound_speed=1.5 (repeatable)",
-    )
+    add_grid_flags(p)
     p.add_argument("--priority", type=int, default=None, help="-100..100, larger runs first (default 0)")
     p.add_argument("--name", default=None, help="a label for the sweep")
     p.add_argument("--watch", action="store_true", help="then show a progress bar until done")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from .analysis_cmd import N_GOF_DEFAULT, N_GOF_MAX, _int_in
+from .analysis_cmd import _int_in, add_resampling_flags
 
 
 def cmd_report(args) -> int:
@@ -46,14 +46,7 @@ def register(sub) -> None:
     )
     p.add_argument("inputs", nargs="+", metavar="FILES_OR_DIR", help="sweep HDF5 files or directories of them")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="directory to write the report into")
-    p.add_argument("--boot", type=_int_in(0, 100000), default=200, help="bootstrap resamples (default 200)")
-    p.add_argument(
-        "--gof",
-        type=_int_in(0, N_GOF_MAX),
-        default=N_GOF_DEFAULT,
-        metavar="N",
-        help=f"goodness-of-fit sets per point (default {N_GOF_DEFAULT}; 0: no p-value)",
-    )
+    add_resampling_flags(p)
     p.add_argument(
         "--collapse-boot",
         type=_int_in(0, 10000),

@@ -274,7 +274,7 @@ def soundspeed_specs(args):
     then the --set overrides (material.* and sample.*)."""
     from fraglab.engine.spec import MaterialSpec, SampleSpec
 
-    from .sweep_cmd import apply_set_options
+    from .grid_flags import apply_set_options
 
     d = apply_set_options({"material": {}, "sample": {"L": args.L, "H": args.H}}, args.set, SOUNDSPEED_PARTS)
     for part, klass in (("material", MaterialSpec), ("sample", SampleSpec)):

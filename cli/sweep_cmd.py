@@ -8,46 +8,18 @@ import sys
 from fraglab.engine import SpecError
 from fraglab.engine.spec import V0_BOUND
 
+from .grid_flags import add_grid_flags, grid_from_args, load_spec_file
 from .text import plural
-
-
-def load_spec_file(path) -> dict:
-    """The sweep file of ``--spec``, its errors naming the flag."""
-    from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml
-
-    try:
-        return load_sweep_toml(path)
-    except SweepFileError as exc:
-        raise SpecError(f"--spec {exc}") from None
-
-
-def apply_set_options(d: dict, texts, parts=None) -> dict:
-    """``--set SECTION.KEY=VALUE`` options applied to ``d``, their errors naming the flag."""
-    from fraglab.engine.sweepgrid import SPEC_PARTS, apply_overrides
-
-    try:
-        return apply_overrides(d, texts, parts or SPEC_PARTS)
-    except SpecError as exc:
-        raise SpecError(f"--set {exc}") from None
 
 
 def build_sweep_spec(args):
     """SweepSpec from a TOML file (``--spec``) with command-line values taking precedence."""
-    from fraglab.engine.sweepgrid import SweepSpec, grid_from_flags
+    from fraglab.engine.sweepgrid import SweepSpec
 
     d = load_spec_file(args.spec) if args.spec else {}
     out = d.pop("out", None)
     jobs = d.pop("jobs", None)
-    d = grid_from_flags(
-        d,
-        H=args.H or (),
-        v0=args.v0 or (),
-        realisations=args.realisations,
-        seed=args.seed,
-        L=args.L,
-        sound_speed=args.sound_speed,
-    )
-    apply_set_options(d, args.set)
+    d = grid_from_args(d, args)
     for key, flag in (("thicknesses", "--H"), ("velocities", "--v0"), ("realisations", "--realisations")):
         if key not in d:
             raise SpecError(f"{flag} is required (or give it in the --spec file)")
@@ -146,20 +118,7 @@ def register(sub) -> None:
         metavar="FILE.toml",
         help="sweep spec file (see examples/sweep_small.toml); command-line options override its values",
     )
-    p.add_argument("--H", nargs="+", metavar="RANGE", help="plate thicknesses [<d>]: a:b:n, a,b,c or values")
-    p.add_argument("--v0", nargs="+", metavar="RANGE", help="impact speeds [c]: a:b:n, a,b,c or values")
-    p.add_argument("--realisations", type=int, metavar="N", help="realisations per (H, v0) point")
-    p.add_argument("--seed", type=int, help="sweep seed (realisation seeds derive from it, H, v0 and r)")
-    p.add_argument("--L", type=float, help="side of the square base [<d>] (default 30)")
-    p.add_argument(
-        "--sound-speed", type=float, metavar="C", help="sound speed c in sqrt(E_b/rho_p) (default: measured and cached)"
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="SECTION.KEY=VALUE",
-        help="any spec override, e.g. control.n_quiet=500 (repeatable)",
-    )
+    add_grid_flags(p)
     p.add_argument("--out", help="output HDF5 file (resumed if it exists)")
     p.add_argument("--jobs", type=int, help=f"worker processes (default: all {os.cpu_count()} cores)")
     p.add_argument(
