@@ -13,3 +13,6 @@ $F sweep $J --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 4
 # refined grid: the coarse pass puts the maximum between 0.3 and 0.7 c (697 +- 220 m_p at 0.4,
 # 639 +- 94 at 0.7; v_c = 0.39 +- 0.19 c): 4 below, 0.25-0.6 around it, 0.7, 0.85, 1
 $F sweep $J --v0 0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4,0.45,0.5,0.6,0.7,0.85,1.0 --realisations 10 --seed 41 --out H7.h5
+# focus: the refined grid puts the maximum at 0.419 +- 0.047 c (953 +- 170 m_p at 0.4 c): the five
+# velocities within about +-30 % of it (0.3-0.5 c, 0.5 c among them) and 0.6 c get 10 more (seed 42)
+$F sweep $J --v0 0.3,0.35,0.4,0.45,0.5,0.6 --realisations 10 --seed 42 --out H7_focus.h5
