@@ -34,3 +34,7 @@ $F sweep --H 5 --L 30 --jobs "${JOBS:-2}" --no-progress --v0 0.05,0.1,0.15,0.2,0
 # velocities within about +-30 % of it (0.25-0.45 c) and 0.5 c get 10 more (seed 42)
 $F sweep --H 5 --L 30 --jobs "${JOBS:-2}" --no-progress --v0 0.25,0.3,0.35,0.4,0.45,0.5 \
   --realisations 10 --seed 42 --out H5_focus.h5
+# focus, extended: with the focus pooled in, the plateau's highest point moves to the 0.6 c cell
+# (v_c = 0.552 +- 0.092 c): 0.6 and 0.7 c get their 10 more too (the grid contains the focus's)
+$F sweep --H 5 --L 30 --jobs "${JOBS:-2}" --no-progress --v0 0.25,0.3,0.35,0.4,0.45,0.5,0.6,0.7 \
+  --realisations 10 --seed 42 --out H5_focus.h5
