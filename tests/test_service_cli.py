@@ -376,27 +376,16 @@ def test_the_data_dirs_token_goes_only_to_its_live_server(server, tmp_path):
     assert token
 
 
+def serve_once(data) -> subprocess.CompletedProcess:
+    """``fraglab serve`` with no workers on ``data``, expected to refuse at start-up."""
+    cmd = ["-m", "fraglab.cli.main", "serve", "--port", str(free_port()), "--workers", "0", "--data", str(data)]
+    return subprocess.run([sys.executable, *cmd], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+
+
 def test_second_serve_on_the_same_data_dir_refuses_and_keeps_server_json(server):
     url, data, proc = server
     before = (data / "server.json").read_text()
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "fraglab.cli.main",
-            "serve",
-            "--port",
-            str(free_port()),
-            "--workers",
-            "0",
-            "--data",
-            str(data),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        stdin=subprocess.DEVNULL,
-    )
+    p = serve_once(data)
     one_line_error(p, "already running")
     assert str(proc.pid) in p.stderr
     assert (data / "server.json").read_text() == before  # the first server's file is intact
@@ -419,24 +408,7 @@ def test_real_server_refuses_a_rebinding_host_header(server):
 def test_serve_on_a_broken_database_is_one_line(tmp_path):
     """Issue 9 item 7: a database that cannot be opened was a raw traceback at start-up."""
     (tmp_path / "fraglab.sqlite").write_bytes(b"this is not an SQLite database" * 100)
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "fraglab.cli.main",
-            "serve",
-            "--port",
-            str(free_port()),
-            "--workers",
-            "0",
-            "--data",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        stdin=subprocess.DEVNULL,
-    )
+    p = serve_once(tmp_path)
     one_line_error(p, "cannot use the database")
     assert not (tmp_path / "server.json").exists()
 
