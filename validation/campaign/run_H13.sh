@@ -8,5 +8,6 @@ set -euo pipefail
 cd "$(dirname "$0")"
 F=${FRAGLAB:-../../.venv/bin/fraglab}
 J="--H 13 --L 30 --jobs ${JOBS:-2} --no-progress"
-# coarse pass
-$F sweep $J --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 41 --out H13.h5
+# coarse pass (skipped once the file exists: the refined grid below contains it, and the sweep
+# refuses a file that holds realisations beyond its own grid)
+[ -e H13.h5 ] || $F sweep $J --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 41 --out H13.h5

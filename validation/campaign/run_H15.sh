@@ -8,8 +8,9 @@ set -euo pipefail
 cd "$(dirname "$0")"
 F=${FRAGLAB:-../../.venv/bin/fraglab}
 J="--H 15 --L 30 --jobs ${JOBS:-2} --no-progress"
-# coarse pass
-$F sweep $J --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 41 --out H15.h5
+# coarse pass (skipped once the file exists: the refined grid below contains it, and the sweep
+# refuses a file that holds realisations beyond its own grid)
+[ -e H15.h5 ] || $F sweep $J --v0 0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.7,1.0 --realisations 5 --seed 41 --out H15.h5
 # refined grid: the coarse pass rises to a plateau of <M2/M1> from 0.5 c to the edge of its grid
 # (599 +- 200 m_p at 0.5 c, 590 +- 140 at 0.7, 607 +- 250 at 1 c; m_max/M_tot still 0.6 at 1 c),
 # as at H = 11: 10 a point, the grid extended to 2 c (about 95 realisations, 7-8 core-hours)
