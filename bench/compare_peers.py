@@ -6,10 +6,10 @@ same plates in LAMMPS through the project's own harness, ``bench/lammps/run.py``
 spheres, the same Delaunay bonds and the same impact, as bpm/rotational bonds plus granular
 Hertz, one thread), and prints LAMMPS's bond-steps/s, fraglab's beam-steps/s, their ratio
 and the bonds each code broke.  Then it times whole realisations on one thread (packing
-built inside the timed call, as in a sweep) at H = 3 and H = 15 for v0 = 0.2 c and 0.5 c,
-and estimates the core-hours of the paper's campaign, 2000 realisations x 10 velocities x
-H = 3, 5, ..., 15, interpolating the time per realisation linearly in H between the
-measured thicknesses.
+built inside the timed call, as in a sweep) at H = 3, 7, 11 and 15 (--realisation-thicknesses)
+for v0 = 0.2 c and 0.5 c, and estimates the core-hours of the paper's campaign, 2000
+realisations x 10 velocities x H = 3, 5, ..., 15, interpolating the time per realisation
+linearly in H between the measured thicknesses.
 
 Usage:
     python bench/compare_peers.py [--rounds 2] [--skip-peers] [--skip-realisations] [--json]
@@ -77,7 +77,17 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--thicknesses", type=int, nargs="+", default=[3, 15], choices=[3, 15])
+    ap.add_argument(
+        "--thicknesses", type=int, nargs="+", default=[3, 15], choices=[3, 15], help="plates stepped in both codes"
+    )
+    ap.add_argument(
+        "--realisation-thicknesses",
+        type=int,
+        nargs="+",
+        default=[3, 7, 11, 15],
+        choices=[3, 7, 11, 15],
+        help="plates of the whole-realisation timings and the campaign estimate",
+    )
     ap.add_argument(
         "--sound-speed",
         type=float,
@@ -125,7 +135,7 @@ def main():
             )
     if not args.skip_realisations:
         seconds: dict[int, list[float]] = {}
-        for H in args.thicknesses:
+        for H in args.realisation_thicknesses:
             for v0 in (0.2, 0.5):
                 r = run_fraglab_case(
                     f"realisation-H{H}",
@@ -135,10 +145,11 @@ def main():
                 seconds.setdefault(H, []).append(r["wall_s"])
                 records.append({"case": "realisation", **r})
                 log.info(
-                    "realisation H=%2d v0=%.1f c: %.1f s (%d steps, %s; packing %.1f s, dynamics %.1f s)",
+                    "realisation H=%2d v0=%.1f c: %.1f s (%.1f s CPU; %d steps, %s; packing %.1f s, dynamics %.1f s)",
                     H,
                     v0,
                     r["wall_s"],
+                    r["cpu_s"],
                     r["steps"],
                     r["stop_reason"],
                     r["timings"]["packing_and_beams"],

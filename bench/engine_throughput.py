@@ -8,8 +8,13 @@ Cases (each in its own process, so that peak memory is per case):
   startup             a fresh process to the end of its first (tiny) realisation, with an
                       empty and with a warm Numba cache
   build-H3, build-H15 time to sediment one packing, cut it and put beams on it (no cache)
-  realisation-H3/H15  one whole realisation at --v0 (default 0.2 c): packing, impact, relaxation
+  realisation-H3/H7/H11/H15
+                      one whole realisation at --v0 (default 0.2 c): packing, impact, relaxation
                       (--uncached-packing: the packing is built inside the timed call)
+
+--order morton renumbers the spheres of the step cases along a Z-order (Morton) curve of
+cells of one mean diameter before their beams are built (beams then sorted by their first
+sphere): the experiment that tells whether memory order is a lever (bench/README.md).
 
 Usage:  python bench/engine_throughput.py [--steps 2000] [--cases ...] [--json]
 The sound speed is the nominal c = 1.5 sqrt(E_b/rho_p) unless --sound-speed is given
@@ -29,7 +34,18 @@ import time
 
 #: The nominal sound speed c = 1.5 sqrt(E_b/rho_p) of the step cases (throughput hardly depends on it).
 NOMINAL_SOUND_SPEED = 1.5
-CASES = ["startup", "build-H3", "step-H3", "realisation-H3", "build-H15", "step-H15", "realisation-H15"]
+CASES = [
+    "startup",
+    "build-H3",
+    "step-H3",
+    "realisation-H3",
+    "realisation-H7",
+    "realisation-H11",
+    "build-H15",
+    "step-H15",
+    "realisation-H15",
+]
+ORDERS = ("built", "morton")
 
 
 def peak_rss_mb() -> float:
@@ -80,11 +96,43 @@ def case_build(H, c):
     }
 
 
-def case_step(H, c, steps):
+def morton_order(pos, cell=1.0):
+    """Permutation that sorts the points ``pos`` (N, 3) along the Z-order curve of cubic cells
+    of side ``cell`` (10 bits per axis, interleaved x, y, z)."""
+    import numpy as np
+
+    q = np.floor((pos - pos.min(axis=0)) / cell).astype(np.uint64)
+    code = np.zeros(len(pos), np.uint64)
+    for bit in range(10):
+        for axis in range(3):
+            code |= ((q[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.argsort(code, kind="stable")
+
+
+def use_particle_order(order):
+    """Make ``prepare`` build its beams on the spheres renumbered by ``order`` (ORDERS)."""
+    if order == "built":
+        return
+    import dataclasses
+
+    from fraglab.engine import realisation
+
+    build = realisation.make_packing
+
+    def reordered(*args, **kwargs):
+        packing = build(*args, **kwargs)
+        perm = morton_order(packing.pos)
+        return dataclasses.replace(packing, pos=packing.pos[perm], radius=packing.radius[perm])
+
+    realisation.make_packing = reordered
+
+
+def case_step(H, c, steps, order="built"):
     import numba
     from fraglab.engine.dynamics import Simulation
     from fraglab.engine.realisation import prepare
 
+    use_particle_order(order)
     spec = spec_for(H, c)
     out = []
     threads_list = sorted({1, numba.config.NUMBA_NUM_THREADS})
@@ -102,6 +150,7 @@ def case_step(H, c, steps):
             {
                 "case": f"step-H{H}",
                 "H": H,
+                "order": order,
                 "particles": part.n,
                 "beams": beams.n,
                 "steps": steps,
@@ -141,6 +190,7 @@ def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
         "relaxed": r.relaxed,
         "stop_reason": r.stop_reason,
         "wall_s": r.wall_time,
+        "cpu_s": r.cpu_time,
         "last_break_step": int(r.break_step[-1]) if r.break_step.size else -1,
         "broken": r.n_broken,
         "fragments": r.n_fragments,
@@ -168,7 +218,7 @@ def case_startup():
     return {"case": "startup", "particles": 0, "beams": 0, "cold_s": times[0], "warm_s": times[1]}
 
 
-def run_case(name, c, steps, v0=0.2, uncached_packing=False):
+def run_case(name, c, steps, v0=0.2, uncached_packing=False, order="built"):
     kind, h = name.split("-H") if "-H" in name else (name, "0")
     H = int(h)
     if kind == "startup":
@@ -176,7 +226,7 @@ def run_case(name, c, steps, v0=0.2, uncached_packing=False):
     elif kind == "build":
         res = [case_build(H, c)]
     elif kind == "step":
-        res = case_step(H, c, steps)
+        res = case_step(H, c, steps, order)
     else:
         res = [case_realisation(H, c, v0=v0, cached_packing=not uncached_packing)]
     for r in res:
@@ -194,16 +244,19 @@ def main():
     ap.add_argument(
         "--uncached-packing", action="store_true", help="realisation cases build their packing inside the timed call"
     )
+    ap.add_argument("--order", choices=ORDERS, default="built", help="numbering of the spheres of the step cases")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(run_case(args.one, args.sound_speed, args.steps, args.v0, args.uncached_packing)))
+        print(json.dumps(run_case(args.one, args.sound_speed, args.steps, args.v0, args.uncached_packing, args.order)))
         return
     env = dict(os.environ)
     env.setdefault("FRAGLAB_CACHE", tempfile.mkdtemp(prefix="fraglab-bench-"))
     for name in args.cases:  # step/realisation cases reuse the packing cached by the build case
-        extra = ["--v0", str(args.v0)] + (["--uncached-packing"] if args.uncached_packing else [])
+        extra = ["--v0", str(args.v0), "--order", args.order] + (
+            ["--uncached-packing"] if args.uncached_packing else []
+        )
         proc = subprocess.run(
             [
                 sys.executable,
