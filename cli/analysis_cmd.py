@@ -236,6 +236,11 @@ def format_table(summary: dict, attrs: dict) -> str:
             f"  H = {t['H']:g}: v_c = {_fmt(t.get('v_c'), t.get('v_c_err'))} c, "
             f"peak <M2/M1> = {_fmt(t.get('peak_mp'), t.get('peak_mp_err'))} m_p{note}"
         )
+        cell = t.get("v_split_cell")
+        lines.append(
+            f"      v_split (<m_max/M_tot> falls through 1/2) = {_fmt(t.get('v_split'), t.get('v_split_err'))} c"
+            + (f" in [{cell[0]:.3g}, {cell[1]:.3g}]" if cell else " (no crossing inside the v0 grid)")
+        )
         taus = []
         for key, label in (("at_v_c", f"v0 = {t.get('v0_near_v_c', 0):.3g}"), ("at_v0_max", f"v0 = {t['v0_max']:.3g}")):
             v = t.get(f"tau_verdict_{key}")

@@ -1,8 +1,9 @@
-"""Critical velocity: maximum of <M2/M1>(v0) by a parabola through 3-5 points (docs/model.md 10.2)."""
+"""Critical velocity: maximum of <M2/M1>(v0) by a parabola through 3-5 points, and v_split,
+where <m_max/M_tot> falls through 1/2 (docs/model.md 10.2)."""
 
 import numpy as np
 import pytest
-from fraglab.engine.analysis import critical_velocity, parabola_peak
+from fraglab.engine.analysis import critical_velocity, first_crossing, parabola_peak, split_velocity
 
 
 def test_parabola_vertex_exact():
@@ -72,3 +73,43 @@ def test_three_point_vertex_lies_between_the_midpoints():
         assert pk["method"] == "parabola through 3 points"
         assert 0.5 * (v[0] + v[1]) <= pk["v_c"] <= 0.5 * (v[1] + v[2])
         assert pk["peak"] >= y[1] - 1e-12
+
+
+def test_first_crossing_is_exact_on_a_straight_line():
+    """y = 1 - v / (2 v*) falls through 1/2 at v = v* = 0.33; linear interpolation between the
+    bracketing grid points 0.3 and 0.4 is exact for a straight line."""
+    v = np.round(np.arange(0.1, 1.01, 0.1), 10)
+    x, cell = first_crossing(v, 1 - v / (2 * 0.33), 0.5)
+    assert x == pytest.approx(0.33, abs=1e-12)
+    assert cell == pytest.approx([0.3, 0.4])
+
+
+def test_no_crossing_inside_the_grid():
+    """A curve that stays above 1/2, or one that starts below it, has no v_split."""
+    v = np.linspace(0.1, 1.0, 10)
+    assert np.isnan(first_crossing(v, 0.9 - 0.3 * v, 0.5)[0])
+    x, cell = first_crossing(v, 0.45 - 0.3 * v, 0.5)
+    assert np.isnan(x) and cell is None
+    out = split_velocity(v, [np.full(5, 0.9 - 0.3 * x) + 0.01 * np.arange(5) for x in v], n_boot=50)
+    assert np.isnan(out["v_split"]) and out["cell"] is None
+
+
+def test_split_velocity_bootstrap_error_matches_the_delta_method():
+    """Per-realisation fractions y_r(v) = 1 - v/(2 v*) + 0.1 eps, 40 a point, v* = 0.33.  With
+    x = v_a + dv (y_a - 1/2)/(y_a - y_b) of the sample means, first-order propagation gives
+    sigma_x^2 = (dv (1/2 - y_b)/(y_a - y_b)^2 s_a)^2 + (dv (y_a - 1/2)/(y_a - y_b)^2 s_b)^2,
+    s the standard error of each mean (ddof = 0, as the bootstrap sees it); the bootstrap
+    error agrees with it to 15 %, and v_split lies within 3 sigma of 0.33."""
+    rng = np.random.default_rng(5)
+    v = np.round(np.arange(0.1, 1.01, 0.1), 10)
+    fr = [1 - x / 0.66 + 0.1 * rng.standard_normal(40) for x in v]
+    out = split_velocity(v, fr, n_boot=4000, seed=2)
+    a, b = 2, 3  # v = 0.3 and 0.4 bracket the crossing
+    ya, yb = fr[a].mean(), fr[b].mean()
+    sa, sb = fr[a].std() / np.sqrt(40), fr[b].std() / np.sqrt(40)
+    d = (ya - yb) ** 2
+    sigma = np.hypot(0.1 * (0.5 - yb) / d * sa, 0.1 * (ya - 0.5) / d * sb)
+    assert out["cell"] == pytest.approx([0.3, 0.4])
+    assert out["err"] == pytest.approx(sigma, rel=0.15)
+    assert abs(out["v_split"] - 0.33) < 3 * sigma
+    assert out["boot_without_crossing"] == 0.0

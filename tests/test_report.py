@@ -84,6 +84,23 @@ def test_planted_alpha_is_recovered(planted):
     assert row["value"] == fit["exponent"] and "chi2/dof" in row["note"]
 
 
+def test_planted_split_velocity_scales_as_v_c(planted):
+    """The synthetic residue holds 1 - f = exp(-(v0/v_c)^3) of the particles (engine.analysis.
+    synthetic), far more than any other fragment near v_c, so <m_max/M_tot> = 1/2 at
+    v_split = (ln 2)^(1/3) v_c = 0.885 v_c for every H (linear interpolation between the grid's
+    0.8 and 0.9 v_c gives 0.8846), and v_split ~ H^alpha with the planted alpha."""
+    it = planted["numbers"]["items"]["1"]
+    for t in it["v_c"]:
+        planted_vc = VC3 * (t["H"] / 3) ** ALPHA
+        assert t["v_split"] / planted_vc == pytest.approx(0.8846, rel=0.02), t
+        assert t["v_split_cell"] == pytest.approx([0.8 * planted_vc, 0.9 * planted_vc], rel=1e-3)
+        assert t["v_split_err"] >= 0
+    assert it["fit_split_thicknesses"] == [3.0, 6.0, 12.0]
+    assert it["fit_split"]["exponent"] == pytest.approx(ALPHA, abs=0.02)
+    row = next(r for r in planted["numbers"]["items"]["8"]["rows"] if r["quantity"] == "alpha from v_split ~ H^alpha")
+    assert row["value"] == it["fit_split"]["exponent"]
+
+
 def test_known_tau_is_recovered_where_the_verdict_is_a_power_law(planted):
     it = planted["numbers"]["items"]["3"]
     quoted = [a["verdict_at_v_c"] for a in it["at"] if a["verdict_at_v_c"]["kind"] == "power_law"]

@@ -11,7 +11,7 @@ alternatives), :mod:`.taureport` (MLE and LS side by side with diagnostics),
 
 from .collapse import collapse_cost, fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
 from .compare import compare_discrete
-from .critical import critical_velocity, parabola_peak
+from .critical import critical_velocity, first_crossing, parabola_peak, split_velocity
 from .gof import gof_discrete
 from .massdist import MassDistribution, bin_edges, class_mass_fractions, point_massdist
 from .moments import mean_stderr, point_moments, realisation_moments
@@ -36,6 +36,8 @@ __all__ = [
     "point_moments",
     "mean_stderr",
     "critical_velocity",
+    "first_crossing",
+    "split_velocity",
     "parabola_peak",
     "bin_edges",
     "point_massdist",

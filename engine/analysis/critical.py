@@ -14,6 +14,12 @@ Uncertainty: ``err_stat`` is the bootstrap over realisations (each v0's realisat
 resampled with replacement, independently); ``err_grid`` = w / sqrt(12) is the standard
 deviation of a position known only to lie in the cell of width w (the grid's
 resolution); ``err`` is their quadrature sum.
+
+A second marker of the transition, robust where <M2/M1> has a plateau instead of a peak
+(docs/model.md 10.2): v_split, where the mean largest-fragment fraction <m_max/M_tot>(v0)
+first falls through 1/2 (the body no longer survives as one piece holding most of the
+mass), by linear interpolation between the two grid points that bracket the crossing,
+with the same bootstrap over realisations (:func:`split_velocity`).
 """
 
 from __future__ import annotations
@@ -108,4 +114,47 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
     out["peak_err"] = float(peaks.std(ddof=1)) if peaks.size > 1 else float("nan")
     out["n_boot"] = int(vcs.size)
     out["interior"] = cell is not None
+    return out
+
+
+def first_crossing(v: np.ndarray, y: np.ndarray, level: float) -> tuple[float, list[float] | None]:
+    """First downward crossing of ``level`` by y(v) (v ascending), linearly interpolated
+    between the bracketing grid points y_a >= level > y_b: (v_x, [v_a, v_b]); (NaN, None)
+    if y starts below the level or never falls below it."""
+    ok = np.isfinite(y)
+    v, y = v[ok], y[ok]
+    if v.size == 0 or y[0] < level:
+        return float("nan"), None
+    below = np.nonzero(y < level)[0]
+    if below.size == 0:
+        return float("nan"), None
+    b = int(below[0])
+    a = b - 1
+    x = v[a] + (y[a] - level) * (v[b] - v[a]) / (y[a] - y[b])
+    return float(x), [float(v[a]), float(v[b])]
+
+
+def split_velocity(v0s, fractions, *, level: float = 0.5, n_boot: int = 500, seed: int = 0) -> dict:
+    """v_split (module docstring) from per-realisation largest-fragment fractions:
+    ``fractions[i]`` is the array of m_max/M_tot of one v0.
+
+    Returns ``v_split`` (NaN when the grid holds no crossing), its bootstrap error ``err``,
+    the bracketing ``cell``, and ``boot_without_crossing``, the share of bootstrap
+    replicas whose curve does not cross inside the grid (their v_split is left out of ``err``).
+    """
+    v0s = np.asarray(v0s, dtype=np.float64)
+    order = np.argsort(v0s)
+    v0s = v0s[order]
+    fr = [np.asarray(fractions[j], dtype=np.float64) for j in order]
+    fr = [f[np.isfinite(f)] for f in fr]
+    mean = np.array([f.mean() if f.size else np.nan for f in fr])
+    x, cell = first_crossing(v0s, mean, level)
+    out = {"v_split": x, "cell": cell, "level": level, "err": float("nan"), "boot_without_crossing": float("nan")}
+    if n_boot > 0 and cell is not None and all(f.size >= 2 for f in fr):
+        rng = np.random.default_rng(seed)
+        boot = np.stack([f[rng.integers(0, f.size, size=(n_boot, f.size))].mean(axis=1) for f in fr], axis=1)
+        xs = np.array([first_crossing(v0s, row, level)[0] for row in boot])
+        ok = np.isfinite(xs)
+        out["err"] = float(xs[ok].std(ddof=1)) if ok.sum() > 1 else float("nan")
+        out["boot_without_crossing"] = float(1.0 - ok.mean())
     return out

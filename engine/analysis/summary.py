@@ -30,7 +30,7 @@ import numpy as np
 from ..jsonutil import jsonable
 from ..spec import CLASS_NAMES
 from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
-from .critical import critical_velocity
+from .critical import critical_velocity, split_velocity
 from .gof import N_GOF_DEFAULT
 from .massdist import MassDistribution, class_fractions_vs_delta, class_mass_fractions, point_massdist
 from .moments import point_moments
@@ -47,6 +47,7 @@ class _PointRecord(TypedDict):
     H: float
     v0: float
     _ratio: dict[str, np.ndarray]  # "mp", "Mtot" -> per-realisation M2/M1
+    _largest: np.ndarray  # per-realisation m_max/M_tot
     md: MassDistribution
     point: PointData
 
@@ -120,6 +121,7 @@ def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, p
         "H": p.H,
         "v0": p.v0,
         "_ratio": {"mp": pr["ratio_mp"], "Mtot": pr["ratio_mtot"]},
+        "_largest": pr["largest_fraction"],
         "md": md,
         "point": p,
     }
@@ -149,6 +151,15 @@ def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
                 )
             entry[f"peak_{unit}"] = cv["peak"]
             entry[f"peak_{unit}_err"] = cv["peak_err"]
+    sv = split_velocity(v, [q["_largest"] for q in sub], n_boot=n_boot, seed=seed)
+    entry.update(
+        {
+            "v_split": sv["v_split"],
+            "v_split_err": sv["err"],
+            "v_split_cell": sv["cell"],
+            "v_split_boot_without_crossing": sv["boot_without_crossing"],
+        }
+    )
     # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
     rows_H = [r for r in rows if r["H"] == H]
     if "v_c" in entry and np.isfinite(entry["v_c"]):

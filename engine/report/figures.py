@@ -40,11 +40,23 @@ def _of_H(points, H):
 
 def fig_critical(points, item1: dict, out_dir: str) -> str:
     """Item 1: <M2/M1> against v0 per H with v_c dotted (plots.moments), and v_c(H) with its
-    errors and the fitted power law."""
+    errors and the fitted power law, beside v_split(H) (m_max/M_tot = 1/2)."""
     fig = Figure(figsize=(12.0, 4.6))
     ax, bx = fig.subplots(1, 2)
     plots.moments(ax, points)
     vc = [t for t in item1["v_c"] if t["interior"] and t["v_c"] is not None]
+    split = [t for t in item1["v_c"] if t["v_split"] is not None and np.isfinite(t["v_split"])]
+    if split:
+        bx.errorbar(
+            [t["H"] for t in split],
+            [t["v_split"] for t in split],
+            yerr=[t["v_split_err"] if np.isfinite(t["v_split_err"]) else 0.0 for t in split],
+            fmt="s",
+            mfc="none",
+            capsize=3,
+            color="tab:blue",
+            label="v_split(H): <m_max/M_tot> = 1/2",
+        )
     if vc:
         H = np.array([t["H"] for t in vc])
         bx.errorbar(
@@ -65,13 +77,14 @@ def fig_critical(points, item1: dict, out_dir: str) -> str:
                 "r--",
                 label=f"v_c ∝ H^α, α = {plots.pm(fit['exponent'], fit.get('err'))}",
             )
-        plots.log_axes(bx)
-        bx.legend(fontsize=plots.LEGEND_FS)
     else:
         bx.text(0.5, 0.5, "no thickness with an interior maximum", transform=bx.transAxes, ha="center")
+    if vc or split:
+        plots.log_axes(bx)
+        bx.legend(fontsize=plots.LEGEND_FS)
     bx.set_xlabel("plate thickness H [<d>]")
-    bx.set_ylabel(r"critical velocity $v_c/c$")
-    bx.set_title("v_c(H): maximum of <M2/M1>", fontsize=plots.TITLE_FS)
+    bx.set_ylabel(r"transition velocity $/c$")
+    bx.set_title("v_c(H): maximum of <M2/M1>; v_split(H)", fontsize=plots.TITLE_FS)
     return _save(fig, out_dir, "critical_velocity.png")
 
 

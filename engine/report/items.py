@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ..analysis.collapse import collapse_cost
+from ..analysis.collapse import collapse_cost, power_law_fit
 from ..analysis.compare import ALTERNATIVES
 from ..analysis.massdist import mass_fractions, point_massdist
 from ..spec import CLASS_NAMES
@@ -72,18 +72,31 @@ def item_critical(summary: dict) -> dict:
         "interior",
         "peak_mp",
         "peak_mp_err",
+        "v_split",
+        "v_split_err",
+        "v_split_cell",
+        "v_split_boot_without_crossing",
     )
     vcs = [{k: t.get(k) for k in keys} for t in summary["thickness"]]
     col = summary.get("collapse")
     fit = col["direct"]["alpha"] if col else None
     used = [t["H"] for t in vcs if t["interior"] and t["v_c"] is not None]
+    split = [t for t in vcs if t["v_split"] is not None and np.isfinite(t["v_split"])]
+    fit_split = (
+        power_law_fit([t["H"] for t in split], [t["v_split"] for t in split], [t["v_split_err"] for t in split])
+        if len(split) >= 2
+        else None
+    )
     return {
         "points": pts,
         "v_c": vcs,
         "fit": fit,
         "fit_thicknesses": used if fit else [],
+        "fit_split": fit_split,
+        "fit_split_thicknesses": [t["H"] for t in split] if fit_split else [],
         "errors": "<M2/M1>: standard error of the mean over realisations; v_c: bootstrap over realisations "
-        "and the grid cell's w/sqrt(12) in quadrature (engine.analysis.critical)",
+        "and the grid cell's w/sqrt(12) in quadrature; v_split: bootstrap over realisations "
+        "(engine.analysis.critical)",
     }
 
 
@@ -354,6 +367,30 @@ def item_predictions(items: dict) -> dict:
                 "note": "" if t["interior"] else "maximum at the edge of the grid",
             }
         )
+        crossed = t["v_split"] is not None and math.isfinite(t["v_split"])
+        rows.append(
+            {
+                "quantity": "v_split / c (m_max/M_tot = 1/2)",
+                "H": t["H"],
+                "value": t["v_split"] if crossed else None,
+                "err": t["v_split_err"] if crossed else None,
+                "note": "" if crossed else "no crossing inside the grid",
+            }
+        )
+    fs = items["1"]["fit_split"]
+    rows.append(
+        {
+            "quantity": "alpha from v_split ~ H^alpha",
+            "H": None,
+            "value": fs["exponent"] if fs else None,
+            "err": fs["err"] if fs else None,
+            "note": (
+                f"chi2/dof = {fs['chi2_red']:.3g}, p = {fs['p_chi2']:.2g}"
+                if fs and fs.get("chi2_red") is not None
+                else ""
+            ),
+        }
+    )
     fit = items["1"]["fit"]
     rows.append(
         {

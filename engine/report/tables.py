@@ -46,7 +46,7 @@ def md_critical(it: dict, figs=None) -> str:
         ],
     )
     vcs = table(
-        ["H", "v0 points", "v_c/c", "error (stat, grid)", "method", "peak <M2/M1> [m_p]"],
+        ["H", "v0 points", "v_c/c", "error (stat, grid)", "method", "peak <M2/M1> [m_p]", "v_split/c", "v_split cell"],
         [
             [
                 f"{t['H']:g}",
@@ -59,6 +59,10 @@ def md_critical(it: dict, figs=None) -> str:
                     else "maximum at the edge of the v0 grid: not a peak"
                 ),
                 pm(t["peak_mp"], t["peak_mp_err"]),
+                pm(t["v_split"], t["v_split_err"]) if finite(t["v_split"]) else ND,
+                f"[{t['v_split_cell'][0]:.3g}, {t['v_split_cell'][1]:.3g}]"
+                if t["v_split_cell"]
+                else "no crossing in the grid",
             ]
             for t in it["v_c"]
         ],
@@ -76,7 +80,24 @@ def md_critical(it: dict, figs=None) -> str:
             f"Weighted power-law fit v_c ∝ H^α over H = {', '.join(f'{h:g}' for h in it['fit_thicknesses'])}: "
             f"**α = {pm(f['exponent'], f.get('err'))}**; {q}."
         )
-    return _section("1", [f"Errors: {it['errors']}.", pts, vcs, fit], figs)
+    fs = it["fit_split"]
+    split = (
+        "v_split, where the mean largest fragment <m_max/M_tot> first falls through 1/2 (linear "
+        "interpolation between the grid points that bracket it), marks the transition where <M2/M1> "
+        "has a plateau rather than a peak; it is a second marker, not the paper's v_c. "
+        + (
+            f"Weighted power-law fit v_split ∝ H^α over H = {', '.join(f'{h:g}' for h in it['fit_split_thicknesses'])}: "
+            f"**α = {pm(fs['exponent'], fs.get('err'))}**"
+            + (
+                f"; χ²/dof = {num(fs['chi2_red'])} with {fs['dof']} degrees of freedom, p = {num(fs['p_chi2'], 2)}."
+                if finite(fs.get("chi2_red"))
+                else "."
+            )
+            if fs and finite(fs.get("exponent"))
+            else "Its power-law fit needs two thicknesses with a crossing."
+        )
+    )
+    return _section("1", [f"Errors: {it['errors']}.", pts, vcs, fit, split], figs)
 
 
 def md_collapse(it: dict, figs=None) -> str:
