@@ -45,12 +45,12 @@ def fig_critical(points, item1: dict, out_dir: str) -> str:
     ax, bx = fig.subplots(1, 2)
     plots.moments(ax, points)
     vc = [t for t in item1["v_c"] if t["interior"] and t["v_c"] is not None]
-    split = [t for t in item1["v_c"] if t["v_split"] is not None and np.isfinite(t["v_split"])]
+    split = [t for t in item1["v_c"] if t["v_split"] is not None]  # JSON-able: None where not determined
     if split:
         bx.errorbar(
             [t["H"] for t in split],
             [t["v_split"] for t in split],
-            yerr=[t["v_split_err"] if np.isfinite(t["v_split_err"]) else 0.0 for t in split],
+            yerr=[t["v_split_err"] or 0.0 for t in split],
             fmt="s",
             mfc="none",
             capsize=3,
