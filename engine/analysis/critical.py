@@ -81,6 +81,12 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
     }
 
 
+def bootstrap_means(samples: list[np.ndarray], n_boot: int, rng: np.random.Generator) -> np.ndarray:
+    """(n_boot, len(samples)) means of ``samples``, each resampled with replacement,
+    independently of the others (one v0's realisations per sample)."""
+    return np.stack([r[rng.integers(0, r.size, size=(n_boot, r.size))].mean(axis=1) for r in samples], axis=1)
+
+
 def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: int = 0) -> dict:
     """v_c from per-realisation M2/M1 values: ``ratios[i]`` is the array of one v0.
 
@@ -98,11 +104,7 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
     peak_list: list[float] = []
     sizes = [r.size for r in ratios]
     if n_boot > 0 and all(s >= 2 for s in sizes):
-        # resample every v0 independently, vectorised per v0
-        boot_means = np.stack(
-            [r[rng.integers(0, r.size, size=(n_boot, r.size))].mean(axis=1) for r in ratios], axis=1
-        )  # (B, n_v)
-        for row in boot_means:
+        for row in bootstrap_means(ratios, n_boot, rng):
             pk = parabola_peak(v0s, row, n_fit)
             vc_list.append(pk["v_c"])
             peak_list.append(pk["peak"])
@@ -151,8 +153,7 @@ def split_velocity(v0s, fractions, *, level: float = 0.5, n_boot: int = 500, see
     x, cell = first_crossing(v0s, mean, level)
     out = {"v_split": x, "cell": cell, "level": level, "err": float("nan"), "boot_without_crossing": float("nan")}
     if n_boot > 0 and cell is not None and all(f.size >= 2 for f in fr):
-        rng = np.random.default_rng(seed)
-        boot = np.stack([f[rng.integers(0, f.size, size=(n_boot, f.size))].mean(axis=1) for f in fr], axis=1)
+        boot = bootstrap_means(fr, n_boot, np.random.default_rng(seed))
         xs = np.array([first_crossing(v0s, row, level)[0] for row in boot])
         ok = np.isfinite(xs)
         out["err"] = float(xs[ok].std(ddof=1)) if ok.sum() > 1 else float("nan")

@@ -354,6 +354,21 @@ def item_regions(summary: dict) -> dict:
     return {"how": how, "rows": rows}
 
 
+def _power_law_row(quantity: str, fit: dict | None) -> dict:
+    """An item-8 row for the exponent of a power_law_fit, with its chi2/dof and p where known."""
+    return {
+        "quantity": quantity,
+        "H": None,
+        "value": fit["exponent"] if fit else None,
+        "err": fit["err"] if fit else None,
+        "note": (
+            f"chi2/dof = {fit['chi2_red']:.3g}, p = {fit['p_chi2']:.2g}"
+            if fit and fit.get("chi2_red") is not None
+            else ""
+        ),
+    }
+
+
 def item_predictions(items: dict) -> dict:
     """Item 8: the predictions in one list, each with its error, as a reader would quote them."""
     rows = []
@@ -377,34 +392,8 @@ def item_predictions(items: dict) -> dict:
                 "note": "" if crossed else "no crossing inside the grid",
             }
         )
-    fs = items["1"]["fit_split"]
-    rows.append(
-        {
-            "quantity": "alpha from v_split ~ H^alpha",
-            "H": None,
-            "value": fs["exponent"] if fs else None,
-            "err": fs["err"] if fs else None,
-            "note": (
-                f"chi2/dof = {fs['chi2_red']:.3g}, p = {fs['p_chi2']:.2g}"
-                if fs and fs.get("chi2_red") is not None
-                else ""
-            ),
-        }
-    )
-    fit = items["1"]["fit"]
-    rows.append(
-        {
-            "quantity": "alpha from v_c ~ H^alpha",
-            "H": None,
-            "value": fit["exponent"] if fit else None,
-            "err": fit["err"] if fit else None,
-            "note": (
-                f"chi2/dof = {fit['chi2_red']:.3g}, p = {fit['p_chi2']:.2g}"
-                if fit and fit.get("chi2_red") is not None
-                else ""
-            ),
-        }
-    )
+    rows.append(_power_law_row("alpha from v_split ~ H^alpha", items["1"]["fit_split"]))
+    rows.append(_power_law_row("alpha from v_c ~ H^alpha", items["1"]["fit"]))
     col = (items["2"].get("fit") or {}).get("mp") or {}
     for k in ("alpha", "beta"):
         rows.append(
