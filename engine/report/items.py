@@ -392,8 +392,8 @@ def item_predictions(items: dict) -> dict:
                 "note": "" if crossed else "no crossing inside the grid",
             }
         )
-    rows.append(_power_law_row("alpha from v_split ~ H^alpha", items["1"]["fit_split"]))
     rows.append(_power_law_row("alpha from v_c ~ H^alpha", items["1"]["fit"]))
+    rows.append(_power_law_row("alpha from v_split ~ H^alpha", items["1"]["fit_split"]))
     col = (items["2"].get("fit") or {}).get("mp") or {}
     for k in ("alpha", "beta"):
         rows.append(
