@@ -95,7 +95,7 @@ def _write_labels(g: h5py.Group, p: PointData, labels: dict) -> None:
         _dset(lg, f"r{r:04d}", np.asarray(lab, dtype=np.int32), None)
 
 
-def _write_point(g: h5py.Group, p: PointData) -> None:
+def _write_point(g: h5py.Group, p: PointData, memo: TauMemo | None = None) -> None:
     g.attrs["H"] = float(p.H)
     g.attrs["H_unit"] = "<d>"
     g.attrs["v0"] = float(p.v0)
@@ -142,7 +142,7 @@ def _write_point(g: h5py.Group, p: PointData) -> None:
     _dset(g, "M2_over_M1", mom["ratio"], MASS_UNIT, description="M2/M1, 0 for a single fragment")
     _write_realisations(g, p)
     _write_massdist(g, p)
-    _write_tau(g, p)
+    _write_tau(g, p, memo)
 
 
 def _write_realisations(g: h5py.Group, p: PointData) -> None:
@@ -248,28 +248,66 @@ SUMMARY_N_BOOT = 200
 SUMMARY_N_GOF = 200
 
 
-def _write_tau(g: h5py.Group, p: PointData) -> None:
-    """The ``tau`` group: scalar attributes for plain readers, the full report as JSON;
-    subgroups ``bulk``, ``surface``, ``spanning`` hold the same for each fragment class."""
+class TauMemo:
+    """The tau reports of the points a writer has seen, keyed by point and realisation set.
+
+    A sweep rewrites its whole file at every checkpoint; with a memo kept between the writes,
+    only the points that gained realisations since the last one are analysed again.  The
+    reports are deterministic (fixed resampling seed), so a memoised report is the one a fresh
+    write computes.  One entry per point: the memo stays as small as the file.
+    """
+
+    def __init__(self) -> None:
+        self._by_point: dict[tuple, tuple] = {}
+
+    def reports(self, p: PointData) -> tuple:
+        """``(report | error text, class reports | error text)`` of point ``p``."""
+        key = (float(p.H), float(p.v0))
+        ident = (p.n_fragments, tuple(str(h) for h in p.realisations["spec_hash"]))
+        hit = self._by_point.get(key)
+        if hit is not None and hit[0] == ident:
+            return hit[1]
+        value = tau_summaries(p)
+        self._by_point[key] = (ident, value)
+        return value
+
+
+def tau_summaries(p: PointData) -> tuple:
+    """The point's tau report and its per-class reports, as stored in the ``tau`` group, with
+    ``SUMMARY_N_BOOT`` / ``SUMMARY_N_GOF`` resamples.  A failure of either becomes its error
+    text: an analysis failure must never lose the raw results."""
     from .analysis.taureport import class_tau_reports, tau_report
 
-    tg = g.create_group("tau")
     try:
         rep = jsonable(tau_report(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF))
-    except Exception as exc:  # an analysis failure must never lose the raw results
+    except Exception as exc:
+        return f"{type(exc).__name__}: {exc}", None
+    try:
+        reps = {
+            name: jsonable(r) for name, r in class_tau_reports(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF).items()
+        }
+    except Exception as exc:
+        return rep, f"{type(exc).__name__}: {exc}"
+    return rep, reps
+
+
+def _write_tau(g: h5py.Group, p: PointData, memo: TauMemo | None = None) -> None:
+    """The ``tau`` group: scalar attributes for plain readers, the full report as JSON;
+    subgroups ``bulk``, ``surface``, ``spanning`` hold the same for each fragment class."""
+    rep, reps = memo.reports(p) if memo is not None else tau_summaries(p)
+    tg = g.create_group("tau")
+    if isinstance(rep, str):
         tg.attrs["n_boot"] = SUMMARY_N_BOOT
         tg.attrs["n_gof"] = SUMMARY_N_GOF
-        tg.attrs["error"] = f"{type(exc).__name__}: {exc}"
+        tg.attrs["error"] = rep
         return
     _tau_attrs(tg, rep)
-    try:
-        reps = class_tau_reports(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF)
-    except Exception as exc:
-        tg.attrs["classes_error"] = f"{type(exc).__name__}: {exc}"
+    if isinstance(reps, str):
+        tg.attrs["classes_error"] = reps
         return
     for name, r in reps.items():
         cg = tg.create_group(name)
-        _tau_attrs(cg, jsonable(r))
+        _tau_attrs(cg, r)
         cg.attrs["n_fragments"] = int(r["n_fragments"])
 
 
@@ -337,10 +375,13 @@ def _root_attrs(f: h5py.File, attrs: dict | None, points: list[PointData]) -> No
         f.attrs[k] = val
 
 
-def write_sweep_h5(path, points, attrs: dict | None = None, labels: dict | None = None) -> str:
+def write_sweep_h5(
+    path, points, attrs: dict | None = None, labels: dict | None = None, memo: TauMemo | None = None
+) -> str:
     """Write a sweep atomically.  ``points``: iterable of ``(H, v0, list[RealisationResult])``
     or of PointData; ``attrs``: sweep-level attributes (str / number / JSON-able);
-    ``labels``: spec hash -> (N,) fragment of every sphere, kept for those realisations.
+    ``labels``: spec hash -> (N,) fragment of every sphere, kept for those realisations;
+    ``memo``: a :class:`TauMemo` kept between writes of the same sweep (its checkpoints).
 
     Returns the path written.
     """
@@ -357,7 +398,7 @@ def write_sweep_h5(path, points, attrs: dict | None = None, labels: dict | None 
             _root_attrs(f, attrs, pts)
             pg = f.create_group("points")
             for i, p in enumerate(pts):
-                _write_point(pg.create_group(f"p{i:04d}"), p)
+                _write_point(pg.create_group(f"p{i:04d}"), p, memo)
                 if labels:
                     _write_labels(pg[f"p{i:04d}"], p, labels)
                 if _after_point_hook is not None:

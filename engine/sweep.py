@@ -8,7 +8,10 @@ threading layer and fork do not mix; one numba thread per worker), or with
 and rewrites the file
 atomically every ``checkpoint_every`` finished realisations or ``checkpoint_seconds``,
 and at the end.  An interrupted sweep therefore loses at most the realisations that were
-running plus those since the last checkpoint.
+running plus those since the last checkpoint.  A checkpoint analyses again only the points
+that gained realisations (:class:`~fraglab.engine.results_io.TauMemo`), and the next one
+waits at least ``CHECKPOINT_COST_FACTOR`` times as long as the last took, so that writing
+the file never takes more than a small share of the parent's time however large it grows.
 """
 
 from __future__ import annotations
@@ -29,9 +32,12 @@ import numpy as np
 
 from .analysis.point import PointData
 from .result import HISTORY_COLUMNS
-from .results_io import read_sweep_h5, write_sweep_h5
+from .results_io import TauMemo, read_sweep_h5, write_sweep_h5
 from .spec import RealisationSpec, SpecError
 from .sweepgrid import SweepSpec, load_sweep_toml
+
+#: A checkpoint is not due before this many times the last one's duration has passed.
+CHECKPOINT_COST_FACTOR = 10.0
 
 SEED_SCHEME = (
     "seed of realisation r at (H, v0) = SeedSequence(sweep_seed, spawn_key=(round(1000 H), "
@@ -275,15 +281,23 @@ class _Progress:
         self.callback = progress if callable(progress) else None
         self.attrs = dict(attrs or {})
         self.every, self.seconds = checkpoint_every, checkpoint_seconds
-        self.last_ckpt, self.since_ckpt = time.time(), 0
+        self.last_ckpt, self.since_ckpt, self.last_cost = time.time(), 0, 0.0
+        self.memo = TauMemo()
 
     def checkpoint(self) -> None:
+        t = time.time()
         att = {**sweep_attrs(self.sweep, len(self.results)), **self.attrs}
-        write_sweep_h5(self.out_path, _assemble(self.sweep, self.task_list, self.results), att)
+        write_sweep_h5(self.out_path, _assemble(self.sweep, self.task_list, self.results), att, memo=self.memo)
         self.last_ckpt, self.since_ckpt = time.time(), 0
+        self.last_cost = self.last_ckpt - t
 
     def checkpoint_due(self) -> bool:
-        return self.since_ckpt >= self.every or time.time() - self.last_ckpt >= self.seconds
+        """``every`` realisations or ``seconds`` since the last checkpoint, and no sooner than
+        ``CHECKPOINT_COST_FACTOR`` times the last checkpoint's own duration."""
+        waited = time.time() - self.last_ckpt
+        if waited < CHECKPOINT_COST_FACTOR * self.last_cost:
+            return False
+        return self.since_ckpt >= self.every or waited >= self.seconds
 
     def record(self, fut: cf.Future, task: tuple) -> None:
         """A finished future: its result kept, or its failure reported (not stored, so a rerun

@@ -229,3 +229,41 @@ def test_file_mode_follows_the_umask(tmp_path, sweep_points, umask, mode):
     finally:
         os.umask(old)
     assert os.stat(out).st_mode & 0o777 == mode
+
+
+def _tau_groups(path):
+    """Every point's tau attributes and report JSON, whole point and per class."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        for name, g in f["points"].items():
+            for sub in ("tau", "tau/bulk", "tau/surface", "tau/spanning"):
+                if sub in g:
+                    t = g[sub]
+                    attrs = {
+                        k: (v if not isinstance(v, float) or np.isfinite(v) else "nan") for k, v in t.attrs.items()
+                    }
+                    rep = t["report_json"][()].decode() if "report_json" in t else None
+                    out[(name, sub)] = (attrs, rep)
+    return out
+
+
+def test_tau_memo_writes_what_a_fresh_write_computes_and_reanalyses_only_changed_points(tmp_path, monkeypatch):
+    """A sweep's checkpoints share a TauMemo: a point whose realisations did not change keeps
+    its report, one that gained a realisation is analysed again, and every tau group is
+    byte for byte what a write without the memo stores."""
+    a = [synthetic_point(3, v, 3, L=10, seed=1) for v in (0.2, 0.4)]
+    calls = []
+    real = results_io.tau_summaries
+    monkeypatch.setattr(results_io, "tau_summaries", lambda p: calls.append(p.v0) or real(p))
+    memo = results_io.TauMemo()
+    write_sweep_h5(tmp_path / "first.h5", a, memo=memo)
+    assert calls == [0.2, 0.4]
+    write_sweep_h5(tmp_path / "same.h5", a, memo=memo)
+    assert calls == [0.2, 0.4]  # nothing changed: nothing analysed again
+    grown = [a[0], synthetic_point(3, 0.4, 4, L=10, seed=1)]
+    write_sweep_h5(tmp_path / "grown.h5", grown, memo=memo)
+    assert calls == [0.2, 0.4, 0.4]  # only the point that gained a realisation
+    write_sweep_h5(tmp_path / "fresh.h5", grown)
+    assert _tau_groups(tmp_path / "grown.h5") == _tau_groups(tmp_path / "fresh.h5")
+    assert _tau_groups(tmp_path / "same.h5") == _tau_groups(tmp_path / "first.h5")
+    assert _tau_groups(tmp_path / "grown.h5") != _tau_groups(tmp_path / "first.h5")
