@@ -263,7 +263,7 @@ class TauMemo:
     def reports(self, p: PointData) -> tuple:
         """``(report | error text, class reports | error text)`` of point ``p``."""
         key = (float(p.H), float(p.v0))
-        ident = (p.n_fragments, tuple(str(h) for h in p.realisations["spec_hash"]))
+        ident = tuple(str(h) for h in p.realisations["spec_hash"])  # a spec hash fixes its fragments
         hit = self._by_point.get(key)
         if hit is not None and hit[0] == ident:
             return hit[1]
