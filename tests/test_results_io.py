@@ -136,7 +136,11 @@ def test_h5dump_reads_the_file(tmp_path, sweep_points):
     if h5dump is None:
         pytest.skip("h5dump not installed (scripts/install-system-deps.sh installs hdf5-tools)")
     path = tmp_path / "s.h5"
-    write_sweep_h5(path, sweep_points + [(5.0, 0.3, [_result(9, np.arange(1, 3000))])], {"sweep_spec": "{}"})
+    # 3000 fragments of a plate of 46 500 particles: the bounding boxes (18 000 values) are
+    # written chunked and gzipped; the tau report's window, bounded by a fraction of the
+    # plate's particles, stays short (a plate of 4.5 million took two minutes to analyse)
+    debris = np.tile(np.arange(1, 31), 100)
+    write_sweep_h5(path, sweep_points + [(5.0, 0.3, [_result(9, debris)])], {"sweep_spec": "{}"})
     res = subprocess.run([h5dump, str(path)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "h5dump error" not in res.stderr
