@@ -20,6 +20,7 @@ use of the function that needs them.
 import os as _os
 import sys as _sys
 
+from .cpu_target import pin_numba_target as _pin_numba_target
 from .version import engine_source_digest as _engine_source_digest
 
 
@@ -35,10 +36,11 @@ def _numba_cache_dir() -> str:
     return _os.path.join(root, "numba", _engine_source_digest())
 
 
-if "NUMBA_CACHE_DIR" not in _os.environ:
-    _os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
-    if "numba" in _sys.modules:
-        _sys.modules["numba"].config.reload_config()
+_configured = "NUMBA_CACHE_DIR" not in _os.environ or "NUMBA_CPU_NAME" not in _os.environ
+_os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
+_pin_numba_target()  # one compile target on every x86-64 CPU (cpu_target.py)
+if _configured and "numba" in _sys.modules:
+    _sys.modules["numba"].config.reload_config()
 
 from .result import RealisationResult  # noqa: E402
 from .spec import (  # noqa: E402

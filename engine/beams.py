@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay
 
+from .cpu_target import libm_power
+
 
 @dataclass
 class BeamArrays:
@@ -80,7 +82,7 @@ def make_beams(pos, radius, mass, inertia, quat, material, l_cut, edges=None) ->
     i, j, d, l0 = i[keep], j[keep], d[keep], l0[keep]
     r_b = beam_radius(radius[i], radius[j], material.rb_rule, material.rb_scale)
     area = math.pi * r_b**2
-    I_b = math.pi * r_b**4 / 4.0
+    I_b = math.pi * libm_power(r_b, 4) / 4.0  # not r_b**4: numpy's power differs by CPU
     J_b = 2.0 * I_b
     k_ax = material.E_b * area / l0
     k_b = material.E_b * I_b / l0

@@ -1,10 +1,13 @@
-"""The golden cases: a few small realisations whose digests are recorded for the current
-MODEL_VERSION in ``golden.json`` (beside this module), bit for bit.
+"""The golden cases: a few small realisations and the plane-pulse sound speed of two small
+packed bars, whose digests are recorded for the current MODEL_VERSION in ``golden.json``
+(beside this module), bit for bit.
 
-One definition for the two users: ``tests/test_golden.py`` checks them, and every service
-worker runs them at start (:mod:`fraglab.service.fingerprint`) and refuses to claim work
-when its code does not reproduce them.  ``python -m tests.golden`` rewrites the file after
-a MODEL_VERSION bump.
+The measured sound speed c scales v0 in every spec that leaves it to the material, and no
+spec hash can see it: it is a result too, pinned here with the realisations.  One definition
+for the two users: ``tests/test_golden.py`` and ``tests/test_soundspeed.py`` check them, and
+every service worker runs them at start (:mod:`fraglab.service.fingerprint`) and refuses to
+claim work when its code does not reproduce them.  ``python -m tests.golden`` rewrites the
+file after a MODEL_VERSION bump.
 """
 
 from __future__ import annotations
@@ -54,6 +57,37 @@ def result_digest(result) -> str:
     agree on everything a result is judged by (the store compares it, not the bytes, which
     also hold the wall time)."""
     return hashlib.sha256(json.dumps(digest(result), sort_keys=True).encode()).hexdigest()
+
+
+#: the bars of the pulse digest: packings of 14 x 14 x 6 <d>, slabs every 2 <d>
+BAR_SEEDS = (1, 2)
+
+
+def bar_packings():
+    """The default material and its two packed bars."""
+    from .packing import make_packing
+    from .spec import MaterialSpec, SampleSpec
+
+    mat = MaterialSpec()
+    return mat, [make_packing(SampleSpec(L=14, H=6), seed, mat) for seed in BAR_SEEDS]
+
+
+def bar_pulses():
+    """The plane-pulse measurement (docs/model.md 8.1, 8.3) on the two packed bars."""
+    from .soundspeed import measure_pulse_speed
+
+    mat, packs = bar_packings()
+    return [measure_pulse_speed(pk.pos, pk.radius, mat, spacing=2.0) for pk in packs]
+
+
+def pulse_digest(pulses) -> list:
+    """SHA-256 of each bar's front arrival times and of its c, their least-squares slope
+    (exact hex floats; the slope's sums are correctly rounded, so c is pinned too).  The
+    peak times never reach a result and are not pinned."""
+    return [
+        hashlib.sha256((" ".join(float(t).hex() for t in r.t_front) + f" c={float(r.c).hex()}").encode()).hexdigest()
+        for r in pulses
+    ]
 
 
 @functools.lru_cache(maxsize=1)

@@ -48,9 +48,10 @@ from numba import njit, prange
 
 from .beam_block import N_FORCE
 from .contacts import contact_pass
+from .cpu_target import libm_power
 from .hertz import pair_contact
 from .neighbours import PairList, build_pairs, max_displacement_sq
-from .state import BeamState, PairState, Particles, ParticleState, StepParams, cubes
+from .state import BeamState, PairState, Particles, ParticleState, StepParams
 from .version import source_digest
 
 PROTOCOL_VERSION = "sediment-1"
@@ -82,7 +83,7 @@ class Packing:
     @property
     def packing_fraction(self) -> float:
         """Particle volume over L^2 H (the effective fill of docs/model.md 2.5)."""
-        return float((4.0 / 3.0) * math.pi * cubes(self.radius).sum() / (self.L * self.L * self.H))
+        return float((4.0 / 3.0) * math.pi * libm_power(self.radius, 3).sum() / (self.L * self.L * self.H))
 
     def bulk_packing_fraction(self, margin: float = 2.0) -> float:
         """Solid fraction of the slab more than ``margin`` from every face (centres inside)."""
@@ -91,7 +92,7 @@ class Packing:
         if np.any(hi <= lo):
             return float("nan")
         inside = np.all((self.pos > lo) & (self.pos < hi), axis=1)
-        return float((4.0 / 3.0) * math.pi * cubes(self.radius[inside]).sum() / np.prod(hi - lo))
+        return float((4.0 / 3.0) * math.pi * libm_power(self.radius[inside], 3).sum() / np.prod(hi - lo))
 
 
 def cache_dir() -> str:

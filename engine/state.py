@@ -15,15 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-
-def cubes(x) -> np.ndarray:
-    """``x ** 3`` element by element through libm's ``pow``, the same bits on every CPU:
-    numpy's vectorised power (SVML on AVX-512 machines) differs in the last bit for a few
-    radii, which changed the particle masses, and so the results, from one machine to
-    another (the golden digests of tests/test_golden.py were not reproduced there)."""
-    return np.fromiter(
-        (math.pow(v, 3.0) for v in np.asarray(x, np.float64).ravel()), np.float64, count=np.size(x)
-    ).reshape(np.shape(x))
+from .cpu_target import libm_power
 
 
 @dataclass
@@ -41,7 +33,7 @@ class Particles:
     @classmethod
     def at_rest(cls, pos, radius, rho=1.0):
         n = pos.shape[0]
-        mass = rho * (4.0 / 3.0) * math.pi * cubes(radius)
+        mass = rho * (4.0 / 3.0) * math.pi * libm_power(radius, 3)
         quat = np.zeros((n, 4))
         quat[:, 0] = 1.0
         return cls(

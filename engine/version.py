@@ -1,7 +1,10 @@
 """Versions recorded in every result's provenance.
 
 MODEL_VERSION changes whenever a change to the engine can change a result for the
-same spec; it is part of every spec hash, so the shared store never mixes models.
+same spec; it is part of every spec hash, so the shared store never mixes models.  It reads
+``fraglab-model-M`` or ``fraglab-model-M.R``: M numbers the model's physics (docs/model.md),
+R a revision of its arithmetic that keeps the equations and changes bits (6.1: the same bits
+on every CPU, engine/cpu_target.py).
 """
 
 import ast
@@ -10,7 +13,7 @@ import hashlib
 import os
 from importlib import metadata
 
-MODEL_VERSION = "fraglab-model-6"
+MODEL_VERSION = "fraglab-model-6.1"
 
 
 @functools.lru_cache(maxsize=1)

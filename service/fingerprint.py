@@ -3,14 +3,16 @@
 The store is keyed by spec hash and MODEL_VERSION, so a result made by other code under the
 same MODEL_VERSION (a changed constant, another numpy on another CPU) would be served as if
 it were the same.  Before it claims anything, every worker runs the golden cases of
-:mod:`fraglab.engine.golden` (three tiny realisations, about a second once the kernels are
-loaded) and compares their digests with those recorded for its MODEL_VERSION; a worker
+:mod:`fraglab.engine.golden` (three tiny realisations and the plane-pulse sound speed of two
+small bars, a few seconds once the kernels are loaded) and compares their digests with those
+recorded for its MODEL_VERSION: the measured c scales v0 in every spec that leaves it to the
+material, so a worker whose c differs in one bit is refused like one whose fragments do; a worker
 whose code does not reproduce them refuses to claim work (:class:`FingerprintMismatch`,
 exit status :data:`EXIT_REFUSED`, which its supervisor does not restart).
 
 A passing run leaves a proof in ``<cache>/fingerprints/<key>.json``, the key being the hash
 of MODEL_VERSION, the engine's source digest and the toolchain (Python, numpy, numba,
-llvmlite, the CPU and its features): another worker of exactly that code on exactly that
+llvmlite, the CPU and its features, Numba's compile target): another worker of exactly that code on exactly that
 machine reads the proof instead of running the cases again.  Any change of code, library
 or CPU is another key, hence a fresh run.
 """
@@ -26,7 +28,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from fraglab.engine.golden import digest, recorded
+from fraglab.engine.cpu_target import numba_target
+from fraglab.engine.golden import bar_pulses, digest, pulse_digest, recorded
 from fraglab.engine.version import MODEL_VERSION, engine_source_digest
 
 log = logging.getLogger(__name__)
@@ -61,6 +64,7 @@ def toolchain() -> dict:
         "machine": platform.machine(),
         "cpu": llvm.get_host_cpu_name(),
         "cpu_features": llvm.get_host_cpu_features().flatten(),
+        "numba_target": numba_target(),
     }
 
 
@@ -95,6 +99,14 @@ def run_cases() -> float:
                 f"({', '.join(f'{k} {str(case[k])[:12]} recorded, {str(got[k])[:12]} now' for k in wrong)}); "
                 "a change that changes results must bump MODEL_VERSION (engine/version.py)"
             )
+    pulses = bar_pulses()
+    if pulse_digest(pulses) != golden["pulse_speeds"]:
+        raise FingerprintMismatch(
+            f"this engine (source digest {engine_source_digest()}) does not reproduce the golden results "
+            f"of {MODEL_VERSION}: the sound speed measured on the golden bars differs (c = "
+            f"{', '.join(repr(r.c) for r in pulses)} now), and c scales v0 in every spec that leaves it to the "
+            "material; a change that changes results must bump MODEL_VERSION (engine/version.py)"
+        )
     return time.perf_counter() - t0
 
 

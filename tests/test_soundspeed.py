@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from fraglab.engine import golden
 from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed, peak_times
 from fraglab.engine.spec import MaterialSpec
-
-from tests import golden
 
 
 def test_arrival_times_of_synthetic_fronts():
