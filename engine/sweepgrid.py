@@ -37,6 +37,9 @@ SPEC_PARTS = ("sample", "material", "impact", "control")
 GRID_ALIASES = {"H": "thicknesses", "v0": "velocities"}
 #: Keys of a sweep file that configure the local runner, not the sweep itself.
 RUNNER_KEYS = ("out", "jobs")
+#: The most values a sweep's thicknesses, or its velocities, may list (a range a:b:n gives n):
+#: the one limit of every path (the REST schema, the web form, sweep files, the CLI's flags).
+MAX_GRID_VALUES = 1000
 
 
 def point_key(H: float, v0: float) -> tuple[int, int]:
@@ -72,10 +75,13 @@ def grid_from_flags(
     d = {k: (dict(v) if k in SPEC_PARTS and v else v) for k, v in (base or {}).items()}
     for name, texts in (("thicknesses", H), ("velocities", v0)):
         if texts:
+            values: list[float] = []
             try:
-                d[name] = [x for t in texts for x in parse_range(str(t))]
+                for t in texts:  # the texts together: at most MAX_GRID_VALUES values
+                    values += parse_range(str(t), before=len(values))
             except SpecError as e:
                 raise SpecError(f"{name}: {e}", name) from None
+            d[name] = values
     for key, value in (("realisations", realisations), ("seed", seed)):
         if value is not None:
             d[key] = value
@@ -85,19 +91,37 @@ def grid_from_flags(
     return apply_overrides(d, overrides)
 
 
-def parse_range(text: str) -> list[float]:
-    """Parse ``"a:b:n"`` (n values from a to b inclusive) or ``"a,b,c"`` or ``"a"``."""
+def refuse_too_many(n: int, what: str, field: str, before: int = 0) -> None:
+    """Refuse ``what`` (a grid field, or a range text) of ``n`` values, with ``before`` values
+    of the same field given already, if they are more than :data:`MAX_GRID_VALUES` in all."""
+    if before + n <= MAX_GRID_VALUES:
+        return
+    room = MAX_GRID_VALUES - before
+    why = f"{before} are given before it and {room} more fit" if before else f"n in [1, {MAX_GRID_VALUES}] for a:b:n"
+    raise SpecError(f"{what} gives {n} values: at most {MAX_GRID_VALUES} are allowed ({why})", field)
+
+
+def parse_range(text: str, before: int = 0) -> list[float]:
+    """Parse ``"a:b:n"`` (n values from a to b inclusive) or ``"a,b,c"`` or ``"a"``, with the
+    ``before`` values of the same field given already (:func:`refuse_too_many`).  The count is
+    checked before a value is made: a huge n is refused at no cost."""
     text = text.strip()
+    shown = repr(text if len(text) <= 60 else text[:57] + "...")
     try:
         if ":" in text:
             a, b, count = text.split(":")
-            n = int(count)
+            start, stop, n = float(a), float(b), int(count)
             if n < 1:
                 raise ValueError
-            return [float(x) for x in np.linspace(float(a), float(b), n)]
-        return [float(x) for x in text.split(",") if x.strip()]
+            refuse_too_many(n, f"range {shown}", "range", before)
+            return [float(x) for x in np.linspace(start, stop, n)]
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except SpecError:
+        raise
     except ValueError:
-        raise SpecError(f"range {text!r} is not valid: use a:b:n (n >= 1) or a,b,c", "range") from None
+        raise SpecError(f"range {shown} is not valid: use a:b:n (n >= 1) or a,b,c", "range") from None
+    refuse_too_many(len(values), f"range {shown}", "range", before)
+    return values
 
 
 #: one whole realisation on a quiet core (packing included), bench/README.md 2026-12-17:
@@ -143,8 +167,9 @@ class SweepSpec:
             raise SpecError("thicknesses = [] is out of range: must list at least one H", "thicknesses")
         if not self.velocities:
             raise SpecError("velocities = [] is out of range: must list at least one v0", "velocities")
-        refuse_repeated(self.thicknesses, "thicknesses")
-        refuse_repeated(self.velocities, "velocities")
+        for name in ("thicknesses", "velocities"):
+            refuse_too_many(len(getattr(self, name)), name, name)
+            refuse_repeated(getattr(self, name), name)
         if not (isinstance(self.realisations, int) and 1 <= self.realisations <= max_realisations):
             raise SpecError(
                 f"realisations = {self.realisations!r} is out of range: must be an integer in [1, {max_realisations}]",
@@ -241,10 +266,12 @@ def load_sweep_toml(path) -> dict:
         name = GRID_ALIASES.get(key, key)
         if name in d:
             raise SweepFileError(path, f"gives {name} twice (as {key!r} and as its alias)")
+        if name in GRID_ALIASES.values() and isinstance(value, str):
+            try:
+                value = parse_range(value)
+            except SpecError as e:
+                raise SweepFileError(path, f"{key}: {e}") from None
         d[name] = value
-    for key in ("thicknesses", "velocities"):
-        if isinstance(d.get(key), str):
-            d[key] = parse_range(d[key])
     return d
 
 
@@ -310,4 +337,6 @@ __all__ = [
     "apply_overrides",
     "grid_from_flags",
     "refuse_repeated",
+    "refuse_too_many",
+    "MAX_GRID_VALUES",
 ]

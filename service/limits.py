@@ -5,7 +5,9 @@ these limits are the service's, configurable (:class:`~fraglab.service.config.Se
 ``max_particles``, ``max_task_steps``, ``max_n_quiet``), and checked before anything is
 written.  A refusal is a :class:`LimitExceeded` naming the field, the allowed range and
 the setting; the API answers it with a 422.  The per-task wall-clock limit
-(``max_task_wall_s``) is enforced by the worker (:mod:`fraglab.service.worker`).
+(``max_task_wall_s``) is enforced by the worker (:mod:`fraglab.service.worker`).  The length
+of the grid (:data:`fraglab.engine.sweepgrid.MAX_GRID_VALUES` values per field) is the
+engine's, checked on every path before a range is expanded.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal, Union
 
 from fastapi.responses import JSONResponse
 from fraglab.engine.spec import H_BOUND, SEED_LIMIT, V0_BOUND
-from fraglab.engine.sweepgrid import refuse_repeated
+from fraglab.engine.sweepgrid import MAX_GRID_VALUES, refuse_repeated
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 API_PREFIX = "/api/v1"
@@ -37,14 +37,15 @@ class SweepIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     # strict: a JSON number only (3 or 3.0), never "3" or true
-    # the bounds are those of fraglab.engine.spec (H_BOUND, V0_BOUND, SEED_LIMIT)
+    # the bounds are those of fraglab.engine.spec (H_BOUND, V0_BOUND, SEED_LIMIT), the lengths
+    # fraglab.engine.sweepgrid's MAX_GRID_VALUES
     thicknesses: Annotated[
         list[Annotated[float, Field(**_bound(H_BOUND), allow_inf_nan=False, strict=True)]],
-        Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS),
+        Field(min_length=1, max_length=MAX_GRID_VALUES, json_schema_extra=UNIQUE_ITEMS),
     ] = Field(description=f"plate thicknesses H in <d> (each {H_BOUND.text(unit=False)} and not above sample.L)")
     velocities: Annotated[
         list[Annotated[float, Field(**_bound(V0_BOUND), allow_inf_nan=False, strict=True)]],
-        Field(min_length=1, max_length=1000, json_schema_extra=UNIQUE_ITEMS),
+        Field(min_length=1, max_length=MAX_GRID_VALUES, json_schema_extra=UNIQUE_ITEMS),
     ] = Field(description=f"impact velocities v0 in units of the sound speed c (each {V0_BOUND.text(unit=False)})")
     realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
     seed: int = Field(0, ge=0, lt=SEED_LIMIT, strict=True, description="sweep seed")
