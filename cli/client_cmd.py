@@ -18,7 +18,7 @@ from .text import fail, plural, usage_error
 def _client(args):
     from fraglab.service.client import ServiceClient
 
-    return ServiceClient(url=args.url, token=args.token, data_dir=args.data)
+    return ServiceClient(url=args.url, token=args.token, data_dir=args.data, allow_plain_http=args.insecure_http)
 
 
 def _client_command(fn, prepare=None):
@@ -49,6 +49,12 @@ def _add_conn(p):
     )
     p.add_argument("--token", default=None, help="write token (default: $FRAGLAB_TOKEN, the data dir's token)")
     p.add_argument("--data", default=DEFAULT_DATA, help="local data directory (default ./fraglab-data)")
+    p.add_argument(
+        "--insecure-http",
+        action="store_true",
+        help="send the token over plain http:// to a server that is not on loopback "
+        "(anyone on the way can read it; prefer https:// or an ssh tunnel)",
+    )
 
 
 def build_body(args) -> dict:

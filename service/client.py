@@ -11,6 +11,12 @@ directory names while it is live (its ``server.json`` under a held lock, whether
 came from there or was given and is the same).  A listener that took the port of a server
 that stopped never sees that token.  Writes carry the token; reads carry none unless the
 server asks for it (a 401), then they are sent once more with it.
+
+A token goes over plain ``http://`` only to a loopback server (``localhost``, 127.0.0.0/8,
+``::1``); to any other host it needs ``https://`` (or ``allow_plain_http``, the CLI's
+``--insecure-http``), else the request is refused before anything is sent.  A loopback
+server is reached directly, never through the environment's proxies (``HTTP_PROXY``,
+``ALL_PROXY``, ...), which would otherwise see its token; other hosts use them as httpx does.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from typing import Any
 import httpx
 
 from .instance import NoServer, running_server_url
+from .loopback import is_loopback
 from .schemas import API_PREFIX
 
 
@@ -77,14 +84,31 @@ class ServiceClient:
         data_dir: str | os.PathLike | None = None,
         timeout: float = 30.0,
         transport=None,
+        allow_plain_http: bool = False,
     ):
         self.url = resolve_url(url, data_dir)
         self.token = resolve_token(token, data_dir, self.url)
-        self.http = httpx.Client(base_url=self.url + API_PREFIX, timeout=timeout, transport=transport)
+        target = httpx.URL(self.url)
+        local = is_loopback(target.host)
+        #: the token would cross a network in clear text: refused (:attr:`_auth`)
+        self._exposed = target.scheme != "https" and not local and not allow_plain_http
+        # trust_env=False: no proxy from the environment for a loopback server (nor SSL_CERT_FILE/DIR)
+        self.http = httpx.Client(
+            base_url=self.url + API_PREFIX, timeout=timeout, transport=transport, trust_env=not local
+        )
 
     @property
     def _auth(self) -> dict:
-        return {"Authorization": f"Bearer {self.token}"} if self.token else {}
+        """The token's header; a :class:`ClientError` where it would go over plain http off loopback."""
+        if not self.token:
+            return {}
+        if self._exposed:
+            raise ClientError(
+                f"refusing to send the token to {self.url} over plain http, where anyone on the way can "
+                "read it: use an https:// URL, or an ssh tunnel to a loopback address "
+                "(or --insecure-http to send it anyway)"
+            )
+        return {"Authorization": f"Bearer {self.token}"}
 
     def close(self) -> None:
         self.http.close()

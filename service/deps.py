@@ -23,11 +23,11 @@ from .auth import Principal, TokenChecker
 from .config import Settings
 from .export import Exporter
 from .health import StoreHealth
+from .loopback import is_loopback
 from .middleware import parse_host
 from .queue import Queue
 from .web.picture_jobs import PictureJobs
 
-LOOPBACK = {"127.0.0.1", "::1", "localhost"}
 #: the cookie of the web pages' login (service/web): the write token, HttpOnly, SameSite=Strict
 TOKEN_COOKIE = "fraglab_token"
 
@@ -87,12 +87,12 @@ async def require_read(request: Request, svc: Svc) -> None:
         return
     host = request.client.host if request.client else ""
     local_name = allowed is None or parse_host(request.headers.get("host", "")) in allowed
-    if settings.read_auth == "loopback" and host in LOOPBACK and local_name:
+    if settings.read_auth == "loopback" and is_loopback(host) and local_name:
         return
     # a read may also carry the web login's cookie (SameSite=Strict: never sent cross-site);
     # writes never accept it (the API has no CSRF token)
     if not svc.tokens.check(bearer(request) or request.cookies.get(TOKEN_COOKIE)):
-        if host in LOOPBACK and settings.read_auth == "loopback":
+        if is_loopback(host) and settings.read_auth == "loopback":
             raise _unauthorised(
                 f"Host {request.headers.get('host', '')!r} is not a local name: reading "
                 "needs the token (send 'Authorization: Bearer <token>', or add the name "
