@@ -17,6 +17,8 @@ from fraglab.service.auth import create_token, read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue
 
+from tests.service_helpers import synthetic_result
+
 API = "/api/v1"
 LOCAL = ("127.0.0.1", 40000)
 BODY = {
@@ -251,3 +253,27 @@ def test_another_user_cannot_resume_a_cancelled_sweep_under_its_owner(env):
     assert client.get(f"{API}/sweeps/{sid}").json()["owner"] == "alice"
     # an identical sweep with nothing to resume is simply shared: 200, nothing changes
     assert submit(client, tok["bob"]).status_code == 200
+
+
+def test_another_user_cannot_withdraw_a_cancel_whose_tasks_still_run(env):
+    """Issue 37 item 6: alice cancels while all her tasks run (none is cancelled yet, they stop at
+    their next heartbeat); bob's identical POST used to answer 200 and clear the cancel flags, and
+    the sweep ended succeeded.  Now a 403, and the workers stop at their heartbeats."""
+    client, tok, q = env
+    sid = submit(client, tok["alice"]).json()["id"]
+    runs = [q.claim("w1", 30) for _ in range(4)]
+    assert all(runs) and q.claim("w1", 30) is None
+    assert client.post(f"{API}/sweeps/{sid}/cancel", headers=bearer(tok["alice"])).json()["state"] == "cancelling"
+    r = submit(client, tok["bob"])
+    assert r.status_code == 403, r.text
+    assert "'alice'" in r.json()["message"] and "only its owner or an admin" in r.json()["message"]
+    for t in runs:  # each worker's next heartbeat: stop if cancelled, else finish
+        if q.heartbeat(t, 30).cancel_requested:
+            q.mark_cancelled(t)
+        else:
+            q.complete(t, synthetic_result(t.spec_hash, seed=t.id))
+    v = client.get(f"{API}/sweeps/{sid}").json()
+    assert v["state"] == "cancelled" and v["counts"]["cancelled"] == 4 and v["owner"] == "alice"
+    # the owner may still resume her sweep
+    r = submit(client, tok["alice"])
+    assert r.status_code == 200 and r.json()["counts"]["queued"] == 4, r.text

@@ -62,12 +62,12 @@ class UserQuotaExceeded(QuotaExceeded):
 
 
 class NotYourSweep(PermissionError):
-    """Resubmitting someone else's cancelled or failed sweep would resume it under its owner."""
+    """Resubmitting someone else's cancelled, cancelling or failed sweep would resume it under its owner."""
 
     def __init__(self, sweep_id: str, owner: str, who: str):
         self.sweep_id, self.owner, self.who = sweep_id, owner, who
         super().__init__(
-            f"an identical sweep {sweep_id} exists and belongs to {owner!r}; it has cancelled or "
+            f"an identical sweep {sweep_id} exists and belongs to {owner!r}; it was cancelled or has "
             f"failed tasks, and only its owner or an admin token may resume it (this token is "
             f"{who!r}): its results so far are readable at /api/v1/sweeps/{sweep_id}, or submit "
             "with another seed"
@@ -108,8 +108,9 @@ class SweepCatalogue:
 
         The caller validates ``sweep`` first.  Resubmitting an identical sweep (same
         key) returns the existing one; if it had cancelled or failed tasks, those are
-        queued again (resubmitting resumes), which only its owner or an ``admin`` may do
-        (:class:`NotYourSweep` otherwise).  Tasks whose result is already in the store
+        queued again and a cancel still stopping running tasks is withdrawn (resubmitting
+        resumes), which only its owner or an ``admin`` may do (:class:`NotYourSweep`
+        otherwise).  Tasks whose result is already in the store
         are created as succeeded (``from_store``) and never run; a stored result that
         fails its checksum is set aside and computed again (:mod:`fraglab.service.data.results`).
 
@@ -131,10 +132,14 @@ class SweepCatalogue:
         quotas = (max_open_tasks, max_open_per_owner)
         with db.write_txn(conn):
             row = conn.execute(
-                "SELECT id, owner, n_failed + n_cancelled AS resuming FROM sweeps WHERE sweep_key = ?", (key,)
+                "SELECT id, owner, n_failed + n_cancelled AS resuming,"
+                " cancel_requested AND n_queued + n_running > 0 AS stopping FROM sweeps WHERE sweep_key = ?",
+                (key,),
             ).fetchone()
             if row is not None:
-                if row["resuming"] and row["owner"] != owner and not admin:
+                # a cancel whose running tasks have not stopped yet is the owner's too: resuming
+                # would clear its flags (:meth:`_resume`)
+                if (row["resuming"] or row["stopping"]) and row["owner"] != owner and not admin:
                     raise NotYourSweep(row["id"], row["owner"], owner)
                 self._check_quotas(row["owner"], row["resuming"], *quotas)  # the resumed tasks are the owner's
                 self._resume(row["id"], now)
