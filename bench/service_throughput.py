@@ -69,7 +69,8 @@ def fill_queue(data_dir: str, n_tasks: int, seed: int = 1) -> str:
 
 
 def bench_claims(n_tasks: int, claimers: int, complete: bool) -> dict:
-    from fraglab.service.testing import claim_loop
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: the test helpers
+    from tests.service_helpers import claim_loop
 
     with tempfile.TemporaryDirectory() as d:
         fill_queue(d, n_tasks)

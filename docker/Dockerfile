@@ -6,6 +6,21 @@
 # The data directory (/data: fraglab.sqlite, token, exports) is a volume; the first
 # start creates the write token there and prints it (`docker logs`), or run
 # `docker run --rm -v fraglab-data:/data fraglab fraglab token --data /data`.
+#
+# Two stages: the first builds the sdist and, from it, the wheel (`python -m build`, as
+# tests/test_install.py does); the second installs that wheel and nothing of the source tree,
+# so the image holds exactly what `pip install fraglab-*.whl` gives a user.
+FROM python:3.11-slim AS wheel
+
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+WORKDIR /src
+RUN pip install "build>=1.2"
+COPY pyproject.toml README.md ./
+COPY engine engine
+COPY service service
+COPY cli cli
+RUN python -m build --outdir /dist
+
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -16,17 +31,14 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     FRAGLAB_DATA=/data
 
 RUN useradd --create-home --uid 1000 --shell /usr/sbin/nologin fraglab \
- && mkdir -p /data /opt/numba-cache /opt/fraglab \
+ && mkdir -p /data /opt/numba-cache \
  && chown fraglab:fraglab /data /opt/numba-cache
 
-WORKDIR /opt/fraglab
-COPY pyproject.toml README.md ./
-COPY engine engine
-COPY service service
-COPY cli cli
-RUN pip install .
+COPY --from=wheel /dist/*.whl /tmp/wheel/
+RUN pip install /tmp/wheel/fraglab-*.whl && rm -r /tmp/wheel
 
 USER fraglab
+WORKDIR /home/fraglab
 # Compile the Numba kernels once at build time, so workers start warm (PRACTICE.md 2.5).
 # Each worker slot has its own cache (NUMBA_CACHE_DIR/worker-N, see service/supervisor.py):
 # copy the warm cache into the first slots.

@@ -3,7 +3,7 @@ schema of a real ``fraglab serve`` on loopback, with the write token, for 10^4+ 
 
     .venv/bin/python scripts/fuzz_service.py [--examples 1500] [--budget 1800] [--seed N]
 
-Same cases as ``tests/test_fuzz.py`` (``fraglab.service.testing.fuzz_api``), six times as
+Same cases as ``tests/test_fuzz.py`` (``tests.service_helpers.fuzz_api``), six times as
 many per operation (about 12 000 requests, some 2 minutes here).  Exit status 1 if any
 request got a 5xx or no answer.  All traffic stays on 127.0.0.1; the data directory is a
 temporary one unless ``--data`` is given.
@@ -21,7 +21,9 @@ import time
 from pathlib import Path
 
 import httpx
-from fraglab.service.testing import LiveServer, claim_loop, fuzz_api
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout: the test helpers
+from tests.service_helpers import LiveServer, claim_loop, fuzz_api  # noqa: E402
 
 log = logging.getLogger("fuzz_service")
 BODY = {

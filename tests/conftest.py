@@ -7,9 +7,10 @@ import os
 
 import pytest
 
-#: the fault, fuzz, Dask, OpenAPI, browser and end-to-end suites
+#: the fault, fuzz, Dask, OpenAPI, browser, end-to-end and install suites
 SLOW_MODULES = frozenset(
     {
+        "test_install",
         "test_faults",
         "test_fuzz",
         "test_dask_executor",

@@ -31,7 +31,7 @@ def _timeout() -> float:
 
 
 def gated_run(spec, progress=None):
-    from fraglab.service.testing import synthetic_result
+    from tests.service_helpers import synthetic_result
 
     gate, h = _gate(), spec.spec_hash()
     deadline = time.monotonic() + _timeout()

@@ -15,7 +15,8 @@ from fraglab.service.app import create_app
 from fraglab.service.auth import read_token, rotate_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue
-from fraglab.service.testing import synthetic_result
+
+from tests.service_helpers import synthetic_result
 
 API = "/api/v1"
 LOCAL = ("127.0.0.1", 40000)

@@ -18,7 +18,8 @@ from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.health import StoreHealth
-from fraglab.service.testing import LiveServer
+
+from tests.service_helpers import LiveServer
 
 from .test_api import API, BODY, LOCAL, complete_some
 from .test_storage import snapshot

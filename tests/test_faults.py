@@ -29,7 +29,8 @@ import pytest
 from fraglab.engine.results_io import read_sweep_h5
 from fraglab.service.data.workers import pid_alive
 from fraglab.service.export import export_is_valid
-from fraglab.service.testing import LiveServer, _wait
+
+from tests.service_helpers import LiveServer, _wait
 
 log = logging.getLogger(__name__)
 

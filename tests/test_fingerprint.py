@@ -25,8 +25,9 @@ from fraglab.service.config import Settings
 from fraglab.service.data import results as store
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import Queue, ResultConflict
-from fraglab.service.testing import synthetic_result, tiny_sweep
 from fraglab.service.worker import Worker
+
+from tests.service_helpers import synthetic_result, tiny_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 

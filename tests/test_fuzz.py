@@ -20,7 +20,7 @@ import pytest
 
 pytest.importorskip("schemathesis")
 
-from fraglab.service.testing import LiveServer, claim_loop, fuzz_api  # noqa: E402
+from tests.service_helpers import LiveServer, claim_loop, fuzz_api  # noqa: E402
 
 log = logging.getLogger(__name__)
 

@@ -17,8 +17,9 @@ from fraglab.service.config import SERVE_SETTINGS, SERVICE_SETTINGS, WORKER_SETT
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.limits import particles, worst_case_steps
 from fraglab.service.queue import Queue
-from fraglab.service.testing import tiny_sweep
 from fraglab.service.worker import Worker
+
+from tests.service_helpers import tiny_sweep
 
 API = "/api/v1"
 LOCAL = ("127.0.0.1", 40000)

@@ -235,7 +235,8 @@ def test_every_end_of_a_run_is_fenced(tmp_path):
     """complete, fail, mark_cancelled and release leave a task alone once its lease has
     passed to another worker (they all go through TaskQueue._end_run)."""
     from fraglab.service.queue import Queue
-    from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
+
+    from tests.service_helpers import FakeClock, synthetic_result, tiny_sweep
 
     clock = FakeClock()
     q = Queue(tmp_path, clock=clock)
@@ -265,7 +266,8 @@ def test_list_sweeps_filters_by_state_before_paging(tmp_path):
     """GET /sweeps?state=... pages over the sweeps in that state (it used to filter one page
     after LIMIT and return short pages)."""
     from fraglab.service.queue import SWEEP_STATE_SQL, Queue, SweepState
-    from fraglab.service.testing import tiny_sweep
+
+    from tests.service_helpers import tiny_sweep
 
     q = Queue(tmp_path)
     ids = []
@@ -310,7 +312,8 @@ def test_a_listing_gives_each_sweep_the_pace_of_its_detail(tmp_path):
     four completed 10 s after the sweep started, read 20 s after the start: rate 1/20 per s
     (the window is the 20 s since the start), ETA 3 / (1/20) = 60 s."""
     from fraglab.service.queue import Queue
-    from fraglab.service.testing import FakeClock, synthetic_result, tiny_sweep
+
+    from tests.service_helpers import FakeClock, synthetic_result, tiny_sweep
 
     clock = FakeClock()
     q = Queue(tmp_path, clock=clock)

@@ -24,8 +24,9 @@ import schemathesis  # noqa: E402
 from fraglab.service.app import create_app  # noqa: E402
 from fraglab.service.auth import read_token  # noqa: E402
 from fraglab.service.config import Settings  # noqa: E402
-from fraglab.service.testing import claim_loop  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
+
+from tests.service_helpers import claim_loop  # noqa: E402
 
 API = "/api/v1"
 EXAMPLES = int(os.environ.get("FRAGLAB_OPENAPI_EXAMPLES", "100"))

@@ -1,6 +1,6 @@
 """Queue semantics on a real SQLite file: claims, leases, retries, cancel, priorities, store.
 
-Pure queue tests: results are synthetic (fraglab.service.testing), the engine is not run.
+Pure queue tests: results are synthetic (tests.service_helpers), the engine is not run.
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from fraglab.service.config import Settings
 from fraglab.service.data.views import TaskCounts
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import Queue, encode_result
-from fraglab.service.testing import FakeClock, _wait, claim_loop, synthetic_result, tiny_sweep
 from fraglab.service.worker import Worker
+
+from tests.service_helpers import FakeClock, _wait, claim_loop, synthetic_result, tiny_sweep
 
 
 @pytest.fixture

@@ -22,7 +22,8 @@ from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import CorruptResult, Queue, encode_result
-from fraglab.service.testing import claim_loop, synthetic_result
+
+from tests.service_helpers import claim_loop, synthetic_result
 
 from .test_api import API, BODY, LOCAL, complete_some, make_env
 
@@ -228,7 +229,7 @@ def test_a_flipped_bit_is_never_reused_from_the_store(env, tmp_path):
 
 def test_every_stored_result_carries_the_sha256_of_its_bytes(tmp_path):
     q = Queue(tmp_path)
-    from fraglab.service.testing import tiny_sweep
+    from tests.service_helpers import tiny_sweep
 
     q.submit_sweep(tiny_sweep(n_v0=2, realisations=2))
     complete_some(tmp_path, 4)
@@ -245,7 +246,8 @@ def test_a_version_2_store_migrates_with_checksums(tmp_path):
             conn.execute(stmt)
     conn.execute("PRAGMA user_version = 2")
     from fraglab.engine.version import MODEL_VERSION
-    from fraglab.service.testing import tiny_sweep
+
+    from tests.service_helpers import tiny_sweep
 
     sweep = tiny_sweep(n_v0=1, realisations=1)
     H, v0, r, spec = next(sweep.tasks())

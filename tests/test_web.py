@@ -16,9 +16,10 @@ from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.data.states import SWEEP_STATE_SQL, sweep_state
 from fraglab.service.queue import Queue
-from fraglab.service.testing import synthetic_result
 from fraglab.service.web import figures
 from fraglab.service.web.helpers import safe_next
+
+from tests.service_helpers import synthetic_result
 
 LOCAL = ("127.0.0.1", 50000)
 

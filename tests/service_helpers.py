@@ -1,4 +1,5 @@
-"""Helpers for the service's tests and benchmarks (never used by the production path)."""
+"""Helpers for the service's tests and benchmarks: synthetic results, a fake clock, claim loops,
+tiny sweeps, a live ``fraglab serve`` and the API fuzzer (test code, not shipped in the wheel)."""
 
 from __future__ import annotations
 
@@ -70,7 +71,7 @@ def claim_loop(
     ``start_at`` (a time.time() value) lines the processes up."""
     import time
 
-    from .queue import Queue
+    from fraglab.service.queue import Queue
 
     q = Queue(data_dir)
     q.register_worker(worker_id)
@@ -122,8 +123,9 @@ class LiveServer:
     """A real ``fraglab serve`` on loopback (port chosen by the OS), in its own process group.
 
     ``entry``: the argv prefix that runs the CLI (default ``python -m fraglab.cli.main``;
-    the fault suite passes a wrapper).  The URL comes from the ``server.json`` the server
-    writes once it is bound; :meth:`start` returns when ``/health`` answers."""
+    the fault suite passes a wrapper, the install test an installed ``fraglab``); ``cwd``: the
+    server's working directory.  The URL comes from the ``server.json`` the server writes once
+    it is bound; :meth:`start` returns when ``/health`` answers."""
 
     def __init__(
         self,
@@ -133,6 +135,7 @@ class LiveServer:
         args=(),
         env: dict | None = None,
         entry=None,
+        cwd=None,
         log_path=None,
         start_timeout_s: float = 120.0,
     ):
@@ -153,7 +156,7 @@ class LiveServer:
             str(self.data_dir),
             *map(str, args),
         ]
-        self.env, self.log_path, self.start_timeout_s = env, log_path, start_timeout_s
+        self.env, self.cwd, self.log_path, self.start_timeout_s = env, cwd, log_path, start_timeout_s
         self._proc: subprocess.Popen | None = None
         self.url = ""
 
@@ -167,8 +170,7 @@ class LiveServer:
         import json
 
         import httpx
-
-        from .instance import server_file
+        from fraglab.service.instance import server_file
 
         env = {k: v for k, v in os.environ.items() if not k.startswith("FRAGLAB_") or k == "FRAGLAB_CACHE"}
         env.update(self.env or {})
@@ -177,6 +179,7 @@ class LiveServer:
                 self._proc = subprocess.Popen(
                     self.entry + self.argv,
                     env=env,
+                    cwd=self.cwd,
                     stdin=subprocess.DEVNULL,
                     stdout=log,
                     stderr=subprocess.STDOUT,
@@ -186,6 +189,7 @@ class LiveServer:
             self._proc = subprocess.Popen(
                 self.entry + self.argv,
                 env=env,
+                cwd=self.cwd,
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.STDOUT,
@@ -215,7 +219,7 @@ class LiveServer:
 
     @property
     def token(self) -> str:
-        from .auth import read_token
+        from fraglab.service.auth import read_token
 
         return read_token(self.data_dir)
 
@@ -225,7 +229,7 @@ class LiveServer:
 
     def children(self) -> list[int]:
         """Live child processes of the server (its workers)."""
-        from .data.workers import pid_alive
+        from fraglab.service.data.workers import pid_alive
 
         out = []
         for d in os.listdir("/proc"):
