@@ -1,5 +1,6 @@
-"""The install a user makes: the sdist and the wheel built from this checkout (``python -m
-build``: the wheel is built from the sdist), the wheel installed into a fresh virtual
+"""The install a user makes: the sdist and the wheel built from this checkout's sources (``python
+-m build``: the wheel is built from the sdist; the sources are those the Dockerfile's first stage
+copies, so the image and this test install one wheel), the wheel installed into a fresh virtual
 environment outside the checkout, and from a directory outside it ``fraglab --help``,
 ``--version``, a tiny ``fraglab run``, ``fraglab serve`` running one submitted task to the end,
 and ``fraglab picture`` of its result.  Fails when a package, a module or a data file is missing
@@ -27,6 +28,7 @@ import json
 import logging
 import os
 import re
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -74,15 +76,15 @@ def run(argv, cwd=None, timeout: float = 600, log_path: Path | None = None) -> s
     return p
 
 
-def source_files() -> dict[str, Path]:
+def source_files() -> set[str]:
     """Every file of the package folders by its path in the wheel: what the wheel must hold."""
-    out = {}
+    out = set()
     for name, folder in PACKAGE_DIRS.items():
         base = ROOT / folder
         for path in base.rglob("*"):
             rel = path.relative_to(base).parts
             if path.is_file() and "__pycache__" not in rel and not any(p.startswith(".") for p in rel):
-                out["/".join([*name.split("."), *rel])] = path
+                out.add("/".join([*name.split("."), *rel]))
     return out
 
 
@@ -117,10 +119,24 @@ def absolute_imports(src: str) -> set[str]:
     return out
 
 
+def build_inputs() -> list[str]:
+    """The files and folders that docker/Dockerfile's first stage copies to build the wheel."""
+    first_stage = (ROOT / "docker" / "Dockerfile").read_text().split("\nFROM ")[1]
+    return [src for line in re.findall(r"(?m)^COPY (?!--)(.+)$", first_stage) for src in line.split()[:-1]]
+
+
 @pytest.fixture(scope="module")
 def dist(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("dist")
-    run([sys.executable, "-m", "build", "--no-isolation", "--outdir", out, ROOT])
+    """The sdist and the wheel, built from a copy of what the Dockerfile builds them from: as from a
+    fresh clone, with no fraglab.egg-info of an earlier build whose file list would fill in a
+    file that the rules miss."""
+    src, out = tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("dist")
+    for name in build_inputs():
+        if (ROOT / name).is_dir():
+            shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(ROOT / name, src / name)
+    run([sys.executable, "-m", "build", "--no-isolation", "--outdir", out, src])
     return out
 
 
@@ -164,7 +180,7 @@ def test_the_wheel_holds_every_package_and_data_file_and_no_test_code(wheel):
         held = {n for n in z.namelist() if not n.startswith(f"fraglab-{VERSION}.dist-info/")}
         meta = email.parser.Parser().parsestr(z.read(f"fraglab-{VERSION}.dist-info/METADATA").decode())
         sources = {n: z.read(n).decode() for n in held if n.endswith(".py")}
-    want = set(source_files())
+    want = source_files()
     assert not want - held, f"missing from the wheel: {sorted(want - held)}"
     assert not held - want, f"in the wheel but not in the package folders: {sorted(held - want)}"
     assert meta["Version"] == VERSION
