@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sqlite3
 import sys
 import time
 
@@ -96,6 +97,18 @@ def cmd_restore(args) -> int:
     return 0
 
 
+def cmd_salvage(args) -> int:
+    from fraglab.service.backup import BackupError
+    from fraglab.service.salvage import salvage
+
+    try:
+        report, aside = salvage(args.data)
+    except (BackupError, OSError, sqlite3.Error) as e:
+        return fail(str(e))
+    print(f"{report.text()}; the damaged files are in {aside}")
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("token", help="show (or rotate) the service's admin token; create, list, revoke per-user tokens")
     p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
@@ -137,3 +150,15 @@ def register(sub) -> None:
     p.add_argument("file", help="a backup (fraglab backup) or a snapshot (DATA/snapshots/fraglab-*.sqlite)")
     p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
     p.set_defaults(func=cmd_restore)
+
+    p = sub.add_parser(
+        "salvage",
+        help="rebuild a damaged store from what can still be read (server stopped)",
+        description="Read every sweep, token, task and result that can still be read from "
+        "DATA/fraglab.sqlite (with and without its WAL), the newest sound snapshot and the "
+        "workers' spool (DATA/spool/) into a fresh database; keep only results whose SHA-256 "
+        "matches, queue again every task whose result is gone; check it and put it in place "
+        "(the damaged files go to DATA/damaged-<time>/). Refused while a fraglab serve runs on DATA.",
+    )
+    p.add_argument("--data", default=DEFAULT_DATA, help="data directory (default ./fraglab-data)")
+    p.set_defaults(func=cmd_salvage)

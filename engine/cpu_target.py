@@ -80,7 +80,7 @@ def numba_target() -> dict:
     the sources and the libraries, decides a kernel's bits)."""
     from numba.core import config
 
-    return {"cpu": config.CPU_NAME or "host", "features": config.CPU_FEATURES}
+    return {"cpu": getattr(config, "CPU_NAME", None) or "host", "features": getattr(config, "CPU_FEATURES", None)}
 
 
 def libm_power(x, exponent: float) -> np.ndarray:

@@ -40,7 +40,7 @@ from .packing import make_packing
 from .result import HISTORY_COLUMNS, RealisationResult
 from .spec import RealisationSpec, SimulationDiverged
 from .state import Particles
-from .version import MODEL_VERSION
+from .version import MODEL_VERSION, engine_source_digest
 
 PROGRESS_EVERY = 500  # steps between progress callbacks
 
@@ -243,6 +243,7 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
         stop_reason=rule.stop_reason,
         wall_time=wall,
         cpu_time=cpu,
+        engine_digest=engine_source_digest(),
         fragment_mass=frags.mass,
         fragment_size=frags.size,
         fragment_class=frags.cls,

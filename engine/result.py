@@ -93,6 +93,7 @@ class RealisationResult:
     impact_site: tuple | None = None
     impact_face: str = ""
     cpu_time: float = 0.0  # CPU seconds of the process over the realisation, all its threads (0: not recorded)
+    engine_digest: str = ""  # engine_source_digest() of the code that computed it ("": not recorded)
 
     _ARRAYS = {
         "fragment_mass": np.float64,

@@ -12,7 +12,10 @@
   ``snapshots_keep``.  A database that fails its check is never snapshotted (it would push
   the good copies out) and stops every write (:mod:`fraglab.service.health`).
 * **Restore**: ``fraglab restore FILE`` (no server running) checks FILE, moves the damaged
-  database and its WAL aside into ``<data dir>/damaged-<time>/`` and puts FILE in its place.
+  database, its WAL and the failure marker aside into ``<data dir>/damaged-<time>/`` and puts
+  FILE in its place.  ``fraglab salvage`` (:mod:`fraglab.service.salvage`) restores what can
+  still be read of the damaged database itself, merged with the newest snapshot and the
+  workers' spool: the restore that loses no readable finished result.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import time
 from pathlib import Path
 
 from . import db
-from .health import StoreHealth, integrity_problem
+from .health import StoreHealth, failed_marker, integrity_problem
 from .instance import server_is_running
 
 log = logging.getLogger(__name__)
@@ -134,8 +137,7 @@ def restore(data_dir, backup: Path) -> Path:
     target = db.db_path(data_dir)
     aside = Path(data_dir) / f"damaged-{stamp()}"
     aside.mkdir(parents=True)
-    for suffix in ("", "-wal", "-shm"):
-        f = target.with_name(target.name + suffix)
+    for f in [target.with_name(target.name + suffix) for suffix in ("", "-wal", "-shm")] + [failed_marker(data_dir)]:
         if f.exists():
             os.replace(f, aside / f.name)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.restore")

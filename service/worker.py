@@ -10,6 +10,11 @@ otherwise stops the runs and gives the tasks back to the queue unharmed.  A seco
 signal stops at once (the tasks are given back).  Nothing is ever half-written: a
 result is stored and its task marked done in one transaction, or not at all.
 
+A store that cannot be trusted (:mod:`fraglab.service.health`: its files removed, replaced
+or truncated, a failure recorded by another process, a malformed page met by a write) is
+never written: the worker claims nothing more, puts the result it has just finished in the
+spool (:mod:`fraglab.service.spool`, which ``fraglab salvage`` reads) and drains.
+
 Run as ``python -m fraglab.service.worker --data DIR`` (what ``fraglab serve`` and
 ``fraglab worker`` start).
 """
@@ -36,8 +41,10 @@ from . import fingerprint  # noqa: E402
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
 from .db import DatabaseError  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
+from .health import DAMAGE_MARKERS, StoreFailed, StoreHealth, recorded_failure  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
 from .queue import Heartbeat, Queue, ResultConflict, Task, WorkerState, worker_identity  # noqa: E402
+from .spool import spool_result  # noqa: E402
 
 log_ = logging.getLogger("fraglab.service.worker")  # not __name__: also run as __main__
 
@@ -76,6 +83,8 @@ class Worker:
         self.id = worker_id or worker_identity()
         self.parent_pid = parent_pid
         self.queue = queue or Queue(settings.data_dir)
+        self.health = StoreHealth(settings.data_dir, 0)
+        self.store_failed: str | None = None  # why this worker stopped writing (it drains then)
         self.draining = threading.Event()
         self.hard_stop = threading.Event()
         self.runs: list[_InFlight] = []
@@ -167,6 +176,8 @@ class Worker:
             self._available = available
             self.queue.worker_seen(self.id, WorkerState.IDLE if available else WorkerState.UNAVAILABLE)
         if not available or (self.runs and time.monotonic() < self._next_claim):
+            return 0
+        if not self._store_sound():
             return 0
         room = self.executor.capacity() - len(self.runs)
         if max_tasks is not None:
@@ -275,12 +286,44 @@ class Worker:
                 r.cancelled = True
                 self._stop(r, now)
 
+    def _store_sound(self) -> bool:
+        """Whether the store may be written; the first time it may not, the worker drains."""
+        if self.store_failed is None:
+            try:
+                self.health.ensure_writable()
+                return True
+            except StoreFailed as e:
+                self._stop_writing(str(e))
+        return False
+
+    def _stop_writing(self, why: str) -> None:
+        if self.store_failed is None:
+            self.store_failed = why
+            self._log(logging.ERROR, f"not writing to the store any more, draining: {why}")
+            self.draining.set()
+
+    def _spool(self, task: Task, result) -> None:
+        try:
+            path = spool_result(self.settings.data_dir, task.spec_hash, result)
+            self._log(logging.WARNING, f"task {task.id}: its result is kept in {path} for fraglab salvage")
+        except OSError as e:
+            self._log(logging.ERROR, f"task {task.id}: its result cannot be spooled either ({e}): it is lost")
+
     def _record(self, run: _InFlight, outcome: Outcome | None) -> None:
         q, task = self.queue, run.task
         if outcome is not None and outcome.kind == OK:
+            if not self._store_sound():
+                self._spool(task, outcome.result)
+                return
             try:
                 if q.complete(task, outcome.result) and not run.lost:  # fenced: a lost lease stores only
                     self.n_done += 1
+            except sqlite3.DatabaseError as e:
+                if not any(m in str(e).lower() for m in DAMAGE_MARKERS):
+                    raise
+                self.health.fail(f"a write met a damaged database: {e}")
+                self._stop_writing(str(e))
+                self._spool(task, outcome.result)
             except ResultConflict as e:
                 self._log(logging.ERROR, f"task {task.id}: {e}")
                 if not run.lost:
@@ -338,10 +381,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         w = Worker(settings, executor=make_executor(settings), worker_id=a.id, parent_pid=a.parent_pid)
         w.install_signal_handlers()
-        damage = w.queue.integrity_problem()
+        damage = recorded_failure(settings.data_dir) or w.queue.integrity_problem()
         if damage:
             log_.error(
-                "worker %s: not claiming work: the database in %s failed its integrity check (%s)",
+                "worker %s: not claiming work: the store in %s cannot be trusted (%s)",
                 w.id,
                 settings.data_dir,
                 damage,
@@ -361,7 +404,8 @@ def main(argv: list[str] | None = None) -> int:
             MODEL_VERSION,
             "proof found" if proof.from_proof else f"{proof.seconds:.1f} s",
         )
-        return w.run()
+        rc = w.run()
+        return EXIT_STORAGE if w.store_failed else rc
     except (sqlite3.Error, DatabaseError, OSError) as e:
         # a full disk, a damaged or unreadable database: one line, and the supervisor retries later
         log_.error("worker stopped: the database in %s cannot be used: %s", settings.data_dir, e)

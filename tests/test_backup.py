@@ -95,12 +95,12 @@ def test_a_malformed_database_is_a_storage_error_stops_writes_and_restores_from_
         r = client.get(API + path)
         assert r.status_code == 503 and r.json()["message"].startswith("storage error:"), (path, r.text)
     r = client.post(f"{API}/sweeps", json={**BODY, "seed": 7}, headers=auth)
-    assert r.status_code == 503 and "integrity check" in r.json()["message"] and "restore" in r.json()["message"]
+    assert r.status_code == 503 and "shorter than" in r.json()["message"] and "restore" in r.json()["message"]
     r = client.post(f"{API}/sweeps/{ids[0]}/cancel", headers=auth)
     assert r.status_code == 503 and "writes are stopped" in r.json()["message"], r.text
     h = client.get(f"{API}/health")
     assert h.status_code == 503 and h.json()["status"] == "degraded", h.text
-    assert any("integrity check" in p for p in h.json()["problems"]), h.json()
+    assert any("cannot be trusted" in p for p in h.json()["problems"]), h.json()
     client.app.state.queue.close()
     # restored: every finished result is back, and the damaged files are kept aside
     out = subprocess.run([*CLI, "restore", str(copy), "--data", str(data)], capture_output=True, text=True)

@@ -161,3 +161,54 @@ def test_a_worker_fails_a_task_whose_result_conflicts_with_the_store(tmp_path):
     assert c.execute("SELECT engine_digest FROM results").fetchall() == [("elsewhere0000000",)]
     c.close()
     q.close()
+
+
+def _store_as(q: Queue, spec_hash: str, result, engine_digest: str) -> None:
+    with q.conn:
+        store.insert_result(
+            q.conn, spec_hash, result, store.encode_result(result), task_id=0, now=0.0, engine_digest=engine_digest
+        )
+
+
+def test_a_row_stored_by_other_code_is_computed_again_not_reused(tmp_path):
+    """Issue 37 item 5: a stored row whose engine digest is not this engine's (an edit that the
+    golden cases do not exercise passes the fingerprint) is not reused by a submission or a
+    claim; computing it again with the same bits makes it this engine's, other bits fail."""
+    q = Queue(tmp_path)
+    sweep = tiny_sweep(n_v0=1, realisations=2)
+    hashes = [spec.spec_hash() for *_, spec in sweep.tasks()]
+    _store_as(q, hashes[0], synthetic_result(hashes[0], seed=1), "othercode0000000")
+    _store_as(q, hashes[1], synthetic_result(hashes[1], seed=2), engine_source_digest())
+    view, _ = q.submit_sweep(sweep)
+    rows = {r["spec_hash"]: r for r in q.task_rows(view.id)}
+    assert (rows[hashes[0]]["status"], rows[hashes[1]]["status"]) == ("queued", "succeeded")
+    assert not q.has_result(hashes[0]) and q.has_result(hashes[1])
+    t = _claimed(q, "w")
+    assert t.spec_hash == hashes[0]
+    assert q.complete(t, dataclasses.replace(synthetic_result(hashes[0], seed=1), wall_time=9.0))
+    assert q.conn.execute("SELECT engine_digest FROM results WHERE spec_hash = ?", (hashes[0],)).fetchone()[0] == (
+        engine_source_digest()
+    )
+    assert q.has_result(hashes[0])
+    q.close()
+
+
+def test_the_export_carries_the_engine_digest_of_each_realisation(tmp_path):
+    import h5py
+    from fraglab.service.export import export_sweep_h5
+
+    q = Queue(tmp_path)
+    sweep = tiny_sweep(n_v0=1, realisations=2)
+    hashes = [spec.spec_hash() for *_, spec in sweep.tasks()]
+    view, _ = q.submit_sweep(sweep)
+    made = dataclasses.replace(synthetic_result(hashes[0], seed=1), engine_digest="remoteworker0000")
+    for _ in range(2):
+        t = _claimed(q, "w")
+        res = made if t.spec_hash == hashes[0] else synthetic_result(t.spec_hash, seed=2)  # no digest recorded
+        assert q.complete(t, res)
+    path = export_sweep_h5(q, view.id, tmp_path)
+    with h5py.File(path) as f:
+        got = [v.decode() for v in f["points/p0000/realisations/engine_digest"][()]]
+    # the computing worker's digest where the result has it, else the storing worker's
+    assert got == ["remoteworker0000", engine_source_digest()]
+    q.close()

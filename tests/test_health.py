@@ -111,7 +111,7 @@ def test_health_on_a_malformed_database_is_degraded_and_writes_stop(tmp_path):
         f.seek(4096)
         size = os.path.getsize(db.db_path(tmp_path))
         f.write(b"\0" * (size - 4096))
-    body = _degraded(client, "integrity check")
+    body = _degraded(client, "cannot be trusted")
     assert body["store"]["check"] == "failed"
     r = client.post(f"{API}/sweeps/{sid}/cancel", headers=auth)
     assert r.status_code == 503 and "writes are stopped" in r.json()["message"]

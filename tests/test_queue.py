@@ -12,6 +12,7 @@ import threading
 import time
 
 import pytest
+from fraglab.engine.version import engine_source_digest
 from fraglab.service import db
 from fraglab.service.config import Settings
 from fraglab.service.data.views import TaskCounts
@@ -255,11 +256,11 @@ def test_claim_of_a_stored_realisation_completes_without_running(tmp_path):
     q = Queue(tmp_path)
     view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
     spec_hash = q.task_rows(view.id)[0]["spec_hash"]
-    # The result appears in the store after submission (another sweep computed it).
+    # The result appears in the store after submission (another sweep of this engine computed it).
     blob = encode_result(synthetic_result(spec_hash))
     q.conn.execute(
-        "INSERT INTO results (spec_hash, model_version, data, sha256, created_at) VALUES (?, ?, ?, ?, ?)",
-        (spec_hash, view.model_version, blob, db.sha256_hex(blob), time.time()),
+        "INSERT INTO results (spec_hash, model_version, data, sha256, created_at, engine_digest) VALUES (?, ?, ?, ?, ?, ?)",
+        (spec_hash, view.model_version, blob, db.sha256_hex(blob), time.time(), engine_source_digest()),
     )
 
     def never(spec, progress=None):

@@ -48,6 +48,7 @@ REALISATION_FIELDS = {
     "e_relax_damping": np.float64,
     "e_broken_beams": np.float64,
     "impact_face": str,
+    "engine_digest": str,
 }
 
 

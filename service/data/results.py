@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sqlite3
@@ -26,7 +27,7 @@ from typing import Iterable
 
 from fraglab.engine.golden import result_digest
 from fraglab.engine.result import RealisationResult
-from fraglab.engine.version import MODEL_VERSION
+from fraglab.engine.version import MODEL_VERSION, engine_source_digest
 
 from .. import db
 from ..db import QUEUED, SUCCEEDED
@@ -63,11 +64,14 @@ def read_stored(row, what: str) -> RealisationResult:
             f"with them (stored {row['sha256'][:16] or 'none'}, now {got[:16]})"
         )
     try:
-        return decode_result(data, row["encoding"])
+        result = decode_result(data, row["encoding"])
     except (zlib.error, ValueError, KeyError, TypeError) as e:
         raise CorruptResult(
             f"the stored result of {what} is corrupt and cannot be read: {type(e).__name__}: {e}"
         ) from None
+    if not result.engine_digest and "engine_digest" in row.keys():
+        result = dataclasses.replace(result, engine_digest=row["engine_digest"])  # stored before the field
+    return result
 
 
 def _chunks(values: list[str], n: int = 500):
@@ -118,6 +122,17 @@ def insert_result(
             f"(stored by engine {row['engine_digest'] or 'unknown'}, computed by engine {engine_digest}): the "
             "stored result is kept; code that changes results must bump MODEL_VERSION"
         )
+    if row["engine_digest"] != engine_digest:  # the same bits from other code: reusable by this engine now
+        conn.execute(
+            "UPDATE results SET engine_digest = ? WHERE spec_hash = ? AND model_version = ?",
+            (engine_digest, spec_hash, MODEL_VERSION),
+        )
+        log.info(
+            "engine %s reproduced the result of spec hash %s stored by engine %s bit for bit",
+            engine_digest,
+            spec_hash[:16],
+            row["engine_digest"] or "unknown",
+        )
 
 
 def set_aside(conn, spec_hashes: Iterable[str], reason: str, now: float) -> set[str]:
@@ -156,8 +171,9 @@ def set_aside(conn, spec_hashes: Iterable[str], reason: str, now: float) -> set[
     return touched
 
 
-def _stored_among(conn, hashes: Iterable[str], condition: str = "") -> set[str]:
-    """Those of ``hashes`` with a row in the store that meets ``condition`` (SQL on ``results``)."""
+def _stored_among(conn, hashes: Iterable[str], condition: str = "", params: tuple = ()) -> set[str]:
+    """Those of ``hashes`` with a row in the store that meets ``condition`` (SQL on ``results``,
+    with its ``params``)."""
     out: set[str] = set()
     for chunk in _chunks(sorted(set(hashes))):
         q = ",".join("?" * len(chunk))
@@ -165,7 +181,7 @@ def _stored_among(conn, hashes: Iterable[str], condition: str = "") -> set[str]:
             r[0]
             for r in conn.execute(
                 f"SELECT spec_hash FROM results WHERE model_version = ? AND spec_hash IN ({q}){condition}",
-                (MODEL_VERSION, *chunk),
+                (MODEL_VERSION, *chunk, *params),
             )
         )
     return out
@@ -176,19 +192,18 @@ def damaged_hashes(conn, hashes: Iterable[str]) -> set[str]:
     return _stored_among(conn, hashes, " AND sha256_hex(data) <> sha256")
 
 
-def stored_hashes(conn, hashes: Iterable[str]) -> set[str]:
-    """Those of ``hashes`` with a row in the store (sound or not)."""
-    return _stored_among(conn, hashes)
+def reusable_hashes(conn, hashes: Iterable[str]) -> set[str]:
+    """Those of ``hashes`` with a row in the store (sound or not) that this engine may reuse:
+    stored, or reproduced bit for bit, by code of this engine source digest.  A row of other
+    code (an edit the golden cases do not exercise) is computed again, and
+    :func:`insert_result` then either finds the same bits or refuses the difference."""
+    return _stored_among(conn, hashes, " AND engine_digest = ?", (engine_source_digest(),))
 
 
-def is_stored(conn, spec_hash: str) -> bool:
-    """Whether the store holds a row for ``spec_hash`` (sound or not)."""
-    return (
-        conn.execute(
-            "SELECT 1 FROM results WHERE spec_hash = ? AND model_version = ?", (spec_hash, MODEL_VERSION)
-        ).fetchone()
-        is not None
-    )
+def is_reusable(conn, spec_hash: str) -> bool:
+    """Whether the store holds a row for ``spec_hash`` (sound or not) that this engine may
+    reuse (:func:`reusable_hashes`)."""
+    return bool(reusable_hashes(conn, [spec_hash]))
 
 
 class ResultStore:
@@ -198,9 +213,10 @@ class ResultStore:
         self.db = database
 
     def has_result(self, spec_hash: str) -> bool:
-        """Whether a sound result is stored; a damaged one is set aside (and counts as missing)."""
+        """Whether a sound result that this engine may reuse is stored (:func:`reusable_hashes`);
+        a damaged one is set aside (and counts as missing)."""
         conn = self.db.conn
-        if not is_stored(conn, spec_hash):
+        if not is_reusable(conn, spec_hash):
             return False
         if not damaged_hashes(conn, [spec_hash]):
             return True
@@ -210,7 +226,7 @@ class ResultStore:
     def get_result(self, spec_hash: str) -> RealisationResult | None:
         """The stored result (checksum verified: :class:`CorruptResult` otherwise), or None."""
         row = self.db.conn.execute(
-            "SELECT encoding, data, sha256 FROM results WHERE spec_hash = ? AND model_version = ?",
+            "SELECT encoding, data, sha256, engine_digest FROM results WHERE spec_hash = ? AND model_version = ?",
             (spec_hash, MODEL_VERSION),
         ).fetchone()
         return read_stored(row, f"spec hash {spec_hash[:16]}") if row else None

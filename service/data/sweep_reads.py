@@ -265,7 +265,7 @@ class SweepReads:
             (float(H), float(v)): [] for H in spec.thicknesses for v in spec.velocities
         }
         for r in self.db.conn.execute(
-            "SELECT t.h, t.v0, t.spec_hash, r.encoding, r.data, r.sha256 FROM tasks t JOIN results r"
+            "SELECT t.h, t.v0, t.spec_hash, r.encoding, r.data, r.sha256, r.engine_digest FROM tasks t JOIN results r"
             " ON r.spec_hash = t.spec_hash AND r.model_version = ?"
             f" WHERE t.sweep_id = ? AND t.status = '{SUCCEEDED}' ORDER BY t.h, t.v0, t.realisation",
             (row["model_version"], sweep_id),

@@ -180,7 +180,7 @@ class SweepCatalogue:
     ) -> None:
         """Insert a new sweep and its tasks (inside the write transaction of :meth:`submit`)."""
         conn = self.db.conn
-        stored = store.stored_hashes(conn, {r[4] for r in rows})
+        stored = store.reusable_hashes(conn, {r[4] for r in rows})
         damaged = store.damaged_hashes(conn, stored)
         store.set_aside(conn, damaged, "its bytes do not match their SHA-256 (found when a sweep wanted it)", now)
         stored -= damaged

@@ -177,10 +177,10 @@ class TaskQueue:
 
         def keep(conn, now):
             if result is not None and blob is not None:
-                store.insert_result(
-                    conn, task.spec_hash, result, blob, task_id=task.id, now=now, engine_digest=engine_source_digest()
-                )
-            elif not store.is_stored(conn, task.spec_hash):
+                # the digest of the code that computed it (a Dask worker's may differ from this process's)
+                made_by = result.engine_digest or engine_source_digest()
+                store.insert_result(conn, task.spec_hash, result, blob, task_id=task.id, now=now, engine_digest=made_by)
+            elif not store.is_reusable(conn, task.spec_hash):
                 raise ValueError(f"task {task.id}: no stored result for spec {task.spec_hash[:12]}")
 
         def share(conn, now, ok):
