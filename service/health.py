@@ -61,14 +61,17 @@ def file_identity(path) -> tuple[int, int] | None:
     return st.st_dev, st.st_ino
 
 
-def truncation_problem(path) -> str | None:
-    """Why the database file is shorter than its header says, or None.  The header's page
-    count (offset 28) is valid when its version-valid-for number (offset 92) equals the
-    change counter (offset 24) (SQLite's file format, section 1.3)."""
+def truncation_problem(fd: int) -> str | None:
+    """Why the database file open as ``fd`` is shorter than its header says, or None.  The
+    header's page count (offset 28) is valid when its version-valid-for number (offset 92)
+    equals the change counter (offset 24) (SQLite's file format, section 1.3).
+
+    ``fd`` must stay open as long as SQLite connections of this process use the file: closing
+    any descriptor of a file drops every POSIX lock the process holds on it, SQLite's
+    included, and another process may then delete the WAL under them."""
     try:
-        with open(path, "rb") as f:
-            head = f.read(100)
-            size = os.fstat(f.fileno()).st_size
+        head = os.pread(fd, 100, 0)
+        size = os.fstat(fd).st_size
     except OSError as e:
         return f"cannot read the database file: {e.strerror or e}"
     if len(head) < 100:
@@ -113,6 +116,7 @@ class StoreHealth:
         # SQLite deletes the WAL when its last connection closes: one held open here means a
         # WAL removed or replaced while this object lives was removed by someone else
         self._keeper: sqlite3.Connection | None = None
+        self._fd: int | None = None  # the database file, read for its header (never reopened)
         self._keep()
 
     def _keep(self) -> None:
@@ -122,12 +126,18 @@ class StoreHealth:
                 self._keeper.execute("SELECT count(*) FROM sqlite_master").fetchone()  # the WAL exists now
             except (sqlite3.Error, db.DatabaseError):
                 return
+            self._fd = os.open(self.path, os.O_RDONLY)
             self._ids = {self.path: file_identity(self.path), self._wal: file_identity(self._wal)}
 
     def close(self) -> None:
+        """Close the held connection and descriptor: only once this process's other
+        connections to the store are closed (see :func:`truncation_problem`)."""
         if self._keeper is not None:
             self._keeper.close()
             self._keeper = None
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
     def files_problem(self) -> str | None:
         """Why the store's files cannot be trusted (a failure recorded by another process, the
@@ -144,7 +154,7 @@ class StoreHealth:
             elif now != seen:
                 what = "database file" if path == self.path else "database's WAL file"
                 return f"the {what} {path} was {'removed' if now is None else 'replaced'} while the service used it"
-        return truncation_problem(self.path) if self._ids[self.path] is not None else None
+        return truncation_problem(self._fd) if self._fd is not None else None
 
     def fail(self, problem: str) -> None:
         """Stop writes for good (until a restore and restart) and record why for every process."""

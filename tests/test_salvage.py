@@ -69,8 +69,8 @@ def test_a_database_file_replaced_or_truncated_is_found_by_the_next_write(tmp_pa
         f.truncate(size // 2)
     with pytest.raises(StoreFailed, match="shorter than"):
         health.ensure_writable()
-    health.close()
     q.close()
+    health.close()
 
     other = tmp_path / "other"
     q = Queue(other)
@@ -80,8 +80,8 @@ def test_a_database_file_replaced_or_truncated_is_found_by_the_next_write(tmp_pa
     os.replace(copy, db.db_path(other))
     with pytest.raises(StoreFailed, match="replaced"):
         health.ensure_writable()
-    health.close()
     q.close()
+    health.close()
 
 
 def test_a_worker_whose_store_fails_writes_nothing_and_spools_its_result(tmp_path):
