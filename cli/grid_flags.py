@@ -1,10 +1,14 @@
 """The grid of a sweep on the command line, shared by ``fraglab sweep`` and ``fraglab submit``:
 the spec file, the flags ``--H --v0 -r/--realisations --seed --L --sound-speed`` and the
-``--set`` overrides (:func:`fraglab.engine.sweepgrid.grid_from_flags` makes the grid)."""
+``--set`` overrides (:func:`fraglab.engine.sweepgrid.grid_from_flags` makes the grid).  A grid
+value out of range is refused naming its flag (or the spec file's key) before anything is computed."""
 
 from __future__ import annotations
 
 from fraglab.engine import SpecError
+
+#: The flag of each grid field (fraglab.engine.sweepgrid.GRID_FIELDS); ``args`` holds it without "--".
+GRID_FLAGS = {"thicknesses": "--H", "velocities": "--v0", "realisations": "--realisations", "seed": "--seed"}
 
 
 def load_spec_file(path) -> dict:
@@ -48,7 +52,7 @@ def add_grid_flags(p) -> None:
 def grid_from_args(body: dict, args) -> dict:
     """``body`` (a spec file's sweep, or {}) with the grid flags of ``args`` and their ``--set``
     overrides applied; errors are SpecErrors naming the flag."""
-    from fraglab.engine.sweepgrid import grid_from_flags
+    from fraglab.engine.sweepgrid import check_grid_field, grid_from_flags
 
     body = grid_from_flags(
         body,
@@ -59,5 +63,8 @@ def grid_from_args(body: dict, args) -> dict:
         L=args.L,
         sound_speed=args.sound_speed,
     )
+    for name, flag in GRID_FLAGS.items():
+        if getattr(args, flag[2:]) is not None:
+            check_grid_field(name, body[name], flag)
     apply_set_options(body, args.set)
     return body

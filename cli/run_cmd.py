@@ -11,6 +11,8 @@ import time
 
 from fraglab.engine.spec import H_BOUND, L_BOUND, V0_BOUND, RealisationSpec, RunCancelled, SimulationDiverged, SpecError
 
+from .text import output_refused, usage_error
+
 
 def _number(name, kind=float, minimum=0.0, strict=True):
     """argparse type: a ``kind`` number above (or, not strict, at least) ``minimum``."""
@@ -65,6 +67,7 @@ def register(sub) -> None:
     p.add_argument("--max-steps", type=int, default=None, help="hard step cap (default from 20 L/c)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--out", metavar="FILE.h5", help="write the realisation as HDF5 (results format)")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     p.add_argument("--vtk", metavar="DIR", help="write ParaView snapshots (.vtu + .pvd) to DIR")
     p.add_argument("--vtk-every", type=int, default=500, help="steps between VTK snapshots (default 500)")
     p.add_argument(
@@ -142,6 +145,10 @@ def cmd_run(args) -> int:
     if args.vtk and args.pictures:
         print("fraglab: error: --vtk and --pictures cannot be combined: run twice", file=sys.stderr)
         return 2
+    if args.out and os.path.isdir(args.out):
+        return usage_error(f"--out {args.out} is a directory: give the name of a file")
+    if args.out and os.path.exists(args.out) and not args.overwrite:
+        return output_refused(args.out, "exists")
     try:
         spec = _spec(args)
     except SpecError as e:

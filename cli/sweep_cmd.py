@@ -2,30 +2,32 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 
 from fraglab.engine import SpecError
-from fraglab.engine.spec import V0_BOUND
 
-from .grid_flags import add_grid_flags, grid_from_args, load_spec_file
-from .text import plural
+from .grid_flags import GRID_FLAGS, add_grid_flags, grid_from_args, load_spec_file
+from .text import output_refused, plural
+
+log = logging.getLogger(__name__)
 
 
 def build_sweep_spec(args):
     """SweepSpec from a TOML file (``--spec``) with command-line values taking precedence."""
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.sweepgrid import SERVICE_KEYS, SweepSpec
 
     d = load_spec_file(args.spec) if args.spec else {}
     out = d.pop("out", None)
     jobs = d.pop("jobs", None)
+    for key in SERVICE_KEYS:  # the service's keys of a file that `fraglab submit` reads too
+        if d.pop(key, None) is not None:
+            log.info("--spec %s: %s is for `fraglab submit`; a local sweep ignores it", args.spec, key)
     d = grid_from_args(d, args)
-    for key, flag in (("thicknesses", "--H"), ("velocities", "--v0"), ("realisations", "--realisations")):
+    for key in ("thicknesses", "velocities", "realisations"):
         if key not in d:
-            raise SpecError(f"{flag} is required (or give it in the --spec file)")
-    for v in d["velocities"]:
-        if not V0_BOUND.contains(v):
-            raise SpecError(f"--v0 = {v!r} is out of range: must be {V0_BOUND.text()}")
+            raise SpecError(f"{GRID_FLAGS[key]} is required (or give it in the --spec file)")
     spec = SweepSpec.from_dict(d).validate()
     return spec, (args.out or out), (args.jobs if args.jobs is not None else jobs)
 
@@ -83,10 +85,7 @@ def cmd_sweep(args) -> int:
             spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite, scheduler=args.scheduler
         )
     except OutputFileError as exc:
-        print(
-            f"fraglab: error: --out {exc.path}: {exc.reason}; choose another path or pass --overwrite", file=sys.stderr
-        )
-        return 2
+        return output_refused(exc.path, exc.reason)
     except SpecError as exc:
         print(f"fraglab: error: {exc}", file=sys.stderr)
         return 2

@@ -20,3 +20,9 @@ def usage_error(msg: str) -> int:
     """One line on stderr; exit code 2 (bad usage: a value out of range, an unreadable file)."""
     fail(msg)
     return 2
+
+
+def output_refused(path, reason: str) -> int:
+    """An output file that is not written over (``reason``: what it holds): one line naming
+    ``--out`` and ``--overwrite``, exit code 2."""
+    return usage_error(f"--out {path}: {reason}; choose another path or pass --overwrite")

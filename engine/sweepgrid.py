@@ -17,11 +17,17 @@ Sweep files and overrides are read here, once, for every client (``fraglab sweep
 :func:`parse_override` / :func:`apply_overrides` (``SECTION.KEY=VALUE``, the value read
 as TOML).  Their errors are :class:`SpecError` messages that name the file or the
 override, never a command-line flag: the CLI adds the flag.
+
+The grid's fields (:data:`GRID_FIELDS`) are checked by :func:`check_grid_field` against the
+spec's bounds (``H_BOUND``, ``V0_BOUND``, ``SEED_LIMIT``) before a seed is derived or a spec is
+made of them: by :meth:`SweepSpec.validate`, by :func:`load_sweep_toml` (naming the file's key)
+and by the CLI (naming its flag).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import json
 from collections.abc import Sequence
@@ -29,7 +35,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .spec import ControlSpec, ImpactSpec, MaterialSpec, RealisationSpec, SampleSpec, SpecError
+from .spec import (
+    H_BOUND,
+    SEED_LIMIT,
+    V0_BOUND,
+    ControlSpec,
+    ImpactSpec,
+    MaterialSpec,
+    RealisationSpec,
+    SampleSpec,
+    SpecError,
+)
 
 #: The parts of a RealisationSpec that a sweep overrides (SweepSpec fields of the same names).
 SPEC_PARTS = ("sample", "material", "impact", "control")
@@ -37,9 +53,17 @@ SPEC_PARTS = ("sample", "material", "impact", "control")
 GRID_ALIASES = {"H": "thicknesses", "v0": "velocities"}
 #: Keys of a sweep file that configure the local runner, not the sweep itself.
 RUNNER_KEYS = ("out", "jobs")
+#: Keys of a sweep file that the service takes beside the sweep (the REST body's), not a local run.
+SERVICE_KEYS = ("name", "priority")
 #: The most values a sweep's thicknesses, or its velocities, may list (a range a:b:n gives n):
 #: the one limit of every path (the REST schema, the web form, sweep files, the CLI's flags).
 MAX_GRID_VALUES = 1000
+#: The fields of a sweep that set its grid: the values of H and v0, the realisations per point, the seed.
+GRID_FIELDS = ("thicknesses", "velocities", "realisations", "seed")
+#: The bounds of each value of a grid list: the spec's own.
+GRID_BOUNDS = {"thicknesses": H_BOUND, "velocities": V0_BOUND}
+#: The most realisations per point of a sweep (the service sets its own limit, Settings.max_realisations).
+MAX_REALISATIONS = 100_000
 
 
 def point_key(H: float, v0: float) -> tuple[int, int]:
@@ -55,14 +79,47 @@ def realisation_seed(sweep_seed: int, H: float, v0: float, realisation: int) -> 
     return int((int(hi) << 32 | int(lo)) & ((1 << 63) - 1))
 
 
-def refuse_repeated(values, field: str) -> None:
+def refuse_repeated(values, field: str, label: str | None = None) -> None:
     """A grid value given twice is refused: a sweep point is one (H, v0) pair (3 and 3.0 are
-    one value)."""
+    one value); ``label`` names where the values came from (default: the field)."""
     seen: set[float] = set()
     for v in values:
         if v in seen:
-            raise SpecError(f"value {v!r} is repeated in {field}: each value must be given once", field)
+            raise SpecError(f"value {v!r} is repeated in {label or field}: each value must be given once", field)
         seen.add(v)
+
+
+def _shown(value) -> str:
+    """A value as a message writes it: a float as typed where that is exact (-3, 0.25), else repr."""
+    if isinstance(value, float) and float(f"{value:g}") == value:
+        return f"{value:g}"
+    return repr(value)
+
+
+def check_grid_field(name: str, value, label: str | None = None, max_realisations: int = MAX_REALISATIONS) -> None:
+    """Refuse ``value`` of the grid field ``name`` (one of :data:`GRID_FIELDS`) outside its range:
+    a SpecError whose message names ``label`` (the field, or the key or flag that gave it) and
+    the allowed range, and whose ``field`` is ``name``."""
+    label = label or name
+    if name in GRID_BOUNDS:
+        bound = GRID_BOUNDS[name]
+        if not isinstance(value, (list, tuple)):
+            raise SpecError(f"{label} = {_shown(value)} is not valid: must be a list of values {bound.text()}", name)
+        if not value:
+            symbol = {v: k for k, v in GRID_ALIASES.items()}[name]
+            raise SpecError(f"{label} = [] is out of range: must list at least one {symbol}", name)
+        refuse_too_many(len(value), label, name)
+        for v in value:
+            if not bound.contains(v):
+                raise SpecError(f"{label} = {_shown(v)} is out of range: must be {bound.text()}", name)
+        refuse_repeated(value, name, label)
+        return
+    if name == "realisations":
+        lo, hi, text = 1, max_realisations, f"[1, {max_realisations}]"
+    else:
+        lo, hi, text = 0, SEED_LIMIT - 1, f"[0, 2^{SEED_LIMIT.bit_length() - 1})"
+    if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
+        raise SpecError(f"{label} = {_shown(value)} is out of range: must be an integer in {text}", name)
 
 
 def grid_from_flags(
@@ -162,19 +219,9 @@ class SweepSpec:
         object.__setattr__(self, "thicknesses", tuple(float(h) for h in self.thicknesses))
         object.__setattr__(self, "velocities", tuple(float(v) for v in self.velocities))
 
-    def validate(self, max_realisations: int = 100000, max_tasks: int = 10**6) -> "SweepSpec":
-        if not self.thicknesses:
-            raise SpecError("thicknesses = [] is out of range: must list at least one H", "thicknesses")
-        if not self.velocities:
-            raise SpecError("velocities = [] is out of range: must list at least one v0", "velocities")
-        for name in ("thicknesses", "velocities"):
-            refuse_too_many(len(getattr(self, name)), name, name)
-            refuse_repeated(getattr(self, name), name)
-        if not (isinstance(self.realisations, int) and 1 <= self.realisations <= max_realisations):
-            raise SpecError(
-                f"realisations = {self.realisations!r} is out of range: must be an integer in [1, {max_realisations}]",
-                "realisations",
-            )
+    def validate(self, max_realisations: int = MAX_REALISATIONS, max_tasks: int = 10**6) -> "SweepSpec":
+        for name in GRID_FIELDS:  # before a seed is derived from them
+            check_grid_field(name, getattr(self, name), max_realisations=max_realisations)
         n = self.n_tasks
         if n > max_tasks:
             raise SpecError(f"total tasks = {n} is out of range: must be <= {max_tasks}", "realisations")
@@ -234,21 +281,54 @@ class SweepSpec:
 
 
 class SweepFileError(SpecError):
-    """A sweep file cannot be read or parsed; ``path`` and ``reason`` are kept apart so
-    that a caller can name the file its own way (the CLI: ``--spec PATH``)."""
+    """A sweep file cannot be read or parsed, or gives a bad value (of the sweep's ``field``);
+    ``path`` and ``reason`` are kept apart so that a caller can name the file its own way (the
+    CLI: ``--spec PATH``)."""
 
-    def __init__(self, path, reason: str):
+    def __init__(self, path, reason: str, field: str | None = None):
         self.path, self.reason = str(path), reason
-        super().__init__(f"{self.path}: {reason}")
+        super().__init__(f"{self.path}: {reason}", field)
+
+
+#: The keys a sweep file may give (SweepSpec's fields, their aliases, the runner's and the service's).
+FILE_KEYS = tuple(
+    sorted({f.name for f in dataclasses.fields(SweepSpec)} | set(GRID_ALIASES) | set(RUNNER_KEYS) | set(SERVICE_KEYS))
+)
+
+
+def unknown_key(key: str, allowed) -> str:
+    """The refusal of an unknown ``key``, with the allowed key it may misspell (difflib)."""
+    close = difflib.get_close_matches(key, allowed, n=1)
+    hint = f"did you mean {close[0]!r}?" if close else f"allowed are {', '.join(sorted(allowed))}"
+    return f"unknown key {key!r}: {hint}"
+
+
+def _file_value(key: str, name: str, value):
+    """The value of ``key`` (field ``name``) in a sweep file, read and checked: a range text
+    expanded, a grid field in its range, a part of the spec a table, ``out`` a file name."""
+    if name in GRID_BOUNDS and isinstance(value, str):
+        try:
+            value = parse_range(value)
+        except SpecError as e:
+            raise SpecError(f"{key}: {e}", name) from None
+    if name in GRID_FIELDS:
+        check_grid_field(name, value, key)
+    elif name in SPEC_PARTS and not isinstance(value, dict):
+        raise SpecError(f"{key} = {_shown(value)} is not valid: must be a table ([{key}])", name)
+    elif name == "out" and not (isinstance(value, str) and value):
+        raise SpecError(f"out = {_shown(value)} is not valid: must be a file name", name)
+    return value
 
 
 def load_sweep_toml(path) -> dict:
     """Read a sweep spec TOML file (examples/sweep_small.toml) into SweepSpec fields plus
-    the optional runner keys ``out`` and ``jobs`` (:data:`RUNNER_KEYS`).
+    the optional runner keys ``out`` and ``jobs`` (:data:`RUNNER_KEYS`) and the service's
+    ``name`` and ``priority`` (:data:`SERVICE_KEYS`).
 
     The fields may sit at the top level or under ``[sweep]``; ``H`` and ``v0`` are
     accepted for ``thicknesses`` and ``velocities``, and either may be a list or a range
-    string ``"a:b:n"`` (:func:`parse_range`).  Raises :class:`SweepFileError`."""
+    string ``"a:b:n"`` (:func:`parse_range`).  An unknown key, or a grid value out of its
+    range, is refused naming the key.  Raises :class:`SweepFileError`."""
     import tomllib
 
     try:
@@ -258,20 +338,26 @@ def load_sweep_toml(path) -> dict:
         raise SweepFileError(path, f"cannot be read (cannot read the file: {exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepFileError(path, f"is not valid TOML ({exc})") from None
-    doc = doc.get("sweep", doc)
+    if "sweep" in doc:
+        outside = [k for k in doc if k != "sweep"]
+        if outside:
+            raise SweepFileError(
+                path, f"{outside[0]!r} is outside [sweep]: with a [sweep] table every key goes under it"
+            )
+        doc = doc["sweep"]
     if not isinstance(doc, dict):
         raise SweepFileError(path, "[sweep] must be a table")
     d: dict = {}
     for key, value in doc.items():
         name = GRID_ALIASES.get(key, key)
+        if name not in FILE_KEYS:
+            raise SweepFileError(path, unknown_key(key, FILE_KEYS))
         if name in d:
             raise SweepFileError(path, f"gives {name} twice (as {key!r} and as its alias)")
-        if name in GRID_ALIASES.values() and isinstance(value, str):
-            try:
-                value = parse_range(value)
-            except SpecError as e:
-                raise SweepFileError(path, f"{key}: {e}") from None
-        d[name] = value
+        try:
+            d[name] = _file_value(key, name, value)
+        except SpecError as e:
+            raise SweepFileError(path, str(e), e.field) from None
     return d
 
 
@@ -330,6 +416,13 @@ __all__ = [
     "SPEC_PARTS",
     "GRID_ALIASES",
     "RUNNER_KEYS",
+    "SERVICE_KEYS",
+    "FILE_KEYS",
+    "GRID_FIELDS",
+    "GRID_BOUNDS",
+    "MAX_REALISATIONS",
+    "check_grid_field",
+    "unknown_key",
     "SweepFileError",
     "load_sweep_toml",
     "parse_value",

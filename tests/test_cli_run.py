@@ -93,6 +93,43 @@ def test_bad_argument_via_subprocess(tmp_path):
     assert p.stdout == ""
 
 
+class Computed(Exception):
+    """Raised by the stand-in of run_realisation: the command got as far as computing."""
+
+
+@pytest.fixture
+def computing(monkeypatch):
+    def run_realisation(spec, progress=None):
+        raise Computed
+
+    monkeypatch.setattr("fraglab.engine.realisation.run_realisation", run_realisation)
+
+
+@pytest.mark.parametrize("kind", ["file", "directory"])
+def test_out_is_not_replaced_without_overwrite(kind, computing, tmp_path, capsys):
+    """An existing --out is refused before anything is computed, as `fraglab sweep` refuses a file
+    it cannot resume (issue 38 item 3); a directory is never a --out."""
+    out = tmp_path / "one.h5"
+    if kind == "file":
+        out.write_bytes(b"an earlier run")
+        want = f"fraglab: error: --out {out}: exists; choose another path or pass --overwrite"
+    else:
+        out.mkdir()
+        want = f"fraglab: error: --out {out} is a directory: give the name of a file"
+    assert _call([*TINY, "--out", str(out)] + (["--overwrite"] if kind == "directory" else [])) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [want]
+    assert kind == "directory" or out.read_bytes() == b"an earlier run"
+
+
+def test_overwrite_replaces_the_out_of_run(tiny_run, tmp_path, capsys):
+    """(After the module's tiny run, which has compiled the kernels.)"""
+    out = tmp_path / "one.h5"
+    out.write_bytes(b"an earlier run")
+    assert _call([*TINY, "--out", str(out), "--overwrite", "--no-progress"]) == 0, capsys.readouterr().err
+    with h5py.File(out, "r") as f:
+        assert f.attrs["kind"] == "realisation"
+
+
 # --------------------------------------------------------------------------------------
 # one tiny realisation
 # --------------------------------------------------------------------------------------

@@ -150,13 +150,18 @@ def test_http_errors_are_one_line(server, tmp_path):
     assert not (tmp_path / "x.h5").exists()
     one_line_error(cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--token", "wrong", *conn), "HTTP 401")
     one_line_error(cli("submit", "--H", "50", "--v0", "0.2", "-r", "1", "--L", "6", *conn), "HTTP 422")
-    one_line_error(cli("submit", "--H", "3", "--v0", "9", "-r", "1", *conn), "less than or equal to 5")
+    one_line_error(
+        cli("submit", "--H", "3", "--v0", "9", "-r", "1", *conn), "--v0 = 9 is out of range: must be in (0, 5] c"
+    )
     one_line_error(cli("submit", "--H", "3", *conn), "missing --v0, --realisations")
-    # issue 9 item 2: a repeated value is a clear 422 naming the field, not a 500
-    one_line_error(cli("submit", "--H", "3", "3", "--v0", "0.2", "-r", "1", "--L", "6", *conn), "HTTP 422: thicknesses")
+    # issue 9 item 2: a repeated value is a clear refusal naming the flag, not a 500 (the API's 422:
+    # test_openapi.py); issue 38 item 3: refused before the server is asked
+    one_line_error(
+        cli("submit", "--H", "3", "3", "--v0", "0.2", "-r", "1", "--L", "6", *conn), "3.0 is repeated in --H"
+    )
     one_line_error(
         cli("submit", "--H", "3", "--v0", "0.2,0.3", "0.2", "-r", "1", "--L", "6", *conn),
-        "velocities: Value error, value 0.2 is repeated",
+        "value 0.2 is repeated in --v0",
     )
     one_line_error(cli("submit", "--H", "1:2:0", "--v0", "0.2", "-r", "1", *conn), "not valid")
     one_line_error(cli("submit", "--H", "3", "--v0", "0.2", "-r", "1", "--set", "L=6", *conn), "PART.FIELD")

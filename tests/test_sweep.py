@@ -65,7 +65,7 @@ def test_command_line_overrides_file():
         (["--H", "3", "--v0", "0.2", "--out", "x.h5"], "--realisations is required"),
         (["--H", "3", "--v0", "0.2", "--realisations", "0", "--out", "x.h5"], "realisations = 0 is out of range"),
         (["--H", "40", "--v0", "0.2", "--realisations", "2", "--out", "x.h5"], "sample.H = 40.0 is out of range"),
-        (["--H", "3", "--v0", "9", "--realisations", "2", "--out", "x.h5"], "--v0 = 9.0 is out of range"),
+        (["--H", "3", "--v0", "9", "--realisations", "2", "--out", "x.h5"], "--v0 = 9 is out of range"),
         (["--H", "3", "--v0", "0.1:0.2:x", "--realisations", "2", "--out", "x.h5"], "is not valid: use a:b:n"),
         (
             ["--H", "3", "--v0", "0.2", "--realisations", "2", "--set", "impact.bogus=1", "--out", "x.h5"],
