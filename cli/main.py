@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "fraglab.cli.serve_cmd",  # serve, worker
     "fraglab.cli.store_cmd",  # token, backup, restore
     "fraglab.cli.client_cmd",  # submit, status, watch, cancel, fetch
+    "fraglab.cli.archive_cmd",  # delete, archive, usage, gc
     "fraglab.cli.sweep_cmd",  # sweep
     "fraglab.cli.analysis_cmd",  # analyze, plot
     "fraglab.cli.report_cmd",  # report

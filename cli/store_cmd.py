@@ -99,7 +99,7 @@ def cmd_restore(args) -> int:
 
 def cmd_salvage(args) -> int:
     from fraglab.service.backup import BackupError
-    from fraglab.service.salvage import salvage
+    from fraglab.service.data.salvage import salvage
 
     try:
         report, aside = salvage(args.data)

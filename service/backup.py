@@ -13,7 +13,7 @@
   the good copies out) and stops every write (:mod:`fraglab.service.health`).
 * **Restore**: ``fraglab restore FILE`` (no server running) checks FILE, moves the damaged
   database, its WAL and the failure marker aside into ``<data dir>/damaged-<time>/`` and puts
-  FILE in its place.  ``fraglab salvage`` (:mod:`fraglab.service.salvage`) restores what can
+  FILE in its place.  ``fraglab salvage`` (:mod:`fraglab.service.data.salvage`) restores what can
   still be read of the damaged database itself, merged with the newest snapshot and the
   workers' spool: the restore that loses no readable finished result.
 """

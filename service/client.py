@@ -153,6 +153,13 @@ class ServiceClient:
     def cancel(self, sweep_id: str) -> dict:
         return self._request("POST", f"/sweeps/{sweep_id}/cancel", write=True).json()
 
+    def delete(self, sweep_id: str) -> dict:
+        """Delete a finished sweep (its owner or an admin): what it removed."""
+        return self._request("DELETE", f"/sweeps/{sweep_id}", write=True).json()
+
+    def usage(self) -> dict:
+        return self._request("GET", "/usage").json()
+
     def summary(self, sweep_id: str) -> dict:
         return self._request("GET", f"/sweeps/{sweep_id}/summary").json()
 

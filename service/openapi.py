@@ -26,14 +26,15 @@ ERRORS: dict[int, dict[str, Any]] = {
     },
     403: {"description": "the Host header is not a name of this server (DNS rebinding guard)"},
     404: {"description": "no sweep with this id"},
+    409: {"description": "the sweep still has queued or running tasks: cancel it first"},
     413: {"description": "request body above the limit (1 MiB)"},
     415: {"description": "a Content-Type charset other than UTF-8"},
     422: {"description": "invalid request: `message` names the first field and its allowed range, `detail` lists all"},
     429: {"description": "queue quota exceeded (all users, or this user)", "headers": RETRY_AFTER},
     500: {"description": "internal error (a bug), in the same JSON shape"},
     503: {
-        "description": "storage error, database busy (with `Retry-After`), or writes stopped after a failed "
-        "integrity check",
+        "description": "storage error, database busy (with `Retry-After`), or writes stopped: the store "
+        "cannot be trusted (a failed integrity check, its files removed, replaced or truncated)",
         "headers": RETRY_AFTER,
     },
 }

@@ -18,6 +18,8 @@ from fraglab.engine.result import RealisationResult
 from fraglab.engine.sweepgrid import SweepSpec
 
 from . import db, health
+from .data import removal
+from .data.removal import Removed, SweepBusy
 from .data.results import CorruptResult, ResultConflict, ResultStore, decode_result, encode_result, read_stored
 from .data.states import SWEEP_STATE_SQL, SWEEP_STATES, SweepState, sweep_state
 from .data.sweep_reads import SweepReads
@@ -93,6 +95,19 @@ class Queue:
 
     def sweep_owner(self, sweep_id: str) -> str | None:
         return self.sweep_reads.owner(sweep_id)
+
+    # ---- taking things out (removal) ---------------------------------------------------------
+    def delete_sweep(self, sweep_id: str) -> Removed | None:
+        """:func:`removal.delete_sweep`."""
+        return removal.delete_sweep(self.db, sweep_id)
+
+    def collect_garbage(self) -> Removed:
+        """:func:`removal.collect_garbage`."""
+        return removal.collect_garbage(self.db)
+
+    def usage(self) -> list[dict]:
+        """:func:`removal.usage`."""
+        return removal.usage(self.db)
 
     def sweep_spec(self, sweep_id: str) -> SweepSpec:
         return self.sweep_reads.spec(sweep_id)
@@ -176,7 +191,9 @@ __all__ = [
     "NotYourSweep",
     "Queue",
     "QuotaExceeded",
+    "Removed",
     "ResultConflict",
+    "SweepBusy",
     "SweepState",
     "Task",
     "TaskState",

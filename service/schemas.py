@@ -150,3 +150,30 @@ def validation_message(errors) -> tuple[list[dict], str]:
     n = len(detail)
     more = f" (and {n - 1} more)" if n > 1 else ""
     return detail, f"{loc}: {first['msg']}{more}"
+
+
+class RemovedOut(BaseModel):
+    """What a deletion took out of the store: the sweep, its tasks, and the results (with their
+    bytes) that no other sweep refers to."""
+
+    sweeps: int
+    tasks: int
+    results: int
+    bytes: int
+
+
+class UserUsage(BaseModel):
+    """One owner's share of the store: sweeps, open (queued + running) tasks, and the stored
+    results its sweeps refer to (a result two users share counts for both)."""
+
+    owner: str
+    sweeps: int
+    open_tasks: int
+    results: int
+    bytes: int
+
+
+class UsageOut(BaseModel):
+    users: list[UserUsage]
+    max_queued_tasks: int  # the quota on open tasks over all users
+    max_queued_per_user: int  # the quota on one user's open tasks

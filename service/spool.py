@@ -4,7 +4,7 @@ A worker whose store failed (:mod:`fraglab.service.health`) does not write into 
 realisation it has just finished is not lost either: its encoded result goes here, one file
 per result (``<model version>/<spec hash>.zlib``, written to a temporary name and renamed, its
 SHA-256 in the name of a sidecar).  ``fraglab salvage`` puts every spooled result with a
-matching checksum into the fresh store (:mod:`fraglab.service.salvage`).
+matching checksum into the fresh store (:mod:`fraglab.service.data.salvage`).
 """
 
 from __future__ import annotations

@@ -117,9 +117,9 @@ def submit_sweep(body: SweepIn, who: Principal | None, svc: Services) -> tuple[i
     return (201 if created else 200), out.model_dump(), {}
 
 
-def may_cancel(sweep_id: str, who: Principal, svc: Services) -> None:
-    """404 for no such sweep, 403 unless ``who`` owns it or is an admin; 503 while writes are
-    stopped (the database failed its check)."""
+def may_cancel(sweep_id: str, who: Principal, svc: Services, verb: str = "cancel") -> None:
+    """404 for no such sweep, 403 unless ``who`` owns it or is an admin (to ``verb`` it); 503
+    while writes are stopped (the store cannot be trusted)."""
     try:
         svc.store_health.ensure_writable()
     except StoreFailed as e:
@@ -131,5 +131,5 @@ def may_cancel(sweep_id: str, who: Principal, svc: Services) -> None:
         raise HTTPException(
             403,
             f"sweep {sweep_id} belongs to {owner!r}: only its owner or an admin token "
-            f"may cancel it (this token is {who.name!r})",
+            f"may {verb} it (this token is {who.name!r})",
         )

@@ -301,12 +301,14 @@ def _send(case, url: str, session, auth: dict, out: dict) -> None:
 
 def _fuzz_runs(op, sweep_ids) -> list:
     """``(generation mode, fixed path parameters)`` of each run over ``op``: positive cases, and on
-    ``{sweep_id}`` paths positive cases with each of ``sweep_ids``; negative cases once, where a
-    query or a body can break (a string path parameter cannot)."""
+    ``{sweep_id}`` paths positive cases with each of ``sweep_ids`` (not for DELETE, which would
+    take away the sweeps the other operations are fuzzed on; tests/test_removal.py has it);
+    negative cases once, where a query or a body can break (a string path parameter cannot)."""
     import schemathesis
 
     positive, negative = schemathesis.GenerationMode.POSITIVE, schemathesis.GenerationMode.NEGATIVE
-    variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if "{sweep_id}" in op.path else [])
+    fixed_ids = "{sweep_id}" in op.path and op.method.upper() != "DELETE"
+    variants = [None] + ([{"sweep_id": i} for i in sweep_ids] if fixed_ids else [])
     runs = [(positive, fixed) for fixed in variants]
     if list(op.query) or list(op.body):
         runs.append((negative, None))

@@ -61,7 +61,7 @@ def test_fuzzing_the_live_schema_gives_no_5xx(tmp_path):
         )
         assert not out["server_errors"], f"seed {seed}: 5xx answers: {out['server_errors'][:5]}"
         assert not out["transport_errors"], f"seed {seed}: no answer: {out['transport_errors'][:5]}"
-        assert out["operations"] == 8, out
+        assert out["operations"] == 10, out
         # every case was sent, unless the time budget cut the run short (then it ran for minutes)
         assert out["requests"] >= (100 if out["stopped_early"] else min(1000, 4 * EXAMPLES)), out
         # the server is still whole: it answers, and the sweeps with results are intact

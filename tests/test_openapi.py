@@ -162,7 +162,7 @@ def test_repeated_grid_values_are_still_refused_with_their_message(live):
     "path, allow",
     [
         ("/sweeps", "GET, POST, OPTIONS"),
-        ("/sweeps/x", "GET, OPTIONS"),
+        ("/sweeps/x", "GET, DELETE, OPTIONS"),
         ("/sweeps/x/cancel", "POST, OPTIONS"),
         ("/health", "GET, OPTIONS"),
     ],
@@ -172,9 +172,9 @@ def test_options_and_405_name_every_method_of_the_path(live, path, allow):
     client = TestClient(app)
     r = client.options(f"{API}{path}")
     assert r.status_code == 204 and r.headers["allow"] == allow and r.content == b""
-    r = client.delete(f"{API}{path}")
+    r = client.put(f"{API}{path}")
     assert r.status_code == 405 and r.headers["allow"] == allow
-    assert r.json()["message"] == f"method DELETE is not allowed on {API}{path}: use {allow}"
+    assert r.json()["message"] == f"method PUT is not allowed on {API}{path}: use {allow}"
     assert client.options(f"{API}/no-such-path").status_code == 404
 
 

@@ -23,10 +23,10 @@ from fraglab.service import backup, db
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
+from fraglab.service.data.salvage import build_salvaged, salvage
 from fraglab.service.executor import ThreadExecutor
 from fraglab.service.health import FAILED_MARKER, StoreFailed, StoreHealth, recorded_failure
 from fraglab.service.queue import Queue
-from fraglab.service.salvage import build_salvaged, salvage
 from fraglab.service.spool import spooled
 from fraglab.service.worker import Worker
 
@@ -185,7 +185,7 @@ def test_salvage_rebuilds_lost_task_rows_from_the_sweep_and_drops_damaged_result
 
 
 def test_salvage_and_restore_are_refused_while_a_server_runs(tmp_path, monkeypatch):
-    from fraglab.service import salvage as salvage_mod
+    from fraglab.service.data import salvage as salvage_mod
 
     Queue(tmp_path).close()
     monkeypatch.setattr(salvage_mod, "server_is_running", lambda d: True)

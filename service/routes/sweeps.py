@@ -1,4 +1,5 @@
-"""``/api/v1/sweeps``: submit, list, read and cancel sweeps."""
+"""``/api/v1/sweeps``: submit, list, read, cancel and delete sweeps; ``/api/v1/usage``: what
+each user holds in the store."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from fastapi.responses import JSONResponse
 from .. import writes
 from ..deps import Read, Svc, Writer
 from ..openapi import BODY_ERRORS, READ_SECURITY, WRITE_SECURITY, responses
-from ..queue import SWEEP_STATES
-from ..schemas import API_PREFIX, SweepCreated, SweepIn
+from ..queue import SWEEP_STATES, SweepBusy
+from ..schemas import API_PREFIX, RemovedOut, SweepCreated, SweepIn, UsageOut
 
 MAX_LIST_OFFSET = 1_000_000_000  # GET /sweeps?offset= (SQLite integers overflow at 2**63)
 
@@ -87,3 +88,35 @@ def cancel_sweep(sweep_id: str, who: Writer, svc: Svc):
     if view is None:
         raise HTTPException(404, f"no sweep with id {sweep_id!r}")
     return view.to_json()
+
+
+@router.delete(
+    "/sweeps/{sweep_id}",
+    response_model=RemovedOut,
+    openapi_extra=WRITE_SECURITY,
+    responses=responses(401, 404, 409, 503, e403="the sweep belongs to another user (or the Host check)"),
+)
+def delete_sweep(sweep_id: str, who: Writer, svc: Svc):
+    """Delete a finished (or cancelled) sweep, its tasks and the results no other sweep refers
+    to; its owner or an admin.  ``fraglab archive`` exports the sweep first."""
+    writes.may_cancel(sweep_id, who, svc, verb="delete")
+    try:
+        removed = svc.queue.delete_sweep(sweep_id)
+    except SweepBusy as e:
+        raise HTTPException(409, str(e)) from None
+    if removed is None:
+        raise HTTPException(404, f"no sweep with id {sweep_id!r}")
+    return removed.to_json()
+
+
+@router.get(
+    "/usage", dependencies=[Read], response_model=UsageOut, openapi_extra=READ_SECURITY, responses=responses(401, 503)
+)
+def usage(svc: Svc):
+    """Per user: sweeps, open tasks and stored results (count and bytes), beside the quotas."""
+    s = svc.settings
+    return {
+        "users": svc.queue.usage(),
+        "max_queued_tasks": s.max_queued_tasks,
+        "max_queued_per_user": s.max_queued_per_user,
+    }

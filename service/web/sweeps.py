@@ -1,11 +1,12 @@
 """The pages of the sweeps: the list, one sweep (its grid, analysis table and figures), a figure,
-and the cancel form::
+and the cancel and delete forms::
 
     GET  /                       sweeps: state filter, name search, paging, live progress
     GET  /sweeps/{id}            one sweep: grid by progress, analysis table, figures,
                                  downloads, failed tasks, cancel
     GET  /sweeps/{id}/figures/{kind}.png[?H=]   a figure (cached until the result count changes)
     POST /sweeps/{id}/cancel     cancel (login + CSRF)
+    POST /sweeps/{id}/delete     delete a finished sweep (login + CSRF; owner or admin)
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from ..data.states import CANCELLABLE, TERMINAL
 from ..data.views import SweepView
 from ..deps import TOKEN_COOKIE, Readable, Services, Svc
 from ..export import sweep_summary_json
-from ..queue import CorruptResult
+from ..queue import CorruptResult, SweepBusy
 from ..schemas import error_response
 from ..writes import may_cancel
 from . import figures
@@ -84,6 +85,7 @@ def sweep_context(view: SweepView, svc: Services) -> dict:
         "done": view.done,
         "final": view.state in TERMINAL,
         "can_cancel": view.state in CANCELLABLE,
+        "can_delete": view.state in TERMINAL,
         "n_results": view.n_results,
     }
 
@@ -203,3 +205,23 @@ async def cancel(request: Request, form: Form, pages: PageDep, svc: Svc, sweep_i
     if view is None:
         return pages.error(404, f"no sweep with id {sweep_id!r}")
     return RedirectResponse(f"/sweeps/{sweep_id}?cancelled=1", status_code=303)
+
+
+@router.post("/sweeps/{sweep_id}/delete", response_class=HTMLResponse)
+async def delete(request: Request, form: Form, pages: PageDep, svc: Svc, sweep_id: str):
+    """Delete a finished sweep (its owner or an admin), then show the list of sweeps."""
+    if not pages.logged_in():
+        return pages.login("Deleting a sweep needs the write token: log in first.", next_url=f"/sweeps/{sweep_id}")
+    who = svc.tokens.identify(request.cookies.get(TOKEN_COOKIE))
+    try:
+        if who is None:  # the token was revoked or rotated since the check above
+            raise HTTPException(401, "Deleting a sweep needs the write token: log in first.")
+        may_cancel(sweep_id, who, svc, verb="delete")
+        removed = await run_in_threadpool(svc.queue.delete_sweep, sweep_id)
+    except HTTPException as e:
+        return pages.error(e.status_code, str(e.detail))
+    except SweepBusy as e:
+        return pages.error(409, str(e))
+    if removed is None:
+        return pages.error(404, f"no sweep with id {sweep_id!r}")
+    return RedirectResponse(f"/sweeps?deleted={sweep_id}", status_code=303)

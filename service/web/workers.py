@@ -37,4 +37,15 @@ def _workers_page(pages: Pages, svc: Services, fragment: str):
         }
         for w in workers
     ]
-    return pages.render("_worker_rows.html" if fragment == "rows" else "workers.html", {"workers": rows})
+    if fragment == "rows":
+        return pages.render("_worker_rows.html", {"workers": rows})
+    s = svc.settings
+    return pages.render(
+        "workers.html",
+        {
+            "workers": rows,
+            "usage": queue.usage(),
+            "quota_user": s.max_queued_per_user,
+            "quota_all": s.max_queued_tasks,
+        },
+    )

@@ -30,13 +30,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import db
-from .backup import BackupError, restore, snapshots, stamp
-from .data.results import decode_result
-from .db import QUEUED, RUNNING, SUCCEEDED
-from .health import failed_marker, integrity_problem
-from .instance import server_is_running
-from .spool import SPOOL_DIR, spooled
+from .. import db
+from ..backup import BackupError, restore, snapshots, stamp
+from ..db import QUEUED, RUNNING, SUCCEEDED
+from ..health import failed_marker, integrity_problem
+from ..instance import server_is_running
+from ..spool import SPOOL_DIR, spooled
+from .results import decode_result
 
 log = logging.getLogger(__name__)
 
