@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "fraglab.cli.client_cmd",  # submit, status, watch, cancel, fetch
     "fraglab.cli.archive_cmd",  # delete, archive, usage, gc
     "fraglab.cli.sweep_cmd",  # sweep
+    "fraglab.cli.screen_cmd",  # screen
     "fraglab.cli.analysis_cmd",  # analyze, plot
     "fraglab.cli.report_cmd",  # report
     "fraglab.cli.picture_cmd",  # picture

@@ -329,15 +329,7 @@ def load_sweep_toml(path) -> dict:
     accepted for ``thicknesses`` and ``velocities``, and either may be a list or a range
     string ``"a:b:n"`` (:func:`parse_range`).  An unknown key, or a grid value out of its
     range, is refused naming the key.  Raises :class:`SweepFileError`."""
-    import tomllib
-
-    try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except OSError as exc:
-        raise SweepFileError(path, f"cannot be read (cannot read the file: {exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepFileError(path, f"is not valid TOML ({exc})") from None
+    doc = read_toml(path)
     if "sweep" in doc:
         outside = [k for k in doc if k != "sweep"]
         if outside:
@@ -345,6 +337,25 @@ def load_sweep_toml(path) -> dict:
                 path, f"{outside[0]!r} is outside [sweep]: with a [sweep] table every key goes under it"
             )
         doc = doc["sweep"]
+    return sweep_fields(doc, path)
+
+
+def read_toml(path) -> dict:
+    """The TOML document at ``path`` (:class:`SweepFileError` when it cannot be read or parsed)."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise SweepFileError(path, f"cannot be read (cannot read the file: {exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepFileError(path, f"is not valid TOML ({exc})") from None
+
+
+def sweep_fields(doc, path) -> dict:
+    """The sweep of the table ``doc`` of the file ``path``, each key read and checked (see
+    :func:`load_sweep_toml`)."""
     if not isinstance(doc, dict):
         raise SweepFileError(path, "[sweep] must be a table")
     d: dict = {}
@@ -425,6 +436,8 @@ __all__ = [
     "unknown_key",
     "SweepFileError",
     "load_sweep_toml",
+    "read_toml",
+    "sweep_fields",
     "parse_value",
     "parse_override",
     "apply_overrides",

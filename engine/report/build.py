@@ -20,7 +20,8 @@ from ..analysis.summary import sweep_summary
 from ..jsonutil import jsonable
 from . import items as it
 from .cost import item_cost
-from .pooling import Pooled, pool_sweeps
+from .pooling import Pooled, find_sweep_files, pool_files, read_file
+from .screen import build_screen_report, screen_files
 from .tables import RENDER, TITLES
 from .text import num, table
 
@@ -128,7 +129,8 @@ def build_report(
     figures: bool = True,
 ) -> dict:
     """Write the report of the sweep files ``paths_or_dir`` (a path, a directory searched
-    for ``*.h5``, or a list of them) into ``out_dir``: ``report.md`` (every item), one
+    for ``*.h5``, or a list of them) into ``out_dir`` (the variants of a screen get the screen's
+    report instead, :mod:`.screen`): ``report.md`` (every item), one
     Markdown file per item (:data:`ITEM_FILES`), the PNG figures and ``report.json`` (every
     number).  Raises :class:`.pooling.ReportInputError` for input that cannot be pooled.
 
@@ -136,7 +138,10 @@ def build_report(
     the JSON's content)."""
     if isinstance(paths_or_dir, (str, os.PathLike)):
         paths_or_dir = [paths_or_dir]
-    pooled = pool_sweeps(paths_or_dir)
+    files = [read_file(p) for p in find_sweep_files(paths_or_dir)]
+    if screen_files(files):  # the variants of one screen are compared, not pooled
+        return build_screen_report(files, out_dir, n_boot=n_boot, seed=seed, figures=figures)
+    pooled = pool_files(files)
     os.makedirs(out_dir, exist_ok=True)
     params = {
         "n_boot": n_boot,

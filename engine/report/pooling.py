@@ -169,7 +169,11 @@ def pool_points(files: list[SweepFile]) -> tuple[list[PointData], dict]:
 
 def pool_sweeps(paths) -> Pooled:
     """Read and pool the sweep files of ``paths`` (files or directories; module docstring)."""
-    files = [read_file(p) for p in find_sweep_files(paths)]
+    return pool_files([read_file(p) for p in find_sweep_files(paths)])
+
+
+def pool_files(files: list[SweepFile]) -> Pooled:
+    """Pool sweep files already read (:func:`read_file`; module docstring)."""
     version, c = check_consistent(files)
     points, dups = pool_points(files)
     n_dup = int(sum(dups.values()))
