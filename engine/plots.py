@@ -25,6 +25,7 @@ backend: it works in notebooks and in the whole figures of ``fraglab plot`` and 
 from __future__ import annotations
 
 import functools
+import textwrap
 
 import matplotlib
 import numpy as np
@@ -34,8 +35,6 @@ from .analysis import (
     as_points,
     class_tau_reports,
     critical_velocity,
-    fit_master_curve,
-    fit_velocity_collapse,
     point_massdist,
     point_moments,
     point_tau,
@@ -45,6 +44,7 @@ from .analysis.collapse import psi_model
 from .analysis.shape import local_slope
 from .analysis.tau import S_MIN_DEFAULT
 from .analysis.taureport import MU_HI
+from .analysis.velocity import COLLAPSE_BOOT, gamma_error_text, velocity_collapse
 from .spec import CLASS_NAMES
 
 # Okabe-Ito colours (readable with the common colour-vision deficiencies) and one marker
@@ -57,16 +57,26 @@ KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")  # re
 
 #: the smallest font a figure uses (points): readable at the web pages' 100 dpi as in print
 LEGEND_FS, TITLE_FS = 7.5, 9
+#: sequential colour maps end here, before their pale end: every curve keeps a contrast of at
+#: least 2:1 against the white background (viridis and plasma at 1.0 are pale yellow, 1.2:1)
+CMAP_END = 0.75
+#: the most v0 one slope figure draws (their bands overlap beyond)
+SLOPE_MAX_V0 = 4
 
 
 #: ``x ± err`` for titles and legends: "?" for a non-finite x, no ± where the error is unknown
 pm = functools.partial(textfmt.pm, missing="?")
 
 
+def decades_inside(lo: float, hi: float) -> int:
+    """How many powers of ten lie in [lo, hi] (lo > 0)."""
+    return int(np.floor(np.log10(hi) + 1e-9) - np.ceil(np.log10(lo) - 1e-9) + 1)
+
+
 def log_axes(ax, y: bool = True) -> None:
-    """Log scales with labels that cannot overlap: on an axis spanning less than 1.5
-    decades the majors are 1, 2, 5 x 10^k, written as plain numbers (0.2, not 2 x 10^-1),
-    and the minor ticks carry no label."""
+    """Log scales with labels that cannot overlap and at least two of them: on an axis
+    holding fewer than two powers of ten the majors are 1, 2, 5 x 10^k, written as plain
+    numbers (0.2, not 2 x 10^-1), and the minor ticks carry no label."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     ax.set_xscale("log")
@@ -74,7 +84,7 @@ def log_axes(ax, y: bool = True) -> None:
         ax.set_yscale("log")
     for axis, lim in ((ax.xaxis, ax.get_xlim()),) + (((ax.yaxis, ax.get_ylim()),) if y else ()):
         lo, hi = sorted(lim)
-        if lo > 0 and np.log10(hi / lo) < 1.5:
+        if lo > 0 and decades_inside(lo, hi) < 2:
             axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
             axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         axis.set_minor_formatter(NullFormatter())
@@ -86,8 +96,10 @@ def data_max(md, cls: str = "all") -> float:
     return float(md.bin_centres[occupied].max()) if occupied.any() else float("nan")
 
 
-def _cmap(name):
-    return matplotlib.colormaps[name]
+def curve_colour(j: int, n: int, name: str = "viridis"):
+    """The colour of curve ``j`` of ``n`` along the colour map ``name``, from its dark end to
+    CMAP_END."""
+    return matplotlib.colormaps[name](CMAP_END * j / max(n - 1, 1))
 
 
 def _points(points):
@@ -108,12 +120,11 @@ def _subsample(seq, n):
     return [seq[i] for i in idx]
 
 
-def _vc(pts):
+def critical(pts) -> dict:
+    """:func:`.analysis.critical_velocity` of the points of one thickness (no bootstrap):
+    ``v_c`` NaN and the ``reason`` where none is placed, as in the summary."""
     rat = [point_moments(p)["per_realisation"]["ratio_mp"] for p in pts]
-    rat = [r[np.isfinite(r)] for r in rat]
-    if not all(r.size for r in rat):
-        return float("nan")
-    return critical_velocity([p.v0 for p in pts], rat, n_boot=0)["v_c"]
+    return critical_velocity([p.v0 for p in pts], [r[np.isfinite(r)] for r in rat], n_boot=0)
 
 
 def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30, x_max: float = np.inf):
@@ -157,24 +168,26 @@ def verdict_label(v: dict) -> str:
 def slope(ax, points, H=None, *, n_boot: int = 200):
     """The local slope -d ln p / d ln m against m/M_tot (:func:`.analysis.shape.local_slope`:
     the MLE on sliding half-decade windows from s = 2 to 0.1 N, 16-84 % bootstrap band over
-    realisations) at up to four v0 of one thickness, with the verdict's tau over its window
-    where the verdict is a power law, and the fitted truncated power law's slope for a
-    cut-off.  Returns ``ax``."""
-    H, pts = pick_H(_points(points), H)
-    pts = _subsample(pts, 4)
-    cmap = _cmap("viridis")
+    realisations) at up to SLOPE_MAX_V0 v0 of one thickness, with the verdict's tau over its
+    window where the verdict is a power law, and the fitted truncated power law's slope for a
+    cut-off.  The legend names every v0 not drawn and why.  Returns ``ax``."""
+    H, every = pick_H(_points(points), H)
+    pts = _subsample(every, SLOPE_MAX_V0)
+    left_out = [p for p in every if all(p is not q for q in pts)]
+    no_profile = []
     for j, p in enumerate(pts):
         md = point_massdist(p)
         pf = md.particle_fraction
-        col = cmap(j / max(len(pts) - 1, 1))
+        col = curve_colour(j, len(pts))
         rep = point_tau(p, md, n_boot=100, n_gof=0, compare=False)
         v = rep["verdict"]
-        if not np.isfinite(pf):
-            continue
-        prof = local_slope(
-            p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)), n_boot=n_boot
+        prof = (
+            local_slope(p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)), n_boot=n_boot)
+            if np.isfinite(pf)
+            else []
         )
         if not prof:
+            no_profile.append(p)
             continue
         x = np.array([q["s"] for q in prof]) * pf
         ax.fill_between(x, [q["band"][0] for q in prof], [q["band"][1] for q in prof], color=col, alpha=0.25, lw=0)
@@ -191,6 +204,11 @@ def slope(ax, points, H=None, *, n_boot: int = 200):
         elif v["kind"] == "cutoff" and v["tau"] is not None:
             s = np.geomspace(v["s_lo"], v["s_hi"], 40)
             ax.plot(s * pf, v["tau"] + s / v["s_star"], "-.", color=col, label=f"  cut-off: τ = {v['tau']:.2f} + s/s*")
+    vs = lambda ps: ", ".join(f"{p.v0:.3g}" for p in ps)
+    if no_profile:
+        ax.plot([], [], " ", label=f"v0/c = {vs(no_profile)}: too few fragments for a local slope")
+    if left_out:
+        ax.plot([], [], " ", label=f"v0/c = {vs(left_out)} not drawn (at most {SLOPE_MAX_V0} v0 per figure)")
     log_axes(ax, y=False)
     ax.set_xlabel(r"fragment mass $m/M_\mathrm{tot}$")
     ax.set_ylabel(r"local slope $-\mathrm{d}\ln p / \mathrm{d}\ln m$")
@@ -214,10 +232,9 @@ def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = Fa
     power laws (``n_gof``: goodness-of-fit resamples, 0 for none).  Returns ``ax``."""
     H, pts = pick_H(_points(points), H)
     pts = _subsample(pts, 8)
-    cmap = _cmap("viridis")
     for j, p in enumerate(pts):
         md = point_massdist(p)
-        col = cmap(j / max(len(pts) - 1, 1))
+        col = curve_colour(j, len(pts))
         ok = md.p["all"] > 0
         rep = point_tau(p, md, n_boot=100, n_gof=n_gof, include_singles=include_singles, compare=False)
         v = rep["verdict"]
@@ -295,23 +312,26 @@ def moments(ax, points, H=None, *, collapse_ax=None, fit=None):
     if collapse_ax is not None and fit is None:
         fit = thickness_collapse_fit(points)
     two = collapse_ax is not None and fit is not None
-    cmap = _cmap("plasma")
+    unplaced = []
     for j, h in enumerate(Hs):
         pts = sorted([p for p in points if p.H == h], key=lambda p: p.v0)
         v = np.array([p.v0 for p in pts])
         mom = [point_moments(p) for p in pts]
         y = np.array([m["M2_over_M1_mp"] for m in mom])
         e = np.array([m["M2_over_M1_mp_err"] for m in mom])
-        c = cmap(j / max(len(Hs), 1))
+        c = curve_colour(j, len(Hs), "plasma")
         ax.errorbar(v, y, yerr=np.nan_to_num(e), fmt="o-", ms=4, capsize=2, color=c, label=f"H = {h:g} <d>")
-        vc = _vc(pts)
-        if np.isfinite(vc):
-            ax.axvline(vc, color=c, ls=":", lw=0.8)
+        cv = critical(pts)
+        if cv["interior"]:
+            ax.axvline(cv["v_c"], color=c, ls=":", lw=0.8)
+        else:
+            unplaced.append(f"no v_c at H = {h:g}: {cv['reason']}")
         if two:
             collapse_ax.plot(v / h ** fit["alpha"], y / h ** fit["beta"], "o-", ms=4, color=c, label=f"H = {h:g} <d>")
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel(r"$\langle M_2/M_1\rangle$ [particle masses $m_p$]")
-    ax.set_title("average moment ratio (dotted: v_c)", fontsize=TITLE_FS)
+    notes = "".join("\n" + textwrap.fill(u, 70) for u in unplaced)
+    ax.set_title(f"average moment ratio{' (dotted: v_c)' if len(unplaced) < len(Hs) else ''}{notes}", fontsize=TITLE_FS)
     ax.legend(fontsize=LEGEND_FS)
     if two:
         b = collapse_ax
@@ -328,7 +348,7 @@ def subset_points(points, H=None):
     """``(H, chosen, v_c)`` of :func:`subsets`: the thickness nearest ``H`` and the points
     drawn (lowest v0, the one nearest v_c when v_c exists, highest v0; no repeats)."""
     H, pts = pick_H(_points(points), H)
-    vc = _vc(pts)
+    vc = critical(pts)["v_c"]
     chosen = [pts[0]]
     if np.isfinite(vc):
         chosen.append(min(pts, key=lambda p: abs(p.v0 - vc)))
@@ -384,76 +404,75 @@ def subsets(fig, points, H=None, *, n_gof: int = 100):
     return fig
 
 
-def _gamma_text(g: dict | None) -> str:
-    """What a panel's title says of the collapse exponent: its value and error, or why not."""
-    if g is None:
-        return "γ not fitted (fewer than 6 occupied bins)"
-    if not np.isfinite(g["cost"]):
-        return "γ not fitted (the curves do not overlap)"
-    if g["at_bound"]:
-        return f"γ at the end of its range ({g['gamma']:.2g}): not determined"
-    if not g["determined"]:
-        return (
-            f"γ not determined (at {g['gamma']:.2g} consecutive curves share only "
-            f"{100 * g['common_range']:.0f} % of their ranges)"
-        )
-    return f"γ = {pm(g['gamma'], g['gamma_err'])}"
+def _gamma_text(g: dict) -> str:
+    """What a panel's title says of the collapse exponent: its value, error and how the error
+    was found (:func:`.analysis.velocity.gamma_error_text`), or why there is none."""
+    if g["gamma"] is None:
+        return textwrap.fill(f"γ not determined: {g['note']}", 60)
+    return f"γ = {pm(g['gamma'], g['gamma_err'])}\n" + textwrap.fill(f"(error: {gamma_error_text(g)})", 60)
+
+
+#: the master curve in mathtext
+PSI_TEX = r"$\Psi = A\,x^{-\tau}\,\exp[-(x/x^*)^{\kappa}]$"
 
 
 def _master_text(m: dict | None) -> str:
     if m is None:
-        return "Ψ = A x^-τ exp(-(x/x*)^κ) does not fit these points"
-    return "" if m["constrained"] else "the points do not constrain Ψ's cut-off"
+        return f"{PSI_TEX} does not fit these points"
+    return "" if m["constrained"] else r"the points do not constrain the cut-off of $\Psi$"
 
 
-def collapse(fig, points, H=None):
-    """The velocity collapse p_X(m) (v0/c)^-gamma against (m/M_tot) (v0/c)^gamma over v0 > v_c
-    (all v0 when fewer than two lie above), one of 2 x 2 panels added to ``fig`` per class
-    (all, bulk, surface, spanning), with the master curve Psi where it is constrained.  A
-    thickness with one v0 has no collapse: its panels say so.  Returns ``fig``."""
-    H, pts = pick_H(_points(points), H)
-    vc = _vc(pts)
-    above = [p for p in pts if np.isfinite(vc) and p.v0 > vc]
-    note = "v0 > v_c"
-    if len(above) < 2:
-        above, note = pts, "all v0 (fewer than two above v_c)"
-    axes = fig.subplots(2, 2, squeeze=False)
-    if len(above) < 2:
-        for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
-            ax.text(
-                0.5,
-                0.5,
-                f"a velocity collapse needs at least two v0;\nH = {H:g} has {len(pts)}",
-                transform=ax.transAxes,
-                ha="center",
-                va="center",
-                fontsize=TITLE_FS,
-            )
-            ax.set_title(cls, fontsize=TITLE_FS)
-            ax.set_axis_off()
-        fig.suptitle(f"velocity collapse, H = {H:g} <d>: not drawn", fontsize=10)
-        return fig
-    mds = [point_massdist(p) for p in above]
-    v0s = [p.v0 for p in above]
-    cmap = _cmap("viridis")
+def _not_drawn(fig, axes, H: float, reason: str):
+    """Every panel of a collapse that is not drawn says why."""
     for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
-        xs = [m.bin_centres for m in mds]
-        ps = [m.p[cls] for m in mds]
-        ns = [m.counts[cls] for m in mds]
-        g = fit_velocity_collapse(v0s, xs, ps, counts_list=ns) if sum(int((n > 0).sum()) for n in ns) >= 6 else None
-        good = g is not None and g["determined"]
-        gamma = g["gamma"] if good else 0.0
-        X, Y, N = [], [], []
-        for j, (x, p_, n, v) in enumerate(zip(xs, ps, ns, v0s)):
+        ax.text(
+            0.5,
+            0.5,
+            textwrap.fill(reason, 45),
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+            fontsize=TITLE_FS,
+        )
+        ax.set_title(cls, fontsize=TITLE_FS)
+        ax.set_axis_off()
+    fig.suptitle(f"velocity collapse, H = {H:g} <d>: not drawn", fontsize=10)
+    return fig
+
+
+def collapse(fig, points, H=None, *, result: dict | None = None, collapse_boot: int = COLLAPSE_BOOT, seed: int = 0):
+    """The velocity collapse p_X(m) (v0/c)^-gamma against (m/M_tot) (v0/c)^gamma over v0 > v_c,
+    one of 2 x 2 panels added to ``fig`` per class (all, bulk, surface, spanning), with the
+    master curve Psi where it is constrained: the numbers of
+    :func:`.analysis.velocity.velocity_collapse` (``result``: the summary's entry of this H,
+    computed with ``collapse_boot`` and ``seed`` when None), so that the figure quotes what
+    ``fraglab analyze`` does.  Where there is no collapse its panels say why; a class whose
+    gamma is not determined is drawn unscaled.  Returns ``fig``."""
+    H, pts = pick_H(_points(points), H)
+    mds = [point_massdist(p) for p in pts]
+    if result is None:
+        cv = critical(pts)
+        result = velocity_collapse(
+            H, pts, cv["v_c"], mds=mds, v_c_reason=cv["reason"], collapse_boot=collapse_boot, seed=seed
+        )
+    axes = fig.subplots(2, 2, squeeze=False)
+    if result["reason"]:
+        return _not_drawn(fig, axes, H, result["reason"])
+    use = [j for j, p in enumerate(pts) if any(abs(p.v0 - v) < 1e-12 for v in result["v0"])]
+    for ax, cls in zip(axes.ravel(), ("all",) + CLASS_NAMES):
+        g = result["classes"][cls]
+        gamma = g["gamma"] if g["gamma"] is not None else 0.0
+        X = []
+        for k, j in enumerate(use):
+            x, p_, v = mds[j].bin_centres, mds[j].p[cls], pts[j].v0
             ok = p_ > 0
-            xx, yy = x[ok] * v**gamma, p_[ok] * v ** (-gamma)
-            ax.plot(xx, yy, "o", ms=3, color=cmap(0.85 * j / max(len(v0s) - 1, 1)), label=f"v0/c = {v:.3g}")
-            X.append(xx), Y.append(yy), N.append(n[ok])
+            X.append(x[ok] * v**gamma)
+            ax.plot(X[-1], p_[ok] * v ** (-gamma), "o", ms=3, color=curve_colour(k, len(use)), label=f"v0/c = {v:.3g}")
         if not any(len(x) for x in X):  # no fragment of this class: an empty log axis cannot be drawn
             ax.text(0.5, 0.5, f"no {cls} fragments", transform=ax.transAxes, ha="center", va="center")
             ax.set_title(f"{cls}: no fragments", fontsize=TITLE_FS)
             continue
-        m = fit_master_curve(np.concatenate(X), np.concatenate(Y), np.concatenate(N))
+        m = g.get("master")
         if m is not None and m["constrained"]:
             xg = np.geomspace(np.concatenate(X).min(), np.concatenate(X).max(), 200)
             ax.plot(
@@ -466,11 +485,12 @@ def collapse(fig, points, H=None):
         log_axes(ax)
         ax.set_xlabel(r"$(m/M_\mathrm{tot})\,(v_0/c)^{\gamma}$")
         ax.set_ylabel(r"$p_X(m)\,(v_0/c)^{-\gamma}$")
-        ax.set_title(
-            f"{cls}: {_gamma_text(g)}" + (f"\n{_master_text(m)}" if _master_text(m) else ""), fontsize=TITLE_FS
-        )
+        extra = _master_text(m) if g["gamma"] is not None else ""
+        ax.set_title(f"{cls}: {_gamma_text(g)}" + (f"\n{extra}" if extra else ""), fontsize=TITLE_FS)
         ax.legend(fontsize=LEGEND_FS)
-    fig.suptitle(f"velocity collapse of partial distributions, H = {H:g} <d>, {note}", fontsize=10)
+    fig.suptitle(
+        f"velocity collapse of partial distributions, H = {H:g} <d>, v0 > v_c = {result['v_c']:.3g} c", fontsize=10
+    )
     return fig
 
 
@@ -489,10 +509,15 @@ __all__ = [
     "verdict_label",
     "pm",
     "log_axes",
+    "decades_inside",
+    "curve_colour",
+    "critical",
     "data_max",
     "CLASS_COLOURS",
     "CLASS_MARKERS",
     "KINDS",
     "LEGEND_FS",
     "TITLE_FS",
+    "CMAP_END",
+    "PSI_TEX",
 ]

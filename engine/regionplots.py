@@ -64,33 +64,44 @@ def region_massdist(ax, p, split: dict, H: float, tag: str = "") -> None:
     ax.legend(fontsize=plots.LEGEND_FS)
 
 
-def region_label(split: dict, j: int) -> str:
-    """ "destroyed zone" / "outside it" for the automatic regions (their boundary moves with v0),
-    else the region's name."""
-    if split.get("destroyed_zone") is not None and len(split["regions"]) == 2:
-        return ("destroyed zone", "outside it")[j]
-    return split["regions"][j]["name"]
+AUTO_NAMES = ("destroyed zone", "outside it")
+
+
+def region_shares_of(split: dict, key: str) -> list[float]:
+    """The ``key`` share of each region of ``split``; for the automatic regions always two,
+    the destroyed zone and the rest: (0, all) where r_d = 0, NaN where r_d is not determined
+    (then there is no destroyed zone to give a share to)."""
+    regs = split["regions"]
+    dz = split.get("destroyed_zone")
+    if dz is None:
+        return [r[key] for r in regs]
+    if dz.get("r_d") is None:
+        return [float("nan")] * 2
+    return [r[key] for r in regs] if len(regs) == 2 else [0.0, regs[0][key]]
 
 
 def region_shares(ax, rows: list) -> None:
-    """The share of each region (index j) against v0 from ``rows`` = [(v0, split), ...]."""
-    widest = max((s for _, s in rows), key=lambda s: len(s["regions"]))
-    n = len(widest["regions"])
-    for j in range(n):
-        v = [(v0, s["regions"][j]) for v0, s in rows if j < len(s["regions"])]
-        for key, ls, lab in (
-            ("fragment_share", "-", "fragments"),
-            ("mass_share_without_largest", ":", "mass without the largest"),
-        ):
+    """The share of each region against v0 from ``rows`` = [(v0, split), ...]; a v0 whose
+    destroyed zone is not determined has no share (the legend names it)."""
+    first = rows[0][1]
+    auto = first.get("destroyed_zone") is not None
+    names = AUTO_NAMES if auto else [r["name"] for r in first["regions"]]  # given: one region per boundary
+    keys = (("fragment_share", "-", "fragments"), ("mass_share_without_largest", ":", "mass without the largest"))
+    shares = {key: [region_shares_of(s, key) for _, s in rows] for key, _, _ in keys}
+    for j, name in enumerate(names):
+        for key, ls, lab in keys:
             ax.plot(
-                [a for a, _ in v],
-                [r[key] for _, r in v],
+                [v0 for v0, _ in rows],
+                [float("nan") if sh[j] is None else sh[j] for sh in shares[key]],
                 ls=ls,
                 marker=REGION_MARKERS[j % 6],
                 ms=3,
                 color=_colour(j),
-                label=f"{region_label(widest, j)}: {lab}",
+                label=f"{name}: {lab}",
             )
+    missing = [v0 for v0, s in rows if auto and s["destroyed_zone"].get("r_d") is None]
+    if missing:
+        ax.plot([], [], " ", label="r_d not determined (no share) at v0/c = " + ", ".join(f"{v:.3g}" for v in missing))
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel("share")
     ax.set_ylim(0, 1)

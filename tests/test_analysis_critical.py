@@ -16,12 +16,41 @@ def test_parabola_vertex_exact():
     assert len(pk["fit_points"]) == 5
 
 
-def test_peak_at_grid_edge_is_flagged():
-    """A monotone curve has no interior maximum: the grid maximum is returned and flagged."""
+def test_peak_at_grid_edge_places_no_v_c():
+    """A monotone curve has no interior maximum: no v_c (NaN, no error at all: the bootstrap of an
+    edge gave "± 2.8e-17"), and the reason names the edge; the helper still flags the grid maximum."""
     v = np.linspace(0.1, 0.5, 5)
     out = critical_velocity(v, [np.full(4, x) + np.arange(4) * 1e-3 for x in v], n_boot=20)
-    assert out["v_c"] == pytest.approx(0.5)
-    assert not out["interior"]
+    assert np.isnan(out["v_c"]) and not out["interior"]
+    assert all(np.isnan(out[k]) for k in ("err", "err_stat", "err_grid"))
+    assert "highest v0 of the grid (0.5 c): not a peak" in out["reason"] and out["err_stat_reason"] == out["reason"]
+    assert parabola_peak(v, v)["v_c"] == pytest.approx(0.5) and parabola_peak(v, v)["cell"] is None
+    low = critical_velocity(v, [np.full(4, 1 - x) for x in v], n_boot=0)
+    assert "lowest v0" in low["reason"] and np.isnan(low["v_c"])
+
+
+@pytest.mark.parametrize(
+    "v0s,ratios,words",
+    [
+        ([0.3], [np.ones(3)], "one v0 (0.3 c): a peak needs a lower and a higher v0"),
+        ([0.1, 0.2, 0.3], [np.ones(3), np.array([]), np.ones(3)], "v0 = 0.2 c without a finite <M2/M1>"),
+    ],
+)
+def test_no_v_c_without_a_grid_around_it(v0s, ratios, words):
+    out = critical_velocity(v0s, ratios, n_boot=10)
+    assert np.isnan(out["v_c"]) and not out["interior"] and out["reason"] == words
+
+
+def test_a_missing_bootstrap_error_says_why():
+    """One v0 with a single realisation: the peak is placed (interior), its grid error stands,
+    the statistical one is missing with its reason, and the total is missing too."""
+    v = np.array([0.1, 0.2, 0.3, 0.4])
+    ratios = [np.array([1.0, 1.1]), np.array([5.0]), np.array([3.0, 3.2]), np.array([1.0, 0.9])]
+    out = critical_velocity(v, ratios, n_boot=50)
+    assert out["interior"] and 0.15 <= out["v_c"] <= 0.25 and out["reason"] is None
+    assert np.isnan(out["err_stat"]) and np.isnan(out["err"]) and out["err_grid"] > 0
+    assert out["err_stat_reason"] == "the bootstrap over realisations needs two at every v0: v0 = 0.2 c has one"
+    assert critical_velocity(v, ratios, n_boot=0)["err_stat_reason"] == "no bootstrap asked for (n_boot = 0)"
 
 
 def test_bootstrap_error_covers_the_true_peak():

@@ -42,10 +42,11 @@ def test_no_nan_in_any_text(sweeps, kind, which):
 
 
 def test_collapse_from_one_v0_is_not_drawn(sweeps):
-    """A velocity collapse needs two v0: with one, every panel says so and plots nothing."""
+    """A velocity collapse needs two v0 above v_c: with one v0 there is no v_c, every panel says
+    so and plots nothing."""
     fig = make_figure("collapse", sweeps["one v0"])
     try:
-        assert any("needs at least two v0" in t for t in _texts(fig))
+        assert sum("no v_c is placed (one v0 (0.3 c)" in t for t in _texts(fig)) == 4
         assert not any(ax.lines for ax in fig.axes)
     finally:
         plt.close(fig)

@@ -5,7 +5,8 @@ Modules: :mod:`.point` (PointData, the pooled fragments of one (H, v0) point),
 p(m), whole and per class), :mod:`.tau` (power-law exponent, MLE and least squares),
 :mod:`.gof` (CSN goodness of fit), :mod:`.compare` (Vuong likelihood ratios against
 alternatives), :mod:`.taureport` (MLE and LS side by side with diagnostics),
-:mod:`.collapse` (thickness and velocity collapses, master curve), :mod:`.summary`
+:mod:`.collapse` (thickness and velocity collapses, master curve), :mod:`.velocity` (the
+velocity collapse over the v0 above v_c, for the summary and the figure), :mod:`.summary`
 (the JSON summary of a sweep).
 """
 

@@ -7,13 +7,18 @@ neighbours [(v_{i-1} + v_i)/2, (v_i + v_{i+1})/2]; a 5-point vertex outside it (
 or uneven grid, a skewed peak) falls back to the 3-point parabola, whose vertex always
 lies in the cell when y_i is the largest (with divided differences,
 x* = (v_{i-1} + v_i)/2 - f[v_{i-1}, v_i] / (2 f[v_{i-1}, v_i, v_{i+1}]) >= (v_{i-1} + v_i)/2,
-and symmetrically on the right).  A maximum at either end of the grid is not a peak:
-v_c is then the grid maximum and ``interior`` is False.
+and symmetrically on the right).
+
+The one rule of every surface (the summary and its JSON, the CLI, the web pages, the
+figures, the report): a maximum at either end of the grid, a grid of one v0 or a v0
+without a finite <M2/M1> places no v_c.  :func:`critical_velocity` then gives ``v_c`` =
+NaN (None in JSON), ``interior`` False and the ``reason`` in words; nothing draws a line.
 
 Uncertainty: ``err_stat`` is the bootstrap over realisations (each v0's realisations
-resampled with replacement, independently); ``err_grid`` = w / sqrt(12) is the standard
+resampled with replacement, independently; it needs two realisations at every v0, else
+``err_stat_reason`` says why it is missing); ``err_grid`` = w / sqrt(12) is the standard
 deviation of a position known only to lie in the cell of width w (the grid's
-resolution); ``err`` is their quadrature sum.
+resolution); ``err`` is their quadrature sum (NaN where either is missing).
 
 A second marker of the transition, robust where <M2/M1> has a plateau instead of a peak
 (docs/model.md 10.2): v_split, where the mean largest-fragment fraction <m_max/M_tot>(v0)
@@ -35,16 +40,34 @@ def _vertex(v: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
     return float(-c1 / (2 * c2)), float(c0 - c1**2 / (4 * c2))
 
 
+def _edge_reason(v: np.ndarray, i: int) -> str:
+    """Why the grid maximum ``v[i]`` at an end of the grid ``v`` is no peak."""
+    if v.size == 1:
+        return f"one v0 ({v[0]:.3g} c): a peak needs a lower and a higher v0"
+    end, way = ("lowest", "down") if i == 0 else ("highest", "up")
+    return (
+        f"the maximum of <M2/M1> is at the {end} v0 of the grid ({v[i]:.3g} c): not a peak (extend the v0 range {way})"
+    )
+
+
 def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
     """Refined maximum of y(v) on a grid (v ascending): the parabola vertex inside the
     grid maximum's cell (module docstring).  Returns v_c, peak, method, fit_points and
-    cell (its two ends; None at the edge of the grid)."""
+    cell (its two ends); at the edge of the grid ``v_c`` is the grid maximum, ``cell``
+    None and ``reason`` says why it is no peak (:func:`critical_velocity` places no v_c there)."""
     v = np.asarray(v, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     ok = np.isfinite(y)
     v, y = v[ok], y[ok]
     if v.size == 0:
-        return {"v_c": float("nan"), "peak": float("nan"), "method": "none", "fit_points": [], "cell": None}
+        return {
+            "v_c": float("nan"),
+            "peak": float("nan"),
+            "method": "none",
+            "fit_points": [],
+            "cell": None,
+            "reason": "no v0 has a finite <M2/M1>",
+        }
     i = int(np.argmax(y))
     if i == 0 or i == v.size - 1:
         return {
@@ -53,6 +76,7 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
             "method": "grid maximum at the edge of the grid: not a peak",
             "fit_points": [float(v[i])],
             "cell": None,
+            "reason": _edge_reason(v, i),
         }
     lo, hi = 0.5 * (v[i - 1] + v[i]), 0.5 * (v[i] + v[i + 1])
     if n_fit >= 5 and 2 <= i <= v.size - 3:
@@ -65,6 +89,7 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
                 "method": "parabola through 5 points",
                 "fit_points": [float(x) for x in v[sl]],
                 "cell": [float(lo), float(hi)],
+                "reason": None,
             }
     # three points, the middle one the largest (argmax takes the first maximum, so
     # y_{i-1} < y_i >= y_{i+1}): strictly concave, its vertex in the cell (clipped against rounding)
@@ -78,6 +103,7 @@ def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
         "method": "parabola through 3 points",
         "fit_points": [float(u) for u in v[sl]],
         "cell": [float(lo), float(hi)],
+        "reason": None,
     }
 
 
@@ -87,35 +113,54 @@ def bootstrap_means(samples: list[np.ndarray], n_boot: int, rng: np.random.Gener
     return np.stack([r[rng.integers(0, r.size, size=(n_boot, r.size))].mean(axis=1) for r in samples], axis=1)
 
 
+def _bootstrap_reason(v0s: np.ndarray, sizes: list[int], n_boot: int) -> str | None:
+    """Why the bootstrap over realisations cannot be made (None when it can)."""
+    if n_boot <= 0:
+        return "no bootstrap asked for (n_boot = 0)"
+    single = [f"{v:.3g}" for v, s in zip(v0s, sizes) if s < 2]
+    if single:
+        has = "has" if len(single) == 1 else "have"
+        return f"the bootstrap over realisations needs two at every v0: v0 = {', '.join(single)} c {has} one"
+    return None
+
+
 def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: int = 0) -> dict:
     """v_c from per-realisation M2/M1 values: ``ratios[i]`` is the array of one v0.
 
-    Returns v_c, its error ``err`` (bootstrap ``err_stat`` and grid ``err_grid`` in
-    quadrature), the peak height <M2/M1>_max and its bootstrap error, and ``interior``.
+    Returns v_c (NaN unless placed: module docstring), ``interior``, ``reason`` (why no v_c
+    is placed; None when it is), its error ``err`` (bootstrap ``err_stat`` and grid
+    ``err_grid`` in quadrature) with ``err_stat_reason`` (why ``err_stat`` is missing), and
+    the grid maximum's height <M2/M1>_max with its bootstrap error.
     """
     v0s = np.asarray(v0s, dtype=np.float64)
     order = np.argsort(v0s)
     v0s = v0s[order]
     ratios = [np.asarray(ratios[j], dtype=np.float64) for j in order]
+    sizes = [r.size for r in ratios]
     mean = np.array([r.mean() if r.size else np.nan for r in ratios])
     out = parabola_peak(v0s, mean, n_fit)
-    rng = np.random.default_rng(seed)
+    empty = [f"{v:.3g}" for v, s in zip(v0s, sizes) if s == 0]
+    if empty:
+        out.update(cell=None, reason=f"v0 = {', '.join(empty)} c without a finite <M2/M1>")
+    out["interior"] = out["cell"] is not None
+    boot_reason = _bootstrap_reason(v0s, sizes, n_boot)
     vc_list: list[float] = []
     peak_list: list[float] = []
-    sizes = [r.size for r in ratios]
-    if n_boot > 0 and all(s >= 2 for s in sizes):
-        for row in bootstrap_means(ratios, n_boot, rng):
+    if boot_reason is None:  # every v0 has two realisations or more, so none is empty
+        for row in bootstrap_means(ratios, n_boot, np.random.default_rng(seed)):
             pk = parabola_peak(v0s, row, n_fit)
             vc_list.append(pk["v_c"])
             peak_list.append(pk["peak"])
     vcs, peaks = np.asarray(vc_list), np.asarray(peak_list)
-    out["err_stat"] = float(vcs.std(ddof=1)) if vcs.size > 1 else float("nan")
     cell = out["cell"]
+    out["err_stat"] = float(vcs.std(ddof=1)) if cell and vcs.size > 1 else float("nan")
+    out["err_stat_reason"] = boot_reason if out["interior"] else out["reason"]
     out["err_grid"] = float((cell[1] - cell[0]) / np.sqrt(12.0)) if cell else float("nan")
-    out["err"] = float(np.hypot(out["err_stat"], out["err_grid"])) if cell else out["err_stat"]
+    out["err"] = float(np.hypot(out["err_stat"], out["err_grid"]))
     out["peak_err"] = float(peaks.std(ddof=1)) if peaks.size > 1 else float("nan")
     out["n_boot"] = int(vcs.size)
-    out["interior"] = cell is not None
+    if not out["interior"]:
+        out["v_c"] = float("nan")
     return out
 
 

@@ -11,12 +11,15 @@
   spanning fragments alone (:func:`.taureport.class_tau_reports`); ``regions``: p(m) by
   region of the plate with the same report per region, the shares of fragments and mass
   (:func:`.regions.region_split`);
-* ``thickness``: per H: v_c +- bootstrap error and the peak height;
+* ``thickness``: per H: v_c +- its error and the peak height; where no v_c is placed
+  (:mod:`.critical`: a maximum at the edge of the grid) ``v_c`` is None and ``v_c_reason``
+  says why, as ``v_c_err_stat_reason`` does for a missing bootstrap error;
 * ``collapse`` (>= 2 H with an interior maximum): alpha and beta, directly (v_c ~ H^alpha,
   peak ~ H^beta) and by the collapse fit, in both mass units;
-* ``velocity_collapse``: per H and class, gamma of p_X = v0^gamma Psi(m v0^gamma) over
-  v0 > v_c and the master-curve fit (tau, x*, kappa), gamma and the master-curve
-  parameters with bootstrap-over-realisations errors (``collapse_boot`` resamples).
+* ``velocity_collapse``: per H (:mod:`.velocity`) and class, gamma of p_X = v0^gamma
+  Psi(m v0^gamma) over v0 > v_c and the master-curve fit (tau, x*, kappa), with
+  bootstrap-over-realisations errors (``collapse_boot`` resamples) where every v0 has two
+  realisations; ``reason`` where there is no collapse.
 
 Non-finite numbers become None so the dict is valid JSON.
 """
@@ -28,8 +31,7 @@ from typing import Any, TypedDict
 import numpy as np
 
 from ..jsonutil import jsonable
-from ..spec import CLASS_NAMES
-from .collapse import fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
+from .collapse import fit_thickness_collapse, power_law_fit
 from .critical import critical_velocity, split_velocity
 from .gof import N_GOF_DEFAULT
 from .massdist import MassDistribution, class_fractions_vs_delta, class_mass_fractions, point_massdist
@@ -39,6 +41,8 @@ from .regions import parse_regions, region_split
 from .tau import S_MIN_DEFAULT
 from .tau_ls import ls_window_scan
 from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_report
+from .velocity import COLLAPSE_BOOT
+from .velocity import velocity_collapse as collapse_above_vc
 
 
 class _PointRecord(TypedDict):
@@ -129,28 +133,30 @@ def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, p
 
 
 def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
-    """v_c, the peak of <M2/M1> and tau at v_c and at the largest v0 for thickness H."""
+    """v_c (None unless placed, with the reason: .critical), the peak of <M2/M1> and tau at
+    v_c and at the largest v0 for thickness H."""
     sub = [q for q in internal if q["H"] == H]
     v = [q["v0"] for q in sub]
     entry: dict[str, Any] = {"H": H, "n_v0": len(sub)}
     for unit in ("mp", "Mtot"):
         rat = [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub]
-        if len(sub) >= 1 and all(r.size for r in rat):
-            cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
-            if unit == "mp":
-                entry.update(
-                    {
-                        "v_c": cv["v_c"],
-                        "v_c_err": cv["err"],
-                        "v_c_err_stat": cv["err_stat"],
-                        "v_c_err_grid": cv["err_grid"],
-                        "v_c_cell": cv["cell"],
-                        "v_c_method": cv["method"],
-                        "interior": cv["interior"],
-                    }
-                )
-            entry[f"peak_{unit}"] = cv["peak"]
-            entry[f"peak_{unit}_err"] = cv["peak_err"]
+        cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
+        if unit == "mp":
+            entry.update(
+                {
+                    "v_c": cv["v_c"],
+                    "v_c_reason": cv["reason"],
+                    "v_c_err": cv["err"],
+                    "v_c_err_stat": cv["err_stat"],
+                    "v_c_err_stat_reason": cv["err_stat_reason"],
+                    "v_c_err_grid": cv["err_grid"],
+                    "v_c_cell": cv["cell"],
+                    "v_c_method": cv["method"],
+                    "interior": cv["interior"],
+                }
+            )
+        entry[f"peak_{unit}"] = cv["peak"]
+        entry[f"peak_{unit}_err"] = cv["peak_err"]
     sv = split_velocity(v, [q["_largest"] for q in sub], n_boot=n_boot, seed=seed)
     entry.update(
         {
@@ -162,7 +168,7 @@ def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
     )
     # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
     rows_H = [r for r in rows if r["H"] == H]
-    if "v_c" in entry and np.isfinite(entry["v_c"]):
+    if np.isfinite(entry["v_c"]):
         j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
         entry["v0_near_v_c"] = v[j]
         entry["tau_mle_at_v_c"] = rows_H[j]["tau_mle"]
@@ -215,83 +221,11 @@ def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any
     return col
 
 
-def _velocity_collapse_class(cls, sub, boot_md):
-    """The velocity collapse of p_cls(m) over the points ``sub`` above v_c (docs/model.md 10.4), or
-    None where too few bins are filled or the fit fails."""
-    xs = [q["md"].bin_centres for q in sub]
-    ps = [q["md"].p[cls] for q in sub]
-    ns = [q["md"].counts[cls] for q in sub]
-    # at least two velocities with three well-filled bins each
-    if sum(int((n >= 10).sum()) >= 3 for n in ns) < 2:
-        return None
-    boot_p = [[b.p[cls] for b in row] for row in boot_md] or None
-    try:
-        g = fit_velocity_collapse([q["v0"] for q in sub], xs, ps, counts_list=ns, boot_lists=boot_p, keep_boot=True)
-    except ValueError:
-        return None
-    g_boot = g.pop("gamma_boot", [])
-    if not g["determined"]:
-        note = (
-            "no collapse minimum inside gamma in [-6, 6]"
-            if g["at_bound"] or not np.isfinite(g["cost"])
-            else f"at gamma = {g['gamma']:.3g} consecutive rescaled curves share only "
-            f"{100 * g['common_range']:.0f} % of their ranges: not a collapse"
-        )
-        return {"gamma": None, "note": note}
-    gam = g["gamma"]
-    X = np.concatenate([x * q["v0"] ** gam for x, q in zip(xs, sub)])
-    Y = np.concatenate([p_ * q["v0"] ** (-gam) for p_, q in zip(ps, sub)])
-    Nn = np.concatenate(ns)
-    # master-curve resamples: each at its own gamma (so the error carries gamma's)
-    mboot = [
-        (
-            np.concatenate([x * q["v0"] ** gb for x, q in zip(xs, sub)]),
-            np.concatenate([b.p[cls] * q["v0"] ** (-gb) for b, q in zip(row, sub)]),
-            np.concatenate([b.counts[cls] for b in row]),
-        )
-        for gb, row in zip(g_boot, boot_md)
-        if np.isfinite(gb)
-    ]
-    g["master"] = fit_master_curve(X, Y, Nn, boot=mboot or None) if np.isfinite(g["cost"]) else None
-    return g
-
-
-def _velocity_collapse(t, internal, *, collapse_boot, seed) -> dict[str, Any] | None:
-    """The velocity collapse of the partial distributions for v0 > v_c at thickness t["H"]."""
-    vc = t.get("v_c", np.nan)
-    if not np.isfinite(vc):
-        return None
-    sub = [q for q in internal if q["H"] == t["H"] and q["v0"] > vc]
-    if len(sub) < 2:
-        return None
-    entry: dict[str, Any] = {"H": t["H"], "v0": [q["v0"] for q in sub], "velocity_unit": "c", "classes": {}}
-    # bootstrap over realisations (each v0 resampled on its own): p(m) per resample on the same edges
-    boot_md: list[list[MassDistribution]] = []
-    if collapse_boot > 0 and all(q["point"].n_realisations > 1 for q in sub):
-        rng_v = np.random.default_rng([seed, int(round(1000 * t["H"]))])
-        for _ in range(collapse_boot):
-            boot_md.append(
-                [
-                    point_massdist(
-                        q["point"].select(rng_v.integers(0, q["point"].n_realisations, q["point"].n_realisations)),
-                        edges=q["md"].bin_edges,
-                        per_realisation=False,
-                    )
-                    for q in sub
-                ]
-            )
-    for cls in ("all",) + CLASS_NAMES:
-        g = _velocity_collapse_class(cls, sub, boot_md)
-        if g is not None:
-            entry["classes"][cls] = g
-    return entry
-
-
 def sweep_summary(
     points,
     *,
     n_boot: int = 200,
-    collapse_boot: int = 30,
+    collapse_boot: int = COLLAPSE_BOOT,
     seed: int = 0,
     velocity_collapse: bool = True,
     include_singles: bool = False,
@@ -353,10 +287,20 @@ def sweep_summary(
             "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]",
         },
     }
-    good = [t for t in thick if t.get("interior") and np.isfinite(t.get("v_c", np.nan))]
+    good = [t for t in thick if t["interior"]]
     if len(good) >= 2:
         out["collapse"] = _thickness_collapse(good, internal, collapse_boot=collapse_boot, seed=seed)
     if velocity_collapse:
-        vcs = [_velocity_collapse(t, internal, collapse_boot=collapse_boot, seed=seed) for t in thick]
-        out["velocity_collapse"] = [e for e in vcs if e is not None]
+        out["velocity_collapse"] = [
+            collapse_above_vc(
+                t["H"],
+                [q["point"] for q in internal if q["H"] == t["H"]],
+                t["v_c"],
+                mds=[q["md"] for q in internal if q["H"] == t["H"]],
+                v_c_reason=t["v_c_reason"],
+                collapse_boot=collapse_boot,
+                seed=seed,
+            )
+            for t in thick
+        ]
     return jsonable(out)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 
 from .animation import animate, draw_frame, frames_figure
-from .data import Frames, NotTheStoredResult, Plate, check_same, plate_from_labels, recompute
+from .data import Frames, NotTheStoredResult, Plate, check_same, plate_from_labels, recompute, sweep_origin
 from .draw import classes_figure, draw_classes, draw_plate, draw_regions, plate_figure, regions_figure
 from .stored import stored_plate
 
@@ -72,6 +72,7 @@ __all__ = [
     "plate_from_labels",
     "stored_plate",
     "check_same",
+    "sweep_origin",
     "draw_plate",
     "draw_regions",
     "draw_classes",

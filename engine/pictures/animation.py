@@ -1,6 +1,6 @@
 """Picture 4, the breakup in time: the plate seen from above as it breaks, intact beams
-coloured by their axial strain (blue compressed, red stretched: the wave front shows),
-spheres by their final fragment; as an animation (GIF through Pillow, or MP4 through
+coloured by their axial strain (blue compressed, red stretched: the wave front shows; an
+unstrained beam is transparent), spheres by their final fragment; as an animation (GIF through Pillow, or MP4 through
 ffmpeg where it is installed) and as a panel of a few frames for print.
 """
 
@@ -14,7 +14,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from ..plots import LEGEND_FS, TITLE_FS
-from .views import SITE_STYLE, fragment_colours
+from .views import SITE_STYLE, fragment_colours, sphere_patches
 
 STRAIN_CMAP = "coolwarm"
 
@@ -25,18 +25,27 @@ def strain_scale(frames, quantile: float = 0.98) -> float:
     return float(np.quantile(vals, quantile)) if vals.size and np.quantile(vals, quantile) > 0 else 1e-3
 
 
+def beam_alpha(strain, scale: float) -> np.ndarray:
+    """A beam's opacity: |strain| / scale, at most 1, so that an unstrained beam (the colour
+    map's grey) leaves the spheres under it in view and the wave front stands out."""
+    return np.clip(np.abs(np.asarray(strain, dtype=float)) / scale, 0.0, 1.0)
+
+
 def draw_frame(ax, plate, frames, k: int, *, colours=None, scale=None, legend: bool = False):
-    """Frame ``k`` on a 2D Axes (top view): intact beams by strain, spheres by final fragment.
-    Returns the beams' LineCollection (its array holds the strains drawn)."""
+    """Frame ``k`` on a 2D Axes (top view): the spheres as discs of their radii in their final
+    fragment's colour (the highest on top), the intact beams over them coloured by strain,
+    as opaque as they are strained (:func:`beam_alpha`).  Returns the beams' LineCollection
+    (its array holds the strains drawn)."""
     if colours is None:
         colours, _ = fragment_colours(plate)
     scale = strain_scale(frames) if scale is None else scale
     pos = frames.pos[k]
     live = frames.intact[k]
     segs = np.stack([pos[frames.beam_i[live], :2], pos[frames.beam_j[live], :2]], axis=1)
-    lines = LineCollection(list(segs), cmap=STRAIN_CMAP, norm=Normalize(-scale, scale), linewidths=0.6, zorder=2)
+    lines = LineCollection(list(segs), cmap=STRAIN_CMAP, norm=Normalize(-scale, scale), linewidths=0.8, zorder=2)
     lines.set_array(frames.strain[k][live])
-    ax.scatter(pos[:, 0], pos[:, 1], s=2.0, c=colours, linewidths=0, zorder=1)
+    lines.set_alpha(beam_alpha(frames.strain[k][live], scale).tolist())
+    sphere_patches(ax, pos[:, :2], plate.radius, np.asarray(colours), np.argsort(pos[:, 2], kind="stable"))
     ax.add_collection(lines)
     ax.scatter([plate.site[0]], [plate.site[1]], label="impact site", **{**SITE_STYLE, "s": 90})
     s = plate.sample_bbox
@@ -73,8 +82,9 @@ def frames_figure(plate, frames, n: int = 4) -> Figure:
     scale = strain_scale(frames)
     for ax, k in zip(axes, panel_indices(frames.t.size, n)):
         lines = draw_frame(ax, plate, frames, k, colours=colours, scale=scale, legend=ax is axes[0])
-        if ax is not axes[0]:
+        if ax is not axes[0]:  # one y axis for the row: the neighbours' tick labels overlapped
             ax.set_ylabel("")
+            ax.tick_params(labelleft=False)
     _colourbar(fig, lines, list(axes))
     fig.suptitle(
         f"The breakup in time, seen from above (spheres in their final fragment's colour)\n{plate.title}",

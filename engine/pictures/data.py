@@ -33,7 +33,9 @@ class Plate:
 
     ``fragments`` is :class:`fraglab.engine.fragments.Fragments` (labels sorted by
     decreasing fragment mass: label 0 is the largest fragment); ``site`` the centre of the
-    sphere the projectile hits (docs/model.md 7); lengths in <d>.
+    sphere the projectile hits (docs/model.md 7); lengths in <d>.  ``origin`` names the
+    realisation as its user knows it (:func:`sweep_origin`: the sweep's seed and the
+    realisation's index) where the spec's seed is one derived from them.
     """
 
     spec: RealisationSpec
@@ -42,6 +44,7 @@ class Plate:
     mass: np.ndarray  # (N,) [rho_p <d>^3]
     fragments: Fragments
     site: np.ndarray  # (3,)
+    origin: str = ""
 
     @property
     def labels(self) -> np.ndarray:
@@ -55,9 +58,15 @@ class Plate:
     def title(self) -> str:
         s = self.spec
         return (
-            f"L = {s.sample.L:g}, H = {s.sample.H:g} <d>, v0 = {s.impact.v0:g} c, seed {s.seed}: "
+            f"L = {s.sample.L:g}, H = {s.sample.H:g} <d>, v0 = {s.impact.v0:g} c, {self.origin or f'seed {s.seed}'}: "
             f"{self.fragments.n} fragments"
         )
+
+
+def sweep_origin(sweep_seed: int, realisation: int) -> str:
+    """A sweep's realisation as its user names it (``Plate.origin``): its spec's seed is derived
+    from these two (:func:`fraglab.engine.sweepgrid.realisation_seed`), 19 digits nobody typed."""
+    return f"sweep seed {sweep_seed}, realisation {realisation}"
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,15 @@ so that tests compare them with ``fragments.identify``.  ``*_figure`` helpers bu
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Patch, Rectangle
+from matplotlib.transforms import Bbox
+from mpl_toolkits.mplot3d import proj3d
 
 from ..analysis.massdist import point_massdist
 from ..analysis.point import PointData
@@ -260,15 +265,55 @@ def draw_classes(ax, plate, *, legend: bool = True):
     return colours
 
 
+def scene_extent(ax, renderer) -> Bbox:
+    """What a 3D Axes drew, in display units: the projected corners of its box of limits and
+    its three axes (ticks and labels).  Its square Axes box holds blank bands above and below a
+    flat plate."""
+    corners = np.array(list(itertools.product(ax.get_xlim3d(), ax.get_ylim3d(), ax.get_zlim3d())))
+    x, y, _ = proj3d.proj_transform(corners[:, 0], corners[:, 1], corners[:, 2], ax.get_proj())
+    xy = ax.transData.transform(np.column_stack([x, y]))
+    box = Bbox.from_extents(*xy.min(axis=0), *xy.max(axis=0))
+    return Bbox.union([box] + [a.get_tightbbox(renderer) for a in (ax.xaxis, ax.yaxis, ax.zaxis)])
+
+
+def fit_height(fig, ax, legend, title, pad: float = 0.12) -> None:
+    """Crop the blank bands of the 3D ``ax``: the figure becomes as tall as the drawn scene
+    (:func:`scene_extent`) between the ``legend`` below it and the ``title`` above it, ``pad``
+    inches apart; the Axes keeps its size in inches, so the scene keeps its scale."""
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    dpi, box = fig.dpi, ax.get_window_extent(r).frozen()  # the live box follows the figure size
+    scene = scene_extent(ax, r)
+    lo, hi = (scene.y0 - box.y0) / dpi, (scene.y1 - box.y0) / dpi  # inches above the box's bottom
+    legend_h, title_h = legend.get_window_extent(r).height / dpi, title.get_window_extent(r).height / dpi
+    width = fig.get_figwidth()
+    height = legend_h + (hi - lo) + title_h + 4 * pad
+    fig.set_size_inches(width, height)
+    bottom = legend_h + 2 * pad - lo
+    ax.set_position((box.x0 / dpi / width, bottom / height, box.width / dpi / width, box.height / dpi / height))
+    legend.set_bbox_to_anchor((0.5, pad / height), transform=fig.transFigure)
+    title.set_y(1.0 - pad / height)
+
+
 def classes_figure(plate) -> Figure:
-    """Picture 3 as a Figure."""
+    """Picture 3 as a Figure, as tall as the 3D view is drawn (:func:`fit_height`), the
+    legend below it."""
     fig = Figure(figsize=(9.0, 6.4))
-    ax = fig.add_subplot(projection="3d")
-    fig.subplots_adjust(left=0.0, right=1.0, top=0.97, bottom=0.1)
+    ax = fig.add_axes((0.0, 0.1, 1.0, 0.87), projection="3d")  # not a subplot: fit_height moves it
     draw_classes(ax, plate, legend=False)
-    fig.legend(*ax.get_legend_handles_labels(), fontsize=LEGEND_FS, loc="lower center", ncol=2, frameon=False)
-    fig.suptitle(
+    legend = fig.legend(
+        *ax.get_legend_handles_labels(),
+        fontsize=LEGEND_FS,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=2,
+        frameon=False,
+    )
+    title = fig.suptitle(
         f"The largest fragment of each class with its bounding box (docs/model.md 10.6)\n{plate.title}",
         fontsize=TITLE_FS + 1,
+        va="top",
     )
+    fit_height(fig, ax, legend, title)
     return fig

@@ -67,7 +67,8 @@ def fragment_colours(plate, n_distinct: int = len(DISTINCT), min_size: int = 2):
     return table[plate.labels], distinct
 
 
-def _sphere_patches(ax, xy, radius, colours, order):
+def sphere_patches(ax, xy, radius, colours, order):
+    """Discs of the spheres' radii at ``xy`` (data units), painted in ``order`` (the last on top)."""
     coll = EllipseCollection(
         2 * radius[order],
         2 * radius[order],
@@ -91,7 +92,7 @@ def draw_spheres(ax, plate, colours, view: str = "top", *, site: bool = True, la
     h, v, d, last_high, title = VIEWS[view]
     pos, r = plate.pos0, plate.radius
     order = np.argsort(pos[:, d] if last_high else -pos[:, d], kind="stable")
-    _sphere_patches(ax, pos[:, [h, v]], r, np.asarray(colours), order)
+    sphere_patches(ax, pos[:, [h, v]], r, np.asarray(colours), order)
     lo, hi = pos.min(axis=0) - r.max(), pos.max(axis=0) + r.max()
     ax.set_xlim(lo[h], hi[h])
     ax.set_ylim(lo[v], hi[v])

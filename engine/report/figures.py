@@ -13,14 +13,13 @@ import logging
 import math
 import os
 
-import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
 from .. import plots
 from ..analysis.massdist import point_massdist
 from ..spec import CLASS_NAMES
-from .items import singles_fraction
+from .items import quotes_tau, singles_fraction
 from .text import hname
 
 log = logging.getLogger(__name__)
@@ -40,11 +39,13 @@ def _of_H(points, H):
 
 def fig_critical(points, item1: dict, out_dir: str) -> str:
     """Item 1: <M2/M1> against v0 per H with v_c dotted (plots.moments), and v_c(H) with its
-    errors and the fitted power law, beside v_split(H) (m_max/M_tot = 1/2)."""
+    errors (the grid cell's part where the statistical one is not determined, said in the
+    legend) and the fitted power law, beside v_split(H) (m_max/M_tot = 1/2); the legend
+    below the panel."""
     fig = Figure(figsize=(12.0, 4.6))
     ax, bx = fig.subplots(1, 2)
     plots.moments(ax, points)
-    vc = [t for t in item1["v_c"] if t["interior"] and t["v_c"] is not None]
+    vc = [t for t in item1["v_c"] if t["v_c"] is not None]
     split = [t for t in item1["v_c"] if t["v_split"] is not None]  # JSON-able: None where not determined
     if split:
         bx.errorbar(
@@ -59,14 +60,16 @@ def fig_critical(points, item1: dict, out_dir: str) -> str:
         )
     if vc:
         H = np.array([t["H"] for t in vc])
+        grid_only = [f"{t['H']:g}" for t in vc if t["v_c_err"] is None]
         bx.errorbar(
             H,
             [t["v_c"] for t in vc],
-            yerr=[t["v_c_err"] or 0.0 for t in vc],
+            yerr=[t["v_c_err"] if t["v_c_err"] is not None else t["v_c_err_grid"] for t in vc],
             fmt="o",
             capsize=3,
             color="black",
-            label="v_c(H)",
+            label="v_c(H)"
+            + (f"; at H = {', '.join(grid_only)} the bar is the grid cell's part only" if grid_only else ""),
         )
         fit = item1["fit"]
         if fit and fit.get("exponent") is not None and fit.get("prefactor") is not None:
@@ -81,7 +84,8 @@ def fig_critical(points, item1: dict, out_dir: str) -> str:
         bx.text(0.5, 0.5, "no thickness with an interior maximum", transform=bx.transAxes, ha="center")
     if vc or split:
         plots.log_axes(bx)
-        bx.legend(fontsize=plots.LEGEND_FS)
+        # below the panel: a legend inside would hide the few points a campaign has
+        bx.legend(fontsize=plots.LEGEND_FS, loc="upper center", bbox_to_anchor=(0.5, -0.15), frameon=False)
     bx.set_xlabel("plate thickness H [<d>]")
     bx.set_ylabel(r"transition velocity $/c$")
     bx.set_title("v_c(H): maximum of <M2/M1>; v_split(H)", fontsize=plots.TITLE_FS)
@@ -110,22 +114,20 @@ def fig_massdist(points, H: float, v0s: list, out_dir: str, name: str, n_gof: in
     return _save(fig, out_dir, name)
 
 
-def fig_tau_v0(item3: dict, out_dir: str) -> str:
+def fig_tau_v0(item3: dict, out_dir: str) -> str | None:
     """Item 3: tau against v0 per H, only where the verdict quotes one (filled: power law,
-    open: power law with cut-off)."""
+    open: power law with cut-off); None, no figure, where no verdict quotes a tau (the
+    section says so, :func:`.tables.md_tau`)."""
+    quoted = [r for r in item3["tau_v0"] if quotes_tau(r["verdict"])]
+    if not quoted:
+        return None
     fig = Figure(figsize=(6.4, 4.6))
     ax = fig.subplots()
     Hs = sorted({r["H"] for r in item3["tau_v0"]})
-    cmap = matplotlib.colormaps["plasma"]
-    n = 0
     for j, H in enumerate(Hs):
-        c = cmap(j / max(len(Hs), 1))
+        c = plots.curve_colour(j, len(Hs), "plasma")
         for kind, mfc in (("power_law", c), ("cutoff", "none")):
-            rs = [
-                r
-                for r in item3["tau_v0"]
-                if r["H"] == H and r["verdict"].get("kind") == kind and r["verdict"].get("tau") is not None
-            ]
+            rs = [r for r in quoted if r["H"] == H and r["verdict"]["kind"] == kind]
             if rs:
                 ax.errorbar(
                     [r["v0"] for r in rs],
@@ -137,11 +139,7 @@ def fig_tau_v0(item3: dict, out_dir: str) -> str:
                     capsize=2,
                     label=f"H = {H:g}" + (" (cut-off)" if kind == "cutoff" else ""),
                 )
-                n += len(rs)
-    if not n:
-        ax.text(0.5, 0.5, "no verdict quotes a τ", transform=ax.transAxes, ha="center")
-    else:
-        ax.legend(fontsize=plots.LEGEND_FS)
+    ax.legend(fontsize=plots.LEGEND_FS)
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel(r"$\tau$ (discrete MLE, bootstrap error)")
     ax.set_title("τ(v0) where the verdict quotes one", fontsize=plots.TITLE_FS)
@@ -154,7 +152,6 @@ def fig_mean_rescaled(points, item3: dict, out_dir: str) -> str:
     Hs = sorted({item3["thin"], item3["thick"]})
     fig = Figure(figsize=(5.2 * len(Hs), 4.4))
     axes = fig.subplots(1, len(Hs), squeeze=False)[0]
-    cmap = matplotlib.colormaps["viridis"]
     for ax, H in zip(axes, Hs):
         res = next(r for r in item3["mean_rescaling"] if r["H"] == H)
         pts = [p for p in _of_H(points, H) if p.v0 in res["v0"]]
@@ -167,7 +164,7 @@ def fig_mean_rescaled(points, item3: dict, out_dir: str) -> str:
                 "o-",
                 ms=3,
                 lw=0.8,
-                color=cmap(0.85 * j / max(len(pts) - 1, 1)),
+                color=plots.curve_colour(j, len(pts)),
                 label=f"v0/c = {p.v0:.3g}",
             )
         plots.log_axes(ax)
@@ -217,10 +214,11 @@ def fig_subsets(points, H: float, out_dir: str, n_gof: int) -> str:
     return _save(fig, out_dir, f"subsets_{hname(H)}.png")
 
 
-def fig_velocity_collapse(points, H: float, out_dir: str) -> str:
-    """Item 5: the velocity collapse per class with the master curve (plots.collapse)."""
+def fig_velocity_collapse(points, H: float, result: dict, out_dir: str) -> str:
+    """Item 5: the velocity collapse per class with the master curve (plots.collapse), of the
+    summary's numbers ``result`` (its velocity_collapse entry of H)."""
     fig = Figure(figsize=(9.5, 7.5))
-    plots.collapse(fig, points, H)
+    plots.collapse(fig, points, H, result=result)
     fig.tight_layout()
     return _save(fig, out_dir, f"velocity_collapse_{hname(H)}.png")
 
@@ -230,13 +228,12 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
     v0/v_c per H: how the residue gives way to small fragments approaching v_c."""
     fig = Figure(figsize=(12.0, 4.4))
     ax, bx = fig.subplots(1, 2, sharex=True)
-    cmap = matplotlib.colormaps["plasma"]
-    vcs = {t["H"]: t.get("v_c") for t in summary["thickness"] if t.get("interior")}
+    vcs = {t["H"]: t["v_c"] for t in summary["thickness"] if t["v_c"] is not None}
     rows = {(r["H"], r["v0"]): r for r in summary["points"]}
     for j, H in enumerate(sorted(vcs)):
         pts = _of_H(points, H)
         x = [p.v0 / vcs[H] for p in pts]
-        c = cmap(j / max(len(vcs), 1))
+        c = plots.curve_colour(j, len(vcs), "plasma")
         lf = [rows[(p.H, p.v0)]["largest_fraction"] for p in pts]
         le = [rows[(p.H, p.v0)]["largest_fraction_err"] or 0.0 for p in pts]
         ax.errorbar(
@@ -290,12 +287,15 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
                 f"p(m) at v_c and 0.5 c, H = {H:g}",
             )
         )
-    figs["3"].append((fig_tau_v0(it3, out_dir), "τ(v0) per H where the verdict quotes one"))
+    name = fig_tau_v0(it3, out_dir)
+    if name:
+        figs["3"].append((name, "τ(v0) per H where the verdict quotes one"))
     figs["3"].append((fig_mean_rescaled(points, it3, out_dir), "p(m) rescaled by the mean fragment mass"))
     figs["4"].append((fig_shares(items["4"], out_dir), "share of the fragments and of the mass per class"))
     for H in sorted({p.H for p in points}):
         figs["4"].append((fig_subsets(points, H, out_dir, n_gof), f"p_X(m) per class, H = {H:g}"))
-        figs["5"].append((fig_velocity_collapse(points, H, out_dir), f"velocity collapse, H = {H:g}"))
+        vel = next(e for e in summary["velocity_collapse"] if e["H"] == H)
+        figs["5"].append((fig_velocity_collapse(points, H, vel, out_dir), f"velocity collapse, H = {H:g}"))
     figs["6"].append((fig_below(points, summary, out_dir), "m_max/M_tot and single spheres against v0/v_c"))
     how = items["9"]["how"]
     if how is not None:

@@ -19,6 +19,7 @@ import numpy as np
 from ..analysis.collapse import collapse_cost, power_law_fit
 from ..analysis.compare import ALTERNATIVES
 from ..analysis.massdist import mass_fractions, point_massdist
+from ..analysis.velocity import gamma_error_text
 from ..spec import CLASS_NAMES
 
 #: Bins with fewer fragments are left out of the mean-mass rescaling, as of the velocity
@@ -41,9 +42,8 @@ def nearest(rows: list[dict], v0: float) -> dict:
 
 
 def _vc(t: dict) -> float:
-    """v_c of a thickness entry of the summary, NaN unless the maximum is interior."""
-    v = t.get("v_c")
-    return v if v is not None and t.get("interior") else float("nan")
+    """v_c of a thickness entry of the summary, NaN where none is placed (None in JSON)."""
+    return t["v_c"] if t["v_c"] is not None else float("nan")
 
 
 def item_critical(summary: dict) -> dict:
@@ -64,8 +64,10 @@ def item_critical(summary: dict) -> dict:
         "H",
         "n_v0",
         "v_c",
+        "v_c_reason",
         "v_c_err",
         "v_c_err_stat",
+        "v_c_err_stat_reason",
         "v_c_err_grid",
         "v_c_cell",
         "v_c_method",
@@ -80,7 +82,7 @@ def item_critical(summary: dict) -> dict:
     vcs = [{k: t.get(k) for k in keys} for t in summary["thickness"]]
     col = summary.get("collapse")
     fit = col["direct"]["alpha"] if col else None
-    used = [t["H"] for t in vcs if t["interior"] and t["v_c"] is not None]
+    used = [t["H"] for t in vcs if t["v_c"] is not None]
     split = [t for t in vcs if t["v_split"] is not None and np.isfinite(t["v_split"])]
     fit_split = (
         power_law_fit([t["H"] for t in split], [t["v_split"] for t in split], [t["v_split_err"] for t in split])
@@ -131,6 +133,11 @@ def item_collapse(summary: dict, critical: dict) -> dict:
             "criterion": "|alpha_collapse - alpha_v_c| <= 2 sqrt(err_1^2 + err_2^2)",
         }
     return out
+
+
+def quotes_tau(v: dict | None) -> bool:
+    """Whether a verdict quotes a tau (a power law, or a power law with cut-off)."""
+    return v is not None and v.get("kind") in ("power_law", "cutoff") and v.get("tau") is not None
 
 
 def _tau_row(r: dict) -> dict:
@@ -259,24 +266,16 @@ def item_subsets(summary: dict) -> dict:
 
 def item_velocity_collapse(summary: dict) -> dict:
     """Item 5: gamma of p_X = v0^gamma Psi(m v0^gamma) per H and class (all fragments too) with
-    bootstrap errors, and the master-curve fit Psi = A x^-tau exp(-(x/x*)^kappa); where a fit
-    is missing, why."""
-    done = {e["H"]: e for e in summary.get("velocity_collapse", [])}
-    out = []
-    for t in summary["thickness"]:
-        e = done.get(t["H"])
-        if e is None:
-            out.append({"H": t["H"], "reason": "fewer than two v0 above v_c", "classes": {}})
-            continue
-        classes = {}
-        for cls in ("all",) + CLASS_NAMES:
-            g = e["classes"].get(cls)
-            if g is None:
-                classes[cls] = {"gamma": None, "note": "not fitted: fewer than two v0 with three bins of 10 fragments"}
-            else:
-                classes[cls] = g
-        out.append({"H": t["H"], "v0": e["v0"], "classes": classes})
-    return {"by_H": out}
+    its error and how it was found, and the master-curve fit Psi = A x^-tau exp(-(x/x*)^kappa);
+    where a fit is missing, why (:mod:`fraglab.engine.analysis.velocity`)."""
+    return {
+        "by_H": [
+            {"H": e["H"], "reason": e["reason"], "classes": {}}
+            if e["reason"]
+            else {"H": e["H"], "v0": e["v0"], "classes": e["classes"], "bootstrap_note": e["bootstrap_note"]}
+            for e in summary["velocity_collapse"]
+        ]
+    }
 
 
 def singles_fraction(p) -> float | None:
@@ -377,9 +376,9 @@ def item_predictions(items: dict) -> dict:
             {
                 "quantity": "v_c / c",
                 "H": t["H"],
-                "value": t["v_c"] if t["interior"] else None,
-                "err": t["v_c_err"] if t["interior"] else None,
-                "note": "" if t["interior"] else "maximum at the edge of the grid",
+                "value": t["v_c"],
+                "err": t["v_c_err"],
+                "note": t["v_c_reason"] or (f"error: {t['v_c_err_stat_reason']}" if t["v_c_err_stat_reason"] else ""),
             }
         )
         crossed = t["v_split"] is not None and math.isfinite(t["v_split"])
@@ -433,7 +432,7 @@ def item_predictions(items: dict) -> dict:
                     "H": e["H"],
                     "value": g.get("gamma"),
                     "err": g.get("gamma_err"),
-                    "note": g.get("note", e.get("reason", "")),
+                    "note": g["note"] if g.get("gamma") is None else gamma_error_text(g),
                 }
             )
     return {"rows": rows}

@@ -4,7 +4,9 @@
 
 from __future__ import annotations
 
+from ..analysis.velocity import gamma_error_text
 from ..spec import CLASS_NAMES
+from .items import quotes_tau
 from .text import ND, finite, num, pct, pm, table, tau_cell
 
 TITLES = {
@@ -31,6 +33,14 @@ def _section(key: str, body: list[str], figs=None) -> str:
     return "\n\n".join(p for p in parts if p) + "\n"
 
 
+def _vc_errors(t: dict) -> str:
+    """The statistical and grid parts of v_c's error, each with why it is missing."""
+    if not t["interior"]:
+        return ND
+    stat = num(t["v_c_err_stat"], 2) if finite(t["v_c_err_stat"]) else f"{ND} ({t['v_c_err_stat_reason']})"
+    return f"{stat}, {num(t['v_c_err_grid'], 2)}"
+
+
 def md_critical(it: dict, figs=None) -> str:
     pts = table(
         ["H", "v0/c", "realisations", "<n_frag>", "<M2/M1> [m_p]"],
@@ -51,12 +61,12 @@ def md_critical(it: dict, figs=None) -> str:
             [
                 f"{t['H']:g}",
                 t["n_v0"],
-                pm(t["v_c"], t["v_c_err"]) if t["interior"] else ND,
-                f"{num(t['v_c_err_stat'], 2)}, {num(t['v_c_err_grid'], 2)}" if t["interior"] else ND,
+                pm(t["v_c"], t["v_c_err"] if finite(t["v_c_err"]) else 0.0) if t["interior"] else ND,
+                _vc_errors(t),
                 (
                     f"{t['v_c_method']} in [{t['v_c_cell'][0]:.3g}, {t['v_c_cell'][1]:.3g}]"
                     if t["interior"]
-                    else "maximum at the edge of the v0 grid: not a peak"
+                    else f"no v_c: {t['v_c_reason']}"
                 ),
                 pm(t["peak_mp"], t["peak_mp_err"]),
                 pm(t["v_split"], t["v_split_err"]) if finite(t["v_split"]) else ND,
@@ -211,7 +221,12 @@ def md_tau(it: dict, figs=None) -> str:
         "the rms is the square root of the collapse cost (variance of ln p between curves, bins of at "
         "least 10 fragments). A ratio well below 1 means that the rescaling collapses the curves."
     )
-    return _section("3", [at, note, tv, resc_note, resc], figs)
+    none = (
+        ""
+        if any(quotes_tau(r["verdict"]) for r in it["tau_v0"])
+        else "No verdict quotes a τ at any point, so τ(v0) has no figure."
+    )
+    return _section("3", [at, note, tv, none, resc_note, resc], figs)
 
 
 def md_subsets(it: dict, figs=None) -> str:
@@ -274,19 +289,20 @@ def md_velocity(it: dict, figs=None) -> str:
     rows = []
     for e in it["by_H"]:
         if not e["classes"]:
-            rows.append([f"{e['H']:g}", "all", f"not determined: {e['reason']}"] + [ND] * 5)
+            rows.append([f"{e['H']:g}", "all", f"not determined: {e['reason']}"] + [ND] * 6)
         for cls, g in e["classes"].items():
             if g.get("gamma") is None:
-                rows.append([f"{e['H']:g}", cls, f"not determined: {g.get('note', '')}"] + [ND] * 5)
+                rows.append([f"{e['H']:g}", cls, f"not determined: {g['note']}"] + [ND] * 6)
                 continue
             rows.append(
-                [f"{e['H']:g}", cls, f"{pm(g['gamma'], g.get('gamma_err'))} ({g.get('n_boot', 0)} resamples)"]
-                + _master(g.get("master"))
+                [f"{e['H']:g}", cls, pm(g["gamma"], g.get("gamma_err")), gamma_error_text(g)] + _master(g.get("master"))
             )
-    t = table(["H", "fragments", "γ", "Ψ: τ", "x*", "κ", "A", "χ²/dof (p)"], rows)
+    t = table(["H", "fragments", "γ", "γ's error", "Ψ: τ", "x*", "κ", "A", "χ²/dof (p)"], rows)
     note = (
-        "γ by the collapse cost over the v0 above v_c, its error the bootstrap over realisations; Ψ = A x^-τ "
-        "exp(-(x/x*)^κ) fitted to the collapsed points (errors: bootstrap with γ refitted, docs/analysis.md). "
+        "γ by the collapse cost over the v0 above v_c; its error the bootstrap over realisations where every "
+        "v0 has two realisations, else the half-width where the cost rises by 10 % (the table says which). "
+        "Ψ = A x^-τ exp(-(x/x*)^κ) fitted to the collapsed points (errors: bootstrap with γ refitted, "
+        "docs/analysis.md). "
         "Where the data show no cut-off, x* and κ are not determined; a parameter whose error exceeds its size "
         "is not determined either."
     )

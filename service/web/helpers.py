@@ -3,10 +3,11 @@ the same-origin test of the CSRF check and the local redirect after login."""
 
 from __future__ import annotations
 
-import math
 import re
 import time
 import urllib.parse
+
+from fraglab.engine.textfmt import pm
 
 from ..middleware import parse_host
 
@@ -20,12 +21,9 @@ def iso_time(t) -> str:
 
 
 def fmt_num(x, err=None, digits=3) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "–"
-    s = f"{x:.{digits}g}"
-    if err is not None and not (isinstance(err, float) and not math.isfinite(err)):
-        s += f" ± {err:.2g}"
-    return s
+    """The template filter ``num``: :func:`fraglab.engine.textfmt.pm` ("–" for no number, no ±
+    where the error is missing or zero)."""
+    return pm(x, err, digits, missing="–")
 
 
 _LOCAL_PATH = re.compile(r"/(?![/\\])[A-Za-z0-9._~!$&'()*+,;=:@%/?-]*")

@@ -13,6 +13,7 @@ are removed first).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue as queue_mod
 import shutil
@@ -39,6 +40,7 @@ class Job:
     spec: object
     stored_mass: object
     animate: bool
+    origin: str = ""  # the pictures' name of the realisation (engine.pictures.sweep_origin)
     state: str = "queued"
     progress: dict = field(default_factory=dict)
     error: str = ""
@@ -68,8 +70,9 @@ class PictureJobs:
     def have(self, spec_hash: str, kinds) -> bool:
         return all(self.path(spec_hash, k).exists() for k in kinds)
 
-    def request(self, spec, stored_mass, animate: bool = False) -> Job:
-        """The job that makes the pictures of ``spec`` (a done job when they are cached)."""
+    def request(self, spec, stored_mass, animate: bool = False, origin: str = "") -> Job:
+        """The job that makes the pictures of ``spec`` (a done job when they are cached), their
+        titles naming the realisation by ``origin``."""
         key = spec.spec_hash()
         want = STILL + (ANIMATION if animate else ())
         with self.lock:
@@ -78,7 +81,7 @@ class PictureJobs:
                 return Job(key, spec, stored_mass, animate, state="done")
             if job is not None and job.state in ("queued", "running", "failed") and (job.animate or not animate):
                 return job  # a failed job stays failed: a recomputation is deterministic
-            job = Job(key, spec, stored_mass, animate)
+            job = Job(key, spec, stored_mass, animate, origin)
             try:
                 self.pending.put_nowait(job)
             except queue_mod.Full:
@@ -108,6 +111,7 @@ class PictureJobs:
         try:
             plate, _, frames = self.runner(job.spec, job.animate, job.progress.update)
             check_same(plate, job.stored_mass, "the stored result")
+            plate = dataclasses.replace(plate, origin=job.origin)
             d = self.root / job.key
             d.mkdir(parents=True, exist_ok=True)
             with figures._render_lock:

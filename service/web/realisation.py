@@ -16,7 +16,7 @@ import urllib.parse
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, HTMLResponse, Response
-from fraglab.engine.pictures import KINDS, STILL
+from fraglab.engine.pictures import KINDS, STILL, sweep_origin
 from starlette.concurrency import run_in_threadpool
 
 from ..deps import Readable, Services, Svc
@@ -107,14 +107,15 @@ def _realisation_page(pages: Pages, svc: Services, sweep_id, H, v0, k, animate):
         result = svc.queue.get_result(task["spec_hash"])
     except CorruptResult as e:
         result, ctx["message"] = None, str(e)
-    spec = svc.queue.sweep_spec(sweep_id).point_spec(task["h"], task["v0"], k)
+    sweep = svc.queue.sweep_spec(sweep_id)
+    spec = sweep.point_spec(task["h"], task["v0"], k)
     if result is None or spec.spec_hash() != task["spec_hash"]:
         ctx.setdefault("message", "the stored result of this realisation cannot be found")
         return pages.render("realisation.html", ctx)
     jobs = svc.picture_jobs
     try:
         animate = animate or jobs.have(task["spec_hash"], ANIMATION)
-        job = jobs.request(spec, result.fragment_mass, animate)
+        job = jobs.request(spec, result.fragment_mass, animate, sweep_origin(sweep.seed, k))
     except OSError as e:  # an unusable exports/: the storage, said on the page
         return pages.error(
             503,
