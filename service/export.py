@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 from fraglab.engine.jsonutil import jsonable
-from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
+from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION, source_digest
 
 from .data.states import TERMINAL, SweepState
 from .data.views import SweepView
@@ -186,8 +186,9 @@ def sweep_summary_json(queue: Queue, sweep_id: str, data_dir: str | os.PathLike)
     view = queue.get_sweep(sweep_id, detail=False)
     if view is None:
         return None
-    # The analysis (bootstrap errors) takes a while on big sweeps: cache it per result count.
-    cache = exports_dir(data_dir) / f"{sweep_id}-{view.counts.succeeded}.summary.json"
+    # The analysis (bootstrap errors) takes a while on big sweeps: cache it per result count and
+    # per digest of the analysis code, so that a summary made by other code is never served.
+    cache = exports_dir(data_dir) / f"{sweep_id}-{view.counts.succeeded}-{source_digest('analysis')}.summary.json"
     try:
         summary = json.loads(cache.read_text())
     except (OSError, ValueError):

@@ -111,15 +111,20 @@ def _rising(result, v0: float):
     return dataclasses.replace(result, fragment_mass=m, total_mass=float(m.sum()))
 
 
-def test_api_and_web_page_state_no_v_c(tmp_path):
-    """The API's JSON has ``v_c: null`` with the reason (it said ``v_c: 0.5``); the web page says
-    "no v_c" with the reason, where it showed "v_c = 0.2 ± 0 c ... (not a peak)"."""
+def _below_v_c(tmp_path):
+    """A service whose one sweep (6 results) has <M2/M1> rising over its v0 grid."""
     c, q, settings = make(tmp_path)
     spec = SweepSpec(thicknesses=(3.0,), velocities=(0.1, 0.2, 0.5), realisations=2, seed=1, sample={"L": 6.0})
     view, _ = q.submit_sweep(spec, name="below v_c")
     while (t := q.claim("w1", 30)) is not None:
         q.complete(t, _rising(synthetic_result(t.spec_hash, seed=t.id, n_fragments=4), t.v0))
-    auth = {"Authorization": f"Bearer {read_token(settings.data_dir)}"}
+    return c, view, settings, {"Authorization": f"Bearer {read_token(settings.data_dir)}"}
+
+
+def test_api_and_web_page_state_no_v_c(tmp_path):
+    """The API's JSON has ``v_c: null`` with the reason (it said ``v_c: 0.5``); the web page says
+    "no v_c" with the reason, where it showed "v_c = 0.2 ± 0 c ... (not a peak)"."""
+    c, view, settings, auth = _below_v_c(tmp_path)
     body = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()
     (t,) = body["summary"]["thickness"]
     reason = "the maximum of <M2/M1> is at the highest v0 of the grid (0.5 c): not a peak (extend the v0 range up)"
@@ -127,3 +132,18 @@ def test_api_and_web_page_state_no_v_c(tmp_path):
     page = html.unescape(c.get(f"/sweeps/{view.id}?fragment=results").text)
     item = re.search(r"<li>H = 3: (.*?)</li>", page).group(1)
     assert item.startswith(f"no v_c: {reason}; highest <M2/M1> = ") and "v_c =" not in item
+
+
+def test_what_older_code_cached_is_not_served(tmp_path):
+    """The summary and the figures are cached per result count: a store upgraded in place served
+    the old code's ``v_c: 0.5`` and its dotted line until the next result.  The caches are keyed by
+    the digest of the code that made them too."""
+    c, view, settings, auth = _below_v_c(tmp_path)
+    exports = settings.data_dir / "exports"
+    (exports / "figures").mkdir(parents=True, exist_ok=True)
+    (exports / f"{view.id}-6.summary.json").write_text(json.dumps({"thickness": [{"H": 3.0, "v_c": 0.5}]}))
+    (exports / "figures" / f"{view.id}-6-moments.png").write_bytes(b"\x89PNG\r\n\x1a\nold code's figure")
+    (t,) = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()["summary"]["thickness"]
+    assert t["v_c"] is None and t["v_c_reason"]
+    png = c.get(f"/sweeps/{view.id}/figures/moments.png").content
+    assert png.startswith(b"\x89PNG") and b"old code" not in png

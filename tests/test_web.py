@@ -11,6 +11,7 @@ import sqlite3
 
 from fastapi.testclient import TestClient
 from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.version import source_digest
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
@@ -266,13 +267,14 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     r = c.get(url)
     assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
     d = settings.data_dir / "exports" / "figures"
-    first = sorted(d.glob(f"{sid}-4-moments.png"))
+    digest = source_digest("figures")
+    first = sorted(d.glob(f"{sid}-4-{digest}-moments.png"))
     assert len(first) == 1
     mtime = first[0].stat().st_mtime_ns
     assert c.get(url).content == r.content and first[0].stat().st_mtime_ns == mtime  # served from the cache
     finish(q, 1, seed0=10)
     assert c.get(url).status_code == 200
-    assert [p.name for p in d.glob(f"{sid}-*-moments.png")] == [f"{sid}-5-moments.png"]
+    assert [p.name for p in d.glob(f"{sid}-*-moments.png")] == [f"{sid}-5-{digest}-moments.png"]
     assert c.get(f"/sweeps/{sid}/figures/massdist.png?H=7").status_code == 404
     assert c.get(f"/sweeps/{sid}/figures/nosuch.png").status_code == 404
     for kind in figures.KINDS:

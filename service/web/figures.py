@@ -1,6 +1,6 @@
 """Figures of a sweep for the web pages: the plots of ``fraglab plot`` (engine/figures.py),
 rendered on the server from the store and cached on disk until the sweep's result
-count changes (``<data>/exports/figures/<id>-<n results>-<kind>[-H<H>].png``).
+count or the figures' code changes (``<data>/exports/figures/<id>-<n results>-<digest>-<kind>[-H<H>].png``).
 
 Rendering is blocking (matplotlib): the pages call :func:`figure_png` from a thread of
 the pool, never on the event loop, and one lock serialises matplotlib (pyplot is not
@@ -12,6 +12,8 @@ from __future__ import annotations
 import os
 import threading
 from pathlib import Path
+
+from fraglab.engine.version import source_digest
 
 from ..data.views import SweepView
 from ..export import exports_dir
@@ -38,9 +40,11 @@ def _h_tag(H: float | None) -> str:
 
 
 def figure_path(data_dir, view: SweepView, kind: str, H: float | None) -> Path:
+    """The cached PNG, per result count and per digest of the figures' code (a figure drawn by
+    other code is never served)."""
     d = exports_dir(data_dir) / "figures"
     d.mkdir(exist_ok=True)
-    return d / f"{view.id}-{view.counts.succeeded}-{kind}{_h_tag(H)}.png"
+    return d / f"{view.id}-{view.counts.succeeded}-{source_digest('figures')}-{kind}{_h_tag(H)}.png"
 
 
 def figure_png(queue, data_dir, view: SweepView, kind: str, H: float | None) -> Path:
