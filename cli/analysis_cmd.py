@@ -4,24 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
+
+from .text import usage_error
 
 PLOT_KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")
 REGION_VARIABLES = ("r_plane", "r_3d", "depth")  # as fraglab.engine.analysis.regions.VARIABLES
 N_GOF_DEFAULT, N_GOF_MAX = 1000, 20000  # as fraglab.engine.analysis.gof (not imported: keeps --help fast)
 CLASS_N_GOF = 200  # as fraglab.engine.analysis.taureport
-
-
-def _load(path):
-    from fraglab.engine.results_io import read_sweep_h5
-
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"{path}: no such file")
-    try:
-        return read_sweep_h5(path)
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot be read as HDF5 ({exc})") from None
 
 
 def _fmt(x, err=None, digits=3):
@@ -292,6 +282,7 @@ def format_table(summary: dict, attrs: dict) -> str:
 def cmd_analyze(args) -> int:
     from fraglab.engine.analysis import sweep_summary
     from fraglab.engine.analysis.regions import parse_regions
+    from fraglab.engine.results_io import read_sweep_h5
 
     try:
         regions = parse_regions(args.regions)
@@ -299,13 +290,11 @@ def cmd_analyze(args) -> int:
         print(f"fraglab: error: --{exc}", file=sys.stderr)  # the message names "regions"
         return 2
     try:
-        points, attrs = _load(args.file)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"fraglab: error: {exc}", file=sys.stderr)
-        return 2
+        points, attrs = read_sweep_h5(args.file)  # a ResultsFileError names what is wrong
+    except ValueError as exc:
+        return usage_error(str(exc))
     if not points:
-        print(f"fraglab: error: {args.file}: holds no points", file=sys.stderr)
-        return 2
+        return usage_error(f"{args.file}: holds no points")
     summary = sweep_summary(
         points,
         n_boot=args.boot,
@@ -328,10 +317,11 @@ def cmd_analyze(args) -> int:
 
 def cmd_plot(args) -> int:
     from fraglab.engine import figures as plots
+    from fraglab.engine.results_io import read_sweep_h5
 
     try:
         if len(args.file) == 1:
-            points, _ = _load(args.file[0])
+            points, _ = read_sweep_h5(args.file[0])
         else:  # several files: pooled as the report pools them (one model, one c)
             from fraglab.engine.report.pooling import pool_sweeps
 

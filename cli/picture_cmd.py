@@ -7,6 +7,7 @@ import os
 import sys
 
 from .run_cmd import PHASES
+from .text import fail, usage_error
 
 KINDS = ("plate", "regions", "classes", "animation", "frames")
 
@@ -41,13 +42,26 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_picture)
 
 
+def _within_limits(spec) -> None:
+    """The service's size limits (and their settings, FRAGLAB_MAX_PARTICLES, ...) on the plate
+    a file's spec describes, before it is rebuilt here."""
+    from fraglab.engine.spec import SpecError
+    from fraglab.service.config import Settings
+    from fraglab.service.limits import LimitExceeded, check_realisation
+
+    s = Settings.from_env()
+    try:
+        check_realisation(
+            spec, max_particles=s.max_particles, max_task_steps=s.max_task_steps, max_n_quiet=s.max_n_quiet
+        )
+    except LimitExceeded as e:
+        raise SpecError(f"the file's spec is too large to rebuild here: {e}", e.field) from None
+
+
 def cmd_picture(args) -> int:
     from fraglab.engine.pictures import DPI, NotTheStoredResult, stored_plate, write_picture
     from fraglab.engine.spec import SpecError
 
-    if not os.path.isfile(args.file):
-        print(f"fraglab: error: FILE.h5 = {args.file!r}: no such file", file=sys.stderr)
-        return 2
     H, v0 = args.point
     bar = {}
 
@@ -61,7 +75,13 @@ def cmd_picture(args) -> int:
 
     try:
         plate, frames = stored_plate(
-            args.file, H, v0, args.realisation, frames=args.kind in ("animation", "frames"), progress=progress
+            args.file,
+            H,
+            v0,
+            args.realisation,
+            frames=args.kind in ("animation", "frames"),
+            progress=progress,
+            check=_within_limits,
         )
         if args.pooled and args.kind == "regions":
             from fraglab.engine.analysis.regions import region_boundaries
@@ -77,12 +97,10 @@ def cmd_picture(args) -> int:
             path = args.out
         else:
             path = write_picture(args.kind, plate, args.out, frames)
-    except (SpecError, ValueError, OSError) as e:
-        print(f"fraglab: error: {e}", file=sys.stderr)
-        return 2
+    except (SpecError, ValueError, OSError) as e:  # SpecError: LimitExceeded, ResultsFileError: a ValueError
+        return usage_error(str(e))
     except NotTheStoredResult as e:
-        print(f"fraglab: error: {e}", file=sys.stderr)
-        return 1
+        return fail(str(e))
     finally:
         if "bar" in bar:
             bar["bar"].close()

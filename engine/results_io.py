@@ -49,7 +49,8 @@ from .analysis.massdist import point_massdist
 from .analysis.moments import realisation_moments
 from .analysis.point import REALISATION_FIELDS, PointData, as_points
 from .jsonutil import jsonable
-from .spec import CLASS_NAMES
+from .results_guard import INTEGER, REAL, CheckedFile, ResultsFileError, checked_file
+from .spec import CLASS_NAMES, H_BOUND, V0_BOUND
 from .version import FRAGLAB_VERSION, MODEL_VERSION
 
 FORMAT = "fraglab-sweep"
@@ -420,67 +421,129 @@ def write_sweep_h5(
     return path
 
 
-def _read_point(g: h5py.Group) -> PointData:
-    rg = g["realisations"]
+def _fragments(rd: CheckedFile, g: h5py.Group) -> dict:
+    """The fragment arrays of point group ``g`` and its realisation offsets, checked."""
+    mass = rd.array(g, "fragment_mass", REAL)
+    n = mass.shape[0]
+    if not np.all(np.isfinite(mass) & (mass > 0)):
+        rd.fail(g["fragment_mass"], "holds a mass that is not a finite number > 0")
+    size = rd.array(g, "fragment_size", INTEGER, n)
+    if n and size.min() < 1:
+        rd.fail(g["fragment_size"], "holds a size below 1 particle")
+    cls = rd.array(g, "fragment_class", INTEGER, n)
+    if n and not (0 <= cls.min() and cls.max() < len(CLASS_NAMES)):
+        rd.fail(g["fragment_class"], f"holds a class outside 0..{len(CLASS_NAMES) - 1} ({', '.join(CLASS_NAMES)})")
+    off = rd.array(g, "realisation_offsets", INTEGER)
+    if off.size == 0 or off[0] != 0 or off[-1] != n or np.any(np.diff(off) < 0):
+        rd.fail(g["realisation_offsets"], f"must rise from 0 to the {n} fragments of the point (R + 1 values)")
+    return {
+        "fragment_mass": mass,
+        "fragment_size": size,
+        "fragment_class": cls,
+        "fragment_bbox": rd.array(g, "fragment_bbox", REAL, n, 6, finite=True),
+        "fragment_com": rd.array(g, "fragment_com", REAL, n, 3, finite=True) if rd.has(g, "fragment_com") else None,
+        "realisation_offsets": off,
+    }
+
+
+def _records(rd: CheckedFile, rg: h5py.Group, frags: dict) -> dict:
+    """The per-realisation records of ``realisations`` group ``rg``, checked against the point's
+    fragments ``frags`` (a field the file lacks reads as empty / 0, as in files written before
+    it was recorded)."""
+    off = frags["realisation_offsets"]
+    R = off.size - 1
     recs = {}
     for name, dt in REALISATION_FIELDS.items():
-        if name not in rg:
-            R = g["realisation_offsets"].shape[0] - 1
+        if not rd.has(rg, name):
             recs[name] = np.array([""] * R, dtype=object) if dt is str else np.zeros(R, dtype=dt)
-            continue
-        raw = rg[name][()]
-        if dt is str:
-            recs[name] = np.array([v.decode() if isinstance(v, bytes) else str(v) for v in raw], dtype=object)
+        elif dt is str:
+            recs[name] = rd.strings(rg, name, R)
         else:
-            recs[name] = np.asarray(raw).astype(dt)
+            recs[name] = rd.array(rg, name, INTEGER if np.dtype(dt).kind in INTEGER else REAL, R).astype(dt)
+    total = recs["total_mass"]
+    held = np.bincount(np.repeat(np.arange(R), np.diff(off)), weights=frags["fragment_mass"], minlength=R)
+    if not np.all(np.isfinite(total) & ((total > 0) | (held == 0)) & (held <= total * (1 + 1e-9))):
+        rd.fail(
+            f"{rg.name}/total_mass",
+            "must hold a finite total mass > 0 per realisation, at least the mass of its fragments",
+        )
+    return recs
+
+
+def _read_point(rd: CheckedFile, g: h5py.Group) -> PointData:
+    """One point group, checked against the format (:mod:`.results_guard`)."""
+    attrs = rd.attrs(g)
+    frags = _fragments(rd, g)
+    R = frags["realisation_offsets"].size - 1
+    rg = rd.group(g, "realisations")
+
+    def optional(name, cols):
+        return rd.array(rg, name, REAL, R, cols, finite=True) if rd.has(rg, name) else None
+
     return PointData(
-        H=float(g.attrs["H"]),
-        v0=float(g.attrs["v0"]),
-        fragment_mass=g["fragment_mass"][()],
-        fragment_size=g["fragment_size"][()],
-        fragment_class=g["fragment_class"][()],
-        fragment_bbox=g["fragment_bbox"][()].reshape(-1, 6),
-        realisation_offsets=g["realisation_offsets"][()],
-        realisations=recs,
-        sample_bbox=rg["sample_bbox"][()].reshape(-1, 6) if "sample_bbox" in rg else None,
-        fragment_com=g["fragment_com"][()].reshape(-1, 3) if "fragment_com" in g else None,
-        impact_site=rg["impact_site"][()].reshape(-1, 3) if "impact_site" in rg else None,
+        H=rd.number(g, attrs, "H", H_BOUND),
+        v0=rd.number(g, attrs, "v0", V0_BOUND),
+        realisations=_records(rd, rg, frags),
+        sample_bbox=optional("sample_bbox", 6),
+        impact_site=optional("impact_site", 3),
+        **frags,
     )
+
+
+def _point_groups(rd: CheckedFile) -> list[h5py.Group]:
+    """The point groups of the file, in the order of their names (none without ``/points``)."""
+    if not rd.has(rd.f, "points"):
+        return []
+    pg = rd.group(rd.f, "points")
+    return [rd.group(pg, name) for name in sorted(pg.keys())]
 
 
 def read_sweep_h5(path) -> tuple[list[PointData], dict]:
     """Read a file written by :func:`write_sweep_h5`: ``(points, attrs)``.
 
-    ``attrs`` holds the root attributes plus the caller's attrs decoded from
-    ``/parameters/attrs_json`` (values that were JSON come back as Python objects).
+    ``attrs`` holds the root's scalar attributes plus the caller's attrs decoded from
+    ``/parameters/attrs_json`` (values that were JSON come back as Python objects).  A file
+    that is not one of the format (missing, not a regular file, damaged, of other kinds or
+    shapes, declaring more data than it can hold) is a :class:`ResultsFileError` naming it.
     """
-    with h5py.File(os.fspath(path), "r") as f:
-        fmt = f.attrs.get("format")
-        if isinstance(fmt, bytes):
-            fmt = fmt.decode()
-        if fmt != FORMAT:
-            raise ValueError(f"{path}: not a fraglab sweep file (format = {fmt!r}, expected {FORMAT!r})")
-        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
-        if "parameters" in f and "attrs_json" in f["parameters"]:
-            raw = f["parameters/attrs_json"][()]
-            attrs.update(json.loads(raw.decode() if isinstance(raw, bytes) else raw))
-        names = sorted(f["points"].keys()) if "points" in f else []
-        points = [_read_point(f["points"][n]) for n in names]
+    with checked_file(path) as rd:
+        attrs = rd.attrs(rd.f)
+        if attrs.get("format") != FORMAT:
+            raise ResultsFileError(
+                f"{path}: not a fraglab sweep file (format = {attrs.get('format')!r}, expected {FORMAT!r})"
+            )
+        if rd.has(rd.f, "parameters") and rd.has(rd.f["parameters"], "attrs_json"):
+            raw = rd.text(rd.group(rd.f, "parameters"), "attrs_json")
+            try:
+                caller = json.loads(raw)
+            except ValueError as exc:
+                rd.fail("/parameters/attrs_json", f"is not JSON ({exc})")
+            if not isinstance(caller, dict):
+                rd.fail("/parameters/attrs_json", f"holds a JSON {type(caller).__name__}, expected an object")
+            attrs.update(caller)
+        points = [_read_point(rd, g) for g in _point_groups(rd)]
     return points, attrs
 
 
 def read_fragment_labels(path, point: int, realisation: int) -> np.ndarray | None:
     """The stored fragment of every sphere of ``realisation`` of point number ``point``
     (the order of :func:`read_sweep_h5`), or None when the file did not keep them."""
-    with h5py.File(os.fspath(path), "r") as f:
-        names = sorted(f["points"].keys()) if "points" in f else []
-        if not 0 <= point < len(names):
-            raise IndexError(f"{path}: point {point} out of range: the file has {len(names)} points")
-        g = f["points"][names[point]]
+    with checked_file(path) as rd:
+        groups = _point_groups(rd)
+        if not 0 <= point < len(groups):
+            raise IndexError(f"{path}: point {point} out of range: the file has {len(groups)} points")
+        g = groups[point]
         key = f"r{realisation:04d}"
-        if "fragment_labels" not in g or key not in g["fragment_labels"]:
+        if not rd.has(g, "fragment_labels") or not rd.has(g["fragment_labels"], key):
             return None
-        return g["fragment_labels"][key][()].astype(np.int64)
+        off = rd.array(g, "realisation_offsets", INTEGER)
+        if not 0 <= realisation < off.size - 1:
+            rd.fail(g, f"has fragment labels of realisation {realisation} but {max(off.size - 1, 0)} realisations")
+        labels = rd.array(rd.group(g, "fragment_labels"), key, INTEGER).astype(np.int64)
+        n = int(off[realisation + 1] - off[realisation])
+        if labels.size and not (labels.min() >= 0 and labels.max() < n):
+            rd.fail(g["fragment_labels"][key], f"holds a fragment outside 0..{n - 1}, the realisation's fragments")
+        return labels
 
 
 def stored_spec_hashes(path) -> set[str]:
@@ -495,6 +558,7 @@ __all__ = [
     "read_fragment_labels",
     "stored_spec_hashes",
     "PointData",
+    "ResultsFileError",
     "FORMAT",
     "FORMAT_VERSION",
 ]

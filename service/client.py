@@ -12,6 +12,10 @@ came from there or was given and is the same).  A listener that took the port of
 that stopped never sees that token.  Writes carry the token; reads carry none unless the
 server asks for it (a 401), then they are sent once more with it.
 
+Every answer is checked before it is used: JSON of the shape the client reads
+(:mod:`.answers`), an HDF5 file for ``fetch``; anything else is a :class:`ClientError` of one
+line (a server of another kind or version), never a ``KeyError``, nor JSON saved as ``.h5``.
+
 A token goes over plain ``http://`` only to a loopback server (``localhost``, 127.0.0.0/8,
 ``::1``); to any other host it needs ``https://`` (or ``allow_plain_http``, the CLI's
 ``--insecure-http``), else the request is refused before anything is sent.  A loopback
@@ -21,16 +25,22 @@ server is reached directly, never through the environment's proxies (``HTTP_PROX
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from pathlib import Path
 from typing import Any
 
 import httpx
+from pydantic import TypeAdapter
 
+from . import answers
 from .instance import NoServer, running_server_url
 from .loopback import is_loopback
 from .schemas import API_PREFIX
+
+#: the first 8 bytes of every HDF5 file (its superblock's signature; the format writes no user block)
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 class ClientError(RuntimeError):
@@ -138,33 +148,47 @@ class ServiceClient:
             raise ClientError(f"HTTP {r.status_code}: {_message(r)}", r.status_code)
         return r
 
+    def _json(self, r: httpx.Response, shape: TypeAdapter) -> Any:
+        """The JSON of answer ``r``, of ``shape`` (:mod:`.answers`); else a :class:`ClientError`:
+        a server that answers otherwise is not the fraglab service this client knows."""
+        what = f"{self.url} answered {r.request.method} {r.request.url.path}"
+        ctype = r.headers.get("content-type", "").split(";")[0].strip()
+        if ctype != "application/json":
+            raise ClientError(f"{what} with {ctype or 'no content type'}, not JSON: is it a fraglab service?")
+        try:
+            return answers.checked(r.content, shape)
+        except answers.UnexpectedAnswer as e:
+            raise ClientError(
+                f"{what} with JSON that is not a fraglab answer ({e}): is it a fraglab service?"
+            ) from None
+
     def health(self) -> dict:
-        return self._request("GET", "/health").json()
+        return self._json(self._request("GET", "/health"), answers.HEALTH)
 
     def submit(self, body: dict) -> dict:
-        return self._request("POST", "/sweeps", write=True, json=body).json()
+        return self._json(self._request("POST", "/sweeps", write=True, json=body), answers.CREATED)
 
     def sweeps(self, limit: int = 100) -> list[dict]:
-        return self._request("GET", "/sweeps", params={"limit": limit}).json()["sweeps"]
+        return self._json(self._request("GET", "/sweeps", params={"limit": limit}), answers.SWEEPS)["sweeps"]
 
     def sweep(self, sweep_id: str) -> dict:
-        return self._request("GET", f"/sweeps/{sweep_id}").json()
+        return self._json(self._request("GET", f"/sweeps/{sweep_id}"), answers.SWEEP)
 
     def cancel(self, sweep_id: str) -> dict:
-        return self._request("POST", f"/sweeps/{sweep_id}/cancel", write=True).json()
+        return self._json(self._request("POST", f"/sweeps/{sweep_id}/cancel", write=True), answers.PROGRESS)
 
     def delete(self, sweep_id: str) -> dict:
         """Delete a finished sweep (its owner or an admin): what it removed."""
-        return self._request("DELETE", f"/sweeps/{sweep_id}", write=True).json()
+        return self._json(self._request("DELETE", f"/sweeps/{sweep_id}", write=True), answers.REMOVED)
 
     def usage(self) -> dict:
-        return self._request("GET", "/usage").json()
+        return self._json(self._request("GET", "/usage"), answers.USAGE)
 
     def summary(self, sweep_id: str) -> dict:
-        return self._request("GET", f"/sweeps/{sweep_id}/summary").json()
+        return self._json(self._request("GET", f"/sweeps/{sweep_id}/summary"), answers.OBJECT)
 
     def workers(self) -> list[dict]:
-        return self._request("GET", "/workers").json()["workers"]
+        return self._json(self._request("GET", "/workers"), answers.WORKERS)["workers"]
 
     def fetch(self, sweep_id: str, out: str | os.PathLike, wait_s: float = 3600.0, sleep=time.sleep) -> int:
         """Download the sweep's HDF5 to ``out`` (temporary file, then rename); returns bytes.
@@ -203,14 +227,22 @@ class ServiceClient:
         finally:
             tmp.unlink(missing_ok=True)
 
-    @staticmethod
-    def _save(r: httpx.Response, tmp: Path, out: Path) -> int:
+    def _save(self, r: httpx.Response, tmp: Path, out: Path) -> int:
+        """Write the HDF5 file answered to ``out``; an answer that is not one is a ClientError."""
         if r.status_code >= 400:
             r.read()
             raise ClientError(f"HTTP {r.status_code}: {_message(r)}", r.status_code)
+        chunks = r.iter_bytes(1 << 16)
+        first = next(chunks, b"")
+        if not first.startswith(HDF5_SIGNATURE):
+            ctype = r.headers.get("content-type", "") or "no content type"
+            raise ClientError(
+                f"{self.url} answered GET {r.request.url.path} with {ctype}, not an HDF5 file "
+                f"(it begins {first[:40]!r}): nothing was written to {out}"
+            )
         n = 0
         with open(tmp, "wb") as f:
-            for chunk in r.iter_bytes(1 << 16):
+            for chunk in itertools.chain([first], chunks):
                 f.write(chunk)
                 n += len(chunk)
         os.replace(tmp, out)

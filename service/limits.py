@@ -3,8 +3,10 @@
 The engine bounds every field on its own (:meth:`fraglab.engine.spec.ControlSpec.validate`);
 these limits are the service's, configurable (:class:`~fraglab.service.config.Settings`:
 ``max_particles``, ``max_task_steps``, ``max_n_quiet``), and checked before anything is
-written.  A refusal is a :class:`LimitExceeded` naming the field, the allowed range and
-the setting; the API answers it with a 422.  The per-task wall-clock limit
+written (:func:`check_limits`), and on a stored realisation before ``fraglab picture``
+rebuilds it from a file's spec (:func:`check_realisation`: a file may describe any plate).
+A refusal is a :class:`LimitExceeded` naming the field, the allowed range and the setting;
+the API answers it with a 422.  The per-task wall-clock limit
 (``max_task_wall_s``) is enforced by the worker (:mod:`fraglab.service.worker`).  The length
 of the grid (:data:`fraglab.engine.sweepgrid.MAX_GRID_VALUES` values per field) is the
 engine's, checked on every path before a range is expanded.
@@ -14,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from fraglab.engine.spec import H_BOUND, SpecError
+from fraglab.engine.spec import H_BOUND, RealisationSpec, SpecError
 from fraglab.engine.sweepgrid import SweepSpec
 
 #: random close packing of spheres of diameter 1: N ~ PACKING L^2 H / SPHERE_VOLUME
@@ -52,6 +54,21 @@ def check_limits(sweep: SweepSpec, *, max_particles: int, max_task_steps: int, m
     """Raise :class:`LimitExceeded` if one realisation of ``sweep`` is above a limit.
     ``sweep`` has passed :meth:`SweepSpec.validate` (every field is within the engine's bounds)."""
     spec = sweep.point_spec(max(sweep.thicknesses), min(sweep.velocities), 0)
+    _check_spec(spec, min(sweep.thicknesses), "thicknesses", max_particles, max_task_steps, max_n_quiet)
+
+
+def check_realisation(spec: RealisationSpec, *, max_particles: int, max_task_steps: int, max_n_quiet: int) -> None:
+    """Raise :class:`LimitExceeded` if the realisation ``spec`` is above a limit: the rule of
+    :func:`check_limits` for one realisation that is not submitted, a stored one that
+    ``fraglab picture`` rebuilds from a file's spec (the plate's thickness is ``sample.H``)."""
+    _check_spec(spec, spec.sample.H, "sample.H", max_particles, max_task_steps, max_n_quiet)
+
+
+def _check_spec(
+    spec: RealisationSpec, h_min: float, h_field: str, max_particles: int, max_task_steps: int, max_n_quiet: int
+) -> None:
+    """The limits on ``spec``, the largest realisation; ``h_min`` the thinnest plate given by
+    ``h_field`` (the bound on sample.L is the one for that plate)."""
     L, H, ctl = spec.sample.L, spec.sample.H, spec.control
 
     n = particles(L, H)
@@ -63,16 +80,15 @@ def check_limits(sweep: SweepSpec, *, max_particles: int, max_task_steps: int, m
         )
         if h_max >= H_BOUND.lo:
             raise LimitExceeded(
-                "thicknesses",
-                f"thicknesses: H = {H:g} with sample.L = {L:g} gives about {n:.0f} "
+                h_field,
+                f"{h_field}: H = {H:g} with sample.L = {L:g} gives about {n:.0f} "
                 f"particles: each H must be <= {_g(h_max)} for this L {rule}",
             )
-        l_max = math.sqrt(max_particles * SPHERE_VOLUME / (PACKING * min(sweep.thicknesses)))
+        l_max = math.sqrt(max_particles * SPHERE_VOLUME / (PACKING * h_min))
         raise LimitExceeded(
             "sample.L",
             f"sample.L = {L:g} is out of range: must be <= {_g(l_max)} for "
-            f"H = {min(sweep.thicknesses):g}, which gives about "
-            f"{particles(L, min(sweep.thicknesses)):.0f} particles {rule}",
+            f"H = {h_min:g}, which gives about {particles(L, h_min):.0f} particles {rule}",
         )
 
     if ctl.n_quiet > max_n_quiet:

@@ -9,6 +9,8 @@ configured once per process here.
   per record (time, level, logger, pid, message, exception), appended to
   ``<data dir>/logs/fraglab.jsonl`` by the server and by every worker it supervises.  The
   file handler reopens a rotated file (``logrotate``'s default ``create`` mode works).
+* A handler that cannot write (a full disk) says so in one line on stderr, once, and drops
+  records until it can write again: never a traceback per record.
 
 A supervisor hands the level and the JSON file to its worker children through the
 environment (``FRAGLAB_LOG_LEVEL``, ``FRAGLAB_LOG_JSON``).
@@ -34,6 +36,48 @@ EXTRA_LOGGERS = ("uvicorn.error",)
 STDERR_FORMAT = "fraglab[%(process)d] %(levelname)s %(name)s: %(message)s"
 
 _stderr_handler: logging.Handler | None = None
+
+
+class _ReportsOnce(logging.Handler):
+    """A handler that says once when it cannot write (a full disk, a closed stream): one line on
+    stderr for the first record it loses, none for the ones after, until a record is written
+    again (then a new failure is said again).  logging's own ``handleError`` prints a traceback
+    for every record it loses, on the stderr that may be the full disk's too."""
+
+    _failing = False  # a failure has been said and no record was written since
+    _lost = False  # the record being emitted was lost
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self._lost = False
+        try:
+            super().emit(record)  # a StreamHandler calls handleError itself
+        except OSError:  # reopening a rotated file: outside StreamHandler's own try
+            self.handleError(record)
+        if not self._lost:
+            self._failing = False
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        self._lost = True
+        if self._failing:
+            return
+        self._failing = True
+        target = getattr(self, "baseFilename", None) or getattr(getattr(self, "stream", None), "name", "a stream")
+        try:
+            sys.stderr.write(
+                f"fraglab[{os.getpid()}] logging to {target} failed ({sys.exc_info()[1]}): "
+                "records are dropped until it can write again\n"
+            )
+            sys.stderr.flush()
+        except (OSError, ValueError):  # stderr is where the disk is full, or closed
+            pass
+
+
+class StderrHandler(_ReportsOnce, logging.StreamHandler):
+    """The stderr lines of a fraglab process (:func:`setup_logging`)."""
+
+
+class JsonFileHandler(_ReportsOnce, logging.handlers.WatchedFileHandler):
+    """The JSON lines of a fraglab process (:func:`add_json_log`); reopens a rotated file."""
 
 
 class JsonFormatter(logging.Formatter):
@@ -73,7 +117,7 @@ def setup_logging(level: str | int | None = None, stream=None) -> int:
     root.setLevel(lvl)
     if _stderr_handler is not None:
         root.removeHandler(_stderr_handler)
-    _stderr_handler = logging.StreamHandler(stream if stream is not None else sys.stderr)
+    _stderr_handler = StderrHandler(stream if stream is not None else sys.stderr)
     _stderr_handler.setFormatter(logging.Formatter(STDERR_FORMAT))
     root.addHandler(_stderr_handler)
     root.propagate = False
@@ -91,7 +135,7 @@ def add_json_log(path: str | os.PathLike) -> logging.Handler:
     for h in logging.getLogger("fraglab").handlers:  # once per file and process
         if isinstance(h, logging.FileHandler) and Path(h.baseFilename) == path.resolve():
             return h
-    handler = logging.handlers.WatchedFileHandler(path, encoding="utf-8")
+    handler = JsonFileHandler(path, encoding="utf-8")
     handler.setFormatter(JsonFormatter())
     for name in ("fraglab", *EXTRA_LOGGERS):
         logging.getLogger(name).addHandler(handler)

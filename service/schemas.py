@@ -8,17 +8,59 @@ validates its body with :class:`SweepIn` too and says the same messages (:func:`
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Union
 
 from fastapi.responses import JSONResponse
-from fraglab.engine.spec import H_BOUND, SEED_LIMIT, V0_BOUND
+from fraglab.engine.spec import H_BOUND, SEED_LIMIT, V0_BOUND, ControlSpec, ImpactSpec, MaterialSpec, SampleSpec
 from fraglab.engine.sweepgrid import MAX_GRID_VALUES, refuse_repeated
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, field_validator
+from pydantic_core import core_schema
 
 API_PREFIX = "/api/v1"
 
 Scalar = Union[bool, int, float, str, None]
-Overrides = Annotated[dict[str, Scalar], Field(default_factory=dict, max_length=64)]
+#: the parts of a realisation's spec that a sweep overrides, and the engine's dataclass of each
+PART_SPECS = {"sample": SampleSpec, "material": MaterialSpec, "impact": ImpactSpec, "control": ControlSpec}
+#: the realisation's fields that a sweep sets through its grid, by the request field that holds them
+GRID_FIELDS = {"sample.H": "thicknesses", "impact.v0": "velocities"}
+
+
+@dataclass(frozen=True)
+class PartOverrides:
+    """The overrides of one part of the realisation spec (``sample``, ...): an object whose keys are
+    the fields of the part's engine dataclass (:data:`PART_SPECS`) but those the grid sets, each a
+    :data:`Scalar`, and no other key (``additionalProperties: false``, as ``extra="forbid"`` gives
+    a model).  The values are checked by the engine (:meth:`fraglab.engine.spec.RealisationSpec.validate`)."""
+
+    part: str
+
+    def _grid_fields(self) -> dict[str, str]:
+        """The part's fields that the grid sets -> the request field that holds them."""
+        return {f.split(".")[1]: grid for f, grid in GRID_FIELDS.items() if f.startswith(self.part + ".")}
+
+    def _not_the_grid(self, value):
+        """A field the grid sets is refused with where it comes from (not as merely unknown)."""
+        for key, grid in self._grid_fields().items():
+            if isinstance(value, dict) and key in value:
+                raise ValueError(f"{self.part}.{key} comes from {grid}: it is not an override")
+        return value
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        value = handler.generate_schema(Scalar)
+        keys = [f.name for f in dataclasses.fields(PART_SPECS[self.part]) if f.name not in self._grid_fields()]
+        fields = {k: core_schema.typed_dict_field(value, required=False) for k in keys}
+        shape = core_schema.typed_dict_schema(
+            fields, extra_behavior="forbid", total=False, cls_name=f"{self.part.title()}Overrides"
+        )
+        return core_schema.no_info_before_validator_function(self._not_the_grid, shape)
+
+
+SampleOverrides = Annotated[dict[str, Scalar], PartOverrides("sample"), Field(default_factory=dict)]
+MaterialOverrides = Annotated[dict[str, Scalar], PartOverrides("material"), Field(default_factory=dict)]
+ImpactOverrides = Annotated[dict[str, Scalar], PartOverrides("impact"), Field(default_factory=dict)]
+ControlOverrides = Annotated[dict[str, Scalar], PartOverrides("control"), Field(default_factory=dict)]
 
 
 def _bound(b) -> dict[str, float]:
@@ -49,10 +91,10 @@ class SweepIn(BaseModel):
     ] = Field(description=f"impact velocities v0 in units of the sound speed c (each {V0_BOUND.text(unit=False)})")
     realisations: int = Field(ge=1, le=1_000_000, strict=True, description="realisations per (H, v0) point")
     seed: int = Field(0, ge=0, lt=SEED_LIMIT, strict=True, description="sweep seed")
-    sample: Overrides
-    material: Overrides
-    impact: Overrides
-    control: Overrides
+    sample: SampleOverrides
+    material: MaterialOverrides
+    impact: ImpactOverrides
+    control: ControlOverrides
     priority: int = Field(0, ge=-100, le=100, strict=True, description="larger runs first")
     name: str = Field("", max_length=200)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 from fastapi import HTTPException
-from fraglab.engine.spec import ControlSpec, ImpactSpec, MaterialSpec, SampleSpec, SpecError
+from fraglab.engine.spec import SpecError
 from fraglab.engine.sweepgrid import SweepSpec
 
 from .auth import ADMIN_NAME, Principal
@@ -15,17 +15,13 @@ from .deps import Services
 from .health import StoreFailed
 from .limits import LimitExceeded, check_limits
 from .queue import NotYourSweep, QuotaExceeded
-from .schemas import API_PREFIX, SweepCreated, SweepIn, field_error
-
-_PART_CLASSES = {"sample": SampleSpec, "material": MaterialSpec, "impact": ImpactSpec, "control": ControlSpec}
-#: a realisation's fields that a sweep sets through its grid, by the request field that holds them
-_GRID_FIELDS = {"sample.H": "thicknesses", "impact.v0": "velocities"}
+from .schemas import API_PREFIX, GRID_FIELDS, PART_SPECS, SweepCreated, SweepIn, field_error
 
 
 def _normalise(part: str, values: dict) -> dict:
     """Give override values the type of their field (6 -> 6.0 for a float field), so that
     equal specs written differently hash alike."""
-    types = {f.name: str(f.type) for f in dataclasses.fields(_PART_CLASSES[part])}
+    types = {f.name: str(f.type) for f in dataclasses.fields(PART_SPECS[part])}
     out = {}
     for k, v in values.items():
         t = types.get(k, "")
@@ -39,7 +35,7 @@ def _normalise(part: str, values: dict) -> dict:
 
 def _spec_error_field(e: SpecError) -> str:
     """The request field a SpecError is about (``e.field``; "body" where it names none)."""
-    return _GRID_FIELDS.get(e.field, e.field) if e.field else "body"
+    return GRID_FIELDS.get(e.field, e.field) if e.field else "body"
 
 
 class Refusal(Exception):

@@ -117,8 +117,8 @@ BAD = [
     ({**BODY, "colour": "red"}, "colour", "Extra inputs"),
     ({**BODY, "sample": {"L": -3}}, "sample.L", "[2, 200]"),
     ({**BODY, "sample": {"L": "big"}}, "sample.L", "[2, 200]"),
-    ({**BODY, "sample": {"shape": 1}}, "body", "unknown field"),
-    ({**BODY, "sample": {"H": 3}}, "sample", "thicknesses and velocities"),
+    ({**BODY, "sample": {"shape": 1}}, "sample.shape", "Extra inputs"),  # issue 37 item 7: as the schema says
+    ({**BODY, "sample": {"H": 3}}, "sample", "sample.H comes from thicknesses"),
     ({**BODY, "material": {"eps_th": 0}}, "material.eps_th", "> 0"),
     ({**BODY, "impact": {"face": "z9"}}, "impact.face", "one of"),
     ({**BODY, "control": {"n_quiet": 0.5}}, "control.n_quiet", "integer"),

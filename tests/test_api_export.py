@@ -123,18 +123,18 @@ def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
 
 def test_client_fetch_waits_through_202(tmp_path):
     import httpx
-    from fraglab.service.client import ServiceClient
+    from fraglab.service.client import HDF5_SIGNATURE, ServiceClient
 
     answers = [
         httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
         httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"}),
-        httpx.Response(200, content=b"HDF5-bytes"),
+        httpx.Response(200, content=HDF5_SIGNATURE + b"-bytes"),
     ]
     slept = []
     transport = httpx.MockTransport(lambda request: answers.pop(0))
     with ServiceClient(url="http://127.0.0.1:9", token="t", transport=transport) as c:
-        assert c.fetch("abc", tmp_path / "x.h5", sleep=slept.append) == 10
-    assert (tmp_path / "x.h5").read_bytes() == b"HDF5-bytes" and slept == [1.0, 1.0]
+        assert c.fetch("abc", tmp_path / "x.h5", sleep=slept.append) == 14
+    assert (tmp_path / "x.h5").read_bytes() == HDF5_SIGNATURE + b"-bytes" and slept == [1.0, 1.0]
     answers[:] = [httpx.Response(202, headers={"Retry-After": "1"}, json={"state": "exporting"})] * 3
     from fraglab.service.client import ClientError
 

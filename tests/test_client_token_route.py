@@ -18,8 +18,17 @@ from fraglab.service.client import ClientError, ServiceClient
 from fraglab.service.loopback import is_loopback
 
 PROXY_VARS = ("HTTP_PROXY", "http_proxy", "HTTPS_PROXY", "https_proxy", "ALL_PROXY", "all_proxy")
-#: an answer that `fraglab submit` and `fraglab cancel` accept
-REPLY = {"id": "abc", "created": True, "n_tasks": 1, "state": "cancelled", "counts": {"cancelled": 1, "running": 0}}
+#: an answer that `fraglab submit`, `status` and `cancel` accept (service/answers.py)
+REPLY = {
+    "id": "abc",
+    "created": True,
+    "n_tasks": 1,
+    "done": 0,
+    "progress": 0.0,
+    "state": "cancelled",
+    "counts": {"queued": 0, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 1},
+    "spec": {"thicknesses": [3.0], "velocities": [0.2], "realisations": 1, "seed": 0},
+}
 REMOTE = "http://192.0.2.7:8000"  # TEST-NET-1: never connected to by these tests
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from ..analysis.point import PointData
 from ..results_io import read_fragment_labels, read_sweep_h5
@@ -27,18 +27,36 @@ def find_point(points: list[PointData], H: float, v0: float) -> int:
     raise SpecError(f"point H = {H:g}, v0 = {v0:g} is not in the file: it holds {have or 'no points'}")
 
 
+def _spec_part(attrs: dict, name: str) -> dict:
+    """The file's attribute ``name`` (``spec_json`` or ``sweep_spec``) as a JSON object."""
+    raw = attrs[name]
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except ValueError:
+            raise SpecError(f"the file's {name} is not JSON: the realisation cannot be rebuilt") from None
+    if not isinstance(raw, dict):
+        raise SpecError(f"the file's {name} is a {type(raw).__name__}, not a spec: the realisation cannot be rebuilt")
+    return raw
+
+
 def realisation_spec(attrs: dict, point: PointData, k: int) -> RealisationSpec:
     """The spec of realisation ``k`` of ``point``: ``spec_json`` (a file of ``fraglab run``)
-    or the sweep's ``sweep_spec``, matched to the stored spec hash."""
+    or the sweep's ``sweep_spec`` (validated: the search is over its realisations), matched to
+    the stored spec hash.  A spec that is not one is a SpecError naming the attribute."""
     want = str(point.realisations["spec_hash"][k])
-    if "spec_json" in attrs:
-        specs: Iterable[RealisationSpec] = [RealisationSpec.from_dict(json.loads(attrs["spec_json"]))]
-    elif "sweep_spec" in attrs:
-        raw = attrs["sweep_spec"]
-        sweep = SweepSpec.from_dict(json.loads(raw) if isinstance(raw, str) else raw)
-        specs = (sweep.point_spec(point.H, point.v0, r) for r in range(sweep.realisations))
-    else:
+    name = "spec_json" if "spec_json" in attrs else "sweep_spec" if "sweep_spec" in attrs else None
+    if name is None:
         raise SpecError("the file has neither spec_json nor sweep_spec: the realisation cannot be rebuilt")
+    part = _spec_part(attrs, name)
+    try:
+        if name == "spec_json":
+            specs: Iterable[RealisationSpec] = [RealisationSpec.from_dict(part)]
+        else:
+            sweep = SweepSpec.from_dict(part).validate()
+            specs = (sweep.point_spec(point.H, point.v0, r) for r in range(sweep.realisations))
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"the file's {name} is not a valid spec ({exc}): the realisation cannot be rebuilt") from None
     for spec in specs:
         if spec.spec_hash() == want:
             return spec
@@ -48,12 +66,24 @@ def realisation_spec(attrs: dict, point: PointData, k: int) -> RealisationSpec:
     )
 
 
-def stored_plate(path, H: float, v0: float, k: int, *, frames: bool = False, progress=None):
+def stored_plate(
+    path,
+    H: float,
+    v0: float,
+    k: int,
+    *,
+    frames: bool = False,
+    progress=None,
+    check: Callable[[RealisationSpec], None] | None = None,
+):
     """``(plate, frames)`` of realisation ``k`` of point (H, v0) in the results file ``path``.
 
     Stored labels are used when present (and no frames are asked for); otherwise the
     realisation runs again.  Either way the fragments must equal the stored ones
-    (:class:`~fraglab.engine.pictures.data.NotTheStoredResult` if not).
+    (:class:`~fraglab.engine.pictures.data.NotTheStoredResult` if not).  ``check``, given,
+    sees the realisation's spec before its plate is built (packing, run) and raises to
+    refuse it: the file may describe a plate of any size (``fraglab picture`` applies the
+    service's limits, :func:`fraglab.service.limits.check_realisation`).
     """
     points, attrs = read_sweep_h5(path)
     i = find_point(points, H, v0)
@@ -64,6 +94,8 @@ def stored_plate(path, H: float, v0: float, k: int, *, frames: bool = False, pro
             f"(0 to {point.n_realisations - 1})"
         )
     spec = realisation_spec(attrs, point, k)
+    if check is not None:
+        check(spec)
     stored_mass = point.fragment_mass[point.realisation_offsets[k] : point.realisation_offsets[k + 1]]
     labels = None if frames else read_fragment_labels(path, i, k)
     if labels is not None:
