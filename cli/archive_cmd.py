@@ -39,9 +39,12 @@ def cmd_delete(args, client) -> int:
 def _check_archive(path: Path, sweep_id: str, expected: int) -> int:
     """The realisations in the archive ``path`` of sweep ``sweep_id``; exit with one line unless
     they are the ``expected`` number (the sweep's succeeded tasks)."""
-    from fraglab.engine.results_io import read_sweep_h5
+    from fraglab.engine.results_io import ResultsFileError, read_sweep_h5
 
-    points, attrs = read_sweep_h5(path)
+    try:
+        points, attrs = read_sweep_h5(path)
+    except ResultsFileError as e:
+        raise SystemExit(fail(f"the archive is not a sound sweep file ({e}): nothing was deleted")) from None
     n = sum(p.n_realisations for p in points)
     if str(attrs.get("sweep_id")) != sweep_id or n != expected:
         raise SystemExit(

@@ -216,7 +216,9 @@ def test_get_list_cancel_and_404s(env):
         assert r.status_code == 404 and "nope" in r.json()["message"]
     assert client.post(f"{API}/sweeps/nope/cancel", headers=auth).status_code == 404
     assert client.get(f"{API}/nothing").status_code == 404
-    assert client.delete(f"{API}/sweeps/{sid}", headers=auth).status_code == 405
+    assert client.put(f"{API}/sweeps/{sid}", headers=auth).status_code == 405
+    r = client.delete(f"{API}/sweeps/{sid}", headers=auth)  # queued: cancel first (tests/test_removal.py)
+    assert r.status_code == 409 and "cancel it first" in r.json()["message"]
     r = client.post(f"{API}/sweeps/{sid}/cancel", headers=auth)
     assert r.status_code == 200 and r.json()["state"] == "cancelled" and r.json()["counts"]["cancelled"] == 4
     # resubmitting a cancelled sweep resumes it
