@@ -56,6 +56,9 @@ from .version import source_digest
 
 PROTOCOL_VERSION = "sediment-1"
 ZETA_SED = 0.3
+#: the deposition's tangential viscous coefficient [1/t0]: a constant of the protocol, not the
+#: material's gamma_t, so that a variant of the impact's contact law keeps its packings (and c)
+GAMMA_SED = 1.0
 XI_TARGET = 4e-3
 SPACING = 1.15
 V_TOL = 0.02  # settled: every speed below V_TOL times the free-fall speed
@@ -252,7 +255,7 @@ def _deposition_states(part, pl, dt, material, mu_sed):
         theta_th=material.theta_th,
         e_star=material.E_star,
         zeta_n=ZETA_SED,
-        gamma_t=material.gamma_t,
+        gamma_t=GAMMA_SED,
         mu=mu_sed,
         cutoff=pl.cutoff,
         half_skin_sq=pl.half_skin_sq,
@@ -363,7 +366,6 @@ def _cache_key(L, H, dd, mu_sed, seed, material) -> str:
         "E_p": material.E_p,
         "nu_p": material.nu_p,
         "rho_p": material.rho_p,
-        "gamma_t": material.gamma_t,
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:32]
 

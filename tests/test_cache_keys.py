@@ -55,3 +55,26 @@ def test_packing_key_moves_with_its_digest(monkeypatch):
     key = packing._cache_key(30.0, 3.0, 0.5, 0.5, 1, material)
     monkeypatch.setattr(packing, "source_digest", lambda module: "other code")
     assert packing._cache_key(30.0, 3.0, 0.5, 0.5, 1, material) != key
+
+
+def test_a_variant_of_the_impacts_contact_law_keeps_the_packing_and_its_c():
+    """The deposition reads only E_p, nu_p and rho_p of the material (its friction and damping
+    are the protocol's GAMMA_SED and ZETA_SED), and the plane pulse runs without contact losses
+    (docs/model.md 2.4, 8.1): a material that differs in gamma_t, zeta_n or mu has the same
+    packings, bit for bit, and the same sound-speed key.  Before model 6.1 the packing used the
+    material's gamma_t while c's key ignored it, so whichever variant measured c first set it
+    for all."""
+    import dataclasses
+
+    import numpy as np
+    from fraglab.engine import packing, soundspeed
+    from fraglab.engine.spec import MaterialSpec, SampleSpec
+
+    base = MaterialSpec()
+    other = dataclasses.replace(base, gamma_t=0.0, zeta_n=0.0, mu=0.3)
+    sample = SampleSpec(L=6.0, H=3.0)
+    a = packing.make_packing(sample, 7, base, use_cache=False)
+    b = packing.make_packing(sample, 7, other, use_cache=False)
+    assert np.array_equal(a.pos, b.pos) and np.array_equal(a.radius, b.radius)
+    assert soundspeed._key(base, sample, 1) == soundspeed._key(other, sample, 1)
+    assert packing._cache_key(6.0, 3.0, 0.05, 0.1, 7, base) == packing._cache_key(6.0, 3.0, 0.05, 0.1, 7, other)
