@@ -7,17 +7,20 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.fragments import from_components
 from fraglab.engine.pictures import Frames, Plate, classes_figure, frames_figure, sweep_origin
 from fraglab.engine.pictures.animation import beam_alpha, draw_frame
 from fraglab.engine.pictures.draw import scene_extent
+from fraglab.engine.pictures.stored import realisation_spec
 from fraglab.engine.pictures.views import fragment_colours
 from fraglab.engine.spec import RealisationSpec
-from fraglab.engine.sweepgrid import realisation_seed
+from fraglab.engine.sweepgrid import SweepSpec, realisation_seed
 from fraglab.service.web import picture_jobs
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection, LineCollection
@@ -113,3 +116,16 @@ def test_the_web_s_pictures_carry_the_origin(plate, tmp_path, monkeypatch):
     job = jobs.request(plate.spec, plate.fragments.mass, False, sweep_origin(7, 2))
     assert job.done.wait(30) and job.state == "done", job.error
     assert titles and all("sweep seed 7, realisation 2" in t for t in titles)
+
+
+def test_a_file_s_realisation_is_named_by_its_sweep_s_seed_and_index():
+    """``fraglab picture`` on a sweep file: the stored spec hash is found among the sweep's
+    realisations, and the plate's origin names the sweep's seed and that realisation's index;
+    a ``fraglab run`` file's seed is the user's own (no origin)."""
+    sweep = SweepSpec(thicknesses=(3.0,), velocities=(0.3,), realisations=3, seed=7, sample={"L": 10.0})
+    point = synthetic_point(3.0, 0.3, 1, L=10)
+    point.realisations["spec_hash"][0] = sweep.point_spec(3.0, 0.3, 2).spec_hash()
+    spec, origin = realisation_spec({"sweep_spec": json.dumps(sweep.to_dict())}, point, 0)
+    assert spec.seed == SEED and origin == "sweep seed 7, realisation 2"
+    run = sweep.point_spec(3.0, 0.3, 2)
+    assert realisation_spec({"spec_json": json.dumps(run.to_dict())}, point, 0) == (run, "")

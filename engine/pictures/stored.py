@@ -5,6 +5,7 @@ otherwise from a recomputation (:func:`fraglab.engine.pictures.data.recompute`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from collections.abc import Callable, Iterable
@@ -13,7 +14,7 @@ from ..analysis.point import PointData
 from ..results_io import read_fragment_labels, read_sweep_h5
 from ..spec import RealisationSpec, SpecError
 from ..sweepgrid import SweepSpec
-from .data import check_same, plate_from_labels, recompute
+from .data import check_same, plate_from_labels, recompute, sweep_origin
 
 log = logging.getLogger(__name__)
 
@@ -40,10 +41,12 @@ def _spec_part(attrs: dict, name: str) -> dict:
     return raw
 
 
-def realisation_spec(attrs: dict, point: PointData, k: int) -> RealisationSpec:
-    """The spec of realisation ``k`` of ``point``: ``spec_json`` (a file of ``fraglab run``)
-    or the sweep's ``sweep_spec`` (validated: the search is over its realisations), matched to
-    the stored spec hash.  A spec that is not one is a SpecError naming the attribute."""
+def realisation_spec(attrs: dict, point: PointData, k: int) -> tuple[RealisationSpec, str]:
+    """The spec of realisation ``k`` of ``point`` and its origin (``Plate.origin``): ``spec_json``
+    (a file of ``fraglab run``: its seed is the user's, no origin) or the sweep's ``sweep_spec``
+    (validated: the search is over its realisations; the origin names the sweep's seed and
+    the realisation's index), matched to the stored spec hash.  A spec that is not one is a
+    SpecError naming the attribute."""
     want = str(point.realisations["spec_hash"][k])
     name = "spec_json" if "spec_json" in attrs else "sweep_spec" if "sweep_spec" in attrs else None
     if name is None:
@@ -51,15 +54,17 @@ def realisation_spec(attrs: dict, point: PointData, k: int) -> RealisationSpec:
     part = _spec_part(attrs, name)
     try:
         if name == "spec_json":
-            specs: Iterable[RealisationSpec] = [RealisationSpec.from_dict(part)]
+            specs: Iterable[tuple[RealisationSpec, str]] = [(RealisationSpec.from_dict(part), "")]
         else:
             sweep = SweepSpec.from_dict(part).validate()
-            specs = (sweep.point_spec(point.H, point.v0, r) for r in range(sweep.realisations))
+            specs = (
+                (sweep.point_spec(point.H, point.v0, r), sweep_origin(sweep.seed, r)) for r in range(sweep.realisations)
+            )
     except (TypeError, ValueError) as exc:
         raise SpecError(f"the file's {name} is not a valid spec ({exc}): the realisation cannot be rebuilt") from None
-    for spec in specs:
+    for spec, origin in specs:
         if spec.spec_hash() == want:
-            return spec
+            return spec, origin
     raise SpecError(
         f"no spec of the file's sweep has the stored spec hash {want[:16]} of realisation {k}: "
         "it was computed by another model version"
@@ -93,7 +98,7 @@ def stored_plate(
             f"realisation = {k} is out of range: the point holds {point.n_realisations} "
             f"(0 to {point.n_realisations - 1})"
         )
-    spec = realisation_spec(attrs, point, k)
+    spec, origin = realisation_spec(attrs, point, k)
     if check is not None:
         check(spec)
     stored_mass = point.fragment_mass[point.realisation_offsets[k] : point.realisation_offsets[k + 1]]
@@ -104,4 +109,4 @@ def stored_plate(
         log.info("recomputing realisation %d of H = %g, v0 = %g (seed %d)", k, H, v0, spec.seed)
         plate, _, fr = recompute(spec, frames=frames, progress=progress)
     check_same(plate, stored_mass, f"realisation {k} stored in {path}")
-    return plate, fr
+    return dataclasses.replace(plate, origin=origin), fr
