@@ -218,10 +218,11 @@ def format_table(summary: dict, attrs: dict) -> str:
         if t.get("interior"):
             note = (
                 f"  ({t['v_c_method']} in [{t['v_c_cell'][0]:.3g}, {t['v_c_cell'][1]:.3g}]; "
-                f"stat {_fmt(t.get('v_c_err_stat'))}, grid {_fmt(t.get('v_c_err_grid'))})"
+                f"stat {_fmt(t.get('v_c_err_stat'))}, grid {_fmt(t.get('v_c_err_grid'))}"
+                + (f"; stat not determined: {t['v_c_err_stat_reason']})" if t.get("v_c_err_stat_reason") else ")")
             )
         else:
-            note = "  (maximum at the edge of the v0 grid: not a peak, v_c not placed)"
+            note = f"  (v_c not placed: {t.get('v_c_reason')})"
         lines.append(
             f"  H = {t['H']:g}: v_c = {_fmt(t.get('v_c'), t.get('v_c_err'))} c, "
             f"peak <M2/M1> = {_fmt(t.get('peak_mp'), t.get('peak_mp_err'))} m_p{note}"

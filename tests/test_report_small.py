@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fraglab.cli.analysis_cmd import format_table
 from fraglab.engine import plots
 from fraglab.engine.analysis import sweep_summary
 from fraglab.engine.analysis.synthetic import synthetic_point
@@ -50,6 +51,8 @@ def test_v_c_s_missing_statistical_error_says_why(small):
     why = f"the bootstrap over realisations needs two at every v0: v0 = {ONE:g} c has one"
     assert t["v_c_err_stat_reason"] == why
     assert f"not determined ({why}), {t['v_c_err_grid']:.2g}" in md_critical(items["1"])
+    line = next(ln for ln in format_table(summ, {}).splitlines() if ln.startswith("  H = 3: v_c"))
+    assert line.endswith(f"; stat not determined: {why})")  # fraglab analyze
 
 
 def test_gamma_s_error_says_how_it_was_found(small):

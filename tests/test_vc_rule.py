@@ -67,7 +67,7 @@ def test_the_summary_places_no_v_c_and_says_why(edge):
 def test_the_cli_table_states_no_v_c(edge):
     _, summ = edge
     line = next(ln for ln in format_table(summ, {}).splitlines() if ln.startswith("  H = 3: v_c"))
-    assert "v_c = - c" in line and "v_c not placed" in line
+    assert "v_c = - c" in line and f"(v_c not placed: {EDGE} (extend the v0 range up))" in line
 
 
 def test_the_figures_draw_no_v_c(edge):
