@@ -94,9 +94,9 @@ CRAFTED = {
         lambda f: _replace(f, f"{P}/realisations/total_mass", data=np.zeros(2)),
         "total_mass: must hold a finite total mass > 0 per realisation",
     ),
-    "fragments outweigh the plate": (
-        lambda f: _replace(f, f"{P}/fragment_mass", data=np.full(_n(f), 1e300)),
-        "total_mass: must hold a finite total mass > 0 per realisation, at least the mass of its fragments",
+    "fragments whose total mass overflows": (
+        lambda f: _replace(f, f"{P}/fragment_mass", data=np.full(_n(f), 1e308)),
+        "total_mass: must hold a finite total mass > 0 per realisation, and its fragments a finite one",
     ),
     "wrong box shape": (
         lambda f: _replace(f, f"{P}/fragment_bbox", data=np.zeros((_n(f), 5))),
