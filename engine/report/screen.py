@@ -139,12 +139,21 @@ def draw(numbers: dict, path: str) -> None:
             ax.errorbar(
                 H, y, yerr=e, marker=marker, ls=ls, color=colours(k % 10), capsize=3, label=f"{v['name']}: {key}"
             )
-    ax.set_xscale("log")
-    ax.set_yscale("log")
     ax.set_xlabel("H [<d>]")
     ax.set_ylabel("velocity [c]")
     ax.set_title(f"screen {numbers['screen']}: v_c (solid) and v_split (dashed)")
-    ax.legend(fontsize=7, loc="best")
+    if ax.get_legend_handles_labels()[0]:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7, loc="best")
+    else:
+        ax.text(
+            0.5,
+            0.5,
+            "no v_c or v_split placed in any variant (screen.md says why)",
+            ha="center",
+            transform=ax.transAxes,
+        )
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
