@@ -96,13 +96,11 @@ def _sound_speed_label(c: float) -> str:
 def read_file(path: str) -> SweepFile:
     """Read one sweep file and list the model versions and sound speeds its realisations
     recorded (a record of 0 or NaN is "not recorded", None)."""
-    from ..results_io import read_sweep_h5
+    from ..results_io import ResultsFileError, read_sweep_h5
 
     try:
         points, attrs = read_sweep_h5(path)
-    except OSError as exc:
-        raise ReportInputError(f"{path}: cannot be read as HDF5 ({exc})") from None
-    except ValueError as exc:
+    except ResultsFileError as exc:  # the reader's one error: any file it cannot read, one line
         raise ReportInputError(str(exc)) from None
     if not points:
         raise ReportInputError(f"{path}: holds no points")
