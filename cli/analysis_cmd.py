@@ -260,6 +260,8 @@ def format_table(summary: dict, attrs: dict) -> str:
     else:
         lines.append("")
         lines.append("thickness collapse: needs at least two H with an interior maximum of <M2/M1>")
+    from fraglab.engine.analysis.velocity import gamma_error_text
+
     for vc in summary.get("velocity_collapse", []):
         for cls, g in vc["classes"].items():
             if g.get("gamma") is None:
@@ -276,7 +278,12 @@ def format_table(summary: dict, attrs: dict) -> str:
                 if m
                 else ""
             )
-            lines.append(f"  velocity collapse H = {vc['H']:g}, {cls}: gamma = {_fmt(g['gamma'], g['gamma_err'])}{ms}")
+            how = gamma_error_text(g)
+            lines.append(
+                f"  velocity collapse H = {vc['H']:g}, {cls}: gamma = {_fmt(g['gamma'], g['gamma_err'])}"
+                + (f" ({how})" if how else "")
+                + ms
+            )
     return "\n".join(lines)
 
 

@@ -67,6 +67,9 @@ def test_gamma_s_error_says_how_it_was_found(small):
     assert table.count(f"cost rise by 10 % above the minimum; no bootstrap: v0 = {ONE:g} c has one realisation") == len(
         fitted
     )
+    # and fraglab analyze says it too, on each fitted class's line
+    lines = [ln for ln in format_table(small[1], {}).splitlines() if "velocity collapse" in ln and "gamma =" in ln]
+    assert len(lines) == len(fitted) and all(f"no bootstrap: v0 = {ONE:g} c has one realisation" in ln for ln in lines)
 
 
 def test_the_collapse_figure_quotes_analyze_s_gamma():
