@@ -9,53 +9,40 @@ import sys
 
 from fraglab.engine import SpecError
 
-from .sweep_cmd import dry_run_text
-from .text import output_refused, plural
+from .sweep_cmd import dry_run_text, run_refusing
+from .text import plural
 
 
 def cmd_screen(args) -> int:
+    return run_refusing(args, lambda: _screen(args))
+
+
+def _screen(args) -> int:
     from fraglab.engine.screen import load_screen_toml, run_screen
-    from fraglab.engine.sweep import OutputFileError
 
-    try:
-        screen = load_screen_toml(args.file)
-        names = [v.name for v in screen.variants]
-        unknown = [n for n in args.variants or () if n not in names]
-        if unknown:
-            raise SpecError(f"--variants {unknown[0]!r} is not a variant of {args.file}: it has {', '.join(names)}")
-        if args.jobs is not None and not 1 <= args.jobs <= 4096:
-            raise SpecError(f"--jobs = {args.jobs} is out of range: must be an integer in [1, 4096]")
-        if args.scheduler and args.jobs is not None:
-            raise SpecError("--jobs sets local processes: with --scheduler the cluster's workers run the screen")
-        chosen = [(v, s) for v, s in screen.sweeps() if not args.variants or v.name in args.variants]
-        if args.dry_run:
-            for v, s in chosen:
-                print(f"variant {v.name} ({v.overrides or 'the defaults'}):")
-                print("  " + dry_run_text(s, screen.path(args.out, v), args.jobs).replace("\n", "\n  "))
-            return 0
-        if not args.scheduler:  # each variant's material measures its own c first
-            from fraglab.cli.run_cmd import measure_sound_speed_first
+    screen = load_screen_toml(args.file)
+    names = [v.name for v in screen.variants]
+    unknown = [n for n in args.variants or () if n not in names]
+    if unknown:
+        raise SpecError(f"--variants {unknown[0]!r} is not a variant of {args.file}: it has {', '.join(names)}")
+    if args.jobs is not None and not 1 <= args.jobs <= 4096:
+        raise SpecError(f"--jobs = {args.jobs} is out of range: must be an integer in [1, 4096]")
+    if args.scheduler and args.jobs is not None:
+        raise SpecError("--jobs sets local processes: with --scheduler the cluster's workers run the screen")
+    chosen = [(v, s) for v, s in screen.sweeps() if not args.variants or v.name in args.variants]
+    if args.dry_run:
+        for v, s in chosen:
+            print(f"variant {v.name} ({v.overrides or 'the defaults'}):")
+            print("  " + dry_run_text(s, screen.path(args.out, v), args.jobs).replace("\n", "\n  "))
+        return 0
+    if not args.scheduler:  # each variant's material measures its own c first
+        from fraglab.cli.run_cmd import measure_sound_speed_first
 
-            for _, s in chosen:
-                measure_sound_speed_first(next(s.tasks())[3], bar=not args.no_progress)
-        reports = run_screen(
-            screen,
-            args.out,
-            only=args.variants,
-            jobs=args.jobs,
-            progress=not args.no_progress,
-            scheduler=args.scheduler,
-        )
-    except OutputFileError as exc:
-        return output_refused(exc.path, exc.reason)
-    except SpecError as exc:
-        print(f"fraglab: error: {exc}", file=sys.stderr)
-        return 2
-    except (ImportError, OSError) as exc:
-        if not args.scheduler:
-            raise
-        print(f"fraglab: error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
-        return 1
+        for _, s in chosen:
+            measure_sound_speed_first(next(s.tasks())[3], bar=not args.no_progress)
+    reports = run_screen(
+        screen, args.out, only=args.variants, jobs=args.jobs, progress=not args.no_progress, scheduler=args.scheduler
+    )
     failed = 0
     for v, r in reports:
         failed += len(r.failed)

@@ -63,27 +63,13 @@ def dry_run_text(spec, out: str, jobs) -> str:
     return "\n".join(lines)
 
 
-def cmd_sweep(args) -> int:
-    from fraglab.engine.sweep import OutputFileError, run_local_sweep
+def run_refusing(args, run):
+    """``run()`` (a sweep or a screen), its refusals as the CLI's one line: an output file it
+    cannot use, a bad spec (exit 2), no Dask or no scheduler at ``--scheduler`` (exit 1)."""
+    from fraglab.engine.sweep import OutputFileError
 
     try:
-        spec, out, jobs = build_sweep_spec(args)
-        if not out:
-            raise SpecError('--out is required (or give out = "file.h5" in the --spec file)')
-        if jobs is not None and not (isinstance(jobs, int) and 1 <= jobs <= 4096):
-            raise SpecError(f"--jobs = {jobs!r} is out of range: must be an integer in [1, 4096]")
-        if args.scheduler and args.jobs is not None:
-            raise SpecError("--jobs sets local processes: with --scheduler the cluster's workers run the sweep")
-        if args.dry_run:
-            print(dry_run_text(spec, out, jobs))
-            return 0
-        if not args.scheduler:  # a cluster's workers measure c where they run
-            from fraglab.cli.run_cmd import measure_sound_speed_first
-
-            measure_sound_speed_first(next(spec.tasks())[3], bar=not args.no_progress)
-        report = run_local_sweep(
-            spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite, scheduler=args.scheduler
-        )
+        return run()
     except OutputFileError as exc:
         return output_refused(exc.path, exc.reason)
     except SpecError as exc:
@@ -95,6 +81,32 @@ def cmd_sweep(args) -> int:
         # no dask installed, or no scheduler answering at the address
         print(f"fraglab: error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 1
+
+
+def cmd_sweep(args) -> int:
+    return run_refusing(args, lambda: _sweep(args))
+
+
+def _sweep(args) -> int:
+    from fraglab.engine.sweep import run_local_sweep
+
+    spec, out, jobs = build_sweep_spec(args)
+    if not out:
+        raise SpecError('--out is required (or give out = "file.h5" in the --spec file)')
+    if jobs is not None and not (isinstance(jobs, int) and 1 <= jobs <= 4096):
+        raise SpecError(f"--jobs = {jobs!r} is out of range: must be an integer in [1, 4096]")
+    if args.scheduler and args.jobs is not None:
+        raise SpecError("--jobs sets local processes: with --scheduler the cluster's workers run the sweep")
+    if args.dry_run:
+        print(dry_run_text(spec, out, jobs))
+        return 0
+    if not args.scheduler:  # a cluster's workers measure c where they run
+        from fraglab.cli.run_cmd import measure_sound_speed_first
+
+        measure_sound_speed_first(next(spec.tasks())[3], bar=not args.no_progress)
+    report = run_local_sweep(
+        spec, out, jobs=jobs, progress=not args.no_progress, overwrite=args.overwrite, scheduler=args.scheduler
+    )
     msg = (
         f"{plural(report.done, 'realisation')} computed, {report.skipped} already in {out}, "
         f"{len(report.failed)} failed, {report.wall_time:.1f} s"

@@ -190,17 +190,30 @@ def _figure(svc: Services, sweep_id: str, kind: str, H: float | None):
     return FileResponse(path, media_type="image/png", headers=FILE_HEADERS)
 
 
-@router.post("/sweeps/{sweep_id}/cancel", response_class=HTMLResponse)
-async def cancel(request: Request, form: Form, pages: PageDep, svc: Svc, sweep_id: str):
+_GERUND = {"cancel": "Cancelling", "delete": "Deleting"}
+
+
+def _refusal(request: Request, pages: Pages, svc: Services, sweep_id: str, verb: str):
+    """The page that refuses the login-and-owner check for ``verb`` (:data:`_GERUND`) on the
+    sweep, or None when the logged-in token may do it."""
+    need = f"{_GERUND[verb]} a sweep needs the write token: log in first."
     if not pages.logged_in():
-        return pages.login("Cancelling a sweep needs the write token: log in first.", next_url=f"/sweeps/{sweep_id}")
+        return pages.login(need, next_url=f"/sweeps/{sweep_id}")
     who = svc.tokens.identify(request.cookies.get(TOKEN_COOKIE))
     try:
         if who is None:  # the token was revoked or rotated since the check above
-            raise HTTPException(401, "Cancelling a sweep needs the write token: log in first.")
-        may_cancel(sweep_id, who, svc)
+            raise HTTPException(401, need)
+        may_cancel(sweep_id, who, svc, verb=verb)
     except HTTPException as e:
         return pages.error(e.status_code, str(e.detail))
+    return None
+
+
+@router.post("/sweeps/{sweep_id}/cancel", response_class=HTMLResponse)
+async def cancel(request: Request, form: Form, pages: PageDep, svc: Svc, sweep_id: str):
+    refused = _refusal(request, pages, svc, sweep_id, "cancel")
+    if refused is not None:
+        return refused
     view = await run_in_threadpool(svc.queue.cancel_sweep, sweep_id)
     if view is None:
         return pages.error(404, f"no sweep with id {sweep_id!r}")
@@ -210,16 +223,11 @@ async def cancel(request: Request, form: Form, pages: PageDep, svc: Svc, sweep_i
 @router.post("/sweeps/{sweep_id}/delete", response_class=HTMLResponse)
 async def delete(request: Request, form: Form, pages: PageDep, svc: Svc, sweep_id: str):
     """Delete a finished sweep (its owner or an admin), then show the list of sweeps."""
-    if not pages.logged_in():
-        return pages.login("Deleting a sweep needs the write token: log in first.", next_url=f"/sweeps/{sweep_id}")
-    who = svc.tokens.identify(request.cookies.get(TOKEN_COOKIE))
+    refused = _refusal(request, pages, svc, sweep_id, "delete")
+    if refused is not None:
+        return refused
     try:
-        if who is None:  # the token was revoked or rotated since the check above
-            raise HTTPException(401, "Deleting a sweep needs the write token: log in first.")
-        may_cancel(sweep_id, who, svc, verb="delete")
         removed = await run_in_threadpool(svc.queue.delete_sweep, sweep_id)
-    except HTTPException as e:
-        return pages.error(e.status_code, str(e.detail))
     except SweepBusy as e:
         return pages.error(409, str(e))
     if removed is None:
