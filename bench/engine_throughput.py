@@ -70,8 +70,8 @@ def case_build(H, c):
     make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)  # compile the kernels first
     import numpy as np
     from fraglab.engine.beams import make_beams
-    from fraglab.engine.dynamics import Particles
     from fraglab.engine.order import packing_q6
+    from fraglab.engine.state import Particles
 
     spec = spec_for(H, c)
     t = time.perf_counter()

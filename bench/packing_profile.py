@@ -5,7 +5,7 @@ the whole deposition (``fraglab.engine.packing.sediment``: steps, seconds, micro
 step, settled or capped), then each part of a deposition step timed on its own on the
 deposited (densest, uncut) state, best of --repeats rounds of --calls calls: the forces
 (gravity, the sphere-sphere Hertz contact pass, the walls), kick + drift (the closing half
-kick, inline in the step, costs about as much) and one pair-list rebuild; then the cut and the beams (Delaunay triangulation and the
+kick costs about as much) and one pair-list rebuild; then the cut and the beams (Delaunay triangulation and the
 beams' constants, ``make_beams``).  The deposition simulates N_gen = 0.64 L^2 (H + 2) / v
 spheres and keeps those below z = H, so its share of the work is largest for thin plates.
 
@@ -26,12 +26,13 @@ log = logging.getLogger("packing_profile")
 
 def profile(H, calls, repeats):
     import numba
-    import numpy as np
+    from fraglab.engine import integrator
     from fraglab.engine import packing as pk
     from fraglab.engine.beams import make_beams
-    from fraglab.engine.dynamics import Particles
-    from fraglab.engine.neighbours import PairList, build_pairs
+    from fraglab.engine.forces import force_pass
+    from fraglab.engine.neighbours import build_pairs
     from fraglab.engine.spec import MaterialSpec, SampleSpec
+    from fraglab.engine.state import Particles
 
     numba.set_num_threads(1)
     material = MaterialSpec()
@@ -42,16 +43,11 @@ def profile(H, calls, repeats):
     t_sed = time.perf_counter() - t
 
     part = Particles.at_rest(pos, radius, material.rho_p)
-    empty = np.zeros(0, np.int64)
-    pl = PairList(part.n, empty, empty, 2.0 * radius.max() + 0.1, 0.1)
-    pl.build(part.pos)
-    P, B, C, prm = pk._deposition_states(part, pl, 1e-3, material, sample.mu_sed)
-    wall = pk._Deposition(L=float(sample.L), g=1e-6, drag=0.0)
-    sinks = np.zeros(3)
-    force, torque, mass, inertia = P.force, P.torque, P.mass, P.inertia
+    run = pk._deposition(part, 1e-3, material, sample.mu_sed, sample.L, 1e-6)
+    P, B, C, prm, env, pl = run.P, run.B, run.pair_state(), run.prm, run.env, run.pairs
     parts = {
-        "forces (gravity, contacts, walls)": lambda: pk._sed_forces(P, B, C, prm, wall, sinks),
-        "kick + drift": lambda: pk._sed_kick_drift(P.pos, P.vel, P.omg, force, torque, mass, inertia, 0.0, 0.0),
+        "forces (gravity, contacts, walls)": lambda: force_pass(P, B, C, prm, env, run.sinks, 0),
+        "kick + drift": lambda: integrator._kick_drift(P, 0.0, 0.0, 1.0),
         "pair-list rebuild": lambda: build_pairs(
             P.pos, prm.cutoff, pl.nb_ptr, pl.nb_other, pl.nb_beam, pl.pair_i, pl.pair_j, pl.pair_beam, C.pos_ref
         ),

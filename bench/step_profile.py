@@ -32,7 +32,7 @@ def best_time(fn, calls, repeats):
 
 def profile(H, v0, warm_steps, calls, repeats, c=1.5):
     import numba
-    from fraglab.engine import RealisationSpec
+    from fraglab.engine import RealisationSpec, forces, integrator
     from fraglab.engine import dynamics as dyn
     from fraglab.engine.contacts import contact_pass
     from fraglab.engine.neighbours import build_pairs, max_displacement_sq
@@ -45,16 +45,16 @@ def profile(H, v0, warm_steps, calls, repeats, c=1.5):
     part, beams, *_ = prepare(spec, c)
     sim = dyn.Simulation(part, beams, spec.material, dt=spec.control.dt, zeta_b=spec.control.zeta_b)
     sim.run(warm_steps)
-    P, B, C = sim.P, sim.B, sim._pair_state()
+    P, B, C = sim.P, sim.B, sim.pair_state()
     prm = sim.prm._replace(breaking=False)
     pl = sim.pairs
     parts = {
-        "kick + drift": lambda: dyn._kick_drift(P, 0.0, 0.0),
+        "kick + drift": lambda: integrator._kick_drift(P, 0.0, 0.0, 1.0),
         "displacement check": lambda: max_displacement_sq(P.pos, C.pos_ref),
-        "beam pass": lambda: dyn._beam_pass(P, B, prm, 0),
-        "gather": lambda: dyn._gather(P, B),
+        "beam pass": lambda: forces.beam_pass(P, B, prm, 0),
+        "gather": lambda: forces.gather(P, B),
         "contacts": lambda: contact_pass(P, B, C, prm, sim.sinks),
-        "half kick": lambda: dyn._kick(P, 0.0),
+        "half kick": lambda: integrator._kick(P, 0.0),
         "pair-list rebuild": lambda: build_pairs(
             P.pos, prm.cutoff, pl.nb_ptr, pl.nb_other, pl.nb_beam, pl.pair_i, pl.pair_j, pl.pair_beam, C.pos_ref
         ),

@@ -47,6 +47,29 @@ class BeamArrays:
     def n(self) -> int:
         return int(self.i.size)
 
+    @classmethod
+    def empty(cls) -> BeamArrays:
+        """No beams (the deposition; unbonded test systems)."""
+        z3 = np.zeros((0, 3))
+        z = np.zeros(0)
+        zi = np.zeros(0, np.int64)
+        return cls(
+            i=zi,
+            j=zi.copy(),
+            l0=z,
+            r_b=z,
+            k_ax=z,
+            k_b=z,
+            k_t=z,
+            c_ax=z,
+            c_rot=z,
+            bx_i=z3,
+            by_i=z3,
+            bx_j=z3,
+            by_j=z3,
+            intact=np.zeros(0, np.uint8),
+        )
+
 
 def delaunay_edges(pos: np.ndarray) -> np.ndarray:
     """Distinct edges (i < j) of the 3D Delaunay triangulation, sorted lexicographically."""

@@ -1,8 +1,9 @@
 """Hertz contacts of unbonded pairs over the Verlet pair list (docs/model.md 5).
 
 The force law is :func:`fraglab.engine.hertz.pair_contact`; here it is summed over the pair
-list, serially and in list order (deterministic), for the dynamics and for the deposition.
-A pair joined by an intact beam interacts through its beam only (5.1).
+list, serially and in list order (deterministic), for the dynamics and for the deposition
+(:func:`fraglab.engine.forces.force_pass`), with the contacts' elastic energy in the same
+pass.  A pair joined by an intact beam interacts through its beam only (5.1).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 from numba import njit
 
 from .beam_block import rest_length
-from .hertz import hertz_energy, pair_contact
+from .hertz import pair_contact
 from .state import SINK_FRICTION, SINK_NORMAL
 
 
@@ -33,7 +34,8 @@ def touch_distance(r_sum, l0_b, rest_contact):
 def contact_pass(P, B, C, prm, sinks):
     """Add Hertz contact forces of the touching pairs of the list C with no intact beam to
     P.force and P.torque (serial, in list order); add the energy their damping and friction
-    dissipate in this step to ``sinks``.
+    dissipate in this step to ``sinks``; return their elastic energy, sum of
+    (8/15) E* sqrt(R_eff) xi^(5/2) in list order (docs/model.md 5, 9.5).
 
     With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0): the
     overlap it had in the stress-free reference state is not a contact (see
@@ -53,6 +55,7 @@ def contact_pass(P, B, C, prm, sinks):
     rest_contact = prm.rest_contact
     w_n = 0.0
     w_t = 0.0
+    e_el = 0.0
     for k in range(C.meta[0]):
         b = pair_beam[k]
         if b >= 0 and intact[b] != 0:
@@ -81,9 +84,12 @@ def contact_pass(P, B, C, prm, sinks):
         vcz = vel[j, 2] - vel[i, 2] - (wx * ny - wy * nx)
         r_eff = Ri * Rj / (Ri + Rj)
         m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-        fx, fy, fz, ftx, fty, ftz, p_n, p_t = pair_contact(rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm)
+        fx, fy, fz, ftx, fty, ftz, p_n, p_t, u = pair_contact(
+            rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm
+        )
         w_n += p_n
         w_t += p_t
+        e_el += u
         force[j, 0] += fx
         force[j, 1] += fy
         force[j, 2] += fz
@@ -102,29 +108,4 @@ def contact_pass(P, B, C, prm, sinks):
         torque[j, 2] -= Rj * cz
     sinks[SINK_NORMAL] += prm.dt * w_n
     sinks[SINK_FRICTION] += prm.dt * w_t
-
-
-@njit(cache=True, error_model="numpy")
-def contact_energy(P, B, C, prm):
-    """Elastic energy of the touching unbonded pairs of the list C, (8/15) E* sqrt(R_eff) xi^(5/2)
-    summed in list order (docs/model.md 5, 9.5)."""
-    pos = P.pos
-    radius = P.radius
-    pair_i = C.pair_i
-    pair_j = C.pair_j
-    pair_beam = C.pair_beam
-    intact = B.intact
-    blocked = B.blocked
-    eh = 0.0
-    for k in range(C.meta[0]):
-        b = pair_beam[k]
-        if b >= 0 and intact[b] != 0:
-            continue
-        i = pair_i[k]
-        j = pair_j[k]
-        rs = touch_distance(radius[i] + radius[j], rest_length(blocked, b) if b >= 0 else math.inf, prm.rest_contact)
-        d = math.sqrt((pos[j, 0] - pos[i, 0]) ** 2 + (pos[j, 1] - pos[i, 1]) ** 2 + (pos[j, 2] - pos[i, 2]) ** 2)
-        xi = rs - d
-        if xi > 0.0:
-            eh += hertz_energy(xi, radius[i] * radius[j] / (radius[i] + radius[j]), prm.e_star)
-    return eh
+    return e_el

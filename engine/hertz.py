@@ -9,7 +9,7 @@ Scalar force laws as small ``@njit`` functions; the loops live in
 * F_n = max(0, F_el + F_d)  (never attractive)
 * viscous-Coulomb friction, no tangential spring:
   F_t = -min(gamma_t m_eff |v_t|, mu F_n) v_t / |v_t|
-* elastic energy        U = (8/15) E* sqrt(R_eff) xi^(5/2)
+* elastic energy        U = (8/15) E* sqrt(R_eff) xi^(5/2) = (2/5) F_el xi
 
 E* = E_p / (2 (1 - nu_p^2)) for identical spheres (the standard Hertz value; [C08]
 prints E_p/(1 - nu^2), which is only a rescaling of E_p, docs/model.md 5.2).
@@ -25,19 +25,14 @@ from numba import njit
 
 @njit(cache=True, error_model="numpy")
 def hertz_normal(xi, r_eff, m_eff, vn, e_star, zeta_n):
-    """Normal force magnitude (>= 0) for overlap ``xi`` > 0 and normal rate ``vn``
-    (negative when approaching)."""
+    """(F_n, F_el, U) for overlap ``xi`` > 0 and normal rate ``vn`` (negative when approaching):
+    the normal force magnitude F_n >= 0, its elastic part F_el and the elastic energy
+    U = int_0^xi F_el = (2/5) F_el xi = (8/15) E* sqrt(R_eff) xi^(5/2)."""
     sq = math.sqrt(r_eff * xi)
     f_el = (4.0 / 3.0) * e_star * sq * xi
     k_n = 2.0 * e_star * sq
     f = f_el - 2.0 * zeta_n * math.sqrt(m_eff * k_n) * vn
-    return f if f > 0.0 else 0.0
-
-
-@njit(cache=True, error_model="numpy")
-def hertz_energy(xi, r_eff, e_star):
-    """Elastic energy stored in a Hertz contact, (8/15) E* sqrt(R_eff) xi^(5/2)."""
-    return (8.0 / 15.0) * e_star * math.sqrt(r_eff) * xi * xi * math.sqrt(xi)
+    return (f if f > 0.0 else 0.0), f_el, 0.4 * f_el * xi
 
 
 @njit(cache=True, error_model="numpy")
@@ -54,16 +49,16 @@ def pair_contact(xi, n, vc, r_eff, m_eff, prm):
     j) and contact velocity ``vc`` of j relative to i (3-tuples); ``prm`` carries the
     material's e_star, zeta_n, gamma_t and mu (:class:`~fraglab.engine.state.StepParams`).
 
-    Returns (fx, fy, fz, tx, ty, tz, p_n, p_t) where (tx, ty, tz) = F_t, the tangential
-    part, from which the caller forms the torques -R_i n x F_t and -R_j n x F_t, and
+    Returns (fx, fy, fz, tx, ty, tz, p_n, p_t, u) where (tx, ty, tz) = F_t, the tangential
+    part, from which the caller forms the torques -R_i n x F_t and -R_j n x F_t,
     p_n = -(F_n - F_el) v_n >= 0, p_t = -F_t . v_t >= 0 are the powers dissipated by the
     normal damping (including the no-tension clip) and by friction (energy ledger,
-    docs/model.md 9.7).
+    docs/model.md 9.7), and u is the contact's elastic energy (9.5).
     """
     nx, ny, nz = n
     vcx, vcy, vcz = vc
     vn = vcx * nx + vcy * ny + vcz * nz
-    fn = hertz_normal(xi, r_eff, m_eff, vn, prm.e_star, prm.zeta_n)
+    fn, f_el, u = hertz_normal(xi, r_eff, m_eff, vn, prm.e_star, prm.zeta_n)
     vtx = vcx - vn * nx
     vty = vcy - vn * ny
     vtz = vcz - vn * nz
@@ -76,10 +71,9 @@ def pair_contact(xi, n, vc, r_eff, m_eff, prm):
         ftx = -s * vtx
         fty = -s * vty
         ftz = -s * vtz
-    f_el = (4.0 / 3.0) * prm.e_star * math.sqrt(r_eff * xi) * xi
     p_n = -(fn - f_el) * vn
     p_t = -(ftx * vtx + fty * vty + ftz * vtz)
-    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, p_n, p_t
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, p_n, p_t, u
 
 
 def hertz_collision_time(m_eff, r_eff, e_star, v_rel):

@@ -41,17 +41,14 @@ import math
 import os
 import time
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
 
-from .beam_block import N_FORCE
-from .contacts import contact_pass
+from .beams import BeamArrays
 from .cpu_target import libm_power
-from .hertz import pair_contact
-from .neighbours import PairList, build_pairs, max_displacement_sq
-from .state import BeamState, PairState, Particles, ParticleState, StepParams
+from .forces import Environment
+from .integrator import Stepper
+from .state import Particles, beam_state, particle_state, step_params
 from .version import source_digest
 
 PROTOCOL_VERSION = "sediment-1"
@@ -105,180 +102,15 @@ def cache_dir() -> str:
     return d
 
 
-@njit(cache=True, error_model="numpy")
-def _walls(P, prm, L):
-    """Hertz contacts with the planes x = 0, x = L, y = 0, y = L, z = 0 (R_eff = R, m_eff = m)."""
-    pos = P.pos
-    vel = P.vel
-    omg = P.omg
-    force = P.force
-    torque = P.torque
-    radius = P.radius
-    mass = P.mass
-    for p in range(pos.shape[0]):
-        R = radius[p]
-        for w in range(5):
-            ax = w // 2 if w < 4 else 2
-            if w < 4 and w % 2 == 1:
-                gap = L - pos[p, ax]
-                sgn = 1.0  # outward normal of the sphere toward the wall: +axis
-            else:
-                gap = pos[p, ax]
-                sgn = -1.0
-            xi = R - gap
-            if xi <= 0.0:
-                continue
-            # n points from the sphere to the wall; contact velocity of the wall relative to p
-            nx = sgn if ax == 0 else 0.0
-            ny = sgn if ax == 1 else 0.0
-            nz = sgn if ax == 2 else 0.0
-            # v_c = v_wall - v_p - (R w_p) x n  (wall at rest)
-            wx = R * omg[p, 0]
-            wy = R * omg[p, 1]
-            wz = R * omg[p, 2]
-            vcx = -vel[p, 0] - (wy * nz - wz * ny)
-            vcy = -vel[p, 1] - (wz * nx - wx * nz)
-            vcz = -vel[p, 2] - (wx * ny - wy * nx)
-            fx, fy, fz, ftx, fty, ftz, _, _ = pair_contact(xi, (nx, ny, nz), (vcx, vcy, vcz), R, mass[p], prm)
-            force[p, 0] -= fx
-            force[p, 1] -= fy
-            force[p, 2] -= fz
-            torque[p, 0] -= R * (ny * ftz - nz * fty)
-            torque[p, 1] -= R * (nz * ftx - nx * ftz)
-            torque[p, 2] -= R * (nx * fty - ny * ftx)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, drag):
-    f = math.exp(-drag * dt)
-    for p in prange(pos.shape[0]):
-        a = 0.5 * dt / mass[p]
-        c = 0.5 * dt / inertia[p]
-        for k in range(3):
-            vel[p, k] = (vel[p, k] + a * force[p, k]) * f
-            omg[p, k] = (omg[p, k] + c * torque[p, k]) * f
-            pos[p, k] += dt * vel[p, k]
-
-
-@njit(cache=True, error_model="numpy")
-def _sed_forces(P, B, C, prm, wall, sinks):
-    """Gravity, sphere-sphere and wall contacts; ``sinks`` (3,) takes the contact pass's
-    dissipation ledger, which the deposition does not use."""
-    force = P.force
-    torque = P.torque
-    mass = P.mass
-    g = wall.g
-    for p in range(force.shape[0]):
-        force[p, 0] = 0.0
-        force[p, 1] = 0.0
-        force[p, 2] = -mass[p] * g
-        torque[p, 0] = 0.0
-        torque[p, 1] = 0.0
-        torque[p, 2] = 0.0
-    contact_pass(P, B, C, prm, sinks)
-    _walls(P, prm, wall.L)
-
-
-@njit(cache=True, error_model="numpy")
-def _sediment_block(nsteps, P, B, C, prm, wall):
-    """Deposition steps (velocity Verlet with the exponential drag ``wall.drag``); returns
-    steps done, or -(steps done) - 1 if the pair list overflowed."""
-    sinks = np.zeros(3)
-    pos = P.pos
-    vel = P.vel
-    omg = P.omg
-    force = P.force
-    torque = P.torque
-    mass = P.mass
-    inertia = P.inertia
-    dt = prm.dt
-    for s in range(nsteps):
-        _sed_kick_drift(pos, vel, omg, force, torque, mass, inertia, dt, wall.drag)
-        if max_displacement_sq(pos, C.pos_ref) > prm.half_skin_sq:
-            cnt = build_pairs(
-                pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j, C.pair_beam, C.pos_ref
-            )
-            if cnt > C.pair_i.size:
-                return -s - 1
-            C.meta[0] = cnt
-        _sed_forces(P, B, C, prm, wall, sinks)
-        a = 0.5 * dt
-        for p in range(pos.shape[0]):
-            for k in range(3):
-                vel[p, k] += a * force[p, k] / mass[p]
-                omg[p, k] += a * torque[p, k] / inertia[p]
-    return nsteps
-
-
-class _Deposition(NamedTuple):
-    """The deposition's own scalars: the box side L of the walls, gravity g, the drag rate."""
-
-    L: float
-    g: float
-    drag: float
-
-
-def _deposition_states(part, pl, dt, material, mu_sed):
-    """The named states of :mod:`fraglab.engine.state` for the deposition: the spheres (no
-    rotations are integrated), no beams, the pair list and the contact law's parameters."""
-    n = part.n
-    P = ParticleState(
-        pos=part.pos,
-        vel=part.vel,
-        quat=part.quat,
-        omg=part.omega,
-        rot=np.zeros((0, 9)),
-        radius=part.radius,
-        mass=part.mass,
-        inertia=part.inertia,
-        force=np.zeros((n, 3)),
-        torque=np.zeros((n, 3)),
-    )
-    none_i = np.zeros(0, np.int64)
-    B = BeamState(
-        i=none_i,
-        j=none_i,
-        intact=np.zeros(0, np.uint8),
-        blocked=np.zeros(0),
-        ft=np.zeros((0, N_FORCE)),
-        inc_ptr=np.zeros(n + 1, np.int64),
-        inc_beam=none_i,
-        break_step=none_i,
-        break_mode=np.zeros(0, np.int8),
-        w_damp=np.zeros(0),
-        e_break=np.zeros(0),
-    )
-    prm = StepParams(
-        dt=dt,
-        zeta_b=0.0,
-        eps_th=material.eps_th,
-        theta_th=material.theta_th,
-        e_star=material.E_star,
-        zeta_n=ZETA_SED,
-        gamma_t=GAMMA_SED,
-        mu=mu_sed,
-        cutoff=pl.cutoff,
-        half_skin_sq=pl.half_skin_sq,
-        relax_factor=1.0,
-        tension_only=True,
-        breaking=False,
-        rest_contact=False,
-    )
-    return P, B, _pair_state(pl), prm
-
-
-def _pair_state(pl):
-    """The pair list ``pl`` as a :class:`~fraglab.engine.state.PairState` (no beams)."""
-    return PairState(
-        pair_i=pl.pair_i,
-        pair_j=pl.pair_j,
-        pair_beam=pl.pair_beam,
-        meta=np.array([pl.n_pairs, 1], np.int64),
-        pos_ref=pl.pos_ref,
-        nb_ptr=pl.nb_ptr,
-        nb_other=pl.nb_other,
-        nb_beam=pl.nb_beam,
-    )
+def _deposition(part, dt, material, mu_sed, L, g, skin=0.1) -> Stepper:
+    """The deposition as the one integrator runs it: the spheres, no beams, the box's walls and
+    gravity, the contact law with the protocol's damping ``ZETA_SED``, friction ``GAMMA_SED``
+    and mu_sed; no drag until :func:`_with_drag`."""
+    cutoff = 2.0 * float(part.radius.max()) + skin
+    prm = step_params(material, dt=dt, zeta_b=0.0, cutoff=cutoff, skin=skin, breaking=False)
+    prm = prm._replace(zeta_n=ZETA_SED, gamma_t=GAMMA_SED, mu=float(mu_sed), tension_only=True, rest_contact=False)
+    env = Environment(box=float(L), g=float(g), decay=1.0)
+    return Stepper(particle_state(part), beam_state(BeamArrays.empty(), part.n), prm, skin, env)
 
 
 def _initial_positions(rng, n, L, spacing=SPACING):
@@ -317,33 +149,22 @@ def sediment(L, H, dd, mu_sed, seed, material):
     dt = t_c / 15.0
     part.vel[:] = rng.normal(0.0, 0.1 * v_fall, (n, 3))
     part.vel[:, 2] -= 0.5 * v_fall
-    skin = 0.1
-    empty = np.zeros(0, np.int64)
-    pl = PairList(n, empty, empty, 2.0 * radius.max() + skin, skin)
-    pl.build(part.pos)
-    P, B, C, prm = _deposition_states(part, pl, dt, material, mu_sed)
-    _sed_forces(P, B, C, prm, _Deposition(L=float(L), g=float(g), drag=0.0), np.zeros(3))
+    run = _deposition(part, dt, material, mu_sed, L, g)
     t_fall = math.sqrt(2.0 * height / g)
     fall_steps = int(1.2 * t_fall / dt)
     # drag rate DRAG_FACTOR / t_fall: a time scale of 1/30 of the fall time
-    drag_rate = DRAG_FACTOR / t_fall
-    steps = 0
+    drag = run.env._replace(decay=math.exp(-DRAG_FACTOR / t_fall * dt))
     settled = False
     block = 500
     max_steps = fall_steps + SETTLE_STEPS
-    while steps < max_steps:
-        wall = _Deposition(L=float(L), g=float(g), drag=0.0 if steps < fall_steps else drag_rate)
-        done = _sediment_block(block, P, B, C, prm, wall)
-        if done < 0:
-            steps += -done - 1
-            pl.build(part.pos)
-            C = _pair_state(pl)
-            continue
-        steps += done
-        if steps >= fall_steps:
-            if np.abs(part.vel).max() < V_TOL * v_fall:
-                settled = True
-                break
+    while run.step < max_steps:
+        if run.step >= fall_steps:
+            run.env = drag
+        run.run(block)
+        if run.step >= fall_steps and np.abs(part.vel).max() < V_TOL * v_fall:
+            settled = True
+            break
+    steps = run.step
     return part.pos.copy(), radius, steps, settled
 
 

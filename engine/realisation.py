@@ -178,11 +178,9 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     ``snapshot_every`` steps and once at the end (final = True); it must not modify the state.
     """
     spec.validate()
-    c = spec.impact.sound_speed
-    if c is None:
-        from .soundspeed import sound_speed
+    from .soundspeed import spec_sound_speed
 
-        c = sound_speed(spec.material, spec.sample)
+    c = spec_sound_speed(spec)
     wall0 = t_prep = time.perf_counter()  # the wall time leaves out a one-off measurement of c
     cpu0 = time.process_time()  # the core-seconds, which a loaded machine does not inflate
     part, beams, group, e_imp, packing = prepare(spec, c)

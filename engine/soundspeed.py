@@ -264,6 +264,13 @@ def sound_speed(material: MaterialSpec, sample: SampleSpec | None = None, progre
     return measure_sound_speed(material, dd=sample.dd, mu_sed=sample.mu_sed, l_cut=sample.l_cut, progress=progress)["c"]
 
 
+def spec_sound_speed(spec) -> float:
+    """The c of a RealisationSpec: its ``impact.sound_speed`` if set, else :func:`sound_speed` of
+    its material (the one rule of every caller that scales v0)."""
+    c = spec.impact.sound_speed
+    return float(c) if c is not None else sound_speed(spec.material, spec.sample)
+
+
 def sound_speed_cached(material: MaterialSpec, sample: SampleSpec | None = None) -> bool:
     """Whether :func:`sound_speed` of ``material`` would answer from the cache (no measurement)."""
     sample = sample or SampleSpec()

@@ -1,10 +1,11 @@
 """The state of a simulation as its kernels see it (docs/model.md 1, 6).
 
-Host-side struct of arrays (:class:`Particles`) and the named tuples every kernel takes,
-built by keyword: :class:`ParticleState`, :class:`BeamState`, :class:`PairState` (the
-Verlet pair list) and :class:`StepParams` (the scalars of a step).  The dynamics
-(:mod:`fraglab.engine.dynamics`), the contact pass (:mod:`fraglab.engine.contacts`) and the
-deposition (:mod:`fraglab.engine.packing`) share them.
+Host-side struct of arrays (:class:`Particles`) and the named tuples every kernel takes:
+:class:`ParticleState`, :class:`BeamState`, :class:`PairState` (the Verlet pair list) and
+:class:`StepParams` (the scalars of a step).  They are built here and only here
+(:func:`particle_state`, :func:`beam_state`, :func:`pair_state`, :func:`step_params`), for
+the dynamics of a realisation and for the deposition alike; both then run the one
+integrator of :mod:`fraglab.engine.integrator`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .beam_block import N_FORCE, blocked_constants
+from .beams import BeamArrays, incidence
 from .cpu_target import libm_power
+from .rigid import quat_to_rot
 
 
 @dataclass
@@ -95,6 +99,7 @@ class PairState(NamedTuple):
     nb_ptr: np.ndarray
     nb_other: np.ndarray
     nb_beam: np.ndarray
+    energy: np.ndarray  # (1,) elastic energy of the touching unbonded pairs at the last force pass
 
 
 class StepParams(NamedTuple):
@@ -119,3 +124,81 @@ class StepParams(NamedTuple):
 #: Entries of the ``sinks`` array: energy dissipated by contact normal damping, by
 #: contact friction and by the fragment-frame damping of the relaxation phase.
 SINK_NORMAL, SINK_FRICTION, SINK_RELAX = 0, 1, 2
+
+
+def particle_state(part: Particles) -> ParticleState:
+    """The kernels' view of ``part`` (shared arrays), with R(q) and zeroed force and torque."""
+    n = part.n
+    rot = np.empty((n, 9))
+    for q in range(n):
+        quat_to_rot(part.quat, rot, q)
+    return ParticleState(
+        pos=part.pos,
+        vel=part.vel,
+        quat=part.quat,
+        omg=part.omega,
+        rot=rot,
+        radius=part.radius,
+        mass=part.mass,
+        inertia=part.inertia,
+        force=np.zeros((n, 3)),
+        torque=np.zeros((n, 3)),
+    )
+
+
+def beam_state(beams: BeamArrays, n: int) -> BeamState:
+    """The kernels' view of ``beams`` (``intact`` shared) for ``n`` particles."""
+    nb = beams.n
+    inc_ptr, inc_beam = incidence(n, beams.i, beams.j)
+    return BeamState(
+        i=beams.i,
+        j=beams.j,
+        intact=beams.intact,
+        blocked=blocked_constants(beams),
+        ft=np.zeros((nb, N_FORCE)),
+        inc_ptr=inc_ptr,
+        inc_beam=inc_beam,
+        break_step=np.full(nb, -1, np.int64),
+        break_mode=np.full(nb, -1, np.int8),
+        w_damp=np.zeros(nb),
+        e_break=np.zeros(nb),
+    )
+
+
+def pair_state(pairs, meta: np.ndarray, energy: np.ndarray) -> PairState:
+    """The kernels' view of the pair list ``pairs`` (:class:`~fraglab.engine.neighbours.PairList`),
+    with the counters ``meta`` [pairs, rebuilds] and the contact energy cell ``energy`` (1,) kept
+    by its owner across reallocations of the list."""
+    return PairState(
+        pair_i=pairs.pair_i,
+        pair_j=pairs.pair_j,
+        pair_beam=pairs.pair_beam,
+        meta=meta,
+        pos_ref=pairs.pos_ref,
+        nb_ptr=pairs.nb_ptr,
+        nb_other=pairs.nb_other,
+        nb_beam=pairs.nb_beam,
+        energy=energy,
+    )
+
+
+def step_params(material, *, dt, zeta_b, cutoff, skin, breaking) -> StepParams:
+    """The scalars of a step from a MaterialSpec (docs/model.md 3-5), the time step ``dt``, the
+    beam damping ratio ``zeta_b``, the pair list's ``cutoff`` and ``skin``; the fragment-frame
+    damping off."""
+    return StepParams(
+        dt=float(dt),
+        zeta_b=float(zeta_b),
+        eps_th=material.eps_th,
+        theta_th=material.theta_th,
+        e_star=material.E_star,
+        zeta_n=material.zeta_n,
+        gamma_t=material.gamma_t,
+        mu=material.mu,
+        cutoff=float(cutoff),
+        half_skin_sq=(0.5 * skin) ** 2,
+        relax_factor=1.0,
+        tension_only=bool(material.tension_only),
+        breaking=bool(breaking),
+        rest_contact=bool(material.rest_contact),
+    )

@@ -4,7 +4,8 @@ MODEL_VERSION changes whenever a change to the engine can change a result for th
 same spec; it is part of every spec hash, so the shared store never mixes models.  It reads
 ``fraglab-model-M`` or ``fraglab-model-M.R``: M numbers the model's physics (docs/model.md),
 R a revision of its arithmetic that keeps the equations and changes bits (6.1: the same bits
-on every CPU, engine/cpu_target.py).
+on every CPU, engine/cpu_target.py; 6.2: one integrator for the deposition and the dynamics,
+engine/integrator.py).
 """
 
 import ast
@@ -13,7 +14,7 @@ import hashlib
 import os
 from importlib import metadata
 
-MODEL_VERSION = "fraglab-model-6.1"
+MODEL_VERSION = "fraglab-model-6.2"
 
 
 @functools.lru_cache(maxsize=1)

@@ -14,6 +14,7 @@ import pytest
 from fraglab.engine import dynamics as dyn
 from fraglab.engine.beam_block import BLOCK, F_FJ, F_TI, F_TJ
 from fraglab.engine.beams import make_beams
+from fraglab.engine.forces import beam_pass
 from fraglab.engine.rigid import quat_from_axis_angle, rotations
 from fraglab.engine.spec import MaterialSpec
 from fraglab.engine.state import Particles
@@ -92,7 +93,7 @@ def test_blocked_pass_matches_the_beam_law(tilt):
     sim = dyn.Simulation(part, beams, MAT, zeta_b=0.3, breaking=False)
     B = sim.B
     w0 = B.w_damp.copy()
-    dyn._beam_pass(sim.P, B, sim.prm, 0)
+    beam_pass(sim.P, B, sim.prm, 0)
     ref_f, ref_ti, ref_tj, ref_p = reference_law(part, beams, sim.prm.zeta_b)
     live = beams.intact != 0
     scale = max(np.abs(ref_f[live]).max(), np.abs(ref_ti[live]).max())
@@ -129,7 +130,7 @@ def test_blocked_pass_breaks_like_the_rule():
     part.pos[41:, 0] += stretch
     sim = dyn.Simulation(part, beams, MAT, zeta_b=0.0, breaking=False)
     sim.prm = sim.prm._replace(breaking=True)
-    nb = dyn._beam_pass(sim.P, sim.B, sim.prm, 17)
+    nb = beam_pass(sim.P, sim.B, sim.prm, 17)
     crossing = (beams.i <= 40) & (beams.j >= 41)
     eps = stretch / beams.l0
     expected = crossing & ((eps / MAT.eps_th) ** 2 >= 1.0)

@@ -42,10 +42,11 @@ def test_digest_changes_with_the_closure_only(tmp_path):
 
 def test_packing_key_ignores_the_dynamics():
     closure = module_closure("packing")
-    # what builds a packing: the deposition's contacts, Hertz law, pair list and states
-    assert {"packing", "contacts", "hertz", "neighbours", "state", "beam_block"} <= set(closure)
+    # what builds a packing: the one integrator and its force pass (which carry the relaxation's
+    # damping step too), the contacts, Hertz law, walls, pair list and states
+    assert {"packing", "integrator", "forces", "walls", "contacts", "hertz", "neighbours", "state"} <= set(closure)
     # what only runs an impact on it
-    assert not {"dynamics", "realisation", "impact", "relaxation", "fragments"} & set(closure)
+    assert not {"dynamics", "realisation", "impact", "soundspeed", "result"} & set(closure)
 
 
 def test_packing_key_moves_with_its_digest(monkeypatch):

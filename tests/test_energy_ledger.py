@@ -5,12 +5,11 @@ fragment-frame damping, O(zeta omega dt) for the beam dashpots (see the dashpot 
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import make_beams
+from fraglab.engine.beams import BeamArrays, make_beams
 from fraglab.engine.dynamics import Simulation
 from fraglab.engine.spec import MaterialSpec
 from fraglab.engine.state import Particles
 
-from tests.test_hertz import no_beams
 from tests.test_integrator import block
 
 
@@ -26,7 +25,7 @@ def test_damped_head_on_collision_books_the_lost_kinetic_energy():
     mat = MaterialSpec(zeta_n=0.3, gamma_t=0.0)
     p = Particles.at_rest(np.array([[0.0, 0, 0], [1.01, 0, 0]]), np.array([0.5, 0.5]))
     p.vel[0, 0], p.vel[1, 0] = 0.05, -0.05
-    sim = Simulation(p, no_beams(), mat, dt=0.002, zeta_b=0.0, breaking=False)
+    sim = Simulation(p, BeamArrays.empty(), mat, dt=0.002, zeta_b=0.0, breaking=False)
     e0 = sum(sim.energies()[:2])
     sim.run(40000)  # long after separation
     assert np.linalg.norm(p.pos[1] - p.pos[0]) > 1.0
@@ -43,7 +42,7 @@ def test_oblique_collision_with_friction_books_sliding_work():
     mat = MaterialSpec(zeta_n=0.1, gamma_t=5.0, mu=0.5)
     p = Particles.at_rest(np.array([[0.0, 0, 0], [1.01, 0.4, 0]]), np.array([0.5, 0.5]))
     p.vel[0, 0], p.vel[1, 0] = 0.05, -0.05
-    sim = Simulation(p, no_beams(), mat, dt=0.002, zeta_b=0.0, breaking=False)
+    sim = Simulation(p, BeamArrays.empty(), mat, dt=0.002, zeta_b=0.0, breaking=False)
     e0 = sum(sim.energies()[:2])
     sim.run(40000)
     _, w_n, w_t, _, _ = sim.ledger()

@@ -4,43 +4,25 @@ import numpy as np
 import pytest
 from fraglab.engine.beams import BeamArrays
 from fraglab.engine.dynamics import Simulation
-from fraglab.engine.hertz import hertz_collision_time, hertz_energy, hertz_normal
+from fraglab.engine.hertz import hertz_collision_time, hertz_normal
 from fraglab.engine.spec import MaterialSpec
 from fraglab.engine.state import Particles
-
-
-def no_beams():
-    z3 = np.zeros((0, 3))
-    z = np.zeros(0)
-    zi = np.zeros(0, np.int64)
-    return BeamArrays(
-        i=zi,
-        j=zi.copy(),
-        l0=z,
-        r_b=z,
-        k_ax=z,
-        k_b=z,
-        k_t=z,
-        c_ax=z,
-        c_rot=z,
-        bx_i=z3,
-        by_i=z3,
-        bx_j=z3,
-        by_j=z3,
-        intact=np.zeros(0, np.uint8),
-    )
 
 
 def test_normal_force_law():
     """F_n = (4/3) E* sqrt(R_eff) xi^(3/2) without damping, U = (8/15) E* sqrt(R_eff) xi^(5/2),
     and dU/dxi = F_n."""
     e_star, r_eff, xi = 0.5333, 0.25, 1e-3
-    assert hertz_normal(xi, r_eff, 0.1, 0.0, e_star, 0.0) == pytest.approx(4 / 3 * e_star * 0.5 * xi**1.5)
+    f_n, f_el, u = hertz_normal(xi, r_eff, 0.1, 0.0, e_star, 0.0)
+    assert f_n == f_el == pytest.approx(4 / 3 * e_star * 0.5 * xi**1.5)
+    assert u == pytest.approx(8 / 15 * e_star * 0.5 * xi**2.5, rel=1e-12)
     h = 1e-7
-    dU = (hertz_energy(xi + h, r_eff, e_star) - hertz_energy(xi - h, r_eff, e_star)) / (2 * h)
-    assert dU == pytest.approx(hertz_normal(xi, r_eff, 0.1, 0.0, e_star, 0.0), rel=1e-6)
+    dU = (
+        hertz_normal(xi + h, r_eff, 0.1, 0.0, e_star, 0.0)[2] - hertz_normal(xi - h, r_eff, 0.1, 0.0, e_star, 0.0)[2]
+    ) / (2 * h)
+    assert dU == pytest.approx(f_n, rel=1e-6)
     # the contact never pulls: separating fast with damping gives zero force
-    assert hertz_normal(xi, r_eff, 0.1, 10.0, e_star, 0.5) == 0.0
+    assert hertz_normal(xi, r_eff, 0.1, 10.0, e_star, 0.5)[0] == 0.0
 
 
 def head_on(v_rel, zeta_n=0.0, dt=0.005):
@@ -50,7 +32,7 @@ def head_on(v_rel, zeta_n=0.0, dt=0.005):
     p = Particles.at_rest(np.array([[0.0, 0, 0], [2 * R + gap, 0, 0]]), np.array([R, R]))
     p.vel[0, 0] = v_rel / 2
     p.vel[1, 0] = -v_rel / 2
-    sim = Simulation(p, no_beams(), mat, dt=dt, zeta_b=0.0, breaking=False)
+    sim = Simulation(p, BeamArrays.empty(), mat, dt=dt, zeta_b=0.0, breaking=False)
     t_touch = gap / v_rel
     in_contact = []
     while sim.t < t_touch + 200:
@@ -93,7 +75,7 @@ def test_broken_pair_contact_reference(rest_contact):
     b = make_beams(p.pos, p.radius, p.mass, p.inertia, p.quat, mat, 1.6, edges=np.array([[0, 1]]))
     b.intact[0] = 0
     sim = Simulation(p, b, mat, dt=0.01, zeta_b=0.0)
-    f = sim.force[1, 0]
+    f = sim.P.force[1, 0]
     if rest_contact:
         assert f == 0.0 and sim.energies()[1] == 0.0
     else:

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import make_beams
+from fraglab.engine.beams import BeamArrays, make_beams
 from fraglab.engine.dynamics import Simulation
 from fraglab.engine.spec import MaterialSpec
 from fraglab.engine.state import Particles
@@ -66,12 +66,52 @@ def test_free_rotation_is_exact():
 
     p = Particles.at_rest(np.zeros((1, 3)), np.array([0.5]))
     p.omega[0] = [0.0, 0.0, 0.3]
-    from tests.test_hertz import no_beams
 
-    sim = Simulation(p, no_beams(), MaterialSpec(), dt=0.02, breaking=False)
+    sim = Simulation(p, BeamArrays.empty(), MaterialSpec(), dt=0.02, breaking=False)
     sim.run(1000)
     angle = 0.3 * 20.0
     R = rotations(p.quat).reshape(3, 3)
     assert np.linalg.norm(p.quat[0]) == pytest.approx(1.0, abs=1e-14)
     assert R[0, 0] == pytest.approx(np.cos(angle), abs=1e-10)
     assert R[1, 0] == pytest.approx(np.sin(angle), abs=1e-10)
+
+
+def _deposition_stepper(pos, vel, L, g, decay, dt):
+    from fraglab.engine.forces import Environment
+    from fraglab.engine.integrator import Stepper
+    from fraglab.engine.state import beam_state, particle_state, step_params
+
+    p = Particles.at_rest(np.asarray(pos, float), np.full(len(pos), 0.5))
+    p.vel[:] = vel
+    prm = step_params(MaterialSpec(), dt=dt, zeta_b=0.0, cutoff=1.1, skin=0.1, breaking=False)
+    env = Environment(box=L, g=g, decay=decay)
+    return p, Stepper(particle_state(p), beam_state(BeamArrays.empty(), p.n), prm, 0.1, env)
+
+
+def test_the_one_integrator_falls_freely_and_drags_exactly():
+    """The deposition's forces and drag go through the same Verlet steps as the dynamics.
+    A constant force is integrated exactly by velocity Verlet: z(t) = z0 + v0 t - g t^2 / 2,
+    v(t) = v0 - g t (to round-off); the drag alone scales v by exactly decay^n after n steps."""
+    dt, g, n = 0.01, 0.5, 400
+    p, run = _deposition_stepper([[0.0, 0.0, 1000.0]], [[0.0, 0.0, 2.0]], 0.0, g, 1.0, dt)
+    run.run(n)
+    t = n * dt
+    assert p.pos[0, 2] == pytest.approx(1000.0 + 2.0 * t - 0.5 * g * t * t, rel=1e-13)
+    assert p.vel[0, 2] == pytest.approx(2.0 - g * t, rel=1e-12)
+    decay = np.exp(-3.0 * dt)
+    p, run = _deposition_stepper([[0.0, 0.0, 0.0]], [[1.0, -2.0, 0.5]], 0.0, 0.0, decay, dt)
+    run.run(n)
+    np.testing.assert_allclose(p.vel[0], np.array([1.0, -2.0, 0.5]) * decay**n, rtol=1e-12)
+
+
+def test_a_sphere_at_rest_on_the_floor_carries_its_weight():
+    """On the floor z = 0 of the box the Hertz wall contact (R_eff = R, m_eff = m) holds a sphere's
+    weight m g at the static overlap (4/3) E* sqrt(R) xi^(3/2) = m g (docs/model.md 5.2, 2.2)."""
+    mat = MaterialSpec()
+    m = 4.0 / 3.0 * np.pi * 0.5**3
+    g = 1e-4
+    xi = (m * g / (4.0 / 3.0 * mat.E_star * np.sqrt(0.5))) ** (2.0 / 3.0)
+    p, run = _deposition_stepper([[5.0, 5.0, 0.5 - xi]], [[0.0, 0.0, 0.0]], 10.0, g, 1.0, 0.01)
+    assert run.P.force[0] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12 * m * g)
+    run.run(200)
+    assert p.pos[0, 2] == pytest.approx(0.5 - xi, abs=1e-9)

@@ -145,9 +145,9 @@ def recompute(spec: RealisationSpec, *, frames: bool = False, progress=None):
 
 def _frame_every(spec: RealisationSpec) -> int:
     """Steps between frames: the dynamic phase (2 L/c) in MAX_FRAMES - 1 frames."""
-    from ..soundspeed import sound_speed
+    from ..soundspeed import spec_sound_speed
 
-    c = spec.impact.sound_speed or sound_speed(spec.material, spec.sample)
+    c = spec_sound_speed(spec)
     steps = 2.0 * spec.sample.L / c / spec.control.dt
     return max(10, int(steps / (MAX_FRAMES - 1)))
 
