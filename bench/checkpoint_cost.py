@@ -1,7 +1,7 @@
 """What one checkpoint of a running sweep costs: the seconds to rewrite a real sweep file
 after one more realisation has finished, with and without the tau memo a sweep keeps between
-its checkpoints (fraglab.engine.results_io.TauMemo), and the share of the parent process that
-the checkpoint cadence leaves to it (fraglab.engine.sweep.CHECKPOINT_COST_FACTOR).
+its checkpoints (fraglab.engine.io.results_io.TauMemo), and the share of the parent process that
+the checkpoint cadence leaves to it (fraglab.engine.run.sweep.CHECKPOINT_COST_FACTOR).
 
     .venv/bin/python bench/checkpoint_cost.py validation/campaign/H11.h5
     .venv/bin/python bench/checkpoint_cost.py validation/campaign/H15.h5 --repeat 3 --json
@@ -39,8 +39,8 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
-    from fraglab.engine.results_io import TauMemo, read_sweep_h5, write_sweep_h5
-    from fraglab.engine.sweep import CHECKPOINT_COST_FACTOR
+    from fraglab.engine.io.results_io import TauMemo, read_sweep_h5, write_sweep_h5
+    from fraglab.engine.run.sweep import CHECKPOINT_COST_FACTOR
 
     points, attrs = read_sweep_h5(args.file)
     last = points[-1]

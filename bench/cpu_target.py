@@ -1,4 +1,4 @@
-"""The cost of the pinned compile target (engine/cpu_target.py): step throughput of the kernels
+"""The cost of the pinned compile target (engine/model/cpu_target.py): step throughput of the kernels
 compiled for ``x86-64-v3`` (what fraglab uses on every x86-64 host) against the same kernels
 compiled for this host's own CPU (``NUMBA_CPU_NAME`` = LLVM's host name, what Numba does by
 default), A/B interleaved in fresh processes on one thread (bench/engine_throughput.py's

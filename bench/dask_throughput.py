@@ -157,7 +157,7 @@ def main(argv=None) -> int:
     print(f"# command: python bench/dask_throughput.py {' '.join(argv or sys.argv[1:])}", file=sys.stderr)
     numba_cache = tempfile.mkdtemp(prefix="fraglab-bench-numba-")
     subprocess.run(
-        [sys.executable, "-c", "from fraglab.engine.realisation import warm_up; warm_up()"],
+        [sys.executable, "-c", "from fraglab.engine.run.realisation import warm_up; warm_up()"],
         check=True,
         env={**os.environ, "NUMBA_CACHE_DIR": numba_cache, "FRAGLAB_CACHE": tempfile.mkdtemp()},
     )

@@ -62,16 +62,16 @@ def spec_for(H, c, seed=1, v0=0.2):
 
 def case_build(H, c):
     import numba
-    from fraglab.engine.packing import make_packing
-    from fraglab.engine.realisation import prepare
+    from fraglab.engine.run.packing import make_packing
+    from fraglab.engine.run.realisation import prepare
     from fraglab.engine.spec import MaterialSpec, SampleSpec
 
     numba.set_num_threads(1)
     make_packing(SampleSpec(L=4, H=3), 0, MaterialSpec(), use_cache=False)  # compile the kernels first
     import numpy as np
-    from fraglab.engine.beams import make_beams
-    from fraglab.engine.order import packing_q6
-    from fraglab.engine.state import Particles
+    from fraglab.engine.model.beams import make_beams
+    from fraglab.engine.model.state import Particles
+    from fraglab.engine.run.order import packing_q6
 
     spec = spec_for(H, c)
     t = time.perf_counter()
@@ -115,7 +115,7 @@ def use_particle_order(order):
         return
     import dataclasses
 
-    from fraglab.engine import realisation
+    from fraglab.engine.run import realisation
 
     build = realisation.make_packing
 
@@ -129,8 +129,8 @@ def use_particle_order(order):
 
 def case_step(H, c, steps, order="built"):
     import numba
-    from fraglab.engine.dynamics import Simulation
-    from fraglab.engine.realisation import prepare
+    from fraglab.engine.model.dynamics import Simulation
+    from fraglab.engine.run.realisation import prepare
 
     use_particle_order(order)
     spec = spec_for(H, c)
@@ -172,7 +172,7 @@ def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
     inside the timed call (as in a sweep, where every realisation has a packing of its own)."""
     import numba
     from fraglab.engine import run_realisation
-    from fraglab.engine.realisation import warm_up
+    from fraglab.engine.run.realisation import warm_up
 
     numba.set_num_threads(1)  # as in a sweep worker: one realisation per core
     warm_up()  # compile (or load) every kernel first: the timing is the run's
@@ -200,7 +200,7 @@ def case_realisation(H, c, v0=0.2, seed=1, cached_packing=True):
 
 
 _FIRST_STEP = (
-    "import time; t = time.perf_counter(); from fraglab.engine.realisation import warm_up; warm_up(); "
+    "import time; t = time.perf_counter(); from fraglab.engine.run.realisation import warm_up; warm_up(); "
     "print(time.perf_counter() - t)"
 )
 

@@ -1,7 +1,7 @@
 """Where the packing's time goes: the deposition, its kernels, the cut and the beams.
 
 For the plate of the step cases (L = 30, seed 1, the default material) at --H, one thread:
-the whole deposition (``fraglab.engine.packing.sediment``: steps, seconds, microseconds a
+the whole deposition (``fraglab.engine.run.packing.sediment``: steps, seconds, microseconds a
 step, settled or capped), then each part of a deposition step timed on its own on the
 deposited (densest, uncut) state, best of --repeats rounds of --calls calls: the forces
 (gravity, the sphere-sphere Hertz contact pass, the walls), kick + drift (the closing half
@@ -26,13 +26,13 @@ log = logging.getLogger("packing_profile")
 
 def profile(H, calls, repeats):
     import numba
-    from fraglab.engine import integrator
-    from fraglab.engine import packing as pk
-    from fraglab.engine.beams import make_beams
-    from fraglab.engine.forces import force_pass
-    from fraglab.engine.neighbours import build_pairs
+    from fraglab.engine.model import integrator
+    from fraglab.engine.model.beams import make_beams
+    from fraglab.engine.model.forces import force_pass
+    from fraglab.engine.model.neighbours import build_pairs
+    from fraglab.engine.model.state import Particles
+    from fraglab.engine.run import packing as pk
     from fraglab.engine.spec import MaterialSpec, SampleSpec
-    from fraglab.engine.state import Particles
 
     numba.set_num_threads(1)
     material = MaterialSpec()

@@ -49,7 +49,7 @@ def machine() -> str:
 
 
 def fill_queue(data_dir: str, n_tasks: int, seed: int = 1) -> str:
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.run.sweepgrid import SweepSpec
     from fraglab.service.queue import Queue
 
     n_v0 = 40

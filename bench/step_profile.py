@@ -32,11 +32,12 @@ def best_time(fn, calls, repeats):
 
 def profile(H, v0, warm_steps, calls, repeats, c=1.5):
     import numba
-    from fraglab.engine import RealisationSpec, forces, integrator
-    from fraglab.engine import dynamics as dyn
-    from fraglab.engine.contacts import contact_pass
-    from fraglab.engine.neighbours import build_pairs, max_displacement_sq
-    from fraglab.engine.realisation import prepare
+    from fraglab.engine import RealisationSpec
+    from fraglab.engine.model import dynamics as dyn
+    from fraglab.engine.model import forces, integrator
+    from fraglab.engine.model.contacts import contact_pass
+    from fraglab.engine.model.neighbours import build_pairs, max_displacement_sq
+    from fraglab.engine.run.realisation import prepare
 
     numba.set_num_threads(1)
     spec = RealisationSpec.from_dict(

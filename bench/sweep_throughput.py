@@ -23,8 +23,8 @@ import numpy as np
 
 
 def sweep_rate(jobs: int, args, seed: int) -> dict:
-    from fraglab.engine.sweep import run_local_sweep
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.run.sweep import run_local_sweep
+    from fraglab.engine.run.sweepgrid import SweepSpec
 
     spec = SweepSpec(
         thicknesses=(args.H,),
@@ -34,7 +34,7 @@ def sweep_rate(jobs: int, args, seed: int) -> dict:
         sample={"L": args.L},
         impact={"sound_speed": args.sound_speed},
     )
-    from fraglab.engine.results_io import read_sweep_h5
+    from fraglab.engine.io.results_io import read_sweep_h5
 
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
@@ -59,7 +59,7 @@ def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
     fragments (sizes from a Zipf law, N = 3000 particles per realisation), and an HDF5
     write + read of the same point."""
     from fraglab.engine.analysis import PointData, point_massdist, point_moments, point_tau
-    from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
+    from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
 
     rng = np.random.default_rng(0)
     per = n_fragments // realisations

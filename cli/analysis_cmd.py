@@ -290,7 +290,7 @@ def format_table(summary: dict, attrs: dict) -> str:
 def cmd_analyze(args) -> int:
     from fraglab.engine.analysis import sweep_summary
     from fraglab.engine.analysis.regions import parse_regions
-    from fraglab.engine.results_io import read_sweep_h5
+    from fraglab.engine.io.results_io import read_sweep_h5
 
     try:
         regions = parse_regions(args.regions)
@@ -324,8 +324,8 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from fraglab.engine import figures as plots
-    from fraglab.engine.results_io import read_sweep_h5
+    from fraglab.engine.figures import standard as plots
+    from fraglab.engine.io.results_io import read_sweep_h5
 
     try:
         if len(args.file) == 1:

@@ -39,7 +39,7 @@ def cmd_delete(args, client) -> int:
 def _check_archive(path: Path, sweep_id: str, expected: int) -> int:
     """The realisations in the archive ``path`` of sweep ``sweep_id``; exit with one line unless
     they are the ``expected`` number (the sweep's succeeded tasks)."""
-    from fraglab.engine.results_io import ResultsFileError, read_sweep_h5
+    from fraglab.engine.io.results_io import ResultsFileError, read_sweep_h5
 
     try:
         points, attrs = read_sweep_h5(path)

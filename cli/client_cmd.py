@@ -58,8 +58,8 @@ def _add_conn(p):
 
 
 def build_body(args) -> dict:
+    from fraglab.engine.run.sweepgrid import RUNNER_KEYS
     from fraglab.engine.spec import SpecError
-    from fraglab.engine.sweepgrid import RUNNER_KEYS
 
     from .grid_flags import grid_from_args, load_spec_file
 

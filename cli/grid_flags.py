@@ -1,19 +1,19 @@
 """The grid of a sweep on the command line, shared by ``fraglab sweep`` and ``fraglab submit``:
 the spec file, the flags ``--H --v0 -r/--realisations --seed --L --sound-speed`` and the
-``--set`` overrides (:func:`fraglab.engine.sweepgrid.grid_from_flags` makes the grid).  A grid
+``--set`` overrides (:func:`fraglab.engine.run.sweepgrid.grid_from_flags` makes the grid).  A grid
 value out of range is refused naming its flag (or the spec file's key) before anything is computed."""
 
 from __future__ import annotations
 
 from fraglab.engine import SpecError
 
-#: The flag of each grid field (fraglab.engine.sweepgrid.GRID_FIELDS); ``args`` holds it without "--".
+#: The flag of each grid field (fraglab.engine.run.sweepgrid.GRID_FIELDS); ``args`` holds it without "--".
 GRID_FLAGS = {"thicknesses": "--H", "velocities": "--v0", "realisations": "--realisations", "seed": "--seed"}
 
 
 def load_spec_file(path) -> dict:
     """The sweep file of ``--spec``, its errors naming the flag."""
-    from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml
+    from fraglab.engine.run.sweepgrid import SweepFileError, load_sweep_toml
 
     try:
         return load_sweep_toml(path)
@@ -23,7 +23,7 @@ def load_spec_file(path) -> dict:
 
 def apply_set_options(d: dict, texts, parts=None) -> dict:
     """``--set SECTION.KEY=VALUE`` options applied to ``d``, their errors naming the flag."""
-    from fraglab.engine.sweepgrid import SPEC_PARTS, apply_overrides
+    from fraglab.engine.run.sweepgrid import SPEC_PARTS, apply_overrides
 
     try:
         return apply_overrides(d, texts, parts or SPEC_PARTS)
@@ -52,7 +52,7 @@ def add_grid_flags(p) -> None:
 def grid_from_args(body: dict, args) -> dict:
     """``body`` (a spec file's sweep, or {}) with the grid flags of ``args`` and their ``--set``
     overrides applied; errors are SpecErrors naming the flag."""
-    from fraglab.engine.sweepgrid import check_grid_field, grid_from_flags
+    from fraglab.engine.run.sweepgrid import check_grid_field, grid_from_flags
 
     body = grid_from_flags(
         body,

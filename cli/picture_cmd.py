@@ -59,7 +59,7 @@ def _within_limits(spec) -> None:
 
 
 def cmd_picture(args) -> int:
-    from fraglab.engine.pictures import DPI, NotTheStoredResult, stored_plate, write_picture
+    from fraglab.engine.figures.pictures import DPI, NotTheStoredResult, stored_plate, write_picture
     from fraglab.engine.spec import SpecError
 
     H, v0 = args.point
@@ -85,9 +85,9 @@ def cmd_picture(args) -> int:
         )
         if args.pooled and args.kind == "regions":
             from fraglab.engine.analysis.regions import region_boundaries
-            from fraglab.engine.pictures import regions_figure
-            from fraglab.engine.pictures.stored import find_point
-            from fraglab.engine.results_io import read_sweep_h5
+            from fraglab.engine.figures.pictures import regions_figure
+            from fraglab.engine.figures.pictures.stored import find_point
+            from fraglab.engine.io.results_io import read_sweep_h5
 
             points, _ = read_sweep_h5(args.file)
             point = points[find_point(points, H, v0)]

@@ -154,7 +154,7 @@ def cmd_run(args) -> int:
     except SpecError as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
         return 2
-    from fraglab.engine.realisation import run_realisation
+    from fraglab.engine.run.realisation import run_realisation
     from tqdm import tqdm
 
     quiet = args.no_progress or args.json
@@ -174,7 +174,7 @@ def cmd_run(args) -> int:
         if args.vtk:
             result = _run_with_vtk(spec, args.vtk, args.vtk_every, progress)
         elif args.pictures:
-            from fraglab.engine.pictures import recompute
+            from fraglab.engine.figures.pictures import recompute
 
             plate, result, frames = recompute(spec, frames=args.animate, progress=progress)
         else:
@@ -189,7 +189,7 @@ def cmd_run(args) -> int:
     if c_seconds is not None:
         out["sound_speed_measurement_s"] = c_seconds
     if args.out:
-        from fraglab.engine.results_io import write_sweep_h5
+        from fraglab.engine.io.results_io import write_sweep_h5
 
         write_sweep_h5(
             args.out,
@@ -199,7 +199,7 @@ def cmd_run(args) -> int:
         )
         out["out"] = os.path.abspath(args.out)
     if plate is not None:
-        from fraglab.engine.pictures import write_pictures
+        from fraglab.engine.figures.pictures import write_pictures
 
         out["pictures"] = {k: os.path.abspath(v) for k, v in write_pictures(args.pictures, plate, frames).items()}
     if args.json:
@@ -234,7 +234,7 @@ def measure_sound_speed_first(spec, show: bool = True, bar: bool = True) -> floa
     30 x 30 x 15 packings and a pulse through each, minutes, once per material);
     ``show``: the messages, ``bar``: the bar as well.  Returns the seconds it took, or
     None when nothing was measured."""
-    from fraglab.engine.soundspeed import PROTOCOL_SAMPLES, sound_speed, sound_speed_cached
+    from fraglab.engine.run.soundspeed import PROTOCOL_SAMPLES, sound_speed, sound_speed_cached
 
     if spec.impact.sound_speed is not None or sound_speed_cached(spec.material, spec.sample):
         return None
@@ -268,7 +268,7 @@ def measure_sound_speed_first(spec, show: bool = True, bar: bool = True) -> floa
 
 
 def _run_with_vtk(spec, directory, every, progress):
-    from fraglab.engine.vtk_snapshots import run_with_snapshots
+    from fraglab.engine.io.vtk_snapshots import run_with_snapshots
 
     return run_with_snapshots(spec, directory, every, progress)
 
@@ -296,7 +296,7 @@ def soundspeed_specs(args):
 
 
 def cmd_soundspeed(args) -> int:
-    from fraglab.engine.soundspeed import measure_sound_speed
+    from fraglab.engine.run.soundspeed import measure_sound_speed
 
     if args.H > args.L or args.samples < 1:
         print("fraglab: error: need --H <= --L and --samples >= 1", file=sys.stderr)

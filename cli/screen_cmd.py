@@ -1,5 +1,5 @@
 """``fraglab screen``: one sweep grid for several variants of the model's choices, each into its
-own sweep file in a directory, resumable (:mod:`fraglab.engine.screen`); ``fraglab report DIR``
+own sweep file in a directory, resumable (:mod:`fraglab.engine.run.screen`); ``fraglab report DIR``
 compares them."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ def cmd_screen(args) -> int:
 
 
 def _screen(args) -> int:
-    from fraglab.engine.screen import load_screen_toml, run_screen
+    from fraglab.engine.run.screen import load_screen_toml, run_screen
 
     screen = load_screen_toml(args.file)
     names = [v.name for v in screen.variants]

@@ -16,7 +16,7 @@ log = logging.getLogger(__name__)
 
 def build_sweep_spec(args):
     """SweepSpec from a TOML file (``--spec``) with command-line values taking precedence."""
-    from fraglab.engine.sweepgrid import SERVICE_KEYS, SweepSpec
+    from fraglab.engine.run.sweepgrid import SERVICE_KEYS, SweepSpec
 
     d = load_spec_file(args.spec) if args.spec else {}
     out = d.pop("out", None)
@@ -38,8 +38,8 @@ def _hours(seconds: float) -> str:
 
 def dry_run_text(spec, out: str, jobs) -> str:
     """What ``--dry-run`` prints: the grid, what the output file already holds, and the
-    expected cost (fraglab.engine.sweepgrid.realisation_seconds)."""
-    from fraglab.engine.sweep import load_existing
+    expected cost (fraglab.engine.run.sweepgrid.realisation_seconds)."""
+    from fraglab.engine.run.sweep import load_existing
 
     tasks = [(H, v0, r, t, t.spec_hash()) for H, v0, r, t in spec.tasks()]
     stored = len(load_existing(out, tasks))
@@ -66,7 +66,7 @@ def dry_run_text(spec, out: str, jobs) -> str:
 def run_refusing(args, run):
     """``run()`` (a sweep or a screen), its refusals as the CLI's one line: an output file it
     cannot use, a bad spec (exit 2), no Dask or no scheduler at ``--scheduler`` (exit 1)."""
-    from fraglab.engine.sweep import OutputFileError
+    from fraglab.engine.run.sweep import OutputFileError
 
     try:
         return run()
@@ -88,7 +88,7 @@ def cmd_sweep(args) -> int:
 
 
 def _sweep(args) -> int:
-    from fraglab.engine.sweep import run_local_sweep
+    from fraglab.engine.run.sweep import run_local_sweep
 
     spec, out, jobs = build_sweep_spec(args)
     if not out:

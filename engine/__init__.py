@@ -9,7 +9,7 @@ The Python API (docs/python-api.md), the same steps as the CLI:
 * :func:`analyse` - the summary of a sweep (``fraglab analyze --json``);
 * :func:`draw_massdist`, :func:`draw_moments`, :func:`draw_subsets`,
   :func:`draw_collapse` - the figures of ``fraglab plot``, drawn onto a matplotlib Axes
-  or Figure that the caller owns (:mod:`fraglab.engine.plots`);
+  or Figure that the caller owns (:mod:`fraglab.engine.figures.plots`);
 * :func:`build_report` - the campaign report of a set of sweep files as Markdown, PNG and
   JSON (``fraglab report``, :mod:`fraglab.engine.report`).
 
@@ -20,7 +20,7 @@ use of the function that needs them.
 import os as _os
 import sys as _sys
 
-from .cpu_target import pin_numba_target as _pin_numba_target
+from .model.cpu_target import pin_numba_target as _pin_numba_target
 from .version import engine_source_digest as _engine_source_digest
 
 
@@ -95,18 +95,18 @@ __all__ = [
 
 # lazy names: attribute -> (module, attribute); matplotlib is imported on first use only
 _LAZY = {
-    "plots": (".plots", None),
-    "draw_massdist": (".plots", "massdist"),
-    "draw_moments": (".plots", "moments"),
-    "draw_subsets": (".plots", "subsets"),
-    "draw_collapse": (".plots", "collapse"),
+    "plots": (".figures.plots", None),
+    "draw_massdist": (".figures.plots", "massdist"),
+    "draw_moments": (".figures.plots", "moments"),
+    "draw_subsets": (".figures.plots", "subsets"),
+    "draw_collapse": (".figures.plots", "collapse"),
     "report": (".report", None),
     "build_report": (".report", "build_report"),
-    "pictures": (".pictures", None),
-    "draw_plate": (".pictures", "draw_plate"),
-    "draw_regions": (".pictures", "draw_regions"),
-    "draw_classes": (".pictures", "draw_classes"),
-    "animate": (".pictures", "animate"),
+    "pictures": (".figures.pictures", None),
+    "draw_plate": (".figures.pictures", "draw_plate"),
+    "draw_regions": (".figures.pictures", "draw_regions"),
+    "draw_classes": (".figures.pictures", "draw_classes"),
+    "animate": (".figures.pictures", "animate"),
 }
 
 
@@ -125,8 +125,8 @@ def __dir__():
 
 
 def run_realisation(spec, progress=None):
-    """Run one impact realisation; see :func:`fraglab.engine.realisation.run_realisation`."""
-    from .realisation import run_realisation as _run
+    """Run one impact realisation; see :func:`fraglab.engine.run.realisation.run_realisation`."""
+    from .run.realisation import run_realisation as _run
 
     return _run(spec, progress=progress)
 
@@ -148,7 +148,7 @@ def run_sweep(
     **kw,
 ):
     """Run a sweep (``fraglab sweep``) into the HDF5 file ``out`` and return its
-    :class:`fraglab.engine.sweep.SweepReport` (``done``, ``skipped``, ``failed``, ``path``).
+    :class:`fraglab.engine.run.sweep.SweepReport` (``done``, ``skipped``, ``failed``, ``path``).
 
     thicknesses (H in <d>) x velocities (v0/c) x ``realisations`` per point, seeded by
     ``seed``; ``sample``, ``material``, ``impact`` and ``control`` are partial overrides
@@ -156,11 +156,11 @@ def run_sweep(
     ``impact={"sound_speed": 1.5}``).  ``jobs``: worker processes (default: all cores);
     ``progress``: True for a bar, a callable ``progress(done, total)``, or False.  An
     existing ``out`` of the same sweep is resumed unless ``overwrite``.  Other keywords
-    pass to :func:`fraglab.engine.sweep.run_local_sweep` (``scheduler="tcp://HOST:PORT"``:
+    pass to :func:`fraglab.engine.run.sweep.run_local_sweep` (``scheduler="tcp://HOST:PORT"``:
     on the workers of a Dask cluster, docs/cluster.md).
     """
-    from .sweep import run_local_sweep
-    from .sweepgrid import SweepSpec
+    from .run.sweep import run_local_sweep
+    from .run.sweepgrid import SweepSpec
 
     sweep = SweepSpec(
         thicknesses=thicknesses,
@@ -177,8 +177,8 @@ def run_sweep(
 
 def read_sweep(path):
     """``(points, attrs)`` of a sweep file: a list of PointData (one per (H, v0), in grid
-    order) and the file's attributes; see :func:`fraglab.engine.results_io.read_sweep_h5`."""
-    from .results_io import read_sweep_h5
+    order) and the file's attributes; see :func:`fraglab.engine.io.results_io.read_sweep_h5`."""
+    from .io.results_io import read_sweep_h5
 
     return read_sweep_h5(path)
 

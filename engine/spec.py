@@ -214,7 +214,7 @@ class ImpactSpec:
     direction:    ``"common"`` (one direction s -> centre of mass, default) or
                   ``"each"`` (each particle toward the centre of mass).
     sound_speed:  c in sqrt(E_b/rho_p); None means the value measured for the
-                  material (cached, see :mod:`fraglab.engine.soundspeed`).
+                  material (cached, see :mod:`fraglab.engine.run.soundspeed`).
     """
 
     v0: float = 0.2
@@ -269,7 +269,7 @@ class ControlSpec:
     zeta_b:        beam dashpot damping ratio in the dynamic phase.
     zeta_b_relax:  beam dashpot damping ratio in the relaxation phase.
     gamma_relax:   fragment-frame damping rate of the relaxation phase [1/t0]
-                   (0: off; :mod:`fraglab.engine.relaxation`).
+                   (0: off; :mod:`fraglab.engine.model.relaxation`).
     n_quiet:       steps without a break needed to switch phase and to stop.
     e_el_rel:      stop when E_el < e_el_rel * E_imp.
     fb_max:        stop when max f_b over intact beams < fb_max.

@@ -7,7 +7,7 @@ in the transaction that marks its task succeeded.  Here:
 
 * ``submit`` -> ``client.submit(run_on_worker, spec, key=..., pure=False, retries=0)``;
   the scheduler's own re-runs after a worker death are off too
-  (:func:`fraglab.engine.dask_cluster.connect`), so a dead worker is a failed attempt
+  (:func:`fraglab.engine.run.dask_cluster.connect`), so a dead worker is a failed attempt
   (``KilledWorker``) and the queue retries it.
 * progress: the remote run publishes it on a topic this client subscribes to;
   ``cancel`` sets the run's ``distributed.Event``, which the remote progress callback
@@ -28,7 +28,7 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from fraglab.engine import dask_cluster
+from fraglab.engine.run import dask_cluster
 from fraglab.engine.spec import RealisationSpec, RunCancelled
 
 from .executor import CANCELLED, ERROR, LOST, OK, Outcome, format_error

@@ -1,6 +1,6 @@
 """HDF5 export and JSON summary of a sweep, built from the store.
 
-The file format is the one of :mod:`fraglab.engine.results_io` (docs/results-format.md);
+The file format is the one of :mod:`fraglab.engine.io.results_io` (docs/results-format.md);
 this module only gathers a sweep's results and calls its single writer.  Exports go
 to ``<data dir>/exports/<sweep id>-<n results>.h5``: one writer at a time per sweep
 (an ``flock`` on a lock file, so several API processes are safe too), the writer
@@ -100,7 +100,7 @@ def _record_checksum(path: Path) -> None:
 def export_sweep_h5(queue: Queue, sweep_id: str, data_dir: str | os.PathLike) -> Path | None:
     """Path of an up-to-date HDF5 file of the sweep (written if needed); None if unknown.
     Blocking: the API calls it through :class:`Exporter`, never in a request thread."""
-    from fraglab.engine.results_io import write_sweep_h5
+    from fraglab.engine.io.results_io import write_sweep_h5
 
     view = queue.get_sweep(sweep_id, detail=False)
     if view is None:

@@ -3,7 +3,7 @@
 The store is keyed by spec hash and MODEL_VERSION, so a result made by other code under the
 same MODEL_VERSION (a changed constant, another numpy on another CPU) would be served as if
 it were the same.  Before it claims anything, every worker runs the golden cases of
-:mod:`fraglab.engine.golden` (three tiny realisations and the plane-pulse sound speed of two
+:mod:`fraglab.engine.run.golden` (three tiny realisations and the plane-pulse sound speed of two
 small bars, a few seconds once the kernels are loaded) and compares their digests with those
 recorded for its MODEL_VERSION: the measured c scales v0 in every spec that leaves it to the
 material, so a worker whose c differs in one bit is refused like one whose fragments do; a worker
@@ -28,8 +28,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from fraglab.engine.cpu_target import numba_target
-from fraglab.engine.golden import bar_pulses, digest, pulse_digest, recorded
+from fraglab.engine.model.cpu_target import numba_target
+from fraglab.engine.run.golden import bar_pulses, digest, pulse_digest, recorded
 from fraglab.engine.version import MODEL_VERSION, engine_source_digest
 
 log = logging.getLogger(__name__)
@@ -69,7 +69,7 @@ def toolchain() -> dict:
 
 
 def proof_path() -> Path:
-    from fraglab.engine.packing import cache_dir
+    from fraglab.engine.run.packing import cache_dir
 
     key = hashlib.sha256(
         json.dumps([MODEL_VERSION, engine_source_digest(), toolchain()], sort_keys=True).encode()

@@ -8,7 +8,7 @@ rebuilds it from a file's spec (:func:`check_realisation`: a file may describe a
 A refusal is a :class:`LimitExceeded` naming the field, the allowed range and the setting;
 the API answers it with a 422.  The per-task wall-clock limit
 (``max_task_wall_s``) is enforced by the worker (:mod:`fraglab.service.worker`).  The length
-of the grid (:data:`fraglab.engine.sweepgrid.MAX_GRID_VALUES` values per field) is the
+of the grid (:data:`fraglab.engine.run.sweepgrid.MAX_GRID_VALUES` values per field) is the
 engine's, checked on every path before a range is expanded.
 """
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 
+from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.engine.spec import H_BOUND, RealisationSpec, SpecError
-from fraglab.engine.sweepgrid import SweepSpec
 
 #: random close packing of spheres of diameter 1: N ~ PACKING L^2 H / SPHERE_VOLUME
 PACKING = 0.62

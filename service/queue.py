@@ -15,7 +15,7 @@ import time
 from typing import Callable, Iterable
 
 from fraglab.engine.result import RealisationResult
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.run.sweepgrid import SweepSpec
 
 from . import db, health
 from .data import removal

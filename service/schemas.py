@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Union
 
 from fastapi.responses import JSONResponse
+from fraglab.engine.run.sweepgrid import MAX_GRID_VALUES, refuse_repeated
 from fraglab.engine.spec import H_BOUND, SEED_LIMIT, V0_BOUND, ControlSpec, ImpactSpec, MaterialSpec, SampleSpec
-from fraglab.engine.sweepgrid import MAX_GRID_VALUES, refuse_repeated
 from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, field_validator
 from pydantic_core import core_schema
 
@@ -80,7 +80,7 @@ class SweepIn(BaseModel):
 
     # strict: a JSON number only (3 or 3.0), never "3" or true
     # the bounds are those of fraglab.engine.spec (H_BOUND, V0_BOUND, SEED_LIMIT), the lengths
-    # fraglab.engine.sweepgrid's MAX_GRID_VALUES
+    # fraglab.engine.run.sweepgrid's MAX_GRID_VALUES
     thicknesses: Annotated[
         list[Annotated[float, Field(**_bound(H_BOUND), allow_inf_nan=False, strict=True)]],
         Field(min_length=1, max_length=MAX_GRID_VALUES, json_schema_extra=UNIQUE_ITEMS),

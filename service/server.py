@@ -59,7 +59,7 @@ def _check_executor(settings: Settings) -> bool:
     """False (with one line on stderr) when the Dask executor is asked for without Dask."""
     if settings.executor != "dask":
         return True
-    from fraglab.engine.dask_cluster import require_distributed
+    from fraglab.engine.run.dask_cluster import require_distributed
 
     try:
         require_distributed()

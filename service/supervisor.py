@@ -83,7 +83,7 @@ class Supervisor:
             return
         base = os.environ["NUMBA_CACHE_DIR"]
         env = {**os.environ, **WORKER_ENV, **child_env(), "NUMBA_CACHE_DIR": base}
-        cmd = [sys.executable, "-c", "from fraglab.engine.realisation import warm_up; warm_up()"]
+        cmd = [sys.executable, "-c", "from fraglab.engine.run.realisation import warm_up; warm_up()"]
         t0 = time.monotonic()
         try:
             proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)

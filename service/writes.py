@@ -7,8 +7,8 @@ from __future__ import annotations
 import dataclasses
 
 from fastapi import HTTPException
+from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.engine.spec import SpecError
-from fraglab.engine.sweepgrid import SweepSpec
 
 from .auth import ADMIN_NAME, Principal
 from .deps import Services

@@ -1,8 +1,8 @@
 """Every beam of a simulation evaluated through the engine's own blocks, nothing booked: the
-tests' window on the beam law (engine/beam_law.py) as the dynamics evaluates it."""
+tests' window on the beam law (engine/model/beam_law.py) as the dynamics evaluates it."""
 
 import numpy as np
-from fraglab.engine import beam_block as bb
+from fraglab.engine.model import beam_block as bb
 
 
 def evaluate_beams(sim, zeta=None, exact=False):

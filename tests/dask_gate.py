@@ -1,7 +1,7 @@
 """A ``dask worker --preload`` for the Dask executor's tests: every realisation waits at a gate.
 
 On a Dask worker started with ``--preload tests/dask_gate.py``,
-``fraglab.engine.run_realisation`` (which ``fraglab.engine.dask_cluster.run_on_worker``
+``fraglab.engine.run_realisation`` (which ``fraglab.engine.run.dask_cluster.run_on_worker``
 calls) becomes :func:`gated_run`: it writes ``started-<spec hash>`` (holding the worker's
 pid) into ``$FRAGLAB_GATE_DIR``, then waits for the file ``open`` there, calling the
 run's progress callback meanwhile, so that a cancel reaches it (it then writes

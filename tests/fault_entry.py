@@ -6,7 +6,7 @@
   worker loop whose engine is :func:`gated_run`, a stand-in that returns a synthetic result
   only once the test releases its realisation (``$FRAGLAB_GATE_DIR/go-<hash16>``) or opens
   the whole gate (``open``), and reports progress meanwhile, so cancel and drain stop it;
-* the HDF5 writer (``fraglab.engine.results_io._after_point_hook``) stops after its first
+* the HDF5 writer (``fraglab.engine.io.results_io._after_point_hook``) stops after its first
   point while ``export-hold`` exists, after touching ``exporting``: the test kills the
   server mid-export at a known moment, whatever the machine's speed.
 
@@ -63,7 +63,7 @@ def main(argv: list[str]) -> int:
         executor._default_run = gated_run
         return worker.main(argv)
     from fraglab.cli.main import main as cli_main
-    from fraglab.engine import results_io
+    from fraglab.engine.io import results_io
     from fraglab.service.supervisor import Supervisor
 
     results_io._after_point_hook = export_hook

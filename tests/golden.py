@@ -1,5 +1,5 @@
-"""Rewrite engine/golden.json after a MODEL_VERSION bump: the digests of the golden
-realisations and of the bars' pulse speeds (:mod:`fraglab.engine.golden` defines both; the
+"""Rewrite engine/run/golden.json after a MODEL_VERSION bump: the digests of the golden
+realisations and of the bars' pulse speeds (:mod:`fraglab.engine.run.golden` defines both; the
 tests and every service worker check them).
 
     python -m tests.golden
@@ -8,7 +8,7 @@ tests and every service worker check them).
 import json
 
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
-from fraglab.engine.golden import PATH, SPECS, bar_pulses, digest, pulse_digest
+from fraglab.engine.run.golden import PATH, SPECS, bar_pulses, digest, pulse_digest
 
 
 def compute() -> dict:

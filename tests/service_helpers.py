@@ -91,7 +91,7 @@ def claim_loop(
 
 def tiny_sweep(n_v0: int = 2, realisations: int = 2, seed: int = 1, thicknesses=(3.0,), **kw):
     """A SweepSpec of tiny plates with a fixed sound speed (no sound-speed measurement)."""
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.run.sweepgrid import SweepSpec
 
     velocities = [round(0.1 + 0.05 * i, 6) for i in range(n_v0)]
     return SweepSpec(

@@ -1,7 +1,7 @@
 """A `fraglab` entry point whose local sweep the test controls (for the Ctrl-C test).
 
 ``python -c "from tests.sweep_gate import main; main()" sweep ...`` runs the real CLI with
-``fraglab.engine.sweep.run_task`` replaced by :func:`gated_run_task`: the first task
+``fraglab.engine.run.sweep.run_task`` replaced by :func:`gated_run_task`: the first task
 that starts runs the real realisation, every other task waits for the file
 ``$FRAGLAB_GATE_DIR/open`` (which the Ctrl-C test never creates).  So the sweep cannot
 finish before the test's SIGINT, whatever the speed of the machine.  The wait is
@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 def gated_run_task(spec_dict: dict):
-    from fraglab.engine import sweep as engine_sweep
+    from fraglab.engine.run import sweep as engine_sweep
 
     gate = Path(os.environ["FRAGLAB_GATE_DIR"])
     (gate / f"pid-{os.getpid()}").touch()
@@ -39,7 +39,7 @@ def gated_run_task(spec_dict: dict):
 
 def main(argv: list[str] | None = None) -> None:
     from fraglab.cli.main import main as cli_main
-    from fraglab.engine import sweep as engine_sweep
+    from fraglab.engine.run import sweep as engine_sweep
 
     engine_sweep._real_run_task = engine_sweep.run_task
     engine_sweep.run_task = gated_run_task

@@ -10,7 +10,7 @@ import pytest
 from fraglab.engine.analysis import PointData, fit_master_curve
 from fraglab.engine.analysis.synthetic import discrete_power_law, with_debris
 from fraglab.engine.analysis.taureport import class_point, class_tau_reports
-from fraglab.engine.results_io import write_sweep_h5
+from fraglab.engine.io.results_io import write_sweep_h5
 
 #: Known exponents of the three classes (bulk with an 80 % debris peak of single spheres).
 TAU_CLASS = {"bulk": 2.0, "surface": 2.6, "spanning": 1.5}

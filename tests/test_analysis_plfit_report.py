@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from fraglab.cli import analysis_cmd
 from fraglab.cli.main import OneLineErrorParser
-from fraglab.engine import figures, plots
 from fraglab.engine.analysis import gof, point_massdist
 from fraglab.engine.analysis.synthetic import discrete_power_law, sizes_point, with_debris
 from fraglab.engine.analysis.taureport import tau_report
-from fraglab.engine.results_io import SUMMARY_N_GOF, read_sweep_h5, write_sweep_h5
+from fraglab.engine.figures import plots
+from fraglab.engine.figures import standard as figures
+from fraglab.engine.io.results_io import SUMMARY_N_GOF, read_sweep_h5, write_sweep_h5
 
 
 def run_cli(argv):

@@ -18,9 +18,9 @@ from fraglab.engine.analysis.regions import (
     region_split,
 )
 from fraglab.engine.analysis.synthetic import region_point
-from fraglab.engine.fragments import identify
-from fraglab.engine.golden import SPECS
-from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.model.fragments import identify
+from fraglab.engine.run.golden import SPECS
 
 
 @pytest.fixture(scope="module")
@@ -190,8 +190,8 @@ def test_report_item_9_for_every_thickness(tmp_path):
 def test_cli_copies_of_the_region_names_agree():
     """The CLI keeps its own copies (its --help does not import the analysis): they must agree."""
     from fraglab.cli import analysis_cmd
-    from fraglab.engine import plots
     from fraglab.engine.analysis import regions
+    from fraglab.engine.figures import plots
 
     assert analysis_cmd.REGION_VARIABLES == regions.VARIABLES
     assert set(analysis_cmd.PLOT_KINDS) == set(plots.KINDS)

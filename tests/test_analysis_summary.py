@@ -7,7 +7,7 @@ from fraglab.cli import analysis_cmd
 from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import PointData, sweep_summary
 from fraglab.engine.analysis.synthetic import synthetic_sweep
-from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
 
 
 def run_cli(argv):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import h5py
 import pytest
 from fastapi.testclient import TestClient
-from fraglab.engine.results_io import read_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings

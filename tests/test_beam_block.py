@@ -1,7 +1,7 @@
-"""The blocked beam pass (engine/beam_block.py) against the beam law of docs/model.md 3.4-3.6
+"""The blocked beam pass (engine/model/beam_block.py) against the beam law of docs/model.md 3.4-3.6
 written again here, independently, in numpy with atan2 angles.
 
-The engine evaluates the law once (engine/beam_law.py) with two angle rules: the branch-free
+The engine evaluates the law once (engine/model/beam_law.py) with two angle rules: the branch-free
 series of the vectorised blocks and the exact rule (atan2 beyond the series' range) for the
 lanes that leave it.  The pass must agree with the reference beam by beam, also for beams
 beyond the series (settled with the exact rule), for broken beams (zero force) and for a
@@ -11,13 +11,13 @@ Bit-identity of whole runs is held by tests/test_golden.py.
 
 import numpy as np
 import pytest
-from fraglab.engine import dynamics as dyn
-from fraglab.engine.beam_block import BLOCK, F_FJ, F_TI, F_TJ
-from fraglab.engine.beams import make_beams
-from fraglab.engine.forces import beam_pass
-from fraglab.engine.rigid import quat_from_axis_angle, rotations
+from fraglab.engine.model import dynamics as dyn
+from fraglab.engine.model.beam_block import BLOCK, F_FJ, F_TI, F_TJ
+from fraglab.engine.model.beams import make_beams
+from fraglab.engine.model.forces import beam_pass
+from fraglab.engine.model.rigid import quat_from_axis_angle, rotations
+from fraglab.engine.model.state import Particles
 from fraglab.engine.spec import MaterialSpec
-from fraglab.engine.state import Particles
 
 from .beam_eval import evaluate_beams
 

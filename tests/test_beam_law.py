@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
-from fraglab.engine.beam_law import breaking_index, exact_angle, series_angle
-from fraglab.engine.beams import make_beams
-from fraglab.engine.dynamics import Simulation
-from fraglab.engine.rigid import quat_from_axis_angle, rotations
+from fraglab.engine.model.beam_law import breaking_index, exact_angle, series_angle
+from fraglab.engine.model.beams import make_beams
+from fraglab.engine.model.dynamics import Simulation
+from fraglab.engine.model.rigid import quat_from_axis_angle, rotations
+from fraglab.engine.model.state import Particles
 from fraglab.engine.spec import MaterialSpec
-from fraglab.engine.state import Particles
 
 from .beam_eval import evaluate_beams
 

@@ -25,8 +25,8 @@ def test_closure_follows_relative_imports_transitively(tmp_path):
             "sub/x.py": "y = 1\n",
         },
     )
-    assert module_closure("a", str(tmp_path)) == ["a", "b", "c", "d_unused_name", "sub"]
-    assert module_closure("e", str(tmp_path)) == ["a", "b", "c", "d_unused_name", "e", "sub"]
+    assert module_closure("a", str(tmp_path)) == ["a", "b", "c", "d_unused_name", "sub.x"]
+    assert module_closure("e", str(tmp_path)) == ["a", "b", "c", "d_unused_name", "e", "sub.x"]
 
 
 def test_digest_changes_with_the_closure_only(tmp_path):
@@ -41,16 +41,17 @@ def test_digest_changes_with_the_closure_only(tmp_path):
 
 
 def test_packing_key_ignores_the_dynamics():
-    closure = module_closure("packing")
+    closure = set(module_closure("run.packing"))
     # what builds a packing: the one integrator and its force pass (which carry the relaxation's
     # damping step too), the contacts, Hertz law, walls, pair list and states
-    assert {"packing", "integrator", "forces", "walls", "contacts", "hertz", "neighbours", "state"} <= set(closure)
+    model = {"model." + m for m in ("integrator", "forces", "walls", "contacts", "hertz", "neighbours", "state")}
+    assert {"run.packing"} | model <= closure
     # what only runs an impact on it
-    assert not {"dynamics", "realisation", "impact", "soundspeed", "result"} & set(closure)
+    assert not {"model.dynamics", "run.realisation", "run.impact", "run.soundspeed", "result"} & closure
 
 
 def test_packing_key_moves_with_its_digest(monkeypatch):
-    from fraglab.engine import packing
+    from fraglab.engine.run import packing
 
     material = type("M", (), {"E_p": 1.0, "nu_p": 0.25, "rho_p": 1.0, "gamma_t": 0.1})()
     key = packing._cache_key(30.0, 3.0, 0.5, 0.5, 1, material)
@@ -68,7 +69,7 @@ def test_a_variant_of_the_impacts_contact_law_keeps_the_packing_and_its_c():
     import dataclasses
 
     import numpy as np
-    from fraglab.engine import packing, soundspeed
+    from fraglab.engine.run import packing, soundspeed
     from fraglab.engine.spec import MaterialSpec, SampleSpec
 
     base = MaterialSpec()

@@ -102,7 +102,7 @@ def computing(monkeypatch):
     def run_realisation(spec, progress=None):
         raise Computed
 
-    monkeypatch.setattr("fraglab.engine.realisation.run_realisation", run_realisation)
+    monkeypatch.setattr("fraglab.engine.run.realisation.run_realisation", run_realisation)
 
 
 @pytest.mark.parametrize("kind", ["file", "directory"])
@@ -268,7 +268,7 @@ def test_first_run_says_it_measures_c(monkeypatch, capsys):
     in test_soundspeed.py."""
     import time as _time
 
-    from fraglab.engine import soundspeed
+    from fraglab.engine.run import soundspeed
 
     def fake_sound_speed(material, sample=None, progress=None):
         for k in range(1, 7):

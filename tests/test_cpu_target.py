@@ -1,4 +1,4 @@
-"""Issue 37 item 1: one seed gives the same bits on every CPU (engine/cpu_target.py).
+"""Issue 37 item 1: one seed gives the same bits on every CPU (engine/model/cpu_target.py).
 
 On an AMD EPYC the bars' pulse digest differed from the one recorded on an AVX-512 Xeon:
 numpy's ``np.power`` runs Intel's SVML on AVX-512 machines and libm elsewhere, and the beams'
@@ -19,14 +19,14 @@ import sys
 
 import numpy as np
 import pytest
-from fraglab.engine.cpu_target import PINNED_CPU, _host_has_v3, libm_power, pin_numba_target
+from fraglab.engine.model.cpu_target import PINNED_CPU, _host_has_v3, libm_power, pin_numba_target
 
 X86_V3 = platform.machine().lower() in ("x86_64", "amd64") and _host_has_v3()
 
 _DIGESTS = """
 import json
 from fraglab.engine import RealisationSpec, run_realisation
-from fraglab.engine.golden import SPECS, bar_pulses, digest, pulse_digest
+from fraglab.engine.run.golden import SPECS, bar_pulses, digest, pulse_digest
 print(json.dumps({"cases": [digest(run_realisation(RealisationSpec.from_dict(s))) for s in SPECS],
                   "pulses": pulse_digest(bar_pulses())}))
 """
@@ -71,11 +71,11 @@ def test_the_kernels_compile_for_the_pinned_target_not_the_host():
 
 @pytest.mark.timeout(600)
 def test_digests_do_not_depend_on_numpys_cpu_dispatch():
-    """The golden realisations and the bars' pulse digest, recorded in engine/golden.json, come
+    """The golden realisations and the bars' pulse digest, recorded in engine/run/golden.json, come
     out the same with numpy held to its baseline instructions (NPY_DISABLE_CPU_FEATURES): on an
     AVX-512 machine that swaps SVML for libm in numpy's transcendental ufuncs, which changed
     the bars' c before I_b went through libm_power."""
-    from fraglab.engine.golden import recorded
+    from fraglab.engine.run.golden import recorded
 
     features = _dispatched_features()
     if not features:

@@ -27,10 +27,10 @@ import pytest
 
 pytest.importorskip("distributed")
 
+from fraglab.engine.io.results_io import read_sweep_h5  # noqa: E402
 from fraglab.engine.result import MACHINE_FIELDS  # noqa: E402
-from fraglab.engine.results_io import read_sweep_h5  # noqa: E402
-from fraglab.engine.sweep import run_local_sweep  # noqa: E402
-from fraglab.engine.sweepgrid import SweepSpec  # noqa: E402
+from fraglab.engine.run.sweep import run_local_sweep  # noqa: E402
+from fraglab.engine.run.sweepgrid import SweepSpec  # noqa: E402
 from fraglab.service.queue import decode_result  # noqa: E402
 
 from .test_service_e2e import cli, db_rows, free_port, wait_for  # noqa: E402

@@ -18,7 +18,7 @@ def python(code: str) -> subprocess.CompletedProcess:
 def test_the_service_and_the_sweep_runner_do_not_import_dask():
     p = python(
         "import sys; import fraglab.service.worker, fraglab.service.server, fraglab.service.app, "
-        "fraglab.engine.sweep, fraglab.cli.main; print('distributed' in sys.modules)"
+        "fraglab.engine.run.sweep, fraglab.cli.main; print('distributed' in sys.modules)"
     )
     assert p.returncode == 0 and p.stdout.strip() == "False", p.stderr
 

@@ -5,10 +5,10 @@ fragment-frame damping, O(zeta omega dt) for the beam dashpots (see the dashpot 
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import BeamArrays, make_beams
-from fraglab.engine.dynamics import Simulation
+from fraglab.engine.model.beams import BeamArrays, make_beams
+from fraglab.engine.model.dynamics import Simulation
+from fraglab.engine.model.state import Particles
 from fraglab.engine.spec import MaterialSpec
-from fraglab.engine.state import Particles
 
 from tests.test_integrator import block
 

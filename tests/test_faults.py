@@ -26,7 +26,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from fraglab.engine.results_io import read_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
 from fraglab.service.data.workers import pid_alive
 from fraglab.service.export import export_is_valid
 

@@ -6,9 +6,9 @@ Synthetic sweeps (engine.analysis.synthetic) stand in for simulations."""
 from __future__ import annotations
 
 import pytest
-from fraglab.engine import plots
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.figures import make_figure
+from fraglab.engine.figures import plots
+from fraglab.engine.figures.standard import make_figure
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure

@@ -1,7 +1,7 @@
 """Issue 24 item 1: results are tied to the code that made them.
 
 * every worker proves at start that its code reproduces the golden digests recorded for its
-  MODEL_VERSION (fraglab.engine.golden), and refuses to claim work otherwise: a copy of the
+  MODEL_VERSION (fraglab.engine.run.golden), and refuses to claim work otherwise: a copy of the
   package with one kernel constant changed is refused (in a temporary copy, never the tree);
 * each stored result carries the engine digest of the code that made it;
 * a result computed again that differs from the stored one is an error, never a silent

@@ -1,11 +1,11 @@
-"""Tests of engine/fragments.py: fragments as connected components of the intact-beam
+"""Tests of engine/model/fragments.py: fragments as connected components of the intact-beam
 graph (docs/model.md 10.1) and their bulk / surface / spanning classes (docs/model.md 10.6)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from fraglab.engine.fragments import classify, components, corner_distances, identify, sample_box
+from fraglab.engine.model.fragments import classify, components, corner_distances, identify, sample_box
 from fraglab.engine.spec import CLASS_BULK, CLASS_SPANNING, CLASS_SURFACE
 
 I64 = np.int64

@@ -1,9 +1,9 @@
 """Results are tied to the code that made them: small realisations must reproduce the digests
-recorded for the current MODEL_VERSION (engine/golden.json), bit for bit."""
+recorded for the current MODEL_VERSION (engine/run/golden.json), bit for bit."""
 
 import pytest
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
-from fraglab.engine.golden import digest, recorded
+from fraglab.engine.run.golden import digest, recorded
 
 
 def _golden():
@@ -13,7 +13,7 @@ def _golden():
 def test_golden_file_belongs_to_this_model_version():
     """After a MODEL_VERSION bump the digests must be regenerated (python -m tests.golden)."""
     assert _golden()["model_version"] == MODEL_VERSION, (
-        f"engine/golden.json was made by {_golden()['model_version']}, the engine is {MODEL_VERSION}: "
+        f"engine/run/golden.json was made by {_golden()['model_version']}, the engine is {MODEL_VERSION}: "
         "regenerate it with `python -m tests.golden`"
     )
 

@@ -10,8 +10,8 @@ import html
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from fraglab.engine.run.sweepgrid import MAX_GRID_VALUES, SweepSpec, grid_from_flags, load_sweep_toml
 from fraglab.engine.spec import SpecError
-from fraglab.engine.sweepgrid import MAX_GRID_VALUES, SweepSpec, grid_from_flags, load_sweep_toml
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import BeamArrays
-from fraglab.engine.dynamics import Simulation
-from fraglab.engine.hertz import hertz_collision_time, hertz_normal
+from fraglab.engine.model.beams import BeamArrays
+from fraglab.engine.model.dynamics import Simulation
+from fraglab.engine.model.hertz import hertz_collision_time, hertz_normal
+from fraglab.engine.model.state import Particles
 from fraglab.engine.spec import MaterialSpec
-from fraglab.engine.state import Particles
 
 
 def test_normal_force_law():
@@ -67,7 +67,7 @@ def test_broken_pair_contact_reference(rest_contact):
     """A pair bonded at a sedimentation overlap (l_0 < R_i + R_j) whose beam breaks: with
     rest_contact the contact distance is l_0, so the pair at its rest distance feels no force;
     with plain Hertz it is pushed apart by (4/3) E* sqrt(R_eff) xi^(3/2), xi = R_i + R_j - l_0."""
-    from fraglab.engine.beams import make_beams
+    from fraglab.engine.model.beams import make_beams
 
     mat = MaterialSpec(rest_contact=rest_contact, zeta_n=0.0)
     l0 = 0.996

@@ -1,11 +1,11 @@
-"""Tests of engine/impact.py: selection of the impacted group and its initial velocities
+"""Tests of engine/run/impact.py: selection of the impacted group and its initial velocities
 (docs/model.md 7)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from fraglab.engine.impact import CONTACT_TOL, SURFACE_TOL, impact_velocities, select_impacted
+from fraglab.engine.run.impact import CONTACT_TOL, SURFACE_TOL, impact_velocities, select_impacted
 
 NX, NY, NZ = 7, 5, 3  # non-square on purpose: a swapped axis shows up
 
@@ -256,7 +256,7 @@ def test_impact_energy(direction):
 def test_prepare_on_real_packing_energy_and_group():
     """On a generated packing (L = 6, H = 3): the group is s plus the spheres bonded to it
     (the default, docs/model.md 7), s lies on the x0 face, every group particle has speed v0 c and E_imp = 1/2 sum m (v0 c)^2."""
-    from fraglab.engine.realisation import prepare
+    from fraglab.engine.run.realisation import prepare
     from fraglab.engine.spec import RealisationSpec
 
     spec = RealisationSpec.from_dict({"sample": {"L": 6.0, "H": 3.0}, "impact": {"v0": 0.3}, "seed": 1})
@@ -280,7 +280,7 @@ def test_prepare_on_real_packing_energy_and_group():
 def test_prepare_passes_the_group_radius(reach):
     """realisation.prepare hands impact.group_radius to the radius group: the impacted
     particles are exactly those whose centres lie within the reach of s (docs/model.md 7)."""
-    from fraglab.engine.realisation import prepare
+    from fraglab.engine.run.realisation import prepare
     from fraglab.engine.spec import RealisationSpec
 
     spec = RealisationSpec.from_dict(

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import BeamArrays, make_beams
-from fraglab.engine.dynamics import Simulation
+from fraglab.engine.model.beams import BeamArrays, make_beams
+from fraglab.engine.model.dynamics import Simulation
+from fraglab.engine.model.state import Particles
 from fraglab.engine.spec import MaterialSpec
-from fraglab.engine.state import Particles
 
 
 def block(seed=1, n=6):
@@ -62,7 +62,7 @@ def test_momentum_conserved_to_round_off():
 
 def test_free_rotation_is_exact():
     """A single sphere spinning freely keeps |q| = 1 and rotates by |w| t (exact exponential update)."""
-    from fraglab.engine.rigid import rotations
+    from fraglab.engine.model.rigid import rotations
 
     p = Particles.at_rest(np.zeros((1, 3)), np.array([0.5]))
     p.omega[0] = [0.0, 0.0, 0.3]
@@ -77,9 +77,9 @@ def test_free_rotation_is_exact():
 
 
 def _deposition_stepper(pos, vel, L, g, decay, dt):
-    from fraglab.engine.forces import Environment
-    from fraglab.engine.integrator import Stepper
-    from fraglab.engine.state import beam_state, particle_state, step_params
+    from fraglab.engine.model.forces import Environment
+    from fraglab.engine.model.integrator import Stepper
+    from fraglab.engine.model.state import beam_state, particle_state, step_params
 
     p = Particles.at_rest(np.asarray(pos, float), np.full(len(pos), 0.5))
     p.vel[:] = vel

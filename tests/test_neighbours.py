@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from fraglab.engine.neighbours import PairList, neighbour_table
+from fraglab.engine.model.neighbours import PairList, neighbour_table
 
 
 def brute(pos, cutoff):

@@ -55,7 +55,7 @@ def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
     one sweep whichever command reads the file."""
     from fraglab.cli.client_cmd import build_body
     from fraglab.cli.sweep_cmd import build_sweep_spec
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.run.sweepgrid import SweepSpec
 
     f = tmp_path / "s.toml"
     f.write_text(
@@ -86,13 +86,13 @@ def test_submit_and_sweep_read_a_spec_file_alike(tmp_path):
     ],
 )
 def test_override_values_are_toml(text, value):
-    from fraglab.engine.sweepgrid import parse_override
+    from fraglab.engine.run.sweepgrid import parse_override
 
     assert parse_override(f"impact.field={text}") == ("impact", "field", value)
 
 
 def test_engine_parser_errors_name_no_flag(tmp_path):
-    from fraglab.engine.sweepgrid import SweepFileError, load_sweep_toml, parse_override
+    from fraglab.engine.run.sweepgrid import SweepFileError, load_sweep_toml, parse_override
 
     for bad in ("L=6", "x.y=1", "impact.v0"):
         with pytest.raises(SpecError) as e:
@@ -105,7 +105,7 @@ def test_engine_parser_errors_name_no_flag(tmp_path):
 
 def test_soundspeed_takes_set_overrides(monkeypatch, capsys):
     """`fraglab soundspeed --set` reaches the measurement (material and sample fields)."""
-    import fraglab.engine.soundspeed as ss
+    import fraglab.engine.run.soundspeed as ss
 
     seen = {}
 
@@ -131,9 +131,9 @@ def test_engine_sweep_errors_name_no_cli_flag(tmp_path):
     """run_local_sweep refuses a foreign output file without naming --out / --overwrite
     (the engine has no flags); `fraglab sweep` adds them (tests/test_sweep.py)."""
     from fraglab.engine.analysis.synthetic import synthetic_point
-    from fraglab.engine.results_io import write_sweep_h5
-    from fraglab.engine.sweep import OutputFileError, run_local_sweep
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.io.results_io import write_sweep_h5
+    from fraglab.engine.run.sweep import OutputFileError, run_local_sweep
+    from fraglab.engine.run.sweepgrid import SweepSpec
 
     out = tmp_path / "other.h5"
     write_sweep_h5(out, [synthetic_point(3, 0.2, 2, L=8)])

@@ -1,7 +1,7 @@
 """Steinhardt q6 (Steinhardt, Nelson & Ronchetti 1983) on lattices with known values."""
 
 import numpy as np
-from fraglab.engine.order import packing_q6, steinhardt_q
+from fraglab.engine.run.order import packing_q6, steinhardt_q
 from scipy.spatial import cKDTree
 
 
@@ -27,7 +27,7 @@ def test_sedimented_packing_interior_is_amorphous():
     """docs/model.md 2.6 warns that slow deposition of near-monodisperse spheres crystallises.
     Interior spheres of the gravity-deposited packing have mean q6 well below hcp (0.485)
     and fcc (0.575) over the 12-neighbour shell."""
-    from fraglab.engine.packing import make_packing
+    from fraglab.engine.run.packing import make_packing
     from fraglab.engine.spec import MaterialSpec, SampleSpec
 
     pk = make_packing(SampleSpec(L=14, H=6), 1, MaterialSpec())

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import delaunay_edges, make_beams
-from fraglab.engine.packing import XI_TARGET, make_packing
+from fraglab.engine.model.beams import delaunay_edges, make_beams
+from fraglab.engine.model.state import Particles
+from fraglab.engine.run.packing import XI_TARGET, make_packing
 from fraglab.engine.spec import MaterialSpec, SampleSpec
-from fraglab.engine.state import Particles
 from scipy.spatial import cKDTree
 
 SAMPLE = SampleSpec(L=6, H=3)

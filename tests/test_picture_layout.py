@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.fragments import from_components
-from fraglab.engine.pictures import Frames, Plate, classes_figure, frames_figure, sweep_origin
-from fraglab.engine.pictures.animation import beam_alpha, draw_frame
-from fraglab.engine.pictures.draw import scene_extent
-from fraglab.engine.pictures.stored import realisation_spec
-from fraglab.engine.pictures.views import fragment_colours
+from fraglab.engine.figures.pictures import Frames, Plate, classes_figure, frames_figure, sweep_origin
+from fraglab.engine.figures.pictures.animation import beam_alpha, draw_frame
+from fraglab.engine.figures.pictures.draw import scene_extent
+from fraglab.engine.figures.pictures.stored import realisation_spec
+from fraglab.engine.figures.pictures.views import fragment_colours
+from fraglab.engine.model.fragments import from_components
+from fraglab.engine.run.sweepgrid import SweepSpec, realisation_seed
 from fraglab.engine.spec import RealisationSpec
-from fraglab.engine.sweepgrid import SweepSpec, realisation_seed
 from fraglab.service.web import picture_jobs
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection, LineCollection

@@ -9,8 +9,7 @@ import json
 import numpy as np
 import pytest
 from fraglab.cli.main import main
-from fraglab.engine.fragments import identify
-from fraglab.engine.pictures import (
+from fraglab.engine.figures.pictures import (
     NotTheStoredResult,
     check_same,
     draw_classes,
@@ -21,11 +20,12 @@ from fraglab.engine.pictures import (
     stored_plate,
     write_pictures,
 )
-from fraglab.engine.pictures.draw import LARGE, default_ranges, largest_of_classes
-from fraglab.engine.pictures.views import DISTINCT, box_edges, fragment_colours
-from fraglab.engine.plots import CLASS_COLOURS
-from fraglab.engine.realisation import run_realisation
-from fraglab.engine.results_io import read_fragment_labels, write_sweep_h5
+from fraglab.engine.figures.pictures.draw import LARGE, default_ranges, largest_of_classes
+from fraglab.engine.figures.pictures.views import DISTINCT, box_edges, fragment_colours
+from fraglab.engine.figures.plots import CLASS_COLOURS
+from fraglab.engine.io.results_io import read_fragment_labels, write_sweep_h5
+from fraglab.engine.model.fragments import identify
+from fraglab.engine.run.realisation import run_realisation
 from fraglab.engine.spec import RealisationSpec
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure

@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from fraglab.engine import plots  # noqa: E402
 from fraglab.engine.analysis.synthetic import synthetic_point  # noqa: E402
-from fraglab.engine.figures import make_figure  # noqa: E402
+from fraglab.engine.figures.standard import make_figure  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
 

@@ -40,7 +40,7 @@ def test_doc_example_runs_as_a_script(tmp_path):
     """The example, saved as a file and run with `python example.py` as a user would paste it:
     the sweep's spawned workers import that file, so this checks the guard as well as the
     API (issue 23, item 3: in-process exec() cannot see a missing guard)."""
-    pytest.importorskip("fraglab.engine.realisation")
+    pytest.importorskip("fraglab.engine.run.realisation")
     blocks = code_blocks(DOC.read_text(encoding="utf-8"))
     script = tmp_path / "example.py"
     script.write_text(blocks[0], encoding="utf-8")

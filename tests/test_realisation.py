@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 from fraglab.engine import MODEL_VERSION, RealisationSpec, run_realisation
-from fraglab.engine.packing import make_packing
 from fraglab.engine.result import HISTORY_COLUMNS
+from fraglab.engine.run.packing import make_packing
 from fraglab.engine.spec import RunCancelled, SpecError
 
 C_NOMINAL = 1.5  # c given explicitly so that no sound-speed measurement runs in tests

@@ -1,14 +1,14 @@
-"""Fragment-frame damping of the relaxation phase (fraglab.engine.relaxation, docs/model.md 9.4)."""
+"""Fragment-frame damping of the relaxation phase (fraglab.engine.model.relaxation, docs/model.md 9.4)."""
 
 import math
 
 import numpy as np
 import pytest
-from fraglab.engine.beams import make_beams
-from fraglab.engine.dynamics import Simulation
-from fraglab.engine.relaxation import damp_fragment_frame, fragment_groups
+from fraglab.engine.model.beams import make_beams
+from fraglab.engine.model.dynamics import Simulation
+from fraglab.engine.model.relaxation import damp_fragment_frame, fragment_groups
+from fraglab.engine.model.state import Particles
 from fraglab.engine.spec import MaterialSpec
-from fraglab.engine.state import Particles
 
 from tests.test_integrator import block
 

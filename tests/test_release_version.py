@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import pytest
 from fraglab.cli.main import main
-from fraglab.engine.results_io import write_sweep_h5
+from fraglab.engine.io.results_io import write_sweep_h5
 from fraglab.engine.version import FRAGLAB_VERSION
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,7 +9,7 @@ import sys
 
 import h5py
 from fastapi.testclient import TestClient
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.service.app import create_app
 from fraglab.service.auth import create_token, read_token
 from fraglab.service.config import Settings

@@ -9,8 +9,8 @@ import re
 
 import numpy as np
 import pytest
-from fraglab.engine import results_io
 from fraglab.engine.analysis.synthetic import synthetic_point
+from fraglab.engine.io import results_io
 from fraglab.engine.report import ITEM_FILES, ReportInputError, build_report, pool_sweeps
 from fraglab.engine.report.cost import core_seconds, cost_by_thickness
 

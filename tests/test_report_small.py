@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fraglab.cli.analysis_cmd import format_table
-from fraglab.engine import plots
 from fraglab.engine.analysis import sweep_summary
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.figures import make_figure
-from fraglab.engine.regionplots import region_shares
+from fraglab.engine.figures import plots
+from fraglab.engine.figures.regions import region_shares
+from fraglab.engine.figures.standard import make_figure
 from fraglab.engine.report import figures as report_figures
 from fraglab.engine.report.build import compute_items
 from fraglab.engine.report.tables import md_critical, md_tau, md_velocity

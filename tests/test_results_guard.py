@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from fraglab.cli.main import main
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.results_guard import DEFLATE_MAX_RATIO
-from fraglab.engine.results_io import ResultsFileError, read_fragment_labels, read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_guard import DEFLATE_MAX_RATIO
+from fraglab.engine.io.results_io import ResultsFileError, read_fragment_labels, read_sweep_h5, write_sweep_h5
 
 P = "/points/p0000"
 
@@ -231,7 +231,7 @@ def _file_of_spec(path, spec, H, v0):
 def test_a_plate_too_large_is_refused_before_it_is_built(tmp_path, capsys, monkeypatch):
     """A file whose spec describes a 200 x 200 x 200 plate (9.5 million spheres): picture says
     which field is out of which range under the service's limits, and builds nothing."""
-    from fraglab.engine.pictures import stored
+    from fraglab.engine.figures.pictures import stored
     from fraglab.engine.spec import RealisationSpec
 
     def built(*a, **kw):
@@ -252,8 +252,8 @@ def test_a_plate_too_large_is_refused_before_it_is_built(tmp_path, capsys, monke
 
 
 def test_a_realisation_within_the_limits_passes_and_the_rule_is_the_sweeps():
+    from fraglab.engine.run.sweepgrid import SweepSpec
     from fraglab.engine.spec import RealisationSpec
-    from fraglab.engine.sweepgrid import SweepSpec
     from fraglab.service.limits import LimitExceeded, check_limits, check_realisation
 
     limits = {"max_particles": 200_000, "max_task_steps": 10**7, "max_n_quiet": 10**5}

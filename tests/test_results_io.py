@@ -10,10 +10,11 @@ import textwrap
 import h5py
 import numpy as np
 import pytest
-from fraglab.engine import RealisationResult, results_io
+from fraglab.engine import RealisationResult
 from fraglab.engine.analysis import point_massdist, realisation_moments
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.io import results_io
+from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
 from fraglab.engine.version import MODEL_VERSION
 
 
@@ -176,7 +177,7 @@ def test_atomic_write_survives_a_killed_process(tmp_path, sweep_points):
     before = path.read_bytes()
     code = textwrap.dedent(f"""
         import os, numpy as np
-        from fraglab.engine import results_io
+        from fraglab.engine.io import results_io
         from fraglab.engine.analysis.synthetic import synthetic_point
         results_io._after_point_hook = lambda i: os._exit(9) if i == 1 else None
         pts = [synthetic_point(3, v, 5, L=10) for v in (0.1, 0.2, 0.3)]

@@ -14,8 +14,8 @@ import h5py
 import pytest
 from fraglab.engine.report import build_report
 from fraglab.engine.report.screen import two_point_alpha
-from fraglab.engine.screen import ATTR_VARIANT, load_screen_toml, run_screen
-from fraglab.engine.sweepgrid import SweepFileError
+from fraglab.engine.run.screen import ATTR_VARIANT, load_screen_toml, run_screen
+from fraglab.engine.run.sweepgrid import SweepFileError
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "fraglab.cli.main"]

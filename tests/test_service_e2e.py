@@ -24,7 +24,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from fraglab.engine.results_io import read_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
 
 log = logging.getLogger(__name__)
 

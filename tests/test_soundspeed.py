@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from fraglab.engine import golden
-from fraglab.engine.soundspeed import arrival_times, measure_pulse_speed, peak_times
+from fraglab.engine.run import golden
+from fraglab.engine.run.soundspeed import arrival_times, measure_pulse_speed, peak_times
 from fraglab.engine.spec import MaterialSpec
 
 
@@ -80,7 +80,7 @@ def test_pulse_speed_of_packed_bars(bar_pulses):
 
 def test_pulse_speeds_unchanged_without_a_model_version_bump(bar_pulses):
     """The measured c scales v0 in every spec that leaves it to the material, and the spec hash
-    cannot see it: the bars' front arrival times must match engine/golden.json bit for bit
+    cannot see it: the bars' front arrival times must match engine/run/golden.json bit for bit
     while MODEL_VERSION stays (a change of the packing or of the pulse run moves them)."""
     with open(golden.PATH) as f:
         recorded = json.load(f)["pulse_speeds"]
@@ -97,8 +97,8 @@ def test_measured_sound_speed_is_cached(bars, cache_dir, monkeypatch):
     packing of seed 1."""
     import os
 
-    from fraglab.engine import soundspeed
-    from fraglab.engine.soundspeed import measure_sound_speed
+    from fraglab.engine.run import soundspeed
+    from fraglab.engine.run.soundspeed import measure_sound_speed
 
     mat, _ = bars
     measured = []
@@ -126,7 +126,7 @@ def test_slope_is_exact_least_squares_and_order_free():
     sum (t - <t>)(x - <x>) / sum (t - <t>)^2 with correctly rounded sums: it agrees with
     np.polyfit to rounding, and its bits do not depend on the order of the points (what makes
     c, and so every v0 = (v0/c) c, the same on every CPU and LAPACK; model 6)."""
-    from fraglab.engine.soundspeed import _slope
+    from fraglab.engine.run.soundspeed import _slope
 
     rng = np.random.default_rng(4)
     t = np.sort(rng.uniform(0, 30, 40))

@@ -16,7 +16,7 @@ import zlib
 
 import pytest
 from fastapi.testclient import TestClient
-from fraglab.engine.results_io import read_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
 from fraglab.service import db
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token

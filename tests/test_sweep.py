@@ -3,9 +3,9 @@
 import pytest
 from fraglab.cli import sweep_cmd
 from fraglab.cli.main import OneLineErrorParser
+from fraglab.engine.run.sweep import load_sweep_toml
+from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.engine.spec import SpecError
-from fraglab.engine.sweep import load_sweep_toml
-from fraglab.engine.sweepgrid import SweepSpec
 
 
 def parse(argv):
@@ -103,7 +103,7 @@ def test_foreign_output_file_is_not_overwritten(tmp_path, capsys):
     """Resuming into a file of another sweep is refused (its realisations are not part of
     this sweep), naming --out; --overwrite is the way to start over."""
     from fraglab.engine.analysis.synthetic import synthetic_point
-    from fraglab.engine.results_io import write_sweep_h5
+    from fraglab.engine.io.results_io import write_sweep_h5
 
     out = tmp_path / "other.h5"
     write_sweep_h5(out, [synthetic_point(3, 0.2, 2, L=8)])
@@ -134,7 +134,7 @@ def test_foreign_output_file_is_not_overwritten(tmp_path, capsys):
 def test_grid_from_flags_is_the_one_reading_of_the_grid_flags():
     """fraglab sweep, fraglab submit and the web form build the grid through grid_from_flags:
     ranges parsed (a:b:n, a,b,c), flags over the spec file, overrides applied."""
-    from fraglab.engine.sweepgrid import grid_from_flags
+    from fraglab.engine.run.sweepgrid import grid_from_flags
 
     base = {"thicknesses": [9.0], "sample": {"dd": 0.1}, "realisations": 4}
     d = grid_from_flags(

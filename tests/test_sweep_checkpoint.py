@@ -1,12 +1,12 @@
-"""When a running sweep rewrites its file (fraglab.engine.sweep._Progress): after
+"""When a running sweep rewrites its file (fraglab.engine.run.sweep._Progress): after
 ``checkpoint_every`` realisations or ``checkpoint_seconds``, and never sooner than
 CHECKPOINT_COST_FACTOR times the last checkpoint's own duration. The clock is a stub."""
 
 import types
 
 import pytest
-from fraglab.engine import sweep
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.run import sweep
+from fraglab.engine.run.sweepgrid import SweepSpec
 
 
 @pytest.fixture

@@ -7,14 +7,14 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("fraglab.engine.realisation")
+pytest.importorskip("fraglab.engine.run.realisation")
 
 from fraglab.cli import analysis_cmd, sweep_cmd  # noqa: E402
 from fraglab.cli.main import OneLineErrorParser  # noqa: E402
 from fraglab.engine.analysis.massdist import reclassify  # noqa: E402
-from fraglab.engine.results_io import read_sweep_h5  # noqa: E402
-from fraglab.engine.sweep import run_local_sweep  # noqa: E402
-from fraglab.engine.sweepgrid import SweepSpec  # noqa: E402
+from fraglab.engine.io.results_io import read_sweep_h5  # noqa: E402
+from fraglab.engine.run.sweep import run_local_sweep  # noqa: E402
+from fraglab.engine.run.sweepgrid import SweepSpec  # noqa: E402
 
 SPEC = SweepSpec(
     thicknesses=(3.0,), velocities=(0.2, 0.5), realisations=2, seed=7, sample={"L": 6.0}, impact={"sound_speed": 1.5}
@@ -275,7 +275,7 @@ def test_ctrl_c_at_the_end_keeps_every_result(tmp_path, monkeypatch, moment):
     import os
     import signal
 
-    from fraglab.engine import results_io
+    from fraglab.engine.io import results_io
 
     out = tmp_path / "end.h5"
     sent = []

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from fraglab.cli.main import main
+from fraglab.engine.run.sweepgrid import FILE_KEYS, MAX_REALISATIONS, SweepSpec
 from fraglab.engine.spec import H_BOUND, V0_BOUND, SpecError
-from fraglab.engine.sweepgrid import FILE_KEYS, MAX_REALISATIONS, SweepSpec
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings

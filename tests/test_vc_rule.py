@@ -14,14 +14,14 @@ import matplotlib
 import numpy as np
 import pytest
 from fraglab.cli.analysis_cmd import format_table
-from fraglab.engine import plots
 from fraglab.engine.analysis import sweep_summary
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.figures import make_figure
+from fraglab.engine.figures import plots
+from fraglab.engine.figures.standard import make_figure
 from fraglab.engine.report.build import compute_items
 from fraglab.engine.report.figures import fig_critical
 from fraglab.engine.report.tables import md_critical, md_predictions
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.service.auth import read_token
 from fraglab.service.web.figures import alt_text
 

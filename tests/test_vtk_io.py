@@ -1,4 +1,4 @@
-"""Tests of fraglab.engine.vtk_io: files are decoded independently (xml.etree + numpy)."""
+"""Tests of fraglab.engine.io.vtk_io: files are decoded independently (xml.etree + numpy)."""
 
 import base64
 import os
@@ -7,9 +7,9 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from fraglab.engine import vtk_io
-from fraglab.engine.vtk_io import write_beams_vtu, write_particles_vtu
-from fraglab.engine.vtk_snapshots import SnapshotWriter, write_pvd
+from fraglab.engine.io import vtk_io
+from fraglab.engine.io.vtk_io import write_beams_vtu, write_particles_vtu
+from fraglab.engine.io.vtk_snapshots import SnapshotWriter, write_pvd
 
 NUMPY_OF = {"Float64": "<f8", "Float32": "<f4", "Int64": "<i8", "Int32": "<i4", "UInt8": "<u1", "Int8": "<i1"}
 

@@ -10,7 +10,7 @@ import re
 import sqlite3
 
 from fastapi.testclient import TestClient
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.engine.version import source_digest
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token

@@ -8,9 +8,9 @@ import re
 import threading
 
 import numpy as np
-from fraglab.engine.pictures import recompute
-from fraglab.engine.realisation import run_realisation
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.figures.pictures import recompute
+from fraglab.engine.run.realisation import run_realisation
+from fraglab.engine.run.sweepgrid import SweepSpec
 
 from .test_web import make
 

@@ -1,10 +1,10 @@
 """fraglab's plate for LAMMPS: a data file of fraglab's own spheres, beams and impact, and
 fraglab's material mapped onto the coefficients of LAMMPS's BPM bonds and granular Hertz.
 
-Both codes then step the same spheres (the cut packing of ``fraglab.engine.packing``), the
-same bonds (the Delaunay edges no longer than l_cut, ``fraglab.engine.beams``) and the same
-impacted group with the same velocities (``fraglab.engine.impact``), all built by
-``fraglab.engine.realisation.prepare`` as the step cases of bench/engine_throughput.py do.
+Both codes then step the same spheres (the cut packing of ``fraglab.engine.run.packing``), the
+same bonds (the Delaunay edges no longer than l_cut, ``fraglab.engine.model.beams``) and the same
+impacted group with the same velocities (``fraglab.engine.run.impact``), all built by
+``fraglab.engine.run.realisation.prepare`` as the step cases of bench/engine_throughput.py do.
 
 Units are fraglab's (docs/model.md 1.1: <d> = rho_p = E_b = 1, t0 = <d> sqrt(rho_p/E_b)),
 run in LAMMPS's dimensionless ``units lj``.  The mapping (LAMMPS names of

@@ -65,7 +65,7 @@ def parse_log(text: str) -> dict:
 
 def run_case(H: int, steps: int, c: float, out: str) -> dict:
     """Build the step case's plate, run LAMMPS on it once, return its figures."""
-    from fraglab.engine.realisation import prepare
+    from fraglab.engine.run.realisation import prepare
 
     venv = lammps_venv(out)
     work = os.path.join(out, "lammps")

@@ -178,9 +178,9 @@ def class_mass_fractions(point) -> dict:
 
 def reclassify(point, delta: float, rule: str = "axis") -> np.ndarray:
     """Classes of every fragment recomputed from the stored boxes with tolerance ``delta``
-    [<d>] (docs/model.md 10.6, the engine's :func:`fraglab.engine.fragments.classify` applied to
+    [<d>] (docs/model.md 10.6, the engine's :func:`fraglab.engine.model.fragments.classify` applied to
     each realisation's own sample box)."""
-    from ..fragments import classify
+    from ..model.fragments import classify
 
     sb = np.asarray(point.sample_bbox, dtype=float)[point.realisation_index]
     return classify(point.fragment_bbox, tuple(sb[:, k] for k in range(6)), delta=delta, rule=rule)

@@ -1,6 +1,6 @@
 """The data of one sweep point (H, v0): the pooled fragments of all its realisations.
 
-:class:`PointData` is what :func:`fraglab.engine.results_io.read_sweep_h5` returns and
+:class:`PointData` is what :func:`fraglab.engine.io.results_io.read_sweep_h5` returns and
 what every analysis routine consumes.  It holds plain numpy arrays, so it can be built
 from engine results (:meth:`PointData.from_results`), from an HDF5 file, or from
 synthetic arrays in tests (:meth:`PointData.from_arrays`).

@@ -1,6 +1,6 @@
 """The velocity collapse p_X(m) = v0^gamma Psi(m v0^gamma) of one thickness over the v0 above
 v_c (docs/model.md 10.7, docs/analysis.md): the one definition that the summary (``fraglab
-analyze``, the report, the API) and the collapse figure (:func:`fraglab.engine.plots.collapse`)
+analyze``, the report, the API) and the collapse figure (:func:`fraglab.engine.figures.plots.collapse`)
 both use, so that they quote one gamma with one error.
 
 Per class (and all fragments): gamma by the collapse cost (:func:`.collapse.fit_velocity_collapse`,

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from ..sweepgrid import SPEC_PARTS, point_key
+from ..run.sweepgrid import SPEC_PARTS, point_key
 
 
 def core_seconds(points: list) -> tuple[np.ndarray, int]:

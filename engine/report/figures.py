@@ -1,4 +1,4 @@
-"""The report's figures (PNG), drawn with the figure helpers of :mod:`fraglab.engine.plots`
+"""The report's figures (PNG), drawn with the figure helpers of :mod:`fraglab.engine.figures.plots`
 where one exists, onto :class:`matplotlib.figure.Figure` objects created here (no pyplot, no
 backend chosen: saving a Figure uses the Agg canvas).
 
@@ -16,8 +16,8 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 
-from .. import plots
 from ..analysis.massdist import point_massdist
+from ..figures import plots
 from ..spec import CLASS_NAMES
 from .items import quotes_tau, singles_fraction
 from .text import hname
@@ -259,7 +259,7 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
 
 def fig_regions(points, H: float, out_dir: str, n_gof: int) -> str:
     """Item 9: p(m) per region of the plate at three v0 and the regions' shares (regionplots.regions)."""
-    from ..regionplots import regions
+    from ..figures.regions import regions
 
     n = len(plots.subset_points(points, H)[1]) + 1
     fig = Figure(figsize=(4.6 * n, 4.4))

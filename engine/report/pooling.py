@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.point import PointData
-from ..sweepgrid import point_key
+from ..run.sweepgrid import point_key
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +96,7 @@ def _sound_speed_label(c: float) -> str:
 def read_file(path: str) -> SweepFile:
     """Read one sweep file and list the model versions and sound speeds its realisations
     recorded (a record of 0 or NaN is "not recorded", None)."""
-    from ..results_io import ResultsFileError, read_sweep_h5
+    from ..io.results_io import ResultsFileError, read_sweep_h5
 
     try:
         points, attrs = read_sweep_h5(path)

@@ -1,4 +1,4 @@
-"""The report of a screen (:mod:`fraglab.engine.screen`): per variant and thickness the critical
+"""The report of a screen (:mod:`fraglab.engine.run.screen`): per variant and thickness the critical
 velocity v_c (the peak of <M2/M1>, :func:`~fraglab.engine.analysis.critical.critical_velocity`:
 no value where the maximum is not inside the grid, with the reason), v_split (where
 <m_max/M_tot> first falls through 1/2) and their bootstrap errors, and the two-point exponent
@@ -23,7 +23,7 @@ import numpy as np
 from ..analysis.critical import critical_velocity, split_velocity
 from ..analysis.moments import point_moments
 from ..jsonutil import jsonable
-from ..screen import ATTR_OVERRIDES, ATTR_SCREEN, ATTR_VARIANT
+from ..run.screen import ATTR_OVERRIDES, ATTR_SCREEN, ATTR_VARIANT
 from .pooling import ReportInputError
 from .text import num
 

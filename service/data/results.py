@@ -7,7 +7,7 @@
 * Every row holds its bytes (zlib-compressed JSON of a ``RealisationResult``), their SHA-256,
   and the engine source digest of the code that computed it (schema version 4).
 * A result computed again for a spec already stored must agree with the stored one on
-  everything a result is judged by (:func:`fraglab.engine.golden.result_digest`): a
+  everything a result is judged by (:func:`fraglab.engine.run.golden.result_digest`): a
   different result is a :class:`ResultConflict`, never a silent replacement, and the stored
   row stays.  Bit-identical code (a refactor: another source digest, the same results)
   keeps the store.
@@ -25,8 +25,8 @@ import sqlite3
 import zlib
 from typing import Iterable
 
-from fraglab.engine.golden import result_digest
 from fraglab.engine.result import RealisationResult
+from fraglab.engine.run.golden import result_digest
 from fraglab.engine.version import MODEL_VERSION, engine_source_digest
 
 from .. import db

@@ -142,7 +142,7 @@ def _rebuild_missing_tasks(new: sqlite3.Connection) -> int:
     """Make again the tasks of a salvaged sweep whose rows did not survive, from the sweep's own
     spec (only for sweeps of this engine's MODEL_VERSION, whose spec hashes it can make):
     succeeded where the result survived, queued otherwise; returns how many were queued."""
-    from fraglab.engine.sweepgrid import SweepSpec
+    from fraglab.engine.run.sweepgrid import SweepSpec
     from fraglab.engine.version import MODEL_VERSION
 
     n = 0

@@ -12,7 +12,7 @@ import json
 from typing import Any
 
 from fraglab.engine.result import RealisationResult
-from fraglab.engine.sweepgrid import SweepSpec
+from fraglab.engine.run.sweepgrid import SweepSpec
 
 from .. import db
 from ..db import FAILED, RUNNING, SUCCEEDED

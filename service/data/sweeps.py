@@ -18,7 +18,7 @@ import json
 import sqlite3
 from typing import Iterable
 
-from fraglab.engine.sweepgrid import SweepSpec, refuse_repeated
+from fraglab.engine.run.sweepgrid import SweepSpec, refuse_repeated
 from fraglab.engine.version import MODEL_VERSION
 
 from .. import db

@@ -1,4 +1,4 @@
-"""Figures of a sweep for the web pages: the plots of ``fraglab plot`` (engine/figures.py),
+"""Figures of a sweep for the web pages: the plots of ``fraglab plot`` (engine/figures/standard.py),
 rendered on the server from the store and cached on disk until the sweep's result
 count or the figures' code changes (``<data>/exports/figures/<id>-<n results>-<digest>-<kind>[-H<H>].png``).
 
@@ -58,7 +58,7 @@ def figure_png(queue, data_dir, view: SweepView, kind: str, H: float | None) -> 
         if path.exists():
             return path
         from fraglab.engine.analysis.point import as_points
-        from fraglab.engine.figures import make_figure
+        from fraglab.engine.figures.standard import make_figure
 
         points = as_points([(h, v, res) for h, v, res in queue.sweep_points(view.id) if res])
         if not points:

@@ -21,7 +21,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fraglab.engine.pictures import KINDS, STILL, check_same, recompute, write_picture
+from fraglab.engine.figures.pictures import KINDS, STILL, check_same, recompute, write_picture
 
 from ..export import exports_dir
 from . import figures
@@ -49,7 +49,7 @@ class Job:
 
 class PictureJobs:
     """The queue of picture jobs and their cache (under ``data_dir``); ``runner(spec, frames, progress)``
-    returns ``(plate, result, frames)`` (default: :func:`fraglab.engine.pictures.recompute`)."""
+    returns ``(plate, result, frames)`` (default: :func:`fraglab.engine.figures.pictures.recompute`)."""
 
     def __init__(self, data_dir, runner=None):
         self.data_dir = data_dir

@@ -16,7 +16,7 @@ import urllib.parse
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, HTMLResponse, Response
-from fraglab.engine.pictures import KINDS, STILL, sweep_origin
+from fraglab.engine.figures.pictures import KINDS, STILL, sweep_origin
 from starlette.concurrency import run_in_threadpool
 
 from ..deps import Readable, Services, Svc

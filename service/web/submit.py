@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
+from fraglab.engine.run.sweepgrid import grid_from_flags, parse_override
 from fraglab.engine.spec import SpecError
-from fraglab.engine.sweepgrid import grid_from_flags, parse_override
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
