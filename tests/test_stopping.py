@@ -3,7 +3,7 @@ fragments' frames, tested on synthetic energy histories with known answers."""
 
 import numpy as np
 from fraglab.engine.result import HISTORY_COLUMNS
-from fraglab.engine.run.realisation import steady
+from fraglab.engine.run.stop_rule import steady
 
 DT_SAMPLE = 1.0  # t0 between rows
 TOL = 1e-4
