@@ -268,9 +268,10 @@ def measure_sound_speed_first(spec, show: bool = True, bar: bool = True) -> floa
 
 
 def _run_with_vtk(spec, directory, every, progress):
-    from fraglab.engine.io.vtk_snapshots import run_with_snapshots
+    from fraglab.engine.io.vtk_snapshots import snapshot_callback
+    from fraglab.engine.run.realisation import run_realisation
 
-    return run_with_snapshots(spec, directory, every, progress)
+    return run_realisation(spec, progress=progress, snapshot=snapshot_callback(directory), snapshot_every=every)
 
 
 SOUNDSPEED_PARTS = ("material", "sample")

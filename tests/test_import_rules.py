@@ -98,3 +98,25 @@ def test_only_the_assembly_and_its_dependencies_touch_the_app_state():
 def test_the_app_state_rule_sees_what_it_looks_for():
     assert APP_STATE.search("queue = request.app.state.queue") and APP_STATE.search("app.state = svc")
     assert not APP_STATE.search("view.state, job.state, webapp.state_of(x)")
+
+
+#: the engine's folders (docs/architecture.md) and the folders each may not import: the laws
+#: know nothing of runs, files, analyses or figures; the analysis reads results and never runs
+#: the model (it may use model.fragments' classes); files do not run anything
+ENGINE_FOLDERS = {
+    "model": ("run", "io", "analysis", "figures", "report"),
+    "analysis": ("run", "io", "figures", "report"),
+    "io": ("run", "figures", "report"),
+    "run": ("figures", "report"),
+}
+
+
+@pytest.mark.parametrize("folder", sorted(ENGINE_FOLDERS))
+def test_the_engines_folders_import_in_order(folder):
+    forbidden = tuple(f"fraglab.engine.{f}" for f in ENGINE_FOLDERS[folder])
+    bad = []
+    for path in sorted((ROOT / "engine" / folder).rglob("*.py")):
+        for mod in imported_modules(path, package_of(path)):
+            if mod.startswith(forbidden):
+                bad.append(f"{path.relative_to(ROOT)} imports {mod}")
+    assert not bad, "\n".join(bad)

@@ -18,7 +18,6 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ..model.fragments import components
-from ..run.realisation import run_realisation
 from .vtk_io import atomic_write, beam_args, beam_index, particle_args, write_vtu
 
 # --------------------------------------------------------------------------- PVD
@@ -184,8 +183,9 @@ def beam_strain(pos, beams):
     return np.linalg.norm(pos[beams.j] - pos[beams.i], axis=1) / beams.l0 - 1.0
 
 
-def run_with_snapshots(spec, directory, every=500, progress=None):
-    """``run_realisation`` writing VTK snapshots to ``directory``."""
+def snapshot_callback(directory):
+    """The ``snapshot`` callback of :func:`fraglab.engine.run_realisation` that writes VTK snapshots
+    to ``directory`` (the final state at the reassembled t = 0 positions too)."""
     writer = {}
 
     def snap(sim, pos0, final):
@@ -200,4 +200,4 @@ def run_with_snapshots(spec, directory, every=500, progress=None):
         if final:
             w.add_reassembled(pos0, p.radius, labels, strain, b.intact)
 
-    return run_realisation(spec, progress=progress, snapshot=snap, snapshot_every=every)
+    return snap
