@@ -58,7 +58,7 @@ def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
     """Time moments, p(m) and both tau fits (with 1000 bootstrap resamples) on synthetic
     fragments (sizes from a Zipf law, N = 3000 particles per realisation), and an HDF5
     write + read of the same point."""
-    from fraglab.engine.analysis import PointData, point_massdist, point_moments, point_tau
+    from fraglab.engine.analysis import AnalysisOptions, PointData, point_massdist, point_moments, tau_report
     from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
 
     rng = np.random.default_rng(0)
@@ -76,7 +76,7 @@ def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
     md = point_massdist(p)
     out["massdist_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    tau = point_tau(p, md, n_boot=1000)
+    tau = tau_report(p, md, AnalysisOptions(n_boot=1000))
     out["tau_mle_and_ls_s"] = time.perf_counter() - t
     out["tau_mle"] = tau["mle"]["tau"] if tau["mle"] else None
     out["analysis_total_s"] = out["moments_s"] + out["massdist_s"] + out["tau_mle_and_ls_s"]

@@ -11,7 +11,7 @@ from .text import usage_error
 PLOT_KINDS = ("massdist", "moments", "subsets", "collapse", "slope", "regions")
 REGION_VARIABLES = ("r_plane", "r_3d", "depth")  # as fraglab.engine.analysis.regions.VARIABLES
 N_GOF_DEFAULT, N_GOF_MAX = 1000, 20000  # as fraglab.engine.analysis.gof (not imported: keeps --help fast)
-CLASS_N_GOF = 200  # as fraglab.engine.analysis.taureport
+CLASS_N_GOF = 200  # as fraglab.engine.analysis.options
 
 
 def _fmt(x, err=None, digits=3):
@@ -288,14 +288,21 @@ def format_table(summary: dict, attrs: dict) -> str:
 
 
 def cmd_analyze(args) -> int:
-    from fraglab.engine.analysis import sweep_summary
-    from fraglab.engine.analysis.regions import parse_regions
+    from fraglab.engine.analysis import AnalysisOptions, OptionsError, sweep_summary
     from fraglab.engine.io.results_io import read_sweep_h5
 
     try:
-        regions = parse_regions(args.regions)
-    except ValueError as exc:
-        print(f"fraglab: error: --{exc}", file=sys.stderr)  # the message names "regions"
+        options = AnalysisOptions(
+            n_boot=args.boot,
+            n_gof=args.gof,
+            include_singles=args.include_singles,
+            classes=not args.no_classes,
+            n_gof_classes=args.class_gof,
+            regions=args.regions,
+            region_by=args.region_by,
+        )
+    except OptionsError as exc:  # argparse checks every flag but --regions; the message names "regions"
+        print(f"fraglab: error: --{exc}", file=sys.stderr)
         return 2
     try:
         points, attrs = read_sweep_h5(args.file)  # a ResultsFileError names what is wrong
@@ -303,17 +310,7 @@ def cmd_analyze(args) -> int:
         return usage_error(str(exc))
     if not points:
         return usage_error(f"{args.file}: holds no points")
-    summary = sweep_summary(
-        points,
-        n_boot=args.boot,
-        n_gof=args.gof,
-        include_singles=args.include_singles,
-        progress=args.progress,
-        classes=not args.no_classes,
-        n_gof_classes=args.class_gof,
-        regions=regions,
-        region_by=args.region_by,
-    )
+    summary = sweep_summary(points, options, progress=args.progress)
     if args.json:
         summary["file"] = {k: v for k, v in attrs.items() if isinstance(v, (str, int, float, bool))}
         json.dump(summary, sys.stdout, indent=1, allow_nan=False)

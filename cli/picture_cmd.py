@@ -84,6 +84,7 @@ def cmd_picture(args) -> int:
             check=_within_limits,
         )
         if args.pooled and args.kind == "regions":
+            from fraglab.engine.analysis.options import AnalysisOptions
             from fraglab.engine.analysis.regions import region_boundaries
             from fraglab.engine.figures.pictures import regions_figure
             from fraglab.engine.figures.pictures.stored import find_point
@@ -92,7 +93,7 @@ def cmd_picture(args) -> int:
             points, _ = read_sweep_h5(args.file)
             point = points[find_point(points, H, v0)]
             # the destroyed zone of the point (docs/analysis.md, "Regions of the plate") as a circle
-            zone = region_boundaries(point, "auto", "r_plane", n_boot=0)[0][1:]
+            zone = region_boundaries(point, AnalysisOptions(n_boot=0))[0][1:]
             regions_figure(plate, point=point, region_radii=zone).savefig(args.out, dpi=DPI)
             path = args.out
         else:

@@ -12,13 +12,13 @@ def cmd_report(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    from fraglab.engine.analysis.options import AnalysisOptions, OptionsError
     from fraglab.engine.report import ReportInputError, build_report
 
     try:
-        res = build_report(
-            args.inputs, args.output, n_boot=args.boot, seed=args.seed, n_gof=args.gof, collapse_boot=args.collapse_boot
-        )
-    except ReportInputError as exc:
+        options = AnalysisOptions(n_boot=args.boot, seed=args.seed, n_gof=args.gof, collapse_boot=args.collapse_boot)
+        res = build_report(args.inputs, args.output, options)
+    except (ReportInputError, OptionsError) as exc:  # an OptionsError names the option (--seed)
         print(f"fraglab: error: {exc}", file=sys.stderr)
         return 2
     inp = res["numbers"]["inputs"]

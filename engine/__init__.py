@@ -79,6 +79,7 @@ __all__ = [
     "run_sweep",
     "read_sweep",
     "analyse",
+    "AnalysisOptions",
     "draw_massdist",
     "draw_moments",
     "draw_subsets",
@@ -95,6 +96,7 @@ __all__ = [
 
 # lazy names: attribute -> (module, attribute); matplotlib is imported on first use only
 _LAZY = {
+    "AnalysisOptions": (".analysis.options", "AnalysisOptions"),
     "plots": (".figures.plots", None),
     "draw_massdist": (".figures.plots", "massdist"),
     "draw_moments": (".figures.plots", "moments"),
@@ -183,13 +185,14 @@ def read_sweep(path):
     return read_sweep_h5(path)
 
 
-def analyse(sweep, **kw) -> dict:
+def analyse(sweep, options=None) -> dict:
     """The JSON-able summary of a sweep (``fraglab analyze --json``): ``sweep`` is a file path,
-    the ``(points, attrs)`` of :func:`read_sweep`, or points; keywords (``n_boot``, ``n_gof``,
-    ``collapse_boot``, ``classes``, ...) pass to
+    the ``(points, attrs)`` of :func:`read_sweep`, or points; ``options``: an
+    :class:`~fraglab.engine.analysis.options.AnalysisOptions` (None: the defaults) for
     :func:`fraglab.engine.analysis.summary.sweep_summary`."""
+    from .analysis.options import AnalysisOptions
     from .analysis.summary import sweep_summary
 
     if isinstance(sweep, (str, _os.PathLike)):
         sweep = read_sweep(sweep)[0]
-    return sweep_summary(sweep, **kw)
+    return sweep_summary(sweep, options if options is not None else AnalysisOptions())

@@ -8,6 +8,7 @@ import h5py
 import numpy as np
 import pytest
 from fraglab.engine.analysis import PointData, fit_master_curve
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import discrete_power_law, with_debris
 from fraglab.engine.analysis.taureport import class_point, class_tau_reports
 from fraglab.engine.io.results_io import write_sweep_h5
@@ -47,7 +48,7 @@ def class_sample(seed=5, R=10, n=(300, 250, 200)):
 @pytest.fixture(scope="module")
 def class_reports():
     p = class_sample()
-    return p, class_tau_reports(p, n_boot=100, n_gof=100)
+    return p, class_tau_reports(p, options=AnalysisOptions(n_boot=100, n_gof=100))
 
 
 def test_class_point_keeps_realisations_and_windows():
@@ -189,7 +190,7 @@ def test_summary_master_curve_errors_by_bootstrap_over_realisations():
     from fraglab.engine.analysis.synthetic import synthetic_sweep
 
     pts = synthetic_sweep(Hs=(3.0,), v0s=(0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations=8, L=14)
-    s = sweep_summary(pts, n_boot=20, collapse_boot=10, classes=False, n_gof=0)
+    s = sweep_summary(pts, AnalysisOptions(n_boot=20, collapse_boot=10, classes=False, n_gof=0))
     json.dumps(s, allow_nan=False)
     g = s["velocity_collapse"][0]["classes"]["all"]
     assert g["err_method"] == "bootstrap over realisations" and g["n_boot"] >= 5

@@ -4,6 +4,7 @@ where <m_max/M_tot> falls through 1/2 (docs/model.md 10.2)."""
 import numpy as np
 import pytest
 from fraglab.engine.analysis import critical_velocity, first_crossing, parabola_peak, split_velocity
+from fraglab.engine.analysis.options import AnalysisOptions
 
 
 def test_parabola_vertex_exact():
@@ -20,12 +21,12 @@ def test_peak_at_grid_edge_places_no_v_c():
     """A monotone curve has no interior maximum: no v_c (NaN, no error at all: the bootstrap of an
     edge gave "± 2.8e-17"), and the reason names the edge; the helper still flags the grid maximum."""
     v = np.linspace(0.1, 0.5, 5)
-    out = critical_velocity(v, [np.full(4, x) + np.arange(4) * 1e-3 for x in v], n_boot=20)
+    out = critical_velocity(v, [np.full(4, x) + np.arange(4) * 1e-3 for x in v], AnalysisOptions(n_boot=20))
     assert np.isnan(out["v_c"]) and not out["interior"]
     assert all(np.isnan(out[k]) for k in ("err", "err_stat", "err_grid"))
     assert "highest v0 of the grid (0.5 c): not a peak" in out["reason"] and out["err_stat_reason"] == out["reason"]
     assert parabola_peak(v, v)["v_c"] == pytest.approx(0.5) and parabola_peak(v, v)["cell"] is None
-    low = critical_velocity(v, [np.full(4, 1 - x) for x in v], n_boot=0)
+    low = critical_velocity(v, [np.full(4, 1 - x) for x in v], AnalysisOptions(n_boot=0))
     assert "lowest v0" in low["reason"] and np.isnan(low["v_c"])
 
 
@@ -37,7 +38,7 @@ def test_peak_at_grid_edge_places_no_v_c():
     ],
 )
 def test_no_v_c_without_a_grid_around_it(v0s, ratios, words):
-    out = critical_velocity(v0s, ratios, n_boot=10)
+    out = critical_velocity(v0s, ratios, AnalysisOptions(n_boot=10))
     assert np.isnan(out["v_c"]) and not out["interior"] and out["reason"] == words
 
 
@@ -46,11 +47,14 @@ def test_a_missing_bootstrap_error_says_why():
     the statistical one is missing with its reason, and the total is missing too."""
     v = np.array([0.1, 0.2, 0.3, 0.4])
     ratios = [np.array([1.0, 1.1]), np.array([5.0]), np.array([3.0, 3.2]), np.array([1.0, 0.9])]
-    out = critical_velocity(v, ratios, n_boot=50)
+    out = critical_velocity(v, ratios, AnalysisOptions(n_boot=50))
     assert out["interior"] and 0.15 <= out["v_c"] <= 0.25 and out["reason"] is None
     assert np.isnan(out["err_stat"]) and np.isnan(out["err"]) and out["err_grid"] > 0
     assert out["err_stat_reason"] == "the bootstrap over realisations needs two at every v0: v0 = 0.2 c has one"
-    assert critical_velocity(v, ratios, n_boot=0)["err_stat_reason"] == "no bootstrap asked for (n_boot = 0)"
+    assert (
+        critical_velocity(v, ratios, AnalysisOptions(n_boot=0))["err_stat_reason"]
+        == "no bootstrap asked for (n_boot = 0)"
+    )
 
 
 def test_bootstrap_error_covers_the_true_peak():
@@ -63,7 +67,7 @@ def test_bootstrap_error_covers_the_true_peak():
     hits, errs = 0, []
     for _ in range(40):
         ratios = [fv * (1 + 0.5 * rng.standard_normal(30)) for fv in f]
-        out = critical_velocity(v, ratios, n_boot=200, seed=1)
+        out = critical_velocity(v, ratios, AnalysisOptions(n_boot=200, seed=1))
         hits += abs(out["v_c"] - 0.27) < 2 * out["err"]
         errs.append(out["err"])
     assert hits >= 32
@@ -81,7 +85,9 @@ def test_coarse_uneven_grid_keeps_v_c_at_the_maximum():
     c2, c1, _ = np.polyfit(v, f, 2)
     assert -c1 / (2 * c2) > 0.325  # the old estimate's failure on this grid
     rng = np.random.default_rng(3)
-    out = critical_velocity(v, [fv * (1 + 0.3 * rng.standard_normal(10)) for fv in f], n_boot=300, seed=2)
+    out = critical_velocity(
+        v, [fv * (1 + 0.3 * rng.standard_normal(10)) for fv in f], AnalysisOptions(n_boot=300, seed=2)
+    )
     assert out["interior"] and out["cell"] == pytest.approx([0.15, 0.325])
     assert 0.15 <= out["v_c"] <= 0.325
     assert out["err_grid"] == pytest.approx(0.175 / np.sqrt(12))
@@ -119,7 +125,7 @@ def test_no_crossing_inside_the_grid():
     assert np.isnan(first_crossing(v, 0.9 - 0.3 * v, 0.5)[0])
     x, cell = first_crossing(v, 0.45 - 0.3 * v, 0.5)
     assert np.isnan(x) and cell is None
-    out = split_velocity(v, [np.full(5, 0.9 - 0.3 * x) + 0.01 * np.arange(5) for x in v], n_boot=50)
+    out = split_velocity(v, [np.full(5, 0.9 - 0.3 * x) + 0.01 * np.arange(5) for x in v], AnalysisOptions(n_boot=50))
     assert np.isnan(out["v_split"]) and out["cell"] is None
 
 
@@ -132,7 +138,7 @@ def test_split_velocity_bootstrap_error_matches_the_delta_method():
     rng = np.random.default_rng(5)
     v = np.round(np.arange(0.1, 1.01, 0.1), 10)
     fr = [1 - x / 0.66 + 0.1 * rng.standard_normal(40) for x in v]
-    out = split_velocity(v, fr, n_boot=4000, seed=2)
+    out = split_velocity(v, fr, AnalysisOptions(n_boot=4000, seed=2))
     a, b = 2, 3  # v = 0.3 and 0.4 bracket the crossing
     ya, yb = fr[a].mean(), fr[b].mean()
     sa, sb = fr[a].std() / np.sqrt(40), fr[b].std() / np.sqrt(40)

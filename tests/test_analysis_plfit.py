@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from fraglab.engine.analysis.compare import DiscreteWindow, compare_discrete, vuong
 from fraglab.engine.analysis.gof import gof_discrete
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import discrete_lognormal, discrete_power_law, sizes_point, with_debris
 from fraglab.engine.analysis.tau import select_lower_bound_discrete, tau_mle_discrete
 from fraglab.engine.analysis.taureport import singles_diagnostic, tau_report
@@ -69,7 +70,7 @@ def test_debris_peak_default_window_recovers_tau(debris_point):
     """80 % single spheres on a tau = 2 power law: the default window (s >= 2) recovers tau
     within 3 bootstrap errors and says so (s_min = 2); the singles diagnostic (the s >= 2
     MLE extrapolated to s = 1, n1_expected = n(2..b) / sum_{s=2}^{b} s^-tau) sees the peak."""
-    rep = tau_report(debris_point, n_boot=200, n_gof=100)
+    rep = tau_report(debris_point, options=AnalysisOptions(n_boot=200, n_gof=100))
     mle = rep["mle"]
     RECOVERED["debris tau=2.0 default"] = (mle["tau"], mle["err"], mle["s_lo"])
     print(f"debris peak, default window: tau = {mle['tau']:.4f} +- {mle['err']:.4f}, s_lo = {mle['s_lo']}")
@@ -86,14 +87,14 @@ def test_debris_peak_window_from_one_is_flagged(debris_point):
     the MLE is flagged with the debris peak, and it disagrees with least squares (over
     s >= 5) with the debris peak as the first reason.  With ``include_singles`` and the
     KS choice the reported search starts at s = 1."""
-    rep = tau_report(debris_point, n_boot=200, n_gof=50, include_singles=True, s_lo=1)
+    rep = tau_report(debris_point, options=AnalysisOptions(n_boot=200, n_gof=50, include_singles=True), s_lo=1)
     mle = rep["mle"]
     RECOVERED["debris tau=2.0 from s=1"] = (mle["tau"], mle["err"], mle["s_lo"])
     assert mle["s_lo"] == 1 and any("debris peak" in f for f in mle["flags"])
     assert mle["tau"] > 2.3
     ag = rep["agreement"]
     assert not ag["agree"] and "debris peak" in ag["reasons"][0]
-    auto = tau_report(debris_point, n_boot=50, n_gof=0, include_singles=True)
+    auto = tau_report(debris_point, options=AnalysisOptions(n_boot=50, n_gof=0, include_singles=True))
     assert auto["s_min"] == 1 and auto["mle"]["s_min"] == 1
 
 
@@ -132,7 +133,7 @@ def test_lognormal_is_rejected_and_ranked_below():
     rng = np.random.default_rng(24)
     s = discrete_lognormal(rng, 20000, 1.5, 1.0, s_max=5000)
     pt = sizes_point(np.split(s, 20), 5000)
-    rep = tau_report(pt, n_boot=100, n_gof=100)
+    rep = tau_report(pt, options=AnalysisOptions(n_boot=100, n_gof=100))
     mle = rep["mle"]
     assert mle["p_gof"] <= 0.1
     ln = mle["compare"]["lognormal"]

@@ -9,6 +9,7 @@ import pytest
 from fraglab.cli import analysis_cmd
 from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import gof, point_massdist
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import discrete_power_law, sizes_point, with_debris
 from fraglab.engine.analysis.taureport import tau_report
 from fraglab.engine.figures import plots
@@ -85,7 +86,7 @@ def test_guides_follow_the_data():
     rng = np.random.default_rng(32)
     p = sizes_point([discrete_power_law(rng, 3000, 1.8, s_max=4000) for _ in range(20)], 4000)
     md = point_massdist(p)
-    rep = tau_report(p, md, n_boot=50, n_gof=0, compare=False)
+    rep = tau_report(p, md, AnalysisOptions(n_boot=50, n_gof=0, compare=False))
     for kind, fit in (("mle", rep["mle"]), ("ls", rep["ls"])):
         xs, ys = plots.mle_guide(fit, md.n_fragments, md.particle_fraction) if kind == "mle" else plots.ls_guide(fit)
         assert xs[0] == pytest.approx(fit["mu_lo"]) and xs[-1] == pytest.approx(fit["mu_hi"])
@@ -101,7 +102,7 @@ def test_guides_follow_the_data():
 def test_plot_massdist_labels(debris_file, tmp_path):
     """The massdist figure labels each guide with tau +- error (and the MLE's p)."""
     points, _ = read_sweep_h5(debris_file)
-    fig = figures.plot_massdist(points, n_gof=20)
+    fig = figures.plot_massdist(points, options=plots.MASSDIST_OPTIONS.replace(n_gof=20))
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert any(lab.strip().startswith("MLE τ =") and "±" in lab and "p =" in lab for lab in labels)
     assert any(lab.strip().startswith("LS τ =") and "±" in lab for lab in labels)
@@ -121,6 +122,6 @@ def test_hdf5_tau_group(debris_file):
         assert g.attrs["mle_tau"] == pytest.approx(rep["mle"]["tau"])
         assert 0 <= g.attrs["mle_p_gof"] <= 1 and np.isfinite(g.attrs["lr_lognormal_R"])
         assert g.attrs["agree"] in (0, 1)
-    again = tau_report(points[0], n_boot=200, n_gof=SUMMARY_N_GOF)
+    again = tau_report(points[0], options=AnalysisOptions(n_boot=200, n_gof=SUMMARY_N_GOF))
     assert again["mle"]["tau"] == pytest.approx(rep["mle"]["tau"], rel=1e-12)
     assert again["mle"]["p_gof"] == rep["mle"]["p_gof"]

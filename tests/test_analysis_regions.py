@@ -6,6 +6,7 @@ mass are known by construction."""
 import numpy as np
 import pytest
 from fraglab.engine import RealisationSpec, run_realisation
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.point import PointData
 from fraglab.engine.analysis.regions import (
     SOURCE_BBOX,
@@ -81,7 +82,7 @@ def test_destroyed_zone_is_not_placed_without_a_drop():
     """One population everywhere (tau = 3, 83 % single spheres): no ring falls below 0.75."""
     p = region_point(5, tau_inner=3.0, tau_outer=3.0, seed=2)
     assert destroyed_zone(p, n_boot=0)["r_d"] is None
-    split = region_split(p, "auto", n_boot=10, n_gof=0, compare=False)
+    split = region_split(p, AnalysisOptions(n_boot=10, n_gof=0, compare=False))
     assert split["boundaries"] == [0.0] and len(split["regions"]) == 1
 
 
@@ -89,7 +90,7 @@ def test_tau_per_region_recovers_the_planted_exponents(planted):
     """Given boundaries at the planted radius: each region's verdict is a power law with the
     planted tau within 2 bootstrap errors; the shares are those of the construction (600 and
     400 fragments per realisation); the whole point's p(m) is the sum of two slopes."""
-    split = region_split(planted, (0.0, 8.0), n_boot=100, n_gof=100)
+    split = region_split(planted, AnalysisOptions(regions=(0.0, 8.0), n_boot=100, n_gof=100))
     inner, outer = split["regions"]
     assert split["source"] == SOURCE_COM and split["rule"] == "given"
     for reg, tau in ((inner, 3.0), (outer, 1.6)):
@@ -108,7 +109,7 @@ def test_auto_regions_recover_the_planted_exponents(planted):
     """The automatic boundary (r_d of the rule, in [7, 9]) leaves each region dominated by one
     population: tau within 2 errors of 3.0 and 1.6 (a few outer fragments of the ring at r_d
     move in or out)."""
-    split = region_split(planted, "auto", n_boot=100, n_gof=0)
+    split = region_split(planted, AnalysisOptions(n_boot=100, n_gof=0))
     assert split["destroyed_zone"]["r_d"] == split["boundaries"][1]
     for reg, tau in zip(split["regions"], (3.0, 1.6)):
         assert abs(reg["verdict"]["tau"] - tau) < 2 * reg["verdict"]["err"]
@@ -175,7 +176,7 @@ def test_report_item_9_for_every_thickness(tmp_path):
 
     for H in (3.0, 5.0):
         write_sweep_h5(tmp_path / f"H{H:g}.h5", [region_point(6, H=H, v0=v, seed=3) for v in (0.2, 0.3, 0.4)])
-    rep = build_report(tmp_path, tmp_path / "out", n_boot=10, n_gof=0, collapse_boot=0)
+    rep = build_report(tmp_path, tmp_path / "out", AnalysisOptions(n_boot=10, n_gof=0, collapse_boot=0))
     it = rep["numbers"]["items"]["9"]
     assert {(r["H"], r["v0"]) for r in it["rows"]} == {(H, v) for H in (3.0, 5.0) for v in (0.2, 0.3, 0.4)}
     for r in it["rows"]:

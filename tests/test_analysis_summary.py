@@ -6,6 +6,7 @@ import pytest
 from fraglab.cli import analysis_cmd
 from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import PointData, sweep_summary
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_sweep
 from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
 
@@ -32,10 +33,10 @@ def test_summary_is_json_and_accepts_both_inputs(synth_file):
     gives the same numbers, and is strict JSON (no NaN)."""
     points, attrs = read_sweep_h5(synth_file)
     # classes=False: the per-class tau reports (tests/test_analysis_classes_master.py) triple the cost
-    a = sweep_summary(points, n_boot=50, collapse_boot=5, classes=False)
+    a = sweep_summary(points, AnalysisOptions(n_boot=50, collapse_boot=5, classes=False))
     triples = [(p.H, p.v0, p.to_results()) for p in points]
-    b = sweep_summary(triples, n_boot=50, collapse_boot=5, classes=False)
-    c = sweep_summary((points, attrs), n_boot=50, collapse_boot=5, classes=False)
+    b = sweep_summary(triples, AnalysisOptions(n_boot=50, collapse_boot=5, classes=False))
+    c = sweep_summary((points, attrs), AnalysisOptions(n_boot=50, collapse_boot=5, classes=False))
     text = json.dumps(a, allow_nan=False)
     assert json.dumps(b, allow_nan=False) == text == json.dumps(c, allow_nan=False)
     assert a["n_points"] == 14 and a["thicknesses"] == [3.0, 5.0]

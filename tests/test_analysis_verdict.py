@@ -10,6 +10,7 @@ Vuong, Econometrica 57, 307 (1989) (nested: Wilks' chi2_1).  The larger coverage
 import numpy as np
 import pytest
 from fraglab.engine.analysis.compare import DiscreteWindow, compare_discrete, vuong
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.shape import extrapolated_count, local_slope, shape_tests
 from fraglab.engine.analysis.synthetic import VERDICT_CASES, discrete_power_law, sizes_point, with_excess
 from fraglab.engine.analysis.taureport import singles_diagnostic, tau_report
@@ -22,7 +23,9 @@ SEEDS = 10
 
 def _report(name, seed, **kw):
     desc, kind, tau, build = VERDICT_CASES[name]
-    return tau_report(build(np.random.default_rng([seed, len(name)])), n_boot=100, n_gof=0, compare=False, **kw)
+    return tau_report(
+        build(np.random.default_rng([seed, len(name)])), AnalysisOptions(n_boot=100, n_gof=0, compare=False, **kw)
+    )
 
 
 @pytest.mark.parametrize(
@@ -141,13 +144,13 @@ def test_too_few_reasons_are_right():
     thousand fragments have s >= 2; a too steep p(s); a window of fewer than 100 fragments."""
     rng = np.random.default_rng(44)
     small = sizes_point([discrete_power_law(rng, 3000, 2.0, s_max=150) for _ in range(2)], 150)
-    v = tau_report(small, n_boot=20, n_gof=0, compare=False)["verdict"]
+    v = tau_report(small, options=AnalysisOptions(n_boot=20, n_gof=0, compare=False))["verdict"]
     assert int(np.sum(small.fragment_size >= 2)) > 1000
     assert v["kind"] == "too_few" and "0.1 N = 15 < 20: no window from s >= 2 spans a decade" in v["reason"]
     steep = _report("too steep", 0)["verdict"]
     assert steep["kind"] == "too_few" and "span less than a decade" in steep["reason"]
     few = sizes_point([discrete_power_law(rng, 45, 2.0, s_max=2000) for _ in range(4)], 2000)
-    vf = tau_report(few, n_boot=20, n_gof=0, compare=False)["verdict"]
+    vf = tau_report(few, options=AnalysisOptions(n_boot=20, n_gof=0, compare=False))["verdict"]
     assert vf["kind"] == "too_few" and vf["tau"] is None and "a tau needs at least 100" in vf["reason"]
 
 
@@ -155,7 +158,7 @@ def test_out_of_range_exponent_is_not_quoted():
     """A window whose exponent lies below 1 (P(s) ~ s^-0.6 on s <= 500) is not quoted as tau."""
     rng = np.random.default_rng(45)
     p = sizes_point([discrete_power_law(rng, 1000, 0.6, s_max=500) for _ in range(10)], 5000)
-    v = tau_report(p, n_boot=20, n_gof=0, compare=False)["verdict"]
+    v = tau_report(p, options=AnalysisOptions(n_boot=20, n_gof=0, compare=False))["verdict"]
     assert v["kind"] == "out_of_range" and v["tau"] is None and "outside (1, 4)" in v["text"]
 
 

@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.io import results_io
 from fraglab.engine.report import ITEM_FILES, ReportInputError, build_report, pool_sweeps
@@ -67,7 +68,7 @@ def write_campaign(d, Hs, factors, R):
 def planted(tmp_path_factory, cheap_writes):
     """Three thicknesses, 20 realisations at ten velocities each: the numbers (no figures)."""
     d = write_campaign(tmp_path_factory.mktemp("planted") / "campaign", (3, 6, 12), FACTORS, 20)
-    return build_report(d, d.parent / "out", n_boot=30, n_gof=0, collapse_boot=5, figures=False)
+    return build_report(d, d.parent / "out", AnalysisOptions(n_boot=30, n_gof=0, collapse_boot=5), figures=False)
 
 
 def test_planted_alpha_is_recovered(planted):

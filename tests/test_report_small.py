@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from fraglab.cli.analysis_cmd import format_table
 from fraglab.engine.analysis import sweep_summary
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.figures import plots
 from fraglab.engine.figures.regions import region_shares
@@ -22,7 +23,7 @@ from matplotlib.figure import Figure
 
 V0S = (0.1, 0.15, 0.2, 0.25, 0.3, 0.5)
 ONE = 0.22  # the one-realisation point
-FEW = dict(n_boot=20, n_gof=0, classes=False, regions=None)
+FEW = AnalysisOptions(n_boot=20, n_gof=0, classes=False, regions=None)
 
 
 def _points(with_one: bool):
@@ -40,7 +41,7 @@ class _Pooled:
 @pytest.fixture(scope="module")
 def small():
     pts = _points(with_one=True)
-    summ = sweep_summary(pts, collapse_boot=5, **FEW)
+    summ = sweep_summary(pts, FEW.replace(collapse_boot=5))
     return pts, summ, compute_items(_Pooled(pts), summ)
 
 
@@ -76,7 +77,7 @@ def test_the_collapse_figure_quotes_analyze_s_gamma():
     """``fraglab plot --kind collapse`` and ``fraglab analyze`` (sweep_summary with its defaults) on one
     file: the same v0, the same gamma and the same bootstrap error per class."""
     pts = _points(with_one=False)
-    (e,) = sweep_summary(pts, **FEW)["velocity_collapse"]
+    (e,) = sweep_summary(pts, FEW)["velocity_collapse"]
     fig = make_figure("collapse", pts)
     titles = {ax.get_title().split(":")[0]: ax.get_title() for ax in fig.axes}
     fitted = {c: g for c, g in e["classes"].items() if g["gamma"] is not None}

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import h5py
 import pytest
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.report import build_report
 from fraglab.engine.report.screen import two_point_alpha
 from fraglab.engine.run.screen import ATTR_VARIANT, load_screen_toml, run_screen
@@ -101,7 +102,7 @@ def test_a_tiny_screen_runs_resumes_and_is_compared_by_the_report(tmp_path):
     again = run_screen(screen, out, only=["base"], jobs=1, progress=False)
     assert [(v.name, r.done, r.skipped) for v, r in again] == [("base", 0, 8)]  # resumed, nothing recomputed
 
-    rep = build_report(out, tmp_path / "report", n_boot=20)
+    rep = build_report(out, tmp_path / "report", AnalysisOptions(n_boot=20))
     names = [v["name"] for v in rep["numbers"]["variants"]]
     assert names == ["base", "no-losses"] and [Path(p).name for p in rep["figures"]] == ["screen.png"]
     for v in rep["numbers"]["variants"]:

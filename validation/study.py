@@ -25,6 +25,7 @@ import os
 import numpy as np
 
 from fraglab.engine.analysis.critical import critical_velocity
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.moments import realisation_moments
 from fraglab.engine.results_io import read_sweep_h5
 
@@ -182,7 +183,7 @@ def variant_rows(paths):
         name = label or variant_name(path.split("+")[0])
         pts = variant_points(path)
         stats = [point_stats(p) for p in pts]
-        vc = critical_velocity([s["v0"] for s in stats], [s["M2M1_values"] for s in stats], n_boot=300)
+        vc = critical_velocity([s["v0"] for s in stats], [s["M2M1_values"] for s in stats], AnalysisOptions(n_boot=300))
         at02 = next((s for s in stats if abs(s["v0"] - 0.2) < 1e-9), None)
         out.append({"name": name, "c": stats[0]["c"], "vc": vc, "stats": stats, "at02": at02,
                     "relaxed": float(np.mean([s["relaxed"] for s in stats])), "R": sum(s["R"] for s in stats)})

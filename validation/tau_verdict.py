@@ -9,6 +9,7 @@ import logging
 
 import numpy as np
 
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import VERDICT_CASES
 from fraglab.engine.analysis.taureport import tau_report
 
@@ -21,7 +22,7 @@ def coverage(name: str, seeds: int) -> dict:
     desc, kind, tau, build = VERDICT_CASES[name]
     right = quoted = covered = 0
     for k in range(seeds):
-        v = tau_report(build(np.random.default_rng([k, len(name)])), n_boot=100, n_gof=0, compare=False)["verdict"]
+        v = tau_report(build(np.random.default_rng([k, len(name)])), AnalysisOptions(n_boot=100, n_gof=0, compare=False))["verdict"]
         right += v["kind"] == kind
         if v["tau"] is not None:
             quoted += 1

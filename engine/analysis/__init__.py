@@ -7,7 +7,8 @@ p(m), whole and per class), :mod:`.tau` (power-law exponent, MLE and least squar
 alternatives), :mod:`.taureport` (MLE and LS side by side with diagnostics),
 :mod:`.collapse` (thickness and velocity collapses, master curve), :mod:`.velocity` (the
 velocity collapse over the v0 above v_c, for the summary and the figure), :mod:`.summary`
-(the JSON summary of a sweep).
+(the JSON summary of a sweep), :mod:`.options` (AnalysisOptions: the resamples and fits of
+every entry point).
 """
 
 from .collapse import collapse_cost, fit_master_curve, fit_thickness_collapse, fit_velocity_collapse, power_law_fit
@@ -16,8 +17,9 @@ from .critical import critical_velocity, first_crossing, parabola_peak, split_ve
 from .gof import gof_discrete
 from .massdist import MassDistribution, bin_edges, class_mass_fractions, point_massdist
 from .moments import mean_stderr, point_moments, realisation_moments
+from .options import AnalysisOptions, OptionsError
 from .point import PointData, as_points
-from .summary import jsonable, point_tau, sweep_summary
+from .summary import jsonable, sweep_summary
 from .tau import (
     mle_continuous,
     mle_discrete,
@@ -31,6 +33,8 @@ from .tau_ls import fit_tau_ls
 from .taureport import class_point, class_tau_reports, singles_diagnostic, tau_report
 
 __all__ = [
+    "AnalysisOptions",
+    "OptionsError",
     "PointData",
     "as_points",
     "realisation_moments",
@@ -58,7 +62,6 @@ __all__ = [
     "fit_master_curve",
     "power_law_fit",
     "sweep_summary",
-    "point_tau",
     "jsonable",
     "gof_discrete",
     "compare_discrete",

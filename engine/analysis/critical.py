@@ -25,11 +25,52 @@ A second marker of the transition, robust where <M2/M1> has a plateau instead of
 first falls through 1/2 (the body no longer survives as one piece holding most of the
 mass), by linear interpolation between the two grid points that bracket the crossing,
 with the same bootstrap over realisations (:func:`split_velocity`).
+
+Both take their resamples and seed from an :class:`~.options.AnalysisOptions` and return
+TypedDicts (:class:`CriticalVelocity`, :class:`SplitVelocity`): the summary, the screen's
+report and the figures read them by key into JSON records, which stay plain dicts.
 """
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import numpy as np
+
+from .options import STANDALONE, AnalysisOptions
+
+
+class Peak(TypedDict):
+    """The refined maximum of a curve (:func:`parabola_peak`)."""
+
+    v_c: float
+    peak: float
+    method: str
+    fit_points: list[float]
+    cell: list[float] | None  # the maximum's cell; None at the edge of the grid
+    reason: str | None  # why no v_c is placed; None when one is
+
+
+class CriticalVelocity(Peak):
+    """v_c with its errors (:func:`critical_velocity`; module docstring)."""
+
+    interior: bool
+    err_stat: float
+    err_stat_reason: str | None
+    err_grid: float
+    err: float
+    peak_err: float
+    n_boot: int  # bootstrap replicas made
+
+
+class SplitVelocity(TypedDict):
+    """v_split with its error (:func:`split_velocity`)."""
+
+    v_split: float
+    cell: list[float] | None
+    level: float
+    err: float
+    boot_without_crossing: float
 
 
 def _vertex(v: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
@@ -50,7 +91,7 @@ def _edge_reason(v: np.ndarray, i: int) -> str:
     )
 
 
-def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> dict:
+def parabola_peak(v: np.ndarray, y: np.ndarray, n_fit: int = 5) -> Peak:
     """Refined maximum of y(v) on a grid (v ascending): the parabola vertex inside the
     grid maximum's cell (module docstring).  Returns v_c, peak, method, fit_points and
     cell (its two ends); at the edge of the grid ``v_c`` is the grid maximum, ``cell``
@@ -124,8 +165,9 @@ def _bootstrap_reason(v0s: np.ndarray, sizes: list[int], n_boot: int) -> str | N
     return None
 
 
-def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: int = 0) -> dict:
-    """v_c from per-realisation M2/M1 values: ``ratios[i]`` is the array of one v0.
+def critical_velocity(v0s, ratios, options: AnalysisOptions = STANDALONE, *, n_fit: int = 5) -> CriticalVelocity:
+    """v_c from per-realisation M2/M1 values: ``ratios[i]`` is the array of one v0; the
+    bootstrap takes ``options.n_boot`` resamples with ``options.seed``.
 
     Returns v_c (NaN unless placed: module docstring), ``interior``, ``reason`` (why no v_c
     is placed; None when it is), its error ``err`` (bootstrap ``err_stat`` and grid
@@ -138,30 +180,38 @@ def critical_velocity(v0s, ratios, *, n_fit: int = 5, n_boot: int = 500, seed: i
     ratios = [np.asarray(ratios[j], dtype=np.float64) for j in order]
     sizes = [r.size for r in ratios]
     mean = np.array([r.mean() if r.size else np.nan for r in ratios])
-    out = parabola_peak(v0s, mean, n_fit)
+    pk = parabola_peak(v0s, mean, n_fit)
     empty = [f"{v:.3g}" for v, s in zip(v0s, sizes) if s == 0]
     if empty:
-        out.update(cell=None, reason=f"v0 = {', '.join(empty)} c without a finite <M2/M1>")
-    out["interior"] = out["cell"] is not None
-    boot_reason = _bootstrap_reason(v0s, sizes, n_boot)
+        pk["cell"], pk["reason"] = None, f"v0 = {', '.join(empty)} c without a finite <M2/M1>"
+    cell = pk["cell"]
+    interior = cell is not None
+    boot_reason = _bootstrap_reason(v0s, sizes, options.n_boot)
     vc_list: list[float] = []
     peak_list: list[float] = []
     if boot_reason is None:  # every v0 has two realisations or more, so none is empty
-        for row in bootstrap_means(ratios, n_boot, np.random.default_rng(seed)):
-            pk = parabola_peak(v0s, row, n_fit)
-            vc_list.append(pk["v_c"])
-            peak_list.append(pk["peak"])
+        for row in bootstrap_means(ratios, options.n_boot, np.random.default_rng(options.seed)):
+            b = parabola_peak(v0s, row, n_fit)
+            vc_list.append(b["v_c"])
+            peak_list.append(b["peak"])
     vcs, peaks = np.asarray(vc_list), np.asarray(peak_list)
-    cell = out["cell"]
-    out["err_stat"] = float(vcs.std(ddof=1)) if cell and vcs.size > 1 else float("nan")
-    out["err_stat_reason"] = boot_reason if out["interior"] else out["reason"]
-    out["err_grid"] = float((cell[1] - cell[0]) / np.sqrt(12.0)) if cell else float("nan")
-    out["err"] = float(np.hypot(out["err_stat"], out["err_grid"]))
-    out["peak_err"] = float(peaks.std(ddof=1)) if peaks.size > 1 else float("nan")
-    out["n_boot"] = int(vcs.size)
-    if not out["interior"]:
-        out["v_c"] = float("nan")
-    return out
+    err_stat = float(vcs.std(ddof=1)) if cell and vcs.size > 1 else float("nan")
+    err_grid = float((cell[1] - cell[0]) / np.sqrt(12.0)) if cell else float("nan")
+    return CriticalVelocity(
+        v_c=pk["v_c"] if interior else float("nan"),
+        peak=pk["peak"],
+        method=pk["method"],
+        fit_points=pk["fit_points"],
+        cell=cell,
+        reason=pk["reason"],
+        interior=interior,
+        err_stat=err_stat,
+        err_stat_reason=boot_reason if interior else pk["reason"],
+        err_grid=err_grid,
+        err=float(np.hypot(err_stat, err_grid)),
+        peak_err=float(peaks.std(ddof=1)) if peaks.size > 1 else float("nan"),
+        n_boot=int(vcs.size),
+    )
 
 
 def first_crossing(v: np.ndarray, y: np.ndarray, level: float) -> tuple[float, list[float] | None]:
@@ -181,9 +231,10 @@ def first_crossing(v: np.ndarray, y: np.ndarray, level: float) -> tuple[float, l
     return float(x), [float(v[a]), float(v[b])]
 
 
-def split_velocity(v0s, fractions, *, level: float = 0.5, n_boot: int = 500, seed: int = 0) -> dict:
+def split_velocity(v0s, fractions, options: AnalysisOptions = STANDALONE, *, level: float = 0.5) -> SplitVelocity:
     """v_split (module docstring) from per-realisation largest-fragment fractions:
-    ``fractions[i]`` is the array of m_max/M_tot of one v0.
+    ``fractions[i]`` is the array of m_max/M_tot of one v0; the bootstrap takes
+    ``options.n_boot`` resamples with ``options.seed``.
 
     Returns ``v_split`` (NaN when the grid holds no crossing), its bootstrap error ``err``,
     the bracketing ``cell``, and ``boot_without_crossing``, the share of bootstrap
@@ -196,9 +247,9 @@ def split_velocity(v0s, fractions, *, level: float = 0.5, n_boot: int = 500, see
     fr = [f[np.isfinite(f)] for f in fr]
     mean = np.array([f.mean() if f.size else np.nan for f in fr])
     x, cell = first_crossing(v0s, mean, level)
-    out = {"v_split": x, "cell": cell, "level": level, "err": float("nan"), "boot_without_crossing": float("nan")}
-    if n_boot > 0 and cell is not None and all(f.size >= 2 for f in fr):
-        boot = bootstrap_means(fr, n_boot, np.random.default_rng(seed))
+    out = SplitVelocity(v_split=x, cell=cell, level=level, err=float("nan"), boot_without_crossing=float("nan"))
+    if options.n_boot > 0 and cell is not None and all(f.size >= 2 for f in fr):
+        boot = bootstrap_means(fr, options.n_boot, np.random.default_rng(options.seed))
         xs = np.array([first_crossing(v0s, row, level)[0] for row in boot])
         ok = np.isfinite(xs)
         out["err"] = float(xs[ok].std(ddof=1)) if ok.sum() > 1 else float("nan")

@@ -24,10 +24,14 @@ import :func:`fragment_places`, :func:`region_index` and :func:`region_names` to
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..spec import ImpactSpec
+
+if TYPE_CHECKING:  # options.py imports this module (parse_regions, VARIABLES)
+    from .options import AnalysisOptions
 
 #: the region variables, in <d>
 VARIABLES = ("r_plane", "r_3d", "depth")
@@ -217,38 +221,38 @@ def _largest_mask(point) -> np.ndarray:
     return out
 
 
-def region_boundaries(
-    point, regions="auto", variable: str = "r_plane", *, values=None, n_boot: int = 200, seed: int = 0
-) -> tuple[tuple[float, ...], dict | None, str]:
-    """``(boundaries, destroyed zone or None, rule)`` of one point: the given boundaries, or for
-    ``"auto"`` ``(0, r_d)`` (just ``(0,)`` where r_d is 0 or not determined)."""
-    regions = parse_regions(regions)
-    if variable not in VARIABLES:
-        raise ValueError(f"region variable = {variable!r}: must be one of {', '.join(VARIABLES)}")
-    if regions != "auto":
-        return tuple(regions), None, "given"
-    v = fragment_places(point)[variable] if values is None else values
-    dz = destroyed_zone(point, v, n_boot=n_boot, seed=seed)
+def region_boundaries(point, options: AnalysisOptions, *, values=None) -> tuple[tuple[float, ...], dict | None, str]:
+    """``(boundaries, destroyed zone or None, rule)`` of one point for ``options.regions`` of
+    ``options.region_by``: the given boundaries, or for ``"auto"`` ``(0, r_d)`` (just ``(0,)``
+    where r_d is 0 or not determined; r_d's error from ``options.n_boot`` resamples)."""
+    regions = options.regions
+    if isinstance(regions, tuple):
+        return regions, None, "given"
+    if regions is None:
+        raise ValueError("regions = None: no region split asked for")
+    v = fragment_places(point)[options.region_by] if values is None else values
+    dz = destroyed_zone(point, v, n_boot=options.n_boot, seed=options.seed)
     b = (0.0, dz["r_d"]) if dz["r_d"] else (0.0,)
     return b, dz, f"destroyed zone: {dz['rule']}"
 
 
-def region_split(
-    point, regions="auto", variable: str = "r_plane", md=None, *, n_boot: int = 200, seed: int = 0, **tau_kw
-) -> dict:
+def region_split(point, options: AnalysisOptions, md=None) -> dict:
     """p(m) of one point by region of the plate, with the tau report and verdict of each region
     (:func:`.taureport.tau_report` on the region's fragments, all realisations and their
     M_tot kept, LS on the whole point's bin edges, as for the classes), the share of the
     fragments, of the mass (mean over realisations of region mass / M_tot) and of the mass
     without each realisation's largest fragment (of M1 = sum m - m_max), and the fraction of
-    single spheres.  ``tau_kw`` pass to tau_report (``n_gof``, ``include_singles``, ...)."""
+    single spheres.  ``options``: the regions (``regions``, ``region_by``), the resamples, and
+    each region's report with ``options.class_n_gof`` goodness-of-fit sets."""
     from .massdist import point_massdist
     from .taureport import tau_report
 
     md = md if md is not None else point_massdist(point)
+    variable = options.region_by
+    sub_options = options.replace(n_gof=options.class_n_gof)
     places = fragment_places(point)
     v = places[variable]
-    bounds, dz, rule = region_boundaries(point, regions, variable, values=v, n_boot=n_boot, seed=seed)
+    bounds, dz, rule = region_boundaries(point, options, values=v)
     k = region_index(v, bounds)
     R, rid = point.n_realisations, point.realisation_index
     Mt = np.asarray(point.realisations["total_mass"], dtype=float)
@@ -263,7 +267,7 @@ def region_split(
         ok = m1 > 0  # M1 = 0: a single fragment, no share without it
         mass_share = float(np.mean(mass / Mt)) if R else None
         debris_share = float(np.mean(debris[ok] / m1[ok])) if ok.any() else None
-        rep = tau_report(sub, point_massdist(sub, edges=md.bin_edges), n_boot=n_boot, seed=seed, **tau_kw)
+        rep = tau_report(sub, point_massdist(sub, edges=md.bin_edges), sub_options)
         out.append(
             {
                 "name": name,

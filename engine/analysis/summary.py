@@ -21,27 +21,33 @@
   bootstrap-over-realisations errors (``collapse_boot`` resamples) where every v0 has two
   realisations; ``reason`` where there is no collapse.
 
+The rows of ``points`` are :class:`PointRow` and the entries of ``thickness`` are
+:class:`ThicknessEntry`: TypedDicts rather than dataclasses, since they are JSON records
+(``fraglab analyze --json``, the service's summary, the report) read by key by the CLI, the
+report and the service; a TypedDict types their keys for mypy while the summary stays the
+plain dict, and its JSON the bytes, it was.  The options of every resample and fit are one
+:class:`~.options.AnalysisOptions`.
+
 Non-finite numbers become None so the dict is valid JSON.
 """
 
 from __future__ import annotations
 
-from typing import Any, TypedDict
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
 from ..jsonutil import jsonable
 from .collapse import fit_thickness_collapse, power_law_fit
 from .critical import critical_velocity, split_velocity
-from .gof import N_GOF_DEFAULT
 from .massdist import MassDistribution, class_fractions_vs_delta, class_mass_fractions, point_massdist
 from .moments import point_moments
+from .options import AnalysisOptions
 from .point import PointData, as_points
-from .regions import parse_regions, region_split
+from .regions import region_split
 from .tau import S_MIN_DEFAULT
 from .tau_ls import ls_window_scan
-from .taureport import CLASS_N_GOF, MU_HI, S_LO_LS, class_tau_reports, tau_report
-from .velocity import COLLAPSE_BOOT
+from .taureport import MU_HI, S_LO_LS, TauReport, class_tau_reports, tau_report
 from .velocity import velocity_collapse as collapse_above_vc
 
 
@@ -56,13 +62,89 @@ class _PointRecord(TypedDict):
     point: PointData
 
 
-def point_tau(
-    point, md=None, *, mu_hi: float = MU_HI, s_lo_ls: int = S_LO_LS, n_boot: int = 500, seed: int = 0, **kw
-) -> dict:
-    """tau of one point by discrete MLE (s_lo by KS over s >= 2, s_hi = mu_hi N) and by LS
-    on p(m), side by side with the diagnostics of :func:`.taureport.tau_report` (keywords
-    ``include_singles``, ``s_lo``, ``n_gof``, ``compare``, ``progress`` pass through)."""
-    return tau_report(point, md, mu_hi=mu_hi, s_lo_ls=s_lo_ls, n_boot=n_boot, seed=seed, **kw)
+class PointRow(TypedDict):
+    """One point's row of the summary (``points``): counts, the moments of
+    :func:`.moments.point_moments` (means over realisations, ``*_err`` their standard errors),
+    the class fractions and the tau report's parts (``tau_*``)."""
+
+    H: float
+    v0: float
+    realisations: int
+    relaxed: int
+    n_fragments: float  # mean per realisation
+    M2_over_M1: float
+    M2_over_M1_err: float
+    M2_over_M1_mp: float
+    M2_over_M1_mp_err: float
+    M2_over_M1_Mtot: float
+    M2_over_M1_Mtot_err: float
+    n_fragments_err: float
+    largest_fraction: float
+    largest_fraction_err: float
+    second_largest_fraction: float
+    second_largest_fraction_err: float
+    broken_fraction: float
+    broken_fraction_err: float
+    class_fraction: Any
+    class_mass_fraction: Any
+    class_fraction_vs_delta: Any
+    tau_mle: dict[str, Any] | None
+    tau_ls: dict[str, Any] | None
+    tau_singles: dict[str, Any] | None
+    tau_agreement: dict[str, Any] | None
+    tau_verdict: dict[str, Any]
+    tau_shape: dict[str, Any] | None
+    tau_cutoff: dict[str, Any] | None
+    tau_classes: NotRequired[dict[str, TauReport]]  # options.classes
+    regions: NotRequired[dict[str, Any]]  # options.regions: .regions.region_split
+
+
+class _AtVc(TypedDict, total=False):
+    """tau at the grid point nearest v_c (where v_c is placed)."""
+
+    v0_near_v_c: float
+    tau_mle_at_v_c: dict[str, Any] | None
+    tau_ls_at_v_c: dict[str, Any] | None
+    tau_verdict_at_v_c: dict[str, Any]
+
+
+class _WindowScan(TypedDict, total=False):
+    tau_ls_window_scan: list[dict[str, Any]]  # where the particle mass is known
+
+
+class ThicknessEntry(TypedDict):
+    """One thickness of the summary (``thickness``): v_c with its errors and reason
+    (:mod:`.critical`), the peak of <M2/M1> in both units, v_split, and tau at v_c and at
+    the largest v0."""
+
+    H: float
+    n_v0: int
+    v_c: float
+    v_c_reason: str | None
+    v_c_err: float
+    v_c_err_stat: float
+    v_c_err_stat_reason: str | None
+    v_c_err_grid: float
+    v_c_cell: list[float] | None
+    v_c_method: str
+    interior: bool
+    peak_mp: float
+    peak_mp_err: float
+    peak_Mtot: float
+    peak_Mtot_err: float
+    v_split: float
+    v_split_err: float
+    v_split_cell: list[float] | None
+    v_split_boot_without_crossing: float
+    v0_near_v_c: NotRequired[float]
+    tau_mle_at_v_c: NotRequired[dict[str, Any] | None]
+    tau_ls_at_v_c: NotRequired[dict[str, Any] | None]
+    tau_verdict_at_v_c: NotRequired[dict[str, Any]]
+    v0_max: float
+    tau_mle_at_v0_max: dict[str, Any] | None
+    tau_ls_at_v0_max: dict[str, Any] | None
+    tau_verdict_at_v0_max: dict[str, Any]
+    tau_ls_window_scan: NotRequired[list[dict[str, Any]]]
 
 
 def _bootstrap_point_means(points, key, n_boot, rng):
@@ -78,48 +160,45 @@ def _bootstrap_point_means(points, key, n_boot, rng):
     return np.stack(rows, axis=1) if rows else np.zeros((n_boot, 0))
 
 
-def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, progress, classes, n_gof_classes):
+def _point_row(p, options: AnalysisOptions, progress: bool) -> tuple[PointRow, _PointRecord]:
     """One point's row of the summary, and what the thickness entries and collapses need of it."""
     mom = point_moments(p)
     md = point_massdist(p)
-    taus = point_tau(
-        p,
-        md,
-        n_boot=n_boot,
-        seed=seed,
-        include_singles=include_singles,
-        n_gof=n_gof,
-        progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None,
-    )
-    row: dict[str, Any]
-    row = {
+    taus = tau_report(p, md, options, progress=f"goodness of fit H = {p.H:g}, v0 = {p.v0:.3g}" if progress else None)
+    row: PointRow = {
         "H": p.H,
         "v0": p.v0,
         "realisations": p.n_realisations,
         "relaxed": int(np.sum(p.realisations["relaxed"])) if p.n_realisations else 0,
-        "n_fragments": p.n_fragments,
+        "n_fragments": mom["n_fragments"],
+        "M2_over_M1": mom["M2_over_M1"],
+        "M2_over_M1_err": mom["M2_over_M1_err"],
+        "M2_over_M1_mp": mom["M2_over_M1_mp"],
+        "M2_over_M1_mp_err": mom["M2_over_M1_mp_err"],
+        "M2_over_M1_Mtot": mom["M2_over_M1_Mtot"],
+        "M2_over_M1_Mtot_err": mom["M2_over_M1_Mtot_err"],
+        "n_fragments_err": mom["n_fragments_err"],
+        "largest_fraction": mom["largest_fraction"],
+        "largest_fraction_err": mom["largest_fraction_err"],
+        "second_largest_fraction": mom["second_largest_fraction"],
+        "second_largest_fraction_err": mom["second_largest_fraction_err"],
+        "broken_fraction": mom["broken_fraction"],
+        "broken_fraction_err": mom["broken_fraction_err"],
+        "class_fraction": md.class_fractions(),
+        "class_mass_fraction": class_mass_fractions(p),
+        "class_fraction_vs_delta": class_fractions_vs_delta(p),
+        "tau_mle": taus["mle"],
+        "tau_ls": taus["ls"],
+        "tau_singles": taus["singles"],
+        "tau_agreement": taus["agreement"],
+        "tau_verdict": taus["verdict"],
+        "tau_shape": taus["shape"],
+        "tau_cutoff": taus["cutoff"],
     }
-    row.update({k: v for k, v in mom.items() if k not in ("per_realisation", "realisations")})
-    row["class_fraction"] = md.class_fractions()
-    row["class_mass_fraction"] = class_mass_fractions(p)
-    row["class_fraction_vs_delta"] = class_fractions_vs_delta(p)
-    for key in ("mle", "ls", "singles", "agreement", "verdict", "shape", "cutoff"):
-        row[f"tau_{key}"] = taus[key]
-    if classes:
-        row["tau_classes"] = class_tau_reports(
-            p, md, n_boot=n_boot, seed=seed, include_singles=include_singles, n_gof=min(n_gof, n_gof_classes)
-        )
-    if regions is not None:
-        row["regions"] = region_split(
-            p,
-            regions,
-            region_by,
-            md,
-            n_boot=n_boot,
-            seed=seed,
-            include_singles=include_singles,
-            n_gof=min(n_gof, n_gof_classes),
-        )
+    if options.classes:
+        row["tau_classes"] = class_tau_reports(p, md, options)
+    if options.regions is not None:
+        row["regions"] = region_split(p, options, md)
     pr = mom["per_realisation"]
     record: _PointRecord = {
         "H": p.H,
@@ -132,74 +211,82 @@ def _point_row(p, regions, region_by, *, n_boot, seed, include_singles, n_gof, p
     return row, record
 
 
-def _thickness_entry(H, internal, rows, *, n_boot, seed) -> dict[str, Any]:
+def _thickness_entry(H, internal, rows: list[PointRow], options: AnalysisOptions) -> ThicknessEntry:
     """v_c (None unless placed, with the reason: .critical), the peak of <M2/M1> and tau at
     v_c and at the largest v0 for thickness H."""
     sub = [q for q in internal if q["H"] == H]
     v = [q["v0"] for q in sub]
-    entry: dict[str, Any] = {"H": H, "n_v0": len(sub)}
-    for unit in ("mp", "Mtot"):
-        rat = [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub]
-        cv = critical_velocity(v, rat, n_boot=n_boot, seed=seed)
-        if unit == "mp":
-            entry.update(
-                {
-                    "v_c": cv["v_c"],
-                    "v_c_reason": cv["reason"],
-                    "v_c_err": cv["err"],
-                    "v_c_err_stat": cv["err_stat"],
-                    "v_c_err_stat_reason": cv["err_stat_reason"],
-                    "v_c_err_grid": cv["err_grid"],
-                    "v_c_cell": cv["cell"],
-                    "v_c_method": cv["method"],
-                    "interior": cv["interior"],
-                }
-            )
-        entry[f"peak_{unit}"] = cv["peak"]
-        entry[f"peak_{unit}_err"] = cv["peak_err"]
-    sv = split_velocity(v, [q["_largest"] for q in sub], n_boot=n_boot, seed=seed)
-    entry.update(
-        {
-            "v_split": sv["v_split"],
-            "v_split_err": sv["err"],
-            "v_split_cell": sv["cell"],
-            "v_split_boot_without_crossing": sv["boot_without_crossing"],
-        }
+    cv, cv_mtot = (
+        critical_velocity(v, [q["_ratio"][unit][np.isfinite(q["_ratio"][unit])] for q in sub], options)
+        for unit in ("mp", "Mtot")
     )
+    sv = split_velocity(v, [q["_largest"] for q in sub], options)
     # tau at v_c (nearest grid point) and at the largest v0 (docs/model.md 10.5)
     rows_H = [r for r in rows if r["H"] == H]
-    if np.isfinite(entry["v_c"]):
-        j = int(np.argmin([abs(x - entry["v_c"]) for x in v]))
-        entry["v0_near_v_c"] = v[j]
-        entry["tau_mle_at_v_c"] = rows_H[j]["tau_mle"]
-        entry["tau_ls_at_v_c"] = rows_H[j]["tau_ls"]
-        entry["tau_verdict_at_v_c"] = rows_H[j]["tau_verdict"]
-    entry["v0_max"] = v[-1]
-    entry["tau_mle_at_v0_max"] = rows_H[-1]["tau_mle"]
-    entry["tau_ls_at_v0_max"] = rows_H[-1]["tau_ls"]
-    entry["tau_verdict_at_v0_max"] = rows_H[-1]["tau_verdict"]
+    at_vc: _AtVc = {}
+    if np.isfinite(cv["v_c"]):
+        j = int(np.argmin([abs(x - cv["v_c"]) for x in v]))
+        near = rows_H[j]
+        at_vc = {
+            "v0_near_v_c": v[j],
+            "tau_mle_at_v_c": near["tau_mle"],
+            "tau_ls_at_v_c": near["tau_ls"],
+            "tau_verdict_at_v_c": near["tau_verdict"],
+        }
     # window dependence of the least-squares tau at the largest v0 (docs/model.md 10.5)
     last = sub[-1]
     pf = last["md"].particle_fraction
+    scan: _WindowScan = {}
     if np.isfinite(pf):
-        scan = ls_window_scan(last["md"], [(s_ - 0.5) * pf for s_ in (3, 5, 10)], [0.05, 0.1, 0.2], n_boot=0)
-        entry["tau_ls_window_scan"] = [
-            {"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"], "err": f["err"]} for f in scan
-        ]
-    return entry
+        fits = ls_window_scan(last["md"], [(s_ - 0.5) * pf for s_ in (3, 5, 10)], [0.05, 0.1, 0.2], n_boot=0)
+        scan = {
+            "tau_ls_window_scan": [
+                {"s_lo": int(round(f["lo"] / pf + 0.5)), "mu_hi": f["hi"], "tau": f["tau"], "err": f["err"]}
+                for f in fits
+            ]
+        }
+    return {
+        "H": H,
+        "n_v0": len(sub),
+        "v_c": cv["v_c"],
+        "v_c_reason": cv["reason"],
+        "v_c_err": cv["err"],
+        "v_c_err_stat": cv["err_stat"],
+        "v_c_err_stat_reason": cv["err_stat_reason"],
+        "v_c_err_grid": cv["err_grid"],
+        "v_c_cell": cv["cell"],
+        "v_c_method": cv["method"],
+        "interior": cv["interior"],
+        "peak_mp": cv["peak"],
+        "peak_mp_err": cv["peak_err"],
+        "peak_Mtot": cv_mtot["peak"],
+        "peak_Mtot_err": cv_mtot["peak_err"],
+        "v_split": sv["v_split"],
+        "v_split_err": sv["err"],
+        "v_split_cell": sv["cell"],
+        "v_split_boot_without_crossing": sv["boot_without_crossing"],
+        **at_vc,
+        "v0_max": v[-1],
+        "tau_mle_at_v0_max": rows_H[-1]["tau_mle"],
+        "tau_ls_at_v0_max": rows_H[-1]["tau_ls"],
+        "tau_verdict_at_v0_max": rows_H[-1]["tau_verdict"],
+        **scan,
+    }
 
 
-def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any]:
+def _thickness_collapse(good: list[ThicknessEntry], internal, options: AnalysisOptions) -> dict[str, Any]:
     """alpha and beta from v_c(H) and the peaks directly, and the collapse fit of <M2/M1>(v0, H)
     (docs/model.md 10.4) over the thicknesses ``good`` (interior, finite v_c)."""
     col: dict[str, Any] = {"direct": {}, "fit": {}}
     Hg = [t["H"] for t in good]
     col["direct"]["alpha"] = power_law_fit(Hg, [t["v_c"] for t in good], [t["v_c_err"] for t in good])
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(options.seed)
+    peaks = {
+        "mp": ([t["peak_mp"] for t in good], [t["peak_mp_err"] for t in good]),
+        "Mtot": ([t["peak_Mtot"] for t in good], [t["peak_Mtot_err"] for t in good]),
+    }
     for unit in ("mp", "Mtot"):
-        col["direct"][f"beta_{unit}"] = power_law_fit(
-            Hg, [t[f"peak_{unit}"] for t in good], [t[f"peak_{unit}_err"] for t in good]
-        )
+        col["direct"][f"beta_{unit}"] = power_law_fit(Hg, *peaks[unit])
         v_list, y_list, sub_all = [], [], []
         for H in Hg:
             sub = [q for q in internal if q["H"] == H]
@@ -207,9 +294,9 @@ def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any
             y_list.append(np.array([np.nanmean(q["_ratio"][unit]) for q in sub]))
             sub_all.append(sub)
         boots = None
-        if collapse_boot > 0:
-            per_H = [_bootstrap_point_means(sub, unit, collapse_boot, rng) for sub in sub_all]
-            boots = [[per_H[j][b] for j in range(len(Hg))] for b in range(collapse_boot)]
+        if options.collapse_boot > 0:
+            per_H = [_bootstrap_point_means(sub, unit, options.collapse_boot, rng) for sub in sub_all]
+            boots = [[per_H[j][b] for j in range(len(Hg))] for b in range(options.collapse_boot)]
         try:
             col["fit"][unit] = fit_thickness_collapse(Hg, v_list, y_list, boot_curves=boots)
         except ValueError as exc:
@@ -221,50 +308,19 @@ def _thickness_collapse(good, internal, *, collapse_boot, seed) -> dict[str, Any
     return col
 
 
-def sweep_summary(
-    points,
-    *,
-    n_boot: int = 200,
-    collapse_boot: int = COLLAPSE_BOOT,
-    seed: int = 0,
-    velocity_collapse: bool = True,
-    include_singles: bool = False,
-    n_gof: int = N_GOF_DEFAULT,
-    progress: bool = False,
-    classes: bool = True,
-    n_gof_classes: int = CLASS_N_GOF,
-    regions="auto",
-    region_by: str = "r_plane",
-) -> dict:
-    """JSON-able summary of a sweep (see module docstring).
-
-    ``include_singles``: let the MLE window start at s = 1 (default s >= 2); ``n_gof``:
-    goodness-of-fit bootstrap sets per point (0: none); ``progress``: a tqdm bar per point
-    for the goodness-of-fit bootstrap; ``classes``: the same tau report per fragment class
-    (``tau_classes``), with ``n_gof_classes`` goodness-of-fit sets each; ``regions``: region
-    boundaries (``"auto"``, a tuple or ``"0,8,16"``; None: no region split) of the variable
-    ``region_by`` (:mod:`.regions`), each region's report with ``n_gof_classes`` sets."""
+def sweep_summary(points, options: AnalysisOptions = AnalysisOptions(), *, progress: bool = False) -> dict:
+    """JSON-able summary of a sweep (see module docstring), every resample and fit as
+    ``options`` says (its defaults: those of ``fraglab analyze``); ``progress``: a tqdm bar
+    per point for the goodness-of-fit bootstrap."""
     pts = sorted(as_points(points), key=lambda p: (p.H, p.v0))
-    regions = parse_regions(regions)
-    rows: list[dict[str, Any]] = []
+    rows: list[PointRow] = []
     internal: list[_PointRecord] = []
     for p in pts:
-        row, record = _point_row(
-            p,
-            regions,
-            region_by,
-            n_boot=n_boot,
-            seed=seed,
-            include_singles=include_singles,
-            n_gof=n_gof,
-            progress=progress,
-            classes=classes,
-            n_gof_classes=n_gof_classes,
-        )
+        row, record = _point_row(p, options, progress)
         rows.append(row)
         internal.append(record)
     Hs = sorted({p.H for p in pts})
-    thick = [_thickness_entry(H, internal, rows, n_boot=n_boot, seed=seed) for H in Hs]
+    thick = [_thickness_entry(H, internal, rows, options) for H in Hs]
     out: dict[str, Any]
     out = {
         "n_points": len(pts),
@@ -282,15 +338,15 @@ def sweep_summary(
             "tau window": "s in particles, mu = m/M_tot",
         },
         "windows": {
-            "mle": f"discrete in s, s_lo by KS distance over s >= {1 if include_singles else S_MIN_DEFAULT}, "
+            "mle": f"discrete in s, s_lo by KS distance over s >= {1 if options.include_singles else S_MIN_DEFAULT}, "
             f"s_hi = {MU_HI} N",
             "ls": f"log bins with m in [({S_LO_LS} - 1/2) m_p, {MU_HI} M_tot]",
         },
     }
     good = [t for t in thick if t["interior"]]
     if len(good) >= 2:
-        out["collapse"] = _thickness_collapse(good, internal, collapse_boot=collapse_boot, seed=seed)
-    if velocity_collapse:
+        out["collapse"] = _thickness_collapse(good, internal, options)
+    if options.velocity_collapse:
         out["velocity_collapse"] = [
             collapse_above_vc(
                 t["H"],
@@ -298,8 +354,7 @@ def sweep_summary(
                 t["v_c"],
                 mds=[q["md"] for q in internal if q["H"] == t["H"]],
                 v_c_reason=t["v_c_reason"],
-                collapse_boot=collapse_boot,
-                seed=seed,
+                options=options,
             )
             for t in thick
         ]

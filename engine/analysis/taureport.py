@@ -2,20 +2,27 @@
 goodness of fit, the model comparison, the single-sphere diagnostic and a flag when the
 two estimators disagree (docs/analysis.md, "tau").
 
-:func:`tau_report` is what ``point_tau`` (the summary, ``fraglab analyze``, ``fraglab
-plot`` and the HDF5 ``tau`` group) calls.
+:func:`tau_report` is what the summary, ``fraglab analyze``, ``fraglab plot`` and the HDF5
+``tau`` group call, with the resamples of an :class:`~.options.AnalysisOptions`.
+
+The report is a :class:`TauReport`, a TypedDict rather than a dataclass: it is a JSON record
+(stored verbatim as the ``tau`` group's ``report_json``, copied into the summary's rows and
+read by key by the CLI, the report and the service), so a TypedDict types its keys for mypy
+while the object, and every JSON written from it, stays the plain dict it was.  The fits
+inside (``mle``, ``ls``, ...) stay ``dict[str, Any]``: their keys differ by estimator.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
 from .compare import ALTERNATIVES, compare_discrete
-from .gof import N_GOF_DEFAULT, gof_discrete
+from .gof import gof_discrete
 from .massdist import point_massdist, point_particle_fraction
+from .options import STANDALONE, AnalysisOptions
 from .tau import S_MIN_DEFAULT, tau_mle_continuous, tau_mle_discrete
 from .tau_ls import fit_tau_ls
 from .verdict import assess_shape, cutoff_fit, verdict, verdict_text
@@ -27,10 +34,22 @@ MU_HI = 0.1  # upper bound of both windows: m <= 0.1 M_tot
 N_MIN = 50  # fewest fragments in a window worth a fit
 P_REJECT = 0.1  # CSN: a goodness-of-fit p at or below this rules the power law out
 Z_DISAGREE = 2.0  # |tau_MLE - tau_LS| > Z_DISAGREE * sqrt(err_MLE^2 + err_LS^2): disagree
-#: Goodness-of-fit sets per class in ``fraglab analyze`` (three more reports per point; the
-#: whole point keeps N_GOF_DEFAULT): p to about +-0.03, so the command stays interactive.
-CLASS_N_GOF = 200
 DEBRIS_EXCESS = 1.25  # singles above this factor times the s >= 2 power law (and 3 sigma): a debris peak
+
+
+class TauReport(TypedDict):
+    """The tau report of one point or subset (:func:`tau_report`); keys in the order written."""
+
+    mle: dict[str, Any] | None  # discrete MLE (continuous without a particle mass)
+    ls: dict[str, Any] | None  # least squares on p(m)
+    singles: dict[str, Any] | None  # singles_diagnostic
+    agreement: dict[str, Any] | None  # MLE against LS
+    include_singles: bool
+    s_min: int  # the smallest lower end of the MLE window
+    verdict: dict[str, Any]  # .verdict.verdict, with its text and flags
+    shape: dict[str, Any] | None  # .verdict.assess_shape
+    cutoff: dict[str, Any] | None  # the truncated power law of a cut-off verdict
+    n_fragments: NotRequired[int]  # a class's report (class_tau_reports): its fragments
 
 
 def singles_diagnostic(s, s_hi: int, fit_lo: int = 3) -> dict | None:
@@ -133,24 +152,21 @@ def _agreement(mle: dict, ls: dict, singles: dict | None, gof: dict | None) -> d
 def tau_report(
     point,
     md=None,
+    options: AnalysisOptions = STANDALONE,
     *,
     mu_hi: float = MU_HI,
     s_lo_ls: int = S_LO_LS,
-    n_boot: int = 500,
-    seed: int = 0,
-    include_singles: bool = False,
     s_lo: int | str = "auto",
-    n_gof: int = N_GOF_DEFAULT,
-    compare: bool = True,
     progress=None,
     n_min: int = N_MIN,
-) -> dict:
-    """tau of one point by discrete MLE and by least squares, with diagnostics.
+) -> TauReport:
+    """tau of one point by discrete MLE and by least squares, with diagnostics; ``options``:
+    the bootstrap resamples and seed, ``n_gof``, ``include_singles`` and ``compare``.
 
     * ``mle``: window [s_lo, s_hi] with s_hi = floor(mu_hi N) and s_lo chosen by KS over
-      s >= 2 (``include_singles=True``: s >= 1; an integer ``s_lo`` fixes it), the
+      s >= 2 (``include_singles``: s >= 1; an integer ``s_lo`` fixes it), the
       bootstrap-over-realisations ``err``, the goodness of fit ``gof`` (``p_gof``), the
-      Vuong comparisons ``compare`` and ``flags``;
+      Vuong comparisons ``compare`` (None without ``options.compare``) and ``flags``;
     * ``ls``: weighted least squares on p(m) over [(s_lo_ls - 1/2) m_p, mu_hi M_tot];
     * ``singles``: :func:`singles_diagnostic`; ``agreement``: the comparison of both.
 
@@ -159,19 +175,9 @@ def tau_report(
     """
     md = md if md is not None else point_massdist(point)
     pf = point_particle_fraction(point)
-    s_min = 1 if include_singles else S_MIN_DEFAULT
-    out: dict[str, Any]
-    out = {
-        "mle": None,
-        "ls": None,
-        "singles": None,
-        "agreement": None,
-        "include_singles": bool(include_singles),
-        "s_min": s_min,
-        "verdict": None,
-        "shape": None,
-        "cutoff": None,
-    }
+    n_boot, seed = options.n_boot, options.seed
+    s_min = 1 if options.include_singles else S_MIN_DEFAULT
+    fit = cut = ls = singles = agreement = shape = verd = None
     sizes = point.fragment_size
     offsets = point.realisation_offsets
     if np.isfinite(pf) and sizes.size:
@@ -179,8 +185,6 @@ def tau_report(
         s_hi_max = int(math.floor(mu_hi * N))
         fixed = None if s_lo == "auto" else int(s_lo)
         shape = assess_shape(sizes, s_hi_max, offsets.size - 1, s_min=s_min, n_min=n_min, s_lo=fixed)
-        out["shape"] = shape
-        fit = cut = None
         if "s_hi" in shape:
             s_hi = shape["s_hi"]
             fit = tau_mle_discrete(
@@ -196,51 +200,64 @@ def tau_report(
                     else "below a hump of large fragments (excess z = "
                     f"{shape['upper_end']['z_max']:.2g} above s = {s_hi})"
                 )
-                _judge_fit(
-                    fit, sizes, s_hi, fixed, n_min=n_min, n_gof=n_gof, seed=seed, progress=progress, compare=compare
-                )
+                _judge_fit(fit, sizes, s_hi, fixed, options, n_min=n_min, progress=progress)
             if shape["kind"] == "cutoff":
                 cut = cutoff_fit(sizes, offsets, s_hi, s_min=s_min, n_min=n_min, s_lo=fixed, n_boot=n_boot, seed=seed)
                 if cut is not None:
                     cut["mu_lo"], cut["mu_hi"] = cut["s_lo"] * pf, cut["s_hi"] * pf
-        out["mle"] = fit
-        out["cutoff"] = cut
-        out["singles"] = singles_diagnostic(sizes, shape.get("s_hi", s_hi_max))
-        out["verdict"] = verdict(shape, fit, cut, pf)
-        if fit is not None and fit["s_lo"] == 1 and out["singles"] is not None:
-            fit["flags"].append(_singles_flag(out["singles"]))
+        singles = singles_diagnostic(sizes, shape.get("s_hi", s_hi_max))
+        verd = verdict(shape, fit, cut, pf)
+        if fit is not None and fit["s_lo"] == 1 and singles is not None:
+            fit["flags"].append(_singles_flag(singles))
         lo = (s_lo_ls - 0.5) * pf
-        out["ls"] = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
-        if out["ls"] is not None:
-            out["ls"]["s_lo"] = s_lo_ls
+        ls = fit_tau_ls(md, lo, mu_hi, n_boot=n_boot, seed=seed)
+        if ls is not None:
+            ls["s_lo"] = s_lo_ls
     elif point.n_fragments:
-        out["verdict"] = verdict(None, None, None)
-        out["mle"], out["ls"] = _continuous_fits(point, md, mu_hi, n_boot=n_boot, seed=seed)
-    if out["ls"] is not None:
-        out["ls"]["mu_lo"], out["ls"]["mu_hi"] = out["ls"]["lo"], out["ls"]["hi"]
-        out["ls"]["flags"] = []
-        if out["ls"]["n_tail"] < N_MIN:
-            out["ls"]["flags"].append(f"fewer than {N_MIN} fragments in the window")
-    if out["mle"] is not None and out["ls"] is not None:
-        out["agreement"] = _agreement(out["mle"], out["ls"], out["singles"], out["mle"].get("gof"))
-    out["verdict"] = out["verdict"] or {"kind": "too_few", "reason": "no fragments", "tau": None, "err": None}
-    out["verdict"].setdefault("text", verdict_text(out["verdict"]))
-    out["verdict"]["flags"] = _verdict_flags(out)
-    return out
+        verd = verdict(None, None, None)
+        fit, ls = _continuous_fits(point, md, mu_hi, n_boot=n_boot, seed=seed)
+    if ls is not None:
+        ls["mu_lo"], ls["mu_hi"] = ls["lo"], ls["hi"]
+        ls["flags"] = []
+        if ls["n_tail"] < N_MIN:
+            ls["flags"].append(f"fewer than {N_MIN} fragments in the window")
+    if fit is not None and ls is not None:
+        agreement = _agreement(fit, ls, singles, fit.get("gof"))
+    verd = verd or {"kind": "too_few", "reason": "no fragments", "tau": None, "err": None}
+    verd.setdefault("text", verdict_text(verd))
+    verd["flags"] = _verdict_flags(verd, fit, agreement)
+    return TauReport(
+        mle=fit,
+        ls=ls,
+        singles=singles,
+        agreement=agreement,
+        include_singles=options.include_singles,
+        s_min=s_min,
+        verdict=verd,
+        shape=shape,
+        cutoff=cut,
+    )
 
 
-def _judge_fit(fit, sizes, s_hi, fixed, *, n_min, n_gof, seed, progress, compare) -> None:
+def _judge_fit(fit, sizes, s_hi, fixed, options: AnalysisOptions, *, n_min, progress) -> None:
     """Add to a discrete MLE fit its goodness of fit (``gof``, ``p_gof``), its Vuong comparisons
     (``compare``) and the ``flags`` they raise (docs/analysis.md)."""
     fit["flags"] = []
     gof = gof_discrete(
-        sizes, s_hi, s_min=fit["s_min"], n_min=n_min, s_lo=fixed, n_gof=n_gof, seed=seed, progress=progress
+        sizes,
+        s_hi,
+        s_min=fit["s_min"],
+        n_min=n_min,
+        s_lo=fixed,
+        n_gof=options.n_gof,
+        seed=options.seed,
+        progress=progress,
     )
     fit["gof"] = gof
     fit["p_gof"] = gof["p"] if gof else None
     if gof and math.isfinite(gof["p"]) and gof["p"] <= P_REJECT:
         fit["flags"].append(f"power law rejected in its window (goodness-of-fit p = {gof['p']:.2g} <= {P_REJECT:g})")
-    fit["compare"] = compare_discrete(sizes, fit["s_lo"], s_hi, tau=fit["tau"]) if compare else None
+    fit["compare"] = compare_discrete(sizes, fit["s_lo"], s_hi, tau=fit["tau"]) if options.compare else None
     if fit["compare"]:
         for alt in ALTERNATIVES:
             c = fit["compare"][alt]
@@ -276,10 +293,9 @@ def _continuous_fits(point, md, mu_hi: float, *, n_boot: int, seed: int) -> tupl
     return mle, fit_tau_ls(md, mu_lo, mu_hi, n_boot=n_boot, seed=seed)
 
 
-def _verdict_flags(rep: dict) -> list[str]:
-    """What a reader should know beside a quoted tau: the power law's goodness of fit, the
-    least-squares disagreement."""
-    v, mle, ag = rep["verdict"], rep["mle"], rep["agreement"]
+def _verdict_flags(v: dict, mle: dict | None, ag: dict | None) -> list[str]:
+    """What a reader should know beside the quoted tau of verdict ``v``: the power law's
+    goodness of fit (of the MLE ``mle``), the least-squares disagreement (``ag``)."""
     flags = []
     if v["kind"] == "power_law" and mle is not None:
         p = mle.get("p_gof")
@@ -301,22 +317,24 @@ def class_point(point, cls):
     return point.subset(np.asarray(point.fragment_class) == c)
 
 
-def class_tau_reports(point, md=None, **kw) -> dict:
+def class_tau_reports(point, md=None, options: AnalysisOptions = STANDALONE) -> dict[str, TauReport]:
     """:func:`tau_report` for each fragment class (bulk, surface, spanning): the same window
     choice (KS over s >= 2), bootstrap error over realisations, goodness of fit, Vuong
     comparisons and MLE/LS agreement, on the fragments of that class alone.  The LS fit uses
     the partial density p_X on the whole point's bin edges (``md``; its normalisation by
-    N_frag,total does not change the slope).  Keywords pass through to :func:`tau_report`.
+    N_frag,total does not change the slope).  Each report has ``options.class_n_gof``
+    goodness-of-fit sets.
 
     Returns ``{class name: report}``; each report has ``n_fragments`` (of the class) too."""
     from ..spec import CLASS_NAMES
 
     md = md if md is not None else point_massdist(point)
+    sub_options = options.replace(n_gof=options.class_n_gof)
     out = {}
     for c, name in enumerate(CLASS_NAMES):
         sub = class_point(point, c)
         mds = point_massdist(sub, edges=md.bin_edges)
-        rep = tau_report(sub, mds, **kw)
+        rep = tau_report(sub, mds, sub_options)
         rep["n_fragments"] = int(sub.n_fragments)
         out[name] = rep
     return out

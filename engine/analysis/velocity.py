@@ -5,7 +5,7 @@ both use, so that they quote one gamma with one error.
 
 Per class (and all fragments): gamma by the collapse cost (:func:`.collapse.fit_velocity_collapse`,
 bins of at least 10 fragments), its error the bootstrap over realisations (each v0's
-realisations resampled ``collapse_boot`` times, p_X recomputed on the same bin edges, gamma
+realisations resampled ``options.collapse_boot`` times, p_X recomputed on the same bin edges, gamma
 refitted) where every v0 has two realisations, else the half-width where the cost rises by
 10 % (``err_method`` says which, ``bootstrap_note`` why there is no bootstrap); the master
 curve Psi fitted to the collapsed points, each resample at its own gamma.
@@ -20,9 +20,8 @@ import numpy as np
 from ..spec import CLASS_NAMES
 from .collapse import fit_master_curve, fit_velocity_collapse
 from .massdist import MassDistribution, point_massdist
+from .options import AnalysisOptions
 
-#: bootstrap resamples of the collapse fits (``fraglab analyze`` and ``fraglab plot``)
-COLLAPSE_BOOT = 30
 #: a class is fitted where at least two v0 have this many bins of at least MIN_COUNT fragments
 MIN_FILLED_BINS, MIN_COUNT = 3, 10
 
@@ -113,8 +112,7 @@ def velocity_collapse(
     *,
     mds=None,
     v_c_reason: str | None = None,
-    collapse_boot: int = COLLAPSE_BOOT,
-    seed: int = 0,
+    options: AnalysisOptions = AnalysisOptions(),
 ) -> dict[str, Any]:
     """The velocity collapse of thickness ``H`` (its ``points`` by v0, their p(m) ``mds``) over
     the v0 above ``v_c``: ``{"H", "v_c", "v0", "velocity_unit", "classes", "reason", "bootstrap_note"}``,
@@ -127,7 +125,7 @@ def velocity_collapse(
         entry["bootstrap_note"] = None
         return entry
     sub, sub_md = [points[j] for j in idx], [mds[j] for j in idx]
-    boot_md, entry["bootstrap_note"] = _bootstrap(H, sub, sub_md, collapse_boot, seed)
+    boot_md, entry["bootstrap_note"] = _bootstrap(H, sub, sub_md, options.collapse_boot, options.seed)
     for cls in ("all",) + CLASS_NAMES:
         g = _class_collapse(cls, sub, sub_md, boot_md)
         if g["gamma"] is not None:

@@ -32,19 +32,21 @@ import numpy as np
 
 from .. import textfmt
 from ..analysis import (
+    AnalysisOptions,
     as_points,
     class_tau_reports,
     critical_velocity,
     point_massdist,
     point_moments,
-    point_tau,
     sweep_summary,
+    tau_report,
 )
 from ..analysis.collapse import psi_model
+from ..analysis.critical import CriticalVelocity
 from ..analysis.shape import local_slope
 from ..analysis.tau import S_MIN_DEFAULT
 from ..analysis.taureport import MU_HI
-from ..analysis.velocity import COLLAPSE_BOOT, gamma_error_text, velocity_collapse
+from ..analysis.velocity import gamma_error_text, velocity_collapse
 from ..spec import CLASS_NAMES
 
 # Okabe-Ito colours (readable with the common colour-vision deficiencies) and one marker
@@ -62,6 +64,19 @@ LEGEND_FS, TITLE_FS = 7.5, 9
 CMAP_END = 0.75
 #: the most v0 one slope figure draws (their bands overlap beyond)
 SLOPE_MAX_V0 = 4
+
+
+#: The resamples behind each figure's guides and labels (no Vuong comparisons: no legend quotes
+#: them); a caller may pass its own (the report caps n_gof: .report.build).
+MASSDIST_OPTIONS = AnalysisOptions(n_boot=100, n_gof=200, compare=False)
+SUBSETS_OPTIONS = AnalysisOptions(n_boot=100, n_gof=100, compare=False)
+SLOPE_OPTIONS = AnalysisOptions(n_boot=100, n_gof=0, compare=False)
+#: bootstrap resamples of the local slope's band (:func:`slope`)
+SLOPE_BAND_BOOT = 200
+#: v_c of a figure (:func:`critical`): no bootstrap
+CRITICAL_OPTIONS = AnalysisOptions(n_boot=0)
+#: the thickness-collapse fit of the moments figure (:func:`thickness_collapse_fit`)
+MOMENTS_FIT_OPTIONS = AnalysisOptions(n_boot=50, collapse_boot=0, velocity_collapse=False, n_gof=0, classes=False)
 
 
 #: ``x ± err`` for titles and legends: "?" for a non-finite x, no ± where the error is unknown
@@ -120,11 +135,11 @@ def _subsample(seq, n):
     return [seq[i] for i in idx]
 
 
-def critical(pts) -> dict:
+def critical(pts) -> CriticalVelocity:
     """:func:`.analysis.critical_velocity` of the points of one thickness (no bootstrap):
     ``v_c`` NaN and the ``reason`` where none is placed, as in the summary."""
     rat = [point_moments(p)["per_realisation"]["ratio_mp"] for p in pts]
-    return critical_velocity([p.v0 for p in pts], [r[np.isfinite(r)] for r in rat], n_boot=0)
+    return critical_velocity([p.v0 for p in pts], [r[np.isfinite(r)] for r in rat], CRITICAL_OPTIONS)
 
 
 def mle_guide(tau: dict, n_fragments: int, pf: float, n: int = 30, x_max: float = np.inf):
@@ -165,10 +180,11 @@ def verdict_label(v: dict) -> str:
     }.get(v["kind"], v["kind"])
 
 
-def slope(ax, points, H=None, *, n_boot: int = 200):
+def slope(ax, points, H=None, *, options: AnalysisOptions = SLOPE_OPTIONS):
     """The local slope -d ln p / d ln m against m/M_tot (:func:`.analysis.shape.local_slope`:
-    the MLE on sliding half-decade windows from s = 2 to 0.1 N, 16-84 % bootstrap band over
-    realisations) at up to SLOPE_MAX_V0 v0 of one thickness, with the verdict's tau over its
+    the MLE on sliding half-decade windows from s = 2 to 0.1 N, 16-84 % band over
+    SLOPE_BAND_BOOT bootstrap resamples of the realisations) at up to SLOPE_MAX_V0 v0 of one
+    thickness (the verdicts' tau reports with ``options``), with the verdict's tau over its
     window where the verdict is a power law, and the fitted truncated power law's slope for a
     cut-off.  The legend names every v0 not drawn and why.  Returns ``ax``."""
     H, every = pick_H(_points(points), H)
@@ -179,10 +195,12 @@ def slope(ax, points, H=None, *, n_boot: int = 200):
         md = point_massdist(p)
         pf = md.particle_fraction
         col = curve_colour(j, len(pts))
-        rep = point_tau(p, md, n_boot=100, n_gof=0, compare=False)
+        rep = tau_report(p, md, options)
         v = rep["verdict"]
         prof = (
-            local_slope(p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)), n_boot=n_boot)
+            local_slope(
+                p.fragment_size, p.realisation_offsets, S_MIN_DEFAULT, int(np.floor(MU_HI / pf)), n_boot=SLOPE_BAND_BOOT
+            )
             if np.isfinite(pf)
             else []
         )
@@ -227,16 +245,17 @@ def ls_guide(ls: dict, n: int = 30, x_max: float = np.inf):
     return xs, np.exp(ls["intercept"]) * xs ** -ls["tau"]
 
 
-def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = False):
+def massdist(ax, points, H=None, *, options: AnalysisOptions = MASSDIST_OPTIONS):
     """p(m) at one thickness (nearest ``H``; up to eight v0) on ``ax``, with the MLE and LS
-    power laws (``n_gof``: goodness-of-fit resamples, 0 for none).  Returns ``ax``."""
+    power laws of each point's tau report with ``options`` (its ``n_gof``: the p-values of
+    the labels, 0 for none).  Returns ``ax``."""
     H, pts = pick_H(_points(points), H)
     pts = _subsample(pts, 8)
     for j, p in enumerate(pts):
         md = point_massdist(p)
         col = curve_colour(j, len(pts))
         ok = md.p["all"] > 0
-        rep = point_tau(p, md, n_boot=100, n_gof=n_gof, include_singles=include_singles, compare=False)
+        rep = tau_report(p, md, options)
         v = rep["verdict"]
         ax.plot(
             md.bin_centres[ok],
@@ -247,8 +266,9 @@ def massdist(ax, points, H=None, *, n_gof: int = 200, include_singles: bool = Fa
             label=f"v0/c = {p.v0:.3g}" + ("" if v["kind"] == "power_law" else f": {verdict_label(v)}"),
         )
         tau, ls = (rep["mle"], rep["ls"]) if v["kind"] == "power_law" else (None, None)
-        if v["kind"] == "cutoff" and v["tau"] is not None:
-            xs, ys = cutoff_guide(rep["cutoff"], md.n_fragments, md.particle_fraction, x_max=data_max(md))
+        cut = rep["cutoff"]
+        if v["kind"] == "cutoff" and v["tau"] is not None and cut is not None:
+            xs, ys = cutoff_guide(cut, md.n_fragments, md.particle_fraction, x_max=data_max(md))
             ax.plot(
                 xs, ys, "-.", color=col, lw=1.2, label=f"  cut-off τ = {pm(v['tau'], v['err'])}, s* = {v['s_star']:.3g}"
             )
@@ -294,7 +314,7 @@ def thickness_collapse_fit(points):
     points = _points(points)
     if len({p.H for p in points}) < 2:
         return None
-    summ = sweep_summary(points, n_boot=50, collapse_boot=0, velocity_collapse=False, n_gof=0, classes=False)
+    summ = sweep_summary(points, MOMENTS_FIT_OPTIONS)
     col = summ.get("collapse")
     f = col["fit"].get("mp", {}) if col else {}
     return f if "alpha" in f else None
@@ -360,10 +380,11 @@ def subset_points(points, H=None):
     return H, uniq, vc
 
 
-def subsets(fig, points, H=None, *, n_gof: int = 100):
+def subsets(fig, points, H=None, *, options: AnalysisOptions = SUBSETS_OPTIONS):
     """p_X(m) of the classes beside the whole at up to three v0 (:func:`subset_points`), one
     panel each in a row added to ``fig`` (shared y axis), each class with its own MLE guide
-    (:func:`class_tau_reports`: window by KS over s >= 2, tau +- bootstrap error, p-value).
+    (:func:`class_tau_reports` with ``options``: window by KS over s >= 2, tau +- bootstrap
+    error, p-value).
     Returns ``fig``."""
     H, uniq, vc = subset_points(points, H)
     near_vc = min(uniq, key=lambda q: abs(q.v0 - vc)) if np.isfinite(vc) else None
@@ -377,7 +398,7 @@ def subsets(fig, points, H=None, *, n_gof: int = 100):
             ax.plot(
                 md.bin_centres[ok], md.p[cls][ok], CLASS_MARKERS[cls], ms=3, lw=1, color=CLASS_COLOURS[cls], label=lab
             )
-        reps = class_tau_reports(p, md, n_boot=100, n_gof=n_gof, compare=False)
+        reps = class_tau_reports(p, md, options)
         for cls, rep in reps.items():
             t = rep.get("mle")
             if t is None or "mu_lo" not in t or rep["verdict"]["kind"] != "power_law":
@@ -440,21 +461,19 @@ def _not_drawn(fig, axes, H: float, reason: str):
     return fig
 
 
-def collapse(fig, points, H=None, *, result: dict | None = None, collapse_boot: int = COLLAPSE_BOOT, seed: int = 0):
+def collapse(fig, points, H=None, *, result: dict | None = None, options: AnalysisOptions = AnalysisOptions()):
     """The velocity collapse p_X(m) (v0/c)^-gamma against (m/M_tot) (v0/c)^gamma over v0 > v_c,
     one of 2 x 2 panels added to ``fig`` per class (all, bulk, surface, spanning), with the
     master curve Psi where it is constrained: the numbers of
     :func:`.analysis.velocity.velocity_collapse` (``result``: the summary's entry of this H,
-    computed with ``collapse_boot`` and ``seed`` when None), so that the figure quotes what
+    computed with ``options``' collapse_boot and seed when None), so that the figure quotes what
     ``fraglab analyze`` does.  Where there is no collapse its panels say why; a class whose
     gamma is not determined is drawn unscaled.  Returns ``fig``."""
     H, pts = pick_H(_points(points), H)
     mds = [point_massdist(p) for p in pts]
     if result is None:
         cv = critical(pts)
-        result = velocity_collapse(
-            H, pts, cv["v_c"], mds=mds, v_c_reason=cv["reason"], collapse_boot=collapse_boot, seed=seed
-        )
+        result = velocity_collapse(H, pts, cv["v_c"], mds=mds, v_c_reason=cv["reason"], options=options)
     axes = fig.subplots(2, 2, squeeze=False)
     if result["reason"]:
         return _not_drawn(fig, axes, H, result["reason"])
@@ -520,4 +539,7 @@ __all__ = [
     "TITLE_FS",
     "CMAP_END",
     "PSI_TEX",
+    "MASSDIST_OPTIONS",
+    "SUBSETS_OPTIONS",
+    "SLOPE_OPTIONS",
 ]

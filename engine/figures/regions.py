@@ -12,9 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis import point_massdist
+from ..analysis import AnalysisOptions, point_massdist
 from ..analysis.regions import region_counts, region_split
 from . import plots
+
+#: the resamples of the regions figure (the destroyed zone's r_d, each region's tau report)
+REGIONS_OPTIONS = AnalysisOptions(n_boot=100, n_gof=100, compare=False)
 
 #: region 0 (the destroyed zone under "auto"), 1, 2, ... (Okabe-Ito, as the classes)
 REGION_COLOURS = ("#D55E00", "#0072B2", "#009E73", "#CC79A7", "#E69F00", "#56B4E9")
@@ -108,13 +111,14 @@ def region_shares(ax, rows: list) -> None:
     ax.legend(fontsize=plots.LEGEND_FS)
 
 
-def regions(fig, points, H=None, *, regions="auto", variable: str = "r_plane", n_gof: int = 100, n_boot: int = 100):
+def regions(fig, points, H=None, *, options: AnalysisOptions = REGIONS_OPTIONS):
     """p(m) per region at up to three v0 and the regions' shares against v0, one row of panels
-    added to ``fig``.  Returns ``fig``."""
+    added to ``fig`` (:func:`.analysis.regions.region_split` with ``options``: the regions, the
+    resamples).  Returns ``fig``."""
     H, uniq, vc = plots.subset_points(points, H)
     _, pts = plots.pick_H(plots._points(points), H)
     near_vc = min(uniq, key=lambda q: abs(q.v0 - vc)) if np.isfinite(vc) else None
-    splits = {id(p): region_split(p, regions, variable, n_boot=n_boot, n_gof=n_gof, compare=False) for p in pts}
+    splits = {id(p): region_split(p, options) for p in pts}
     axes = fig.subplots(1, len(uniq) + 1, squeeze=False)[0]
     for ax, p in zip(axes, uniq):
         region_massdist(ax, p, splits[id(p)], H, " (≈ v_c)" if p is near_vc else "")

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 from matplotlib.figure import Figure
 
+from ..analysis.options import AnalysisOptions
 from . import plots as _eplots
 from .regions import regions
 
 
-def plot_massdist(points, H=None, *, n_gof: int = 200, include_singles: bool = False):
+def plot_massdist(points, H=None, *, options: AnalysisOptions = _eplots.MASSDIST_OPTIONS):
     fig = Figure(figsize=(6.4, 5.0))
     ax = fig.subplots()  # its legend goes to the right (saved with bbox "tight")
-    _eplots.massdist(ax, points, H, n_gof=n_gof, include_singles=include_singles)
+    _eplots.massdist(ax, points, H, options=options)
     return fig
 
 
@@ -33,11 +34,11 @@ def plot_moments(points, H=None):
     return fig
 
 
-def plot_subsets(points, H=None, *, n_gof: int = 100):
+def plot_subsets(points, H=None, *, options: AnalysisOptions = _eplots.SUBSETS_OPTIONS):
     """p_X(m) of the classes beside the whole at three v0 (:func:`fraglab.engine.figures.plots.subsets`)."""
     n = len(_eplots.subset_points(points, H)[1])
     fig = Figure(figsize=(4.4 * n, 4.2))
-    _eplots.subsets(fig, points, H, n_gof=n_gof)
+    _eplots.subsets(fig, points, H, options=options)
     fig.tight_layout()
     return fig
 

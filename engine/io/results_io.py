@@ -276,16 +276,16 @@ def tau_summaries(p: PointData) -> tuple:
     """The point's tau report and its per-class reports, as stored in the ``tau`` group, with
     ``SUMMARY_N_BOOT`` / ``SUMMARY_N_GOF`` resamples.  A failure of either becomes its error
     text: an analysis failure must never lose the raw results."""
+    from ..analysis.options import AnalysisOptions
     from ..analysis.taureport import class_tau_reports, tau_report
 
+    options = AnalysisOptions(n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF)
     try:
-        rep = jsonable(tau_report(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF))
+        rep = jsonable(tau_report(p, options=options))
     except Exception as exc:
         return f"{type(exc).__name__}: {exc}", None
     try:
-        reps = {
-            name: jsonable(r) for name, r in class_tau_reports(p, n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF).items()
-        }
+        reps = {name: jsonable(r) for name, r in class_tau_reports(p, options=options).items()}
     except Exception as exc:
         return rep, f"{type(exc).__name__}: {exc}"
     return rep, reps

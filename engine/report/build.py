@@ -15,7 +15,7 @@ import json
 import logging
 import os
 
-from ..analysis.gof import N_GOF_DEFAULT
+from ..analysis.options import AnalysisOptions
 from ..analysis.summary import sweep_summary
 from ..jsonutil import jsonable
 from . import items as it
@@ -39,8 +39,16 @@ ITEM_FILES = {
     "8": "8_predictions.md",
     "9": "9_regions.md",
 }
-#: Goodness-of-fit sets behind the figures' labels (the tables use ``n_gof``).
+#: Goodness-of-fit sets behind the figures' labels (at most; the tables use ``n_gof``) and the
+#: bootstrap resamples of the figures' tau reports (:func:`figure_options`).
 FIGURE_N_GOF = 200
+FIGURE_N_BOOT = 100
+
+
+def figure_options(options: AnalysisOptions) -> AnalysisOptions:
+    """The options of the report's p(m), class and region figures: FIGURE_N_BOOT resamples,
+    at most FIGURE_N_GOF goodness-of-fit sets, no model comparison (no legend quotes one)."""
+    return AnalysisOptions(n_boot=FIGURE_N_BOOT, n_gof=min(options.n_gof, FIGURE_N_GOF), compare=False)
 
 
 def compute_items(pooled: Pooled, summary: dict) -> dict:
@@ -117,22 +125,14 @@ def md_inputs(inp: dict) -> str:
     )
 
 
-def build_report(
-    paths_or_dir,
-    out_dir,
-    *,
-    n_boot: int = 200,
-    seed: int = 0,
-    n_gof: int = N_GOF_DEFAULT,
-    n_gof_classes: int = 200,
-    collapse_boot: int = 30,
-    figures: bool = True,
-) -> dict:
+def build_report(paths_or_dir, out_dir, options: AnalysisOptions = AnalysisOptions(), *, figures: bool = True) -> dict:
     """Write the report of the sweep files ``paths_or_dir`` (a path, a directory searched
     for ``*.h5``, or a list of them) into ``out_dir`` (the variants of a screen get the screen's
     report instead, :mod:`.screen`): ``report.md`` (every item), one
     Markdown file per item (:data:`ITEM_FILES`), the PNG figures and ``report.json`` (every
-    number).  Raises :class:`.pooling.ReportInputError` for input that cannot be pooled.
+    number).  ``options``: the summary's resamples and fits (the screen's report takes its
+    ``n_boot`` and ``seed``).  Raises :class:`.pooling.ReportInputError` for input that cannot
+    be pooled.
 
     Returns ``{"out_dir", "markdown", "figures", "json", "numbers"}`` (paths written, and
     the JSON's content)."""
@@ -140,33 +140,29 @@ def build_report(
         paths_or_dir = [paths_or_dir]
     files = [read_file(p) for p in find_sweep_files(paths_or_dir)]
     if screen_files(files):  # the variants of one screen are compared, not pooled
-        return build_screen_report(files, out_dir, n_boot=n_boot, seed=seed, figures=figures)
+        return build_screen_report(files, out_dir, options, figures=figures)
     pooled = pool_files(files)
     os.makedirs(out_dir, exist_ok=True)
     params = {
-        "n_boot": n_boot,
-        "seed": seed,
-        "n_gof": n_gof,
-        "n_gof_classes": min(n_gof, n_gof_classes),
-        "collapse_boot": collapse_boot,
+        "n_boot": options.n_boot,
+        "seed": options.seed,
+        "n_gof": options.n_gof,
+        "n_gof_classes": options.class_n_gof,
+        "collapse_boot": options.collapse_boot,
     }
     log.info(
-        "summary of %d points (%d bootstrap resamples, %d goodness-of-fit sets)", len(pooled.points), n_boot, n_gof
+        "summary of %d points (%d bootstrap resamples, %d goodness-of-fit sets)",
+        len(pooled.points),
+        options.n_boot,
+        options.n_gof,
     )
-    summary = sweep_summary(
-        pooled.points,
-        n_boot=n_boot,
-        collapse_boot=collapse_boot,
-        seed=seed,
-        n_gof=n_gof,
-        n_gof_classes=params["n_gof_classes"],
-    )
+    summary = sweep_summary(pooled.points, options)
     numbers = {"inputs": inputs(pooled, params), "items": compute_items(pooled, summary)}
     figs: dict = {}
     if figures:
         from .figures import draw_all
 
-        figs = draw_all(pooled.points, summary, numbers["items"], os.fspath(out_dir), n_gof=min(n_gof, FIGURE_N_GOF))
+        figs = draw_all(pooled.points, summary, numbers["items"], os.fspath(out_dir), figure_options(options))
     sections = {k: RENDER[k](numbers["items"][k], figs.get(k)) for k in ITEM_FILES}
     written = []
     for k, name in ITEM_FILES.items():

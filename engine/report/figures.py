@@ -17,6 +17,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..analysis.massdist import point_massdist
+from ..analysis.options import AnalysisOptions
 from ..figures import plots
 from ..spec import CLASS_NAMES
 from .items import quotes_tau, singles_fraction
@@ -104,12 +105,12 @@ def fig_thickness_collapse(points, item2: dict, out_dir: str) -> str | None:
     return _save(fig, out_dir, "thickness_collapse.png")
 
 
-def fig_massdist(points, H: float, v0s: list, out_dir: str, name: str, n_gof: int, title: str) -> str:
-    """p(m) of the points of thickness H at the velocities ``v0s`` (plots.massdist)."""
+def fig_massdist(points, H: float, v0s: list, out_dir: str, name: str, options: AnalysisOptions, title: str) -> str:
+    """p(m) of the points of thickness H at the velocities ``v0s`` (plots.massdist with ``options``)."""
     pts = [p for p in _of_H(points, H) if any(abs(p.v0 - v) < 1e-12 for v in v0s)]
     fig = Figure(figsize=(6.4, 5.0))
     ax = fig.subplots()
-    plots.massdist(ax, pts, n_gof=n_gof)
+    plots.massdist(ax, pts, options=options)
     ax.set_title(f"{title}, H = {H:g} <d>", fontsize=plots.TITLE_FS)
     return _save(fig, out_dir, name)
 
@@ -205,11 +206,11 @@ def fig_shares(item4: dict, out_dir: str) -> str:
     return _save(fig, out_dir, "subset_shares.png")
 
 
-def fig_subsets(points, H: float, out_dir: str, n_gof: int) -> str:
+def fig_subsets(points, H: float, out_dir: str, options: AnalysisOptions) -> str:
     """Item 4: p_X(m) of the classes at the lowest v0, at v_c and at the highest v0 (plots.subsets)."""
     n = len(plots.subset_points(points, H)[1])
     fig = Figure(figsize=(4.4 * n, 4.2))
-    plots.subsets(fig, points, H, n_gof=n_gof)
+    plots.subsets(fig, points, H, options=options)
     fig.tight_layout()
     return _save(fig, out_dir, f"subsets_{hname(H)}.png")
 
@@ -257,19 +258,20 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
     return _save(fig, out_dir, "below_v_c.png")
 
 
-def fig_regions(points, H: float, out_dir: str, n_gof: int) -> str:
+def fig_regions(points, H: float, out_dir: str, options: AnalysisOptions) -> str:
     """Item 9: p(m) per region of the plate at three v0 and the regions' shares (regionplots.regions)."""
     from ..figures.regions import regions
 
     n = len(plots.subset_points(points, H)[1]) + 1
     fig = Figure(figsize=(4.6 * n, 4.4))
-    regions(fig, points, H, n_gof=n_gof)
+    regions(fig, points, H, options=options)
     fig.tight_layout()
     return _save(fig, out_dir, f"regions_{hname(H)}.png")
 
 
-def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) -> dict[str, list]:
-    """Every figure of items 1-6 and 9: ``{item: [(file name, caption), ...]}``."""
+def draw_all(points, summary: dict, items: dict, out_dir: str, options: AnalysisOptions) -> dict[str, list]:
+    """Every figure of items 1-6 and 9: ``{item: [(file name, caption), ...]}``; the tau
+    reports behind the p(m), class and region figures with ``options``."""
     figs: dict[str, list] = {k: [] for k in "1234569"}
     figs["1"].append((fig_critical(points, items["1"], out_dir), "<M2/M1> against v0 per H (dotted: v_c) and v_c(H)"))
     name = fig_thickness_collapse(points, items["2"], out_dir)
@@ -282,7 +284,7 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
         figs["3"].append(
             (
                 fig_massdist(
-                    points, H, v0s, out_dir, f"massdist_{hname(H)}.png", n_gof, f"p(m) at v_c and {it3['v_half']:g} c"
+                    points, H, v0s, out_dir, f"massdist_{hname(H)}.png", options, f"p(m) at v_c and {it3['v_half']:g} c"
                 ),
                 f"p(m) at v_c and 0.5 c, H = {H:g}",
             )
@@ -293,7 +295,7 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
     figs["3"].append((fig_mean_rescaled(points, it3, out_dir), "p(m) rescaled by the mean fragment mass"))
     figs["4"].append((fig_shares(items["4"], out_dir), "share of the fragments and of the mass per class"))
     for H in sorted({p.H for p in points}):
-        figs["4"].append((fig_subsets(points, H, out_dir, n_gof), f"p_X(m) per class, H = {H:g}"))
+        figs["4"].append((fig_subsets(points, H, out_dir, options), f"p_X(m) per class, H = {H:g}"))
         vel = next(e for e in summary["velocity_collapse"] if e["H"] == H)
         figs["5"].append((fig_velocity_collapse(points, H, vel, out_dir), f"velocity collapse, H = {H:g}"))
     figs["6"].append((fig_below(points, summary, out_dir), "m_max/M_tot and single spheres against v0/v_c"))
@@ -302,7 +304,7 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
         for H in sorted({p.H for p in points}):
             figs["9"].append(
                 (
-                    fig_regions(points, H, out_dir, n_gof),
+                    fig_regions(points, H, out_dir, options),
                     f"p(m) per region of the plate and the regions' shares, H = {H:g} "
                     f"({how['variable']} of the fragments' {how['source']})",
                 )
@@ -313,7 +315,7 @@ def draw_all(points, summary: dict, items: dict, out_dir: str, *, n_gof: int) ->
             figs["6"].append(
                 (
                     fig_massdist(
-                        points, H, below, out_dir, f"below_v_c_massdist_{hname(H)}.png", n_gof, "p(m) below v_c"
+                        points, H, below, out_dir, f"below_v_c_massdist_{hname(H)}.png", options, "p(m) below v_c"
                     ),
                     f"p(m) below v_c, H = {H:g}",
                 )

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..analysis.critical import critical_velocity, split_velocity
 from ..analysis.moments import point_moments
+from ..analysis.options import AnalysisOptions
 from ..jsonutil import jsonable
 from ..run.screen import ATTR_OVERRIDES, ATTR_SCREEN, ATTR_VARIANT
 from .pooling import ReportInputError
@@ -58,15 +59,15 @@ def two_point_alpha(rows: list[dict], key: str) -> dict:
     return {"alpha": alpha, "err": err, "H": [a["H"], b["H"]], "reason": None}
 
 
-def variant_rows(points, n_boot: int, seed: int) -> list[dict]:
+def variant_rows(points, options: AnalysisOptions) -> list[dict]:
     """v_c and v_split with their errors per thickness of one variant's points."""
     out = []
     for H in sorted({p.H for p in points}):
         sub = sorted((p for p in points if p.H == H), key=lambda p: p.v0)
         pr = [point_moments(p)["per_realisation"] for p in sub]
         v0s = [p.v0 for p in sub]
-        cv = critical_velocity(v0s, [r["ratio_mp"][np.isfinite(r["ratio_mp"])] for r in pr], n_boot=n_boot, seed=seed)
-        sv = split_velocity(v0s, [r["largest_fraction"] for r in pr], n_boot=n_boot, seed=seed)
+        cv = critical_velocity(v0s, [r["ratio_mp"][np.isfinite(r["ratio_mp"])] for r in pr], options)
+        sv = split_velocity(v0s, [r["largest_fraction"] for r in pr], options)
         out.append(
             {
                 "H": H,
@@ -158,12 +159,13 @@ def draw(numbers: dict, path: str) -> None:
     plt.close(fig)
 
 
-def build_screen_report(files, out_dir, *, n_boot: int = 200, seed: int = 0, figures: bool = True) -> dict:
+def build_screen_report(files, out_dir, options: AnalysisOptions, *, figures: bool = True) -> dict:
     """Write ``screen.md``, ``screen.json`` (and ``screen.png``) of the screen ``files`` into
-    ``out_dir``; returns the paths and the numbers, as :func:`.build.build_report` does."""
+    ``out_dir``, the bootstrap errors with ``options.n_boot`` resamples and ``options.seed``;
+    returns the paths and the numbers, as :func:`.build.build_report` does."""
     variants = []
     for f in sorted(files, key=lambda f: str(f.attrs[ATTR_VARIANT])):
-        rows = variant_rows(f.points, n_boot, seed)
+        rows = variant_rows(f.points, options)
         variants.append(
             {
                 "name": str(f.attrs[ATTR_VARIANT]),
@@ -177,7 +179,12 @@ def build_screen_report(files, out_dir, *, n_boot: int = 200, seed: int = 0, fig
             }
         )
     numbers = jsonable(
-        {"screen": str(files[0].attrs[ATTR_SCREEN]), "n_boot": n_boot, "seed": seed, "variants": variants}
+        {
+            "screen": str(files[0].attrs[ATTR_SCREEN]),
+            "n_boot": options.n_boot,
+            "seed": options.seed,
+            "variants": variants,
+        }
     )
     os.makedirs(out_dir, exist_ok=True)
     md = os.path.join(out_dir, "screen.md")
