@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from fraglab.engine.model.beams import make_beams
 from fraglab.engine.model.dynamics import Simulation
-from fraglab.engine.model.relaxation import damp_fragment_frame, fragment_groups
-from fraglab.engine.model.state import Particles
+from fraglab.engine.model.relaxation import FragmentGroups, damp_fragment_frame, fragment_groups
+from fraglab.engine.model.state import Particles, particle_state
 from fraglab.engine.spec import MaterialSpec
 
 from tests.test_integrator import block
@@ -47,7 +47,7 @@ def test_rigid_motion_is_untouched_and_deformation_scaled():
     p.omega[:] = W
     ptr, idx = np.array([0, 20]), np.arange(20)
     v0, w0 = p.vel.copy(), p.omega.copy()
-    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3, np.zeros(1))
+    damp_fragment_frame(particle_state(p), FragmentGroups(ptr, idx, np.zeros(1)), 0.3)
     np.testing.assert_allclose(p.vel, v0, atol=1e-14)
     np.testing.assert_allclose(p.omega, w0, atol=1e-14)
     # deformation: project a random field, then check scaling of its non-rigid part
@@ -57,14 +57,14 @@ def test_rigid_motion_is_untouched_and_deformation_scaled():
     p.omega[:] = w0 + dw
     P0, L0 = _fragment_momenta(p, idx)
     before_v, before_w = p.vel.copy(), p.omega.copy()
-    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3, np.zeros(1))
+    damp_fragment_frame(particle_state(p), FragmentGroups(ptr, idx, np.zeros(1)), 0.3)
     P1, L1 = _fragment_momenta(p, idx)
     np.testing.assert_allclose(P1, P0, rtol=0, atol=1e-15)
     np.testing.assert_allclose(L1, L0, rtol=0, atol=1e-14)
     # applying it again scales the remaining deformation part by 0.3 once more
     rig_v = (p.vel - 0.3 * before_v) / 0.7
     rig_w = (p.omega - 0.3 * before_w) / 0.7
-    damp_fragment_frame(p.pos, p.vel, p.omega, p.mass, p.inertia, ptr, idx, 0.3, np.zeros(1))
+    damp_fragment_frame(particle_state(p), FragmentGroups(ptr, idx, np.zeros(1)), 0.3)
     np.testing.assert_allclose(p.vel - rig_v, 0.3 * (0.3 * (before_v - rig_v)), atol=1e-13)
     np.testing.assert_allclose(p.omega - rig_w, 0.09 * (before_w - rig_w), atol=1e-13)
 

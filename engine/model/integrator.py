@@ -125,7 +125,7 @@ def advance(nsteps, resume, step0, P, B, C, G, prm, env, sinks):
         if prm.relax_factor < 1.0:
             if nb > 0:
                 return s + 1, STATUS_RELABEL, broken, last_break
-            damp_fragment_frame(P.pos, P.vel, P.omg, P.mass, P.inertia, G.ptr, G.idx, prm.relax_factor, G.loss)
+            damp_fragment_frame(P, G, prm.relax_factor)
             for g in range(G.loss.size):
                 sinks[SINK_RELAX] += G.loss[g]
     return nsteps, STATUS_DONE, broken, last_break

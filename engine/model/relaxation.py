@@ -96,89 +96,123 @@ def _solve_sym3(a00, a01, a02, a11, a12, a22, b0, b1, b2):
     )
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def damp_fragment_frame(pos, vel, omg, mass, inertia, frag_ptr, frag_idx, factor, loss):
-    """Scale every fragment's deformation velocities by ``factor`` = e^{-gamma dt} (see module doc).
+@njit(cache=True, error_model="numpy")
+def _centre_and_velocity(P, idx, a, b):
+    """Centre of mass R and velocity V = P / M of the fragment idx[a:b]."""
+    pos = P.pos
+    vel = P.vel
+    mass = P.mass
+    M = 0.0
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    px = 0.0
+    py = 0.0
+    pz = 0.0
+    for k in range(a, b):
+        p = idx[k]
+        m = mass[p]
+        M += m
+        rx += m * pos[p, 0]
+        ry += m * pos[p, 1]
+        rz += m * pos[p, 2]
+        px += m * vel[p, 0]
+        py += m * vel[p, 1]
+        pz += m * vel[p, 2]
+    return (rx / M, ry / M, rz / M), (px / M, py / M, pz / M)
 
-    ``loss[g]`` receives the kinetic energy removed from fragment g, (1 - factor^2) K_def with
+
+@njit(cache=True, error_model="numpy")
+def _rigid_spin(P, idx, a, b, r, V):
+    """Omega of the fragment idx[a:b] about its centre ``r``: J Omega = L (module doc)."""
+    pos = P.pos
+    vel = P.vel
+    omg = P.omg
+    mass = P.mass
+    inertia = P.inertia
+    rx, ry, rz = r
+    Vx, Vy, Vz = V
+    Lx = 0.0
+    Ly = 0.0
+    Lz = 0.0
+    j00 = 0.0
+    j01 = 0.0
+    j02 = 0.0
+    j11 = 0.0
+    j12 = 0.0
+    j22 = 0.0
+    for k in range(a, b):
+        p = idx[k]
+        m = mass[p]
+        dx = pos[p, 0] - rx
+        dy = pos[p, 1] - ry
+        dz = pos[p, 2] - rz
+        ux = vel[p, 0] - Vx
+        uy = vel[p, 1] - Vy
+        uz = vel[p, 2] - Vz
+        Ip = inertia[p]
+        Lx += m * (dy * uz - dz * uy) + Ip * omg[p, 0]
+        Ly += m * (dz * ux - dx * uz) + Ip * omg[p, 1]
+        Lz += m * (dx * uy - dy * ux) + Ip * omg[p, 2]
+        r2 = dx * dx + dy * dy + dz * dz
+        j00 += m * (r2 - dx * dx) + Ip
+        j11 += m * (r2 - dy * dy) + Ip
+        j22 += m * (r2 - dz * dz) + Ip
+        j01 -= m * dx * dy
+        j02 -= m * dx * dz
+        j12 -= m * dy * dz
+    return _solve_sym3(j00, j01, j02, j11, j12, j22, Lx, Ly, Lz)
+
+
+@njit(cache=True, error_model="numpy")
+def _scale_deformation(P, idx, a, b, r, V, W, factor):
+    """v_i <- v_rig,i + factor (v_i - v_rig,i), omega_i <- Omega + factor (omega_i - Omega) on the
+    fragment idx[a:b]; returns twice its deformation kinetic energy before the scaling."""
+    pos = P.pos
+    vel = P.vel
+    omg = P.omg
+    rx, ry, rz = r
+    Vx, Vy, Vz = V
+    Wx, Wy, Wz = W
+    kdef = 0.0
+    for k in range(a, b):
+        p = idx[k]
+        dx = pos[p, 0] - rx
+        dy = pos[p, 1] - ry
+        dz = pos[p, 2] - rz
+        vrx = Vx + (Wy * dz - Wz * dy)
+        vry = Vy + (Wz * dx - Wx * dz)
+        vrz = Vz + (Wx * dy - Wy * dx)
+        ux = vel[p, 0] - vrx
+        uy = vel[p, 1] - vry
+        uz = vel[p, 2] - vrz
+        sx = omg[p, 0] - Wx
+        sy = omg[p, 1] - Wy
+        sz = omg[p, 2] - Wz
+        kdef += P.mass[p] * (ux * ux + uy * uy + uz * uz) + P.inertia[p] * (sx * sx + sy * sy + sz * sz)
+        vel[p, 0] = vrx + factor * ux
+        vel[p, 1] = vry + factor * uy
+        vel[p, 2] = vrz + factor * uz
+        omg[p, 0] = Wx + factor * sx
+        omg[p, 1] = Wy + factor * sy
+        omg[p, 2] = Wz + factor * sz
+    return kdef
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def damp_fragment_frame(P, G, factor):
+    """Scale the deformation velocities of every fragment of G (a :class:`FragmentGroups`) by
+    ``factor`` = e^{-gamma dt} (see module doc).
+
+    ``G.loss[g]`` receives the kinetic energy removed from fragment g, (1 - factor^2) K_def with
     K_def = sum_i [m_i |v_i - v_rig,i|^2 + I_i |omega_i - Omega|^2] / 2 (the rigid and the
     deformation parts are mass-orthogonal, so the rigid part keeps its energy)."""
-    for g in prange(frag_ptr.size - 1):
-        a = frag_ptr[g]
-        b = frag_ptr[g + 1]
-        M = 0.0
-        rx = 0.0
-        ry = 0.0
-        rz = 0.0
-        px = 0.0
-        py = 0.0
-        pz = 0.0
-        for k in range(a, b):
-            p = frag_idx[k]
-            m = mass[p]
-            M += m
-            rx += m * pos[p, 0]
-            ry += m * pos[p, 1]
-            rz += m * pos[p, 2]
-            px += m * vel[p, 0]
-            py += m * vel[p, 1]
-            pz += m * vel[p, 2]
-        rx /= M
-        ry /= M
-        rz /= M
-        Vx = px / M
-        Vy = py / M
-        Vz = pz / M
-        Lx = 0.0
-        Ly = 0.0
-        Lz = 0.0
-        j00 = 0.0
-        j01 = 0.0
-        j02 = 0.0
-        j11 = 0.0
-        j12 = 0.0
-        j22 = 0.0
-        for k in range(a, b):
-            p = frag_idx[k]
-            m = mass[p]
-            dx = pos[p, 0] - rx
-            dy = pos[p, 1] - ry
-            dz = pos[p, 2] - rz
-            ux = vel[p, 0] - Vx
-            uy = vel[p, 1] - Vy
-            uz = vel[p, 2] - Vz
-            Ip = inertia[p]
-            Lx += m * (dy * uz - dz * uy) + Ip * omg[p, 0]
-            Ly += m * (dz * ux - dx * uz) + Ip * omg[p, 1]
-            Lz += m * (dx * uy - dy * ux) + Ip * omg[p, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            j00 += m * (r2 - dx * dx) + Ip
-            j11 += m * (r2 - dy * dy) + Ip
-            j22 += m * (r2 - dz * dz) + Ip
-            j01 -= m * dx * dy
-            j02 -= m * dx * dz
-            j12 -= m * dy * dz
-        Wx, Wy, Wz = _solve_sym3(j00, j01, j02, j11, j12, j22, Lx, Ly, Lz)
-        kdef = 0.0
-        for k in range(a, b):
-            p = frag_idx[k]
-            dx = pos[p, 0] - rx
-            dy = pos[p, 1] - ry
-            dz = pos[p, 2] - rz
-            vrx = Vx + (Wy * dz - Wz * dy)
-            vry = Vy + (Wz * dx - Wx * dz)
-            vrz = Vz + (Wx * dy - Wy * dx)
-            ux = vel[p, 0] - vrx
-            uy = vel[p, 1] - vry
-            uz = vel[p, 2] - vrz
-            sx = omg[p, 0] - Wx
-            sy = omg[p, 1] - Wy
-            sz = omg[p, 2] - Wz
-            kdef += mass[p] * (ux * ux + uy * uy + uz * uz) + inertia[p] * (sx * sx + sy * sy + sz * sz)
-            vel[p, 0] = vrx + factor * ux
-            vel[p, 1] = vry + factor * uy
-            vel[p, 2] = vrz + factor * uz
-            omg[p, 0] = Wx + factor * sx
-            omg[p, 1] = Wy + factor * sy
-            omg[p, 2] = Wz + factor * sz
-        loss[g] = 0.5 * (1.0 - factor * factor) * kdef
+    ptr = G.ptr
+    idx = G.idx
+    loss = G.loss  # written in the parallel loop: bound outside it (see forces.beam_pass)
+    for g in prange(ptr.size - 1):
+        a = ptr[g]
+        b = ptr[g + 1]
+        r, V = _centre_and_velocity(P, idx, a, b)
+        W = _rigid_spin(P, idx, a, b, r, V)
+        loss[g] = 0.5 * (1.0 - factor * factor) * _scale_deformation(P, idx, a, b, r, V, W, factor)
