@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "fraglab.cli.archive_cmd",  # delete, archive, usage, gc
     "fraglab.cli.sweep_cmd",  # sweep
     "fraglab.cli.screen_cmd",  # screen
+    "fraglab.cli.diagnose_cmd",  # diagnose
     "fraglab.cli.analysis_cmd",  # analyze, plot
     "fraglab.cli.report_cmd",  # report
     "fraglab.cli.picture_cmd",  # picture

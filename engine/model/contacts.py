@@ -14,7 +14,7 @@ from numba import njit
 
 from .beam_block import rest_length
 from .hertz import pair_contact
-from .state import SINK_FRICTION, SINK_NORMAL
+from .state import SINK_FRICTION, SINK_NORMAL, TALLY_FRICTION, TALLY_NORMAL, TALLY_SLIDING, TALLY_TOUCHING
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -28,6 +28,19 @@ def touch_distance(r_sum, l0_b, rest_contact):
     if rest_contact and l0_b < r_sum:
         return l0_b
     return r_sum
+
+
+@njit(cache=True, error_model="numpy")
+def _tally_pair(tally, i, j, prm, p_n, p_t, fn, ftx, fty, ftz):
+    """Book one touching pair in the per-sphere contact ledger (half of its dissipation to each
+    sphere; sliding when the friction is at the Coulomb limit |F_t| = mu F_n)."""
+    h = 0.5 * prm.dt
+    sliding = 1.0 if fn > 0.0 and ftx * ftx + fty * fty + ftz * ftz >= (1.0 - 1e-9) * (prm.mu * fn) ** 2 else 0.0
+    for p in (i, j):
+        tally[p, TALLY_NORMAL] += h * p_n
+        tally[p, TALLY_FRICTION] += h * p_t
+        tally[p, TALLY_TOUCHING] += 1.0
+        tally[p, TALLY_SLIDING] += sliding
 
 
 @njit(cache=True, error_model="numpy")
@@ -53,6 +66,11 @@ def contact_pass(P, B, C, prm, sinks):
     intact = B.intact
     blocked = B.blocked
     rest_contact = prm.rest_contact
+    tally = P.contact_tally
+    if tally.shape[0]:
+        for p in range(tally.shape[0]):
+            tally[p, TALLY_TOUCHING] = 0.0
+            tally[p, TALLY_SLIDING] = 0.0
     w_n = 0.0
     w_t = 0.0
     e_el = 0.0
@@ -90,6 +108,8 @@ def contact_pass(P, B, C, prm, sinks):
         w_n += p_n
         w_t += p_t
         e_el += u
+        if tally.shape[0]:
+            _tally_pair(tally, i, j, prm, p_n, p_t, (fx - ftx) * nx + (fy - fty) * ny + (fz - ftz) * nz, ftx, fty, ftz)
         force[j, 0] += fx
         force[j, 1] += fy
         force[j, 2] += fz

@@ -46,6 +46,7 @@ class Simulation(Stepper):
     material : MaterialSpec (Hertz constants, breaking thresholds).
     dt : time step [t0]; zeta_b : beam damping ratio; skin : Verlet skin [<d>].
     breaking : evaluate the breaking rule (False for wave-speed and conservation tests).
+    tally_contacts : keep the per-sphere contact ledger (``state.TALLY_*``: the diagnosis).
     """
 
     def __init__(
@@ -57,12 +58,13 @@ class Simulation(Stepper):
         zeta_b=ControlSpec.zeta_b,
         skin=ControlSpec.skin,
         breaking=True,
+        tally_contacts=False,
     ):
         self.p = particles
         self.b = beams
         cutoff = 2.0 * float(particles.radius.max()) + skin
         prm = step_params(material, dt=dt, zeta_b=zeta_b, cutoff=cutoff, skin=skin, breaking=breaking)
-        super().__init__(particle_state(particles), beam_state(beams, particles.n), prm, skin)
+        super().__init__(particle_state(particles, tally_contacts), beam_state(beams, particles.n), prm, skin)
 
     @property
     def break_step(self) -> np.ndarray:

@@ -68,6 +68,7 @@ class ParticleState(NamedTuple):
     inertia: np.ndarray
     force: np.ndarray  # (N, 3) total force of the last evaluation
     torque: np.ndarray  # (N, 3)
+    contact_tally: np.ndarray  # (N, TALLY_COLUMNS) per-sphere contact ledger (TALLY_*), or (0, TALLY_COLUMNS): off
 
 
 class BeamState(NamedTuple):
@@ -121,13 +122,21 @@ class StepParams(NamedTuple):
     rest_contact: bool
 
 
+#: Columns of ``ParticleState.contact_tally`` (the diagnosis of docs/calibration.md, off in a
+#: plain run): energy dissipated so far by the sphere's contacts' normal damping and friction
+#: (half of each pair's), and its touching unbonded contacts and those sliding (|F_t| = mu F_n)
+#: at the last force pass.
+TALLY_NORMAL, TALLY_FRICTION, TALLY_TOUCHING, TALLY_SLIDING = 0, 1, 2, 3
+TALLY_COLUMNS = 4
+
 #: Entries of the ``sinks`` array: energy dissipated by contact normal damping, by
 #: contact friction and by the fragment-frame damping of the relaxation phase.
 SINK_NORMAL, SINK_FRICTION, SINK_RELAX = 0, 1, 2
 
 
-def particle_state(part: Particles) -> ParticleState:
-    """The kernels' view of ``part`` (shared arrays), with R(q) and zeroed force and torque."""
+def particle_state(part: Particles, tally: bool = False) -> ParticleState:
+    """The kernels' view of ``part`` (shared arrays), with R(q) and zeroed force and torque;
+    ``tally``: keep the per-sphere contact ledger (``TALLY_*``)."""
     n = part.n
     rot = np.empty((n, 9))
     for q in range(n):
@@ -143,6 +152,7 @@ def particle_state(part: Particles) -> ParticleState:
         inertia=part.inertia,
         force=np.zeros((n, 3)),
         torque=np.zeros((n, 3)),
+        contact_tally=np.zeros((n if tally else 0, TALLY_COLUMNS)),
     )
 
 

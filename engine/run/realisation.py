@@ -37,13 +37,17 @@ def prepare(spec: RealisationSpec, c: float):
     return part, beams, group, e_imp, packing
 
 
-def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapshot_every=500) -> RealisationResult:
+def run_realisation(
+    spec: RealisationSpec, progress=None, snapshot=None, snapshot_every=500, tally_contacts=False
+) -> RealisationResult:
     """Run ``spec`` to relaxation; a pure function of the spec (bit-identical on one build).
 
     ``progress``, if given, is called every PROGRESS_EVERY steps with a dict
     (step, t, n_broken, e_kin, e_el, phase); raising RunCancelled in it stops the run.
     ``snapshot(sim, pos0, final)``, if given, is called at t = 0, about every
     ``snapshot_every`` steps and once at the end (final = True); it must not modify the state.
+    ``tally_contacts``: keep the per-sphere contact ledger for the snapshots (the diagnosis,
+    :mod:`fraglab.engine.run.diagnosis`; the result is the same bits either way).
     """
     spec.validate()
     from .soundspeed import spec_sound_speed
@@ -54,7 +58,16 @@ def run_realisation(spec: RealisationSpec, progress=None, snapshot=None, snapsho
     part, beams, group, e_imp, packing = prepare(spec, c)
     pos0 = part.pos.copy()
     ctl = spec.control
-    sim = Simulation(part, beams, spec.material, dt=ctl.dt, zeta_b=ctl.zeta_b, skin=ctl.skin, breaking=True)
+    sim = Simulation(
+        part,
+        beams,
+        spec.material,
+        dt=ctl.dt,
+        zeta_b=ctl.zeta_b,
+        skin=ctl.skin,
+        breaking=True,
+        tally_contacts=tally_contacts,
+    )
     t_sim = time.perf_counter()
     rule = StopRule(sim, ctl, spec.sample.L, c, e_imp)
     next_progress = PROGRESS_EVERY
