@@ -24,7 +24,8 @@ SEEDS = 10
 def _report(name, seed, **kw):
     desc, kind, tau, build = VERDICT_CASES[name]
     return tau_report(
-        build(np.random.default_rng([seed, len(name)])), AnalysisOptions(n_boot=100, n_gof=0, compare=False, **kw)
+        build(np.random.default_rng([seed, len(name)])),
+        options=AnalysisOptions(n_boot=100, n_gof=0, compare=False, **kw),
     )
 
 

@@ -22,7 +22,7 @@ def coverage(name: str, seeds: int) -> dict:
     desc, kind, tau, build = VERDICT_CASES[name]
     right = quoted = covered = 0
     for k in range(seeds):
-        v = tau_report(build(np.random.default_rng([k, len(name)])), AnalysisOptions(n_boot=100, n_gof=0, compare=False))["verdict"]
+        v = tau_report(build(np.random.default_rng([k, len(name)])), options=AnalysisOptions(n_boot=100, n_gof=0, compare=False))["verdict"]
         right += v["kind"] == kind
         if v["tau"] is not None:
             quoted += 1
