@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from fraglab.cli.analysis_cmd import format_table
 from fraglab.engine.analysis import sweep_summary
+from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.figures import plots
 from fraglab.engine.figures.standard import make_figure
@@ -49,7 +50,7 @@ def _vertical_lines(fig) -> list:
 @pytest.fixture(scope="module")
 def edge():
     pts = [synthetic_point(3, v, 3, L=10, seed=k) for k, v in enumerate(V0S)]
-    summ = sweep_summary(pts, n_boot=20, collapse_boot=0, n_gof=0, classes=False, regions=None)
+    summ = sweep_summary(pts, AnalysisOptions(n_boot=20, collapse_boot=0, n_gof=0, classes=False, regions=None))
     return pts, summ
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from fraglab.engine.analysis.critical import critical_velocity
 from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.moments import realisation_moments
-from fraglab.engine.results_io import read_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
 
 SINKS = ("e_beam_dashpots", "e_contact_normal", "e_contact_friction", "e_relax_damping", "e_broken_beams",
          "e_kin_final")
