@@ -1,5 +1,5 @@
 """The assembly of the HTTP app: the one place that builds the service's objects (settings, queue,
-tokens, store health, exporter, picture jobs) and puts the app together from its parts.
+tokens, store health) and puts the app together from its parts.
 
 * :func:`build_services` builds the objects once; the app holds them as its ``state``
   (:class:`~.deps.Services`), and the routes receive them through :mod:`.deps`.
@@ -20,7 +20,6 @@ from .auth import TokenChecker
 from .config import Settings
 from .deps import Services
 from .errors import add_error_handlers
-from .export import Exporter
 from .health import StoreHealth
 from .middleware import BodyLimit, HostCheck, host_policy
 from .openapi import route_id, use_error_model
@@ -33,7 +32,6 @@ from .schemas import API_PREFIX
 from .web import account, pages, realisation, submit
 from .web import sweeps as sweep_pages
 from .web import workers as worker_pages
-from .web.picture_jobs import PictureJobs
 
 #: the routers in the order their paths are matched (and listed in the schema)
 ROUTERS = (
@@ -58,8 +56,6 @@ def build_services(settings: Settings | None = None, queue: Queue | None = None)
     svc.settings, svc.queue = settings, queue
     svc.tokens = TokenChecker(settings.data_dir, queue.tokens)
     svc.store_health = StoreHealth(settings.data_dir, settings.min_free_bytes)
-    svc.exporter = Exporter(queue, settings.data_dir, workers=settings.export_workers)
-    svc.picture_jobs = PictureJobs(settings.data_dir)
     svc.allowed_hosts, svc.strict_hosts = host_policy(settings)
     svc.csrf_key = secrets.token_bytes(32)
     return svc

@@ -15,6 +15,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .db import TASK_KINDS, TaskKind
+
 DEFAULT_DATA_DIR = "./fraglab-data"
 
 
@@ -85,10 +87,16 @@ class Settings:
     max_n_quiet: int = _knob(100_000, "--max-n-quiet", "largest control.n_quiet accepted (422 beyond)")
     #: GET results.h5 / summary: most results one request may export (413 above).
     max_export_results: int = _knob(20_000)
-    #: seconds a results.h5 request waits for its export before answering 202 "exporting".
+    #: seconds a results.h5 or summary request waits for its task before answering that it
+    #: is being made (202 "exporting"; the summary a 503 with Retry-After).
     export_wait_s: float = _knob(10.0)
-    #: threads writing HDF5 exports (each export runs on one; requests never do).
-    export_workers: int = _knob(1)
+    #: the kinds of task a worker claims: "all", or some of realisation, export, summary,
+    #: picture (comma-separated; e.g. a worker that only makes the API's files).
+    task_kinds: str = _knob(
+        "all",
+        "--kinds",
+        "kinds of task this worker claims: all, or a comma-separated list of realisation, export, summary, picture",
+    )
     #: niceness of worker processes: the API (and the transactions it waits for) keeps
     #: the CPU when workers saturate every core.  0 = same priority as the API.
     worker_nice: int = _knob(10, "--nice", "niceness added to worker processes so the API stays responsive (0 = none)")
@@ -175,6 +183,8 @@ class Settings:
                 raise ValueError(f"{name} = {getattr(self, name)} must be >= 1")
         if self.executor not in ("local", "dask"):
             raise ValueError(f"executor = {self.executor!r}: must be 'local' or 'dask'")
+        if not self.claim_kinds:
+            raise ValueError(f"task_kinds = {self.task_kinds!r} names no kind of task")
         if self.dask_local < 0 or self.dask_backlog < 0:
             raise ValueError("dask_local and dask_backlog must be >= 0")
         dask_where = bool(self.dask_scheduler) + bool(self.dask_local)
@@ -185,6 +195,18 @@ class Settings:
             )
         if self.executor == "local" and dask_where:
             raise ValueError("--scheduler and --dask-local need --executor dask")
+
+    @property
+    def claim_kinds(self) -> tuple[TaskKind, ...]:
+        """The kinds of :attr:`task_kinds` (ValueError for one that is none)."""
+        if self.task_kinds.strip() == "all":
+            return TASK_KINDS
+        try:
+            return tuple(TaskKind(k.strip()) for k in self.task_kinds.split(",") if k.strip())
+        except ValueError:
+            raise ValueError(
+                f"task_kinds = {self.task_kinds!r}: must be 'all' or some of {', '.join(TASK_KINDS)}"
+            ) from None
 
     @property
     def worker_stale_s(self) -> float:
@@ -275,6 +297,7 @@ WORKER_SETTINGS = (
     "grace_s",
     "worker_nice",
     "max_task_wall_s",
+    "task_kinds",
     *DASK_SETTINGS,
 )
 #: Settings flags of ``fraglab worker`` (and ``fraglab serve``).

@@ -17,6 +17,8 @@ in the transaction that marks its task succeeded.  Here:
   tasks back to the queue; :meth:`available` is False until a new client connects
   (tried every :data:`RECONNECT_S` s, in a thread, so that the worker loop never waits
   for it).
+* a job (:data:`fraglab.service.executor.Work`) reads and writes the data directory: it runs
+  in a thread of this process (a :class:`ThreadExecutor`), never on the cluster.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from typing import Any
 from fraglab.engine.run import dask_cluster
 from fraglab.engine.spec import RealisationSpec, RunCancelled
 
-from .executor import CANCELLED, ERROR, LOST, OK, Outcome, format_error
+from .executor import CANCELLED, ERROR, LOST, OK, Outcome, ThreadExecutor, Work, format_error
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +66,8 @@ class DaskExecutor:
         self.backlog = int(backlog)
         self.cluster = dask_cluster.local_cluster(local_workers) if local_workers else None
         self.client = None
-        self._changed = threading.Event()  # set whenever a future finishes (wait)
+        self._changed = threading.Event()  # set whenever a future or a local job finishes (wait)
+        self._local = ThreadExecutor(finished=self._changed)  # the jobs
         self._progress: dict[str, dict | None] = {}  # latest progress of each run in flight
         self._capacity = _Capacity()
         self._next_connect = 0.0
@@ -125,7 +128,10 @@ class DaskExecutor:
             self._progress[msg["name"]] = msg.get("progress")
 
     # ---- runs ---------------------------------------------------------------------
-    def submit(self, key: str, spec: RealisationSpec) -> _DaskRun:
+    def submit(self, key: str, work: RealisationSpec | Work) -> Any:
+        if not isinstance(work, RealisationSpec):
+            return self._local.submit(key, work)
+        spec = work
         if self.client is None:
             raise RuntimeError("the Dask executor is unavailable")
         dkey = f"fraglab-{key}-{uuid.uuid4().hex[:12]}"
@@ -136,12 +142,14 @@ class DaskExecutor:
         fut.add_done_callback(lambda _f: self._changed.set())
         return _DaskRun(dkey, fut)
 
-    def wait(self, handles: list[_DaskRun], timeout: float) -> None:
-        if not any(h.future.done() for h in handles):
+    def wait(self, handles: list, timeout: float) -> None:
+        if not any(h.future.done() if isinstance(h, _DaskRun) else h.done.is_set() for h in handles):
             self._changed.wait(timeout)
         self._changed.clear()
 
-    def poll(self, handle: _DaskRun, timeout: float = 0.0) -> Outcome | None:
+    def poll(self, handle, timeout: float = 0.0) -> Outcome | None:
+        if not isinstance(handle, _DaskRun):
+            return self._local.poll(handle, timeout)
         if timeout and not handle.future.done():
             self.wait([handle], timeout)
         if not handle.future.done():
@@ -181,10 +189,14 @@ class DaskExecutor:
 
         return Event(dask_cluster.cancel_event_name(handle.key), client=self.client)
 
-    def progress(self, handle: _DaskRun) -> dict | None:
+    def progress(self, handle) -> dict | None:
+        if not isinstance(handle, _DaskRun):
+            return self._local.progress(handle)
         return self._progress.get(handle.key)
 
-    def cancel(self, handle: _DaskRun) -> None:
+    def cancel(self, handle) -> None:
+        if not isinstance(handle, _DaskRun):
+            return self._local.cancel(handle)
         if self.client is None or handle.cancel_sent:
             return
         try:
@@ -193,8 +205,11 @@ class DaskExecutor:
         except (OSError, TimeoutError) as exc:
             log.warning("could not cancel %s on the cluster: %s", handle.key, exc)
 
-    def abandon(self, handle: _DaskRun) -> bool:
-        """Drop the future (its event stays set, so the remote run stops at its next check)."""
+    def abandon(self, handle) -> bool:
+        """Drop the future (its event stays set, so the remote run stops at its next check);
+        a local job's thread cannot be dropped (False)."""
+        if not isinstance(handle, _DaskRun):
+            return self._local.abandon(handle)
         self._progress.pop(handle.key, None)
         try:
             handle.future.cancel()

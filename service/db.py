@@ -34,7 +34,7 @@ BUSY_TIMEOUT_S = 30.0
 
 
 class TaskState(enum.StrEnum):
-    """The states of a task (one realisation of a sweep point): the values stored in
+    """The states of a task of any kind (:class:`TaskKind`): the values stored in
     ``tasks.status``, checked there by the CHECK constraint made from this enum."""
 
     QUEUED = "queued"
@@ -46,6 +46,23 @@ class TaskState(enum.StrEnum):
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = TaskState
 TASK_STATES = tuple(TaskState)
+#: the states of a task that is still to run or running
+OPEN_STATES = (QUEUED, RUNNING)
+
+
+class TaskKind(enum.StrEnum):
+    """What a task does: the values stored in ``tasks.kind`` (schema version 6).  A realisation
+    belongs to a sweep and counts in its counters; the other kinds (jobs) make a file from the
+    store for the API (:mod:`fraglab.service.jobs`), one task per file (``tasks.job_key``)."""
+
+    REALISATION = "realisation"
+    EXPORT = "export"  # a sweep's HDF5 file
+    SUMMARY = "summary"  # a sweep's analysis table (the bootstrap errors)
+    PICTURE = "picture"  # a stored realisation's pictures, by running it again
+
+
+TASK_KINDS = tuple(TaskKind)
+JOB_KINDS = tuple(k for k in TaskKind if k != TaskKind.REALISATION)
 
 
 class WorkerState(enum.StrEnum):
@@ -92,6 +109,36 @@ def _insert_counts() -> str:
 def _counter_expr(state: str) -> str:
     return f"n_{state} = n_{state} + (NEW.status = '{state}') - (OLD.status = '{state}')"
 
+
+#: the triggers that keep a sweep's ``n_<state>`` counters (a task without a sweep, a job,
+#: counts nowhere); made in version 1, again in version 6 (its tasks table is rebuilt)
+_COUNT_TRIGGERS = f"""
+    CREATE TRIGGER tasks_insert_count AFTER INSERT ON tasks BEGIN
+        UPDATE sweeps SET
+            {_insert_counts()}
+            n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
+        WHERE id = NEW.sweep_id;
+    END;
+
+    CREATE TRIGGER tasks_status_count AFTER UPDATE OF status ON tasks
+    WHEN OLD.status <> NEW.status BEGIN
+        UPDATE sweeps SET
+            {", ".join(_counter_expr(s) for s in TASK_STATES)},
+            n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
+                                        - (OLD.status = 'succeeded' AND OLD.from_store = 1),
+            started_at = CASE WHEN NEW.status = 'running' THEN coalesce(started_at, NEW.started_at)
+                              ELSE started_at END
+        WHERE id = NEW.sweep_id;
+    END;
+"""
+
+#: the tasks table's indexes (made in version 1, again in version 6)
+_TASK_INDEXES = """
+    CREATE INDEX tasks_claim ON tasks (status, priority DESC, id);
+    CREATE INDEX tasks_sweep ON tasks (sweep_id, status, finished_at);
+    CREATE INDEX tasks_hash ON tasks (spec_hash, status);
+    CREATE INDEX tasks_lease ON tasks (status, lease_expires_at);
+"""
 
 MIGRATIONS: list[str] = [
     # ---- version 1 -------------------------------------------------------------
@@ -142,11 +189,7 @@ MIGRATIONS: list[str] = [
         finished_at      REAL,
         UNIQUE (sweep_id, h, v0, realisation)
     );
-    CREATE INDEX tasks_claim ON tasks (status, priority DESC, id);
-    CREATE INDEX tasks_sweep ON tasks (sweep_id, status, finished_at);
-    CREATE INDEX tasks_hash ON tasks (spec_hash, status);
-    CREATE INDEX tasks_lease ON tasks (status, lease_expires_at);
-
+{_TASK_INDEXES}
     -- The shared lab store: one row per realisation result, addressed by the hash
     -- of the canonical spec (which already includes the model version) and the
     -- model version itself.
@@ -173,24 +216,7 @@ MIGRATIONS: list[str] = [
         n_done      INTEGER NOT NULL DEFAULT 0
     );
 
-    CREATE TRIGGER tasks_insert_count AFTER INSERT ON tasks BEGIN
-        UPDATE sweeps SET
-            {_insert_counts()}
-            n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
-        WHERE id = NEW.sweep_id;
-    END;
-
-    CREATE TRIGGER tasks_status_count AFTER UPDATE OF status ON tasks
-    WHEN OLD.status <> NEW.status BEGIN
-        UPDATE sweeps SET
-            {", ".join(_counter_expr(s) for s in TASK_STATES)},
-            n_from_store = n_from_store + (NEW.status = 'succeeded' AND NEW.from_store = 1)
-                                        - (OLD.status = 'succeeded' AND OLD.from_store = 1),
-            started_at = CASE WHEN NEW.status = 'running' THEN coalesce(started_at, NEW.started_at)
-                              ELSE started_at END
-        WHERE id = NEW.sweep_id;
-    END;
-    """,
+{_COUNT_TRIGGERS}    """,
     # ---- version 2: per-user tokens (hashed) and sweep owners -------------------------
     # Sweeps that existed before were all submitted with the data dir's single token, the
     # admin token of the zero-configuration mode: their owner is "admin".
@@ -252,6 +278,59 @@ MIGRATIONS: list[str] = [
                task_id, started_at, last_seen, n_done FROM workers;
     DROP TABLE workers;
     ALTER TABLE workers_v5 RENAME TO workers;
+    """,
+    # ---- version 6: one task table for every kind of work -------------------------------
+    # kind: a realisation (every task before this version) or a job (an export, a summary, a
+    # picture), which has no sweep point: its sweep_id, h, v0, realisation and seed are NULL, its
+    # job_key names the file it makes (one task per file), args_json holds its input.  The table
+    # is rebuilt (SQLite cannot relax NOT NULL), its rows, ids, indexes and triggers kept.
+    f"""
+    CREATE TABLE tasks_v6 (
+        id               INTEGER PRIMARY KEY AUTOINCREMENT,
+        kind             TEXT NOT NULL DEFAULT '{TaskKind.REALISATION}'
+                         CHECK (kind IN {sql_list(TASK_KINDS)}),
+        sweep_id         TEXT REFERENCES sweeps(id) ON DELETE CASCADE,
+        h                REAL,
+        v0               REAL,
+        realisation      INTEGER,
+        seed             INTEGER,
+        spec_hash        TEXT,                        -- a realisation's (also a picture's)
+        job_key          TEXT UNIQUE,                 -- a job: the file it makes
+        args_json        TEXT,                        -- a job: its input
+        status           TEXT NOT NULL DEFAULT 'queued'
+                         CHECK (status IN {sql_list(TASK_STATES)}),
+        priority         INTEGER NOT NULL DEFAULT 0,
+        attempts         INTEGER NOT NULL DEFAULT 0,
+        max_attempts     INTEGER NOT NULL DEFAULT 3,
+        run_after        REAL NOT NULL DEFAULT 0,
+        lease_owner      TEXT,
+        lease_expires_at REAL,
+        heartbeat_at     REAL,
+        cancel_requested INTEGER NOT NULL DEFAULT 0,
+        from_store       INTEGER NOT NULL DEFAULT 0,
+        progress_json    TEXT,
+        error            TEXT,
+        created_at       REAL NOT NULL,
+        started_at       REAL,
+        finished_at      REAL,
+        UNIQUE (sweep_id, h, v0, realisation),
+        CHECK (CASE WHEN kind = '{TaskKind.REALISATION}'
+               THEN sweep_id IS NOT NULL AND h IS NOT NULL AND v0 IS NOT NULL AND realisation IS NOT NULL
+                    AND seed IS NOT NULL AND spec_hash IS NOT NULL AND job_key IS NULL
+               ELSE sweep_id IS NULL AND h IS NULL AND v0 IS NULL AND realisation IS NULL AND seed IS NULL
+                    AND job_key IS NOT NULL END)
+    );
+    INSERT INTO tasks_v6 (id, sweep_id, h, v0, realisation, seed, spec_hash, status, priority, attempts,
+                          max_attempts, run_after, lease_owner, lease_expires_at, heartbeat_at, cancel_requested,
+                          from_store, progress_json, error, created_at, started_at, finished_at)
+        SELECT id, sweep_id, h, v0, realisation, seed, spec_hash, status, priority, attempts,
+               max_attempts, run_after, lease_owner, lease_expires_at, heartbeat_at, cancel_requested,
+               from_store, progress_json, error, created_at, started_at, finished_at FROM tasks;
+    DROP TABLE tasks;
+    ALTER TABLE tasks_v6 RENAME TO tasks;
+    {_TASK_INDEXES}
+    CREATE INDEX tasks_kind ON tasks (kind, status);
+    {_COUNT_TRIGGERS}
     """,
 ]
 

@@ -21,12 +21,10 @@ from starlette.datastructures import State
 
 from .auth import Principal, TokenChecker
 from .config import Settings
-from .export import Exporter
 from .health import StoreHealth
 from .loopback import is_loopback
 from .middleware import parse_host
 from .queue import Queue
-from .web.picture_jobs import PictureJobs
 
 #: the cookie of the web pages' login (service/web): the write token, HttpOnly, SameSite=Strict
 TOKEN_COOKIE = "fraglab_token"
@@ -40,8 +38,6 @@ class Services(State):
     queue: Queue
     tokens: TokenChecker
     store_health: StoreHealth
-    exporter: Exporter
-    picture_jobs: PictureJobs
     #: the Host names a request may carry (None: no check) and whether another one is refused
     allowed_hosts: frozenset[str] | None
     strict_hosts: bool

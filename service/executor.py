@@ -1,4 +1,4 @@
-"""The executor seam: how a claimed realisation is actually run.
+"""The executor seam: how a claimed task is actually run.
 
 The worker loop (:mod:`fraglab.service.worker`) owns the queue protocol -- claim,
 heartbeat, complete, fail, release -- and hands the computation to an
@@ -6,7 +6,7 @@ heartbeat, complete, fail, release -- and hands the computation to an
 
     executor.available()                       # False: it has nowhere to run (claim nothing)
     executor.capacity()                        # runs it can hold at once now
-    handle = executor.submit(key, spec)        # start running spec (non-blocking)
+    handle = executor.submit(key, work)        # start running a spec or a job's Work (non-blocking)
     executor.wait(handles, timeout)            # until one of them is done, at most timeout
     outcome = executor.poll(handle, timeout)   # None while running, else an Outcome
     executor.progress(handle)                  # latest progress dict, or None
@@ -20,6 +20,10 @@ supervisor restarts it and the task comes back through its lease.
 ``DaskExecutor`` (:mod:`fraglab.service.dask_executor`) runs each spec as a future on
 a Dask cluster and holds as many runs as the cluster has worker threads; SQLite stays
 the durable source of truth (a lost future is a task whose lease runs out, never a lost result).
+
+A realisation is submitted as its :class:`RealisationSpec`; a job (an export, a summary, a
+picture: :mod:`fraglab.service.jobs`) as its :data:`Work`, which reads and writes the data
+directory and so runs in the worker process with either executor.
 """
 
 from __future__ import annotations
@@ -38,17 +42,22 @@ from fraglab.engine.spec import RealisationSpec, RunCancelled
 OK, ERROR, CANCELLED, LOST = "ok", "error", "cancelled", "lost"
 
 
+#: a job's work: ``work(progress)`` makes the job's file; ``progress(info)`` reports (and raises
+#: RunCancelled once the run is cancelled)
+Work = Callable[[Callable[[dict], None]], None]
+
+
 @dataclass
 class Outcome:
     kind: str  # OK, ERROR, CANCELLED or LOST
-    result: RealisationResult | None = None
+    result: RealisationResult | None = None  # a realisation's (None for a job)
     error: str | None = None
 
 
 class Executor(Protocol):
     def available(self) -> bool: ...
     def capacity(self) -> int: ...
-    def submit(self, key: str, spec: RealisationSpec) -> Any: ...
+    def submit(self, key: str, work: RealisationSpec | Work) -> Any: ...
     def wait(self, handles: list, timeout: float) -> None: ...
     def poll(self, handle: Any, timeout: float = 0.0) -> Outcome | None: ...
     def progress(self, handle: Any) -> dict | None: ...
@@ -92,17 +101,18 @@ class _Run:
 
 
 class ThreadExecutor:
-    """Run each submitted spec in a daemon thread of this process.
+    """Run each submitted spec or job in a daemon thread of this process.
 
-    ``fn(spec, progress=callback)`` defaults to :func:`fraglab.engine.run_realisation`;
-    the callback stores the latest progress and raises ``RunCancelled`` once
-    :meth:`cancel` was called.  (Tests of pure queue semantics may inject another
-    ``fn``; the production path always runs the engine.)
+    A spec runs as ``fn(spec, progress=callback)``, by default
+    :func:`fraglab.engine.run_realisation`, a job's work as ``work(callback)``; the callback
+    stores the latest progress and raises ``RunCancelled`` once :meth:`cancel` was called.
+    (Tests of pure queue semantics may inject another ``fn``; the production path always
+    runs the engine.)  ``finished``: the event set whenever a run ends (its own by default).
     """
 
-    def __init__(self, fn: Callable[..., RealisationResult] | None = None):
+    def __init__(self, fn: Callable[..., RealisationResult] | None = None, finished: threading.Event | None = None):
         self.fn = fn or _default_run
-        self._finished = threading.Event()  # set whenever a run ends (wait)
+        self._finished = finished or threading.Event()  # set whenever a run ends (wait)
 
     def available(self) -> bool:
         return True
@@ -110,7 +120,7 @@ class ThreadExecutor:
     def capacity(self) -> int:
         return 1
 
-    def submit(self, key: str, spec: RealisationSpec) -> _Run:
+    def submit(self, key: str, work: RealisationSpec | Work) -> _Run:
         run = _Run(key)
 
         def callback(info: dict) -> None:
@@ -120,7 +130,11 @@ class ThreadExecutor:
 
         def target() -> None:
             try:
-                run.outcome = Outcome(OK, result=self.fn(spec, progress=callback))
+                if isinstance(work, RealisationSpec):
+                    run.outcome = Outcome(OK, result=self.fn(work, progress=callback))
+                else:
+                    work(callback)
+                    run.outcome = Outcome(OK)
             except RunCancelled:
                 run.outcome = Outcome(CANCELLED)
             except BaseException as exc:  # noqa: BLE001 - every failure is reported to the queue

@@ -19,6 +19,7 @@ from fraglab.engine.run.sweepgrid import SweepSpec
 
 from . import db, health
 from .data import removal
+from .data.jobs import Job, JobRefused, JobTable
 from .data.removal import Removed, SweepBusy
 from .data.results import CorruptResult, ResultConflict, ResultStore, decode_result, encode_result, read_stored
 from .data.states import SWEEP_STATE_SQL, SWEEP_STATES, SweepState, sweep_state
@@ -28,7 +29,7 @@ from .data.tasks import FENCE, Heartbeat, Task, TaskQueue
 from .data.tokens import TokenTable
 from .data.views import GridRow, QueueStats, SweepDetail, SweepView, TaskBrief, WorkerView
 from .data.workers import GONE, WorkerRegistry, worker_identity
-from .db import TaskState, WorkerState
+from .db import TASK_KINDS, TaskKind, TaskState, WorkerState
 
 
 class Queue:
@@ -46,6 +47,7 @@ class Queue:
         self.sweep_reads = SweepReads(self.db)
         self.sweeps = SweepCatalogue(self.db, self.sweep_reads)
         self.tasks = TaskQueue(self.db)
+        self.jobs = JobTable(self.db)
         self.results = ResultStore(self.db)
         self.workers = WorkerRegistry(self.db)
         self.tokens = TokenTable(self.db)
@@ -123,8 +125,8 @@ class Queue:
         return self.sweep_reads.stats()
 
     # ---- the worker side (TaskQueue) --------------------------------------------------------
-    def claim(self, worker_id: str, lease_s: float) -> Task | None:
-        return self.tasks.claim(worker_id, lease_s)
+    def claim(self, worker_id: str, lease_s: float, kinds: Iterable[TaskKind] = TASK_KINDS) -> Task | None:
+        return self.tasks.claim(worker_id, lease_s, kinds)
 
     def heartbeat(self, task: Task, lease_s: float, progress: dict | None = None) -> Heartbeat:
         return self.tasks.heartbeat(task, lease_s, progress)
@@ -134,6 +136,9 @@ class Queue:
 
     def complete(self, task: Task, result: RealisationResult | None, *, from_store: bool = False) -> bool:
         return self.tasks.complete(task, result, from_store=from_store)
+
+    def complete_job(self, task: Task) -> bool:
+        return self.tasks.complete_job(task)
 
     def fail(self, task: Task, error: str, *, backoff_s: float = 2.0, permanent: bool = False) -> TaskState | None:
         return self.tasks.fail(task, error, backoff_s=backoff_s, permanent=permanent)
@@ -188,6 +193,8 @@ __all__ = [
     "SWEEP_STATE_SQL",
     "CorruptResult",
     "Heartbeat",
+    "Job",
+    "JobRefused",
     "NotYourSweep",
     "Queue",
     "QuotaExceeded",
@@ -196,6 +203,7 @@ __all__ = [
     "SweepBusy",
     "SweepState",
     "Task",
+    "TaskKind",
     "TaskState",
     "UserQuotaExceeded",
     "WorkerState",

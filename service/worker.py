@@ -1,5 +1,8 @@
 """A worker: claim tasks, run them through the executor, heartbeat, record the outcomes.
 
+A task is a realisation or a job (an export, a summary, a picture: :mod:`fraglab.service.jobs`);
+``--kinds`` (``FRAGLAB_TASK_KINDS``) limits what this worker claims.
+
 It holds as many runs as its executor has room for (``Executor.capacity``): with the
 default executor one realisation at a time (numba single-threaded,
 ``NUMBA_NUM_THREADS=1``), so N workers use N cores; with the Dask executor as many
@@ -37,13 +40,13 @@ from typing import Any  # noqa: E402
 
 from fraglab.engine.version import MODEL_VERSION  # noqa: E402
 
-from . import fingerprint  # noqa: E402
+from . import fingerprint, jobs  # noqa: E402
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
 from .db import DatabaseError  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .health import DAMAGE_MARKERS, StoreFailed, StoreHealth, recorded_failure  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
-from .queue import Heartbeat, Queue, ResultConflict, Task, WorkerState, worker_identity  # noqa: E402
+from .queue import Heartbeat, Queue, ResultConflict, Task, TaskKind, WorkerState, worker_identity  # noqa: E402
 from .spool import spool_result  # noqa: E402
 
 log_ = logging.getLogger("fraglab.service.worker")  # not __name__: also run as __main__
@@ -183,7 +186,7 @@ class Worker:
         if max_tasks is not None:
             room = min(room, max_tasks - self.n_done - len(self.runs))
         for n in range(max(0, room)):
-            task = self.queue.claim(self.id, self.settings.lease_s)
+            task = self.queue.claim(self.id, self.settings.lease_s, self.settings.claim_kinds)
             if task is None:
                 self._next_claim = time.monotonic() + self.settings.poll_s
                 return n
@@ -191,8 +194,13 @@ class Worker:
         return max(0, room)
 
     def _start(self, task: Task) -> None:
+        if task.kind != TaskKind.REALISATION:
+            self._submit(task, jobs.work(task, self.queue, self.settings.data_dir))
+            return
         q = self.queue
         try:
+            if task.sweep_id is None or task.h is None or task.v0 is None or task.realisation is None:
+                raise ValueError("a realisation task without its sweep point")
             spec = q.sweep_spec(task.sweep_id).point_spec(task.h, task.v0, task.realisation)
         except Exception as exc:  # noqa: BLE001
             q.fail(task, f"cannot build the realisation spec: {exc}", permanent=True)
@@ -209,7 +217,10 @@ class Worker:
             if q.complete(task, None, from_store=True):
                 self.n_done += 1
             return
-        handle = self.executor.submit(str(task.id), spec)
+        self._submit(task, spec)
+
+    def _submit(self, task: Task, work) -> None:
+        handle = self.executor.submit(str(task.id), work)
         self.n_run += 1
         now = time.monotonic()
         wall = self.settings.max_task_wall_s
@@ -304,13 +315,17 @@ class Worker:
 
     def _spool(self, task: Task, result) -> None:
         try:
-            path = spool_result(self.settings.data_dir, task.spec_hash, result)
+            path = spool_result(self.settings.data_dir, result.spec_hash, result)
             self._log(logging.WARNING, f"task {task.id}: its result is kept in {path} for fraglab salvage")
         except OSError as e:
             self._log(logging.ERROR, f"task {task.id}: its result cannot be spooled either ({e}): it is lost")
 
     def _record(self, run: _InFlight, outcome: Outcome | None) -> None:
         q, task = self.queue, run.task
+        if outcome is not None and outcome.kind == OK and task.kind != TaskKind.REALISATION:
+            if self._store_sound() and q.complete_job(task) and not run.lost:
+                self.n_done += 1
+            return
         if outcome is not None and outcome.kind == OK:
             if not self._store_sound():
                 self._spool(task, outcome.result)
@@ -332,14 +347,18 @@ class Worker:
         if run.lost:
             return
         if outcome is not None and outcome.kind == ERROR:
-            state = q.fail(task, outcome.error or "unknown error", backoff_s=self.settings.retry_backoff_s)
+            # a job's error is its answer (the API asks for it again later); a lost worker is retried
+            job = task.kind != TaskKind.REALISATION
+            state = q.fail(
+                task, outcome.error or "unknown error", backoff_s=self.settings.retry_backoff_s, permanent=job
+            )
             self._log(logging.WARNING, f"task {task.id} failed ({state}): {outcome.error}")
             return
         # cancelled by us, lost by the executor, or abandoned
         if run.cancelled:
             q.mark_cancelled(task)
         elif run.overtime:
-            # a realisation is a pure function of its spec: run again, it would take as long
+            # a task is a pure function of its input: run again, it would take as long
             wall = self.settings.max_task_wall_s
             q.fail(
                 task,

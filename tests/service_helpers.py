@@ -3,8 +3,10 @@ tiny sweeps, a live ``fraglab serve`` and the API fuzzer (test code, not shipped
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
+import threading
 
 import numpy as np
 from fraglab.engine.result import HISTORY_COLUMNS, RealisationResult
@@ -40,6 +42,41 @@ def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> Rea
         break_beam=np.arange(5, dtype=np.int64),
         break_mode=np.zeros(5, dtype=np.int8),
     )
+
+
+#: the kinds of task a job worker runs: the API's files, no realisation
+JOBS = "export,summary,picture"
+#: export_wait_s of the apps whose requests wait for a job worker: the wait ends when the job
+#: does (this bound only keeps a broken test from hanging)
+JOB_WAIT_S = 300.0
+
+
+def run_jobs(data_dir, kinds: str = JOBS) -> int:
+    """Run the queued tasks of ``kinds`` (default the jobs: exports, summaries, pictures) of
+    ``data_dir`` in this thread, as a worker does, until none is left; returns how many were done."""
+    from fraglab.service.config import Settings
+    from fraglab.service.worker import Worker
+
+    w = Worker(Settings(data_dir=data_dir, task_kinds=kinds, poll_s=0.01), worker_id="test-jobs")
+    w.run(idle_exit_s=0)
+    return w.n_done
+
+
+@contextlib.contextmanager
+def job_worker(data_dir):
+    """A worker thread of this process that runs the jobs of ``data_dir`` while the block
+    runs (a request that waits for its job then gets its file)."""
+    from fraglab.service.config import Settings
+    from fraglab.service.worker import Worker
+
+    w = Worker(Settings(data_dir=data_dir, task_kinds=JOBS, poll_s=0.01), worker_id="test-job-worker")
+    t = threading.Thread(target=w.run, name="test-job-worker", daemon=True)
+    t.start()
+    try:
+        yield w
+    finally:
+        w.stop()
+        t.join(120)
 
 
 class FakeClock:

@@ -16,7 +16,7 @@ from fraglab.service.auth import read_token, rotate_token
 from fraglab.service.config import Settings
 from fraglab.service.queue import Queue
 
-from tests.service_helpers import synthetic_result
+from tests.service_helpers import JOB_WAIT_S, job_worker, synthetic_result
 
 API = "/api/v1"
 LOCAL = ("127.0.0.1", 40000)
@@ -36,7 +36,9 @@ BODY = {
 
 def make_env(tmp_path):
     """(TestClient on loopback, the token's header, settings, app) on a fresh data dir."""
-    settings = Settings(data_dir=tmp_path, max_realisations=50, max_tasks=200, max_body_bytes=20_000)
+    settings = Settings(
+        data_dir=tmp_path, max_realisations=50, max_tasks=200, max_body_bytes=20_000, export_wait_s=JOB_WAIT_S
+    )
     app = create_app(settings)
     client = TestClient(app, client=LOCAL)
     token = read_token(tmp_path)
@@ -46,6 +48,13 @@ def make_env(tmp_path):
 @pytest.fixture
 def env(tmp_path):
     return make_env(tmp_path)
+
+
+@pytest.fixture
+def env_jobs(tmp_path):
+    """:func:`make_env` with a worker thread that runs its exports and summaries."""
+    with job_worker(tmp_path):
+        yield make_env(tmp_path)
 
 
 def n_sweeps(client):
@@ -234,8 +243,8 @@ def complete_some(data_dir, n):
     q.close()
 
 
-def test_results_h5_and_summary(env, tmp_path):
-    client, auth, *_ = env
+def test_results_h5_and_summary(env_jobs, tmp_path):
+    client, auth, *_ = env_jobs
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
     complete_some(tmp_path, 3)  # partial: 3 of 4
     r = client.get(f"{API}/sweeps/{sid}/results.h5")

@@ -12,12 +12,14 @@ from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 
+from .service_helpers import JOB_WAIT_S, job_worker, run_jobs
 from .test_api import API, BODY, LOCAL, complete_some, make_env
 
 
 @pytest.fixture
 def env(tmp_path):
-    return make_env(tmp_path)
+    with job_worker(tmp_path):
+        yield make_env(tmp_path)
 
 
 GRID = {**BODY, "thicknesses": [3, 4], "velocities": [0.2, 0.3, 0.4], "realisations": 1}
@@ -57,12 +59,13 @@ def test_damaged_cached_export_is_written_again(env, tmp_path):
 
 
 def test_export_above_the_limit_is_a_clear_413(tmp_path):
-    settings = Settings(data_dir=tmp_path, max_export_results=2)
+    settings = Settings(data_dir=tmp_path, max_export_results=2, export_wait_s=JOB_WAIT_S)
     client = TestClient(create_app(settings), client=LOCAL)
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
     complete_some(tmp_path, 2)
-    assert client.get(f"{API}/sweeps/{sid}/results.h5").status_code == 200
+    with job_worker(tmp_path):
+        assert client.get(f"{API}/sweeps/{sid}/results.h5").status_code == 200
     complete_some(tmp_path, 1)
     for path in ("results.h5", "summary"):
         r = client.get(f"{API}/sweeps/{sid}/{path}")
@@ -71,13 +74,10 @@ def test_export_above_the_limit_is_a_clear_413(tmp_path):
 
 
 def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
-    """The export runs on the exporter's thread, held here by a gate the test opens: 45
-    concurrent GETs of results.h5 all get 202 "exporting" and share one export job, and
-    the other endpoints answer meanwhile.  No timing: the gate decides when it ends."""
+    """No worker runs the export yet: 45 concurrent GETs of results.h5 all get 202 "exporting"
+    and share one export task, and the other endpoints answer meanwhile; once a worker has run
+    it, the file is served.  No timing: the test decides when the worker runs."""
     import concurrent.futures as cf
-    import threading
-
-    from fraglab.service import export as export_mod
 
     settings = Settings(data_dir=tmp_path, export_wait_s=0.02)
     app = create_app(settings)
@@ -85,40 +85,41 @@ def test_a_long_export_is_a_state_and_blocks_nothing(tmp_path):
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     sid = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
     complete_some(tmp_path, 2)
-    gate, calls = threading.Event(), []
-
-    def gated(queue, sweep_id, data_dir):
-        calls.append(sweep_id)
-        assert gate.wait(60), "the test never opened the gate"
-        return export_mod.export_sweep_h5(queue, sweep_id, data_dir)
-
-    app.state.exporter.export_fn = gated
-    try:
-        with cf.ThreadPoolExecutor(16) as pool:
-            answers = list(
-                pool.map(lambda _: TestClient(app, client=LOCAL).get(f"{API}/sweeps/{sid}/results.h5"), range(45))
-            )
-        assert {r.status_code for r in answers} == {202}
-        body = answers[0].json()
-        assert body["state"] == "exporting" and body["n_results"] == 2 and "retry" in body["message"]
-        assert answers[0].headers["retry-after"] == "2"
-        assert calls == [sid]  # one job for all 45 requests
-        # the rest of the API is not held up by the running export
-        assert client.get(f"{API}/sweeps").status_code == 200
-        assert client.get(f"{API}/workers").status_code == 200
-        assert client.get(f"{API}/sweeps/{sid}").status_code == 200
-        assert client.post(f"{API}/sweeps", json={**GRID, "seed": 9}, headers=auth).status_code == 201
-    finally:
-        gate.set()
-    for _ in range(600):  # bounded: the job ends once the gate is open
-        if app.state.exporter.pending() == 0:
-            break
-        threading.Event().wait(0.05)
-    assert app.state.exporter.pending() == 0
+    with cf.ThreadPoolExecutor(16) as pool:
+        answers = list(
+            pool.map(lambda _: TestClient(app, client=LOCAL).get(f"{API}/sweeps/{sid}/results.h5"), range(45))
+        )
+    assert {r.status_code for r in answers} == {202}
+    body = answers[0].json()
+    assert body["state"] == "exporting" and body["n_results"] == 2 and "retry" in body["message"]
+    assert answers[0].headers["retry-after"] == "2"
+    conn = app.state.queue.conn
+    assert conn.execute("SELECT count(*) FROM tasks WHERE kind = 'export'").fetchone()[0] == 1  # one for all 45
+    # the rest of the API is not held up by the export
+    assert client.get(f"{API}/sweeps").status_code == 200
+    assert client.get(f"{API}/workers").status_code == 200
+    assert client.get(f"{API}/sweeps/{sid}").status_code == 200
+    assert client.post(f"{API}/sweeps", json={**GRID, "seed": 9}, headers=auth).status_code == 201
+    assert run_jobs(tmp_path) == 1
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
-    assert r.status_code == 200 and calls == [sid]  # served from the file the job wrote
+    assert r.status_code == 200  # served from the file the task wrote
     (tmp_path / "got.h5").write_bytes(r.content)
     assert sum(p.n_realisations for p in read_sweep_h5(tmp_path / "got.h5")[0]) == 2
+
+
+def test_export_requests_beyond_the_bound_are_refused(tmp_path, monkeypatch):
+    """At most MAX_PENDING exports wait: one more distinct export is a 503 with Retry-After."""
+    from fraglab.service import jobs
+
+    monkeypatch.setitem(jobs.MAX_PENDING, jobs.TaskKind.EXPORT, 1)
+    settings = Settings(data_dir=tmp_path, export_wait_s=0.0)
+    client = TestClient(create_app(settings), client=LOCAL)
+    auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
+    a = client.post(f"{API}/sweeps", json=GRID, headers=auth).json()["id"]
+    b = client.post(f"{API}/sweeps", json={**GRID, "seed": 5}, headers=auth).json()["id"]
+    assert client.get(f"{API}/sweeps/{a}/results.h5").status_code == 202
+    r = client.get(f"{API}/sweeps/{b}/results.h5")
+    assert r.status_code == 503 and r.headers["retry-after"] == "5" and "retry later" in r.json()["message"]
 
 
 def test_client_fetch_waits_through_202(tmp_path):

@@ -26,7 +26,7 @@ from fraglab.service.auth import read_token  # noqa: E402
 from fraglab.service.config import Settings  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 
-from tests.service_helpers import claim_loop  # noqa: E402
+from tests.service_helpers import claim_loop, run_jobs  # noqa: E402
 
 API = "/api/v1"
 EXAMPLES = int(os.environ.get("FRAGLAB_OPENAPI_EXAMPLES", "100"))
@@ -60,7 +60,7 @@ def _live():
     ``from_fixture`` does not work with pytest 9); it takes a fraction of a second."""
     tmp = tempfile.TemporaryDirectory(prefix="fraglab-openapi-")  # removed at exit
     data = Path(tmp.name) / "data"
-    app = create_app(Settings(data_dir=data, max_realisations=50, max_tasks=200))
+    app = create_app(Settings(data_dir=data, max_realisations=50, max_tasks=200, export_wait_s=0.0))
     auth = {"Authorization": f"Bearer {read_token(data)}"}
     client = TestClient(app)
     ids = []
@@ -69,6 +69,10 @@ def _live():
         assert r.status_code == 201, r.text
         ids.append(r.json()["id"])
     assert len(claim_loop(str(data), "openapi-setup", 0.0)) == 8
+    for sid in ids:  # their exports and summaries asked for, made by a worker: then served at once
+        client.get(f"{API}/sweeps/{sid}/results.h5", headers=auth)
+        client.get(f"{API}/sweeps/{sid}/summary", headers=auth)
+    assert run_jobs(data) == 4
     return app, auth, ids, tmp
 
 
@@ -84,6 +88,12 @@ CONFIG = schemathesis.Config.from_dict(
             # the queued sweeps of the run have no worker (asserted in the test below)
             {
                 "include-operation-id": "service-health",
+                "checks": {"not_a_server_error": {"expected-statuses": ["2xx", "3xx", "4xx", "503"]}},
+            },
+            # a summary no worker has computed yet (a new sweep's: no worker runs here) is the
+            # documented 503 with Retry-After
+            {
+                "include-operation-id": "sweeps-sweep_summary",
                 "checks": {"not_a_server_error": {"expected-statuses": ["2xx", "3xx", "4xx", "503"]}},
             },
             # a body within the schema may still break a rule across fields (H <= sample.L, the

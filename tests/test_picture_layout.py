@@ -21,7 +21,7 @@ from fraglab.engine.figures.pictures.views import fragment_colours
 from fraglab.engine.model.fragments import from_components
 from fraglab.engine.run.sweepgrid import SweepSpec, realisation_seed
 from fraglab.engine.spec import RealisationSpec
-from fraglab.service.web import picture_jobs
+from fraglab.service import pictures
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
@@ -104,17 +104,24 @@ def test_titles_name_the_user_s_seed_and_realisation(plate, frames):
 
 
 def test_the_web_s_pictures_carry_the_origin(plate, tmp_path, monkeypatch):
-    """The picture jobs of the web pages draw the recomputed plate under the origin the page gives."""
+    """A picture task draws the recomputed plate under the origin the page gives."""
+    import fraglab.engine.figures.pictures as engine_pictures
+
     titles = []
 
     def write(kind, p, path, frames):
         titles.append(p.title)
         Path(path).write_bytes(b"")
 
-    monkeypatch.setattr(picture_jobs, "write_picture", write)
-    jobs = picture_jobs.PictureJobs(tmp_path, runner=lambda spec, frames, progress: (plate, None, None))
-    job = jobs.request(plate.spec, plate.fragments.mass, False, sweep_origin(7, 2))
-    assert job.done.wait(30) and job.state == "done", job.error
+    class Store:
+        def get_result(self, spec_hash):
+            return type("Stored", (), {"fragment_mass": plate.fragments.mass})()
+
+    monkeypatch.setattr(engine_pictures, "write_picture", write)
+    monkeypatch.setattr(engine_pictures, "recompute", lambda spec, frames, progress: (plate, None, None))
+    args = {"spec": plate.spec.to_dict(), "animate": False, "origin": sweep_origin(7, 2)}
+    pictures.make_pictures(Store(), tmp_path, args, lambda info: None)
+    assert pictures.have(tmp_path, plate.spec.spec_hash(), pictures.wanted(False))
     assert titles and all("sweep seed 7, realisation 2" in t for t in titles)
 
 

@@ -458,7 +458,7 @@ def test_a_version_4_registry_migrates_to_checked_states(tmp_path):
     )
     conn.close()
     q = Queue(tmp_path)
-    assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION == 5
+    assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION >= 5
     rows = [
         tuple(r)
         for r in q.conn.execute("SELECT id, pid, host, state, started_at, last_seen, n_done FROM workers ORDER BY id")

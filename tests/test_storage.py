@@ -21,16 +21,19 @@ from fraglab.service import db
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
+from fraglab.service.data import jobs as jobs_table
 from fraglab.service.queue import CorruptResult, Queue, encode_result
 
 from tests.service_helpers import claim_loop, synthetic_result
 
+from .service_helpers import JOB_WAIT_S, job_worker
 from .test_api import API, BODY, LOCAL, complete_some, make_env
 
 
 @pytest.fixture
 def env(tmp_path):
-    return make_env(tmp_path)
+    with job_worker(tmp_path):
+        yield make_env(tmp_path)
 
 
 def snapshot(data_dir) -> dict:
@@ -70,10 +73,13 @@ def test_storage_errors_are_clear_and_only_busy_invites_a_retry(env, monkeypatch
 
 # ---- a real read-only database ---------------------------------------------------------------
 def test_read_only_database_refuses_writes_clearly_serves_reads_and_loses_nothing(tmp_path, monkeypatch):
-    client = TestClient(create_app(Settings(data_dir=tmp_path)), client=LOCAL)
+    client = TestClient(create_app(Settings(data_dir=tmp_path, export_wait_s=JOB_WAIT_S)), client=LOCAL)
     auth = {"Authorization": f"Bearer {read_token(tmp_path)}"}
     sid = client.post(f"{API}/sweeps", json=BODY, headers=auth).json()["id"]
     complete_some(tmp_path, 2)
+    with job_worker(tmp_path):  # the export and the summary made while the store was writable
+        assert client.get(f"{API}/sweeps/{sid}/results.h5").status_code == 200
+        assert client.get(f"{API}/sweeps/{sid}/summary").status_code == 200
     before = snapshot(tmp_path)
 
     connect = db.connect
@@ -162,7 +168,7 @@ def _damaged_rows(tmp_path) -> list:
 
 
 @pytest.mark.parametrize("damage", ["undecodable", "swapped", "bit-flip"])
-def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again(env, tmp_path, damage):
+def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again(env, tmp_path, damage, monkeypatch):
     """A read that meets a damaged row answers a clear JSON error once, sets the row aside (bytes
     kept in results_damaged) and queues its realisation again; nothing else is touched."""
     client, auth, *_ = env
@@ -198,6 +204,7 @@ def test_a_damaged_stored_result_found_by_a_read_is_set_aside_and_computed_again
     # computed again: the sweep is whole
     assert len(claim_loop(str(tmp_path), "again", 0.0)) == 1
     assert client.get(f"{API}/sweeps/{sid}").json()["state"] == "succeeded"
+    monkeypatch.setattr(jobs_table, "RETRY_FAILED_S", 0.0)  # the failed export stands that long, then is made again
     r = client.get(f"{API}/sweeps/{sid}/results.h5")
     (tmp_path / "again.h5").write_bytes(r.content)
     assert sorted(p.n_realisations for p in read_sweep_h5(tmp_path / "again.h5")[0]) == [2, 2]

@@ -24,9 +24,10 @@ from fraglab.engine.report.figures import fig_critical
 from fraglab.engine.report.tables import md_critical, md_predictions
 from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.service.auth import read_token
+from fraglab.service.db import TaskKind
 from fraglab.service.web.figures import alt_text
 
-from tests.service_helpers import synthetic_result
+from tests.service_helpers import job_worker, synthetic_result
 from tests.test_web import make
 
 V0S = (0.05, 0.08, 0.11)  # all below the planted v_c = 0.2 c: <M2/M1> rises to the last v0
@@ -117,7 +118,7 @@ def _below_v_c(tmp_path):
     c, q, settings = make(tmp_path)
     spec = SweepSpec(thicknesses=(3.0,), velocities=(0.1, 0.2, 0.5), realisations=2, seed=1, sample={"L": 6.0})
     view, _ = q.submit_sweep(spec, name="below v_c")
-    while (t := q.claim("w1", 30)) is not None:
+    while (t := q.claim("w1", 30, (TaskKind.REALISATION,))) is not None:
         q.complete(t, _rising(synthetic_result(t.spec_hash, seed=t.id, n_fragments=4), t.v0))
     return c, view, settings, {"Authorization": f"Bearer {read_token(settings.data_dir)}"}
 
@@ -126,7 +127,8 @@ def test_api_and_web_page_state_no_v_c(tmp_path):
     """The API's JSON has ``v_c: null`` with the reason (it said ``v_c: 0.5``); the web page says
     "no v_c" with the reason, where it showed "v_c = 0.2 ± 0 c ... (not a peak)"."""
     c, view, settings, auth = _below_v_c(tmp_path)
-    body = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()
+    with job_worker(settings.data_dir):
+        body = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()
     (t,) = body["summary"]["thickness"]
     reason = "the maximum of <M2/M1> is at the highest v0 of the grid (0.5 c): not a peak (extend the v0 range up)"
     assert t["v_c"] is None and t["v_c_err"] is None and t["v_c_reason"] == reason
@@ -144,7 +146,8 @@ def test_what_older_code_cached_is_not_served(tmp_path):
     (exports / "figures").mkdir(parents=True, exist_ok=True)
     (exports / f"{view.id}-6.summary.json").write_text(json.dumps({"thickness": [{"H": 3.0, "v_c": 0.5}]}))
     (exports / "figures" / f"{view.id}-6-moments.png").write_bytes(b"\x89PNG\r\n\x1a\nold code's figure")
-    (t,) = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()["summary"]["thickness"]
+    with job_worker(settings.data_dir):
+        (t,) = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()["summary"]["thickness"]
     assert t["v_c"] is None and t["v_c_reason"]
     png = c.get(f"/sweeps/{view.id}/figures/moments.png").content
     assert png.startswith(b"\x89PNG") and b"old code" not in png

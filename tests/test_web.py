@@ -16,17 +16,20 @@ from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.data.states import SWEEP_STATE_SQL, sweep_state
+from fraglab.service.db import TaskKind
 from fraglab.service.queue import Queue
 from fraglab.service.web import figures
 from fraglab.service.web.helpers import safe_next
 
-from tests.service_helpers import synthetic_result
+from tests.service_helpers import JOB_WAIT_S, run_jobs, synthetic_result
 
 LOCAL = ("127.0.0.1", 50000)
 
 
 def make(tmp_path, read_auth="loopback", base_url="http://127.0.0.1", client=LOCAL):
-    settings = Settings(data_dir=tmp_path / "data", bind_host="127.0.0.1", read_auth=read_auth)
+    settings = Settings(
+        data_dir=tmp_path / "data", bind_host="127.0.0.1", read_auth=read_auth, export_wait_s=JOB_WAIT_S
+    )
     queue = Queue(settings.data_dir)
     app = create_app(settings, queue)
     return TestClient(app, base_url=base_url, client=client, follow_redirects=False), queue, settings
@@ -41,7 +44,7 @@ def tiny(queue, name="demo", seed=1, Hs=(3.0,), r=2):
 
 def finish(queue, n, seed0=0):
     for i in range(n):
-        t = queue.claim("w1", 30)
+        t = queue.claim("w1", 30, (TaskKind.REALISATION,))
         assert t is not None
         queue.complete(t, synthetic_result(t.spec_hash, seed=seed0 + i, n_fragments=6))
 
@@ -259,6 +262,8 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     sid = tiny(q, Hs=(3.0, 5.0))
     assert c.get(f"/sweeps/{sid}/figures/moments.png").status_code == 404  # no result yet
     finish(q, 4)
+    assert 'id="analysis-pending"' in c.get(f"/sweeps/{sid}").text  # a worker computes the summary
+    assert run_jobs(settings.data_dir) == 1
     page = c.get(f"/sweeps/{sid}").text
     imgs = re.findall(r'<img src="([^"]+)" alt="([^"]+)"', page)
     assert {html.unescape(u).split("/figures/")[1].split(".png")[0] for u, _ in imgs} == set(figures.KINDS)
@@ -345,9 +350,11 @@ def test_sweep_page_shows_the_region_split(tmp_path):
     """The analysis table has the region split per point: synthetic results without centres of mass
     lie at r = 0 in the fallback, with 1 single sphere in 6 fragments (below the destroyed-zone
     threshold from the first ring): one region holding every fragment; the source is stated."""
-    c, q, _ = make(tmp_path)
+    c, q, settings = make(tmp_path)
     sid = tiny(q)
     finish(q, 4)
+    c.get(f"/sweeps/{sid}")
+    run_jobs(settings.data_dir)
     page = c.get(f"/sweeps/{sid}").text
     assert "regions: share of the fragments, verdict" in page
     cells = re.findall(r'<td class="regions">([^<]*)</td>', page)

@@ -74,10 +74,10 @@ class NotYourSweep(PermissionError):
         )
 
 
-def finish_sweeps(conn: sqlite3.Connection, sweep_ids: Iterable[str], now: float) -> None:
+def finish_sweeps(conn: sqlite3.Connection, sweep_ids: Iterable[str | None], now: float) -> None:
     """Stamp ``finished_at`` on those sweeps with nothing queued or running any more (inside
-    the caller's write transaction)."""
-    for sid in set(sweep_ids):
+    the caller's write transaction; None, a job's, is no sweep)."""
+    for sid in set(sweep_ids) - {None}:
         conn.execute(
             "UPDATE sweeps SET finished_at = ? WHERE id = ? AND finished_at IS NULL AND n_queued = 0 AND n_running = 0",
             (now, sid),

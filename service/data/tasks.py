@@ -1,7 +1,8 @@
 """The task state machine, as the workers drive it (table ``tasks``).
 
-A sweep (:mod:`fraglab.service.data.sweeps`) expands into one task per realisation.
-Task life cycle::
+A sweep (:mod:`fraglab.service.data.sweeps`) expands into one task per realisation; the API
+asks for the other kinds, the jobs (:mod:`fraglab.service.data.jobs`).  Every kind has the
+one life cycle::
 
     queued --claim--> running --complete--> succeeded
       ^                 |  \\--fail (attempts left)--> queued (after a back-off)
@@ -12,7 +13,7 @@ Task life cycle::
 
 * Claiming is one ``UPDATE ... WHERE id = (SELECT ... LIMIT 1) RETURNING`` inside
   ``BEGIN IMMEDIATE``: no two workers ever hold the same task.  The claim skips a
-  task whose spec hash is already running elsewhere (another sweep asked for the
+  realisation whose spec hash is already running elsewhere (another sweep asked for the
   same realisation): it waits and then completes from the store.
 * Heartbeat, completion, failure and release are *fenced* on ``lease_owner``: a
   worker that lost its lease (it was presumed dead and the task re-claimed)
@@ -26,13 +27,14 @@ Task life cycle::
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, Iterable
 
 from fraglab.engine.result import RealisationResult
 from fraglab.engine.version import engine_source_digest
 
 from .. import db
-from ..db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED, TaskState, WorkerState
+from ..db import CANCELLED, FAILED, QUEUED, RUNNING, SUCCEEDED, TASK_KINDS, TaskKind, TaskState, WorkerState
 from . import results as store
 from . import workers
 from .sweeps import finish_sweeps
@@ -46,18 +48,25 @@ FENCE = f"id = :task_id AND lease_owner = :owner AND status = '{RUNNING}'"
 
 @dataclass(frozen=True)
 class Task:
-    """A claimed task, as a worker sees it."""
+    """A claimed task, as a worker sees it: a realisation (its sweep point) or a job (its
+    ``args``; ``sweep_id``, ``h``, ``v0``, ``realisation`` and ``seed`` are then None)."""
 
     id: int
-    sweep_id: str
-    h: float
-    v0: float
-    realisation: int
-    seed: int
-    spec_hash: str
+    sweep_id: str | None
+    h: float | None
+    v0: float | None
+    realisation: int | None
+    seed: int | None
+    spec_hash: str | None
     attempts: int
     max_attempts: int
     owner: str
+    kind: TaskKind = TaskKind.REALISATION
+    args: dict[str, Any] = field(default_factory=dict)
+
+
+def _float(v) -> float | None:
+    return None if v is None else float(v)
 
 
 @dataclass(frozen=True)
@@ -72,20 +81,22 @@ class TaskQueue:
     def __init__(self, database: db.Database):
         self.db = database
 
-    def claim(self, worker_id: str, lease_s: float) -> Task | None:
-        """Atomically take the highest-priority runnable task, or None."""
+    def claim(self, worker_id: str, lease_s: float, kinds: Iterable[TaskKind] = TASK_KINDS) -> Task | None:
+        """Atomically take the highest-priority runnable task of one of ``kinds``, or None."""
         now = self.db.now()
         conn = self.db.conn
+        real = TaskKind.REALISATION
         with db.write_txn(conn):
             row = conn.execute(
                 f"UPDATE tasks SET status = '{RUNNING}', lease_owner = :w, lease_expires_at = :exp,"
                 " heartbeat_at = :now, attempts = attempts + 1, started_at = coalesce(started_at, :now),"
                 " cancel_requested = 0, progress_json = NULL"
                 f" WHERE id = (SELECT t.id FROM tasks t WHERE t.status = '{QUEUED}' AND t.run_after <= :now"
-                "   AND NOT EXISTS (SELECT 1 FROM tasks o WHERE o.spec_hash = t.spec_hash"
-                f"                   AND o.status = '{RUNNING}')"
+                f"   AND t.kind IN {db.sql_list(TaskKind(k) for k in kinds)}"
+                f"   AND (t.kind <> '{real}' OR NOT EXISTS (SELECT 1 FROM tasks o WHERE o.spec_hash = t.spec_hash"
+                f"                   AND o.status = '{RUNNING}' AND o.kind = '{real}'))"
                 "   ORDER BY t.priority DESC, t.id LIMIT 1)"
-                " RETURNING id, sweep_id, h, v0, realisation, seed, spec_hash, attempts, max_attempts",
+                " RETURNING id, kind, sweep_id, h, v0, realisation, seed, spec_hash, args_json, attempts, max_attempts",
                 {"w": worker_id, "exp": now + lease_s, "now": now},
             ).fetchone()
             if row is not None:  # busy from the claim on, not from its first heartbeat
@@ -95,14 +106,16 @@ class TaskQueue:
         return Task(
             row["id"],
             row["sweep_id"],
-            float(row["h"]),
-            float(row["v0"]),
+            _float(row["h"]),
+            _float(row["v0"]),
             row["realisation"],
             row["seed"],
             row["spec_hash"],
             row["attempts"],
             row["max_attempts"],
             worker_id,
+            TaskKind(row["kind"]),
+            json.loads(row["args_json"]) if row["args_json"] else {},
         )
 
     def heartbeat(self, task: Task, lease_s: float, progress: dict | None = None) -> Heartbeat:
@@ -189,7 +202,8 @@ class TaskQueue:
                 r[0]
                 for r in conn.execute(
                     f"UPDATE tasks SET status = '{SUCCEEDED}', from_store = 1, finished_at = ?"
-                    f" WHERE spec_hash = ? AND status = '{QUEUED}' RETURNING sweep_id",
+                    f" WHERE spec_hash = ? AND status = '{QUEUED}' AND kind = '{TaskKind.REALISATION}'"
+                    " RETURNING sweep_id",
                     (now, task.spec_hash),
                 )
             ]
@@ -202,6 +216,10 @@ class TaskQueue:
             before=keep,
             after=share,
         )
+
+    def complete_job(self, task: Task) -> bool:
+        """Mark a job succeeded (its file is written); False when the lease was lost."""
+        return self._end_run(task, f"status = '{SUCCEEDED}', finished_at = :now, error = NULL", count_done=True)
 
     def fail(self, task: Task, error: str, *, backoff_s: float = 2.0, permanent: bool = False) -> TaskState | None:
         """Record a failed attempt: back to the queue after a back-off, or failed when
@@ -275,6 +293,7 @@ class TaskQueue:
         return {
             r["id"]: TaskBrief(
                 id=r["id"],
+                kind=TaskKind(r["kind"]),
                 sweep_id=r["sweep_id"],
                 h=r["h"],
                 v0=r["v0"],
@@ -283,7 +302,7 @@ class TaskQueue:
                 progress=json.loads(r["progress_json"]) if r["progress_json"] else None,
             )
             for r in self.db.conn.execute(
-                "SELECT id, sweep_id, h, v0, realisation, status, progress_json"
+                "SELECT id, kind, sweep_id, h, v0, realisation, status, progress_json"
                 f" FROM tasks WHERE id IN ({','.join('?' * len(task_ids))})",
                 task_ids,
             )

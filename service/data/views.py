@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from ..db import TaskState, WorkerState
+from ..db import TaskKind, TaskState, WorkerState
 from .states import CellState, SweepState
 
 
@@ -133,13 +133,14 @@ class WorkerView(View):
 
 @dataclass(frozen=True)
 class TaskBrief(View):
-    """Where a task is: its sweep, point, state and last progress report."""
+    """Where a task is: its kind, its sweep and point (None for a job), state and last progress report."""
 
     id: int
-    sweep_id: str
-    h: float
-    v0: float
-    realisation: int
+    kind: TaskKind
+    sweep_id: str | None
+    h: float | None
+    v0: float | None
+    realisation: int | None
     status: TaskState
     progress: dict[str, Any] | None
 

@@ -22,7 +22,8 @@ from fastapi.templating import Jinja2Templates
 from fraglab.engine.textfmt import fmt_eta
 from fraglab.engine.version import FRAGLAB_VERSION, MODEL_VERSION
 
-from ..data.states import SWEEP_STATES
+from ..data.states import SWEEP_STATES, SweepState
+from ..db import TaskState
 from ..deps import TOKEN_COOKIE, Svc
 from ..schemas import API_PREFIX
 from .helpers import fmt_num, fmt_time, iso_time, safe_next, same_origin
@@ -48,7 +49,13 @@ FILE_HEADERS = {"Cache-Control": "private, max-age=300", **SECURITY_HEADERS}
 templates = Jinja2Templates(directory=str(HERE / "templates"))
 templates.env.filters.update(eta=fmt_eta, time=fmt_time, iso=iso_time, num=fmt_num)
 templates.env.globals.update(
-    version=FRAGLAB_VERSION, model_version=MODEL_VERSION, api=API_PREFIX, live_ms=LIVE_MS, states=STATES
+    version=FRAGLAB_VERSION,
+    model_version=MODEL_VERSION,
+    api=API_PREFIX,
+    live_ms=LIVE_MS,
+    states=STATES,
+    TaskState=TaskState,
+    SweepState=SweepState,
 )
 
 

@@ -7,7 +7,8 @@
     GET /sweeps/{id}/realisation/{kind}?H=&v0=&k=  one picture file (PNG, the animation a GIF)
 
 The sweep's grid links each point here: a realisation's pictures are two clicks from the
-sweep's page.  The pictures are made by :mod:`.picture_jobs` (the app's ``picture_jobs``).
+sweep's page.  The pictures are made by a worker (a picture task: :mod:`fraglab.service.jobs`);
+the page asks for the task and shows its state until they are there.
 """
 
 from __future__ import annotations
@@ -16,13 +17,15 @@ import urllib.parse
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, HTMLResponse, Response
-from fraglab.engine.figures.pictures import KINDS, STILL, sweep_origin
+from fraglab.engine.figures.pictures import KINDS, sweep_origin
 from starlette.concurrency import run_in_threadpool
 
+from ..db import TaskState
 from ..deps import Readable, Services, Svc
-from ..queue import CorruptResult
+from ..jobs import ask_pictures
+from ..pictures import ANIMATION, have, picture_path, wanted
+from ..queue import CorruptResult, JobRefused
 from .pages import FILE_HEADERS, NEED_READ, NEED_READ_FILE, PageDep, Pages, text
-from .picture_jobs import ANIMATION
 
 TITLES = {
     "plate": "The reassembled plate, spheres coloured by their final fragment",
@@ -100,7 +103,7 @@ def _realisation_page(pages: Pages, svc: Services, sweep_id, H, v0, k, animate):
         "point_url": link(sweep_id, "point", H=H, v0=v0),
         "animate_url": link(sweep_id, "realisation", H=H, v0=v0, k=k, animate=1),
     }
-    if task["status"] != "succeeded":
+    if task["status"] != TaskState.SUCCEEDED:
         ctx["message"] = f"this realisation is {task['status']}: its pictures come once it has succeeded"
         return pages.render("realisation.html", ctx)
     try:
@@ -112,22 +115,22 @@ def _realisation_page(pages: Pages, svc: Services, sweep_id, H, v0, k, animate):
     if result is None or spec.spec_hash() != task["spec_hash"]:
         ctx.setdefault("message", "the stored result of this realisation cannot be found")
         return pages.render("realisation.html", ctx)
-    jobs = svc.picture_jobs
+    data = svc.settings.data_dir
     try:
-        animate = animate or jobs.have(task["spec_hash"], ANIMATION)
-        job = jobs.request(spec, result.fragment_mass, animate, sweep_origin(sweep.seed, k))
+        animate = animate or have(data, task["spec_hash"], ANIMATION)
+        done = have(data, task["spec_hash"], wanted(animate))
+        ctx["job"] = None if done else ask_pictures(svc.queue, spec, animate, sweep_origin(sweep.seed, k))
+    except JobRefused as e:
+        done, ctx["refused"] = False, f"{e}: reload this page in a minute"
     except OSError as e:  # an unusable exports/: the storage, said on the page
         return pages.error(
-            503,
-            f"storage error: the pictures cannot be kept in "
-            f"{svc.settings.data_dir}/exports/pictures: {e.strerror or e}",
+            503, f"storage error: the pictures cannot be kept in {data}/exports/pictures: {e.strerror or e}"
         )
-    ctx.update(job=job, result=result, animate=animate)
-    if job.state == "done":
-        kinds = STILL + (("frames", "animation") if animate else ())
+    ctx.update(result=result, animate=animate)
+    if done:
         ctx["pictures"] = [
             {"kind": kind, "title": TITLES[kind], "url": link(sweep_id, f"realisation/{kind}", H=H, v0=v0, k=k)}
-            for kind in kinds
+            for kind in wanted(animate)
         ]
     return pages.render("realisation.html", ctx)
 
@@ -142,7 +145,7 @@ async def picture_file(
     if isinstance(found, Response) or kind not in KINDS:
         return text("no such picture", 404)
     try:
-        path = svc.picture_jobs.path(found[2]["spec_hash"], kind)
+        path = picture_path(svc.settings.data_dir, found[2]["spec_hash"], kind)
     except OSError as e:
         return text(f"storage error: {e.strerror or e}", 503)
     if not path.exists():

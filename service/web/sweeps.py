@@ -22,8 +22,9 @@ from starlette.concurrency import run_in_threadpool
 from ..data.states import CANCELLABLE, TERMINAL
 from ..data.views import SweepView
 from ..deps import TOKEN_COOKIE, Readable, Services, Svc
-from ..export import sweep_summary_json
-from ..queue import CorruptResult, SweepBusy
+from ..export import read_summary, summary_path
+from ..jobs import ask_summary
+from ..queue import JobRefused, SweepBusy
 from ..schemas import error_response
 from ..writes import may_cancel
 from . import figures
@@ -113,7 +114,7 @@ def _figure_list(view: SweepView, summ: dict) -> list[dict]:
 
 
 def results_context(view: SweepView, svc: Services) -> dict:
-    """The analysis table and the figures (needs the results: may take a while)."""
+    """The analysis table (cached; a summary task asked for where it is not) and the figures."""
     n, limit = view.n_results, svc.settings.max_export_results
     out: dict[str, Any] = {"n_results": n, "summary": None, "summary_error": "", "figures": []}
     if n == 0:
@@ -125,8 +126,14 @@ def results_context(view: SweepView, svc: Services) -> dict:
         )
         return out
     try:
-        summ = (sweep_summary_json(svc.queue, view.id, svc.settings.data_dir) or {}).get("summary") or {}
-    except (CorruptResult, OSError, ImportError, ValueError) as e:
+        target = summary_path(svc.settings.data_dir, view)
+        if (summ := read_summary(target)) is None:
+            _, job = ask_summary(svc.queue, svc.settings.data_dir, view)
+            out["summary_pending"] = job.open
+            if not job.open:
+                out["summary_error"] = f"analysis failed: {job.error or 'not written'}"
+            summ = {}
+    except (JobRefused, OSError) as e:
         out["summary_error"] = f"analysis failed: {e}"
         summ = {}
     out["summary"] = summ

@@ -16,7 +16,8 @@
 
   // On a sweep page: when the result count changes, refresh the analysis and the figures
   // (at most every RESULTS_EVERY ms while the sweep runs: each new count is a new analysis
-  // and new figures on the server); stop once the sweep is over and its results are shown.
+  // and new figures on the server); stop once the sweep is over and its results are shown,
+  // and not while the analysis is still being computed (data-pending, asked every EVERY ms).
   // Returns a promise of "go on".
   var RESULTS_EVERY = 30000;
   var resultsAt = Date.now();
@@ -25,15 +26,16 @@
     var results = document.getElementById("results");
     if (!body) { return Promise.resolve(true); }
     var more = body.getAttribute("data-final") !== "1";
-    var due = results && (!more || Date.now() - resultsAt >= RESULTS_EVERY || results.getAttribute("data-n") === "0");
-    if (due && results.getAttribute("data-n") !== body.getAttribute("data-n")) {
+    var pending = results && results.querySelector("[data-pending]") !== null;
+    var due = results && (!more || pending || Date.now() - resultsAt >= RESULTS_EVERY || results.getAttribute("data-n") === "0");
+    if (due && (pending || results.getAttribute("data-n") !== body.getAttribute("data-n"))) {
       resultsAt = Date.now();
       var n = body.getAttribute("data-n");
       return get(results.getAttribute("data-url")).then(function (html) {
         results.innerHTML = html;
         results.setAttribute("data-n", n);
         bump(results);
-        return more;
+        return more || results.querySelector("[data-pending]") !== null;
       });
     }
     return Promise.resolve(more);
