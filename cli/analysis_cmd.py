@@ -185,6 +185,8 @@ def verdict_cell(v) -> str:
 
 
 def format_table(summary: dict, attrs: dict) -> str:
+    """The text of ``fraglab analyze``: the points, the regions, tau, v_c and v_split per
+    thickness, the thickness and velocity collapses."""
     lines = []
     n_real = sum(p["realisations"] for p in summary["points"])
     lines.append(
@@ -210,6 +212,14 @@ def format_table(summary: dict, attrs: dict) -> str:
         lines.extend(reg + [""])
     lines.extend(format_tau_diagnostics(summary))
     lines.append("")
+    lines.extend(_critical_lines(summary))
+    lines.extend(_collapse_lines(summary))
+    return "\n".join(lines)
+
+
+def _critical_lines(summary: dict) -> list[str]:
+    """v_c, its peak and v_split per thickness, with the tau verdicts near v_c and at the top v0."""
+    lines = []
     lines.append(
         "critical velocity (maximum of <M2/M1>; error: bootstrap over realisations and the grid's "
         "resolution in quadrature):"
@@ -239,6 +249,12 @@ def format_table(summary: dict, attrs: dict) -> str:
                 taus.append(f"{label}: {verdict_cell(v)}")
         if taus:
             lines.append("      " + "; ".join(taus))
+    return lines
+
+
+def _collapse_lines(summary: dict) -> list[str]:
+    """The thickness collapse and the velocity collapses."""
+    lines = []
     col = summary.get("collapse")
     if col:
         lines.append("")
@@ -284,7 +300,7 @@ def format_table(summary: dict, attrs: dict) -> str:
                 + (f" ({how})" if how else "")
                 + ms
             )
-    return "\n".join(lines)
+    return lines
 
 
 def cmd_analyze(args) -> int:

@@ -135,15 +135,73 @@ def summary(result) -> dict:
     }
 
 
-def cmd_run(args) -> int:
+def _refusal(args) -> str | None:
+    """What is wrong with ``fraglab run``'s flags before anything runs, or None."""
     if args.H > args.L:
-        print(f"fraglab: error: --H = {args.H} is out of range: must be <= --L ({args.L})", file=sys.stderr)
-        return 2
+        return f"--H = {args.H} is out of range: must be <= --L ({args.L})"
     if args.animate and not args.pictures:
-        print("fraglab: error: --animate needs --pictures DIR", file=sys.stderr)
-        return 2
+        return "--animate needs --pictures DIR"
     if args.vtk and args.pictures:
-        print("fraglab: error: --vtk and --pictures cannot be combined: run twice", file=sys.stderr)
+        return "--vtk and --pictures cannot be combined: run twice"
+    return None
+
+
+def _run(spec, args, progress):
+    """``(result, plate, frames)`` of the run ``args`` asks for: plain, with VTK snapshots, or
+    with the pictures' plate (and the animation's frames)."""
+    if args.vtk:
+        return _run_with_vtk(spec, args.vtk, args.vtk_every, progress), None, None
+    if args.pictures:
+        from fraglab.engine.figures.pictures import recompute
+
+        plate, result, frames = recompute(spec, frames=args.animate, progress=progress)
+        return result, plate, frames
+    from fraglab.engine.run.realisation import run_realisation
+
+    return run_realisation(spec, progress=progress), None, None
+
+
+def _progress_bar(quiet: bool):
+    """A counter on stderr with the phase as its label (the step count is open-ended: the run
+    ends when the body has relaxed), and its callback; (None, no-op) when ``quiet``."""
+    if quiet:
+        return None, lambda d: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=None, unit="step", desc="impact", file=sys.stderr)
+
+    def progress(d):
+        bar.set_description_str(PHASES[d["phase"]], refresh=False)
+        bar.update(d["step"] - bar.n)
+        bar.set_postfix(broken=d["n_broken"], E_el=f"{d['e_el']:.2e}")
+
+    return bar, progress
+
+
+def _print_summary(out: dict, c_seconds) -> None:
+    print(f"particles            {out['particles']}")
+    print(f"beams                {out['beams']}")
+    print(f"broken beams         {out['broken_beams']}")
+    print(f"fragments            {out['fragments']}")
+    print(f"largest fragment     {out['largest_fragment_fraction']:.4f} of the mass")
+    print(f"M2/M1                {out['M2_over_M1']:.4g} (largest removed, rho_p <d>^3)")
+    print(f"steps                {out['steps']} ({out['stop_reason']})")
+    print(f"wall time            {out['wall_time_s']:.2f} s")
+    if c_seconds is not None:
+        print(
+            f"sound speed c        {out['sound_speed']:.4g} sqrt(E_b/rho_p), measured first in {c_seconds:.0f} s "
+            "(once: cached for later runs)"
+        )
+    if "out" in out:
+        print(f"written              {out['out']}")
+    for kind, path in out.get("pictures", {}).items():
+        print(f"picture {kind:<12} {path}")
+
+
+def cmd_run(args) -> int:
+    refusal = _refusal(args)
+    if refusal:
+        print(f"fraglab: error: {refusal}", file=sys.stderr)
         return 2
     if args.out and os.path.isdir(args.out):
         return usage_error(f"--out {args.out} is a directory: give the name of a file")
@@ -154,31 +212,11 @@ def cmd_run(args) -> int:
     except SpecError as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
         return 2
-    from fraglab.engine.run.realisation import run_realisation
-    from tqdm import tqdm
-
     quiet = args.no_progress or args.json
     c_seconds = measure_sound_speed_first(spec, show=not quiet)
-    # the step count is open-ended (the run ends when the body has relaxed): a counter
-    # with the phase as its label, not a bar towards the step cap
-    bar = None if quiet else tqdm(total=None, unit="step", desc="impact", file=sys.stderr)
-
-    def progress(d):
-        if bar is not None:
-            bar.set_description_str(PHASES[d["phase"]], refresh=False)
-            bar.update(d["step"] - bar.n)
-            bar.set_postfix(broken=d["n_broken"], E_el=f"{d['e_el']:.2e}")
-
+    bar, progress = _progress_bar(quiet)
     try:
-        plate = frames = None
-        if args.vtk:
-            result = _run_with_vtk(spec, args.vtk, args.vtk_every, progress)
-        elif args.pictures:
-            from fraglab.engine.figures.pictures import recompute
-
-            plate, result, frames = recompute(spec, frames=args.animate, progress=progress)
-        else:
-            result = run_realisation(spec, progress=progress)
+        result, plate, frames = _run(spec, args, progress)
     except (SimulationDiverged, RunCancelled) as e:
         print(f"fraglab: error: {e}", file=sys.stderr)
         return 1
@@ -205,23 +243,7 @@ def cmd_run(args) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"particles            {out['particles']}")
-        print(f"beams                {out['beams']}")
-        print(f"broken beams         {out['broken_beams']}")
-        print(f"fragments            {out['fragments']}")
-        print(f"largest fragment     {out['largest_fragment_fraction']:.4f} of the mass")
-        print(f"M2/M1                {out['M2_over_M1']:.4g} (largest removed, rho_p <d>^3)")
-        print(f"steps                {out['steps']} ({out['stop_reason']})")
-        print(f"wall time            {out['wall_time_s']:.2f} s")
-        if c_seconds is not None:
-            print(
-                f"sound speed c        {out['sound_speed']:.4g} sqrt(E_b/rho_p), measured first in {c_seconds:.0f} s "
-                "(once: cached for later runs)"
-            )
-        if args.out:
-            print(f"written              {out['out']}")
-        for kind, path in out.get("pictures", {}).items():
-            print(f"picture {kind:<12} {path}")
+        _print_summary(out, c_seconds)
     return 0
 
 

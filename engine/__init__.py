@@ -133,7 +133,7 @@ def run_realisation(spec, progress=None):
     return _run(spec, progress=progress)
 
 
-def run_sweep(
+def run_sweep(  # noqa: PLR0913 - the Python API takes the flags of `fraglab sweep` by name
     thicknesses,
     velocities,
     realisations: int,

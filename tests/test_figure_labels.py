@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.figures import plots
+from fraglab.engine.figures import plots, style
 from fraglab.engine.figures.standard import make_figure
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
@@ -35,9 +35,9 @@ def test_a_log_axis_with_one_power_of_ten_gets_1_2_5_ticks():
     ax = fig.subplots()
     ax.plot([1.2e-3, 9e-2], [1, 2])
     ax.set_xlim(1.2e-3, 9e-2)
-    plots.log_axes(ax, y=False)
+    style.log_axes(ax, y=False)
     assert _labelled_ticks(fig, ax.xaxis) == ["0.002", "0.005", "0.01", "0.02", "0.05"]
-    assert plots.decades_inside(1.2e-3, 9e-2) == 1 and plots.decades_inside(1e-3, 0.1) == 3
+    assert style.decades_inside(1.2e-3, 9e-2) == 1 and style.decades_inside(1e-3, 0.1) == 3
 
 
 def test_the_slope_plot_names_every_v0_it_does_not_draw(six):

@@ -22,7 +22,7 @@ from fraglab.engine.figures.pictures import (
 )
 from fraglab.engine.figures.pictures.draw import LARGE, default_ranges, largest_of_classes
 from fraglab.engine.figures.pictures.views import DISTINCT, box_edges, fragment_colours
-from fraglab.engine.figures.plots import CLASS_COLOURS
+from fraglab.engine.figures.style import CLASS_COLOURS
 from fraglab.engine.io.results_io import read_fragment_labels, write_sweep_h5
 from fraglab.engine.model.fragments import identify
 from fraglab.engine.run.realisation import run_realisation

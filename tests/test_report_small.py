@@ -12,7 +12,7 @@ from fraglab.cli.analysis_cmd import format_table
 from fraglab.engine.analysis import sweep_summary
 from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.figures import plots
+from fraglab.engine.figures import style
 from fraglab.engine.figures.regions import region_shares
 from fraglab.engine.figures.standard import make_figure
 from fraglab.engine.report import figures as report_figures
@@ -83,7 +83,7 @@ def test_the_collapse_figure_quotes_analyze_s_gamma():
     fitted = {c: g for c, g in e["classes"].items() if g["gamma"] is not None}
     assert fitted and all(g["n_boot"] > 1 for g in fitted.values())
     for cls, g in fitted.items():
-        assert f"γ = {plots.pm(g['gamma'], g['gamma_err'])}\n" in titles[cls], (cls, titles[cls])
+        assert f"γ = {style.pm(g['gamma'], g['gamma_err'])}\n" in titles[cls], (cls, titles[cls])
         assert f"bootstrap over realisations, {g['n_boot']} resamples" in titles[cls].replace("\n", " ")
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert legend[: len(e["v0"])] == [f"v0/c = {v:.3g}" for v in e["v0"]]

@@ -299,7 +299,7 @@ def velocity_curves(v0s, x_list, p_list, gamma):
         ]
 
 
-def fit_velocity_collapse(
+def fit_velocity_collapse(  # noqa: PLR0913 - the fit's grid and its data, each by keyword
     v0s,
     x_list,
     p_list,

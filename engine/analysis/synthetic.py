@@ -251,7 +251,7 @@ VERDICT_CASES = {
 }
 
 
-def region_point(
+def region_point(  # noqa: PLR0913 - the planted parameters of a synthetic sample, each by keyword
     realisations: int = 10,
     *,
     L: float = 30.0,

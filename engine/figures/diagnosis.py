@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from .plots import LEGEND_FS, TITLE_FS
+from .style import LEGEND_FS, TITLE_FS
 
 
 def _label(point) -> str:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..analysis import AnalysisOptions, point_massdist
 from ..analysis.regions import region_counts, region_split
-from . import plots
+from . import plots, style
 
 #: the resamples of the regions figure (the destroyed zone's r_d, each region's tau report)
 REGIONS_OPTIONS = AnalysisOptions(n_boot=100, n_gof=100, compare=False)
@@ -57,14 +57,14 @@ def region_massdist(ax, p, split: dict, H: float, tag: str = "") -> None:
                 color=_colour(j),
                 lw=2,
                 alpha=0.6,
-                label=f"  τ = {plots.pm(v['tau'], v.get('err'))} (s in [{v['s_lo']}, {v['s_hi']}])",
+                label=f"  τ = {style.pm(v['tau'], v.get('err'))} (s in [{v['s_lo']}, {v['s_hi']}])",
             )
-    plots.log_axes(ax)
+    style.log_axes(ax)
     ax.set_xlabel(r"$m/M_\mathrm{tot}$")
     dz = split.get("destroyed_zone")
-    rd = f", r_d = {plots.pm(dz['r_d'], dz.get('err'))} <d>" if dz and dz.get("r_d") else ""
-    ax.set_title(f"H = {H:g} <d>, v0/c = {p.v0:.3g}{tag}{rd}", fontsize=plots.TITLE_FS)
-    ax.legend(fontsize=plots.LEGEND_FS)
+    rd = f", r_d = {style.pm(dz['r_d'], dz.get('err'))} <d>" if dz and dz.get("r_d") else ""
+    ax.set_title(f"H = {H:g} <d>, v0/c = {p.v0:.3g}{tag}{rd}", fontsize=style.TITLE_FS)
+    ax.legend(fontsize=style.LEGEND_FS)
 
 
 AUTO_NAMES = ("destroyed zone", "outside it")
@@ -108,7 +108,7 @@ def region_shares(ax, rows: list) -> None:
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel("share")
     ax.set_ylim(0, 1)
-    ax.legend(fontsize=plots.LEGEND_FS)
+    ax.legend(fontsize=style.LEGEND_FS)
 
 
 def regions(fig, points, H=None, *, options: AnalysisOptions = REGIONS_OPTIONS):
@@ -126,6 +126,6 @@ def regions(fig, points, H=None, *, options: AnalysisOptions = REGIONS_OPTIONS):
     region_shares(axes[-1], [(p.v0, splits[id(p)]) for p in pts])
     first = splits[id(pts[0])]
     axes[-1].set_title(
-        f"share per region ({first['variable']} of the {first['source'].split(' (')[0]})", fontsize=plots.TITLE_FS
+        f"share per region ({first['variable']} of the {first['source'].split(' (')[0]})", fontsize=style.TITLE_FS
     )
     return fig

@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 
 from ..analysis.massdist import point_massdist
 from ..analysis.options import AnalysisOptions
-from ..figures import plots
+from ..figures import plots, style
 from ..spec import CLASS_NAMES
 from .items import quotes_tau, singles_fraction
 from .text import hname
@@ -79,17 +79,17 @@ def fig_critical(points, item1: dict, out_dir: str) -> str:
                 hg,
                 fit["prefactor"] * hg ** fit["exponent"],
                 "r--",
-                label=f"v_c ∝ H^α, α = {plots.pm(fit['exponent'], fit.get('err'))}",
+                label=f"v_c ∝ H^α, α = {style.pm(fit['exponent'], fit.get('err'))}",
             )
     else:
         bx.text(0.5, 0.5, "no thickness with an interior maximum", transform=bx.transAxes, ha="center")
     if vc or split:
-        plots.log_axes(bx)
+        style.log_axes(bx)
         # below the panel: a legend inside would hide the few points a campaign has
-        bx.legend(fontsize=plots.LEGEND_FS, loc="upper center", bbox_to_anchor=(0.5, -0.15), frameon=False)
+        bx.legend(fontsize=style.LEGEND_FS, loc="upper center", bbox_to_anchor=(0.5, -0.15), frameon=False)
     bx.set_xlabel("plate thickness H [<d>]")
     bx.set_ylabel(r"transition velocity $/c$")
-    bx.set_title("v_c(H): maximum of <M2/M1>; v_split(H)", fontsize=plots.TITLE_FS)
+    bx.set_title("v_c(H): maximum of <M2/M1>; v_split(H)", fontsize=style.TITLE_FS)
     return _save(fig, out_dir, "critical_velocity.png")
 
 
@@ -111,7 +111,7 @@ def fig_massdist(points, H: float, v0s: list, out_dir: str, name: str, options: 
     fig = Figure(figsize=(6.4, 5.0))
     ax = fig.subplots()
     plots.massdist(ax, pts, options=options)
-    ax.set_title(f"{title}, H = {H:g} <d>", fontsize=plots.TITLE_FS)
+    ax.set_title(f"{title}, H = {H:g} <d>", fontsize=style.TITLE_FS)
     return _save(fig, out_dir, name)
 
 
@@ -126,7 +126,7 @@ def fig_tau_v0(item3: dict, out_dir: str) -> str | None:
     ax = fig.subplots()
     Hs = sorted({r["H"] for r in item3["tau_v0"]})
     for j, H in enumerate(Hs):
-        c = plots.curve_colour(j, len(Hs), "plasma")
+        c = style.curve_colour(j, len(Hs), "plasma")
         for kind, mfc in (("power_law", c), ("cutoff", "none")):
             rs = [r for r in quoted if r["H"] == H and r["verdict"]["kind"] == kind]
             if rs:
@@ -140,10 +140,10 @@ def fig_tau_v0(item3: dict, out_dir: str) -> str | None:
                     capsize=2,
                     label=f"H = {H:g}" + (" (cut-off)" if kind == "cutoff" else ""),
                 )
-    ax.legend(fontsize=plots.LEGEND_FS)
+    ax.legend(fontsize=style.LEGEND_FS)
     ax.set_xlabel(r"impact velocity $v_0/c$")
     ax.set_ylabel(r"$\tau$ (discrete MLE, bootstrap error)")
-    ax.set_title("τ(v0) where the verdict quotes one", fontsize=plots.TITLE_FS)
+    ax.set_title("τ(v0) where the verdict quotes one", fontsize=style.TITLE_FS)
     return _save(fig, out_dir, "tau_v0.png")
 
 
@@ -165,18 +165,18 @@ def fig_mean_rescaled(points, item3: dict, out_dir: str) -> str:
                 "o-",
                 ms=3,
                 lw=0.8,
-                color=plots.curve_colour(j, len(pts)),
+                color=style.curve_colour(j, len(pts)),
                 label=f"v0/c = {p.v0:.3g}",
             )
-        plots.log_axes(ax)
+        style.log_axes(ax)
         ax.set_xlabel(r"$m/\langle m\rangle$")
         ax.set_ylabel(r"$\langle m\rangle\,p(m)$")
         ax.set_title(
-            f"H = {H:g} <d>, {res['v0_set']}: rms of ln p {plots.pm(res['rms_raw'], digits=2)} raw, "
-            f"{plots.pm(res['rms_rescaled'], digits=2)} rescaled",
-            fontsize=plots.TITLE_FS,
+            f"H = {H:g} <d>, {res['v0_set']}: rms of ln p {style.pm(res['rms_raw'], digits=2)} raw, "
+            f"{style.pm(res['rms_rescaled'], digits=2)} rescaled",
+            fontsize=style.TITLE_FS,
         )
-        ax.legend(fontsize=plots.LEGEND_FS)
+        ax.legend(fontsize=style.LEGEND_FS)
     return _save(fig, out_dir, "mean_mass_rescaling.png")
 
 
@@ -193,15 +193,15 @@ def fig_shares(item4: dict, out_dir: str) -> str:
                 ax.plot(
                     [r["v0"] for r in rs],
                     [r[key][cls] for r in rs],
-                    marker=plots.CLASS_MARKERS[cls][0],
+                    marker=style.CLASS_MARKERS[cls][0],
                     ms=3,
                     ls=styles[j % len(styles)],
-                    color=plots.CLASS_COLOURS[cls],
+                    color=style.CLASS_COLOURS[cls],
                     label=f"{cls}, H = {H:g}" if len(Hs) > 1 else cls,
                 )
         ax.set_xlabel(r"impact velocity $v_0/c$")
-        ax.set_title(f"share of the {what}", fontsize=plots.TITLE_FS)
-        ax.legend(fontsize=plots.LEGEND_FS, ncol=max(1, len(Hs) // 3))
+        ax.set_title(f"share of the {what}", fontsize=style.TITLE_FS)
+        ax.legend(fontsize=style.LEGEND_FS, ncol=max(1, len(Hs) // 3))
     axes[0].set_ylabel("fraction")
     return _save(fig, out_dir, "subset_shares.png")
 
@@ -234,7 +234,7 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
     for j, H in enumerate(sorted(vcs)):
         pts = _of_H(points, H)
         x = [p.v0 / vcs[H] for p in pts]
-        c = plots.curve_colour(j, len(vcs), "plasma")
+        c = style.curve_colour(j, len(vcs), "plasma")
         lf = [rows[(p.H, p.v0)]["largest_fraction"] for p in pts]
         le = [rows[(p.H, p.v0)]["largest_fraction_err"] or 0.0 for p in pts]
         ax.errorbar(
@@ -253,8 +253,8 @@ def fig_below(points, summary: dict, out_dir: str) -> str:
         a.set_xlabel(r"$v_0/v_c$")
         a.set_ylabel(lab)
         if vcs:
-            a.legend(fontsize=plots.LEGEND_FS)
-    ax.set_title("the residue against the small fragments (dotted: v_c)", fontsize=plots.TITLE_FS)
+            a.legend(fontsize=style.LEGEND_FS)
+    ax.set_title("the residue against the small fragments (dotted: v_c)", fontsize=style.TITLE_FS)
     return _save(fig, out_dir, "below_v_c.png")
 
 

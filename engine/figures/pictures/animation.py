@@ -13,7 +13,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
-from ..plots import LEGEND_FS, TITLE_FS
+from ..style import LEGEND_FS, TITLE_FS
 from .views import SITE_STYLE, fragment_colours, sphere_patches
 
 STRAIN_CMAP = "coolwarm"

@@ -27,7 +27,7 @@ from mpl_toolkits.mplot3d import proj3d
 from ...analysis.massdist import point_massdist
 from ...analysis.point import PointData
 from ...spec import CLASS_NAMES
-from ..plots import CLASS_COLOURS, LEGEND_FS, TITLE_FS, log_axes
+from ..style import CLASS_COLOURS, LEGEND_FS, TITLE_FS, log_axes
 from .views import DISTINCT, SINGLE_GREY, SITE_STYLE, draw_3d, draw_box_3d, draw_spheres, fragment_colours, marker_area
 
 REST_GREY = (0.75, 0.75, 0.75, 1.0)
