@@ -1,6 +1,6 @@
 """What one checkpoint of a running sweep costs: the seconds to rewrite a real sweep file
 after one more realisation has finished, with and without the tau memo a sweep keeps between
-its checkpoints (fraglab.engine.io.results_io.TauMemo), and the share of the parent process that
+its checkpoints (fraglab.engine.analysis.stored.TauMemo), and the share of the parent process that
 the checkpoint cadence leaves to it (fraglab.engine.run.sweep.CHECKPOINT_COST_FACTOR).
 
     .venv/bin/python bench/checkpoint_cost.py validation/campaign/H11.h5
@@ -39,7 +39,9 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
-    from fraglab.engine.io.results_io import TauMemo, read_sweep_h5, write_sweep_h5
+    from fraglab.engine.analysis.stored import TauMemo
+    from fraglab.engine.io.results_io import read_sweep_h5
+    from fraglab.engine.run.results_file import write_results
     from fraglab.engine.run.sweep import CHECKPOINT_COST_FACTOR
 
     points, attrs = read_sweep_h5(args.file)
@@ -47,12 +49,12 @@ def main() -> None:
     before = points[:-1] + [last.select(np.arange(last.n_realisations - 1))]
     with tempfile.TemporaryDirectory() as d:
         out = os.path.join(d, "ckpt.h5")
-        fresh = min(_timed(lambda: write_sweep_h5(out, points, attrs)) for _ in range(args.repeat))
+        fresh = min(_timed(lambda: write_results(out, points, attrs)) for _ in range(args.repeat))
         memo_times = []
         for _ in range(args.repeat):
             memo = TauMemo()
-            write_sweep_h5(out, before, attrs, memo=memo)
-            memo_times.append(_timed(lambda m=memo: write_sweep_h5(out, points, attrs, memo=m)))
+            write_results(out, before, attrs, memo=memo)
+            memo_times.append(_timed(lambda m=memo: write_results(out, points, attrs, memo=m)))
         size = os.path.getsize(out)
     memo_s = min(memo_times)
     fig = {

@@ -59,7 +59,8 @@ def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
     fragments (sizes from a Zipf law, N = 3000 particles per realisation), and an HDF5
     write + read of the same point."""
     from fraglab.engine.analysis import AnalysisOptions, PointData, point_massdist, point_moments, tau_report
-    from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
+    from fraglab.engine.io.results_io import read_sweep_h5
+    from fraglab.engine.run.results_file import write_results
 
     rng = np.random.default_rng(0)
     per = n_fragments // realisations
@@ -83,7 +84,7 @@ def analysis_time(n_fragments: int, realisations: int = 2000) -> dict:
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "a.h5")
         t = time.perf_counter()
-        write_sweep_h5(path, [p])
+        write_results(path, [p])
         out["h5_write_s"] = time.perf_counter() - t
         out["h5_size_mb"] = os.path.getsize(path) / 1e6
         t = time.perf_counter()

@@ -227,9 +227,9 @@ def cmd_run(args) -> int:
     if c_seconds is not None:
         out["sound_speed_measurement_s"] = c_seconds
     if args.out:
-        from fraglab.engine.io.results_io import write_sweep_h5
+        from fraglab.engine.run.results_file import write_results
 
-        write_sweep_h5(
+        write_results(
             args.out,
             [(spec.sample.H, spec.impact.v0, [result])],
             attrs={"kind": "realisation", "spec_json": json.dumps(spec.to_dict(), sort_keys=True)},

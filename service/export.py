@@ -99,7 +99,7 @@ def export_sweep_h5(
     """Write the HDF5 file of the sweep to ``target`` (default: :func:`export_path` of its
     state now) unless it is there and sound; its path, None if no such sweep.  Blocking: a
     worker runs it (an export task), never the API."""
-    from fraglab.engine.io.results_io import write_sweep_h5
+    from fraglab.engine.run.results_file import write_results
 
     view = queue.get_sweep(sweep_id, detail=False)
     if view is None:
@@ -111,7 +111,7 @@ def export_sweep_h5(
         if export_is_valid(path):
             return path
         points = [(H, v, res) for H, v, res in queue.sweep_points(sweep_id) or [] if res]
-        write_sweep_h5(path, points, attrs=sweep_attrs(view))
+        write_results(path, points, attrs=sweep_attrs(view))
         _record_checksum(path)
         _remove_older(d.glob(f"{sweep_id}-*.h5"), path)
     return path

@@ -11,7 +11,7 @@ from fraglab.engine.analysis import PointData, fit_master_curve
 from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import discrete_power_law, with_debris
 from fraglab.engine.analysis.taureport import class_point, class_tau_reports
-from fraglab.engine.io.results_io import write_sweep_h5
+from fraglab.engine.run.results_file import write_results
 
 #: Known exponents of the three classes (bulk with an 80 % debris peak of single spheres).
 TAU_CLASS = {"bulk": 2.0, "surface": 2.6, "spanning": 1.5}
@@ -95,7 +95,7 @@ def test_class_reports_in_hdf5_and_analyze(tmp_path, class_reports, capsys):
 
     p, _ = class_reports
     path = tmp_path / "cls.h5"
-    write_sweep_h5(path, [p])
+    write_results(path, [p])
     with h5py.File(path, "r") as f:
         tg = f["points"][list(f["points"])[0]]["tau"]
         assert np.isfinite(tg.attrs["mle_tau"])

@@ -10,11 +10,13 @@ from fraglab.cli import analysis_cmd
 from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import gof, point_massdist
 from fraglab.engine.analysis.options import AnalysisOptions
+from fraglab.engine.analysis.stored import STORED_OPTIONS
 from fraglab.engine.analysis.synthetic import discrete_power_law, sizes_point, with_debris
 from fraglab.engine.analysis.taureport import tau_report
 from fraglab.engine.figures import plots
 from fraglab.engine.figures import standard as figures
-from fraglab.engine.io.results_io import SUMMARY_N_GOF, read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
+from fraglab.engine.run.results_file import write_results
 
 
 def run_cli(argv):
@@ -36,7 +38,7 @@ def debris_file(tmp_path_factory):
         p = sizes_point(sizes, 3000, v0=v0)
         pts.append(p)
     path = tmp_path_factory.mktemp("debris") / "debris.h5"
-    write_sweep_h5(path, pts)
+    write_results(path, pts)
     return path
 
 
@@ -116,12 +118,12 @@ def test_hdf5_tau_group(debris_file):
     points, _ = read_sweep_h5(debris_file)
     with h5py.File(debris_file, "r") as f:
         g = f["points/p0000/tau"]
-        assert g.attrs["n_gof"] == SUMMARY_N_GOF and g.attrs["s_min"] == 2
+        assert g.attrs["n_gof"] == STORED_OPTIONS.n_gof and g.attrs["s_min"] == 2
         rep = json.loads(g["report_json"][()])
         assert g.attrs["mle_s_lo"] == rep["mle"]["s_lo"] >= 2
         assert g.attrs["mle_tau"] == pytest.approx(rep["mle"]["tau"])
         assert 0 <= g.attrs["mle_p_gof"] <= 1 and np.isfinite(g.attrs["lr_lognormal_R"])
         assert g.attrs["agree"] in (0, 1)
-    again = tau_report(points[0], options=AnalysisOptions(n_boot=200, n_gof=SUMMARY_N_GOF))
+    again = tau_report(points[0], options=AnalysisOptions(n_boot=200, n_gof=STORED_OPTIONS.n_gof))
     assert again["mle"]["tau"] == pytest.approx(rep["mle"]["tau"], rel=1e-12)
     assert again["mle"]["p_gof"] == rep["mle"]["p_gof"]

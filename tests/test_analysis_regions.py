@@ -19,9 +19,10 @@ from fraglab.engine.analysis.regions import (
     region_split,
 )
 from fraglab.engine.analysis.synthetic import region_point
-from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
 from fraglab.engine.model.fragments import identify
 from fraglab.engine.run.golden import SPECS
+from fraglab.engine.run.results_file import write_results
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +128,7 @@ def test_realisation_records_centres_of_mass_and_site(tmp_path):
     np.testing.assert_allclose(r.fragment_com[one], 0.5 * (bb[one, 0::2] + bb[one, 1::2]), atol=1e-12)
     assert r.sample_bbox[0] <= r.impact_site[0] < r.sample_bbox[0] + 0.6
     path = tmp_path / "one.h5"
-    write_sweep_h5(path, [(3.0, 0.3, [r])])
+    write_results(path, [(3.0, 0.3, [r])])
     (p,), _ = read_sweep_h5(path)
     np.testing.assert_array_equal(p.fragment_com, r.fragment_com)
     np.testing.assert_array_equal(p.impact_site[0], r.impact_site)
@@ -155,7 +156,7 @@ def test_cli_analyze_json_and_plot_give_the_region_split(tmp_path, planted, caps
     from fraglab.cli.main import main
 
     path = tmp_path / "planted.h5"
-    write_sweep_h5(path, [planted])
+    write_results(path, [planted])
     assert main(["analyze", str(path), "--json", "--boot", "20", "--gof", "0", "--no-classes", "--regions", "0,8"]) == 0
     (pt,) = json.loads(capsys.readouterr().out)["points"]
     regs = pt["regions"]["regions"]
@@ -175,7 +176,7 @@ def test_report_item_9_for_every_thickness(tmp_path):
     from fraglab.engine.report import build_report
 
     for H in (3.0, 5.0):
-        write_sweep_h5(tmp_path / f"H{H:g}.h5", [region_point(6, H=H, v0=v, seed=3) for v in (0.2, 0.3, 0.4)])
+        write_results(tmp_path / f"H{H:g}.h5", [region_point(6, H=H, v0=v, seed=3) for v in (0.2, 0.3, 0.4)])
     rep = build_report(tmp_path, tmp_path / "out", AnalysisOptions(n_boot=10, n_gof=0, collapse_boot=0))
     it = rep["numbers"]["items"]["9"]
     assert {(r["H"], r["v0"]) for r in it["rows"]} == {(H, v) for H in (3.0, 5.0) for v in (0.2, 0.3, 0.4)}

@@ -8,7 +8,8 @@ from fraglab.cli.main import OneLineErrorParser
 from fraglab.engine.analysis import PointData, sweep_summary
 from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_sweep
-from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
+from fraglab.engine.run.results_file import write_results
 
 
 def run_cli(argv):
@@ -24,7 +25,7 @@ def run_cli(argv):
 def synth_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("synth") / "synth.h5"
     pts = synthetic_sweep(Hs=(3.0, 5.0), v0s=(0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5), realisations=10, L=14)
-    write_sweep_h5(path, pts, {"sweep_seed": 0})
+    write_results(path, pts, {"sweep_seed": 0})
     return path
 
 

@@ -44,10 +44,10 @@ def test_log_level_is_taken_by_every_command(capsys, tmp_path):
 def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
     """`fraglab ... | head -2` ends without a BrokenPipeError traceback (exit 141)."""
     from fraglab.engine.analysis.synthetic import synthetic_point
-    from fraglab.engine.io.results_io import write_sweep_h5
+    from fraglab.engine.run.results_file import write_results
 
     f = tmp_path / "s.h5"
-    write_sweep_h5(f, [synthetic_point(3, v, 3, L=8) for v in (0.1, 0.2, 0.3)])
+    write_results(f, [synthetic_point(3, v, 3, L=8) for v in (0.1, 0.2, 0.3)])
     r, w = os.pipe()
     os.close(r)  # the reader is gone before we write
     try:

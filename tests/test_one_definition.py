@@ -131,12 +131,12 @@ def test_engine_sweep_errors_name_no_cli_flag(tmp_path):
     """run_local_sweep refuses a foreign output file without naming --out / --overwrite
     (the engine has no flags); `fraglab sweep` adds them (tests/test_sweep.py)."""
     from fraglab.engine.analysis.synthetic import synthetic_point
-    from fraglab.engine.io.results_io import write_sweep_h5
+    from fraglab.engine.run.results_file import write_results
     from fraglab.engine.run.sweep import OutputFileError, run_local_sweep
     from fraglab.engine.run.sweepgrid import SweepSpec
 
     out = tmp_path / "other.h5"
-    write_sweep_h5(out, [synthetic_point(3, 0.2, 2, L=8)])
+    write_results(out, [synthetic_point(3, 0.2, 2, L=8)])
     sweep = SweepSpec((3.0,), (0.2,), 1, sample={"L": 6}, impact={"sound_speed": 1.5})
     with pytest.raises(OutputFileError) as e:
         run_local_sweep(sweep, out, jobs=1, progress=False)

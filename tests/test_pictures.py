@@ -23,9 +23,10 @@ from fraglab.engine.figures.pictures import (
 from fraglab.engine.figures.pictures.draw import LARGE, default_ranges, largest_of_classes
 from fraglab.engine.figures.pictures.views import DISTINCT, box_edges, fragment_colours
 from fraglab.engine.figures.style import CLASS_COLOURS
-from fraglab.engine.io.results_io import read_fragment_labels, write_sweep_h5
+from fraglab.engine.io.results_io import read_fragment_labels
 from fraglab.engine.model.fragments import identify
 from fraglab.engine.run.realisation import run_realisation
+from fraglab.engine.run.results_file import write_results
 from fraglab.engine.spec import RealisationSpec
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
@@ -88,8 +89,8 @@ def test_stored_labels_equal_the_recomputation(run, tmp_path):
     """A file that kept the labels and one that did not give the same plate."""
     spec, result, plate = run["spec"], run["result"], run["plate"]
     attrs = {"kind": "realisation", "spec_json": json.dumps(spec.to_dict(), sort_keys=True)}
-    kept = write_sweep_h5(tmp_path / "kept.h5", [(3.0, 0.4, [result])], attrs, labels={result.spec_hash: plate.labels})
-    bare = write_sweep_h5(tmp_path / "bare.h5", [(3.0, 0.4, [result])], attrs)
+    kept = write_results(tmp_path / "kept.h5", [(3.0, 0.4, [result])], attrs, labels={result.spec_hash: plate.labels})
+    bare = write_results(tmp_path / "bare.h5", [(3.0, 0.4, [result])], attrs)
     stored = read_fragment_labels(kept, 0, 0)
     np.testing.assert_array_equal(stored, plate.labels)
     assert read_fragment_labels(bare, 0, 0) is None

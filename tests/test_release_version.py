@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import pytest
 from fraglab.cli.main import main
-from fraglab.engine.io.results_io import write_sweep_h5
+from fraglab.engine.run.results_file import write_results
 from fraglab.engine.version import FRAGLAB_VERSION
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +32,7 @@ def test_cli_and_written_files_report_it(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--version"])
     assert capsys.readouterr().out.split()[:2] == ["fraglab", VERSION]
-    with h5py.File(write_sweep_h5(tmp_path / "empty.h5", [])) as f:
+    with h5py.File(write_results(tmp_path / "empty.h5", [])) as f:
         assert f.attrs["fraglab_version"] == VERSION
 
 

@@ -9,11 +9,12 @@ import re
 
 import numpy as np
 import pytest
+from fraglab.engine.analysis import stored
 from fraglab.engine.analysis.options import AnalysisOptions
 from fraglab.engine.analysis.synthetic import synthetic_point
-from fraglab.engine.io import results_io
 from fraglab.engine.report import ITEM_FILES, ReportInputError, build_report, pool_sweeps
 from fraglab.engine.report.cost import core_seconds, cost_by_thickness
+from fraglab.engine.run.results_file import write_results
 
 ALPHA, VC3, TAU = 0.3, 0.2, 2.0
 #: velocities as multiples of each thickness's planted v_c
@@ -49,10 +50,9 @@ def spec_attrs(H, v0s, R, seed=1):
 
 @pytest.fixture(scope="module")
 def cheap_writes():
-    """The tau reports that write_sweep_h5 stores with every point, at the smallest cost."""
+    """The tau reports that a results file stores with every point, at the smallest cost."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(results_io, "SUMMARY_N_BOOT", 0)
-        mp.setattr(results_io, "SUMMARY_N_GOF", 0)
+        mp.setattr(stored, "STORED_OPTIONS", AnalysisOptions(n_boot=0, n_gof=0))
         yield
 
 
@@ -60,7 +60,7 @@ def write_campaign(d, Hs, factors, R):
     d.mkdir()
     for H in Hs:
         v0s = [round(VC3 * (H / 3) ** ALPHA * f, 4) for f in factors]
-        results_io.write_sweep_h5(d / f"H{H}.h5", [point(H, v, R) for v in v0s], attrs=spec_attrs(H, v0s, R))
+        write_results(d / f"H{H}.h5", [point(H, v, R) for v in v0s], attrs=spec_attrs(H, v0s, R))
     return d
 
 
@@ -146,9 +146,9 @@ def test_cost_counts_cpu_time_where_recorded_else_wall_time():
 
 def test_files_sharing_realisations_are_pooled_once(tmp_path, cheap_writes):
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
-    results_io.write_sweep_h5(a, [point(3, 0.2, 4), point(3, 0.3, 4)])
+    write_results(a, [point(3, 0.2, 4), point(3, 0.3, 4)])
     # b: the same 0.3 c realisations (one file seeded from the other) and 3 new ones at 0.2 c
-    results_io.write_sweep_h5(b, [point(3, 0.3, 4), point(3, 0.2, 3, seed=2)])
+    write_results(b, [point(3, 0.3, 4), point(3, 0.2, 3, seed=2)])
     pooled = pool_sweeps([tmp_path])
     assert [(p.v0, p.n_realisations) for p in pooled.points] == [(0.2, 7), (0.3, 4)]
     assert pooled.n_duplicates == 4 and pooled.duplicates_by_file == {str(a): 0, str(b): 4}
@@ -161,9 +161,9 @@ def test_mixed_files_are_refused(tmp_path, cheap_writes, capsys, kind):
     from fraglab.cli.main import main
 
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
-    results_io.write_sweep_h5(a, [point(3, 0.2, 2, version="fraglab-model-5")])
+    write_results(a, [point(3, 0.2, 2, version="fraglab-model-5")])
     other = {"version": "fraglab-model-6"} if kind == "model version" else {"c": 1.7, "version": "fraglab-model-5"}
-    results_io.write_sweep_h5(b, [point(5, 0.2, 2, **other)])
+    write_results(b, [point(5, 0.2, 2, **other)])
     with pytest.raises(ReportInputError, match=kind.split()[-1]) as e:
         pool_sweeps([a, b])
     assert str(a) in str(e.value) and str(b) in str(e.value)

@@ -16,7 +16,8 @@ import pytest
 from fraglab.cli.main import main
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.io.results_guard import DEFLATE_MAX_RATIO
-from fraglab.engine.io.results_io import ResultsFileError, read_fragment_labels, read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import ResultsFileError, read_fragment_labels, read_sweep_h5
+from fraglab.engine.run.results_file import write_results
 
 P = "/points/p0000"
 
@@ -28,7 +29,7 @@ def good(tmp_path_factory):
     point = synthetic_point(3.0, 0.1, 2, L=8)
     n0 = int(point.realisation_offsets[1])
     labels = {str(point.realisations["spec_hash"][0]): np.arange(n0, dtype=np.int32)}
-    write_sweep_h5(path, [point], attrs={"note": "crafted from here"}, labels=labels)
+    write_results(path, [point], attrs={"note": "crafted from here"}, labels=labels)
     return path
 
 
@@ -225,7 +226,7 @@ def _file_of_spec(path, spec, H, v0):
     """A file of one realisation whose stored spec hash is that of ``spec`` (as ``fraglab run`` writes)."""
     point = dataclasses.replace(synthetic_point(3.0, 0.1, 1, L=8), H=H, v0=v0)
     point.realisations["spec_hash"][0] = spec.spec_hash()
-    write_sweep_h5(path, [point], attrs={"spec_json": json.dumps(spec.to_dict())})
+    write_results(path, [point], attrs={"spec_json": json.dumps(spec.to_dict())})
 
 
 def test_a_plate_too_large_is_refused_before_it_is_built(tmp_path, capsys, monkeypatch):

@@ -11,10 +11,11 @@ import h5py
 import numpy as np
 import pytest
 from fraglab.engine import RealisationResult
-from fraglab.engine.analysis import point_massdist, realisation_moments
+from fraglab.engine.analysis import point_massdist, realisation_moments, stored
 from fraglab.engine.analysis.synthetic import synthetic_point
 from fraglab.engine.io import results_io
-from fraglab.engine.io.results_io import read_sweep_h5, write_sweep_h5
+from fraglab.engine.io.results_io import read_sweep_h5
+from fraglab.engine.run.results_file import write_results
 from fraglab.engine.version import MODEL_VERSION
 
 
@@ -62,7 +63,7 @@ def test_round_trip(tmp_path, sweep_points):
     """Everything written comes back: fragments, offsets, per-realisation records, attrs;
     PointData.realisation(r) rebuilds the RealisationResult (without energy/break logs)."""
     path = tmp_path / "s.h5"
-    write_sweep_h5(path, sweep_points, {"sweep_seed": 7, "note": "hello", "grid": {"H": [3.0]}})
+    write_results(path, sweep_points, {"sweep_seed": 7, "note": "hello", "grid": {"H": [3.0]}})
     points, attrs = read_sweep_h5(path)
     assert [(p.H, p.v0, p.n_realisations) for p in points] == [(3.0, 0.2, 2), (3.0, 0.4, 1)]
     for p, (_, _, results) in zip(points, sweep_points):
@@ -91,7 +92,7 @@ def test_round_trip(tmp_path, sweep_points):
     assert attrs["format"] == "fraglab-sweep" and attrs["model_version"] == MODEL_VERSION
     assert attrs["fraglab_version"] and attrs["created"].endswith("+00:00")
     # PointData written again gives the same file content
-    write_sweep_h5(tmp_path / "t.h5", points)
+    write_results(tmp_path / "t.h5", points)
     again, _ = read_sweep_h5(tmp_path / "t.h5")
     np.testing.assert_array_equal(again[1].fragment_mass, points[1].fragment_mass)
 
@@ -101,7 +102,7 @@ def test_plain_h5py_read_without_fraglab(tmp_path, sweep_points):
     recomputes M2/M1 from the raw masses and offsets: realisation 1 of point 0 has
     masses 50, 3, 2, 1, 1 -> M1 = 7, M2 = 15 (largest removed)."""
     path = tmp_path / "s.h5"
-    write_sweep_h5(path, sweep_points)
+    write_results(path, sweep_points)
     code = textwrap.dedent(f"""
         import sys, json, h5py, numpy as np
         assert not any(m.startswith("fraglab") for m in sys.modules)
@@ -141,7 +142,7 @@ def test_h5dump_reads_the_file(tmp_path, sweep_points):
     # written chunked and gzipped; the tau report's window, bounded by a fraction of the
     # plate's particles, stays short (a plate of 4.5 million took two minutes to analyse)
     debris = np.tile(np.arange(1, 31), 100)
-    write_sweep_h5(path, sweep_points + [(5.0, 0.3, [_result(9, debris)])], {"sweep_spec": "{}"})
+    write_results(path, sweep_points + [(5.0, 0.3, [_result(9, debris)])], {"sweep_spec": "{}"})
     res = subprocess.run([h5dump, str(path)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "h5dump error" not in res.stderr
@@ -155,7 +156,7 @@ def test_atomic_write_keeps_old_file_on_exception(tmp_path, sweep_points, monkey
     """An exception in the middle of a write leaves the previous file intact and no
     temporary file behind (temporary file in the same directory, then os.replace)."""
     path = tmp_path / "s.h5"
-    write_sweep_h5(path, sweep_points[:1], {"version": "old"})
+    write_results(path, sweep_points[:1], {"version": "old"})
     before = path.read_bytes()
 
     def boom(i):
@@ -163,7 +164,7 @@ def test_atomic_write_keeps_old_file_on_exception(tmp_path, sweep_points, monkey
 
     monkeypatch.setattr(results_io, "_after_point_hook", boom)
     with pytest.raises(RuntimeError):
-        write_sweep_h5(path, sweep_points, {"version": "new"})
+        write_results(path, sweep_points, {"version": "new"})
     assert path.read_bytes() == before
     assert read_sweep_h5(path)[1]["version"] == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["s.h5"]
@@ -173,7 +174,7 @@ def test_atomic_write_survives_a_killed_process(tmp_path, sweep_points):
     """A writer process killed half-way (os._exit after the first point) leaves the old
     file readable and unchanged; only a stray temporary file may remain."""
     path = tmp_path / "s.h5"
-    write_sweep_h5(path, sweep_points[:1], {"version": "old"})
+    write_results(path, sweep_points[:1], {"version": "old"})
     before = path.read_bytes()
     code = textwrap.dedent(f"""
         import os, numpy as np
@@ -181,7 +182,8 @@ def test_atomic_write_survives_a_killed_process(tmp_path, sweep_points):
         from fraglab.engine.analysis.synthetic import synthetic_point
         results_io._after_point_hook = lambda i: os._exit(9) if i == 1 else None
         pts = [synthetic_point(3, v, 5, L=10) for v in (0.1, 0.2, 0.3)]
-        results_io.write_sweep_h5({str(path)!r}, pts, {{"version": "new"}})
+        from fraglab.engine.run.results_file import write_results
+        write_results({str(path)!r}, pts, {{"version": "new"}})
     """)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 9, res.stderr
@@ -195,7 +197,7 @@ def test_stored_moments_and_massdist_match_analysis(tmp_path):
     raw masses, and p_all integrates to 1 over the stored bin edges."""
     p = synthetic_point(3, 0.25, 8, L=12)
     path = tmp_path / "s.h5"
-    write_sweep_h5(path, [p])
+    write_results(path, [p])
     mom = realisation_moments(p.fragment_mass, p.realisation_offsets)
     md = point_massdist(p)
     with h5py.File(path, "r") as f:
@@ -214,7 +216,7 @@ def test_stored_moments_and_massdist_match_analysis(tmp_path):
 def test_empty_realisation_list_and_not_a_sweep_file(tmp_path):
     """A point with no realisations writes and reads; a foreign HDF5 file is refused clearly."""
     path = tmp_path / "e.h5"
-    write_sweep_h5(path, [(3.0, 0.1, [])])
+    write_results(path, [(3.0, 0.1, [])])
     points, _ = read_sweep_h5(path)
     assert points[0].n_realisations == 0
     other = tmp_path / "o.h5"
@@ -230,7 +232,7 @@ def test_file_mode_follows_the_umask(tmp_path, sweep_points, umask, mode):
     ~umask), so colleagues in a shared lab directory read it under the usual umask 022."""
     old = os.umask(umask)
     try:
-        out = write_sweep_h5(tmp_path / "s.h5", sweep_points)
+        out = write_results(tmp_path / "s.h5", sweep_points)
     finally:
         os.umask(old)
     assert os.stat(out).st_mode & 0o777 == mode
@@ -258,17 +260,17 @@ def test_tau_memo_writes_what_a_fresh_write_computes_and_reanalyses_only_changed
     byte for byte what a write without the memo stores."""
     a = [synthetic_point(3, v, 3, L=10, seed=1) for v in (0.2, 0.4)]
     calls = []
-    real = results_io.tau_summaries
-    monkeypatch.setattr(results_io, "tau_summaries", lambda p: calls.append(p.v0) or real(p))
-    memo = results_io.TauMemo()
-    write_sweep_h5(tmp_path / "first.h5", a, memo=memo)
+    real = stored.tau_summaries
+    monkeypatch.setattr(stored, "tau_summaries", lambda p, options: calls.append(p.v0) or real(p, options))
+    memo = stored.TauMemo()
+    write_results(tmp_path / "first.h5", a, memo=memo)
     assert calls == [0.2, 0.4]
-    write_sweep_h5(tmp_path / "same.h5", a, memo=memo)
+    write_results(tmp_path / "same.h5", a, memo=memo)
     assert calls == [0.2, 0.4]  # nothing changed: nothing analysed again
     grown = [a[0], synthetic_point(3, 0.4, 4, L=10, seed=1)]
-    write_sweep_h5(tmp_path / "grown.h5", grown, memo=memo)
+    write_results(tmp_path / "grown.h5", grown, memo=memo)
     assert calls == [0.2, 0.4, 0.4]  # only the point that gained a realisation
-    write_sweep_h5(tmp_path / "fresh.h5", grown)
+    write_results(tmp_path / "fresh.h5", grown)
     assert _tau_groups(tmp_path / "grown.h5") == _tau_groups(tmp_path / "fresh.h5")
     assert _tau_groups(tmp_path / "same.h5") == _tau_groups(tmp_path / "first.h5")
     assert _tau_groups(tmp_path / "grown.h5") != _tau_groups(tmp_path / "first.h5")

@@ -103,10 +103,10 @@ def test_foreign_output_file_is_not_overwritten(tmp_path, capsys):
     """Resuming into a file of another sweep is refused (its realisations are not part of
     this sweep), naming --out; --overwrite is the way to start over."""
     from fraglab.engine.analysis.synthetic import synthetic_point
-    from fraglab.engine.io.results_io import write_sweep_h5
+    from fraglab.engine.run.results_file import write_results
 
     out = tmp_path / "other.h5"
-    write_sweep_h5(out, [synthetic_point(3, 0.2, 2, L=8)])
+    write_results(out, [synthetic_point(3, 0.2, 2, L=8)])
     before = out.read_bytes()
     rc = sweep_cmd.cmd_sweep(
         parse(

@@ -37,13 +37,13 @@ def test_a_slow_checkpoint_defers_the_next(tmp_path, clock, monkeypatch):
     """The last checkpoint took 12 s: the next waits 10 x 12 = 120 s, whatever the count or
     the 30 s interval say, so writing the file stays under a tenth of the parent's time."""
     prog = _progress(tmp_path, every=1, seconds=30.0)
-    real_write = sweep.write_sweep_h5
+    real_write = sweep.write_results
 
     def slow_write(*a, **kw):
         clock.t += 12.0
         return real_write(*a, **kw)
 
-    monkeypatch.setattr(sweep, "write_sweep_h5", slow_write)
+    monkeypatch.setattr(sweep, "write_results", slow_write)
     prog.checkpoint()
     assert prog.last_cost == pytest.approx(12.0)
     prog.since_ckpt = 5

@@ -1,31 +1,11 @@
 """The HDF5 results format of fraglab: one reader, one writer (docs/results-format.md).
 
-One file holds one sweep (or one point).  Layout (all names fixed)::
-
-    /                       attrs: format="fraglab-sweep", format_version, fraglab_version,
-                                   model_version, created (ISO 8601 UTC), creator, n_points,
-                                   n_realisations, python/numpy/h5py/hdf5 versions, + caller attrs
-    /parameters/attrs_json  the caller's attrs as one JSON string (large values live here)
-    /points/p0000 ...       one group per point, attrs H [<d>], v0 [c], n_realisations
-        fragment_mass       float64 (n,)  unit "rho_p <d>^3"
-        fragment_size       int64   (n,)  unit "particles"
-        fragment_class      int8    (n,)  0 bulk, 1 surface, 2 spanning (attr class_names)
-        fragment_bbox       float64 (n,6) x0,x1,y0,y1,z0,z1 of particle centres, unit "<d>"
-        fragment_com        float64 (n,3) centre of mass at t = 0, unit "<d>" (format 2; where recorded)
-        fragment_r_plane, fragment_r_3d, fragment_depth
-                            float64 (n,)  place from the impact site (format 2; attr source)
-        realisation_offsets int64   (R+1,) fragments of realisation r: [off[r], off[r+1])
-        M1, M2, m_max       float64 (R,)  moments with the largest fragment removed
-        M2_over_M1          float64 (R,)  0 for one fragment
-        realisations/       per-realisation records (seed, spec_hash, n_particles, ...)
-        fragment_labels/    optional (format 2): r0000 ... int32 (N,) the fragment of every sphere
-                            of realisation r, numbered as its fragments (0 = the largest)
-        massdist/           bin_edges (K+1,), bin_centres (K,), counts_* int64 (K,),
-                            p_all, p_bulk, p_surface, p_spanning float64 (K,)
-        tau/                attrs: the tau fits of the point (MLE and LS with windows, errors,
-                            goodness-of-fit p, likelihood ratios, agreement flag); report_json
-                            holds the whole report; bulk/, surface/, spanning/: the same
-                            per fragment class (docs/results-format.md)
+One file holds one sweep (or one point): the root's attributes (format, versions, the
+caller's attrs, whole in ``/parameters/attrs_json``), then one group per point,
+``/points/p0000 ...``, with the raw fragments, the realisations' records and what the analysis
+stores beside them (moments, ``massdist/``, the places, ``tau/``; computed by
+:mod:`fraglab.engine.analysis.stored`, never here).  The layout, every name fixed, is
+docs/results-format.md.
 
 Writes are atomic: a temporary file in the destination directory, flushed and fsynced,
 then ``os.replace`` onto the destination; an interrupted write leaves the old file.  The
@@ -44,10 +24,7 @@ import secrets
 import h5py
 import numpy as np
 
-from ..analysis.massdist import point_massdist
-from ..analysis.moments import realisation_moments
 from ..analysis.point import REALISATION_FIELDS, PointData, as_points
-from ..jsonutil import jsonable
 from ..spec import CLASS_NAMES, H_BOUND, V0_BOUND
 from ..version import FRAGLAB_VERSION, MODEL_VERSION
 from .results_guard import INTEGER, REAL, CheckedFile, ResultsFileError, checked_file
@@ -95,7 +72,8 @@ def _write_labels(g: h5py.Group, p: PointData, labels: dict) -> None:
         _dset(lg, f"r{r:04d}", np.asarray(lab, dtype=np.int32), None)
 
 
-def _write_point(g: h5py.Group, p: PointData, memo: TauMemo | None = None) -> None:
+def _write_point(g: h5py.Group, p: PointData, products) -> None:
+    """Point ``p`` with its :class:`~fraglab.engine.analysis.stored.PointProducts`."""
     g.attrs["H"] = float(p.H)
     g.attrs["H_unit"] = "<d>"
     g.attrs["v0"] = float(p.v0)
@@ -133,16 +111,16 @@ def _write_point(g: h5py.Group, p: PointData, memo: TauMemo | None = None) -> No
         None,
         description="fragments of realisation r are [offsets[r], offsets[r+1])",
     )
-    _write_places(g, p)
-    mom = realisation_moments(p.fragment_mass, p.realisation_offsets)
+    _write_places(g, p, products.places)
+    mom = products.moments
     desc = "M_k = sum m^k - m_max^k per realisation (largest fragment removed)"
     _dset(g, "M1", mom["M1"], MASS_UNIT, description=desc)
     _dset(g, "M2", mom["M2"], MASS_UNIT + " squared", description=desc)
     _dset(g, "m_max", mom["m_max"], MASS_UNIT)
     _dset(g, "M2_over_M1", mom["ratio"], MASS_UNIT, description="M2/M1, 0 for a single fragment")
     _write_realisations(g, p)
-    _write_massdist(g, p)
-    _write_tau(g, p, memo)
+    _write_massdist(g, products.massdist)
+    _write_tau(g, products.tau, products.options)
 
 
 def _write_realisations(g: h5py.Group, p: PointData) -> None:
@@ -177,9 +155,8 @@ def _write_realisations(g: h5py.Group, p: PointData) -> None:
         )
 
 
-def _write_massdist(g: h5py.Group, p: PointData) -> None:
-    """The point's pooled p(m) per class (docs/results-format.md, group ``massdist``)."""
-    md = point_massdist(p, per_realisation=False)
+def _write_massdist(g: h5py.Group, md) -> None:
+    """The point's pooled p(m) per class ``md`` (docs/results-format.md, group ``massdist``)."""
     mg = g.create_group("massdist")
     mg.attrs["variable"] = "m/M_tot"
     mg.attrs["normalisation"] = (
@@ -210,11 +187,10 @@ def _write_massdist(g: h5py.Group, p: PointData) -> None:
         _dset(mg, f"p_{key}", md.p[key], "1/M_tot", description="density per unit m/M_tot")
 
 
-def _write_places(g: h5py.Group, p: PointData) -> None:
+def _write_places(g: h5py.Group, p: PointData, places: dict) -> None:
     """The centre of mass where recorded, and each fragment's place from the impact site
-    (:func:`fraglab.engine.analysis.regions.fragment_places`: derived, with its ``source``)."""
-    from ..analysis.regions import fragment_places
-
+    (``places``, of :func:`fraglab.engine.analysis.regions.fragment_places`: derived, with its
+    ``source``)."""
     if p.fragment_com is not None:
         _dset(
             g,
@@ -224,7 +200,6 @@ def _write_places(g: h5py.Group, p: PointData) -> None:
             columns="x,y,z",
             description="centre of mass in the reassembled t=0 sample",
         )
-    places = fragment_places(p)
     what = {
         "r_plane": "distance from the impact site in the plane of the plate (x, y)",
         "r_3d": "distance from the impact site in 3D",
@@ -242,79 +217,31 @@ def _write_places(g: h5py.Group, p: PointData) -> None:
         )
 
 
-#: Resamples for the tau fits stored with every point (a sweep rewrites its file at every
-#: checkpoint, so these are kept small; ``fraglab analyze`` recomputes with its own).
-SUMMARY_N_BOOT = 200
-SUMMARY_N_GOF = 200
-
-
-class TauMemo:
-    """The tau reports of the points a writer has seen, keyed by point and realisation set.
-
-    A sweep rewrites its whole file at every checkpoint; with a memo kept between the writes,
-    only the points that gained realisations since the last one are analysed again.  The
-    reports are deterministic (fixed resampling seed), so a memoised report is the one a fresh
-    write computes.  One entry per point: the memo stays as small as the file.
-    """
-
-    def __init__(self) -> None:
-        self._by_point: dict[tuple, tuple] = {}
-
-    def reports(self, p: PointData) -> tuple:
-        """``(report | error text, class reports | error text)`` of point ``p``."""
-        key = (float(p.H), float(p.v0))
-        ident = tuple(str(h) for h in p.realisations["spec_hash"])  # a spec hash fixes its fragments
-        hit = self._by_point.get(key)
-        if hit is not None and hit[0] == ident:
-            return hit[1]
-        value = tau_summaries(p)
-        self._by_point[key] = (ident, value)
-        return value
-
-
-def tau_summaries(p: PointData) -> tuple:
-    """The point's tau report and its per-class reports, as stored in the ``tau`` group, with
-    ``SUMMARY_N_BOOT`` / ``SUMMARY_N_GOF`` resamples.  A failure of either becomes its error
-    text: an analysis failure must never lose the raw results."""
-    from ..analysis.options import AnalysisOptions
-    from ..analysis.taureport import class_tau_reports, tau_report
-
-    options = AnalysisOptions(n_boot=SUMMARY_N_BOOT, n_gof=SUMMARY_N_GOF)
-    try:
-        rep = jsonable(tau_report(p, options=options))
-    except Exception as exc:
-        return f"{type(exc).__name__}: {exc}", None
-    try:
-        reps = {name: jsonable(r) for name, r in class_tau_reports(p, options=options).items()}
-    except Exception as exc:
-        return rep, f"{type(exc).__name__}: {exc}"
-    return rep, reps
-
-
-def _write_tau(g: h5py.Group, p: PointData, memo: TauMemo | None = None) -> None:
-    """The ``tau`` group: scalar attributes for plain readers, the full report as JSON;
+def _write_tau(g: h5py.Group, tau, options) -> None:
+    """The ``tau`` group of :class:`~fraglab.engine.analysis.stored.TauSummaries` ``tau`` (fitted
+    with ``options``' resamples): scalar attributes for plain readers, the full report as JSON;
     subgroups ``bulk``, ``surface``, ``spanning`` hold the same for each fragment class."""
-    rep, reps = memo.reports(p) if memo is not None else tau_summaries(p)
+    rep, reps = tau.report, tau.classes
     tg = g.create_group("tau")
     if isinstance(rep, str):
-        tg.attrs["n_boot"] = SUMMARY_N_BOOT
-        tg.attrs["n_gof"] = SUMMARY_N_GOF
+        tg.attrs["n_boot"] = options.n_boot
+        tg.attrs["n_gof"] = options.n_gof
         tg.attrs["error"] = rep
         return
-    _tau_attrs(tg, rep)
+    _tau_attrs(tg, rep, options)
     if isinstance(reps, str):
         tg.attrs["classes_error"] = reps
         return
     for name, r in reps.items():
         cg = tg.create_group(name)
-        _tau_attrs(cg, r)
+        _tau_attrs(cg, r, options)
         cg.attrs["n_fragments"] = int(r["n_fragments"])
 
 
-def _tau_attrs(tg: h5py.Group, rep: dict) -> None:
+def _tau_attrs(tg: h5py.Group, rep: dict, options) -> None:
     """Attributes and ``report_json`` of one tau report (whole point or one class)."""
-    tg.attrs["n_boot"] = SUMMARY_N_BOOT
-    tg.attrs["n_gof"] = SUMMARY_N_GOF
+    tg.attrs["n_boot"] = options.n_boot
+    tg.attrs["n_gof"] = options.n_gof
     tg.create_dataset("report_json", data=json.dumps(rep, sort_keys=True, allow_nan=False), dtype=_STR)
     mle, ls, ag = rep.get("mle"), rep.get("ls"), rep.get("agreement")
     nan = float("nan")
@@ -375,18 +302,21 @@ def _root_attrs(f: h5py.File, attrs: dict | None, points: list[PointData]) -> No
         f.attrs[k] = val
 
 
-def write_sweep_h5(
-    path, points, attrs: dict | None = None, labels: dict | None = None, memo: TauMemo | None = None
-) -> str:
-    """Write a sweep atomically.  ``points``: iterable of ``(H, v0, list[RealisationResult])``
-    or of PointData; ``attrs``: sweep-level attributes (str / number / JSON-able);
-    ``labels``: spec hash -> (N,) fragment of every sphere, kept for those realisations;
-    ``memo``: a :class:`TauMemo` kept between writes of the same sweep (its checkpoints).
+def write_sweep_h5(path, points, products, attrs: dict | None = None, labels: dict | None = None) -> str:
+    """Write a sweep atomically; it stores, and computes nothing.  ``points``: iterable of
+    PointData (or of ``(H, v0, list[RealisationResult])``); ``products``: the
+    :class:`~fraglab.engine.analysis.stored.PointProducts` of each point, in the same order (the
+    writer of results is :func:`fraglab.engine.run.results_file.write_results`); ``attrs``:
+    sweep-level attributes (str / number / JSON-able); ``labels``: spec hash -> (N,) fragment
+    of every sphere, kept for those realisations.
 
     Returns the path written.
     """
     path = os.fspath(path)
     pts = as_points(points)
+    products = list(products)
+    if len(products) != len(pts):
+        raise ValueError(f"{len(products)} point products for {len(pts)} points")
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     # created with mode 0o666 less the umask, like any file the user writes (mkstemp's 0o600
@@ -398,7 +328,7 @@ def write_sweep_h5(
             _root_attrs(f, attrs, pts)
             pg = f.create_group("points")
             for i, p in enumerate(pts):
-                _write_point(pg.create_group(f"p{i:04d}"), p, memo)
+                _write_point(pg.create_group(f"p{i:04d}"), p, products[i])
                 if labels:
                     _write_labels(pg[f"p{i:04d}"], p, labels)
                 if _after_point_hook is not None:

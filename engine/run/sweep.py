@@ -9,7 +9,7 @@ and rewrites the file
 atomically every ``checkpoint_every`` finished realisations or ``checkpoint_seconds``,
 and at the end.  An interrupted sweep therefore loses at most the realisations that were
 running plus those since the last checkpoint.  A checkpoint analyses again only the points
-that gained realisations (:class:`~fraglab.engine.io.results_io.TauMemo`), and the next one
+that gained realisations (:class:`~fraglab.engine.analysis.stored.TauMemo`), and the next one
 waits at least ``CHECKPOINT_COST_FACTOR`` times as long as the last took, so that writing
 the file never takes more than a small share of the parent's time however large it grows.
 """
@@ -31,9 +31,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.point import PointData
-from ..io.results_io import TauMemo, read_sweep_h5, write_sweep_h5
+from ..analysis.stored import TauMemo
+from ..io.results_io import read_sweep_h5
 from ..result import HISTORY_COLUMNS
 from ..spec import RealisationSpec, SpecError
+from .results_file import write_results
 from .sweepgrid import SweepSpec, load_sweep_toml
 
 #: A checkpoint is not due before this many times the last one's duration has passed.
@@ -287,7 +289,7 @@ class _Progress:
     def checkpoint(self) -> None:
         t = time.time()
         att = {**sweep_attrs(self.sweep, len(self.results)), **self.attrs}
-        write_sweep_h5(self.out_path, _assemble(self.sweep, self.task_list, self.results), att, memo=self.memo)
+        write_results(self.out_path, _assemble(self.sweep, self.task_list, self.results), att, memo=self.memo)
         self.last_ckpt, self.since_ckpt = time.time(), 0
         self.last_cost = self.last_ckpt - t
 

@@ -26,7 +26,7 @@ KINDS = {
     "collapse": ("velocity collapse", True),
 }
 MAX_H_FIGURES = 6  # per-H figures for at most this many thicknesses
-DPI = 100  # legends at 7.5 pt stay readable (engine.plots.LEGEND_FS)
+DPI = 100  # legends at 7.5 pt stay readable (engine.figures.style.LEGEND_FS)
 
 _render_lock = threading.Lock()
 
