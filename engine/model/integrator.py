@@ -61,7 +61,7 @@ def _kick(P, h):
 @njit(cache=True, parallel=True, error_model="numpy")
 def _kick_drift(P, h, dt, decay):
     """Steps 1 and 2 fused in one pass: the half kick (times ``decay``), the drift r += dt v and
-    the exact rotation of q."""
+    the exact rotation of q (where the state integrates orientations: ``P.rot`` has rows)."""
     pos = P.pos
     vel = P.vel
     quat = P.quat
@@ -71,14 +71,16 @@ def _kick_drift(P, h, dt, decay):
     torque = P.torque
     mass = P.mass
     inertia = P.inertia
+    orient = rot.shape[0] > 0
     for p in prange(pos.shape[0]):
         _half_kick(p, h, vel, omg, force, torque, mass, inertia)
         for k in range(3):
             vel[p, k] *= decay
             omg[p, k] *= decay
             pos[p, k] += dt * vel[p, k]
-        rotate_quat(quat, p, omg[p, 0], omg[p, 1], omg[p, 2], dt)
-        quat_to_rot(quat, rot, p)
+        if orient:
+            rotate_quat(quat, p, omg[p, 0], omg[p, 1], omg[p, 2], dt)
+            quat_to_rot(quat, rot, p)
 
 
 @njit(cache=True, error_model="numpy")

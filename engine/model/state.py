@@ -62,7 +62,7 @@ class ParticleState(NamedTuple):
     vel: np.ndarray  # (N, 3)
     quat: np.ndarray  # (N, 4) body -> world
     omg: np.ndarray  # (N, 3) world frame
-    rot: np.ndarray  # (N, 9) R(quat), row-major, refreshed by every drift
+    rot: np.ndarray  # (N, 9) R(quat), row-major, refreshed by every drift; (0, 9): orientations not integrated
     radius: np.ndarray
     mass: np.ndarray
     inertia: np.ndarray
@@ -134,12 +134,13 @@ TALLY_COLUMNS = 4
 SINK_NORMAL, SINK_FRICTION, SINK_RELAX = 0, 1, 2
 
 
-def particle_state(part: Particles, tally: bool = False) -> ParticleState:
+def particle_state(part: Particles, tally: bool = False, orientations: bool = True) -> ParticleState:
     """The kernels' view of ``part`` (shared arrays), with R(q) and zeroed force and torque;
-    ``tally``: keep the per-sphere contact ledger (``TALLY_*``)."""
+    ``tally``: keep the per-sphere contact ledger (``TALLY_*``); ``orientations``: integrate q
+    (only beams read it: the deposition leaves it)."""
     n = part.n
-    rot = np.empty((n, 9))
-    for q in range(n):
+    rot = np.empty((n if orientations else 0, 9))
+    for q in range(rot.shape[0]):
         quat_to_rot(part.quat, rot, q)
     return ParticleState(
         pos=part.pos,
