@@ -46,7 +46,8 @@ def diagnosis_figure(points: list[dict]) -> Figure:
     b.set_title("(b) the pulse", fontsize=TITLE_FS)
     c.set(xlabel="t [t0]", ylabel="unbonded contacts")
     c.set_title("(c) touching (solid) and sliding (dashed) contacts", fontsize=TITLE_FS)
-    d.set(xlabel="t [t0]", ylabel="/ E_imp")
+    d.set_xscale("symlog", linthresh=1.0)
+    d.set(xlabel="t [t0] (linear below 1, log above)", ylabel="/ E_imp")
     d.set_title("(d) contacts (solid), beams (dashed), kinetic (dotted)", fontsize=TITLE_FS)
     for ax in (a, b, c, d):
         ax.legend(fontsize=LEGEND_FS)
