@@ -183,8 +183,7 @@ class Settings:
                 raise ValueError(f"{name} = {getattr(self, name)} must be >= 1")
         if self.executor not in ("local", "dask"):
             raise ValueError(f"executor = {self.executor!r}: must be 'local' or 'dask'")
-        if not self.claim_kinds:
-            raise ValueError(f"task_kinds = {self.task_kinds!r} names no kind of task")
+        self.claim_kinds  # noqa: B018 - checks task_kinds
         if self.dask_local < 0 or self.dask_backlog < 0:
             raise ValueError("dask_local and dask_backlog must be >= 0")
         dask_where = bool(self.dask_scheduler) + bool(self.dask_local)
@@ -198,15 +197,16 @@ class Settings:
 
     @property
     def claim_kinds(self) -> tuple[TaskKind, ...]:
-        """The kinds of :attr:`task_kinds` (ValueError for one that is none)."""
+        """The kinds of :attr:`task_kinds` (ValueError unless it is "all" or names kinds)."""
         if self.task_kinds.strip() == "all":
             return TASK_KINDS
         try:
-            return tuple(TaskKind(k.strip()) for k in self.task_kinds.split(",") if k.strip())
+            kinds = tuple(TaskKind(k.strip()) for k in self.task_kinds.split(",") if k.strip())
         except ValueError:
-            raise ValueError(
-                f"task_kinds = {self.task_kinds!r}: must be 'all' or some of {', '.join(TASK_KINDS)}"
-            ) from None
+            kinds = ()
+        if not kinds:
+            raise ValueError(f"task_kinds = {self.task_kinds!r}: must be 'all' or some of {', '.join(TASK_KINDS)}")
+        return kinds
 
     @property
     def worker_stale_s(self) -> float:

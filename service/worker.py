@@ -1,7 +1,8 @@
 """A worker: claim tasks, run them through the executor, heartbeat, record the outcomes.
 
 A task is a realisation or a job (an export, a summary, a picture: :mod:`fraglab.service.jobs`);
-``--kinds`` (``FRAGLAB_TASK_KINDS``) limits what this worker claims.
+a worker runs one job beside the realisations its executor holds, so that a page or a download
+never waits for a realisation to end.  ``--kinds`` (``FRAGLAB_TASK_KINDS``) limits what it claims.
 
 It holds as many runs as its executor has room for (``Executor.capacity``): with the
 default executor one realisation at a time (numba single-threaded,
@@ -42,7 +43,7 @@ from fraglab.engine.version import MODEL_VERSION  # noqa: E402
 
 from . import fingerprint, jobs  # noqa: E402
 from .config import WORKER_SETTINGS, Settings  # noqa: E402
-from .db import DatabaseError  # noqa: E402
+from .db import JOB_KINDS, DatabaseError  # noqa: E402
 from .executor import ERROR, LOST, OK, Executor, Outcome, ThreadExecutor, make_executor  # noqa: E402
 from .health import DAMAGE_MARKERS, StoreFailed, StoreHealth, recorded_failure  # noqa: E402
 from .logs import setup_child_logging  # noqa: E402
@@ -96,7 +97,7 @@ class Worker:
         self.log = log  # None: this module's logger, the message prefixed by the worker id
         self._drain_deadline: float | None = None
         self._available: bool | None = None
-        self._next_claim = 0.0  # runs in flight and the queue found empty: look again after poll_s
+        self._next_claim: dict[tuple, float] = {}  # per kind group, when to look again (runs in flight)
 
     def _log(self, level: int, msg: str) -> None:
         if self.log is not None:
@@ -168,7 +169,8 @@ class Worker:
         return 0
 
     def _claim(self, max_tasks: int | None) -> int:
-        """Claim and start tasks until the executor is full (or the queue is empty); returns
+        """Claim and start tasks until the executor is full (or the queue is empty), and one
+        job beside them (a page or a download never waits for a realisation to end); returns
         how many were claimed."""
         available = self.executor.available()
         if available != self._available:
@@ -178,20 +180,29 @@ class Worker:
                 self._log(logging.INFO, "the executor is back")
             self._available = available
             self.queue.worker_seen(self.id, WorkerState.IDLE if available else WorkerState.UNAVAILABLE)
-        if not available or (self.runs and time.monotonic() < self._next_claim):
+        if not available or not self._store_sound():
             return 0
-        if not self._store_sound():
-            return 0
-        room = self.executor.capacity() - len(self.runs)
-        if max_tasks is not None:
-            room = min(room, max_tasks - self.n_done - len(self.runs))
-        for n in range(max(0, room)):
-            task = self.queue.claim(self.id, self.settings.lease_s, self.settings.claim_kinds)
-            if task is None:
-                self._next_claim = time.monotonic() + self.settings.poll_s
-                return n
-            self._start(task)
-        return max(0, room)
+        kinds = self.settings.claim_kinds
+        n_jobs = sum(r.task.kind != TaskKind.REALISATION for r in self.runs)
+        slots = {
+            JOB_KINDS: 1 - n_jobs,
+            (TaskKind.REALISATION,): self.executor.capacity() - (len(self.runs) - n_jobs),
+        }
+        claimed = 0
+        for group, room in slots.items():
+            group = tuple(k for k in group if k in kinds)
+            if not group or (self.runs and time.monotonic() < self._next_claim.get(group, 0.0)):
+                continue
+            if max_tasks is not None:
+                room = min(room, max_tasks - self.n_done - len(self.runs))
+            for _ in range(max(0, room)):
+                task = self.queue.claim(self.id, self.settings.lease_s, group)
+                if task is None:  # runs in flight and none of these queued: look again after poll_s
+                    self._next_claim[group] = time.monotonic() + self.settings.poll_s
+                    break
+                self._start(task)
+                claimed += 1
+        return claimed
 
     def _start(self, task: Task) -> None:
         if task.kind != TaskKind.REALISATION:
@@ -320,29 +331,34 @@ class Worker:
         except OSError as e:
             self._log(logging.ERROR, f"task {task.id}: its result cannot be spooled either ({e}): it is lost")
 
-    def _record(self, run: _InFlight, outcome: Outcome | None) -> None:
+    def _record_ok(self, run: _InFlight, outcome: Outcome) -> None:
+        """A finished run: its result stored (a job's file is written) and its task succeeded."""
         q, task = self.queue, run.task
-        if outcome is not None and outcome.kind == OK and task.kind != TaskKind.REALISATION:
+        if task.kind != TaskKind.REALISATION:
             if self._store_sound() and q.complete_job(task) and not run.lost:
                 self.n_done += 1
             return
+        if not self._store_sound():
+            self._spool(task, outcome.result)
+            return
+        try:
+            if q.complete(task, outcome.result) and not run.lost:  # fenced: a lost lease stores only
+                self.n_done += 1
+        except sqlite3.DatabaseError as e:
+            if not any(m in str(e).lower() for m in DAMAGE_MARKERS):
+                raise
+            self.health.fail(f"a write met a damaged database: {e}")
+            self._stop_writing(str(e))
+            self._spool(task, outcome.result)
+        except ResultConflict as e:
+            self._log(logging.ERROR, f"task {task.id}: {e}")
+            if not run.lost:
+                q.fail(task, str(e), permanent=True)
+
+    def _record(self, run: _InFlight, outcome: Outcome | None) -> None:
+        q, task = self.queue, run.task
         if outcome is not None and outcome.kind == OK:
-            if not self._store_sound():
-                self._spool(task, outcome.result)
-                return
-            try:
-                if q.complete(task, outcome.result) and not run.lost:  # fenced: a lost lease stores only
-                    self.n_done += 1
-            except sqlite3.DatabaseError as e:
-                if not any(m in str(e).lower() for m in DAMAGE_MARKERS):
-                    raise
-                self.health.fail(f"a write met a damaged database: {e}")
-                self._stop_writing(str(e))
-                self._spool(task, outcome.result)
-            except ResultConflict as e:
-                self._log(logging.ERROR, f"task {task.id}: {e}")
-                if not run.lost:
-                    q.fail(task, str(e), permanent=True)
+            self._record_ok(run, outcome)
             return
         if run.lost:
             return

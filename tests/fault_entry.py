@@ -6,9 +6,9 @@
   worker loop whose engine is :func:`gated_run`, a stand-in that returns a synthetic result
   only once the test releases its realisation (``$FRAGLAB_GATE_DIR/go-<hash16>``) or opens
   the whole gate (``open``), and reports progress meanwhile, so cancel and drain stop it;
-* the HDF5 writer (``fraglab.engine.io.results_io._after_point_hook``) stops after its first
-  point while ``export-hold`` exists, after touching ``exporting``: the test kills the
-  server mid-export at a known moment, whatever the machine's speed.
+* the HDF5 writer of its workers (``fraglab.engine.io.results_io._after_point_hook``) stops
+  after its first point while ``export-hold`` exists, after touching ``exporting``: the test
+  kills the server and its workers mid-export at a known moment, whatever the machine's speed.
 
 Every wait is bounded (``FRAGLAB_GATE_TIMEOUT_S``, default 300 s): a task then fails, so
 a broken test ends rather than hangs.  Each completed run touches ``ran-<hash16>-<pid>``.
@@ -58,15 +58,15 @@ def export_hook(i: int) -> None:
 
 def main(argv: list[str]) -> int:
     if argv[:1] != ["serve"]:  # a worker child: the supervisor's worker flags
+        from fraglab.engine.io import results_io
         from fraglab.service import executor, worker
 
         executor._default_run = gated_run
+        results_io._after_point_hook = export_hook  # the workers write the exports
         return worker.main(argv)
     from fraglab.cli.main import main as cli_main
-    from fraglab.engine.io import results_io
     from fraglab.service.supervisor import Supervisor
 
-    results_io._after_point_hook = export_hook
     Supervisor.worker_module = "tests.fault_entry"
     return cli_main(argv)
 

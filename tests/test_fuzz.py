@@ -20,7 +20,7 @@ import pytest
 
 pytest.importorskip("schemathesis")
 
-from tests.service_helpers import LiveServer, claim_loop, fuzz_api  # noqa: E402
+from tests.service_helpers import LiveServer, claim_loop, fuzz_api, run_jobs  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,10 @@ def test_fuzzing_the_live_schema_gives_no_5xx(tmp_path):
     seed = int(os.environ.get("FRAGLAB_FUZZ_SEED", str(random.SystemRandom().randrange(10**6))))
     data = tmp_path / "data"
     with LiveServer(
-        data, args=["--max-tasks", "200", "--max-realisations", "50"], log_path=tmp_path / "serve.log"
+        data,
+        args=["--max-tasks", "200", "--max-realisations", "50"],
+        env={"FRAGLAB_EXPORT_WAIT_S": "0"},
+        log_path=tmp_path / "serve.log",
     ) as svc:
         ids = []
         for s in (1, 2):
@@ -49,6 +52,9 @@ def test_fuzzing_the_live_schema_gives_no_5xx(tmp_path):
             assert r.status_code == 201, r.text
             ids.append(r.json()["id"])
         assert len(claim_loop(str(data), "fuzz-setup", 0.0)) == 8  # results, synthetic (no workers)
+        for sid in ids:  # their summaries asked for and made by a worker here: then served at once
+            assert httpx.get(f"{svc.url}{API}/sweeps/{sid}/summary", headers=svc.auth, timeout=30).status_code == 503
+        assert run_jobs(data) == 2
         out = fuzz_api(svc.url, svc.token, examples=EXAMPLES, time_budget_s=BUDGET_S, seed=seed, sweep_ids=ids)
         log.info(
             "fuzz (seed %d): %d requests over %d operations, statuses %s, %d unsendable, seconds %s",

@@ -16,7 +16,7 @@ from fraglab.service.config import Settings
 from fraglab.service.data import results as store
 from fraglab.service.queue import Queue, SweepBusy
 
-from tests.service_helpers import LiveServer, claim_loop, synthetic_result
+from tests.service_helpers import LiveServer, claim_loop, job_worker, synthetic_result
 
 from .test_web import csrf_of, login, make
 
@@ -134,7 +134,8 @@ def test_fraglab_archive_saves_the_sweep_then_deletes_it(tmp_path):
         assert len(claim_loop(str(data), "w", 0.0)) == 4
         r = subprocess.run([*CLI, "usage", *conn], capture_output=True, text=True)
         assert r.returncode == 0 and "admin" in r.stdout and "quotas:" in r.stdout, r.stderr
-        r = subprocess.run([*CLI, "archive", sid, "-o", str(out), *conn], capture_output=True, text=True)
+        with job_worker(data):  # the server has no worker: this one writes the export
+            r = subprocess.run([*CLI, "archive", sid, "-o", str(out), *conn], capture_output=True, text=True)
         assert r.returncode == 0 and "archived 4 realisation(s)" in r.stdout, r.stderr
         with h5py.File(out) as f:
             assert f.attrs["sweep_id"] == sid and f.attrs["complete"]

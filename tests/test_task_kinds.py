@@ -5,6 +5,7 @@ and retried like realisations, and never count in a sweep."""
 from __future__ import annotations
 
 import json
+import threading
 
 import pytest
 from fraglab.service import db
@@ -15,7 +16,7 @@ from fraglab.service.executor import ThreadExecutor
 from fraglab.service.queue import JobRefused, Queue
 from fraglab.service.worker import Worker
 
-from tests.service_helpers import FakeClock, run_jobs, synthetic_result, tiny_sweep
+from tests.service_helpers import FakeClock, _wait, run_jobs, synthetic_result, tiny_sweep
 
 TASK_COLUMNS = (
     "id, sweep_id, h, v0, realisation, seed, spec_hash, status, priority, attempts, max_attempts, run_after,"
@@ -175,6 +176,34 @@ def test_the_worker_runs_a_job_through_its_executor(tmp_path):
     assert [p["realisations"] for p in summary["points"]] == [2]
     assert not list(target.parent.glob(".*.tmp"))
     assert run_jobs(tmp_path) == 0  # nothing left
+
+
+def test_a_job_does_not_wait_for_a_running_realisation(tmp_path):
+    """The worker's executor is full (one realisation, held here): a summary asked for meanwhile
+    is claimed and done beside it."""
+    q = Queue(tmp_path)
+    view, _ = q.submit_sweep(tiny_sweep(n_v0=1, realisations=1))
+    started, gate = threading.Event(), threading.Event()
+
+    def held(spec, progress=None):
+        started.set()
+        assert gate.wait(300), "the test never opened the gate"
+        return synthetic_result(spec.spec_hash())
+
+    w = Worker(Settings(data_dir=tmp_path, poll_s=0.01), executor=ThreadExecutor(fn=held), worker_id="w")
+    t = threading.Thread(target=w.run, kwargs={"max_tasks": 2}, daemon=True)
+    t.start()
+    try:
+        assert started.wait(300)
+        from fraglab.service.jobs import ask_summary
+
+        _, job = ask_summary(q, tmp_path, q.get_sweep(view.id, detail=False))
+        _wait(lambda: q.jobs.get(job.key).state == TaskState.SUCCEEDED, 300, "the summary beside the realisation")
+        assert not gate.is_set() and q.get_sweep(view.id).counts.running == 1
+    finally:
+        gate.set()
+        t.join(300)
+    assert q.get_sweep(view.id).state == "succeeded"
 
 
 def test_a_worker_claims_only_its_kinds(tmp_path):
