@@ -36,6 +36,7 @@ test: venv-test sysdeps lint typecheck
 lint: venv-test
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/python scripts/check_module_size.py
 
 # mypy sees the import names (fraglab.engine, ...) through a tree of links to the folders
 typecheck: venv-test

@@ -161,12 +161,7 @@ class Settings:
             raise ValueError(f"read_auth = {self.read_auth!r}: must be 'loopback', 'all' or 'none'")
         if not self.lease_s > 0 or not self.heartbeat_s < self.lease_s:
             raise ValueError(f"lease_s = {self.lease_s} must be > 0 and > heartbeat_s = {self.heartbeat_s}")
-        for h in self.allowed_hosts.split(","):
-            h = h.strip()
-            if h and not re.fullmatch(r"\*|\[?[A-Za-z0-9.\-:]+\]?", h):
-                raise ValueError(
-                    f"allowed_hosts entry {h!r} is not a host name or address (comma-separated names, or *)"
-                )
+        self._check_allowed_hosts()
         if not self.checkpoint_interval_s > 0 or not self.snapshot_interval_s >= 0:
             raise ValueError(
                 f"checkpoint_interval_s = {self.checkpoint_interval_s} must be > 0 and "
@@ -181,9 +176,13 @@ class Settings:
         for name in ("max_particles", "max_task_steps", "max_n_quiet"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} = {getattr(self, name)} must be >= 1")
+        self.claim_kinds  # noqa: B018 - checks task_kinds
+        self._check_executor()
+
+    def _check_executor(self) -> None:
+        """The executor and its Dask settings agree."""
         if self.executor not in ("local", "dask"):
             raise ValueError(f"executor = {self.executor!r}: must be 'local' or 'dask'")
-        self.claim_kinds  # noqa: B018 - checks task_kinds
         if self.dask_local < 0 or self.dask_backlog < 0:
             raise ValueError("dask_local and dask_backlog must be >= 0")
         dask_where = bool(self.dask_scheduler) + bool(self.dask_local)
@@ -194,6 +193,14 @@ class Settings:
             )
         if self.executor == "local" and dask_where:
             raise ValueError("--scheduler and --dask-local need --executor dask")
+
+    def _check_allowed_hosts(self) -> None:
+        for h in self.allowed_hosts.split(","):
+            h = h.strip()
+            if h and not re.fullmatch(r"\*|\[?[A-Za-z0-9.\-:]+\]?", h):
+                raise ValueError(
+                    f"allowed_hosts entry {h!r} is not a host name or address (comma-separated names, or *)"
+                )
 
     @property
     def claim_kinds(self) -> tuple[TaskKind, ...]:

@@ -89,6 +89,20 @@ class BodyLimit:
     def __init__(self, app, limit: int):
         self.app, self.limit = app, limit
 
+    async def _read(self, receive) -> bytes | None:
+        """The whole body, up to the limit (no length: chunked); None beyond it."""
+        chunks, size, more = [], 0, True
+        while more:
+            msg = await receive()
+            if msg["type"] != "http.request":
+                break
+            chunks.append(msg.get("body", b""))
+            size += len(chunks[-1])
+            if size > self.limit:
+                return None
+            more = msg.get("more_body", False)
+        return b"".join(chunks)
+
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
             return await self.app(scope, receive, send)
@@ -106,18 +120,9 @@ class BodyLimit:
                 n = self.limit + 1
             if n > self.limit:
                 return await too_big(scope, receive, send)
-        # Read it all, up to the limit (no length: chunked), check it, then replay it.
-        chunks, size, more = [], 0, True
-        while more:
-            msg = await receive()
-            if msg["type"] != "http.request":
-                break
-            chunks.append(msg.get("body", b""))
-            size += len(chunks[-1])
-            if size > self.limit:
-                return await too_big(scope, receive, send)
-            more = msg.get("more_body", False)
-        body = b"".join(chunks)
+        body = await self._read(receive)
+        if body is None:
+            return await too_big(scope, receive, send)
         try:
             body.decode("utf-8")
             bad = b"\x00" in body

@@ -250,6 +250,12 @@ class Worker:
         due = [r for r in self.runs if now >= r.next_hb and not r.lost]
         if due:
             self._heartbeat(due, now)
+        self._stop_overtime(now)
+        self._tend_drain(now)
+        self._abandon_unstopped(now)
+
+    def _stop_overtime(self, now: float) -> None:
+        """Stop the runs past max_task_wall_s."""
         wall = self.settings.max_task_wall_s
         for r in self.runs:
             if r.wall_deadline is not None and now >= r.wall_deadline and not r.overtime:
@@ -257,6 +263,10 @@ class Worker:
                 self._log(logging.WARNING, f"task {r.task.id} ran past max_task_wall_s = {wall:g} s; stopping it")
                 if r.stop_deadline is None:
                     self._stop(r, now)
+
+    def _tend_drain(self, now: float) -> None:
+        """Draining (SIGTERM, or the parent gone): after grace_s, or at once on a hard stop, give
+        every run back."""
         if self.draining.is_set() or self._parent_gone():
             if self._drain_deadline is None:
                 self.draining.set()
@@ -269,6 +279,9 @@ class Worker:
                     if not r.give_back:
                         r.give_back = True
                         self._stop(r, now)
+
+    def _abandon_unstopped(self, now: float) -> None:
+        """Runs that did not stop within STOP_WAIT_S of their cancel: abandoned, or this process ends."""
         for r in [r for r in self.runs if r.stop_deadline is not None and now >= r.stop_deadline]:
             self.runs.remove(r)
             if self.executor.abandon(r.handle):

@@ -47,7 +47,7 @@ def _copy_with_changed_constant(dst: Path) -> Path:
     src = dst / "src"
     for folder in ("engine", "service", "cli"):
         shutil.copytree(ROOT / folder, src / "fraglab" / folder, ignore=shutil.ignore_patterns("__pycache__"))
-    hertz = src / "fraglab" / "engine" / "hertz.py"
+    hertz = src / "fraglab" / "engine" / "model" / "hertz.py"
     text = hertz.read_text()
     assert "f_el = (4.0 / 3.0) * e_star * sq * xi" in text
     hertz.write_text(

@@ -10,7 +10,9 @@ from ..analysis.stored import TauMemo, point_products
 from ..io.results_io import write_sweep_h5
 
 
-def write_results(path, points, attrs: dict | None = None, labels: dict | None = None, memo: TauMemo | None = None) -> str:
+def write_results(
+    path, points, attrs: dict | None = None, labels: dict | None = None, memo: TauMemo | None = None
+) -> str:
     """Write the sweep ``points`` (PointData, or ``(H, v0, [RealisationResult])`` triples) to
     ``path`` atomically with their analysis; ``attrs``, ``labels`` as for
     :func:`~fraglab.engine.io.results_io.write_sweep_h5`; ``memo``: a
