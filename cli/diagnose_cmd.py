@@ -38,7 +38,6 @@ def _one(task):
 
 
 def cmd_diagnose(args) -> int:
-    args.scheduler = None  # local processes only (run_refusing's question)
     return run_refusing(args, lambda: _diagnose(args))
 
 

@@ -76,7 +76,7 @@ def run_refusing(args, run):
         print(f"fraglab: error: {exc}", file=sys.stderr)
         return 2
     except (ImportError, OSError) as exc:
-        if not args.scheduler:
+        if not getattr(args, "scheduler", None):  # a command without --scheduler: not the cluster's
             raise
         # no dask installed, or no scheduler answering at the address
         print(f"fraglab: error: --scheduler {args.scheduler}: {exc}", file=sys.stderr)

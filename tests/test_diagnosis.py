@@ -59,7 +59,6 @@ def test_the_rings_add_up_to_the_realisations_ledger_and_change_no_bit():
         assert getattr(result, name) == getattr(plain, name)
     s = summarise(series)
     e = s["E_imp"]
-    assert e == pytest.approx(plain.e_imp, rel=1e-12)
     booked = {key: sum(s["final"][key]) * e for key in LEDGER}
     assert booked["W_contact_normal"] == pytest.approx(plain.e_contact_normal, rel=1e-9)
     assert booked["W_contact_friction"] == pytest.approx(plain.e_contact_friction, rel=1e-9)

@@ -57,8 +57,8 @@ class RingSeries:
     ring: float
     edges: np.ndarray
     spheres: np.ndarray
-    e_imp: float
-    v_imp: float
+    e_imp: float = 0.0  # the realisation's, set when it has run
+    v_imp: float = 0.0  # v0 c
     t: list = field(default_factory=list)
     values: list = field(default_factory=list)
 
@@ -86,14 +86,8 @@ class _Reader:
         self.beam_ring = np.minimum((r_beam / self.ring).astype(np.int64), n - 1)
         self.moving = np.ones(r.size, bool)
         self.moving[group] = False
-        v = sim.p.vel[group]
-        e_imp = 0.5 * float((sim.p.mass[group] * (v**2).sum(axis=1)).sum())
         self.series = RingSeries(
-            ring=self.ring,
-            edges=np.arange(n + 1) * self.ring,
-            spheres=np.bincount(self.sphere_ring, minlength=n),
-            e_imp=e_imp,
-            v_imp=float(np.sqrt((v[0] ** 2).sum())),
+            ring=self.ring, edges=np.arange(n + 1) * self.ring, spheres=np.bincount(self.sphere_ring, minlength=n)
         )
 
     def __call__(self, sim, pos0, final):
@@ -141,8 +135,10 @@ def diagnose(spec: RealisationSpec, ring: float = 1.0, every: int = 50) -> tuple
         raise ValueError(f"every = {every!r}: must be an integer >= 1 (steps)")
     reader = _Reader(spec, float(ring))
     result = run_realisation(spec, snapshot=reader, snapshot_every=every, tally_contacts=True)
-    assert reader.series is not None  # the first snapshot is at t = 0
-    return result, reader.series
+    series = reader.series
+    assert series is not None  # the first snapshot is at t = 0
+    series.e_imp, series.v_imp = result.e_imp, spec.impact.v0 * result.sound_speed
+    return result, series
 
 
 def summarise(series: RingSeries) -> dict:
