@@ -91,11 +91,11 @@ class Settings:
     #: is being made (202 "exporting"; the summary a 503 with Retry-After).
     export_wait_s: float = _knob(10.0)
     #: the kinds of task a worker claims: "all", or some of realisation, export, summary,
-    #: picture (comma-separated; e.g. a worker that only makes the API's files).
+    #: picture, figure (comma-separated; e.g. a worker that only makes the API's files).
     task_kinds: str = _knob(
         "all",
         "--kinds",
-        "kinds of task this worker claims: all, or a comma-separated list of realisation, export, summary, picture",
+        "kinds of task this worker claims: all, or a comma-separated list of realisation, export, summary, picture, figure",
     )
     #: niceness of worker processes: the API (and the transactions it waits for) keeps
     #: the CPU when workers saturate every core.  0 = same priority as the API.

@@ -51,7 +51,7 @@ OPEN_STATES = (QUEUED, RUNNING)
 
 
 class TaskKind(enum.StrEnum):
-    """What a task does: the values stored in ``tasks.kind`` (schema version 6).  A realisation
+    """What a task does: the values stored in ``tasks.kind`` (schema versions 6 and 7).  A realisation
     belongs to a sweep and counts in its counters; the other kinds (jobs) make a file from the
     store for the API (:mod:`fraglab.service.jobs`), one task per file (``tasks.job_key``)."""
 
@@ -59,9 +59,11 @@ class TaskKind(enum.StrEnum):
     EXPORT = "export"  # a sweep's HDF5 file
     SUMMARY = "summary"  # a sweep's analysis table (the bootstrap errors)
     PICTURE = "picture"  # a stored realisation's pictures, by running it again
+    FIGURE = "figure"  # a sweep's figure for the web page (schema version 7)
 
 
 TASK_KINDS = tuple(TaskKind)
+_V6_KINDS = (TaskKind.REALISATION, TaskKind.EXPORT, TaskKind.SUMMARY, TaskKind.PICTURE)  # version 6's CHECK
 JOB_KINDS = tuple(k for k in TaskKind if k != TaskKind.REALISATION)
 
 
@@ -111,7 +113,7 @@ def _counter_expr(state: str) -> str:
 
 
 #: the triggers that keep a sweep's ``n_<state>`` counters (a task without a sweep, a job,
-#: counts nowhere); made in version 1, again in version 6 (its tasks table is rebuilt)
+#: counts nowhere); made in version 1, again in versions 6 and 7 (their tasks table is rebuilt)
 _COUNT_TRIGGERS = f"""
     CREATE TRIGGER tasks_insert_count AFTER INSERT ON tasks BEGIN
         UPDATE sweeps SET
@@ -132,13 +134,56 @@ _COUNT_TRIGGERS = f"""
     END;
 """
 
-#: the tasks table's indexes (made in version 1, again in version 6)
+#: the tasks table's indexes (made in version 1, again in versions 6 and 7)
 _TASK_INDEXES = """
     CREATE INDEX tasks_claim ON tasks (status, priority DESC, id);
     CREATE INDEX tasks_sweep ON tasks (sweep_id, status, finished_at);
     CREATE INDEX tasks_hash ON tasks (spec_hash, status);
     CREATE INDEX tasks_lease ON tasks (status, lease_expires_at);
 """
+
+
+def _tasks_table(name: str, kinds) -> str:
+    """The tasks table of version 6 on (made in version 6, made again in version 7 for its
+    kind CHECK): ``kinds`` are the kinds its CHECK allows."""
+    return f"""
+    CREATE TABLE {name} (
+        id               INTEGER PRIMARY KEY AUTOINCREMENT,
+        kind             TEXT NOT NULL DEFAULT '{TaskKind.REALISATION}'
+                         CHECK (kind IN {sql_list(kinds)}),
+        sweep_id         TEXT REFERENCES sweeps(id) ON DELETE CASCADE,
+        h                REAL,
+        v0               REAL,
+        realisation      INTEGER,
+        seed             INTEGER,
+        spec_hash        TEXT,                        -- a realisation's (also a picture's)
+        job_key          TEXT UNIQUE,                 -- a job: the file it makes
+        args_json        TEXT,                        -- a job: its input
+        status           TEXT NOT NULL DEFAULT 'queued'
+                         CHECK (status IN {sql_list(TASK_STATES)}),
+        priority         INTEGER NOT NULL DEFAULT 0,
+        attempts         INTEGER NOT NULL DEFAULT 0,
+        max_attempts     INTEGER NOT NULL DEFAULT 3,
+        run_after        REAL NOT NULL DEFAULT 0,
+        lease_owner      TEXT,
+        lease_expires_at REAL,
+        heartbeat_at     REAL,
+        cancel_requested INTEGER NOT NULL DEFAULT 0,
+        from_store       INTEGER NOT NULL DEFAULT 0,
+        progress_json    TEXT,
+        error            TEXT,
+        created_at       REAL NOT NULL,
+        started_at       REAL,
+        finished_at      REAL,
+        UNIQUE (sweep_id, h, v0, realisation),
+        CHECK (CASE WHEN kind = '{TaskKind.REALISATION}'
+               THEN sweep_id IS NOT NULL AND h IS NOT NULL AND v0 IS NOT NULL AND realisation IS NOT NULL
+                    AND seed IS NOT NULL AND spec_hash IS NOT NULL AND job_key IS NULL
+               ELSE sweep_id IS NULL AND h IS NULL AND v0 IS NULL AND realisation IS NULL AND seed IS NULL
+                    AND job_key IS NOT NULL END)
+    );
+"""
+
 
 MIGRATIONS: list[str] = [
     # ---- version 1 -------------------------------------------------------------
@@ -285,41 +330,7 @@ MIGRATIONS: list[str] = [
     # job_key names the file it makes (one task per file), args_json holds its input.  The table
     # is rebuilt (SQLite cannot relax NOT NULL), its rows, ids, indexes and triggers kept.
     f"""
-    CREATE TABLE tasks_v6 (
-        id               INTEGER PRIMARY KEY AUTOINCREMENT,
-        kind             TEXT NOT NULL DEFAULT '{TaskKind.REALISATION}'
-                         CHECK (kind IN {sql_list(TASK_KINDS)}),
-        sweep_id         TEXT REFERENCES sweeps(id) ON DELETE CASCADE,
-        h                REAL,
-        v0               REAL,
-        realisation      INTEGER,
-        seed             INTEGER,
-        spec_hash        TEXT,                        -- a realisation's (also a picture's)
-        job_key          TEXT UNIQUE,                 -- a job: the file it makes
-        args_json        TEXT,                        -- a job: its input
-        status           TEXT NOT NULL DEFAULT 'queued'
-                         CHECK (status IN {sql_list(TASK_STATES)}),
-        priority         INTEGER NOT NULL DEFAULT 0,
-        attempts         INTEGER NOT NULL DEFAULT 0,
-        max_attempts     INTEGER NOT NULL DEFAULT 3,
-        run_after        REAL NOT NULL DEFAULT 0,
-        lease_owner      TEXT,
-        lease_expires_at REAL,
-        heartbeat_at     REAL,
-        cancel_requested INTEGER NOT NULL DEFAULT 0,
-        from_store       INTEGER NOT NULL DEFAULT 0,
-        progress_json    TEXT,
-        error            TEXT,
-        created_at       REAL NOT NULL,
-        started_at       REAL,
-        finished_at      REAL,
-        UNIQUE (sweep_id, h, v0, realisation),
-        CHECK (CASE WHEN kind = '{TaskKind.REALISATION}'
-               THEN sweep_id IS NOT NULL AND h IS NOT NULL AND v0 IS NOT NULL AND realisation IS NOT NULL
-                    AND seed IS NOT NULL AND spec_hash IS NOT NULL AND job_key IS NULL
-               ELSE sweep_id IS NULL AND h IS NULL AND v0 IS NULL AND realisation IS NULL AND seed IS NULL
-                    AND job_key IS NOT NULL END)
-    );
+    {_tasks_table("tasks_v6", _V6_KINDS)}
     INSERT INTO tasks_v6 (id, sweep_id, h, v0, realisation, seed, spec_hash, status, priority, attempts,
                           max_attempts, run_after, lease_owner, lease_expires_at, heartbeat_at, cancel_requested,
                           from_store, progress_json, error, created_at, started_at, finished_at)
@@ -328,6 +339,26 @@ MIGRATIONS: list[str] = [
                from_store, progress_json, error, created_at, started_at, finished_at FROM tasks;
     DROP TABLE tasks;
     ALTER TABLE tasks_v6 RENAME TO tasks;
+    {_TASK_INDEXES}
+    CREATE INDEX tasks_kind ON tasks (kind, status);
+    {_COUNT_TRIGGERS}
+    """,
+    # ---- version 7: a figure of a sweep is a job too ---------------------------------------
+    # The kind CHECK allows 'figure'; SQLite cannot change a CHECK, so the table is rebuilt, its
+    # rows, ids (and the ids' sequence: no id of a deleted job is given again), indexes and
+    # triggers kept.
+    f"""
+    {_tasks_table("tasks_v7", TASK_KINDS)}
+    INSERT INTO tasks_v7 (id, kind, sweep_id, h, v0, realisation, seed, spec_hash, job_key, args_json, status,
+                          priority, attempts, max_attempts, run_after, lease_owner, lease_expires_at, heartbeat_at,
+                          cancel_requested, from_store, progress_json, error, created_at, started_at, finished_at)
+        SELECT id, kind, sweep_id, h, v0, realisation, seed, spec_hash, job_key, args_json, status,
+               priority, attempts, max_attempts, run_after, lease_owner, lease_expires_at, heartbeat_at,
+               cancel_requested, from_store, progress_json, error, created_at, started_at, finished_at FROM tasks;
+    DELETE FROM sqlite_sequence WHERE name = 'tasks_v7';
+    INSERT INTO sqlite_sequence (name, seq) SELECT 'tasks_v7', seq FROM sqlite_sequence WHERE name = 'tasks';
+    DROP TABLE tasks;
+    ALTER TABLE tasks_v7 RENAME TO tasks;
     {_TASK_INDEXES}
     CREATE INDEX tasks_kind ON tasks (kind, status);
     {_COUNT_TRIGGERS}

@@ -1,8 +1,8 @@
-"""The jobs: an export, a summary or a picture as a task, asked for by the API and run by a
+"""The jobs: an export, a summary, a picture or a sweep's figure as a task, asked for by the API and run by a
 worker through its executor like a realisation (leased, retried after a crash; the file
 written to a temporary name, then renamed).
 
-The API side (:func:`ask_export`, :func:`ask_summary`, :func:`ask_pictures`) names the file a
+The API side (:func:`ask_export`, :func:`ask_summary`, :func:`ask_pictures`, :func:`ask_figure`) names the file a
 job makes and asks the queue for the one task that makes it (:class:`fraglab.service.data.jobs.JobTable`);
 the worker side (:func:`work`) is the job's :data:`fraglab.service.executor.Work`.  The API
 process never runs one: it imports no kernel and no analysis for them.
@@ -19,11 +19,13 @@ from .data.views import SweepView
 from .db import TaskKind
 from .executor import Work
 from .export import export_path, export_sweep_h5, summary_path, write_summary
+from .figures import draw_figure, figure_path
 from .pictures import make_pictures
 from .queue import Queue
 
 #: at most this many jobs of a kind are queued or running (a request beyond is refused)
-MAX_PENDING = {TaskKind.EXPORT: 16, TaskKind.SUMMARY: 16, TaskKind.PICTURE: 8}
+#: (a sweep page of 6 thicknesses shows 19 figures)
+MAX_PENDING = {TaskKind.EXPORT: 16, TaskKind.SUMMARY: 16, TaskKind.PICTURE: 8, TaskKind.FIGURE: 48}
 
 
 def _ask(queue: Queue, kind: TaskKind, name: str, args: dict, **kw) -> Job:
@@ -40,6 +42,16 @@ def ask_summary(queue: Queue, data_dir: str | os.PathLike, view: SweepView) -> t
     """The cached analysis of the sweep in state ``view`` and the job that computes it."""
     target = summary_path(data_dir, view)
     return target, _ask(queue, TaskKind.SUMMARY, target.name, {"sweep_id": view.id, "target": target.name})
+
+
+def ask_figure(
+    queue: Queue, data_dir: str | os.PathLike, view: SweepView, kind: str, H: float | None
+) -> tuple[Path, Job]:
+    """The PNG of the figure ``kind`` (at ``H``) of the sweep in state ``view`` and the job that
+    draws it (a failed one is tried again after :data:`~fraglab.service.data.jobs.RETRY_FAILED_S`)."""
+    target = figure_path(data_dir, view, kind, H)
+    args = {"sweep_id": view.id, "kind": kind, "H": H, "target": target.name}
+    return target, _ask(queue, TaskKind.FIGURE, target.name, args)
 
 
 def ask_pictures(queue: Queue, spec, animate: bool, origin: str) -> Job:
@@ -64,4 +76,6 @@ def work(task: Task, queue: Queue, data_dir: str | os.PathLike) -> Work:
         return lambda progress: write_summary(queue, a["sweep_id"], exports / a["target"])
     if task.kind == TaskKind.PICTURE:
         return lambda progress: make_pictures(queue, data_dir, a, progress)
+    if task.kind == TaskKind.FIGURE:
+        return lambda progress: draw_figure(queue, a["sweep_id"], a["kind"], a["H"], exports / "figures" / a["target"])
     raise ValueError(f"task {task.id}: {task.kind} is not a job")

@@ -45,14 +45,14 @@ def synthetic_result(spec_hash: str, seed: int = 0, n_fragments: int = 3) -> Rea
 
 
 #: the kinds of task a job worker runs: the API's files, no realisation
-JOBS = "export,summary,picture"
+JOBS = "export,summary,picture,figure"
 #: export_wait_s of the apps whose requests wait for a job worker: the wait ends when the job
 #: does (this bound only keeps a broken test from hanging)
 JOB_WAIT_S = 300.0
 
 
 def run_jobs(data_dir, kinds: str = JOBS) -> int:
-    """Run the queued tasks of ``kinds`` (default the jobs: exports, summaries, pictures) of
+    """Run the queued tasks of ``kinds`` (default the jobs: exports, summaries, pictures, figures) of
     ``data_dir`` in this thread, as a worker does, until none is left; returns how many were done."""
     from fraglab.service.config import Settings
     from fraglab.service.worker import Worker
@@ -60,6 +60,18 @@ def run_jobs(data_dir, kinds: str = JOBS) -> int:
     w = Worker(Settings(data_dir=data_dir, task_kinds=kinds, poll_s=0.01), worker_id="test-jobs")
     w.run(idle_exit_s=0)
     return w.n_done
+
+
+def drawn(c, url: str, data_dir):
+    """GET the figure at ``url``: a 503 with Retry-After while no worker drew it, then (once a
+    worker ran the figure job) the PNG."""
+    r = c.get(url)
+    if r.status_code == 503:
+        assert "being drawn" in r.json()["message"] and r.headers["retry-after"] == "2", r.text
+        assert run_jobs(data_dir) == 1
+        r = c.get(url)
+    assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n", r.text
+    return r
 
 
 @contextlib.contextmanager

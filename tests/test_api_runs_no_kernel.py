@@ -1,6 +1,6 @@
 """The API process never runs a kernel or a bootstrap (issue 36 step 1): with the engine's entry
 points made to raise in this process, a worker process realises a sweep and makes its HDF5
-export, its summary and a realisation's pictures, which the API then serves."""
+export, its summary, its figures and a realisation's pictures, which the API then serves."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import fraglab.engine.analysis as analysis
 import fraglab.engine.analysis.critical as critical
 import fraglab.engine.analysis.summary as summary
 import fraglab.engine.figures.pictures as pictures
+import fraglab.engine.figures.standard as standard
 import fraglab.engine.io.results_io as results_io
 import fraglab.engine.run.realisation as realisation
 from fastapi.testclient import TestClient
@@ -42,6 +43,7 @@ def test_the_workers_compute_what_the_api_serves(tmp_path, monkeypatch):
         (summary, "sweep_summary"),
         (critical, "bootstrap_means"),
         (results_io, "write_sweep_h5"),
+        (standard, "make_figure"),
     ]:
         monkeypatch.setattr(module, name, forbidden)
     settings = Settings(data_dir=tmp_path, export_wait_s=0.0)
@@ -63,5 +65,11 @@ def test_the_workers_compute_what_the_api_serves(tmp_path, monkeypatch):
     body = c.get(f"{api}/summary").json()
     assert [p["realisations"] for p in body["summary"]["points"]] == [2]
     assert "<M2/M1> [m_p]" in html.unescape(c.get(f"/sweeps/{sid}").text)
+    figures = re.findall(r'<img src="([^"]+)"', html.unescape(c.get(f"/sweeps/{sid}").text))
+    assert len(figures) == 4  # moments, and massdist, subsets and collapse at H = 3
+    r = c.get(figures[0])
+    assert r.status_code == 503 and "being drawn" in r.json()["message"] and r.headers["retry-after"] == "2"
+    worker_process(tmp_path, "figure")
+    assert c.get(figures[0]).content[:8] == b"\x89PNG\r\n\x1a\n"  # drawn by the worker
     imgs = [html.unescape(u) for u in re.findall(r'<img src="([^"]+)"', c.get(page_url).text)]
     assert len(imgs) == 3 and all(c.get(u).content[:8] == b"\x89PNG\r\n\x1a\n" for u in imgs)

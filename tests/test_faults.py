@@ -186,8 +186,11 @@ def kill_during_export(lab: Lab, svc: LiveServer, sid: str, release: Releaser, t
     _wait(lambda: succeeded(lab, sid), WAIT_S, "a first result")
     old = lab.fetch_h5(sid, tmp_path / "old.h5")
     done = sum(p.n_realisations for p in read_sweep_h5(old)[0])
-    (cached,) = [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")]
-    old_sha = sha256(cached)
+    # older exports of the sweep may still be kept beside it (export.KEEP_OLD_S): the one
+    # served is the one whose bytes were fetched
+    before = {p: sha256(p) for p in (lab.data / "exports").glob(f"{sid}-*.h5")}
+    old_sha = sha256(old)
+    (cached,) = [p for p, h in before.items() if h == old_sha]
     release()  # one more result: a new export
     _wait(lambda: succeeded(lab, sid) > done, WAIT_S, "one more result")
     (lab.gate / "export-hold").touch()
@@ -197,7 +200,8 @@ def kill_during_export(lab: Lab, svc: LiveServer, sid: str, release: Releaser, t
     svc.kill(group=True)
     assert cached.exists() and export_is_valid(cached) and sha256(cached) == old_sha
     assert sha256(old) == old_sha and sum(p.n_realisations for p in read_sweep_h5(cached)[0]) == done
-    assert [p for p in (lab.data / "exports").glob(f"{sid}-*.h5")] == [cached]  # nothing half-written served
+    after = {p: sha256(p) for p in (lab.data / "exports").glob(f"{sid}-*.h5")}
+    assert after.items() <= before.items()  # nothing half-written served, no file changed
 
 
 def assert_each_stored_once(lab: Lab, sid: str, hashes: dict, tmp_path: Path) -> list:

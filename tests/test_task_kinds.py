@@ -100,6 +100,37 @@ def test_a_version_5_store_migrates_with_nothing_lost(tmp_path):
     q.close()
 
 
+def test_a_version_6_store_migrates_to_figure_jobs(tmp_path):
+    """Version 7 rebuilds the tasks table for its kind CHECK ('figure'): every row of every kind,
+    the ids' sequence and the counters' triggers are kept; a version-6 table refuses a figure."""
+    version_5_store(tmp_path)
+    conn = db.connect(db.db_path(tmp_path))
+    for stmt in db._split_sql(db.MIGRATIONS[5]):
+        conn.execute(stmt)
+    conn.execute("PRAGMA user_version = 6")
+    conn.execute(
+        "INSERT INTO tasks (id, kind, spec_hash, job_key, args_json, status, created_at)"
+        " VALUES (20, 'picture', 'hp', 'picture/p', '{\"a\": 1}', 'succeeded', 4.0)"
+    )
+    conn.execute("INSERT INTO tasks (kind, job_key, args_json, created_at) VALUES ('export', 'export/e', '{}', 5.0)")
+    conn.execute("DELETE FROM tasks WHERE id = 21")  # the highest id is gone; its number is spent
+    with pytest.raises(db.sqlite3.IntegrityError):  # version 6 knows no figure
+        conn.execute("INSERT INTO tasks (kind, job_key, created_at) VALUES ('figure', 'figure/f', 1)")
+    columns = "kind, job_key, args_json, " + TASK_COLUMNS
+    before = [tuple(r) for r in conn.execute(f"SELECT {columns} FROM tasks ORDER BY id")]
+    assert [r[0] for r in before] == ["realisation"] * 3 + ["picture"] and before[-1][3] == 20
+    conn.close()
+    q = Queue(tmp_path, clock=FakeClock())
+    assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION >= 7
+    assert [tuple(r) for r in q.conn.execute(f"SELECT {columns} FROM tasks ORDER BY id")] == before
+    figure = q.jobs.request(TaskKind.FIGURE, "figure/f", {"kind": "moments"}, max_pending=2)
+    assert figure.id == 22  # after the spent 21, never a deleted job's number
+    t = q.claim("w2", 30, (TaskKind.REALISATION,))
+    assert t is not None and t.id == 9
+    assert tuple(q.conn.execute("SELECT n_queued, n_running, n_succeeded FROM sweeps").fetchone()) == (0, 2, 1)
+    q.close()
+
+
 def test_a_job_is_one_task_per_file_and_bounded(tmp_path):
     clock = FakeClock()
     q = Queue(tmp_path, clock=clock)

@@ -27,7 +27,7 @@ from fraglab.service.auth import read_token
 from fraglab.service.db import TaskKind
 from fraglab.service.web.figures import alt_text
 
-from tests.service_helpers import job_worker, synthetic_result
+from tests.service_helpers import drawn, job_worker, synthetic_result
 from tests.test_web import make
 
 V0S = (0.05, 0.08, 0.11)  # all below the planted v_c = 0.2 c: <M2/M1> rises to the last v0
@@ -149,5 +149,5 @@ def test_what_older_code_cached_is_not_served(tmp_path):
     with job_worker(settings.data_dir):
         (t,) = c.get(f"/api/v1/sweeps/{view.id}/summary", headers=auth).json()["summary"]["thickness"]
     assert t["v_c"] is None and t["v_c_reason"]
-    png = c.get(f"/sweeps/{view.id}/figures/moments.png").content
-    assert png.startswith(b"\x89PNG") and b"old code" not in png
+    png = drawn(c, f"/sweeps/{view.id}/figures/moments.png", settings.data_dir).content
+    assert b"old code" not in png

@@ -12,16 +12,16 @@ import sqlite3
 from fastapi.testclient import TestClient
 from fraglab.engine.run.sweepgrid import SweepSpec
 from fraglab.engine.version import source_digest
+from fraglab.service import figures
 from fraglab.service.app import create_app
 from fraglab.service.auth import read_token
 from fraglab.service.config import Settings
 from fraglab.service.data.states import SWEEP_STATE_SQL, sweep_state
 from fraglab.service.db import TaskKind
 from fraglab.service.queue import Queue
-from fraglab.service.web import figures
 from fraglab.service.web.helpers import safe_next
 
-from tests.service_helpers import JOB_WAIT_S, run_jobs, synthetic_result
+from tests.service_helpers import JOB_WAIT_S, drawn, run_jobs, synthetic_result
 
 LOCAL = ("127.0.0.1", 50000)
 
@@ -270,7 +270,9 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     assert all(len(alt) > 40 for _, alt in imgs)
     url = html.unescape(imgs[0][0])
     r = c.get(url)
-    assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert r.status_code == 503  # the API draws nothing: a worker is asked to
+    assert c.get(url).status_code == 503 and run_jobs(settings.data_dir) == 1  # one job, asked twice
+    r = drawn(c, url, settings.data_dir)
     d = settings.data_dir / "exports" / "figures"
     digest = source_digest("figures")
     first = sorted(d.glob(f"{sid}-4-{digest}-moments.png"))
@@ -278,12 +280,34 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     mtime = first[0].stat().st_mtime_ns
     assert c.get(url).content == r.content and first[0].stat().st_mtime_ns == mtime  # served from the cache
     finish(q, 1, seed0=10)
-    assert c.get(url).status_code == 200
+    drawn(c, url, settings.data_dir)
     assert [p.name for p in d.glob(f"{sid}-*-moments.png")] == [f"{sid}-5-{digest}-moments.png"]
     assert c.get(f"/sweeps/{sid}/figures/massdist.png?H=7").status_code == 404
     assert c.get(f"/sweeps/{sid}/figures/nosuch.png").status_code == 404
     for kind in figures.KINDS:
-        assert c.get(f"/sweeps/{sid}/figures/{kind}.png?H=5").status_code == 200, kind
+        drawn(c, f"/sweeps/{sid}/figures/{kind}.png?H=5", settings.data_dir)
+
+
+def test_a_figure_that_cannot_be_drawn_says_why(tmp_path, monkeypatch):
+    """A figure job that fails (here: the plotting raises) is a 500 naming the error, and is
+    not asked for again at once (:data:`RETRY_FAILED_S`)."""
+    import fraglab.engine.figures.standard as standard
+
+    c, q, settings = make(tmp_path)
+    sid = tiny(q)
+    finish(q, 2)
+
+    def broken(*a, **k):
+        raise ValueError("no axes to draw on")
+
+    monkeypatch.setattr(standard, "make_figure", broken)
+    url = f"/sweeps/{sid}/figures/moments.png"
+    assert c.get(url).status_code == 503
+    run_jobs(settings.data_dir)
+    r = c.get(url)
+    assert r.status_code == 500 and "no axes to draw on" in r.text, r.text
+    (state,) = {r[0] for r in q.conn.execute("SELECT status FROM tasks WHERE kind = ?", (TaskKind.FIGURE,))}
+    assert state == "failed" and c.get(url).status_code == 500
 
 
 def test_login_next_stays_on_this_site():

@@ -1,77 +1,7 @@
-"""Figures of a sweep for the web pages: the plots of ``fraglab plot`` (engine/figures/standard.py),
-rendered on the server from the store and cached on disk until the sweep's result
-count or the figures' code changes (``<data>/exports/figures/<id>-<n results>-<digest>-<kind>[-H<H>].png``).
-
-Rendering is blocking (matplotlib): the pages call :func:`figure_png` from a thread of
-the pool, never on the event loop, and one lock serialises matplotlib (pyplot is not
-thread-safe).  A figure already cached is served without taking the lock.
-"""
+"""What the sweep page says about its figures (:mod:`fraglab.service.figures` names, draws and
+caches them): the ``alt`` text of each."""
 
 from __future__ import annotations
-
-import os
-import threading
-from pathlib import Path
-
-from fraglab.engine.version import source_digest
-
-from ..data.views import SweepView
-from ..export import exports_dir
-
-#: kind -> (title, drawn per thickness)
-KINDS = {
-    "moments": ("<M2/M1> against v0, per H, with v_c", False),
-    "massdist": ("p(m) per v0", True),
-    "subsets": ("bulk / surface / spanning subsets", True),
-    "collapse": ("velocity collapse", True),
-}
-MAX_H_FIGURES = 6  # per-H figures for at most this many thicknesses
-DPI = 100  # legends at 7.5 pt stay readable (engine.figures.style.LEGEND_FS)
-
-_render_lock = threading.Lock()
-
-
-class NoResults(LookupError):
-    """The sweep has no result yet: nothing to draw."""
-
-
-def _h_tag(H: float | None) -> str:
-    return "" if H is None else f"-H{H:g}"
-
-
-def figure_path(data_dir, view: SweepView, kind: str, H: float | None) -> Path:
-    """The cached PNG, per result count and per digest of the figures' code (a figure drawn by
-    other code is never served)."""
-    d = exports_dir(data_dir) / "figures"
-    d.mkdir(exist_ok=True)
-    return d / f"{view.id}-{view.counts.succeeded}-{source_digest('figures')}-{kind}{_h_tag(H)}.png"
-
-
-def figure_png(queue, data_dir, view: SweepView, kind: str, H: float | None) -> Path:
-    """Path of the PNG of ``kind`` for the sweep in state ``view`` (rendered if needed)."""
-    path = figure_path(data_dir, view, kind, H)
-    if path.exists():
-        return path
-    if view.counts.succeeded == 0:
-        raise NoResults(f"sweep {view.id} has no result yet")
-    with _render_lock:
-        if path.exists():
-            return path
-        from fraglab.engine.analysis.point import as_points
-        from fraglab.engine.figures.standard import make_figure
-
-        points = as_points([(h, v, res) for h, v, res in queue.sweep_points(view.id) if res])
-        if not points:
-            raise NoResults(f"sweep {view.id} has no result yet")
-        fig = make_figure(kind, points, H=H)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-        fig.savefig(tmp, dpi=DPI, format="png", bbox_inches="tight")
-        os.replace(tmp, path)
-        # older counts of this figure are stale now
-        for old in path.parent.glob(f"{view.id}-*-{kind}{_h_tag(H)}.png"):
-            if old != path:
-                old.unlink(missing_ok=True)
-    return path
 
 
 def alt_text(kind: str, H: float | None, Hs: list[float], v0s: list[float], thickness: list[dict]) -> str:

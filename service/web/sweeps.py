@@ -4,7 +4,8 @@ and the cancel and delete forms::
     GET  /                       sweeps: state filter, name search, paging, live progress
     GET  /sweeps/{id}            one sweep: grid by progress, analysis table, figures,
                                  downloads, failed tasks, cancel
-    GET  /sweeps/{id}/figures/{kind}.png[?H=]   a figure (cached until the result count changes)
+    GET  /sweeps/{id}/figures/{kind}.png[?H=]   a figure (drawn by a worker, cached until the result
+                                 count changes; 503 with Retry-After while it is drawn)
     POST /sweeps/{id}/cancel     cancel (login + CSRF)
     POST /sweeps/{id}/delete     delete a finished sweep (login + CSRF; owner or admin)
 """
@@ -19,18 +20,20 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse
 from starlette.concurrency import run_in_threadpool
 
+from .. import figures as sweep_figures
 from ..data.states import CANCELLABLE, TERMINAL
 from ..data.views import SweepView
 from ..deps import TOKEN_COOKIE, Readable, Services, Svc
 from ..export import read_summary, summary_path
-from ..jobs import ask_summary
+from ..jobs import ask_figure, ask_summary
 from ..queue import JobRefused, SweepBusy
 from ..schemas import error_response
 from ..writes import may_cancel
-from . import figures
+from .figures import alt_text
 from .pages import FILE_HEADERS, NEED_READ, NEED_READ_FILE, STATES, Form, PageDep, Pages, text
 
 PAGE_SIZE = 25
+FIGURE_RETRY_S = 2  # a figure being drawn: the page asks again after this many seconds
 MAX_PAGE = 1_000_000
 
 router = APIRouter(include_in_schema=False)
@@ -97,8 +100,8 @@ def _figure_list(view: SweepView, summ: dict) -> list[dict]:
     Hs = sorted({p["H"] for p in pts})
     thickness = summ.get("thickness", [])
     out = []
-    for kind, (title, per_h) in figures.KINDS.items():
-        for H in Hs[: figures.MAX_H_FIGURES] if per_h else [None]:
+    for kind, (title, per_h) in sweep_figures.KINDS.items():
+        for H in Hs[: sweep_figures.MAX_H_FIGURES] if per_h else [None]:
             v0s = sorted({p["v0"] for p in pts if H is None or p["H"] == H})
             query = {"n": n} if H is None else {"H": f"{H:g}", "n": n}
             out.append(
@@ -107,7 +110,7 @@ def _figure_list(view: SweepView, summ: dict) -> list[dict]:
                     "H": H,
                     "title": title + (f", H = {H:g} <d>" if H is not None else ""),
                     "url": f"/sweeps/{view.id}/figures/{kind}.png?" + urllib.parse.urlencode(query),
-                    "alt": figures.alt_text(kind, H, Hs, v0s, thickness),
+                    "alt": alt_text(kind, H, Hs, v0s, thickness),
                 }
             )
     return out
@@ -170,10 +173,11 @@ async def figure(readable: Readable, svc: Svc, sweep_id: str, kind: str, H: floa
 
 
 def _figure(svc: Services, sweep_id: str, kind: str, H: float | None):
+    """The cached PNG, or a 503 with ``Retry-After`` while a worker draws it (a figure job)."""
     view = svc.queue.get_sweep(sweep_id, detail=False)
-    if view is None or kind not in figures.KINDS:
+    if view is None or kind not in sweep_figures.KINDS:
         return text("no such figure", 404)
-    if figures.KINDS[kind][1]:  # drawn per thickness
+    if sweep_figures.KINDS[kind][1]:  # drawn per thickness
         Hs = [float(h) for h in view.spec["thicknesses"]]
         if H is None:
             H = min(Hs)
@@ -183,18 +187,23 @@ def _figure(svc: Services, sweep_id: str, kind: str, H: float | None):
         H = None
     if view.n_results > svc.settings.max_export_results:
         return text("too many results to draw here: download the HDF5 file", 413)
+    if view.counts.succeeded == 0:
+        return text(f"sweep {view.id} has no result yet", 404)
     data_dir = svc.settings.data_dir
     try:
-        path = figures.figure_png(svc.queue, data_dir, view, kind, H)
-    except figures.NoResults as e:
-        return text(str(e), 404)
+        path = sweep_figures.figure_path(data_dir, view, kind, H)
+        if path.exists():
+            return FileResponse(path, media_type="image/png", headers=FILE_HEADERS)
+        _, job = ask_figure(svc.queue, data_dir, view, kind, H)
+    except JobRefused as e:
+        return error_response(503, str(e), {"Retry-After": str(FIGURE_RETRY_S)})
     except OSError as e:  # a full disk, an unusable exports/: the storage, in the API's JSON shape
         return error_response(
             503, f"storage error: the figure cannot be written to {data_dir}/exports/figures: {e.strerror or e}"
         )
-    except Exception as e:  # noqa: BLE001 - a figure that cannot be drawn is a message, not a crash
-        return text(f"figure failed: {type(e).__name__}: {e}", 500)
-    return FileResponse(path, media_type="image/png", headers=FILE_HEADERS)
+    if job.open:
+        return error_response(503, "the figure is being drawn by a worker", {"Retry-After": str(FIGURE_RETRY_S)})
+    return text(f"figure failed: {job.error or 'not drawn'}", 500)
 
 
 _GERUND = {"cancel": "Cancelling", "delete": "Deleting"}

@@ -62,6 +62,24 @@
     setTimeout(tick, EVERY);
   }
 
+  // A sweep's figure is drawn by a worker: until it is there its URL answers 503 with
+  // Retry-After, and the image asks again (at most FIGURE_TRIES times, FIGURE_EVERY ms apart).
+  // Error events do not bubble: they are caught on the way down.
+  var FIGURE_EVERY = 2000, FIGURE_TRIES = 300;
+  function retryFigure(ev) {
+    var img = ev.target;
+    if (!img || img.tagName !== "IMG" || !img.closest(".figures")) { return; }
+    var tries = Number(img.getAttribute("data-tries") || 0) + 1;
+    if (tries > FIGURE_TRIES) { return; }
+    img.setAttribute("data-tries", String(tries));
+    setTimeout(function () {
+      var u = new URL(img.src, document.baseURI);
+      u.searchParams.set("try", String(tries));
+      img.src = u.toString();
+    }, FIGURE_EVERY);
+  }
+  document.addEventListener("error", retryFigure, true);
+
   function start() {
     var els = document.querySelectorAll("[data-live]");
     for (var i = 0; i < els.length; i++) { poll(els[i]); }

@@ -1,0 +1,63 @@
+"""The figures of a sweep on its web page: the plots of ``fraglab plot``
+(engine/figures/standard.py), each drawn by a worker as a figure job
+(:func:`fraglab.service.jobs.ask_figure`) and cached on disk until the sweep's result count or
+the figures' code changes (``<data>/exports/figures/<id>-<n results>-<digest>-<kind>[-H<H>].png``).
+
+The API only names the file (:func:`figure_path`) and serves it once it is there; the worker
+draws it (:func:`draw_figure`, matplotlib, the analysis' fits): the API process never runs one.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from fraglab.engine.version import source_digest
+
+from .data.views import SweepView
+from .export import exports_dir
+
+#: kind -> (title, drawn per thickness)
+KINDS = {
+    "moments": ("<M2/M1> against v0, per H, with v_c", False),
+    "massdist": ("p(m) per v0", True),
+    "subsets": ("bulk / surface / spanning subsets", True),
+    "collapse": ("velocity collapse", True),
+}
+MAX_H_FIGURES = 6  # per-H figures for at most this many thicknesses
+DPI = 100  # legends at 7.5 pt stay readable (engine.figures.style.LEGEND_FS)
+
+
+class NoResults(LookupError):
+    """The sweep has no result yet: nothing to draw."""
+
+
+def _h_tag(H: float | None) -> str:
+    return "" if H is None else f"-H{H:g}"
+
+
+def figure_path(data_dir, view: SweepView, kind: str, H: float | None) -> Path:
+    """The cached PNG, per result count and per digest of the figures' code (a figure drawn by
+    other code is never served)."""
+    d = exports_dir(data_dir) / "figures"
+    d.mkdir(exist_ok=True)
+    return d / f"{view.id}-{view.counts.succeeded}-{source_digest('figures')}-{kind}{_h_tag(H)}.png"
+
+
+def draw_figure(queue, sweep_id: str, kind: str, H: float | None, target: Path) -> None:
+    """Draw the figure ``kind`` (at thickness ``H``) of the sweep's stored results to ``target``
+    (written to a temporary name, then renamed) and remove the older counts of that figure.
+    Blocking: a worker runs it (a figure job), never the API."""
+    from fraglab.engine.analysis.point import as_points
+    from fraglab.engine.figures.standard import make_figure
+
+    points = as_points([(h, v, res) for h, v, res in queue.sweep_points(sweep_id) or [] if res])
+    if not points:
+        raise NoResults(f"sweep {sweep_id} has no result yet")
+    fig = make_figure(kind, points, H=H)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    fig.savefig(tmp, dpi=DPI, format="png", bbox_inches="tight")
+    os.replace(tmp, target)
+    for old in target.parent.glob(f"{sweep_id}-*-{kind}{_h_tag(H)}.png"):  # older counts are stale now
+        if old != target:
+            old.unlink(missing_ok=True)
