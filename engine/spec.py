@@ -132,6 +132,10 @@ class SampleSpec:
         _check(_finite(self.l_cut) and 1.0 <= self.l_cut <= 3.0, "sample.l_cut", self.l_cut, "in [1, 3] <d>")
 
 
+#: the tangential contact laws of MaterialSpec.friction (docs/model.md 5.4)
+FRICTION_LAWS = ("viscous", "spring")
+
+
 @dataclass(frozen=True)
 class MaterialSpec:
     """Material constants in units of E_b, rho_p, <d> (docs/model.md 1.2).
@@ -147,6 +151,10 @@ class MaterialSpec:
     that replace broken beams.  Otherwise a broken pair inside an intact fragment
     pushes against it for ever, a self-stress that the relaxation criterion
     E_el < 1e-4 E_imp cannot get below.  False gives the plain Hertz overlap.
+    ``friction`` (docs/model.md 5.4): ``"viscous"`` (default) the viscous-Coulomb force
+    min(gamma_t m_eff |v_t|, mu F_n) against v_t, no tangential spring; ``"spring"`` a
+    Hertz-Mindlin tangential spring with the contact's history (stiffness k_t = 2 (1 - nu_p)
+    / (2 - nu_p) k_n, a dashpot of damping ratio zeta_n, Coulomb cap mu F_n), gamma_t unused.
     """
 
     E_b: float = 1.0
@@ -163,6 +171,7 @@ class MaterialSpec:
     rb_scale: float = 1.0
     tension_only: bool = True
     rest_contact: bool = True
+    friction: str = "viscous"
 
     @property
     def G_b(self) -> float:
@@ -197,6 +206,15 @@ class MaterialSpec:
         )
         _check(isinstance(self.tension_only, bool), "material.tension_only", self.tension_only, "true or false")
         _check(isinstance(self.rest_contact, bool), "material.rest_contact", self.rest_contact, "true or false")
+        _check(self.friction in FRICTION_LAWS, "material.friction", self.friction, "'viscous' or 'spring'")
+
+    def hashed(self) -> dict:
+        """The fields that can change a result: ``friction`` only when it is not the default
+        (a field added with the law it selects must not change the keys stored before it)."""
+        d = dataclasses.asdict(self)
+        if self.friction == "viscous":
+            del d["friction"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -406,8 +424,9 @@ class RealisationSpec:
         return cls(seed=int(d.get("seed", 0)), **parts).validate()
 
     def canonical_json(self) -> str:
-        """The spec as hashed: every field, the impact's as ``ImpactSpec.hashed`` gives them."""
-        d = {**self.to_dict(), "impact": self.impact.hashed()}
+        """The spec as hashed: every field, the material's and the impact's as their ``hashed``
+        gives them."""
+        d = {**self.to_dict(), "material": self.material.hashed(), "impact": self.impact.hashed()}
         return json.dumps({"model_version": MODEL_VERSION, "spec": d}, sort_keys=True, separators=(",", ":"))
 
     def spec_hash(self) -> str:

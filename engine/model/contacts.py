@@ -13,7 +13,8 @@ import math
 from numba import njit
 
 from .beam_block import rest_length
-from .hertz import pair_contact
+from .hertz import pair_contact, pair_contact_spring
+from .neighbours import SHEAR_U
 from .state import SINK_FRICTION, SINK_NORMAL, TALLY_FRICTION, TALLY_NORMAL, TALLY_SLIDING, TALLY_TOUCHING
 
 
@@ -43,12 +44,37 @@ def _tally_pair(tally, i, j, prm, p_n, p_t, fn, ftx, fty, ftz):
         tally[p, TALLY_SLIDING] += sliding
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _apply_pair(force, torque, i, j, Ri, Rj, n, f, ft):
+    """Add the contact force ``f`` on j (and -f on i) and the torques -R n x F_t on both."""
+    nx, ny, nz = n
+    fx, fy, fz = f
+    ftx, fty, ftz = ft
+    force[j, 0] += fx
+    force[j, 1] += fy
+    force[j, 2] += fz
+    force[i, 0] -= fx
+    force[i, 1] -= fy
+    force[i, 2] -= fz
+    cx = ny * ftz - nz * fty
+    cy = nz * ftx - nx * ftz
+    cz = nx * fty - ny * ftx
+    torque[i, 0] -= Ri * cx
+    torque[i, 1] -= Ri * cy
+    torque[i, 2] -= Ri * cz
+    torque[j, 0] -= Rj * cx
+    torque[j, 1] -= Rj * cy
+    torque[j, 2] -= Rj * cz
+
+
 @njit(cache=True, error_model="numpy")
 def contact_pass(P, B, C, prm, sinks):
     """Add Hertz contact forces of the touching pairs of the list C with no intact beam to
     P.force and P.torque (serial, in list order); add the energy their damping and friction
     dissipate in this step to ``sinks``; return their elastic energy, sum of
-    (8/15) E* sqrt(R_eff) xi^(5/2) in list order (docs/model.md 5, 9.5).
+    (8/15) E* sqrt(R_eff) xi^(5/2) in list order (docs/model.md 5, 9.5), with the tangential
+    springs' where the pairs carry one (``C.shear`` has rows: friction ``"spring"``; a pair
+    that stops touching drops its spring, whose energy is booked as friction).
 
     With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0): the
     overlap it had in the stress-free reference state is not a contact (see
@@ -66,6 +92,8 @@ def contact_pass(P, B, C, prm, sinks):
     intact = B.intact
     blocked = B.blocked
     rest_contact = prm.rest_contact
+    shear = C.shear
+    spring = shear.shape[0] > 0
     tally = P.contact_tally
     if tally.shape[0]:
         for p in range(tally.shape[0]):
@@ -86,6 +114,9 @@ def contact_pass(P, B, C, prm, sinks):
         dz = pos[j, 2] - pos[i, 2]
         d2 = dx * dx + dy * dy + dz * dz
         if d2 >= rs * rs:
+            if spring and shear[k, SHEAR_U] != 0.0:  # the contact opened: its spring lets go
+                w_t += shear[k, SHEAR_U] / prm.dt
+                shear[k, :] = 0.0
             continue
         dist = math.sqrt(d2)
         nx = dx / dist
@@ -102,30 +133,20 @@ def contact_pass(P, B, C, prm, sinks):
         vcz = vel[j, 2] - vel[i, 2] - (wx * ny - wy * nx)
         r_eff = Ri * Rj / (Ri + Rj)
         m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
-        fx, fy, fz, ftx, fty, ftz, p_n, p_t, u = pair_contact(
-            rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm
-        )
+        if spring:
+            fx, fy, fz, ftx, fty, ftz, p_n, p_t, u = pair_contact_spring(
+                rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm, shear, k
+            )
+        else:
+            fx, fy, fz, ftx, fty, ftz, p_n, p_t, u = pair_contact(
+                rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm
+            )
         w_n += p_n
         w_t += p_t
         e_el += u
         if tally.shape[0]:
             _tally_pair(tally, i, j, prm, p_n, p_t, (fx - ftx) * nx + (fy - fty) * ny + (fz - ftz) * nz, ftx, fty, ftz)
-        force[j, 0] += fx
-        force[j, 1] += fy
-        force[j, 2] += fz
-        force[i, 0] -= fx
-        force[i, 1] -= fy
-        force[i, 2] -= fz
-        # torques -R n x F_t on both
-        cx = ny * ftz - nz * fty
-        cy = nz * ftx - nx * ftz
-        cz = nx * fty - ny * ftx
-        torque[i, 0] -= Ri * cx
-        torque[i, 1] -= Ri * cy
-        torque[i, 2] -= Ri * cz
-        torque[j, 0] -= Rj * cx
-        torque[j, 1] -= Rj * cy
-        torque[j, 2] -= Rj * cz
+        _apply_pair(force, torque, i, j, Ri, Rj, (nx, ny, nz), (fx, fy, fz), (ftx, fty, ftz))
     sinks[SINK_NORMAL] += prm.dt * w_n
     sinks[SINK_FRICTION] += prm.dt * w_t
     return e_el

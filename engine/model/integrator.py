@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from .forces import FREE, Environment, force_pass
-from .neighbours import PairList, build_pairs, max_displacement_sq
+from .neighbours import PairList, build_pairs, carry_shear, max_displacement_sq
 from .relaxation import damp_fragment_frame, fragment_groups, no_groups
 from .rigid import quat_to_rot, rotate_quat
 from .state import SINK_RELAX, BeamState, PairState, ParticleState, StepParams, pair_state
@@ -85,13 +85,26 @@ def _kick_drift(P, h, dt, decay):
 
 @njit(cache=True, error_model="numpy")
 def _refresh_pairs(P, C, prm):
-    """Rebuild the pair list if a particle moved more than skin/2 since its last build; False if
-    the list outgrew its capacity (the caller reallocates)."""
+    """Rebuild the pair list if a particle moved more than skin/2 since its last build, carrying
+    the pairs' tangential histories where they have one; False if the list outgrew its capacity
+    (then the old list is put back, for the caller to reallocate and rebuild)."""
     if max_displacement_sq(P.pos, C.pos_ref) <= prm.half_skin_sq:
         return True
+    shear = C.shear.shape[0] > 0
+    k = C.meta[0] if shear else 0  # the old list, kept where the pairs have a history
+    old_i = C.pair_i[:k].copy()
+    old_j = C.pair_j[:k].copy()
+    old_beam = C.pair_beam[:k].copy()
+    old_shear = C.shear[:k].copy()
     cnt = build_pairs(P.pos, prm.cutoff, C.nb_ptr, C.nb_other, C.nb_beam, C.pair_i, C.pair_j, C.pair_beam, C.pos_ref)
     if cnt > C.pair_i.size:
+        C.pair_i[:k] = old_i
+        C.pair_j[:k] = old_j
+        C.pair_beam[:k] = old_beam
+        C.shear[:k] = old_shear
         return False
+    if shear:
+        carry_shear(old_i, old_j, old_shear, C.pair_i, C.pair_j, C.shear, cnt)
     C.meta[0] = cnt
     C.meta[1] += 1
     return True
@@ -141,7 +154,7 @@ class Stepper:
 
     def __init__(self, P: ParticleState, B: BeamState, prm: StepParams, skin: float, env: Environment = FREE):
         self.P, self.B, self.prm, self.env = P, B, prm, env
-        self.pairs = PairList(P.pos.shape[0], B.i, B.j, prm.cutoff, skin)
+        self.pairs = PairList(P.pos.shape[0], B.i, B.j, prm.cutoff, skin, shear=prm.spring)
         self.pairs.build(P.pos)
         self._meta = np.array([self.pairs.n_pairs, 1], np.int64)
         self._energy = np.zeros(1)
@@ -210,7 +223,7 @@ class Stepper:
             self.step += done
             left -= done
             if status == STATUS_OVERFLOW:
-                self.pairs.build(self.P.pos)  # reallocates, keeps pos_ref consistent
+                self.pairs.build(self.P.pos, self._meta[0])  # reallocates, keeps pos_ref consistent
                 self._meta[0] = self.pairs.n_pairs
                 self._meta[1] += 1
                 self._advance(1, True)  # finishes this step

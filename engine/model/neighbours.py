@@ -13,6 +13,10 @@ intact, so a broken beam's pair becomes a contact pair without a rebuild.
 The list is rebuilt when some particle has moved more than skin/2 since the
 last build.  Arrays have a fixed capacity; when it is exceeded the builder
 reports the needed size and the caller reallocates (no allocation per step).
+
+With a tangential spring (MaterialSpec.friction "spring") each pair also carries its
+contact's history (``shear``: the tangential elastic displacement xi_t and the spring's
+energy), moved to the pair's new place at every rebuild (:func:`carry_shear`).
 """
 
 from __future__ import annotations
@@ -21,6 +25,9 @@ import numpy as np
 from numba import njit
 
 _OFFSET = 1 << 20  # cell coordinates are shifted to be positive (range +-1e6 cells)
+#: columns of a pair's history: xi_t (x, y, z) [<d>], the spring's energy U_t and the last
+#: tangential force F_t (x, y, z) (:func:`fraglab.engine.model.hertz.spring_friction`)
+SHEAR_U, SHEAR_COLUMNS = 3, 7
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,6 +188,29 @@ def build_pairs(pos, cutoff, nb_ptr, nb_other, nb_beam, pair_i, pair_j, pair_bea
 
 
 @njit(cache=True, error_model="numpy")
+def carry_shear(old_i, old_j, old_shear, new_i, new_j, new_shear, n_new):
+    """Give each of the first ``n_new`` pairs of the new list the history it had in the old
+    one (zero for a pair that is new).  Both lists hold pairs i < j grouped by i in increasing
+    order (:func:`build_pairs`), so a pair is looked up in the short run of its i."""
+    n_old = old_i.size
+    run_start = 0
+    for k in range(n_new):
+        i = new_i[k]
+        j = new_j[k]
+        while run_start < n_old and old_i[run_start] < i:
+            run_start += 1
+        for c in range(SHEAR_COLUMNS):
+            new_shear[k, c] = 0.0
+        t = run_start
+        while t < n_old and old_i[t] == i:
+            if old_j[t] == j:
+                for c in range(SHEAR_COLUMNS):
+                    new_shear[k, c] = old_shear[t, c]
+                break
+            t += 1
+
+
+@njit(cache=True, error_model="numpy")
 def max_displacement_sq(pos, pos_ref):
     """Largest squared displacement of any particle since the last list build."""
     m = 0.0
@@ -208,10 +238,11 @@ def neighbour_table(n, beam_i, beam_j):
 class PairList:
     """Capacity-managed Verlet pair list (host side of :func:`build_pairs`)."""
 
-    def __init__(self, n, beam_i, beam_j, cutoff, skin, capacity=None):
+    def __init__(self, n, beam_i, beam_j, cutoff, skin, capacity=None, shear=False):
         self.cutoff = float(cutoff)
         self.half_skin_sq = (0.5 * skin) ** 2
         self.nb_ptr, self.nb_other, self.nb_beam = neighbour_table(n, beam_i, beam_j)
+        self.with_shear = bool(shear)
         cap = capacity or max(64, 8 * n)
         self._alloc(cap, n)
 
@@ -220,9 +251,21 @@ class PairList:
         self.pair_j = np.zeros(cap, np.int64)
         self.pair_beam = np.full(cap, -1, np.int64)
         self.pos_ref = np.zeros((n, 3))
+        self.shear = np.zeros((cap if self.with_shear else 0, SHEAR_COLUMNS))
         self.n_pairs = 0
 
-    def build(self, pos):
+    def build(self, pos, n_now=None):
+        """Build the list for ``pos`` (reallocating until it fits), the pairs' histories carried
+        from the ``n_now`` pairs it holds (default: those of its last build here; the kernels
+        count their own rebuilds, :func:`fraglab.engine.model.integrator.advance`)."""
+        n = self.n_pairs if n_now is None else int(n_now)
+        old = (self.pair_i[:n].copy(), self.pair_j[:n].copy(), self.shear[:n].copy()) if self.with_shear else None
+        cnt = self._build(pos)
+        if old is not None:
+            carry_shear(*old, self.pair_i, self.pair_j, self.shear, cnt)
+        return cnt
+
+    def _build(self, pos):
         while True:
             cnt = build_pairs(
                 pos,

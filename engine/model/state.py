@@ -101,6 +101,7 @@ class PairState(NamedTuple):
     nb_other: np.ndarray
     nb_beam: np.ndarray
     energy: np.ndarray  # (1,) elastic energy of the touching unbonded pairs at the last force pass
+    shear: np.ndarray  # (capacity, SHEAR_COLUMNS): each pair's tangential spring (neighbours); (0, ...): none
 
 
 class StepParams(NamedTuple):
@@ -120,6 +121,8 @@ class StepParams(NamedTuple):
     tension_only: bool
     breaking: bool
     rest_contact: bool
+    spring: bool  # tangential spring with history (MaterialSpec.friction "spring"), else viscous-Coulomb
+    kt_ratio: float  # k_t / k_n of the spring, 2 (1 - nu_p) / (2 - nu_p) (Mindlin 1949)
 
 
 #: Columns of ``ParticleState.contact_tally`` (the diagnosis of docs/calibration.md, off in a
@@ -190,6 +193,7 @@ def pair_state(pairs, meta: np.ndarray, energy: np.ndarray) -> PairState:
         nb_other=pairs.nb_other,
         nb_beam=pairs.nb_beam,
         energy=energy,
+        shear=pairs.shear,
     )
 
 
@@ -212,4 +216,6 @@ def step_params(material, *, dt, zeta_b, cutoff, skin, breaking) -> StepParams:
         tension_only=bool(material.tension_only),
         breaking=bool(breaking),
         rest_contact=bool(material.rest_contact),
+        spring=material.friction == "spring",
+        kt_ratio=2.0 * (1.0 - material.nu_p) / (2.0 - material.nu_p),
     )

@@ -104,12 +104,14 @@ def cache_dir() -> str:
 
 def _deposition(part, dt, material, mu_sed, L, g, skin=0.1) -> Stepper:
     """The deposition as the one integrator runs it: the spheres, no beams, the box's walls and
-    gravity, the contact law with the protocol's damping ``ZETA_SED``, friction ``GAMMA_SED``
-    and mu_sed; no drag (the settling phase of :func:`sediment` sets ``env.decay``); the spheres'
+    gravity, the contact law with the protocol's damping ``ZETA_SED``, viscous friction ``GAMMA_SED``
+    and mu_sed (whatever the material's friction law); no drag (the settling phase of :func:`sediment` sets ``env.decay``); the spheres'
     orientations are not integrated (no beam reads them)."""
     cutoff = 2.0 * float(part.radius.max()) + skin
     prm = step_params(material, dt=dt, zeta_b=0.0, cutoff=cutoff, skin=skin, breaking=False)
-    prm = prm._replace(zeta_n=ZETA_SED, gamma_t=GAMMA_SED, mu=float(mu_sed), tension_only=True, rest_contact=False)
+    prm = prm._replace(
+        zeta_n=ZETA_SED, gamma_t=GAMMA_SED, mu=float(mu_sed), tension_only=True, rest_contact=False, spring=False
+    )
     env = Environment(box=float(L), g=float(g), decay=1.0)
     return Stepper(particle_state(part, orientations=False), beam_state(BeamArrays.empty(), part.n), prm, skin, env)
 

@@ -148,7 +148,12 @@ def measure_pulse_speed(
     xk = np.arange(spacing, x_max_fraction * L + 1e-9, spacing)
     slabs = [np.flatnonzero(np.abs(x - xc) < 0.5) for xc in xk]
     sim = Simulation(
-        part, beams, dataclasses.replace(material, zeta_n=0.0, gamma_t=0.0), dt=dt, zeta_b=0.0, breaking=False
+        part,
+        beams,
+        dataclasses.replace(material, zeta_n=0.0, gamma_t=0.0, friction="viscous"),
+        dt=dt,
+        zeta_b=0.0,
+        breaking=False,
     )
     # window: the reflection from the far face reaches x_max at (2L - x_max)/c
     t_end = 1.2 * L / c_an
