@@ -21,6 +21,12 @@ def cmd_report(args) -> int:
     except (ReportInputError, OptionsError) as exc:  # an OptionsError names the option (--seed)
         print(f"fraglab: error: {exc}", file=sys.stderr)
         return 2
+    if "variants" in res["numbers"]:  # a screen's variants are compared, not pooled
+        names = ", ".join(v["name"] for v in res["numbers"]["variants"])
+        print(f"compared the {len(res['numbers']['variants'])} variants of screen {res['numbers']['screen']}: {names}")
+        for path in res["markdown"] + [res["json"]] + res["figures"]:
+            print(f"  {path}")
+        return 0
     inp = res["numbers"]["inputs"]
     print(
         f"pooled {len(inp['files'])} files: {inp['points']} points, {inp['realisations']} realisations "

@@ -112,6 +112,11 @@ def test_a_tiny_screen_runs_resumes_and_is_compared_by_the_report(tmp_path):
         assert v["alpha_v_c"]["alpha"] is None and v["alpha_v_c"]["reason"]
     text = Path(rep["markdown"][0]).read_text()
     assert "| base |" in text and "not placed" in text
+    cli = [*CLI, "report", str(out), "-o", str(tmp_path / "cli-report"), "--boot", "20"]
+    r = subprocess.run(cli, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "compared the 2 variants of screen" in r.stdout and "base, no-losses" in r.stdout
+    assert (tmp_path / "cli-report" / "screen.md").read_text() == text
 
 
 def test_the_screen_command_dry_run_and_its_refusals(tmp_path):

@@ -92,6 +92,21 @@ def test_dry_run(capsys):
     assert "12 realisations" in capsys.readouterr().out
 
 
+def test_the_cost_model_follows_the_time_step():
+    """realisation_seconds: the packing's share is fixed, the stepping's goes as 1/dt (its step
+    count; the caps and quiet windows are times), and the whole as N^1.43 with N ~ L^2 H."""
+    from fraglab.engine.run.sweepgrid import COST_REF_S, PACKING_SHARE, SweepSpec, realisation_seconds
+
+    assert realisation_seconds(30.0, 3.0) == pytest.approx(COST_REF_S)
+    assert realisation_seconds(30.0, 3.0, dt=0.04) == pytest.approx(
+        COST_REF_S * (PACKING_SHARE + (1 - PACKING_SHARE) / 2)
+    )
+    assert realisation_seconds(30.0, 15.0) / realisation_seconds(30.0, 3.0) == pytest.approx(5**1.43)
+    fast = SweepSpec([3.0, 15.0], [0.2, 0.4], 3, control={"dt": 0.04})
+    slow = SweepSpec([3.0, 15.0], [0.2, 0.4], 3)
+    assert fast.core_seconds() / slow.core_seconds() == pytest.approx(PACKING_SHARE + (1 - PACKING_SHARE) / 2)
+
+
 def test_bad_toml(tmp_path, capsys):
     p = tmp_path / "bad.toml"
     p.write_text("thicknesses = [3\n")

@@ -187,15 +187,21 @@ def parse_range(text: str, before: int = 0) -> list[float]:
 #: 0.05-1 c; 195 s at H = 15 (15240 particles) gives t ~ N^1.43
 COST_REF_S, COST_REF_N, COST_EXPONENT = 20.0, 2530.0, 1.43
 PARTICLES_PER_VOLUME = 2530.0 / (30.0 * 30.0 * 3.0)  # spheres per <d>^3 of plate
+#: the packing's share of a realisation at the default dt (issue 34's table on the EPYC:
+#: 2.8 of 17.7 s at H = 3, 33 of 191 s at H = 15); the rest is stepping, whose step count
+#: goes as 1 / dt (the caps and the quiet windows are times)
+PACKING_SHARE = 0.16
 
 
-def realisation_seconds(L: float, H: float) -> float:
+def realisation_seconds(L: float, H: float, dt: float = ControlSpec.dt) -> float:
     """Expected wall time of one realisation of an L x L x H plate on a quiet core: the
-    time at L = 30, H = 3 (COST_REF_S) scaled by (N / 2530)^1.43, N = 0.937 L^2 H spheres
-    (the exponent fits the measured H = 15 time).  A guide for planning, not a promise:
-    velocities and a loaded machine move it by a factor of up to 2-3."""
+    time at L = 30, H = 3 and the default dt (COST_REF_S) scaled by (N / 2530)^1.43,
+    N = 0.937 L^2 H spheres (the exponent fits the measured H = 15 time), its stepping share
+    by ControlSpec.dt / dt.  A guide for planning, not a promise: velocities and a loaded
+    machine move it by a factor of up to 2-3."""
     n = PARTICLES_PER_VOLUME * L * L * H
-    return COST_REF_S * (n / COST_REF_N) ** COST_EXPONENT
+    steps = (1.0 - PACKING_SHARE) * ControlSpec.dt / float(dt)
+    return COST_REF_S * (n / COST_REF_N) ** COST_EXPONENT * (PACKING_SHARE + steps)
 
 
 @dataclass(frozen=True)
@@ -273,7 +279,8 @@ class SweepSpec:
     def core_seconds(self) -> float:
         """Expected cost in core-seconds on a quiet core (:func:`realisation_seconds` per task)."""
         L = float(self.sample.get("L", 30.0))
-        return self.realisations * len(self.velocities) * sum(realisation_seconds(L, H) for H in self.thicknesses)
+        dt = float(self.control.get("dt", ControlSpec.dt))
+        return self.realisations * len(self.velocities) * sum(realisation_seconds(L, H, dt) for H in self.thicknesses)
 
     def sweep_hash(self) -> str:
         """Hash of the canonical sweep spec (an idempotency key for resubmission)."""
