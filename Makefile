@@ -44,5 +44,7 @@ typecheck: venv-test
 	for d in engine service cli; do ln -sfn "$(CURDIR)/$$d" "$(VENV)/mypy-src/fraglab/$$d"; done
 	MYPYPATH=$(VENV)/mypy-src $(BIN)/mypy -p fraglab.engine -p fraglab.service -p fraglab.cli
 
+# the table of issue 34: fraglab against LAMMPS (its PyPI wheel, installed on first use),
+# whole realisations at H = 3, 7, 11, 15 and the study's core-hours (about 20 minutes)
 bench: venv
-	$(BIN)/python bench/engine_throughput.py
+	$(BIN)/python bench/compare_peers.py

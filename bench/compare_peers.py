@@ -33,6 +33,8 @@ log = logging.getLogger("compare_peers")
 CAMPAIGN_H = (3, 5, 7, 9, 11, 13, 15)
 CAMPAIGN_REALISATIONS = 2000
 CAMPAIGN_VELOCITIES = 10
+#: issue 34's study: `fraglab sweep --H 3 5 7 9 11 13 15 --v0 0.05:1:14 --realisations 2000`
+STUDY_VELOCITIES = 14
 
 
 def run_fraglab_case(case: str, steps: int, extra=()) -> list[dict]:
@@ -62,14 +64,55 @@ def run_lammps_case(H: int, steps: int) -> dict:
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")][-1]
 
 
-def campaign_core_hours(seconds_at: dict[int, float]) -> float:
-    """Core-hours of 2000 x 10 x H = 3..15 from measured seconds per realisation at some H
-    (linear interpolation in H, constant extrapolation outside the measured range)."""
+def campaign_core_hours(seconds_at: dict[int, float], velocities: int = CAMPAIGN_VELOCITIES) -> float:
+    """Core-hours of 2000 x ``velocities`` x H = 3..15 from measured seconds per realisation
+    at some H (linear interpolation in H, constant extrapolation outside the measured range)."""
     import numpy as np
 
     hs = sorted(seconds_at)
     t = np.interp(CAMPAIGN_H, hs, [seconds_at[h] for h in hs])
-    return float(t.sum() * CAMPAIGN_REALISATIONS * CAMPAIGN_VELOCITIES / 3600.0)
+    return float(t.sum() * CAMPAIGN_REALISATIONS * velocities / 3600.0)
+
+
+def dry_run_core_hours() -> float:
+    """What `fraglab sweep --dry-run` predicts for issue 34's study (its cost model)."""
+    from fraglab.engine.run.sweepgrid import SweepSpec, parse_range
+
+    spec = SweepSpec(CAMPAIGN_H, parse_range("0.05:1:14"), CAMPAIGN_REALISATIONS)
+    return spec.core_seconds() / 3600.0
+
+
+def _mean(xs) -> float:
+    return sum(xs) / len(xs) if xs else float("nan")
+
+
+def print_table(records: list[dict]) -> None:
+    """The table of issue 34: per H, the stepping of both codes and their ratio, the whole
+    realisation (packing built in the timed call), its packing share and its steps; then the
+    study's core-hours from the measured times beside the dry run's cost model."""
+    steps = [r for r in records if "fraglab_beam_steps_per_s" in r]
+    real = [r for r in records if r.get("case") == "realisation"]
+    print(
+        "| H | fraglab beam-steps/s | LAMMPS bond-steps/s | ratio | whole realisation s (0.2 c, 0.5 c) | of which packing s | steps |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for H in sorted({r["H"] for r in steps} | {r["H"] for r in real}):
+        st = [r for r in steps if r["H"] == H]
+        fl = _mean([r["fraglab_beam_steps_per_s"] for r in st])
+        lm = _mean([r["lammps_bond_steps_per_s"] for r in st if "lammps_bond_steps_per_s" in r])
+        rr = [r for r in real if r["H"] == H]
+        whole = ", ".join(f"{r['wall_s']:.1f}" for r in rr)
+        pack = ", ".join(f"{r['timings']['packing_and_beams']:.1f}" for r in rr)
+        nsteps = ", ".join(str(r["steps"]) for r in rr)
+        cell = lambda x, f: "" if x != x else format(x, f)  # noqa: E731 - NaN: not measured
+        print(f"| {H} | {cell(fl, '.3g')} | {cell(lm, '.3g')} | {cell(fl / lm, '.2f')} | {whole} | {pack} | {nsteps} |")
+    camp = [r for r in records if r.get("case") == "campaign"]
+    if camp:
+        print()
+        print(
+            f"issue 34's study (7 H x 14 v0 x 2000): {camp[0]['study_core_hours']:.0f} core-hours from the measured "
+            f"times, {dry_run_core_hours():.0f} by the dry run's cost model"
+        )
 
 
 def main():
@@ -157,11 +200,16 @@ def main():
                 )
         mean = {H: sum(v) / len(v) for H, v in seconds.items()}
         ch = campaign_core_hours(mean)
-        records.append({"case": "campaign", "core_hours": ch, "seconds_per_realisation": mean})
+        study = campaign_core_hours(mean, STUDY_VELOCITIES)
+        records.append(
+            {"case": "campaign", "core_hours": ch, "study_core_hours": study, "seconds_per_realisation": mean}
+        )
         log.info("campaign estimate (2000 x 10 v0 x H = 3..15): %.0f core-hours", ch)
     if args.json:
         for r in records:
             print(json.dumps(r))
+    else:
+        print_table(records)
 
 
 if __name__ == "__main__":
