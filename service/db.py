@@ -63,7 +63,9 @@ class TaskKind(enum.StrEnum):
 
 
 TASK_KINDS = tuple(TaskKind)
-_V6_KINDS = (TaskKind.REALISATION, TaskKind.EXPORT, TaskKind.SUMMARY, TaskKind.PICTURE)  # version 6's CHECK
+#: the kinds each version's CHECK allows (frozen: a new kind needs a new migration)
+_V6_KINDS = (TaskKind.REALISATION, TaskKind.EXPORT, TaskKind.SUMMARY, TaskKind.PICTURE)
+_V7_KINDS = (*_V6_KINDS, TaskKind.FIGURE)
 JOB_KINDS = tuple(k for k in TaskKind if k != TaskKind.REALISATION)
 
 
@@ -348,7 +350,7 @@ MIGRATIONS: list[str] = [
     # rows, ids (and the ids' sequence: no id of a deleted job is given again), indexes and
     # triggers kept.
     f"""
-    {_tasks_table("tasks_v7", TASK_KINDS)}
+    {_tasks_table("tasks_v7", _V7_KINDS)}
     INSERT INTO tasks_v7 (id, kind, sweep_id, h, v0, realisation, seed, spec_hash, job_key, args_json, status,
                           priority, attempts, max_attempts, run_after, lease_owner, lease_expires_at, heartbeat_at,
                           cancel_requested, from_store, progress_json, error, created_at, started_at, finished_at)

@@ -29,7 +29,12 @@ MAX_PENDING = {TaskKind.EXPORT: 16, TaskKind.SUMMARY: 16, TaskKind.PICTURE: 8, T
 
 
 def _ask(queue: Queue, kind: TaskKind, name: str, args: dict, **kw) -> Job:
-    return queue.jobs.request(kind, f"{kind}/{name}", args, max_pending=MAX_PENDING[kind], **kw)
+    """The open job of ``name`` (read, no write transaction: pages poll), else the queue's answer."""
+    key = f"{kind}/{name}"
+    job = queue.jobs.get(key)
+    if job is not None and job.open:
+        return job
+    return queue.jobs.request(kind, key, args, max_pending=MAX_PENDING[kind], **kw)
 
 
 def ask_export(queue: Queue, data_dir: str | os.PathLike, view: SweepView) -> tuple[Path, Job]:

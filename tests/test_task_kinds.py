@@ -123,6 +123,7 @@ def test_a_version_6_store_migrates_to_figure_jobs(tmp_path):
     q = Queue(tmp_path, clock=FakeClock())
     assert q.conn.execute("PRAGMA user_version").fetchone()[0] == db.SCHEMA_VERSION >= 7
     assert [tuple(r) for r in q.conn.execute(f"SELECT {columns} FROM tasks ORDER BY id")] == before
+    assert set(db._V7_KINDS) == set(TaskKind)  # a kind added later needs a migration of its own
     figure = q.jobs.request(TaskKind.FIGURE, "figure/f", {"kind": "moments"}, max_pending=2)
     assert figure.id == 22  # after the spent 21, never a deleted job's number
     t = q.claim("w2", 30, (TaskKind.REALISATION,))

@@ -280,12 +280,33 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     mtime = first[0].stat().st_mtime_ns
     assert c.get(url).content == r.content and first[0].stat().st_mtime_ns == mtime  # served from the cache
     finish(q, 1, seed0=10)
-    drawn(c, url, settings.data_dir)
+    url5 = url.replace("n=4", "n=5")
+    stale = c.get(url5)  # while a worker draws the figure of 5 results, the page shows that of 4
+    assert stale.status_code == 200 and stale.content == r.content
+    assert run_jobs(settings.data_dir) == 1
+    new = c.get(url5)
+    assert new.status_code == 200 and new.content != r.content
     assert [p.name for p in d.glob(f"{sid}-*-moments.png")] == [f"{sid}-5-{digest}-moments.png"]
     assert c.get(f"/sweeps/{sid}/figures/massdist.png?H=7").status_code == 404
     assert c.get(f"/sweeps/{sid}/figures/nosuch.png").status_code == 404
     for kind in figures.KINDS:
         drawn(c, f"/sweeps/{sid}/figures/{kind}.png?H=5", settings.data_dir)
+
+
+def test_a_job_the_sweep_has_passed_draws_nothing(tmp_path):
+    """A figure job of 2 results run after a third arrived draws nothing (its name would lie),
+    and removes nothing; the page's next ask is for 3 results."""
+    c, q, settings = make(tmp_path)
+    sid = tiny(q)
+    finish(q, 2)
+    url = f"/sweeps/{sid}/figures/moments.png"
+    assert c.get(url).status_code == 503  # the job of 2 results is queued
+    finish(q, 1, seed0=10)
+    assert run_jobs(settings.data_dir) == 1
+    d = settings.data_dir / "exports" / "figures"
+    assert list(d.glob("*.png")) == []
+    drawn(c, url, settings.data_dir)
+    assert [p.name.split("-")[1] for p in d.glob("*.png")] == ["3"]
 
 
 def test_a_figure_that_cannot_be_drawn_says_why(tmp_path, monkeypatch):

@@ -173,7 +173,8 @@ async def figure(readable: Readable, svc: Svc, sweep_id: str, kind: str, H: floa
 
 
 def _figure(svc: Services, sweep_id: str, kind: str, H: float | None):
-    """The cached PNG, or a 503 with ``Retry-After`` while a worker draws it (a figure job)."""
+    """The cached PNG; while a worker draws it (a figure job), the one of fewer results if there
+    is one, else a 503 with ``Retry-After``."""
     view = svc.queue.get_sweep(sweep_id, detail=False)
     if view is None or kind not in sweep_figures.KINDS:
         return text("no such figure", 404)
@@ -191,19 +192,33 @@ def _figure(svc: Services, sweep_id: str, kind: str, H: float | None):
         return text(f"sweep {view.id} has no result yet", 404)
     data_dir = svc.settings.data_dir
     try:
-        path = sweep_figures.figure_path(data_dir, view, kind, H)
-        if path.exists():
-            return FileResponse(path, media_type="image/png", headers=FILE_HEADERS)
-        _, job = ask_figure(svc.queue, data_dir, view, kind, H)
-    except JobRefused as e:
-        return error_response(503, str(e), {"Retry-After": str(FIGURE_RETRY_S)})
+        return _figure_file(svc, view, kind, H)
     except OSError as e:  # a full disk, an unusable exports/: the storage, in the API's JSON shape
         return error_response(
             503, f"storage error: the figure cannot be written to {data_dir}/exports/figures: {e.strerror or e}"
         )
-    if job.open:
-        return error_response(503, "the figure is being drawn by a worker", {"Retry-After": str(FIGURE_RETRY_S)})
-    return text(f"figure failed: {job.error or 'not drawn'}", 500)
+
+
+def _figure_file(svc: Services, view: SweepView, kind: str, H: float | None):
+    """The figure's file, drawn or asked for (see :func:`_figure`)."""
+    data_dir = svc.settings.data_dir
+    path = sweep_figures.figure_path(data_dir, view, kind, H)
+    if path.exists():
+        return FileResponse(path, media_type="image/png", headers=FILE_HEADERS)
+    retry = {"Retry-After": str(FIGURE_RETRY_S)}
+    try:
+        _, job = ask_figure(svc.queue, data_dir, view, kind, H)
+    except JobRefused as e:
+        job, refused = None, str(e)
+    if path.exists():  # drawn meanwhile
+        return FileResponse(path, media_type="image/png", headers=FILE_HEADERS)
+    if job is not None and not job.open:
+        return text(f"figure failed: {job.error or 'not drawn'}", 500)
+    if (older := sweep_figures.latest_figure(path, view.id, kind, H)) is not None:
+        return FileResponse(older, media_type="image/png", headers=FILE_HEADERS)
+    if job is None:
+        return error_response(503, refused, retry)
+    return error_response(503, "the figure is being drawn by a worker", retry)
 
 
 _GERUND = {"cancel": "Cancelling", "delete": "Deleting"}

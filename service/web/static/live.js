@@ -62,27 +62,38 @@
     setTimeout(tick, EVERY);
   }
 
-  // A sweep's figure is drawn by a worker: until it is there its URL answers 503 with
-  // Retry-After, and the image asks again (at most FIGURE_TRIES times, FIGURE_EVERY ms apart).
-  // Error events do not bubble: they are caught on the way down.
-  var FIGURE_EVERY = 2000, FIGURE_TRIES = 300;
-  function retryFigure(ev) {
-    var img = ev.target;
-    if (!img || img.tagName !== "IMG" || !img.closest(".figures")) { return; }
+  // A sweep's figure (img[data-figure]) is drawn by a worker: until it is there its URL
+  // answers 503 with Retry-After, and the image asks again after that many seconds (at most
+  // FIGURE_TRIES times); any other answer (404, 413, 500: a reason in text) ends it.  Error
+  // events do not bubble: they are caught on the way down, and start() looks at the images
+  // that failed before this script ran.
+  var FIGURE_TRIES = 300;
+  function retryFigure(img) {
     var tries = Number(img.getAttribute("data-tries") || 0) + 1;
     if (tries > FIGURE_TRIES) { return; }
     img.setAttribute("data-tries", String(tries));
-    setTimeout(function () {
-      var u = new URL(img.src, document.baseURI);
-      u.searchParams.set("try", String(tries));
-      img.src = u.toString();
-    }, FIGURE_EVERY);
+    fetch(img.src, {credentials: "same-origin", cache: "no-store"}).then(function (r) {
+      if (r.status !== 503) { img.setAttribute("data-failed", String(r.status)); return; }
+      var wait = 1000 * Number(r.headers.get("Retry-After") || 2);
+      setTimeout(function () {
+        var u = new URL(img.src, document.baseURI);
+        u.searchParams.set("try", String(tries));
+        img.src = u.toString();
+      }, wait);
+    }).catch(function () { setTimeout(function () { retryFigure(img); }, 5000); });
   }
-  document.addEventListener("error", retryFigure, true);
+  document.addEventListener("error", function (ev) {
+    var img = ev.target;
+    if (img && img.tagName === "IMG" && img.hasAttribute("data-figure")) { retryFigure(img); }
+  }, true);
 
   function start() {
     var els = document.querySelectorAll("[data-live]");
     for (var i = 0; i < els.length; i++) { poll(els[i]); }
+    var imgs = document.querySelectorAll("img[data-figure]");
+    for (var k = 0; k < imgs.length; k++) {
+      if (imgs[k].complete && imgs[k].naturalWidth === 0 && !imgs[k].hasAttribute("data-tries")) { retryFigure(imgs[k]); }
+    }
   }
   if (document.readyState === "loading") {
     document.addEventListener("DOMContentLoaded", start);
