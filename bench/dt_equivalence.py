@@ -1,8 +1,9 @@
 """Issue 34 lever 1: is a larger time step the same model?  Reads the variants of a screen run
 on the same seeds (validation/screen/timestep.toml), compares each with the reference variant
-point by point (fraglab.engine.analysis.paired: paired differences, Wilcoxon signed-rank, KS on
-p(m), Bonferroni) and prints the cost per realisation beside it; with ``--energy`` also the
-energy error of tests/test_integrator.py at each variant's dt (the bound is 1e-3).
+point by point (fraglab.engine.analysis.paired: paired differences, Wilcoxon signed-rank, a
+paired permutation KS test on p(m), Bonferroni; equivalence within 5 %) and prints the cost
+per realisation beside it; with ``--energy`` also the energy error of tests/test_integrator.py
+at each variant's dt (the bound is 1e-3).
 
     .venv/bin/python bench/dt_equivalence.py validation/screen/timestep --ref dt-0.02 --energy
     .venv/bin/python bench/dt_equivalence.py validation/screen/timestep --json
@@ -75,12 +76,19 @@ def compare(folder: Path, ref: str) -> list[dict]:
     return rows
 
 
+def _verdict(v: bool | None, why: list[str]) -> str:
+    return "inconclusive" if v is None else "yes" if v else "no" + (": " + ", ".join(why) if why else "")
+
+
 def _cell(o: dict) -> str:
     return f"{o['mean_ref']:.3g} → {o['mean_test']:.3g} (p {o['p']:.2g})"
 
 
 def print_table(rows: list[dict], energies: dict[float, float]) -> None:
-    head = "| variant | dt | H | v0/c | pairs | <M2/M1> [m_p] | m_max/M_tot | fragments | broken | KS p(m) | same | steps | cpu s | speed-up |"
+    head = (
+        "| variant | dt | H | v0/c | pairs | <M2/M1> [m_p] | m_max/M_tot | fragments | broken | KS p(m) | same | "
+        "equivalent (5 %) | steps | cpu s | speed-up |"
+    )
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     for row in rows:
@@ -89,7 +97,7 @@ def print_table(rows: list[dict], energies: dict[float, float]) -> None:
         print(
             f"| {row['variant']} | {row['dt']:g} | {row['H']:g} | {row['v0']:g} | {c['n_pairs']} | {_cell(obs['ratio_mp'])} | "
             f"{_cell(obs['largest_fraction'])} | {_cell(obs['n_fragments'])} | {_cell(obs['broken_fraction'])} | {c['ks_p']:.2g} | "
-            f"{'yes' if c['same'] else 'no: ' + ', '.join(c['rejected'])} | {row['steps']:.0f} | {row['cpu_s']:.1f} | "
+            f"{_verdict(c['same'], c['rejected'])} | {_verdict(c['equivalent'], [])} | {row['steps']:.0f} | {row['cpu_s']:.1f} | "
             f"{row['speedup']:.2f} |"
         )
     if energies:

@@ -83,6 +83,8 @@ def draw_figure(queue, sweep_id: str, kind: str, H: float | None, target: Path) 
 
     view = queue.get_sweep(sweep_id, detail=False)
     count = _count(target, sweep_id)
+    if count is None:
+        raise ValueError(f"{target.name} is not the name of a figure of sweep {sweep_id}")
     if view is None or view.counts.succeeded != count:
         log.info("figure %s: the sweep has %s results now; not drawn", target.name, view and view.counts.succeeded)
         return

@@ -31,7 +31,7 @@ def test_the_same_runs_are_the_same():
     assert out["n_pairs"] == 12 and out["same"] and out["rejected"] == []
     for o in out["observables"].values():
         assert o["diff"] == 0.0 and o["p"] == 1.0 and o["mean_ref"] == o["mean_test"]
-    assert out["ks_statistic"] == 0.0 and out["ks_p"] == 1.0
+    assert out["ks_statistic"] == 0.0 and out["ks_p"] == 1.0 and out["equivalent"]
 
 
 def test_a_known_shift_is_found_and_measured():
@@ -51,6 +51,9 @@ def test_a_known_shift_is_found_and_measured():
     assert bf["p"] == pytest.approx(2.0 / 2**n, rel=1e-9)
     assert out["observables"]["n_fragments"]["p"] == 1.0  # 11 fragments in both
     assert not out["same"] and {"largest_fraction", "broken_fraction"} <= set(out["rejected"])
+    # a 20 % shift is outside a 5 % margin, inside a 30 % one; 11 fragments in both: equivalent
+    assert lf["equivalent"] is False and out["observables"]["n_fragments"]["equivalent"] is True
+    assert paired_comparison(ref, test, margin=0.3)["observables"]["largest_fraction"]["equivalent"] is True
 
 
 def test_pairs_are_matched_by_seed():
@@ -67,15 +70,25 @@ def test_pairs_are_matched_by_seed():
 
 def test_the_fragment_masses_are_compared_without_the_largest():
     """Equal largest fragments and M_tot, the others twice as heavy (in [0.2, 0.4] against
-    [0.1, 0.2]): of the tests only p(m) and <M2/M1> can tell, and the KS
-    statistic of two samples whose supports do not overlap is 1."""
+    [0.1, 0.2]): the KS distance of two samples whose supports do not overlap is 1, and of the
+    2^8 swaps of the 8 pairs only the observed one and its mirror reach it, so the paired
+    permutation p-value is 2 / 2^8 (estimated from 999 random swaps)."""
     rng = np.random.default_rng(3)
     small = [rng.uniform(0.1, 0.2, 40) for _ in range(8)]
     ref = point([[50.0, *m] for m in small], np.arange(8), np.full(8, 10), total_mass=100.0)
     test = point([[50.0, *(m * 2.0)] for m in small], np.arange(8), np.full(8, 10), total_mass=100.0)
     out = paired_comparison(ref, test)
-    assert out["ks_statistic"] == 1.0 and out["ks_p"] < 1e-10
+    assert out["ks_statistic"] == 1.0 and out["ks_p"] == pytest.approx(2 / 2**8, abs=0.006)
     assert "p(m)" in out["rejected"] and not out["same"]
+
+
+def test_too_few_finite_pairs_are_inconclusive():
+    """No beams in the plates: the broken share is undefined, so no verdict is given."""
+    ref = point([plate(r, 50.0) for r in range(4)], np.arange(4), np.zeros(4), n_beams=0)
+    out = paired_comparison(ref, ref)
+    bf = out["observables"]["broken_fraction"]
+    assert bf["n"] == 0 and np.isnan(bf["p"]) and bf["equivalent"] is None
+    assert out["same"] is None and out["equivalent"] is None
 
 
 def test_bad_input_is_refused():

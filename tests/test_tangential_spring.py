@@ -107,7 +107,9 @@ def test_the_host_rebuild_carries_histories_across_a_reallocation():
     pl.shear[:n, 0] = pl.pair_i[:n] * 100 + pl.pair_j[:n]  # a history that names its pair
     keep = {(int(i), int(j)) for i, j in zip(pl.pair_i[:n], pl.pair_j[:n], strict=True)}
     pl.cutoff = 1.5  # more pairs: a larger list
-    m = pl.build(pos)
+    with pytest.raises(ValueError, match="n_now"):
+        pl.build(pos)  # which of its pairs hold histories must be said
+    m = pl.build(pos, n)
     assert m > n
     for i, j, h in zip(pl.pair_i[:m], pl.pair_j[:m], pl.shear[:m, 0], strict=True):
         assert h == (i * 100 + j if (int(i), int(j)) in keep else 0.0)
@@ -164,6 +166,43 @@ def test_an_oblique_collision_closes_the_ledger():
     _, w_n, w_t, _, _ = sim.ledger()
     assert w_t > 0 and w_n > 0 and np.abs(p.omega).max() > 1e-4
     assert abs(ek + el + sum(sim.ledger()) - e0) < 1e-3 * e0
+
+
+def test_the_initial_state_moves_no_spring():
+    """The forces of the initial state (step 0) do not grow the springs of touching pairs."""
+    mat = MaterialSpec(friction="spring", mu=0.5)
+    p = Particles.at_rest(np.array([[0.0, 0, 0], [0.99, 0, 0]]), np.array([0.5, 0.5]))
+    p.vel[1, 1] = 0.01  # sliding past each other
+    sim = Simulation(p, BeamArrays.empty(), mat, dt=0.002, zeta_b=0.0, breaking=False)
+    assert sim.n_pairs == 1 and not sim.pairs.shear[0, :4].any() and sum(sim.ledger()) == 0.0
+    sim.run(1)
+    assert sim.pairs.shear[0, 1] == pytest.approx(0.01 * 0.002, rel=1e-3)  # one step of v_t dt (not two)
+
+
+def row(skin: float):
+    """A sphere pressed onto a row of three and sliding along it: contacts close, stick,
+    slide and open; ``skin`` sets how often the pair list is rebuilt."""
+    pos = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [-0.5, 0.0, 0.985]])
+    p = Particles.at_rest(pos, np.full(4, 0.5))
+    p.vel[3] = (0.02, 0.0, -0.002)
+    mat = MaterialSpec(friction="spring", mu=0.4, zeta_n=0.05)
+    sim = Simulation(p, BeamArrays.empty(), mat, dt=0.005, skin=skin, breaking=False)
+    e0 = sum(sim.energies()[:2])
+    sim.run(4000)
+    return sim, p, e0
+
+
+def test_the_history_survives_every_rebuild():
+    """A list rebuilt every few steps (skin 0.004) and one never rebuilt (skin 2: every pair in
+    it from the start) give the same motion to round-off: the springs' histories follow their
+    pairs through the kernel's rebuilds (a lost or misplaced history changes F_t at once)."""
+    often, a, e0 = row(0.004)
+    never, b, _ = row(2.0)
+    assert often.pair_rebuilds > 50 and never.pair_rebuilds == 1
+    assert never.ledger()[2] > 0 and np.abs(b.omega).max() > 1e-4  # it slid and spun
+    np.testing.assert_allclose(a.pos, b.pos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.omega, b.omega, rtol=0, atol=1e-9 * np.abs(b.omega).max() + 1e-12)
+    assert abs(sum(never.energies()[:2]) + sum(never.ledger()) - e0) < 1e-3 * e0
 
 
 def test_without_friction_both_laws_are_the_same():

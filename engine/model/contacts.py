@@ -68,13 +68,14 @@ def _apply_pair(force, torque, i, j, Ri, Rj, n, f, ft):
 
 
 @njit(cache=True, error_model="numpy")
-def contact_pass(P, B, C, prm, sinks):
+def contact_pass(P, B, C, prm, sinks, moved=True):
     """Add Hertz contact forces of the touching pairs of the list C with no intact beam to
     P.force and P.torque (serial, in list order); add the energy their damping and friction
     dissipate in this step to ``sinks``; return their elastic energy, sum of
     (8/15) E* sqrt(R_eff) xi^(5/2) in list order (docs/model.md 5, 9.5), with the tangential
     springs' where the pairs carry one (``C.shear`` has rows: friction ``"spring"``; a pair
-    that stops touching drops its spring, whose energy is booked as friction).
+    that stops touching drops its spring, whose energy is booked as friction; ``moved`` False,
+    the forces of the initial state: the springs do not grow).
 
     With ``rest_contact`` a pair whose beam broke touches at min(R_i + R_j, l_0): the
     overlap it had in the stress-free reference state is not a contact (see
@@ -116,6 +117,9 @@ def contact_pass(P, B, C, prm, sinks):
         if d2 >= rs * rs:
             if spring and shear[k, SHEAR_U] != 0.0:  # the contact opened: its spring lets go
                 w_t += shear[k, SHEAR_U] / prm.dt
+                if tally.shape[0]:
+                    tally[i, TALLY_FRICTION] += 0.5 * shear[k, SHEAR_U]
+                    tally[j, TALLY_FRICTION] += 0.5 * shear[k, SHEAR_U]
                 shear[k, :] = 0.0
             continue
         dist = math.sqrt(d2)
@@ -135,7 +139,7 @@ def contact_pass(P, B, C, prm, sinks):
         m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
         if spring:
             fx, fy, fz, ftx, fty, ftz, p_n, p_t, u = pair_contact_spring(
-                rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm, shear, k
+                rs - dist, (nx, ny, nz), (vcx, vcy, vcz), r_eff, m_eff, prm, shear, k, moved
             )
         else:
             fx, fy, fz, ftx, fty, ftz, p_n, p_t, u = pair_contact(

@@ -98,7 +98,8 @@ def gather(P, B):
 def force_pass(P, B, C, prm, env, sinks, step):
     """Forces and torques at the current state (steps 1-4 above) into P.force and P.torque,
     the contacts' elastic energy into C.energy[0] and their dissipation into ``sinks``;
-    returns the beams broken in this evaluation (marked at global step ``step``)."""
+    returns the beams broken in this evaluation (marked at global step ``step``; step 0 is the
+    initial state's evaluation, before any motion: the contacts' springs do not grow)."""
     nb = beam_pass(P, B, prm, step)
     gather(P, B)
     if env.g != 0.0:
@@ -106,7 +107,7 @@ def force_pass(P, B, C, prm, env, sinks, step):
         mass = P.mass
         for p in range(force.shape[0]):
             force[p, 2] -= mass[p] * env.g
-    C.energy[0] = contact_pass(P, B, C, prm, sinks)
+    C.energy[0] = contact_pass(P, B, C, prm, sinks, step > 0)
     if env.box > 0.0:
         wall_contacts(P, prm, env.box)
     return nb

@@ -99,7 +99,7 @@ def _into_plane(sx, sy, sz, nx, ny, nz):
 
 
 @njit(cache=True, error_model="numpy")
-def spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm):
+def spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm, moved=True):
     """Tangential force of the Hertz-Mindlin spring of pair ``k`` (friction ``"spring"``).
 
     Its tangential elastic displacement xi_t (``shear[k, 0:3]``) is turned into the current
@@ -115,15 +115,17 @@ def spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm):
     integrator's, -(F_t,old + F_t) . v_t dt / 2, less what the spring gained, U_t - U_t,old
     (zero while a spring of constant k_t sticks; mu F_n |v_t| dt in steady sliding; the
     change of U_t with k_t, which follows the normal overlap, included: the ledger closes,
-    docs/model.md 9.7)."""
+    docs/model.md 9.7).  ``moved`` False (the forces of the initial state, before any step):
+    the spring does not grow and nothing is booked."""
     nx, ny, nz = n
     vtx, vty, vtz = vt
     dt = prm.dt
     kt = prm.kt_ratio * 2.0 * prm.e_star * math.sqrt(r_eff * xi)
     sx, sy, sz = _into_plane(shear[k, 0], shear[k, 1], shear[k, 2], nx, ny, nz)
-    sx += vtx * dt
-    sy += vty * dt
-    sz += vtz * dt
+    if moved:
+        sx += vtx * dt
+        sy += vty * dt
+        sz += vtz * dt
     ct = 2.0 * prm.zeta_n * math.sqrt(m_eff * kt)
     fx = -kt * sx - ct * vtx
     fy = -kt * sy - ct * vty
@@ -140,7 +142,7 @@ def spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm):
         sz = -fz / kt
     u = 0.5 * kt * (sx * sx + sy * sy + sz * sz)
     work = -0.5 * ((shear[k, 4] + fx) * vtx + (shear[k, 5] + fy) * vty + (shear[k, 6] + fz) * vtz) * dt
-    loss = work - (u - shear[k, 3])
+    loss = work - (u - shear[k, 3]) if moved else 0.0
     shear[k, 0] = sx
     shear[k, 1] = sy
     shear[k, 2] = sz
@@ -152,15 +154,16 @@ def spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm):
 
 
 @njit(cache=True, error_model="numpy")
-def pair_contact_spring(xi, n, vc, r_eff, m_eff, prm, shear, k):
+def pair_contact_spring(xi, n, vc, r_eff, m_eff, prm, shear, k, moved=True):
     """:func:`pair_contact` with the tangential spring of pair ``k`` (:func:`spring_friction`)
-    in place of the viscous-Coulomb friction; the same returns, u including the spring's energy."""
+    in place of the viscous-Coulomb friction (``moved`` as there); the same returns, u including
+    the spring's energy."""
     nx, ny, nz = n
     vcx, vcy, vcz = vc
     vn = vcx * nx + vcy * ny + vcz * nz
     fn, f_el, u = hertz_normal(xi, r_eff, m_eff, vn, prm.e_star, prm.zeta_n)
     vt = (vcx - vn * nx, vcy - vn * ny, vcz - vn * nz)
-    ftx, fty, ftz, p_t, u_t = spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm)
+    ftx, fty, ftz, p_t, u_t = spring_friction(shear, k, n, vt, fn, xi, r_eff, m_eff, prm, moved)
     p_n = -(fn - f_el) * vn
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, p_n, p_t, u + u_t
 

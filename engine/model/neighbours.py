@@ -258,6 +258,8 @@ class PairList:
         """Build the list for ``pos`` (reallocating until it fits), the pairs' histories carried
         from the ``n_now`` pairs it holds (default: those of its last build here; the kernels
         count their own rebuilds, :func:`fraglab.engine.model.integrator.advance`)."""
+        if self.with_shear and n_now is None and self.n_pairs:
+            raise ValueError("PairList.build: with histories, give n_now (the kernels rebuild the list too)")
         n = self.n_pairs if n_now is None else int(n_now)
         old = (self.pair_i[:n].copy(), self.pair_j[:n].copy(), self.shear[:n].copy()) if self.with_shear else None
         cnt = self._build(pos)
