@@ -270,8 +270,10 @@ def test_figures_cached_until_the_result_count_changes(tmp_path):
     assert all(len(alt) > 40 for _, alt in imgs)
     url = html.unescape(imgs[0][0])
     r = c.get(url)
-    assert r.status_code == 503  # the API draws nothing: a worker is asked to
-    assert c.get(url).status_code == 503 and run_jobs(settings.data_dir) == 1  # one job, asked twice
+    assert r.status_code == 503  # the API draws nothing: the page asked a worker for each figure
+    assert c.get(url).status_code == 503
+    n_figures = 1 + 3  # moments, and three at the one thickness with results
+    assert len(imgs) == n_figures and run_jobs(settings.data_dir) == n_figures  # one job each, asked thrice
     r = drawn(c, url, settings.data_dir)
     d = settings.data_dir / "exports" / "figures"
     digest = source_digest("figures")

@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -41,10 +42,13 @@ pytestmark = pytest.mark.skipif(
     reason="needs Debian's chromium and chromium-driver: run scripts/install-system-deps.sh (make test does)",
 )
 webdriver = pytest.importorskip("selenium.webdriver")
+from fraglab.service.db import db_path  # noqa: E402
 from selenium.common.exceptions import StaleElementReferenceException  # noqa: E402
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+
+from tests.service_helpers import _wait  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "out" / "browser"
@@ -164,6 +168,14 @@ def browser(downloads):
     d.quit()
 
 
+def figure_tasks_done(data: Path) -> int:
+    """Figure tasks of the store that have finished (succeeded), none still open or failed."""
+    with sqlite3.connect(db_path(data), timeout=30) as conn:
+        rows = dict(conn.execute("SELECT status, count(*) FROM tasks WHERE kind = 'figure' GROUP BY status").fetchall())
+    assert not rows.get("failed"), rows
+    return 0 if rows.get("queued") or rows.get("running") else rows.get("succeeded", 0)
+
+
 def wait(driver, cond, timeout=WAIT, what=""):
     return WebDriverWait(
         driver, timeout, poll_frequency=0.2, ignored_exceptions=(StaleElementReferenceException,)
@@ -266,6 +278,9 @@ def test_sweep_page_figures_load(service, browser):
     imgs = d.find_elements(By.CSS_SELECTOR, ".figures img")
     assert {i.get_attribute("data-kind") for i in imgs} == {"moments", "massdist", "subsets", "collapse"}
     assert all(len(i.get_attribute("alt")) > 40 for i in imgs)
+    # a worker draws the figures (figure tasks); once it has, each image's next ask (live.js,
+    # 2 s after a 503) gets its PNG: wait for the tasks, then for the pictures
+    _wait(lambda: figure_tasks_done(st["data"]) >= len(imgs), 900, "the figure tasks")
     wait(
         d,
         lambda d: d.execute_script(

@@ -141,7 +141,20 @@ def results_context(view: SweepView, svc: Services) -> dict:
         summ = {}
     out["summary"] = summ
     out["figures"] = _figure_list(view, summ)
+    if summ:  # the page shows the figures
+        _ask_figures(svc, view, out["figures"])
     return out
+
+
+def _ask_figures(svc: Services, view: SweepView, figs: list[dict]) -> None:
+    """Ask a worker for each listed figure not drawn yet, so that it is being drawn before the
+    browser asks (a figure the queue refuses now is asked for by its image)."""
+    for f in figs:
+        try:
+            if not sweep_figures.figure_path(svc.settings.data_dir, view, f["kind"], f["H"]).exists():
+                ask_figure(svc.queue, svc.settings.data_dir, view, f["kind"], f["H"])
+        except (JobRefused, OSError):
+            return
 
 
 @router.get("/sweeps/{sweep_id}", response_class=HTMLResponse)
