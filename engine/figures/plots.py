@@ -63,8 +63,11 @@ SLOPE_OPTIONS = AnalysisOptions(n_boot=100, n_gof=0, compare=False)
 SLOPE_BAND_BOOT = 200
 #: v_c of a figure (:func:`critical`): no bootstrap
 CRITICAL_OPTIONS = AnalysisOptions(n_boot=0)
-#: the thickness-collapse fit of the moments figure (:func:`thickness_collapse_fit`)
-MOMENTS_FIT_OPTIONS = AnalysisOptions(n_boot=50, collapse_boot=0, velocity_collapse=False, n_gof=0, classes=False)
+#: the thickness-collapse fit of the moments figure (:func:`thickness_collapse_fit`): the moments
+#: only (no region split, no model comparison, no class reports: the same fit, 2.5x faster)
+MOMENTS_FIT_OPTIONS = AnalysisOptions(
+    n_boot=50, collapse_boot=0, velocity_collapse=False, n_gof=0, classes=False, compare=False, regions=None
+)
 
 
 def data_max(md, cls: str = "all") -> float:
